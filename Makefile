@@ -1,0 +1,41 @@
+# recede: the two commands of the quick start are `make demo` and `make test`.
+# Both set up what they need (the Python venv with the pinned packages, the cargo build)
+# and are safe to re-run.
+
+PYTHON ?= python3
+VENV   := .venv
+STAMP  := $(VENV)/.requirements-installed
+CARGO  := cargo
+export VIRTUAL_ENV := $(abspath $(VENV))
+
+.PHONY: demo test venv build lesson test-core bench clean
+
+$(STAMP): python/requirements.txt
+	@$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "recede needs CPython 3.11 (found " + sys.version.split()[0] + ")"'
+	$(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/pip install --disable-pip-version-check --quiet -r python/requirements.txt
+	@touch $@
+
+venv: $(STAMP)
+
+build: venv
+	$(CARGO) build --locked --workspace --all-targets
+
+demo: build
+	$(CARGO) run --locked --quiet -- track --robot panda --out runs/panda
+
+lesson: build
+	$(CARGO) run --locked --quiet -- lesson --plot runs/lesson/lesson.png
+
+test: venv
+	$(CARGO) test --locked --workspace --no-fail-fast
+
+# The Python-free crates alone, with no venv.
+test-core:
+	env -u VIRTUAL_ENV $(CARGO) test --locked -p recede-zoh -p recede-mpc -p recede-robot
+
+bench: build
+	$(CARGO) run --locked --release -- bench --robot panda --ts 0.001 --horizon 10,20,50,100 --solver riccati,condensed --peer
+
+clean:
+	rm -rf target $(VENV) runs

@@ -1,0 +1,58 @@
+//! Rigid-body dynamics backends: `M(q) q̈ + C(q, q̇) q̇ + g(q) = τ`.
+use crate::error::DynamicsError;
+use nalgebra::{DMatrix, DVector};
+
+/// Continuous linearization of `ẋ = f(x, u) = [v; ABA(q, v, τ)]` at `(x*, u*)` in the
+/// tangent space: `δẋ ≈ Ac δx + Bc δu + c`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ContinuousLinearization {
+    /// `[[0, I], [∂q̈/∂q, ∂q̈/∂v]]`, `2nv × 2nv`.
+    pub ac: DMatrix<f64>,
+    /// `[[0], [M⁻¹(q*)]]`, `2nv × nv`.
+    pub bc: DMatrix<f64>,
+    /// `f(x*, u*) = [v*; q̈*]`, `2nv` (the caller subtracts `ẋ*` where it has one).
+    pub f: DVector<f64>,
+}
+
+/// A dynamics backend for a fixed-base, fully actuated robot (`nu = nv`).
+///
+/// Configurations `q` have `nq` entries (continuous joints take two, `cos θ, sin θ`, as in
+/// Pinocchio); velocities, accelerations and torques have `nv`.
+pub trait Dynamics {
+    /// Configuration-space dimension.
+    fn nq(&self) -> usize;
+    /// Tangent-space dimension (= number of actuated joints).
+    fn nv(&self) -> usize;
+    /// `q ⊕ δq`.
+    fn integrate(&self, q: &DVector<f64>, dq: &DVector<f64>) -> Result<DVector<f64>, DynamicsError>;
+    /// `q1 ⊖ q0`, the tangent vector taking `q0` to `q1`.
+    fn difference(&self, q0: &DVector<f64>, q1: &DVector<f64>) -> Result<DVector<f64>, DynamicsError>;
+    /// The neutral configuration (all joint angles zero).
+    fn neutral(&self) -> DVector<f64>;
+    /// Forward dynamics `q̈ = ABA(q, v, τ)`.
+    fn aba(&mut self, q: &DVector<f64>, v: &DVector<f64>, tau: &DVector<f64>) -> Result<DVector<f64>, DynamicsError>;
+    /// Inverse dynamics `τ = RNEA(q, v, a)`.
+    fn rnea(&mut self, q: &DVector<f64>, v: &DVector<f64>, a: &DVector<f64>) -> Result<DVector<f64>, DynamicsError>;
+    /// Joint-space inertia `M(q)`, symmetric positive definite.
+    fn mass_matrix(&mut self, q: &DVector<f64>) -> Result<DMatrix<f64>, DynamicsError>;
+    /// Coriolis matrix `C(q, v)` with `Ṁ − 2C` skew-symmetric.
+    fn coriolis(&mut self, q: &DVector<f64>, v: &DVector<f64>) -> Result<DMatrix<f64>, DynamicsError>;
+    /// Generalized gravity `g(q)`.
+    fn gravity(&mut self, q: &DVector<f64>) -> Result<DVector<f64>, DynamicsError>;
+    /// Continuous linearization at `(q, v, τ)`.
+    fn linearize(&mut self, q: &DVector<f64>, v: &DVector<f64>, tau: &DVector<f64>) -> Result<ContinuousLinearization, DynamicsError>;
+    /// Linearize at many points; backends override this to make one call per batch.
+    fn linearize_batch(
+        &mut self,
+        points: &[(DVector<f64>, DVector<f64>, DVector<f64>)],
+    ) -> Result<Vec<ContinuousLinearization>, DynamicsError> {
+        points.iter().map(|(q, v, tau)| self.linearize(q, v, tau)).collect()
+    }
+    /// Inverse dynamics at many points; backends override this to make one call per batch.
+    fn rnea_batch(
+        &mut self,
+        points: &[(DVector<f64>, DVector<f64>, DVector<f64>)],
+    ) -> Result<Vec<DVector<f64>>, DynamicsError> {
+        points.iter().map(|(q, v, a)| self.rnea(q, v, a)).collect()
+    }
+}

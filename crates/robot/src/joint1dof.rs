@@ -1,0 +1,164 @@
+//! The lesson's 1-DOF joint: a rigid body of inertia `I` about a fixed axis, driven by a
+//! torque, with no gravity or friction about that axis.
+//!
+//! `I q̈ = τ`, so with `x = [q; q̇]`, `u = τ`:
+//!
+//! ```text
+//! ẋ = Ac x + Bc u,   Ac = [[0, 1], [0, 0]],   Bc = [[0], [1/I]]
+//! ```
+//!
+//! and the zero-order hold over `Ts` is exactly the lesson's (§2)
+//! `A = [[1, Ts], [0, 1]]`, `B = [Ts²/(2I); Ts/I]`.
+use crate::dynamics::{ContinuousLinearization, Dynamics};
+use crate::error::DynamicsError;
+use nalgebra::{DMatrix, DVector};
+use recede_zoh::{Discrete, ZohError};
+
+/// The lesson's 1-DOF joint (double integrator) with inertia `I`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LessonJoint {
+    inertia: f64,
+}
+
+impl LessonJoint {
+    /// A joint of inertia `inertia` (kg·m²); it must be finite and positive.
+    pub fn new(inertia: f64) -> Result<Self, DynamicsError> {
+        if !(inertia.is_finite() && inertia > 0.0) {
+            return Err(DynamicsError::InvalidParameter {
+                what: "inertia",
+                value: inertia,
+                requirement: "finite and > 0 (kg·m²)",
+            });
+        }
+        Ok(Self { inertia })
+    }
+
+    /// The joint inertia `I`.
+    pub fn inertia(&self) -> f64 {
+        self.inertia
+    }
+
+    /// Continuous model `(Ac, Bc)`.
+    pub fn continuous(&self) -> (DMatrix<f64>, DMatrix<f64>) {
+        let ac = DMatrix::from_row_slice(2, 2, &[0.0, 1.0, 0.0, 0.0]);
+        let bc = DMatrix::from_row_slice(2, 1, &[0.0, 1.0 / self.inertia]);
+        (ac, bc)
+    }
+
+    /// Discrete model `(A, B)` by zero-order hold over `ts` (matrix exponential).
+    pub fn discretize(&self, ts: f64) -> Result<Discrete, ZohError> {
+        let (ac, bc) = self.continuous();
+        recede_zoh::discretize(&ac, &bc, ts)
+    }
+
+    /// The lesson's closed-form `A = [[1, Ts], [0, 1]]`, `B = [Ts²/(2I); Ts/I]`.
+    pub fn lesson_matrices(&self, ts: f64) -> (DMatrix<f64>, DMatrix<f64>) {
+        let a = DMatrix::from_row_slice(2, 2, &[1.0, ts, 0.0, 1.0]);
+        let b = DMatrix::from_row_slice(2, 1, &[0.5 * ts * ts / self.inertia, ts / self.inertia]);
+        (a, b)
+    }
+
+    fn check(what: &'static str, x: &DVector<f64>) -> Result<(), DynamicsError> {
+        if x.len() != 1 {
+            return Err(DynamicsError::DimensionMismatch { what, expected: 1, got: x.len() });
+        }
+        if !x[0].is_finite() {
+            return Err(DynamicsError::NonFinite { what, index: 0 });
+        }
+        Ok(())
+    }
+}
+
+impl Dynamics for LessonJoint {
+    fn nq(&self) -> usize {
+        1
+    }
+    fn nv(&self) -> usize {
+        1
+    }
+    fn integrate(&self, q: &DVector<f64>, dq: &DVector<f64>) -> Result<DVector<f64>, DynamicsError> {
+        Self::check("q", q)?;
+        Self::check("dq", dq)?;
+        Ok(q + dq)
+    }
+    fn difference(&self, q0: &DVector<f64>, q1: &DVector<f64>) -> Result<DVector<f64>, DynamicsError> {
+        Self::check("q0", q0)?;
+        Self::check("q1", q1)?;
+        Ok(q1 - q0)
+    }
+    fn neutral(&self) -> DVector<f64> {
+        DVector::zeros(1)
+    }
+    fn aba(&mut self, q: &DVector<f64>, v: &DVector<f64>, tau: &DVector<f64>) -> Result<DVector<f64>, DynamicsError> {
+        Self::check("q", q)?;
+        Self::check("v", v)?;
+        Self::check("tau", tau)?;
+        Ok(tau / self.inertia)
+    }
+    fn rnea(&mut self, q: &DVector<f64>, v: &DVector<f64>, a: &DVector<f64>) -> Result<DVector<f64>, DynamicsError> {
+        Self::check("q", q)?;
+        Self::check("v", v)?;
+        Self::check("a", a)?;
+        Ok(a * self.inertia)
+    }
+    fn mass_matrix(&mut self, q: &DVector<f64>) -> Result<DMatrix<f64>, DynamicsError> {
+        Self::check("q", q)?;
+        Ok(DMatrix::from_element(1, 1, self.inertia))
+    }
+    fn coriolis(&mut self, q: &DVector<f64>, v: &DVector<f64>) -> Result<DMatrix<f64>, DynamicsError> {
+        Self::check("q", q)?;
+        Self::check("v", v)?;
+        Ok(DMatrix::zeros(1, 1))
+    }
+    fn gravity(&mut self, q: &DVector<f64>) -> Result<DVector<f64>, DynamicsError> {
+        Self::check("q", q)?;
+        Ok(DVector::zeros(1))
+    }
+    fn linearize(&mut self, q: &DVector<f64>, v: &DVector<f64>, tau: &DVector<f64>) -> Result<ContinuousLinearization, DynamicsError> {
+        let a = self.aba(q, v, tau)?;
+        let (ac, bc) = self.continuous();
+        Ok(ContinuousLinearization { ac, bc, f: DVector::from_vec(vec![v[0], a[0]]) })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn zoh_reproduces_the_lesson_matrices() {
+        // Exact in exact arithmetic (nilpotent Ac); 1e-15 allows one rounding per entry.
+        for (ts, inertia) in [(0.02, 1.0), (0.005, 2.5), (0.001, 0.1)] {
+            let joint = LessonJoint::new(inertia).unwrap();
+            let zoh = joint.discretize(ts).unwrap();
+            let (a, b) = joint.lesson_matrices(ts);
+            assert!((&zoh.a - &a).amax() <= 1e-15, "A at ts={ts}, I={inertia}");
+            assert!((&zoh.b - &b).amax() <= 1e-15 * b.amax().max(1.0), "B at ts={ts}, I={inertia}");
+        }
+    }
+
+    #[test]
+    fn rejects_non_positive_inertia() {
+        for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            assert!(matches!(LessonJoint::new(bad), Err(DynamicsError::InvalidParameter { .. })));
+        }
+    }
+
+    #[test]
+    fn inverse_and_forward_dynamics_agree() {
+        let mut joint = LessonJoint::new(1.7).unwrap();
+        let q = DVector::from_element(1, 0.3);
+        let v = DVector::from_element(1, -0.2);
+        let a = DVector::from_element(1, 4.0);
+        let tau = joint.rnea(&q, &v, &a).unwrap();
+        assert!((joint.aba(&q, &v, &tau).unwrap()[0] - 4.0).abs() < 1e-15);
+        assert!(matches!(
+            joint.aba(&q, &DVector::zeros(2), &tau),
+            Err(DynamicsError::DimensionMismatch { what: "v", expected: 1, got: 2 })
+        ));
+        assert!(matches!(
+            joint.aba(&DVector::from_element(1, f64::NAN), &v, &tau),
+            Err(DynamicsError::NonFinite { what: "q", index: 0 })
+        ));
+    }
+}

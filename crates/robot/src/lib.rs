@@ -1,0 +1,22 @@
+//! recede-robot: robot models for receding-horizon control.
+//!
+//! placeholder: filled in below
+pub use nalgebra;
+
+pub mod dynamics;
+pub mod error;
+pub mod joint1dof;
+pub mod linearization;
+pub mod model;
+pub mod registry;
+pub mod simulate;
+pub mod trajectory;
+pub mod urdf;
+
+pub use dynamics::{ContinuousLinearization, Dynamics};
+pub use joint1dof::LessonJoint;
+pub use linearization::{linearize_stage, linearize_trajectory, LinearizedTrajectory};
+pub use trajectory::{JointPath, MinimumJerk, NominalTrajectory, Sinusoid};
+pub use error::{DynamicsError, RobotError};
+pub use registry::{Registry, RobotEntry};
+pub use model::{Joint, JointKind, JointLimits, RobotModel};

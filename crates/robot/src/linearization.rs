@@ -1,0 +1,102 @@
+//! Time-varying linearization of the rigid-body dynamics along a nominal trajectory.
+//!
+//! For nodes `k = 0 … K−1` of a nominal `(q*_k, v*_k, a*_k)` sampled at `Ts`:
+//!
+//! ```text
+//! τ*_k  = RNEA(q*_k, v*_k, a*_k)                                  nominal torque
+//! Ac_k  = [[0, I], [∂q̈/∂q, ∂q̈/∂v]],  Bc_k = [[0], [M⁻¹(q*_k)]]     at (q*_k, v*_k, τ*_k)
+//! A_k   = e^{Ac_k Ts},  B_k = ∫₀^Ts e^{Ac_k s} ds Bc_k             zero-order hold
+//! d_k   = Φ_Ts(x*_k, τ*_k) ⊖ x*_{k+1}                              discrete defect
+//! ```
+//!
+//! so that deviations `δx_k = x_k ⊖ x*_k`, `δu_k = u_k − τ*_k` obey
+//! `δx_{k+1} ≈ A_k δx_k + B_k δu_k + d_k` to second order in `(δx, δu)`.
+//!
+//! `Φ_Ts` is one control period of the nonlinear flow with `τ*_k` held (RK4, see
+//! [`crate::simulate`]); `⊖` is [`Dynamics::difference`] on `q` and plain subtraction on `v`.
+//! Holding `τ*_k` does not keep the robot on the nominal, because `a*` varies within the
+//! period: `d_k` is that miss, `O(Ts²)` in position for a smooth nominal. The continuous
+//! affine term `c = f(x*_k, τ*_k) − ẋ*_k` vanishes at the node by construction of `τ*_k`, so
+//! its ZOH image carries no information that `d_k` does not.
+use crate::dynamics::Dynamics;
+use crate::error::DynamicsError;
+use crate::simulate::rk4_step;
+use crate::trajectory::NominalTrajectory;
+use nalgebra::{DMatrix, DVector};
+use recede_mpc::Stage;
+
+/// Per-stage discrete models along a nominal.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LinearizedTrajectory {
+    pub ts: f64,
+    /// `τ*_k` for every node of the nominal.
+    pub tau: Vec<DVector<f64>>,
+    /// `(A_k, B_k, d_k)` for `k = 0 … len − 2` (stage `k` maps node `k` to node `k + 1`).
+    pub stages: Vec<Stage>,
+}
+
+/// One stage `(A_k, B_k, d_k)` at node `k` (`k + 1 < nominal.len()`), given `τ*_k`.
+pub fn linearize_stage(
+    dynamics: &mut dyn Dynamics,
+    nominal: &NominalTrajectory,
+    k: usize,
+    tau_k: &DVector<f64>,
+    substeps: usize,
+) -> Result<Stage, DynamicsError> {
+    if k + 1 >= nominal.len() {
+        return Err(DynamicsError::DimensionMismatch { what: "stage index (needs node k + 1)", expected: nominal.len().saturating_sub(1), got: k });
+    }
+    let lin = dynamics.linearize(&nominal.q[k], &nominal.v[k], tau_k)?;
+    let discrete = recede_zoh::discretize(&lin.ac, &lin.bc, nominal.ts)?;
+    let d = discrete_defect(dynamics, nominal, k, tau_k, substeps)?;
+    Ok(Stage { a: discrete.a, b: discrete.b, d })
+}
+
+/// `d_k = Φ_Ts(x*_k, τ*_k) ⊖ x*_{k+1}`.
+pub fn discrete_defect(
+    dynamics: &mut dyn Dynamics,
+    nominal: &NominalTrajectory,
+    k: usize,
+    tau_k: &DVector<f64>,
+    substeps: usize,
+) -> Result<DVector<f64>, DynamicsError> {
+    let nv = dynamics.nv();
+    let (q_end, v_end) = rk4_step(dynamics, &nominal.q[k], &nominal.v[k], tau_k, nominal.ts, substeps)?;
+    let dq = dynamics.difference(&nominal.q[k + 1], &q_end)?;
+    let mut d = DVector::zeros(2 * nv);
+    d.rows_mut(0, nv).copy_from(&dq);
+    d.rows_mut(nv, nv).copy_from(&(v_end - &nominal.v[k + 1]));
+    Ok(d)
+}
+
+/// Linearize and discretize the whole nominal: one batched RNEA and one batched
+/// linearization call, then ZOH and the discrete defect per stage.
+pub fn linearize_trajectory(
+    dynamics: &mut dyn Dynamics,
+    nominal: &NominalTrajectory,
+    substeps: usize,
+) -> Result<LinearizedTrajectory, DynamicsError> {
+    if nominal.len() < 2 {
+        return Err(DynamicsError::DimensionMismatch { what: "nominal nodes (at least 2)", expected: 2, got: nominal.len() });
+    }
+    let points: Vec<_> = (0..nominal.len())
+        .map(|k| (nominal.q[k].clone(), nominal.v[k].clone(), nominal.a[k].clone()))
+        .collect();
+    let tau = dynamics.rnea_batch(&points)?;
+    let lin_points: Vec<_> = (0..nominal.len() - 1)
+        .map(|k| (nominal.q[k].clone(), nominal.v[k].clone(), tau[k].clone()))
+        .collect();
+    let continuous = dynamics.linearize_batch(&lin_points)?;
+    let nv = dynamics.nv();
+    let mut zoh = recede_zoh::Zoh::new(2 * nv, nv);
+    let mut stages = Vec::with_capacity(continuous.len());
+    for (k, lin) in continuous.iter().enumerate() {
+        let mut a = DMatrix::zeros(2 * nv, 2 * nv);
+        let mut b = DMatrix::zeros(2 * nv, nv);
+        let mut d_zoh = DVector::zeros(2 * nv);
+        zoh.discretize_affine_into(&lin.ac, &lin.bc, &DVector::zeros(2 * nv), nominal.ts, &mut a, &mut b, &mut d_zoh)?;
+        let d = discrete_defect(dynamics, nominal, k, &tau[k], substeps)?;
+        stages.push(Stage { a, b, d });
+    }
+    Ok(LinearizedTrajectory { ts: nominal.ts, tau, stages })
+}

@@ -1,0 +1,290 @@
+//! Nominal joint trajectories `(q*, v*, a*)` sampled at `Ts`, and reference generators that
+//! stay inside a model's limits.
+//!
+//! Paths are written in joint coordinates `θ ∈ R^nv` (an angle per revolute or continuous
+//! joint, a distance per prismatic joint) and mapped to configurations by
+//! `q = integrate(neutral, θ)`, which for continuous joints gives `(cos θ, sin θ)`.
+//!
+//! | path | `θ(t)` |
+//! |---|---|
+//! | [`Sinusoid`] | `θ_i(t) = c_i + a_i sin(2π f_i t)` |
+//! | [`MinimumJerk`] | `θ(t) = w_j + (w_{j+1} − w_j)(10s³ − 15s⁴ + 6s⁵)`, `s = (t − jT)/T` |
+use crate::dynamics::Dynamics;
+use crate::error::DynamicsError;
+use crate::model::RobotModel;
+use nalgebra::DVector;
+use std::f64::consts::PI;
+
+/// A path in joint coordinates with its first two derivatives.
+pub trait JointPath {
+    /// Number of joint coordinates.
+    fn dof(&self) -> usize;
+    /// `(θ(t), θ̇(t), θ̈(t))`.
+    fn evaluate(&self, t: f64) -> (DVector<f64>, DVector<f64>, DVector<f64>);
+}
+
+/// `θ_i(t) = c_i + a_i sin(2π f_i t)`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sinusoid {
+    pub center: DVector<f64>,
+    pub amplitude: DVector<f64>,
+    /// Frequency per joint (Hz).
+    pub frequency: DVector<f64>,
+}
+
+impl JointPath for Sinusoid {
+    fn dof(&self) -> usize {
+        self.center.len()
+    }
+    fn evaluate(&self, t: f64) -> (DVector<f64>, DVector<f64>, DVector<f64>) {
+        let n = self.center.len();
+        let mut p = self.center.clone();
+        let mut v = DVector::zeros(n);
+        let mut a = DVector::zeros(n);
+        for i in 0..n {
+            let w = 2.0 * PI * self.frequency[i];
+            let (s, c) = (w * t).sin_cos();
+            p[i] += self.amplitude[i] * s;
+            v[i] = self.amplitude[i] * w * c;
+            a[i] = -self.amplitude[i] * w * w * s;
+        }
+        (p, v, a)
+    }
+}
+
+/// Minimum-jerk moves through `waypoints`, each segment taking `segment_duration`; the path
+/// rests at the last waypoint afterwards.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MinimumJerk {
+    pub waypoints: Vec<DVector<f64>>,
+    pub segment_duration: f64,
+}
+
+impl JointPath for MinimumJerk {
+    fn dof(&self) -> usize {
+        self.waypoints.first().map_or(0, |w| w.len())
+    }
+    fn evaluate(&self, t: f64) -> (DVector<f64>, DVector<f64>, DVector<f64>) {
+        let n = self.dof();
+        let segments = self.waypoints.len().saturating_sub(1);
+        let big_t = self.segment_duration;
+        if segments == 0 || t >= segments as f64 * big_t {
+            let last = self.waypoints.last().cloned().unwrap_or_else(|| DVector::zeros(n));
+            return (last, DVector::zeros(n), DVector::zeros(n));
+        }
+        let t = t.max(0.0);
+        let j = ((t / big_t).floor() as usize).min(segments - 1);
+        let s = (t - j as f64 * big_t) / big_t;
+        let (s2, s3) = (s * s, s * s * s);
+        let shape = 10.0 * s3 - 15.0 * s3 * s + 6.0 * s3 * s2;
+        let dshape = (30.0 * s2 - 60.0 * s3 + 30.0 * s2 * s2) / big_t;
+        let ddshape = (60.0 * s - 180.0 * s2 + 120.0 * s3) / (big_t * big_t);
+        let delta = &self.waypoints[j + 1] - &self.waypoints[j];
+        (&self.waypoints[j] + &delta * shape, &delta * dshape, &delta * ddshape)
+    }
+}
+
+/// A nominal trajectory sampled at `ts`: nodes `k = 0..len`, `t_k = k ts`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NominalTrajectory {
+    pub ts: f64,
+    /// Joint coordinates `θ*_k` (`nv` each).
+    pub theta: Vec<DVector<f64>>,
+    /// Configurations `q*_k = integrate(neutral, θ*_k)` (`nq` each).
+    pub q: Vec<DVector<f64>>,
+    /// Velocities `v*_k`.
+    pub v: Vec<DVector<f64>>,
+    /// Accelerations `a*_k`.
+    pub a: Vec<DVector<f64>>,
+}
+
+impl NominalTrajectory {
+    /// Sample `path` at `t_k = k ts`, `k = 0..nodes`.
+    pub fn sample(
+        dynamics: &dyn Dynamics,
+        path: &dyn JointPath,
+        ts: f64,
+        nodes: usize,
+    ) -> Result<Self, DynamicsError> {
+        if !(ts.is_finite() && ts > 0.0) {
+            return Err(DynamicsError::InvalidParameter { what: "ts", value: ts, requirement: "finite and > 0 (s)" });
+        }
+        if path.dof() != dynamics.nv() {
+            return Err(DynamicsError::DimensionMismatch { what: "path", expected: dynamics.nv(), got: path.dof() });
+        }
+        let neutral = dynamics.neutral();
+        let mut out = Self { ts, theta: Vec::with_capacity(nodes), q: Vec::with_capacity(nodes), v: Vec::with_capacity(nodes), a: Vec::with_capacity(nodes) };
+        for k in 0..nodes {
+            let (p, v, a) = path.evaluate(k as f64 * ts);
+            out.q.push(dynamics.integrate(&neutral, &p)?);
+            out.theta.push(p);
+            out.v.push(v);
+            out.a.push(a);
+        }
+        Ok(out)
+    }
+
+    /// Number of nodes.
+    pub fn len(&self) -> usize {
+        self.q.len()
+    }
+
+    /// True when there is no node.
+    pub fn is_empty(&self) -> bool {
+        self.q.is_empty()
+    }
+}
+
+/// Which limit a reference exceeds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LimitKind {
+    Position,
+    Velocity,
+    Effort,
+}
+
+impl std::fmt::Display for LimitKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            LimitKind::Position => "position",
+            LimitKind::Velocity => "velocity",
+            LimitKind::Effort => "effort",
+        })
+    }
+}
+
+/// A reference that leaves a limit, at its worst node.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LimitExcess {
+    pub joint: String,
+    pub kind: LimitKind,
+    pub value: f64,
+    pub limit: f64,
+    pub time: f64,
+}
+
+impl std::fmt::Display for LimitExcess {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "joint {} reaches {} {:.4} at t = {:.3} s, beyond its limit {:.4}",
+            self.joint, self.kind, self.value, self.time, self.limit
+        )
+    }
+}
+
+/// A sinusoid around `home` of amplitude `amplitude` and frequency `frequency` on every joint,
+/// with each joint's amplitude clipped so that `θ` stays `margin` inside its position limits.
+/// Joints whose range leaves no room get zero amplitude.
+pub fn sinusoid_within_limits(
+    model: &RobotModel,
+    home: &DVector<f64>,
+    amplitude: f64,
+    frequency: f64,
+    margin: f64,
+) -> Result<Sinusoid, DynamicsError> {
+    let n = model.dof();
+    if home.len() != n {
+        return Err(DynamicsError::DimensionMismatch { what: "home", expected: n, got: home.len() });
+    }
+    for (what, value) in [("amplitude", amplitude), ("frequency", frequency), ("margin", margin)] {
+        if !(value.is_finite() && value >= 0.0) {
+            return Err(DynamicsError::InvalidParameter { what, value, requirement: "finite and >= 0" });
+        }
+    }
+    let amplitudes = DVector::from_iterator(
+        n,
+        model.joints.iter().zip(home.iter()).map(|(joint, &c)| {
+            let room = (joint.limits.upper - margin - c).min(c - joint.limits.lower - margin);
+            amplitude.min(room.max(0.0))
+        }),
+    );
+    Ok(Sinusoid { center: home.clone(), amplitude: amplitudes, frequency: DVector::from_element(n, frequency) })
+}
+
+/// The first limit the nominal leaves: positions and velocities against the model's limits,
+/// torques `τ* = RNEA(q*, v*, a*)` against the effort limits. `None` when it stays inside.
+pub fn first_limit_excess(
+    model: &RobotModel,
+    dynamics: &mut dyn Dynamics,
+    nominal: &NominalTrajectory,
+) -> Result<Option<LimitExcess>, DynamicsError> {
+    let tau = {
+        let points: Vec<_> = (0..nominal.len())
+            .map(|k| (nominal.q[k].clone(), nominal.v[k].clone(), nominal.a[k].clone()))
+            .collect();
+        dynamics.rnea_batch(&points)?
+    };
+    let mut worst: Option<(f64, LimitExcess)> = None;
+    let mut consider = |ratio: f64, excess: LimitExcess| {
+        if ratio > 0.0 && worst.as_ref().is_none_or(|(r, _)| ratio > *r) {
+            worst = Some((ratio, excess));
+        }
+    };
+    for k in 0..nominal.len() {
+        let time = k as f64 * nominal.ts;
+        for (i, joint) in model.joints.iter().enumerate() {
+            let limits = &joint.limits;
+            let p = nominal.theta[k][i];
+            let name = || joint.name.clone();
+            if p > limits.upper {
+                consider(p - limits.upper, LimitExcess { joint: name(), kind: LimitKind::Position, value: p, limit: limits.upper, time });
+            }
+            if p < limits.lower {
+                consider(limits.lower - p, LimitExcess { joint: name(), kind: LimitKind::Position, value: p, limit: limits.lower, time });
+            }
+            let v = nominal.v[k][i].abs();
+            if v > limits.velocity {
+                consider(v / limits.velocity - 1.0, LimitExcess { joint: name(), kind: LimitKind::Velocity, value: v, limit: limits.velocity, time });
+            }
+            let t = tau[k][i].abs();
+            if t > limits.effort {
+                consider(t / limits.effort - 1.0, LimitExcess { joint: name(), kind: LimitKind::Effort, value: t, limit: limits.effort, time });
+            }
+        }
+    }
+    Ok(worst.map(|(_, e)| e))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn finite_difference_check(path: &dyn JointPath, t: f64) {
+        let h = 1e-5;
+        let (p_minus, v_minus, _) = path.evaluate(t - h);
+        let (p_plus, v_plus, _) = path.evaluate(t + h);
+        let (_, v, a) = path.evaluate(t);
+        // Central differences: O(h²) truncation, O(eps/h) rounding → ~1e-8 on unit-scale paths.
+        assert!(((&p_plus - &p_minus) / (2.0 * h) - v).amax() < 1e-7);
+        assert!(((&v_plus - &v_minus) / (2.0 * h) - a).amax() < 1e-6);
+    }
+
+    #[test]
+    fn sinusoid_derivatives_are_consistent() {
+        let s = Sinusoid {
+            center: DVector::from_vec(vec![0.1, -0.4]),
+            amplitude: DVector::from_vec(vec![0.3, 0.2]),
+            frequency: DVector::from_vec(vec![0.5, 1.3]),
+        };
+        for t in [0.0, 0.37, 1.9] {
+            finite_difference_check(&s, t);
+        }
+    }
+
+    #[test]
+    fn minimum_jerk_hits_waypoints_at_rest() {
+        let m = MinimumJerk {
+            waypoints: vec![DVector::from_vec(vec![0.0, 1.0]), DVector::from_vec(vec![0.5, -1.0]), DVector::from_vec(vec![0.2, 0.0])],
+            segment_duration: 0.8,
+        };
+        for (t, w) in [(0.0, 0usize), (0.8, 1), (1.6, 2), (5.0, 2)] {
+            let (p, v, a) = m.evaluate(t);
+            assert!((p - &m.waypoints[w]).amax() < 1e-12, "waypoint {w} at t={t}");
+            assert!(v.amax() < 1e-12 && a.amax() < 1e-9);
+        }
+        for t in [0.13, 0.79, 1.21] {
+            finite_difference_check(&m, t);
+        }
+    }
+}

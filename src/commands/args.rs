@@ -1,0 +1,94 @@
+//! Parsers for comma-separated flag values.
+
+/// `"1,2.5,-3"` → `[1.0, 2.5, -3.0]`; every value must be a finite number.
+pub fn parse_list(text: &str) -> Result<Vec<f64>, String> {
+    text.split(',')
+        .map(|item| {
+            let item = item.trim();
+            let value: f64 = item.parse().map_err(|_| format!("`{item}` is not a number"))?;
+            if value.is_finite() {
+                Ok(value)
+            } else {
+                Err(format!("`{item}` is not finite"))
+            }
+        })
+        .collect()
+}
+
+/// A finite number.
+pub fn parse_finite(text: &str) -> Result<f64, String> {
+    let value: f64 = text.trim().parse().map_err(|_| format!("`{text}` is not a number"))?;
+    if value.is_finite() {
+        Ok(value)
+    } else {
+        Err(format!("`{text}` is not finite"))
+    }
+}
+
+/// A finite number > 0.
+pub fn parse_positive(text: &str) -> Result<f64, String> {
+    let value = parse_finite(text)?;
+    if value > 0.0 {
+        Ok(value)
+    } else {
+        Err(format!("{value} must be > 0"))
+    }
+}
+
+/// A finite number ≥ 0.
+pub fn parse_non_negative(text: &str) -> Result<f64, String> {
+    let value = parse_finite(text)?;
+    if value >= 0.0 {
+        Ok(value)
+    } else {
+        Err(format!("{value} must be >= 0"))
+    }
+}
+
+/// An integer ≥ 1.
+pub fn parse_horizon(text: &str) -> Result<usize, String> {
+    let value: usize = text.trim().parse().map_err(|_| format!("`{text}` is not a whole number"))?;
+    if value >= 1 {
+        Ok(value)
+    } else {
+        Err("the horizon must be >= 1".to_string())
+    }
+}
+
+/// Exactly `n` finite numbers.
+pub fn parse_exact<const N: usize>(text: &str) -> Result<[f64; N], String> {
+    let values = parse_list(text)?;
+    values.try_into().map_err(|v: Vec<f64>| format!("expected {N} comma-separated values, got {}", v.len()))
+}
+
+/// Exactly two finite numbers, e.g. `q,qdot`.
+pub fn parse_pair(text: &str) -> Result<[f64; 2], String> {
+    parse_exact::<2>(text)
+}
+
+/// Two values ≥ 0 (diagonal weights).
+pub fn parse_weight_pair(text: &str) -> Result<[f64; 2], String> {
+    let pair = parse_pair(text)?;
+    if pair.iter().all(|w| *w >= 0.0) {
+        Ok(pair)
+    } else {
+        Err("weights must be >= 0".to_string())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lists_reject_nan_and_junk() {
+        assert_eq!(parse_list("1, -2.5,3").unwrap(), vec![1.0, -2.5, 3.0]);
+        assert!(parse_list("1,NaN").is_err());
+        assert!(parse_list("1,,2").is_err());
+        assert!(parse_list("inf").is_err());
+        assert!(parse_pair("1,2,3").is_err());
+        assert!(parse_positive("0").is_err());
+        assert!(parse_horizon("0").is_err());
+        assert!(parse_weight_pair("1,-1").is_err());
+    }
+}

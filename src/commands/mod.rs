@@ -1,0 +1,3 @@
+//! Subcommands of `recede`.
+pub mod args;
+pub mod lesson;

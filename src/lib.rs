@@ -1,0 +1,21 @@
+//! recede: receding-horizon (model predictive) control of robot manipulators.
+//!
+//! This facade re-exports the workspace crates:
+//!
+//! | crate | what |
+//! |---|---|
+//! | [`zoh`] | continuous → discrete by zero-order hold (matrix exponential), affine term included |
+//! | [`mpc`] | condensed LTI/LTV MPC, `K_N`, DARE/LQR, the receding-horizon loop |
+//! | [`robot`] | URDF models, registry, dynamics traits, the lesson's 1-DOF joint, trajectories, simulation |
+//! | [`pinocchio`] | the Pinocchio bridge (pyo3) |
+//!
+//! and holds the pieces behind the `recede` command: [`lesson`] (the lesson's example) and
+//! [`plot`] (PNG plots).
+pub use nalgebra;
+pub use recede_mpc as mpc;
+pub use recede_pinocchio as pinocchio;
+pub use recede_robot as robot;
+pub use recede_zoh as zoh;
+
+pub mod lesson;
+pub mod plot;
