@@ -19,3 +19,5 @@ pub use recede_zoh as zoh;
 
 pub mod lesson;
 pub mod plot;
+pub mod setup;
+pub mod track;

@@ -16,12 +16,18 @@ struct Cli {
 enum Command {
     /// The lesson's example: receding-horizon control of the 1-DOF joint.
     Lesson(commands::lesson::LessonArgs),
+    /// List the registry's robots with their DOF and URDF.
+    Robots(commands::robots::RobotsArgs),
+    /// M, C, g and the linearization (Ac, Bc, c) and its ZOH (A, B) at one point.
+    Linearize(commands::linearize::LinearizeArgs),
 }
 
 fn main() {
     let cli = Cli::parse();
     let outcome: Result<()> = match cli.command {
         Command::Lesson(args) => commands::lesson::run(args),
+        Command::Robots(args) => commands::robots::run(args),
+        Command::Linearize(args) => commands::linearize::run(args),
     };
     if let Err(error) = outcome {
         eprintln!("error: {error:#}");

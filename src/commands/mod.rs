@@ -1,3 +1,6 @@
 //! Subcommands of `recede`.
 pub mod args;
 pub mod lesson;
+pub mod linearize;
+pub mod robot_args;
+pub mod robots;

@@ -8,6 +8,7 @@ pub mod error;
 pub mod joint1dof;
 pub mod linearization;
 pub mod model;
+pub mod planar2;
 pub mod registry;
 pub mod simulate;
 pub mod trajectory;
@@ -19,4 +20,6 @@ pub use linearization::{linearize_stage, linearize_trajectory, LinearizedTraject
 pub use trajectory::{JointPath, MinimumJerk, NominalTrajectory, Sinusoid};
 pub use error::{DynamicsError, RobotError};
 pub use registry::{Registry, RobotEntry};
-pub use model::{Joint, JointKind, JointLimits, RobotModel};
+pub use model::{Inertial, Joint, JointKind, JointLimits, Link, Placement, RobotModel};
+pub use planar2::PlanarTwoLink;
+pub use urdf::{LimitOverride, LoadOptions};

@@ -152,7 +152,8 @@ impl Registry {
 
 /// This repository's `robots/` directory (URDFs the project writes itself).
 pub fn project_robots_dir() -> PathBuf {
-    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../robots"))
+    let dir = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../robots"));
+    std::fs::canonicalize(&dir).unwrap_or(dir)
 }
 
 /// example-robot-data's `robots/` directory from `$RECEDE_ROBOT_DATA`, if set.

@@ -1,0 +1,123 @@
+//! # recede-mpc: condensed LTI/LTV MPC, DARE/LQR and the receding-horizon loop
+//!
+//! Unconstrained linear-quadratic model predictive control in the condensed (dense) form
+//! of the lesson "Receding-Horizon Principle", for the affine, possibly time-varying model
+//!
+//! ```text
+//! x_{k+1} = A_k x_k + B_k u_k + d_k        (LTI: A_k = A, B_k = B, d_k = 0)
+//! ```
+//!
+//! ## Prediction ([`Prediction`])
+//!
+//! ```text
+//! X = A_bar x_k + B_bar U + d_bar,   X = [x_{k+1}; …; x_{k+N}],   U = [u_k; …; u_{k+N−1}]
+//! Φ(s, t) = A_{s−1} ⋯ A_t,  Φ(t, t) = I
+//! A_bar block i        = Φ(k+i+1, k)                          = A^{i+1}       (LTI)
+//! B_bar block (i, j≤i) = Φ(k+i+1, k+j+1) B_{k+j}              = A^{i−j} B     (LTI)
+//! d_bar block i        = Σ_{j≤i} Φ(k+i+1, k+j+1) d_{k+j}      = 0             (LTI)
+//! ```
+//! For an LTI model `A_bar`, `B_bar` are exactly the lesson's `𝒜`, `ℬ`. They are built
+//! recursively (block row i = A_{k+i} · block row i−1), O(N²) block operations, never
+//! with matrix powers.
+//!
+//! ## Cost and solution ([`CondensedMpc`])
+//!
+//! ```text
+//! J_N = (x_k − r_k)ᵀQ(x_k − r_k) + Σ_{i=1}^{N−1} (x_{k+i} − r_{k+i})ᵀQ(x_{k+i} − r_{k+i})
+//!       + (x_{k+N} − r_{k+N})ᵀP(x_{k+N} − r_{k+N}) + Σ_{i=0}^{N−1} u_{k+i}ᵀ R u_{k+i}
+//!     = (x_k − r_k)ᵀQ(x_k − r_k) + (X − R_k)ᵀ Q_bar (X − R_k) + Uᵀ R_bar U
+//! Q_bar = diag(Q, …, Q, P)   (N blocks),   R_bar = diag(R, …, R)   (N blocks)
+//! H = B_barᵀ Q_bar B_bar + R_bar,   F = B_barᵀ Q_bar A_bar
+//! U* = −H⁻¹ (F x_k + B_barᵀ Q_bar (d_bar − R_k))          (r = 0, d = 0: U* = −H⁻¹ F x_k)
+//! u_k = S U*,   S = [I_nu 0 … 0],   K_N = −S H⁻¹ F        (u_k = K_N x_k)
+//! V_N(x) = min_U J_N(x, U)
+//! ```
+//!
+//! **Reference indexing.** The lesson stacks `R_k = [r_k; …; r_{k+N}]`, but `X` holds
+//! `x_{k+1} … x_{k+N}`: the `i = 0` term `(x_k − r_k)ᵀQ(x_k − r_k)` does not depend on `U`.
+//! Here `R_k = [r_{k+1}; …; r_{k+N}]` pairs with `X` block by block, so every `reference`
+//! argument is the slice `r_{k+1} … r_{k+N}` (`reference[i] = r_{k+i+1}`); `r_k` enters only
+//! [`CondensedMpc::value`].
+//!
+//! `H` is factored once (Cholesky); each solve is two `O((N·nu)²)` triangular solves and
+//! [`CondensedMpc::solve_into`] allocates nothing.
+//!
+//! ## DARE and LQR ([`solve_dare`], [`lqr_gain`])
+//!
+//! ```text
+//! P = AᵀPA − AᵀPB(R + BᵀPB)⁻¹BᵀPA + Q,     K_∞ = −(R + BᵀPB)⁻¹BᵀPA   (u = K_∞ x)
+//! ```
+//! solved for the stabilizing `P` by structure-preserving doubling, with a Newton fallback
+//! and Newton polishing (see [`solve_dare_with`]). With `P` = DARE as terminal weight,
+//! `K_N = K_∞` for every `N`, and (lesson §6)
+//! `V_N(x_{k+1}) − V_N(x_k) ≤ −(x_kᵀQx_k + u_kᵀRu_k)` along the closed loop
+//! ([`check_lyapunov_decrease`]).
+//!
+//! ## Receding-horizon loop ([`receding`])
+//!
+//! measure `x_k` → reference window → solve → apply `u_k` → `k + 1`, with [`receding::Plant`],
+//! [`receding::Controller`] and [`receding::ReferenceSource`] as the plug points.
+//!
+//! ## Notation
+//!
+//! | symbol | code | size |
+//! |---|---|---|
+//! | `nx`, `nu`, `N` | `nx()`, `nu()`, `horizon()` | state, input dimension, horizon |
+//! | `A_k`, `B_k`, `d_k` | [`Stage`] `a`, `b`, `d` | nx×nx, nx×nu, nx |
+//! | `A_bar`, `B_bar`, `d_bar` | [`Prediction`] `a_bar`, `b_bar`, `d_bar` | N·nx×nx, N·nx×N·nu, N·nx |
+//! | `Q`, `R`, `P` | [`Weights`] `q`, `r`, `p` | nx×nx ⪰ 0, nu×nu ≻ 0, nx×nx ⪰ 0 |
+//! | `Q_bar`, `R_bar` | `q_bar()`, `r_bar()` | N·nx×N·nx, N·nu×N·nu |
+//! | `H`, `F` | `h()`, `f()` | N·nu×N·nu, N·nu×nx |
+//! | `R_k` | `reference: &[DVector]` | N entries `r_{k+1} … r_{k+N}` |
+//! | `U*`, `u_k` | `solve`, `first_move` | N·nu, nu |
+//! | `K_N`, `K_∞`, `P` (DARE) | `k_n()`, [`Dare`] `k`, `p` | nu×nx, nu×nx, nx×nx |
+//! | `V_N` | `value()` | scalar |
+//!
+//! ## Example: the lesson's 1-DOF joint
+//!
+//! ```
+//! use recede_mpc::nalgebra::{DMatrix, DVector};
+//! use recede_mpc::{CondensedMpc, Weights};
+//!
+//! let (ts, inertia) = (0.02, 1.0);
+//! let a = DMatrix::from_row_slice(2, 2, &[1.0, ts, 0.0, 1.0]);
+//! let b = DMatrix::from_row_slice(2, 1, &[0.5 * ts * ts / inertia, ts / inertia]);
+//! let weights = Weights::diagonal(&[10.0, 1.0], &[0.1], &[10.0, 1.0])?; // P = Q
+//! let mpc = CondensedMpc::lti(&a, &b, &weights, 20)?;
+//! let k_n = mpc.k_n();
+//! assert!((k_n[(0, 0)] - -5.204859280197937).abs() < 1e-12);
+//! assert!((k_n[(0, 1)] - -3.621290698565948).abs() < 1e-12);
+//!
+//! // u_k = K_N x_k is the first move of U*.
+//! let x = DVector::from_vec(vec![0.5, 0.0]);
+//! let u = mpc.first_move(&x, None)?;
+//! assert!((u[0] - (&k_n * &x)[0]).abs() < 1e-12);
+//! # Ok::<(), recede_mpc::MpcError>(())
+//! ```
+
+pub use nalgebra;
+
+mod condensed;
+mod dare;
+mod error;
+mod linalg;
+mod lyapunov;
+mod prediction;
+pub mod receding;
+mod weights;
+
+pub use condensed::CondensedMpc;
+pub use dare::{
+    check_stabilizable, dare_residual, lqr_gain, solve_dare, solve_dare_with, Dare, DareOptions,
+};
+pub use error::MpcError;
+pub use lyapunov::{check_lyapunov_decrease, LyapunovCheck};
+pub use prediction::{Prediction, Stage};
+pub use receding::{
+    ClosedLoop, ConstantReference, Controller, FnReference, LinearFeedback, LinearPlant, LoopError,
+    Plant, RecedingHorizonLoop, ReferenceSource, SampledReference, StepRecord,
+};
+pub use weights::Weights;
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,396 @@
+//! Condensed prediction `X = A_bar x_k + B_bar U + d_bar`.
+
+use nalgebra::{DMatrix, DVector};
+
+use crate::linalg::{check_finite_m, check_finite_v, check_len, check_square, shape};
+use crate::MpcError;
+
+/// One step `x_{k+1} = A_k x_k + B_k u_k + d_k` of a (possibly time-varying) affine model.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Stage {
+    pub a: DMatrix<f64>,
+    pub b: DMatrix<f64>,
+    pub d: DVector<f64>,
+}
+
+impl Stage {
+    /// Validated stage (shapes agree, entries finite).
+    pub fn new(a: DMatrix<f64>, b: DMatrix<f64>, d: DVector<f64>) -> Result<Self, MpcError> {
+        check_model(&a, &b)?;
+        check_len("d", &d, a.nrows())?;
+        check_finite_v("d", &d)?;
+        Ok(Self { a, b, d })
+    }
+
+    /// Linear stage (`d = 0`).
+    pub fn linear(a: DMatrix<f64>, b: DMatrix<f64>) -> Result<Self, MpcError> {
+        let d = DVector::zeros(a.nrows());
+        Self::new(a, b, d)
+    }
+
+    /// State dimension nx.
+    pub fn nx(&self) -> usize {
+        self.a.nrows()
+    }
+
+    /// Input dimension nu.
+    pub fn nu(&self) -> usize {
+        self.b.ncols()
+    }
+}
+
+/// Checks `A` (nx × nx, nx ≥ 1) and `B` (nx × nu, nu ≥ 1), both finite; returns (nx, nu).
+pub(crate) fn check_model(a: &DMatrix<f64>, b: &DMatrix<f64>) -> Result<(usize, usize), MpcError> {
+    let nx = check_square("A", a)?;
+    if b.nrows() != nx {
+        return Err(MpcError::DimensionMismatch {
+            what: "B",
+            expected: (nx, b.ncols()),
+            got: shape(b),
+        });
+    }
+    let nu = b.ncols();
+    if nu == 0 {
+        return Err(MpcError::EmptyDimension { what: "B" });
+    }
+    check_finite_m("A", a)?;
+    check_finite_m("B", b)?;
+    Ok((nx, nu))
+}
+
+/// Checks that all stages share (nx, nu) and are finite; returns (nx, nu).
+pub(crate) fn check_stages(stages: &[Stage]) -> Result<(usize, usize), MpcError> {
+    let first = stages.first().ok_or(MpcError::EmptyStages)?;
+    let (nx, nu) = check_model(&first.a, &first.b)?;
+    for (stage, st) in stages.iter().enumerate() {
+        for (what, got, expected) in [
+            ("A", shape(&st.a), (nx, nx)),
+            ("B", shape(&st.b), (nx, nu)),
+            ("d", (st.d.len(), 1), (nx, 1)),
+        ] {
+            if got != expected {
+                return Err(MpcError::StageDimensionMismatch {
+                    stage,
+                    what,
+                    expected,
+                    got,
+                });
+            }
+        }
+        check_finite_m("stage A", &st.a)?;
+        check_finite_m("stage B", &st.b)?;
+        check_finite_v("stage d", &st.d)?;
+    }
+    Ok((nx, nu))
+}
+
+/// Stacked prediction over a horizon N: `X = A_bar x_k + B_bar U + d_bar` with
+/// `X = [x_{k+1}; …; x_{k+N}]`, `U = [u_k; …; u_{k+N−1}]`.
+///
+/// Block `i` of `A_bar` is `Φ(k+i+1, k) = A_{k+i}⋯A_k`, block `(i, j ≤ i)` of `B_bar` is
+/// `Φ(k+i+1, k+j+1) B_{k+j}` and block `i` of `d_bar` is `Σ_{j≤i} Φ(k+i+1, k+j+1) d_{k+j}`
+/// (`Φ(s, s) = I`). For an LTI model these are the lesson's `𝒜 = [A; A²; …; A^N]` and the
+/// lower block-Toeplitz `ℬ` with blocks `A^{i−j} B`, and `d_bar = 0`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Prediction {
+    /// (N·nx) × nx
+    pub a_bar: DMatrix<f64>,
+    /// (N·nx) × (N·nu), block lower triangular
+    pub b_bar: DMatrix<f64>,
+    /// N·nx
+    pub d_bar: DVector<f64>,
+}
+
+impl Prediction {
+    /// LTI prediction of `x_{k+1} = A x_k + B u_k` over `horizon` steps.
+    ///
+    /// Builds the first block column `[B; AB; …; A^{N−1}B]` and `A_bar` by N − 1 products
+    /// each, then copies the Toeplitz blocks: O(N) block products, O(N²) block copies.
+    pub fn lti(a: &DMatrix<f64>, b: &DMatrix<f64>, horizon: usize) -> Result<Self, MpcError> {
+        let (nx, nu) = check_model(a, b)?;
+        if horizon == 0 {
+            return Err(MpcError::ZeroHorizon);
+        }
+        let n = horizon;
+        let mut a_bar = DMatrix::zeros(n * nx, nx);
+        let mut col0 = DMatrix::zeros(n * nx, nu);
+        a_bar.view_mut((0, 0), (nx, nx)).copy_from(a);
+        col0.view_mut((0, 0), (nx, nu)).copy_from(b);
+        for i in 1..n {
+            let (prev, mut cur) =
+                a_bar.rows_range_pair_mut((i - 1) * nx..i * nx, i * nx..(i + 1) * nx);
+            cur.gemm(1.0, a, &prev, 0.0);
+            let (prev, mut cur) =
+                col0.rows_range_pair_mut((i - 1) * nx..i * nx, i * nx..(i + 1) * nx);
+            cur.gemm(1.0, a, &prev, 0.0);
+        }
+        let mut b_bar = DMatrix::zeros(n * nx, n * nu);
+        for i in 0..n {
+            for j in 0..=i {
+                b_bar
+                    .view_mut((i * nx, j * nu), (nx, nu))
+                    .copy_from(&col0.view(((i - j) * nx, 0), (nx, nu)));
+            }
+        }
+        Ok(Self {
+            a_bar,
+            b_bar,
+            d_bar: DVector::zeros(n * nx),
+        })
+    }
+
+    /// LTV prediction; `stages[i]` is the model of step `k+i → k+i+1`, so the horizon is
+    /// `stages.len()`.
+    ///
+    /// Row block `i` is `A_{k+i}` times row block `i − 1` (plus `B_{k+i}` on the diagonal,
+    /// `d_{k+i}` in `d_bar`): N block-row products, no matrix powers.
+    pub fn ltv(stages: &[Stage]) -> Result<Self, MpcError> {
+        let (nx, nu) = check_stages(stages)?;
+        let n = stages.len();
+        let mut pred = Self {
+            a_bar: DMatrix::zeros(n * nx, nx),
+            b_bar: DMatrix::zeros(n * nx, n * nu),
+            d_bar: DVector::zeros(n * nx),
+        };
+        pred.fill_ltv(stages, nx, nu);
+        Ok(pred)
+    }
+
+    /// Overwrites the blocks in place from validated stages of matching sizes.
+    pub(crate) fn fill_ltv(&mut self, stages: &[Stage], nx: usize, nu: usize) {
+        let n = stages.len();
+        for (i, st) in stages.iter().enumerate() {
+            let rows = i * nx..(i + 1) * nx;
+            if i == 0 {
+                self.a_bar.rows_mut(0, nx).copy_from(&st.a);
+                self.d_bar.rows_mut(0, nx).copy_from(&st.d);
+            } else {
+                let prev_rows = (i - 1) * nx..i * nx;
+                let (prev, mut cur) = self
+                    .a_bar
+                    .rows_range_pair_mut(prev_rows.clone(), rows.clone());
+                cur.gemm(1.0, &st.a, &prev, 0.0);
+                let (prev, mut cur) = self
+                    .d_bar
+                    .rows_range_pair_mut(prev_rows.clone(), rows.clone());
+                cur.copy_from(&st.d);
+                cur.gemv(1.0, &st.a, &prev, 1.0);
+                let (prev, mut cur) = self.b_bar.rows_range_pair_mut(prev_rows, rows.clone());
+                cur.columns_mut(0, i * nu)
+                    .gemm(1.0, &st.a, &prev.columns(0, i * nu), 0.0);
+            }
+            let mut row = self.b_bar.rows_mut(i * nx, nx);
+            row.columns_mut(i * nu, nu).copy_from(&st.b);
+            if i + 1 < n {
+                row.columns_mut((i + 1) * nu, (n - i - 1) * nu).fill(0.0);
+            }
+        }
+    }
+
+    /// Horizon N.
+    pub fn horizon(&self) -> usize {
+        self.a_bar.nrows().checked_div(self.nx()).unwrap_or(0)
+    }
+
+    /// State dimension nx.
+    pub fn nx(&self) -> usize {
+        self.a_bar.ncols()
+    }
+
+    /// Input dimension nu.
+    pub fn nu(&self) -> usize {
+        self.b_bar.ncols().checked_div(self.horizon()).unwrap_or(0)
+    }
+
+    /// Predicted states `X = A_bar x + B_bar U + d_bar` (stacked `x_{k+1} … x_{k+N}`).
+    pub fn predict(&self, x: &DVector<f64>, u: &DVector<f64>) -> Result<DVector<f64>, MpcError> {
+        check_len("x", x, self.nx())?;
+        check_len("U", u, self.b_bar.ncols())?;
+        let mut out = self.d_bar.clone();
+        out.gemv(1.0, &self.a_bar, x, 1.0);
+        out.gemv(1.0, &self.b_bar, u, 1.0);
+        Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{RngExt, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// The lesson's 1-DOF joint (Ts = 0.02, I = 1), written out by hand.
+    fn lesson_ab() -> (DMatrix<f64>, DMatrix<f64>) {
+        let ts = 0.02;
+        let inertia = 1.0;
+        let a = DMatrix::from_row_slice(2, 2, &[1.0, ts, 0.0, 1.0]);
+        let b = DMatrix::from_row_slice(2, 1, &[0.5 * ts * ts / inertia, ts / inertia]);
+        (a, b)
+    }
+
+    fn matrix_power(a: &DMatrix<f64>, p: usize) -> DMatrix<f64> {
+        let mut out = DMatrix::identity(a.nrows(), a.ncols());
+        for _ in 0..p {
+            out = &out * a;
+        }
+        out
+    }
+
+    fn random_matrix(rng: &mut ChaCha8Rng, r: usize, c: usize, scale: f64) -> DMatrix<f64> {
+        DMatrix::from_fn(r, c, |_, _| scale * rng.random_range(-1.0..1.0))
+    }
+
+    #[test]
+    fn lti_matches_the_lessons_matrix_power_listing() {
+        let (a, b) = lesson_ab();
+        let (n, nx, nu) = (20, 2, 1);
+        let pred = Prediction::lti(&a, &b, n).expect("valid model");
+        // The lesson's listing: A_bar block i = A^{i+1}, B_bar block (i, j) = A^{i−j} B.
+        let mut a_ref = DMatrix::zeros(n * nx, nx);
+        let mut b_ref = DMatrix::zeros(n * nx, n * nu);
+        for i in 0..n {
+            a_ref
+                .view_mut((i * nx, 0), (nx, nx))
+                .copy_from(&matrix_power(&a, i + 1));
+            for j in 0..=i {
+                b_ref
+                    .view_mut((i * nx, j * nu), (nx, nu))
+                    .copy_from(&(matrix_power(&a, i - j) * &b));
+            }
+        }
+        // Both build the same products in a different order: roundoff only.
+        assert!((&pred.a_bar - &a_ref).amax() < 1e-12);
+        assert!((&pred.b_bar - &b_ref).amax() < 1e-12);
+        assert_eq!(pred.d_bar, DVector::zeros(n * nx));
+        assert_eq!((pred.horizon(), pred.nx(), pred.nu()), (n, nx, nu));
+    }
+
+    #[test]
+    fn scalar_closed_form_problem_1() {
+        let (a, b, n) = (0.93_f64, 0.37_f64, 12);
+        let pred = Prediction::lti(
+            &DMatrix::from_element(1, 1, a),
+            &DMatrix::from_element(1, 1, b),
+            n,
+        )
+        .expect("valid model");
+        for i in 0..n {
+            let expected = a.powi(i as i32 + 1);
+            assert!((pred.a_bar[(i, 0)] - expected).abs() <= 1e-14 * expected.abs());
+            for j in 0..n {
+                let expected = if j <= i {
+                    a.powi((i - j) as i32) * b
+                } else {
+                    0.0
+                };
+                // Products of ≤ 12 factors: a few ulps of relative error.
+                assert!(
+                    (pred.b_bar[(i, j)] - expected).abs() <= 1e-14 * expected.abs(),
+                    "B_bar[{i},{j}] = {} vs {expected}",
+                    pred.b_bar[(i, j)]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn ltv_with_equal_stages_equals_lti() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let (nx, nu, n) = (4, 2, 15);
+        let a = random_matrix(&mut rng, nx, nx, 0.6);
+        let b = random_matrix(&mut rng, nx, nu, 1.0);
+        let lti = Prediction::lti(&a, &b, n).expect("valid");
+        let stage = Stage::linear(a, b).expect("valid");
+        let ltv = Prediction::ltv(&vec![stage; n]).expect("valid");
+        let scale = lti.b_bar.amax().max(lti.a_bar.amax());
+        assert!((&lti.a_bar - &ltv.a_bar).amax() <= 1e-13 * scale);
+        assert!((&lti.b_bar - &ltv.b_bar).amax() <= 1e-13 * scale);
+        assert_eq!(ltv.d_bar, DVector::zeros(n * nx));
+    }
+
+    #[test]
+    fn ltv_matches_forward_simulation_with_affine_terms() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let (nx, nu, n) = (5, 3, 9);
+        let stages: Vec<Stage> = (0..n)
+            .map(|_| {
+                Stage::new(
+                    random_matrix(&mut rng, nx, nx, 0.7),
+                    random_matrix(&mut rng, nx, nu, 1.0),
+                    DVector::from_fn(nx, |_, _| rng.random_range(-1.0..1.0)),
+                )
+                .expect("valid")
+            })
+            .collect();
+        let pred = Prediction::ltv(&stages).expect("valid");
+        let x0 = DVector::from_fn(nx, |_, _| rng.random_range(-1.0..1.0));
+        let u = DVector::from_fn(n * nu, |_, _| rng.random_range(-1.0..1.0));
+        let stacked = pred.predict(&x0, &u).expect("sizes agree");
+        let mut x = x0.clone();
+        for (i, st) in stages.iter().enumerate() {
+            x = &st.a * &x + &st.b * u.rows(i * nu, nu) + &st.d;
+            let err = (&x - stacked.rows(i * nx, nx)).amax();
+            assert!(err < 1e-12 * (1.0 + x.amax()), "step {i}: error {err}");
+        }
+        // Same check with x0 = 0, U = 0 isolates d_bar.
+        let zero = pred
+            .predict(&DVector::zeros(nx), &DVector::zeros(n * nu))
+            .expect("sizes agree");
+        assert_eq!(zero, pred.d_bar);
+        assert!(pred.d_bar.amax() > 0.1);
+    }
+
+    #[test]
+    fn bad_inputs_are_reported() {
+        let (a, b) = lesson_ab();
+        assert_eq!(
+            Prediction::lti(&a, &b, 0).unwrap_err(),
+            MpcError::ZeroHorizon
+        );
+        assert!(matches!(
+            Prediction::lti(&DMatrix::zeros(2, 3), &b, 5).unwrap_err(),
+            MpcError::DimensionMismatch { what: "A", .. }
+        ));
+        assert_eq!(
+            Prediction::lti(&a, &DMatrix::zeros(3, 1), 5).unwrap_err(),
+            MpcError::DimensionMismatch {
+                what: "B",
+                expected: (2, 1),
+                got: (3, 1)
+            }
+        );
+        assert_eq!(
+            Prediction::lti(&a, &DMatrix::zeros(2, 0), 5).unwrap_err(),
+            MpcError::EmptyDimension { what: "B" }
+        );
+        let mut a_nan = a.clone();
+        a_nan[(0, 1)] = f64::NAN;
+        assert_eq!(
+            Prediction::lti(&a_nan, &b, 5).unwrap_err(),
+            MpcError::NonFinite { what: "A" }
+        );
+        assert_eq!(Prediction::ltv(&[]).unwrap_err(), MpcError::EmptyStages);
+        let good = Stage::linear(a.clone(), b.clone()).expect("valid");
+        let mut bad = good.clone();
+        bad.b = DMatrix::zeros(2, 2);
+        assert_eq!(
+            Prediction::ltv(&[good.clone(), bad]).unwrap_err(),
+            MpcError::StageDimensionMismatch {
+                stage: 1,
+                what: "B",
+                expected: (2, 1),
+                got: (2, 2)
+            }
+        );
+        let mut bad = good.clone();
+        bad.d = DVector::from_vec(vec![0.0, f64::INFINITY]);
+        assert_eq!(
+            Prediction::ltv(&[good.clone(), bad]).unwrap_err(),
+            MpcError::NonFinite { what: "stage d" }
+        );
+        assert!(matches!(
+            Stage::new(a, b, DVector::zeros(3)).unwrap_err(),
+            MpcError::DimensionMismatch { what: "d", .. }
+        ));
+    }
+}

@@ -1,0 +1,580 @@
+//! The bad-URDF corpus (`tests/urdf/`, one file per case): every case is a typed error
+//! whose message names the culprit and the fix; degenerate limits load with warnings;
+//! locks and overrides are checked; nothing panics.
+use std::path::PathBuf;
+
+use proptest::prelude::*;
+use recede_robot::urdf::{LimitOverride, LoadOptions};
+use recede_robot::{JointKind, RobotError, RobotModel};
+
+fn corpus(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../tests/urdf")
+        .join(name)
+}
+
+fn load(name: &str) -> Result<RobotModel, RobotError> {
+    RobotModel::from_urdf_file(corpus(name), &LoadOptions::default())
+}
+
+fn load_with(name: &str, options: &LoadOptions) -> Result<RobotModel, RobotError> {
+    RobotModel::from_urdf_file(corpus(name), options)
+}
+
+/// The error of loading `name`, with its message checked for every `needle`.
+fn error(name: &str, needles: &[&str]) -> RobotError {
+    let e = match load(name) {
+        Ok(m) => panic!("{name} loaded as {:?}, expected an error", m.joint_names()),
+        Err(e) => e,
+    };
+    let message = e.to_string();
+    for needle in needles {
+        assert!(
+            message.contains(needle),
+            "{name}: message {message:?} lacks {needle:?}"
+        );
+    }
+    e
+}
+
+#[test]
+fn the_valid_base_case_loads() {
+    let m = load("valid_2dof.urdf").unwrap();
+    assert_eq!(m.joint_names(), ["joint1", "joint2"]);
+    assert_eq!((m.dof(), m.nq()), (2, 2));
+    assert_eq!(m.root_link, "base");
+    assert!(m.warnings.is_empty(), "{:?}", m.warnings);
+    assert_eq!(m.joints[1].axis, [0.0, 1.0, 0.0]);
+}
+
+#[test]
+fn missing_file_names_the_path() {
+    let path = corpus("does_not_exist.urdf");
+    match RobotModel::from_urdf_file(&path, &LoadOptions::default()) {
+        Err(e @ RobotError::FileNotFound { .. }) => {
+            assert!(e.to_string().contains("does_not_exist.urdf"), "{e}")
+        }
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn empty_file() {
+    assert!(matches!(
+        error("empty.urdf", &["empty"]),
+        RobotError::EmptyFile
+    ));
+    assert!(matches!(
+        RobotModel::from_urdf_str(" \n\t ", &LoadOptions::default()),
+        Err(RobotError::EmptyFile)
+    ));
+}
+
+#[test]
+fn malformed_xml_gives_the_line() {
+    match error("malformed_xml.urdf", &["malformed XML", "line 4"]) {
+        RobotError::MalformedXml { line, .. } => assert_eq!(line, 4),
+        e => panic!("{e:?}"),
+    }
+}
+
+#[test]
+fn root_element_must_be_robot() {
+    match error("not_a_robot.urdf", &["<model>"]) {
+        RobotError::NotUrdf { root } => assert_eq!(root, "model"),
+        e => panic!("{e:?}"),
+    }
+}
+
+#[test]
+fn unknown_links() {
+    match error("unknown_parent_link.urdf", &["joint2", "link9", "parent"]) {
+        RobotError::UnknownLink { joint, link, role } => assert_eq!(
+            (joint.as_str(), link.as_str(), role),
+            ("joint2", "link9", "parent")
+        ),
+        e => panic!("{e:?}"),
+    }
+    match error("unknown_child_link.urdf", &["joint2", "link9", "child"]) {
+        RobotError::UnknownLink { role, .. } => assert_eq!(role, "child"),
+        e => panic!("{e:?}"),
+    }
+}
+
+#[test]
+fn duplicate_names() {
+    assert!(
+        matches!(error("duplicate_link.urdf", &["link1", "unique"]), RobotError::DuplicateLink { name } if name == "link1")
+    );
+    assert!(
+        matches!(error("duplicate_joint.urdf", &["joint1", "unique"]), RobotError::DuplicateJoint { name } if name == "joint1")
+    );
+}
+
+#[test]
+fn cycles_and_closed_chains() {
+    match error("cycle.urdf", &["cycle", "tree"]) {
+        RobotError::Cycle { links } => assert_eq!(links, ["link1", "link2"]),
+        e => panic!("{e:?}"),
+    }
+    match error("cycle_detached.urdf", &["cycle"]) {
+        RobotError::Cycle { links } => assert_eq!(links, ["a", "b"]),
+        e => panic!("{e:?}"),
+    }
+    match error("closed_chain.urdf", &["link2", "closed kinematic chain"]) {
+        RobotError::ClosedChain { link, joints } => {
+            assert_eq!(link, "link2");
+            assert_eq!(joints, ["joint2", "joint3"]);
+        }
+        e => panic!("{e:?}"),
+    }
+}
+
+#[test]
+fn several_roots() {
+    match error("several_roots.urdf", &["'base'", "'base2'", "exactly one"]) {
+        RobotError::SeveralRoots { roots } => assert_eq!(roots, ["base", "base2"]),
+        e => panic!("{e:?}"),
+    }
+}
+
+#[test]
+fn unsupported_joint_types() {
+    assert!(
+        matches!(error("floating_joint.urdf", &["float", "fixed-base"]), RobotError::FloatingJoint { joint } if joint == "float")
+    );
+    assert!(
+        matches!(error("planar_joint.urdf", &["joint2", "planar"]), RobotError::PlanarJoint { joint } if joint == "joint2")
+    );
+    match error("unknown_joint_type.urdf", &["joint2", "hinge", "revolute"]) {
+        RobotError::UnknownJointType { joint, kind } => {
+            assert_eq!((joint.as_str(), kind.as_str()), ("joint2", "hinge"))
+        }
+        e => panic!("{e:?}"),
+    }
+}
+
+#[test]
+fn mimic_joint_is_refused_unless_locked() {
+    match error(
+        "mimic_joint.urdf",
+        &["joint2", "joint1", "not supported", "lock"],
+    ) {
+        RobotError::MimicJoint { joint, mimicked } => {
+            assert_eq!((joint.as_str(), mimicked.as_str()), ("joint2", "joint1"))
+        }
+        e => panic!("{e:?}"),
+    }
+    let m = load_with(
+        "mimic_joint.urdf",
+        &LoadOptions::default().lock("joint2", 0.5),
+    )
+    .unwrap();
+    assert_eq!(m.joint_names(), ["joint1"]);
+    assert_eq!(m.locked, [("joint2".to_string(), 0.5)]);
+    // link2 is merged into joint1's body.
+    assert_eq!(m.links[0].merged_links, ["link2"]);
+    assert_eq!(m.links[0].body.mass, 2.0);
+}
+
+#[test]
+fn inertial_checks() {
+    assert!(matches!(
+        error("missing_inertial.urdf", &["link2", "joint2", "<inertial>"]),
+        RobotError::MissingInertial { joint, link } if joint == "joint2" && link == "link2"
+    ));
+    assert!(
+        matches!(error("zero_mass.urdf", &["link2", "mass 0"]), RobotError::NonPositiveMass { mass, .. } if mass == 0.0)
+    );
+    assert!(
+        matches!(error("negative_mass.urdf", &["link2"]), RobotError::NonPositiveMass { mass, .. } if mass == -1.0)
+    );
+    match error(
+        "inertia_not_positive_definite.urdf",
+        &["link2", "positive definite"],
+    ) {
+        RobotError::InertiaNotPositiveDefinite { link, principal } => {
+            assert_eq!(link, "link2");
+            // Eigenvalues of [[0.01, 0.02], [0.02, 0.01]] ⊕ 0.01: -0.01, 0.01, 0.03 (a 3×3 solve: ~1e-17).
+            for (got, want) in principal.iter().zip([-0.01, 0.01, 0.03]) {
+                assert!((got - want).abs() < 1e-15, "{principal:?}");
+            }
+        }
+        e => panic!("{e:?}"),
+    }
+    match error("inertia_triangle.urdf", &["link2", "triangle inequality"]) {
+        RobotError::InertiaTriangleInequality { link, principal } => {
+            assert_eq!(link, "link2");
+            assert_eq!(principal, [0.01, 0.01, 0.05]);
+        }
+        e => panic!("{e:?}"),
+    }
+}
+
+#[test]
+fn zero_axis() {
+    assert!(
+        matches!(error("zero_axis.urdf", &["joint2", "zero axis"]), RobotError::ZeroAxis { joint, .. } if joint == "joint2")
+    );
+}
+
+#[test]
+fn non_finite_numbers_everywhere() {
+    for (file, element, attribute) in [
+        ("nan_origin.urdf", "joint 'joint2' <origin>", "xyz"),
+        ("inf_axis.urdf", "joint 'joint2' <axis>", "xyz"),
+        ("nan_limit.urdf", "joint 'joint2' <limit>", "upper"),
+        ("inf_mass.urdf", "link 'link2' <inertial> <mass>", "value"),
+        (
+            "nan_inertia.urdf",
+            "link 'link2' <inertial> <inertia>",
+            "izz",
+        ),
+    ] {
+        match error(file, &["not finite"]) {
+            RobotError::NonFinite {
+                element: e,
+                attribute: a,
+                line,
+                ..
+            } => {
+                assert_eq!((e.as_str(), a.as_str()), (element, attribute), "{file}");
+                assert!(line.is_some(), "{file}");
+            }
+            e => panic!("{file}: {e:?}"),
+        }
+    }
+    match error("invalid_number.urdf", &["zero", "3 number"]) {
+        RobotError::InvalidNumber {
+            attribute,
+            expected,
+            ..
+        } => assert_eq!((attribute.as_str(), expected), ("xyz", 3)),
+        e => panic!("{e:?}"),
+    }
+}
+
+#[test]
+fn non_finite_in_a_parsed_robot() {
+    // TryFrom sees what urdf-rs parsed: NaN reaches it through urdf-rs's float parsing.
+    let text = std::fs::read_to_string(corpus("valid_2dof.urdf")).unwrap();
+    let mut robot = urdf_rs::read_from_string(&text).unwrap();
+    robot.joints[1].origin.rpy.0[2] = f64::NAN;
+    match RobotModel::try_from(&robot) {
+        Err(RobotError::NonFinite {
+            element,
+            attribute,
+            line,
+            ..
+        }) => {
+            assert_eq!(
+                (element.as_str(), attribute.as_str(), line),
+                ("joint 'joint2' <origin>", "rpy", None)
+            );
+        }
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn missing_limits() {
+    for (file, kind) in [
+        ("missing_limit.urdf", JointKind::Revolute),
+        ("missing_limit_prismatic.urdf", JointKind::Prismatic),
+    ] {
+        match error(file, &["joint2", "<limit"]) {
+            RobotError::MissingLimit { joint, kind: k } => {
+                assert_eq!((joint.as_str(), k), ("joint2", kind))
+            }
+            e => panic!("{file}: {e:?}"),
+        }
+    }
+}
+
+#[test]
+fn missing_attributes_and_elements() {
+    match error("missing_joint_type.urdf", &["joint2", "type"]) {
+        RobotError::MissingAttribute { attribute, .. } => assert_eq!(attribute, "type"),
+        e => panic!("{e:?}"),
+    }
+    match error("missing_child_element.urdf", &["joint2", "<child>"]) {
+        RobotError::MissingElement { element, .. } => assert_eq!(element, "child"),
+        e => panic!("{e:?}"),
+    }
+}
+
+#[test]
+fn no_links_and_no_moving_joints() {
+    assert!(matches!(
+        error("no_links.urdf", &["no <link>"]),
+        RobotError::NoLinks { .. }
+    ));
+    assert!(matches!(
+        error("no_moving_joint.urdf", &["no moving joint"]),
+        RobotError::NoMovingJoints { locked: 0, .. }
+    ));
+    let all_locked = LoadOptions::default()
+        .lock("joint1", 0.0)
+        .lock("joint2", 0.0);
+    match load_with("valid_2dof.urdf", &all_locked) {
+        Err(e @ RobotError::NoMovingJoints { locked: 2, .. }) => {
+            assert!(e.to_string().contains("after locking 2"), "{e}")
+        }
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn unknown_joint_in_lock_or_override_lists_the_known_joints() {
+    for options in [
+        LoadOptions::default().lock("joint3", 0.0),
+        LoadOptions::default().limit_override(LimitOverride {
+            velocity: Some(1.0),
+            ..LimitOverride::new("joint3")
+        }),
+    ] {
+        match load_with("valid_2dof.urdf", &options) {
+            Err(e @ RobotError::UnknownJoint { .. }) => {
+                let message = e.to_string();
+                assert!(
+                    message.contains("joint3") && message.contains("joint1, joint2"),
+                    "{message}"
+                );
+                let RobotError::UnknownJoint { known, .. } = e else {
+                    unreachable!()
+                };
+                assert_eq!(known, ["joint1", "joint2"]);
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+}
+
+#[test]
+fn locks_are_checked_against_limits() {
+    for position in [2.5, -2.000001, f64::NAN, f64::INFINITY] {
+        match load_with(
+            "valid_2dof.urdf",
+            &LoadOptions::default().lock("joint2", position),
+        ) {
+            Err(RobotError::LockOutsideLimits {
+                joint,
+                lower,
+                upper,
+                ..
+            }) => assert_eq!((joint.as_str(), lower, upper), ("joint2", -2.0, 2.0)),
+            other => panic!("{position}: {other:?}"),
+        }
+    }
+    // On the bound is inside.
+    assert!(load_with(
+        "valid_2dof.urdf",
+        &LoadOptions::default().lock("joint2", 2.0)
+    )
+    .is_ok());
+    // Widening the limits makes the lock valid (overrides come first).
+    let widened = LoadOptions::default()
+        .lock("joint2", 2.5)
+        .limit_override(LimitOverride {
+            upper: Some(3.0),
+            ..LimitOverride::new("joint2")
+        });
+    assert_eq!(
+        load_with("valid_2dof.urdf", &widened)
+            .unwrap()
+            .joint_names(),
+        ["joint1"]
+    );
+    let twice = LoadOptions::default()
+        .lock("joint2", 0.0)
+        .lock("joint2", 0.1);
+    assert!(
+        matches!(load_with("valid_2dof.urdf", &twice), Err(RobotError::LockedTwice { joint }) if joint == "joint2")
+    );
+}
+
+#[test]
+fn degenerate_limits_load_unbounded_with_one_warning_per_joint() {
+    let m = load("degenerate_limits.urdf").unwrap();
+    let inf = f64::INFINITY;
+    let l1 = m.joints[0].limits;
+    assert_eq!(
+        (l1.lower, l1.upper, l1.velocity, l1.effort),
+        (-inf, inf, inf, inf)
+    );
+    let l2 = m.joints[1].limits;
+    assert_eq!(
+        (l2.lower, l2.upper, l2.velocity, l2.effort),
+        (-1.0, 1.0, 3.0, inf)
+    );
+    assert_eq!(m.warnings.len(), 2, "{:?}", m.warnings);
+    assert!(
+        m.warnings[0].contains("joint1") && m.warnings[0].contains("lower = 0 >= upper = 0"),
+        "{}",
+        m.warnings[0]
+    );
+    assert!(
+        m.warnings[0].contains("velocity = 0") && m.warnings[0].contains("effort = 0"),
+        "{}",
+        m.warnings[0]
+    );
+    assert!(
+        m.warnings[0].contains("limit override"),
+        "{}",
+        m.warnings[0]
+    );
+    assert!(
+        m.warnings[1].contains("joint2")
+            && m.warnings[1].contains("effort")
+            && !m.warnings[1].contains("velocity ="),
+        "{}",
+        m.warnings[1]
+    );
+}
+
+#[test]
+fn overrides_apply_after_the_degenerate_rule() {
+    let options = LoadOptions::default()
+        .limit_override(LimitOverride {
+            lower: Some(-1.5),
+            upper: Some(1.5),
+            velocity: Some(4.0),
+            effort: Some(20.0),
+            ..LimitOverride::new("joint1")
+        })
+        .limit_override(LimitOverride {
+            velocity: Some(5.0),
+            ..LimitOverride::new("joint2")
+        });
+    let m = load_with("degenerate_limits.urdf", &options).unwrap();
+    let l1 = m.joints[0].limits;
+    assert_eq!(
+        (l1.lower, l1.upper, l1.velocity, l1.effort),
+        (-1.5, 1.5, 4.0, 20.0)
+    );
+    // joint2's effort stays degenerate: its warning stays, joint1's is gone.
+    assert_eq!(m.warnings.len(), 1, "{:?}", m.warnings);
+    assert!(m.warnings[0].contains("joint2"));
+    assert_eq!(m.joints[1].limits.velocity, 5.0);
+
+    for (o, needle) in [
+        (
+            LimitOverride {
+                lower: Some(f64::NAN),
+                ..LimitOverride::new("joint2")
+            },
+            "NaN",
+        ),
+        (
+            LimitOverride {
+                velocity: Some(0.0),
+                ..LimitOverride::new("joint2")
+            },
+            "must be > 0",
+        ),
+        (
+            LimitOverride {
+                lower: Some(1.0),
+                ..LimitOverride::new("joint2")
+            },
+            "below upper",
+        ),
+    ] {
+        match load_with(
+            "degenerate_limits.urdf",
+            &LoadOptions::default().limit_override(o),
+        ) {
+            Err(e @ RobotError::InvalidLimitOverride { .. }) => {
+                assert!(e.to_string().contains(needle), "{e}")
+            }
+            other => panic!("{needle}: {other:?}"),
+        }
+    }
+}
+
+#[test]
+fn continuous_joints_have_no_position_limits() {
+    let m = load("continuous_and_prismatic.urdf").unwrap();
+    assert_eq!(m.joints[0].kind, JointKind::Continuous);
+    assert_eq!(m.joints[1].kind, JointKind::Prismatic);
+    assert_eq!((m.nq(), m.dof()), (3, 2));
+    let l = m.joints[0].limits;
+    assert_eq!(
+        (l.lower, l.upper, l.velocity, l.effort),
+        (f64::NEG_INFINITY, f64::INFINITY, 2.0, 10.0)
+    );
+    let o = LimitOverride {
+        upper: Some(1.0),
+        ..LimitOverride::new("joint1")
+    };
+    assert!(matches!(
+        load_with(
+            "continuous_and_prismatic.urdf",
+            &LoadOptions::default().limit_override(o)
+        ),
+        Err(RobotError::InvalidLimitOverride { .. })
+    ));
+    // Any finite lock position is inside an unbounded joint.
+    assert!(load_with(
+        "continuous_and_prismatic.urdf",
+        &LoadOptions::default().lock("joint1", 10.0)
+    )
+    .is_ok());
+}
+
+#[test]
+fn every_error_message_is_one_line_with_a_fix() {
+    // Messages end up in CLI output; each names the problem and what to do.
+    for entry in std::fs::read_dir(corpus("")).unwrap() {
+        let path = entry.unwrap().path();
+        if let Err(e) = RobotModel::from_urdf_file(&path, &LoadOptions::default()) {
+            let message = e.to_string();
+            assert!(!message.contains('\n'), "{}: {message}", path.display());
+            assert!(message.len() > 30, "{}: {message}", path.display());
+        }
+    }
+}
+
+/// A valid URDF to mutate.
+fn valid_text() -> String {
+    std::fs::read_to_string(corpus("valid_2dof.urdf")).unwrap()
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 2000, rng_seed: proptest::test_runner::RngSeed::Fixed(7), failure_persistence: None, ..ProptestConfig::default() })]
+
+    /// Nothing panics: random edits (deletions, insertions of XML-ish fragments) of a valid URDF
+    /// give a model or an error.
+    #[test]
+    fn mutated_urdf_never_panics(
+        edits in proptest::collection::vec((0.0f64..1.0, 0usize..12, 0usize..9), 1..6)
+    ) {
+        const FRAGMENTS: [&str; 9] = ["<", ">", "\"", "/>", "NaN", "-1", "<link name=\"x\"/>", "</joint>", " type=\"fixed\""];
+        let mut text = valid_text();
+        for (at, delete, fragment) in edits {
+            let mut i = ((text.len() as f64) * at) as usize;
+            while !text.is_char_boundary(i) { i -= 1; }
+            let mut end = (i + delete).min(text.len());
+            while !text.is_char_boundary(end) { end -= 1; }
+            text.replace_range(i..end, FRAGMENTS[fragment]);
+        }
+        let _ = RobotModel::from_urdf_str(&text, &LoadOptions::default());
+    }
+}
+
+#[test]
+fn try_from_a_parsed_robot() {
+    let text = std::fs::read_to_string(corpus("valid_2dof.urdf")).unwrap();
+    let robot = urdf_rs::read_from_string(&text).unwrap();
+    let m = RobotModel::try_from(&robot).unwrap();
+    assert_eq!(
+        m,
+        RobotModel::from_urdf_str(&text, &LoadOptions::default()).unwrap()
+    );
+    // Without the XML text a missing <inertial> is urdf-rs's default mass 0.
+    let text = std::fs::read_to_string(corpus("missing_inertial.urdf")).unwrap();
+    let robot = urdf_rs::read_from_string(&text).unwrap();
+    assert!(
+        matches!(RobotModel::try_from(&robot), Err(RobotError::NonPositiveMass { link, .. }) if link == "link2")
+    );
+}

@@ -1,0 +1,90 @@
+//! `recede linearize`: M, C, g and the continuous and discrete linearization at one point.
+use super::args::{parse_list, parse_positive};
+use super::robot_args::RobotArgs;
+use anyhow::{bail, Result};
+use clap::Args;
+use nalgebra::{DMatrix, DVector};
+use recede::setup::{load, pinocchio};
+use recede_robot::Dynamics;
+
+#[derive(Debug, Args)]
+pub struct LinearizeArgs {
+    #[command(flatten)]
+    robot: RobotArgs,
+    /// Joint coordinates, one per DOF (rad, or m for prismatic joints); default: home.
+    #[arg(long, value_parser = parse_list, allow_hyphen_values = true)]
+    q: Option<Vec<f64>>,
+    /// Joint velocities, one per DOF; default: zero.
+    #[arg(long, value_parser = parse_list, allow_hyphen_values = true)]
+    v: Option<Vec<f64>>,
+    /// Joint torques, one per DOF; default: zero.
+    #[arg(long, value_parser = parse_list, allow_hyphen_values = true)]
+    tau: Option<Vec<f64>>,
+    /// Sampling time of the ZOH [s].
+    #[arg(long, default_value = "0.005", value_parser = parse_positive)]
+    ts: f64,
+    /// Print one JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
+fn vector(name: &str, values: &Option<Vec<f64>>, default: DVector<f64>, joints: &[&str]) -> Result<DVector<f64>> {
+    match values {
+        None => Ok(default),
+        Some(v) if v.len() == default.len() => Ok(DVector::from_row_slice(v)),
+        Some(v) => bail!("--{name} takes one value per DOF: {} values ({}), got {}", default.len(), joints.join(", "), v.len()),
+    }
+}
+
+fn rows(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
+    (0..m.nrows()).map(|i| m.row(i).iter().copied().collect()).collect()
+}
+
+fn print_matrix(name: &str, m: &DMatrix<f64>) {
+    println!("{name} ({}×{}):", m.nrows(), m.ncols());
+    for i in 0..m.nrows() {
+        println!("  {}", m.row(i).iter().map(|v| format!("{v:>11.4e}")).collect::<Vec<_>>().join(" "));
+    }
+}
+
+pub fn run(args: LinearizeArgs) -> Result<()> {
+    let robot = load(&args.robot.spec(), &[])?;
+    for warning in &robot.model.warnings {
+        eprintln!("warning: {warning}");
+    }
+    let mut dynamics = pinocchio(&robot)?;
+    let names = robot.model.joint_names();
+    let n = robot.model.dof();
+    let theta = vector("q", &args.q, robot.home.clone(), &names)?;
+    let v = vector("v", &args.v, DVector::zeros(n), &names)?;
+    let tau = vector("tau", &args.tau, DVector::zeros(n), &names)?;
+    let q = dynamics.integrate(&dynamics.neutral(), &theta)?;
+    let m = dynamics.mass_matrix(&q)?;
+    let c = dynamics.coriolis(&q, &v)?;
+    let g = dynamics.gravity(&q)?;
+    let lin = dynamics.linearize(&q, &v, &tau)?;
+    // At a single point the nominal is at rest in the model's eyes (ẋ* = 0): c = f(x*, u*).
+    let discrete = recede_zoh::discretize_affine(&lin.ac, &lin.bc, &lin.f, args.ts)?;
+    if args.json {
+        let out = serde_json::json!({
+            "robot": robot.name, "joint_names": names, "ts": args.ts,
+            "q": theta.as_slice(), "v": v.as_slice(), "tau": tau.as_slice(),
+            "M": rows(&m), "C": rows(&c), "g": g.as_slice(),
+            "Ac": rows(&lin.ac), "Bc": rows(&lin.bc), "c": lin.f.as_slice(),
+            "A": rows(&discrete.a), "B": rows(&discrete.b), "d": discrete.d.as_slice(),
+        });
+        println!("{}", serde_json::to_string_pretty(&out)?);
+        return Ok(());
+    }
+    println!("{}: {} joints ({}), Ts = {} s", robot.name, n, names.join(", "), args.ts);
+    println!("q = {:?}\nv = {:?}\ntau = {:?}", theta.as_slice(), v.as_slice(), tau.as_slice());
+    print_matrix("M(q)", &m);
+    print_matrix("C(q, v)", &c);
+    println!("g(q) = {:?}", g.as_slice());
+    print_matrix("Ac", &lin.ac);
+    print_matrix("Bc", &lin.bc);
+    println!("c = f(x, u) = {:?}", lin.f.as_slice());
+    print_matrix("A = e^{Ac Ts}", &discrete.a);
+    print_matrix("B", &discrete.b);
+    Ok(())
+}

@@ -1,0 +1,27 @@
+//! `--robot NAME | --urdf PATH [--lock NAME=VALUE,...]`, shared by the arm commands.
+use clap::Args;
+use recede::setup::{parse_locks, RobotSpec};
+use std::path::PathBuf;
+
+#[derive(Debug, Clone, Args)]
+pub struct RobotArgs {
+    /// A registry robot (see `recede robots`).
+    #[arg(long, conflicts_with = "urdf", required_unless_present = "urdf")]
+    pub robot: Option<String>,
+    /// Any fixed-base URDF by path.
+    #[arg(long, value_name = "PATH")]
+    pub urdf: Option<PathBuf>,
+    /// Joints of the URDF to lock, as NAME=VALUE,... (with --urdf).
+    #[arg(long, value_name = "NAME=VALUE,...", requires = "urdf", value_parser = parse_locks, allow_hyphen_values = true)]
+    pub lock: Option<Vec<(String, f64)>>,
+}
+
+impl RobotArgs {
+    pub fn spec(&self) -> RobotSpec {
+        match (&self.robot, &self.urdf) {
+            (Some(name), _) => RobotSpec::Named(name.clone()),
+            (None, Some(path)) => RobotSpec::Urdf { path: path.clone(), locked: self.lock.clone().unwrap_or_default() },
+            (None, None) => unreachable!("clap requires --robot or --urdf"),
+        }
+    }
+}

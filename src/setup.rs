@@ -1,0 +1,146 @@
+//! From a robot name (registry) or a URDF path to the models the commands use: the urdf-rs
+//! [`RobotModel`] (joints, limits) and the Pinocchio model built from the same URDF with the
+//! same locked joints, checked to agree on joint names and order.
+use nalgebra::DVector;
+use recede_pinocchio::PinocchioModel;
+use recede_robot::registry::{robot_data_dir_from_env, ReferenceDefaults, UrdfSource};
+use recede_robot::urdf::{LimitOverride, LoadOptions};
+use recede_robot::{Registry, RobotEntry, RobotModel};
+use std::path::{Path, PathBuf};
+
+/// What a command was asked to load.
+#[derive(Debug, Clone, PartialEq)]
+pub enum RobotSpec {
+    /// A registry robot by name.
+    Named(String),
+    /// Any URDF by path, with joints to lock.
+    Urdf { path: PathBuf, locked: Vec<(String, f64)> },
+}
+
+/// A loaded robot.
+#[derive(Debug, Clone)]
+pub struct LoadedRobot {
+    /// Registry name, or the URDF's robot name.
+    pub name: String,
+    pub urdf: PathBuf,
+    pub model: RobotModel,
+    /// Registry entry, when loaded by name.
+    pub entry: Option<RobotEntry>,
+    /// Home joint coordinates (registry, or zero for a bare URDF).
+    pub home: DVector<f64>,
+    /// Default reference (registry, or 0.3 rad at 0.5 Hz for a bare URDF).
+    pub reference: ReferenceDefaults,
+}
+
+/// Errors of robot setup.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum SetupError {
+    #[error(transparent)]
+    Robot(#[from] recede_robot::RobotError),
+    #[error(transparent)]
+    Pinocchio(#[from] recede_pinocchio::PinocchioError),
+    #[error("robot `{robot}`: home has {got} values but the model has {expected} joints")]
+    HomeSize { robot: String, expected: usize, got: usize },
+    #[error("robot `{robot}`: home position {value} of joint {joint} is outside its limits [{lower}, {upper}]")]
+    HomeOutsideLimits { robot: String, joint: String, value: f64, lower: f64, upper: f64 },
+}
+
+/// example-robot-data's `robots/` directory: `$RECEDE_ROBOT_DATA`, else asked from the installed
+/// Python package.
+pub fn robot_data_dir() -> Result<PathBuf, SetupError> {
+    match robot_data_dir_from_env() {
+        Some(dir) => Ok(dir),
+        None => Ok(recede_pinocchio::example_robot_data_dir()?),
+    }
+}
+
+/// The URDF path of a registry entry.
+pub fn entry_urdf(entry: &RobotEntry) -> Result<PathBuf, SetupError> {
+    let data = match entry.source {
+        UrdfSource::ExampleRobotData => Some(robot_data_dir()?),
+        UrdfSource::Project => None,
+    };
+    Ok(entry.urdf_path(data.as_deref())?)
+}
+
+/// Load the urdf-rs model of `spec` (no Python needed for project URDFs or URDF paths).
+pub fn load(spec: &RobotSpec, extra_overrides: &[LimitOverride]) -> Result<LoadedRobot, SetupError> {
+    match spec {
+        RobotSpec::Named(name) => {
+            let registry = Registry::builtin()?;
+            let entry = registry.get(name)?.clone();
+            let urdf = entry_urdf(&entry)?;
+            let mut options = entry.load_options();
+            options.limit_overrides.extend_from_slice(extra_overrides);
+            let model = RobotModel::from_urdf_file(&urdf, &options)?;
+            if entry.home.len() != model.dof() {
+                return Err(SetupError::HomeSize { robot: name.clone(), expected: model.dof(), got: entry.home.len() });
+            }
+            for (joint, &value) in model.joints.iter().zip(&entry.home) {
+                if value < joint.limits.lower || value > joint.limits.upper {
+                    return Err(SetupError::HomeOutsideLimits {
+                        robot: name.clone(),
+                        joint: joint.name.clone(),
+                        value,
+                        lower: joint.limits.lower,
+                        upper: joint.limits.upper,
+                    });
+                }
+            }
+            Ok(LoadedRobot {
+                name: name.clone(),
+                urdf,
+                home: DVector::from_row_slice(&entry.home),
+                reference: entry.reference,
+                model,
+                entry: Some(entry),
+            })
+        }
+        RobotSpec::Urdf { path, locked } => {
+            let options = LoadOptions { locked: locked.clone(), limit_overrides: extra_overrides.to_vec() };
+            let model = RobotModel::from_urdf_file(path, &options)?;
+            let home = DVector::from_iterator(
+                model.dof(),
+                // Zero, or the nearest point of the position range when zero is outside it.
+                model.joints.iter().map(|j| 0.0f64.clamp(j.limits.lower.min(j.limits.upper), j.limits.upper.max(j.limits.lower))),
+            );
+            Ok(LoadedRobot {
+                name: model.name.clone(),
+                urdf: path.clone(),
+                model,
+                entry: None,
+                home,
+                reference: ReferenceDefaults { amplitude: 0.3, frequency: 0.5 },
+            })
+        }
+    }
+}
+
+/// The Pinocchio model of a loaded robot, checked against its urdf-rs model.
+pub fn pinocchio(robot: &LoadedRobot) -> Result<PinocchioModel, SetupError> {
+    Ok(PinocchioModel::from_robot_model(&robot.urdf, &robot.model)?)
+}
+
+/// Parse `NAME=VALUE,NAME=VALUE` (locked joints).
+pub fn parse_locks(text: &str) -> Result<Vec<(String, f64)>, String> {
+    text.split(',')
+        .filter(|s| !s.trim().is_empty())
+        .map(|item| {
+            let (name, value) = item.split_once('=').ok_or_else(|| format!("`{item}` is not NAME=VALUE"))?;
+            let value: f64 = value.trim().parse().map_err(|_| format!("`{value}` (joint {name}) is not a number"))?;
+            if !value.is_finite() {
+                return Err(format!("lock value of joint {name} is not finite"));
+            }
+            Ok((name.trim().to_string(), value))
+        })
+        .collect()
+}
+
+/// Display a path relative to the working directory when it is below it.
+pub fn display_path(path: &Path) -> String {
+    std::env::current_dir()
+        .ok()
+        .and_then(|cwd| path.strip_prefix(&cwd).ok().map(|p| p.display().to_string()))
+        .unwrap_or_else(|| path.display().to_string())
+}

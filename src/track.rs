@@ -1,0 +1,705 @@
+//! Closed-loop joint tracking: LTV condensed MPC around a nominal trajectory, against the full
+//! nonlinear dynamics.
+//!
+//! The nominal `(q*_k, v*_k, a*_k)` is the reference itself; `τ*_k = RNEA(q*_k, v*_k, a*_k)`.
+//! At step `k` the controller works in deviation form
+//!
+//! ```text
+//! δx_k = x_k ⊖ x*_k = [q_k ⊖ q*_k; v_k − v*_k],     δu = u − τ*
+//! δx_{k+i+1} = A_{k+i} δx_{k+i} + B_{k+i} δu_{k+i} + d_{k+i},    i = 0 … N−1
+//! ```
+//!
+//! with `(A_j, B_j)` the ZOH of the linearization at node `j` and `d_j` the discrete defect
+//! (see [`recede_robot::linearization`]), minimizes the lesson's cost with reference
+//! `δx = 0`, and applies `u_k = τ*_k + δu*_k`. The stage window slides with `k`: each step
+//! linearizes and discretizes only node `k + N − 1`, the one that enters the horizon.
+//!
+//! | symbol | meaning |
+//! |---|---|
+//! | `Ts`, `N` | control period, horizon (steps) |
+//! | `Q = diag(w_q, w_v)`, `R = diag(w_τ)` | per-joint weights on position, velocity, torque deviation |
+//! | `P` | terminal weight: `Q`, or the DARE solution of the first stage's `(A, B)` |
+//! | `d_j` | discrete defect `Φ_Ts(x*_j, τ*_j) ⊖ x*_{j+1}` (zero when disabled) |
+use nalgebra::{DMatrix, DVector};
+use recede_mpc::receding::{Controller, LoopError, Plant};
+use recede_mpc::{solve_dare, CondensedMpc, Stage, Weights};
+use recede_robot::linearization::discrete_defect;
+use recede_robot::simulate::RobotPlant;
+use recede_robot::{Dynamics, NominalTrajectory};
+use std::collections::VecDeque;
+use std::time::Instant;
+
+pub use crate::lesson::Terminal;
+
+/// Per-joint weights of the tracking cost.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct TrackWeights {
+    /// On position deviation, per joint.
+    pub position: Vec<f64>,
+    /// On velocity deviation, per joint.
+    pub velocity: Vec<f64>,
+    /// On torque deviation from `τ*`, per joint.
+    pub torque: Vec<f64>,
+}
+
+impl TrackWeights {
+    /// The same three weights on every one of `dof` joints.
+    pub fn uniform(dof: usize, position: f64, velocity: f64, torque: f64) -> Self {
+        Self { position: vec![position; dof], velocity: vec![velocity; dof], torque: vec![torque; dof] }
+    }
+}
+
+/// Time spent in the parts of one controller step, in microseconds.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct StepTiming {
+    /// Linearization of the node entering the horizon and its discrete defect.
+    pub linearize_us: f64,
+    /// Its zero-order hold.
+    pub zoh_us: f64,
+    /// Condensed build: prediction, `H`, `F`, Cholesky.
+    pub build_us: f64,
+    /// Solve for `U*`.
+    pub solve_us: f64,
+}
+
+impl StepTiming {
+    pub fn total_us(&self) -> f64 {
+        self.linearize_us + self.zoh_us + self.build_us + self.solve_us
+    }
+}
+
+/// Errors while setting up or running a tracker.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum TrackError {
+    #[error("{what}: {message}")]
+    Setting { what: &'static str, message: String },
+    #[error(transparent)]
+    Dynamics(#[from] recede_robot::DynamicsError),
+    #[error(transparent)]
+    Mpc(#[from] recede_mpc::MpcError),
+    #[error(transparent)]
+    Zoh(#[from] recede_zoh::ZohError),
+}
+
+/// The LTV condensed MPC tracker of the module docs, as a [`Controller`] of the
+/// receding-horizon loop. The measured state is `[q; v]` (`nq + nv` entries).
+pub struct LtvTracker<D: Dynamics> {
+    model: D,
+    nominal: NominalTrajectory,
+    tau_star: Vec<DVector<f64>>,
+    substeps: usize,
+    use_defect: bool,
+    open_loop: bool,
+    stages: VecDeque<Stage>,
+    /// Node of the last stage in `stages`.
+    next_node: usize,
+    mpc: CondensedMpc,
+    zoh: recede_zoh::Zoh,
+    zero_c: DVector<f64>,
+    dx: DVector<f64>,
+    u_star: DVector<f64>,
+    /// Timing of the last step.
+    pub timing: StepTiming,
+}
+
+impl<D: Dynamics> LtvTracker<D> {
+    /// A tracker of `nominal` (at least `horizon + 1` nodes) with the given weights.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        mut model: D,
+        nominal: NominalTrajectory,
+        horizon: usize,
+        weights: &TrackWeights,
+        terminal: Terminal,
+        substeps: usize,
+        use_defect: bool,
+        open_loop: bool,
+    ) -> Result<Self, TrackError> {
+        let nv = model.nv();
+        if horizon == 0 {
+            return Err(TrackError::Setting { what: "horizon", message: "must be >= 1".into() });
+        }
+        if nominal.len() < horizon + 1 {
+            return Err(TrackError::Setting { what: "nominal", message: format!("needs at least horizon + 1 = {} nodes, has {}", horizon + 1, nominal.len()) });
+        }
+        for (what, w) in [("position weights", &weights.position), ("velocity weights", &weights.velocity), ("torque weights", &weights.torque)] {
+            if w.len() != nv {
+                return Err(TrackError::Setting { what, message: format!("expected {nv} values (one per joint), got {}", w.len()) });
+            }
+        }
+        let points: Vec<_> = (0..nominal.len()).map(|k| (nominal.q[k].clone(), nominal.v[k].clone(), nominal.a[k].clone())).collect();
+        let tau_star = model.rnea_batch(&points)?;
+        let q = DMatrix::from_diagonal(&DVector::from_iterator(2 * nv, weights.position.iter().chain(&weights.velocity).copied()));
+        let r = DMatrix::from_diagonal(&DVector::from_row_slice(&weights.torque));
+        let mut zoh = recede_zoh::Zoh::new(2 * nv, nv);
+        let zero_c = DVector::zeros(2 * nv);
+        let mut stages = VecDeque::with_capacity(horizon + 1);
+        for j in 0..horizon {
+            stages.push_back(Self::stage(&mut model, &mut zoh, &zero_c, &nominal, &tau_star, j, substeps, use_defect, &mut StepTiming::default())?);
+        }
+        let p = match terminal {
+            Terminal::Q => q.clone(),
+            Terminal::Dare => solve_dare(&stages[0].a, &stages[0].b, &q, &r)?.p,
+        };
+        let weights = Weights::new(q, r, p)?;
+        let mpc = CondensedMpc::ltv(stages.make_contiguous(), &weights)?;
+        Ok(Self {
+            model,
+            nominal,
+            tau_star,
+            substeps,
+            use_defect,
+            open_loop,
+            stages,
+            next_node: horizon - 1,
+            mpc,
+            zoh,
+            zero_c,
+            dx: DVector::zeros(2 * nv),
+            u_star: DVector::zeros(horizon * nv),
+            timing: StepTiming::default(),
+        })
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn stage(
+        model: &mut D,
+        zoh: &mut recede_zoh::Zoh,
+        zero_c: &DVector<f64>,
+        nominal: &NominalTrajectory,
+        tau_star: &[DVector<f64>],
+        j: usize,
+        substeps: usize,
+        use_defect: bool,
+        timing: &mut StepTiming,
+    ) -> Result<Stage, TrackError> {
+        let nv = model.nv();
+        let start = Instant::now();
+        let lin = model.linearize(&nominal.q[j], &nominal.v[j], &tau_star[j])?;
+        let d = if use_defect { discrete_defect(model, nominal, j, &tau_star[j], substeps)? } else { DVector::zeros(2 * nv) };
+        let linearized = Instant::now();
+        let mut a = DMatrix::zeros(2 * nv, 2 * nv);
+        let mut b = DMatrix::zeros(2 * nv, nv);
+        let mut d_zoh = DVector::zeros(2 * nv);
+        // c = f(x*, τ*) − ẋ* vanishes at the node (τ* = RNEA): its ZOH image is zero.
+        zoh.discretize_affine_into(&lin.ac, &lin.bc, zero_c, nominal.ts, &mut a, &mut b, &mut d_zoh)?;
+        timing.linearize_us += (linearized - start).as_secs_f64() * 1e6;
+        timing.zoh_us += linearized.elapsed().as_secs_f64() * 1e6;
+        Ok(Stage { a, b, d })
+    }
+
+    /// Number of control steps the nominal supports (`len − N`).
+    pub fn max_steps(&self) -> usize {
+        self.nominal.len() - self.mpc.horizon()
+    }
+
+    pub fn nominal(&self) -> &NominalTrajectory {
+        &self.nominal
+    }
+
+    /// `τ*_k` along the nominal.
+    pub fn tau_star(&self) -> &[DVector<f64>] {
+        &self.tau_star
+    }
+
+    pub fn horizon(&self) -> usize {
+        self.mpc.horizon()
+    }
+
+    /// `δx = [q ⊖ q*_k; v − v*_k]` of a measured `x = [q; v]`.
+    pub fn deviation(&self, k: usize, x: &DVector<f64>) -> Result<DVector<f64>, TrackError> {
+        let (nq, nv) = (self.model.nq(), self.model.nv());
+        let q = x.rows(0, nq).into_owned();
+        let dq = self.model.difference(&self.nominal.q[k], &q)?;
+        let mut dx = DVector::zeros(2 * nv);
+        dx.rows_mut(0, nv).copy_from(&dq);
+        dx.rows_mut(nv, nv).copy_from(&(x.rows(nq, nv) - &self.nominal.v[k]));
+        Ok(dx)
+    }
+
+    fn advance_window(&mut self, k: usize) -> Result<(), TrackError> {
+        // Stage window must be k … k+N−1.
+        while self.next_node < k + self.mpc.horizon() - 1 {
+            let j = self.next_node + 1;
+            let stage = Self::stage(&mut self.model, &mut self.zoh, &self.zero_c, &self.nominal, &self.tau_star, j, self.substeps, self.use_defect, &mut self.timing)?;
+            self.stages.pop_front();
+            self.stages.push_back(stage);
+            self.next_node = j;
+        }
+        Ok(())
+    }
+
+    fn control_step(&mut self, k: usize, x: &DVector<f64>, u: &mut DVector<f64>) -> Result<(), TrackError> {
+        self.timing = StepTiming::default();
+        if k >= self.max_steps() {
+            return Err(TrackError::Setting { what: "step", message: format!("step {k} is past the nominal's end ({} steps)", self.max_steps()) });
+        }
+        if self.open_loop {
+            u.copy_from(&self.tau_star[k]);
+            return Ok(());
+        }
+        self.dx = self.deviation(k, x)?;
+        if k > 0 {
+            self.advance_window(k)?;
+            let start = Instant::now();
+            self.mpc.update_ltv(self.stages.make_contiguous())?;
+            self.timing.build_us = start.elapsed().as_secs_f64() * 1e6;
+        }
+        let start = Instant::now();
+        self.mpc.solve_into(&self.dx, None, &mut self.u_star)?;
+        self.timing.solve_us = start.elapsed().as_secs_f64() * 1e6;
+        let nv = self.model.nv();
+        u.copy_from(&(self.u_star.rows(0, nv) + &self.tau_star[k]));
+        Ok(())
+    }
+}
+
+impl<D: Dynamics> Controller for LtvTracker<D> {
+    fn horizon(&self) -> usize {
+        0
+    }
+
+    fn control(&mut self, k: usize, x: &DVector<f64>, _reference: &[DVector<f64>], u: &mut DVector<f64>) -> Result<(), LoopError> {
+        self.control_step(k, x, u).map_err(LoopError::controller)
+    }
+}
+
+/// Normally distributed samples by Box–Muller from a seeded generator.
+pub struct Gaussian {
+    rng: rand_chacha::ChaCha8Rng,
+}
+
+impl Gaussian {
+    pub fn new(seed: u64) -> Self {
+        use rand::SeedableRng;
+        Self { rng: rand_chacha::ChaCha8Rng::seed_from_u64(seed) }
+    }
+
+    /// One sample of N(0, 1).
+    pub fn sample(&mut self) -> f64 {
+        use rand::RngExt;
+        let u1: f64 = 1.0 - self.rng.random::<f64>(); // (0, 1]: ln stays finite
+        let u2: f64 = self.rng.random::<f64>();
+        (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+    }
+}
+
+/// A [`RobotPlant`] as a loop [`Plant`], with measurement noise and a random torque
+/// disturbance on top of its constant one.
+pub struct TrackedPlant<D: Dynamics> {
+    pub plant: RobotPlant<D>,
+    /// Standard deviation of the noise added to measured joint positions (rad) and
+    /// velocities (rad/s).
+    pub noise_std: f64,
+    /// Standard deviation of a random torque disturbance drawn each period (N·m).
+    pub random_disturbance_std: f64,
+    constant_disturbance: DVector<f64>,
+    gaussian: Gaussian,
+}
+
+impl<D: Dynamics> TrackedPlant<D> {
+    pub fn new(plant: RobotPlant<D>, noise_std: f64, random_disturbance_std: f64, seed: u64) -> Self {
+        let constant_disturbance = plant.disturbance.clone();
+        Self { plant, noise_std, random_disturbance_std, constant_disturbance, gaussian: Gaussian::new(seed) }
+    }
+}
+
+impl<D: Dynamics> Plant for TrackedPlant<D> {
+    fn nx(&self) -> usize {
+        self.plant.dynamics.nq() + self.plant.dynamics.nv()
+    }
+    fn nu(&self) -> usize {
+        self.plant.dynamics.nv()
+    }
+    fn measure(&mut self, x: &mut DVector<f64>) -> Result<(), LoopError> {
+        let (nq, nv) = (self.plant.dynamics.nq(), self.plant.dynamics.nv());
+        if self.noise_std > 0.0 {
+            let dq = DVector::from_iterator(nv, (0..nv).map(|_| self.noise_std * self.gaussian.sample()));
+            let q = self.plant.dynamics.integrate(&self.plant.q, &dq).map_err(LoopError::plant)?;
+            x.rows_mut(0, nq).copy_from(&q);
+            for i in 0..nv {
+                x[nq + i] = self.plant.v[i] + self.noise_std * self.gaussian.sample();
+            }
+        } else {
+            x.rows_mut(0, nq).copy_from(&self.plant.q);
+            x.rows_mut(nq, nv).copy_from(&self.plant.v);
+        }
+        Ok(())
+    }
+    fn apply(&mut self, u: &DVector<f64>) -> Result<(), LoopError> {
+        if self.random_disturbance_std > 0.0 {
+            for i in 0..self.plant.disturbance.len() {
+                self.plant.disturbance[i] = self.constant_disturbance[i] + self.random_disturbance_std * self.gaussian.sample();
+            }
+        }
+        self.plant.step(u).map_err(LoopError::plant)
+    }
+}
+
+/// Shape of the tracking reference.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum ReferenceKind {
+    /// `θ_i(t) = home_i + a_i sin(2π f t)`, `a_i` clipped to the joint's position range.
+    Sine,
+    /// Minimum-jerk moves home → home + a → home − a → home, each lasting `1 / (2f)`.
+    Minjerk,
+}
+
+/// A tracking run: reference, controller, plant and disturbances.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Scenario {
+    pub ts: f64,
+    pub horizon: usize,
+    pub duration: f64,
+    /// RK4 steps per control period, in the plant and in the discrete defect.
+    pub substeps: usize,
+    pub reference: ReferenceKind,
+    /// rad (per joint, before clipping to the limits).
+    pub amplitude: f64,
+    /// Hz.
+    pub frequency: f64,
+    pub weights: TrackWeights,
+    pub terminal: Terminal,
+    /// Put the discrete defect `d_k` in the prediction model.
+    pub use_defect: bool,
+    /// Apply `τ*` without feedback.
+    pub open_loop: bool,
+    /// Initial position offset on every joint (rad).
+    pub offset: f64,
+    /// Constant torque disturbance on every joint (N·m).
+    pub disturbance: f64,
+    /// Standard deviation of a random torque disturbance drawn every period (N·m).
+    pub random_disturbance: f64,
+    /// Standard deviation of measurement noise on positions (rad) and velocities (rad/s).
+    pub noise: f64,
+    /// Plant masses and inertias scaled by this factor (1 = no mismatch).
+    pub mismatch: f64,
+    /// Payload mass at the last link of the plant (kg).
+    pub payload: f64,
+    pub seed: u64,
+    /// Tracking errors are summarized over `t ≥ settle_time` (s).
+    pub settle_time: f64,
+}
+
+impl Scenario {
+    /// The default scenario of `recede track`: Ts = 5 ms, N = 20, a 0.3 rad, 0.5 Hz sinusoid on
+    /// every joint around home, 0.05 rad initial offset, 3 s.
+    pub fn default_for(dof: usize) -> Self {
+        Self {
+            ts: 0.005,
+            horizon: 20,
+            duration: 3.0,
+            substeps: 4,
+            reference: ReferenceKind::Sine,
+            amplitude: 0.3,
+            frequency: 0.5,
+            weights: TrackWeights::uniform(dof, DEFAULT_POSITION_WEIGHT, DEFAULT_VELOCITY_WEIGHT, DEFAULT_TORQUE_WEIGHT),
+            terminal: Terminal::Q,
+            use_defect: true,
+            open_loop: false,
+            offset: 0.05,
+            disturbance: 0.0,
+            random_disturbance: 0.0,
+            noise: 0.0,
+            mismatch: 1.0,
+            payload: 0.0,
+            seed: 1,
+            settle_time: 1.0,
+        }
+    }
+
+    /// Number of control steps: `duration / ts`, rounded.
+    pub fn steps(&self) -> usize {
+        (self.duration / self.ts).round() as usize
+    }
+
+    /// Checks every setting; the message says what is wrong.
+    pub fn validate(&self, dof: usize) -> Result<(), TrackError> {
+        let bad = |what: &'static str, message: String| Err(TrackError::Setting { what, message });
+        let positive = [("ts", self.ts), ("duration", self.duration), ("mismatch", self.mismatch)];
+        for (what, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(what, format!("{v} must be finite and > 0"));
+            }
+        }
+        let non_negative = [
+            ("amplitude", self.amplitude),
+            ("frequency", self.frequency),
+            ("noise", self.noise),
+            ("payload", self.payload),
+            ("random disturbance", self.random_disturbance),
+            ("settle time", self.settle_time),
+        ];
+        for (what, v) in non_negative {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(what, format!("{v} must be finite and >= 0"));
+            }
+        }
+        for (what, v) in [("offset", self.offset), ("disturbance", self.disturbance)] {
+            if !v.is_finite() {
+                return bad(what, format!("{v} must be finite"));
+            }
+        }
+        if self.horizon == 0 {
+            return bad("horizon", "must be >= 1".into());
+        }
+        if self.substeps == 0 {
+            return bad("substeps", "must be >= 1".into());
+        }
+        if self.steps() == 0 {
+            return bad("duration", format!("{} s is shorter than one period ({} s)", self.duration, self.ts));
+        }
+        for (what, w, strict) in [("position weights", &self.weights.position, false), ("velocity weights", &self.weights.velocity, false), ("torque weights", &self.weights.torque, true)] {
+            if w.len() != dof {
+                return bad(what, format!("expected {dof} values (one per joint), got {}", w.len()));
+            }
+            if let Some(x) = w.iter().find(|x| !x.is_finite() || **x < 0.0 || (strict && **x <= 0.0)) {
+                return bad(what, format!("{x} must be finite and {}", if strict { "> 0" } else { ">= 0" }));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Default weight on position deviation (per rad²).
+pub const DEFAULT_POSITION_WEIGHT: f64 = 1e4;
+/// Default weight on velocity deviation (per (rad/s)²).
+pub const DEFAULT_VELOCITY_WEIGHT: f64 = 1.0;
+/// Default weight on torque deviation (per (N·m)²).
+pub const DEFAULT_TORQUE_WEIGHT: f64 = 1e-3;
+
+/// The reference of a scenario as a nominal over `steps + horizon + 1` nodes, checked against
+/// the model's velocity and effort limits (positions are clipped by construction).
+pub fn reference_nominal(
+    model: &recede_robot::RobotModel,
+    dynamics: &mut dyn Dynamics,
+    home: &DVector<f64>,
+    scenario: &Scenario,
+) -> Result<NominalTrajectory, TrackError> {
+    use recede_robot::trajectory::{first_limit_excess, sinusoid_within_limits};
+    let margin = 0.02;
+    let sine = sinusoid_within_limits(model, home, scenario.amplitude, scenario.frequency, margin)?;
+    let nodes = scenario.steps() + scenario.horizon + 1;
+    let nominal = match scenario.reference {
+        ReferenceKind::Sine => NominalTrajectory::sample(dynamics, &sine, scenario.ts, nodes)?,
+        ReferenceKind::Minjerk => {
+            let a = &sine.amplitude;
+            let path = recede_robot::MinimumJerk {
+                waypoints: vec![home.clone(), home + a, home - a, home.clone()],
+                segment_duration: if scenario.frequency > 0.0 { 0.5 / scenario.frequency } else { f64::INFINITY },
+            };
+            NominalTrajectory::sample(dynamics, &path, scenario.ts, nodes)?
+        }
+    };
+    if let Some(excess) = first_limit_excess(model, dynamics, &nominal)? {
+        return Err(TrackError::Setting {
+            what: "reference",
+            message: format!("it leaves the robot's limits: {excess}; lower --amplitude or --frequency"),
+        });
+    }
+    Ok(nominal)
+}
+
+/// Per-step log of a tracking run. Joint coordinates `θ` are `θ*_k + (q_k ⊖ q*_k)`.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct TrackLog {
+    pub t: Vec<f64>,
+    pub q: Vec<DVector<f64>>,
+    pub q_ref: Vec<DVector<f64>>,
+    pub v: Vec<DVector<f64>>,
+    pub v_ref: Vec<DVector<f64>>,
+    pub u: Vec<DVector<f64>>,
+    /// Wall time of the controller step (µs).
+    pub step_us: Vec<f64>,
+    pub timing: Vec<StepTiming>,
+}
+
+/// Median, 99th percentile and maximum.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct Percentiles {
+    pub median: f64,
+    pub p99: f64,
+    pub max: f64,
+}
+
+impl Percentiles {
+    pub fn of(values: &[f64]) -> Self {
+        if values.is_empty() {
+            return Self::default();
+        }
+        let mut v = values.to_vec();
+        v.sort_by(f64::total_cmp);
+        let at = |p: f64| v[((p * (v.len() - 1) as f64).round() as usize).min(v.len() - 1)];
+        Self { median: at(0.5), p99: at(0.99), max: v[v.len() - 1] }
+    }
+}
+
+/// A limit the plant exceeded.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Violation {
+    pub joint: String,
+    pub kind: String,
+    pub step: usize,
+    pub value: f64,
+    pub limit: f64,
+}
+
+/// Figures of a tracking run (`summary.json`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct TrackSummary {
+    pub robot: String,
+    pub dof: usize,
+    pub joint_names: Vec<String>,
+    pub ts: f64,
+    pub horizon: usize,
+    pub steps: usize,
+    /// Max over joints of `|q ⊖ q*|` for `t ≥ settle_time`.
+    pub max_tracking_error_rad: f64,
+    /// Per joint, RMS of `q ⊖ q*` for `t ≥ settle_time`.
+    pub rms_tracking_error_rad: Vec<f64>,
+    /// Max over joints and steps of `|u| / effort limit`.
+    pub max_torque_ratio: f64,
+    /// Any position, velocity or effort limit exceeded by the plant.
+    pub limits_violated: bool,
+    /// The first violation of each joint and kind.
+    pub violations: Vec<Violation>,
+    pub step_time_us: Percentiles,
+    pub linearize_us: Percentiles,
+    pub zoh_us: Percentiles,
+    pub build_us: Percentiles,
+    pub solve_us: Percentiles,
+    pub settings: Scenario,
+}
+
+/// Times a controller's `control` calls.
+struct Timed<'a, C> {
+    inner: &'a mut C,
+    last_us: f64,
+}
+
+impl<C: Controller> Controller for Timed<'_, C> {
+    fn horizon(&self) -> usize {
+        self.inner.horizon()
+    }
+    fn control(&mut self, k: usize, x: &DVector<f64>, reference: &[DVector<f64>], u: &mut DVector<f64>) -> Result<(), LoopError> {
+        let start = Instant::now();
+        let out = self.inner.control(k, x, reference, u);
+        self.last_us = start.elapsed().as_secs_f64() * 1e6;
+        out
+    }
+}
+
+/// Run a scenario: `model` is the controller's dynamics, `plant` the simulated robot's (a
+/// separate instance, possibly with mismatch). `progress(k)` is called after every step.
+pub fn run_tracking<M: Dynamics, P: Dynamics>(
+    robot: &recede_robot::RobotModel,
+    robot_name: &str,
+    model: M,
+    plant: P,
+    nominal: NominalTrajectory,
+    scenario: &Scenario,
+    mut progress: impl FnMut(usize),
+) -> Result<(TrackLog, TrackSummary), TrackError> {
+    let dof = robot.dof();
+    scenario.validate(dof)?;
+    let steps = scenario.steps();
+    let mut tracker = LtvTracker::new(model, nominal, scenario.horizon, &scenario.weights, scenario.terminal, scenario.substeps, scenario.use_defect, scenario.open_loop)?;
+    let nominal = tracker.nominal().clone();
+    let offset = DVector::from_element(dof, scenario.offset);
+    let q0 = plant.integrate(&nominal.q[0], &offset)?;
+    let mut robot_plant = RobotPlant::new(plant, q0, nominal.v[0].clone(), scenario.ts, scenario.substeps)?;
+    robot_plant.disturbance = DVector::from_element(dof, scenario.disturbance);
+    let mut plant = TrackedPlant::new(robot_plant, scenario.noise, scenario.random_disturbance, scenario.seed);
+
+    let nq = plant.plant.dynamics.nq();
+    let mut log = TrackLog::default();
+    let mut x = DVector::zeros(nq + dof);
+    let mut u = DVector::zeros(dof);
+    let mut timed = Timed { inner: &mut tracker, last_us: 0.0 };
+    for k in 0..steps {
+        // The log records the true state, the controller sees the measured one.
+        let q_true = plant.plant.q.clone();
+        let v_true = plant.plant.v.clone();
+        plant.measure(&mut x).map_err(|e| TrackError::Setting { what: "plant", message: e.to_string() })?;
+        timed.control(k, &x, &[], &mut u).map_err(|e| TrackError::Setting { what: "controller", message: format!("step {k}: {e}") })?;
+        let step_us = timed.last_us;
+        let dq = plant.plant.dynamics.difference(&nominal.q[k], &q_true)?;
+        log.t.push(k as f64 * scenario.ts);
+        log.q.push(&nominal.theta[k] + dq);
+        log.q_ref.push(nominal.theta[k].clone());
+        log.v.push(v_true);
+        log.v_ref.push(nominal.v[k].clone());
+        log.u.push(u.clone());
+        log.step_us.push(step_us);
+        log.timing.push(timed.inner.timing);
+        plant.apply(&u).map_err(|e| TrackError::Setting { what: "plant", message: format!("step {k}: {e}") })?;
+        progress(k);
+    }
+    let summary = summarize(robot, robot_name, &log, scenario);
+    Ok((log, summary))
+}
+
+fn summarize(robot: &recede_robot::RobotModel, robot_name: &str, log: &TrackLog, scenario: &Scenario) -> TrackSummary {
+    let dof = robot.dof();
+    let settled: Vec<usize> = (0..log.t.len()).filter(|&k| log.t[k] >= scenario.settle_time - 1e-12).collect();
+    let mut max_err: f64 = 0.0;
+    let mut rms = vec![0.0; dof];
+    for &k in &settled {
+        for i in 0..dof {
+            let e = log.q[k][i] - log.q_ref[k][i];
+            max_err = max_err.max(e.abs());
+            rms[i] += e * e;
+        }
+    }
+    for r in &mut rms {
+        *r = (*r / settled.len().max(1) as f64).sqrt();
+    }
+    let mut max_torque_ratio: f64 = 0.0;
+    let mut violations: Vec<Violation> = Vec::new();
+    let mut note = |joint: &str, kind: &str, step: usize, value: f64, limit: f64| {
+        if !violations.iter().any(|v| v.joint == joint && v.kind == kind) {
+            violations.push(Violation { joint: joint.to_string(), kind: kind.to_string(), step, value, limit });
+        }
+    };
+    for k in 0..log.t.len() {
+        for (i, joint) in robot.joints.iter().enumerate() {
+            let l = &joint.limits;
+            let ratio = log.u[k][i].abs() / l.effort;
+            max_torque_ratio = max_torque_ratio.max(ratio);
+            if log.u[k][i].abs() > l.effort {
+                note(&joint.name, "effort", k, log.u[k][i], l.effort);
+            }
+            if log.v[k][i].abs() > l.velocity {
+                note(&joint.name, "velocity", k, log.v[k][i], l.velocity);
+            }
+            let p = log.q[k][i];
+            if p > l.upper {
+                note(&joint.name, "position", k, p, l.upper);
+            } else if p < l.lower {
+                note(&joint.name, "position", k, p, l.lower);
+            }
+        }
+    }
+    let part = |f: fn(&StepTiming) -> f64| Percentiles::of(&log.timing.iter().map(f).collect::<Vec<_>>());
+    TrackSummary {
+        robot: robot_name.to_string(),
+        dof,
+        joint_names: robot.joint_names().iter().map(|s| s.to_string()).collect(),
+        ts: scenario.ts,
+        horizon: scenario.horizon,
+        steps: log.t.len(),
+        max_tracking_error_rad: max_err,
+        rms_tracking_error_rad: rms,
+        max_torque_ratio,
+        limits_violated: !violations.is_empty(),
+        violations,
+        step_time_us: Percentiles::of(&log.step_us),
+        linearize_us: part(|t| t.linearize_us),
+        zoh_us: part(|t| t.zoh_us),
+        build_us: part(|t| t.build_us),
+        solve_us: part(|t| t.solve_us),
+        settings: scenario.clone(),
+    }
+}

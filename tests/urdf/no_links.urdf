@@ -1,0 +1,3 @@
+<!-- A <robot> with no links. Expect NoLinks. -->
+<robot name="bad">
+</robot>
