@@ -1,0 +1,244 @@
+//! Allocation-free dense kernels on square column-major `n×n` slices.
+//!
+//! nalgebra's `gemm` hands dynamic matrices to `matrixmultiply`, which allocates a packing
+//! buffer on every call; the workspace path must not allocate, so the few kernels it needs
+//! live here. Sizes are internal invariants (every buffer is `n*n`), checked by `debug_assert`.
+
+/// Rows of the register tile of [`matmul`].
+const MR: usize = 4;
+/// Columns of the register tile of [`matmul`].
+const NR: usize = 4;
+
+/// `c = a·b` (`beta = 0`) or `c = a·b + c` (`beta = 1`) for `n×n` column-major slices.
+pub(crate) fn matmul(n: usize, a: &[f64], b: &[f64], c: &mut [f64], accumulate: bool) {
+    debug_assert!(a.len() == n * n && b.len() == n * n && c.len() == n * n);
+    let mut j0 = 0;
+    while j0 < n {
+        let nr = NR.min(n - j0);
+        let mut i0 = 0;
+        while i0 < n {
+            let mr = MR.min(n - i0);
+            if mr == MR && nr == NR {
+                tile_full(n, a, b, c, i0, j0, accumulate);
+            } else {
+                tile_edge(n, a, b, c, i0, j0, mr, nr, accumulate);
+            }
+            i0 += MR;
+        }
+        j0 += NR;
+    }
+}
+
+/// One `MR×NR` block of `c`, accumulated in registers over the whole inner dimension.
+#[inline(always)]
+fn tile_full(n: usize, a: &[f64], b: &[f64], c: &mut [f64], i0: usize, j0: usize, acc: bool) {
+    let mut t = [[0.0f64; MR]; NR];
+    for k in 0..n {
+        let ak: &[f64; MR] = a[k * n + i0..k * n + i0 + MR]
+            .try_into()
+            .expect("tile lies inside the matrix");
+        for (jj, tj) in t.iter_mut().enumerate() {
+            let bkj = b[(j0 + jj) * n + k];
+            for (tij, aik) in tj.iter_mut().zip(ak) {
+                *tij += aik * bkj;
+            }
+        }
+    }
+    for (jj, tj) in t.iter().enumerate() {
+        let cj = &mut c[(j0 + jj) * n + i0..(j0 + jj) * n + i0 + MR];
+        for (cij, tij) in cj.iter_mut().zip(tj) {
+            *cij = if acc { *cij + tij } else { *tij };
+        }
+    }
+}
+
+/// Border blocks (`mr ≤ MR`, `nr ≤ NR`) when `n` is not a multiple of the tile.
+#[allow(clippy::too_many_arguments)]
+fn tile_edge(
+    n: usize,
+    a: &[f64],
+    b: &[f64],
+    c: &mut [f64],
+    i0: usize,
+    j0: usize,
+    mr: usize,
+    nr: usize,
+    acc: bool,
+) {
+    let mut t = [[0.0f64; MR]; NR];
+    for k in 0..n {
+        let ak = &a[k * n + i0..k * n + i0 + mr];
+        for (jj, tj) in t.iter_mut().enumerate().take(nr) {
+            let bkj = b[(j0 + jj) * n + k];
+            for (tij, aik) in tj.iter_mut().zip(ak) {
+                *tij += aik * bkj;
+            }
+        }
+    }
+    for (jj, tj) in t.iter().enumerate().take(nr) {
+        let cj = &mut c[(j0 + jj) * n + i0..(j0 + jj) * n + i0 + mr];
+        for (cij, tij) in cj.iter_mut().zip(tj) {
+            *cij = if acc { *cij + tij } else { *tij };
+        }
+    }
+}
+
+/// `y = a·x` for an `n×n` column-major `a`.
+pub(crate) fn matvec(n: usize, a: &[f64], x: &[f64], y: &mut [f64]) {
+    debug_assert!(a.len() == n * n && x.len() == n && y.len() == n);
+    y.fill(0.0);
+    for (col, xk) in a.chunks_exact(n).zip(x) {
+        for (yi, aik) in y.iter_mut().zip(col) {
+            *yi += aik * xk;
+        }
+    }
+}
+
+/// 1-norm (largest column sum of absolute values).
+pub(crate) fn norm1(n: usize, a: &[f64]) -> f64 {
+    debug_assert!(a.len() == n * n);
+    a.chunks_exact(n)
+        .map(|col| col.iter().map(|x| x.abs()).sum::<f64>())
+        .fold(0.0, f64::max)
+}
+
+/// Solves `lu · X = rhs` in place (`rhs` becomes `X`, `lu` its LU factors) by Gaussian
+/// elimination with partial pivoting. Returns `false` on a zero or non-finite pivot.
+pub(crate) fn lu_solve_in_place(n: usize, lu: &mut [f64], rhs: &mut [f64]) -> bool {
+    debug_assert!(lu.len() == n * n && rhs.len() == n * n);
+    for k in 0..n {
+        // Pivot: largest |entry| in column k at or below the diagonal.
+        let col = &lu[k * n..(k + 1) * n];
+        let mut p = k;
+        let mut best = col[k].abs();
+        for (i, x) in col.iter().enumerate().skip(k + 1) {
+            if x.abs() > best {
+                best = x.abs();
+                p = i;
+            }
+        }
+        if !(best > 0.0 && best.is_finite()) {
+            return false;
+        }
+        if p != k {
+            for j in 0..n {
+                lu.swap(j * n + k, j * n + p);
+                rhs.swap(j * n + k, j * n + p);
+            }
+        }
+        let pivot = lu[k * n + k];
+        for x in &mut lu[k * n + k + 1..(k + 1) * n] {
+            *x /= pivot;
+        }
+        // Rank-1 update of the trailing block, column by column (contiguous).
+        let (left, right) = lu.split_at_mut((k + 1) * n);
+        let l_col = &left[k * n + k + 1..(k + 1) * n];
+        for col in right.chunks_exact_mut(n) {
+            let f = col[k];
+            if f != 0.0 {
+                for (x, l) in col[k + 1..].iter_mut().zip(l_col) {
+                    *x -= l * f;
+                }
+            }
+        }
+    }
+    for b in rhs.chunks_exact_mut(n) {
+        // Forward substitution with the unit lower factor.
+        for k in 0..n {
+            let bk = b[k];
+            if bk != 0.0 {
+                let l_col = &lu[k * n + k + 1..(k + 1) * n];
+                for (x, l) in b[k + 1..].iter_mut().zip(l_col) {
+                    *x -= l * bk;
+                }
+            }
+        }
+        // Back substitution with the upper factor.
+        for k in (0..n).rev() {
+            b[k] /= lu[k * n + k];
+            let bk = b[k];
+            if bk != 0.0 {
+                let u_col = &lu[k * n..k * n + k];
+                for (x, u) in b[..k].iter_mut().zip(u_col) {
+                    *x -= u * bk;
+                }
+            }
+        }
+    }
+    true
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::DMatrix;
+    use rand::{RngExt, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn random(n: usize, rng: &mut ChaCha8Rng) -> DMatrix<f64> {
+        DMatrix::from_fn(n, n, |_, _| rng.random_range(-1.0..1.0))
+    }
+
+    #[test]
+    fn matmul_matches_nalgebra_for_all_tile_remainders() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        for n in 1..=13 {
+            let a = random(n, &mut rng);
+            let b = random(n, &mut rng);
+            let c0 = random(n, &mut rng);
+            let want = &a * &b;
+            let mut c = c0.clone();
+            matmul(n, a.as_slice(), b.as_slice(), c.as_mut_slice(), false);
+            // Same products, different summation order: a few ulps of n·max|a||b|.
+            assert!((&c - &want).amax() < 1e-14 * n as f64, "n = {n}");
+            let mut c = c0.clone();
+            matmul(n, a.as_slice(), b.as_slice(), c.as_mut_slice(), true);
+            assert!((&c - (&want + &c0)).amax() < 1e-14 * n as f64, "n = {n}");
+        }
+    }
+
+    #[test]
+    fn matvec_and_norm1_match_nalgebra() {
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let n = 7;
+        let a = random(n, &mut rng);
+        let x = nalgebra::DVector::from_fn(n, |_, _| rng.random_range(-1.0..1.0));
+        let mut y = vec![0.0; n];
+        matvec(n, a.as_slice(), x.as_slice(), &mut y);
+        let want = &a * &x;
+        for (yi, wi) in y.iter().zip(want.iter()) {
+            assert!((yi - wi).abs() < 1e-15 * n as f64);
+        }
+        let want_norm = a.column_iter().map(|c| c.abs().sum()).fold(0.0, f64::max);
+        assert_eq!(norm1(n, a.as_slice()), want_norm);
+    }
+
+    #[test]
+    fn lu_solve_matches_nalgebra_and_needs_pivoting() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        for n in 1..=9 {
+            let mut a = random(n, &mut rng);
+            // A zero leading entry forces a row exchange.
+            a[(0, 0)] = 0.0;
+            let b = random(n, &mut rng);
+            let mut lu = a.clone();
+            let mut x = b.clone();
+            if n == 1 {
+                assert!(!lu_solve_in_place(n, lu.as_mut_slice(), x.as_mut_slice()));
+                continue;
+            }
+            assert!(lu_solve_in_place(n, lu.as_mut_slice(), x.as_mut_slice()));
+            let residual = (&a * &x - &b).amax();
+            // Backward stable solve: residual ~ eps·‖A‖·‖X‖ with modest random matrices.
+            assert!(residual < 1e-12, "n = {n}, residual {residual}");
+        }
+    }
+
+    #[test]
+    fn lu_reports_singular_matrix() {
+        let n = 3;
+        let mut lu = DMatrix::from_row_slice(3, 3, &[1.0, 2.0, 3.0, 2.0, 4.0, 6.0, 0.0, 0.0, 0.0]);
+        let mut rhs = DMatrix::<f64>::identity(3, 3);
+        assert!(!lu_solve_in_place(n, lu.as_mut_slice(), rhs.as_mut_slice()));
+    }
+}

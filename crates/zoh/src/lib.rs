@@ -1,0 +1,403 @@
+//! Zero-order-hold (ZOH) discretization of continuous linear dynamics by the matrix exponential.
+//!
+//! # Equations
+//!
+//! A continuous model with an affine term (the linearization of `ẋ = f(x, u)` about a point
+//! that is not an equilibrium),
+//!
+//! ```text
+//! ẋ(t) = Ac x(t) + Bc u(t) + c,
+//! ```
+//!
+//! driven by an input held constant over each sample period, `u(t) = u_k` for
+//! `t ∈ [k·Ts, (k+1)·Ts)`, is exactly
+//!
+//! ```text
+//! x_{k+1} = A x_k + B u_k + d,
+//! A = e^{Ac·Ts},   B = ∫₀^Ts e^{Ac·s} ds · Bc,   d = ∫₀^Ts e^{Ac·s} ds · c.
+//! ```
+//!
+//! All three come from one exponential of the augmented `(nx+nu+1)×(nx+nu+1)` matrix
+//! (Van Loan 1978): with `M = [[Ac, Bc, c], [0, 0, 0], [0, 0, 0]]`,
+//!
+//! ```text
+//! exp(M·Ts) = [[A, B, d],
+//!              [0, I, 0],
+//!              [0, 0, 1]].
+//! ```
+//!
+//! No inverse of `Ac` is needed, so singular `Ac` (every mechanical system: `Ac = [[0, I], …]`)
+//! is fine. For the double integrator `Ac = [[0, 1], [0, 0]]`, `Bc = [0; 1/I]` the series
+//! terminates and gives exactly `A = [[1, Ts], [0, 1]]`, `B = [Ts²/(2I); Ts/I]`.
+//!
+//! # Matrix exponential
+//!
+//! [`expm`] is scaling and squaring with diagonal Padé approximants (Higham 2005), with the
+//! degree and scaling chosen as in Al-Mohy & Higham 2009, the algorithm behind SciPy's
+//! `scipy.linalg.expm`:
+//!
+//! ```text
+//! e^M = (r_m(2⁻ˢ M))^(2ˢ),   r_m(X) = q_m(X)⁻¹ p_m(X),   p_m(X) = Σ_{j=0}^{m} b_j X^j,   q_m(X) = p_m(−X).
+//! ```
+//!
+//! Splitting `p_m = U + V` into its odd part `U` and even part `V` gives `q_m = V − U` and
+//! `r_m = I + 2 (V − U)⁻¹ U`, solved by LU with partial pivoting. The degree
+//! `m ∈ {3, 5, 7, 9, 13}` is the smallest with `η_m < θ_m` and `ℓ_m = 0` (below), where
+//! `η = max(‖M^{2p}‖₁^{1/(2p)}, ‖M^{2p+2}‖₁^{1/(2p+2)})` (exact 1-norms of the even powers the
+//! approximant needs anyway) and `θ₃ = 1.50e-2`, `θ₅ = 2.54e-1`, `θ₇ = 9.50e-1`,
+//! `θ₉ = 2.10`, `θ₁₃ = 4.25` bound the backward error by the unit roundoff 2⁻⁵³. Only
+//! `m = 13` scales: `s = ⌈log₂(η₁₃/θ₁₃)⌉`, plus Al-Mohy & Higham's correction `ℓ_m` for
+//! strongly non-normal matrices, evaluated from `|M|^{2m+1}·1`. A diagonal `M` is
+//! exponentiated entrywise; for triangular `M` (the augmented matrix of a triangular `Ac`,
+//! e.g. a chain of integrators) the diagonal `e^{2⁻ⁱλ_j}` and first off-diagonal
+//! `2⁻ⁱt_{j,j+1}·(e^{2⁻ⁱλ_{j+1}} − e^{2⁻ⁱλ_j})/(2⁻ⁱ(λ_{j+1} − λ_j))` are rewritten in closed form
+//! after every squaring (Al-Mohy & Higham 2009, Code Fragment 2.1), which keeps stiff
+//! triangular input accurate. The result is checked: a non-finite exponential is
+//! [`ZohError::Overflow`], never a silent `inf`/`NaN`; so is `‖M‖ > 2⁵⁰` (for ZOH
+//! `‖Ac‖·Ts ≳ 10¹⁵`) or `s > 64`: input no physical model produces.
+//!
+//! Agreement with SciPy 1.17 (`tests/zoh_scipy.rs`, 119 seeded matrices of sizes 2–22,
+//! ordinary, ‖M‖ ≈ 1e2–1e3, stiff with eigenvalues −1e-3…−1e4, augmented ZOH): relative
+//! Frobenius difference ≤ 5e-15 except for the large-norm and stiff families, ≤ 3.6e-13 there
+//! (the size of either code's own error for those condition numbers).
+//!
+//! # Workspaces
+//!
+//! [`Zoh`] (and [`Expm`]) allocate all buffers in `new`; [`Zoh::discretize_affine_into`]
+//! then allocates nothing (the matrix products and the LU solve are in this crate, because
+//! nalgebra's dynamic `gemm` allocates a packing buffer per call). The allocating functions
+//! [`discretize`], [`discretize_affine`] and [`expm`] build a fresh workspace and run the same
+//! code.
+//!
+//! # Notation
+//!
+//! | math      | code       | meaning                                              |
+//! |-----------|------------|------------------------------------------------------|
+//! | `nx`      | `nx`       | number of states                                     |
+//! | `nu`      | `nu`       | number of inputs                                     |
+//! | `Ts`      | `ts`       | sample time (s), finite and > 0                      |
+//! | `Ac`      | `ac`       | continuous state matrix, `nx×nx`                     |
+//! | `Bc`      | `bc`       | continuous input matrix, `nx×nu`                     |
+//! | `c`       | `c`        | continuous affine term, length `nx`                  |
+//! | `A`       | `a`        | discrete state matrix `e^{Ac·Ts}`, `nx×nx`           |
+//! | `B`       | `b`        | discrete input matrix, `nx×nu`                       |
+//! | `d`       | `d`        | discrete affine term, length `nx`                    |
+//! | `M`       | —          | augmented matrix, `(nx+nu+1)×(nx+nu+1)`              |
+//! | `m`, `s`  | —          | Padé degree, number of squarings                     |
+//! | `θ_m`     | `THETA`    | largest `η` for which degree `m` is accurate         |
+//!
+//! # Example
+//!
+//! The lesson's 1-DOF joint (`Ts = 0.02`, `I = 1`):
+//!
+//! ```
+//! use recede_zoh::{discretize, nalgebra::dmatrix};
+//!
+//! let (ts, inertia) = (0.02, 1.0);
+//! let ac = dmatrix![0.0, 1.0; 0.0, 0.0];
+//! let bc = dmatrix![0.0; 1.0 / inertia];
+//! let zoh = discretize(&ac, &bc, ts)?;
+//! let a_lesson = dmatrix![1.0, ts; 0.0, 1.0];
+//! let b_lesson = dmatrix![ts * ts / (2.0 * inertia); ts / inertia];
+//! assert!((zoh.a - a_lesson).amax() < 1e-15);
+//! assert!((zoh.b - b_lesson).amax() < 1e-15);
+//! # Ok::<(), recede_zoh::ZohError>(())
+//! ```
+
+pub use nalgebra;
+
+mod dense;
+mod expm;
+
+pub use crate::expm::Expm;
+use crate::expm::{check_finite, check_shape};
+use nalgebra::{DMatrix, DVector};
+
+/// Everything that can go wrong when discretizing.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum ZohError {
+    /// The sample time is zero, negative, NaN or infinite.
+    #[error("sample time ts = {ts} is invalid: it must be finite and > 0 (seconds)")]
+    InvalidSampleTime {
+        /// The rejected sample time.
+        ts: f64,
+    },
+    /// A matrix that must be square is not.
+    #[error("{what} must be square, but it is {rows}×{cols}")]
+    NotSquare {
+        /// Which argument.
+        what: &'static str,
+        /// Its number of rows.
+        rows: usize,
+        /// Its number of columns.
+        cols: usize,
+    },
+    /// An argument does not have the shape the others imply.
+    #[error(
+        "{what} is {}×{}, expected {}×{} (Ac is nx×nx, Bc nx×nu, c and d length nx)",
+        got.0, got.1, expected.0, expected.1
+    )]
+    DimensionMismatch {
+        /// Which argument.
+        what: &'static str,
+        /// Expected `(rows, cols)`.
+        expected: (usize, usize),
+        /// Actual `(rows, cols)`.
+        got: (usize, usize),
+    },
+    /// An entry is NaN or infinite.
+    #[error("{what}[({row}, {col})] is not finite (NaN or ±inf); every entry must be finite")]
+    NonFinite {
+        /// Which argument.
+        what: &'static str,
+        /// Row of the first offending entry (column-major scan).
+        row: usize,
+        /// Its column.
+        col: usize,
+    },
+    /// The exponential is not representable (or would need absurd scaling).
+    #[error(
+        "matrix exponential is not finite in f64: the exponentiated matrix (for ZOH the \
+         augmented [[Ac, Bc, c], [0, 0, 0]]·Ts) has 1-norm {norm_ts:e}; reduce Ts, or check Ac \
+         for wrong units or very fast unstable modes"
+    )]
+    Overflow {
+        /// 1-norm of the matrix that was exponentiated (the augmented `M·Ts` for ZOH).
+        norm_ts: f64,
+    },
+}
+
+/// Discrete model `x_{k+1} = A x_k + B u_k`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Discrete {
+    /// `A = e^{Ac·Ts}`, `nx×nx`.
+    pub a: DMatrix<f64>,
+    /// `B = ∫₀^Ts e^{Ac·s} ds · Bc`, `nx×nu`.
+    pub b: DMatrix<f64>,
+}
+
+/// Discrete affine model `x_{k+1} = A x_k + B u_k + d`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DiscreteAffine {
+    /// `A = e^{Ac·Ts}`, `nx×nx`.
+    pub a: DMatrix<f64>,
+    /// `B = ∫₀^Ts e^{Ac·s} ds · Bc`, `nx×nu`.
+    pub b: DMatrix<f64>,
+    /// `d = ∫₀^Ts e^{Ac·s} ds · c`, length `nx`.
+    pub d: DVector<f64>,
+}
+
+/// Matrix exponential `e^m` (allocating; see [`Expm`] for the reusable workspace).
+///
+/// Errors: [`ZohError::NotSquare`], [`ZohError::NonFinite`], [`ZohError::Overflow`].
+pub fn expm(m: &DMatrix<f64>) -> Result<DMatrix<f64>, ZohError> {
+    check_square("m", m)?;
+    let mut out = DMatrix::zeros(m.nrows(), m.ncols());
+    Expm::new(m.nrows()).expm_into(m, &mut out)?;
+    Ok(out)
+}
+
+/// ZOH discretization `(Ac, Bc, Ts) → (A, B)`; sizes are taken from `ac` and `bc`.
+pub fn discretize(ac: &DMatrix<f64>, bc: &DMatrix<f64>, ts: f64) -> Result<Discrete, ZohError> {
+    let (nx, nu) = sizes(ac, bc)?;
+    let mut zoh = Zoh::new(nx, nu);
+    let mut a = DMatrix::zeros(nx, nx);
+    let mut b = DMatrix::zeros(nx, nu);
+    zoh.discretize_into(ac, bc, ts, &mut a, &mut b)?;
+    Ok(Discrete { a, b })
+}
+
+/// ZOH discretization with affine term `(Ac, Bc, c, Ts) → (A, B, d)`.
+pub fn discretize_affine(
+    ac: &DMatrix<f64>,
+    bc: &DMatrix<f64>,
+    c: &DVector<f64>,
+    ts: f64,
+) -> Result<DiscreteAffine, ZohError> {
+    let (nx, nu) = sizes(ac, bc)?;
+    let mut zoh = Zoh::new(nx, nu);
+    let mut a = DMatrix::zeros(nx, nx);
+    let mut b = DMatrix::zeros(nx, nu);
+    let mut d = DVector::zeros(nx);
+    zoh.discretize_affine_into(ac, bc, c, ts, &mut a, &mut b, &mut d)?;
+    Ok(DiscreteAffine { a, b, d })
+}
+
+/// Allocation-free workspace for a fixed `(nx, nu)`: `new` allocates,
+/// [`Zoh::discretize_affine_into`] reuses.
+///
+/// ```
+/// use recede_zoh::{nalgebra::{dmatrix, dvector, DMatrix, DVector}, Zoh};
+///
+/// // Damped joint ẍ = −2ẋ + τ + 0.5 (constant drift), Ts = 10 ms.
+/// let mut zoh = Zoh::new(2, 1);
+/// let (mut a, mut b, mut d) = (DMatrix::zeros(2, 2), DMatrix::zeros(2, 1), DVector::zeros(2));
+/// let (ac, bc, c) = (dmatrix![0.0, 1.0; 0.0, -2.0], dmatrix![0.0; 1.0], dvector![0.0, 0.5]);
+/// zoh.discretize_affine_into(&ac, &bc, &c, 0.01, &mut a, &mut b, &mut d)?;
+/// // The drift enters like a constant input: d = B·0.5.
+/// assert!((&d - &b * 0.5).amax() < 1e-16);
+/// assert!((a[(1, 1)] - (-0.02f64).exp()).abs() < 1e-16);
+/// # Ok::<(), recede_zoh::ZohError>(())
+/// ```
+#[derive(Debug, Clone)]
+pub struct Zoh {
+    nx: usize,
+    nu: usize,
+    expm: Expm,
+}
+
+impl Zoh {
+    /// Allocates a workspace for `nx` states and `nu` inputs.
+    pub fn new(nx: usize, nu: usize) -> Self {
+        Self {
+            nx,
+            nu,
+            expm: Expm::new(nx + nu + 1),
+        }
+    }
+
+    /// Number of states.
+    pub fn nx(&self) -> usize {
+        self.nx
+    }
+
+    /// Number of inputs.
+    pub fn nu(&self) -> usize {
+        self.nu
+    }
+
+    /// Writes `A`, `B`, `d` of the ZOH discretization of `ẋ = Ac x + Bc u + c` into
+    /// `a` (`nx×nx`), `b` (`nx×nu`), `d` (`nx`) without allocating.
+    ///
+    /// Errors: bad `ts`, wrong shapes (inputs or outputs), non-finite entries, overflow.
+    /// On error the outputs are left untouched.
+    #[allow(clippy::too_many_arguments)]
+    pub fn discretize_affine_into(
+        &mut self,
+        ac: &DMatrix<f64>,
+        bc: &DMatrix<f64>,
+        c: &DVector<f64>,
+        ts: f64,
+        a: &mut DMatrix<f64>,
+        b: &mut DMatrix<f64>,
+        d: &mut DVector<f64>,
+    ) -> Result<(), ZohError> {
+        let nx = self.nx;
+        check_shape("c", c, (nx, 1))?;
+        check_shape("d (output)", d, (nx, 1))?;
+        self.run(ac, bc, Some(c), ts, a, b)?;
+        let n = self.expm.n();
+        let last = (nx + self.nu) * n;
+        d.as_mut_slice()
+            .copy_from_slice(&self.expm.u[last..last + nx]);
+        Ok(())
+    }
+
+    /// [`Zoh::discretize_affine_into`] without the affine term (`c = 0`, same code path).
+    pub fn discretize_into(
+        &mut self,
+        ac: &DMatrix<f64>,
+        bc: &DMatrix<f64>,
+        ts: f64,
+        a: &mut DMatrix<f64>,
+        b: &mut DMatrix<f64>,
+    ) -> Result<(), ZohError> {
+        self.run(ac, bc, None, ts, a, b)
+    }
+
+    fn run(
+        &mut self,
+        ac: &DMatrix<f64>,
+        bc: &DMatrix<f64>,
+        c: Option<&DVector<f64>>,
+        ts: f64,
+        a: &mut DMatrix<f64>,
+        b: &mut DMatrix<f64>,
+    ) -> Result<(), ZohError> {
+        let (nx, nu) = (self.nx, self.nu);
+        if !(ts.is_finite() && ts > 0.0) {
+            return Err(ZohError::InvalidSampleTime { ts });
+        }
+        check_square("ac", ac)?;
+        check_shape("ac", ac, (nx, nx))?;
+        check_shape("bc", bc, (nx, nu))?;
+        check_shape("a (output)", a, (nx, nx))?;
+        check_shape("b (output)", b, (nx, nu))?;
+        check_finite("ac", ac)?;
+        check_finite("bc", bc)?;
+        if let Some(c) = c {
+            check_finite("c", c)?;
+        }
+
+        // M·Ts, column-major: columns 0..nx = [Ac; 0]·Ts, nx..nx+nu = [Bc; 0]·Ts, last = [c; 0]·Ts.
+        let n = self.expm.n();
+        let m = &mut self.expm.m;
+        m.fill(0.0);
+        for (j, col) in ac.as_slice().chunks_exact(nx.max(1)).take(nx).enumerate() {
+            for (dst, x) in m[j * n..j * n + nx].iter_mut().zip(col) {
+                *dst = x * ts;
+            }
+        }
+        for (j, col) in bc.as_slice().chunks_exact(nx.max(1)).take(nu).enumerate() {
+            for (dst, x) in m[(nx + j) * n..(nx + j) * n + nx].iter_mut().zip(col) {
+                *dst = x * ts;
+            }
+        }
+        if let Some(c) = c {
+            let last = (nx + nu) * n;
+            for (dst, x) in m[last..last + nx].iter_mut().zip(c.iter()) {
+                *dst = x * ts;
+            }
+        }
+        // Ac·Ts may overflow for extreme but finite input.
+        if m.iter().any(|x| !x.is_finite()) {
+            return Err(ZohError::Overflow {
+                norm_ts: f64::INFINITY,
+            });
+        }
+        self.expm.compute()?;
+
+        let e = &self.expm.u;
+        for (j, col) in a
+            .as_mut_slice()
+            .chunks_exact_mut(nx.max(1))
+            .take(nx)
+            .enumerate()
+        {
+            col.copy_from_slice(&e[j * n..j * n + nx]);
+        }
+        for (j, col) in b
+            .as_mut_slice()
+            .chunks_exact_mut(nx.max(1))
+            .take(nu)
+            .enumerate()
+        {
+            col.copy_from_slice(&e[(nx + j) * n..(nx + j) * n + nx]);
+        }
+        Ok(())
+    }
+}
+
+fn check_square(what: &'static str, m: &DMatrix<f64>) -> Result<(), ZohError> {
+    if m.is_square() {
+        Ok(())
+    } else {
+        Err(ZohError::NotSquare {
+            what,
+            rows: m.nrows(),
+            cols: m.ncols(),
+        })
+    }
+}
+
+/// `(nx, nu)` implied by `ac` (square) and `bc` (its columns).
+fn sizes(ac: &DMatrix<f64>, bc: &DMatrix<f64>) -> Result<(usize, usize), ZohError> {
+    check_square("ac", ac)?;
+    let (nx, nu) = (ac.nrows(), bc.ncols());
+    check_shape("bc", bc, (nx, nu))?;
+    Ok((nx, nu))
+}
+
+#[cfg(test)]
+mod tests;

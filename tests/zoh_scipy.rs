@@ -1,0 +1,264 @@
+//! `recede_zoh::expm` and the ZOH blocks against SciPy's `scipy.linalg.expm`.
+//!
+//! Needs the project's Python environment (`make test` creates `.venv`); the test fails,
+//! rather than skips, when it is missing.
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use recede_zoh::nalgebra::{DMatrix, DVector};
+use recede_zoh::{discretize_affine, expm};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+/// Frobenius ‖ours − scipy‖ / ‖scipy‖. Both are backward-stable scaling-and-squaring codes
+/// choosing the same (m, s); they differ by rounding in the products and the solve, which the
+/// condition number of e^M (up to ≈ ‖M‖ ≈ 1e4 for the stiff family) amplifies from
+/// u = 1.1e-16. Measured worst: 3.5e-13 (stiff, n = 12), where both codes are ~3e-13 from the
+/// exponential computed in 60-digit arithmetic; the ordinary and ZOH families agree to < 5e-15.
+/// 1e-12 keeps a 3× margin and still catches a wrong branch or a Padé coefficient off in its
+/// fifth digit.
+const TOL: f64 = 1e-12;
+
+fn python() -> PathBuf {
+    let candidates = std::env::var_os("VIRTUAL_ENV")
+        .map(|v| PathBuf::from(v).join("bin/python"))
+        .into_iter()
+        .chain([Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python")]);
+    for p in candidates {
+        if p.exists() {
+            return p;
+        }
+    }
+    panic!(
+        "no Python environment: neither $VIRTUAL_ENV/bin/python nor {}/.venv/bin/python exists; \
+         run `make test` (it creates the venv from python/requirements.txt)",
+        env!("CARGO_MANIFEST_DIR")
+    );
+}
+
+fn rows(m: &DMatrix<f64>) -> serde_json::Value {
+    serde_json::Value::from(
+        m.row_iter()
+            .map(|r| r.iter().copied().collect::<Vec<f64>>())
+            .collect::<Vec<_>>(),
+    )
+}
+
+fn from_rows(v: &serde_json::Value, n: usize) -> DMatrix<f64> {
+    let rows = v.as_array().expect("expm result is a list of rows");
+    assert_eq!(
+        rows.len(),
+        n,
+        "SciPy returned {} rows, expected {n}",
+        rows.len()
+    );
+    DMatrix::from_fn(n, n, |i, j| {
+        rows[i][j]
+            .as_f64()
+            .unwrap_or_else(|| panic!("SciPy returned a non-number at ({i}, {j}): {}", rows[i][j]))
+    })
+}
+
+/// Runs `python/reference/expm_ref.py` once on all matrices.
+fn scipy_expm(ms: &[DMatrix<f64>]) -> Vec<DMatrix<f64>> {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/reference/expm_ref.py");
+    let request = serde_json::json!({ "matrices": ms.iter().map(rows).collect::<Vec<_>>() });
+    let py = python();
+    let mut child = Command::new(&py)
+        .arg(&script)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("cannot run {}: {e}; run `make test`", py.display()));
+    child
+        .stdin
+        .take()
+        .expect("stdin is piped")
+        .write_all(request.to_string().as_bytes())
+        .expect("writing the request to expm_ref.py");
+    let out = child.wait_with_output().expect("waiting for expm_ref.py");
+    assert!(
+        out.status.success(),
+        "expm_ref.py failed ({}); is SciPy installed in the venv? run `make test`.\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let reply: serde_json::Value =
+        serde_json::from_slice(&out.stdout).expect("expm_ref.py prints JSON");
+    let results = reply["expm"].as_array().expect("reply has \"expm\"");
+    assert_eq!(results.len(), ms.len());
+    results
+        .iter()
+        .zip(ms)
+        .map(|(r, m)| from_rows(r, m.nrows()))
+        .collect()
+}
+
+fn uniform(rows: usize, cols: usize, rng: &mut ChaCha8Rng) -> DMatrix<f64> {
+    DMatrix::from_fn(rows, cols, |_, _| rng.random_range(-1.0..1.0))
+}
+
+fn norm1(m: &DMatrix<f64>) -> f64 {
+    m.column_iter().map(|c| c.abs().sum()).fold(0.0, f64::max)
+}
+
+fn with_norm(m: DMatrix<f64>, target: f64) -> DMatrix<f64> {
+    let n = norm1(&m);
+    m * (target / n)
+}
+
+/// Log-uniform in [lo, hi].
+fn log_uniform(lo: f64, hi: f64, rng: &mut ChaCha8Rng) -> f64 {
+    (rng.random_range(lo.ln()..hi.ln())).exp()
+}
+
+/// Well-conditioned non-orthogonal basis: I + 0.3·R/√n has cond ≲ 3.
+fn basis(n: usize, rng: &mut ChaCha8Rng) -> DMatrix<f64> {
+    DMatrix::identity(n, n) + uniform(n, n, rng) * (0.3 / (n as f64).sqrt())
+}
+
+/// One continuous linearization `(Ac, Bc, c)` with the mechanical structure
+/// `Ac = [[0, I], [K, D]]`, `Bc = [[0], [M⁻¹]]` of `nq` joints, plus the affine term.
+fn mechanical(nq: usize, rng: &mut ChaCha8Rng) -> (DMatrix<f64>, DMatrix<f64>, DVector<f64>) {
+    let nx = 2 * nq;
+    let mut ac = DMatrix::zeros(nx, nx);
+    ac.view_mut((0, nq), (nq, nq)).fill_with_identity();
+    ac.view_mut((nq, 0), (nq, nq))
+        .copy_from(&(uniform(nq, nq, rng) * 50.0));
+    ac.view_mut((nq, nq), (nq, nq))
+        .copy_from(&(uniform(nq, nq, rng) * 5.0));
+    let l = uniform(nq, nq, rng);
+    let minv = &l * l.transpose() * 20.0 + DMatrix::identity(nq, nq);
+    let mut bc = DMatrix::zeros(nx, nq);
+    bc.view_mut((nq, 0), (nq, nq)).copy_from(&minv);
+    let c = DVector::from_fn(nx, |_, _| rng.random_range(-1.0..1.0));
+    (ac, bc, c)
+}
+
+fn augmented(ac: &DMatrix<f64>, bc: &DMatrix<f64>, c: &DVector<f64>, ts: f64) -> DMatrix<f64> {
+    let (nx, nu) = (ac.nrows(), bc.ncols());
+    let n = nx + nu + 1;
+    let mut m = DMatrix::zeros(n, n);
+    m.view_mut((0, 0), (nx, nx)).copy_from(&(ac * ts));
+    m.view_mut((0, nx), (nx, nu)).copy_from(&(bc * ts));
+    m.view_mut((0, nx + nu), (nx, 1)).copy_from(&(c * ts));
+    m
+}
+
+#[test]
+fn expm_and_zoh_agree_with_scipy() {
+    let mut rng = ChaCha8Rng::seed_from_u64(0x5c19e);
+    let mut cases: Vec<(String, DMatrix<f64>)> = Vec::new();
+
+    // Ordinary: every size 2..=22, 1-norms 1e-3..8 (all Padé degrees, few squarings).
+    for n in 2..=22 {
+        for _ in 0..3 {
+            let norm = log_uniform(1e-3, 8.0, &mut rng);
+            cases.push((
+                format!("ordinary n={n} ‖M‖₁={norm:.3e}"),
+                with_norm(uniform(n, n, &mut rng), norm),
+            ));
+        }
+    }
+    // Large norm 1e2..1e3: degree 13 with 5..9 squarings. The skew-dominated half keeps
+    // e^M bounded; the general half has e^M up to ~e^{200}.
+    for n in (2..=22).step_by(2) {
+        let norm = log_uniform(1e2, 1e3, &mut rng);
+        let r = uniform(n, n, &mut rng);
+        let skew = &r - r.transpose() + uniform(n, n, &mut rng) * 0.05;
+        cases.push((
+            format!("large skew n={n} ‖M‖₁={norm:.0}"),
+            with_norm(skew, norm),
+        ));
+        let norm = log_uniform(1e2, 1e3, &mut rng);
+        // Shifted so the rightmost eigenvalue stays moderate and e^M finite.
+        let shift = DMatrix::identity(n, n) * norm * 0.2;
+        let general = with_norm(uniform(n, n, &mut rng), norm) - shift;
+        cases.push((
+            format!("large general n={n} ‖M‖₁={:.0}", norm1(&general)),
+            general,
+        ));
+    }
+    // Stiff: eigenvalues −1e-3 … −1e4 (7 decades) in a well-conditioned non-orthogonal basis.
+    for n in [2, 5, 8, 12, 16, 22] {
+        let v = basis(n, &mut rng);
+        let v_inv = v.clone().try_inverse().expect("basis is well conditioned");
+        let lambdas = DVector::from_fn(n, |i, _| {
+            -(10f64).powf(-3.0 + 7.0 * i as f64 / (n - 1) as f64)
+        });
+        let m = &v * DMatrix::from_diagonal(&lambdas) * &v_inv;
+        cases.push((format!("stiff n={n} ‖M‖₁={:.1e}", norm1(&m)), m));
+    }
+    // Augmented ZOH matrices of mechanical linearizations, nq = 1..7 (up to Panda's 22×22).
+    let mut zoh_cases = Vec::new();
+    for nq in 1..=7 {
+        for &ts in &[0.001, 0.005, 0.02, 0.1] {
+            let (ac, bc, c) = mechanical(nq, &mut rng);
+            let m = augmented(&ac, &bc, &c, ts);
+            cases.push((format!("zoh nq={nq} ts={ts} ‖M‖₁={:.2e}", norm1(&m)), m));
+            zoh_cases.push((cases.len() - 1, ac, bc, c, ts));
+        }
+    }
+
+    let matrices: Vec<DMatrix<f64>> = cases.iter().map(|(_, m)| m.clone()).collect();
+    let reference = scipy_expm(&matrices);
+
+    let mut failures = Vec::new();
+    let mut worst = (0.0f64, String::new());
+    for ((label, m), want) in cases.iter().zip(&reference) {
+        assert!(
+            want.iter().all(|x| x.is_finite()),
+            "{label}: SciPy result not finite"
+        );
+        let got = expm(m).unwrap_or_else(|e| panic!("{label}: {e}"));
+        let err = (&got - want).norm() / want.norm();
+        if err > worst.0 {
+            worst = (err, label.clone());
+        }
+        if err.is_nan() || err >= TOL {
+            failures.push(format!("{label}: relative error {err:.3e}"));
+        }
+    }
+    // The ZOH API returns exactly the blocks [[A, B, d]] of SciPy's exponential.
+    for (k, ac, bc, c, ts) in &zoh_cases {
+        let (nx, nu) = (ac.nrows(), bc.ncols());
+        let z = discretize_affine(ac, bc, c, *ts).expect("valid ZOH input");
+        let want = &reference[*k];
+        let mut got = DMatrix::zeros(nx, nx + nu + 1);
+        got.view_mut((0, 0), (nx, nx)).copy_from(&z.a);
+        got.view_mut((0, nx), (nx, nu)).copy_from(&z.b);
+        got.view_mut((0, nx + nu), (nx, 1)).copy_from(&z.d);
+        let want_top = want.rows(0, nx).into_owned();
+        let err = (&got - &want_top).norm() / want_top.norm();
+        if err.is_nan() || err >= TOL {
+            failures.push(format!(
+                "{}: ZOH blocks relative error {err:.3e}",
+                cases[*k].0
+            ));
+        }
+        // Bottom rows are [0, I, 0; 0, 0, 1] up to SciPy's rounding.
+        let bottom = want.rows(nx, nu + 1).into_owned();
+        let mut ideal = DMatrix::zeros(nu + 1, nx + nu + 1);
+        ideal
+            .view_mut((0, nx), (nu + 1, nu + 1))
+            .fill_with_identity();
+        assert!(
+            (bottom - ideal).amax() < 1e-12,
+            "{}: SciPy bottom block",
+            cases[*k].0
+        );
+    }
+    eprintln!(
+        "{} matrices vs SciPy: worst relative error {:.3e} ({})",
+        cases.len(),
+        worst.0,
+        worst.1
+    );
+    assert!(
+        failures.is_empty(),
+        "disagreement with SciPy (tol {TOL:e}):\n{}",
+        failures.join("\n")
+    );
+}
