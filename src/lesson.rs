@@ -94,7 +94,9 @@ pub struct LessonReport {
 }
 
 fn rows<S: serde::Serializer>(m: &DMatrix<f64>, s: S) -> Result<S::Ok, S::Error> {
-    let rows: Vec<Vec<f64>> = (0..m.nrows()).map(|i| m.row(i).iter().copied().collect()).collect();
+    let rows: Vec<Vec<f64>> = (0..m.nrows())
+        .map(|i| m.row(i).iter().copied().collect())
+        .collect();
     rows.serialize(s)
 }
 
@@ -102,7 +104,11 @@ fn rows<S: serde::Serializer>(m: &DMatrix<f64>, s: S) -> Result<S::Ok, S::Error>
 #[derive(Debug, thiserror::Error)]
 pub enum LessonError {
     #[error("{what} = {value}: {requirement}")]
-    Setting { what: &'static str, value: String, requirement: &'static str },
+    Setting {
+        what: &'static str,
+        value: String,
+        requirement: &'static str,
+    },
     #[error(transparent)]
     Model(#[from] recede_robot::DynamicsError),
     #[error(transparent)]
@@ -124,22 +130,42 @@ impl LessonSettings {
             if v.is_finite() && v > 0.0 {
                 Ok(())
             } else {
-                Err(LessonError::Setting { what, value: v.to_string(), requirement: "must be finite and > 0" })
+                Err(LessonError::Setting {
+                    what,
+                    value: v.to_string(),
+                    requirement: "must be finite and > 0",
+                })
             }
         };
         positive("ts", self.ts)?;
         positive("inertia", self.inertia)?;
         positive("duration", self.duration)?;
         if self.horizon == 0 {
-            return Err(LessonError::Setting { what: "horizon", value: "0".into(), requirement: "must be >= 1" });
+            return Err(LessonError::Setting {
+                what: "horizon",
+                value: "0".into(),
+                requirement: "must be >= 1",
+            });
         }
-        for (what, v) in [("x0[0]", self.x0[0]), ("x0[1]", self.x0[1]), ("target", self.target)] {
+        for (what, v) in [
+            ("x0[0]", self.x0[0]),
+            ("x0[1]", self.x0[1]),
+            ("target", self.target),
+        ] {
             if !v.is_finite() {
-                return Err(LessonError::Setting { what, value: v.to_string(), requirement: "must be finite" });
+                return Err(LessonError::Setting {
+                    what,
+                    value: v.to_string(),
+                    requirement: "must be finite",
+                });
             }
         }
         if self.steps() == 0 {
-            return Err(LessonError::Setting { what: "duration", value: self.duration.to_string(), requirement: "must cover at least one period ts" });
+            return Err(LessonError::Setting {
+                what: "duration",
+                value: self.duration.to_string(),
+                requirement: "must cover at least one period ts",
+            });
         }
         Ok(())
     }
@@ -175,7 +201,12 @@ pub fn run(settings: &LessonSettings) -> Result<LessonReport, LessonError> {
         .iter()
         .zip(&closed.inputs)
         .enumerate()
-        .map(|(k, (x, u))| Sample { t: k as f64 * settings.ts, q: x[0], qdot: x[1], u: u[0] })
+        .map(|(k, (x, u))| Sample {
+            t: k as f64 * settings.ts,
+            q: x[0],
+            qdot: x[1],
+            u: u[0],
+        })
         .collect();
     // The double integrator rests at [target, 0] with u = 0: the lesson's §6 applies to the
     // deviation from it.
@@ -185,7 +216,13 @@ pub fn run(settings: &LessonSettings) -> Result<LessonReport, LessonError> {
         .map(|x| DVector::from_vec(vec![x[0] - settings.target, x[1]]))
         .collect();
     let v0 = mpc.value(&deviations[0], None, None)?;
-    let lyapunov = check_lyapunov_decrease(&mpc, &weights, &deviations, &closed.inputs, 1e-9 * v0.max(1e-12))?;
+    let lyapunov = check_lyapunov_decrease(
+        &mpc,
+        &weights,
+        &deviations,
+        &closed.inputs,
+        1e-9 * v0.max(1e-12),
+    )?;
     Ok(LessonReport {
         settings: settings.clone(),
         steps,

@@ -20,6 +20,8 @@ enum Command {
     Robots(commands::robots::RobotsArgs),
     /// M, C, g and the linearization (Ac, Bc, c) and its ZOH (A, B) at one point.
     Linearize(commands::linearize::LinearizeArgs),
+    /// Closed-loop tracking of joint references on an arm (LTV condensed MPC).
+    Track(commands::track::TrackArgs),
 }
 
 fn main() {
@@ -28,6 +30,7 @@ fn main() {
         Command::Lesson(args) => commands::lesson::run(args),
         Command::Robots(args) => commands::robots::run(args),
         Command::Linearize(args) => commands::linearize::run(args),
+        Command::Track(args) => commands::track::run(args),
     };
     if let Err(error) = outcome {
         eprintln!("error: {error:#}");

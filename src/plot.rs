@@ -16,6 +16,8 @@ pub struct Series<'a> {
 /// A panel: a y-axis label and its curves.
 pub struct Panel<'a> {
     pub y_label: String,
+    /// Logarithmic y axis (values must be > 0).
+    pub log_scale: bool,
     pub series: Vec<Series<'a>>,
 }
 
@@ -44,18 +46,30 @@ fn range_of<'a>(values: impl Iterator<Item = &'a f64>) -> (f64, f64) {
     if !lo.is_finite() {
         return (-1.0, 1.0);
     }
-    let pad = if hi > lo { 0.05 * (hi - lo) } else { 0.5 * lo.abs().max(1e-9) };
+    let pad = if hi > lo {
+        0.05 * (hi - lo)
+    } else {
+        0.5 * lo.abs().max(1e-9)
+    };
     (lo - pad, hi + pad)
 }
 
 type PlotResult = Result<(), Box<dyn std::error::Error + Send + Sync>>;
 
-fn boxed<E: std::error::Error + Send + Sync + 'static>(e: E) -> Box<dyn std::error::Error + Send + Sync> {
+fn boxed<E: std::error::Error + Send + Sync + 'static>(
+    e: E,
+) -> Box<dyn std::error::Error + Send + Sync> {
     Box::new(e)
 }
 
 /// Stacked panels against time `t` [s], one PNG of `width × (height per panel)` pixels.
-pub fn time_series(path: &Path, title: &str, panels: &[Panel<'_>], width: u32, panel_height: u32) -> PlotResult {
+pub fn time_series(
+    path: &Path,
+    title: &str,
+    panels: &[Panel<'_>],
+    width: u32,
+    panel_height: u32,
+) -> PlotResult {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir)?;
     }
@@ -66,23 +80,51 @@ pub fn time_series(path: &Path, title: &str, panels: &[Panel<'_>], width: u32, p
     let areas = root.split_evenly((panels.len(), 1));
     for (panel, area) in panels.iter().zip(areas.iter()) {
         let (t0, t1) = range_of(panel.series.iter().flat_map(|s| s.t.iter()));
-        let (y0, y1) = range_of(panel.series.iter().flat_map(|s| s.y.iter()));
+        // A log axis is drawn as log10(y) on a linear axis, labelled as powers of ten.
+        let transform = |y: f64| {
+            if panel.log_scale {
+                if y > 0.0 {
+                    y.log10()
+                } else {
+                    f64::NAN
+                }
+            } else {
+                y
+            }
+        };
+        let ys: Vec<Vec<f64>> = panel
+            .series
+            .iter()
+            .map(|s| s.y.iter().map(|&y| transform(y)).collect())
+            .collect();
+        let (y0, y1) = range_of(ys.iter().flatten());
         let mut chart = ChartBuilder::on(area)
             .margin(8)
             .x_label_area_size(30)
             .y_label_area_size(70)
             .build_cartesian_2d(t0..t1, y0..y1)
             .map_err(boxed)?;
+        let power_of_ten = |v: &f64| format!("1e{v:.0}");
+        let plain = |v: &f64| format!("{v:.3}");
         chart
             .configure_mesh()
             .x_desc("t [s]")
             .y_desc(panel.y_label.as_str())
+            .y_label_formatter(if panel.log_scale {
+                &power_of_ten
+            } else {
+                &plain
+            })
             .light_line_style(RGBColor(235, 235, 235))
             .draw()
             .map_err(boxed)?;
-        for s in &panel.series {
+        for (s, y) in panel.series.iter().zip(&ys) {
             let color = palette(s.color);
-            let points = s.t.iter().copied().zip(s.y.iter().copied()).filter(|(_, y)| y.is_finite());
+            let points =
+                s.t.iter()
+                    .copied()
+                    .zip(y.iter().copied())
+                    .filter(|(_, y)| y.is_finite());
             let drawn = if s.dashed {
                 chart.draw_series(DashedLineSeries::new(points, 6, 4, color.stroke_width(1)))
             } else {
@@ -90,7 +132,9 @@ pub fn time_series(path: &Path, title: &str, panels: &[Panel<'_>], width: u32, p
             }
             .map_err(boxed)?;
             if !s.label.is_empty() {
-                drawn.label(s.label.clone()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2)));
+                drawn.label(s.label.clone()).legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
+                });
             }
         }
         if panel.series.iter().any(|s| !s.label.is_empty()) {
@@ -109,7 +153,13 @@ pub fn time_series(path: &Path, title: &str, panels: &[Panel<'_>], width: u32, p
 }
 
 /// A histogram of `values` with `bins` equal bins.
-pub fn histogram(path: &Path, title: &str, x_label: &str, values: &[f64], bins: usize) -> PlotResult {
+pub fn histogram(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    values: &[f64],
+    bins: usize,
+) -> PlotResult {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir)?;
     }
@@ -131,7 +181,12 @@ pub fn histogram(path: &Path, title: &str, x_label: &str, values: &[f64], bins: 
         .y_label_area_size(60)
         .build_cartesian_2d(lo..hi, 0u32..(top + top / 10 + 1))
         .map_err(boxed)?;
-    chart.configure_mesh().x_desc(x_label).y_desc("count").draw().map_err(boxed)?;
+    chart
+        .configure_mesh()
+        .x_desc(x_label)
+        .y_desc("count")
+        .draw()
+        .map_err(boxed)?;
     chart
         .draw_series(counts.iter().enumerate().map(|(i, &c)| {
             let x0 = lo + i as f64 * width;

@@ -14,7 +14,10 @@ pub enum RobotSpec {
     /// A registry robot by name.
     Named(String),
     /// Any URDF by path, with joints to lock.
-    Urdf { path: PathBuf, locked: Vec<(String, f64)> },
+    Urdf {
+        path: PathBuf,
+        locked: Vec<(String, f64)>,
+    },
 }
 
 /// A loaded robot.
@@ -41,9 +44,19 @@ pub enum SetupError {
     #[error(transparent)]
     Pinocchio(#[from] recede_pinocchio::PinocchioError),
     #[error("robot `{robot}`: home has {got} values but the model has {expected} joints")]
-    HomeSize { robot: String, expected: usize, got: usize },
+    HomeSize {
+        robot: String,
+        expected: usize,
+        got: usize,
+    },
     #[error("robot `{robot}`: home position {value} of joint {joint} is outside its limits [{lower}, {upper}]")]
-    HomeOutsideLimits { robot: String, joint: String, value: f64, lower: f64, upper: f64 },
+    HomeOutsideLimits {
+        robot: String,
+        joint: String,
+        value: f64,
+        lower: f64,
+        upper: f64,
+    },
 }
 
 /// example-robot-data's `robots/` directory: `$RECEDE_ROBOT_DATA`, else asked from the installed
@@ -65,7 +78,10 @@ pub fn entry_urdf(entry: &RobotEntry) -> Result<PathBuf, SetupError> {
 }
 
 /// Load the urdf-rs model of `spec` (no Python needed for project URDFs or URDF paths).
-pub fn load(spec: &RobotSpec, extra_overrides: &[LimitOverride]) -> Result<LoadedRobot, SetupError> {
+pub fn load(
+    spec: &RobotSpec,
+    extra_overrides: &[LimitOverride],
+) -> Result<LoadedRobot, SetupError> {
     match spec {
         RobotSpec::Named(name) => {
             let registry = Registry::builtin()?;
@@ -75,7 +91,11 @@ pub fn load(spec: &RobotSpec, extra_overrides: &[LimitOverride]) -> Result<Loade
             options.limit_overrides.extend_from_slice(extra_overrides);
             let model = RobotModel::from_urdf_file(&urdf, &options)?;
             if entry.home.len() != model.dof() {
-                return Err(SetupError::HomeSize { robot: name.clone(), expected: model.dof(), got: entry.home.len() });
+                return Err(SetupError::HomeSize {
+                    robot: name.clone(),
+                    expected: model.dof(),
+                    got: entry.home.len(),
+                });
             }
             for (joint, &value) in model.joints.iter().zip(&entry.home) {
                 if value < joint.limits.lower || value > joint.limits.upper {
@@ -98,12 +118,20 @@ pub fn load(spec: &RobotSpec, extra_overrides: &[LimitOverride]) -> Result<Loade
             })
         }
         RobotSpec::Urdf { path, locked } => {
-            let options = LoadOptions { locked: locked.clone(), limit_overrides: extra_overrides.to_vec() };
+            let options = LoadOptions {
+                locked: locked.clone(),
+                limit_overrides: extra_overrides.to_vec(),
+            };
             let model = RobotModel::from_urdf_file(path, &options)?;
             let home = DVector::from_iterator(
                 model.dof(),
                 // Zero, or the nearest point of the position range when zero is outside it.
-                model.joints.iter().map(|j| 0.0f64.clamp(j.limits.lower.min(j.limits.upper), j.limits.upper.max(j.limits.lower))),
+                model.joints.iter().map(|j| {
+                    0.0f64.clamp(
+                        j.limits.lower.min(j.limits.upper),
+                        j.limits.upper.max(j.limits.lower),
+                    )
+                }),
             );
             Ok(LoadedRobot {
                 name: model.name.clone(),
@@ -111,7 +139,10 @@ pub fn load(spec: &RobotSpec, extra_overrides: &[LimitOverride]) -> Result<Loade
                 model,
                 entry: None,
                 home,
-                reference: ReferenceDefaults { amplitude: 0.3, frequency: 0.5 },
+                reference: ReferenceDefaults {
+                    amplitude: 0.3,
+                    frequency: 0.5,
+                },
             })
         }
     }
@@ -127,8 +158,13 @@ pub fn parse_locks(text: &str) -> Result<Vec<(String, f64)>, String> {
     text.split(',')
         .filter(|s| !s.trim().is_empty())
         .map(|item| {
-            let (name, value) = item.split_once('=').ok_or_else(|| format!("`{item}` is not NAME=VALUE"))?;
-            let value: f64 = value.trim().parse().map_err(|_| format!("`{value}` (joint {name}) is not a number"))?;
+            let (name, value) = item
+                .split_once('=')
+                .ok_or_else(|| format!("`{item}` is not NAME=VALUE"))?;
+            let value: f64 = value
+                .trim()
+                .parse()
+                .map_err(|_| format!("`{value}` (joint {name}) is not a number"))?;
             if !value.is_finite() {
                 return Err(format!("lock value of joint {name} is not finite"));
             }
@@ -141,6 +177,10 @@ pub fn parse_locks(text: &str) -> Result<Vec<(String, f64)>, String> {
 pub fn display_path(path: &Path) -> String {
     std::env::current_dir()
         .ok()
-        .and_then(|cwd| path.strip_prefix(&cwd).ok().map(|p| p.display().to_string()))
+        .and_then(|cwd| {
+            path.strip_prefix(&cwd)
+                .ok()
+                .map(|p| p.display().to_string())
+        })
         .unwrap_or_else(|| path.display().to_string())
 }

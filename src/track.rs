@@ -43,9 +43,42 @@ pub struct TrackWeights {
 }
 
 impl TrackWeights {
+    /// Position and velocity weights on every joint; torque weights `torque / effort_i²`, so
+    /// that each joint pays the same for the same fraction of its effort limit (a joint without
+    /// a finite effort limit is weighted as if its limit were 1 N·m).
+    pub fn normalized(
+        model: &recede_robot::RobotModel,
+        position: f64,
+        velocity: f64,
+        torque: f64,
+    ) -> Self {
+        let dof = model.dof();
+        let torque = model
+            .joints
+            .iter()
+            .map(|j| {
+                let e = j.limits.effort;
+                if e.is_finite() && e > 0.0 {
+                    torque / (e * e)
+                } else {
+                    torque
+                }
+            })
+            .collect();
+        Self {
+            position: vec![position; dof],
+            velocity: vec![velocity; dof],
+            torque,
+        }
+    }
+
     /// The same three weights on every one of `dof` joints.
     pub fn uniform(dof: usize, position: f64, velocity: f64, torque: f64) -> Self {
-        Self { position: vec![position; dof], velocity: vec![velocity; dof], torque: vec![torque; dof] }
+        Self {
+            position: vec![position; dof],
+            velocity: vec![velocity; dof],
+            torque: vec![torque; dof],
+        }
     }
 }
 
@@ -118,25 +151,63 @@ impl<D: Dynamics> LtvTracker<D> {
     ) -> Result<Self, TrackError> {
         let nv = model.nv();
         if horizon == 0 {
-            return Err(TrackError::Setting { what: "horizon", message: "must be >= 1".into() });
+            return Err(TrackError::Setting {
+                what: "horizon",
+                message: "must be >= 1".into(),
+            });
         }
         if nominal.len() < horizon + 1 {
-            return Err(TrackError::Setting { what: "nominal", message: format!("needs at least horizon + 1 = {} nodes, has {}", horizon + 1, nominal.len()) });
+            return Err(TrackError::Setting {
+                what: "nominal",
+                message: format!(
+                    "needs at least horizon + 1 = {} nodes, has {}",
+                    horizon + 1,
+                    nominal.len()
+                ),
+            });
         }
-        for (what, w) in [("position weights", &weights.position), ("velocity weights", &weights.velocity), ("torque weights", &weights.torque)] {
+        for (what, w) in [
+            ("position weights", &weights.position),
+            ("velocity weights", &weights.velocity),
+            ("torque weights", &weights.torque),
+        ] {
             if w.len() != nv {
-                return Err(TrackError::Setting { what, message: format!("expected {nv} values (one per joint), got {}", w.len()) });
+                return Err(TrackError::Setting {
+                    what,
+                    message: format!("expected {nv} values (one per joint), got {}", w.len()),
+                });
             }
         }
-        let points: Vec<_> = (0..nominal.len()).map(|k| (nominal.q[k].clone(), nominal.v[k].clone(), nominal.a[k].clone())).collect();
+        let points: Vec<_> = (0..nominal.len())
+            .map(|k| {
+                (
+                    nominal.q[k].clone(),
+                    nominal.v[k].clone(),
+                    nominal.a[k].clone(),
+                )
+            })
+            .collect();
         let tau_star = model.rnea_batch(&points)?;
-        let q = DMatrix::from_diagonal(&DVector::from_iterator(2 * nv, weights.position.iter().chain(&weights.velocity).copied()));
+        let q = DMatrix::from_diagonal(&DVector::from_iterator(
+            2 * nv,
+            weights.position.iter().chain(&weights.velocity).copied(),
+        ));
         let r = DMatrix::from_diagonal(&DVector::from_row_slice(&weights.torque));
         let mut zoh = recede_zoh::Zoh::new(2 * nv, nv);
         let zero_c = DVector::zeros(2 * nv);
         let mut stages = VecDeque::with_capacity(horizon + 1);
         for j in 0..horizon {
-            stages.push_back(Self::stage(&mut model, &mut zoh, &zero_c, &nominal, &tau_star, j, substeps, use_defect, &mut StepTiming::default())?);
+            stages.push_back(Self::stage(
+                &mut model,
+                &mut zoh,
+                &zero_c,
+                &nominal,
+                &tau_star,
+                j,
+                substeps,
+                use_defect,
+                &mut StepTiming::default(),
+            )?);
         }
         let p = match terminal {
             Terminal::Q => q.clone(),
@@ -177,13 +248,19 @@ impl<D: Dynamics> LtvTracker<D> {
         let nv = model.nv();
         let start = Instant::now();
         let lin = model.linearize(&nominal.q[j], &nominal.v[j], &tau_star[j])?;
-        let d = if use_defect { discrete_defect(model, nominal, j, &tau_star[j], substeps)? } else { DVector::zeros(2 * nv) };
+        let d = if use_defect {
+            discrete_defect(model, nominal, j, &tau_star[j], substeps)?
+        } else {
+            DVector::zeros(2 * nv)
+        };
         let linearized = Instant::now();
         let mut a = DMatrix::zeros(2 * nv, 2 * nv);
         let mut b = DMatrix::zeros(2 * nv, nv);
         let mut d_zoh = DVector::zeros(2 * nv);
         // c = f(x*, τ*) − ẋ* vanishes at the node (τ* = RNEA): its ZOH image is zero.
-        zoh.discretize_affine_into(&lin.ac, &lin.bc, zero_c, nominal.ts, &mut a, &mut b, &mut d_zoh)?;
+        zoh.discretize_affine_into(
+            &lin.ac, &lin.bc, zero_c, nominal.ts, &mut a, &mut b, &mut d_zoh,
+        )?;
         timing.linearize_us += (linearized - start).as_secs_f64() * 1e6;
         timing.zoh_us += linearized.elapsed().as_secs_f64() * 1e6;
         Ok(Stage { a, b, d })
@@ -214,7 +291,8 @@ impl<D: Dynamics> LtvTracker<D> {
         let dq = self.model.difference(&self.nominal.q[k], &q)?;
         let mut dx = DVector::zeros(2 * nv);
         dx.rows_mut(0, nv).copy_from(&dq);
-        dx.rows_mut(nv, nv).copy_from(&(x.rows(nq, nv) - &self.nominal.v[k]));
+        dx.rows_mut(nv, nv)
+            .copy_from(&(x.rows(nq, nv) - &self.nominal.v[k]));
         Ok(dx)
     }
 
@@ -222,7 +300,17 @@ impl<D: Dynamics> LtvTracker<D> {
         // Stage window must be k … k+N−1.
         while self.next_node < k + self.mpc.horizon() - 1 {
             let j = self.next_node + 1;
-            let stage = Self::stage(&mut self.model, &mut self.zoh, &self.zero_c, &self.nominal, &self.tau_star, j, self.substeps, self.use_defect, &mut self.timing)?;
+            let stage = Self::stage(
+                &mut self.model,
+                &mut self.zoh,
+                &self.zero_c,
+                &self.nominal,
+                &self.tau_star,
+                j,
+                self.substeps,
+                self.use_defect,
+                &mut self.timing,
+            )?;
             self.stages.pop_front();
             self.stages.push_back(stage);
             self.next_node = j;
@@ -230,10 +318,21 @@ impl<D: Dynamics> LtvTracker<D> {
         Ok(())
     }
 
-    fn control_step(&mut self, k: usize, x: &DVector<f64>, u: &mut DVector<f64>) -> Result<(), TrackError> {
+    fn control_step(
+        &mut self,
+        k: usize,
+        x: &DVector<f64>,
+        u: &mut DVector<f64>,
+    ) -> Result<(), TrackError> {
         self.timing = StepTiming::default();
         if k >= self.max_steps() {
-            return Err(TrackError::Setting { what: "step", message: format!("step {k} is past the nominal's end ({} steps)", self.max_steps()) });
+            return Err(TrackError::Setting {
+                what: "step",
+                message: format!(
+                    "step {k} is past the nominal's end ({} steps)",
+                    self.max_steps()
+                ),
+            });
         }
         if self.open_loop {
             u.copy_from(&self.tau_star[k]);
@@ -260,7 +359,13 @@ impl<D: Dynamics> Controller for LtvTracker<D> {
         0
     }
 
-    fn control(&mut self, k: usize, x: &DVector<f64>, _reference: &[DVector<f64>], u: &mut DVector<f64>) -> Result<(), LoopError> {
+    fn control(
+        &mut self,
+        k: usize,
+        x: &DVector<f64>,
+        _reference: &[DVector<f64>],
+        u: &mut DVector<f64>,
+    ) -> Result<(), LoopError> {
         self.control_step(k, x, u).map_err(LoopError::controller)
     }
 }
@@ -273,7 +378,9 @@ pub struct Gaussian {
 impl Gaussian {
     pub fn new(seed: u64) -> Self {
         use rand::SeedableRng;
-        Self { rng: rand_chacha::ChaCha8Rng::seed_from_u64(seed) }
+        Self {
+            rng: rand_chacha::ChaCha8Rng::seed_from_u64(seed),
+        }
     }
 
     /// One sample of N(0, 1).
@@ -299,9 +406,20 @@ pub struct TrackedPlant<D: Dynamics> {
 }
 
 impl<D: Dynamics> TrackedPlant<D> {
-    pub fn new(plant: RobotPlant<D>, noise_std: f64, random_disturbance_std: f64, seed: u64) -> Self {
+    pub fn new(
+        plant: RobotPlant<D>,
+        noise_std: f64,
+        random_disturbance_std: f64,
+        seed: u64,
+    ) -> Self {
         let constant_disturbance = plant.disturbance.clone();
-        Self { plant, noise_std, random_disturbance_std, constant_disturbance, gaussian: Gaussian::new(seed) }
+        Self {
+            plant,
+            noise_std,
+            random_disturbance_std,
+            constant_disturbance,
+            gaussian: Gaussian::new(seed),
+        }
     }
 }
 
@@ -315,8 +433,15 @@ impl<D: Dynamics> Plant for TrackedPlant<D> {
     fn measure(&mut self, x: &mut DVector<f64>) -> Result<(), LoopError> {
         let (nq, nv) = (self.plant.dynamics.nq(), self.plant.dynamics.nv());
         if self.noise_std > 0.0 {
-            let dq = DVector::from_iterator(nv, (0..nv).map(|_| self.noise_std * self.gaussian.sample()));
-            let q = self.plant.dynamics.integrate(&self.plant.q, &dq).map_err(LoopError::plant)?;
+            let dq = DVector::from_iterator(
+                nv,
+                (0..nv).map(|_| self.noise_std * self.gaussian.sample()),
+            );
+            let q = self
+                .plant
+                .dynamics
+                .integrate(&self.plant.q, &dq)
+                .map_err(LoopError::plant)?;
             x.rows_mut(0, nq).copy_from(&q);
             for i in 0..nv {
                 x[nq + i] = self.plant.v[i] + self.noise_std * self.gaussian.sample();
@@ -330,7 +455,8 @@ impl<D: Dynamics> Plant for TrackedPlant<D> {
     fn apply(&mut self, u: &DVector<f64>) -> Result<(), LoopError> {
         if self.random_disturbance_std > 0.0 {
             for i in 0..self.plant.disturbance.len() {
-                self.plant.disturbance[i] = self.constant_disturbance[i] + self.random_disturbance_std * self.gaussian.sample();
+                self.plant.disturbance[i] = self.constant_disturbance[i]
+                    + self.random_disturbance_std * self.gaussian.sample();
             }
         }
         self.plant.step(u).map_err(LoopError::plant)
@@ -395,7 +521,12 @@ impl Scenario {
             reference: ReferenceKind::Sine,
             amplitude: 0.3,
             frequency: 0.5,
-            weights: TrackWeights::uniform(dof, DEFAULT_POSITION_WEIGHT, DEFAULT_VELOCITY_WEIGHT, DEFAULT_TORQUE_WEIGHT),
+            weights: TrackWeights::uniform(
+                dof,
+                DEFAULT_POSITION_WEIGHT,
+                DEFAULT_VELOCITY_WEIGHT,
+                DEFAULT_TORQUE_WEIGHT / 87.0_f64.powi(2),
+            ),
             terminal: Terminal::Q,
             use_defect: true,
             open_loop: false,
@@ -418,7 +549,11 @@ impl Scenario {
     /// Checks every setting; the message says what is wrong.
     pub fn validate(&self, dof: usize) -> Result<(), TrackError> {
         let bad = |what: &'static str, message: String| Err(TrackError::Setting { what, message });
-        let positive = [("ts", self.ts), ("duration", self.duration), ("mismatch", self.mismatch)];
+        let positive = [
+            ("ts", self.ts),
+            ("duration", self.duration),
+            ("mismatch", self.mismatch),
+        ];
         for (what, v) in positive {
             if !(v.is_finite() && v > 0.0) {
                 return bad(what, format!("{v} must be finite and > 0"));
@@ -449,14 +584,36 @@ impl Scenario {
             return bad("substeps", "must be >= 1".into());
         }
         if self.steps() == 0 {
-            return bad("duration", format!("{} s is shorter than one period ({} s)", self.duration, self.ts));
+            return bad(
+                "duration",
+                format!(
+                    "{} s is shorter than one period ({} s)",
+                    self.duration, self.ts
+                ),
+            );
         }
-        for (what, w, strict) in [("position weights", &self.weights.position, false), ("velocity weights", &self.weights.velocity, false), ("torque weights", &self.weights.torque, true)] {
+        for (what, w, strict) in [
+            ("position weights", &self.weights.position, false),
+            ("velocity weights", &self.weights.velocity, false),
+            ("torque weights", &self.weights.torque, true),
+        ] {
             if w.len() != dof {
-                return bad(what, format!("expected {dof} values (one per joint), got {}", w.len()));
+                return bad(
+                    what,
+                    format!("expected {dof} values (one per joint), got {}", w.len()),
+                );
             }
-            if let Some(x) = w.iter().find(|x| !x.is_finite() || **x < 0.0 || (strict && **x <= 0.0)) {
-                return bad(what, format!("{x} must be finite and {}", if strict { "> 0" } else { ">= 0" }));
+            if let Some(x) = w
+                .iter()
+                .find(|x| !x.is_finite() || **x < 0.0 || (strict && **x <= 0.0))
+            {
+                return bad(
+                    what,
+                    format!(
+                        "{x} must be finite and {}",
+                        if strict { "> 0" } else { ">= 0" }
+                    ),
+                );
             }
         }
         Ok(())
@@ -466,9 +623,9 @@ impl Scenario {
 /// Default weight on position deviation (per rad²).
 pub const DEFAULT_POSITION_WEIGHT: f64 = 1e4;
 /// Default weight on velocity deviation (per (rad/s)²).
-pub const DEFAULT_VELOCITY_WEIGHT: f64 = 1.0;
-/// Default weight on torque deviation (per (N·m)²).
-pub const DEFAULT_TORQUE_WEIGHT: f64 = 1e-3;
+pub const DEFAULT_VELOCITY_WEIGHT: f64 = 30.0;
+/// Default weight on torque deviation relative to the effort limit (per (τ/τ_max)²).
+pub const DEFAULT_TORQUE_WEIGHT: f64 = 50.0;
 
 /// The reference of a scenario as a nominal over `steps + horizon + 1` nodes, checked against
 /// the model's velocity and effort limits (positions are clipped by construction).
@@ -488,7 +645,11 @@ pub fn reference_nominal(
             let a = &sine.amplitude;
             let path = recede_robot::MinimumJerk {
                 waypoints: vec![home.clone(), home + a, home - a, home.clone()],
-                segment_duration: if scenario.frequency > 0.0 { 0.5 / scenario.frequency } else { f64::INFINITY },
+                segment_duration: if scenario.frequency > 0.0 {
+                    0.5 / scenario.frequency
+                } else {
+                    f64::INFINITY
+                },
             };
             NominalTrajectory::sample(dynamics, &path, scenario.ts, nodes)?
         }
@@ -496,7 +657,9 @@ pub fn reference_nominal(
     if let Some(excess) = first_limit_excess(model, dynamics, &nominal)? {
         return Err(TrackError::Setting {
             what: "reference",
-            message: format!("it leaves the robot's limits: {excess}; lower --amplitude or --frequency"),
+            message: format!(
+                "it leaves the robot's limits: {excess}; lower --amplitude or --frequency"
+            ),
         });
     }
     Ok(nominal)
@@ -532,7 +695,11 @@ impl Percentiles {
         let mut v = values.to_vec();
         v.sort_by(f64::total_cmp);
         let at = |p: f64| v[((p * (v.len() - 1) as f64).round() as usize).min(v.len() - 1)];
-        Self { median: at(0.5), p99: at(0.99), max: v[v.len() - 1] }
+        Self {
+            median: at(0.5),
+            p99: at(0.99),
+            max: v[v.len() - 1],
+        }
     }
 }
 
@@ -583,7 +750,13 @@ impl<C: Controller> Controller for Timed<'_, C> {
     fn horizon(&self) -> usize {
         self.inner.horizon()
     }
-    fn control(&mut self, k: usize, x: &DVector<f64>, reference: &[DVector<f64>], u: &mut DVector<f64>) -> Result<(), LoopError> {
+    fn control(
+        &mut self,
+        k: usize,
+        x: &DVector<f64>,
+        reference: &[DVector<f64>],
+        u: &mut DVector<f64>,
+    ) -> Result<(), LoopError> {
         let start = Instant::now();
         let out = self.inner.control(k, x, reference, u);
         self.last_us = start.elapsed().as_secs_f64() * 1e6;
@@ -605,25 +778,56 @@ pub fn run_tracking<M: Dynamics, P: Dynamics>(
     let dof = robot.dof();
     scenario.validate(dof)?;
     let steps = scenario.steps();
-    let mut tracker = LtvTracker::new(model, nominal, scenario.horizon, &scenario.weights, scenario.terminal, scenario.substeps, scenario.use_defect, scenario.open_loop)?;
+    let mut tracker = LtvTracker::new(
+        model,
+        nominal,
+        scenario.horizon,
+        &scenario.weights,
+        scenario.terminal,
+        scenario.substeps,
+        scenario.use_defect,
+        scenario.open_loop,
+    )?;
     let nominal = tracker.nominal().clone();
     let offset = DVector::from_element(dof, scenario.offset);
     let q0 = plant.integrate(&nominal.q[0], &offset)?;
-    let mut robot_plant = RobotPlant::new(plant, q0, nominal.v[0].clone(), scenario.ts, scenario.substeps)?;
+    let mut robot_plant = RobotPlant::new(
+        plant,
+        q0,
+        nominal.v[0].clone(),
+        scenario.ts,
+        scenario.substeps,
+    )?;
     robot_plant.disturbance = DVector::from_element(dof, scenario.disturbance);
-    let mut plant = TrackedPlant::new(robot_plant, scenario.noise, scenario.random_disturbance, scenario.seed);
+    let mut plant = TrackedPlant::new(
+        robot_plant,
+        scenario.noise,
+        scenario.random_disturbance,
+        scenario.seed,
+    );
 
     let nq = plant.plant.dynamics.nq();
     let mut log = TrackLog::default();
     let mut x = DVector::zeros(nq + dof);
     let mut u = DVector::zeros(dof);
-    let mut timed = Timed { inner: &mut tracker, last_us: 0.0 };
+    let mut timed = Timed {
+        inner: &mut tracker,
+        last_us: 0.0,
+    };
     for k in 0..steps {
         // The log records the true state, the controller sees the measured one.
         let q_true = plant.plant.q.clone();
         let v_true = plant.plant.v.clone();
-        plant.measure(&mut x).map_err(|e| TrackError::Setting { what: "plant", message: e.to_string() })?;
-        timed.control(k, &x, &[], &mut u).map_err(|e| TrackError::Setting { what: "controller", message: format!("step {k}: {e}") })?;
+        plant.measure(&mut x).map_err(|e| TrackError::Setting {
+            what: "plant",
+            message: e.to_string(),
+        })?;
+        timed
+            .control(k, &x, &[], &mut u)
+            .map_err(|e| TrackError::Setting {
+                what: "controller",
+                message: format!("step {k}: {e}"),
+            })?;
         let step_us = timed.last_us;
         let dq = plant.plant.dynamics.difference(&nominal.q[k], &q_true)?;
         log.t.push(k as f64 * scenario.ts);
@@ -634,16 +838,26 @@ pub fn run_tracking<M: Dynamics, P: Dynamics>(
         log.u.push(u.clone());
         log.step_us.push(step_us);
         log.timing.push(timed.inner.timing);
-        plant.apply(&u).map_err(|e| TrackError::Setting { what: "plant", message: format!("step {k}: {e}") })?;
+        plant.apply(&u).map_err(|e| TrackError::Setting {
+            what: "plant",
+            message: format!("step {k}: {e}"),
+        })?;
         progress(k);
     }
     let summary = summarize(robot, robot_name, &log, scenario);
     Ok((log, summary))
 }
 
-fn summarize(robot: &recede_robot::RobotModel, robot_name: &str, log: &TrackLog, scenario: &Scenario) -> TrackSummary {
+fn summarize(
+    robot: &recede_robot::RobotModel,
+    robot_name: &str,
+    log: &TrackLog,
+    scenario: &Scenario,
+) -> TrackSummary {
     let dof = robot.dof();
-    let settled: Vec<usize> = (0..log.t.len()).filter(|&k| log.t[k] >= scenario.settle_time - 1e-12).collect();
+    let settled: Vec<usize> = (0..log.t.len())
+        .filter(|&k| log.t[k] >= scenario.settle_time - 1e-12)
+        .collect();
     let mut max_err: f64 = 0.0;
     let mut rms = vec![0.0; dof];
     for &k in &settled {
@@ -659,8 +873,17 @@ fn summarize(robot: &recede_robot::RobotModel, robot_name: &str, log: &TrackLog,
     let mut max_torque_ratio: f64 = 0.0;
     let mut violations: Vec<Violation> = Vec::new();
     let mut note = |joint: &str, kind: &str, step: usize, value: f64, limit: f64| {
-        if !violations.iter().any(|v| v.joint == joint && v.kind == kind) {
-            violations.push(Violation { joint: joint.to_string(), kind: kind.to_string(), step, value, limit });
+        if !violations
+            .iter()
+            .any(|v| v.joint == joint && v.kind == kind)
+        {
+            violations.push(Violation {
+                joint: joint.to_string(),
+                kind: kind.to_string(),
+                step,
+                value,
+                limit,
+            });
         }
     };
     for k in 0..log.t.len() {
@@ -682,7 +905,8 @@ fn summarize(robot: &recede_robot::RobotModel, robot_name: &str, log: &TrackLog,
             }
         }
     }
-    let part = |f: fn(&StepTiming) -> f64| Percentiles::of(&log.timing.iter().map(f).collect::<Vec<_>>());
+    let part =
+        |f: fn(&StepTiming) -> f64| Percentiles::of(&log.timing.iter().map(f).collect::<Vec<_>>());
     TrackSummary {
         robot: robot_name.to_string(),
         dof,

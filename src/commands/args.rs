@@ -5,7 +5,9 @@ pub fn parse_list(text: &str) -> Result<Vec<f64>, String> {
     text.split(',')
         .map(|item| {
             let item = item.trim();
-            let value: f64 = item.parse().map_err(|_| format!("`{item}` is not a number"))?;
+            let value: f64 = item
+                .parse()
+                .map_err(|_| format!("`{item}` is not a number"))?;
             if value.is_finite() {
                 Ok(value)
             } else {
@@ -17,7 +19,10 @@ pub fn parse_list(text: &str) -> Result<Vec<f64>, String> {
 
 /// A finite number.
 pub fn parse_finite(text: &str) -> Result<f64, String> {
-    let value: f64 = text.trim().parse().map_err(|_| format!("`{text}` is not a number"))?;
+    let value: f64 = text
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{text}` is not a number"))?;
     if value.is_finite() {
         Ok(value)
     } else {
@@ -47,7 +52,10 @@ pub fn parse_non_negative(text: &str) -> Result<f64, String> {
 
 /// An integer ≥ 1.
 pub fn parse_horizon(text: &str) -> Result<usize, String> {
-    let value: usize = text.trim().parse().map_err(|_| format!("`{text}` is not a whole number"))?;
+    let value: usize = text
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{text}` is not a whole number"))?;
     if value >= 1 {
         Ok(value)
     } else {
@@ -58,7 +66,9 @@ pub fn parse_horizon(text: &str) -> Result<usize, String> {
 /// Exactly `n` finite numbers.
 pub fn parse_exact<const N: usize>(text: &str) -> Result<[f64; N], String> {
     let values = parse_list(text)?;
-    values.try_into().map_err(|v: Vec<f64>| format!("expected {N} comma-separated values, got {}", v.len()))
+    values
+        .try_into()
+        .map_err(|v: Vec<f64>| format!("expected {N} comma-separated values, got {}", v.len()))
 }
 
 /// Exactly two finite numbers, e.g. `q,qdot`.

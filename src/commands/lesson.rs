@@ -57,7 +57,9 @@ pub fn run(args: LessonArgs) -> Result<()> {
     };
     let report = lesson::run(&settings)?;
     if let Some(path) = &args.plot {
-        write_plot(&report, path).map_err(|e| anyhow::anyhow!("{e}")).with_context(|| format!("writing the plot {}", path.display()))?;
+        write_plot(&report, path)
+            .map_err(|e| anyhow::anyhow!("{e}"))
+            .with_context(|| format!("writing the plot {}", path.display()))?;
     }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
@@ -72,7 +74,16 @@ pub fn run(args: LessonArgs) -> Result<()> {
 
 fn matrix(m: &nalgebra::DMatrix<f64>) -> String {
     let rows: Vec<String> = (0..m.nrows())
-        .map(|i| format!("[{}]", m.row(i).iter().map(|v| format!("{v:.12}")).collect::<Vec<_>>().join(", ")))
+        .map(|i| {
+            format!(
+                "[{}]",
+                m.row(i)
+                    .iter()
+                    .map(|v| format!("{v:.12}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
+        })
         .collect();
     format!("[{}]", rows.join(", "))
 }
@@ -98,7 +109,10 @@ fn print_summary(report: &LessonReport) {
         report.steps
     );
     println!();
-    println!("  A     = {}   (ZOH of Ac = [[0, 1], [0, 0]])", matrix(&report.a));
+    println!(
+        "  A     = {}   (ZOH of Ac = [[0, 1], [0, 0]])",
+        matrix(&report.a)
+    );
     println!("  B     = {}", matrix(&report.b));
     println!("  K_N   = {}   (−S H⁻¹ F)", matrix(&report.k_n));
     println!("  K_∞   = {}   (LQR, DARE)", matrix(&report.k_lqr));
@@ -106,23 +120,41 @@ fn print_summary(report: &LessonReport) {
         "  K_N = K_∞: {}  (max |K_N − K_∞| = {:.3e}{})",
         if report.k_n_equals_k_lqr { "yes" } else { "no" },
         report.k_n_minus_k_lqr,
-        if matches!(s.terminal, Terminal::Q) { "; with P = Q they differ, --terminal dare makes them equal" } else { "" }
+        if matches!(s.terminal, Terminal::Q) {
+            "; with P = Q they differ, --terminal dare makes them equal"
+        } else {
+            ""
+        }
     );
     println!(
         "  Lyapunov decrease V_N(x+) − V_N(x) ≤ −ℓ(x, u) at every step: {} (worst margin {:.3e})",
-        if report.lyapunov_decrease_holds { "holds" } else { "does not hold" },
+        if report.lyapunov_decrease_holds {
+            "holds"
+        } else {
+            "does not hold"
+        },
         report.lyapunov_worst_margin
     );
     println!();
-    println!("  {:>6}  {:>12}  {:>12}  {:>12}", "t [s]", "q [rad]", "dq/dt [rad/s]", "u [N·m]");
+    println!(
+        "  {:>6}  {:>12}  {:>12}  {:>12}",
+        "t [s]", "q [rad]", "dq/dt [rad/s]", "u [N·m]"
+    );
     let n = report.trajectory.len();
-    let shown: Vec<usize> = if n <= 12 { (0..n).collect() } else { (0..6).chain(n - 5..n).collect() };
+    let shown: Vec<usize> = if n <= 12 {
+        (0..n).collect()
+    } else {
+        (0..6).chain(n - 5..n).collect()
+    };
     for (i, &k) in shown.iter().enumerate() {
         if i > 0 && k != shown[i - 1] + 1 {
             println!("  {:>6}  {:>12}  {:>12}  {:>12}", "⋮", "⋮", "⋮", "⋮");
         }
         let p = &report.trajectory[k];
-        println!("  {:>6.3}  {:>12.6}  {:>12.6}  {:>12.6}", p.t, p.q, p.qdot, p.u);
+        println!(
+            "  {:>6.3}  {:>12.6}  {:>12.6}  {:>12.6}",
+            p.t, p.q, p.qdot, p.u
+        );
     }
     println!(
         "  final state after {} s: q = {:.6} rad, q̇ = {:.6} rad/s",
@@ -132,26 +164,59 @@ fn print_summary(report: &LessonReport) {
     );
 }
 
-fn write_plot(report: &LessonReport, path: &std::path::Path) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
+fn write_plot(
+    report: &LessonReport,
+    path: &std::path::Path,
+) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
     let t: Vec<f64> = report.trajectory.iter().map(|p| p.t).collect();
     let target = report.settings.target;
     let panels = [
         Panel {
             y_label: "q [rad]".into(),
+            log_scale: false,
             series: vec![
-                Series { label: "q".into(), t: &t, y: report.trajectory.iter().map(|p| p.q).collect(), dashed: false, color: 0 },
-                Series { label: "target".into(), t: &t, y: vec![target; t.len()], dashed: true, color: 7 },
+                Series {
+                    label: "q".into(),
+                    t: &t,
+                    y: report.trajectory.iter().map(|p| p.q).collect(),
+                    dashed: false,
+                    color: 0,
+                },
+                Series {
+                    label: "target".into(),
+                    t: &t,
+                    y: vec![target; t.len()],
+                    dashed: true,
+                    color: 7,
+                },
             ],
         },
         Panel {
             y_label: "dq/dt [rad/s]".into(),
-            series: vec![Series { label: String::new(), t: &t, y: report.trajectory.iter().map(|p| p.qdot).collect(), dashed: false, color: 1 }],
+            log_scale: false,
+            series: vec![Series {
+                label: String::new(),
+                t: &t,
+                y: report.trajectory.iter().map(|p| p.qdot).collect(),
+                dashed: false,
+                color: 1,
+            }],
         },
         Panel {
             y_label: "u [N·m]".into(),
-            series: vec![Series { label: String::new(), t: &t, y: report.trajectory.iter().map(|p| p.u).collect(), dashed: false, color: 2 }],
+            log_scale: false,
+            series: vec![Series {
+                label: String::new(),
+                t: &t,
+                y: report.trajectory.iter().map(|p| p.u).collect(),
+                dashed: false,
+                color: 2,
+            }],
         },
     ];
-    let title = format!("1-DOF joint, receding-horizon MPC (N = {}, Ts = {} s)", report.settings.horizon, report.settings.ts);
+    let title = format!(
+        "1-DOF joint, receding-horizon MPC (N = {}, Ts = {} s)",
+        report.settings.horizon, report.settings.ts
+    );
     plot::time_series(path, &title, &panels, 900, 260)
 }

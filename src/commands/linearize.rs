@@ -28,22 +28,41 @@ pub struct LinearizeArgs {
     json: bool,
 }
 
-fn vector(name: &str, values: &Option<Vec<f64>>, default: DVector<f64>, joints: &[&str]) -> Result<DVector<f64>> {
+fn vector(
+    name: &str,
+    values: &Option<Vec<f64>>,
+    default: DVector<f64>,
+    joints: &[&str],
+) -> Result<DVector<f64>> {
     match values {
         None => Ok(default),
         Some(v) if v.len() == default.len() => Ok(DVector::from_row_slice(v)),
-        Some(v) => bail!("--{name} takes one value per DOF: {} values ({}), got {}", default.len(), joints.join(", "), v.len()),
+        Some(v) => bail!(
+            "--{name} takes one value per DOF: {} values ({}), got {}",
+            default.len(),
+            joints.join(", "),
+            v.len()
+        ),
     }
 }
 
 fn rows(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
-    (0..m.nrows()).map(|i| m.row(i).iter().copied().collect()).collect()
+    (0..m.nrows())
+        .map(|i| m.row(i).iter().copied().collect())
+        .collect()
 }
 
 fn print_matrix(name: &str, m: &DMatrix<f64>) {
     println!("{name} ({}×{}):", m.nrows(), m.ncols());
     for i in 0..m.nrows() {
-        println!("  {}", m.row(i).iter().map(|v| format!("{v:>11.4e}")).collect::<Vec<_>>().join(" "));
+        println!(
+            "  {}",
+            m.row(i)
+                .iter()
+                .map(|v| format!("{v:>11.4e}"))
+                .collect::<Vec<_>>()
+                .join(" ")
+        );
     }
 }
 
@@ -76,8 +95,19 @@ pub fn run(args: LinearizeArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&out)?);
         return Ok(());
     }
-    println!("{}: {} joints ({}), Ts = {} s", robot.name, n, names.join(", "), args.ts);
-    println!("q = {:?}\nv = {:?}\ntau = {:?}", theta.as_slice(), v.as_slice(), tau.as_slice());
+    println!(
+        "{}: {} joints ({}), Ts = {} s",
+        robot.name,
+        n,
+        names.join(", "),
+        args.ts
+    );
+    println!(
+        "q = {:?}\nv = {:?}\ntau = {:?}",
+        theta.as_slice(),
+        v.as_slice(),
+        tau.as_slice()
+    );
     print_matrix("M(q)", &m);
     print_matrix("C(q, v)", &c);
     println!("g(q) = {:?}", g.as_slice());

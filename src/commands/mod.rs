@@ -4,3 +4,4 @@ pub mod lesson;
 pub mod linearize;
 pub mod robot_args;
 pub mod robots;
+pub mod track;

@@ -20,7 +20,10 @@ impl RobotArgs {
     pub fn spec(&self) -> RobotSpec {
         match (&self.robot, &self.urdf) {
             (Some(name), _) => RobotSpec::Named(name.clone()),
-            (None, Some(path)) => RobotSpec::Urdf { path: path.clone(), locked: self.lock.clone().unwrap_or_default() },
+            (None, Some(path)) => RobotSpec::Urdf {
+                path: path.clone(),
+                locked: self.lock.clone().unwrap_or_default(),
+            },
             (None, None) => unreachable!("clap requires --robot or --urdf"),
         }
     }

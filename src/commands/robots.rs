@@ -18,10 +18,21 @@ pub fn run(args: RobotsArgs) -> Result<()> {
         let urdf = entry_urdf(entry);
         let loaded = load(&RobotSpec::Named(entry.name.clone()), &[]);
         let (dof, nq, status) = match &loaded {
-            Ok(robot) => (Some(robot.model.dof()), Some(robot.model.nq()), "ok".to_string()),
+            Ok(robot) => (
+                Some(robot.model.dof()),
+                Some(robot.model.nq()),
+                "ok".to_string(),
+            ),
             Err(e) => (None, None, e.to_string()),
         };
-        rows.push((entry, urdf.map(|p| display_path(&p)).unwrap_or_else(|e| format!("({e})")), dof, nq, status));
+        rows.push((
+            entry,
+            urdf.map(|p| display_path(&p))
+                .unwrap_or_else(|e| format!("({e})")),
+            dof,
+            nq,
+            status,
+        ));
     }
     if args.json {
         let out: Vec<_> = rows
@@ -36,10 +47,20 @@ pub fn run(args: RobotsArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&out)?);
         return Ok(());
     }
-    println!("{:<16} {:>4} {:>4}  {:<58}  urdf", "robot", "dof", "nq", "description");
+    println!(
+        "{:<16} {:>4} {:>4}  {:<58}  urdf",
+        "robot", "dof", "nq", "description"
+    );
     for (entry, urdf, dof, nq, status) in &rows {
         let show = |v: &Option<usize>| v.map_or("-".to_string(), |v| v.to_string());
-        println!("{:<16} {:>4} {:>4}  {:<58}  {}", entry.name, show(dof), show(nq), entry.description, urdf);
+        println!(
+            "{:<16} {:>4} {:>4}  {:<58}  {}",
+            entry.name,
+            show(dof),
+            show(nq),
+            entry.description,
+            urdf
+        );
         if status != "ok" {
             println!("{:<16} error: {status}", "");
         }

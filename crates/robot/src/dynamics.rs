@@ -24,29 +24,56 @@ pub trait Dynamics {
     /// Tangent-space dimension (= number of actuated joints).
     fn nv(&self) -> usize;
     /// `q ⊕ δq`.
-    fn integrate(&self, q: &DVector<f64>, dq: &DVector<f64>) -> Result<DVector<f64>, DynamicsError>;
+    fn integrate(&self, q: &DVector<f64>, dq: &DVector<f64>)
+        -> Result<DVector<f64>, DynamicsError>;
     /// `q1 ⊖ q0`, the tangent vector taking `q0` to `q1`.
-    fn difference(&self, q0: &DVector<f64>, q1: &DVector<f64>) -> Result<DVector<f64>, DynamicsError>;
+    fn difference(
+        &self,
+        q0: &DVector<f64>,
+        q1: &DVector<f64>,
+    ) -> Result<DVector<f64>, DynamicsError>;
     /// The neutral configuration (all joint angles zero).
     fn neutral(&self) -> DVector<f64>;
     /// Forward dynamics `q̈ = ABA(q, v, τ)`.
-    fn aba(&mut self, q: &DVector<f64>, v: &DVector<f64>, tau: &DVector<f64>) -> Result<DVector<f64>, DynamicsError>;
+    fn aba(
+        &mut self,
+        q: &DVector<f64>,
+        v: &DVector<f64>,
+        tau: &DVector<f64>,
+    ) -> Result<DVector<f64>, DynamicsError>;
     /// Inverse dynamics `τ = RNEA(q, v, a)`.
-    fn rnea(&mut self, q: &DVector<f64>, v: &DVector<f64>, a: &DVector<f64>) -> Result<DVector<f64>, DynamicsError>;
+    fn rnea(
+        &mut self,
+        q: &DVector<f64>,
+        v: &DVector<f64>,
+        a: &DVector<f64>,
+    ) -> Result<DVector<f64>, DynamicsError>;
     /// Joint-space inertia `M(q)`, symmetric positive definite.
     fn mass_matrix(&mut self, q: &DVector<f64>) -> Result<DMatrix<f64>, DynamicsError>;
     /// Coriolis matrix `C(q, v)` with `Ṁ − 2C` skew-symmetric.
-    fn coriolis(&mut self, q: &DVector<f64>, v: &DVector<f64>) -> Result<DMatrix<f64>, DynamicsError>;
+    fn coriolis(
+        &mut self,
+        q: &DVector<f64>,
+        v: &DVector<f64>,
+    ) -> Result<DMatrix<f64>, DynamicsError>;
     /// Generalized gravity `g(q)`.
     fn gravity(&mut self, q: &DVector<f64>) -> Result<DVector<f64>, DynamicsError>;
     /// Continuous linearization at `(q, v, τ)`.
-    fn linearize(&mut self, q: &DVector<f64>, v: &DVector<f64>, tau: &DVector<f64>) -> Result<ContinuousLinearization, DynamicsError>;
+    fn linearize(
+        &mut self,
+        q: &DVector<f64>,
+        v: &DVector<f64>,
+        tau: &DVector<f64>,
+    ) -> Result<ContinuousLinearization, DynamicsError>;
     /// Linearize at many points; backends override this to make one call per batch.
     fn linearize_batch(
         &mut self,
         points: &[(DVector<f64>, DVector<f64>, DVector<f64>)],
     ) -> Result<Vec<ContinuousLinearization>, DynamicsError> {
-        points.iter().map(|(q, v, tau)| self.linearize(q, v, tau)).collect()
+        points
+            .iter()
+            .map(|(q, v, tau)| self.linearize(q, v, tau))
+            .collect()
     }
     /// Inverse dynamics at many points; backends override this to make one call per batch.
     fn rnea_batch(

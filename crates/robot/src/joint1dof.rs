@@ -60,7 +60,11 @@ impl LessonJoint {
 
     fn check(what: &'static str, x: &DVector<f64>) -> Result<(), DynamicsError> {
         if x.len() != 1 {
-            return Err(DynamicsError::DimensionMismatch { what, expected: 1, got: x.len() });
+            return Err(DynamicsError::DimensionMismatch {
+                what,
+                expected: 1,
+                got: x.len(),
+            });
         }
         if !x[0].is_finite() {
             return Err(DynamicsError::NonFinite { what, index: 0 });
@@ -76,12 +80,20 @@ impl Dynamics for LessonJoint {
     fn nv(&self) -> usize {
         1
     }
-    fn integrate(&self, q: &DVector<f64>, dq: &DVector<f64>) -> Result<DVector<f64>, DynamicsError> {
+    fn integrate(
+        &self,
+        q: &DVector<f64>,
+        dq: &DVector<f64>,
+    ) -> Result<DVector<f64>, DynamicsError> {
         Self::check("q", q)?;
         Self::check("dq", dq)?;
         Ok(q + dq)
     }
-    fn difference(&self, q0: &DVector<f64>, q1: &DVector<f64>) -> Result<DVector<f64>, DynamicsError> {
+    fn difference(
+        &self,
+        q0: &DVector<f64>,
+        q1: &DVector<f64>,
+    ) -> Result<DVector<f64>, DynamicsError> {
         Self::check("q0", q0)?;
         Self::check("q1", q1)?;
         Ok(q1 - q0)
@@ -89,13 +101,23 @@ impl Dynamics for LessonJoint {
     fn neutral(&self) -> DVector<f64> {
         DVector::zeros(1)
     }
-    fn aba(&mut self, q: &DVector<f64>, v: &DVector<f64>, tau: &DVector<f64>) -> Result<DVector<f64>, DynamicsError> {
+    fn aba(
+        &mut self,
+        q: &DVector<f64>,
+        v: &DVector<f64>,
+        tau: &DVector<f64>,
+    ) -> Result<DVector<f64>, DynamicsError> {
         Self::check("q", q)?;
         Self::check("v", v)?;
         Self::check("tau", tau)?;
         Ok(tau / self.inertia)
     }
-    fn rnea(&mut self, q: &DVector<f64>, v: &DVector<f64>, a: &DVector<f64>) -> Result<DVector<f64>, DynamicsError> {
+    fn rnea(
+        &mut self,
+        q: &DVector<f64>,
+        v: &DVector<f64>,
+        a: &DVector<f64>,
+    ) -> Result<DVector<f64>, DynamicsError> {
         Self::check("q", q)?;
         Self::check("v", v)?;
         Self::check("a", a)?;
@@ -105,7 +127,11 @@ impl Dynamics for LessonJoint {
         Self::check("q", q)?;
         Ok(DMatrix::from_element(1, 1, self.inertia))
     }
-    fn coriolis(&mut self, q: &DVector<f64>, v: &DVector<f64>) -> Result<DMatrix<f64>, DynamicsError> {
+    fn coriolis(
+        &mut self,
+        q: &DVector<f64>,
+        v: &DVector<f64>,
+    ) -> Result<DMatrix<f64>, DynamicsError> {
         Self::check("q", q)?;
         Self::check("v", v)?;
         Ok(DMatrix::zeros(1, 1))
@@ -114,10 +140,19 @@ impl Dynamics for LessonJoint {
         Self::check("q", q)?;
         Ok(DVector::zeros(1))
     }
-    fn linearize(&mut self, q: &DVector<f64>, v: &DVector<f64>, tau: &DVector<f64>) -> Result<ContinuousLinearization, DynamicsError> {
+    fn linearize(
+        &mut self,
+        q: &DVector<f64>,
+        v: &DVector<f64>,
+        tau: &DVector<f64>,
+    ) -> Result<ContinuousLinearization, DynamicsError> {
         let a = self.aba(q, v, tau)?;
         let (ac, bc) = self.continuous();
-        Ok(ContinuousLinearization { ac, bc, f: DVector::from_vec(vec![v[0], a[0]]) })
+        Ok(ContinuousLinearization {
+            ac,
+            bc,
+            f: DVector::from_vec(vec![v[0], a[0]]),
+        })
     }
 }
 
@@ -133,14 +168,20 @@ mod tests {
             let zoh = joint.discretize(ts).unwrap();
             let (a, b) = joint.lesson_matrices(ts);
             assert!((&zoh.a - &a).amax() <= 1e-15, "A at ts={ts}, I={inertia}");
-            assert!((&zoh.b - &b).amax() <= 1e-15 * b.amax().max(1.0), "B at ts={ts}, I={inertia}");
+            assert!(
+                (&zoh.b - &b).amax() <= 1e-15 * b.amax().max(1.0),
+                "B at ts={ts}, I={inertia}"
+            );
         }
     }
 
     #[test]
     fn rejects_non_positive_inertia() {
         for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
-            assert!(matches!(LessonJoint::new(bad), Err(DynamicsError::InvalidParameter { .. })));
+            assert!(matches!(
+                LessonJoint::new(bad),
+                Err(DynamicsError::InvalidParameter { .. })
+            ));
         }
     }
 
@@ -154,11 +195,18 @@ mod tests {
         assert!((joint.aba(&q, &v, &tau).unwrap()[0] - 4.0).abs() < 1e-15);
         assert!(matches!(
             joint.aba(&q, &DVector::zeros(2), &tau),
-            Err(DynamicsError::DimensionMismatch { what: "v", expected: 1, got: 2 })
+            Err(DynamicsError::DimensionMismatch {
+                what: "v",
+                expected: 1,
+                got: 2
+            })
         ));
         assert!(matches!(
             joint.aba(&DVector::from_element(1, f64::NAN), &v, &tau),
-            Err(DynamicsError::NonFinite { what: "q", index: 0 })
+            Err(DynamicsError::NonFinite {
+                what: "q",
+                index: 0
+            })
         ));
     }
 }

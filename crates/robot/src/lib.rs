@@ -15,11 +15,11 @@ pub mod trajectory;
 pub mod urdf;
 
 pub use dynamics::{ContinuousLinearization, Dynamics};
+pub use error::{DynamicsError, RobotError};
 pub use joint1dof::LessonJoint;
 pub use linearization::{linearize_stage, linearize_trajectory, LinearizedTrajectory};
-pub use trajectory::{JointPath, MinimumJerk, NominalTrajectory, Sinusoid};
-pub use error::{DynamicsError, RobotError};
-pub use registry::{Registry, RobotEntry};
 pub use model::{Inertial, Joint, JointKind, JointLimits, Link, Placement, RobotModel};
 pub use planar2::PlanarTwoLink;
+pub use registry::{Registry, RobotEntry};
+pub use trajectory::{JointPath, MinimumJerk, NominalTrajectory, Sinusoid};
 pub use urdf::{LimitOverride, LoadOptions};

@@ -44,12 +44,20 @@ pub fn linearize_stage(
     substeps: usize,
 ) -> Result<Stage, DynamicsError> {
     if k + 1 >= nominal.len() {
-        return Err(DynamicsError::DimensionMismatch { what: "stage index (needs node k + 1)", expected: nominal.len().saturating_sub(1), got: k });
+        return Err(DynamicsError::DimensionMismatch {
+            what: "stage index (needs node k + 1)",
+            expected: nominal.len().saturating_sub(1),
+            got: k,
+        });
     }
     let lin = dynamics.linearize(&nominal.q[k], &nominal.v[k], tau_k)?;
     let discrete = recede_zoh::discretize(&lin.ac, &lin.bc, nominal.ts)?;
     let d = discrete_defect(dynamics, nominal, k, tau_k, substeps)?;
-    Ok(Stage { a: discrete.a, b: discrete.b, d })
+    Ok(Stage {
+        a: discrete.a,
+        b: discrete.b,
+        d,
+    })
 }
 
 /// `d_k = Φ_Ts(x*_k, τ*_k) ⊖ x*_{k+1}`.
@@ -61,7 +69,14 @@ pub fn discrete_defect(
     substeps: usize,
 ) -> Result<DVector<f64>, DynamicsError> {
     let nv = dynamics.nv();
-    let (q_end, v_end) = rk4_step(dynamics, &nominal.q[k], &nominal.v[k], tau_k, nominal.ts, substeps)?;
+    let (q_end, v_end) = rk4_step(
+        dynamics,
+        &nominal.q[k],
+        &nominal.v[k],
+        tau_k,
+        nominal.ts,
+        substeps,
+    )?;
     let dq = dynamics.difference(&nominal.q[k + 1], &q_end)?;
     let mut d = DVector::zeros(2 * nv);
     d.rows_mut(0, nv).copy_from(&dq);
@@ -77,10 +92,20 @@ pub fn linearize_trajectory(
     substeps: usize,
 ) -> Result<LinearizedTrajectory, DynamicsError> {
     if nominal.len() < 2 {
-        return Err(DynamicsError::DimensionMismatch { what: "nominal nodes (at least 2)", expected: 2, got: nominal.len() });
+        return Err(DynamicsError::DimensionMismatch {
+            what: "nominal nodes (at least 2)",
+            expected: 2,
+            got: nominal.len(),
+        });
     }
     let points: Vec<_> = (0..nominal.len())
-        .map(|k| (nominal.q[k].clone(), nominal.v[k].clone(), nominal.a[k].clone()))
+        .map(|k| {
+            (
+                nominal.q[k].clone(),
+                nominal.v[k].clone(),
+                nominal.a[k].clone(),
+            )
+        })
         .collect();
     let tau = dynamics.rnea_batch(&points)?;
     let lin_points: Vec<_> = (0..nominal.len() - 1)
@@ -94,9 +119,21 @@ pub fn linearize_trajectory(
         let mut a = DMatrix::zeros(2 * nv, 2 * nv);
         let mut b = DMatrix::zeros(2 * nv, nv);
         let mut d_zoh = DVector::zeros(2 * nv);
-        zoh.discretize_affine_into(&lin.ac, &lin.bc, &DVector::zeros(2 * nv), nominal.ts, &mut a, &mut b, &mut d_zoh)?;
+        zoh.discretize_affine_into(
+            &lin.ac,
+            &lin.bc,
+            &DVector::zeros(2 * nv),
+            nominal.ts,
+            &mut a,
+            &mut b,
+            &mut d_zoh,
+        )?;
         let d = discrete_defect(dynamics, nominal, k, &tau[k], substeps)?;
         stages.push(Stage { a, b, d });
     }
-    Ok(LinearizedTrajectory { ts: nominal.ts, tau, stages })
+    Ok(LinearizedTrajectory {
+        ts: nominal.ts,
+        tau,
+        stages,
+    })
 }

@@ -38,13 +38,26 @@ pub struct PlanarTwoLink {
 impl Default for PlanarTwoLink {
     /// The arm of `robots/planar_2link.urdf`.
     fn default() -> Self {
-        Self { l1: 1.0, m1: 2.0, m2: 1.5, lc1: 0.5, lc2: 0.4, i1: 0.15, i2: 0.09, gravity: 9.81 }
+        Self {
+            l1: 1.0,
+            m1: 2.0,
+            m2: 1.5,
+            lc1: 0.5,
+            lc2: 0.4,
+            i1: 0.15,
+            i2: 0.09,
+            gravity: 9.81,
+        }
     }
 }
 
 fn check2(what: &'static str, x: &DVector<f64>) -> Result<Vector2<f64>, DynamicsError> {
     if x.len() != 2 {
-        return Err(DynamicsError::DimensionMismatch { what, expected: 2, got: x.len() });
+        return Err(DynamicsError::DimensionMismatch {
+            what,
+            expected: 2,
+            got: x.len(),
+        });
     }
     if let Some(index) = x.iter().position(|v| !v.is_finite()) {
         return Err(DynamicsError::NonFinite { what, index });
@@ -57,7 +70,11 @@ impl PlanarTwoLink {
         let c2 = q[1].cos();
         let k = self.m2 * self.l1 * self.lc2;
         let m22 = self.i2 + self.m2 * self.lc2 * self.lc2;
-        let m11 = self.i1 + self.m1 * self.lc1 * self.lc1 + self.m2 * self.l1 * self.l1 + m22 + 2.0 * k * c2;
+        let m11 = self.i1
+            + self.m1 * self.lc1 * self.lc1
+            + self.m2 * self.l1 * self.l1
+            + m22
+            + 2.0 * k * c2;
         let m12 = m22 + k * c2;
         Matrix2::new(m11, m12, m12, m22)
     }
@@ -75,11 +92,22 @@ impl PlanarTwoLink {
         let c1 = q[0].cos();
         let c12 = (q[0] + q[1]).cos();
         let g2 = -self.gravity * self.m2 * self.lc2 * c12;
-        Vector2::new(-self.gravity * (self.m1 * self.lc1 + self.m2 * self.l1) * c1 + g2, g2)
+        Vector2::new(
+            -self.gravity * (self.m1 * self.lc1 + self.m2 * self.l1) * c1 + g2,
+            g2,
+        )
     }
 
-    fn accel(&self, q: &Vector2<f64>, v: &Vector2<f64>, tau: &Vector2<f64>) -> Result<(Vector2<f64>, Matrix2<f64>), DynamicsError> {
-        let m_inv = self.m(q).try_inverse().ok_or(DynamicsError::NonFiniteResult { what: "M(q)⁻¹" })?;
+    fn accel(
+        &self,
+        q: &Vector2<f64>,
+        v: &Vector2<f64>,
+        tau: &Vector2<f64>,
+    ) -> Result<(Vector2<f64>, Matrix2<f64>), DynamicsError> {
+        let m_inv = self
+            .m(q)
+            .try_inverse()
+            .ok_or(DynamicsError::NonFiniteResult { what: "M(q)⁻¹" })?;
         Ok((m_inv * (tau - self.c(q, v) * v - self.g(q)), m_inv))
     }
 }
@@ -91,12 +119,20 @@ impl Dynamics for PlanarTwoLink {
     fn nv(&self) -> usize {
         2
     }
-    fn integrate(&self, q: &DVector<f64>, dq: &DVector<f64>) -> Result<DVector<f64>, DynamicsError> {
+    fn integrate(
+        &self,
+        q: &DVector<f64>,
+        dq: &DVector<f64>,
+    ) -> Result<DVector<f64>, DynamicsError> {
         check2("q", q)?;
         check2("dq", dq)?;
         Ok(q + dq)
     }
-    fn difference(&self, q0: &DVector<f64>, q1: &DVector<f64>) -> Result<DVector<f64>, DynamicsError> {
+    fn difference(
+        &self,
+        q0: &DVector<f64>,
+        q1: &DVector<f64>,
+    ) -> Result<DVector<f64>, DynamicsError> {
         check2("q0", q0)?;
         check2("q1", q1)?;
         Ok(q1 - q0)
@@ -104,11 +140,21 @@ impl Dynamics for PlanarTwoLink {
     fn neutral(&self) -> DVector<f64> {
         DVector::zeros(2)
     }
-    fn aba(&mut self, q: &DVector<f64>, v: &DVector<f64>, tau: &DVector<f64>) -> Result<DVector<f64>, DynamicsError> {
+    fn aba(
+        &mut self,
+        q: &DVector<f64>,
+        v: &DVector<f64>,
+        tau: &DVector<f64>,
+    ) -> Result<DVector<f64>, DynamicsError> {
         let (a, _) = self.accel(&check2("q", q)?, &check2("v", v)?, &check2("tau", tau)?)?;
         Ok(DVector::from_column_slice(a.as_slice()))
     }
-    fn rnea(&mut self, q: &DVector<f64>, v: &DVector<f64>, a: &DVector<f64>) -> Result<DVector<f64>, DynamicsError> {
+    fn rnea(
+        &mut self,
+        q: &DVector<f64>,
+        v: &DVector<f64>,
+        a: &DVector<f64>,
+    ) -> Result<DVector<f64>, DynamicsError> {
         let (q, v, a) = (check2("q", q)?, check2("v", v)?, check2("a", a)?);
         let tau = self.m(&q) * a + self.c(&q, &v) * v + self.g(&q);
         Ok(DVector::from_column_slice(tau.as_slice()))
@@ -117,7 +163,11 @@ impl Dynamics for PlanarTwoLink {
         let m = self.m(&check2("q", q)?);
         Ok(DMatrix::from_column_slice(2, 2, m.as_slice()))
     }
-    fn coriolis(&mut self, q: &DVector<f64>, v: &DVector<f64>) -> Result<DMatrix<f64>, DynamicsError> {
+    fn coriolis(
+        &mut self,
+        q: &DVector<f64>,
+        v: &DVector<f64>,
+    ) -> Result<DMatrix<f64>, DynamicsError> {
         let c = self.c(&check2("q", q)?, &check2("v", v)?);
         Ok(DMatrix::from_column_slice(2, 2, c.as_slice()))
     }
@@ -127,18 +177,28 @@ impl Dynamics for PlanarTwoLink {
     }
     /// Analytic derivatives of `q̈ = M⁻¹(τ − C q̇ − g)`:
     /// `∂q̈/∂q = −M⁻¹(∂M/∂q q̈ + ∂(C q̇)/∂q + ∂g/∂q)`, `∂q̈/∂q̇ = −M⁻¹ ∂(C q̇)/∂q̇`.
-    fn linearize(&mut self, q: &DVector<f64>, v: &DVector<f64>, tau: &DVector<f64>) -> Result<ContinuousLinearization, DynamicsError> {
+    fn linearize(
+        &mut self,
+        q: &DVector<f64>,
+        v: &DVector<f64>,
+        tau: &DVector<f64>,
+    ) -> Result<ContinuousLinearization, DynamicsError> {
         let (q, v, tau) = (check2("q", q)?, check2("v", v)?, check2("tau", tau)?);
         let (a, m_inv) = self.accel(&q, &v, &tau)?;
         let k = self.m2 * self.l1 * self.lc2;
         let (s2, c2) = q[1].sin_cos();
         let h = self.h(&q);
         let dh = -k * c2; // ∂h/∂q₂
-        // ∂M/∂q₂ · q̈ (M depends on q₂ only)
+                          // ∂M/∂q₂ · q̈ (M depends on q₂ only)
         let dm_a = Vector2::new(-2.0 * k * s2 * a[0] - k * s2 * a[1], -k * s2 * a[0]);
         // C q̇ = [h (2 q̇₁ q̇₂ + q̇₂²); −h q̇₁²]
         let dn_dq2 = Vector2::new(dh * (2.0 * v[0] * v[1] + v[1] * v[1]), -dh * v[0] * v[0]);
-        let dn_dv = Matrix2::new(2.0 * h * v[1], 2.0 * h * (v[0] + v[1]), -2.0 * h * v[0], 0.0);
+        let dn_dv = Matrix2::new(
+            2.0 * h * v[1],
+            2.0 * h * (v[0] + v[1]),
+            -2.0 * h * v[0],
+            0.0,
+        );
         let s1 = q[0].sin();
         let s12 = (q[0] + q[1]).sin();
         let g = self.gravity;
@@ -168,7 +228,11 @@ impl Dynamics for PlanarTwoLink {
                 bc[(2 + i, j)] = m_inv[(i, j)];
             }
         }
-        Ok(ContinuousLinearization { ac, bc, f: DVector::from_vec(vec![v[0], v[1], a[0], a[1]]) })
+        Ok(ContinuousLinearization {
+            ac,
+            bc,
+            f: DVector::from_vec(vec![v[0], v[1], a[0], a[1]]),
+        })
     }
 }
 
@@ -189,12 +253,28 @@ mod tests {
             let mut xm = xp;
             xp[j] += h;
             xm[j] -= h;
-            let ap = arm.aba(&DVector::from_row_slice(&xp[..2]), &DVector::from_row_slice(&xp[2..]), &tau).unwrap();
-            let am = arm.aba(&DVector::from_row_slice(&xm[..2]), &DVector::from_row_slice(&xm[2..]), &tau).unwrap();
+            let ap = arm
+                .aba(
+                    &DVector::from_row_slice(&xp[..2]),
+                    &DVector::from_row_slice(&xp[2..]),
+                    &tau,
+                )
+                .unwrap();
+            let am = arm
+                .aba(
+                    &DVector::from_row_slice(&xm[..2]),
+                    &DVector::from_row_slice(&xm[2..]),
+                    &tau,
+                )
+                .unwrap();
             for i in 0..2 {
                 let fd = (ap[i] - am[i]) / (2.0 * h);
                 // Central differences: O(h²) ≈ 1e-12 truncation plus O(eps/h) ≈ 1e-10 rounding.
-                assert!((lin.ac[(2 + i, j)] - fd).abs() < 1e-7 * (1.0 + fd.abs()), "Ac[{}, {j}]", 2 + i);
+                assert!(
+                    (lin.ac[(2 + i, j)] - fd).abs() < 1e-7 * (1.0 + fd.abs()),
+                    "Ac[{}, {j}]",
+                    2 + i
+                );
             }
         }
         for j in 0..2 {

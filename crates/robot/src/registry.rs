@@ -73,7 +73,9 @@ impl RobotEntry {
             UrdfSource::Project => Ok(project_robots_dir().join(&self.urdf)),
             UrdfSource::ExampleRobotData => match robot_data_dir {
                 Some(dir) => Ok(dir.join(&self.urdf)),
-                None => Err(RobotError::RobotDataNotFound { robot: self.name.clone() }),
+                None => Err(RobotError::RobotDataNotFound {
+                    robot: self.name.clone(),
+                }),
             },
         }
     }
@@ -117,20 +119,33 @@ impl Registry {
 
     /// Parse a registry file's text.
     pub fn from_toml_str(text: &str) -> Result<Self, RobotError> {
-        let file: RegistryFile = toml::from_str(text).map_err(|e| RobotError::Registry { message: e.to_string() })?;
+        let file: RegistryFile = toml::from_str(text).map_err(|e| RobotError::Registry {
+            message: e.to_string(),
+        })?;
         let mut seen = std::collections::BTreeSet::new();
         for entry in &file.robot {
             if !seen.insert(entry.name.as_str()) {
-                return Err(RobotError::Registry { message: format!("robot `{}` is listed twice", entry.name) });
+                return Err(RobotError::Registry {
+                    message: format!("robot `{}` is listed twice", entry.name),
+                });
             }
             let r = &entry.reference;
-            if !(r.amplitude.is_finite() && r.amplitude >= 0.0 && r.frequency.is_finite() && r.frequency >= 0.0) {
+            if !(r.amplitude.is_finite()
+                && r.amplitude >= 0.0
+                && r.frequency.is_finite()
+                && r.frequency >= 0.0)
+            {
                 return Err(RobotError::Registry {
-                    message: format!("robot `{}`: reference amplitude and frequency must be finite and >= 0", entry.name),
+                    message: format!(
+                        "robot `{}`: reference amplitude and frequency must be finite and >= 0",
+                        entry.name
+                    ),
                 });
             }
             if entry.home.iter().any(|h| !h.is_finite()) {
-                return Err(RobotError::Registry { message: format!("robot `{}`: home must be finite", entry.name) });
+                return Err(RobotError::Registry {
+                    message: format!("robot `{}`: home must be finite", entry.name),
+                });
             }
         }
         Ok(Self { robots: file.robot })
@@ -143,10 +158,13 @@ impl Registry {
 
     /// The robot called `name`, or an error listing the known names.
     pub fn get(&self, name: &str) -> Result<&RobotEntry, RobotError> {
-        self.robots.iter().find(|r| r.name == name).ok_or_else(|| RobotError::UnknownRobot {
-            name: name.to_string(),
-            known: self.robots.iter().map(|r| r.name.clone()).collect(),
-        })
+        self.robots
+            .iter()
+            .find(|r| r.name == name)
+            .ok_or_else(|| RobotError::UnknownRobot {
+                name: name.to_string(),
+                known: self.robots.iter().map(|r| r.name.clone()).collect(),
+            })
     }
 }
 
@@ -158,7 +176,9 @@ pub fn project_robots_dir() -> PathBuf {
 
 /// example-robot-data's `robots/` directory from `$RECEDE_ROBOT_DATA`, if set.
 pub fn robot_data_dir_from_env() -> Option<PathBuf> {
-    std::env::var_os(ROBOT_DATA_ENV).filter(|v| !v.is_empty()).map(PathBuf::from)
+    std::env::var_os(ROBOT_DATA_ENV)
+        .filter(|v| !v.is_empty())
+        .map(PathBuf::from)
 }
 
 #[cfg(test)]
@@ -168,7 +188,19 @@ mod tests {
     #[test]
     fn builtin_registry_parses_and_lists_the_arms() {
         let registry = Registry::builtin().unwrap();
-        for name in ["panda", "ur3", "ur5", "ur10", "z1", "xarm7", "kinova", "talos_arm", "double_pendulum", "joint_1dof", "planar_2link"] {
+        for name in [
+            "panda",
+            "ur3",
+            "ur5",
+            "ur10",
+            "z1",
+            "xarm7",
+            "kinova",
+            "talos_arm",
+            "double_pendulum",
+            "joint_1dof",
+            "planar_2link",
+        ] {
             registry.get(name).unwrap();
         }
         assert_eq!(registry.get("panda").unwrap().home.len(), 7);

@@ -19,10 +19,18 @@ pub fn rk4_step(
     substeps: usize,
 ) -> Result<(DVector<f64>, DVector<f64>), DynamicsError> {
     if !(ts.is_finite() && ts > 0.0) {
-        return Err(DynamicsError::InvalidParameter { what: "ts", value: ts, requirement: "finite and > 0 (s)" });
+        return Err(DynamicsError::InvalidParameter {
+            what: "ts",
+            value: ts,
+            requirement: "finite and > 0 (s)",
+        });
     }
     if substeps == 0 {
-        return Err(DynamicsError::InvalidParameter { what: "substeps", value: 0.0, requirement: ">= 1" });
+        return Err(DynamicsError::InvalidParameter {
+            what: "substeps",
+            value: 0.0,
+            requirement: ">= 1",
+        });
     }
     let h = ts / substeps as f64;
     let mut q = q.clone();
@@ -101,35 +109,76 @@ pub struct RobotPlant<D: Dynamics> {
 
 impl<D: Dynamics> RobotPlant<D> {
     /// A plant at `(q, v)` with period `ts` and `substeps` RK4 steps per period.
-    pub fn new(dynamics: D, q: DVector<f64>, v: DVector<f64>, ts: f64, substeps: usize) -> Result<Self, DynamicsError> {
+    pub fn new(
+        dynamics: D,
+        q: DVector<f64>,
+        v: DVector<f64>,
+        ts: f64,
+        substeps: usize,
+    ) -> Result<Self, DynamicsError> {
         let (nq, nv) = (dynamics.nq(), dynamics.nv());
         if q.len() != nq {
-            return Err(DynamicsError::DimensionMismatch { what: "q", expected: nq, got: q.len() });
+            return Err(DynamicsError::DimensionMismatch {
+                what: "q",
+                expected: nq,
+                got: q.len(),
+            });
         }
         if v.len() != nv {
-            return Err(DynamicsError::DimensionMismatch { what: "v", expected: nv, got: v.len() });
+            return Err(DynamicsError::DimensionMismatch {
+                what: "v",
+                expected: nv,
+                got: v.len(),
+            });
         }
         if !(ts.is_finite() && ts > 0.0) {
-            return Err(DynamicsError::InvalidParameter { what: "ts", value: ts, requirement: "finite and > 0 (s)" });
+            return Err(DynamicsError::InvalidParameter {
+                what: "ts",
+                value: ts,
+                requirement: "finite and > 0 (s)",
+            });
         }
         if substeps == 0 {
-            return Err(DynamicsError::InvalidParameter { what: "substeps", value: 0.0, requirement: ">= 1" });
+            return Err(DynamicsError::InvalidParameter {
+                what: "substeps",
+                value: 0.0,
+                requirement: ">= 1",
+            });
         }
-        Ok(Self { dynamics, q, v, ts, substeps, disturbance: DVector::zeros(nv), tau: DVector::zeros(nv) })
+        Ok(Self {
+            dynamics,
+            q,
+            v,
+            ts,
+            substeps,
+            disturbance: DVector::zeros(nv),
+            tau: DVector::zeros(nv),
+        })
     }
 
     /// Advance one period holding `u` (plus the disturbance).
     pub fn step(&mut self, u: &DVector<f64>) -> Result<(), DynamicsError> {
         let nv = self.dynamics.nv();
         if u.len() != nv {
-            return Err(DynamicsError::DimensionMismatch { what: "u", expected: nv, got: u.len() });
+            return Err(DynamicsError::DimensionMismatch {
+                what: "u",
+                expected: nv,
+                got: u.len(),
+            });
         }
         if let Some(index) = u.iter().position(|x| !x.is_finite()) {
             return Err(DynamicsError::NonFinite { what: "u", index });
         }
         self.tau.copy_from(u);
         self.tau += &self.disturbance;
-        let (q, v) = rk4_step(&mut self.dynamics, &self.q, &self.v, &self.tau, self.ts, self.substeps)?;
+        let (q, v) = rk4_step(
+            &mut self.dynamics,
+            &self.q,
+            &self.v,
+            &self.tau,
+            self.ts,
+            self.substeps,
+        )?;
         self.q = q;
         self.v = v;
         Ok(())

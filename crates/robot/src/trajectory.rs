@@ -69,7 +69,11 @@ impl JointPath for MinimumJerk {
         let segments = self.waypoints.len().saturating_sub(1);
         let big_t = self.segment_duration;
         if segments == 0 || t >= segments as f64 * big_t {
-            let last = self.waypoints.last().cloned().unwrap_or_else(|| DVector::zeros(n));
+            let last = self
+                .waypoints
+                .last()
+                .cloned()
+                .unwrap_or_else(|| DVector::zeros(n));
             return (last, DVector::zeros(n), DVector::zeros(n));
         }
         let t = t.max(0.0);
@@ -80,7 +84,11 @@ impl JointPath for MinimumJerk {
         let dshape = (30.0 * s2 - 60.0 * s3 + 30.0 * s2 * s2) / big_t;
         let ddshape = (60.0 * s - 180.0 * s2 + 120.0 * s3) / (big_t * big_t);
         let delta = &self.waypoints[j + 1] - &self.waypoints[j];
-        (&self.waypoints[j] + &delta * shape, &delta * dshape, &delta * ddshape)
+        (
+            &self.waypoints[j] + &delta * shape,
+            &delta * dshape,
+            &delta * ddshape,
+        )
     }
 }
 
@@ -107,13 +115,27 @@ impl NominalTrajectory {
         nodes: usize,
     ) -> Result<Self, DynamicsError> {
         if !(ts.is_finite() && ts > 0.0) {
-            return Err(DynamicsError::InvalidParameter { what: "ts", value: ts, requirement: "finite and > 0 (s)" });
+            return Err(DynamicsError::InvalidParameter {
+                what: "ts",
+                value: ts,
+                requirement: "finite and > 0 (s)",
+            });
         }
         if path.dof() != dynamics.nv() {
-            return Err(DynamicsError::DimensionMismatch { what: "path", expected: dynamics.nv(), got: path.dof() });
+            return Err(DynamicsError::DimensionMismatch {
+                what: "path",
+                expected: dynamics.nv(),
+                got: path.dof(),
+            });
         }
         let neutral = dynamics.neutral();
-        let mut out = Self { ts, theta: Vec::with_capacity(nodes), q: Vec::with_capacity(nodes), v: Vec::with_capacity(nodes), a: Vec::with_capacity(nodes) };
+        let mut out = Self {
+            ts,
+            theta: Vec::with_capacity(nodes),
+            q: Vec::with_capacity(nodes),
+            v: Vec::with_capacity(nodes),
+            a: Vec::with_capacity(nodes),
+        };
         for k in 0..nodes {
             let (p, v, a) = path.evaluate(k as f64 * ts);
             out.q.push(dynamics.integrate(&neutral, &p)?);
@@ -185,11 +207,23 @@ pub fn sinusoid_within_limits(
 ) -> Result<Sinusoid, DynamicsError> {
     let n = model.dof();
     if home.len() != n {
-        return Err(DynamicsError::DimensionMismatch { what: "home", expected: n, got: home.len() });
+        return Err(DynamicsError::DimensionMismatch {
+            what: "home",
+            expected: n,
+            got: home.len(),
+        });
     }
-    for (what, value) in [("amplitude", amplitude), ("frequency", frequency), ("margin", margin)] {
+    for (what, value) in [
+        ("amplitude", amplitude),
+        ("frequency", frequency),
+        ("margin", margin),
+    ] {
         if !(value.is_finite() && value >= 0.0) {
-            return Err(DynamicsError::InvalidParameter { what, value, requirement: "finite and >= 0" });
+            return Err(DynamicsError::InvalidParameter {
+                what,
+                value,
+                requirement: "finite and >= 0",
+            });
         }
     }
     let amplitudes = DVector::from_iterator(
@@ -199,7 +233,11 @@ pub fn sinusoid_within_limits(
             amplitude.min(room.max(0.0))
         }),
     );
-    Ok(Sinusoid { center: home.clone(), amplitude: amplitudes, frequency: DVector::from_element(n, frequency) })
+    Ok(Sinusoid {
+        center: home.clone(),
+        amplitude: amplitudes,
+        frequency: DVector::from_element(n, frequency),
+    })
 }
 
 /// The first limit the nominal leaves: positions and velocities against the model's limits,
@@ -211,7 +249,13 @@ pub fn first_limit_excess(
 ) -> Result<Option<LimitExcess>, DynamicsError> {
     let tau = {
         let points: Vec<_> = (0..nominal.len())
-            .map(|k| (nominal.q[k].clone(), nominal.v[k].clone(), nominal.a[k].clone()))
+            .map(|k| {
+                (
+                    nominal.q[k].clone(),
+                    nominal.v[k].clone(),
+                    nominal.a[k].clone(),
+                )
+            })
             .collect();
         dynamics.rnea_batch(&points)?
     };
@@ -228,18 +272,54 @@ pub fn first_limit_excess(
             let p = nominal.theta[k][i];
             let name = || joint.name.clone();
             if p > limits.upper {
-                consider(p - limits.upper, LimitExcess { joint: name(), kind: LimitKind::Position, value: p, limit: limits.upper, time });
+                consider(
+                    p - limits.upper,
+                    LimitExcess {
+                        joint: name(),
+                        kind: LimitKind::Position,
+                        value: p,
+                        limit: limits.upper,
+                        time,
+                    },
+                );
             }
             if p < limits.lower {
-                consider(limits.lower - p, LimitExcess { joint: name(), kind: LimitKind::Position, value: p, limit: limits.lower, time });
+                consider(
+                    limits.lower - p,
+                    LimitExcess {
+                        joint: name(),
+                        kind: LimitKind::Position,
+                        value: p,
+                        limit: limits.lower,
+                        time,
+                    },
+                );
             }
             let v = nominal.v[k][i].abs();
             if v > limits.velocity {
-                consider(v / limits.velocity - 1.0, LimitExcess { joint: name(), kind: LimitKind::Velocity, value: v, limit: limits.velocity, time });
+                consider(
+                    v / limits.velocity - 1.0,
+                    LimitExcess {
+                        joint: name(),
+                        kind: LimitKind::Velocity,
+                        value: v,
+                        limit: limits.velocity,
+                        time,
+                    },
+                );
             }
             let t = tau[k][i].abs();
             if t > limits.effort {
-                consider(t / limits.effort - 1.0, LimitExcess { joint: name(), kind: LimitKind::Effort, value: t, limit: limits.effort, time });
+                consider(
+                    t / limits.effort - 1.0,
+                    LimitExcess {
+                        joint: name(),
+                        kind: LimitKind::Effort,
+                        value: t,
+                        limit: limits.effort,
+                        time,
+                    },
+                );
             }
         }
     }
@@ -275,12 +355,19 @@ mod tests {
     #[test]
     fn minimum_jerk_hits_waypoints_at_rest() {
         let m = MinimumJerk {
-            waypoints: vec![DVector::from_vec(vec![0.0, 1.0]), DVector::from_vec(vec![0.5, -1.0]), DVector::from_vec(vec![0.2, 0.0])],
+            waypoints: vec![
+                DVector::from_vec(vec![0.0, 1.0]),
+                DVector::from_vec(vec![0.5, -1.0]),
+                DVector::from_vec(vec![0.2, 0.0]),
+            ],
             segment_duration: 0.8,
         };
         for (t, w) in [(0.0, 0usize), (0.8, 1), (1.6, 2), (5.0, 2)] {
             let (p, v, a) = m.evaluate(t);
-            assert!((p - &m.waypoints[w]).amax() < 1e-12, "waypoint {w} at t={t}");
+            assert!(
+                (p - &m.waypoints[w]).amax() < 1e-12,
+                "waypoint {w} at t={t}"
+            );
             assert!(v.amax() < 1e-12 && a.amax() < 1e-9);
         }
         for t in [0.13, 0.79, 1.21] {

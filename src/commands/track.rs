@@ -1,0 +1,359 @@
+//! `recede track`: closed-loop tracking of joint references on an arm.
+use super::args::{parse_finite, parse_horizon, parse_non_negative, parse_positive};
+use super::robot_args::RobotArgs;
+use anyhow::{Context, Result};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use recede::plot::{self, Panel, Series};
+use recede::setup::{display_path, load, pinocchio};
+use recede::track::{
+    reference_nominal, run_tracking, ReferenceKind, Scenario, Terminal, TrackLog, TrackSummary,
+    TrackWeights,
+};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, Args)]
+pub struct TrackArgs {
+    #[command(flatten)]
+    robot: RobotArgs,
+    /// Simulated time [s].
+    #[arg(long, default_value = "3.0", value_parser = parse_positive)]
+    duration: f64,
+    /// Control period Ts [s].
+    #[arg(long, default_value = "0.005", value_parser = parse_positive)]
+    ts: f64,
+    /// Prediction horizon N (steps).
+    #[arg(long, default_value = "20", value_parser = parse_horizon)]
+    horizon: usize,
+    /// Reference shape.
+    #[arg(long, value_enum, default_value = "sine")]
+    reference: ReferenceKind,
+    /// Reference amplitude per joint [rad], clipped to each joint's position range
+    /// (default: the registry's, 0.3).
+    #[arg(long, value_parser = parse_non_negative)]
+    amplitude: Option<f64>,
+    /// Reference frequency [Hz] (default: the registry's, 0.5).
+    #[arg(long, value_parser = parse_non_negative)]
+    frequency: Option<f64>,
+    /// Scale every link's mass and inertia of the simulated robot by this factor (1.2 = +20 %).
+    #[arg(long, default_value = "1.0", value_parser = parse_positive)]
+    mismatch: f64,
+    /// Payload at the last link of the simulated robot [kg].
+    #[arg(long, default_value = "0", value_parser = parse_non_negative)]
+    payload: f64,
+    /// Constant torque disturbance on every joint [N·m].
+    #[arg(long, default_value = "0", value_parser = parse_finite, allow_hyphen_values = true)]
+    disturbance: f64,
+    /// Standard deviation of a random torque disturbance drawn each period [N·m].
+    #[arg(long, default_value = "0", value_parser = parse_non_negative)]
+    random_disturbance: f64,
+    /// Standard deviation of measurement noise on q [rad] and q̇ [rad/s].
+    #[arg(long, default_value = "0", value_parser = parse_non_negative)]
+    noise: f64,
+    /// Initial position offset on every joint [rad].
+    #[arg(long, default_value = "0.05", value_parser = parse_finite, allow_hyphen_values = true)]
+    offset: f64,
+    /// Apply the nominal torque τ* without feedback (lesson, Problem 5).
+    #[arg(long)]
+    open_loop: bool,
+    /// Leave the discrete defect d_k out of the prediction model.
+    #[arg(long)]
+    no_defect: bool,
+    /// Terminal weight: `q` (P = Q) or `dare` (DARE of the first stage's linearization).
+    #[arg(long, value_enum, default_value = "q")]
+    terminal: Terminal,
+    /// Weight on position deviation.
+    #[arg(long, default_value_t = recede::track::DEFAULT_POSITION_WEIGHT, value_parser = parse_non_negative)]
+    w_position: f64,
+    /// Weight on velocity deviation.
+    #[arg(long, default_value_t = recede::track::DEFAULT_VELOCITY_WEIGHT, value_parser = parse_non_negative)]
+    w_velocity: f64,
+    /// Weight on torque deviation relative to each joint's effort limit (> 0): R_ii = w / effort_i².
+    #[arg(long, default_value_t = recede::track::DEFAULT_TORQUE_WEIGHT, value_parser = parse_positive)]
+    w_torque: f64,
+    /// RK4 steps per control period (plant and defect).
+    #[arg(long, default_value = "4", value_parser = parse_horizon)]
+    substeps: usize,
+    /// Seed of the noise and random disturbance.
+    #[arg(long, default_value = "1")]
+    seed: u64,
+    /// Directory for the CSV log, summary.json and plots.
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Print summary.json to stdout instead of the report.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(args: TrackArgs) -> Result<()> {
+    let robot = load(&args.robot.spec(), &[])?;
+    for warning in &robot.model.warnings {
+        eprintln!("warning: {warning}");
+    }
+    let dof = robot.model.dof();
+    let mut scenario = Scenario::default_for(dof);
+    scenario.ts = args.ts;
+    scenario.horizon = args.horizon;
+    scenario.duration = args.duration;
+    scenario.substeps = args.substeps;
+    scenario.reference = args.reference;
+    scenario.amplitude = args.amplitude.unwrap_or(robot.reference.amplitude);
+    scenario.frequency = args.frequency.unwrap_or(robot.reference.frequency);
+    scenario.weights = TrackWeights::normalized(
+        &robot.model,
+        args.w_position,
+        args.w_velocity,
+        args.w_torque,
+    );
+    scenario.terminal = args.terminal;
+    scenario.use_defect = !args.no_defect;
+    scenario.open_loop = args.open_loop;
+    scenario.offset = args.offset;
+    scenario.disturbance = args.disturbance;
+    scenario.random_disturbance = args.random_disturbance;
+    scenario.noise = args.noise;
+    scenario.mismatch = args.mismatch;
+    scenario.payload = args.payload;
+    scenario.seed = args.seed;
+    scenario.validate(dof)?;
+
+    let mut model = pinocchio(&robot)?;
+    let plant = model.with_mismatch(scenario.mismatch, scenario.payload)?;
+    let nominal = reference_nominal(&robot.model, &mut model, &robot.home, &scenario)?;
+    let steps = scenario.steps();
+    let bar = ProgressBar::new(steps as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{prefix} [{bar:40}] {pos}/{len} steps ({eta})")
+            .map(|s| s.progress_chars("=> "))
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar.set_prefix(format!("tracking {}", robot.name));
+    let started = std::time::Instant::now();
+    let (log, summary) = run_tracking(
+        &robot.model,
+        &robot.name,
+        model,
+        plant,
+        nominal,
+        &scenario,
+        |k| {
+            // Show the bar only once the run has taken more than a second.
+            if started.elapsed().as_secs_f64() > 1.0 || k + 1 == steps {
+                bar.set_position(k as u64 + 1);
+            }
+        },
+    )?;
+    bar.finish_and_clear();
+
+    if let Some(dir) = &args.out {
+        write_outputs(dir, &robot.model, &log, &summary)
+            .with_context(|| format!("writing results to {}", dir.display()))?;
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        print_report(&summary, args.out.as_deref());
+    }
+    Ok(())
+}
+
+fn print_report(s: &TrackSummary, out: Option<&Path>) {
+    let set = &s.settings;
+    println!(
+        "{}: {} joints, Ts = {} s, N = {}, {} steps ({} s), {} reference {} rad at {} Hz, offset {} rad{}{}",
+        s.robot,
+        s.dof,
+        s.ts,
+        s.horizon,
+        s.steps,
+        set.duration,
+        match set.reference {
+            ReferenceKind::Sine => "sine",
+            ReferenceKind::Minjerk => "min-jerk",
+        },
+        set.amplitude,
+        set.frequency,
+        set.offset,
+        if set.mismatch != 1.0 || set.payload > 0.0 { format!(", plant mass ×{} + {} kg payload", set.mismatch, set.payload) } else { String::new() },
+        if set.open_loop { ", OPEN LOOP (τ* only)" } else if !set.use_defect { ", defect ignored" } else { "" },
+    );
+    println!(
+        "  max tracking error (t ≥ {} s): {:.3e} rad",
+        set.settle_time, s.max_tracking_error_rad
+    );
+    println!(
+        "  RMS tracking error per joint:  {}",
+        s.rms_tracking_error_rad
+            .iter()
+            .map(|e| format!("{e:.2e}"))
+            .collect::<Vec<_>>()
+            .join(" ")
+    );
+    println!("  max |u| / effort limit:        {:.3}", s.max_torque_ratio);
+    if s.limits_violated {
+        for v in &s.violations {
+            println!(
+                "  LIMIT EXCEEDED: joint {} {} {:.4} beyond {:.4} at step {}",
+                v.joint, v.kind, v.value, v.limit, v.step
+            );
+        }
+    } else {
+        println!("  limits: none exceeded (position, velocity, effort)");
+    }
+    println!(
+        "  controller step: median {:.0} µs, p99 {:.0} µs, max {:.0} µs  (linearize {:.0}, ZOH {:.0}, build {:.0}, solve {:.0} µs median)",
+        s.step_time_us.median, s.step_time_us.p99, s.step_time_us.max, s.linearize_us.median, s.zoh_us.median, s.build_us.median, s.solve_us.median
+    );
+    if let Some(dir) = out {
+        println!("  results: {}/ (track.csv, summary.json, positions.png, error.png, torques.png, step_times.png)", display_path(dir));
+    }
+}
+
+fn write_outputs(
+    dir: &Path,
+    robot: &recede_robot::RobotModel,
+    log: &TrackLog,
+    summary: &TrackSummary,
+) -> Result<()> {
+    std::fs::create_dir_all(dir)?;
+    let names = robot.joint_names();
+    let mut csv = std::io::BufWriter::new(std::fs::File::create(dir.join("track.csv"))?);
+    let mut header = vec!["t".to_string()];
+    for prefix in ["q", "q_ref", "v", "v_ref", "u"] {
+        header.extend(names.iter().map(|n| format!("{prefix}_{n}")));
+    }
+    header.push("step_us".into());
+    writeln!(csv, "{}", header.join(","))?;
+    for k in 0..log.t.len() {
+        let mut row = vec![format!("{}", log.t[k])];
+        for series in [&log.q, &log.q_ref, &log.v, &log.v_ref, &log.u] {
+            row.extend(series[k].iter().map(|x| format!("{x:.12e}")));
+        }
+        row.push(format!("{:.3}", log.step_us[k]));
+        writeln!(csv, "{}", row.join(","))?;
+    }
+    csv.flush()?;
+    std::fs::write(
+        dir.join("summary.json"),
+        serde_json::to_string_pretty(summary)? + "\n",
+    )?;
+
+    let t = &log.t;
+    let boxed = |e: Box<dyn std::error::Error + Send + Sync>| anyhow::anyhow!("{e}");
+    let positions: Vec<Panel> = (0..names.len())
+        .map(|i| Panel {
+            y_label: format!("{} [rad]", names[i]),
+            log_scale: false,
+            series: vec![
+                Series {
+                    label: "q".into(),
+                    t,
+                    y: log.q.iter().map(|q| q[i]).collect(),
+                    dashed: false,
+                    color: 0,
+                },
+                Series {
+                    label: "reference".into(),
+                    t,
+                    y: log.q_ref.iter().map(|q| q[i]).collect(),
+                    dashed: true,
+                    color: 3,
+                },
+            ],
+        })
+        .collect();
+    plot::time_series(
+        &dir.join("positions.png"),
+        &format!("{}: joint positions and reference", summary.robot),
+        &positions,
+        1000,
+        150,
+    )
+    .map_err(boxed)?;
+
+    let error = [Panel {
+        y_label: "|q − q_ref| [rad]".into(),
+        log_scale: true,
+        series: (0..names.len())
+            .map(|i| Series {
+                label: names[i].to_string(),
+                t,
+                y: log
+                    .q
+                    .iter()
+                    .zip(&log.q_ref)
+                    .map(|(q, r)| (q[i] - r[i]).abs().max(1e-12))
+                    .collect(),
+                dashed: false,
+                color: i,
+            })
+            .collect(),
+    }];
+    plot::time_series(
+        &dir.join("error.png"),
+        &format!(
+            "{}: tracking error (max after {} s: {:.2e} rad)",
+            summary.robot, summary.settings.settle_time, summary.max_tracking_error_rad
+        ),
+        &error,
+        1000,
+        450,
+    )
+    .map_err(boxed)?;
+
+    let torques: Vec<Panel> = (0..names.len())
+        .map(|i| {
+            let limit = robot.joints[i].limits.effort;
+            let mut series = vec![Series {
+                label: "u".into(),
+                t,
+                y: log.u.iter().map(|u| u[i]).collect(),
+                dashed: false,
+                color: 2,
+            }];
+            if limit.is_finite() {
+                series.push(Series {
+                    label: "effort limit".into(),
+                    t,
+                    y: vec![limit; t.len()],
+                    dashed: true,
+                    color: 3,
+                });
+                series.push(Series {
+                    label: String::new(),
+                    t,
+                    y: vec![-limit; t.len()],
+                    dashed: true,
+                    color: 3,
+                });
+            }
+            Panel {
+                y_label: format!("{} [N·m]", names[i]),
+                log_scale: false,
+                series,
+            }
+        })
+        .collect();
+    plot::time_series(
+        &dir.join("torques.png"),
+        &format!("{}: joint torques and effort limits", summary.robot),
+        &torques,
+        1000,
+        150,
+    )
+    .map_err(boxed)?;
+
+    plot::histogram(
+        &dir.join("step_times.png"),
+        &format!(
+            "{}: controller step time (median {:.0} µs)",
+            summary.robot, summary.step_time_us.median
+        ),
+        "step time [µs]",
+        &log.step_us,
+        60,
+    )
+    .map_err(boxed)?;
+    Ok(())
+}
