@@ -23,6 +23,7 @@ build: venv
 
 demo: build
 	$(CARGO) run --locked --quiet -- track --robot panda --out runs/panda
+	@echo "plots: runs/panda/positions.png error.png torques.png step_times.png (log: track.csv, figures: summary.json)"
 
 lesson: build
 	$(CARGO) run --locked --quiet -- lesson --plot runs/lesson/lesson.png

@@ -12,7 +12,8 @@
 //! with `(A_j, B_j)` the ZOH of the linearization at node `j` and `d_j` the discrete defect
 //! (see [`recede_robot::linearization`]), minimizes the lesson's cost with reference
 //! `δx = 0`, and applies `u_k = τ*_k + δu*_k`. The stage window slides with `k`: each step
-//! linearizes and discretizes only node `k + N − 1`, the one that enters the horizon.
+//! linearizes and discretizes only node `k + N − 1`, the one that enters the horizon. The
+//! defects depend on the nominal alone and are computed once, in one batch, at construction.
 //!
 //! | symbol | meaning |
 //! |---|---|
@@ -23,7 +24,7 @@
 use nalgebra::{DMatrix, DVector};
 use recede_mpc::receding::{Controller, LoopError, Plant};
 use recede_mpc::{solve_dare, CondensedMpc, Stage, Weights};
-use recede_robot::linearization::discrete_defect;
+use recede_robot::linearization::discrete_defects;
 use recede_robot::simulate::RobotPlant;
 use recede_robot::{Dynamics, NominalTrajectory};
 use std::collections::VecDeque;
@@ -121,8 +122,8 @@ pub struct LtvTracker<D: Dynamics> {
     model: D,
     nominal: NominalTrajectory,
     tau_star: Vec<DVector<f64>>,
-    substeps: usize,
-    use_defect: bool,
+    /// `d_k` for every stage (zeros when the defect is left out).
+    defects: Vec<DVector<f64>>,
     open_loop: bool,
     stages: VecDeque<Stage>,
     /// Node of the last stage in `stages`.
@@ -130,6 +131,7 @@ pub struct LtvTracker<D: Dynamics> {
     mpc: CondensedMpc,
     zoh: recede_zoh::Zoh,
     zero_c: DVector<f64>,
+    scratch: DVector<f64>,
     dx: DVector<f64>,
     u_star: DVector<f64>,
     /// Timing of the last step.
@@ -195,6 +197,12 @@ impl<D: Dynamics> LtvTracker<D> {
         let r = DMatrix::from_diagonal(&DVector::from_row_slice(&weights.torque));
         let mut zoh = recede_zoh::Zoh::new(2 * nv, nv);
         let zero_c = DVector::zeros(2 * nv);
+        // The defect depends on the nominal alone: all stages in one batch, up front.
+        let defects = if use_defect {
+            discrete_defects(&mut model, &nominal, &tau_star, substeps)?
+        } else {
+            vec![DVector::zeros(2 * nv); nominal.len() - 1]
+        };
         let mut stages = VecDeque::with_capacity(horizon + 1);
         for j in 0..horizon {
             stages.push_back(Self::stage(
@@ -203,9 +211,8 @@ impl<D: Dynamics> LtvTracker<D> {
                 &zero_c,
                 &nominal,
                 &tau_star,
+                &defects,
                 j,
-                substeps,
-                use_defect,
                 &mut StepTiming::default(),
             )?);
         }
@@ -219,14 +226,14 @@ impl<D: Dynamics> LtvTracker<D> {
             model,
             nominal,
             tau_star,
-            substeps,
-            use_defect,
+            defects,
             open_loop,
             stages,
             next_node: horizon - 1,
             mpc,
             zoh,
             zero_c,
+            scratch: DVector::zeros(2 * nv),
             dx: DVector::zeros(2 * nv),
             u_star: DVector::zeros(horizon * nv),
             timing: StepTiming::default(),
@@ -240,30 +247,41 @@ impl<D: Dynamics> LtvTracker<D> {
         zero_c: &DVector<f64>,
         nominal: &NominalTrajectory,
         tau_star: &[DVector<f64>],
+        defects: &[DVector<f64>],
         j: usize,
-        substeps: usize,
-        use_defect: bool,
         timing: &mut StepTiming,
     ) -> Result<Stage, TrackError> {
         let nv = model.nv();
+        let mut stage = Stage { a: DMatrix::zeros(2 * nv, 2 * nv), b: DMatrix::zeros(2 * nv, nv), d: DVector::zeros(2 * nv) };
+        let mut scratch = DVector::zeros(2 * nv);
+        Self::fill_stage(model, zoh, zero_c, nominal, tau_star, defects, j, &mut stage, &mut scratch, timing)?;
+        Ok(stage)
+    }
+
+    /// Stage `j` into existing buffers: the linearization crosses into the backend, the ZOH
+    /// and the copy of `d_j` allocate nothing.
+    #[allow(clippy::too_many_arguments)]
+    fn fill_stage(
+        model: &mut D,
+        zoh: &mut recede_zoh::Zoh,
+        zero_c: &DVector<f64>,
+        nominal: &NominalTrajectory,
+        tau_star: &[DVector<f64>],
+        defects: &[DVector<f64>],
+        j: usize,
+        stage: &mut Stage,
+        scratch: &mut DVector<f64>,
+        timing: &mut StepTiming,
+    ) -> Result<(), TrackError> {
         let start = Instant::now();
         let lin = model.linearize(&nominal.q[j], &nominal.v[j], &tau_star[j])?;
-        let d = if use_defect {
-            discrete_defect(model, nominal, j, &tau_star[j], substeps)?
-        } else {
-            DVector::zeros(2 * nv)
-        };
         let linearized = Instant::now();
-        let mut a = DMatrix::zeros(2 * nv, 2 * nv);
-        let mut b = DMatrix::zeros(2 * nv, nv);
-        let mut d_zoh = DVector::zeros(2 * nv);
         // c = f(x*, τ*) − ẋ* vanishes at the node (τ* = RNEA): its ZOH image is zero.
-        zoh.discretize_affine_into(
-            &lin.ac, &lin.bc, zero_c, nominal.ts, &mut a, &mut b, &mut d_zoh,
-        )?;
+        zoh.discretize_affine_into(&lin.ac, &lin.bc, zero_c, nominal.ts, &mut stage.a, &mut stage.b, scratch)?;
+        stage.d.copy_from(&defects[j]);
         timing.linearize_us += (linearized - start).as_secs_f64() * 1e6;
         timing.zoh_us += linearized.elapsed().as_secs_f64() * 1e6;
-        Ok(Stage { a, b, d })
+        Ok(())
     }
 
     /// Number of control steps the nominal supports (`len − N`).
@@ -300,19 +318,13 @@ impl<D: Dynamics> LtvTracker<D> {
         // Stage window must be k … k+N−1.
         while self.next_node < k + self.mpc.horizon() - 1 {
             let j = self.next_node + 1;
-            let stage = Self::stage(
-                &mut self.model,
-                &mut self.zoh,
-                &self.zero_c,
-                &self.nominal,
-                &self.tau_star,
-                j,
-                self.substeps,
-                self.use_defect,
-                &mut self.timing,
-            )?;
-            self.stages.pop_front();
+            // Reuse the buffers of the stage that leaves the horizon.
+            let Some(mut stage) = self.stages.pop_front() else {
+                return Err(TrackError::Setting { what: "horizon", message: "empty stage window".into() });
+            };
+            let filled = Self::fill_stage(&mut self.model, &mut self.zoh, &self.zero_c, &self.nominal, &self.tau_star, &self.defects, j, &mut stage, &mut self.scratch, &mut self.timing);
             self.stages.push_back(stage);
+            filled?;
             self.next_node = j;
         }
         Ok(())

@@ -23,13 +23,22 @@ fn compare(settings: &LessonSettings) {
     );
     let k_ref = floats(&reference["K_N"][0]);
     for (i, k) in k_ref.iter().enumerate() {
-        assert!((report.k_n[(0, i)] - k).abs() < TOL, "K_N[{i}]: {} vs {k}", report.k_n[(0, i)]);
+        assert!(
+            (report.k_n[(0, i)] - k).abs() < TOL,
+            "K_N[{i}]: {} vs {k}",
+            report.k_n[(0, i)]
+        );
     }
     let traj_ref = reference["trajectory"].as_array().unwrap();
     assert_eq!(report.trajectory.len(), traj_ref.len());
     for (k, (ours, theirs)) in report.trajectory.iter().zip(traj_ref).enumerate() {
         let theirs = floats(theirs);
-        for (name, a, b) in [("t", ours.t, theirs[0]), ("q", ours.q, theirs[1]), ("qdot", ours.qdot, theirs[2]), ("u", ours.u, theirs[3])] {
+        for (name, a, b) in [
+            ("t", ours.t, theirs[0]),
+            ("q", ours.q, theirs[1]),
+            ("qdot", ours.qdot, theirs[2]),
+            ("u", ours.u, theirs[3]),
+        ] {
             assert!((a - b).abs() < TOL, "step {k} {name}: {a} vs {b}");
         }
     }
@@ -51,24 +60,57 @@ fn lesson_k_n_matches_design_value() {
 
 #[test]
 fn other_settings_match_the_numpy_reference() {
-    compare(&LessonSettings { ts: 0.005, inertia: 2.5, horizon: 35, q: [50.0, 0.5], r: 0.02, x0: [-0.3, 1.0], duration: 0.6, ..Default::default() });
-    compare(&LessonSettings { terminal: Terminal::Dare, horizon: 5, ..Default::default() });
+    compare(&LessonSettings {
+        ts: 0.005,
+        inertia: 2.5,
+        horizon: 35,
+        q: [50.0, 0.5],
+        r: 0.02,
+        x0: [-0.3, 1.0],
+        duration: 0.6,
+        ..Default::default()
+    });
+    compare(&LessonSettings {
+        terminal: Terminal::Dare,
+        horizon: 5,
+        ..Default::default()
+    });
 }
 
 #[test]
 fn dare_terminal_gives_lqr_gain_and_lyapunov_decrease() {
-    let report = run(&LessonSettings { terminal: Terminal::Dare, ..Default::default() }).unwrap();
-    assert!(report.k_n_equals_k_lqr, "max |K_N − K_∞| = {}", report.k_n_minus_k_lqr);
-    assert!(report.lyapunov_decrease_holds, "worst margin {}", report.lyapunov_worst_margin);
+    let report = run(&LessonSettings {
+        terminal: Terminal::Dare,
+        ..Default::default()
+    })
+    .unwrap();
+    assert!(
+        report.k_n_equals_k_lqr,
+        "max |K_N − K_∞| = {}",
+        report.k_n_minus_k_lqr
+    );
+    assert!(
+        report.lyapunov_decrease_holds,
+        "worst margin {}",
+        report.lyapunov_worst_margin
+    );
 }
 
 #[test]
 fn constant_target_is_reached_without_steady_state_error() {
     // The closed loop contracts by a fixed factor per step: after 30 s (1500 steps) any
     // remaining error would be a steady-state offset, not a transient.
-    let report = run(&LessonSettings { target: 0.8, duration: 30.0, ..Default::default() }).unwrap();
+    let report = run(&LessonSettings {
+        target: 0.8,
+        duration: 30.0,
+        ..Default::default()
+    })
+    .unwrap();
     let [q, qdot] = report.final_state;
-    assert!((q - 0.8).abs() < 1e-9 && qdot.abs() < 1e-9, "final state {q}, {qdot}");
+    assert!(
+        (q - 0.8).abs() < 1e-9 && qdot.abs() < 1e-9,
+        "final state {q}, {qdot}"
+    );
 }
 
 #[test]
@@ -76,7 +118,15 @@ fn cli_json_reproduces_the_lesson() {
     let (ok, stdout, stderr) = recede(&["lesson", "--json"]);
     assert!(ok, "{stderr}");
     let out: serde_json::Value = serde_json::from_str(&stdout).expect("one JSON object");
-    for key in ["A", "B", "K_N", "K_lqr", "P_dare", "trajectory", "lyapunov_decrease_holds"] {
+    for key in [
+        "A",
+        "B",
+        "K_N",
+        "K_lqr",
+        "P_dare",
+        "trajectory",
+        "lyapunov_decrease_holds",
+    ] {
         assert!(out.get(key).is_some(), "missing {key}");
     }
     let reference = run_python("reference/lesson_ref.py", &json!({}));

@@ -2,7 +2,7 @@
 use nalgebra::DVector;
 use recede::mpc::receding::RecedingHorizonLoop;
 use recede::robot::simulate::RobotPlant;
-use recede::robot::{Dynamics, LessonJoint, NominalTrajectory, Sinusoid};
+use recede::robot::{LessonJoint, NominalTrajectory, Sinusoid};
 use recede::track::{LtvTracker, Terminal, TrackWeights, TrackedPlant};
 
 fn run(use_defect: bool, offset: f64) -> f64 {
@@ -10,15 +10,37 @@ fn run(use_defect: bool, offset: f64) -> f64 {
     let ts = 0.005;
     let horizon = 20;
     let steps = 600;
-    let path = Sinusoid { center: DVector::from_element(1, 0.0), amplitude: DVector::from_element(1, 0.3), frequency: DVector::from_element(1, 0.5) };
+    let path = Sinusoid {
+        center: DVector::from_element(1, 0.0),
+        amplitude: DVector::from_element(1, 0.3),
+        frequency: DVector::from_element(1, 0.5),
+    };
     let nominal = NominalTrajectory::sample(&joint, &path, ts, steps + horizon + 1).unwrap();
     let q0 = nominal.q[0].add_scalar(offset);
     let v0 = nominal.v[0].clone();
     let weights = TrackWeights::uniform(1, 1e4, 1.0, 1e-3);
-    let mut tracker = LtvTracker::new(joint, nominal.clone(), horizon, &weights, Terminal::Q, 2, use_defect, false).unwrap();
+    let mut tracker = LtvTracker::new(
+        joint,
+        nominal.clone(),
+        horizon,
+        &weights,
+        Terminal::Q,
+        2,
+        use_defect,
+        false,
+    )
+    .unwrap();
     let mut plant = TrackedPlant::new(RobotPlant::new(joint, q0, v0, ts, 2).unwrap(), 0.0, 0.0, 1);
     let mut worst: f64 = 0.0;
-    let closed = RecedingHorizonLoop::new().run(&mut plant, &mut tracker, &recede::mpc::receding::ConstantReference::zeros(2), steps, |_| {}).unwrap();
+    let closed = RecedingHorizonLoop::new()
+        .run(
+            &mut plant,
+            &mut tracker,
+            &recede::mpc::receding::ConstantReference::zeros(2),
+            steps,
+            |_| {},
+        )
+        .unwrap();
     for (k, x) in closed.states.iter().enumerate().skip(200) {
         worst = worst.max((x[0] - nominal.q[k][0]).abs());
     }
@@ -33,7 +55,10 @@ fn double_integrator_tracks_a_sinusoid() {
     let with = run(true, 0.0);
     let without = run(false, 0.0);
     assert!(with < 1e-6, "with defect: {with:e}");
-    assert!(without > 10.0 * with, "without defect: {without:e}, with: {with:e}");
+    assert!(
+        without > 10.0 * with,
+        "without defect: {without:e}, with: {with:e}"
+    );
     // An initial offset decays as the closed loop of the exact LTI model.
     let offset = run(true, 0.05);
     assert!(offset < 1e-5, "after an offset: {offset:e}");

@@ -17,6 +17,15 @@ pub fn parse_list(text: &str) -> Result<Vec<f64>, String> {
         .collect()
 }
 
+/// A comma-separated list of finite numbers as one flag value.
+#[derive(Debug, Clone, PartialEq)]
+pub struct List(pub Vec<f64>);
+
+/// [`parse_list`] as a [`List`].
+pub fn parse_list_value(text: &str) -> Result<List, String> {
+    parse_list(text).map(List)
+}
+
 /// A finite number.
 pub fn parse_finite(text: &str) -> Result<f64, String> {
     let value: f64 = text

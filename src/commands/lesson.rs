@@ -7,6 +7,7 @@ use recede::plot::{self, Panel, Series};
 use std::path::PathBuf;
 
 #[derive(Debug, Args)]
+#[command(allow_negative_numbers = true)]
 pub struct LessonArgs {
     /// Sampling time Ts [s].
     #[arg(long, default_value = "0.02", value_parser = parse_positive)]

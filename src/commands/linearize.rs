@@ -1,5 +1,5 @@
 //! `recede linearize`: M, C, g and the continuous and discrete linearization at one point.
-use super::args::{parse_list, parse_positive};
+use super::args::{parse_list_value, parse_positive, List};
 use super::robot_args::RobotArgs;
 use anyhow::{bail, Result};
 use clap::Args;
@@ -8,18 +8,19 @@ use recede::setup::{load, pinocchio};
 use recede_robot::Dynamics;
 
 #[derive(Debug, Args)]
+#[command(allow_negative_numbers = true)]
 pub struct LinearizeArgs {
     #[command(flatten)]
     robot: RobotArgs,
     /// Joint coordinates, one per DOF (rad, or m for prismatic joints); default: home.
-    #[arg(long, value_parser = parse_list, allow_hyphen_values = true)]
-    q: Option<Vec<f64>>,
+    #[arg(long, value_parser = parse_list_value, allow_hyphen_values = true)]
+    q: Option<List>,
     /// Joint velocities, one per DOF; default: zero.
-    #[arg(long, value_parser = parse_list, allow_hyphen_values = true)]
-    v: Option<Vec<f64>>,
+    #[arg(long, value_parser = parse_list_value, allow_hyphen_values = true)]
+    v: Option<List>,
     /// Joint torques, one per DOF; default: zero.
-    #[arg(long, value_parser = parse_list, allow_hyphen_values = true)]
-    tau: Option<Vec<f64>>,
+    #[arg(long, value_parser = parse_list_value, allow_hyphen_values = true)]
+    tau: Option<List>,
     /// Sampling time of the ZOH [s].
     #[arg(long, default_value = "0.005", value_parser = parse_positive)]
     ts: f64,
@@ -30,14 +31,14 @@ pub struct LinearizeArgs {
 
 fn vector(
     name: &str,
-    values: &Option<Vec<f64>>,
+    values: &Option<List>,
     default: DVector<f64>,
     joints: &[&str],
 ) -> Result<DVector<f64>> {
     match values {
         None => Ok(default),
-        Some(v) if v.len() == default.len() => Ok(DVector::from_row_slice(v)),
-        Some(v) => bail!(
+        Some(List(v)) if v.len() == default.len() => Ok(DVector::from_row_slice(v)),
+        Some(List(v)) => bail!(
             "--{name} takes one value per DOF: {} values ({}), got {}",
             default.len(),
             joints.join(", "),

@@ -12,8 +12,16 @@ pub struct RobotArgs {
     #[arg(long, value_name = "PATH")]
     pub urdf: Option<PathBuf>,
     /// Joints of the URDF to lock, as NAME=VALUE,... (with --urdf).
-    #[arg(long, value_name = "NAME=VALUE,...", requires = "urdf", value_parser = parse_locks, allow_hyphen_values = true)]
-    pub lock: Option<Vec<(String, f64)>>,
+    #[arg(long, value_name = "NAME=VALUE,...", requires = "urdf", value_parser = parse_lock_list, allow_hyphen_values = true)]
+    pub lock: Option<Locks>,
+}
+
+/// `NAME=VALUE,...` as one flag value.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Locks(pub Vec<(String, f64)>);
+
+fn parse_lock_list(text: &str) -> Result<Locks, String> {
+    parse_locks(text).map(Locks)
 }
 
 impl RobotArgs {
@@ -22,7 +30,7 @@ impl RobotArgs {
             (Some(name), _) => RobotSpec::Named(name.clone()),
             (None, Some(path)) => RobotSpec::Urdf {
                 path: path.clone(),
-                locked: self.lock.clone().unwrap_or_default(),
+                locked: self.lock.clone().map(|l| l.0).unwrap_or_default(),
             },
             (None, None) => unreachable!("clap requires --robot or --urdf"),
         }

@@ -14,6 +14,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 #[derive(Debug, Args)]
+#[command(allow_negative_numbers = true)]
 pub struct TrackArgs {
     #[command(flatten)]
     robot: RobotArgs,

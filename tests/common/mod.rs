@@ -32,19 +32,41 @@ pub fn run_python(script: &str, input: &serde_json::Value) -> serde_json::Value 
         .stderr(Stdio::piped())
         .spawn()
         .expect("start the reference script");
-    child.stdin.take().expect("stdin").write_all(input.to_string().as_bytes()).expect("write stdin");
-    let out = child.wait_with_output().expect("wait for the reference script");
-    assert!(out.status.success(), "python/{script} failed: {}", String::from_utf8_lossy(&out.stderr));
+    child
+        .stdin
+        .take()
+        .expect("stdin")
+        .write_all(input.to_string().as_bytes())
+        .expect("write stdin");
+    let out = child
+        .wait_with_output()
+        .expect("wait for the reference script");
+    assert!(
+        out.status.success(),
+        "python/{script} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     serde_json::from_slice(&out.stdout).expect("reference output is JSON")
 }
 
 /// The `recede` binary with `args`; returns (exit success, stdout, stderr).
 pub fn recede(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_recede")).args(args).output().expect("run recede");
-    (out.status.success(), String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
+    let out = Command::new(env!("CARGO_BIN_EXE_recede"))
+        .args(args)
+        .output()
+        .expect("run recede");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
 }
 
 /// A JSON array of numbers as f64s.
 pub fn floats(v: &serde_json::Value) -> Vec<f64> {
-    v.as_array().expect("array").iter().map(|x| x.as_f64().expect("number")).collect()
+    v.as_array()
+        .expect("array")
+        .iter()
+        .map(|x| x.as_f64().expect("number"))
+        .collect()
 }

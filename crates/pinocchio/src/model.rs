@@ -943,6 +943,16 @@ impl Dynamics for PinocchioModel {
         Ok(self.linearize_batch_arrays(&q, &v, &tau)?)
     }
 
+    fn aba_batch(
+        &mut self,
+        points: &[(DVector<f64>, DVector<f64>, DVector<f64>)],
+    ) -> Result<Vec<DVector<f64>>, DynamicsError> {
+        let [q, v, tau] =
+            to_dmatrix_columns(points, [self.nq, self.nv, self.nv], ["q", "v", "tau"])?;
+        let a = self.aba_batch_arrays(&q, &v, &tau)?;
+        Ok(a.column_iter().map(|c| c.into_owned()).collect())
+    }
+
     fn rnea_batch(
         &mut self,
         points: &[(DVector<f64>, DVector<f64>, DVector<f64>)],

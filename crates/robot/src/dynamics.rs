@@ -75,6 +75,11 @@ pub trait Dynamics {
             .map(|(q, v, tau)| self.linearize(q, v, tau))
             .collect()
     }
+    /// Forward dynamics at many points `(q, v, τ)`; backends override this to make one call per
+    /// batch.
+    fn aba_batch(&mut self, points: &[(DVector<f64>, DVector<f64>, DVector<f64>)]) -> Result<Vec<DVector<f64>>, DynamicsError> {
+        points.iter().map(|(q, v, tau)| self.aba(q, v, tau)).collect()
+    }
     /// Inverse dynamics at many points; backends override this to make one call per batch.
     fn rnea_batch(
         &mut self,

@@ -84,8 +84,69 @@ pub fn discrete_defect(
     Ok(d)
 }
 
-/// Linearize and discretize the whole nominal: one batched RNEA and one batched
-/// linearization call, then ZOH and the discrete defect per stage.
+/// `d_k` for every stage `k = 0 … len − 2` at once: the RK4 steps of all stages advance
+/// together, so a batching backend makes `4 · substeps` calls in all instead of per stage.
+/// Equal to [`discrete_defect`] stage by stage.
+pub fn discrete_defects(
+    dynamics: &mut dyn Dynamics,
+    nominal: &NominalTrajectory,
+    tau: &[DVector<f64>],
+    substeps: usize,
+) -> Result<Vec<DVector<f64>>, DynamicsError> {
+    let ts = nominal.ts;
+    if !(ts.is_finite() && ts > 0.0) {
+        return Err(DynamicsError::InvalidParameter { what: "ts", value: ts, requirement: "finite and > 0 (s)" });
+    }
+    if substeps == 0 {
+        return Err(DynamicsError::InvalidParameter { what: "substeps", value: 0.0, requirement: ">= 1" });
+    }
+    let stages = nominal.len().saturating_sub(1);
+    if tau.len() < stages {
+        return Err(DynamicsError::DimensionMismatch { what: "tau* (one per stage)", expected: stages, got: tau.len() });
+    }
+    let nv = dynamics.nv();
+    let h = ts / substeps as f64;
+    let mut q: Vec<DVector<f64>> = nominal.q[..stages].to_vec();
+    let mut v: Vec<DVector<f64>> = nominal.v[..stages].to_vec();
+    let accelerations = |dynamics: &mut dyn Dynamics, q: &[DVector<f64>], v: &[DVector<f64>]| {
+        let points: Vec<_> = (0..stages).map(|k| (q[k].clone(), v[k].clone(), tau[k].clone())).collect();
+        dynamics.aba_batch(&points)
+    };
+    for _ in 0..substeps {
+        // The same stages as `rk4_step`, for all stages at once.
+        let a1 = accelerations(dynamics, &q, &v)?;
+        let v1 = v.clone();
+        let q2 = (0..stages).map(|k| dynamics.integrate(&q[k], &(&v1[k] * (0.5 * h)))).collect::<Result<Vec<_>, _>>()?;
+        let v2: Vec<_> = (0..stages).map(|k| &v[k] + &a1[k] * (0.5 * h)).collect();
+        let a2 = accelerations(dynamics, &q2, &v2)?;
+        let q3 = (0..stages).map(|k| dynamics.integrate(&q[k], &(&v2[k] * (0.5 * h)))).collect::<Result<Vec<_>, _>>()?;
+        let v3: Vec<_> = (0..stages).map(|k| &v[k] + &a2[k] * (0.5 * h)).collect();
+        let a3 = accelerations(dynamics, &q3, &v3)?;
+        let q4 = (0..stages).map(|k| dynamics.integrate(&q[k], &(&v3[k] * h))).collect::<Result<Vec<_>, _>>()?;
+        let v4: Vec<_> = (0..stages).map(|k| &v[k] + &a3[k] * h).collect();
+        let a4 = accelerations(dynamics, &q4, &v4)?;
+        for k in 0..stages {
+            let dq = (&v1[k] + &v2[k] * 2.0 + &v3[k] * 2.0 + &v4[k]) * (h / 6.0);
+            let dv = (&a1[k] + &a2[k] * 2.0 + &a3[k] * 2.0 + &a4[k]) * (h / 6.0);
+            q[k] = dynamics.integrate(&q[k], &dq)?;
+            v[k] += dv;
+        }
+    }
+    (0..stages)
+        .map(|k| {
+            if q[k].iter().chain(v[k].iter()).any(|x| !x.is_finite()) {
+                return Err(DynamicsError::NonFiniteResult { what: "RK4 step of the discrete defect" });
+            }
+            let mut d = DVector::zeros(2 * nv);
+            d.rows_mut(0, nv).copy_from(&dynamics.difference(&nominal.q[k + 1], &q[k])?);
+            d.rows_mut(nv, nv).copy_from(&(&v[k] - &nominal.v[k + 1]));
+            Ok(d)
+        })
+        .collect()
+}
+
+/// Linearize and discretize the whole nominal: one batched RNEA, one batched linearization,
+/// the batched discrete defects ([`discrete_defects`]), then the ZOH of each stage.
 pub fn linearize_trajectory(
     dynamics: &mut dyn Dynamics,
     nominal: &NominalTrajectory,
@@ -112,10 +173,11 @@ pub fn linearize_trajectory(
         .map(|k| (nominal.q[k].clone(), nominal.v[k].clone(), tau[k].clone()))
         .collect();
     let continuous = dynamics.linearize_batch(&lin_points)?;
+    let defects = discrete_defects(dynamics, nominal, &tau, substeps)?;
     let nv = dynamics.nv();
     let mut zoh = recede_zoh::Zoh::new(2 * nv, nv);
     let mut stages = Vec::with_capacity(continuous.len());
-    for (k, lin) in continuous.iter().enumerate() {
+    for (lin, d) in continuous.iter().zip(defects) {
         let mut a = DMatrix::zeros(2 * nv, 2 * nv);
         let mut b = DMatrix::zeros(2 * nv, nv);
         let mut d_zoh = DVector::zeros(2 * nv);
@@ -128,7 +190,6 @@ pub fn linearize_trajectory(
             &mut b,
             &mut d_zoh,
         )?;
-        let d = discrete_defect(dynamics, nominal, k, &tau[k], substeps)?;
         stages.push(Stage { a, b, d });
     }
     Ok(LinearizedTrajectory {
@@ -136,4 +197,30 @@ pub fn linearize_trajectory(
         tau,
         stages,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{PlanarTwoLink, Sinusoid};
+
+    #[test]
+    fn batched_defects_equal_per_stage_defects() {
+        let mut arm = PlanarTwoLink::default();
+        let path = Sinusoid {
+            center: DVector::from_vec(vec![0.2, -0.3]),
+            amplitude: DVector::from_vec(vec![0.5, 0.4]),
+            frequency: DVector::from_vec(vec![0.8, 1.3]),
+        };
+        let nominal = NominalTrajectory::sample(&arm, &path, 0.01, 30).unwrap();
+        let points: Vec<_> = (0..nominal.len()).map(|k| (nominal.q[k].clone(), nominal.v[k].clone(), nominal.a[k].clone())).collect();
+        let tau = arm.rnea_batch(&points).unwrap();
+        let batched = discrete_defects(&mut arm, &nominal, &tau, 3).unwrap();
+        assert_eq!(batched.len(), nominal.len() - 1);
+        for (k, d) in batched.iter().enumerate() {
+            let single = discrete_defect(&mut arm, &nominal, k, &tau[k], 3).unwrap();
+            // Same arithmetic in the same order: bitwise equal.
+            assert_eq!(d, &single, "stage {k}");
+        }
+    }
 }
