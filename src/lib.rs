@@ -17,7 +17,9 @@ pub use recede_pinocchio as pinocchio;
 pub use recede_robot as robot;
 pub use recede_zoh as zoh;
 
+pub mod bench;
 pub mod lesson;
+pub mod limits;
 pub mod plot;
 pub mod setup;
 pub mod track;

@@ -22,6 +22,8 @@ enum Command {
     Linearize(commands::linearize::LinearizeArgs),
     /// Closed-loop tracking of joint references on an arm (LTV condensed MPC).
     Track(commands::track::TrackArgs),
+    /// Closed-loop controller step times per solver and horizon (and the Python peer).
+    Bench(commands::bench::BenchArgs),
 }
 
 fn main() {
@@ -31,6 +33,7 @@ fn main() {
         Command::Robots(args) => commands::robots::run(args),
         Command::Linearize(args) => commands::linearize::run(args),
         Command::Track(args) => commands::track::run(args),
+        Command::Bench(args) => commands::bench::run(args),
     };
     if let Err(error) = outcome {
         eprintln!("error: {error:#}");

@@ -23,14 +23,18 @@
 //! | `d_j` | discrete defect `Φ_Ts(x*_j, τ*_j) ⊖ x*_{j+1}` (zero when disabled) |
 use nalgebra::{DMatrix, DVector};
 use recede_mpc::receding::{Controller, LoopError, Plant};
-use recede_mpc::{solve_dare, CondensedMpc, Stage, Weights};
+use recede_mpc::{solve_dare, CondensedMpc, MpcError, RiccatiMpc, Stage, Weights};
 use recede_robot::linearization::discrete_defects;
-use recede_robot::simulate::RobotPlant;
+use recede_robot::simulate::{rk4_step, RobotPlant};
 use recede_robot::{Dynamics, NominalTrajectory};
 use std::collections::VecDeque;
 use std::time::Instant;
 
 pub use crate::lesson::Terminal;
+pub use crate::limits::ConstraintMode;
+use crate::limits::{outcome_name, status_name, ConstrainedStep, StepReport};
+pub use crate::limits::JointBounds;
+use recede_mpc::QpSettings;
 
 /// Per-joint weights of the tracking cost.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -116,6 +120,54 @@ pub enum TrackError {
     Zoh(#[from] recede_zoh::ZohError),
 }
 
+/// Which solver computes `U*` of the tracking problem.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Solver {
+    /// The lesson's condensed problem: `H`, `F`, Cholesky of `H`; O(N²) build.
+    Condensed,
+    /// Backward Riccati recursion of the same problem; O(N).
+    Riccati,
+}
+
+impl Solver {
+    pub fn name(self) -> &'static str {
+        match self {
+            Solver::Condensed => "condensed",
+            Solver::Riccati => "riccati",
+        }
+    }
+}
+
+/// The solver state, built once and updated in place every step.
+enum Backend {
+    Condensed(CondensedMpc),
+    Riccati(Box<RiccatiMpc>),
+}
+
+impl Backend {
+    fn horizon(&self) -> usize {
+        match self {
+            Backend::Condensed(m) => m.horizon(),
+            Backend::Riccati(m) => m.horizon(),
+        }
+    }
+
+    fn update(&mut self, stages: &[Stage]) -> Result<(), MpcError> {
+        match self {
+            Backend::Condensed(m) => m.update_ltv(stages),
+            Backend::Riccati(m) => m.update(stages),
+        }
+    }
+
+    fn solve_into(&mut self, x: &DVector<f64>, reference: Option<&[DVector<f64>]>, u_star: &mut DVector<f64>) -> Result<(), MpcError> {
+        match self {
+            Backend::Condensed(m) => m.solve_into(x, reference, u_star),
+            Backend::Riccati(m) => m.solve_into(x, reference, u_star),
+        }
+    }
+}
+
 /// The LTV condensed MPC tracker of the module docs, as a [`Controller`] of the
 /// receding-horizon loop. The measured state is `[q; v]` (`nq + nv` entries).
 pub struct LtvTracker<D: Dynamics> {
@@ -128,7 +180,7 @@ pub struct LtvTracker<D: Dynamics> {
     stages: VecDeque<Stage>,
     /// Node of the last stage in `stages`.
     next_node: usize,
-    mpc: CondensedMpc,
+    mpc: Backend,
     zoh: recede_zoh::Zoh,
     zero_c: DVector<f64>,
     scratch: DVector<f64>,
@@ -136,21 +188,23 @@ pub struct LtvTracker<D: Dynamics> {
     u_star: DVector<f64>,
     /// Timing of the last step.
     pub timing: StepTiming,
+    /// Model the first stage from the measured state rather than the nominal.
+    relinearize_first: bool,
+    substeps: usize,
+    /// `u_{k−1} − τ*_{k−1}`, the last applied deviation.
+    last_du: DVector<f64>,
+    /// The QP with the robot's limits, when constrained.
+    constrained: Option<ConstrainedStep>,
+    /// What the constrained step did last (None when unconstrained).
+    pub report: Option<StepReport>,
+    weights: Weights,
 }
 
 impl<D: Dynamics> LtvTracker<D> {
-    /// A tracker of `nominal` (at least `horizon + 1` nodes) with the given weights.
-    #[allow(clippy::too_many_arguments)]
-    pub fn new(
-        mut model: D,
-        nominal: NominalTrajectory,
-        horizon: usize,
-        weights: &TrackWeights,
-        terminal: Terminal,
-        substeps: usize,
-        use_defect: bool,
-        open_loop: bool,
-    ) -> Result<Self, TrackError> {
+    /// A tracker of `nominal` (at least `horizon + 1` nodes) with the horizon, weights,
+    /// terminal weight, solver, defect and open-loop settings of `scenario`.
+    pub fn new(mut model: D, nominal: NominalTrajectory, scenario: &Scenario) -> Result<Self, TrackError> {
+        let (horizon, weights, substeps) = (scenario.horizon, &scenario.weights, scenario.substeps);
         let nv = model.nv();
         if horizon == 0 {
             return Err(TrackError::Setting {
@@ -198,7 +252,7 @@ impl<D: Dynamics> LtvTracker<D> {
         let mut zoh = recede_zoh::Zoh::new(2 * nv, nv);
         let zero_c = DVector::zeros(2 * nv);
         // The defect depends on the nominal alone: all stages in one batch, up front.
-        let defects = if use_defect {
+        let defects = if scenario.use_defect {
             discrete_defects(&mut model, &nominal, &tau_star, substeps)?
         } else {
             vec![DVector::zeros(2 * nv); nominal.len() - 1]
@@ -216,18 +270,21 @@ impl<D: Dynamics> LtvTracker<D> {
                 &mut StepTiming::default(),
             )?);
         }
-        let p = match terminal {
+        let p = match scenario.terminal {
             Terminal::Q => q.clone(),
             Terminal::Dare => solve_dare(&stages[0].a, &stages[0].b, &q, &r)?.p,
         };
         let weights = Weights::new(q, r, p)?;
-        let mpc = CondensedMpc::ltv(stages.make_contiguous(), &weights)?;
+        let mpc = match scenario.solver {
+            Solver::Condensed => Backend::Condensed(CondensedMpc::ltv(stages.make_contiguous(), &weights)?),
+            Solver::Riccati => Backend::Riccati(Box::new(RiccatiMpc::ltv(stages.make_contiguous(), &weights)?)),
+        };
         Ok(Self {
             model,
             nominal,
             tau_star,
             defects,
-            open_loop,
+            open_loop: scenario.open_loop,
             stages,
             next_node: horizon - 1,
             mpc,
@@ -237,7 +294,28 @@ impl<D: Dynamics> LtvTracker<D> {
             dx: DVector::zeros(2 * nv),
             u_star: DVector::zeros(horizon * nv),
             timing: StepTiming::default(),
+            relinearize_first: scenario.relinearize_first,
+            substeps,
+            last_du: DVector::zeros(nv),
+            constrained: None,
+            report: None,
+            weights,
         })
+    }
+
+    /// Constrain the tracker by `bounds` (effort hard; position and velocity soft), solving
+    /// the QP with `settings`; the fallback LQR gain is that of the first stage.
+    pub fn with_constraints(mut self, bounds: JointBounds, settings: QpSettings) -> Result<Self, TrackError> {
+        let nv = self.model.nv();
+        for (what, b) in [("lower", &bounds.lower), ("upper", &bounds.upper), ("velocity", &bounds.velocity), ("effort", &bounds.effort)] {
+            if b.len() != nv {
+                return Err(TrackError::Setting { what: "bounds", message: format!("{what}: expected {nv} values, got {}", b.len()) });
+            }
+        }
+        let first = &self.stages[0];
+        let lqr = solve_dare(&first.a, &first.b, &self.weights.q, &self.weights.r)?.k;
+        self.constrained = Some(ConstrainedStep::new(nv, self.mpc.horizon(), &self.weights, bounds, lqr, settings)?);
+        Ok(self)
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -353,15 +431,51 @@ impl<D: Dynamics> LtvTracker<D> {
         self.dx = self.deviation(k, x)?;
         if k > 0 {
             self.advance_window(k)?;
-            let start = Instant::now();
-            self.mpc.update_ltv(self.stages.make_contiguous())?;
-            self.timing.build_us = start.elapsed().as_secs_f64() * 1e6;
         }
+        if self.relinearize_first {
+            self.measured_first_stage(k, x)?;
+        }
+        if let Some(constrained) = self.constrained.as_mut() {
+            let report = constrained.step(k, self.stages.make_contiguous(), &self.dx, &self.nominal.theta, &self.nominal.v, &self.tau_star, u);
+            self.timing.solve_us = report.solve_us;
+            self.report = Some(report);
+        } else {
+            if k > 0 || self.relinearize_first {
+                let start = Instant::now();
+                self.mpc.update(self.stages.make_contiguous())?;
+                self.timing.build_us = start.elapsed().as_secs_f64() * 1e6;
+            }
+            let start = Instant::now();
+            self.mpc.solve_into(&self.dx, None, &mut self.u_star)?;
+            self.timing.solve_us = start.elapsed().as_secs_f64() * 1e6;
+            let nv = self.model.nv();
+            u.copy_from(&(self.u_star.rows(0, nv) + &self.tau_star[k]));
+        }
+        self.last_du.copy_from(&(&*u - &self.tau_star[k]));
+        Ok(())
+    }
+
+    /// Replace the first stage by the model of the step from the measured state: the
+    /// Jacobians at `(x_k, τ*_k + δu_g)` (δu_g the last applied deviation) and the nonlinear
+    /// step from there, so that `A δx_k + B δu + d` is exact at `δu = δu_g` and first-order
+    /// accurate around it however far `x_k` is from the nominal.
+    fn measured_first_stage(&mut self, k: usize, x: &DVector<f64>) -> Result<(), TrackError> {
+        let (nq, nv) = (self.model.nq(), self.model.nv());
         let start = Instant::now();
-        self.mpc.solve_into(&self.dx, None, &mut self.u_star)?;
-        self.timing.solve_us = start.elapsed().as_secs_f64() * 1e6;
-        let nv = self.model.nv();
-        u.copy_from(&(self.u_star.rows(0, nv) + &self.tau_star[k]));
+        let q = x.rows(0, nq).into_owned();
+        let v = x.rows(nq, nv).into_owned();
+        let u_guess = &self.tau_star[k] + &self.last_du;
+        let lin = self.model.linearize(&q, &v, &u_guess)?;
+        let (q1, v1) = rk4_step(&mut self.model, &q, &v, &u_guess, self.nominal.ts, self.substeps)?;
+        let dq1 = self.model.difference(&self.nominal.q[k + 1], &q1)?;
+        let linearized = Instant::now();
+        let stage = &mut self.stages[0];
+        self.zoh.discretize_affine_into(&lin.ac, &lin.bc, &self.zero_c, self.nominal.ts, &mut stage.a, &mut stage.b, &mut self.scratch)?;
+        stage.d.rows_mut(0, nv).copy_from(&dq1);
+        stage.d.rows_mut(nv, nv).copy_from(&(v1 - &self.nominal.v[k + 1]));
+        stage.d -= &stage.a * &self.dx + &stage.b * &self.last_du;
+        self.timing.linearize_us += (linearized - start).as_secs_f64() * 1e6;
+        self.timing.zoh_us += linearized.elapsed().as_secs_f64() * 1e6;
         Ok(())
     }
 }
@@ -500,6 +614,22 @@ pub struct Scenario {
     pub frequency: f64,
     pub weights: TrackWeights,
     pub terminal: Terminal,
+    pub solver: Solver,
+    /// Limits in the optimization: the URDF's (a QP), or none (closed-form solvers).
+    pub constraints: ConstraintMode,
+    /// Back-off of the soft position and velocity limits in the QP, as a fraction of each
+    /// limit (see [`JointBounds::margin`]).
+    pub limit_margin: f64,
+    /// Largest torque change between two periods (N·m), when constrained.
+    pub torque_rate: Option<f64>,
+    /// Interior-point iteration limit of the QP.
+    pub qp_max_iterations: u32,
+    /// Time limit of one QP solve (s).
+    pub qp_time_limit: f64,
+    /// Model the first stage of every horizon from the measured state (Jacobians and one
+    /// nonlinear step there) instead of from the nominal: exact where the robot is far from
+    /// the nominal, e.g. while torque limits hold it back.
+    pub relinearize_first: bool,
     /// Put the discrete defect `d_k` in the prediction model.
     pub use_defect: bool,
     /// Apply `τ*` without feedback.
@@ -540,6 +670,13 @@ impl Scenario {
                 DEFAULT_TORQUE_WEIGHT / 87.0_f64.powi(2),
             ),
             terminal: Terminal::Q,
+            solver: Solver::Condensed,
+            constraints: ConstraintMode::Urdf,
+            relinearize_first: false,
+            limit_margin: 0.02,
+            torque_rate: None,
+            qp_max_iterations: 100,
+            qp_time_limit: f64::INFINITY,
             use_defect: true,
             open_loop: false,
             offset: 0.05,
@@ -591,6 +728,20 @@ impl Scenario {
         }
         if self.horizon == 0 {
             return bad("horizon", "must be >= 1".into());
+        }
+        if !(self.limit_margin.is_finite() && (0.0..0.5).contains(&self.limit_margin)) {
+            return bad("limit margin", format!("{} must be in [0, 0.5)", self.limit_margin));
+        }
+        if let Some(rate) = self.torque_rate {
+            if !(rate.is_finite() && rate > 0.0) {
+                return bad("torque rate", format!("{rate} must be finite and > 0 (N·m per period)"));
+            }
+        }
+        if self.qp_max_iterations == 0 {
+            return bad("QP iterations", "must be >= 1".into());
+        }
+        if !(self.qp_time_limit > 0.0) {
+            return bad("QP time limit", format!("{} must be > 0 s", self.qp_time_limit));
         }
         if self.substeps == 0 {
             return bad("substeps", "must be >= 1".into());
@@ -689,6 +840,8 @@ pub struct TrackLog {
     /// Wall time of the controller step (µs).
     pub step_us: Vec<f64>,
     pub timing: Vec<StepTiming>,
+    /// What each constrained step did (None when unconstrained).
+    pub reports: Vec<Option<StepReport>>,
 }
 
 /// Median, 99th percentile and maximum.
@@ -725,6 +878,20 @@ pub struct Violation {
     pub limit: f64,
 }
 
+/// A soft state limit the QP had to relax.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct SoftViolation {
+    pub joint: String,
+    /// `position` or `velocity`.
+    pub kind: String,
+    /// Control step at which it happened.
+    pub step: usize,
+    /// Horizon stage of the predicted state (1 = the next state).
+    pub stage: usize,
+    /// Size of the slack (rad or rad/s).
+    pub slack: f64,
+}
+
 /// Figures of a tracking run (`summary.json`).
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct TrackSummary {
@@ -744,6 +911,17 @@ pub struct TrackSummary {
     pub limits_violated: bool,
     /// The first violation of each joint and kind.
     pub violations: Vec<Violation>,
+    /// Steps at which the QP had an active constraint.
+    pub constraint_active_steps: usize,
+    /// Count of each QP status (`solved`, `almost_solved`, `max_iterations`, `time_limit`,
+    /// `infeasible`, `numerical_error`).
+    pub qp_status: std::collections::BTreeMap<String, usize>,
+    /// Count of what was applied (`solved`, `almost_solved`, `shifted_plan`, `clamped_lqr`).
+    pub applied: std::collections::BTreeMap<String, usize>,
+    /// Steps that applied a fallback (shifted plan or clamped LQR).
+    pub fallback_count: usize,
+    /// First step at which each joint needed slack on a soft limit.
+    pub soft_limit_slack: Vec<SoftViolation>,
     pub step_time_us: Percentiles,
     pub linearize_us: Percentiles,
     pub zoh_us: Percentiles,
@@ -790,16 +968,11 @@ pub fn run_tracking<M: Dynamics, P: Dynamics>(
     let dof = robot.dof();
     scenario.validate(dof)?;
     let steps = scenario.steps();
-    let mut tracker = LtvTracker::new(
-        model,
-        nominal,
-        scenario.horizon,
-        &scenario.weights,
-        scenario.terminal,
-        scenario.substeps,
-        scenario.use_defect,
-        scenario.open_loop,
-    )?;
+    let mut tracker = LtvTracker::new(model, nominal, scenario)?;
+    if scenario.constraints == ConstraintMode::Urdf && !scenario.open_loop {
+        let settings = QpSettings { max_iter: scenario.qp_max_iterations, time_limit: scenario.qp_time_limit, ..ConstrainedStep::default_settings() };
+        tracker = tracker.with_constraints(JointBounds::from_model(robot, scenario.torque_rate, scenario.limit_margin), settings)?;
+    }
     let nominal = tracker.nominal().clone();
     let offset = DVector::from_element(dof, scenario.offset);
     let q0 = plant.integrate(&nominal.q[0], &offset)?;
@@ -850,6 +1023,7 @@ pub fn run_tracking<M: Dynamics, P: Dynamics>(
         log.u.push(u.clone());
         log.step_us.push(step_us);
         log.timing.push(timed.inner.timing);
+        log.reports.push(timed.inner.report);
         plant.apply(&u).map_err(|e| TrackError::Setting {
             what: "plant",
             message: format!("step {k}: {e}"),
@@ -917,8 +1091,31 @@ fn summarize(
             }
         }
     }
-    let part =
-        |f: fn(&StepTiming) -> f64| Percentiles::of(&log.timing.iter().map(f).collect::<Vec<_>>());
+    let part = |f: fn(&StepTiming) -> f64| Percentiles::of(&log.timing.iter().map(f).collect::<Vec<_>>());
+    let mut qp_status = std::collections::BTreeMap::new();
+    let mut applied = std::collections::BTreeMap::new();
+    let mut soft_limit_slack: Vec<SoftViolation> = Vec::new();
+    let (mut constraint_active_steps, mut fallback_count) = (0, 0);
+    for (k, report) in log.reports.iter().enumerate() {
+        let Some(r) = report else { continue };
+        *qp_status.entry(status_name(r.status).to_string()).or_insert(0) += 1;
+        let outcome = outcome_name(r.outcome);
+        *applied.entry(outcome.to_string()).or_insert(0) += 1;
+        if matches!(outcome, "shifted_plan" | "clamped_lqr") {
+            fallback_count += 1;
+        }
+        if r.active > 0 {
+            constraint_active_steps += 1;
+        }
+        // Slack below the QP's tolerance is rounding, not a relaxed limit.
+        if let Some((joint, velocity, stage)) = r.slack_at.filter(|_| r.slack_max > 1e-6) {
+            let kind = if velocity { "velocity" } else { "position" };
+            let name = &robot.joints[joint].name;
+            if !soft_limit_slack.iter().any(|v| &v.joint == name && v.kind == kind) {
+                soft_limit_slack.push(SoftViolation { joint: name.clone(), kind: kind.into(), step: k, stage: stage + 1, slack: r.slack_max });
+            }
+        }
+    }
     TrackSummary {
         robot: robot_name.to_string(),
         dof,
@@ -931,6 +1128,11 @@ fn summarize(
         max_torque_ratio,
         limits_violated: !violations.is_empty(),
         violations,
+        constraint_active_steps,
+        qp_status,
+        applied,
+        fallback_count,
+        soft_limit_slack,
         step_time_us: Percentiles::of(&log.step_us),
         linearize_us: part(|t| t.linearize_us),
         zoh_us: part(|t| t.zoh_us),

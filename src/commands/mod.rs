@@ -1,5 +1,6 @@
 //! Subcommands of `recede`.
 pub mod args;
+pub mod bench;
 pub mod lesson;
 pub mod linearize;
 pub mod robot_args;

@@ -7,9 +7,10 @@ use indicatif::{ProgressBar, ProgressStyle};
 use recede::plot::{self, Panel, Series};
 use recede::setup::{display_path, load, pinocchio};
 use recede::track::{
-    reference_nominal, run_tracking, ReferenceKind, Scenario, Terminal, TrackLog, TrackSummary,
+    reference_nominal, run_tracking, ConstraintMode, ReferenceKind, Scenario, Solver, Terminal, TrackLog, TrackSummary,
     TrackWeights,
 };
+use recede_robot::LimitOverride;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -61,6 +62,33 @@ pub struct TrackArgs {
     /// Leave the discrete defect d_k out of the prediction model.
     #[arg(long)]
     no_defect: bool,
+    /// Solver of the tracking problem: the lesson's condensed form, or the Riccati recursion.
+    #[arg(long, value_enum, default_value = "condensed")]
+    solver: Solver,
+    /// Limits in the optimization: `urdf` (a QP: effort hard, position and velocity soft) or
+    /// `none` (the closed-form solvers; limits are only reported).
+    #[arg(long, value_enum, default_value = "urdf")]
+    constraints: ConstraintMode,
+    /// Model of the first stage of each horizon: `measured` (Jacobians and one nonlinear step
+    /// at the measured state) or `nominal`. Default: measured with constraints, else nominal.
+    #[arg(long, value_enum)]
+    first_stage: Option<FirstStage>,
+    /// Back-off of the soft position and velocity limits in the QP, as a fraction of each limit.
+    #[arg(long, default_value = "0.02", value_parser = parse_non_negative)]
+    limit_margin: f64,
+    /// Largest torque change between two periods [N·m] (with --constraints urdf).
+    #[arg(long, value_parser = parse_positive)]
+    torque_rate: Option<f64>,
+    /// Override URDF limits per joint: JOINT:KIND=VALUE,... with KIND one of lower, upper,
+    /// velocity, effort (e.g. panda_joint1:effort=40).
+    #[arg(long = "limit", value_name = "JOINT:KIND=VALUE,...", value_parser = parse_limit_overrides, allow_hyphen_values = true)]
+    limits: Option<Overrides>,
+    /// Interior-point iteration limit of each QP.
+    #[arg(long, default_value = "100")]
+    qp_iterations: u32,
+    /// Time limit of each QP solve [s].
+    #[arg(long, value_parser = parse_positive)]
+    qp_time_limit: Option<f64>,
     /// Terminal weight: `q` (P = Q) or `dare` (DARE of the first stage's linearization).
     #[arg(long, value_enum, default_value = "q")]
     terminal: Terminal,
@@ -87,8 +115,45 @@ pub struct TrackArgs {
     json: bool,
 }
 
+/// Where the first stage of each horizon is linearized.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum FirstStage {
+    Measured,
+    Nominal,
+}
+
+/// Limit overrides as one flag value.
+#[derive(Debug, Clone)]
+pub struct Overrides(pub Vec<LimitOverride>);
+
+fn parse_limit_overrides(text: &str) -> Result<Overrides, String> {
+    let mut out: Vec<LimitOverride> = Vec::new();
+    for item in text.split(',').filter(|s| !s.trim().is_empty()) {
+        let (joint, rest) = item.split_once(':').ok_or_else(|| format!("`{item}` is not JOINT:KIND=VALUE"))?;
+        let (kind, value) = rest.split_once('=').ok_or_else(|| format!("`{item}` is not JOINT:KIND=VALUE"))?;
+        let value = super::args::parse_finite(value)?;
+        let joint = joint.trim();
+        let index = match out.iter().position(|o| o.joint == joint) {
+            Some(i) => i,
+            None => {
+                out.push(LimitOverride::new(joint));
+                out.len() - 1
+            }
+        };
+        let o = &mut out[index];
+        match kind.trim() {
+            "lower" => o.lower = Some(value),
+            "upper" => o.upper = Some(value),
+            "velocity" => o.velocity = Some(value),
+            "effort" => o.effort = Some(value),
+            other => return Err(format!("unknown limit `{other}` (use lower, upper, velocity or effort)")),
+        }
+    }
+    Ok(Overrides(out))
+}
+
 pub fn run(args: TrackArgs) -> Result<()> {
-    let robot = load(&args.robot.spec(), &[])?;
+    let robot = load(&args.robot.spec(), args.limits.as_ref().map_or(&[][..], |o| &o.0[..]))?;
     for warning in &robot.model.warnings {
         eprintln!("warning: {warning}");
     }
@@ -108,6 +173,17 @@ pub fn run(args: TrackArgs) -> Result<()> {
         args.w_torque,
     );
     scenario.terminal = args.terminal;
+    scenario.solver = args.solver;
+    scenario.constraints = args.constraints;
+    scenario.torque_rate = args.torque_rate;
+    scenario.relinearize_first = match args.first_stage {
+        Some(FirstStage::Measured) => true,
+        Some(FirstStage::Nominal) => false,
+        None => args.constraints == ConstraintMode::Urdf,
+    };
+    scenario.limit_margin = args.limit_margin;
+    scenario.qp_max_iterations = args.qp_iterations;
+    scenario.qp_time_limit = args.qp_time_limit.unwrap_or(f64::INFINITY);
     scenario.use_defect = !args.no_defect;
     scenario.open_loop = args.open_loop;
     scenario.offset = args.offset;
@@ -202,6 +278,13 @@ fn print_report(s: &TrackSummary, out: Option<&Path>) {
     } else {
         println!("  limits: none exceeded (position, velocity, effort)");
     }
+    if !s.qp_status.is_empty() {
+        let counts = |m: &std::collections::BTreeMap<String, usize>| m.iter().map(|(k, v)| format!("{k} {v}")).collect::<Vec<_>>().join(", ");
+        println!("  QP (URDF limits): {}; applied: {}; constraint active at {} steps, {} fallbacks", counts(&s.qp_status), counts(&s.applied), s.constraint_active_steps, s.fallback_count);
+        for v in &s.soft_limit_slack {
+            println!("  soft {} limit of {} relaxed by {:.3e} at step {} (stage {})", v.kind, v.joint, v.slack, v.step, v.stage);
+        }
+    }
     println!(
         "  controller step: median {:.0} µs, p99 {:.0} µs, max {:.0} µs  (linearize {:.0}, ZOH {:.0}, build {:.0}, solve {:.0} µs median)",
         s.step_time_us.median, s.step_time_us.p99, s.step_time_us.max, s.linearize_us.median, s.zoh_us.median, s.build_us.median, s.solve_us.median
@@ -225,6 +308,8 @@ fn write_outputs(
         header.extend(names.iter().map(|n| format!("{prefix}_{n}")));
     }
     header.push("step_us".into());
+    header.push("qp_status".into());
+    header.push("applied".into());
     writeln!(csv, "{}", header.join(","))?;
     for k in 0..log.t.len() {
         let mut row = vec![format!("{}", log.t[k])];
@@ -232,6 +317,13 @@ fn write_outputs(
             row.extend(series[k].iter().map(|x| format!("{x:.12e}")));
         }
         row.push(format!("{:.3}", log.step_us[k]));
+        match &log.reports[k] {
+            Some(r) => {
+                row.push(recede::limits::status_name(r.status).into());
+                row.push(recede::limits::outcome_name(r.outcome).into());
+            }
+            None => row.extend(["unconstrained".to_string(), "unconstrained".to_string()]),
+        }
         writeln!(csv, "{}", row.join(","))?;
     }
     csv.flush()?;

@@ -1,0 +1,166 @@
+//! Closed-loop timing of the tracker (`recede bench`), and the Python peer baseline run in the
+//! same invocation (`python/baselines/ltv_mpc_peer.py`: Pinocchio + NumPy/SciPy, condensed,
+//! `scipy.linalg.expm`), so that ratios come from one machine at one time.
+use crate::setup::LoadedRobot;
+use crate::track::{reference_nominal, run_tracking, Percentiles, Scenario, Solver, TrackError};
+use nalgebra::DVector;
+use recede_pinocchio::PinocchioModel;
+use recede_robot::linearization::discrete_defects;
+use recede_robot::Dynamics;
+use serde::Serialize;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+/// One solver × horizon combination.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct BenchResult {
+    pub solver: String,
+    pub horizon: usize,
+    pub steps: usize,
+    pub step_us: Percentiles,
+    pub linearize_us: f64,
+    pub zoh_us: f64,
+    pub build_us: f64,
+    pub solve_us: f64,
+    /// Max tracking error after the settling time (a correctness check of the run).
+    pub max_tracking_error_rad: f64,
+}
+
+/// The peer's figures for one horizon.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PeerResult {
+    pub solver: String,
+    pub horizon: usize,
+    pub steps: usize,
+    pub step_us: Percentiles,
+    pub linearize_us: f64,
+    pub zoh_us: f64,
+    pub build_us: f64,
+    pub solve_us: f64,
+    /// Median step of the peer / median step of recede's condensed solver, same horizon.
+    pub ratio_to_condensed: Option<f64>,
+    /// Median step of the peer / median step of recede's Riccati solver, same horizon.
+    pub ratio_to_riccati: Option<f64>,
+    /// Largest difference between the peer's and recede's closed-loop joint positions.
+    pub max_trajectory_difference: Option<f64>,
+}
+
+/// Errors of a benchmark run.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum BenchError {
+    #[error(transparent)]
+    Track(#[from] TrackError),
+    #[error(transparent)]
+    Pinocchio(#[from] recede_pinocchio::PinocchioError),
+    #[error(transparent)]
+    Dynamics(#[from] recede_robot::DynamicsError),
+    #[error("peer baseline: {0}")]
+    Peer(String),
+}
+
+/// Time a closed-loop run of `scenario` with `solver`; returns the figures and the plant's
+/// joint coordinates along the run.
+pub fn bench_solver(
+    robot: &LoadedRobot,
+    scenario: &Scenario,
+    solver: Solver,
+) -> Result<(BenchResult, Vec<DVector<f64>>), BenchError> {
+    let mut scenario = scenario.clone();
+    scenario.solver = solver;
+    let mut model = PinocchioModel::from_robot_model(&robot.urdf, &robot.model)?;
+    let plant = model.with_mismatch(1.0, 0.0)?;
+    let nominal = reference_nominal(&robot.model, &mut model, &robot.home, &scenario)?;
+    let (log, summary) = run_tracking(&robot.model, &robot.name, model, plant, nominal, &scenario, |_| {})?;
+    // Step 0 builds the first window; the steady state is what a loop sees.
+    let part = |f: fn(&crate::track::StepTiming) -> f64| Percentiles::of(&log.timing[1..].iter().map(f).collect::<Vec<_>>()).median;
+    Ok((
+        BenchResult {
+            solver: solver.name().to_string(),
+            horizon: scenario.horizon,
+            steps: summary.steps,
+            step_us: Percentiles::of(&log.step_us[1..]),
+            linearize_us: part(|t| t.linearize_us),
+            zoh_us: part(|t| t.zoh_us),
+            build_us: part(|t| t.build_us),
+            solve_us: part(|t| t.solve_us),
+            max_tracking_error_rad: summary.max_tracking_error_rad,
+        },
+        log.q,
+    ))
+}
+
+/// The peer script's path.
+pub fn peer_script() -> PathBuf {
+    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/python/baselines/ltv_mpc_peer.py"))
+}
+
+/// The venv's Python interpreter (the same venv the bridge uses).
+pub fn venv_python() -> Result<PathBuf, BenchError> {
+    let env = recede_pinocchio::python_environment()?;
+    Ok(env.venv.join("bin").join("python"))
+}
+
+/// Run the Python peer on the same scenario (condensed, P = Q as the peer writes it).
+pub fn bench_peer(robot: &LoadedRobot, scenario: &Scenario, steps: usize) -> Result<(PeerResult, Vec<Vec<f64>>), BenchError> {
+    let mut model = PinocchioModel::from_robot_model(&robot.urdf, &robot.model)?;
+    let nominal = reference_nominal(&robot.model, &mut model, &robot.home, scenario)?;
+    let points: Vec<_> = (0..nominal.len()).map(|k| (nominal.q[k].clone(), nominal.v[k].clone(), nominal.a[k].clone())).collect();
+    let tau = model.rnea_batch(&points)?;
+    let defects = if scenario.use_defect {
+        discrete_defects(&mut model, &nominal, &tau, scenario.substeps)?
+    } else {
+        vec![DVector::zeros(2 * model.nv()); nominal.len() - 1]
+    };
+    let rows = |v: &[DVector<f64>]| v.iter().map(|x| x.as_slice().to_vec()).collect::<Vec<_>>();
+    let offset = DVector::from_element(model.nv(), scenario.offset);
+    let q0 = model.integrate(&nominal.q[0], &offset)?;
+    let w = &scenario.weights;
+    let input = serde_json::json!({
+        "urdf": robot.urdf, "locked": robot.model.locked, "ts": scenario.ts, "horizon": scenario.horizon,
+        "steps": steps, "substeps": scenario.substeps,
+        "q_weights": w.position.iter().chain(&w.velocity).collect::<Vec<_>>(), "r_weights": w.torque,
+        "q_nominal": rows(&nominal.q), "v_nominal": rows(&nominal.v), "tau_nominal": rows(&tau),
+        "defects": rows(&defects), "x0_q": q0.as_slice(), "x0_v": nominal.v[0].as_slice(),
+    });
+    let output = run_script(&venv_python()?, &peer_script(), &input.to_string())?;
+    let out: serde_json::Value = serde_json::from_str(&output).map_err(|e| BenchError::Peer(format!("unreadable output: {e}")))?;
+    let floats = |key: &str| -> Vec<f64> { out[key].as_array().map(|a| a.iter().filter_map(|x| x.as_f64()).collect()).unwrap_or_default() };
+    let median = |key: &str| Percentiles::of(&floats(key)[1..]).median;
+    let q: Vec<Vec<f64>> = out["q"].as_array().map(|a| a.iter().map(|r| r.as_array().map(|r| r.iter().filter_map(|x| x.as_f64()).collect()).unwrap_or_default()).collect()).unwrap_or_default();
+    Ok((
+        PeerResult {
+            solver: "python-condensed".into(),
+            horizon: scenario.horizon,
+            steps,
+            step_us: Percentiles::of(&floats("step_us")[1..]),
+            linearize_us: median("linearize_us"),
+            zoh_us: median("zoh_us"),
+            build_us: median("build_us"),
+            solve_us: median("solve_us"),
+            ratio_to_condensed: None,
+            ratio_to_riccati: None,
+            max_trajectory_difference: None,
+        },
+        q,
+    ))
+}
+
+fn run_script(python: &Path, script: &Path, input: &str) -> Result<String, BenchError> {
+    let mut child = Command::new(python)
+        .arg(script)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .map_err(|e| BenchError::Peer(format!("cannot start {}: {e}", python.display())))?;
+    if let Some(mut stdin) = child.stdin.take() {
+        stdin.write_all(input.as_bytes()).map_err(|e| BenchError::Peer(e.to_string()))?;
+    }
+    let out = child.wait_with_output().map_err(|e| BenchError::Peer(e.to_string()))?;
+    if !out.status.success() {
+        return Err(BenchError::Peer(String::from_utf8_lossy(&out.stderr).lines().last().unwrap_or("failed").to_string()));
+    }
+    String::from_utf8(out.stdout).map_err(|e| BenchError::Peer(e.to_string()))
+}

@@ -1,0 +1,131 @@
+//! `recede bench`: closed-loop step times per solver and horizon, optionally against the
+//! Python peer baseline in the same invocation.
+use super::args::{parse_horizon, parse_positive};
+use super::robot_args::RobotArgs;
+use anyhow::{Context, Result};
+use clap::Args;
+use recede::bench::{bench_peer, bench_solver, BenchResult, PeerResult};
+use recede::setup::load;
+use recede::track::{Scenario, Solver, TrackWeights, DEFAULT_POSITION_WEIGHT, DEFAULT_TORQUE_WEIGHT, DEFAULT_VELOCITY_WEIGHT};
+
+#[derive(Debug, Args)]
+#[command(allow_negative_numbers = true)]
+pub struct BenchArgs {
+    #[command(flatten)]
+    robot: RobotArgs,
+    /// Control period Ts [s].
+    #[arg(long, default_value = "0.001", value_parser = parse_positive)]
+    ts: f64,
+    /// Horizons to time, comma-separated.
+    #[arg(long, default_value = "20", value_delimiter = ',', value_parser = parse_horizon)]
+    horizon: Vec<usize>,
+    /// Solvers to time, comma-separated.
+    #[arg(long, default_value = "riccati,condensed", value_delimiter = ',', value_enum)]
+    solver: Vec<Solver>,
+    /// Simulated time of each run [s].
+    #[arg(long, default_value = "1.0", value_parser = parse_positive)]
+    duration: f64,
+    /// Also run the Python peer (Pinocchio + NumPy/SciPy, condensed) on the same scenario.
+    #[arg(long)]
+    peer: bool,
+    /// Steps of each peer run (the peer is slow).
+    #[arg(long, default_value = "300", value_parser = parse_horizon)]
+    peer_steps: usize,
+    /// Print one JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(args: BenchArgs) -> Result<()> {
+    let robot = load(&args.robot.spec(), &[])?;
+    let dof = robot.model.dof();
+    let mut results: Vec<BenchResult> = Vec::new();
+    let mut peers: Vec<PeerResult> = Vec::new();
+    let base = |horizon: usize| {
+        let mut s = Scenario::default_for(dof);
+        s.ts = args.ts;
+        s.horizon = horizon;
+        s.duration = args.duration;
+        s.amplitude = robot.reference.amplitude;
+        s.frequency = robot.reference.frequency;
+        s.weights = TrackWeights::normalized(&robot.model, DEFAULT_POSITION_WEIGHT, DEFAULT_VELOCITY_WEIGHT, DEFAULT_TORQUE_WEIGHT);
+        s
+    };
+    for &horizon in &args.horizon {
+        let scenario = base(horizon);
+        let mut trajectories = Vec::new();
+        for &solver in &args.solver {
+            if !args.json {
+                eprintln!("timing {} N = {horizon} ({} steps)…", solver.name(), scenario.steps());
+            }
+            let (result, q) = bench_solver(&robot, &scenario, solver).with_context(|| format!("{} N = {horizon}", solver.name()))?;
+            trajectories.push((solver, q));
+            results.push(result);
+        }
+        if args.peer {
+            if !args.json {
+                eprintln!("timing the Python peer N = {horizon} ({} steps)…", args.peer_steps.min(scenario.steps()));
+            }
+            let mut peer_scenario = scenario.clone();
+            peer_scenario.terminal = recede::track::Terminal::Q;
+            let (mut peer, q_peer) = bench_peer(&robot, &peer_scenario, args.peer_steps.min(scenario.steps())).context("Python peer")?;
+            let ours = |s: Solver| results.iter().find(|r| r.solver == s.name() && r.horizon == horizon).map(|r| r.step_us.median);
+            peer.ratio_to_condensed = ours(Solver::Condensed).map(|m| peer.step_us.median / m);
+            peer.ratio_to_riccati = ours(Solver::Riccati).map(|m| peer.step_us.median / m);
+            if let Some((_, q)) = trajectories.iter().find(|(s, _)| *s == Solver::Condensed) {
+                let diff = q_peer.iter().zip(q).flat_map(|(a, b)| a.iter().zip(b.iter()).map(|(x, y)| (x - y).abs())).fold(0.0, f64::max);
+                peer.max_trajectory_difference = Some(diff);
+            }
+            peers.push(peer);
+        }
+    }
+    let machine = machine_description();
+    if args.json {
+        let out = serde_json::json!({
+            "robot": robot.name, "ts": args.ts, "machine": machine,
+            "results": results.iter().map(|r| serde_json::json!({
+                "solver": r.solver, "horizon": r.horizon, "steps": r.steps,
+                "step_us": r.step_us, "linearize_us": r.linearize_us, "zoh_us": r.zoh_us,
+                "build_us": r.build_us, "solve_us": r.solve_us,
+                "max_tracking_error_rad": r.max_tracking_error_rad,
+            })).collect::<Vec<_>>(),
+            "peer": peers,
+        });
+        println!("{}", serde_json::to_string_pretty(&out)?);
+        return Ok(());
+    }
+    println!("{}: closed-loop controller step, Ts = {} s, {} ({machine})", robot.name, args.ts, if cfg!(debug_assertions) { "debug assertions on" } else { "release" });
+    println!("{:<18} {:>4} {:>10} {:>10} {:>10}   {:>9} {:>7} {:>8} {:>8}", "solver", "N", "median µs", "p99 µs", "max µs", "linearize", "ZOH", "build", "solve");
+    for r in &results {
+        println!(
+            "{:<18} {:>4} {:>10.1} {:>10.1} {:>10.1}   {:>9.1} {:>7.1} {:>8.1} {:>8.1}",
+            r.solver, r.horizon, r.step_us.median, r.step_us.p99, r.step_us.max, r.linearize_us, r.zoh_us, r.build_us, r.solve_us
+        );
+    }
+    for p in &peers {
+        println!(
+            "{:<18} {:>4} {:>10.1} {:>10.1} {:>10.1}   {:>9.1} {:>7.1} {:>8.1} {:>8.1}",
+            p.solver, p.horizon, p.step_us.median, p.step_us.p99, p.step_us.max, p.linearize_us, p.zoh_us, p.build_us, p.solve_us
+        );
+    }
+    for p in &peers {
+        let ratio = |r: Option<f64>| r.map_or("-".to_string(), |r| format!("{r:.0}×"));
+        println!(
+            "N = {}: the Python peer is {} slower than condensed, {} slower than Riccati (same run); trajectories differ by {}",
+            p.horizon,
+            ratio(p.ratio_to_condensed),
+            ratio(p.ratio_to_riccati),
+            p.max_trajectory_difference.map_or("-".into(), |d| format!("{d:.1e} rad")),
+        );
+    }
+    Ok(())
+}
+
+fn machine_description() -> String {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| s.lines().find(|l| l.starts_with("model name")).and_then(|l| l.split(':').nth(1)).map(|s| s.trim().to_string()))
+        .unwrap_or_else(|| "unknown CPU".into());
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    format!("{cpu}, {cores} cores")
+}

@@ -1,0 +1,206 @@
+//! The robot's limits as constraints of the tracking QP, in the tracker's deviation
+//! coordinates, and the fallback chain when the QP fails.
+//!
+//! At step `k`, for `i = 0 … N−1` and node `j = k + i`:
+//!
+//! ```text
+//! hard   −τ_max − τ*_j ≤ δu_i ≤ τ_max − τ*_j                          (effort)
+//! soft   θ_min − θ*_{j+1} − s ≤ δθ_{i+1} ≤ θ_max − θ*_{j+1} + s        (position)
+//! soft   −v_max − v*_{j+1} − s ≤ δv_{i+1} ≤ v_max − v*_{j+1} + s        (velocity)
+//! hard   |δu_0 − (u_{k−1} − τ*_k)| ≤ Δτ,  |δu_i − δu_{i−1}| ≤ Δτ       (torque rate, optional)
+//! ```
+//!
+//! with exact-penalty slacks `s ≥ 0` (see [`recede_mpc::constrained`]), so the QP is always
+//! feasible. The rate limit is exact on the applied move `u_k − u_{k−1}`; further down the
+//! horizon it bounds the feedback part, the nominal's own change `τ*_j − τ*_{j−1}` being
+//! `O(Ts)`.
+//!
+//! On a failed solve (max iterations, time limit, infeasible, numerical error, a non-finite
+//! result) the controller applies the previous plan shifted by one step, and once that is
+//! used up a clamped LQR move `τ* + clamp(K δx)`, `K` the LQR gain of the first stage.
+use nalgebra::{DMatrix, DVector};
+use recede_mpc::{ConstrainedMpc, ConstraintSet, Fallback, MpcError, QpFormulation, QpSettings, QpSolution, QpStatus, Stage, StepOutcome, Weights};
+use recede_robot::{JointKind, RobotModel};
+
+/// Which limits constrain the tracking QP.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum ConstraintMode {
+    /// The URDF's (after registry and command-line overrides): effort hard, position and
+    /// velocity soft.
+    Urdf,
+    /// Unconstrained: the closed-form solvers.
+    None,
+}
+
+/// Joint limits in joint coordinates, one entry per DOF.
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointBounds {
+    pub lower: DVector<f64>,
+    pub upper: DVector<f64>,
+    pub velocity: DVector<f64>,
+    pub effort: DVector<f64>,
+    /// Largest change of each joint's torque between two periods (N·m), if limited.
+    pub torque_rate: Option<DVector<f64>>,
+    /// Back-off of the soft position and velocity bounds, as a fraction of each limit
+    /// (position: of the half-range), for the model error the QP cannot see.
+    pub margin: f64,
+}
+
+impl JointBounds {
+    /// The model's limits; continuous joints have no position bound.
+    pub fn from_model(model: &RobotModel, torque_rate: Option<f64>, margin: f64) -> Self {
+        let n = model.dof();
+        let pick = |f: &dyn Fn(&recede_robot::Joint) -> f64| DVector::from_iterator(n, model.joints.iter().map(f));
+        Self {
+            lower: pick(&|j| if j.kind == JointKind::Continuous { f64::NEG_INFINITY } else { j.limits.lower }),
+            upper: pick(&|j| if j.kind == JointKind::Continuous { f64::INFINITY } else { j.limits.upper }),
+            velocity: pick(&|j| j.limits.velocity),
+            effort: pick(&|j| j.limits.effort),
+            torque_rate: torque_rate.map(|r| DVector::from_element(n, r)),
+            margin,
+        }
+    }
+}
+
+/// What happened at one constrained step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepReport {
+    pub status: QpStatus,
+    pub outcome: StepOutcome,
+    /// Constraints active at the solution.
+    pub active: usize,
+    /// Largest slack of the soft state constraints (0 when they all hold).
+    pub slack_max: f64,
+    /// Where that slack is: (joint index, true for velocity / false for position, horizon stage).
+    pub slack_at: Option<(usize, bool, usize)>,
+    /// QP solve time (µs).
+    pub solve_us: f64,
+}
+
+/// The constrained controller state: the QP, its bounds buffers, the fallback and the LQR gain.
+pub struct ConstrainedStep {
+    qp: ConstrainedMpc,
+    fallback: Fallback,
+    bounds: JointBounds,
+    lqr: DMatrix<f64>,
+    set: ConstraintSet,
+    last_u: Option<DVector<f64>>,
+    horizon: usize,
+    nv: usize,
+}
+
+impl ConstrainedStep {
+    /// For `weights` over `horizon` stages, with `lqr` the fallback gain (nu × nx).
+    pub fn new(nv: usize, horizon: usize, weights: &Weights, bounds: JointBounds, lqr: DMatrix<f64>, settings: QpSettings) -> Result<Self, MpcError> {
+        let qp = ConstrainedMpc::new(2 * nv, nv, horizon, weights, settings)?;
+        let set = ConstraintSet {
+            u_min: vec![DVector::zeros(nv); horizon],
+            u_max: vec![DVector::zeros(nv); horizon],
+            x_min: vec![DVector::zeros(2 * nv); horizon],
+            x_max: vec![DVector::zeros(2 * nv); horizon],
+            du_max: bounds.torque_rate.clone(),
+            u_prev: None,
+        };
+        Ok(Self { qp, fallback: Fallback::new(nv, horizon)?, bounds, lqr, set, last_u: None, horizon, nv })
+    }
+
+    /// The default QP settings of tracking: the sparse formulation (faster at arm sizes).
+    pub fn default_settings() -> QpSettings {
+        QpSettings { formulation: QpFormulation::Sparse, ..QpSettings::default() }
+    }
+
+    /// The input of step `k` (`u = τ*_k + δu`) for deviation `dx`, and what happened.
+    /// Never fails: a solver error is a failed step that falls back.
+    #[allow(clippy::too_many_arguments)]
+    pub fn step(
+        &mut self,
+        k: usize,
+        stages: &[Stage],
+        dx: &DVector<f64>,
+        theta: &[DVector<f64>],
+        v: &[DVector<f64>],
+        tau: &[DVector<f64>],
+        u: &mut DVector<f64>,
+    ) -> StepReport {
+        let (n, nv) = (self.horizon, self.nv);
+        let b = &self.bounds;
+        let m_v = 1.0 - b.margin;
+        for i in 0..n {
+            let j = k + i;
+            for m in 0..nv {
+                // Infinite half-ranges (continuous joints) stay infinite.
+                let back_off = if b.upper[m] > b.lower[m] && (b.upper[m] - b.lower[m]).is_finite() { 0.5 * b.margin * (b.upper[m] - b.lower[m]) } else { 0.0 };
+                self.set.u_min[i][m] = -b.effort[m] - tau[j][m];
+                self.set.u_max[i][m] = b.effort[m] - tau[j][m];
+                self.set.x_min[i][m] = b.lower[m] + back_off - theta[j + 1][m];
+                self.set.x_max[i][m] = b.upper[m] - back_off - theta[j + 1][m];
+                self.set.x_min[i][nv + m] = -m_v * b.velocity[m] - v[j + 1][m];
+                self.set.x_max[i][nv + m] = m_v * b.velocity[m] - v[j + 1][m];
+            }
+        }
+        self.set.u_prev = match (&self.bounds.torque_rate, &self.last_u) {
+            (Some(_), Some(last)) => Some(last - &tau[k]),
+            _ => None,
+        };
+        let solution = self.qp.update(stages).and_then(|_| self.qp.solve(dx, None, &self.set));
+        let solution = solution.unwrap_or_else(|_| failed_solution(n, nv));
+        let mut lqr_move = &self.lqr * dx;
+        lqr_move.iter_mut().for_each(|x| if !x.is_finite() { *x = 0.0 });
+        let (outcome, du) = match self.fallback.choose(&solution, &lqr_move, &self.set.u_min[0], &self.set.u_max[0]) {
+            Ok(chosen) => chosen,
+            // Only a malformed box gets here; hold the nominal torque.
+            Err(_) => (StepOutcome::ClampedLqr, DVector::zeros(nv)),
+        };
+        u.copy_from(&(&tau[k] + du));
+        self.last_u = Some(u.clone());
+        let slack_at = solution.slack_argmax.filter(|_| solution.slack_max > 0.0).map(|s| (s.component % nv, s.component >= nv, s.stage));
+        StepReport {
+            status: solution.status,
+            outcome,
+            active: solution.active_constraints,
+            slack_max: solution.slack_max,
+            slack_at,
+            solve_us: solution.solve_time * 1e6,
+        }
+    }
+}
+
+fn failed_solution(horizon: usize, nv: usize) -> QpSolution {
+    QpSolution {
+        status: QpStatus::NumericalError,
+        u: DVector::zeros(horizon * nv),
+        predicted: DVector::zeros(horizon * 2 * nv),
+        slack: DVector::zeros(horizon * 2 * nv),
+        slack_max: 0.0,
+        slack_argmax: None,
+        active_constraints: 0,
+        iterations: 0,
+        solve_time: 0.0,
+        objective: f64::NAN,
+    }
+}
+
+/// A status as the log and summary name it.
+pub fn status_name(status: QpStatus) -> &'static str {
+    match status {
+        QpStatus::Solved => "solved",
+        QpStatus::AlmostSolved => "almost_solved",
+        QpStatus::MaxIterations => "max_iterations",
+        QpStatus::TimeLimit => "time_limit",
+        QpStatus::Infeasible => "infeasible",
+        QpStatus::NumericalError => "numerical_error",
+        _ => "other",
+    }
+}
+
+/// An outcome as the log and summary name it.
+pub fn outcome_name(outcome: StepOutcome) -> &'static str {
+    match outcome {
+        StepOutcome::Solved => "solved",
+        StepOutcome::AlmostSolved => "almost_solved",
+        StepOutcome::ShiftedPlan { .. } => "shifted_plan",
+        StepOutcome::ClampedLqr => "clamped_lqr",
+        _ => "other",
+    }
+}
