@@ -64,7 +64,7 @@ fn saturating_offset_respects_every_limit_and_recovers() {
 fn start_outside_the_position_limits_stays_feasible_and_is_named() {
     // −0.8 rad puts panda_joint4 at −3.156, beyond its lower limit −3.072.
     let s = track_json(&["--offset", "-0.8", "--duration", "0.5"]);
-    assert_eq!(s["qp_status"]["solved"].as_u64(), Some(250), "{}", s["qp_status"]);
+    assert_eq!(s["qp_status"]["solved"].as_u64(), Some(100), "{}", s["qp_status"]);
     let slack = s["soft_limit_slack"].as_array().unwrap();
     let joint4 = slack.iter().find(|v| v["joint"] == "panda_joint4" && v["kind"] == "position").unwrap_or_else(|| panic!("{slack:?}"));
     assert_eq!(joint4["step"], 0);

@@ -1,8 +1,36 @@
 //! The condensed (dense) unconstrained MPC problem.
+//!
+//! ## Structure-exploiting condensing
+//!
+//! `B_bar` is block lower triangular and `Q_bar` block diagonal, so no product touches a zero
+//! block. With `Q_i` the weight of `x_{k+i+1}` (`Q`, and `P` for `i = N − 1`) and the backward
+//! recursion
+//!
+//! ```text
+//! W_{N−1} = P,   W_{j−1} = Q + A_{k+j}ᵀ W_j A_{k+j}      (W_j = Σ_{i≥j} Φ(k+i+1, k+j+1)ᵀ Q_i Φ(k+i+1, k+j+1))
+//! G_j = W_j B_{k+j}
+//! H(j, l) = G_jᵀ B_bar(j, l)  (l < j),   H(j, j) = G_jᵀ B_{k+j} + R,   H(l, j) = H(j, l)ᵀ
+//! F(j)    = G_jᵀ A_bar(j)
+//! ```
+//!
+//! every block of `H` and `F` costs one `nu × nx × nu` (`nu × nx × nx`) product: building
+//! `H` is O(N² nx nu²), `A_bar`/`B_bar` (block row `i` = `A_{k+i}` · block row `i − 1`) and
+//! `Q_bar B_bar` are O(N² nx² nu) (`Q_bar B_bar` is O(N² nx nu) for diagonal `Q`), the `W`
+//! recursion O(N nx³). Only the lower triangle of `H` is computed; it is mirrored for
+//! [`CondensedMpc::h`] and copied into a preallocated buffer that a blocked in-place
+//! Cholesky overwrites with `L` (`H = L Lᵀ`, O((N nu)³/3)). [`CondensedMpc::update_ltv`]
+//! and [`CondensedMpc::solve_into`] allocate nothing.
+//!
+//! Measured on this machine (shared 2-core AMD EPYC VM, x86-64 baseline build with run-time
+//! AVX2/FMA dispatch; `cargo bench -p recede-mpc --bench mpc`, 2026-12-13), median of one
+//! `update_ltv` + `solve_into` (with a reference) at nx = 14, nu = 7:
+//!
+//! BENCH_TABLE_CONDENSED
 
-use nalgebra::{Cholesky, DMatrix, DVector, Dyn};
+use nalgebra::{DMatrix, DVector};
 
 use crate::linalg::{check_finite_v, check_len, min_eigenvalue, shape, symmetrize};
+use crate::prediction::dense::{self, View, ViewMut};
 use crate::prediction::{check_model, check_stages};
 use crate::{MpcError, Prediction, Stage, Weights};
 
@@ -32,13 +60,80 @@ struct Core {
     qb: DMatrix<f64>,
     h: DMatrix<f64>,
     f: DMatrix<f64>,
-    /// None only after a failed [`CondensedMpc::update_ltv`].
-    chol: Option<Cholesky<f64, Dyn>>,
+    /// Lower Cholesky factor of `H` (its strict upper triangle is not used).
+    l: DMatrix<f64>,
+    /// False only after a failed [`CondensedMpc::update_ltv`].
+    factored: bool,
     /// Whether `d_bar` has a nonzero entry (skips a product in the LTI case).
     affine: bool,
+    /// Diagonals of `Q` / `P` when the matrix is diagonal: `Q_bar B_bar` is then a row scaling.
+    q_diag: Option<DVector<f64>>,
+    p_diag: Option<DVector<f64>>,
+    ws: Condense,
 }
 
-fn check_weights(weights: &Weights, nx: usize, nu: usize) -> Result<(), MpcError> {
+/// Scratch of the backward condensing recursion.
+#[derive(Debug, Clone)]
+struct Condense {
+    /// `W_j`, `W_{j−1}` (nx × nx).
+    w: DMatrix<f64>,
+    w_next: DMatrix<f64>,
+    /// `W_j A_{k+j}` and its transpose (nx × nx).
+    t: DMatrix<f64>,
+    tt: DMatrix<f64>,
+    /// `G_j = W_j B_{k+j}` (nx × nu) and `G_jᵀ` (nu × nx).
+    g: DMatrix<f64>,
+    gt: DMatrix<f64>,
+}
+
+/// Where the condensing reads `A_{k+j}` (the prediction does not keep the stage matrices).
+#[derive(Clone, Copy)]
+enum Model<'a> {
+    Lti(&'a DMatrix<f64>),
+    Ltv(&'a [Stage]),
+}
+
+impl Model<'_> {
+    /// `A_{k+j}`, `j < N` (the stages were validated to number N).
+    fn a(&self, j: usize) -> &DMatrix<f64> {
+        match self {
+            Model::Lti(a) => a,
+            Model::Ltv(stages) => &stages[j].a,
+        }
+    }
+}
+
+/// The diagonal of `m` if every off-diagonal entry is zero.
+fn diagonal_of(m: &DMatrix<f64>) -> Option<DVector<f64>> {
+    let n = m.nrows();
+    let diagonal = m
+        .iter()
+        .enumerate()
+        .all(|(idx, v)| *v == 0.0 || idx % n == idx / n);
+    diagonal.then(|| m.diagonal())
+}
+
+/// Checks a reference window `r_{k+1} … r_{k+N}` (N entries of length nx, finite).
+pub(crate) fn check_reference(
+    reference: &[DVector<f64>],
+    horizon: usize,
+    nx: usize,
+) -> Result<(), MpcError> {
+    if reference.len() != horizon {
+        return Err(MpcError::DimensionMismatch {
+            what: "reference",
+            expected: (horizon, nx),
+            got: (reference.len(), reference.first().map_or(0, |r| r.len())),
+        });
+    }
+    for r in reference {
+        check_len("reference entry", r, nx)?;
+        check_finite_v("reference", r)?;
+    }
+    Ok(())
+}
+
+pub(crate) fn check_weights(weights: &Weights, nx: usize, nu: usize) -> Result<(), MpcError> {
     for (what, m, n) in [
         ("Q", &weights.q, nx),
         ("R", &weights.r, nu),
@@ -67,7 +162,7 @@ impl CondensedMpc {
         let (nx, nu) = check_model(a, b)?;
         check_weights(weights, nx, nu)?;
         let prediction = Prediction::lti(a, b, horizon)?;
-        Self::from_prediction(prediction, weights, nx, nu, horizon)
+        Self::from_prediction(prediction, Model::Lti(a), weights, nx, nu, horizon)
     }
 
     /// LTV problem; `stages[i]` models step `k+i → k+i+1` and the horizon is `stages.len()`.
@@ -75,11 +170,19 @@ impl CondensedMpc {
         let (nx, nu) = check_stages(stages)?;
         check_weights(weights, nx, nu)?;
         let prediction = Prediction::ltv(stages)?;
-        Self::from_prediction(prediction, weights, nx, nu, stages.len())
+        Self::from_prediction(
+            prediction,
+            Model::Ltv(stages),
+            weights,
+            nx,
+            nu,
+            stages.len(),
+        )
     }
 
     fn from_prediction(
         prediction: Prediction,
+        model: Model<'_>,
         weights: &Weights,
         nx: usize,
         nu: usize,
@@ -108,10 +211,21 @@ impl CondensedMpc {
             qb: DMatrix::zeros(n * nx, n * nu),
             h: DMatrix::zeros(n * nu, n * nu),
             f: DMatrix::zeros(n * nu, nx),
-            chol: None,
+            l: DMatrix::zeros(n * nu, n * nu),
+            factored: false,
             affine: false,
+            q_diag: diagonal_of(&weights.q),
+            p_diag: diagonal_of(&weights.p),
+            ws: Condense {
+                w: DMatrix::zeros(nx, nx),
+                w_next: DMatrix::zeros(nx, nx),
+                t: DMatrix::zeros(nx, nx),
+                tt: DMatrix::zeros(nx, nx),
+                g: DMatrix::zeros(nx, nu),
+                gt: DMatrix::zeros(nu, nx),
+            },
         };
-        core.assemble()?;
+        core.assemble(model)?;
         Ok(Self {
             core,
             e: DVector::zeros(n * nx),
@@ -120,7 +234,7 @@ impl CondensedMpc {
     }
 
     /// Rebuilds the prediction, `H`, `F` and the factor for new stages of the same sizes,
-    /// reusing every buffer.
+    /// reusing every buffer (allocates nothing; see the module docs for the recursion).
     ///
     /// Shape and finiteness errors leave `self` unchanged. If `H` cannot be factored
     /// (`NotPositiveDefinite { what: "H" }`, possible only when `R` is tiny against
@@ -149,7 +263,7 @@ impl CondensedMpc {
             });
         }
         self.core.prediction.fill_ltv(stages, nx, nu);
-        self.core.assemble()
+        self.core.assemble(Model::Ltv(stages))
     }
 
     /// Horizon N.
@@ -252,14 +366,12 @@ impl CondensedMpc {
     /// `u_k = K_N x_k`. NaN only after a failed [`Self::update_ltv`].
     pub fn k_n(&self) -> DMatrix<f64> {
         let c = &self.core;
-        match &c.chol {
-            Some(chol) => {
-                let mut z = c.f.clone();
-                chol.solve_mut(&mut z);
-                -z.rows(0, c.nu)
-            }
-            None => DMatrix::from_element(c.nu, c.nx, f64::NAN),
+        if !c.factored {
+            return DMatrix::from_element(c.nu, c.nx, f64::NAN);
         }
+        let mut z = c.f.clone();
+        dense::cholesky_solve_neg_columns(&c.l, &mut z);
+        z.rows(0, c.nu).into_owned()
     }
 
     /// Optimal value `V_N(x) = (x − r_k)ᵀQ(x − r_k) + min_U [(X − R_k)ᵀ Q_bar (X − R_k) + Uᵀ R_bar U]`,
@@ -305,62 +417,89 @@ impl Quad for DMatrix<f64> {
 }
 
 impl Core {
-    /// `Q_bar B_bar`, `H`, `F` and the Cholesky factor of `H`, from the current prediction.
-    fn assemble(&mut self) -> Result<(), MpcError> {
+    /// `Q_bar B_bar`, `H`, `F` and the Cholesky factor of `H` from the current prediction
+    /// and the stage matrices `A_{k+j}` (module docs: backward `W` recursion).
+    fn assemble(&mut self, model: Model<'_>) -> Result<(), MpcError> {
         let (nx, nu, n) = (self.nx, self.nu, self.horizon);
-        let pred = &self.prediction;
-        // Row block i of B_bar is zero right of column block i: multiply only the rest.
+        let Core {
+            weights,
+            prediction: pred,
+            qb,
+            h,
+            f,
+            l,
+            ws,
+            ..
+        } = self;
+        let b_bar = View::mat(&pred.b_bar);
+        let a_bar = View::mat(&pred.a_bar);
+        // Q_bar B_bar: block row i is Q_i times block row i of B_bar, zero right of block i.
         for i in 0..n {
-            let w = if i + 1 == n {
-                &self.weights.p
+            let (w, diag) = if i + 1 == n {
+                (&weights.p, &self.p_diag)
             } else {
-                &self.weights.q
+                (&weights.q, &self.q_diag)
             };
             let cols = (i + 1) * nu;
-            self.qb.view_mut((i * nx, 0), (nx, cols)).gemm(
-                1.0,
-                w,
-                &pred.b_bar.view((i * nx, 0), (nx, cols)),
-                0.0,
-            );
+            if let Some(diag) = diag {
+                let ld = n * nx;
+                let (src, dst) = (pred.b_bar.as_slice(), qb.as_mut_slice());
+                for c in 0..cols {
+                    let rows = c * ld + i * nx..c * ld + (i + 1) * nx;
+                    let (d, s) = (&mut dst[rows.clone()], &src[rows]);
+                    for ((dr, sr), wr) in d.iter_mut().zip(s).zip(diag.as_slice()) {
+                        *dr = wr * sr;
+                    }
+                }
+            } else {
+                gemm_into(w, b_bar.block(i * nx, 0, nx, cols), qb, (i * nx, 0));
+            }
         }
-        self.h.gemm_tr(1.0, &pred.b_bar, &self.qb, 0.0);
-        self.h += &self.r_bar;
-        symmetrize(&mut self.h);
-        self.f.gemm_tr(1.0, &self.qb, &pred.a_bar, 0.0);
+        // Backward over block rows of H: W_j, G_j = W_j B_{k+j}, H(j, ≤ j), F(j), W_{j−1}.
+        ws.w.copy_from(&weights.p);
+        for j in (0..n).rev() {
+            dense::gemm(
+                1.0,
+                View::mat(&ws.w),
+                b_bar.block(j * nx, j * nu, nx, nu),
+                0.0,
+                ViewMut::mat(&mut ws.g),
+            );
+            dense::transpose(View::mat(&ws.g), ViewMut::mat(&mut ws.gt));
+            let cols = (j + 1) * nu;
+            gemm_into(&ws.gt, b_bar.block(j * nx, 0, nx, cols), h, (j * nu, 0));
+            gemm_into(&ws.gt, a_bar.block(j * nx, 0, nx, nx), f, (j * nu, 0));
+            if j > 0 {
+                let a = View::mat(model.a(j));
+                dense::gemm(1.0, View::mat(&ws.w), a, 0.0, ViewMut::mat(&mut ws.t));
+                dense::transpose(View::mat(&ws.t), ViewMut::mat(&mut ws.tt));
+                ws.w_next.copy_from(&weights.q);
+                dense::gemm(1.0, View::mat(&ws.tt), a, 1.0, ViewMut::mat(&mut ws.w_next));
+                symmetrize(&mut ws.w_next);
+                std::mem::swap(&mut ws.w, &mut ws.w_next);
+            }
+        }
+        for j in 0..n {
+            let mut block = h.view_mut((j * nu, j * nu), (nu, nu));
+            block += &weights.r;
+        }
+        dense::mirror_lower(h);
         self.affine = pred.d_bar.iter().any(|v| *v != 0.0);
 
-        // Reuse the old factor's storage.
-        let mut buf = match self.chol.take() {
-            Some(chol) => chol.unpack_dirty(),
-            None => DMatrix::zeros(n * nu, n * nu),
-        };
-        buf.copy_from(&self.h);
-        match Cholesky::new(buf) {
-            Some(chol) => {
-                self.chol = Some(chol);
-                Ok(())
-            }
-            None => Err(MpcError::NotPositiveDefinite {
+        // Factor a copy (H stays available through `h()`); only the lower triangle is read.
+        for c in 0..n * nu {
+            l.view_mut((c, c), (n * nu - c, 1))
+                .copy_from(&h.view((c, c), (n * nu - c, 1)));
+        }
+        self.factored = dense::cholesky_in_place(l).is_ok();
+        if self.factored {
+            Ok(())
+        } else {
+            Err(MpcError::NotPositiveDefinite {
                 what: "H",
-                min_eigenvalue: min_eigenvalue(&self.h),
-            }),
+                min_eigenvalue: min_eigenvalue(h),
+            })
         }
-    }
-
-    fn check_reference(&self, reference: &[DVector<f64>]) -> Result<(), MpcError> {
-        if reference.len() != self.horizon {
-            return Err(MpcError::DimensionMismatch {
-                what: "reference",
-                expected: (self.horizon, self.nx),
-                got: (reference.len(), reference.first().map_or(0, |r| r.len())),
-            });
-        }
-        for r in reference {
-            check_len("reference entry", r, self.nx)?;
-            check_finite_v("reference", r)?;
-        }
-        Ok(())
     }
 
     fn solve(
@@ -374,15 +513,14 @@ impl Core {
         check_finite_v("x", x)?;
         check_len("u_star", u_star, self.horizon * self.nu)?;
         if let Some(reference) = reference {
-            self.check_reference(reference)?;
+            check_reference(reference, self.horizon, self.nx)?;
         }
-        let chol = self
-            .chol
-            .as_ref()
-            .ok_or_else(|| MpcError::NotPositiveDefinite {
+        if !self.factored {
+            return Err(MpcError::NotPositiveDefinite {
                 what: "H",
                 min_eigenvalue: min_eigenvalue(&self.h),
-            })?;
+            });
+        }
         // g = F x + B_barᵀ Q_bar (d_bar − R_k), then U* = −H⁻¹ g.
         u_star.gemv(1.0, &self.f, x, 0.0);
         if reference.is_some() || self.affine {
@@ -393,10 +531,247 @@ impl Core {
                     block -= r;
                 }
             }
-            u_star.gemv_tr(1.0, &self.qb, e, 1.0);
+            // Column block j of Q_bar B_bar is zero above block row j.
+            dense::gemv_t_block_lower(
+                &self.qb,
+                self.nx,
+                self.nu,
+                e.as_slice(),
+                u_star.as_mut_slice(),
+            );
         }
-        chol.solve_mut(u_star);
+        dense::cholesky_solve(&self.l, u_star.as_mut_slice());
         u_star.neg_mut();
         Ok(())
+    }
+}
+
+/// `M[r0.., c0..] ← A · B` for a whole matrix `A` and a block `B`.
+fn gemm_into(a: &DMatrix<f64>, b: View<'_>, m: &mut DMatrix<f64>, (r0, c0): (usize, usize)) {
+    let c = ViewMut::mat(m).block(r0, c0, a.nrows(), b.cols());
+    dense::gemm(1.0, View::mat(a), b, 0.0, c);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{RngExt, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// The textbook condensed problem, with dense products over all blocks (the lesson's
+    /// listing generalized to LTV): the reference the structured build must reproduce.
+    struct Naive {
+        a_bar: DMatrix<f64>,
+        b_bar: DMatrix<f64>,
+        d_bar: DVector<f64>,
+        qb: DMatrix<f64>,
+        h: DMatrix<f64>,
+        f: DMatrix<f64>,
+    }
+
+    /// `Φ(s, t) = A_{s−1} ⋯ A_t` (relative indices).
+    fn phi(stages: &[Stage], s: usize, t: usize) -> DMatrix<f64> {
+        let nx = stages[0].nx();
+        let mut out = DMatrix::identity(nx, nx);
+        for st in &stages[t..s] {
+            out = &st.a * out;
+        }
+        out
+    }
+
+    fn naive(stages: &[Stage], w: &Weights) -> Naive {
+        let (n, nx, nu) = (stages.len(), stages[0].nx(), stages[0].nu());
+        let mut a_bar = DMatrix::zeros(n * nx, nx);
+        let mut b_bar = DMatrix::zeros(n * nx, n * nu);
+        let mut d_bar = DVector::zeros(n * nx);
+        let mut q_bar = DMatrix::zeros(n * nx, n * nx);
+        let mut r_bar = DMatrix::zeros(n * nu, n * nu);
+        for i in 0..n {
+            a_bar
+                .view_mut((i * nx, 0), (nx, nx))
+                .copy_from(&phi(stages, i + 1, 0));
+            let mut di = DVector::zeros(nx);
+            for j in 0..=i {
+                b_bar
+                    .view_mut((i * nx, j * nu), (nx, nu))
+                    .copy_from(&(phi(stages, i + 1, j + 1) * &stages[j].b));
+                di += phi(stages, i + 1, j + 1) * &stages[j].d;
+            }
+            d_bar.rows_mut(i * nx, nx).copy_from(&di);
+            let qi = if i + 1 == n { &w.p } else { &w.q };
+            q_bar.view_mut((i * nx, i * nx), (nx, nx)).copy_from(qi);
+            r_bar.view_mut((i * nu, i * nu), (nu, nu)).copy_from(&w.r);
+        }
+        let qb = &q_bar * &b_bar;
+        let h = b_bar.transpose() * &qb + r_bar;
+        let f = qb.transpose() * &a_bar;
+        Naive {
+            a_bar,
+            b_bar,
+            d_bar,
+            qb,
+            h,
+            f,
+        }
+    }
+
+    /// `U* = −H⁻¹ (F x + B_barᵀ Q_bar (d_bar − R_k))` by LU of the dense `H`.
+    fn naive_u(nv: &Naive, x: &DVector<f64>, reference: Option<&[DVector<f64>]>) -> DVector<f64> {
+        let mut e = nv.d_bar.clone();
+        if let Some(r) = reference {
+            let nx = x.len();
+            for (i, ri) in r.iter().enumerate() {
+                let mut block = e.rows_mut(i * nx, nx);
+                block -= ri;
+            }
+        }
+        let g = &nv.f * x + nv.qb.transpose() * e;
+        -nv.h.clone().lu().solve(&g).expect("H is invertible")
+    }
+
+    fn random_matrix(rng: &mut ChaCha8Rng, r: usize, c: usize, scale: f64) -> DMatrix<f64> {
+        DMatrix::from_fn(r, c, |_, _| scale * rng.random_range(-1.0..1.0))
+    }
+
+    fn random_stages(rng: &mut ChaCha8Rng, nx: usize, nu: usize, n: usize) -> Vec<Stage> {
+        (0..n)
+            .map(|_| {
+                let a = DMatrix::identity(nx, nx)
+                    + random_matrix(rng, nx, nx, 0.3 / (nx as f64).sqrt());
+                Stage::new(
+                    a,
+                    random_matrix(rng, nx, nu, 0.5),
+                    DVector::from_fn(nx, |_, _| rng.random_range(-0.1..0.1)),
+                )
+                .expect("valid")
+            })
+            .collect()
+    }
+
+    /// Diagonal `Q` with a dense `P` (the tracker's DARE case), or all dense.
+    fn random_weights(rng: &mut ChaCha8Rng, nx: usize, nu: usize, dense_q: bool) -> Weights {
+        let c = random_matrix(rng, nx, nx, 1.0);
+        let q = if dense_q {
+            &c * c.transpose() + DMatrix::identity(nx, nx)
+        } else {
+            DMatrix::from_fn(nx, nx, |i, j| if i == j { 1.0 + i as f64 } else { 0.0 })
+        };
+        let cp = random_matrix(rng, nx, nx, 1.0);
+        let p = &cp * cp.transpose() * 3.0;
+        let cr = random_matrix(rng, nu, nu, 0.3);
+        let r = &cr * cr.transpose() + DMatrix::identity(nu, nu) * 0.1;
+        Weights::new(q, r, p).expect("valid weights")
+    }
+
+    fn rel(a: &DMatrix<f64>, b: &DMatrix<f64>) -> f64 {
+        (a - b).amax() / b.amax().max(f64::MIN_POSITIVE)
+    }
+
+    /// Same sums of products in another order: relative error a few hundred ulps at most
+    /// (N·nx terms per entry); the solves add cond(H)·eps (cond(H) ≤ ~1e4 here).
+    const BUILD_TOL: f64 = 1e-12;
+    const SOLVE_TOL: f64 = 1e-10;
+
+    #[test]
+    fn structured_build_equals_the_dense_products() {
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        for &(nx, nu, n, dense_q) in &[
+            (1, 1, 1, false),
+            (2, 1, 5, true),
+            (3, 2, 7, false),
+            (5, 3, 9, true),
+            (14, 7, 1, false),
+            (14, 7, 4, true),
+            (14, 7, 20, false),
+        ] {
+            let stages = random_stages(&mut rng, nx, nu, n);
+            let w = random_weights(&mut rng, nx, nu, dense_q);
+            let nv = naive(&stages, &w);
+            let mut mpc =
+                CondensedMpc::ltv(&random_stages(&mut rng, nx, nu, n), &w).expect("valid");
+            // The update path (buffers already used once) is the one the tracker runs.
+            mpc.update_ltv(&stages).expect("valid");
+            let pred = mpc.prediction();
+            let case = format!("nx={nx} nu={nu} N={n} dense_q={dense_q}");
+            assert!(rel(&pred.a_bar, &nv.a_bar) < BUILD_TOL, "A_bar {case}");
+            assert!(rel(&pred.b_bar, &nv.b_bar) < BUILD_TOL, "B_bar {case}");
+            let d_err = (&pred.d_bar - &nv.d_bar).amax() / nv.d_bar.amax();
+            assert!(d_err < BUILD_TOL, "d_bar {case}");
+            assert!(
+                rel(mpc.q_bar_b_bar(), &nv.qb) < BUILD_TOL,
+                "Q_bar B_bar {case}"
+            );
+            assert!(
+                rel(mpc.h(), &nv.h) < BUILD_TOL,
+                "H {case}: {}",
+                rel(mpc.h(), &nv.h)
+            );
+            assert!(
+                rel(mpc.f(), &nv.f) < BUILD_TOL,
+                "F {case}: {}",
+                rel(mpc.f(), &nv.f)
+            );
+            assert_eq!(mpc.h(), &mpc.h().transpose(), "H is exactly symmetric");
+
+            let x = DVector::from_fn(nx, |_, _| rng.random_range(-1.0..1.0));
+            let reference: Vec<DVector<f64>> = (0..n)
+                .map(|_| DVector::from_fn(nx, |_, _| rng.random_range(-1.0..1.0)))
+                .collect();
+            for r in [None, Some(reference.as_slice())] {
+                let expected = naive_u(&nv, &x, r);
+                let mut u = DVector::zeros(n * nu);
+                mpc.solve_into(&x, r, &mut u).expect("valid");
+                let err = (&u - &expected).amax() / expected.amax();
+                assert!(
+                    err < SOLVE_TOL,
+                    "U* {case} reference={}: {err:e}",
+                    r.is_some()
+                );
+            }
+            let k_expected = -nv.h.clone().lu().solve(&nv.f).expect("invertible");
+            let k_n = mpc.k_n();
+            assert!(
+                rel(&k_n, &k_expected.rows(0, nu).into_owned()) < SOLVE_TOL,
+                "K_N {case}"
+            );
+        }
+    }
+
+    #[test]
+    fn portable_kernels_build_the_same_problem() {
+        let mut rng = ChaCha8Rng::seed_from_u64(23);
+        let (nx, nu, n) = (14, 7, 12);
+        let stages = random_stages(&mut rng, nx, nu, n);
+        let w = random_weights(&mut rng, nx, nu, false);
+        let x = DVector::from_fn(nx, |_, _| rng.random_range(-1.0..1.0));
+        let build = || {
+            let mut mpc = CondensedMpc::ltv(&stages, &w).expect("valid");
+            mpc.update_ltv(&stages).expect("valid");
+            let u = mpc.solve(&x, None).expect("valid");
+            (mpc, u)
+        };
+        let (fast, u_fast) = build();
+        let (portable, u_portable) = crate::prediction::dense::with_portable_kernels(build);
+        assert!(rel(portable.h(), fast.h()) < BUILD_TOL);
+        assert!(rel(portable.f(), fast.f()) < BUILD_TOL);
+        assert!(rel(&portable.prediction().b_bar, &fast.prediction().b_bar) < BUILD_TOL);
+        assert!((&u_portable - &u_fast).amax() / u_fast.amax() < SOLVE_TOL);
+    }
+
+    #[test]
+    fn lti_build_equals_the_dense_products() {
+        let mut rng = ChaCha8Rng::seed_from_u64(22);
+        let (nx, nu, n) = (6, 3, 12);
+        let stage = Stage::linear(
+            random_matrix(&mut rng, nx, nx, 0.5),
+            random_matrix(&mut rng, nx, nu, 1.0),
+        )
+        .expect("valid");
+        let w = random_weights(&mut rng, nx, nu, true);
+        let nv = naive(&vec![stage.clone(); n], &w);
+        let mpc = CondensedMpc::lti(&stage.a, &stage.b, &w, n).expect("valid");
+        assert!(rel(mpc.h(), &nv.h) < BUILD_TOL);
+        assert!(rel(mpc.f(), &nv.f) < BUILD_TOL);
+        assert!(rel(mpc.q_bar_b_bar(), &nv.qb) < BUILD_TOL);
     }
 }

@@ -62,4 +62,47 @@ pub enum MpcError {
     /// The DARE has no stabilizing solution (typically a mode of A on the unit circle that Q does not see).
     #[error("the DARE has no stabilizing solution (closed-loop spectral radius {spectral_radius}); make every unit-circle mode of A visible in Q")]
     NoStabilizingSolution { spectral_radius: f64 },
+    /// A bound of a constrained problem is NaN (absent bounds are ±inf, not NaN).
+    #[error("{what}[{stage}][{index}] is NaN; use -inf/+inf for an absent bound")]
+    NanBound {
+        what: &'static str,
+        stage: usize,
+        index: usize,
+    },
+    /// A lower bound exceeds its upper bound (or a bound is +inf below / −inf above).
+    #[error("{what}: stage {stage}, component {index} has lower bound {lower} > upper bound {upper} (or an unreachable infinite bound); pass lower <= upper")]
+    InvalidBounds {
+        what: &'static str,
+        stage: usize,
+        index: usize,
+        lower: f64,
+        upper: f64,
+    },
+    /// An input-rate limit is negative or NaN.
+    #[error(
+        "du_max[{index}] = {value} is not a valid rate limit; use a value >= 0 (+inf for none)"
+    )]
+    InvalidRateLimit { index: usize, value: f64 },
+    /// A solver setting is out of range.
+    #[error("setting {what} = {value} is out of range; {hint}")]
+    InvalidSetting {
+        what: &'static str,
+        value: f64,
+        hint: &'static str,
+    },
+    /// A constrained problem was solved before any model was set.
+    #[error("no prediction model is set; call update(stages) or update_from_condensed(mpc) before solve")]
+    ModelNotSet,
+    /// A condensed problem built with other weights was passed to a constrained problem.
+    #[error("the condensed problem's {what} differs from the weights the constrained problem was built with; build both with the same Weights")]
+    WeightsMismatch { what: &'static str },
+    /// The QP solver rejected the problem data it was built from.
+    #[error("the QP solver rejected its setup: {reason}")]
+    QpSetup { reason: String },
+    /// An operation that the current configuration does not support.
+    #[error("{what} is not supported; {hint}")]
+    Unsupported {
+        what: &'static str,
+        hint: &'static str,
+    },
 }

@@ -58,6 +58,33 @@
 //! measure `x_k` → reference window → solve → apply `u_k` → `k + 1`, with [`receding::Plant`],
 //! [`receding::Controller`] and [`receding::ReferenceSource`] as the plug points.
 //!
+//! ## Constrained MPC ([`constrained`], [`ConstrainedMpc`])
+//!
+//! ```text
+//! min_{U, s ≥ 0}  UᵀHU + 2(F x_k + B_barᵀ Q_bar (d_bar − R_k))ᵀU + ρ₁·1ᵀs + ρ₂·sᵀs
+//! s.t.            u_min_i ≤ u_i ≤ u_max_i,   |u_i − u_{i−1}| ≤ Δ  (u_{−1} = u_prev)     (hard)
+//!                 x_min_i − s ≤ x_{k+i+1} ≤ x_max_i + s                                (soft)
+//! ```
+//! a QP solved by Clarabel (interior point). The ℓ1 slack penalty is exact (slacks vanish
+//! whenever the state box is reachable, for ρ₁ above the constraint multipliers), so the QP
+//! is feasible whenever the input box and rate limits are. A non-converged solve is an
+//! outcome ([`QpStatus`]), not an error; [`Fallback`] applies the shifted last plan, then
+//! the clamped LQR move. [`QpFormulation::Sparse`] poses the same QP with the states as
+//! variables and the dynamics as equalities (same minimizer, faster at arm sizes).
+//!
+//! ## Riccati recursion ([`RiccatiMpc`])
+//!
+//! The same LTV problem (same `U*`) without condensing, by dynamic programming on
+//! `V_i(x) = xᵀP_i x + 2 p_iᵀx + const`:
+//!
+//! ```text
+//! P_N = P,  p_N = −P r_{k+N},   S_i = R + B_iᵀP_{i+1}B_i,   K_i = −S_i⁻¹ B_iᵀP_{i+1}A_i
+//! P_i = Q + A_iᵀP_{i+1}(A_i + B_i K_i),   q_i = P_{i+1}d_i + p_{i+1},   k_i = −S_i⁻¹B_iᵀq_i
+//! p_i = −Q r_{k+i} + (A_i + B_i K_i)ᵀq_i,   u_i = K_i x_i + k_i   (forward from x_0 = x_k)
+//! ```
+//! O(N) per update and solve (the condensed build is O(N²) and its factorization O(N³));
+//! `K_0` is the condensed `K_N`, and with `P` = DARE (LTI) every `K_i = K_∞`.
+//!
 //! ## Notation
 //!
 //! | symbol | code | size |
@@ -98,15 +125,21 @@
 pub use nalgebra;
 
 mod condensed;
+pub mod constrained;
 mod dare;
 mod error;
 mod linalg;
 mod lyapunov;
 mod prediction;
 pub mod receding;
+mod riccati;
 mod weights;
 
 pub use condensed::CondensedMpc;
+pub use constrained::{
+    ConstrainedMpc, ConstraintSet, Fallback, QpFormulation, QpSettings, QpSolution, QpStatus,
+    StateIndex, StepOutcome,
+};
 pub use dare::{
     check_stabilizable, dare_residual, lqr_gain, solve_dare, solve_dare_with, Dare, DareOptions,
 };
@@ -117,6 +150,7 @@ pub use receding::{
     ClosedLoop, ConstantReference, Controller, FnReference, LinearFeedback, LinearPlant, LoopError,
     Plant, RecedingHorizonLoop, ReferenceSource, SampledReference, StepRecord,
 };
+pub use riccati::RiccatiMpc;
 pub use weights::Weights;
 
 #[cfg(test)]

@@ -6,7 +6,8 @@ use std::cell::Cell;
 
 use recede_mpc::nalgebra::{DMatrix, DVector};
 use recede_mpc::{
-    CondensedMpc, ConstantReference, LinearPlant, RecedingHorizonLoop, Stage, Weights,
+    CondensedMpc, ConstantReference, Controller, LinearPlant, RecedingHorizonLoop, RiccatiMpc,
+    Stage, Weights,
 };
 
 /// Counts allocations made by the current thread (the test harness's threads do not count).
@@ -107,4 +108,115 @@ fn lesson_loop_allocates_nothing_per_step() {
         0,
         "update_ltv / solve_into / step allocated"
     );
+}
+
+/// Panda-sized (nx = 14, nu = 7) LTV stages with affine terms: every dimension is above the
+/// 5×5 threshold at which nalgebra's `gemm` switches to an allocating `matrixmultiply`.
+fn panda_stages(seed: u64, n: usize) -> Vec<Stage> {
+    let (nx, nu) = (14, 7);
+    let mut state = seed;
+    // A small LCG keeps this file free of extra dependencies.
+    let mut next = move || {
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+    };
+    (0..n)
+        .map(|_| {
+            let a = DMatrix::identity(nx, nx) + DMatrix::from_fn(nx, nx, |_, _| 0.05 * next());
+            let b = DMatrix::from_fn(nx, nu, |_, _| 0.1 * next());
+            let d = DVector::from_fn(nx, |_, _| 0.01 * next());
+            Stage::new(a, b, d).expect("valid stage")
+        })
+        .collect()
+}
+
+fn panda_weights() -> Weights {
+    let q: Vec<f64> = (0..14).map(|i| if i < 7 { 100.0 } else { 1.0 }).collect();
+    // Dense P (as from the DARE) exercises the general Q_bar B_bar block.
+    let c = DMatrix::from_fn(14, 14, |i, j| ((i * 14 + j) as f64).sin());
+    let p = DMatrix::from_diagonal(&DVector::from_vec(q.clone())) + &c * c.transpose();
+    Weights::new(
+        DMatrix::from_diagonal(&DVector::from_vec(q)),
+        DMatrix::identity(7, 7) * 1e-2,
+        p,
+    )
+    .expect("valid weights")
+}
+
+#[test]
+fn panda_sized_ltv_update_and_solve_allocate_nothing() {
+    let n = 20;
+    let (s1, s2) = (panda_stages(1, n), panda_stages(2, n));
+    let weights = panda_weights();
+    let x = DVector::from_fn(14, |i, _| 0.01 * i as f64);
+    let window: Vec<DVector<f64>> = (0..n)
+        .map(|k| DVector::from_fn(14, |i, _| 0.001 * (k + i) as f64))
+        .collect();
+    let mut u_star = DVector::zeros(n * 7);
+    let mut u = DVector::zeros(7);
+
+    let mut condensed = CondensedMpc::ltv(&s1, &weights).expect("valid");
+    let mut riccati = RiccatiMpc::new(14, 7, n, &weights).expect("valid");
+    riccati.update(&s1).expect("valid"); // warm-up (nothing is lazily allocated, but be fair)
+    condensed
+        .solve_into(&x, Some(&window), &mut u_star)
+        .expect("valid");
+    riccati
+        .solve_into(&x, Some(&window), &mut u_star)
+        .expect("valid");
+
+    // The counter sees what the old build did: nalgebra's `gemm` on 14×14 dynamic
+    // matrices allocates `matrixmultiply` packing buffers even into a preallocated output.
+    let mut prod = DMatrix::zeros(14, 14);
+    let before = allocations();
+    prod.gemm(1.0, &s1[0].a, &s1[1].a, 0.0);
+    assert!(
+        allocations() > before,
+        "the counter misses matrixmultiply's buffers"
+    );
+
+    let before = allocations();
+    for step in 0..6 {
+        let stages = if step % 2 == 0 { &s2 } else { &s1 };
+        condensed.update_ltv(stages).expect("same sizes");
+        condensed
+            .solve_into(&x, Some(&window), &mut u_star)
+            .expect("valid");
+        condensed.solve_into(&x, None, &mut u_star).expect("valid");
+        condensed
+            .first_move_into(&x, Some(&window), &mut u)
+            .expect("valid");
+    }
+    let condensed_allocs = allocations() - before;
+
+    let before = allocations();
+    for step in 0..6 {
+        let stages = if step % 2 == 0 { &s2 } else { &s1 };
+        riccati.update(stages).expect("same sizes");
+        riccati
+            .solve_into(&x, Some(&window), &mut u_star)
+            .expect("valid");
+        riccati.solve_into(&x, None, &mut u_star).expect("valid");
+        riccati
+            .first_move_into(&x, Some(&window), &mut u)
+            .expect("valid");
+        riccati.control(step, &x, &window, &mut u).expect("valid");
+    }
+    let riccati_allocs = allocations() - before;
+    assert_eq!(
+        condensed_allocs, 0,
+        "CondensedMpc update_ltv / solve allocated"
+    );
+    assert_eq!(riccati_allocs, 0, "RiccatiMpc update / solve allocated");
+    // The work was real: both give the same nonzero first move.
+    let mut u_c = DVector::zeros(7);
+    condensed
+        .first_move_into(&x, Some(&window), &mut u_c)
+        .expect("valid");
+    riccati
+        .first_move_into(&x, Some(&window), &mut u)
+        .expect("valid");
+    assert!(u.amax() > 0.0 && (&u - &u_c).amax() <= 1e-9 * u.amax());
 }
