@@ -3,7 +3,7 @@ mod common;
 
 use common::recede;
 use recede::setup::{load, pinocchio, RobotSpec};
-use recede::track::{reference_nominal, run_tracking, Scenario, Solver, TrackWeights, DEFAULT_POSITION_WEIGHT, DEFAULT_TORQUE_WEIGHT, DEFAULT_VELOCITY_WEIGHT};
+use recede::track::{reference_nominal, ConstraintMode, run_tracking, Scenario, Solver, TrackWeights, DEFAULT_POSITION_WEIGHT, DEFAULT_TORQUE_WEIGHT, DEFAULT_VELOCITY_WEIGHT};
 
 #[test]
 fn default_panda_scenario_gives_the_same_trajectory_with_both_solvers() {
@@ -14,6 +14,7 @@ fn default_panda_scenario_gives_the_same_trajectory_with_both_solvers() {
         let mut scenario = Scenario::default_for(7);
         scenario.weights = TrackWeights::normalized(&robot.model, DEFAULT_POSITION_WEIGHT, DEFAULT_VELOCITY_WEIGHT, DEFAULT_TORQUE_WEIGHT);
         scenario.solver = solver;
+        scenario.constraints = ConstraintMode::None;
         let nominal = reference_nominal(&robot.model, &mut model, &robot.home, &scenario).unwrap();
         run_tracking(&robot.model, &robot.name, model, plant, nominal, &scenario, |_| {}).unwrap().0
     };

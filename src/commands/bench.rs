@@ -6,7 +6,7 @@ use anyhow::{Context, Result};
 use clap::Args;
 use recede::bench::{bench_peer, bench_solver, BenchResult, PeerResult};
 use recede::setup::load;
-use recede::track::{Scenario, Solver, TrackWeights, DEFAULT_POSITION_WEIGHT, DEFAULT_TORQUE_WEIGHT, DEFAULT_VELOCITY_WEIGHT};
+use recede::track::{ConstraintMode, Scenario, Solver, TrackWeights, DEFAULT_POSITION_WEIGHT, DEFAULT_TORQUE_WEIGHT, DEFAULT_VELOCITY_WEIGHT};
 
 #[derive(Debug, Args)]
 #[command(allow_negative_numbers = true)]
@@ -22,6 +22,9 @@ pub struct BenchArgs {
     /// Solvers to time, comma-separated.
     #[arg(long, default_value = "riccati,condensed", value_delimiter = ',', value_enum)]
     solver: Vec<Solver>,
+    /// Limits in the optimization: `none` (the closed-form solvers) or `urdf` (the QP).
+    #[arg(long, value_enum, default_value = "none")]
+    constraints: ConstraintMode,
     /// Simulated time of each run [s].
     #[arg(long, default_value = "1.0", value_parser = parse_positive)]
     duration: f64,
@@ -46,6 +49,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
         s.ts = args.ts;
         s.horizon = horizon;
         s.duration = args.duration;
+        s.constraints = args.constraints;
         s.amplitude = robot.reference.amplitude;
         s.frequency = robot.reference.frequency;
         s.weights = TrackWeights::normalized(&robot.model, DEFAULT_POSITION_WEIGHT, DEFAULT_VELOCITY_WEIGHT, DEFAULT_TORQUE_WEIGHT);
@@ -54,11 +58,16 @@ pub fn run(args: BenchArgs) -> Result<()> {
     for &horizon in &args.horizon {
         let scenario = base(horizon);
         let mut trajectories = Vec::new();
-        for &solver in &args.solver {
+        // With limits the QP replaces both closed-form solvers: one run per horizon.
+        let solvers = if args.constraints == ConstraintMode::Urdf { vec![Solver::Condensed] } else { args.solver.clone() };
+        for &solver in &solvers {
             if !args.json {
                 eprintln!("timing {} N = {horizon} ({} steps)…", solver.name(), scenario.steps());
             }
-            let (result, q) = bench_solver(&robot, &scenario, solver).with_context(|| format!("{} N = {horizon}", solver.name()))?;
+            let (mut result, q) = bench_solver(&robot, &scenario, solver).with_context(|| format!("{} N = {horizon}", solver.name()))?;
+            if args.constraints == ConstraintMode::Urdf {
+                result.solver = "qp (clarabel)".into();
+            }
             trajectories.push((solver, q));
             results.push(result);
         }
@@ -68,6 +77,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
             }
             let mut peer_scenario = scenario.clone();
             peer_scenario.terminal = recede::track::Terminal::Q;
+            peer_scenario.constraints = ConstraintMode::None;
             let (mut peer, q_peer) = bench_peer(&robot, &peer_scenario, args.peer_steps.min(scenario.steps())).context("Python peer")?;
             let ours = |s: Solver| results.iter().find(|r| r.solver == s.name() && r.horizon == horizon).map(|r| r.step_us.median);
             peer.ratio_to_condensed = ours(Solver::Condensed).map(|m| peer.step_us.median / m);
