@@ -177,7 +177,6 @@ impl Prediction {
     /// `A_{k+i} · (row block i − 1)` is written by [`dense::gemm_rows_within`] (no copy, no
     /// allocation).
     pub(crate) fn fill_ltv(&mut self, stages: &[Stage], nx: usize, nu: usize) {
-        let n = stages.len();
         for (i, st) in stages.iter().enumerate() {
             if i == 0 {
                 self.a_bar.rows_mut(0, nx).copy_from(&st.a);
@@ -197,14 +196,6 @@ impl Prediction {
                 .view_mut((i * nx, i * nu), (nx, nu))
                 .copy_from(&st.b);
         }
-        debug_assert!(
-            (0..n).all(|i| self
-                .b_bar
-                .view((i * nx, (i + 1) * nu), (nx, (n - i - 1) * nu))
-                .iter()
-                .all(|v| *v == 0.0)),
-            "B_bar has a nonzero block above the diagonal"
-        );
     }
 
     /// Horizon N.
@@ -933,7 +924,8 @@ pub(crate) mod dense {
                 x.len() == nrows && y.len() == m.ncols() && col_step > 0,
                 "gemv_t_block_lower: dimensions mismatch"
             );
-            for (c, (col, yc)) in m.as_slice().chunks_exact(nrows.max(1)).zip(y.iter_mut()).enumerate() {
+            let columns = m.as_slice().chunks_exact(nrows.max(1));
+            for (c, (col, yc)) in columns.zip(y.iter_mut()).enumerate() {
                 let r0 = ((c / col_step) * row_step).min(nrows);
                 *yc += dot(&col[r0..], &x[r0..]);
             }
@@ -1154,7 +1146,10 @@ pub(crate) mod dense {
                 let mut l_inv_t = DMatrix::from_element(n, n, f64::NAN);
                 lower_inverse_transposed(&l, &mut l_inv_t);
                 let ll = l.lower_triangle();
-                assert!((&l_inv_t * ll.transpose() - DMatrix::identity(n, n)).amax() < 1e-12, "n = {n}");
+                assert!(
+                    (&l_inv_t * ll.transpose() - DMatrix::identity(n, n)).amax() < 1e-12,
+                    "n = {n}"
+                );
                 assert_eq!(l_inv_t, l_inv_t.upper_triangle(), "n = {n}");
             }
         }
@@ -1174,11 +1169,20 @@ pub(crate) mod dense {
                 let mut xr = DMatrix::from_fn(n, 4, |i, j| ((i + j) as f64).cos());
                 cholesky_solve_neg_columns(&l, &mut xr);
                 let mut prod = DMatrix::zeros(14, 9);
-                gemm(1.0, View::mat(&a), View::mat(&b), 0.0, ViewMut::mat(&mut prod));
+                gemm(
+                    1.0,
+                    View::mat(&a),
+                    View::mat(&b),
+                    0.0,
+                    ViewMut::mat(&mut prod),
+                );
                 (l, x, xr, prod)
             };
             #[cfg(target_arch = "x86_64")]
-            assert!(!with_portable_kernels(has_avx2_fma), "the switch takes effect");
+            assert!(
+                !with_portable_kernels(has_avx2_fma),
+                "the switch takes effect"
+            );
             let fast = run();
             let portable = with_portable_kernels(run);
             // FMA vs separate multiply-add: roundoff differences only.

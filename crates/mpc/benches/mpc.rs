@@ -1,0 +1,116 @@
+//! One LTV control step at Panda size (nx = 14, nu = 7): rebuild the problem for new stages
+//! `(A_k, B_k, d_k)`, then solve for `U*` with a reference, by condensing
+//! ([`CondensedMpc::update_ltv`] + `solve_into`) and by the Riccati recursion
+//! ([`RiccatiMpc::update`] + `solve_into`).
+//!
+//! Measured with `cargo bench -p recede-mpc --bench mpc -- --warm-up-time 1
+//! --measurement-time 3` on a shared 2-core AMD EPYC VM (x86-64 baseline build, run-time
+//! AVX2/FMA dispatch), 2026-12-13, medians:
+//!
+//! | N   | condensed | Riccati | previous condensed build (same bench) |
+//! |-----|-----------|---------|---------------------------------------|
+//! | 10  | 34 µs     | 24 µs   | 216 µs                                |
+//! | 20  | 145 µs    | 48 µs   | 1.80 ms                               |
+//! | 50  | 1.02 ms   | 119 µs  | 25.0 ms                               |
+//! | 100 | 7.8 ms    | 268 µs  | 187 ms                                |
+//!
+//! Peer figure: the previous condensed build was first measured at 5.0 ms for `update_ltv`
+//! alone at N = 20 in the tracker.
+
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use recede_mpc::nalgebra::{DMatrix, DVector};
+use recede_mpc::{CondensedMpc, RiccatiMpc, Stage, Weights};
+use std::hint::black_box;
+
+const NQ: usize = 7;
+const TS: f64 = 0.005;
+const HORIZONS: [usize; 4] = [10, 20, 50, 100];
+
+/// Arm-like stages: `Ac = [[0, I], [K_k, D_k]]`, `Bc = [[0], [M_k⁻¹]]`, drift `c_k`,
+/// discretized by ZOH at Ts = 5 ms; every stage is a different linearization.
+fn stages(n: usize, seed: u64) -> Vec<Stage> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut u = |r, c, s: f64| DMatrix::from_fn(r, c, |_, _| s * rng.random_range(-1.0..1.0));
+    let nx = 2 * NQ;
+    let l = u(NQ, NQ, 1.0);
+    let m_inv = &l * l.transpose() * 20.0 + DMatrix::identity(NQ, NQ);
+    let (k0, d0) = (u(NQ, NQ, 50.0), u(NQ, NQ, 5.0));
+    (0..n)
+        .map(|_| {
+            let mut ac = DMatrix::zeros(nx, nx);
+            ac.view_mut((0, NQ), (NQ, NQ)).fill_with_identity();
+            ac.view_mut((NQ, 0), (NQ, NQ))
+                .copy_from(&(&k0 + u(NQ, NQ, 5.0)));
+            ac.view_mut((NQ, NQ), (NQ, NQ))
+                .copy_from(&(&d0 + u(NQ, NQ, 0.5)));
+            let mut bc = DMatrix::zeros(nx, NQ);
+            bc.view_mut((NQ, 0), (NQ, NQ)).copy_from(&m_inv);
+            let c = DVector::from_fn(nx, |i, _| if i < NQ { 0.0 } else { 0.1 });
+            let z = recede_zoh::discretize_affine(&ac, &bc, &c, TS).expect("finite model");
+            Stage::new(z.a, z.b, z.d).expect("valid stage")
+        })
+        .collect()
+}
+
+fn weights() -> Weights {
+    let q: Vec<f64> = (0..2 * NQ)
+        .map(|i| if i < NQ { 1e4 } else { 10.0 })
+        .collect();
+    Weights::diagonal(&q, &[1e-3; NQ], &q).expect("valid weights")
+}
+
+fn reference(n: usize) -> Vec<DVector<f64>> {
+    (0..n)
+        .map(|k| DVector::from_fn(2 * NQ, |i, _| 0.01 * ((k + i) as f64).sin()))
+        .collect()
+}
+
+fn condensed(cr: &mut Criterion) {
+    let mut group = cr.benchmark_group("condensed update_ltv+solve_into nx=14 nu=7");
+    for n in HORIZONS {
+        let (s1, s2) = (stages(n, 1), stages(n, 2));
+        let r = reference(n);
+        let x = DVector::from_fn(2 * NQ, |i, _| 0.01 * i as f64);
+        let mut mpc = CondensedMpc::ltv(&s1, &weights()).expect("valid problem");
+        let mut u = DVector::zeros(n * NQ);
+        let mut flip = false;
+        group.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {
+            b.iter(|| {
+                // Alternate the stages so that every step really rebuilds.
+                flip = !flip;
+                let s = if flip { &s1 } else { &s2 };
+                mpc.update_ltv(black_box(s)).expect("same sizes");
+                mpc.solve_into(black_box(&x), Some(&r), &mut u)
+                    .expect("valid input");
+            })
+        });
+    }
+    group.finish();
+}
+
+fn riccati(cr: &mut Criterion) {
+    let mut group = cr.benchmark_group("riccati update+solve_into nx=14 nu=7");
+    for n in HORIZONS {
+        let (s1, s2) = (stages(n, 1), stages(n, 2));
+        let r = reference(n);
+        let x = DVector::from_fn(2 * NQ, |i, _| 0.01 * i as f64);
+        let mut mpc = RiccatiMpc::new(2 * NQ, NQ, n, &weights()).expect("valid problem");
+        let mut u = DVector::zeros(n * NQ);
+        let mut flip = false;
+        group.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {
+            b.iter(|| {
+                flip = !flip;
+                let s = if flip { &s1 } else { &s2 };
+                mpc.update(black_box(s)).expect("same sizes");
+                mpc.solve_into(black_box(&x), Some(&r), &mut u)
+                    .expect("valid input");
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, condensed, riccati);
+criterion_main!(benches);

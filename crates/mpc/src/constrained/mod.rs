@@ -1,0 +1,1342 @@
+//! Constrained MPC: the lesson's condensed problem with input, input-rate and (soft) state
+//! limits, solved as a QP by Clarabel.
+//!
+//! With constraints the minimization of `J_N` is no longer one linear solve but a convex
+//! quadratic program. The problem is the generic affine LTV one; deviation variables
+//! (`δx = x − x*`, `δu = u − τ*`) are the caller's business: the bounds are per stage, so
+//! a torque box `τ_min ≤ τ*_i + δu_i ≤ τ_max` is passed as `u_min_i = τ_min − τ*_i`,
+//! `u_max_i = τ_max − τ*_i`.
+//!
+//! ## QP (condensed, the default)
+//!
+//! ```text
+//! decision    z = [U; s],  U = [u_k; …; u_{k+N−1}] ∈ R^{N·nu},  s ∈ R^{n_s}
+//! prediction  X = A_bar x_k + B_bar U + d_bar = x_free + B_bar U
+//! minimize    J(U, s) = UᵀHU + 2gᵀU + ρ₁·1ᵀs + ρ₂·sᵀs
+//!             g = F x_k + B_barᵀ Q_bar (d_bar − R_k)
+//! subject to  u_min_i ≤ u_i ≤ u_max_i                       i = 0 … N−1         (hard)
+//!             −Δ ≤ u_i − u_{i−1} ≤ Δ,  u_{−1} = u_prev       i = 0 … N−1         (hard)
+//!             x_min_i − s_{i,j} ≤ [x_{k+i+1}]_j ≤ x_max_i + s_{i,j}                (soft)
+//!             s ≥ 0
+//! ```
+//! `UᵀHU + 2gᵀU` is `(X − R_k)ᵀQ_bar(X − R_k) + UᵀR_barU` minus a term that does not depend
+//! on `U`, so without active constraints `U` is exactly [`CondensedMpc`]'s
+//! `U* = −H⁻¹g`. Clarabel solves `min ½zᵀPz + qᵀz` s.t. `Az + σ = b`, `σ ∈ K` with
+//! `P = diag(2H, 2ρ₂I)` and `q = [2g; ρ₁1]`, `K` the nonnegative orthant; only finite
+//! bounds become rows of `A`. The rate rows at `i = 0` exist only when `u_prev` is given.
+//!
+//! ## QP (sparse, [`QpFormulation::Sparse`])
+//!
+//! The same problem with the predicted states kept as variables, `z = [U; X; s]`:
+//! ```text
+//! minimize    Σ_i (x_{k+i+1} − r_{k+i+1})ᵀ W_i (x_{k+i+1} − r_{k+i+1}) + Σ_i u_iᵀRu_i + ρ₁·1ᵀs + ρ₂·sᵀs
+//! subject to  x_{k+i+1} = A_{k+i} x_{k+i} + B_{k+i} u_i + d_{k+i}      (zero cone)
+//!             the same input, rate and soft state rows (state rows act on X directly)
+//! ```
+//! (`W_i = Q`, `W_{N−1} = P`). Eliminating `X` gives the condensed QP, so both have the
+//! same minimizer. `P` is block diagonal and `A` block banded, which Clarabel's sparse
+//! LDLᵀ factors in O(N·(nx + nu)³) instead of the dense `H` block's O((N·nu)³), and it
+//! needs no `H`, `F`: at Panda size (nx = 14, nu = 7, N = 20, torque box active) it solves
+//! about three times faster. The condensed form stays the default: it is the lesson's
+//! form and can take a ready [`CondensedMpc`] ([`ConstrainedMpc::update_from_condensed`]).
+//!
+//! **Slacks.** One slack `s_{i,j}` per predicted state entry `[x_{k+i+1}]_j` that has a
+//! finite bound (lower, upper or both), shared by its two sides (they cannot both be
+//! violated when `x_min ≤ x_max`). Per-entry slacks say *where* the box is violated
+//! ([`QpSolution::slack`], [`QpSolution::slack_argmax`]).
+//!
+//! **Exact penalty.** Let `U°` solve the hard-constrained problem (all `s = 0`) with
+//! multipliers `λ°_{i,j} ≥ 0` on the state rows. The soft problem's stationarity in
+//! `s_{i,j}` reads `ρ₁ + 2ρ₂ s_{i,j} − λ_{i,j} − ν_{i,j} = 0` with `ν ≥ 0` the multiplier of
+//! `s ≥ 0`. At `(U°, s = 0)` with `λ = λ°` it holds with `ν = ρ₁ − λ° ≥ 0` iff
+//! `ρ₁ ≥ ‖λ°‖_∞`; the soft problem is strictly convex (`H ≻ 0`, `ρ₂ > 0`), so then
+//! `(U°, 0)` is its unique solution: whenever the state box can be met, the slacks are
+//! zero and the soft problem is the hard one. The quadratic term alone cannot do this
+//! (its gradient vanishes at `s = 0`); it only keeps the slack block strictly convex.
+//! `λ°` is a cost per unit of state, of the order of `2·Q·(distance to the reference)`
+//! summed over the stages it influences; the default `ρ₁ = 10⁴ · max(diag Q, diag P)`
+//! covers that for distances up to thousands of state units. Raise it
+//! ([`QpSettings::slack_linear_weight`]) if slacks appear while the box is reachable.
+//!
+//! **Feasibility.** Any `U` in the input box is feasible with `s` large enough, so the QP is
+//! always feasible when the hard rows are: the input box always is (`u_min ≤ u_max` is
+//! checked), rate limits can conflict with it only at `i = 0` (`u_prev` farther than `Δ`
+//! from the box), which Clarabel reports as [`QpStatus::Infeasible`].
+//!
+//! ## Status semantics (outcome vs error)
+//!
+//! [`ConstrainedMpc::solve`] returns `Err` only for bad input: wrong sizes, NaN in the state,
+//! reference or bounds, `u_min > u_max`, negative rate limits, no model. A solve that does
+//! not converge is an outcome, `Ok(QpSolution { status, .. })`:
+//!
+//! | status | meaning | `u` |
+//! |---|---|---|
+//! | `Solved` | Clarabel's full-accuracy tolerances met | the optimum, projected onto the input box |
+//! | `AlmostSolved` | reduced-accuracy tolerances met | usable, projected onto the input box |
+//! | `MaxIterations`, `TimeLimit` | stopped by `max_iter` / `time_limit` | last iterate, do not apply |
+//! | `Infeasible` | the hard rows (box + rate) conflict | certificate, do not apply |
+//! | `NumericalError` | solver failure, lack of progress, NaN/inf in the result, or a panic inside the solver (caught) | do not apply |
+//!
+//! [`Fallback`] turns any status into a finite input within the box (shifted last plan,
+//! then clamped LQR). The projection onto the input box moves `u` by at most the solver's
+//! feasibility tolerance and makes the torque limits hold exactly.
+//!
+//! **Warm start.** Clarabel 0.11 is an interior-point method that always starts from its own
+//! initial point (it has no API for a primal/dual initial guess), so no warm start is
+//! taken; the previous plan is used, shifted, by [`Fallback`] instead.
+//!
+//! **Reuse.** The sparsity of `P` and `A` depends only on the formulation and on which
+//! bounds are finite. It is built once per such pattern (symbolic factorization and
+//! equilibration included); later solves only overwrite values with Clarabel's
+//! `update_P`/`update_A` (after a model update) and `update_q`/`update_b` (every solve).
+//! A change of pattern or settings rebuilds the solver.
+//!
+//! ## Notation
+//!
+//! | symbol | code | size |
+//! |---|---|---|
+//! | `u_min_i`, `u_max_i` | [`ConstraintSet`] `u_min[i]`, `u_max[i]` | nu, bounds `u_{k+i}` |
+//! | `x_min_i`, `x_max_i` | `x_min[i]`, `x_max[i]` | nx, bounds `x_{k+i+1}` |
+//! | `Δ`, `u_prev` | `du_max`, `u_prev` | nu, `u_prev` = input applied at `k−1` |
+//! | `s`, `s_{i,j}` | [`QpSolution::slack`] (entry `i·nx + j`) | N·nx, 0 where unbounded |
+//! | `ρ₁`, `ρ₂` | [`QpSettings`] `slack_linear_weight`, `slack_quadratic_weight` | scalars ≥ 0 |
+//! | `x_free` | `A_bar x_k + d_bar` | N·nx |
+//! | `g` | linear term `F x_k + B_barᵀ Q_bar (d_bar − R_k)` | N·nu |
+//! | `X` | [`QpSolution::predicted`] | N·nx, `x_{k+1} … x_{k+N}` |
+
+mod fallback;
+mod layout;
+
+pub use fallback::{Fallback, StepOutcome};
+
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::time::Instant;
+
+use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
+use nalgebra::{DMatrix, DVector};
+
+use crate::linalg::{check_finite_v, check_len, shape};
+use crate::{CondensedMpc, MpcError, Stage, Weights};
+use layout::{Layout, ModelData, Pattern, Row};
+
+/// Bounds of one solve. Every list holds `N` entries (one per stage), one entry (the same
+/// for every stage), or none (no bound). `±inf` entries are absent bounds.
+///
+/// `u_min[i]`/`u_max[i]` (length nu) bound `u_{k+i}`, `x_min[i]`/`x_max[i]` (length nx)
+/// bound the predicted `x_{k+i+1}` (soft), `du_max` (length nu, `≥ 0`) bounds
+/// `|u_{k+i} − u_{k+i−1}|`, with `u_{k−1} = u_prev` when given (else from `i = 1` on).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct ConstraintSet {
+    pub u_min: Vec<DVector<f64>>,
+    pub u_max: Vec<DVector<f64>>,
+    pub x_min: Vec<DVector<f64>>,
+    pub x_max: Vec<DVector<f64>>,
+    pub du_max: Option<DVector<f64>>,
+    pub u_prev: Option<DVector<f64>>,
+}
+
+impl ConstraintSet {
+    /// No constraints (the QP then reproduces [`CondensedMpc`]).
+    pub fn none() -> Self {
+        Self::default()
+    }
+
+    /// The same input box at every stage.
+    pub fn with_input_box(mut self, u_min: DVector<f64>, u_max: DVector<f64>) -> Self {
+        self.u_min = vec![u_min];
+        self.u_max = vec![u_max];
+        self
+    }
+
+    /// The same (soft) state box at every stage.
+    pub fn with_state_box(mut self, x_min: DVector<f64>, x_max: DVector<f64>) -> Self {
+        self.x_min = vec![x_min];
+        self.x_max = vec![x_max];
+        self
+    }
+
+    /// Rate limit `|u_{k+i} − u_{k+i−1}| ≤ du_max`, with the previously applied input.
+    pub fn with_rate_limit(mut self, du_max: DVector<f64>, u_prev: Option<DVector<f64>>) -> Self {
+        self.du_max = Some(du_max);
+        self.u_prev = u_prev;
+        self
+    }
+}
+
+/// How the QP is posed to Clarabel (same minimizer either way; see the module docs).
+#[non_exhaustive]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum QpFormulation {
+    /// Decision `[U; s]`, dense `H` (the lesson's condensed form).
+    #[default]
+    Condensed,
+    /// Decision `[U; X; s]` with the dynamics as equality rows.
+    Sparse,
+}
+
+/// Solver settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct QpSettings {
+    /// Condensed (default) or sparse QP.
+    pub formulation: QpFormulation,
+    /// Interior-point iteration cap (≥ 1); hitting it gives [`QpStatus::MaxIterations`].
+    pub max_iter: u32,
+    /// Wall-clock limit of one Clarabel solve in seconds (`> 0`, `inf` = none).
+    pub time_limit: f64,
+    /// `ρ₁ ≥ 0`, the exact-penalty weight; `None` = `10⁴ · max(diag Q, diag P)`.
+    pub slack_linear_weight: Option<f64>,
+    /// `ρ₂ ≥ 0`; `None` = `max(diag Q, diag P)`.
+    pub slack_quadratic_weight: Option<f64>,
+    /// Clarabel's absolute duality-gap tolerance (default 1e-9, tighter than Clarabel's
+    /// 1e-8: in the sparse form a dynamics residual reaches `U` amplified by `B⁻¹ ~ Ts⁻²`;
+    /// the last interior-point iterations converge fast, so it costs ≤ 1 iteration here).
+    pub tol_gap_abs: f64,
+    /// Clarabel's relative duality-gap tolerance.
+    pub tol_gap_rel: f64,
+    /// Clarabel's feasibility tolerance.
+    pub tol_feas: f64,
+    /// Clarabel's Ruiz equilibration (computed when the solver is built).
+    pub equilibrate: bool,
+    /// Iterative refinement of every KKT solve. Off by default: it costs up to half the
+    /// solve time here and the Newton steps converge without it (see the tests).
+    pub iterative_refinement: bool,
+    /// Print Clarabel's iteration log to stdout.
+    pub verbose: bool,
+}
+
+impl Default for QpSettings {
+    fn default() -> Self {
+        Self {
+            formulation: QpFormulation::Condensed,
+            max_iter: 100,
+            time_limit: f64::INFINITY,
+            slack_linear_weight: None,
+            slack_quadratic_weight: None,
+            tol_gap_abs: 1e-9,
+            tol_gap_rel: 1e-9,
+            tol_feas: 1e-9,
+            equilibrate: true,
+            iterative_refinement: false,
+            verbose: false,
+        }
+    }
+}
+
+impl QpSettings {
+    /// Checks every field's range.
+    pub fn validate(&self) -> Result<(), MpcError> {
+        let bad = |what, value: f64, hint| MpcError::InvalidSetting { what, value, hint };
+        if self.max_iter == 0 {
+            return Err(bad("max_iter", 0.0, "use at least 1 iteration"));
+        }
+        if self.time_limit.is_nan() || self.time_limit <= 0.0 {
+            return Err(bad(
+                "time_limit",
+                self.time_limit,
+                "use a positive number of seconds (inf for none)",
+            ));
+        }
+        for (what, w) in [
+            ("slack_linear_weight", self.slack_linear_weight),
+            ("slack_quadratic_weight", self.slack_quadratic_weight),
+        ] {
+            if let Some(w) = w {
+                if !w.is_finite() || w < 0.0 {
+                    return Err(bad(what, w, "use a finite weight >= 0 (None = automatic)"));
+                }
+            }
+        }
+        for (what, t) in [
+            ("tol_gap_abs", self.tol_gap_abs),
+            ("tol_gap_rel", self.tol_gap_rel),
+            ("tol_feas", self.tol_feas),
+        ] {
+            if !t.is_finite() || t <= 0.0 {
+                return Err(bad(what, t, "use a finite tolerance > 0 (default 1e-9)"));
+            }
+        }
+        Ok(())
+    }
+
+    fn clarabel(&self) -> DefaultSettings<f64> {
+        DefaultSettings {
+            max_iter: self.max_iter,
+            time_limit: self.time_limit,
+            verbose: self.verbose,
+            tol_gap_abs: self.tol_gap_abs,
+            tol_gap_rel: self.tol_gap_rel,
+            tol_feas: self.tol_feas,
+            equilibrate_enable: self.equilibrate,
+            iterative_refinement_enable: self.iterative_refinement,
+            // Data updates need the problem exactly as given: no row elimination, no
+            // dropped structural zeros.
+            presolve_enable: false,
+            input_sparse_dropzeros: false,
+            direct_solve_method: "qdldl".to_string(),
+            ..DefaultSettings::default()
+        }
+    }
+}
+
+/// Outcome of one QP solve (see the module docs for what each means for `u`).
+#[non_exhaustive]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum QpStatus {
+    Solved,
+    AlmostSolved,
+    MaxIterations,
+    TimeLimit,
+    Infeasible,
+    NumericalError,
+}
+
+impl QpStatus {
+    /// `Solved` or `AlmostSolved`: the plan may be applied.
+    pub fn is_usable(&self) -> bool {
+        matches!(self, QpStatus::Solved | QpStatus::AlmostSolved)
+    }
+
+    fn from_clarabel(status: SolverStatus) -> Self {
+        match status {
+            SolverStatus::Solved => QpStatus::Solved,
+            SolverStatus::AlmostSolved => QpStatus::AlmostSolved,
+            SolverStatus::MaxIterations => QpStatus::MaxIterations,
+            SolverStatus::MaxTime => QpStatus::TimeLimit,
+            SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
+                QpStatus::Infeasible
+            }
+            // H ≻ 0 and ρ₁, ρ₂ ≥ 0 with s ≥ 0: the QP is bounded below, so dual
+            // infeasibility can only be numerical.
+            _ => QpStatus::NumericalError,
+        }
+    }
+}
+
+/// A predicted state entry: component `component` of `x_{k+stage+1}`, i.e. the entry
+/// bounded by `x_min[stage][component]`/`x_max[stage][component]`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct StateIndex {
+    pub stage: usize,
+    pub component: usize,
+}
+
+/// Result of [`ConstrainedMpc::solve`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct QpSolution {
+    pub status: QpStatus,
+    /// `U = [u_k; …; u_{k+N−1}]` (N·nu); apply only if `status.is_usable()`.
+    pub u: DVector<f64>,
+    /// `X = [x_{k+1}; …; x_{k+N}]`, the model's prediction for the returned `U` (N·nx).
+    pub predicted: DVector<f64>,
+    /// State-box slacks, entry `i·nx + j` for `[x_{k+i+1}]_j` (0 where unbounded).
+    pub slack: DVector<f64>,
+    /// `max s` (0 without state bounds).
+    pub slack_max: f64,
+    /// Where `max s` is attained (None without state bounds).
+    pub slack_argmax: Option<StateIndex>,
+    /// Input, rate and state rows with dual > primal slack (binding at the solution).
+    pub active_constraints: usize,
+    /// Interior-point iterations.
+    pub iterations: u32,
+    /// Wall-clock time of the whole call (data update + solve) in seconds.
+    pub solve_time: f64,
+    /// `(X − R_k)ᵀQ_bar(X − R_k) + UᵀR_barU + ρ₁1ᵀs + ρ₂sᵀs` at the returned point, i.e.
+    /// `V_N − (x_k − r_k)ᵀQ(x_k − r_k)` when no constraint is active.
+    pub objective: f64,
+}
+
+impl QpSolution {
+    /// State entries whose slack exceeds `tol` (the soft box is violated there).
+    pub fn softened(&self, nx: usize, tol: f64) -> Vec<StateIndex> {
+        if nx == 0 {
+            return Vec::new();
+        }
+        self.slack
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| **s > tol)
+            .map(|(r, _)| StateIndex {
+                stage: r / nx,
+                component: r % nx,
+            })
+            .collect()
+    }
+}
+
+/// Constrained MPC over a fixed `(nx, nu, N)`: the model is set by [`Self::update`] /
+/// [`Self::update_from_condensed`], the bounds are given per solve.
+///
+/// Clarabel's data (sparsity, symbolic factorization, equilibration) is kept between solves
+/// and only its values are overwritten while the bound pattern stays the same.
+pub struct ConstrainedMpc {
+    nx: usize,
+    nu: usize,
+    horizon: usize,
+    weights: Weights,
+    settings: QpSettings,
+    rho1: f64,
+    rho2: f64,
+    /// Builds `H`, `F`, `A_bar`, `B_bar`, `d_bar` for [`Self::update`] (condensed form).
+    condensed: Option<CondensedMpc>,
+    has_model: bool,
+    model_dirty: bool,
+    /// Condensed form: the prediction and cost matrices (0×0 in the sparse form).
+    h: DMatrix<f64>,
+    f: DMatrix<f64>,
+    a_bar: DMatrix<f64>,
+    b_bar: DMatrix<f64>,
+    d_bar: DVector<f64>,
+    /// Sparse form: the stages (empty in the condensed form).
+    stages: Vec<Stage>,
+    // Per-solve scratch.
+    g: DVector<f64>,
+    x_free: DVector<f64>,
+    e: DVector<f64>,
+    /// `Q_bar (d_bar − R_k)`.
+    qe: DVector<f64>,
+    /// Sparse form: `A_0 x_k`.
+    a0x: DVector<f64>,
+    pattern: Pattern,
+    layout: Option<Layout>,
+    p_val: Vec<f64>,
+    a_val: Vec<f64>,
+    q_val: Vec<f64>,
+    b_val: Vec<f64>,
+    solver: Option<DefaultSolver<f64>>,
+}
+
+impl std::fmt::Debug for ConstrainedMpc {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ConstrainedMpc")
+            .field("nx", &self.nx)
+            .field("nu", &self.nu)
+            .field("horizon", &self.horizon)
+            .field("settings", &self.settings)
+            .field("rho1", &self.rho1)
+            .field("rho2", &self.rho2)
+            .field("has_model", &self.has_model)
+            .field("qp_size", &self.qp_size())
+            .finish_non_exhaustive()
+    }
+}
+
+impl Clone for ConstrainedMpc {
+    /// Clones the model and data; the clone builds its own solver on its first solve.
+    fn clone(&self) -> Self {
+        Self {
+            nx: self.nx,
+            nu: self.nu,
+            horizon: self.horizon,
+            weights: self.weights.clone(),
+            settings: self.settings.clone(),
+            rho1: self.rho1,
+            rho2: self.rho2,
+            condensed: self.condensed.clone(),
+            has_model: self.has_model,
+            model_dirty: true,
+            h: self.h.clone(),
+            f: self.f.clone(),
+            a_bar: self.a_bar.clone(),
+            b_bar: self.b_bar.clone(),
+            d_bar: self.d_bar.clone(),
+            stages: self.stages.clone(),
+            g: self.g.clone(),
+            x_free: self.x_free.clone(),
+            e: self.e.clone(),
+            qe: self.qe.clone(),
+            a0x: self.a0x.clone(),
+            pattern: self.pattern.clone(),
+            layout: None,
+            p_val: Vec::new(),
+            a_val: Vec::new(),
+            q_val: Vec::new(),
+            b_val: Vec::new(),
+            solver: None,
+        }
+    }
+}
+
+/// Bound `list[stage][j]` for a validated list of 0, 1 or N entries.
+fn bound_at(list: &[DVector<f64>], stage: usize, j: usize, absent: f64) -> f64 {
+    match list.len() {
+        0 => absent,
+        1 => list[0][j],
+        _ => list[stage][j],
+    }
+}
+
+/// Checks a lower/upper pair of bound lists and records which entries are finite.
+#[allow(clippy::too_many_arguments)]
+fn check_box(
+    kind: &'static str,
+    (what_lo, what_hi): (&'static str, &'static str),
+    (entry_lo, entry_hi): (&'static str, &'static str),
+    lo: &[DVector<f64>],
+    hi: &[DVector<f64>],
+    n: usize,
+    horizon: usize,
+    finite: &mut [(bool, bool)],
+) -> Result<(), MpcError> {
+    for (what, entry, list) in [(what_lo, entry_lo, lo), (what_hi, entry_hi, hi)] {
+        if !(list.is_empty() || list.len() == 1 || list.len() == horizon) {
+            return Err(MpcError::DimensionMismatch {
+                what,
+                expected: (horizon, n),
+                got: (list.len(), list.first().map_or(0, |v| v.len())),
+            });
+        }
+        for v in list {
+            check_len(entry, v, n)?;
+        }
+    }
+    for stage in 0..horizon {
+        for j in 0..n {
+            let l = bound_at(lo, stage, j, f64::NEG_INFINITY);
+            let u = bound_at(hi, stage, j, f64::INFINITY);
+            for (what, v) in [(what_lo, l), (what_hi, u)] {
+                if v.is_nan() {
+                    return Err(MpcError::NanBound {
+                        what,
+                        stage,
+                        index: j,
+                    });
+                }
+            }
+            if l > u || l == f64::INFINITY || u == f64::NEG_INFINITY {
+                return Err(MpcError::InvalidBounds {
+                    what: kind,
+                    stage,
+                    index: j,
+                    lower: l,
+                    upper: u,
+                });
+            }
+            finite[stage * n + j] = (l.is_finite(), u.is_finite());
+        }
+    }
+    Ok(())
+}
+
+fn check_weights(weights: &Weights, nx: usize, nu: usize) -> Result<(), MpcError> {
+    for (what, m, n) in [
+        ("Q", &weights.q, nx),
+        ("R", &weights.r, nu),
+        ("P", &weights.p, nx),
+    ] {
+        if shape(m) != (n, n) {
+            return Err(MpcError::DimensionMismatch {
+                what,
+                expected: (n, n),
+                got: shape(m),
+            });
+        }
+    }
+    weights.validate()
+}
+
+/// Shapes and finiteness of `stages` against `(nx, nu)`.
+fn check_stage_list(stages: &[Stage], nx: usize, nu: usize) -> Result<(), MpcError> {
+    for (stage, st) in stages.iter().enumerate() {
+        for (what, got, expected) in [
+            ("A", shape(&st.a), (nx, nx)),
+            ("B", shape(&st.b), (nx, nu)),
+            ("d", (st.d.len(), 1), (nx, 1)),
+        ] {
+            if got != expected {
+                return Err(MpcError::StageDimensionMismatch {
+                    stage,
+                    what,
+                    expected,
+                    got,
+                });
+            }
+        }
+        if !st.a.iter().all(|v| v.is_finite()) {
+            return Err(MpcError::NonFinite { what: "stage A" });
+        }
+        if !st.b.iter().all(|v| v.is_finite()) {
+            return Err(MpcError::NonFinite { what: "stage B" });
+        }
+        check_finite_v("stage d", &st.d)?;
+    }
+    Ok(())
+}
+
+impl ConstrainedMpc {
+    /// Problem over `horizon` steps of a model with `nx` states and `nu` inputs; set the
+    /// model with [`Self::update`] (or [`Self::update_from_condensed`]) before solving.
+    pub fn new(
+        nx: usize,
+        nu: usize,
+        horizon: usize,
+        weights: &Weights,
+        settings: QpSettings,
+    ) -> Result<Self, MpcError> {
+        if nx == 0 {
+            return Err(MpcError::EmptyDimension { what: "nx" });
+        }
+        if nu == 0 {
+            return Err(MpcError::EmptyDimension { what: "nu" });
+        }
+        if horizon == 0 {
+            return Err(MpcError::ZeroHorizon);
+        }
+        check_weights(weights, nx, nu)?;
+        settings.validate()?;
+        let (rho1, rho2) = Self::slack_weights_for(weights, &settings);
+        let (n_u, n_x) = (horizon * nu, horizon * nx);
+        let mut pattern = Pattern::default();
+        pattern.resize(nx, nu, horizon);
+        let mut qp = Self {
+            nx,
+            nu,
+            horizon,
+            weights: weights.clone(),
+            settings,
+            rho1,
+            rho2,
+            condensed: None,
+            has_model: false,
+            model_dirty: true,
+            h: DMatrix::zeros(0, 0),
+            f: DMatrix::zeros(0, 0),
+            a_bar: DMatrix::zeros(0, 0),
+            b_bar: DMatrix::zeros(0, 0),
+            d_bar: DVector::zeros(0),
+            stages: Vec::new(),
+            g: DVector::zeros(n_u),
+            x_free: DVector::zeros(n_x),
+            e: DVector::zeros(n_x),
+            qe: DVector::zeros(n_x),
+            a0x: DVector::zeros(nx),
+            pattern,
+            layout: None,
+            p_val: Vec::new(),
+            a_val: Vec::new(),
+            q_val: Vec::new(),
+            b_val: Vec::new(),
+            solver: None,
+        };
+        qp.allocate_model();
+        Ok(qp)
+    }
+
+    /// Sizes the model storage for the formulation and forgets the model.
+    fn allocate_model(&mut self) {
+        let (nx, nu, n) = (self.nx, self.nu, self.horizon);
+        let (n_u, n_x) = (n * nu, n * nx);
+        let condensed = self.settings.formulation == QpFormulation::Condensed;
+        let dims = |r: usize, c: usize| if condensed { (r, c) } else { (0, 0) };
+        let (r, c) = dims(n_u, n_u);
+        self.h = DMatrix::zeros(r, c);
+        let (r, c) = dims(n_u, nx);
+        self.f = DMatrix::zeros(r, c);
+        let (r, c) = dims(n_x, nx);
+        self.a_bar = DMatrix::zeros(r, c);
+        let (r, c) = dims(n_x, n_u);
+        self.b_bar = DMatrix::zeros(r, c);
+        self.d_bar = DVector::zeros(dims(n_x, 1).0);
+        self.stages.clear();
+        self.condensed = None;
+        self.has_model = false;
+        self.model_dirty = true;
+        self.layout = None;
+        self.solver = None;
+    }
+
+    /// LTI problem for `x_{k+1} = A x_k + B u_k`.
+    pub fn lti(
+        a: &DMatrix<f64>,
+        b: &DMatrix<f64>,
+        weights: &Weights,
+        horizon: usize,
+        settings: QpSettings,
+    ) -> Result<Self, MpcError> {
+        let stage = Stage::linear(a.clone(), b.clone())?;
+        let mut qp = Self::new(stage.nx(), stage.nu(), horizon, weights, settings)?;
+        if qp.settings.formulation == QpFormulation::Condensed {
+            let mpc = CondensedMpc::lti(a, b, weights, horizon)?;
+            qp.copy_model(&mpc);
+            qp.condensed = Some(mpc);
+        } else {
+            qp.update(&vec![stage; horizon])?;
+        }
+        Ok(qp)
+    }
+
+    /// LTV problem; `stages[i]` models step `k+i → k+i+1`, the horizon is `stages.len()`.
+    pub fn ltv(
+        stages: &[Stage],
+        weights: &Weights,
+        settings: QpSettings,
+    ) -> Result<Self, MpcError> {
+        let first = stages.first().ok_or(MpcError::EmptyStages)?;
+        let mut qp = Self::new(first.nx(), first.nu(), stages.len(), weights, settings)?;
+        qp.update(stages)?;
+        Ok(qp)
+    }
+
+    fn slack_weights_for(weights: &Weights, settings: &QpSettings) -> (f64, f64) {
+        let scale = weights
+            .q
+            .diagonal()
+            .iter()
+            .chain(weights.p.diagonal().iter())
+            .fold(0.0_f64, |a, v| a.max(*v));
+        let scale = if scale > 0.0 { scale } else { 1.0 };
+        (
+            settings.slack_linear_weight.unwrap_or(1e4 * scale),
+            settings.slack_quadratic_weight.unwrap_or(scale),
+        )
+    }
+
+    /// New model for the next solve: `stages.len()` must be the horizon and every stage
+    /// `(nx, nu)`. On error the model is cleared (solves fail with `ModelNotSet`) until a
+    /// successful update.
+    pub fn update(&mut self, stages: &[Stage]) -> Result<(), MpcError> {
+        if stages.len() != self.horizon {
+            return Err(MpcError::DimensionMismatch {
+                what: "stages",
+                expected: (self.horizon, self.nx),
+                got: (stages.len(), stages.first().map_or(0, |s| s.nx())),
+            });
+        }
+        self.has_model = false;
+        check_stage_list(stages, self.nx, self.nu)?;
+        if self.settings.formulation == QpFormulation::Sparse {
+            if self.stages.len() == stages.len() {
+                for (dst, src) in self.stages.iter_mut().zip(stages) {
+                    dst.a.copy_from(&src.a);
+                    dst.b.copy_from(&src.b);
+                    dst.d.copy_from(&src.d);
+                }
+            } else {
+                self.stages = stages.to_vec();
+            }
+            self.has_model = true;
+            self.model_dirty = true;
+            return Ok(());
+        }
+        match self.condensed.as_mut() {
+            // Reuses the condensed problem's buffers.
+            Some(mpc) => mpc.update_ltv(stages)?,
+            None => self.condensed = Some(CondensedMpc::ltv(stages, &self.weights)?),
+        }
+        if let Some(mpc) = self.condensed.take() {
+            self.copy_model(&mpc);
+            self.condensed = Some(mpc);
+        }
+        Ok(())
+    }
+
+    /// Condensed form: takes `H`, `F`, `A_bar`, `B_bar`, `d_bar` from a condensed problem of
+    /// the same sizes built with the same weights (avoids building them twice).
+    pub fn update_from_condensed(&mut self, mpc: &CondensedMpc) -> Result<(), MpcError> {
+        if self.settings.formulation != QpFormulation::Condensed {
+            return Err(MpcError::Unsupported {
+                what: "update_from_condensed with the sparse formulation",
+                hint: "pass the stages to update() instead",
+            });
+        }
+        let (n_u, n_x) = (self.horizon * self.nu, self.horizon * self.nx);
+        let pred = mpc.prediction();
+        for (what, got, expected) in [
+            ("condensed H", shape(mpc.h()), (n_u, n_u)),
+            ("condensed F", shape(mpc.f()), (n_u, self.nx)),
+            ("condensed A_bar", shape(&pred.a_bar), (n_x, self.nx)),
+            ("condensed B_bar", shape(&pred.b_bar), (n_x, n_u)),
+            ("condensed d_bar", (pred.d_bar.len(), 1), (n_x, 1)),
+            ("condensed Q_bar", shape(mpc.q_bar()), (n_x, n_x)),
+            ("condensed R_bar", shape(mpc.r_bar()), (n_u, n_u)),
+        ] {
+            if got != expected {
+                return Err(MpcError::DimensionMismatch {
+                    what,
+                    expected,
+                    got,
+                });
+            }
+        }
+        let (nx, nu) = (self.nx, self.nu);
+        for i in 0..self.horizon {
+            let w = if i + 1 == self.horizon {
+                &self.weights.p
+            } else {
+                &self.weights.q
+            };
+            if mpc.q_bar().view((i * nx, i * nx), (nx, nx)) != *w {
+                return Err(MpcError::WeightsMismatch {
+                    what: if i + 1 == self.horizon { "P" } else { "Q" },
+                });
+            }
+            if mpc.r_bar().view((i * nu, i * nu), (nu, nu)) != self.weights.r {
+                return Err(MpcError::WeightsMismatch { what: "R" });
+            }
+        }
+        self.copy_model(mpc);
+        Ok(())
+    }
+
+    fn copy_model(&mut self, mpc: &CondensedMpc) {
+        let pred = mpc.prediction();
+        self.h.copy_from(mpc.h());
+        self.f.copy_from(mpc.f());
+        self.a_bar.copy_from(&pred.a_bar);
+        self.b_bar.copy_from(&pred.b_bar);
+        self.d_bar.copy_from(&pred.d_bar);
+        self.has_model = true;
+        self.model_dirty = true;
+    }
+
+    /// Replaces the settings; the solver is rebuilt on the next solve. Changing the
+    /// formulation also clears the model (set it again with [`Self::update`]).
+    pub fn set_settings(&mut self, settings: QpSettings) -> Result<(), MpcError> {
+        settings.validate()?;
+        let (rho1, rho2) = Self::slack_weights_for(&self.weights, &settings);
+        let new_form = settings.formulation != self.settings.formulation;
+        self.settings = settings;
+        self.rho1 = rho1;
+        self.rho2 = rho2;
+        self.solver = None;
+        // ρ₂ sits in P: refill it.
+        self.model_dirty = true;
+        if new_form {
+            self.allocate_model();
+        }
+        Ok(())
+    }
+
+    /// The settings in use.
+    pub fn settings(&self) -> &QpSettings {
+        &self.settings
+    }
+
+    /// The effective slack weights `(ρ₁, ρ₂)` (defaults resolved).
+    pub fn slack_weights(&self) -> (f64, f64) {
+        (self.rho1, self.rho2)
+    }
+
+    /// The cost weights.
+    pub fn weights(&self) -> &Weights {
+        &self.weights
+    }
+
+    /// Horizon N.
+    pub fn horizon(&self) -> usize {
+        self.horizon
+    }
+
+    /// State dimension nx.
+    pub fn nx(&self) -> usize {
+        self.nx
+    }
+
+    /// Input dimension nu.
+    pub fn nu(&self) -> usize {
+        self.nu
+    }
+
+    /// `(rows, variables)` of the QP built by the last solve.
+    pub fn qp_size(&self) -> Option<(usize, usize)> {
+        self.layout.as_ref().map(|l| (l.m(), l.n()))
+    }
+
+    fn check_reference(&self, reference: &[DVector<f64>]) -> Result<(), MpcError> {
+        if reference.len() != self.horizon {
+            return Err(MpcError::DimensionMismatch {
+                what: "reference",
+                expected: (self.horizon, self.nx),
+                got: (reference.len(), reference.first().map_or(0, |r| r.len())),
+            });
+        }
+        for r in reference {
+            check_len("reference entry", r, self.nx)?;
+            check_finite_v("reference", r)?;
+        }
+        Ok(())
+    }
+
+    /// Validates the bounds and fills `self.pattern`.
+    fn check_constraints(&mut self, c: &ConstraintSet) -> Result<(), MpcError> {
+        let (nx, nu, n) = (self.nx, self.nu, self.horizon);
+        self.pattern.resize(nx, nu, n);
+        check_box(
+            "input box",
+            ("u_min", "u_max"),
+            ("u_min entry", "u_max entry"),
+            &c.u_min,
+            &c.u_max,
+            nu,
+            n,
+            &mut self.pattern.input,
+        )?;
+        check_box(
+            "state box",
+            ("x_min", "x_max"),
+            ("x_min entry", "x_max entry"),
+            &c.x_min,
+            &c.x_max,
+            nx,
+            n,
+            &mut self.pattern.state,
+        )?;
+        if let Some(u_prev) = &c.u_prev {
+            check_len("u_prev", u_prev, nu)?;
+            check_finite_v("u_prev", u_prev)?;
+        }
+        if let Some(du) = &c.du_max {
+            check_len("du_max", du, nu)?;
+            for (index, &value) in du.iter().enumerate() {
+                if value.is_nan() || value < 0.0 {
+                    return Err(MpcError::InvalidRateLimit { index, value });
+                }
+                self.pattern.rate[index] = value.is_finite();
+            }
+            self.pattern.rate_first = c.u_prev.is_some();
+        }
+        Ok(())
+    }
+
+    /// Weight of predicted block `i`: `Q`, and `P` for the last.
+    fn stage_weight(&self, i: usize) -> &DMatrix<f64> {
+        if i + 1 == self.horizon {
+            &self.weights.p
+        } else {
+            &self.weights.q
+        }
+    }
+
+    /// Condensed form: `x_free = A_bar x + d_bar`, `g = F x + B_barᵀ Q_bar (d_bar − R_k)`.
+    fn condensed_terms(&mut self, x: &DVector<f64>, reference: Option<&[DVector<f64>]>) {
+        let (nx, n) = (self.nx, self.horizon);
+        self.x_free.copy_from(&self.d_bar);
+        self.x_free.gemv(1.0, &self.a_bar, x, 1.0);
+        self.e.copy_from(&self.d_bar);
+        if let Some(reference) = reference {
+            for (i, r) in reference.iter().enumerate() {
+                let mut block = self.e.rows_mut(i * nx, nx);
+                block -= r;
+            }
+        }
+        for i in 0..n {
+            let w = if i + 1 == n {
+                &self.weights.p
+            } else {
+                &self.weights.q
+            };
+            self.qe
+                .rows_mut(i * nx, nx)
+                .gemv(1.0, w, &self.e.rows(i * nx, nx), 0.0);
+        }
+        self.g.gemv(1.0, &self.f, x, 0.0);
+        self.g.gemv_tr(1.0, &self.b_bar, &self.qe, 1.0);
+    }
+
+    /// Solves the QP at state `x` for the reference `r_{k+1} … r_{k+N}` (`None` = 0) and
+    /// the bounds `constraints`. Non-convergence is an `Ok` outcome ([`QpStatus`]); `Err`
+    /// means bad input.
+    pub fn solve(
+        &mut self,
+        x: &DVector<f64>,
+        reference: Option<&[DVector<f64>]>,
+        constraints: &ConstraintSet,
+    ) -> Result<QpSolution, MpcError> {
+        let start = Instant::now();
+        if !self.has_model {
+            return Err(MpcError::ModelNotSet);
+        }
+        check_len("x", x, self.nx)?;
+        check_finite_v("x", x)?;
+        if let Some(reference) = reference {
+            self.check_reference(reference)?;
+        }
+        self.check_constraints(constraints)?;
+        let (nx, nu, n) = (self.nx, self.nu, self.horizon);
+        let sparse = self.settings.formulation == QpFormulation::Sparse;
+        if sparse {
+            if let Some(st) = self.stages.first() {
+                self.a0x.gemv(1.0, &st.a, x, 0.0);
+            }
+        } else {
+            self.condensed_terms(x, reference);
+        }
+
+        let rebuild_layout = self.layout.as_ref().is_none_or(|l| {
+            l.pattern != self.pattern || l.formulation != self.settings.formulation
+        });
+        if rebuild_layout {
+            self.layout = Some(Layout::new(
+                self.settings.formulation,
+                &self.pattern,
+                &self.weights,
+                (nx, nu, n),
+            ));
+            self.solver = None;
+        }
+        let Some(layout) = self.layout.as_ref() else {
+            return Err(MpcError::ModelNotSet);
+        };
+
+        // q: condensed [2g; ρ₁1], sparse [0; −2 W_i r_i; ρ₁1].
+        self.q_val.clear();
+        if sparse {
+            self.q_val.extend(std::iter::repeat_n(0.0, layout.n_u));
+            for i in 0..n {
+                match reference {
+                    Some(reference) => {
+                        let wr = self.stage_weight(i) * &reference[i];
+                        self.q_val.extend(wr.iter().map(|v| -2.0 * v));
+                    }
+                    None => self.q_val.extend(std::iter::repeat_n(0.0, nx)),
+                }
+            }
+        } else {
+            self.q_val.extend(self.g.iter().map(|v| 2.0 * v));
+        }
+        self.q_val
+            .extend(std::iter::repeat_n(self.rho1, layout.n_s()));
+
+        self.b_val.clear();
+        let du = constraints.du_max.as_ref();
+        let u_prev = constraints.u_prev.as_ref();
+        // The state rows' offset: the free response (condensed) or nothing (sparse).
+        let offset = |r: usize| if sparse { 0.0 } else { self.x_free[r] };
+        for row in &layout.rows {
+            let v = match *row {
+                Row::Dynamics { r } => {
+                    let (i, j) = (r / nx, r % nx);
+                    let d = self.stages.get(i).map_or(0.0, |st| st.d[j]);
+                    if i == 0 {
+                        d + self.a0x[j]
+                    } else {
+                        d
+                    }
+                }
+                Row::InputUpper { stage, j } => {
+                    bound_at(&constraints.u_max, stage, j, f64::INFINITY)
+                }
+                Row::InputLower { stage, j } => {
+                    -bound_at(&constraints.u_min, stage, j, f64::NEG_INFINITY)
+                }
+                Row::RateUpper { stage, j } | Row::RateLower { stage, j } => {
+                    let d = du.map_or(f64::INFINITY, |d| d[j]);
+                    let p = if stage == 0 {
+                        u_prev.map_or(0.0, |p| p[j])
+                    } else {
+                        0.0
+                    };
+                    if matches!(row, Row::RateUpper { .. }) {
+                        d + p
+                    } else {
+                        d - p
+                    }
+                }
+                Row::StateUpper { r, .. } => {
+                    bound_at(&constraints.x_max, r / nx, r % nx, f64::INFINITY) - offset(r)
+                }
+                Row::StateLower { r, .. } => {
+                    offset(r) - bound_at(&constraints.x_min, r / nx, r % nx, f64::NEG_INFINITY)
+                }
+                Row::SlackNonneg { .. } => 0.0,
+            };
+            self.b_val.push(v);
+        }
+
+        let refill = self.solver.is_none() || self.model_dirty;
+        if refill {
+            let model = ModelData {
+                h: &self.h,
+                b_bar: &self.b_bar,
+                stages: &self.stages,
+                weights: &self.weights,
+                rho2: self.rho2,
+            };
+            layout.fill_p(&model, &mut self.p_val);
+            layout.fill_a(&model, &mut self.a_val);
+        }
+        let updated = match self.solver.as_mut() {
+            Some(solver) => {
+                let mut ok = true;
+                if self.model_dirty {
+                    ok &= solver.update_P(&self.p_val).is_ok();
+                    ok &= solver.update_A(&self.a_val).is_ok();
+                }
+                ok &= solver.update_q(&self.q_val).is_ok();
+                ok &= solver.update_b(&self.b_val).is_ok();
+                ok
+            }
+            None => false,
+        };
+        if !updated {
+            // First solve, new pattern or new settings (or a refused update): build.
+            let p = layout.p_matrix(&self.p_val);
+            let a = layout.a_matrix(&self.a_val);
+            let mut cones = Vec::with_capacity(2);
+            if layout.n_eq > 0 {
+                cones.push(SupportedConeT::ZeroConeT(layout.n_eq));
+            }
+            if layout.m() > layout.n_eq {
+                cones.push(SupportedConeT::NonnegativeConeT(layout.m() - layout.n_eq));
+            }
+            let settings = self.settings.clarabel();
+            let built = catch_unwind(AssertUnwindSafe(|| {
+                DefaultSolver::new(&p, &self.q_val, &a, &self.b_val, &cones, settings)
+            }));
+            self.solver = match built {
+                Ok(Ok(solver)) => Some(solver),
+                Ok(Err(e)) => {
+                    return Err(MpcError::QpSetup {
+                        reason: e.to_string(),
+                    })
+                }
+                Err(_) => None,
+            };
+        }
+        self.model_dirty = false;
+
+        let solved = match self.solver.as_mut() {
+            Some(solver) => catch_unwind(AssertUnwindSafe(|| solver.solve())).is_ok(),
+            None => false,
+        };
+        if !solved {
+            // A panic may leave the solver inconsistent: rebuild it next time.
+            self.solver = None;
+            return Ok(self.failed_solution(start));
+        }
+        let Some(solver) = self.solver.as_ref() else {
+            return Ok(self.failed_solution(start));
+        };
+        Ok(self.extract(solver, layout, x, reference, constraints, start))
+    }
+
+    fn failed_solution(&self, start: Instant) -> QpSolution {
+        let (n_u, n_x) = (self.horizon * self.nu, self.horizon * self.nx);
+        QpSolution {
+            status: QpStatus::NumericalError,
+            u: DVector::from_element(n_u, f64::NAN),
+            predicted: DVector::from_element(n_x, f64::NAN),
+            slack: DVector::zeros(n_x),
+            slack_max: 0.0,
+            slack_argmax: None,
+            active_constraints: 0,
+            iterations: 0,
+            solve_time: start.elapsed().as_secs_f64(),
+            objective: f64::NAN,
+        }
+    }
+
+    /// `X` for `U`: `x_free + B_bar U` (condensed) or the stages run forward (sparse).
+    fn predict(&self, x: &DVector<f64>, u: &DVector<f64>) -> DVector<f64> {
+        let (nx, nu) = (self.nx, self.nu);
+        match self.settings.formulation {
+            QpFormulation::Sparse => {
+                let mut out = DVector::zeros(self.horizon * nx);
+                let mut prev = x.clone();
+                for (i, st) in self.stages.iter().enumerate() {
+                    let mut next = st.d.clone();
+                    next.gemv(1.0, &st.a, &prev, 1.0);
+                    next.gemv(1.0, &st.b, &u.rows(i * nu, nu), 1.0);
+                    out.rows_mut(i * nx, nx).copy_from(&next);
+                    prev = next;
+                }
+                out
+            }
+            _ => {
+                let mut out = self.x_free.clone();
+                out.gemv(1.0, &self.b_bar, u, 1.0);
+                out
+            }
+        }
+    }
+
+    fn extract(
+        &self,
+        solver: &DefaultSolver<f64>,
+        layout: &Layout,
+        x: &DVector<f64>,
+        reference: Option<&[DVector<f64>]>,
+        constraints: &ConstraintSet,
+        start: Instant,
+    ) -> QpSolution {
+        let (nx, nu, n) = (self.nx, self.nu, self.horizon);
+        let sol = &solver.solution;
+        let mut status = QpStatus::from_clarabel(sol.status);
+        let at = |i: usize| sol.x.get(i).copied().unwrap_or(f64::NAN);
+        let mut u = DVector::from_fn(layout.n_u, |i, _| at(i));
+        let mut slack = DVector::zeros(n * nx);
+        for (k, &r) in layout.slack_row.iter().enumerate() {
+            slack[r] = at(layout.slack_col(k)).max(0.0);
+        }
+        let finite = u.iter().chain(slack.iter()).all(|v| v.is_finite());
+        if !finite {
+            status = QpStatus::NumericalError;
+        }
+        if status.is_usable() {
+            // Interior-point iterates meet the box to the feasibility tolerance; project so
+            // that the hard limits hold exactly.
+            for i in 0..n {
+                for j in 0..nu {
+                    let lo = bound_at(&constraints.u_min, i, j, f64::NEG_INFINITY);
+                    let hi = bound_at(&constraints.u_max, i, j, f64::INFINITY);
+                    let v = &mut u[i * nu + j];
+                    *v = v.max(lo).min(hi);
+                }
+            }
+        }
+        let predicted = self.predict(x, &u);
+
+        let (mut slack_max, mut slack_argmax) = (0.0_f64, None);
+        for &r in &layout.slack_row {
+            if slack_argmax.is_none() || slack[r] > slack_max {
+                slack_max = slack[r];
+                slack_argmax = Some(StateIndex {
+                    stage: r / nx,
+                    component: r % nx,
+                });
+            }
+        }
+
+        let active_constraints = if status == QpStatus::NumericalError {
+            0
+        } else {
+            layout
+                .rows
+                .iter()
+                .enumerate()
+                .filter(|(m, row)| {
+                    row.is_physical()
+                        && matches!((sol.z.get(*m), sol.s.get(*m)), (Some(z), Some(s)) if z > s)
+                })
+                .count()
+        };
+
+        // Objective from the returned point (Clarabel's is on its scaled data).
+        let mut objective = 0.0;
+        for i in 0..n {
+            let mut err = predicted.rows(i * nx, nx).into_owned();
+            if let Some(reference) = reference {
+                err -= &reference[i];
+            }
+            objective += err.dot(&(self.stage_weight(i) * &err));
+            let ui = u.rows(i * nu, nu);
+            objective += ui.dot(&(&self.weights.r * ui));
+        }
+        objective += self.rho1 * slack.sum() + self.rho2 * slack.norm_squared();
+
+        QpSolution {
+            status,
+            u,
+            predicted,
+            slack,
+            slack_max,
+            slack_argmax,
+            active_constraints,
+            iterations: sol.iterations,
+            solve_time: start.elapsed().as_secs_f64(),
+            objective,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn lesson() -> ConstrainedMpc {
+        let ts = 0.02;
+        let a = DMatrix::from_row_slice(2, 2, &[1.0, ts, 0.0, 1.0]);
+        let b = DMatrix::from_row_slice(2, 1, &[0.5 * ts * ts, ts]);
+        let w = Weights::diagonal(&[10.0, 1.0], &[0.1], &[10.0, 1.0]).expect("valid");
+        ConstrainedMpc::lti(&a, &b, &w, 20, QpSettings::default()).expect("valid")
+    }
+
+    #[test]
+    fn default_slack_weights_follow_the_state_weight_scale() {
+        let qp = lesson();
+        assert_eq!(qp.slack_weights(), (1e5, 10.0));
+        let mut qp = qp;
+        let settings = QpSettings {
+            slack_linear_weight: Some(3.0),
+            ..QpSettings::default()
+        };
+        qp.set_settings(settings).expect("valid");
+        assert_eq!(qp.slack_weights(), (3.0, 10.0));
+    }
+
+    #[test]
+    fn status_mapping() {
+        assert_eq!(
+            QpStatus::from_clarabel(SolverStatus::Solved),
+            QpStatus::Solved
+        );
+        assert_eq!(
+            QpStatus::from_clarabel(SolverStatus::MaxTime),
+            QpStatus::TimeLimit
+        );
+        assert_eq!(
+            QpStatus::from_clarabel(SolverStatus::AlmostPrimalInfeasible),
+            QpStatus::Infeasible
+        );
+        assert_eq!(
+            QpStatus::from_clarabel(SolverStatus::DualInfeasible),
+            QpStatus::NumericalError
+        );
+        assert_eq!(
+            QpStatus::from_clarabel(SolverStatus::InsufficientProgress),
+            QpStatus::NumericalError
+        );
+        assert!(QpStatus::AlmostSolved.is_usable() && !QpStatus::MaxIterations.is_usable());
+    }
+
+    #[test]
+    fn pattern_changes_rebuild_and_equal_patterns_reuse() {
+        let mut qp = lesson();
+        let x = DVector::from_vec(vec![0.5, 0.0]);
+        let one = DVector::from_element(1, 1.0);
+        let boxed = ConstraintSet::none().with_input_box(-&one, one.clone());
+        let s = qp.solve(&x, None, &boxed).expect("valid");
+        assert_eq!(s.status, QpStatus::Solved);
+        assert_eq!(qp.qp_size(), Some((40, 20)));
+        // Same pattern, other values: the solver is reused and sees the new bounds.
+        let half = DVector::from_element(1, 0.5);
+        let tighter = ConstraintSet::none().with_input_box(-&half, half.clone());
+        let s = qp.solve(&x, None, &tighter).expect("valid");
+        assert_eq!(s.status, QpStatus::Solved);
+        assert!(s.u.amax() <= 0.5);
+        assert!((s.u[0] + 0.5).abs() < 1e-9, "u0 = {}", s.u[0]);
+        // One-sided box: fewer rows.
+        let lower_only = ConstraintSet {
+            u_min: vec![-&half],
+            ..ConstraintSet::none()
+        };
+        qp.solve(&x, None, &lower_only).expect("valid");
+        assert_eq!(qp.qp_size(), Some((20, 20)));
+    }
+
+    #[test]
+    fn bound_lists_of_one_or_n_entries() {
+        let mut qp = lesson();
+        let x = DVector::from_vec(vec![0.5, 0.0]);
+        let per_stage: Vec<DVector<f64>> = (0..20)
+            .map(|i| DVector::from_element(1, if i == 0 { -0.1 } else { -1.0 }))
+            .collect();
+        let c = ConstraintSet {
+            u_min: per_stage,
+            ..ConstraintSet::none()
+        };
+        let s = qp.solve(&x, None, &c).expect("valid");
+        assert!((s.u[0] + 0.1).abs() < 1e-9 && s.u[1] < -0.1);
+        let c = ConstraintSet {
+            u_min: vec![DVector::from_element(1, -1.0); 3],
+            ..ConstraintSet::none()
+        };
+        assert!(matches!(
+            qp.solve(&x, None, &c).unwrap_err(),
+            MpcError::DimensionMismatch {
+                what: "u_min",
+                expected: (20, 1),
+                got: (3, 1)
+            }
+        ));
+    }
+}

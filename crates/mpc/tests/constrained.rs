@@ -1,0 +1,864 @@
+//! Constrained condensed MPC (QP by Clarabel): agreement with the unconstrained solution,
+//! optimality with active input limits, soft state limits, rate limits, statuses, fallback,
+//! bad input, and the solve time at Panda size.
+
+use std::time::Instant;
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use recede_mpc::nalgebra::{DMatrix, DVector};
+use recede_mpc::{
+    CondensedMpc, ConstrainedMpc, ConstraintSet, Fallback, MpcError, QpFormulation, QpSettings,
+    QpStatus, Stage, StateIndex, StepOutcome, Weights,
+};
+
+const TS: f64 = 0.02;
+
+fn lesson_model() -> (DMatrix<f64>, DMatrix<f64>, Weights) {
+    let a = DMatrix::from_row_slice(2, 2, &[1.0, TS, 0.0, 1.0]);
+    let b = DMatrix::from_row_slice(2, 1, &[0.5 * TS * TS, TS]);
+    let w = Weights::diagonal(&[10.0, 1.0], &[0.1], &[10.0, 1.0]).expect("valid weights");
+    (a, b, w)
+}
+
+fn lesson_qp(settings: QpSettings) -> ConstrainedMpc {
+    let (a, b, w) = lesson_model();
+    ConstrainedMpc::lti(&a, &b, &w, 20, settings).expect("valid problem")
+}
+
+fn settings(formulation: QpFormulation) -> QpSettings {
+    QpSettings {
+        formulation,
+        ..QpSettings::default()
+    }
+}
+
+fn v(x: &[f64]) -> DVector<f64> {
+    DVector::from_column_slice(x)
+}
+
+fn rel_err(a: &DVector<f64>, b: &DVector<f64>) -> f64 {
+    (a - b).norm() / b.norm().max(1e-300)
+}
+
+/// Boxes far from the solution: every row exists, none is active.
+fn wide(nx: usize, nu: usize, width: f64) -> ConstraintSet {
+    ConstraintSet::none()
+        .with_input_box(
+            DVector::from_element(nu, -width),
+            DVector::from_element(nu, width),
+        )
+        .with_state_box(
+            DVector::from_element(nx, -width),
+            DVector::from_element(nx, width),
+        )
+        .with_rate_limit(
+            DVector::from_element(nu, 2.0 * width),
+            Some(DVector::zeros(nu)),
+        )
+}
+
+fn random_stages(rng: &mut ChaCha8Rng, nx: usize, nu: usize, n: usize) -> Vec<Stage> {
+    let base = DMatrix::from_fn(nx, nx, |_, _| rng.random_range(-1.0..1.0));
+    (0..n)
+        .map(|_| {
+            let a = DMatrix::identity(nx, nx)
+                + &base * 0.05
+                + DMatrix::from_fn(nx, nx, |_, _| 0.01 * rng.random_range(-1.0..1.0));
+            let b = DMatrix::from_fn(nx, nu, |_, _| 0.1 * rng.random_range(-1.0..1.0));
+            let d = DVector::from_fn(nx, |_, _| 0.01 * rng.random_range(-1.0..1.0));
+            Stage::new(a, b, d).expect("valid stage")
+        })
+        .collect()
+}
+
+fn wide_boxes_reproduce_the_lesson_solution(form: QpFormulation) {
+    let (a, b, w) = lesson_model();
+    let mpc = CondensedMpc::lti(&a, &b, &w, 20).expect("valid");
+    let mut qp = lesson_qp(settings(form));
+    let x = v(&[0.5, 0.0]);
+    let u_star = mpc.solve(&x, None).expect("valid");
+    let sol = qp.solve(&x, None, &wide(2, 1, 1e3)).expect("valid");
+    assert_eq!(sol.status, QpStatus::Solved);
+    assert_eq!(sol.active_constraints, 0);
+    // Interior point with gap tolerance 1e-9 on an objective of O(1): U to ~1e-8 relative.
+    let err = rel_err(&sol.u, &u_star);
+    assert!(err < 1e-6, "relative error {err:e}");
+    assert!(sol.slack_max < 1e-9, "slack {}", sol.slack_max);
+    // objective + the i = 0 stage cost is V_N.
+    let v_n = mpc.value(&x, None, None).expect("valid");
+    let j0 = 10.0 * 0.25;
+    assert!(
+        (sol.objective + j0 - v_n).abs() < 1e-6 * v_n,
+        "{} vs {v_n}",
+        sol.objective + j0
+    );
+    // And the same with no constraint at all.
+    let sol = qp.solve(&x, None, &ConstraintSet::none()).expect("valid");
+    assert_eq!(sol.status, QpStatus::Solved);
+    assert!(rel_err(&sol.u, &u_star) < 1e-6);
+}
+
+#[test]
+fn wide_boxes_reproduce_the_lesson_solution_condensed() {
+    wide_boxes_reproduce_the_lesson_solution(QpFormulation::Condensed);
+}
+
+#[test]
+fn wide_boxes_reproduce_the_lesson_solution_sparse() {
+    wide_boxes_reproduce_the_lesson_solution(QpFormulation::Sparse);
+}
+
+fn wide_boxes_reproduce_a_random_ltv_problem_with_affine_terms(form: QpFormulation) {
+    let mut rng = ChaCha8Rng::seed_from_u64(2024);
+    let (nx, nu, n) = (14, 7, 20);
+    let stages = random_stages(&mut rng, nx, nu, n);
+    let w = Weights::diagonal(&[5.0; 14], &[0.2; 7], &[20.0; 14]).expect("valid");
+    let mpc = CondensedMpc::ltv(&stages, &w).expect("valid");
+    let mut qp = ConstrainedMpc::ltv(&stages, &w, settings(form)).expect("valid");
+    let x = DVector::from_fn(nx, |_, _| rng.random_range(-1.0..1.0));
+    let reference: Vec<DVector<f64>> = (0..n)
+        .map(|_| DVector::from_fn(nx, |_, _| rng.random_range(-0.5..0.5)))
+        .collect();
+    let u_star = mpc.solve(&x, Some(&reference)).expect("valid");
+    let width = 1e3 * u_star.amax().max(1.0);
+    let sol = qp
+        .solve(&x, Some(&reference), &wide(nx, nu, width))
+        .expect("valid");
+    assert_eq!(sol.status, QpStatus::Solved);
+    assert_eq!(sol.active_constraints, 0);
+    let err = rel_err(&sol.u, &u_star);
+    assert!(err < 1e-6, "relative error {err:e}");
+    // predicted is the model's forward simulation of U.
+    let x_pred = mpc.prediction().predict(&x, &sol.u).expect("valid");
+    assert!((&x_pred - &sol.predicted).amax() < 1e-12 * (1.0 + x_pred.amax()));
+
+    // The same model handed over as a condensed problem gives the same QP; the sparse form
+    // has no use for it and says so.
+    let mut qp2 = ConstrainedMpc::new(nx, nu, n, &w, settings(form)).expect("valid");
+    if form == QpFormulation::Sparse {
+        assert!(matches!(
+            qp2.update_from_condensed(&mpc).unwrap_err(),
+            MpcError::Unsupported { .. }
+        ));
+        return;
+    }
+    qp2.update_from_condensed(&mpc)
+        .expect("same sizes and weights");
+    let sol2 = qp2
+        .solve(&x, Some(&reference), &wide(nx, nu, width))
+        .expect("valid");
+    // Same data, same solver path: identical up to roundoff.
+    assert!(rel_err(&sol2.u, &sol.u) < 1e-9);
+}
+
+#[test]
+fn wide_boxes_reproduce_a_random_ltv_problem_with_affine_terms_condensed() {
+    wide_boxes_reproduce_a_random_ltv_problem_with_affine_terms(QpFormulation::Condensed);
+}
+
+#[test]
+fn wide_boxes_reproduce_a_random_ltv_problem_with_affine_terms_sparse() {
+    wide_boxes_reproduce_a_random_ltv_problem_with_affine_terms(QpFormulation::Sparse);
+}
+
+/// Accelerated projected gradient (FISTA) for min UᵀHU + 2gᵀU over a box: slow but
+/// obviously correct.
+fn box_qp_reference(h: &DMatrix<f64>, g: &DVector<f64>, lo: f64, hi: f64) -> DVector<f64> {
+    let lipschitz = 2.0 * h.clone().symmetric_eigenvalues().max();
+    let project = |u: DVector<f64>| u.map(|v| v.clamp(lo, hi));
+    let mut u = DVector::zeros(g.len());
+    let mut y = u.clone();
+    let mut t = 1.0_f64;
+    for _ in 0..200_000 {
+        let grad = 2.0 * (h * &y + g);
+        let u_next = project(&y - grad / lipschitz);
+        let t_next = 0.5 * (1.0 + (1.0 + 4.0 * t * t).sqrt());
+        y = &u_next + (&u_next - &u) * ((t - 1.0) / t_next);
+        let step = (&u_next - &u).amax();
+        u = u_next;
+        t = t_next;
+        if step < 1e-15 {
+            break;
+        }
+    }
+    u
+}
+
+fn active_input_box_solution_satisfies_kkt(form: QpFormulation) {
+    let (a, b, w) = lesson_model();
+    let mpc = CondensedMpc::lti(&a, &b, &w, 20).expect("valid");
+    let mut qp = lesson_qp(settings(form));
+    let x = v(&[0.5, 0.0]);
+    let c = ConstraintSet::none().with_input_box(v(&[-1.0]), v(&[1.0]));
+    let sol = qp.solve(&x, None, &c).expect("valid");
+    assert_eq!(sol.status, QpStatus::Solved);
+    // The projection onto the box makes the hard limits exact.
+    assert!(sol.u.iter().all(|u| u.abs() <= 1.0 + 1e-9), "{:?}", sol.u);
+    // Unconstrained u_0 = K_N x_0 ≈ −2.6: the lower limit binds at least at stage 0.
+    assert!(sol.active_constraints >= 1);
+    assert!((sol.u[0] + 1.0).abs() < 1e-9, "u_0 = {}", sol.u[0]);
+
+    // KKT of min UᵀHU + 2gᵀU, −1 ≤ U ≤ 1: ∇ = 2(HU + g) vanishes on free entries, is
+    // ≥ 0 at the lower bound and ≤ 0 at the upper bound.
+    let g = mpc.f() * &x;
+    let grad = 2.0 * (mpc.h() * &sol.u + &g);
+    // An interior point stops at distance ≈ μ/z from a bound with multiplier z: for the
+    // weakest binding entry here (z ≈ 2e-3) that is 1e-6 … 1e-4 depending on where the
+    // formulation's iterate stops, hence `at` (the sign test is only weaker near a bound).
+    let tol = 1e-6 * grad.amax().max(g.amax());
+    let at = 1e-4;
+    for (i, (&u, &gi)) in sol.u.iter().zip(grad.iter()).enumerate() {
+        if u <= -1.0 + at {
+            assert!(gi >= -tol, "lower bound at {i} with gradient {gi}");
+        } else if u >= 1.0 - at {
+            assert!(gi <= tol, "upper bound at {i} with gradient {gi}");
+        } else {
+            assert!(gi.abs() <= tol, "free entry {i} with gradient {gi}");
+        }
+    }
+    // Same minimizer as an independent projected-gradient solver.
+    let u_ref = box_qp_reference(mpc.h(), &g, -1.0, 1.0);
+    let err = rel_err(&sol.u, &u_ref);
+    assert!(err < 1e-6, "relative error vs projected gradient {err:e}");
+    // And no feasible perturbation lowers the cost.
+    let cost = |u: &DVector<f64>| u.dot(&(mpc.h() * u)) + 2.0 * g.dot(u);
+    let j = cost(&sol.u);
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    for _ in 0..200 {
+        let d = DVector::from_fn(20, |_, _| rng.random_range(-1.0..1.0) * 1e-3);
+        let u = (&sol.u + d).map(|v| v.clamp(-1.0, 1.0));
+        assert!(cost(&u) >= j - 1e-9 * j.abs(), "{} < {j}", cost(&u));
+    }
+}
+
+#[test]
+fn active_input_box_solution_satisfies_kkt_condensed() {
+    active_input_box_solution_satisfies_kkt(QpFormulation::Condensed);
+}
+
+#[test]
+fn active_input_box_solution_satisfies_kkt_sparse() {
+    active_input_box_solution_satisfies_kkt(QpFormulation::Sparse);
+}
+
+fn soft_state_box_is_always_feasible_and_reports_where_it_is_violated(form: QpFormulation) {
+    let mut qp = lesson_qp(settings(form));
+    // Position 1.2 outside |q| ≤ 1 with |u| ≤ 1: x_{k+1} cannot be back inside.
+    let x = v(&[1.2, 0.0]);
+    let c = ConstraintSet::none()
+        .with_input_box(v(&[-1.0]), v(&[1.0]))
+        .with_state_box(v(&[-1.0, f64::NEG_INFINITY]), v(&[1.0, f64::INFINITY]));
+    let sol = qp.solve(&x, None, &c).expect("valid");
+    assert_eq!(sol.status, QpStatus::Solved);
+    assert!(sol.slack_max > 0.1, "slack {}", sol.slack_max);
+    assert_eq!(
+        sol.slack_argmax,
+        Some(StateIndex {
+            stage: 0,
+            component: 0
+        })
+    );
+    // The slack is exactly the violation of the predicted position (it is minimized).
+    for i in 0..20 {
+        let q = sol.predicted[2 * i];
+        let violation = (q - 1.0).max(0.0);
+        assert!(
+            (sol.slack[2 * i] - violation).abs() < 1e-6,
+            "stage {i}: slack {} vs violation {violation}",
+            sol.slack[2 * i]
+        );
+        assert_eq!(sol.slack[2 * i + 1], 0.0, "velocity has no box");
+    }
+    let softened = sol.softened(2, 1e-6);
+    assert!(
+        !softened.is_empty()
+            && softened[0]
+                == StateIndex {
+                    stage: 0,
+                    component: 0
+                }
+    );
+    assert!(softened.iter().all(|s| s.component == 0));
+    assert!(sol.u.iter().all(|u| u.abs() <= 1.0 + 1e-9));
+
+    // A reachable box that binds: v ≥ −0.2 (the braked approach would go faster).
+    let free = qp
+        .solve(
+            &v(&[0.5, 0.0]),
+            None,
+            &ConstraintSet::none().with_input_box(v(&[-1.0]), v(&[1.0])),
+        )
+        .expect("valid");
+    assert!(free
+        .predicted
+        .iter()
+        .skip(1)
+        .step_by(2)
+        .any(|&vel| vel < -0.2));
+    let c = ConstraintSet::none()
+        .with_input_box(v(&[-1.0]), v(&[1.0]))
+        .with_state_box(
+            v(&[f64::NEG_INFINITY, -0.2]),
+            v(&[f64::INFINITY, f64::INFINITY]),
+        );
+    let sol = qp.solve(&v(&[0.5, 0.0]), None, &c).expect("valid");
+    assert_eq!(sol.status, QpStatus::Solved);
+    // Exact penalty: no slack, the box holds, and it is active.
+    assert!(sol.slack_max < 1e-7, "slack {}", sol.slack_max);
+    assert!(sol
+        .predicted
+        .iter()
+        .skip(1)
+        .step_by(2)
+        .all(|&vel| vel >= -0.2 - 1e-7));
+    assert!(sol.active_constraints > free.active_constraints);
+    // Beyond the exactness threshold the solution does not depend on ρ₁.
+    let (rho1, rho2) = qp.slack_weights();
+    qp.set_settings(QpSettings {
+        slack_linear_weight: Some(100.0 * rho1),
+        slack_quadratic_weight: Some(rho2),
+        ..settings(form)
+    })
+    .expect("valid");
+    let sol100 = qp.solve(&v(&[0.5, 0.0]), None, &c).expect("valid");
+    assert!(rel_err(&sol100.u, &sol.u) < 1e-6);
+}
+
+#[test]
+fn soft_state_box_is_always_feasible_and_reports_where_it_is_violated_condensed() {
+    soft_state_box_is_always_feasible_and_reports_where_it_is_violated(QpFormulation::Condensed);
+}
+
+#[test]
+fn soft_state_box_is_always_feasible_and_reports_where_it_is_violated_sparse() {
+    soft_state_box_is_always_feasible_and_reports_where_it_is_violated(QpFormulation::Sparse);
+}
+
+fn rate_limits_are_respected(form: QpFormulation) {
+    let mut qp = lesson_qp(settings(form));
+    let x = v(&[0.5, 0.0]);
+    let u_prev = 0.3;
+    let c = ConstraintSet::none().with_rate_limit(v(&[0.25]), Some(v(&[u_prev])));
+    let sol = qp.solve(&x, None, &c).expect("valid");
+    assert_eq!(sol.status, QpStatus::Solved);
+    let mut prev = u_prev;
+    // Rate rows are met to the interior-point feasibility tolerance (no projection).
+    for (i, &u) in sol.u.iter().enumerate() {
+        assert!((u - prev).abs() <= 0.25 + 1e-7, "stage {i}: |{u} − {prev}|");
+        prev = u;
+    }
+    assert!(
+        (sol.u[0] - (u_prev - 0.25)).abs() < 1e-7,
+        "u_0 = {}",
+        sol.u[0]
+    );
+    assert!(sol.active_constraints >= 2);
+    // Without u_prev only the moves inside the horizon are limited.
+    let c = ConstraintSet::none().with_rate_limit(v(&[0.25]), None);
+    let sol = qp.solve(&x, None, &c).expect("valid");
+    assert!(sol.u[0] < -0.5);
+    for w in sol.u.as_slice().windows(2) {
+        assert!((w[1] - w[0]).abs() <= 0.25 + 1e-7);
+    }
+    // u_prev far outside the box: the hard rows conflict, an outcome, not an error.
+    let c = ConstraintSet::none()
+        .with_input_box(v(&[-1.0]), v(&[1.0]))
+        .with_rate_limit(v(&[0.1]), Some(v(&[5.0])));
+    let sol = qp.solve(&x, None, &c).expect("valid input");
+    assert_eq!(sol.status, QpStatus::Infeasible);
+}
+
+#[test]
+fn rate_limits_are_respected_condensed() {
+    rate_limits_are_respected(QpFormulation::Condensed);
+}
+
+#[test]
+fn rate_limits_are_respected_sparse() {
+    rate_limits_are_respected(QpFormulation::Sparse);
+}
+
+#[test]
+fn max_iterations_is_an_outcome_and_the_fallback_covers_it() {
+    let x = v(&[0.5, 0.0]);
+    let (lo, hi) = (v(&[-1.0]), v(&[1.0]));
+    let c = ConstraintSet::none().with_input_box(lo.clone(), hi.clone());
+    let one_iter = QpSettings {
+        max_iter: 1,
+        ..QpSettings::default()
+    };
+    let mut qp = lesson_qp(one_iter.clone());
+    let sol = qp
+        .solve(&x, None, &c)
+        .expect("non-convergence is not an error");
+    assert_eq!(sol.status, QpStatus::MaxIterations);
+    assert_eq!(sol.iterations, 1);
+
+    let (a, b, w) = lesson_model();
+    let k_n = CondensedMpc::lti(&a, &b, &w, 20).expect("valid").k_n();
+    let lqr = &k_n * &x; // ≈ −2.6, outside the box
+    let mut fallback = Fallback::new(1, 20).expect("valid");
+    let (outcome, u) = fallback.choose(&sol, &lqr, &lo, &hi).expect("valid");
+    assert_eq!(outcome, StepOutcome::ClampedLqr);
+    assert_eq!(u[0], -1.0);
+
+    // A good solve stores the plan; the next failure applies its second move.
+    qp.set_settings(QpSettings::default()).expect("valid");
+    let good = qp.solve(&x, None, &c).expect("valid");
+    let (outcome, u) = fallback.choose(&good, &lqr, &lo, &hi).expect("valid");
+    assert_eq!((outcome, u[0]), (StepOutcome::Solved, good.u[0]));
+    qp.set_settings(one_iter).expect("valid");
+    let bad = qp.solve(&x, None, &c).expect("valid");
+    assert_eq!(bad.status, QpStatus::MaxIterations);
+    let (outcome, u) = fallback.choose(&bad, &lqr, &lo, &hi).expect("valid");
+    assert_eq!(outcome, StepOutcome::ShiftedPlan { age: 1 });
+    assert_eq!(u[0], good.u[1]);
+    assert!(u[0].is_finite() && u[0].abs() <= 1.0);
+
+    // NaN in the state is bad input.
+    assert_eq!(
+        qp.solve(&v(&[f64::NAN, 0.0]), None, &c).unwrap_err(),
+        MpcError::NonFinite { what: "x" }
+    );
+}
+
+fn ltv_updates_reuse_the_solver_and_match_a_fresh_one(form: QpFormulation) {
+    let mut rng = ChaCha8Rng::seed_from_u64(99);
+    let (nx, nu, n) = (6, 3, 10);
+    let w = Weights::diagonal(&[10.0; 6], &[0.05; 3], &[10.0; 6]).expect("valid");
+    let s1 = random_stages(&mut rng, nx, nu, n);
+    let s2 = random_stages(&mut rng, nx, nu, n);
+    let x = DVector::from_fn(nx, |_, _| rng.random_range(-1.0..1.0));
+    let c = ConstraintSet::none()
+        .with_input_box(
+            DVector::from_element(nu, -0.5),
+            DVector::from_element(nu, 0.5),
+        )
+        .with_state_box(
+            DVector::from_element(nx, -1.0),
+            DVector::from_element(nx, 1.0),
+        )
+        .with_rate_limit(DVector::from_element(nu, 0.3), Some(DVector::zeros(nu)));
+    let mut qp = ConstrainedMpc::ltv(&s1, &w, settings(form)).expect("valid");
+    let first = qp.solve(&x, None, &c).expect("valid");
+    assert_eq!(first.status, QpStatus::Solved);
+    qp.update(&s2).expect("valid");
+    let updated = qp.solve(&x, None, &c).expect("valid");
+    let mut fresh = ConstrainedMpc::ltv(&s2, &w, settings(form)).expect("valid");
+    let reference = fresh.solve(&x, None, &c).expect("valid");
+    assert_eq!(updated.status, QpStatus::Solved);
+    assert!(updated.active_constraints > 0, "the test needs active rows");
+    // Both are interior-point solutions of the same QP (different equilibration).
+    let err = rel_err(&updated.u, &reference.u);
+    assert!(err < 1e-5, "relative error {err:e}");
+    assert!(
+        rel_err(&updated.u, &first.u) > 1e-3,
+        "the model change must show"
+    );
+}
+
+#[test]
+fn ltv_updates_reuse_the_solver_and_match_a_fresh_one_condensed() {
+    ltv_updates_reuse_the_solver_and_match_a_fresh_one(QpFormulation::Condensed);
+}
+
+#[test]
+fn ltv_updates_reuse_the_solver_and_match_a_fresh_one_sparse() {
+    ltv_updates_reuse_the_solver_and_match_a_fresh_one(QpFormulation::Sparse);
+}
+
+#[test]
+fn sparse_and_condensed_forms_agree_with_active_constraints() {
+    let mut rng = ChaCha8Rng::seed_from_u64(31);
+    let (nx, nu, n) = (6, 3, 12);
+    let w = Weights::diagonal(&[10.0; 6], &[0.05; 3], &[30.0; 6]).expect("valid");
+    let stages = random_stages(&mut rng, nx, nu, n);
+    let x = DVector::from_fn(nx, |_, _| rng.random_range(-1.0..1.0));
+    let reference: Vec<DVector<f64>> = (0..n)
+        .map(|_| DVector::from_fn(nx, |_, _| rng.random_range(-0.3..0.3)))
+        .collect();
+    let c = ConstraintSet::none()
+        .with_input_box(
+            DVector::from_element(nu, -0.4),
+            DVector::from_element(nu, 0.4),
+        )
+        .with_state_box(
+            DVector::from_element(nx, -0.9),
+            DVector::from_element(nx, 0.9),
+        )
+        .with_rate_limit(DVector::from_element(nu, 0.2), Some(DVector::zeros(nu)));
+    let mut dense =
+        ConstrainedMpc::ltv(&stages, &w, settings(QpFormulation::Condensed)).expect("valid");
+    let mut sparse =
+        ConstrainedMpc::ltv(&stages, &w, settings(QpFormulation::Sparse)).expect("valid");
+    let a = dense.solve(&x, Some(&reference), &c).expect("valid");
+    let b = sparse.solve(&x, Some(&reference), &c).expect("valid");
+    assert_eq!((a.status, b.status), (QpStatus::Solved, QpStatus::Solved));
+    // Rows binding with a (near-)zero multiplier count on either side of `z > s`
+    // depending on where each iterate stops: allow a few.
+    assert!(a.active_constraints > 10);
+    assert!(
+        a.active_constraints.abs_diff(b.active_constraints) <= 3,
+        "{} vs {} active rows",
+        a.active_constraints,
+        b.active_constraints
+    );
+    // Two interior-point solutions of one strictly convex QP, each to ~1e-9 in the gap.
+    assert!(rel_err(&b.u, &a.u) < 1e-5, "{:e}", rel_err(&b.u, &a.u));
+    assert!((a.objective - b.objective).abs() < 1e-6 * a.objective.abs());
+    assert!((&a.slack - &b.slack).amax() < 1e-6);
+    // Both report the model's prediction of their U.
+    let x_pred = CondensedMpc::ltv(&stages, &w)
+        .expect("valid")
+        .prediction()
+        .predict(&x, &b.u)
+        .expect("valid");
+    assert!((&x_pred - &b.predicted).amax() < 1e-12);
+}
+
+#[test]
+fn bad_input_is_an_error() {
+    let (a, b, w) = lesson_model();
+    let x = v(&[0.5, 0.0]);
+    let none = ConstraintSet::none();
+    let mut empty = ConstrainedMpc::new(2, 1, 20, &w, QpSettings::default()).expect("valid");
+    assert_eq!(
+        empty.solve(&x, None, &none).unwrap_err(),
+        MpcError::ModelNotSet
+    );
+    assert_eq!(
+        ConstrainedMpc::new(0, 1, 20, &w, QpSettings::default()).unwrap_err(),
+        MpcError::EmptyDimension { what: "nx" }
+    );
+    assert_eq!(
+        ConstrainedMpc::new(2, 1, 0, &w, QpSettings::default()).unwrap_err(),
+        MpcError::ZeroHorizon
+    );
+    assert!(matches!(
+        ConstrainedMpc::new(3, 1, 20, &w, QpSettings::default()).unwrap_err(),
+        MpcError::DimensionMismatch { what: "Q", .. }
+    ));
+    // Settings.
+    for (settings, what) in [
+        (
+            QpSettings {
+                max_iter: 0,
+                ..QpSettings::default()
+            },
+            "max_iter",
+        ),
+        (
+            QpSettings {
+                time_limit: -1.0,
+                ..QpSettings::default()
+            },
+            "time_limit",
+        ),
+        (
+            QpSettings {
+                time_limit: f64::NAN,
+                ..QpSettings::default()
+            },
+            "time_limit",
+        ),
+        (
+            QpSettings {
+                slack_linear_weight: Some(-1.0),
+                ..QpSettings::default()
+            },
+            "slack_linear_weight",
+        ),
+        (
+            QpSettings {
+                slack_quadratic_weight: Some(f64::NAN),
+                ..QpSettings::default()
+            },
+            "slack_quadratic_weight",
+        ),
+        (
+            QpSettings {
+                tol_feas: 0.0,
+                ..QpSettings::default()
+            },
+            "tol_feas",
+        ),
+    ] {
+        let err = ConstrainedMpc::new(2, 1, 20, &w, settings).unwrap_err();
+        assert!(
+            matches!(err, MpcError::InvalidSetting { what: got, .. } if got == what),
+            "{what}: {err:?}"
+        );
+    }
+    // Model updates.
+    let stage = Stage::linear(a.clone(), b.clone()).expect("valid");
+    assert!(matches!(
+        empty.update(&vec![stage.clone(); 19]).unwrap_err(),
+        MpcError::DimensionMismatch { what: "stages", .. }
+    ));
+    let wide_b = Stage::linear(a.clone(), DMatrix::zeros(2, 2)).expect("valid");
+    assert!(matches!(
+        empty.update(&vec![wide_b; 20]).unwrap_err(),
+        MpcError::StageDimensionMismatch { what: "B", .. }
+    ));
+    let other = Weights::diagonal(&[1.0, 1.0], &[0.1], &[10.0, 1.0]).expect("valid");
+    let mpc_other = CondensedMpc::lti(&a, &b, &other, 20).expect("valid");
+    assert_eq!(
+        empty.update_from_condensed(&mpc_other).unwrap_err(),
+        MpcError::WeightsMismatch { what: "Q" }
+    );
+    let mpc_short = CondensedMpc::lti(&a, &b, &w, 10).expect("valid");
+    assert!(matches!(
+        empty.update_from_condensed(&mpc_short).unwrap_err(),
+        MpcError::DimensionMismatch {
+            what: "condensed H",
+            ..
+        }
+    ));
+    empty.update(&vec![stage; 20]).expect("valid");
+    assert_eq!(
+        empty.solve(&x, None, &none).expect("valid").status,
+        QpStatus::Solved
+    );
+
+    let mut qp = lesson_qp(QpSettings::default());
+    assert!(matches!(
+        qp.solve(&v(&[0.5]), None, &none).unwrap_err(),
+        MpcError::DimensionMismatch { what: "x", .. }
+    ));
+    let short_ref = vec![v(&[0.0, 0.0]); 3];
+    assert!(matches!(
+        qp.solve(&x, Some(&short_ref), &none).unwrap_err(),
+        MpcError::DimensionMismatch {
+            what: "reference",
+            ..
+        }
+    ));
+    let nan_ref = vec![v(&[f64::NAN, 0.0]); 20];
+    assert_eq!(
+        qp.solve(&x, Some(&nan_ref), &none).unwrap_err(),
+        MpcError::NonFinite { what: "reference" }
+    );
+    // Bounds.
+    let c = none.clone().with_input_box(v(&[1.0]), v(&[-1.0]));
+    assert_eq!(
+        qp.solve(&x, None, &c).unwrap_err(),
+        MpcError::InvalidBounds {
+            what: "input box",
+            stage: 0,
+            index: 0,
+            lower: 1.0,
+            upper: -1.0
+        }
+    );
+    let c = none
+        .clone()
+        .with_input_box(v(&[f64::INFINITY]), v(&[f64::INFINITY]));
+    assert!(matches!(
+        qp.solve(&x, None, &c).unwrap_err(),
+        MpcError::InvalidBounds {
+            what: "input box",
+            ..
+        }
+    ));
+    let c = none.clone().with_input_box(v(&[-1.0]), v(&[f64::NAN]));
+    assert_eq!(
+        qp.solve(&x, None, &c).unwrap_err(),
+        MpcError::NanBound {
+            what: "u_max",
+            stage: 0,
+            index: 0
+        }
+    );
+    let c = none.clone().with_state_box(v(&[0.0, 0.0]), v(&[1.0, -1.0]));
+    assert!(matches!(
+        qp.solve(&x, None, &c).unwrap_err(),
+        MpcError::InvalidBounds {
+            what: "state box",
+            stage: 0,
+            index: 1,
+            ..
+        }
+    ));
+    let c = none.clone().with_state_box(v(&[0.0]), v(&[1.0]));
+    assert!(matches!(
+        qp.solve(&x, None, &c).unwrap_err(),
+        MpcError::DimensionMismatch {
+            what: "x_min entry",
+            ..
+        }
+    ));
+    let c = ConstraintSet {
+        x_max: vec![v(&[1.0, 1.0]); 7],
+        ..ConstraintSet::none()
+    };
+    assert!(matches!(
+        qp.solve(&x, None, &c).unwrap_err(),
+        MpcError::DimensionMismatch { what: "x_max", .. }
+    ));
+    let c = none.clone().with_rate_limit(v(&[-0.1]), None);
+    assert_eq!(
+        qp.solve(&x, None, &c).unwrap_err(),
+        MpcError::InvalidRateLimit {
+            index: 0,
+            value: -0.1
+        }
+    );
+    let c = none.clone().with_rate_limit(v(&[f64::NAN]), None);
+    assert!(matches!(
+        qp.solve(&x, None, &c).unwrap_err(),
+        MpcError::InvalidRateLimit { index: 0, .. }
+    ));
+    let c = none.clone().with_rate_limit(v(&[0.1, 0.1]), None);
+    assert!(matches!(
+        qp.solve(&x, None, &c).unwrap_err(),
+        MpcError::DimensionMismatch { what: "du_max", .. }
+    ));
+    let c = none
+        .clone()
+        .with_rate_limit(v(&[0.1]), Some(v(&[f64::INFINITY])));
+    assert_eq!(
+        qp.solve(&x, None, &c).unwrap_err(),
+        MpcError::NonFinite { what: "u_prev" }
+    );
+    // The problem still works after all those rejections.
+    assert_eq!(
+        qp.solve(&x, None, &none).expect("valid").status,
+        QpStatus::Solved
+    );
+}
+
+/// A Panda-sized arm model: 7 joints, ZOH at Ts = 5 ms of `q̈ = M⁻¹(τ − K q − D q̇)` with a
+/// coupled inertia (eigenvalues 0.02 … 1.5 kg·m²) and gravity stiffness, as the
+/// Pinocchio linearization gives around a configuration.
+fn panda_like_stages(rng: &mut ChaCha8Rng, n: usize) -> Vec<Stage> {
+    let nq = 7;
+    let ts = 0.005;
+    let q_rand = DMatrix::from_fn(nq, nq, |_, _| rng.random_range(-1.0..1.0));
+    let orth = q_rand.qr().q();
+    let eig = DVector::from_fn(nq, |i, _| 1.5 * (0.02_f64 / 1.5).powf(i as f64 / 6.0));
+    let m = &orth * DMatrix::from_diagonal(&eig) * orth.transpose();
+    let m_inv = m.clone().try_inverse().expect("SPD");
+    (0..n)
+        .map(|k| {
+            let stiff = DMatrix::from_fn(nq, nq, |i, j| {
+                if i == j {
+                    20.0 + 0.1 * k as f64
+                } else {
+                    2.0 * (((i + j) % 3) as f64 - 1.0)
+                }
+            });
+            let damp = DMatrix::identity(nq, nq) * 0.5;
+            let mut ac = DMatrix::zeros(14, 14);
+            ac.view_mut((0, 7), (7, 7)).fill_with_identity();
+            ac.view_mut((7, 0), (7, 7)).copy_from(&(-&m_inv * stiff));
+            ac.view_mut((7, 7), (7, 7)).copy_from(&(-&m_inv * damp));
+            let mut bc = DMatrix::zeros(14, 7);
+            bc.view_mut((7, 0), (7, 7)).copy_from(&m_inv);
+            let c = DVector::from_fn(14, |i, _| if i >= 7 { 0.01 } else { 0.0 });
+            let dis = recede_zoh::discretize_affine(&ac, &bc, &c, ts).expect("finite");
+            Stage::new(dis.a, dis.b, dis.d).expect("valid")
+        })
+        .collect()
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[v.len() / 2]
+}
+
+fn min(v: &[f64]) -> f64 {
+    v.iter().copied().fold(f64::INFINITY, f64::min)
+}
+
+/// Closed loop of 50 steps at Panda size with the torque box; returns the medians of
+/// (QP solve, update + solve, rebuild + solve) in ms, the fastest solve in ms and the
+/// median iteration count.
+fn panda_timing(settings: &QpSettings) -> (f64, f64, f64, f64, f64) {
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let (nx, nu, n) = (14, 7, 20);
+    let stages = panda_like_stages(&mut rng, n + 60);
+    let mut q_diag = vec![1e4; 7];
+    q_diag.extend([10.0; 7]);
+    let w = Weights::diagonal(&q_diag, &[1e-3; 7], &q_diag).expect("valid");
+    let tau = [87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0];
+    let (u_min, u_max) = (-v(&tau), v(&tau));
+    let c = ConstraintSet::none().with_input_box(u_min.clone(), u_max.clone());
+    let mut qp = ConstrainedMpc::ltv(&stages[..n], &w, settings.clone()).expect("valid");
+    // 0.3 rad off on every joint: the first moves saturate the torque box.
+    let x0 = DVector::from_fn(nx, |i, _| if i < 7 { 0.3 } else { 0.0 });
+    let mut x = x0.clone();
+    let (mut solve_times, mut step_times, mut iters) = (vec![], vec![], vec![]);
+    let mut saturated_steps = 0;
+    for k in 0..50 {
+        let step = Instant::now();
+        qp.update(&stages[k..k + n]).expect("valid");
+        let sol = qp.solve(&x, None, &c).expect("valid");
+        step_times.push(step.elapsed().as_secs_f64());
+        solve_times.push(sol.solve_time);
+        iters.push(sol.iterations as f64);
+        assert_eq!(sol.status, QpStatus::Solved, "step {k}");
+        for i in 0..n * nu {
+            let j = i % nu;
+            assert!(sol.u[i] >= u_min[j] && sol.u[i] <= u_max[j]);
+        }
+        if k == 0 {
+            assert!(sol.active_constraints > 0, "the torque box must be active");
+        }
+        if sol.active_constraints > 0 {
+            saturated_steps += 1;
+        }
+        let st = &stages[k];
+        x = &st.a * &x + &st.b * sol.u.rows(0, nu) + &st.d;
+    }
+    assert!(
+        saturated_steps >= 10,
+        "only {saturated_steps} steps hit the box"
+    );
+    // Rebuilding the solver every step instead of updating its data.
+    let mut rebuild_times = vec![];
+    for k in 0..10 {
+        let t = Instant::now();
+        let mut fresh =
+            ConstrainedMpc::ltv(&stages[k..k + n], &w, settings.clone()).expect("valid");
+        let sol = fresh.solve(&x0, None, &c).expect("valid");
+        assert_eq!(sol.status, QpStatus::Solved);
+        rebuild_times.push(t.elapsed().as_secs_f64());
+    }
+    (
+        1e3 * median(solve_times.clone()),
+        1e3 * min(&solve_times),
+        1e3 * median(step_times),
+        1e3 * median(rebuild_times),
+        median(iters),
+    )
+}
+
+#[test]
+fn panda_size_solve_time_with_active_torque_box() {
+    let mut medians = vec![];
+    for (name, settings) in [
+        ("condensed", settings(QpFormulation::Condensed)),
+        ("sparse", settings(QpFormulation::Sparse)),
+        (
+            "condensed + iterative refinement",
+            QpSettings {
+                iterative_refinement: true,
+                ..QpSettings::default()
+            },
+        ),
+    ] {
+        let (solve, fastest, step, rebuild, iters) = panda_timing(&settings);
+        eprintln!(
+            "Panda size (nx 14, nu 7, N 20, torque box), {name}: QP solve median {solve:.3} ms \
+             (min {fastest:.3}), update + solve {step:.3} ms, rebuild + solve {rebuild:.3} ms, \
+             median iterations {iters}"
+        );
+        medians.push(solve);
+    }
+    // Generous bound for a shared 2-core machine; the figures are in the log above.
+    assert!(
+        medians.iter().all(|m| *m < 100.0),
+        "median solve times {medians:?} ms"
+    );
+}
