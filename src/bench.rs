@@ -148,8 +148,13 @@ pub fn bench_peer(robot: &LoadedRobot, scenario: &Scenario, steps: usize) -> Res
 }
 
 fn run_script(python: &Path, script: &Path, input: &str) -> Result<String, BenchError> {
+    // One control loop is one thread: keep NumPy's BLAS from spreading over (and spinning on)
+    // the other cores, as recede's own step does not either.
     let mut child = Command::new(python)
         .arg(script)
+        .env("OPENBLAS_NUM_THREADS", "1")
+        .env("OMP_NUM_THREADS", "1")
+        .env("MKL_NUM_THREADS", "1")
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())

@@ -9,8 +9,16 @@
 //! | [`robot`] | URDF models, registry, dynamics traits, the lesson's 1-DOF joint, trajectories, simulation |
 //! | [`pinocchio`] | the Pinocchio bridge (pyo3) |
 //!
-//! and holds the pieces behind the `recede` command: [`lesson`] (the lesson's example) and
-//! [`plot`] (PNG plots).
+//! and holds the pieces behind the `recede` command:
+//!
+//! | module | what |
+//! |---|---|
+//! | [`lesson`] | the lesson's 1-DOF example (`recede lesson`) |
+//! | [`setup`] | registry name or URDF path → urdf-rs model + Pinocchio model, checked to agree |
+//! | [`track`] | LTV MPC tracking in deviation form around a nominal, the plant, logs and summary (`recede track`) |
+//! | [`limits`] | URDF limits as QP constraints, fallbacks (`--constraints urdf`) |
+//! | [`bench`] | closed-loop timing and the Python peer baseline (`recede bench`) |
+//! | [`plot`] | PNG plots |
 pub use nalgebra;
 pub use recede_mpc as mpc;
 pub use recede_pinocchio as pinocchio;

@@ -21,6 +21,23 @@ pub struct Panel<'a> {
     pub series: Vec<Series<'a>>,
 }
 
+/// Font of axis descriptions and legends. plotters clips glyphs that reach left of their
+/// origin (the `j` of `panda_joint1` in a proportional font); a monospaced face has none.
+const LABEL_FONT: &str = "DejaVu Sans Mono";
+
+/// A tick label with as few digits as the value needs (`80`, `0.25`, `-1.5e-3`).
+fn tick(v: f64) -> String {
+    // Ticks through zero come out as ±1e-17 or so: rounding, not a value.
+    if v.abs() < 1e-12 {
+        return "0".into();
+    }
+    if v.abs() < 1e-3 || v.abs() >= 1e5 {
+        return format!("{v:.1e}");
+    }
+    let text = format!("{v:.4}");
+    text.trim_end_matches('0').trim_end_matches('.').to_string()
+}
+
 fn palette(i: usize) -> RGBColor {
     const COLORS: [RGBColor; 10] = [
         RGBColor(31, 119, 180),
@@ -105,7 +122,7 @@ pub fn time_series(
             .build_cartesian_2d(t0..t1, y0..y1)
             .map_err(boxed)?;
         let power_of_ten = |v: &f64| format!("1e{v:.0}");
-        let plain = |v: &f64| format!("{v:.3}");
+        let plain = |v: &f64| tick(*v);
         chart
             .configure_mesh()
             .x_desc("t [s]")
@@ -115,6 +132,7 @@ pub fn time_series(
             } else {
                 &plain
             })
+            .axis_desc_style((LABEL_FONT, 13))
             .light_line_style(RGBColor(235, 235, 235))
             .draw()
             .map_err(boxed)?;
@@ -142,7 +160,7 @@ pub fn time_series(
                 .configure_series_labels()
                 .background_style(WHITE.mix(0.85))
                 .border_style(BLACK.mix(0.3))
-                .label_font(("sans-serif", 12))
+                .label_font((LABEL_FONT, 12))
                 .position(SeriesLabelPosition::UpperRight)
                 .draw()
                 .map_err(boxed)?;

@@ -167,6 +167,13 @@ fn init_bridge() -> Result<Bridge, PinocchioError> {
         std::env::current_dir().ok(),
     );
     let venv = find_venv(&candidates)?;
+    // The bridge makes small calls from one control thread: BLAS worker threads would only
+    // spin on the other cores between calls. A value the user set is kept.
+    for var in ["OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"] {
+        if std::env::var_os(var).is_none() {
+            std::env::set_var(var, "1");
+        }
+    }
     Python::attach(|py| init_in_python(py, venv))
 }
 
