@@ -74,13 +74,13 @@ pub fn bench_solver(
     let nominal = reference_nominal(&robot.model, &mut model, &robot.home, &scenario)?;
     let (log, summary) = run_tracking(&robot.model, &robot.name, model, plant, nominal, &scenario, |_| {})?;
     // Step 0 builds the first window; the steady state is what a loop sees.
-    let part = |f: fn(&crate::track::StepTiming) -> f64| Percentiles::of(&log.timing[1..].iter().map(f).collect::<Vec<_>>()).median;
+    let part = |f: fn(&crate::track::StepTiming) -> f64| Percentiles::of(steady(&log.timing.iter().map(f).collect::<Vec<_>>())).median;
     Ok((
         BenchResult {
             solver: solver.name().to_string(),
             horizon: scenario.horizon,
             steps: summary.steps,
-            step_us: Percentiles::of(&log.step_us[1..]),
+            step_us: Percentiles::of(steady(&log.step_us)),
             linearize_us: part(|t| t.linearize_us),
             zoh_us: part(|t| t.zoh_us),
             build_us: part(|t| t.build_us),
@@ -89,6 +89,15 @@ pub fn bench_solver(
         },
         log.q,
     ))
+}
+
+/// Every step but the first (which builds the whole window), unless there is only one.
+fn steady(values: &[f64]) -> &[f64] {
+    if values.len() > 1 {
+        &values[1..]
+    } else {
+        values
+    }
 }
 
 /// The peer script's path.
@@ -123,22 +132,30 @@ pub fn bench_peer(robot: &LoadedRobot, scenario: &Scenario, steps: usize) -> Res
         "q_weights": w.position.iter().chain(&w.velocity).collect::<Vec<_>>(), "r_weights": w.torque,
         "q_nominal": rows(&nominal.q), "v_nominal": rows(&nominal.v), "tau_nominal": rows(&tau),
         "defects": rows(&defects), "x0_q": q0.as_slice(), "x0_v": nominal.v[0].as_slice(),
+        "theta_nominal": rows(&nominal.theta),
     });
     let output = run_script(&venv_python()?, &peer_script(), &input.to_string())?;
     let out: serde_json::Value = serde_json::from_str(&output).map_err(|e| BenchError::Peer(format!("unreadable output: {e}")))?;
-    let floats = |key: &str| -> Vec<f64> { out[key].as_array().map(|a| a.iter().filter_map(|x| x.as_f64()).collect()).unwrap_or_default() };
-    let median = |key: &str| Percentiles::of(&floats(key)[1..]).median;
-    let q: Vec<Vec<f64>> = out["q"].as_array().map(|a| a.iter().map(|r| r.as_array().map(|r| r.iter().filter_map(|x| x.as_f64()).collect()).unwrap_or_default()).collect()).unwrap_or_default();
+    let floats = |key: &str| -> Result<Vec<f64>, BenchError> {
+        out[key].as_array().map(|a| a.iter().filter_map(|x| x.as_f64()).collect()).ok_or_else(|| BenchError::Peer(format!("output has no `{key}`")))
+    };
+    let median = |key: &str| -> Result<f64, BenchError> { Ok(Percentiles::of(steady(&floats(key)?)).median) };
+    let q: Vec<Vec<f64>> = out["theta"]
+        .as_array()
+        .ok_or_else(|| BenchError::Peer("output has no `theta`".into()))?
+        .iter()
+        .map(|r| r.as_array().map(|r| r.iter().filter_map(|x| x.as_f64()).collect()).unwrap_or_default())
+        .collect();
     Ok((
         PeerResult {
             solver: "python-condensed".into(),
             horizon: scenario.horizon,
             steps,
-            step_us: Percentiles::of(&floats("step_us")[1..]),
-            linearize_us: median("linearize_us"),
-            zoh_us: median("zoh_us"),
-            build_us: median("build_us"),
-            solve_us: median("solve_us"),
+            step_us: Percentiles::of(steady(&floats("step_us")?)),
+            linearize_us: median("linearize_us")?,
+            zoh_us: median("zoh_us")?,
+            build_us: median("build_us")?,
+            solve_us: median("solve_us")?,
             ratio_to_condensed: None,
             ratio_to_riccati: None,
             max_trajectory_difference: None,

@@ -102,6 +102,7 @@ fn rows<S: serde::Serializer>(m: &DMatrix<f64>, s: S) -> Result<S::Ok, S::Error>
 
 /// Errors of the lesson example: bad settings, or a failure of the pieces it runs.
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum LessonError {
     #[error("{what} = {value}: {requirement}")]
     Setting {
@@ -159,6 +160,12 @@ impl LessonSettings {
                     requirement: "must be finite",
                 });
             }
+        }
+        if self.duration / self.ts > 1e7 {
+            return Err(LessonError::Setting { what: "duration", value: self.duration.to_string(), requirement: "must be at most 10^7 periods ts" });
+        }
+        if self.horizon > 2_000 {
+            return Err(LessonError::Setting { what: "horizon", value: self.horizon.to_string(), requirement: "must be at most 2000" });
         }
         if self.steps() == 0 {
             return Err(LessonError::Setting {

@@ -6,12 +6,13 @@
 //! ```text
 //! hard   −τ_max − τ*_j ≤ δu_i ≤ τ_max − τ*_j                          (effort)
 //! soft   θ_min − θ*_{j+1} − s ≤ δθ_{i+1} ≤ θ_max − θ*_{j+1} + s        (position)
-//! soft   −v_max − v*_{j+1} − s ≤ δv_{i+1} ≤ v_max − v*_{j+1} + s        (velocity)
+//! soft   −v̄ − v*_{j+1} − s ≤ δv_{i+1} ≤ v̄ − v*_{j+1} + s,  v̄ = (1 − m) v_max   (velocity)
 //! hard   |δu_0 − (u_{k−1} − τ*_k)| ≤ Δτ,  |δu_i − δu_{i−1}| ≤ Δτ       (torque rate, optional)
 //! ```
 //!
 //! with exact-penalty slacks `s ≥ 0` (see [`recede_mpc::constrained`]), so the QP is always
-//! feasible. The rate limit is exact on the applied move `u_k − u_{k−1}`; further down the
+//! feasible, and the margin `m` backs the velocity limit off for the model error (the
+//! reference itself is checked against `v̄`). The rate limit is exact on the applied move `u_k − u_{k−1}`; further down the
 //! horizon it bounds the feedback part, the nominal's own change `τ*_j − τ*_{j−1}` being
 //! `O(Ts)`.
 //!
@@ -42,8 +43,8 @@ pub struct JointBounds {
     pub effort: DVector<f64>,
     /// Largest change of each joint's torque between two periods (N·m), if limited.
     pub torque_rate: Option<DVector<f64>>,
-    /// Back-off of the soft position and velocity bounds, as a fraction of each limit
-    /// (position: of the half-range), for the model error the QP cannot see.
+    /// Back-off of the soft velocity bounds, as a fraction of each limit, for the model error
+    /// the QP cannot see (velocities react first to torque; positions integrate them).
     pub margin: f64,
 }
 
@@ -76,6 +77,8 @@ pub struct StepReport {
     pub slack_at: Option<(usize, bool, usize)>,
     /// QP solve time (µs).
     pub solve_us: f64,
+    /// QP data update time (µs).
+    pub update_us: f64,
 }
 
 /// The constrained controller state: the QP, its bounds buffers, the fallback and the LQR gain.
@@ -93,6 +96,11 @@ pub struct ConstrainedStep {
 impl ConstrainedStep {
     /// For `weights` over `horizon` stages, with `lqr` the fallback gain (nu × nx).
     pub fn new(nv: usize, horizon: usize, weights: &Weights, bounds: JointBounds, lqr: DMatrix<f64>, settings: QpSettings) -> Result<Self, MpcError> {
+        for (what, b) in [("lower", &bounds.lower), ("upper", &bounds.upper), ("velocity", &bounds.velocity), ("effort", &bounds.effort)] {
+            if b.len() != nv {
+                return Err(MpcError::DimensionMismatch { what, expected: (nv, 1), got: (b.len(), 1) });
+            }
+        }
         let qp = ConstrainedMpc::new(2 * nv, nv, horizon, weights, settings)?;
         let set = ConstraintSet {
             u_min: vec![DVector::zeros(nv); horizon],
@@ -124,17 +132,22 @@ impl ConstrainedStep {
         u: &mut DVector<f64>,
     ) -> StepReport {
         let (n, nv) = (self.horizon, self.nv);
+        if theta.len() < k + n + 1 || v.len() < k + n + 1 || tau.len() < k + n || dx.len() != 2 * nv || u.len() != nv {
+            // A nominal too short for this step: hold τ*_k when there is one.
+            if let Some(t) = tau.get(k).filter(|t| t.len() == u.len()) {
+                u.copy_from(t);
+            }
+            return StepReport { status: QpStatus::NumericalError, outcome: StepOutcome::ClampedLqr, active: 0, slack_max: 0.0, slack_at: None, solve_us: 0.0, update_us: 0.0 };
+        }
         let b = &self.bounds;
         let m_v = 1.0 - b.margin;
         for i in 0..n {
             let j = k + i;
             for m in 0..nv {
-                // Infinite half-ranges (continuous joints) stay infinite.
-                let back_off = if b.upper[m] > b.lower[m] && (b.upper[m] - b.lower[m]).is_finite() { 0.5 * b.margin * (b.upper[m] - b.lower[m]) } else { 0.0 };
                 self.set.u_min[i][m] = -b.effort[m] - tau[j][m];
                 self.set.u_max[i][m] = b.effort[m] - tau[j][m];
-                self.set.x_min[i][m] = b.lower[m] + back_off - theta[j + 1][m];
-                self.set.x_max[i][m] = b.upper[m] - back_off - theta[j + 1][m];
+                self.set.x_min[i][m] = b.lower[m] - theta[j + 1][m];
+                self.set.x_max[i][m] = b.upper[m] - theta[j + 1][m];
                 self.set.x_min[i][nv + m] = -m_v * b.velocity[m] - v[j + 1][m];
                 self.set.x_max[i][nv + m] = m_v * b.velocity[m] - v[j + 1][m];
             }
@@ -143,7 +156,10 @@ impl ConstrainedStep {
             (Some(_), Some(last)) => Some(last - &tau[k]),
             _ => None,
         };
-        let solution = self.qp.update(stages).and_then(|_| self.qp.solve(dx, None, &self.set));
+        let start = std::time::Instant::now();
+        let updated = self.qp.update(stages);
+        let update_us = start.elapsed().as_secs_f64() * 1e6;
+        let solution = updated.and_then(|_| self.qp.solve(dx, None, &self.set));
         let solution = solution.unwrap_or_else(|_| failed_solution(n, nv));
         let mut lqr_move = &self.lqr * dx;
         lqr_move.iter_mut().for_each(|x| if !x.is_finite() { *x = 0.0 });
@@ -162,6 +178,7 @@ impl ConstrainedStep {
             slack_max: solution.slack_max,
             slack_at,
             solve_us: solution.solve_time * 1e6,
+            update_us,
         }
     }
 }

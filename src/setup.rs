@@ -123,14 +123,16 @@ pub fn load(
                 limit_overrides: extra_overrides.to_vec(),
             };
             let model = RobotModel::from_urdf_file(path, &options)?;
+            // Zero when it leaves room to move (a tenth of the range on each side), else mid-range.
             let home = DVector::from_iterator(
                 model.dof(),
-                // Zero, or the nearest point of the position range when zero is outside it.
                 model.joints.iter().map(|j| {
-                    0.0f64.clamp(
-                        j.limits.lower.min(j.limits.upper),
-                        j.limits.upper.max(j.limits.lower),
-                    )
+                    let (lo, hi) = (j.limits.lower, j.limits.upper);
+                    if !(lo.is_finite() && hi.is_finite()) || (lo + 0.1 * (hi - lo) <= 0.0 && 0.0 <= hi - 0.1 * (hi - lo)) {
+                        0.0
+                    } else {
+                        0.5 * (lo + hi)
+                    }
                 }),
             );
             Ok(LoadedRobot {

@@ -212,7 +212,7 @@ impl<D: Dynamics> LtvTracker<D> {
                 message: "must be >= 1".into(),
             });
         }
-        if nominal.len() < horizon + 1 {
+        if nominal.len() <= horizon {
             return Err(TrackError::Setting {
                 what: "nominal",
                 message: format!(
@@ -424,6 +424,10 @@ impl<D: Dynamics> LtvTracker<D> {
                 ),
             });
         }
+        let (nq, nv) = (self.model.nq(), self.model.nv());
+        if x.len() != nq + nv || u.len() != nv {
+            return Err(TrackError::Setting { what: "state or input", message: format!("expected x of {} and u of {nv} entries, got {} and {}", nq + nv, x.len(), u.len()) });
+        }
         if self.open_loop {
             u.copy_from(&self.tau_star[k]);
             return Ok(());
@@ -438,6 +442,7 @@ impl<D: Dynamics> LtvTracker<D> {
         if let Some(constrained) = self.constrained.as_mut() {
             let report = constrained.step(k, self.stages.make_contiguous(), &self.dx, &self.nominal.theta, &self.nominal.v, &self.tau_star, u);
             self.timing.solve_us = report.solve_us;
+            self.timing.build_us = report.update_us;
             self.report = Some(report);
         } else {
             if k > 0 || self.relinearize_first {
@@ -708,6 +713,16 @@ impl Scenario {
                 return bad(what, format!("{v} must be finite and > 0"));
             }
         }
+        if self.duration / self.ts > MAX_STEPS as f64 {
+            return bad("duration", format!("{} s at Ts = {} s is more than {MAX_STEPS} steps", self.duration, self.ts));
+        }
+        if self.horizon > MAX_HORIZON {
+            return bad("horizon", format!("{} is more than {MAX_HORIZON} steps", self.horizon));
+        }
+        // Above the Nyquist frequency the sampled reference is meaningless.
+        if self.frequency > 0.5 / self.ts {
+            return bad("frequency", format!("{} Hz is above the Nyquist frequency 1/(2 Ts) = {} Hz", self.frequency, 0.5 / self.ts));
+        }
         let non_negative = [
             ("amplitude", self.amplitude),
             ("frequency", self.frequency),
@@ -783,6 +798,11 @@ impl Scenario {
     }
 }
 
+/// Largest number of control steps of one run.
+pub const MAX_STEPS: usize = 10_000_000;
+/// Largest horizon (the condensed problem holds `(N·nu)²` numbers).
+pub const MAX_HORIZON: usize = 2_000;
+
 /// Default weight on position deviation (per rad²).
 pub const DEFAULT_POSITION_WEIGHT: f64 = 1e4;
 /// Default weight on velocity deviation (per (rad/s)²).
@@ -808,16 +828,20 @@ pub fn reference_nominal(
             let a = &sine.amplitude;
             let path = recede_robot::MinimumJerk {
                 waypoints: vec![home.clone(), home + a, home - a, home.clone()],
-                segment_duration: if scenario.frequency > 0.0 {
-                    0.5 / scenario.frequency
-                } else {
-                    f64::INFINITY
-                },
+                // f = 0: no segment ever starts (the path rests at home).
+                segment_duration: if scenario.frequency > 0.0 { 0.5 / scenario.frequency } else { f64::INFINITY },
             };
             NominalTrajectory::sample(dynamics, &path, scenario.ts, nodes)?
         }
     };
-    if let Some(excess) = first_limit_excess(model, dynamics, &nominal)? {
+    // With limits in the QP the reference must stay inside the backed-off velocity limits too.
+    let mut checked = model.clone();
+    if scenario.constraints == ConstraintMode::Urdf {
+        for joint in &mut checked.joints {
+            joint.limits.velocity *= 1.0 - scenario.limit_margin;
+        }
+    }
+    if let Some(excess) = first_limit_excess(&checked, dynamics, &nominal)? {
         return Err(TrackError::Setting {
             what: "reference",
             message: format!(
@@ -968,7 +992,13 @@ pub fn run_tracking<M: Dynamics, P: Dynamics>(
     let dof = robot.dof();
     scenario.validate(dof)?;
     let steps = scenario.steps();
+    if (nominal.ts - scenario.ts).abs() > 1e-12 * scenario.ts {
+        return Err(TrackError::Setting { what: "nominal", message: format!("sampled at {} s but the scenario runs at Ts = {} s", nominal.ts, scenario.ts) });
+    }
     let mut tracker = LtvTracker::new(model, nominal, scenario)?;
+    if tracker.max_steps() < steps {
+        return Err(TrackError::Setting { what: "nominal", message: format!("covers {} steps with N = {}, the scenario needs {steps}", tracker.max_steps(), scenario.horizon) });
+    }
     if scenario.constraints == ConstraintMode::Urdf && !scenario.open_loop {
         let settings = QpSettings { max_iter: scenario.qp_max_iterations, time_limit: scenario.qp_time_limit, ..ConstrainedStep::default_settings() };
         tracker = tracker.with_constraints(JointBounds::from_model(robot, scenario.torque_rate, scenario.limit_margin), settings)?;
@@ -1055,6 +1085,11 @@ fn summarize(
     }
     for r in &mut rms {
         *r = (*r / settled.len().max(1) as f64).sqrt();
+    }
+    if settled.is_empty() {
+        // Nothing after the settling time: no figure (null in JSON), not a zero.
+        max_err = f64::NAN;
+        rms.iter_mut().for_each(|r| *r = f64::NAN);
     }
     let mut max_torque_ratio: f64 = 0.0;
     let mut violations: Vec<Violation> = Vec::new();

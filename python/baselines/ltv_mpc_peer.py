@@ -9,9 +9,9 @@ Reads a JSON object on stdin:
     {"urdf": path, "locked": [[name, value], ...], "ts": s, "horizon": N, "steps": K,
      "substeps": n, "q_weights": [...], "r_weights": [...],   # diagonals of Q (2nv) and R (nv)
      "q_nominal": [[...], ...], "v_nominal": [...], "tau_nominal": [...], "defects": [...],
-     "x0_q": [...], "x0_v": [...]}
+     "x0_q": [...], "x0_v": [...], "theta_nominal": [...]}
 and prints {"step_us": [...], "linearize_us", "zoh_us", "build_us", "solve_us": [...],
-"q": [[...], ...]} (the plant's configurations before each step).
+"theta": [[...], ...]} (the plant's joint coordinates θ*_k + q_k ⊖ q*_k before each step).
 """
 import json
 import sys
@@ -97,9 +97,10 @@ def main():
 
     q = np.array(cfg["x0_q"])
     v = np.array(cfg["x0_v"])
-    out = {"step_us": [], "linearize_us": [], "zoh_us": [], "build_us": [], "solve_us": [], "q": []}
+    theta_nom = np.array(cfg["theta_nominal"])
+    out = {"step_us": [], "linearize_us": [], "zoh_us": [], "build_us": [], "solve_us": [], "theta": []}
     for k in range(steps):
-        out["q"].append(q.tolist())
+        out["theta"].append((theta_nom[k] + pin.difference(model, q_nom[k], q)).tolist())
         t_start = time.perf_counter()
         lin_us = zoh_us = 0.0
         if k > 0:

@@ -72,6 +72,16 @@ pub fn parse_horizon(text: &str) -> Result<usize, String> {
     }
 }
 
+/// A whole number ≥ 1.
+pub fn parse_count(text: &str) -> Result<usize, String> {
+    let value: usize = text.trim().parse().map_err(|_| format!("`{text}` is not a whole number"))?;
+    if value >= 1 {
+        Ok(value)
+    } else {
+        Err("must be >= 1".to_string())
+    }
+}
+
 /// Exactly `n` finite numbers.
 pub fn parse_exact<const N: usize>(text: &str) -> Result<[f64; N], String> {
     let values = parse_list(text)?;

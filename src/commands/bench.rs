@@ -1,6 +1,6 @@
 //! `recede bench`: closed-loop step times per solver and horizon, optionally against the
 //! Python peer baseline in the same invocation.
-use super::args::{parse_horizon, parse_positive};
+use super::args::{parse_count, parse_horizon, parse_positive};
 use super::robot_args::RobotArgs;
 use anyhow::{Context, Result};
 use clap::Args;
@@ -32,7 +32,7 @@ pub struct BenchArgs {
     #[arg(long)]
     peer: bool,
     /// Steps of each peer run (the peer is slow).
-    #[arg(long, default_value = "300", value_parser = parse_horizon)]
+    #[arg(long, default_value = "300", value_parser = parse_count)]
     peer_steps: usize,
     /// Print one JSON object.
     #[arg(long)]
@@ -41,6 +41,9 @@ pub struct BenchArgs {
 
 pub fn run(args: BenchArgs) -> Result<()> {
     let robot = load(&args.robot.spec(), &[])?;
+    if (args.duration / args.ts).round() < 2.0 {
+        anyhow::bail!("--duration {} s is fewer than 2 periods of {} s: nothing to time after the first step", args.duration, args.ts);
+    }
     let dof = robot.model.dof();
     let mut results: Vec<BenchResult> = Vec::new();
     let mut peers: Vec<PeerResult> = Vec::new();
@@ -50,6 +53,8 @@ pub fn run(args: BenchArgs) -> Result<()> {
         s.horizon = horizon;
         s.duration = args.duration;
         s.constraints = args.constraints;
+        // As `recede track` does: with limits, the first stage from the measured state.
+        s.relinearize_first = args.constraints == ConstraintMode::Urdf;
         s.amplitude = robot.reference.amplitude;
         s.frequency = robot.reference.frequency;
         s.weights = TrackWeights::normalized(&robot.model, DEFAULT_POSITION_WEIGHT, DEFAULT_VELOCITY_WEIGHT, DEFAULT_TORQUE_WEIGHT);
@@ -83,6 +88,9 @@ pub fn run(args: BenchArgs) -> Result<()> {
             peer.ratio_to_condensed = ours(Solver::Condensed).map(|m| peer.step_us.median / m);
             peer.ratio_to_riccati = ours(Solver::Riccati).map(|m| peer.step_us.median / m);
             if let Some((_, q)) = trajectories.iter().find(|(s, _)| *s == Solver::Condensed) {
+                if q_peer.len() > q.len() || q_peer.iter().zip(q).any(|(a, b)| a.len() != b.len()) {
+                    anyhow::bail!("the peer's trajectory does not match recede's in size");
+                }
                 let diff = q_peer.iter().zip(q).flat_map(|(a, b)| a.iter().zip(b.iter()).map(|(x, y)| (x - y).abs())).fold(0.0, f64::max);
                 peer.max_trajectory_difference = Some(diff);
             }

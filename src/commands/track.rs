@@ -1,5 +1,5 @@
 //! `recede track`: closed-loop tracking of joint references on an arm.
-use super::args::{parse_finite, parse_horizon, parse_non_negative, parse_positive};
+use super::args::{parse_count, parse_finite, parse_horizon, parse_non_negative, parse_positive};
 use super::robot_args::RobotArgs;
 use anyhow::{Context, Result};
 use clap::Args;
@@ -62,9 +62,10 @@ pub struct TrackArgs {
     /// Leave the discrete defect d_k out of the prediction model.
     #[arg(long)]
     no_defect: bool,
-    /// Solver of the tracking problem: the lesson's condensed form, or the Riccati recursion.
-    #[arg(long, value_enum, default_value = "condensed")]
-    solver: Solver,
+    /// Solver of the unconstrained problem (--constraints none): the lesson's condensed form,
+    /// or the Riccati recursion. With limits the QP solves it.
+    #[arg(long, value_enum)]
+    solver: Option<Solver>,
     /// Limits in the optimization: `urdf` (a QP: effort hard, position and velocity soft) or
     /// `none` (the closed-form solvers; limits are only reported).
     #[arg(long, value_enum, default_value = "urdf")]
@@ -102,8 +103,11 @@ pub struct TrackArgs {
     #[arg(long, default_value_t = recede::track::DEFAULT_TORQUE_WEIGHT, value_parser = parse_positive)]
     w_torque: f64,
     /// RK4 steps per control period (plant and defect).
-    #[arg(long, default_value = "4", value_parser = parse_horizon)]
+    #[arg(long, default_value = "4", value_parser = parse_count)]
     substeps: usize,
+    /// Tracking errors are summarized over t ≥ this [s].
+    #[arg(long, default_value = "1.0", value_parser = parse_non_negative)]
+    settle_time: f64,
     /// Seed of the noise and random disturbance.
     #[arg(long, default_value = "1")]
     seed: u64,
@@ -173,7 +177,10 @@ pub fn run(args: TrackArgs) -> Result<()> {
         args.w_torque,
     );
     scenario.terminal = args.terminal;
-    scenario.solver = args.solver;
+    if args.solver.is_some() && args.constraints == ConstraintMode::Urdf {
+        eprintln!("note: --solver applies to --constraints none; with the URDF limits the QP (Clarabel) solves each step");
+    }
+    scenario.solver = args.solver.unwrap_or(Solver::Condensed);
     scenario.constraints = args.constraints;
     scenario.torque_rate = args.torque_rate;
     scenario.relinearize_first = match args.first_stage {
@@ -193,6 +200,7 @@ pub fn run(args: TrackArgs) -> Result<()> {
     scenario.mismatch = args.mismatch;
     scenario.payload = args.payload;
     scenario.seed = args.seed;
+    scenario.settle_time = args.settle_time;
     scenario.validate(dof)?;
 
     let mut model = pinocchio(&robot)?;
@@ -255,10 +263,11 @@ fn print_report(s: &TrackSummary, out: Option<&Path>) {
         if set.mismatch != 1.0 || set.payload > 0.0 { format!(", plant mass ×{} + {} kg payload", set.mismatch, set.payload) } else { String::new() },
         if set.open_loop { ", OPEN LOOP (τ* only)" } else if !set.use_defect { ", defect ignored" } else { "" },
     );
-    println!(
-        "  max tracking error (t ≥ {} s): {:.3e} rad",
-        set.settle_time, s.max_tracking_error_rad
-    );
+    if s.max_tracking_error_rad.is_nan() {
+        println!("  max tracking error: no step after t = {} s (see --settle-time)", set.settle_time);
+    } else {
+        println!("  max tracking error (t ≥ {} s): {:.3e} rad", set.settle_time, s.max_tracking_error_rad);
+    }
     println!(
         "  RMS tracking error per joint:  {}",
         s.rms_tracking_error_rad
