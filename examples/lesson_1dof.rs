@@ -25,12 +25,32 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     println!("K_N = {}K_∞ = {}", mpc.k_n(), dare.k);
 
     // §4: measure → reference → solve → apply the first move → advance.
-    let mut plant = LinearPlant::new(model.a.clone(), model.b.clone(), DVector::from_vec(vec![0.5, 0.0]))?;
-    let closed = RecedingHorizonLoop::new().run(&mut plant, &mut mpc, &ConstantReference::zeros(2), steps, |step| {
-        if step.k % 10 == 0 {
-            println!("t = {:.2} s  q = {:+.6}  q̇ = {:+.6}  u = {:+.6}", step.k as f64 * ts, step.x[0], step.x[1], step.u[0]);
-        }
-    })?;
-    println!("final state after {} steps: {}", closed.len(), closed.final_state.transpose());
+    let mut plant = LinearPlant::new(
+        model.a.clone(),
+        model.b.clone(),
+        DVector::from_vec(vec![0.5, 0.0]),
+    )?;
+    let closed = RecedingHorizonLoop::new().run(
+        &mut plant,
+        &mut mpc,
+        &ConstantReference::zeros(2),
+        steps,
+        |step| {
+            if step.k % 10 == 0 {
+                println!(
+                    "t = {:.2} s  q = {:+.6}  q̇ = {:+.6}  u = {:+.6}",
+                    step.k as f64 * ts,
+                    step.x[0],
+                    step.x[1],
+                    step.u[0]
+                );
+            }
+        },
+    )?;
+    println!(
+        "final state after {} steps: {}",
+        closed.len(),
+        closed.final_state.transpose()
+    );
     Ok(())
 }

@@ -72,9 +72,19 @@ pub fn bench_solver(
     let mut model = PinocchioModel::from_robot_model(&robot.urdf, &robot.model)?;
     let plant = model.with_mismatch(1.0, 0.0)?;
     let nominal = reference_nominal(&robot.model, &mut model, &robot.home, &scenario)?;
-    let (log, summary) = run_tracking(&robot.model, &robot.name, model, plant, nominal, &scenario, |_| {})?;
+    let (log, summary) = run_tracking(
+        &robot.model,
+        &robot.name,
+        model,
+        plant,
+        nominal,
+        &scenario,
+        |_| {},
+    )?;
     // Step 0 builds the first window; the steady state is what a loop sees.
-    let part = |f: fn(&crate::track::StepTiming) -> f64| Percentiles::of(steady(&log.timing.iter().map(f).collect::<Vec<_>>())).median;
+    let part = |f: fn(&crate::track::StepTiming) -> f64| {
+        Percentiles::of(steady(&log.timing.iter().map(f).collect::<Vec<_>>())).median
+    };
     Ok((
         BenchResult {
             solver: solver.name().to_string(),
@@ -102,7 +112,10 @@ fn steady(values: &[f64]) -> &[f64] {
 
 /// The peer script's path.
 pub fn peer_script() -> PathBuf {
-    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/python/baselines/ltv_mpc_peer.py"))
+    PathBuf::from(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/python/baselines/ltv_mpc_peer.py"
+    ))
 }
 
 /// The venv's Python interpreter (the same venv the bridge uses).
@@ -112,10 +125,22 @@ pub fn venv_python() -> Result<PathBuf, BenchError> {
 }
 
 /// Run the Python peer on the same scenario (condensed, P = Q as the peer writes it).
-pub fn bench_peer(robot: &LoadedRobot, scenario: &Scenario, steps: usize) -> Result<(PeerResult, Vec<Vec<f64>>), BenchError> {
+pub fn bench_peer(
+    robot: &LoadedRobot,
+    scenario: &Scenario,
+    steps: usize,
+) -> Result<(PeerResult, Vec<Vec<f64>>), BenchError> {
     let mut model = PinocchioModel::from_robot_model(&robot.urdf, &robot.model)?;
     let nominal = reference_nominal(&robot.model, &mut model, &robot.home, scenario)?;
-    let points: Vec<_> = (0..nominal.len()).map(|k| (nominal.q[k].clone(), nominal.v[k].clone(), nominal.a[k].clone())).collect();
+    let points: Vec<_> = (0..nominal.len())
+        .map(|k| {
+            (
+                nominal.q[k].clone(),
+                nominal.v[k].clone(),
+                nominal.a[k].clone(),
+            )
+        })
+        .collect();
     let tau = model.rnea_batch(&points)?;
     let defects = if scenario.use_defect {
         discrete_defects(&mut model, &nominal, &tau, scenario.substeps)?
@@ -135,16 +160,26 @@ pub fn bench_peer(robot: &LoadedRobot, scenario: &Scenario, steps: usize) -> Res
         "theta_nominal": rows(&nominal.theta),
     });
     let output = run_script(&venv_python()?, &peer_script(), &input.to_string())?;
-    let out: serde_json::Value = serde_json::from_str(&output).map_err(|e| BenchError::Peer(format!("unreadable output: {e}")))?;
+    let out: serde_json::Value = serde_json::from_str(&output)
+        .map_err(|e| BenchError::Peer(format!("unreadable output: {e}")))?;
     let floats = |key: &str| -> Result<Vec<f64>, BenchError> {
-        out[key].as_array().map(|a| a.iter().filter_map(|x| x.as_f64()).collect()).ok_or_else(|| BenchError::Peer(format!("output has no `{key}`")))
+        out[key]
+            .as_array()
+            .map(|a| a.iter().filter_map(|x| x.as_f64()).collect())
+            .ok_or_else(|| BenchError::Peer(format!("output has no `{key}`")))
     };
-    let median = |key: &str| -> Result<f64, BenchError> { Ok(Percentiles::of(steady(&floats(key)?)).median) };
+    let median = |key: &str| -> Result<f64, BenchError> {
+        Ok(Percentiles::of(steady(&floats(key)?)).median)
+    };
     let q: Vec<Vec<f64>> = out["theta"]
         .as_array()
         .ok_or_else(|| BenchError::Peer("output has no `theta`".into()))?
         .iter()
-        .map(|r| r.as_array().map(|r| r.iter().filter_map(|x| x.as_f64()).collect()).unwrap_or_default())
+        .map(|r| {
+            r.as_array()
+                .map(|r| r.iter().filter_map(|x| x.as_f64()).collect())
+                .unwrap_or_default()
+        })
         .collect();
     Ok((
         PeerResult {
@@ -178,11 +213,21 @@ fn run_script(python: &Path, script: &Path, input: &str) -> Result<String, Bench
         .spawn()
         .map_err(|e| BenchError::Peer(format!("cannot start {}: {e}", python.display())))?;
     if let Some(mut stdin) = child.stdin.take() {
-        stdin.write_all(input.as_bytes()).map_err(|e| BenchError::Peer(e.to_string()))?;
+        stdin
+            .write_all(input.as_bytes())
+            .map_err(|e| BenchError::Peer(e.to_string()))?;
     }
-    let out = child.wait_with_output().map_err(|e| BenchError::Peer(e.to_string()))?;
+    let out = child
+        .wait_with_output()
+        .map_err(|e| BenchError::Peer(e.to_string()))?;
     if !out.status.success() {
-        return Err(BenchError::Peer(String::from_utf8_lossy(&out.stderr).lines().last().unwrap_or("failed").to_string()));
+        return Err(BenchError::Peer(
+            String::from_utf8_lossy(&out.stderr)
+                .lines()
+                .last()
+                .unwrap_or("failed")
+                .to_string(),
+        ));
     }
     String::from_utf8(out.stdout).map_err(|e| BenchError::Peer(e.to_string()))
 }

@@ -162,10 +162,18 @@ impl LessonSettings {
             }
         }
         if self.duration / self.ts > 1e7 {
-            return Err(LessonError::Setting { what: "duration", value: self.duration.to_string(), requirement: "must be at most 10^7 periods ts" });
+            return Err(LessonError::Setting {
+                what: "duration",
+                value: self.duration.to_string(),
+                requirement: "must be at most 10^7 periods ts",
+            });
         }
         if self.horizon > 2_000 {
-            return Err(LessonError::Setting { what: "horizon", value: self.horizon.to_string(), requirement: "must be at most 2000" });
+            return Err(LessonError::Setting {
+                what: "horizon",
+                value: self.horizon.to_string(),
+                requirement: "must be at most 2000",
+            });
         }
         if self.steps() == 0 {
             return Err(LessonError::Setting {

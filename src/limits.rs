@@ -20,7 +20,10 @@
 //! result) the controller applies the previous plan shifted by one step, and once that is
 //! used up a clamped LQR move `τ* + clamp(K δx)`, `K` the LQR gain of the first stage.
 use nalgebra::{DMatrix, DVector};
-use recede_mpc::{ConstrainedMpc, ConstraintSet, Fallback, MpcError, QpFormulation, QpSettings, QpSolution, QpStatus, Stage, StepOutcome, Weights};
+use recede_mpc::{
+    ConstrainedMpc, ConstraintSet, Fallback, MpcError, QpFormulation, QpSettings, QpSolution,
+    QpStatus, Stage, StepOutcome, Weights,
+};
 use recede_robot::{JointKind, RobotModel};
 
 /// Which limits constrain the tracking QP.
@@ -52,10 +55,24 @@ impl JointBounds {
     /// The model's limits; continuous joints have no position bound.
     pub fn from_model(model: &RobotModel, torque_rate: Option<f64>, margin: f64) -> Self {
         let n = model.dof();
-        let pick = |f: &dyn Fn(&recede_robot::Joint) -> f64| DVector::from_iterator(n, model.joints.iter().map(f));
+        let pick = |f: &dyn Fn(&recede_robot::Joint) -> f64| {
+            DVector::from_iterator(n, model.joints.iter().map(f))
+        };
         Self {
-            lower: pick(&|j| if j.kind == JointKind::Continuous { f64::NEG_INFINITY } else { j.limits.lower }),
-            upper: pick(&|j| if j.kind == JointKind::Continuous { f64::INFINITY } else { j.limits.upper }),
+            lower: pick(&|j| {
+                if j.kind == JointKind::Continuous {
+                    f64::NEG_INFINITY
+                } else {
+                    j.limits.lower
+                }
+            }),
+            upper: pick(&|j| {
+                if j.kind == JointKind::Continuous {
+                    f64::INFINITY
+                } else {
+                    j.limits.upper
+                }
+            }),
             velocity: pick(&|j| j.limits.velocity),
             effort: pick(&|j| j.limits.effort),
             torque_rate: torque_rate.map(|r| DVector::from_element(n, r)),
@@ -95,10 +112,26 @@ pub struct ConstrainedStep {
 
 impl ConstrainedStep {
     /// For `weights` over `horizon` stages, with `lqr` the fallback gain (nu × nx).
-    pub fn new(nv: usize, horizon: usize, weights: &Weights, bounds: JointBounds, lqr: DMatrix<f64>, settings: QpSettings) -> Result<Self, MpcError> {
-        for (what, b) in [("lower", &bounds.lower), ("upper", &bounds.upper), ("velocity", &bounds.velocity), ("effort", &bounds.effort)] {
+    pub fn new(
+        nv: usize,
+        horizon: usize,
+        weights: &Weights,
+        bounds: JointBounds,
+        lqr: DMatrix<f64>,
+        settings: QpSettings,
+    ) -> Result<Self, MpcError> {
+        for (what, b) in [
+            ("lower", &bounds.lower),
+            ("upper", &bounds.upper),
+            ("velocity", &bounds.velocity),
+            ("effort", &bounds.effort),
+        ] {
             if b.len() != nv {
-                return Err(MpcError::DimensionMismatch { what, expected: (nv, 1), got: (b.len(), 1) });
+                return Err(MpcError::DimensionMismatch {
+                    what,
+                    expected: (nv, 1),
+                    got: (b.len(), 1),
+                });
             }
         }
         let qp = ConstrainedMpc::new(2 * nv, nv, horizon, weights, settings)?;
@@ -110,12 +143,24 @@ impl ConstrainedStep {
             du_max: bounds.torque_rate.clone(),
             u_prev: None,
         };
-        Ok(Self { qp, fallback: Fallback::new(nv, horizon)?, bounds, lqr, set, last_u: None, horizon, nv })
+        Ok(Self {
+            qp,
+            fallback: Fallback::new(nv, horizon)?,
+            bounds,
+            lqr,
+            set,
+            last_u: None,
+            horizon,
+            nv,
+        })
     }
 
     /// The default QP settings of tracking: the sparse formulation (faster at arm sizes).
     pub fn default_settings() -> QpSettings {
-        QpSettings { formulation: QpFormulation::Sparse, ..QpSettings::default() }
+        QpSettings {
+            formulation: QpFormulation::Sparse,
+            ..QpSettings::default()
+        }
     }
 
     /// The input of step `k` (`u = τ*_k + δu`) for deviation `dx`, and what happened.
@@ -132,12 +177,25 @@ impl ConstrainedStep {
         u: &mut DVector<f64>,
     ) -> StepReport {
         let (n, nv) = (self.horizon, self.nv);
-        if theta.len() < k + n + 1 || v.len() < k + n + 1 || tau.len() < k + n || dx.len() != 2 * nv || u.len() != nv {
+        if theta.len() < k + n + 1
+            || v.len() < k + n + 1
+            || tau.len() < k + n
+            || dx.len() != 2 * nv
+            || u.len() != nv
+        {
             // A nominal too short for this step: hold τ*_k when there is one.
             if let Some(t) = tau.get(k).filter(|t| t.len() == u.len()) {
                 u.copy_from(t);
             }
-            return StepReport { status: QpStatus::NumericalError, outcome: StepOutcome::ClampedLqr, active: 0, slack_max: 0.0, slack_at: None, solve_us: 0.0, update_us: 0.0 };
+            return StepReport {
+                status: QpStatus::NumericalError,
+                outcome: StepOutcome::ClampedLqr,
+                active: 0,
+                slack_max: 0.0,
+                slack_at: None,
+                solve_us: 0.0,
+                update_us: 0.0,
+            };
         }
         let b = &self.bounds;
         let m_v = 1.0 - b.margin;
@@ -162,15 +220,26 @@ impl ConstrainedStep {
         let solution = updated.and_then(|_| self.qp.solve(dx, None, &self.set));
         let solution = solution.unwrap_or_else(|_| failed_solution(n, nv));
         let mut lqr_move = &self.lqr * dx;
-        lqr_move.iter_mut().for_each(|x| if !x.is_finite() { *x = 0.0 });
-        let (outcome, du) = match self.fallback.choose(&solution, &lqr_move, &self.set.u_min[0], &self.set.u_max[0]) {
-            Ok(chosen) => chosen,
-            // Only a malformed box gets here; hold the nominal torque.
-            Err(_) => (StepOutcome::ClampedLqr, DVector::zeros(nv)),
-        };
+        lqr_move.iter_mut().for_each(|x| {
+            if !x.is_finite() {
+                *x = 0.0
+            }
+        });
+        let (outcome, du) =
+            match self
+                .fallback
+                .choose(&solution, &lqr_move, &self.set.u_min[0], &self.set.u_max[0])
+            {
+                Ok(chosen) => chosen,
+                // Only a malformed box gets here; hold the nominal torque.
+                Err(_) => (StepOutcome::ClampedLqr, DVector::zeros(nv)),
+            };
         u.copy_from(&(&tau[k] + du));
         self.last_u = Some(u.clone());
-        let slack_at = solution.slack_argmax.filter(|_| solution.slack_max > 0.0).map(|s| (s.component % nv, s.component >= nv, s.stage));
+        let slack_at = solution
+            .slack_argmax
+            .filter(|_| solution.slack_max > 0.0)
+            .map(|s| (s.component % nv, s.component >= nv, s.stage));
         StepReport {
             status: solution.status,
             outcome,

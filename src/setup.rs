@@ -128,7 +128,9 @@ pub fn load(
                 model.dof(),
                 model.joints.iter().map(|j| {
                     let (lo, hi) = (j.limits.lower, j.limits.upper);
-                    if !(lo.is_finite() && hi.is_finite()) || (lo + 0.1 * (hi - lo) <= 0.0 && 0.0 <= hi - 0.1 * (hi - lo)) {
+                    if !(lo.is_finite() && hi.is_finite())
+                        || (lo + 0.1 * (hi - lo) <= 0.0 && 0.0 <= hi - 0.1 * (hi - lo))
+                    {
                         0.0
                     } else {
                         0.5 * (lo + hi)

@@ -32,8 +32,8 @@ use std::time::Instant;
 
 pub use crate::lesson::Terminal;
 pub use crate::limits::ConstraintMode;
-use crate::limits::{outcome_name, status_name, ConstrainedStep, StepReport};
 pub use crate::limits::JointBounds;
+use crate::limits::{outcome_name, status_name, ConstrainedStep, StepReport};
 use recede_mpc::QpSettings;
 
 /// Per-joint weights of the tracking cost.
@@ -141,7 +141,7 @@ impl Solver {
 
 /// The solver state, built once and updated in place every step.
 enum Backend {
-    Condensed(CondensedMpc),
+    Condensed(Box<CondensedMpc>),
     Riccati(Box<RiccatiMpc>),
 }
 
@@ -160,7 +160,12 @@ impl Backend {
         }
     }
 
-    fn solve_into(&mut self, x: &DVector<f64>, reference: Option<&[DVector<f64>]>, u_star: &mut DVector<f64>) -> Result<(), MpcError> {
+    fn solve_into(
+        &mut self,
+        x: &DVector<f64>,
+        reference: Option<&[DVector<f64>]>,
+        u_star: &mut DVector<f64>,
+    ) -> Result<(), MpcError> {
         match self {
             Backend::Condensed(m) => m.solve_into(x, reference, u_star),
             Backend::Riccati(m) => m.solve_into(x, reference, u_star),
@@ -203,7 +208,11 @@ pub struct LtvTracker<D: Dynamics> {
 impl<D: Dynamics> LtvTracker<D> {
     /// A tracker of `nominal` (at least `horizon + 1` nodes) with the horizon, weights,
     /// terminal weight, solver, defect and open-loop settings of `scenario`.
-    pub fn new(mut model: D, nominal: NominalTrajectory, scenario: &Scenario) -> Result<Self, TrackError> {
+    pub fn new(
+        mut model: D,
+        nominal: NominalTrajectory,
+        scenario: &Scenario,
+    ) -> Result<Self, TrackError> {
         let (horizon, weights, substeps) = (scenario.horizon, &scenario.weights, scenario.substeps);
         let nv = model.nv();
         if horizon == 0 {
@@ -276,8 +285,14 @@ impl<D: Dynamics> LtvTracker<D> {
         };
         let weights = Weights::new(q, r, p)?;
         let mpc = match scenario.solver {
-            Solver::Condensed => Backend::Condensed(CondensedMpc::ltv(stages.make_contiguous(), &weights)?),
-            Solver::Riccati => Backend::Riccati(Box::new(RiccatiMpc::ltv(stages.make_contiguous(), &weights)?)),
+            Solver::Condensed => Backend::Condensed(Box::new(CondensedMpc::ltv(
+                stages.make_contiguous(),
+                &weights,
+            )?)),
+            Solver::Riccati => Backend::Riccati(Box::new(RiccatiMpc::ltv(
+                stages.make_contiguous(),
+                &weights,
+            )?)),
         };
         Ok(Self {
             model,
@@ -305,16 +320,35 @@ impl<D: Dynamics> LtvTracker<D> {
 
     /// Constrain the tracker by `bounds` (effort hard; position and velocity soft), solving
     /// the QP with `settings`; the fallback LQR gain is that of the first stage.
-    pub fn with_constraints(mut self, bounds: JointBounds, settings: QpSettings) -> Result<Self, TrackError> {
+    pub fn with_constraints(
+        mut self,
+        bounds: JointBounds,
+        settings: QpSettings,
+    ) -> Result<Self, TrackError> {
         let nv = self.model.nv();
-        for (what, b) in [("lower", &bounds.lower), ("upper", &bounds.upper), ("velocity", &bounds.velocity), ("effort", &bounds.effort)] {
+        for (what, b) in [
+            ("lower", &bounds.lower),
+            ("upper", &bounds.upper),
+            ("velocity", &bounds.velocity),
+            ("effort", &bounds.effort),
+        ] {
             if b.len() != nv {
-                return Err(TrackError::Setting { what: "bounds", message: format!("{what}: expected {nv} values, got {}", b.len()) });
+                return Err(TrackError::Setting {
+                    what: "bounds",
+                    message: format!("{what}: expected {nv} values, got {}", b.len()),
+                });
             }
         }
         let first = &self.stages[0];
         let lqr = solve_dare(&first.a, &first.b, &self.weights.q, &self.weights.r)?.k;
-        self.constrained = Some(ConstrainedStep::new(nv, self.mpc.horizon(), &self.weights, bounds, lqr, settings)?);
+        self.constrained = Some(ConstrainedStep::new(
+            nv,
+            self.mpc.horizon(),
+            &self.weights,
+            bounds,
+            lqr,
+            settings,
+        )?);
         Ok(self)
     }
 
@@ -330,9 +364,24 @@ impl<D: Dynamics> LtvTracker<D> {
         timing: &mut StepTiming,
     ) -> Result<Stage, TrackError> {
         let nv = model.nv();
-        let mut stage = Stage { a: DMatrix::zeros(2 * nv, 2 * nv), b: DMatrix::zeros(2 * nv, nv), d: DVector::zeros(2 * nv) };
+        let mut stage = Stage {
+            a: DMatrix::zeros(2 * nv, 2 * nv),
+            b: DMatrix::zeros(2 * nv, nv),
+            d: DVector::zeros(2 * nv),
+        };
         let mut scratch = DVector::zeros(2 * nv);
-        Self::fill_stage(model, zoh, zero_c, nominal, tau_star, defects, j, &mut stage, &mut scratch, timing)?;
+        Self::fill_stage(
+            model,
+            zoh,
+            zero_c,
+            nominal,
+            tau_star,
+            defects,
+            j,
+            &mut stage,
+            &mut scratch,
+            timing,
+        )?;
         Ok(stage)
     }
 
@@ -355,7 +404,15 @@ impl<D: Dynamics> LtvTracker<D> {
         let lin = model.linearize(&nominal.q[j], &nominal.v[j], &tau_star[j])?;
         let linearized = Instant::now();
         // c = f(x*, τ*) − ẋ* vanishes at the node (τ* = RNEA): its ZOH image is zero.
-        zoh.discretize_affine_into(&lin.ac, &lin.bc, zero_c, nominal.ts, &mut stage.a, &mut stage.b, scratch)?;
+        zoh.discretize_affine_into(
+            &lin.ac,
+            &lin.bc,
+            zero_c,
+            nominal.ts,
+            &mut stage.a,
+            &mut stage.b,
+            scratch,
+        )?;
         stage.d.copy_from(&defects[j]);
         timing.linearize_us += (linearized - start).as_secs_f64() * 1e6;
         timing.zoh_us += linearized.elapsed().as_secs_f64() * 1e6;
@@ -398,9 +455,23 @@ impl<D: Dynamics> LtvTracker<D> {
             let j = self.next_node + 1;
             // Reuse the buffers of the stage that leaves the horizon.
             let Some(mut stage) = self.stages.pop_front() else {
-                return Err(TrackError::Setting { what: "horizon", message: "empty stage window".into() });
+                return Err(TrackError::Setting {
+                    what: "horizon",
+                    message: "empty stage window".into(),
+                });
             };
-            let filled = Self::fill_stage(&mut self.model, &mut self.zoh, &self.zero_c, &self.nominal, &self.tau_star, &self.defects, j, &mut stage, &mut self.scratch, &mut self.timing);
+            let filled = Self::fill_stage(
+                &mut self.model,
+                &mut self.zoh,
+                &self.zero_c,
+                &self.nominal,
+                &self.tau_star,
+                &self.defects,
+                j,
+                &mut stage,
+                &mut self.scratch,
+                &mut self.timing,
+            );
             self.stages.push_back(stage);
             filled?;
             self.next_node = j;
@@ -426,7 +497,15 @@ impl<D: Dynamics> LtvTracker<D> {
         }
         let (nq, nv) = (self.model.nq(), self.model.nv());
         if x.len() != nq + nv || u.len() != nv {
-            return Err(TrackError::Setting { what: "state or input", message: format!("expected x of {} and u of {nv} entries, got {} and {}", nq + nv, x.len(), u.len()) });
+            return Err(TrackError::Setting {
+                what: "state or input",
+                message: format!(
+                    "expected x of {} and u of {nv} entries, got {} and {}",
+                    nq + nv,
+                    x.len(),
+                    u.len()
+                ),
+            });
         }
         if self.open_loop {
             u.copy_from(&self.tau_star[k]);
@@ -440,7 +519,15 @@ impl<D: Dynamics> LtvTracker<D> {
             self.measured_first_stage(k, x)?;
         }
         if let Some(constrained) = self.constrained.as_mut() {
-            let report = constrained.step(k, self.stages.make_contiguous(), &self.dx, &self.nominal.theta, &self.nominal.v, &self.tau_star, u);
+            let report = constrained.step(
+                k,
+                self.stages.make_contiguous(),
+                &self.dx,
+                &self.nominal.theta,
+                &self.nominal.v,
+                &self.tau_star,
+                u,
+            );
             self.timing.solve_us = report.solve_us;
             self.timing.build_us = report.update_us;
             self.report = Some(report);
@@ -471,13 +558,31 @@ impl<D: Dynamics> LtvTracker<D> {
         let v = x.rows(nq, nv).into_owned();
         let u_guess = &self.tau_star[k] + &self.last_du;
         let lin = self.model.linearize(&q, &v, &u_guess)?;
-        let (q1, v1) = rk4_step(&mut self.model, &q, &v, &u_guess, self.nominal.ts, self.substeps)?;
+        let (q1, v1) = rk4_step(
+            &mut self.model,
+            &q,
+            &v,
+            &u_guess,
+            self.nominal.ts,
+            self.substeps,
+        )?;
         let dq1 = self.model.difference(&self.nominal.q[k + 1], &q1)?;
         let linearized = Instant::now();
         let stage = &mut self.stages[0];
-        self.zoh.discretize_affine_into(&lin.ac, &lin.bc, &self.zero_c, self.nominal.ts, &mut stage.a, &mut stage.b, &mut self.scratch)?;
+        self.zoh.discretize_affine_into(
+            &lin.ac,
+            &lin.bc,
+            &self.zero_c,
+            self.nominal.ts,
+            &mut stage.a,
+            &mut stage.b,
+            &mut self.scratch,
+        )?;
         stage.d.rows_mut(0, nv).copy_from(&dq1);
-        stage.d.rows_mut(nv, nv).copy_from(&(v1 - &self.nominal.v[k + 1]));
+        stage
+            .d
+            .rows_mut(nv, nv)
+            .copy_from(&(v1 - &self.nominal.v[k + 1]));
         stage.d -= &stage.a * &self.dx + &stage.b * &self.last_du;
         self.timing.linearize_us += (linearized - start).as_secs_f64() * 1e6;
         self.timing.zoh_us += linearized.elapsed().as_secs_f64() * 1e6;
@@ -657,8 +762,23 @@ pub struct Scenario {
 }
 
 impl Scenario {
-    /// The default scenario of `recede track`: Ts = 5 ms, N = 20, a 0.3 rad, 0.5 Hz sinusoid on
-    /// every joint around home, 0.05 rad initial offset, 3 s.
+    /// The default scenario of `recede track` for `model`: [`Self::default_for`] with the
+    /// torque weights normalized by each joint's effort limit ([`TrackWeights::normalized`]).
+    pub fn for_robot(model: &recede_robot::RobotModel) -> Self {
+        let mut scenario = Self::default_for(model.dof());
+        scenario.weights = TrackWeights::normalized(
+            model,
+            DEFAULT_POSITION_WEIGHT,
+            DEFAULT_VELOCITY_WEIGHT,
+            DEFAULT_TORQUE_WEIGHT,
+        );
+        scenario
+    }
+
+    /// The default scenario of `recede track` for `dof` joints: Ts = 5 ms, N = 20, a 0.3 rad,
+    /// 0.5 Hz sinusoid on every joint around home, 0.05 rad initial offset, 3 s, URDF limits in
+    /// a QP. Without a model the torque weight is the same on every joint (that of an 87 N·m
+    /// joint); [`Self::for_robot`] normalizes it per joint.
     pub fn default_for(dof: usize) -> Self {
         Self {
             ts: 0.005,
@@ -714,14 +834,30 @@ impl Scenario {
             }
         }
         if self.duration / self.ts > MAX_STEPS as f64 {
-            return bad("duration", format!("{} s at Ts = {} s is more than {MAX_STEPS} steps", self.duration, self.ts));
+            return bad(
+                "duration",
+                format!(
+                    "{} s at Ts = {} s is more than {MAX_STEPS} steps",
+                    self.duration, self.ts
+                ),
+            );
         }
         if self.horizon > MAX_HORIZON {
-            return bad("horizon", format!("{} is more than {MAX_HORIZON} steps", self.horizon));
+            return bad(
+                "horizon",
+                format!("{} is more than {MAX_HORIZON} steps", self.horizon),
+            );
         }
         // Above the Nyquist frequency the sampled reference is meaningless.
         if self.frequency > 0.5 / self.ts {
-            return bad("frequency", format!("{} Hz is above the Nyquist frequency 1/(2 Ts) = {} Hz", self.frequency, 0.5 / self.ts));
+            return bad(
+                "frequency",
+                format!(
+                    "{} Hz is above the Nyquist frequency 1/(2 Ts) = {} Hz",
+                    self.frequency,
+                    0.5 / self.ts
+                ),
+            );
         }
         let non_negative = [
             ("amplitude", self.amplitude),
@@ -745,18 +881,27 @@ impl Scenario {
             return bad("horizon", "must be >= 1".into());
         }
         if !(self.limit_margin.is_finite() && (0.0..0.5).contains(&self.limit_margin)) {
-            return bad("limit margin", format!("{} must be in [0, 0.5)", self.limit_margin));
+            return bad(
+                "limit margin",
+                format!("{} must be in [0, 0.5)", self.limit_margin),
+            );
         }
         if let Some(rate) = self.torque_rate {
             if !(rate.is_finite() && rate > 0.0) {
-                return bad("torque rate", format!("{rate} must be finite and > 0 (N·m per period)"));
+                return bad(
+                    "torque rate",
+                    format!("{rate} must be finite and > 0 (N·m per period)"),
+                );
             }
         }
         if self.qp_max_iterations == 0 {
             return bad("QP iterations", "must be >= 1".into());
         }
-        if !(self.qp_time_limit > 0.0) {
-            return bad("QP time limit", format!("{} must be > 0 s", self.qp_time_limit));
+        if self.qp_time_limit.is_nan() || self.qp_time_limit <= 0.0 {
+            return bad(
+                "QP time limit",
+                format!("{} must be > 0 s", self.qp_time_limit),
+            );
         }
         if self.substeps == 0 {
             return bad("substeps", "must be >= 1".into());
@@ -829,7 +974,11 @@ pub fn reference_nominal(
             let path = recede_robot::MinimumJerk {
                 waypoints: vec![home.clone(), home + a, home - a, home.clone()],
                 // f = 0: no segment ever starts (the path rests at home).
-                segment_duration: if scenario.frequency > 0.0 { 0.5 / scenario.frequency } else { f64::INFINITY },
+                segment_duration: if scenario.frequency > 0.0 {
+                    0.5 / scenario.frequency
+                } else {
+                    f64::INFINITY
+                },
             };
             NominalTrajectory::sample(dynamics, &path, scenario.ts, nodes)?
         }
@@ -993,15 +1142,35 @@ pub fn run_tracking<M: Dynamics, P: Dynamics>(
     scenario.validate(dof)?;
     let steps = scenario.steps();
     if (nominal.ts - scenario.ts).abs() > 1e-12 * scenario.ts {
-        return Err(TrackError::Setting { what: "nominal", message: format!("sampled at {} s but the scenario runs at Ts = {} s", nominal.ts, scenario.ts) });
+        return Err(TrackError::Setting {
+            what: "nominal",
+            message: format!(
+                "sampled at {} s but the scenario runs at Ts = {} s",
+                nominal.ts, scenario.ts
+            ),
+        });
     }
     let mut tracker = LtvTracker::new(model, nominal, scenario)?;
     if tracker.max_steps() < steps {
-        return Err(TrackError::Setting { what: "nominal", message: format!("covers {} steps with N = {}, the scenario needs {steps}", tracker.max_steps(), scenario.horizon) });
+        return Err(TrackError::Setting {
+            what: "nominal",
+            message: format!(
+                "covers {} steps with N = {}, the scenario needs {steps}",
+                tracker.max_steps(),
+                scenario.horizon
+            ),
+        });
     }
     if scenario.constraints == ConstraintMode::Urdf && !scenario.open_loop {
-        let settings = QpSettings { max_iter: scenario.qp_max_iterations, time_limit: scenario.qp_time_limit, ..ConstrainedStep::default_settings() };
-        tracker = tracker.with_constraints(JointBounds::from_model(robot, scenario.torque_rate, scenario.limit_margin), settings)?;
+        let settings = QpSettings {
+            max_iter: scenario.qp_max_iterations,
+            time_limit: scenario.qp_time_limit,
+            ..ConstrainedStep::default_settings()
+        };
+        tracker = tracker.with_constraints(
+            JointBounds::from_model(robot, scenario.torque_rate, scenario.limit_margin),
+            settings,
+        )?;
     }
     let nominal = tracker.nominal().clone();
     let offset = DVector::from_element(dof, scenario.offset);
@@ -1126,14 +1295,17 @@ fn summarize(
             }
         }
     }
-    let part = |f: fn(&StepTiming) -> f64| Percentiles::of(&log.timing.iter().map(f).collect::<Vec<_>>());
+    let part =
+        |f: fn(&StepTiming) -> f64| Percentiles::of(&log.timing.iter().map(f).collect::<Vec<_>>());
     let mut qp_status = std::collections::BTreeMap::new();
     let mut applied = std::collections::BTreeMap::new();
     let mut soft_limit_slack: Vec<SoftViolation> = Vec::new();
     let (mut constraint_active_steps, mut fallback_count) = (0, 0);
     for (k, report) in log.reports.iter().enumerate() {
         let Some(r) = report else { continue };
-        *qp_status.entry(status_name(r.status).to_string()).or_insert(0) += 1;
+        *qp_status
+            .entry(status_name(r.status).to_string())
+            .or_insert(0) += 1;
         let outcome = outcome_name(r.outcome);
         *applied.entry(outcome.to_string()).or_insert(0) += 1;
         if matches!(outcome, "shifted_plan" | "clamped_lqr") {
@@ -1146,8 +1318,17 @@ fn summarize(
         if let Some((joint, velocity, stage)) = r.slack_at.filter(|_| r.slack_max > 1e-6) {
             let kind = if velocity { "velocity" } else { "position" };
             let name = &robot.joints[joint].name;
-            if !soft_limit_slack.iter().any(|v| &v.joint == name && v.kind == kind) {
-                soft_limit_slack.push(SoftViolation { joint: name.clone(), kind: kind.into(), step: k, stage: stage + 1, slack: r.slack_max });
+            if !soft_limit_slack
+                .iter()
+                .any(|v| &v.joint == name && v.kind == kind)
+            {
+                soft_limit_slack.push(SoftViolation {
+                    joint: name.clone(),
+                    kind: kind.into(),
+                    step: k,
+                    stage: stage + 1,
+                    slack: r.slack_max,
+                });
             }
         }
     }

@@ -14,7 +14,8 @@ use recede::setup::{load, pinocchio, RobotSpec};
 fn urdf_rs_and_pinocchio_agree_on_joints_for_every_registry_robot() {
     let registry = Registry::builtin().unwrap();
     for entry in registry.robots() {
-        let robot = load(&RobotSpec::Named(entry.name.clone()), &[]).unwrap_or_else(|e| panic!("{}: {e}", entry.name));
+        let robot = load(&RobotSpec::Named(entry.name.clone()), &[])
+            .unwrap_or_else(|e| panic!("{}: {e}", entry.name));
         let model = pinocchio(&robot).unwrap_or_else(|e| panic!("{}: {e}", entry.name));
         let ours: Vec<&str> = robot.model.joint_names();
         let theirs: Vec<&str> = model.joint_names().iter().map(String::as_str).collect();
@@ -31,23 +32,40 @@ fn planar_two_link_matches_its_closed_form() {
     let mut closed = PlanarTwoLink::default();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
     for _ in 0..50 {
-        let mut draw = |scale: f64| DVector::from_fn(2, |_, _| scale * (2.0 * rng.random::<f64>() - 1.0));
+        let mut draw =
+            |scale: f64| DVector::from_fn(2, |_, _| scale * (2.0 * rng.random::<f64>() - 1.0));
         let (q, v, tau) = (draw(3.0), draw(4.0), draw(20.0));
         // Same formulas evaluated two ways: agreement to rounding, 1e-12 on O(10) quantities.
         let tol = 1e-12;
         assert!((bridge.mass_matrix(&q).unwrap() - closed.mass_matrix(&q).unwrap()).amax() < tol);
         assert!((bridge.coriolis(&q, &v).unwrap() - closed.coriolis(&q, &v).unwrap()).amax() < tol);
         assert!((bridge.gravity(&q).unwrap() - closed.gravity(&q).unwrap()).amax() < tol * 30.0);
-        let (lb, lc) = (bridge.linearize(&q, &v, &tau).unwrap(), closed.linearize(&q, &v, &tau).unwrap());
+        let (lb, lc) = (
+            bridge.linearize(&q, &v, &tau).unwrap(),
+            closed.linearize(&q, &v, &tau).unwrap(),
+        );
         // Derivatives pass through M⁻¹ (condition number ~50 here): 1e-10.
-        assert!((&lb.ac - &lc.ac).amax() < 1e-10, "Ac differs by {}", (&lb.ac - &lc.ac).amax());
+        assert!(
+            (&lb.ac - &lc.ac).amax() < 1e-10,
+            "Ac differs by {}",
+            (&lb.ac - &lc.ac).amax()
+        );
         assert!((&lb.bc - &lc.bc).amax() < 1e-12);
     }
 }
 
-fn panda_nominal(dynamics: &dyn Dynamics, home: &DVector<f64>, ts: f64, duration: f64) -> NominalTrajectory {
+fn panda_nominal(
+    dynamics: &dyn Dynamics,
+    home: &DVector<f64>,
+    ts: f64,
+    duration: f64,
+) -> NominalTrajectory {
     let n = home.len();
-    let path = Sinusoid { center: home.clone(), amplitude: DVector::from_element(n, 0.3), frequency: DVector::from_fn(n, |i, _| 0.4 + 0.1 * i as f64) };
+    let path = Sinusoid {
+        center: home.clone(),
+        amplitude: DVector::from_element(n, 0.3),
+        frequency: DVector::from_fn(n, |i, _| 0.4 + 0.1 * i as f64),
+    };
     NominalTrajectory::sample(dynamics, &path, ts, (duration / ts).round() as usize + 1).unwrap()
 }
 
@@ -79,11 +97,15 @@ fn panda_affine_model_predicts_the_nonlinear_step_to_second_order() {
         let stage = &lin.stages[k];
         let mut error = |eps: f64| {
             let (dx, du) = (&dx_dir * eps, &du_dir * eps);
-            let q = model.integrate(&nominal.q[k], &dx.rows(0, nv).into_owned()).unwrap();
+            let q = model
+                .integrate(&nominal.q[k], &dx.rows(0, nv).into_owned())
+                .unwrap();
             let v = &nominal.v[k] + dx.rows(nv, nv);
             let (q1, v1) = rk4_step(&mut model, &q, &v, &(&lin.tau[k] + &du), ts, 4).unwrap();
             let mut actual = DVector::zeros(2 * nv);
-            actual.rows_mut(0, nv).copy_from(&model.difference(&nominal.q[k + 1], &q1).unwrap());
+            actual
+                .rows_mut(0, nv)
+                .copy_from(&model.difference(&nominal.q[k + 1], &q1).unwrap());
             actual.rows_mut(nv, nv).copy_from(&(v1 - &nominal.v[k + 1]));
             actual - (&stage.a * &dx + &stage.b * &du + &stage.d)
         };
@@ -91,10 +113,17 @@ fn panda_affine_model_predicts_the_nonlinear_step_to_second_order() {
         // crates/robot/tests/linearization.rs): remove it, the rest is second order.
         let first = error(1e-6) / 1e-6;
         let step_size = (&stage.a * &dx_dir).amax();
-        assert!(first.amax() < 1e-2 * step_size, "stage {k}: first-order error {:e}", first.amax());
+        assert!(
+            first.amax() < 1e-2 * step_size,
+            "stage {k}: first-order error {:e}",
+            first.amax()
+        );
         let mut remainder = |eps: f64| (error(eps) - &first * eps).amax();
         let (r1, r2, r3) = (remainder(2e-2), remainder(1e-2), remainder(5e-3));
-        assert!(r1 / r2 > 3.0 && r2 / r3 > 3.0, "stage {k}: {r1:e} {r2:e} {r3:e}");
+        assert!(
+            r1 / r2 > 3.0 && r2 / r3 > 3.0,
+            "stage {k}: {r1:e} {r2:e} {r3:e}"
+        );
     }
 }
 
@@ -102,9 +131,28 @@ fn panda_affine_model_predicts_the_nonlinear_step_to_second_order() {
 fn cli_robots_lists_every_robot_with_its_dof() {
     let (ok, stdout, stderr) = recede(&["robots"]);
     assert!(ok, "{stderr}");
-    for (name, dof) in [("panda", 7), ("ur3", 6), ("ur5", 6), ("ur10", 6), ("z1", 6), ("xarm7", 7), ("kinova", 6), ("talos_arm", 6), ("double_pendulum", 2), ("joint_1dof", 1), ("planar_2link", 2)] {
-        let line = stdout.lines().find(|l| l.split_whitespace().next() == Some(name)).unwrap_or_else(|| panic!("{name} missing:\n{stdout}"));
-        assert_eq!(line.split_whitespace().nth(1), Some(dof.to_string().as_str()), "{line}");
+    for (name, dof) in [
+        ("panda", 7),
+        ("ur3", 6),
+        ("ur5", 6),
+        ("ur10", 6),
+        ("z1", 6),
+        ("xarm7", 7),
+        ("kinova", 6),
+        ("talos_arm", 6),
+        ("double_pendulum", 2),
+        ("joint_1dof", 1),
+        ("planar_2link", 2),
+    ] {
+        let line = stdout
+            .lines()
+            .find(|l| l.split_whitespace().next() == Some(name))
+            .unwrap_or_else(|| panic!("{name} missing:\n{stdout}"));
+        assert_eq!(
+            line.split_whitespace().nth(1),
+            Some(dof.to_string().as_str()),
+            "{line}"
+        );
         assert!(line.contains(".urdf"), "{line}");
     }
     assert!(!stdout.contains("error:"), "{stdout}");
@@ -123,21 +171,43 @@ fn cli_linearize_prints_the_matrices() {
     // Discrete A of a mechanical system over 5 ms: close to [[I, Ts I], [0, I]].
     assert!((out["A"][0][6].as_f64().unwrap() - 0.005).abs() < 1e-4);
 
-    let (ok, stdout, _) = recede(&["linearize", "--robot", "planar_2link", "--q", "0.3,-0.2", "--v", "1,0", "--tau", "0,1", "--json"]);
+    let (ok, stdout, _) = recede(&[
+        "linearize",
+        "--robot",
+        "planar_2link",
+        "--q",
+        "0.3,-0.2",
+        "--v",
+        "1,0",
+        "--tau",
+        "0,1",
+        "--json",
+    ]);
     assert!(ok);
     let out: serde_json::Value = serde_json::from_str(&stdout).unwrap();
     let mut closed = PlanarTwoLink::default();
-    let m = closed.mass_matrix(&DVector::from_vec(vec![0.3, -0.2])).unwrap();
+    let m = closed
+        .mass_matrix(&DVector::from_vec(vec![0.3, -0.2]))
+        .unwrap();
     assert!((out["M"][0][1].as_f64().unwrap() - m[(0, 1)]).abs() < 1e-12);
 }
 
 #[test]
 fn cli_linearize_rejects_bad_input() {
     for (args, needle) in [
-        (vec!["linearize", "--robot", "panda", "--q", "0,0,0"], "one value per DOF"),
-        (vec!["linearize", "--robot", "panda", "--v", "0,0,0,0,0,0,nan"], "not finite"),
+        (
+            vec!["linearize", "--robot", "panda", "--q", "0,0,0"],
+            "one value per DOF",
+        ),
+        (
+            vec!["linearize", "--robot", "panda", "--v", "0,0,0,0,0,0,nan"],
+            "not finite",
+        ),
         (vec!["linearize", "--robot", "pandaa"], "panda"),
-        (vec!["linearize", "--urdf", "/nonexistent/arm.urdf"], "/nonexistent/arm.urdf"),
+        (
+            vec!["linearize", "--urdf", "/nonexistent/arm.urdf"],
+            "/nonexistent/arm.urdf",
+        ),
         (vec!["linearize", "--robot", "panda", "--ts", "0"], "> 0"),
     ] {
         let (ok, _, stderr) = recede(&args);
@@ -153,5 +223,8 @@ fn cli_degenerate_limits_by_path_warn_with_joint_names() {
     let path = data.join("double_pendulum_description/urdf/double_pendulum.urdf");
     let (ok, _, stderr) = recede(&["linearize", "--urdf", path.to_str().unwrap()]);
     assert!(ok, "{stderr}");
-    assert!(stderr.contains("warning") && stderr.contains("joint1") && stderr.contains("joint2"), "{stderr}");
+    assert!(
+        stderr.contains("warning") && stderr.contains("joint1") && stderr.contains("joint2"),
+        "{stderr}"
+    );
 }

@@ -3,18 +3,28 @@ mod common;
 
 use common::recede;
 use recede::setup::{load, pinocchio, RobotSpec};
-use recede::track::{reference_nominal, run_tracking, ConstraintMode, Scenario, TrackLog, TrackSummary, TrackWeights, DEFAULT_POSITION_WEIGHT, DEFAULT_TORQUE_WEIGHT, DEFAULT_VELOCITY_WEIGHT};
+use recede::track::{
+    reference_nominal, run_tracking, ConstraintMode, Scenario, TrackLog, TrackSummary,
+};
 use serde_json::Value;
 
 fn panda(configure: impl FnOnce(&mut Scenario)) -> (TrackLog, TrackSummary) {
     let robot = load(&RobotSpec::Named("panda".into()), &[]).unwrap();
     let mut model = pinocchio(&robot).unwrap();
     let plant = model.with_mismatch(1.0, 0.0).unwrap();
-    let mut scenario = Scenario::default_for(7);
-    scenario.weights = TrackWeights::normalized(&robot.model, DEFAULT_POSITION_WEIGHT, DEFAULT_VELOCITY_WEIGHT, DEFAULT_TORQUE_WEIGHT);
+    let mut scenario = Scenario::for_robot(&robot.model);
     configure(&mut scenario);
     let nominal = reference_nominal(&robot.model, &mut model, &robot.home, &scenario).unwrap();
-    run_tracking(&robot.model, &robot.name, model, plant, nominal, &scenario, |_| {}).unwrap()
+    run_tracking(
+        &robot.model,
+        &robot.name,
+        model,
+        plant,
+        nominal,
+        &scenario,
+        |_| {},
+    )
+    .unwrap()
 }
 
 #[test]
@@ -47,26 +57,53 @@ fn track_json(args: &[&str]) -> Value {
 
 #[test]
 fn saturating_offset_respects_every_limit_and_recovers() {
-    let unconstrained = track_json(&["--offset", "0.3", "--constraints", "none", "--duration", "0.2"]);
+    let unconstrained = track_json(&[
+        "--offset",
+        "0.3",
+        "--constraints",
+        "none",
+        "--duration",
+        "0.2",
+    ]);
     // Without limits the controller asks for several times the 87 N·m of the big joints.
-    assert!(unconstrained["max_torque_ratio"].as_f64().unwrap() > 2.5, "{}", unconstrained["max_torque_ratio"]);
+    assert!(
+        unconstrained["max_torque_ratio"].as_f64().unwrap() > 2.5,
+        "{}",
+        unconstrained["max_torque_ratio"]
+    );
 
     let s = track_json(&["--offset", "0.3"]);
-    assert!(s["max_torque_ratio"].as_f64().unwrap() <= 1.0 + 1e-9, "{}", s["max_torque_ratio"]);
+    assert!(
+        s["max_torque_ratio"].as_f64().unwrap() <= 1.0 + 1e-9,
+        "{}",
+        s["max_torque_ratio"]
+    );
     assert!(s["constraint_active_steps"].as_u64().unwrap() > 0);
     assert_eq!(s["limits_violated"], false, "{}", s["violations"]);
     assert_eq!(s["fallback_count"], 0);
     // Once the offset is worked off, tracking is as good as without saturation.
-    assert!(s["max_tracking_error_rad"].as_f64().unwrap() <= 3e-5, "{}", s["max_tracking_error_rad"]);
+    assert!(
+        s["max_tracking_error_rad"].as_f64().unwrap() <= 3e-5,
+        "{}",
+        s["max_tracking_error_rad"]
+    );
 }
 
 #[test]
 fn start_outside_the_position_limits_stays_feasible_and_is_named() {
     // −0.8 rad puts panda_joint4 at −3.156, beyond its lower limit −3.072.
     let s = track_json(&["--offset", "-0.8", "--duration", "0.5"]);
-    assert_eq!(s["qp_status"]["solved"].as_u64(), Some(100), "{}", s["qp_status"]);
+    assert_eq!(
+        s["qp_status"]["solved"].as_u64(),
+        Some(100),
+        "{}",
+        s["qp_status"]
+    );
     let slack = s["soft_limit_slack"].as_array().unwrap();
-    let joint4 = slack.iter().find(|v| v["joint"] == "panda_joint4" && v["kind"] == "position").unwrap_or_else(|| panic!("{slack:?}"));
+    let joint4 = slack
+        .iter()
+        .find(|v| v["joint"] == "panda_joint4" && v["kind"] == "position")
+        .unwrap_or_else(|| panic!("{slack:?}"));
     assert_eq!(joint4["step"], 0);
     assert!(joint4["slack"].as_f64().unwrap() > 0.05);
 }
@@ -78,13 +115,31 @@ fn failed_solves_fall_back_and_never_fail_the_next_step() {
         s.duration = 0.5;
         s.qp_max_iterations = 2;
     });
-    assert!(summary.qp_status.get("max_iterations").copied().unwrap_or(0) > 0, "{:?}", summary.qp_status);
+    assert!(
+        summary
+            .qp_status
+            .get("max_iterations")
+            .copied()
+            .unwrap_or(0)
+            > 0,
+        "{:?}",
+        summary.qp_status
+    );
     assert!(summary.fallback_count > 0);
-    assert!(summary.applied.contains_key("clamped_lqr") || summary.applied.contains_key("shifted_plan"), "{:?}", summary.applied);
+    assert!(
+        summary.applied.contains_key("clamped_lqr") || summary.applied.contains_key("shifted_plan"),
+        "{:?}",
+        summary.applied
+    );
     let robot = load(&RobotSpec::Named("panda".into()), &[]).unwrap();
     for u in &log.u {
         for (i, joint) in robot.model.joints.iter().enumerate() {
-            assert!(u[i].is_finite() && u[i].abs() <= joint.limits.effort + 1e-9, "{} = {}", joint.name, u[i]);
+            assert!(
+                u[i].is_finite() && u[i].abs() <= joint.limits.effort + 1e-9,
+                "{} = {}",
+                joint.name,
+                u[i]
+            );
         }
     }
     assert_eq!(log.u.len(), 100);
@@ -92,10 +147,32 @@ fn failed_solves_fall_back_and_never_fail_the_next_step() {
 
 #[test]
 fn cli_overrides_a_joint_limit() {
-    let s = track_json(&["--limit", "panda_joint1:effort=40", "--offset", "0.3", "--duration", "0.2"]);
+    let s = track_json(&[
+        "--limit",
+        "panda_joint1:effort=40",
+        "--offset",
+        "0.3",
+        "--duration",
+        "0.2",
+    ]);
     assert!(s["max_torque_ratio"].as_f64().unwrap() <= 1.0 + 1e-9);
-    let (ok, _, stderr) = recede(&["track", "--robot", "panda", "--limit", "panda_joint9:effort=40"]);
+    let (ok, _, stderr) = recede(&[
+        "track",
+        "--robot",
+        "panda",
+        "--limit",
+        "panda_joint9:effort=40",
+    ]);
     assert!(!ok && stderr.contains("panda_joint9"), "{stderr}");
-    let (ok, _, stderr) = recede(&["track", "--robot", "panda", "--limit", "panda_joint1:torque=40"]);
-    assert!(!ok && stderr.contains("lower, upper, velocity or effort"), "{stderr}");
+    let (ok, _, stderr) = recede(&[
+        "track",
+        "--robot",
+        "panda",
+        "--limit",
+        "panda_joint1:torque=40",
+    ]);
+    assert!(
+        !ok && stderr.contains("lower, upper, velocity or effort"),
+        "{stderr}"
+    );
 }

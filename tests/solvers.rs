@@ -3,7 +3,7 @@ mod common;
 
 use common::recede;
 use recede::setup::{load, pinocchio, RobotSpec};
-use recede::track::{reference_nominal, ConstraintMode, run_tracking, Scenario, Solver, TrackWeights, DEFAULT_POSITION_WEIGHT, DEFAULT_TORQUE_WEIGHT, DEFAULT_VELOCITY_WEIGHT};
+use recede::track::{reference_nominal, run_tracking, ConstraintMode, Scenario, Solver};
 
 #[test]
 fn default_panda_scenario_gives_the_same_trajectory_with_both_solvers() {
@@ -11,17 +11,31 @@ fn default_panda_scenario_gives_the_same_trajectory_with_both_solvers() {
     let run = |solver: Solver| {
         let mut model = pinocchio(&robot).unwrap();
         let plant = model.with_mismatch(1.0, 0.0).unwrap();
-        let mut scenario = Scenario::default_for(7);
-        scenario.weights = TrackWeights::normalized(&robot.model, DEFAULT_POSITION_WEIGHT, DEFAULT_VELOCITY_WEIGHT, DEFAULT_TORQUE_WEIGHT);
+        let mut scenario = Scenario::for_robot(&robot.model);
         scenario.solver = solver;
         scenario.constraints = ConstraintMode::None;
         let nominal = reference_nominal(&robot.model, &mut model, &robot.home, &scenario).unwrap();
-        run_tracking(&robot.model, &robot.name, model, plant, nominal, &scenario, |_| {}).unwrap().0
+        run_tracking(
+            &robot.model,
+            &robot.name,
+            model,
+            plant,
+            nominal,
+            &scenario,
+            |_| {},
+        )
+        .unwrap()
+        .0
     };
     let (condensed, riccati) = (run(Solver::Condensed), run(Solver::Riccati));
     assert_eq!(condensed.q.len(), 600);
     let mut worst: f64 = 0.0;
-    for (a, b) in condensed.q.iter().zip(&riccati.q).chain(condensed.u.iter().zip(&riccati.u)) {
+    for (a, b) in condensed
+        .q
+        .iter()
+        .zip(&riccati.q)
+        .chain(condensed.u.iter().zip(&riccati.u))
+    {
         worst = worst.max((a - b).amax() / (1.0 + a.amax()));
     }
     // Both solve the same strictly convex QP exactly: they differ by rounding only.
@@ -30,7 +44,18 @@ fn default_panda_scenario_gives_the_same_trajectory_with_both_solvers() {
 
 #[test]
 fn cli_bench_reports_every_combination() {
-    let (ok, stdout, stderr) = recede(&["bench", "--robot", "planar_2link", "--horizon", "5,10", "--solver", "riccati,condensed", "--duration", "0.2", "--json"]);
+    let (ok, stdout, stderr) = recede(&[
+        "bench",
+        "--robot",
+        "planar_2link",
+        "--horizon",
+        "5,10",
+        "--solver",
+        "riccati,condensed",
+        "--duration",
+        "0.2",
+        "--json",
+    ]);
     assert!(ok, "{stderr}");
     let out: serde_json::Value = serde_json::from_str(&stdout).unwrap();
     assert_eq!(out["robot"], "planar_2link");
@@ -40,7 +65,14 @@ fn cli_bench_reports_every_combination() {
         for key in ["median", "p99", "max"] {
             assert!(r["step_us"][key].as_f64().unwrap() > 0.0, "{r}");
         }
-        for key in ["solver", "horizon", "linearize_us", "zoh_us", "build_us", "solve_us"] {
+        for key in [
+            "solver",
+            "horizon",
+            "linearize_us",
+            "zoh_us",
+            "build_us",
+            "solve_us",
+        ] {
             assert!(r.get(key).is_some(), "missing {key}: {r}");
         }
     }
@@ -50,12 +82,29 @@ fn cli_bench_reports_every_combination() {
 
 #[test]
 fn cli_bench_peer_runs_the_python_baseline_on_the_same_loop() {
-    let (ok, stdout, stderr) = recede(&["bench", "--robot", "planar_2link", "--horizon", "10", "--solver", "condensed", "--duration", "0.3", "--peer", "--peer-steps", "100", "--json"]);
+    let (ok, stdout, stderr) = recede(&[
+        "bench",
+        "--robot",
+        "planar_2link",
+        "--horizon",
+        "10",
+        "--solver",
+        "condensed",
+        "--duration",
+        "0.3",
+        "--peer",
+        "--peer-steps",
+        "100",
+        "--json",
+    ]);
     assert!(ok, "{stderr}");
     let out: serde_json::Value = serde_json::from_str(&stdout).unwrap();
     let peer = &out["peer"][0];
     assert!(peer["step_us"]["median"].as_f64().unwrap() > 0.0);
     assert!(peer["ratio_to_condensed"].as_f64().unwrap() > 1.0, "{peer}");
     // The peer runs the same controller on the same plant: same closed loop up to rounding.
-    assert!(peer["max_trajectory_difference"].as_f64().unwrap() < 1e-9, "{peer}");
+    assert!(
+        peer["max_trajectory_difference"].as_f64().unwrap() < 1e-9,
+        "{peer}"
+    );
 }

@@ -26,8 +26,21 @@ fn panda_default_scenario_tracks_to_3e_5_and_the_defect_matters() {
     assert_eq!(with["limits_violated"], false, "{}", with["violations"]);
     let without = track(&["--robot", "panda", "--no-defect"]);
     // Ignoring d_k costs about an order of magnitude (measured 1.1e-4 against 9.7e-6).
-    assert!(max_error(&without) > 5.0 * max_error(&with), "{} vs {}", max_error(&without), max_error(&with));
-    for key in ["robot", "ts", "horizon", "rms_tracking_error_rad", "max_torque_ratio", "step_time_us", "settings"] {
+    assert!(
+        max_error(&without) > 5.0 * max_error(&with),
+        "{} vs {}",
+        max_error(&without),
+        max_error(&with)
+    );
+    for key in [
+        "robot",
+        "ts",
+        "horizon",
+        "rms_tracking_error_rad",
+        "max_torque_ratio",
+        "step_time_us",
+        "settings",
+    ] {
         assert!(with.get(key).is_some(), "missing {key}");
     }
     for key in ["median", "p99", "max"] {
@@ -41,12 +54,26 @@ fn panda_with_heavier_links_stays_within_1e_2_and_open_loop_is_far_worse() {
     let closed = track(&["--robot", "panda", "--mismatch", "1.2"]);
     let open = track(&["--robot", "panda", "--mismatch", "1.2", "--open-loop"]);
     assert!(max_error(&closed) <= 1e-2, "{}", max_error(&closed));
-    assert!(max_error(&open) >= 100.0 * max_error(&closed), "open {} closed {}", max_error(&open), max_error(&closed));
+    assert!(
+        max_error(&open) >= 100.0 * max_error(&closed),
+        "open {} closed {}",
+        max_error(&open),
+        max_error(&closed)
+    );
 }
 
 #[test]
 fn every_registry_arm_tracks_its_default_reference_inside_its_limits() {
-    for robot in ["ur3", "ur5", "ur10", "z1", "xarm7", "kinova", "talos_arm", "double_pendulum"] {
+    for robot in [
+        "ur3",
+        "ur5",
+        "ur10",
+        "z1",
+        "xarm7",
+        "kinova",
+        "talos_arm",
+        "double_pendulum",
+    ] {
         let s = track(&["--robot", robot]);
         assert!(max_error(&s) <= 1e-3, "{robot}: {}", max_error(&s));
         assert_eq!(s["limits_violated"], false, "{robot}: {}", s["violations"]);
@@ -56,18 +83,43 @@ fn every_registry_arm_tracks_its_default_reference_inside_its_limits() {
 #[test]
 fn out_dir_gets_csv_summary_and_plots() {
     let dir = std::env::temp_dir().join(format!("recede-track-{}", std::process::id()));
-    let (ok, stdout, stderr) = recede(&["track", "--robot", "planar_2link", "--duration", "1.5", "--out", dir.to_str().unwrap()]);
+    let (ok, stdout, stderr) = recede(&[
+        "track",
+        "--robot",
+        "planar_2link",
+        "--duration",
+        "1.5",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
     assert!(ok, "{stderr}");
     assert!(stdout.contains("max tracking error"), "{stdout}");
     let csv = std::fs::read_to_string(dir.join("track.csv")).unwrap();
     let header = csv.lines().next().unwrap();
-    for col in ["t", "q_joint1", "q_ref_joint2", "v_joint1", "v_ref_joint1", "u_joint2", "step_us"] {
-        assert!(header.split(',').any(|c| c == col), "missing column {col}: {header}");
+    for col in [
+        "t",
+        "q_joint1",
+        "q_ref_joint2",
+        "v_joint1",
+        "v_ref_joint1",
+        "u_joint2",
+        "step_us",
+    ] {
+        assert!(
+            header.split(',').any(|c| c == col),
+            "missing column {col}: {header}"
+        );
     }
     assert_eq!(csv.lines().count(), 1 + 300);
-    let summary: Value = serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    let summary: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["robot"], "planar_2link");
-    for png in ["positions.png", "error.png", "torques.png", "step_times.png"] {
+    for png in [
+        "positions.png",
+        "error.png",
+        "torques.png",
+        "step_times.png",
+    ] {
         let bytes = std::fs::read(dir.join(png)).unwrap_or_else(|e| panic!("{png}: {e}"));
         assert_eq!(&bytes[..4], b"\x89PNG", "{png}");
     }
@@ -78,13 +130,28 @@ fn out_dir_gets_csv_summary_and_plots() {
 fn bad_input_fails_with_a_clear_message() {
     for (args, needle) in [
         (vec!["track", "--robot", "not_a_robot"], "panda"),
-        (vec!["track", "--robot", "panda", "--horizon", "0"], "horizon"),
+        (
+            vec!["track", "--robot", "panda", "--horizon", "0"],
+            "horizon",
+        ),
         (vec!["track", "--robot", "panda", "--ts", "0"], "> 0"),
         (vec!["track", "--robot", "panda", "--ts", "-0.01"], "> 0"),
-        (vec!["track", "--robot", "panda", "--amplitude", "nan"], "not finite"),
-        (vec!["track", "--robot", "panda", "--offset", "inf"], "not finite"),
-        (vec!["track", "--robot", "kinova", "--frequency", "2"], "velocity"),
-        (vec!["track", "--robot", "panda", "--frequency", "4"], "limits"),
+        (
+            vec!["track", "--robot", "panda", "--amplitude", "nan"],
+            "not finite",
+        ),
+        (
+            vec!["track", "--robot", "panda", "--offset", "inf"],
+            "not finite",
+        ),
+        (
+            vec!["track", "--robot", "kinova", "--frequency", "2"],
+            "velocity",
+        ),
+        (
+            vec!["track", "--robot", "panda", "--frequency", "4"],
+            "limits",
+        ),
     ] {
         let (ok, _, stderr) = recede(&args);
         assert!(!ok, "{args:?} should fail");

@@ -62,6 +62,9 @@ fn double_integrator_tracks_a_sinusoid() {
 
 #[test]
 fn riccati_and_condensed_give_the_same_closed_loop() {
-    let (a, b) = (run(true, 0.05, Solver::Condensed), run(true, 0.05, Solver::Riccati));
+    let (a, b) = (
+        run(true, 0.05, Solver::Condensed),
+        run(true, 0.05, Solver::Riccati),
+    );
     assert!((a - b).abs() < 1e-12, "{a:e} vs {b:e}");
 }

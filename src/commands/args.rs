@@ -74,7 +74,10 @@ pub fn parse_horizon(text: &str) -> Result<usize, String> {
 
 /// A whole number ≥ 1.
 pub fn parse_count(text: &str) -> Result<usize, String> {
-    let value: usize = text.trim().parse().map_err(|_| format!("`{text}` is not a whole number"))?;
+    let value: usize = text
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{text}` is not a whole number"))?;
     if value >= 1 {
         Ok(value)
     } else {

@@ -6,7 +6,7 @@ use anyhow::{Context, Result};
 use clap::Args;
 use recede::bench::{bench_peer, bench_solver, BenchResult, PeerResult};
 use recede::setup::load;
-use recede::track::{ConstraintMode, Scenario, Solver, TrackWeights, DEFAULT_POSITION_WEIGHT, DEFAULT_TORQUE_WEIGHT, DEFAULT_VELOCITY_WEIGHT};
+use recede::track::{ConstraintMode, Scenario, Solver};
 
 #[derive(Debug, Args)]
 #[command(allow_negative_numbers = true)]
@@ -20,7 +20,12 @@ pub struct BenchArgs {
     #[arg(long, default_value = "20", value_delimiter = ',', value_parser = parse_horizon)]
     horizon: Vec<usize>,
     /// Solvers to time, comma-separated.
-    #[arg(long, default_value = "riccati,condensed", value_delimiter = ',', value_enum)]
+    #[arg(
+        long,
+        default_value = "riccati,condensed",
+        value_delimiter = ',',
+        value_enum
+    )]
     solver: Vec<Solver>,
     /// Limits in the optimization: `none` (the closed-form solvers) or `urdf` (the QP).
     #[arg(long, value_enum, default_value = "none")]
@@ -42,13 +47,16 @@ pub struct BenchArgs {
 pub fn run(args: BenchArgs) -> Result<()> {
     let robot = load(&args.robot.spec(), &[])?;
     if (args.duration / args.ts).round() < 2.0 {
-        anyhow::bail!("--duration {} s is fewer than 2 periods of {} s: nothing to time after the first step", args.duration, args.ts);
+        anyhow::bail!(
+            "--duration {} s is fewer than 2 periods of {} s: nothing to time after the first step",
+            args.duration,
+            args.ts
+        );
     }
-    let dof = robot.model.dof();
     let mut results: Vec<BenchResult> = Vec::new();
     let mut peers: Vec<PeerResult> = Vec::new();
     let base = |horizon: usize| {
-        let mut s = Scenario::default_for(dof);
+        let mut s = Scenario::for_robot(&robot.model);
         s.ts = args.ts;
         s.horizon = horizon;
         s.duration = args.duration;
@@ -57,19 +65,27 @@ pub fn run(args: BenchArgs) -> Result<()> {
         s.relinearize_first = args.constraints == ConstraintMode::Urdf;
         s.amplitude = robot.reference.amplitude;
         s.frequency = robot.reference.frequency;
-        s.weights = TrackWeights::normalized(&robot.model, DEFAULT_POSITION_WEIGHT, DEFAULT_VELOCITY_WEIGHT, DEFAULT_TORQUE_WEIGHT);
         s
     };
     for &horizon in &args.horizon {
         let scenario = base(horizon);
         let mut trajectories = Vec::new();
         // With limits the QP replaces both closed-form solvers: one run per horizon.
-        let solvers = if args.constraints == ConstraintMode::Urdf { vec![Solver::Condensed] } else { args.solver.clone() };
+        let solvers = if args.constraints == ConstraintMode::Urdf {
+            vec![Solver::Condensed]
+        } else {
+            args.solver.clone()
+        };
         for &solver in &solvers {
             if !args.json {
-                eprintln!("timing {} N = {horizon} ({} steps)…", solver.name(), scenario.steps());
+                eprintln!(
+                    "timing {} N = {horizon} ({} steps)…",
+                    solver.name(),
+                    scenario.steps()
+                );
             }
-            let (mut result, q) = bench_solver(&robot, &scenario, solver).with_context(|| format!("{} N = {horizon}", solver.name()))?;
+            let (mut result, q) = bench_solver(&robot, &scenario, solver)
+                .with_context(|| format!("{} N = {horizon}", solver.name()))?;
             if args.constraints == ConstraintMode::Urdf {
                 result.solver = "qp (clarabel)".into();
             }
@@ -78,20 +94,37 @@ pub fn run(args: BenchArgs) -> Result<()> {
         }
         if args.peer {
             if !args.json {
-                eprintln!("timing the Python peer N = {horizon} ({} steps)…", args.peer_steps.min(scenario.steps()));
+                eprintln!(
+                    "timing the Python peer N = {horizon} ({} steps)…",
+                    args.peer_steps.min(scenario.steps())
+                );
             }
             let mut peer_scenario = scenario.clone();
             peer_scenario.terminal = recede::track::Terminal::Q;
             peer_scenario.constraints = ConstraintMode::None;
-            let (mut peer, q_peer) = bench_peer(&robot, &peer_scenario, args.peer_steps.min(scenario.steps())).context("Python peer")?;
-            let ours = |s: Solver| results.iter().find(|r| r.solver == s.name() && r.horizon == horizon).map(|r| r.step_us.median);
+            let (mut peer, q_peer) = bench_peer(
+                &robot,
+                &peer_scenario,
+                args.peer_steps.min(scenario.steps()),
+            )
+            .context("Python peer")?;
+            let ours = |s: Solver| {
+                results
+                    .iter()
+                    .find(|r| r.solver == s.name() && r.horizon == horizon)
+                    .map(|r| r.step_us.median)
+            };
             peer.ratio_to_condensed = ours(Solver::Condensed).map(|m| peer.step_us.median / m);
             peer.ratio_to_riccati = ours(Solver::Riccati).map(|m| peer.step_us.median / m);
             if let Some((_, q)) = trajectories.iter().find(|(s, _)| *s == Solver::Condensed) {
                 if q_peer.len() > q.len() || q_peer.iter().zip(q).any(|(a, b)| a.len() != b.len()) {
                     anyhow::bail!("the peer's trajectory does not match recede's in size");
                 }
-                let diff = q_peer.iter().zip(q).flat_map(|(a, b)| a.iter().zip(b.iter()).map(|(x, y)| (x - y).abs())).fold(0.0, f64::max);
+                let diff = q_peer
+                    .iter()
+                    .zip(q)
+                    .flat_map(|(a, b)| a.iter().zip(b.iter()).map(|(x, y)| (x - y).abs()))
+                    .fold(0.0, f64::max);
                 peer.max_trajectory_difference = Some(diff);
             }
             peers.push(peer);
@@ -112,18 +145,46 @@ pub fn run(args: BenchArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&out)?);
         return Ok(());
     }
-    println!("{}: closed-loop controller step, Ts = {} s, {} ({machine})", robot.name, args.ts, if cfg!(debug_assertions) { "debug assertions on" } else { "release" });
-    println!("{:<18} {:>4} {:>10} {:>10} {:>10}   {:>9} {:>7} {:>8} {:>8}", "solver", "N", "median µs", "p99 µs", "max µs", "linearize", "ZOH", "build", "solve");
+    println!(
+        "{}: closed-loop controller step, Ts = {} s, {} ({machine})",
+        robot.name,
+        args.ts,
+        if cfg!(debug_assertions) {
+            "debug assertions on"
+        } else {
+            "release"
+        }
+    );
+    println!(
+        "{:<18} {:>4} {:>10} {:>10} {:>10}   {:>9} {:>7} {:>8} {:>8}",
+        "solver", "N", "median µs", "p99 µs", "max µs", "linearize", "ZOH", "build", "solve"
+    );
     for r in &results {
         println!(
             "{:<18} {:>4} {:>10.1} {:>10.1} {:>10.1}   {:>9.1} {:>7.1} {:>8.1} {:>8.1}",
-            r.solver, r.horizon, r.step_us.median, r.step_us.p99, r.step_us.max, r.linearize_us, r.zoh_us, r.build_us, r.solve_us
+            r.solver,
+            r.horizon,
+            r.step_us.median,
+            r.step_us.p99,
+            r.step_us.max,
+            r.linearize_us,
+            r.zoh_us,
+            r.build_us,
+            r.solve_us
         );
     }
     for p in &peers {
         println!(
             "{:<18} {:>4} {:>10.1} {:>10.1} {:>10.1}   {:>9.1} {:>7.1} {:>8.1} {:>8.1}",
-            p.solver, p.horizon, p.step_us.median, p.step_us.p99, p.step_us.max, p.linearize_us, p.zoh_us, p.build_us, p.solve_us
+            p.solver,
+            p.horizon,
+            p.step_us.median,
+            p.step_us.p99,
+            p.step_us.max,
+            p.linearize_us,
+            p.zoh_us,
+            p.build_us,
+            p.solve_us
         );
     }
     for p in &peers {
@@ -142,8 +203,15 @@ pub fn run(args: BenchArgs) -> Result<()> {
 fn machine_description() -> String {
     let cpu = std::fs::read_to_string("/proc/cpuinfo")
         .ok()
-        .and_then(|s| s.lines().find(|l| l.starts_with("model name")).and_then(|l| l.split(':').nth(1)).map(|s| s.trim().to_string()))
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|s| s.trim().to_string())
+        })
         .unwrap_or_else(|| "unknown CPU".into());
-    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let cores = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1);
     format!("{cpu}, {cores} cores")
 }

@@ -7,8 +7,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use recede::plot::{self, Panel, Series};
 use recede::setup::{display_path, load, pinocchio};
 use recede::track::{
-    reference_nominal, run_tracking, ConstraintMode, ReferenceKind, Scenario, Solver, Terminal, TrackLog, TrackSummary,
-    TrackWeights,
+    reference_nominal, run_tracking, ConstraintMode, ReferenceKind, Scenario, Solver, Terminal,
+    TrackLog, TrackSummary, TrackWeights,
 };
 use recede_robot::LimitOverride;
 use std::io::Write;
@@ -133,8 +133,12 @@ pub struct Overrides(pub Vec<LimitOverride>);
 fn parse_limit_overrides(text: &str) -> Result<Overrides, String> {
     let mut out: Vec<LimitOverride> = Vec::new();
     for item in text.split(',').filter(|s| !s.trim().is_empty()) {
-        let (joint, rest) = item.split_once(':').ok_or_else(|| format!("`{item}` is not JOINT:KIND=VALUE"))?;
-        let (kind, value) = rest.split_once('=').ok_or_else(|| format!("`{item}` is not JOINT:KIND=VALUE"))?;
+        let (joint, rest) = item
+            .split_once(':')
+            .ok_or_else(|| format!("`{item}` is not JOINT:KIND=VALUE"))?;
+        let (kind, value) = rest
+            .split_once('=')
+            .ok_or_else(|| format!("`{item}` is not JOINT:KIND=VALUE"))?;
         let value = super::args::parse_finite(value)?;
         let joint = joint.trim();
         let index = match out.iter().position(|o| o.joint == joint) {
@@ -150,14 +154,21 @@ fn parse_limit_overrides(text: &str) -> Result<Overrides, String> {
             "upper" => o.upper = Some(value),
             "velocity" => o.velocity = Some(value),
             "effort" => o.effort = Some(value),
-            other => return Err(format!("unknown limit `{other}` (use lower, upper, velocity or effort)")),
+            other => {
+                return Err(format!(
+                    "unknown limit `{other}` (use lower, upper, velocity or effort)"
+                ))
+            }
         }
     }
     Ok(Overrides(out))
 }
 
 pub fn run(args: TrackArgs) -> Result<()> {
-    let robot = load(&args.robot.spec(), args.limits.as_ref().map_or(&[][..], |o| &o.0[..]))?;
+    let robot = load(
+        &args.robot.spec(),
+        args.limits.as_ref().map_or(&[][..], |o| &o.0[..]),
+    )?;
     for warning in &robot.model.warnings {
         eprintln!("warning: {warning}");
     }
@@ -264,9 +275,15 @@ fn print_report(s: &TrackSummary, out: Option<&Path>) {
         if set.open_loop { ", OPEN LOOP (τ* only)" } else if !set.use_defect { ", defect ignored" } else { "" },
     );
     if s.max_tracking_error_rad.is_nan() {
-        println!("  max tracking error: no step after t = {} s (see --settle-time)", set.settle_time);
+        println!(
+            "  max tracking error: no step after t = {} s (see --settle-time)",
+            set.settle_time
+        );
     } else {
-        println!("  max tracking error (t ≥ {} s): {:.3e} rad", set.settle_time, s.max_tracking_error_rad);
+        println!(
+            "  max tracking error (t ≥ {} s): {:.3e} rad",
+            set.settle_time, s.max_tracking_error_rad
+        );
     }
     println!(
         "  RMS tracking error per joint:  {}",
@@ -288,10 +305,24 @@ fn print_report(s: &TrackSummary, out: Option<&Path>) {
         println!("  limits: none exceeded (position, velocity, effort)");
     }
     if !s.qp_status.is_empty() {
-        let counts = |m: &std::collections::BTreeMap<String, usize>| m.iter().map(|(k, v)| format!("{k} {v}")).collect::<Vec<_>>().join(", ");
-        println!("  QP (URDF limits): {}; applied: {}; constraint active at {} steps, {} fallbacks", counts(&s.qp_status), counts(&s.applied), s.constraint_active_steps, s.fallback_count);
+        let counts = |m: &std::collections::BTreeMap<String, usize>| {
+            m.iter()
+                .map(|(k, v)| format!("{k} {v}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        println!(
+            "  QP (URDF limits): {}; applied: {}; constraint active at {} steps, {} fallbacks",
+            counts(&s.qp_status),
+            counts(&s.applied),
+            s.constraint_active_steps,
+            s.fallback_count
+        );
         for v in &s.soft_limit_slack {
-            println!("  soft {} limit of {} relaxed by {:.3e} at step {} (stage {})", v.kind, v.joint, v.slack, v.step, v.stage);
+            println!(
+                "  soft {} limit of {} relaxed by {:.3e} at step {} (stage {})",
+                v.kind, v.joint, v.slack, v.step, v.stage
+            );
         }
     }
     println!(

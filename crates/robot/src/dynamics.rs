@@ -77,8 +77,14 @@ pub trait Dynamics {
     }
     /// Forward dynamics at many points `(q, v, τ)`; backends override this to make one call per
     /// batch.
-    fn aba_batch(&mut self, points: &[(DVector<f64>, DVector<f64>, DVector<f64>)]) -> Result<Vec<DVector<f64>>, DynamicsError> {
-        points.iter().map(|(q, v, tau)| self.aba(q, v, tau)).collect()
+    fn aba_batch(
+        &mut self,
+        points: &[(DVector<f64>, DVector<f64>, DVector<f64>)],
+    ) -> Result<Vec<DVector<f64>>, DynamicsError> {
+        points
+            .iter()
+            .map(|(q, v, tau)| self.aba(q, v, tau))
+            .collect()
     }
     /// Inverse dynamics at many points; backends override this to make one call per batch.
     fn rnea_batch(

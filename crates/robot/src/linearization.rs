@@ -95,34 +95,54 @@ pub fn discrete_defects(
 ) -> Result<Vec<DVector<f64>>, DynamicsError> {
     let ts = nominal.ts;
     if !(ts.is_finite() && ts > 0.0) {
-        return Err(DynamicsError::InvalidParameter { what: "ts", value: ts, requirement: "finite and > 0 (s)" });
+        return Err(DynamicsError::InvalidParameter {
+            what: "ts",
+            value: ts,
+            requirement: "finite and > 0 (s)",
+        });
     }
     if substeps == 0 {
-        return Err(DynamicsError::InvalidParameter { what: "substeps", value: 0.0, requirement: ">= 1" });
+        return Err(DynamicsError::InvalidParameter {
+            what: "substeps",
+            value: 0.0,
+            requirement: ">= 1",
+        });
     }
     let stages = nominal.len().saturating_sub(1);
     if tau.len() < stages {
-        return Err(DynamicsError::DimensionMismatch { what: "tau* (one per stage)", expected: stages, got: tau.len() });
+        return Err(DynamicsError::DimensionMismatch {
+            what: "tau* (one per stage)",
+            expected: stages,
+            got: tau.len(),
+        });
     }
     let nv = dynamics.nv();
     let h = ts / substeps as f64;
     let mut q: Vec<DVector<f64>> = nominal.q[..stages].to_vec();
     let mut v: Vec<DVector<f64>> = nominal.v[..stages].to_vec();
     let accelerations = |dynamics: &mut dyn Dynamics, q: &[DVector<f64>], v: &[DVector<f64>]| {
-        let points: Vec<_> = (0..stages).map(|k| (q[k].clone(), v[k].clone(), tau[k].clone())).collect();
+        let points: Vec<_> = (0..stages)
+            .map(|k| (q[k].clone(), v[k].clone(), tau[k].clone()))
+            .collect();
         dynamics.aba_batch(&points)
     };
     for _ in 0..substeps {
         // The same stages as `rk4_step`, for all stages at once.
         let a1 = accelerations(dynamics, &q, &v)?;
         let v1 = v.clone();
-        let q2 = (0..stages).map(|k| dynamics.integrate(&q[k], &(&v1[k] * (0.5 * h)))).collect::<Result<Vec<_>, _>>()?;
+        let q2 = (0..stages)
+            .map(|k| dynamics.integrate(&q[k], &(&v1[k] * (0.5 * h))))
+            .collect::<Result<Vec<_>, _>>()?;
         let v2: Vec<_> = (0..stages).map(|k| &v[k] + &a1[k] * (0.5 * h)).collect();
         let a2 = accelerations(dynamics, &q2, &v2)?;
-        let q3 = (0..stages).map(|k| dynamics.integrate(&q[k], &(&v2[k] * (0.5 * h)))).collect::<Result<Vec<_>, _>>()?;
+        let q3 = (0..stages)
+            .map(|k| dynamics.integrate(&q[k], &(&v2[k] * (0.5 * h))))
+            .collect::<Result<Vec<_>, _>>()?;
         let v3: Vec<_> = (0..stages).map(|k| &v[k] + &a2[k] * (0.5 * h)).collect();
         let a3 = accelerations(dynamics, &q3, &v3)?;
-        let q4 = (0..stages).map(|k| dynamics.integrate(&q[k], &(&v3[k] * h))).collect::<Result<Vec<_>, _>>()?;
+        let q4 = (0..stages)
+            .map(|k| dynamics.integrate(&q[k], &(&v3[k] * h)))
+            .collect::<Result<Vec<_>, _>>()?;
         let v4: Vec<_> = (0..stages).map(|k| &v[k] + &a3[k] * h).collect();
         let a4 = accelerations(dynamics, &q4, &v4)?;
         for k in 0..stages {
@@ -135,10 +155,13 @@ pub fn discrete_defects(
     (0..stages)
         .map(|k| {
             if q[k].iter().chain(v[k].iter()).any(|x| !x.is_finite()) {
-                return Err(DynamicsError::NonFiniteResult { what: "RK4 step of the discrete defect" });
+                return Err(DynamicsError::NonFiniteResult {
+                    what: "RK4 step of the discrete defect",
+                });
             }
             let mut d = DVector::zeros(2 * nv);
-            d.rows_mut(0, nv).copy_from(&dynamics.difference(&nominal.q[k + 1], &q[k])?);
+            d.rows_mut(0, nv)
+                .copy_from(&dynamics.difference(&nominal.q[k + 1], &q[k])?);
             d.rows_mut(nv, nv).copy_from(&(&v[k] - &nominal.v[k + 1]));
             Ok(d)
         })
@@ -213,7 +236,15 @@ mod tests {
             frequency: DVector::from_vec(vec![0.8, 1.3]),
         };
         let nominal = NominalTrajectory::sample(&arm, &path, 0.01, 30).unwrap();
-        let points: Vec<_> = (0..nominal.len()).map(|k| (nominal.q[k].clone(), nominal.v[k].clone(), nominal.a[k].clone())).collect();
+        let points: Vec<_> = (0..nominal.len())
+            .map(|k| {
+                (
+                    nominal.q[k].clone(),
+                    nominal.v[k].clone(),
+                    nominal.a[k].clone(),
+                )
+            })
+            .collect();
         let tau = arm.rnea_batch(&points).unwrap();
         let batched = discrete_defects(&mut arm, &nominal, &tau, 3).unwrap();
         assert_eq!(batched.len(), nominal.len() - 1);

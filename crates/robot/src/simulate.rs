@@ -62,35 +62,6 @@ pub fn rk4_step(
     Ok((q, v))
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::joint1dof::LessonJoint;
-
-    #[test]
-    fn rk4_is_exact_on_the_double_integrator() {
-        // Constant torque: q(t) is a quadratic, integrated exactly by RK4 (up to rounding).
-        let mut joint = LessonJoint::new(2.0).unwrap();
-        let q = DVector::from_element(1, 0.1);
-        let v = DVector::from_element(1, -0.3);
-        let tau = DVector::from_element(1, 1.5);
-        let ts = 0.02;
-        let (q1, v1) = rk4_step(&mut joint, &q, &v, &tau, ts, 3).unwrap();
-        let a = 1.5 / 2.0;
-        assert!((q1[0] - (0.1 - 0.3 * ts + 0.5 * a * ts * ts)).abs() < 1e-16);
-        assert!((v1[0] - (-0.3 + a * ts)).abs() < 1e-16);
-    }
-
-    #[test]
-    fn rejects_bad_period_and_substeps() {
-        let mut joint = LessonJoint::new(1.0).unwrap();
-        let z = DVector::zeros(1);
-        assert!(rk4_step(&mut joint, &z, &z, &z, 0.0, 1).is_err());
-        assert!(rk4_step(&mut joint, &z, &z, &z, f64::NAN, 1).is_err());
-        assert!(rk4_step(&mut joint, &z, &z, &z, 0.01, 0).is_err());
-    }
-}
-
 /// The robot as a plant of the receding-horizon loop: the full nonlinear dynamics of a
 /// [`Dynamics`] backend, integrated by [`rk4_step`] over each control period, with an optional
 /// torque disturbance added to the commanded input.
@@ -182,5 +153,34 @@ impl<D: Dynamics> RobotPlant<D> {
         self.q = q;
         self.v = v;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::joint1dof::LessonJoint;
+
+    #[test]
+    fn rk4_is_exact_on_the_double_integrator() {
+        // Constant torque: q(t) is a quadratic, integrated exactly by RK4 (up to rounding).
+        let mut joint = LessonJoint::new(2.0).unwrap();
+        let q = DVector::from_element(1, 0.1);
+        let v = DVector::from_element(1, -0.3);
+        let tau = DVector::from_element(1, 1.5);
+        let ts = 0.02;
+        let (q1, v1) = rk4_step(&mut joint, &q, &v, &tau, ts, 3).unwrap();
+        let a = 1.5 / 2.0;
+        assert!((q1[0] - (0.1 - 0.3 * ts + 0.5 * a * ts * ts)).abs() < 1e-16);
+        assert!((v1[0] - (-0.3 + a * ts)).abs() < 1e-16);
+    }
+
+    #[test]
+    fn rejects_bad_period_and_substeps() {
+        let mut joint = LessonJoint::new(1.0).unwrap();
+        let z = DVector::zeros(1);
+        assert!(rk4_step(&mut joint, &z, &z, &z, 0.0, 1).is_err());
+        assert!(rk4_step(&mut joint, &z, &z, &z, f64::NAN, 1).is_err());
+        assert!(rk4_step(&mut joint, &z, &z, &z, 0.01, 0).is_err());
     }
 }

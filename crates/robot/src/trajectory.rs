@@ -70,7 +70,11 @@ impl JointPath for MinimumJerk {
         let big_t = self.segment_duration;
         if !(big_t.is_finite() && big_t > 0.0) {
             // No finite segment: rest at the first waypoint.
-            let first = self.waypoints.first().cloned().unwrap_or_else(|| DVector::zeros(n));
+            let first = self
+                .waypoints
+                .first()
+                .cloned()
+                .unwrap_or_else(|| DVector::zeros(n));
             return (first, DVector::zeros(n), DVector::zeros(n));
         }
         if segments == 0 || t >= segments as f64 * big_t {
