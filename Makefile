@@ -21,11 +21,11 @@ venv: $(STAMP)
 build: venv
 	$(CARGO) build --locked --workspace --all-targets
 
-demo: build
+demo: venv
 	$(CARGO) run --locked --quiet -- track --robot panda --out runs/panda
 	@echo "plots: runs/panda/positions.png error.png torques.png step_times.png (log: track.csv, figures: summary.json)"
 
-lesson: build
+lesson: venv
 	$(CARGO) run --locked --quiet -- lesson --plot runs/lesson/lesson.png
 
 test: venv
@@ -35,7 +35,7 @@ test: venv
 test-core:
 	env -u VIRTUAL_ENV $(CARGO) test --locked -p recede-zoh -p recede-mpc -p recede-robot
 
-bench: build
+bench: venv
 	$(CARGO) run --locked --release -- bench --robot panda --ts 0.001 --horizon 10,20,50,100 --solver riccati,condensed --peer
 
 clean:

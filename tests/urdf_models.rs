@@ -12,27 +12,16 @@ use recede_robot::{JointKind, RobotModel};
 const R: JointKind = JointKind::Revolute;
 const C: JointKind = JointKind::Continuous;
 
-/// example-robot-data's `robots/` directory: `$RECEDE_ROBOT_DATA`, else the project's `.venv`.
+/// example-robot-data's `robots/` directory: `$RECEDE_ROBOT_DATA`, else asked from the
+/// installed Python package (the project's venv, which `make test` creates).
 fn robot_data() -> PathBuf {
-    let dir = match std::env::var_os("RECEDE_ROBOT_DATA").filter(|v| !v.is_empty()) {
-        Some(dir) => PathBuf::from(dir),
-        None => PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(
-            "../../.venv/lib/python3.11/site-packages/cmeel.prefix/share/example-robot-data/robots",
-        ),
-    };
-    assert!(
-        dir.is_dir(),
-        "example-robot-data not found at {}: run `make test` (it creates .venv with example-robot-data), \
-         or set RECEDE_ROBOT_DATA to .../share/example-robot-data/robots",
-        dir.display()
-    );
-    dir
+    recede::setup::robot_data_dir().unwrap_or_else(|e| {
+        panic!("{e}: run `make test` (it creates .venv with example-robot-data)")
+    })
 }
 
 fn project_robot(file: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../robots")
-        .join(file)
+    recede_robot::registry::project_robots_dir().join(file)
 }
 
 struct Expected {
