@@ -2,13 +2,14 @@
 //!
 //! Needs the project's Python environment (`make test` creates `.venv`); the test fails,
 //! rather than skips, when it is missing.
+mod common;
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use recede_zoh::nalgebra::{DMatrix, DVector};
 use recede_zoh::{discretize_affine, expm};
 use std::io::Write;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Stdio};
 
 /// Frobenius ‖ours − scipy‖ / ‖scipy‖. Both are backward-stable scaling-and-squaring codes
@@ -20,22 +21,7 @@ use std::process::{Command, Stdio};
 /// fifth digit.
 const TOL: f64 = 1e-12;
 
-fn python() -> PathBuf {
-    let candidates = std::env::var_os("VIRTUAL_ENV")
-        .map(|v| PathBuf::from(v).join("bin/python"))
-        .into_iter()
-        .chain([Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python")]);
-    for p in candidates {
-        if p.exists() {
-            return p;
-        }
-    }
-    panic!(
-        "no Python environment: neither $VIRTUAL_ENV/bin/python nor {}/.venv/bin/python exists; \
-         run `make test` (it creates the venv from python/requirements.txt)",
-        env!("CARGO_MANIFEST_DIR")
-    );
-}
+use common::python;
 
 fn rows(m: &DMatrix<f64>) -> serde_json::Value {
     serde_json::Value::from(
