@@ -58,21 +58,37 @@ impl TrackWeights {
         torque: f64,
     ) -> Self {
         let dof = model.dof();
+        Self::normalized_per_joint(
+            model,
+            vec![position; dof],
+            vec![velocity; dof],
+            &vec![torque; dof],
+        )
+    }
+
+    /// Per-joint weights, the torque weights `torque_i / effort_i²` (see [`Self::normalized`]).
+    pub fn normalized_per_joint(
+        model: &recede_robot::RobotModel,
+        position: Vec<f64>,
+        velocity: Vec<f64>,
+        torque: &[f64],
+    ) -> Self {
         let torque = model
             .joints
             .iter()
-            .map(|j| {
+            .zip(torque)
+            .map(|(j, &w)| {
                 let e = j.limits.effort;
                 if e.is_finite() && e > 0.0 {
-                    torque / (e * e)
+                    w / (e * e)
                 } else {
-                    torque
+                    w
                 }
             })
             .collect();
         Self {
-            position: vec![position; dof],
-            velocity: vec![velocity; dof],
+            position,
+            velocity,
             torque,
         }
     }

@@ -152,6 +152,22 @@ fn bad_input_fails_with_a_clear_message() {
             vec!["track", "--robot", "panda", "--frequency", "4"],
             "limits",
         ),
+        (
+            vec!["track", "--robot", "panda", "--w-position", "1,2,3"],
+            "one per joint",
+        ),
+        (
+            vec!["track", "--robot", "panda", "--w-torque", "0"],
+            "torque weights",
+        ),
+        (
+            vec!["track", "--robot", "panda", "--frequency", "150"],
+            "Nyquist",
+        ),
+        (
+            vec!["track", "--robot", "panda", "--horizon", "100000"],
+            "horizon",
+        ),
     ] {
         let (ok, _, stderr) = recede(&args);
         assert!(!ok, "{args:?} should fail");

@@ -75,7 +75,13 @@ pub fn run(args: LinearizeArgs) -> Result<()> {
     let mut dynamics = pinocchio(&robot)?;
     let names = robot.model.joint_names();
     let n = robot.model.dof();
-    let theta = vector("q", &args.q, robot.home.clone(), &names)?;
+    // Registry robots default to home, a bare URDF to zero.
+    let default_q = if robot.entry.is_some() {
+        robot.home.clone()
+    } else {
+        DVector::zeros(n)
+    };
+    let theta = vector("q", &args.q, default_q, &names)?;
     let v = vector("v", &args.v, DVector::zeros(n), &names)?;
     let tau = vector("tau", &args.tau, DVector::zeros(n), &names)?;
     let q = dynamics.integrate(&dynamics.neutral(), &theta)?;

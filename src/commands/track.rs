@@ -1,5 +1,8 @@
 //! `recede track`: closed-loop tracking of joint references on an arm.
-use super::args::{parse_count, parse_finite, parse_horizon, parse_non_negative, parse_positive};
+use super::args::{
+    parse_count, parse_finite, parse_horizon, parse_list_value, parse_non_negative, parse_positive,
+    List,
+};
 use super::robot_args::RobotArgs;
 use anyhow::{Context, Result};
 use clap::Args;
@@ -93,15 +96,16 @@ pub struct TrackArgs {
     /// Terminal weight: `q` (P = Q) or `dare` (DARE of the first stage's linearization).
     #[arg(long, value_enum, default_value = "q")]
     terminal: Terminal,
-    /// Weight on position deviation.
-    #[arg(long, default_value_t = recede::track::DEFAULT_POSITION_WEIGHT, value_parser = parse_non_negative)]
-    w_position: f64,
-    /// Weight on velocity deviation.
-    #[arg(long, default_value_t = recede::track::DEFAULT_VELOCITY_WEIGHT, value_parser = parse_non_negative)]
-    w_velocity: f64,
-    /// Weight on torque deviation relative to each joint's effort limit (> 0): R_ii = w / effort_i².
-    #[arg(long, default_value_t = recede::track::DEFAULT_TORQUE_WEIGHT, value_parser = parse_positive)]
-    w_torque: f64,
+    /// Weight on position deviation: one value for every joint, or one per joint (default 1e4).
+    #[arg(long, value_parser = parse_list_value)]
+    w_position: Option<List>,
+    /// Weight on velocity deviation: one value, or one per joint (default 30).
+    #[arg(long, value_parser = parse_list_value)]
+    w_velocity: Option<List>,
+    /// Weight on torque deviation relative to each joint's effort limit, R_ii = w_i / effort_i²:
+    /// one value, or one per joint (default 50).
+    #[arg(long, value_parser = parse_list_value)]
+    w_torque: Option<List>,
     /// RK4 steps per control period (plant and defect).
     #[arg(long, default_value = "4", value_parser = parse_count)]
     substeps: usize,
@@ -181,11 +185,35 @@ pub fn run(args: TrackArgs) -> Result<()> {
     scenario.reference = args.reference;
     scenario.amplitude = args.amplitude.unwrap_or(robot.reference.amplitude);
     scenario.frequency = args.frequency.unwrap_or(robot.reference.frequency);
-    scenario.weights = TrackWeights::normalized(
+    let per_joint = |flag: &str, values: &Option<List>, default: f64| -> Result<Vec<f64>> {
+        match values {
+            None => Ok(vec![default; dof]),
+            Some(List(v)) if v.len() == 1 => Ok(vec![v[0]; dof]),
+            Some(List(v)) if v.len() == dof => Ok(v.clone()),
+            Some(List(v)) => anyhow::bail!(
+                "--{flag} takes one value or one per joint ({dof}), got {}",
+                v.len()
+            ),
+        }
+    };
+    let torque = per_joint(
+        "w-torque",
+        &args.w_torque,
+        recede::track::DEFAULT_TORQUE_WEIGHT,
+    )?;
+    scenario.weights = TrackWeights::normalized_per_joint(
         &robot.model,
-        args.w_position,
-        args.w_velocity,
-        args.w_torque,
+        per_joint(
+            "w-position",
+            &args.w_position,
+            recede::track::DEFAULT_POSITION_WEIGHT,
+        )?,
+        per_joint(
+            "w-velocity",
+            &args.w_velocity,
+            recede::track::DEFAULT_VELOCITY_WEIGHT,
+        )?,
+        &torque,
     );
     scenario.terminal = args.terminal;
     if args.solver.is_some() && args.constraints == ConstraintMode::Urdf {
