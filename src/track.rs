@@ -189,8 +189,9 @@ impl Backend {
     }
 }
 
-/// The LTV condensed MPC tracker of the module docs, as a [`Controller`] of the
-/// receding-horizon loop. The measured state is `[q; v]` (`nq + nv` entries).
+/// The LTV MPC tracker of the module docs, as a [`Controller`] of the receding-horizon loop:
+/// the condensed or Riccati solver ([`Solver`]), or the QP with the robot's limits after
+/// [`LtvTracker::with_constraints`]. The measured state is `[q; v]` (`nq + nv` entries).
 pub struct LtvTracker<D: Dynamics> {
     model: D,
     nominal: NominalTrajectory,

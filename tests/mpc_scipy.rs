@@ -8,9 +8,6 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use recede_mpc::nalgebra::DMatrix;
 use recede_mpc::{dare_residual, solve_dare};
-use std::io::Write;
-use std::path::Path;
-use std::process::{Command, Stdio};
 
 /// Relative Frobenius tolerance on P and K. Both solvers return the stabilizing solution
 /// to backward-stable accuracy; they differ by rounding amplified by the DARE's condition
@@ -19,7 +16,7 @@ use std::process::{Command, Stdio};
 /// (non-stabilizing or unconverged) solution, which differs at 1e-3 or worse.
 const TOL: f64 = 1e-9;
 
-use common::python;
+use common::run_python;
 
 fn rows(m: &DMatrix<f64>) -> serde_json::Value {
     serde_json::Value::from(
@@ -54,34 +51,11 @@ struct Case {
 
 /// Runs `python/reference/dare_ref.py` once on all cases; returns (P, K) per case.
 fn scipy_dare(cases: &[Case]) -> Vec<(DMatrix<f64>, DMatrix<f64>)> {
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/reference/dare_ref.py");
     let request: Vec<serde_json::Value> = cases
         .iter()
         .map(|c| serde_json::json!({ "A": rows(&c.a), "B": rows(&c.b), "Q": rows(&c.q), "R": rows(&c.r) }))
         .collect();
-    let py = python();
-    let mut child = Command::new(&py)
-        .arg(&script)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap_or_else(|e| panic!("cannot run {}: {e}; run `make test`", py.display()));
-    child
-        .stdin
-        .take()
-        .expect("stdin is piped")
-        .write_all(serde_json::Value::from(request).to_string().as_bytes())
-        .expect("writing the request to dare_ref.py");
-    let out = child.wait_with_output().expect("waiting for dare_ref.py");
-    assert!(
-        out.status.success(),
-        "dare_ref.py failed ({}); is SciPy installed in the venv? run `make test`.\n{}",
-        out.status,
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let reply: serde_json::Value =
-        serde_json::from_slice(&out.stdout).expect("dare_ref.py prints JSON");
+    let reply = run_python("reference/dare_ref.py", &serde_json::Value::from(request));
     let reply = reply.as_array().expect("dare_ref.py prints a list");
     assert_eq!(reply.len(), cases.len());
     reply

@@ -8,9 +8,6 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use recede_zoh::nalgebra::{DMatrix, DVector};
 use recede_zoh::{discretize_affine, expm};
-use std::io::Write;
-use std::path::Path;
-use std::process::{Command, Stdio};
 
 /// Frobenius ‖ours − scipy‖ / ‖scipy‖. Both are backward-stable scaling-and-squaring codes
 /// choosing the same (m, s); they differ by rounding in the products and the solve, which the
@@ -21,7 +18,7 @@ use std::process::{Command, Stdio};
 /// fifth digit.
 const TOL: f64 = 1e-12;
 
-use common::python;
+use common::run_python;
 
 fn rows(m: &DMatrix<f64>) -> serde_json::Value {
     serde_json::Value::from(
@@ -48,31 +45,8 @@ fn from_rows(v: &serde_json::Value, n: usize) -> DMatrix<f64> {
 
 /// Runs `python/reference/expm_ref.py` once on all matrices.
 fn scipy_expm(ms: &[DMatrix<f64>]) -> Vec<DMatrix<f64>> {
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/reference/expm_ref.py");
     let request = serde_json::json!({ "matrices": ms.iter().map(rows).collect::<Vec<_>>() });
-    let py = python();
-    let mut child = Command::new(&py)
-        .arg(&script)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap_or_else(|e| panic!("cannot run {}: {e}; run `make test`", py.display()));
-    child
-        .stdin
-        .take()
-        .expect("stdin is piped")
-        .write_all(request.to_string().as_bytes())
-        .expect("writing the request to expm_ref.py");
-    let out = child.wait_with_output().expect("waiting for expm_ref.py");
-    assert!(
-        out.status.success(),
-        "expm_ref.py failed ({}); is SciPy installed in the venv? run `make test`.\n{}",
-        out.status,
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let reply: serde_json::Value =
-        serde_json::from_slice(&out.stdout).expect("expm_ref.py prints JSON");
+    let reply = run_python("reference/expm_ref.py", &request);
     let results = reply["expm"].as_array().expect("reply has \"expm\"");
     assert_eq!(results.len(), ms.len());
     results
