@@ -79,7 +79,7 @@ fn boxed<E: std::error::Error + Send + Sync + 'static>(
     Box::new(e)
 }
 
-/// Stacked panels against time `t` [s], one PNG of `width × (height per panel)` pixels.
+/// Stacked panels against time `t` (s), one PNG of `width × (height per panel)` pixels.
 pub fn time_series(
     path: &Path,
     title: &str,

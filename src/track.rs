@@ -15,6 +15,12 @@
 //! linearizes and discretizes only node `k + N − 1`, the one that enters the horizon. The
 //! defects depend on the nominal alone and are computed once, in one batch, at construction.
 //!
+//! Options: the Riccati recursion instead of the condensed solve ([`Solver`]); the robot's
+//! limits as a QP ([`ConstraintMode::Urdf`], see [`crate::limits`]); the first stage modelled
+//! from the measured state, `(A, B)` at `(x_k, τ*_k + δu_{k−1})` and
+//! `d = Φ_Ts(x_k, τ*_k + δu_{k−1}) ⊖ x*_{k+1} − A δx_k − B δu_{k−1}`, exact however far the
+//! robot is from the nominal ([`Scenario::relinearize_first`]).
+//!
 //! | symbol | meaning |
 //! |---|---|
 //! | `Ts`, `N` | control period, horizon (steps) |
