@@ -56,7 +56,8 @@ pub struct TrackWeights {
 impl TrackWeights {
     /// Position and velocity weights on every joint; torque weights `torque / effort_i²`, so
     /// that each joint pays the same for the same fraction of its effort limit (a joint without
-    /// a finite effort limit is weighted as if its limit were 1 N·m).
+    /// a finite effort limit is weighted as if it had the largest limit of the others, or
+    /// 100 N·m when none has one).
     pub fn normalized(
         model: &recede_robot::RobotModel,
         position: f64,
@@ -79,17 +80,25 @@ impl TrackWeights {
         velocity: Vec<f64>,
         torque: &[f64],
     ) -> Self {
+        let finite = |e: f64| e.is_finite() && e > 0.0;
+        let fallback = model
+            .joints
+            .iter()
+            .map(|j| j.limits.effort)
+            .filter(|&e| finite(e))
+            .fold(f64::NAN, f64::max);
+        let fallback = if fallback.is_nan() { 100.0 } else { fallback };
         let torque = model
             .joints
             .iter()
             .zip(torque)
             .map(|(j, &w)| {
-                let e = j.limits.effort;
-                if e.is_finite() && e > 0.0 {
-                    w / (e * e)
+                let e = if finite(j.limits.effort) {
+                    j.limits.effort
                 } else {
-                    w
-                }
+                    fallback
+                };
+                w / (e * e)
             })
             .collect();
         Self {

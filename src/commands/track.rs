@@ -143,7 +143,14 @@ fn parse_limit_overrides(text: &str) -> Result<Overrides, String> {
         let (kind, value) = rest
             .split_once('=')
             .ok_or_else(|| format!("`{item}` is not JOINT:KIND=VALUE"))?;
-        let value = super::args::parse_finite(value)?;
+        // `inf` removes a bound (velocity or effort); NaN is never a limit.
+        let value: f64 = value
+            .trim()
+            .parse()
+            .map_err(|_| format!("`{value}` (joint {joint}) is not a number"))?;
+        if value.is_nan() {
+            return Err(format!("the {} limit of joint {joint} is NaN", kind.trim()));
+        }
         let joint = joint.trim();
         let index = match out.iter().position(|o| o.joint == joint) {
             Some(i) => i,
