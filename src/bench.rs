@@ -110,12 +110,23 @@ fn steady(values: &[f64]) -> &[f64] {
     }
 }
 
-/// The peer script's path.
-pub fn peer_script() -> PathBuf {
-    PathBuf::from(concat!(
+/// The peer script, built in so that a binary moved away from the source tree still has it.
+const PEER_SOURCE: &str = include_str!("../python/baselines/ltv_mpc_peer.py");
+
+/// The peer script's path: in the source tree when it is there, else written from the built-in
+/// copy to the temporary directory.
+pub fn peer_script() -> Result<PathBuf, BenchError> {
+    let in_tree = PathBuf::from(concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/python/baselines/ltv_mpc_peer.py"
-    ))
+    ));
+    if in_tree.is_file() {
+        return Ok(in_tree);
+    }
+    let path = std::env::temp_dir().join("recede-ltv_mpc_peer.py");
+    std::fs::write(&path, PEER_SOURCE)
+        .map_err(|e| BenchError::Peer(format!("cannot write {}: {e}", path.display())))?;
+    Ok(path)
 }
 
 /// The venv's Python interpreter (the same venv the bridge uses).
@@ -159,7 +170,7 @@ pub fn bench_peer(
         "defects": rows(&defects), "x0_q": q0.as_slice(), "x0_v": nominal.v[0].as_slice(),
         "theta_nominal": rows(&nominal.theta),
     });
-    let output = run_script(&venv_python()?, &peer_script(), &input.to_string())?;
+    let output = run_script(&venv_python()?, &peer_script()?, &input.to_string())?;
     let out: serde_json::Value = serde_json::from_str(&output)
         .map_err(|e| BenchError::Peer(format!("unreadable output: {e}")))?;
     let floats = |key: &str| -> Result<Vec<f64>, BenchError> {

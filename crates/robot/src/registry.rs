@@ -70,7 +70,7 @@ impl RobotEntry {
     /// `source = "example-robot-data"`).
     pub fn urdf_path(&self, robot_data_dir: Option<&Path>) -> Result<PathBuf, RobotError> {
         match self.source {
-            UrdfSource::Project => Ok(project_robots_dir().join(&self.urdf)),
+            UrdfSource::Project => project_urdf(&self.urdf),
             UrdfSource::ExampleRobotData => match robot_data_dir {
                 Some(dir) => Ok(dir.join(&self.urdf)),
                 None => Err(RobotError::RobotDataNotFound {
@@ -174,6 +174,40 @@ pub fn project_robots_dir() -> PathBuf {
     std::fs::canonicalize(&dir).unwrap_or(dir)
 }
 
+/// The URDFs the project writes itself, built into the library so that a binary moved away
+/// from the source tree still has them.
+const PROJECT_URDFS: [(&str, &str); 2] = [
+    (
+        "joint_1dof.urdf",
+        include_str!("../../../robots/joint_1dof.urdf"),
+    ),
+    (
+        "planar_2link.urdf",
+        include_str!("../../../robots/planar_2link.urdf"),
+    ),
+];
+
+/// The path of a project URDF: in the source tree when it is there, else written once from
+/// the built-in copy to the temporary directory.
+fn project_urdf(file: &str) -> Result<PathBuf, RobotError> {
+    let in_tree = project_robots_dir().join(file);
+    if in_tree.is_file() {
+        return Ok(in_tree);
+    }
+    let Some((_, text)) = PROJECT_URDFS.iter().find(|(name, _)| *name == file) else {
+        return Err(RobotError::FileNotFound { path: in_tree });
+    };
+    let dir = std::env::temp_dir().join("recede-robots");
+    let path = dir.join(file);
+    std::fs::create_dir_all(&dir)
+        .and_then(|_| std::fs::write(&path, text))
+        .map_err(|source| RobotError::Io {
+            path: path.clone(),
+            source,
+        })?;
+    Ok(path)
+}
+
 /// example-robot-data's `robots/` directory from `$RECEDE_ROBOT_DATA`, if set.
 pub fn robot_data_dir_from_env() -> Option<PathBuf> {
     std::env::var_os(ROBOT_DATA_ENV)
@@ -204,6 +238,18 @@ mod tests {
             registry.get(name).unwrap();
         }
         assert_eq!(registry.get("panda").unwrap().home.len(), 7);
+    }
+
+    #[test]
+    fn built_in_project_urdfs_equal_the_files() {
+        for (file, text) in PROJECT_URDFS {
+            let on_disk = std::fs::read_to_string(project_robots_dir().join(file)).unwrap();
+            assert_eq!(on_disk, text, "{file}");
+        }
+        assert!(matches!(
+            project_urdf("no_such_robot.urdf"),
+            Err(RobotError::FileNotFound { .. })
+        ));
     }
 
     #[test]
