@@ -24,7 +24,7 @@ use recede_mpc::{
     ConstrainedMpc, ConstraintSet, Fallback, MpcError, QpFormulation, QpSettings, QpSolution,
     QpStatus, Stage, StepOutcome, Weights,
 };
-use recede_robot::{JointKind, RobotModel};
+use recede_robot::RobotModel;
 
 /// Which limits constrain the tracking QP.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
@@ -52,27 +52,16 @@ pub struct JointBounds {
 }
 
 impl JointBounds {
-    /// The model's limits; continuous joints have no position bound.
+    /// The model's limits (continuous joints: ±inf in position, i.e. no bound).
     pub fn from_model(model: &RobotModel, torque_rate: Option<f64>, margin: f64) -> Self {
         let n = model.dof();
         let pick = |f: &dyn Fn(&recede_robot::Joint) -> f64| {
             DVector::from_iterator(n, model.joints.iter().map(f))
         };
         Self {
-            lower: pick(&|j| {
-                if j.kind == JointKind::Continuous {
-                    f64::NEG_INFINITY
-                } else {
-                    j.limits.lower
-                }
-            }),
-            upper: pick(&|j| {
-                if j.kind == JointKind::Continuous {
-                    f64::INFINITY
-                } else {
-                    j.limits.upper
-                }
-            }),
+            // The loader gives continuous joints ±inf: no position bound.
+            lower: pick(&|j| j.limits.lower),
+            upper: pick(&|j| j.limits.upper),
             velocity: pick(&|j| j.limits.velocity),
             effort: pick(&|j| j.limits.effort),
             torque_rate: torque_rate.map(|r| DVector::from_element(n, r)),

@@ -219,8 +219,6 @@ pub struct LtvTracker<D: Dynamics> {
     next_node: usize,
     mpc: Backend,
     zoh: recede_zoh::Zoh,
-    zero_c: DVector<f64>,
-    scratch: DVector<f64>,
     dx: DVector<f64>,
     u_star: DVector<f64>,
     /// Timing of the last step.
@@ -291,7 +289,6 @@ impl<D: Dynamics> LtvTracker<D> {
         ));
         let r = DMatrix::from_diagonal(&DVector::from_row_slice(&weights.torque));
         let mut zoh = recede_zoh::Zoh::new(2 * nv, nv);
-        let zero_c = DVector::zeros(2 * nv);
         // The defect depends on the nominal alone: all stages in one batch, up front.
         let defects = if scenario.use_defect {
             discrete_defects(&mut model, &nominal, &tau_star, substeps)?
@@ -303,7 +300,6 @@ impl<D: Dynamics> LtvTracker<D> {
             stages.push_back(Self::stage(
                 &mut model,
                 &mut zoh,
-                &zero_c,
                 &nominal,
                 &tau_star,
                 &defects,
@@ -336,8 +332,6 @@ impl<D: Dynamics> LtvTracker<D> {
             next_node: horizon - 1,
             mpc,
             zoh,
-            zero_c,
-            scratch: DVector::zeros(2 * nv),
             dx: DVector::zeros(2 * nv),
             u_star: DVector::zeros(horizon * nv),
             timing: StepTiming::default(),
@@ -388,7 +382,6 @@ impl<D: Dynamics> LtvTracker<D> {
     fn stage(
         model: &mut D,
         zoh: &mut recede_zoh::Zoh,
-        zero_c: &DVector<f64>,
         nominal: &NominalTrajectory,
         tau_star: &[DVector<f64>],
         defects: &[DVector<f64>],
@@ -401,18 +394,8 @@ impl<D: Dynamics> LtvTracker<D> {
             b: DMatrix::zeros(2 * nv, nv),
             d: DVector::zeros(2 * nv),
         };
-        let mut scratch = DVector::zeros(2 * nv);
         Self::fill_stage(
-            model,
-            zoh,
-            zero_c,
-            nominal,
-            tau_star,
-            defects,
-            j,
-            &mut stage,
-            &mut scratch,
-            timing,
+            model, zoh, nominal, tau_star, defects, j, &mut stage, timing,
         )?;
         Ok(stage)
     }
@@ -423,28 +406,18 @@ impl<D: Dynamics> LtvTracker<D> {
     fn fill_stage(
         model: &mut D,
         zoh: &mut recede_zoh::Zoh,
-        zero_c: &DVector<f64>,
         nominal: &NominalTrajectory,
         tau_star: &[DVector<f64>],
         defects: &[DVector<f64>],
         j: usize,
         stage: &mut Stage,
-        scratch: &mut DVector<f64>,
         timing: &mut StepTiming,
     ) -> Result<(), TrackError> {
         let start = Instant::now();
         let lin = model.linearize(&nominal.q[j], &nominal.v[j], &tau_star[j])?;
         let linearized = Instant::now();
-        // c = f(x*, τ*) − ẋ* vanishes at the node (τ* = RNEA): its ZOH image is zero.
-        zoh.discretize_affine_into(
-            &lin.ac,
-            &lin.bc,
-            zero_c,
-            nominal.ts,
-            &mut stage.a,
-            &mut stage.b,
-            scratch,
-        )?;
+        // c = f(x*, τ*) − ẋ* vanishes at the node (τ* = RNEA): no affine term to discretize.
+        zoh.discretize_into(&lin.ac, &lin.bc, nominal.ts, &mut stage.a, &mut stage.b)?;
         stage.d.copy_from(&defects[j]);
         timing.linearize_us += (linearized - start).as_secs_f64() * 1e6;
         timing.zoh_us += linearized.elapsed().as_secs_f64() * 1e6;
@@ -495,13 +468,11 @@ impl<D: Dynamics> LtvTracker<D> {
             let filled = Self::fill_stage(
                 &mut self.model,
                 &mut self.zoh,
-                &self.zero_c,
                 &self.nominal,
                 &self.tau_star,
                 &self.defects,
                 j,
                 &mut stage,
-                &mut self.scratch,
                 &mut self.timing,
             );
             self.stages.push_back(stage);
@@ -601,14 +572,13 @@ impl<D: Dynamics> LtvTracker<D> {
         let dq1 = self.model.difference(&self.nominal.q[k + 1], &q1)?;
         let linearized = Instant::now();
         let stage = &mut self.stages[0];
-        self.zoh.discretize_affine_into(
+        // The affine part comes from the nonlinear step below, not from c.
+        self.zoh.discretize_into(
             &lin.ac,
             &lin.bc,
-            &self.zero_c,
             self.nominal.ts,
             &mut stage.a,
             &mut stage.b,
-            &mut self.scratch,
         )?;
         stage.d.rows_mut(0, nv).copy_from(&dq1);
         stage

@@ -25,7 +25,8 @@ fn panda_default_scenario_tracks_to_3e_5_and_the_defect_matters() {
     assert!(max_error(&with) <= 3e-5, "max error {}", max_error(&with));
     assert_eq!(with["limits_violated"], false, "{}", with["violations"]);
     let without = track(&["--robot", "panda", "--no-defect"]);
-    // Ignoring d_k costs about an order of magnitude (measured 1.1e-4 against 9.7e-6).
+    // Ignoring d_k costs a factor ~7 here (measured 6.9e-5 against 9.7e-6 with the default
+    // measured first stage; 1.1e-4 with the nominal first stage).
     assert!(
         max_error(&without) > 5.0 * max_error(&with),
         "{} vs {}",

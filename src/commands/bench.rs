@@ -134,12 +134,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
     if args.json {
         let out = serde_json::json!({
             "robot": robot.name, "ts": args.ts, "machine": machine,
-            "results": results.iter().map(|r| serde_json::json!({
-                "solver": r.solver, "horizon": r.horizon, "steps": r.steps,
-                "step_us": r.step_us, "linearize_us": r.linearize_us, "zoh_us": r.zoh_us,
-                "build_us": r.build_us, "solve_us": r.solve_us,
-                "max_tracking_error_rad": r.max_tracking_error_rad,
-            })).collect::<Vec<_>>(),
+            "results": results,
             "peer": peers,
         });
         println!("{}", serde_json::to_string_pretty(&out)?);

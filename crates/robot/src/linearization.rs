@@ -20,7 +20,7 @@
 //! its ZOH image carries no information that `d_k` does not.
 use crate::dynamics::Dynamics;
 use crate::error::DynamicsError;
-use crate::simulate::rk4_step;
+use crate::simulate::{check_period, rk4_step};
 use crate::trajectory::NominalTrajectory;
 use nalgebra::{DMatrix, DVector};
 use recede_mpc::Stage;
@@ -94,20 +94,7 @@ pub fn discrete_defects(
     substeps: usize,
 ) -> Result<Vec<DVector<f64>>, DynamicsError> {
     let ts = nominal.ts;
-    if !(ts.is_finite() && ts > 0.0) {
-        return Err(DynamicsError::InvalidParameter {
-            what: "ts",
-            value: ts,
-            requirement: "finite and > 0 (s)",
-        });
-    }
-    if substeps == 0 {
-        return Err(DynamicsError::InvalidParameter {
-            what: "substeps",
-            value: 0.0,
-            requirement: ">= 1",
-        });
-    }
+    check_period(ts, substeps)?;
     let stages = nominal.len().saturating_sub(1);
     if tau.len() < stages {
         return Err(DynamicsError::DimensionMismatch {
@@ -203,16 +190,7 @@ pub fn linearize_trajectory(
     for (lin, d) in continuous.iter().zip(defects) {
         let mut a = DMatrix::zeros(2 * nv, 2 * nv);
         let mut b = DMatrix::zeros(2 * nv, nv);
-        let mut d_zoh = DVector::zeros(2 * nv);
-        zoh.discretize_affine_into(
-            &lin.ac,
-            &lin.bc,
-            &DVector::zeros(2 * nv),
-            nominal.ts,
-            &mut a,
-            &mut b,
-            &mut d_zoh,
-        )?;
+        zoh.discretize_into(&lin.ac, &lin.bc, nominal.ts, &mut a, &mut b)?;
         stages.push(Stage { a, b, d });
     }
     Ok(LinearizedTrajectory {

@@ -8,16 +8,8 @@ use crate::dynamics::Dynamics;
 use crate::error::DynamicsError;
 use nalgebra::DVector;
 
-/// One control period `ts` of the nonlinear flow `Φ_ts(q, v, τ)` with `τ` held constant,
-/// by `substeps` RK4 steps. Returns `(q⁺, v⁺)`.
-pub fn rk4_step(
-    dynamics: &mut dyn Dynamics,
-    q: &DVector<f64>,
-    v: &DVector<f64>,
-    tau: &DVector<f64>,
-    ts: f64,
-    substeps: usize,
-) -> Result<(DVector<f64>, DVector<f64>), DynamicsError> {
+/// `ts` finite and positive, `substeps` at least one.
+pub(crate) fn check_period(ts: f64, substeps: usize) -> Result<(), DynamicsError> {
     if !(ts.is_finite() && ts > 0.0) {
         return Err(DynamicsError::InvalidParameter {
             what: "ts",
@@ -32,6 +24,20 @@ pub fn rk4_step(
             requirement: ">= 1",
         });
     }
+    Ok(())
+}
+
+/// One control period `ts` of the nonlinear flow `Φ_ts(q, v, τ)` with `τ` held constant,
+/// by `substeps` RK4 steps. Returns `(q⁺, v⁺)`.
+pub fn rk4_step(
+    dynamics: &mut dyn Dynamics,
+    q: &DVector<f64>,
+    v: &DVector<f64>,
+    tau: &DVector<f64>,
+    ts: f64,
+    substeps: usize,
+) -> Result<(DVector<f64>, DVector<f64>), DynamicsError> {
+    check_period(ts, substeps)?;
     let h = ts / substeps as f64;
     let mut q = q.clone();
     let mut v = v.clone();
@@ -102,20 +108,7 @@ impl<D: Dynamics> RobotPlant<D> {
                 got: v.len(),
             });
         }
-        if !(ts.is_finite() && ts > 0.0) {
-            return Err(DynamicsError::InvalidParameter {
-                what: "ts",
-                value: ts,
-                requirement: "finite and > 0 (s)",
-            });
-        }
-        if substeps == 0 {
-            return Err(DynamicsError::InvalidParameter {
-                what: "substeps",
-                value: 0.0,
-                requirement: ">= 1",
-            });
-        }
+        check_period(ts, substeps)?;
         Ok(Self {
             dynamics,
             q,
