@@ -77,6 +77,8 @@ pub struct StepReport {
     pub outcome: StepOutcome,
     /// Constraints active at the solution.
     pub active: usize,
+    /// Interior-point iterations of the QP.
+    pub iterations: u32,
     /// Largest slack of the soft state constraints (0 when they all hold).
     pub slack_max: f64,
     /// Where that slack is: (joint index, true for velocity / false for position, horizon stage).
@@ -144,10 +146,11 @@ impl ConstrainedStep {
         })
     }
 
-    /// The default QP settings of tracking: the sparse formulation (faster at arm sizes).
+    /// The default QP settings of tracking: the sparse problem solved by the Riccati
+    /// interior point ([`QpFormulation::Riccati`], O(N) per iteration).
     pub fn default_settings() -> QpSettings {
         QpSettings {
-            formulation: QpFormulation::Sparse,
+            formulation: QpFormulation::Riccati,
             ..QpSettings::default()
         }
     }
@@ -180,6 +183,7 @@ impl ConstrainedStep {
                 status: QpStatus::NumericalError,
                 outcome: StepOutcome::ClampedLqr,
                 active: 0,
+                iterations: 0,
                 slack_max: 0.0,
                 slack_at: None,
                 solve_us: 0.0,
@@ -233,6 +237,7 @@ impl ConstrainedStep {
             status: solution.status,
             outcome,
             active: solution.active_constraints,
+            iterations: solution.iterations,
             slack_max: solution.slack_max,
             slack_at,
             solve_us: solution.solve_time * 1e6,

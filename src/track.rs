@@ -40,7 +40,7 @@ pub use crate::lesson::Terminal;
 pub use crate::limits::ConstraintMode;
 pub use crate::limits::JointBounds;
 use crate::limits::{outcome_name, status_name, ConstrainedStep, StepReport};
-use recede_mpc::QpSettings;
+use recede_mpc::{QpFormulation, QpSettings};
 
 /// Per-joint weights of the tracking cost.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -166,6 +166,35 @@ impl Solver {
         match self {
             Solver::Condensed => "condensed",
             Solver::Riccati => "riccati",
+        }
+    }
+}
+
+/// Which solver runs the QP of the constrained problem (`--constraints urdf`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum QpSolver {
+    /// recede's interior point with one Riccati recursion per Newton step (O(N) per
+    /// iteration); a torque-rate limit is passed to Clarabel.
+    #[default]
+    Ipm,
+    /// Clarabel on the sparse QP (general sparse LDLᵀ).
+    Clarabel,
+}
+
+impl QpSolver {
+    pub fn name(self) -> &'static str {
+        match self {
+            QpSolver::Ipm => "qp (riccati ipm)",
+            QpSolver::Clarabel => "qp (clarabel)",
+        }
+    }
+
+    /// The QP formulation that runs this solver.
+    pub fn formulation(self) -> QpFormulation {
+        match self {
+            QpSolver::Ipm => QpFormulation::Riccati,
+            QpSolver::Clarabel => QpFormulation::Sparse,
         }
     }
 }
@@ -734,6 +763,8 @@ pub struct Scenario {
     pub limit_margin: f64,
     /// Largest torque change between two periods (N·m), when constrained.
     pub torque_rate: Option<f64>,
+    /// Solver of the QP.
+    pub qp_solver: QpSolver,
     /// Interior-point iteration limit of the QP.
     pub qp_max_iterations: u32,
     /// Time limit of one QP solve (s).
@@ -802,6 +833,7 @@ impl Scenario {
             relinearize_first: false,
             limit_margin: 0.02,
             torque_rate: None,
+            qp_solver: QpSolver::Ipm,
             qp_max_iterations: 100,
             qp_time_limit: f64::INFINITY,
             use_defect: true,
@@ -1165,6 +1197,7 @@ pub fn run_tracking<M: Dynamics, P: Dynamics>(
     }
     if scenario.constraints == ConstraintMode::Urdf && !scenario.open_loop {
         let settings = QpSettings {
+            formulation: scenario.qp_solver.formulation(),
             max_iter: scenario.qp_max_iterations,
             time_limit: scenario.qp_time_limit,
             ..ConstrainedStep::default_settings()

@@ -6,7 +6,7 @@ use anyhow::{Context, Result};
 use clap::Args;
 use recede::bench::{bench_peer, bench_solver, BenchResult, PeerResult};
 use recede::setup::load;
-use recede::track::{ConstraintMode, Scenario, Solver};
+use recede::track::{ConstraintMode, QpSolver, Scenario, Solver};
 
 #[derive(Debug, Args)]
 #[command(allow_negative_numbers = true)]
@@ -30,6 +30,14 @@ pub struct BenchArgs {
     /// Limits in the optimization: `none` (the closed-form solvers) or `urdf` (the QP).
     #[arg(long, value_enum, default_value = "none")]
     constraints: ConstraintMode,
+    /// QP solvers to time with --constraints urdf, comma-separated.
+    #[arg(
+        long,
+        default_value = "ipm,clarabel",
+        value_delimiter = ',',
+        value_enum
+    )]
+    qp_solver: Vec<QpSolver>,
     /// Simulated time of each run [s].
     #[arg(long, default_value = "1.0", value_parser = parse_positive)]
     duration: f64,
@@ -70,26 +78,33 @@ pub fn run(args: BenchArgs) -> Result<()> {
     for &horizon in &args.horizon {
         let scenario = base(horizon);
         let mut trajectories = Vec::new();
-        // With limits the QP replaces both closed-form solvers: one run per horizon.
-        let solvers = if args.constraints == ConstraintMode::Urdf {
-            vec![Solver::Condensed]
+        // With limits the QP replaces both closed-form solvers: one run per QP solver.
+        let runs: Vec<(Solver, Option<QpSolver>)> = if args.constraints == ConstraintMode::Urdf {
+            args.qp_solver
+                .iter()
+                .map(|&qp| (Solver::Condensed, Some(qp)))
+                .collect()
         } else {
-            args.solver.clone()
+            args.solver.iter().map(|&s| (s, None)).collect()
         };
-        for &solver in &solvers {
+        for &(solver, qp) in &runs {
+            let mut scenario = scenario.clone();
+            let name = match qp {
+                Some(qp) => {
+                    scenario.qp_solver = qp;
+                    qp.name()
+                }
+                None => solver.name(),
+            };
             if !args.json {
-                eprintln!(
-                    "timing {} N = {horizon} ({} steps)…",
-                    solver.name(),
-                    scenario.steps()
-                );
+                eprintln!("timing {name} N = {horizon} ({} steps)…", scenario.steps());
             }
             let (mut result, q) = bench_solver(&robot, &scenario, solver)
-                .with_context(|| format!("{} N = {horizon}", solver.name()))?;
-            if args.constraints == ConstraintMode::Urdf {
-                result.solver = "qp (clarabel)".into();
+                .with_context(|| format!("{name} N = {horizon}"))?;
+            result.solver = name.into();
+            if qp.is_none() {
+                trajectories.push((solver, q));
             }
-            trajectories.push((solver, q));
             results.push(result);
         }
         if args.peer {

@@ -10,8 +10,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use recede::plot::{self, Panel, Series};
 use recede::setup::{display_path, load, pinocchio};
 use recede::track::{
-    reference_nominal, run_tracking, ConstraintMode, ReferenceKind, Scenario, Solver, Terminal,
-    TrackLog, TrackSummary, TrackWeights,
+    reference_nominal, run_tracking, ConstraintMode, QpSolver, ReferenceKind, Scenario, Solver,
+    Terminal, TrackLog, TrackSummary, TrackWeights,
 };
 use recede_robot::LimitOverride;
 use std::io::Write;
@@ -87,6 +87,11 @@ pub struct TrackArgs {
     /// velocity, effort (e.g. panda_joint1:effort=40).
     #[arg(long = "limit", value_name = "JOINT:KIND=VALUE,...", value_parser = parse_limit_overrides, allow_hyphen_values = true)]
     limits: Option<Overrides>,
+    /// QP solver (with --constraints urdf): `ipm`, the interior point with one Riccati
+    /// recursion per Newton step, or `clarabel` on the sparse QP. A --torque-rate limit is
+    /// always solved by Clarabel.
+    #[arg(long, value_enum, default_value = "ipm")]
+    qp_solver: QpSolver,
     /// Interior-point iteration limit of each QP.
     #[arg(long, default_value = "100")]
     qp_iterations: u32,
@@ -224,7 +229,10 @@ pub fn run(args: TrackArgs) -> Result<()> {
     );
     scenario.terminal = args.terminal;
     if args.solver.is_some() && args.constraints == ConstraintMode::Urdf {
-        eprintln!("note: --solver applies to --constraints none; with the URDF limits the QP (Clarabel) solves each step");
+        eprintln!(
+            "note: --solver applies to --constraints none; with the URDF limits the QP ({}) solves each step",
+            args.qp_solver.name()
+        );
     }
     scenario.solver = args.solver.unwrap_or(Solver::Condensed);
     scenario.constraints = args.constraints;
@@ -235,6 +243,7 @@ pub fn run(args: TrackArgs) -> Result<()> {
         None => args.constraints == ConstraintMode::Urdf,
     };
     scenario.limit_margin = args.limit_margin;
+    scenario.qp_solver = args.qp_solver;
     scenario.qp_max_iterations = args.qp_iterations;
     scenario.qp_time_limit = args.qp_time_limit.unwrap_or(f64::INFINITY);
     scenario.use_defect = !args.no_defect;
@@ -385,6 +394,7 @@ fn write_outputs(
     header.push("step_us".into());
     header.push("qp_status".into());
     header.push("applied".into());
+    header.push("qp_iterations".into());
     writeln!(csv, "{}", header.join(","))?;
     for k in 0..log.t.len() {
         let mut row = vec![format!("{}", log.t[k])];
@@ -396,8 +406,13 @@ fn write_outputs(
             Some(r) => {
                 row.push(recede::limits::status_name(r.status).into());
                 row.push(recede::limits::outcome_name(r.outcome).into());
+                row.push(r.iterations.to_string());
             }
-            None => row.extend(["unconstrained".to_string(), "unconstrained".to_string()]),
+            None => row.extend([
+                "unconstrained".to_string(),
+                "unconstrained".to_string(),
+                "0".to_string(),
+            ]),
         }
         writeln!(csv, "{}", row.join(","))?;
     }

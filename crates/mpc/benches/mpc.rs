@@ -21,7 +21,10 @@ use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use recede_mpc::nalgebra::{DMatrix, DVector};
-use recede_mpc::{CondensedMpc, RiccatiMpc, Stage, Weights};
+use recede_mpc::{
+    CondensedMpc, ConstrainedMpc, ConstraintSet, QpFormulation, QpSettings, RiccatiMpc, Stage,
+    Weights,
+};
 use std::hint::black_box;
 
 const NQ: usize = 7;
@@ -112,5 +115,39 @@ fn riccati(cr: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, condensed, riccati);
+/// The constrained QP at N = 20 with a torque box that the 0.3 rad offset saturates and soft
+/// position/velocity boxes: Clarabel on the sparse form against the Riccati interior point.
+fn constrained(cr: &mut Criterion) {
+    let mut group = cr.benchmark_group("constrained qp nx=14 nu=7 N=20");
+    let n = 20;
+    let (s1, s2) = (stages(n, 1), stages(n, 2));
+    let x = DVector::from_fn(2 * NQ, |i, _| if i < NQ { 0.3 } else { 0.0 });
+    let tau = DVector::from_vec(vec![87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0]);
+    let x_max = DVector::from_fn(2 * NQ, |i, _| if i < NQ { 2.5 } else { 2.0 });
+    let c = ConstraintSet::none()
+        .with_input_box(-&tau, tau.clone())
+        .with_state_box(-&x_max, x_max.clone());
+    for (name, formulation) in [
+        ("clarabel sparse", QpFormulation::Sparse),
+        ("riccati ipm", QpFormulation::Riccati),
+    ] {
+        let settings = QpSettings {
+            formulation,
+            ..QpSettings::default()
+        };
+        let mut qp = ConstrainedMpc::ltv(&s1, &weights(), settings).expect("valid problem");
+        let mut flip = false;
+        group.bench_function(name, |b| {
+            b.iter(|| {
+                flip = !flip;
+                let s = if flip { &s1 } else { &s2 };
+                qp.update(black_box(s)).expect("same sizes");
+                qp.solve(black_box(&x), None, &c).expect("valid input")
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, condensed, riccati, constrained);
 criterion_main!(benches);

@@ -1,8 +1,7 @@
-//! Constrained condensed MPC (QP by Clarabel): agreement with the unconstrained solution,
-//! optimality with active input limits, soft state limits, rate limits, statuses, fallback,
-//! bad input, and the solve time at Panda size.
-
-use std::time::Instant;
+//! Constrained MPC (QP by Clarabel, condensed and sparse, and by the Riccati interior
+//! point): agreement with the unconstrained solution, optimality with active input limits,
+//! soft state limits, rate limits, statuses, fallback, bad input, and agreement of the
+//! solvers at Panda size.
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -109,6 +108,11 @@ fn wide_boxes_reproduce_the_lesson_solution_sparse() {
     wide_boxes_reproduce_the_lesson_solution(QpFormulation::Sparse);
 }
 
+#[test]
+fn wide_boxes_reproduce_the_lesson_solution_riccati() {
+    wide_boxes_reproduce_the_lesson_solution(QpFormulation::Riccati);
+}
+
 fn wide_boxes_reproduce_a_random_ltv_problem_with_affine_terms(form: QpFormulation) {
     let mut rng = ChaCha8Rng::seed_from_u64(2024);
     let (nx, nu, n) = (14, 7, 20);
@@ -136,7 +140,7 @@ fn wide_boxes_reproduce_a_random_ltv_problem_with_affine_terms(form: QpFormulati
     // The same model handed over as a condensed problem gives the same QP; the sparse form
     // has no use for it and says so.
     let mut qp2 = ConstrainedMpc::new(nx, nu, n, &w, settings(form)).expect("valid");
-    if form == QpFormulation::Sparse {
+    if form != QpFormulation::Condensed {
         assert!(matches!(
             qp2.update_from_condensed(&mpc).unwrap_err(),
             MpcError::Unsupported { .. }
@@ -160,6 +164,11 @@ fn wide_boxes_reproduce_a_random_ltv_problem_with_affine_terms_condensed() {
 #[test]
 fn wide_boxes_reproduce_a_random_ltv_problem_with_affine_terms_sparse() {
     wide_boxes_reproduce_a_random_ltv_problem_with_affine_terms(QpFormulation::Sparse);
+}
+
+#[test]
+fn wide_boxes_reproduce_a_random_ltv_problem_with_affine_terms_riccati() {
+    wide_boxes_reproduce_a_random_ltv_problem_with_affine_terms(QpFormulation::Riccati);
 }
 
 /// Accelerated projected gradient (FISTA) for min UᵀHU + 2gᵀU over a box: slow but
@@ -240,6 +249,11 @@ fn active_input_box_solution_satisfies_kkt_condensed() {
 #[test]
 fn active_input_box_solution_satisfies_kkt_sparse() {
     active_input_box_solution_satisfies_kkt(QpFormulation::Sparse);
+}
+
+#[test]
+fn active_input_box_solution_satisfies_kkt_riccati() {
+    active_input_box_solution_satisfies_kkt(QpFormulation::Riccati);
 }
 
 fn soft_state_box_is_always_feasible_and_reports_where_it_is_violated(form: QpFormulation) {
@@ -335,6 +349,11 @@ fn soft_state_box_is_always_feasible_and_reports_where_it_is_violated_sparse() {
     soft_state_box_is_always_feasible_and_reports_where_it_is_violated(QpFormulation::Sparse);
 }
 
+#[test]
+fn soft_state_box_is_always_feasible_and_reports_where_it_is_violated_riccati() {
+    soft_state_box_is_always_feasible_and_reports_where_it_is_violated(QpFormulation::Riccati);
+}
+
 fn rate_limits_are_respected(form: QpFormulation) {
     let mut qp = lesson_qp(settings(form));
     let x = v(&[0.5, 0.0]);
@@ -377,6 +396,11 @@ fn rate_limits_are_respected_condensed() {
 #[test]
 fn rate_limits_are_respected_sparse() {
     rate_limits_are_respected(QpFormulation::Sparse);
+}
+
+#[test]
+fn rate_limits_are_respected_riccati() {
+    rate_limits_are_respected(QpFormulation::Riccati);
 }
 
 #[test]
@@ -466,6 +490,165 @@ fn ltv_updates_reuse_the_solver_and_match_a_fresh_one_condensed() {
 #[test]
 fn ltv_updates_reuse_the_solver_and_match_a_fresh_one_sparse() {
     ltv_updates_reuse_the_solver_and_match_a_fresh_one(QpFormulation::Sparse);
+}
+
+#[test]
+fn ltv_updates_reuse_the_solver_and_match_a_fresh_one_riccati() {
+    ltv_updates_reuse_the_solver_and_match_a_fresh_one(QpFormulation::Riccati);
+}
+
+/// The interior point against Clarabel on random LTV problems whose input boxes and (soft)
+/// state boxes are active, some of them beyond reach (positive slacks).
+#[test]
+fn riccati_interior_point_matches_clarabel_with_active_input_and_state_bounds() {
+    let mut softened_cases = 0;
+    for seed in 0..12 {
+        let mut rng = ChaCha8Rng::seed_from_u64(100 + seed);
+        let (nx, nu, n) = (6, 3, 15);
+        let q: Vec<f64> = (0..nx).map(|_| rng.random_range(1.0..20.0)).collect();
+        let r: Vec<f64> = (0..nu).map(|_| rng.random_range(0.01..0.5)).collect();
+        let w = Weights::diagonal(&q, &r, &q).expect("valid");
+        let stages = random_stages(&mut rng, nx, nu, n);
+        let x = DVector::from_fn(nx, |_, _| rng.random_range(-1.5..1.5));
+        let reference: Vec<DVector<f64>> = (0..n)
+            .map(|_| DVector::from_fn(nx, |_, _| rng.random_range(-0.5..0.5)))
+            .collect();
+        let u_box = rng.random_range(0.2..0.6);
+        // Some state entries start outside their box: their slacks must be positive.
+        let x_box = DVector::from_fn(nx, |_, _| rng.random_range(0.5..1.5));
+        let c = ConstraintSet::none()
+            .with_input_box(
+                DVector::from_element(nu, -u_box),
+                DVector::from_element(nu, u_box),
+            )
+            .with_state_box(-&x_box, x_box.clone());
+        let mut clarabel =
+            ConstrainedMpc::ltv(&stages, &w, settings(QpFormulation::Sparse)).expect("valid");
+        let mut ipm =
+            ConstrainedMpc::ltv(&stages, &w, settings(QpFormulation::Riccati)).expect("valid");
+        let a = clarabel.solve(&x, Some(&reference), &c).expect("valid");
+        let b = ipm.solve(&x, Some(&reference), &c).expect("valid");
+        assert_eq!(a.status, QpStatus::Solved, "seed {seed}");
+        assert!(b.status.is_usable(), "seed {seed}: {:?}", b.status);
+        assert!(a.active_constraints > 0, "seed {seed}: nothing active");
+        // Largest violation of the softened rows x − s ≤ x_max, x_min − x − s ≤ 0.
+        let violation = |sol: &recede_mpc::QpSolution| {
+            (0..n * nx)
+                .map(|r| {
+                    let (x, s, bound) = (sol.predicted[r], sol.slack[r], x_box[r % nx]);
+                    (x - s - bound).max(-bound - x - s)
+                })
+                .fold(f64::NEG_INFINITY, f64::max)
+        };
+        // The interior point keeps the dynamics exact and meets its rows to roundoff.
+        assert!(
+            violation(&b) < 1e-10,
+            "seed {seed}: violation {:e}",
+            violation(&b)
+        );
+        // Clarabel meets them to its feasibility tolerance (observed up to 3e-9), and each
+        // unit of state it gains saves ρ₁ = 2e5 per unit of slack: the objectives agree to
+        // ~1e-8 relative, Clarabel's the lower one where it is less feasible.
+        assert!(
+            (a.objective - b.objective).abs() < 1e-7 * a.objective.abs(),
+            "seed {seed}: objective {} vs {}",
+            a.objective,
+            b.objective
+        );
+        // U enters the objective with weight 2R ≥ 0.02 only (it is dominated by ρ₁·s), so
+        // the two stopping points may differ more in U: observed up to 2e-5 relative.
+        let err = rel_err(&b.u, &a.u);
+        assert!(err < 1e-4, "seed {seed}: relative |ΔU| {err:e}");
+        assert!((&a.slack - &b.slack).amax() < 1e-6, "seed {seed}: slacks");
+        assert_eq!(a.slack_argmax.is_some(), b.slack_argmax.is_some());
+        if a.slack_max > 1e-3 {
+            softened_cases += 1;
+            assert_eq!(a.slack_argmax, b.slack_argmax, "seed {seed}");
+        }
+        assert!(b.u.amax() <= u_box, "the torque box holds exactly");
+    }
+    assert!(
+        softened_cases >= 3,
+        "only {softened_cases} cases soften the state box"
+    );
+}
+
+#[test]
+fn riccati_interior_point_statuses() {
+    // The saturating lesson problem.
+    let mut qp = lesson_qp(settings(QpFormulation::Riccati));
+    let x = v(&[3.0, 0.0]);
+    let c = ConstraintSet::none().with_input_box(v(&[-1.0]), v(&[1.0]));
+    let full = qp.solve(&x, None, &c).expect("valid");
+    assert_eq!(full.status, QpStatus::Solved);
+    assert!(full.iterations > 2 && full.active_constraints > 0);
+    // One iteration cannot meet the tolerances.
+    qp.set_settings(QpSettings {
+        max_iter: 1,
+        warm_start: false,
+        ..settings(QpFormulation::Riccati)
+    })
+    .expect("valid");
+    let capped = qp.solve(&x, None, &c).expect("valid");
+    assert_eq!(capped.status, QpStatus::MaxIterations);
+    assert_eq!(capped.iterations, 1);
+    // A time limit that is over before the first iteration.
+    qp.set_settings(QpSettings {
+        time_limit: 1e-12,
+        warm_start: false,
+        ..settings(QpFormulation::Riccati)
+    })
+    .expect("valid");
+    assert_eq!(
+        qp.solve(&x, None, &c).expect("valid").status,
+        QpStatus::TimeLimit
+    );
+    // Back to the defaults: a failed solve leaves nothing behind.
+    qp.set_settings(settings(QpFormulation::Riccati))
+        .expect("valid");
+    let again = qp.solve(&x, None, &c).expect("valid");
+    assert_eq!(again.status, QpStatus::Solved);
+    assert!(rel_err(&again.u, &full.u) < 1e-8);
+    // Without any bound the QP is the unconstrained problem: one Newton step.
+    let free = qp.solve(&x, None, &ConstraintSet::none()).expect("valid");
+    assert_eq!((free.status, free.iterations), (QpStatus::Solved, 1));
+    let (a, b, w) = lesson_model();
+    let u_star = CondensedMpc::lti(&a, &b, &w, 20)
+        .expect("valid")
+        .solve(&x, None)
+        .expect("valid");
+    assert!(rel_err(&free.u, &u_star) < 1e-10);
+}
+
+/// The warm start (the previous plan shifted by one stage) changes the starting point, not
+/// the solution.
+#[test]
+fn riccati_warm_start_gives_the_cold_solution() {
+    let (a, b, w) = lesson_model();
+    let c = ConstraintSet::none()
+        .with_input_box(v(&[-1.0]), v(&[1.0]))
+        .with_state_box(v(&[-10.0, -0.8]), v(&[10.0, 0.8]));
+    let mut warm = lesson_qp(settings(QpFormulation::Riccati));
+    let mut cold = lesson_qp(QpSettings {
+        warm_start: false,
+        ..settings(QpFormulation::Riccati)
+    });
+    let mut x = v(&[3.0, 0.0]);
+    for k in 0..30 {
+        let sw = warm.solve(&x, None, &c).expect("valid");
+        let sc = cold.solve(&x, None, &c).expect("valid");
+        assert_eq!(
+            (sw.status, sc.status),
+            (QpStatus::Solved, QpStatus::Solved),
+            "step {k}"
+        );
+        assert!(
+            rel_err(&sw.u, &sc.u) < 1e-6,
+            "step {k}: {:e}",
+            rel_err(&sw.u, &sc.u)
+        );
+        x = &a * &x + &b * sw.u.rows(0, 1);
+    }
 }
 
 #[test]
@@ -762,19 +945,9 @@ fn panda_like_stages(rng: &mut ChaCha8Rng, n: usize) -> Vec<Stage> {
         .collect()
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(|a, b| a.total_cmp(b));
-    v[v.len() / 2]
-}
-
-fn min(v: &[f64]) -> f64 {
-    v.iter().copied().fold(f64::INFINITY, f64::min)
-}
-
-/// Closed loop of 50 steps at Panda size with the torque box; returns the medians of
-/// (QP solve, update + solve, rebuild + solve) in ms, the fastest solve in ms and the
-/// median iteration count.
-fn panda_timing(settings: &QpSettings) -> (f64, f64, f64, f64, f64) {
+/// Closed loop of 50 steps at Panda size with the torque box that the 0.3 rad offset
+/// saturates; returns the applied inputs and the median iteration count.
+fn panda_closed_loop(settings: &QpSettings) -> (Vec<DVector<f64>>, u32) {
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     let (nx, nu, n) = (14, 7, 20);
     let stages = panda_like_stages(&mut rng, n + 60);
@@ -785,18 +958,13 @@ fn panda_timing(settings: &QpSettings) -> (f64, f64, f64, f64, f64) {
     let (u_min, u_max) = (-v(&tau), v(&tau));
     let c = ConstraintSet::none().with_input_box(u_min.clone(), u_max.clone());
     let mut qp = ConstrainedMpc::ltv(&stages[..n], &w, settings.clone()).expect("valid");
-    // 0.3 rad off on every joint: the first moves saturate the torque box.
-    let x0 = DVector::from_fn(nx, |i, _| if i < 7 { 0.3 } else { 0.0 });
-    let mut x = x0.clone();
-    let (mut solve_times, mut step_times, mut iters) = (vec![], vec![], vec![]);
+    let mut x = DVector::from_fn(nx, |i, _| if i < 7 { 0.3 } else { 0.0 });
+    let (mut applied, mut iters) = (vec![], vec![]);
     let mut saturated_steps = 0;
     for k in 0..50 {
-        let step = Instant::now();
         qp.update(&stages[k..k + n]).expect("valid");
         let sol = qp.solve(&x, None, &c).expect("valid");
-        step_times.push(step.elapsed().as_secs_f64());
-        solve_times.push(sol.solve_time);
-        iters.push(sol.iterations as f64);
+        iters.push(sol.iterations);
         assert_eq!(sol.status, QpStatus::Solved, "step {k}");
         for i in 0..n * nu {
             let j = i % nu;
@@ -809,37 +977,33 @@ fn panda_timing(settings: &QpSettings) -> (f64, f64, f64, f64, f64) {
             saturated_steps += 1;
         }
         let st = &stages[k];
-        x = &st.a * &x + &st.b * sol.u.rows(0, nu) + &st.d;
+        let u0 = sol.u.rows(0, nu).into_owned();
+        x = &st.a * &x + &st.b * &u0 + &st.d;
+        applied.push(u0);
     }
     assert!(
         saturated_steps >= 10,
         "only {saturated_steps} steps hit the box"
     );
-    // Rebuilding the solver every step instead of updating its data.
-    let mut rebuild_times = vec![];
-    for k in 0..10 {
-        let t = Instant::now();
-        let mut fresh =
-            ConstrainedMpc::ltv(&stages[k..k + n], &w, settings.clone()).expect("valid");
-        let sol = fresh.solve(&x0, None, &c).expect("valid");
-        assert_eq!(sol.status, QpStatus::Solved);
-        rebuild_times.push(t.elapsed().as_secs_f64());
-    }
-    (
-        1e3 * median(solve_times.clone()),
-        1e3 * min(&solve_times),
-        1e3 * median(step_times),
-        1e3 * median(rebuild_times),
-        median(iters),
-    )
+    iters.sort_unstable();
+    (applied, iters[iters.len() / 2])
 }
 
+/// Every formulation runs the saturating closed loop to the same inputs. Timing is in
+/// `cargo bench -p recede-mpc --bench mpc -- constrained` and `recede bench --constraints urdf`.
 #[test]
-fn panda_size_solve_time_with_active_torque_box() {
-    let mut medians = vec![];
+fn panda_size_closed_loop_with_active_torque_box_agrees_across_solvers() {
+    let (reference, _) = panda_closed_loop(&settings(QpFormulation::Sparse));
     for (name, settings) in [
         ("condensed", settings(QpFormulation::Condensed)),
-        ("sparse", settings(QpFormulation::Sparse)),
+        ("riccati", settings(QpFormulation::Riccati)),
+        (
+            "riccati, cold start",
+            QpSettings {
+                warm_start: false,
+                ..settings(QpFormulation::Riccati)
+            },
+        ),
         (
             "condensed + iterative refinement",
             QpSettings {
@@ -848,17 +1012,13 @@ fn panda_size_solve_time_with_active_torque_box() {
             },
         ),
     ] {
-        let (solve, fastest, step, rebuild, iters) = panda_timing(&settings);
-        eprintln!(
-            "Panda size (nx 14, nu 7, N 20, torque box), {name}: QP solve median {solve:.3} ms \
-             (min {fastest:.3}), update + solve {step:.3} ms, rebuild + solve {rebuild:.3} ms, \
-             median iterations {iters}"
-        );
-        medians.push(solve);
+        let (applied, iters) = panda_closed_loop(&settings);
+        eprintln!("{name}: median iterations {iters}");
+        // Inputs up to 87 N·m; the solvers stop at 1e-9 relative gap and feasibility, and
+        // the closed loops compound their differences over 50 steps.
+        for (k, (a, b)) in applied.iter().zip(&reference).enumerate() {
+            let err = (a - b).amax();
+            assert!(err < 1e-5 * 87.0, "{name}, step {k}: |Δu| = {err:e}");
+        }
     }
-    // Generous bound for a shared 2-core machine; the figures are in the log above.
-    assert!(
-        medians.iter().all(|m| *m < 100.0),
-        "median solve times {medians:?} ms"
-    );
 }

@@ -136,7 +136,7 @@ impl Layout {
         weights: &Weights,
         (nx, nu, horizon): (usize, usize, usize),
     ) -> Self {
-        let sparse = formulation == QpFormulation::Sparse;
+        let sparse = formulation != QpFormulation::Condensed;
         let n_u = horizon * nu;
         let n_xv = if sparse { horizon * nx } else { 0 };
         let mut rows = Vec::new();
@@ -342,7 +342,7 @@ impl Layout {
                     out.extend((0..=c).map(|r| 2.0 * model.h[(r, c)]));
                 }
             }
-            QpFormulation::Sparse => {
+            QpFormulation::Sparse | QpFormulation::Riccati => {
                 // Walk the stored pattern: row indices say which weight entry each is.
                 for c in 0..self.n_u + self.n_xv {
                     for &row in &self.p_rowval[self.p_colptr[c]..self.p_colptr[c + 1]] {

@@ -105,6 +105,7 @@
 //! | `X` | [`QpSolution::predicted`] | N·nx, `x_{k+1} … x_{k+N}` |
 
 mod fallback;
+mod ipm;
 mod layout;
 
 pub use fallback::{Fallback, StepOutcome};
@@ -117,6 +118,7 @@ use nalgebra::{DMatrix, DVector};
 
 use crate::linalg::{check_finite_v, check_len, shape};
 use crate::{CondensedMpc, MpcError, Stage, Weights};
+use ipm::{Bounds, InteriorPoint, IpmSettings, IpmStatus, Problem};
 use layout::{Layout, ModelData, Pattern, Row};
 
 /// Bounds of one solve. Every list holds `N` entries (one per stage), one entry (the same
@@ -172,6 +174,21 @@ pub enum QpFormulation {
     Condensed,
     /// Decision `[U; X; s]` with the dynamics as equality rows.
     Sparse,
+    /// The sparse problem solved without Clarabel by a primal-dual interior point whose
+    /// Newton steps are one Riccati recursion each (O(N) per iteration, see [`ipm`]).
+    /// Rate limits couple consecutive inputs, which the recursion does not cover: a solve
+    /// with a finite rate limit is passed to Clarabel in the sparse form.
+    Riccati,
+}
+
+impl QpFormulation {
+    /// The form Clarabel is given (the sparse one for [`Self::Riccati`]'s rate-limited solves).
+    fn clarabel_form(self) -> Self {
+        match self {
+            QpFormulation::Condensed => QpFormulation::Condensed,
+            _ => QpFormulation::Sparse,
+        }
+    }
 }
 
 /// Solver settings.
@@ -202,6 +219,9 @@ pub struct QpSettings {
     pub iterative_refinement: bool,
     /// Print Clarabel's iteration log to stdout.
     pub verbose: bool,
+    /// [`QpFormulation::Riccati`]: start from the previous plan shifted by one stage (its
+    /// last input repeated) instead of `U = 0`. Clarabel takes no initial point.
+    pub warm_start: bool,
 }
 
 impl Default for QpSettings {
@@ -218,6 +238,7 @@ impl Default for QpSettings {
             equilibrate: true,
             iterative_refinement: false,
             verbose: false,
+            warm_start: true,
         }
     }
 }
@@ -403,6 +424,22 @@ pub struct ConstrainedMpc {
     q_val: Vec<f64>,
     b_val: Vec<f64>,
     solver: Option<DefaultSolver<f64>>,
+    /// [`QpFormulation::Riccati`]: the interior point and its flattened bounds.
+    ipm: Option<InteriorPoint>,
+    flat: FlatBounds,
+    /// The last usable plan `U` (for the warm start) and its shifted copy.
+    last_plan: Option<DVector<f64>>,
+    warm: Vec<f64>,
+}
+
+/// Bounds and reference flattened per stage for [`InteriorPoint`].
+#[derive(Debug, Clone, Default)]
+struct FlatBounds {
+    u_min: Vec<f64>,
+    u_max: Vec<f64>,
+    x_min: Vec<f64>,
+    x_max: Vec<f64>,
+    reference: Vec<f64>,
 }
 
 impl std::fmt::Debug for ConstrainedMpc {
@@ -452,6 +489,10 @@ impl Clone for ConstrainedMpc {
             q_val: Vec::new(),
             b_val: Vec::new(),
             solver: None,
+            ipm: None,
+            flat: FlatBounds::default(),
+            last_plan: self.last_plan.clone(),
+            warm: Vec::new(),
         }
     }
 }
@@ -616,6 +657,10 @@ impl ConstrainedMpc {
             q_val: Vec::new(),
             b_val: Vec::new(),
             solver: None,
+            ipm: None,
+            flat: FlatBounds::default(),
+            last_plan: None,
+            warm: Vec::new(),
         };
         qp.allocate_model();
         Ok(qp)
@@ -642,6 +687,8 @@ impl ConstrainedMpc {
         self.model_dirty = true;
         self.layout = None;
         self.solver = None;
+        self.ipm = None;
+        self.last_plan = None;
     }
 
     /// LTI problem for `x_{k+1} = A x_k + B u_k`.
@@ -703,7 +750,7 @@ impl ConstrainedMpc {
         }
         self.has_model = false;
         check_stage_list(stages, self.nx, self.nu)?;
-        if self.settings.formulation == QpFormulation::Sparse {
+        if self.settings.formulation != QpFormulation::Condensed {
             if self.stages.len() == stages.len() {
                 for (dst, src) in self.stages.iter_mut().zip(stages) {
                     dst.a.copy_from(&src.a);
@@ -952,7 +999,13 @@ impl ConstrainedMpc {
         }
         self.check_constraints(constraints)?;
         let (nx, nu, n) = (self.nx, self.nu, self.horizon);
-        let sparse = self.settings.formulation == QpFormulation::Sparse;
+        if self.settings.formulation == QpFormulation::Riccati
+            && !self.pattern.rate.iter().any(|r| *r)
+        {
+            return Ok(self.solve_riccati(x, reference, constraints, start));
+        }
+        let form = self.settings.formulation.clarabel_form();
+        let sparse = form == QpFormulation::Sparse;
         if sparse {
             if let Some(st) = self.stages.first() {
                 self.a0x.gemv(1.0, &st.a, x, 0.0);
@@ -961,16 +1014,12 @@ impl ConstrainedMpc {
             self.condensed_terms(x, reference);
         }
 
-        let rebuild_layout = self.layout.as_ref().is_none_or(|l| {
-            l.pattern != self.pattern || l.formulation != self.settings.formulation
-        });
+        let rebuild_layout = self
+            .layout
+            .as_ref()
+            .is_none_or(|l| l.pattern != self.pattern || l.formulation != form);
         if rebuild_layout {
-            self.layout = Some(Layout::new(
-                self.settings.formulation,
-                &self.pattern,
-                &self.weights,
-                (nx, nu, n),
-            ));
+            self.layout = Some(Layout::new(form, &self.pattern, &self.weights, (nx, nu, n)));
             self.solver = None;
         }
         let Some(layout) = self.layout.as_ref() else {
@@ -1103,10 +1152,12 @@ impl ConstrainedMpc {
             self.solver = None;
             return Ok(self.failed_solution(start));
         }
-        let Some(solver) = self.solver.as_ref() else {
+        let Some(layout) = self.layout.take() else {
             return Ok(self.failed_solution(start));
         };
-        Ok(self.extract(solver, layout, x, reference, constraints, start))
+        let solution = self.extract(&layout, x, reference, constraints, start);
+        self.layout = Some(layout);
+        Ok(solution)
     }
 
     fn failed_solution(&self, start: Instant) -> QpSolution {
@@ -1129,7 +1180,7 @@ impl ConstrainedMpc {
     fn predict(&self, x: &DVector<f64>, u: &DVector<f64>) -> DVector<f64> {
         let (nx, nu) = (self.nx, self.nu);
         match self.settings.formulation {
-            QpFormulation::Sparse => {
+            QpFormulation::Sparse | QpFormulation::Riccati => {
                 let mut out = DVector::zeros(self.horizon * nx);
                 let mut prev = x.clone();
                 for (i, st) in self.stages.iter().enumerate() {
@@ -1150,23 +1201,156 @@ impl ConstrainedMpc {
     }
 
     fn extract(
-        &self,
-        solver: &DefaultSolver<f64>,
+        &mut self,
         layout: &Layout,
         x: &DVector<f64>,
         reference: Option<&[DVector<f64>]>,
         constraints: &ConstraintSet,
         start: Instant,
     ) -> QpSolution {
-        let (nx, nu, n) = (self.nx, self.nu, self.horizon);
+        let (nx, n) = (self.nx, self.horizon);
+        let Some(solver) = self.solver.as_ref() else {
+            return self.failed_solution(start);
+        };
         let sol = &solver.solution;
-        let mut status = QpStatus::from_clarabel(sol.status);
+        let status = QpStatus::from_clarabel(sol.status);
         let at = |i: usize| sol.x.get(i).copied().unwrap_or(f64::NAN);
-        let mut u = DVector::from_fn(layout.n_u, |i, _| at(i));
+        let u = DVector::from_fn(layout.n_u, |i, _| at(i));
         let mut slack = DVector::zeros(n * nx);
         for (k, &r) in layout.slack_row.iter().enumerate() {
             slack[r] = at(layout.slack_col(k)).max(0.0);
         }
+        let active = layout
+            .rows
+            .iter()
+            .enumerate()
+            .filter(|(m, row)| {
+                row.is_physical()
+                    && matches!((sol.z.get(*m), sol.s.get(*m)), (Some(z), Some(s)) if z > s)
+            })
+            .count();
+        let iterations = sol.iterations;
+        let raw = RawSolution {
+            status,
+            u,
+            slack,
+            active,
+            iterations,
+        };
+        self.finish(raw, &layout.slack_row, x, reference, constraints, start)
+    }
+
+    /// [`QpFormulation::Riccati`] without rate limits: the interior point on the stages.
+    fn solve_riccati(
+        &mut self,
+        x: &DVector<f64>,
+        reference: Option<&[DVector<f64>]>,
+        constraints: &ConstraintSet,
+        start: Instant,
+    ) -> QpSolution {
+        let (nx, nu, n) = (self.nx, self.nu, self.horizon);
+        let flat = &mut self.flat;
+        for (dst, list, absent, m) in [
+            (&mut flat.u_min, &constraints.u_min, f64::NEG_INFINITY, nu),
+            (&mut flat.u_max, &constraints.u_max, f64::INFINITY, nu),
+            (&mut flat.x_min, &constraints.x_min, f64::NEG_INFINITY, nx),
+            (&mut flat.x_max, &constraints.x_max, f64::INFINITY, nx),
+        ] {
+            dst.clear();
+            for i in 0..n {
+                dst.extend((0..m).map(|j| bound_at(list, i, j, absent)));
+            }
+        }
+        flat.reference.clear();
+        if let Some(reference) = reference {
+            for r in reference {
+                flat.reference.extend(r.iter());
+            }
+        }
+        let warm = match (&self.last_plan, self.settings.warm_start) {
+            (Some(plan), true) if plan.len() == n * nu => {
+                // Shift by one stage and repeat the last input.
+                self.warm.clear();
+                self.warm.extend(plan.iter().skip(nu));
+                self.warm.extend(plan.iter().skip((n - 1) * nu));
+                Some(self.warm.as_slice())
+            }
+            _ => None,
+        };
+        let ipm = self
+            .ipm
+            .get_or_insert_with(|| InteriorPoint::new(nx, nu, n));
+        let problem = Problem {
+            stages: &self.stages,
+            weights: &self.weights,
+            rho1: self.rho1,
+            rho2: self.rho2,
+            x0: x.as_slice(),
+            reference: reference.map(|_| flat.reference.as_slice()),
+            bounds: Bounds {
+                u_min: &flat.u_min,
+                u_max: &flat.u_max,
+                x_min: &flat.x_min,
+                x_max: &flat.x_max,
+            },
+        };
+        let settings = IpmSettings {
+            max_iter: self.settings.max_iter,
+            time_limit: self.settings.time_limit,
+            tol_gap_abs: self.settings.tol_gap_abs,
+            tol_gap_rel: self.settings.tol_gap_rel,
+            tol_feas: self.settings.tol_feas,
+        };
+        let outcome = catch_unwind(AssertUnwindSafe(|| {
+            ipm.solve(&problem, warm, &settings, start)
+        }));
+        let Ok(outcome) = outcome else {
+            // A panic may leave the workspace inconsistent: start afresh next time.
+            self.ipm = None;
+            return self.failed_solution(start);
+        };
+        let status = match outcome.status {
+            IpmStatus::Solved => QpStatus::Solved,
+            IpmStatus::AlmostSolved => QpStatus::AlmostSolved,
+            IpmStatus::MaxIterations => QpStatus::MaxIterations,
+            IpmStatus::TimeLimit => QpStatus::TimeLimit,
+            IpmStatus::NumericalError => QpStatus::NumericalError,
+        };
+        let u = DVector::from_column_slice(ipm.u());
+        let slack_rows: Vec<usize> = (0..n * nx).filter(|&r| ipm.has_slack(r)).collect();
+        let mut slack = DVector::zeros(n * nx);
+        for &r in &slack_rows {
+            slack[r] = ipm.slack()[r].max(0.0);
+        }
+        let raw = RawSolution {
+            status,
+            u,
+            slack,
+            active: outcome.active,
+            iterations: outcome.iterations,
+        };
+        self.finish(raw, &slack_rows, x, reference, constraints, start)
+    }
+
+    /// The solution from a solver's raw point: projection onto the input box, prediction,
+    /// largest slack, objective; remembers a usable plan for the warm start.
+    fn finish(
+        &mut self,
+        raw: RawSolution,
+        slack_rows: &[usize],
+        x: &DVector<f64>,
+        reference: Option<&[DVector<f64>]>,
+        constraints: &ConstraintSet,
+        start: Instant,
+    ) -> QpSolution {
+        let (nx, nu, n) = (self.nx, self.nu, self.horizon);
+        let RawSolution {
+            mut status,
+            mut u,
+            slack,
+            active,
+            iterations,
+        } = raw;
         let finite = u.iter().chain(slack.iter()).all(|v| v.is_finite());
         if !finite {
             status = QpStatus::NumericalError;
@@ -1186,7 +1370,7 @@ impl ConstrainedMpc {
         let predicted = self.predict(x, &u);
 
         let (mut slack_max, mut slack_argmax) = (0.0_f64, None);
-        for &r in &layout.slack_row {
+        for &r in slack_rows {
             if slack_argmax.is_none() || slack[r] > slack_max {
                 slack_max = slack[r];
                 slack_argmax = Some(StateIndex {
@@ -1195,19 +1379,10 @@ impl ConstrainedMpc {
                 });
             }
         }
-
         let active_constraints = if status == QpStatus::NumericalError {
             0
         } else {
-            layout
-                .rows
-                .iter()
-                .enumerate()
-                .filter(|(m, row)| {
-                    row.is_physical()
-                        && matches!((sol.z.get(*m), sol.s.get(*m)), (Some(z), Some(s)) if z > s)
-                })
-                .count()
+            active
         };
 
         // Objective from the returned point (Clarabel's is on its scaled data).
@@ -1223,6 +1398,11 @@ impl ConstrainedMpc {
         }
         objective += self.rho1 * slack.sum() + self.rho2 * slack.norm_squared();
 
+        self.last_plan = if status.is_usable() {
+            Some(u.clone())
+        } else {
+            None
+        };
         QpSolution {
             status,
             u,
@@ -1231,11 +1411,20 @@ impl ConstrainedMpc {
             slack_max,
             slack_argmax,
             active_constraints,
-            iterations: sol.iterations,
+            iterations,
             solve_time: start.elapsed().as_secs_f64(),
             objective,
         }
     }
+}
+
+/// A solver's point before [`ConstrainedMpc::finish`].
+struct RawSolution {
+    status: QpStatus,
+    u: DVector<f64>,
+    slack: DVector<f64>,
+    active: usize,
+    iterations: u32,
 }
 
 #[cfg(test)]

@@ -1,0 +1,1101 @@
+//! Primal-dual interior point for the sparse QP of [`super`] whose Newton steps are one
+//! Riccati recursion each ([`super::QpFormulation::Riccati`]).
+//!
+//! ## Problem (the sparse QP with input and soft state boxes)
+//!
+//! ```text
+//! minimize    J = Σ_i (x_{i+1} − r_{i+1})ᵀ W_i (x_{i+1} − r_{i+1}) + u_iᵀR u_i + ρ₁·1ᵀs + ρ₂·sᵀs
+//! subject to  x_{i+1} = A_i x_i + B_i u_i + d_i,   x_0 = x_k                       (kept exact)
+//!             c(z) ≤ 0:   u − u_max,  u_min − u,  x − s − x_max,  x_min − x − s,  −s
+//! ```
+//! (`W_i = Q`, `W_{N−1} = P`, `z = (u, x, s)`, one row per finite bound).
+//!
+//! ## Method (Mehrotra predictor-corrector, infeasible start in the inequalities)
+//!
+//! Each inequality row `c_j(z) + t_j = 0` has a slack `t_j > 0` and a multiplier `λ_j > 0`.
+//! The iterates always satisfy the dynamics (the first by simulation, every step by
+//! construction), so a Newton step is the LQ problem
+//!
+//! ```text
+//! min_Δ  ½ Δzᵀ(∇²J + Σ_j (λ_j/t_j) a_j a_jᵀ)Δz + g̃ᵀΔz   s.t.  Δx_{i+1} = A_iΔx_i + B_iΔu_i,  Δx_0 = 0
+//! g̃ = ∇J + Σ_j a_j (λ_j + (λ_j r_p,j − r_c,j)/t_j),   r_p = c(z) + t,   r_c = tλ − σμ (+ corrector)
+//! ```
+//! with `a_j = ∇c_j`. The barrier terms of an input bound add to the diagonal of `2R`; a
+//! state entry and its slack form a 2 × 2 block that is reduced to the state's diagonal
+//! (`Δs` is eliminated per entry). What is left has the shape of the unconstrained problem,
+//! so the Riccati recursion of [`crate::RiccatiMpc`] with stage-dependent diagonals solves it:
+//!
+//! ```text
+//! P_N = 2P + D_x,N,   S_i = 2R + D_u,i + B_iᵀP_{i+1}B_i,   K_i = −S_i⁻¹B_iᵀP_{i+1}A_i
+//! P_i = 2W_{i−1} + D_x,i + A_iᵀP_{i+1}(A_i + B_iK_i)
+//! p_N = ĝ_x,N,   k_i = −S_i⁻¹(g̃_u,i + B_iᵀp_{i+1}),   p_i = ĝ_x,i + A_iᵀp_{i+1} + K_iᵀ(g̃_u,i + B_iᵀp_{i+1})
+//! Δu_i = K_iΔx_i + k_i,   Δx_{i+1} = A_iΔx_i + B_iΔu_i
+//! ```
+//! One factorization (O(N(nx³ + nx²nu + nu³))) serves the predictor and the corrector
+//! (two O(N nx²) vector passes). Steps keep `t, λ > 0` with the fraction to the boundary
+//! `max(0.99, 1 − μ)`.
+//!
+//! **Start.** `u` = the warm start (or 0), `x` simulated, `s = 0`, `t = τ`, `λ = 1/τ`; one
+//! affine step from there and `t ← max(τ, |t + Δt|)`, `λ ← max(1/τ, |λ + Δλ|)`
+//! (Nocedal–Wright's heuristic with a scale per row), `z` kept. `τ = 1` on the input and
+//! state rows and `1/ρ₁` on `s ≥ 0`, whose multiplier is `ρ₁` wherever the state bound is
+//! inactive.
+//!
+//! **Stop.** With the costates `ν_N = ∇_{x_N}L`, `ν_i = ∇_{x_i}L + A_iᵀν_{i+1}` the reduced
+//! dual residual is `∇_{u_i}L + B_iᵀν_{i+1}` and `∇_s L`; solved when it is below
+//! `tol_feas` relative to the gradient scale, `‖r_p‖∞ ≤ tol_feas (1 + ‖bounds, z‖∞)` and
+//! `tᵀλ ≤ tol_gap_abs + tol_gap_rel |J|`. With Clarabel's reduced tolerances
+//! (`5·10⁻⁵`, `10⁻⁴`) at the iteration cap, the status is almost solved.
+
+use std::time::Instant;
+
+use nalgebra::DMatrix;
+
+use crate::prediction::dense::{self, View, ViewMut};
+use crate::{Stage, Weights};
+
+/// Clarabel's reduced-accuracy tolerances (an "almost solved" at the iteration cap).
+const REDUCED_TOL_GAP: f64 = 5e-5;
+const REDUCED_TOL_FEAS: f64 = 1e-4;
+/// A step shorter than this makes no progress: numerical trouble.
+const MIN_STEP: f64 = 1e-10;
+/// Iterations without a better point, once it is almost solved, before giving up.
+const STALL_ITERATIONS: u32 = 3;
+
+/// How a solve ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum IpmStatus {
+    Solved,
+    AlmostSolved,
+    MaxIterations,
+    TimeLimit,
+    NumericalError,
+}
+
+/// Tolerances and limits (the fields of [`super::QpSettings`] that apply).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct IpmSettings {
+    pub max_iter: u32,
+    pub time_limit: f64,
+    pub tol_gap_abs: f64,
+    pub tol_gap_rel: f64,
+    pub tol_feas: f64,
+}
+
+/// The bounds of one solve, flattened: `u_*[i·nu + j]`, `x_*[i·nx + j]` (for `x_{i+1}`),
+/// `±inf` where absent.
+pub(crate) struct Bounds<'a> {
+    pub u_min: &'a [f64],
+    pub u_max: &'a [f64],
+    pub x_min: &'a [f64],
+    pub x_max: &'a [f64],
+}
+
+/// The problem data of one solve.
+pub(crate) struct Problem<'a> {
+    pub stages: &'a [Stage],
+    pub weights: &'a Weights,
+    pub rho1: f64,
+    pub rho2: f64,
+    pub x0: &'a [f64],
+    /// `r_{i+1}` at `[i·nx ..]` (N·nx), or `None` for 0.
+    pub reference: Option<&'a [f64]>,
+    pub bounds: Bounds<'a>,
+}
+
+/// Result of [`InteriorPoint::solve`]; the primal point is in [`InteriorPoint::u`] and
+/// [`InteriorPoint::slack`].
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct IpmOutcome {
+    pub status: IpmStatus,
+    pub iterations: u32,
+    /// Physical rows (input and state bounds) with `λ > t` at the returned point.
+    pub active: usize,
+}
+
+/// The five inequality families; `sign_*` are the coefficients of `a_j` on `(u, x, s)`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Family {
+    InputUpper,
+    InputLower,
+    StateUpper,
+    StateLower,
+    SlackNonneg,
+}
+
+const FAMILIES: [Family; 5] = [
+    Family::InputUpper,
+    Family::InputLower,
+    Family::StateUpper,
+    Family::StateLower,
+    Family::SlackNonneg,
+];
+
+impl Family {
+    fn index(self) -> usize {
+        self as usize
+    }
+
+    fn on_input(self) -> bool {
+        matches!(self, Family::InputUpper | Family::InputLower)
+    }
+}
+
+/// One family's rows: slacks, multipliers and their steps (absent rows are inactive and
+/// keep `t = 1`, `λ = 0`).
+#[derive(Debug, Clone, Default)]
+struct Rows {
+    active: Vec<bool>,
+    /// Scale of the starting point (`t = τ`, `λ = 1/τ`).
+    tau: Vec<f64>,
+    t: Vec<f64>,
+    lam: Vec<f64>,
+    rp: Vec<f64>,
+    rc: Vec<f64>,
+    dt: Vec<f64>,
+    dlam: Vec<f64>,
+    dt_aff: Vec<f64>,
+    dlam_aff: Vec<f64>,
+}
+
+impl Rows {
+    fn resize(&mut self, n: usize) {
+        for v in [
+            &mut self.t,
+            &mut self.lam,
+            &mut self.rp,
+            &mut self.rc,
+            &mut self.dt,
+            &mut self.dlam,
+            &mut self.dt_aff,
+            &mut self.dlam_aff,
+            &mut self.tau,
+        ] {
+            v.clear();
+            v.resize(n, 0.0);
+        }
+        self.active.clear();
+        self.active.resize(n, false);
+    }
+}
+
+fn col(v: &[f64]) -> View<'_> {
+    View::new(v, v.len(), 1, 1, v.len().max(1))
+}
+
+fn col_mut(v: &mut [f64]) -> ViewMut<'_> {
+    let n = v.len();
+    ViewMut::new(v, n, 1, n.max(1))
+}
+
+fn amax(v: &[f64]) -> f64 {
+    v.iter().fold(0.0_f64, |a, x| a.max(x.abs()))
+}
+
+/// Workspace for fixed `(nx, nu, N)`; every buffer is reused across solves.
+#[derive(Debug, Clone)]
+pub(crate) struct InteriorPoint {
+    nx: usize,
+    nu: usize,
+    horizon: usize,
+    at: Vec<DMatrix<f64>>,
+    bt: Vec<DMatrix<f64>>,
+    k: Vec<DMatrix<f64>>,
+    kt: Vec<DMatrix<f64>>,
+    s: Vec<DMatrix<f64>>,
+    s_inv_neg: Vec<DMatrix<f64>>,
+    p: DMatrix<f64>,
+    p_next: DMatrix<f64>,
+    pb: DMatrix<f64>,
+    pa: DMatrix<f64>,
+    gt: DMatrix<f64>,
+    l_inv_t: DMatrix<f64>,
+    /// `A + BK` (nx × nx) and `(2R + D_u)K` (nu × nx).
+    acl: DMatrix<f64>,
+    rk: DMatrix<f64>,
+    /// The iterate: `u` (N·nu), `x = x_1 … x_N` (N·nx), `s` (N·nx, 0 without a state bound).
+    u: Vec<f64>,
+    x: Vec<f64>,
+    slack: Vec<f64>,
+    rows: [Rows; 5],
+    /// Gradient of the Lagrangian without the dynamics: `∇_u L`, `∇_x L`, `∇_s L`.
+    gu: Vec<f64>,
+    gx: Vec<f64>,
+    gs: Vec<f64>,
+    /// Barrier diagonals: `D_u`, the reduced `D_x`, and the `(x, s)` blocks `h_xs`, `h_ss`.
+    du_diag: Vec<f64>,
+    dx_diag: Vec<f64>,
+    h_xs: Vec<f64>,
+    h_ss: Vec<f64>,
+    // Newton direction and its right-hand sides.
+    gu_t: Vec<f64>,
+    gx_t: Vec<f64>,
+    gs_t: Vec<f64>,
+    step_u: Vec<f64>,
+    step_x: Vec<f64>,
+    step_s: Vec<f64>,
+    kff: Vec<f64>,
+    v_p: Vec<f64>,
+    v_p_next: Vec<f64>,
+    v_g: Vec<f64>,
+    v_x: Vec<f64>,
+    best: Snapshot,
+    /// `max(‖2Ru‖∞, ‖2W(x − r)‖∞)` at the current point.
+    objective_gradient_scale: f64,
+}
+
+/// The iterate with the smallest distance to the reduced tolerances.
+#[derive(Debug, Clone, Default)]
+struct Snapshot {
+    merit: f64,
+    iteration: u32,
+    u: Vec<f64>,
+    x: Vec<f64>,
+    slack: Vec<f64>,
+    t: [Vec<f64>; 5],
+    lam: [Vec<f64>; 5],
+}
+
+impl InteriorPoint {
+    pub(crate) fn new(nx: usize, nu: usize, horizon: usize) -> Self {
+        let mats = |r: usize, c: usize| vec![DMatrix::zeros(r, c); horizon];
+        let (n_u, n_x) = (horizon * nu, horizon * nx);
+        let mut rows: [Rows; 5] = Default::default();
+        for f in FAMILIES {
+            rows[f.index()].resize(if f.on_input() { n_u } else { n_x });
+        }
+        Self {
+            nx,
+            nu,
+            horizon,
+            at: mats(nx, nx),
+            bt: mats(nu, nx),
+            k: mats(nu, nx),
+            kt: mats(nx, nu),
+            s: mats(nu, nu),
+            s_inv_neg: mats(nu, nu),
+            p: DMatrix::zeros(nx, nx),
+            p_next: DMatrix::zeros(nx, nx),
+            pb: DMatrix::zeros(nx, nu),
+            pa: DMatrix::zeros(nx, nx),
+            gt: DMatrix::zeros(nx, nu),
+            l_inv_t: DMatrix::zeros(nu, nu),
+            acl: DMatrix::zeros(nx, nx),
+            rk: DMatrix::zeros(nu, nx),
+            u: vec![0.0; n_u],
+            x: vec![0.0; n_x],
+            slack: vec![0.0; n_x],
+            rows,
+            gu: vec![0.0; n_u],
+            gx: vec![0.0; n_x],
+            gs: vec![0.0; n_x],
+            du_diag: vec![0.0; n_u],
+            dx_diag: vec![0.0; n_x],
+            h_xs: vec![0.0; n_x],
+            h_ss: vec![0.0; n_x],
+            gu_t: vec![0.0; n_u],
+            gx_t: vec![0.0; n_x],
+            gs_t: vec![0.0; n_x],
+            step_u: vec![0.0; n_u],
+            step_x: vec![0.0; n_x],
+            step_s: vec![0.0; n_x],
+            kff: vec![0.0; n_u],
+            v_p: vec![0.0; nx],
+            v_p_next: vec![0.0; nx],
+            v_g: vec![0.0; nu],
+            v_x: vec![0.0; nx],
+            best: Snapshot::default(),
+            objective_gradient_scale: 0.0,
+        }
+    }
+
+    /// The inputs `u_0 … u_{N−1}` of the last solve.
+    pub(crate) fn u(&self) -> &[f64] {
+        &self.u
+    }
+
+    /// The state slacks of the last solve (0 where the entry has no bound).
+    pub(crate) fn slack(&self) -> &[f64] {
+        &self.slack
+    }
+
+    /// Whether state entry `r` has a slack (a finite bound) in the last solve.
+    pub(crate) fn has_slack(&self, r: usize) -> bool {
+        self.rows[Family::SlackNonneg.index()].active[r]
+    }
+
+    /// Solves the QP from `warm` (N·nu, or 0). Never panics on finite data of the right
+    /// sizes (the caller checks both).
+    pub(crate) fn solve(
+        &mut self,
+        problem: &Problem<'_>,
+        warm: Option<&[f64]>,
+        settings: &IpmSettings,
+        start: Instant,
+    ) -> IpmOutcome {
+        let (nu, n) = (self.nu, self.horizon);
+        for (i, st) in problem.stages.iter().enumerate() {
+            dense::transpose(View::mat(&st.a), ViewMut::mat(&mut self.at[i]));
+            dense::transpose(View::mat(&st.b), ViewMut::mat(&mut self.bt[i]));
+        }
+        self.set_rows(&problem.bounds);
+        let m: usize = self
+            .rows
+            .iter()
+            .map(|r| r.active.iter().filter(|a| **a).count())
+            .sum();
+
+        // z̄: the warm start (or 0), the states simulated, s = 0.
+        match warm {
+            Some(w) if w.len() == n * nu => self.u.copy_from_slice(w),
+            _ => self.u.fill(0.0),
+        }
+        self.slack.fill(0.0);
+        self.simulate(problem);
+        self.start_scales(problem);
+        for rows in &mut self.rows {
+            for j in 0..rows.t.len() {
+                let on = rows.active[j];
+                rows.t[j] = if on { rows.tau[j] } else { 1.0 };
+                rows.lam[j] = if on { 1.0 / rows.tau[j] } else { 0.0 };
+            }
+        }
+
+        if m == 0 {
+            // An equality-constrained QP: one Newton step from a feasible point is exact.
+            self.gradients(problem);
+            if self.barrier_and_factor(problem).is_err() {
+                return self.outcome(IpmStatus::NumericalError, 0);
+            }
+            self.set_rc(0.0, false);
+            self.direction(problem);
+            self.take_step(1.0);
+            let status = if self.finite() {
+                IpmStatus::Solved
+            } else {
+                IpmStatus::NumericalError
+            };
+            return self.outcome(status, 1);
+        }
+
+        // Start (Nocedal–Wright): an affine step from t = τ, λ = 1/τ sets t and λ, z is kept.
+        self.residuals(problem);
+        self.gradients(problem);
+        if self.barrier_and_factor(problem).is_err() {
+            return self.outcome(IpmStatus::NumericalError, 0);
+        }
+        self.set_rc(0.0, false);
+        self.direction(problem);
+        for rows in &mut self.rows {
+            for j in 0..rows.t.len() {
+                if rows.active[j] {
+                    let tau = rows.tau[j];
+                    rows.t[j] = (rows.t[j] + rows.dt[j]).abs().max(tau);
+                    rows.lam[j] = (rows.lam[j] + rows.dlam[j]).abs().max(1.0 / tau);
+                }
+            }
+        }
+
+        let mut iterations = 0;
+        self.best.merit = f64::INFINITY;
+        loop {
+            self.residuals(problem);
+            self.gradients(problem);
+            let (gap, feas_p, feas_d) = self.measures(problem);
+            let objective = self.objective(problem);
+            let gap_tol = |abs: f64, rel: f64| abs + rel * objective.abs();
+            if !(gap.is_finite() && feas_p.is_finite() && feas_d.is_finite()) {
+                return self.fail(IpmStatus::NumericalError, iterations);
+            }
+            if gap <= gap_tol(settings.tol_gap_abs, settings.tol_gap_rel)
+                && feas_p <= settings.tol_feas
+                && feas_d <= settings.tol_feas
+            {
+                return self.outcome(IpmStatus::Solved, iterations);
+            }
+            // Distance to the reduced tolerances (≤ 1: almost solved); keep the best point.
+            let merit = (gap / gap_tol(REDUCED_TOL_GAP, REDUCED_TOL_GAP))
+                .max(feas_p / REDUCED_TOL_FEAS)
+                .max(feas_d / REDUCED_TOL_FEAS);
+            if merit < self.best.merit {
+                self.save_best(merit, iterations);
+            } else if self.best.merit <= 1.0 && iterations >= self.best.iteration + STALL_ITERATIONS
+            {
+                // Accuracy stalls at the roundoff floor of nearly active bounds.
+                return self.fail(IpmStatus::NumericalError, iterations);
+            }
+            if iterations >= settings.max_iter {
+                return self.fail(IpmStatus::MaxIterations, iterations);
+            }
+            if start.elapsed().as_secs_f64() > settings.time_limit {
+                return self.outcome(IpmStatus::TimeLimit, iterations);
+            }
+            iterations += 1;
+
+            if self.barrier_and_factor(problem).is_err() {
+                return self.fail(IpmStatus::NumericalError, iterations);
+            }
+            let mu = self.complementarity() / m as f64;
+            // Predictor: the affine-scaling direction (σ = 0).
+            self.set_rc(0.0, false);
+            self.direction(problem);
+            let alpha_aff = self.max_step();
+            let mut mu_aff = 0.0;
+            for rows in &self.rows {
+                for j in 0..rows.t.len() {
+                    if rows.active[j] {
+                        mu_aff += (rows.t[j] + alpha_aff * rows.dt[j])
+                            * (rows.lam[j] + alpha_aff * rows.dlam[j]);
+                    }
+                }
+            }
+            mu_aff /= m as f64;
+            let sigma = (mu_aff / mu).clamp(0.0, 1.0).powi(3);
+            for rows in &mut self.rows {
+                rows.dt_aff.copy_from_slice(&rows.dt);
+                rows.dlam_aff.copy_from_slice(&rows.dlam);
+            }
+            // Corrector: centring σμ and the second-order term Δt_aff Δλ_aff.
+            self.set_rc(sigma * mu, true);
+            self.direction(problem);
+            let alpha = (self.max_step() * (1.0 - mu).max(0.99)).min(1.0);
+            if !(alpha.is_finite() && alpha > MIN_STEP) {
+                return self.fail(IpmStatus::NumericalError, iterations);
+            }
+            self.take_step(alpha);
+        }
+    }
+
+    /// Starting slack `τ` per row (the multiplier starts at `1/τ`, so every product `tλ`
+    /// is 1), and `s` at the violation of the simulated start. Where a state bound holds,
+    /// the multiplier of `s ≥ 0` is `ρ₁` at the solution, so that row starts at `τ = 1/ρ₁`;
+    /// where the start violates it, the violated row's multiplier is `ρ₁` instead. From
+    /// `λ = 1` the iterations would have to grow those multipliers by `ρ₁`, a few percent
+    /// per iteration.
+    fn start_scales(&mut self, problem: &Problem<'_>) {
+        let b = &problem.bounds;
+        let inv_rho = 1.0 / problem.rho1.max(1.0);
+        let [uu, ul, xu, xl, sn] = &mut self.rows;
+        uu.tau.fill(1.0);
+        ul.tau.fill(1.0);
+        for j in 0..self.x.len() {
+            let (above, below) = (self.x[j] - b.x_max[j], b.x_min[j] - self.x[j]);
+            xu.tau[j] = 1.0;
+            xl.tau[j] = 1.0;
+            sn.tau[j] = inv_rho;
+            if !sn.active[j] {
+                continue;
+            }
+            if xu.active[j] && above > 0.0 {
+                self.slack[j] = above;
+                xu.tau[j] = inv_rho;
+                sn.tau[j] = 1.0;
+            } else if xl.active[j] && below > 0.0 {
+                self.slack[j] = below;
+                xl.tau[j] = inv_rho;
+                sn.tau[j] = 1.0;
+            }
+        }
+    }
+
+    fn save_best(&mut self, merit: f64, iteration: u32) {
+        let b = &mut self.best;
+        b.merit = merit;
+        b.iteration = iteration;
+        b.u.clone_from(&self.u);
+        b.x.clone_from(&self.x);
+        b.slack.clone_from(&self.slack);
+        for (dst, rows) in b.t.iter_mut().zip(&self.rows) {
+            dst.clone_from(&rows.t);
+        }
+        for (dst, rows) in b.lam.iter_mut().zip(&self.rows) {
+            dst.clone_from(&rows.lam);
+        }
+    }
+
+    /// A solve that stops short of the tolerances: the best point seen, almost solved if it
+    /// meets the reduced tolerances, else `status` at the current point.
+    fn fail(&mut self, status: IpmStatus, iterations: u32) -> IpmOutcome {
+        if self.best.merit > 1.0 {
+            return self.outcome(status, iterations);
+        }
+        let b = &self.best;
+        self.u.clone_from(&b.u);
+        self.x.clone_from(&b.x);
+        self.slack.clone_from(&b.slack);
+        for (rows, (t, lam)) in self.rows.iter_mut().zip(b.t.iter().zip(&b.lam)) {
+            rows.t.clone_from(t);
+            rows.lam.clone_from(lam);
+        }
+        self.outcome(IpmStatus::AlmostSolved, iterations)
+    }
+
+    fn outcome(&self, status: IpmStatus, iterations: u32) -> IpmOutcome {
+        let status = if status != IpmStatus::NumericalError && !self.finite() {
+            IpmStatus::NumericalError
+        } else {
+            status
+        };
+        let mut active = 0;
+        for f in [
+            Family::InputUpper,
+            Family::InputLower,
+            Family::StateUpper,
+            Family::StateLower,
+        ] {
+            let rows = &self.rows[f.index()];
+            active += (0..rows.t.len())
+                .filter(|&j| rows.active[j] && rows.lam[j] > rows.t[j])
+                .count();
+        }
+        IpmOutcome {
+            status,
+            iterations,
+            active,
+        }
+    }
+
+    fn finite(&self) -> bool {
+        self.u
+            .iter()
+            .chain(self.x.iter())
+            .chain(self.slack.iter())
+            .all(|v| v.is_finite())
+    }
+
+    fn set_rows(&mut self, b: &Bounds<'_>) {
+        let [uu, ul, xu, xl, sn] = &mut self.rows;
+        for j in 0..uu.active.len() {
+            uu.active[j] = b.u_max[j].is_finite();
+            ul.active[j] = b.u_min[j].is_finite();
+        }
+        for j in 0..xu.active.len() {
+            xu.active[j] = b.x_max[j].is_finite();
+            xl.active[j] = b.x_min[j].is_finite();
+            sn.active[j] = xu.active[j] || xl.active[j];
+        }
+    }
+
+    /// `x_{i+1} = A_i x_i + B_i u_i + d_i` from `x_0`.
+    fn simulate(&mut self, problem: &Problem<'_>) {
+        let (nx, nu) = (self.nx, self.nu);
+        for (i, st) in problem.stages.iter().enumerate() {
+            let (done, rest) = self.x.split_at_mut(i * nx);
+            let prev = if i == 0 {
+                problem.x0
+            } else {
+                &done[(i - 1) * nx..]
+            };
+            let next = &mut rest[..nx];
+            next.copy_from_slice(st.d.as_slice());
+            dense::gemm(1.0, View::mat(&st.a), col(prev), 1.0, col_mut(next));
+            dense::gemm(
+                1.0,
+                View::mat(&st.b),
+                col(&self.u[i * nu..(i + 1) * nu]),
+                1.0,
+                col_mut(next),
+            );
+        }
+    }
+
+    fn weight<'w>(&self, weights: &'w Weights, i: usize) -> &'w DMatrix<f64> {
+        if i + 1 == self.horizon {
+            &weights.p
+        } else {
+            &weights.q
+        }
+    }
+
+    /// `r_p = c(z) + t` for every active row.
+    fn residuals(&mut self, problem: &Problem<'_>) {
+        let b = &problem.bounds;
+        let [uu, ul, xu, xl, sn] = &mut self.rows;
+        for j in 0..self.u.len() {
+            if uu.active[j] {
+                uu.rp[j] = self.u[j] - b.u_max[j] + uu.t[j];
+            }
+            if ul.active[j] {
+                ul.rp[j] = b.u_min[j] - self.u[j] + ul.t[j];
+            }
+        }
+        for j in 0..self.x.len() {
+            let (x, s) = (self.x[j], self.slack[j]);
+            if xu.active[j] {
+                xu.rp[j] = x - s - b.x_max[j] + xu.t[j];
+            }
+            if xl.active[j] {
+                xl.rp[j] = b.x_min[j] - x - s + xl.t[j];
+            }
+            if sn.active[j] {
+                sn.rp[j] = -s + sn.t[j];
+            }
+        }
+    }
+
+    /// `∇_u L = 2Ru + λ_uu − λ_ul`, `∇_x L = 2W(x − r) + λ_xu − λ_xl`,
+    /// `∇_s L = ρ₁ + 2ρ₂s − λ_xu − λ_xl − λ_sn` (0 without a slack).
+    fn gradients(&mut self, problem: &Problem<'_>) {
+        let (nx, nu) = (self.nx, self.nu);
+        let w = problem.weights;
+        for i in 0..self.horizon {
+            dense::gemm(
+                2.0,
+                View::mat(&w.r),
+                col(&self.u[i * nu..(i + 1) * nu]),
+                0.0,
+                col_mut(&mut self.gu[i * nu..(i + 1) * nu]),
+            );
+            let e = &mut self.v_x;
+            e.copy_from_slice(&self.x[i * nx..(i + 1) * nx]);
+            if let Some(r) = problem.reference {
+                for (ej, rj) in e.iter_mut().zip(&r[i * nx..(i + 1) * nx]) {
+                    *ej -= rj;
+                }
+            }
+            let wi = if i + 1 == self.horizon { &w.p } else { &w.q };
+            dense::gemm(
+                2.0,
+                View::mat(wi),
+                col(e),
+                0.0,
+                col_mut(&mut self.gx[i * nx..(i + 1) * nx]),
+            );
+        }
+        self.objective_gradient_scale = amax(&self.gu).max(amax(&self.gx));
+        let [uu, ul, xu, xl, sn] = &self.rows;
+        for j in 0..self.u.len() {
+            self.gu[j] += uu.lam[j] - ul.lam[j];
+        }
+        for j in 0..self.x.len() {
+            self.gx[j] += xu.lam[j] - xl.lam[j];
+            self.gs[j] = if sn.active[j] {
+                problem.rho1 + 2.0 * problem.rho2 * self.slack[j]
+                    - xu.lam[j]
+                    - xl.lam[j]
+                    - sn.lam[j]
+            } else {
+                0.0
+            };
+        }
+    }
+
+    fn complementarity(&self) -> f64 {
+        let mut sum = 0.0;
+        for rows in &self.rows {
+            for j in 0..rows.t.len() {
+                if rows.active[j] {
+                    sum += rows.t[j] * rows.lam[j];
+                }
+            }
+        }
+        sum
+    }
+
+    /// `(tᵀλ, primal residual, dual residual)`, the residuals relative to their scales.
+    fn measures(&mut self, problem: &Problem<'_>) -> (f64, f64, f64) {
+        let (nx, nu, n) = (self.nx, self.nu, self.horizon);
+        let b = &problem.bounds;
+        let mut rp: f64 = 0.0;
+        let mut scale_p: f64 = amax(&self.u).max(amax(&self.x)).max(amax(&self.slack));
+        for rows in &self.rows {
+            for j in 0..rows.t.len() {
+                if rows.active[j] {
+                    rp = rp.max(rows.rp[j].abs());
+                }
+            }
+        }
+        for v in b.u_min.iter().chain(b.u_max).chain(b.x_min).chain(b.x_max) {
+            if v.is_finite() {
+                scale_p = scale_p.max(v.abs());
+            }
+        }
+        // Costates ν backwards; the reduced input residual ∇_u L + Bᵀν.
+        let mut rd: f64 = 0.0;
+        // Relative to the objective's gradient: the multipliers (up to ρ₁) would loosen it.
+        let scale_d = self.objective_gradient_scale;
+        self.v_p.copy_from_slice(&self.gx[(n - 1) * nx..]);
+        for i in (0..n).rev() {
+            dense::gemm(
+                1.0,
+                View::mat(&self.bt[i]),
+                col(&self.v_p),
+                0.0,
+                col_mut(&mut self.v_g),
+            );
+            for (g, r) in self.v_g.iter().zip(&self.gu[i * nu..(i + 1) * nu]) {
+                rd = rd.max((g + r).abs());
+            }
+            if i > 0 {
+                self.v_p_next
+                    .copy_from_slice(&self.gx[(i - 1) * nx..i * nx]);
+                dense::gemm(
+                    1.0,
+                    View::mat(&self.at[i]),
+                    col(&self.v_p),
+                    1.0,
+                    col_mut(&mut self.v_p_next),
+                );
+                std::mem::swap(&mut self.v_p, &mut self.v_p_next);
+            }
+        }
+        let feas_d = rd / (1.0 + scale_d);
+        let scale_s = 1.0 + problem.rho1 + 2.0 * problem.rho2 * amax(&self.slack);
+        let feas_s = amax(&self.gs) / scale_s;
+        (
+            self.complementarity(),
+            rp / (1.0 + scale_p),
+            feas_d.max(feas_s),
+        )
+    }
+
+    fn objective(&self, problem: &Problem<'_>) -> f64 {
+        let (nx, nu) = (self.nx, self.nu);
+        let w = problem.weights;
+        let mut j = 0.0;
+        for i in 0..self.horizon {
+            let ui = &self.u[i * nu..(i + 1) * nu];
+            for a in 0..nu {
+                for c in 0..nu {
+                    j += ui[a] * w.r[(a, c)] * ui[c];
+                }
+            }
+            let wi = self.weight(w, i);
+            let r = problem.reference.map(|r| &r[i * nx..(i + 1) * nx]);
+            let e = |a: usize| self.x[i * nx + a] - r.map_or(0.0, |r| r[a]);
+            for a in 0..nx {
+                let ea = e(a);
+                for c in 0..nx {
+                    j += ea * wi[(a, c)] * e(c);
+                }
+            }
+        }
+        for (r, s) in self.slack.iter().enumerate() {
+            if self.has_slack(r) {
+                j += problem.rho1 * s + problem.rho2 * s * s;
+            }
+        }
+        j
+    }
+
+    /// Barrier diagonals from `w = λ/t`, then the Riccati factorization.
+    fn barrier_and_factor(&mut self, problem: &Problem<'_>) -> Result<(), ()> {
+        let w_of = |rows: &Rows, j: usize| {
+            if rows.active[j] {
+                rows.lam[j] / rows.t[j]
+            } else {
+                0.0
+            }
+        };
+        let [uu, ul, xu, xl, sn] = &self.rows;
+        for j in 0..self.u.len() {
+            self.du_diag[j] = w_of(uu, j) + w_of(ul, j);
+        }
+        for j in 0..self.x.len() {
+            let (w_u, w_l) = (w_of(xu, j), w_of(xl, j));
+            if sn.active[j] {
+                let h_ss = 2.0 * problem.rho2 + w_u + w_l + w_of(sn, j);
+                let h_xs = w_l - w_u;
+                self.h_ss[j] = h_ss;
+                self.h_xs[j] = h_xs;
+                // w_u + w_l − h_xs²/h_ss without the cancellation of two large terms.
+                let rest = h_ss - w_u - w_l;
+                self.dx_diag[j] = ((w_u + w_l) * rest + 4.0 * w_u * w_l) / h_ss;
+            } else {
+                self.h_ss[j] = 1.0;
+                self.h_xs[j] = 0.0;
+                self.dx_diag[j] = 0.0;
+            }
+        }
+        self.factor(problem.stages, problem.weights)
+    }
+
+    fn factor(&mut self, stages: &[Stage], w: &Weights) -> Result<(), ()> {
+        let (nx, nu, n) = (self.nx, self.nu, self.horizon);
+        self.p.copy_from(&w.p);
+        self.p *= 2.0;
+        for j in 0..nx {
+            self.p[(j, j)] += self.dx_diag[(n - 1) * nx + j];
+        }
+        for i in (0..n).rev() {
+            let st = &stages[i];
+            let p = View::mat(&self.p);
+            dense::gemm(1.0, p, View::mat(&st.b), 0.0, ViewMut::mat(&mut self.pb));
+            self.s[i].copy_from(&w.r);
+            self.s[i] *= 2.0;
+            for j in 0..nu {
+                self.s[i][(j, j)] += self.du_diag[i * nu + j];
+            }
+            dense::gemm(
+                1.0,
+                View::mat(&self.bt[i]),
+                View::mat(&self.pb),
+                1.0,
+                ViewMut::mat(&mut self.s[i]),
+            );
+            dense::gemm(
+                1.0,
+                View::mat(&self.at[i]),
+                View::mat(&self.pb),
+                0.0,
+                ViewMut::mat(&mut self.gt),
+            );
+            if dense::cholesky_in_place(&mut self.s[i]).is_err() {
+                return Err(());
+            }
+            dense::lower_inverse_transposed(&self.s[i], &mut self.l_inv_t);
+            let x_inv = View::mat(&self.l_inv_t);
+            dense::gemm(
+                -1.0,
+                x_inv,
+                x_inv.t(),
+                0.0,
+                ViewMut::mat(&mut self.s_inv_neg[i]),
+            );
+            dense::gemm(
+                1.0,
+                View::mat(&self.gt),
+                View::mat(&self.s_inv_neg[i]),
+                0.0,
+                ViewMut::mat(&mut self.kt[i]),
+            );
+            dense::gemm(
+                1.0,
+                View::mat(&self.s_inv_neg[i]),
+                View::mat(&self.gt).t(),
+                0.0,
+                ViewMut::mat(&mut self.k[i]),
+            );
+            if i > 0 {
+                // Joseph form P_i = 2W + D_x + (A + BK)ᵀP(A + BK) + Kᵀ(2R + D_u)K: a sum of
+                // PSD terms. The short form Aᵀ P (A + BK) subtracts nearly equal terms once
+                // a barrier weight is large (a bound almost active) and loses definiteness.
+                self.acl.copy_from(&st.a);
+                dense::gemm(
+                    1.0,
+                    View::mat(&st.b),
+                    View::mat(&self.k[i]),
+                    1.0,
+                    ViewMut::mat(&mut self.acl),
+                );
+                dense::gemm(
+                    1.0,
+                    View::mat(&self.p),
+                    View::mat(&self.acl),
+                    0.0,
+                    ViewMut::mat(&mut self.pa),
+                );
+                self.p_next.copy_from(&w.q);
+                self.p_next *= 2.0;
+                for j in 0..nx {
+                    self.p_next[(j, j)] += self.dx_diag[(i - 1) * nx + j];
+                }
+                dense::gemm(
+                    1.0,
+                    View::mat(&self.acl).t(),
+                    View::mat(&self.pa),
+                    1.0,
+                    ViewMut::mat(&mut self.p_next),
+                );
+                // R̃K with R̃ = 2R + D_u, then Kᵀ(R̃K).
+                dense::gemm(
+                    2.0,
+                    View::mat(&w.r),
+                    View::mat(&self.k[i]),
+                    0.0,
+                    ViewMut::mat(&mut self.rk),
+                );
+                for c in 0..nx {
+                    for j in 0..nu {
+                        self.rk[(j, c)] += self.du_diag[i * nu + j] * self.k[i][(j, c)];
+                    }
+                }
+                dense::gemm(
+                    1.0,
+                    View::mat(&self.kt[i]),
+                    View::mat(&self.rk),
+                    1.0,
+                    ViewMut::mat(&mut self.p_next),
+                );
+                dense::mirror_lower(&mut self.p_next);
+                std::mem::swap(&mut self.p, &mut self.p_next);
+            }
+        }
+        Ok(())
+    }
+
+    /// `r_c = tλ − target` (plus `Δt_aff Δλ_aff` for the corrector).
+    fn set_rc(&mut self, target: f64, corrector: bool) {
+        for rows in &mut self.rows {
+            for j in 0..rows.t.len() {
+                rows.rc[j] = if rows.active[j] {
+                    let mut rc = rows.t[j] * rows.lam[j] - target;
+                    if corrector {
+                        rc += rows.dt_aff[j] * rows.dlam_aff[j];
+                    }
+                    rc
+                } else {
+                    0.0
+                };
+            }
+        }
+    }
+
+    /// The Newton direction for the current `r_p`, `r_c` and gradients.
+    fn direction(&mut self, problem: &Problem<'_>) {
+        let (nx, nu, n) = (self.nx, self.nu, self.horizon);
+        let eta = |rows: &Rows, j: usize| {
+            if rows.active[j] {
+                (rows.lam[j] * rows.rp[j] - rows.rc[j]) / rows.t[j]
+            } else {
+                0.0
+            }
+        };
+        let [uu, ul, xu, xl, sn] = &self.rows;
+        for j in 0..self.u.len() {
+            self.gu_t[j] = self.gu[j] + eta(uu, j) - eta(ul, j);
+        }
+        for j in 0..self.x.len() {
+            let (e_u, e_l) = (eta(xu, j), eta(xl, j));
+            let gx = self.gx[j] + e_u - e_l;
+            if sn.active[j] {
+                let gs = self.gs[j] - e_u - e_l - eta(sn, j);
+                self.gs_t[j] = gs;
+                self.gx_t[j] = gx - self.h_xs[j] * gs / self.h_ss[j];
+            } else {
+                self.gs_t[j] = 0.0;
+                self.gx_t[j] = gx;
+            }
+        }
+        // Backward: p_N = ĝ_x,N; k_i = −S_i⁻¹ g, g = g̃_u,i + B_iᵀ p_{i+1}.
+        self.v_p.copy_from_slice(&self.gx_t[(n - 1) * nx..]);
+        for i in (0..n).rev() {
+            self.v_g.copy_from_slice(&self.gu_t[i * nu..(i + 1) * nu]);
+            dense::gemm(
+                1.0,
+                View::mat(&self.bt[i]),
+                col(&self.v_p),
+                1.0,
+                col_mut(&mut self.v_g),
+            );
+            dense::gemm(
+                1.0,
+                View::mat(&self.s_inv_neg[i]),
+                col(&self.v_g),
+                0.0,
+                col_mut(&mut self.kff[i * nu..(i + 1) * nu]),
+            );
+            if i > 0 {
+                self.v_p_next
+                    .copy_from_slice(&self.gx_t[(i - 1) * nx..i * nx]);
+                dense::gemm(
+                    1.0,
+                    View::mat(&self.at[i]),
+                    col(&self.v_p),
+                    1.0,
+                    col_mut(&mut self.v_p_next),
+                );
+                dense::gemm(
+                    1.0,
+                    View::mat(&self.kt[i]),
+                    col(&self.v_g),
+                    1.0,
+                    col_mut(&mut self.v_p_next),
+                );
+                std::mem::swap(&mut self.v_p, &mut self.v_p_next);
+            }
+        }
+        // Forward from Δx_0 = 0.
+        for i in 0..n {
+            let (done, rest) = self.step_x.split_at_mut(i * nx);
+            let du = &mut self.step_u[i * nu..(i + 1) * nu];
+            du.copy_from_slice(&self.kff[i * nu..(i + 1) * nu]);
+            let next = &mut rest[..nx];
+            next.fill(0.0);
+            if i > 0 {
+                let prev = &done[(i - 1) * nx..];
+                dense::gemm(1.0, View::mat(&self.k[i]), col(prev), 1.0, col_mut(du));
+                dense::gemm(
+                    1.0,
+                    View::mat(&problem.stages[i].a),
+                    col(prev),
+                    0.0,
+                    col_mut(next),
+                );
+            }
+            dense::gemm(
+                1.0,
+                View::mat(&problem.stages[i].b),
+                col(du),
+                1.0,
+                col_mut(next),
+            );
+        }
+        for j in 0..self.x.len() {
+            self.step_s[j] = if self.rows[Family::SlackNonneg.index()].active[j] {
+                -(self.gs_t[j] + self.h_xs[j] * self.step_x[j]) / self.h_ss[j]
+            } else {
+                0.0
+            };
+        }
+        // Δt = −r_p − aᵀΔz, Δλ = (−r_c − λΔt)/t.
+        for f in FAMILIES {
+            let rows = &mut self.rows[f.index()];
+            for j in 0..rows.t.len() {
+                if !rows.active[j] {
+                    rows.dt[j] = 0.0;
+                    rows.dlam[j] = 0.0;
+                    continue;
+                }
+                let a_dz = match f {
+                    Family::InputUpper => self.step_u[j],
+                    Family::InputLower => -self.step_u[j],
+                    Family::StateUpper => self.step_x[j] - self.step_s[j],
+                    Family::StateLower => -self.step_x[j] - self.step_s[j],
+                    Family::SlackNonneg => -self.step_s[j],
+                };
+                let dt = -rows.rp[j] - a_dz;
+                rows.dt[j] = dt;
+                rows.dlam[j] = (-rows.rc[j] - rows.lam[j] * dt) / rows.t[j];
+            }
+        }
+    }
+
+    /// Largest `α ≤ 1` with `t + αΔt ≥ 0` and `λ + αΔλ ≥ 0`.
+    fn max_step(&self) -> f64 {
+        let mut alpha: f64 = 1.0;
+        for rows in &self.rows {
+            for j in 0..rows.t.len() {
+                if rows.active[j] {
+                    if rows.dt[j] < 0.0 {
+                        alpha = alpha.min(-rows.t[j] / rows.dt[j]);
+                    }
+                    if rows.dlam[j] < 0.0 {
+                        alpha = alpha.min(-rows.lam[j] / rows.dlam[j]);
+                    }
+                }
+            }
+        }
+        alpha
+    }
+
+    fn take_step(&mut self, alpha: f64) {
+        for (v, d) in self.u.iter_mut().zip(&self.step_u) {
+            *v += alpha * d;
+        }
+        for (v, d) in self.x.iter_mut().zip(&self.step_x) {
+            *v += alpha * d;
+        }
+        for (v, d) in self.slack.iter_mut().zip(&self.step_s) {
+            *v += alpha * d;
+        }
+        for rows in &mut self.rows {
+            for j in 0..rows.t.len() {
+                if rows.active[j] {
+                    rows.t[j] += alpha * rows.dt[j];
+                    rows.lam[j] += alpha * rows.dlam[j];
+                }
+            }
+        }
+    }
+}
