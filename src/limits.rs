@@ -79,6 +79,8 @@ pub struct StepReport {
     pub active: usize,
     /// Interior-point iterations of the QP.
     pub iterations: u32,
+    /// Whether Clarabel solved it (see [`QpSolution::by_clarabel`]).
+    pub by_clarabel: bool,
     /// Largest slack of the soft state constraints (0 when they all hold).
     pub slack_max: f64,
     /// Where that slack is: (joint index, true for velocity / false for position, horizon stage).
@@ -184,6 +186,7 @@ impl ConstrainedStep {
                 outcome: StepOutcome::ClampedLqr,
                 active: 0,
                 iterations: 0,
+                by_clarabel: false,
                 slack_max: 0.0,
                 slack_at: None,
                 solve_us: 0.0,
@@ -238,6 +241,7 @@ impl ConstrainedStep {
             outcome,
             active: solution.active_constraints,
             iterations: solution.iterations,
+            by_clarabel: solution.by_clarabel,
             slack_max: solution.slack_max,
             slack_at,
             solve_us: solution.solve_time * 1e6,
@@ -256,6 +260,7 @@ fn failed_solution(horizon: usize, nv: usize) -> QpSolution {
         slack_argmax: None,
         active_constraints: 0,
         iterations: 0,
+        by_clarabel: false,
         solve_time: 0.0,
         objective: f64::NAN,
     }

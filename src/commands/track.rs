@@ -395,6 +395,7 @@ fn write_outputs(
     header.push("qp_status".into());
     header.push("applied".into());
     header.push("qp_iterations".into());
+    header.push("qp_solver".into());
     writeln!(csv, "{}", header.join(","))?;
     for k in 0..log.t.len() {
         let mut row = vec![format!("{}", log.t[k])];
@@ -407,11 +408,20 @@ fn write_outputs(
                 row.push(recede::limits::status_name(r.status).into());
                 row.push(recede::limits::outcome_name(r.outcome).into());
                 row.push(r.iterations.to_string());
+                row.push(
+                    if r.by_clarabel {
+                        "clarabel"
+                    } else {
+                        "riccati_ipm"
+                    }
+                    .into(),
+                );
             }
             None => row.extend([
                 "unconstrained".to_string(),
                 "unconstrained".to_string(),
                 "0".to_string(),
+                "none".to_string(),
             ]),
         }
         writeln!(csv, "{}", row.join(","))?;

@@ -147,6 +147,7 @@ mod tests {
             slack_argmax: None,
             active_constraints: 0,
             iterations: 0,
+            by_clarabel: false,
             solve_time: 0.0,
             objective: 0.0,
         }
