@@ -624,7 +624,7 @@ fn riccati_interior_point_statuses() {
 /// the solution.
 #[test]
 fn riccati_warm_start_gives_the_cold_solution() {
-    let (a, b, w) = lesson_model();
+    let (a, b, _) = lesson_model();
     let c = ConstraintSet::none()
         .with_input_box(v(&[-1.0]), v(&[1.0]))
         .with_state_box(v(&[-10.0, -0.8]), v(&[10.0, 0.8]));

@@ -210,8 +210,8 @@ pub(crate) struct InteriorPoint {
     pa: DMatrix<f64>,
     gt: DMatrix<f64>,
     l_inv_t: DMatrix<f64>,
-    /// `A + BK` (nx × nx) and `(2R + D_u)K` (nu × nx).
-    acl: DMatrix<f64>,
+    /// `(A + BK)ᵀ` (nx × nx) and `(2R + D_u)K` (nu × nx).
+    acl_t: DMatrix<f64>,
     rk: DMatrix<f64>,
     /// The iterate: `u` (N·nu), `x = x_1 … x_N` (N·nx), `s` (N·nx, 0 without a state bound).
     u: Vec<f64>,
@@ -280,7 +280,7 @@ impl InteriorPoint {
             pa: DMatrix::zeros(nx, nx),
             gt: DMatrix::zeros(nx, nu),
             l_inv_t: DMatrix::zeros(nu, nu),
-            acl: DMatrix::zeros(nx, nx),
+            acl_t: DMatrix::zeros(nx, nx),
             rk: DMatrix::zeros(nu, nx),
             u: vec![0.0; n_u],
             x: vec![0.0; n_x],
@@ -870,18 +870,20 @@ impl InteriorPoint {
                 // Joseph form P_i = 2W + D_x + (A + BK)ᵀP(A + BK) + Kᵀ(2R + D_u)K: a sum of
                 // PSD terms. The short form Aᵀ P (A + BK) subtracts nearly equal terms once
                 // a barrier weight is large (a bound almost active) and loses definiteness.
-                self.acl.copy_from(&st.a);
+                // (A + BK)ᵀ = Aᵀ + KᵀBᵀ, kept transposed so that both products below have
+                // a unit-stride left factor (the vectorized kernel).
+                self.acl_t.copy_from(&self.at[i]);
                 dense::gemm(
                     1.0,
-                    View::mat(&st.b),
-                    View::mat(&self.k[i]),
+                    View::mat(&self.kt[i]),
+                    View::mat(&self.bt[i]),
                     1.0,
-                    ViewMut::mat(&mut self.acl),
+                    ViewMut::mat(&mut self.acl_t),
                 );
                 dense::gemm(
                     1.0,
                     View::mat(&self.p),
-                    View::mat(&self.acl),
+                    View::mat(&self.acl_t).t(),
                     0.0,
                     ViewMut::mat(&mut self.pa),
                 );
@@ -892,7 +894,7 @@ impl InteriorPoint {
                 }
                 dense::gemm(
                     1.0,
-                    View::mat(&self.acl).t(),
+                    View::mat(&self.acl_t),
                     View::mat(&self.pa),
                     1.0,
                     ViewMut::mat(&mut self.p_next),
