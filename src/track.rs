@@ -1127,6 +1127,11 @@ pub struct TrackSummary {
     pub applied: std::collections::BTreeMap<String, usize>,
     /// Steps that applied a fallback (shifted plan or clamped LQR).
     pub fallback_count: usize,
+    /// Steps whose QP Clarabel solved: all with `--qp-solver clarabel`; with `ipm`, those
+    /// with a torque-rate limit or that the interior point handed over.
+    pub qp_by_clarabel: usize,
+    /// Median interior-point iterations per QP (0 without constraints).
+    pub qp_iterations_median: u32,
     /// First step at which each joint needed slack on a soft limit.
     pub soft_limit_slack: Vec<SoftViolation>,
     pub step_time_us: Percentiles,
@@ -1335,9 +1340,14 @@ fn summarize(
     let mut qp_status = std::collections::BTreeMap::new();
     let mut applied = std::collections::BTreeMap::new();
     let mut soft_limit_slack: Vec<SoftViolation> = Vec::new();
-    let (mut constraint_active_steps, mut fallback_count) = (0, 0);
+    let (mut constraint_active_steps, mut fallback_count, mut qp_by_clarabel) = (0, 0, 0);
+    let mut iterations = Vec::new();
     for (k, report) in log.reports.iter().enumerate() {
         let Some(r) = report else { continue };
+        iterations.push(r.iterations);
+        if r.by_clarabel {
+            qp_by_clarabel += 1;
+        }
         *qp_status
             .entry(status_name(r.status).to_string())
             .or_insert(0) += 1;
@@ -1383,6 +1393,11 @@ fn summarize(
         qp_status,
         applied,
         fallback_count,
+        qp_by_clarabel,
+        qp_iterations_median: {
+            iterations.sort_unstable();
+            iterations.get(iterations.len() / 2).copied().unwrap_or(0)
+        },
         soft_limit_slack,
         step_time_us: Percentiles::of(&log.step_us),
         linearize_us: part(|t| t.linearize_us),

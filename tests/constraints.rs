@@ -4,7 +4,7 @@ mod common;
 use common::recede;
 use recede::setup::{load, pinocchio, RobotSpec};
 use recede::track::{
-    reference_nominal, run_tracking, ConstraintMode, Scenario, TrackLog, TrackSummary,
+    reference_nominal, run_tracking, ConstraintMode, QpSolver, Scenario, TrackLog, TrackSummary,
 };
 use serde_json::Value;
 
@@ -175,4 +175,65 @@ fn cli_overrides_a_joint_limit() {
         !ok && stderr.contains("lower, upper, velocity or effort"),
         "{stderr}"
     );
+}
+
+#[test]
+fn both_qp_solvers_run_the_same_saturating_closed_loop() {
+    // As `recede track --offset 0.3` runs it (first stage from the measured state).
+    let saturating = |s: &mut Scenario| {
+        s.offset = 0.3;
+        s.duration = 0.5;
+        s.relinearize_first = true;
+    };
+    let (ipm, si) = panda(saturating);
+    let (clarabel, sc) = panda(|s| {
+        saturating(s);
+        s.qp_solver = QpSolver::Clarabel;
+    });
+    assert_eq!(sc.qp_by_clarabel, sc.steps);
+    // The interior point solves nearly every step itself (it hands over the few where the
+    // saturated box stalls its last digits).
+    assert!(
+        si.qp_by_clarabel * 10 < si.steps,
+        "{} of {}",
+        si.qp_by_clarabel,
+        si.steps
+    );
+    assert!(
+        si.constraint_active_steps > 0,
+        "the torque box must be active"
+    );
+    assert!(!si.limits_violated, "{:?}", si.violations);
+    // Both stop at a relative gap of 1e-9; while the box is saturated their inputs differ
+    // by up to ~0.04 N·m of 87 (measured), which moves the joints by < 1e-5 rad in 0.5 s.
+    let worst = ipm
+        .q
+        .iter()
+        .zip(&clarabel.q)
+        .flat_map(|(a, b)| a.iter().zip(b.iter()).map(|(x, y)| (x - y).abs()))
+        .fold(0.0, f64::max);
+    assert!(worst < 1e-5, "closed loops differ by {worst:e} rad");
+
+    // `recede bench` times both in one run.
+    let (ok, stdout, stderr) = recede(&[
+        "bench",
+        "--robot",
+        "panda",
+        "--constraints",
+        "urdf",
+        "--horizon",
+        "10",
+        "--duration",
+        "0.05",
+        "--json",
+    ]);
+    assert!(ok, "{stderr}");
+    let out: Value = serde_json::from_str(&stdout).unwrap();
+    let names: Vec<&str> = out["results"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["solver"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["qp (riccati ipm)", "qp (clarabel)"]);
 }

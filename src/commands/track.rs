@@ -356,11 +356,18 @@ fn print_report(s: &TrackSummary, out: Option<&Path>) {
                 .join(", ")
         };
         println!(
-            "  QP (URDF limits): {}; applied: {}; constraint active at {} steps, {} fallbacks",
+            "  QP (URDF limits, {}): {}; applied: {}; constraint active at {} steps, {} fallbacks; median {} iterations{}",
+            s.settings.qp_solver.name().trim_start_matches("qp (").trim_end_matches(')'),
             counts(&s.qp_status),
             counts(&s.applied),
             s.constraint_active_steps,
-            s.fallback_count
+            s.fallback_count,
+            s.qp_iterations_median,
+            if s.qp_by_clarabel > 0 && s.settings.qp_solver == QpSolver::Ipm {
+                format!(", {} steps by Clarabel", s.qp_by_clarabel)
+            } else {
+                String::new()
+            }
         );
         for v in &s.soft_limit_slack {
             println!(
