@@ -16,6 +16,10 @@
 //! horizon it bounds the feedback part, the nominal's own change `τ*_j − τ*_{j−1}` being
 //! `O(Ts)`.
 //!
+//! The QP is solved by the Riccati interior point ([`QpFormulation::Riccati`], the default:
+//! one Riccati recursion per Newton step) or by Clarabel (`--qp-solver clarabel`, and always
+//! for a torque-rate limit); [`StepReport::by_clarabel`] says which.
+//!
 //! On a failed solve (max iterations, time limit, infeasible, numerical error, a non-finite
 //! result) the controller applies the previous plan shifted by one step, and once that is
 //! used up a clamped LQR move `τ* + clamp(K δx)`, `K` the LQR gain of the first stage.
