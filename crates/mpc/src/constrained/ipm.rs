@@ -240,8 +240,9 @@ pub(crate) struct InteriorPoint {
     v_g: Vec<f64>,
     v_x: Vec<f64>,
     best: Snapshot,
-    /// `max(‖2Ru‖∞, ‖2W(x − r)‖∞)` at the current point.
+    /// `max(‖2Ru‖∞, ‖2W(x − r)‖∞)` and `J` at the current point.
     objective_gradient_scale: f64,
+    objective: f64,
 }
 
 /// The iterate with the smallest distance to the reduced tolerances.
@@ -306,6 +307,7 @@ impl InteriorPoint {
             v_x: vec![0.0; nx],
             best: Snapshot::default(),
             objective_gradient_scale: 0.0,
+            objective: 0.0,
         }
     }
 
@@ -402,7 +404,7 @@ impl InteriorPoint {
             self.residuals(problem);
             self.gradients(problem);
             let (gap, feas_p, feas_d) = self.measures(problem);
-            let objective = self.objective(problem);
+            let objective = self.objective;
             let gap_tol = |abs: f64, rel: f64| abs + rel * objective.abs();
             if !(gap.is_finite() && feas_p.is_finite() && feas_d.is_finite()) {
                 return self.fail(IpmStatus::NumericalError, iterations);
@@ -599,14 +601,6 @@ impl InteriorPoint {
         }
     }
 
-    fn weight<'w>(&self, weights: &'w Weights, i: usize) -> &'w DMatrix<f64> {
-        if i + 1 == self.horizon {
-            &weights.p
-        } else {
-            &weights.q
-        }
-    }
-
     /// `r_p = c(z) + t` for every active row.
     fn residuals(&mut self, problem: &Problem<'_>) {
         let b = &problem.bounds;
@@ -638,14 +632,13 @@ impl InteriorPoint {
     fn gradients(&mut self, problem: &Problem<'_>) {
         let (nx, nu) = (self.nx, self.nu);
         let w = problem.weights;
+        // J = ½ Σ (uᵀ(2Ru) + eᵀ(2We)) + ρ₁1ᵀs + ρ₂sᵀs from the same products.
+        let mut objective = 0.0;
         for i in 0..self.horizon {
-            dense::gemm(
-                2.0,
-                View::mat(&w.r),
-                col(&self.u[i * nu..(i + 1) * nu]),
-                0.0,
-                col_mut(&mut self.gu[i * nu..(i + 1) * nu]),
-            );
+            let ui = &self.u[i * nu..(i + 1) * nu];
+            let gu = &mut self.gu[i * nu..(i + 1) * nu];
+            dense::gemm(2.0, View::mat(&w.r), col(ui), 0.0, col_mut(gu));
+            objective += 0.5 * ui.iter().zip(gu.iter()).map(|(a, b)| a * b).sum::<f64>();
             let e = &mut self.v_x;
             e.copy_from_slice(&self.x[i * nx..(i + 1) * nx]);
             if let Some(r) = problem.reference {
@@ -654,14 +647,16 @@ impl InteriorPoint {
                 }
             }
             let wi = if i + 1 == self.horizon { &w.p } else { &w.q };
-            dense::gemm(
-                2.0,
-                View::mat(wi),
-                col(e),
-                0.0,
-                col_mut(&mut self.gx[i * nx..(i + 1) * nx]),
-            );
+            let gx = &mut self.gx[i * nx..(i + 1) * nx];
+            dense::gemm(2.0, View::mat(wi), col(e), 0.0, col_mut(gx));
+            objective += 0.5 * e.iter().zip(gx.iter()).map(|(a, b)| a * b).sum::<f64>();
         }
+        for (r, s) in self.slack.iter().enumerate() {
+            if self.rows[Family::SlackNonneg.index()].active[r] {
+                objective += problem.rho1 * s + problem.rho2 * s * s;
+            }
+        }
+        self.objective = objective;
         self.objective_gradient_scale = amax(&self.gu).max(amax(&self.gx));
         let [uu, ul, xu, xl, sn] = &self.rows;
         for j in 0..self.u.len() {
@@ -749,35 +744,6 @@ impl InteriorPoint {
         )
     }
 
-    fn objective(&self, problem: &Problem<'_>) -> f64 {
-        let (nx, nu) = (self.nx, self.nu);
-        let w = problem.weights;
-        let mut j = 0.0;
-        for i in 0..self.horizon {
-            let ui = &self.u[i * nu..(i + 1) * nu];
-            for a in 0..nu {
-                for c in 0..nu {
-                    j += ui[a] * w.r[(a, c)] * ui[c];
-                }
-            }
-            let wi = self.weight(w, i);
-            let r = problem.reference.map(|r| &r[i * nx..(i + 1) * nx]);
-            let e = |a: usize| self.x[i * nx + a] - r.map_or(0.0, |r| r[a]);
-            for a in 0..nx {
-                let ea = e(a);
-                for c in 0..nx {
-                    j += ea * wi[(a, c)] * e(c);
-                }
-            }
-        }
-        for (r, s) in self.slack.iter().enumerate() {
-            if self.has_slack(r) {
-                j += problem.rho1 * s + problem.rho2 * s * s;
-            }
-        }
-        j
-    }
-
     /// Barrier diagonals from `w = λ/t`, then the Riccati factorization.
     fn barrier_and_factor(&mut self, problem: &Problem<'_>) -> Result<(), ()> {
         let w_of = |rows: &Rows, j: usize| {
@@ -859,13 +825,8 @@ impl InteriorPoint {
                 0.0,
                 ViewMut::mat(&mut self.kt[i]),
             );
-            dense::gemm(
-                1.0,
-                View::mat(&self.s_inv_neg[i]),
-                View::mat(&self.gt).t(),
-                0.0,
-                ViewMut::mat(&mut self.k[i]),
-            );
+            // K = (Kᵀ)ᵀ: S⁻¹ is symmetric by construction.
+            dense::transpose(View::mat(&self.kt[i]), ViewMut::mat(&mut self.k[i]));
             if i > 0 {
                 // Joseph form P_i = 2W + D_x + (A + BK)ᵀP(A + BK) + Kᵀ(2R + D_u)K: a sum of
                 // PSD terms. The short form Aᵀ P (A + BK) subtracts nearly equal terms once
