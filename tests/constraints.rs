@@ -93,12 +93,14 @@ fn saturating_offset_respects_every_limit_and_recovers() {
 fn start_outside_the_position_limits_stays_feasible_and_is_named() {
     // −0.8 rad puts panda_joint4 at −3.156, beyond its lower limit −3.072.
     let s = track_json(&["--offset", "-0.8", "--duration", "0.5"]);
-    assert_eq!(
-        s["qp_status"]["solved"].as_u64(),
-        Some(100),
-        "{}",
-        s["qp_status"]
-    );
+    // Every step has a usable solution (solved, or almost solved where the interior point's
+    // last digits stall on the active limit), no fallback.
+    let usable = ["solved", "almost_solved"]
+        .iter()
+        .map(|k| s["qp_status"][k].as_u64().unwrap_or(0))
+        .sum::<u64>();
+    assert_eq!(usable, 100, "{}", s["qp_status"]);
+    assert_eq!(s["fallback_count"], 0);
     let slack = s["soft_limit_slack"].as_array().unwrap();
     let joint4 = slack
         .iter()
@@ -106,6 +108,25 @@ fn start_outside_the_position_limits_stays_feasible_and_is_named() {
         .unwrap_or_else(|| panic!("{slack:?}"));
     assert_eq!(joint4["step"], 0);
     assert!(joint4["slack"].as_f64().unwrap() > 0.05);
+
+    // The same loop with every QP solved by Clarabel: the same trajectory.
+    let outside = |s: &mut Scenario| {
+        s.offset = -0.8;
+        s.duration = 0.5;
+        s.relinearize_first = true;
+    };
+    let (ipm, _) = panda(outside);
+    let (clarabel, _) = panda(|s| {
+        outside(s);
+        s.qp_solver = QpSolver::Clarabel;
+    });
+    let worst = ipm
+        .q
+        .iter()
+        .zip(&clarabel.q)
+        .flat_map(|(a, b)| a.iter().zip(b.iter()).map(|(x, y)| (x - y).abs()))
+        .fold(0.0, f64::max);
+    assert!(worst < 1e-5, "closed loops differ by {worst:e} rad");
 }
 
 #[test]

@@ -115,12 +115,40 @@ fn riccati(cr: &mut Criterion) {
     group.finish();
 }
 
-/// The constrained QP at N = 20 with a torque box that the 0.3 rad offset saturates and soft
-/// position/velocity boxes: Clarabel on the sparse form against the Riccati interior point.
+/// Stable arm-like stages (what a gravity-loaded arm around a stable configuration gives):
+/// `Ac = [[0, I], [−M⁻¹K_k, −M⁻¹D]]` with `K_k`, `D` positive definite.
+fn stable_stages(n: usize, seed: u64) -> Vec<Stage> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut u = |r, c, s: f64| DMatrix::from_fn(r, c, |_, _| s * rng.random_range(-1.0..1.0));
+    let nx = 2 * NQ;
+    let l = u(NQ, NQ, 1.0);
+    let m_inv = &l * l.transpose() * 20.0 + DMatrix::identity(NQ, NQ);
+    (0..n)
+        .map(|_| {
+            let g = u(NQ, NQ, 1.0);
+            let stiffness = &g * g.transpose() * 5.0 + DMatrix::identity(NQ, NQ) * 20.0;
+            let mut ac = DMatrix::zeros(nx, nx);
+            ac.view_mut((0, NQ), (NQ, NQ)).fill_with_identity();
+            ac.view_mut((NQ, 0), (NQ, NQ))
+                .copy_from(&(-&m_inv * stiffness));
+            ac.view_mut((NQ, NQ), (NQ, NQ)).copy_from(&(-&m_inv * 0.5));
+            let mut bc = DMatrix::zeros(nx, NQ);
+            bc.view_mut((NQ, 0), (NQ, NQ)).copy_from(&m_inv);
+            let c = DVector::from_fn(nx, |i, _| if i < NQ { 0.0 } else { 0.1 });
+            let z = recede_zoh::discretize_affine(&ac, &bc, &c, TS).expect("finite model");
+            Stage::new(z.a, z.b, z.d).expect("valid stage")
+        })
+        .collect()
+}
+
+/// The constrained QP at N = 20 on stable arm-like stages, with a torque box that the 0.3 rad
+/// offset saturates and soft position/velocity boxes: Clarabel on the sparse form against
+/// the Riccati interior point. (On the open-loop unstable stages of the other benches the
+/// interior point hands every solve over to Clarabel, see the module docs.)
 fn constrained(cr: &mut Criterion) {
     let mut group = cr.benchmark_group("constrained qp nx=14 nu=7 N=20");
     let n = 20;
-    let (s1, s2) = (stages(n, 1), stages(n, 2));
+    let (s1, s2) = (stable_stages(n, 1), stable_stages(n, 2));
     let x = DVector::from_fn(2 * NQ, |i, _| if i < NQ { 0.3 } else { 0.0 });
     let tau = DVector::from_vec(vec![87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0]);
     let x_max = DVector::from_fn(2 * NQ, |i, _| if i < NQ { 2.5 } else { 2.0 });

@@ -530,6 +530,7 @@ fn riccati_interior_point_matches_clarabel_with_active_input_and_state_bounds() 
         let b = ipm.solve(&x, Some(&reference), &c).expect("valid");
         assert_eq!(a.status, QpStatus::Solved, "seed {seed}");
         assert!(b.status.is_usable(), "seed {seed}: {:?}", b.status);
+        assert!(!b.by_clarabel, "seed {seed}: handed over to Clarabel");
         assert!(a.active_constraints > 0, "seed {seed}: nothing active");
         // Largest violation of the softened rows x − s ≤ x_max, x_min − x − s ≤ 0.
         let violation = |sol: &recede_mpc::QpSolution| {
@@ -581,8 +582,10 @@ fn riccati_interior_point_statuses() {
     let c = ConstraintSet::none().with_input_box(v(&[-1.0]), v(&[1.0]));
     let full = qp.solve(&x, None, &c).expect("valid");
     assert_eq!(full.status, QpStatus::Solved);
+    assert!(!full.by_clarabel, "the interior point solves it itself");
     assert!(full.iterations > 2 && full.active_constraints > 0);
-    // One iteration cannot meet the tolerances.
+    // One iteration cannot meet the tolerances: the interior point hands the solve to
+    // Clarabel, which stops after its one iteration too; both count.
     qp.set_settings(QpSettings {
         max_iter: 1,
         warm_start: false,
@@ -591,7 +594,8 @@ fn riccati_interior_point_statuses() {
     .expect("valid");
     let capped = qp.solve(&x, None, &c).expect("valid");
     assert_eq!(capped.status, QpStatus::MaxIterations);
-    assert_eq!(capped.iterations, 1);
+    assert!(capped.by_clarabel);
+    assert_eq!(capped.iterations, 2);
     // A time limit that is over before the first iteration.
     qp.set_settings(QpSettings {
         time_limit: 1e-12,

@@ -27,25 +27,34 @@
 //!
 //! ```text
 //! P_N = 2P + D_x,N,   S_i = 2R + D_u,i + B_iᵀP_{i+1}B_i,   K_i = −S_i⁻¹B_iᵀP_{i+1}A_i
-//! P_i = 2W_{i−1} + D_x,i + A_iᵀP_{i+1}(A_i + B_iK_i)
+//! P_i = 2W_{i−1} + D_x,i + (A_i + B_iK_i)ᵀP_{i+1}(A_i + B_iK_i) + K_iᵀ(2R + D_u,i)K_i
 //! p_N = ĝ_x,N,   k_i = −S_i⁻¹(g̃_u,i + B_iᵀp_{i+1}),   p_i = ĝ_x,i + A_iᵀp_{i+1} + K_iᵀ(g̃_u,i + B_iᵀp_{i+1})
 //! Δu_i = K_iΔx_i + k_i,   Δx_{i+1} = A_iΔx_i + B_iΔu_i
 //! ```
-//! One factorization (O(N(nx³ + nx²nu + nu³))) serves the predictor and the corrector
-//! (two O(N nx²) vector passes). Steps keep `t, λ > 0` with the fraction to the boundary
-//! `max(0.99, 1 − μ)`.
+//! `P_i` is the Joseph form of `2W + D_x + A_iᵀP_{i+1}(A_i + B_iK_i)` (equal in exact
+//! arithmetic): a sum of PSD terms, which stays PSD when a barrier weight is ~1e12 and the
+//! short form subtracts nearly equal numbers. One factorization
+//! (O(N(nx³ + nx²nu + nu³))) serves the predictor and the corrector (two O(N nx²) vector
+//! passes). Steps keep `t, λ > 0` with the fraction to the boundary `max(0.99, 1 − μ)`.
 //!
-//! **Start.** `u` = the warm start (or 0), `x` simulated, `s = 0`, `t = τ`, `λ = 1/τ`; one
-//! affine step from there and `t ← max(τ, |t + Δt|)`, `λ ← max(1/τ, |λ + Δλ|)`
-//! (Nocedal–Wright's heuristic with a scale per row), `z` kept. `τ = 1` on the input and
-//! state rows and `1/ρ₁` on `s ≥ 0`, whose multiplier is `ρ₁` wherever the state bound is
-//! inactive.
+//! **Start.** `u` = the warm start (or 0), `x` simulated. If that point meets every bound:
+//! `s = 0`, `t = τ`, `λ = 1/τ`, one affine step from there and `t ← max(τ, |t + Δt|)`,
+//! `λ ← max(1/τ, |λ + Δλ|)` (Nocedal–Wright's heuristic with a scale per row), `z` kept;
+//! `τ = 1` on the input and state rows and `1/max(ρ₁, 1)` on `s ≥ 0`, whose multiplier is
+//! `ρ₁` wherever the state bound holds. If it violates a bound (a start outside a limit, or
+//! a saturated box): `u` 1 % of the box width inside the box, `s` = violation + 1, every
+//! `t = −c(z) > 0` and `λ = ρ₁/t`, a centred point whose inequality residuals are 0 and stay
+//! 0. (From an infeasible start the linear penalty `ρ₁s` drives `s` far below 0 wherever the
+//! barrier of `s ≥ 0` is weak, and the iterates wander off before they come back.)
 //!
 //! **Stop.** With the costates `ν_N = ∇_{x_N}L`, `ν_i = ∇_{x_i}L + A_iᵀν_{i+1}` the reduced
 //! dual residual is `∇_{u_i}L + B_iᵀν_{i+1}` and `∇_s L`; solved when it is below
-//! `tol_feas` relative to the gradient scale, `‖r_p‖∞ ≤ tol_feas (1 + ‖bounds, z‖∞)` and
-//! `tᵀλ ≤ tol_gap_abs + tol_gap_rel |J|`. With Clarabel's reduced tolerances
-//! (`5·10⁻⁵`, `10⁻⁴`) at the iteration cap, the status is almost solved.
+//! `tol_feas` relative to its largest term (objective gradient, multipliers, `ν`, `Bᵀν`;
+//! `1 + ρ₁ + 2ρ₂‖s‖∞` for `∇_s L`), `‖r_p‖∞ ≤ tol_feas (1 + ‖bounds, z‖∞)` and
+//! `tᵀλ ≤ tol_gap_abs + tol_gap_rel |J|`. The best iterate by distance to Clarabel's reduced
+//! tolerances (`5·10⁻⁵`, `10⁻⁴`) is kept: when the last digits stall (the multipliers of
+//! nearly active rows carry the roundoff of `Δλ = (…)/t` with `t → 0`), at the iteration cap
+//! or on a numerical failure, it is returned as almost solved if it meets them.
 
 use std::time::Instant;
 
@@ -61,6 +70,8 @@ const REDUCED_TOL_FEAS: f64 = 1e-4;
 const MIN_STEP: f64 = 1e-10;
 /// Iterations without a better point, once it is almost solved, before giving up.
 const STALL_ITERATIONS: u32 = 3;
+/// `δ` of [`InteriorPoint::feasible_start`] (state units).
+const FEASIBLE_START_SLACK: f64 = 1.0;
 
 /// How a solve ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -76,6 +87,8 @@ pub(crate) enum IpmStatus {
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct IpmSettings {
     pub max_iter: u32,
+    /// Stop with `MaxIterations` at this iteration unless within the reduced tolerances.
+    pub hand_over_at: u32,
     pub time_limit: f64,
     pub tol_gap_abs: f64,
     pub tol_gap_rel: f64,
@@ -347,7 +360,7 @@ impl InteriorPoint {
             .map(|r| r.active.iter().filter(|a| **a).count())
             .sum();
 
-        // z̄: the warm start (or 0), the states simulated, s = 0.
+        // z̄: the warm start (or 0), the states simulated.
         match warm {
             Some(w) if w.len() == n * nu => self.u.copy_from_slice(w),
             _ => self.u.fill(0.0),
@@ -380,24 +393,27 @@ impl InteriorPoint {
             return self.outcome(status, 1);
         }
 
-        // Start (Nocedal–Wright): an affine step from t = τ, λ = 1/τ sets t and λ, z is kept.
-        self.residuals(problem);
-        self.gradients(problem);
-        if self.barrier_and_factor(problem).is_err() {
-            return self.outcome(IpmStatus::NumericalError, 0);
-        }
-        self.set_rc(0.0, false);
-        self.direction(problem);
-        for rows in &mut self.rows {
-            for j in 0..rows.t.len() {
-                if rows.active[j] {
-                    let tau = rows.tau[j];
-                    rows.t[j] = (rows.t[j] + rows.dt[j]).abs().max(tau);
-                    rows.lam[j] = (rows.lam[j] + rows.dlam[j]).abs().max(1.0 / tau);
+        if self.start_violates(problem) {
+            self.feasible_start(problem);
+        } else {
+            // Start (Nocedal–Wright): an affine step from t = τ, λ = 1/τ sets t and λ, z is kept.
+            self.residuals(problem);
+            self.gradients(problem);
+            if self.barrier_and_factor(problem).is_err() {
+                return self.outcome(IpmStatus::NumericalError, 0);
+            }
+            self.set_rc(0.0, false);
+            self.direction(problem);
+            for rows in &mut self.rows {
+                for j in 0..rows.t.len() {
+                    if rows.active[j] {
+                        let tau = rows.tau[j];
+                        rows.t[j] = (rows.t[j] + rows.dt[j]).abs().max(tau);
+                        rows.lam[j] = (rows.lam[j] + rows.dlam[j]).abs().max(1.0 / tau);
+                    }
                 }
             }
         }
-
         let mut iterations = 0;
         self.best.merit = f64::INFINITY;
         loop {
@@ -429,8 +445,11 @@ impl InteriorPoint {
             if iterations >= settings.max_iter {
                 return self.fail(IpmStatus::MaxIterations, iterations);
             }
+            if iterations >= settings.hand_over_at && self.best.merit > 1.0 {
+                return self.outcome(IpmStatus::MaxIterations, iterations);
+            }
             if start.elapsed().as_secs_f64() > settings.time_limit {
-                return self.outcome(IpmStatus::TimeLimit, iterations);
+                return self.fail(IpmStatus::TimeLimit, iterations);
             }
             iterations += 1;
 
@@ -452,7 +471,11 @@ impl InteriorPoint {
                 }
             }
             mu_aff /= m as f64;
-            let sigma = (mu_aff / mu).clamp(0.0, 1.0).powi(3);
+            let sigma = if mu > 0.0 {
+                (mu_aff / mu).clamp(0.0, 1.0).powi(3)
+            } else {
+                0.0
+            };
             for rows in &mut self.rows {
                 rows.dt_aff.copy_from_slice(&rows.dt);
                 rows.dlam_aff.copy_from_slice(&rows.dlam);
@@ -496,6 +519,82 @@ impl InteriorPoint {
                 self.slack[j] = below;
                 xl.tau[j] = inv_rho;
                 sn.tau[j] = 1.0;
+            }
+        }
+    }
+
+    /// Whether the simulated start leaves the input box or a state box.
+    fn start_violates(&self, problem: &Problem<'_>) -> bool {
+        let b = &problem.bounds;
+        let u_out = self
+            .u
+            .iter()
+            .enumerate()
+            .any(|(j, u)| *u > b.u_max[j] || *u < b.u_min[j]);
+        let x_out = self
+            .x
+            .iter()
+            .enumerate()
+            .any(|(j, x)| *x > b.x_max[j] || *x < b.x_min[j]);
+        u_out || x_out
+    }
+
+    /// The centred start from a point that violates a bound: `u` pulled 1 % of the box
+    /// width inside it, `x` simulated, `s` = violation + `δ` (`δ = 1` state unit), every
+    /// row's `t = −c(z) > 0` and `λ = μ₀/t` with `μ₀ = ρ₁δ`, so that a slack whose bound
+    /// holds starts with its multiplier at `ρ₁`, its value at the solution. The input,
+    /// slack and state rows then have `r_p = 0`, which every step keeps.
+    fn feasible_start(&mut self, problem: &Problem<'_>) {
+        let b = &problem.bounds;
+        let delta = FEASIBLE_START_SLACK;
+        let mu0 = problem.rho1.max(1.0) * delta;
+        for j in 0..self.u.len() {
+            let (lo, hi) = (b.u_min[j], b.u_max[j]);
+            let margin = match (lo.is_finite(), hi.is_finite()) {
+                (true, true) => 0.01 * (hi - lo),
+                (true, false) => 0.01 * lo.abs().max(1.0),
+                (false, true) => 0.01 * hi.abs().max(1.0),
+                (false, false) => 0.0,
+            };
+            if hi.is_finite() {
+                self.u[j] = self.u[j].min(hi - margin);
+            }
+            if lo.is_finite() {
+                self.u[j] = self.u[j].max(lo + margin);
+            }
+        }
+        self.simulate(problem);
+        for j in 0..self.x.len() {
+            let viol = (self.x[j] - b.x_max[j])
+                .max(b.x_min[j] - self.x[j])
+                .max(0.0);
+            self.slack[j] = if self.rows[Family::SlackNonneg.index()].active[j] {
+                viol + delta
+            } else {
+                0.0
+            };
+        }
+        let [uu, ul, xu, xl, sn] = &mut self.rows;
+        for j in 0..self.u.len() {
+            uu.t[j] = b.u_max[j] - self.u[j];
+            ul.t[j] = self.u[j] - b.u_min[j];
+        }
+        for j in 0..self.x.len() {
+            let (x, s) = (self.x[j], self.slack[j]);
+            xu.t[j] = b.x_max[j] + s - x;
+            xl.t[j] = x + s - b.x_min[j];
+            sn.t[j] = s;
+        }
+        for rows in &mut self.rows {
+            for j in 0..rows.t.len() {
+                if rows.active[j] {
+                    // A zero-width box (u_min = u_max) has t = 0: start just off it.
+                    rows.t[j] = rows.t[j].max(1e-8);
+                    rows.lam[j] = mu0 / rows.t[j];
+                } else {
+                    rows.t[j] = 1.0;
+                    rows.lam[j] = 0.0;
+                }
             }
         }
     }
@@ -707,8 +806,17 @@ impl InteriorPoint {
         }
         // Costates ν backwards; the reduced input residual ∇_u L + Bᵀν.
         let mut rd: f64 = 0.0;
-        // Relative to the objective's gradient: the multipliers (up to ρ₁) would loosen it.
-        let scale_d = self.objective_gradient_scale;
+        // Relative to the largest of its terms, as Clarabel scales its dual residual by
+        // max(‖Px‖, ‖Aᵀz‖, ‖q‖): the objective's gradient, the multipliers, the costates ν
+        // (the multipliers of the dynamics rows in the sparse form) and Bᵀν.
+        let mut scale_d = self.objective_gradient_scale;
+        for rows in &self.rows[..4] {
+            for (lam, on) in rows.lam.iter().zip(&rows.active) {
+                if *on {
+                    scale_d = scale_d.max(lam.abs());
+                }
+            }
+        }
         self.v_p.copy_from_slice(&self.gx[(n - 1) * nx..]);
         for i in (0..n).rev() {
             dense::gemm(
@@ -718,6 +826,7 @@ impl InteriorPoint {
                 0.0,
                 col_mut(&mut self.v_g),
             );
+            scale_d = scale_d.max(amax(&self.v_g)).max(amax(&self.v_p));
             for (g, r) in self.v_g.iter().zip(&self.gu[i * nu..(i + 1) * nu]) {
                 rd = rd.max((g + r).abs());
             }
@@ -759,7 +868,7 @@ impl InteriorPoint {
         }
         for j in 0..self.x.len() {
             let (w_u, w_l) = (w_of(xu, j), w_of(xl, j));
-            if sn.active[j] {
+            if sn.active[j] && 2.0 * problem.rho2 + w_u + w_l + w_of(sn, j) > 0.0 {
                 let h_ss = 2.0 * problem.rho2 + w_u + w_l + w_of(sn, j);
                 let h_xs = w_l - w_u;
                 self.h_ss[j] = h_ss;

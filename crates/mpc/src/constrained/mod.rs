@@ -48,13 +48,18 @@
 //! O(N (nx³ + nx² nu + nu³)), instead of a sparse LDLᵀ of the whole KKT matrix (equations
 //! in `ipm.rs`). Rate limits couple consecutive inputs, outside the recursion's stage
 //! structure: a solve with a finite rate limit goes to Clarabel (sparse form). Measured
-//! (`cargo bench -p recede-mpc --bench mpc -- constrained`, nx = 14, nu = 7, N = 20,
-//! saturated torque box and soft state boxes, 2026-12-13): 1.40 ms against Clarabel's
-//! 5.18 ms on the sparse form. Both meet the same tolerances; on random problems with
-//! active input and state bounds they agree to 1e-8 in the objective
-//! (`tests/constrained.rs`). When roundoff stalls the last digits (a bound nearly active,
-//! barrier weights ~1e12), the best iterate that meets Clarabel's reduced tolerances
-//! (gap 5e-5, feasibility 1e-4) is returned as `AlmostSolved`.
+//! (`cargo bench -p recede-mpc --bench mpc -- constrained`, nx = 14, nu = 7, N = 20, stable
+//! arm-like stages, saturated torque box and soft state boxes, 2026-12-13): 2.8 ms against
+//! Clarabel's 7.9 ms on the sparse form (same run; this machine is shared and noisy).
+//! Its tolerances are comparable to Clarabel's (the same `tol_*` settings on its own
+//! residuals, see `ipm.rs`); on random problems with active input and state bounds the two
+//! agree to 1e-7 in the objective, the interior point's being the lower where they differ
+//! (Clarabel meets its rows to ~3e-9 only) (`tests/constrained.rs`). When roundoff stalls
+//! the last digits (a bound nearly active, barrier weights ~1e12), the best iterate that
+//! meets Clarabel's reduced tolerances (gap 5e-5, feasibility 1e-4) is returned as
+//! `AlmostSolved`. A solve without a usable point after 25 iterations (or after a numerical
+//! failure) is handed to Clarabel in the time that is left; [`QpSolution::by_clarabel`]
+//! says so and `iterations` counts both.
 //!
 //! **Slacks.** One slack `s_{i,j}` per predicted state entry `[x_{k+i+1}]_j` that has a
 //! finite bound (lower, upper or both), shared by its two sides (they cannot both be
@@ -214,7 +219,8 @@ impl QpFormulation {
 /// Solver settings.
 #[derive(Debug, Clone, PartialEq)]
 pub struct QpSettings {
-    /// Condensed (default) or sparse QP.
+    /// Condensed (default) or sparse QP for Clarabel, or the sparse QP by the Riccati
+    /// interior point.
     pub formulation: QpFormulation,
     /// Interior-point iteration cap (≥ 1); hitting it gives [`QpStatus::MaxIterations`].
     pub max_iter: u32,
@@ -224,20 +230,21 @@ pub struct QpSettings {
     pub slack_linear_weight: Option<f64>,
     /// `ρ₂ ≥ 0`; `None` = `max(diag Q, diag P)`.
     pub slack_quadratic_weight: Option<f64>,
-    /// Clarabel's absolute duality-gap tolerance (default 1e-9, tighter than Clarabel's
-    /// 1e-8: in the sparse form a dynamics residual reaches `U` amplified by `B⁻¹ ~ Ts⁻²`;
-    /// the last interior-point iterations converge fast, so it costs ≤ 1 iteration here).
+    /// Absolute duality-gap tolerance of Clarabel and of the interior point (default 1e-9,
+    /// tighter than Clarabel's 1e-8: in the sparse form a dynamics residual reaches `U`
+    /// amplified by `B⁻¹ ~ Ts⁻²`; the last interior-point iterations converge fast, so it
+    /// costs ≤ 1 iteration here).
     pub tol_gap_abs: f64,
-    /// Clarabel's relative duality-gap tolerance.
+    /// Relative duality-gap tolerance.
     pub tol_gap_rel: f64,
-    /// Clarabel's feasibility tolerance.
+    /// Feasibility tolerance.
     pub tol_feas: f64,
-    /// Clarabel's Ruiz equilibration (computed when the solver is built).
+    /// Clarabel's Ruiz equilibration (computed when the solver is built; Clarabel only).
     pub equilibrate: bool,
-    /// Iterative refinement of every KKT solve. Off by default: it costs up to half the
+    /// Iterative refinement of every KKT solve (Clarabel only). Off by default: it costs up to half the
     /// solve time here and the Newton steps converge without it (see the tests).
     pub iterative_refinement: bool,
-    /// Print Clarabel's iteration log to stdout.
+    /// Print Clarabel's iteration log to stdout (Clarabel only).
     pub verbose: bool,
     /// [`QpFormulation::Riccati`]: start from the previous plan shifted by one stage (its
     /// last input repeated) instead of `U = 0`. Clarabel takes no initial point.
@@ -457,9 +464,10 @@ pub struct ConstrainedMpc {
     warm: Vec<f64>,
 }
 
-/// Iterations of the Riccati interior point before a solve is handed to Clarabel. It needs
-/// 6–15 where no soft bound is violated at the solution, 40 and more where one is.
-const RICCATI_MAX_ITER: u32 = 25;
+/// Iterations after which the Riccati interior point hands a solve to Clarabel unless it
+/// is within the reduced tolerances by then (it then goes on to `max_iter`). It needs 6–10
+/// on the tracking problems, up to ~20 from a start that violates a bound.
+const RICCATI_HAND_OVER_AT: u32 = 25;
 
 /// Bounds and reference flattened per stage for [`InteriorPoint`].
 #[derive(Debug, Clone, Default)]
@@ -912,7 +920,8 @@ impl ConstrainedMpc {
         self.nu
     }
 
-    /// `(rows, variables)` of the QP built by the last solve.
+    /// `(rows, variables)` of the QP built for Clarabel by the last solve that used it
+    /// (`None` before; the interior point builds no such matrix).
     pub fn qp_size(&self) -> Option<(usize, usize)> {
         self.layout.as_ref().map(|l| (l.m(), l.n()))
     }
@@ -1028,15 +1037,24 @@ impl ConstrainedMpc {
         }
         self.check_constraints(constraints)?;
         let (nx, nu, n) = (self.nx, self.nu, self.horizon);
+        // The interior point's iterations when it hands a solve over to Clarabel.
+        let mut handed_over = None;
         if self.settings.formulation == QpFormulation::Riccati
             && !self.pattern.rate.iter().any(|r| *r)
         {
             let solution = self.solve_riccati(x, reference, constraints, start);
-            if solution.status == QpStatus::Solved || solution.status == QpStatus::TimeLimit {
+            if solution.status.is_usable() || solution.status == QpStatus::TimeLimit {
                 return Ok(solution);
             }
-            // Stopped short of full accuracy (soft bounds violated at the solution converge
-            // slowly here): Clarabel solves the same sparse QP.
+            // No usable point within its iterations (or a numerical failure): Clarabel
+            // solves the same sparse QP in the time that is left.
+            if start.elapsed().as_secs_f64() >= self.settings.time_limit {
+                return Ok(QpSolution {
+                    status: QpStatus::TimeLimit,
+                    ..solution
+                });
+            }
+            handed_over = Some(solution.iterations);
         }
         let form = self.settings.formulation.clarabel_form();
         let sparse = form == QpFormulation::Sparse;
@@ -1177,6 +1195,20 @@ impl ConstrainedMpc {
         }
         self.model_dirty = false;
 
+        if self.settings.formulation == QpFormulation::Riccati {
+            if let Some(solver) = self.solver.as_mut() {
+                // What is left of the time limit after the interior point.
+                let remaining = self.settings.time_limit - start.elapsed().as_secs_f64();
+                let settings = DefaultSettings {
+                    time_limit: remaining.max(f64::MIN_POSITIVE),
+                    ..self.settings.clarabel()
+                };
+                if solver.update_settings(settings).is_err() {
+                    self.solver = None;
+                    return Ok(self.failed_solution(start, true));
+                }
+            }
+        }
         let solved = match self.solver.as_mut() {
             Some(solver) => catch_unwind(AssertUnwindSafe(|| solver.solve())).is_ok(),
             None => false,
@@ -1184,17 +1216,19 @@ impl ConstrainedMpc {
         if !solved {
             // A panic may leave the solver inconsistent: rebuild it next time.
             self.solver = None;
-            return Ok(self.failed_solution(start));
+            return Ok(self.failed_solution(start, true));
         }
         let Some(layout) = self.layout.take() else {
-            return Ok(self.failed_solution(start));
+            return Ok(self.failed_solution(start, true));
         };
-        let solution = self.extract(&layout, x, reference, constraints, start);
+        let mut solution = self.extract(&layout, x, reference, constraints, start);
         self.layout = Some(layout);
+        solution.iterations += handed_over.unwrap_or(0);
         Ok(solution)
     }
 
-    fn failed_solution(&self, start: Instant) -> QpSolution {
+    /// A `NumericalError` outcome; `by_clarabel` says whose failure it was.
+    fn failed_solution(&self, start: Instant, by_clarabel: bool) -> QpSolution {
         let (n_u, n_x) = (self.horizon * self.nu, self.horizon * self.nx);
         QpSolution {
             status: QpStatus::NumericalError,
@@ -1205,7 +1239,7 @@ impl ConstrainedMpc {
             slack_argmax: None,
             active_constraints: 0,
             iterations: 0,
-            by_clarabel: false,
+            by_clarabel,
             solve_time: start.elapsed().as_secs_f64(),
             objective: f64::NAN,
         }
@@ -1245,7 +1279,7 @@ impl ConstrainedMpc {
     ) -> QpSolution {
         let (nx, n) = (self.nx, self.horizon);
         let Some(solver) = self.solver.as_ref() else {
-            return self.failed_solution(start);
+            return self.failed_solution(start, true);
         };
         let sol = &solver.solution;
         let status = QpStatus::from_clarabel(sol.status);
@@ -1331,7 +1365,8 @@ impl ConstrainedMpc {
             },
         };
         let settings = IpmSettings {
-            max_iter: self.settings.max_iter.min(RICCATI_MAX_ITER),
+            max_iter: self.settings.max_iter,
+            hand_over_at: RICCATI_HAND_OVER_AT,
             time_limit: self.settings.time_limit,
             tol_gap_abs: self.settings.tol_gap_abs,
             tol_gap_rel: self.settings.tol_gap_rel,
@@ -1343,7 +1378,7 @@ impl ConstrainedMpc {
         let Ok(outcome) = outcome else {
             // A panic may leave the workspace inconsistent: start afresh next time.
             self.ipm = None;
-            return self.failed_solution(start);
+            return self.failed_solution(start, false);
         };
         let status = match outcome.status {
             IpmStatus::Solved => QpStatus::Solved,
@@ -1436,11 +1471,9 @@ impl ConstrainedMpc {
         }
         objective += self.rho1 * slack.sum() + self.rho2 * slack.norm_squared();
 
-        self.last_plan = if status.is_usable() {
-            Some(u.clone())
-        } else {
-            None
-        };
+        if status.is_usable() {
+            self.last_plan = Some(u.clone());
+        }
         QpSolution {
             status,
             u,
