@@ -67,7 +67,7 @@
 //! ```
 //! a QP solved by Clarabel (interior point) or, on the sparse form, by recede's own interior
 //! point with one Riccati recursion per Newton step ([`QpFormulation::Riccati`], O(N) per
-//! iteration, ~4× faster than Clarabel at arm sizes). The ℓ1 slack penalty is exact (slacks vanish
+//! iteration, 3–6× faster than Clarabel at arm sizes). The ℓ1 slack penalty is exact (slacks vanish
 //! whenever the state box is reachable, for ρ₁ above the constraint multipliers), so the QP
 //! is feasible whenever the input box and rate limits are. A non-converged solve is an
 //! outcome ([`QpStatus`]), not an error; [`Fallback`] applies the shifted last plan, then
