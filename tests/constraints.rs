@@ -27,6 +27,14 @@ fn panda(configure: impl FnOnce(&mut Scenario)) -> (TrackLog, TrackSummary) {
     .unwrap()
 }
 
+/// Largest joint-coordinate difference between two runs of the same scenario (rad).
+fn max_difference(a: &TrackLog, b: &TrackLog) -> f64 {
+    a.q.iter()
+        .zip(&b.q)
+        .flat_map(|(a, b)| a.iter().zip(b.iter()).map(|(x, y)| (x - y).abs()))
+        .fold(0.0, f64::max)
+}
+
 #[test]
 fn inactive_constraints_give_the_unconstrained_solution() {
     let (free, _) = panda(|s| {
@@ -120,12 +128,7 @@ fn start_outside_the_position_limits_stays_feasible_and_is_named() {
         outside(s);
         s.qp_solver = QpSolver::Clarabel;
     });
-    let worst = ipm
-        .q
-        .iter()
-        .zip(&clarabel.q)
-        .flat_map(|(a, b)| a.iter().zip(b.iter()).map(|(x, y)| (x - y).abs()))
-        .fold(0.0, f64::max);
+    let worst = max_difference(&ipm, &clarabel);
     assert!(worst < 1e-5, "closed loops differ by {worst:e} rad");
 }
 
@@ -227,12 +230,7 @@ fn both_qp_solvers_run_the_same_saturating_closed_loop() {
     assert!(!si.limits_violated, "{:?}", si.violations);
     // Both stop at a relative gap of 1e-9; while the box is saturated their inputs differ
     // by up to ~0.04 N·m of 87 (measured), which moves the joints by < 1e-5 rad in 0.5 s.
-    let worst = ipm
-        .q
-        .iter()
-        .zip(&clarabel.q)
-        .flat_map(|(a, b)| a.iter().zip(b.iter()).map(|(x, y)| (x - y).abs()))
-        .fold(0.0, f64::max);
+    let worst = max_difference(&ipm, &clarabel);
     assert!(worst < 1e-5, "closed loops differ by {worst:e} rad");
 
     // `recede bench` times both in one run.

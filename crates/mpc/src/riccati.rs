@@ -256,38 +256,18 @@ impl RiccatiMpc {
         let w = &self.weights;
         self.p.copy_from(&w.p);
         for i in (0..self.horizon).rev() {
-            let (a, b, bt) = (
-                View::mat(&self.a[i]),
-                View::mat(&self.b[i]),
-                View::mat(&self.bt[i]),
-            );
-            let p = View::mat(&self.p);
-            // S_i = R + Bᵀ(P B), (Bᵀ P A)ᵀ = Aᵀ(P B), P A, P d.
-            dense::gemm(1.0, p, b, 0.0, ViewMut::mat(&mut self.pb));
+            // S_i = R + Bᵀ(P B) and its factor, (Bᵀ P A)ᵀ = Aᵀ(P B), −S_i⁻¹, K_i; then P A, P d.
             self.s[i].copy_from(&w.r);
-            dense::gemm(
-                1.0,
-                bt,
-                View::mat(&self.pb),
-                1.0,
-                ViewMut::mat(&mut self.s[i]),
-            );
-            dense::gemm(
-                1.0,
-                View::mat(&self.at[i]),
-                View::mat(&self.pb),
-                0.0,
-                ViewMut::mat(&mut self.gt),
-            );
-            dense::gemm(1.0, p, a, 0.0, ViewMut::mat(&mut self.pa));
-            dense::gemm(
-                1.0,
-                p,
-                View::vec(&self.d[i]),
-                0.0,
-                ViewMut::vec(&mut self.pd[i]),
-            );
-            if dense::cholesky_in_place(&mut self.s[i]).is_err() {
+            let gain = StageGain {
+                s: &mut self.s[i],
+                pb: &mut self.pb,
+                gt: &mut self.gt,
+                l_inv_t: &mut self.l_inv_t,
+                s_inv_neg: &mut self.s_inv_neg[i],
+                kt: &mut self.kt[i],
+                k: &mut self.k[i],
+            };
+            if stage_gain(&self.p, &self.b[i], &self.at[i], &self.bt[i], gain).is_err() {
                 // Error path only: rebuild S_i for the diagnostic.
                 let s = &w.r + self.b[i].transpose() * &self.p * &self.b[i];
                 return Err(MpcError::NotPositiveDefinite {
@@ -295,33 +275,20 @@ impl RiccatiMpc {
                     min_eigenvalue: min_eigenvalue(&s),
                 });
             }
-            // −S_i⁻¹ = −L_i⁻ᵀ L_i⁻¹ (nu³ work once, instead of two dependent triangular
-            // substitutions for each of the nx columns of K_i and for every k_i), then
-            // K_iᵀ = (Aᵀ P B)(−S_i⁻¹).
-            dense::lower_inverse_transposed(&self.s[i], &mut self.l_inv_t);
-            // −X Xᵀ with X = L⁻ᵀ: symmetric by construction (the same products for (i, j), (j, i)).
-            let x_inv = View::mat(&self.l_inv_t);
+            let p = View::mat(&self.p);
             dense::gemm(
-                -1.0,
-                x_inv,
-                x_inv.t(),
+                1.0,
+                p,
+                View::mat(&self.a[i]),
                 0.0,
-                ViewMut::mat(&mut self.s_inv_neg[i]),
+                ViewMut::mat(&mut self.pa),
             );
             dense::gemm(
                 1.0,
-                View::mat(&self.gt),
-                View::mat(&self.s_inv_neg[i]),
+                p,
+                View::vec(&self.d[i]),
                 0.0,
-                ViewMut::mat(&mut self.kt[i]),
-            );
-            // K_i = (−S_i⁻¹)(Aᵀ P B)ᵀ: a product with a strided right factor, no transpose.
-            dense::gemm(
-                1.0,
-                View::mat(&self.s_inv_neg[i]),
-                View::mat(&self.gt).t(),
-                0.0,
-                ViewMut::mat(&mut self.k[i]),
+                ViewMut::vec(&mut self.pd[i]),
             );
             if i > 0 {
                 // P_i = Q + Aᵀ (P A + P B K).
@@ -565,6 +532,56 @@ impl Controller for RiccatiMpc {
         self.first_move_into(x, Some(reference), u)?;
         Ok(())
     }
+}
+
+/// The buffers of one stage of a backward Riccati recursion ([`stage_gain`]).
+pub(crate) struct StageGain<'a> {
+    /// In: the stage's input weight `R̃`. Out: the Cholesky factor `L` of `S = R̃ + BᵀPB`.
+    pub(crate) s: &'a mut DMatrix<f64>,
+    /// `P B` (nx × nu).
+    pub(crate) pb: &'a mut DMatrix<f64>,
+    /// `(BᵀPA)ᵀ = AᵀPB` (nx × nu).
+    pub(crate) gt: &'a mut DMatrix<f64>,
+    /// Scratch: `L⁻ᵀ` (nu × nu).
+    pub(crate) l_inv_t: &'a mut DMatrix<f64>,
+    /// `−S⁻¹` (nu × nu).
+    pub(crate) s_inv_neg: &'a mut DMatrix<f64>,
+    /// `Kᵀ` (nx × nu) and `K = −S⁻¹BᵀPA` (nu × nx).
+    pub(crate) kt: &'a mut DMatrix<f64>,
+    pub(crate) k: &'a mut DMatrix<f64>,
+}
+
+/// One stage's gain from `P = P_{i+1}`: `S = R̃ + BᵀPB = LLᵀ`, `−S⁻¹ = −L⁻ᵀL⁻¹`, `Kᵀ = AᵀPB(−S⁻¹)`
+/// and `K`. `S⁻¹` is formed once (nu³ work): every later use (`K`, each `k_i`) is then a
+/// product instead of two chains of dependent substitutions per column, which at nu ≈ 7
+/// are latency-bound. `Err` when `S` is not numerically positive definite.
+pub(crate) fn stage_gain(
+    p: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    at: &DMatrix<f64>,
+    bt: &DMatrix<f64>,
+    g: StageGain<'_>,
+) -> Result<(), ()> {
+    dense::gemm(1.0, View::mat(p), View::mat(b), 0.0, ViewMut::mat(g.pb));
+    dense::gemm(1.0, View::mat(bt), View::mat(g.pb), 1.0, ViewMut::mat(g.s));
+    dense::gemm(1.0, View::mat(at), View::mat(g.pb), 0.0, ViewMut::mat(g.gt));
+    if dense::cholesky_in_place(g.s).is_err() {
+        return Err(());
+    }
+    dense::lower_inverse_transposed(g.s, g.l_inv_t);
+    // −X Xᵀ with X = L⁻ᵀ: symmetric by construction (the same products for (i, j), (j, i)).
+    let x_inv = View::mat(g.l_inv_t);
+    dense::gemm(-1.0, x_inv, x_inv.t(), 0.0, ViewMut::mat(g.s_inv_neg));
+    dense::gemm(
+        1.0,
+        View::mat(g.gt),
+        View::mat(g.s_inv_neg),
+        0.0,
+        ViewMut::mat(g.kt),
+    );
+    // K = (Kᵀ)ᵀ, −S⁻¹ being exactly symmetric.
+    dense::transpose(View::mat(g.kt), ViewMut::mat(g.k));
+    Ok(())
 }
 
 #[cfg(test)]

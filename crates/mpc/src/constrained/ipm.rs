@@ -61,6 +61,7 @@ use std::time::Instant;
 use nalgebra::DMatrix;
 
 use crate::prediction::dense::{self, View, ViewMut};
+use crate::riccati::{stage_gain, StageGain};
 use crate::{Stage, Weights};
 
 /// Clarabel's reduced-accuracy tolerances (an "almost solved" at the iteration cap).
@@ -894,48 +895,22 @@ impl InteriorPoint {
         }
         for i in (0..n).rev() {
             let st = &stages[i];
-            let p = View::mat(&self.p);
-            dense::gemm(1.0, p, View::mat(&st.b), 0.0, ViewMut::mat(&mut self.pb));
+            // 2R + D_u, then S_i, −S_i⁻¹, K_i as in the unconstrained recursion.
             self.s[i].copy_from(&w.r);
             self.s[i] *= 2.0;
             for j in 0..nu {
                 self.s[i][(j, j)] += self.du_diag[i * nu + j];
             }
-            dense::gemm(
-                1.0,
-                View::mat(&self.bt[i]),
-                View::mat(&self.pb),
-                1.0,
-                ViewMut::mat(&mut self.s[i]),
-            );
-            dense::gemm(
-                1.0,
-                View::mat(&self.at[i]),
-                View::mat(&self.pb),
-                0.0,
-                ViewMut::mat(&mut self.gt),
-            );
-            if dense::cholesky_in_place(&mut self.s[i]).is_err() {
-                return Err(());
-            }
-            dense::lower_inverse_transposed(&self.s[i], &mut self.l_inv_t);
-            let x_inv = View::mat(&self.l_inv_t);
-            dense::gemm(
-                -1.0,
-                x_inv,
-                x_inv.t(),
-                0.0,
-                ViewMut::mat(&mut self.s_inv_neg[i]),
-            );
-            dense::gemm(
-                1.0,
-                View::mat(&self.gt),
-                View::mat(&self.s_inv_neg[i]),
-                0.0,
-                ViewMut::mat(&mut self.kt[i]),
-            );
-            // K = (Kᵀ)ᵀ: S⁻¹ is symmetric by construction.
-            dense::transpose(View::mat(&self.kt[i]), ViewMut::mat(&mut self.k[i]));
+            let gain = StageGain {
+                s: &mut self.s[i],
+                pb: &mut self.pb,
+                gt: &mut self.gt,
+                l_inv_t: &mut self.l_inv_t,
+                s_inv_neg: &mut self.s_inv_neg[i],
+                kt: &mut self.kt[i],
+                k: &mut self.k[i],
+            };
+            stage_gain(&self.p, &st.b, &self.at[i], &self.bt[i], gain)?;
             if i > 0 {
                 // Joseph form P_i = 2W + D_x + (A + BK)ᵀP(A + BK) + Kᵀ(2R + D_u)K: a sum of
                 // PSD terms. The short form Aᵀ P (A + BK) subtracts nearly equal terms once
