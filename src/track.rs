@@ -1286,10 +1286,10 @@ fn summarize(
     let mut max_err: f64 = 0.0;
     let mut rms = vec![0.0; dof];
     for &k in &settled {
-        for i in 0..dof {
+        for (i, r) in rms.iter_mut().enumerate() {
             let e = log.q[k][i] - log.q_ref[k][i];
             max_err = max_err.max(e.abs());
-            rms[i] += e * e;
+            *r += e * e;
         }
     }
     for r in &mut rms {

@@ -144,7 +144,7 @@ fn stable_stages(n: usize, seed: u64) -> Vec<Stage> {
 /// The constrained QP at N = 20 on stable arm-like stages, with a torque box that the 0.3 rad
 /// offset saturates and soft position/velocity boxes: Clarabel on the sparse form against
 /// the Riccati interior point. (On the open-loop unstable stages of the other benches the
-/// interior point hands every solve over to Clarabel, see the module docs.)
+/// interior point needs up to ~40 iterations and hands some solves to Clarabel.)
 fn constrained(cr: &mut Criterion) {
     let mut group = cr.benchmark_group("constrained qp nx=14 nu=7 N=20");
     let n = 20;

@@ -274,7 +274,7 @@ pub fn first_limit_excess(
             worst = Some((ratio, excess));
         }
     };
-    for k in 0..nominal.len() {
+    for (k, tau_k) in tau.iter().enumerate() {
         let time = k as f64 * nominal.ts;
         for (i, joint) in model.joints.iter().enumerate() {
             let limits = &joint.limits;
@@ -317,7 +317,7 @@ pub fn first_limit_excess(
                     },
                 );
             }
-            let t = tau[k][i].abs();
+            let t = tau_k[i].abs();
             if t > limits.effort {
                 consider(
                     t / limits.effort - 1.0,
