@@ -6,11 +6,13 @@
 //!
 //! | case                               | recede-zoh | SciPy 1.17 `expm` from Python |
 //! |------------------------------------|------------|-------------------------------|
-//! | nx = 2, nu = 1, Ts = 0.02 (4×4)    | 0.5 µs     | —                             |
-//! | nx = 14, nu = 7, Ts = 0.005 (22×22)| 22 µs      | 80 µs                         |
-//! | nx = 14, nu = 7, Ts = 0.05 (22×22) | 31 µs      | 105 µs                        |
+//! | nx = 2, nu = 1, Ts = 0.02 (4×4)    | 0.8 µs     | —                             |
+//! | nx = 14, nu = 7, Ts = 0.005 (22×22)| 18 µs      | 80 µs                         |
+//! | nx = 14, nu = 7, Ts = 0.05 (22×22) | 24 µs      | 105 µs                        |
 //!
-//! (SciPy figures include the Python call overhead; same matrices, `timeit`.)
+//! (SciPy figures include the Python call overhead; same matrices, `timeit`.) In the same
+//! session, before the AVX2 kernels and the row structure of `M`: 30 µs and 38.6 µs for the
+//! two 22×22 cases (0.69 µs for 4×4, where the dispatch now costs more than it saves).
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use rand::{RngExt, SeedableRng};

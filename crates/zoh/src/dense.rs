@@ -3,6 +3,58 @@
 //! nalgebra's `gemm` hands dynamic matrices to `matrixmultiply`, which allocates a packing
 //! buffer on every call; the workspace path must not allocate, so the few kernels it needs
 //! live here. Sizes are internal invariants (every buffer is `n*n`), checked by `debug_assert`.
+//!
+//! The build targets baseline x86-64 (SSE2); each kernel is also compiled for AVX2 and
+//! chosen at run time when the CPU has it. Rust never contracts `a·b + c` into an FMA on
+//! its own, so both versions round identically: the AVX2 one only runs 4-wide.
+
+#[cfg(test)]
+thread_local! {
+    static PORTABLE: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Runs `f` on this thread with the baseline kernels only (what CPUs without AVX2 run).
+#[cfg(test)]
+pub(crate) fn with_portable_kernels<T>(f: impl FnOnce() -> T) -> T {
+    PORTABLE.with(|p| p.set(true));
+    let out = f();
+    PORTABLE.with(|p| p.set(false));
+    out
+}
+
+#[cfg(target_arch = "x86_64")]
+fn has_avx2() -> bool {
+    #[cfg(test)]
+    if PORTABLE.with(|p| p.get()) {
+        return false;
+    }
+    // std caches the CPUID answer: this is one relaxed atomic load.
+    std::is_x86_feature_detected!("avx2")
+}
+
+/// Defines `pub(crate) fn $name` twice from one body: once compiled for AVX2 (chosen at
+/// run time when the CPU has it), once for the baseline target.
+macro_rules! multiversion {
+    ($(#[$attr:meta])* fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $(-> $ret:ty)? $body:block) => {
+        $(#[$attr])*
+        pub(crate) fn $name($($arg: $ty),*) $(-> $ret)? {
+            #[inline(always)]
+            fn imp($($arg: $ty),*) $(-> $ret)? $body
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx2")]
+                unsafe fn fast($($arg: $ty),*) $(-> $ret)? {
+                    imp($($arg),*)
+                }
+                if has_avx2() {
+                    // SAFETY: the CPU supports AVX2 (checked just above).
+                    return unsafe { fast($($arg),*) };
+                }
+            }
+            imp($($arg),*)
+        }
+    };
+}
 
 /// Rows of the register tile of [`matmul`].
 const MR: usize = 4;
@@ -10,30 +62,50 @@ const MR: usize = 4;
 const NR: usize = 4;
 
 /// `c = a·b` (`beta = 0`) or `c = a·b + c` (`beta = 1`) for `n×n` column-major slices.
+#[cfg(test)]
 pub(crate) fn matmul(n: usize, a: &[f64], b: &[f64], c: &mut [f64], accumulate: bool) {
-    debug_assert!(a.len() == n * n && b.len() == n * n && c.len() == n * n);
-    let mut j0 = 0;
-    while j0 < n {
-        let nr = NR.min(n - j0);
-        let mut i0 = 0;
-        while i0 < n {
-            let mr = MR.min(n - i0);
-            if mr == MR && nr == NR {
-                tile_full(n, a, b, c, i0, j0, accumulate);
-            } else {
-                tile_edge(n, a, b, c, i0, j0, mr, nr, accumulate);
+    matmul_rows(n, n, a, b, c, accumulate);
+}
+
+multiversion! {
+    /// The first `r` rows of `c = a·b` (or `c + a·b`) for `n×n` column-major slices, the
+    /// inner sum over `k < r` only: the whole product when the rows `r..` of `a` and of `b`
+    /// are zero (powers of `[[F, G], [0, 0]]`); the rows `r..` of `c` are left as they are.
+    fn matmul_rows(n: usize, r: usize, a: &[f64], b: &[f64], c: &mut [f64], accumulate: bool) {
+        debug_assert!(a.len() == n * n && b.len() == n * n && c.len() == n * n && r <= n);
+        let mut j0 = 0;
+        while j0 < n {
+            let nr = NR.min(n - j0);
+            let mut i0 = 0;
+            while i0 < r {
+                let mr = MR.min(r - i0);
+                if mr == MR && nr == NR {
+                    tile_full(n, r, a, b, c, i0, j0, accumulate);
+                } else {
+                    tile_edge(n, r, a, b, c, i0, j0, mr, nr, accumulate);
+                }
+                i0 += MR;
             }
-            i0 += MR;
+            j0 += NR;
         }
-        j0 += NR;
     }
 }
 
-/// One `MR×NR` block of `c`, accumulated in registers over the whole inner dimension.
+/// One `MR×NR` block of `c`, accumulated in registers over the inner dimension `0..inner`.
+#[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn tile_full(n: usize, a: &[f64], b: &[f64], c: &mut [f64], i0: usize, j0: usize, acc: bool) {
+fn tile_full(
+    n: usize,
+    inner: usize,
+    a: &[f64],
+    b: &[f64],
+    c: &mut [f64],
+    i0: usize,
+    j0: usize,
+    acc: bool,
+) {
     let mut t = [[0.0f64; MR]; NR];
-    for k in 0..n {
+    for k in 0..inner {
         let ak: &[f64; MR] = a[k * n + i0..k * n + i0 + MR]
             .try_into()
             .expect("tile lies inside the matrix");
@@ -54,8 +126,10 @@ fn tile_full(n: usize, a: &[f64], b: &[f64], c: &mut [f64], i0: usize, j0: usize
 
 /// Border blocks (`mr ≤ MR`, `nr ≤ NR`) when `n` is not a multiple of the tile.
 #[allow(clippy::too_many_arguments)]
+#[inline(always)]
 fn tile_edge(
     n: usize,
+    inner: usize,
     a: &[f64],
     b: &[f64],
     c: &mut [f64],
@@ -66,7 +140,7 @@ fn tile_edge(
     acc: bool,
 ) {
     let mut t = [[0.0f64; MR]; NR];
-    for k in 0..n {
+    for k in 0..inner {
         let ak = &a[k * n + i0..k * n + i0 + mr];
         for (jj, tj) in t.iter_mut().enumerate().take(nr) {
             let bkj = b[(j0 + jj) * n + k];
@@ -83,15 +157,24 @@ fn tile_edge(
     }
 }
 
-/// `y = a·x` for an `n×n` column-major `a`.
-pub(crate) fn matvec(n: usize, a: &[f64], x: &[f64], y: &mut [f64]) {
-    debug_assert!(a.len() == n * n && x.len() == n && y.len() == n);
-    y.fill(0.0);
-    for (col, xk) in a.chunks_exact(n).zip(x) {
-        for (yi, aik) in y.iter_mut().zip(col) {
-            *yi += aik * xk;
+multiversion! {
+    /// `y = a·x` for an `n×n` column-major `a` whose rows `r..` are zero (`r = n`: any `a`);
+    /// `y[r..]` is set to 0.
+    fn matvec_rows(n: usize, r: usize, a: &[f64], x: &[f64], y: &mut [f64]) {
+        debug_assert!(a.len() == n * n && x.len() == n && y.len() == n && r <= n);
+        y.fill(0.0);
+        for (col, xk) in a.chunks_exact(n).zip(x) {
+            for (yi, aik) in y[..r].iter_mut().zip(&col[..r]) {
+                *yi += aik * xk;
+            }
         }
     }
+}
+
+/// `y = a·x` for an `n×n` column-major `a`.
+#[cfg(test)]
+pub(crate) fn matvec(n: usize, a: &[f64], x: &[f64], y: &mut [f64]) {
+    matvec_rows(n, n, a, x, y);
 }
 
 /// 1-norm (largest column sum of absolute values).
@@ -104,68 +187,80 @@ pub(crate) fn norm1(n: usize, a: &[f64]) -> f64 {
 
 /// Solves `lu · X = rhs` in place (`rhs` becomes `X`, `lu` its LU factors) by Gaussian
 /// elimination with partial pivoting. Returns `false` on a zero or non-finite pivot.
+#[cfg(test)]
 pub(crate) fn lu_solve_in_place(n: usize, lu: &mut [f64], rhs: &mut [f64]) -> bool {
-    debug_assert!(lu.len() == n * n && rhs.len() == n * n);
-    for k in 0..n {
-        // Pivot: largest |entry| in column k at or below the diagonal.
-        let col = &lu[k * n..(k + 1) * n];
-        let mut p = k;
-        let mut best = col[k].abs();
-        for (i, x) in col.iter().enumerate().skip(k + 1) {
-            if x.abs() > best {
-                best = x.abs();
-                p = i;
+    lu_solve_rows(n, n, lu, rhs)
+}
+
+multiversion! {
+    /// [`lu_solve_in_place`] for the leading `r×r` block of `lu` and the first `r` rows of
+    /// every column of `rhs`: the whole solve when `lu = [[X, Y], [0, βI]]` and the rows
+    /// `r..` of `rhs` are zero (then those rows of the solution are zero). Partial pivoting
+    /// picks the same rows either way (the entries below row `r` of the first `r` columns
+    /// are zero), and the skipped terms are products with those zeros, so both round alike.
+    fn lu_solve_rows(n: usize, r: usize, lu: &mut [f64], rhs: &mut [f64]) -> bool {
+        debug_assert!(lu.len() == n * n && rhs.len() == n * n && r <= n);
+        for k in 0..r {
+            // Pivot: largest |entry| in column k at or below the diagonal.
+            let col = &lu[k * n..k * n + r];
+            let mut p = k;
+            let mut best = col[k].abs();
+            for (i, x) in col.iter().enumerate().skip(k + 1) {
+                if x.abs() > best {
+                    best = x.abs();
+                    p = i;
+                }
             }
-        }
-        if !(best > 0.0 && best.is_finite()) {
-            return false;
-        }
-        if p != k {
-            for j in 0..n {
-                lu.swap(j * n + k, j * n + p);
-                rhs.swap(j * n + k, j * n + p);
+            if !(best > 0.0 && best.is_finite()) {
+                return false;
             }
-        }
-        let pivot = lu[k * n + k];
-        for x in &mut lu[k * n + k + 1..(k + 1) * n] {
-            *x /= pivot;
-        }
-        // Rank-1 update of the trailing block, column by column (contiguous).
-        let (left, right) = lu.split_at_mut((k + 1) * n);
-        let l_col = &left[k * n + k + 1..(k + 1) * n];
-        for col in right.chunks_exact_mut(n) {
-            let f = col[k];
-            if f != 0.0 {
-                for (x, l) in col[k + 1..].iter_mut().zip(l_col) {
-                    *x -= l * f;
+            if p != k {
+                for j in 0..n {
+                    lu.swap(j * n + k, j * n + p);
+                    rhs.swap(j * n + k, j * n + p);
+                }
+            }
+            let pivot = lu[k * n + k];
+            for x in &mut lu[k * n + k + 1..k * n + r] {
+                *x /= pivot;
+            }
+            // Rank-1 update of the trailing block, column by column (contiguous).
+            let (left, right) = lu.split_at_mut((k + 1) * n);
+            let l_col = &left[k * n + k + 1..k * n + r];
+            for col in right.chunks_exact_mut(n).take(r - k - 1) {
+                let f = col[k];
+                if f != 0.0 {
+                    for (x, l) in col[k + 1..r].iter_mut().zip(l_col) {
+                        *x -= l * f;
+                    }
                 }
             }
         }
+        for b in rhs.chunks_exact_mut(n) {
+            // Forward substitution with the unit lower factor.
+            for k in 0..r {
+                let bk = b[k];
+                if bk != 0.0 {
+                    let l_col = &lu[k * n + k + 1..k * n + r];
+                    for (x, l) in b[k + 1..r].iter_mut().zip(l_col) {
+                        *x -= l * bk;
+                    }
+                }
+            }
+            // Back substitution with the upper factor.
+            for k in (0..r).rev() {
+                b[k] /= lu[k * n + k];
+                let bk = b[k];
+                if bk != 0.0 {
+                    let u_col = &lu[k * n..k * n + k];
+                    for (x, u) in b[..k].iter_mut().zip(u_col) {
+                        *x -= u * bk;
+                    }
+                }
+            }
+        }
+        true
     }
-    for b in rhs.chunks_exact_mut(n) {
-        // Forward substitution with the unit lower factor.
-        for k in 0..n {
-            let bk = b[k];
-            if bk != 0.0 {
-                let l_col = &lu[k * n + k + 1..(k + 1) * n];
-                for (x, l) in b[k + 1..].iter_mut().zip(l_col) {
-                    *x -= l * bk;
-                }
-            }
-        }
-        // Back substitution with the upper factor.
-        for k in (0..n).rev() {
-            b[k] /= lu[k * n + k];
-            let bk = b[k];
-            if bk != 0.0 {
-                let u_col = &lu[k * n..k * n + k];
-                for (x, u) in b[..k].iter_mut().zip(u_col) {
-                    *x -= u * bk;
-                }
-            }
-        }
-    }
-    true
 }
 
 #[cfg(test)]

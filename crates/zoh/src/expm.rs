@@ -1,6 +1,6 @@
 //! Scaling and squaring with Padé approximants (Al-Mohy & Higham 2009, as in SciPy's `expm`).
 
-use crate::dense::{lu_solve_in_place, matmul, matvec, norm1};
+use crate::dense::{lu_solve_rows, matmul_rows, matvec_rows, norm1};
 use crate::ZohError;
 use nalgebra::storage::RawStorage;
 use nalgebra::{DMatrix, Dim, Matrix};
@@ -93,6 +93,9 @@ pub struct Expm {
     w1: Vec<f64>,
     /// (Padé degree, squarings) of the last call; degree 0 = diagonal shortcut.
     pub(crate) last: (usize, i32),
+    /// Rows `top..` of the input are zero (`M = [[F, G], [0, 0]]`, the ZOH matrix): the
+    /// products and the solve then work on the first `top` rows only (`top = n`: none).
+    top: usize,
 }
 
 impl Expm {
@@ -113,6 +116,52 @@ impl Expm {
             w0: vec![0.0; n],
             w1: vec![0.0; n],
             last: (0, 0),
+            top: n,
+        }
+    }
+
+    /// A workspace for `n×n` inputs whose rows `top..` are zero, `M = [[F, G], [0, 0]]`
+    /// with `F` `top×top`. Every power of `M` has the same zero rows and `V − U` is block
+    /// upper triangular with `b₀I` in its corner, so the products need `top·n²` instead of
+    /// `n³` multiply-adds and the Padé solve an LU of `top×top`. The terms left out are
+    /// products with those zero rows: the result is that of [`Self::new`], bit for bit.
+    pub(crate) fn with_zero_rows(n: usize, top: usize) -> Self {
+        Self {
+            top: top.min(n),
+            ..Self::new(n)
+        }
+    }
+
+    /// `c = a·b` for `a`, `b` with zero rows `top..` (so has `c`).
+    fn power_product(n: usize, top: usize, a: &[f64], b: &[f64], c: &mut [f64]) {
+        matmul_rows(n, top, a, b, c, false);
+        if top < n {
+            for col in c.chunks_exact_mut(n) {
+                col[top..].fill(0.0);
+            }
+        }
+    }
+
+    /// `c = a·b` for `a` with zero rows `top..` and `b` whose rows `top..` are `β[0 I]`
+    /// (a polynomial in `M` with the constant term `βI`): the rows `top..` of `c` are zero.
+    fn power_product_identity(
+        n: usize,
+        top: usize,
+        a: &[f64],
+        b: &[f64],
+        beta: f64,
+        c: &mut [f64],
+    ) {
+        matmul_rows(n, top, a, b, c, false);
+        for j in top..n {
+            for i in 0..top {
+                c[j * n + i] += beta * a[j * n + i];
+            }
+        }
+        if top < n {
+            for col in c.chunks_exact_mut(n) {
+                col[top..].fill(0.0);
+            }
         }
     }
 
@@ -148,7 +197,7 @@ impl Expm {
             *a = x.abs();
         }
         self.w0.fill(1.0);
-        matvec(n, &self.abs_m, &self.w0, &mut self.w1);
+        matvec_rows(n, self.top, &self.abs_m, &self.w0, &mut self.w1);
         // SciPy evaluates the ℓ_m bounds with |M|·1 (row sums); kept so both pick the same (m, s).
         let mut norm_a = self.w1.iter().copied().fold(0.0, f64::max);
         let overflow = ZohError::Overflow { norm_ts: norm_1 };
@@ -167,9 +216,10 @@ impl Expm {
         }
 
         let tri = self.triangle();
-        matmul(n, &self.m, &self.m, &mut self.m2, false);
-        matmul(n, &self.m2, &self.m2, &mut self.m4, false);
-        matmul(n, &self.m4, &self.m2, &mut self.m6, false);
+        let top = self.top;
+        Self::power_product(n, top, &self.m, &self.m, &mut self.m2);
+        Self::power_product(n, top, &self.m2, &self.m2, &mut self.m4);
+        Self::power_product(n, top, &self.m4, &self.m2, &mut self.m6);
         let d4 = norm1(n, &self.m4).powf(0.25);
         let d6 = norm1(n, &self.m6).powf(1.0 / 6.0);
         let eta1 = d4.max(d6);
@@ -185,7 +235,7 @@ impl Expm {
             self.pade_low(5);
             return self.solve_and_square(0, None, overflow);
         }
-        matmul(n, &self.m4, &self.m4, &mut self.m8, false);
+        Self::power_product(n, top, &self.m4, &self.m4, &mut self.m8);
         let d8 = norm1(n, &self.m8).powf(0.125);
         let eta2 = d6.max(d8);
         self.spin(4); // p = 15
@@ -200,7 +250,7 @@ impl Expm {
         }
 
         // Degree 13 with scaling.
-        matmul(n, &self.m4, &self.m6, &mut self.t, false);
+        Self::power_product(n, top, &self.m4, &self.m6, &mut self.t);
         let d10 = norm1(n, &self.t).powf(0.1);
         let eta3 = d8.max(d10);
         let eta4 = eta2.min(eta3);
@@ -240,11 +290,11 @@ impl Expm {
             .all(|(j, col)| col.iter().enumerate().all(|(i, x)| i == j || *x == 0.0))
     }
 
-    /// `k` more products `w ← |M|·w`.
+    /// `k` more products `w ← |M|·w` (`|M|` has the zero rows of `M`).
     fn spin(&mut self, k: usize) {
         for _ in 0..k / 2 {
-            matvec(self.n, &self.abs_m, &self.w1, &mut self.w0);
-            matvec(self.n, &self.abs_m, &self.w0, &mut self.w1);
+            matvec_rows(self.n, self.top, &self.abs_m, &self.w1, &mut self.w0);
+            matvec_rows(self.n, self.top, &self.abs_m, &self.w0, &mut self.w1);
         }
     }
 
@@ -280,7 +330,7 @@ impl Expm {
             t[i * n + i] += b[1];
             v[i * n + i] += b[0];
         }
-        matmul(n, &self.m, &self.t, &mut self.u, false);
+        Self::power_product_identity(n, self.top, &self.m, &self.t, b[1], &mut self.u);
     }
 
     /// U = M·(M⁶·(M⁶ + b₁₁M⁴ + b₉M²) + b₇M⁶ + b₅M⁴ + b₃M² + b₁I),
@@ -299,10 +349,11 @@ impl Expm {
             self.u[i * n + i] += b[1];
             self.v[i * n + i] += b[0];
         }
-        matmul(n, &self.m6, &self.m8, &mut self.v, true);
+        // m8 and t have no constant term: their rows top.. are zero.
+        matmul_rows(n, self.top, &self.m6, &self.m8, &mut self.v, true);
         // u = M⁶·t + u, then U = M·u (into t).
-        matmul(n, &self.m6, &self.t, &mut self.u, true);
-        matmul(n, &self.m, &self.u, &mut self.t, false);
+        matmul_rows(n, self.top, &self.m6, &self.t, &mut self.u, true);
+        Self::power_product_identity(n, self.top, &self.m, &self.u, b[1], &mut self.t);
         std::mem::swap(&mut self.u, &mut self.t);
     }
 
@@ -317,7 +368,8 @@ impl Expm {
         for (v, u) in self.v.iter_mut().zip(&self.u) {
             *v -= u;
         }
-        if !lu_solve_in_place(n, &mut self.v, &mut self.u) {
+        // U's rows top.. are zero, V − U = [[X, Y], [0, b₀I]].
+        if !lu_solve_rows(n, self.top, &mut self.v, &mut self.u) {
             return Err(overflow);
         }
         self.u.iter_mut().for_each(|x| *x *= 2.0);
@@ -328,7 +380,11 @@ impl Expm {
             self.fix_triangle(tri, 1.0);
         }
         for i in (0..s).rev() {
-            matmul(n, &self.u, &self.u, &mut self.t, false);
+            // e^{2⁻ⁱM} = [[Φ, Γ], [0, I]]: its square keeps the rows [0 I].
+            Self::power_product_identity(n, self.top, &self.u, &self.u, 1.0, &mut self.t);
+            for j in self.top..n {
+                self.t[j * n + j] = 1.0;
+            }
             std::mem::swap(&mut self.u, &mut self.t);
             if let Some(tri) = tri {
                 // self.m holds 2⁻ˢM; 2^{s−i} of it is 2⁻ⁱM.

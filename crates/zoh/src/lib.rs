@@ -61,11 +61,23 @@
 //! Frobenius difference ≤ 5e-15 except for the large-norm and stiff families, ≤ 3.6e-13 there
 //! (the size of either code's own error for those condition numbers).
 //!
+//! # The structure of `M`
+//!
+//! The rows `nx..` of `M` are zero, and so are those of every power of `M`; the Padé
+//! denominator `V − U` is `[[X, Y], [0, b₀I]]`. [`Zoh`] therefore multiplies only the first
+//! `nx` rows (`nx·n²` instead of `n³` multiply-adds, `n = nx + nu + 1`), factors only the
+//! `nx×nx` block `X`, and squares `[[Φ, Γ], [0, I]]` as `[Φ·[Φ Γ] + [0 Γ]; 0 I]`. What is
+//! left out are products with those zeros: the result equals [`expm`] of the full `M` bit
+//! for bit (`tests.rs` checks 60 models over every Padé degree, with and without
+//! squarings).
+//!
 //! # Workspaces
 //!
 //! [`Zoh`] (and [`Expm`]) allocate all buffers in `new`; [`Zoh::discretize_affine_into`]
 //! then allocates nothing (the matrix products and the LU solve are in this crate, because
-//! nalgebra's dynamic `gemm` allocates a packing buffer per call). The allocating functions
+//! nalgebra's dynamic `gemm` allocates a packing buffer per call). The kernels are compiled
+//! twice, for the baseline target and for AVX2 (picked at run time); Rust does not contract
+//! `a·b + c` into an FMA, so both round identically. The allocating functions
 //! [`discretize`], [`discretize_affine`] and [`expm`] build a fresh workspace and run the same
 //! code.
 //!
@@ -253,7 +265,8 @@ impl Zoh {
         Self {
             nx,
             nu,
-            expm: Expm::new(nx + nu + 1),
+            // M·Ts = [[Ac, Bc, c], [0, 0, 0]]·Ts: rows nx.. are zero.
+            expm: Expm::with_zero_rows(nx + nu + 1, nx),
         }
     }
 

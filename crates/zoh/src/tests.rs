@@ -624,3 +624,73 @@ fn empty_and_scalar_sizes() {
     let z = discretize(&dmatrix![l], &DMatrix::zeros(1, 0), ts).unwrap();
     assert_eq!(z.b.shape(), (1, 0));
 }
+
+/// The augmented matrix of `ẋ = Ac x + Bc u + c` times `ts` (what `Zoh` exponentiates).
+fn augmented(ac: &DMatrix<f64>, bc: &DMatrix<f64>, c: &DVector<f64>, ts: f64) -> DMatrix<f64> {
+    let (nx, nu) = (ac.nrows(), bc.ncols());
+    let mut m = DMatrix::zeros(nx + nu + 1, nx + nu + 1);
+    m.view_mut((0, 0), (nx, nx)).copy_from(&(ac * ts));
+    m.view_mut((0, nx), (nx, nu)).copy_from(&(bc * ts));
+    m.view_mut((0, nx + nu), (nx, 1)).copy_from(&(c * ts));
+    m
+}
+
+/// The ZOH workspace works on the first nx rows only (the others are zero in every power)
+/// and must give the full algorithm's exponential bit for bit, at every Padé degree and
+/// with scaling, for dense, triangular (chain of integrators) and diagonal `Ac`.
+#[test]
+fn zoh_on_the_nonzero_rows_equals_the_full_exponential_bit_for_bit() {
+    let mut rng = ChaCha8Rng::seed_from_u64(77);
+    let mut degrees = std::collections::BTreeSet::new();
+    for case in 0..60 {
+        let (nx, nu) = (2 + case % 13, 1 + case % 7);
+        let mut ac = random_matrix(nx, nx, &mut rng);
+        match case % 3 {
+            // Upper triangular: the closed-form diagonal fix runs on the full matrix.
+            1 => ac.fill_lower_triangle(0.0, 1),
+            2 => ac = DMatrix::from_diagonal(&ac.diagonal()),
+            _ => {}
+        }
+        let bc = random_matrix(nx, nu, &mut rng);
+        let c = random_vector(nx, &mut rng);
+        // ‖M‖ from 1e-3 to 1e2: degrees 3 … 13 and squarings.
+        let ts = 10f64.powf(-3.0 + 5.0 * (case as f64) / 59.0);
+        let full = expm(&augmented(&ac, &bc, &c, ts)).expect("finite");
+        degrees.insert(degree_of(&augmented(&ac, &bc, &c, ts)));
+        let mut zoh = Zoh::new(nx, nu);
+        let (mut a, mut b, mut d) = (
+            DMatrix::zeros(nx, nx),
+            DMatrix::zeros(nx, nu),
+            DVector::zeros(nx),
+        );
+        zoh.discretize_affine_into(&ac, &bc, &c, ts, &mut a, &mut b, &mut d)
+            .expect("finite");
+        assert_eq!(a, full.view((0, 0), (nx, nx)), "case {case}: A");
+        assert_eq!(b, full.view((0, nx), (nx, nu)), "case {case}: B");
+        assert_eq!(d, full.view((0, nx + nu), (nx, 1)), "case {case}: d");
+    }
+    let pade: std::collections::BTreeSet<usize> = degrees.iter().map(|(m, _)| *m).collect();
+    assert!(
+        [3, 5, 7, 9, 13].iter().all(|m| pade.contains(m)),
+        "degrees covered: {degrees:?}"
+    );
+    assert!(
+        degrees.iter().any(|(_, s)| *s > 0),
+        "no squaring: {degrees:?}"
+    );
+}
+
+/// The AVX2 kernels only run wider: they round like the baseline ones.
+#[test]
+fn avx2_and_baseline_kernels_round_alike() {
+    let mut rng = ChaCha8Rng::seed_from_u64(78);
+    for case in 0..12 {
+        let m = with_norm(
+            random_matrix(22, 22, &mut rng),
+            10f64.powf(-2.0 + 4.0 * case as f64 / 11.0),
+        );
+        let fast = expm(&m).expect("finite");
+        let portable = crate::dense::with_portable_kernels(|| expm(&m)).expect("finite");
+        assert_eq!(fast, portable, "case {case}");
+    }
+}
