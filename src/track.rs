@@ -180,6 +180,9 @@ pub enum QpSolver {
     Ipm,
     /// Clarabel on the sparse QP (general sparse LDLᵀ).
     Clarabel,
+    /// Clarabel on the lesson's condensed QP (`U` only, dense `H`; every soft state row is
+    /// dense in `U`, ~40 ms per step on Panda at N = 20).
+    ClarabelCondensed,
 }
 
 impl QpSolver {
@@ -187,6 +190,7 @@ impl QpSolver {
         match self {
             QpSolver::Ipm => "qp (riccati ipm)",
             QpSolver::Clarabel => "qp (clarabel)",
+            QpSolver::ClarabelCondensed => "qp (clarabel, condensed)",
         }
     }
 
@@ -195,6 +199,7 @@ impl QpSolver {
         match self {
             QpSolver::Ipm => QpFormulation::Riccati,
             QpSolver::Clarabel => QpFormulation::Sparse,
+            QpSolver::ClarabelCondensed => QpFormulation::Condensed,
         }
     }
 }

@@ -88,8 +88,9 @@ pub struct TrackArgs {
     #[arg(long = "limit", value_name = "JOINT:KIND=VALUE,...", value_parser = parse_limit_overrides, allow_hyphen_values = true)]
     limits: Option<Overrides>,
     /// QP solver (with --constraints urdf): `ipm`, the interior point with one Riccati
-    /// recursion per Newton step, or `clarabel` on the sparse QP. A --torque-rate limit is
-    /// always solved by Clarabel.
+    /// recursion per Newton step; `clarabel` on the sparse QP; `clarabel-condensed` on the
+    /// lesson's condensed QP (~40 ms per step on Panda: every soft state row is dense in U).
+    /// A --torque-rate limit is always solved by Clarabel.
     #[arg(long, value_enum, default_value = "ipm")]
     qp_solver: QpSolver,
     /// Interior-point iteration limit of each QP.
