@@ -858,6 +858,44 @@ pub(crate) mod dense {
     }
 
     multiversion! {
+        /// `y ← β y + A x` for a column-major `A` (column axpys: unit stride, no packing;
+        /// the per-call cost of [`gemm`] dominates at the sizes of one stage).
+        fn gemv(a: &DMatrix<f64>, x: &[f64], beta: f64, y: &mut [f64]) {
+            let (rows, cols) = a.shape();
+            assert!(x.len() == cols && y.len() == rows, "gemv: dimensions mismatch");
+            if beta == 0.0 {
+                y.fill(0.0);
+            } else if beta != 1.0 {
+                y.iter_mut().for_each(|v| *v *= beta);
+            }
+            if rows == 0 {
+                return;
+            }
+            for (col, xj) in a.as_slice().chunks_exact(rows).zip(x) {
+                for (yi, aij) in y.iter_mut().zip(col) {
+                    *yi += aij * xj;
+                }
+            }
+        }
+    }
+
+    multiversion! {
+        /// `y ← β y + Aᵀ x` for a column-major `A` (one dot product per column).
+        fn gemv_t(a: &DMatrix<f64>, x: &[f64], beta: f64, y: &mut [f64]) {
+            let (rows, cols) = a.shape();
+            assert!(x.len() == rows && y.len() == cols, "gemv_t: dimensions mismatch");
+            if rows == 0 {
+                y.iter_mut().for_each(|v| *v *= beta);
+                return;
+            }
+            for (col, yj) in a.as_slice().chunks_exact(rows).zip(y.iter_mut()) {
+                let dot: f64 = col.iter().zip(x).map(|(a, b)| a * b).sum();
+                *yj = if beta == 0.0 { dot } else { beta * *yj + dot };
+            }
+        }
+    }
+
+    multiversion! {
         /// `x ← (L Lᵀ)⁻¹ x` with the factor of [`cholesky_in_place`].
         fn cholesky_solve(l: &DMatrix<f64>, x: &mut [f64]) {
             let n = l.nrows();

@@ -193,15 +193,6 @@ impl Rows {
     }
 }
 
-fn col(v: &[f64]) -> View<'_> {
-    View::new(v, v.len(), 1, 1, v.len().max(1))
-}
-
-fn col_mut(v: &mut [f64]) -> ViewMut<'_> {
-    let n = v.len();
-    ViewMut::new(v, n, 1, n.max(1))
-}
-
 fn amax(v: &[f64]) -> f64 {
     v.iter().fold(0.0_f64, |a, x| a.max(x.abs()))
 }
@@ -690,14 +681,8 @@ impl InteriorPoint {
             };
             let next = &mut rest[..nx];
             next.copy_from_slice(st.d.as_slice());
-            dense::gemm(1.0, View::mat(&st.a), col(prev), 1.0, col_mut(next));
-            dense::gemm(
-                1.0,
-                View::mat(&st.b),
-                col(&self.u[i * nu..(i + 1) * nu]),
-                1.0,
-                col_mut(next),
-            );
+            dense::gemv(&st.a, prev, 1.0, next);
+            dense::gemv(&st.b, &self.u[i * nu..(i + 1) * nu], 1.0, next);
         }
     }
 
@@ -737,7 +722,8 @@ impl InteriorPoint {
         for i in 0..self.horizon {
             let ui = &self.u[i * nu..(i + 1) * nu];
             let gu = &mut self.gu[i * nu..(i + 1) * nu];
-            dense::gemm(2.0, View::mat(&w.r), col(ui), 0.0, col_mut(gu));
+            dense::gemv(&w.r, ui, 0.0, gu);
+            gu.iter_mut().for_each(|v| *v *= 2.0);
             objective += 0.5 * ui.iter().zip(gu.iter()).map(|(a, b)| a * b).sum::<f64>();
             let e = &mut self.v_x;
             e.copy_from_slice(&self.x[i * nx..(i + 1) * nx]);
@@ -748,7 +734,8 @@ impl InteriorPoint {
             }
             let wi = if i + 1 == self.horizon { &w.p } else { &w.q };
             let gx = &mut self.gx[i * nx..(i + 1) * nx];
-            dense::gemm(2.0, View::mat(wi), col(e), 0.0, col_mut(gx));
+            dense::gemv(wi, e, 0.0, gx);
+            gx.iter_mut().for_each(|v| *v *= 2.0);
             objective += 0.5 * e.iter().zip(gx.iter()).map(|(a, b)| a * b).sum::<f64>();
         }
         for (r, s) in self.slack.iter().enumerate() {
@@ -820,13 +807,7 @@ impl InteriorPoint {
         }
         self.v_p.copy_from_slice(&self.gx[(n - 1) * nx..]);
         for i in (0..n).rev() {
-            dense::gemm(
-                1.0,
-                View::mat(&self.bt[i]),
-                col(&self.v_p),
-                0.0,
-                col_mut(&mut self.v_g),
-            );
+            dense::gemv_t(&problem.stages[i].b, &self.v_p, 0.0, &mut self.v_g);
             scale_d = scale_d.max(amax(&self.v_g)).max(amax(&self.v_p));
             for (g, r) in self.v_g.iter().zip(&self.gu[i * nu..(i + 1) * nu]) {
                 rd = rd.max((g + r).abs());
@@ -834,13 +815,7 @@ impl InteriorPoint {
             if i > 0 {
                 self.v_p_next
                     .copy_from_slice(&self.gx[(i - 1) * nx..i * nx]);
-                dense::gemm(
-                    1.0,
-                    View::mat(&self.at[i]),
-                    col(&self.v_p),
-                    1.0,
-                    col_mut(&mut self.v_p_next),
-                );
+                dense::gemv_t(&problem.stages[i].a, &self.v_p, 1.0, &mut self.v_p_next);
                 std::mem::swap(&mut self.v_p, &mut self.v_p_next);
             }
         }
@@ -1018,37 +993,19 @@ impl InteriorPoint {
         self.v_p.copy_from_slice(&self.gx_t[(n - 1) * nx..]);
         for i in (0..n).rev() {
             self.v_g.copy_from_slice(&self.gu_t[i * nu..(i + 1) * nu]);
-            dense::gemm(
-                1.0,
-                View::mat(&self.bt[i]),
-                col(&self.v_p),
-                1.0,
-                col_mut(&mut self.v_g),
-            );
-            dense::gemm(
-                1.0,
-                View::mat(&self.s_inv_neg[i]),
-                col(&self.v_g),
+            let st = &problem.stages[i];
+            dense::gemv_t(&st.b, &self.v_p, 1.0, &mut self.v_g);
+            dense::gemv(
+                &self.s_inv_neg[i],
+                &self.v_g,
                 0.0,
-                col_mut(&mut self.kff[i * nu..(i + 1) * nu]),
+                &mut self.kff[i * nu..(i + 1) * nu],
             );
             if i > 0 {
                 self.v_p_next
                     .copy_from_slice(&self.gx_t[(i - 1) * nx..i * nx]);
-                dense::gemm(
-                    1.0,
-                    View::mat(&self.at[i]),
-                    col(&self.v_p),
-                    1.0,
-                    col_mut(&mut self.v_p_next),
-                );
-                dense::gemm(
-                    1.0,
-                    View::mat(&self.kt[i]),
-                    col(&self.v_g),
-                    1.0,
-                    col_mut(&mut self.v_p_next),
-                );
+                dense::gemv_t(&st.a, &self.v_p, 1.0, &mut self.v_p_next);
+                dense::gemv(&self.kt[i], &self.v_g, 1.0, &mut self.v_p_next);
                 std::mem::swap(&mut self.v_p, &mut self.v_p_next);
             }
         }
@@ -1061,22 +1018,11 @@ impl InteriorPoint {
             next.fill(0.0);
             if i > 0 {
                 let prev = &done[(i - 1) * nx..];
-                dense::gemm(1.0, View::mat(&self.k[i]), col(prev), 1.0, col_mut(du));
-                dense::gemm(
-                    1.0,
-                    View::mat(&problem.stages[i].a),
-                    col(prev),
-                    0.0,
-                    col_mut(next),
-                );
+                // K Δx as Kᵀ's column dot products.
+                dense::gemv_t(&self.kt[i], prev, 1.0, du);
+                dense::gemv(&problem.stages[i].a, prev, 0.0, next);
             }
-            dense::gemm(
-                1.0,
-                View::mat(&problem.stages[i].b),
-                col(du),
-                1.0,
-                col_mut(next),
-            );
+            dense::gemv(&problem.stages[i].b, du, 1.0, next);
         }
         for j in 0..self.x.len() {
             self.step_s[j] = if self.rows[Family::SlackNonneg.index()].active[j] {
