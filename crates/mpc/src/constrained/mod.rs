@@ -45,9 +45,24 @@
 //! The same sparse problem solved without Clarabel by a primal-dual interior point
 //! (Mehrotra predictor-corrector) that keeps the dynamics exact and eliminates the barrier
 //! terms into the stage weights, so that every Newton step is one Riccati recursion,
-//! O(N (nx³ + nx² nu + nu³)), instead of a sparse LDLᵀ of the whole KKT matrix (equations
-//! in `ipm.rs`). Rate limits couple consecutive inputs, outside the recursion's stage
-//! structure: a solve with a finite rate limit goes to Clarabel (sparse form). Measured
+//! O(N (nx³ + nx² nu + nu³)), instead of a sparse LDLᵀ of the whole KKT matrix. Every
+//! inequality row `c_j(z) ≤ 0` (`z = (U, X, s)`, `a_j = ∇c_j`) gets a slack `t_j > 0` and a
+//! multiplier `λ_j > 0`; the Newton step for `c + t = 0`, `t_jλ_j = σμ` and stationarity is
+//!
+//! ```text
+//! min_Δz  ½Δzᵀ(∇²J + Σ_j (λ_j/t_j) a_j a_jᵀ)Δz + g̃ᵀΔz   s.t.  Δx_{i+1} = A_iΔx_i + B_iΔu_i,  Δx_0 = 0
+//! g̃ = ∇J + Σ_j a_j (λ_j + (λ_j r_p,j − r_c,j)/t_j),   r_p = c + t,   r_c = tλ − σμ
+//! ```
+//!
+//! The input rows add `D_u = λ/t` to the diagonal of `2R`; a state entry and its slack form a
+//! 2 × 2 block that reduces to a diagonal `D_x` on the state (`Δs` is eliminated). The step
+//! is then the LQ problem of [`crate::RiccatiMpc`] with `W_i → 2W_i + D_x,i` (`W_i = Q`, `P`
+//! at the last stage) and `R → 2R + D_u,i` per stage, solved by its backward recursion (Joseph form for `P_i`) and forward pass; one
+//! factorization serves the predictor (`σ = 0`) and the corrector (`σ = (μ_aff/μ)³`,
+//! `r_c += Δt_aff Δλ_aff`). `μ = tᵀλ/m` over the `m` rows. The full derivation, the start and
+//! the stopping tests are in the source (`constrained/ipm.rs`). Rate limits couple
+//! consecutive inputs, outside the recursion's stage structure: a solve with a finite rate
+//! limit goes to Clarabel (sparse form). Measured
 //! (`cargo bench -p recede-mpc --bench mpc -- constrained`, nx = 14, nu = 7, N = 20, stable
 //! arm-like stages, saturated torque box and soft state boxes, 2026-12-13): 2.8 ms against
 //! Clarabel's 7.9 ms on the sparse form (same run; this machine is shared and noisy).
@@ -128,6 +143,9 @@
 //! | `x_free` | `A_bar x_k + d_bar` | N·nx |
 //! | `g` | linear term `F x_k + B_barᵀ Q_bar (d_bar − R_k)` | N·nu |
 //! | `X` | [`QpSolution::predicted`] | N·nx, `x_{k+1} … x_{k+N}` |
+//! | `t_j`, `λ_j` | interior point: slack and multiplier of inequality row `j` | one per finite bound (+ `s ≥ 0`) |
+//! | `μ`, `σ` | complementarity `tᵀλ/m`, centring parameter | scalars |
+//! | `D_u,i`, `D_x,i` | barrier diagonals added to `2R`, `2W_i` at stage `i` | nu, nx |
 
 mod fallback;
 mod ipm;
