@@ -42,7 +42,7 @@ use nalgebra::{DMatrix, DVector};
 
 use crate::linalg::{check_finite_v, check_len, min_eigenvalue, shape, symmetrize};
 use crate::prediction::dense::{self, View, ViewMut};
-use crate::prediction::{check_model, check_stages};
+use crate::prediction::{check_model, check_stages, check_window};
 use crate::{MpcError, Prediction, Stage, Weights};
 
 /// Condensed MPC: `Q_bar`, `R_bar`, `H = B_barᵀ Q_bar B_bar + R_bar`, `F = B_barᵀ Q_bar A_bar`
@@ -252,27 +252,8 @@ impl CondensedMpc {
     /// `B_barᵀ Q_bar B_bar`), the solves fail with that error until a successful update.
     pub fn update_ltv(&mut self, stages: &[Stage]) -> Result<(), MpcError> {
         let c = &self.core;
-        if stages.len() != c.horizon {
-            return Err(MpcError::DimensionMismatch {
-                what: "stages",
-                expected: (c.horizon, c.nx),
-                got: (stages.len(), stages.first().map_or(0, |s| s.nx())),
-            });
-        }
-        let (nx, nu) = check_stages(stages)?;
-        if (nx, nu) != (c.nx, c.nu) {
-            let (what, expected, got) = if nx != c.nx {
-                ("A", (c.nx, c.nx), (nx, nx))
-            } else {
-                ("B", (c.nx, c.nu), (nx, nu))
-            };
-            return Err(MpcError::StageDimensionMismatch {
-                stage: 0,
-                what,
-                expected,
-                got,
-            });
-        }
+        let (nx, nu) = (c.nx, c.nu);
+        check_window(stages, c.horizon, nx, nu)?;
         self.core.prediction.fill_ltv(stages, nx, nu);
         self.core.assemble(Model::Ltv(stages))
     }

@@ -63,6 +63,30 @@ pub(crate) fn check_model(a: &DMatrix<f64>, b: &DMatrix<f64>) -> Result<(usize, 
 pub(crate) fn check_stages(stages: &[Stage]) -> Result<(usize, usize), MpcError> {
     let first = stages.first().ok_or(MpcError::EmptyStages)?;
     let (nx, nu) = check_model(&first.a, &first.b)?;
+    check_stages_as(stages, nx, nu)?;
+    Ok((nx, nu))
+}
+
+/// A new window for a problem of horizon `horizon` and sizes `(nx, nu)`: `horizon` stages,
+/// each `(nx, nu)` and finite.
+pub(crate) fn check_window(
+    stages: &[Stage],
+    horizon: usize,
+    nx: usize,
+    nu: usize,
+) -> Result<(), MpcError> {
+    if stages.len() != horizon {
+        return Err(MpcError::DimensionMismatch {
+            what: "stages",
+            expected: (horizon, nx),
+            got: (stages.len(), stages.first().map_or(0, |s| s.nx())),
+        });
+    }
+    check_stages_as(stages, nx, nu)
+}
+
+/// Checks that every stage is `(nx, nu)` and finite.
+pub(crate) fn check_stages_as(stages: &[Stage], nx: usize, nu: usize) -> Result<(), MpcError> {
     for (stage, st) in stages.iter().enumerate() {
         for (what, got, expected) in [
             ("A", shape(&st.a), (nx, nx)),
@@ -88,7 +112,7 @@ pub(crate) fn check_stages(stages: &[Stage]) -> Result<(usize, usize), MpcError>
             }
         }
     }
-    Ok((nx, nu))
+    Ok(())
 }
 
 /// Whether every entry is finite; a branch-free fold (so that it vectorizes): the

@@ -54,8 +54,8 @@ use nalgebra::{DMatrix, DVector};
 
 use crate::condensed::{check_reference, check_weights};
 use crate::linalg::{check_finite_v, check_len, min_eigenvalue};
-use crate::prediction::check_stages;
 use crate::prediction::dense::{self, View, ViewMut};
+use crate::prediction::{check_stages, check_window};
 use crate::receding::{Controller, LoopError};
 use crate::{MpcError, Stage, Weights};
 
@@ -215,27 +215,7 @@ impl RiccatiMpc {
     /// (`NotPositiveDefinite { what: "R + BᵀPB" }`, possible only when `R` is negligible
     /// against `BᵀPB`), the solves fail with that error until a successful update.
     pub fn update(&mut self, stages: &[Stage]) -> Result<(), MpcError> {
-        if stages.len() != self.horizon {
-            return Err(MpcError::DimensionMismatch {
-                what: "stages",
-                expected: (self.horizon, self.nx),
-                got: (stages.len(), stages.first().map_or(0, |s| s.nx())),
-            });
-        }
-        let (nx, nu) = check_stages(stages)?;
-        if (nx, nu) != (self.nx, self.nu) {
-            let (what, expected, got) = if nx != self.nx {
-                ("A", (self.nx, self.nx), (nx, nx))
-            } else {
-                ("B", (self.nx, self.nu), (nx, nu))
-            };
-            return Err(MpcError::StageDimensionMismatch {
-                stage: 0,
-                what,
-                expected,
-                got,
-            });
-        }
+        check_window(stages, self.horizon, self.nx, self.nu)?;
         for (i, st) in stages.iter().enumerate() {
             self.a[i].copy_from(&st.a);
             self.b[i].copy_from(&st.b);

@@ -159,7 +159,9 @@ use std::time::Instant;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 use nalgebra::{DMatrix, DVector};
 
+use crate::condensed::check_weights;
 use crate::linalg::{check_finite_v, check_len, shape};
+use crate::prediction::check_window;
 use crate::{CondensedMpc, MpcError, Stage, Weights};
 use ipm::{Bounds, InteriorPoint, IpmSettings, IpmStatus, Problem};
 use layout::{Layout, ModelData, Pattern, Row};
@@ -613,51 +615,6 @@ fn check_box(
     Ok(())
 }
 
-fn check_weights(weights: &Weights, nx: usize, nu: usize) -> Result<(), MpcError> {
-    for (what, m, n) in [
-        ("Q", &weights.q, nx),
-        ("R", &weights.r, nu),
-        ("P", &weights.p, nx),
-    ] {
-        if shape(m) != (n, n) {
-            return Err(MpcError::DimensionMismatch {
-                what,
-                expected: (n, n),
-                got: shape(m),
-            });
-        }
-    }
-    weights.validate()
-}
-
-/// Shapes and finiteness of `stages` against `(nx, nu)`.
-fn check_stage_list(stages: &[Stage], nx: usize, nu: usize) -> Result<(), MpcError> {
-    for (stage, st) in stages.iter().enumerate() {
-        for (what, got, expected) in [
-            ("A", shape(&st.a), (nx, nx)),
-            ("B", shape(&st.b), (nx, nu)),
-            ("d", (st.d.len(), 1), (nx, 1)),
-        ] {
-            if got != expected {
-                return Err(MpcError::StageDimensionMismatch {
-                    stage,
-                    what,
-                    expected,
-                    got,
-                });
-            }
-        }
-        if !st.a.iter().all(|v| v.is_finite()) {
-            return Err(MpcError::NonFinite { what: "stage A" });
-        }
-        if !st.b.iter().all(|v| v.is_finite()) {
-            return Err(MpcError::NonFinite { what: "stage B" });
-        }
-        check_finite_v("stage d", &st.d)?;
-    }
-    Ok(())
-}
-
 impl ConstrainedMpc {
     /// Problem over `horizon` steps of a model with `nx` states and `nu` inputs; set the
     /// model with [`Self::update`] (or [`Self::update_from_condensed`]) before solving.
@@ -793,18 +750,14 @@ impl ConstrainedMpc {
     }
 
     /// New model for the next solve: `stages.len()` must be the horizon and every stage
-    /// `(nx, nu)`. On error the model is cleared (solves fail with `ModelNotSet`) until a
+    /// `(nx, nu)`. A window of the wrong length is rejected and leaves the model as it was;
+    /// on any other error the model is cleared (solves fail with `ModelNotSet`) until a
     /// successful update.
     pub fn update(&mut self, stages: &[Stage]) -> Result<(), MpcError> {
-        if stages.len() != self.horizon {
-            return Err(MpcError::DimensionMismatch {
-                what: "stages",
-                expected: (self.horizon, self.nx),
-                got: (stages.len(), stages.first().map_or(0, |s| s.nx())),
-            });
+        if stages.len() == self.horizon {
+            self.has_model = false;
         }
-        self.has_model = false;
-        check_stage_list(stages, self.nx, self.nu)?;
+        check_window(stages, self.horizon, self.nx, self.nu)?;
         if self.settings.formulation != QpFormulation::Condensed {
             if self.stages.len() == stages.len() {
                 for (dst, src) in self.stages.iter_mut().zip(stages) {
