@@ -143,16 +143,7 @@ pub fn bench_peer(
 ) -> Result<(PeerResult, Vec<Vec<f64>>), BenchError> {
     let mut model = PinocchioModel::from_robot_model(&robot.urdf, &robot.model)?;
     let nominal = reference_nominal(&robot.model, &mut model, &robot.home, scenario)?;
-    let points: Vec<_> = (0..nominal.len())
-        .map(|k| {
-            (
-                nominal.q[k].clone(),
-                nominal.v[k].clone(),
-                nominal.a[k].clone(),
-            )
-        })
-        .collect();
-    let tau = model.rnea_batch(&points)?;
+    let tau = nominal.inverse_dynamics(&mut model)?;
     let defects = if scenario.use_defect {
         discrete_defects(&mut model, &nominal, &tau, scenario.substeps)?
     } else {

@@ -307,16 +307,7 @@ impl<D: Dynamics> LtvTracker<D> {
                 });
             }
         }
-        let points: Vec<_> = (0..nominal.len())
-            .map(|k| {
-                (
-                    nominal.q[k].clone(),
-                    nominal.v[k].clone(),
-                    nominal.a[k].clone(),
-                )
-            })
-            .collect();
-        let tau_star = model.rnea_batch(&points)?;
+        let tau_star = nominal.inverse_dynamics(&mut model)?;
         let q = DMatrix::from_diagonal(&DVector::from_iterator(
             2 * nv,
             weights.position.iter().chain(&weights.velocity).copied(),

@@ -169,16 +169,7 @@ pub fn linearize_trajectory(
             got: nominal.len(),
         });
     }
-    let points: Vec<_> = (0..nominal.len())
-        .map(|k| {
-            (
-                nominal.q[k].clone(),
-                nominal.v[k].clone(),
-                nominal.a[k].clone(),
-            )
-        })
-        .collect();
-    let tau = dynamics.rnea_batch(&points)?;
+    let tau = nominal.inverse_dynamics(dynamics)?;
     let lin_points: Vec<_> = (0..nominal.len() - 1)
         .map(|k| (nominal.q[k].clone(), nominal.v[k].clone(), tau[k].clone()))
         .collect();
@@ -214,16 +205,7 @@ mod tests {
             frequency: DVector::from_vec(vec![0.8, 1.3]),
         };
         let nominal = NominalTrajectory::sample(&arm, &path, 0.01, 30).unwrap();
-        let points: Vec<_> = (0..nominal.len())
-            .map(|k| {
-                (
-                    nominal.q[k].clone(),
-                    nominal.v[k].clone(),
-                    nominal.a[k].clone(),
-                )
-            })
-            .collect();
-        let tau = arm.rnea_batch(&points).unwrap();
+        let tau = nominal.inverse_dynamics(&mut arm).unwrap();
         let batched = discrete_defects(&mut arm, &nominal, &tau, 3).unwrap();
         assert_eq!(batched.len(), nominal.len() - 1);
         for (k, d) in batched.iter().enumerate() {

@@ -160,6 +160,18 @@ impl NominalTrajectory {
         self.q.len()
     }
 
+    /// The torque along the nominal, `τ*_k = RNEA(q*_k, v*_k, a*_k)` at every node (one
+    /// batched call).
+    pub fn inverse_dynamics(
+        &self,
+        dynamics: &mut dyn Dynamics,
+    ) -> Result<Vec<DVector<f64>>, DynamicsError> {
+        let points: Vec<_> = (0..self.len())
+            .map(|k| (self.q[k].clone(), self.v[k].clone(), self.a[k].clone()))
+            .collect();
+        dynamics.rnea_batch(&points)
+    }
+
     /// True when there is no node.
     pub fn is_empty(&self) -> bool {
         self.q.is_empty()
@@ -256,18 +268,7 @@ pub fn first_limit_excess(
     dynamics: &mut dyn Dynamics,
     nominal: &NominalTrajectory,
 ) -> Result<Option<LimitExcess>, DynamicsError> {
-    let tau = {
-        let points: Vec<_> = (0..nominal.len())
-            .map(|k| {
-                (
-                    nominal.q[k].clone(),
-                    nominal.v[k].clone(),
-                    nominal.a[k].clone(),
-                )
-            })
-            .collect();
-        dynamics.rnea_batch(&points)?
-    };
+    let tau = nominal.inverse_dynamics(dynamics)?;
     let mut worst: Option<(f64, LimitExcess)> = None;
     let mut consider = |ratio: f64, excess: LimitExcess| {
         if ratio > 0.0 && worst.as_ref().is_none_or(|(r, _)| ratio > *r) {
