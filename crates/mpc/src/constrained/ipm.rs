@@ -153,6 +153,17 @@ impl Family {
     fn on_input(self) -> bool {
         matches!(self, Family::InputUpper | Family::InputLower)
     }
+
+    /// Starting slack `τ` of the Nocedal–Wright start (the multiplier starts at `1/τ`, so
+    /// every product `tλ` is 1). Where a state bound holds, the multiplier of `s ≥ 0` is `ρ₁`
+    /// at the solution, so that row starts at `τ = 1/ρ₁`: from `λ = 1` the iterations would
+    /// have to grow it by `ρ₁`, a few percent per iteration.
+    fn start_scale(self, rho1: f64) -> f64 {
+        match self {
+            Family::SlackNonneg => 1.0 / rho1.max(1.0),
+            _ => 1.0,
+        }
+    }
 }
 
 /// One family's rows: slacks, multipliers and their steps (absent rows are inactive and
@@ -160,8 +171,6 @@ impl Family {
 #[derive(Debug, Clone, Default)]
 struct Rows {
     active: Vec<bool>,
-    /// Scale of the starting point (`t = τ`, `λ = 1/τ`).
-    tau: Vec<f64>,
     t: Vec<f64>,
     lam: Vec<f64>,
     rp: Vec<f64>,
@@ -183,7 +192,6 @@ impl Rows {
             &mut self.dlam,
             &mut self.dt_aff,
             &mut self.dlam_aff,
-            &mut self.tau,
         ] {
             v.clear();
             v.resize(n, 0.0);
@@ -359,12 +367,12 @@ impl InteriorPoint {
         }
         self.slack.fill(0.0);
         self.simulate(problem);
-        self.start_scales(problem);
-        for rows in &mut self.rows {
+        for (f, rows) in FAMILIES.iter().zip(&mut self.rows) {
+            let tau = f.start_scale(problem.rho1);
             for j in 0..rows.t.len() {
                 let on = rows.active[j];
-                rows.t[j] = if on { rows.tau[j] } else { 1.0 };
-                rows.lam[j] = if on { 1.0 / rows.tau[j] } else { 0.0 };
+                rows.t[j] = if on { tau } else { 1.0 };
+                rows.lam[j] = if on { 1.0 / tau } else { 0.0 };
             }
         }
 
@@ -396,10 +404,10 @@ impl InteriorPoint {
             }
             self.set_rc(0.0, false);
             self.direction(problem);
-            for rows in &mut self.rows {
+            for (f, rows) in FAMILIES.iter().zip(&mut self.rows) {
+                let tau = f.start_scale(problem.rho1);
                 for j in 0..rows.t.len() {
                     if rows.active[j] {
-                        let tau = rows.tau[j];
                         rows.t[j] = (rows.t[j] + rows.dt[j]).abs().max(tau);
                         rows.lam[j] = (rows.lam[j] + rows.dlam[j]).abs().max(1.0 / tau);
                     }
@@ -480,38 +488,6 @@ impl InteriorPoint {
                 return self.fail(IpmStatus::NumericalError, iterations);
             }
             self.take_step(alpha);
-        }
-    }
-
-    /// Starting slack `τ` per row (the multiplier starts at `1/τ`, so every product `tλ`
-    /// is 1), and `s` at the violation of the simulated start. Where a state bound holds,
-    /// the multiplier of `s ≥ 0` is `ρ₁` at the solution, so that row starts at `τ = 1/ρ₁`;
-    /// where the start violates it, the violated row's multiplier is `ρ₁` instead. From
-    /// `λ = 1` the iterations would have to grow those multipliers by `ρ₁`, a few percent
-    /// per iteration.
-    fn start_scales(&mut self, problem: &Problem<'_>) {
-        let b = &problem.bounds;
-        let inv_rho = 1.0 / problem.rho1.max(1.0);
-        let [uu, ul, xu, xl, sn] = &mut self.rows;
-        uu.tau.fill(1.0);
-        ul.tau.fill(1.0);
-        for j in 0..self.x.len() {
-            let (above, below) = (self.x[j] - b.x_max[j], b.x_min[j] - self.x[j]);
-            xu.tau[j] = 1.0;
-            xl.tau[j] = 1.0;
-            sn.tau[j] = inv_rho;
-            if !sn.active[j] {
-                continue;
-            }
-            if xu.active[j] && above > 0.0 {
-                self.slack[j] = above;
-                xu.tau[j] = inv_rho;
-                sn.tau[j] = 1.0;
-            } else if xl.active[j] && below > 0.0 {
-                self.slack[j] = below;
-                xl.tau[j] = inv_rho;
-                sn.tau[j] = 1.0;
-            }
         }
     }
 

@@ -482,6 +482,8 @@ pub struct ConstrainedMpc {
     /// The last usable plan `U` (for the warm start) and its shifted copy.
     last_plan: Option<DVector<f64>>,
     warm: Vec<f64>,
+    /// [`QpFormulation::Riccati`]: the state entries with a slack in the last solve.
+    slack_rows: Vec<usize>,
 }
 
 /// Iterations after which the Riccati interior point hands a solve to Clarabel unless it
@@ -550,6 +552,7 @@ impl Clone for ConstrainedMpc {
             flat: FlatBounds::default(),
             last_plan: self.last_plan.clone(),
             warm: Vec::new(),
+            slack_rows: Vec::new(),
         }
     }
 }
@@ -673,6 +676,7 @@ impl ConstrainedMpc {
             flat: FlatBounds::default(),
             last_plan: None,
             warm: Vec::new(),
+            slack_rows: Vec::new(),
         };
         qp.allocate_model();
         Ok(qp)
@@ -1359,7 +1363,10 @@ impl ConstrainedMpc {
             IpmStatus::NumericalError => QpStatus::NumericalError,
         };
         let u = DVector::from_column_slice(ipm.u());
-        let slack_rows: Vec<usize> = (0..n * nx).filter(|&r| ipm.has_slack(r)).collect();
+        // The entries with a slack, in a buffer kept across solves.
+        let mut slack_rows = std::mem::take(&mut self.slack_rows);
+        slack_rows.clear();
+        slack_rows.extend((0..n * nx).filter(|&r| ipm.has_slack(r)));
         let mut slack = DVector::zeros(n * nx);
         for &r in &slack_rows {
             slack[r] = ipm.slack()[r].max(0.0);
@@ -1372,7 +1379,9 @@ impl ConstrainedMpc {
             iterations: outcome.iterations,
             by_clarabel: false,
         };
-        self.finish(raw, &slack_rows, x, reference, constraints, start)
+        let solution = self.finish(raw, &slack_rows, x, reference, constraints, start);
+        self.slack_rows = slack_rows;
+        solution
     }
 
     /// The solution from a solver's raw point: projection onto the input box, prediction,
