@@ -186,12 +186,18 @@ pub enum QpSolver {
 }
 
 impl QpSolver {
-    pub fn name(self) -> &'static str {
+    /// The solver alone, as the summary line prints it.
+    pub fn label(self) -> &'static str {
         match self {
-            QpSolver::Ipm => "qp (riccati ipm)",
-            QpSolver::Clarabel => "qp (clarabel)",
-            QpSolver::ClarabelCondensed => "qp (clarabel, condensed)",
+            QpSolver::Ipm => "riccati ipm",
+            QpSolver::Clarabel => "clarabel",
+            QpSolver::ClarabelCondensed => "clarabel, condensed",
         }
+    }
+
+    /// As `recede bench` names the run: `qp (…)`.
+    pub fn name(self) -> String {
+        format!("qp ({})", self.label())
     }
 
     /// The QP formulation that runs this solver.

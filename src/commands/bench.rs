@@ -94,14 +94,14 @@ pub fn run(args: BenchArgs) -> Result<()> {
                     scenario.qp_solver = qp;
                     qp.name()
                 }
-                None => solver.name(),
+                None => solver.name().to_string(),
             };
             if !args.json {
                 eprintln!("timing {name} N = {horizon} ({} steps)…", scenario.steps());
             }
             let (mut result, q) = bench_solver(&robot, &scenario, solver)
                 .with_context(|| format!("{name} N = {horizon}"))?;
-            result.solver = name.into();
+            result.solver = name;
             if qp.is_none() {
                 trajectories.push((solver, q));
             }

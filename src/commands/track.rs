@@ -358,7 +358,7 @@ fn print_report(s: &TrackSummary, out: Option<&Path>) {
         };
         println!(
             "  QP (URDF limits, {}): {}; applied: {}; constraint active at {} steps, {} fallbacks; median {} iterations{}",
-            s.settings.qp_solver.name().trim_start_matches("qp (").trim_end_matches(')'),
+            s.settings.qp_solver.label(),
             counts(&s.qp_status),
             counts(&s.applied),
             s.constraint_active_steps,
