@@ -476,9 +476,10 @@ impl InteriorPoint {
             } else {
                 0.0
             };
+            // Keep the affine step; the corrector's `direction` rewrites every Δt, Δλ.
             for rows in &mut self.rows {
-                rows.dt_aff.copy_from_slice(&rows.dt);
-                rows.dlam_aff.copy_from_slice(&rows.dlam);
+                std::mem::swap(&mut rows.dt_aff, &mut rows.dt);
+                std::mem::swap(&mut rows.dlam_aff, &mut rows.dlam);
             }
             // Corrector: centring σμ and the second-order term Δt_aff Δλ_aff.
             self.set_rc(sigma * mu, true);
