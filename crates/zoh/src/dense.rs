@@ -56,8 +56,9 @@ macro_rules! multiversion {
     };
 }
 
-/// Rows of the register tile of [`matmul`].
-const MR: usize = 4;
+/// Rows of the register tile of [`matmul`]: two 4-wide vectors per column, so that a tile
+/// keeps eight independent sums in flight (a 4 × 4 tile waits on the add latency).
+const MR: usize = 8;
 /// Columns of the register tile of [`matmul`].
 const NR: usize = 4;
 
@@ -70,7 +71,11 @@ pub(crate) fn matmul(n: usize, a: &[f64], b: &[f64], c: &mut [f64], accumulate: 
 multiversion! {
     /// The first `r` rows of `c = a·b` (or `c + a·b`) for `n×n` column-major slices, the
     /// inner sum over `k < r` only: the whole product when the rows `r..` of `a` and of `b`
-    /// are zero (powers of `[[F, G], [0, 0]]`); the rows `r..` of `c` are left as they are.
+    /// are zero (powers of `[[F, G], [0, 0]]`). A last row tile that would end inside
+    /// `r..n` runs whole: the rows of `c` it covers past `r` get the sum over `k < r` of
+    /// those rows of `a` (zero when `a` is zero there in its first `r` columns, which the
+    /// callers' zero rows give: `+0` is written, or added). Rows past the last tile are left
+    /// as they are.
     fn matmul_rows(n: usize, r: usize, a: &[f64], b: &[f64], c: &mut [f64], accumulate: bool) {
         debug_assert!(a.len() == n * n && b.len() == n * n && c.len() == n * n && r <= n);
         let mut j0 = 0;
@@ -79,7 +84,7 @@ multiversion! {
             let mut i0 = 0;
             while i0 < r {
                 let mr = MR.min(r - i0);
-                if mr == MR && nr == NR {
+                if (mr == MR || i0 + MR <= n) && nr == NR {
                     tile_full(n, r, a, b, c, i0, j0, accumulate);
                 } else {
                     tile_edge(n, r, a, b, c, i0, j0, mr, nr, accumulate);
@@ -187,6 +192,9 @@ pub(crate) fn norm1(n: usize, a: &[f64]) -> f64 {
 
 /// Solves `lu · X = rhs` in place (`rhs` becomes `X`, `lu` its LU factors) by Gaussian
 /// elimination with partial pivoting. Returns `false` on a zero or non-finite pivot.
+/// Right-hand sides solved together by [`lu_solve_rows`].
+const RHS_GROUP: usize = 4;
+
 #[cfg(test)]
 pub(crate) fn lu_solve_in_place(n: usize, lu: &mut [f64], rhs: &mut [f64]) -> bool {
     lu_solve_rows(n, n, lu, rhs)
@@ -236,25 +244,32 @@ multiversion! {
                 }
             }
         }
-        for b in rhs.chunks_exact_mut(n) {
-            // Forward substitution with the unit lower factor.
+        // Four right-hand sides at a time: independent substitution chains, so that one
+        // column's latency hides behind the others. Each entry sees the same operations in
+        // the same order as with one column at a time.
+        for group in rhs.chunks_mut(RHS_GROUP * n) {
+            let cols = group.len() / n;
             for k in 0..r {
-                let bk = b[k];
-                if bk != 0.0 {
-                    let l_col = &lu[k * n + k + 1..k * n + r];
-                    for (x, l) in b[k + 1..r].iter_mut().zip(l_col) {
-                        *x -= l * bk;
+                let l_col = &lu[k * n + k + 1..k * n + r];
+                for b in group.chunks_exact_mut(n).take(cols) {
+                    let bk = b[k];
+                    if bk != 0.0 {
+                        for (x, l) in b[k + 1..r].iter_mut().zip(l_col) {
+                            *x -= l * bk;
+                        }
                     }
                 }
             }
-            // Back substitution with the upper factor.
             for k in (0..r).rev() {
-                b[k] /= lu[k * n + k];
-                let bk = b[k];
-                if bk != 0.0 {
-                    let u_col = &lu[k * n..k * n + k];
-                    for (x, u) in b[..k].iter_mut().zip(u_col) {
-                        *x -= u * bk;
+                let pivot = lu[k * n + k];
+                let u_col = &lu[k * n..k * n + k];
+                for b in group.chunks_exact_mut(n).take(cols) {
+                    b[k] /= pivot;
+                    let bk = b[k];
+                    if bk != 0.0 {
+                        for (x, u) in b[..k].iter_mut().zip(u_col) {
+                            *x -= u * bk;
+                        }
                     }
                 }
             }

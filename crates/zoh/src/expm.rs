@@ -8,7 +8,7 @@ use nalgebra::{DMatrix, Dim, Matrix};
 /// θ_m: largest η for which the degree-m Padé approximant has backward error ≤ 2⁻⁵³
 /// (Higham 2005, Table 2.3; θ₁₃ lowered to 4.25 as SciPy does). Digits as published.
 #[allow(clippy::excessive_precision)]
-const THETA: [f64; 5] = [
+pub(crate) const THETA: [f64; 5] = [
     1.495585217958292e-2,
     2.539398330063230e-1,
     9.504178996162932e-1,
@@ -20,7 +20,7 @@ const THETA: [f64; 5] = [
 /// Padé error series); these feed ℓ_m, the count of extra squarings that keeps the
 /// backward-error bound honest for strongly non-normal matrices. Digits as in SciPy.
 #[allow(clippy::excessive_precision)]
-const ELL_COEFF: [f64; 5] = [
+pub(crate) const ELL_COEFF: [f64; 5] = [
     1.1191048088221578e-11,
     1.1167770708198077e-06,
     4.9826124310493469e-01,
@@ -218,23 +218,38 @@ impl Expm {
         let tri = self.triangle();
         let top = self.top;
         Self::power_product(n, top, &self.m, &self.m, &mut self.m2);
-        Self::power_product(n, top, &self.m2, &self.m2, &mut self.m4);
-        Self::power_product(n, top, &self.m4, &self.m2, &mut self.m6);
-        let d4 = norm1(n, &self.m4).powf(0.25);
-        let d6 = norm1(n, &self.m6).powf(1.0 / 6.0);
-        let eta1 = d4.max(d6);
-
+        // η₁ = max(‖M⁴‖^¼, ‖M⁶‖^⅙) as in SciPy, but M⁴ and M⁶ are formed only when the
+        // choice needs them: ‖M⁴‖ ≤ ‖M²‖² and ‖M⁶‖ ≤ ‖M⁴‖‖M²‖ bound η₁ from above, and a
+        // bound below θ_m already makes SciPy's choice (same m and s, so the same result). For ZOH
+        // at a 1 kHz sample time that choice is m = 3, which needs M² only.
+        let n2 = norm1(n, &self.m2);
         // w1 = |M|^p·1 with p = 1 so far; `spin` raises p.
         self.spin(6); // p = 7
-        if eta1 < THETA[0] && ell(&self.w1, norm_a, ELL_COEFF[0], 6.0) == 0 {
+        let ell3 = ell(&self.w1, norm_a, ELL_COEFF[0], 6.0);
+        if ell3 == 0 && n2.sqrt() < THETA[0] {
+            self.pade_low(3);
+            return self.solve_and_square(0, None, overflow);
+        }
+        Self::power_product(n, top, &self.m2, &self.m2, &mut self.m4);
+        let n4 = norm1(n, &self.m4);
+        let d4 = n4.powf(0.25);
+        let eta1_bound = d4.max((n4 * n2).powf(1.0 / 6.0));
+        let mut d6 = None;
+        if ell3 == 0 && self.eta1_below(THETA[0], d4, eta1_bound, &mut d6) {
             self.pade_low(3);
             return self.solve_and_square(0, None, overflow);
         }
         self.spin(4); // p = 11
-        if eta1 < THETA[1] && ell(&self.w1, norm_a, ELL_COEFF[1], 10.0) == 0 {
+        if ell(&self.w1, norm_a, ELL_COEFF[1], 10.0) == 0
+            && self.eta1_below(THETA[1], d4, eta1_bound, &mut d6)
+        {
             self.pade_low(5);
             return self.solve_and_square(0, None, overflow);
         }
+        let d6 = match d6 {
+            Some(d6) => d6,
+            None => self.form_m6(),
+        };
         Self::power_product(n, top, &self.m4, &self.m4, &mut self.m8);
         let d8 = norm1(n, &self.m8).powf(0.125);
         let eta2 = d6.max(d8);
@@ -280,6 +295,25 @@ impl Expm {
         self.last = (13, s);
         self.pade13();
         self.solve_and_square(s, tri, overflow)
+    }
+
+    /// Whether `η₁ = max(d₄, d₆) < θ`, given `d₄` and an upper bound of `η₁`; forms M⁶ (and
+    /// stores `d₆`) only when neither settles it.
+    fn eta1_below(&mut self, theta: f64, d4: f64, bound: f64, d6: &mut Option<f64>) -> bool {
+        if d4 >= theta {
+            return false;
+        }
+        if bound < theta {
+            return true;
+        }
+        let d6 = *d6.get_or_insert_with(|| self.form_m6());
+        d4.max(d6) < theta
+    }
+
+    /// M⁶ = M⁴·M² into `m6`; returns `d₆ = ‖M⁶‖₁^⅙`.
+    fn form_m6(&mut self) -> f64 {
+        Self::power_product(self.n, self.top, &self.m4, &self.m2, &mut self.m6);
+        norm1(self.n, &self.m6).powf(1.0 / 6.0)
     }
 
     fn is_diagonal(&self) -> bool {

@@ -694,3 +694,70 @@ fn avx2_and_baseline_kernels_round_alike() {
         assert_eq!(fast, portable, "case {case}");
     }
 }
+
+/// The degree 3 / 5 choice forms M⁴ and M⁶ only when a norm bound cannot settle it; it must
+/// still be SciPy's rule on the exact `η₁ = max(‖M⁴‖^¼, ‖M⁶‖^⅙)`. Matrices are scaled so
+/// that `η₁` sits just below, at and just above θ₃ and θ₅, where a wrong bound would flip it.
+#[test]
+fn degree_choice_is_the_exact_eta1_rule_near_the_thresholds() {
+    use crate::expm::{ELL_COEFF, THETA};
+    let norm1 = |m: &DMatrix<f64>| m.column_iter().map(|c| c.abs().sum()).fold(0.0, f64::max);
+    // ℓ_m as SciPy evaluates it: |M|^p·1 against |M|·1 (row sums).
+    let ell = |m: &DMatrix<f64>, p: u32, coeff: f64, two_m: f64| -> i32 {
+        let abs = m.abs();
+        let ones = DVector::from_element(m.nrows(), 1.0);
+        let mut w = ones.clone();
+        for _ in 0..p {
+            w = &abs * w;
+        }
+        let norm_a = (&abs * ones).max();
+        ((w.max() / norm_a / coeff).log2() / two_m).ceil().max(0.0) as i32
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(79);
+    let mut chosen = std::collections::BTreeMap::new();
+    for case in 0..54 {
+        let base = match case % 3 {
+            0 => random_matrix(6 + case % 5, 6 + case % 5, &mut rng),
+            1 => {
+                // ZOH-shaped: [[0, I, 0], [K, D, B], [0, 0, 0]] (zero rows, second order).
+                let nq = 2 + case % 6;
+                let mut ac = DMatrix::zeros(2 * nq, 2 * nq);
+                ac.view_mut((0, nq), (nq, nq)).fill_with_identity();
+                ac.view_mut((nq, 0), (nq, 2 * nq))
+                    .copy_from(&(random_matrix(nq, 2 * nq, &mut rng) * 30.0));
+                let bc = random_matrix(2 * nq, nq, &mut rng) * 5.0;
+                augmented(&ac, &bc, &DVector::zeros(2 * nq), 1.0)
+            }
+            // Near a multiple of I: ℓ₃ = 0 up to θ₃, and the bounds are tight there.
+            _ => {
+                let n = 5 + case % 4;
+                DMatrix::identity(n, n) + random_matrix(n, n, &mut rng) * 0.01
+            }
+        };
+        let eta1 = |m: &DMatrix<f64>| {
+            let m2 = m * m;
+            let m4 = &m2 * &m2;
+            norm1(&m4)
+                .powf(0.25)
+                .max(norm1(&(&m4 * &m2)).powf(1.0 / 6.0))
+        };
+        let theta = THETA[(case / 3) % 2];
+        let target = theta * [0.999, 1.0, 1.001][(case / 6) % 3];
+        let m = &base * (target / eta1(&base));
+        let eta = eta1(&m);
+        let want = if eta < THETA[0] && ell(&m, 7, ELL_COEFF[0], 6.0) == 0 {
+            3
+        } else if eta < THETA[1] && ell(&m, 11, ELL_COEFF[1], 10.0) == 0 {
+            5
+        } else {
+            7
+        };
+        let (deg, _) = degree_of(&m);
+        assert_eq!(deg.min(7), want, "case {case}: η₁ = {eta:e}, θ = {theta}");
+        *chosen.entry(deg).or_insert(0) += 1;
+    }
+    // Both thresholds were crossed from both sides.
+    for deg in [3, 5, 7] {
+        assert!(chosen.get(&deg).copied().unwrap_or(0) >= 2, "{chosen:?}");
+    }
+}
