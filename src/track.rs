@@ -231,6 +231,15 @@ impl Backend {
         }
     }
 
+    /// The window moved on by one stage since the last successful update: the Riccati
+    /// recursion copies only the last stage; the condensed form rebuilds from `stages`.
+    fn shift(&mut self, stages: &[Stage]) -> Result<(), MpcError> {
+        match (self, stages.last()) {
+            (Backend::Riccati(m), Some(entering)) => m.shift(entering),
+            (m, _) => m.update(stages),
+        }
+    }
+
     fn solve_into(
         &mut self,
         x: &DVector<f64>,
@@ -258,6 +267,9 @@ pub struct LtvTracker<D: Dynamics> {
     /// Node of the last stage in `stages`.
     next_node: usize,
     mpc: Backend,
+    /// Whether `mpc` holds the factors of the current stage window (then a window that moves
+    /// on by one stage is a [`Backend::shift`]).
+    mpc_window_current: bool,
     zoh: recede_zoh::Zoh,
     dx: DVector<f64>,
     u_star: DVector<f64>,
@@ -362,6 +374,7 @@ impl<D: Dynamics> LtvTracker<D> {
             stages,
             next_node: horizon - 1,
             mpc,
+            mpc_window_current: true,
             zoh,
             dx: DVector::zeros(2 * nv),
             u_star: DVector::zeros(horizon * nv),
@@ -485,8 +498,9 @@ impl<D: Dynamics> LtvTracker<D> {
         Ok(dx)
     }
 
-    fn advance_window(&mut self, k: usize) -> Result<(), TrackError> {
-        // Stage window must be k … k+N−1.
+    /// Brings the stage window to `k … k+N−1`; returns how many stages entered.
+    fn advance_window(&mut self, k: usize) -> Result<usize, TrackError> {
+        let mut entered = 0;
         while self.next_node < k + self.mpc.horizon() - 1 {
             let j = self.next_node + 1;
             // Reuse the buffers of the stage that leaves the horizon.
@@ -507,10 +521,14 @@ impl<D: Dynamics> LtvTracker<D> {
                 &mut self.timing,
             );
             self.stages.push_back(stage);
+            if filled.is_err() {
+                self.mpc_window_current = false;
+            }
             filled?;
             self.next_node = j;
+            entered += 1;
         }
-        Ok(())
+        Ok(entered)
     }
 
     fn control_step(
@@ -546,13 +564,14 @@ impl<D: Dynamics> LtvTracker<D> {
             return Ok(());
         }
         self.dx = self.deviation(k, x)?;
-        if k > 0 {
-            self.advance_window(k)?;
-        }
+        let entered = if k > 0 { self.advance_window(k)? } else { 0 };
         if self.relinearize_first {
+            self.mpc_window_current = false;
             self.measured_first_stage(k, x)?;
         }
         if let Some(constrained) = self.constrained.as_mut() {
+            // The QP keeps its own factors; `mpc` is left behind the window.
+            self.mpc_window_current = false;
             let report = constrained.step(
                 k,
                 self.stages.make_contiguous(),
@@ -566,9 +585,16 @@ impl<D: Dynamics> LtvTracker<D> {
             self.timing.build_us = report.update_us;
             self.report = Some(report);
         } else {
-            if k > 0 || self.relinearize_first {
+            if entered > 0 || !self.mpc_window_current {
                 let start = Instant::now();
-                self.mpc.update(self.stages.make_contiguous())?;
+                let window = self.stages.make_contiguous();
+                let updated = if entered == 1 && self.mpc_window_current {
+                    self.mpc.shift(window)
+                } else {
+                    self.mpc.update(window)
+                };
+                self.mpc_window_current = updated.is_ok();
+                updated?;
                 self.timing.build_us = start.elapsed().as_secs_f64() * 1e6;
             }
             let start = Instant::now();

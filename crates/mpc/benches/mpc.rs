@@ -115,6 +115,28 @@ fn riccati(cr: &mut Criterion) {
     group.finish();
 }
 
+/// The receding-horizon update: one stage enters (`shift`), the rest of the window is kept.
+fn riccati_shift(cr: &mut Criterion) {
+    let mut group = cr.benchmark_group("riccati shift+solve_into nx=14 nu=7");
+    for n in HORIZONS {
+        let (s1, s2) = (stages(n, 1), stages(n, 2));
+        let r = reference(n);
+        let x = DVector::from_fn(2 * NQ, |i, _| 0.01 * i as f64);
+        let mut mpc = RiccatiMpc::ltv(&s1, &weights()).expect("valid problem");
+        let mut u = DVector::zeros(n * NQ);
+        let mut next = 0;
+        group.bench_with_input(BenchmarkId::from_parameter(n), &n, |b, _| {
+            b.iter(|| {
+                next = (next + 1) % n;
+                mpc.shift(black_box(&s2[next])).expect("same sizes");
+                mpc.solve_into(black_box(&x), Some(&r), &mut u)
+                    .expect("valid input");
+            })
+        });
+    }
+    group.finish();
+}
+
 /// Stable arm-like stages (what a gravity-loaded arm around a stable configuration gives):
 /// `Ac = [[0, I], [−M⁻¹K_k, −M⁻¹D]]` with `K_k`, `D` positive definite.
 fn stable_stages(n: usize, seed: u64) -> Vec<Stage> {
@@ -177,5 +199,5 @@ fn constrained(cr: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, condensed, riccati, constrained);
+criterion_group!(benches, condensed, riccati, riccati_shift, constrained);
 criterion_main!(benches);

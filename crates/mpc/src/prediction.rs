@@ -1020,6 +1020,38 @@ pub(crate) mod dense {
         }
     }
 
+    /// Column panel of [`gemm_lower`]: the row tile of the AVX2 kernel, so that every panel
+    /// starts on a tile boundary.
+    const LOWER_PANEL: usize = 8;
+
+    /// `C ← β C + α A B` on the lower triangle of a square `C` only (for a product known to
+    /// be symmetric): column panels from their diagonal block down. Entries above the
+    /// diagonal inside a diagonal block are written too; the rest of the upper triangle is
+    /// left untouched (see [`mirror_lower`]).
+    pub(crate) fn gemm_lower(
+        alpha: f64,
+        a: View<'_>,
+        b: View<'_>,
+        beta: f64,
+        c: &mut DMatrix<f64>,
+    ) {
+        let n = c.nrows();
+        assert!(
+            c.ncols() == n && a.rows == n && b.cols == n && a.cols == b.rows,
+            "gemm_lower: dimensions mismatch"
+        );
+        for j0 in (0..n).step_by(LOWER_PANEL) {
+            let width = LOWER_PANEL.min(n - j0);
+            gemm(
+                alpha,
+                a.block(j0, 0, n - j0, a.cols),
+                b.block(0, j0, b.rows, width),
+                beta,
+                ViewMut::mat(c).block(j0, j0, n - j0, width),
+            );
+        }
+    }
+
     /// Copies the strict lower triangle of a square matrix onto the strict upper one, by
     /// 16 × 16 tiles (a plain loop writes with stride n and misses the cache on every store).
     pub(crate) fn mirror_lower(m: &mut DMatrix<f64>) {
@@ -1288,6 +1320,29 @@ pub(crate) mod dense {
             let mut s = random(&mut rng, 4, 4);
             mirror_lower(&mut s);
             assert_eq!(s, s.transpose());
+        }
+
+        #[test]
+        fn gemm_lower_writes_the_lower_triangle_of_the_product_and_no_more() {
+            let mut rng = ChaCha8Rng::seed_from_u64(9);
+            for &(n, k) in &[(1, 1), (7, 3), (8, 14), (14, 14), (14, 7), (17, 5)] {
+                let (a, b) = (random(&mut rng, n, k), random(&mut rng, k, n));
+                let c0 = random(&mut rng, n, n);
+                let mut c = c0.clone();
+                gemm_lower(-0.5, View::mat(&a), View::mat(&b), 2.0, &mut c);
+                let want = &c0 * 2.0 - &a * &b * 0.5;
+                for j in 0..n {
+                    for i in 0..n {
+                        let panel = j / LOWER_PANEL * LOWER_PANEL;
+                        if i >= j {
+                            assert!((c[(i, j)] - want[(i, j)]).abs() < 1e-14, "n={n} ({i},{j})");
+                        } else if i < panel {
+                            // Above the diagonal block of its panel: untouched.
+                            assert_eq!(c[(i, j)], c0[(i, j)], "n={n} ({i},{j})");
+                        }
+                    }
+                }
+            }
         }
     }
 }

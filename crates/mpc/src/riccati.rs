@@ -55,7 +55,7 @@ use nalgebra::{DMatrix, DVector};
 use crate::condensed::{check_reference, check_weights};
 use crate::linalg::{check_finite_v, check_len, min_eigenvalue};
 use crate::prediction::dense::{self, View, ViewMut};
-use crate::prediction::{check_stages, check_window};
+use crate::prediction::{check_stages, check_stages_as, check_window};
 use crate::receding::{Controller, LoopError};
 use crate::{MpcError, Stage, Weights};
 
@@ -98,12 +98,18 @@ pub struct RiccatiMpc {
     nu: usize,
     horizon: usize,
     weights: Weights,
-    /// Copies of the stages and of their transposes (the solves need them).
-    a: Vec<DMatrix<f64>>,
+    /// Each stage as one `nx × (nu + nx + 1)` block `[B_i A_i d_i]` (one product with
+    /// `P_{i+1}` gives `P B`, `P A` and `P d`), and the transposes `A_iᵀ`, `B_iᵀ`.
+    /// Stored as a ring: stage `i` of the window is in slot `(head + i) mod N`, so that
+    /// [`RiccatiMpc::shift`] copies only the stage that enters.
+    bad: Vec<DMatrix<f64>>,
     at: Vec<DMatrix<f64>>,
-    b: Vec<DMatrix<f64>>,
     bt: Vec<DMatrix<f64>>,
-    d: Vec<DVector<f64>>,
+    /// Whether the stage in each slot has a nonzero `d`.
+    slot_affine: Vec<bool>,
+    head: usize,
+    /// Whether the slots hold a window (false before the first update).
+    has_window: bool,
     /// `K_i` (nu × nx) and `K_iᵀ`.
     k: Vec<DMatrix<f64>>,
     kt: Vec<DMatrix<f64>>,
@@ -123,10 +129,10 @@ pub struct RiccatiMpc {
     // Scratch of the matrix recursion.
     p: DMatrix<f64>,
     p_next: DMatrix<f64>,
-    pb: DMatrix<f64>,
-    pa: DMatrix<f64>,
-    /// `(Bᵀ P A)ᵀ = Aᵀ P B` (nx × nu) and `L_i⁻ᵀ` (nu × nu).
-    gt: DMatrix<f64>,
+    /// `P_{i+1} [B A d]` and `Bᵀ P_{i+1} [B A]` (the blocks `BᵀPB` and `G = BᵀPA`).
+    p_bad: DMatrix<f64>,
+    bt_p_ba: DMatrix<f64>,
+    /// `L_i⁻ᵀ` (nu × nu).
     l_inv_t: DMatrix<f64>,
     // Scratch of the vector recursion and the forward pass.
     v_p: DVector<f64>,
@@ -157,11 +163,12 @@ impl RiccatiMpc {
             nu,
             horizon,
             weights: weights.clone(),
-            a: mats(nx, nx),
+            bad: mats(nx, nu + nx + 1),
             at: mats(nx, nx),
-            b: mats(nx, nu),
             bt: mats(nu, nx),
-            d: vecs(nx),
+            slot_affine: vec![false; horizon],
+            head: 0,
+            has_window: false,
             k: mats(nu, nx),
             kt: mats(nx, nu),
             s: mats(nu, nu),
@@ -173,9 +180,8 @@ impl RiccatiMpc {
             status: Err(MpcError::EmptyStages),
             p: DMatrix::zeros(nx, nx),
             p_next: DMatrix::zeros(nx, nx),
-            pb: DMatrix::zeros(nx, nu),
-            pa: DMatrix::zeros(nx, nx),
-            gt: DMatrix::zeros(nx, nu),
+            p_bad: DMatrix::zeros(nx, nu + nx + 1),
+            bt_p_ba: DMatrix::zeros(nu, nu + nx),
             l_inv_t: DMatrix::zeros(nu, nu),
             v_p: DVector::zeros(nx),
             v_q: DVector::zeros(nx),
@@ -216,14 +222,56 @@ impl RiccatiMpc {
     /// against `BᵀPB`), the solves fail with that error until a successful update.
     pub fn update(&mut self, stages: &[Stage]) -> Result<(), MpcError> {
         check_window(stages, self.horizon, self.nx, self.nu)?;
+        self.head = 0;
         for (i, st) in stages.iter().enumerate() {
-            self.a[i].copy_from(&st.a);
-            self.b[i].copy_from(&st.b);
-            self.d[i].copy_from(&st.d);
-            dense::transpose(View::mat(&st.a), ViewMut::mat(&mut self.at[i]));
-            dense::transpose(View::mat(&st.b), ViewMut::mat(&mut self.bt[i]));
+            self.store(i, st);
         }
-        self.affine = stages.iter().any(|st| st.d.iter().any(|v| *v != 0.0));
+        self.has_window = true;
+        self.refactor()
+    }
+
+    /// Moves the horizon one step on: the window `k+1 … k+N` from the stored `k … k+N−1`
+    /// and the stage that enters, `entering` (step `k+N → k+N+1`). The same factors as
+    /// [`Self::update`] with the shifted window, bit for bit, but only `entering` is copied.
+    /// Allocates nothing.
+    ///
+    /// Errors as [`Self::update`] (`stage` 0 names `entering`); [`MpcError::EmptyStages`]
+    /// before the first update, when there is no window to shift.
+    pub fn shift(&mut self, entering: &Stage) -> Result<(), MpcError> {
+        if !self.has_window {
+            return Err(MpcError::EmptyStages);
+        }
+        check_stages_as(std::slice::from_ref(entering), self.nx, self.nu)?;
+        let last = self.head;
+        self.head = (self.head + 1) % self.horizon;
+        self.store_slot(last, entering);
+        self.refactor()
+    }
+
+    /// Slot of window stage `i`.
+    fn slot(&self, i: usize) -> usize {
+        (self.head + i) % self.horizon
+    }
+
+    /// Copies `stage` into the slot of window stage `i`.
+    fn store(&mut self, i: usize, stage: &Stage) {
+        self.store_slot(self.slot(i), stage);
+    }
+
+    fn store_slot(&mut self, j: usize, st: &Stage) {
+        let (nx, nu) = (self.nx, self.nu);
+        let bad = &mut self.bad[j];
+        bad.columns_mut(0, nu).copy_from(&st.b);
+        bad.columns_mut(nu, nx).copy_from(&st.a);
+        bad.column_mut(nu + nx).copy_from(&st.d);
+        dense::transpose(View::mat(&st.a), ViewMut::mat(&mut self.at[j]));
+        dense::transpose(View::mat(&st.b), ViewMut::mat(&mut self.bt[j]));
+        self.slot_affine[j] = st.d.iter().any(|v| *v != 0.0);
+    }
+
+    /// The recursion over the stored window, then the `r = 0` feedforward.
+    fn refactor(&mut self) -> Result<(), MpcError> {
+        self.affine = self.slot_affine.iter().any(|a| *a);
         self.status = self.factor();
         if self.status.is_ok() {
             self.backward_vectors(None);
@@ -231,63 +279,66 @@ impl RiccatiMpc {
         self.status.clone()
     }
 
-    /// The matrix part of the backward recursion over the stored stages.
+    /// The matrix part of the backward recursion over the stored stages. Per stage: one
+    /// product `P [B A d]`, one `Bᵀ (P [B A])` (giving `S − R` and `G = BᵀPA`), the gain
+    /// `K = −S⁻¹G`, and `P_i = Q + AᵀPA + KᵀG` (`KᵀG = −GᵀS⁻¹G`) on its lower triangle.
     fn factor(&mut self) -> Result<(), MpcError> {
+        let (nx, nu) = (self.nx, self.nu);
         let w = &self.weights;
         self.p.copy_from(&w.p);
         for i in (0..self.horizon).rev() {
-            // S_i = R + Bᵀ(P B) and its factor, (Bᵀ P A)ᵀ = Aᵀ(P B), −S_i⁻¹, K_i; then P A, P d.
-            self.s[i].copy_from(&w.r);
-            let gain = StageGain {
-                s: &mut self.s[i],
-                pb: &mut self.pb,
-                gt: &mut self.gt,
-                l_inv_t: &mut self.l_inv_t,
-                s_inv_neg: &mut self.s_inv_neg[i],
-                kt: &mut self.kt[i],
-                k: &mut self.k[i],
-            };
-            if stage_gain(&self.p, &self.b[i], &self.at[i], &self.bt[i], gain).is_err() {
+            let j = self.slot(i);
+            dense::gemm(
+                1.0,
+                View::mat(&self.p),
+                View::mat(&self.bad[j]),
+                0.0,
+                ViewMut::mat(&mut self.p_bad),
+            );
+            let p_ba = View::mat(&self.p_bad).block(0, 0, nx, nu + nx);
+            dense::gemm(
+                1.0,
+                View::mat(&self.bt[j]),
+                p_ba,
+                0.0,
+                ViewMut::mat(&mut self.bt_p_ba),
+            );
+            let s = &mut self.s[i];
+            s.copy_from(&w.r);
+            *s += self.bt_p_ba.columns(0, nu);
+            if dense::cholesky_in_place(s).is_err() {
                 // Error path only: rebuild S_i for the diagnostic.
-                let s = &w.r + self.b[i].transpose() * &self.p * &self.b[i];
+                let s = &w.r + self.bt_p_ba.columns(0, nu);
                 return Err(MpcError::NotPositiveDefinite {
                     what: "R + BᵀPB",
                     min_eigenvalue: min_eigenvalue(&s),
                 });
             }
-            let p = View::mat(&self.p);
+            dense::lower_inverse_transposed(s, &mut self.l_inv_t);
+            // −X Xᵀ with X = L⁻ᵀ: symmetric by construction (the same products for (i, j), (j, i)).
+            let x_inv = View::mat(&self.l_inv_t);
+            dense::gemm(
+                -1.0,
+                x_inv,
+                x_inv.t(),
+                0.0,
+                ViewMut::mat(&mut self.s_inv_neg[i]),
+            );
+            let g = View::mat(&self.bt_p_ba).block(0, nu, nu, nx);
             dense::gemm(
                 1.0,
-                p,
-                View::mat(&self.a[i]),
+                View::mat(&self.s_inv_neg[i]),
+                g,
                 0.0,
-                ViewMut::mat(&mut self.pa),
+                ViewMut::mat(&mut self.k[i]),
             );
-            dense::gemm(
-                1.0,
-                p,
-                View::vec(&self.d[i]),
-                0.0,
-                ViewMut::vec(&mut self.pd[i]),
-            );
+            dense::transpose(View::mat(&self.k[i]), ViewMut::mat(&mut self.kt[i]));
+            self.pd[i].copy_from(&self.p_bad.column(nu + nx));
             if i > 0 {
-                // P_i = Q + Aᵀ (P A + P B K).
-                let k_i = View::mat(&self.k[i]);
-                dense::gemm(
-                    1.0,
-                    View::mat(&self.pb),
-                    k_i,
-                    1.0,
-                    ViewMut::mat(&mut self.pa),
-                );
                 self.p_next.copy_from(&w.q);
-                dense::gemm(
-                    1.0,
-                    View::mat(&self.at[i]),
-                    View::mat(&self.pa),
-                    1.0,
-                    ViewMut::mat(&mut self.p_next),
-                );
+                let pa = View::mat(&self.p_bad).block(0, nu, nx, nx);
+                dense::gemm_lower(1.0, View::mat(&self.at[j]), pa, 1.0, &mut self.p_next);
+                dense::gemm_lower(1.0, View::mat(&self.kt[i]), g, 1.0, &mut self.p_next);
                 // Symmetric up to roundoff: keep the lower triangle.
                 dense::mirror_lower(&mut self.p_next);
                 std::mem::swap(&mut self.p, &mut self.p_next);
@@ -324,12 +375,13 @@ impl RiccatiMpc {
             None => self.v_p.fill(0.0),
         }
         for i in (0..n).rev() {
+            let j = self.slot(i);
             // q_i = P_{i+1} d_i + p_{i+1},   g = Bᵀ q_i,   k_i = −S_i⁻¹ g.
             self.v_q.copy_from(&self.pd[i]);
             self.v_q += &self.v_p;
             dense::gemm(
                 1.0,
-                View::mat(&self.bt[i]),
+                View::mat(&self.bt[j]),
                 View::vec(&self.v_q),
                 0.0,
                 ViewMut::vec(&mut self.v_g),
@@ -345,7 +397,7 @@ impl RiccatiMpc {
                 // p_i = Aᵀ q_i + Kᵀ g − Q r_i.
                 dense::gemm(
                     1.0,
-                    View::mat(&self.at[i]),
+                    View::mat(&self.at[j]),
                     View::vec(&self.v_q),
                     0.0,
                     ViewMut::vec(&mut self.v_p),
@@ -418,17 +470,19 @@ impl RiccatiMpc {
             );
             if i + 1 < n {
                 // x_{i+1} = A_i x_i + B_i u_i + d_i.
-                self.v_x_next.copy_from(&self.d[i]);
+                let (nx, j) = (self.nx, self.slot(i));
+                let bad = View::mat(&self.bad[j]);
+                self.v_x_next.copy_from(&self.bad[j].column(nu + nx));
                 dense::gemm(
                     1.0,
-                    View::mat(&self.a[i]),
+                    bad.block(0, nu, nx, nx),
                     View::vec(&self.v_x),
                     1.0,
                     ViewMut::vec(&mut self.v_x_next),
                 );
                 dense::gemm(
                     1.0,
-                    View::mat(&self.b[i]),
+                    bad.block(0, 0, nx, nu),
                     View::vec(u_star).block(i * nu, 0, nu, 1),
                     1.0,
                     ViewMut::vec(&mut self.v_x_next),
@@ -703,5 +757,60 @@ mod tests {
         let good = vec![Stage::linear(a, DMatrix::identity(2, 2)).expect("valid"); 3];
         mpc.update(&good).expect("recovers");
         mpc.solve_into(&x, None, &mut u).expect("factored again");
+    }
+
+    #[test]
+    fn shift_gives_the_factors_of_update_on_the_shifted_window_bit_for_bit() {
+        let (nx, nu, n) = (6, 3, 5);
+        let stage = |k: usize| {
+            let f = |i: usize, j: usize| (((k + 2) * (5 * i + 3 * j + 1)) as f64).sin();
+            Stage::new(
+                DMatrix::identity(nx, nx) + DMatrix::from_fn(nx, nx, f) * 0.05,
+                DMatrix::from_fn(nx, nu, f) * 0.3,
+                // Only some stages affine: the feedforward must follow the window.
+                DVector::from_fn(nx, |i, _| if k % 3 == 1 { 0.01 * f(i, 1) } else { 0.0 }),
+            )
+            .expect("valid")
+        };
+        let stages: Vec<Stage> = (0..n + 2 * n + 1).map(stage).collect();
+        let w = Weights::diagonal(&[3.0; 6], &[0.2; 3], &[5.0; 6]).expect("valid");
+        let x = DVector::from_fn(nx, |i, _| (i as f64).cos());
+        let reference = vec![DVector::from_element(nx, 0.1); n];
+        let mut shifted = RiccatiMpc::new(nx, nu, n, &w).expect("valid");
+        assert!(matches!(
+            shifted.shift(&stages[0]).unwrap_err(),
+            MpcError::EmptyStages
+        ));
+        shifted.update(&stages[..n]).expect("valid");
+        // More shifts than the horizon: the ring wraps around twice.
+        for k in 1..=2 * n + 1 {
+            shifted.shift(&stages[k + n - 1]).expect("valid");
+            let fresh = RiccatiMpc::ltv(&stages[k..k + n], &w).expect("valid");
+            assert_eq!(shifted.gains(), fresh.gains(), "shift {k}");
+            assert_eq!(shifted.feedforward(), fresh.feedforward(), "shift {k}");
+            let (mut u_shifted, mut u_fresh) = (DVector::zeros(n * nu), DVector::zeros(n * nu));
+            shifted
+                .solve_into(&x, Some(&reference), &mut u_shifted)
+                .expect("valid");
+            fresh
+                .clone()
+                .solve_into(&x, Some(&reference), &mut u_fresh)
+                .expect("valid");
+            assert_eq!(u_shifted, u_fresh, "shift {k}");
+        }
+        // A bad entering stage leaves the window as it was.
+        let before = shifted.gains().to_vec();
+        let wrong = Stage::linear(DMatrix::identity(nx, nx), DMatrix::zeros(nx, nu + 1));
+        assert!(shifted.shift(&wrong.expect("valid")).is_err());
+        let mut nan = stages[0].clone();
+        nan.a[(1, 2)] = f64::NAN;
+        assert!(matches!(
+            shifted.shift(&nan).unwrap_err(),
+            MpcError::NonFinite { what: "stage A" }
+        ));
+        shifted
+            .update(&stages[2 * n + 1..3 * n + 1])
+            .expect("valid");
+        assert_eq!(shifted.gains(), &before[..]);
     }
 }

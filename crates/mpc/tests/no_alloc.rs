@@ -203,14 +203,23 @@ fn panda_sized_ltv_update_and_solve_allocate_nothing() {
             .first_move_into(&x, Some(&window), &mut u)
             .expect("valid");
         riccati.control(step, &x, &window, &mut u).expect("valid");
+        // The receding-horizon update: one stage enters, the ring moves on.
+        riccati.shift(&stages[step]).expect("same sizes");
+        riccati
+            .solve_into(&x, Some(&window), &mut u_star)
+            .expect("valid");
     }
     let riccati_allocs = allocations() - before;
     assert_eq!(
         condensed_allocs, 0,
         "CondensedMpc update_ltv / solve allocated"
     );
-    assert_eq!(riccati_allocs, 0, "RiccatiMpc update / solve allocated");
-    // The work was real: both give the same nonzero first move.
+    assert_eq!(
+        riccati_allocs, 0,
+        "RiccatiMpc update / shift / solve allocated"
+    );
+    // The work was real: both give the same nonzero first move (on the same window).
+    riccati.update(&s1).expect("same sizes");
     let mut u_c = DVector::zeros(7);
     condensed
         .first_move_into(&x, Some(&window), &mut u_c)
