@@ -735,15 +735,17 @@ pub(crate) mod dense {
                             };
                             r = _mm256_fmadd_pd(vb, old, r);
                         }
-                        if lanes == 4 {
-                            _mm256_storeu_pd(p, r);
-                        } else {
-                            // Scalar tail: masked stores are slow on some CPUs.
-                            let mut t = [0.0; 4];
-                            _mm256_storeu_pd(t.as_mut_ptr(), r);
-                            for (l, tl) in t.iter().enumerate().take(lanes) {
-                                *p.add(l) = *tl;
+                        // Partial vectors by 128- and 64-bit stores: masked stores are
+                        // slow on some CPUs, and a lane loop compiles to a `memcpy` call.
+                        let low = _mm256_castpd256_pd128(r);
+                        match lanes {
+                            4 => _mm256_storeu_pd(p, r),
+                            3 => {
+                                _mm_storeu_pd(p, low);
+                                _mm_storel_pd(p.add(2), _mm256_extractf128_pd::<1>(r));
                             }
+                            2 => _mm_storeu_pd(p, low),
+                            _ => _mm_storel_pd(p, low),
                         }
                     }
                 }
