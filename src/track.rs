@@ -12,8 +12,10 @@
 //! with `(A_j, B_j)` the ZOH of the linearization at node `j` and `d_j` the discrete defect
 //! (see [`recede_robot::linearization`]), minimizes the lesson's cost with reference
 //! `δx = 0`, and applies `u_k = τ*_k + δu*_k`. The stage window slides with `k`: each step
-//! linearizes and discretizes only node `k + N − 1`, the one that enters the horizon. The
-//! defects depend on the nominal alone and are computed once, in one batch, at construction.
+//! linearizes and discretizes only node `k + N − 1`, the one that enters the horizon, and
+//! the Riccati solver takes just that stage in ([`recede_mpc::RiccatiMpc::shift`]); the
+//! condensed form rebuilds from the whole window. The defects depend on the nominal alone
+//! and are computed once, in one batch, at construction.
 //!
 //! Options: the Riccati recursion instead of the condensed solve ([`Solver`]); the robot's
 //! limits as a QP ([`ConstraintMode::Urdf`], see [`crate::limits`]); the first stage modelled

@@ -1,18 +1,19 @@
 //! One LTV control step at Panda size (nx = 14, nu = 7): rebuild the problem for new stages
 //! `(A_k, B_k, d_k)`, then solve for `U*` with a reference, by condensing
 //! ([`CondensedMpc::update_ltv`] + `solve_into`) and by the Riccati recursion
-//! ([`RiccatiMpc::update`] + `solve_into`).
+//! ([`RiccatiMpc::update`] or [`RiccatiMpc::shift`] + `solve_into`).
 //!
 //! Measured with `cargo bench -p recede-mpc --bench mpc -- --warm-up-time 1
 //! --measurement-time 3` on a shared 2-core AMD EPYC VM (x86-64 baseline build, run-time
-//! AVX2/FMA dispatch), 2026-12-13, medians:
+//! AVX2/FMA dispatch), 2026-12-13 19:40 UTC; `shift` is the receding-horizon update (one new
+//! stage):
 //!
-//! | N   | condensed | Riccati | previous condensed build (same bench) |
-//! |-----|-----------|---------|---------------------------------------|
-//! | 10  | 34 µs     | 24 µs   | 216 µs                                |
-//! | 20  | 145 µs    | 48 µs   | 1.80 ms                               |
-//! | 50  | 1.02 ms   | 119 µs  | 25.0 ms                               |
-//! | 100 | 7.8 ms    | 268 µs  | 187 ms                                |
+//! | N   | condensed | Riccati `update` | Riccati `shift` | previous condensed build |
+//! |-----|-----------|------------------|-----------------|--------------------------|
+//! | 10  | 43.1 µs   | 20.9 µs          | 20.7 µs         | 216 µs                   |
+//! | 20  | 139 µs    | 41.3 µs          | 35.9 µs         | 1.80 ms                  |
+//! | 50  | 1.07 ms   | 105 µs           | 92.0 µs         | 25.0 ms                  |
+//! | 100 | 10.9 ms   | 240 µs           | 238 µs          | 187 ms                   |
 //!
 //! Peer figure: the previous condensed build was first measured at 5.0 ms for `update_ltv`
 //! alone at N = 20 in the tracker.

@@ -85,7 +85,9 @@
 //! p_i = −Q r_{k+i} + (A_i + B_i K_i)ᵀq_i,   u_i = K_i x_i + k_i   (forward from x_0 = x_k)
 //! ```
 //! O(N) per update and solve (the condensed build is O(N²) and its factorization O(N³));
-//! `K_0` is the condensed `K_N`, and with `P` = DARE (LTI) every `K_i = K_∞`.
+//! `K_0` is the condensed `K_N`, and with `P` = DARE (LTI) every `K_i = K_∞`. In a receding
+//! horizon the window moves on by one stage per step: [`RiccatiMpc::shift`] takes in only
+//! the stage that enters and refactors, with the same result as `update` on the new window.
 //!
 //! ## Notation
 //!

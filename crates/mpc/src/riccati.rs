@@ -19,8 +19,8 @@
 //! ```text
 //! P_N = P,   p_N = −P r_N
 //! S_i = R + B_iᵀ P_{i+1} B_i = L_i L_iᵀ   (Cholesky),   S_i⁻¹ = L_i⁻ᵀ L_i⁻¹
-//! K_i = −S_i⁻¹ B_iᵀ P_{i+1} A_i
-//! P_i = Q + A_iᵀ P_{i+1} (A_i + B_i K_i)                          (i ≥ 1)
+//! G_i = B_iᵀ P_{i+1} A_i,   K_i = −S_i⁻¹ G_i
+//! P_i = Q + A_iᵀ P_{i+1} A_i + K_iᵀ G_i   (= Q + A_iᵀ P_{i+1} (A_i + B_i K_i))   (i ≥ 1)
 //! q_i = P_{i+1} d_i + p_{i+1}
 //! k_i = −S_i⁻¹ B_iᵀ q_i
 //! p_i = −Q r_i + A_iᵀ q_i + K_iᵀ (B_iᵀ q_i)                        (= −Q r_i + (A_i + B_i K_i)ᵀ q_i)
@@ -28,7 +28,13 @@
 //! ```
 //!
 //! [`RiccatiMpc::update`] runs the matrix recursion (`P_i`, `K_i`, `−S_i⁻¹`, `P_{i+1} d_i`):
-//! O(N (nx³ + nx² nu + nu³)). `S_i⁻¹` is formed once per stage from the Cholesky factor
+//! O(N (nx³ + nx² nu + nu³)). Each stage is stored as one block `[B_i A_i d_i]`, so that
+//! one product gives `P_{i+1}[B_i A_i d_i]` and a second `B_iᵀP_{i+1}[B_i A_i]` (`S_i − R`
+//! and `G_i`); both symmetric products of `P_i` (`A_iᵀP_{i+1}A_i` and
+//! `K_iᵀG_i = −G_iᵀS_i⁻¹G_i`) are formed on the lower triangle only. The stages sit in a
+//! ring: [`RiccatiMpc::shift`], the receding-horizon update (the window moves on by one
+//! stage), copies only the stage that enters and gives the factors of `update` on the
+//! shifted window, bit for bit. `S_i⁻¹` is formed once per stage from the Cholesky factor
 //! (nu³ work): every later use (`K_i`, each `k_i`) is then a product instead of two chains
 //! of dependent substitutions per column, which at nu ≈ 7 are latency-bound. `P_i` keeps its lower triangle
 //! (it is symmetric up to roundoff). Each solve runs the vector recursion for the reference
@@ -37,18 +43,20 @@
 //!
 //! Measured on this machine (shared 2-core AMD EPYC VM, x86-64 baseline build with
 //! run-time AVX2/FMA dispatch; `cargo bench -p recede-mpc --bench mpc -- --warm-up-time 1
-//! --measurement-time 3`, 2026-12-13), median of one `update` + `solve_into` (with a
-//! reference) at nx = 14, nu = 7:
+//! --measurement-time 3`, 2026-12-13 19:40 UTC), one `update` (or `shift`) + `solve_into`
+//! (with a reference) at nx = 14, nu = 7, criterion's estimate:
 //!
-//! | N   | Riccati | condensed `update_ltv` + `solve_into` |
-//! |-----|---------|---------------------------------------|
-//! | 10  | 24 µs   | 34 µs                                 |
-//! | 20  | 48 µs   | 145 µs                                |
-//! | 50  | 119 µs  | 1.02 ms                               |
-//! | 100 | 268 µs  | 7.8 ms                                |
+//! | N   | Riccati `update` | Riccati `shift` | condensed `update_ltv` |
+//! |-----|------------------|-----------------|------------------------|
+//! | 10  | 20.9 µs          | 20.7 µs         | 43.1 µs                |
+//! | 20  | 41.3 µs          | 35.9 µs         | 139 µs                 |
+//! | 50  | 105 µs           | 92.0 µs         | 1.07 ms                |
+//! | 100 | 240 µs           | 238 µs          | 10.9 ms                |
 //!
-//! Linear in N (≈ 2.5 µs per stage). Against the first measured condensed build (5.0 ms for
-//! `update_ltv` alone at N = 20) a full Riccati step at N = 20 is ~100× faster.
+//! Linear in N (≈ 2 µs per stage on this shared machine; 1.4 µs per stage inside the closed
+//! loop of `recede bench` in a quiet minute). The same bench gave 48 µs at N = 20 for
+//! `update` before the stage block `[B A d]`, the lower-triangle products and the store fix
+//! of the product kernel.
 
 use nalgebra::{DMatrix, DVector};
 
