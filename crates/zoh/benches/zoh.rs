@@ -2,17 +2,18 @@
 //! (nx = 14, nu = 7: a 22×22 exponential) through the allocation-free workspace.
 //!
 //! Measured with `cargo bench -p recede-zoh` on a shared 2-core AMD EPYC VM (x86-64 baseline,
-//! no `target-cpu=native`), median:
+//! no `target-cpu=native`), 2026-12-13 19:30 UTC, criterion's estimate:
 //!
 //! | case                               | recede-zoh | SciPy 1.17 `expm` from Python |
 //! |------------------------------------|------------|-------------------------------|
-//! | nx = 2, nu = 1, Ts = 0.02 (4×4)    | 0.8 µs     | —                             |
-//! | nx = 14, nu = 7, Ts = 0.005 (22×22)| 18 µs      | 80 µs                         |
-//! | nx = 14, nu = 7, Ts = 0.05 (22×22) | 24 µs      | 105 µs                        |
+//! | nx = 2, nu = 1, Ts = 0.02 (4×4)    | 0.75 µs    | —                             |
+//! | nx = 14, nu = 7, Ts = 0.005 (22×22)| 9.6 µs     | 80 µs                         |
+//! | nx = 14, nu = 7, Ts = 0.05 (22×22) | 12.5 µs    | 105 µs                        |
 //!
-//! (SciPy figures include the Python call overhead; same matrices, `timeit`.) In the same
-//! session, before the AVX2 kernels and the row structure of `M`: 30 µs and 38.6 µs for the
-//! two 22×22 cases (0.69 µs for 4×4, where the dispatch now costs more than it saves).
+//! (SciPy figures include the Python call overhead; same matrices, `timeit`.) Earlier the
+//! same day, with 4 × 4 product tiles, one right-hand side per substitution pass and every
+//! even power formed: 21.1 µs and 27.6 µs for the two 22×22 cases; before the AVX2 kernels
+//! and the row structure of `M`: 30 µs and 38.6 µs.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use rand::{RngExt, SeedableRng};
