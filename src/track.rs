@@ -266,6 +266,8 @@ pub struct LtvTracker<D: Dynamics> {
     defects: Vec<DVector<f64>>,
     open_loop: bool,
     stages: VecDeque<Stage>,
+    /// Buffers the entering stage is built in before it joins `stages`.
+    spare_stage: Stage,
     /// Node of the last stage in `stages`.
     next_node: usize,
     mpc: Backend,
@@ -373,6 +375,7 @@ impl<D: Dynamics> LtvTracker<D> {
             tau_star,
             defects,
             open_loop: scenario.open_loop,
+            spare_stage: stages[0].clone(),
             stages,
             next_node: horizon - 1,
             mpc,
@@ -505,28 +508,27 @@ impl<D: Dynamics> LtvTracker<D> {
         let mut entered = 0;
         while self.next_node < k + self.mpc.horizon() - 1 {
             let j = self.next_node + 1;
-            // Reuse the buffers of the stage that leaves the horizon.
-            let Some(mut stage) = self.stages.pop_front() else {
-                return Err(TrackError::Setting {
-                    what: "horizon",
-                    message: "empty stage window".into(),
-                });
-            };
-            let filled = Self::fill_stage(
+            // Into the spare buffers first: a failed linearization or ZOH leaves the window
+            // as it was, so that a retry of the step starts from it.
+            Self::fill_stage(
                 &mut self.model,
                 &mut self.zoh,
                 &self.nominal,
                 &self.tau_star,
                 &self.defects,
                 j,
-                &mut stage,
+                &mut self.spare_stage,
                 &mut self.timing,
-            );
-            self.stages.push_back(stage);
-            if filled.is_err() {
-                self.mpc_window_current = false;
-            }
-            filled?;
+            )?;
+            // The stage that leaves the horizon becomes the next spare (no allocation).
+            let Some(left) = self.stages.pop_front() else {
+                return Err(TrackError::Setting {
+                    what: "horizon",
+                    message: "empty stage window".into(),
+                });
+            };
+            let entering = std::mem::replace(&mut self.spare_stage, left);
+            self.stages.push_back(entering);
             self.next_node = j;
             entered += 1;
         }

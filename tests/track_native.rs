@@ -68,3 +68,107 @@ fn riccati_and_condensed_give_the_same_closed_loop() {
     );
     assert!((a - b).abs() < 1e-12, "{a:e} vs {b:e}");
 }
+
+/// The planar 2-link arm whose linearization fails while `fail` is set (a backend error in
+/// the middle of a run).
+struct Flaky {
+    arm: recede::robot::PlanarTwoLink,
+    fail: std::rc::Rc<std::cell::Cell<bool>>,
+}
+
+impl recede::robot::Dynamics for Flaky {
+    fn nq(&self) -> usize {
+        self.arm.nq()
+    }
+    fn nv(&self) -> usize {
+        self.arm.nv()
+    }
+    fn integrate(&self, q: &DVector<f64>, dq: &DVector<f64>) -> Result<DVector<f64>, DynErr> {
+        self.arm.integrate(q, dq)
+    }
+    fn difference(&self, q0: &DVector<f64>, q1: &DVector<f64>) -> Result<DVector<f64>, DynErr> {
+        self.arm.difference(q0, q1)
+    }
+    fn neutral(&self) -> DVector<f64> {
+        self.arm.neutral()
+    }
+    fn aba(&mut self, q: &Vec64, v: &Vec64, tau: &Vec64) -> Result<Vec64, DynErr> {
+        self.arm.aba(q, v, tau)
+    }
+    fn rnea(&mut self, q: &Vec64, v: &Vec64, a: &Vec64) -> Result<Vec64, DynErr> {
+        self.arm.rnea(q, v, a)
+    }
+    fn mass_matrix(&mut self, q: &Vec64) -> Result<nalgebra::DMatrix<f64>, DynErr> {
+        self.arm.mass_matrix(q)
+    }
+    fn coriolis(&mut self, q: &Vec64, v: &Vec64) -> Result<nalgebra::DMatrix<f64>, DynErr> {
+        self.arm.coriolis(q, v)
+    }
+    fn gravity(&mut self, q: &Vec64) -> Result<Vec64, DynErr> {
+        self.arm.gravity(q)
+    }
+    fn linearize(
+        &mut self,
+        q: &Vec64,
+        v: &Vec64,
+        tau: &Vec64,
+    ) -> Result<recede::robot::ContinuousLinearization, DynErr> {
+        if self.fail.get() {
+            return Err(DynErr::NonFiniteResult {
+                what: "linearize (injected)",
+            });
+        }
+        self.arm.linearize(q, v, tau)
+    }
+}
+
+type Vec64 = DVector<f64>;
+type DynErr = recede::robot::DynamicsError;
+
+/// A step whose entering node fails to linearize returns the error and leaves the stage
+/// window as it was: retried, it gives the move of a tracker that never failed, bit for bit,
+/// and so do the steps after it (the window slides on from the right place).
+#[test]
+fn a_failed_linearization_leaves_the_window_for_a_retry() {
+    use recede::mpc::receding::{Controller, Plant};
+    let arm = recede::robot::PlanarTwoLink::default();
+    let (ts, horizon, steps) = (0.01, 10, 40);
+    let path = Sinusoid {
+        center: DVector::from_vec(vec![0.3, -0.4]),
+        amplitude: DVector::from_vec(vec![0.4, 0.5]),
+        frequency: DVector::from_vec(vec![0.7, 0.9]),
+    };
+    let nominal = NominalTrajectory::sample(&arm, &path, ts, steps + horizon + 1).unwrap();
+    let mut scenario = Scenario::default_for(2);
+    scenario.ts = ts;
+    scenario.horizon = horizon;
+    scenario.weights = TrackWeights::uniform(2, 1e4, 1.0, 1e-3);
+    scenario.solver = Solver::Riccati;
+    let fail = std::rc::Rc::new(std::cell::Cell::new(false));
+    let flaky = Flaky {
+        arm,
+        fail: fail.clone(),
+    };
+    let mut reference_tracker = LtvTracker::new(arm, nominal.clone(), &scenario).unwrap();
+    let mut tracker = LtvTracker::new(flaky, nominal.clone(), &scenario).unwrap();
+    let q0 = nominal.q[0].add_scalar(0.02);
+    let robot = RobotPlant::new(arm, q0, nominal.v[0].clone(), ts, 2).unwrap();
+    let mut plant = TrackedPlant::new(robot, 0.0, 0.0, 1);
+    let (mut u_want, mut u_got) = (DVector::zeros(2), DVector::zeros(2));
+    let mut failures = 0;
+    for k in 0..steps {
+        let mut x = DVector::zeros(4);
+        plant.measure(&mut x).unwrap();
+        reference_tracker.control(k, &x, &[], &mut u_want).unwrap();
+        if k % 7 == 3 {
+            fail.set(true);
+            assert!(tracker.control(k, &x, &[], &mut u_got).is_err(), "step {k}");
+            fail.set(false);
+            failures += 1;
+        }
+        tracker.control(k, &x, &[], &mut u_got).unwrap();
+        assert_eq!(u_got, u_want, "step {k}");
+        plant.apply(&u_want).unwrap();
+    }
+    assert!(failures >= 5);
+}

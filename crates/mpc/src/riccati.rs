@@ -542,7 +542,8 @@ impl RiccatiMpc {
         &self.weights
     }
 
-    /// Feedback gains `K_0 … K_{N−1}` (nu × nx each) of the last [`Self::update`]: along the
+    /// Feedback gains `K_0 … K_{N−1}` (nu × nx each) of the last [`Self::update`] or
+    /// [`Self::shift`]: along the
     /// optimal prediction `u_i = K_i x_i + k_i` ([`Self::feedforward`]). For an LTI model with
     /// `P` = DARE solution every `K_i` is `K_∞`; in general `K_0 = K_N` of the condensed form.
     /// Zero before the first update; unspecified after a failed one.
@@ -780,7 +781,7 @@ mod tests {
             )
             .expect("valid")
         };
-        let stages: Vec<Stage> = (0..n + 2 * n + 1).map(stage).collect();
+        let stages: Vec<Stage> = (0..3 * n + 2).map(stage).collect();
         let w = Weights::diagonal(&[3.0; 6], &[0.2; 3], &[5.0; 6]).expect("valid");
         let x = DVector::from_fn(nx, |i, _| (i as f64).cos());
         let reference = vec![DVector::from_element(nx, 0.1); n];
@@ -806,7 +807,8 @@ mod tests {
                 .expect("valid");
             assert_eq!(u_shifted, u_fresh, "shift {k}");
         }
-        // A bad entering stage leaves the window as it was.
+        // A bad entering stage leaves the window (and the ring) as it was: the factors stay,
+        // and the next good shift continues from the same window.
         let before = shifted.gains().to_vec();
         let wrong = Stage::linear(DMatrix::identity(nx, nx), DMatrix::zeros(nx, nu + 1));
         assert!(shifted.shift(&wrong.expect("valid")).is_err());
@@ -816,9 +818,10 @@ mod tests {
             shifted.shift(&nan).unwrap_err(),
             MpcError::NonFinite { what: "stage A" }
         ));
-        shifted
-            .update(&stages[2 * n + 1..3 * n + 1])
-            .expect("valid");
         assert_eq!(shifted.gains(), &before[..]);
+        shifted.shift(&stages[3 * n + 1]).expect("valid");
+        let fresh = RiccatiMpc::ltv(&stages[2 * n + 2..3 * n + 2], &w).expect("valid");
+        assert_eq!(shifted.gains(), fresh.gains());
+        assert_eq!(shifted.feedforward(), fresh.feedforward());
     }
 }

@@ -190,11 +190,11 @@ pub(crate) fn norm1(n: usize, a: &[f64]) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// Solves `lu · X = rhs` in place (`rhs` becomes `X`, `lu` its LU factors) by Gaussian
-/// elimination with partial pivoting. Returns `false` on a zero or non-finite pivot.
 /// Right-hand sides solved together by [`lu_solve_rows`].
 const RHS_GROUP: usize = 4;
 
+/// Solves `lu · X = rhs` in place (`rhs` becomes `X`, `lu` its LU factors) by Gaussian
+/// elimination with partial pivoting. Returns `false` on a zero or non-finite pivot.
 #[cfg(test)]
 pub(crate) fn lu_solve_in_place(n: usize, lu: &mut [f64], rhs: &mut [f64]) -> bool {
     lu_solve_rows(n, n, lu, rhs)

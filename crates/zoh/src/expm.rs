@@ -223,17 +223,21 @@ impl Expm {
         // bound below θ_m already makes SciPy's choice (same m and s, so the same result). For ZOH
         // at a 1 kHz sample time that choice is m = 3, which needs M² only.
         let n2 = norm1(n, &self.m2);
+        // The bounds hold for exact products and norms; the computed ones may exceed them by
+        // the rounding of an n-term sum in each (≤ ~n·u relative): a bound counts only
+        // below θ by more than that.
+        let margin = 1.0 + 16.0 * (n as f64 + 2.0) * f64::EPSILON;
         // w1 = |M|^p·1 with p = 1 so far; `spin` raises p.
         self.spin(6); // p = 7
         let ell3 = ell(&self.w1, norm_a, ELL_COEFF[0], 6.0);
-        if ell3 == 0 && n2.sqrt() < THETA[0] {
+        if ell3 == 0 && n2.sqrt() * margin < THETA[0] {
             self.pade_low(3);
             return self.solve_and_square(0, None, overflow);
         }
         Self::power_product(n, top, &self.m2, &self.m2, &mut self.m4);
         let n4 = norm1(n, &self.m4);
         let d4 = n4.powf(0.25);
-        let eta1_bound = d4.max((n4 * n2).powf(1.0 / 6.0));
+        let eta1_bound = d4.max((n4 * n2).powf(1.0 / 6.0)) * margin;
         let mut d6 = None;
         if ell3 == 0 && self.eta1_below(THETA[0], d4, eta1_bound, &mut d6) {
             self.pade_low(3);

@@ -696,28 +696,72 @@ fn avx2_and_baseline_kernels_round_alike() {
 }
 
 /// The degree 3 / 5 choice forms M⁴ and M⁶ only when a norm bound cannot settle it; it must
-/// still be SciPy's rule on the exact `η₁ = max(‖M⁴‖^¼, ‖M⁶‖^⅙)`. Matrices are scaled so
-/// that `η₁` sits just below, at and just above θ₃ and θ₅, where a wrong bound would flip it.
+/// still be SciPy's rule on `η₁ = max(‖M⁴‖^¼, ‖M⁶‖^⅙)` as this crate's kernels compute it.
+/// Matrices are scaled so that `η₁` sits just below, at and just above θ₃ and θ₅, where a
+/// wrong bound would flip the choice: dense, ZOH-shaped (through the zero-row workspace),
+/// near multiples of `I` (tight bounds, ℓ₃ = 0), weighted 4-cycles (`‖M⁶‖^⅙ > ‖M⁴‖^¼`, so
+/// a rule that ignored M⁶ fails) and nonnegative circulants (submultiplicativity exact up to
+/// rounding) stepped ulp by ulp across θ.
 #[test]
 fn degree_choice_is_the_exact_eta1_rule_near_the_thresholds() {
+    use crate::dense::{matmul, matvec, norm1};
     use crate::expm::{ELL_COEFF, THETA};
-    let norm1 = |m: &DMatrix<f64>| m.column_iter().map(|c| c.abs().sum()).fold(0.0, f64::max);
-    // ℓ_m as SciPy evaluates it: |M|^p·1 against |M|·1 (row sums).
+    let product = |a: &DMatrix<f64>, b: &DMatrix<f64>| {
+        let n = a.nrows();
+        let mut c = DMatrix::zeros(n, n);
+        matmul(n, a.as_slice(), b.as_slice(), c.as_mut_slice(), false);
+        c
+    };
+    let eta1 = |m: &DMatrix<f64>| {
+        let n = m.nrows();
+        let m2 = product(m, m);
+        let m4 = product(&m2, &m2);
+        let m6 = product(&m4, &m2);
+        norm1(n, m4.as_slice())
+            .powf(0.25)
+            .max(norm1(n, m6.as_slice()).powf(1.0 / 6.0))
+    };
+    // ℓ_m as the workspace evaluates it: |M|^p·1 against |M|·1 (row sums).
     let ell = |m: &DMatrix<f64>, p: u32, coeff: f64, two_m: f64| -> i32 {
+        let n = m.nrows();
         let abs = m.abs();
-        let ones = DVector::from_element(m.nrows(), 1.0);
-        let mut w = ones.clone();
-        for _ in 0..p {
-            w = &abs * w;
+        let mut w = DVector::from_element(n, 1.0);
+        let mut next = DVector::zeros(n);
+        matvec(n, abs.as_slice(), w.as_slice(), next.as_mut_slice());
+        let norm_a = next.max();
+        for _ in 1..p {
+            std::mem::swap(&mut w, &mut next);
+            matvec(n, abs.as_slice(), w.as_slice(), next.as_mut_slice());
         }
-        let norm_a = (&abs * ones).max();
-        ((w.max() / norm_a / coeff).log2() / two_m).ceil().max(0.0) as i32
+        ((next.max() / norm_a / coeff).log2() / two_m)
+            .ceil()
+            .max(0.0) as i32
+    };
+    let want_degree = |m: &DMatrix<f64>| {
+        let eta = eta1(m);
+        if eta < THETA[0] && ell(m, 7, ELL_COEFF[0], 6.0) == 0 {
+            3
+        } else if eta < THETA[1] && ell(m, 11, ELL_COEFF[1], 10.0) == 0 {
+            5
+        } else {
+            7
+        }
     };
     let mut rng = ChaCha8Rng::seed_from_u64(79);
     let mut chosen = std::collections::BTreeMap::new();
-    for case in 0..54 {
-        let base = match case % 3 {
-            0 => random_matrix(6 + case % 5, 6 + case % 5, &mut rng),
+    let mut d6_above_d4 = 0;
+    let mut check = |m: &DMatrix<f64>, top: usize, what: &str| {
+        let mut w = Expm::with_zero_rows(m.nrows(), top);
+        let mut out = DMatrix::zeros(m.nrows(), m.ncols());
+        w.expm_into(m, &mut out).expect("finite");
+        let (deg, _) = w.last;
+        assert_eq!(deg.min(7), want_degree(m), "{what}: η₁ = {:e}", eta1(m));
+        *chosen.entry(deg.min(7)).or_insert(0) += 1;
+    };
+    for case in 0..90 {
+        let n_case = 5 + case % 4;
+        let (base, top) = match case % 5 {
+            0 => (random_matrix(n_case, n_case, &mut rng), n_case),
             1 => {
                 // ZOH-shaped: [[0, I, 0], [K, D, B], [0, 0, 0]] (zero rows, second order).
                 let nq = 2 + case % 6;
@@ -726,38 +770,61 @@ fn degree_choice_is_the_exact_eta1_rule_near_the_thresholds() {
                 ac.view_mut((nq, 0), (nq, 2 * nq))
                     .copy_from(&(random_matrix(nq, 2 * nq, &mut rng) * 30.0));
                 let bc = random_matrix(2 * nq, nq, &mut rng) * 5.0;
-                augmented(&ac, &bc, &DVector::zeros(2 * nq), 1.0)
+                (augmented(&ac, &bc, &DVector::zeros(2 * nq), 1.0), 2 * nq)
             }
-            // Near a multiple of I: ℓ₃ = 0 up to θ₃, and the bounds are tight there.
+            2 => (
+                DMatrix::identity(n_case, n_case) + random_matrix(n_case, n_case, &mut rng) * 0.01,
+                n_case,
+            ),
+            3 => {
+                // Weighted 4-cycle: M⁴ = (Π w) I, while M² keeps the uneven weights.
+                let mut m = DMatrix::zeros(4, 4);
+                for i in 0..3 {
+                    m[(i, i + 1)] = rng.random_range(1.0..10.0);
+                }
+                m[(3, 0)] = rng.random_range(0.01..1.0);
+                (m, 4)
+            }
             _ => {
-                let n = 5 + case % 4;
-                DMatrix::identity(n, n) + random_matrix(n, n, &mut rng) * 0.01
+                // Nonnegative circulant with unit row and column sums.
+                let row: Vec<f64> = (0..n_case).map(|_| rng.random_range(0.1..1.0)).collect();
+                let sum: f64 = row.iter().sum();
+                let m =
+                    DMatrix::from_fn(n_case, n_case, |i, j| row[(j + n_case - i) % n_case] / sum);
+                (m, n_case)
             }
         };
-        let eta1 = |m: &DMatrix<f64>| {
-            let m2 = m * m;
-            let m4 = &m2 * &m2;
-            norm1(&m4)
-                .powf(0.25)
-                .max(norm1(&(&m4 * &m2)).powf(1.0 / 6.0))
-        };
-        let theta = THETA[(case / 3) % 2];
-        let target = theta * [0.999, 1.0, 1.001][(case / 6) % 3];
-        let m = &base * (target / eta1(&base));
-        let eta = eta1(&m);
-        let want = if eta < THETA[0] && ell(&m, 7, ELL_COEFF[0], 6.0) == 0 {
-            3
-        } else if eta < THETA[1] && ell(&m, 11, ELL_COEFF[1], 10.0) == 0 {
-            5
-        } else {
-            7
-        };
-        let (deg, _) = degree_of(&m);
-        assert_eq!(deg.min(7), want, "case {case}: η₁ = {eta:e}, θ = {theta}");
-        *chosen.entry(deg).or_insert(0) += 1;
+        let e = eta1(&base);
+        let b2 = product(&base, &base);
+        let b4 = product(&b2, &b2);
+        if eta1(&base) > 1.01 * norm1(base.nrows(), b4.as_slice()).powf(0.25) {
+            d6_above_d4 += 1;
+        }
+        let theta = THETA[(case / 5) % 2];
+        let factor = [0.999, 1.0, 1.001][(case / 10) % 3];
+        check(
+            &(&base * (theta * factor / e)),
+            top,
+            &format!("case {case}"),
+        );
+        if case % 5 == 4 {
+            // Ulp by ulp across θ: where a bound without rounding margin would be wrong.
+            let mut s = theta / e;
+            for _ in 0..60 {
+                s = f64::from_bits(s.to_bits() - 1);
+            }
+            for step in 0..120 {
+                check(&(&base * s), top, &format!("case {case}, ulp step {step}"));
+                s = f64::from_bits(s.to_bits() + 1);
+            }
+        }
     }
-    // Both thresholds were crossed from both sides.
+    // Both thresholds were crossed from both sides, and M⁶ decided some cases.
     for deg in [3, 5, 7] {
         assert!(chosen.get(&deg).copied().unwrap_or(0) >= 2, "{chosen:?}");
     }
+    assert!(
+        d6_above_d4 >= 10,
+        "{d6_above_d4} cases with ‖M⁶‖^⅙ > ‖M⁴‖^¼"
+    );
 }
