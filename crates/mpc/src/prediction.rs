@@ -957,18 +957,22 @@ pub(crate) mod dense {
             "lower_inverse: size mismatch"
         );
         let (a, x) = (l.as_slice(), out.as_mut_slice());
+        // The diagonal of L⁻¹ first: n independent divisions, so that the substitutions
+        // below chain multiplications instead of divisions.
+        for j in 0..n {
+            x[j + j * n] = 1.0 / a[j + j * n];
+        }
         for j in 0..n {
             for i in 0..j {
                 x[j + i * n] = 0.0;
             }
-            x[j + j * n] = 1.0 / a[j + j * n];
             for i in j + 1..n {
                 // (L⁻¹)[i, j] = −(Σ_{j ≤ p < i} L[i, p] (L⁻¹)[p, j]) / L[i, i]
                 let mut s = 0.0;
                 for p in j..i {
                     s += a[i + p * n] * x[j + p * n];
                 }
-                x[j + i * n] = -s / a[i + i * n];
+                x[j + i * n] = -s * x[i + i * n];
             }
         }
     }
