@@ -510,7 +510,7 @@ impl<D: Dynamics> LtvTracker<D> {
             let j = self.next_node + 1;
             // Into the spare buffers first: a failed linearization or ZOH leaves the window
             // as it was, so that a retry of the step starts from it.
-            Self::fill_stage(
+            let filled = Self::fill_stage(
                 &mut self.model,
                 &mut self.zoh,
                 &self.nominal,
@@ -519,7 +519,14 @@ impl<D: Dynamics> LtvTracker<D> {
                 j,
                 &mut self.spare_stage,
                 &mut self.timing,
-            )?;
+            );
+            if let Err(e) = filled {
+                if entered > 0 {
+                    // The window moved part of the way: more than one stage from `mpc`'s.
+                    self.mpc_window_current = false;
+                }
+                return Err(e);
+            }
             // The stage that leaves the horizon becomes the next spare (no allocation).
             let Some(left) = self.stages.pop_front() else {
                 return Err(TrackError::Setting {

@@ -69,11 +69,11 @@ fn riccati_and_condensed_give_the_same_closed_loop() {
     assert!((a - b).abs() < 1e-12, "{a:e} vs {b:e}");
 }
 
-/// The planar 2-link arm whose linearization fails while `fail` is set (a backend error in
-/// the middle of a run).
+/// The planar 2-link arm whose linearization fails once `fail` counts down to 0 (a backend
+/// error in the middle of a run): `Some(n)` lets n more calls through, then one fails.
 struct Flaky {
     arm: recede::robot::PlanarTwoLink,
-    fail: std::rc::Rc<std::cell::Cell<bool>>,
+    fail: std::rc::Rc<std::cell::Cell<Option<u32>>>,
 }
 
 impl recede::robot::Dynamics for Flaky {
@@ -113,10 +113,15 @@ impl recede::robot::Dynamics for Flaky {
         v: &Vec64,
         tau: &Vec64,
     ) -> Result<recede::robot::ContinuousLinearization, DynErr> {
-        if self.fail.get() {
-            return Err(DynErr::NonFiniteResult {
-                what: "linearize (injected)",
-            });
+        match self.fail.get() {
+            Some(0) => {
+                self.fail.set(None);
+                return Err(DynErr::NonFiniteResult {
+                    what: "linearize (injected)",
+                });
+            }
+            Some(n) => self.fail.set(Some(n - 1)),
+            None => {}
         }
         self.arm.linearize(q, v, tau)
     }
@@ -127,7 +132,8 @@ type DynErr = recede::robot::DynamicsError;
 
 /// A step whose entering node fails to linearize returns the error and leaves the stage
 /// window as it was: retried, it gives the move of a tracker that never failed, bit for bit,
-/// and so do the steps after it (the window slides on from the right place).
+/// and so do the steps after it (the window slides on from the right place). Also when a
+/// skipped step makes two nodes enter and the second fails.
 #[test]
 fn a_failed_linearization_leaves_the_window_for_a_retry() {
     use recede::mpc::receding::{Controller, Plant};
@@ -144,7 +150,7 @@ fn a_failed_linearization_leaves_the_window_for_a_retry() {
     scenario.horizon = horizon;
     scenario.weights = TrackWeights::uniform(2, 1e4, 1.0, 1e-3);
     scenario.solver = Solver::Riccati;
-    let fail = std::rc::Rc::new(std::cell::Cell::new(false));
+    let fail = std::rc::Rc::new(std::cell::Cell::new(None));
     let flaky = Flaky {
         arm,
         fail: fail.clone(),
@@ -156,14 +162,16 @@ fn a_failed_linearization_leaves_the_window_for_a_retry() {
     let mut plant = TrackedPlant::new(robot, 0.0, 0.0, 1);
     let (mut u_want, mut u_got) = (DVector::zeros(2), DVector::zeros(2));
     let mut failures = 0;
-    for k in 0..steps {
+    // Step 20 is skipped: at step 21 two nodes enter the window.
+    for k in (0..steps).filter(|k| *k != 20) {
         let mut x = DVector::zeros(4);
         plant.measure(&mut x).unwrap();
         reference_tracker.control(k, &x, &[], &mut u_want).unwrap();
-        if k % 7 == 3 {
-            fail.set(true);
+        if k % 7 == 3 || k == 21 {
+            // At step 21 the first entering node linearizes, the second fails.
+            fail.set(Some(u32::from(k == 21)));
             assert!(tracker.control(k, &x, &[], &mut u_got).is_err(), "step {k}");
-            fail.set(false);
+            assert_eq!(fail.get(), None, "step {k}: the failure was not reached");
             failures += 1;
         }
         tracker.control(k, &x, &[], &mut u_got).unwrap();
