@@ -65,6 +65,26 @@ fn weights() -> Weights {
     Weights::diagonal(&q, &[1e-3; NQ], &q).expect("valid weights")
 }
 
+/// Two stage windows to alternate (so that no update sees the stages of the last one),
+/// a reference and a state.
+struct Window {
+    s1: Vec<Stage>,
+    s2: Vec<Stage>,
+    r: Vec<DVector<f64>>,
+    x: DVector<f64>,
+}
+
+impl Window {
+    fn new(n: usize) -> Self {
+        Self {
+            s1: stages(n, 1),
+            s2: stages(n, 2),
+            r: reference(n),
+            x: DVector::from_fn(2 * NQ, |i, _| 0.01 * i as f64),
+        }
+    }
+}
+
 fn reference(n: usize) -> Vec<DVector<f64>> {
     (0..n)
         .map(|k| DVector::from_fn(2 * NQ, |i, _| 0.01 * ((k + i) as f64).sin()))
@@ -74,9 +94,7 @@ fn reference(n: usize) -> Vec<DVector<f64>> {
 fn condensed(cr: &mut Criterion) {
     let mut group = cr.benchmark_group("condensed update_ltv+solve_into nx=14 nu=7");
     for n in HORIZONS {
-        let (s1, s2) = (stages(n, 1), stages(n, 2));
-        let r = reference(n);
-        let x = DVector::from_fn(2 * NQ, |i, _| 0.01 * i as f64);
+        let Window { s1, s2, r, x } = Window::new(n);
         let mut mpc = CondensedMpc::ltv(&s1, &weights()).expect("valid problem");
         let mut u = DVector::zeros(n * NQ);
         let mut flip = false;
@@ -97,9 +115,7 @@ fn condensed(cr: &mut Criterion) {
 fn riccati(cr: &mut Criterion) {
     let mut group = cr.benchmark_group("riccati update+solve_into nx=14 nu=7");
     for n in HORIZONS {
-        let (s1, s2) = (stages(n, 1), stages(n, 2));
-        let r = reference(n);
-        let x = DVector::from_fn(2 * NQ, |i, _| 0.01 * i as f64);
+        let Window { s1, s2, r, x } = Window::new(n);
         let mut mpc = RiccatiMpc::new(2 * NQ, NQ, n, &weights()).expect("valid problem");
         let mut u = DVector::zeros(n * NQ);
         let mut flip = false;
@@ -120,9 +136,7 @@ fn riccati(cr: &mut Criterion) {
 fn riccati_shift(cr: &mut Criterion) {
     let mut group = cr.benchmark_group("riccati shift+solve_into nx=14 nu=7");
     for n in HORIZONS {
-        let (s1, s2) = (stages(n, 1), stages(n, 2));
-        let r = reference(n);
-        let x = DVector::from_fn(2 * NQ, |i, _| 0.01 * i as f64);
+        let Window { s1, s2, r, x } = Window::new(n);
         let mut mpc = RiccatiMpc::ltv(&s1, &weights()).expect("valid problem");
         let mut u = DVector::zeros(n * NQ);
         let mut next = 0;

@@ -1336,12 +1336,22 @@ pub(crate) mod dense {
                 let c0 = random(&mut rng, n, n);
                 let mut c = c0.clone();
                 gemm_lower(-0.5, View::mat(&a), View::mat(&b), 2.0, &mut c);
-                let want = &c0 * 2.0 - &a * &b * 0.5;
+                // The full product by the same kernel sums each entry in the same order, so
+                // the lower triangle must match it exactly (the kernel itself is checked
+                // against nalgebra in `gemm_matches_nalgebra_for_every_tile_shape_and_stride`).
+                let mut want = c0.clone();
+                gemm(
+                    -0.5,
+                    View::mat(&a),
+                    View::mat(&b),
+                    2.0,
+                    ViewMut::mat(&mut want),
+                );
                 for j in 0..n {
                     for i in 0..n {
                         let panel = j / LOWER_PANEL * LOWER_PANEL;
                         if i >= j {
-                            assert!((c[(i, j)] - want[(i, j)]).abs() < 1e-14, "n={n} ({i},{j})");
+                            assert_eq!(c[(i, j)], want[(i, j)], "n={n} ({i},{j})");
                         } else if i < panel {
                             // Above the diagonal block of its panel: untouched.
                             assert_eq!(c[(i, j)], c0[(i, j)], "n={n} ({i},{j})");

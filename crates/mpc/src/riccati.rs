@@ -130,8 +130,6 @@ pub struct RiccatiMpc {
     /// Feedforward `k_i` (nu).
     kff: Vec<DVector<f64>>,
     feedforward: Feedforward,
-    /// Whether some `d_i` is nonzero.
-    affine: bool,
     /// `Ok` after a successful update; the error a solve returns otherwise.
     status: Result<(), MpcError>,
     // Scratch of the matrix recursion.
@@ -184,7 +182,6 @@ impl RiccatiMpc {
             pd: vecs(nx),
             kff: vecs(nu),
             feedforward: Feedforward::NoReference,
-            affine: false,
             status: Err(MpcError::EmptyStages),
             p: DMatrix::zeros(nx, nx),
             p_next: DMatrix::zeros(nx, nx),
@@ -232,7 +229,7 @@ impl RiccatiMpc {
         check_window(stages, self.horizon, self.nx, self.nu)?;
         self.head = 0;
         for (i, st) in stages.iter().enumerate() {
-            self.store(i, st);
+            self.store_slot(i, st);
         }
         self.has_window = true;
         self.refactor()
@@ -261,11 +258,7 @@ impl RiccatiMpc {
         (self.head + i) % self.horizon
     }
 
-    /// Copies `stage` into the slot of window stage `i`.
-    fn store(&mut self, i: usize, stage: &Stage) {
-        self.store_slot(self.slot(i), stage);
-    }
-
+    /// Copies `st` into slot `j`.
     fn store_slot(&mut self, j: usize, st: &Stage) {
         let (nx, nu) = (self.nx, self.nu);
         let bad = &mut self.bad[j];
@@ -279,7 +272,6 @@ impl RiccatiMpc {
 
     /// The recursion over the stored window, then the `r = 0` feedforward.
     fn refactor(&mut self) -> Result<(), MpcError> {
-        self.affine = self.slot_affine.iter().any(|a| *a);
         self.status = self.factor();
         if self.status.is_ok() {
             self.backward_vectors(None);
@@ -314,7 +306,7 @@ impl RiccatiMpc {
             let s = &mut self.s[i];
             s.copy_from(&w.r);
             *s += self.bt_p_ba.columns(0, nu);
-            if dense::cholesky_in_place(s).is_err() {
+            if negated_inverse(s, &mut self.l_inv_t, &mut self.s_inv_neg[i]).is_err() {
                 // Error path only: rebuild S_i for the diagnostic.
                 let s = &w.r + self.bt_p_ba.columns(0, nu);
                 return Err(MpcError::NotPositiveDefinite {
@@ -322,16 +314,6 @@ impl RiccatiMpc {
                     min_eigenvalue: min_eigenvalue(&s),
                 });
             }
-            dense::lower_inverse_transposed(s, &mut self.l_inv_t);
-            // −X Xᵀ with X = L⁻ᵀ: symmetric by construction (the same products for (i, j), (j, i)).
-            let x_inv = View::mat(&self.l_inv_t);
-            dense::gemm(
-                -1.0,
-                x_inv,
-                x_inv.t(),
-                0.0,
-                ViewMut::mat(&mut self.s_inv_neg[i]),
-            );
             let g = View::mat(&self.bt_p_ba).block(0, nu, nu, nx);
             dense::gemm(
                 1.0,
@@ -363,7 +345,7 @@ impl RiccatiMpc {
         } else {
             Feedforward::NoReference
         };
-        if reference.is_none() && !self.affine {
+        if reference.is_none() && !self.slot_affine.contains(&true) {
             for k in &mut self.kff {
                 k.fill(0.0);
             }
@@ -577,6 +559,22 @@ impl Controller for RiccatiMpc {
     }
 }
 
+/// `S = LLᵀ` in place (`s` keeps `L` in its lower triangle) and `−S⁻¹ = −L⁻ᵀL⁻¹` into
+/// `s_inv_neg` (`l_inv_t`: scratch for `L⁻ᵀ`). `Err` when `S` is not numerically positive
+/// definite.
+fn negated_inverse(
+    s: &mut DMatrix<f64>,
+    l_inv_t: &mut DMatrix<f64>,
+    s_inv_neg: &mut DMatrix<f64>,
+) -> Result<(), ()> {
+    dense::cholesky_in_place(s).map_err(|_| ())?;
+    dense::lower_inverse_transposed(s, l_inv_t);
+    // −X Xᵀ with X = L⁻ᵀ: symmetric by construction (the same products for (i, j), (j, i)).
+    let x_inv = View::mat(l_inv_t);
+    dense::gemm(-1.0, x_inv, x_inv.t(), 0.0, ViewMut::mat(s_inv_neg));
+    Ok(())
+}
+
 /// The buffers of one stage of a backward Riccati recursion ([`stage_gain`]).
 pub(crate) struct StageGain<'a> {
     /// In: the stage's input weight `R̃`. Out: the Cholesky factor `L` of `S = R̃ + BᵀPB`.
@@ -608,13 +606,7 @@ pub(crate) fn stage_gain(
     dense::gemm(1.0, View::mat(p), View::mat(b), 0.0, ViewMut::mat(g.pb));
     dense::gemm(1.0, View::mat(bt), View::mat(g.pb), 1.0, ViewMut::mat(g.s));
     dense::gemm(1.0, View::mat(at), View::mat(g.pb), 0.0, ViewMut::mat(g.gt));
-    if dense::cholesky_in_place(g.s).is_err() {
-        return Err(());
-    }
-    dense::lower_inverse_transposed(g.s, g.l_inv_t);
-    // −X Xᵀ with X = L⁻ᵀ: symmetric by construction (the same products for (i, j), (j, i)).
-    let x_inv = View::mat(g.l_inv_t);
-    dense::gemm(-1.0, x_inv, x_inv.t(), 0.0, ViewMut::mat(g.s_inv_neg));
+    negated_inverse(g.s, g.l_inv_t, g.s_inv_neg)?;
     dense::gemm(
         1.0,
         View::mat(g.gt),

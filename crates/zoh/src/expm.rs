@@ -250,10 +250,7 @@ impl Expm {
             self.pade_low(5);
             return self.solve_and_square(0, None, overflow);
         }
-        let d6 = match d6 {
-            Some(d6) => d6,
-            None => self.form_m6(),
-        };
+        let d6 = d6.unwrap_or_else(|| self.form_m6());
         Self::power_product(n, top, &self.m4, &self.m4, &mut self.m8);
         let d8 = norm1(n, &self.m8).powf(0.125);
         let eta2 = d6.max(d8);
