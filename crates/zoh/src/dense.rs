@@ -162,16 +162,38 @@ fn tile_edge(
     }
 }
 
+/// Rows of `y` that [`matvec_rows`] keeps in registers across the columns.
+const MV_ROWS: usize = 16;
+
 multiversion! {
     /// `y = a·x` for an `n×n` column-major `a` whose rows `r..` are zero (`r = n`: any `a`);
-    /// `y[r..]` is set to 0.
+    /// `y[r..]` is set to 0. Blocks of [`MV_ROWS`] rows sum in registers over the columns
+    /// (each entry in column order); a block that ends inside `r..n` runs whole, on the zero rows.
     fn matvec_rows(n: usize, r: usize, a: &[f64], x: &[f64], y: &mut [f64]) {
         debug_assert!(a.len() == n * n && x.len() == n && y.len() == n && r <= n);
         y.fill(0.0);
-        for (col, xk) in a.chunks_exact(n).zip(x) {
-            for (yi, aik) in y[..r].iter_mut().zip(&col[..r]) {
-                *yi += aik * xk;
+        let mut i0 = 0;
+        while i0 < r {
+            if i0 + MV_ROWS <= n {
+                let mut acc = [0.0f64; MV_ROWS];
+                for (col, xk) in a.chunks_exact(n).zip(x) {
+                    let c: &[f64; MV_ROWS] = col[i0..i0 + MV_ROWS]
+                        .try_into()
+                        .expect("block lies inside the column");
+                    for (s, aik) in acc.iter_mut().zip(c) {
+                        *s += aik * xk;
+                    }
+                }
+                let len = MV_ROWS.min(r - i0);
+                y[i0..i0 + len].copy_from_slice(&acc[..len]);
+            } else {
+                for (col, xk) in a.chunks_exact(n).zip(x) {
+                    for (yi, aik) in y[i0..r].iter_mut().zip(&col[i0..r]) {
+                        *yi += aik * xk;
+                    }
+                }
             }
+            i0 += MV_ROWS;
         }
     }
 }
@@ -182,22 +204,45 @@ pub(crate) fn matvec(n: usize, a: &[f64], x: &[f64], y: &mut [f64]) {
     matvec_rows(n, n, a, x, y);
 }
 
-/// 1-norm (largest column sum of absolute values).
-pub(crate) fn norm1(n: usize, a: &[f64]) -> f64 {
-    debug_assert!(a.len() == n * n);
-    a.chunks_exact(n)
-        .map(|col| col.iter().map(|x| x.abs()).sum::<f64>())
-        .fold(0.0, f64::max)
+multiversion! {
+    /// 1-norm (largest column sum of absolute values). Four columns are summed side by side
+    /// (independent chains); each column's sum runs down its rows in order.
+    fn norm1(n: usize, a: &[f64]) -> f64 {
+        debug_assert!(a.len() == n * n);
+        let mut best = 0.0f64;
+        let mut groups = a.chunks_exact(4 * n.max(1));
+        for g in groups.by_ref() {
+            let (c0, rest) = g.split_at(n);
+            let (c1, rest) = rest.split_at(n);
+            let (c2, c3) = rest.split_at(n);
+            let mut s = [0.0f64; 4];
+            for i in 0..n {
+                s[0] += c0[i].abs();
+                s[1] += c1[i].abs();
+                s[2] += c2[i].abs();
+                s[3] += c3[i].abs();
+            }
+            best = s.iter().copied().fold(best, f64::max);
+        }
+        for col in groups.remainder().chunks_exact(n.max(1)) {
+            best = best.max(col.iter().map(|x| x.abs()).sum::<f64>());
+        }
+        best
+    }
 }
 
-/// Right-hand sides solved together by [`lu_solve_rows`].
-const RHS_GROUP: usize = 4;
+/// Row stride of the right-hand sides in [`lu_solve_rows`]'s workspace: `n` rounded up to
+/// whole 4-wide vectors, so that every row update runs on full vectors.
+pub(crate) fn rhs_stride(n: usize) -> usize {
+    n.div_ceil(4) * 4
+}
 
 /// Solves `lu · X = rhs` in place (`rhs` becomes `X`, `lu` its LU factors) by Gaussian
 /// elimination with partial pivoting. Returns `false` on a zero or non-finite pivot.
 #[cfg(test)]
 pub(crate) fn lu_solve_in_place(n: usize, lu: &mut [f64], rhs: &mut [f64]) -> bool {
-    lu_solve_rows(n, n, lu, rhs)
+    let mut work = vec![0.0; n * rhs_stride(n)];
+    lu_solve_rows(n, n, lu, rhs, &mut work)
 }
 
 multiversion! {
@@ -206,8 +251,21 @@ multiversion! {
     /// `r..` of `rhs` are zero (then those rows of the solution are zero). Partial pivoting
     /// picks the same rows either way (the entries below row `r` of the first `r` columns
     /// are zero), and the skipped terms are products with those zeros, so both round alike.
-    fn lu_solve_rows(n: usize, r: usize, lu: &mut [f64], rhs: &mut [f64]) -> bool {
+    ///
+    /// The right-hand sides are substituted as rows (`work`: `r` rows of stride
+    /// [`rhs_stride`]`(n)`), all `n` columns in one vector loop per row update; each entry
+    /// still sees the operations of a column-by-column substitution, in the same order.
+    fn lu_solve_rows(n: usize, r: usize, lu: &mut [f64], rhs: &mut [f64], work: &mut [f64]) -> bool {
+        let stride = rhs_stride(n);
         debug_assert!(lu.len() == n * n && rhs.len() == n * n && r <= n);
+        debug_assert!(work.len() >= r * stride);
+        let work = &mut work[..r * stride];
+        for (i, row) in work.chunks_exact_mut(stride).enumerate() {
+            for (j, x) in row[..n].iter_mut().enumerate() {
+                *x = rhs[j * n + i];
+            }
+            row[n..].fill(0.0);
+        }
         for k in 0..r {
             // Pivot: largest |entry| in column k at or below the diagonal.
             let col = &lu[k * n..k * n + r];
@@ -225,8 +283,9 @@ multiversion! {
             if p != k {
                 for j in 0..n {
                     lu.swap(j * n + k, j * n + p);
-                    rhs.swap(j * n + k, j * n + p);
                 }
+                let (upper, lower) = work.split_at_mut(p * stride);
+                upper[k * stride..(k + 1) * stride].swap_with_slice(&mut lower[..stride]);
             }
             let pivot = lu[k * n + k];
             for x in &mut lu[k * n + k + 1..k * n + r] {
@@ -244,34 +303,33 @@ multiversion! {
                 }
             }
         }
-        // Four right-hand sides at a time: independent substitution chains, so that one
-        // column's latency hides behind the others. Each entry sees the same operations in
-        // the same order as with one column at a time.
-        for group in rhs.chunks_mut(RHS_GROUP * n) {
-            let cols = group.len() / n;
-            for k in 0..r {
-                let l_col = &lu[k * n + k + 1..k * n + r];
-                for b in group.chunks_exact_mut(n).take(cols) {
-                    let bk = b[k];
-                    if bk != 0.0 {
-                        for (x, l) in b[k + 1..r].iter_mut().zip(l_col) {
-                            *x -= l * bk;
-                        }
-                    }
+        // Forward substitution with the unit lower factor: row i −= l_ik · row k.
+        for k in 0..r {
+            let (done, rest) = work.split_at_mut((k + 1) * stride);
+            let row_k = &done[k * stride..];
+            for (row_i, l) in rest.chunks_exact_mut(stride).zip(&lu[k * n + k + 1..k * n + r]) {
+                for (x, y) in row_i.iter_mut().zip(row_k) {
+                    *x -= l * y;
                 }
             }
-            for k in (0..r).rev() {
-                let pivot = lu[k * n + k];
-                let u_col = &lu[k * n..k * n + k];
-                for b in group.chunks_exact_mut(n).take(cols) {
-                    b[k] /= pivot;
-                    let bk = b[k];
-                    if bk != 0.0 {
-                        for (x, u) in b[..k].iter_mut().zip(u_col) {
-                            *x -= u * bk;
-                        }
-                    }
+        }
+        // Back substitution: row k /= u_kk, then row i −= u_ik · row k for i < k.
+        for k in (0..r).rev() {
+            let pivot = lu[k * n + k];
+            let (above, from_k) = work.split_at_mut(k * stride);
+            let row_k = &mut from_k[..stride];
+            for x in row_k.iter_mut() {
+                *x /= pivot;
+            }
+            for (row_i, u) in above.chunks_exact_mut(stride).zip(&lu[k * n..k * n + k]) {
+                for (x, y) in row_i.iter_mut().zip(row_k.iter()) {
+                    *x -= u * y;
                 }
+            }
+        }
+        for (i, row) in work.chunks_exact(stride).enumerate() {
+            for (j, x) in row[..n].iter().enumerate() {
+                rhs[j * n + i] = *x;
             }
         }
         true

@@ -1,8 +1,8 @@
 //! Scaling and squaring with Padé approximants (Al-Mohy & Higham 2009, as in SciPy's `expm`).
 
-use crate::dense::{lu_solve_rows, matmul_rows, matvec_rows, norm1};
+use crate::dense::{lu_solve_rows, matmul_rows, matvec_rows, norm1, rhs_stride};
 use crate::ZohError;
-use nalgebra::storage::RawStorage;
+use nalgebra::storage::{IsContiguous, RawStorage};
 use nalgebra::{DMatrix, Dim, Matrix};
 
 /// θ_m: largest η for which the degree-m Padé approximant has backward error ≤ 2⁻⁵³
@@ -89,6 +89,8 @@ pub struct Expm {
     /// Scratch (M¹⁰, the inner factor of U for m = 13, the squaring target).
     t: Vec<f64>,
     abs_m: Vec<f64>,
+    /// The right-hand sides of the Padé solve as rows.
+    rows: Vec<f64>,
     w0: Vec<f64>,
     w1: Vec<f64>,
     /// (Padé degree, squarings) of the last call; degree 0 = diagonal shortcut.
@@ -113,6 +115,7 @@ impl Expm {
             v: sq(),
             t: sq(),
             abs_m: sq(),
+            rows: vec![0.0; n * rhs_stride(n)],
             w0: vec![0.0; n],
             w1: vec![0.0; n],
             last: (0, 0),
@@ -343,23 +346,23 @@ impl Expm {
             7 => &B7,
             _ => &B9,
         };
-        // Even powers M², M⁴, ... available up to M^{deg−1}.
+        // Even powers M², M⁴, ... available up to M^{deg−1}. One pass per power over whole
+        // slices; each entry sums in the order odd = M^{deg−1} + Σ_{j=np−2…0} b_{2j+3} M^{2j+2},
+        // even = Σ_{j=np−1…0} b_{2j+2} M^{2j+2}.
         let pows: [&[f64]; 4] = [&self.m2, &self.m4, &self.m6, &self.m8];
         let np = deg / 2; // number of even powers used, the last has coefficient b_deg = 1
         let t = &mut self.t;
         let v = &mut self.v;
-        for idx in 0..n * n {
-            let mut odd = pows[np - 1][idx];
-            let mut even = 0.0;
-            for j in (0..np).rev() {
-                let p = pows[j][idx];
-                if j + 1 < np {
-                    odd += b[2 * j + 3] * p;
-                }
-                even += b[2 * j + 2] * p;
+        t.copy_from_slice(pows[np - 1]);
+        v.fill(0.0);
+        for j in (0..np).rev() {
+            let p = pows[j];
+            if j + 1 < np {
+                let bo = b[2 * j + 3];
+                t.iter_mut().zip(p).for_each(|(x, y)| *x += bo * y);
             }
-            t[idx] = odd;
-            v[idx] = even;
+            let be = b[2 * j + 2];
+            v.iter_mut().zip(p).for_each(|(x, y)| *x += be * y);
         }
         for i in 0..n {
             t[i * n + i] += b[1];
@@ -404,7 +407,7 @@ impl Expm {
             *v -= u;
         }
         // U's rows top.. are zero, V − U = [[X, Y], [0, b₀I]].
-        if !lu_solve_rows(n, self.top, &mut self.v, &mut self.u) {
+        if !lu_solve_rows(n, self.top, &mut self.v, &mut self.u, &mut self.rows) {
             return Err(overflow);
         }
         self.u.iter_mut().for_each(|x| *x *= 2.0);
@@ -436,6 +439,9 @@ impl Expm {
         for (j, col) in self.m.chunks_exact(n).enumerate() {
             upper_zero &= col[..j].iter().all(|x| *x == 0.0);
             lower_zero &= col[j + 1..].iter().all(|x| *x == 0.0);
+            if !(upper_zero || lower_zero) {
+                return None;
+            }
         }
         match (lower_zero, upper_zero) {
             (true, _) => Some(Triangle::Upper),
@@ -531,11 +537,16 @@ pub(crate) fn check_shape<R: Dim, C: Dim, S: RawStorage<f64, R, C>>(
     }
 }
 
-pub(crate) fn check_finite<R: Dim, C: Dim, S: RawStorage<f64, R, C>>(
+pub(crate) fn check_finite<R: Dim, C: Dim, S: RawStorage<f64, R, C> + IsContiguous>(
     what: &'static str,
     m: &Matrix<f64, R, C, S>,
 ) -> Result<(), ZohError> {
-    match m.iter().position(|x| !x.is_finite()) {
+    let values = m.as_slice();
+    // One pass without early exit (it vectorizes); the position only on failure.
+    if values.iter().fold(true, |ok, x| ok & x.is_finite()) {
+        return Ok(());
+    }
+    match values.iter().position(|x| !x.is_finite()) {
         None => Ok(()),
         Some(k) => Err(ZohError::NonFinite {
             what,

@@ -372,7 +372,7 @@ impl Zoh {
             }
         }
         // Ac·Ts may overflow for extreme but finite input.
-        if m.iter().any(|x| !x.is_finite()) {
+        if !m.iter().fold(true, |ok, x| ok & x.is_finite()) {
             return Err(ZohError::Overflow {
                 norm_ts: f64::INFINITY,
             });

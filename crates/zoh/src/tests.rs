@@ -637,7 +637,8 @@ fn augmented(ac: &DMatrix<f64>, bc: &DMatrix<f64>, c: &DVector<f64>, ts: f64) ->
 
 /// The ZOH workspace works on the first nx rows only (the others are zero in every power)
 /// and must give the full algorithm's exponential bit for bit, at every Padé degree and
-/// with scaling, for dense, triangular (chain of integrators) and diagonal `Ac`.
+/// with scaling, for dense, triangular (chain of integrators) and diagonal `Ac`, with and
+/// without the affine term.
 #[test]
 fn zoh_on_the_nonzero_rows_equals_the_full_exponential_bit_for_bit() {
     let mut rng = ChaCha8Rng::seed_from_u64(77);
@@ -668,6 +669,12 @@ fn zoh_on_the_nonzero_rows_equals_the_full_exponential_bit_for_bit() {
         assert_eq!(a, full.view((0, 0), (nx, nx)), "case {case}: A");
         assert_eq!(b, full.view((0, nx), (nx, nu)), "case {case}: B");
         assert_eq!(d, full.view((0, nx + nu), (nx, 1)), "case {case}: d");
+        // Without the affine term: the entries of the full exponential with c = 0.
+        let no_drift = expm(&augmented(&ac, &bc, &DVector::zeros(nx), ts)).expect("finite");
+        zoh.discretize_into(&ac, &bc, ts, &mut a, &mut b)
+            .expect("finite");
+        assert_eq!(a, no_drift.view((0, 0), (nx, nx)), "case {case}: A, c = 0");
+        assert_eq!(b, no_drift.view((0, nx), (nx, nu)), "case {case}: B, c = 0");
     }
     let pade: std::collections::BTreeSet<usize> = degrees.iter().map(|(m, _)| *m).collect();
     assert!(
