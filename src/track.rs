@@ -14,7 +14,8 @@
 //! `δx = 0`, and applies `u_k = τ*_k + δu*_k`. The stage window slides with `k`: each step
 //! linearizes and discretizes only node `k + N − 1`, the one that enters the horizon, and
 //! the Riccati solver takes just that stage in ([`recede_mpc::RiccatiMpc::shift`]); the
-//! condensed form rebuilds from the whole window. The defects depend on the nominal alone
+//! condensed form rebuilds from the whole window. Only the first move `δu*_k` is computed
+//! (for Riccati `K_0 δx_k + k_0`, no forward pass over the horizon). The defects depend on the nominal alone
 //! and are computed once, in one batch, at construction.
 //!
 //! Options: the Riccati recursion instead of the condensed solve ([`Solver`]); the robot's
@@ -34,7 +35,7 @@ use recede_mpc::receding::{Controller, LoopError, Plant};
 use recede_mpc::{solve_dare, CondensedMpc, MpcError, RiccatiMpc, Stage, Weights};
 use recede_robot::linearization::discrete_defects;
 use recede_robot::simulate::{rk4_step, RobotPlant};
-use recede_robot::{Dynamics, NominalTrajectory};
+use recede_robot::{ContinuousLinearization, Dynamics, NominalTrajectory};
 use std::collections::VecDeque;
 use std::time::Instant;
 
@@ -127,9 +128,12 @@ pub struct StepTiming {
     pub linearize_us: f64,
     /// Its zero-order hold.
     pub zoh_us: f64,
-    /// Condensed build: prediction, `H`, `F`, Cholesky.
+    /// The solver's update for the new window: condensed `H`, `F` and the Cholesky of
+    /// `H`, or the Riccati recursion (`P_i`, `K_i`, feedforward); the constrained QP's
+    /// update.
     pub build_us: f64,
-    /// Solve for `U*`.
+    /// The first move `u_k` from the measured state (condensed: `U*`, then its first
+    /// block; Riccati: `K_0 x + k_0`), or the constrained QP's solve.
     pub solve_us: f64,
 }
 
@@ -242,15 +246,17 @@ impl Backend {
         }
     }
 
-    fn solve_into(
+    /// The first move `u_k` alone: the receding horizon applies nothing else, and the
+    /// Riccati recursion then skips the forward pass over the horizon.
+    fn first_move_into(
         &mut self,
         x: &DVector<f64>,
         reference: Option<&[DVector<f64>]>,
-        u_star: &mut DVector<f64>,
+        u: &mut DVector<f64>,
     ) -> Result<(), MpcError> {
         match self {
-            Backend::Condensed(m) => m.solve_into(x, reference, u_star),
-            Backend::Riccati(m) => m.solve_into(x, reference, u_star),
+            Backend::Condensed(m) => m.first_move_into(x, reference, u),
+            Backend::Riccati(m) => m.first_move_into(x, reference, u),
         }
     }
 }
@@ -268,6 +274,8 @@ pub struct LtvTracker<D: Dynamics> {
     stages: VecDeque<Stage>,
     /// Buffers the entering stage is built in before it joins `stages`.
     spare_stage: Stage,
+    /// The linearization of the entering node.
+    lin: ContinuousLinearization,
     /// Node of the last stage in `stages`.
     next_node: usize,
     mpc: Backend,
@@ -276,7 +284,8 @@ pub struct LtvTracker<D: Dynamics> {
     mpc_window_current: bool,
     zoh: recede_zoh::Zoh,
     dx: DVector<f64>,
-    u_star: DVector<f64>,
+    /// The first move of the last solve, `δu_k = u_k − τ*_k`.
+    du_first: DVector<f64>,
     /// Timing of the last step.
     pub timing: StepTiming,
     /// Model the first stage from the measured state rather than the nominal.
@@ -376,13 +385,18 @@ impl<D: Dynamics> LtvTracker<D> {
             defects,
             open_loop: scenario.open_loop,
             spare_stage: stages[0].clone(),
+            lin: ContinuousLinearization {
+                ac: DMatrix::zeros(2 * nv, 2 * nv),
+                bc: DMatrix::zeros(2 * nv, nv),
+                f: DVector::zeros(2 * nv),
+            },
             stages,
             next_node: horizon - 1,
             mpc,
             mpc_window_current: true,
             zoh,
             dx: DVector::zeros(2 * nv),
-            u_star: DVector::zeros(horizon * nv),
+            du_first: DVector::zeros(nv),
             timing: StepTiming::default(),
             relinearize_first: scenario.relinearize_first,
             substeps,
@@ -443,17 +457,23 @@ impl<D: Dynamics> LtvTracker<D> {
             b: DMatrix::zeros(2 * nv, nv),
             d: DVector::zeros(2 * nv),
         };
+        let mut lin = ContinuousLinearization {
+            ac: DMatrix::zeros(2 * nv, 2 * nv),
+            bc: DMatrix::zeros(2 * nv, nv),
+            f: DVector::zeros(2 * nv),
+        };
         Self::fill_stage(
-            model, zoh, nominal, tau_star, defects, j, &mut stage, timing,
+            model, &mut lin, zoh, nominal, tau_star, defects, j, &mut stage, timing,
         )?;
         Ok(stage)
     }
 
-    /// Stage `j` into existing buffers: the linearization crosses into the backend, the ZOH
-    /// and the copy of `d_j` allocate nothing.
+    /// Stage `j` into existing buffers (`lin` for the linearization): the linearization
+    /// crosses into the backend, the ZOH and the copy of `d_j` allocate nothing.
     #[allow(clippy::too_many_arguments)]
     fn fill_stage(
         model: &mut D,
+        lin: &mut ContinuousLinearization,
         zoh: &mut recede_zoh::Zoh,
         nominal: &NominalTrajectory,
         tau_star: &[DVector<f64>],
@@ -463,7 +483,7 @@ impl<D: Dynamics> LtvTracker<D> {
         timing: &mut StepTiming,
     ) -> Result<(), TrackError> {
         let start = Instant::now();
-        let lin = model.linearize(&nominal.q[j], &nominal.v[j], &tau_star[j])?;
+        model.linearize_into(&nominal.q[j], &nominal.v[j], &tau_star[j], lin)?;
         let linearized = Instant::now();
         // c = f(x*, τ*) − ẋ* vanishes at the node (τ* = RNEA): no affine term to discretize.
         zoh.discretize_into(&lin.ac, &lin.bc, nominal.ts, &mut stage.a, &mut stage.b)?;
@@ -512,6 +532,7 @@ impl<D: Dynamics> LtvTracker<D> {
             // as it was, so that a retry of the step starts from it.
             let filled = Self::fill_stage(
                 &mut self.model,
+                &mut self.lin,
                 &mut self.zoh,
                 &self.nominal,
                 &self.tau_star,
@@ -609,12 +630,14 @@ impl<D: Dynamics> LtvTracker<D> {
                 self.timing.build_us = start.elapsed().as_secs_f64() * 1e6;
             }
             let start = Instant::now();
-            self.mpc.solve_into(&self.dx, None, &mut self.u_star)?;
+            self.mpc
+                .first_move_into(&self.dx, None, &mut self.du_first)?;
             self.timing.solve_us = start.elapsed().as_secs_f64() * 1e6;
-            let nv = self.model.nv();
-            u.copy_from(&(self.u_star.rows(0, nv) + &self.tau_star[k]));
+            u.copy_from(&self.du_first);
+            *u += &self.tau_star[k];
         }
-        self.last_du.copy_from(&(&*u - &self.tau_star[k]));
+        self.last_du.copy_from(u);
+        self.last_du -= &self.tau_star[k];
         Ok(())
     }
 

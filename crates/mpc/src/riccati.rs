@@ -27,11 +27,13 @@
 //! u_i = K_i x_i + k_i,   x_{i+1} = A_i x_i + B_i u_i + d_i        (forward pass from x_0 = x_k)
 //! ```
 //!
-//! [`RiccatiMpc::update`] runs the matrix recursion (`P_i`, `K_i`, `−S_i⁻¹`, `P_{i+1} d_i`):
-//! O(N (nx³ + nx² nu + nu³)). Each stage is stored as one block `[B_i A_i d_i]`, so that
-//! one product gives `P_{i+1}[B_i A_i d_i]` and a second `B_iᵀP_{i+1}[B_i A_i]` (`S_i − R`
-//! and `G_i`); both symmetric products of `P_i` (`A_iᵀP_{i+1}A_i` and
-//! `K_iᵀG_i = −G_iᵀS_i⁻¹G_i`) are formed on the lower triangle only. The stages sit in a
+//! [`RiccatiMpc::update`] runs the matrix recursion (`P_i`, `K_i`, `−S_i⁻¹`, `P_{i+1} d_i`)
+//! and, beside it, the vector recursion for `r = 0`: O(N (nx³ + nx² nu + nu³)). Each stage is
+//! stored as one block `[B_i A_i d_i]` and its transpose `[B_iᵀ; A_iᵀ]`, so that one product
+//! gives `P_{i+1}[B_i A_i d_i]`, a second `[B_i A_i]ᵀ(P_{i+1}B_i)` (`S_i − R` and
+//! `G_iᵀ`), and a third `K_iᵀ = G_iᵀ(−S_i⁻¹)` without a transpose; both symmetric products
+//! of `P_i` (`A_iᵀP_{i+1}A_i` and `K_iᵀG_i = −G_iᵀS_i⁻¹G_i`) are formed on the lower
+//! triangle only. The stages sit in a
 //! ring: [`RiccatiMpc::shift`], the receding-horizon update (the window moves on by one
 //! stage), copies only the stage that enters and gives the factors of `update` on the
 //! shifted window, bit for bit. `S_i⁻¹` is formed once per stage from the Cholesky factor
@@ -39,7 +41,9 @@
 //! of dependent substitutions per column, which at nu ≈ 7 are latency-bound. `P_i` keeps its lower triangle
 //! (it is symmetric up to roundoff). Each solve runs the vector recursion for the reference
 //! (`p_i`, `k_i`, O(N nx²)) and the forward pass (O(N nx²)); a solve without reference
-//! reuses the `r = 0` feedforward of the update. Neither allocates.
+//! reuses the `r = 0` feedforward of the update. Neither allocates. The first move alone
+//! ([`RiccatiMpc::first_move_into`], what a receding-horizon loop applies) skips the forward
+//! pass.
 //!
 //! Measured on this machine (shared 2-core AMD EPYC VM, x86-64 baseline build with
 //! run-time AVX2/FMA dispatch; `cargo bench -p recede-mpc --bench mpc -- --warm-up-time 1
@@ -107,19 +111,18 @@ pub struct RiccatiMpc {
     horizon: usize,
     weights: Weights,
     /// Each stage as one `nx × (nu + nx + 1)` block `[B_i A_i d_i]` (one product with
-    /// `P_{i+1}` gives `P B`, `P A` and `P d`), and the transposes `A_iᵀ`, `B_iᵀ`.
+    /// `P_{i+1}` gives `P B`, `P A` and `P d`), and its transpose `[B_i A_i]ᵀ = [B_iᵀ; A_iᵀ]`
+    /// (`(nu + nx) × nx`: one product with `P B` gives `BᵀPB` and `Gᵀ = AᵀPB`).
     /// Stored as a ring: stage `i` of the window is in slot `(head + i) mod N`, so that
     /// [`RiccatiMpc::shift`] copies only the stage that enters.
     bad: Vec<DMatrix<f64>>,
-    at: Vec<DMatrix<f64>>,
-    bt: Vec<DMatrix<f64>>,
+    ba_t: Vec<DMatrix<f64>>,
     /// Whether the stage in each slot has a nonzero `d`.
     slot_affine: Vec<bool>,
     head: usize,
     /// Whether the slots hold a window (false before the first update).
     has_window: bool,
-    /// `K_i` (nu × nx) and `K_iᵀ`.
-    k: Vec<DMatrix<f64>>,
+    /// `K_iᵀ` (nx × nu); `K_i x` is formed as `(K_iᵀ)ᵀ x`.
     kt: Vec<DMatrix<f64>>,
     /// `S_i = R + B_iᵀ P_{i+1} B_i`, overwritten by its Cholesky factor `L_i`.
     s: Vec<DMatrix<f64>>,
@@ -135,15 +138,16 @@ pub struct RiccatiMpc {
     // Scratch of the matrix recursion.
     p: DMatrix<f64>,
     p_next: DMatrix<f64>,
-    /// `P_{i+1} [B A d]` and `Bᵀ P_{i+1} [B A]` (the blocks `BᵀPB` and `G = BᵀPA`).
+    /// `P_{i+1} [B A d]` and `[B A]ᵀ P_{i+1} B` (the blocks `BᵀPB` and `Gᵀ = AᵀPB`).
     p_bad: DMatrix<f64>,
-    bt_p_ba: DMatrix<f64>,
+    ba_t_pb: DMatrix<f64>,
     /// `L_i⁻ᵀ` (nu × nu).
     l_inv_t: DMatrix<f64>,
     // Scratch of the vector recursion and the forward pass.
     v_p: DVector<f64>,
     v_q: DVector<f64>,
-    v_g: DVector<f64>,
+    /// `[B A]ᵀ q` (nu + nx).
+    v_baq: DVector<f64>,
     v_x: DVector<f64>,
     v_x_next: DVector<f64>,
 }
@@ -170,12 +174,10 @@ impl RiccatiMpc {
             horizon,
             weights: weights.clone(),
             bad: mats(nx, nu + nx + 1),
-            at: mats(nx, nx),
-            bt: mats(nu, nx),
+            ba_t: mats(nu + nx, nx),
             slot_affine: vec![false; horizon],
             head: 0,
             has_window: false,
-            k: mats(nu, nx),
             kt: mats(nx, nu),
             s: mats(nu, nu),
             s_inv_neg: mats(nu, nu),
@@ -186,11 +188,11 @@ impl RiccatiMpc {
             p: DMatrix::zeros(nx, nx),
             p_next: DMatrix::zeros(nx, nx),
             p_bad: DMatrix::zeros(nx, nu + nx + 1),
-            bt_p_ba: DMatrix::zeros(nu, nu + nx),
+            ba_t_pb: DMatrix::zeros(nu + nx, nu),
             l_inv_t: DMatrix::zeros(nu, nu),
             v_p: DVector::zeros(nx),
             v_q: DVector::zeros(nx),
-            v_g: DVector::zeros(nu),
+            v_baq: DVector::zeros(nu + nx),
             v_x: DVector::zeros(nx),
             v_x_next: DVector::zeros(nx),
         })
@@ -265,27 +267,34 @@ impl RiccatiMpc {
         bad.columns_mut(0, nu).copy_from(&st.b);
         bad.columns_mut(nu, nx).copy_from(&st.a);
         bad.column_mut(nu + nx).copy_from(&st.d);
-        dense::transpose(View::mat(&st.a), ViewMut::mat(&mut self.at[j]));
-        dense::transpose(View::mat(&st.b), ViewMut::mat(&mut self.bt[j]));
+        let ba = View::mat(&self.bad[j]).block(0, 0, nx, nu + nx);
+        dense::transpose(ba, ViewMut::mat(&mut self.ba_t[j]));
         self.slot_affine[j] = st.d.iter().any(|v| *v != 0.0);
     }
 
     /// The recursion over the stored window, then the `r = 0` feedforward.
     fn refactor(&mut self) -> Result<(), MpcError> {
         self.status = self.factor();
-        if self.status.is_ok() {
-            self.backward_vectors(None);
-        }
         self.status.clone()
     }
 
-    /// The matrix part of the backward recursion over the stored stages. Per stage: one
-    /// product `P [B A d]`, one `Bᵀ (P [B A])` (giving `S − R` and `G = BᵀPA`), the gain
-    /// `K = −S⁻¹G`, and `P_i = Q + AᵀPA + KᵀG` (`KᵀG = −GᵀS⁻¹G`) on its lower triangle.
+    /// The backward recursion over the stored stages, with the `r = 0` feedforward. Per
+    /// stage: one product `P [B A d]`, one `Bᵀ (P [B A])` (giving `S − R` and `G = BᵀPA`),
+    /// the gain `K = −S⁻¹G`, and `P_i = Q + AᵀPA + KᵀG` (`KᵀG = −GᵀS⁻¹G`) on its lower
+    /// triangle; then the stage's vector step ([`Self::vector_stage`]), whose short
+    /// dependent chains run beside the next stage's products.
     fn factor(&mut self) -> Result<(), MpcError> {
         let (nx, nu) = (self.nx, self.nu);
-        let w = &self.weights;
-        self.p.copy_from(&w.p);
+        let affine = self.slot_affine.contains(&true);
+        self.feedforward = Feedforward::NoReference;
+        if affine {
+            self.v_p.fill(0.0);
+        } else {
+            for k in &mut self.kff {
+                k.fill(0.0);
+            }
+        }
+        self.p.copy_from(&self.weights.p);
         for i in (0..self.horizon).rev() {
             let j = self.slot(i);
             dense::gemm(
@@ -295,43 +304,64 @@ impl RiccatiMpc {
                 0.0,
                 ViewMut::mat(&mut self.p_bad),
             );
-            let p_ba = View::mat(&self.p_bad).block(0, 0, nx, nu + nx);
+            let pb = View::mat(&self.p_bad).block(0, 0, nx, nu);
             dense::gemm(
                 1.0,
-                View::mat(&self.bt[j]),
-                p_ba,
+                View::mat(&self.ba_t[j]),
+                pb,
                 0.0,
-                ViewMut::mat(&mut self.bt_p_ba),
+                ViewMut::mat(&mut self.ba_t_pb),
             );
+            // S = R + BᵀPB: the first nu rows of [B A]ᵀPB.
             let s = &mut self.s[i];
-            s.copy_from(&w.r);
-            *s += self.bt_p_ba.columns(0, nu);
-            if negated_inverse(s, &mut self.l_inv_t, &mut self.s_inv_neg[i]).is_err() {
+            for ((sc, rc), tc) in s
+                .as_mut_slice()
+                .chunks_exact_mut(nu)
+                .zip(self.weights.r.as_slice().chunks_exact(nu))
+                .zip(self.ba_t_pb.as_slice().chunks_exact(nu + nx))
+            {
+                for ((x, r), t) in sc.iter_mut().zip(rc).zip(tc) {
+                    *x = r + t;
+                }
+            }
+            if i > 0 {
+                // Q + AᵀPA does not wait for S⁻¹.
+                self.p_next
+                    .as_mut_slice()
+                    .copy_from_slice(self.weights.q.as_slice());
+                let a_t = View::mat(&self.ba_t[j]).block(nu, 0, nx, nx);
+                let pa = View::mat(&self.p_bad).block(0, nu, nx, nx);
+                dense::gemm_lower(1.0, a_t, pa, 1.0, &mut self.p_next);
+            }
+            if negated_inverse(&mut self.s[i], &mut self.l_inv_t, &mut self.s_inv_neg[i]).is_err() {
                 // Error path only: rebuild S_i for the diagnostic.
-                let s = &w.r + self.bt_p_ba.columns(0, nu);
+                let s = &self.weights.r + self.ba_t_pb.rows(0, nu);
                 return Err(MpcError::NotPositiveDefinite {
                     what: "R + BᵀPB",
                     min_eigenvalue: min_eigenvalue(&s),
                 });
             }
-            let g = View::mat(&self.bt_p_ba).block(0, nu, nu, nx);
+            // Kᵀ = Gᵀ(−S⁻¹) (−S⁻¹ is exactly symmetric), straight from the product: no transpose.
+            let g_t = View::mat(&self.ba_t_pb).block(nu, 0, nx, nu);
             dense::gemm(
                 1.0,
+                g_t,
                 View::mat(&self.s_inv_neg[i]),
-                g,
                 0.0,
-                ViewMut::mat(&mut self.k[i]),
+                ViewMut::mat(&mut self.kt[i]),
             );
-            dense::transpose(View::mat(&self.k[i]), ViewMut::mat(&mut self.kt[i]));
-            self.pd[i].copy_from(&self.p_bad.column(nu + nx));
+            self.pd[i]
+                .as_mut_slice()
+                .copy_from_slice(&self.p_bad.as_slice()[(nu + nx) * nx..]);
             if i > 0 {
-                self.p_next.copy_from(&w.q);
-                let pa = View::mat(&self.p_bad).block(0, nu, nx, nx);
-                dense::gemm_lower(1.0, View::mat(&self.at[j]), pa, 1.0, &mut self.p_next);
-                dense::gemm_lower(1.0, View::mat(&self.kt[i]), g, 1.0, &mut self.p_next);
+                // KᵀG, with G read through the strides of Gᵀ.
+                dense::gemm_lower(1.0, View::mat(&self.kt[i]), g_t.t(), 1.0, &mut self.p_next);
                 // Symmetric up to roundoff: keep the lower triangle.
                 dense::mirror_lower(&mut self.p_next);
                 std::mem::swap(&mut self.p, &mut self.p_next);
+            }
+            if affine {
+                self.vector_stage(i, j, None);
             }
         }
         Ok(())
@@ -365,49 +395,52 @@ impl RiccatiMpc {
             None => self.v_p.fill(0.0),
         }
         for i in (0..n).rev() {
-            let j = self.slot(i);
-            // q_i = P_{i+1} d_i + p_{i+1},   g = Bᵀ q_i,   k_i = −S_i⁻¹ g.
-            self.v_q.copy_from(&self.pd[i]);
-            self.v_q += &self.v_p;
+            self.vector_stage(i, self.slot(i), reference);
+        }
+    }
+
+    /// One stage of the vector recursion, window stage `i` in slot `j`: from `v_p = p_{i+1}`,
+    /// `q_i = P_{i+1} d_i + p_{i+1}`, `g = Bᵀ q_i`, `k_i = −S_i⁻¹ g`, and (for `i ≥ 1`)
+    /// `v_p = p_i = Aᵀ q_i + Kᵀ g − Q r_i`.
+    fn vector_stage(&mut self, i: usize, j: usize, reference: Option<&[DVector<f64>]>) {
+        let (nx, nu) = (self.nx, self.nu);
+        self.v_q.copy_from(&self.pd[i]);
+        self.v_q += &self.v_p;
+        // [Bᵀq; Aᵀq] in one product.
+        dense::gemm(
+            1.0,
+            View::mat(&self.ba_t[j]),
+            View::vec(&self.v_q),
+            0.0,
+            ViewMut::vec(&mut self.v_baq),
+        );
+        let g = View::vec(&self.v_baq).block(0, 0, nu, 1);
+        dense::gemm(
+            1.0,
+            View::mat(&self.s_inv_neg[i]),
+            g,
+            0.0,
+            ViewMut::vec(&mut self.kff[i]),
+        );
+        if i > 0 {
+            self.v_p
+                .as_mut_slice()
+                .copy_from_slice(&self.v_baq.as_slice()[nu..nu + nx]);
             dense::gemm(
                 1.0,
-                View::mat(&self.bt[j]),
-                View::vec(&self.v_q),
-                0.0,
-                ViewMut::vec(&mut self.v_g),
-            );
-            dense::gemm(
+                View::mat(&self.kt[i]),
+                g,
                 1.0,
-                View::mat(&self.s_inv_neg[i]),
-                View::vec(&self.v_g),
-                0.0,
-                ViewMut::vec(&mut self.kff[i]),
+                ViewMut::vec(&mut self.v_p),
             );
-            if i > 0 {
-                // p_i = Aᵀ q_i + Kᵀ g − Q r_i.
+            if let Some(r) = reference {
                 dense::gemm(
-                    1.0,
-                    View::mat(&self.at[j]),
-                    View::vec(&self.v_q),
-                    0.0,
-                    ViewMut::vec(&mut self.v_p),
-                );
-                dense::gemm(
-                    1.0,
-                    View::mat(&self.kt[i]),
-                    View::vec(&self.v_g),
+                    -1.0,
+                    View::mat(&self.weights.q),
+                    View::vec(&r[i - 1]),
                     1.0,
                     ViewMut::vec(&mut self.v_p),
                 );
-                if let Some(r) = reference {
-                    dense::gemm(
-                        -1.0,
-                        View::mat(&w.q),
-                        View::vec(&r[i - 1]),
-                        1.0,
-                        ViewMut::vec(&mut self.v_p),
-                    );
-                }
             }
         }
     }
@@ -451,13 +484,8 @@ impl RiccatiMpc {
                 let mut u_i = u_star.rows_mut(i * nu, nu);
                 u_i.copy_from(&self.kff[i]);
             }
-            dense::gemm(
-                1.0,
-                View::mat(&self.k[i]),
-                View::vec(&self.v_x),
-                1.0,
-                ViewMut::vec(u_star).block(i * nu, 0, nu, 1),
-            );
+            let u_i = &mut u_star.as_mut_slice()[i * nu..(i + 1) * nu];
+            dense::gemv_t(&self.kt[i], self.v_x.as_slice(), 1.0, u_i);
             if i + 1 < n {
                 // x_{i+1} = A_i x_i + B_i u_i + d_i.
                 let (nx, j) = (self.nx, self.slot(i));
@@ -494,13 +522,7 @@ impl RiccatiMpc {
         check_len("u", u, self.nu)?;
         self.prepare(x, reference)?;
         u.copy_from(&self.kff[0]);
-        dense::gemm(
-            1.0,
-            View::mat(&self.k[0]),
-            View::vec(x),
-            1.0,
-            ViewMut::vec(u),
-        );
+        dense::gemv_t(&self.kt[0], x.as_slice(), 1.0, u.as_mut_slice());
         Ok(())
     }
 
@@ -525,12 +547,12 @@ impl RiccatiMpc {
     }
 
     /// Feedback gains `K_0 … K_{N−1}` (nu × nx each) of the last [`Self::update`] or
-    /// [`Self::shift`]: along the
-    /// optimal prediction `u_i = K_i x_i + k_i` ([`Self::feedforward`]). For an LTI model with
-    /// `P` = DARE solution every `K_i` is `K_∞`; in general `K_0 = K_N` of the condensed form.
-    /// Zero before the first update; unspecified after a failed one.
-    pub fn gains(&self) -> &[DMatrix<f64>] {
-        &self.k
+    /// [`Self::shift`]: along the optimal prediction `u_i = K_i x_i + k_i`
+    /// ([`Self::feedforward`]). For an LTI model with `P` = DARE solution every `K_i` is
+    /// `K_∞`; in general `K_0 = K_N` of the condensed form. Zero before the first update;
+    /// unspecified after a failed one. Allocates: the recursion keeps `K_iᵀ`.
+    pub fn gains(&self) -> Vec<DMatrix<f64>> {
+        self.kt.iter().map(|kt| kt.transpose()).collect()
     }
 
     /// Feedforward terms `k_0 … k_{N−1}` (nu each) for the reference of the last solve

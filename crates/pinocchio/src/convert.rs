@@ -89,6 +89,30 @@ pub(crate) fn batch_in<'py>(
         })
 }
 
+/// `f` applied to the row-major entries of a float64 NumPy array of exactly `shape`, read
+/// in place when the array is C-contiguous (Pinocchio's results are) and copied otherwise.
+pub(crate) fn with_array<R>(
+    obj: &Bound<'_, PyAny>,
+    shape: &[usize],
+    context: &str,
+    f: impl FnOnce(&[f64]) -> R,
+) -> Result<R, PinocchioError> {
+    let arr = obj
+        .cast::<PyArrayDyn<f64>>()
+        .map_err(|e| PinocchioError::Python {
+            context: context.to_owned(),
+            message: format!("expected a float64 array: {e}"),
+        })?;
+    if arr.shape() == shape && arr.is_c_contiguous() {
+        // SAFETY: the GIL is held while `f` runs and no Python code runs meanwhile, so
+        // nothing writes the array; no mutable Rust view of it exists.
+        if let Ok(values) = unsafe { arr.as_slice() } {
+            return Ok(f(values));
+        }
+    }
+    read_array(obj, shape, context).map(|values| f(&values))
+}
+
 /// Copies a float64 NumPy array of exactly `shape` into a row-major `Vec`.
 pub(crate) fn read_array(
     obj: &Bound<'_, PyAny>,

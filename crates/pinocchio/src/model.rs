@@ -1,11 +1,13 @@
 //! A Pinocchio model built from a URDF, with its data, behind [`recede_robot::Dynamics`].
 use crate::convert::{
     batch_in, check_batch, check_finite, check_len, check_result, read_array, symmetrize_upper,
-    vector_in,
+    vector_in, with_array,
 };
 use crate::env::{bridge, python_error, Bridge};
 use crate::error::PinocchioError;
 use nalgebra::{DMatrix, DVector};
+use numpy::prelude::*;
+use numpy::PyArray1;
 use pyo3::prelude::*;
 use recede_robot::{ContinuousLinearization, Dynamics, DynamicsError, JointKind, RobotModel};
 use std::path::{Path, PathBuf};
@@ -65,6 +67,9 @@ pub struct PinocchioModel {
     nv: usize,
     urdf: PathBuf,
     locked: Vec<(String, f64)>,
+    /// NumPy inputs `q` (nq), `v` and `τ` (nv) of the single-point linearization, written in
+    /// place each call instead of three new arrays.
+    point_in: [Py<PyArray1<f64>>; 3],
 }
 
 impl std::fmt::Debug for PinocchioModel {
@@ -166,6 +171,7 @@ impl PinocchioModel {
 
             let joints = build_layout(layout, nq, nv)?;
             Ok(PinocchioModel {
+                point_in: point_inputs(py, nq, nv),
                 bridge,
                 names: joints.iter().map(|j| j.name.clone()).collect(),
                 model: model.unbind(),
@@ -216,6 +222,7 @@ impl PinocchioModel {
             let (model, data): (Bound<'_, PyAny>, Bound<'_, PyAny>) =
                 out.extract().map_err(|e| python_error(py, ctx, &e))?;
             Ok(PinocchioModel {
+                point_in: point_inputs(py, self.nq, self.nv),
                 bridge: self.bridge,
                 model: model.unbind(),
                 data: data.unbind(),
@@ -358,37 +365,95 @@ impl PinocchioModel {
         v: &DVector<f64>,
         tau: &DVector<f64>,
     ) -> Result<ContinuousLinearization, PinocchioError> {
+        let nx = 2 * self.nv;
+        let mut out = ContinuousLinearization {
+            ac: DMatrix::zeros(nx, nx),
+            bc: DMatrix::zeros(nx, self.nv),
+            f: DVector::zeros(nx),
+        };
+        self.linearize_point_into(q, v, tau, &mut out)?;
+        Ok(out)
+    }
+
+    /// [`Self::linearize_point`] into `out`, which is resized only if its shapes are wrong:
+    /// the inputs cross in NumPy arrays the model keeps, the results are read in place
+    /// from Pinocchio's arrays. On error `out` is unspecified.
+    pub fn linearize_point_into(
+        &mut self,
+        q: &DVector<f64>,
+        v: &DVector<f64>,
+        tau: &DVector<f64>,
+        out: &mut ContinuousLinearization,
+    ) -> Result<(), PinocchioError> {
         self.check_point(q, v, "tau", tau)?;
-        let nv = self.nv;
+        let (nv, nx) = (self.nv, 2 * self.nv);
+        if out.ac.shape() != (nx, nx) || out.bc.shape() != (nx, nv) || out.f.len() != nx {
+            *out = ContinuousLinearization {
+                ac: DMatrix::zeros(nx, nx),
+                bc: DMatrix::zeros(nx, nv),
+                f: DVector::zeros(nx),
+            };
+        }
         let b = self.bridge;
         Python::attach(|py| {
             let ctx = "pinocchio.computeABADerivatives";
-            let out = b
+            let inputs = self.point_in.each_ref().map(|a| a.bind(py));
+            for (array, values) in inputs.iter().zip([q, v, tau]) {
+                // SAFETY: the GIL is held and these arrays never leave this model: no other
+                // reference to their data exists while it is written.
+                let slice =
+                    unsafe { array.as_slice_mut() }.map_err(|e| PinocchioError::Python {
+                        context: ctx.to_owned(),
+                        message: format!("input array: {e}"),
+                    })?;
+                slice.copy_from_slice(values.as_slice());
+            }
+            let [q_in, v_in, tau_in] = inputs;
+            let result = b
                 .linearize
                 .bind(py)
-                .call1((
-                    self.model.bind(py),
-                    self.data.bind(py),
-                    vector_in(py, q.as_slice()),
-                    vector_in(py, v.as_slice()),
-                    vector_in(py, tau.as_slice()),
-                ))
+                .call1((self.model.bind(py), self.data.bind(py), q_in, v_in, tau_in))
                 .map_err(|e| python_error(py, ctx, &e))?;
             let (dq, dv, minv, ddq): (
                 Bound<'_, PyAny>,
                 Bound<'_, PyAny>,
                 Bound<'_, PyAny>,
                 Bound<'_, PyAny>,
-            ) = out.extract().map_err(|e| python_error(py, ctx, &e))?;
-            let dq = read_array(&dq, &[nv, nv], "data.ddq_dq")?;
-            let dv = read_array(&dv, &[nv, nv], "data.ddq_dv")?;
-            let minv = read_array(&minv, &[nv, nv], "data.Minv")?;
-            let ddq = read_array(&ddq, &[nv], "data.ddq")?;
-            check_result("computeABADerivatives", false, &dq, 1)?;
-            check_result("computeABADerivatives", false, &dv, 1)?;
-            check_result("computeABADerivatives", false, &minv, 1)?;
-            check_result("computeABADerivatives", false, &ddq, 1)?;
-            Ok(assemble(nv, v.as_slice(), &dq, &dv, &minv, &ddq))
+            ) = result.extract().map_err(|e| python_error(py, ctx, &e))?;
+            out.ac.fill(0.0);
+            out.ac.view_mut((0, nv), (nv, nv)).fill_with_identity();
+            out.bc.view_mut((0, 0), (nv, nv)).fill(0.0);
+            // Row-major nv × nv results into the lower blocks of the column-major Ac, Bc.
+            let lower_block = |m: &mut DMatrix<f64>, c0: usize, values: &[f64]| {
+                for (r, row) in values.chunks_exact(nv).enumerate() {
+                    for (c, x) in row.iter().enumerate() {
+                        m[(nv + r, c0 + c)] = *x;
+                    }
+                }
+            };
+            with_array(&dq, &[nv, nv], "data.ddq_dq", |x| {
+                lower_block(&mut out.ac, 0, x)
+            })?;
+            with_array(&dv, &[nv, nv], "data.ddq_dv", |x| {
+                lower_block(&mut out.ac, nv, x)
+            })?;
+            with_array(&minv, &[nv, nv], "data.Minv", |x| {
+                lower_block(&mut out.bc, 0, x)
+            })?;
+            with_array(&ddq, &[nv], "data.ddq", |x| {
+                out.f.rows_mut(nv, nv).copy_from_slice(x)
+            })?;
+            out.f.rows_mut(0, nv).copy_from(v);
+            // Pinocchio guarantees the upper triangle of M⁻¹.
+            for c in 0..nv {
+                for r in c + 1..nv {
+                    out.bc[(nv + r, c)] = out.bc[(nv + c, r)];
+                }
+            }
+            let what = "computeABADerivatives";
+            check_result(what, false, out.ac.as_slice(), 1)?;
+            check_result(what, false, out.bc.as_slice(), 1)?;
+            check_result(what, false, out.f.as_slice(), 1)
         })
     }
 
@@ -770,6 +835,11 @@ fn build_layout(
 
 /// `Ac = [[0, I], [∂q̈/∂q, ∂q̈/∂v]]`, `Bc = [[0], [M⁻¹]]`, `f = [v; q̈]` from row-major
 /// blocks; `M⁻¹` is symmetrized from its upper triangle.
+/// The model's NumPy input arrays of [`PinocchioModel::linearize_point_into`].
+fn point_inputs(py: Python<'_>, nq: usize, nv: usize) -> [Py<PyArray1<f64>>; 3] {
+    [nq, nv, nv].map(|n| PyArray1::<f64>::zeros(py, n, false).unbind())
+}
+
 fn assemble(
     nv: usize,
     v: &[f64],
@@ -932,6 +1002,16 @@ impl Dynamics for PinocchioModel {
         tau: &DVector<f64>,
     ) -> Result<ContinuousLinearization, DynamicsError> {
         Ok(self.linearize_point(q, v, tau)?)
+    }
+
+    fn linearize_into(
+        &mut self,
+        q: &DVector<f64>,
+        v: &DVector<f64>,
+        tau: &DVector<f64>,
+        out: &mut ContinuousLinearization,
+    ) -> Result<(), DynamicsError> {
+        Ok(self.linearize_point_into(q, v, tau, out)?)
     }
 
     fn linearize_batch(

@@ -39,6 +39,19 @@ fn check(model: &mut PinocchioModel, seed: u64) {
         .map(|(q, v, t)| model.linearize(q, v, t).expect("lin"))
         .collect();
     assert_eq!(model.linearize_batch(&pts).expect("batch"), single);
+    // The in-place call of the control loop: one buffer reused over all points, first
+    // given with wrong shapes (it is resized).
+    let mut buffer = recede_robot::ContinuousLinearization {
+        ac: DMatrix::from_element(1, 3, f64::NAN),
+        bc: DMatrix::zeros(0, 0),
+        f: DVector::from_element(5, f64::NAN),
+    };
+    for ((q, v, t), want) in pts.iter().zip(&single) {
+        model
+            .linearize_into(q, v, t, &mut buffer)
+            .expect("lin into");
+        assert_eq!(&buffer, want);
+    }
     assert_eq!(
         model.linearize_batch_arrays(&qs, &vs, &xs).expect("arrays"),
         single

@@ -65,6 +65,18 @@ pub trait Dynamics {
         v: &DVector<f64>,
         tau: &DVector<f64>,
     ) -> Result<ContinuousLinearization, DynamicsError>;
+    /// [`Self::linearize`] into `out` (the control loop's per-step call): backends override
+    /// this to reuse `out`'s buffers. On error `out` is unspecified.
+    fn linearize_into(
+        &mut self,
+        q: &DVector<f64>,
+        v: &DVector<f64>,
+        tau: &DVector<f64>,
+        out: &mut ContinuousLinearization,
+    ) -> Result<(), DynamicsError> {
+        *out = self.linearize(q, v, tau)?;
+        Ok(())
+    }
     /// Linearize at many points; backends override this to make one call per batch.
     fn linearize_batch(
         &mut self,
