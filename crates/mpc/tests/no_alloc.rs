@@ -203,8 +203,10 @@ fn panda_sized_ltv_update_and_solve_allocate_nothing() {
             .first_move_into(&x, Some(&window), &mut u)
             .expect("valid");
         riccati.control(step, &x, &window, &mut u).expect("valid");
-        // The receding-horizon update: one stage enters, the ring moves on.
+        // The receding-horizon update: one stage enters, the ring moves on; the tracker
+        // then applies the first move of the r = 0 feedforward.
         riccati.shift(&stages[step]).expect("same sizes");
+        riccati.first_move_into(&x, None, &mut u).expect("valid");
         riccati
             .solve_into(&x, Some(&window), &mut u_star)
             .expect("valid");

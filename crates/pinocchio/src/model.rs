@@ -425,9 +425,10 @@ impl PinocchioModel {
             out.bc.view_mut((0, 0), (nv, nv)).fill(0.0);
             // Row-major nv × nv results into the lower blocks of the column-major Ac, Bc.
             let lower_block = |m: &mut DMatrix<f64>, c0: usize, values: &[f64]| {
-                for (r, row) in values.chunks_exact(nv).enumerate() {
-                    for (c, x) in row.iter().enumerate() {
-                        m[(nv + r, c0 + c)] = *x;
+                let columns = m.as_mut_slice().chunks_exact_mut(nx).skip(c0).take(nv);
+                for (c, col) in columns.enumerate() {
+                    for (dst, x) in col[nv..].iter_mut().zip(values[c..].iter().step_by(nv)) {
+                        *dst = *x;
                     }
                 }
             };

@@ -82,10 +82,13 @@
 //! nalgebra's dynamic `gemm` allocates a packing buffer per call). The kernels are compiled
 //! twice, for the baseline target and for AVX2 (picked at run time); Rust does not contract
 //! `a·b + c` into an FMA, so both round identically. Products run in 8 × 4 register tiles
-//! (eight independent sums in flight) and the Padé solve substitutes four right-hand sides
-//! per pass: at the Panda's size (nx = 14, nu = 7, Ts = 1 ms) one ZOH takes ~7.3 µs,
-//! ~12.2 µs with 4 × 4 tiles, one column at a time and all of `M², M⁴, M⁶` (same run,
-//! minimum of 50 000 calls, 2026-12-13). The allocating functions
+//! (eight independent sums in flight). The Padé solve substitutes the right-hand sides as
+//! rows, one vector loop over all columns per row update, with each entry seeing the
+//! operations of a column-by-column substitution in the same order. `|M|·w` sums 16 rows
+//! in registers and the 1-norm runs down four columns at once. At the Panda's size
+//! (nx = 14, nu = 7, Ts = 1 ms) one ZOH takes ~4.6 µs (minimum of 300 000 calls,
+//! 2026-12-13 21:00 UTC): 7.5 µs with the right-hand sides one column at a time, and
+//! 12.2 µs earlier that day with 4 × 4 tiles and all of `M², M⁴, M⁶`. The allocating functions
 //! [`discretize`], [`discretize_affine`] and [`expm`] build a fresh workspace and run the same
 //! code.
 //!
