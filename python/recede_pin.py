@@ -192,12 +192,6 @@ def with_mismatch(model, mass_scale, payload):
     return changed, changed.createData()
 
 
-def linearize(model, data, q, v, tau):
-    """ABA derivatives at one point: (ddq_dq, ddq_dv, Minv (upper triangle), ddq)."""
-    ddq_dq, ddq_dv, minv = pin.computeABADerivatives(model, data, q, v, tau)
-    return ddq_dq, ddq_dv, minv, data.ddq
-
-
 def linearize_batch(model, data, q, v, tau):
     """ABA derivatives at n points: (n, nv, nv) x 3 and (n, nv)."""
     n, nv = q.shape[0], model.nv

@@ -68,6 +68,11 @@
 //! NumPy array, so nothing is reordered. Arrays cross as NumPy (rust-numpy), never as
 //! Python lists. Batch results are bitwise equal to per-point results.
 //!
+//! The control loop's per-step call is [`PinocchioModel::linearize_point_into`] (the
+//! `Dynamics::linearize_into` override): it writes `q`, `v`, `τ` into three NumPy arrays
+//! the model keeps, and reads Pinocchio's results (C-contiguous views into `data`) in place
+//! into the caller's `Ac`, `Bc`, `f`, so no input array and no Rust matrix is allocated.
+//!
 //! # Python environment
 //!
 //! The interpreter is embedded once per process and never finalized; the first bridge call

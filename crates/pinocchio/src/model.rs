@@ -409,17 +409,19 @@ impl PinocchioModel {
                 slice.copy_from_slice(values.as_slice());
             }
             let [q_in, v_in, tau_in] = inputs;
+            // Pinocchio's binding itself (no Python frame in between); it returns views of
+            // data.ddq_dq, data.ddq_dv and data.Minv, and leaves q̈ in data.ddq.
+            let data = self.data.bind(py);
             let result = b
-                .linearize
+                .pin_aba_derivatives
                 .bind(py)
-                .call1((self.model.bind(py), self.data.bind(py), q_in, v_in, tau_in))
+                .call1((self.model.bind(py), data, q_in, v_in, tau_in))
                 .map_err(|e| python_error(py, ctx, &e))?;
-            let (dq, dv, minv, ddq): (
-                Bound<'_, PyAny>,
-                Bound<'_, PyAny>,
-                Bound<'_, PyAny>,
-                Bound<'_, PyAny>,
-            ) = result.extract().map_err(|e| python_error(py, ctx, &e))?;
+            let (dq, dv, minv): (Bound<'_, PyAny>, Bound<'_, PyAny>, Bound<'_, PyAny>) =
+                result.extract().map_err(|e| python_error(py, ctx, &e))?;
+            let ddq = data
+                .getattr(pyo3::intern!(py, "ddq"))
+                .map_err(|e| python_error(py, "data.ddq", &e))?;
             out.ac.fill(0.0);
             out.ac.view_mut((0, nv), (nv, nv)).fill_with_identity();
             out.bc.view_mut((0, 0), (nv, nv)).fill(0.0);
