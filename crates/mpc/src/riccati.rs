@@ -47,20 +47,20 @@
 //!
 //! Measured on this machine (shared 2-core AMD EPYC VM, x86-64 baseline build with
 //! run-time AVX2/FMA dispatch; `cargo bench -p recede-mpc --bench mpc -- --warm-up-time 1
-//! --measurement-time 3`, 2026-12-13 19:40 UTC), one `update` (or `shift`) + `solve_into`
+//! --measurement-time 3`, 2026-12-13 21:28 UTC), one `update` (or `shift`) + `solve_into`
 //! (with a reference) at nx = 14, nu = 7, criterion's estimate:
 //!
 //! | N   | Riccati `update` | Riccati `shift` | condensed `update_ltv` |
 //! |-----|------------------|-----------------|------------------------|
-//! | 10  | 20.9 µs          | 20.7 µs         | 43.1 µs                |
-//! | 20  | 41.3 µs          | 35.9 µs         | 139 µs                 |
-//! | 50  | 105 µs           | 92.0 µs         | 1.07 ms                |
-//! | 100 | 240 µs           | 238 µs          | 10.9 ms                |
+//! | 10  | 18.4 µs          | 15.2 µs         | 31.3 µs                |
+//! | 20  | 35.1 µs          | 30.3 µs         | 104 µs                 |
+//! | 50  | 90.3 µs          | 75.9 µs         | 825 µs                 |
+//! | 100 | 201 µs           | 164 µs          | 6.43 ms                |
 //!
-//! Linear in N (≈ 2 µs per stage on this shared machine; 1.4 µs per stage inside the closed
-//! loop of `recede bench` in a quiet minute). The same bench gave 48 µs at N = 20 for
-//! `update` before the stage block `[B A d]`, the lower-triangle products and the store fix
-//! of the product kernel.
+//! Linear in N (≈ 1.5 µs per stage with the forward pass; 1.2 µs per stage for the update
+//! alone inside the closed loop of `recede bench`). A `shift` + `first_move_into` at N = 20
+//! (the tracker's step) takes 23.0 µs, against 24.5 µs with `K_i` transposed into `K_iᵀ` and
+//! the vector pass after the matrix pass (minimum of 100 000 steps, alternating runs).
 
 use nalgebra::{DMatrix, DVector};
 

@@ -116,18 +116,21 @@
 //!
 //! # Cost
 //!
-//! Medians on Panda (7 DOF, fingers locked), 2-core shared x86-64 machine, CPython 3.11.7,
-//! pin 4.1.0, NumPy 2.4.6 (`cargo bench -p recede-pinocchio --bench bridge`):
+//! Criterion's estimates on Panda (7 DOF, fingers locked), 2-core shared x86-64 machine,
+//! CPython 3.11.7, pin 4.1.0, NumPy 2.4.6 (`cargo bench -p recede-pinocchio --bench bridge`,
+//! 2026-12-13 21:42 UTC):
 //!
 //! | call | time |
 //! |---|---|
-//! | `linearize`, 1 point | 9.0 µs (DESIGN.md peer figure: ~12 µs; Pinocchio alone ~7–8 µs) |
-//! | `linearize_batch_arrays`, 20 points | 162–185 µs (8–9 µs per point) |
-//! | `aba`, 1 point | 3.2 µs |
-//! | `rnea_batch_arrays`, 20 points | 40–44 µs |
-//! | `integrate` (native) | 29 ns |
+//! | `linearize`, 1 point | 7.0 µs (9.0 µs through a Python wrapper, fresh NumPy inputs and copied results; `computeABADerivatives` timed from Python: ~6 µs) |
+//! | `linearize` × 20 calls, 20 points | 158 µs (7.9 µs per point) |
+//! | `linearize_batch_arrays`, 20 points | 156 µs (7.8 µs per point) |
+//! | `aba`, 1 point | 3.1 µs |
+//! | `rnea_batch_arrays`, 20 points | 43 µs |
+//! | `integrate` (native) | 26 ns |
 //!
-//! Pinocchio's own work dominates: batching saves the per-call crossing (~1 µs), not more.
+//! Pinocchio's own work dominates (~4.5 µs of a linearization in `libpinocchio`, by perf):
+//! the single-point call now costs what a batch costs per point.
 pub use nalgebra;
 
 mod convert;
