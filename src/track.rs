@@ -15,8 +15,8 @@
 //! linearizes and discretizes only node `k + N − 1`, the one that enters the horizon, and
 //! the Riccati solver takes just that stage in ([`recede_mpc::RiccatiMpc::shift`]); the
 //! condensed form rebuilds from the whole window. Only the first move `δu*_k` is computed
-//! (for Riccati `K_0 δx_k + k_0`, no forward pass over the horizon). The defects depend on the nominal alone
-//! and are computed once, in one batch, at construction.
+//! (for Riccati `K_0 δx_k + k_0`, no forward pass over the horizon). The defects depend on
+//! the nominal alone and are computed once, in one batch, at construction.
 //!
 //! Options: the Riccati recursion instead of the condensed solve ([`Solver`]); the robot's
 //! limits as a QP ([`ConstraintMode::Urdf`], see [`crate::limits`]); the first stage modelled
@@ -385,11 +385,7 @@ impl<D: Dynamics> LtvTracker<D> {
             defects,
             open_loop: scenario.open_loop,
             spare_stage: stages[0].clone(),
-            lin: ContinuousLinearization {
-                ac: DMatrix::zeros(2 * nv, 2 * nv),
-                bc: DMatrix::zeros(2 * nv, nv),
-                f: DVector::zeros(2 * nv),
-            },
+            lin: ContinuousLinearization::zeros(nv),
             stages,
             next_node: horizon - 1,
             mpc,
@@ -457,11 +453,7 @@ impl<D: Dynamics> LtvTracker<D> {
             b: DMatrix::zeros(2 * nv, nv),
             d: DVector::zeros(2 * nv),
         };
-        let mut lin = ContinuousLinearization {
-            ac: DMatrix::zeros(2 * nv, 2 * nv),
-            bc: DMatrix::zeros(2 * nv, nv),
-            f: DVector::zeros(2 * nv),
-        };
+        let mut lin = ContinuousLinearization::zeros(nv);
         Self::fill_stage(
             model, &mut lin, zoh, nominal, tau_star, defects, j, &mut stage, timing,
         )?;

@@ -279,10 +279,9 @@ impl RiccatiMpc {
     }
 
     /// The backward recursion over the stored stages, with the `r = 0` feedforward. Per
-    /// stage: one product `P [B A d]`, one `Bᵀ (P [B A])` (giving `S − R` and `G = BᵀPA`),
-    /// the gain `K = −S⁻¹G`, and `P_i = Q + AᵀPA + KᵀG` (`KᵀG = −GᵀS⁻¹G`) on its lower
-    /// triangle; then the stage's vector step ([`Self::vector_stage`]), whose short
-    /// dependent chains run beside the next stage's products.
+    /// stage: one product `P [B A d]`, one `[B A]ᵀ (P B)` (giving `S − R` and `Gᵀ = AᵀPB`),
+    /// `−S⁻¹`, the gain `Kᵀ = Gᵀ(−S⁻¹)`, and `P_i = Q + AᵀPA + KᵀG` (`KᵀG = −GᵀS⁻¹G`) on its
+    /// lower triangle; then the stage's vector step ([`Self::vector_stage`]).
     fn factor(&mut self) -> Result<(), MpcError> {
         let (nx, nu) = (self.nx, self.nu);
         let affine = self.slot_affine.contains(&true);
@@ -325,7 +324,7 @@ impl RiccatiMpc {
                 }
             }
             if i > 0 {
-                // Q + AᵀPA does not wait for S⁻¹.
+                // Q + AᵀPA first: it does not need S⁻¹.
                 self.p_next
                     .as_mut_slice()
                     .copy_from_slice(self.weights.q.as_slice());

@@ -365,12 +365,7 @@ impl PinocchioModel {
         v: &DVector<f64>,
         tau: &DVector<f64>,
     ) -> Result<ContinuousLinearization, PinocchioError> {
-        let nx = 2 * self.nv;
-        let mut out = ContinuousLinearization {
-            ac: DMatrix::zeros(nx, nx),
-            bc: DMatrix::zeros(nx, self.nv),
-            f: DVector::zeros(nx),
-        };
+        let mut out = ContinuousLinearization::zeros(self.nv);
         self.linearize_point_into(q, v, tau, &mut out)?;
         Ok(out)
     }
@@ -388,11 +383,7 @@ impl PinocchioModel {
         self.check_point(q, v, "tau", tau)?;
         let (nv, nx) = (self.nv, 2 * self.nv);
         if out.ac.shape() != (nx, nx) || out.bc.shape() != (nx, nv) || out.f.len() != nx {
-            *out = ContinuousLinearization {
-                ac: DMatrix::zeros(nx, nx),
-                bc: DMatrix::zeros(nx, nv),
-                f: DVector::zeros(nx),
-            };
+            *out = ContinuousLinearization::zeros(nv);
         }
         let b = self.bridge;
         Python::attach(|py| {
@@ -836,13 +827,13 @@ fn build_layout(
     Ok(joints)
 }
 
-/// `Ac = [[0, I], [∂q̈/∂q, ∂q̈/∂v]]`, `Bc = [[0], [M⁻¹]]`, `f = [v; q̈]` from row-major
-/// blocks; `M⁻¹` is symmetrized from its upper triangle.
 /// The model's NumPy input arrays of [`PinocchioModel::linearize_point_into`].
 fn point_inputs(py: Python<'_>, nq: usize, nv: usize) -> [Py<PyArray1<f64>>; 3] {
     [nq, nv, nv].map(|n| PyArray1::<f64>::zeros(py, n, false).unbind())
 }
 
+/// `Ac = [[0, I], [∂q̈/∂q, ∂q̈/∂v]]`, `Bc = [[0], [M⁻¹]]`, `f = [v; q̈]` from row-major
+/// blocks; `M⁻¹` is symmetrized from its upper triangle.
 fn assemble(
     nv: usize,
     v: &[f64],

@@ -14,6 +14,18 @@ pub struct ContinuousLinearization {
     pub f: DVector<f64>,
 }
 
+impl ContinuousLinearization {
+    /// Zero blocks for `nv` velocities (`Ac` 2nv × 2nv, `Bc` 2nv × nv, `f` 2nv): a buffer
+    /// for [`Dynamics::linearize_into`].
+    pub fn zeros(nv: usize) -> Self {
+        Self {
+            ac: DMatrix::zeros(2 * nv, 2 * nv),
+            bc: DMatrix::zeros(2 * nv, nv),
+            f: DVector::zeros(2 * nv),
+        }
+    }
+}
+
 /// A dynamics backend for a fixed-base, fully actuated robot (`nu = nv`).
 ///
 /// Configurations `q` have `nq` entries (continuous joints take two, `cos θ, sin θ`, as in
