@@ -28,7 +28,7 @@
 //! ```
 //!
 //! [`RiccatiMpc::update`] runs the matrix recursion (`P_i`, `K_i`, `−S_i⁻¹`, `P_{i+1} d_i`)
-//! and, beside it, the vector recursion for `r = 0`: O(N (nx³ + nx² nu + nu³)). Each stage is
+//! and then the vector recursion for `r = 0`: O(N (nx³ + nx² nu + nu³)). Each stage is
 //! stored as one block `[B_i A_i d_i]` and its transpose `[B_iᵀ; A_iᵀ]`, so that one product
 //! gives `P_{i+1}[B_i A_i d_i]`, a second `[B_i A_i]ᵀ(P_{i+1}B_i)` (`S_i − R` and
 //! `G_iᵀ`), and a third `K_iᵀ = G_iᵀ(−S_i⁻¹)` without a transpose; both symmetric products
@@ -57,10 +57,12 @@
 //! | 50  | 90.3 µs          | 75.9 µs         | 825 µs                 |
 //! | 100 | 201 µs           | 164 µs          | 6.43 ms                |
 //!
-//! Linear in N (≈ 1.5 µs per stage with the forward pass; 1.2 µs per stage for the update
-//! alone inside the closed loop of `recede bench`). A `shift` + `first_move_into` at N = 20
-//! (the tracker's step) takes 23.0 µs, against 24.5 µs with `K_i` transposed into `K_iᵀ` and
-//! the vector pass after the matrix pass (minimum of 100 000 steps, alternating runs).
+//! Close to linear in N: from one row to the next, 1.5–1.8 µs per added stage for `shift` +
+//! `solve_into` and 1.7–2.2 µs for `update` + `solve_into` (the increment grows a little
+//! with N); 1.22 µs per stage for the update alone inside the closed loop of
+//! `recede bench`. A `shift` + `first_move_into` at N = 20
+//! (the tracker's step) takes 23.0 µs, against 24.5 µs with `A_iᵀ` and `B_iᵀ` kept apart and
+//! `K_i` transposed into `K_iᵀ` (minimum of 100 000 steps, alternating runs).
 
 use nalgebra::{DMatrix, DVector};
 
@@ -275,24 +277,18 @@ impl RiccatiMpc {
     /// The recursion over the stored window, then the `r = 0` feedforward.
     fn refactor(&mut self) -> Result<(), MpcError> {
         self.status = self.factor();
+        if self.status.is_ok() {
+            self.backward_vectors(None);
+        }
         self.status.clone()
     }
 
-    /// The backward recursion over the stored stages, with the `r = 0` feedforward. Per
-    /// stage: one product `P [B A d]`, one `[B A]ᵀ (P B)` (giving `S − R` and `Gᵀ = AᵀPB`),
-    /// `−S⁻¹`, the gain `Kᵀ = Gᵀ(−S⁻¹)`, and `P_i = Q + AᵀPA + KᵀG` (`KᵀG = −GᵀS⁻¹G`) on its
-    /// lower triangle; then the stage's vector step ([`Self::vector_stage`]).
+    /// The matrix part of the backward recursion over the stored stages. Per stage: one
+    /// product `P [B A d]`, one `[B A]ᵀ (P B)` (giving `S − R` and `Gᵀ = AᵀPB`), `−S⁻¹`, the
+    /// gain `Kᵀ = Gᵀ(−S⁻¹)`, and `P_i = Q + AᵀPA + KᵀG` (`KᵀG = −GᵀS⁻¹G`) on its lower
+    /// triangle.
     fn factor(&mut self) -> Result<(), MpcError> {
         let (nx, nu) = (self.nx, self.nu);
-        let affine = self.slot_affine.contains(&true);
-        self.feedforward = Feedforward::NoReference;
-        if affine {
-            self.v_p.fill(0.0);
-        } else {
-            for k in &mut self.kff {
-                k.fill(0.0);
-            }
-        }
         self.p.copy_from(&self.weights.p);
         for i in (0..self.horizon).rev() {
             let j = self.slot(i);
@@ -358,9 +354,6 @@ impl RiccatiMpc {
                 // Symmetric up to roundoff: keep the lower triangle.
                 dense::mirror_lower(&mut self.p_next);
                 std::mem::swap(&mut self.p, &mut self.p_next);
-            }
-            if affine {
-                self.vector_stage(i, j, None);
             }
         }
         Ok(())
@@ -822,7 +815,7 @@ mod tests {
         }
         // A bad entering stage leaves the window (and the ring) as it was: the factors stay,
         // and the next good shift continues from the same window.
-        let before = shifted.gains().to_vec();
+        let before = shifted.gains();
         let wrong = Stage::linear(DMatrix::identity(nx, nx), DMatrix::zeros(nx, nu + 1));
         assert!(shifted.shift(&wrong.expect("valid")).is_err());
         let mut nan = stages[0].clone();
@@ -831,7 +824,7 @@ mod tests {
             shifted.shift(&nan).unwrap_err(),
             MpcError::NonFinite { what: "stage A" }
         ));
-        assert_eq!(shifted.gains(), &before[..]);
+        assert_eq!(shifted.gains(), before);
         shifted.shift(&stages[3 * n + 1]).expect("valid");
         let fresh = RiccatiMpc::ltv(&stages[2 * n + 2..3 * n + 2], &w).expect("valid");
         assert_eq!(shifted.gains(), fresh.gains());

@@ -413,37 +413,21 @@ impl PinocchioModel {
             let ddq = data
                 .getattr(pyo3::intern!(py, "ddq"))
                 .map_err(|e| python_error(py, "data.ddq", &e))?;
-            out.ac.fill(0.0);
-            out.ac.view_mut((0, nv), (nv, nv)).fill_with_identity();
-            out.bc.view_mut((0, 0), (nv, nv)).fill(0.0);
-            // Row-major nv × nv results into the lower blocks of the column-major Ac, Bc.
-            let lower_block = |m: &mut DMatrix<f64>, c0: usize, values: &[f64]| {
-                let columns = m.as_mut_slice().chunks_exact_mut(nx).skip(c0).take(nv);
-                for (c, col) in columns.enumerate() {
-                    for (dst, x) in col[nv..].iter_mut().zip(values[c..].iter().step_by(nv)) {
-                        *dst = *x;
-                    }
-                }
-            };
+            clear_linearization(out, nv);
             with_array(&dq, &[nv, nv], "data.ddq_dq", |x| {
-                lower_block(&mut out.ac, 0, x)
+                write_lower_block(&mut out.ac, nv, 0, x)
             })?;
             with_array(&dv, &[nv, nv], "data.ddq_dv", |x| {
-                lower_block(&mut out.ac, nv, x)
+                write_lower_block(&mut out.ac, nv, nv, x)
             })?;
             with_array(&minv, &[nv, nv], "data.Minv", |x| {
-                lower_block(&mut out.bc, 0, x)
+                write_lower_block(&mut out.bc, nv, 0, x)
             })?;
+            symmetrize_minv(&mut out.bc, nv);
             with_array(&ddq, &[nv], "data.ddq", |x| {
                 out.f.rows_mut(nv, nv).copy_from_slice(x)
             })?;
             out.f.rows_mut(0, nv).copy_from(v);
-            // Pinocchio guarantees the upper triangle of M⁻¹.
-            for c in 0..nv {
-                for r in c + 1..nv {
-                    out.bc[(nv + r, c)] = out.bc[(nv + c, r)];
-                }
-            }
             let what = "computeABADerivatives";
             check_result(what, false, out.ac.as_slice(), 1)?;
             check_result(what, false, out.bc.as_slice(), 1)?;
@@ -842,21 +826,42 @@ fn assemble(
     minv: &[f64],
     ddq: &[f64],
 ) -> ContinuousLinearization {
-    let nx = 2 * nv;
-    let mut ac = DMatrix::zeros(nx, nx);
-    ac.view_mut((0, nv), (nv, nv)).fill_with_identity();
-    ac.view_mut((nv, 0), (nv, nv))
-        .copy_from(&DMatrix::from_row_slice(nv, nv, ddq_dq));
-    ac.view_mut((nv, nv), (nv, nv))
-        .copy_from(&DMatrix::from_row_slice(nv, nv, ddq_dv));
-    let mut minv = DMatrix::from_row_slice(nv, nv, minv);
-    symmetrize_upper(&mut minv);
-    let mut bc = DMatrix::zeros(nx, nv);
-    bc.view_mut((nv, 0), (nv, nv)).copy_from(&minv);
-    let mut f = DVector::zeros(nx);
-    f.rows_mut(0, nv).copy_from_slice(v);
-    f.rows_mut(nv, nv).copy_from_slice(ddq);
-    ContinuousLinearization { ac, bc, f }
+    let mut out = ContinuousLinearization::zeros(nv);
+    clear_linearization(&mut out, nv);
+    write_lower_block(&mut out.ac, nv, 0, ddq_dq);
+    write_lower_block(&mut out.ac, nv, nv, ddq_dv);
+    write_lower_block(&mut out.bc, nv, 0, minv);
+    symmetrize_minv(&mut out.bc, nv);
+    out.f.rows_mut(0, nv).copy_from_slice(v);
+    out.f.rows_mut(nv, nv).copy_from_slice(ddq);
+    out
+}
+
+/// The fixed blocks of a linearization: `Ac = [[0, I], [·, ·]]`, `Bc = [[0], [·]]`.
+fn clear_linearization(out: &mut ContinuousLinearization, nv: usize) {
+    out.ac.fill(0.0);
+    out.ac.view_mut((0, nv), (nv, nv)).fill_with_identity();
+    out.bc.view_mut((0, 0), (nv, nv)).fill(0.0);
+}
+
+/// A row-major `nv × nv` block into rows `nv..2nv`, columns `c0..c0 + nv` of the
+/// column-major `m` (`2nv` rows).
+fn write_lower_block(m: &mut DMatrix<f64>, nv: usize, c0: usize, values: &[f64]) {
+    let columns = m.as_mut_slice().chunks_exact_mut(2 * nv).skip(c0).take(nv);
+    for (c, col) in columns.enumerate() {
+        for (dst, x) in col[nv..].iter_mut().zip(values[c..].iter().step_by(nv)) {
+            *dst = *x;
+        }
+    }
+}
+
+/// `M⁻¹` in rows `nv..` of `Bc` from its upper triangle (Pinocchio guarantees that one).
+fn symmetrize_minv(bc: &mut DMatrix<f64>, nv: usize) {
+    for c in 0..nv {
+        for r in c + 1..nv {
+            bc[(nv + r, c)] = bc[(nv + c, r)];
+        }
+    }
 }
 
 /// Gathers `(q, v, x)` points into three matrices whose columns are the points.

@@ -253,8 +253,9 @@ multiversion! {
     /// are zero), and the skipped terms are products with those zeros, so both round alike.
     ///
     /// The right-hand sides are substituted as rows (`work`: `r` rows of stride
-    /// [`rhs_stride`]`(n)`), all `n` columns in one vector loop per row update; each entry
-    /// still sees the operations of a column-by-column substitution, in the same order.
+    /// [`rhs_stride`]`(n)`), all `n` columns in one vector loop per row update. Each entry
+    /// sees the operations of a column-by-column substitution in the same order, with the
+    /// terms `l·0` included (they change at most the sign of a zero).
     fn lu_solve_rows(n: usize, r: usize, lu: &mut [f64], rhs: &mut [f64], work: &mut [f64]) -> bool {
         let stride = rhs_stride(n);
         debug_assert!(lu.len() == n * n && rhs.len() == n * n && r <= n);

@@ -537,13 +537,17 @@ pub(crate) fn check_shape<R: Dim, C: Dim, S: RawStorage<f64, R, C>>(
     }
 }
 
+/// Whether every entry is finite: one pass without early exit, so that it vectorizes.
+pub(crate) fn all_finite(values: &[f64]) -> bool {
+    values.iter().fold(true, |ok, x| ok & x.is_finite())
+}
+
 pub(crate) fn check_finite<R: Dim, C: Dim, S: RawStorage<f64, R, C> + IsContiguous>(
     what: &'static str,
     m: &Matrix<f64, R, C, S>,
 ) -> Result<(), ZohError> {
     let values = m.as_slice();
-    // One pass without early exit (it vectorizes); the position only on failure.
-    if values.iter().fold(true, |ok, x| ok & x.is_finite()) {
+    if all_finite(values) {
         return Ok(());
     }
     match values.iter().position(|x| !x.is_finite()) {

@@ -83,8 +83,8 @@
 //! twice, for the baseline target and for AVX2 (picked at run time); Rust does not contract
 //! `a·b + c` into an FMA, so both round identically. Products run in 8 × 4 register tiles
 //! (eight independent sums in flight). The Padé solve substitutes the right-hand sides as
-//! rows, one vector loop over all columns per row update, with each entry seeing the
-//! operations of a column-by-column substitution in the same order. `|M|·w` sums 16 rows
+//! rows, one vector loop over all columns per row update; each entry sees the operations
+//! of a column-by-column substitution in the same order. `|M|·w` sums 16 rows
 //! in registers and the 1-norm runs down four columns at once. At the Panda's size
 //! (nx = 14, nu = 7, Ts = 1 ms) one ZOH takes ~4.6 µs (minimum of 300 000 calls,
 //! 2026-12-13 21:00 UTC): 7.5 µs with the right-hand sides one column at a time, and
@@ -133,7 +133,7 @@ mod dense;
 mod expm;
 
 pub use crate::expm::Expm;
-use crate::expm::{check_finite, check_shape};
+use crate::expm::{all_finite, check_finite, check_shape};
 use nalgebra::{DMatrix, DVector};
 
 /// Everything that can go wrong when discretizing.
@@ -375,7 +375,7 @@ impl Zoh {
             }
         }
         // Ac·Ts may overflow for extreme but finite input.
-        if !m.iter().fold(true, |ok, x| ok & x.is_finite()) {
+        if !all_finite(m) {
             return Err(ZohError::Overflow {
                 norm_ts: f64::INFINITY,
             });

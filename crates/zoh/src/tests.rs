@@ -804,7 +804,7 @@ fn degree_choice_is_the_exact_eta1_rule_near_the_thresholds() {
         let e = eta1(&base);
         let b2 = product(&base, &base);
         let b4 = product(&b2, &b2);
-        if eta1(&base) > 1.01 * norm1(base.nrows(), b4.as_slice()).powf(0.25) {
+        if e > 1.01 * norm1(base.nrows(), b4.as_slice()).powf(0.25) {
             d6_above_d4 += 1;
         }
         let theta = THETA[(case / 5) % 2];
