@@ -36,7 +36,7 @@ test-core:
 	env -u VIRTUAL_ENV $(CARGO) test --locked -p recede-zoh -p recede-mpc -p recede-robot
 
 bench: venv
-	$(CARGO) run --locked --release -- bench --robot panda --ts 0.001 --horizon 10,20,50,100 --solver riccati,condensed --peer
+	$(CARGO) run --locked --release -- bench --robot panda --ts 0.001 --horizon 10,20,50,100 --solver riccati,condensed --prefetch both --peer
 
 clean:
 	rm -rf target $(VENV) runs

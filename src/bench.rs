@@ -16,6 +16,9 @@ use std::process::{Command, Stdio};
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct BenchResult {
     pub solver: String,
+    /// The entering stages prepared on a second thread (`linearize_us` and `zoh_us` are
+    /// then that thread's, and `wait_us` what the step waited for it).
+    pub prefetch: bool,
     pub horizon: usize,
     pub steps: usize,
     pub step_us: Percentiles,
@@ -23,6 +26,7 @@ pub struct BenchResult {
     pub zoh_us: f64,
     pub build_us: f64,
     pub solve_us: f64,
+    pub wait_us: f64,
     /// Max tracking error after the settling time (a correctness check of the run).
     pub max_tracking_error_rad: f64,
 }
@@ -42,6 +46,8 @@ pub struct PeerResult {
     pub ratio_to_condensed: Option<f64>,
     /// Median step of the peer / median step of recede's Riccati solver, same horizon.
     pub ratio_to_riccati: Option<f64>,
+    /// The same against the Riccati solver with prefetch (two threads).
+    pub ratio_to_riccati_prefetch: Option<f64>,
     /// Largest difference between the peer's and recede's closed-loop joint positions.
     pub max_trajectory_difference: Option<f64>,
 }
@@ -88,6 +94,7 @@ pub fn bench_solver(
     Ok((
         BenchResult {
             solver: solver.name().to_string(),
+            prefetch: scenario.prefetch,
             horizon: scenario.horizon,
             steps: summary.steps,
             step_us: Percentiles::of(steady(&log.step_us)),
@@ -95,6 +102,7 @@ pub fn bench_solver(
             zoh_us: part(|t| t.zoh_us),
             build_us: part(|t| t.build_us),
             solve_us: part(|t| t.solve_us),
+            wait_us: part(|t| t.wait_us),
             max_tracking_error_rad: summary.max_tracking_error_rad,
         },
         log.q,
@@ -195,6 +203,7 @@ pub fn bench_peer(
             solve_us: median("solve_us")?,
             ratio_to_condensed: None,
             ratio_to_riccati: None,
+            ratio_to_riccati_prefetch: None,
             max_trajectory_difference: None,
         },
         q,

@@ -29,5 +29,6 @@ pub mod bench;
 pub mod lesson;
 pub mod limits;
 pub mod plot;
+pub mod prefetch;
 pub mod setup;
 pub mod track;

@@ -43,6 +43,7 @@ pub use crate::lesson::Terminal;
 pub use crate::limits::ConstraintMode;
 pub use crate::limits::JointBounds;
 use crate::limits::{outcome_name, status_name, ConstrainedStep, StepReport};
+use crate::prefetch::{Prefetcher, StageSource};
 use recede_mpc::{QpFormulation, QpSettings};
 
 /// Per-joint weights of the tracking cost.
@@ -135,11 +136,21 @@ pub struct StepTiming {
     /// The first move `u_k` from the measured state (condensed: `U*`, then its first
     /// block; Riccati: `K_0 x + k_0`), or the constrained QP's solve.
     pub solve_us: f64,
+    /// With prefetch: how long the step waited for the prefetch thread's stage. The
+    /// linearization and ZOH times are then the thread's, run beside the step.
+    pub wait_us: f64,
 }
 
 impl StepTiming {
-    pub fn total_us(&self) -> f64 {
-        self.linearize_us + self.zoh_us + self.build_us + self.solve_us
+    /// The time on the step's own thread: every part, but without the linearization and
+    /// ZOH that a prefetch thread ran (`prefetched`).
+    pub fn total_us(&self, prefetched: bool) -> f64 {
+        let preparation = if prefetched {
+            self.wait_us
+        } else {
+            self.linearize_us + self.zoh_us
+        };
+        preparation + self.build_us + self.solve_us
     }
 }
 
@@ -298,6 +309,8 @@ pub struct LtvTracker<D: Dynamics> {
     /// What the constrained step did last (None when unconstrained).
     pub report: Option<StepReport>,
     weights: Weights,
+    /// The thread that prepares the entering stages ahead ([`LtvTracker::with_prefetch`]).
+    prefetch: Option<Prefetcher>,
 }
 
 impl<D: Dynamics> LtvTracker<D> {
@@ -400,6 +413,7 @@ impl<D: Dynamics> LtvTracker<D> {
             constrained: None,
             report: None,
             weights,
+            prefetch: None,
         })
     }
 
@@ -454,35 +468,16 @@ impl<D: Dynamics> LtvTracker<D> {
             d: DVector::zeros(2 * nv),
         };
         let mut lin = ContinuousLinearization::zeros(nv);
-        Self::fill_stage(
+        fill_stage(
             model, &mut lin, zoh, nominal, tau_star, defects, j, &mut stage, timing,
         )?;
         Ok(stage)
     }
 
-    /// Stage `j` into existing buffers (`lin` for the linearization): the linearization
-    /// crosses into the backend, the ZOH and the copy of `d_j` allocate nothing.
-    #[allow(clippy::too_many_arguments)]
-    fn fill_stage(
-        model: &mut D,
-        lin: &mut ContinuousLinearization,
-        zoh: &mut recede_zoh::Zoh,
-        nominal: &NominalTrajectory,
-        tau_star: &[DVector<f64>],
-        defects: &[DVector<f64>],
-        j: usize,
-        stage: &mut Stage,
-        timing: &mut StepTiming,
-    ) -> Result<(), TrackError> {
-        let start = Instant::now();
-        model.linearize_into(&nominal.q[j], &nominal.v[j], &tau_star[j], lin)?;
-        let linearized = Instant::now();
-        // c = f(x*, τ*) − ẋ* vanishes at the node (τ* = RNEA): no affine term to discretize.
-        zoh.discretize_into(&lin.ac, &lin.bc, nominal.ts, &mut stage.a, &mut stage.b)?;
-        stage.d.copy_from(&defects[j]);
-        timing.linearize_us += (linearized - start).as_secs_f64() * 1e6;
-        timing.zoh_us += linearized.elapsed().as_secs_f64() * 1e6;
-        Ok(())
+    /// Whether a prefetch thread prepares the entering stages ([`Self::with_prefetch`]; false
+    /// again after a stage of the thread failed).
+    pub fn prefetching(&self) -> bool {
+        self.prefetch.is_some()
     }
 
     /// Number of control steps the nominal supports (`len − N`).
@@ -522,18 +517,32 @@ impl<D: Dynamics> LtvTracker<D> {
             let j = self.next_node + 1;
             // Into the spare buffers first: a failed linearization or ZOH leaves the window
             // as it was, so that a retry of the step starts from it.
-            let filled = Self::fill_stage(
-                &mut self.model,
-                &mut self.lin,
-                &mut self.zoh,
-                &self.nominal,
-                &self.tau_star,
-                &self.defects,
-                j,
-                &mut self.spare_stage,
-                &mut self.timing,
-            );
+            let prefetched = self
+                .prefetch
+                .as_ref()
+                .and_then(|p| p.take(j, &mut self.spare_stage, &mut self.timing));
+            let filled = match prefetched {
+                Some(result) => result,
+                None => {
+                    // The thread cannot deliver `j` (or there is none): from here on the
+                    // stages are prepared here.
+                    self.prefetch = None;
+                    fill_stage(
+                        &mut self.model,
+                        &mut self.lin,
+                        &mut self.zoh,
+                        &self.nominal,
+                        &self.tau_star,
+                        &self.defects,
+                        j,
+                        &mut self.spare_stage,
+                        &mut self.timing,
+                    )
+                }
+            };
             if let Err(e) = filled {
+                // A retry recomputes the stage here (the thread stops after a failure).
+                self.prefetch = None;
                 if entered > 0 {
                     // The window moved part of the way: more than one stage from `mpc`'s.
                     self.mpc_window_current = false;
@@ -675,6 +684,31 @@ impl<D: Dynamics> LtvTracker<D> {
     }
 }
 
+/// Stage `j` into existing buffers (`lin` for the linearization): the linearization
+/// crosses into the backend, the ZOH and the copy of `d_j` allocate nothing.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn fill_stage<D: Dynamics>(
+    model: &mut D,
+    lin: &mut ContinuousLinearization,
+    zoh: &mut recede_zoh::Zoh,
+    nominal: &NominalTrajectory,
+    tau_star: &[DVector<f64>],
+    defects: &[DVector<f64>],
+    j: usize,
+    stage: &mut Stage,
+    timing: &mut StepTiming,
+) -> Result<(), TrackError> {
+    let start = Instant::now();
+    model.linearize_into(&nominal.q[j], &nominal.v[j], &tau_star[j], lin)?;
+    let linearized = Instant::now();
+    // c = f(x*, τ*) − ẋ* vanishes at the node (τ* = RNEA): no affine term to discretize.
+    zoh.discretize_into(&lin.ac, &lin.bc, nominal.ts, &mut stage.a, &mut stage.b)?;
+    stage.d.copy_from(&defects[j]);
+    timing.linearize_us += (linearized - start).as_secs_f64() * 1e6;
+    timing.zoh_us += linearized.elapsed().as_secs_f64() * 1e6;
+    Ok(())
+}
+
 impl<D: Dynamics> Controller for LtvTracker<D> {
     fn horizon(&self) -> usize {
         0
@@ -688,6 +722,42 @@ impl<D: Dynamics> Controller for LtvTracker<D> {
         u: &mut DVector<f64>,
     ) -> Result<(), LoopError> {
         self.control_step(k, x, u).map_err(LoopError::controller)
+    }
+}
+
+impl<D: Dynamics + Send + 'static> LtvTracker<D> {
+    /// Prepare the stages that enter the horizon (linearization at the nominal node and
+    /// ZOH) on a thread of their own, [`crate::prefetch::DEPTH`] stages ahead, while the
+    /// steps run the recursion: `worker` is the thread's model, an independent instance of
+    /// the tracker's ([`Dynamics::duplicate`]). The moves are those of the tracker without
+    /// prefetch, bit for bit; a step then waits only for what the thread has not finished.
+    /// If the thread's stage fails, the step returns its error and the tracker prepares
+    /// the stages itself from then on.
+    pub fn with_prefetch(mut self, worker: D) -> Result<Self, TrackError> {
+        if (worker.nq(), worker.nv()) != (self.model.nq(), self.model.nv()) {
+            return Err(TrackError::Setting {
+                what: "prefetch",
+                message: format!(
+                    "the thread's model has nq = {}, nv = {}; the tracker's has {}, {}",
+                    worker.nq(),
+                    worker.nv(),
+                    self.model.nq(),
+                    self.model.nv()
+                ),
+            });
+        }
+        let source = StageSource {
+            nominal: self.nominal.clone(),
+            tau_star: self.tau_star.clone(),
+            defects: self.defects.clone(),
+        };
+        self.prefetch = Some(Prefetcher::spawn(
+            worker,
+            source,
+            self.next_node + 1,
+            &self.spare_stage,
+        )?);
+        Ok(self)
     }
 }
 
@@ -827,6 +897,9 @@ pub struct Scenario {
     /// nonlinear step there) instead of from the nominal: exact where the robot is far from
     /// the nominal, e.g. while torque limits hold it back.
     pub relinearize_first: bool,
+    /// Prepare the entering stages on a second thread ([`LtvTracker::with_prefetch`]):
+    /// the same moves, a shorter step on a machine with a core to spare.
+    pub prefetch: bool,
     /// Put the discrete defect `d_k` in the prediction model.
     pub use_defect: bool,
     /// Apply `τ*` without feedback.
@@ -885,6 +958,7 @@ impl Scenario {
             solver: Solver::Condensed,
             constraints: ConstraintMode::Urdf,
             relinearize_first: false,
+            prefetch: false,
             limit_margin: 0.02,
             torque_rate: None,
             qp_solver: QpSolver::Ipm,
@@ -1193,6 +1267,8 @@ pub struct TrackSummary {
     pub zoh_us: Percentiles,
     pub build_us: Percentiles,
     pub solve_us: Percentiles,
+    /// With prefetch: what the steps waited for the prefetch thread.
+    pub wait_us: Percentiles,
     pub settings: Scenario,
 }
 
@@ -1222,7 +1298,7 @@ impl<C: Controller> Controller for Timed<'_, C> {
 
 /// Run a scenario: `model` is the controller's dynamics, `plant` the simulated robot's (a
 /// separate instance, possibly with mismatch). `progress(k)` is called after every step.
-pub fn run_tracking<M: Dynamics, P: Dynamics>(
+pub fn run_tracking<M: Dynamics + Send + 'static, P: Dynamics>(
     robot: &recede_robot::RobotModel,
     robot_name: &str,
     model: M,
@@ -1243,7 +1319,22 @@ pub fn run_tracking<M: Dynamics, P: Dynamics>(
             ),
         });
     }
+    let worker = if scenario.prefetch && !scenario.open_loop {
+        Some(model.duplicate()?.ok_or_else(|| {
+            TrackError::Setting {
+                what: "prefetch",
+                message: "this dynamics backend cannot make a second instance for the prefetch \
+                      thread: run without prefetch"
+                    .into(),
+            }
+        })?)
+    } else {
+        None
+    };
     let mut tracker = LtvTracker::new(model, nominal, scenario)?;
+    if let Some(worker) = worker {
+        tracker = tracker.with_prefetch(worker)?;
+    }
     if tracker.max_steps() < steps {
         return Err(TrackError::Setting {
             what: "nominal",
@@ -1458,6 +1549,7 @@ fn summarize(
         zoh_us: part(|t| t.zoh_us),
         build_us: part(|t| t.build_us),
         solve_us: part(|t| t.solve_us),
+        wait_us: part(|t| t.wait_us),
         settings: scenario.clone(),
     }
 }

@@ -8,11 +8,12 @@ use recede::track::{reference_nominal, run_tracking, ConstraintMode, Scenario, S
 #[test]
 fn default_panda_scenario_gives_the_same_trajectory_with_both_solvers() {
     let robot = load(&RobotSpec::Named("panda".into()), &[]).unwrap();
-    let run = |solver: Solver| {
+    let run = |solver: Solver, prefetch: bool| {
         let mut model = pinocchio(&robot).unwrap();
         let plant = model.with_mismatch(1.0, 0.0).unwrap();
         let mut scenario = Scenario::for_robot(&robot.model);
         scenario.solver = solver;
+        scenario.prefetch = prefetch;
         scenario.constraints = ConstraintMode::None;
         let nominal = reference_nominal(&robot.model, &mut model, &robot.home, &scenario).unwrap();
         run_tracking(
@@ -27,7 +28,7 @@ fn default_panda_scenario_gives_the_same_trajectory_with_both_solvers() {
         .unwrap()
         .0
     };
-    let (condensed, riccati) = (run(Solver::Condensed), run(Solver::Riccati));
+    let (condensed, riccati) = (run(Solver::Condensed, false), run(Solver::Riccati, false));
     assert_eq!(condensed.q.len(), 600);
     let mut worst: f64 = 0.0;
     for (a, b) in condensed
@@ -40,6 +41,13 @@ fn default_panda_scenario_gives_the_same_trajectory_with_both_solvers() {
     }
     // Both solve the same strictly convex QP exactly: they differ by rounding only.
     assert!(worst < 1e-9, "trajectories differ by {worst:e}");
+    // The prefetch thread computes the same stages with its own Pinocchio data: same bits.
+    let prefetched = run(Solver::Riccati, true);
+    assert_eq!(prefetched.q, riccati.q);
+    assert_eq!(prefetched.u, riccati.u);
+    assert!(prefetched.timing[1..]
+        .iter()
+        .all(|t| t.linearize_us > 0.0 && t.zoh_us > 0.0));
 }
 
 #[test]
@@ -54,13 +62,20 @@ fn cli_bench_reports_every_combination() {
         "riccati,condensed",
         "--duration",
         "0.2",
+        "--prefetch",
+        "both",
         "--json",
     ]);
     assert!(ok, "{stderr}");
     let out: serde_json::Value = serde_json::from_str(&stdout).unwrap();
     assert_eq!(out["robot"], "planar_2link");
     let results = out["results"].as_array().unwrap();
-    assert_eq!(results.len(), 4);
+    // Each solver without and with prefetch, per horizon.
+    assert_eq!(results.len(), 8);
+    for (i, r) in results.iter().enumerate() {
+        assert_eq!(r["prefetch"], i % 2 == 1, "{r}");
+        assert!(r["wait_us"].as_f64().unwrap() >= 0.0, "{r}");
+    }
     for r in results {
         for key in ["median", "p99", "max"] {
             assert!(r["step_us"][key].as_f64().unwrap() > 0.0, "{r}");

@@ -180,3 +180,164 @@ fn a_failed_linearization_leaves_the_window_for_a_retry() {
     }
     assert!(failures >= 5);
 }
+
+/// The planar arm whose linearization fails on call number `fail_at` (counted from 1 over
+/// all calls), for the prefetch thread: `Send`, unlike [`Flaky`].
+struct FailsOnce {
+    arm: recede::robot::PlanarTwoLink,
+    calls: std::sync::Arc<std::sync::atomic::AtomicU32>,
+    fail_at: u32,
+}
+
+impl recede::robot::Dynamics for FailsOnce {
+    fn nq(&self) -> usize {
+        self.arm.nq()
+    }
+    fn nv(&self) -> usize {
+        self.arm.nv()
+    }
+    fn integrate(&self, q: &DVector<f64>, dq: &DVector<f64>) -> Result<DVector<f64>, DynErr> {
+        self.arm.integrate(q, dq)
+    }
+    fn difference(&self, q0: &DVector<f64>, q1: &DVector<f64>) -> Result<DVector<f64>, DynErr> {
+        self.arm.difference(q0, q1)
+    }
+    fn neutral(&self) -> DVector<f64> {
+        self.arm.neutral()
+    }
+    fn aba(&mut self, q: &Vec64, v: &Vec64, tau: &Vec64) -> Result<Vec64, DynErr> {
+        self.arm.aba(q, v, tau)
+    }
+    fn rnea(&mut self, q: &Vec64, v: &Vec64, a: &Vec64) -> Result<Vec64, DynErr> {
+        self.arm.rnea(q, v, a)
+    }
+    fn mass_matrix(&mut self, q: &Vec64) -> Result<nalgebra::DMatrix<f64>, DynErr> {
+        self.arm.mass_matrix(q)
+    }
+    fn coriolis(&mut self, q: &Vec64, v: &Vec64) -> Result<nalgebra::DMatrix<f64>, DynErr> {
+        self.arm.coriolis(q, v)
+    }
+    fn gravity(&mut self, q: &Vec64) -> Result<Vec64, DynErr> {
+        self.arm.gravity(q)
+    }
+    fn linearize(
+        &mut self,
+        q: &Vec64,
+        v: &Vec64,
+        tau: &Vec64,
+    ) -> Result<recede::robot::ContinuousLinearization, DynErr> {
+        let call = 1 + self.calls.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        if call == self.fail_at {
+            return Err(DynErr::NonFiniteResult {
+                what: "linearize (injected)",
+            });
+        }
+        self.arm.linearize(q, v, tau)
+    }
+}
+
+fn planar_tracking_setup(
+    solver: Solver,
+) -> (
+    recede::robot::PlanarTwoLink,
+    NominalTrajectory,
+    Scenario,
+    usize,
+) {
+    let arm = recede::robot::PlanarTwoLink::default();
+    let (ts, horizon, steps) = (0.01, 10, 60);
+    let path = Sinusoid {
+        center: DVector::from_vec(vec![0.3, -0.4]),
+        amplitude: DVector::from_vec(vec![0.4, 0.5]),
+        frequency: DVector::from_vec(vec![0.7, 0.9]),
+    };
+    let nominal = NominalTrajectory::sample(&arm, &path, ts, steps + horizon + 1).unwrap();
+    let mut scenario = Scenario::default_for(2);
+    scenario.ts = ts;
+    scenario.horizon = horizon;
+    scenario.weights = TrackWeights::uniform(2, 1e4, 1.0, 1e-3);
+    scenario.solver = solver;
+    (arm, nominal, scenario, steps)
+}
+
+/// With the entering stages prepared on the prefetch thread, every move is that of the
+/// tracker without it, bit for bit: also when a skipped step makes two stages enter at once
+/// and at the end of the nominal, where the thread has nothing left to prepare.
+#[test]
+fn prefetch_gives_the_moves_of_the_sequential_tracker() {
+    use recede::mpc::receding::{Controller, Plant};
+    for solver in [Solver::Riccati, Solver::Condensed] {
+        let (arm, nominal, scenario, steps) = planar_tracking_setup(solver);
+        let mut sequential = LtvTracker::new(arm, nominal.clone(), &scenario).unwrap();
+        let mut prefetched = LtvTracker::new(arm, nominal.clone(), &scenario)
+            .unwrap()
+            .with_prefetch(arm)
+            .unwrap();
+        let q0 = nominal.q[0].add_scalar(0.02);
+        let robot = RobotPlant::new(arm, q0, nominal.v[0].clone(), 0.01, 2).unwrap();
+        let mut plant = TrackedPlant::new(robot, 0.0, 0.0, 1);
+        let (mut u_want, mut u_got) = (DVector::zeros(2), DVector::zeros(2));
+        assert_eq!(sequential.max_steps(), steps + 1);
+        for k in (0..=steps).filter(|k| *k != 20) {
+            let mut x = DVector::zeros(4);
+            plant.measure(&mut x).unwrap();
+            sequential.control(k, &x, &[], &mut u_want).unwrap();
+            prefetched.control(k, &x, &[], &mut u_got).unwrap();
+            assert_eq!(u_got, u_want, "{solver:?}, step {k}");
+            if k > 0 {
+                let t = prefetched.timing;
+                assert!(t.linearize_us > 0.0 && t.wait_us >= 0.0, "step {k}: {t:?}");
+            }
+            plant.apply(&u_want).unwrap();
+        }
+        assert!(prefetched.prefetching() && !sequential.prefetching());
+    }
+}
+
+/// A stage that fails on the prefetch thread fails the step that needs it, with the
+/// linearization's error; the retry and every later step prepare their stages on the
+/// tracker's own thread and give the moves of a tracker that never failed.
+#[test]
+fn a_failed_prefetch_stage_fails_its_step_and_the_tracker_carries_on() {
+    use recede::mpc::receding::{Controller, Plant};
+    use std::sync::atomic::{AtomicU32, Ordering};
+    use std::sync::Arc;
+    let (arm, nominal, scenario, steps) = planar_tracking_setup(Solver::Riccati);
+    let mut reference = LtvTracker::new(arm, nominal.clone(), &scenario).unwrap();
+    // The tracker's own model never fails; the thread's fails on its fourth stage. The
+    // thread starts at node N (the window holds 0 … N−1), so node N + 3 fails, and it
+    // enters the window at step 4.
+    let fails_on = |fail_at| FailsOnce {
+        arm,
+        calls: Arc::new(AtomicU32::new(0)),
+        fail_at,
+    };
+    let worker = fails_on(4);
+    let worker_calls = Arc::clone(&worker.calls);
+    let mut tracker = LtvTracker::new(fails_on(0), nominal.clone(), &scenario)
+        .unwrap()
+        .with_prefetch(worker)
+        .unwrap();
+    let q0 = nominal.q[0].add_scalar(0.02);
+    let robot = RobotPlant::new(arm, q0, nominal.v[0].clone(), 0.01, 2).unwrap();
+    let mut plant = TrackedPlant::new(robot, 0.0, 0.0, 1);
+    let (mut u_want, mut u_got) = (DVector::zeros(2), DVector::zeros(2));
+    let mut failed_at = None;
+    for k in 0..steps {
+        let mut x = DVector::zeros(4);
+        plant.measure(&mut x).unwrap();
+        reference.control(k, &x, &[], &mut u_want).unwrap();
+        assert_eq!(tracker.prefetching(), failed_at.is_none(), "step {k}");
+        if let Err(e) = tracker.control(k, &x, &[], &mut u_got) {
+            assert!(failed_at.is_none(), "a second failure at step {k}: {e}");
+            assert!(e.to_string().contains("injected"), "{e}");
+            failed_at = Some(k);
+            tracker.control(k, &x, &[], &mut u_got).unwrap();
+        }
+        assert_eq!(u_got, u_want, "step {k}");
+        plant.apply(&u_want).unwrap();
+    }
+    assert_eq!(failed_at, Some(4));
+    // The thread stopped at its failure.
+    assert_eq!(worker_calls.load(Ordering::SeqCst), 4);
+}

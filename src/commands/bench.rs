@@ -27,6 +27,10 @@ pub struct BenchArgs {
         value_enum
     )]
     solver: Vec<Solver>,
+    /// Prepare the entering stages on a second thread: `off`, `on`, or `both` (each
+    /// solver both ways).
+    #[arg(long, value_enum, default_value = "off")]
+    prefetch: PrefetchRuns,
     /// Limits in the optimization: `none` (the closed-form solvers) or `urdf` (the QP).
     #[arg(long, value_enum, default_value = "none")]
     constraints: ConstraintMode,
@@ -50,6 +54,24 @@ pub struct BenchArgs {
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
+}
+
+/// Which runs `--prefetch` asks for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum PrefetchRuns {
+    Off,
+    On,
+    Both,
+}
+
+impl PrefetchRuns {
+    fn settings(self) -> &'static [bool] {
+        match self {
+            PrefetchRuns::Off => &[false],
+            PrefetchRuns::On => &[true],
+            PrefetchRuns::Both => &[false, true],
+        }
+    }
 }
 
 pub fn run(args: BenchArgs) -> Result<()> {
@@ -79,7 +101,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
         let scenario = base(horizon);
         let mut trajectories = Vec::new();
         // With limits the QP replaces both closed-form solvers: one run per QP solver.
-        let runs: Vec<(Solver, Option<QpSolver>)> = if args.constraints == ConstraintMode::Urdf {
+        let solvers: Vec<(Solver, Option<QpSolver>)> = if args.constraints == ConstraintMode::Urdf {
             args.qp_solver
                 .iter()
                 .map(|&qp| (Solver::Condensed, Some(qp)))
@@ -87,25 +109,41 @@ pub fn run(args: BenchArgs) -> Result<()> {
         } else {
             args.solver.iter().map(|&s| (s, None)).collect()
         };
-        for &(solver, qp) in &runs {
-            let mut scenario = scenario.clone();
-            let name = match qp {
-                Some(qp) => {
-                    scenario.qp_solver = qp;
-                    qp.name()
+        for &(solver, qp) in &solvers {
+            for &prefetch in args.prefetch.settings() {
+                let mut scenario = scenario.clone();
+                scenario.prefetch = prefetch;
+                let name = match qp {
+                    Some(qp) => {
+                        scenario.qp_solver = qp;
+                        qp.name()
+                    }
+                    None => solver.name().to_string(),
+                };
+                let label = run_label(&name, prefetch);
+                if !args.json {
+                    eprintln!("timing {label} N = {horizon} ({} steps)…", scenario.steps());
                 }
-                None => solver.name().to_string(),
-            };
-            if !args.json {
-                eprintln!("timing {name} N = {horizon} ({} steps)…", scenario.steps());
+                let (mut result, q) = bench_solver(&robot, &scenario, solver)
+                    .with_context(|| format!("{label} N = {horizon}"))?;
+                result.solver = name;
+                if qp.is_none() {
+                    trajectories.push((solver, prefetch, q));
+                }
+                results.push(result);
             }
-            let (mut result, q) = bench_solver(&robot, &scenario, solver)
-                .with_context(|| format!("{name} N = {horizon}"))?;
-            result.solver = name;
-            if qp.is_none() {
-                trajectories.push((solver, q));
+        }
+        // Prefetch changes where the stages are computed, not what they are.
+        for (solver, _, q) in trajectories.iter().filter(|(_, prefetch, _)| *prefetch) {
+            let alone = trajectories.iter().find(|(s, p, _)| s == solver && !p);
+            if let Some((_, _, q_alone)) = alone {
+                if q != q_alone {
+                    anyhow::bail!(
+                        "{} N = {horizon}: the run with prefetch left the trajectory without it",
+                        solver.name()
+                    );
+                }
             }
-            results.push(result);
         }
         if args.peer {
             if !args.json {
@@ -123,15 +161,21 @@ pub fn run(args: BenchArgs) -> Result<()> {
                 args.peer_steps.min(scenario.steps()),
             )
             .context("Python peer")?;
-            let ours = |s: Solver| {
+            let ours = |s: Solver, prefetch: bool| {
                 results
                     .iter()
-                    .find(|r| r.solver == s.name() && r.horizon == horizon)
-                    .map(|r| r.step_us.median)
+                    .find(|r| {
+                        r.solver == s.name() && r.prefetch == prefetch && r.horizon == horizon
+                    })
+                    .map(|r| peer.step_us.median / r.step_us.median)
             };
-            peer.ratio_to_condensed = ours(Solver::Condensed).map(|m| peer.step_us.median / m);
-            peer.ratio_to_riccati = ours(Solver::Riccati).map(|m| peer.step_us.median / m);
-            if let Some((_, q)) = trajectories.iter().find(|(s, _)| *s == Solver::Condensed) {
+            peer.ratio_to_condensed = ours(Solver::Condensed, false);
+            peer.ratio_to_riccati = ours(Solver::Riccati, false);
+            peer.ratio_to_riccati_prefetch = ours(Solver::Riccati, true);
+            let condensed = trajectories
+                .iter()
+                .find(|(s, _, _)| *s == Solver::Condensed);
+            if let Some((_, _, q)) = condensed {
                 if q_peer.len() > q.len() || q_peer.iter().zip(q).any(|(a, b)| a.len() != b.len()) {
                     anyhow::bail!("the peer's trajectory does not match recede's in size");
                 }
@@ -166,13 +210,22 @@ pub fn run(args: BenchArgs) -> Result<()> {
         }
     );
     println!(
-        "{:<18} {:>4} {:>10} {:>10} {:>10}   {:>9} {:>7} {:>8} {:>8}",
-        "solver", "N", "median µs", "p99 µs", "max µs", "linearize", "ZOH", "build", "solve"
+        "{:<20} {:>4} {:>10} {:>10} {:>10}   {:>9} {:>7} {:>8} {:>8} {:>6}",
+        "solver",
+        "N",
+        "median µs",
+        "p99 µs",
+        "max µs",
+        "linearize",
+        "ZOH",
+        "build",
+        "solve",
+        "wait"
     );
     for r in &results {
         println!(
-            "{:<18} {:>4} {:>10.1} {:>10.1} {:>10.1}   {:>9.1} {:>7.1} {:>8.1} {:>8.1}",
-            r.solver,
+            "{:<20} {:>4} {:>10.1} {:>10.1} {:>10.1}   {:>9.1} {:>7.1} {:>8.1} {:>8.1} {:>6}",
+            run_label(&r.solver, r.prefetch),
             r.horizon,
             r.step_us.median,
             r.step_us.p99,
@@ -180,12 +233,17 @@ pub fn run(args: BenchArgs) -> Result<()> {
             r.linearize_us,
             r.zoh_us,
             r.build_us,
-            r.solve_us
+            r.solve_us,
+            if r.prefetch {
+                format!("{:.1}", r.wait_us)
+            } else {
+                "-".into()
+            }
         );
     }
     for p in &peers {
         println!(
-            "{:<18} {:>4} {:>10.1} {:>10.1} {:>10.1}   {:>9.1} {:>7.1} {:>8.1} {:>8.1}",
+            "{:<20} {:>4} {:>10.1} {:>10.1} {:>10.1}   {:>9.1} {:>7.1} {:>8.1} {:>8.1} {:>6}",
             p.solver,
             p.horizon,
             p.step_us.median,
@@ -194,13 +252,23 @@ pub fn run(args: BenchArgs) -> Result<()> {
             p.linearize_us,
             p.zoh_us,
             p.build_us,
-            p.solve_us
+            p.solve_us,
+            "-"
+        );
+    }
+    if results.iter().any(|r| r.prefetch) {
+        println!(
+            "with prefetch, linearize and ZOH run on a second thread beside the step; wait: what the step waited for it"
         );
     }
     for p in &peers {
         let ratio = |r: Option<f64>| r.map_or("-".to_string(), |r| format!("{r:.0}×"));
+        let prefetch = p
+            .ratio_to_riccati_prefetch
+            .map(|r| format!(", {r:.0}× slower than Riccati with prefetch"))
+            .unwrap_or_default();
         println!(
-            "N = {}: the Python peer is {} slower than condensed, {} slower than Riccati (same run); trajectories differ by {}",
+            "N = {}: the Python peer is {} slower than condensed, {} slower than Riccati{prefetch} (same run); trajectories differ by {}",
             p.horizon,
             ratio(p.ratio_to_condensed),
             ratio(p.ratio_to_riccati),
@@ -208,6 +276,15 @@ pub fn run(args: BenchArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// A run's name in the table: the solver, and whether it prefetched.
+fn run_label(solver: &str, prefetch: bool) -> String {
+    if prefetch {
+        format!("{solver}, prefetch")
+    } else {
+        solver.to_string()
+    }
 }
 
 fn machine_description() -> String {

@@ -69,6 +69,10 @@ pub struct TrackArgs {
     /// or the Riccati recursion. With limits the QP solves it.
     #[arg(long, value_enum)]
     solver: Option<Solver>,
+    /// Prepare the stages that enter the horizon (linearization and ZOH) on a second thread
+    /// while the step runs the recursion: the same moves, a shorter step.
+    #[arg(long)]
+    prefetch: bool,
     /// Limits in the optimization: `urdf` (a QP: effort hard, position and velocity soft) or
     /// `none` (the closed-form solvers; limits are only reported).
     #[arg(long, value_enum, default_value = "urdf")]
@@ -247,6 +251,7 @@ pub fn run(args: TrackArgs) -> Result<()> {
     scenario.qp_solver = args.qp_solver;
     scenario.qp_max_iterations = args.qp_iterations;
     scenario.qp_time_limit = args.qp_time_limit.unwrap_or(f64::INFINITY);
+    scenario.prefetch = args.prefetch;
     scenario.use_defect = !args.no_defect;
     scenario.open_loop = args.open_loop;
     scenario.offset = args.offset;
@@ -377,9 +382,20 @@ fn print_report(s: &TrackSummary, out: Option<&Path>) {
             );
         }
     }
+    let preparation = if s.settings.prefetch {
+        format!(
+            "linearize {:.0} and ZOH {:.0} on the prefetch thread, wait {:.0}",
+            s.linearize_us.median, s.zoh_us.median, s.wait_us.median
+        )
+    } else {
+        format!(
+            "linearize {:.0}, ZOH {:.0}",
+            s.linearize_us.median, s.zoh_us.median
+        )
+    };
     println!(
-        "  controller step: median {:.0} µs, p99 {:.0} µs, max {:.0} µs  (linearize {:.0}, ZOH {:.0}, build {:.0}, solve {:.0} µs median)",
-        s.step_time_us.median, s.step_time_us.p99, s.step_time_us.max, s.linearize_us.median, s.zoh_us.median, s.build_us.median, s.solve_us.median
+        "  controller step: median {:.0} µs, p99 {:.0} µs, max {:.0} µs  ({preparation}, build {:.0}, solve {:.0} µs median)",
+        s.step_time_us.median, s.step_time_us.p99, s.step_time_us.max, s.build_us.median, s.solve_us.median
     );
     if let Some(dir) = out {
         println!("  results: {}/ (track.csv, summary.json, positions.png, error.png, torques.png, step_times.png)", display_path(dir));

@@ -236,6 +236,32 @@ impl PinocchioModel {
         })
     }
 
+    /// An independent instance of the same model: the same `pin.Model` (the algorithms
+    /// only read it) with a `pin.Data` and input arrays of its own, so the results are
+    /// those of `self` bit for bit. Each Pinocchio call holds the GIL, so two threads with
+    /// one instance each take turns inside Pinocchio.
+    pub fn duplicate(&self) -> Result<Self, PinocchioError> {
+        Python::attach(|py| {
+            let data = self
+                .model
+                .bind(py)
+                .call_method0("createData")
+                .map_err(|e| python_error(py, "model.createData", &e))?;
+            Ok(PinocchioModel {
+                point_in: point_inputs(py, self.nq, self.nv),
+                bridge: self.bridge,
+                model: self.model.clone_ref(py),
+                data: data.unbind(),
+                joints: self.joints.clone(),
+                names: self.names.clone(),
+                nq: self.nq,
+                nv: self.nv,
+                urdf: self.urdf.clone(),
+                locked: self.locked.clone(),
+            })
+        })
+    }
+
     /// Names of the moving joints, in Pinocchio's order (`model.names[1:]`).
     pub fn joint_names(&self) -> &[String] {
         &self.names
@@ -888,6 +914,10 @@ fn to_dmatrix_columns(
 impl Dynamics for PinocchioModel {
     fn nq(&self) -> usize {
         self.nq
+    }
+
+    fn duplicate(&self) -> Result<Option<Self>, DynamicsError> {
+        Ok(Some(PinocchioModel::duplicate(self)?))
     }
 
     fn nv(&self) -> usize {

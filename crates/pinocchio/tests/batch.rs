@@ -99,6 +99,25 @@ fn check(model: &mut PinocchioModel, seed: u64) {
 
     // Points are not mixed up: the batch is not constant.
     assert_ne!(single[0], single[1]);
+
+    // A duplicate (its own pin.Data) on a second thread, calling while this one does: the
+    // same bits at every point, and the original's results are not disturbed.
+    let mut copy = model.duplicate().expect("duplicate");
+    let from_thread = std::thread::scope(|scope| {
+        let pts = &pts;
+        let worker = scope.spawn(move || {
+            pts.iter()
+                .map(|(q, v, t)| copy.linearize(q, v, t).expect("lin on the copy"))
+                .collect::<Vec<_>>()
+        });
+        let here: Vec<_> = pts
+            .iter()
+            .map(|(q, v, t)| model.linearize(q, v, t).expect("lin"))
+            .collect();
+        assert_eq!(here, single);
+        worker.join().expect("thread")
+    });
+    assert_eq!(from_thread, single);
 }
 
 #[test]

@@ -89,6 +89,15 @@ pub trait Dynamics {
         *out = self.linearize(q, v, tau)?;
         Ok(())
     }
+    /// An independent instance with the same dynamics, bit for bit, and workspaces of its
+    /// own: for a second thread of one controller (the tracker's prefetch thread).
+    /// `Ok(None)` (the default) when the backend cannot make one.
+    fn duplicate(&self) -> Result<Option<Self>, DynamicsError>
+    where
+        Self: Sized,
+    {
+        Ok(None)
+    }
     /// Linearize at many points; backends override this to make one call per batch.
     fn linearize_batch(
         &mut self,

@@ -74,6 +74,9 @@ impl LessonJoint {
 }
 
 impl Dynamics for LessonJoint {
+    fn duplicate(&self) -> Result<Option<Self>, DynamicsError> {
+        Ok(Some(*self))
+    }
     fn nq(&self) -> usize {
         1
     }

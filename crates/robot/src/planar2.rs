@@ -113,6 +113,9 @@ impl PlanarTwoLink {
 }
 
 impl Dynamics for PlanarTwoLink {
+    fn duplicate(&self) -> Result<Option<Self>, DynamicsError> {
+        Ok(Some(*self))
+    }
     fn nq(&self) -> usize {
         2
     }

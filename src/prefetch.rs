@@ -1,0 +1,228 @@
+//! The stages that enter the horizon, linearized and discretized ahead of time on a thread
+//! of their own (the tracker's prefetch, `recede track --prefetch`).
+//!
+//! The nominal, `τ*` and the defects are known before the run, so stage `j` (node `j`'s
+//! linearization and its ZOH) does not depend on any measurement: the thread prepares the
+//! next [`DEPTH`] stages while the control step runs the recursion, and a step takes the
+//! stage that enters its window from the queue. The work per step is unchanged (one
+//! linearization, one ZOH, one recursion, one move); it runs on two cores, and the step
+//! waits only for what the thread has not finished (`StepTiming::wait_us`).
+//!
+//! The thread has its own model instance ([`recede_robot::Dynamics::duplicate`]), ZOH
+//! workspace and linearization buffer, and runs the code of the sequential path on the same
+//! inputs: the stages are the same bits. Stage buffers travel between the thread and the
+//! tracker by swaps, so a step allocates nothing for them, and the step makes no system
+//! call: it hands buffers back without waking the thread (a wake-up costs several µs on a
+//! VM), and the idle thread looks for free buffers every [`POLL`] instead. With Pinocchio
+//! both threads take turns inside Python (the GIL); the recursion of the step does not
+//! need it.
+
+use crate::track::{fill_stage, StepTiming, TrackError};
+use nalgebra::DVector;
+use recede_mpc::Stage;
+use recede_robot::{ContinuousLinearization, Dynamics, NominalTrajectory};
+use std::collections::VecDeque;
+use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+use std::thread::JoinHandle;
+use std::time::Instant;
+
+/// Stages prepared ahead: enough to cover the thread's polling interval and wake-up jitter
+/// at the step rates of a back-to-back loop.
+pub const DEPTH: usize = 8;
+
+/// How often the idle thread looks for a free buffer.
+pub const POLL: std::time::Duration = std::time::Duration::from_micros(100);
+
+/// What the thread reads: the nodes and their torques and defects.
+pub(crate) struct StageSource {
+    pub(crate) nominal: NominalTrajectory,
+    pub(crate) tau_star: Vec<DVector<f64>>,
+    pub(crate) defects: Vec<DVector<f64>>,
+}
+
+/// One prepared stage.
+struct Prepared {
+    node: usize,
+    stage: Stage,
+    /// The thread's linearization and ZOH times for it.
+    timing: StepTiming,
+    result: Result<(), TrackError>,
+}
+
+struct Queue {
+    /// Prepared stages, in node order.
+    ready: VecDeque<Prepared>,
+    /// Buffers for the thread to fill.
+    free: Vec<Stage>,
+    /// The next node the thread prepares, and the end of the nominal's stages.
+    next_node: usize,
+    end_node: usize,
+    /// Set by the tracker on drop: the thread returns.
+    stop: bool,
+    /// Set by the thread when it returns (after a failed stage, on stop, or if it panicked).
+    finished: bool,
+}
+
+struct Shared {
+    queue: Mutex<Queue>,
+    /// Signalled when a stage is ready or the thread finished.
+    ready: Condvar,
+    /// Signalled when a buffer is free or on stop.
+    space: Condvar,
+}
+
+impl Shared {
+    /// The queue, also if a thread panicked while holding it (the queue is consistent
+    /// between statements, and a panic is reported as a finished thread).
+    fn lock(&self) -> MutexGuard<'_, Queue> {
+        self.queue.lock().unwrap_or_else(|e| e.into_inner())
+    }
+}
+
+/// Marks the thread finished however it returns, so that a waiting step never hangs.
+struct FinishOnDrop(Arc<Shared>);
+
+impl Drop for FinishOnDrop {
+    fn drop(&mut self) {
+        self.0.lock().finished = true;
+        self.0.ready.notify_all();
+    }
+}
+
+/// The prefetch thread and its queue; dropping it stops and joins the thread.
+pub(crate) struct Prefetcher {
+    shared: Arc<Shared>,
+    worker: Option<JoinHandle<()>>,
+}
+
+impl Prefetcher {
+    /// Starts the thread on `model` (an instance of its own), preparing stages
+    /// `first_node .. source.defects.len()` into buffers shaped like `template`.
+    pub(crate) fn spawn<D: Dynamics + Send + 'static>(
+        mut model: D,
+        source: StageSource,
+        first_node: usize,
+        template: &Stage,
+    ) -> Result<Self, TrackError> {
+        let nv = model.nv();
+        let shared = Arc::new(Shared {
+            queue: Mutex::new(Queue {
+                ready: VecDeque::with_capacity(DEPTH),
+                free: vec![template.clone(); DEPTH],
+                next_node: first_node,
+                end_node: source.defects.len(),
+                stop: false,
+                finished: false,
+            }),
+            ready: Condvar::new(),
+            space: Condvar::new(),
+        });
+        let thread_shared = Arc::clone(&shared);
+        let worker = std::thread::Builder::new()
+            .name("recede-prefetch".into())
+            .spawn(move || {
+                let shared = thread_shared;
+                let _finish = FinishOnDrop(Arc::clone(&shared));
+                let mut lin = ContinuousLinearization::zeros(nv);
+                let mut zoh = recede_zoh::Zoh::new(2 * nv, nv);
+                loop {
+                    let (node, mut stage) = {
+                        let mut q = shared.lock();
+                        loop {
+                            if q.stop {
+                                return;
+                            }
+                            if q.next_node >= q.end_node {
+                                // Nothing left to prepare: sleep until the tracker drops.
+                                q = shared.space.wait(q).unwrap_or_else(|e| e.into_inner());
+                                continue;
+                            }
+                            if let Some(buffer) = q.free.pop() {
+                                let node = q.next_node;
+                                q.next_node += 1;
+                                break (node, buffer);
+                            }
+                            q = shared
+                                .space
+                                .wait_timeout(q, POLL)
+                                .unwrap_or_else(|e| e.into_inner())
+                                .0;
+                        }
+                    };
+                    let mut timing = StepTiming::default();
+                    let result = fill_stage(
+                        &mut model,
+                        &mut lin,
+                        &mut zoh,
+                        &source.nominal,
+                        &source.tau_star,
+                        &source.defects,
+                        node,
+                        &mut stage,
+                        &mut timing,
+                    );
+                    let failed = result.is_err();
+                    shared.lock().ready.push_back(Prepared {
+                        node,
+                        stage,
+                        timing,
+                        result,
+                    });
+                    shared.ready.notify_one();
+                    if failed {
+                        // The tracker computes this stage and the later ones itself.
+                        return;
+                    }
+                }
+            })
+            .map_err(|e| TrackError::Setting {
+                what: "prefetch",
+                message: format!("cannot start the prefetch thread: {e}"),
+            })?;
+        Ok(Self {
+            shared,
+            worker: Some(worker),
+        })
+    }
+
+    /// Stage `node` into `stage` (its old buffer goes back to the thread), waiting for the
+    /// thread if it is not ready; the thread's times and the wait go into `timing`.
+    /// `None` when the thread cannot deliver `node` (it stopped, or `node` is not the next
+    /// one): the caller then prepares it itself. `Some(Err)`: the thread's linearization or
+    /// ZOH failed, with the error the sequential path would give.
+    pub(crate) fn take(
+        &self,
+        node: usize,
+        stage: &mut Stage,
+        timing: &mut StepTiming,
+    ) -> Option<Result<(), TrackError>> {
+        let start = Instant::now();
+        let mut q = self.shared.lock();
+        let mut prepared = loop {
+            match q.ready.front() {
+                Some(p) if p.node == node => break q.ready.pop_front()?,
+                Some(_) => return None,
+                None if q.finished => return None,
+                None => q = self.shared.ready.wait(q).unwrap_or_else(|e| e.into_inner()),
+            }
+        };
+        std::mem::swap(stage, &mut prepared.stage);
+        q.free.push(prepared.stage);
+        drop(q);
+        timing.linearize_us += prepared.timing.linearize_us;
+        timing.zoh_us += prepared.timing.zoh_us;
+        timing.wait_us += start.elapsed().as_secs_f64() * 1e6;
+        Some(prepared.result)
+    }
+}
+
+impl Drop for Prefetcher {
+    fn drop(&mut self) {
+        self.shared.lock().stop = true;
+        self.shared.space.notify_all();
+        if let Some(worker) = self.worker.take() {
+            // A panic in the thread was already reported as a finished thread.
+            let _ = worker.join();
+        }
+    }
+}
