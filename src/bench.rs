@@ -16,8 +16,9 @@ use std::process::{Command, Stdio};
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct BenchResult {
     pub solver: String,
-    /// The entering stages prepared on a second thread (`linearize_us` and `zoh_us` are
-    /// then that thread's, and `wait_us` what the step waited for it).
+    /// The entering stages prepared on a second thread (`wait_us`: what the step waited
+    /// for it; `prefetch_linearize_us`, `prefetch_zoh_us`: that thread's work per stage,
+    /// beside the step; `linearize_us`, `zoh_us` stay the step's own).
     pub prefetch: bool,
     pub horizon: usize,
     pub steps: usize,
@@ -27,6 +28,8 @@ pub struct BenchResult {
     pub build_us: f64,
     pub solve_us: f64,
     pub wait_us: f64,
+    pub prefetch_linearize_us: f64,
+    pub prefetch_zoh_us: f64,
     /// Max tracking error after the settling time (a correctness check of the run).
     pub max_tracking_error_rad: f64,
 }
@@ -103,6 +106,8 @@ pub fn bench_solver(
             build_us: part(|t| t.build_us),
             solve_us: part(|t| t.solve_us),
             wait_us: part(|t| t.wait_us),
+            prefetch_linearize_us: part(|t| t.prefetch_linearize_us),
+            prefetch_zoh_us: part(|t| t.prefetch_zoh_us),
             max_tracking_error_rad: summary.max_tracking_error_rad,
         },
         log.q,

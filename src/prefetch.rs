@@ -26,9 +26,11 @@ use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::Instant;
 
-/// Stages prepared ahead: enough to cover the thread's polling interval and wake-up jitter
-/// at the step rates of a back-to-back loop.
-pub const DEPTH: usize = 8;
+/// Stages prepared ahead. The thread needs the GIL for each Pinocchio call; a loop whose
+/// plant is also simulated through Python (`recede bench`) can hold it off for several
+/// steps, and a queue of this depth rides that out (8 ran dry once in ~1000 steps, with a
+/// 0.4 ms wait).
+pub const DEPTH: usize = 32;
 
 /// How often the idle thread looks for a free buffer.
 pub const POLL: std::time::Duration = std::time::Duration::from_micros(100);
@@ -186,7 +188,8 @@ impl Prefetcher {
     }
 
     /// Stage `node` into `stage` (its old buffer goes back to the thread), waiting for the
-    /// thread if it is not ready; the thread's times and the wait go into `timing`.
+    /// thread if it is not ready; the thread's times and the wait go into `timing`
+    /// (`prefetch_linearize_us`, `prefetch_zoh_us`, `wait_us`).
     /// `None` when the thread cannot deliver `node` (it stopped, or `node` is not the next
     /// one): the caller then prepares it itself. `Some(Err)`: the thread's linearization or
     /// ZOH failed, with the error the sequential path would give.
@@ -209,8 +212,8 @@ impl Prefetcher {
         std::mem::swap(stage, &mut prepared.stage);
         q.free.push(prepared.stage);
         drop(q);
-        timing.linearize_us += prepared.timing.linearize_us;
-        timing.zoh_us += prepared.timing.zoh_us;
+        timing.prefetch_linearize_us += prepared.timing.linearize_us;
+        timing.prefetch_zoh_us += prepared.timing.zoh_us;
         timing.wait_us += start.elapsed().as_secs_f64() * 1e6;
         Some(prepared.result)
     }

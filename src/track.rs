@@ -125,7 +125,8 @@ impl TrackWeights {
 /// Time spent in the parts of one controller step, in microseconds.
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
 pub struct StepTiming {
-    /// Linearization of the node entering the horizon and its discrete defect.
+    /// Linearization of the node entering the horizon (and of the measured first stage,
+    /// with [`Scenario::relinearize_first`]) on the step's thread.
     pub linearize_us: f64,
     /// Its zero-order hold.
     pub zoh_us: f64,
@@ -136,21 +137,18 @@ pub struct StepTiming {
     /// The first move `u_k` from the measured state (condensed: `U*`, then its first
     /// block; Riccati: `K_0 x + k_0`), or the constrained QP's solve.
     pub solve_us: f64,
-    /// With prefetch: how long the step waited for the prefetch thread's stage. The
-    /// linearization and ZOH times are then the thread's, run beside the step.
+    /// With prefetch: how long the step waited for the prefetch thread's stage.
     pub wait_us: f64,
+    /// With prefetch: the prefetch thread's linearization and ZOH of the stage this step
+    /// took, run beside the steps (not part of the step's time).
+    pub prefetch_linearize_us: f64,
+    pub prefetch_zoh_us: f64,
 }
 
 impl StepTiming {
-    /// The time on the step's own thread: every part, but without the linearization and
-    /// ZOH that a prefetch thread ran (`prefetched`).
-    pub fn total_us(&self, prefetched: bool) -> f64 {
-        let preparation = if prefetched {
-            self.wait_us
-        } else {
-            self.linearize_us + self.zoh_us
-        };
-        preparation + self.build_us + self.solve_us
+    /// The parts on the step's own thread.
+    pub fn total_us(&self) -> f64 {
+        self.linearize_us + self.zoh_us + self.build_us + self.solve_us + self.wait_us
     }
 }
 
@@ -1267,8 +1265,11 @@ pub struct TrackSummary {
     pub zoh_us: Percentiles,
     pub build_us: Percentiles,
     pub solve_us: Percentiles,
-    /// With prefetch: what the steps waited for the prefetch thread.
+    /// With prefetch: what the steps waited for the prefetch thread, and that thread's
+    /// linearization and ZOH per stage.
     pub wait_us: Percentiles,
+    pub prefetch_linearize_us: Percentiles,
+    pub prefetch_zoh_us: Percentiles,
     pub settings: Scenario,
 }
 
@@ -1550,6 +1551,8 @@ fn summarize(
         build_us: part(|t| t.build_us),
         solve_us: part(|t| t.solve_us),
         wait_us: part(|t| t.wait_us),
+        prefetch_linearize_us: part(|t| t.prefetch_linearize_us),
+        prefetch_zoh_us: part(|t| t.prefetch_zoh_us),
         settings: scenario.clone(),
     }
 }

@@ -45,9 +45,12 @@ fn default_panda_scenario_gives_the_same_trajectory_with_both_solvers() {
     let prefetched = run(Solver::Riccati, true);
     assert_eq!(prefetched.q, riccati.q);
     assert_eq!(prefetched.u, riccati.u);
+    // Every stage after the first window came from the thread: the step linearized nothing.
     assert!(prefetched.timing[1..]
         .iter()
-        .all(|t| t.linearize_us > 0.0 && t.zoh_us > 0.0));
+        .all(|t| t.prefetch_linearize_us > 0.0
+            && t.prefetch_zoh_us > 0.0
+            && t.linearize_us == 0.0));
 }
 
 #[test]

@@ -285,8 +285,12 @@ fn prefetch_gives_the_moves_of_the_sequential_tracker() {
             prefetched.control(k, &x, &[], &mut u_got).unwrap();
             assert_eq!(u_got, u_want, "{solver:?}, step {k}");
             if k > 0 {
+                // The entering stage came from the thread (step 21 takes two).
                 let t = prefetched.timing;
-                assert!(t.linearize_us > 0.0 && t.wait_us >= 0.0, "step {k}: {t:?}");
+                assert!(
+                    t.prefetch_linearize_us > 0.0 && t.linearize_us == 0.0,
+                    "step {k}: {t:?}"
+                );
             }
             plant.apply(&u_want).unwrap();
         }

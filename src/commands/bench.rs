@@ -256,9 +256,13 @@ pub fn run(args: BenchArgs) -> Result<()> {
             "-"
         );
     }
-    if results.iter().any(|r| r.prefetch) {
+    for r in results.iter().filter(|r| r.prefetch) {
         println!(
-            "with prefetch, linearize and ZOH run on a second thread beside the step; wait: what the step waited for it"
+            "{} N = {}: the prefetch thread's linearize {:.1} µs and ZOH {:.1} µs per stage ran beside the step; wait: what the step waited for it",
+            run_label(&r.solver, true),
+            r.horizon,
+            r.prefetch_linearize_us,
+            r.prefetch_zoh_us
         );
     }
     for p in &peers {

@@ -384,8 +384,12 @@ fn print_report(s: &TrackSummary, out: Option<&Path>) {
     }
     let preparation = if s.settings.prefetch {
         format!(
-            "linearize {:.0} and ZOH {:.0} on the prefetch thread, wait {:.0}",
-            s.linearize_us.median, s.zoh_us.median, s.wait_us.median
+            "linearize {:.0}, ZOH {:.0}, wait {:.0} for the prefetch thread (its linearize {:.0}, ZOH {:.0})",
+            s.linearize_us.median,
+            s.zoh_us.median,
+            s.wait_us.median,
+            s.prefetch_linearize_us.median,
+            s.prefetch_zoh_us.median
         )
     } else {
         format!(
