@@ -17,6 +17,7 @@
 //! | [`setup`] | registry name or URDF path → urdf-rs model + Pinocchio model, checked to agree |
 //! | [`track`] | LTV MPC tracking in deviation form around a nominal, the plant, logs and summary (`recede track`) |
 //! | [`limits`] | URDF limits as QP constraints, fallbacks (`--constraints urdf`) |
+//! | [`prefetch`] | the entering stages prepared on a second thread (`--prefetch`) |
 //! | [`bench`](mod@bench) | closed-loop timing and the Python peer baseline (`recede bench`) |
 //! | [`plot`] | PNG plots |
 pub use nalgebra;

@@ -22,7 +22,9 @@
 //! limits as a QP ([`ConstraintMode::Urdf`], see [`crate::limits`]); the first stage modelled
 //! from the measured state, `(A, B)` at `(x_k, τ*_k + δu_{k−1})` and
 //! `d = Φ_Ts(x_k, τ*_k + δu_{k−1}) ⊖ x*_{k+1} − A δx_k − B δu_{k−1}`, exact however far the
-//! robot is from the nominal ([`Scenario::relinearize_first`]).
+//! robot is from the nominal ([`Scenario::relinearize_first`]); the entering stages
+//! prepared ahead on a second thread, with the same bits ([`LtvTracker::with_prefetch`],
+//! [`crate::prefetch`]).
 //!
 //! | symbol | meaning |
 //! |---|---|

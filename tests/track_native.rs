@@ -345,3 +345,38 @@ fn a_failed_prefetch_stage_fails_its_step_and_the_tracker_carries_on() {
     // The thread stopped at its failure.
     assert_eq!(worker_calls.load(Ordering::SeqCst), 4);
 }
+
+/// A backend without a second instance cannot prefetch: the run says so before it starts.
+#[test]
+fn prefetch_needs_a_backend_that_can_duplicate() {
+    use recede::setup::{load, RobotSpec};
+    use recede::track::{reference_nominal, run_tracking, ConstraintMode};
+    let robot = load(&RobotSpec::Named("planar_2link".into()), &[]).unwrap();
+    let arm = recede::robot::PlanarTwoLink::default();
+    let mut model = FailsOnce {
+        arm,
+        calls: std::sync::Arc::new(std::sync::atomic::AtomicU32::new(0)),
+        fail_at: 0,
+    };
+    let mut scenario = Scenario::for_robot(&robot.model);
+    scenario.constraints = ConstraintMode::None;
+    scenario.duration = 0.2;
+    scenario.prefetch = true;
+    let nominal = reference_nominal(&robot.model, &mut model, &robot.home, &scenario).unwrap();
+    let err = run_tracking(
+        &robot.model,
+        "planar_2link",
+        model,
+        arm,
+        nominal,
+        &scenario,
+        |_| {},
+    )
+    .err()
+    .expect("no second instance");
+    let message = err.to_string();
+    assert!(
+        message.contains("prefetch") && message.contains("second instance"),
+        "{message}"
+    );
+}

@@ -73,6 +73,13 @@
 //! the model keeps, and reads Pinocchio's results (C-contiguous views into `data`) in place
 //! into the caller's `Ac`, `Bc`, `f`, so no input array and no Rust matrix is allocated.
 //!
+//! # Threads
+//!
+//! A model is `Send`. [`PinocchioModel::duplicate`] gives a second instance with the same
+//! `pin.Model` and a `pin.Data` of its own (same bits) for another thread, as the tracker's
+//! prefetch thread uses it. Every call holds the GIL, so two threads take turns inside
+//! Pinocchio; Rust work between the calls runs in parallel.
+//!
 //! # Python environment
 //!
 //! The interpreter is embedded once per process and never finalized; the first bridge call
