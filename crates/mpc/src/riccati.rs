@@ -38,7 +38,10 @@
 //! stage), copies only the stage that enters and gives the factors of `update` on the
 //! shifted window, bit for bit. `S_i⁻¹` is formed once per stage from the Cholesky factor
 //! (nu³ work): every later use (`K_i`, each `k_i`) is then a product instead of two chains
-//! of dependent substitutions per column, which at nu ≈ 7 are latency-bound. `P_i` keeps its lower triangle
+//! of dependent substitutions per column, which at nu ≈ 7 are latency-bound. For nu ≤ 8
+//! the Cholesky factor, `L⁻¹` and `−S⁻¹` run on arrays of constant size (unrolled, a
+//! fraction of the instructions of the general loops): the shift + first move at N = 20
+//! went from 22.4–22.6 to 20.3 µs (minimum of 100 000 steps, alternating runs). `P_i` keeps its lower triangle
 //! (it is symmetric up to roundoff). Each solve runs the vector recursion for the reference
 //! (`p_i`, `k_i`, O(N nx²)) and the forward pass (O(N nx²)); a solve without reference
 //! reuses the `r = 0` feedforward of the update. Neither allocates. The first move alone
@@ -581,11 +584,106 @@ fn negated_inverse(
     l_inv_t: &mut DMatrix<f64>,
     s_inv_neg: &mut DMatrix<f64>,
 ) -> Result<(), ()> {
+    macro_rules! fixed {
+        ($($n:literal)*) => {
+            match s.nrows() {
+                $($n => return negated_inverse_fixed::<$n>(s.as_mut_slice(), s_inv_neg.as_mut_slice()),)*
+                _ => {}
+            }
+        };
+    }
+    fixed!(1 2 3 4 5 6 7 8);
+    negated_inverse_general(s, l_inv_t, s_inv_neg)
+}
+
+/// [`negated_inverse`] for any size.
+fn negated_inverse_general(
+    s: &mut DMatrix<f64>,
+    l_inv_t: &mut DMatrix<f64>,
+    s_inv_neg: &mut DMatrix<f64>,
+) -> Result<(), ()> {
     dense::cholesky_in_place(s).map_err(|_| ())?;
     dense::lower_inverse_transposed(s, l_inv_t);
     // −X Xᵀ with X = L⁻ᵀ: symmetric by construction (the same products for (i, j), (j, i)).
     let x_inv = View::mat(l_inv_t);
     dense::gemm(-1.0, x_inv, x_inv.t(), 0.0, ViewMut::mat(s_inv_neg));
+    Ok(())
+}
+
+/// [`negated_inverse`] for `N × N` (the inputs of an arm, N ≤ 8): the same algorithm on
+/// arrays of constant size, so that every loop unrolls into straight-line code (at these
+/// sizes the loop and bounds overhead of the general code is most of its instructions).
+/// `s` keeps `L` in its lower triangle; `s_inv_neg` gets `−L⁻ᵀL⁻¹` (exactly symmetric).
+fn negated_inverse_fixed<const N: usize>(s: &mut [f64], s_inv_neg: &mut [f64]) -> Result<(), ()> {
+    // Columns as arrays: s[c][i] = S[i, c].
+    fn as_columns<const N: usize>(m: &mut [f64]) -> Option<&mut [[f64; N]; N]> {
+        let (columns, rest) = m.as_chunks_mut::<N>();
+        if rest.is_empty() {
+            columns.try_into().ok()
+        } else {
+            None
+        }
+    }
+    let (Some(s), Some(s_inv_neg)) = (as_columns::<N>(s), as_columns::<N>(s_inv_neg)) else {
+        return Err(());
+    };
+    // l[c][i] = L[i, c], as the general code's column axpys.
+    let mut l = [[0.0; N]; N];
+    for c in 0..N {
+        for i in c..N {
+            l[c][i] = s[c][i];
+        }
+    }
+    for c in 0..N {
+        for p in 0..c {
+            let f = -l[p][c];
+            for i in c..N {
+                l[c][i] += f * l[p][i];
+            }
+        }
+        let d = l[c][c];
+        // `!(d > 0)` also rejects NaN.
+        if !(d > 0.0 && d.is_finite()) {
+            return Err(());
+        }
+        let root = d.sqrt();
+        l[c][c] = root;
+        let inv = 1.0 / root;
+        for i in c + 1..N {
+            l[c][i] *= inv;
+        }
+    }
+    for c in 0..N {
+        for i in c..N {
+            s[c][i] = l[c][i];
+        }
+    }
+    // y[j][i] = (L⁻¹)[i, j], column j by forward substitution (diagonal first: the
+    // divisions are independent, the substitutions then chain multiplications only).
+    let mut y = [[0.0; N]; N];
+    for j in 0..N {
+        y[j][j] = 1.0 / l[j][j];
+    }
+    for j in 0..N {
+        for i in j + 1..N {
+            let mut acc = 0.0;
+            for p in j..i {
+                acc += l[p][i] * y[j][p];
+            }
+            y[j][i] = -acc * y[i][i];
+        }
+    }
+    // S⁻¹[i, j] = Σ_k (L⁻¹)[k, i] (L⁻¹)[k, j] over k ≥ max(i, j); the lower triangle, mirrored.
+    for j in 0..N {
+        for i in j..N {
+            let mut acc = 0.0;
+            for k in i..N {
+                acc += y[i][k] * y[j][k];
+            }
+            s_inv_neg[j][i] = -acc;
+            s_inv_neg[i][j] = -acc;
+        }
+    }
     Ok(())
 }
 
@@ -658,6 +756,47 @@ mod tests {
             .feedforward()
             .iter()
             .all(|k| k.iter().all(|v| *v == 0.0)));
+    }
+
+    /// The unrolled `−S⁻¹` of the input sizes of arms against the general code: the same
+    /// Cholesky factor bit for bit (same operations in the same order), `−S⁻¹` to roundoff
+    /// (the products sum in another order), exactly symmetric, and the same refusals.
+    #[test]
+    fn fixed_size_inverse_matches_the_general_one() {
+        for n in 1..=8 {
+            let x = DMatrix::from_fn(n, n, |i, j| ((3 * i + 5 * j + n) as f64).sin());
+            let spd = &x * x.transpose() + DMatrix::identity(n, n) * 0.05;
+            let (mut s_general, mut s_fixed) = (spd.clone(), spd.clone());
+            let mut l_inv_t = DMatrix::zeros(n, n);
+            let (mut inv_general, mut inv_fixed) = (DMatrix::zeros(n, n), DMatrix::zeros(n, n));
+            negated_inverse_general(&mut s_general, &mut l_inv_t, &mut inv_general).unwrap();
+            negated_inverse(&mut s_fixed, &mut l_inv_t, &mut inv_fixed).unwrap();
+            assert_eq!(
+                s_fixed.lower_triangle(),
+                s_general.lower_triangle(),
+                "n = {n}"
+            );
+            assert_eq!(inv_fixed, inv_fixed.transpose(), "n = {n}");
+            // cond(S) ≤ ~1e3 here: a few hundred ulps of |S⁻¹|.
+            let scale = inv_general.amax();
+            assert!(
+                (&inv_fixed - &inv_general).amax() < 1e-13 * scale,
+                "n = {n}"
+            );
+            assert!(
+                (&spd * &inv_fixed + DMatrix::identity(n, n)).amax() < 1e-11,
+                "n = {n}"
+            );
+
+            let mut indefinite = spd.clone();
+            indefinite[(n - 1, n - 1)] = -1.0;
+            let mut general = indefinite.clone();
+            assert!(negated_inverse_general(&mut general, &mut l_inv_t, &mut inv_general).is_err());
+            assert!(negated_inverse(&mut indefinite, &mut l_inv_t, &mut inv_fixed).is_err());
+            let mut nan = spd.clone();
+            nan[(0, 0)] = f64::NAN;
+            assert!(negated_inverse(&mut nan, &mut l_inv_t, &mut inv_fixed).is_err());
+        }
     }
 
     #[test]
