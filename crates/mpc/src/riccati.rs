@@ -614,6 +614,8 @@ fn negated_inverse_general(
 /// arrays of constant size, so that every loop unrolls into straight-line code (at these
 /// sizes the loop and bounds overhead of the general code is most of its instructions).
 /// `s` keeps `L` in its lower triangle; `s_inv_neg` gets `−L⁻ᵀL⁻¹` (exactly symmetric).
+// Index loops: the entries of two columns meet in each update, as in the formulas.
+#[allow(clippy::needless_range_loop)]
 fn negated_inverse_fixed<const N: usize>(s: &mut [f64], s_inv_neg: &mut [f64]) -> Result<(), ()> {
     // Columns as arrays: s[c][i] = S[i, c].
     fn as_columns<const N: usize>(m: &mut [f64]) -> Option<&mut [[f64; N]; N]> {
