@@ -372,8 +372,7 @@ fn prefetch_needs_a_backend_that_can_duplicate() {
         &scenario,
         |_| {},
     )
-    .err()
-    .expect("no second instance");
+    .expect_err("no second instance");
     let message = err.to_string();
     assert!(
         message.contains("prefetch") && message.contains("second instance"),
