@@ -41,8 +41,9 @@
 //! of dependent substitutions per column, which at nu ≈ 7 are latency-bound. For nu ≤ 8
 //! the Cholesky factor, `L⁻¹` and `−S⁻¹` run on arrays of constant size (unrolled, a
 //! fraction of the instructions of the general loops): the shift + first move at N = 20
-//! went from 22.4–22.6 to 20.3 µs (minimum of 100 000 steps, alternating runs). `P_i` keeps its lower triangle
-//! (it is symmetric up to roundoff). Each solve runs the vector recursion for the reference
+//! went from 22.4–22.6 to 20.3 µs (minimum of 100 000 steps, alternating runs); with
+//! `A_iᵀ` and `B_iᵀ` kept apart and `K_i` transposed into `K_iᵀ` it took 24.5 µs. `P_i`
+//! keeps its lower triangle (it is symmetric up to roundoff). Each solve runs the vector recursion for the reference
 //! (`p_i`, `k_i`, O(N nx²)) and the forward pass (O(N nx²)); a solve without reference
 //! reuses the `r = 0` feedforward of the update. Neither allocates. The first move alone
 //! ([`RiccatiMpc::first_move_into`], what a receding-horizon loop applies) skips the forward
@@ -50,22 +51,21 @@
 //!
 //! Measured on this machine (shared 2-core AMD EPYC VM, x86-64 baseline build with
 //! run-time AVX2/FMA dispatch; `cargo bench -p recede-mpc --bench mpc -- --warm-up-time 1
-//! --measurement-time 3`, 2026-12-13 21:28 UTC), one `update` (or `shift`) + `solve_into`
+//! --measurement-time 3`, 2026-12-13 23:05 UTC), one `update` (or `shift`) + `solve_into`
 //! (with a reference) at nx = 14, nu = 7, criterion's estimate:
 //!
 //! | N   | Riccati `update` | Riccati `shift` | condensed `update_ltv` |
 //! |-----|------------------|-----------------|------------------------|
-//! | 10  | 18.4 µs          | 15.2 µs         | 31.3 µs                |
-//! | 20  | 35.1 µs          | 30.3 µs         | 104 µs                 |
-//! | 50  | 90.3 µs          | 75.9 µs         | 825 µs                 |
-//! | 100 | 201 µs           | 164 µs          | 6.43 ms                |
+//! | 10  | 17.8 µs          | 14.1 µs         | 30.7 µs                |
+//! | 20  | 37.6 µs          | 27.5 µs         | 107 µs                 |
+//! | 50  | 85.7 µs          | 70.6 µs         | 862 µs                 |
+//! | 100 | 195 µs           | 139 µs          | 7.71 ms                |
 //!
-//! Close to linear in N: from one row to the next, 1.5–1.8 µs per added stage for `shift` +
-//! `solve_into` and 1.7–2.2 µs for `update` + `solve_into` (the increment grows a little
-//! with N); 1.22 µs per stage for the update alone inside the closed loop of
-//! `recede bench`. A `shift` + `first_move_into` at N = 20
-//! (the tracker's step) takes 23.0 µs, against 24.5 µs with `A_iᵀ` and `B_iᵀ` kept apart and
-//! `K_i` transposed into `K_iᵀ` (minimum of 100 000 steps, alternating runs).
+//! Linear in N: from one row to the next, 1.3–1.4 µs per added stage for `shift` +
+//! `solve_into` and 1.6–2.2 µs for `update` + `solve_into` (which also copies every
+//! stage); 1.10 µs per stage for the shift alone inside the closed loop of `recede bench`.
+//! A `shift` + `first_move_into` at N = 20 (the tracker's step) takes 20.3 µs (minimum of
+//! 100 000 steps).
 
 use nalgebra::{DMatrix, DVector};
 
