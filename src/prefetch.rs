@@ -23,7 +23,6 @@ use recede_mpc::Stage;
 use recede_robot::{ContinuousLinearization, Dynamics, NominalTrajectory};
 use std::collections::VecDeque;
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
-use std::thread::JoinHandle;
 use std::time::Instant;
 
 /// Stages prepared ahead. The thread needs the GIL for each Pinocchio call; a loop whose
@@ -91,10 +90,9 @@ impl Drop for FinishOnDrop {
     }
 }
 
-/// The prefetch thread and its queue; dropping it stops and joins the thread.
+/// The prefetch thread and its queue; dropping it stops the thread.
 pub(crate) struct Prefetcher {
     shared: Arc<Shared>,
-    worker: Option<JoinHandle<()>>,
 }
 
 impl Prefetcher {
@@ -120,7 +118,7 @@ impl Prefetcher {
             space: Condvar::new(),
         });
         let thread_shared = Arc::clone(&shared);
-        let worker = std::thread::Builder::new()
+        std::thread::Builder::new()
             .name("recede-prefetch".into())
             .spawn(move || {
                 let shared = thread_shared;
@@ -181,10 +179,7 @@ impl Prefetcher {
                 what: "prefetch",
                 message: format!("cannot start the prefetch thread: {e}"),
             })?;
-        Ok(Self {
-            shared,
-            worker: Some(worker),
-        })
+        Ok(Self { shared })
     }
 
     /// Stage `node` into `stage` (its old buffer goes back to the thread), waiting for the
@@ -211,7 +206,13 @@ impl Prefetcher {
         };
         std::mem::swap(stage, &mut prepared.stage);
         q.free.push(prepared.stage);
+        // Normally the thread finds the buffer on its next look; a queue running dry (a
+        // loop faster than the thread's polling) wakes it now, at the cost of a system call.
+        let running_dry = q.ready.len() < DEPTH / 4;
         drop(q);
+        if running_dry {
+            self.shared.space.notify_one();
+        }
         timing.prefetch_linearize_us += prepared.timing.linearize_us;
         timing.prefetch_zoh_us += prepared.timing.zoh_us;
         timing.wait_us += start.elapsed().as_secs_f64() * 1e6;
@@ -220,12 +221,11 @@ impl Prefetcher {
 }
 
 impl Drop for Prefetcher {
+    /// Tells the thread to stop, without joining it: it returns after the stage it may be
+    /// computing. Joining could deadlock a caller that drops the tracker while it holds the
+    /// GIL, which that stage may be waiting for.
     fn drop(&mut self) {
         self.shared.lock().stop = true;
         self.shared.space.notify_all();
-        if let Some(worker) = self.worker.take() {
-            // A panic in the thread was already reported as a finished thread.
-            let _ = worker.join();
-        }
     }
 }

@@ -379,3 +379,36 @@ fn prefetch_needs_a_backend_that_can_duplicate() {
         "{message}"
     );
 }
+
+/// Dropping a tracker ends its prefetch thread (without joining it): the thread returns
+/// and drops its model, also when it was waiting with a full queue.
+#[test]
+fn dropping_the_tracker_ends_the_prefetch_thread() {
+    use std::sync::atomic::AtomicU32;
+    use std::sync::Arc;
+    let (arm, nominal, scenario, _) = planar_tracking_setup(Solver::Riccati);
+    let worker = FailsOnce {
+        arm,
+        calls: Arc::new(AtomicU32::new(0)),
+        fail_at: 0,
+    };
+    let calls = Arc::clone(&worker.calls);
+    let own = FailsOnce {
+        arm,
+        calls: Arc::new(AtomicU32::new(0)),
+        fail_at: 0,
+    };
+    let tracker = LtvTracker::new(own, nominal, &scenario)
+        .unwrap()
+        .with_prefetch(worker)
+        .unwrap();
+    // The thread holds the other reference, through its model.
+    assert_eq!(Arc::strong_count(&calls), 2);
+    std::thread::sleep(std::time::Duration::from_millis(20));
+    drop(tracker);
+    let start = std::time::Instant::now();
+    while Arc::strong_count(&calls) > 1 {
+        assert!(start.elapsed().as_secs() < 5, "the thread is still running");
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
+}
