@@ -139,7 +139,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
             if let Some((_, _, q_alone)) = alone {
                 if q != q_alone {
                     anyhow::bail!(
-                        "{} N = {horizon}: the run with prefetch left the trajectory without it",
+                        "{} N = {horizon}: the runs with and without prefetch gave different trajectories",
                         solver.name()
                     );
                 }
