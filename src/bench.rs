@@ -90,6 +90,13 @@ pub fn bench_solver(
         &scenario,
         |_| {},
     )?;
+    if let Some(why) = &summary.prefetch_stopped {
+        // The row would time the sequential path under the prefetch label.
+        return Err(BenchError::Track(TrackError::Setting {
+            what: "prefetch",
+            message: format!("the prefetch thread stopped during the run: {why}"),
+        }));
+    }
     // Step 0 builds the first window; the steady state is what a loop sees.
     let part = |f: fn(&crate::track::StepTiming) -> f64| {
         Percentiles::of(steady(&log.timing.iter().map(f).collect::<Vec<_>>())).median

@@ -2,8 +2,8 @@
 //! of their own (the tracker's prefetch, `recede track --prefetch`).
 //!
 //! The nominal, `τ*` and the defects are known before the run, so stage `j` (node `j`'s
-//! linearization and its ZOH) does not depend on any measurement: the thread prepares the
-//! next [`DEPTH`] stages while the control step runs the recursion, and a step takes the
+//! linearization and its ZOH) does not depend on any measurement: the thread prepares up to
+//! [`DEPTH`] stages ahead while the control steps run the recursion, and a step takes the
 //! stage that enters its window from the queue. The work per step is unchanged (one
 //! linearization, one ZOH, one recursion, one move); it runs on two cores, and the step
 //! waits only for what the thread has not finished (`StepTiming::wait_us`).
@@ -11,11 +11,19 @@
 //! The thread has its own model instance ([`recede_robot::Dynamics::duplicate`]), ZOH
 //! workspace and linearization buffer, and runs the code of the sequential path on the same
 //! inputs: the stages are the same bits. Stage buffers travel between the thread and the
-//! tracker by swaps, so a step allocates nothing for them, and the step makes no system
-//! call: it hands buffers back without waking the thread (a wake-up costs several µs on a
-//! VM), and the idle thread looks for free buffers every [`POLL`] instead. With Pinocchio
-//! both threads take turns inside Python (the GIL); the recursion of the step does not
-//! need it.
+//! tracker by swaps, so a step allocates nothing for them, and in the steady state the step
+//! makes no system call: it hands buffers back without waking the thread (a wake-up costs
+//! several µs on a VM). The thread, when its queue is full, looks for free buffers every
+//! [`POLL`] (10 000 short wake-ups a second while the tracker lives); a step wakes it only
+//! when it sleeps and the queue runs low. With Pinocchio both threads take turns inside
+//! Python (the GIL); the recursion of the step does not need it.
+//!
+//! Whenever the thread cannot deliver a stage (its linearization or ZOH failed, it stopped,
+//! or a step waited [`TAKE_TIMEOUT`] for it, as when the step's caller holds the GIL the
+//! thread needs), the tracker prepares that stage and all later ones itself, with the same
+//! result, and records why ([`crate::track::LtvTracker::prefetch_stopped`]). Dropping the
+//! tracker tells the thread to stop without joining it: it returns after the stage it may
+//! be computing.
 
 use crate::track::{fill_stage, StepTiming, TrackError};
 use nalgebra::DVector;
@@ -23,6 +31,7 @@ use recede_mpc::Stage;
 use recede_robot::{ContinuousLinearization, Dynamics, NominalTrajectory};
 use std::collections::VecDeque;
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+use std::time::Duration;
 use std::time::Instant;
 
 /// Stages prepared ahead. The thread needs the GIL for each Pinocchio call; a loop whose
@@ -32,7 +41,10 @@ use std::time::Instant;
 pub const DEPTH: usize = 32;
 
 /// How often the idle thread looks for a free buffer.
-pub const POLL: std::time::Duration = std::time::Duration::from_micros(100);
+pub const POLL: Duration = Duration::from_micros(100);
+
+/// The longest a step waits for the thread before it prepares the stage itself.
+pub const TAKE_TIMEOUT: Duration = Duration::from_millis(10);
 
 /// What the thread reads: the nodes and their torques and defects.
 pub(crate) struct StageSource {
@@ -62,6 +74,8 @@ struct Queue {
     stop: bool,
     /// Set by the thread when it returns (after a failed stage, on stop, or if it panicked).
     finished: bool,
+    /// The thread sleeps until its next look (its queue is full).
+    idle: bool,
 }
 
 struct Shared {
@@ -98,8 +112,8 @@ pub(crate) struct Prefetcher {
 impl Prefetcher {
     /// Starts the thread on `model` (an instance of its own), preparing stages
     /// `first_node .. source.defects.len()` into buffers shaped like `template`.
-    pub(crate) fn spawn<D: Dynamics + Send + 'static>(
-        mut model: D,
+    pub(crate) fn spawn(
+        mut model: Box<dyn Dynamics + Send>,
         source: StageSource,
         first_node: usize,
         template: &Stage,
@@ -113,6 +127,7 @@ impl Prefetcher {
                 end_node: source.defects.len(),
                 stop: false,
                 finished: false,
+                idle: false,
             }),
             ready: Condvar::new(),
             space: Condvar::new(),
@@ -142,16 +157,18 @@ impl Prefetcher {
                                 q.next_node += 1;
                                 break (node, buffer);
                             }
+                            q.idle = true;
                             q = shared
                                 .space
                                 .wait_timeout(q, POLL)
                                 .unwrap_or_else(|e| e.into_inner())
                                 .0;
+                            q.idle = false;
                         }
                     };
                     let mut timing = StepTiming::default();
                     let result = fill_stage(
-                        &mut model,
+                        &mut *model,
                         &mut lin,
                         &mut zoh,
                         &source.nominal,
@@ -185,39 +202,67 @@ impl Prefetcher {
     /// Stage `node` into `stage` (its old buffer goes back to the thread), waiting for the
     /// thread if it is not ready; the thread's times and the wait go into `timing`
     /// (`prefetch_linearize_us`, `prefetch_zoh_us`, `wait_us`).
-    /// `None` when the thread cannot deliver `node` (it stopped, or `node` is not the next
-    /// one): the caller then prepares it itself. `Some(Err)`: the thread's linearization or
-    /// ZOH failed, with the error the sequential path would give.
-    pub(crate) fn take(
+    pub(crate) fn take(&self, node: usize, stage: &mut Stage, timing: &mut StepTiming) -> Take {
+        let start = Instant::now();
+        let taken = self.take_inner(node, stage, timing, start);
+        timing.wait_us += start.elapsed().as_secs_f64() * 1e6;
+        taken
+    }
+
+    fn take_inner(
         &self,
         node: usize,
         stage: &mut Stage,
         timing: &mut StepTiming,
-    ) -> Option<Result<(), TrackError>> {
-        let start = Instant::now();
+        start: Instant,
+    ) -> Take {
         let mut q = self.shared.lock();
         let mut prepared = loop {
             match q.ready.front() {
-                Some(p) if p.node == node => break q.ready.pop_front()?,
-                Some(_) => return None,
-                None if q.finished => return None,
-                None => q = self.shared.ready.wait(q).unwrap_or_else(|e| e.into_inner()),
+                Some(p) if p.node == node => match q.ready.pop_front() {
+                    Some(p) => break p,
+                    None => return Take::Unavailable("the prefetch queue lost a stage"),
+                },
+                Some(_) => return Take::Unavailable("the prefetch thread is not at this node"),
+                None if q.finished => return Take::Unavailable("the prefetch thread stopped"),
+                None => {
+                    let Some(left) = TAKE_TIMEOUT.checked_sub(start.elapsed()) else {
+                        return Take::Unavailable(
+                            "the prefetch thread did not deliver within 10 ms \
+                             (does the step's caller hold the GIL?)",
+                        );
+                    };
+                    q = self
+                        .shared
+                        .ready
+                        .wait_timeout(q, left)
+                        .unwrap_or_else(|e| e.into_inner())
+                        .0;
+                }
             }
         };
         std::mem::swap(stage, &mut prepared.stage);
         q.free.push(prepared.stage);
-        // Normally the thread finds the buffer on its next look; a queue running dry (a
-        // loop faster than the thread's polling) wakes it now, at the cost of a system call.
-        let running_dry = q.ready.len() < DEPTH / 4;
+        // A queue running low while the thread sleeps (a loop faster than its polling)
+        // wakes it now, at the cost of a system call; otherwise it finds the buffer itself.
+        let wake = q.idle && q.ready.len() < DEPTH / 4;
         drop(q);
-        if running_dry {
+        if wake {
             self.shared.space.notify_one();
         }
         timing.prefetch_linearize_us += prepared.timing.linearize_us;
         timing.prefetch_zoh_us += prepared.timing.zoh_us;
-        timing.wait_us += start.elapsed().as_secs_f64() * 1e6;
-        Some(prepared.result)
+        Take::Ready(prepared.result)
     }
+}
+
+/// What [`Prefetcher::take`] gives.
+pub(crate) enum Take {
+    /// The thread's stage, or the error of its linearization or ZOH (the sequential path
+    /// would give the same).
+    Ready(Result<(), TrackError>),
+    /// The thread cannot deliver the stage, and why: the caller prepares it itself.
+    Unavailable(&'static str),
 }
 
 impl Drop for Prefetcher {

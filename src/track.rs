@@ -23,8 +23,8 @@
 //! from the measured state, `(A, B)` at `(x_k, τ*_k + δu_{k−1})` and
 //! `d = Φ_Ts(x_k, τ*_k + δu_{k−1}) ⊖ x*_{k+1} − A δx_k − B δu_{k−1}`, exact however far the
 //! robot is from the nominal ([`Scenario::relinearize_first`]); the entering stages
-//! prepared ahead on a second thread, with the same bits ([`LtvTracker::with_prefetch`],
-//! [`crate::prefetch`]).
+//! prepared ahead on a second thread, with the same bits (
+//! [`LtvTracker::enable_prefetch`], [`crate::prefetch`]).
 //!
 //! | symbol | meaning |
 //! |---|---|
@@ -45,7 +45,7 @@ pub use crate::lesson::Terminal;
 pub use crate::limits::ConstraintMode;
 pub use crate::limits::JointBounds;
 use crate::limits::{outcome_name, status_name, ConstrainedStep, StepReport};
-use crate::prefetch::{Prefetcher, StageSource};
+use crate::prefetch::{Prefetcher, StageSource, Take};
 use recede_mpc::{QpFormulation, QpSettings};
 
 /// Per-joint weights of the tracking cost.
@@ -139,11 +139,12 @@ pub struct StepTiming {
     /// The first move `u_k` from the measured state (condensed: `U*`, then its first
     /// block; Riccati: `K_0 x + k_0`), or the constrained QP's solve.
     pub solve_us: f64,
-    /// With prefetch: how long the step waited for the prefetch thread's stage.
+    /// With prefetch: how long the step waited for the prefetch thread.
     pub wait_us: f64,
-    /// With prefetch: the prefetch thread's linearization and ZOH of the stage this step
-    /// took, run beside the steps (not part of the step's time).
+    /// With prefetch: the prefetch thread's linearization of the stages this step took (one
+    /// in the steady state), run beside the steps (not part of the step's time).
     pub prefetch_linearize_us: f64,
+    /// With prefetch: the prefetch thread's ZOH of those stages.
     pub prefetch_zoh_us: f64,
 }
 
@@ -309,8 +310,10 @@ pub struct LtvTracker<D: Dynamics> {
     /// What the constrained step did last (None when unconstrained).
     pub report: Option<StepReport>,
     weights: Weights,
-    /// The thread that prepares the entering stages ahead ([`LtvTracker::with_prefetch`]).
+    /// The thread that prepares the entering stages ahead ([`LtvTracker::enable_prefetch`]).
     prefetch: Option<Prefetcher>,
+    /// Why the prefetch thread stopped delivering, if it did.
+    prefetch_stopped: Option<String>,
 }
 
 impl<D: Dynamics> LtvTracker<D> {
@@ -414,6 +417,7 @@ impl<D: Dynamics> LtvTracker<D> {
             report: None,
             weights,
             prefetch: None,
+            prefetch_stopped: None,
         })
     }
 
@@ -474,10 +478,16 @@ impl<D: Dynamics> LtvTracker<D> {
         Ok(stage)
     }
 
-    /// Whether a prefetch thread prepares the entering stages ([`Self::with_prefetch`]; false
-    /// again after a stage of the thread failed).
+    /// Whether a prefetch thread prepares the entering stages ([`Self::enable_prefetch`];
+    /// false again once it could not deliver one, see [`Self::prefetch_stopped`]).
     pub fn prefetching(&self) -> bool {
         self.prefetch.is_some()
+    }
+
+    /// Why the prefetch thread stopped delivering stages (the tracker then prepares them
+    /// itself, with the same result), or `None`.
+    pub fn prefetch_stopped(&self) -> Option<&str> {
+        self.prefetch_stopped.as_deref()
     }
 
     /// Number of control steps the nominal supports (`len − N`).
@@ -517,16 +527,24 @@ impl<D: Dynamics> LtvTracker<D> {
             let j = self.next_node + 1;
             // Into the spare buffers first: a failed linearization or ZOH leaves the window
             // as it was, so that a retry of the step starts from it.
-            let prefetched = self
+            let taken = self
                 .prefetch
                 .as_ref()
-                .and_then(|p| p.take(j, &mut self.spare_stage, &mut self.timing));
-            let filled = match prefetched {
-                Some(result) => result,
-                None => {
-                    // The thread cannot deliver `j` (or there is none): from here on the
-                    // stages are prepared here.
-                    self.prefetch = None;
+                .map(|p| p.take(j, &mut self.spare_stage, &mut self.timing));
+            let stopped = match taken {
+                Some(Take::Ready(Ok(()))) => None,
+                Some(Take::Ready(Err(e))) => Some(format!("stage {j} failed on the thread: {e}")),
+                Some(Take::Unavailable(why)) => Some(format!("stage {j}: {why}")),
+                None => Some(String::new()),
+            };
+            let filled = match stopped {
+                None => Ok(()),
+                Some(why) => {
+                    // From here on the stages are prepared on this thread: the same code on
+                    // the same inputs (a deterministic failure fails here too).
+                    if self.prefetch.take().is_some() {
+                        self.prefetch_stopped = Some(why);
+                    }
                     fill_stage(
                         &mut self.model,
                         &mut self.lin,
@@ -541,8 +559,6 @@ impl<D: Dynamics> LtvTracker<D> {
                 }
             };
             if let Err(e) = filled {
-                // A retry recomputes the stage here (the thread stops after a failure).
-                self.prefetch = None;
                 if entered > 0 {
                     // The window moved part of the way: more than one stage from `mpc`'s.
                     self.mpc_window_current = false;
@@ -687,7 +703,7 @@ impl<D: Dynamics> LtvTracker<D> {
 /// Stage `j` into existing buffers (`lin` for the linearization): the linearization
 /// crosses into the backend, the ZOH and the copy of `d_j` allocate nothing.
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn fill_stage<D: Dynamics>(
+pub(crate) fn fill_stage<D: Dynamics + ?Sized>(
     model: &mut D,
     lin: &mut ContinuousLinearization,
     zoh: &mut recede_zoh::Zoh,
@@ -725,20 +741,27 @@ impl<D: Dynamics> Controller for LtvTracker<D> {
     }
 }
 
-impl<D: Dynamics + Send + 'static> LtvTracker<D> {
+impl<D: Dynamics> LtvTracker<D> {
     /// Prepare the stages that enter the horizon (linearization at the nominal node and
-    /// ZOH) on a thread of their own, [`crate::prefetch::DEPTH`] stages ahead, while the
-    /// steps run the recursion: `worker` is the thread's model, an independent instance of
-    /// the tracker's ([`Dynamics::duplicate`]). The moves are those of the tracker without
-    /// prefetch, bit for bit; a step then waits only for what the thread has not finished.
-    /// If the thread's stage fails, the step returns its error and the tracker prepares
-    /// the stages itself from then on.
-    pub fn with_prefetch(mut self, worker: D) -> Result<Self, TrackError> {
+    /// ZOH) on a thread of their own, up to [`crate::prefetch::DEPTH`] stages ahead, while
+    /// the steps run the recursion. The thread works on an independent instance of the
+    /// tracker's model ([`Dynamics::duplicate`]); the moves are those of the tracker without
+    /// prefetch, bit for bit, and a step waits only for what the thread has not finished.
+    /// If the thread cannot deliver a stage, the tracker prepares the stages itself from
+    /// then on ([`Self::prefetch_stopped`] says why). Errors (the tracker is unchanged): the
+    /// backend cannot make a second instance, or the thread cannot start.
+    pub fn enable_prefetch(&mut self) -> Result<(), TrackError> {
+        let worker = self.model.duplicate()?.ok_or_else(|| TrackError::Setting {
+            what: "prefetch",
+            message: "this dynamics backend cannot make a second instance for the prefetch \
+                      thread (Dynamics::duplicate): run without prefetch"
+                .into(),
+        })?;
         if (worker.nq(), worker.nv()) != (self.model.nq(), self.model.nv()) {
             return Err(TrackError::Setting {
                 what: "prefetch",
                 message: format!(
-                    "the thread's model has nq = {}, nv = {}; the tracker's has {}, {}",
+                    "the backend's second instance has nq = {}, nv = {}; the model has {}, {}",
                     worker.nq(),
                     worker.nv(),
                     self.model.nq(),
@@ -757,7 +780,8 @@ impl<D: Dynamics + Send + 'static> LtvTracker<D> {
             self.next_node + 1,
             &self.spare_stage,
         )?);
-        Ok(self)
+        self.prefetch_stopped = None;
+        Ok(())
     }
 }
 
@@ -897,7 +921,7 @@ pub struct Scenario {
     /// nonlinear step there) instead of from the nominal: exact where the robot is far from
     /// the nominal, e.g. while torque limits hold it back.
     pub relinearize_first: bool,
-    /// Prepare the entering stages on a second thread ([`LtvTracker::with_prefetch`]):
+    /// Prepare the entering stages on a second thread ([`LtvTracker::enable_prefetch`]):
     /// the same moves, a shorter step on a machine with a core to spare.
     pub prefetch: bool,
     /// Put the discrete defect `d_k` in the prediction model.
@@ -1268,10 +1292,13 @@ pub struct TrackSummary {
     pub build_us: Percentiles,
     pub solve_us: Percentiles,
     /// With prefetch: what the steps waited for the prefetch thread, and that thread's
-    /// linearization and ZOH per stage.
+    /// linearization and ZOH per step (one stage per step in the steady state).
     pub wait_us: Percentiles,
     pub prefetch_linearize_us: Percentiles,
     pub prefetch_zoh_us: Percentiles,
+    /// With prefetch: why the thread stopped delivering stages during the run (the steps
+    /// then prepared them themselves), or `None`.
+    pub prefetch_stopped: Option<String>,
     pub settings: Scenario,
 }
 
@@ -1301,7 +1328,7 @@ impl<C: Controller> Controller for Timed<'_, C> {
 
 /// Run a scenario: `model` is the controller's dynamics, `plant` the simulated robot's (a
 /// separate instance, possibly with mismatch). `progress(k)` is called after every step.
-pub fn run_tracking<M: Dynamics + Send + 'static, P: Dynamics>(
+pub fn run_tracking<M: Dynamics, P: Dynamics>(
     robot: &recede_robot::RobotModel,
     robot_name: &str,
     model: M,
@@ -1322,21 +1349,9 @@ pub fn run_tracking<M: Dynamics + Send + 'static, P: Dynamics>(
             ),
         });
     }
-    let worker = if scenario.prefetch && !scenario.open_loop {
-        Some(model.duplicate()?.ok_or_else(|| {
-            TrackError::Setting {
-                what: "prefetch",
-                message: "this dynamics backend cannot make a second instance for the prefetch \
-                      thread: run without prefetch"
-                    .into(),
-            }
-        })?)
-    } else {
-        None
-    };
     let mut tracker = LtvTracker::new(model, nominal, scenario)?;
-    if let Some(worker) = worker {
-        tracker = tracker.with_prefetch(worker)?;
+    if scenario.prefetch && !scenario.open_loop {
+        tracker.enable_prefetch()?;
     }
     if tracker.max_steps() < steps {
         return Err(TrackError::Setting {
@@ -1417,7 +1432,8 @@ pub fn run_tracking<M: Dynamics + Send + 'static, P: Dynamics>(
         })?;
         progress(k);
     }
-    let summary = summarize(robot, robot_name, &log, scenario);
+    let mut summary = summarize(robot, robot_name, &log, scenario);
+    summary.prefetch_stopped = timed.inner.prefetch_stopped().map(str::to_string);
     Ok((log, summary))
 }
 
@@ -1555,6 +1571,7 @@ fn summarize(
         wait_us: part(|t| t.wait_us),
         prefetch_linearize_us: part(|t| t.prefetch_linearize_us),
         prefetch_zoh_us: part(|t| t.prefetch_zoh_us),
+        prefetch_stopped: None,
         settings: scenario.clone(),
     }
 }

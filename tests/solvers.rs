@@ -76,8 +76,12 @@ fn cli_bench_reports_every_combination() {
     // Each solver without and with prefetch, per horizon.
     assert_eq!(results.len(), 8);
     for (i, r) in results.iter().enumerate() {
-        assert_eq!(r["prefetch"], i % 2 == 1, "{r}");
-        assert!(r["wait_us"].as_f64().unwrap() >= 0.0, "{r}");
+        let prefetch = i % 2 == 1;
+        assert_eq!(r["prefetch"], prefetch, "{r}");
+        // With prefetch the stages come from the thread, and the step linearizes nothing.
+        let thread = r["prefetch_linearize_us"].as_f64().unwrap();
+        let own = r["linearize_us"].as_f64().unwrap();
+        assert_eq!((thread > 0.0, own > 0.0), (prefetch, !prefetch), "{r}");
     }
     for r in results {
         for key in ["median", "p99", "max"] {

@@ -4,6 +4,8 @@ use recede::mpc::receding::RecedingHorizonLoop;
 use recede::robot::simulate::RobotPlant;
 use recede::robot::{LessonJoint, NominalTrajectory, Sinusoid};
 use recede::track::{LtvTracker, Scenario, Solver, TrackWeights, TrackedPlant};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::Arc;
 
 fn run(use_defect: bool, offset: f64, solver: Solver) -> f64 {
     let joint = LessonJoint::new(1.0).unwrap();
@@ -182,16 +184,43 @@ fn a_failed_linearization_leaves_the_window_for_a_retry() {
 }
 
 /// The planar arm whose linearization fails on call number `fail_at` (counted from 1 over
-/// all calls), for the prefetch thread: `Send`, unlike [`Flaky`].
+/// this instance's calls; 0: never). `Send`, unlike [`Flaky`]. `duplicate` gives the
+/// instance in `second` (its call counter and `fail_at`), or `None` when that is `None`.
 struct FailsOnce {
     arm: recede::robot::PlanarTwoLink,
-    calls: std::sync::Arc<std::sync::atomic::AtomicU32>,
+    calls: Arc<AtomicU32>,
     fail_at: u32,
+    /// Slept in every linearization.
+    delay: std::time::Duration,
+    second: Option<(Arc<AtomicU32>, u32)>,
+}
+
+impl FailsOnce {
+    fn new(fail_at: u32, second: Option<(Arc<AtomicU32>, u32)>) -> Self {
+        Self {
+            arm: recede::robot::PlanarTwoLink::default(),
+            calls: Arc::new(AtomicU32::new(0)),
+            fail_at,
+            delay: std::time::Duration::ZERO,
+            second,
+        }
+    }
 }
 
 impl recede::robot::Dynamics for FailsOnce {
     fn nq(&self) -> usize {
         self.arm.nq()
+    }
+    fn duplicate(&self) -> Result<Option<Box<dyn recede::robot::Dynamics + Send>>, DynErr> {
+        Ok(self.second.as_ref().map(|(calls, fail_at)| {
+            Box::new(FailsOnce {
+                arm: self.arm,
+                calls: Arc::clone(calls),
+                fail_at: *fail_at,
+                delay: self.delay,
+                second: None,
+            }) as Box<dyn recede::robot::Dynamics + Send>
+        }))
     }
     fn nv(&self) -> usize {
         self.arm.nv()
@@ -226,7 +255,8 @@ impl recede::robot::Dynamics for FailsOnce {
         v: &Vec64,
         tau: &Vec64,
     ) -> Result<recede::robot::ContinuousLinearization, DynErr> {
-        let call = 1 + self.calls.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        std::thread::sleep(self.delay);
+        let call = 1 + self.calls.fetch_add(1, Ordering::SeqCst);
         if call == self.fail_at {
             return Err(DynErr::NonFiniteResult {
                 what: "linearize (injected)",
@@ -269,10 +299,8 @@ fn prefetch_gives_the_moves_of_the_sequential_tracker() {
     for solver in [Solver::Riccati, Solver::Condensed] {
         let (arm, nominal, scenario, steps) = planar_tracking_setup(solver);
         let mut sequential = LtvTracker::new(arm, nominal.clone(), &scenario).unwrap();
-        let mut prefetched = LtvTracker::new(arm, nominal.clone(), &scenario)
-            .unwrap()
-            .with_prefetch(arm)
-            .unwrap();
+        let mut prefetched = LtvTracker::new(arm, nominal.clone(), &scenario).unwrap();
+        prefetched.enable_prefetch().unwrap();
         let q0 = nominal.q[0].add_scalar(0.02);
         let robot = RobotPlant::new(arm, q0, nominal.v[0].clone(), 0.01, 2).unwrap();
         let mut plant = TrackedPlant::new(robot, 0.0, 0.0, 1);
@@ -295,55 +323,50 @@ fn prefetch_gives_the_moves_of_the_sequential_tracker() {
             plant.apply(&u_want).unwrap();
         }
         assert!(prefetched.prefetching() && !sequential.prefetching());
+        assert_eq!(prefetched.prefetch_stopped(), None);
     }
 }
 
-/// A stage that fails on the prefetch thread fails the step that needs it, with the
-/// linearization's error; the retry and every later step prepare their stages on the
-/// tracker's own thread and give the moves of a tracker that never failed.
+/// A stage that fails on the prefetch thread is prepared again by the step that needs it:
+/// the step succeeds when the failure was the thread's alone, the tracker says why the
+/// thread stopped, and every move is that of a tracker that never prefetched.
 #[test]
-fn a_failed_prefetch_stage_fails_its_step_and_the_tracker_carries_on() {
+fn a_failed_prefetch_stage_is_prepared_by_the_step() {
     use recede::mpc::receding::{Controller, Plant};
-    use std::sync::atomic::{AtomicU32, Ordering};
-    use std::sync::Arc;
     let (arm, nominal, scenario, steps) = planar_tracking_setup(Solver::Riccati);
     let mut reference = LtvTracker::new(arm, nominal.clone(), &scenario).unwrap();
-    // The tracker's own model never fails; the thread's fails on its fourth stage. The
-    // thread starts at node N (the window holds 0 … N−1), so node N + 3 fails, and it
-    // enters the window at step 4.
-    let fails_on = |fail_at| FailsOnce {
-        arm,
-        calls: Arc::new(AtomicU32::new(0)),
-        fail_at,
-    };
-    let worker = fails_on(4);
-    let worker_calls = Arc::clone(&worker.calls);
-    let mut tracker = LtvTracker::new(fails_on(0), nominal.clone(), &scenario)
-        .unwrap()
-        .with_prefetch(worker)
-        .unwrap();
+    // The tracker's own instance never fails; the thread's fails on its fourth stage. The
+    // thread starts at node N (the window holds 0 … N−1), so node N + 3 fails; it enters
+    // the window at step 4.
+    let thread_calls = Arc::new(AtomicU32::new(0));
+    let model = FailsOnce::new(0, Some((Arc::clone(&thread_calls), 4)));
+    let mut tracker = LtvTracker::new(model, nominal.clone(), &scenario).unwrap();
+    tracker.enable_prefetch().unwrap();
     let q0 = nominal.q[0].add_scalar(0.02);
     let robot = RobotPlant::new(arm, q0, nominal.v[0].clone(), 0.01, 2).unwrap();
     let mut plant = TrackedPlant::new(robot, 0.0, 0.0, 1);
     let (mut u_want, mut u_got) = (DVector::zeros(2), DVector::zeros(2));
-    let mut failed_at = None;
+    let horizon = scenario.horizon;
     for k in 0..steps {
         let mut x = DVector::zeros(4);
         plant.measure(&mut x).unwrap();
         reference.control(k, &x, &[], &mut u_want).unwrap();
-        assert_eq!(tracker.prefetching(), failed_at.is_none(), "step {k}");
-        if let Err(e) = tracker.control(k, &x, &[], &mut u_got) {
-            assert!(failed_at.is_none(), "a second failure at step {k}: {e}");
-            assert!(e.to_string().contains("injected"), "{e}");
-            failed_at = Some(k);
-            tracker.control(k, &x, &[], &mut u_got).unwrap();
-        }
+        tracker.control(k, &x, &[], &mut u_got).unwrap();
         assert_eq!(u_got, u_want, "step {k}");
+        assert_eq!(tracker.prefetching(), k < 4, "step {k}");
+        if k >= 4 {
+            // From the failed stage on, the steps linearize on their own thread.
+            assert!(tracker.timing.linearize_us > 0.0, "step {k}");
+        }
         plant.apply(&u_want).unwrap();
     }
-    assert_eq!(failed_at, Some(4));
+    let why = tracker.prefetch_stopped().expect("the thread stopped");
+    assert!(
+        why.contains(&format!("stage {}", horizon + 3)) && why.contains("injected"),
+        "{why}"
+    );
     // The thread stopped at its failure.
-    assert_eq!(worker_calls.load(Ordering::SeqCst), 4);
+    assert_eq!(thread_calls.load(Ordering::SeqCst), 4);
 }
 
 /// A backend without a second instance cannot prefetch: the run says so before it starts.
@@ -353,11 +376,7 @@ fn prefetch_needs_a_backend_that_can_duplicate() {
     use recede::track::{reference_nominal, run_tracking, ConstraintMode};
     let robot = load(&RobotSpec::Named("planar_2link".into()), &[]).unwrap();
     let arm = recede::robot::PlanarTwoLink::default();
-    let mut model = FailsOnce {
-        arm,
-        calls: std::sync::Arc::new(std::sync::atomic::AtomicU32::new(0)),
-        fail_at: 0,
-    };
+    let mut model = FailsOnce::new(0, None);
     let mut scenario = Scenario::for_robot(&robot.model);
     scenario.constraints = ConstraintMode::None;
     scenario.duration = 0.2;
@@ -384,31 +403,51 @@ fn prefetch_needs_a_backend_that_can_duplicate() {
 /// and drops its model, also when it was waiting with a full queue.
 #[test]
 fn dropping_the_tracker_ends_the_prefetch_thread() {
-    use std::sync::atomic::AtomicU32;
-    use std::sync::Arc;
-    let (arm, nominal, scenario, _) = planar_tracking_setup(Solver::Riccati);
-    let worker = FailsOnce {
-        arm,
-        calls: Arc::new(AtomicU32::new(0)),
-        fail_at: 0,
-    };
-    let calls = Arc::clone(&worker.calls);
-    let own = FailsOnce {
-        arm,
-        calls: Arc::new(AtomicU32::new(0)),
-        fail_at: 0,
-    };
-    let tracker = LtvTracker::new(own, nominal, &scenario)
-        .unwrap()
-        .with_prefetch(worker)
-        .unwrap();
-    // The thread holds the other reference, through its model.
-    assert_eq!(Arc::strong_count(&calls), 2);
+    let (_, nominal, scenario, _) = planar_tracking_setup(Solver::Riccati);
+    let thread_calls = Arc::new(AtomicU32::new(0));
+    let model = FailsOnce::new(0, Some((Arc::clone(&thread_calls), 0)));
+    let mut tracker = LtvTracker::new(model, nominal, &scenario).unwrap();
+    tracker.enable_prefetch().unwrap();
+    // Here, in the tracker's own model (for its `duplicate`), and in the thread's model.
+    assert_eq!(Arc::strong_count(&thread_calls), 3);
     std::thread::sleep(std::time::Duration::from_millis(20));
+    assert!(thread_calls.load(Ordering::SeqCst) > 0);
     drop(tracker);
     let start = std::time::Instant::now();
-    while Arc::strong_count(&calls) > 1 {
+    while Arc::strong_count(&thread_calls) > 1 {
         assert!(start.elapsed().as_secs() < 5, "the thread is still running");
         std::thread::sleep(std::time::Duration::from_millis(1));
     }
+}
+
+/// A thread slower than the loop by far (here 30 ms per stage, as when the step's caller
+/// holds the GIL the thread waits for): the step waits at most `prefetch::TAKE_TIMEOUT`,
+/// then prepares its stage itself, and the moves stay those of the sequential tracker.
+#[test]
+fn a_step_does_not_wait_long_for_a_stuck_prefetch_thread() {
+    use recede::mpc::receding::{Controller, Plant};
+    let (arm, nominal, scenario, _) = planar_tracking_setup(Solver::Riccati);
+    let mut reference = LtvTracker::new(arm, nominal.clone(), &scenario).unwrap();
+    let mut model = FailsOnce::new(0, Some((Arc::new(AtomicU32::new(0)), 0)));
+    model.delay = std::time::Duration::from_millis(30);
+    let mut tracker = LtvTracker::new(model, nominal.clone(), &scenario).unwrap();
+    // Both instances are slow; the tracker's own one prepared the first window already.
+    tracker.enable_prefetch().unwrap();
+    let q0 = nominal.q[0].add_scalar(0.02);
+    let robot = RobotPlant::new(arm, q0, nominal.v[0].clone(), 0.01, 2).unwrap();
+    let mut plant = TrackedPlant::new(robot, 0.0, 0.0, 1);
+    let (mut u_want, mut u_got) = (DVector::zeros(2), DVector::zeros(2));
+    for k in 0..3 {
+        let mut x = DVector::zeros(4);
+        plant.measure(&mut x).unwrap();
+        reference.control(k, &x, &[], &mut u_want).unwrap();
+        tracker.control(k, &x, &[], &mut u_got).unwrap();
+        assert_eq!(u_got, u_want, "step {k}");
+        plant.apply(&u_want).unwrap();
+    }
+    let why = tracker
+        .prefetch_stopped()
+        .expect("the step gave up on the thread");
+    assert!(why.contains("did not deliver"), "{why}");
+    assert!(!tracker.prefetching());
 }

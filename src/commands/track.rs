@@ -384,10 +384,12 @@ fn print_report(s: &TrackSummary, out: Option<&Path>) {
     }
     let preparation = if s.settings.prefetch {
         format!(
-            "linearize {:.0}, ZOH {:.0}, wait {:.0} for the prefetch thread (its linearize {:.0}, ZOH {:.0})",
+            "linearize {:.0}, ZOH {:.0}, wait {:.0} (p99 {:.0}, max {:.0}) for the prefetch thread (its linearize {:.0}, ZOH {:.0})",
             s.linearize_us.median,
             s.zoh_us.median,
             s.wait_us.median,
+            s.wait_us.p99,
+            s.wait_us.max,
             s.prefetch_linearize_us.median,
             s.prefetch_zoh_us.median
         )
@@ -401,6 +403,9 @@ fn print_report(s: &TrackSummary, out: Option<&Path>) {
         "  controller step: median {:.0} µs, p99 {:.0} µs, max {:.0} µs  ({preparation}, build {:.0}, solve {:.0} µs median)",
         s.step_time_us.median, s.step_time_us.p99, s.step_time_us.max, s.build_us.median, s.solve_us.median
     );
+    if let Some(why) = &s.prefetch_stopped {
+        println!("  prefetch stopped, the steps prepared their stages themselves: {why}");
+    }
     if let Some(dir) = out {
         println!("  results: {}/ (track.csv, summary.json, positions.png, error.png, torques.png, step_times.png)", display_path(dir));
     }

@@ -617,23 +617,14 @@ fn negated_inverse_general(
 // Index loops: the entries of two columns meet in each update, as in the formulas.
 #[allow(clippy::needless_range_loop)]
 fn negated_inverse_fixed<const N: usize>(s: &mut [f64], s_inv_neg: &mut [f64]) -> Result<(), ()> {
-    // Columns as arrays: s[c][i] = S[i, c].
-    fn as_columns<const N: usize>(m: &mut [f64]) -> Option<&mut [[f64; N]; N]> {
-        let (columns, rest) = m.as_chunks_mut::<N>();
-        if rest.is_empty() {
-            columns.try_into().ok()
-        } else {
-            None
-        }
-    }
-    let (Some(s), Some(s_inv_neg)) = (as_columns::<N>(s), as_columns::<N>(s_inv_neg)) else {
+    if s.len() != N * N || s_inv_neg.len() != N * N {
         return Err(());
-    };
+    }
     // l[c][i] = L[i, c], as the general code's column axpys.
     let mut l = [[0.0; N]; N];
     for c in 0..N {
         for i in c..N {
-            l[c][i] = s[c][i];
+            l[c][i] = s[i + c * N];
         }
     }
     for c in 0..N {
@@ -657,7 +648,7 @@ fn negated_inverse_fixed<const N: usize>(s: &mut [f64], s_inv_neg: &mut [f64]) -
     }
     for c in 0..N {
         for i in c..N {
-            s[c][i] = l[c][i];
+            s[i + c * N] = l[c][i];
         }
     }
     // y[j][i] = (L⁻¹)[i, j], column j by forward substitution (diagonal first: the
@@ -682,8 +673,8 @@ fn negated_inverse_fixed<const N: usize>(s: &mut [f64], s_inv_neg: &mut [f64]) -
             for k in i..N {
                 acc += y[i][k] * y[j][k];
             }
-            s_inv_neg[j][i] = -acc;
-            s_inv_neg[i][j] = -acc;
+            s_inv_neg[i + j * N] = -acc;
+            s_inv_neg[j + i * N] = -acc;
         }
     }
     Ok(())

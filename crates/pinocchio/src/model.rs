@@ -916,8 +916,8 @@ impl Dynamics for PinocchioModel {
         self.nq
     }
 
-    fn duplicate(&self) -> Result<Option<Self>, DynamicsError> {
-        Ok(Some(PinocchioModel::duplicate(self)?))
+    fn duplicate(&self) -> Result<Option<Box<dyn Dynamics + Send>>, DynamicsError> {
+        Ok(Some(Box::new(PinocchioModel::duplicate(self)?)))
     }
 
     fn nv(&self) -> usize {

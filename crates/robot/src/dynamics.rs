@@ -90,12 +90,9 @@ pub trait Dynamics {
         Ok(())
     }
     /// An independent instance with the same dynamics, bit for bit, and workspaces of its
-    /// own: for a second thread of one controller (the tracker's prefetch thread).
-    /// `Ok(None)` (the default) when the backend cannot make one.
-    fn duplicate(&self) -> Result<Option<Self>, DynamicsError>
-    where
-        Self: Sized,
-    {
+    /// own, that can move to another thread: for a second thread of one controller (the
+    /// tracker's prefetch thread). `Ok(None)` (the default) when the backend cannot make one.
+    fn duplicate(&self) -> Result<Option<Box<dyn Dynamics + Send>>, DynamicsError> {
         Ok(None)
     }
     /// Linearize at many points; backends override this to make one call per batch.

@@ -74,8 +74,8 @@ impl LessonJoint {
 }
 
 impl Dynamics for LessonJoint {
-    fn duplicate(&self) -> Result<Option<Self>, DynamicsError> {
-        Ok(Some(*self))
+    fn duplicate(&self) -> Result<Option<Box<dyn Dynamics + Send>>, DynamicsError> {
+        Ok(Some(Box::new(*self)))
     }
     fn nq(&self) -> usize {
         1

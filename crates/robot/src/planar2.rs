@@ -113,8 +113,8 @@ impl PlanarTwoLink {
 }
 
 impl Dynamics for PlanarTwoLink {
-    fn duplicate(&self) -> Result<Option<Self>, DynamicsError> {
-        Ok(Some(*self))
+    fn duplicate(&self) -> Result<Option<Box<dyn Dynamics + Send>>, DynamicsError> {
+        Ok(Some(Box::new(*self)))
     }
     fn nq(&self) -> usize {
         2
