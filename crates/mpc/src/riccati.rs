@@ -28,10 +28,11 @@
 //! ```
 //!
 //! [`RiccatiMpc::update`] runs the matrix recursion (`P_i`, `K_i`, `−S_i⁻¹`, `P_{i+1} d_i`)
-//! and then the vector recursion for `r = 0`: O(N (nx³ + nx² nu + nu³)). Each stage is
-//! stored as one block `[B_i A_i d_i]` and its transpose `[B_iᵀ; A_iᵀ]`, so that one product
-//! gives `P_{i+1}[B_i A_i d_i]`, a second `[B_i A_i]ᵀ(P_{i+1}B_i)` (`S_i − R` and
-//! `G_iᵀ`), and a third `K_iᵀ = G_iᵀ(−S_i⁻¹)` without a transpose; both symmetric products
+//! and, inside it, the vector recursion for `r = 0`: O(N (nx³ + nx² nu + nu³)). Each stage
+//! is stored as one block `[B_i d_i A_i]` and as `[B_iᵀ; A_iᵀ]`, so that one product gives
+//! `P_{i+1}[B_i d_i A_i]`, a second `[B_i A_i]ᵀ[P_{i+1}B_i, q_i]` (`S_i − R`, `G_iᵀ`, and
+//! the `r = 0` feedforward's `B_iᵀq_i`, `A_iᵀq_i` in one more column, the same bits as
+//! its own product), and a third `K_iᵀ = G_iᵀ(−S_i⁻¹)` without a transpose; both symmetric products
 //! of `P_i` (`A_iᵀP_{i+1}A_i` and `K_iᵀG_i = −G_iᵀS_i⁻¹G_i`) are formed on the lower
 //! triangle only. The stages sit in a
 //! ring: [`RiccatiMpc::shift`], the receding-horizon update (the window moves on by one
@@ -115,12 +116,12 @@ pub struct RiccatiMpc {
     nu: usize,
     horizon: usize,
     weights: Weights,
-    /// Each stage as one `nx × (nu + nx + 1)` block `[B_i A_i d_i]` (one product with
-    /// `P_{i+1}` gives `P B`, `P A` and `P d`), and its transpose `[B_i A_i]ᵀ = [B_iᵀ; A_iᵀ]`
-    /// (`(nu + nx) × nx`: one product with `P B` gives `BᵀPB` and `Gᵀ = AᵀPB`).
+    /// Each stage as one `nx × (nu + 1 + nx)` block `[B_i d_i A_i]` (one product with
+    /// `P_{i+1}` gives `P B`, `P d` and `P A`), and `[B_i A_i]ᵀ = [B_iᵀ; A_iᵀ]` (`(nu + nx) ×
+    /// nx`: one product with `[P B, q_i]` gives `BᵀPB`, `Gᵀ = AᵀPB` and `[Bᵀq_i; Aᵀq_i]`).
     /// Stored as a ring: stage `i` of the window is in slot `(head + i) mod N`, so that
     /// [`RiccatiMpc::shift`] copies only the stage that enters.
-    bad: Vec<DMatrix<f64>>,
+    bda: Vec<DMatrix<f64>>,
     ba_t: Vec<DMatrix<f64>>,
     /// Whether the stage in each slot has a nonzero `d`.
     slot_affine: Vec<bool>,
@@ -143,8 +144,10 @@ pub struct RiccatiMpc {
     // Scratch of the matrix recursion.
     p: DMatrix<f64>,
     p_next: DMatrix<f64>,
-    /// `P_{i+1} [B A d]` and `[B A]ᵀ P_{i+1} B` (the blocks `BᵀPB` and `Gᵀ = AᵀPB`).
-    p_bad: DMatrix<f64>,
+    /// `P_{i+1} [B d A]`, its column `P d` then turned into `q_i = P_{i+1} d_i + p_{i+1}`
+    /// of the `r = 0` feedforward, and `[B A]ᵀ [P_{i+1} B, q_i]` (the blocks `BᵀPB`,
+    /// `Gᵀ = AᵀPB`, `Bᵀq_i`, `Aᵀq_i`).
+    p_bda: DMatrix<f64>,
     ba_t_pb: DMatrix<f64>,
     /// `L_i⁻ᵀ` (nu × nu).
     l_inv_t: DMatrix<f64>,
@@ -178,7 +181,7 @@ impl RiccatiMpc {
             nu,
             horizon,
             weights: weights.clone(),
-            bad: mats(nx, nu + nx + 1),
+            bda: mats(nx, nu + 1 + nx),
             ba_t: mats(nu + nx, nx),
             slot_affine: vec![false; horizon],
             head: 0,
@@ -192,8 +195,8 @@ impl RiccatiMpc {
             status: Err(MpcError::EmptyStages),
             p: DMatrix::zeros(nx, nx),
             p_next: DMatrix::zeros(nx, nx),
-            p_bad: DMatrix::zeros(nx, nu + nx + 1),
-            ba_t_pb: DMatrix::zeros(nu + nx, nu),
+            p_bda: DMatrix::zeros(nx, nu + 1 + nx),
+            ba_t_pb: DMatrix::zeros(nu + nx, nu + 1),
             l_inv_t: DMatrix::zeros(nu, nu),
             v_p: DVector::zeros(nx),
             v_q: DVector::zeros(nx),
@@ -268,45 +271,58 @@ impl RiccatiMpc {
     /// Copies `st` into slot `j`.
     fn store_slot(&mut self, j: usize, st: &Stage) {
         let (nx, nu) = (self.nx, self.nu);
-        let bad = &mut self.bad[j];
-        bad.columns_mut(0, nu).copy_from(&st.b);
-        bad.columns_mut(nu, nx).copy_from(&st.a);
-        bad.column_mut(nu + nx).copy_from(&st.d);
-        let ba = View::mat(&self.bad[j]).block(0, 0, nx, nu + nx);
-        dense::transpose(ba, ViewMut::mat(&mut self.ba_t[j]));
+        let bda = &mut self.bda[j];
+        bda.columns_mut(0, nu).copy_from(&st.b);
+        bda.column_mut(nu).copy_from(&st.d);
+        bda.columns_mut(nu + 1, nx).copy_from(&st.a);
+        let ba_t = ViewMut::mat(&mut self.ba_t[j]);
+        dense::transpose(View::mat(&st.b), ba_t.block(0, 0, nu, nx));
+        let ba_t = ViewMut::mat(&mut self.ba_t[j]);
+        dense::transpose(View::mat(&st.a), ba_t.block(nu, 0, nx, nx));
         self.slot_affine[j] = st.d.iter().any(|v| *v != 0.0);
     }
 
-    /// The recursion over the stored window, then the `r = 0` feedforward.
+    /// The recursion over the stored window, with the `r = 0` feedforward.
     fn refactor(&mut self) -> Result<(), MpcError> {
         self.status = self.factor();
         if self.status.is_ok() {
-            self.backward_vectors(None);
+            self.feedforward = Feedforward::NoReference;
         }
         self.status.clone()
     }
 
-    /// The matrix part of the backward recursion over the stored stages. Per stage: one
-    /// product `P [B A d]`, one `[B A]ᵀ (P B)` (giving `S − R` and `Gᵀ = AᵀPB`), `−S⁻¹`, the
-    /// gain `Kᵀ = Gᵀ(−S⁻¹)`, and `P_i = Q + AᵀPA + KᵀG` (`KᵀG = −GᵀS⁻¹G`) on its lower
-    /// triangle.
+    /// The backward recursion over the stored stages, with the `r = 0` feedforward. Per
+    /// stage: one
+    /// product `P [B d A]`, one `[B A]ᵀ [P B, q]` (giving `S − R`, `Gᵀ = AᵀPB`, `Bᵀq`,
+    /// `Aᵀq` with `q = P d + p` of `r = 0`), `−S⁻¹`, the gain `Kᵀ = Gᵀ(−S⁻¹)`, the `r = 0`
+    /// feedforward `k = −S⁻¹Bᵀq` and `p = Aᵀq + KᵀBᵀq`, and `P_i = Q + AᵀPA + KᵀG`
+    /// (`KᵀG = −GᵀS⁻¹G`) on its lower triangle.
     fn factor(&mut self) -> Result<(), MpcError> {
         let (nx, nu) = (self.nx, self.nu);
         self.p.copy_from(&self.weights.p);
+        // p_N = −P r_N = 0.
+        self.v_p.fill(0.0);
         for i in (0..self.horizon).rev() {
             let j = self.slot(i);
             dense::gemm(
                 1.0,
                 View::mat(&self.p),
-                View::mat(&self.bad[j]),
+                View::mat(&self.bda[j]),
                 0.0,
-                ViewMut::mat(&mut self.p_bad),
+                ViewMut::mat(&mut self.p_bda),
             );
-            let pb = View::mat(&self.p_bad).block(0, 0, nx, nu);
+            // P d, then q = P d + p_{i+1} in its place (v_p holds p_{i+1} of r = 0).
+            let pd_column = &mut self.p_bda.as_mut_slice()[nu * nx..(nu + 1) * nx];
+            self.pd[i].as_mut_slice().copy_from_slice(pd_column);
+            for (q, p) in pd_column.iter_mut().zip(self.v_p.iter()) {
+                *q += p;
+            }
+            // [B A]ᵀ[P B, q]: S − R, Gᵀ, Bᵀq and Aᵀq in one product.
+            let pbq = View::mat(&self.p_bda).block(0, 0, nx, nu + 1);
             dense::gemm(
                 1.0,
                 View::mat(&self.ba_t[j]),
-                pb,
+                pbq,
                 0.0,
                 ViewMut::mat(&mut self.ba_t_pb),
             );
@@ -328,12 +344,12 @@ impl RiccatiMpc {
                     .as_mut_slice()
                     .copy_from_slice(self.weights.q.as_slice());
                 let a_t = View::mat(&self.ba_t[j]).block(nu, 0, nx, nx);
-                let pa = View::mat(&self.p_bad).block(0, nu, nx, nx);
+                let pa = View::mat(&self.p_bda).block(0, nu + 1, nx, nx);
                 dense::gemm_lower(1.0, a_t, pa, 1.0, &mut self.p_next);
             }
             if negated_inverse(&mut self.s[i], &mut self.l_inv_t, &mut self.s_inv_neg[i]).is_err() {
                 // Error path only: rebuild S_i for the diagnostic.
-                let s = &self.weights.r + self.ba_t_pb.rows(0, nu);
+                let s = &self.weights.r + self.ba_t_pb.view((0, 0), (nu, nu));
                 return Err(MpcError::NotPositiveDefinite {
                     what: "R + BᵀPB",
                     min_eigenvalue: min_eigenvalue(&s),
@@ -348,9 +364,27 @@ impl RiccatiMpc {
                 0.0,
                 ViewMut::mat(&mut self.kt[i]),
             );
-            self.pd[i]
-                .as_mut_slice()
-                .copy_from_slice(&self.p_bad.as_slice()[(nu + nx) * nx..]);
+            // The r = 0 feedforward: k_i = −S⁻¹ Bᵀq and p_i = Aᵀq + Kᵀ(Bᵀq), the same
+            // products as the vector pass of a reference solve.
+            let g = View::mat(&self.ba_t_pb).block(0, nu, nu, 1);
+            dense::gemm(
+                1.0,
+                View::mat(&self.s_inv_neg[i]),
+                g,
+                0.0,
+                ViewMut::vec(&mut self.kff[i]),
+            );
+            if i > 0 {
+                let a_t_q = &self.ba_t_pb.as_slice()[nu * (nu + nx) + nu..(nu + 1) * (nu + nx)];
+                self.v_p.as_mut_slice().copy_from_slice(a_t_q);
+                dense::gemm(
+                    1.0,
+                    View::mat(&self.kt[i]),
+                    g,
+                    1.0,
+                    ViewMut::vec(&mut self.v_p),
+                );
+            }
             if i > 0 {
                 // KᵀG, with G read through the strides of Gᵀ.
                 dense::gemm_lower(1.0, View::mat(&self.kt[i]), g_t.t(), 1.0, &mut self.p_next);
@@ -362,8 +396,9 @@ impl RiccatiMpc {
         Ok(())
     }
 
-    /// The vector part of the backward recursion: `k_i` for `reference` (`None` = 0).
-    /// `reference` was checked to hold N entries of length nx.
+    /// The vector part of the backward recursion alone: `k_i` for `reference` (`None` = 0,
+    /// the same bits as the feedforward [`Self::factor`] forms). `reference` was checked to
+    /// hold N entries of length nx.
     fn backward_vectors(&mut self, reference: Option<&[DVector<f64>]>) {
         self.feedforward = if reference.is_some() {
             Feedforward::Reference
@@ -484,18 +519,18 @@ impl RiccatiMpc {
             if i + 1 < n {
                 // x_{i+1} = A_i x_i + B_i u_i + d_i.
                 let (nx, j) = (self.nx, self.slot(i));
-                let bad = View::mat(&self.bad[j]);
-                self.v_x_next.copy_from(&self.bad[j].column(nu + nx));
+                let bda = View::mat(&self.bda[j]);
+                self.v_x_next.copy_from(&self.bda[j].column(nu));
                 dense::gemm(
                     1.0,
-                    bad.block(0, nu, nx, nx),
+                    bda.block(0, nu + 1, nx, nx),
                     View::vec(&self.v_x),
                     1.0,
                     ViewMut::vec(&mut self.v_x_next),
                 );
                 dense::gemm(
                     1.0,
-                    bad.block(0, 0, nx, nu),
+                    bda.block(0, 0, nx, nu),
                     View::vec(u_star).block(i * nu, 0, nu, 1),
                     1.0,
                     ViewMut::vec(&mut self.v_x_next),
@@ -790,6 +825,36 @@ mod tests {
             nan[(0, 0)] = f64::NAN;
             assert!(negated_inverse(&mut nan, &mut l_inv_t, &mut inv_fixed).is_err());
         }
+    }
+
+    /// The `r = 0` feedforward formed inside the matrix recursion is the vector pass's, bit
+    /// for bit: after a solve with a reference, a solve without one runs the vector pass.
+    #[test]
+    fn folded_feedforward_is_the_vector_pass() {
+        let (nx, nu, n) = (6, 3, 7);
+        let stages: Vec<Stage> = (0..n)
+            .map(|k| {
+                let f = |i: usize, j: usize| (((k + 2) * (5 * i + 3 * j + 1)) as f64).cos();
+                Stage::new(
+                    DMatrix::identity(nx, nx) + DMatrix::from_fn(nx, nx, f) * 0.05,
+                    DMatrix::from_fn(nx, nu, f) * 0.3,
+                    DVector::from_fn(nx, |i, _| 0.02 * f(i, 1)),
+                )
+                .expect("valid")
+            })
+            .collect();
+        let q = DMatrix::from_diagonal(&DVector::from_fn(nx, |i, _| 1.0 + i as f64));
+        let w = Weights::terminal_q(q, DMatrix::identity(nu, nu) * 0.1).expect("valid");
+        let mut mpc = RiccatiMpc::ltv(&stages, &w).expect("valid");
+        let folded = mpc.feedforward().to_vec();
+        assert!(folded.iter().all(|k| k.amax() > 0.0));
+        let x = DVector::from_element(nx, 0.1);
+        let mut u = DVector::zeros(n * nu);
+        let reference = vec![DVector::from_element(nx, 0.2); n];
+        mpc.solve_into(&x, Some(&reference), &mut u).expect("valid");
+        assert_ne!(mpc.feedforward(), &folded[..]);
+        mpc.solve_into(&x, None, &mut u).expect("valid");
+        assert_eq!(mpc.feedforward(), &folded[..]);
     }
 
     #[test]
