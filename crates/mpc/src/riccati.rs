@@ -52,21 +52,22 @@
 //!
 //! Measured on this machine (shared 2-core AMD EPYC VM, x86-64 baseline build with
 //! run-time AVX2/FMA dispatch; `cargo bench -p recede-mpc --bench mpc -- --warm-up-time 1
-//! --measurement-time 3`, 2026-12-13 23:05 UTC), one `update` (or `shift`) + `solve_into`
-//! (with a reference) at nx = 14, nu = 7, criterion's estimate:
+//! --measurement-time 3`, 2026-12-13 23:27 UTC), one `update` (or `shift`) + `solve_into`
+//! (with a reference: that solve runs the vector pass) at nx = 14, nu = 7, criterion's
+//! estimate:
 //!
 //! | N   | Riccati `update` | Riccati `shift` | condensed `update_ltv` |
 //! |-----|------------------|-----------------|------------------------|
-//! | 10  | 17.8 µs          | 14.1 µs         | 30.7 µs                |
-//! | 20  | 37.6 µs          | 27.5 µs         | 107 µs                 |
-//! | 50  | 85.7 µs          | 70.6 µs         | 862 µs                 |
-//! | 100 | 195 µs           | 139 µs          | 7.71 ms                |
+//! | 10  | 15.6 µs          | 13.2 µs         | 29.6 µs                |
+//! | 20  | 31.5 µs          | 26.8 µs         | 105 µs                 |
+//! | 50  | 80.2 µs          | 66.1 µs         | 805 µs                 |
+//! | 100 | 174 µs           | 141 µs          | 6.27 ms                |
 //!
-//! Linear in N: from one row to the next, 1.3–1.4 µs per added stage for `shift` +
-//! `solve_into` and 1.6–2.2 µs for `update` + `solve_into` (which also copies every
-//! stage); 1.10 µs per stage for the shift alone inside the closed loop of `recede bench`.
-//! A `shift` + `first_move_into` at N = 20 (the tracker's step) takes 20.3 µs (minimum of
-//! 100 000 steps).
+//! Linear in N: from one row to the next, 1.3–1.5 µs per added stage for `shift` +
+//! `solve_into` and 1.6–1.9 µs for `update` + `solve_into` (which also copies every
+//! stage). A `shift` + `first_move_into` at N = 20 (the tracker's step, no reference)
+//! takes 19.3 µs (minimum of 100 000 steps); with the `r = 0` feedforward as a pass of its
+//! own after the recursion it took 20.4 µs.
 
 use nalgebra::{DMatrix, DVector};
 
