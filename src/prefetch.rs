@@ -43,8 +43,10 @@ pub const DEPTH: usize = 32;
 /// How often the idle thread looks for a free buffer.
 pub const POLL: Duration = Duration::from_micros(100);
 
-/// The longest a step waits for the thread before it prepares the stage itself.
-pub const TAKE_TIMEOUT: Duration = Duration::from_millis(10);
+/// The longest a step waits for the thread before it prepares the stage itself: far above
+/// what scheduling on a loaded machine holds a thread off (a few ms), so that it catches a
+/// thread that cannot run at all (the step's caller holds the GIL), not a slow one.
+pub const TAKE_TIMEOUT: Duration = Duration::from_millis(100);
 
 /// What the thread reads: the nodes and their torques and defects.
 pub(crate) struct StageSource {
@@ -228,7 +230,7 @@ impl Prefetcher {
                 None => {
                     let Some(left) = TAKE_TIMEOUT.checked_sub(start.elapsed()) else {
                         return Take::Unavailable(
-                            "the prefetch thread did not deliver within 10 ms \
+                            "the prefetch thread did not deliver within 100 ms \
                              (does the step's caller hold the GIL?)",
                         );
                     };

@@ -190,9 +190,10 @@ struct FailsOnce {
     arm: recede::robot::PlanarTwoLink,
     calls: Arc<AtomicU32>,
     fail_at: u32,
-    /// Slept in every linearization.
-    delay: std::time::Duration,
+    /// Slept in every linearization of the instance `duplicate` gives.
+    second_delay: std::time::Duration,
     second: Option<(Arc<AtomicU32>, u32)>,
+    delay: std::time::Duration,
 }
 
 impl FailsOnce {
@@ -201,8 +202,9 @@ impl FailsOnce {
             arm: recede::robot::PlanarTwoLink::default(),
             calls: Arc::new(AtomicU32::new(0)),
             fail_at,
-            delay: std::time::Duration::ZERO,
+            second_delay: std::time::Duration::ZERO,
             second,
+            delay: std::time::Duration::ZERO,
         }
     }
 }
@@ -217,8 +219,9 @@ impl recede::robot::Dynamics for FailsOnce {
                 arm: self.arm,
                 calls: Arc::clone(calls),
                 fail_at: *fail_at,
-                delay: self.delay,
+                second_delay: std::time::Duration::ZERO,
                 second: None,
+                delay: self.second_delay,
             }) as Box<dyn recede::robot::Dynamics + Send>
         }))
     }
@@ -410,8 +413,11 @@ fn dropping_the_tracker_ends_the_prefetch_thread() {
     tracker.enable_prefetch().unwrap();
     // Here, in the tracker's own model (for its `duplicate`), and in the thread's model.
     assert_eq!(Arc::strong_count(&thread_calls), 3);
-    std::thread::sleep(std::time::Duration::from_millis(20));
-    assert!(thread_calls.load(Ordering::SeqCst) > 0);
+    let start = std::time::Instant::now();
+    while thread_calls.load(Ordering::SeqCst) == 0 {
+        assert!(start.elapsed().as_secs() < 5, "the thread never started");
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
     drop(tracker);
     let start = std::time::Instant::now();
     while Arc::strong_count(&thread_calls) > 1 {
@@ -420,18 +426,17 @@ fn dropping_the_tracker_ends_the_prefetch_thread() {
     }
 }
 
-/// A thread slower than the loop by far (here 30 ms per stage, as when the step's caller
-/// holds the GIL the thread waits for): the step waits at most `prefetch::TAKE_TIMEOUT`,
-/// then prepares its stage itself, and the moves stay those of the sequential tracker.
+/// A thread that does not deliver (here 300 ms per stage, as when the step's caller holds
+/// the GIL the thread waits for): the step waits `prefetch::TAKE_TIMEOUT` (100 ms), then
+/// prepares its stage itself, and the moves stay those of the sequential tracker.
 #[test]
 fn a_step_does_not_wait_long_for_a_stuck_prefetch_thread() {
     use recede::mpc::receding::{Controller, Plant};
     let (arm, nominal, scenario, _) = planar_tracking_setup(Solver::Riccati);
     let mut reference = LtvTracker::new(arm, nominal.clone(), &scenario).unwrap();
     let mut model = FailsOnce::new(0, Some((Arc::new(AtomicU32::new(0)), 0)));
-    model.delay = std::time::Duration::from_millis(30);
+    model.second_delay = std::time::Duration::from_millis(300);
     let mut tracker = LtvTracker::new(model, nominal.clone(), &scenario).unwrap();
-    // Both instances are slow; the tracker's own one prepared the first window already.
     tracker.enable_prefetch().unwrap();
     let q0 = nominal.q[0].add_scalar(0.02);
     let robot = RobotPlant::new(arm, q0, nominal.v[0].clone(), 0.01, 2).unwrap();
@@ -443,6 +448,12 @@ fn a_step_does_not_wait_long_for_a_stuck_prefetch_thread() {
         reference.control(k, &x, &[], &mut u_want).unwrap();
         tracker.control(k, &x, &[], &mut u_got).unwrap();
         assert_eq!(u_got, u_want, "step {k}");
+        // One wait of 100 ms, at the first stage that enters (step 1), then none.
+        let wait = tracker.timing.wait_us;
+        match k {
+            1 => assert!(wait >= 1e5, "step {k}: waited {wait} µs"),
+            _ => assert_eq!(wait, 0.0, "step {k}"),
+        }
         plant.apply(&u_want).unwrap();
     }
     let why = tracker
