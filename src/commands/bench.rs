@@ -209,8 +209,14 @@ pub fn run(args: BenchArgs) -> Result<()> {
             "release"
         }
     );
+    // The first column fits the longest run name.
+    let width = results
+        .iter()
+        .map(|r| run_label(&r.solver, r.prefetch).chars().count())
+        .chain(peers.iter().map(|p| p.solver.chars().count()))
+        .fold(18, usize::max);
     println!(
-        "{:<20} {:>4} {:>10} {:>10} {:>10}   {:>9} {:>7} {:>8} {:>8} {:>6}",
+        "{:<width$} {:>4} {:>10} {:>10} {:>10}   {:>9} {:>7} {:>8} {:>8} {:>6}",
         "solver",
         "N",
         "median µs",
@@ -224,7 +230,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
     );
     for r in &results {
         println!(
-            "{:<20} {:>4} {:>10.1} {:>10.1} {:>10.1}   {:>9.1} {:>7.1} {:>8.1} {:>8.1} {:>6}",
+            "{:<width$} {:>4} {:>10.1} {:>10.1} {:>10.1}   {:>9.1} {:>7.1} {:>8.1} {:>8.1} {:>6}",
             run_label(&r.solver, r.prefetch),
             r.horizon,
             r.step_us.median,
@@ -243,7 +249,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
     }
     for p in &peers {
         println!(
-            "{:<20} {:>4} {:>10.1} {:>10.1} {:>10.1}   {:>9.1} {:>7.1} {:>8.1} {:>8.1} {:>6}",
+            "{:<width$} {:>4} {:>10.1} {:>10.1} {:>10.1}   {:>9.1} {:>7.1} {:>8.1} {:>8.1} {:>6}",
             p.solver,
             p.horizon,
             p.step_us.median,
