@@ -531,32 +531,34 @@ impl<D: Dynamics> LtvTracker<D> {
                 .prefetch
                 .as_ref()
                 .map(|p| p.take(j, &mut self.spare_stage, &mut self.timing));
-            let stopped = match taken {
-                Some(Take::Ready(Ok(()))) => None,
-                Some(Take::Ready(Err(e))) => Some(format!("stage {j} failed on the thread: {e}")),
-                Some(Take::Unavailable(why)) => Some(format!("stage {j}: {why}")),
-                None => Some(String::new()),
-            };
-            let filled = match stopped {
-                None => Ok(()),
-                Some(why) => {
-                    // From here on the stages are prepared on this thread: the same code on
-                    // the same inputs (a deterministic failure fails here too).
-                    if self.prefetch.take().is_some() {
-                        self.prefetch_stopped = Some(why);
-                    }
-                    fill_stage(
-                        &mut self.model,
-                        &mut self.lin,
-                        &mut self.zoh,
-                        &self.nominal,
-                        &self.tau_star,
-                        &self.defects,
-                        j,
-                        &mut self.spare_stage,
-                        &mut self.timing,
-                    )
+            // A stage the thread cannot deliver is prepared here, and so are all later ones:
+            // the same code on the same inputs (a deterministic failure fails here too).
+            let from_thread = match taken {
+                Some(Take::Ready(Ok(()))) => true,
+                Some(Take::Ready(Err(e))) => {
+                    self.stop_prefetch(format!("stage {j} failed on the thread: {e}"));
+                    false
                 }
+                Some(Take::Unavailable(why)) => {
+                    self.stop_prefetch(format!("stage {j}: {why}"));
+                    false
+                }
+                None => false,
+            };
+            let filled = if from_thread {
+                Ok(())
+            } else {
+                fill_stage(
+                    &mut self.model,
+                    &mut self.lin,
+                    &mut self.zoh,
+                    &self.nominal,
+                    &self.tau_star,
+                    &self.defects,
+                    j,
+                    &mut self.spare_stage,
+                    &mut self.timing,
+                )
             };
             if let Err(e) = filled {
                 if entered > 0 {
@@ -578,6 +580,12 @@ impl<D: Dynamics> LtvTracker<D> {
             entered += 1;
         }
         Ok(entered)
+    }
+
+    /// Drops the prefetch thread (it stops on its own) and records why.
+    fn stop_prefetch(&mut self, why: String) {
+        self.prefetch = None;
+        self.prefetch_stopped = Some(why);
     }
 
     fn control_step(
