@@ -365,27 +365,15 @@ impl RiccatiMpc {
                 0.0,
                 ViewMut::mat(&mut self.kt[i]),
             );
-            // The r = 0 feedforward: k_i = −S⁻¹ Bᵀq and p_i = Aᵀq + Kᵀ(Bᵀq), the same
-            // products as the vector pass of a reference solve.
-            let g = View::mat(&self.ba_t_pb).block(0, nu, nu, 1);
-            dense::gemm(
-                1.0,
-                View::mat(&self.s_inv_neg[i]),
-                g,
-                0.0,
-                ViewMut::vec(&mut self.kff[i]),
+            // The r = 0 feedforward, with the products of the vector pass of a reference solve.
+            let baq = &self.ba_t_pb.as_slice()[nu * (nu + nx)..(nu + 1) * (nu + nx)];
+            feedforward_step(
+                &self.s_inv_neg[i],
+                &self.kt[i],
+                baq,
+                &mut self.kff[i],
+                (i > 0).then_some(&mut self.v_p),
             );
-            if i > 0 {
-                let a_t_q = &self.ba_t_pb.as_slice()[nu * (nu + nx) + nu..(nu + 1) * (nu + nx)];
-                self.v_p.as_mut_slice().copy_from_slice(a_t_q);
-                dense::gemm(
-                    1.0,
-                    View::mat(&self.kt[i]),
-                    g,
-                    1.0,
-                    ViewMut::vec(&mut self.v_p),
-                );
-            }
             if i > 0 {
                 // KᵀG, with G read through the strides of Gᵀ.
                 dense::gemm_lower(1.0, View::mat(&self.kt[i]), g_t.t(), 1.0, &mut self.p_next);
@@ -434,7 +422,6 @@ impl RiccatiMpc {
     /// `q_i = P_{i+1} d_i + p_{i+1}`, `g = Bᵀ q_i`, `k_i = −S_i⁻¹ g`, and (for `i ≥ 1`)
     /// `v_p = p_i = Aᵀ q_i + Kᵀ g − Q r_i`.
     fn vector_stage(&mut self, i: usize, j: usize, reference: Option<&[DVector<f64>]>) {
-        let (nx, nu) = (self.nx, self.nu);
         self.v_q.copy_from(&self.pd[i]);
         self.v_q += &self.v_p;
         // [Bᵀq; Aᵀq] in one product.
@@ -445,25 +432,14 @@ impl RiccatiMpc {
             0.0,
             ViewMut::vec(&mut self.v_baq),
         );
-        let g = View::vec(&self.v_baq).block(0, 0, nu, 1);
-        dense::gemm(
-            1.0,
-            View::mat(&self.s_inv_neg[i]),
-            g,
-            0.0,
-            ViewMut::vec(&mut self.kff[i]),
+        feedforward_step(
+            &self.s_inv_neg[i],
+            &self.kt[i],
+            self.v_baq.as_slice(),
+            &mut self.kff[i],
+            (i > 0).then_some(&mut self.v_p),
         );
         if i > 0 {
-            self.v_p
-                .as_mut_slice()
-                .copy_from_slice(&self.v_baq.as_slice()[nu..nu + nx]);
-            dense::gemm(
-                1.0,
-                View::mat(&self.kt[i]),
-                g,
-                1.0,
-                ViewMut::vec(&mut self.v_p),
-            );
             if let Some(r) = reference {
                 dense::gemm(
                     -1.0,
@@ -609,6 +585,24 @@ impl Controller for RiccatiMpc {
     ) -> Result<(), LoopError> {
         self.first_move_into(x, Some(reference), u)?;
         Ok(())
+    }
+}
+
+/// One stage of the feedforward from `baq = [Bᵀq; Aᵀq]`: `k = −S⁻¹ Bᵀq` into `kff` and,
+/// when `p` is given (stages `i ≥ 1`), `p = Aᵀq + Kᵀ(Bᵀq)` (without the reference term).
+fn feedforward_step(
+    s_inv_neg: &DMatrix<f64>,
+    kt: &DMatrix<f64>,
+    baq: &[f64],
+    kff: &mut DVector<f64>,
+    p: Option<&mut DVector<f64>>,
+) {
+    let nu = kff.len();
+    let g = View::new(&baq[..nu], nu, 1, 1, nu);
+    dense::gemm(1.0, View::mat(s_inv_neg), g, 0.0, ViewMut::vec(kff));
+    if let Some(p) = p {
+        p.as_mut_slice().copy_from_slice(&baq[nu..]);
+        dense::gemm(1.0, View::mat(kt), g, 1.0, ViewMut::vec(p));
     }
 }
 
@@ -806,14 +800,19 @@ mod tests {
                 "n = {n}"
             );
             assert_eq!(inv_fixed, inv_fixed.transpose(), "n = {n}");
-            // cond(S) ≤ ~1e3 here: a few hundred ulps of |S⁻¹|.
+            // The two differ only in the summation order of each entry of −XXᵀ (≤ n terms,
+            // Σ|x_ik x_jk| ≤ ‖S⁻¹‖₂): within n·u of max|S⁻¹| (measured ≤ 2.2e-16 relative).
+            let (n_f, u) = (n as f64, f64::EPSILON);
             let scale = inv_general.amax();
             assert!(
-                (&inv_fixed - &inv_general).amax() < 1e-13 * scale,
+                (&inv_fixed - &inv_general).amax() <= 4.0 * n_f * u * scale,
                 "n = {n}"
             );
+            // Backward stable: ‖S·S⁻¹ − I‖ ≲ n·u·cond(S) (cond ≤ 632 here; measured ≤ 3.7e-14).
+            let eig = spd.clone().symmetric_eigen().eigenvalues;
+            let cond = eig.max() / eig.min();
             assert!(
-                (&spd * &inv_fixed + DMatrix::identity(n, n)).amax() < 1e-11,
+                (&spd * &inv_fixed + DMatrix::identity(n, n)).amax() <= n_f * u * cond,
                 "n = {n}"
             );
 
@@ -828,24 +827,39 @@ mod tests {
         }
     }
 
-    /// The `r = 0` feedforward formed inside the matrix recursion is the vector pass's, bit
-    /// for bit: after a solve with a reference, a solve without one runs the vector pass.
-    #[test]
-    fn folded_feedforward_is_the_vector_pass() {
-        let (nx, nu, n) = (6, 3, 7);
-        let stages: Vec<Stage> = (0..n)
+    /// `n` stages near the identity, `A_k = I + 0.05 E_k`, `B_k = 0.3 E_k` (first nu
+    /// columns) and `d_k = d_scale · E_k[:, d_column]`, with `E_k[i, j] = entry(k, i, j)`,
+    /// and the weights `Q = P = diag(1 … nx)`, `R = 0.1 I`.
+    fn smooth_window(
+        nx: usize,
+        nu: usize,
+        n: usize,
+        entry: impl Fn(usize, usize, usize) -> f64,
+        (d_scale, d_column): (f64, usize),
+    ) -> (Vec<Stage>, Weights) {
+        let stages = (0..n)
             .map(|k| {
-                let f = |i: usize, j: usize| (((k + 2) * (5 * i + 3 * j + 1)) as f64).cos();
+                let f = |i: usize, j: usize| entry(k, i, j);
                 Stage::new(
                     DMatrix::identity(nx, nx) + DMatrix::from_fn(nx, nx, f) * 0.05,
                     DMatrix::from_fn(nx, nu, f) * 0.3,
-                    DVector::from_fn(nx, |i, _| 0.02 * f(i, 1)),
+                    DVector::from_fn(nx, |i, _| d_scale * f(i, d_column)),
                 )
                 .expect("valid")
             })
             .collect();
         let q = DMatrix::from_diagonal(&DVector::from_fn(nx, |i, _| 1.0 + i as f64));
         let w = Weights::terminal_q(q, DMatrix::identity(nu, nu) * 0.1).expect("valid");
+        (stages, w)
+    }
+
+    /// The `r = 0` feedforward formed inside the matrix recursion is the vector pass's, bit
+    /// for bit: after a solve with a reference, a solve without one runs the vector pass.
+    #[test]
+    fn folded_feedforward_is_the_vector_pass() {
+        let (nx, nu, n) = (6, 3, 7);
+        let entry = |k: usize, i: usize, j: usize| (((k + 2) * (5 * i + 3 * j + 1)) as f64).cos();
+        let (stages, w) = smooth_window(nx, nu, n, entry, (0.02, 1));
         let mut mpc = RiccatiMpc::ltv(&stages, &w).expect("valid");
         let folded = mpc.feedforward().to_vec();
         assert!(folded.iter().all(|k| k.amax() > 0.0));
@@ -861,19 +875,8 @@ mod tests {
     #[test]
     fn portable_kernels_give_the_same_solution() {
         let (nx, nu, n) = (14, 7, 8);
-        let stages: Vec<Stage> = (0..n)
-            .map(|k| {
-                let f = |i: usize, j: usize| (((k + 1) * (3 * i + 7 * j + 1)) as f64).sin();
-                Stage::new(
-                    DMatrix::identity(nx, nx) + DMatrix::from_fn(nx, nx, f) * 0.05,
-                    DMatrix::from_fn(nx, nu, f) * 0.3,
-                    DVector::from_fn(nx, |i, _| 0.01 * f(i, 0)),
-                )
-                .expect("valid")
-            })
-            .collect();
-        let q = DMatrix::from_diagonal(&DVector::from_fn(nx, |i, _| 1.0 + i as f64));
-        let w = Weights::terminal_q(q, DMatrix::identity(nu, nu) * 0.1).expect("valid");
+        let entry = |k: usize, i: usize, j: usize| (((k + 1) * (3 * i + 7 * j + 1)) as f64).sin();
+        let (stages, w) = smooth_window(nx, nu, n, entry, (0.01, 0));
         let x = DVector::from_fn(nx, |i, _| (i as f64).cos());
         let reference = vec![DVector::from_element(nx, 0.1); n];
         let run = || {
