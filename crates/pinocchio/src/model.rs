@@ -221,19 +221,25 @@ impl PinocchioModel {
                 .map_err(|e| python_error(py, ctx, &e))?;
             let (model, data): (Bound<'_, PyAny>, Bound<'_, PyAny>) =
                 out.extract().map_err(|e| python_error(py, ctx, &e))?;
-            Ok(PinocchioModel {
-                point_in: point_inputs(py, self.nq, self.nv),
-                bridge: self.bridge,
-                model: model.unbind(),
-                data: data.unbind(),
-                joints: self.joints.clone(),
-                names: self.names.clone(),
-                nq: self.nq,
-                nv: self.nv,
-                urdf: self.urdf.clone(),
-                locked: self.locked.clone(),
-            })
+            Ok(self.sibling(py, model.unbind(), data.unbind()))
         })
+    }
+
+    /// A model with `self`'s joints, URDF and locks around another `pin.Model` and
+    /// `pin.Data`, with input arrays of its own.
+    fn sibling(&self, py: Python<'_>, model: Py<PyAny>, data: Py<PyAny>) -> Self {
+        PinocchioModel {
+            point_in: point_inputs(py, self.nq, self.nv),
+            bridge: self.bridge,
+            model,
+            data,
+            joints: self.joints.clone(),
+            names: self.names.clone(),
+            nq: self.nq,
+            nv: self.nv,
+            urdf: self.urdf.clone(),
+            locked: self.locked.clone(),
+        }
     }
 
     /// An independent instance of the same model: the same `pin.Model` (the algorithms
@@ -247,18 +253,7 @@ impl PinocchioModel {
                 .bind(py)
                 .call_method0("createData")
                 .map_err(|e| python_error(py, "model.createData", &e))?;
-            Ok(PinocchioModel {
-                point_in: point_inputs(py, self.nq, self.nv),
-                bridge: self.bridge,
-                model: self.model.clone_ref(py),
-                data: data.unbind(),
-                joints: self.joints.clone(),
-                names: self.names.clone(),
-                nq: self.nq,
-                nv: self.nv,
-                urdf: self.urdf.clone(),
-                locked: self.locked.clone(),
-            })
+            Ok(self.sibling(py, self.model.clone_ref(py), data.unbind()))
         })
     }
 
