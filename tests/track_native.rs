@@ -71,6 +71,43 @@ fn riccati_and_condensed_give_the_same_closed_loop() {
     assert!((a - b).abs() < 1e-12, "{a:e} vs {b:e}");
 }
 
+/// The `Dynamics` methods of a test model that wraps the planar arm in `self.arm`, all but
+/// the linearization (and `duplicate`), which the tests change.
+macro_rules! delegate_to_arm {
+    () => {
+        fn nq(&self) -> usize {
+            self.arm.nq()
+        }
+        fn nv(&self) -> usize {
+            self.arm.nv()
+        }
+        fn integrate(&self, q: &DVector<f64>, dq: &DVector<f64>) -> Result<DVector<f64>, DynErr> {
+            self.arm.integrate(q, dq)
+        }
+        fn difference(&self, q0: &DVector<f64>, q1: &DVector<f64>) -> Result<DVector<f64>, DynErr> {
+            self.arm.difference(q0, q1)
+        }
+        fn neutral(&self) -> DVector<f64> {
+            self.arm.neutral()
+        }
+        fn aba(&mut self, q: &Vec64, v: &Vec64, tau: &Vec64) -> Result<Vec64, DynErr> {
+            self.arm.aba(q, v, tau)
+        }
+        fn rnea(&mut self, q: &Vec64, v: &Vec64, a: &Vec64) -> Result<Vec64, DynErr> {
+            self.arm.rnea(q, v, a)
+        }
+        fn mass_matrix(&mut self, q: &Vec64) -> Result<nalgebra::DMatrix<f64>, DynErr> {
+            self.arm.mass_matrix(q)
+        }
+        fn coriolis(&mut self, q: &Vec64, v: &Vec64) -> Result<nalgebra::DMatrix<f64>, DynErr> {
+            self.arm.coriolis(q, v)
+        }
+        fn gravity(&mut self, q: &Vec64) -> Result<Vec64, DynErr> {
+            self.arm.gravity(q)
+        }
+    };
+}
+
 /// The planar 2-link arm whose linearization fails once `fail` counts down to 0 (a backend
 /// error in the middle of a run): `Some(n)` lets n more calls through, then one fails.
 struct Flaky {
@@ -79,36 +116,7 @@ struct Flaky {
 }
 
 impl recede::robot::Dynamics for Flaky {
-    fn nq(&self) -> usize {
-        self.arm.nq()
-    }
-    fn nv(&self) -> usize {
-        self.arm.nv()
-    }
-    fn integrate(&self, q: &DVector<f64>, dq: &DVector<f64>) -> Result<DVector<f64>, DynErr> {
-        self.arm.integrate(q, dq)
-    }
-    fn difference(&self, q0: &DVector<f64>, q1: &DVector<f64>) -> Result<DVector<f64>, DynErr> {
-        self.arm.difference(q0, q1)
-    }
-    fn neutral(&self) -> DVector<f64> {
-        self.arm.neutral()
-    }
-    fn aba(&mut self, q: &Vec64, v: &Vec64, tau: &Vec64) -> Result<Vec64, DynErr> {
-        self.arm.aba(q, v, tau)
-    }
-    fn rnea(&mut self, q: &Vec64, v: &Vec64, a: &Vec64) -> Result<Vec64, DynErr> {
-        self.arm.rnea(q, v, a)
-    }
-    fn mass_matrix(&mut self, q: &Vec64) -> Result<nalgebra::DMatrix<f64>, DynErr> {
-        self.arm.mass_matrix(q)
-    }
-    fn coriolis(&mut self, q: &Vec64, v: &Vec64) -> Result<nalgebra::DMatrix<f64>, DynErr> {
-        self.arm.coriolis(q, v)
-    }
-    fn gravity(&mut self, q: &Vec64) -> Result<Vec64, DynErr> {
-        self.arm.gravity(q)
-    }
+    delegate_to_arm!();
     fn linearize(
         &mut self,
         q: &Vec64,
@@ -139,19 +147,8 @@ type DynErr = recede::robot::DynamicsError;
 #[test]
 fn a_failed_linearization_leaves_the_window_for_a_retry() {
     use recede::mpc::receding::{Controller, Plant};
-    let arm = recede::robot::PlanarTwoLink::default();
-    let (ts, horizon, steps) = (0.01, 10, 40);
-    let path = Sinusoid {
-        center: DVector::from_vec(vec![0.3, -0.4]),
-        amplitude: DVector::from_vec(vec![0.4, 0.5]),
-        frequency: DVector::from_vec(vec![0.7, 0.9]),
-    };
-    let nominal = NominalTrajectory::sample(&arm, &path, ts, steps + horizon + 1).unwrap();
-    let mut scenario = Scenario::default_for(2);
-    scenario.ts = ts;
-    scenario.horizon = horizon;
-    scenario.weights = TrackWeights::uniform(2, 1e4, 1.0, 1e-3);
-    scenario.solver = Solver::Riccati;
+    let (arm, nominal, scenario, steps) = planar_tracking_setup(Solver::Riccati);
+    let ts = scenario.ts;
     let fail = std::rc::Rc::new(std::cell::Cell::new(None));
     let flaky = Flaky {
         arm,
@@ -210,9 +207,7 @@ impl FailsOnce {
 }
 
 impl recede::robot::Dynamics for FailsOnce {
-    fn nq(&self) -> usize {
-        self.arm.nq()
-    }
+    delegate_to_arm!();
     fn duplicate(&self) -> Result<Option<Box<dyn recede::robot::Dynamics + Send>>, DynErr> {
         Ok(self.second.as_ref().map(|(calls, fail_at)| {
             Box::new(FailsOnce {
@@ -224,33 +219,6 @@ impl recede::robot::Dynamics for FailsOnce {
                 delay: self.second_delay,
             }) as Box<dyn recede::robot::Dynamics + Send>
         }))
-    }
-    fn nv(&self) -> usize {
-        self.arm.nv()
-    }
-    fn integrate(&self, q: &DVector<f64>, dq: &DVector<f64>) -> Result<DVector<f64>, DynErr> {
-        self.arm.integrate(q, dq)
-    }
-    fn difference(&self, q0: &DVector<f64>, q1: &DVector<f64>) -> Result<DVector<f64>, DynErr> {
-        self.arm.difference(q0, q1)
-    }
-    fn neutral(&self) -> DVector<f64> {
-        self.arm.neutral()
-    }
-    fn aba(&mut self, q: &Vec64, v: &Vec64, tau: &Vec64) -> Result<Vec64, DynErr> {
-        self.arm.aba(q, v, tau)
-    }
-    fn rnea(&mut self, q: &Vec64, v: &Vec64, a: &Vec64) -> Result<Vec64, DynErr> {
-        self.arm.rnea(q, v, a)
-    }
-    fn mass_matrix(&mut self, q: &Vec64) -> Result<nalgebra::DMatrix<f64>, DynErr> {
-        self.arm.mass_matrix(q)
-    }
-    fn coriolis(&mut self, q: &Vec64, v: &Vec64) -> Result<nalgebra::DMatrix<f64>, DynErr> {
-        self.arm.coriolis(q, v)
-    }
-    fn gravity(&mut self, q: &Vec64) -> Result<Vec64, DynErr> {
-        self.arm.gravity(q)
     }
     fn linearize(
         &mut self,
