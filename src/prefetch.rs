@@ -220,11 +220,9 @@ impl Prefetcher {
     ) -> Take {
         let mut q = self.shared.lock();
         let mut prepared = loop {
-            match q.ready.front() {
-                Some(p) if p.node == node => match q.ready.pop_front() {
-                    Some(p) => break p,
-                    None => return Take::Unavailable("the prefetch queue lost a stage"),
-                },
+            match q.ready.pop_front() {
+                Some(p) if p.node == node => break p,
+                // The tracker drops the thread after this: its stage needs no buffer back.
                 Some(_) => return Take::Unavailable("the prefetch thread is not at this node"),
                 None if q.finished => return Take::Unavailable("the prefetch thread stopped"),
                 None => {
