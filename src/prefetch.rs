@@ -141,7 +141,7 @@ impl Prefetcher {
                 let shared = thread_shared;
                 let _finish = FinishOnDrop(Arc::clone(&shared));
                 let mut lin = ContinuousLinearization::zeros(nv);
-                let mut zoh = recede_zoh::Zoh::new(2 * nv, nv);
+                let mut zoh = recede_zoh::SecondOrderZoh::new(nv, nv);
                 loop {
                     let (node, mut stage) = {
                         let mut q = shared.lock();

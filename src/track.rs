@@ -294,7 +294,7 @@ pub struct LtvTracker<D: Dynamics> {
     /// Whether `mpc` holds the factors of the current stage window (then a window that moves
     /// on by one stage is a [`Backend::shift`]).
     mpc_window_current: bool,
-    zoh: recede_zoh::Zoh,
+    zoh: recede_zoh::SecondOrderZoh,
     dx: DVector<f64>,
     /// The first move of the last solve, `δu_k = u_k − τ*_k`.
     du_first: DVector<f64>,
@@ -360,7 +360,7 @@ impl<D: Dynamics> LtvTracker<D> {
             weights.position.iter().chain(&weights.velocity).copied(),
         ));
         let r = DMatrix::from_diagonal(&DVector::from_row_slice(&weights.torque));
-        let mut zoh = recede_zoh::Zoh::new(2 * nv, nv);
+        let mut zoh = recede_zoh::SecondOrderZoh::new(nv, nv);
         // The defect depends on the nominal alone: all stages in one batch, up front.
         let defects = if scenario.use_defect {
             discrete_defects(&mut model, &nominal, &tau_star, substeps)?
@@ -458,7 +458,7 @@ impl<D: Dynamics> LtvTracker<D> {
     #[allow(clippy::too_many_arguments)]
     fn stage(
         model: &mut D,
-        zoh: &mut recede_zoh::Zoh,
+        zoh: &mut recede_zoh::SecondOrderZoh,
         nominal: &NominalTrajectory,
         tau_star: &[DVector<f64>],
         defects: &[DVector<f64>],
@@ -714,7 +714,7 @@ impl<D: Dynamics> LtvTracker<D> {
 pub(crate) fn fill_stage<D: Dynamics + ?Sized>(
     model: &mut D,
     lin: &mut ContinuousLinearization,
-    zoh: &mut recede_zoh::Zoh,
+    zoh: &mut recede_zoh::SecondOrderZoh,
     nominal: &NominalTrajectory,
     tau_star: &[DVector<f64>],
     defects: &[DVector<f64>],
@@ -723,7 +723,14 @@ pub(crate) fn fill_stage<D: Dynamics + ?Sized>(
     timing: &mut StepTiming,
 ) -> Result<(), TrackError> {
     let start = Instant::now();
-    model.linearize_into(&nominal.q[j], &nominal.v[j], &tau_star[j], lin)?;
+    // τ* = RNEA(q*, v*, a*): the backend may linearize from a* (no forward dynamics).
+    model.linearize_at_acceleration_into(
+        &nominal.q[j],
+        &nominal.v[j],
+        &nominal.a[j],
+        &tau_star[j],
+        lin,
+    )?;
     let linearized = Instant::now();
     // c = f(x*, τ*) − ẋ* vanishes at the node (τ* = RNEA): no affine term to discretize.
     zoh.discretize_into(&lin.ac, &lin.bc, nominal.ts, &mut stage.a, &mut stage.b)?;

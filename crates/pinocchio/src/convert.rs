@@ -113,6 +113,25 @@ pub(crate) fn with_array<R>(
     read_array(obj, shape, context).map(|values| f(&values))
 }
 
+/// [`with_array`] for an `n × n` array that may also come in Fortran order (Pinocchio
+/// returns `data.M` so): `f(values, row_major)` reads it in place either way.
+pub(crate) fn with_square_array<R>(
+    obj: &Bound<'_, PyAny>,
+    n: usize,
+    context: &str,
+    f: impl FnOnce(&[f64], bool) -> R,
+) -> Result<R, PinocchioError> {
+    if let Ok(arr) = obj.cast::<PyArrayDyn<f64>>() {
+        if arr.shape() == [n, n] && arr.is_fortran_contiguous() && !arr.is_c_contiguous() {
+            // SAFETY: as in `with_array`.
+            if let Ok(values) = unsafe { arr.as_slice() } {
+                return Ok(f(values, false));
+            }
+        }
+    }
+    with_array(obj, &[n, n], context, |values| f(values, true))
+}
+
 /// Copies a float64 NumPy array of exactly `shape` into a row-major `Vec`.
 pub(crate) fn read_array(
     obj: &Bound<'_, PyAny>,

@@ -125,6 +125,13 @@ pub enum PinocchioError {
         index: usize,
     },
 
+    /// A matrix that must be symmetric positive definite is not (to working precision).
+    #[error(
+        "{what} is not positive definite (Cholesky pivot {pivot} is not > 0): check the \
+         URDF's link masses and inertias"
+    )]
+    NotPositiveDefinite { what: &'static str, pivot: usize },
+
     /// Pinocchio returned NaN or infinity (the state left the model's domain).
     #[error("{what}{} produced a non-finite result", at_point(point))]
     NonFiniteResult {

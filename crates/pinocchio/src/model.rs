@@ -1,7 +1,7 @@
 //! A Pinocchio model built from a URDF, with its data, behind [`recede_robot::Dynamics`].
 use crate::convert::{
     batch_in, check_batch, check_finite, check_len, check_result, read_array, symmetrize_upper,
-    vector_in, with_array,
+    vector_in, with_array, with_square_array,
 };
 use crate::env::{bridge, python_error, Bridge};
 use crate::error::PinocchioError;
@@ -70,6 +70,9 @@ pub struct PinocchioModel {
     /// NumPy inputs `q` (nq), `v` and `τ` (nv) of the single-point linearization, written in
     /// place each call instead of three new arrays.
     point_in: [Py<PyArray1<f64>>; 3],
+    /// Scratch of [`Self::linearize_at_acceleration_point_into`]: the Cholesky factor of `M`
+    /// and `L⁻¹` (`nv × nv` each).
+    inertia_work: Vec<f64>,
 }
 
 impl std::fmt::Debug for PinocchioModel {
@@ -172,6 +175,7 @@ impl PinocchioModel {
             let joints = build_layout(layout, nq, nv)?;
             Ok(PinocchioModel {
                 point_in: point_inputs(py, nq, nv),
+                inertia_work: vec![0.0; 2 * nv * nv],
                 bridge,
                 names: joints.iter().map(|j| j.name.clone()).collect(),
                 model: model.unbind(),
@@ -230,6 +234,7 @@ impl PinocchioModel {
     fn sibling(&self, py: Python<'_>, model: Py<PyAny>, data: Py<PyAny>) -> Self {
         PinocchioModel {
             point_in: point_inputs(py, self.nq, self.nv),
+            inertia_work: vec![0.0; 2 * self.nv * self.nv],
             bridge: self.bridge,
             model,
             data,
@@ -453,6 +458,73 @@ impl PinocchioModel {
             check_result(what, false, out.ac.as_slice(), 1)?;
             check_result(what, false, out.bc.as_slice(), 1)?;
             check_result(what, false, out.f.as_slice(), 1)
+        })
+    }
+
+    /// [`Self::linearize_point_into`] at `τ = RNEA(q, v, a)`, from Pinocchio's
+    /// inverse-dynamics derivatives at `(q, v, a)` (`computeRNEADerivatives`, no forward
+    /// dynamics): with `M = ∂τ/∂a`,
+    ///
+    /// ```text
+    /// ∂q̈/∂q = −M⁻¹ ∂τ/∂q,   ∂q̈/∂v = −M⁻¹ ∂τ/∂v,   Bc = [0; M⁻¹],   f = [v; a],
+    /// ```
+    ///
+    /// the derivatives of `q̈ = M⁻¹(τ − h(q, v))` at fixed `τ`; `M⁻¹ = L⁻ᵀL⁻¹` from the
+    /// Cholesky factor `M = LLᵀ`. The same model as the ABA derivatives to roundoff
+    /// (`cond(M)·u`), in about three quarters of Pinocchio's time. On error `out` is
+    /// unspecified; a mass matrix that is not positive definite is
+    /// [`PinocchioError::NotPositiveDefinite`].
+    pub fn linearize_at_acceleration_point_into(
+        &mut self,
+        q: &DVector<f64>,
+        v: &DVector<f64>,
+        a: &DVector<f64>,
+        out: &mut ContinuousLinearization,
+    ) -> Result<(), PinocchioError> {
+        self.check_point(q, v, "a", a)?;
+        let (nv, nx) = (self.nv, 2 * self.nv);
+        if out.ac.shape() != (nx, nx) || out.bc.shape() != (nx, nv) || out.f.len() != nx {
+            *out = ContinuousLinearization::zeros(nv);
+        }
+        let b = self.bridge;
+        let work = &mut self.inertia_work;
+        Python::attach(|py| {
+            let ctx = "pinocchio.computeRNEADerivatives";
+            let inputs = self.point_in.each_ref().map(|x| x.bind(py));
+            for (array, values) in inputs.iter().zip([q, v, a]) {
+                // SAFETY: as in `linearize_point_into`.
+                let slice =
+                    unsafe { array.as_slice_mut() }.map_err(|e| PinocchioError::Python {
+                        context: ctx.to_owned(),
+                        message: format!("input array: {e}"),
+                    })?;
+                slice.copy_from_slice(values.as_slice());
+            }
+            let [q_in, v_in, a_in] = inputs;
+            // Views of data.dtau_dq, data.dtau_dv and data.M.
+            let result = b
+                .pin_rnea_derivatives
+                .bind(py)
+                .call1((self.model.bind(py), self.data.bind(py), q_in, v_in, a_in))
+                .map_err(|e| python_error(py, ctx, &e))?;
+            let (dq, dv, m): (Bound<'_, PyAny>, Bound<'_, PyAny>, Bound<'_, PyAny>) =
+                result.extract().map_err(|e| python_error(py, ctx, &e))?;
+            clear_linearization(out, nv);
+            let (l, l_inv) = work.split_at_mut(nv * nv);
+            with_square_array(&m, nv, "data.M", |x, row_major| {
+                inverse_inertia(x, row_major, nv, l, l_inv, &mut out.bc)
+            })??;
+            with_array(&dq, &[nv, nv], "data.dtau_dq", |x| {
+                minus_minv_times(&out.bc, nv, x, &mut out.ac, 0)
+            })?;
+            with_array(&dv, &[nv, nv], "data.dtau_dv", |x| {
+                minus_minv_times(&out.bc, nv, x, &mut out.ac, nv)
+            })?;
+            out.f.rows_mut(0, nv).copy_from(v);
+            out.f.rows_mut(nv, nv).copy_from(a);
+            let what = "computeRNEADerivatives";
+            check_result(what, false, out.ac.as_slice(), 1)?;
+            check_result(what, false, out.bc.as_slice(), 1)
         })
     }
 
@@ -885,6 +957,84 @@ fn symmetrize_minv(bc: &mut DMatrix<f64>, nv: usize) {
     }
 }
 
+/// `M⁻¹ = L⁻ᵀL⁻¹` into rows `nv..` of `Bc` from the upper triangle of `M` (row-major or
+/// column-major; `M = LLᵀ` by Cholesky; `l`, `l_inv`: `nv × nv` scratch, `l[i·nv + j] =
+/// L[i, j]`). `Err` when `M` is not numerically positive definite.
+fn inverse_inertia(
+    m: &[f64],
+    row_major: bool,
+    nv: usize,
+    l: &mut [f64],
+    l_inv: &mut [f64],
+    bc: &mut DMatrix<f64>,
+) -> Result<(), PinocchioError> {
+    for j in 0..nv {
+        for i in j..nv {
+            // M[i, j] for i ≥ j read from the upper triangle, M[j, i].
+            let mut x = if row_major {
+                m[j * nv + i]
+            } else {
+                m[i * nv + j]
+            };
+            for k in 0..j {
+                x -= l[i * nv + k] * l[j * nv + k];
+            }
+            if i == j {
+                // `!(x > 0)` also rejects NaN.
+                if !(x > 0.0 && x.is_finite()) {
+                    return Err(PinocchioError::NotPositiveDefinite {
+                        what: "the joint-space inertia M(q) (computeRNEADerivatives)",
+                        pivot: j,
+                    });
+                }
+                l[j * nv + j] = x.sqrt();
+            } else {
+                l[i * nv + j] = x / l[j * nv + j];
+            }
+        }
+    }
+    // L⁻¹ column by column (forward substitution).
+    l_inv.fill(0.0);
+    for j in 0..nv {
+        l_inv[j * nv + j] = 1.0 / l[j * nv + j];
+        for i in j + 1..nv {
+            let mut x = 0.0;
+            for k in j..i {
+                x += l[i * nv + k] * l_inv[k * nv + j];
+            }
+            l_inv[i * nv + j] = -x / l[i * nv + i];
+        }
+    }
+    // M⁻¹[i, j] = Σ_{k ≥ max(i, j)} L⁻¹[k, i] L⁻¹[k, j]: the same sum for (i, j) and (j, i).
+    for j in 0..nv {
+        for i in j..nv {
+            let mut x = 0.0;
+            for k in i..nv {
+                x += l_inv[k * nv + i] * l_inv[k * nv + j];
+            }
+            bc[(nv + i, j)] = x;
+            bc[(nv + j, i)] = x;
+        }
+    }
+    Ok(())
+}
+
+/// Rows `nv..` of columns `c0..c0 + nv` of `Ac` ← `−M⁻¹ D` for the row-major `D`, with `M⁻¹`
+/// in rows `nv..` of `bc`: column `j` is a sum of columns of `M⁻¹`, in order of `k`.
+fn minus_minv_times(bc: &DMatrix<f64>, nv: usize, d: &[f64], ac: &mut DMatrix<f64>, c0: usize) {
+    let (minv, nx) = (bc.as_slice(), 2 * nv);
+    for j in 0..nv {
+        let col = &mut ac.as_mut_slice()[(c0 + j) * nx + nv..(c0 + j + 1) * nx];
+        col.fill(0.0);
+        for k in 0..nv {
+            let s = -d[k * nv + j];
+            for (dst, x) in col.iter_mut().zip(&minv[k * nx + nv..(k + 1) * nx]) {
+                *dst += x * s;
+            }
+        }
+    }
+}
+
 /// Gathers `(q, v, x)` points into three matrices whose columns are the points.
 fn to_dmatrix_columns(
     points: &[(DVector<f64>, DVector<f64>, DVector<f64>)],
@@ -1038,6 +1188,17 @@ impl Dynamics for PinocchioModel {
         Ok(self.linearize_point_into(q, v, tau, out)?)
     }
 
+    fn linearize_at_acceleration_into(
+        &mut self,
+        q: &DVector<f64>,
+        v: &DVector<f64>,
+        a: &DVector<f64>,
+        _tau: &DVector<f64>,
+        out: &mut ContinuousLinearization,
+    ) -> Result<(), DynamicsError> {
+        Ok(self.linearize_at_acceleration_point_into(q, v, a, out)?)
+    }
+
     fn linearize_batch(
         &mut self,
         points: &[(DVector<f64>, DVector<f64>, DVector<f64>)],
@@ -1070,6 +1231,45 @@ impl Dynamics for PinocchioModel {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `M⁻¹` from either storage order of `M` (Pinocchio returns `data.M` in Fortran order),
+    /// using its upper triangle only; a matrix that is not positive definite is named.
+    #[test]
+    fn inertia_inverse_reads_the_upper_triangle_in_either_order() {
+        let nv = 3;
+        let m = DMatrix::from_row_slice(3, 3, &[4.0, 1.0, 0.5, 1.0, 3.0, 0.25, 0.5, 0.25, 2.0]);
+        let want = m.clone().try_inverse().expect("invertible");
+        for row_major in [true, false] {
+            // The strict lower triangle holds garbage: only the upper one may be read.
+            let mut stored = m.clone();
+            for (i, j) in [(1, 0), (2, 0), (2, 1)] {
+                stored[(i, j)] = f64::NAN;
+            }
+            let values: Vec<f64> = if row_major {
+                stored.transpose().as_slice().to_vec()
+            } else {
+                stored.as_slice().to_vec()
+            };
+            let (mut l, mut l_inv) = (vec![0.0; 9], vec![0.0; 9]);
+            let mut bc = DMatrix::zeros(6, 3);
+            inverse_inertia(&values, row_major, nv, &mut l, &mut l_inv, &mut bc).expect("SPD");
+            let got = bc.rows(3, 3).into_owned();
+            assert!(
+                (&got - &want).amax() <= 4.0 * f64::EPSILON * want.amax(),
+                "row-major {row_major}: {got}"
+            );
+            assert_eq!(got, got.transpose());
+        }
+        let indefinite = [1.0, 2.0, 0.0, 2.0, 1.0, 0.0, 0.0, 0.0, 1.0];
+        let (mut l, mut l_inv, mut bc) = (vec![0.0; 9], vec![0.0; 9], DMatrix::zeros(6, 3));
+        let err = inverse_inertia(&indefinite, true, nv, &mut l, &mut l_inv, &mut bc)
+            .expect_err("indefinite");
+        assert!(
+            matches!(err, PinocchioError::NotPositiveDefinite { pivot: 1, .. }),
+            "{err:?}"
+        );
+        assert!(err.to_string().contains("not positive definite"), "{err}");
+    }
 
     #[test]
     fn joint_types_are_classified_by_pinocchio_name_and_size() {

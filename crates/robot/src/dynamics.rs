@@ -89,6 +89,23 @@ pub trait Dynamics {
         *out = self.linearize(q, v, tau)?;
         Ok(())
     }
+    /// [`Self::linearize_into`] at a point given by its acceleration: `a` is `q̈` at
+    /// `(q, v, τ)`, i.e. `τ = RNEA(q, v, a)` (a nominal trajectory has both). A backend with
+    /// inverse-dynamics derivatives overrides this to linearize from `a` with no
+    /// forward-dynamics pass (`∂q̈/∂q = −M⁻¹ ∂τ/∂q`, `∂q̈/∂v = −M⁻¹ ∂τ/∂v` at fixed `τ`); the
+    /// default linearizes at `tau`. Both give the same `Ac`, `Bc` up to roundoff; the
+    /// acceleration part of `f` is `a` or `ABA(q, v, τ)`. On error `out` is unspecified.
+    fn linearize_at_acceleration_into(
+        &mut self,
+        q: &DVector<f64>,
+        v: &DVector<f64>,
+        a: &DVector<f64>,
+        tau: &DVector<f64>,
+        out: &mut ContinuousLinearization,
+    ) -> Result<(), DynamicsError> {
+        let _ = a;
+        self.linearize_into(q, v, tau, out)
+    }
     /// An independent instance with the same dynamics, bit for bit, and workspaces of its
     /// own, that can move to another thread: for a second thread of one controller (the
     /// tracker's prefetch thread). `Ok(None)` (the default) when the backend cannot make one.

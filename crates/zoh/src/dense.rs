@@ -23,7 +23,7 @@ pub(crate) fn with_portable_kernels<T>(f: impl FnOnce() -> T) -> T {
 }
 
 #[cfg(target_arch = "x86_64")]
-fn has_avx2() -> bool {
+pub(crate) fn has_avx2() -> bool {
     #[cfg(test)]
     if PORTABLE.with(|p| p.get()) {
         return false;

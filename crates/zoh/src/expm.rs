@@ -31,7 +31,7 @@ pub(crate) const ELL_COEFF: [f64; 5] = [
 /// Above this `max(‖M‖₁, ‖M‖∞)` the powers |M|^27·1 used for the degree choice could
 /// overflow, and a finite e^M would need > 48 squarings; such input is reported as
 /// [`ZohError::Overflow`] instead (for ZOH it means ‖Ac‖·Ts ≳ 10¹⁵).
-const MAX_NORM: f64 = 1.125_899_906_842_624e15; // 2^50
+pub(crate) const MAX_NORM: f64 = 1.125_899_906_842_624e15; // 2^50
 
 /// More squarings than this means the input is far outside what ZOH of a physical model
 /// produces (s ≤ 49 from `MAX_NORM`; ℓ₁₃ adds a few for non-normal input).

@@ -129,11 +129,14 @@
 
 pub use nalgebra;
 
+#[macro_use]
 mod dense;
 mod expm;
+pub mod second_order;
 
 pub use crate::expm::Expm;
 use crate::expm::{all_finite, check_finite, check_shape};
+pub use crate::second_order::SecondOrderZoh;
 use nalgebra::{DMatrix, DVector};
 
 /// Everything that can go wrong when discretizing.
