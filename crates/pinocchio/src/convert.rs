@@ -34,6 +34,10 @@ pub(crate) fn check_finite(
     point: Option<usize>,
     values: &[f64],
 ) -> Result<(), PinocchioError> {
+    // The branch-free scan first (it vectorizes); the position only on failure.
+    if values.iter().fold(true, |ok, x| ok & x.is_finite()) {
+        return Ok(());
+    }
     match values.iter().position(|x| !x.is_finite()) {
         None => Ok(()),
         Some(index) => Err(PinocchioError::NonFinite { what, point, index }),
@@ -168,6 +172,10 @@ pub(crate) fn check_result(
     values: &[f64],
     chunk: usize,
 ) -> Result<(), PinocchioError> {
+    // The branch-free scan first (it vectorizes); the position only on failure.
+    if values.iter().fold(true, |ok, x| ok & x.is_finite()) {
+        return Ok(());
+    }
     match values.iter().position(|x| !x.is_finite()) {
         None => Ok(()),
         Some(i) => Err(PinocchioError::NonFiniteResult {

@@ -520,8 +520,9 @@ impl PinocchioModel {
             with_array(&dv, &[nv, nv], "data.dtau_dv", |x| {
                 minus_minv_times(&out.bc, nv, x, &mut out.ac, nv)
             })?;
-            out.f.rows_mut(0, nv).copy_from(v);
-            out.f.rows_mut(nv, nv).copy_from(a);
+            let (f_q, f_v) = out.f.as_mut_slice().split_at_mut(nv);
+            f_q.copy_from_slice(v.as_slice());
+            f_v.copy_from_slice(a.as_slice());
             let what = "computeRNEADerivatives";
             check_result(what, false, out.ac.as_slice(), 1)?;
             check_result(what, false, out.bc.as_slice(), 1)
@@ -932,9 +933,15 @@ fn assemble(
 
 /// The fixed blocks of a linearization: `Ac = [[0, I], [·, ·]]`, `Bc = [[0], [·]]`.
 fn clear_linearization(out: &mut ContinuousLinearization, nv: usize) {
-    out.ac.fill(0.0);
-    out.ac.view_mut((0, nv), (nv, nv)).fill_with_identity();
-    out.bc.view_mut((0, 0), (nv, nv)).fill(0.0);
+    // On the slices: nalgebra's strided views cost ~1 ns per entry here.
+    let ac = out.ac.as_mut_slice();
+    ac.fill(0.0);
+    for i in 0..nv {
+        ac[i + (nv + i) * 2 * nv] = 1.0;
+    }
+    for col in out.bc.as_mut_slice().chunks_exact_mut(2 * nv) {
+        col[..nv].fill(0.0);
+    }
 }
 
 /// A row-major `nv × nv` block into rows `nv..2nv`, columns `c0..c0 + nv` of the
@@ -968,6 +975,16 @@ fn inverse_inertia(
     l_inv: &mut [f64],
     bc: &mut DMatrix<f64>,
 ) -> Result<(), PinocchioError> {
+    macro_rules! fixed {
+        ($($n:literal)*) => {
+            match nv {
+                $($n => return inverse_inertia_fixed::<$n>(m, row_major, bc.as_mut_slice()),)*
+                _ => {}
+            }
+        };
+    }
+    fixed!(1 2 3 4 5 6 7 8);
+    // l_inv's diagonal holds 1/L[j, j] from the factorization on (one division per pivot).
     for j in 0..nv {
         for i in j..nv {
             // M[i, j] for i ≥ j read from the upper triangle, M[j, i].
@@ -976,8 +993,9 @@ fn inverse_inertia(
             } else {
                 m[i * nv + j]
             };
-            for k in 0..j {
-                x -= l[i * nv + k] * l[j * nv + k];
+            let (row_i, row_j) = (&l[i * nv..i * nv + j], &l[j * nv..j * nv + j]);
+            for (a, b) in row_i.iter().zip(row_j) {
+                x -= a * b;
             }
             if i == j {
                 // `!(x > 0)` also rejects NaN.
@@ -987,22 +1005,22 @@ fn inverse_inertia(
                         pivot: j,
                     });
                 }
-                l[j * nv + j] = x.sqrt();
+                let root = x.sqrt();
+                l[j * nv + j] = root;
+                l_inv[j * nv + j] = 1.0 / root;
             } else {
-                l[i * nv + j] = x / l[j * nv + j];
+                l[i * nv + j] = x * l_inv[j * nv + j];
             }
         }
     }
-    // L⁻¹ column by column (forward substitution).
-    l_inv.fill(0.0);
+    // L⁻¹ column by column (forward substitution), row-major like `l`.
     for j in 0..nv {
-        l_inv[j * nv + j] = 1.0 / l[j * nv + j];
         for i in j + 1..nv {
             let mut x = 0.0;
             for k in j..i {
                 x += l[i * nv + k] * l_inv[k * nv + j];
             }
-            l_inv[i * nv + j] = -x / l[i * nv + i];
+            l_inv[i * nv + j] = -x * l_inv[i * nv + i];
         }
     }
     // M⁻¹[i, j] = Σ_{k ≥ max(i, j)} L⁻¹[k, i] L⁻¹[k, j]: the same sum for (i, j) and (j, i).
@@ -1019,10 +1037,78 @@ fn inverse_inertia(
     Ok(())
 }
 
+/// [`inverse_inertia`] for `nv = N ≤ 8` on arrays of constant size (the loops unroll; the
+/// same operations in the same order).
+// Index loops: entries of two rows meet in each update, as in the formulas.
+#[allow(clippy::needless_range_loop)]
+fn inverse_inertia_fixed<const N: usize>(
+    m: &[f64],
+    row_major: bool,
+    bc: &mut [f64],
+) -> Result<(), PinocchioError> {
+    let m = &m[..N * N];
+    let (mut l, mut l_inv) = ([[0.0; N]; N], [[0.0; N]; N]);
+    for j in 0..N {
+        for i in j..N {
+            let mut x = if row_major {
+                m[j * N + i]
+            } else {
+                m[i * N + j]
+            };
+            for k in 0..j {
+                x -= l[i][k] * l[j][k];
+            }
+            if i == j {
+                if !(x > 0.0 && x.is_finite()) {
+                    return Err(PinocchioError::NotPositiveDefinite {
+                        what: "the joint-space inertia M(q) (computeRNEADerivatives)",
+                        pivot: j,
+                    });
+                }
+                let root = x.sqrt();
+                l[j][j] = root;
+                l_inv[j][j] = 1.0 / root;
+            } else {
+                l[i][j] = x * l_inv[j][j];
+            }
+        }
+    }
+    for j in 0..N {
+        for i in j + 1..N {
+            let mut x = 0.0;
+            for k in j..i {
+                x += l[i][k] * l_inv[k][j];
+            }
+            l_inv[i][j] = -x * l_inv[i][i];
+        }
+    }
+    let nx = 2 * N;
+    for j in 0..N {
+        for i in j..N {
+            let mut x = 0.0;
+            for k in i..N {
+                x += l_inv[k][i] * l_inv[k][j];
+            }
+            bc[N + i + j * nx] = x;
+            bc[N + j + i * nx] = x;
+        }
+    }
+    Ok(())
+}
+
 /// Rows `nv..` of columns `c0..c0 + nv` of `Ac` ← `−M⁻¹ D` for the row-major `D`, with `M⁻¹`
 /// in rows `nv..` of `bc`: column `j` is a sum of columns of `M⁻¹`, in order of `k`.
 fn minus_minv_times(bc: &DMatrix<f64>, nv: usize, d: &[f64], ac: &mut DMatrix<f64>, c0: usize) {
     let (minv, nx) = (bc.as_slice(), 2 * nv);
+    macro_rules! fixed {
+        ($($n:literal)*) => {
+            match nv {
+                $($n => return minus_minv_times_fixed::<$n>(minv, d, ac.as_mut_slice(), c0),)*
+                _ => {}
+            }
+        };
+    }
+    fixed!(1 2 3 4 5 6 7 8);
     for j in 0..nv {
         let col = &mut ac.as_mut_slice()[(c0 + j) * nx + nv..(c0 + j + 1) * nx];
         col.fill(0.0);
@@ -1032,6 +1118,27 @@ fn minus_minv_times(bc: &DMatrix<f64>, nv: usize, d: &[f64], ac: &mut DMatrix<f6
                 *dst += x * s;
             }
         }
+    }
+}
+
+/// [`minus_minv_times`] for `nv = N ≤ 8`: the column's sums stay in registers (same
+/// operations, same order).
+fn minus_minv_times_fixed<const N: usize>(minv: &[f64], d: &[f64], ac: &mut [f64], c0: usize) {
+    let nx = 2 * N;
+    let mut m = [[0.0; N]; N];
+    for (k, col) in m.iter_mut().enumerate() {
+        col.copy_from_slice(&minv[k * nx + N..(k + 1) * nx]);
+    }
+    let d = &d[..N * N];
+    for j in 0..N {
+        let mut acc = [0.0; N];
+        for (k, col) in m.iter().enumerate() {
+            let s = -d[k * N + j];
+            for i in 0..N {
+                acc[i] += col[i] * s;
+            }
+        }
+        ac[(c0 + j) * nx + N..(c0 + j + 1) * nx].copy_from_slice(&acc);
     }
 }
 
@@ -1236,33 +1343,51 @@ mod tests {
     /// using its upper triangle only; a matrix that is not positive definite is named.
     #[test]
     fn inertia_inverse_reads_the_upper_triangle_in_either_order() {
-        let nv = 3;
-        let m = DMatrix::from_row_slice(3, 3, &[4.0, 1.0, 0.5, 1.0, 3.0, 0.25, 0.5, 0.25, 2.0]);
+        // 3: the constant-size code; 11: the general one.
+        for nv in [3, 11] {
+            let x = DMatrix::from_fn(nv, nv, |i, j| ((i * 7 + j * 3) % 5) as f64 * 0.1);
+            let m = &x * x.transpose() + DMatrix::identity(nv, nv) * 2.0;
+            inertia_inverse_case(nv, &m);
+        }
+    }
+
+    fn inertia_inverse_case(nv: usize, m: &DMatrix<f64>) {
         let want = m.clone().try_inverse().expect("invertible");
         for row_major in [true, false] {
             // The strict lower triangle holds garbage: only the upper one may be read.
             let mut stored = m.clone();
-            for (i, j) in [(1, 0), (2, 0), (2, 1)] {
-                stored[(i, j)] = f64::NAN;
+            for j in 0..nv {
+                for i in j + 1..nv {
+                    stored[(i, j)] = f64::NAN;
+                }
             }
             let values: Vec<f64> = if row_major {
                 stored.transpose().as_slice().to_vec()
             } else {
                 stored.as_slice().to_vec()
             };
-            let (mut l, mut l_inv) = (vec![0.0; 9], vec![0.0; 9]);
-            let mut bc = DMatrix::zeros(6, 3);
+            let (mut l, mut l_inv) = (vec![0.0; nv * nv], vec![0.0; nv * nv]);
+            let mut bc = DMatrix::zeros(2 * nv, nv);
             inverse_inertia(&values, row_major, nv, &mut l, &mut l_inv, &mut bc).expect("SPD");
-            let got = bc.rows(3, 3).into_owned();
+            let got = bc.rows(nv, nv).into_owned();
+            // κ(M) < 10 here: a few units of roundoff of |M⁻¹|.
+            let err = (&got - &want).amax() / want.amax();
             assert!(
-                (&got - &want).amax() <= 4.0 * f64::EPSILON * want.amax(),
-                "row-major {row_major}: {got}"
+                err <= 8.0 * f64::EPSILON,
+                "nv {nv}, row-major {row_major}: {err:e}"
             );
             assert_eq!(got, got.transpose());
         }
-        let indefinite = [1.0, 2.0, 0.0, 2.0, 1.0, 0.0, 0.0, 0.0, 1.0];
-        let (mut l, mut l_inv, mut bc) = (vec![0.0; 9], vec![0.0; 9], DMatrix::zeros(6, 3));
-        let err = inverse_inertia(&indefinite, true, nv, &mut l, &mut l_inv, &mut bc)
+        // Pivot 1 fails: M[1, 1] − M[1, 0]²/M[0, 0] = 1 − 4 < 0.
+        let mut indefinite = m.clone();
+        indefinite[(0, 0)] = 1.0;
+        indefinite[(1, 1)] = 1.0;
+        indefinite[(0, 1)] = 2.0;
+        indefinite[(1, 0)] = 2.0;
+        let values = indefinite.as_slice().to_vec();
+        let (mut l, mut l_inv) = (vec![0.0; nv * nv], vec![0.0; nv * nv]);
+        let mut bc = DMatrix::zeros(2 * nv, nv);
+        let err = inverse_inertia(&values, true, nv, &mut l, &mut l_inv, &mut bc)
             .expect_err("indefinite");
         assert!(
             matches!(err, PinocchioError::NotPositiveDefinite { pivot: 1, .. }),
