@@ -1058,12 +1058,26 @@ pub(crate) mod dense {
         }
     }
 
-    /// Copies the strict lower triangle of a square matrix onto the strict upper one, by
-    /// 16 × 16 tiles (a plain loop writes with stride n and misses the cache on every store).
+    /// Copies the strict lower triangle of a square matrix onto the strict upper one. Up to
+    /// 32 × 32 (the Riccati recursion's `P`, in L1) column `i` above the diagonal is row `i`
+    /// left of it, with unchecked indexing (half the time of the checked loop); larger ones
+    /// (the condensed Hessian) go by 16 × 16 tiles, since a plain loop then misses the cache
+    /// on every strided access.
     pub(crate) fn mirror_lower(m: &mut DMatrix<f64>) {
         const T: usize = 16;
         let n = m.nrows();
         assert_eq!(m.ncols(), n, "mirror_lower: square matrix expected");
+        if n <= 2 * T {
+            let a = m.as_mut_slice().as_mut_ptr();
+            for i in 1..n {
+                for j in 0..i {
+                    // SAFETY: i, j < n, so both entries lie in the n × n matrix; they
+                    // differ (j < i), and nothing else borrows it.
+                    unsafe { *a.add(j + i * n) = *a.add(i + j * n) };
+                }
+            }
+            return;
+        }
         let a = m.as_mut_slice();
         for j0 in (0..n).step_by(T) {
             for i0 in (j0..n).step_by(T) {
@@ -1323,9 +1337,14 @@ pub(crate) mod dense {
             let mut t = DMatrix::zeros(5, 3);
             transpose(View::mat(&a), ViewMut::mat(&mut t));
             assert_eq!(t, a.transpose());
-            let mut s = random(&mut rng, 4, 4);
-            mirror_lower(&mut s);
-            assert_eq!(s, s.transpose());
+            // Both paths: up to 32 (unchecked columns) and past it (tiles).
+            for n in [1, 4, 14, 32, 33, 50] {
+                let s0 = random(&mut rng, n, n);
+                let mut s = s0.clone();
+                mirror_lower(&mut s);
+                assert_eq!(s, s.transpose(), "n = {n}");
+                assert_eq!(s.lower_triangle(), s0.lower_triangle(), "n = {n}");
+            }
         }
 
         #[test]
