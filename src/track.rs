@@ -16,7 +16,11 @@
 //! the Riccati solver takes just that stage in ([`recede_mpc::RiccatiMpc::shift`]); the
 //! condensed form rebuilds from the whole window. Only the first move `δu*_k` is computed
 //! (for Riccati `K_0 δx_k + k_0`, no forward pass over the horizon). The defects depend on
-//! the nominal alone and are computed once, in one batch, at construction.
+//! the nominal alone and are computed once, in one batch, at construction. A stage's
+//! linearization is taken from the nominal acceleration (`Dynamics::linearize_at_acceleration_into`:
+//! with Pinocchio, the inverse-dynamics derivatives at `(q*_j, v*_j, a*_j)`, no forward
+//! dynamics) and discretized by [`recede_zoh::SecondOrderZoh`] (the power recurrence of
+//! `[[0, I], [Aq, Av]]`, no Padé solve).
 //!
 //! Options: the Riccati recursion instead of the condensed solve ([`Solver`]); the robot's
 //! limits as a QP ([`ConstraintMode::Urdf`], see [`crate::limits`]); the first stage modelled

@@ -3,10 +3,20 @@
 //! Peer figure (DESIGN.md): one `computeABADerivatives` call from Rust through pyo3 costs
 //! ~12 µs, ~9 µs of it inside Pinocchio. Run with
 //! `cargo bench -p recede-pinocchio --bench bridge -- --warm-up-time 1 --measurement-time 3`.
+//!
+//! 2026-12-14 01:00 UTC (shared 2-core AMD EPYC VM), criterion's estimate for one point:
+//! `linearize_point_into` (ABA derivatives at `τ`) 6.45 µs, `linearize_at_acceleration_point_into`
+//! (inverse-dynamics derivatives at `a`, what the tracker's stages call) 4.83 µs;
+//! `computeABADerivatives` and `computeRNEADerivatives` alone take 5.8 and 4.4 µs from
+//! Python (`timeit`).
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 use nalgebra::{DMatrix, DVector};
 use recede_pinocchio::{example_robot_data_file, PinocchioModel};
-use recede_robot::Dynamics;
+use recede_robot::{ContinuousLinearization, Dynamics};
+
+fn nv_of(model: &PinocchioModel) -> usize {
+    model.nv()
+}
 use std::hint::black_box;
 
 const HORIZON: usize = 20;
@@ -60,6 +70,26 @@ fn bench(c: &mut Criterion) {
     g.bench_function("linearize (1 point)", |b| {
         b.iter(|| black_box(model.linearize(black_box(&q), &v, &tau).expect("finite")))
     });
+    let a = DVector::from_fn(nv_of(&model), |i, _| 0.2 * i as f64 - 0.5);
+    let tau_a = model.rnea(&q, &v, &a).expect("finite");
+    let mut out = ContinuousLinearization::zeros(nv_of(&model));
+    g.bench_function("linearize_point_into (ABA derivatives, 1 point)", |b| {
+        b.iter(|| {
+            model
+                .linearize_point_into(black_box(&q), &v, &tau_a, &mut out)
+                .expect("finite")
+        })
+    });
+    g.bench_function(
+        "linearize_at_acceleration_point_into (RNEA derivatives, 1 point)",
+        |b| {
+            b.iter(|| {
+                model
+                    .linearize_at_acceleration_point_into(black_box(&q), &v, &a, &mut out)
+                    .expect("finite")
+            })
+        },
+    );
     g.bench_function("linearize_batch_arrays (20 points)", |b| {
         b.iter(|| {
             black_box(

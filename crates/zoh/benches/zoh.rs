@@ -11,6 +11,14 @@
 //! | nx = 14, nu = 7, Ts = 0.005 (22×22)| 5.3 µs     | 80 µs                         |
 //! | nx = 14, nu = 7, Ts = 0.05 (22×22) | 7.8 µs     | 105 µs                        |
 //!
+//!
+//! The tracker's call (no affine term), 2026-12-14 01:00 UTC, same command:
+//!
+//! | case                        | `Zoh` (Padé)    | `SecondOrderZoh` (power recurrence) |
+//! |-----------------------------|-----------------|-------------------------------------|
+//! | nx = 14, nu = 7, Ts = 0.001 | 5.4 µs          | 2.4 µs                              |
+//! | nx = 14, nu = 7, Ts = 0.005 | 4.95 µs         | 5.1 µs (`‖Ts·Ac‖₁ = 1.1`: the Padé ZOH runs, after the structure checks) |
+//!
 //! (SciPy figures, measured earlier the same day, include the Python call overhead; same
 //! matrices, `timeit`.) At 19:30 UTC, with the Padé solve one right-hand-side column at a
 //! time: 9.6 µs and 12.5 µs for the two 22×22 cases; earlier, with 4 × 4 product tiles and
@@ -23,7 +31,7 @@ use criterion::{criterion_group, criterion_main, Criterion};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use recede_zoh::nalgebra::{DMatrix, DVector};
-use recede_zoh::{expm, Zoh};
+use recede_zoh::{expm, SecondOrderZoh, Zoh};
 use std::hint::black_box;
 
 /// `Ac = [[0, I], [K, D]]`, `Bc = [[0], [M⁻¹]]` with arm-like magnitudes.
@@ -74,6 +82,31 @@ fn bench(cr: &mut Criterion) {
                 .expect("valid input")
             })
         });
+    }
+    // The same Panda-sized model through both workspaces, without the affine term (the
+    // tracker's call), at 1 kHz and at 200 Hz.
+    let (ac, bc, _) = arm(7, 1);
+    for ts in [0.001, 0.005] {
+        let (mut a, mut b) = (DMatrix::zeros(14, 14), DMatrix::zeros(14, 7));
+        let (mut general, mut second_order) = (Zoh::new(14, 7), SecondOrderZoh::new(7, 7));
+        type Run<'a> = &'a mut dyn FnMut(&mut DMatrix<f64>, &mut DMatrix<f64>);
+        let cases: [(&str, Run<'_>); 2] = [
+            ("Zoh nx=14 nu=7", &mut |a, b| {
+                general
+                    .discretize_into(black_box(&ac), black_box(&bc), black_box(ts), a, b)
+                    .expect("valid input")
+            }),
+            ("SecondOrderZoh nv=7 nu=7", &mut |a, b| {
+                second_order
+                    .discretize_into(black_box(&ac), black_box(&bc), black_box(ts), a, b)
+                    .expect("valid input")
+            }),
+        ];
+        for (name, run) in cases {
+            cr.bench_function(&format!("{name} ts={ts}"), |bn| {
+                bn.iter(|| run(&mut a, &mut b))
+            });
+        }
     }
     let mut rng = ChaCha8Rng::seed_from_u64(2);
     let big = DMatrix::from_fn(22, 22, |_, _| rng.random_range(-1.0..1.0)) * 30.0;

@@ -75,6 +75,31 @@
 //! for bit (`tests.rs` checks 60 models over every Padé degree, with and without
 //! squarings).
 //!
+//! # Mechanical systems: [`SecondOrderZoh`]
+//!
+//! The linearization of an arm in tangent space, `x = (q, v)`, has `Ac = [[0, I], [Aq, Av]]`,
+//! `Bc = [[0], [Bv]]` (and `c = [0; cv]`). The first `nv` rows of `X = M·Ts` are then
+//! `Ts·[0, I, 0]`, so the rows `nv..2nv` of its powers, `Z_k`, follow a two-term recurrence,
+//! and the first rows of `X^k` are `Ts·Z_{k−1}`:
+//!
+//! ```text
+//! Z_0 = [0, I, 0],  Z_1 = Ts·[Aq, Av, Bv, cv],  Z_k = (Ts²·Aq) Z_{k−2} + (Ts·Av) Z_{k−1},
+//! e^X = I + Σ_{k≥1} [Ts·Z_{k−1}; Z_k] / k!      (first 2nv rows).
+//! ```
+//!
+//! A power costs `2·nv²·W` multiply-adds (`W = 2nv + nu (+1)`) instead of the `2nv·W²` of a
+//! dense product, and the Taylor sum needs no linear solve. With `ρ = ‖Ts·Ac‖₁ ≤ 1` the sum
+//! stops at the first degree at which a rigorous column-wise tail bound
+//! (`ρ·‖term‖₁/(m+1)/(1 − ρ/(m+2))`) is below `u = 2⁻⁵³` of the column: every column of `A`,
+//! `B`, `d` is truncated below the unit roundoff relative to itself. Other input (no such
+//! blocks, or `ρ > 1`, where scaling and squaring is what keeps the exponential accurate)
+//! runs the general [`Zoh`], bit for bit; [`SecondOrderZoh::last_degree`] says which ran.
+//! Against a dense Taylor series of the whole augmented matrix (52 seeded models, `nv` 1–20,
+//! `ρ` 1e-4 … 1): every column within 16u (the rounding of both sums at `ρ ≤ 1`; measured
+//! 4.2e-17), and within 64u of the Padé ZOH. Panda at 1 kHz (`ρ ≈ 0.11`): degree 6–7,
+//! 1.8–2.0 µs against 3.8–4.5 µs for [`Zoh`] (minimum of 300 000 calls, same minute); the
+//! tracker and the prefetch thread use it for every stage.
+//!
 //! # Workspaces
 //!
 //! [`Zoh`] (and [`Expm`]) allocate all buffers in `new`; [`Zoh::discretize_affine_into`]
@@ -108,6 +133,10 @@
 //! | `M`       | —          | augmented matrix, `(nx+nu+1)×(nx+nu+1)`              |
 //! | `m`, `s`  | —          | Padé degree, number of squarings                     |
 //! | `θ_m`     | `THETA`    | largest `η` for which degree `m` is accurate         |
+//! | `nv`      | `nv`       | velocities of a mechanical model (`nx = 2nv`)        |
+//! | `Aq`, `Av`, `Bv` | —   | the blocks `∂q̈/∂q`, `∂q̈/∂v`, `∂q̈/∂u` of `Ac`, `Bc`   |
+//! | `Z_k`     | `z`        | rows `nv..2nv` of `(M·Ts)^k`                         |
+//! | `ρ`       | `rho`      | `‖Ts·Ac‖₁`                                            |
 //!
 //! # Example
 //!

@@ -38,7 +38,7 @@
 //! [`crate::Zoh`] instead: scaling and squaring is what keeps large norms accurate.
 //!
 //! At the Panda's size and 1 kHz (`nv = nu = 7`, `ρ ≈ 0.11`, `‖(Ts·Ac)²‖₁^½ ≈ 0.011`) the
-//! sum stops at `m = 7`.
+//! sum stops at `m = 6` or 7.
 
 use nalgebra::{DMatrix, DVector};
 
