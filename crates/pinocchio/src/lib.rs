@@ -39,7 +39,7 @@
 //! ```
 //!
 //! (the derivatives of `q̈ = M⁻¹(τ − h(q, v))` at fixed `τ`). The two agree to `8·κ(M)·u` on
-//! every arm tested; Pinocchio's call takes 4.2 µs instead of 5.8 µs on the Panda.
+//! every arm tested; Pinocchio's call takes 4.4 µs instead of 5.8 µs on the Panda (`timeit`).
 //! `M` comes from `crba` (symmetrized the same way), `C` from `computeCoriolisMatrix`
 //! (`Ṁ = C + Cᵀ`, so `Ṁ − 2C` is skew-symmetric), `g` from `computeGeneralizedGravity`,
 //! `τ = RNEA(q, v, a)` from `rnea` and `q̈ = ABA(q, v, τ)` from `aba`.
