@@ -499,7 +499,6 @@ multiversion! {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::expm;
     use rand::{RngExt, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
@@ -811,6 +810,5 @@ mod tests {
             matches!(err, Err(ZohError::DimensionMismatch { what: "c", .. })),
             "{err:?}"
         );
-        let _ = expm;
     }
 }
