@@ -4,9 +4,9 @@
 //! ~12 µs, ~9 µs of it inside Pinocchio. Run with
 //! `cargo bench -p recede-pinocchio --bench bridge -- --warm-up-time 1 --measurement-time 3`.
 //!
-//! 2026-12-14 01:00 UTC (shared 2-core AMD EPYC VM), criterion's estimate for one point:
-//! `linearize_point_into` (ABA derivatives at `τ`) 6.45 µs, `linearize_at_acceleration_point_into`
-//! (inverse-dynamics derivatives at `a`, what the tracker's stages call) 4.83 µs;
+//! 2026-12-14 01:25 UTC (shared 2-core AMD EPYC VM), criterion's estimate for one point:
+//! `linearize_point_into` (ABA derivatives at `τ`) 6.38 µs, `linearize_at_acceleration_point_into`
+//! (inverse-dynamics derivatives at `a`, what the tracker's stages call) 5.01 µs;
 //! `computeABADerivatives` and `computeRNEADerivatives` alone take 5.8 and 4.4 µs from
 //! Python (`timeit`).
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};

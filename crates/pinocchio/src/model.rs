@@ -407,25 +407,12 @@ impl PinocchioModel {
         out: &mut ContinuousLinearization,
     ) -> Result<(), PinocchioError> {
         self.check_point(q, v, "tau", tau)?;
-        let (nv, nx) = (self.nv, 2 * self.nv);
-        if out.ac.shape() != (nx, nx) || out.bc.shape() != (nx, nv) || out.f.len() != nx {
-            *out = ContinuousLinearization::zeros(nv);
-        }
+        let nv = self.nv;
+        fit_linearization(out, nv);
         let b = self.bridge;
         Python::attach(|py| {
             let ctx = "pinocchio.computeABADerivatives";
-            let inputs = self.point_in.each_ref().map(|a| a.bind(py));
-            for (array, values) in inputs.iter().zip([q, v, tau]) {
-                // SAFETY: the GIL is held and these arrays never leave this model: no other
-                // reference to their data exists while it is written.
-                let slice =
-                    unsafe { array.as_slice_mut() }.map_err(|e| PinocchioError::Python {
-                        context: ctx.to_owned(),
-                        message: format!("input array: {e}"),
-                    })?;
-                slice.copy_from_slice(values.as_slice());
-            }
-            let [q_in, v_in, tau_in] = inputs;
+            let [q_in, v_in, tau_in] = write_point_inputs(py, &self.point_in, [q, v, tau], ctx)?;
             // Pinocchio's binding itself (no Python frame in between); it returns views of
             // data.ddq_dq, data.ddq_dv and data.Minv, and leaves q̈ in data.ddq.
             let data = self.data.bind(py);
@@ -482,25 +469,13 @@ impl PinocchioModel {
         out: &mut ContinuousLinearization,
     ) -> Result<(), PinocchioError> {
         self.check_point(q, v, "a", a)?;
-        let (nv, nx) = (self.nv, 2 * self.nv);
-        if out.ac.shape() != (nx, nx) || out.bc.shape() != (nx, nv) || out.f.len() != nx {
-            *out = ContinuousLinearization::zeros(nv);
-        }
+        let nv = self.nv;
+        fit_linearization(out, nv);
         let b = self.bridge;
         let work = &mut self.inertia_work;
         Python::attach(|py| {
             let ctx = "pinocchio.computeRNEADerivatives";
-            let inputs = self.point_in.each_ref().map(|x| x.bind(py));
-            for (array, values) in inputs.iter().zip([q, v, a]) {
-                // SAFETY: as in `linearize_point_into`.
-                let slice =
-                    unsafe { array.as_slice_mut() }.map_err(|e| PinocchioError::Python {
-                        context: ctx.to_owned(),
-                        message: format!("input array: {e}"),
-                    })?;
-                slice.copy_from_slice(values.as_slice());
-            }
-            let [q_in, v_in, a_in] = inputs;
+            let [q_in, v_in, a_in] = write_point_inputs(py, &self.point_in, [q, v, a], ctx)?;
             // Views of data.dtau_dq, data.dtau_dv and data.M.
             let result = b
                 .pin_rnea_derivatives
@@ -931,6 +906,35 @@ fn assemble(
     out
 }
 
+/// Reallocates `out` only if its shapes are not those of `nv` velocities.
+fn fit_linearization(out: &mut ContinuousLinearization, nv: usize) {
+    let nx = 2 * nv;
+    if out.ac.shape() != (nx, nx) || out.bc.shape() != (nx, nv) || out.f.len() != nx {
+        *out = ContinuousLinearization::zeros(nv);
+    }
+}
+
+/// Copies one point's three vectors into the model's NumPy input arrays (see
+/// [`point_inputs`]) and returns them bound, for Pinocchio's call.
+fn write_point_inputs<'py>(
+    py: Python<'py>,
+    arrays: &[Py<PyArray1<f64>>; 3],
+    values: [&DVector<f64>; 3],
+    ctx: &str,
+) -> Result<[Bound<'py, PyArray1<f64>>; 3], PinocchioError> {
+    let inputs = arrays.each_ref().map(|a| a.bind(py).clone());
+    for (array, values) in inputs.iter().zip(values) {
+        // SAFETY: the GIL is held and these arrays never leave this model: no other
+        // reference to their data exists while it is written.
+        let slice = unsafe { array.as_slice_mut() }.map_err(|e| PinocchioError::Python {
+            context: ctx.to_owned(),
+            message: format!("input array: {e}"),
+        })?;
+        slice.copy_from_slice(values.as_slice());
+    }
+    Ok(inputs)
+}
+
 /// The fixed blocks of a linearization: `Ac = [[0, I], [·, ·]]`, `Bc = [[0], [·]]`.
 fn clear_linearization(out: &mut ContinuousLinearization, nv: usize) {
     // On the slices: nalgebra's strided views cost ~1 ns per entry here.
@@ -975,15 +979,6 @@ fn inverse_inertia(
     l_inv: &mut [f64],
     bc: &mut DMatrix<f64>,
 ) -> Result<(), PinocchioError> {
-    macro_rules! fixed {
-        ($($n:literal)*) => {
-            match nv {
-                $($n => return inverse_inertia_fixed::<$n>(m, row_major, bc.as_mut_slice()),)*
-                _ => {}
-            }
-        };
-    }
-    fixed!(1 2 3 4 5 6 7 8);
     // l_inv's diagonal holds 1/L[j, j] from the factorization on (one division per pivot).
     for j in 0..nv {
         for i in j..nv {
@@ -1032,65 +1027,6 @@ fn inverse_inertia(
             }
             bc[(nv + i, j)] = x;
             bc[(nv + j, i)] = x;
-        }
-    }
-    Ok(())
-}
-
-/// [`inverse_inertia`] for `nv = N ≤ 8` on arrays of constant size (the loops unroll; the
-/// same operations in the same order).
-// Index loops: entries of two rows meet in each update, as in the formulas.
-#[allow(clippy::needless_range_loop)]
-fn inverse_inertia_fixed<const N: usize>(
-    m: &[f64],
-    row_major: bool,
-    bc: &mut [f64],
-) -> Result<(), PinocchioError> {
-    let m = &m[..N * N];
-    let (mut l, mut l_inv) = ([[0.0; N]; N], [[0.0; N]; N]);
-    for j in 0..N {
-        for i in j..N {
-            let mut x = if row_major {
-                m[j * N + i]
-            } else {
-                m[i * N + j]
-            };
-            for k in 0..j {
-                x -= l[i][k] * l[j][k];
-            }
-            if i == j {
-                if !(x > 0.0 && x.is_finite()) {
-                    return Err(PinocchioError::NotPositiveDefinite {
-                        what: "the joint-space inertia M(q) (computeRNEADerivatives)",
-                        pivot: j,
-                    });
-                }
-                let root = x.sqrt();
-                l[j][j] = root;
-                l_inv[j][j] = 1.0 / root;
-            } else {
-                l[i][j] = x * l_inv[j][j];
-            }
-        }
-    }
-    for j in 0..N {
-        for i in j + 1..N {
-            let mut x = 0.0;
-            for k in j..i {
-                x += l[i][k] * l_inv[k][j];
-            }
-            l_inv[i][j] = -x * l_inv[i][i];
-        }
-    }
-    let nx = 2 * N;
-    for j in 0..N {
-        for i in j..N {
-            let mut x = 0.0;
-            for k in i..N {
-                x += l_inv[k][i] * l_inv[k][j];
-            }
-            bc[N + i + j * nx] = x;
-            bc[N + j + i * nx] = x;
         }
     }
     Ok(())
@@ -1343,7 +1279,6 @@ mod tests {
     /// using its upper triangle only; a matrix that is not positive definite is named.
     #[test]
     fn inertia_inverse_reads_the_upper_triangle_in_either_order() {
-        // 3: the constant-size code; 11: the general one.
         for nv in [3, 11] {
             let x = DMatrix::from_fn(nv, nv, |i, j| ((i * 7 + j * 3) % 5) as f64 * 0.1);
             let m = &x * x.transpose() + DMatrix::identity(nv, nv) * 2.0;
