@@ -95,8 +95,8 @@
 //! blocks, or `ρ > 1`, where scaling and squaring is what keeps the exponential accurate)
 //! runs the general [`Zoh`], bit for bit; [`SecondOrderZoh::last_degree`] says which ran.
 //! Against a dense Taylor series of the whole augmented matrix (52 seeded models, `nv` 1–20,
-//! `ρ` 1e-4 … 1): every column within 16u (the rounding of both sums at `ρ ≤ 1`; measured
-//! 4.2e-17), and within 64u of the Padé ZOH. Panda at 1 kHz (`ρ ≈ 0.11`): degree 6–7,
+//! `ρ` 1e-4 … 1): every column within 16ε = 3.6e-15 relative (the rounding of both sums at
+//! `ρ ≤ 1`; measured 4.2e-17), and within 16ε of the Padé ZOH (measured 5.6e-16). Panda at 1 kHz (`ρ ≈ 0.11`): degree 6–7,
 //! 1.8–2.0 µs against 3.8–4.5 µs for [`Zoh`] (minimum of 300 000 calls, same minute); the
 //! tracker and the prefetch thread use it for every stage.
 //!
@@ -342,12 +342,8 @@ impl Zoh {
         let nx = self.nx;
         check_shape("c", c, (nx, 1))?;
         check_shape("d (output)", d, (nx, 1))?;
-        self.run(ac, bc, Some(c), ts, a, b)?;
-        let n = self.expm.n();
-        let last = (nx + self.nu) * n;
-        d.as_mut_slice()
-            .copy_from_slice(&self.expm.u[last..last + nx]);
-        Ok(())
+        check_inputs(nx, self.nu, ac, bc, Some(c), ts, a, b)?;
+        self.exponentiate(ac, bc, Some(c), ts, a, b, Some(d))
     }
 
     /// [`Zoh::discretize_affine_into`] without the affine term (`c = 0`, same code path).
@@ -359,10 +355,15 @@ impl Zoh {
         a: &mut DMatrix<f64>,
         b: &mut DMatrix<f64>,
     ) -> Result<(), ZohError> {
-        self.run(ac, bc, None, ts, a, b)
+        check_inputs(self.nx, self.nu, ac, bc, None, ts, a, b)?;
+        self.exponentiate(ac, bc, None, ts, a, b, None)
     }
 
-    fn run(
+    /// `A`, `B` (and `d`, for `c = Some`) for input that [`check_inputs`] (and, with `c`, the
+    /// shapes of `c` and `d`) accepted; [`SecondOrderZoh`] falls back to it after its own
+    /// checks.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn exponentiate(
         &mut self,
         ac: &DMatrix<f64>,
         bc: &DMatrix<f64>,
@@ -370,21 +371,9 @@ impl Zoh {
         ts: f64,
         a: &mut DMatrix<f64>,
         b: &mut DMatrix<f64>,
+        d: Option<&mut DVector<f64>>,
     ) -> Result<(), ZohError> {
         let (nx, nu) = (self.nx, self.nu);
-        if !(ts.is_finite() && ts > 0.0) {
-            return Err(ZohError::InvalidSampleTime { ts });
-        }
-        check_square("ac", ac)?;
-        check_shape("ac", ac, (nx, nx))?;
-        check_shape("bc", bc, (nx, nu))?;
-        check_shape("a (output)", a, (nx, nx))?;
-        check_shape("b (output)", b, (nx, nu))?;
-        check_finite("ac", ac)?;
-        check_finite("bc", bc)?;
-        if let Some(c) = c {
-            check_finite("c", c)?;
-        }
 
         // M·Ts, column-major: columns 0..nx = [Ac; 0]·Ts, nx..nx+nu = [Bc; 0]·Ts, last = [c; 0]·Ts.
         let n = self.expm.n();
@@ -431,8 +420,41 @@ impl Zoh {
         {
             col.copy_from_slice(&e[(nx + j) * n..(nx + j) * n + nx]);
         }
+        if let Some(d) = d {
+            let last = (nx + nu) * n;
+            d.as_mut_slice().copy_from_slice(&e[last..last + nx]);
+        }
         Ok(())
     }
+}
+
+/// The checks of a ZOH call for `nx` states and `nu` inputs, in the order that decides which
+/// error is reported: sample time, shapes (inputs, then outputs), finiteness.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn check_inputs(
+    nx: usize,
+    nu: usize,
+    ac: &DMatrix<f64>,
+    bc: &DMatrix<f64>,
+    c: Option<&DVector<f64>>,
+    ts: f64,
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+) -> Result<(), ZohError> {
+    if !(ts.is_finite() && ts > 0.0) {
+        return Err(ZohError::InvalidSampleTime { ts });
+    }
+    check_square("ac", ac)?;
+    check_shape("ac", ac, (nx, nx))?;
+    check_shape("bc", bc, (nx, nu))?;
+    check_shape("a (output)", a, (nx, nx))?;
+    check_shape("b (output)", b, (nx, nu))?;
+    check_finite("ac", ac)?;
+    check_finite("bc", bc)?;
+    if let Some(c) = c {
+        check_finite("c", c)?;
+    }
+    Ok(())
 }
 
 fn check_square(what: &'static str, m: &DMatrix<f64>) -> Result<(), ZohError> {

@@ -44,8 +44,8 @@ use nalgebra::{DMatrix, DVector};
 
 #[cfg(target_arch = "x86_64")]
 use crate::dense::has_avx2;
-use crate::expm::{all_finite, check_finite, check_shape, MAX_NORM};
-use crate::{check_square, Zoh, ZohError};
+use crate::expm::{all_finite, check_shape, MAX_NORM};
+use crate::{check_inputs, Zoh, ZohError};
 
 /// Largest `ρ = ‖Ts·Ac‖₁` summed by the power recurrence (above: the general [`Zoh`]).
 const RHO_MAX: f64 = 1.0;
@@ -144,12 +144,12 @@ impl SecondOrderZoh {
         a: &mut DMatrix<f64>,
         b: &mut DMatrix<f64>,
     ) -> Result<(), ZohError> {
-        self.check(ac, bc, None, ts, a, b)?;
+        check_inputs(2 * self.nv, self.nu, ac, bc, None, ts, a, b)?;
         if self.run(ac, bc, None, ts) {
             self.write(a, b, None);
             Ok(())
         } else {
-            self.general.discretize_into(ac, bc, ts, a, b)
+            self.general.exponentiate(ac, bc, None, ts, a, b, None)
         }
     }
 
@@ -170,40 +170,14 @@ impl SecondOrderZoh {
         let nx = 2 * self.nv;
         check_shape("c", c, (nx, 1))?;
         check_shape("d (output)", d, (nx, 1))?;
-        self.check(ac, bc, Some(c), ts, a, b)?;
+        check_inputs(2 * self.nv, self.nu, ac, bc, Some(c), ts, a, b)?;
         if self.run(ac, bc, Some(c), ts) {
             self.write(a, b, Some(d));
             Ok(())
         } else {
-            self.general.discretize_affine_into(ac, bc, c, ts, a, b, d)
+            self.general
+                .exponentiate(ac, bc, Some(c), ts, a, b, Some(d))
         }
-    }
-
-    /// The checks of [`Zoh`], in the same order (so that both report the same error).
-    fn check(
-        &self,
-        ac: &DMatrix<f64>,
-        bc: &DMatrix<f64>,
-        c: Option<&DVector<f64>>,
-        ts: f64,
-        a: &DMatrix<f64>,
-        b: &DMatrix<f64>,
-    ) -> Result<(), ZohError> {
-        let (nx, nu) = (2 * self.nv, self.nu);
-        if !(ts.is_finite() && ts > 0.0) {
-            return Err(ZohError::InvalidSampleTime { ts });
-        }
-        check_square("ac", ac)?;
-        check_shape("ac", ac, (nx, nx))?;
-        check_shape("bc", bc, (nx, nu))?;
-        check_shape("a (output)", a, (nx, nx))?;
-        check_shape("b (output)", b, (nx, nu))?;
-        check_finite("ac", ac)?;
-        check_finite("bc", bc)?;
-        if let Some(c) = c {
-            check_finite("c", c)?;
-        }
-        Ok(())
     }
 
     /// Whether `(ac, bc, c)` has the second-order blocks `[[0, I], ·]`, `[0; ·]`, `[0; ·]`.
@@ -639,15 +613,19 @@ mod tests {
             ] {
                 let err = column_error(got, &want);
                 worst = worst.max(err);
-                // Truncation ≤ u per column by construction; rounding ≤ (m + 2)·u·e^ρ for
-                // the sum and as much again for the reference: 16u covers both at ρ ≤ 1.
+                // Truncation ≤ u per column by construction. Rounding: each sum adds ≤ 12
+                // terms decaying like ρ^k/k! (together ≤ e^ρ − 1 ≤ 1.8 times the first),
+                // a few u per column for this sum and for the reference alike. 16ε = 32u
+                // covers both (measured worst 0.19ε).
                 assert!(
                     err <= 16.0 * EPS,
                     "case {case} (nv {nv}, ρ {rho:e}): {what} off by {err:e}"
                 );
+                // The Padé ZOH is accurate to the unit roundoff too: the same bound
+                // (measured worst 2.5ε).
                 let pade_err = column_error(got, pade);
                 assert!(
-                    pade_err <= 64.0 * EPS,
+                    pade_err <= 16.0 * EPS,
                     "case {case}: {what} vs Padé {pade_err:e}"
                 );
             }
