@@ -12,12 +12,12 @@
 //! | nx = 14, nu = 7, Ts = 0.05 (22×22) | 7.8 µs     | 105 µs                        |
 //!
 //!
-//! The tracker's call (no affine term), 2026-12-14 01:00 UTC, same command:
+//! The tracker's call (no affine term), 2026-12-14 01:35 UTC, same command:
 //!
 //! | case                        | `Zoh` (Padé)    | `SecondOrderZoh` (power recurrence) |
 //! |-----------------------------|-----------------|-------------------------------------|
-//! | nx = 14, nu = 7, Ts = 0.001 | 5.4 µs          | 2.4 µs                              |
-//! | nx = 14, nu = 7, Ts = 0.005 | 4.95 µs         | 5.1 µs (`‖Ts·Ac‖₁ = 1.1`: the Padé ZOH runs, after the structure checks) |
+//! | nx = 14, nu = 7, Ts = 0.001 | 4.85 µs         | 2.31 µs                             |
+//! | nx = 14, nu = 7, Ts = 0.005 | 4.90 µs         | 4.94 µs (`‖Ts·Ac‖₁ = 1.1`: the Padé ZOH runs, after the structure checks) |
 //!
 //! (SciPy figures, measured earlier the same day, include the Python call overhead; same
 //! matrices, `timeit`.) At 19:30 UTC, with the Padé solve one right-hand-side column at a
