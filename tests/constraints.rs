@@ -117,19 +117,30 @@ fn start_outside_the_position_limits_stays_feasible_and_is_named() {
     assert_eq!(joint4["step"], 0);
     assert!(joint4["slack"].as_f64().unwrap() > 0.05);
 
-    // The same loop with every QP solved by Clarabel: the same trajectory.
+    // README: "to 5.7e-6 rad starting outside a position limit (13 almost solved, none
+    // handed over)": the same loop with every QP solved by Clarabel.
     let outside = |s: &mut Scenario| {
         s.offset = -0.8;
         s.duration = 0.5;
         s.relinearize_first = true;
     };
-    let (ipm, _) = panda(outside);
+    let (ipm, si) = panda(outside);
     let (clarabel, _) = panda(|s| {
         outside(s);
         s.qp_solver = QpSolver::Clarabel;
     });
+    assert_eq!(si.qp_by_clarabel, 0, "the interior point handed steps over");
+    assert_eq!(
+        si.qp_status.get("almost_solved").copied().unwrap_or(0),
+        13,
+        "{:?}",
+        si.qp_status
+    );
     let worst = max_difference(&ipm, &clarabel);
-    assert!(worst < 1e-5, "closed loops differ by {worst:e} rad");
+    assert!(
+        worst > 5.7e-6 / 1.2 && worst < 5.7e-6 * 1.2,
+        "closed loops differ by {worst:e} rad, the README says 5.7e-6"
+    );
 }
 
 #[test]
@@ -203,10 +214,11 @@ fn cli_overrides_a_joint_limit() {
 
 #[test]
 fn both_qp_solvers_run_the_same_saturating_closed_loop() {
-    // As `recede track --offset 0.3` runs it (first stage from the measured state).
+    // README: "Against --qp-solver clarabel in the same scenario the joint trajectories agree
+    // to 1.4e-6 rad in the saturating demo (6 of 600 steps almost solved, none handed over)";
+    // "the box is active for the first 9 steps". As `recede track --offset 0.3` runs it.
     let saturating = |s: &mut Scenario| {
         s.offset = 0.3;
-        s.duration = 0.5;
         s.relinearize_first = true;
     };
     let (ipm, si) = panda(saturating);
@@ -214,24 +226,36 @@ fn both_qp_solvers_run_the_same_saturating_closed_loop() {
         saturating(s);
         s.qp_solver = QpSolver::Clarabel;
     });
+    assert_eq!(si.steps, 600);
     assert_eq!(sc.qp_by_clarabel, sc.steps);
-    // The interior point solves nearly every step itself (it hands over the few where the
-    // saturated box stalls its last digits).
-    assert!(
-        si.qp_by_clarabel * 10 < si.steps,
-        "{} of {}",
-        si.qp_by_clarabel,
-        si.steps
+    assert_eq!(si.qp_by_clarabel, 0, "the interior point handed steps over");
+    assert_eq!(si.fallback_count, 0);
+    assert_eq!(
+        si.qp_status.get("almost_solved").copied().unwrap_or(0),
+        6,
+        "{:?}",
+        si.qp_status
     );
-    assert!(
-        si.constraint_active_steps > 0,
-        "the torque box must be active"
+    let active: Vec<usize> = ipm
+        .reports
+        .iter()
+        .enumerate()
+        .filter(|(_, r)| r.as_ref().is_some_and(|r| r.active > 0))
+        .map(|(k, _)| k)
+        .collect();
+    assert_eq!(
+        active,
+        (0..9).collect::<Vec<_>>(),
+        "steps with an active limit"
     );
     assert!(!si.limits_violated, "{:?}", si.violations);
-    // Both stop at a relative gap of 1e-9; while the box is saturated their inputs differ
-    // by up to ~0.04 N·m of 87 (measured), which moves the joints by < 1e-5 rad in 0.5 s.
+    // Both stop at a relative gap of 1e-9; while the box is saturated their inputs differ by
+    // up to ~0.04 N·m of 87, which moves the joints by the README's 1.4e-6 rad.
     let worst = max_difference(&ipm, &clarabel);
-    assert!(worst < 1e-5, "closed loops differ by {worst:e} rad");
+    assert!(
+        worst > 1.4e-6 / 1.2 && worst < 1.4e-6 * 1.2,
+        "closed loops differ by {worst:e} rad, the README says 1.4e-6"
+    );
 
     // `recede bench` times both in one run.
     let (ok, stdout, stderr) = recede(&[

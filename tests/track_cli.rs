@@ -1,7 +1,7 @@
 //! `recede track` end to end on example-robot-data arms: the acceptance figures.
 mod common;
 
-use common::recede;
+use common::{floats, recede};
 use serde_json::Value;
 
 fn track(args: &[&str]) -> Value {
@@ -17,68 +17,142 @@ fn max_error(summary: &Value) -> f64 {
     summary["max_tracking_error_rad"].as_f64().unwrap()
 }
 
-#[test]
-fn panda_default_scenario_tracks_to_3e_5_and_the_defect_matters() {
-    let with = track(&["--robot", "panda"]);
-    assert_eq!(with["dof"], 7);
-    assert_eq!(with["steps"], 600);
-    assert!(max_error(&with) <= 3e-5, "max error {}", max_error(&with));
-    assert_eq!(with["limits_violated"], false, "{}", with["violations"]);
-    let without = track(&["--robot", "panda", "--no-defect"]);
-    // Ignoring d_k costs a factor ~7 here (measured 6.9e-5 against 9.7e-6 with the default
-    // measured first stage; 1.1e-4 with the nominal first stage).
+fn torque_ratio(summary: &Value) -> f64 {
+    summary["max_torque_ratio"].as_f64().unwrap()
+}
+
+/// A figure of the README's tables: the runs are deterministic, so the bound is the README's
+/// rounding plus room for small numerical changes (±20 %), tight enough that a doubled error
+/// or a halved one fails.
+fn assert_error_figure(what: &str, got: f64, readme: f64) {
     assert!(
-        max_error(&without) > 5.0 * max_error(&with),
-        "{} vs {}",
-        max_error(&without),
-        max_error(&with)
+        got >= readme / 1.2 && got <= readme * 1.2,
+        "{what}: max error after 1 s is {got:.3e} rad, the README says {readme:.1e}"
     );
-    for key in [
-        "robot",
-        "ts",
-        "horizon",
-        "rms_tracking_error_rad",
-        "max_torque_ratio",
-        "step_time_us",
-        "settings",
-    ] {
-        assert!(with.get(key).is_some(), "missing {key}");
+}
+
+/// `max |u| / effort` as the README prints it (two decimals), within 0.01.
+fn assert_ratio_figure(what: &str, got: f64, readme: f64) {
+    assert!(
+        (got - readme).abs() <= 0.01,
+        "{what}: max |u|/effort is {got:.3}, the README says {readme:.2}"
+    );
+}
+
+#[test]
+fn panda_default_scenario_matches_the_readme_demo() {
+    let s = track(&["--robot", "panda"]);
+    assert_eq!(s["dof"], 7);
+    assert_eq!(s["steps"], 600);
+    assert_eq!(s["robot"], "panda");
+    assert_eq!(s["horizon"], 20);
+    assert_eq!(s["ts"], 0.005);
+    // README demo: max error 9.668e-6 rad, max |u|/effort 0.590, no limit exceeded.
+    assert_error_figure("panda", max_error(&s), 9.7e-6);
+    // "from then on every joint stays within 1e-5 rad of the reference".
+    assert!(max_error(&s) < 1e-5, "{}", max_error(&s));
+    assert_ratio_figure("panda", torque_ratio(&s), 0.59);
+    assert_eq!(s["limits_violated"], false, "{}", s["violations"]);
+    // README demo: "RMS tracking error per joint: 2.43e-6 5.08e-6 5.10e-6 1.58e-6 5.10e-7
+    // 1.89e-6 5.01e-7".
+    let rms = floats(&s["rms_tracking_error_rad"]);
+    let readme_rms = [
+        2.43e-6, 5.08e-6, 5.10e-6, 1.58e-6, 5.10e-7, 1.89e-6, 5.01e-7,
+    ];
+    assert_eq!(rms.len(), 7);
+    for (j, (got, want)) in rms.iter().zip(readme_rms).enumerate() {
+        assert_error_figure(&format!("panda RMS joint {j}"), *got, want);
     }
+    // README demo: "QP (URDF limits, riccati ipm): solved 600; applied: solved 600;
+    // constraint active at 0 steps, 0 fallbacks; median 7 iterations".
+    assert_eq!(s["qp_status"]["solved"], 600, "{}", s["qp_status"]);
+    assert_eq!(s["applied"]["solved"], 600, "{}", s["applied"]);
+    assert_eq!(s["constraint_active_steps"], 0);
+    assert_eq!(s["fallback_count"], 0);
+    assert_eq!(s["qp_by_clarabel"], 0);
+    assert_eq!(s["qp_iterations_median"], 7);
     for key in ["median", "p99", "max"] {
-        assert!(with["step_time_us"][key].as_f64().unwrap() > 0.0);
+        assert!(s["step_time_us"][key].as_f64().unwrap() > 0.0);
     }
-    assert_eq!(with["rms_tracking_error_rad"].as_array().unwrap().len(), 7);
 }
 
-#[test]
-fn panda_with_heavier_links_stays_within_1e_2_and_open_loop_is_far_worse() {
-    let closed = track(&["--robot", "panda", "--mismatch", "1.2"]);
-    let open = track(&["--robot", "panda", "--mismatch", "1.2", "--open-loop"]);
-    assert!(max_error(&closed) <= 1e-2, "{}", max_error(&closed));
-    assert!(
-        max_error(&open) >= 100.0 * max_error(&closed),
-        "open {} closed {}",
-        max_error(&open),
-        max_error(&closed)
-    );
-}
+/// README, "Every registry arm with its default reference": (robot, DOF, max error after 1 s,
+/// max |u|/effort); no arm exceeds a limit.
+const REGISTRY_ARMS: [(&str, u64, f64, f64); 8] = [
+    ("ur3", 6, 2.6e-6, 0.30),
+    ("ur5", 6, 1.2e-5, 0.80),
+    ("ur10", 6, 1.2e-5, 0.89),
+    ("z1", 6, 9.4e-6, 0.99),
+    ("xarm7", 7, 2.2e-5, 0.87),
+    ("kinova", 6, 4.7e-6, 0.51),
+    ("talos_arm", 6, 1.7e-5, 0.93),
+    ("double_pendulum", 2, 8.3e-6, 0.48),
+];
 
 #[test]
-fn every_registry_arm_tracks_its_default_reference_inside_its_limits() {
-    for robot in [
-        "ur3",
-        "ur5",
-        "ur10",
-        "z1",
-        "xarm7",
-        "kinova",
-        "talos_arm",
-        "double_pendulum",
-    ] {
+fn every_registry_arm_matches_its_readme_row() {
+    for (robot, dof, error, ratio) in REGISTRY_ARMS {
         let s = track(&["--robot", robot]);
-        assert!(max_error(&s) <= 1e-3, "{robot}: {}", max_error(&s));
+        assert_eq!(s["dof"], dof, "{robot}");
+        assert_error_figure(robot, max_error(&s), error);
+        assert_ratio_figure(robot, torque_ratio(&s), ratio);
         assert_eq!(s["limits_violated"], false, "{robot}: {}", s["violations"]);
     }
+}
+
+/// README, "Panda variations": (flags, max error after 1 s, max |u|/effort, limits exceeded,
+/// steps with an active QP constraint).
+const PANDA_VARIATIONS: [(&[&str], f64, f64, bool, u64); 6] = [
+    (&["--no-defect"], 6.9e-5, 0.59, false, 0),
+    (&["--mismatch", "1.2"], 6.5e-3, 0.59, false, 0),
+    (&["--mismatch", "1.2", "--open-loop"], 6.4e1, 0.25, true, 0),
+    (&["--payload", "1"], 7.5e-3, 0.59, false, 0),
+    (&["--offset", "0.3"], 9.7e-6, 1.00, false, 9),
+    (
+        &["--offset", "0.3", "--constraints", "none"],
+        9.7e-6,
+        3.85,
+        true,
+        0,
+    ),
+];
+
+#[test]
+fn panda_variations_match_their_readme_rows() {
+    for (flags, error, ratio, exceeded, active) in PANDA_VARIATIONS {
+        let mut args = vec!["--robot", "panda"];
+        args.extend_from_slice(flags);
+        let s = track(&args);
+        let what = flags.join(" ");
+        assert_error_figure(&what, max_error(&s), error);
+        assert_ratio_figure(&what, torque_ratio(&s), ratio);
+        assert_eq!(
+            s["limits_violated"], exceeded,
+            "{what}: {}",
+            s["violations"]
+        );
+        assert_eq!(s["constraint_active_steps"], active, "{what}");
+    }
+}
+
+#[test]
+fn panda_without_limits_and_the_nominal_first_stage_matches_the_readme() {
+    // README: without the limits (condensed solver, nominal first stage) the demo "tracks to
+    // the same 9.7e-6 rad"; leaving the defect out there costs a factor 7 (1.1e-4 rad).
+    let free = [
+        "--robot",
+        "panda",
+        "--constraints",
+        "none",
+        "--first-stage",
+        "nominal",
+    ];
+    let with = track(&free);
+    assert_error_figure("no limits", max_error(&with), 9.7e-6);
+    let mut args = free.to_vec();
+    args.push("--no-defect");
+    let without = track(&args);
+    assert_error_figure("no limits, no defect", max_error(&without), 1.1e-4);
 }
 
 #[test]

@@ -7,7 +7,13 @@ use recede::track::{LtvTracker, Scenario, Solver, TrackWeights, TrackedPlant};
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::Arc;
 
-fn run(use_defect: bool, offset: f64, solver: Solver) -> f64 {
+/// The closed loop of the lesson's joint tracking a sinusoid, and its worst position error
+/// from step 200 on.
+fn closed_loop(
+    use_defect: bool,
+    offset: f64,
+    solver: Solver,
+) -> (recede::mpc::receding::ClosedLoop, f64) {
     let joint = LessonJoint::new(1.0).unwrap();
     let ts = 0.005;
     let horizon = 20;
@@ -42,7 +48,11 @@ fn run(use_defect: bool, offset: f64, solver: Solver) -> f64 {
     for (k, x) in closed.states.iter().enumerate().skip(200) {
         worst = worst.max((x[0] - nominal.q[k][0]).abs());
     }
-    worst
+    (closed, worst)
+}
+
+fn run(use_defect: bool, offset: f64, solver: Solver) -> f64 {
+    closed_loop(use_defect, offset, solver).1
 }
 
 #[test]
@@ -64,11 +74,20 @@ fn double_integrator_tracks_a_sinusoid() {
 
 #[test]
 fn riccati_and_condensed_give_the_same_closed_loop() {
-    let (a, b) = (
-        run(true, 0.05, Solver::Condensed),
-        run(true, 0.05, Solver::Riccati),
-    );
-    assert!((a - b).abs() < 1e-12, "{a:e} vs {b:e}");
+    let (condensed, _) = closed_loop(true, 0.05, Solver::Condensed);
+    let (riccati, _) = closed_loop(true, 0.05, Solver::Riccati);
+    assert_eq!(condensed.len(), riccati.len());
+    // Two factorizations of the same QP (Cholesky of H against the backward recursion):
+    // the moves agree to 7.4e-13 N·m on |u| ≤ 128 N·m and the states to 5.3e-15 (measured);
+    // the bounds are 3× those.
+    let mut worst_u: f64 = 0.0;
+    let mut worst_x: f64 = 0.0;
+    for k in 0..condensed.len() {
+        worst_u = worst_u.max((&condensed.inputs[k] - &riccati.inputs[k]).amax());
+        worst_x = worst_x.max((&condensed.states[k] - &riccati.states[k]).amax());
+    }
+    assert!(worst_u < 2.2e-12, "inputs differ by {worst_u:e}");
+    assert!(worst_x < 1.6e-14, "states differ by {worst_x:e}");
 }
 
 /// The `Dynamics` methods of a test model that wraps the planar arm in `self.arm`, all but
@@ -169,7 +188,14 @@ fn a_failed_linearization_leaves_the_window_for_a_retry() {
         if k % 7 == 3 || k == 21 {
             // At step 21 the first entering node linearizes, the second fails.
             fail.set(Some(u32::from(k == 21)));
-            assert!(tracker.control(k, &x, &[], &mut u_got).is_err(), "step {k}");
+            let err = tracker.control(k, &x, &[], &mut u_got).unwrap_err();
+            assert!(
+                matches!(&err, recede::mpc::receding::LoopError::Controller(e)
+                if matches!(e.downcast_ref(), Some(recede::track::TrackError::Dynamics(
+                    DynErr::NonFiniteResult { what: "linearize (injected)" }
+                )))),
+                "step {k}: {err}"
+            );
             assert_eq!(fail.get(), None, "step {k}: the failure was not reached");
             failures += 1;
         }
