@@ -300,6 +300,9 @@ pub struct LtvTracker<D: Dynamics> {
     mpc_window_current: bool,
     zoh: recede_zoh::SecondOrderZoh,
     dx: DVector<f64>,
+    /// Buffers of the deviation: the measured `q` and `q ⊖ q*_k`.
+    q_measured: DVector<f64>,
+    dq: DVector<f64>,
     /// The first move of the last solve, `δu_k = u_k − τ*_k`.
     du_first: DVector<f64>,
     /// Timing of the last step.
@@ -359,6 +362,7 @@ impl<D: Dynamics> LtvTracker<D> {
             }
         }
         let tau_star = nominal.inverse_dynamics(&mut model)?;
+        let nq = model.nq();
         let q = DMatrix::from_diagonal(&DVector::from_iterator(
             2 * nv,
             weights.position.iter().chain(&weights.velocity).copied(),
@@ -412,6 +416,8 @@ impl<D: Dynamics> LtvTracker<D> {
             mpc_window_current: true,
             zoh,
             dx: DVector::zeros(2 * nv),
+            q_measured: DVector::zeros(nq),
+            dq: DVector::zeros(nv),
             du_first: DVector::zeros(nv),
             timing: StepTiming::default(),
             relinearize_first: scenario.relinearize_first,
@@ -515,12 +521,9 @@ impl<D: Dynamics> LtvTracker<D> {
     /// `δx = [q ⊖ q*_k; v − v*_k]` of a measured `x = [q; v]`.
     pub fn deviation(&self, k: usize, x: &DVector<f64>) -> Result<DVector<f64>, TrackError> {
         let (nq, nv) = (self.model.nq(), self.model.nv());
-        let q = x.rows(0, nq).into_owned();
-        let dq = self.model.difference(&self.nominal.q[k], &q)?;
         let mut dx = DVector::zeros(2 * nv);
-        dx.rows_mut(0, nv).copy_from(&dq);
-        dx.rows_mut(nv, nv)
-            .copy_from(&(x.rows(nq, nv) - &self.nominal.v[k]));
+        let (mut q, mut dq) = (DVector::zeros(nq), DVector::zeros(nv));
+        deviation_into(&self.model, &self.nominal, k, x, &mut q, &mut dq, &mut dx)?;
         Ok(dx)
     }
 
@@ -624,7 +627,15 @@ impl<D: Dynamics> LtvTracker<D> {
             u.copy_from(&self.tau_star[k]);
             return Ok(());
         }
-        self.dx = self.deviation(k, x)?;
+        deviation_into(
+            &self.model,
+            &self.nominal,
+            k,
+            x,
+            &mut self.q_measured,
+            &mut self.dq,
+            &mut self.dx,
+        )?;
         let entered = if k > 0 { self.advance_window(k)? } else { 0 };
         if self.relinearize_first {
             self.mpc_window_current = false;
@@ -710,6 +721,27 @@ impl<D: Dynamics> LtvTracker<D> {
         self.timing.zoh_us += linearized.elapsed().as_secs_f64() * 1e6;
         Ok(())
     }
+}
+
+/// `dx = [q ⊖ q*_k; v − v*_k]` of `x = [q; v]`, with `q` and `dq` as buffers (`nq`, `nv`):
+/// allocation-free where the backend's `difference_into` is.
+fn deviation_into<D: Dynamics>(
+    model: &D,
+    nominal: &NominalTrajectory,
+    k: usize,
+    x: &DVector<f64>,
+    q: &mut DVector<f64>,
+    dq: &mut DVector<f64>,
+    dx: &mut DVector<f64>,
+) -> Result<(), TrackError> {
+    let (nq, nv) = (q.len(), dq.len());
+    q.copy_from(&x.rows(0, nq));
+    model.difference_into(&nominal.q[k], q, dq)?;
+    dx.rows_mut(0, nv).copy_from(dq);
+    let mut dv = dx.rows_mut(nv, nv);
+    dv.copy_from(&x.rows(nq, nv));
+    dv -= &nominal.v[k];
+    Ok(())
 }
 
 /// Stage `j` into existing buffers (`lin` for the linearization): the linearization

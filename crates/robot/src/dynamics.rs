@@ -15,6 +15,13 @@ pub struct ContinuousLinearization {
 }
 
 impl ContinuousLinearization {
+    /// Whether the blocks have the shapes of `nv` velocities.
+    pub fn fits(&self, nv: usize) -> bool {
+        self.ac.shape() == (2 * nv, 2 * nv)
+            && self.bc.shape() == (2 * nv, nv)
+            && self.f.len() == 2 * nv
+    }
+
     /// Zero blocks for `nv` velocities (`Ac` 2nv × 2nv, `Bc` 2nv × nv, `f` 2nv): a buffer
     /// for [`Dynamics::linearize_into`].
     pub fn zeros(nv: usize) -> Self {
@@ -44,6 +51,25 @@ pub trait Dynamics {
         q0: &DVector<f64>,
         q1: &DVector<f64>,
     ) -> Result<DVector<f64>, DynamicsError>;
+    /// [`Self::difference`] into `out` (`nv` entries; the control loop's per-step call):
+    /// backends override this to write in place. On error `out` is unspecified.
+    fn difference_into(
+        &self,
+        q0: &DVector<f64>,
+        q1: &DVector<f64>,
+        out: &mut DVector<f64>,
+    ) -> Result<(), DynamicsError> {
+        let dq = self.difference(q0, q1)?;
+        if out.len() != dq.len() {
+            return Err(DynamicsError::DimensionMismatch {
+                what: "difference output",
+                expected: dq.len(),
+                got: out.len(),
+            });
+        }
+        out.copy_from(&dq);
+        Ok(())
+    }
     /// The neutral configuration (all joint angles zero).
     fn neutral(&self) -> DVector<f64>;
     /// Forward dynamics `q̈ = ABA(q, v, τ)`.

@@ -101,6 +101,24 @@ impl Dynamics for LessonJoint {
         Self::check("q1", q1)?;
         Ok(q1 - q0)
     }
+    fn difference_into(
+        &self,
+        q0: &DVector<f64>,
+        q1: &DVector<f64>,
+        out: &mut DVector<f64>,
+    ) -> Result<(), DynamicsError> {
+        Self::check("q0", q0)?;
+        Self::check("q1", q1)?;
+        if out.len() != 1 {
+            return Err(DynamicsError::DimensionMismatch {
+                what: "difference output",
+                expected: 1,
+                got: out.len(),
+            });
+        }
+        out[0] = q1[0] - q0[0];
+        Ok(())
+    }
     fn neutral(&self) -> DVector<f64> {
         DVector::zeros(1)
     }
@@ -149,13 +167,28 @@ impl Dynamics for LessonJoint {
         v: &DVector<f64>,
         tau: &DVector<f64>,
     ) -> Result<ContinuousLinearization, DynamicsError> {
-        let a = self.aba(q, v, tau)?;
-        let (ac, bc) = self.continuous();
-        Ok(ContinuousLinearization {
-            ac,
-            bc,
-            f: DVector::from_vec(vec![v[0], a[0]]),
-        })
+        let mut out = ContinuousLinearization::zeros(1);
+        self.linearize_into(q, v, tau, &mut out)?;
+        Ok(out)
+    }
+    fn linearize_into(
+        &mut self,
+        q: &DVector<f64>,
+        v: &DVector<f64>,
+        tau: &DVector<f64>,
+        out: &mut ContinuousLinearization,
+    ) -> Result<(), DynamicsError> {
+        Self::check("q", q)?;
+        Self::check("v", v)?;
+        Self::check("tau", tau)?;
+        if !out.fits(1) {
+            *out = ContinuousLinearization::zeros(1);
+        }
+        // Ac = [[0, 1], [0, 0]], Bc = [0; 1/I], f = [v; τ/I].
+        out.ac.copy_from_slice(&[0.0, 0.0, 1.0, 0.0]);
+        out.bc.copy_from_slice(&[0.0, 1.0 / self.inertia]);
+        out.f.copy_from_slice(&[v[0], tau[0] / self.inertia]);
+        Ok(())
     }
 }
 

@@ -140,6 +140,17 @@ impl Dynamics for PlanarTwoLink {
         check2("q1", q1)?;
         Ok(q1 - q0)
     }
+    fn difference_into(
+        &self,
+        q0: &DVector<f64>,
+        q1: &DVector<f64>,
+        out: &mut DVector<f64>,
+    ) -> Result<(), DynamicsError> {
+        let dq = check2("q1", q1)? - check2("q0", q0)?;
+        check2("difference output", out)?;
+        out.copy_from_slice(dq.as_slice());
+        Ok(())
+    }
     fn neutral(&self) -> DVector<f64> {
         DVector::zeros(2)
     }
@@ -186,6 +197,17 @@ impl Dynamics for PlanarTwoLink {
         v: &DVector<f64>,
         tau: &DVector<f64>,
     ) -> Result<ContinuousLinearization, DynamicsError> {
+        let mut out = ContinuousLinearization::zeros(2);
+        self.linearize_into(q, v, tau, &mut out)?;
+        Ok(out)
+    }
+    fn linearize_into(
+        &mut self,
+        q: &DVector<f64>,
+        v: &DVector<f64>,
+        tau: &DVector<f64>,
+        out: &mut ContinuousLinearization,
+    ) -> Result<(), DynamicsError> {
         let (q, v, tau) = (check2("q", q)?, check2("v", v)?, check2("tau", tau)?);
         let (a, m_inv) = self.accel(&q, &v, &tau)?;
         let k = self.m2 * self.l1 * self.lc2;
@@ -216,26 +238,22 @@ impl Dynamics for PlanarTwoLink {
         d_q[(1, 1)] += dm_a[1] + dn_dq2[1];
         let da_dq = -m_inv * d_q;
         let da_dv = -m_inv * dn_dv;
-        let mut ac = DMatrix::zeros(4, 4);
-        ac[(0, 2)] = 1.0;
-        ac[(1, 3)] = 1.0;
+        if !out.fits(2) {
+            *out = ContinuousLinearization::zeros(2);
+        }
+        out.ac.fill(0.0);
+        out.bc.fill(0.0);
+        out.ac[(0, 2)] = 1.0;
+        out.ac[(1, 3)] = 1.0;
         for i in 0..2 {
             for j in 0..2 {
-                ac[(2 + i, j)] = da_dq[(i, j)];
-                ac[(2 + i, 2 + j)] = da_dv[(i, j)];
+                out.ac[(2 + i, j)] = da_dq[(i, j)];
+                out.ac[(2 + i, 2 + j)] = da_dv[(i, j)];
+                out.bc[(2 + i, j)] = m_inv[(i, j)];
             }
         }
-        let mut bc = DMatrix::zeros(4, 2);
-        for i in 0..2 {
-            for j in 0..2 {
-                bc[(2 + i, j)] = m_inv[(i, j)];
-            }
-        }
-        Ok(ContinuousLinearization {
-            ac,
-            bc,
-            f: DVector::from_vec(vec![v[0], v[1], a[0], a[1]]),
-        })
+        out.f.copy_from_slice(&[v[0], v[1], a[0], a[1]]);
+        Ok(())
     }
 }
 

@@ -1,0 +1,98 @@
+//! The tracker's unconstrained step (deviation, entering stage, recursion or condensed
+//! solve, first move) on a native model, counted by a global allocator.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+use nalgebra::DVector;
+use recede::mpc::receding::{Controller, Plant};
+use recede::robot::simulate::RobotPlant;
+use recede::robot::{NominalTrajectory, PlanarTwoLink, Sinusoid};
+use recede::track::{LtvTracker, Scenario, Solver, TrackWeights, TrackedPlant};
+
+/// Counts allocations made by the current thread (the test harness's threads do not count).
+struct Counting;
+
+thread_local! {
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn bump() {
+    // try_with: the slot may be gone while the thread shuts down.
+    let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        bump();
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        bump();
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        bump();
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn allocations() -> usize {
+    ALLOCATIONS.with(|c| c.get())
+}
+
+/// Allocations of each of `steps` tracker steps after two warm-up steps: the plant's
+/// measurement and move happen outside the counted window.
+fn step_allocations(solver: Solver) -> Vec<usize> {
+    let arm = PlanarTwoLink::default();
+    let (ts, horizon, steps) = (0.01, 10, 40);
+    let path = Sinusoid {
+        center: DVector::from_vec(vec![0.3, -0.4]),
+        amplitude: DVector::from_vec(vec![0.4, 0.5]),
+        frequency: DVector::from_vec(vec![0.7, 0.9]),
+    };
+    let nominal = NominalTrajectory::sample(&arm, &path, ts, steps + horizon + 1).unwrap();
+    let mut scenario = Scenario::default_for(2);
+    scenario.ts = ts;
+    scenario.horizon = horizon;
+    scenario.weights = TrackWeights::uniform(2, 1e4, 1.0, 1e-3);
+    scenario.solver = solver;
+    let mut tracker = LtvTracker::new(arm, nominal.clone(), &scenario).unwrap();
+    let q0 = nominal.q[0].add_scalar(0.02);
+    let robot = RobotPlant::new(arm, q0, nominal.v[0].clone(), ts, 2).unwrap();
+    let mut plant = TrackedPlant::new(robot, 0.0, 0.0, 1);
+    let (mut x, mut u) = (DVector::zeros(4), DVector::zeros(2));
+    let mut counts = Vec::with_capacity(steps);
+    for k in 0..steps {
+        plant.measure(&mut x).unwrap();
+        let before = allocations();
+        tracker.control(k, &x, &[], &mut u).unwrap();
+        counts.push(allocations() - before);
+        plant.apply(&u).unwrap();
+    }
+    counts.split_off(2)
+}
+
+#[test]
+fn the_counter_sees_this_threads_allocations() {
+    let before = allocations();
+    let probe = std::hint::black_box(vec![1u8; 16]);
+    assert!(allocations() > before && probe.len() == 16);
+}
+
+#[test]
+fn the_unconstrained_step_allocates_nothing() {
+    for solver in [Solver::Riccati, Solver::Condensed] {
+        let counts = step_allocations(solver);
+        assert!(
+            counts.iter().all(|&c| c == 0),
+            "{solver:?}: allocations per step {counts:?}"
+        );
+    }
+}
