@@ -1,14 +1,26 @@
 //! The Pinocchio bridge against recede's own models: joint order for every registry robot,
-//! the planar 2-link arm's closed form, and the linearization along a Panda trajectory.
+//! the planar 2-link arm's closed form, the linearization along a Panda trajectory, and
+//! `recede linearize` against Pinocchio's Python API and SciPy's `expm`.
 mod common;
 
-use common::recede;
-use nalgebra::DVector;
+use common::{floats, python, recede};
+use nalgebra::{DMatrix, DVector, SymmetricEigen};
 use rand::{RngExt, SeedableRng};
 use recede::robot::linearization::linearize_trajectory;
 use recede::robot::simulate::rk4_step;
 use recede::robot::{Dynamics, NominalTrajectory, PlanarTwoLink, Registry, Sinusoid};
 use recede::setup::{load, pinocchio, RobotSpec};
+use std::io::Write;
+use std::process::{Command, Stdio};
+
+/// Unit roundoff `2⁻⁵³`.
+const U: f64 = f64::EPSILON / 2.0;
+
+/// `κ₂(M)`, from its eigenvalues.
+fn condition(m: &DMatrix<f64>) -> f64 {
+    let eig = SymmetricEigen::new(m.clone()).eigenvalues;
+    eig.max() / eig.min()
+}
 
 #[test]
 fn urdf_rs_and_pinocchio_agree_on_joints_for_every_registry_robot() {
@@ -20,6 +32,9 @@ fn urdf_rs_and_pinocchio_agree_on_joints_for_every_registry_robot() {
         let ours: Vec<&str> = robot.model.joint_names();
         let theirs: Vec<&str> = model.joint_names().iter().map(String::as_str).collect();
         assert_eq!(ours, theirs, "{}", entry.name);
+        let ours: Vec<_> = robot.model.joints.iter().map(|j| j.kind).collect();
+        let theirs: Vec<_> = model.joints().iter().map(|j| j.kind).collect();
+        assert_eq!(ours, theirs, "{}: joint kinds", entry.name);
         assert_eq!(robot.model.nq(), model.nq(), "{}", entry.name);
         assert_eq!(robot.model.dof(), model.nv(), "{}", entry.name);
     }
@@ -35,22 +50,38 @@ fn planar_two_link_matches_its_closed_form() {
         let mut draw =
             |scale: f64| DVector::from_fn(2, |_, _| scale * (2.0 * rng.random::<f64>() - 1.0));
         let (q, v, tau) = (draw(3.0), draw(4.0), draw(20.0));
-        // Same formulas evaluated two ways: agreement to rounding, 1e-12 on O(10) quantities.
-        let tol = 1e-12;
-        assert!((bridge.mass_matrix(&q).unwrap() - closed.mass_matrix(&q).unwrap()).amax() < tol);
-        assert!((bridge.coriolis(&q, &v).unwrap() - closed.coriolis(&q, &v).unwrap()).amax() < tol);
-        assert!((bridge.gravity(&q).unwrap() - closed.gravity(&q).unwrap()).amax() < tol * 30.0);
+        // The same formulas evaluated two ways (Pinocchio's spatial algebra, the closed
+        // form): a few roundings of O(1) sums. Measured over the 50 states, relative to the
+        // largest entry: M ≤ 3.8·u, g ≤ 3.8·u; C ≤ 1.7·u relative to max|M|·max|v| (its
+        // entries cancel). Bounds: 3× those.
+        let m = closed.mass_matrix(&q).unwrap();
+        let err = (bridge.mass_matrix(&q).unwrap() - &m).amax() / m.amax();
+        assert!(err <= 12.0 * U, "M differs by {err:e}");
+        let c = closed.coriolis(&q, &v).unwrap();
+        let err = (bridge.coriolis(&q, &v).unwrap() - c).amax() / (m.amax() * v.amax());
+        assert!(err <= 5.0 * U, "C differs by {err:e}");
+        let g = closed.gravity(&q).unwrap();
+        let err = (bridge.gravity(&q).unwrap() - &g).amax() / g.amax();
+        assert!(err <= 12.0 * U, "g differs by {err:e}");
         let (lb, lc) = (
             bridge.linearize(&q, &v, &tau).unwrap(),
             closed.linearize(&q, &v, &tau).unwrap(),
         );
-        // Derivatives pass through M⁻¹ (condition number ~50 here): 1e-10.
-        assert!(
-            (&lb.ac - &lc.ac).amax() < 1e-10,
-            "Ac differs by {}",
-            (&lb.ac - &lc.ac).amax()
-        );
-        assert!((&lb.bc - &lc.bc).amax() < 1e-12);
+        // Derivatives, M⁻¹ and q̈ pass through a solve with M (κ from 5 to 44 here): κ(M)·u
+        // relative to the block (measured ≤ 3.5·κ·u): 8·κ·u.
+        let tol = 8.0 * condition(&m) * U;
+        for (what, ours, theirs) in [
+            ("Ac", &lb.ac, &lc.ac),
+            ("Bc", &lb.bc, &lc.bc),
+            (
+                "f",
+                &DMatrix::from_column_slice(4, 1, lb.f.as_slice()),
+                &DMatrix::from_column_slice(4, 1, lc.f.as_slice()),
+            ),
+        ] {
+            let err = (ours - theirs).amax() / theirs.amax();
+            assert!(err <= tol, "{what} differs by {err:e} > {tol:e}");
+        }
     }
 }
 
@@ -70,7 +101,7 @@ fn panda_nominal(
 }
 
 #[test]
-fn panda_defect_shrinks_at_least_quadratically() {
+fn panda_defect_shrinks_quadratically_with_ts() {
     let robot = load(&RobotSpec::Named("panda".into()), &[]).unwrap();
     let mut model = pinocchio(&robot).unwrap();
     let mut max_defect = |ts: f64| {
@@ -79,8 +110,13 @@ fn panda_defect_shrinks_at_least_quadratically() {
         lin.stages.iter().map(|s| s.d.amax()).fold(0.0, f64::max)
     };
     let (d1, d2, d3) = (max_defect(0.01), max_defect(0.005), max_defect(0.0025));
+    // Held torque against a torque that moves linearly over the period: the velocity defect
+    // is O(Ts²) (position O(Ts³)). Measured 6.2e-3 at Ts = 10 ms; halving Ts divides it by
+    // 3.92, then 3.96 (4 up to O(Ts)): within 3× that deviation of 4.
     assert!(d1 < 1e-2, "{d1:e}");
-    assert!(d1 / d2 > 3.5 && d2 / d3 > 3.5, "{d1:e} {d2:e} {d3:e}");
+    for ratio in [d1 / d2, d2 / d3] {
+        assert!((ratio - 4.0).abs() <= 0.25, "{d1:e} {d2:e} {d3:e}");
+    }
 }
 
 #[test]
@@ -113,17 +149,22 @@ fn panda_affine_model_predicts_the_nonlinear_step_to_second_order() {
         // crates/robot/tests/linearization.rs): remove it, the rest is second order.
         let first = error(1e-6) / 1e-6;
         let step_size = (&stage.a * &dx_dir).amax();
+        // Measured 3.4e-4–6.9e-4 of the step at these stages: 3× the largest.
         assert!(
-            first.amax() < 1e-2 * step_size,
+            first.amax() < 2e-3 * step_size,
             "stage {k}: first-order error {:e}",
             first.amax()
         );
         let mut remainder = |eps: f64| (error(eps) - &first * eps).amax();
         let (r1, r2, r3) = (remainder(2e-2), remainder(1e-2), remainder(5e-3));
-        assert!(
-            r1 / r2 > 3.0 && r2 / r3 > 3.0,
-            "stage {k}: {r1:e} {r2:e} {r3:e}"
-        );
+        // Second order: halving ε divides the remainder by 4 up to O(ε) (measured within
+        // 0.026 of 4); a first- or third-order remainder gives 2 or 8.
+        for ratio in [r1 / r2, r2 / r3] {
+            assert!(
+                (ratio - 4.0).abs() <= 0.075,
+                "stage {k}: {r1:e} {r2:e} {r3:e}"
+            );
+        }
     }
 }
 
@@ -158,63 +199,217 @@ fn cli_robots_lists_every_robot_with_its_dof() {
     assert!(!stdout.contains("error:"), "{stdout}");
 }
 
-#[test]
-fn cli_linearize_prints_the_matrices() {
-    let (ok, stdout, stderr) = recede(&["linearize", "--robot", "kinova", "--json"]);
-    assert!(ok, "{stderr}");
-    let out: serde_json::Value = serde_json::from_str(&stdout).unwrap();
-    for key in ["joint_names", "M", "C", "g", "Ac", "Bc", "c", "A", "B"] {
-        assert!(out.get(key).is_some(), "missing {key}");
-    }
-    assert_eq!(out["A"].as_array().unwrap().len(), 12);
-    assert_eq!(out["Bc"][0].as_array().unwrap().len(), 6);
-    // Discrete A of a mechanical system over 5 ms: close to [[I, Ts I], [0, I]].
-    assert!((out["A"][0][6].as_f64().unwrap() - 0.005).abs() < 1e-4);
+/// Pinocchio's Python API and SciPy, independent of the bridge and of recede's ZOH: for each
+/// case `{urdf, theta, v, tau, ts}`, `q = pin.integrate(model, neutral, theta)`, then `M`
+/// (`crba`, upper triangle mirrored), `C`, `g`, the ABA derivatives and `scipy.linalg.expm`
+/// of the augmented matrix `[[Ac, Bc, c], [0, 0, 0]]·Ts`.
+const PINOCCHIO_REFERENCE: &str = r#"
+import json, sys
+import numpy as np
+import pinocchio as pin
+from scipy.linalg import expm
 
-    let (ok, stdout, _) = recede(&[
-        "linearize",
-        "--robot",
-        "planar_2link",
-        "--q",
-        "0.3,-0.2",
-        "--v",
-        "1,0",
-        "--tau",
-        "0,1",
-        "--json",
-    ]);
-    assert!(ok);
-    let out: serde_json::Value = serde_json::from_str(&stdout).unwrap();
-    let mut closed = PlanarTwoLink::default();
-    let m = closed
-        .mass_matrix(&DVector::from_vec(vec![0.3, -0.2]))
-        .unwrap();
-    assert!((out["M"][0][1].as_f64().unwrap() - m[(0, 1)]).abs() < 1e-12);
+def upper(m):
+    return np.triu(m) + np.triu(m, 1).T
+
+out = []
+for case in json.load(sys.stdin):
+    model = pin.buildModelFromUrdf(case["urdf"])
+    data = model.createData()
+    nv, nx = model.nv, 2 * model.nv
+    q = pin.integrate(model, pin.neutral(model), np.array(case["theta"], dtype=float))
+    v = np.array(case["v"], dtype=float)
+    tau = np.array(case["tau"], dtype=float)
+    m = upper(np.array(pin.crba(model, data, q)))
+    c = np.array(pin.computeCoriolisMatrix(model, data, q, v))
+    g = np.array(pin.computeGeneralizedGravity(model, data, q))
+    ddq_dq, ddq_dv, minv = (np.array(x) for x in pin.computeABADerivatives(model, data, q, v, tau))
+    ac = np.block([[np.zeros((nv, nv)), np.eye(nv)], [ddq_dq, ddq_dv]])
+    bc = np.vstack([np.zeros((nv, nv)), upper(minv)])
+    f = np.concatenate([v, np.array(data.ddq)])
+    e = np.zeros((nx + nv + 1, nx + nv + 1))
+    e[:nx, :nx], e[:nx, nx:nx + nv], e[:nx, -1] = ac, bc, f
+    phi = expm(e * case["ts"])
+    out.append({
+        "joint_names": list(model.names)[1:],
+        "M": m.tolist(), "C": c.tolist(), "g": g.tolist(),
+        "Ac": ac.tolist(), "Bc": bc.tolist(), "c": f.tolist(),
+        "A": phi[:nx, :nx].tolist(), "B": phi[:nx, nx:nx + nv].tolist(), "d": phi[:nx, -1].tolist(),
+    })
+print(json.dumps(out))
+"#;
+
+/// Runs [`PINOCCHIO_REFERENCE`] on `cases` with the project's Python.
+fn pinocchio_reference(cases: &serde_json::Value) -> Vec<serde_json::Value> {
+    let mut child = Command::new(python())
+        .args(["-c", PINOCCHIO_REFERENCE])
+        .env("OPENBLAS_NUM_THREADS", "1")
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start the Pinocchio reference");
+    child
+        .stdin
+        .take()
+        .expect("stdin")
+        .write_all(cases.to_string().as_bytes())
+        .expect("write stdin");
+    let out = child.wait_with_output().expect("wait for the reference");
+    assert!(
+        out.status.success(),
+        "the Pinocchio reference failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice::<serde_json::Value>(&out.stdout)
+        .expect("JSON")
+        .as_array()
+        .expect("one result per case")
+        .clone()
+}
+
+/// A JSON matrix (array of rows) or vector (one column).
+fn matrix(v: &serde_json::Value) -> DMatrix<f64> {
+    let rows = v.as_array().expect("array");
+    if rows.first().is_some_and(|r| r.is_array()) {
+        let rows: Vec<Vec<f64>> = rows.iter().map(floats).collect();
+        DMatrix::from_fn(rows.len(), rows[0].len(), |i, j| rows[i][j])
+    } else {
+        DMatrix::from_column_slice(rows.len(), 1, &floats(v))
+    }
+}
+
+/// `max|ours − theirs| / max|theirs|` for the matrix or vector `key` of two JSON objects.
+fn relative_difference(key: &str, ours: &serde_json::Value, theirs: &DMatrix<f64>) -> f64 {
+    let ours = matrix(&ours[key]);
+    assert_eq!(ours.shape(), theirs.shape(), "{key}");
+    (&ours - theirs).amax() / theirs.amax()
 }
 
 #[test]
-fn cli_linearize_rejects_bad_input() {
-    for (args, needle) in [
+fn cli_linearize_matches_pinocchio_python_and_scipy_expm() {
+    let planar_args = ["--q", "0.3,-0.2", "--v", "1,0", "--tau", "0,1"];
+    let kinova_args = [
+        "--q",
+        "0.4,2.9,1.3,-0.7,2.0,1.1",
+        "--v",
+        "0.3,-0.2,0.1,0.5,-0.4,0.2",
+        "--tau",
+        "1,-2,0.5,0.3,-0.1,0.2",
+        "--ts",
+        "0.01",
+    ];
+    let mut outputs = Vec::new();
+    let mut cases = Vec::new();
+    for (robot, extra) in [
+        ("kinova", &[][..]),
+        ("planar_2link", &planar_args[..]),
+        ("kinova", &kinova_args[..]),
+    ] {
+        let mut args = vec!["linearize", "--robot", robot, "--json"];
+        args.extend_from_slice(extra);
+        let (ok, stdout, stderr) = recede(&args);
+        assert!(ok, "{robot}: {stderr}");
+        let out: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+        let loaded = load(&RobotSpec::Named(robot.into()), &[]).unwrap();
+        assert!(
+            loaded.model.locked.is_empty(),
+            "the reference loads no locks"
+        );
+        cases.push(serde_json::json!({
+            "urdf": loaded.urdf, "theta": out["q"], "v": out["v"], "tau": out["tau"], "ts": out["ts"],
+        }));
+        outputs.push((robot, out));
+    }
+    assert_eq!(
+        outputs[0].1["q"],
+        serde_json::json!([0.0, 2.9, 1.3, 0.0, 2.0, 0.0]),
+        "kinova's home"
+    );
+    assert_eq!(outputs[0].1["ts"], 0.005);
+    let reference = pinocchio_reference(&serde_json::Value::Array(cases));
+    for ((robot, ours), theirs) in outputs.iter().zip(&reference) {
+        assert_eq!(ours["joint_names"], theirs["joint_names"], "{robot}");
+        // The same Pinocchio functions on the same bits: the native `integrate` from the
+        // neutral configuration gives `pin.integrate`'s bits here, and JSON carries f64s
+        // exactly (measured: equal).
+        for key in ["M", "C", "g", "Ac", "Bc", "c"] {
+            assert_eq!(matrix(&ours[key]), matrix(&theirs[key]), "{robot}: {key}");
+        }
+        // Two exponentials of the same augmented matrix (SciPy's scaled Padé, recede's
+        // ZOH), each accurate to a few u relative to its entries: measured ≤ 4.7·u
+        // relative to the largest entry: 3× that.
+        for key in ["A", "B", "d"] {
+            let err = relative_difference(key, ours, &matrix(&theirs[key]));
+            assert!(err <= 14.0 * U, "{robot}: {key} differs by {err:e}");
+        }
+    }
+    // The planar arm's continuous model also against its closed form.
+    let (_, planar) = &outputs[1];
+    let (q, v, tau) = (
+        DVector::from_vec(floats(&planar["q"])),
+        DVector::from_vec(floats(&planar["v"])),
+        DVector::from_vec(floats(&planar["tau"])),
+    );
+    let mut closed = PlanarTwoLink::default();
+    let lin = closed.linearize(&q, &v, &tau).unwrap();
+    let m = closed.mass_matrix(&q).unwrap();
+    // The bounds of `planar_two_link_matches_its_closed_form` (measured here: M 1.1·u,
+    // g 2.2·u, C 0.4·u of max|M|·max|v|, Ac/Bc/c ≤ 0.09·κ·u).
+    let err = relative_difference("M", planar, &m);
+    assert!(err <= 12.0 * U, "M differs by {err:e}");
+    let g = DMatrix::from_column_slice(2, 1, closed.gravity(&q).unwrap().as_slice());
+    let err = relative_difference("g", planar, &g);
+    assert!(err <= 12.0 * U, "g differs by {err:e}");
+    let c = closed.coriolis(&q, &v).unwrap();
+    let err = (matrix(&planar["C"]) - &c).amax() / (m.amax() * v.amax());
+    assert!(err <= 5.0 * U, "C differs by {err:e}");
+    let tol = 8.0 * condition(&m) * U;
+    for (key, want) in [
+        ("Ac", lin.ac.clone()),
+        ("Bc", lin.bc.clone()),
+        ("c", DMatrix::from_column_slice(4, 1, lin.f.as_slice())),
+    ] {
+        let err = relative_difference(key, planar, &want);
+        assert!(err <= tol, "{key} differs by {err:e} > {tol:e}");
+    }
+}
+
+#[test]
+fn cli_linearize_rejects_bad_input_with_the_fix() {
+    // The first line of stderr, whole: what is wrong and what to give instead.
+    for (args, line) in [
         (
             vec!["linearize", "--robot", "panda", "--q", "0,0,0"],
-            "one value per DOF",
+            "error: --q takes one value per DOF: 7 values (panda_joint1, panda_joint2, \
+             panda_joint3, panda_joint4, panda_joint5, panda_joint6, panda_joint7), got 3",
         ),
         (
             vec!["linearize", "--robot", "panda", "--v", "0,0,0,0,0,0,nan"],
-            "not finite",
+            "error: invalid value '0,0,0,0,0,0,nan' for '--v <V>': `nan` is not finite",
         ),
-        (vec!["linearize", "--robot", "pandaa"], "panda"),
         (
             vec!["linearize", "--urdf", "/nonexistent/arm.urdf"],
-            "/nonexistent/arm.urdf",
+            "error: URDF file not found: /nonexistent/arm.urdf; check the path (relative \
+             paths start at the current directory)",
         ),
-        (vec!["linearize", "--robot", "panda", "--ts", "0"], "> 0"),
+        (
+            vec!["linearize", "--robot", "panda", "--ts", "0"],
+            "error: invalid value '0' for '--ts <TS>': 0 must be > 0",
+        ),
     ] {
         let (ok, _, stderr) = recede(&args);
         assert!(!ok, "{args:?} should fail");
-        assert!(stderr.contains(needle), "{args:?}: {stderr}");
+        assert_eq!(stderr.lines().next(), Some(line), "{args:?}: {stderr}");
         assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
     }
+    // A misspelt robot: the registry's names follow (the list grows with the registry).
+    let (ok, _, stderr) = recede(&["linearize", "--robot", "pandaa"]);
+    assert!(!ok);
+    assert!(
+        stderr.starts_with("error: unknown robot 'pandaa'; known robots: panda, ur3, ur5,"),
+        "{stderr}"
+    );
 }
 
 #[test]
@@ -223,8 +418,18 @@ fn cli_degenerate_limits_by_path_warn_with_joint_names() {
     let path = data.join("double_pendulum_description/urdf/double_pendulum.urdf");
     let (ok, _, stderr) = recede(&["linearize", "--urdf", path.to_str().unwrap()]);
     assert!(ok, "{stderr}");
-    assert!(
-        stderr.contains("warning") && stderr.contains("joint1") && stderr.contains("joint2"),
-        "{stderr}"
-    );
+    // One warning per joint, in joint order, each naming the fix.
+    let warnings: Vec<&str> = stderr
+        .lines()
+        .filter(|l| l.starts_with("warning"))
+        .collect();
+    assert_eq!(warnings.len(), 2, "{stderr}");
+    for (line, joint) in warnings.iter().zip(["joint1", "joint2"]) {
+        assert!(
+            line.starts_with(&format!(
+                "warning: joint '{joint}': degenerate limits in the URDF"
+            )) && line.contains("treated as unbounded; give real limits with a limit override"),
+            "{line}"
+        );
+    }
 }

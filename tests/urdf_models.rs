@@ -192,8 +192,22 @@ const ROBOTS: &[Expected] = &[
     },
 ];
 
-/// Masses are sums of a few URDF numbers: agreement to rounding of those sums.
-const MASS_TOL: f64 = 1e-12;
+/// Unit roundoff `2⁻⁵³`.
+const U: f64 = f64::EPSILON / 2.0;
+
+/// Masses are sums of at most five URDF numbers: four roundings, relative (measured:
+/// every mass equal to Pinocchio's).
+const MASS_TOL: f64 = 4.0 * U;
+
+/// `max_i |got_i − want_i| ≤ tol · max_i |want_i|`.
+fn close(got: &[f64], want: &[f64], tol: f64) -> bool {
+    let scale = want.iter().fold(0.0_f64, |m, x| m.max(x.abs()));
+    got.len() == want.len()
+        && got
+            .iter()
+            .zip(want)
+            .all(|(g, w)| (g - w).abs() <= tol * scale)
+}
 
 fn load(e: &Expected) -> RobotModel {
     let options = LoadOptions {
@@ -220,7 +234,7 @@ fn registry_arms_match_pinocchio() {
         assert_eq!(m.links.len(), m.joints.len(), "{}", e.name);
         for (k, (got, want)) in m.body_masses().iter().zip(e.masses).enumerate() {
             assert!(
-                (got - want).abs() < MASS_TOL,
+                (got - want).abs() <= MASS_TOL * want,
                 "{}: body {k} mass {got} vs Pinocchio {want}",
                 e.name
             );
@@ -228,8 +242,14 @@ fn registry_arms_match_pinocchio() {
         assert_eq!(m.warnings.len(), e.warnings, "{}: {:?}", e.name, m.warnings);
         for j in &m.joints {
             let norm = j.axis.iter().map(|a| a * a).sum::<f64>().sqrt();
-            // Normalized once from typed-in values: a few ulps.
-            assert!((norm - 1.0).abs() < 1e-15, "{}: axis of {}", e.name, j.name);
+            // Normalized once from typed-in values: the norm of a unit vector to two
+            // roundings (measured: exactly 1 on every arm).
+            assert!(
+                (norm - 1.0).abs() <= 2.0 * U,
+                "{}: axis of {}",
+                e.name,
+                j.name
+            );
             assert!(
                 j.limits.velocity > 0.0 && j.limits.effort > 0.0 && j.limits.lower < j.limits.upper
             );
@@ -274,24 +294,20 @@ fn panda_locks_its_fingers() {
         0.014107248642161839,
         0.006676955556640956,
     ];
-    for i in 0..3 {
-        // Composition of a few rigid transforms of O(0.1) m: ~1e-16 observed.
-        assert!(
-            (body.body.com[i] - com[i]).abs() < 1e-14,
-            "{:?}",
-            body.body.com
-        );
-        assert!(
-            (body.body.inertia[i][i] - diag[i]).abs() < 1e-14,
-            "{:?}",
-            body.body.inertia
-        );
-    }
+    // Composition of a few rigid transforms of O(0.1) m: measured ≤ 1.9·u of the largest
+    // entry: 6·u.
+    assert!(close(&body.body.com, &com, 6.0 * U), "{:?}", body.body.com);
+    let got_diag: Vec<f64> = (0..3).map(|i| body.body.inertia[i][i]).collect();
+    assert!(close(&got_diag, &diag, 6.0 * U), "{:?}", body.body.inertia);
     // Without locking, the second finger mimics the first.
     let unlocked =
         RobotModel::from_urdf_file(robot_data().join(ROBOTS[0].urdf), &LoadOptions::default());
     assert!(
-        matches!(unlocked, Err(recede_robot::RobotError::MimicJoint { .. })),
+        matches!(
+            &unlocked,
+            Err(recede_robot::RobotError::MimicJoint { joint, mimicked })
+                if joint == "panda_finger_joint2" && mimicked == "panda_finger_joint1"
+        ),
         "{unlocked:?}"
     );
 }
@@ -429,24 +445,30 @@ fn locking_mid_chain_folds_the_joint_motion_in() {
             0.11009373008561814,
         ],
     ];
-    // A few rotations and parallel-axis terms of O(1) values: 1e-14.
-    for i in 0..3 {
-        assert!(
-            (wrist_1.translation[i] - translation[i]).abs() < 1e-14,
-            "{wrist_1:?}"
-        );
-        assert!((upper_arm.com[i] - com[i]).abs() < 1e-14, "{upper_arm:?}");
-        for j in 0..3 {
-            assert!(
-                (wrist_1.rotation[i][j] - rotation[i][j]).abs() < 1e-14,
-                "{wrist_1:?}"
-            );
-            assert!(
-                (upper_arm.inertia[i][j] - inertia[i][j]).abs() < 1e-14,
-                "{upper_arm:?}"
-            );
-        }
-    }
-    assert!((upper_arm.mass - 10.668000000000001).abs() < MASS_TOL);
+    // A few rotations and parallel-axis terms of O(1) values: measured ≤ 1·u of the
+    // largest entry (the placement and centre of mass exactly): 3·u.
+    let tol = 3.0 * U;
+    assert!(
+        close(&wrist_1.translation, &translation, tol),
+        "{wrist_1:?}"
+    );
+    assert!(close(&upper_arm.com, &com, tol), "{upper_arm:?}");
+    assert!(
+        close(
+            wrist_1.rotation.as_flattened(),
+            rotation.as_flattened(),
+            tol
+        ),
+        "{wrist_1:?}"
+    );
+    assert!(
+        close(
+            upper_arm.inertia.as_flattened(),
+            inertia.as_flattened(),
+            tol
+        ),
+        "{upper_arm:?}"
+    );
+    assert!((upper_arm.mass - 10.668000000000001).abs() <= MASS_TOL * upper_arm.mass);
     assert_eq!(m.links[1].merged_links, ["forearm_link"]);
 }

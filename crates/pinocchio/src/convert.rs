@@ -245,7 +245,10 @@ mod tests {
         let v = [0.0, 1.0, 2.0, f64::INFINITY];
         assert!(matches!(
             check_result("ddq", true, &v, 2),
-            Err(PinocchioError::NonFiniteResult { point: Some(1), .. })
+            Err(PinocchioError::NonFiniteResult {
+                what: "ddq",
+                point: Some(1)
+            })
         ));
         assert!(check_result("ddq", false, &v[..3], 3).is_ok());
     }

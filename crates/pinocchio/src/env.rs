@@ -351,8 +351,58 @@ mod tests {
         }
     }
 
+    /// The default venv is the one `make venv` creates: `.venv` at the workspace root,
+    /// beside `Cargo.lock`, the Makefile and `python/requirements.txt`.
     #[test]
-    fn the_workspace_venv_path_points_at_the_repository_root() {
-        assert!(WORKSPACE_VENV.ends_with("crates/pinocchio/../../.venv"));
+    fn the_workspace_venv_is_the_one_make_venv_creates() {
+        let root = Path::new(WORKSPACE_VENV)
+            .parent()
+            .expect("a path with a parent");
+        assert_eq!(
+            Path::new(WORKSPACE_VENV).file_name(),
+            Some(".venv".as_ref())
+        );
+        let read = |file: &str| {
+            std::fs::read_to_string(root.join(file))
+                .unwrap_or_else(|e| panic!("{}: {e}", root.join(file).display()))
+        };
+        assert!(read("Cargo.toml").contains("\n[workspace]\n"));
+        assert!(root.join("Cargo.lock").is_file());
+        assert!(read("python/requirements.txt").contains("\npin=="));
+        let makefile = read("Makefile");
+        assert!(
+            makefile
+                .lines()
+                .any(|l| l.split_whitespace().collect::<String>() == "VENV:=.venv"),
+            "the Makefile's venv is not .venv"
+        );
+    }
+
+    /// Every function `init_in_python` looks up in the embedded module is defined there.
+    #[test]
+    fn the_embedded_module_defines_the_functions_the_bridge_calls() {
+        for name in [
+            "bootstrap",
+            "load_urdf",
+            "finish_model",
+            "with_mismatch",
+            "neutral",
+            "linearize_batch",
+            "rnea_batch",
+            "aba_batch",
+            "crba_batch",
+            "coriolis_batch",
+            "gravity_batch",
+            "integrate_batch",
+            "difference_batch",
+            "example_robot_data_dir",
+        ] {
+            assert!(
+                MODULE_SOURCE.contains(&format!("\ndef {name}(")),
+                "python/recede_pin.py defines no top-level `{name}`"
+            );
+        }
+        // `pin` is the module global the Pinocchio functions are looked up on.
+        assert!(MODULE_SOURCE.contains("\npin = None\n"));
     }
 }

@@ -218,13 +218,12 @@ mod tests {
             venv: PathBuf::from("/x/.venv"),
             detail: "not importable".into(),
         };
-        let msg = err.to_string();
-        assert!(msg.contains("`pin`"), "{msg}");
-        assert!(
-            msg.contains("/x/.venv/bin/pip install -r python/requirements.txt"),
-            "{msg}"
+        assert_eq!(
+            err.to_string(),
+            "Python package `pin` is missing from the venv /x/.venv (not importable); fix: \
+             `/x/.venv/bin/pip install -r python/requirements.txt` (Pinocchio's PyPI name is \
+             `pin`, not `pinocchio`, which is an unrelated package)"
         );
-        assert!(msg.contains("not `pinocchio`"), "{msg}");
     }
 
     #[test]
@@ -245,6 +244,30 @@ mod tests {
             }
         ));
         let e: DynamicsError = PinocchioError::NonFinite {
+            what: "tau",
+            point: None,
+            index: 4,
+        }
+        .into();
+        assert!(matches!(
+            e,
+            DynamicsError::NonFinite {
+                what: "tau",
+                index: 4
+            }
+        ));
+        let e: DynamicsError = PinocchioError::NonFiniteResult {
+            what: "pinocchio.aba",
+            point: None,
+        }
+        .into();
+        assert!(matches!(
+            e,
+            DynamicsError::NonFiniteResult {
+                what: "pinocchio.aba"
+            }
+        ));
+        let e: DynamicsError = PinocchioError::NonFinite {
             what: "v",
             point: Some(3),
             index: 1,
@@ -255,7 +278,11 @@ mod tests {
                 let inner = b.downcast_ref::<PinocchioError>();
                 assert!(matches!(
                     inner,
-                    Some(PinocchioError::NonFinite { point: Some(3), .. })
+                    Some(PinocchioError::NonFinite {
+                        what: "v",
+                        point: Some(3),
+                        index: 1
+                    })
                 ));
             }
             other => panic!("expected Backend, got {other:?}"),
@@ -269,8 +296,11 @@ mod tests {
             python: "3.11.7".into(),
             found: vec!["/v/lib/python3.12/site-packages".into()],
         };
-        let msg = err.to_string();
-        assert!(msg.contains("python3.11 -m venv"), "{msg}");
-        assert!(msg.contains("python3.12"), "{msg}");
+        assert_eq!(
+            err.to_string(),
+            "the venv /v has no site-packages for the embedded Python 3.11.7 (found: \
+             /v/lib/python3.12/site-packages); fix: recreate it with python3.11 -m venv and \
+             `pip install -r python/requirements.txt`"
+        );
     }
 }

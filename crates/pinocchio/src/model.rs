@@ -1305,7 +1305,8 @@ mod tests {
             let mut bc = DMatrix::zeros(2 * nv, nv);
             inverse_inertia(&values, row_major, nv, &mut l, &mut l_inv, &mut bc).expect("SPD");
             let got = bc.rows(nv, nv).into_owned();
-            // κ(M) < 10 here: a few units of roundoff of |M⁻¹|.
+            // κ(M) < 4 here: a few units of roundoff of |M⁻¹| on either side (measured
+            // ≤ 5.3·u against nalgebra's LU inverse): 16·u.
             let err = (&got - &want).amax() / want.amax();
             assert!(
                 err <= 8.0 * f64::EPSILON,
@@ -1325,10 +1326,20 @@ mod tests {
         let err = inverse_inertia(&values, true, nv, &mut l, &mut l_inv, &mut bc)
             .expect_err("indefinite");
         assert!(
-            matches!(err, PinocchioError::NotPositiveDefinite { pivot: 1, .. }),
+            matches!(
+                err,
+                PinocchioError::NotPositiveDefinite {
+                    what: "the joint-space inertia M(q) (computeRNEADerivatives)",
+                    pivot: 1
+                }
+            ),
             "{err:?}"
         );
-        assert!(err.to_string().contains("not positive definite"), "{err}");
+        assert!(
+            err.to_string()
+                .ends_with("check the URDF's link masses and inertias"),
+            "{err}"
+        );
     }
 
     #[test]
@@ -1366,14 +1377,33 @@ mod tests {
         ]);
         let joints = build_layout(ok.clone(), 3, 2).expect("valid layout");
         assert_eq!(joints[1].idx_q, 2);
-        assert!(build_layout(ok, 4, 2).is_err());
+        let layout_error =
+            |result: Result<Vec<JointLayout>, PinocchioError>, want: &str| match result {
+                Err(PinocchioError::Python { context, message }) => {
+                    assert_eq!(context, "reading Pinocchio's joint layout");
+                    assert_eq!(message, want);
+                }
+                other => panic!("expected a layout error, got {other:?}"),
+            };
+        layout_error(
+            build_layout(ok, 4, 2),
+            "joints cover nq = 3, nv = 2; model has 4, 2",
+        );
         let gap = layout(&[("a", "JointModelRX", 1, 1, 0, 1)]);
-        assert!(build_layout(gap, 2, 1).is_err());
+        layout_error(
+            build_layout(gap, 2, 1),
+            "joint `a` at idx_q 1, idx_v 0: not contiguous",
+        );
         let ff = layout(&[("root", "JointModelFreeFlyer", 0, 7, 0, 6)]);
-        assert!(matches!(
-            build_layout(ff, 7, 6),
-            Err(PinocchioError::UnsupportedJoint { .. })
-        ));
+        let err = build_layout(ff, 7, 6).expect_err("free flyer");
+        assert!(
+            matches!(
+                &err,
+                PinocchioError::UnsupportedJoint { joint, kind }
+                    if joint == "root" && kind == "JointModelFreeFlyer"
+            ),
+            "{err:?}"
+        );
     }
 
     #[test]

@@ -4,15 +4,19 @@
 mod common;
 
 use common::{max_abs, random_state, uniform, Arm, ARMS};
-use nalgebra::{DMatrix, DVector};
+use nalgebra::{DMatrix, DVector, SymmetricEigen};
 use recede_robot::Dynamics;
 
 const TRIALS: usize = 4;
 
-/// RNEA and `M q̈ + C q̇ + g` are different sums of the same O(1)-conditioned products;
-/// they agree to a few ε relative to the largest term (measured ≤ 4e-16); 1e-10 still
-/// catches any wrong term (a missing g or C q̇ is an O(1) error).
-const EQUATION_TOL: f64 = 1e-10;
+/// Unit roundoff `2⁻⁵³`.
+const U: f64 = f64::EPSILON / 2.0;
+
+/// `κ₂(M)`, from its eigenvalues.
+fn condition(m: &DMatrix<f64>) -> f64 {
+    let eig = SymmetricEigen::new(m.clone()).eigenvalues;
+    eig.max() / eig.min()
+}
 
 fn check_equation_of_motion(arm: &Arm, seed: u64) {
     let mut model = common::load(arm);
@@ -28,17 +32,21 @@ fn check_equation_of_motion(arm: &Arm, seed: u64) {
         let (ma, cv) = (&m * &a, &c * &v);
         let scale = max_abs(ma.iter()) + max_abs(cv.iter()) + max_abs(g.iter());
         let err = max_abs((&ma + &cv + &g - &tau).iter()) / scale;
+        // RNEA and `M q̈ + C q̇ + g` are different sums of the same O(1)-conditioned
+        // products: nv-term dot products, so nv·u relative to the largest term (measured
+        // ≤ 3.6·u). A wrong or missing term is an O(1) error.
+        let tol = nv as f64 * U;
         assert!(
-            err < EQUATION_TOL,
-            "{}: M q̈ + C q̇ + g − τ relative error {err:e}",
+            err <= tol,
+            "{}: M q̈ + C q̇ + g − τ relative error {err:e} > {tol:e}",
             arm.name
         );
 
-        // g is RNEA with v = a = 0 (same algorithm, same rounding).
+        // computeGeneralizedGravity is RNEA's passes with v = a = 0: the same operations,
+        // so the same bits (measured: equal at every point).
         let zero = DVector::zeros(nv);
         let g_rnea = model.rnea(&q, &zero, &zero).expect("RNEA");
-        let err = max_abs((&g - &g_rnea).iter()) / max_abs(g.iter()).max(1.0);
-        assert!(err < 1e-12, "{}: g(q) vs RNEA(q, 0, 0): {err:e}", arm.name);
+        assert_eq!(g, g_rnea, "{}: g(q) vs RNEA(q, 0, 0)", arm.name);
     }
 }
 
@@ -61,12 +69,19 @@ fn check_mass_matrix(arm: &Arm, seed: u64) {
             arm.name
         );
 
-        // Bc's block is M⁻¹: M · M⁻¹ = I up to κ(M)·ε (κ ≤ ~4e3 here, measured ≤ 1.4e-13).
+        // Bc's block is M⁻¹: the residual of a backward-stable inverse is O(κ(M)·u)
+        // (κ from 1e2 to 4e3 here; measured ≤ 1.25·κ·u): 4·κ·u.
         let tau = uniform(&mut rng, nv, 5.0);
         let lin = model.linearize(&q, &v, &tau).expect("linearize");
         let minv = lin.bc.view((nv, 0), (nv, nv)).into_owned();
         let err = max_abs((&m * &minv - DMatrix::<f64>::identity(nv, nv)).iter());
-        assert!(err < 1e-9, "{}: ‖M M⁻¹ − I‖ = {err:e}", arm.name);
+        let kappa = condition(&m);
+        let tol = 4.0 * kappa * U;
+        assert!(
+            err <= tol,
+            "{}: ‖M M⁻¹ − I‖ = {err:e} > {tol:e} (κ(M) = {kappa:.0})",
+            arm.name
+        );
     }
 }
 
@@ -76,9 +91,9 @@ const MDOT_STEP: f64 = 6.0554544523933e-6; // ≈ f64::EPSILON.cbrt()
 
 /// `Ṁ − 2C + (Ṁ − 2C)ᵀ` vanishes up to the finite-difference error of `Ṁ` (≈ 1e-10
 /// relative, doubled by the symmetric sum; measured ≤ 3.3e-10 relative to
-/// max(‖Ṁ‖, ‖C‖)). A `C` with `C + Cᵀ ≠ Ṁ` (e.g. half of it, or one missing a term)
-/// leaves an O(1) symmetric part.
-const SKEW_TOL: f64 = 1e-7;
+/// max(‖Ṁ‖, ‖C‖) over the 16 states): 3× that. A `C` with `C + Cᵀ ≠ Ṁ` (e.g. half of it,
+/// or one missing a term) leaves an O(1) symmetric part.
+const SKEW_TOL: f64 = 1e-9;
 
 fn check_skew_symmetry(arm: &Arm, seed: u64) {
     let mut model = common::load(arm);
@@ -107,10 +122,6 @@ fn check_skew_symmetry(arm: &Arm, seed: u64) {
     }
 }
 
-/// ABA inverts RNEA: the round trip loses ≈ κ(M)·ε relative to |a| (κ ≤ ~4e3; measured
-/// ≤ 3.3e-14).
-const ROUND_TRIP_TOL: f64 = 1e-9;
-
 fn check_aba_inverts_rnea(arm: &Arm, seed: u64) {
     let mut model = common::load(arm);
     let nv = model.nv();
@@ -121,9 +132,13 @@ fn check_aba_inverts_rnea(arm: &Arm, seed: u64) {
         let tau = model.rnea(&q, &v, &a).expect("RNEA");
         let a_back = model.aba(&q, &v, &tau).expect("ABA");
         let err = max_abs((&a_back - &a).iter()) / max_abs(a.iter()).max(1.0);
+        // ABA is a backward-stable solve with M: the round trip loses O(κ(M)·u) relative
+        // to |a| (measured ≤ 0.33·κ·u over the 16 states).
+        let kappa = condition(&model.mass_matrix(&q).expect("M"));
+        let tol = kappa * U;
         assert!(
-            err < ROUND_TRIP_TOL,
-            "{}: ABA(RNEA(a)) − a relative {err:e}",
+            err <= tol,
+            "{}: ABA(RNEA(a)) − a relative {err:e} > {tol:e} (κ(M) = {kappa:.0})",
             arm.name
         );
     }

@@ -29,9 +29,14 @@ fn a_missing_urdf_is_a_python_error() {
     let path = Path::new("/nonexistent/robot.urdf");
     match PinocchioModel::from_urdf(path, &[]) {
         Err(PinocchioError::Python { context, message }) => {
-            assert!(context.contains("buildModelFromUrdf"), "{context}");
-            assert!(context.contains("/nonexistent/robot.urdf"), "{context}");
-            assert!(message.starts_with("ValueError"), "{message}");
+            assert_eq!(
+                context,
+                "pinocchio.buildModelFromUrdf(/nonexistent/robot.urdf)"
+            );
+            assert_eq!(
+                message,
+                "ValueError: The file /nonexistent/robot.urdf does not contain a valid URDF model."
+            );
         }
         other => panic!("expected a Python error, got {other:?}"),
     }
@@ -40,41 +45,69 @@ fn a_missing_urdf_is_a_python_error() {
 #[test]
 fn a_garbage_urdf_is_a_python_error() {
     let path = temp_file("garbage.urdf", "<robot name='x'><link name=");
-    let err = PinocchioModel::from_urdf(&path, &[]).expect_err("garbage must fail");
-    assert!(matches!(err, PinocchioError::Python { .. }), "{err:?}");
+    match PinocchioModel::from_urdf(&path, &[]) {
+        Err(PinocchioError::Python { context, message }) => {
+            assert_eq!(
+                context,
+                format!("pinocchio.buildModelFromUrdf({})", path.display())
+            );
+            assert_eq!(
+                message,
+                format!(
+                    "ValueError: The file {} does not contain a valid URDF model.",
+                    path.display()
+                )
+            );
+        }
+        other => panic!("expected a Python error, got {other:?}"),
+    }
+}
+
+#[test]
+fn locking_an_unknown_joint_names_the_known_ones() {
+    let err = PinocchioModel::from_urdf(&panda_urdf(), &locks(&[("panda_finger_joint3", 0.0)]))
+        .expect_err("no such joint");
+    let mut want: Vec<String> = (1..=7).map(|i| format!("panda_joint{i}")).collect();
+    want.extend(["panda_finger_joint1".into(), "panda_finger_joint2".into()]);
+    match &err {
+        PinocchioError::UnknownJoint { joint, known } => {
+            assert_eq!(joint, "panda_finger_joint3");
+            assert_eq!(known, &want);
+        }
+        other => panic!("expected UnknownJoint, got {other:?}"),
+    }
     assert!(
-        err.to_string().contains("does not contain a valid URDF"),
+        err.to_string()
+            .ends_with(&format!("(joints: {})", want.join(", "))),
         "{err}"
     );
 }
 
 #[test]
-fn locking_an_unknown_joint_names_the_known_ones() {
-    match PinocchioModel::from_urdf(&panda_urdf(), &locks(&[("panda_finger_joint3", 0.0)])) {
-        Err(PinocchioError::UnknownJoint { joint, known }) => {
-            assert_eq!(joint, "panda_finger_joint3");
-            assert_eq!(known.len(), 9);
-            assert!(known.iter().any(|k| k == "panda_finger_joint1"));
-        }
-        other => panic!("expected UnknownJoint, got {other:?}"),
-    }
-}
-
-#[test]
 fn bad_locks_are_rejected() {
     let twice = locks(&[("panda_finger_joint1", 0.0), ("panda_finger_joint1", 0.01)]);
-    assert!(matches!(
-        PinocchioModel::from_urdf(&panda_urdf(), &twice),
-        Err(PinocchioError::DuplicateLock { joint }) if joint == "panda_finger_joint1"
-    ));
+    let err = PinocchioModel::from_urdf(&panda_urdf(), &twice).expect_err("locked twice");
+    assert!(
+        matches!(&err, PinocchioError::DuplicateLock { joint } if joint == "panda_finger_joint1"),
+        "{err:?}"
+    );
+    assert!(err.to_string().ends_with("fix: list it once"), "{err}");
     let nan = locks(&[
         ("panda_finger_joint1", 0.0),
         ("panda_finger_joint2", f64::NAN),
     ]);
-    assert!(matches!(
-        PinocchioModel::from_urdf(&panda_urdf(), &nan),
-        Err(PinocchioError::NonFinite { index: 1, .. })
-    ));
+    let err = PinocchioModel::from_urdf(&panda_urdf(), &nan).expect_err("NaN lock");
+    assert!(
+        matches!(
+            err,
+            PinocchioError::NonFinite {
+                what: "locked joint positions",
+                point: None,
+                index: 1
+            }
+        ),
+        "{err:?}"
+    );
 }
 
 const PLANAR_URDF: &str = r#"<?xml version="1.0"?>
@@ -101,18 +134,23 @@ const PLANAR_URDF: &str = r#"<?xml version="1.0"?>
 #[test]
 fn unsupported_joints_are_named() {
     let path = temp_file("planar.urdf", PLANAR_URDF);
-    match PinocchioModel::from_urdf(&path, &[]) {
-        Err(PinocchioError::UnsupportedJoint { joint, kind }) => {
-            assert_eq!(joint, "slide");
-            assert!(kind.contains("Planar"), "{kind}");
-        }
-        other => panic!("expected UnsupportedJoint, got {other:?}"),
+    for locked in [vec![], locks(&[("slide", 0.0)])] {
+        // A planar joint cannot be locked at one number either.
+        let err = PinocchioModel::from_urdf(&path, &locked).expect_err("planar joint");
+        assert!(
+            matches!(
+                &err,
+                PinocchioError::UnsupportedJoint { joint, kind }
+                    if joint == "slide" && kind == "JointModelPlanar"
+            ),
+            "{err:?}"
+        );
+        assert!(
+            err.to_string()
+                .ends_with("fix: lock it or use a fixed-base arm"),
+            "{err}"
+        );
     }
-    // A planar joint cannot be locked at one number either.
-    assert!(matches!(
-        PinocchioModel::from_urdf(&path, &locks(&[("slide", 0.0)])),
-        Err(PinocchioError::UnsupportedJoint { .. })
-    ));
 }
 
 #[test]
@@ -157,11 +195,19 @@ fn wrong_sizes_and_nan_are_typed_errors() {
     ));
     assert!(matches!(
         model.coriolis(&q, &short),
-        Err(DynamicsError::DimensionMismatch { .. })
+        Err(DynamicsError::DimensionMismatch {
+            what: "v",
+            expected: 7,
+            got: 6
+        })
     ));
     assert!(matches!(
         model.gravity(&short),
-        Err(DynamicsError::DimensionMismatch { .. })
+        Err(DynamicsError::DimensionMismatch {
+            what: "q",
+            expected: 7,
+            got: 6
+        })
     ));
 
     // Batches name the offending point; through the trait they travel as Backend.
@@ -195,18 +241,19 @@ fn wrong_sizes_and_nan_are_typed_errors() {
     assert!(matches!(
         model.rnea_batch_arrays(&qs, &DMatrix::zeros(7, 2), &DMatrix::zeros(7, 2)),
         Err(PinocchioError::DimensionMismatch {
+            what: "number of points (columns)",
+            point: None,
             expected: 3,
-            got: 2,
-            ..
+            got: 2
         })
     ));
     assert!(matches!(
         model.mass_matrix_batch(&DMatrix::zeros(6, 3)),
         Err(PinocchioError::DimensionMismatch {
             what: "q",
+            point: None,
             expected: 7,
-            got: 6,
-            ..
+            got: 6
         })
     ));
 }
@@ -218,27 +265,53 @@ fn non_finite_results_are_reported() {
     let q = model.neutral();
     let v = DVector::from_element(7, 1e200);
     let tau = DVector::zeros(7);
+    let at_rest = model.aba(&q, &DVector::zeros(7), &tau).expect("finite");
     assert!(matches!(
         model.aba(&q, &v, &tau),
-        Err(DynamicsError::NonFiniteResult { .. })
+        Err(DynamicsError::NonFiniteResult {
+            what: "pinocchio.aba"
+        })
     ));
     assert!(matches!(
         model.linearize(&q, &v, &tau),
-        Err(DynamicsError::NonFiniteResult { .. })
+        Err(DynamicsError::NonFiniteResult {
+            what: "computeABADerivatives"
+        })
+    ));
+    let mut out = recede_robot::ContinuousLinearization::zeros(7);
+    assert!(matches!(
+        model.linearize_at_acceleration_point_into(&q, &v, &tau, &mut out),
+        Err(PinocchioError::NonFiniteResult {
+            what: "computeRNEADerivatives",
+            point: None
+        })
     ));
     let qs = DMatrix::from_columns(&[q.clone(), q.clone()]);
     let vs = DMatrix::from_columns(&[DVector::zeros(7), v.clone()]);
     assert!(matches!(
         model.rnea_batch_arrays(&qs, &vs, &DMatrix::zeros(7, 2)),
-        Err(PinocchioError::NonFiniteResult { point: Some(1), .. })
+        Err(PinocchioError::NonFiniteResult {
+            what: "pinocchio.rnea (batch)",
+            point: Some(1)
+        })
     ));
-    // The model is still usable afterwards.
-    assert!(model.aba(&q, &DVector::zeros(7), &tau).is_ok());
+    // The model is still usable afterwards: the same bits as before the failures.
+    assert_eq!(
+        model.aba(&q, &DVector::zeros(7), &tau).expect("finite"),
+        at_rest
+    );
 }
 
 #[test]
 fn a_missing_example_robot_data_file_is_an_error() {
-    let err = example_robot_data_file("no_such_description/robot.urdf").expect_err("missing");
-    assert!(matches!(err, PinocchioError::Python { .. }), "{err:?}");
-    assert!(err.to_string().contains("not found"), "{err}");
+    match example_robot_data_file("no_such_description/robot.urdf") {
+        Err(PinocchioError::Python { context, message }) => {
+            assert_eq!(
+                context,
+                r#"example_robot_data.getModelPath("no_such_description/robot.urdf")"#
+            );
+            assert_eq!(message, "OSError: no_such_description/robot.urdf not found");
+        }
+        other => panic!("expected a Python error, got {other:?}"),
+    }
 }

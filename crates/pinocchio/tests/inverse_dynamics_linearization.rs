@@ -5,7 +5,7 @@ mod common;
 
 use common::{max_abs, random_state, uniform, ARMS};
 use nalgebra::{DMatrix, SymmetricEigen};
-use recede_pinocchio::PinocchioModel;
+use recede_pinocchio::{PinocchioError, PinocchioModel};
 use recede_robot::{ContinuousLinearization, Dynamics};
 
 /// `κ₂(M)`, from its eigenvalues.
@@ -30,10 +30,10 @@ fn inverse_dynamics_derivatives_give_the_aba_linearization() {
                 .linearize_at_acceleration_into(&q, &v, &a, &tau, &mut from_a)
                 .expect("RNEA derivatives");
             // Both are backward stable in M: they differ by O(κ(M)·u) relative to the
-            // blocks (the ABA's own q̈ is a* only to that accuracy too). 8·κ·u; measured
-            // below 1·κ·u.
+            // blocks (the ABA's own q̈ is a* only to that accuracy too). The documented
+            // 8·κ(M)·u, u = 2⁻⁵³; measured ≤ 1.01·κ·u over the 16 points.
             let kappa = condition(&model.mass_matrix(&q).expect("crba"));
-            let tol = 8.0 * kappa * f64::EPSILON;
+            let tol = 8.0 * kappa * (f64::EPSILON / 2.0);
             for (got, want, what) in [(&from_a.ac, &aba.ac, "Ac"), (&from_a.bc, &aba.bc, "Bc")] {
                 let err = max_abs((got - want).iter()) / max_abs(want.iter());
                 assert!(
@@ -75,7 +75,17 @@ fn bad_accelerations_are_rejected_before_pinocchio() {
     let err = model
         .linearize_at_acceleration_point_into(&q, &v, &a, &mut out)
         .expect_err("NaN acceleration");
-    assert!(err.to_string().contains('a'), "{err}");
+    assert!(
+        matches!(
+            err,
+            PinocchioError::NonFinite {
+                what: "a",
+                point: None,
+                index: 2
+            }
+        ),
+        "{err:?}"
+    );
     let short = uniform(&mut common::rng(3), nv - 1, 1.0);
     let err = model
         .linearize_at_acceleration_point_into(&q, &v, &short, &mut out)
@@ -83,8 +93,28 @@ fn bad_accelerations_are_rejected_before_pinocchio() {
     assert!(
         matches!(
             err,
-            recede_pinocchio::PinocchioError::DimensionMismatch { .. }
+            PinocchioError::DimensionMismatch {
+                what: "a",
+                point: None,
+                expected: 7,
+                got: 6
+            }
         ),
-        "{err}"
+        "{err:?}"
+    );
+    // Through the trait, single-point errors become their `DynamicsError` twins.
+    let tau = uniform(&mut common::rng(4), nv, 1.0);
+    let err = model
+        .linearize_at_acceleration_into(&q, &v, &a, &tau, &mut out)
+        .expect_err("NaN acceleration");
+    assert!(
+        matches!(
+            err,
+            recede_robot::DynamicsError::NonFinite {
+                what: "a",
+                index: 2
+            }
+        ),
+        "{err:?}"
     );
 }

@@ -27,18 +27,24 @@ fn a_permuted_list_is_a_mismatch_at_the_first_difference() {
     let model = common::load(&PANDA);
     let mut names = PANDA_JOINTS;
     names.swap(2, 5);
-    match model.check_joint_order(&names) {
-        Err(PinocchioError::JointMismatch {
+    let err = model.check_joint_order(&names).expect_err("permuted");
+    match &err {
+        PinocchioError::JointMismatch {
             index,
             urdf,
             pinocchio,
-        }) => {
-            assert_eq!(index, 2);
+        } => {
+            assert_eq!(*index, 2);
             assert_eq!(urdf, "panda_joint6");
             assert_eq!(pinocchio, "panda_joint3");
         }
         other => panic!("expected JointMismatch, got {other:?}"),
     }
+    assert!(
+        err.to_string()
+            .ends_with("must list the moving joints in the same (depth-first) order"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -46,14 +52,26 @@ fn a_list_with_the_fingers_is_a_count_mismatch() {
     let model = common::load(&PANDA);
     let mut names = PANDA_JOINTS.to_vec();
     names.push("panda_finger_joint1");
-    assert!(matches!(
-        model.check_joint_order(&names),
-        Err(PinocchioError::JointCountMismatch {
+    let err = model
+        .check_joint_order(&names)
+        .expect_err("one joint too many");
+    match &err {
+        PinocchioError::JointCountMismatch {
             urdf: 8,
             pinocchio: 7,
-            ..
-        })
-    ));
+            urdf_names,
+            pinocchio_names,
+        } => {
+            assert_eq!(urdf_names, &names);
+            assert_eq!(pinocchio_names, &PANDA_JOINTS);
+        }
+        other => panic!("expected JointCountMismatch, got {other:?}"),
+    }
+    assert!(
+        err.to_string()
+            .ends_with("fix: lock the same joints on both sides"),
+        "{err}"
+    );
 }
 
 /// A `RobotModel` with Pinocchio's joints (only names, kinds and locks matter here).
@@ -135,8 +153,14 @@ fn from_robot_model_uses_its_locks_and_checks_the_order() {
 
     let mut reversed = robot.clone();
     reversed.joints.reverse();
-    assert!(matches!(
-        PinocchioModel::from_robot_model(panda.urdf_path(), &reversed),
-        Err(PinocchioError::JointMismatch { index: 0, .. })
-    ));
+    let err = PinocchioModel::from_robot_model(panda.urdf_path(), &reversed)
+        .expect_err("reversed joints");
+    assert!(
+        matches!(
+            &err,
+            PinocchioError::JointMismatch { index: 0, urdf, pinocchio }
+                if urdf == "panda_joint7" && pinocchio == "panda_joint1"
+        ),
+        "{err:?}"
+    );
 }

@@ -4,7 +4,7 @@
 mod common;
 
 use common::{max_abs, random_state, uniform, Arm, ARMS};
-use nalgebra::{DMatrix, DVector};
+use nalgebra::{DMatrix, DVector, SymmetricEigen};
 use recede_pinocchio::PinocchioModel;
 use recede_robot::Dynamics;
 
@@ -14,11 +14,15 @@ const H: f64 = 1.4901161193847656e-8; // f64::EPSILON.sqrt()
 
 /// Relative tolerance on each Jacobian block. The central difference's truncation error
 /// is O(h²) ≈ 2e-16 (and zero for ∂/∂v, ∂/∂τ: ABA is quadratic in v, affine in τ); its
-/// rounding error is ≈ ε·|q̈|/h = √ε·|q̈| ≈ 1.5e-8·|q̈|, so errors are measured against
-/// max(|block|, |q̈|, 1). Measured worst case over the four arms: 2.1e-8 (κ(M) up to 3.5e3,
-/// |q̈| up to 1e4). 1e-6 leaves a 50× margin, while a wrong sign, a missing symmetrization
-/// or a transposed block (O(1) relative errors) fail by orders of magnitude.
-const REL_TOL: f64 = 1e-6;
+/// rounding error is ≈ δ·|q̈|/h, δ the relative error of one ABA evaluation (a few ε),
+/// so ≈ √ε·|q̈| and errors are measured against max(|block|, |q̈|, 1). Measured worst case
+/// over the four arms and 36 blocks: 1.43·√ε (κ(M) up to 3.5e3, |q̈| up to 1e4): 4·√ε. A
+/// wrong sign, a missing symmetrization or a transposed block (O(1) relative errors) fail
+/// by orders of magnitude.
+const REL_TOL: f64 = 4.0 * H;
+
+/// Unit roundoff `2⁻⁵³`.
+const U: f64 = f64::EPSILON / 2.0;
 
 /// `max|fd − exact| / max(|exact|, |f|, 1)`, `f = [v; q̈]` being the differentiated
 /// function's scale.
@@ -74,7 +78,7 @@ fn check_arm(arm: &Arm, seed: u64) {
         ];
         for (what, err) in errors {
             assert!(
-                err < REL_TOL,
+                err <= REL_TOL,
                 "{} trial {trial}: {what} relative error {err:e}",
                 arm.name
             );
@@ -100,12 +104,19 @@ fn check_arm(arm: &Arm, seed: u64) {
             arm.name
         );
 
-        // f = [v; ABA(q, v, τ)]: computeABADerivatives runs the same ABA, so only rounding
-        // (a few ε relative to |q̈|) separates the two.
+        // f = [v; ABA(q, v, τ)]: computeABADerivatives runs its own ABA pass (in the world
+        // frame); two backward-stable solves with M differ by O(κ(M)·u) relative to |q̈|
+        // (measured ≤ 0.25·κ·u over the 12 points).
         let ddq = model.aba(&q, &v, &tau).expect("aba");
         assert_eq!(lin.f.rows(0, nv).into_owned(), v);
         let err = max_abs((lin.f.rows(nv, nv) - &ddq).iter()) / max_abs(ddq.iter()).max(1.0);
-        assert!(err < 1e-12, "{}: f differs from ABA by {err:e}", arm.name);
+        let eig = SymmetricEigen::new(model.mass_matrix(&q).expect("M")).eigenvalues;
+        let tol = eig.max() / eig.min() * U;
+        assert!(
+            err <= tol,
+            "{}: f differs from ABA by {err:e} > {tol:e}",
+            arm.name
+        );
     }
 }
 

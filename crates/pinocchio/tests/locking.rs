@@ -17,10 +17,10 @@ fn load(urdf: &str, locked: &[(&str, f64)]) -> PinocchioModel {
 }
 
 #[test]
-fn the_lock_position_matters() {
+fn locked_fingers_sit_at_their_given_positions() {
     // Opening one finger by 4 cm moves its mass sideways: g(q) changes by
-    // ≈ 0.015 kg · 9.81 m/s² · 0.04 m · O(1) ≈ 3e-3 N·m; the arm stays 7-DOF.
-    // (Opening both fingers symmetrically would keep the centre of mass.)
+    // ≈ 0.015 kg · 9.81 m/s² · 0.04 m · O(1) ≈ 3e-3 N·m (measured 3.2e-3); the arm stays
+    // 7-DOF. (Opening both fingers symmetrically would keep the centre of mass.)
     let mut at_zero = common::load(&PANDA);
     let mut open = load(
         PANDA.urdf,
@@ -35,11 +35,21 @@ fn the_lock_position_matters() {
         open.gravity(&q).expect("g"),
     );
     assert!((g0 - g1).amax() > 1e-3, "the lock position must matter");
+    // Each reduced model is the full 9-joint model with its fingers held there.
+    let mut full = load(PANDA.urdf, &[]);
+    assert_eq!(full.nv(), 9);
+    for (reduced, finger) in [(&mut at_zero, 0.0), (&mut open, 0.04)] {
+        let mut q_full = DVector::zeros(9);
+        q_full.rows_mut(0, 7).copy_from(&q);
+        q_full[7] = finger;
+        check_reduced_gravity(&mut full, reduced, &q_full);
+    }
 }
 
 /// Gravity is static (`g = ∂V/∂q`), so the reduced model's `g` equals the full model's `g`
-/// at the same configuration, restricted to the remaining joints. The two sums differ
-/// only in the order of rounding: a few ε relative to |g|.
+/// at the same configuration, restricted to the remaining joints. The two sums over the
+/// bodies differ only in the order of rounding: `n·u` relative to max |g|, `n` the full
+/// model's joints (measured ≤ 2.5·u).
 fn check_reduced_gravity(
     full: &mut PinocchioModel,
     reduced: &mut PinocchioModel,
@@ -68,10 +78,8 @@ fn check_reduced_gravity(
             .collect::<Vec<_>>()
             .iter(),
     );
-    assert!(
-        err < 1e-12 * max_abs(g_full.iter()).max(1.0),
-        "reduced gravity off by {err:e}"
-    );
+    let tol = full.nv() as f64 * (f64::EPSILON / 2.0) * max_abs(g_full.iter());
+    assert!(err <= tol, "reduced gravity off by {err:e} > {tol:e}");
 }
 
 #[test]

@@ -18,27 +18,32 @@ fn an_empty_venv_reports_the_missing_pin_package() {
     std::env::set_var("VIRTUAL_ENV", &venv);
 
     let err = python_environment().expect_err("pin is not installed in an empty venv");
+    let canonical = std::fs::canonicalize(&venv).expect("venv exists");
     match &err {
         PinocchioError::PackageMissing {
             package,
             venv: reported,
-            ..
+            detail,
         } => {
             assert_eq!(*package, "pin");
-            assert_eq!(
-                reported,
-                &std::fs::canonicalize(&venv).expect("venv exists")
+            assert_eq!(reported, &canonical);
+            // Asked for first: an empty venv lacks NumPy too, but `pin` is the fix to name.
+            assert!(
+                detail.starts_with("module `pinocchio` is not importable from "),
+                "{detail}"
             );
         }
         other => panic!("expected PackageMissing, got {other:?}"),
     }
     let msg = err.to_string();
-    assert!(msg.contains("`pin`"), "{msg}");
     assert!(
-        msg.contains("pip install -r python/requirements.txt"),
+        msg.ends_with(&format!(
+            "fix: `{}/bin/pip install -r python/requirements.txt` (Pinocchio's PyPI name is \
+             `pin`, not `pinocchio`, which is an unrelated package)",
+            canonical.display()
+        )),
         "{msg}"
     );
-    assert!(msg.contains("not `pinocchio`"), "{msg}");
 
     // The outcome is remembered: every later call fails the same way, without panicking.
     let again = PinocchioModel::from_urdf(Path::new("/any.urdf"), &[]).expect_err("no bridge");

@@ -13,13 +13,20 @@ fn a_nonexistent_virtual_env_is_reported_with_the_fix() {
         other => panic!("expected VenvNotFound, got {other:?}"),
     }
     let msg = err.to_string();
-    assert!(msg.contains("/nonexistent/recede-venv-for-tests"), "{msg}");
     assert!(
-        msg.contains("make venv") && msg.contains("VIRTUAL_ENV"),
+        msg.starts_with("no Python venv found (tried /nonexistent/recede-venv-for-tests); "),
         "{msg}"
     );
-    assert!(matches!(
-        example_robot_data_dir(),
-        Err(PinocchioError::VenvNotFound { .. })
-    ));
+    assert!(
+        msg.ends_with(
+            "fix: run `make venv` (creates .venv from python/requirements.txt) or set \
+             VIRTUAL_ENV (or RECEDE_VENV) to a venv with `pin` installed"
+        ),
+        "{msg}"
+    );
+    // The outcome is remembered: later calls fail the same way.
+    match example_robot_data_dir() {
+        Err(PinocchioError::VenvNotFound { tried }) => assert_eq!(tried, vec![missing]),
+        other => panic!("expected VenvNotFound, got {other:?}"),
+    }
 }

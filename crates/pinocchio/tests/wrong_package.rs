@@ -35,13 +35,17 @@ fn an_impostor_pinocchio_is_recognized() {
     match &err {
         PinocchioError::WrongPackage { package, found } => {
             assert_eq!(*package, "pin");
-            assert!(found.contains("0.4.3"), "{found}");
+            let init = site_packages.join("pinocchio").join("__init__.py");
+            assert_eq!(found, &format!("`pinocchio` 0.4.3 at {}", init.display()));
         }
         other => panic!("expected WrongPackage, got {other:?}"),
     }
     let msg = err.to_string();
     assert!(
-        msg.contains("pip uninstall pinocchio") && msg.contains("`pin`"),
+        msg.ends_with(
+            "fix: `pip uninstall pinocchio` and `pip install -r python/requirements.txt` \
+             (Pinocchio's PyPI name is `pin`)"
+        ),
         "{msg}"
     );
     let _ = std::fs::remove_dir_all(&venv);
