@@ -389,10 +389,10 @@ fn prefetch_needs_a_backend_that_can_duplicate() {
         |_| {},
     )
     .expect_err("no second instance");
-    let message = err.to_string();
     assert!(
-        message.contains("prefetch") && message.contains("second instance"),
-        "{message}"
+        matches!(&err, recede::track::TrackError::Setting { what: "prefetch", message }
+            if message.contains("cannot make a second instance")),
+        "{err}"
     );
 }
 
