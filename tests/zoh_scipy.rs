@@ -9,14 +9,34 @@ use rand_chacha::ChaCha8Rng;
 use recede_zoh::nalgebra::{DMatrix, DVector};
 use recede_zoh::{discretize_affine, expm};
 
-/// Frobenius ‖ours − scipy‖ / ‖scipy‖. Both are backward-stable scaling-and-squaring codes
-/// choosing the same (m, s); they differ by rounding in the products and the solve, which the
-/// condition number of e^M (up to ≈ ‖M‖ ≈ 1e4 for the stiff family) amplifies from
-/// u = 1.1e-16. Measured worst: 3.5e-13 (stiff, n = 12), where both codes are ~3e-13 from the
-/// exponential computed in 60-digit arithmetic; the ordinary and ZOH families agree to < 5e-15.
-/// 1e-12 keeps a 3× margin and still catches a wrong branch or a Padé coefficient off in its
-/// fifth digit.
-const TOL: f64 = 1e-12;
+/// Frobenius ‖ours − scipy‖ / ‖scipy‖ allowed per family of test matrices. Both are
+/// backward-stable scaling-and-squaring codes choosing the same (m, s); they differ by
+/// rounding in the products and the solve, which the condition number of e^M amplifies from
+/// u = 1.1e-16. Each bound is ~3× the worst measured against SciPy 1.17.1 for this seed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Family {
+    /// ‖M‖₁ 1e-3 … 8: measured worst 4.9e-15 (n = 5, ‖M‖₁ = 7.5), next 3.6e-16.
+    Ordinary,
+    /// ‖M‖₁ 1e2 … 1e3 with 5–9 squarings: measured worst 3.05e-13 (skew, n = 2), 3.03e-13
+    /// (general, n = 2), at most 1.2e-13 for n ≥ 4.
+    Large,
+    /// Eigenvalues −1e-3 … −1e4: measured worst 3.5e-13 (n = 12), where both codes are
+    /// ~3e-13 from the exponential computed in 60-digit arithmetic.
+    Stiff,
+    /// Augmented ZOH matrices of mechanical linearizations: measured worst 6.1e-16 (whole
+    /// exponential) and 6.0e-16 (the blocks `[A, B, d]`), nq = 7, Ts = 0.1.
+    Zoh,
+}
+
+impl Family {
+    fn tolerance(self) -> f64 {
+        match self {
+            Family::Ordinary => 1.5e-14,
+            Family::Large | Family::Stiff => 1e-12,
+            Family::Zoh => 2e-15,
+        }
+    }
+}
 
 use common::run_python;
 
@@ -110,7 +130,7 @@ fn augmented(ac: &DMatrix<f64>, bc: &DMatrix<f64>, c: &DVector<f64>, ts: f64) ->
 #[test]
 fn expm_and_zoh_agree_with_scipy() {
     let mut rng = ChaCha8Rng::seed_from_u64(0x5c19e);
-    let mut cases: Vec<(String, DMatrix<f64>)> = Vec::new();
+    let mut cases: Vec<(String, Family, DMatrix<f64>)> = Vec::new();
 
     // Ordinary: every size 2..=22, 1-norms 1e-3..8 (all Padé degrees, few squarings).
     for n in 2..=22 {
@@ -118,6 +138,7 @@ fn expm_and_zoh_agree_with_scipy() {
             let norm = log_uniform(1e-3, 8.0, &mut rng);
             cases.push((
                 format!("ordinary n={n} ‖M‖₁={norm:.3e}"),
+                Family::Ordinary,
                 with_norm(uniform(n, n, &mut rng), norm),
             ));
         }
@@ -130,6 +151,7 @@ fn expm_and_zoh_agree_with_scipy() {
         let skew = &r - r.transpose() + uniform(n, n, &mut rng) * 0.05;
         cases.push((
             format!("large skew n={n} ‖M‖₁={norm:.0}"),
+            Family::Large,
             with_norm(skew, norm),
         ));
         let norm = log_uniform(1e2, 1e3, &mut rng);
@@ -138,6 +160,7 @@ fn expm_and_zoh_agree_with_scipy() {
         let general = with_norm(uniform(n, n, &mut rng), norm) - shift;
         cases.push((
             format!("large general n={n} ‖M‖₁={:.0}", norm1(&general)),
+            Family::Large,
             general,
         ));
     }
@@ -149,7 +172,11 @@ fn expm_and_zoh_agree_with_scipy() {
             -(10f64).powf(-3.0 + 7.0 * i as f64 / (n - 1) as f64)
         });
         let m = &v * DMatrix::from_diagonal(&lambdas) * &v_inv;
-        cases.push((format!("stiff n={n} ‖M‖₁={:.1e}", norm1(&m)), m));
+        cases.push((
+            format!("stiff n={n} ‖M‖₁={:.1e}", norm1(&m)),
+            Family::Stiff,
+            m,
+        ));
     }
     // Augmented ZOH matrices of mechanical linearizations, nq = 1..7 (up to Panda's 22×22).
     let mut zoh_cases = Vec::new();
@@ -157,17 +184,21 @@ fn expm_and_zoh_agree_with_scipy() {
         for &ts in &[0.001, 0.005, 0.02, 0.1] {
             let (ac, bc, c) = mechanical(nq, &mut rng);
             let m = augmented(&ac, &bc, &c, ts);
-            cases.push((format!("zoh nq={nq} ts={ts} ‖M‖₁={:.2e}", norm1(&m)), m));
+            cases.push((
+                format!("zoh nq={nq} ts={ts} ‖M‖₁={:.2e}", norm1(&m)),
+                Family::Zoh,
+                m,
+            ));
             zoh_cases.push((cases.len() - 1, ac, bc, c, ts));
         }
     }
 
-    let matrices: Vec<DMatrix<f64>> = cases.iter().map(|(_, m)| m.clone()).collect();
+    let matrices: Vec<DMatrix<f64>> = cases.iter().map(|(_, _, m)| m.clone()).collect();
     let reference = scipy_expm(&matrices);
 
     let mut failures = Vec::new();
     let mut worst = (0.0f64, String::new());
-    for ((label, m), want) in cases.iter().zip(&reference) {
+    for ((label, family, m), want) in cases.iter().zip(&reference) {
         assert!(
             want.iter().all(|x| x.is_finite()),
             "{label}: SciPy result not finite"
@@ -177,11 +208,12 @@ fn expm_and_zoh_agree_with_scipy() {
         if err > worst.0 {
             worst = (err, label.clone());
         }
-        if err.is_nan() || err >= TOL {
-            failures.push(format!("{label}: relative error {err:.3e}"));
+        let tol = family.tolerance();
+        if err.is_nan() || err >= tol {
+            failures.push(format!("{label}: relative error {err:.3e} (tol {tol:e})"));
         }
     }
-    // The ZOH API returns exactly the blocks [[A, B, d]] of SciPy's exponential.
+    // The ZOH API returns the blocks [[A, B, d]] of SciPy's exponential.
     for (k, ac, bc, c, ts) in &zoh_cases {
         let (nx, nu) = (ac.nrows(), bc.ncols());
         let z = discretize_affine(ac, bc, c, *ts).expect("valid ZOH input");
@@ -192,21 +224,23 @@ fn expm_and_zoh_agree_with_scipy() {
         got.view_mut((0, nx + nu), (nx, 1)).copy_from(&z.d);
         let want_top = want.rows(0, nx).into_owned();
         let err = (&got - &want_top).norm() / want_top.norm();
-        if err.is_nan() || err >= TOL {
+        if err.is_nan() || err >= Family::Zoh.tolerance() {
             failures.push(format!(
                 "{}: ZOH blocks relative error {err:.3e}",
                 cases[*k].0
             ));
         }
-        // Bottom rows are [0, I, 0; 0, 0, 1] up to SciPy's rounding.
+        // SciPy's bottom rows are [0, I, 0; 0, 0, 1] up to its rounding: measured worst
+        // 1.3e-15 (a few ulps of the squarings at Ts = 0.1).
         let bottom = want.rows(nx, nu + 1).into_owned();
         let mut ideal = DMatrix::zeros(nu + 1, nx + nu + 1);
         ideal
             .view_mut((0, nx), (nu + 1, nu + 1))
             .fill_with_identity();
+        let off = (bottom - ideal).amax();
         assert!(
-            (bottom - ideal).amax() < 1e-12,
-            "{}: SciPy bottom block",
+            off < 4e-15,
+            "{}: SciPy bottom block off by {off:e}",
             cases[*k].0
         );
     }
@@ -218,7 +252,7 @@ fn expm_and_zoh_agree_with_scipy() {
     );
     assert!(
         failures.is_empty(),
-        "disagreement with SciPy (tol {TOL:e}):\n{}",
+        "disagreement with SciPy:\n{}",
         failures.join("\n")
     );
 }

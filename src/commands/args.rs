@@ -112,15 +112,81 @@ pub fn parse_weight_pair(text: &str) -> Result<[f64; 2], String> {
 mod tests {
     use super::*;
 
+    // The parsers' errors are the messages clap prints after the flag: each is checked whole.
+
     #[test]
-    fn lists_reject_nan_and_junk() {
-        assert_eq!(parse_list("1, -2.5,3").unwrap(), vec![1.0, -2.5, 3.0]);
-        assert!(parse_list("1,NaN").is_err());
-        assert!(parse_list("1,,2").is_err());
-        assert!(parse_list("inf").is_err());
-        assert!(parse_pair("1,2,3").is_err());
-        assert!(parse_positive("0").is_err());
-        assert!(parse_horizon("0").is_err());
-        assert!(parse_weight_pair("1,-1").is_err());
+    fn lists_parse_finite_numbers_and_name_the_bad_item() {
+        assert_eq!(parse_list("1, -2.5,3"), Ok(vec![1.0, -2.5, 3.0]));
+        assert_eq!(parse_list_value("0.5"), Ok(List(vec![0.5])));
+        assert_eq!(parse_list("1,NaN"), Err("`NaN` is not finite".to_string()));
+        assert_eq!(parse_list("inf"), Err("`inf` is not finite".to_string()));
+        assert_eq!(parse_list("1,,2"), Err("`` is not a number".to_string()));
+        assert_eq!(parse_list("1, x"), Err("`x` is not a number".to_string()));
+    }
+
+    #[test]
+    fn pairs_need_exactly_two_values() {
+        assert_eq!(parse_pair(" 0.5, -1"), Ok([0.5, -1.0]));
+        assert_eq!(
+            parse_pair("1,2,3"),
+            Err("expected 2 comma-separated values, got 3".to_string())
+        );
+        assert_eq!(
+            parse_pair("1"),
+            Err("expected 2 comma-separated values, got 1".to_string())
+        );
+        assert_eq!(parse_weight_pair("10,1"), Ok([10.0, 1.0]));
+        assert_eq!(
+            parse_weight_pair("1,-1"),
+            Err("weights must be >= 0".to_string())
+        );
+        assert_eq!(
+            parse_weight_pair("1,a"),
+            Err("`a` is not a number".to_string())
+        );
+    }
+
+    #[test]
+    fn scalars_check_their_range() {
+        assert_eq!(parse_finite(" -3.5 "), Ok(-3.5));
+        assert_eq!(
+            parse_finite("1e400"),
+            Err("`1e400` is not finite".to_string())
+        );
+        assert_eq!(
+            parse_finite("abc"),
+            Err("`abc` is not a number".to_string())
+        );
+        assert_eq!(parse_positive("0.02"), Ok(0.02));
+        assert_eq!(parse_positive("0"), Err("0 must be > 0".to_string()));
+        assert_eq!(parse_positive("-1"), Err("-1 must be > 0".to_string()));
+        assert_eq!(parse_non_negative("0"), Ok(0.0));
+        assert_eq!(
+            parse_non_negative("-0.1"),
+            Err("-0.1 must be >= 0".to_string())
+        );
+    }
+
+    #[test]
+    fn counts_are_whole_numbers_from_one() {
+        assert_eq!(parse_horizon("20"), Ok(20));
+        assert_eq!(
+            parse_horizon("0"),
+            Err("the horizon must be >= 1".to_string())
+        );
+        assert_eq!(
+            parse_horizon("2.5"),
+            Err("`2.5` is not a whole number".to_string())
+        );
+        assert_eq!(
+            parse_horizon("-1"),
+            Err("`-1` is not a whole number".to_string())
+        );
+        assert_eq!(parse_count("4"), Ok(4));
+        assert_eq!(parse_count("0"), Err("must be >= 1".to_string()));
+        assert_eq!(
+            parse_count("four"),
+            Err("`four` is not a whole number".to_string())
+        );
     }
 }

@@ -130,7 +130,7 @@ pub enum RobotError {
     #[error("link '{link}' has principal moments {principal:?} that violate the triangle inequality (I1 + I2 >= I3 for every ordering): no rigid body has this inertia; fix <inertia>")]
     InertiaTriangleInequality { link: String, principal: [f64; 3] },
     /// No revolute, continuous or prismatic joint is left (after locking).
-    #[error("robot '{robot}' has no moving joint (revolute, continuous or prismatic){}; nothing to control", if *.locked > 0 { format!(" after locking {} joint(s)", .locked) } else { String::new() })]
+    #[error("robot '{robot}' has no moving joint (revolute, continuous or prismatic){}; nothing to control: make at least one joint revolute, continuous or prismatic{}", if *.locked > 0 { format!(" after locking {} joint(s)", .locked) } else { String::new() }, if *.locked > 0 { ", or lock fewer joints" } else { "" })]
     NoMovingJoints { robot: String, locked: usize },
     /// A lock or limit override names a joint that is not a moving joint of the URDF.
     #[error("{context} names joint '{joint}', which is not a moving joint of the URDF; known moving joints: {}", .known.join(", "))]

@@ -196,39 +196,104 @@ impl Dynamics for LessonJoint {
 mod tests {
     use super::*;
 
+    /// Distance in units in the last place between two finite doubles of the same sign.
+    fn ulps(a: f64, b: f64) -> u64 {
+        a.to_bits().abs_diff(b.to_bits())
+    }
+
+    /// The lesson's §2 matrices, `A = [[1, Ts], [0, 1]]`, `B = [Ts²/(2I); Ts/I]`, written out
+    /// as decimals for three `(Ts, I)`: the ZOH and `lesson_matrices` both give them.
     #[test]
-    fn zoh_reproduces_the_lesson_matrices() {
-        // Exact in exact arithmetic (nilpotent Ac); 1e-15 allows one rounding per entry.
-        for (ts, inertia) in [(0.02, 1.0), (0.005, 2.5), (0.001, 0.1)] {
+    fn zoh_gives_the_lessons_literal_matrices() {
+        // (Ts, I, Ts²/(2I), Ts/I)
+        for (ts, inertia, b0, b1) in [
+            (0.02, 1.0, 0.0002, 0.02),
+            (0.005, 2.5, 0.000005, 0.002),
+            (0.001, 0.1, 0.000005, 0.01),
+        ] {
             let joint = LessonJoint::new(inertia).unwrap();
             let zoh = joint.discretize(ts).unwrap();
-            let (a, b) = joint.lesson_matrices(ts);
-            assert!((&zoh.a - &a).amax() <= 1e-15, "A at ts={ts}, I={inertia}");
-            assert!(
-                (&zoh.b - &b).amax() <= 1e-15 * b.amax().max(1.0),
-                "B at ts={ts}, I={inertia}"
+            // Ac is nilpotent: A = I + Ac·Ts with no rounding.
+            assert_eq!(
+                zoh.a,
+                DMatrix::from_row_slice(2, 2, &[1.0, ts, 0.0, 1.0]),
+                "A at ts={ts}, I={inertia}"
             );
+            // B: the decimal literal and the computed value differ by the rounding of a
+            // couple of operations, at most 2 ulps (measured 0–1).
+            for (got, want) in [(zoh.b[0], b0), (zoh.b[1], b1)] {
+                assert!(
+                    ulps(got, want) <= 2,
+                    "B at ts={ts}, I={inertia}: {got} vs {want}"
+                );
+            }
+            let (a, b) = joint.lesson_matrices(ts);
+            assert_eq!(a, zoh.a);
+            for (got, want) in [(b[0], b0), (b[1], b1)] {
+                assert!(
+                    ulps(got, want) <= 2,
+                    "lesson B at ts={ts}, I={inertia}: {got} vs {want}"
+                );
+            }
         }
     }
 
     #[test]
     fn rejects_non_positive_inertia() {
         for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
-            assert!(matches!(
-                LessonJoint::new(bad),
-                Err(DynamicsError::InvalidParameter { .. })
-            ));
+            match LessonJoint::new(bad) {
+                Err(DynamicsError::InvalidParameter {
+                    what: "inertia",
+                    value,
+                    requirement: "finite and > 0 (kg·m²)",
+                }) => assert_eq!(value.to_bits(), bad.to_bits()),
+                other => panic!("inertia {bad}: {other:?}"),
+            }
         }
     }
 
+    /// `I q̈ = τ` with `I = 1.7`: RNEA is `τ = I·a`, ABA `a = τ/I`, `M = [I]`, no Coriolis or
+    /// gravity, and the linearization is the double integrator with `Bc = [0; 1/I]`, checked
+    /// against values worked out by hand.
     #[test]
-    fn inverse_and_forward_dynamics_agree() {
+    fn dynamics_are_tau_equals_inertia_times_acceleration() {
         let mut joint = LessonJoint::new(1.7).unwrap();
         let q = DVector::from_element(1, 0.3);
         let v = DVector::from_element(1, -0.2);
-        let a = DVector::from_element(1, 4.0);
-        let tau = joint.rnea(&q, &v, &a).unwrap();
-        assert!((joint.aba(&q, &v, &tau).unwrap()[0] - 4.0).abs() < 1e-15);
+        // 1.7 · 4 = 6.8 and 1.7 · (−0.5) = −0.85, to the rounding of one product.
+        for (a, tau) in [(4.0, 6.8), (-0.5, -0.85), (0.0, 0.0)] {
+            let got = joint.rnea(&q, &v, &DVector::from_element(1, a)).unwrap()[0];
+            assert!(
+                (got - tau).abs() <= f64::EPSILON * tau.abs(),
+                "RNEA({a}) = {got}"
+            );
+            let acc = joint.aba(&q, &v, &DVector::from_element(1, tau)).unwrap()[0];
+            assert!(
+                (acc - a).abs() <= f64::EPSILON * a.abs(),
+                "ABA({tau}) = {acc}"
+            );
+        }
+        assert_eq!(
+            joint.mass_matrix(&q).unwrap(),
+            DMatrix::from_element(1, 1, 1.7)
+        );
+        assert_eq!(joint.coriolis(&q, &v).unwrap(), DMatrix::zeros(1, 1));
+        assert_eq!(joint.gravity(&q).unwrap(), DVector::zeros(1));
+        let lin = joint
+            .linearize(&q, &v, &DVector::from_element(1, 6.8))
+            .unwrap();
+        assert_eq!(lin.ac, DMatrix::from_row_slice(2, 2, &[0.0, 1.0, 0.0, 0.0]));
+        assert_eq!(lin.bc, DMatrix::from_row_slice(2, 1, &[0.0, 1.0 / 1.7]));
+        // f = [v; τ/I] = [−0.2; 4].
+        assert_eq!(lin.f[0], -0.2);
+        assert!((lin.f[1] - 4.0).abs() <= 4.0 * f64::EPSILON, "{}", lin.f[1]);
+    }
+
+    #[test]
+    fn bad_arguments_are_named() {
+        let mut joint = LessonJoint::new(1.7).unwrap();
+        let q = DVector::from_element(1, 0.3);
+        let tau = DVector::from_element(1, 1.0);
         assert!(matches!(
             joint.aba(&q, &DVector::zeros(2), &tau),
             Err(DynamicsError::DimensionMismatch {
@@ -238,7 +303,7 @@ mod tests {
             })
         ));
         assert!(matches!(
-            joint.aba(&DVector::from_element(1, f64::NAN), &v, &tau),
+            joint.aba(&DVector::from_element(1, f64::NAN), &q, &tau),
             Err(DynamicsError::NonFinite {
                 what: "q",
                 index: 0

@@ -219,36 +219,104 @@ pub fn robot_data_dir_from_env() -> Option<PathBuf> {
 mod tests {
     use super::*;
 
-    #[test]
-    fn builtin_registry_parses_and_lists_the_arms() {
-        let registry = Registry::builtin().unwrap();
-        for name in [
-            "panda",
-            "ur3",
-            "ur5",
-            "ur10",
-            "z1",
-            "xarm7",
-            "kinova",
-            "talos_arm",
-            "double_pendulum",
-            "joint_1dof",
-            "planar_2link",
-        ] {
-            registry.get(name).unwrap();
-        }
-        assert_eq!(registry.get("panda").unwrap().home.len(), 7);
-    }
+    use crate::model::RobotModel;
+
+    /// The robots of the README's tables with their DOF, and the two project models (the
+    /// lesson's 1-DOF joint, the planar 2-link arm).
+    const README_ROBOTS: [(&str, usize); 11] = [
+        ("panda", 7),
+        ("ur3", 6),
+        ("ur5", 6),
+        ("ur10", 6),
+        ("z1", 6),
+        ("xarm7", 7),
+        ("kinova", 6),
+        ("talos_arm", 6),
+        ("double_pendulum", 2),
+        ("joint_1dof", 1),
+        ("planar_2link", 2),
+    ];
 
     #[test]
-    fn built_in_project_urdfs_equal_the_files() {
-        for (file, text) in PROJECT_URDFS {
-            let on_disk = std::fs::read_to_string(project_robots_dir().join(file)).unwrap();
-            assert_eq!(on_disk, text, "{file}");
+    fn builtin_registry_lists_the_readme_robots_with_their_dof() {
+        let registry = Registry::builtin().unwrap();
+        let mut names: Vec<&str> = registry.robots().iter().map(|r| r.name.as_str()).collect();
+        names.sort_unstable();
+        let mut want = README_ROBOTS.map(|(name, _)| name);
+        want.sort_unstable();
+        assert_eq!(names, want);
+        let dir = Path::new("/erd/robots");
+        for (name, dof) in README_ROBOTS {
+            let entry = registry.get(name).unwrap();
+            // One home coordinate per moving joint.
+            assert_eq!(entry.home.len(), dof, "{name}: home {:?}", entry.home);
+            let r = entry.reference;
+            assert!(r.amplitude > 0.0 && r.frequency > 0.0, "{name}: {r:?}");
+            match entry.source {
+                UrdfSource::ExampleRobotData => {
+                    // The description says the joint count the table gives.
+                    let d = &entry.description;
+                    assert!(
+                        d.contains(&format!("{dof} joints"))
+                            || d.contains(&format!("{dof} arm joints")),
+                        "{name}: {d}"
+                    );
+                    assert_eq!(entry.urdf_path(Some(dir)).unwrap(), dir.join(&entry.urdf));
+                    match entry.urdf_path(None) {
+                        Err(RobotError::RobotDataNotFound { robot }) => assert_eq!(robot, name),
+                        other => panic!("{name}: {other:?}"),
+                    }
+                }
+                UrdfSource::Project => {
+                    let path = entry.urdf_path(None).unwrap();
+                    let model = RobotModel::from_urdf_file(&path, &entry.load_options()).unwrap();
+                    assert_eq!(model.dof(), dof, "{name}: {}", path.display());
+                }
+            }
         }
+        // README: the Panda demo has 7 arm joints with the fingers locked, and tracks a
+        // 0.3 rad, 0.5 Hz sinusoid.
+        let panda = registry.get("panda").unwrap();
+        assert_eq!(
+            panda.lock,
+            BTreeMap::from([
+                ("panda_finger_joint1".to_string(), 0.0),
+                ("panda_finger_joint2".to_string(), 0.0)
+            ])
+        );
+        assert_eq!(
+            panda.reference,
+            ReferenceDefaults {
+                amplitude: 0.3,
+                frequency: 0.5
+            }
+        );
+    }
+
+    /// The built-in copies of the project URDFs (what a binary away from the source tree
+    /// loads) describe the models their docs give: the lesson's joint with `I = 1 kg·m²`
+    /// about its axis, and the planar arm's masses, centers of mass and inertias.
+    #[test]
+    fn built_in_project_urdfs_are_the_documented_models() {
+        let options = LoadOptions::default();
+        let (_, text) = PROJECT_URDFS[0];
+        let joint = RobotModel::from_urdf_str(text, &options).unwrap();
+        assert_eq!(joint.joint_names(), ["joint"]);
+        assert_eq!(joint.joints[0].axis, [0.0, 0.0, 1.0]);
+        let body = joint.links[0].body;
+        assert_eq!((body.mass, body.com), (1.0, [0.0; 3]));
+        assert_eq!(body.inertia[2][2], 1.0);
+        let (_, text) = PROJECT_URDFS[1];
+        let arm = RobotModel::from_urdf_str(text, &options).unwrap();
+        assert_eq!(arm.joint_names(), ["joint1", "joint2"]);
+        assert_eq!(arm.body_masses(), [2.0, 1.5]);
+        let bodies = [arm.links[0].body, arm.links[1].body];
+        assert_eq!(bodies.map(|b| b.com[0]), [0.5, 0.4]);
+        assert_eq!(bodies.map(|b| b.inertia[1][1]), [0.15, 0.09]);
+        assert_eq!(arm.links[1].placement.translation, [1.0, 0.0, 0.0]);
         assert!(matches!(
             project_urdf("no_such_robot.urdf"),
-            Err(RobotError::FileNotFound { .. })
+            Err(RobotError::FileNotFound { path }) if path.ends_with("robots/no_such_robot.urdf")
         ));
     }
 
@@ -258,7 +326,10 @@ mod tests {
         match registry.get("pandaa") {
             Err(RobotError::UnknownRobot { name, known }) => {
                 assert_eq!(name, "pandaa");
-                assert!(known.iter().any(|k| k == "panda"));
+                // Every robot, in file order.
+                let names: Vec<&str> = registry.robots().iter().map(|r| r.name.as_str()).collect();
+                assert_eq!(known, names);
+                assert_eq!(known.len(), README_ROBOTS.len());
             }
             other => panic!("expected UnknownRobot, got {other:?}"),
         }
@@ -266,8 +337,45 @@ mod tests {
 
     #[test]
     fn malformed_registry_is_a_typed_error() {
-        for text in ["[[robot]]\nname = 1", "robot = []\nextra = 2", "[[robot]]\nname='a'\ndescription=''\nsource='nowhere'\nurdf=''\nhome=[]\nreference={amplitude=0.1,frequency=1}"] {
-            assert!(matches!(Registry::from_toml_str(text), Err(RobotError::Registry { .. })), "{text}");
+        let entry = |name: &str, extra: &str| {
+            format!(
+                "[[robot]]\nname = '{name}'\ndescription = ''\nsource = 'project'\nurdf = ''\n\
+                 home = [0.0]\nreference = {{ amplitude = 0.1, frequency = 1 }}\n{extra}"
+            )
+        };
+        let message = |text: &str| match Registry::from_toml_str(text) {
+            Err(RobotError::Registry { message }) => message,
+            other => panic!("{text}: {other:?}"),
+        };
+        // The registry's own checks, word for word.
+        assert_eq!(
+            message(&format!("{}{}", entry("a", ""), entry("a", ""))),
+            "robot `a` is listed twice"
+        );
+        assert_eq!(
+            message(&entry("a", "").replace("amplitude = 0.1", "amplitude = -0.1")),
+            "robot `a`: reference amplitude and frequency must be finite and >= 0"
+        );
+        assert_eq!(
+            message(&entry("a", "").replace("frequency = 1", "frequency = inf")),
+            "robot `a`: reference amplitude and frequency must be finite and >= 0"
+        );
+        assert_eq!(
+            message(&entry("a", "").replace("home = [0.0]", "home = [nan]")),
+            "robot `a`: home must be finite"
+        );
+        // TOML and schema errors: the message names the offending key or value.
+        for (text, names) in [
+            ("[[robot]]\nname = 1".to_string(), "integer `1`"),
+            ("robot = []\nextra = 2".to_string(), "unknown field `extra`"),
+            (
+                entry("a", "").replace("'project'", "'nowhere'"),
+                "unknown variant `nowhere`",
+            ),
+            (entry("a", "colour = 'red'"), "unknown field `colour`"),
+        ] {
+            let m = message(&text);
+            assert!(m.contains(names), "{text}: {m}");
         }
     }
 }

@@ -172,8 +172,32 @@ mod tests {
     fn rejects_bad_period_and_substeps() {
         let mut joint = LessonJoint::new(1.0).unwrap();
         let z = DVector::zeros(1);
-        assert!(rk4_step(&mut joint, &z, &z, &z, 0.0, 1).is_err());
-        assert!(rk4_step(&mut joint, &z, &z, &z, f64::NAN, 1).is_err());
-        assert!(rk4_step(&mut joint, &z, &z, &z, 0.01, 0).is_err());
+        for ts in [0.0, -0.01, f64::NAN, f64::INFINITY] {
+            match rk4_step(&mut joint, &z, &z, &z, ts, 1) {
+                Err(DynamicsError::InvalidParameter {
+                    what: "ts",
+                    value,
+                    requirement: "finite and > 0 (s)",
+                }) => assert_eq!(value.to_bits(), ts.to_bits()),
+                other => panic!("ts = {ts}: {other:?}"),
+            }
+        }
+        assert!(matches!(
+            rk4_step(&mut joint, &z, &z, &z, 0.01, 0),
+            Err(DynamicsError::InvalidParameter {
+                what: "substeps",
+                value: 0.0,
+                requirement: ">= 1",
+            })
+        ));
+        // A wrong-sized state reaches the dynamics, which names it.
+        assert!(matches!(
+            rk4_step(&mut joint, &DVector::zeros(2), &z, &z, 0.01, 1),
+            Err(DynamicsError::DimensionMismatch {
+                what: "q",
+                expected: 1,
+                got: 2
+            })
+        ));
     }
 }

@@ -367,11 +367,12 @@ fn locks_are_checked_against_limits() {
         }
     }
     // On the bound is inside.
-    assert!(load_with(
+    let m = load_with(
         "valid_2dof.urdf",
-        &LoadOptions::default().lock("joint2", 2.0)
+        &LoadOptions::default().lock("joint2", 2.0),
     )
-    .is_ok());
+    .unwrap();
+    assert_eq!(m.locked, [("joint2".to_string(), 2.0)]);
     // Widening the limits makes the lock valid (overrides come first).
     let widened = LoadOptions::default()
         .lock("joint2", 2.5)
@@ -507,30 +508,316 @@ fn continuous_joints_have_no_position_limits() {
         upper: Some(1.0),
         ..LimitOverride::new("joint1")
     };
-    assert!(matches!(
-        load_with(
-            "continuous_and_prismatic.urdf",
-            &LoadOptions::default().limit_override(o)
-        ),
-        Err(RobotError::InvalidLimitOverride { .. })
-    ));
-    // Any finite lock position is inside an unbounded joint.
-    assert!(load_with(
+    match load_with(
         "continuous_and_prismatic.urdf",
-        &LoadOptions::default().lock("joint1", 10.0)
+        &LoadOptions::default().limit_override(o),
+    ) {
+        Err(RobotError::InvalidLimitOverride { joint, reason }) => {
+            assert_eq!(joint, "joint1");
+            assert!(
+                reason.contains("override velocity and effort only, or make the joint revolute"),
+                "{reason}"
+            );
+        }
+        other => panic!("{other:?}"),
+    }
+    // Any finite lock position is inside an unbounded joint.
+    let m = load_with(
+        "continuous_and_prismatic.urdf",
+        &LoadOptions::default().lock("joint1", 10.0),
     )
-    .is_ok());
+    .unwrap();
+    assert_eq!(m.joint_names(), ["joint2"]);
+    assert_eq!(m.locked, [("joint1".to_string(), 10.0)]);
+}
+
+/// What loading a corpus file must give.
+enum Outcome {
+    /// A model with `dof` moving joints and `warnings` load warnings.
+    Loads { dof: usize, warnings: usize },
+    /// An error of the variant and fields `is`, whose message names the fix `fix`.
+    Fails {
+        is: fn(&RobotError) -> bool,
+        fix: &'static str,
+    },
+}
+
+/// Every file of `tests/urdf/`, with its expected outcome.
+fn corpus_outcomes() -> Vec<(&'static str, Outcome)> {
+    use Outcome::{Fails, Loads};
+    use RobotError as E;
+    vec![
+        ("valid_2dof.urdf", Loads { dof: 2, warnings: 0 }),
+        ("continuous_and_prismatic.urdf", Loads { dof: 2, warnings: 0 }),
+        ("degenerate_limits.urdf", Loads { dof: 2, warnings: 2 }),
+        (
+            "closed_chain.urdf",
+            Fails {
+                is: |e| matches!(e, E::ClosedChain { link, joints } if link == "link2" && joints == &["joint2", "joint3"]),
+                fix: "give each link exactly one parent joint",
+            },
+        ),
+        (
+            "cycle.urdf",
+            Fails {
+                is: |e| matches!(e, E::Cycle { links } if links == &["link1", "link2"]),
+                fix: "remove one joint of the cycle",
+            },
+        ),
+        (
+            "cycle_detached.urdf",
+            Fails {
+                is: |e| matches!(e, E::Cycle { links } if links == &["a", "b"]),
+                fix: "remove one joint of the cycle",
+            },
+        ),
+        (
+            "duplicate_joint.urdf",
+            Fails {
+                is: |e| matches!(e, E::DuplicateJoint { name } if name == "joint1"),
+                fix: "joint names must be unique",
+            },
+        ),
+        (
+            "duplicate_link.urdf",
+            Fails {
+                is: |e| matches!(e, E::DuplicateLink { name } if name == "link1"),
+                fix: "link names must be unique",
+            },
+        ),
+        (
+            "empty.urdf",
+            Fails {
+                is: |e| matches!(e, E::EmptyFile),
+                fix: "expected a <robot name=\"...\"> element with links and joints",
+            },
+        ),
+        (
+            "floating_joint.urdf",
+            Fails {
+                is: |e| matches!(e, E::FloatingJoint { joint } if joint == "float"),
+                fix: "remove the floating joint and its world link",
+            },
+        ),
+        (
+            "inertia_not_positive_definite.urdf",
+            Fails {
+                is: |e| matches!(e, E::InertiaNotPositiveDefinite { link, .. } if link == "link2"),
+                fix: "fix <inertia> (ixx, iyy, izz > 0, products of inertia small enough)",
+            },
+        ),
+        (
+            "inertia_triangle.urdf",
+            Fails {
+                is: |e| matches!(e, E::InertiaTriangleInequality { link, principal } if link == "link2" && principal == &[0.01, 0.01, 0.05]),
+                fix: "no rigid body has this inertia; fix <inertia>",
+            },
+        ),
+        (
+            "inf_axis.urdf",
+            Fails {
+                is: |e| matches!(e, E::NonFinite { element, attribute, line: Some(_), .. } if element == "joint 'joint2' <axis>" && attribute == "xyz"),
+                fix: "every number in a URDF must be finite",
+            },
+        ),
+        (
+            "inf_mass.urdf",
+            Fails {
+                is: |e| matches!(e, E::NonFinite { element, attribute, line: Some(_), .. } if element == "link 'link2' <inertial> <mass>" && attribute == "value"),
+                fix: "every number in a URDF must be finite",
+            },
+        ),
+        (
+            "nan_inertia.urdf",
+            Fails {
+                is: |e| matches!(e, E::NonFinite { element, attribute, line: Some(_), .. } if element == "link 'link2' <inertial> <inertia>" && attribute == "izz"),
+                fix: "every number in a URDF must be finite",
+            },
+        ),
+        (
+            "nan_limit.urdf",
+            Fails {
+                is: |e| matches!(e, E::NonFinite { element, attribute, line: Some(_), .. } if element == "joint 'joint2' <limit>" && attribute == "upper"),
+                fix: "every number in a URDF must be finite",
+            },
+        ),
+        (
+            "nan_origin.urdf",
+            Fails {
+                is: |e| matches!(e, E::NonFinite { element, attribute, line: Some(_), .. } if element == "joint 'joint2' <origin>" && attribute == "xyz"),
+                fix: "every number in a URDF must be finite",
+            },
+        ),
+        (
+            "invalid_number.urdf",
+            Fails {
+                is: |e| matches!(e, E::InvalidNumber { attribute, expected: 3, .. } if attribute == "xyz"),
+                fix: "expected 3 number(s)",
+            },
+        ),
+        (
+            "malformed_xml.urdf",
+            Fails {
+                is: |e| matches!(e, E::MalformedXml { line: 4, .. }),
+                fix: "fix the markup (unclosed tag, stray character, bad quoting)",
+            },
+        ),
+        (
+            "mimic_joint.urdf",
+            Fails {
+                is: |e| matches!(e, E::MimicJoint { joint, mimicked } if joint == "joint2" && mimicked == "joint1"),
+                fix: "lock 'joint2' (LoadOptions::locked, or the registry's `lock` table) or remove its <mimic> element",
+            },
+        ),
+        (
+            "missing_child_element.urdf",
+            Fails {
+                is: |e| matches!(e, E::MissingElement { parent, element: "child", .. } if parent.contains("joint2")),
+                fix: "has no <child> element; add it",
+            },
+        ),
+        (
+            "missing_inertial.urdf",
+            Fails {
+                is: |e| matches!(e, E::MissingInertial { joint, link } if joint == "joint2" && link == "link2"),
+                fix: "add its mass, center of mass and inertia tensor, or lock joint 'joint2'",
+            },
+        ),
+        (
+            "missing_joint_type.urdf",
+            Fails {
+                is: |e| matches!(e, E::MissingAttribute { element, attribute: "type", .. } if element.contains("joint2")),
+                fix: "has no `type` attribute; add it",
+            },
+        ),
+        (
+            "missing_limit.urdf",
+            Fails {
+                is: |e| matches!(e, E::MissingLimit { joint, kind: JointKind::Revolute } if joint == "joint2"),
+                fix: "add <limit lower=\"...\" upper=\"...\" velocity=\"...\" effort=\"...\"/>",
+            },
+        ),
+        (
+            "missing_limit_prismatic.urdf",
+            Fails {
+                is: |e| matches!(e, E::MissingLimit { joint, kind: JointKind::Prismatic } if joint == "joint2"),
+                fix: "add <limit lower=\"...\" upper=\"...\" velocity=\"...\" effort=\"...\"/>",
+            },
+        ),
+        (
+            "negative_mass.urdf",
+            Fails {
+                is: |e| matches!(e, E::NonPositiveMass { link, mass } if link == "link2" && *mass == -1.0),
+                fix: "fix <mass value>",
+            },
+        ),
+        (
+            "zero_mass.urdf",
+            Fails {
+                is: |e| matches!(e, E::NonPositiveMass { link, mass } if link == "link2" && *mass == 0.0),
+                fix: "fix <mass value>",
+            },
+        ),
+        (
+            "no_links.urdf",
+            Fails {
+                is: |e| matches!(e, E::NoLinks { robot } if robot == "bad"),
+                fix: "a URDF needs at least a base link and one moving joint",
+            },
+        ),
+        (
+            "no_moving_joint.urdf",
+            Fails {
+                is: |e| matches!(e, E::NoMovingJoints { robot, locked: 0 } if robot == "bad"),
+                fix: "make at least one joint revolute, continuous or prismatic",
+            },
+        ),
+        (
+            "not_a_robot.urdf",
+            Fails {
+                is: |e| matches!(e, E::NotUrdf { root } if root == "model"),
+                fix: "xacro files must be expanded first",
+            },
+        ),
+        (
+            "planar_joint.urdf",
+            Fails {
+                is: |e| matches!(e, E::PlanarJoint { joint } if joint == "joint2"),
+                fix: "model it as two prismatic joints and one revolute joint",
+            },
+        ),
+        (
+            "several_roots.urdf",
+            Fails {
+                is: |e| matches!(e, E::SeveralRoots { roots } if roots == &["base", "base2"]),
+                fix: "connect them with joints so that exactly one link has no parent",
+            },
+        ),
+        (
+            "unknown_child_link.urdf",
+            Fails {
+                is: |e| matches!(e, E::UnknownLink { joint, link, role: "child" } if joint == "joint2" && link == "link9"),
+                fix: "add <link name=\"link9\"/> or fix the name",
+            },
+        ),
+        (
+            "unknown_parent_link.urdf",
+            Fails {
+                is: |e| matches!(e, E::UnknownLink { joint, link, role: "parent" } if joint == "joint2" && link == "link9"),
+                fix: "add <link name=\"link9\"/> or fix the name",
+            },
+        ),
+        (
+            "unknown_joint_type.urdf",
+            Fails {
+                is: |e| matches!(e, E::UnknownJointType { joint, kind } if joint == "joint2" && kind == "hinge"),
+                fix: "use one of revolute, continuous, prismatic, fixed",
+            },
+        ),
+        (
+            "zero_axis.urdf",
+            Fails {
+                is: |e| matches!(e, E::ZeroAxis { joint, .. } if joint == "joint2"),
+                fix: "give <axis xyz=\"...\"> a non-zero direction",
+            },
+        ),
+    ]
 }
 
 #[test]
-fn every_error_message_is_one_line_with_a_fix() {
-    // Messages end up in CLI output; each names the problem and what to do.
-    for entry in std::fs::read_dir(corpus("")).unwrap() {
-        let path = entry.unwrap().path();
-        if let Err(e) = RobotModel::from_urdf_file(&path, &LoadOptions::default()) {
-            let message = e.to_string();
-            assert!(!message.contains('\n'), "{}: {message}", path.display());
-            assert!(message.len() > 30, "{}: {message}", path.display());
+fn every_corpus_file_has_its_outcome_and_every_error_names_its_fix() {
+    let outcomes = corpus_outcomes();
+    let mut files: Vec<String> = std::fs::read_dir(corpus(""))
+        .unwrap()
+        .map(|entry| entry.unwrap().file_name().into_string().unwrap())
+        .collect();
+    files.sort();
+    let mut listed: Vec<&str> = outcomes.iter().map(|(file, _)| *file).collect();
+    listed.sort_unstable();
+    assert_eq!(
+        files, listed,
+        "every corpus file needs an expected outcome here"
+    );
+    for (file, outcome) in outcomes {
+        match (load(file), outcome) {
+            (Ok(m), Outcome::Loads { dof, warnings }) => {
+                assert_eq!(m.dof(), dof, "{file}");
+                assert_eq!(m.warnings.len(), warnings, "{file}: {:?}", m.warnings);
+            }
+            (Err(e), Outcome::Fails { is, fix }) => {
+                assert!(is(&e), "{file}: unexpected {e:?}");
+                // Messages end up in CLI output: one line, naming the fix.
+                let message = e.to_string();
+                assert!(!message.contains('\n'), "{file}: {message}");
+                assert!(
+                    message.contains(fix),
+                    "{file}: {message:?} lacks the fix {fix:?}"
+                );
+            }
+            (Ok(m), Outcome::Fails { .. }) => {
+                panic!("{file} loaded as {:?}, expected an error", m.joint_names())
+            }
+            (Err(e), Outcome::Loads { .. }) => panic!("{file}: expected a model, got {e}"),
         }
     }
 }

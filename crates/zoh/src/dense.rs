@@ -22,6 +22,23 @@ pub(crate) fn with_portable_kernels<T>(f: impl FnOnce() -> T) -> T {
     out
 }
 
+/// Whether the AVX2 kernels run on this CPU, for the tests that compare them with the
+/// baseline ones: without AVX2 both sides would run the baseline kernels, and the test says
+/// so on stderr instead of passing without comparing anything.
+#[cfg(test)]
+pub(crate) fn avx2_or_say_skipped(test: &str) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        // The switch the comparison relies on: inside it the baseline kernels run.
+        assert!(!with_portable_kernels(has_avx2));
+        if has_avx2() {
+            return true;
+        }
+    }
+    eprintln!("{test}: skipped: this CPU lacks AVX2 (both sides would run the baseline kernels)");
+    false
+}
+
 #[cfg(target_arch = "x86_64")]
 pub(crate) fn has_avx2() -> bool {
     #[cfg(test)]
@@ -194,6 +211,34 @@ multiversion! {
                 }
             }
             i0 += MV_ROWS;
+        }
+    }
+}
+
+multiversion! {
+    /// `y = aᵀ·x` for an `n×n` column-major `a` whose rows `r..` are zero (`r = n`: any
+    /// `a`): `y_j` is the dot product of the first `r` entries of column `j` with `x`, summed
+    /// in row order. Four columns run side by side (independent chains).
+    fn matvec_t_rows(n: usize, r: usize, a: &[f64], x: &[f64], y: &mut [f64]) {
+        debug_assert!(a.len() == n * n && x.len() == n && y.len() == n && r <= n);
+        let x = &x[..r];
+        let mut j = 0;
+        while j + 4 <= n {
+            let mut s = [0.0f64; 4];
+            for (i, xi) in x.iter().enumerate() {
+                for (l, sl) in s.iter_mut().enumerate() {
+                    *sl += a[(j + l) * n + i] * xi;
+                }
+            }
+            y[j..j + 4].copy_from_slice(&s);
+            j += 4;
+        }
+        for (jj, yj) in y.iter_mut().enumerate().skip(j) {
+            let mut s = 0.0f64;
+            for (aij, xi) in a[jj * n..jj * n + r].iter().zip(x) {
+                s += aij * xi;
+            }
+            *yj = s;
         }
     }
 }
@@ -380,6 +425,28 @@ mod tests {
         }
         let want_norm = a.column_iter().map(|c| c.abs().sum()).fold(0.0, f64::max);
         assert_eq!(norm1(n, a.as_slice()), want_norm);
+    }
+
+    #[test]
+    fn transposed_matvec_matches_nalgebra_with_and_without_zero_rows() {
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        for n in 1..=13 {
+            for r in [n, n / 2] {
+                let mut a = random(n, &mut rng);
+                a.rows_mut(r, n - r).fill(0.0);
+                let x = nalgebra::DVector::from_fn(n, |_, _| rng.random_range(-1.0..1.0));
+                let mut y = vec![f64::NAN; n];
+                matvec_t_rows(n, r, a.as_slice(), x.as_slice(), &mut y);
+                let want = a.transpose() * &x;
+                for (yi, wi) in y.iter().zip(want.iter()) {
+                    // Same products, possibly another summation order: ≤ n·u of Σ|a||x| ≤ n.
+                    assert!(
+                        (yi - wi).abs() < n as f64 * f64::EPSILON,
+                        "n = {n}, r = {r}"
+                    );
+                }
+            }
+        }
     }
 
     #[test]

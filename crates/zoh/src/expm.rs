@@ -1,6 +1,6 @@
 //! Scaling and squaring with Padé approximants (Al-Mohy & Higham 2009, as in SciPy's `expm`).
 
-use crate::dense::{lu_solve_rows, matmul_rows, matvec_rows, norm1, rhs_stride};
+use crate::dense::{lu_solve_rows, matmul_rows, matvec_rows, matvec_t_rows, norm1, rhs_stride};
 use crate::ZohError;
 use nalgebra::storage::{IsContiguous, RawStorage};
 use nalgebra::{DMatrix, Dim, Matrix};
@@ -28,7 +28,7 @@ pub(crate) const ELL_COEFF: [f64; 5] = [
     1.2573361865339437e+19,
 ];
 
-/// Above this `max(‖M‖₁, ‖M‖∞)` the powers |M|^27·1 used for the degree choice could
+/// Above this `max(‖M‖₁, ‖M‖∞)` the powers (|M|ᵀ)^27·1 used for the degree choice could
 /// overflow, and a finite e^M would need > 48 squarings; such input is reported as
 /// [`ZohError::Overflow`] instead (for ZOH it means ‖Ac‖·Ts ≳ 10¹⁵).
 pub(crate) const MAX_NORM: f64 = 1.125_899_906_842_624e15; // 2^50
@@ -200,13 +200,21 @@ impl Expm {
             *a = x.abs();
         }
         self.w0.fill(1.0);
-        matvec_rows(n, self.top, &self.abs_m, &self.w0, &mut self.w1);
-        // SciPy evaluates the ℓ_m bounds with |M|·1 (row sums); kept so both pick the same (m, s).
-        let mut norm_a = self.w1.iter().copied().fold(0.0, f64::max);
         let overflow = ZohError::Overflow { norm_ts: norm_1 };
-        if norm_1.max(norm_a) > MAX_NORM {
+        if norm_1 > MAX_NORM {
             return Err(overflow);
         }
+        // ‖M‖∞ ≤ n·‖M‖₁: the row sums are needed for the size guard only when that is large.
+        if n as f64 * norm_1 > MAX_NORM {
+            matvec_rows(n, self.top, &self.abs_m, &self.w0, &mut self.w1);
+            if self.w1.iter().copied().fold(0.0, f64::max) > MAX_NORM {
+                return Err(overflow);
+            }
+        }
+        // ℓ_m uses 1-norms (Al-Mohy & Higham 2009; SciPy's C code runs `dgemv("N")` on its
+        // row-major |A|, i.e. |A|ᵀ·w): w1 = (|M|ᵀ)^p·1, whose largest entry is ‖|M|^p‖₁.
+        matvec_t_rows(n, self.top, &self.abs_m, &self.w0, &mut self.w1);
+        let mut norm_a = self.w1.iter().copied().fold(0.0, f64::max);
 
         if self.is_diagonal() {
             // Exact: e^diag(λ) = diag(e^λ).
@@ -230,7 +238,7 @@ impl Expm {
         // the rounding of an n-term sum in each (≤ ~n·u relative): a bound counts only
         // below θ by more than that.
         let margin = 1.0 + 16.0 * (n as f64 + 2.0) * f64::EPSILON;
-        // w1 = |M|^p·1 with p = 1 so far; `spin` raises p.
+        // w1 = (|M|ᵀ)^p·1 with p = 1 so far; `spin` raises p.
         self.spin(6); // p = 7
         let ell3 = ell(&self.w1, norm_a, ELL_COEFF[0], 6.0);
         if ell3 == 0 && n2.sqrt() * margin < THETA[0] {
@@ -328,11 +336,11 @@ impl Expm {
             .all(|(j, col)| col.iter().enumerate().all(|(i, x)| i == j || *x == 0.0))
     }
 
-    /// `k` more products `w ← |M|·w` (`|M|` has the zero rows of `M`).
+    /// `k` more products `w ← |M|ᵀ·w` (`|M|` has the zero rows of `M`).
     fn spin(&mut self, k: usize) {
         for _ in 0..k / 2 {
-            matvec_rows(self.n, self.top, &self.abs_m, &self.w1, &mut self.w0);
-            matvec_rows(self.n, self.top, &self.abs_m, &self.w0, &mut self.w1);
+            matvec_t_rows(self.n, self.top, &self.abs_m, &self.w1, &mut self.w0);
+            matvec_t_rows(self.n, self.top, &self.abs_m, &self.w0, &mut self.w1);
         }
     }
 
@@ -499,7 +507,7 @@ fn exp_divided_difference(a: f64, b: f64) -> f64 {
     }
 }
 
-/// ℓ_m = max(0, ⌈log₂(‖|M|^{2m+1}‖ / (‖M‖ · u/|c_{2m+1}|)) / (2m)⌉).
+/// ℓ_m = max(0, ⌈log₂(‖|M|^{2m+1}‖₁ / (‖M‖₁ · u/|c_{2m+1}|)) / (2m)⌉).
 fn ell(w: &[f64], norm_a: f64, coeff: f64, two_m: f64) -> i32 {
     let norm_pow = w.iter().copied().fold(0.0, f64::max);
     ceil_nonneg((norm_pow / norm_a / coeff).log2() / two_m)

@@ -47,10 +47,12 @@
 //! approximant needs anyway) and `θ₃ = 1.50e-2`, `θ₅ = 2.54e-1`, `θ₇ = 9.50e-1`,
 //! `θ₉ = 2.10`, `θ₁₃ = 4.25` bound the backward error by the unit roundoff 2⁻⁵³. Only
 //! `m = 13` scales: `s = ⌈log₂(η₁₃/θ₁₃)⌉`, plus Al-Mohy & Higham's correction `ℓ_m` for
-//! strongly non-normal matrices, evaluated from `|M|^{2m+1}·1`. The powers `M⁴` and `M⁶`
-//! behind `η` for `m = 3, 5` are formed only when the choice needs them: `‖M⁴‖ ≤ ‖M²‖²`
-//! and `‖M⁶‖ ≤ ‖M⁴‖‖M²‖` bound `η` from above, and a bound below `θ_m` makes the same
-//! choice as the exact `η`. ZOH at a 1 kHz sample time is `m = 3` from `M²` alone (the
+//! strongly non-normal matrices, evaluated from `‖|M|^{2m+1}‖₁` (the 1-norm, as SciPy's C
+//! code does; `tests.rs` checks the choice against these θ_m as literals and against SciPy's
+//! `pick_pade_structure` on matrices where 1- and ∞-norms choose differently). The powers
+//! `M⁴` and `M⁶` behind `η` for `m = 3, 5` are formed only when the choice needs them:
+//! `‖M⁴‖ ≤ ‖M²‖²` and `‖M⁶‖ ≤ ‖M⁴‖‖M²‖` bound `η` from above, and a bound below `θ_m` makes
+//! the same choice as the exact `η`. ZOH at a 1 kHz sample time is `m = 3` from `M²` alone (the
 //! Panda's `M·Ts` has `‖M²‖^½ ≈ 0.013`). A diagonal `M` is
 //! exponentiated entrywise; for triangular `M` (the augmented matrix of a triangular `Ac`,
 //! e.g. a chain of integrators) the diagonal `e^{2⁻ⁱλ_j}` and first off-diagonal
@@ -60,10 +62,11 @@
 //! [`ZohError::Overflow`], never a silent `inf`/`NaN`; so is `‖M‖ > 2⁵⁰` (for ZOH
 //! `‖Ac‖·Ts ≳ 10¹⁵`) or `s > 64`: input no physical model produces.
 //!
-//! Agreement with SciPy 1.17 (`tests/zoh_scipy.rs`, 119 seeded matrices of sizes 2–22,
-//! ordinary, ‖M‖ ≈ 1e2–1e3, stiff with eigenvalues −1e-3…−1e4, augmented ZOH): relative
-//! Frobenius difference ≤ 5e-15 except for the large-norm and stiff families, ≤ 3.6e-13 there
-//! (the size of either code's own error for those condition numbers).
+//! Agreement with SciPy 1.17 (`tests/zoh_scipy.rs`, 119 seeded matrices of sizes 2–22),
+//! relative Frobenius difference per family, asserted at ~3× the measured worst: ordinary
+//! (‖M‖ ≤ 8) ≤ 1.5e-14 (measured 4.9e-15), augmented ZOH ≤ 2e-15 (6.1e-16), ‖M‖ ≈ 1e2–1e3
+//! and stiff (eigenvalues −1e-3…−1e4) ≤ 1e-12 (3.5e-13, the size of either code's own error
+//! for those condition numbers).
 //!
 //! # The structure of `M`
 //!
@@ -95,8 +98,9 @@
 //! blocks, or `ρ > 1`, where scaling and squaring is what keeps the exponential accurate)
 //! runs the general [`Zoh`], bit for bit; [`SecondOrderZoh::last_degree`] says which ran.
 //! Against a dense Taylor series of the whole augmented matrix (52 seeded models, `nv` 1–20,
-//! `ρ` 1e-4 … 1): every column within 16ε = 3.6e-15 relative (the rounding of both sums at
-//! `ρ ≤ 1`; measured 4.2e-17), and within 16ε of the Padé ZOH (measured 5.6e-16). Panda at 1 kHz (`ρ ≈ 0.11`): degree 6–7,
+//! `ρ` 1e-4 … 1): every column within 0.6ε = 1.3e-16 relative (measured 0.19ε = 4.2e-17;
+//! the rounding analysis of both sums at `ρ ≤ 1` allows 16ε), and within 8ε of the Padé ZOH
+//! (measured 2.5ε = 5.6e-16). Panda at 1 kHz (`ρ ≈ 0.11`): degree 6–7,
 //! 1.8–2.0 µs against 3.8–4.5 µs for [`Zoh`] (minimum of 300 000 calls, same minute); the
 //! tracker and the prefetch thread use it for every stage.
 //!
@@ -149,10 +153,9 @@
 //! let ac = dmatrix![0.0, 1.0; 0.0, 0.0];
 //! let bc = dmatrix![0.0; 1.0 / inertia];
 //! let zoh = discretize(&ac, &bc, ts)?;
-//! let a_lesson = dmatrix![1.0, ts; 0.0, 1.0];
-//! let b_lesson = dmatrix![ts * ts / (2.0 * inertia); ts / inertia];
-//! assert!((zoh.a - a_lesson).amax() < 1e-15);
-//! assert!((zoh.b - b_lesson).amax() < 1e-15);
+//! // Exactly, bit for bit.
+//! assert_eq!(zoh.a, dmatrix![1.0, ts; 0.0, 1.0]);
+//! assert_eq!(zoh.b, dmatrix![ts * ts / (2.0 * inertia); ts / inertia]);
 //! # Ok::<(), recede_zoh::ZohError>(())
 //! ```
 
@@ -290,8 +293,9 @@ pub fn discretize_affine(
 /// let (mut a, mut b, mut d) = (DMatrix::zeros(2, 2), DMatrix::zeros(2, 1), DVector::zeros(2));
 /// let (ac, bc, c) = (dmatrix![0.0, 1.0; 0.0, -2.0], dmatrix![0.0; 1.0], dvector![0.0, 0.5]);
 /// zoh.discretize_affine_into(&ac, &bc, &c, 0.01, &mut a, &mut b, &mut d)?;
-/// // The drift enters like a constant input: d = B·0.5.
-/// assert!((&d - &b * 0.5).amax() < 1e-16);
+/// // The drift enters like a constant input: d = B·0.5 (exactly: scaling a column by a power
+/// // of two commutes with every rounding).
+/// assert_eq!(d, &b * 0.5);
 /// assert!((a[(1, 1)] - (-0.02f64).exp()).abs() < 1e-16);
 /// # Ok::<(), recede_zoh::ZohError>(())
 /// ```

@@ -75,7 +75,8 @@ const UNIT_ROUNDOFF: f64 = f64::EPSILON / 2.0;
 ///
 /// let (mut a_pade, mut b_pade) = (DMatrix::zeros(2, 2), DMatrix::zeros(2, 1));
 /// Zoh::new(2, 1).discretize_into(&ac, &bc, 0.001, &mut a_pade, &mut b_pade)?;
-/// assert!((&a - &a_pade).amax() < 1e-15 && (&b - &b_pade).amax() < 1e-18);
+/// // Both within a few units of roundoff of e^{Ac·Ts} (measured: 1.1e-16 and 8.7e-19 apart).
+/// assert!((&a - &a_pade).amax() < 3.3e-16 && (&b - &b_pade).amax() < 1e-18);
 /// # Ok::<(), recede_zoh::ZohError>(())
 /// ```
 #[derive(Debug, Clone)]
@@ -615,17 +616,16 @@ mod tests {
                 worst = worst.max(err);
                 // Truncation ≤ u per column by construction. Rounding: each sum adds ≤ 12
                 // terms decaying like ρ^k/k! (together ≤ e^ρ − 1 ≤ 1.8 times the first),
-                // a few u per column for this sum and for the reference alike. 16ε = 32u
-                // covers both (measured worst 0.19ε).
+                // a few u per column for this sum and for the reference alike, which 16ε
+                // covers. Measured worst 0.19ε (B); held to 3× that.
                 assert!(
-                    err <= 16.0 * EPS,
+                    err <= 0.6 * EPS,
                     "case {case} (nv {nv}, ρ {rho:e}): {what} off by {err:e}"
                 );
-                // The Padé ZOH is accurate to the unit roundoff too: the same bound
-                // (measured worst 2.5ε).
+                // The Padé ZOH has its own rounding (products, LU solve): measured worst 2.5ε.
                 let pade_err = column_error(got, pade);
                 assert!(
-                    pade_err <= 16.0 * EPS,
+                    pade_err <= 8.0 * EPS,
                     "case {case}: {what} vs Padé {pade_err:e}"
                 );
             }
@@ -639,7 +639,8 @@ mod tests {
                 reference.view((0, nx), (nx, nu)).into_owned(),
             );
             let err = column_error(&no_drift.a, &ra).max(column_error(&no_drift.b, &rb));
-            assert!(err <= 16.0 * EPS, "case {case}, c = 0: off by {err:e}");
+            // Measured worst 0.19ε, as with c.
+            assert!(err <= 0.6 * EPS, "case {case}, c = 0: off by {err:e}");
         }
         assert!(degrees.len() >= 6, "degrees {degrees:?}");
         eprintln!(
@@ -709,6 +710,10 @@ mod tests {
     /// The baseline build and the AVX2 one round alike (no FMA contraction in either).
     #[test]
     fn avx2_and_baseline_kernels_round_alike() {
+        if !crate::dense::avx2_or_say_skipped("second_order::avx2_and_baseline_kernels_round_alike")
+        {
+            return;
+        }
         let mut rng = ChaCha8Rng::seed_from_u64(92);
         for nv in [2, 7, 13, 17] {
             let (ac, bc, c) = mechanical(nv, nv, 100.0, &mut rng);
@@ -725,8 +730,8 @@ mod tests {
         }
     }
 
-    /// Bad input gets the errors of [`Zoh`], and the outputs stay untouched; a sum that
-    /// overflows goes to the general ZOH, which reports it.
+    /// Bad input gets the errors of [`Zoh`] (variant and fields), and the outputs stay
+    /// untouched; a sum that overflows goes to the general ZOH, which reports it.
     #[test]
     fn errors_are_those_of_the_general_zoh() {
         let mut rng = ChaCha8Rng::seed_from_u64(93);
@@ -737,56 +742,73 @@ mod tests {
         let mut huge = bc.clone();
         huge[(3, 0)] = f64::MAX;
         let wrong = DMatrix::zeros(3, 3);
-        let cases: [(&DMatrix<f64>, &DMatrix<f64>, f64); 4] = [
-            (&ac, &bc, 0.0),
-            (&ac, &bc, f64::NAN),
-            (&nan, &bc, 0.01),
-            (&wrong, &bc, 0.01),
-        ];
-        for (ac, bc, ts) in cases {
+        let run = |ac: &DMatrix<f64>, bc: &DMatrix<f64>, c: &DVector<f64>, ts: f64| {
             let mut o = outputs(nv, nu);
             o.a.fill(7.0);
-            let mut g = outputs(nv, nu);
             let ours = SecondOrderZoh::new(nv, nu)
-                .discretize_affine_into(ac, bc, &c, ts, &mut o.a, &mut o.b, &mut o.d);
-            let general = Zoh::new(2 * nv, nu)
-                .discretize_affine_into(ac, bc, &c, ts, &mut g.a, &mut g.b, &mut g.d);
-            assert!(ours.is_err(), "ts {ts}: {ours:?}");
-            // Debug strings: a NaN sample time is in both errors.
-            assert_eq!(format!("{ours:?}"), format!("{general:?}"), "ts {ts}");
+                .discretize_affine_into(ac, bc, c, ts, &mut o.a, &mut o.b, &mut o.d);
             assert!(o.a.iter().all(|x| *x == 7.0), "outputs written on error");
-        }
-        // Near f64::MAX: finite and equal to the general ZOH's, or its error, never inf.
-        for ts in [1e-3, 0.3, 3.0] {
-            let (mut o, mut g) = (outputs(nv, nu), outputs(nv, nu));
-            let ours = SecondOrderZoh::new(nv, nu)
-                .discretize_affine_into(&ac, &huge, &c, ts, &mut o.a, &mut o.b, &mut o.d);
+            let mut g = outputs(nv, nu);
             let general = Zoh::new(2 * nv, nu)
-                .discretize_affine_into(&ac, &huge, &c, ts, &mut g.a, &mut g.b, &mut g.d);
-            assert_eq!(
-                ours.is_ok(),
-                general.is_ok(),
-                "ts {ts}: {ours:?} vs {general:?}"
+                .discretize_affine_into(ac, bc, c, ts, &mut g.a, &mut g.b, &mut g.d);
+            (
+                ours.expect_err("bad input"),
+                general.expect_err("bad input"),
+            )
+        };
+        let (ours, general) = run(&ac, &bc, &c, 0.0);
+        assert_eq!(ours, ZohError::InvalidSampleTime { ts: 0.0 });
+        assert_eq!(general, ours);
+        for err in <[ZohError; 2]>::from(run(&ac, &bc, &c, f64::NAN)) {
+            assert!(
+                matches!(err, ZohError::InvalidSampleTime { ts } if ts.is_nan()),
+                "{err:?}"
             );
-            if ours.is_ok() {
-                assert!(
-                    o.a.iter()
-                        .chain(o.b.iter())
-                        .chain(o.d.iter())
-                        .all(|x| x.is_finite()),
-                    "ts {ts}"
-                );
-            } else {
-                assert_eq!(ours, general, "ts {ts}");
+        }
+        let (ours, general) = run(&nan, &bc, &c, 0.01);
+        assert_eq!(
+            ours,
+            ZohError::NonFinite {
+                what: "ac",
+                row: 3,
+                col: 1
+            }
+        );
+        assert_eq!(general, ours);
+        let (ours, general) = run(&wrong, &bc, &c, 0.01);
+        assert_eq!(
+            ours,
+            ZohError::DimensionMismatch {
+                what: "ac",
+                expected: (4, 4),
+                got: (3, 3)
+            }
+        );
+        assert_eq!(general, ours);
+        let (ours, general) = run(&ac, &bc, &DVector::zeros(3), 0.01);
+        assert_eq!(
+            ours,
+            ZohError::DimensionMismatch {
+                what: "c",
+                expected: (4, 1),
+                got: (3, 1)
+            }
+        );
+        assert_eq!(general, ours);
+        // Bc[3, 0] = f64::MAX: the sum is not finite, and the general ZOH reports the
+        // overflow with the 1-norm of Ts·[Bc; 0] (≈ Ts·f64::MAX, +∞ once that overflows).
+        for ts in [1e-3, 0.3, 3.0] {
+            let (ours, general) = run(&ac, &huge, &c, ts);
+            assert_eq!(ours, general, "ts {ts}");
+            match ours {
+                ZohError::Overflow { norm_ts } => {
+                    assert!(
+                        norm_ts >= ts * f64::MAX * (1.0 - 1e-12),
+                        "ts {ts}: {norm_ts:e}"
+                    )
+                }
+                other => panic!("ts {ts}: {other:?}"),
             }
         }
-        let mut o = outputs(nv, nu);
-        let short = DVector::zeros(3);
-        let err = SecondOrderZoh::new(nv, nu)
-            .discretize_affine_into(&ac, &bc, &short, 0.01, &mut o.a, &mut o.b, &mut o.d);
-        assert!(
-            matches!(err, Err(ZohError::DimensionMismatch { what: "c", .. })),
-            "{err:?}"
-        );
     }
 }

@@ -50,6 +50,11 @@ fn degree_of(m: &DMatrix<f64>) -> (usize, i32) {
 
 // ---------------------------------------------------------------- the lesson
 
+/// Distance in units in the last place between two finite doubles of the same sign.
+fn ulps(a: f64, b: f64) -> u64 {
+    a.to_bits().abs_diff(b.to_bits())
+}
+
 #[test]
 fn double_integrator_matches_the_lesson() {
     for &(ts, inertia) in &[
@@ -58,32 +63,37 @@ fn double_integrator_matches_the_lesson() {
         (0.1, 0.5),
         (0.02, 3.7),
         (1.0, 2.0),
+        (0.001, 0.1),
+        (0.005, 2.5),
     ] {
         let ac = dmatrix![0.0, 1.0; 0.0, 0.0];
         let bc = dmatrix![0.0; 1.0 / inertia];
         let zoh = discretize(&ac, &bc, ts).unwrap();
-        let a = dmatrix![1.0, ts; 0.0, 1.0];
-        let b = dmatrix![ts * ts / (2.0 * inertia); ts / inertia];
-        // M is nilpotent (M³ = 0), so every Padé degree is exact up to rounding of a few
-        // additions: well inside 1e-15 for entries ≤ 1.
-        assert!(
-            (&zoh.a - &a).amax() < 1e-15,
-            "A at ts={ts}, I={inertia}: {}",
-            zoh.a
+        // M is nilpotent (M³ = 0): A = I + Ac·Ts has no rounding at all.
+        assert_eq!(
+            zoh.a,
+            dmatrix![1.0, ts; 0.0, 1.0],
+            "A at ts={ts}, I={inertia}"
         );
-        assert!(
-            (&zoh.b - &b).amax() < 1e-15,
-            "B at ts={ts}, I={inertia}: {}",
-            zoh.b
-        );
+        // B = [Ts²/(2I); Ts/I] up to the rounding of either side's few operations: at most one
+        // ulp apart (measured: 0 or 1 ulp).
+        let b = [ts * ts / (2.0 * inertia), ts / inertia];
+        for (i, want) in b.into_iter().enumerate() {
+            assert!(
+                ulps(zoh.b[i], want) <= 1,
+                "B[{i}] at ts={ts}, I={inertia}: {} vs {want}",
+                zoh.b[i]
+            );
+        }
     }
 }
 
+/// The lesson's case (Ts = 0.02, I = 1): exactly the matrices `recede lesson` prints.
 #[test]
-fn lesson_case_is_exact_bitwise_for_a() {
-    let ts = 0.02;
-    let zoh = discretize(&dmatrix![0.0, 1.0; 0.0, 0.0], &dmatrix![0.0; 1.0], ts).unwrap();
-    assert_eq!(zoh.a, dmatrix![1.0, ts; 0.0, 1.0]);
+fn lesson_case_is_exact_bitwise() {
+    let zoh = discretize(&dmatrix![0.0, 1.0; 0.0, 0.0], &dmatrix![0.0; 1.0], 0.02).unwrap();
+    assert_eq!(zoh.a, dmatrix![1.0, 0.02; 0.0, 1.0]);
+    assert_eq!(zoh.b, dmatrix![0.0002; 0.02]);
 }
 
 #[test]
@@ -95,11 +105,12 @@ fn zero_ac_gives_identity_and_scaled_inputs() {
         let c = random_vector(nx, &mut rng);
         let z = discretize_affine(&ac, &bc, &c, ts).unwrap();
         assert_eq!(z.a, DMatrix::identity(nx, nx));
-        // M² = 0, so e^M = I + M; the only rounding is in forming Ts·Bc and the Padé solve.
-        assert!(rel_err(&z.b, &(&bc * ts)) < 4.0 * EPS, "B, nx={nx}");
+        // M² = 0, so e^M = I + M; the only rounding is in forming Ts·Bc and the Padé solve
+        // (measured worst 0.50ε).
+        assert!(rel_err(&z.b, &(&bc * ts)) < 1.5 * EPS, "B, nx={nx}");
         let d_want = DMatrix::from_column_slice(nx, 1, (&c * ts).as_slice());
         let d_got = DMatrix::from_column_slice(nx, 1, z.d.as_slice());
-        assert!(rel_err(&d_got, &d_want) < 4.0 * EPS, "d, nx={nx}");
+        assert!(rel_err(&d_got, &d_want) < 1.5 * EPS, "d, nx={nx}");
     }
 }
 
@@ -129,9 +140,10 @@ fn expm_of_triangular_two_by_two_matches_closed_form() {
         let (ea, ec): (f64, f64) = (a.exp(), c.exp());
         let want = dmatrix![ea, b * (ea - ec) / (a - c); 0.0, ec];
         // Without squaring the Padé result is accurate to u; with squaring (‖M‖ ≥ 40) the
-        // triangular fix-up rewrites every entry of a 2×2 from the closed form: a few ulps.
+        // triangular fix-up rewrites every entry of a 2×2 from the closed form (measured
+        // worst 0.53ε).
         let err = rel_err(&e, &want);
-        assert!(err < 4.0 * EPS, "({a},{b},{c}): {err:e}");
+        assert!(err < 1.5 * EPS, "({a},{b},{c}): {err:e}");
     }
 }
 
@@ -153,8 +165,9 @@ fn expm_of_nilpotent_is_the_finite_series() {
         }
         let err = rel_err(&expm(&m).unwrap(), &want);
         // Finite series up to rounding; where squarings are needed (large scales) the
-        // triangular fix-up keeps the diagonal and first superdiagonal exact. Measured ≤ 1.2e-15.
-        assert!(err < 1e-14, "n={n}, scale={scale}: {err:e}");
+        // triangular fix-up keeps the diagonal and first superdiagonal exact. Measured worst
+        // 1.2e-15 (n = 6, scale 10).
+        assert!(err < 3.6e-15, "n={n}, scale={scale}: {err:e}");
     }
 }
 
@@ -164,9 +177,9 @@ fn expm_of_rotation_generators() {
         let e = expm(&dmatrix![0.0, -theta; theta, 0.0]).unwrap();
         let (s, c) = f64::sin_cos(theta);
         let want = dmatrix![c, -s; s, c];
-        // Condition of e^M for skew M is ‖M‖: allow a few θ·u.
+        // Condition of e^M for skew M is ‖M‖ = θ: measured worst 0.50·θ·ε.
         let err = rel_err(&e, &want);
-        assert!(err < 8.0 * theta.max(1.0) * EPS, "θ={theta}: {err:e}");
+        assert!(err < 1.5 * theta.max(1.0) * EPS, "θ={theta}: {err:e}");
     }
     // 3-D: e^{[ω]×} is Rodrigues' rotation about ω by |ω|.
     let w: DVector<f64> = dvector![0.3, -1.2, 2.0];
@@ -175,41 +188,36 @@ fn expm_of_rotation_generators() {
     let want =
         DMatrix::identity(3, 3) + &k * (th.sin() / th) + &k * &k * ((1.0 - th.cos()) / (th * th));
     let e = expm(&k).unwrap();
-    assert!(rel_err(&e, &want) < 1e-15);
-    assert!((e.transpose() * &e - DMatrix::identity(3, 3)).amax() < 1e-15);
+    // Measured 2.6e-16 and 4.4e-16 (2ε, partly the rounding of eᵀe itself).
+    assert!(rel_err(&e, &want) < 8e-16);
+    assert!((e.transpose() * &e - DMatrix::identity(3, 3)).amax() < 4.0 * EPS);
 }
 
 #[test]
 fn every_pade_degree_matches_the_taylor_series() {
     let mut rng = ChaCha8Rng::seed_from_u64(12);
-    // 1-norms chosen to land in each η band; m = 13 with s = 0 and s > 0 included.
+    // 1-norms that land in each η band (m = 13 with s = 0 twice), with the error bound: the
+    // backward error is ≤ u by the choice of θ_m, the forward error ≤ cond·u with cond ≲ ‖M‖;
+    // each bound is ~3× the error measured against this Taylor reference.
     let cases = [
-        (0.005, 3),
-        (0.1, 5),
-        (0.5, 7),
-        (1.5, 9),
-        (3.0, 13),
-        (5.0, 13),
+        (0.005, (3, 0), 5e-16),  // measured 1.7e-16
+        (0.1, (5, 0), 2e-16),    // 6.5e-17
+        (0.5, (7, 0), 5e-16),    // 1.6e-16
+        (1.5, (9, 0), 9e-16),    // 3.1e-16
+        (3.0, (13, 0), 8e-16),   // 2.8e-16
+        (5.0, (13, 0), 1.5e-15), // 5.1e-16
     ];
-    let mut seen = Vec::new();
-    for &(norm, _) in &cases {
+    for (norm, degree, bound) in cases {
         let m = with_norm(random_matrix(6, 6, &mut rng), norm);
-        let (deg, s) = degree_of(&m);
-        seen.push(deg);
+        assert_eq!(degree_of(&m), degree, "‖M‖₁={norm}");
+        assert_eq!(published_rule(&m, 0.0), degree, "‖M‖₁={norm}");
         let err = rel_err(&expm(&m).unwrap(), &taylor(&m));
-        // Backward error ≤ u by the choice of θ_m; forward ≤ cond·u with cond ≈ ‖M‖ ≤ 5.
-        assert!(
-            err < 2e-15 * norm.max(1.0),
-            "‖M‖₁={norm} (m={deg}, s={s}): {err:e}"
-        );
-    }
-    for want in [3, 5, 7, 9, 13] {
-        assert!(seen.contains(&want), "degree {want} never used: {seen:?}");
+        assert!(err < bound, "‖M‖₁={norm} ({degree:?}): {err:e}");
     }
     // Larger norm needs squaring.
     let big = with_norm(random_matrix(6, 6, &mut rng), 200.0);
     let (deg, s) = degree_of(&big);
-    assert_eq!(deg, 13);
+    assert_eq!((deg, s), published_rule(&big, 0.0));
     assert!(s >= 4, "s = {s}");
 }
 
@@ -262,41 +270,71 @@ proptest! {
         let rhs = &e1 * &e2;
         // Each exponential is backward stable (error ≤ u in M) so its forward error is about
         // κ·u with κ ≲ ‖A‖·t ≤ 32 here, and the product adds n·u relative to ‖e1‖‖e2‖.
-        // Measured relative to ‖e1‖·‖e2‖ (which bounds the product's rounding and ≥ ‖rhs‖):
-        // 3 terms · 32 · u ≈ 2e-14; 1e-13 leaves a 5× margin.
+        // Relative to ‖e1‖·‖e2‖ (which bounds the product's rounding and ≥ ‖rhs‖):
+        // 3 terms · 32 · u ≈ 1e-14; measured worst 5.9e-15 over the 200 cases.
         let err = (&lhs - &rhs).norm() / (e1.norm() * e2.norm());
-        prop_assert!(err < 1e-13, "err {:e}", err);
+        prop_assert!(err < 2e-14, "err {:e}", err);
     }
 }
 
 // ---------------------------------------------------------------- affine term
 
+/// The scalar system `ẋ = a x + b u + c`: `A = e^{aTs}`, `B = (e^{aTs} − 1)/a · b`,
+/// `d = (e^{aTs} − 1)/a · c`, with `e^x − 1` from `exp_m1` (no cancellation at small aTs).
 #[test]
-fn affine_term_matches_closed_form_for_invertible_ac() {
-    let mut rng = ChaCha8Rng::seed_from_u64(14);
-    for &(nx, nu, ts) in &[(2, 1, 0.1), (4, 2, 0.7), (7, 3, 0.05)] {
-        // Diagonally shifted so Ac is well conditioned (shift 3 > ‖R‖₂ for entries in ±1).
-        let ac = random_matrix(nx, nx, &mut rng) - DMatrix::identity(nx, nx) * 3.0;
-        let bc = random_matrix(nx, nu, &mut rng);
-        let c = random_vector(nx, &mut rng);
-        let z = discretize_affine(&ac, &bc, &c, ts).unwrap();
-        let ac_inv = ac.clone().try_inverse().unwrap();
-        let a_ts = expm(&(&ac * ts)).unwrap();
-        let phi = &ac_inv * (&a_ts - DMatrix::identity(nx, nx)); // ∫₀^Ts e^{Ac s} ds
-        let d_want = &phi * &c;
-        let b_want = &phi * &bc;
-        // e^{Ac·Ts} − I cancels ≈ log10(1/‖Ac·Ts‖) ≤ 1 digit and Ac⁻¹ adds cond(Ac) ≲ 3, so
-        // the reference itself is good to ~1e-15 (measured agreement 2.5e-16); allow 1e-14.
-        let d_err = (&z.d - &d_want).norm() / d_want.norm();
-        assert!(d_err < 1e-14, "d, nx={nx}: {d_err:e}");
-        assert!(rel_err(&z.b, &b_want) < 1e-14, "B, nx={nx}");
-        assert!(rel_err(&z.a, &a_ts) < 1e-15, "A, nx={nx}");
+fn scalar_first_order_system_matches_its_closed_form() {
+    let (b, c) = (1.5, -0.7);
+    for a in [-50.0, -3.0, -1e-3, 1e-7, 0.4, 2.0] {
+        for ts in [1e-3, 0.05, 1.0] {
+            let z = discretize_affine(&dmatrix![a], &dmatrix![b], &dvector![c], ts).unwrap();
+            let x: f64 = a * ts;
+            let phi = x.exp_m1() / a;
+            for (got, want) in [(z.a[0], x.exp()), (z.b[0], phi * b), (z.d[0], phi * c)] {
+                let err = ((got - want) / want).abs();
+                // A few roundings on either side: measured worst 1.4ε (B at a = −1e-3,
+                // Ts = 1e-3), 1.1ε at a = −50, Ts = 1 (squarings, with the triangular fix-up).
+                assert!(err < 4.0 * EPS, "a={a}, ts={ts}: {got} vs {want} ({err:e})");
+            }
+        }
     }
 }
 
+/// A diagonalizable `Ac = V Λ V⁻¹` (V well conditioned, real eigenvalues of both signs):
+/// `A = V e^{ΛTs} V⁻¹`, `∫₀^Ts e^{Ac s} ds = V diag((e^{λTs} − 1)/λ) V⁻¹`, in closed form.
+#[test]
+fn affine_term_matches_the_eigendecomposition_for_invertible_ac() {
+    let mut rng = ChaCha8Rng::seed_from_u64(14);
+    for &(nx, nu, ts) in &[(2, 1, 0.1), (4, 2, 0.7), (7, 3, 0.05), (7, 3, 2.0)] {
+        // cond(V) ≲ 3 for I + 0.3·R/√n with entries of R in ±1.
+        let v = DMatrix::identity(nx, nx)
+            + random_matrix(nx, nx, &mut rng) * (0.3 / (nx as f64).sqrt());
+        let v_inv = v.clone().try_inverse().unwrap();
+        let lambda = DVector::from_fn(nx, |i, _| -4.0 + 5.5 * (i as f64 + 0.5) / nx as f64);
+        assert!(lambda.iter().all(|l| l.abs() > 0.1));
+        let ac = &v * DMatrix::from_diagonal(&lambda) * &v_inv;
+        let bc = random_matrix(nx, nu, &mut rng);
+        let c = random_vector(nx, &mut rng);
+        let z = discretize_affine(&ac, &bc, &c, ts).unwrap();
+        let a_want = &v * DMatrix::from_diagonal(&lambda.map(|l| (l * ts).exp())) * &v_inv;
+        let phi = &v * DMatrix::from_diagonal(&lambda.map(|l| (l * ts).exp_m1() / l)) * &v_inv;
+        let b_want = &phi * &bc;
+        let d_want = &phi * &c;
+        let d_err = (&z.d - &d_want).norm() / d_want.norm();
+        let (a_err, b_err) = (rel_err(&z.a, &a_want), rel_err(&z.b, &b_want));
+        // The reference carries cond(V)·u from V⁻¹ and the products (cond(V) ≲ 3): measured
+        // worst 7.7e-16 (A at nx = 7, Ts = 2), 6.2e-16 (B), 4.4e-16 (d).
+        assert!(a_err < 2.3e-15, "A, nx={nx}, ts={ts}: {a_err:e}");
+        assert!(b_err < 1.9e-15, "B, nx={nx}, ts={ts}: {b_err:e}");
+        assert!(d_err < 1.4e-15, "d, nx={nx}, ts={ts}: {d_err:e}");
+    }
+}
+
+/// `B = ∫₀^Ts e^{Ac s} ds Bc` and `d = ∫₀^Ts e^{Ac s} ds c` by composite Simpson, with
+/// `e^{Ac s}` a Taylor series summed here, for a mechanical `Ac = [[0, I], [K, D]]` with
+/// singular `K` (no `Ac⁻¹`); and the whole `[A, B, d]` against the Taylor series of the
+/// augmented matrix.
 #[test]
 fn affine_term_matches_simpson_quadrature_for_singular_ac() {
-    // Mechanical structure Ac = [[0, I], [K, D]] with singular K: no Ac⁻¹ available.
     let ac = dmatrix![
         0.0, 0.0, 1.0, 0.0;
         0.0, 0.0, 0.0, 1.0;
@@ -307,7 +345,6 @@ fn affine_term_matches_simpson_quadrature_for_singular_ac() {
     let bc = dmatrix![0.0; 0.0; 1.0; 0.5];
     let ts = 0.3;
     let z = discretize_affine(&ac, &bc, &c, ts).unwrap();
-    // Composite Simpson on [0, Ts] of e^{Ac s}·[c, Bc], with e^{Ac s} from expm of Ac·s.
     let intervals = 400;
     let h = ts / intervals as f64;
     let rhs = DMatrix::from_fn(4, 2, |i, j| if j == 0 { c[i] } else { bc[(i, 0)] });
@@ -320,15 +357,24 @@ fn affine_term_matches_simpson_quadrature_for_singular_ac() {
         } else {
             2.0
         };
-        integral += expm(&(&ac * (k as f64 * h))).unwrap() * &rhs * w;
+        integral += taylor(&(&ac * (k as f64 * h))) * &rhs * w;
     }
     integral *= h / 3.0;
-    // Simpson error ≤ Ts·h⁴/180·max‖Ac⁴ e^{Ac s}‖ ≈ 0.3·(7.5e-4)⁴/180·~100 ≈ 5e-14; rounding
-    // of 400 terms ~ 400·u ≈ 1e-13: allow 1e-12 relative.
+    // Simpson's truncation ≤ Ts·h⁴/180·max‖Ac⁴ e^{Ac s}‖ ≈ 0.3·(7.5e-4)⁴/180·~100 ≈ 5e-14
+    // dominates (rounding of 401 terms ~1e-15): measured 1.6e-14 (d) and 1.2e-14 (B).
     let d_err = (&z.d - integral.column(0)).norm() / integral.column(0).norm();
     let b_err = (&z.b - integral.column(1)).norm() / integral.column(1).norm();
-    assert!(d_err < 1e-12, "d: {d_err:e}");
-    assert!(b_err < 1e-12, "B: {b_err:e}");
+    assert!(d_err < 5e-14, "d: {d_err:e}");
+    assert!(b_err < 5e-14, "B: {b_err:e}");
+    // The augmented matrix has ‖M‖₁ = 0.9: its Taylor series is a reference within a few u
+    // (measured agreement 1.9e-16).
+    let series = taylor(&augmented(&ac, &bc, &c, ts));
+    let mut got = DMatrix::zeros(4, 6);
+    got.view_mut((0, 0), (4, 4)).copy_from(&z.a);
+    got.view_mut((0, 4), (4, 1)).copy_from(&z.b);
+    got.view_mut((0, 5), (4, 1)).copy_from(&z.d);
+    let err = rel_err(&got, &series.rows(0, 4).into_owned());
+    assert!(err < 6e-16, "[A, B, d] vs Taylor: {err:e}");
 }
 
 // ---------------------------------------------------------------- errors
@@ -345,10 +391,10 @@ fn invalid_sample_times_are_rejected() {
             }
             other => panic!("ts = {ts}: {other:?}"),
         }
-        assert!(matches!(
-            discretize_affine(&ac, &bc, &c, ts),
-            Err(ZohError::InvalidSampleTime { .. })
-        ));
+        match discretize_affine(&ac, &bc, &c, ts) {
+            Err(ZohError::InvalidSampleTime { ts: got }) => assert_eq!(got.to_bits(), ts.to_bits()),
+            other => panic!("ts = {ts}: {other:?}"),
+        }
     }
     let msg = discretize(&ac, &bc, 0.0).unwrap_err().to_string();
     assert!(msg.contains("must be finite and > 0"), "{msg}");
@@ -500,21 +546,29 @@ fn huge_norms_overflow_instead_of_returning_inf() {
     // Unstable mode e^{800} ≈ 1e347 > f64::MAX: the result itself is not finite.
     let ac = dmatrix![800.0, 1.0; 0.0, 790.0];
     let bc = dmatrix![0.0; 1.0];
-    match discretize(&ac, &bc, 1.0) {
-        Err(ZohError::Overflow { norm_ts }) => assert!(norm_ts >= 791.0),
-        other => panic!("{other:?}"),
-    }
+    // The 1-norm reported is that of the augmented M·Ts (column 0).
+    assert_eq!(
+        discretize(&ac, &bc, 1.0),
+        Err(ZohError::Overflow { norm_ts: 800.0 })
+    );
     // Diagonal shortcut overflows too.
-    assert!(matches!(
+    assert_eq!(
         expm(&dmatrix![710.0, 0.0; 0.0, 1.0]),
-        Err(ZohError::Overflow { .. })
-    ));
+        Err(ZohError::Overflow { norm_ts: 710.0 })
+    );
     // Absurd norm (would need ~60 squarings): refused up front.
     let ac = dmatrix![0.0, 1e18; -1e18, 0.0];
-    assert!(matches!(
+    assert_eq!(
         discretize(&ac, &bc, 1.0),
-        Err(ZohError::Overflow { .. })
-    ));
+        Err(ZohError::Overflow { norm_ts: 1e18 })
+    );
+    // Nilpotent (e^M = I + M is finite) but ‖M‖∞ = 1.5·2⁵⁰ > 2⁵⁰ with ‖M‖₁ = 0.75·2⁵⁰:
+    // refused up front on the ∞-norm.
+    let a = 0.75 * 2f64.powi(50);
+    assert_eq!(
+        expm(&dmatrix![0.0, a, a; 0.0, 0.0, 0.0; 0.0, 0.0, 0.0]),
+        Err(ZohError::Overflow { norm_ts: a })
+    );
     // Finite Ac·Ts that overflows when formed.
     let ac = dmatrix![0.0, 1e300; 0.0, 0.0];
     match discretize(&ac, &bc, 1e10) {
@@ -584,9 +638,10 @@ fn workspace_equals_allocating_path_bitwise_and_is_reusable() {
         assert_eq!(plain.a, affine_zero.a);
         assert_eq!(plain.b, affine_zero.b);
         assert_eq!(affine_zero.d, DVector::zeros(nx));
-        // The c column does not change A or B either (it only feeds d).
-        assert!(rel_err(&plain.a, &fresh.a) < 1e-15);
-        assert!(rel_err(&plain.b, &fresh.b) < 1e-15);
+        // The c column does not change A or B either (it only feeds d): the rows and columns
+        // of A and B see the same operations with or without it.
+        assert_eq!(plain.a, fresh.a);
+        assert_eq!(plain.b, fresh.b);
     }
 }
 
@@ -606,7 +661,7 @@ fn errors_leave_outputs_untouched() {
         &mut b,
         &mut d,
     );
-    assert!(matches!(r, Err(ZohError::Overflow { .. })));
+    assert_eq!(r, Err(ZohError::Overflow { norm_ts: 901.0 }));
     assert!(a.iter().chain(b.iter()).chain(d.iter()).all(|x| *x == 7.0));
 }
 
@@ -690,6 +745,9 @@ fn zoh_on_the_nonzero_rows_equals_the_full_exponential_bit_for_bit() {
 /// The AVX2 kernels only run wider: they round like the baseline ones.
 #[test]
 fn avx2_and_baseline_kernels_round_alike() {
+    if !crate::dense::avx2_or_say_skipped("avx2_and_baseline_kernels_round_alike") {
+        return;
+    }
     let mut rng = ChaCha8Rng::seed_from_u64(78);
     for case in 0..12 {
         let m = with_norm(
@@ -702,136 +760,300 @@ fn avx2_and_baseline_kernels_round_alike() {
     }
 }
 
-/// The degree 3 / 5 choice forms M⁴ and M⁶ only when a norm bound cannot settle it; it must
-/// still be SciPy's rule on `η₁ = max(‖M⁴‖^¼, ‖M⁶‖^⅙)` as this crate's kernels compute it.
-/// Matrices are scaled so that `η₁` sits just below, at and just above θ₃ and θ₅, where a
-/// wrong bound would flip the choice: dense, ZOH-shaped (through the zero-row workspace),
-/// near multiples of `I` (tight bounds, ℓ₃ = 0), weighted 4-cycles (`‖M⁶‖^⅙ > ‖M⁴‖^¼`, so
-/// a rule that ignored M⁶ fails) and nonnegative circulants (submultiplicativity exact up to
-/// rounding) stepped ulp by ulp across θ.
-#[test]
-fn degree_choice_is_the_exact_eta1_rule_near_the_thresholds() {
-    use crate::dense::{matmul, matvec, norm1};
-    use crate::expm::{ELL_COEFF, THETA};
-    let product = |a: &DMatrix<f64>, b: &DMatrix<f64>| {
-        let n = a.nrows();
-        let mut c = DMatrix::zeros(n, n);
-        matmul(n, a.as_slice(), b.as_slice(), c.as_mut_slice(), false);
-        c
-    };
-    let eta1 = |m: &DMatrix<f64>| {
-        let n = m.nrows();
-        let m2 = product(m, m);
-        let m4 = product(&m2, &m2);
-        let m6 = product(&m4, &m2);
-        norm1(n, m4.as_slice())
-            .powf(0.25)
-            .max(norm1(n, m6.as_slice()).powf(1.0 / 6.0))
-    };
-    // ℓ_m as the workspace evaluates it: |M|^p·1 against |M|·1 (row sums).
-    let ell = |m: &DMatrix<f64>, p: u32, coeff: f64, two_m: f64| -> i32 {
-        let n = m.nrows();
-        let abs = m.abs();
-        let mut w = DVector::from_element(n, 1.0);
-        let mut next = DVector::zeros(n);
-        matvec(n, abs.as_slice(), w.as_slice(), next.as_mut_slice());
-        let norm_a = next.max();
-        for _ in 1..p {
-            std::mem::swap(&mut w, &mut next);
-            matvec(n, abs.as_slice(), w.as_slice(), next.as_mut_slice());
+// ---------------------------------------------------------------- the Padé degree rule
+
+/// θ₃ … θ₉ of Higham 2005, Table 2.3, with the digits SciPy uses (`_matfuncs_expm.c` and
+/// `scipy.sparse.linalg._expm`); θ₁₃ = 4.25 as in both SciPy codes (Higham's table has
+/// 5.371920351148152, which Al-Mohy & Higham 2009 lower).
+#[allow(clippy::excessive_precision)]
+const PUBLISHED_THETA: [f64; 5] = [
+    1.495585217958292e-2,
+    2.539398330063230e-1,
+    9.504178996162932e-1,
+    2.097847961257068e0,
+    4.25,
+];
+
+/// `1/|c_{2m+1}|` of the Padé error series for m = 3, 5, 7, 9, 13 (SciPy's `_ell`).
+const PADE_ERROR_RECIPROCAL: [f64; 5] = [
+    100800.0,
+    10059033600.0,
+    4487938430976000.0,
+    5914384781877411840000.0,
+    113250775606021113483283660800000000.0,
+];
+
+fn norm_1(m: &DMatrix<f64>) -> f64 {
+    m.column_iter().map(|c| c.abs().sum()).fold(0.0, f64::max)
+}
+
+/// `(m, s)` by Al-Mohy & Higham 2009, Algorithm 6.1, with exact 1-norms, as SciPy's
+/// `pick_pade_structure` runs it, from the literals above and nalgebra products. Every
+/// comparison is shifted by `bias` (relative for η against θ, absolute for the logarithms
+/// behind ℓ and s): the rule with `bias = ±1e-12` gives one answer unless the matrix sits
+/// within rounding of a threshold.
+fn published_rule(m: &DMatrix<f64>, bias: f64) -> (usize, i32) {
+    let u = 2f64.powi(-53);
+    let ell = |a: &DMatrix<f64>, deg: usize, k: usize| -> i32 {
+        let abs = a.abs();
+        let mut power = abs.clone();
+        for _ in 0..2 * deg {
+            power = &power * &abs;
         }
-        ((next.max() / norm_a / coeff).log2() / two_m)
+        let alpha = norm_1(&power) / (norm_1(a) * PADE_ERROR_RECIPROCAL[k]);
+        ((alpha / u).log2() / (2 * deg) as f64 - bias)
             .ceil()
             .max(0.0) as i32
     };
-    let want_degree = |m: &DMatrix<f64>| {
-        let eta = eta1(m);
-        if eta < THETA[0] && ell(m, 7, ELL_COEFF[0], 6.0) == 0 {
-            3
-        } else if eta < THETA[1] && ell(m, 11, ELL_COEFF[1], 10.0) == 0 {
-            5
-        } else {
-            7
-        }
-    };
-    let mut rng = ChaCha8Rng::seed_from_u64(79);
-    let mut chosen = std::collections::BTreeMap::new();
-    let mut d6_above_d4 = 0;
-    let mut check = |m: &DMatrix<f64>, top: usize, what: &str| {
-        let mut w = Expm::with_zero_rows(m.nrows(), top);
-        let mut out = DMatrix::zeros(m.nrows(), m.ncols());
-        w.expm_into(m, &mut out).expect("finite");
-        let (deg, _) = w.last;
-        assert_eq!(deg.min(7), want_degree(m), "{what}: η₁ = {:e}", eta1(m));
-        *chosen.entry(deg.min(7)).or_insert(0) += 1;
-    };
-    for case in 0..90 {
-        let n_case = 5 + case % 4;
-        let (base, top) = match case % 5 {
-            0 => (random_matrix(n_case, n_case, &mut rng), n_case),
-            1 => {
-                // ZOH-shaped: [[0, I, 0], [K, D, B], [0, 0, 0]] (zero rows, second order).
-                let nq = 2 + case % 6;
-                let mut ac = DMatrix::zeros(2 * nq, 2 * nq);
-                ac.view_mut((0, nq), (nq, nq)).fill_with_identity();
-                ac.view_mut((nq, 0), (nq, 2 * nq))
-                    .copy_from(&(random_matrix(nq, 2 * nq, &mut rng) * 30.0));
-                let bc = random_matrix(2 * nq, nq, &mut rng) * 5.0;
-                (augmented(&ac, &bc, &DVector::zeros(2 * nq), 1.0), 2 * nq)
-            }
-            2 => (
-                DMatrix::identity(n_case, n_case) + random_matrix(n_case, n_case, &mut rng) * 0.01,
-                n_case,
-            ),
-            3 => {
-                // Weighted 4-cycle: M⁴ = (Π w) I, while M² keeps the uneven weights.
-                let mut m = DMatrix::zeros(4, 4);
-                for i in 0..3 {
-                    m[(i, i + 1)] = rng.random_range(1.0..10.0);
-                }
-                m[(3, 0)] = rng.random_range(0.01..1.0);
-                (m, 4)
-            }
-            _ => {
-                // Nonnegative circulant with unit row and column sums.
-                let row: Vec<f64> = (0..n_case).map(|_| rng.random_range(0.1..1.0)).collect();
-                let sum: f64 = row.iter().sum();
-                let m =
-                    DMatrix::from_fn(n_case, n_case, |i, j| row[(j + n_case - i) % n_case] / sum);
-                (m, n_case)
-            }
-        };
-        let e = eta1(&base);
-        let b2 = product(&base, &base);
-        let b4 = product(&b2, &b2);
-        if e > 1.01 * norm1(base.nrows(), b4.as_slice()).powf(0.25) {
-            d6_above_d4 += 1;
-        }
-        let theta = THETA[(case / 5) % 2];
-        let factor = [0.999, 1.0, 1.001][(case / 10) % 3];
-        check(
-            &(&base * (theta * factor / e)),
-            top,
-            &format!("case {case}"),
-        );
-        if case % 5 == 4 {
-            // Ulp by ulp across θ: where a bound without rounding margin would be wrong.
-            let mut s = theta / e;
-            for _ in 0..60 {
-                s = f64::from_bits(s.to_bits() - 1);
-            }
-            for step in 0..120 {
-                check(&(&base * s), top, &format!("case {case}, ulp step {step}"));
-                s = f64::from_bits(s.to_bits() + 1);
-            }
-        }
+    let below = |eta: f64, k: usize| eta * (1.0 + bias) < PUBLISHED_THETA[k];
+    let m2 = m * m;
+    let m4 = &m2 * &m2;
+    let m6 = &m4 * &m2;
+    let m8 = &m4 * &m4;
+    let m10 = &m4 * &m6;
+    let d = |p: &DMatrix<f64>, k: f64| norm_1(p).powf(1.0 / k);
+    let (d4, d6, d8, d10) = (d(&m4, 4.0), d(&m6, 6.0), d(&m8, 8.0), d(&m10, 10.0));
+    let eta1 = d4.max(d6);
+    if below(eta1, 0) && ell(m, 3, 0) == 0 {
+        return (3, 0);
     }
-    // Both thresholds were crossed from both sides, and M⁶ decided some cases.
-    for deg in [3, 5, 7] {
-        assert!(chosen.get(&deg).copied().unwrap_or(0) >= 2, "{chosen:?}");
+    if below(eta1, 1) && ell(m, 5, 1) == 0 {
+        return (5, 0);
     }
-    assert!(
-        d6_above_d4 >= 10,
-        "{d6_above_d4} cases with ‖M⁶‖^⅙ > ‖M⁴‖^¼"
+    let eta2 = d6.max(d8);
+    if below(eta2, 2) && ell(m, 7, 2) == 0 {
+        return (7, 0);
+    }
+    if below(eta2, 3) && ell(m, 9, 3) == 0 {
+        return (9, 0);
+    }
+    let eta = eta2.min(d8.max(d10));
+    let mut s = ((eta / PUBLISHED_THETA[4]).log2() + bias).ceil().max(0.0) as i32;
+    s += ell(&(m * 2f64.powi(-s)), 13, 4);
+    (13, s)
+}
+
+/// `(m, s)` the workspace chose, for a general matrix and, when its rows `top..` are zero,
+/// through the zero-row (ZOH) workspace too: both must agree.
+fn chosen(m: &DMatrix<f64>, top: usize) -> (usize, i32) {
+    let n = m.nrows();
+    let mut out = DMatrix::zeros(n, n);
+    let mut full = Expm::new(n);
+    full.expm_into(m, &mut out).expect("finite");
+    let mut rows = Expm::with_zero_rows(n, top);
+    rows.expm_into(m, &mut out).expect("finite");
+    assert_eq!(
+        full.last, rows.last,
+        "zero-row workspace, top = {top}:\n{m}"
     );
+    full.last
+}
+
+/// A weighted 4-cycle (weights 1, 2, 1, 0.5 times `scale`: `‖M⁶‖^⅙ = 2^⅙·‖M⁴‖^¼`, so a rule
+/// that skipped M⁶ would choose differently) beside a nilpotent block `[[0, 8], [0, 0]]·scale`
+/// (so `‖M‖₁` is 4× any η, and `ℓ_m = 0` with room to spare). Its last row is zero: the
+/// ZOH workspace runs it with `top = 5`.
+fn cycle_with_nilpotent(scale: f64) -> DMatrix<f64> {
+    let mut m = DMatrix::zeros(6, 6);
+    for (i, w) in [1.0, 2.0, 1.0, 0.5].into_iter().enumerate() {
+        m[(i, (i + 1) % 4)] = w * scale;
+    }
+    m[(4, 5)] = 8.0 * scale;
+    m
+}
+
+/// Just below θ_m the workspace takes degree m, just above the next one; just below and
+/// above `2^k·θ₁₃` it squares `k` and `k + 1` times. θ_m are the published literals and η is
+/// computed here with nalgebra; `1 ∓ 1e-9` is far outside the rounding of η (~1e-15).
+#[test]
+fn pade_degree_switches_at_the_published_thetas() {
+    let base = cycle_with_nilpotent(1.0);
+    let m2 = &base * &base;
+    let m4 = &m2 * &m2;
+    let m6 = &m4 * &m2;
+    let m8 = &m4 * &m4;
+    let m10 = &m4 * &m6;
+    let d = |p: &DMatrix<f64>, k: f64| norm_1(p).powf(1.0 / k);
+    let (d4, d6, d8, d10) = (d(&m4, 4.0), d(&m6, 6.0), d(&m8, 8.0), d(&m10, 10.0));
+    // The η of each stage of the rule (Al-Mohy & Higham 2009, Algorithm 6.1).
+    let eta1 = d4.max(d6);
+    let eta2 = d6.max(d8);
+    let eta13 = eta2.min(d8.max(d10));
+    assert!(
+        d6 > 1.1 * d4,
+        "the cycle must make M⁶ decide: d4 {d4}, d6 {d6}"
+    );
+    let cases = [
+        (eta1, PUBLISHED_THETA[0], (3, 0), (5, 0)),
+        (eta1, PUBLISHED_THETA[1], (5, 0), (7, 0)),
+        (eta2, PUBLISHED_THETA[2], (7, 0), (9, 0)),
+        (eta2, PUBLISHED_THETA[3], (9, 0), (13, 0)),
+        (eta13, PUBLISHED_THETA[4], (13, 0), (13, 1)),
+        (eta13, 2.0 * PUBLISHED_THETA[4], (13, 1), (13, 2)),
+        (eta13, 8.0 * PUBLISHED_THETA[4], (13, 3), (13, 4)),
+        (eta13, 64.0 * PUBLISHED_THETA[4], (13, 6), (13, 7)),
+    ];
+    for (eta, theta, below, above) in cases {
+        for (factor, want) in [(1.0 - 1e-9, below), (1.0 + 1e-9, above)] {
+            let m = cycle_with_nilpotent(theta * factor / eta);
+            assert_eq!(
+                published_rule(&m, 1e-12),
+                want,
+                "rule, θ = {theta}·{factor}"
+            );
+            assert_eq!(
+                published_rule(&m, -1e-12),
+                want,
+                "rule, θ = {theta}·{factor}"
+            );
+            assert_eq!(chosen(&m, 5), want, "η = θ·{factor}, θ = {theta}");
+        }
+    }
+}
+
+/// `(m, s)` that SciPy 1.17's `scipy.linalg._matfuncs_expm.pick_pade_structure` returned
+/// for these matrices and their transposes: matrices where ℓ_m evaluated on 1-norms (SciPy,
+/// Al-Mohy & Higham) and on ∞-norms choose differently.
+#[test]
+fn pade_degree_matches_scipy_on_row_scaled_matrices() {
+    type Case = (&'static [f64], usize, (usize, i32), (usize, i32));
+    let cases: [Case; 6] = [
+        (
+            &[
+                -0.18496773478032472,
+                -0.6798439196812942,
+                0.35236723004535025,
+                -0.6406705943809987,
+            ],
+            2,
+            (7, 0),
+            (9, 0),
+        ),
+        (
+            &[
+                0.005126046699221465,
+                -0.011618100526731274,
+                0.0016903126003098546,
+                0.01284061977553813,
+            ],
+            2,
+            (5, 0),
+            (3, 0),
+        ),
+        (
+            &[
+                -0.10433396635264458,
+                0.414621608101589,
+                0.8514564835033459,
+                0.5413656066564196,
+            ],
+            2,
+            (9, 0),
+            (7, 0),
+        ),
+        (
+            &[
+                77.87097389372084,
+                -34.258818932154064,
+                -90.82498337415814,
+                92.434508214027,
+                -139.3895973805202,
+                99.4925010974435,
+                -0.08288540990077581,
+                -0.49653873873371335,
+                0.29163211491621205,
+            ],
+            3,
+            (13, 5),
+            (13, 6),
+        ),
+        (
+            &[
+                -3.1582846781245117e-06,
+                -1.2290534981273976e-05,
+                1.681685405621296e-05,
+                -0.16628491794700948,
+                -0.12661505141747367,
+                0.0466466498093591,
+                -0.1354365173156066,
+                -0.10312835422501465,
+                -0.21801824579969611,
+            ],
+            3,
+            (5, 0),
+            (7, 0),
+        ),
+        (
+            &[
+                0.6139006209243586,
+                0.050829792074646565,
+                -1.2621687097451517,
+                -0.3206775151454914,
+                1.8508334937773738,
+                -0.9980293414343246,
+                -0.2813932447401788,
+                0.2609357739761581,
+                0.4002734789710247,
+            ],
+            3,
+            (9, 0),
+            (13, 0),
+        ),
+    ];
+    for (rows, n, want, want_transposed) in cases {
+        let m = DMatrix::from_row_slice(n, n, rows);
+        assert_eq!(degree_of(&m), want, "{m}");
+        assert_eq!(degree_of(&m.transpose()), want_transposed, "transposed {m}");
+        assert_eq!(published_rule(&m, 0.0), want, "rule {m}");
+        assert_eq!(
+            published_rule(&m.transpose(), 0.0),
+            want_transposed,
+            "rule, transposed {m}"
+        );
+    }
+}
+
+/// The workspace follows the published rule on seeded matrices with rows of very different
+/// scale (ℓ_m decides often), general and ZOH-shaped (zero rows, through the zero-row
+/// workspace), over every degree and squarings. A matrix within rounding of a threshold
+/// (the rule with a bias of ±1e-12 disagrees) is skipped; none were in this seed.
+#[test]
+fn pade_degree_follows_the_published_rule_on_row_scaled_matrices() {
+    let mut rng = ChaCha8Rng::seed_from_u64(80);
+    let mut seen = std::collections::BTreeSet::new();
+    let mut skipped = 0;
+    for case in 0..600 {
+        let zoh = case % 2 == 1;
+        let (n, top) = if zoh {
+            let nx = 1 + case % 8;
+            (nx + 1 + case % 4, nx)
+        } else {
+            let n = 2 + case % 6;
+            (n, n)
+        };
+        let row_scale = DVector::from_fn(n, |_, _| 10f64.powf(rng.random_range(-3.0..3.0)));
+        let mut m = DMatrix::from_fn(n, n, |i, _| {
+            if i < top {
+                row_scale[i] * rng.random_range(-1.0..1.0)
+            } else {
+                0.0
+            }
+        });
+        let target = 10f64.powf(rng.random_range(-3.0..2.5));
+        m *= target / norm_1(&m);
+        let want = published_rule(&m, 1e-12);
+        if published_rule(&m, -1e-12) != want {
+            skipped += 1;
+            continue;
+        }
+        assert_eq!(chosen(&m, top), want, "case {case}:\n{m}");
+        seen.insert(want);
+    }
+    assert_eq!(skipped, 0);
+    let degrees: std::collections::BTreeSet<usize> = seen.iter().map(|(m, _)| *m).collect();
+    assert!(
+        [3, 5, 7, 9, 13].iter().all(|m| degrees.contains(m)),
+        "{seen:?}"
+    );
+    assert!(seen.iter().any(|(_, s)| *s >= 3), "{seen:?}");
 }
