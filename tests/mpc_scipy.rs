@@ -7,16 +7,35 @@ mod common;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use recede_mpc::nalgebra::DMatrix;
-use recede_mpc::{dare_residual, solve_dare};
-
-/// Relative Frobenius tolerance on P and K. Both solvers return the stabilizing solution
-/// to backward-stable accuracy; they differ by rounding amplified by the DARE's condition
-/// number, which for the families below (closed-loop spectral radius ≤ ~0.999) stays
-/// below ~1e4, so agreement is ~1e-12; 1e-9 leaves margin and still catches a wrong
-/// (non-stabilizing or unconverged) solution, which differs at 1e-3 or worse.
-const TOL: f64 = 1e-9;
+use recede_mpc::solve_dare;
 
 use common::run_python;
+
+const EPS: f64 = f64::EPSILON;
+
+/// `K_∞` of the lesson's joint as the README prints it (12 decimals).
+const K_INF_README: [f64; 2] = [-9.467093672155, -5.281739638040];
+
+/// `‖Q + AᵀPA − AᵀPB(R + BᵀPB)⁻¹BᵀPA − P‖_F / ‖P‖_F`, by the definition (explicit
+/// inverse), for SciPy's `P` and for ours alike.
+fn relative_residual(c: &Case, p: &DMatrix<f64>) -> f64 {
+    let s_inv = (&c.r + c.b.transpose() * p * &c.b)
+        .try_inverse()
+        .expect("R + BᵀPB ≻ 0");
+    let bpa = c.b.transpose() * p * &c.a;
+    let res = &c.q + c.a.transpose() * p * &c.a - bpa.transpose() * s_inv * bpa - p;
+    res.norm() / p.norm()
+}
+
+/// `‖L⁻¹‖` for `L(X) = X − A_clᵀ X A_cl` (Frobenius on X): the DARE's linearization at its
+/// stabilizing solution, so a `P` with residual `Res` lies `≈ L⁻¹(Res)` from it.
+fn stein_inverse_norm(a_cl: &DMatrix<f64>) -> f64 {
+    let n = a_cl.nrows();
+    let at = a_cl.transpose();
+    let kron = DMatrix::from_fn(n * n, n * n, |i, j| at[(i / n, j / n)] * at[(i % n, j % n)]);
+    let sv = (DMatrix::identity(n * n, n * n) - kron).singular_values();
+    1.0 / sv.min()
+}
 
 fn rows(m: &DMatrix<f64>) -> serde_json::Value {
     serde_json::Value::from(
@@ -147,19 +166,50 @@ fn dare_matches_scipy() {
     let cases = cases();
     let reference = scipy_dare(&cases);
     assert!(cases.iter().any(|c| c.a.nrows() == 14 && c.b.ncols() == 7));
+    // The README's K_∞ is the lesson's gain rounded to 12 decimals, by SciPy and by us.
+    assert_eq!(cases[0].name, "lesson double integrator");
+    let ours = solve_dare(&cases[0].a, &cases[0].b, &cases[0].q, &cases[0].r)
+        .expect("solvable")
+        .k;
+    for (who, k) in [("SciPy", &reference[0].1), ("recede", &ours)] {
+        for (j, want) in K_INF_README.iter().enumerate() {
+            assert!(
+                (k[(0, j)] - want).abs() <= 0.5e-12,
+                "{who}: K_∞ = {k} vs the README's {K_INF_README:?}"
+            );
+        }
+    }
     let mut worst: (f64, String) = (0.0, String::new());
     for (c, (p_ref, k_ref)) in cases.iter().zip(&reference) {
         let dare = solve_dare(&c.a, &c.b, &c.q, &c.r)
             .unwrap_or_else(|e| panic!("{}: solve_dare failed: {e}", c.name));
+        let n = c.a.nrows();
         let ep = (&dare.p - p_ref).norm() / p_ref.norm();
         let ek = (&dare.k - k_ref).norm() / k_ref.norm().max(f64::MIN_POSITIVE);
-        // SciPy's own residual, for the report when the two disagree.
-        let scipy_res = dare_residual(&c.a, &c.b, &c.q, &c.r, p_ref).expect("sizes agree");
+        // Both residuals evaluated here. Ours is roundoff: ~n·eps to evaluate (measured
+        // ≤ 1.8 n·eps); SciPy's is up to ~30× larger.
+        let (ours, scipy) = (relative_residual(c, &dare.p), relative_residual(c, p_ref));
         assert!(
-            ep <= TOL && ek <= TOL,
-            "{}: |ΔP|/|P| = {ep:e}, |ΔK|/|K| = {ek:e} (our residual {:e}, SciPy's {scipy_res:e})",
+            ours <= 4.0 * n as f64 * EPS,
+            "{}: our DARE residual {ours:e}",
+            c.name
+        );
+        // Each solution lies ≈ L⁻¹(Res) from the exact one, so
+        // ‖ΔP‖ ≤ ‖L⁻¹‖(‖Res‖ + ‖Res'‖) + the f64 rounding of P, and to first order
+        // ΔK = −S⁻¹BᵀΔP A_cl; 1.5× for the roundoff in evaluating the residuals. Measured
+        // ≤ 0.72 of these first-order bounds (P) and ≤ 0.22 (K); the worst difference is
+        // 8.3e-14 (the 14 × 7 arm-like case).
+        let a_cl = &c.a + &c.b * k_ref;
+        let dp = stein_inverse_norm(&a_cl) * (ours + scipy) + EPS;
+        let s_inv_bt = (&c.r + c.b.transpose() * p_ref * &c.b)
+            .try_inverse()
+            .expect("R + BᵀPB ≻ 0")
+            * c.b.transpose();
+        let dk = s_inv_bt.norm() * a_cl.norm() * dp * p_ref.norm() / k_ref.norm() + EPS;
+        assert!(
+            ep <= 1.5 * dp && ek <= 1.5 * dk,
+            "{}: |ΔP|/|P| = {ep:e} (bound {dp:e}), |ΔK|/|K| = {ek:e} (bound {dk:e}); residuals {ours:e} (ours), {scipy:e} (SciPy)",
             c.name,
-            dare.residual
         );
         if ep.max(ek) > worst.0 {
             worst = (ep.max(ek), c.name.clone());

@@ -30,17 +30,17 @@ fn default_panda_scenario_gives_the_same_trajectory_with_both_solvers() {
     };
     let (condensed, riccati) = (run(Solver::Condensed, false), run(Solver::Riccati, false));
     assert_eq!(condensed.q.len(), 600);
-    let mut worst: f64 = 0.0;
-    for (a, b) in condensed
-        .q
-        .iter()
-        .zip(&riccati.q)
-        .chain(condensed.u.iter().zip(&riccati.u))
-    {
-        worst = worst.max((a - b).amax() / (1.0 + a.amax()));
+    assert_eq!(riccati.q.len(), 600);
+    // Both solve the same strictly convex QP exactly: they differ by rounding only, step by
+    // step. Measured 4.4e-16 rad (q) and 4.4e-14 relative to 1 + |u| (torques up to 50 N·m).
+    for (k, (a, b)) in condensed.q.iter().zip(&riccati.q).enumerate() {
+        let err = (a - b).amax();
+        assert!(err < 1.3e-15, "step {k}: q differs by {err:e}");
     }
-    // Both solve the same strictly convex QP exactly: they differ by rounding only.
-    assert!(worst < 1e-9, "trajectories differ by {worst:e}");
+    for (k, (a, b)) in condensed.u.iter().zip(&riccati.u).enumerate() {
+        let err = (a - b).amax() / (1.0 + a.amax());
+        assert!(err < 1.3e-13, "step {k}: u differs by {err:e}");
+    }
     // The prefetch thread computes the same stages with its own Pinocchio data: same bits.
     let prefetched = run(Solver::Riccati, true);
     assert_eq!(prefetched.q, riccati.q);
@@ -122,11 +122,34 @@ fn cli_bench_peer_runs_the_python_baseline_on_the_same_loop() {
     assert!(ok, "{stderr}");
     let out: serde_json::Value = serde_json::from_str(&stdout).unwrap();
     let peer = &out["peer"][0];
-    assert!(peer["step_us"]["median"].as_f64().unwrap() > 0.0);
-    assert!(peer["ratio_to_condensed"].as_f64().unwrap() > 1.0, "{peer}");
+    assert_eq!(peer["solver"], "python-condensed", "{peer}");
+    assert_eq!(
+        (peer["horizon"].as_u64(), peer["steps"].as_u64()),
+        (Some(10), Some(100))
+    );
+    let peer_median = peer["step_us"]["median"].as_f64().unwrap();
+    assert!(peer_median > 0.0);
+    // The ratio is the peer's median over recede's condensed median at the same horizon
+    // (how it is computed, not how fast either is); no Riccati run, so no ratio to it.
+    let ours = out["results"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|r| r["solver"] == "condensed" && r["prefetch"] == false && r["horizon"] == 10)
+        .expect("recede's condensed run")["step_us"]["median"]
+        .as_f64()
+        .unwrap();
+    assert_eq!(
+        peer["ratio_to_condensed"].as_f64(),
+        Some(peer_median / ours),
+        "{peer}"
+    );
+    assert!(peer["ratio_to_riccati"].is_null(), "{peer}");
     // The peer runs the same controller on the same plant: same closed loop up to rounding.
+    // Measured 5.6e-17 rad; the peer's OpenBLAS picks its kernels by CPU, so a few ulps
+    // of positions below 2 rad rather than this machine's bits.
     assert!(
-        peer["max_trajectory_difference"].as_f64().unwrap() < 1e-9,
+        peer["max_trajectory_difference"].as_f64().unwrap() < 4.0 * f64::EPSILON,
         "{peer}"
     );
 }

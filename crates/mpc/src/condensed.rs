@@ -659,10 +659,10 @@ mod tests {
         (a - b).amax() / b.amax().max(f64::MIN_POSITIVE)
     }
 
-    /// Same sums of products in another order: relative error a few hundred ulps at most
-    /// (N·nx terms per entry); the solves add cond(H)·eps (cond(H) ≤ ~1e4 here).
-    const BUILD_TOL: f64 = 1e-12;
-    const SOLVE_TOL: f64 = 1e-10;
+    /// Same sums of products in another order: measured ≤ 1.3e-15 relative. The solves add
+    /// cond(H)·eps: measured ≤ 7.2e-14 (U*), 4.1e-14 (K_N), 1.1e-14 (portable kernels).
+    const BUILD_TOL: f64 = 4e-15;
+    const SOLVE_TOL: f64 = 2.2e-13;
 
     #[test]
     fn structured_build_equals_the_dense_products() {

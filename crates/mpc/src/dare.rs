@@ -403,6 +403,15 @@ mod tests {
     use rand::{RngExt, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
+    const EPS: f64 = f64::EPSILON;
+
+    /// Evaluating `Res(P)` in f64 leaves ~n·eps relative (n-term sums of entries of the
+    /// size of ‖P‖): the bound on a solution that is exact to roundoff. Measured ≤ 1.9 n·eps
+    /// over the systems below.
+    fn residual_bound(n: usize) -> f64 {
+        4.0 * n as f64 * EPS
+    }
+
     fn lesson() -> (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>, DMatrix<f64>) {
         let ts = 0.02;
         let a = DMatrix::from_row_slice(2, 2, &[1.0, ts, 0.0, 1.0]);
@@ -430,17 +439,39 @@ mod tests {
         p
     }
 
+    /// `‖Q + AᵀPA − AᵀPB(R + BᵀPB)⁻¹BᵀPA − P‖_F / max(‖P‖_F, ‖Q‖_F)`, evaluated here by
+    /// the definition (explicit inverse), not by the solver's residual.
+    fn equation_residual(
+        a: &DMatrix<f64>,
+        b: &DMatrix<f64>,
+        q: &DMatrix<f64>,
+        r: &DMatrix<f64>,
+        p: &DMatrix<f64>,
+    ) -> f64 {
+        let s_inv = (r + b.transpose() * p * b)
+            .try_inverse()
+            .expect("R + BᵀPB ≻ 0");
+        let bpa = b.transpose() * p * a;
+        let res = q + a.transpose() * p * a - bpa.transpose() * s_inv * bpa - p;
+        res.norm() / p.norm().max(q.norm())
+    }
+
     #[test]
     fn lesson_dare_satisfies_the_equation_and_matches_riccati_iteration() {
         let (a, b, q, r) = lesson();
         let dare = solve_dare(&a, &b, &q, &r).expect("stabilizable, detectable");
-        assert!(dare.residual < 1e-14, "residual {}", dare.residual);
-        // Closed-loop poles ~0.96: 20 000 Riccati steps reach the fixed point to roundoff.
+        let res = equation_residual(&a, &b, &q, &r, &dare.p);
+        assert!(res < residual_bound(2), "residual {res:e}");
+        // The reported residual is this one (same definition, other evaluation order).
+        assert!((dare.residual - res).abs() < residual_bound(2));
+        // Closed-loop poles ~0.96: 20 000 Riccati steps reach the fixed point to roundoff
+        // (measured 1.1e-16 relative).
         let p_it = riccati_iteration(&a, &b, &q, &r, 20_000);
-        assert!((&dare.p - &p_it).norm() <= 1e-10 * p_it.norm());
+        assert!((&dare.p - &p_it).norm() <= 1.5 * EPS * p_it.norm());
+        // Measured 2.3e-16 relative.
         let s = &r + b.transpose() * &dare.p * &b;
         let k = -s.try_inverse().expect("PD") * b.transpose() * &dare.p * &a;
-        assert!((&dare.k - &k).norm() <= 1e-12 * k.norm());
+        assert!((&dare.k - &k).norm() <= 3.0 * EPS * k.norm());
         assert!(spectral_radius(&(&a + &b * &dare.k)).expect("converges") < 1.0);
         assert_eq!(lqr_gain(&a, &b, &q, &r).expect("solvable"), dare.k);
     }
@@ -455,7 +486,8 @@ mod tests {
         let p = (-lin + (lin * lin + 4.0 * c2 * q * r).sqrt()) / (2.0 * c2);
         let m = |v: f64| DMatrix::from_element(1, 1, v);
         let dare = solve_dare(&m(a), &m(b), &m(q), &m(r)).expect("solvable");
-        assert!((dare.p[(0, 0)] - p).abs() <= 1e-13 * p);
+        // The closed form rounds a few times (square root, division); measured 0.
+        assert!((dare.p[(0, 0)] - p).abs() <= 4.0 * EPS * p);
     }
 
     #[test]
@@ -464,21 +496,25 @@ mod tests {
         let m = |v: f64| DMatrix::from_element(1, 1, v);
         let dare =
             solve_dare(&m(2.0), &m(1.0), &m(0.0), &m(1.0)).expect("stabilizing solution exists");
+        // Measured exact; a few roundings allowed.
         assert!(
-            (dare.p[(0, 0)] - 3.0).abs() < 1e-13,
+            (dare.p[(0, 0)] - 3.0).abs() <= 4.0 * EPS * 3.0,
             "p = {}",
             dare.p[(0, 0)]
         );
-        assert!((dare.k[(0, 0)] + 1.5).abs() < 1e-13);
+        assert!((dare.k[(0, 0)] + 1.5).abs() <= 4.0 * EPS * 1.5);
         // Same in 3-D with a stable, an unstable unweighted and a weighted mode.
         let a = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![0.5, 1.5, 1.1]));
         let b = DMatrix::identity(3, 3);
         let q = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![0.0, 0.0, 1.0]));
         let r = DMatrix::identity(3, 3);
         let dare = solve_dare(&a, &b, &q, &r).expect("stabilizing solution exists");
-        assert!(dare.residual < 1e-13);
-        assert!((dare.p[(1, 1)] - (1.5_f64 * 1.5 - 1.0)).abs() < 1e-12);
-        assert!(dare.p[(0, 0)].abs() < 1e-14);
+        let res = equation_residual(&a, &b, &q, &r, &dare.p);
+        assert!(res < residual_bound(3), "residual {res:e}");
+        // p = a² − 1 = 1.25 for the unweighted unstable mode (measured 1 ulp off), 0 for the
+        // stable unweighted one (measured 7e-53).
+        assert!((dare.p[(1, 1)] - (1.5_f64 * 1.5 - 1.0)).abs() <= 3.0 * EPS);
+        assert!(dare.p[(0, 0)].abs() <= EPS * dare.p.norm());
     }
 
     #[test]
@@ -495,11 +531,8 @@ mod tests {
             let q = c.transpose() * c + DMatrix::identity(n, n) * 0.01;
             let r = DMatrix::identity(m, m) * rng.random_range(0.1..2.0);
             let dare = solve_dare(&a, &b, &q, &r).unwrap_or_else(|e| panic!("case {case}: {e}"));
-            assert!(
-                dare.residual < 1e-12,
-                "case {case}: residual {}",
-                dare.residual
-            );
+            let res = equation_residual(&a, &b, &q, &r, &dare.p);
+            assert!(res < residual_bound(n), "case {case}: residual {res:e}");
             let rho = spectral_radius(&(&a + &b * &dare.k)).expect("converges");
             assert!(rho < 1.0, "case {case}: rho {rho}");
         }
@@ -530,10 +563,17 @@ mod tests {
             &[1.2 * c, -1.2 * s, 0.0, 1.2 * s, 1.2 * c, 0.0, 0.0, 0.0, 0.9],
         );
         let b = DMatrix::from_row_slice(3, 1, &[0.0, 0.0, 1.0]);
-        assert!(matches!(
-            check_stabilizable(&a, &b).unwrap_err(),
-            MpcError::NotStabilizable { eigenvalue_im, .. } if (eigenvalue_im - 1.2 * s).abs() < 1e-12
-        ));
+        // The mode 1.2·e^{0.4i}, to roundoff of |λ| = 1.2 (measured exact).
+        let err = check_stabilizable(&a, &b).unwrap_err();
+        let tol = 4.0 * EPS * 1.2;
+        assert!(
+            matches!(
+                err,
+                MpcError::NotStabilizable { eigenvalue_re, eigenvalue_im }
+                    if (eigenvalue_re - 1.2 * c).abs() <= tol && (eigenvalue_im - 1.2 * s).abs() <= tol
+            ),
+            "{err:?}"
+        );
     }
 
     #[test]
@@ -543,11 +583,12 @@ mod tests {
         let a = DMatrix::from_row_slice(2, 2, &[c, -s, s, c]);
         let b = DMatrix::identity(2, 2);
         let err = solve_dare(&a, &b, &DMatrix::zeros(2, 2), &DMatrix::identity(2, 2)).unwrap_err();
+        // A rotation's eigenvalues have modulus 1 to roundoff (measured exactly 1).
         assert!(
             matches!(
                 err,
                 MpcError::NoStabilizingSolution { spectral_radius }
-                    if (spectral_radius - 1.0).abs() < 1e-9
+                    if (spectral_radius - 1.0).abs() <= 4.0 * EPS
             ),
             "{err:?}"
         );
@@ -560,10 +601,13 @@ mod tests {
             max_iterations: 1,
             tolerance: 1e-10,
         };
-        assert!(matches!(
-            solve_dare_with(&a, &b, &q, &r, &opts).unwrap_err(),
-            MpcError::NoConvergence { .. }
-        ));
+        // One doubling step on the problem and one on the regularized problem of the
+        // fallback, neither converged: no candidate, so no residual.
+        let err = solve_dare_with(&a, &b, &q, &r, &opts).unwrap_err();
+        assert!(
+            matches!(err, MpcError::NoConvergence { iterations: 2, residual } if residual.is_nan()),
+            "{err:?}"
+        );
     }
 
     #[test]

@@ -1297,13 +1297,18 @@ pub(crate) mod dense {
                 !with_portable_kernels(has_avx2_fma),
                 "the switch takes effect"
             );
+            #[cfg(target_arch = "x86_64")]
+            if !has_avx2_fma() {
+                eprintln!("this CPU lacks AVX2/FMA: both runs take the portable path");
+            }
             let fast = run();
             let portable = with_portable_kernels(run);
-            // FMA vs separate multiply-add: roundoff differences only.
-            assert!((&fast.0 - &portable.0).amax() < 1e-13);
-            assert!((&fast.1 - &portable.1).amax() < 1e-12);
-            assert!((&fast.2 - &portable.2).amax() < 1e-12);
-            assert!((&fast.3 - &portable.3).amax() < 1e-13);
+            // FMA vs separate multiply-add: roundoff differences only (measured 3.3e-15,
+            // 1.4e-15, 1.4e-15, 1.3e-15 on entries up to 6.7, 0.77, 0.83, 5.8).
+            assert!((&fast.0 - &portable.0).amax() < 1e-14);
+            assert!((&fast.1 - &portable.1).amax() < 4.2e-15);
+            assert!((&fast.2 - &portable.2).amax() < 4.3e-15);
+            assert!((&fast.3 - &portable.3).amax() < 4e-15);
         }
 
         #[test]
@@ -1427,9 +1432,10 @@ mod tests {
                     .copy_from(&(matrix_power(&a, i - j) * &b));
             }
         }
-        // Both build the same products in a different order: roundoff only.
-        assert!((&pred.a_bar - &a_ref).amax() < 1e-12);
-        assert!((&pred.b_bar - &b_ref).amax() < 1e-12);
+        // Both build the same products in a different order: roundoff only (measured 0 on
+        // A_bar, entries up to 1, and 2.6e-18 on B_bar, entries up to 0.02).
+        assert!((&pred.a_bar - &a_ref).amax() <= 4.0 * f64::EPSILON);
+        assert!((&pred.b_bar - &b_ref).amax() < 8e-18);
         assert_eq!(pred.d_bar, DVector::zeros(n * nx));
         assert_eq!((pred.horizon(), pred.nx(), pred.nu()), (n, nx, nu));
     }
@@ -1445,16 +1451,18 @@ mod tests {
         .expect("valid model");
         for i in 0..n {
             let expected = a.powi(i as i32 + 1);
-            assert!((pred.a_bar[(i, 0)] - expected).abs() <= 1e-14 * expected.abs());
+            // Measured ≤ 5.3e-16 relative.
+            assert!((pred.a_bar[(i, 0)] - expected).abs() <= 1.6e-15 * expected.abs());
             for j in 0..n {
                 let expected = if j <= i {
                     a.powi((i - j) as i32) * b
                 } else {
                     0.0
                 };
-                // Products of ≤ 12 factors: a few ulps of relative error.
+                // Products of ≤ 12 factors: a few ulps of relative error (measured
+                // ≤ 3.1e-16).
                 assert!(
-                    (pred.b_bar[(i, j)] - expected).abs() <= 1e-14 * expected.abs(),
+                    (pred.b_bar[(i, j)] - expected).abs() <= 1e-15 * expected.abs(),
                     "B_bar[{i},{j}] = {} vs {expected}",
                     pred.b_bar[(i, j)]
                 );
@@ -1472,8 +1480,9 @@ mod tests {
         let stage = Stage::linear(a, b).expect("valid");
         let ltv = Prediction::ltv(&vec![stage; n]).expect("valid");
         let scale = lti.b_bar.amax().max(lti.a_bar.amax());
-        assert!((&lti.a_bar - &ltv.a_bar).amax() <= 1e-13 * scale);
-        assert!((&lti.b_bar - &ltv.b_bar).amax() <= 1e-13 * scale);
+        // Measured 5.8e-17 relative (both).
+        assert!((&lti.a_bar - &ltv.a_bar).amax() <= 1.8e-16 * scale);
+        assert!((&lti.b_bar - &ltv.b_bar).amax() <= 1.8e-16 * scale);
         assert_eq!(ltv.d_bar, DVector::zeros(n * nx));
     }
 
@@ -1499,7 +1508,8 @@ mod tests {
         for (i, st) in stages.iter().enumerate() {
             x = &st.a * &x + &st.b * u.rows(i * nu, nu) + &st.d;
             let err = (&x - stacked.rows(i * nx, nx)).amax();
-            assert!(err < 1e-12 * (1.0 + x.amax()), "step {i}: error {err}");
+            // Measured ≤ 2.4e-16.
+            assert!(err < 7e-16 * (1.0 + x.amax()), "step {i}: error {err}");
         }
         // Same check with x0 = 0, U = 0 isolates d_bar.
         let zero = pred

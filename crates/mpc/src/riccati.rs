@@ -819,11 +819,26 @@ mod tests {
             let mut indefinite = spd.clone();
             indefinite[(n - 1, n - 1)] = -1.0;
             let mut general = indefinite.clone();
-            assert!(negated_inverse_general(&mut general, &mut l_inv_t, &mut inv_general).is_err());
-            assert!(negated_inverse(&mut indefinite, &mut l_inv_t, &mut inv_fixed).is_err());
+            assert_eq!(
+                negated_inverse_general(&mut general, &mut l_inv_t, &mut inv_general),
+                Err(())
+            );
+            assert_eq!(
+                negated_inverse(&mut indefinite, &mut l_inv_t, &mut inv_fixed),
+                Err(())
+            );
             let mut nan = spd.clone();
             nan[(0, 0)] = f64::NAN;
-            assert!(negated_inverse(&mut nan, &mut l_inv_t, &mut inv_fixed).is_err());
+            assert_eq!(
+                negated_inverse(&mut nan, &mut l_inv_t, &mut inv_fixed),
+                Err(())
+            );
+            let mut general_nan = spd.clone();
+            general_nan[(0, 0)] = f64::NAN;
+            assert_eq!(
+                negated_inverse_general(&mut general_nan, &mut l_inv_t, &mut inv_general),
+                Err(())
+            );
         }
     }
 
@@ -887,8 +902,12 @@ mod tests {
         };
         let fast = run();
         let portable = crate::prediction::dense::with_portable_kernels(run);
-        // FMA vs separate multiply-add: roundoff only.
-        assert!((&fast - &portable).amax() < 1e-11 * fast.amax());
+        #[cfg(target_arch = "x86_64")]
+        if !(std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")) {
+            eprintln!("this CPU lacks AVX2/FMA: both runs took the portable path");
+        }
+        // FMA vs separate multiply-add: roundoff only, measured 2.0e-13 relative.
+        assert!((&fast - &portable).amax() < 6e-13 * fast.amax());
         assert!(fast.amax() > 0.0);
     }
 
@@ -1018,7 +1037,15 @@ mod tests {
         // and the next good shift continues from the same window.
         let before = shifted.gains();
         let wrong = Stage::linear(DMatrix::identity(nx, nx), DMatrix::zeros(nx, nu + 1));
-        assert!(shifted.shift(&wrong.expect("valid")).is_err());
+        assert_eq!(
+            shifted.shift(&wrong.expect("valid")).unwrap_err(),
+            MpcError::StageDimensionMismatch {
+                stage: 0,
+                what: "B",
+                expected: (6, 3),
+                got: (6, 4)
+            }
+        );
         let mut nan = stages[0].clone();
         nan.a[(1, 2)] = f64::NAN;
         assert!(matches!(

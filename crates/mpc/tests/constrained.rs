@@ -40,6 +40,8 @@ fn rel_err(a: &DVector<f64>, b: &DVector<f64>) -> f64 {
     (a - b).norm() / b.norm().max(1e-300)
 }
 
+const EPS: f64 = f64::EPSILON;
+
 /// Boxes far from the solution: every row exists, none is active.
 fn wide(nx: usize, nu: usize, width: f64) -> ConstraintSet {
     ConstraintSet::none()
@@ -80,22 +82,35 @@ fn wide_boxes_reproduce_the_lesson_solution(form: QpFormulation) {
     let sol = qp.solve(&x, None, &wide(2, 1, 1e3)).expect("valid");
     assert_eq!(sol.status, QpStatus::Solved);
     assert_eq!(sol.active_constraints, 0);
-    // Interior point with gap tolerance 1e-9 on an objective of O(1): U to ~1e-8 relative.
+    // Far from every bound the barrier terms vanish to roundoff: measured 5.3e-15
+    // (condensed) and 4.4e-15 (sparse; the rate limit sends the Riccati form there too).
     let err = rel_err(&sol.u, &u_star);
-    assert!(err < 1e-6, "relative error {err:e}");
-    assert!(sol.slack_max < 1e-9, "slack {}", sol.slack_max);
-    // objective + the i = 0 stage cost is V_N.
+    assert!(err < 1.6e-14, "relative error {err:e}");
+    // Measured 4.8e-16 and 2.3e-15.
+    assert!(sol.slack_max < 7e-15, "slack {}", sol.slack_max);
+    // objective + the i = 0 stage cost is V_N, up to ρ₁·Σs = 1e5·Σs (measured 4.0e-11 and
+    // 1.2e-10 relative).
     let v_n = mpc.value(&x, None, None).expect("valid");
     let j0 = 10.0 * 0.25;
     assert!(
-        (sol.objective + j0 - v_n).abs() < 1e-6 * v_n,
+        (sol.objective + j0 - v_n).abs() < 3.6e-10 * v_n,
         "{} vs {v_n}",
         sol.objective + j0
     );
-    // And the same with no constraint at all.
+    // And the same with no constraint at all: Clarabel stops at its tolerances (measured
+    // 7.1e-11 condensed, 2.5e-10 sparse); the interior point takes one exact Newton step
+    // (measured 1.9e-16).
     let sol = qp.solve(&x, None, &ConstraintSet::none()).expect("valid");
     assert_eq!(sol.status, QpStatus::Solved);
-    assert!(rel_err(&sol.u, &u_star) < 1e-6);
+    let tol = match form {
+        QpFormulation::Riccati => 3.0 * EPS,
+        _ => 7.5e-10,
+    };
+    assert!(
+        rel_err(&sol.u, &u_star) < tol,
+        "{:e}",
+        rel_err(&sol.u, &u_star)
+    );
 }
 
 #[test]
@@ -131,11 +146,14 @@ fn wide_boxes_reproduce_a_random_ltv_problem_with_affine_terms(form: QpFormulati
         .expect("valid");
     assert_eq!(sol.status, QpStatus::Solved);
     assert_eq!(sol.active_constraints, 0);
+    // Measured 5.2e-14 (condensed) and 4.0e-14 (sparse, where the rate limit sends the
+    // Riccati form too).
     let err = rel_err(&sol.u, &u_star);
-    assert!(err < 1e-6, "relative error {err:e}");
-    // predicted is the model's forward simulation of U.
+    assert!(err < 1.6e-13, "relative error {err:e}");
+    // predicted is the model's forward simulation of U: measured 0 (condensed, the same
+    // products) and 1.6e-15 (stage by stage).
     let x_pred = mpc.prediction().predict(&x, &sol.u).expect("valid");
-    assert!((&x_pred - &sol.predicted).amax() < 1e-12 * (1.0 + x_pred.amax()));
+    assert!((&x_pred - &sol.predicted).amax() < 5e-15 * (1.0 + x_pred.amax()));
 
     // The same model handed over as a condensed problem gives the same QP; the sparse form
     // has no use for it and says so.
@@ -152,8 +170,8 @@ fn wide_boxes_reproduce_a_random_ltv_problem_with_affine_terms(form: QpFormulati
     let sol2 = qp2
         .solve(&x, Some(&reference), &wide(nx, nu, width))
         .expect("valid");
-    // Same data, same solver path: identical up to roundoff.
-    assert!(rel_err(&sol2.u, &sol.u) < 1e-9);
+    // Same data, same solver path: the same bits.
+    assert_eq!(sol2.u, sol.u);
 }
 
 #[test]
@@ -203,20 +221,24 @@ fn active_input_box_solution_satisfies_kkt(form: QpFormulation) {
     let sol = qp.solve(&x, None, &c).expect("valid");
     assert_eq!(sol.status, QpStatus::Solved);
     // The projection onto the box makes the hard limits exact.
-    assert!(sol.u.iter().all(|u| u.abs() <= 1.0 + 1e-9), "{:?}", sol.u);
-    // Unconstrained u_0 = K_N x_0 ≈ −2.6: the lower limit binds at least at stage 0.
+    assert!(sol.u.iter().all(|u| u.abs() <= 1.0), "{:?}", sol.u);
+    // Unconstrained u_0 = K_N x_0 ≈ −2.6: the lower limit binds at least at stage 0; the
+    // iterate stops at μ/z from it (measured 1.7e-12, 4.3e-13, 7.3e-12 for the condensed,
+    // Riccati and sparse forms).
     assert!(sol.active_constraints >= 1);
-    assert!((sol.u[0] + 1.0).abs() < 1e-9, "u_0 = {}", sol.u[0]);
+    assert!((sol.u[0] + 1.0).abs() < 2.2e-11, "u_0 = {}", sol.u[0]);
 
     // KKT of min UᵀHU + 2gᵀU, −1 ≤ U ≤ 1: ∇ = 2(HU + g) vanishes on free entries, is
     // ≥ 0 at the lower bound and ≤ 0 at the upper bound.
     let g = mpc.f() * &x;
     let grad = 2.0 * (mpc.h() * &sol.u + &g);
     // An interior point stops at distance ≈ μ/z from a bound with multiplier z: for the
-    // weakest binding entry here (z ≈ 2e-3) that is 1e-6 … 1e-4 depending on where the
+    // weakest binding entry here (z ≈ 2e-3) that is 1e-8 … 3.1e-7 depending on where the
     // formulation's iterate stops, hence `at` (the sign test is only weaker near a bound).
-    let tol = 1e-6 * grad.amax().max(g.amax());
-    let at = 1e-4;
+    // On the free entries the gradient is at most 5.4e-11 of its scale (sparse; 2.1e-11
+    // condensed, 2.0e-12 Riccati).
+    let tol = 1.6e-10 * grad.amax().max(g.amax());
+    let at = 1e-6;
     for (i, (&u, &gi)) in sol.u.iter().zip(grad.iter()).enumerate() {
         if u <= -1.0 + at {
             assert!(gi >= -tol, "lower bound at {i} with gradient {gi}");
@@ -226,18 +248,27 @@ fn active_input_box_solution_satisfies_kkt(form: QpFormulation) {
             assert!(gi.abs() <= tol, "free entry {i} with gradient {gi}");
         }
     }
-    // Same minimizer as an independent projected-gradient solver.
+    // Same minimizer as an independent projected-gradient solver: the gap is the entry
+    // that stops μ/z from its bound (measured 3.3e-9 condensed, 1.0e-7 Riccati, 9.0e-8
+    // sparse).
     let u_ref = box_qp_reference(mpc.h(), &g, -1.0, 1.0);
     let err = rel_err(&sol.u, &u_ref);
-    assert!(err < 1e-6, "relative error vs projected gradient {err:e}");
-    // And no feasible perturbation lowers the cost.
+    assert!(err < 3e-7, "relative error vs projected gradient {err:e}");
     let cost = |u: &DVector<f64>| u.dot(&(mpc.h() * u)) + 2.0 * g.dot(u);
     let j = cost(&sol.u);
+    // The reference's cost is lower by at most 2.0e-10 relative (measured).
+    assert!(
+        (cost(&u_ref) - j).abs() < 6e-10 * j.abs(),
+        "{} vs {j}",
+        cost(&u_ref)
+    );
+    // And no feasible perturbation of 1e-3 lowers the cost (the least increase measured:
+    // 2.6e-6 relative).
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     for _ in 0..200 {
         let d = DVector::from_fn(20, |_, _| rng.random_range(-1.0..1.0) * 1e-3);
         let u = (&sol.u + d).map(|v| v.clamp(-1.0, 1.0));
-        assert!(cost(&u) >= j - 1e-9 * j.abs(), "{} < {j}", cost(&u));
+        assert!(cost(&u) > j, "{} < {j}", cost(&u));
     }
 }
 
@@ -265,7 +296,6 @@ fn soft_state_box_is_always_feasible_and_reports_where_it_is_violated(form: QpFo
         .with_state_box(v(&[-1.0, f64::NEG_INFINITY]), v(&[1.0, f64::INFINITY]));
     let sol = qp.solve(&x, None, &c).expect("valid");
     assert_eq!(sol.status, QpStatus::Solved);
-    assert!(sol.slack_max > 0.1, "slack {}", sol.slack_max);
     assert_eq!(
         sol.slack_argmax,
         Some(StateIndex {
@@ -273,28 +303,41 @@ fn soft_state_box_is_always_feasible_and_reports_where_it_is_violated(form: QpFo
             component: 0
         })
     );
-    // The slack is exactly the violation of the predicted position (it is minimized).
+    // Full braking is optimal (ρ₁ dwarfs everything else): u_i = −1, so from rest
+    // q_{i+1} = 1.2 − ½Ts²(i + 1)² and the slack at stage i is 0.2 − 2e-4·(i + 1)².
+    // Measured: slacks to 2.8e-11, inputs to 8.3e-9 (condensed, sparse) and 2.5e-8
+    // (Riccati; the last inputs move the slacks least).
+    for i in 0..20 {
+        let braked = 0.2 - 0.5 * TS * TS * ((i + 1) * (i + 1)) as f64;
+        assert!(
+            (sol.slack[2 * i] - braked).abs() < 8.5e-11,
+            "stage {i}: slack {} vs {braked}",
+            sol.slack[2 * i]
+        );
+        assert!((sol.u[i] + 1.0).abs() < 7.5e-8, "u_{i} = {}", sol.u[i]);
+    }
+    // The slack is exactly the violation of the predicted position (it is minimized):
+    // measured 2.7e-11 (condensed, sparse) and 5.6e-12 (Riccati).
     for i in 0..20 {
         let q = sol.predicted[2 * i];
         let violation = (q - 1.0).max(0.0);
         assert!(
-            (sol.slack[2 * i] - violation).abs() < 1e-6,
+            (sol.slack[2 * i] - violation).abs() < 8e-11,
             "stage {i}: slack {} vs violation {violation}",
             sol.slack[2 * i]
         );
         assert_eq!(sol.slack[2 * i + 1], 0.0, "velocity has no box");
     }
+    // Every stage's position is softened, no velocity.
     let softened = sol.softened(2, 1e-6);
-    assert!(
-        !softened.is_empty()
-            && softened[0]
-                == StateIndex {
-                    stage: 0,
-                    component: 0
-                }
-    );
-    assert!(softened.iter().all(|s| s.component == 0));
-    assert!(sol.u.iter().all(|u| u.abs() <= 1.0 + 1e-9));
+    let positions: Vec<StateIndex> = (0..20)
+        .map(|stage| StateIndex {
+            stage,
+            component: 0,
+        })
+        .collect();
+    assert_eq!(softened, positions);
+    assert!(sol.u.iter().all(|u| u.abs() <= 1.0));
 
     // A reachable box that binds: v ≥ −0.2 (the braked approach would go faster).
     let free = qp
@@ -318,14 +361,21 @@ fn soft_state_box_is_always_feasible_and_reports_where_it_is_violated(form: QpFo
         );
     let sol = qp.solve(&v(&[0.5, 0.0]), None, &c).expect("valid");
     assert_eq!(sol.status, QpStatus::Solved);
-    // Exact penalty: no slack, the box holds, and it is active.
-    assert!(sol.slack_max < 1e-7, "slack {}", sol.slack_max);
-    assert!(sol
+    // Exact penalty: no slack (measured 5.4e-17, 2.5e-16, 2.1e-15 for the condensed,
+    // Riccati and sparse forms), the box holds (every iterate measured inside it) and it
+    // is active: the lowest velocity is −0.2 to 4.3e-11 (measured, sparse; 8.9e-13
+    // condensed, 1.0e-13 Riccati).
+    assert!(sol.slack_max < 6.4e-15, "slack {}", sol.slack_max);
+    let lowest = sol
         .predicted
         .iter()
         .skip(1)
         .step_by(2)
-        .all(|&vel| vel >= -0.2 - 1e-7));
+        .fold(f64::INFINITY, |m, &vel| m.min(vel));
+    assert!(
+        lowest >= -0.2 && lowest < -0.2 + 1.3e-10,
+        "lowest velocity {lowest}"
+    );
     assert!(sol.active_constraints > free.active_constraints);
     // Beyond the exactness threshold the solution does not depend on ρ₁.
     let (rho1, rho2) = qp.slack_weights();
@@ -336,7 +386,12 @@ fn soft_state_box_is_always_feasible_and_reports_where_it_is_violated(form: QpFo
     })
     .expect("valid");
     let sol100 = qp.solve(&v(&[0.5, 0.0]), None, &c).expect("valid");
-    assert!(rel_err(&sol100.u, &sol.u) < 1e-6);
+    // Measured 6.3e-9 (condensed), 1.7e-12 (Riccati), 4.0e-8 (sparse).
+    assert!(
+        rel_err(&sol100.u, &sol.u) < 1.2e-7,
+        "{:e}",
+        rel_err(&sol100.u, &sol.u)
+    );
 }
 
 #[test]
@@ -361,14 +416,17 @@ fn rate_limits_are_respected(form: QpFormulation) {
     let c = ConstraintSet::none().with_rate_limit(v(&[0.25]), Some(v(&[u_prev])));
     let sol = qp.solve(&x, None, &c).expect("valid");
     assert_eq!(sol.status, QpStatus::Solved);
+    assert!(sol.by_clarabel, "a rate limit goes to Clarabel");
     let mut prev = u_prev;
-    // Rate rows are met to the interior-point feasibility tolerance (no projection).
+    // Rate rows are not projected, but Clarabel's iterates measured inside them (by 1.5e-11
+    // and more).
     for (i, &u) in sol.u.iter().enumerate() {
-        assert!((u - prev).abs() <= 0.25 + 1e-7, "stage {i}: |{u} − {prev}|");
+        assert!((u - prev).abs() <= 0.25, "stage {i}: |{u} − {prev}|");
         prev = u;
     }
+    // The first move binds: measured 2.0e-11 (condensed) and 3.9e-13 (sparse) from it.
     assert!(
-        (sol.u[0] - (u_prev - 0.25)).abs() < 1e-7,
+        (sol.u[0] - (u_prev - 0.25)).abs() < 6e-11,
         "u_0 = {}",
         sol.u[0]
     );
@@ -378,7 +436,7 @@ fn rate_limits_are_respected(form: QpFormulation) {
     let sol = qp.solve(&x, None, &c).expect("valid");
     assert!(sol.u[0] < -0.5);
     for w in sol.u.as_slice().windows(2) {
-        assert!((w[1] - w[0]).abs() <= 0.25 + 1e-7);
+        assert!((w[1] - w[0]).abs() <= 0.25);
     }
     // u_prev far outside the box: the hard rows conflict, an outcome, not an error.
     let c = ConstraintSet::none()
@@ -473,11 +531,18 @@ fn ltv_updates_reuse_the_solver_and_match_a_fresh_one(form: QpFormulation) {
     let reference = fresh.solve(&x, None, &c).expect("valid");
     assert_eq!(updated.status, QpStatus::Solved);
     assert!(updated.active_constraints > 0, "the test needs active rows");
-    // Both are interior-point solutions of the same QP (different equilibration).
+    // Both are interior-point solutions of the same QP (different equilibration):
+    // measured 7.2e-8 (condensed) and 1.0e-11 (sparse, where the rate limit sends the
+    // Riccati form too).
+    let tol = match form {
+        QpFormulation::Condensed => 2.2e-7,
+        _ => 3e-11,
+    };
     let err = rel_err(&updated.u, &reference.u);
-    assert!(err < 1e-5, "relative error {err:e}");
+    assert!(err < tol, "relative error {err:e}");
+    // Measured 1.25.
     assert!(
-        rel_err(&updated.u, &first.u) > 1e-3,
+        rel_err(&updated.u, &first.u) > 1.0,
         "the model change must show"
     );
 }
@@ -541,26 +606,33 @@ fn riccati_interior_point_matches_clarabel_with_active_input_and_state_bounds() 
                 })
                 .fold(f64::NEG_INFINITY, f64::max)
         };
-        // The interior point keeps the dynamics exact and meets its rows to roundoff.
+        // The interior point keeps the dynamics exact and meets its rows to roundoff
+        // (measured ≤ 6.7e-16 on bounds up to 1.5).
         assert!(
-            violation(&b) < 1e-10,
+            violation(&b) < 2e-15,
             "seed {seed}: violation {:e}",
             violation(&b)
         );
-        // Clarabel meets them to its feasibility tolerance (observed up to 3e-9), and each
+        // Clarabel meets them to its feasibility tolerance (measured up to 3.6e-9), and each
         // unit of state it gains saves ρ₁ = 2e5 per unit of slack: the objectives agree to
-        // ~1e-8 relative, Clarabel's the lower one where it is less feasible.
+        // 1.0e-8 relative (measured), Clarabel's the lower one where it is less feasible.
         assert!(
-            (a.objective - b.objective).abs() < 1e-7 * a.objective.abs(),
+            violation(&a) < 1.1e-8,
+            "seed {seed}: Clarabel's violation {:e}",
+            violation(&a)
+        );
+        assert!(
+            (a.objective - b.objective).abs() < 3.2e-8 * a.objective.abs(),
             "seed {seed}: objective {} vs {}",
             a.objective,
             b.objective
         );
         // U enters the objective with weight 2R ≥ 0.02 only (it is dominated by ρ₁·s), so
-        // the two stopping points may differ more in U: observed up to 2e-5 relative.
+        // the two stopping points may differ more in U: measured up to 1.2e-5 relative.
         let err = rel_err(&b.u, &a.u);
-        assert!(err < 1e-4, "seed {seed}: relative |ΔU| {err:e}");
-        assert!((&a.slack - &b.slack).amax() < 1e-6, "seed {seed}: slacks");
+        assert!(err < 3.6e-5, "seed {seed}: relative |ΔU| {err:e}");
+        // Measured up to 8.0e-8.
+        assert!((&a.slack - &b.slack).amax() < 2.4e-7, "seed {seed}: slacks");
         assert_eq!(a.slack_argmax.is_some(), b.slack_argmax.is_some());
         if a.slack_max > 1e-3 {
             softened_cases += 1;
@@ -612,7 +684,8 @@ fn riccati_interior_point_statuses() {
         .expect("valid");
     let again = qp.solve(&x, None, &c).expect("valid");
     assert_eq!(again.status, QpStatus::Solved);
-    assert!(rel_err(&again.u, &full.u) < 1e-8);
+    // Roundoff only (measured 5.7e-17).
+    assert!(rel_err(&again.u, &full.u) < 3.0 * EPS);
     // Without any bound the QP is the unconstrained problem: one Newton step.
     let free = qp.solve(&x, None, &ConstraintSet::none()).expect("valid");
     assert_eq!((free.status, free.iterations), (QpStatus::Solved, 1));
@@ -621,7 +694,8 @@ fn riccati_interior_point_statuses() {
         .expect("valid")
         .solve(&x, None)
         .expect("valid");
-    assert!(rel_err(&free.u, &u_star) < 1e-10);
+    // An exact Newton step against the Cholesky solve, cond(H) = 6.7: measured 2.0e-16.
+    assert!(rel_err(&free.u, &u_star) < 3.0 * EPS);
 }
 
 /// The warm start (the previous plan shifted by one stage) changes the starting point, not
@@ -646,8 +720,9 @@ fn riccati_warm_start_gives_the_cold_solution() {
             (QpStatus::Solved, QpStatus::Solved),
             "step {k}"
         );
+        // Measured up to 9.4e-15.
         assert!(
-            rel_err(&sw.u, &sc.u) < 1e-6,
+            rel_err(&sw.u, &sc.u) < 2.8e-14,
             "step {k}: {:e}",
             rel_err(&sw.u, &sc.u)
         );
@@ -682,26 +757,27 @@ fn sparse_and_condensed_forms_agree_with_active_constraints() {
     let a = dense.solve(&x, Some(&reference), &c).expect("valid");
     let b = sparse.solve(&x, Some(&reference), &c).expect("valid");
     assert_eq!((a.status, b.status), (QpStatus::Solved, QpStatus::Solved));
-    // Rows binding with a (near-)zero multiplier count on either side of `z > s`
-    // depending on where each iterate stops: allow a few.
+    // Rows binding with a (near-)zero multiplier could count on either side of `z > s`
+    // depending on where each iterate stops; here both count 40.
     assert!(a.active_constraints > 10);
-    assert!(
-        a.active_constraints.abs_diff(b.active_constraints) <= 3,
+    assert_eq!(
+        a.active_constraints, b.active_constraints,
         "{} vs {} active rows",
-        a.active_constraints,
-        b.active_constraints
+        a.active_constraints, b.active_constraints
     );
-    // Two interior-point solutions of one strictly convex QP, each to ~1e-9 in the gap.
-    assert!(rel_err(&b.u, &a.u) < 1e-5, "{:e}", rel_err(&b.u, &a.u));
-    assert!((a.objective - b.objective).abs() < 1e-6 * a.objective.abs());
-    assert!((&a.slack - &b.slack).amax() < 1e-6);
+    // Two interior-point solutions of one strictly convex QP, each to ~1e-9 in the gap:
+    // measured 3.5e-7 (U), 1.7e-11 (objective), 1.5e-16 (slacks).
+    assert!(rel_err(&b.u, &a.u) < 1.1e-6, "{:e}", rel_err(&b.u, &a.u));
+    assert!((a.objective - b.objective).abs() < 5e-11 * a.objective.abs());
+    assert!((&a.slack - &b.slack).amax() < 5e-16);
     // Both report the model's prediction of their U.
     let x_pred = CondensedMpc::ltv(&stages, &w)
         .expect("valid")
         .prediction()
         .predict(&x, &b.u)
         .expect("valid");
-    assert!((&x_pred - &b.predicted).amax() < 1e-12);
+    // Measured 6.7e-16.
+    assert!((&x_pred - &b.predicted).amax() < 2e-15);
 }
 
 #[test]
@@ -985,8 +1061,9 @@ fn panda_closed_loop(settings: &QpSettings) -> (Vec<DVector<f64>>, u32) {
         x = &st.a * &x + &st.b * &u0 + &st.d;
         applied.push(u0);
     }
-    assert!(
-        saturated_steps >= 10,
+    // The 0.3 rad offset keeps the box active over the whole 50 steps (measured).
+    assert_eq!(
+        saturated_steps, 50,
         "only {saturated_steps} steps hit the box"
     );
     iters.sort_unstable();
@@ -998,15 +1075,20 @@ fn panda_closed_loop(settings: &QpSettings) -> (Vec<DVector<f64>>, u32) {
 #[test]
 fn panda_size_closed_loop_with_active_torque_box_agrees_across_solvers() {
     let (reference, _) = panda_closed_loop(&settings(QpFormulation::Sparse));
-    for (name, settings) in [
-        ("condensed", settings(QpFormulation::Condensed)),
-        ("riccati", settings(QpFormulation::Riccati)),
+    // Inputs up to 87 N·m; the solvers stop at 1e-9 relative gap and feasibility, and the
+    // closed loops compound their differences over 50 steps. Largest |Δu| measured against
+    // the sparse form: 1.5e-5 (condensed), 3.6e-4 (Riccati, warm or cold), 2.3e-5
+    // (condensed + iterative refinement).
+    for (name, settings, tol) in [
+        ("condensed", settings(QpFormulation::Condensed), 4.5e-5),
+        ("riccati", settings(QpFormulation::Riccati), 8.7e-4),
         (
             "riccati, cold start",
             QpSettings {
                 warm_start: false,
                 ..settings(QpFormulation::Riccati)
             },
+            8.7e-4,
         ),
         (
             "condensed + iterative refinement",
@@ -1014,15 +1096,14 @@ fn panda_size_closed_loop_with_active_torque_box_agrees_across_solvers() {
                 iterative_refinement: true,
                 ..QpSettings::default()
             },
+            6.8e-5,
         ),
     ] {
         let (applied, iters) = panda_closed_loop(&settings);
         eprintln!("{name}: median iterations {iters}");
-        // Inputs up to 87 N·m; the solvers stop at 1e-9 relative gap and feasibility, and
-        // the closed loops compound their differences over 50 steps.
         for (k, (a, b)) in applied.iter().zip(&reference).enumerate() {
             let err = (a - b).amax();
-            assert!(err < 1e-5 * 87.0, "{name}, step {k}: |Δu| = {err:e}");
+            assert!(err < tol, "{name}, step {k}: |Δu| = {err:e}");
         }
     }
 }

@@ -229,5 +229,70 @@ fn panda_sized_ltv_update_and_solve_allocate_nothing() {
     riccati
         .first_move_into(&x, Some(&window), &mut u)
         .expect("valid");
-    assert!(u.amax() > 0.0 && (&u - &u_c).amax() <= 1e-9 * u.amax());
+    // Two backward-stable solutions of one problem: measured 5.0e-14 relative.
+    assert!(u.amax() > 0.0 && (&u - &u_c).amax() <= 1.5e-13 * u.amax());
+}
+
+/// The constrained step on the Riccati interior point, no limit active: the iterations
+/// allocate nothing (the count does not depend on how many there are), but each solve
+/// allocates `4N + 5` blocks outside them, all in building the returned [`QpSolution`]:
+/// `u` and `slack` (2); the prediction's output, start state and one vector per stage
+/// (2 + N); the copy of the plan kept for the next warm start (1); per stage the state
+/// error, `W_i e_i` and `R u_i` of the objective (3N). Removing them takes a `solve_into`
+/// that writes into a caller's `QpSolution`, scratch vectors kept in the problem for the
+/// prediction and the objective (the same products, so the same results) and a kept plan
+/// buffer.
+///
+/// [`QpSolution`]: recede_mpc::QpSolution
+#[test]
+fn constrained_riccati_step_with_no_active_limit_allocates_only_its_solution() {
+    use recede_mpc::{ConstrainedMpc, ConstraintSet, QpFormulation, QpSettings, QpStatus};
+
+    let c0 = allocations();
+    let probe = std::hint::black_box(vec![1u8; 16]);
+    assert!(allocations() > c0 && probe.len() == 16);
+
+    let ts = 0.02;
+    let a = DMatrix::from_row_slice(2, 2, &[1.0, ts, 0.0, 1.0]);
+    let b = DMatrix::from_row_slice(2, 1, &[0.5 * ts * ts, ts]);
+    let weights = Weights::diagonal(&[10.0, 1.0], &[0.1], &[10.0, 1.0]).expect("valid");
+    let settings = QpSettings {
+        formulation: QpFormulation::Riccati,
+        ..QpSettings::default()
+    };
+    // Boxes far from the solution: every row exists, none is active.
+    let wide = ConstraintSet::none()
+        .with_input_box(
+            DVector::from_element(1, -100.0),
+            DVector::from_element(1, 100.0),
+        )
+        .with_state_box(
+            DVector::from_element(2, -100.0),
+            DVector::from_element(2, 100.0),
+        );
+    let x = DVector::from_vec(vec![0.5, 0.0]);
+    for n in [5, 20] {
+        let reference = vec![DVector::from_vec(vec![0.1, 0.0]); n];
+        let mut qp = ConstrainedMpc::lti(&a, &b, &weights, n, settings.clone()).expect("valid");
+        // Two warm-up solves: the first sizes the buffers, the second the warm start's.
+        for _ in 0..2 {
+            qp.solve(&x, Some(&reference), &wide).expect("valid");
+        }
+        let mut iterations = vec![];
+        for constraints in [&wide, &ConstraintSet::none()] {
+            for _ in 0..3 {
+                let before = allocations();
+                let sol = qp.solve(&x, Some(&reference), constraints).expect("valid");
+                let count = allocations() - before;
+                assert_eq!(
+                    (sol.status, sol.active_constraints, sol.by_clarabel),
+                    (QpStatus::Solved, 0, false)
+                );
+                assert_eq!(count, 4 * n + 5, "N = {n}, {} iterations", sol.iterations);
+                iterations.push(sol.iterations);
+            }
+        }
+        // Several iterations with the boxes, one Newton step without: the same count.
+        assert!(iterations[0] > 1 && iterations[3] == 1, "{iterations:?}");
+    }
 }

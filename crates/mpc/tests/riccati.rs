@@ -5,8 +5,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use recede_mpc::nalgebra::{DMatrix, DVector};
 use recede_mpc::{
-    solve_dare, CondensedMpc, ConstantReference, LinearPlant, RecedingHorizonLoop, RiccatiMpc,
-    Stage, Weights,
+    CondensedMpc, ConstantReference, LinearPlant, RecedingHorizonLoop, RiccatiMpc, Stage, Weights,
 };
 
 fn random_matrix(rng: &mut ChaCha8Rng, r: usize, c: usize, scale: f64) -> DMatrix<f64> {
@@ -73,15 +72,21 @@ fn rel_err(a: &DVector<f64>, b: &DVector<f64>) -> f64 {
     (a - b).amax() / b.amax().max(f64::MIN_POSITIVE)
 }
 
-/// Both solvers are backward stable; the condensed solve loses up to cond(H)·eps
-/// (cond(H) ≲ 1e6 for these problems), so 1e-8 relative leaves a margin of ~100.
-const AGREE: f64 = 1e-8;
+/// How far two backward-stable solutions of the same problem may lie apart: the condensed
+/// solve's forward error is ≲ eps·cond(H) (cond(H) = 1.1 … 5.3e5 below). Measured over
+/// these cases: ≤ 0.92 eps·(1 + cond(H)) for `U*`, ≤ 0.38 for `K_0`, ≤ 0.55 for
+/// `u_i − (K_i x_i + k_i)`, ≤ 0.45 in the proptest.
+fn agree(condensed: &CondensedMpc) -> f64 {
+    let eig = condensed.h().clone().symmetric_eigen().eigenvalues;
+    3.0 * f64::EPSILON * (1.0 + eig.max() / eig.min())
+}
 
 /// Solves one problem both ways (with and without reference) and compares `U*`, the
 /// first move, the first gain and the meaning of the gains along the prediction.
 fn check_agreement(stages: &[Stage], w: &Weights, rng: &mut ChaCha8Rng, case: &str) {
     let (n, nx, nu) = (stages.len(), stages[0].nx(), stages[0].nu());
     let condensed = CondensedMpc::ltv(stages, w).expect("valid");
+    let tol = agree(&condensed);
     let mut riccati = RiccatiMpc::new(nx, nu, n, w).expect("valid");
     // The update overwrites a factorization of other stages (the tracker's path).
     riccati
@@ -98,7 +103,7 @@ fn check_agreement(stages: &[Stage], w: &Weights, rng: &mut ChaCha8Rng, case: &s
         riccati.solve_into(&x, r, &mut u).expect("valid");
         let err = rel_err(&u, &expected);
         assert!(
-            err < AGREE,
+            err < tol,
             "{case} reference={}: U* differs by {err:e}",
             r.is_some()
         );
@@ -111,7 +116,7 @@ fn check_agreement(stages: &[Stage], w: &Weights, rng: &mut ChaCha8Rng, case: &s
             let ui = u.rows(i * nu, nu).into_owned();
             let fb = &riccati.gains()[i] * &xi + &riccati.feedforward()[i];
             assert!(
-                (&fb - &ui).amax() <= 1e-12 * (1.0 + ui.amax()),
+                (&fb - &ui).amax() <= tol * (1.0 + ui.amax()),
                 "{case}: u_{i} != K_{i} x_{i} + k_{i}"
             );
             xi = &st.a * &xi + &st.b * &ui + &st.d;
@@ -120,7 +125,7 @@ fn check_agreement(stages: &[Stage], w: &Weights, rng: &mut ChaCha8Rng, case: &s
     let k_n = condensed.k_n();
     let k0 = &riccati.gains()[0];
     let err = (k0 - &k_n).amax() / k_n.amax();
-    assert!(err < AGREE, "{case}: K_0 differs from K_N by {err:e}");
+    assert!(err < tol, "{case}: K_0 differs from K_N by {err:e}");
 }
 
 #[test]
@@ -156,22 +161,58 @@ fn riccati_equals_condensed_at_panda_size() {
     }
 }
 
+/// `K_∞` of the lesson's joint (Q = diag(10, 1), R = 0.1): a 60-digit Riccati iteration
+/// (Python `decimal`) rounded to f64; SciPy's `solve_discrete_are` agrees to 1.2e-15.
+const K_INF_LESSON: [f64; 2] = [-9.46709367215527, -5.281739638040366];
+
 #[test]
 fn lti_with_dare_terminal_weight_gives_k_inf_at_every_stage() {
+    // The lesson's joint against the literal: measured 5.6e-16 relative at every stage.
+    let ts = 0.02;
+    let a = DMatrix::from_row_slice(2, 2, &[1.0, ts, 0.0, 1.0]);
+    let b = DMatrix::from_row_slice(2, 1, &[0.5 * ts * ts, ts]);
+    let (q, r) = (
+        DMatrix::from_diagonal(&DVector::from_vec(vec![10.0, 1.0])),
+        DMatrix::from_element(1, 1, 0.1),
+    );
+    let w = Weights::dare_terminal(&a, &b, q, r).expect("stabilizable");
+    let k_inf = DMatrix::from_row_slice(1, 2, &K_INF_LESSON);
+    for n in [1, 20, 100] {
+        let mpc = RiccatiMpc::lti(&a, &b, &w, n).expect("valid");
+        for (i, k) in mpc.gains().iter().enumerate() {
+            let err = (k - &k_inf).amax() / k_inf.amax();
+            assert!(err < 1.7e-15, "N={n}: K_{i} differs from K_∞ by {err:e}");
+        }
+    }
+
     let mut rng = ChaCha8Rng::seed_from_u64(31);
-    for &(nx, nu, n) in &[(2, 1, 20), (6, 2, 15), (14, 7, 30)] {
+    // Per case: 3× the largest measured |K_i − K_∞| / max|K_∞| (1.2e-15, 9.1e-16, 4.2e-15).
+    for &(nx, nu, n, tol) in &[
+        (2, 1, 20, 3.6e-15),
+        (6, 2, 15, 2.7e-15),
+        (14, 7, 30, 1.3e-14),
+    ] {
         let a = random_matrix(&mut rng, nx, nx, 1.3 / (nx as f64).sqrt());
         let b = random_matrix(&mut rng, nx, nu, 1.0);
         let q = DMatrix::identity(nx, nx);
         let r = DMatrix::identity(nu, nu) * 0.5;
         let w = Weights::dare_terminal(&a, &b, q.clone(), r.clone()).expect("stabilizable");
-        let k_inf = solve_dare(&a, &b, &q, &r).expect("stabilizable").k;
+        // P = w.p solves the DARE (checked here by its definition, to the ~n·eps that
+        // evaluating it leaves; measured ≤ 0.16 n·eps), K_∞ = K(P) formed here.
+        let p = &w.p;
+        let s_inv = (&r + b.transpose() * p * &b)
+            .try_inverse()
+            .expect("R + BᵀPB ≻ 0");
+        let bpa = b.transpose() * p * &a;
+        let res = &q + a.transpose() * p * &a - bpa.transpose() * &s_inv * &bpa - p;
+        assert!(res.norm() <= 4.0 * nx as f64 * f64::EPSILON * p.norm());
+        let k_inf = -&s_inv * &bpa;
         let mpc = RiccatiMpc::lti(&a, &b, &w, n).expect("valid");
-        // P_i = P for every i (P solves the DARE to ~1e-13 relative), so K_i = K_∞.
+        // P_i = P for every i, so K_i = K_∞.
         for (i, k) in mpc.gains().iter().enumerate() {
             let err = (k - &k_inf).amax() / k_inf.amax();
             assert!(
-                err < 1e-9,
+                err < tol,
                 "nx={nx} N={n}: K_{i} differs from K_∞ by {err:e}"
             );
         }
@@ -196,10 +237,12 @@ fn receding_horizon_loop_with_riccati_equals_condensed() {
     let mut condensed = CondensedMpc::lti(&a, &b, &w, 20).expect("valid");
     let mut riccati = RiccatiMpc::lti(&a, &b, &w, 20).expect("valid");
     let (c, r) = (run(&mut condensed), run(&mut riccati));
+    // Roundoff only: measured 7.8e-16 on inputs up to 3, 5.6e-17 (2 ulps) on the final
+    // position 0.2.
     for (k, (uc, ur)) in c.inputs.iter().zip(&r.inputs).enumerate() {
-        assert!((uc - ur).amax() < 1e-11, "step {k}: {uc} vs {ur}");
+        assert!((uc - ur).amax() < 2.5e-15, "step {k}: {uc} vs {ur}");
     }
-    assert!((&c.final_state - &r.final_state).amax() < 1e-12);
+    assert!((&c.final_state - &r.final_state).amax() < 2e-16);
     // The loop did move the joint: the position error 0.3 drops below 0.1 within 1 s.
     assert!((r.final_state[0] - 0.2).abs() < 0.1, "{}", r.final_state);
 }
@@ -220,11 +263,12 @@ proptest::proptest! {
         let w = random_weights(&mut rng, nx, nu);
         let x = random_vector(&mut rng, nx, 1.0);
         let reference: Vec<DVector<f64>> = (0..n).map(|_| random_vector(&mut rng, nx, 1.0)).collect();
-        let expected = CondensedMpc::ltv(&stages, &w).expect("valid").solve(&x, Some(&reference)).expect("valid");
+        let condensed = CondensedMpc::ltv(&stages, &w).expect("valid");
+        let expected = condensed.solve(&x, Some(&reference)).expect("valid");
         let mut riccati = RiccatiMpc::ltv(&stages, &w).expect("valid");
         let mut u = DVector::zeros(n * nu);
         riccati.solve_into(&x, Some(&reference), &mut u).expect("valid");
         let err = rel_err(&u, &expected);
-        proptest::prop_assert!(err < AGREE, "U* differs by {:e}", err);
+        proptest::prop_assert!(err < agree(&condensed), "U* differs by {:e}", err);
     }
 }
