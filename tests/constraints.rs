@@ -248,6 +248,15 @@ fn both_qp_solvers_run_the_same_saturating_closed_loop() {
         (0..9).collect::<Vec<_>>(),
         "steps with an active limit"
     );
+    // README: 7 interior-point iterations per step (the median), up to 17 while the box holds.
+    let iterations: Vec<u32> = ipm.reports.iter().flatten().map(|r| r.iterations).collect();
+    assert_eq!(si.qp_iterations_median, 7);
+    assert_eq!(
+        iterations.iter().max(),
+        Some(&17),
+        "{:?}",
+        &iterations[..12]
+    );
     assert!(!si.limits_violated, "{:?}", si.violations);
     // Both stop at a relative gap of 1e-9; while the box is saturated their inputs differ by
     // up to ~0.04 N·m of 87, which moves the joints by the README's 1.4e-6 rad.
