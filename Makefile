@@ -30,10 +30,11 @@ lesson: venv
 
 test: venv
 	$(CARGO) test --locked --workspace --no-fail-fast
+	$(CARGO) run --locked --quiet --example own_plant
 
-# The Python-free crates alone, with no venv.
+# The Python-free crates alone (the tracker on the native models included), with no venv.
 test-core:
-	env -u VIRTUAL_ENV $(CARGO) test --locked -p recede-zoh -p recede-mpc -p recede-robot
+	env -u VIRTUAL_ENV $(CARGO) test --locked -p recede-zoh -p recede-mpc -p recede-robot -p recede-track
 
 bench: venv
 	$(CARGO) run --locked --release -- bench --robot panda --ts 0.001 --horizon 10,20,50,100 --solver riccati,condensed --prefetch both --peer

@@ -77,7 +77,7 @@ pub fn bench_solver(
     solver: Solver,
 ) -> Result<(BenchResult, Vec<DVector<f64>>), BenchError> {
     let mut scenario = scenario.clone();
-    scenario.solver = solver;
+    scenario.tracker.solver = solver;
     let mut model = PinocchioModel::from_robot_model(&robot.urdf, &robot.model)?;
     let plant = model.with_mismatch(1.0, 0.0)?;
     let nominal = reference_nominal(&robot.model, &mut model, &robot.home, &scenario)?;
@@ -104,8 +104,8 @@ pub fn bench_solver(
     Ok((
         BenchResult {
             solver: solver.name().to_string(),
-            prefetch: scenario.prefetch,
-            horizon: scenario.horizon,
+            prefetch: scenario.tracker.prefetch,
+            horizon: scenario.tracker.horizon,
             steps: summary.steps,
             step_us: Percentiles::of(steady(&log.step_us)),
             linearize_us: part(|t| t.linearize_us),
@@ -164,18 +164,18 @@ pub fn bench_peer(
     let mut model = PinocchioModel::from_robot_model(&robot.urdf, &robot.model)?;
     let nominal = reference_nominal(&robot.model, &mut model, &robot.home, scenario)?;
     let tau = nominal.inverse_dynamics(&mut model)?;
-    let defects = if scenario.use_defect {
-        discrete_defects(&mut model, &nominal, &tau, scenario.substeps)?
+    let defects = if scenario.tracker.use_defect {
+        discrete_defects(&mut model, &nominal, &tau, scenario.tracker.substeps)?
     } else {
         vec![DVector::zeros(2 * model.nv()); nominal.len() - 1]
     };
     let rows = |v: &[DVector<f64>]| v.iter().map(|x| x.as_slice().to_vec()).collect::<Vec<_>>();
     let offset = DVector::from_element(model.nv(), scenario.offset);
     let q0 = model.integrate(&nominal.q[0], &offset)?;
-    let w = &scenario.weights;
+    let w = &scenario.tracker.weights;
     let input = serde_json::json!({
-        "urdf": robot.urdf, "locked": robot.model.locked, "ts": scenario.ts, "horizon": scenario.horizon,
-        "steps": steps, "substeps": scenario.substeps,
+        "urdf": robot.urdf, "locked": robot.model.locked, "ts": scenario.tracker.ts, "horizon": scenario.tracker.horizon,
+        "steps": steps, "substeps": scenario.tracker.substeps,
         "q_weights": w.position.iter().chain(&w.velocity).collect::<Vec<_>>(), "r_weights": w.torque,
         "q_nominal": rows(&nominal.q), "v_nominal": rows(&nominal.v), "tau_nominal": rows(&tau),
         "defects": rows(&defects), "x0_q": q0.as_slice(), "x0_v": nominal.v[0].as_slice(),
@@ -206,7 +206,7 @@ pub fn bench_peer(
     Ok((
         PeerResult {
             solver: "python-condensed".into(),
-            horizon: scenario.horizon,
+            horizon: scenario.tracker.horizon,
             steps,
             step_us: Percentiles::of(steady(&floats("step_us")?)),
             linearize_us: median("linearize_us")?,

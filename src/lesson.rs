@@ -10,15 +10,7 @@ use recede_mpc::{check_lyapunov_decrease, solve_dare, CondensedMpc, Weights};
 use recede_robot::LessonJoint;
 use serde::Serialize;
 
-/// Terminal weight `P` of the MPC cost.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
-#[serde(rename_all = "lowercase")]
-pub enum Terminal {
-    /// `P = Q`, the lesson's listing.
-    Q,
-    /// `P` = the DARE solution: `K_N = K_∞` for every horizon.
-    Dare,
-}
+pub use recede_track::Terminal;
 
 /// Settings of the lesson's example; [`Default`] is the lesson's.
 #[derive(Debug, Clone, PartialEq, Serialize)]

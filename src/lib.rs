@@ -7,6 +7,7 @@
 //! | [`zoh`] | continuous → discrete by zero-order hold (matrix exponential), affine term included |
 //! | [`mpc`] | condensed LTI/LTV MPC, `K_N`, DARE/LQR, the receding-horizon loop |
 //! | [`robot`] | URDF models, registry, dynamics traits, the lesson's 1-DOF joint, trajectories, simulation |
+//! | [`tracker`] | the LTV tracker: configuration, step API, limits as a QP, prefetch |
 //! | [`pinocchio`] | the Pinocchio bridge (pyo3) |
 //!
 //! and holds the pieces behind the `recede` command:
@@ -15,21 +16,18 @@
 //! |---|---|
 //! | [`lesson`] | the lesson's 1-DOF example (`recede lesson`) |
 //! | [`setup`] | registry name or URDF path → urdf-rs model + Pinocchio model, checked to agree |
-//! | [`track`] | LTV MPC tracking in deviation form around a nominal, the plant, logs and summary (`recede track`) |
-//! | [`limits`] | URDF limits as QP constraints, fallbacks (`--constraints urdf`) |
-//! | [`prefetch`] | the entering stages prepared on a second thread (`--prefetch`) |
+//! | [`track`] | tracking experiments: scenario, simulated plant, run loop, log and summary (`recede track`) |
 //! | [`bench`](mod@bench) | closed-loop timing and the Python peer baseline (`recede bench`) |
 //! | [`plot`] | PNG plots |
 pub use nalgebra;
 pub use recede_mpc as mpc;
 pub use recede_pinocchio as pinocchio;
 pub use recede_robot as robot;
+pub use recede_track as tracker;
 pub use recede_zoh as zoh;
 
 pub mod bench;
 pub mod lesson;
-pub mod limits;
 pub mod plot;
-pub mod prefetch;
 pub mod setup;
 pub mod track;

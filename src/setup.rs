@@ -1,10 +1,13 @@
 //! From a robot name (registry) or a URDF path to the models the commands use: the urdf-rs
 //! [`RobotModel`] (joints, limits) and the Pinocchio model built from the same URDF with the
 //! same locked joints, checked to agree on joint names and order.
-use nalgebra::DVector;
+use nalgebra::{DMatrix, DVector};
 use recede_pinocchio::PinocchioModel;
 use recede_robot::registry::{robot_data_dir_from_env, ReferenceDefaults, UrdfSource};
 use recede_robot::urdf::{LimitOverride, LoadOptions};
+use recede_robot::{
+    ContinuousLinearization, Dynamics, DynamicsError, LessonJoint, NativeModel, PlanarTwoLink,
+};
 use recede_robot::{Registry, RobotEntry, RobotModel};
 use std::path::{Path, PathBuf};
 
@@ -43,6 +46,10 @@ pub enum SetupError {
     Robot(#[from] recede_robot::RobotError),
     #[error(transparent)]
     Pinocchio(#[from] recede_pinocchio::PinocchioError),
+    #[error(transparent)]
+    Dynamics(#[from] DynamicsError),
+    #[error("{what} = {value}: the plant's {what} must be finite and {}", if *what == "payload" { ">= 0 kg" } else { "> 0" })]
+    Mismatch { what: &'static str, value: f64 },
     #[error("robot `{robot}`: home has {got} values but the model has {expected} joints")]
     HomeSize {
         robot: String,
@@ -155,6 +162,164 @@ pub fn load(
 /// The Pinocchio model of a loaded robot, checked against its urdf-rs model.
 pub fn pinocchio(robot: &LoadedRobot) -> Result<PinocchioModel, SetupError> {
     Ok(PinocchioModel::from_robot_model(&robot.urdf, &robot.model)?)
+}
+
+/// The dynamics of a loaded robot: the closed-form model where the registry names one
+/// ([`recede_robot::NativeModel`]; no Python is loaded), else Pinocchio.
+pub fn dynamics(robot: &LoadedRobot) -> Result<RobotDynamics, SetupError> {
+    let native = robot.entry.as_ref().and_then(|e| e.native);
+    Ok(match native {
+        Some(NativeModel::LessonJoint) => RobotDynamics::Joint(LessonJoint::new(1.0)?),
+        Some(NativeModel::PlanarTwoLink) => RobotDynamics::Planar(PlanarTwoLink::default()),
+        None => RobotDynamics::Pinocchio(Box::new(pinocchio(robot)?)),
+    })
+}
+
+/// A robot's dynamics backend: Pinocchio, or one of the closed-form models.
+pub enum RobotDynamics {
+    Pinocchio(Box<PinocchioModel>),
+    Planar(PlanarTwoLink),
+    Joint(LessonJoint),
+}
+
+impl RobotDynamics {
+    /// The simulated robot of a mismatch experiment: every body's mass and rotational
+    /// inertia scaled by `mass_scale`, plus a point mass `payload` at the centre of mass of
+    /// the last body (as [`PinocchioModel::with_mismatch`] does).
+    pub fn with_mismatch(&self, mass_scale: f64, payload: f64) -> Result<Self, SetupError> {
+        for (what, value, ok) in [
+            (
+                "mass scale",
+                mass_scale,
+                mass_scale.is_finite() && mass_scale > 0.0,
+            ),
+            ("payload", payload, payload.is_finite() && payload >= 0.0),
+        ] {
+            if !ok {
+                return Err(SetupError::Mismatch { what, value });
+            }
+        }
+        Ok(match self {
+            Self::Pinocchio(model) => {
+                Self::Pinocchio(Box::new(model.with_mismatch(mass_scale, payload)?))
+            }
+            // The centre of mass is on the axis: a point mass there adds no inertia.
+            Self::Joint(joint) => Self::Joint(LessonJoint::new(joint.inertia() * mass_scale)?),
+            Self::Planar(arm) => Self::Planar(PlanarTwoLink {
+                m1: arm.m1 * mass_scale,
+                m2: arm.m2 * mass_scale + payload,
+                i1: arm.i1 * mass_scale,
+                i2: arm.i2 * mass_scale,
+                ..*arm
+            }),
+        })
+    }
+
+    /// Whether this is Pinocchio (Python).
+    pub fn is_pinocchio(&self) -> bool {
+        matches!(self, Self::Pinocchio(_))
+    }
+}
+
+/// `$body` with `$m` bound to the backend inside `$self`.
+macro_rules! each_backend {
+    ($self:expr, $m:ident => $body:expr) => {
+        match $self {
+            RobotDynamics::Pinocchio($m) => $body,
+            RobotDynamics::Planar($m) => $body,
+            RobotDynamics::Joint($m) => $body,
+        }
+    };
+}
+
+type Vector = DVector<f64>;
+type DynResult<T> = Result<T, DynamicsError>;
+
+impl Dynamics for RobotDynamics {
+    fn nq(&self) -> usize {
+        each_backend!(self, m => m.nq())
+    }
+    fn nv(&self) -> usize {
+        each_backend!(self, m => m.nv())
+    }
+    fn integrate(&self, q: &Vector, dq: &Vector) -> DynResult<Vector> {
+        each_backend!(self, m => m.integrate(q, dq))
+    }
+    fn difference(&self, q0: &Vector, q1: &Vector) -> DynResult<Vector> {
+        each_backend!(self, m => m.difference(q0, q1))
+    }
+    fn difference_into(&self, q0: &Vector, q1: &Vector, out: &mut Vector) -> DynResult<()> {
+        // The trait's methods, not PinocchioModel's inherent ones of the same name.
+        match self {
+            Self::Pinocchio(m) => Dynamics::difference_into(m.as_ref(), q0, q1, out),
+            Self::Planar(m) => m.difference_into(q0, q1, out),
+            Self::Joint(m) => m.difference_into(q0, q1, out),
+        }
+    }
+    fn neutral(&self) -> Vector {
+        each_backend!(self, m => m.neutral())
+    }
+    fn aba(&mut self, q: &Vector, v: &Vector, tau: &Vector) -> DynResult<Vector> {
+        each_backend!(self, m => m.aba(q, v, tau))
+    }
+    fn rnea(&mut self, q: &Vector, v: &Vector, a: &Vector) -> DynResult<Vector> {
+        each_backend!(self, m => m.rnea(q, v, a))
+    }
+    fn mass_matrix(&mut self, q: &Vector) -> DynResult<DMatrix<f64>> {
+        each_backend!(self, m => m.mass_matrix(q))
+    }
+    fn coriolis(&mut self, q: &Vector, v: &Vector) -> DynResult<DMatrix<f64>> {
+        each_backend!(self, m => m.coriolis(q, v))
+    }
+    fn gravity(&mut self, q: &Vector) -> DynResult<Vector> {
+        each_backend!(self, m => m.gravity(q))
+    }
+    fn linearize(
+        &mut self,
+        q: &Vector,
+        v: &Vector,
+        tau: &Vector,
+    ) -> DynResult<ContinuousLinearization> {
+        each_backend!(self, m => m.linearize(q, v, tau))
+    }
+    fn linearize_into(
+        &mut self,
+        q: &Vector,
+        v: &Vector,
+        tau: &Vector,
+        out: &mut ContinuousLinearization,
+    ) -> DynResult<()> {
+        each_backend!(self, m => m.linearize_into(q, v, tau, out))
+    }
+    fn linearize_at_acceleration_into(
+        &mut self,
+        q: &Vector,
+        v: &Vector,
+        a: &Vector,
+        tau: &Vector,
+        out: &mut ContinuousLinearization,
+    ) -> DynResult<()> {
+        each_backend!(self, m => m.linearize_at_acceleration_into(q, v, a, tau, out))
+    }
+    fn duplicate(&self) -> DynResult<Option<Box<dyn Dynamics + Send>>> {
+        match self {
+            Self::Pinocchio(m) => Dynamics::duplicate(m.as_ref()),
+            Self::Planar(m) => m.duplicate(),
+            Self::Joint(m) => m.duplicate(),
+        }
+    }
+    fn linearize_batch(
+        &mut self,
+        points: &[(Vector, Vector, Vector)],
+    ) -> DynResult<Vec<ContinuousLinearization>> {
+        each_backend!(self, m => m.linearize_batch(points))
+    }
+    fn aba_batch(&mut self, points: &[(Vector, Vector, Vector)]) -> DynResult<Vec<Vector>> {
+        each_backend!(self, m => m.aba_batch(points))
+    }
+    fn rnea_batch(&mut self, points: &[(Vector, Vector, Vector)]) -> DynResult<Vec<Vector>> {
+        each_backend!(self, m => m.rnea_batch(points))
+    }
 }
 
 /// Parse `NAME=VALUE,NAME=VALUE` (locked joints).

@@ -433,3 +433,49 @@ fn cli_degenerate_limits_by_path_warn_with_joint_names() {
         );
     }
 }
+
+/// `recede track --robot planar_2link` runs the closed-form model (no Python); Pinocchio on the
+/// same URDF gives the same closed loop to roundoff.
+#[test]
+fn planar_closed_loop_is_the_same_with_the_closed_form_and_pinocchio() {
+    use recede::setup::{dynamics, load, pinocchio, RobotDynamics, RobotSpec};
+    use recede::track::{reference_nominal, run_tracking, ConstraintMode, Scenario};
+    let robot = load(&RobotSpec::Named("planar_2link".into()), &[]).unwrap();
+    let native = dynamics(&robot).unwrap();
+    assert!(matches!(native, RobotDynamics::Planar(_)));
+    let mut scenario = Scenario::for_robot(&robot.model);
+    scenario.tracker.constraints = ConstraintMode::None;
+    scenario.mismatch = 1.2;
+    scenario.payload = 0.5;
+    let run = |mut model: RobotDynamics| {
+        let plant = model
+            .with_mismatch(scenario.mismatch, scenario.payload)
+            .unwrap();
+        let nominal = reference_nominal(&robot.model, &mut model, &robot.home, &scenario).unwrap();
+        run_tracking(
+            &robot.model,
+            "planar_2link",
+            model,
+            plant,
+            nominal,
+            &scenario,
+            |_| {},
+        )
+        .unwrap()
+        .0
+    };
+    let closed_form = run(native);
+    let with_pinocchio = run(RobotDynamics::Pinocchio(Box::new(
+        pinocchio(&robot).unwrap(),
+    )));
+    let mut worst_q: f64 = 0.0;
+    let mut worst_u: f64 = 0.0;
+    for k in 0..closed_form.t.len() {
+        worst_q = worst_q.max((&closed_form.q[k] - &with_pinocchio.q[k]).amax());
+        worst_u = worst_u.max((&closed_form.u[k] - &with_pinocchio.u[k]).amax());
+    }
+    // Two implementations of the same dynamics, with the plant's mass error and payload:
+    // measured 1.1e-16 rad and 2.0e-12 N·m over 600 steps; the bounds are ~3× those.
+    assert!(worst_q < 4e-16, "positions differ by {worst_q:e} rad");
+    assert!(worst_u < 6e-12, "torques differ by {worst_u:e} N·m");
+}

@@ -38,11 +38,11 @@ fn max_difference(a: &TrackLog, b: &TrackLog) -> f64 {
 #[test]
 fn inactive_constraints_give_the_unconstrained_solution() {
     let (free, _) = panda(|s| {
-        s.constraints = ConstraintMode::None;
+        s.tracker.constraints = ConstraintMode::None;
         s.duration = 1.0;
     });
     let (qp, summary) = panda(|s| {
-        s.constraints = ConstraintMode::Urdf;
+        s.tracker.constraints = ConstraintMode::Urdf;
         s.duration = 1.0;
     });
     assert_eq!(summary.constraint_active_steps, 0);
@@ -122,12 +122,12 @@ fn start_outside_the_position_limits_stays_feasible_and_is_named() {
     let outside = |s: &mut Scenario| {
         s.offset = -0.8;
         s.duration = 0.5;
-        s.relinearize_first = true;
+        s.tracker.relinearize_first = true;
     };
     let (ipm, si) = panda(outside);
     let (clarabel, _) = panda(|s| {
         outside(s);
-        s.qp_solver = QpSolver::Clarabel;
+        s.tracker.qp_solver = QpSolver::Clarabel;
     });
     assert_eq!(si.qp_by_clarabel, 0, "the interior point handed steps over");
     assert_eq!(
@@ -148,7 +148,7 @@ fn failed_solves_fall_back_and_never_fail_the_next_step() {
     let (log, summary) = panda(|s| {
         s.offset = 0.3;
         s.duration = 0.5;
-        s.qp_max_iterations = 2;
+        s.tracker.qp_max_iterations = 2;
     });
     assert!(
         summary
@@ -219,12 +219,12 @@ fn both_qp_solvers_run_the_same_saturating_closed_loop() {
     // "the box is active for the first 9 steps". As `recede track --offset 0.3` runs it.
     let saturating = |s: &mut Scenario| {
         s.offset = 0.3;
-        s.relinearize_first = true;
+        s.tracker.relinearize_first = true;
     };
     let (ipm, si) = panda(saturating);
     let (clarabel, sc) = panda(|s| {
         saturating(s);
-        s.qp_solver = QpSolver::Clarabel;
+        s.tracker.qp_solver = QpSolver::Clarabel;
     });
     assert_eq!(si.steps, 600);
     assert_eq!(sc.qp_by_clarabel, sc.steps);

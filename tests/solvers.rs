@@ -12,9 +12,9 @@ fn default_panda_scenario_gives_the_same_trajectory_with_both_solvers() {
         let mut model = pinocchio(&robot).unwrap();
         let plant = model.with_mismatch(1.0, 0.0).unwrap();
         let mut scenario = Scenario::for_robot(&robot.model);
-        scenario.solver = solver;
-        scenario.prefetch = prefetch;
-        scenario.constraints = ConstraintMode::None;
+        scenario.tracker.solver = solver;
+        scenario.tracker.prefetch = prefetch;
+        scenario.tracker.constraints = ConstraintMode::None;
         let nominal = reference_nominal(&robot.model, &mut model, &robot.home, &scenario).unwrap();
         run_tracking(
             &robot.model,

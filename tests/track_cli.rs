@@ -250,3 +250,37 @@ fn bad_input_fails_with_a_clear_message() {
         assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
     }
 }
+
+#[test]
+fn python_free_robots_track_without_a_venv() {
+    // The registry's closed-form models need no Python: with no venv they run, while an
+    // example-robot-data arm says what is missing.
+    let no_venv = |args: &[&str]| {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_recede"))
+            .args(args)
+            .env("VIRTUAL_ENV", "/absent")
+            .env_remove("RECEDE_VENV")
+            .output()
+            .expect("run recede");
+        (
+            out.status.success(),
+            String::from_utf8_lossy(&out.stdout).into_owned(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    for robot in ["planar_2link", "joint_1dof"] {
+        let (ok, stdout, stderr) = no_venv(&["track", "--robot", robot, "--json"]);
+        assert!(ok, "{robot}: {stderr}");
+        let s: Value = serde_json::from_str(&stdout).unwrap();
+        assert_eq!(s["steps"], 600, "{robot}");
+        assert_eq!(s["limits_violated"], false, "{robot}");
+        // Measured 3.0e-6 (planar_2link) and 9.2e-7 (joint_1dof) rad.
+        assert!(max_error(&s) < 1e-5, "{robot}: {}", max_error(&s));
+    }
+    let (ok, _, stderr) = no_venv(&["track", "--robot", "panda"]);
+    assert!(!ok);
+    assert!(
+        stderr.contains("no Python venv found (tried /absent); fix: run `make venv`"),
+        "{stderr}"
+    );
+}

@@ -1,5 +1,81 @@
 //! Parsers for comma-separated flag values.
 
+use recede::track::{ConstraintMode, QpSolver, ReferenceKind, Solver, Terminal};
+
+/// A flag value that names one of `choices` (name, help, value): the library's enums carry
+/// no clap derives, so the command line maps names onto them here.
+pub fn choice<T: Copy + Send + Sync + 'static>(
+    choices: &'static [(&'static str, &'static str, T)],
+) -> impl clap::builder::TypedValueParser<Value = T> {
+    use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
+    PossibleValuesParser::new(
+        choices
+            .iter()
+            .map(|(name, help, _)| PossibleValue::new(*name).help(*help)),
+    )
+    .map(move |name| {
+        // PossibleValuesParser only lets the listed names through.
+        choices
+            .iter()
+            .find(|(n, _, _)| *n == name)
+            .map_or(choices[0].2, |c| c.2)
+    })
+}
+
+pub const TERMINALS: &[(&str, &str, Terminal)] = &[
+    ("q", "P = Q, the lesson's listing", Terminal::Q),
+    ("dare", "P = the DARE solution", Terminal::Dare),
+];
+pub const SOLVERS: &[(&str, &str, Solver)] = &[
+    (
+        "condensed",
+        "the lesson's condensed problem: H, F, Cholesky of H; O(N²) build",
+        Solver::Condensed,
+    ),
+    (
+        "riccati",
+        "backward Riccati recursion of the same problem; O(N)",
+        Solver::Riccati,
+    ),
+];
+pub const CONSTRAINTS: &[(&str, &str, ConstraintMode)] = &[
+    (
+        "urdf",
+        "the URDF's limits: effort hard, position and velocity soft",
+        ConstraintMode::Urdf,
+    ),
+    (
+        "none",
+        "unconstrained: the closed-form solvers",
+        ConstraintMode::None,
+    ),
+];
+pub const QP_SOLVERS: &[(&str, &str, QpSolver)] = &[
+    (
+        "ipm",
+        "interior point with one Riccati recursion per Newton step",
+        QpSolver::Ipm,
+    ),
+    ("clarabel", "Clarabel on the sparse QP", QpSolver::Clarabel),
+    (
+        "clarabel-condensed",
+        "Clarabel on the lesson's condensed QP",
+        QpSolver::ClarabelCondensed,
+    ),
+];
+pub const REFERENCES: &[(&str, &str, ReferenceKind)] = &[
+    (
+        "sine",
+        "home + a sin(2π f t), a clipped to the joint's range",
+        ReferenceKind::Sine,
+    ),
+    (
+        "minjerk",
+        "minimum-jerk moves home → home + a → home − a → home",
+        ReferenceKind::Minjerk,
+    ),
+];
+
 /// `"1,2.5,-3"` → `[1.0, 2.5, -3.0]`; every value must be a finite number.
 pub fn parse_list(text: &str) -> Result<Vec<f64>, String> {
     text.split(',')

@@ -1,6 +1,8 @@
 //! `recede bench`: closed-loop step times per solver and horizon, optionally against the
 //! Python peer baseline in the same invocation.
-use super::args::{parse_count, parse_horizon, parse_positive};
+use super::args::{
+    choice, parse_count, parse_horizon, parse_positive, CONSTRAINTS, QP_SOLVERS, SOLVERS,
+};
 use super::robot_args::RobotArgs;
 use anyhow::{Context, Result};
 use clap::Args;
@@ -24,7 +26,7 @@ pub struct BenchArgs {
         long,
         default_value = "riccati,condensed",
         value_delimiter = ',',
-        value_enum
+        value_parser = choice(SOLVERS)
     )]
     solver: Vec<Solver>,
     /// Prepare the entering stages on a second thread: `off`, `on`, or `both` (each
@@ -32,14 +34,14 @@ pub struct BenchArgs {
     #[arg(long, value_enum, default_value = "off")]
     prefetch: PrefetchRuns,
     /// Limits in the optimization: `none` (the closed-form solvers) or `urdf` (the QP).
-    #[arg(long, value_enum, default_value = "none")]
+    #[arg(long, default_value = "none", value_parser = choice(CONSTRAINTS))]
     constraints: ConstraintMode,
     /// QP solvers to time with --constraints urdf, comma-separated.
     #[arg(
         long,
         default_value = "ipm,clarabel",
         value_delimiter = ',',
-        value_enum
+        value_parser = choice(QP_SOLVERS)
     )]
     qp_solver: Vec<QpSolver>,
     /// Simulated time of each run [s].
@@ -87,12 +89,12 @@ pub fn run(args: BenchArgs) -> Result<()> {
     let mut peers: Vec<PeerResult> = Vec::new();
     let base = |horizon: usize| {
         let mut s = Scenario::for_robot(&robot.model);
-        s.ts = args.ts;
-        s.horizon = horizon;
+        s.tracker.ts = args.ts;
+        s.tracker.horizon = horizon;
         s.duration = args.duration;
-        s.constraints = args.constraints;
+        s.tracker.constraints = args.constraints;
         // As `recede track` does: with limits, the first stage from the measured state.
-        s.relinearize_first = args.constraints == ConstraintMode::Urdf;
+        s.tracker.relinearize_first = args.constraints == ConstraintMode::Urdf;
         s.amplitude = robot.reference.amplitude;
         s.frequency = robot.reference.frequency;
         s
@@ -112,10 +114,10 @@ pub fn run(args: BenchArgs) -> Result<()> {
         for &(solver, qp) in &solvers {
             for &prefetch in args.prefetch.settings() {
                 let mut scenario = scenario.clone();
-                scenario.prefetch = prefetch;
+                scenario.tracker.prefetch = prefetch;
                 let name = match qp {
                     Some(qp) => {
-                        scenario.qp_solver = qp;
+                        scenario.tracker.qp_solver = qp;
                         qp.name()
                     }
                     None => solver.name().to_string(),
@@ -153,8 +155,8 @@ pub fn run(args: BenchArgs) -> Result<()> {
                 );
             }
             let mut peer_scenario = scenario.clone();
-            peer_scenario.terminal = recede::track::Terminal::Q;
-            peer_scenario.constraints = ConstraintMode::None;
+            peer_scenario.tracker.terminal = recede::track::Terminal::Q;
+            peer_scenario.tracker.constraints = ConstraintMode::None;
             let (mut peer, q_peer) = bench_peer(
                 &robot,
                 &peer_scenario,

@@ -1,5 +1,7 @@
 //! `recede lesson`: the lesson's 1-DOF example.
-use super::args::{parse_finite, parse_horizon, parse_pair, parse_positive, parse_weight_pair};
+use super::args::{
+    choice, parse_finite, parse_horizon, parse_pair, parse_positive, parse_weight_pair, TERMINALS,
+};
 use anyhow::{Context, Result};
 use clap::Args;
 use recede::lesson::{self, LessonReport, LessonSettings, Terminal};
@@ -25,7 +27,7 @@ pub struct LessonArgs {
     #[arg(long, default_value = "0.1", value_parser = parse_positive)]
     r: f64,
     /// Terminal weight P: `q` (P = Q, the lesson's listing) or `dare` (P = DARE solution).
-    #[arg(long, value_enum, default_value = "q")]
+    #[arg(long, default_value = "q", value_parser = choice(TERMINALS))]
     terminal: Terminal,
     /// Initial state q,q̇ [rad, rad/s].
     #[arg(long, default_value = "0.5,0", value_parser = parse_pair, allow_hyphen_values = true)]

@@ -1,14 +1,14 @@
 //! `recede track`: closed-loop tracking of joint references on an arm.
 use super::args::{
-    parse_count, parse_finite, parse_horizon, parse_list_value, parse_non_negative, parse_positive,
-    List,
+    choice, parse_count, parse_finite, parse_horizon, parse_list_value, parse_non_negative,
+    parse_positive, List, CONSTRAINTS, QP_SOLVERS, REFERENCES, SOLVERS, TERMINALS,
 };
 use super::robot_args::RobotArgs;
 use anyhow::{Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use recede::plot::{self, Panel, Series};
-use recede::setup::{display_path, load, pinocchio};
+use recede::setup::{display_path, dynamics, load};
 use recede::track::{
     reference_nominal, run_tracking, ConstraintMode, QpSolver, ReferenceKind, Scenario, Solver,
     Terminal, TrackLog, TrackSummary, TrackWeights,
@@ -32,7 +32,7 @@ pub struct TrackArgs {
     #[arg(long, default_value = "20", value_parser = parse_horizon)]
     horizon: usize,
     /// Reference shape.
-    #[arg(long, value_enum, default_value = "sine")]
+    #[arg(long, default_value = "sine", value_parser = choice(REFERENCES))]
     reference: ReferenceKind,
     /// Reference amplitude per joint [rad], clipped to each joint's position range
     /// (default: the registry's, 0.3).
@@ -67,7 +67,7 @@ pub struct TrackArgs {
     no_defect: bool,
     /// Solver of the unconstrained problem (--constraints none): the lesson's condensed form,
     /// or the Riccati recursion. With limits the QP solves it.
-    #[arg(long, value_enum)]
+    #[arg(long, value_parser = choice(SOLVERS))]
     solver: Option<Solver>,
     /// Prepare the stages that enter the horizon (linearization and ZOH) on a second thread
     /// while the step runs the recursion: the same moves, a shorter step.
@@ -75,7 +75,7 @@ pub struct TrackArgs {
     prefetch: bool,
     /// Limits in the optimization: `urdf` (a QP: effort hard, position and velocity soft) or
     /// `none` (the closed-form solvers; limits are only reported).
-    #[arg(long, value_enum, default_value = "urdf")]
+    #[arg(long, default_value = "urdf", value_parser = choice(CONSTRAINTS))]
     constraints: ConstraintMode,
     /// Model of the first stage of each horizon: `measured` (Jacobians and one nonlinear step
     /// at the measured state) or `nominal`. Default: measured with constraints, else nominal.
@@ -95,7 +95,7 @@ pub struct TrackArgs {
     /// recursion per Newton step; `clarabel` on the sparse QP; `clarabel-condensed` on the
     /// lesson's condensed QP (~40 ms per step on Panda: every soft state row is dense in U).
     /// A --torque-rate limit is always solved by Clarabel.
-    #[arg(long, value_enum, default_value = "ipm")]
+    #[arg(long, default_value = "ipm", value_parser = choice(QP_SOLVERS))]
     qp_solver: QpSolver,
     /// Interior-point iteration limit of each QP.
     #[arg(long, default_value = "100")]
@@ -104,7 +104,7 @@ pub struct TrackArgs {
     #[arg(long, value_parser = parse_positive)]
     qp_time_limit: Option<f64>,
     /// Terminal weight: `q` (P = Q) or `dare` (DARE of the first stage's linearization).
-    #[arg(long, value_enum, default_value = "q")]
+    #[arg(long, default_value = "q", value_parser = choice(TERMINALS))]
     terminal: Terminal,
     /// Weight on position deviation: one value for every joint, or one per joint (default 1e4).
     #[arg(long, value_parser = parse_list_value)]
@@ -195,10 +195,10 @@ pub fn run(args: TrackArgs) -> Result<()> {
     }
     let dof = robot.model.dof();
     let mut scenario = Scenario::default_for(dof);
-    scenario.ts = args.ts;
-    scenario.horizon = args.horizon;
+    scenario.tracker.ts = args.ts;
+    scenario.tracker.horizon = args.horizon;
     scenario.duration = args.duration;
-    scenario.substeps = args.substeps;
+    scenario.tracker.substeps = args.substeps;
     scenario.reference = args.reference;
     scenario.amplitude = args.amplitude.unwrap_or(robot.reference.amplitude);
     scenario.frequency = args.frequency.unwrap_or(robot.reference.frequency);
@@ -218,7 +218,7 @@ pub fn run(args: TrackArgs) -> Result<()> {
         &args.w_torque,
         recede::track::DEFAULT_TORQUE_WEIGHT,
     )?;
-    scenario.weights = TrackWeights::normalized_per_joint(
+    scenario.tracker.weights = TrackWeights::normalized_per_joint(
         &robot.model,
         per_joint(
             "w-position",
@@ -232,28 +232,28 @@ pub fn run(args: TrackArgs) -> Result<()> {
         )?,
         &torque,
     );
-    scenario.terminal = args.terminal;
+    scenario.tracker.terminal = args.terminal;
     if args.solver.is_some() && args.constraints == ConstraintMode::Urdf {
         eprintln!(
             "note: --solver applies to --constraints none; with the URDF limits the QP ({}) solves each step",
             args.qp_solver.name()
         );
     }
-    scenario.solver = args.solver.unwrap_or(Solver::Condensed);
-    scenario.constraints = args.constraints;
-    scenario.torque_rate = args.torque_rate;
-    scenario.relinearize_first = match args.first_stage {
+    scenario.tracker.solver = args.solver.unwrap_or(Solver::Condensed);
+    scenario.tracker.constraints = args.constraints;
+    scenario.tracker.torque_rate = args.torque_rate;
+    scenario.tracker.relinearize_first = match args.first_stage {
         Some(FirstStage::Measured) => true,
         Some(FirstStage::Nominal) => false,
         None => args.constraints == ConstraintMode::Urdf,
     };
-    scenario.limit_margin = args.limit_margin;
-    scenario.qp_solver = args.qp_solver;
-    scenario.qp_max_iterations = args.qp_iterations;
-    scenario.qp_time_limit = args.qp_time_limit.unwrap_or(f64::INFINITY);
-    scenario.prefetch = args.prefetch;
-    scenario.use_defect = !args.no_defect;
-    scenario.open_loop = args.open_loop;
+    scenario.tracker.limit_margin = args.limit_margin;
+    scenario.tracker.qp_solver = args.qp_solver;
+    scenario.tracker.qp_max_iterations = args.qp_iterations;
+    scenario.tracker.qp_time_limit = args.qp_time_limit.unwrap_or(f64::INFINITY);
+    scenario.tracker.prefetch = args.prefetch;
+    scenario.tracker.use_defect = !args.no_defect;
+    scenario.tracker.open_loop = args.open_loop;
     scenario.offset = args.offset;
     scenario.disturbance = args.disturbance;
     scenario.random_disturbance = args.random_disturbance;
@@ -264,7 +264,8 @@ pub fn run(args: TrackArgs) -> Result<()> {
     scenario.settle_time = args.settle_time;
     scenario.validate(dof)?;
 
-    let mut model = pinocchio(&robot)?;
+    // The closed-form model where the registry has one (no Python), else Pinocchio.
+    let mut model = dynamics(&robot)?;
     let plant = model.with_mismatch(scenario.mismatch, scenario.payload)?;
     let nominal = reference_nominal(&robot.model, &mut model, &robot.home, &scenario)?;
     let steps = scenario.steps();
@@ -310,8 +311,8 @@ fn print_report(s: &TrackSummary, out: Option<&Path>) {
         "{}: {} joints, Ts = {} s, N = {}, {} steps ({} s), {} reference {} rad at {} Hz, offset {} rad{}{}",
         s.robot,
         s.dof,
-        s.ts,
-        s.horizon,
+        s.settings.tracker.ts,
+        s.settings.tracker.horizon,
         s.steps,
         set.duration,
         match set.reference {
@@ -322,7 +323,7 @@ fn print_report(s: &TrackSummary, out: Option<&Path>) {
         set.frequency,
         set.offset,
         if set.mismatch != 1.0 || set.payload > 0.0 { format!(", plant mass ×{} + {} kg payload", set.mismatch, set.payload) } else { String::new() },
-        if set.open_loop { ", OPEN LOOP (τ* only)" } else if !set.use_defect { ", defect ignored" } else { "" },
+        if set.tracker.open_loop { ", OPEN LOOP (τ* only)" } else if !set.tracker.use_defect { ", defect ignored" } else { "" },
     );
     if s.max_tracking_error_rad.is_nan() {
         println!(
@@ -363,13 +364,13 @@ fn print_report(s: &TrackSummary, out: Option<&Path>) {
         };
         println!(
             "  QP (URDF limits, {}): {}; applied: {}; constraint active at {} steps, {} fallbacks; median {} iterations{}",
-            s.settings.qp_solver.label(),
+            s.settings.tracker.qp_solver.label(),
             counts(&s.qp_status),
             counts(&s.applied),
             s.constraint_active_steps,
             s.fallback_count,
             s.qp_iterations_median,
-            if s.qp_by_clarabel > 0 && s.settings.qp_solver == QpSolver::Ipm {
+            if s.qp_by_clarabel > 0 && s.settings.tracker.qp_solver == QpSolver::Ipm {
                 format!(", {} steps by Clarabel", s.qp_by_clarabel)
             } else {
                 String::new()
@@ -382,7 +383,7 @@ fn print_report(s: &TrackSummary, out: Option<&Path>) {
             );
         }
     }
-    let preparation = if s.settings.prefetch {
+    let preparation = if s.settings.tracker.prefetch {
         format!(
             "linearize {:.0}, ZOH {:.0}, wait {:.0} (p99 {:.0}, max {:.0}) for the prefetch thread (its linearize {:.0}, ZOH {:.0})",
             s.linearize_us.median,
@@ -438,8 +439,8 @@ fn write_outputs(
         row.push(format!("{:.3}", log.step_us[k]));
         match &log.reports[k] {
             Some(r) => {
-                row.push(recede::limits::status_name(r.status).into());
-                row.push(recede::limits::outcome_name(r.outcome).into());
+                row.push(recede::track::status_name(r.status).into());
+                row.push(recede::track::outcome_name(r.outcome).into());
                 row.push(r.iterations.to_string());
                 row.push(
                     if r.by_clarabel {

@@ -53,6 +53,6 @@ pub use joint1dof::LessonJoint;
 pub use linearization::{linearize_stage, linearize_trajectory, LinearizedTrajectory};
 pub use model::{Inertial, Joint, JointKind, JointLimits, Link, Placement, RobotModel};
 pub use planar2::PlanarTwoLink;
-pub use registry::{Registry, RobotEntry};
+pub use registry::{NativeModel, Registry, RobotEntry};
 pub use trajectory::{JointPath, MinimumJerk, NominalTrajectory, Sinusoid};
 pub use urdf::{LimitOverride, LoadOptions};

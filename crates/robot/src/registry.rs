@@ -63,6 +63,21 @@ pub struct RobotEntry {
     pub reference: ReferenceDefaults,
     #[serde(default)]
     pub limits: BTreeMap<String, LimitSpec>,
+    /// The closed-form model of this URDF, when the project has one: it runs without
+    /// Python (Pinocchio is not needed for this robot).
+    #[serde(default)]
+    pub native: Option<NativeModel>,
+}
+
+/// A closed-form dynamics model of a project URDF.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+pub enum NativeModel {
+    /// [`crate::LessonJoint`] with the URDF's inertia about the axis, 1 kg·m².
+    #[serde(rename = "joint_1dof")]
+    LessonJoint,
+    /// [`crate::PlanarTwoLink::default`], the parameters of `planar_2link.urdf`.
+    #[serde(rename = "planar_2link")]
+    PlanarTwoLink,
 }
 
 impl RobotEntry {

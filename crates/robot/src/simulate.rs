@@ -149,6 +149,33 @@ impl<D: Dynamics> RobotPlant<D> {
     }
 }
 
+/// The plant of a receding-horizon loop: measures the exact state `[q; v]`, applies `u` for
+/// one period.
+impl<D: Dynamics> recede_mpc::receding::Plant for RobotPlant<D> {
+    fn nx(&self) -> usize {
+        self.dynamics.nq() + self.dynamics.nv()
+    }
+    fn nu(&self) -> usize {
+        self.dynamics.nv()
+    }
+    fn measure(&mut self, x: &mut DVector<f64>) -> Result<(), recede_mpc::receding::LoopError> {
+        let nq = self.q.len();
+        if x.len() != nq + self.v.len() {
+            return Err(recede_mpc::receding::LoopError::DimensionMismatch {
+                what: "measured state",
+                expected: nq + self.v.len(),
+                got: x.len(),
+            });
+        }
+        x.rows_mut(0, nq).copy_from(&self.q);
+        x.rows_mut(nq, self.v.len()).copy_from(&self.v);
+        Ok(())
+    }
+    fn apply(&mut self, u: &DVector<f64>) -> Result<(), recede_mpc::receding::LoopError> {
+        self.step(u).map_err(recede_mpc::receding::LoopError::plant)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -4,11 +4,10 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
-use nalgebra::DVector;
-use recede::mpc::receding::{Controller, Plant};
-use recede::robot::simulate::RobotPlant;
-use recede::robot::{NominalTrajectory, PlanarTwoLink, Sinusoid};
-use recede::track::{LtvTracker, Scenario, Solver, TrackWeights, TrackedPlant};
+use recede_robot::simulate::RobotPlant;
+use recede_robot::{NominalTrajectory, PlanarTwoLink, Sinusoid};
+use recede_track::nalgebra::DVector;
+use recede_track::{LtvTracker, Solver, TrackWeights, TrackerConfig};
 
 /// Counts allocations made by the current thread (the test harness's threads do not count).
 struct Counting;
@@ -47,8 +46,8 @@ fn allocations() -> usize {
     ALLOCATIONS.with(|c| c.get())
 }
 
-/// Allocations of each of `steps` tracker steps after two warm-up steps: the plant's
-/// measurement and move happen outside the counted window.
+/// Allocations of each [`LtvTracker::step`] after two warm-up steps: the plant's move
+/// happens outside the counted window.
 fn step_allocations(solver: Solver) -> Vec<usize> {
     let arm = PlanarTwoLink::default();
     let (ts, horizon, steps) = (0.01, 10, 40);
@@ -58,7 +57,7 @@ fn step_allocations(solver: Solver) -> Vec<usize> {
         frequency: DVector::from_vec(vec![0.7, 0.9]),
     };
     let nominal = NominalTrajectory::sample(&arm, &path, ts, steps + horizon + 1).unwrap();
-    let mut scenario = Scenario::default_for(2);
+    let mut scenario = TrackerConfig::default_for(2);
     scenario.ts = ts;
     scenario.horizon = horizon;
     scenario.weights = TrackWeights::uniform(2, 1e4, 1.0, 1e-3);
@@ -66,15 +65,15 @@ fn step_allocations(solver: Solver) -> Vec<usize> {
     let mut tracker = LtvTracker::new(arm, nominal.clone(), &scenario).unwrap();
     let q0 = nominal.q[0].add_scalar(0.02);
     let robot = RobotPlant::new(arm, q0, nominal.v[0].clone(), ts, 2).unwrap();
-    let mut plant = TrackedPlant::new(robot, 0.0, 0.0, 1);
-    let (mut x, mut u) = (DVector::zeros(4), DVector::zeros(2));
+    let mut plant = robot;
+    let mut u = DVector::zeros(2);
     let mut counts = Vec::with_capacity(steps);
     for k in 0..steps {
-        plant.measure(&mut x).unwrap();
         let before = allocations();
-        tracker.control(k, &x, &[], &mut u).unwrap();
+        let out = tracker.step(k, &plant.q, &plant.v).unwrap();
         counts.push(allocations() - before);
-        plant.apply(&u).unwrap();
+        u.copy_from(&out.u);
+        plant.step(&u).unwrap();
     }
     counts.split_off(2)
 }

@@ -1,9 +1,9 @@
 //! The LTV tracker on native (Python-free) models: the lesson's joint.
-use nalgebra::DVector;
-use recede::mpc::receding::RecedingHorizonLoop;
-use recede::robot::simulate::RobotPlant;
-use recede::robot::{LessonJoint, NominalTrajectory, Sinusoid};
-use recede::track::{LtvTracker, Scenario, Solver, TrackWeights, TrackedPlant};
+use recede_mpc::receding::RecedingHorizonLoop;
+use recede_robot::simulate::RobotPlant;
+use recede_robot::{LessonJoint, NominalTrajectory, Sinusoid};
+use recede_track::nalgebra::DVector;
+use recede_track::{LtvTracker, Solver, TrackWeights, TrackerConfig};
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::Arc;
 
@@ -13,7 +13,7 @@ fn closed_loop(
     use_defect: bool,
     offset: f64,
     solver: Solver,
-) -> (recede::mpc::receding::ClosedLoop, f64) {
+) -> (recede_mpc::receding::ClosedLoop, f64) {
     let joint = LessonJoint::new(1.0).unwrap();
     let ts = 0.005;
     let horizon = 20;
@@ -26,7 +26,7 @@ fn closed_loop(
     let nominal = NominalTrajectory::sample(&joint, &path, ts, steps + horizon + 1).unwrap();
     let q0 = nominal.q[0].add_scalar(offset);
     let v0 = nominal.v[0].clone();
-    let mut scenario = Scenario::default_for(1);
+    let mut scenario = TrackerConfig::default_for(1);
     scenario.ts = ts;
     scenario.horizon = horizon;
     scenario.weights = TrackWeights::uniform(1, 1e4, 1.0, 1e-3);
@@ -34,13 +34,13 @@ fn closed_loop(
     scenario.use_defect = use_defect;
     scenario.solver = solver;
     let mut tracker = LtvTracker::new(joint, nominal.clone(), &scenario).unwrap();
-    let mut plant = TrackedPlant::new(RobotPlant::new(joint, q0, v0, ts, 2).unwrap(), 0.0, 0.0, 1);
+    let mut plant = RobotPlant::new(joint, q0, v0, ts, 2).unwrap();
     let mut worst: f64 = 0.0;
     let closed = RecedingHorizonLoop::new()
         .run(
             &mut plant,
             &mut tracker,
-            &recede::mpc::receding::ConstantReference::zeros(2),
+            &recede_mpc::receding::ConstantReference::zeros(2),
             steps,
             |_| {},
         )
@@ -115,10 +115,17 @@ macro_rules! delegate_to_arm {
         fn rnea(&mut self, q: &Vec64, v: &Vec64, a: &Vec64) -> Result<Vec64, DynErr> {
             self.arm.rnea(q, v, a)
         }
-        fn mass_matrix(&mut self, q: &Vec64) -> Result<nalgebra::DMatrix<f64>, DynErr> {
+        fn mass_matrix(
+            &mut self,
+            q: &Vec64,
+        ) -> Result<recede_track::nalgebra::DMatrix<f64>, DynErr> {
             self.arm.mass_matrix(q)
         }
-        fn coriolis(&mut self, q: &Vec64, v: &Vec64) -> Result<nalgebra::DMatrix<f64>, DynErr> {
+        fn coriolis(
+            &mut self,
+            q: &Vec64,
+            v: &Vec64,
+        ) -> Result<recede_track::nalgebra::DMatrix<f64>, DynErr> {
             self.arm.coriolis(q, v)
         }
         fn gravity(&mut self, q: &Vec64) -> Result<Vec64, DynErr> {
@@ -130,18 +137,18 @@ macro_rules! delegate_to_arm {
 /// The planar 2-link arm whose linearization fails once `fail` counts down to 0 (a backend
 /// error in the middle of a run): `Some(n)` lets n more calls through, then one fails.
 struct Flaky {
-    arm: recede::robot::PlanarTwoLink,
+    arm: recede_robot::PlanarTwoLink,
     fail: std::rc::Rc<std::cell::Cell<Option<u32>>>,
 }
 
-impl recede::robot::Dynamics for Flaky {
+impl recede_robot::Dynamics for Flaky {
     delegate_to_arm!();
     fn linearize(
         &mut self,
         q: &Vec64,
         v: &Vec64,
         tau: &Vec64,
-    ) -> Result<recede::robot::ContinuousLinearization, DynErr> {
+    ) -> Result<recede_robot::ContinuousLinearization, DynErr> {
         match self.fail.get() {
             Some(0) => {
                 self.fail.set(None);
@@ -157,7 +164,7 @@ impl recede::robot::Dynamics for Flaky {
 }
 
 type Vec64 = DVector<f64>;
-type DynErr = recede::robot::DynamicsError;
+type DynErr = recede_robot::DynamicsError;
 
 /// A step whose entering node fails to linearize returns the error and leaves the stage
 /// window as it was: retried, it gives the move of a tracker that never failed, bit for bit,
@@ -165,7 +172,7 @@ type DynErr = recede::robot::DynamicsError;
 /// skipped step makes two nodes enter and the second fails.
 #[test]
 fn a_failed_linearization_leaves_the_window_for_a_retry() {
-    use recede::mpc::receding::{Controller, Plant};
+    use recede_mpc::receding::{Controller, Plant};
     let (arm, nominal, scenario, steps) = planar_tracking_setup(Solver::Riccati);
     let ts = scenario.ts;
     let fail = std::rc::Rc::new(std::cell::Cell::new(None));
@@ -177,7 +184,7 @@ fn a_failed_linearization_leaves_the_window_for_a_retry() {
     let mut tracker = LtvTracker::new(flaky, nominal.clone(), &scenario).unwrap();
     let q0 = nominal.q[0].add_scalar(0.02);
     let robot = RobotPlant::new(arm, q0, nominal.v[0].clone(), ts, 2).unwrap();
-    let mut plant = TrackedPlant::new(robot, 0.0, 0.0, 1);
+    let mut plant = robot;
     let (mut u_want, mut u_got) = (DVector::zeros(2), DVector::zeros(2));
     let mut failures = 0;
     // Step 20 is skipped: at step 21 two nodes enter the window.
@@ -190,8 +197,8 @@ fn a_failed_linearization_leaves_the_window_for_a_retry() {
             fail.set(Some(u32::from(k == 21)));
             let err = tracker.control(k, &x, &[], &mut u_got).unwrap_err();
             assert!(
-                matches!(&err, recede::mpc::receding::LoopError::Controller(e)
-                if matches!(e.downcast_ref(), Some(recede::track::TrackError::Dynamics(
+                matches!(&err, recede_mpc::receding::LoopError::Controller(e)
+                if matches!(e.downcast_ref(), Some(recede_track::TrackError::Dynamics(
                     DynErr::NonFiniteResult { what: "linearize (injected)" }
                 )))),
                 "step {k}: {err}"
@@ -210,7 +217,7 @@ fn a_failed_linearization_leaves_the_window_for_a_retry() {
 /// this instance's calls; 0: never). `Send`, unlike [`Flaky`]. `duplicate` gives the
 /// instance in `second` (its call counter and `fail_at`), or `None` when that is `None`.
 struct FailsOnce {
-    arm: recede::robot::PlanarTwoLink,
+    arm: recede_robot::PlanarTwoLink,
     calls: Arc<AtomicU32>,
     fail_at: u32,
     /// Slept in every linearization of the instance `duplicate` gives.
@@ -222,7 +229,7 @@ struct FailsOnce {
 impl FailsOnce {
     fn new(fail_at: u32, second: Option<(Arc<AtomicU32>, u32)>) -> Self {
         Self {
-            arm: recede::robot::PlanarTwoLink::default(),
+            arm: recede_robot::PlanarTwoLink::default(),
             calls: Arc::new(AtomicU32::new(0)),
             fail_at,
             second_delay: std::time::Duration::ZERO,
@@ -232,9 +239,9 @@ impl FailsOnce {
     }
 }
 
-impl recede::robot::Dynamics for FailsOnce {
+impl recede_robot::Dynamics for FailsOnce {
     delegate_to_arm!();
-    fn duplicate(&self) -> Result<Option<Box<dyn recede::robot::Dynamics + Send>>, DynErr> {
+    fn duplicate(&self) -> Result<Option<Box<dyn recede_robot::Dynamics + Send>>, DynErr> {
         Ok(self.second.as_ref().map(|(calls, fail_at)| {
             Box::new(FailsOnce {
                 arm: self.arm,
@@ -243,7 +250,7 @@ impl recede::robot::Dynamics for FailsOnce {
                 second_delay: std::time::Duration::ZERO,
                 second: None,
                 delay: self.second_delay,
-            }) as Box<dyn recede::robot::Dynamics + Send>
+            }) as Box<dyn recede_robot::Dynamics + Send>
         }))
     }
     fn linearize(
@@ -251,7 +258,7 @@ impl recede::robot::Dynamics for FailsOnce {
         q: &Vec64,
         v: &Vec64,
         tau: &Vec64,
-    ) -> Result<recede::robot::ContinuousLinearization, DynErr> {
+    ) -> Result<recede_robot::ContinuousLinearization, DynErr> {
         std::thread::sleep(self.delay);
         let call = 1 + self.calls.fetch_add(1, Ordering::SeqCst);
         if call == self.fail_at {
@@ -266,12 +273,12 @@ impl recede::robot::Dynamics for FailsOnce {
 fn planar_tracking_setup(
     solver: Solver,
 ) -> (
-    recede::robot::PlanarTwoLink,
+    recede_robot::PlanarTwoLink,
     NominalTrajectory,
-    Scenario,
+    TrackerConfig,
     usize,
 ) {
-    let arm = recede::robot::PlanarTwoLink::default();
+    let arm = recede_robot::PlanarTwoLink::default();
     let (ts, horizon, steps) = (0.01, 10, 60);
     let path = Sinusoid {
         center: DVector::from_vec(vec![0.3, -0.4]),
@@ -279,7 +286,7 @@ fn planar_tracking_setup(
         frequency: DVector::from_vec(vec![0.7, 0.9]),
     };
     let nominal = NominalTrajectory::sample(&arm, &path, ts, steps + horizon + 1).unwrap();
-    let mut scenario = Scenario::default_for(2);
+    let mut scenario = TrackerConfig::default_for(2);
     scenario.ts = ts;
     scenario.horizon = horizon;
     scenario.weights = TrackWeights::uniform(2, 1e4, 1.0, 1e-3);
@@ -292,7 +299,7 @@ fn planar_tracking_setup(
 /// and at the end of the nominal, where the thread has nothing left to prepare.
 #[test]
 fn prefetch_gives_the_moves_of_the_sequential_tracker() {
-    use recede::mpc::receding::{Controller, Plant};
+    use recede_mpc::receding::{Controller, Plant};
     for solver in [Solver::Riccati, Solver::Condensed] {
         let (arm, nominal, scenario, steps) = planar_tracking_setup(solver);
         let mut sequential = LtvTracker::new(arm, nominal.clone(), &scenario).unwrap();
@@ -300,7 +307,7 @@ fn prefetch_gives_the_moves_of_the_sequential_tracker() {
         prefetched.enable_prefetch().unwrap();
         let q0 = nominal.q[0].add_scalar(0.02);
         let robot = RobotPlant::new(arm, q0, nominal.v[0].clone(), 0.01, 2).unwrap();
-        let mut plant = TrackedPlant::new(robot, 0.0, 0.0, 1);
+        let mut plant = robot;
         let (mut u_want, mut u_got) = (DVector::zeros(2), DVector::zeros(2));
         assert_eq!(sequential.max_steps(), steps + 1);
         for k in (0..=steps).filter(|k| *k != 20) {
@@ -329,7 +336,7 @@ fn prefetch_gives_the_moves_of_the_sequential_tracker() {
 /// thread stopped, and every move is that of a tracker that never prefetched.
 #[test]
 fn a_failed_prefetch_stage_is_prepared_by_the_step() {
-    use recede::mpc::receding::{Controller, Plant};
+    use recede_mpc::receding::{Controller, Plant};
     let (arm, nominal, scenario, steps) = planar_tracking_setup(Solver::Riccati);
     let mut reference = LtvTracker::new(arm, nominal.clone(), &scenario).unwrap();
     // The tracker's own instance never fails; the thread's fails on its fourth stage. The
@@ -341,7 +348,7 @@ fn a_failed_prefetch_stage_is_prepared_by_the_step() {
     tracker.enable_prefetch().unwrap();
     let q0 = nominal.q[0].add_scalar(0.02);
     let robot = RobotPlant::new(arm, q0, nominal.v[0].clone(), 0.01, 2).unwrap();
-    let mut plant = TrackedPlant::new(robot, 0.0, 0.0, 1);
+    let mut plant = robot;
     let (mut u_want, mut u_got) = (DVector::zeros(2), DVector::zeros(2));
     let horizon = scenario.horizon;
     for k in 0..steps {
@@ -366,31 +373,25 @@ fn a_failed_prefetch_stage_is_prepared_by_the_step() {
     assert_eq!(thread_calls.load(Ordering::SeqCst), 4);
 }
 
-/// A backend without a second instance cannot prefetch: the run says so before it starts.
+/// A backend without a second instance cannot prefetch: the tracker says so before it runs.
 #[test]
 fn prefetch_needs_a_backend_that_can_duplicate() {
-    use recede::setup::{load, RobotSpec};
-    use recede::track::{reference_nominal, run_tracking, ConstraintMode};
-    let robot = load(&RobotSpec::Named("planar_2link".into()), &[]).unwrap();
-    let arm = recede::robot::PlanarTwoLink::default();
-    let mut model = FailsOnce::new(0, None);
-    let mut scenario = Scenario::for_robot(&robot.model);
-    scenario.constraints = ConstraintMode::None;
-    scenario.duration = 0.2;
-    scenario.prefetch = true;
-    let nominal = reference_nominal(&robot.model, &mut model, &robot.home, &scenario).unwrap();
-    let err = run_tracking(
-        &robot.model,
-        "planar_2link",
-        model,
-        arm,
-        nominal,
-        &scenario,
-        |_| {},
-    )
-    .expect_err("no second instance");
+    let registry = recede_robot::Registry::builtin().unwrap();
+    let urdf = registry
+        .get("planar_2link")
+        .unwrap()
+        .urdf_path(None)
+        .unwrap();
+    let robot = recede_robot::RobotModel::from_urdf_file(&urdf, &Default::default()).unwrap();
+    let (_, nominal, mut config, _) = planar_tracking_setup(Solver::Riccati);
+    config.constraints = recede_track::ConstraintMode::None;
+    config.prefetch = true;
+    let model = FailsOnce::new(0, None);
+    let Err(err) = LtvTracker::for_robot(&robot, model, nominal, &config) else {
+        panic!("a tracker that cannot prefetch was built");
+    };
     assert!(
-        matches!(&err, recede::track::TrackError::Setting { what: "prefetch", message }
+        matches!(&err, recede_track::TrackError::Setting { what: "prefetch", message }
             if message.contains("cannot make a second instance")),
         "{err}"
     );
@@ -425,7 +426,7 @@ fn dropping_the_tracker_ends_the_prefetch_thread() {
 /// prepares its stage itself, and the moves stay those of the sequential tracker.
 #[test]
 fn a_step_does_not_wait_long_for_a_stuck_prefetch_thread() {
-    use recede::mpc::receding::{Controller, Plant};
+    use recede_mpc::receding::{Controller, Plant};
     let (arm, nominal, scenario, _) = planar_tracking_setup(Solver::Riccati);
     let mut reference = LtvTracker::new(arm, nominal.clone(), &scenario).unwrap();
     let mut model = FailsOnce::new(0, Some((Arc::new(AtomicU32::new(0)), 0)));
@@ -434,7 +435,7 @@ fn a_step_does_not_wait_long_for_a_stuck_prefetch_thread() {
     tracker.enable_prefetch().unwrap();
     let q0 = nominal.q[0].add_scalar(0.02);
     let robot = RobotPlant::new(arm, q0, nominal.v[0].clone(), 0.01, 2).unwrap();
-    let mut plant = TrackedPlant::new(robot, 0.0, 0.0, 1);
+    let mut plant = robot;
     let (mut u_want, mut u_got) = (DVector::zeros(2), DVector::zeros(2));
     for k in 0..3 {
         let mut x = DVector::zeros(4);

@@ -30,16 +30,7 @@ use recede_mpc::{
 };
 use recede_robot::RobotModel;
 
-/// Which limits constrain the tracking QP.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
-#[serde(rename_all = "lowercase")]
-pub enum ConstraintMode {
-    /// The URDF's (after registry and command-line overrides): effort hard, position and
-    /// velocity soft.
-    Urdf,
-    /// Unconstrained: the closed-form solvers.
-    None,
-}
+pub use crate::ConstraintMode;
 
 /// Joint limits in joint coordinates, one entry per DOF.
 #[derive(Debug, Clone, PartialEq)]
@@ -103,6 +94,8 @@ pub struct ConstrainedStep {
     lqr: DMatrix<f64>,
     set: ConstraintSet,
     last_u: Option<DVector<f64>>,
+    /// `δU` of the last QP solution (zeros after a failed solve).
+    plan: DVector<f64>,
     horizon: usize,
     nv: usize,
 }
@@ -147,9 +140,15 @@ impl ConstrainedStep {
             lqr,
             set,
             last_u: None,
+            plan: DVector::zeros(horizon * nv),
             horizon,
             nv,
         })
+    }
+
+    /// `δU = [δu_k; …; δu_{k+N−1}]` of the last QP solution (N·nv).
+    pub fn plan(&self) -> &DVector<f64> {
+        &self.plan
     }
 
     /// The default QP settings of tracking: the sparse problem solved by the Riccati
@@ -236,6 +235,7 @@ impl ConstrainedStep {
             };
         u.copy_from(&(&tau[k] + du));
         self.last_u = Some(u.clone());
+        self.plan.copy_from(&solution.u);
         let slack_at = solution
             .slack_argmax
             .filter(|_| solution.slack_max > 0.0)

@@ -21,11 +21,12 @@
 //! Whenever the thread cannot deliver a stage (its linearization or ZOH failed, it stopped,
 //! or a step waited [`TAKE_TIMEOUT`] for it, as when the step's caller holds the GIL the
 //! thread needs), the tracker prepares that stage and all later ones itself, with the same
-//! result, and records why ([`crate::track::LtvTracker::prefetch_stopped`]). Dropping the
+//! result, and records why ([`crate::LtvTracker::prefetch_stopped`]). Dropping the
 //! tracker tells the thread to stop without joining it: it returns after the stage it may
 //! be computing.
 
-use crate::track::{fill_stage, StepTiming, TrackError};
+use crate::stage::{fill_stage, StepTiming};
+use crate::TrackError;
 use nalgebra::DVector;
 use recede_mpc::Stage;
 use recede_robot::{ContinuousLinearization, Dynamics, NominalTrajectory};

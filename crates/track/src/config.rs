@@ -1,0 +1,333 @@
+//! What the controller needs: period, horizon, weights, terminal weight, solver, limits and
+//! QP settings, first-stage model, prefetch. What a simulation does to the plant (mismatch,
+//! noise, disturbances, duration) is not here: that is the caller's experiment.
+use recede_mpc::QpFormulation;
+
+use crate::TrackError;
+
+/// Terminal weight `P` of the MPC cost.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Terminal {
+    /// `P = Q`, the lesson's listing.
+    Q,
+    /// `P` = the DARE solution (of the first stage's `(A, B)` for the tracker): `K_N = K_∞`
+    /// for every horizon of an LTI model.
+    Dare,
+}
+
+/// Which limits constrain the tracking QP.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ConstraintMode {
+    /// The URDF's (after registry and command-line overrides): effort hard, position and
+    /// velocity soft.
+    Urdf,
+    /// Unconstrained: the closed-form solvers.
+    None,
+}
+
+/// Per-joint weights of the tracking cost.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct TrackWeights {
+    /// On position deviation, per joint.
+    pub position: Vec<f64>,
+    /// On velocity deviation, per joint.
+    pub velocity: Vec<f64>,
+    /// On torque deviation from `τ*`, per joint.
+    pub torque: Vec<f64>,
+}
+
+impl TrackWeights {
+    /// Position and velocity weights on every joint; torque weights `torque / effort_i²`, so
+    /// that each joint pays the same for the same fraction of its effort limit (a joint without
+    /// a finite effort limit is weighted as if it had the largest limit of the others, or
+    /// 100 N·m when none has one).
+    pub fn normalized(
+        model: &recede_robot::RobotModel,
+        position: f64,
+        velocity: f64,
+        torque: f64,
+    ) -> Self {
+        let dof = model.dof();
+        Self::normalized_per_joint(
+            model,
+            vec![position; dof],
+            vec![velocity; dof],
+            &vec![torque; dof],
+        )
+    }
+
+    /// Per-joint weights, the torque weights `torque_i / effort_i²` (see [`Self::normalized`]).
+    pub fn normalized_per_joint(
+        model: &recede_robot::RobotModel,
+        position: Vec<f64>,
+        velocity: Vec<f64>,
+        torque: &[f64],
+    ) -> Self {
+        let finite = |e: f64| e.is_finite() && e > 0.0;
+        let fallback = model
+            .joints
+            .iter()
+            .map(|j| j.limits.effort)
+            .filter(|&e| finite(e))
+            .fold(f64::NAN, f64::max);
+        let fallback = if fallback.is_nan() { 100.0 } else { fallback };
+        let torque = model
+            .joints
+            .iter()
+            .zip(torque)
+            .map(|(j, &w)| {
+                let e = if finite(j.limits.effort) {
+                    j.limits.effort
+                } else {
+                    fallback
+                };
+                w / (e * e)
+            })
+            .collect();
+        Self {
+            position,
+            velocity,
+            torque,
+        }
+    }
+
+    /// The same three weights on every one of `dof` joints.
+    pub fn uniform(dof: usize, position: f64, velocity: f64, torque: f64) -> Self {
+        Self {
+            position: vec![position; dof],
+            velocity: vec![velocity; dof],
+            torque: vec![torque; dof],
+        }
+    }
+}
+
+/// Which solver computes `U*` of the tracking problem.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Solver {
+    /// The lesson's condensed problem: `H`, `F`, Cholesky of `H`; O(N²) build.
+    Condensed,
+    /// Backward Riccati recursion of the same problem; O(N).
+    Riccati,
+}
+
+impl Solver {
+    pub fn name(self) -> &'static str {
+        match self {
+            Solver::Condensed => "condensed",
+            Solver::Riccati => "riccati",
+        }
+    }
+}
+
+/// Which solver runs the QP of the constrained problem (`--constraints urdf`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum QpSolver {
+    /// recede's interior point with one Riccati recursion per Newton step (O(N) per
+    /// iteration); a torque-rate limit is passed to Clarabel.
+    #[default]
+    Ipm,
+    /// Clarabel on the sparse QP (general sparse LDLᵀ).
+    Clarabel,
+    /// Clarabel on the lesson's condensed QP (`U` only, dense `H`; every soft state row is
+    /// dense in `U`, ~40 ms per step on Panda at N = 20).
+    ClarabelCondensed,
+}
+
+impl QpSolver {
+    /// The solver alone, as the summary line prints it.
+    pub fn label(self) -> &'static str {
+        match self {
+            QpSolver::Ipm => "riccati ipm",
+            QpSolver::Clarabel => "clarabel",
+            QpSolver::ClarabelCondensed => "clarabel, condensed",
+        }
+    }
+
+    /// As `recede bench` names the run: `qp (…)`.
+    pub fn name(self) -> String {
+        format!("qp ({})", self.label())
+    }
+
+    /// The QP formulation that runs this solver.
+    pub fn formulation(self) -> QpFormulation {
+        match self {
+            QpSolver::Ipm => QpFormulation::Riccati,
+            QpSolver::Clarabel => QpFormulation::Sparse,
+            QpSolver::ClarabelCondensed => QpFormulation::Condensed,
+        }
+    }
+}
+
+/// The controller's configuration.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct TrackerConfig {
+    /// Control period `Ts` (s).
+    pub ts: f64,
+    /// Prediction horizon `N` (steps).
+    pub horizon: usize,
+    /// RK4 steps per period in the discrete defect and the measured first stage.
+    pub substeps: usize,
+    pub weights: TrackWeights,
+    pub terminal: Terminal,
+    /// Solver of the unconstrained problem (`constraints = None`).
+    pub solver: Solver,
+    /// Limits in the optimization: the robot model's (a QP), or none (closed-form solvers).
+    pub constraints: ConstraintMode,
+    /// Back-off of the soft position and velocity limits in the QP, as a fraction of each
+    /// limit (see [`crate::JointBounds::margin`]).
+    pub limit_margin: f64,
+    /// Largest torque change between two periods (N·m), when constrained.
+    pub torque_rate: Option<f64>,
+    /// Solver of the QP.
+    pub qp_solver: QpSolver,
+    /// Interior-point iteration limit of the QP.
+    pub qp_max_iterations: u32,
+    /// Time limit of one QP solve (s).
+    pub qp_time_limit: f64,
+    /// Model the first stage of every horizon from the measured state (Jacobians and one
+    /// nonlinear step there) instead of from the nominal: exact where the robot is far from
+    /// the nominal, e.g. while torque limits hold it back.
+    pub relinearize_first: bool,
+    /// Prepare the entering stages on a second thread ([`crate::LtvTracker::enable_prefetch`]):
+    /// the same moves, a shorter step on a machine with a core to spare.
+    pub prefetch: bool,
+    /// Put the discrete defect `d_k` in the prediction model.
+    pub use_defect: bool,
+    /// Apply `τ*` without feedback (the lesson's Problem 5).
+    pub open_loop: bool,
+}
+
+/// Largest horizon (the condensed problem holds `(N·nu)²` numbers).
+pub const MAX_HORIZON: usize = 2_000;
+/// Default weight on position deviation (per rad²).
+pub const DEFAULT_POSITION_WEIGHT: f64 = 1e4;
+/// Default weight on velocity deviation (per (rad/s)²).
+pub const DEFAULT_VELOCITY_WEIGHT: f64 = 30.0;
+/// Default weight on torque deviation relative to the effort limit (per (τ/τ_max)²).
+pub const DEFAULT_TORQUE_WEIGHT: f64 = 50.0;
+
+impl TrackerConfig {
+    /// The defaults of `recede track` for `model`: [`Self::default_for`] with the torque
+    /// weights normalized by each joint's effort limit ([`TrackWeights::normalized`]).
+    pub fn for_robot(model: &recede_robot::RobotModel) -> Self {
+        let mut config = Self::default_for(model.dof());
+        config.weights = TrackWeights::normalized(
+            model,
+            DEFAULT_POSITION_WEIGHT,
+            DEFAULT_VELOCITY_WEIGHT,
+            DEFAULT_TORQUE_WEIGHT,
+        );
+        config
+    }
+
+    /// Ts = 5 ms, N = 20, the URDF limits in a QP solved by the Riccati interior point,
+    /// `P = Q`, the defect in the model. Without a model the torque weight is the same on
+    /// every joint (that of an 87 N·m joint); [`Self::for_robot`] normalizes it per joint.
+    pub fn default_for(dof: usize) -> Self {
+        Self {
+            ts: 0.005,
+            horizon: 20,
+            substeps: 4,
+            weights: TrackWeights::uniform(
+                dof,
+                DEFAULT_POSITION_WEIGHT,
+                DEFAULT_VELOCITY_WEIGHT,
+                DEFAULT_TORQUE_WEIGHT / 87.0_f64.powi(2),
+            ),
+            terminal: Terminal::Q,
+            solver: Solver::Condensed,
+            constraints: ConstraintMode::Urdf,
+            relinearize_first: false,
+            prefetch: false,
+            limit_margin: 0.02,
+            torque_rate: None,
+            qp_solver: QpSolver::Ipm,
+            qp_max_iterations: 100,
+            qp_time_limit: f64::INFINITY,
+            use_defect: true,
+            open_loop: false,
+        }
+    }
+
+    /// Checks every setting for `dof` joints; the message says what is wrong.
+    pub fn validate(&self, dof: usize) -> Result<(), TrackError> {
+        let bad = |what: &'static str, message: String| Err(TrackError::Setting { what, message });
+        if !(self.ts.is_finite() && self.ts > 0.0) {
+            return bad("ts", format!("{} must be finite and > 0", self.ts));
+        }
+        if self.horizon > MAX_HORIZON {
+            return bad(
+                "horizon",
+                format!("{} is more than {MAX_HORIZON} steps", self.horizon),
+            );
+        }
+        if self.horizon == 0 {
+            return bad("horizon", "must be >= 1".into());
+        }
+        if !(self.limit_margin.is_finite() && (0.0..0.5).contains(&self.limit_margin)) {
+            return bad(
+                "limit margin",
+                format!("{} must be in [0, 0.5)", self.limit_margin),
+            );
+        }
+        if let Some(rate) = self.torque_rate {
+            if !(rate.is_finite() && rate > 0.0) {
+                return bad(
+                    "torque rate",
+                    format!("{rate} must be finite and > 0 (N·m per period)"),
+                );
+            }
+        }
+        if self.qp_max_iterations == 0 {
+            return bad("QP iterations", "must be >= 1".into());
+        }
+        if self.qp_time_limit.is_nan() || self.qp_time_limit <= 0.0 {
+            return bad(
+                "QP time limit",
+                format!("{} must be > 0 s", self.qp_time_limit),
+            );
+        }
+        if self.substeps == 0 {
+            return bad("substeps", "must be >= 1".into());
+        }
+        for (what, w, strict) in [
+            ("position weights", &self.weights.position, false),
+            ("velocity weights", &self.weights.velocity, false),
+            ("torque weights", &self.weights.torque, true),
+        ] {
+            if w.len() != dof {
+                return bad(
+                    what,
+                    format!("expected {dof} values (one per joint), got {}", w.len()),
+                );
+            }
+            if let Some(x) = w
+                .iter()
+                .find(|x| !x.is_finite() || **x < 0.0 || (strict && **x <= 0.0))
+            {
+                return bad(
+                    what,
+                    format!(
+                        "{x} must be finite and {}",
+                        if strict { "> 0" } else { ">= 0" }
+                    ),
+                );
+            }
+        }
+        Ok(())
+    }
+
+    /// The QP settings of this configuration.
+    pub fn qp_settings(&self) -> recede_mpc::QpSettings {
+        recede_mpc::QpSettings {
+            formulation: self.qp_solver.formulation(),
+            max_iter: self.qp_max_iterations,
+            time_limit: self.qp_time_limit,
+            ..crate::limits::ConstrainedStep::default_settings()
+        }
+    }
+}

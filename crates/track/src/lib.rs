@@ -1,0 +1,75 @@
+//! recede-track: LTV MPC tracking of joint references on a robot arm, in deviation form
+//! around a nominal trajectory, for a plant the caller owns (a robot, a simulator, or
+//! `recede`'s RK4 simulation).
+//!
+//! The nominal `(q*_k, v*_k, a*_k)` is the reference itself; `τ*_k = RNEA(q*_k, v*_k, a*_k)`.
+//! At step `k` the controller works in deviation form
+//!
+//! ```text
+//! δx_k = x_k ⊖ x*_k = [q_k ⊖ q*_k; v_k − v*_k],     δu = u − τ*
+//! δx_{k+i+1} = A_{k+i} δx_{k+i} + B_{k+i} δu_{k+i} + d_{k+i},    i = 0 … N−1
+//! ```
+//!
+//! with `(A_j, B_j)` the ZOH of the linearization at node `j` and `d_j` the discrete defect
+//! (see [`recede_robot::linearization`]), minimizes the lesson's cost with reference
+//! `δx = 0`, and applies `u_k = τ*_k + δu*_k`. The stage window slides with `k`: each step
+//! linearizes and discretizes only node `k + N − 1`, the one that enters the horizon, and
+//! the Riccati solver takes just that stage in ([`recede_mpc::RiccatiMpc::shift`]); the
+//! condensed form rebuilds from the whole window. Only the first move `δu*_k` is computed
+//! (for Riccati `K_0 δx_k + k_0`, no forward pass over the horizon). The defects depend on
+//! the nominal alone and are computed once, in one batch, at construction. A stage's
+//! linearization is taken from the nominal acceleration (`Dynamics::linearize_at_acceleration_into`:
+//! with Pinocchio, the inverse-dynamics derivatives at `(q*_j, v*_j, a*_j)`, no forward
+//! dynamics) and discretized by [`recede_zoh::SecondOrderZoh`] (the power recurrence of
+//! `[[0, I], [Aq, Av]]`, no Padé solve).
+//!
+//! Options: the Riccati recursion instead of the condensed solve ([`Solver`]); the robot's
+//! limits as a QP ([`ConstraintMode::Urdf`], see [`limits`]); the first stage modelled
+//! from the measured state, `(A, B)` at `(x_k, τ*_k + δu_{k−1})` and
+//! `d = Φ_Ts(x_k, τ*_k + δu_{k−1}) ⊖ x*_{k+1} − A δx_k − B δu_{k−1}`, exact however far the
+//! robot is from the nominal ([`TrackerConfig::relinearize_first`]); the entering stages
+//! prepared ahead on a second thread, with the same bits (
+//! [`LtvTracker::enable_prefetch`], [`prefetch`]).
+//!
+//! The caller owns the loop (measure → step → apply):
+//!
+//! ```text
+//! let mut tracker = LtvTracker::new(model, nominal, &config)?;      // or ::for_robot
+//! loop { let out = tracker.step(k, &q, &v)?; apply(&out.u); ... }
+//! ```
+//!
+//! [`LtvTracker::step`] returns a [`StepOutput`]: the torque, what the QP did and what was
+//! applied ([`StepReport`]), the timing split, and on request the predicted plan
+//! ([`LtvTracker::plan_into`]). The tracker is also a
+//! [`recede_mpc::receding::Controller`], so [`recede_mpc::receding::RecedingHorizonLoop`] can
+//! run it against any [`recede_mpc::receding::Plant`].
+//!
+//! Dependencies: recede-zoh, recede-mpc and recede-robot; the dynamics come in through
+//! [`recede_robot::Dynamics`] (Pinocchio through `recede-pinocchio`, or the native models),
+//! so this crate needs no Python.
+//!
+//! | symbol | meaning |
+//! |---|---|
+//! | `Ts`, `N` | control period, horizon (steps) |
+//! | `Q = diag(w_q, w_v)`, `R = diag(w_τ)` | per-joint weights on position, velocity, torque deviation |
+//! | `P` | terminal weight: `Q`, or the DARE solution of the first stage's `(A, B)` |
+//! | `d_j` | discrete defect `Φ_Ts(x*_j, τ*_j) ⊖ x*_{j+1}` (zero when disabled) |
+//! | `τ*_k` | `RNEA(q*_k, v*_k, a*_k)`, the nominal torque |
+//! | `δx`, `δu` | deviations `x ⊖ x*`, `u − τ*` in the tangent space |
+pub use nalgebra;
+
+mod config;
+mod error;
+pub mod limits;
+pub mod prefetch;
+mod stage;
+mod tracker;
+
+pub use config::{
+    ConstraintMode, QpSolver, Solver, Terminal, TrackWeights, TrackerConfig,
+    DEFAULT_POSITION_WEIGHT, DEFAULT_TORQUE_WEIGHT, DEFAULT_VELOCITY_WEIGHT, MAX_HORIZON,
+};
+pub use error::TrackError;
+pub use limits::{outcome_name, status_name, JointBounds, StepReport};
+pub use stage::StepTiming;
+pub use tracker::{LtvTracker, Plan, StepOutput};

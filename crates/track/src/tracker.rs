@@ -1,0 +1,743 @@
+//! The LTV tracker (see the crate docs).
+use nalgebra::{DMatrix, DVector};
+use recede_mpc::receding::{Controller, LoopError};
+use recede_mpc::{solve_dare, CondensedMpc, MpcError, QpSettings, RiccatiMpc, Stage, Weights};
+use recede_robot::linearization::discrete_defects;
+use recede_robot::simulate::rk4_step;
+use recede_robot::{ContinuousLinearization, Dynamics, NominalTrajectory};
+use std::collections::VecDeque;
+use std::time::Instant;
+
+use crate::limits::{ConstrainedStep, JointBounds, StepReport};
+use crate::prefetch::{Prefetcher, StageSource, Take};
+use crate::stage::{deviation_into, fill_stage, StepTiming};
+use crate::{Solver, Terminal, TrackError, TrackerConfig};
+
+/// The solver state, built once and updated in place every step.
+enum Backend {
+    Condensed(Box<CondensedMpc>),
+    Riccati(Box<RiccatiMpc>),
+}
+
+impl Backend {
+    fn horizon(&self) -> usize {
+        match self {
+            Backend::Condensed(m) => m.horizon(),
+            Backend::Riccati(m) => m.horizon(),
+        }
+    }
+
+    fn update(&mut self, stages: &[Stage]) -> Result<(), MpcError> {
+        match self {
+            Backend::Condensed(m) => m.update_ltv(stages),
+            Backend::Riccati(m) => m.update(stages),
+        }
+    }
+
+    /// The window moved on by one stage since the last successful update: the Riccati
+    /// recursion copies only the last stage; the condensed form rebuilds from `stages`.
+    fn shift(&mut self, stages: &[Stage]) -> Result<(), MpcError> {
+        match (self, stages.last()) {
+            (Backend::Riccati(m), Some(entering)) => m.shift(entering),
+            (m, _) => m.update(stages),
+        }
+    }
+
+    /// The whole `U*` (N·nu) for deviation `x` and reference 0.
+    fn solve_into(&mut self, x: &DVector<f64>, u: &mut DVector<f64>) -> Result<(), MpcError> {
+        match self {
+            Backend::Condensed(m) => m.solve_into(x, None, u),
+            Backend::Riccati(m) => m.solve_into(x, None, u),
+        }
+    }
+
+    /// The first move `u_k` alone: the receding horizon applies nothing else, and the
+    /// Riccati recursion then skips the forward pass over the horizon.
+    fn first_move_into(
+        &mut self,
+        x: &DVector<f64>,
+        reference: Option<&[DVector<f64>]>,
+        u: &mut DVector<f64>,
+    ) -> Result<(), MpcError> {
+        match self {
+            Backend::Condensed(m) => m.first_move_into(x, reference, u),
+            Backend::Riccati(m) => m.first_move_into(x, reference, u),
+        }
+    }
+}
+
+/// The LTV MPC tracker of the module docs, as a [`Controller`] of the receding-horizon loop:
+/// the condensed or Riccati solver ([`Solver`]), or the QP with the robot's limits after
+/// [`LtvTracker::with_constraints`]. The measured state is `[q; v]` (`nq + nv` entries).
+pub struct LtvTracker<D: Dynamics> {
+    model: D,
+    nominal: NominalTrajectory,
+    tau_star: Vec<DVector<f64>>,
+    /// `d_k` for every stage (zeros when the defect is left out).
+    defects: Vec<DVector<f64>>,
+    open_loop: bool,
+    stages: VecDeque<Stage>,
+    /// Buffers the entering stage is built in before it joins `stages`.
+    spare_stage: Stage,
+    /// The linearization of the entering node.
+    lin: ContinuousLinearization,
+    /// Node of the last stage in `stages`.
+    next_node: usize,
+    mpc: Backend,
+    /// Whether `mpc` holds the factors of the current stage window (then a window that moves
+    /// on by one stage is a [`Backend::shift`]).
+    mpc_window_current: bool,
+    zoh: recede_zoh::SecondOrderZoh,
+    dx: DVector<f64>,
+    /// Buffers of the deviation: the measured `q` and `q ⊖ q*_k`.
+    q_measured: DVector<f64>,
+    dq: DVector<f64>,
+    /// The first move of the last solve, `δu_k = u_k − τ*_k`.
+    du_first: DVector<f64>,
+    /// Timing of the last step.
+    pub timing: StepTiming,
+    /// Model the first stage from the measured state rather than the nominal.
+    relinearize_first: bool,
+    substeps: usize,
+    /// `u_{k−1} − τ*_{k−1}`, the last applied deviation.
+    last_du: DVector<f64>,
+    /// The QP with the robot's limits, when constrained.
+    constrained: Option<ConstrainedStep>,
+    /// What the constrained step did last (None when unconstrained).
+    pub report: Option<StepReport>,
+    weights: Weights,
+    /// The thread that prepares the entering stages ahead ([`LtvTracker::enable_prefetch`]).
+    prefetch: Option<Prefetcher>,
+    /// Why the prefetch thread stopped delivering, if it did.
+    prefetch_stopped: Option<String>,
+    /// `[q; v]` of [`Self::step`]'s arguments.
+    x_measured: DVector<f64>,
+    output: StepOutput,
+    /// `δU*` of the last plan.
+    plan_du: DVector<f64>,
+}
+
+/// What one [`LtvTracker::step`] did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepOutput {
+    /// The step (node of the nominal).
+    pub k: usize,
+    /// The torque to apply, `u_k = τ*_k + δu_k` (`nv`).
+    pub u: DVector<f64>,
+    /// With limits: the QP's status, what was applied (the solution or a fallback), its
+    /// iterations, active constraints and soft-limit slack. `None` without limits.
+    pub report: Option<StepReport>,
+    /// The parts of the step (µs).
+    pub timing: StepTiming,
+    /// Wall time of the whole step (µs).
+    pub step_us: f64,
+}
+
+/// A plan over the horizon ([`LtvTracker::plan_into`]): `q[i]`, `v[i]` the predicted state
+/// at step `k + i + 1`, `u[i]` the input at step `k + i`.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Plan {
+    pub q: Vec<DVector<f64>>,
+    pub v: Vec<DVector<f64>>,
+    pub u: Vec<DVector<f64>>,
+}
+
+impl Plan {
+    fn resize(&mut self, horizon: usize, nq: usize, nv: usize) {
+        self.q.resize(horizon, DVector::zeros(nq));
+        self.v.resize(horizon, DVector::zeros(nv));
+        self.u.resize(horizon, DVector::zeros(nv));
+    }
+}
+
+impl<D: Dynamics> LtvTracker<D> {
+    /// An unconstrained tracker of `nominal` (at least `horizon + 1` nodes, sampled every
+    /// `config.ts`) with the horizon, weights, terminal weight, solver, defect, first-stage
+    /// and open-loop settings of `config`; [`Self::for_robot`] adds the limits and prefetch.
+    pub fn new(
+        mut model: D,
+        nominal: NominalTrajectory,
+        config: &TrackerConfig,
+    ) -> Result<Self, TrackError> {
+        let (horizon, weights, substeps) = (config.horizon, &config.weights, config.substeps);
+        let nv = model.nv();
+        if horizon == 0 {
+            return Err(TrackError::Setting {
+                what: "horizon",
+                message: "must be >= 1".into(),
+            });
+        }
+        if (nominal.ts - config.ts).abs() > 1e-12 * config.ts {
+            return Err(TrackError::Setting {
+                what: "nominal",
+                message: format!(
+                    "sampled at {} s but the controller runs at Ts = {} s",
+                    nominal.ts, config.ts
+                ),
+            });
+        }
+        if nominal.len() <= horizon {
+            return Err(TrackError::Setting {
+                what: "nominal",
+                message: format!(
+                    "needs at least horizon + 1 = {} nodes, has {}",
+                    horizon + 1,
+                    nominal.len()
+                ),
+            });
+        }
+        for (what, w) in [
+            ("position weights", &weights.position),
+            ("velocity weights", &weights.velocity),
+            ("torque weights", &weights.torque),
+        ] {
+            if w.len() != nv {
+                return Err(TrackError::Setting {
+                    what,
+                    message: format!("expected {nv} values (one per joint), got {}", w.len()),
+                });
+            }
+        }
+        let tau_star = nominal.inverse_dynamics(&mut model)?;
+        let nq = model.nq();
+        let q = DMatrix::from_diagonal(&DVector::from_iterator(
+            2 * nv,
+            weights.position.iter().chain(&weights.velocity).copied(),
+        ));
+        let r = DMatrix::from_diagonal(&DVector::from_row_slice(&weights.torque));
+        let mut zoh = recede_zoh::SecondOrderZoh::new(nv, nv);
+        // The defect depends on the nominal alone: all stages in one batch, up front.
+        let defects = if config.use_defect {
+            discrete_defects(&mut model, &nominal, &tau_star, substeps)?
+        } else {
+            vec![DVector::zeros(2 * nv); nominal.len() - 1]
+        };
+        let mut stages = VecDeque::with_capacity(horizon + 1);
+        for j in 0..horizon {
+            stages.push_back(Self::stage(
+                &mut model,
+                &mut zoh,
+                &nominal,
+                &tau_star,
+                &defects,
+                j,
+                &mut StepTiming::default(),
+            )?);
+        }
+        let p = match config.terminal {
+            Terminal::Q => q.clone(),
+            Terminal::Dare => solve_dare(&stages[0].a, &stages[0].b, &q, &r)?.p,
+        };
+        let weights = Weights::new(q, r, p)?;
+        let mpc = match config.solver {
+            Solver::Condensed => Backend::Condensed(Box::new(CondensedMpc::ltv(
+                stages.make_contiguous(),
+                &weights,
+            )?)),
+            Solver::Riccati => Backend::Riccati(Box::new(RiccatiMpc::ltv(
+                stages.make_contiguous(),
+                &weights,
+            )?)),
+        };
+        Ok(Self {
+            model,
+            nominal,
+            tau_star,
+            defects,
+            open_loop: config.open_loop,
+            spare_stage: stages[0].clone(),
+            lin: ContinuousLinearization::zeros(nv),
+            stages,
+            next_node: horizon - 1,
+            mpc,
+            mpc_window_current: true,
+            zoh,
+            dx: DVector::zeros(2 * nv),
+            q_measured: DVector::zeros(nq),
+            dq: DVector::zeros(nv),
+            du_first: DVector::zeros(nv),
+            timing: StepTiming::default(),
+            relinearize_first: config.relinearize_first,
+            substeps,
+            last_du: DVector::zeros(nv),
+            constrained: None,
+            report: None,
+            weights,
+            prefetch: None,
+            prefetch_stopped: None,
+            x_measured: DVector::zeros(nq + nv),
+            output: StepOutput {
+                k: 0,
+                u: DVector::zeros(nv),
+                report: None,
+                timing: StepTiming::default(),
+                step_us: 0.0,
+            },
+            plan_du: DVector::zeros(horizon * nv),
+        })
+    }
+
+    /// The tracker `config` describes for `robot`: [`Self::new`], then the robot's limits as
+    /// a QP when `config.constraints` is [`crate::ConstraintMode::Urdf`] and the prefetch
+    /// thread when `config.prefetch` (neither in open loop). `robot` is the urdf-rs model of
+    /// the same joints as `model`, in the same order.
+    pub fn for_robot(
+        robot: &recede_robot::RobotModel,
+        model: D,
+        nominal: NominalTrajectory,
+        config: &TrackerConfig,
+    ) -> Result<Self, TrackError> {
+        config.validate(robot.dof())?;
+        if robot.dof() != model.nv() {
+            return Err(TrackError::Setting {
+                what: "robot",
+                message: format!(
+                    "the robot model has {} joints, the dynamics {}",
+                    robot.dof(),
+                    model.nv()
+                ),
+            });
+        }
+        let mut tracker = Self::new(model, nominal, config)?;
+        if config.prefetch && !config.open_loop {
+            tracker.enable_prefetch()?;
+        }
+        if config.constraints == crate::ConstraintMode::Urdf && !config.open_loop {
+            tracker = tracker.with_constraints(
+                JointBounds::from_model(robot, config.torque_rate, config.limit_margin),
+                config.qp_settings(),
+            )?;
+        }
+        Ok(tracker)
+    }
+
+    /// One control step from the measured `q` (`nq`) and `v` (`nv`) at step `k` (node `k` of
+    /// the nominal): the torque to apply, what the QP did and what was applied, and the
+    /// timing. Allocates nothing in the unconstrained path (with a backend whose
+    /// `difference_into` and `linearize_at_acceleration_into` allocate nothing). On error the
+    /// tracker is unchanged but for the stages that entered the window, so the step can be
+    /// retried; no input is returned.
+    pub fn step(
+        &mut self,
+        k: usize,
+        q: &DVector<f64>,
+        v: &DVector<f64>,
+    ) -> Result<&StepOutput, TrackError> {
+        let start = Instant::now();
+        let (nq, nv) = (self.model.nq(), self.model.nv());
+        if q.len() != nq || v.len() != nv {
+            return Err(TrackError::Setting {
+                what: "state",
+                message: format!(
+                    "expected q of {nq} and v of {nv} entries, got {} and {}",
+                    q.len(),
+                    v.len()
+                ),
+            });
+        }
+        let mut x = std::mem::take(&mut self.x_measured);
+        x.rows_mut(0, nq).copy_from(q);
+        x.rows_mut(nq, nv).copy_from(v);
+        let mut u = std::mem::take(&mut self.output.u);
+        let result = self.control_step(k, &x, &mut u);
+        self.x_measured = x;
+        self.output.u = u;
+        result?;
+        self.output.k = k;
+        self.output.report = self.report;
+        self.output.timing = self.timing;
+        self.output.step_us = start.elapsed().as_secs_f64() * 1e6;
+        Ok(&self.output)
+    }
+
+    /// What the last step returned.
+    pub fn last_output(&self) -> &StepOutput {
+        &self.output
+    }
+
+    /// The plan of the last step over the horizon: the optimal inputs
+    /// `u_{k+i} = τ*_{k+i} + δu*_i` (i = 0 … N−1) and the model's prediction
+    /// `x_{k+i+1} = x*_{k+i+1} ⊕ δx_{i+1}`, `δx_{i+1} = A_i δx_i + B_i δu*_i + d_i` from the
+    /// measured `δx_0`, into `plan` (resized on first use). With limits this is the QP's
+    /// solution (also when a fallback was applied instead: [`StepOutput::report`] says so).
+    /// Costs one forward pass over the horizon; the step itself computes the first move only.
+    pub fn plan_into(&mut self, plan: &mut Plan) -> Result<(), TrackError> {
+        let (nq, nv, n) = (self.model.nq(), self.model.nv(), self.mpc.horizon());
+        let k = self.output.k;
+        if self.open_loop {
+            return Err(TrackError::Setting {
+                what: "plan",
+                message: "an open-loop tracker applies τ* and has no plan".into(),
+            });
+        }
+        match &self.constrained {
+            Some(constrained) => self.plan_du.copy_from(constrained.plan()),
+            None => self.mpc.solve_into(&self.dx, &mut self.plan_du)?,
+        }
+        plan.resize(n, nq, nv);
+        let mut dx = self.dx.clone();
+        for i in 0..n {
+            let du = self.plan_du.rows(i * nv, nv);
+            plan.u[i].copy_from(&(&self.tau_star[k + i] + du));
+            let stage = &self.stages[i];
+            dx = &stage.a * &dx + &stage.b * du + &stage.d;
+            let node = k + i + 1;
+            plan.q[i] = self
+                .model
+                .integrate(&self.nominal.q[node], &dx.rows(0, nv).into_owned())?;
+            plan.v[i].copy_from(&(&self.nominal.v[node] + dx.rows(nv, nv)));
+        }
+        Ok(())
+    }
+
+    /// Constrain the tracker by `bounds` (effort hard; position and velocity soft), solving
+    /// the QP with `settings`; the fallback LQR gain is that of the first stage.
+    pub fn with_constraints(
+        mut self,
+        bounds: JointBounds,
+        settings: QpSettings,
+    ) -> Result<Self, TrackError> {
+        let nv = self.model.nv();
+        for (what, b) in [
+            ("lower", &bounds.lower),
+            ("upper", &bounds.upper),
+            ("velocity", &bounds.velocity),
+            ("effort", &bounds.effort),
+        ] {
+            if b.len() != nv {
+                return Err(TrackError::Setting {
+                    what: "bounds",
+                    message: format!("{what}: expected {nv} values, got {}", b.len()),
+                });
+            }
+        }
+        let first = &self.stages[0];
+        let lqr = solve_dare(&first.a, &first.b, &self.weights.q, &self.weights.r)?.k;
+        self.constrained = Some(ConstrainedStep::new(
+            nv,
+            self.mpc.horizon(),
+            &self.weights,
+            bounds,
+            lqr,
+            settings,
+        )?);
+        Ok(self)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn stage(
+        model: &mut D,
+        zoh: &mut recede_zoh::SecondOrderZoh,
+        nominal: &NominalTrajectory,
+        tau_star: &[DVector<f64>],
+        defects: &[DVector<f64>],
+        j: usize,
+        timing: &mut StepTiming,
+    ) -> Result<Stage, TrackError> {
+        let nv = model.nv();
+        let mut stage = Stage {
+            a: DMatrix::zeros(2 * nv, 2 * nv),
+            b: DMatrix::zeros(2 * nv, nv),
+            d: DVector::zeros(2 * nv),
+        };
+        let mut lin = ContinuousLinearization::zeros(nv);
+        fill_stage(
+            model, &mut lin, zoh, nominal, tau_star, defects, j, &mut stage, timing,
+        )?;
+        Ok(stage)
+    }
+
+    /// Whether a prefetch thread prepares the entering stages ([`Self::enable_prefetch`];
+    /// false again once it could not deliver one, see [`Self::prefetch_stopped`]).
+    pub fn prefetching(&self) -> bool {
+        self.prefetch.is_some()
+    }
+
+    /// Why the prefetch thread stopped delivering stages (the tracker then prepares them
+    /// itself, with the same result), or `None`.
+    pub fn prefetch_stopped(&self) -> Option<&str> {
+        self.prefetch_stopped.as_deref()
+    }
+
+    /// Number of control steps the nominal supports (`len − N`).
+    pub fn max_steps(&self) -> usize {
+        self.nominal.len() - self.mpc.horizon()
+    }
+
+    pub fn nominal(&self) -> &NominalTrajectory {
+        &self.nominal
+    }
+
+    /// `τ*_k` along the nominal.
+    pub fn tau_star(&self) -> &[DVector<f64>] {
+        &self.tau_star
+    }
+
+    pub fn horizon(&self) -> usize {
+        self.mpc.horizon()
+    }
+
+    /// `δx = [q ⊖ q*_k; v − v*_k]` of a measured `x = [q; v]`.
+    pub fn deviation(&self, k: usize, x: &DVector<f64>) -> Result<DVector<f64>, TrackError> {
+        let (nq, nv) = (self.model.nq(), self.model.nv());
+        let mut dx = DVector::zeros(2 * nv);
+        let (mut q, mut dq) = (DVector::zeros(nq), DVector::zeros(nv));
+        deviation_into(&self.model, &self.nominal, k, x, &mut q, &mut dq, &mut dx)?;
+        Ok(dx)
+    }
+
+    /// Brings the stage window to `k … k+N−1`; returns how many stages entered.
+    fn advance_window(&mut self, k: usize) -> Result<usize, TrackError> {
+        let mut entered = 0;
+        while self.next_node < k + self.mpc.horizon() - 1 {
+            let j = self.next_node + 1;
+            // Into the spare buffers first: a failed linearization or ZOH leaves the window
+            // as it was, so that a retry of the step starts from it.
+            let taken = self
+                .prefetch
+                .as_ref()
+                .map(|p| p.take(j, &mut self.spare_stage, &mut self.timing));
+            // A stage the thread cannot deliver is prepared here, and so are all later ones:
+            // the same code on the same inputs (a deterministic failure fails here too).
+            let from_thread = match taken {
+                Some(Take::Ready(Ok(()))) => true,
+                Some(Take::Ready(Err(e))) => {
+                    self.stop_prefetch(format!("stage {j} failed on the thread: {e}"));
+                    false
+                }
+                Some(Take::Unavailable(why)) => {
+                    self.stop_prefetch(format!("stage {j}: {why}"));
+                    false
+                }
+                None => false,
+            };
+            let filled = if from_thread {
+                Ok(())
+            } else {
+                fill_stage(
+                    &mut self.model,
+                    &mut self.lin,
+                    &mut self.zoh,
+                    &self.nominal,
+                    &self.tau_star,
+                    &self.defects,
+                    j,
+                    &mut self.spare_stage,
+                    &mut self.timing,
+                )
+            };
+            if let Err(e) = filled {
+                if entered > 0 {
+                    // The window moved part of the way: more than one stage from `mpc`'s.
+                    self.mpc_window_current = false;
+                }
+                return Err(e);
+            }
+            // The stage that leaves the horizon becomes the next spare (no allocation).
+            let Some(left) = self.stages.pop_front() else {
+                return Err(TrackError::Setting {
+                    what: "horizon",
+                    message: "empty stage window".into(),
+                });
+            };
+            let entering = std::mem::replace(&mut self.spare_stage, left);
+            self.stages.push_back(entering);
+            self.next_node = j;
+            entered += 1;
+        }
+        Ok(entered)
+    }
+
+    /// Drops the prefetch thread (it stops on its own) and records why.
+    fn stop_prefetch(&mut self, why: String) {
+        self.prefetch = None;
+        self.prefetch_stopped = Some(why);
+    }
+
+    fn control_step(
+        &mut self,
+        k: usize,
+        x: &DVector<f64>,
+        u: &mut DVector<f64>,
+    ) -> Result<(), TrackError> {
+        self.timing = StepTiming::default();
+        if k >= self.max_steps() {
+            return Err(TrackError::Setting {
+                what: "step",
+                message: format!(
+                    "step {k} is past the nominal's end ({} steps)",
+                    self.max_steps()
+                ),
+            });
+        }
+        let (nq, nv) = (self.model.nq(), self.model.nv());
+        if x.len() != nq + nv || u.len() != nv {
+            return Err(TrackError::Setting {
+                what: "state or input",
+                message: format!(
+                    "expected x of {} and u of {nv} entries, got {} and {}",
+                    nq + nv,
+                    x.len(),
+                    u.len()
+                ),
+            });
+        }
+        if self.open_loop {
+            u.copy_from(&self.tau_star[k]);
+            return Ok(());
+        }
+        deviation_into(
+            &self.model,
+            &self.nominal,
+            k,
+            x,
+            &mut self.q_measured,
+            &mut self.dq,
+            &mut self.dx,
+        )?;
+        let entered = if k > 0 { self.advance_window(k)? } else { 0 };
+        if self.relinearize_first {
+            self.mpc_window_current = false;
+            self.measured_first_stage(k, x)?;
+        }
+        if let Some(constrained) = self.constrained.as_mut() {
+            // The QP keeps its own factors; `mpc` is left behind the window.
+            self.mpc_window_current = false;
+            let report = constrained.step(
+                k,
+                self.stages.make_contiguous(),
+                &self.dx,
+                &self.nominal.theta,
+                &self.nominal.v,
+                &self.tau_star,
+                u,
+            );
+            self.timing.solve_us = report.solve_us;
+            self.timing.build_us = report.update_us;
+            self.report = Some(report);
+        } else {
+            if entered > 0 || !self.mpc_window_current {
+                let start = Instant::now();
+                let window = self.stages.make_contiguous();
+                let updated = if entered == 1 && self.mpc_window_current {
+                    self.mpc.shift(window)
+                } else {
+                    self.mpc.update(window)
+                };
+                self.mpc_window_current = updated.is_ok();
+                updated?;
+                self.timing.build_us = start.elapsed().as_secs_f64() * 1e6;
+            }
+            let start = Instant::now();
+            self.mpc
+                .first_move_into(&self.dx, None, &mut self.du_first)?;
+            self.timing.solve_us = start.elapsed().as_secs_f64() * 1e6;
+            u.copy_from(&self.du_first);
+            *u += &self.tau_star[k];
+        }
+        self.last_du.copy_from(u);
+        self.last_du -= &self.tau_star[k];
+        Ok(())
+    }
+
+    /// Replace the first stage by the model of the step from the measured state: the
+    /// Jacobians at `(x_k, τ*_k + δu_g)` (δu_g the last applied deviation) and the nonlinear
+    /// step from there, so that `A δx_k + B δu + d` is exact at `δu = δu_g` and first-order
+    /// accurate around it however far `x_k` is from the nominal.
+    fn measured_first_stage(&mut self, k: usize, x: &DVector<f64>) -> Result<(), TrackError> {
+        let (nq, nv) = (self.model.nq(), self.model.nv());
+        let start = Instant::now();
+        let q = x.rows(0, nq).into_owned();
+        let v = x.rows(nq, nv).into_owned();
+        let u_guess = &self.tau_star[k] + &self.last_du;
+        let lin = self.model.linearize(&q, &v, &u_guess)?;
+        let (q1, v1) = rk4_step(
+            &mut self.model,
+            &q,
+            &v,
+            &u_guess,
+            self.nominal.ts,
+            self.substeps,
+        )?;
+        let dq1 = self.model.difference(&self.nominal.q[k + 1], &q1)?;
+        let linearized = Instant::now();
+        let stage = &mut self.stages[0];
+        // The affine part comes from the nonlinear step below, not from c.
+        self.zoh.discretize_into(
+            &lin.ac,
+            &lin.bc,
+            self.nominal.ts,
+            &mut stage.a,
+            &mut stage.b,
+        )?;
+        stage.d.rows_mut(0, nv).copy_from(&dq1);
+        stage
+            .d
+            .rows_mut(nv, nv)
+            .copy_from(&(v1 - &self.nominal.v[k + 1]));
+        stage.d -= &stage.a * &self.dx + &stage.b * &self.last_du;
+        self.timing.linearize_us += (linearized - start).as_secs_f64() * 1e6;
+        self.timing.zoh_us += linearized.elapsed().as_secs_f64() * 1e6;
+        Ok(())
+    }
+}
+
+impl<D: Dynamics> Controller for LtvTracker<D> {
+    fn horizon(&self) -> usize {
+        0
+    }
+
+    fn control(
+        &mut self,
+        k: usize,
+        x: &DVector<f64>,
+        _reference: &[DVector<f64>],
+        u: &mut DVector<f64>,
+    ) -> Result<(), LoopError> {
+        self.control_step(k, x, u).map_err(LoopError::controller)
+    }
+}
+
+impl<D: Dynamics> LtvTracker<D> {
+    /// Prepare the stages that enter the horizon (linearization at the nominal node and
+    /// ZOH) on a thread of their own, up to [`crate::prefetch::DEPTH`] stages ahead, while
+    /// the steps run the recursion. The thread works on an independent instance of the
+    /// tracker's model ([`Dynamics::duplicate`]); the moves are those of the tracker without
+    /// prefetch, bit for bit, and a step waits only for what the thread has not finished.
+    /// If the thread cannot deliver a stage, the tracker prepares the stages itself from
+    /// then on ([`Self::prefetch_stopped`] says why). Errors (the tracker is unchanged): the
+    /// backend cannot make a second instance, or the thread cannot start.
+    pub fn enable_prefetch(&mut self) -> Result<(), TrackError> {
+        let worker = self.model.duplicate()?.ok_or_else(|| TrackError::Setting {
+            what: "prefetch",
+            message: "this dynamics backend cannot make a second instance for the prefetch \
+                      thread (Dynamics::duplicate): run without prefetch"
+                .into(),
+        })?;
+        if (worker.nq(), worker.nv()) != (self.model.nq(), self.model.nv()) {
+            return Err(TrackError::Setting {
+                what: "prefetch",
+                message: format!(
+                    "the backend's second instance has nq = {}, nv = {}; the model has {}, {}",
+                    worker.nq(),
+                    worker.nv(),
+                    self.model.nq(),
+                    self.model.nv()
+                ),
+            });
+        }
+        let source = StageSource {
+            nominal: self.nominal.clone(),
+            tau_star: self.tau_star.clone(),
+            defects: self.defects.clone(),
+        };
+        self.prefetch = Some(Prefetcher::spawn(
+            worker,
+            source,
+            self.next_node + 1,
+            &self.spare_stage,
+        )?);
+        self.prefetch_stopped = None;
+        Ok(())
+    }
+}
