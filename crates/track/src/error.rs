@@ -6,6 +6,16 @@
 pub enum TrackError {
     #[error("{what}: {message}")]
     Setting { what: &'static str, message: String },
+    /// The reference does not reach the end of this step's horizon.
+    #[error(
+        "step {step} needs reference nodes up to {needed}, but the reference has nodes 0 … {last}: \
+         push more samples (push_reference) or replace the reference before this step"
+    )]
+    ReferenceTooShort {
+        step: usize,
+        needed: usize,
+        last: usize,
+    },
     #[error(transparent)]
     Dynamics(#[from] recede_robot::DynamicsError),
     #[error(transparent)]

@@ -115,6 +115,9 @@ pub struct LtvTracker<D: Dynamics> {
     output: StepOutput,
     /// `δU*` of the last plan.
     plan_du: DVector<f64>,
+    /// The last step that succeeded.
+    last_step: Option<usize>,
+    use_defect: bool,
 }
 
 /// What one [`LtvTracker::step`] did.
@@ -274,6 +277,8 @@ impl<D: Dynamics> LtvTracker<D> {
                 step_us: 0.0,
             },
             plan_du: DVector::zeros(horizon * nv),
+            last_step: None,
+            use_defect: config.use_defect,
         })
     }
 
@@ -350,6 +355,182 @@ impl<D: Dynamics> LtvTracker<D> {
         Ok(&self.output)
     }
 
+    /// Replace the reference from node `from` on by `tail` (its node 0 becomes node `from`;
+    /// sampled at the tracker's `Ts`). Nodes before `from` stay; so do the stages that use
+    /// only them. The stages in the horizon that use a replaced node (stage `j` uses nodes
+    /// `j` and `j + 1`) are linearized and discretized again, and `τ*` and the defects of the
+    /// replaced part are computed: the cost is one linearization and one ZOH per replaced
+    /// stage of the window, not a rebuild. `from` may be the reference's length (append),
+    /// and must be after the last step (the past is not rewritten). Returns how many stages
+    /// of the window were prepared again. On error the tracker is unchanged.
+    pub fn replace_reference(
+        &mut self,
+        from: usize,
+        tail: &NominalTrajectory,
+    ) -> Result<usize, TrackError> {
+        let (nq, nv) = (self.model.nq(), self.model.nv());
+        let bad = |message: String| TrackError::Setting {
+            what: "reference",
+            message,
+        };
+        if let Some(last) = self.last_step.filter(|&last| from <= last) {
+            return Err(bad(format!(
+                "node {from} is at or before the last step ({last}): only later nodes can change"
+            )));
+        }
+        if from > self.nominal.len() {
+            return Err(bad(format!(
+                "node {from} leaves a gap after the last node {}",
+                self.nominal.len() - 1
+            )));
+        }
+        if (tail.ts - self.nominal.ts).abs() > 1e-12 * self.nominal.ts {
+            return Err(bad(format!(
+                "sampled at {} s, the tracker runs at Ts = {} s",
+                tail.ts, self.nominal.ts
+            )));
+        }
+        if tail.is_empty() {
+            return Err(bad("the new part has no node".into()));
+        }
+        for (what, part, n) in [
+            ("theta", &tail.theta, nv),
+            ("q", &tail.q, nq),
+            ("v", &tail.v, nv),
+            ("a", &tail.a, nv),
+        ] {
+            if part.len() != tail.len() {
+                return Err(bad(format!(
+                    "{what} has {} nodes, q has {}",
+                    part.len(),
+                    tail.len()
+                )));
+            }
+            if let Some((i, x)) = part.iter().enumerate().find(|(_, x)| x.len() != n) {
+                return Err(bad(format!(
+                    "{what} of node {} has {} entries, expected {n}",
+                    from + i,
+                    x.len()
+                )));
+            }
+            if let Some(i) = part.iter().position(|x| x.iter().any(|e| !e.is_finite())) {
+                return Err(bad(format!("{what} of node {} is not finite", from + i)));
+            }
+        }
+        // τ* of the new nodes and the defects of the stages that touch them, before anything
+        // changes.
+        let tail_tau = tail.inverse_dynamics(&mut self.model)?;
+        let mut nominal = self.nominal.clone();
+        for part in [
+            &mut nominal.theta,
+            &mut nominal.q,
+            &mut nominal.v,
+            &mut nominal.a,
+        ] {
+            part.truncate(from);
+        }
+        nominal.theta.extend_from_slice(&tail.theta);
+        nominal.q.extend_from_slice(&tail.q);
+        nominal.v.extend_from_slice(&tail.v);
+        nominal.a.extend_from_slice(&tail.a);
+        if nominal.len() <= self.next_node + 1 {
+            return Err(bad(format!(
+                "the reference would end at node {}, before the horizon's last stage {}",
+                nominal.len() - 1,
+                self.next_node
+            )));
+        }
+        let mut tau_star = self.tau_star.clone();
+        tau_star.truncate(from);
+        tau_star.extend(tail_tau);
+        // Stage j's defect needs nodes j and j + 1: stages from − 1 … len − 2 change.
+        let first_changed = from.saturating_sub(1);
+        let mut defects = self.defects.clone();
+        defects.truncate(first_changed);
+        let stages_after = nominal.len() - 1 - first_changed;
+        if self.use_defect {
+            let part = NominalTrajectory {
+                ts: nominal.ts,
+                theta: nominal.theta[first_changed..].to_vec(),
+                q: nominal.q[first_changed..].to_vec(),
+                v: nominal.v[first_changed..].to_vec(),
+                a: nominal.a[first_changed..].to_vec(),
+            };
+            defects.extend(discrete_defects(
+                &mut self.model,
+                &part,
+                &tau_star[first_changed..],
+                self.substeps,
+            )?);
+        } else {
+            defects.extend(std::iter::repeat_n(DVector::zeros(2 * nv), stages_after));
+        }
+        // The window's stages that use a changed node, prepared into spare buffers first.
+        let window_start = self.next_node + 1 - self.stages.len();
+        let mut prepared = Vec::new();
+        for (i, j) in (window_start..=self.next_node).enumerate() {
+            if j >= first_changed {
+                let mut stage = self.stages[i].clone();
+                fill_stage(
+                    &mut self.model,
+                    &mut self.lin,
+                    &mut self.zoh,
+                    &nominal,
+                    &tau_star,
+                    &defects,
+                    j,
+                    &mut stage,
+                    &mut self.timing,
+                )?;
+                prepared.push((i, stage));
+            }
+        }
+        let replaced = prepared.len();
+        for (i, stage) in prepared {
+            self.stages[i] = stage;
+        }
+        if replaced > 0 {
+            self.mpc_window_current = false;
+        }
+        self.nominal = nominal;
+        self.tau_star = tau_star;
+        self.defects = defects;
+        // The prefetch thread prepared stages from the old reference: start it again.
+        if self.prefetch.take().is_some() {
+            self.enable_prefetch()?;
+        }
+        Ok(replaced)
+    }
+
+    /// Append one reference sample (joint coordinates `theta`, velocity `v`, acceleration
+    /// `a`, each `nv`) after the last node: a reference that arrives while the tracker runs
+    /// (teleoperation, a planner beside it). Step `k` needs nodes up to `k + N`; a step past
+    /// what has been pushed is [`TrackError::ReferenceTooShort`].
+    pub fn push_reference(
+        &mut self,
+        theta: &DVector<f64>,
+        v: &DVector<f64>,
+        a: &DVector<f64>,
+    ) -> Result<(), TrackError> {
+        let nv = self.model.nv();
+        if theta.len() != nv {
+            return Err(TrackError::Setting {
+                what: "reference",
+                message: format!("theta has {} entries, expected {nv}", theta.len()),
+            });
+        }
+        let q = self.model.integrate(&self.model.neutral(), theta)?;
+        let sample = NominalTrajectory {
+            ts: self.nominal.ts,
+            theta: vec![theta.clone()],
+            q: vec![q],
+            v: vec![v.clone()],
+            a: vec![a.clone()],
+        };
+        self.replace_reference(self.nominal.len(), &sample)
+            .map(|_| ())
+    }
+
     /// What the last step returned.
     pub fn last_output(&self) -> &StepOutput {
         &self.output
@@ -363,7 +544,12 @@ impl<D: Dynamics> LtvTracker<D> {
     /// Costs one forward pass over the horizon; the step itself computes the first move only.
     pub fn plan_into(&mut self, plan: &mut Plan) -> Result<(), TrackError> {
         let (nq, nv, n) = (self.model.nq(), self.model.nv(), self.mpc.horizon());
-        let k = self.output.k;
+        let Some(k) = self.last_step else {
+            return Err(TrackError::Setting {
+                what: "plan",
+                message: "no step has run yet".into(),
+            });
+        };
         if self.open_loop {
             return Err(TrackError::Setting {
                 what: "plan",
@@ -562,12 +748,10 @@ impl<D: Dynamics> LtvTracker<D> {
     ) -> Result<(), TrackError> {
         self.timing = StepTiming::default();
         if k >= self.max_steps() {
-            return Err(TrackError::Setting {
-                what: "step",
-                message: format!(
-                    "step {k} is past the nominal's end ({} steps)",
-                    self.max_steps()
-                ),
+            return Err(TrackError::ReferenceTooShort {
+                step: k,
+                needed: k + self.mpc.horizon(),
+                last: self.nominal.len() - 1,
             });
         }
         let (nq, nv) = (self.model.nq(), self.model.nv());
@@ -584,6 +768,7 @@ impl<D: Dynamics> LtvTracker<D> {
         }
         if self.open_loop {
             u.copy_from(&self.tau_star[k]);
+            self.last_step = Some(k);
             return Ok(());
         }
         deviation_into(
@@ -637,6 +822,7 @@ impl<D: Dynamics> LtvTracker<D> {
         }
         self.last_du.copy_from(u);
         self.last_du -= &self.tau_star[k];
+        self.last_step = Some(k);
         Ok(())
     }
 
