@@ -31,6 +31,7 @@ lesson: venv
 test: venv
 	$(CARGO) test --locked --workspace --no-fail-fast
 	$(CARGO) run --locked --quiet --example own_plant
+	$(CARGO) run --locked --quiet --example online_reference
 
 # The Python-free crates alone (the tracker on the native models included), with no venv.
 test-core:

@@ -2,11 +2,14 @@
 //! same invocation (`python/baselines/ltv_mpc_peer.py`: Pinocchio + NumPy/SciPy, condensed,
 //! `scipy.linalg.expm`), so that ratios come from one machine at one time.
 use crate::setup::LoadedRobot;
-use crate::track::{reference_nominal, run_tracking, Percentiles, Scenario, Solver, TrackError};
+use crate::track::{
+    reference_nominal, run_tracking, LtvTracker, Percentiles, Scenario, Solver, TrackError,
+};
 use nalgebra::DVector;
 use recede_pinocchio::PinocchioModel;
 use recede_robot::linearization::discrete_defects;
 use recede_robot::Dynamics;
+use recede_robot::NominalTrajectory;
 use serde::Serialize;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -32,7 +35,15 @@ pub struct BenchResult {
     pub prefetch_zoh_us: f64,
     /// Max tracking error after the settling time (a correctness check of the run).
     pub max_tracking_error_rad: f64,
+    /// Replacing the reference from node 1 on (every stage of the first window uses a new
+    /// node): median over repetitions of the whole call divided by the stages it prepared
+    /// again, µs. Each such stage costs its linearization and ZOH plus `τ*` and the defect
+    /// of one new node; nothing is rebuilt.
+    pub replace_us_per_stage: f64,
 }
+
+/// Repetitions of the reference replacement that [`bench_solver`] times.
+const REPLACEMENTS: usize = 50;
 
 /// The peer's figures for one horizon.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -81,6 +92,7 @@ pub fn bench_solver(
     let mut model = PinocchioModel::from_robot_model(&robot.urdf, &robot.model)?;
     let plant = model.with_mismatch(1.0, 0.0)?;
     let nominal = reference_nominal(&robot.model, &mut model, &robot.home, &scenario)?;
+    let replace_us_per_stage = time_replacement(robot, &model, &nominal, &scenario)?;
     let (log, summary) = run_tracking(
         &robot.model,
         &robot.name,
@@ -116,9 +128,32 @@ pub fn bench_solver(
             prefetch_linearize_us: part(|t| t.prefetch_linearize_us),
             prefetch_zoh_us: part(|t| t.prefetch_zoh_us),
             max_tracking_error_rad: summary.max_tracking_error_rad,
+            replace_us_per_stage,
         },
         log.q,
     ))
+}
+
+/// [`BenchResult::replace_us_per_stage`]: a tracker of the scenario (its own Pinocchio
+/// data) replaces nodes 1 … N + 1 of its reference with the same values, repeatedly.
+fn time_replacement(
+    robot: &LoadedRobot,
+    model: &PinocchioModel,
+    nominal: &NominalTrajectory,
+    scenario: &Scenario,
+) -> Result<f64, BenchError> {
+    let mut config = scenario.tracker.clone();
+    config.prefetch = false;
+    let mut tracker =
+        LtvTracker::for_robot(&robot.model, model.duplicate()?, nominal.clone(), &config)?;
+    let tail = nominal.slice(1..config.horizon + 2);
+    let mut per_stage = Vec::with_capacity(REPLACEMENTS);
+    for _ in 0..REPLACEMENTS {
+        let start = std::time::Instant::now();
+        let stages = tracker.replace_reference(1, &tail)?;
+        per_stage.push(start.elapsed().as_secs_f64() * 1e6 / stages.max(1) as f64);
+    }
+    Ok(Percentiles::of(&per_stage).median)
 }
 
 /// Every step but the first (which builds the whole window), unless there is only one.

@@ -264,6 +264,12 @@ pub fn run(args: BenchArgs) -> Result<()> {
             "-"
         );
     }
+    for r in results.iter().filter(|r| !r.prefetch) {
+        println!(
+            "{} N = {}: replacing the reference costs {:.1} µs per stage of the horizon that uses a new node (linearize + ZOH + τ* and defect of the node; the step: {:.1} µs)",
+            r.solver, r.horizon, r.replace_us_per_stage, r.step_us.median
+        );
+    }
     for r in results.iter().filter(|r| r.prefetch) {
         println!(
             "{} N = {}: the prefetch thread's linearize {:.1} µs and ZOH {:.1} µs per stage ran beside the step; wait: what the step waited for it",

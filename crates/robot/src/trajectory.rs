@@ -176,6 +176,19 @@ impl NominalTrajectory {
     pub fn is_empty(&self) -> bool {
         self.q.is_empty()
     }
+
+    /// Nodes `range` alone (its first node becomes node 0), e.g. the part of a reference
+    /// that replaces a tracker's from some node on. Panics if `range` is out of bounds, as
+    /// slicing does.
+    pub fn slice(&self, range: std::ops::Range<usize>) -> Self {
+        Self {
+            ts: self.ts,
+            theta: self.theta[range.clone()].to_vec(),
+            q: self.q[range.clone()].to_vec(),
+            v: self.v[range.clone()].to_vec(),
+            a: self.a[range].to_vec(),
+        }
+    }
 }
 
 /// Which limit a reference exceeds.

@@ -44,6 +44,13 @@
 //! [`recede_mpc::receding::Controller`], so [`recede_mpc::receding::RecedingHorizonLoop`] can
 //! run it against any [`recede_mpc::receding::Plant`].
 //!
+//! The reference may change while the tracker runs: [`LtvTracker::replace_reference`]
+//! swaps the nodes from some node on (only the stages of the window that use a new node are
+//! prepared again: stage `j` uses nodes `j` and `j + 1`), [`LtvTracker::push_reference`]
+//! appends one sample; step `k` needs nodes `0 … k + N`, else
+//! [`TrackError::ReferenceTooShort`]. Either gives the moves of a tracker built from the
+//! start on the reference that results.
+//!
 //! Dependencies: recede-zoh, recede-mpc and recede-robot; the dynamics come in through
 //! [`recede_robot::Dynamics`] (Pinocchio through `recede-pinocchio`, or the native models),
 //! so this crate needs no Python.

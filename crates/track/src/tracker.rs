@@ -417,55 +417,33 @@ impl<D: Dynamics> LtvTracker<D> {
                 return Err(bad(format!("{what} of node {} is not finite", from + i)));
             }
         }
-        // τ* of the new nodes and the defects of the stages that touch them, before anything
-        // changes.
-        let tail_tau = tail.inverse_dynamics(&mut self.model)?;
-        let mut nominal = self.nominal.clone();
-        for part in [
-            &mut nominal.theta,
-            &mut nominal.q,
-            &mut nominal.v,
-            &mut nominal.a,
-        ] {
-            part.truncate(from);
-        }
-        nominal.theta.extend_from_slice(&tail.theta);
-        nominal.q.extend_from_slice(&tail.q);
-        nominal.v.extend_from_slice(&tail.v);
-        nominal.a.extend_from_slice(&tail.a);
-        if nominal.len() <= self.next_node + 1 {
+        let new_len = from + tail.len();
+        if new_len <= self.next_node + 1 {
             return Err(bad(format!(
                 "the reference would end at node {}, before the horizon's last stage {}",
-                nominal.len() - 1,
+                new_len - 1,
                 self.next_node
             )));
         }
-        let mut tau_star = self.tau_star.clone();
-        tau_star.truncate(from);
-        tau_star.extend(tail_tau);
-        // Stage j's defect needs nodes j and j + 1: stages from − 1 … len − 2 change.
+        // Everything that can fail is computed on the changed part alone, nodes
+        // first_changed … (stage j's defect needs nodes j and j + 1), before anything changes.
         let first_changed = from.saturating_sub(1);
-        let mut defects = self.defects.clone();
-        defects.truncate(first_changed);
-        let stages_after = nominal.len() - 1 - first_changed;
-        if self.use_defect {
-            let part = NominalTrajectory {
-                ts: nominal.ts,
-                theta: nominal.theta[first_changed..].to_vec(),
-                q: nominal.q[first_changed..].to_vec(),
-                v: nominal.v[first_changed..].to_vec(),
-                a: nominal.a[first_changed..].to_vec(),
-            };
-            defects.extend(discrete_defects(
-                &mut self.model,
-                &part,
-                &tau_star[first_changed..],
-                self.substeps,
-            )?);
-        } else {
-            defects.extend(std::iter::repeat_n(DVector::zeros(2 * nv), stages_after));
+        let mut part = tail.clone();
+        let mut part_tau = tail.inverse_dynamics(&mut self.model)?;
+        if from > 0 {
+            let k = from - 1;
+            part.theta.insert(0, self.nominal.theta[k].clone());
+            part.q.insert(0, self.nominal.q[k].clone());
+            part.v.insert(0, self.nominal.v[k].clone());
+            part.a.insert(0, self.nominal.a[k].clone());
+            part_tau.insert(0, self.tau_star[k].clone());
         }
-        // The window's stages that use a changed node, prepared into spare buffers first.
+        let part_defects = if self.use_defect {
+            discrete_defects(&mut self.model, &part, &part_tau, self.substeps)?
+        } else {
+            vec![DVector::zeros(2 * nv); part.len() - 1]
+        };
+        // The window's stages that use a changed node, prepared into new buffers.
         let window_start = self.next_node + 1 - self.stages.len();
         let mut prepared = Vec::new();
         for (i, j) in (window_start..=self.next_node).enumerate() {
@@ -475,16 +453,17 @@ impl<D: Dynamics> LtvTracker<D> {
                     &mut self.model,
                     &mut self.lin,
                     &mut self.zoh,
-                    &nominal,
-                    &tau_star,
-                    &defects,
-                    j,
+                    &part,
+                    &part_tau,
+                    &part_defects,
+                    j - first_changed,
                     &mut stage,
                     &mut self.timing,
                 )?;
                 prepared.push((i, stage));
             }
         }
+        // Nothing fails from here on.
         let replaced = prepared.len();
         for (i, stage) in prepared {
             self.stages[i] = stage;
@@ -492,12 +471,27 @@ impl<D: Dynamics> LtvTracker<D> {
         if replaced > 0 {
             self.mpc_window_current = false;
         }
-        self.nominal = nominal;
-        self.tau_star = tau_star;
-        self.defects = defects;
-        // The prefetch thread prepared stages from the old reference: start it again.
+        let skip = from - first_changed; // the node before `from` stays as it was
+        let nominal = &mut self.nominal;
+        for (old, new) in [
+            (&mut nominal.theta, &part.theta),
+            (&mut nominal.q, &part.q),
+            (&mut nominal.v, &part.v),
+            (&mut nominal.a, &part.a),
+        ] {
+            old.truncate(from);
+            old.extend_from_slice(&new[skip..]);
+        }
+        self.tau_star.truncate(from);
+        self.tau_star.extend_from_slice(&part_tau[skip..]);
+        self.defects.truncate(first_changed);
+        self.defects.extend(part_defects);
+        // The prefetch thread prepared stages from the old reference: start it again (if it
+        // cannot start, the steps prepare their stages themselves, with the same result).
         if self.prefetch.take().is_some() {
-            self.enable_prefetch()?;
+            if let Err(e) = self.enable_prefetch() {
+                self.prefetch_stopped = Some(format!("restart on the new reference: {e}"));
+            }
         }
         Ok(replaced)
     }
