@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.requirements-installed
 CARGO  := cargo
 export VIRTUAL_ENV := $(abspath $(VENV))
 
-.PHONY: demo test venv build lesson test-core bench clean
+.PHONY: demo test venv build lesson test-core bench package clean
 
 $(STAMP): python/requirements.txt
 	@$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "recede needs CPython 3.11 (found " + sys.version.split()[0] + ")"'
@@ -32,6 +32,11 @@ test: venv
 	$(CARGO) test --locked --workspace --no-fail-fast
 	$(CARGO) run --locked --quiet --example own_plant
 	$(CARGO) run --locked --quiet --example online_reference
+	$(MAKE) --no-print-directory package
+
+# Every crate packs on its own (no file from outside it; license, readme, metadata).
+package:
+	$(CARGO) package --locked --offline --allow-dirty --no-verify --quiet -p recede-zoh -p recede-mpc -p recede-robot -p recede-track -p recede-pinocchio -p recede
 
 # The Python-free crates alone (the tracker on the native models included), with no venv.
 test-core:

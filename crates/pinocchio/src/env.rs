@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 /// The bridge's Python module, embedded so binaries do not depend on the working directory.
-const MODULE_SOURCE: &str = include_str!("../../../python/recede_pin.py");
+const MODULE_SOURCE: &str = include_str!("recede_pin.py");
 
 /// The project's venv, as seen from this crate's source tree.
 const WORKSPACE_VENV: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../.venv");

@@ -12,7 +12,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// The registry shipped with recede.
-pub const BUILTIN_REGISTRY: &str = include_str!("../../../robots/registry.toml");
+pub const BUILTIN_REGISTRY: &str = include_str!("../robots/registry.toml");
 
 /// Environment variable naming example-robot-data's `robots/` directory.
 pub const ROBOT_DATA_ENV: &str = "RECEDE_ROBOT_DATA";
@@ -183,9 +183,10 @@ impl Registry {
     }
 }
 
-/// This repository's `robots/` directory (URDFs the project writes itself).
+/// The project's `robots/` directory (URDFs the project writes itself): the crate's
+/// `robots/`, which in the repository links to the top-level `robots/`.
 pub fn project_robots_dir() -> PathBuf {
-    let dir = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../robots"));
+    let dir = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/robots"));
     std::fs::canonicalize(&dir).unwrap_or(dir)
 }
 
@@ -194,11 +195,11 @@ pub fn project_robots_dir() -> PathBuf {
 const PROJECT_URDFS: [(&str, &str); 2] = [
     (
         "joint_1dof.urdf",
-        include_str!("../../../robots/joint_1dof.urdf"),
+        include_str!("../robots/joint_1dof.urdf"),
     ),
     (
         "planar_2link.urdf",
-        include_str!("../../../robots/planar_2link.urdf"),
+        include_str!("../robots/planar_2link.urdf"),
     ),
 ];
 

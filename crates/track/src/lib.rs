@@ -70,6 +70,7 @@ mod error;
 pub mod limits;
 pub mod prefetch;
 mod stage;
+mod summary;
 mod tracker;
 
 pub use config::{
@@ -79,4 +80,5 @@ pub use config::{
 pub use error::TrackError;
 pub use limits::{outcome_name, status_name, JointBounds, StepReport};
 pub use stage::StepTiming;
+pub use summary::{summarize, Percentiles, SoftViolation, TrackLog, TrackSummary, Violation};
 pub use tracker::{LtvTracker, Plan, StepOutput};

@@ -1,0 +1,1 @@
+../../../python/recede_pin.py
