@@ -19,6 +19,7 @@
 //! | [`track`] | tracking experiments: scenario, simulated plant, run loop, log and summary (`recede track`) |
 //! | [`bench`](mod@bench) | closed-loop timing and the Python peer baseline (`recede bench`) |
 //! | [`plot`] | PNG plots |
+//! | [`reference_file`] | a reference trajectory from a CSV file (`--reference-csv`) |
 pub use nalgebra;
 pub use recede_mpc as mpc;
 pub use recede_pinocchio as pinocchio;
@@ -29,5 +30,6 @@ pub use recede_zoh as zoh;
 pub mod bench;
 pub mod lesson;
 pub mod plot;
+pub mod reference_file;
 pub mod setup;
 pub mod track;

@@ -129,6 +129,8 @@ pub struct Scenario {
     pub tracker: TrackerConfig,
     pub duration: f64,
     pub reference: ReferenceKind,
+    /// A reference from a CSV file instead of `reference` ([`crate::reference_file`]).
+    pub reference_csv: Option<std::path::PathBuf>,
     /// rad (per joint, before clipping to the limits).
     pub amplitude: f64,
     /// Hz.
@@ -168,6 +170,7 @@ impl Scenario {
             tracker: TrackerConfig::default_for(dof),
             duration: 3.0,
             reference: ReferenceKind::Sine,
+            reference_csv: None,
             amplitude: 0.3,
             frequency: 0.5,
             offset: 0.05,
@@ -259,23 +262,40 @@ pub fn reference_nominal(
     let margin = 0.02;
     let sine = sinusoid_within_limits(model, home, scenario.amplitude, scenario.frequency, margin)?;
     let nodes = scenario.steps() + scenario.tracker.horizon + 1;
-    let nominal = match scenario.reference {
-        ReferenceKind::Sine => {
-            NominalTrajectory::sample(dynamics, &sine, scenario.tracker.ts, nodes)?
-        }
-        ReferenceKind::Minjerk => {
-            let a = &sine.amplitude;
-            let path = recede_robot::MinimumJerk {
-                waypoints: vec![home.clone(), home + a, home - a, home.clone()],
-                // f = 0: no segment ever starts (the path rests at home).
-                segment_duration: if scenario.frequency > 0.0 {
-                    0.5 / scenario.frequency
-                } else {
-                    f64::INFINITY
-                },
-            };
+    let nominal = match (&scenario.reference_csv, scenario.reference) {
+        (Some(file), _) => {
+            let path = crate::reference_file::read_reference_csv(file, model)?;
+            let needed = (nodes - 1) as f64 * scenario.tracker.ts;
+            if path.duration() + 1e-9 * needed < needed {
+                return Err(TrackError::Setting {
+                    what: "reference CSV",
+                    message: format!(
+                        "{}: covers {} s; the run needs duration + N·Ts = {needed} s: shorten --duration or extend the file",
+                        file.display(),
+                        path.duration()
+                    ),
+                });
+            }
             NominalTrajectory::sample(dynamics, &path, scenario.tracker.ts, nodes)?
         }
+        (None, kind) => match kind {
+            ReferenceKind::Sine => {
+                NominalTrajectory::sample(dynamics, &sine, scenario.tracker.ts, nodes)?
+            }
+            ReferenceKind::Minjerk => {
+                let a = &sine.amplitude;
+                let path = recede_robot::MinimumJerk {
+                    waypoints: vec![home.clone(), home + a, home - a, home.clone()],
+                    // f = 0: no segment ever starts (the path rests at home).
+                    segment_duration: if scenario.frequency > 0.0 {
+                        0.5 / scenario.frequency
+                    } else {
+                        f64::INFINITY
+                    },
+                };
+                NominalTrajectory::sample(dynamics, &path, scenario.tracker.ts, nodes)?
+            }
+        },
     };
     // With limits in the QP the reference must stay inside the backed-off velocity limits too.
     let mut checked = model.clone();
@@ -288,7 +308,12 @@ pub fn reference_nominal(
         return Err(TrackError::Setting {
             what: "reference",
             message: format!(
-                "it leaves the robot's limits: {excess}; lower --amplitude or --frequency"
+                "it leaves the robot's limits: {excess}; {}",
+                if scenario.reference_csv.is_some() {
+                    "change the file's samples"
+                } else {
+                    "lower --amplitude or --frequency"
+                }
             ),
         });
     }

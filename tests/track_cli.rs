@@ -255,21 +255,8 @@ fn bad_input_fails_with_a_clear_message() {
 fn python_free_robots_track_without_a_venv() {
     // The registry's closed-form models need no Python: with no venv they run, while an
     // example-robot-data arm says what is missing.
-    let no_venv = |args: &[&str]| {
-        let out = std::process::Command::new(env!("CARGO_BIN_EXE_recede"))
-            .args(args)
-            .env("VIRTUAL_ENV", "/absent")
-            .env_remove("RECEDE_VENV")
-            .output()
-            .expect("run recede");
-        (
-            out.status.success(),
-            String::from_utf8_lossy(&out.stdout).into_owned(),
-            String::from_utf8_lossy(&out.stderr).into_owned(),
-        )
-    };
     for robot in ["planar_2link", "joint_1dof"] {
-        let (ok, stdout, stderr) = no_venv(&["track", "--robot", robot, "--json"]);
+        let (ok, stdout, stderr) = recede_without_venv(&["track", "--robot", robot, "--json"]);
         assert!(ok, "{robot}: {stderr}");
         let s: Value = serde_json::from_str(&stdout).unwrap();
         assert_eq!(s["steps"], 600, "{robot}");
@@ -277,10 +264,86 @@ fn python_free_robots_track_without_a_venv() {
         // Measured 3.0e-6 (planar_2link) and 9.2e-7 (joint_1dof) rad.
         assert!(max_error(&s) < 1e-5, "{robot}: {}", max_error(&s));
     }
-    let (ok, _, stderr) = no_venv(&["track", "--robot", "panda"]);
+    let (ok, _, stderr) = recede_without_venv(&["track", "--robot", "panda"]);
     assert!(!ok);
     assert!(
         stderr.contains("no Python venv found (tried /absent); fix: run `make venv`"),
         "{stderr}"
     );
+}
+
+/// `recede ARGS` with no venv (`VIRTUAL_ENV` names none); returns (ok, stdout, stderr).
+fn recede_without_venv(args: &[&str]) -> (bool, String, String) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_recede"))
+        .args(args)
+        .env("VIRTUAL_ENV", "/absent")
+        .env_remove("RECEDE_VENV")
+        .output()
+        .expect("run recede");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// `recede track --robot planar_2link ARGS` with no venv.
+fn planar_without_venv(args: &[&str]) -> (bool, String, String) {
+    let mut all = vec!["track", "--robot", "planar_2link"];
+    all.extend_from_slice(args);
+    recede_without_venv(&all)
+}
+
+#[test]
+fn a_reference_from_csv_tracks_like_the_same_sine() {
+    // The default sine of planar_2link (home [0.3, 0.5], 0.3 rad, 0.5 Hz) sampled every 2 ms
+    // for 3.3 s: resampled at Ts = 5 ms by the spline it is the sine to ~1e-13 rad.
+    let dir = std::env::temp_dir().join(format!("recede-reference-csv-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("reference.csv");
+    let mut text = String::from("t,q_joint1,q_joint2\n");
+    for i in 0..=1650 {
+        let t = i as f64 * 0.002;
+        let s = 0.3 * (std::f64::consts::PI * t).sin();
+        text += &format!("{t},{},{}\n", 0.3 + s, 0.5 + s);
+    }
+    std::fs::write(&file, text).unwrap();
+    let (ok, stdout, stderr) =
+        planar_without_venv(&["--reference-csv", file.to_str().unwrap(), "--json"]);
+    assert!(ok, "{stderr}");
+    let from_file: Value = serde_json::from_str(&stdout).unwrap();
+    let (ok, stdout, stderr) = planar_without_venv(&["--json"]);
+    assert!(ok, "{stderr}");
+    let sine: Value = serde_json::from_str(&stdout).unwrap();
+    // Measured 3.029133e-6 against 3.029076e-6 rad: 5.7e-11 apart; the bound is 3× that.
+    let gap = (max_error(&from_file) - max_error(&sine)).abs();
+    assert!(
+        gap < 1.7e-10,
+        "{} vs {}",
+        max_error(&from_file),
+        max_error(&sine)
+    );
+    assert_eq!(
+        from_file["settings"]["reference_csv"],
+        file.to_str().unwrap()
+    );
+
+    // Bad files say what is wrong and how to fix it.
+    for (name, contents, message) in [
+        ("one_joint.csv", "t,q_joint1\n0,0.3\n1,0.4\n", "no `q_joint2` column: the header needs q_<joint> for every joint (joint1, joint2)"),
+        ("repeated_t.csv", "t,q_joint1,q_joint2\n0,0.3,0.5\n0,0.4,0.5\n", "line 3: t = 0 does not increase (previous 0)"),
+        ("short.csv", "t,q_joint1,q_joint2\n0,0.3,0.5\n1,0.3,0.5\n", "covers 1 s; the run needs duration + N·Ts = 3.1 s: shorten --duration or extend the file"),
+        ("extra.csv", "t,q_joint1,q_joint2,x\n0,0.3,0.5,1\n1,0.3,0.5,1\n", "unknown column `x`"),
+        ("text.csv", "t,q_joint1,q_joint2\n0,0.3,abc\n", "line 2: `abc` (q_joint2) is not a number"),
+    ] {
+        let path = dir.join(name);
+        std::fs::write(&path, contents).unwrap();
+        let (ok, _, stderr) = planar_without_venv(&["--reference-csv", path.to_str().unwrap()]);
+        assert!(!ok, "{name}");
+        assert!(
+            stderr.starts_with(&format!("error: reference CSV: {}: {message}", path.display())),
+            "{name}: {stderr}"
+        );
+    }
+    std::fs::remove_dir_all(&dir).ok();
 }

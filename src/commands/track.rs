@@ -34,6 +34,12 @@ pub struct TrackArgs {
     /// Reference shape.
     #[arg(long, default_value = "sine", value_parser = choice(REFERENCES))]
     reference: ReferenceKind,
+    /// Reference from a CSV file instead: a header `t,q_<joint>,…` (every joint; optionally
+    /// `v_<joint>`, `a_<joint>` for every joint), one row per sample at increasing t [s];
+    /// resampled at Ts by the natural cubic spline through q (v, a its derivatives, or the
+    /// file's v, a interpolated linearly).
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["amplitude", "frequency"])]
+    reference_csv: Option<PathBuf>,
     /// Reference amplitude per joint [rad], clipped to each joint's position range
     /// (default: the registry's, 0.3).
     #[arg(long, value_parser = parse_non_negative)]
@@ -200,6 +206,7 @@ pub fn run(args: TrackArgs) -> Result<()> {
     scenario.duration = args.duration;
     scenario.tracker.substeps = args.substeps;
     scenario.reference = args.reference;
+    scenario.reference_csv = args.reference_csv.clone();
     scenario.amplitude = args.amplitude.unwrap_or(robot.reference.amplitude);
     scenario.frequency = args.frequency.unwrap_or(robot.reference.frequency);
     let per_joint = |flag: &str, values: &Option<List>, default: f64| -> Result<Vec<f64>> {
@@ -308,22 +315,44 @@ pub fn run(args: TrackArgs) -> Result<()> {
 fn print_report(s: &TrackSummary, out: Option<&Path>) {
     let set = &s.settings;
     println!(
-        "{}: {} joints, Ts = {} s, N = {}, {} steps ({} s), {} reference {} rad at {} Hz, offset {} rad{}{}",
+        "{}: {} joints, Ts = {} s, N = {}, {} steps ({} s), {}, offset {} rad{}{}",
         s.robot,
         s.dof,
         s.settings.tracker.ts,
         s.settings.tracker.horizon,
         s.steps,
         set.duration,
-        match set.reference {
-            ReferenceKind::Sine => "sine",
-            ReferenceKind::Minjerk => "min-jerk",
+        match (&set.reference_csv, set.reference) {
+            (Some(file), _) => format!("reference from {}", display_path(file)),
+            (None, ReferenceKind::Sine) => {
+                format!(
+                    "sine reference {} rad at {} Hz",
+                    set.amplitude, set.frequency
+                )
+            }
+            (None, ReferenceKind::Minjerk) => {
+                format!(
+                    "min-jerk reference {} rad at {} Hz",
+                    set.amplitude, set.frequency
+                )
+            }
         },
-        set.amplitude,
-        set.frequency,
         set.offset,
-        if set.mismatch != 1.0 || set.payload > 0.0 { format!(", plant mass ×{} + {} kg payload", set.mismatch, set.payload) } else { String::new() },
-        if set.tracker.open_loop { ", OPEN LOOP (τ* only)" } else if !set.tracker.use_defect { ", defect ignored" } else { "" },
+        if set.mismatch != 1.0 || set.payload > 0.0 {
+            format!(
+                ", plant mass ×{} + {} kg payload",
+                set.mismatch, set.payload
+            )
+        } else {
+            String::new()
+        },
+        if set.tracker.open_loop {
+            ", OPEN LOOP (τ* only)"
+        } else if !set.tracker.use_defect {
+            ", defect ignored"
+        } else {
+            ""
+        },
     );
     if s.max_tracking_error_rad.is_nan() {
         println!(

@@ -54,5 +54,5 @@ pub use linearization::{linearize_stage, linearize_trajectory, LinearizedTraject
 pub use model::{Inertial, Joint, JointKind, JointLimits, Link, Placement, RobotModel};
 pub use planar2::PlanarTwoLink;
 pub use registry::{NativeModel, Registry, RobotEntry};
-pub use trajectory::{JointPath, MinimumJerk, NominalTrajectory, Sinusoid};
+pub use trajectory::{JointPath, MinimumJerk, NominalTrajectory, SampledPath, Sinusoid};
 pub use urdf::{LimitOverride, LoadOptions};

@@ -193,10 +193,7 @@ pub fn project_robots_dir() -> PathBuf {
 /// The URDFs the project writes itself, built into the library so that a binary moved away
 /// from the source tree still has them.
 const PROJECT_URDFS: [(&str, &str); 2] = [
-    (
-        "joint_1dof.urdf",
-        include_str!("../robots/joint_1dof.urdf"),
-    ),
+    ("joint_1dof.urdf", include_str!("../robots/joint_1dof.urdf")),
     (
         "planar_2link.urdf",
         include_str!("../robots/planar_2link.urdf"),

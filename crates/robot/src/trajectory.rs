@@ -52,6 +52,170 @@ impl JointPath for Sinusoid {
     }
 }
 
+/// A path through samples `(t_i, θ_i)`, `t_i` strictly increasing (shifted so that
+/// `t_0 = 0`): `θ(t)` is the natural cubic spline through them (C², second derivative zero at
+/// both ends), `θ̇` and `θ̈` its derivatives — or, where the samples carry velocities
+/// (accelerations), those interpolated linearly. Before the first sample and after the last
+/// the path holds the end sample with zero velocity and acceleration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SampledPath {
+    t: Vec<f64>,
+    theta: Vec<DVector<f64>>,
+    /// Second derivatives of the spline at the samples.
+    curvature: Vec<DVector<f64>>,
+    v: Option<Vec<DVector<f64>>>,
+    a: Option<Vec<DVector<f64>>>,
+}
+
+impl SampledPath {
+    /// The path through `theta` at times `t` (at least two samples), with optional sampled
+    /// velocities `v` and accelerations `a` (one per sample).
+    pub fn new(
+        t: &[f64],
+        theta: Vec<DVector<f64>>,
+        v: Option<Vec<DVector<f64>>>,
+        a: Option<Vec<DVector<f64>>>,
+    ) -> Result<Self, DynamicsError> {
+        let n = t.len();
+        if n < 2 {
+            return Err(DynamicsError::DimensionMismatch {
+                what: "reference samples (at least 2)",
+                expected: 2,
+                got: n,
+            });
+        }
+        let dof = theta.first().map_or(0, |x| x.len());
+        for (what, column) in [
+            ("theta", Some(&theta)),
+            ("v", v.as_ref()),
+            ("a", a.as_ref()),
+        ] {
+            let Some(column) = column else { continue };
+            if column.len() != n {
+                return Err(DynamicsError::DimensionMismatch {
+                    what,
+                    expected: n,
+                    got: column.len(),
+                });
+            }
+            for x in column {
+                if x.len() != dof {
+                    return Err(DynamicsError::DimensionMismatch {
+                        what,
+                        expected: dof,
+                        got: x.len(),
+                    });
+                }
+                if let Some(index) = x.iter().position(|e| !e.is_finite()) {
+                    return Err(DynamicsError::NonFinite { what, index });
+                }
+            }
+        }
+        for (i, pair) in t.windows(2).enumerate() {
+            if !(pair[0].is_finite() && pair[1].is_finite() && pair[1] > pair[0]) {
+                return Err(DynamicsError::InvalidParameter {
+                    what: "sample time",
+                    value: pair[1],
+                    requirement: if i == 0 && !pair[0].is_finite() {
+                        "finite"
+                    } else {
+                        "finite and strictly increasing"
+                    },
+                });
+            }
+        }
+        let t: Vec<f64> = t.iter().map(|x| x - t[0]).collect();
+        // Natural spline: h_{i−1} m_{i−1} + 2 (h_{i−1} + h_i) m_i + h_i m_{i+1}
+        //   = 6 ((θ_{i+1} − θ_i)/h_i − (θ_i − θ_{i−1})/h_{i−1}),  m_0 = m_{n−1} = 0,
+        // by the Thomas algorithm (diagonally dominant: no pivoting needed).
+        let h: Vec<f64> = t.windows(2).map(|w| w[1] - w[0]).collect();
+        let mut curvature = vec![DVector::zeros(dof); n];
+        if n > 2 {
+            let mut diag = vec![0.0; n];
+            let mut rhs = vec![DVector::zeros(dof); n];
+            for i in 1..n - 1 {
+                diag[i] = 2.0 * (h[i - 1] + h[i]);
+                rhs[i] = ((&theta[i + 1] - &theta[i]) / h[i]
+                    - (&theta[i] - &theta[i - 1]) / h[i - 1])
+                    * 6.0;
+            }
+            for i in 2..n - 1 {
+                let w = h[i - 1] / diag[i - 1];
+                diag[i] -= w * h[i - 1];
+                let previous = rhs[i - 1].clone();
+                rhs[i] -= previous * w;
+            }
+            for i in (1..n - 1).rev() {
+                let next = if i + 1 < n - 1 {
+                    &curvature[i + 1] * h[i]
+                } else {
+                    DVector::zeros(dof)
+                };
+                curvature[i] = (&rhs[i] - next) / diag[i];
+            }
+        }
+        Ok(Self {
+            t,
+            theta,
+            curvature,
+            v,
+            a,
+        })
+    }
+
+    /// The time of the last sample (the first is 0).
+    pub fn duration(&self) -> f64 {
+        *self.t.last().expect("at least two samples")
+    }
+}
+
+impl JointPath for SampledPath {
+    fn dof(&self) -> usize {
+        self.theta[0].len()
+    }
+    fn evaluate(&self, t: f64) -> (DVector<f64>, DVector<f64>, DVector<f64>) {
+        let n = self.t.len();
+        let dof = self.dof();
+        if !(t > 0.0) {
+            return (
+                self.theta[0].clone(),
+                DVector::zeros(dof),
+                DVector::zeros(dof),
+            );
+        }
+        if t >= self.t[n - 1] {
+            return (
+                self.theta[n - 1].clone(),
+                DVector::zeros(dof),
+                DVector::zeros(dof),
+            );
+        }
+        // t_i ≤ t < t_{i+1}.
+        let i = self.t.partition_point(|x| *x <= t) - 1;
+        let h = self.t[i + 1] - self.t[i];
+        let b = (t - self.t[i]) / h;
+        let a_w = 1.0 - b;
+        let (m0, m1) = (&self.curvature[i], &self.curvature[i + 1]);
+        let (p0, p1) = (&self.theta[i], &self.theta[i + 1]);
+        let p = p0 * a_w
+            + p1 * b
+            + (m0 * (a_w * a_w * a_w - a_w) + m1 * (b * b * b - b)) * (h * h / 6.0);
+        let linear = |x: &[DVector<f64>]| &x[i] * a_w + &x[i + 1] * b;
+        let v = match &self.v {
+            Some(v) => linear(v),
+            None => {
+                (p1 - p0) / h - m0 * ((3.0 * a_w * a_w - 1.0) * h / 6.0)
+                    + m1 * ((3.0 * b * b - 1.0) * h / 6.0)
+            }
+        };
+        let acc = match &self.a {
+            Some(a) => linear(a),
+            None => m0 * a_w + m1 * b,
+        };
+        (p, v, acc)
+    }
+}
+
 /// Minimum-jerk moves through `waypoints`, each segment taking `segment_duration`; the path
 /// rests at the last waypoint afterwards.
 #[derive(Debug, Clone, PartialEq)]
@@ -347,6 +511,105 @@ pub fn first_limit_excess(
         }
     }
     Ok(worst.map(|(_, e)| e))
+}
+
+#[cfg(test)]
+mod sampled_path_tests {
+    use super::*;
+
+    #[test]
+    fn the_spline_through_a_sampled_sinusoid_matches_it() {
+        // 1 kHz samples of 0.3 sin(2π 0.5 t) over 3 s: away from the ends the natural
+        // spline's error is O(h⁴) for θ, O(h³) for θ̇ and O(h²) for θ̈ (h²|θ⁗|/12 = 2.4e-6).
+        let w = 2.0 * PI * 0.5;
+        let t: Vec<f64> = (0..=3000).map(|i| i as f64 * 1e-3).collect();
+        let theta = t
+            .iter()
+            .map(|&t| DVector::from_element(1, 0.3 * (w * t).sin()))
+            .collect();
+        let path = SampledPath::new(&t, theta, None, None).unwrap();
+        assert_eq!(path.duration(), 3.0);
+        let mut worst = [0.0f64; 3];
+        for k in 100..2900 {
+            let t = k as f64 * 0.001 + 0.0004;
+            let (p, v, a) = path.evaluate(t);
+            let exact = [
+                0.3 * (w * t).sin(),
+                0.3 * w * (w * t).cos(),
+                -0.3 * w * w * (w * t).sin(),
+            ];
+            for (j, got) in [p[0], v[0], a[0]].iter().enumerate() {
+                worst[j] = worst[j].max((got - exact[j]).abs());
+            }
+        }
+        // Measured 7.0e-14, 1.2e-10, 1.1e-6: the bounds are 3× those.
+        assert!(worst[0] < 2.1e-13, "θ: {:e}", worst[0]);
+        assert!(worst[1] < 3.5e-10, "θ̇: {:e}", worst[1]);
+        assert!(worst[2] < 3.2e-6, "θ̈: {:e}", worst[2]);
+    }
+
+    #[test]
+    fn sampled_velocities_are_interpolated_linearly_and_the_ends_hold() {
+        let t = [1.0, 2.0, 4.0];
+        let theta = vec![
+            DVector::from_element(1, 0.0),
+            DVector::from_element(1, 1.0),
+            DVector::from_element(1, 3.0),
+        ];
+        let v = vec![
+            DVector::from_element(1, 0.0),
+            DVector::from_element(1, 2.0),
+            DVector::from_element(1, 4.0),
+        ];
+        let path = SampledPath::new(&t, theta, Some(v), None).unwrap();
+        // Shifted to start at 0: t = 2 is halfway between the samples at 1 and 3 s.
+        let (p, v, _) = path.evaluate(2.0);
+        assert_eq!(v[0], 3.0);
+        assert!((p[0] - 2.0).abs() < 0.5, "{p}");
+        // Through the samples exactly, and holding past the ends.
+        assert_eq!(path.evaluate(1.0).0[0], 1.0);
+        assert_eq!(
+            path.evaluate(5.0),
+            (
+                DVector::from_element(1, 3.0),
+                DVector::zeros(1),
+                DVector::zeros(1)
+            )
+        );
+        assert_eq!(path.evaluate(-1.0).0[0], 0.0);
+    }
+
+    #[test]
+    fn bad_samples_are_typed_errors() {
+        let one = || vec![DVector::from_element(1, 0.0); 2];
+        assert!(matches!(
+            SampledPath::new(&[0.0, 0.0], one(), None, None),
+            Err(DynamicsError::InvalidParameter {
+                what: "sample time",
+                ..
+            })
+        ));
+        assert!(matches!(
+            SampledPath::new(&[0.0], vec![DVector::zeros(1)], None, None),
+            Err(DynamicsError::DimensionMismatch {
+                expected: 2,
+                got: 1,
+                ..
+            })
+        ));
+        assert!(matches!(
+            SampledPath::new(
+                &[0.0, 1.0],
+                vec![DVector::zeros(1), DVector::from_element(1, f64::NAN)],
+                None,
+                None
+            ),
+            Err(DynamicsError::NonFinite {
+                what: "theta",
+                index: 0
+            })
+        ));
+    }
 }
 
 #[cfg(test)]
