@@ -439,8 +439,8 @@ mod tests {
         p
     }
 
-    /// `‖Q + AᵀPA − AᵀPB(R + BᵀPB)⁻¹BᵀPA − P‖_F / max(‖P‖_F, ‖Q‖_F)`, evaluated here by
-    /// the definition (explicit inverse), not by the solver's residual.
+    /// `‖Q + AᵀPA − AᵀPB(R + BᵀPB)⁻¹BᵀPA − P‖_F / max(‖P‖_F, ‖Q‖_F)`, evaluated by the
+    /// definition, not by the solver's residual.
     fn equation_residual(
         a: &DMatrix<f64>,
         b: &DMatrix<f64>,
@@ -448,12 +448,7 @@ mod tests {
         r: &DMatrix<f64>,
         p: &DMatrix<f64>,
     ) -> f64 {
-        let s_inv = (r + b.transpose() * p * b)
-            .try_inverse()
-            .expect("R + BᵀPB ≻ 0");
-        let bpa = b.transpose() * p * a;
-        let res = q + a.transpose() * p * a - bpa.transpose() * s_inv * bpa - p;
-        res.norm() / p.norm().max(q.norm())
+        crate::tests::dare_equation_error(a, b, q, r, p).norm() / p.norm().max(q.norm())
     }
 
     #[test]

@@ -191,19 +191,20 @@ fn k_inf_literal() -> DMatrix<f64> {
     DMatrix::from_row_slice(1, 2, &K_INF_LESSON)
 }
 
-/// `‖Q + AᵀPA − AᵀPB(R + BᵀPB)⁻¹BᵀPA − P‖_max`, by the definition (explicit inverse).
-fn dare_equation_residual(
+/// `Q + AᵀPA − AᵀPB(R + BᵀPB)⁻¹BᵀPA − P`, by the definition (explicit inverse), not by
+/// the solver's own residual.
+pub(crate) fn dare_equation_error(
     a: &DMatrix<f64>,
     b: &DMatrix<f64>,
     q: &DMatrix<f64>,
     r: &DMatrix<f64>,
     p: &DMatrix<f64>,
-) -> f64 {
+) -> DMatrix<f64> {
     let s_inv = (r + b.transpose() * p * b)
         .try_inverse()
         .expect("R + BᵀPB ≻ 0");
     let bpa = b.transpose() * p * a;
-    (q + a.transpose() * p * a - bpa.transpose() * s_inv * bpa - p).amax()
+    q + a.transpose() * p * a - bpa.transpose() * s_inv * bpa - p
 }
 
 #[test]
@@ -217,7 +218,7 @@ fn lesson_dare_and_k_inf_match_the_high_precision_reference_and_the_readme() {
     let ek = (&dare.k - k_inf_literal()).amax() / K_INF_LESSON[0].abs();
     assert!(ep < 2e-15 && ek < 2e-15, "P {} K {}", dare.p, dare.k);
     // The equation itself, evaluated here on entries up to ‖P‖ = 279: measured 7.1e-15.
-    let res = dare_equation_residual(&a, &b, &w.q, &w.r, &dare.p);
+    let res = dare_equation_error(&a, &b, &w.q, &w.r, &dare.p).amax();
     assert!(res < 2e-14, "residual {res:e}");
     // The README's K_∞ is the value rounded to 12 decimals.
     for j in 0..2 {
