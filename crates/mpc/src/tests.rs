@@ -273,11 +273,10 @@ fn terminal_q_gain_approaches_lqr_as_horizon_grows() {
     assert!(errs[7] < 5e-8, "N = 200 should reach LQR: {errs:?}");
 }
 
-#[test]
-fn lyapunov_decrease_holds_with_dare_terminal_weight() {
+/// The lesson's 50-step regulation from `x0` with the condensed MPC of `w`, N = 20.
+fn lesson_closed_loop(w: &Weights) -> (CondensedMpc, crate::receding::ClosedLoop) {
     let (a, b) = lesson_ab();
-    let w = dare_weights();
-    let mut mpc = CondensedMpc::lti(&a, &b, &w, 20).expect("valid");
+    let mut mpc = CondensedMpc::lti(&a, &b, w, 20).expect("valid");
     let mut plant = LinearPlant::new(a, b, x0()).expect("valid");
     let cl = RecedingHorizonLoop::new()
         .run(
@@ -288,6 +287,13 @@ fn lyapunov_decrease_holds_with_dare_terminal_weight() {
             |_| {},
         )
         .expect("loop runs");
+    (mpc, cl)
+}
+
+#[test]
+fn lyapunov_decrease_holds_with_dare_terminal_weight() {
+    let w = dare_weights();
+    let (mpc, cl) = lesson_closed_loop(&w);
     let states = cl.states_with_final();
     // With P = DARE, V_N(x) = xᵀPx (the recursion from P_N = P stays at P): the decrease
     // V(x_{k+1}) − V(x_k) + x_kᵀQx_k + u_kᵀRu_k is 0, here from the literal P.
@@ -323,19 +329,8 @@ fn lyapunov_decrease_holds_with_dare_terminal_weight() {
 /// README: "with the lesson's P = Q it does not (worst margin +1.68)".
 #[test]
 fn lyapunov_decrease_fails_with_terminal_q_by_the_readme_margin() {
-    let (a, b) = lesson_ab();
     let w = lesson_weights();
-    let mut mpc = CondensedMpc::lti(&a, &b, &w, 20).expect("valid");
-    let mut plant = LinearPlant::new(a, b, x0()).expect("valid");
-    let cl = RecedingHorizonLoop::new()
-        .run(
-            &mut plant,
-            &mut mpc,
-            &ConstantReference::zeros(2),
-            50,
-            |_| {},
-        )
-        .expect("loop runs");
+    let (mpc, cl) = lesson_closed_loop(&w);
     let states = cl.states_with_final();
     let listing = lesson_listing(&w.p, 20);
     let quad = |m: &DMatrix<f64>, x: &DVector<f64>| (x.transpose() * m * x)[0];
