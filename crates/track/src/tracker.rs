@@ -552,7 +552,15 @@ impl<D: Dynamics> LtvTracker<D> {
         }
         match &self.constrained {
             Some(constrained) => self.plan_du.copy_from(constrained.plan()),
-            None => self.mpc.solve_into(&self.dx, &mut self.plan_du)?,
+            None => {
+                // After a replaced reference the solver has not seen the new stages yet.
+                if !self.mpc_window_current {
+                    let updated = self.mpc.update(self.stages.make_contiguous());
+                    self.mpc_window_current = updated.is_ok();
+                    updated?;
+                }
+                self.mpc.solve_into(&self.dx, &mut self.plan_du)?
+            }
         }
         plan.resize(n, nq, nv);
         let mut dx = self.dx.clone();

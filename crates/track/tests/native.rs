@@ -457,3 +457,36 @@ fn a_step_does_not_wait_long_for_a_stuck_prefetch_thread() {
     assert!(why.contains("did not deliver"), "{why}");
     assert!(!tracker.prefetching());
 }
+
+/// The plan of an unconstrained step starts with the move the step applied (bit for bit),
+/// and its first
+/// predicted state is the plant's next state up to the linearization's second-order error.
+#[test]
+fn the_plan_starts_with_the_applied_move_and_predicts_the_next_state() {
+    for solver in [Solver::Riccati, Solver::Condensed] {
+        let (arm, nominal, mut config, steps) = planar_tracking_setup(solver);
+        config.relinearize_first = true; // the first stage exact at the applied move
+        let mut tracker = LtvTracker::new(arm, nominal.clone(), &config).unwrap();
+        let q0 = nominal.q[0].add_scalar(0.02);
+        let mut plant = RobotPlant::new(arm, q0, nominal.v[0].clone(), config.ts, 4).unwrap();
+        let mut plan = recede_track::Plan::default();
+        let mut worst_q: f64 = 0.0;
+        for k in 0..steps {
+            let u = tracker.step(k, &plant.q, &plant.v).unwrap().u.clone();
+            tracker.plan_into(&mut plan).unwrap();
+            assert_eq!(plan.u.len(), config.horizon);
+            assert_eq!(plan.u[0], u, "{solver:?}, step {k}");
+            plant.step(&u).unwrap();
+            if k >= 15 {
+                worst_q = worst_q.max((&plan.q[0] - &plant.q).amax());
+            }
+        }
+        // The first stage is exact at the previous move and second order in the change of
+        // the move: 2.9e-5 rad while the offset is worked off, 2.7e-8 from step 15 on
+        // (measured); the bound is 3× that.
+        assert!(
+            worst_q < 8e-8,
+            "{solver:?}: predicted vs reached state {worst_q:e}"
+        );
+    }
+}
