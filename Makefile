@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.requirements-installed
 CARGO  := cargo
 export VIRTUAL_ENV := $(abspath $(VENV))
 
-.PHONY: demo test venv build lesson test-core bench package clean
+.PHONY: demo test venv build lesson test-core bench package lint clean
 
 $(STAMP): python/requirements.txt
 	@$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "recede needs CPython 3.11 (found " + sys.version.split()[0] + ")"'
@@ -33,6 +33,13 @@ test: venv
 	$(CARGO) run --locked --quiet --example own_plant
 	$(CARGO) run --locked --quiet --example online_reference
 	$(MAKE) --no-print-directory package
+	$(MAKE) --no-print-directory lint
+
+# Formatting, clippy on every target and the docs, all without warnings.
+lint:
+	$(CARGO) fmt --all -- --check
+	$(CARGO) clippy --locked --workspace --all-targets --quiet -- -D warnings
+	RUSTDOCFLAGS="-D warnings" $(CARGO) doc --locked --workspace --no-deps --quiet
 
 # Every crate packs on its own (no file from outside it; license, readme, metadata).
 package:

@@ -21,7 +21,7 @@ enum Command {
     /// M, C, g and the linearization (Ac, Bc, c) and its ZOH (A, B) at one point.
     Linearize(commands::linearize::LinearizeArgs),
     /// Closed-loop tracking of joint references on an arm (LTV condensed MPC).
-    Track(commands::track::TrackArgs),
+    Track(Box<commands::track::TrackArgs>),
     /// Closed-loop controller step times per solver and horizon (and the Python peer).
     Bench(commands::bench::BenchArgs),
 }
@@ -38,7 +38,7 @@ fn main() {
         Command::Lesson(args) => commands::lesson::run(args),
         Command::Robots(args) => commands::robots::run(args),
         Command::Linearize(args) => commands::linearize::run(args),
-        Command::Track(args) => commands::track::run(args),
+        Command::Track(args) => commands::track::run(*args),
         Command::Bench(args) => commands::bench::run(args),
     };
     if let Err(error) = outcome {

@@ -221,12 +221,8 @@ fn lesson_dare_and_k_inf_match_the_high_precision_reference_and_the_readme() {
     let res = dare_equation_error(&a, &b, &w.q, &w.r, &dare.p).amax();
     assert!(res < 2e-14, "residual {res:e}");
     // The README's K_∞ is the value rounded to 12 decimals.
-    for j in 0..2 {
-        assert!(
-            (dare.k[(0, j)] - K_INF_README[j]).abs() <= 0.5e-12,
-            "{}",
-            dare.k
-        );
+    for (j, readme) in K_INF_README.iter().enumerate() {
+        assert!((dare.k[(0, j)] - readme).abs() <= 0.5e-12, "{}", dare.k);
     }
     let k_lqr = crate::lqr_gain(&a, &b, &w.q, &w.r).expect("solvable");
     assert!((k_lqr - k_inf_literal()).amax() / K_INF_LESSON[0].abs() < 2e-15);
@@ -486,12 +482,12 @@ fn stack(stages: &[Stage], w: &Weights) -> Stacked {
     for i in 0..n {
         a_bar.view_mut((i * nx, 0), (nx, nx)).copy_from(&phi(i, 0));
         let mut d = DVector::zeros(nx);
-        for j in 0..=i {
+        for (j, stage) in stages.iter().enumerate().take(i + 1) {
             let p = phi(i, j + 1);
             b_bar
                 .view_mut((i * nx, j * nu), (nx, nu))
-                .copy_from(&(&p * &stages[j].b));
-            d += &p * &stages[j].d;
+                .copy_from(&(&p * &stage.b));
+            d += &p * &stage.d;
         }
         d_bar.rows_mut(i * nx, nx).copy_from(&d);
         let wi = if i + 1 == n { &w.p } else { &w.q };

@@ -373,7 +373,7 @@ fn soft_state_box_is_always_feasible_and_reports_where_it_is_violated(form: QpFo
         .step_by(2)
         .fold(f64::INFINITY, |m, &vel| m.min(vel));
     assert!(
-        lowest >= -0.2 && lowest < -0.2 + 1.3e-10,
+        (-0.2..-0.2 + 1.3e-10).contains(&lowest),
         "lowest velocity {lowest}"
     );
     assert!(sol.active_constraints > free.active_constraints);

@@ -176,7 +176,8 @@ impl JointPath for SampledPath {
     fn evaluate(&self, t: f64) -> (DVector<f64>, DVector<f64>, DVector<f64>) {
         let n = self.t.len();
         let dof = self.dof();
-        if !(t > 0.0) {
+        // NaN holds the first sample too.
+        if t.is_nan() || t <= 0.0 {
             return (
                 self.theta[0].clone(),
                 DVector::zeros(dof),
