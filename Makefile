@@ -50,7 +50,10 @@ test-core:
 	env -u VIRTUAL_ENV $(CARGO) test --locked -p recede-zoh -p recede-mpc -p recede-robot -p recede-track
 
 bench: venv
-	$(CARGO) run --locked --release -- bench --robot panda --ts 0.001 --horizon 10,20,50,100 --solver riccati,condensed --prefetch both --peer
+	rm -f docs/benchmarks.md.new
+	$(CARGO) run --locked --release -- bench --robot panda --ts 0.001 --horizon 10,20,50,100 --solver riccati,condensed --prefetch both --peer --record docs/benchmarks.md.new
+	$(CARGO) run --locked --release -- bench --robot panda --constraints urdf --horizon 10,20,50 --ts 0.005 --duration 1 --record docs/benchmarks.md.new
+	mv docs/benchmarks.md.new docs/benchmarks.md
 
 clean:
 	rm -rf target $(VENV) runs

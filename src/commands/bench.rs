@@ -56,6 +56,10 @@ pub struct BenchArgs {
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
+    /// Also append the report to this Markdown file (`make bench` writes
+    /// docs/benchmarks.md): the command, the UTC time, the commit and the machine.
+    #[arg(long, value_name = "FILE", conflicts_with = "json")]
+    record: Option<std::path::PathBuf>,
 }
 
 /// Which runs `--prefetch` asks for.
@@ -201,7 +205,8 @@ pub fn run(args: BenchArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&out)?);
         return Ok(());
     }
-    println!(
+    let mut report = Vec::new();
+    report.push(format!(
         "{}: closed-loop controller step, Ts = {} s, {} ({machine})",
         robot.name,
         args.ts,
@@ -210,14 +215,14 @@ pub fn run(args: BenchArgs) -> Result<()> {
         } else {
             "release"
         }
-    );
+    ));
     // The first column fits the longest run name.
     let width = results
         .iter()
         .map(|r| run_label(&r.solver, r.prefetch).chars().count())
         .chain(peers.iter().map(|p| p.solver.chars().count()))
         .fold(18, usize::max);
-    println!(
+    report.push(format!(
         "{:<width$} {:>4} {:>10} {:>10} {:>10}   {:>9} {:>7} {:>8} {:>8} {:>6}",
         "solver",
         "N",
@@ -229,9 +234,9 @@ pub fn run(args: BenchArgs) -> Result<()> {
         "build",
         "solve",
         "wait"
-    );
+    ));
     for r in &results {
-        println!(
+        report.push(format!(
             "{:<width$} {:>4} {:>10.1} {:>10.1} {:>10.1}   {:>9.1} {:>7.1} {:>8.1} {:>8.1} {:>6}",
             run_label(&r.solver, r.prefetch),
             r.horizon,
@@ -247,10 +252,10 @@ pub fn run(args: BenchArgs) -> Result<()> {
             } else {
                 "-".into()
             }
-        );
+        ));
     }
     for p in &peers {
-        println!(
+        report.push(format!(
             "{:<width$} {:>4} {:>10.1} {:>10.1} {:>10.1}   {:>9.1} {:>7.1} {:>8.1} {:>8.1} {:>6}",
             p.solver,
             p.horizon,
@@ -262,22 +267,22 @@ pub fn run(args: BenchArgs) -> Result<()> {
             p.build_us,
             p.solve_us,
             "-"
-        );
+        ));
     }
     for r in results.iter().filter(|r| !r.prefetch) {
-        println!(
+        report.push(format!(
             "{} N = {}: replacing the reference costs {:.1} µs per stage of the horizon that uses a new node (linearize + ZOH + τ* and defect of the node; the step: {:.1} µs)",
             r.solver, r.horizon, r.replace_us_per_stage, r.step_us.median
-        );
+        ));
     }
     for r in results.iter().filter(|r| r.prefetch) {
-        println!(
+        report.push(format!(
             "{} N = {}: the prefetch thread's linearize {:.1} µs and ZOH {:.1} µs per stage ran beside the step; wait: what the step waited for it",
             run_label(&r.solver, true),
             r.horizon,
             r.prefetch_linearize_us,
             r.prefetch_zoh_us
-        );
+        ));
     }
     for p in &peers {
         let ratio = |r: Option<f64>| r.map_or("-".to_string(), |r| format!("{r:.0}×"));
@@ -285,13 +290,19 @@ pub fn run(args: BenchArgs) -> Result<()> {
             .ratio_to_riccati_prefetch
             .map(|r| format!(", {r:.0}× slower than Riccati with prefetch"))
             .unwrap_or_default();
-        println!(
+        report.push(format!(
             "N = {}: the Python peer is {} slower than condensed, {} slower than Riccati{prefetch} (same run); trajectories differ by {}",
             p.horizon,
             ratio(p.ratio_to_condensed),
             ratio(p.ratio_to_riccati),
             p.max_trajectory_difference.map_or("-".into(), |d| format!("{d:.1e} rad")),
-        );
+        ));
+    }
+    for line in &report {
+        println!("{line}");
+    }
+    if let Some(file) = &args.record {
+        record(file, &report).with_context(|| format!("writing {}", file.display()))?;
     }
     Ok(())
 }
@@ -319,4 +330,79 @@ fn machine_description() -> String {
         .map(|n| n.get())
         .unwrap_or(1);
     format!("{cpu}, {cores} cores")
+}
+
+/// Appends `report` to the Markdown record `file` (created with its title if new).
+fn record(file: &std::path::Path, report: &[String]) -> Result<()> {
+    use std::io::Write;
+    let new = !file.exists();
+    let mut out = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(file)?;
+    if new {
+        writeln!(
+            out,
+            "# Benchmarks\n\nWritten by `make bench` (release build): every figure of this \
+             record comes from one run on one machine; compare rows of one run, not runs.\n"
+        )?;
+    }
+    // The command as run, without the --record flag itself.
+    let mut command = Vec::new();
+    let mut args = std::env::args().skip(1);
+    while let Some(arg) = args.next() {
+        if arg == "--record" {
+            args.next();
+        } else if !arg.starts_with("--record=") {
+            command.push(arg);
+        }
+    }
+    writeln!(out, "## `recede {}`\n", command.join(" "))?;
+    writeln!(
+        out,
+        "{} UTC, commit {}, {}\n",
+        utc_now(),
+        commit(),
+        machine_description()
+    )?;
+    writeln!(out, "```text")?;
+    for line in report {
+        writeln!(out, "{line}")?;
+    }
+    writeln!(out, "```\n")?;
+    Ok(())
+}
+
+/// The current UTC time as `YYYY-MM-DD HH:MM`.
+fn utc_now() -> String {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    let (days, rest) = ((secs / 86_400) as i64, secs % 86_400);
+    // Days since 1970-01-01 to a civil date (H. Hinnant's algorithm).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1_460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    format!(
+        "{year:04}-{month:02}-{day:02} {:02}:{:02}",
+        rest / 3_600,
+        rest % 3_600 / 60
+    )
+}
+
+/// The checked-out commit, if this is a git work tree.
+fn commit() -> String {
+    std::process::Command::new("git")
+        .args(["rev-parse", "--short", "HEAD"])
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+        .unwrap_or_else(|| "unknown".into())
 }

@@ -99,7 +99,7 @@ pub struct TrackArgs {
     limits: Option<Overrides>,
     /// QP solver (with --constraints urdf): `ipm`, the interior point with one Riccati
     /// recursion per Newton step; `clarabel` on the sparse QP; `clarabel-condensed` on the
-    /// lesson's condensed QP (~40 ms per step on Panda: every soft state row is dense in U).
+    /// lesson's condensed QP (slow: every soft state row is dense in U).
     /// A --torque-rate limit is always solved by Clarabel.
     #[arg(long, default_value = "ipm", value_parser = choice(QP_SOLVERS))]
     qp_solver: QpSolver,
