@@ -3,24 +3,9 @@
 //! ([`CondensedMpc::update_ltv`] + `solve_into`) and by the Riccati recursion
 //! ([`RiccatiMpc::update`] or [`RiccatiMpc::shift`] + `solve_into`).
 //!
-//! Measured with `cargo bench -p recede-mpc --bench mpc -- --warm-up-time 1
-//! --measurement-time 3` on a shared 2-core AMD EPYC VM (x86-64 baseline build, run-time
-//! AVX2/FMA dispatch), 2026-12-13 23:27 UTC; `shift` is the receding-horizon update (one new
-//! stage):
-//!
-//! | N   | condensed | Riccati `update` | Riccati `shift` | previous condensed build |
-//! |-----|-----------|------------------|-----------------|--------------------------|
-//! | 10  | 29.6 µs   | 15.6 µs          | 13.2 µs         | 216 µs                   |
-//! | 20  | 105 µs    | 31.5 µs          | 26.8 µs         | 1.80 ms                  |
-//! | 50  | 805 µs    | 80.2 µs          | 66.1 µs         | 25.0 ms                  |
-//! | 100 | 6.27 ms   | 174 µs           | 141 µs          | 187 ms                   |
-//!
-//! The condensed code is unchanged since 21:28 UTC, when the same bench gave 104 µs at
-//! N = 20 and 6.43 ms at N = 100 (7.71 ms at 23:05): the machine drifts, so compare
-//! columns of one run.
-//!
-//! Peer figure: the previous condensed build was first measured at 5.0 ms for `update_ltv`
-//! alone at N = 20 in the tracker.
+//! Run with `cargo bench -p recede-mpc --bench mpc -- --warm-up-time 1 --measurement-time 3`;
+//! `shift` is the receding-horizon update (one new stage). The figures go to
+//! `docs/benchmarks.md`.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use rand::{RngExt, SeedableRng};

@@ -21,21 +21,9 @@
 //! Cholesky overwrites with `L` (`H = L Lᵀ`, O((N nu)³/3)). [`CondensedMpc::update_ltv`]
 //! and [`CondensedMpc::solve_into`] allocate nothing.
 //!
-//! Measured on this machine (shared 2-core AMD EPYC VM, x86-64 baseline build with run-time
-//! AVX2/FMA dispatch; `cargo bench -p recede-mpc --bench mpc -- --warm-up-time 1
-//! --measurement-time 3`, 2026-12-13), median of one `update_ltv` + `solve_into` (with a
-//! reference) at nx = 14, nu = 7, against the previous dense build (`B_barᵀ (Q_bar B_bar)` as
-//! one product, nalgebra's unblocked Cholesky) in the same bench on the same day:
-//!
-//! | N   | this build | previous build | ratio |
-//! |-----|------------|----------------|-------|
-//! | 10  | 34 µs      | 216 µs         | 6×    |
-//! | 20  | 145 µs     | 1.80 ms        | 12×   |
-//! | 50  | 1.02 ms    | 25.0 ms        | 25×   |
-//! | 100 | 7.8 ms     | 187 ms         | 24×   |
-//!
-//! The previous build was first measured at 5.0 ms for `update_ltv` alone at N = 20 (in the
-//! tracker): 34× the 145 µs of a full step now. From N ≈ 50 on, the O((N nu)³) factorization
+//! Cost: O(N² nx² nu) for the prediction and `H`, O((N nu)³/3) for its Cholesky, which
+//! dominates from N ≈ 50 on; measure with `cargo bench -p recede-mpc --bench mpc` (figures in
+//! `docs/benchmarks.md`). From N ≈ 50 on the factorization
 //! dominates; [`crate::RiccatiMpc`] solves the same problem in O(N).
 
 use nalgebra::{DMatrix, DVector};

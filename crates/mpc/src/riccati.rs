@@ -41,33 +41,17 @@
 //! (nu³ work): every later use (`K_i`, each `k_i`) is then a product instead of two chains
 //! of dependent substitutions per column, which at nu ≈ 7 are latency-bound. For nu ≤ 8
 //! the Cholesky factor, `L⁻¹` and `−S⁻¹` run on arrays of constant size (unrolled, a
-//! fraction of the instructions of the general loops): the shift + first move at N = 20
-//! went from 22.4–22.6 to 20.3 µs (minimum of 100 000 steps, alternating runs); with
-//! `A_iᵀ` and `B_iᵀ` kept apart and `K_i` transposed into `K_iᵀ` it took 24.5 µs. `P_i`
-//! keeps its lower triangle (it is symmetric up to roundoff). Each solve runs the vector recursion for the reference
+//! fraction of the instructions of the general loops). `P_i` keeps its lower triangle (it is symmetric up to roundoff). Each solve runs the vector recursion for the reference
 //! (`p_i`, `k_i`, O(N nx²)) and the forward pass (O(N nx²)); a solve without reference
 //! reuses the `r = 0` feedforward of the update. Neither allocates. The first move alone
 //! ([`RiccatiMpc::first_move_into`], what a receding-horizon loop applies) skips the forward
 //! pass.
 //!
-//! Measured on this machine (shared 2-core AMD EPYC VM, x86-64 baseline build with
-//! run-time AVX2/FMA dispatch; `cargo bench -p recede-mpc --bench mpc -- --warm-up-time 1
-//! --measurement-time 3`, 2026-12-13 23:27 UTC), one `update` (or `shift`) + `solve_into`
-//! (with a reference: that solve runs the vector pass) at nx = 14, nu = 7, criterion's
-//! estimate:
-//!
-//! | N   | Riccati `update` | Riccati `shift` | condensed `update_ltv` |
-//! |-----|------------------|-----------------|------------------------|
-//! | 10  | 15.6 µs          | 13.2 µs         | 29.6 µs                |
-//! | 20  | 31.5 µs          | 26.8 µs         | 105 µs                 |
-//! | 50  | 80.2 µs          | 66.1 µs         | 805 µs                 |
-//! | 100 | 174 µs           | 141 µs          | 6.27 ms                |
-//!
-//! Linear in N: from one row to the next, 1.3–1.5 µs per added stage for `shift` +
-//! `solve_into` and 1.6–1.9 µs for `update` + `solve_into` (which also copies every
-//! stage). A `shift` + `first_move_into` at N = 20 (the tracker's step, no reference)
-//! takes 19.3 µs (minimum of 100 000 steps); with the `r = 0` feedforward as a pass of its
-//! own after the recursion it took 20.4 µs.
+//! Cost: O(N (nx³ + nx² nu + nu³)) per `update`, the same per `shift` (the recursion runs
+//! over the whole window; only the copy-in is one stage), O(N nx²) per solve with a
+//! reference, O(nx nu) for the first move alone. Measure with
+//! `cargo bench -p recede-mpc --bench mpc` (criterion, against the condensed build at the
+//! same N) and `recede bench` (the closed loop); the figures go to `docs/benchmarks.md`.
 
 use nalgebra::{DMatrix, DVector};
 

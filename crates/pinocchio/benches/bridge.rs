@@ -1,14 +1,9 @@
 //! Cost of the bridge on Panda (7 DOF, fingers locked) from Rust.
 //!
-//! Peer figure (DESIGN.md): one `computeABADerivatives` call from Rust through pyo3 costs
-//! ~12 µs, ~9 µs of it inside Pinocchio. Run with
-//! `cargo bench -p recede-pinocchio --bench bridge -- --warm-up-time 1 --measurement-time 3`.
-//!
-//! 2026-12-14 01:25 UTC (shared 2-core AMD EPYC VM), criterion's estimate for one point:
-//! `linearize_point_into` (ABA derivatives at `τ`) 6.38 µs, `linearize_at_acceleration_point_into`
-//! (inverse-dynamics derivatives at `a`, what the tracker's stages call) 5.01 µs;
-//! `computeABADerivatives` and `computeRNEADerivatives` alone take 5.8 and 4.4 µs from
-//! Python (`timeit`).
+//! Compares the two single-point linearizations (ABA derivatives at `τ`, and the
+//! inverse-dynamics derivatives at `a` that the tracker's stages call) and the batches. Run
+//! with `cargo bench -p recede-pinocchio --bench bridge -- --warm-up-time 1
+//! --measurement-time 3`; the figures go to `docs/benchmarks.md`.
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 use nalgebra::{DMatrix, DVector};
 use recede_pinocchio::{example_robot_data_file, PinocchioModel};

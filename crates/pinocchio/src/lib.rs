@@ -39,7 +39,8 @@
 //! ```
 //!
 //! (the derivatives of `q̈ = M⁻¹(τ − h(q, v))` at fixed `τ`). The two agree to `8·κ(M)·u` on
-//! every arm tested; Pinocchio's call takes 4.4 µs instead of 5.8 µs on the Panda (`timeit`).
+//! every arm tested; `computeRNEADerivatives` needs no forward-dynamics pass, so it is the
+//! cheaper Pinocchio call (`cargo bench -p recede-pinocchio --bench bridge` compares them).
 //! `M` comes from `crba` (symmetrized the same way), `C` from `computeCoriolisMatrix`
 //! (`Ṁ = C + Cᵀ`, so `Ṁ − 2C` is skew-symmetric), `g` from `computeGeneralizedGravity`,
 //! `τ = RNEA(q, v, a)` from `rnea` and `q̈ = ABA(q, v, τ)` from `aba`.
@@ -142,21 +143,10 @@
 //!
 //! # Cost
 //!
-//! Criterion's estimates on Panda (7 DOF, fingers locked), 2-core shared x86-64 machine,
-//! CPython 3.11.7, pin 4.1.0, NumPy 2.4.6 (`cargo bench -p recede-pinocchio --bench bridge`,
-//! 2026-12-13 21:42 UTC):
-//!
-//! | call | time |
-//! |---|---|
-//! | `linearize`, 1 point | 7.0 µs (9.0 µs through a Python wrapper, fresh NumPy inputs and copied results; `computeABADerivatives` timed from Python: ~6 µs) |
-//! | `linearize` × 20 calls, 20 points | 158 µs (7.9 µs per point) |
-//! | `linearize_batch_arrays`, 20 points | 156 µs (7.8 µs per point) |
-//! | `aba`, 1 point | 3.1 µs |
-//! | `rnea_batch_arrays`, 20 points | 43 µs |
-//! | `integrate` (native) | 26 ns |
-//!
-//! Pinocchio's own work dominates (~4.5 µs of a linearization in `libpinocchio`, by perf):
-//! the single-point call now costs what a batch costs per point.
+//! One Python call per point or per batch; inputs cross as NumPy arrays written in place and
+//! results are read in place, so Pinocchio's own work dominates a call and a single point
+//! costs about what a batch costs per point. `cargo bench -p recede-pinocchio --bench bridge`
+//! measures each call on Panda; the figures go to `docs/benchmarks.md`.
 pub use nalgebra;
 
 mod convert;

@@ -937,7 +937,7 @@ fn write_point_inputs<'py>(
 
 /// The fixed blocks of a linearization: `Ac = [[0, I], [·, ·]]`, `Bc = [[0], [·]]`.
 fn clear_linearization(out: &mut ContinuousLinearization, nv: usize) {
-    // On the slices: nalgebra's strided views cost ~1 ns per entry here.
+    // On the slices: nalgebra's strided views are slower per entry here.
     let ac = out.ac.as_mut_slice();
     ac.fill(0.0);
     for i in 0..nv {

@@ -133,7 +133,7 @@ pub enum QpSolver {
     /// Clarabel on the sparse QP (general sparse LDLᵀ).
     Clarabel,
     /// Clarabel on the lesson's condensed QP (`U` only, dense `H`; every soft state row is
-    /// dense in `U`, ~40 ms per step on Panda at N = 20).
+    /// dense in `U`, so it is the slow one).
     ClarabelCondensed,
 }
 

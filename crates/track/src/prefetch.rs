@@ -37,8 +37,7 @@ use std::time::Instant;
 
 /// Stages prepared ahead. The thread needs the GIL for each Pinocchio call; a loop whose
 /// plant is also simulated through Python (`recede bench`) can hold it off for several
-/// steps, and a queue of this depth rides that out (8 ran dry once in ~1000 steps, with a
-/// 0.4 ms wait).
+/// steps, and a queue of this depth rides that out where 8 ran dry.
 pub const DEPTH: usize = 32;
 
 /// How often the idle thread looks for a free buffer.

@@ -1,31 +1,10 @@
 //! Affine ZOH of the lesson's joint (nx = 2, nu = 1) and of a Panda-sized arm
 //! (nx = 14, nu = 7: a 22×22 exponential) through the allocation-free workspace.
 //!
-//! Measured with `cargo bench -p recede-zoh -- --warm-up-time 1 --measurement-time 3` on a
-//! shared 2-core AMD EPYC VM (x86-64 baseline, no `target-cpu=native`), 2026-12-13 21:28 UTC,
-//! criterion's estimate:
-//!
-//! | case                               | recede-zoh | SciPy 1.17 `expm` from Python |
-//! |------------------------------------|------------|-------------------------------|
-//! | nx = 2, nu = 1, Ts = 0.02 (4×4)    | 0.56 µs    | —                             |
-//! | nx = 14, nu = 7, Ts = 0.005 (22×22)| 5.3 µs     | 80 µs                         |
-//! | nx = 14, nu = 7, Ts = 0.05 (22×22) | 7.8 µs     | 105 µs                        |
-//!
-//!
-//! The tracker's call (no affine term), 2026-12-14 01:35 UTC, same command:
-//!
-//! | case                        | `Zoh` (Padé)    | `SecondOrderZoh` (power recurrence) |
-//! |-----------------------------|-----------------|-------------------------------------|
-//! | nx = 14, nu = 7, Ts = 0.001 | 4.85 µs         | 2.31 µs                             |
-//! | nx = 14, nu = 7, Ts = 0.005 | 4.90 µs         | 4.94 µs (`‖Ts·Ac‖₁ = 1.1`: the Padé ZOH runs, after the structure checks) |
-//!
-//! (SciPy figures, measured earlier the same day, include the Python call overhead; same
-//! matrices, `timeit`.) At 19:30 UTC, with the Padé solve one right-hand-side column at a
-//! time: 9.6 µs and 12.5 µs for the two 22×22 cases; earlier, with 4 × 4 product tiles and
-//! every even power formed: 21.1 µs and 27.6 µs; before the AVX2 kernels and the row
-//! structure of `M`: 30 µs and 38.6 µs. Runs hours apart carry this machine's drift (the
-//! unchanged condensed bench of `recede-mpc` ran 25 % faster at 21:28 than at 19:40): the
-//! same-run comparison is in the crate docs (7.5 → 4.6 µs at Ts = 1 ms).
+//! Also the tracker's call (no affine term) through `Zoh` (Padé) and `SecondOrderZoh` (power
+//! recurrence) at Ts = 1 ms and 5 ms. Run with
+//! `cargo bench -p recede-zoh -- --warm-up-time 1 --measurement-time 3`; the figures go to
+//! `docs/benchmarks.md`.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use rand::{RngExt, SeedableRng};

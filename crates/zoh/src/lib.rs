@@ -100,9 +100,8 @@
 //! Against a dense Taylor series of the whole augmented matrix (52 seeded models, `nv` 1–20,
 //! `ρ` 1e-4 … 1): every column within 0.6ε = 1.3e-16 relative (measured 0.19ε = 4.2e-17;
 //! the rounding analysis of both sums at `ρ ≤ 1` allows 16ε), and within 8ε of the Padé ZOH
-//! (measured 2.5ε = 5.6e-16). Panda at 1 kHz (`ρ ≈ 0.11`): degree 6–7,
-//! 1.8–2.0 µs against 3.8–4.5 µs for [`Zoh`] (minimum of 300 000 calls, same minute); the
-//! tracker and the prefetch thread use it for every stage.
+//! (measured 2.5ε = 5.6e-16). The tracker and the prefetch thread use it for every stage;
+//! `cargo bench -p recede-zoh` compares it with [`Zoh`] on the tracker's shapes.
 //!
 //! # Workspaces
 //!
@@ -114,10 +113,7 @@
 //! (eight independent sums in flight). The Padé solve substitutes the right-hand sides as
 //! rows, one vector loop over all columns per row update; each entry sees the operations
 //! of a column-by-column substitution in the same order. `|M|·w` sums 16 rows
-//! in registers and the 1-norm runs down four columns at once. At the Panda's size
-//! (nx = 14, nu = 7, Ts = 1 ms) one ZOH takes ~4.6 µs (minimum of 300 000 calls,
-//! 2026-12-13 21:00 UTC): 7.5 µs with the right-hand sides one column at a time, and
-//! 12.2 µs earlier that day with 4 × 4 tiles and all of `M², M⁴, M⁶`. The allocating functions
+//! in registers and the 1-norm runs down four columns at once. The allocating functions
 //! [`discretize`], [`discretize_affine`] and [`expm`] build a fresh workspace and run the same
 //! code.
 //!

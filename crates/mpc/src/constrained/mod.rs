@@ -62,10 +62,9 @@
 //! `r_c += Δt_aff Δλ_aff`). `μ = tᵀλ/m` over the `m` rows. The full derivation, the start and
 //! the stopping tests are in the source (`constrained/ipm.rs`). Rate limits couple
 //! consecutive inputs, outside the recursion's stage structure: a solve with a finite rate
-//! limit goes to Clarabel (sparse form). Measured
-//! (`cargo bench -p recede-mpc --bench mpc -- constrained`, nx = 14, nu = 7, N = 20, stable
-//! arm-like stages, saturated torque box and soft state boxes, 2026-12-13): 2.8 ms against
-//! Clarabel's 7.9 ms on the sparse form (same run; this machine is shared and noisy).
+//! limit goes to Clarabel (sparse form). `cargo bench -p recede-mpc --bench mpc -- constrained`
+//! (nx = 14, nu = 7, N = 20, arm-like stages, saturated torque box and soft state boxes)
+//! compares it with Clarabel on the same QP; the figures go to `docs/benchmarks.md`.
 //! Its tolerances are comparable to Clarabel's (the same `tol_*` settings on its own
 //! residuals, see `ipm.rs`); on random problems with active input and state bounds the two
 //! agree to 1e-7 in the objective, the interior point's being the lower where they differ
