@@ -48,8 +48,10 @@
 //! swaps the nodes from some node on (only the stages of the window that use a new node are
 //! prepared again: stage `j` uses nodes `j` and `j + 1`), [`LtvTracker::push_reference`]
 //! appends one sample; step `k` needs nodes `0 … k + N`, else
-//! [`TrackError::ReferenceTooShort`]. Either gives the moves of a tracker built from the
-//! start on the reference that results.
+//! [`TrackError::ReferenceTooShort`]. Streamed, or replaced before the horizon reaches the
+//! new part, the moves are those of a tracker built from the start on the reference that
+//! results; replaced inside the horizon, from that step on those of a tracker on the new
+//! reference started there.
 //!
 //! Dependencies: recede-zoh, recede-mpc and recede-robot; the dynamics come in through
 //! [`recede_robot::Dynamics`] (Pinocchio through `recede-pinocchio`, or the native models),
