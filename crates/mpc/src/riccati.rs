@@ -590,6 +590,13 @@ fn feedforward_step(
     }
 }
 
+/// A stage Hessian `S = R + BᵀPB` (or its barrier-weighted form) that is not numerically
+/// positive definite: the Cholesky factorization stopped at `pivot`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct NotPositiveDefinite {
+    pub pivot: usize,
+}
+
 /// `S = LLᵀ` in place (`s` keeps `L` in its lower triangle) and `−S⁻¹ = −L⁻ᵀL⁻¹` into
 /// `s_inv_neg` (`l_inv_t`: scratch for `L⁻ᵀ`). `Err` when `S` is not numerically positive
 /// definite.
@@ -597,7 +604,7 @@ fn negated_inverse(
     s: &mut DMatrix<f64>,
     l_inv_t: &mut DMatrix<f64>,
     s_inv_neg: &mut DMatrix<f64>,
-) -> Result<(), ()> {
+) -> Result<(), NotPositiveDefinite> {
     macro_rules! fixed {
         ($($n:literal)*) => {
             match s.nrows() {
@@ -615,8 +622,8 @@ fn negated_inverse_general(
     s: &mut DMatrix<f64>,
     l_inv_t: &mut DMatrix<f64>,
     s_inv_neg: &mut DMatrix<f64>,
-) -> Result<(), ()> {
-    dense::cholesky_in_place(s).map_err(|_| ())?;
+) -> Result<(), NotPositiveDefinite> {
+    dense::cholesky_in_place(s).map_err(|pivot| NotPositiveDefinite { pivot })?;
     dense::lower_inverse_transposed(s, l_inv_t);
     // −X Xᵀ with X = L⁻ᵀ: symmetric by construction (the same products for (i, j), (j, i)).
     let x_inv = View::mat(l_inv_t);
@@ -630,10 +637,12 @@ fn negated_inverse_general(
 /// `s` keeps `L` in its lower triangle; `s_inv_neg` gets `−L⁻ᵀL⁻¹` (exactly symmetric).
 // Index loops: the entries of two columns meet in each update, as in the formulas.
 #[allow(clippy::needless_range_loop)]
-fn negated_inverse_fixed<const N: usize>(s: &mut [f64], s_inv_neg: &mut [f64]) -> Result<(), ()> {
-    if s.len() != N * N || s_inv_neg.len() != N * N {
-        return Err(());
-    }
+fn negated_inverse_fixed<const N: usize>(
+    s: &mut [f64],
+    s_inv_neg: &mut [f64],
+) -> Result<(), NotPositiveDefinite> {
+    // The dispatch in `negated_inverse` passes N × N buffers.
+    debug_assert!(s.len() == N * N && s_inv_neg.len() == N * N);
     // l[c][i] = L[i, c], as the general code's column axpys.
     let mut l = [[0.0; N]; N];
     for c in 0..N {
@@ -651,7 +660,7 @@ fn negated_inverse_fixed<const N: usize>(s: &mut [f64], s_inv_neg: &mut [f64]) -
         let d = l[c][c];
         // `!(d > 0)` also rejects NaN.
         if !(d > 0.0 && d.is_finite()) {
-            return Err(());
+            return Err(NotPositiveDefinite { pivot: c });
         }
         let root = d.sqrt();
         l[c][c] = root;
@@ -721,7 +730,7 @@ pub(crate) fn stage_gain(
     at: &DMatrix<f64>,
     bt: &DMatrix<f64>,
     g: StageGain<'_>,
-) -> Result<(), ()> {
+) -> Result<(), NotPositiveDefinite> {
     dense::gemm(1.0, View::mat(p), View::mat(b), 0.0, ViewMut::mat(g.pb));
     dense::gemm(1.0, View::mat(bt), View::mat(g.pb), 1.0, ViewMut::mat(g.s));
     dense::gemm(1.0, View::mat(at), View::mat(g.pb), 0.0, ViewMut::mat(g.gt));
@@ -805,23 +814,23 @@ mod tests {
             let mut general = indefinite.clone();
             assert_eq!(
                 negated_inverse_general(&mut general, &mut l_inv_t, &mut inv_general),
-                Err(())
+                Err(NotPositiveDefinite { pivot: n - 1 })
             );
             assert_eq!(
                 negated_inverse(&mut indefinite, &mut l_inv_t, &mut inv_fixed),
-                Err(())
+                Err(NotPositiveDefinite { pivot: n - 1 })
             );
             let mut nan = spd.clone();
             nan[(0, 0)] = f64::NAN;
             assert_eq!(
                 negated_inverse(&mut nan, &mut l_inv_t, &mut inv_fixed),
-                Err(())
+                Err(NotPositiveDefinite { pivot: 0 })
             );
             let mut general_nan = spd.clone();
             general_nan[(0, 0)] = f64::NAN;
             assert_eq!(
                 negated_inverse_general(&mut general_nan, &mut l_inv_t, &mut inv_general),
-                Err(())
+                Err(NotPositiveDefinite { pivot: 0 })
             );
         }
     }

@@ -61,7 +61,7 @@ use std::time::Instant;
 use nalgebra::DMatrix;
 
 use crate::prediction::dense::{self, View, ViewMut};
-use crate::riccati::{stage_gain, StageGain};
+use crate::riccati::{stage_gain, NotPositiveDefinite, StageGain};
 use crate::{Stage, Weights};
 
 /// Clarabel's reduced-accuracy tolerances (an "almost solved" at the iteration cap).
@@ -807,7 +807,7 @@ impl InteriorPoint {
     }
 
     /// Barrier diagonals from `w = λ/t`, then the Riccati factorization.
-    fn barrier_and_factor(&mut self, problem: &Problem<'_>) -> Result<(), ()> {
+    fn barrier_and_factor(&mut self, problem: &Problem<'_>) -> Result<(), NotPositiveDefinite> {
         let w_of = |rows: &Rows, j: usize| {
             if rows.active[j] {
                 rows.lam[j] / rows.t[j]
@@ -838,7 +838,7 @@ impl InteriorPoint {
         self.factor(problem.stages, problem.weights)
     }
 
-    fn factor(&mut self, stages: &[Stage], w: &Weights) -> Result<(), ()> {
+    fn factor(&mut self, stages: &[Stage], w: &Weights) -> Result<(), NotPositiveDefinite> {
         let (nx, nu, n) = (self.nx, self.nu, self.horizon);
         self.p.copy_from(&w.p);
         self.p *= 2.0;
