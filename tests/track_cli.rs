@@ -1,7 +1,7 @@
 //! `recede track` end to end on example-robot-data arms: the acceptance figures.
 mod common;
 
-use common::{floats, recede};
+use common::{floats, recede, recede_without_venv};
 use serde_json::Value;
 
 fn track(args: &[&str]) -> Value {
@@ -270,21 +270,6 @@ fn python_free_robots_track_without_a_venv() {
         stderr.contains("no Python venv found (tried /absent); fix: run `make venv`"),
         "{stderr}"
     );
-}
-
-/// `recede ARGS` with no venv (`VIRTUAL_ENV` names none); returns (ok, stdout, stderr).
-fn recede_without_venv(args: &[&str]) -> (bool, String, String) {
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_recede"))
-        .args(args)
-        .env("VIRTUAL_ENV", "/absent")
-        .env_remove("RECEDE_VENV")
-        .output()
-        .expect("run recede");
-    (
-        out.status.success(),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
 }
 
 /// `recede track --robot planar_2link ARGS` with no venv.

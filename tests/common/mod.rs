@@ -51,10 +51,21 @@ pub fn run_python(script: &str, input: &serde_json::Value) -> serde_json::Value 
 
 /// The `recede` binary with `args`; returns (exit success, stdout, stderr).
 pub fn recede(args: &[&str]) -> (bool, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_recede"))
-        .args(args)
-        .output()
-        .expect("run recede");
+    run_recede(Command::new(env!("CARGO_BIN_EXE_recede")).args(args))
+}
+
+/// [`recede`] with no venv (`VIRTUAL_ENV` names none, `RECEDE_VENV` unset).
+pub fn recede_without_venv(args: &[&str]) -> (bool, String, String) {
+    run_recede(
+        Command::new(env!("CARGO_BIN_EXE_recede"))
+            .args(args)
+            .env("VIRTUAL_ENV", "/absent")
+            .env_remove("RECEDE_VENV"),
+    )
+}
+
+fn run_recede(command: &mut Command) -> (bool, String, String) {
+    let out = command.output().expect("run recede");
     (
         out.status.success(),
         String::from_utf8_lossy(&out.stdout).into_owned(),

@@ -94,8 +94,6 @@ pub struct LtvTracker<D: Dynamics> {
     dq: DVector<f64>,
     /// The first move of the last solve, `δu_k = u_k − τ*_k`.
     du_first: DVector<f64>,
-    /// Timing of the last step.
-    pub timing: StepTiming,
     /// Model the first stage from the measured state rather than the nominal.
     relinearize_first: bool,
     substeps: usize,
@@ -103,8 +101,6 @@ pub struct LtvTracker<D: Dynamics> {
     last_du: DVector<f64>,
     /// The QP with the robot's limits, when constrained.
     constrained: Option<ConstrainedStep>,
-    /// What the constrained step did last (None when unconstrained).
-    pub report: Option<StepReport>,
     weights: Weights,
     /// The thread that prepares the entering stages ahead ([`LtvTracker::enable_prefetch`]).
     prefetch: Option<Prefetcher>,
@@ -164,12 +160,8 @@ impl<D: Dynamics> LtvTracker<D> {
     ) -> Result<Self, TrackError> {
         let (horizon, weights, substeps) = (config.horizon, &config.weights, config.substeps);
         let nv = model.nv();
-        if horizon == 0 {
-            return Err(TrackError::Setting {
-                what: "horizon",
-                message: "must be >= 1".into(),
-            });
-        }
+        // Every setting (Ts, N, weights per joint, QP settings) is checked in one place.
+        config.validate(nv)?;
         if (nominal.ts - config.ts).abs() > 1e-12 * config.ts {
             return Err(TrackError::Setting {
                 what: "nominal",
@@ -188,18 +180,6 @@ impl<D: Dynamics> LtvTracker<D> {
                     nominal.len()
                 ),
             });
-        }
-        for (what, w) in [
-            ("position weights", &weights.position),
-            ("velocity weights", &weights.velocity),
-            ("torque weights", &weights.torque),
-        ] {
-            if w.len() != nv {
-                return Err(TrackError::Setting {
-                    what,
-                    message: format!("expected {nv} values (one per joint), got {}", w.len()),
-                });
-            }
         }
         let tau_star = nominal.inverse_dynamics(&mut model)?;
         let nq = model.nq();
@@ -259,12 +239,10 @@ impl<D: Dynamics> LtvTracker<D> {
             q_measured: DVector::zeros(nq),
             dq: DVector::zeros(nv),
             du_first: DVector::zeros(nv),
-            timing: StepTiming::default(),
             relinearize_first: config.relinearize_first,
             substeps,
             last_du: DVector::zeros(nv),
             constrained: None,
-            report: None,
             weights,
             prefetch: None,
             prefetch_stopped: None,
@@ -292,7 +270,6 @@ impl<D: Dynamics> LtvTracker<D> {
         nominal: NominalTrajectory,
         config: &TrackerConfig,
     ) -> Result<Self, TrackError> {
-        config.validate(robot.dof())?;
         if robot.dof() != model.nv() {
             return Err(TrackError::Setting {
                 what: "robot",
@@ -348,9 +325,6 @@ impl<D: Dynamics> LtvTracker<D> {
         self.x_measured = x;
         self.output.u = u;
         result?;
-        self.output.k = k;
-        self.output.report = self.report;
-        self.output.timing = self.timing;
         self.output.step_us = start.elapsed().as_secs_f64() * 1e6;
         Ok(&self.output)
     }
@@ -458,7 +432,7 @@ impl<D: Dynamics> LtvTracker<D> {
                     &part_defects,
                     j - first_changed,
                     &mut stage,
-                    &mut self.timing,
+                    &mut StepTiming::default(),
                 )?;
                 prepared.push((i, stage));
             }
@@ -525,7 +499,8 @@ impl<D: Dynamics> LtvTracker<D> {
             .map(|_| ())
     }
 
-    /// What the last step returned.
+    /// What the last step did: through [`Self::step`], or through
+    /// [`recede_mpc::receding::Controller::control`] (then `step_us` is not measured).
     pub fn last_output(&self) -> &StepOutput {
         &self.output
     }
@@ -684,7 +659,7 @@ impl<D: Dynamics> LtvTracker<D> {
             let taken = self
                 .prefetch
                 .as_ref()
-                .map(|p| p.take(j, &mut self.spare_stage, &mut self.timing));
+                .map(|p| p.take(j, &mut self.spare_stage, &mut self.output.timing));
             // A stage the thread cannot deliver is prepared here, and so are all later ones:
             // the same code on the same inputs (a deterministic failure fails here too).
             let from_thread = match taken {
@@ -711,7 +686,7 @@ impl<D: Dynamics> LtvTracker<D> {
                     &self.defects,
                     j,
                     &mut self.spare_stage,
-                    &mut self.timing,
+                    &mut self.output.timing,
                 )
             };
             if let Err(e) = filled {
@@ -748,7 +723,7 @@ impl<D: Dynamics> LtvTracker<D> {
         x: &DVector<f64>,
         u: &mut DVector<f64>,
     ) -> Result<(), TrackError> {
-        self.timing = StepTiming::default();
+        self.output.timing = StepTiming::default();
         if k >= self.max_steps() {
             return Err(TrackError::ReferenceTooShort {
                 step: k,
@@ -771,6 +746,7 @@ impl<D: Dynamics> LtvTracker<D> {
         if self.open_loop {
             u.copy_from(&self.tau_star[k]);
             self.last_step = Some(k);
+            self.output.k = k;
             return Ok(());
         }
         deviation_into(
@@ -799,9 +775,9 @@ impl<D: Dynamics> LtvTracker<D> {
                 &self.tau_star,
                 u,
             );
-            self.timing.solve_us = report.solve_us;
-            self.timing.build_us = report.update_us;
-            self.report = Some(report);
+            self.output.timing.solve_us = report.solve_us;
+            self.output.timing.build_us = report.update_us;
+            self.output.report = Some(report);
         } else {
             if entered > 0 || !self.mpc_window_current {
                 let start = Instant::now();
@@ -813,18 +789,19 @@ impl<D: Dynamics> LtvTracker<D> {
                 };
                 self.mpc_window_current = updated.is_ok();
                 updated?;
-                self.timing.build_us = start.elapsed().as_secs_f64() * 1e6;
+                self.output.timing.build_us = start.elapsed().as_secs_f64() * 1e6;
             }
             let start = Instant::now();
             self.mpc
                 .first_move_into(&self.dx, None, &mut self.du_first)?;
-            self.timing.solve_us = start.elapsed().as_secs_f64() * 1e6;
+            self.output.timing.solve_us = start.elapsed().as_secs_f64() * 1e6;
             u.copy_from(&self.du_first);
             *u += &self.tau_star[k];
         }
         self.last_du.copy_from(u);
         self.last_du -= &self.tau_star[k];
         self.last_step = Some(k);
+        self.output.k = k;
         Ok(())
     }
 
@@ -864,8 +841,8 @@ impl<D: Dynamics> LtvTracker<D> {
             .rows_mut(nv, nv)
             .copy_from(&(v1 - &self.nominal.v[k + 1]));
         stage.d -= &stage.a * &self.dx + &stage.b * &self.last_du;
-        self.timing.linearize_us += (linearized - start).as_secs_f64() * 1e6;
-        self.timing.zoh_us += linearized.elapsed().as_secs_f64() * 1e6;
+        self.output.timing.linearize_us += (linearized - start).as_secs_f64() * 1e6;
+        self.output.timing.zoh_us += linearized.elapsed().as_secs_f64() * 1e6;
         Ok(())
     }
 }
@@ -882,7 +859,9 @@ impl<D: Dynamics> Controller for LtvTracker<D> {
         _reference: &[DVector<f64>],
         u: &mut DVector<f64>,
     ) -> Result<(), LoopError> {
-        self.control_step(k, x, u).map_err(LoopError::controller)
+        self.control_step(k, x, u).map_err(LoopError::controller)?;
+        self.output.u.copy_from(u);
+        Ok(())
     }
 }
 

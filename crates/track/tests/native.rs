@@ -2,6 +2,9 @@
 use recede_mpc::receding::RecedingHorizonLoop;
 use recede_robot::simulate::RobotPlant;
 use recede_robot::{LessonJoint, NominalTrajectory, Sinusoid};
+mod common;
+
+use common::planar_tracking_setup;
 use recede_track::nalgebra::DVector;
 use recede_track::{LtvTracker, Solver, TrackWeights, TrackerConfig};
 use std::sync::atomic::{AtomicU32, Ordering};
@@ -173,7 +176,7 @@ type DynErr = recede_robot::DynamicsError;
 #[test]
 fn a_failed_linearization_leaves_the_window_for_a_retry() {
     use recede_mpc::receding::{Controller, Plant};
-    let (arm, nominal, scenario, steps) = planar_tracking_setup(Solver::Riccati);
+    let (arm, nominal, scenario, steps) = planar_tracking_setup(Solver::Riccati, 60);
     let ts = scenario.ts;
     let fail = std::rc::Rc::new(std::cell::Cell::new(None));
     let flaky = Flaky {
@@ -270,30 +273,6 @@ impl recede_robot::Dynamics for FailsOnce {
     }
 }
 
-fn planar_tracking_setup(
-    solver: Solver,
-) -> (
-    recede_robot::PlanarTwoLink,
-    NominalTrajectory,
-    TrackerConfig,
-    usize,
-) {
-    let arm = recede_robot::PlanarTwoLink::default();
-    let (ts, horizon, steps) = (0.01, 10, 60);
-    let path = Sinusoid {
-        center: DVector::from_vec(vec![0.3, -0.4]),
-        amplitude: DVector::from_vec(vec![0.4, 0.5]),
-        frequency: DVector::from_vec(vec![0.7, 0.9]),
-    };
-    let nominal = NominalTrajectory::sample(&arm, &path, ts, steps + horizon + 1).unwrap();
-    let mut scenario = TrackerConfig::default_for(2);
-    scenario.ts = ts;
-    scenario.horizon = horizon;
-    scenario.weights = TrackWeights::uniform(2, 1e4, 1.0, 1e-3);
-    scenario.solver = solver;
-    (arm, nominal, scenario, steps)
-}
-
 /// With the entering stages prepared on the prefetch thread, every move is that of the
 /// tracker without it, bit for bit: also when a skipped step makes two stages enter at once
 /// and at the end of the nominal, where the thread has nothing left to prepare.
@@ -301,7 +280,7 @@ fn planar_tracking_setup(
 fn prefetch_gives_the_moves_of_the_sequential_tracker() {
     use recede_mpc::receding::{Controller, Plant};
     for solver in [Solver::Riccati, Solver::Condensed] {
-        let (arm, nominal, scenario, steps) = planar_tracking_setup(solver);
+        let (arm, nominal, scenario, steps) = planar_tracking_setup(solver, 60);
         let mut sequential = LtvTracker::new(arm, nominal.clone(), &scenario).unwrap();
         let mut prefetched = LtvTracker::new(arm, nominal.clone(), &scenario).unwrap();
         prefetched.enable_prefetch().unwrap();
@@ -318,7 +297,7 @@ fn prefetch_gives_the_moves_of_the_sequential_tracker() {
             assert_eq!(u_got, u_want, "{solver:?}, step {k}");
             if k > 0 {
                 // The entering stage came from the thread (step 21 takes two).
-                let t = prefetched.timing;
+                let t = prefetched.last_output().timing;
                 assert!(
                     t.prefetch_linearize_us > 0.0 && t.linearize_us == 0.0,
                     "step {k}: {t:?}"
@@ -337,7 +316,7 @@ fn prefetch_gives_the_moves_of_the_sequential_tracker() {
 #[test]
 fn a_failed_prefetch_stage_is_prepared_by_the_step() {
     use recede_mpc::receding::{Controller, Plant};
-    let (arm, nominal, scenario, steps) = planar_tracking_setup(Solver::Riccati);
+    let (arm, nominal, scenario, steps) = planar_tracking_setup(Solver::Riccati, 60);
     let mut reference = LtvTracker::new(arm, nominal.clone(), &scenario).unwrap();
     // The tracker's own instance never fails; the thread's fails on its fourth stage. The
     // thread starts at node N (the window holds 0 … N−1), so node N + 3 fails; it enters
@@ -360,7 +339,7 @@ fn a_failed_prefetch_stage_is_prepared_by_the_step() {
         assert_eq!(tracker.prefetching(), k < 4, "step {k}");
         if k >= 4 {
             // From the failed stage on, the steps linearize on their own thread.
-            assert!(tracker.timing.linearize_us > 0.0, "step {k}");
+            assert!(tracker.last_output().timing.linearize_us > 0.0, "step {k}");
         }
         plant.apply(&u_want).unwrap();
     }
@@ -383,7 +362,7 @@ fn prefetch_needs_a_backend_that_can_duplicate() {
         .urdf_path(None)
         .unwrap();
     let robot = recede_robot::RobotModel::from_urdf_file(&urdf, &Default::default()).unwrap();
-    let (_, nominal, mut config, _) = planar_tracking_setup(Solver::Riccati);
+    let (_, nominal, mut config, _) = planar_tracking_setup(Solver::Riccati, 60);
     config.constraints = recede_track::ConstraintMode::None;
     config.prefetch = true;
     let model = FailsOnce::new(0, None);
@@ -401,7 +380,7 @@ fn prefetch_needs_a_backend_that_can_duplicate() {
 /// and drops its model, also when it was waiting with a full queue.
 #[test]
 fn dropping_the_tracker_ends_the_prefetch_thread() {
-    let (_, nominal, scenario, _) = planar_tracking_setup(Solver::Riccati);
+    let (_, nominal, scenario, _) = planar_tracking_setup(Solver::Riccati, 60);
     let thread_calls = Arc::new(AtomicU32::new(0));
     let model = FailsOnce::new(0, Some((Arc::clone(&thread_calls), 0)));
     let mut tracker = LtvTracker::new(model, nominal, &scenario).unwrap();
@@ -427,7 +406,7 @@ fn dropping_the_tracker_ends_the_prefetch_thread() {
 #[test]
 fn a_step_does_not_wait_long_for_a_stuck_prefetch_thread() {
     use recede_mpc::receding::{Controller, Plant};
-    let (arm, nominal, scenario, _) = planar_tracking_setup(Solver::Riccati);
+    let (arm, nominal, scenario, _) = planar_tracking_setup(Solver::Riccati, 60);
     let mut reference = LtvTracker::new(arm, nominal.clone(), &scenario).unwrap();
     let mut model = FailsOnce::new(0, Some((Arc::new(AtomicU32::new(0)), 0)));
     model.second_delay = std::time::Duration::from_millis(300);
@@ -444,7 +423,7 @@ fn a_step_does_not_wait_long_for_a_stuck_prefetch_thread() {
         tracker.control(k, &x, &[], &mut u_got).unwrap();
         assert_eq!(u_got, u_want, "step {k}");
         // One wait of 100 ms, at the first stage that enters (step 1), then none.
-        let wait = tracker.timing.wait_us;
+        let wait = tracker.last_output().timing.wait_us;
         match k {
             1 => assert!(wait >= 1e5, "step {k}: waited {wait} µs"),
             _ => assert_eq!(wait, 0.0, "step {k}"),
@@ -464,7 +443,7 @@ fn a_step_does_not_wait_long_for_a_stuck_prefetch_thread() {
 #[test]
 fn the_plan_starts_with_the_applied_move_and_predicts_the_next_state() {
     for solver in [Solver::Riccati, Solver::Condensed] {
-        let (arm, nominal, mut config, steps) = planar_tracking_setup(solver);
+        let (arm, nominal, mut config, steps) = planar_tracking_setup(solver, 60);
         config.relinearize_first = true; // the first stage exact at the applied move
         let mut tracker = LtvTracker::new(arm, nominal.clone(), &config).unwrap();
         let q0 = nominal.q[0].add_scalar(0.02);

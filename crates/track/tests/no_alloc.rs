@@ -5,9 +5,12 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
 use recede_robot::simulate::RobotPlant;
-use recede_robot::{NominalTrajectory, PlanarTwoLink, Sinusoid};
+
+mod common;
+
+use common::planar_tracking_setup;
 use recede_track::nalgebra::DVector;
-use recede_track::{LtvTracker, Solver, TrackWeights, TrackerConfig};
+use recede_track::{LtvTracker, Solver};
 
 /// Counts allocations made by the current thread (the test harness's threads do not count).
 struct Counting;
@@ -49,19 +52,8 @@ fn allocations() -> usize {
 /// Allocations of each [`LtvTracker::step`] after two warm-up steps: the plant's move
 /// happens outside the counted window.
 fn step_allocations(solver: Solver) -> Vec<usize> {
-    let arm = PlanarTwoLink::default();
-    let (ts, horizon, steps) = (0.01, 10, 40);
-    let path = Sinusoid {
-        center: DVector::from_vec(vec![0.3, -0.4]),
-        amplitude: DVector::from_vec(vec![0.4, 0.5]),
-        frequency: DVector::from_vec(vec![0.7, 0.9]),
-    };
-    let nominal = NominalTrajectory::sample(&arm, &path, ts, steps + horizon + 1).unwrap();
-    let mut scenario = TrackerConfig::default_for(2);
-    scenario.ts = ts;
-    scenario.horizon = horizon;
-    scenario.weights = TrackWeights::uniform(2, 1e4, 1.0, 1e-3);
-    scenario.solver = solver;
+    let (arm, nominal, scenario, steps) = planar_tracking_setup(solver, 40);
+    let ts = scenario.ts;
     let mut tracker = LtvTracker::new(arm, nominal.clone(), &scenario).unwrap();
     let q0 = nominal.q[0].add_scalar(0.02);
     let robot = RobotPlant::new(arm, q0, nominal.v[0].clone(), ts, 2).unwrap();
