@@ -214,11 +214,6 @@ impl RobotDynamics {
             }),
         })
     }
-
-    /// Whether this is Pinocchio (Python).
-    pub fn is_pinocchio(&self) -> bool {
-        matches!(self, Self::Pinocchio(_))
-    }
 }
 
 /// `$body` with `$m` bound to the backend inside `$self`.
