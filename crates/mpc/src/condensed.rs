@@ -29,9 +29,9 @@
 use nalgebra::{DMatrix, DVector};
 
 use crate::linalg::{check_finite_v, check_len, min_eigenvalue, shape, symmetrize};
-use crate::prediction::dense::{self, View, ViewMut};
 use crate::prediction::{check_model, check_stages, check_window};
 use crate::{MpcError, Prediction, Stage, Weights};
+use recede_linalg::{self as dense, View, ViewMut};
 
 /// Condensed MPC: `Q_bar`, `R_bar`, `H = B_barᵀ Q_bar B_bar + R_bar`, `F = B_barᵀ Q_bar A_bar`
 /// and the Cholesky factor of `H`, built once; every solve is two triangular solves.
@@ -731,7 +731,7 @@ mod tests {
             (mpc, u)
         };
         let (fast, u_fast) = build();
-        let (portable, u_portable) = crate::prediction::dense::with_portable_kernels(build);
+        let (portable, u_portable) = recede_linalg::with_portable_kernels(build);
         assert!(rel(portable.h(), fast.h()) < BUILD_TOL);
         assert!(rel(portable.f(), fast.f()) < BUILD_TOL);
         assert!(rel(&portable.prediction().b_bar, &fast.prediction().b_bar) < BUILD_TOL);

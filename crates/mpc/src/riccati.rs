@@ -57,10 +57,10 @@ use nalgebra::{DMatrix, DVector};
 
 use crate::condensed::{check_reference, check_weights};
 use crate::linalg::{check_finite_v, check_len, min_eigenvalue};
-use crate::prediction::dense::{self, View, ViewMut};
 use crate::prediction::{check_stages, check_stages_as, check_window};
 use crate::receding::{Controller, LoopError};
 use crate::{MpcError, Stage, Weights};
+use recede_linalg::{self as dense, NotPositiveDefinite, View, ViewMut};
 
 /// What the feedforward terms `k_i` currently hold.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -332,7 +332,14 @@ impl RiccatiMpc {
                 let pa = View::mat(&self.p_bda).block(0, nu + 1, nx, nx);
                 dense::gemm_lower(1.0, a_t, pa, 1.0, &mut self.p_next);
             }
-            if negated_inverse(&mut self.s[i], &mut self.l_inv_t, &mut self.s_inv_neg[i]).is_err() {
+            if dense::spd_inverse_into(
+                -1.0,
+                &mut self.s[i],
+                &mut self.l_inv_t,
+                &mut self.s_inv_neg[i],
+            )
+            .is_err()
+            {
                 // Error path only: rebuild S_i for the diagnostic.
                 let s = &self.weights.r + self.ba_t_pb.view((0, 0), (nu, nu));
                 return Err(MpcError::NotPositiveDefinite {
@@ -590,119 +597,6 @@ fn feedforward_step(
     }
 }
 
-/// A stage Hessian `S = R + BᵀPB` (or its barrier-weighted form) that is not numerically
-/// positive definite: the Cholesky factorization stopped at `pivot`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(crate) struct NotPositiveDefinite {
-    pub pivot: usize,
-}
-
-/// `S = LLᵀ` in place (`s` keeps `L` in its lower triangle) and `−S⁻¹ = −L⁻ᵀL⁻¹` into
-/// `s_inv_neg` (`l_inv_t`: scratch for `L⁻ᵀ`). `Err` when `S` is not numerically positive
-/// definite.
-fn negated_inverse(
-    s: &mut DMatrix<f64>,
-    l_inv_t: &mut DMatrix<f64>,
-    s_inv_neg: &mut DMatrix<f64>,
-) -> Result<(), NotPositiveDefinite> {
-    macro_rules! fixed {
-        ($($n:literal)*) => {
-            match s.nrows() {
-                $($n => return negated_inverse_fixed::<$n>(s.as_mut_slice(), s_inv_neg.as_mut_slice()),)*
-                _ => {}
-            }
-        };
-    }
-    fixed!(1 2 3 4 5 6 7 8);
-    negated_inverse_general(s, l_inv_t, s_inv_neg)
-}
-
-/// [`negated_inverse`] for any size.
-fn negated_inverse_general(
-    s: &mut DMatrix<f64>,
-    l_inv_t: &mut DMatrix<f64>,
-    s_inv_neg: &mut DMatrix<f64>,
-) -> Result<(), NotPositiveDefinite> {
-    dense::cholesky_in_place(s).map_err(|pivot| NotPositiveDefinite { pivot })?;
-    dense::lower_inverse_transposed(s, l_inv_t);
-    // −X Xᵀ with X = L⁻ᵀ: symmetric by construction (the same products for (i, j), (j, i)).
-    let x_inv = View::mat(l_inv_t);
-    dense::gemm(-1.0, x_inv, x_inv.t(), 0.0, ViewMut::mat(s_inv_neg));
-    Ok(())
-}
-
-/// [`negated_inverse`] for `N × N` (the inputs of an arm, N ≤ 8): the same algorithm on
-/// arrays of constant size, so that every loop unrolls into straight-line code (at these
-/// sizes the loop and bounds overhead of the general code is most of its instructions).
-/// `s` keeps `L` in its lower triangle; `s_inv_neg` gets `−L⁻ᵀL⁻¹` (exactly symmetric).
-// Index loops: the entries of two columns meet in each update, as in the formulas.
-#[allow(clippy::needless_range_loop)]
-fn negated_inverse_fixed<const N: usize>(
-    s: &mut [f64],
-    s_inv_neg: &mut [f64],
-) -> Result<(), NotPositiveDefinite> {
-    // The dispatch in `negated_inverse` passes N × N buffers.
-    debug_assert!(s.len() == N * N && s_inv_neg.len() == N * N);
-    // l[c][i] = L[i, c], as the general code's column axpys.
-    let mut l = [[0.0; N]; N];
-    for c in 0..N {
-        for i in c..N {
-            l[c][i] = s[i + c * N];
-        }
-    }
-    for c in 0..N {
-        for p in 0..c {
-            let f = -l[p][c];
-            for i in c..N {
-                l[c][i] += f * l[p][i];
-            }
-        }
-        let d = l[c][c];
-        // `!(d > 0)` also rejects NaN.
-        if !(d > 0.0 && d.is_finite()) {
-            return Err(NotPositiveDefinite { pivot: c });
-        }
-        let root = d.sqrt();
-        l[c][c] = root;
-        let inv = 1.0 / root;
-        for i in c + 1..N {
-            l[c][i] *= inv;
-        }
-    }
-    for c in 0..N {
-        for i in c..N {
-            s[i + c * N] = l[c][i];
-        }
-    }
-    // y[j][i] = (L⁻¹)[i, j], column j by forward substitution (diagonal first: the
-    // divisions are independent, the substitutions then chain multiplications only).
-    let mut y = [[0.0; N]; N];
-    for j in 0..N {
-        y[j][j] = 1.0 / l[j][j];
-    }
-    for j in 0..N {
-        for i in j + 1..N {
-            let mut acc = 0.0;
-            for p in j..i {
-                acc += l[p][i] * y[j][p];
-            }
-            y[j][i] = -acc * y[i][i];
-        }
-    }
-    // S⁻¹[i, j] = Σ_k (L⁻¹)[k, i] (L⁻¹)[k, j] over k ≥ max(i, j); the lower triangle, mirrored.
-    for j in 0..N {
-        for i in j..N {
-            let mut acc = 0.0;
-            for k in i..N {
-                acc += y[i][k] * y[j][k];
-            }
-            s_inv_neg[i + j * N] = -acc;
-            s_inv_neg[j + i * N] = -acc;
-        }
-    }
-    Ok(())
-}
-
 /// The buffers of one stage of a backward Riccati recursion ([`stage_gain`]).
 pub(crate) struct StageGain<'a> {
     /// In: the stage's input weight `R̃`. Out: the Cholesky factor `L` of `S = R̃ + BᵀPB`.
@@ -734,7 +628,7 @@ pub(crate) fn stage_gain(
     dense::gemm(1.0, View::mat(p), View::mat(b), 0.0, ViewMut::mat(g.pb));
     dense::gemm(1.0, View::mat(bt), View::mat(g.pb), 1.0, ViewMut::mat(g.s));
     dense::gemm(1.0, View::mat(at), View::mat(g.pb), 0.0, ViewMut::mat(g.gt));
-    negated_inverse(g.s, g.l_inv_t, g.s_inv_neg)?;
+    dense::spd_inverse_into(-1.0, g.s, g.l_inv_t, g.s_inv_neg)?;
     dense::gemm(
         1.0,
         View::mat(g.gt),
@@ -772,67 +666,6 @@ mod tests {
             .feedforward()
             .iter()
             .all(|k| k.iter().all(|v| *v == 0.0)));
-    }
-
-    /// The unrolled `−S⁻¹` of the input sizes of arms against the general code: the same
-    /// Cholesky factor bit for bit (same operations in the same order), `−S⁻¹` to roundoff
-    /// (the products sum in another order), exactly symmetric, and the same refusals.
-    #[test]
-    fn fixed_size_inverse_matches_the_general_one() {
-        for n in 1..=8 {
-            let x = DMatrix::from_fn(n, n, |i, j| ((3 * i + 5 * j + n) as f64).sin());
-            let spd = &x * x.transpose() + DMatrix::identity(n, n) * 0.05;
-            let (mut s_general, mut s_fixed) = (spd.clone(), spd.clone());
-            let mut l_inv_t = DMatrix::zeros(n, n);
-            let (mut inv_general, mut inv_fixed) = (DMatrix::zeros(n, n), DMatrix::zeros(n, n));
-            negated_inverse_general(&mut s_general, &mut l_inv_t, &mut inv_general).unwrap();
-            negated_inverse(&mut s_fixed, &mut l_inv_t, &mut inv_fixed).unwrap();
-            assert_eq!(
-                s_fixed.lower_triangle(),
-                s_general.lower_triangle(),
-                "n = {n}"
-            );
-            assert_eq!(inv_fixed, inv_fixed.transpose(), "n = {n}");
-            // The two differ only in the summation order of each entry of −XXᵀ (≤ n terms,
-            // Σ|x_ik x_jk| ≤ ‖S⁻¹‖₂): within n·u of max|S⁻¹| (measured ≤ 2.2e-16 relative).
-            let (n_f, u) = (n as f64, f64::EPSILON);
-            let scale = inv_general.amax();
-            assert!(
-                (&inv_fixed - &inv_general).amax() <= 4.0 * n_f * u * scale,
-                "n = {n}"
-            );
-            // Backward stable: ‖S·S⁻¹ − I‖ ≲ n·u·cond(S) (cond ≤ 632 here; measured ≤ 3.7e-14).
-            let eig = spd.clone().symmetric_eigen().eigenvalues;
-            let cond = eig.max() / eig.min();
-            assert!(
-                (&spd * &inv_fixed + DMatrix::identity(n, n)).amax() <= n_f * u * cond,
-                "n = {n}"
-            );
-
-            let mut indefinite = spd.clone();
-            indefinite[(n - 1, n - 1)] = -1.0;
-            let mut general = indefinite.clone();
-            assert_eq!(
-                negated_inverse_general(&mut general, &mut l_inv_t, &mut inv_general),
-                Err(NotPositiveDefinite { pivot: n - 1 })
-            );
-            assert_eq!(
-                negated_inverse(&mut indefinite, &mut l_inv_t, &mut inv_fixed),
-                Err(NotPositiveDefinite { pivot: n - 1 })
-            );
-            let mut nan = spd.clone();
-            nan[(0, 0)] = f64::NAN;
-            assert_eq!(
-                negated_inverse(&mut nan, &mut l_inv_t, &mut inv_fixed),
-                Err(NotPositiveDefinite { pivot: 0 })
-            );
-            let mut general_nan = spd.clone();
-            general_nan[(0, 0)] = f64::NAN;
-            assert_eq!(
-                negated_inverse_general(&mut general_nan, &mut l_inv_t, &mut inv_general),
-                Err(NotPositiveDefinite { pivot: 0 })
-            );
-        }
     }
 
     /// `n` stages near the identity, `A_k = I + 0.05 E_k`, `B_k = 0.3 E_k` (first nu
@@ -894,7 +727,7 @@ mod tests {
             u
         };
         let fast = run();
-        let portable = crate::prediction::dense::with_portable_kernels(run);
+        let portable = recede_linalg::with_portable_kernels(run);
         #[cfg(target_arch = "x86_64")]
         if !(std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")) {
             eprintln!("this CPU lacks AVX2/FMA: both runs took the portable path");

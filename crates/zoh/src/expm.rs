@@ -1,9 +1,9 @@
 //! Scaling and squaring with Padé approximants (Al-Mohy & Higham 2009, as in SciPy's `expm`).
 
-use crate::dense::{lu_solve_rows, matmul_rows, matvec_rows, matvec_t_rows, norm1, rhs_stride};
 use crate::ZohError;
 use nalgebra::storage::{IsContiguous, RawStorage};
 use nalgebra::{DMatrix, Dim, Matrix};
+use recede_linalg::{lu_solve_rows, matmul_rows, matvec_rows, matvec_t_rows, norm1, rhs_stride};
 
 /// θ_m: largest η for which the degree-m Padé approximant has backward error ≤ 2⁻⁵³
 /// (Higham 2005, Table 2.3; θ₁₃ lowered to 4.25 as SciPy does). Digits as published.
@@ -415,7 +415,7 @@ impl Expm {
             *v -= u;
         }
         // U's rows top.. are zero, V − U = [[X, Y], [0, b₀I]].
-        if !lu_solve_rows(n, self.top, &mut self.v, &mut self.u, &mut self.rows) {
+        if lu_solve_rows(n, self.top, &mut self.v, &mut self.u, &mut self.rows).is_err() {
             return Err(overflow);
         }
         self.u.iter_mut().for_each(|x| *x *= 2.0);

@@ -157,8 +157,6 @@
 
 pub use nalgebra;
 
-#[macro_use]
-mod dense;
 mod expm;
 pub mod second_order;
 

@@ -42,8 +42,6 @@
 
 use nalgebra::{DMatrix, DVector};
 
-#[cfg(target_arch = "x86_64")]
-use crate::dense::has_avx2;
 use crate::expm::{all_finite, check_shape, MAX_NORM};
 use crate::{check_inputs, Zoh, ZohError};
 
@@ -290,7 +288,7 @@ impl SecondOrderZoh {
                 coef,
                 tail_factor: rho / (k + 1) as f64 / (1.0 - rho / (k + 2) as f64),
             };
-            power_step(nv, ld, w, &self.aq, &self.av, zm2, zm1, zk);
+            recede_linalg::two_products_padded(nv, ld, w, &self.aq, &self.av, zm2, zm1, zk);
             let all = ..ld * w;
             add_term(
                 term,
@@ -360,46 +358,8 @@ pub(crate) struct Term {
     tail_factor: f64,
 }
 
-multiversion! {
-    /// `Z_k = (Ts²Aq) Z_{k−2} + (Ts Av) Z_{k−1}`, column by column (`ld × w` buffers, `aq`,
-    /// `av` `ld × nv`): each column sums the `Aq` terms, then the `Av` terms, in order of
-    /// `p`, from zero; the rows past `nv` stay zero.
-    #[allow(clippy::too_many_arguments)]
-    fn power_step(
-        nv: usize,
-        ld: usize,
-        w: usize,
-        aq: &[f64],
-        av: &[f64],
-        zm2: &[f64],
-        zm1: &[f64],
-        zk: &mut [f64],
-    ) {
-        macro_rules! fixed {
-            ($($c:literal)*) => {
-                match ld / 4 {
-                    $($c => return power_step_fixed::<$c>(nv, w, aq, av, zm2, zm1, zk),)*
-                    _ => {}
-                }
-            };
-        }
-        fixed!(1 2 3 4);
-        for j in 0..w {
-            let out = &mut zk[j * ld..(j + 1) * ld];
-            out.fill(0.0);
-            for (m, z) in [(aq, zm2), (av, zm1)] {
-                for p in 0..nv {
-                    let s = z[p + j * ld];
-                    for (o, x) in out.iter_mut().zip(&m[p * ld..(p + 1) * ld]) {
-                        *o += x * s;
-                    }
-                }
-            }
-        }
-    }
-}
-
-multiversion! {
+recede_linalg::multiversion! {
+    avx2 =>
     /// Adds the degree-k term to the sums: `top += coef_top·Z_{k−1}`, `bottom += coef·Z_k`.
     fn add_term(term: Term, z_top: &[f64], z_bottom: &[f64], top: &mut [f64], bottom: &mut [f64]) {
         for (t, z) in top.iter_mut().zip(z_top) {
@@ -407,39 +367,6 @@ multiversion! {
         }
         for (b, z) in bottom.iter_mut().zip(z_bottom) {
             *b += term.coef * z;
-        }
-    }
-}
-
-/// [`power_step`] with `ld = 4·C`: the column's sums stay in registers (the same operations
-/// in the same order, so the same bits).
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn power_step_fixed<const C: usize>(
-    nv: usize,
-    w: usize,
-    aq: &[f64],
-    av: &[f64],
-    zm2: &[f64],
-    zm1: &[f64],
-    zk: &mut [f64],
-) {
-    let ld = 4 * C;
-    for j in 0..w {
-        let mut acc = [[0.0f64; 4]; C];
-        for (m, z) in [(aq, zm2), (av, zm1)] {
-            for (p, s) in z[j * ld..j * ld + nv].iter().enumerate() {
-                let m_col = &m[p * ld..(p + 1) * ld];
-                for c in 0..C {
-                    for l in 0..4 {
-                        acc[c][l] += m_col[4 * c + l] * s;
-                    }
-                }
-            }
-        }
-        let out = &mut zk[j * ld..(j + 1) * ld];
-        for c in 0..C {
-            out[4 * c..4 * c + 4].copy_from_slice(&acc[c]);
         }
     }
 }
@@ -456,7 +383,8 @@ fn column_abs_sum(x: &[f64]) -> f64 {
     (acc[0] + acc[1]) + (acc[2] + acc[3])
 }
 
-multiversion! {
+recede_linalg::multiversion! {
+    avx2 =>
     /// Whether every column's tail bound `tail_factor·‖term e_j‖₁` (the degree-k term is
     /// `[coef_top·Z_{k−1}; coef·Z_k]`) is at most `u·‖sum e_j‖₁`; stops at the first column
     /// that is not there yet.
@@ -710,7 +638,7 @@ mod tests {
     /// The baseline build and the AVX2 one round alike (no FMA contraction in either).
     #[test]
     fn avx2_and_baseline_kernels_round_alike() {
-        if !crate::dense::avx2_or_say_skipped("second_order::avx2_and_baseline_kernels_round_alike")
+        if !crate::tests::avx2_or_say_skipped("second_order::avx2_and_baseline_kernels_round_alike")
         {
             return;
         }
@@ -726,7 +654,7 @@ mod tests {
                 (o.a, o.b, o.d)
             };
             let fast = run();
-            assert_eq!(fast, crate::dense::with_portable_kernels(run), "nv {nv}");
+            assert_eq!(fast, recede_linalg::with_portable_kernels(run), "nv {nv}");
         }
     }
 

@@ -745,7 +745,7 @@ fn zoh_on_the_nonzero_rows_equals_the_full_exponential_bit_for_bit() {
 /// The AVX2 kernels only run wider: they round like the baseline ones.
 #[test]
 fn avx2_and_baseline_kernels_round_alike() {
-    if !crate::dense::avx2_or_say_skipped("avx2_and_baseline_kernels_round_alike") {
+    if !avx2_or_say_skipped("avx2_and_baseline_kernels_round_alike") {
         return;
     }
     let mut rng = ChaCha8Rng::seed_from_u64(78);
@@ -755,7 +755,7 @@ fn avx2_and_baseline_kernels_round_alike() {
             10f64.powf(-2.0 + 4.0 * case as f64 / 11.0),
         );
         let fast = expm(&m).expect("finite");
-        let portable = crate::dense::with_portable_kernels(|| expm(&m)).expect("finite");
+        let portable = recede_linalg::with_portable_kernels(|| expm(&m)).expect("finite");
         assert_eq!(fast, portable, "case {case}");
     }
 }
@@ -1056,4 +1056,21 @@ fn pade_degree_follows_the_published_rule_on_row_scaled_matrices() {
         "{seen:?}"
     );
     assert!(seen.iter().any(|(_, s)| *s >= 3), "{seen:?}");
+}
+
+/// Whether the AVX2 kernels run on this CPU, for the tests that compare them with the
+/// baseline ones: without AVX2 both sides would run the baseline kernels, and the test says
+/// so on stderr instead of passing without comparing anything.
+pub(crate) fn avx2_or_say_skipped(test: &str) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use recede_linalg::dispatch::has_avx2;
+        // The switch the comparison relies on: inside it the baseline kernels run.
+        assert!(!recede_linalg::with_portable_kernels(has_avx2));
+        if has_avx2() {
+            return true;
+        }
+    }
+    eprintln!("{test}: skipped: this CPU lacks AVX2 (both sides would run the baseline kernels)");
+    false
 }

@@ -60,9 +60,10 @@ use std::time::Instant;
 
 use nalgebra::DMatrix;
 
-use crate::prediction::dense::{self, View, ViewMut};
-use crate::riccati::{stage_gain, NotPositiveDefinite, StageGain};
+use crate::riccati::{stage_gain, StageGain};
 use crate::{Stage, Weights};
+use recede_linalg::NotPositiveDefinite;
+use recede_linalg::{self as dense, View, ViewMut};
 
 /// Clarabel's reduced-accuracy tolerances (an "almost solved" at the iteration cap).
 const REDUCED_TOL_GAP: f64 = 5e-5;
