@@ -149,10 +149,13 @@
 //! measures each call on Panda; the figures go to `docs/benchmarks.md`.
 pub use nalgebra;
 
+mod calls;
 mod convert;
+mod dynamics;
 mod env;
 mod error;
 mod model;
+mod numerics;
 
 pub use env::{
     example_robot_data_dir, example_robot_data_file, python_environment, PythonEnvironment,
