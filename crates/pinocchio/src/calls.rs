@@ -119,9 +119,8 @@ impl PinocchioModel {
             let (dq, dv, m): (Bound<'_, PyAny>, Bound<'_, PyAny>, Bound<'_, PyAny>) =
                 result.extract().map_err(|e| python_error(py, ctx, &e))?;
             clear_linearization(out, nv);
-            let (l, l_inv) = work.split_at_mut(nv * nv);
             with_square_array(&m, nv, "data.M", |x, row_major| {
-                inverse_inertia(x, row_major, nv, l, l_inv, &mut out.bc)
+                inverse_inertia(x, row_major, nv, work, &mut out.bc)
             })??;
             with_array(&dq, &[nv, nv], "data.dtau_dq", |x| {
                 minus_minv_times(&out.bc, nv, x, &mut out.ac, 0)

@@ -5,6 +5,7 @@ use crate::calls::point_inputs;
 use crate::convert::{check_len, read_array, vector_in};
 use crate::env::{bridge, python_error, Bridge};
 use crate::error::PinocchioError;
+use crate::numerics::InertiaWork;
 use numpy::PyArray1;
 use pyo3::prelude::*;
 use recede_robot::{JointKind, RobotModel};
@@ -68,9 +69,9 @@ pub struct PinocchioModel {
     /// NumPy inputs `q` (nq), `v` and `τ` (nv) of the single-point linearization, written in
     /// place each call instead of three new arrays.
     pub(crate) point_in: [Py<PyArray1<f64>>; 3],
-    /// Scratch of [`Self::linearize_at_acceleration_point_into`]: the Cholesky factor of `M`
-    /// and `L⁻¹` (`nv × nv` each).
-    pub(crate) inertia_work: Vec<f64>,
+    /// Scratch of [`Self::linearize_at_acceleration_point_into`]: `M`, its Cholesky factor
+    /// and `M⁻¹`.
+    pub(crate) inertia_work: InertiaWork,
 }
 
 impl std::fmt::Debug for PinocchioModel {
@@ -173,7 +174,7 @@ impl PinocchioModel {
             let joints = build_layout(layout, nq, nv)?;
             Ok(PinocchioModel {
                 point_in: point_inputs(py, nq, nv),
-                inertia_work: vec![0.0; 2 * nv * nv],
+                inertia_work: InertiaWork::new(nv),
                 bridge,
                 names: joints.iter().map(|j| j.name.clone()).collect(),
                 model: model.unbind(),
@@ -232,7 +233,7 @@ impl PinocchioModel {
     fn sibling(&self, py: Python<'_>, model: Py<PyAny>, data: Py<PyAny>) -> Self {
         PinocchioModel {
             point_in: point_inputs(py, self.nq, self.nv),
-            inertia_work: vec![0.0; 2 * self.nv * self.nv],
+            inertia_work: InertiaWork::new(self.nv),
             bridge: self.bridge,
             model,
             data,

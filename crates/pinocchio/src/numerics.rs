@@ -66,72 +66,55 @@ pub(crate) fn symmetrize_minv(bc: &mut DMatrix<f64>, nv: usize) {
     }
 }
 
-/// `M⁻¹ = L⁻ᵀL⁻¹` into rows `nv..` of `Bc` from the upper triangle of `M` (row-major or
-/// column-major; `M = LLᵀ` by Cholesky; `l`, `l_inv`: `nv × nv` scratch, `l[i·nv + j] =
-/// L[i, j]`). `Err` when `M` is not numerically positive definite.
+/// Scratch of [`inverse_inertia`]: `M` (then `L`), `L⁻ᵀ` and `M⁻¹`, each `nv × nv`.
+#[derive(Debug, Clone)]
+pub(crate) struct InertiaWork {
+    m: DMatrix<f64>,
+    l_inv_t: DMatrix<f64>,
+    inverse: DMatrix<f64>,
+}
+
+impl InertiaWork {
+    pub(crate) fn new(nv: usize) -> Self {
+        Self {
+            m: DMatrix::zeros(nv, nv),
+            l_inv_t: DMatrix::zeros(nv, nv),
+            inverse: DMatrix::zeros(nv, nv),
+        }
+    }
+}
+
+/// `M⁻¹ = L⁻ᵀL⁻¹` (`M = LLᵀ` by Cholesky) into rows `nv..` of `Bc` from the upper triangle
+/// of `M` (row-major or column-major), exactly symmetric. `Err` when `M` is not numerically
+/// positive definite.
 pub(crate) fn inverse_inertia(
     m: &[f64],
     row_major: bool,
     nv: usize,
-    l: &mut [f64],
-    l_inv: &mut [f64],
+    work: &mut InertiaWork,
     bc: &mut DMatrix<f64>,
 ) -> Result<(), PinocchioError> {
-    // l_inv's diagonal holds 1/L[j, j] from the factorization on (one division per pivot).
+    // The lower triangle of `M` from the upper one (Pinocchio fills only that).
     for j in 0..nv {
         for i in j..nv {
-            // M[i, j] for i ≥ j read from the upper triangle, M[j, i].
-            let mut x = if row_major {
+            work.m[(i, j)] = if row_major {
                 m[j * nv + i]
             } else {
                 m[i * nv + j]
             };
-            let (row_i, row_j) = (&l[i * nv..i * nv + j], &l[j * nv..j * nv + j]);
-            for (a, b) in row_i.iter().zip(row_j) {
-                x -= a * b;
-            }
-            if i == j {
-                // `!(x > 0)` also rejects NaN.
-                if !(x > 0.0 && x.is_finite()) {
-                    return Err(PinocchioError::NotPositiveDefinite {
-                        what: "the joint-space inertia M(q) (computeRNEADerivatives)",
-                        pivot: j,
-                    });
-                }
-                let root = x.sqrt();
-                l[j * nv + j] = root;
-                l_inv[j * nv + j] = 1.0 / root;
-            } else {
-                l[i * nv + j] = x * l_inv[j * nv + j];
-            }
         }
     }
-    // L⁻¹ column by column (forward substitution), row-major like `l`.
-    for j in 0..nv {
-        for i in j + 1..nv {
-            let mut x = 0.0;
-            for k in j..i {
-                x += l[i * nv + k] * l_inv[k * nv + j];
-            }
-            l_inv[i * nv + j] = -x * l_inv[i * nv + i];
-        }
-    }
-    // M⁻¹[i, j] = Σ_{k ≥ max(i, j)} L⁻¹[k, i] L⁻¹[k, j]: the same sum for (i, j) and (j, i).
-    for j in 0..nv {
-        for i in j..nv {
-            let mut x = 0.0;
-            for k in i..nv {
-                x += l_inv[k * nv + i] * l_inv[k * nv + j];
-            }
-            bc[(nv + i, j)] = x;
-            bc[(nv + j, i)] = x;
-        }
-    }
+    recede_linalg::spd_inverse_into(1.0, &mut work.m, &mut work.l_inv_t, &mut work.inverse)
+        .map_err(|e| PinocchioError::NotPositiveDefinite {
+            what: "the joint-space inertia M(q) (computeRNEADerivatives)",
+            pivot: e.pivot,
+        })?;
+    bc.rows_mut(nv, nv).copy_from(&work.inverse);
     Ok(())
 }
 
 /// Rows `nv..` of columns `c0..c0 + nv` of `Ac` ← `−M⁻¹ D` for the row-major `D`, with `M⁻¹`
-/// in rows `nv..` of `bc`: column `j` is a sum of columns of `M⁻¹`, in order of `k`.
+/// in rows `nv..` of `bc`.
 pub(crate) fn minus_minv_times(
     bc: &DMatrix<f64>,
     nv: usize,
@@ -139,47 +122,11 @@ pub(crate) fn minus_minv_times(
     ac: &mut DMatrix<f64>,
     c0: usize,
 ) {
-    let (minv, nx) = (bc.as_slice(), 2 * nv);
-    macro_rules! fixed {
-        ($($n:literal)*) => {
-            match nv {
-                $($n => return minus_minv_times_fixed::<$n>(minv, d, ac.as_mut_slice(), c0),)*
-                _ => {}
-            }
-        };
-    }
-    fixed!(1 2 3 4 5 6 7 8);
-    for j in 0..nv {
-        let col = &mut ac.as_mut_slice()[(c0 + j) * nx + nv..(c0 + j + 1) * nx];
-        col.fill(0.0);
-        for k in 0..nv {
-            let s = -d[k * nv + j];
-            for (dst, x) in col.iter_mut().zip(&minv[k * nx + nv..(k + 1) * nx]) {
-                *dst += x * s;
-            }
-        }
-    }
-}
-
-/// [`minus_minv_times`] for `nv = N ≤ 8`: the column's sums stay in registers (same
-/// operations, same order).
-fn minus_minv_times_fixed<const N: usize>(minv: &[f64], d: &[f64], ac: &mut [f64], c0: usize) {
-    let nx = 2 * N;
-    let mut m = [[0.0; N]; N];
-    for (k, col) in m.iter_mut().enumerate() {
-        col.copy_from_slice(&minv[k * nx + N..(k + 1) * nx]);
-    }
-    let d = &d[..N * N];
-    for j in 0..N {
-        let mut acc = [0.0; N];
-        for (k, col) in m.iter().enumerate() {
-            let s = -d[k * N + j];
-            for i in 0..N {
-                acc[i] += col[i] * s;
-            }
-        }
-        ac[(c0 + j) * nx + N..(c0 + j + 1) * nx].copy_from_slice(&acc);
-    }
+    use recede_linalg::{gemm, View, ViewMut};
+    let minv = View::mat(bc).block(nv, 0, nv, nv);
+    // Row-major `D`: entry (i, j) at `d[i·nv + j]`.
+    let d = View::new(d, nv, nv, nv, 1);
+    gemm(-1.0, minv, d, 0.0, ViewMut::mat(ac).block(nv, c0, nv, nv));
 }
 
 #[cfg(test)]
@@ -212,9 +159,9 @@ mod tests {
             } else {
                 stored.as_slice().to_vec()
             };
-            let (mut l, mut l_inv) = (vec![0.0; nv * nv], vec![0.0; nv * nv]);
+            let mut work = InertiaWork::new(nv);
             let mut bc = DMatrix::zeros(2 * nv, nv);
-            inverse_inertia(&values, row_major, nv, &mut l, &mut l_inv, &mut bc).expect("SPD");
+            inverse_inertia(&values, row_major, nv, &mut work, &mut bc).expect("SPD");
             let got = bc.rows(nv, nv).into_owned();
             // κ(M) < 4 here: a few units of roundoff of |M⁻¹| on either side (measured
             // ≤ 5.3·u against nalgebra's LU inverse): 16·u.
@@ -232,9 +179,8 @@ mod tests {
         indefinite[(0, 1)] = 2.0;
         indefinite[(1, 0)] = 2.0;
         let values = indefinite.as_slice().to_vec();
-        let (mut l, mut l_inv) = (vec![0.0; nv * nv], vec![0.0; nv * nv]);
         let mut bc = DMatrix::zeros(2 * nv, nv);
-        let err = inverse_inertia(&values, true, nv, &mut l, &mut l_inv, &mut bc)
+        let err = inverse_inertia(&values, true, nv, &mut InertiaWork::new(nv), &mut bc)
             .expect_err("indefinite");
         assert!(
             matches!(
