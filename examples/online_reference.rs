@@ -9,8 +9,8 @@
 //!
 //! `cargo run --example online_reference`
 use recede::nalgebra::DVector;
-use recede::robot::simulate::RobotPlant;
 use recede::robot::{NominalTrajectory, PlanarTwoLink, Sinusoid};
+use recede::tracker::RobotPlant;
 use recede::tracker::{ConstraintMode, LtvTracker, TrackerConfig};
 
 fn sinusoid(center: [f64; 2], amplitude: f64, frequency: f64, nodes: usize) -> NominalTrajectory {

@@ -4,8 +4,8 @@
 //! [`recede_track::LtvTracker`] (re-exported here with its configuration types).
 use nalgebra::DVector;
 use recede_mpc::receding::{LoopError, Plant};
-use recede_robot::simulate::RobotPlant;
 use recede_robot::{Dynamics, NominalTrajectory};
+use recede_track::RobotPlant;
 
 /// The summary of a `recede track` run, with its scenario.
 pub type TrackSummary = recede_track::TrackSummary<Scenario>;

@@ -1,9 +1,9 @@
 //! The step API in a caller's own loop (measure → step → apply) gives `recede track`'s run
 //! bit for bit, and reports the plan it applies the first move of.
-use recede::robot::simulate::RobotPlant;
 use recede::robot::Dynamics;
 use recede::setup::{load, pinocchio, RobotSpec};
 use recede::track::{reference_nominal, run_tracking, LtvTracker, Plan, Scenario, StepReport};
+use recede::tracker::RobotPlant;
 
 #[test]
 fn a_callers_loop_equals_recede_track_bit_for_bit() {

@@ -1,1 +1,257 @@
-fn main() {}
+//! Each kernel of recede-linalg against faer on the shapes the crates run: the Riccati
+//! recursion of a 7-joint arm (`nx = 14`, `nu = 7`, stacked `[B A]` of 21 columns), the
+//! condensed Hessian (`N·nu = 140` at N = 20) and the matrix exponential of the ZOH
+//! (`nx + nu + 1 = 22`, top `r = 14` rows non-zero).
+//!
+//! Run with `cargo bench -p recede-linalg --bench kernels`; `make bench` records the
+//! medians in `docs/benchmarks.md`. faer runs sequentially (`Par::Seq`) with its scratch
+//! allocated once outside the timed loop, as our kernels do.
+
+use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::cholesky::llt;
+use faer::linalg::lu::partial_pivoting as lu;
+use faer::{Accum, Mat, Par};
+use nalgebra::DMatrix;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use recede_linalg::{
+    cholesky_in_place, gemm, lu_solve_rows, matmul_rows, rhs_stride, spd_inverse_into, View,
+    ViewMut,
+};
+use std::hint::black_box;
+
+fn random(rng: &mut ChaCha8Rng, r: usize, c: usize) -> DMatrix<f64> {
+    DMatrix::from_fn(r, c, |_, _| rng.random_range(-1.0..1.0))
+}
+
+fn spd(rng: &mut ChaCha8Rng, n: usize) -> DMatrix<f64> {
+    let x = random(rng, n, n);
+    &x * x.transpose() + DMatrix::identity(n, n) * n as f64
+}
+
+fn to_faer(m: &DMatrix<f64>) -> Mat<f64> {
+    Mat::from_fn(m.nrows(), m.ncols(), |i, j| m[(i, j)])
+}
+
+/// `C = A B` for the products of one Riccati stage.
+fn gemm_shapes(c: &mut Criterion) {
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let mut group = c.benchmark_group("gemm");
+    for (m, k, n) in [(21, 14, 14), (21, 14, 21), (14, 7, 14), (7, 7, 14)] {
+        let (a, b) = (random(&mut rng, m, k), random(&mut rng, k, n));
+        let mut out = DMatrix::zeros(m, n);
+        group.bench_function(format!("{m}x{k}x{n}/recede"), |bench| {
+            bench.iter(|| {
+                gemm(
+                    1.0,
+                    View::mat(black_box(&a)),
+                    View::mat(black_box(&b)),
+                    0.0,
+                    ViewMut::mat(&mut out),
+                )
+            })
+        });
+        let (fa, fb) = (to_faer(&a), to_faer(&b));
+        let mut fout = Mat::<f64>::zeros(m, n);
+        group.bench_function(format!("{m}x{k}x{n}/faer"), |bench| {
+            bench.iter(|| {
+                faer::linalg::matmul::matmul(
+                    fout.as_mut(),
+                    Accum::Replace,
+                    black_box(&fa).as_ref(),
+                    black_box(&fb).as_ref(),
+                    1.0,
+                    Par::Seq,
+                )
+            })
+        });
+    }
+    group.finish();
+}
+
+/// `M = L Lᵀ` at the stage Hessian's size (7), the state size (14) and the condensed
+/// Hessian's (140).
+fn cholesky_sizes(c: &mut Criterion) {
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let mut group = c.benchmark_group("cholesky");
+    for n in [7, 14, 140] {
+        let m = spd(&mut rng, n);
+        group.bench_function(format!("{n}/recede"), |bench| {
+            bench.iter_batched_ref(
+                || m.clone(),
+                |x| cholesky_in_place(x).expect("SPD"),
+                BatchSize::SmallInput,
+            )
+        });
+        let fm = to_faer(&m);
+        let par = Par::Seq;
+        let mut buf = MemBuffer::new(llt::factor::cholesky_in_place_scratch::<f64>(
+            n,
+            par,
+            Default::default(),
+        ));
+        group.bench_function(format!("{n}/faer"), |bench| {
+            bench.iter_batched_ref(
+                || fm.clone(),
+                |x| {
+                    llt::factor::cholesky_in_place(
+                        x.as_mut(),
+                        Default::default(),
+                        par,
+                        MemStack::new(&mut buf),
+                        Default::default(),
+                    )
+                    .expect("SPD")
+                },
+                BatchSize::SmallInput,
+            )
+        });
+    }
+    group.finish();
+}
+
+/// `S⁻¹` of the stage Hessian (n = nu = 7: the unrolled build) and beyond the unrolled
+/// sizes (14).
+fn spd_inverse_sizes(c: &mut Criterion) {
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let mut group = c.benchmark_group("spd_inverse");
+    for n in [7, 14] {
+        let m = spd(&mut rng, n);
+        let (mut l_inv_t, mut out) = (DMatrix::zeros(n, n), DMatrix::zeros(n, n));
+        group.bench_function(format!("{n}/recede"), |bench| {
+            bench.iter_batched_ref(
+                || m.clone(),
+                |x| spd_inverse_into(1.0, x, &mut l_inv_t, &mut out).expect("SPD"),
+                BatchSize::SmallInput,
+            )
+        });
+        let fm = to_faer(&m);
+        let par = Par::Seq;
+        let req = llt::factor::cholesky_in_place_scratch::<f64>(n, par, Default::default())
+            .or(llt::inverse::inverse_scratch::<f64>(n, par));
+        let mut buf = MemBuffer::new(req);
+        let mut fout = Mat::<f64>::zeros(n, n);
+        group.bench_function(format!("{n}/faer"), |bench| {
+            bench.iter_batched_ref(
+                || fm.clone(),
+                |x| {
+                    llt::factor::cholesky_in_place(
+                        x.as_mut(),
+                        Default::default(),
+                        par,
+                        MemStack::new(&mut buf),
+                        Default::default(),
+                    )
+                    .expect("SPD");
+                    llt::inverse::inverse(fout.as_mut(), x.as_ref(), par, MemStack::new(&mut buf));
+                },
+                BatchSize::SmallInput,
+            )
+        });
+    }
+    group.finish();
+}
+
+/// The matrix exponential's augmented `22 × 22` with the top 14 rows non-zero: its squaring
+/// product and its Padé solve `V X = U`. faer gets the same work in its own terms: the
+/// product of the non-zero blocks (`14 × 14` by `14 × 22`), and LU + solve of the `14 × 14`
+/// block with 22 right-hand sides.
+fn expm_shapes(c: &mut Criterion) {
+    let (n, r) = (22, 14);
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let top = |rng: &mut ChaCha8Rng| {
+        let mut m = random(rng, n, n);
+        m.rows_mut(r, n - r).fill(0.0);
+        m
+    };
+    let (a, b) = (top(&mut rng), top(&mut rng));
+    let mut group = c.benchmark_group("expm");
+    let mut out = DMatrix::zeros(n, n);
+    group.bench_function("matmul 22 (r = 14)/recede", |bench| {
+        bench.iter(|| {
+            matmul_rows(
+                n,
+                r,
+                black_box(a.as_slice()),
+                black_box(b.as_slice()),
+                out.as_mut_slice(),
+                false,
+            )
+        })
+    });
+    let fa = to_faer(&a.view((0, 0), (r, r)).into_owned());
+    let fb = to_faer(&b.view((0, 0), (r, n)).into_owned());
+    let mut fout = Mat::<f64>::zeros(r, n);
+    group.bench_function("matmul 22 (r = 14)/faer", |bench| {
+        bench.iter(|| {
+            faer::linalg::matmul::matmul(
+                fout.as_mut(),
+                Accum::Replace,
+                black_box(&fa).as_ref(),
+                black_box(&fb).as_ref(),
+                1.0,
+                Par::Seq,
+            )
+        })
+    });
+
+    // A well-conditioned V (as the Padé denominator is: near I) and a dense right-hand side.
+    let mut v = a.clone() * 0.1;
+    for i in 0..n {
+        v[(i, i)] += 1.0;
+    }
+    let u = top(&mut rng);
+    let mut rows = vec![0.0; n * rhs_stride(n)];
+    group.bench_function("lu solve 22 (r = 14)/recede", |bench| {
+        bench.iter_batched_ref(
+            || (v.clone(), u.clone()),
+            |(lu, x)| {
+                lu_solve_rows(n, r, lu.as_mut_slice(), x.as_mut_slice(), &mut rows)
+                    .expect("regular")
+            },
+            BatchSize::SmallInput,
+        )
+    });
+    let fv = to_faer(&v.view((0, 0), (r, r)).into_owned());
+    let fu = to_faer(&u.view((0, 0), (r, n)).into_owned());
+    let par = Par::Seq;
+    let req = lu::factor::lu_in_place_scratch::<usize, f64>(r, r, par, Default::default())
+        .or(lu::solve::solve_in_place_scratch::<usize, f64>(r, n, par));
+    let mut buf = MemBuffer::new(req);
+    let (mut perm, mut perm_inv) = (vec![0usize; r], vec![0usize; r]);
+    group.bench_function("lu solve 22 (r = 14)/faer", |bench| {
+        bench.iter_batched_ref(
+            || (fv.clone(), fu.clone()),
+            |(lu_m, x)| {
+                let (_, p) = lu::factor::lu_in_place(
+                    lu_m.as_mut(),
+                    &mut perm,
+                    &mut perm_inv,
+                    par,
+                    MemStack::new(&mut buf),
+                    Default::default(),
+                );
+                lu::solve::solve_in_place(
+                    lu_m.as_ref(),
+                    lu_m.as_ref(),
+                    p,
+                    x.as_mut(),
+                    par,
+                    MemStack::new(&mut buf),
+                );
+            },
+            BatchSize::SmallInput,
+        )
+    });
+    group.finish();
+}
+
+criterion_group!(
+    kernels,
+    gemm_shapes,
+    cholesky_sizes,
+    spd_inverse_sizes,
+    expm_shapes
+);
+criterion_main!(kernels);

@@ -23,6 +23,9 @@ pub enum MpcError {
         expected: (usize, usize),
         got: (usize, usize),
     },
+    /// A stage `(A, B, d)` failed the checks of [`Stage::new`](crate::Stage::new).
+    #[error("invalid stage: {0}")]
+    InvalidStage(#[from] recede_zoh::ZohError),
     /// A dimension (nx or nu) is zero.
     #[error("{what} is empty; the model needs at least one state and one input")]
     EmptyDimension { what: &'static str },

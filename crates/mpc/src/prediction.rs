@@ -2,43 +2,11 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use crate::linalg::{check_finite_m, check_finite_v, check_len, check_square, shape};
+use crate::linalg::{check_finite_m, check_len, check_square, shape};
 use crate::MpcError;
 use recede_linalg::{self as dense, View};
 
-/// One step `x_{k+1} = A_k x_k + B_k u_k + d_k` of a (possibly time-varying) affine model.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Stage {
-    pub a: DMatrix<f64>,
-    pub b: DMatrix<f64>,
-    pub d: DVector<f64>,
-}
-
-impl Stage {
-    /// Validated stage (shapes agree, entries finite).
-    pub fn new(a: DMatrix<f64>, b: DMatrix<f64>, d: DVector<f64>) -> Result<Self, MpcError> {
-        check_model(&a, &b)?;
-        check_len("d", &d, a.nrows())?;
-        check_finite_v("d", &d)?;
-        Ok(Self { a, b, d })
-    }
-
-    /// Linear stage (`d = 0`).
-    pub fn linear(a: DMatrix<f64>, b: DMatrix<f64>) -> Result<Self, MpcError> {
-        let d = DVector::zeros(a.nrows());
-        Self::new(a, b, d)
-    }
-
-    /// State dimension nx.
-    pub fn nx(&self) -> usize {
-        self.a.nrows()
-    }
-
-    /// Input dimension nu.
-    pub fn nu(&self) -> usize {
-        self.b.ncols()
-    }
-}
+pub use recede_zoh::Stage;
 
 /// Checks `A` (nx × nx, nx ≥ 1) and `B` (nx × nu, nu ≥ 1), both finite; returns (nx, nu).
 pub(crate) fn check_model(a: &DMatrix<f64>, b: &DMatrix<f64>) -> Result<(usize, usize), MpcError> {
@@ -438,7 +406,7 @@ mod tests {
         );
         assert!(matches!(
             Stage::new(a, b, DVector::zeros(3)).unwrap_err(),
-            MpcError::DimensionMismatch { what: "d", .. }
+            recede_zoh::ZohError::DimensionMismatch { what: "d", .. }
         ));
     }
 }

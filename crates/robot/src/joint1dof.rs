@@ -12,7 +12,7 @@
 use crate::dynamics::{ContinuousLinearization, Dynamics};
 use crate::error::DynamicsError;
 use nalgebra::{DMatrix, DVector};
-use recede_zoh::{Discrete, ZohError};
+use recede_zoh::{Stage, ZohError};
 
 /// The lesson's 1-DOF joint (double integrator) with inertia `I`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -45,8 +45,8 @@ impl LessonJoint {
         (ac, bc)
     }
 
-    /// Discrete model `(A, B)` by zero-order hold over `ts` (matrix exponential).
-    pub fn discretize(&self, ts: f64) -> Result<Discrete, ZohError> {
+    /// Discrete model `(A, B)` (`d = 0`) by zero-order hold over `ts` (matrix exponential).
+    pub fn discretize(&self, ts: f64) -> Result<Stage, ZohError> {
         let (ac, bc) = self.continuous();
         recede_zoh::discretize(&ac, &bc, ts)
     }

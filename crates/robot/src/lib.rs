@@ -33,7 +33,7 @@
 //! | `q ⊕ δq`, `q₁ ⊖ q₀` | `integrate`, `difference` | moves in the tangent space |
 //! | `θ` | `NominalTrajectory::theta` | joint coordinates: one angle (or distance) per joint |
 //! | `Φ_Ts` | [`simulate::rk4_step`] | one control period of the nonlinear flow, input held |
-//! | `(A_k, B_k, d_k)` | [`recede_mpc::Stage`] | stage `k` of the LTV model |
+//! | `(A_k, B_k, d_k)` | [`recede_zoh::Stage`] | stage `k` of the LTV model |
 pub use nalgebra;
 
 pub mod dynamics;

@@ -23,7 +23,7 @@ use crate::error::DynamicsError;
 use crate::simulate::{check_period, rk4_step};
 use crate::trajectory::NominalTrajectory;
 use nalgebra::{DMatrix, DVector};
-use recede_mpc::Stage;
+use recede_zoh::{Discretize, Stage};
 
 /// Per-stage discrete models along a nominal.
 #[derive(Debug, Clone, PartialEq)]

@@ -70,6 +70,7 @@ pub use nalgebra;
 mod config;
 mod error;
 pub mod limits;
+mod plant;
 pub mod prefetch;
 mod stage;
 mod summary;
@@ -81,6 +82,7 @@ pub use config::{
 };
 pub use error::TrackError;
 pub use limits::{outcome_name, status_name, JointBounds, StepReport};
+pub use plant::RobotPlant;
 pub use stage::StepTiming;
 pub use summary::{summarize, Percentiles, SoftViolation, TrackLog, TrackSummary, Violation};
 pub use tracker::{LtvTracker, Plan, StepOutput};

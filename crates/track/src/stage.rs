@@ -3,6 +3,7 @@
 use nalgebra::DVector;
 use recede_mpc::Stage;
 use recede_robot::{ContinuousLinearization, Dynamics, NominalTrajectory};
+use recede_zoh::Discretize;
 use std::time::Instant;
 
 use crate::TrackError;

@@ -5,6 +5,7 @@ use recede_mpc::{solve_dare, CondensedMpc, MpcError, QpSettings, RiccatiMpc, Sta
 use recede_robot::linearization::discrete_defects;
 use recede_robot::simulate::rk4_step;
 use recede_robot::{ContinuousLinearization, Dynamics, NominalTrajectory};
+use recede_zoh::Discretize;
 use std::collections::VecDeque;
 use std::time::Instant;
 

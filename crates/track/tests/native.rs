@@ -1,7 +1,7 @@
 //! The LTV tracker on native (Python-free) models: the lesson's joint.
 use recede_mpc::receding::RecedingHorizonLoop;
-use recede_robot::simulate::RobotPlant;
 use recede_robot::{LessonJoint, NominalTrajectory, Sinusoid};
+use recede_track::RobotPlant;
 mod common;
 
 use common::planar_tracking_setup;

@@ -4,7 +4,7 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
-use recede_robot::simulate::RobotPlant;
+use recede_track::RobotPlant;
 
 mod common;
 

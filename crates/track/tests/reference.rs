@@ -1,9 +1,9 @@
 //! References that change while the tracker runs: replaced from a node on, or streamed one
 //! sample at a time. Both must give the closed loop of a tracker built from the start on the
 //! reference that results.
-use recede_robot::simulate::RobotPlant;
 use recede_robot::{NominalTrajectory, PlanarTwoLink, Sinusoid};
 use recede_track::nalgebra::DVector;
+use recede_track::RobotPlant;
 use recede_track::{ConstraintMode, LtvTracker, Solver, TrackError, TrackWeights, TrackerConfig};
 
 const STEPS: usize = 80;

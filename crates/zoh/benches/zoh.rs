@@ -10,7 +10,7 @@ use criterion::{criterion_group, criterion_main, Criterion};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use recede_zoh::nalgebra::{DMatrix, DVector};
-use recede_zoh::{expm, SecondOrderZoh, Zoh};
+use recede_zoh::{expm, Discretize, SecondOrderZoh, Zoh};
 use std::hint::black_box;
 
 /// `Ac = [[0, I], [K, D]]`, `Bc = [[0], [M⁻¹]]` with arm-like magnitudes.

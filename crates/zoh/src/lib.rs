@@ -159,10 +159,12 @@ pub use nalgebra;
 
 mod expm;
 pub mod second_order;
+mod stage;
 
 pub use crate::expm::Expm;
 use crate::expm::{all_finite, check_finite, check_shape};
 pub use crate::second_order::SecondOrderZoh;
+pub use crate::stage::{Discretize, Stage};
 use nalgebra::{DMatrix, DVector};
 
 /// Everything that can go wrong when discretizing.
@@ -220,26 +222,6 @@ pub enum ZohError {
     },
 }
 
-/// Discrete model `x_{k+1} = A x_k + B u_k`.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Discrete {
-    /// `A = e^{Ac·Ts}`, `nx×nx`.
-    pub a: DMatrix<f64>,
-    /// `B = ∫₀^Ts e^{Ac·s} ds · Bc`, `nx×nu`.
-    pub b: DMatrix<f64>,
-}
-
-/// Discrete affine model `x_{k+1} = A x_k + B u_k + d`.
-#[derive(Debug, Clone, PartialEq)]
-pub struct DiscreteAffine {
-    /// `A = e^{Ac·Ts}`, `nx×nx`.
-    pub a: DMatrix<f64>,
-    /// `B = ∫₀^Ts e^{Ac·s} ds · Bc`, `nx×nu`.
-    pub b: DMatrix<f64>,
-    /// `d = ∫₀^Ts e^{Ac·s} ds · c`, length `nx`.
-    pub d: DVector<f64>,
-}
-
 /// Matrix exponential `e^m` (allocating; see [`Expm`] for the reusable workspace).
 ///
 /// Errors: [`ZohError::NotSquare`], [`ZohError::NonFinite`], [`ZohError::Overflow`].
@@ -250,14 +232,13 @@ pub fn expm(m: &DMatrix<f64>) -> Result<DMatrix<f64>, ZohError> {
     Ok(out)
 }
 
-/// ZOH discretization `(Ac, Bc, Ts) → (A, B)`; sizes are taken from `ac` and `bc`.
-pub fn discretize(ac: &DMatrix<f64>, bc: &DMatrix<f64>, ts: f64) -> Result<Discrete, ZohError> {
+/// ZOH discretization `(Ac, Bc, Ts) → (A, B)` (the stage's `d` is zero); sizes are taken from
+/// `ac` and `bc`.
+pub fn discretize(ac: &DMatrix<f64>, bc: &DMatrix<f64>, ts: f64) -> Result<Stage, ZohError> {
     let (nx, nu) = sizes(ac, bc)?;
-    let mut zoh = Zoh::new(nx, nu);
-    let mut a = DMatrix::zeros(nx, nx);
-    let mut b = DMatrix::zeros(nx, nu);
-    zoh.discretize_into(ac, bc, ts, &mut a, &mut b)?;
-    Ok(Discrete { a, b })
+    let mut stage = Stage::zeros(nx, nu);
+    Zoh::new(nx, nu).discretize_into(ac, bc, ts, &mut stage.a, &mut stage.b)?;
+    Ok(stage)
 }
 
 /// ZOH discretization with affine term `(Ac, Bc, c, Ts) → (A, B, d)`.
@@ -266,21 +247,18 @@ pub fn discretize_affine(
     bc: &DMatrix<f64>,
     c: &DVector<f64>,
     ts: f64,
-) -> Result<DiscreteAffine, ZohError> {
+) -> Result<Stage, ZohError> {
     let (nx, nu) = sizes(ac, bc)?;
-    let mut zoh = Zoh::new(nx, nu);
-    let mut a = DMatrix::zeros(nx, nx);
-    let mut b = DMatrix::zeros(nx, nu);
-    let mut d = DVector::zeros(nx);
-    zoh.discretize_affine_into(ac, bc, c, ts, &mut a, &mut b, &mut d)?;
-    Ok(DiscreteAffine { a, b, d })
+    let mut stage = Stage::zeros(nx, nu);
+    Zoh::new(nx, nu).discretize_stage_into(ac, bc, c, ts, &mut stage)?;
+    Ok(stage)
 }
 
 /// Allocation-free workspace for a fixed `(nx, nu)`: `new` allocates,
 /// [`Zoh::discretize_affine_into`] reuses.
 ///
 /// ```
-/// use recede_zoh::{nalgebra::{dmatrix, dvector, DMatrix, DVector}, Zoh};
+/// use recede_zoh::{nalgebra::{dmatrix, dvector, DMatrix, DVector}, Discretize, Zoh};
 ///
 /// // Damped joint ẍ = −2ẋ + τ + 0.5 (constant drift), Ts = 10 ms.
 /// let mut zoh = Zoh::new(2, 1);
@@ -309,52 +287,6 @@ impl Zoh {
             // M·Ts = [[Ac, Bc, c], [0, 0, 0]]·Ts: rows nx.. are zero.
             expm: Expm::with_zero_rows(nx + nu + 1, nx),
         }
-    }
-
-    /// Number of states.
-    pub fn nx(&self) -> usize {
-        self.nx
-    }
-
-    /// Number of inputs.
-    pub fn nu(&self) -> usize {
-        self.nu
-    }
-
-    /// Writes `A`, `B`, `d` of the ZOH discretization of `ẋ = Ac x + Bc u + c` into
-    /// `a` (`nx×nx`), `b` (`nx×nu`), `d` (`nx`) without allocating.
-    ///
-    /// Errors: bad `ts`, wrong shapes (inputs or outputs), non-finite entries, overflow.
-    /// On error the outputs are left untouched.
-    #[allow(clippy::too_many_arguments)]
-    pub fn discretize_affine_into(
-        &mut self,
-        ac: &DMatrix<f64>,
-        bc: &DMatrix<f64>,
-        c: &DVector<f64>,
-        ts: f64,
-        a: &mut DMatrix<f64>,
-        b: &mut DMatrix<f64>,
-        d: &mut DVector<f64>,
-    ) -> Result<(), ZohError> {
-        let nx = self.nx;
-        check_shape("c", c, (nx, 1))?;
-        check_shape("d (output)", d, (nx, 1))?;
-        check_inputs(nx, self.nu, ac, bc, Some(c), ts, a, b)?;
-        self.exponentiate(ac, bc, Some(c), ts, a, b, Some(d))
-    }
-
-    /// [`Zoh::discretize_affine_into`] without the affine term (`c = 0`, same code path).
-    pub fn discretize_into(
-        &mut self,
-        ac: &DMatrix<f64>,
-        bc: &DMatrix<f64>,
-        ts: f64,
-        a: &mut DMatrix<f64>,
-        b: &mut DMatrix<f64>,
-    ) -> Result<(), ZohError> {
-        check_inputs(self.nx, self.nu, ac, bc, None, ts, a, b)?;
-        self.exponentiate(ac, bc, None, ts, a, b, None)
     }
 
     /// `A`, `B` (and `d`, for `c = Some`) for input that [`check_inputs`] (and, with `c`, the
@@ -423,6 +355,47 @@ impl Zoh {
             d.as_mut_slice().copy_from_slice(&e[last..last + nx]);
         }
         Ok(())
+    }
+}
+
+impl Discretize for Zoh {
+    fn nx(&self) -> usize {
+        self.nx
+    }
+
+    fn nu(&self) -> usize {
+        self.nu
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn discretize_affine_into(
+        &mut self,
+        ac: &DMatrix<f64>,
+        bc: &DMatrix<f64>,
+        c: &DVector<f64>,
+        ts: f64,
+        a: &mut DMatrix<f64>,
+        b: &mut DMatrix<f64>,
+        d: &mut DVector<f64>,
+    ) -> Result<(), ZohError> {
+        let nx = self.nx;
+        check_shape("c", c, (nx, 1))?;
+        check_shape("d (output)", d, (nx, 1))?;
+        check_inputs(nx, self.nu, ac, bc, Some(c), ts, a, b)?;
+        self.exponentiate(ac, bc, Some(c), ts, a, b, Some(d))
+    }
+
+    /// Without the affine term: `c = 0`, same code path.
+    fn discretize_into(
+        &mut self,
+        ac: &DMatrix<f64>,
+        bc: &DMatrix<f64>,
+        ts: f64,
+        a: &mut DMatrix<f64>,
+        b: &mut DMatrix<f64>,
+    ) -> Result<(), ZohError> {
+        check_inputs(self.nx, self.nu, ac, bc, None, ts, a, b)?;
+        self.exponentiate(ac, bc, None, ts, a, b, None)
     }
 }
 

@@ -43,7 +43,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use crate::expm::{all_finite, check_shape, MAX_NORM};
-use crate::{check_inputs, Zoh, ZohError};
+use crate::{check_inputs, Discretize, Zoh, ZohError};
 
 /// Largest `ρ = ‖Ts·Ac‖₁` summed by the power recurrence (above: the general [`Zoh`]).
 const RHO_MAX: f64 = 1.0;
@@ -61,7 +61,7 @@ const UNIT_ROUNDOFF: f64 = f64::EPSILON / 2.0;
 /// says which path ran.
 ///
 /// ```
-/// use recede_zoh::{nalgebra::{dmatrix, DMatrix}, SecondOrderZoh, Zoh};
+/// use recede_zoh::{nalgebra::{dmatrix, DMatrix}, Discretize, SecondOrderZoh, Zoh};
 ///
 /// // A damped pendulum about its lower equilibrium: q̈ = −9.81 q − 0.5 q̇ + τ / 0.3.
 /// let ac = dmatrix![0.0, 1.0; -9.81, -0.5];
@@ -122,61 +122,10 @@ impl SecondOrderZoh {
         self.nv
     }
 
-    /// Number of inputs.
-    pub fn nu(&self) -> usize {
-        self.nu
-    }
-
     /// Taylor degree `m` of the last successful call, or `None` if it ran the general
     /// [`Zoh`] (no second-order form, or `‖Ts·Ac‖₁ > 1`).
     pub fn last_degree(&self) -> Option<usize> {
         self.degree
-    }
-
-    /// `A`, `B` of the ZOH of `ẋ = Ac x + Bc u` into `a` (`nx×nx`) and `b` (`nx×nu`), without
-    /// allocating. Errors as [`Zoh::discretize_into`]; on error the outputs are untouched.
-    pub fn discretize_into(
-        &mut self,
-        ac: &DMatrix<f64>,
-        bc: &DMatrix<f64>,
-        ts: f64,
-        a: &mut DMatrix<f64>,
-        b: &mut DMatrix<f64>,
-    ) -> Result<(), ZohError> {
-        check_inputs(2 * self.nv, self.nu, ac, bc, None, ts, a, b)?;
-        if self.run(ac, bc, None, ts) {
-            self.write(a, b, None);
-            Ok(())
-        } else {
-            self.general.exponentiate(ac, bc, None, ts, a, b, None)
-        }
-    }
-
-    /// `A`, `B`, `d` of the ZOH of `ẋ = Ac x + Bc u + c` into `a`, `b`, `d` (length `nx`),
-    /// without allocating. Errors as [`Zoh::discretize_affine_into`]; on error the outputs
-    /// are untouched.
-    #[allow(clippy::too_many_arguments)]
-    pub fn discretize_affine_into(
-        &mut self,
-        ac: &DMatrix<f64>,
-        bc: &DMatrix<f64>,
-        c: &DVector<f64>,
-        ts: f64,
-        a: &mut DMatrix<f64>,
-        b: &mut DMatrix<f64>,
-        d: &mut DVector<f64>,
-    ) -> Result<(), ZohError> {
-        let nx = 2 * self.nv;
-        check_shape("c", c, (nx, 1))?;
-        check_shape("d (output)", d, (nx, 1))?;
-        check_inputs(2 * self.nv, self.nu, ac, bc, Some(c), ts, a, b)?;
-        if self.run(ac, bc, Some(c), ts) {
-            self.write(a, b, Some(d));
-            Ok(())
-        } else {
-            self.general
-                .exponentiate(ac, bc, Some(c), ts, a, b, Some(d))
-        }
     }
 
     /// Whether `(ac, bc, c)` has the second-order blocks `[[0, I], ·]`, `[0; ·]`, `[0; ·]`.
@@ -327,6 +276,59 @@ impl SecondOrderZoh {
         }
         if let Some(d) = d {
             column(nx + nu, d.as_mut_slice());
+        }
+    }
+}
+
+/// The power recurrence when `(Ac, Bc, c)` has the second-order form and `‖Ts·Ac‖₁ ≤ 1`, the
+/// general [`Zoh`] otherwise.
+impl Discretize for SecondOrderZoh {
+    fn nx(&self) -> usize {
+        2 * self.nv
+    }
+
+    fn nu(&self) -> usize {
+        self.nu
+    }
+
+    fn discretize_into(
+        &mut self,
+        ac: &DMatrix<f64>,
+        bc: &DMatrix<f64>,
+        ts: f64,
+        a: &mut DMatrix<f64>,
+        b: &mut DMatrix<f64>,
+    ) -> Result<(), ZohError> {
+        check_inputs(2 * self.nv, self.nu, ac, bc, None, ts, a, b)?;
+        if self.run(ac, bc, None, ts) {
+            self.write(a, b, None);
+            Ok(())
+        } else {
+            self.general.exponentiate(ac, bc, None, ts, a, b, None)
+        }
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn discretize_affine_into(
+        &mut self,
+        ac: &DMatrix<f64>,
+        bc: &DMatrix<f64>,
+        c: &DVector<f64>,
+        ts: f64,
+        a: &mut DMatrix<f64>,
+        b: &mut DMatrix<f64>,
+        d: &mut DVector<f64>,
+    ) -> Result<(), ZohError> {
+        let nx = 2 * self.nv;
+        check_shape("c", c, (nx, 1))?;
+        check_shape("d (output)", d, (nx, 1))?;
+        check_inputs(2 * self.nv, self.nu, ac, bc, Some(c), ts, a, b)?;
+        if self.run(ac, bc, Some(c), ts) {
+            self.write(a, b, Some(d));
+            Ok(())
+        } else {
+            self.general
+                .exponentiate(ac, bc, Some(c), ts, a, b, Some(d))
         }
     }
 }

@@ -1074,3 +1074,61 @@ pub(crate) fn avx2_or_say_skipped(test: &str) -> bool {
     eprintln!("{test}: skipped: this CPU lacks AVX2 (both sides would run the baseline kernels)");
     false
 }
+
+/// `Stage::new` names the offending block; both workspaces discretize through the trait, and
+/// `discretize_stage_into` writes what `discretize_affine_into` writes.
+#[test]
+fn stages_are_validated_and_both_workspaces_fill_them() {
+    let (a, b) = (DMatrix::identity(2, 2), DMatrix::zeros(2, 1));
+    assert!(matches!(
+        Stage::new(DMatrix::zeros(2, 3), b.clone(), DVector::zeros(2)),
+        Err(ZohError::NotSquare {
+            what: "A",
+            rows: 2,
+            cols: 3
+        })
+    ));
+    assert!(matches!(
+        Stage::new(a.clone(), DMatrix::zeros(3, 1), DVector::zeros(2)),
+        Err(ZohError::DimensionMismatch {
+            what: "B",
+            expected: (2, 1),
+            got: (3, 1)
+        })
+    ));
+    assert!(matches!(
+        Stage::new(a.clone(), b.clone(), DVector::from_vec(vec![0.0, f64::NAN])),
+        Err(ZohError::NonFinite {
+            what: "d",
+            row: 1,
+            col: 0
+        })
+    ));
+    let linear = Stage::linear(a, b).expect("valid");
+    assert_eq!((linear.nx(), linear.nu(), linear.d.amax()), (2, 1, 0.0));
+
+    fn fill(
+        zoh: &mut dyn Discretize,
+        ac: &DMatrix<f64>,
+        bc: &DMatrix<f64>,
+        c: &DVector<f64>,
+    ) -> Stage {
+        let mut stage = Stage::zeros(zoh.nx(), zoh.nu());
+        zoh.discretize_stage_into(ac, bc, c, 0.01, &mut stage)
+            .expect("valid input");
+        stage
+    }
+    let ac = DMatrix::from_row_slice(2, 2, &[0.0, 1.0, -4.0, -0.4]);
+    let bc = DMatrix::from_row_slice(2, 1, &[0.0, 2.0]);
+    let c = DVector::from_vec(vec![0.0, 0.3]);
+    let general = fill(&mut Zoh::new(2, 1), &ac, &bc, &c);
+    let second = fill(&mut SecondOrderZoh::new(1, 1), &ac, &bc, &c);
+    assert_eq!(
+        general,
+        discretize_affine(&ac, &bc, &c, 0.01).expect("valid")
+    );
+    // Two algorithms for the same exponential: a few units of roundoff apart.
+    assert!((&general.a - &second.a).amax() < 4.0 * f64::EPSILON);
+    assert!((&general.b - &second.b).amax() < 4.0 * f64::EPSILON * 0.01);
+    assert!((&general.d - &second.d).amax() < 4.0 * f64::EPSILON * 0.01);
+}

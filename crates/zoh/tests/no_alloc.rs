@@ -2,7 +2,7 @@
 //! tracker runs for every stage) allocate nothing after `new`.
 
 use recede_zoh::nalgebra::{DMatrix, DVector};
-use recede_zoh::{Expm, SecondOrderZoh, Zoh};
+use recede_zoh::{Discretize, Expm, SecondOrderZoh, Zoh};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 

@@ -1,0 +1,115 @@
+//! The robot as the plant of a receding-horizon loop: the full nonlinear dynamics, not the
+//! linearization the controller predicts with.
+
+use nalgebra::DVector;
+use recede_mpc::receding::{LoopError, Plant};
+use recede_robot::simulate::{check_period, rk4_step};
+use recede_robot::{Dynamics, DynamicsError};
+
+/// The robot as a plant of the receding-horizon loop: the full nonlinear dynamics of a
+/// [`Dynamics`] backend, integrated by [`rk4_step`] over each control period, with an optional
+/// torque disturbance added to the commanded input.
+///
+/// The measured state is `x = [q; v]` with `nq + nv` entries (configuration, not tangent).
+pub struct RobotPlant<D: Dynamics> {
+    pub dynamics: D,
+    pub q: DVector<f64>,
+    pub v: DVector<f64>,
+    pub ts: f64,
+    pub substeps: usize,
+    /// Added to every applied input (N·m); zeros for none.
+    pub disturbance: DVector<f64>,
+    tau: DVector<f64>,
+}
+
+impl<D: Dynamics> RobotPlant<D> {
+    /// A plant at `(q, v)` with period `ts` and `substeps` RK4 steps per period.
+    pub fn new(
+        dynamics: D,
+        q: DVector<f64>,
+        v: DVector<f64>,
+        ts: f64,
+        substeps: usize,
+    ) -> Result<Self, DynamicsError> {
+        let (nq, nv) = (dynamics.nq(), dynamics.nv());
+        if q.len() != nq {
+            return Err(DynamicsError::DimensionMismatch {
+                what: "q",
+                expected: nq,
+                got: q.len(),
+            });
+        }
+        if v.len() != nv {
+            return Err(DynamicsError::DimensionMismatch {
+                what: "v",
+                expected: nv,
+                got: v.len(),
+            });
+        }
+        check_period(ts, substeps)?;
+        Ok(Self {
+            dynamics,
+            q,
+            v,
+            ts,
+            substeps,
+            disturbance: DVector::zeros(nv),
+            tau: DVector::zeros(nv),
+        })
+    }
+
+    /// Advance one period holding `u` (plus the disturbance).
+    pub fn step(&mut self, u: &DVector<f64>) -> Result<(), DynamicsError> {
+        let nv = self.dynamics.nv();
+        if u.len() != nv {
+            return Err(DynamicsError::DimensionMismatch {
+                what: "u",
+                expected: nv,
+                got: u.len(),
+            });
+        }
+        if let Some(index) = u.iter().position(|x| !x.is_finite()) {
+            return Err(DynamicsError::NonFinite { what: "u", index });
+        }
+        self.tau.copy_from(u);
+        self.tau += &self.disturbance;
+        let (q, v) = rk4_step(
+            &mut self.dynamics,
+            &self.q,
+            &self.v,
+            &self.tau,
+            self.ts,
+            self.substeps,
+        )?;
+        self.q = q;
+        self.v = v;
+        Ok(())
+    }
+}
+
+/// The plant of a receding-horizon loop: measures the exact state `[q; v]`, applies `u` for
+/// one period.
+impl<D: Dynamics> Plant for RobotPlant<D> {
+    fn nx(&self) -> usize {
+        self.dynamics.nq() + self.dynamics.nv()
+    }
+    fn nu(&self) -> usize {
+        self.dynamics.nv()
+    }
+    fn measure(&mut self, x: &mut DVector<f64>) -> Result<(), LoopError> {
+        let nq = self.q.len();
+        if x.len() != nq + self.v.len() {
+            return Err(LoopError::DimensionMismatch {
+                what: "measured state",
+                expected: nq + self.v.len(),
+                got: x.len(),
+            });
+        }
+        x.rows_mut(0, nq).copy_from(&self.q);
+        x.rows_mut(nq, self.v.len()).copy_from(&self.v);
+        Ok(())
+    }
+    fn apply(&mut self, u: &DVector<f64>) -> Result<(), LoopError> {
+        self.step(u).map_err(LoopError::plant)
+    }
+}
