@@ -16,8 +16,8 @@ use nalgebra::DMatrix;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use recede_linalg::{
-    cholesky_in_place, gemm, lu_solve_rows, matmul_rows, rhs_stride, spd_inverse_into, View,
-    ViewMut,
+    cholesky_in_place, gemm, lu_solve_rows, matmul_rows, rhs_stride, spd_inverse_into,
+    CholeskyScratch, View, ViewMut,
 };
 use std::hint::black_box;
 
@@ -77,10 +77,11 @@ fn cholesky_sizes(c: &mut Criterion) {
     let mut group = c.benchmark_group("cholesky");
     for n in [7, 14, 140] {
         let m = spd(&mut rng, n);
+        let mut scratch = CholeskyScratch::new(n);
         group.bench_function(format!("{n}/recede"), |bench| {
             bench.iter_batched_ref(
                 || m.clone(),
-                |x| cholesky_in_place(x).expect("SPD"),
+                |x| cholesky_in_place(x, &mut scratch).expect("SPD"),
                 BatchSize::SmallInput,
             )
         });
@@ -118,11 +119,11 @@ fn spd_inverse_sizes(c: &mut Criterion) {
     let mut group = c.benchmark_group("spd_inverse");
     for n in [7, 14] {
         let m = spd(&mut rng, n);
-        let (mut l_inv_t, mut out) = (DMatrix::zeros(n, n), DMatrix::zeros(n, n));
+        let (mut scratch, mut out) = (CholeskyScratch::new(n), DMatrix::zeros(n, n));
         group.bench_function(format!("{n}/recede"), |bench| {
             bench.iter_batched_ref(
                 || m.clone(),
-                |x| spd_inverse_into(1.0, x, &mut l_inv_t, &mut out).expect("SPD"),
+                |x| spd_inverse_into(1.0, x, &mut scratch, &mut out).expect("SPD"),
                 BatchSize::SmallInput,
             )
         });

@@ -2,9 +2,11 @@
 
 use nalgebra::DMatrix;
 
-use crate::gemm::{gemm, gemm_ptr};
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::cholesky::llt::{self, factor::LltError};
+use faer::{MatMut, Par};
+
 use crate::gemv::{axpy, dot};
-use crate::{View, ViewMut};
 
 /// A matrix that should be symmetric positive definite is not, numerically: pivot `pivot`
 /// of its Cholesky factorization is not positive, or not finite.
@@ -26,71 +28,88 @@ impl std::fmt::Display for NotPositiveDefinite {
 
 impl std::error::Error for NotPositiveDefinite {}
 
-/// Block size of the blocked Cholesky (columns per panel).
-const CHOL_BLOCK: usize = 16;
+/// faer's scratch for [`cholesky_in_place`] and the general-size [`spd_inverse_into`] of
+/// matrices up to `n × n`: allocated once, so that the factorizations allocate nothing.
+pub struct CholeskyScratch {
+    buf: MemBuffer,
+    n: usize,
+}
 
-crate::multiversion! {
-    avx2_fma =>
-    /// In-place Cholesky `M = L Lᵀ` of a square matrix: reads and overwrites the lower
-    /// triangle (the strict upper triangle is left untouched). Left-looking by panels of
-    /// [`CHOL_BLOCK`] columns: one product per panel brings in all previous columns, the
-    /// panel itself is factored column by column.
-    ///
-    /// `Err`: pivot `j` is not positive (or not finite): `M` is not numerically
-    /// positive definite; the lower triangle is then partly overwritten.
-    pub fn cholesky_in_place(m: &mut DMatrix<f64>) -> Result<(), NotPositiveDefinite> {
-        let n = m.nrows();
-        assert_eq!(m.ncols(), n, "cholesky: square matrix expected");
-        let a = m.as_mut_slice();
-        let mut j0 = 0;
-        while j0 < n {
-            let nb = CHOL_BLOCK.min(n - j0);
-            let (left, right) = a.split_at_mut(j0 * n);
-            if j0 > 0 {
-                // M[j0.., panel] −= L[j0.., ..j0] · L[panel, ..j0]ᵀ
-                // SAFETY: A and B address columns < j0 (`left`), C the panel (`right`);
-                // all indices are below n in both dimensions.
-                unsafe {
-                    gemm_ptr(
-                        n - j0,
-                        nb,
-                        j0,
-                        -1.0,
-                        left.as_ptr().add(j0),
-                        1,
-                        n,
-                        left.as_ptr().add(j0),
-                        n,
-                        1,
-                        1.0,
-                        right.as_mut_ptr().add(j0),
-                        n,
-                    );
-                }
-            }
-            for c in 0..nb {
-                let col = j0 + c;
-                let (done, rest) = right.split_at_mut(c * n);
-                let target = &mut rest[col..n];
-                for p in 0..c {
-                    let lp = &done[p * n + col..(p + 1) * n];
-                    axpy(-lp[0], lp, target);
-                }
-                let d = target[0];
-                // `!(d > 0)` also rejects NaN.
-                if !(d > 0.0 && d.is_finite()) {
-                    return Err(NotPositiveDefinite { pivot: col });
-                }
-                let s = d.sqrt();
-                target[0] = s;
-                let inv = 1.0 / s;
-                for t in &mut target[1..] {
-                    *t *= inv;
-                }
-            }
-            j0 += nb;
+impl CholeskyScratch {
+    /// Scratch for matrices up to `n × n`.
+    pub fn new(n: usize) -> Self {
+        let par = Par::Seq;
+        let req = llt::factor::cholesky_in_place_scratch::<f64>(n, par, Default::default())
+            .or(llt::inverse::inverse_scratch::<f64>(n, par));
+        Self {
+            buf: MemBuffer::new(req),
+            n,
         }
-        Ok(())
+    }
+
+    /// The largest size it serves.
+    pub fn size(&self) -> usize {
+        self.n
+    }
+}
+
+impl Clone for CholeskyScratch {
+    fn clone(&self) -> Self {
+        Self::new(self.n)
+    }
+}
+
+impl std::fmt::Debug for CholeskyScratch {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CholeskyScratch")
+            .field("n", &self.n)
+            .finish()
+    }
+}
+
+/// The first non-finite diagonal entry of `l` among the first `upto`.
+fn first_non_finite_diagonal(l: &DMatrix<f64>, upto: usize) -> Option<usize> {
+    (0..upto).find(|&j| !l[(j, j)].is_finite())
+}
+
+/// In-place Cholesky `M = L Lᵀ` of a square matrix by faer (blocked, left-looking,
+/// sequential): reads and overwrites the lower triangle; the strict upper triangle is not
+/// read. faer is ahead of a hand-written blocked factorization from the state size up (see
+/// `benches/kernels.rs`); the input sizes of an arm go through the unrolled
+/// [`spd_inverse_into`] instead.
+///
+/// `Err`: pivot `j` is not positive or not finite: `M` is not numerically positive
+/// definite; the lower triangle is then partly overwritten. Panics if `m` is not square or
+/// larger than `scratch` serves.
+pub fn cholesky_in_place(
+    m: &mut DMatrix<f64>,
+    scratch: &mut CholeskyScratch,
+) -> Result<(), NotPositiveDefinite> {
+    let n = m.nrows();
+    assert_eq!(m.ncols(), n, "cholesky: square matrix expected");
+    assert!(
+        n <= scratch.n,
+        "cholesky: scratch serves up to {} × {}",
+        scratch.n,
+        scratch.n
+    );
+    let result = llt::factor::cholesky_in_place(
+        MatMut::from_column_major_slice_mut(m.as_mut_slice(), n, n),
+        Default::default(),
+        Par::Seq,
+        MemStack::new(&mut scratch.buf),
+        Default::default(),
+    );
+    // faer rejects `!(d > 0)` (NaN included); an infinite pivot passes it and is caught here.
+    let failed = match result {
+        Ok(_) => first_non_finite_diagonal(m, n),
+        Err(LltError::NonPositivePivot { index }) => {
+            Some(first_non_finite_diagonal(m, index).unwrap_or(index))
+        }
+    };
+    match failed {
+        Some(pivot) => Err(NotPositiveDefinite { pivot }),
+        None => Ok(()),
     }
 }
 
@@ -157,49 +176,20 @@ crate::multiversion! {
     }
 }
 
-/// `out ← L⁻ᵀ` (upper triangular; its strict lower triangle is zeroed) for the lower
-/// factor `L` of [`cholesky_in_place`] (only its lower triangle is read). Column `j` of
-/// `L⁻¹` by forward substitution, stored as row `j` of `out`.
-pub fn lower_inverse_transposed(l: &DMatrix<f64>, out: &mut DMatrix<f64>) {
-    let n = l.nrows();
-    assert!(
-        l.shape() == (n, n) && out.shape() == (n, n),
-        "lower_inverse: size mismatch"
-    );
-    let (a, x) = (l.as_slice(), out.as_mut_slice());
-    // The diagonal of L⁻¹ first: n independent divisions, so that the substitutions
-    // below chain multiplications instead of divisions.
-    for j in 0..n {
-        x[j + j * n] = 1.0 / a[j + j * n];
-    }
-    for j in 0..n {
-        for i in 0..j {
-            x[j + i * n] = 0.0;
-        }
-        for i in j + 1..n {
-            // (L⁻¹)[i, j] = −(Σ_{j ≤ p < i} L[i, p] (L⁻¹)[p, j]) / L[i, i]
-            let mut s = 0.0;
-            for p in j..i {
-                s += a[i + p * n] * x[j + p * n];
-            }
-            x[j + i * n] = -s * x[i + i * n];
-        }
-    }
-}
-
 /// `S = LLᵀ` in place (`s` keeps `L` in its lower triangle; its strict upper triangle is not
-/// read) and `out ← α S⁻¹ = α L⁻ᵀL⁻¹`, exactly symmetric (`l_inv_t`: `n × n` scratch for
-/// `L⁻ᵀ`). Sizes up to 8 (the inputs of an arm) run an unrolled fixed-size build. On `Err`,
-/// `s` is partly overwritten and `out` is not written.
+/// read) and `out ← α S⁻¹ = α L⁻ᵀL⁻¹`, exactly symmetric. Sizes up to 8 (the inputs of an
+/// arm) run an unrolled fixed-size build, well ahead of faer there; larger ones run faer
+/// (with `scratch`, which must serve `n`). On `Err`, `s` is partly overwritten and `out` is
+/// not written.
 pub fn spd_inverse_into(
     alpha: f64,
     s: &mut DMatrix<f64>,
-    l_inv_t: &mut DMatrix<f64>,
+    scratch: &mut CholeskyScratch,
     out: &mut DMatrix<f64>,
 ) -> Result<(), NotPositiveDefinite> {
     let n = s.nrows();
     assert!(
-        s.shape() == (n, n) && l_inv_t.shape() == (n, n) && out.shape() == (n, n),
+        s.shape() == (n, n) && out.shape() == (n, n),
         "spd_inverse_into: size mismatch"
     );
     macro_rules! fixed {
@@ -211,21 +201,34 @@ pub fn spd_inverse_into(
         };
     }
     fixed!(1 2 3 4 5 6 7 8);
-    spd_inverse_general(alpha, s, l_inv_t, out)
+    spd_inverse_general(alpha, s, scratch, out)
 }
 
-/// [`spd_inverse_into`] for any size.
+/// [`spd_inverse_into`] for any size: faer's factorization and inverse, then the scaling
+/// (exact for `α = ±1`).
 pub(crate) fn spd_inverse_general(
     alpha: f64,
     s: &mut DMatrix<f64>,
-    l_inv_t: &mut DMatrix<f64>,
+    scratch: &mut CholeskyScratch,
     out: &mut DMatrix<f64>,
 ) -> Result<(), NotPositiveDefinite> {
-    cholesky_in_place(s)?;
-    lower_inverse_transposed(s, l_inv_t);
-    // α X Xᵀ with X = L⁻ᵀ: symmetric by construction (the same products for (i, j), (j, i)).
-    let x_inv = View::mat(l_inv_t);
-    gemm(alpha, x_inv, x_inv.t(), 0.0, ViewMut::mat(out));
+    cholesky_in_place(s, scratch)?;
+    let n = s.nrows();
+    llt::inverse::inverse(
+        MatMut::from_column_major_slice_mut(out.as_mut_slice(), n, n),
+        faer::MatRef::from_column_major_slice(s.as_slice(), n, n),
+        Par::Seq,
+        MemStack::new(&mut scratch.buf),
+    );
+    // faer writes the lower triangle: mirror it, scaled, so that `out` is exactly symmetric.
+    for j in 0..n {
+        out[(j, j)] *= alpha;
+        for i in j + 1..n {
+            let v = alpha * out[(i, j)];
+            out[(i, j)] = v;
+            out[(j, i)] = v;
+        }
+    }
     Ok(())
 }
 

@@ -8,10 +8,9 @@
 //! | [`gemm_lower`] | the lower triangle of a product known to be symmetric | `≈ mnk` |
 //! | [`gemm_rows_within`] | `M[dst, :] ← A · M[src, :]` for two disjoint row ranges | `2mnk` |
 //! | [`gemv`], [`gemv_t`], [`gemv_t_block_lower`] | `y ← β y + A x`, `y ← β y + Aᵀ x` | `2mn` |
-//! | [`cholesky_in_place`] | `M = L Lᵀ`, left-looking by panels of 16 columns | `n³/3` |
+//! | [`cholesky_in_place`] | `M = L Lᵀ` by faer (blocked, sequential), with a [`CholeskyScratch`] | `n³/3` |
 //! | [`cholesky_solve`], [`cholesky_solve_neg_columns`] | `x ← (LLᵀ)⁻¹ x` | `2n²` per column |
-//! | [`lower_inverse_transposed`] | `L⁻ᵀ` | `n³/3` |
-//! | [`spd_inverse_into`] | `α S⁻¹ = α L⁻ᵀ L⁻¹`, unrolled for `n ≤ 8` | `n³` |
+//! | [`spd_inverse_into`] | `α S⁻¹ = α L⁻ᵀ L⁻¹`, unrolled for `n ≤ 8`, faer beyond | `n³` |
 //! | [`matmul_rows`], [`matvec_rows`], [`matvec_t_rows`], [`norm1`] | square products skipping zero rows | `2n²r` |
 //! | [`two_products_padded`] | `Z = A₁ Z₁ + A₂ Z₂` on columns padded to 4-wide vectors | `4 ld k w` |
 //! | [`lu_solve_rows`] | `A X = B`, partial pivoting, `n` right-hand sides as rows | `≈ 2n³` |
@@ -41,13 +40,15 @@
 //! (gemm, gemv, Cholesky: fused multiply-adds, so the builds differ by roundoff), and picks
 //! at run time; [`gemm`]'s inner tile is hand-written with AVX2 intrinsics.
 //!
-//! # Why not faer or nalgebra
+//! # What is ours and what is faer's
 //!
 //! nalgebra's `gemm` on dynamic matrices packs through `matrixmultiply`, which allocates on
-//! every call; faer's kernels are tuned for larger shapes. The criterion bench
-//! `benches/kernels.rs` times each kernel here against faer on the shapes of the Riccati
-//! recursion and the condensed QP; a kernel stays only where that bench shows it ahead. Run
-//! it with `cargo bench -p recede-linalg`; `make bench` records it in `docs/benchmarks.md`.
+//! every call. The criterion bench `benches/kernels.rs` times each kernel here against faer
+//! on the shapes of the Riccati recursion, the condensed QP and the matrix exponential; a
+//! hand-written kernel stays only where that bench shows it ahead, and the general Cholesky
+//! (and the inverse beyond the unrolled sizes) is faer's. Run it with
+//! `cargo bench -p recede-linalg --bench kernels`; `make bench` records it in
+//! `docs/benchmarks.md`.
 
 pub mod dispatch;
 
@@ -61,8 +62,8 @@ mod square;
 mod view;
 
 pub use cholesky::{
-    cholesky_in_place, cholesky_solve, cholesky_solve_neg_columns, lower_inverse_transposed,
-    spd_inverse_into, NotPositiveDefinite,
+    cholesky_in_place, cholesky_solve, cholesky_solve_neg_columns, spd_inverse_into,
+    CholeskyScratch, NotPositiveDefinite,
 };
 pub use copy::{mirror_lower, transpose};
 #[cfg(any(test, feature = "portable-switch"))]

@@ -151,7 +151,7 @@ mod strided {
             let c = random(&mut rng, n, n);
             let h = &c * c.transpose() + DMatrix::identity(n, n) * 0.5;
             let mut l = h.clone();
-            cholesky_in_place(&mut l).expect("positive definite");
+            cholesky_in_place(&mut l, &mut CholeskyScratch::new(n)).expect("positive definite");
             let reference = nalgebra::Cholesky::new(h.clone()).expect("positive definite");
             let l_ref = reference.l();
             let scale = l_ref.amax();
@@ -171,15 +171,6 @@ mod strided {
             let mut xs = DMatrix::from_columns(&[b.column(0), b.column(0)]);
             cholesky_solve_neg_columns(&l, &mut xs);
             assert!((xs.column(1) + &x).amax() < 1e-14);
-            // L⁻ᵀ Lᵀ = I (substitution error ~ cond(L)·eps, cond(L) ≤ ~1e2 here).
-            let mut l_inv_t = DMatrix::from_element(n, n, f64::NAN);
-            lower_inverse_transposed(&l, &mut l_inv_t);
-            let ll = l.lower_triangle();
-            assert!(
-                (&l_inv_t * ll.transpose() - DMatrix::identity(n, n)).amax() < 1e-12,
-                "n = {n}"
-            );
-            assert_eq!(l_inv_t, l_inv_t.upper_triangle(), "n = {n}");
         }
     }
 
@@ -190,9 +181,10 @@ mod strided {
         let c = random(&mut rng, n, n);
         let h = &c * c.transpose() + DMatrix::identity(n, n);
         let (a, b) = (random(&mut rng, 14, 30), random(&mut rng, 30, 9));
-        let run = || {
+        let mut scratch = CholeskyScratch::new(n);
+        let mut run = || {
             let mut l = h.clone();
-            cholesky_in_place(&mut l).expect("positive definite");
+            cholesky_in_place(&mut l, &mut scratch).expect("positive definite");
             let mut x = DVector::from_fn(n, |i, _| (i as f64).sin());
             cholesky_solve(&l, x.as_mut_slice());
             let mut xr = DMatrix::from_fn(n, 4, |i, j| ((i + j) as f64).cos());
@@ -217,7 +209,7 @@ mod strided {
             eprintln!("this CPU lacks AVX2/FMA: both runs take the portable path");
         }
         let fast = run();
-        let portable = with_portable_kernels(run);
+        let portable = with_portable_kernels(&mut run);
         // FMA vs separate multiply-add: roundoff differences only (measured 3.3e-15,
         // 1.4e-15, 1.4e-15, 1.3e-15 on entries up to 6.7, 0.77, 0.83, 5.8).
         assert!((&fast.0 - &portable.0).amax() < 1e-14);
@@ -228,15 +220,34 @@ mod strided {
 
     #[test]
     fn cholesky_reports_the_first_bad_pivot() {
+        let mut scratch = CholeskyScratch::new(3);
         let mut m = DMatrix::from_row_slice(3, 3, &[4.0, 2.0, 0.0, 2.0, 1.0, 0.0, 0.0, 0.0, 1.0]);
         assert_eq!(
-            cholesky_in_place(&mut m),
+            cholesky_in_place(&mut m, &mut scratch),
             Err(NotPositiveDefinite { pivot: 1 })
         );
         let mut m = DMatrix::from_row_slice(2, 2, &[f64::NAN, 0.0, 0.0, 1.0]);
         assert_eq!(
-            cholesky_in_place(&mut m),
+            cholesky_in_place(&mut m, &mut scratch),
             Err(NotPositiveDefinite { pivot: 0 })
+        );
+        // An infinite pivot is no factorization either, even where the next one is fine.
+        let mut m = DMatrix::from_row_slice(
+            3,
+            3,
+            &[1.0, 0.0, 0.0, 0.0, f64::INFINITY, 0.0, 0.0, 0.0, 1.0],
+        );
+        assert_eq!(
+            cholesky_in_place(&mut m, &mut scratch),
+            Err(NotPositiveDefinite { pivot: 1 })
+        );
+        // Beyond the unrolled sizes the inverse runs the same checks.
+        let mut big = DMatrix::<f64>::identity(9, 9);
+        big[(4, 4)] = -1.0;
+        let mut out = DMatrix::zeros(9, 9);
+        assert_eq!(
+            spd_inverse_into(1.0, &mut big, &mut CholeskyScratch::new(9), &mut out),
+            Err(NotPositiveDefinite { pivot: 4 })
         );
     }
 
@@ -306,36 +317,37 @@ mod strided {
     }
 
     /// The unrolled `−S⁻¹` of the input sizes of arms (the Riccati recursion's `α = −1`)
-    /// against the general code: the same
-    /// Cholesky factor bit for bit (same operations in the same order), `−S⁻¹` to roundoff
-    /// (the products sum in another order), exactly symmetric, and the same refusals.
+    /// against the general (faer) code: the Cholesky factor and `−S⁻¹` to roundoff (the
+    /// sums run in another order), exactly symmetric, and the same refusals.
     #[test]
     fn fixed_size_inverse_matches_the_general_one() {
         for n in 1..=8 {
             let x = DMatrix::from_fn(n, n, |i, j| ((3 * i + 5 * j + n) as f64).sin());
             let spd = &x * x.transpose() + DMatrix::identity(n, n) * 0.05;
             let (mut s_general, mut s_fixed) = (spd.clone(), spd.clone());
-            let mut l_inv_t = DMatrix::zeros(n, n);
+            let mut scratch = CholeskyScratch::new(n);
             let (mut inv_general, mut inv_fixed) = (DMatrix::zeros(n, n), DMatrix::zeros(n, n));
-            spd_inverse_general(-1.0, &mut s_general, &mut l_inv_t, &mut inv_general).unwrap();
-            spd_inverse_into(-1.0, &mut s_fixed, &mut l_inv_t, &mut inv_fixed).unwrap();
-            assert_eq!(
-                s_fixed.lower_triangle(),
-                s_general.lower_triangle(),
+            spd_inverse_general(-1.0, &mut s_general, &mut scratch, &mut inv_general).unwrap();
+            spd_inverse_into(-1.0, &mut s_fixed, &mut scratch, &mut inv_fixed).unwrap();
+            // Backward-stable factors of one matrix: within a few n·u of max |L|.
+            let l_scale = s_general.lower_triangle().amax();
+            assert!(
+                (s_fixed.lower_triangle() - s_general.lower_triangle()).amax()
+                    <= 4.0 * n as f64 * f64::EPSILON * l_scale,
                 "n = {n}"
             );
             assert_eq!(inv_fixed, inv_fixed.transpose(), "n = {n}");
-            // The two differ only in the summation order of each entry of −XXᵀ (≤ n terms,
-            // Σ|x_ik x_jk| ≤ ‖S⁻¹‖₂): within n·u of max|S⁻¹| (measured ≤ 2.2e-16 relative).
+            assert_eq!(inv_general, inv_general.transpose(), "n = {n}");
+            // Two backward-stable inverses of one matrix (faer inverts L by its own blocked
+            // substitution): each within n·u·cond(S) of S⁻¹, relative to max |S⁻¹| (measured
+            // ≤ 7.3e-15 at cond 632, against a bound of 1.1e-12).
             let (n_f, u) = (n as f64, f64::EPSILON);
-            let scale = inv_general.amax();
-            assert!(
-                (&inv_fixed - &inv_general).amax() <= 4.0 * n_f * u * scale,
-                "n = {n}"
-            );
-            // Backward stable: ‖S·S⁻¹ − I‖ ≲ n·u·cond(S) (cond ≤ 632 here; measured ≤ 3.7e-14).
             let eig = spd.clone().symmetric_eigen().eigenvalues;
             let cond = eig.max() / eig.min();
+            let scale = inv_general.amax();
+            let apart = (&inv_fixed - &inv_general).amax() / scale;
+            assert!(apart <= n_f * u * cond, "n = {n}: {apart:e}");
+            // Backward stable: ‖S·S⁻¹ − I‖ ≲ n·u·cond(S) (cond ≤ 632 here; measured ≤ 3.7e-14).
             assert!(
                 (&spd * &inv_fixed + DMatrix::identity(n, n)).amax() <= n_f * u * cond,
                 "n = {n}"
@@ -345,23 +357,23 @@ mod strided {
             indefinite[(n - 1, n - 1)] = -1.0;
             let mut general = indefinite.clone();
             assert_eq!(
-                spd_inverse_general(-1.0, &mut general, &mut l_inv_t, &mut inv_general),
+                spd_inverse_general(-1.0, &mut general, &mut scratch, &mut inv_general),
                 Err(NotPositiveDefinite { pivot: n - 1 })
             );
             assert_eq!(
-                spd_inverse_into(-1.0, &mut indefinite, &mut l_inv_t, &mut inv_fixed),
+                spd_inverse_into(-1.0, &mut indefinite, &mut scratch, &mut inv_fixed),
                 Err(NotPositiveDefinite { pivot: n - 1 })
             );
             let mut nan = spd.clone();
             nan[(0, 0)] = f64::NAN;
             assert_eq!(
-                spd_inverse_into(-1.0, &mut nan, &mut l_inv_t, &mut inv_fixed),
+                spd_inverse_into(-1.0, &mut nan, &mut scratch, &mut inv_fixed),
                 Err(NotPositiveDefinite { pivot: 0 })
             );
             let mut general_nan = spd.clone();
             general_nan[(0, 0)] = f64::NAN;
             assert_eq!(
-                spd_inverse_general(-1.0, &mut general_nan, &mut l_inv_t, &mut inv_general),
+                spd_inverse_general(-1.0, &mut general_nan, &mut scratch, &mut inv_general),
                 Err(NotPositiveDefinite { pivot: 0 })
             );
         }

@@ -31,7 +31,7 @@ use nalgebra::{DMatrix, DVector};
 use crate::linalg::{check_finite_v, check_len, min_eigenvalue, shape, symmetrize};
 use crate::prediction::{check_model, check_stages, check_window};
 use crate::{MpcError, Prediction, Stage, Weights};
-use recede_linalg::{self as dense, View, ViewMut};
+use recede_linalg::{self as dense, CholeskyScratch, View, ViewMut};
 
 /// Condensed MPC: `Q_bar`, `R_bar`, `H = B_barᵀ Q_bar B_bar + R_bar`, `F = B_barᵀ Q_bar A_bar`
 /// and the Cholesky factor of `H`, built once; every solve is two triangular solves.
@@ -61,6 +61,7 @@ struct Core {
     f: DMatrix<f64>,
     /// Lower Cholesky factor of `H` (its strict upper triangle is not used).
     l: DMatrix<f64>,
+    chol_scratch: CholeskyScratch,
     /// False only after a failed [`CondensedMpc::update_ltv`].
     factored: bool,
     /// Whether `d_bar` has a nonzero entry (skips a product in the LTI case).
@@ -211,6 +212,7 @@ impl CondensedMpc {
             h: DMatrix::zeros(n * nu, n * nu),
             f: DMatrix::zeros(n * nu, nx),
             l: DMatrix::zeros(n * nu, n * nu),
+            chol_scratch: CholeskyScratch::new(n * nu),
             factored: false,
             affine: false,
             q_diag: diagonal_of(&weights.q),
@@ -408,6 +410,7 @@ impl Core {
             h,
             f,
             l,
+            chol_scratch,
             ws,
             ..
         } = self;
@@ -471,7 +474,7 @@ impl Core {
             l.view_mut((c, c), (n * nu - c, 1))
                 .copy_from(&h.view((c, c), (n * nu - c, 1)));
         }
-        self.factored = dense::cholesky_in_place(l).is_ok();
+        self.factored = dense::cholesky_in_place(l, chol_scratch).is_ok();
         if self.factored {
             Ok(())
         } else {

@@ -60,7 +60,7 @@ use crate::linalg::{check_finite_v, check_len, min_eigenvalue};
 use crate::prediction::{check_stages, check_stages_as, check_window};
 use crate::receding::{Controller, LoopError};
 use crate::{MpcError, Stage, Weights};
-use recede_linalg::{self as dense, NotPositiveDefinite, View, ViewMut};
+use recede_linalg::{self as dense, CholeskyScratch, NotPositiveDefinite, View, ViewMut};
 
 /// What the feedforward terms `k_i` currently hold.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -134,8 +134,8 @@ pub struct RiccatiMpc {
     /// `Gᵀ = AᵀPB`, `Bᵀq_i`, `Aᵀq_i`).
     p_bda: DMatrix<f64>,
     ba_t_pb: DMatrix<f64>,
-    /// `L_i⁻ᵀ` (nu × nu).
-    l_inv_t: DMatrix<f64>,
+    /// Factorization scratch for `nu > 8`.
+    chol_scratch: CholeskyScratch,
     // Scratch of the vector recursion and the forward pass.
     v_p: DVector<f64>,
     v_q: DVector<f64>,
@@ -182,7 +182,7 @@ impl RiccatiMpc {
             p_next: DMatrix::zeros(nx, nx),
             p_bda: DMatrix::zeros(nx, nu + 1 + nx),
             ba_t_pb: DMatrix::zeros(nu + nx, nu + 1),
-            l_inv_t: DMatrix::zeros(nu, nu),
+            chol_scratch: CholeskyScratch::new(nu),
             v_p: DVector::zeros(nx),
             v_q: DVector::zeros(nx),
             v_baq: DVector::zeros(nu + nx),
@@ -335,7 +335,7 @@ impl RiccatiMpc {
             if dense::spd_inverse_into(
                 -1.0,
                 &mut self.s[i],
-                &mut self.l_inv_t,
+                &mut self.chol_scratch,
                 &mut self.s_inv_neg[i],
             )
             .is_err()
@@ -605,8 +605,8 @@ pub(crate) struct StageGain<'a> {
     pub(crate) pb: &'a mut DMatrix<f64>,
     /// `(BᵀPA)ᵀ = AᵀPB` (nx × nu).
     pub(crate) gt: &'a mut DMatrix<f64>,
-    /// Scratch: `L⁻ᵀ` (nu × nu).
-    pub(crate) l_inv_t: &'a mut DMatrix<f64>,
+    /// Factorization scratch for `nu > 8`.
+    pub(crate) chol_scratch: &'a mut CholeskyScratch,
     /// `−S⁻¹` (nu × nu).
     pub(crate) s_inv_neg: &'a mut DMatrix<f64>,
     /// `Kᵀ` (nx × nu) and `K = −S⁻¹BᵀPA` (nu × nx).
@@ -628,7 +628,7 @@ pub(crate) fn stage_gain(
     dense::gemm(1.0, View::mat(p), View::mat(b), 0.0, ViewMut::mat(g.pb));
     dense::gemm(1.0, View::mat(bt), View::mat(g.pb), 1.0, ViewMut::mat(g.s));
     dense::gemm(1.0, View::mat(at), View::mat(g.pb), 0.0, ViewMut::mat(g.gt));
-    dense::spd_inverse_into(-1.0, g.s, g.l_inv_t, g.s_inv_neg)?;
+    dense::spd_inverse_into(-1.0, g.s, g.chol_scratch, g.s_inv_neg)?;
     dense::gemm(
         1.0,
         View::mat(g.gt),

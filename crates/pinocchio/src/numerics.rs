@@ -66,11 +66,12 @@ pub(crate) fn symmetrize_minv(bc: &mut DMatrix<f64>, nv: usize) {
     }
 }
 
-/// Scratch of [`inverse_inertia`]: `M` (then `L`), `L⁻ᵀ` and `M⁻¹`, each `nv × nv`.
+/// Scratch of [`inverse_inertia`]: `M` (then `L`) and `M⁻¹`, each `nv × nv`, and the
+/// factorization scratch for `nv > 8`.
 #[derive(Debug, Clone)]
 pub(crate) struct InertiaWork {
     m: DMatrix<f64>,
-    l_inv_t: DMatrix<f64>,
+    scratch: recede_linalg::CholeskyScratch,
     inverse: DMatrix<f64>,
 }
 
@@ -78,7 +79,7 @@ impl InertiaWork {
     pub(crate) fn new(nv: usize) -> Self {
         Self {
             m: DMatrix::zeros(nv, nv),
-            l_inv_t: DMatrix::zeros(nv, nv),
+            scratch: recede_linalg::CholeskyScratch::new(nv),
             inverse: DMatrix::zeros(nv, nv),
         }
     }
@@ -104,7 +105,7 @@ pub(crate) fn inverse_inertia(
             };
         }
     }
-    recede_linalg::spd_inverse_into(1.0, &mut work.m, &mut work.l_inv_t, &mut work.inverse)
+    recede_linalg::spd_inverse_into(1.0, &mut work.m, &mut work.scratch, &mut work.inverse)
         .map_err(|e| PinocchioError::NotPositiveDefinite {
             what: "the joint-space inertia M(q) (computeRNEADerivatives)",
             pivot: e.pivot,

@@ -62,8 +62,8 @@ use nalgebra::DMatrix;
 
 use crate::riccati::{stage_gain, StageGain};
 use crate::{Stage, Weights};
-use recede_linalg::NotPositiveDefinite;
 use recede_linalg::{self as dense, View, ViewMut};
+use recede_linalg::{CholeskyScratch, NotPositiveDefinite};
 
 /// Clarabel's reduced-accuracy tolerances (an "almost solved" at the iteration cap).
 const REDUCED_TOL_GAP: f64 = 5e-5;
@@ -223,7 +223,7 @@ pub(crate) struct InteriorPoint {
     pb: DMatrix<f64>,
     pa: DMatrix<f64>,
     gt: DMatrix<f64>,
-    l_inv_t: DMatrix<f64>,
+    chol_scratch: CholeskyScratch,
     /// `(A + BK)ᵀ` (nx × nx) and `(2R + D_u)K` (nu × nx).
     acl_t: DMatrix<f64>,
     rk: DMatrix<f64>,
@@ -294,7 +294,7 @@ impl InteriorPoint {
             pb: DMatrix::zeros(nx, nu),
             pa: DMatrix::zeros(nx, nx),
             gt: DMatrix::zeros(nx, nu),
-            l_inv_t: DMatrix::zeros(nu, nu),
+            chol_scratch: CholeskyScratch::new(nu),
             acl_t: DMatrix::zeros(nx, nx),
             rk: DMatrix::zeros(nu, nx),
             u: vec![0.0; n_u],
@@ -858,7 +858,7 @@ impl InteriorPoint {
                 s: &mut self.s[i],
                 pb: &mut self.pb,
                 gt: &mut self.gt,
-                l_inv_t: &mut self.l_inv_t,
+                chol_scratch: &mut self.chol_scratch,
                 s_inv_neg: &mut self.s_inv_neg[i],
                 kt: &mut self.kt[i],
                 k: &mut self.k[i],
