@@ -12,9 +12,9 @@ pub type TrackSummary = recede_track::TrackSummary<Scenario>;
 
 pub use recede_track::{
     outcome_name, status_name, summarize, ConstraintMode, JointBounds, LtvTracker, Percentiles,
-    Plan, QpSolver, SoftViolation, Solver, StepOutput, StepReport, StepTiming, Terminal,
-    TrackError, TrackLog, TrackWeights, TrackerConfig, Violation, DEFAULT_POSITION_WEIGHT,
-    DEFAULT_TORQUE_WEIGHT, DEFAULT_VELOCITY_WEIGHT, MAX_HORIZON,
+    Plan, QpFormulation, QpSolver, SoftViolation, Solver, StepOutput, StepReport, StepTiming,
+    Terminal, TrackError, TrackLog, TrackWeights, TrackerConfig, Violation,
+    DEFAULT_POSITION_WEIGHT, DEFAULT_TORQUE_WEIGHT, DEFAULT_VELOCITY_WEIGHT, MAX_HORIZON,
 };
 
 /// Normally distributed samples by Box–Muller from a seeded generator.

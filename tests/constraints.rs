@@ -4,7 +4,8 @@ mod common;
 use common::recede;
 use recede::setup::{load, pinocchio, RobotSpec};
 use recede::track::{
-    reference_nominal, run_tracking, ConstraintMode, QpSolver, Scenario, TrackLog, TrackSummary,
+    reference_nominal, run_tracking, ConstraintMode, QpFormulation, QpSolver, Scenario, TrackLog,
+    TrackSummary,
 };
 use serde_json::Value;
 
@@ -128,6 +129,7 @@ fn start_outside_the_position_limits_stays_feasible_and_is_named() {
     let (clarabel, _) = panda(|s| {
         outside(s);
         s.tracker.qp_solver = QpSolver::Clarabel;
+        s.tracker.qp_formulation = QpFormulation::Sparse;
     });
     assert_eq!(si.qp_by_clarabel, 0, "the interior point handed steps over");
     assert_eq!(
@@ -225,6 +227,7 @@ fn both_qp_solvers_run_the_same_saturating_closed_loop() {
     let (clarabel, sc) = panda(|s| {
         saturating(s);
         s.tracker.qp_solver = QpSolver::Clarabel;
+        s.tracker.qp_formulation = QpFormulation::Sparse;
     });
     assert_eq!(si.steps, 600);
     assert_eq!(sc.qp_by_clarabel, sc.steps);
@@ -288,4 +291,26 @@ fn both_qp_solvers_run_the_same_saturating_closed_loop() {
         .map(|r| r["solver"].as_str().unwrap())
         .collect();
     assert_eq!(names, ["qp (riccati ipm)", "qp (clarabel)"]);
+}
+
+/// `summary.json` records the QP solver by its `--qp-solver` name (`clarabel-condensed`
+/// without the hyphen), the form Clarabel is given included.
+#[test]
+fn the_settings_record_the_qp_solver_by_name() {
+    let mut s = Scenario::default_for(7);
+    for (solver, formulation, key) in [
+        (QpSolver::InteriorPoint, QpFormulation::Sparse, "ipm"),
+        (QpSolver::Clarabel, QpFormulation::Sparse, "clarabel"),
+        (
+            QpSolver::Clarabel,
+            QpFormulation::Condensed,
+            "clarabelcondensed",
+        ),
+    ] {
+        s.tracker.qp_solver = solver;
+        s.tracker.qp_formulation = formulation;
+        let json = serde_json::to_value(&s).unwrap();
+        assert_eq!(json["qp_solver"], key);
+        assert!(json.get("qp_formulation").is_none(), "{json}");
+    }
 }

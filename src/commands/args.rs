@@ -1,6 +1,6 @@
 //! Parsers for comma-separated flag values.
 
-use recede::track::{ConstraintMode, QpSolver, ReferenceKind, Solver, Terminal};
+use recede::track::{ConstraintMode, QpFormulation, QpSolver, ReferenceKind, Solver, Terminal};
 
 /// A flag value that names one of `choices` (name, help, value): the library's enums carry
 /// no clap derives, so the command line maps names onto them here.
@@ -50,17 +50,23 @@ pub const CONSTRAINTS: &[(&str, &str, ConstraintMode)] = &[
         ConstraintMode::None,
     ),
 ];
-pub const QP_SOLVERS: &[(&str, &str, QpSolver)] = &[
+/// A QP solver and the form Clarabel is given (the interior point hands over the sparse one).
+pub type QpChoice = (QpSolver, QpFormulation);
+pub const QP_SOLVERS: &[(&str, &str, QpChoice)] = &[
     (
         "ipm",
         "interior point with one Riccati recursion per Newton step",
-        QpSolver::Ipm,
+        (QpSolver::InteriorPoint, QpFormulation::Sparse),
     ),
-    ("clarabel", "Clarabel on the sparse QP", QpSolver::Clarabel),
+    (
+        "clarabel",
+        "Clarabel on the sparse QP",
+        (QpSolver::Clarabel, QpFormulation::Sparse),
+    ),
     (
         "clarabel-condensed",
         "Clarabel on the lesson's condensed QP",
-        QpSolver::ClarabelCondensed,
+        (QpSolver::Clarabel, QpFormulation::Condensed),
     ),
 ];
 pub const REFERENCES: &[(&str, &str, ReferenceKind)] = &[

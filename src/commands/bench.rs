@@ -1,14 +1,14 @@
 //! `recede bench`: closed-loop step times per solver and horizon, optionally against the
 //! Python peer baseline in the same invocation.
 use super::args::{
-    choice, parse_count, parse_horizon, parse_positive, CONSTRAINTS, QP_SOLVERS, SOLVERS,
+    choice, parse_count, parse_horizon, parse_positive, QpChoice, CONSTRAINTS, QP_SOLVERS, SOLVERS,
 };
 use super::robot_args::RobotArgs;
 use anyhow::{Context, Result};
 use clap::Args;
 use recede::bench::{bench_peer, bench_solver, BenchResult, PeerResult};
 use recede::setup::load;
-use recede::track::{ConstraintMode, QpSolver, Scenario, Solver};
+use recede::track::{ConstraintMode, Scenario, Solver};
 
 #[derive(Debug, Args)]
 #[command(allow_negative_numbers = true)]
@@ -43,7 +43,7 @@ pub struct BenchArgs {
         value_delimiter = ',',
         value_parser = choice(QP_SOLVERS)
     )]
-    qp_solver: Vec<QpSolver>,
+    qp_solver: Vec<QpChoice>,
     /// Simulated time of each run [s].
     #[arg(long, default_value = "1.0", value_parser = parse_positive)]
     duration: f64,
@@ -107,7 +107,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
         let scenario = base(horizon);
         let mut trajectories = Vec::new();
         // With limits the QP replaces both closed-form solvers: one run per QP solver.
-        let solvers: Vec<(Solver, Option<QpSolver>)> = if args.constraints == ConstraintMode::Urdf {
+        let solvers: Vec<(Solver, Option<QpChoice>)> = if args.constraints == ConstraintMode::Urdf {
             args.qp_solver
                 .iter()
                 .map(|&qp| (Solver::Condensed, Some(qp)))
@@ -120,9 +120,10 @@ pub fn run(args: BenchArgs) -> Result<()> {
                 let mut scenario = scenario.clone();
                 scenario.tracker.prefetch = prefetch;
                 let name = match qp {
-                    Some(qp) => {
-                        scenario.tracker.qp_solver = qp;
-                        qp.name()
+                    Some((qp_solver, qp_formulation)) => {
+                        scenario.tracker.qp_solver = qp_solver;
+                        scenario.tracker.qp_formulation = qp_formulation;
+                        scenario.tracker.qp_name()
                     }
                     None => solver.name().to_string(),
                 };

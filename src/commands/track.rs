@@ -1,7 +1,7 @@
 //! `recede track`: closed-loop tracking of joint references on an arm.
 use super::args::{
     choice, parse_count, parse_finite, parse_horizon, parse_list_value, parse_non_negative,
-    parse_positive, List, CONSTRAINTS, QP_SOLVERS, REFERENCES, SOLVERS, TERMINALS,
+    parse_positive, List, QpChoice, CONSTRAINTS, QP_SOLVERS, REFERENCES, SOLVERS, TERMINALS,
 };
 use super::robot_args::RobotArgs;
 use anyhow::{Context, Result};
@@ -102,7 +102,7 @@ pub struct TrackArgs {
     /// lesson's condensed QP (slow: every soft state row is dense in U).
     /// A --torque-rate limit is always solved by Clarabel.
     #[arg(long, default_value = "ipm", value_parser = choice(QP_SOLVERS))]
-    qp_solver: QpSolver,
+    qp_solver: QpChoice,
     /// Interior-point iteration limit of each QP.
     #[arg(long, default_value = "100")]
     qp_iterations: u32,
@@ -240,10 +240,11 @@ pub fn run(args: TrackArgs) -> Result<()> {
         &torque,
     );
     scenario.tracker.terminal = args.terminal;
+    (scenario.tracker.qp_solver, scenario.tracker.qp_formulation) = args.qp_solver;
     if args.solver.is_some() && args.constraints == ConstraintMode::Urdf {
         eprintln!(
             "note: --solver applies to --constraints none; with the URDF limits the QP ({}) solves each step",
-            args.qp_solver.name()
+            scenario.tracker.qp_name()
         );
     }
     scenario.tracker.solver = args.solver.unwrap_or(Solver::Condensed);
@@ -255,7 +256,6 @@ pub fn run(args: TrackArgs) -> Result<()> {
         None => args.constraints == ConstraintMode::Urdf,
     };
     scenario.tracker.limit_margin = args.limit_margin;
-    scenario.tracker.qp_solver = args.qp_solver;
     scenario.tracker.qp_max_iterations = args.qp_iterations;
     scenario.tracker.qp_time_limit = args.qp_time_limit.unwrap_or(f64::INFINITY);
     scenario.tracker.prefetch = args.prefetch;
@@ -393,13 +393,13 @@ fn print_report(s: &TrackSummary, out: Option<&Path>) {
         };
         println!(
             "  QP (URDF limits, {}): {}; applied: {}; constraint active at {} steps, {} fallbacks; median {} iterations{}",
-            s.settings.tracker.qp_solver.label(),
+            s.settings.tracker.qp_label(),
             counts(&s.qp_status),
             counts(&s.applied),
             s.constraint_active_steps,
             s.fallback_count,
             s.qp_iterations_median,
-            if s.qp_by_clarabel > 0 && s.settings.tracker.qp_solver == QpSolver::Ipm {
+            if s.qp_by_clarabel > 0 && s.settings.tracker.qp_solver == QpSolver::InteriorPoint {
                 format!(", {} steps by Clarabel", s.qp_by_clarabel)
             } else {
                 String::new()

@@ -12,8 +12,8 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use recede_mpc::nalgebra::{DMatrix, DVector};
 use recede_mpc::{
-    CondensedMpc, ConstrainedMpc, ConstraintSet, QpFormulation, QpSettings, RiccatiMpc, Stage,
-    Weights,
+    CondensedMpc, ConstrainedMpc, ConstraintSet, QpFormulation, QpSettings, QpSolver, RiccatiMpc,
+    Stage, Weights,
 };
 use std::hint::black_box;
 
@@ -181,12 +181,13 @@ fn constrained(cr: &mut Criterion) {
     let c = ConstraintSet::none()
         .with_input_box(-&tau, tau.clone())
         .with_state_box(-&x_max, x_max.clone());
-    for (name, formulation) in [
-        ("clarabel sparse", QpFormulation::Sparse),
-        ("riccati ipm", QpFormulation::Riccati),
+    for (name, solver) in [
+        ("clarabel sparse", QpSolver::Clarabel),
+        ("riccati ipm", QpSolver::InteriorPoint),
     ] {
         let settings = QpSettings {
-            formulation,
+            solver,
+            formulation: QpFormulation::Sparse,
             ..QpSettings::default()
         };
         let mut qp = ConstrainedMpc::ltv(&s1, &weights(), settings).expect("valid problem");

@@ -66,7 +66,7 @@
 //!                 x_min_i − s ≤ x_{k+i+1} ≤ x_max_i + s                                (soft)
 //! ```
 //! a QP solved by Clarabel (interior point) or, on the sparse form, by recede's own interior
-//! point with one Riccati recursion per Newton step ([`QpFormulation::Riccati`], O(N) per
+//! point with one Riccati recursion per Newton step ([`QpSolver::InteriorPoint`], O(N) per
 //! iteration, 3–6× faster than Clarabel at arm sizes). The ℓ1 slack penalty is exact (slacks vanish
 //! whenever the state box is reachable, for ρ₁ above the constraint multipliers), so the QP
 //! is feasible whenever the input box and rate limits are. A non-converged solve is an
@@ -141,8 +141,8 @@ mod weights;
 
 pub use condensed::CondensedMpc;
 pub use constrained::{
-    ConstrainedMpc, ConstraintSet, Fallback, QpFormulation, QpSettings, QpSolution, QpStatus,
-    StateIndex, StepOutcome,
+    ConstrainedMpc, ConstraintSet, Fallback, QpFormulation, QpSettings, QpSolution, QpSolver,
+    QpStatus, StateIndex, StepOutcome,
 };
 pub use dare::{
     check_stabilizable, dare_residual, lqr_gain, solve_dare, solve_dare_with, Dare, DareOptions,

@@ -8,7 +8,7 @@ use rand_chacha::ChaCha8Rng;
 use recede_mpc::nalgebra::{DMatrix, DVector};
 use recede_mpc::{
     CondensedMpc, ConstrainedMpc, ConstraintSet, Fallback, MpcError, QpFormulation, QpSettings,
-    QpStatus, Stage, StateIndex, StepOutcome, Weights,
+    QpSolver, QpStatus, Stage, StateIndex, StepOutcome, Weights,
 };
 
 const TS: f64 = 0.02;
@@ -25,8 +25,18 @@ fn lesson_qp(settings: QpSettings) -> ConstrainedMpc {
     ConstrainedMpc::lti(&a, &b, &w, 20, settings).expect("valid problem")
 }
 
-fn settings(formulation: QpFormulation) -> QpSettings {
+/// A solver and the form Clarabel is given.
+type Form = (QpSolver, QpFormulation);
+/// Clarabel on the condensed QP.
+const CONDENSED: Form = (QpSolver::Clarabel, QpFormulation::Condensed);
+/// Clarabel on the sparse QP.
+const SPARSE: Form = (QpSolver::Clarabel, QpFormulation::Sparse);
+/// The Riccati interior point (on the stages; Clarabel gets the sparse QP).
+const RICCATI: Form = (QpSolver::InteriorPoint, QpFormulation::Sparse);
+
+fn settings((solver, formulation): Form) -> QpSettings {
     QpSettings {
+        solver,
         formulation,
         ..QpSettings::default()
     }
@@ -73,7 +83,7 @@ fn random_stages(rng: &mut ChaCha8Rng, nx: usize, nu: usize, n: usize) -> Vec<St
         .collect()
 }
 
-fn wide_boxes_reproduce_the_lesson_solution(form: QpFormulation) {
+fn wide_boxes_reproduce_the_lesson_solution(form: Form) {
     let (a, b, w) = lesson_model();
     let mpc = CondensedMpc::lti(&a, &b, &w, 20).expect("valid");
     let mut qp = lesson_qp(settings(form));
@@ -103,7 +113,7 @@ fn wide_boxes_reproduce_the_lesson_solution(form: QpFormulation) {
     let sol = qp.solve(&x, None, &ConstraintSet::none()).expect("valid");
     assert_eq!(sol.status, QpStatus::Solved);
     let tol = match form {
-        QpFormulation::Riccati => 3.0 * EPS,
+        RICCATI => 3.0 * EPS,
         _ => 7.5e-10,
     };
     assert!(
@@ -115,20 +125,20 @@ fn wide_boxes_reproduce_the_lesson_solution(form: QpFormulation) {
 
 #[test]
 fn wide_boxes_reproduce_the_lesson_solution_condensed() {
-    wide_boxes_reproduce_the_lesson_solution(QpFormulation::Condensed);
+    wide_boxes_reproduce_the_lesson_solution(CONDENSED);
 }
 
 #[test]
 fn wide_boxes_reproduce_the_lesson_solution_sparse() {
-    wide_boxes_reproduce_the_lesson_solution(QpFormulation::Sparse);
+    wide_boxes_reproduce_the_lesson_solution(SPARSE);
 }
 
 #[test]
 fn wide_boxes_reproduce_the_lesson_solution_riccati() {
-    wide_boxes_reproduce_the_lesson_solution(QpFormulation::Riccati);
+    wide_boxes_reproduce_the_lesson_solution(RICCATI);
 }
 
-fn wide_boxes_reproduce_a_random_ltv_problem_with_affine_terms(form: QpFormulation) {
+fn wide_boxes_reproduce_a_random_ltv_problem_with_affine_terms(form: Form) {
     let mut rng = ChaCha8Rng::seed_from_u64(2024);
     let (nx, nu, n) = (14, 7, 20);
     let stages = random_stages(&mut rng, nx, nu, n);
@@ -158,7 +168,7 @@ fn wide_boxes_reproduce_a_random_ltv_problem_with_affine_terms(form: QpFormulati
     // The same model handed over as a condensed problem gives the same QP; the sparse form
     // has no use for it and says so.
     let mut qp2 = ConstrainedMpc::new(nx, nu, n, &w, settings(form)).expect("valid");
-    if form != QpFormulation::Condensed {
+    if form != CONDENSED {
         assert!(matches!(
             qp2.update_from_condensed(&mpc).unwrap_err(),
             MpcError::Unsupported { .. }
@@ -176,17 +186,17 @@ fn wide_boxes_reproduce_a_random_ltv_problem_with_affine_terms(form: QpFormulati
 
 #[test]
 fn wide_boxes_reproduce_a_random_ltv_problem_with_affine_terms_condensed() {
-    wide_boxes_reproduce_a_random_ltv_problem_with_affine_terms(QpFormulation::Condensed);
+    wide_boxes_reproduce_a_random_ltv_problem_with_affine_terms(CONDENSED);
 }
 
 #[test]
 fn wide_boxes_reproduce_a_random_ltv_problem_with_affine_terms_sparse() {
-    wide_boxes_reproduce_a_random_ltv_problem_with_affine_terms(QpFormulation::Sparse);
+    wide_boxes_reproduce_a_random_ltv_problem_with_affine_terms(SPARSE);
 }
 
 #[test]
 fn wide_boxes_reproduce_a_random_ltv_problem_with_affine_terms_riccati() {
-    wide_boxes_reproduce_a_random_ltv_problem_with_affine_terms(QpFormulation::Riccati);
+    wide_boxes_reproduce_a_random_ltv_problem_with_affine_terms(RICCATI);
 }
 
 /// Accelerated projected gradient (FISTA) for min UᵀHU + 2gᵀU over a box: slow but
@@ -212,7 +222,7 @@ fn box_qp_reference(h: &DMatrix<f64>, g: &DVector<f64>, lo: f64, hi: f64) -> DVe
     u
 }
 
-fn active_input_box_solution_satisfies_kkt(form: QpFormulation) {
+fn active_input_box_solution_satisfies_kkt(form: Form) {
     let (a, b, w) = lesson_model();
     let mpc = CondensedMpc::lti(&a, &b, &w, 20).expect("valid");
     let mut qp = lesson_qp(settings(form));
@@ -274,20 +284,20 @@ fn active_input_box_solution_satisfies_kkt(form: QpFormulation) {
 
 #[test]
 fn active_input_box_solution_satisfies_kkt_condensed() {
-    active_input_box_solution_satisfies_kkt(QpFormulation::Condensed);
+    active_input_box_solution_satisfies_kkt(CONDENSED);
 }
 
 #[test]
 fn active_input_box_solution_satisfies_kkt_sparse() {
-    active_input_box_solution_satisfies_kkt(QpFormulation::Sparse);
+    active_input_box_solution_satisfies_kkt(SPARSE);
 }
 
 #[test]
 fn active_input_box_solution_satisfies_kkt_riccati() {
-    active_input_box_solution_satisfies_kkt(QpFormulation::Riccati);
+    active_input_box_solution_satisfies_kkt(RICCATI);
 }
 
-fn soft_state_box_is_always_feasible_and_reports_where_it_is_violated(form: QpFormulation) {
+fn soft_state_box_is_always_feasible_and_reports_where_it_is_violated(form: Form) {
     let mut qp = lesson_qp(settings(form));
     // Position 1.2 outside |q| ≤ 1 with |u| ≤ 1: x_{k+1} cannot be back inside.
     let x = v(&[1.2, 0.0]);
@@ -396,20 +406,20 @@ fn soft_state_box_is_always_feasible_and_reports_where_it_is_violated(form: QpFo
 
 #[test]
 fn soft_state_box_is_always_feasible_and_reports_where_it_is_violated_condensed() {
-    soft_state_box_is_always_feasible_and_reports_where_it_is_violated(QpFormulation::Condensed);
+    soft_state_box_is_always_feasible_and_reports_where_it_is_violated(CONDENSED);
 }
 
 #[test]
 fn soft_state_box_is_always_feasible_and_reports_where_it_is_violated_sparse() {
-    soft_state_box_is_always_feasible_and_reports_where_it_is_violated(QpFormulation::Sparse);
+    soft_state_box_is_always_feasible_and_reports_where_it_is_violated(SPARSE);
 }
 
 #[test]
 fn soft_state_box_is_always_feasible_and_reports_where_it_is_violated_riccati() {
-    soft_state_box_is_always_feasible_and_reports_where_it_is_violated(QpFormulation::Riccati);
+    soft_state_box_is_always_feasible_and_reports_where_it_is_violated(RICCATI);
 }
 
-fn rate_limits_are_respected(form: QpFormulation) {
+fn rate_limits_are_respected(form: Form) {
     let mut qp = lesson_qp(settings(form));
     let x = v(&[0.5, 0.0]);
     let u_prev = 0.3;
@@ -448,17 +458,17 @@ fn rate_limits_are_respected(form: QpFormulation) {
 
 #[test]
 fn rate_limits_are_respected_condensed() {
-    rate_limits_are_respected(QpFormulation::Condensed);
+    rate_limits_are_respected(CONDENSED);
 }
 
 #[test]
 fn rate_limits_are_respected_sparse() {
-    rate_limits_are_respected(QpFormulation::Sparse);
+    rate_limits_are_respected(SPARSE);
 }
 
 #[test]
 fn rate_limits_are_respected_riccati() {
-    rate_limits_are_respected(QpFormulation::Riccati);
+    rate_limits_are_respected(RICCATI);
 }
 
 #[test]
@@ -505,7 +515,7 @@ fn max_iterations_is_an_outcome_and_the_fallback_covers_it() {
     );
 }
 
-fn ltv_updates_reuse_the_solver_and_match_a_fresh_one(form: QpFormulation) {
+fn ltv_updates_reuse_the_solver_and_match_a_fresh_one(form: Form) {
     let mut rng = ChaCha8Rng::seed_from_u64(99);
     let (nx, nu, n) = (6, 3, 10);
     let w = Weights::diagonal(&[10.0; 6], &[0.05; 3], &[10.0; 6]).expect("valid");
@@ -535,7 +545,7 @@ fn ltv_updates_reuse_the_solver_and_match_a_fresh_one(form: QpFormulation) {
     // measured 7.2e-8 (condensed) and 1.0e-11 (sparse, where the rate limit sends the
     // Riccati form too).
     let tol = match form {
-        QpFormulation::Condensed => 2.2e-7,
+        CONDENSED => 2.2e-7,
         _ => 3e-11,
     };
     let err = rel_err(&updated.u, &reference.u);
@@ -549,17 +559,17 @@ fn ltv_updates_reuse_the_solver_and_match_a_fresh_one(form: QpFormulation) {
 
 #[test]
 fn ltv_updates_reuse_the_solver_and_match_a_fresh_one_condensed() {
-    ltv_updates_reuse_the_solver_and_match_a_fresh_one(QpFormulation::Condensed);
+    ltv_updates_reuse_the_solver_and_match_a_fresh_one(CONDENSED);
 }
 
 #[test]
 fn ltv_updates_reuse_the_solver_and_match_a_fresh_one_sparse() {
-    ltv_updates_reuse_the_solver_and_match_a_fresh_one(QpFormulation::Sparse);
+    ltv_updates_reuse_the_solver_and_match_a_fresh_one(SPARSE);
 }
 
 #[test]
 fn ltv_updates_reuse_the_solver_and_match_a_fresh_one_riccati() {
-    ltv_updates_reuse_the_solver_and_match_a_fresh_one(QpFormulation::Riccati);
+    ltv_updates_reuse_the_solver_and_match_a_fresh_one(RICCATI);
 }
 
 /// The interior point against Clarabel on random LTV problems whose input boxes and (soft)
@@ -587,10 +597,8 @@ fn riccati_interior_point_matches_clarabel_with_active_input_and_state_bounds() 
                 DVector::from_element(nu, u_box),
             )
             .with_state_box(-&x_box, x_box.clone());
-        let mut clarabel =
-            ConstrainedMpc::ltv(&stages, &w, settings(QpFormulation::Sparse)).expect("valid");
-        let mut ipm =
-            ConstrainedMpc::ltv(&stages, &w, settings(QpFormulation::Riccati)).expect("valid");
+        let mut clarabel = ConstrainedMpc::ltv(&stages, &w, settings(SPARSE)).expect("valid");
+        let mut ipm = ConstrainedMpc::ltv(&stages, &w, settings(RICCATI)).expect("valid");
         let a = clarabel.solve(&x, Some(&reference), &c).expect("valid");
         let b = ipm.solve(&x, Some(&reference), &c).expect("valid");
         assert_eq!(a.status, QpStatus::Solved, "seed {seed}");
@@ -649,7 +657,7 @@ fn riccati_interior_point_matches_clarabel_with_active_input_and_state_bounds() 
 #[test]
 fn riccati_interior_point_statuses() {
     // The saturating lesson problem.
-    let mut qp = lesson_qp(settings(QpFormulation::Riccati));
+    let mut qp = lesson_qp(settings(RICCATI));
     let x = v(&[3.0, 0.0]);
     let c = ConstraintSet::none().with_input_box(v(&[-1.0]), v(&[1.0]));
     let full = qp.solve(&x, None, &c).expect("valid");
@@ -661,7 +669,7 @@ fn riccati_interior_point_statuses() {
     qp.set_settings(QpSettings {
         max_iter: 1,
         warm_start: false,
-        ..settings(QpFormulation::Riccati)
+        ..settings(RICCATI)
     })
     .expect("valid");
     let capped = qp.solve(&x, None, &c).expect("valid");
@@ -672,7 +680,7 @@ fn riccati_interior_point_statuses() {
     qp.set_settings(QpSettings {
         time_limit: 1e-12,
         warm_start: false,
-        ..settings(QpFormulation::Riccati)
+        ..settings(RICCATI)
     })
     .expect("valid");
     assert_eq!(
@@ -680,8 +688,7 @@ fn riccati_interior_point_statuses() {
         QpStatus::TimeLimit
     );
     // Back to the defaults: a failed solve leaves nothing behind.
-    qp.set_settings(settings(QpFormulation::Riccati))
-        .expect("valid");
+    qp.set_settings(settings(RICCATI)).expect("valid");
     let again = qp.solve(&x, None, &c).expect("valid");
     assert_eq!(again.status, QpStatus::Solved);
     // Roundoff only (measured 5.7e-17).
@@ -698,6 +705,34 @@ fn riccati_interior_point_statuses() {
     assert!(rel_err(&free.u, &u_star) < 3.0 * EPS);
 }
 
+/// The interior point works on the stages whatever the formulation says: with
+/// `QpFormulation::Condensed` it solves, and hands a rate-limited solve over, exactly as with
+/// the sparse one, and takes no condensed model.
+#[test]
+fn the_interior_point_ignores_the_formulation() {
+    let mut sparse = lesson_qp(settings(RICCATI));
+    let mut condensed = lesson_qp(settings((
+        QpSolver::InteriorPoint,
+        QpFormulation::Condensed,
+    )));
+    let x = v(&[3.0, 0.0]);
+    let boxed = ConstraintSet::none().with_input_box(v(&[-1.0]), v(&[1.0]));
+    let rated = boxed.clone().with_rate_limit(v(&[0.05]), Some(v(&[0.0])));
+    for (c, by_clarabel) in [(&boxed, false), (&rated, true)] {
+        let a = sparse.solve(&x, None, c).expect("valid");
+        let b = condensed.solve(&x, None, c).expect("valid");
+        assert_eq!((a.status, b.status), (QpStatus::Solved, QpStatus::Solved));
+        assert_eq!((a.by_clarabel, b.by_clarabel), (by_clarabel, by_clarabel));
+        assert_eq!((&a.u, a.iterations), (&b.u, b.iterations));
+    }
+    let (a, b, w) = lesson_model();
+    let mpc = CondensedMpc::lti(&a, &b, &w, 20).expect("valid");
+    assert!(matches!(
+        condensed.update_from_condensed(&mpc).unwrap_err(),
+        MpcError::Unsupported { .. }
+    ));
+}
+
 /// The warm start (the previous plan shifted by one stage) changes the starting point, not
 /// the solution.
 #[test]
@@ -706,10 +741,10 @@ fn riccati_warm_start_gives_the_cold_solution() {
     let c = ConstraintSet::none()
         .with_input_box(v(&[-1.0]), v(&[1.0]))
         .with_state_box(v(&[-10.0, -0.8]), v(&[10.0, 0.8]));
-    let mut warm = lesson_qp(settings(QpFormulation::Riccati));
+    let mut warm = lesson_qp(settings(RICCATI));
     let mut cold = lesson_qp(QpSettings {
         warm_start: false,
-        ..settings(QpFormulation::Riccati)
+        ..settings(RICCATI)
     });
     let mut x = v(&[3.0, 0.0]);
     for k in 0..30 {
@@ -750,10 +785,8 @@ fn sparse_and_condensed_forms_agree_with_active_constraints() {
             DVector::from_element(nx, 0.9),
         )
         .with_rate_limit(DVector::from_element(nu, 0.2), Some(DVector::zeros(nu)));
-    let mut dense =
-        ConstrainedMpc::ltv(&stages, &w, settings(QpFormulation::Condensed)).expect("valid");
-    let mut sparse =
-        ConstrainedMpc::ltv(&stages, &w, settings(QpFormulation::Sparse)).expect("valid");
+    let mut dense = ConstrainedMpc::ltv(&stages, &w, settings(CONDENSED)).expect("valid");
+    let mut sparse = ConstrainedMpc::ltv(&stages, &w, settings(SPARSE)).expect("valid");
     let a = dense.solve(&x, Some(&reference), &c).expect("valid");
     let b = sparse.solve(&x, Some(&reference), &c).expect("valid");
     assert_eq!((a.status, b.status), (QpStatus::Solved, QpStatus::Solved));
@@ -1074,19 +1107,19 @@ fn panda_closed_loop(settings: &QpSettings) -> (Vec<DVector<f64>>, u32) {
 /// `cargo bench -p recede-mpc --bench mpc -- constrained` and `recede bench --constraints urdf`.
 #[test]
 fn panda_size_closed_loop_with_active_torque_box_agrees_across_solvers() {
-    let (reference, _) = panda_closed_loop(&settings(QpFormulation::Sparse));
+    let (reference, _) = panda_closed_loop(&settings(SPARSE));
     // Inputs up to 87 N·m; the solvers stop at 1e-9 relative gap and feasibility, and the
     // closed loops compound their differences over 50 steps. Largest |Δu| measured against
     // the sparse form: 1.5e-5 (condensed), 3.6e-4 (Riccati, warm or cold), 2.3e-5
     // (condensed + iterative refinement).
     for (name, settings, tol) in [
-        ("condensed", settings(QpFormulation::Condensed), 4.5e-5),
-        ("riccati", settings(QpFormulation::Riccati), 8.7e-4),
+        ("condensed", settings(CONDENSED), 4.5e-5),
+        ("riccati", settings(RICCATI), 8.7e-4),
         (
             "riccati, cold start",
             QpSettings {
                 warm_start: false,
-                ..settings(QpFormulation::Riccati)
+                ..settings(RICCATI)
             },
             8.7e-4,
         ),

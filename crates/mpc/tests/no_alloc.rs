@@ -246,7 +246,9 @@ fn panda_sized_ltv_update_and_solve_allocate_nothing() {
 /// [`QpSolution`]: recede_mpc::QpSolution
 #[test]
 fn constrained_riccati_step_with_no_active_limit_allocates_only_its_solution() {
-    use recede_mpc::{ConstrainedMpc, ConstraintSet, QpFormulation, QpSettings, QpStatus};
+    use recede_mpc::{
+        ConstrainedMpc, ConstraintSet, QpFormulation, QpSettings, QpSolver, QpStatus,
+    };
 
     let c0 = allocations();
     let probe = std::hint::black_box(vec![1u8; 16]);
@@ -257,7 +259,8 @@ fn constrained_riccati_step_with_no_active_limit_allocates_only_its_solution() {
     let b = DMatrix::from_row_slice(2, 1, &[0.5 * ts * ts, ts]);
     let weights = Weights::diagonal(&[10.0, 1.0], &[0.1], &[10.0, 1.0]).expect("valid");
     let settings = QpSettings {
-        formulation: QpFormulation::Riccati,
+        solver: QpSolver::InteriorPoint,
+        formulation: QpFormulation::Sparse,
         ..QpSettings::default()
     };
     // Boxes far from the solution: every row exists, none is active.

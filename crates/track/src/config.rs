@@ -1,7 +1,7 @@
 //! What the controller needs: period, horizon, weights, terminal weight, solver, limits and
 //! QP settings, first-stage model, prefetch. What a simulation does to the plant (mismatch,
 //! noise, disturbances, duration) is not here: that is the caller's experiment.
-use recede_mpc::QpFormulation;
+use recede_mpc::{QpFormulation, QpSolver};
 
 use crate::TrackError;
 
@@ -122,48 +122,8 @@ impl Solver {
     }
 }
 
-/// Which solver runs the QP of the constrained problem (`--constraints urdf`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum QpSolver {
-    /// recede's interior point with one Riccati recursion per Newton step (O(N) per
-    /// iteration); a torque-rate limit is passed to Clarabel.
-    #[default]
-    Ipm,
-    /// Clarabel on the sparse QP (general sparse LDLᵀ).
-    Clarabel,
-    /// Clarabel on the lesson's condensed QP (`U` only, dense `H`; every soft state row is
-    /// dense in `U`, so it is the slow one).
-    ClarabelCondensed,
-}
-
-impl QpSolver {
-    /// The solver alone, as the summary line prints it.
-    pub fn label(self) -> &'static str {
-        match self {
-            QpSolver::Ipm => "riccati ipm",
-            QpSolver::Clarabel => "clarabel",
-            QpSolver::ClarabelCondensed => "clarabel, condensed",
-        }
-    }
-
-    /// As `recede bench` names the run: `qp (…)`.
-    pub fn name(self) -> String {
-        format!("qp ({})", self.label())
-    }
-
-    /// The QP formulation that runs this solver.
-    pub fn formulation(self) -> QpFormulation {
-        match self {
-            QpSolver::Ipm => QpFormulation::Riccati,
-            QpSolver::Clarabel => QpFormulation::Sparse,
-            QpSolver::ClarabelCondensed => QpFormulation::Condensed,
-        }
-    }
-}
-
 /// The controller's configuration.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct TrackerConfig {
     /// Control period `Ts` (s).
     pub ts: f64,
@@ -182,8 +142,12 @@ pub struct TrackerConfig {
     pub limit_margin: f64,
     /// Largest torque change between two periods (N·m), when constrained.
     pub torque_rate: Option<f64>,
-    /// Solver of the QP.
+    /// Solver of the QP: the Riccati interior point (default) or Clarabel.
     pub qp_solver: QpSolver,
+    /// The form Clarabel is given: sparse (default) or condensed (`U` only, dense `H`; every
+    /// soft state row is dense in `U`, so it is the slow one). The interior point hands its
+    /// solves over in the sparse form whatever this says.
+    pub qp_formulation: QpFormulation,
     /// Interior-point iteration limit of the QP.
     pub qp_max_iterations: u32,
     /// Time limit of one QP solve (s).
@@ -245,7 +209,8 @@ impl TrackerConfig {
             prefetch: false,
             limit_margin: 0.02,
             torque_rate: None,
-            qp_solver: QpSolver::Ipm,
+            qp_solver: QpSolver::InteriorPoint,
+            qp_formulation: QpFormulation::Sparse,
             qp_max_iterations: 100,
             qp_time_limit: f64::INFINITY,
             use_defect: true,
@@ -321,13 +286,123 @@ impl TrackerConfig {
         Ok(())
     }
 
+    /// The QP's solver and form as the summary line prints them: `riccati ipm`, `clarabel`
+    /// or `clarabel, condensed`.
+    pub fn qp_label(&self) -> &'static str {
+        qp_names(self.qp_solver, self.qp_formulation).1
+    }
+
+    /// As `recede bench` names the run: `qp (…)`.
+    pub fn qp_name(&self) -> String {
+        format!("qp ({})", self.qp_label())
+    }
+
     /// The QP settings of this configuration.
     pub fn qp_settings(&self) -> recede_mpc::QpSettings {
         recede_mpc::QpSettings {
-            formulation: self.qp_solver.formulation(),
+            solver: self.qp_solver,
+            formulation: self.qp_formulation,
             max_iter: self.qp_max_iterations,
             time_limit: self.qp_time_limit,
             ..crate::limits::ConstrainedStep::default_settings()
+        }
+    }
+}
+
+/// `(key, label)` of a QP solver and form: `summary.json`'s `qp_solver` and the summary
+/// line's name.
+fn qp_names(solver: QpSolver, formulation: QpFormulation) -> (&'static str, &'static str) {
+    match (solver, formulation) {
+        (QpSolver::InteriorPoint, _) => ("ipm", "riccati ipm"),
+        (_, QpFormulation::Condensed) => ("clarabelcondensed", "clarabel, condensed"),
+        _ => ("clarabel", "clarabel"),
+    }
+}
+
+impl serde::Serialize for TrackerConfig {
+    /// The fields in order, the QP's solver and form as one `qp_solver` key (`ipm`,
+    /// `clarabel` or `clarabelcondensed`).
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeStruct;
+        // Every field by name, so that a new one cannot be left out.
+        let Self {
+            ts,
+            horizon,
+            substeps,
+            weights,
+            terminal,
+            solver,
+            constraints,
+            limit_margin,
+            torque_rate,
+            qp_solver,
+            qp_formulation,
+            qp_max_iterations,
+            qp_time_limit,
+            relinearize_first,
+            prefetch,
+            use_defect,
+            open_loop,
+        } = self;
+        let mut s = serializer.serialize_struct("TrackerConfig", 16)?;
+        s.serialize_field("ts", ts)?;
+        s.serialize_field("horizon", horizon)?;
+        s.serialize_field("substeps", substeps)?;
+        s.serialize_field("weights", weights)?;
+        s.serialize_field("terminal", terminal)?;
+        s.serialize_field("solver", solver)?;
+        s.serialize_field("constraints", constraints)?;
+        s.serialize_field("limit_margin", limit_margin)?;
+        s.serialize_field("torque_rate", torque_rate)?;
+        s.serialize_field("qp_solver", qp_names(*qp_solver, *qp_formulation).0)?;
+        s.serialize_field("qp_max_iterations", qp_max_iterations)?;
+        s.serialize_field("qp_time_limit", qp_time_limit)?;
+        s.serialize_field("relinearize_first", relinearize_first)?;
+        s.serialize_field("prefetch", prefetch)?;
+        s.serialize_field("use_defect", use_defect)?;
+        s.serialize_field("open_loop", open_loop)?;
+        s.end()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn qp_names_follow_the_solver_and_the_form_clarabel_is_given() {
+        let mut config = TrackerConfig::default_for(2);
+        assert_eq!(config.qp_name(), "qp (riccati ipm)");
+        for (solver, formulation, key, label) in [
+            (
+                QpSolver::InteriorPoint,
+                QpFormulation::Sparse,
+                "ipm",
+                "riccati ipm",
+            ),
+            (
+                QpSolver::InteriorPoint,
+                QpFormulation::Condensed,
+                "ipm",
+                "riccati ipm",
+            ),
+            (
+                QpSolver::Clarabel,
+                QpFormulation::Sparse,
+                "clarabel",
+                "clarabel",
+            ),
+            (
+                QpSolver::Clarabel,
+                QpFormulation::Condensed,
+                "clarabelcondensed",
+                "clarabel, condensed",
+            ),
+        ] {
+            config.qp_solver = solver;
+            config.qp_formulation = formulation;
+            assert_eq!(qp_names(solver, formulation), (key, label));
+            assert_eq!(config.qp_label(), label);
         }
     }
 }

@@ -76,11 +76,12 @@ mod summary;
 mod tracker;
 
 pub use config::{
-    ConstraintMode, QpSolver, Solver, Terminal, TrackWeights, TrackerConfig,
-    DEFAULT_POSITION_WEIGHT, DEFAULT_TORQUE_WEIGHT, DEFAULT_VELOCITY_WEIGHT, MAX_HORIZON,
+    ConstraintMode, Solver, Terminal, TrackWeights, TrackerConfig, DEFAULT_POSITION_WEIGHT,
+    DEFAULT_TORQUE_WEIGHT, DEFAULT_VELOCITY_WEIGHT, MAX_HORIZON,
 };
 pub use error::TrackError;
 pub use limits::{outcome_name, status_name, JointBounds, StepReport};
+pub use recede_mpc::{QpFormulation, QpSolver};
 pub use stage::StepTiming;
 pub use summary::{summarize, Percentiles, SoftViolation, TrackLog, TrackSummary, Violation};
 pub use tracker::{LtvTracker, Plan, StepOutput};

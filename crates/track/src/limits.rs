@@ -16,7 +16,7 @@
 //! horizon it bounds the feedback part, the nominal's own change `τ*_j − τ*_{j−1}` being
 //! `O(Ts)`.
 //!
-//! The QP is solved by the Riccati interior point ([`QpFormulation::Riccati`], the default:
+//! The QP is solved by the Riccati interior point ([`QpSolver::InteriorPoint`], the default:
 //! one Riccati recursion per Newton step) or by Clarabel (`--qp-solver clarabel`, and always
 //! for a torque-rate limit); [`StepReport::by_clarabel`] says which.
 //!
@@ -26,7 +26,7 @@
 use nalgebra::{DMatrix, DVector};
 use recede_mpc::{
     ConstrainedMpc, ConstraintSet, Fallback, MpcError, QpFormulation, QpSettings, QpSolution,
-    QpStatus, Stage, StepOutcome, Weights,
+    QpSolver, QpStatus, Stage, StepOutcome, Weights,
 };
 use recede_robot::RobotModel;
 
@@ -152,10 +152,11 @@ impl ConstrainedStep {
     }
 
     /// The default QP settings of tracking: the sparse problem solved by the Riccati
-    /// interior point ([`QpFormulation::Riccati`], O(N) per iteration).
+    /// interior point ([`QpSolver::InteriorPoint`], O(N) per iteration).
     pub fn default_settings() -> QpSettings {
         QpSettings {
-            formulation: QpFormulation::Riccati,
+            solver: QpSolver::InteriorPoint,
+            formulation: QpFormulation::Sparse,
             ..QpSettings::default()
         }
     }

@@ -13,24 +13,25 @@ use crate::prefetch::{Prefetcher, StageSource, Take};
 use crate::stage::{deviation_into, fill_stage, StepTiming};
 use crate::{Solver, Terminal, TrackError, TrackerConfig};
 
-/// The solver state, built once and updated in place every step.
-enum Backend {
+/// The unconstrained solver's workspace ([`Solver`]), built once and updated in place every
+/// step.
+enum Unconstrained {
     Condensed(Box<CondensedMpc>),
     Riccati(Box<RiccatiMpc>),
 }
 
-impl Backend {
+impl Unconstrained {
     fn horizon(&self) -> usize {
         match self {
-            Backend::Condensed(m) => m.horizon(),
-            Backend::Riccati(m) => m.horizon(),
+            Unconstrained::Condensed(m) => m.horizon(),
+            Unconstrained::Riccati(m) => m.horizon(),
         }
     }
 
     fn update(&mut self, stages: &[Stage]) -> Result<(), MpcError> {
         match self {
-            Backend::Condensed(m) => m.update_ltv(stages),
-            Backend::Riccati(m) => m.update(stages),
+            Unconstrained::Condensed(m) => m.update_ltv(stages),
+            Unconstrained::Riccati(m) => m.update(stages),
         }
     }
 
@@ -38,7 +39,7 @@ impl Backend {
     /// recursion copies only the last stage; the condensed form rebuilds from `stages`.
     fn shift(&mut self, stages: &[Stage]) -> Result<(), MpcError> {
         match (self, stages.last()) {
-            (Backend::Riccati(m), Some(entering)) => m.shift(entering),
+            (Unconstrained::Riccati(m), Some(entering)) => m.shift(entering),
             (m, _) => m.update(stages),
         }
     }
@@ -46,8 +47,8 @@ impl Backend {
     /// The whole `U*` (N·nu) for deviation `x` and reference 0.
     fn solve_into(&mut self, x: &DVector<f64>, u: &mut DVector<f64>) -> Result<(), MpcError> {
         match self {
-            Backend::Condensed(m) => m.solve_into(x, None, u),
-            Backend::Riccati(m) => m.solve_into(x, None, u),
+            Unconstrained::Condensed(m) => m.solve_into(x, None, u),
+            Unconstrained::Riccati(m) => m.solve_into(x, None, u),
         }
     }
 
@@ -60,8 +61,8 @@ impl Backend {
         u: &mut DVector<f64>,
     ) -> Result<(), MpcError> {
         match self {
-            Backend::Condensed(m) => m.first_move_into(x, reference, u),
-            Backend::Riccati(m) => m.first_move_into(x, reference, u),
+            Unconstrained::Condensed(m) => m.first_move_into(x, reference, u),
+            Unconstrained::Riccati(m) => m.first_move_into(x, reference, u),
         }
     }
 }
@@ -83,9 +84,9 @@ pub struct LtvTracker<D: Dynamics> {
     lin: ContinuousLinearization,
     /// Node of the last stage in `stages`.
     next_node: usize,
-    mpc: Backend,
+    mpc: Unconstrained,
     /// Whether `mpc` holds the factors of the current stage window (then a window that moves
-    /// on by one stage is a [`Backend::shift`]).
+    /// on by one stage is a [`Unconstrained::shift`]).
     mpc_window_current: bool,
     zoh: recede_zoh::SecondOrderZoh,
     dx: DVector<f64>,
@@ -213,11 +214,11 @@ impl<D: Dynamics> LtvTracker<D> {
         };
         let weights = Weights::new(q, r, p)?;
         let mpc = match config.solver {
-            Solver::Condensed => Backend::Condensed(Box::new(CondensedMpc::ltv(
+            Solver::Condensed => Unconstrained::Condensed(Box::new(CondensedMpc::ltv(
                 stages.make_contiguous(),
                 &weights,
             )?)),
-            Solver::Riccati => Backend::Riccati(Box::new(RiccatiMpc::ltv(
+            Solver::Riccati => Unconstrained::Riccati(Box::new(RiccatiMpc::ltv(
                 stages.make_contiguous(),
                 &weights,
             )?)),

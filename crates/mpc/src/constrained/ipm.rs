@@ -1,5 +1,5 @@
 //! Primal-dual interior point for the sparse QP of [`super`] whose Newton steps are one
-//! Riccati recursion each ([`super::QpFormulation::Riccati`]).
+//! Riccati recursion each ([`super::QpSolver::InteriorPoint`]).
 //!
 //! ## Problem (the sparse QP with input and soft state boxes)
 //!

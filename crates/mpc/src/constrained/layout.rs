@@ -342,7 +342,7 @@ impl Layout {
                     out.extend((0..=c).map(|r| 2.0 * model.h[(r, c)]));
                 }
             }
-            QpFormulation::Sparse | QpFormulation::Riccati => {
+            QpFormulation::Sparse => {
                 // Walk the stored pattern: row indices say which weight entry each is.
                 for c in 0..self.n_u + self.n_xv {
                     for &row in &self.p_rowval[self.p_colptr[c]..self.p_colptr[c + 1]] {

@@ -7,6 +7,10 @@
 //! a torque box `τ_min ≤ τ*_i + δu_i ≤ τ_max` is passed as `u_min_i = τ_min − τ*_i`,
 //! `u_max_i = τ_max − τ*_i`.
 //!
+//! [`QpSettings::solver`] picks the algorithm ([`QpSolver`]): Clarabel on the QP posed as
+//! [`QpSettings::formulation`] says ([`QpFormulation`]), or recede's interior point, which
+//! always works on the stages of the sparse form.
+//!
 //! ## QP (condensed, the default)
 //!
 //! ```text
@@ -40,7 +44,7 @@
 //! about three times faster. The condensed form stays the default: it is the lesson's
 //! form and can take a ready [`CondensedMpc`] ([`ConstrainedMpc::update_from_condensed`]).
 //!
-//! ## The sparse QP by Riccati recursion ([`QpFormulation::Riccati`])
+//! ## The sparse QP by Riccati recursion ([`QpSolver::InteriorPoint`])
 //!
 //! The same sparse problem solved without Clarabel by a primal-dual interior point
 //! (Mehrotra predictor-corrector) that keeps the dynamics exact and eliminates the barrier
@@ -116,7 +120,7 @@
 //! then clamped LQR). The projection onto the input box moves `u` by at most the solver's
 //! feasibility tolerance and makes the torque limits hold exactly.
 //!
-//! **Warm start.** [`QpFormulation::Riccati`] starts from the previous usable plan shifted by
+//! **Warm start.** [`QpSolver::InteriorPoint`] starts from the previous usable plan shifted by
 //! one stage (its last input repeated; [`QpSettings::warm_start`], on by default), the
 //! states simulated from it. An interior point gains little from a primal guess (its
 //! multipliers must still start away from the boundary): at Panda size the median iteration
@@ -146,24 +150,27 @@
 //! | `μ`, `σ` | complementarity `tᵀλ/m`, centring parameter | scalars |
 //! | `D_u,i`, `D_x,i` | barrier diagonals added to `2R`, `2W_i` at stage `i` | nu, nx |
 
+mod bounds;
+mod clarabel;
 mod fallback;
+mod handover;
 mod ipm;
 mod layout;
+mod solution;
 
 pub use fallback::{Fallback, StepOutcome};
 
-use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::time::Instant;
 
-use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 use nalgebra::{DMatrix, DVector};
 
+use self::clarabel::ClarabelBackend;
 use crate::condensed::check_weights;
 use crate::linalg::{check_finite_v, check_len, shape};
 use crate::prediction::check_window;
 use crate::{CondensedMpc, MpcError, Stage, Weights};
-use ipm::{Bounds, InteriorPoint, IpmSettings, IpmStatus, Problem};
-use layout::{Layout, ModelData, Pattern, Row};
+use handover::InteriorPointBackend;
+use layout::Pattern;
 
 /// Bounds of one solve. Every list holds `N` entries (one per stage), one entry (the same
 /// for every stage), or none (no bound). `±inf` entries are absent bounds.
@@ -209,7 +216,22 @@ impl ConstraintSet {
     }
 }
 
-/// How the QP is posed and solved (same minimizer in every case; see the module docs).
+/// Which algorithm solves the QP (the same minimizer either way; see the module docs).
+#[non_exhaustive]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum QpSolver {
+    /// recede's primal-dual interior point on the stages, one Riccati recursion per Newton
+    /// step (O(N) per iteration). Rate limits couple consecutive inputs, which the recursion
+    /// does not cover: such a solve, and one without a usable point within its iterations,
+    /// goes to Clarabel in the sparse form.
+    InteriorPoint,
+    /// Clarabel on the QP posed as [`QpSettings::formulation`] says.
+    #[default]
+    Clarabel,
+}
+
+/// How the QP is posed for Clarabel (the same minimizer either way; see the module docs).
+/// The interior point works on the stages whatever this says.
 #[non_exhaustive]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum QpFormulation {
@@ -218,28 +240,15 @@ pub enum QpFormulation {
     Condensed,
     /// Decision `[U; X; s]` with the dynamics as equality rows.
     Sparse,
-    /// The sparse problem solved without Clarabel by a primal-dual interior point whose
-    /// Newton steps are one Riccati recursion each (O(N) per iteration; see the module docs).
-    /// Rate limits couple consecutive inputs, which the recursion does not cover: a solve
-    /// with a finite rate limit is passed to Clarabel in the sparse form.
-    Riccati,
-}
-
-impl QpFormulation {
-    /// The form Clarabel is given (the sparse one for [`Self::Riccati`]'s rate-limited solves).
-    fn clarabel_form(self) -> Self {
-        match self {
-            QpFormulation::Condensed => QpFormulation::Condensed,
-            _ => QpFormulation::Sparse,
-        }
-    }
 }
 
 /// Solver settings.
 #[derive(Debug, Clone, PartialEq)]
 pub struct QpSettings {
-    /// Condensed (default) or sparse QP for Clarabel, or the sparse QP by the Riccati
-    /// interior point.
+    /// Clarabel (default) or the interior point.
+    pub solver: QpSolver,
+    /// Condensed (default) or sparse QP for Clarabel; the interior point hands its solves
+    /// over in the sparse form whatever this says.
     pub formulation: QpFormulation,
     /// Interior-point iteration cap (≥ 1); hitting it gives [`QpStatus::MaxIterations`].
     pub max_iter: u32,
@@ -265,7 +274,7 @@ pub struct QpSettings {
     pub iterative_refinement: bool,
     /// Print Clarabel's iteration log to stdout (Clarabel only).
     pub verbose: bool,
-    /// [`QpFormulation::Riccati`]: start from the previous plan shifted by one stage (its
+    /// [`QpSolver::InteriorPoint`]: start from the previous plan shifted by one stage (its
     /// last input repeated) instead of `U = 0`. Clarabel takes no initial point.
     pub warm_start: bool,
 }
@@ -273,6 +282,7 @@ pub struct QpSettings {
 impl Default for QpSettings {
     fn default() -> Self {
         Self {
+            solver: QpSolver::Clarabel,
             formulation: QpFormulation::Condensed,
             max_iter: 100,
             time_limit: f64::INFINITY,
@@ -325,22 +335,12 @@ impl QpSettings {
         Ok(())
     }
 
-    fn clarabel(&self) -> DefaultSettings<f64> {
-        DefaultSettings {
-            max_iter: self.max_iter,
-            time_limit: self.time_limit,
-            verbose: self.verbose,
-            tol_gap_abs: self.tol_gap_abs,
-            tol_gap_rel: self.tol_gap_rel,
-            tol_feas: self.tol_feas,
-            equilibrate_enable: self.equilibrate,
-            iterative_refinement_enable: self.iterative_refinement,
-            // Data updates need the problem exactly as given: no row elimination, no
-            // dropped structural zeros.
-            presolve_enable: false,
-            input_sparse_dropzeros: false,
-            direct_solve_method: "qdldl".to_string(),
-            ..DefaultSettings::default()
+    /// The form the model is kept in and Clarabel is given: the interior point works on the
+    /// stages, so it takes the sparse one.
+    fn clarabel_form(&self) -> QpFormulation {
+        match self.solver {
+            QpSolver::InteriorPoint => QpFormulation::Sparse,
+            QpSolver::Clarabel => self.formulation,
         }
     }
 }
@@ -361,21 +361,6 @@ impl QpStatus {
     /// `Solved` or `AlmostSolved`: the plan may be applied.
     pub fn is_usable(&self) -> bool {
         matches!(self, QpStatus::Solved | QpStatus::AlmostSolved)
-    }
-
-    fn from_clarabel(status: SolverStatus) -> Self {
-        match status {
-            SolverStatus::Solved => QpStatus::Solved,
-            SolverStatus::AlmostSolved => QpStatus::AlmostSolved,
-            SolverStatus::MaxIterations => QpStatus::MaxIterations,
-            SolverStatus::MaxTime => QpStatus::TimeLimit,
-            SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
-                QpStatus::Infeasible
-            }
-            // H ≻ 0 and ρ₁, ρ₂ ≥ 0 with s ≥ 0: the QP is bounded below, so dual
-            // infeasibility can only be numerical.
-            _ => QpStatus::NumericalError,
-        }
     }
 }
 
@@ -405,10 +390,10 @@ pub struct QpSolution {
     pub active_constraints: usize,
     /// Interior-point iterations.
     pub iterations: u32,
-    /// Whether Clarabel computed this solution: always for [`QpFormulation::Condensed`] and
-    /// [`QpFormulation::Sparse`]; for [`QpFormulation::Riccati`] when a rate limit is set or
-    /// the interior point stopped short of the full-accuracy tolerances within its
-    /// iterations (then `iterations` are Clarabel's).
+    /// Whether Clarabel computed this solution: always with [`QpSolver::Clarabel`]; with
+    /// [`QpSolver::InteriorPoint`] when a rate limit is set or the interior point stopped
+    /// short of the full-accuracy tolerances within its iterations (then `iterations` count
+    /// both).
     pub by_clarabel: bool,
     /// Wall-clock time of the whole call (data update + solve) in seconds.
     pub solve_time: f64,
@@ -468,36 +453,12 @@ pub struct ConstrainedMpc {
     qe: DVector<f64>,
     /// Sparse form: `A_0 x_k`.
     a0x: DVector<f64>,
+    /// Which bounds of the last checked [`ConstraintSet`] are finite.
     pattern: Pattern,
-    layout: Option<Layout>,
-    p_val: Vec<f64>,
-    a_val: Vec<f64>,
-    q_val: Vec<f64>,
-    b_val: Vec<f64>,
-    solver: Option<DefaultSolver<f64>>,
-    /// [`QpFormulation::Riccati`]: the interior point and its flattened bounds.
-    ipm: Option<InteriorPoint>,
-    flat: FlatBounds,
-    /// The last usable plan `U` (for the warm start) and its shifted copy.
+    clarabel: ClarabelBackend,
+    interior: InteriorPointBackend,
+    /// The last usable plan `U` (for the warm start).
     last_plan: Option<DVector<f64>>,
-    warm: Vec<f64>,
-    /// [`QpFormulation::Riccati`]: the state entries with a slack in the last solve.
-    slack_rows: Vec<usize>,
-}
-
-/// Iterations after which the Riccati interior point hands a solve to Clarabel unless it
-/// is within the reduced tolerances by then (it then goes on to `max_iter`). It needs 6–10
-/// on the tracking problems, up to ~20 from a start that violates a bound.
-const RICCATI_HAND_OVER_AT: u32 = 25;
-
-/// Bounds and reference flattened per stage for [`InteriorPoint`].
-#[derive(Debug, Clone, Default)]
-struct FlatBounds {
-    u_min: Vec<f64>,
-    u_max: Vec<f64>,
-    x_min: Vec<f64>,
-    x_max: Vec<f64>,
-    reference: Vec<f64>,
 }
 
 impl std::fmt::Debug for ConstrainedMpc {
@@ -541,80 +502,11 @@ impl Clone for ConstrainedMpc {
             qe: self.qe.clone(),
             a0x: self.a0x.clone(),
             pattern: self.pattern.clone(),
-            layout: None,
-            p_val: Vec::new(),
-            a_val: Vec::new(),
-            q_val: Vec::new(),
-            b_val: Vec::new(),
-            solver: None,
-            ipm: None,
-            flat: FlatBounds::default(),
+            clarabel: ClarabelBackend::default(),
+            interior: InteriorPointBackend::default(),
             last_plan: self.last_plan.clone(),
-            warm: Vec::new(),
-            slack_rows: Vec::new(),
         }
     }
-}
-
-/// Bound `list[stage][j]` for a validated list of 0, 1 or N entries.
-fn bound_at(list: &[DVector<f64>], stage: usize, j: usize, absent: f64) -> f64 {
-    match list.len() {
-        0 => absent,
-        1 => list[0][j],
-        _ => list[stage][j],
-    }
-}
-
-/// Checks a lower/upper pair of bound lists and records which entries are finite.
-#[allow(clippy::too_many_arguments)]
-fn check_box(
-    kind: &'static str,
-    (what_lo, what_hi): (&'static str, &'static str),
-    (entry_lo, entry_hi): (&'static str, &'static str),
-    lo: &[DVector<f64>],
-    hi: &[DVector<f64>],
-    n: usize,
-    horizon: usize,
-    finite: &mut [(bool, bool)],
-) -> Result<(), MpcError> {
-    for (what, entry, list) in [(what_lo, entry_lo, lo), (what_hi, entry_hi, hi)] {
-        if !(list.is_empty() || list.len() == 1 || list.len() == horizon) {
-            return Err(MpcError::DimensionMismatch {
-                what,
-                expected: (horizon, n),
-                got: (list.len(), list.first().map_or(0, |v| v.len())),
-            });
-        }
-        for v in list {
-            check_len(entry, v, n)?;
-        }
-    }
-    for stage in 0..horizon {
-        for j in 0..n {
-            let l = bound_at(lo, stage, j, f64::NEG_INFINITY);
-            let u = bound_at(hi, stage, j, f64::INFINITY);
-            for (what, v) in [(what_lo, l), (what_hi, u)] {
-                if v.is_nan() {
-                    return Err(MpcError::NanBound {
-                        what,
-                        stage,
-                        index: j,
-                    });
-                }
-            }
-            if l > u || l == f64::INFINITY || u == f64::NEG_INFINITY {
-                return Err(MpcError::InvalidBounds {
-                    what: kind,
-                    stage,
-                    index: j,
-                    lower: l,
-                    upper: u,
-                });
-            }
-            finite[stage * n + j] = (l.is_finite(), u.is_finite());
-        }
-    }
-    Ok(())
 }
 
 impl ConstrainedMpc {
@@ -665,17 +557,9 @@ impl ConstrainedMpc {
             qe: DVector::zeros(n_x),
             a0x: DVector::zeros(nx),
             pattern,
-            layout: None,
-            p_val: Vec::new(),
-            a_val: Vec::new(),
-            q_val: Vec::new(),
-            b_val: Vec::new(),
-            solver: None,
-            ipm: None,
-            flat: FlatBounds::default(),
+            clarabel: ClarabelBackend::default(),
+            interior: InteriorPointBackend::default(),
             last_plan: None,
-            warm: Vec::new(),
-            slack_rows: Vec::new(),
         };
         qp.allocate_model();
         Ok(qp)
@@ -685,7 +569,7 @@ impl ConstrainedMpc {
     fn allocate_model(&mut self) {
         let (nx, nu, n) = (self.nx, self.nu, self.horizon);
         let (n_u, n_x) = (n * nu, n * nx);
-        let condensed = self.settings.formulation == QpFormulation::Condensed;
+        let condensed = self.settings.clarabel_form() == QpFormulation::Condensed;
         let dims = |r: usize, c: usize| if condensed { (r, c) } else { (0, 0) };
         let (r, c) = dims(n_u, n_u);
         self.h = DMatrix::zeros(r, c);
@@ -700,9 +584,8 @@ impl ConstrainedMpc {
         self.condensed = None;
         self.has_model = false;
         self.model_dirty = true;
-        self.layout = None;
-        self.solver = None;
-        self.ipm = None;
+        self.clarabel.clear();
+        self.interior.clear();
         self.last_plan = None;
     }
 
@@ -716,7 +599,7 @@ impl ConstrainedMpc {
     ) -> Result<Self, MpcError> {
         let stage = Stage::linear(a.clone(), b.clone())?;
         let mut qp = Self::new(stage.nx(), stage.nu(), horizon, weights, settings)?;
-        if qp.settings.formulation == QpFormulation::Condensed {
+        if qp.settings.clarabel_form() == QpFormulation::Condensed {
             let mpc = CondensedMpc::lti(a, b, weights, horizon)?;
             qp.copy_model(&mpc);
             qp.condensed = Some(mpc);
@@ -761,7 +644,7 @@ impl ConstrainedMpc {
             self.has_model = false;
         }
         check_window(stages, self.horizon, self.nx, self.nu)?;
-        if self.settings.formulation != QpFormulation::Condensed {
+        if self.settings.clarabel_form() != QpFormulation::Condensed {
             if self.stages.len() == stages.len() {
                 for (dst, src) in self.stages.iter_mut().zip(stages) {
                     dst.a.copy_from(&src.a);
@@ -790,7 +673,7 @@ impl ConstrainedMpc {
     /// Condensed form: takes `H`, `F`, `A_bar`, `B_bar`, `d_bar` from a condensed problem of
     /// the same sizes built with the same weights (avoids building them twice).
     pub fn update_from_condensed(&mut self, mpc: &CondensedMpc) -> Result<(), MpcError> {
-        if self.settings.formulation != QpFormulation::Condensed {
+        if self.settings.clarabel_form() != QpFormulation::Condensed {
             return Err(MpcError::Unsupported {
                 what: "update_from_condensed with the sparse formulation",
                 hint: "pass the stages to update() instead",
@@ -846,16 +729,17 @@ impl ConstrainedMpc {
         self.model_dirty = true;
     }
 
-    /// Replaces the settings; the solver is rebuilt on the next solve. Changing the
-    /// formulation also clears the model (set it again with [`Self::update`]).
+    /// Replaces the settings; the solver is rebuilt on the next solve. Changing the solver
+    /// or the formulation also clears the model (set it again with [`Self::update`]).
     pub fn set_settings(&mut self, settings: QpSettings) -> Result<(), MpcError> {
         settings.validate()?;
         let (rho1, rho2) = Self::slack_weights_for(&self.weights, &settings);
-        let new_form = settings.formulation != self.settings.formulation;
+        let new_form = settings.solver != self.settings.solver
+            || settings.clarabel_form() != self.settings.clarabel_form();
         self.settings = settings;
         self.rho1 = rho1;
         self.rho2 = rho2;
-        self.solver = None;
+        self.clarabel.rebuild();
         // ρ₂ sits in P: refill it.
         self.model_dirty = true;
         if new_form {
@@ -897,63 +781,7 @@ impl ConstrainedMpc {
     /// `(rows, variables)` of the QP built for Clarabel by the last solve that used it
     /// (`None` before; the interior point builds no such matrix).
     pub fn qp_size(&self) -> Option<(usize, usize)> {
-        self.layout.as_ref().map(|l| (l.m(), l.n()))
-    }
-
-    fn check_reference(&self, reference: &[DVector<f64>]) -> Result<(), MpcError> {
-        if reference.len() != self.horizon {
-            return Err(MpcError::DimensionMismatch {
-                what: "reference",
-                expected: (self.horizon, self.nx),
-                got: (reference.len(), reference.first().map_or(0, |r| r.len())),
-            });
-        }
-        for r in reference {
-            check_len("reference entry", r, self.nx)?;
-            check_finite_v("reference", r)?;
-        }
-        Ok(())
-    }
-
-    /// Validates the bounds and fills `self.pattern`.
-    fn check_constraints(&mut self, c: &ConstraintSet) -> Result<(), MpcError> {
-        let (nx, nu, n) = (self.nx, self.nu, self.horizon);
-        self.pattern.resize(nx, nu, n);
-        check_box(
-            "input box",
-            ("u_min", "u_max"),
-            ("u_min entry", "u_max entry"),
-            &c.u_min,
-            &c.u_max,
-            nu,
-            n,
-            &mut self.pattern.input,
-        )?;
-        check_box(
-            "state box",
-            ("x_min", "x_max"),
-            ("x_min entry", "x_max entry"),
-            &c.x_min,
-            &c.x_max,
-            nx,
-            n,
-            &mut self.pattern.state,
-        )?;
-        if let Some(u_prev) = &c.u_prev {
-            check_len("u_prev", u_prev, nu)?;
-            check_finite_v("u_prev", u_prev)?;
-        }
-        if let Some(du) = &c.du_max {
-            check_len("du_max", du, nu)?;
-            for (index, &value) in du.iter().enumerate() {
-                if value.is_nan() || value < 0.0 {
-                    return Err(MpcError::InvalidRateLimit { index, value });
-                }
-                self.pattern.rate[index] = value.is_finite();
-            }
-            self.pattern.rate_first = c.u_prev.is_some();
-        }
-        Ok(())
+        self.clarabel.size()
     }
 
     /// Weight of predicted block `i`: `Q`, and `P` for the last.
@@ -963,32 +791,6 @@ impl ConstrainedMpc {
         } else {
             &self.weights.q
         }
-    }
-
-    /// Condensed form: `x_free = A_bar x + d_bar`, `g = F x + B_barᵀ Q_bar (d_bar − R_k)`.
-    fn condensed_terms(&mut self, x: &DVector<f64>, reference: Option<&[DVector<f64>]>) {
-        let (nx, n) = (self.nx, self.horizon);
-        self.x_free.copy_from(&self.d_bar);
-        self.x_free.gemv(1.0, &self.a_bar, x, 1.0);
-        self.e.copy_from(&self.d_bar);
-        if let Some(reference) = reference {
-            for (i, r) in reference.iter().enumerate() {
-                let mut block = self.e.rows_mut(i * nx, nx);
-                block -= r;
-            }
-        }
-        for i in 0..n {
-            let w = if i + 1 == n {
-                &self.weights.p
-            } else {
-                &self.weights.q
-            };
-            self.qe
-                .rows_mut(i * nx, nx)
-                .gemv(1.0, w, &self.e.rows(i * nx, nx), 0.0);
-        }
-        self.g.gemv(1.0, &self.f, x, 0.0);
-        self.g.gemv_tr(1.0, &self.b_bar, &self.qe, 1.0);
     }
 
     /// Solves the QP at state `x` for the reference `r_{k+1} … r_{k+N}` (`None` = 0) and
@@ -1010,480 +812,21 @@ impl ConstrainedMpc {
             self.check_reference(reference)?;
         }
         self.check_constraints(constraints)?;
-        let (nx, nu, n) = (self.nx, self.nu, self.horizon);
-        // The interior point's iterations when it hands a solve over to Clarabel.
-        let mut handed_over = None;
-        if self.settings.formulation == QpFormulation::Riccati
-            && !self.pattern.rate.iter().any(|r| *r)
-        {
-            let solution = self.solve_riccati(x, reference, constraints, start);
-            if solution.status.is_usable() || solution.status == QpStatus::TimeLimit {
-                return Ok(solution);
+        match self.settings.solver {
+            QpSolver::InteriorPoint => {
+                self.solve_by_interior_point(x, reference, constraints, start)
             }
-            // No usable point within its iterations (or a numerical failure): Clarabel
-            // solves the same sparse QP in the time that is left.
-            if start.elapsed().as_secs_f64() >= self.settings.time_limit {
-                return Ok(QpSolution {
-                    status: QpStatus::TimeLimit,
-                    ..solution
-                });
-            }
-            handed_over = Some(solution.iterations);
-        }
-        let form = self.settings.formulation.clarabel_form();
-        let sparse = form == QpFormulation::Sparse;
-        if sparse {
-            if let Some(st) = self.stages.first() {
-                self.a0x.gemv(1.0, &st.a, x, 0.0);
-            }
-        } else {
-            self.condensed_terms(x, reference);
-        }
-
-        let rebuild_layout = self
-            .layout
-            .as_ref()
-            .is_none_or(|l| l.pattern != self.pattern || l.formulation != form);
-        if rebuild_layout {
-            self.layout = Some(Layout::new(form, &self.pattern, &self.weights, (nx, nu, n)));
-            self.solver = None;
-        }
-        let Some(layout) = self.layout.as_ref() else {
-            return Err(MpcError::ModelNotSet);
-        };
-
-        // q: condensed [2g; ρ₁1], sparse [0; −2 W_i r_i; ρ₁1].
-        self.q_val.clear();
-        if sparse {
-            self.q_val.extend(std::iter::repeat_n(0.0, layout.n_u));
-            for i in 0..n {
-                match reference {
-                    Some(reference) => {
-                        let wr = self.stage_weight(i) * &reference[i];
-                        self.q_val.extend(wr.iter().map(|v| -2.0 * v));
-                    }
-                    None => self.q_val.extend(std::iter::repeat_n(0.0, nx)),
-                }
-            }
-        } else {
-            self.q_val.extend(self.g.iter().map(|v| 2.0 * v));
-        }
-        self.q_val
-            .extend(std::iter::repeat_n(self.rho1, layout.n_s()));
-
-        self.b_val.clear();
-        let du = constraints.du_max.as_ref();
-        let u_prev = constraints.u_prev.as_ref();
-        // The state rows' offset: the free response (condensed) or nothing (sparse).
-        let offset = |r: usize| if sparse { 0.0 } else { self.x_free[r] };
-        for row in &layout.rows {
-            let v = match *row {
-                Row::Dynamics { r } => {
-                    let (i, j) = (r / nx, r % nx);
-                    let d = self.stages.get(i).map_or(0.0, |st| st.d[j]);
-                    if i == 0 {
-                        d + self.a0x[j]
-                    } else {
-                        d
-                    }
-                }
-                Row::InputUpper { stage, j } => {
-                    bound_at(&constraints.u_max, stage, j, f64::INFINITY)
-                }
-                Row::InputLower { stage, j } => {
-                    -bound_at(&constraints.u_min, stage, j, f64::NEG_INFINITY)
-                }
-                Row::RateUpper { stage, j } | Row::RateLower { stage, j } => {
-                    let d = du.map_or(f64::INFINITY, |d| d[j]);
-                    let p = if stage == 0 {
-                        u_prev.map_or(0.0, |p| p[j])
-                    } else {
-                        0.0
-                    };
-                    if matches!(row, Row::RateUpper { .. }) {
-                        d + p
-                    } else {
-                        d - p
-                    }
-                }
-                Row::StateUpper { r, .. } => {
-                    bound_at(&constraints.x_max, r / nx, r % nx, f64::INFINITY) - offset(r)
-                }
-                Row::StateLower { r, .. } => {
-                    offset(r) - bound_at(&constraints.x_min, r / nx, r % nx, f64::NEG_INFINITY)
-                }
-                Row::SlackNonneg { .. } => 0.0,
-            };
-            self.b_val.push(v);
-        }
-
-        let refill = self.solver.is_none() || self.model_dirty;
-        if refill {
-            let model = ModelData {
-                h: &self.h,
-                b_bar: &self.b_bar,
-                stages: &self.stages,
-                weights: &self.weights,
-                rho2: self.rho2,
-            };
-            layout.fill_p(&model, &mut self.p_val);
-            layout.fill_a(&model, &mut self.a_val);
-        }
-        let updated = match self.solver.as_mut() {
-            Some(solver) => {
-                let mut ok = true;
-                if self.model_dirty {
-                    ok &= solver.update_P(&self.p_val).is_ok();
-                    ok &= solver.update_A(&self.a_val).is_ok();
-                }
-                ok &= solver.update_q(&self.q_val).is_ok();
-                ok &= solver.update_b(&self.b_val).is_ok();
-                ok
-            }
-            None => false,
-        };
-        if !updated {
-            // First solve, new pattern or new settings (or a refused update): build.
-            let p = layout.p_matrix(&self.p_val);
-            let a = layout.a_matrix(&self.a_val);
-            let mut cones = Vec::with_capacity(2);
-            if layout.n_eq > 0 {
-                cones.push(SupportedConeT::ZeroConeT(layout.n_eq));
-            }
-            if layout.m() > layout.n_eq {
-                cones.push(SupportedConeT::NonnegativeConeT(layout.m() - layout.n_eq));
-            }
-            let settings = self.settings.clarabel();
-            let built = catch_unwind(AssertUnwindSafe(|| {
-                DefaultSolver::new(&p, &self.q_val, &a, &self.b_val, &cones, settings)
-            }));
-            self.solver = match built {
-                Ok(Ok(solver)) => Some(solver),
-                Ok(Err(e)) => {
-                    return Err(MpcError::QpSetup {
-                        reason: e.to_string(),
-                    })
-                }
-                Err(_) => None,
-            };
-        }
-        self.model_dirty = false;
-
-        if self.settings.formulation == QpFormulation::Riccati {
-            if let Some(solver) = self.solver.as_mut() {
-                // What is left of the time limit after the interior point.
-                let remaining = self.settings.time_limit - start.elapsed().as_secs_f64();
-                let settings = DefaultSettings {
-                    time_limit: remaining.max(f64::MIN_POSITIVE),
-                    ..self.settings.clarabel()
-                };
-                if solver.update_settings(settings).is_err() {
-                    self.solver = None;
-                    return Ok(self.failed_solution(start, true));
-                }
-            }
-        }
-        let solved = match self.solver.as_mut() {
-            Some(solver) => catch_unwind(AssertUnwindSafe(|| solver.solve())).is_ok(),
-            None => false,
-        };
-        if !solved {
-            // A panic may leave the solver inconsistent: rebuild it next time.
-            self.solver = None;
-            return Ok(self.failed_solution(start, true));
-        }
-        let Some(layout) = self.layout.take() else {
-            return Ok(self.failed_solution(start, true));
-        };
-        let mut solution = self.extract(&layout, x, reference, constraints, start);
-        self.layout = Some(layout);
-        solution.iterations += handed_over.unwrap_or(0);
-        Ok(solution)
-    }
-
-    /// A `NumericalError` outcome; `by_clarabel` says whose failure it was.
-    fn failed_solution(&self, start: Instant, by_clarabel: bool) -> QpSolution {
-        let (n_u, n_x) = (self.horizon * self.nu, self.horizon * self.nx);
-        QpSolution {
-            status: QpStatus::NumericalError,
-            u: DVector::from_element(n_u, f64::NAN),
-            predicted: DVector::from_element(n_x, f64::NAN),
-            slack: DVector::zeros(n_x),
-            slack_max: 0.0,
-            slack_argmax: None,
-            active_constraints: 0,
-            iterations: 0,
-            by_clarabel,
-            solve_time: start.elapsed().as_secs_f64(),
-            objective: f64::NAN,
+            QpSolver::Clarabel => self.solve_by_clarabel(x, reference, constraints, start, None),
         }
     }
-
-    /// `X` for `U`: `x_free + B_bar U` (condensed) or the stages run forward (sparse).
-    fn predict(&self, x: &DVector<f64>, u: &DVector<f64>) -> DVector<f64> {
-        let (nx, nu) = (self.nx, self.nu);
-        match self.settings.formulation {
-            QpFormulation::Sparse | QpFormulation::Riccati => {
-                let mut out = DVector::zeros(self.horizon * nx);
-                let mut prev = x.clone();
-                for (i, st) in self.stages.iter().enumerate() {
-                    let mut next = st.d.clone();
-                    next.gemv(1.0, &st.a, &prev, 1.0);
-                    next.gemv(1.0, &st.b, &u.rows(i * nu, nu), 1.0);
-                    out.rows_mut(i * nx, nx).copy_from(&next);
-                    prev = next;
-                }
-                out
-            }
-            _ => {
-                let mut out = self.x_free.clone();
-                out.gemv(1.0, &self.b_bar, u, 1.0);
-                out
-            }
-        }
-    }
-
-    fn extract(
-        &mut self,
-        layout: &Layout,
-        x: &DVector<f64>,
-        reference: Option<&[DVector<f64>]>,
-        constraints: &ConstraintSet,
-        start: Instant,
-    ) -> QpSolution {
-        let (nx, n) = (self.nx, self.horizon);
-        let Some(solver) = self.solver.as_ref() else {
-            return self.failed_solution(start, true);
-        };
-        let sol = &solver.solution;
-        let status = QpStatus::from_clarabel(sol.status);
-        let at = |i: usize| sol.x.get(i).copied().unwrap_or(f64::NAN);
-        let u = DVector::from_fn(layout.n_u, |i, _| at(i));
-        let mut slack = DVector::zeros(n * nx);
-        for (k, &r) in layout.slack_row.iter().enumerate() {
-            slack[r] = at(layout.slack_col(k)).max(0.0);
-        }
-        let active = layout
-            .rows
-            .iter()
-            .enumerate()
-            .filter(|(m, row)| {
-                row.is_physical()
-                    && matches!((sol.z.get(*m), sol.s.get(*m)), (Some(z), Some(s)) if z > s)
-            })
-            .count();
-        let iterations = sol.iterations;
-        let raw = RawSolution {
-            status,
-            u,
-            slack,
-            active,
-            iterations,
-            by_clarabel: true,
-        };
-        self.finish(raw, &layout.slack_row, x, reference, constraints, start)
-    }
-
-    /// [`QpFormulation::Riccati`] without rate limits: the interior point on the stages.
-    fn solve_riccati(
-        &mut self,
-        x: &DVector<f64>,
-        reference: Option<&[DVector<f64>]>,
-        constraints: &ConstraintSet,
-        start: Instant,
-    ) -> QpSolution {
-        let (nx, nu, n) = (self.nx, self.nu, self.horizon);
-        let flat = &mut self.flat;
-        for (dst, list, absent, m) in [
-            (&mut flat.u_min, &constraints.u_min, f64::NEG_INFINITY, nu),
-            (&mut flat.u_max, &constraints.u_max, f64::INFINITY, nu),
-            (&mut flat.x_min, &constraints.x_min, f64::NEG_INFINITY, nx),
-            (&mut flat.x_max, &constraints.x_max, f64::INFINITY, nx),
-        ] {
-            dst.clear();
-            for i in 0..n {
-                dst.extend((0..m).map(|j| bound_at(list, i, j, absent)));
-            }
-        }
-        flat.reference.clear();
-        if let Some(reference) = reference {
-            for r in reference {
-                flat.reference.extend(r.iter());
-            }
-        }
-        let warm = match (&self.last_plan, self.settings.warm_start) {
-            (Some(plan), true) if plan.len() == n * nu => {
-                // Shift by one stage and repeat the last input.
-                self.warm.clear();
-                self.warm.extend(plan.iter().skip(nu));
-                self.warm.extend(plan.iter().skip((n - 1) * nu));
-                Some(self.warm.as_slice())
-            }
-            _ => None,
-        };
-        let ipm = self
-            .ipm
-            .get_or_insert_with(|| InteriorPoint::new(nx, nu, n));
-        let problem = Problem {
-            stages: &self.stages,
-            weights: &self.weights,
-            rho1: self.rho1,
-            rho2: self.rho2,
-            x0: x.as_slice(),
-            reference: reference.map(|_| flat.reference.as_slice()),
-            bounds: Bounds {
-                u_min: &flat.u_min,
-                u_max: &flat.u_max,
-                x_min: &flat.x_min,
-                x_max: &flat.x_max,
-            },
-        };
-        let settings = IpmSettings {
-            max_iter: self.settings.max_iter,
-            hand_over_at: RICCATI_HAND_OVER_AT,
-            time_limit: self.settings.time_limit,
-            tol_gap_abs: self.settings.tol_gap_abs,
-            tol_gap_rel: self.settings.tol_gap_rel,
-            tol_feas: self.settings.tol_feas,
-        };
-        let outcome = catch_unwind(AssertUnwindSafe(|| {
-            ipm.solve(&problem, warm, &settings, start)
-        }));
-        let Ok(outcome) = outcome else {
-            // A panic may leave the workspace inconsistent: start afresh next time.
-            self.ipm = None;
-            return self.failed_solution(start, false);
-        };
-        let status = match outcome.status {
-            IpmStatus::Solved => QpStatus::Solved,
-            IpmStatus::AlmostSolved => QpStatus::AlmostSolved,
-            IpmStatus::MaxIterations => QpStatus::MaxIterations,
-            IpmStatus::TimeLimit => QpStatus::TimeLimit,
-            IpmStatus::NumericalError => QpStatus::NumericalError,
-        };
-        let u = DVector::from_column_slice(ipm.u());
-        // The entries with a slack, in a buffer kept across solves.
-        let mut slack_rows = std::mem::take(&mut self.slack_rows);
-        slack_rows.clear();
-        slack_rows.extend((0..n * nx).filter(|&r| ipm.has_slack(r)));
-        let mut slack = DVector::zeros(n * nx);
-        for &r in &slack_rows {
-            slack[r] = ipm.slack()[r].max(0.0);
-        }
-        let raw = RawSolution {
-            status,
-            u,
-            slack,
-            active: outcome.active,
-            iterations: outcome.iterations,
-            by_clarabel: false,
-        };
-        let solution = self.finish(raw, &slack_rows, x, reference, constraints, start);
-        self.slack_rows = slack_rows;
-        solution
-    }
-
-    /// The solution from a solver's raw point: projection onto the input box, prediction,
-    /// largest slack, objective; remembers a usable plan for the warm start.
-    fn finish(
-        &mut self,
-        raw: RawSolution,
-        slack_rows: &[usize],
-        x: &DVector<f64>,
-        reference: Option<&[DVector<f64>]>,
-        constraints: &ConstraintSet,
-        start: Instant,
-    ) -> QpSolution {
-        let (nx, nu, n) = (self.nx, self.nu, self.horizon);
-        let RawSolution {
-            mut status,
-            mut u,
-            slack,
-            active,
-            iterations,
-            by_clarabel,
-        } = raw;
-        let finite = u.iter().chain(slack.iter()).all(|v| v.is_finite());
-        if !finite {
-            status = QpStatus::NumericalError;
-        }
-        if status.is_usable() {
-            // Interior-point iterates meet the box to the feasibility tolerance; project so
-            // that the hard limits hold exactly.
-            for i in 0..n {
-                for j in 0..nu {
-                    let lo = bound_at(&constraints.u_min, i, j, f64::NEG_INFINITY);
-                    let hi = bound_at(&constraints.u_max, i, j, f64::INFINITY);
-                    let v = &mut u[i * nu + j];
-                    *v = v.max(lo).min(hi);
-                }
-            }
-        }
-        let predicted = self.predict(x, &u);
-
-        let (mut slack_max, mut slack_argmax) = (0.0_f64, None);
-        for &r in slack_rows {
-            if slack_argmax.is_none() || slack[r] > slack_max {
-                slack_max = slack[r];
-                slack_argmax = Some(StateIndex {
-                    stage: r / nx,
-                    component: r % nx,
-                });
-            }
-        }
-        let active_constraints = if status == QpStatus::NumericalError {
-            0
-        } else {
-            active
-        };
-
-        // Objective from the returned point (Clarabel's is on its scaled data).
-        let mut objective = 0.0;
-        for i in 0..n {
-            let mut err = predicted.rows(i * nx, nx).into_owned();
-            if let Some(reference) = reference {
-                err -= &reference[i];
-            }
-            objective += err.dot(&(self.stage_weight(i) * &err));
-            let ui = u.rows(i * nu, nu);
-            objective += ui.dot(&(&self.weights.r * ui));
-        }
-        objective += self.rho1 * slack.sum() + self.rho2 * slack.norm_squared();
-
-        if status.is_usable() {
-            self.last_plan = Some(u.clone());
-        }
-        QpSolution {
-            status,
-            u,
-            predicted,
-            slack,
-            slack_max,
-            slack_argmax,
-            active_constraints,
-            iterations,
-            by_clarabel,
-            solve_time: start.elapsed().as_secs_f64(),
-            objective,
-        }
-    }
-}
-
-/// A solver's point before [`ConstrainedMpc::finish`].
-struct RawSolution {
-    status: QpStatus,
-    u: DVector<f64>,
-    slack: DVector<f64>,
-    active: usize,
-    iterations: u32,
-    by_clarabel: bool,
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    fn lesson() -> ConstrainedMpc {
+    /// The lesson's joint with the default settings (Clarabel, condensed).
+    pub(super) fn lesson() -> ConstrainedMpc {
         let ts = 0.02;
         let a = DMatrix::from_row_slice(2, 2, &[1.0, ts, 0.0, 1.0]);
         let b = DMatrix::from_row_slice(2, 1, &[0.5 * ts * ts, ts]);
@@ -1502,82 +845,5 @@ mod tests {
         };
         qp.set_settings(settings).expect("valid");
         assert_eq!(qp.slack_weights(), (3.0, 10.0));
-    }
-
-    #[test]
-    fn status_mapping() {
-        assert_eq!(
-            QpStatus::from_clarabel(SolverStatus::Solved),
-            QpStatus::Solved
-        );
-        assert_eq!(
-            QpStatus::from_clarabel(SolverStatus::MaxTime),
-            QpStatus::TimeLimit
-        );
-        assert_eq!(
-            QpStatus::from_clarabel(SolverStatus::AlmostPrimalInfeasible),
-            QpStatus::Infeasible
-        );
-        assert_eq!(
-            QpStatus::from_clarabel(SolverStatus::DualInfeasible),
-            QpStatus::NumericalError
-        );
-        assert_eq!(
-            QpStatus::from_clarabel(SolverStatus::InsufficientProgress),
-            QpStatus::NumericalError
-        );
-        assert!(QpStatus::AlmostSolved.is_usable() && !QpStatus::MaxIterations.is_usable());
-    }
-
-    #[test]
-    fn pattern_changes_rebuild_and_equal_patterns_reuse() {
-        let mut qp = lesson();
-        let x = DVector::from_vec(vec![0.5, 0.0]);
-        let one = DVector::from_element(1, 1.0);
-        let boxed = ConstraintSet::none().with_input_box(-&one, one.clone());
-        let s = qp.solve(&x, None, &boxed).expect("valid");
-        assert_eq!(s.status, QpStatus::Solved);
-        assert_eq!(qp.qp_size(), Some((40, 20)));
-        // Same pattern, other values: the solver is reused and sees the new bounds.
-        let half = DVector::from_element(1, 0.5);
-        let tighter = ConstraintSet::none().with_input_box(-&half, half.clone());
-        let s = qp.solve(&x, None, &tighter).expect("valid");
-        assert_eq!(s.status, QpStatus::Solved);
-        assert!(s.u.amax() <= 0.5);
-        assert!((s.u[0] + 0.5).abs() < 1e-9, "u0 = {}", s.u[0]);
-        // One-sided box: fewer rows.
-        let lower_only = ConstraintSet {
-            u_min: vec![-&half],
-            ..ConstraintSet::none()
-        };
-        qp.solve(&x, None, &lower_only).expect("valid");
-        assert_eq!(qp.qp_size(), Some((20, 20)));
-    }
-
-    #[test]
-    fn bound_lists_of_one_or_n_entries() {
-        let mut qp = lesson();
-        let x = DVector::from_vec(vec![0.5, 0.0]);
-        let per_stage: Vec<DVector<f64>> = (0..20)
-            .map(|i| DVector::from_element(1, if i == 0 { -0.1 } else { -1.0 }))
-            .collect();
-        let c = ConstraintSet {
-            u_min: per_stage,
-            ..ConstraintSet::none()
-        };
-        let s = qp.solve(&x, None, &c).expect("valid");
-        assert!((s.u[0] + 0.1).abs() < 1e-9 && s.u[1] < -0.1);
-        let c = ConstraintSet {
-            u_min: vec![DVector::from_element(1, -1.0); 3],
-            ..ConstraintSet::none()
-        };
-        assert!(matches!(
-            qp.solve(&x, None, &c).unwrap_err(),
-            MpcError::DimensionMismatch {
-                what: "u_min",
-                expected: (20, 1),
-                got: (3, 1)
-            }
-        ));
     }
 }

@@ -1,0 +1,179 @@
+//! The interior point on the stages ([`QpSolver::InteriorPoint`](super::QpSolver)) and
+//! when it hands a solve over to Clarabel: a rate limit (it couples consecutive inputs,
+//! outside the recursion's stage structure), no usable point within [`HAND_OVER_AT`]
+//! iterations, or a numerical failure. Clarabel then solves the sparse QP in the time that
+//! is left.
+
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::time::Instant;
+
+use nalgebra::DVector;
+
+use super::bounds::bound_at;
+use super::ipm::{Bounds, InteriorPoint, IpmSettings, IpmStatus, Problem};
+use super::solution::RawSolution;
+use super::{ConstrainedMpc, ConstraintSet, QpSolution, QpStatus};
+use crate::MpcError;
+
+/// Iterations after which the interior point hands a solve to Clarabel unless it is within
+/// the reduced tolerances by then (it then goes on to `max_iter`). It needs 6–10 on the
+/// tracking problems, up to ~20 from a start that violates a bound.
+const HAND_OVER_AT: u32 = 25;
+
+/// Bounds and reference flattened per stage for [`InteriorPoint`].
+#[derive(Debug, Clone, Default)]
+struct FlatBounds {
+    u_min: Vec<f64>,
+    u_max: Vec<f64>,
+    x_min: Vec<f64>,
+    x_max: Vec<f64>,
+    reference: Vec<f64>,
+}
+
+/// The interior point's workspace and its buffers, kept between solves.
+#[derive(Default)]
+pub(super) struct InteriorPointBackend {
+    ipm: Option<InteriorPoint>,
+    flat: FlatBounds,
+    /// The last usable plan shifted by one stage (the warm start).
+    warm: Vec<f64>,
+    /// The state entries with a slack in the last solve.
+    slack_rows: Vec<usize>,
+}
+
+impl InteriorPointBackend {
+    /// Drops the workspace (new model storage).
+    pub(super) fn clear(&mut self) {
+        self.ipm = None;
+    }
+}
+
+impl ConstrainedMpc {
+    /// The interior point, or Clarabel on the sparse QP for a rate-limited solve and for
+    /// one the interior point cannot finish.
+    pub(super) fn solve_by_interior_point(
+        &mut self,
+        x: &DVector<f64>,
+        reference: Option<&[DVector<f64>]>,
+        constraints: &ConstraintSet,
+        start: Instant,
+    ) -> Result<QpSolution, MpcError> {
+        if self.pattern.rate.iter().any(|r| *r) {
+            return self.solve_by_clarabel(x, reference, constraints, start, Some(0));
+        }
+        let solution = self.run_interior_point(x, reference, constraints, start);
+        if solution.status.is_usable() || solution.status == QpStatus::TimeLimit {
+            return Ok(solution);
+        }
+        // No usable point within its iterations (or a numerical failure): Clarabel
+        // solves the same sparse QP in the time that is left.
+        if start.elapsed().as_secs_f64() >= self.settings.time_limit {
+            return Ok(QpSolution {
+                status: QpStatus::TimeLimit,
+                ..solution
+            });
+        }
+        let iterations = solution.iterations;
+        self.solve_by_clarabel(x, reference, constraints, start, Some(iterations))
+    }
+
+    /// The interior point on the stages, without rate limits.
+    fn run_interior_point(
+        &mut self,
+        x: &DVector<f64>,
+        reference: Option<&[DVector<f64>]>,
+        constraints: &ConstraintSet,
+        start: Instant,
+    ) -> QpSolution {
+        let (nx, nu, n) = (self.nx, self.nu, self.horizon);
+        let flat = &mut self.interior.flat;
+        for (dst, list, absent, m) in [
+            (&mut flat.u_min, &constraints.u_min, f64::NEG_INFINITY, nu),
+            (&mut flat.u_max, &constraints.u_max, f64::INFINITY, nu),
+            (&mut flat.x_min, &constraints.x_min, f64::NEG_INFINITY, nx),
+            (&mut flat.x_max, &constraints.x_max, f64::INFINITY, nx),
+        ] {
+            dst.clear();
+            for i in 0..n {
+                dst.extend((0..m).map(|j| bound_at(list, i, j, absent)));
+            }
+        }
+        flat.reference.clear();
+        if let Some(reference) = reference {
+            for r in reference {
+                flat.reference.extend(r.iter());
+            }
+        }
+        let warm = match (&self.last_plan, self.settings.warm_start) {
+            (Some(plan), true) if plan.len() == n * nu => {
+                // Shift by one stage and repeat the last input.
+                self.interior.warm.clear();
+                self.interior.warm.extend(plan.iter().skip(nu));
+                self.interior.warm.extend(plan.iter().skip((n - 1) * nu));
+                Some(self.interior.warm.as_slice())
+            }
+            _ => None,
+        };
+        let ipm = self
+            .interior
+            .ipm
+            .get_or_insert_with(|| InteriorPoint::new(nx, nu, n));
+        let problem = Problem {
+            stages: &self.stages,
+            weights: &self.weights,
+            rho1: self.rho1,
+            rho2: self.rho2,
+            x0: x.as_slice(),
+            reference: reference.map(|_| flat.reference.as_slice()),
+            bounds: Bounds {
+                u_min: &flat.u_min,
+                u_max: &flat.u_max,
+                x_min: &flat.x_min,
+                x_max: &flat.x_max,
+            },
+        };
+        let settings = IpmSettings {
+            max_iter: self.settings.max_iter,
+            hand_over_at: HAND_OVER_AT,
+            time_limit: self.settings.time_limit,
+            tol_gap_abs: self.settings.tol_gap_abs,
+            tol_gap_rel: self.settings.tol_gap_rel,
+            tol_feas: self.settings.tol_feas,
+        };
+        let outcome = catch_unwind(AssertUnwindSafe(|| {
+            ipm.solve(&problem, warm, &settings, start)
+        }));
+        let Ok(outcome) = outcome else {
+            // A panic may leave the workspace inconsistent: start afresh next time.
+            self.interior.ipm = None;
+            return self.failed_solution(start, false);
+        };
+        let status = match outcome.status {
+            IpmStatus::Solved => QpStatus::Solved,
+            IpmStatus::AlmostSolved => QpStatus::AlmostSolved,
+            IpmStatus::MaxIterations => QpStatus::MaxIterations,
+            IpmStatus::TimeLimit => QpStatus::TimeLimit,
+            IpmStatus::NumericalError => QpStatus::NumericalError,
+        };
+        let u = DVector::from_column_slice(ipm.u());
+        // The entries with a slack, in a buffer kept across solves.
+        let mut slack_rows = std::mem::take(&mut self.interior.slack_rows);
+        slack_rows.clear();
+        slack_rows.extend((0..n * nx).filter(|&r| ipm.has_slack(r)));
+        let mut slack = DVector::zeros(n * nx);
+        for &r in &slack_rows {
+            slack[r] = ipm.slack()[r].max(0.0);
+        }
+        let raw = RawSolution {
+            status,
+            u,
+            slack,
+            active: outcome.active,
+            iterations: outcome.iterations,
+            by_clarabel: false,
+        };
+        let solution = self.finish(raw, &slack_rows, x, reference, constraints, start);
+        self.interior.slack_rows = slack_rows;
+        solution
+    }
+}
