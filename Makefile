@@ -43,16 +43,18 @@ lint:
 
 # Every crate packs on its own (no file from outside it; license, readme, metadata).
 package:
-	$(CARGO) package --locked --offline --allow-dirty --no-verify --quiet -p recede-zoh -p recede-mpc -p recede-robot -p recede-track -p recede-pinocchio -p recede
+	$(CARGO) package --locked --offline --allow-dirty --no-verify --quiet -p recede-linalg -p recede-zoh -p recede-mpc -p recede-robot -p recede-track -p recede-pinocchio -p recede
 
 # The Python-free crates alone (the tracker on the native models included), with no venv.
 test-core:
-	env -u VIRTUAL_ENV $(CARGO) test --locked -p recede-zoh -p recede-mpc -p recede-robot -p recede-track
+	env -u VIRTUAL_ENV $(CARGO) test --locked -p recede-linalg -p recede-zoh -p recede-mpc -p recede-robot -p recede-track
 
 bench: venv
 	rm -f docs/benchmarks.md.new
 	$(CARGO) run --locked --release -- bench --robot panda --ts 0.001 --horizon 10,20,50,100 --solver riccati,condensed --prefetch both --peer --record docs/benchmarks.md.new
 	$(CARGO) run --locked --release -- bench --robot panda --constraints urdf --horizon 10,20,50 --ts 0.005 --duration 1 --record docs/benchmarks.md.new
+	$(CARGO) bench --locked -p recede-linalg --bench kernels -- --warm-up-time 1 --measurement-time 3
+	$(VENV)/bin/python python/kernel_record.py target/criterion docs/benchmarks.md.new
 	mv docs/benchmarks.md.new docs/benchmarks.md
 
 clean:

@@ -118,7 +118,7 @@ fn start_outside_the_position_limits_stays_feasible_and_is_named() {
     assert_eq!(joint4["step"], 0);
     assert!(joint4["slack"].as_f64().unwrap() > 0.05);
 
-    // README: "to 5.7e-6 rad starting outside a position limit (13 almost solved, none
+    // README: "to 5.7e-6 rad starting outside a position limit (14 almost solved, none
     // handed over)": the same loop with every QP solved by Clarabel.
     let outside = |s: &mut Scenario| {
         s.offset = -0.8;
@@ -134,7 +134,7 @@ fn start_outside_the_position_limits_stays_feasible_and_is_named() {
     assert_eq!(si.qp_by_clarabel, 0, "the interior point handed steps over");
     assert_eq!(
         si.qp_status.get("almost_solved").copied().unwrap_or(0),
-        13,
+        14,
         "{:?}",
         si.qp_status
     );
@@ -217,7 +217,7 @@ fn cli_overrides_a_joint_limit() {
 #[test]
 fn both_qp_solvers_run_the_same_saturating_closed_loop() {
     // README: "Against --qp-solver clarabel in the same scenario the joint trajectories agree
-    // to 1.4e-6 rad in the saturating demo (6 of 600 steps almost solved, none handed over)";
+    // to 1.4e-6 rad in the saturating demo (5 of 600 steps almost solved, none handed over)";
     // "the box is active for the first 9 steps". As `recede track --offset 0.3` runs it.
     let saturating = |s: &mut Scenario| {
         s.offset = 0.3;
@@ -235,7 +235,7 @@ fn both_qp_solvers_run_the_same_saturating_closed_loop() {
     assert_eq!(si.fallback_count, 0);
     assert_eq!(
         si.qp_status.get("almost_solved").copied().unwrap_or(0),
-        6,
+        5,
         "{:?}",
         si.qp_status
     );

@@ -33,7 +33,7 @@ pub(crate) fn dot(x: &[f64], y: &[f64]) -> f64 {
 crate::multiversion! {
     avx2_fma =>
     /// `y ← β y + A x` for a column-major `A` (column axpys: unit stride, no packing;
-    /// the per-call cost of [`gemm`] dominates at the sizes of one stage).
+    /// the per-call cost of [`gemm`](crate::gemm) dominates at the sizes of one stage).
     pub fn gemv(a: &DMatrix<f64>, x: &[f64], beta: f64, y: &mut [f64]) {
         let (rows, cols) = a.shape();
         assert!(x.len() == cols && y.len() == rows, "gemv: dimensions mismatch");

@@ -114,7 +114,7 @@ const MV_ROWS: usize = 16;
 crate::multiversion! {
     avx2 =>
     /// `y = a·x` for an `n×n` column-major `a` whose rows `r..` are zero (`r = n`: any `a`);
-    /// `y[r..]` is set to 0. Blocks of [`MV_ROWS`] rows sum in registers over the columns
+    /// `y[r..]` is set to 0. Blocks of 16 rows sum in registers over the columns
     /// (each entry in column order); a block that ends inside `r..n` runs whole, on the zero rows.
     pub fn matvec_rows(n: usize, r: usize, a: &[f64], x: &[f64], y: &mut [f64]) {
         debug_assert!(a.len() == n * n && x.len() == n && y.len() == n && r <= n);

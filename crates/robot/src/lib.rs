@@ -11,7 +11,8 @@
 //!   [`LessonJoint`] (the lesson's double integrator) and [`PlanarTwoLink`] (closed form), and
 //!   by the Pinocchio bridge (`recede-pinocchio`).
 //! - [`trajectory`]: nominal trajectories and references inside the limits;
-//!   [`linearization`]: `(A_k, B_k, d_k)` along a nominal; [`simulate`]: the nonlinear plant.
+//!   [`linearization`]: `(A_k, B_k, d_k)` along a nominal; [`simulate`]: RK4 of the nonlinear
+//!   flow (the loop plant built on it is `recede_track::RobotPlant`).
 //!
 //! # Equations
 //!

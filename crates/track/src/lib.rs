@@ -42,7 +42,8 @@
 //! applied ([`StepReport`]), the timing split, and on request the predicted plan
 //! ([`LtvTracker::plan_into`]). The tracker is also a
 //! [`recede_mpc::receding::Controller`], so [`recede_mpc::receding::RecedingHorizonLoop`] can
-//! run it against any [`recede_mpc::receding::Plant`].
+//! run it against any [`recede_mpc::receding::Plant`]; [`RobotPlant`] is the robot's full
+//! nonlinear dynamics as such a plant (RK4 over each period, torque disturbance added).
 //!
 //! The reference may change while the tracker runs: [`LtvTracker::replace_reference`]
 //! swaps the nodes from some node on (only the stages of the window that use a new node are

@@ -163,7 +163,7 @@ pub(crate) const LOWER_PANEL: usize = 8;
 /// `C ← β C + α A B` on the lower triangle of a square `C` only (for a product known to
 /// be symmetric): column panels from their diagonal block down. Entries above the
 /// diagonal inside a diagonal block are written too; the rest of the upper triangle is
-/// left untouched (see [`mirror_lower`]).
+/// left untouched (see [`mirror_lower`](crate::mirror_lower)).
 pub fn gemm_lower(alpha: f64, a: View<'_>, b: View<'_>, beta: f64, c: &mut DMatrix<f64>) {
     let n = c.nrows();
     assert!(
