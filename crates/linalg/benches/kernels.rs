@@ -71,11 +71,12 @@ fn gemm_shapes(c: &mut Criterion) {
 }
 
 /// `M = L Lᵀ` at the stage Hessian's size (7), the state size (14) and the condensed
-/// Hessian's (140).
+/// Hessian's `N·nu` at N = 10, 20, 50, 100 (70, 140, 350, 700): our blocked code inside
+/// `BLOCKED_SIZES`, faer outside.
 fn cholesky_sizes(c: &mut Criterion) {
     let mut rng = ChaCha8Rng::seed_from_u64(2);
     let mut group = c.benchmark_group("cholesky");
-    for n in [7, 14, 140] {
+    for n in [7, 14, 70, 140, 350, 700] {
         let m = spd(&mut rng, n);
         let mut scratch = CholeskyScratch::new(n);
         group.bench_function(format!("{n}/recede"), |bench| {

@@ -6,6 +6,7 @@ use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::{self, factor::LltError};
 use faer::{MatMut, Par};
 
+use crate::gemm::gemm_ptr;
 use crate::gemv::{axpy, dot};
 
 /// A matrix that should be symmetric positive definite is not, numerically: pivot `pivot`
@@ -27,6 +28,75 @@ impl std::fmt::Display for NotPositiveDefinite {
 }
 
 impl std::error::Error for NotPositiveDefinite {}
+
+/// Sizes at which the hand-written blocked factorization is ahead of faer (the condensed
+/// Hessian `N·nu` of short and medium horizons); faer factors the rest. Measured by
+/// `benches/kernels.rs` at n = 7, 14, 70, 140, 350 and 700.
+pub const BLOCKED_SIZES: std::ops::RangeInclusive<usize> = 30..=256;
+
+/// Block size of the blocked Cholesky (columns per panel).
+const CHOL_BLOCK: usize = 16;
+
+crate::multiversion! {
+    avx2_fma =>
+    /// [`cholesky_in_place`] for [`BLOCKED_SIZES`]: left-looking by panels of [`CHOL_BLOCK`]
+    /// columns; one product per panel brings in all previous columns, the panel itself is
+    /// factored column by column.
+    fn cholesky_blocked(m: &mut DMatrix<f64>) -> Result<(), NotPositiveDefinite> {
+        let n = m.nrows();
+        assert_eq!(m.ncols(), n, "cholesky: square matrix expected");
+        let a = m.as_mut_slice();
+        let mut j0 = 0;
+        while j0 < n {
+            let nb = CHOL_BLOCK.min(n - j0);
+            let (left, right) = a.split_at_mut(j0 * n);
+            if j0 > 0 {
+                // M[j0.., panel] −= L[j0.., ..j0] · L[panel, ..j0]ᵀ
+                // SAFETY: A and B address columns < j0 (`left`), C the panel (`right`);
+                // all indices are below n in both dimensions.
+                unsafe {
+                    gemm_ptr(
+                        n - j0,
+                        nb,
+                        j0,
+                        -1.0,
+                        left.as_ptr().add(j0),
+                        1,
+                        n,
+                        left.as_ptr().add(j0),
+                        n,
+                        1,
+                        1.0,
+                        right.as_mut_ptr().add(j0),
+                        n,
+                    );
+                }
+            }
+            for c in 0..nb {
+                let col = j0 + c;
+                let (done, rest) = right.split_at_mut(c * n);
+                let target = &mut rest[col..n];
+                for p in 0..c {
+                    let lp = &done[p * n + col..(p + 1) * n];
+                    axpy(-lp[0], lp, target);
+                }
+                let d = target[0];
+                // `!(d > 0)` also rejects NaN.
+                if !(d > 0.0 && d.is_finite()) {
+                    return Err(NotPositiveDefinite { pivot: col });
+                }
+                let s = d.sqrt();
+                target[0] = s;
+                let inv = 1.0 / s;
+                for t in &mut target[1..] {
+                    *t *= inv;
+                }
+            }
+            j0 += nb;
+        }
+        Ok(())
+    }
+}
 
 /// faer's scratch for [`cholesky_in_place`] and the general-size [`spd_inverse_into`] of
 /// matrices up to `n × n`: allocated once, so that the factorizations allocate nothing.
@@ -72,21 +142,23 @@ fn first_non_finite_diagonal(l: &DMatrix<f64>, upto: usize) -> Option<usize> {
     (0..upto).find(|&j| !l[(j, j)].is_finite())
 }
 
-/// In-place Cholesky `M = L Lᵀ` of a square matrix by faer (blocked, left-looking,
-/// sequential): reads and overwrites the lower triangle; the strict upper triangle is not
-/// read. faer is ahead of a hand-written blocked factorization from the state size up (see
-/// `benches/kernels.rs`); the input sizes of an arm go through the unrolled
-/// [`spd_inverse_into`] instead.
+/// In-place Cholesky `M = L Lᵀ` of a square matrix: reads and overwrites the lower
+/// triangle; the strict upper triangle is not read. Sizes in [`BLOCKED_SIZES`] run the
+/// hand-written blocked factorization, the others faer's (sequential, with `scratch`); the
+/// input sizes of an arm go through the unrolled [`spd_inverse_into`] instead.
 ///
 /// `Err`: pivot `j` is not positive or not finite: `M` is not numerically positive
-/// definite; the lower triangle is then partly overwritten. Panics if `m` is not square or
-/// larger than `scratch` serves.
+/// definite; the lower triangle is then partly overwritten. Panics if `m` is not square, or
+/// is outside [`BLOCKED_SIZES`] and larger than `scratch` serves.
 pub fn cholesky_in_place(
     m: &mut DMatrix<f64>,
     scratch: &mut CholeskyScratch,
 ) -> Result<(), NotPositiveDefinite> {
     let n = m.nrows();
     assert_eq!(m.ncols(), n, "cholesky: square matrix expected");
+    if BLOCKED_SIZES.contains(&n) {
+        return cholesky_blocked(m);
+    }
     assert!(
         n <= scratch.n,
         "cholesky: scratch serves up to {} × {}",

@@ -8,7 +8,7 @@
 //! | [`gemm_lower`] | the lower triangle of a product known to be symmetric | `≈ mnk` |
 //! | [`gemm_rows_within`] | `M[dst, :] ← A · M[src, :]` for two disjoint row ranges | `2mnk` |
 //! | [`gemv`], [`gemv_t`], [`gemv_t_block_lower`] | `y ← β y + A x`, `y ← β y + Aᵀ x` | `2mn` |
-//! | [`cholesky_in_place`] | `M = L Lᵀ` by faer (blocked, sequential), with a [`CholeskyScratch`] | `n³/3` |
+//! | [`cholesky_in_place`] | `M = L Lᵀ`: blocked by panels of 16 columns in [`BLOCKED_SIZES`], faer's elsewhere | `n³/3` |
 //! | [`cholesky_solve`], [`cholesky_solve_neg_columns`] | `x ← (LLᵀ)⁻¹ x` | `2n²` per column |
 //! | [`spd_inverse_into`] | `α S⁻¹ = α L⁻ᵀ L⁻¹`, unrolled for `n ≤ 8`, faer beyond | `n³` |
 //! | [`matmul_rows`], [`matvec_rows`], [`matvec_t_rows`], [`norm1`] | square products skipping zero rows | `2n²r` |
@@ -45,8 +45,9 @@
 //! nalgebra's `gemm` on dynamic matrices packs through `matrixmultiply`, which allocates on
 //! every call. The criterion bench `benches/kernels.rs` times each kernel here against faer
 //! on the shapes of the Riccati recursion, the condensed QP and the matrix exponential; a
-//! hand-written kernel stays only where that bench shows it ahead, and the general Cholesky
-//! (and the inverse beyond the unrolled sizes) is faer's. Run it with
+//! hand-written kernel stays only where that bench shows it ahead: the Cholesky is ours in
+//! [`BLOCKED_SIZES`] and faer's elsewhere, and the inverse beyond the unrolled sizes is
+//! faer's. Run it with
 //! `cargo bench -p recede-linalg --bench kernels`; `make bench` records it in
 //! `docs/benchmarks.md`.
 
@@ -63,7 +64,7 @@ mod view;
 
 pub use cholesky::{
     cholesky_in_place, cholesky_solve, cholesky_solve_neg_columns, spd_inverse_into,
-    CholeskyScratch, NotPositiveDefinite,
+    CholeskyScratch, NotPositiveDefinite, BLOCKED_SIZES,
 };
 pub use copy::{mirror_lower, transpose};
 #[cfg(any(test, feature = "portable-switch"))]
