@@ -54,7 +54,8 @@ bench: venv
 	$(CARGO) run --locked --release -- bench --robot panda --ts 0.001 --horizon 10,20,50,100 --solver riccati,condensed --prefetch both --peer --record docs/benchmarks.md.new
 	$(CARGO) run --locked --release -- bench --robot panda --constraints urdf --horizon 10,20,50 --ts 0.005 --duration 1 --record docs/benchmarks.md.new
 	$(CARGO) bench --locked -p recede-linalg --bench kernels -- --warm-up-time 1 --measurement-time 3
-	$(VENV)/bin/python python/kernel_record.py target/criterion docs/benchmarks.md.new
+	$(CARGO) bench --locked -p recede-linalg --bench paired
+	$(VENV)/bin/python python/kernel_record.py target/criterion target/paired-kernels.tsv docs/benchmarks.md.new
 	mv docs/benchmarks.md.new docs/benchmarks.md
 
 clean:

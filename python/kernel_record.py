@@ -1,10 +1,11 @@
 """Appends the medians of the recede-linalg kernel bench (criterion) to the benchmark record.
 
-Usage: python kernel_record.py CRITERION_DIR RECORD_FILE
+Usage: python kernel_record.py CRITERION_DIR PAIRED_TSV RECORD_FILE
 
 Reads every `<group>/<shape>/<impl>` benchmark under CRITERION_DIR (criterion's
-`target/criterion`), pairs `recede` with `faer` per shape and writes one Markdown section:
-the command, the UTC time, the commit and the machine, then the table. Standard library only.
+`target/criterion`) and pairs `recede` with `faer` per shape; reads the interleaved
+timings of `benches/paired.rs` from PAIRED_TSV. Writes two Markdown sections, each with the
+command, the UTC time, the commit and the machine, then the table. Standard library only.
 """
 
 import datetime
@@ -16,6 +17,8 @@ import sys
 
 GROUPS = ("gemm", "cholesky", "spd_inverse", "expm")
 COMMAND = "cargo bench -p recede-linalg --bench kernels -- --warm-up-time 1 --measurement-time 3"
+PAIRED = "cargo bench -p recede-linalg --bench paired"
+HEADER = f"{'kernel':<12} {'shape':<22} {'recede ns':>10} {'faer ns':>10} {'faer / recede':>14}"
 
 
 def machine() -> str:
@@ -58,34 +61,50 @@ def sort_key(item):
     return (GROUPS.index(group), shape)
 
 
+def row(kernel: str, shape: str, ours, theirs) -> str:
+    ratio = f"{theirs / ours:.2f}" if ours and theirs else "-"
+    fmt = lambda t: f"{t:.1f}" if t is not None else "-"
+    return f"{kernel:<12} {shape:<22} {fmt(ours):>10} {fmt(theirs):>10} {ratio:>14}"
+
+
+def section(command: str, stamp: str, notes: list, rows: list) -> list:
+    return [f"## `{command}`", "", stamp, "", *notes, "", "```text", HEADER, *rows, "```", ""]
+
+
 def main() -> int:
-    if len(sys.argv) != 3:
+    if len(sys.argv) != 4:
         print(__doc__, file=sys.stderr)
         return 2
-    root, record = pathlib.Path(sys.argv[1]), pathlib.Path(sys.argv[2])
-    rows = sorted(medians(root).items(), key=sort_key)
-    if not rows:
+    root, paired, record = map(pathlib.Path, sys.argv[1:])
+    criterion = sorted(medians(root).items(), key=sort_key)
+    if not criterion:
         print(f"no kernel benchmarks under {root}: run `{COMMAND}` first", file=sys.stderr)
         return 1
+    if not paired.exists():
+        print(f"no {paired}: run `{PAIRED}` first", file=sys.stderr)
+        return 1
     now = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M")
-    lines = [
-        f"## `{COMMAND}`",
-        "",
-        f"{now} UTC, commit {commit()}, {machine()}",
-        "",
-        "Medians of criterion's samples; faer sequential with its scratch allocated once.",
-        "`recede` is the crate's kernel (for the general Cholesky and inverse beyond n = 8 it",
-        "calls faer, so those rows measure the same code twice).",
-        "",
-        "```text",
-        f"{'kernel':<12} {'shape':<22} {'recede ns':>10} {'faer ns':>10} {'faer / recede':>14}",
+    stamp = f"{now} UTC, commit {commit()}, {machine()}"
+    same_code = [
+        "`recede` is the crate's kernel; outside `BLOCKED_SIZES` (30..=256) its Cholesky, and",
+        "beyond n = 8 its inverse, call faer, so those rows time the same code twice.",
     ]
-    for (group, shape), times in rows:
-        ours, theirs = times.get("recede"), times.get("faer")
-        ratio = f"{theirs / ours:.2f}" if ours and theirs else "-"
-        fmt = lambda t: f"{t:.1f}" if t is not None else "-"
-        lines.append(f"{group:<12} {shape:<22} {fmt(ours):>10} {fmt(theirs):>10} {ratio:>14}")
-    lines += ["```", ""]
+    lines = section(
+        COMMAND,
+        stamp,
+        ["Medians of criterion's samples, one benchmark after the other; faer sequential", "with its scratch allocated once.", *same_code],
+        [row(g, s, t.get("recede"), t.get("faer")) for (g, s), t in criterion],
+    )
+    paired_rows = []
+    for line in paired.read_text().splitlines():
+        kernel, shape, ours, theirs = line.split("\t")
+        paired_rows.append(row(kernel, shape, float(ours), float(theirs)))
+    lines += section(
+        PAIRED,
+        stamp,
+        ["Interleaved rounds (ours, faer's and the input copy in rotating order, 200 rounds,", "medians, copy subtracted): robust to the machine's drift between benchmarks.", *same_code],
+        paired_rows,
+    )
     with record.open("a") as out:
         out.write("\n".join(lines) + "\n")
     return 0

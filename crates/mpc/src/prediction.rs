@@ -216,14 +216,6 @@ impl Prediction {
     }
 }
 
-/// Allocation-free dense kernels on column-major storage, shared by the prediction, the
-/// condensing and the Riccati recursion.
-///
-/// nalgebra's `gemm` hands dynamic matrices larger than 5×5 to `matrixmultiply`, which
-/// allocates its packing buffers on every call, and its `Cholesky` is unblocked. These
-/// kernels never allocate. On x86-64 CPUs with AVX2 and FMA (detected at run time) the
-/// product uses an 8×4 register-blocked micro-kernel and the loop-level routines are
-/// compiled for AVX2; elsewhere the same routines run as portable loops.
 #[cfg(test)]
 mod tests {
     use super::*;

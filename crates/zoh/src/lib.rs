@@ -105,11 +105,12 @@
 //!
 //! # Workspaces
 //!
-//! [`Zoh`] (and [`Expm`]) allocate all buffers in `new`; [`Zoh::discretize_affine_into`]
-//! then allocates nothing (the matrix products and the LU solve are in this crate, because
-//! nalgebra's dynamic `gemm` allocates a packing buffer per call). The kernels are compiled
-//! twice, for the baseline target and for AVX2 (picked at run time); Rust does not contract
-//! `a·b + c` into an FMA, so both round identically. Products run in 8 × 4 register tiles
+//! [`Zoh`] and [`SecondOrderZoh`] (and [`Expm`]) allocate all buffers in `new`; both
+//! implement [`Discretize`], whose `*_into` calls then allocate nothing, and write a
+//! [`Stage`] `(A, B, d)` or its three blocks. The matrix products and the LU solve are the
+//! square kernels of `recede-linalg` (nalgebra's dynamic `gemm` allocates a packing buffer
+//! per call), compiled twice, for the baseline target and for AVX2 (picked at run time);
+//! Rust does not contract `a·b + c` into an FMA, so both round identically. Products run in 8 × 4 register tiles
 //! (eight independent sums in flight). The Padé solve substitutes the right-hand sides as
 //! rows, one vector loop over all columns per row update; each entry sees the operations
 //! of a column-by-column substitution in the same order. `|M|·w` sums 16 rows
@@ -255,7 +256,7 @@ pub fn discretize_affine(
 }
 
 /// Allocation-free workspace for a fixed `(nx, nu)`: `new` allocates,
-/// [`Zoh::discretize_affine_into`] reuses.
+/// [`Discretize::discretize_affine_into`] reuses.
 ///
 /// ```
 /// use recede_zoh::{nalgebra::{dmatrix, dvector, DMatrix, DVector}, Discretize, Zoh};
