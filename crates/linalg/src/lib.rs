@@ -47,7 +47,10 @@
 //! on the shapes of the Riccati recursion, the condensed QP and the matrix exponential; a
 //! hand-written kernel stays only where that bench shows it ahead: the Cholesky is ours in
 //! [`BLOCKED_SIZES`] and faer's elsewhere, and the inverse beyond the unrolled sizes is
-//! faer's. Run it with
+//! faer's. One exception: the square product of the matrix exponential is level with faer's
+//! and stays, because with the LU (which is ahead) it gives the same bits on every x86-64
+//! CPU, which faer's FMA paths would not. `benches/paired.rs` times the same pairs in
+//! interleaved rounds, for machines whose speed drifts between benchmarks. Run it with
 //! `cargo bench -p recede-linalg --bench kernels`; `make bench` records it in
 //! `docs/benchmarks.md`.
 
