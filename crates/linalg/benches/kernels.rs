@@ -13,7 +13,6 @@ use faer::linalg::cholesky::llt;
 use faer::linalg::lu::partial_pivoting as lu;
 use faer::{Accum, Mat, Par};
 use nalgebra::DMatrix;
-use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use recede_linalg::{
     cholesky_in_place, gemm, lu_solve_rows, matmul_rows, rhs_stride, spd_inverse_into,
@@ -21,22 +20,12 @@ use recede_linalg::{
 };
 use std::hint::black_box;
 
-fn random(rng: &mut ChaCha8Rng, r: usize, c: usize) -> DMatrix<f64> {
-    DMatrix::from_fn(r, c, |_, _| rng.random_range(-1.0..1.0))
-}
-
-fn spd(rng: &mut ChaCha8Rng, n: usize) -> DMatrix<f64> {
-    let x = random(rng, n, n);
-    &x * x.transpose() + DMatrix::identity(n, n) * n as f64
-}
-
-fn to_faer(m: &DMatrix<f64>) -> Mat<f64> {
-    Mat::from_fn(m.nrows(), m.ncols(), |i, j| m[(i, j)])
-}
+mod common;
+use common::{faer_cholesky, faer_scratch, random, rng, spd, to_faer};
 
 /// `C = A B` for the products of one Riccati stage.
 fn gemm_shapes(c: &mut Criterion) {
-    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let mut rng = rng(1);
     let mut group = c.benchmark_group("gemm");
     for (m, k, n) in [(21, 14, 14), (21, 14, 21), (14, 7, 14), (7, 7, 14)] {
         let (a, b) = (random(&mut rng, m, k), random(&mut rng, k, n));
@@ -74,7 +63,7 @@ fn gemm_shapes(c: &mut Criterion) {
 /// Hessian's `N·nu` at N = 10, 20, 50, 100 (70, 140, 350, 700): our blocked code inside
 /// `BLOCKED_SIZES`, faer outside.
 fn cholesky_sizes(c: &mut Criterion) {
-    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let mut rng = rng(2);
     let mut group = c.benchmark_group("cholesky");
     for n in [7, 14, 70, 140, 350, 700] {
         let m = spd(&mut rng, n);
@@ -87,25 +76,11 @@ fn cholesky_sizes(c: &mut Criterion) {
             )
         });
         let fm = to_faer(&m);
-        let par = Par::Seq;
-        let mut buf = MemBuffer::new(llt::factor::cholesky_in_place_scratch::<f64>(
-            n,
-            par,
-            Default::default(),
-        ));
+        let mut buf = faer_scratch(n);
         group.bench_function(format!("{n}/faer"), |bench| {
             bench.iter_batched_ref(
                 || fm.clone(),
-                |x| {
-                    llt::factor::cholesky_in_place(
-                        x.as_mut(),
-                        Default::default(),
-                        par,
-                        MemStack::new(&mut buf),
-                        Default::default(),
-                    )
-                    .expect("SPD")
-                },
+                |x| faer_cholesky(x.as_mut(), &mut buf),
                 BatchSize::SmallInput,
             )
         });
@@ -116,7 +91,7 @@ fn cholesky_sizes(c: &mut Criterion) {
 /// `S⁻¹` of the stage Hessian (n = nu = 7: the unrolled build) and beyond the unrolled
 /// sizes (14).
 fn spd_inverse_sizes(c: &mut Criterion) {
-    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let mut rng = rng(3);
     let mut group = c.benchmark_group("spd_inverse");
     for n in [7, 14] {
         let m = spd(&mut rng, n);
@@ -130,22 +105,13 @@ fn spd_inverse_sizes(c: &mut Criterion) {
         });
         let fm = to_faer(&m);
         let par = Par::Seq;
-        let req = llt::factor::cholesky_in_place_scratch::<f64>(n, par, Default::default())
-            .or(llt::inverse::inverse_scratch::<f64>(n, par));
-        let mut buf = MemBuffer::new(req);
+        let mut buf = faer_scratch(n);
         let mut fout = Mat::<f64>::zeros(n, n);
         group.bench_function(format!("{n}/faer"), |bench| {
             bench.iter_batched_ref(
                 || fm.clone(),
                 |x| {
-                    llt::factor::cholesky_in_place(
-                        x.as_mut(),
-                        Default::default(),
-                        par,
-                        MemStack::new(&mut buf),
-                        Default::default(),
-                    )
-                    .expect("SPD");
+                    faer_cholesky(x.as_mut(), &mut buf);
                     llt::inverse::inverse(fout.as_mut(), x.as_ref(), par, MemStack::new(&mut buf));
                 },
                 BatchSize::SmallInput,
@@ -161,7 +127,7 @@ fn spd_inverse_sizes(c: &mut Criterion) {
 /// block with 22 right-hand sides.
 fn expm_shapes(c: &mut Criterion) {
     let (n, r) = (22, 14);
-    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let mut rng = rng(4);
     let top = |rng: &mut ChaCha8Rng| {
         let mut m = random(rng, n, n);
         m.rows_mut(r, n - r).fill(0.0);

@@ -11,28 +11,21 @@ use faer::linalg::cholesky::llt;
 use faer::linalg::lu::partial_pivoting as lu;
 use faer::{Accum, Mat, MatMut, MatRef, Par};
 use nalgebra::DMatrix;
-use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use recede_linalg::{
     cholesky_in_place, gemm, lu_solve_rows, matmul_rows, rhs_stride, spd_inverse_into,
     CholeskyScratch, View, ViewMut,
 };
 use std::hint::black_box;
+
+mod common;
+use common::{faer_cholesky, faer_scratch, random, rng, spd, to_faer};
 use std::io::Write;
 use std::time::Instant;
 
 const ROUNDS: usize = 200;
 /// Work per timed block: long enough for the clock, short against the machine's drift.
 const BLOCK_NS: f64 = 20_000.0;
-
-fn random(rng: &mut ChaCha8Rng, r: usize, c: usize) -> DMatrix<f64> {
-    DMatrix::from_fn(r, c, |_, _| rng.random_range(-1.0..1.0))
-}
-
-fn spd(rng: &mut ChaCha8Rng, n: usize) -> DMatrix<f64> {
-    let x = random(rng, n, n);
-    &x * x.transpose() + DMatrix::identity(n, n) * n as f64
-}
 
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
@@ -67,7 +60,7 @@ fn paired(copy: &mut dyn FnMut(), ours: &mut dyn FnMut(), theirs: &mut dyn FnMut
 
 fn main() {
     let mut rows: Vec<(String, String, f64, f64)> = Vec::new();
-    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let mut rng = rng(11);
     let par = Par::Seq;
 
     for (m, k, n) in [(21, 14, 14), (21, 14, 21), (14, 7, 14), (7, 7, 14)] {
@@ -104,11 +97,7 @@ fn main() {
         let h = spd(&mut rng, n);
         let mut m = h.clone();
         let mut scratch = CholeskyScratch::new(n);
-        let mut buf = MemBuffer::new(llt::factor::cholesky_in_place_scratch::<f64>(
-            n,
-            par,
-            Default::default(),
-        ));
+        let mut buf = faer_scratch(n);
         let cell = std::cell::RefCell::new(&mut m);
         let (o, t) = paired(
             &mut || cell.borrow_mut().copy_from(&h),
@@ -137,9 +126,7 @@ fn main() {
         let h = spd(&mut rng, n);
         let mut s = h.clone();
         let (mut scratch, mut out) = (CholeskyScratch::new(n), DMatrix::zeros(n, n));
-        let req = llt::factor::cholesky_in_place_scratch::<f64>(n, par, Default::default())
-            .or(llt::inverse::inverse_scratch::<f64>(n, par));
-        let mut buf = MemBuffer::new(req);
+        let mut buf = faer_scratch(n);
         let mut fout = Mat::<f64>::zeros(n, n);
         let cell = std::cell::RefCell::new(&mut s);
         let (o, t) = paired(
@@ -153,14 +140,7 @@ fn main() {
                 let mut s = cell.borrow_mut();
                 s.copy_from(&h);
                 let l = MatMut::from_column_major_slice_mut(s.as_mut_slice(), n, n);
-                llt::factor::cholesky_in_place(
-                    l,
-                    Default::default(),
-                    par,
-                    MemStack::new(&mut buf),
-                    Default::default(),
-                )
-                .expect("SPD");
+                faer_cholesky(l, &mut buf);
                 llt::inverse::inverse(
                     fout.as_mut(),
                     MatRef::from_column_major_slice(s.as_slice(), n, n),
@@ -279,8 +259,4 @@ fn main() {
         );
         writeln!(file, "{kernel}\t{shape}\t{o}\t{t}").expect("write");
     }
-}
-
-fn to_faer(m: &DMatrix<f64>) -> Mat<f64> {
-    Mat::from_fn(m.nrows(), m.ncols(), |i, j| m[(i, j)])
 }

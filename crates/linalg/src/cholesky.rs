@@ -30,8 +30,8 @@ impl std::fmt::Display for NotPositiveDefinite {
 impl std::error::Error for NotPositiveDefinite {}
 
 /// Sizes at which the hand-written blocked factorization is ahead of faer (the condensed
-/// Hessian `N·nu` of short and medium horizons); faer factors the rest. Measured by
-/// `benches/kernels.rs` at n = 7, 14, 70, 140, 350 and 700.
+/// Hessian `N·nu` of short and medium horizons); faer factors the rest. Measured in
+/// interleaved rounds by `benches/paired.rs` from n = 7 to 700.
 pub const BLOCKED_SIZES: std::ops::RangeInclusive<usize> = 30..=256;
 
 /// Block size of the blocked Cholesky (columns per panel).

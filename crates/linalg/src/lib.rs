@@ -72,7 +72,7 @@ pub use cholesky::{
 pub use copy::{mirror_lower, transpose};
 #[cfg(any(test, feature = "portable-switch"))]
 pub use dispatch::with_portable_kernels;
-pub use gemm::{gemm, gemm_lower, gemm_ptr, gemm_rows_within};
+pub use gemm::{gemm, gemm_lower, gemm_rows_within};
 pub use gemv::{gemv, gemv_t, gemv_t_block_lower};
 pub use lu::{lu_solve_in_place, lu_solve_rows, rhs_stride, Singular};
 pub use padded::two_products_padded;

@@ -89,7 +89,7 @@ pub fn gemm_rows_within(
 /// # Safety
 /// Every addressed entry must be valid, and `C` must not overlap `A` or `B`.
 #[allow(clippy::too_many_arguments)]
-pub unsafe fn gemm_ptr(
+pub(crate) unsafe fn gemm_ptr(
     m: usize,
     n: usize,
     k: usize,
