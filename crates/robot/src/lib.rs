@@ -37,6 +37,7 @@
 //! | `(A_k, B_k, d_k)` | [`recede_zoh::Stage`] | stage `k` of the LTV model |
 pub use nalgebra;
 
+pub mod display;
 pub mod dynamics;
 pub mod error;
 pub mod joint1dof;
