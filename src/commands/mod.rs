@@ -1,4 +1,14 @@
 //! Subcommands of `recede`.
+
+/// `writeln!` to stdout as a `Result`: a closed pipe or a full disk ends the command with an
+/// error instead of the panic of `println!`.
+macro_rules! outln {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        writeln!(std::io::stdout().lock(), $($arg)*).map_err($crate::commands::StdoutError)
+    }};
+}
+
 pub mod args;
 pub mod bench;
 pub mod lesson;
@@ -6,3 +16,24 @@ pub mod linearize;
 pub mod robot_args;
 pub mod robots;
 pub mod track;
+
+/// Writing to stdout failed.
+#[derive(Debug, thiserror::Error)]
+#[error("writing to stdout failed: {}", describe_stdout_error(.0))]
+pub struct StdoutError(pub std::io::Error);
+
+fn describe_stdout_error(error: &std::io::Error) -> String {
+    match error.kind() {
+        std::io::ErrorKind::BrokenPipe => "the reader closed the pipe".into(),
+        std::io::ErrorKind::StorageFull => {
+            "no space left on the device (redirect to another file or free space)".into()
+        }
+        _ => error.to_string(),
+    }
+}
+
+/// Flushes stdout: the last lines of a command may still sit in its buffer.
+pub fn flush_stdout() -> Result<(), StdoutError> {
+    use std::io::Write as _;
+    std::io::stdout().lock().flush().map_err(StdoutError)
+}
