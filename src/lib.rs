@@ -18,6 +18,7 @@
 //! | [`setup`] | registry name or URDF path → urdf-rs model + Pinocchio model, checked to agree |
 //! | [`track`] | tracking experiments: scenario, simulated plant, run loop, log and summary (`recede track`) |
 //! | [`bench`](mod@bench) | closed-loop timing and the Python peer baseline (`recede bench`) |
+//! | [`output`] | a run's results written whole into `--out`, never mixed with another run's |
 //! | [`plot`] | PNG plots |
 //! | [`reference_file`] | a reference trajectory from a CSV file (`--reference-csv`) |
 pub use nalgebra;
@@ -29,6 +30,7 @@ pub use recede_zoh as zoh;
 
 pub mod bench;
 pub mod lesson;
+pub mod output;
 pub mod plot;
 pub mod reference_file;
 pub mod setup;

@@ -16,6 +16,12 @@ use std::path::{Path, PathBuf};
 pub enum RobotSpec {
     /// A registry robot by name.
     Named(String),
+    /// A registry robot with joints locked beyond those the registry locks (the closed-form
+    /// model of the entry, if any, then gives way to Pinocchio).
+    NamedLocked {
+        name: String,
+        locked: Vec<(String, f64)>,
+    },
     /// Any URDF by path, with joints to lock.
     Urdf {
         path: PathBuf,
@@ -50,6 +56,10 @@ pub enum SetupError {
     Dynamics(#[from] DynamicsError),
     #[error("{what} = {value}: the plant's {what} must be finite and {}", if *what == "payload" { ">= 0 kg" } else { "> 0" })]
     Mismatch { what: &'static str, value: f64 },
+    #[error(
+        "robot `{robot}`: joint {joint} is locked by the registry already: leave it out of --lock"
+    )]
+    AlreadyLocked { robot: String, joint: String },
     #[error("robot `{robot}`: home has {got} values but the model has {expected} joints")]
     HomeSize {
         robot: String,
@@ -90,12 +100,49 @@ pub fn load(
     extra_overrides: &[LimitOverride],
 ) -> Result<LoadedRobot, SetupError> {
     match spec {
-        RobotSpec::Named(name) => {
+        RobotSpec::Named(name) => load(
+            &RobotSpec::NamedLocked {
+                name: name.clone(),
+                locked: Vec::new(),
+            },
+            extra_overrides,
+        ),
+        RobotSpec::NamedLocked { name, locked } => {
             let registry = Registry::builtin()?;
-            let entry = registry.get(name)?.clone();
+            let mut entry = registry.get(name)?.clone();
             let urdf = entry_urdf(&entry)?;
             let mut options = entry.load_options();
             options.limit_overrides.extend_from_slice(extra_overrides);
+            if !locked.is_empty() {
+                // The registry's home is per joint of its model: keep the entries of the
+                // joints that stay free.
+                let free = RobotModel::from_urdf_file(&urdf, &options)?;
+                if entry.home.len() != free.dof() {
+                    return Err(SetupError::HomeSize {
+                        robot: name.clone(),
+                        expected: free.dof(),
+                        got: entry.home.len(),
+                    });
+                }
+                for (joint, _) in locked {
+                    if options.locked.iter().any(|(j, _)| j == joint) {
+                        return Err(SetupError::AlreadyLocked {
+                            robot: name.clone(),
+                            joint: joint.clone(),
+                        });
+                    }
+                }
+                options.locked.extend(locked.iter().cloned());
+                let model = RobotModel::from_urdf_file(&urdf, &options)?;
+                entry.home = free
+                    .joints
+                    .iter()
+                    .zip(&entry.home)
+                    .filter(|(j, _)| model.joint_index(&j.name).is_some())
+                    .map(|(_, &h)| h)
+                    .collect();
+                entry.native = None;
+            }
             let model = RobotModel::from_urdf_file(&urdf, &options)?;
             if entry.home.len() != model.dof() {
                 return Err(SetupError::HomeSize {

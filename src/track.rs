@@ -4,17 +4,20 @@
 //! [`recede_track::LtvTracker`] (re-exported here with its configuration types).
 use nalgebra::DVector;
 use recede_mpc::receding::{LoopError, Plant};
+use recede_robot::display::Num;
 use recede_robot::{Dynamics, NominalTrajectory};
 use recede_track::RobotPlant;
+use std::ops::ControlFlow;
 
 /// The summary of a `recede track` run, with its scenario.
 pub type TrackSummary = recede_track::TrackSummary<Scenario>;
 
 pub use recede_track::{
-    outcome_name, status_name, summarize, ConstraintMode, JointBounds, LtvTracker, Percentiles,
-    Plan, QpFormulation, QpSolver, SoftViolation, Solver, StepOutput, StepReport, StepTiming,
-    Terminal, TrackError, TrackLog, TrackWeights, TrackerConfig, Violation,
-    DEFAULT_POSITION_WEIGHT, DEFAULT_TORQUE_WEIGHT, DEFAULT_VELOCITY_WEIGHT, MAX_HORIZON,
+    outcome_name, status_name, summarize, ConstraintMode, Divergence, DivergenceBounds,
+    JointBounds, LtvTracker, Percentiles, Plan, QpFormulation, QpSolver, SoftViolation, Solver,
+    StepOutput, StepReport, StepTiming, StopReason, Stopped, Terminal, TrackError, TrackLog,
+    TrackWeights, TrackerConfig, Violation, DEFAULT_POSITION_WEIGHT, DEFAULT_TORQUE_WEIGHT,
+    DEFAULT_VELOCITY_WEIGHT, MAX_HORIZON,
 };
 
 /// Normally distributed samples by Box–Muller from a seeded generator.
@@ -189,13 +192,36 @@ impl Scenario {
         (self.duration / self.tracker.ts).round() as usize
     }
 
+    /// Bytes a run of this scenario on `dof` joints holds at its peak: the log
+    /// ([`TrackLog::bytes_per_step`]), the reference over `steps + N + 1` nodes with its
+    /// `τ*` and defects, the series of the plots, and the tracker's stage window (`N` stages
+    /// of `A`, `B`, `d` and the prefetch queue). Saturates instead of overflowing.
+    pub fn memory_estimate(&self, dof: usize) -> usize {
+        let steps = self.steps();
+        let nodes = steps.saturating_add(self.tracker.horizon).saturating_add(1);
+        let vector = std::mem::size_of::<DVector<f64>>() + 16 + 8 * 2 * dof;
+        // q, v, a, θ, τ*, and the defect (2 nv) of every node.
+        let reference = nodes.saturating_mul(7 * vector);
+        let log = steps.saturating_mul(TrackLog::bytes_per_step(dof));
+        // Plots: 6 series of every joint over every step.
+        let plots = steps.saturating_mul(dof).saturating_mul(6 * 8);
+        let (nx, nu) = (2 * dof, dof);
+        let stage = 8 * (nx * nx + nx * nu + nx);
+        let window =
+            (self.tracker.horizon + recede_track::prefetch::DEPTH + 2).saturating_mul(stage);
+        reference
+            .saturating_add(log)
+            .saturating_add(plots)
+            .saturating_add(window)
+    }
+
     /// Checks every setting; the message says what is wrong.
     pub fn validate(&self, dof: usize) -> Result<(), TrackError> {
         let bad = |what: &'static str, message: String| Err(TrackError::Setting { what, message });
         let ts = self.tracker.ts;
         for (what, v) in [("duration", self.duration), ("mismatch", self.mismatch)] {
             if !(v.is_finite() && v > 0.0) {
-                return bad(what, format!("{v} must be finite and > 0"));
+                return bad(what, format!("{} must be finite and > 0", Num(v)));
             }
         }
         self.tracker.validate(dof)?;
@@ -203,8 +229,9 @@ impl Scenario {
             return bad(
                 "duration",
                 format!(
-                    "{} s at Ts = {} s is more than {MAX_STEPS} steps",
-                    self.duration, ts
+                    "{} s at Ts = {} s is more than {MAX_STEPS} steps: shorten --duration or raise --ts",
+                    Num(self.duration),
+                    Num(ts)
                 ),
             );
         }
@@ -214,8 +241,8 @@ impl Scenario {
                 "frequency",
                 format!(
                     "{} Hz is above the Nyquist frequency 1/(2 Ts) = {} Hz",
-                    self.frequency,
-                    0.5 / ts
+                    Num(self.frequency),
+                    Num(0.5 / ts)
                 ),
             );
         }
@@ -229,18 +256,22 @@ impl Scenario {
         ];
         for (what, v) in non_negative {
             if !(v.is_finite() && v >= 0.0) {
-                return bad(what, format!("{v} must be finite and >= 0"));
+                return bad(what, format!("{} must be finite and >= 0", Num(v)));
             }
         }
         for (what, v) in [("offset", self.offset), ("disturbance", self.disturbance)] {
             if !v.is_finite() {
-                return bad(what, format!("{v} must be finite"));
+                return bad(what, format!("{} must be finite", Num(v)));
             }
         }
         if self.steps() == 0 {
             return bad(
                 "duration",
-                format!("{} s is shorter than one period ({} s)", self.duration, ts),
+                format!(
+                    "{} s is shorter than one period ({} s)",
+                    Num(self.duration),
+                    Num(ts)
+                ),
             );
         }
         Ok(())
@@ -320,8 +351,8 @@ pub fn reference_nominal(
     Ok(nominal)
 }
 
-/// Run a scenario: `model` is the controller's dynamics, `plant` the simulated robot's (a
-/// separate instance, possibly with mismatch). `progress(k)` is called after every step.
+/// Run a scenario to its end: [`run_tracking_until`] without interruption, a run that stops
+/// early being an error ([`TrackError::Stopped`]: divergence, a failed step).
 pub fn run_tracking<M: Dynamics, P: Dynamics>(
     robot: &recede_robot::RobotModel,
     robot_name: &str,
@@ -330,6 +361,35 @@ pub fn run_tracking<M: Dynamics, P: Dynamics>(
     nominal: NominalTrajectory,
     scenario: &Scenario,
     mut progress: impl FnMut(usize),
+) -> Result<(TrackLog, TrackSummary), TrackError> {
+    let (log, summary) =
+        run_tracking_until(robot, robot_name, model, plant, nominal, scenario, |k| {
+            progress(k);
+            ControlFlow::Continue(())
+        })?;
+    match summary.stopped {
+        Some(stopped) => Err(TrackError::Stopped(Box::new(stopped))),
+        None => Ok((log, summary)),
+    }
+}
+
+/// Run a scenario: `model` is the controller's dynamics, `plant` the simulated robot's (a
+/// separate instance, possibly with mismatch). `progress(k)` is called after every step; it
+/// stops the run by returning [`ControlFlow::Break`].
+///
+/// Errors in setting up the run are `Err`. Once the loop runs, it always returns the log of
+/// the steps made and their summary; a run that ends early says why in
+/// [`TrackSummary::stopped`](recede_track::TrackSummary::stopped): the plant diverged
+/// ([`recede_track::divergence`]: checked on the true state before every step), the
+/// controller or the plant failed at a step, or `progress` asked to stop.
+pub fn run_tracking_until<M: Dynamics, P: Dynamics>(
+    robot: &recede_robot::RobotModel,
+    robot_name: &str,
+    model: M,
+    plant: P,
+    nominal: NominalTrajectory,
+    scenario: &Scenario,
+    mut progress: impl FnMut(usize) -> ControlFlow<()>,
 ) -> Result<(TrackLog, TrackSummary), TrackError> {
     let dof = robot.dof();
     scenario.validate(dof)?;
@@ -363,38 +423,125 @@ pub fn run_tracking<M: Dynamics, P: Dynamics>(
         scenario.seed,
     );
 
+    let ts = scenario.tracker.ts;
+    let bounds = DivergenceBounds::from_model(robot);
     let nq = plant.plant.dynamics.nq();
-    let mut log = TrackLog::default();
+    let mut log = TrackLog::with_capacity(steps);
     let mut x = DVector::zeros(nq + dof);
     let (mut q, mut v) = (DVector::zeros(nq), DVector::zeros(dof));
+    let mut stopped = None;
+    let looped = if scenario.tracker.open_loop {
+        "open loop"
+    } else {
+        "closed loop"
+    };
+    let stop = |reason, k: usize, message: String| Stopped {
+        reason,
+        step: k,
+        t: k as f64 * ts,
+        message,
+    };
     for k in 0..steps {
         // The log records the true state, the controller sees the measured one.
         let q_true = plant.plant.q.clone();
         let v_true = plant.plant.v.clone();
-        plant.measure(&mut x).map_err(|e| TrackError::Setting {
-            what: "plant",
-            message: e.to_string(),
-        })?;
+        let theta = match plant.plant.dynamics.difference(&nominal.q[k], &q_true) {
+            Ok(dq) => &nominal.theta[k] + dq,
+            Err(e) => {
+                stopped = Some(stop(
+                    StopReason::PlantFailed,
+                    k,
+                    format!("the plant's state: {e}"),
+                ));
+                break;
+            }
+        };
+        if let Some(divergence) = bounds.check(&theta, &v_true) {
+            stopped = Some(stop(
+                StopReason::Diverged,
+                k,
+                format!(
+                    "{looped} diverged at step {k} (t = {} s): {divergence}",
+                    Num(k as f64 * ts)
+                ),
+            ));
+            break;
+        }
+        if let Err(e) = plant.measure(&mut x) {
+            stopped = Some(stop(
+                StopReason::PlantFailed,
+                k,
+                format!("measuring the plant at step {k}: {e}"),
+            ));
+            break;
+        }
         q.copy_from(&x.rows(0, nq));
         v.copy_from(&x.rows(nq, dof));
-        let out = tracker.step(k, &q, &v).map_err(|e| TrackError::Setting {
-            what: "controller",
-            message: format!("step {k}: {e}"),
-        })?;
-        let dq = plant.plant.dynamics.difference(&nominal.q[k], &q_true)?;
+        let out = match tracker.step(k, &q, &v) {
+            Ok(out) if out.u.iter().all(|u| u.is_finite()) => out,
+            Ok(_) => {
+                stopped = Some(stop(
+                    StopReason::ControllerFailed,
+                    k,
+                    format!(
+                        "the controller returned a non-finite torque at step {k} (t = {} s)",
+                        Num(k as f64 * ts)
+                    ),
+                ));
+                break;
+            }
+            Err(e) => {
+                stopped = Some(stop(
+                    StopReason::ControllerFailed,
+                    k,
+                    format!(
+                        "the controller failed at step {k} (t = {} s): {e}",
+                        Num(k as f64 * ts)
+                    ),
+                ));
+                break;
+            }
+        };
         log.record(
-            k as f64 * scenario.tracker.ts,
-            &nominal.theta[k] + dq,
+            k as f64 * ts,
+            theta,
             nominal.theta[k].clone(),
             v_true,
             nominal.v[k].clone(),
             out,
         );
-        plant.apply(&out.u).map_err(|e| TrackError::Setting {
-            what: "plant",
-            message: format!("step {k}: {e}"),
-        })?;
-        progress(k);
+        if let Err(e) = plant.apply(&out.u) {
+            // A step that overflows is the end of a divergence the bounds had not yet seen.
+            let (reason, what) = if is_non_finite(&e) {
+                (StopReason::Diverged, format!("{looped} diverged"))
+            } else {
+                (StopReason::PlantFailed, "the plant failed".to_string())
+            };
+            stopped = Some(stop(
+                reason,
+                k + 1,
+                format!(
+                    "{what} at step {} (t = {} s): the plant's step from step {k}: {e}",
+                    k + 1,
+                    Num((k + 1) as f64 * ts)
+                ),
+            ));
+            break;
+        }
+        if progress(k).is_break() {
+            if k + 1 < steps {
+                stopped = Some(stop(
+                    StopReason::Interrupted,
+                    k + 1,
+                    format!(
+                        "interrupted at step {} of {steps} (t = {} s)",
+                        k + 1,
+                        Num((k + 1) as f64 * ts)
+                    ),
+                ));
+            }
+            break;
+        }
     }
     let mut summary = summarize(
         robot,
@@ -405,5 +552,22 @@ pub fn run_tracking<M: Dynamics, P: Dynamics>(
         scenario,
     );
     summary.prefetch_stopped = tracker.prefetch_stopped().map(str::to_string);
+    summary.completed = stopped.is_none();
+    summary.stopped = stopped;
     Ok((log, summary))
+}
+
+/// Whether a plant failure is a non-finite value in its dynamics.
+fn is_non_finite(error: &LoopError) -> bool {
+    use recede_robot::DynamicsError;
+    let mut source: Option<&(dyn std::error::Error + 'static)> = Some(error);
+    while let Some(e) = source {
+        if let Some(DynamicsError::NonFiniteResult { .. } | DynamicsError::NonFinite { .. }) =
+            e.downcast_ref::<DynamicsError>()
+        {
+            return true;
+        }
+        source = e.source();
+    }
+    false
 }

@@ -102,10 +102,9 @@ fn every_registry_arm_matches_its_readme_row() {
 
 /// README, "Panda variations": (flags, max error after 1 s, max |u|/effort, limits exceeded,
 /// steps with an active QP constraint).
-const PANDA_VARIATIONS: [(&[&str], f64, f64, bool, u64); 6] = [
+const PANDA_VARIATIONS: [(&[&str], f64, f64, bool, u64); 5] = [
     (&["--no-defect"], 6.9e-5, 0.59, false, 0),
     (&["--mismatch", "1.2"], 6.5e-3, 0.59, false, 0),
-    (&["--mismatch", "1.2", "--open-loop"], 6.4e1, 0.25, true, 0),
     (&["--payload", "1"], 7.5e-3, 0.59, false, 0),
     (&["--offset", "0.3"], 9.7e-6, 1.00, false, 9),
     (
@@ -116,6 +115,36 @@ const PANDA_VARIATIONS: [(&[&str], f64, f64, bool, u64); 6] = [
         0,
     ),
 ];
+
+/// README, "Panda variations": without feedback the heavier arm falls, and the run ends as
+/// diverged when joint 3 passes 10 × its velocity limit (2.175 rad/s), at t = 0.755 s.
+#[test]
+fn panda_open_loop_with_heavier_links_diverges_as_the_readme_says() {
+    let dir = std::env::temp_dir().join(format!("recede-open-loop-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let (ok, _, stderr) = recede(&[
+        "track",
+        "--robot",
+        "panda",
+        "--mismatch",
+        "1.2",
+        "--open-loop",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(!ok, "the open loop completed");
+    assert!(
+        stderr
+            .contains("open loop diverged at step 151 (t = 0.755 s): joint panda_joint3 velocity"),
+        "{stderr}"
+    );
+    let summary: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["stopped"]["reason"], "diverged");
+    assert_eq!(summary["steps"], 151);
+    assert_eq!(summary["completed"], false);
+    std::fs::remove_dir_all(&dir).ok();
+}
 
 #[test]
 fn panda_variations_match_their_readme_rows() {

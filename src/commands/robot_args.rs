@@ -11,8 +11,9 @@ pub struct RobotArgs {
     /// Any fixed-base URDF by path.
     #[arg(long, value_name = "PATH")]
     pub urdf: Option<PathBuf>,
-    /// Joints of the URDF to lock, as NAME=VALUE,... (with --urdf).
-    #[arg(long, value_name = "NAME=VALUE,...", requires = "urdf", value_parser = parse_lock_list, allow_hyphen_values = true)]
+    /// Joints to lock at a position [rad or m], as NAME=VALUE,...: of the URDF, or of the
+    /// registry robot beyond those its entry locks.
+    #[arg(long, value_name = "NAME=VALUE,...", value_parser = parse_lock_list, allow_hyphen_values = true)]
     pub lock: Option<Locks>,
 }
 
@@ -27,7 +28,13 @@ fn parse_lock_list(text: &str) -> Result<Locks, String> {
 impl RobotArgs {
     pub fn spec(&self) -> RobotSpec {
         match (&self.robot, &self.urdf) {
-            (Some(name), _) => RobotSpec::Named(name.clone()),
+            (Some(name), _) => match &self.lock {
+                Some(Locks(locked)) if !locked.is_empty() => RobotSpec::NamedLocked {
+                    name: name.clone(),
+                    locked: locked.clone(),
+                },
+                _ => RobotSpec::Named(name.clone()),
+            },
             (None, Some(path)) => RobotSpec::Urdf {
                 path: path.clone(),
                 locked: self.lock.clone().map(|l| l.0).unwrap_or_default(),

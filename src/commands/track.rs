@@ -7,14 +7,15 @@ use super::robot_args::RobotArgs;
 use anyhow::{Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
+use recede::output::RunDirectory;
 use recede::plot::{self, Panel, Series};
 use recede::setup::{display_path, dynamics, load};
 use recede::track::{
-    reference_nominal, run_tracking, ConstraintMode, QpSolver, ReferenceKind, Scenario, Solver,
-    Terminal, TrackLog, TrackSummary, TrackWeights,
+    reference_nominal, run_tracking_until, ConstraintMode, QpSolver, ReferenceKind, Scenario,
+    Solver, StopReason, Terminal, TrackLog, TrackSummary, TrackWeights,
 };
 use recede_robot::LimitOverride;
-use std::io::Write;
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 
 #[derive(Debug, Args)]
@@ -192,6 +193,10 @@ fn parse_limit_overrides(text: &str) -> Result<Overrides, String> {
 }
 
 pub fn run(args: TrackArgs) -> Result<()> {
+    // Ctrl-C from here on stops the run at its next step with the results kept.
+    interrupt::install();
+    // An unusable --out fails now, not after the run.
+    let out = args.out.as_deref().map(RunDirectory::prepare).transpose()?;
     let robot = load(
         &args.robot.spec(),
         args.limits.as_ref().map_or(&[][..], |o| &o.0[..]),
@@ -270,6 +275,7 @@ pub fn run(args: TrackArgs) -> Result<()> {
     scenario.seed = args.seed;
     scenario.settle_time = args.settle_time;
     scenario.validate(dof)?;
+    check_memory(&scenario, dof)?;
 
     // The closed-form model where the registry has one (no Python), else Pinocchio.
     let mut model = dynamics(&robot)?;
@@ -284,7 +290,7 @@ pub fn run(args: TrackArgs) -> Result<()> {
     );
     bar.set_prefix(format!("tracking {}", robot.name));
     let started = std::time::Instant::now();
-    let (log, summary) = run_tracking(
+    let (log, summary) = run_tracking_until(
         &robot.model,
         &robot.name,
         model,
@@ -296,20 +302,112 @@ pub fn run(args: TrackArgs) -> Result<()> {
             if started.elapsed().as_secs_f64() > 1.0 || k + 1 == steps {
                 bar.set_position(k as u64 + 1);
             }
+            if interrupt::requested() {
+                ControlFlow::Break(())
+            } else {
+                ControlFlow::Continue(())
+            }
         },
     )?;
     bar.finish_and_clear();
 
-    if let Some(dir) = &args.out {
-        write_outputs(dir, &robot.model, &log, &summary)
-            .with_context(|| format!("writing results to {}", dir.display()))?;
+    if let Some(dir) = out {
+        write_outputs(&dir, &robot.model, &log, &summary)
+            .with_context(|| format!("writing results to {}", dir.target().display()))?;
+        dir.commit()?;
     }
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
+        outln!("{}", serde_json::to_string_pretty(&summary)?)?;
     } else {
         print_report(&summary, args.out.as_deref());
     }
+    let Some(stopped) = &summary.stopped else {
+        return Ok(());
+    };
+    let kept = match &args.out {
+        Some(dir) if stopped.step > 0 => format!(
+            "; the log of steps 0 … {} and summary.json (\"completed\": false) are in {}",
+            stopped.step - 1,
+            display_path(dir)
+        ),
+        Some(dir) => format!(
+            "; {} holds summary.json (\"completed\": false) and no step",
+            display_path(dir)
+        ),
+        None => "; run with --out DIR to keep the log up to that step".into(),
+    };
+    if stopped.reason == StopReason::Interrupted {
+        super::flush_stdout()?;
+        eprintln!("{}{kept}", stopped.message);
+        std::process::exit(130);
+    }
+    anyhow::bail!("{}{kept}", stopped.message)
+}
+
+/// Refuses a run whose log, reference and plots would not fit in the memory budget, before
+/// any of it is allocated.
+fn check_memory(scenario: &Scenario, dof: usize) -> Result<()> {
+    let needed = scenario.memory_estimate(dof);
+    let Some(available) = available_memory() else {
+        return Ok(());
+    };
+    if needed > available {
+        let gib = |b: usize| b as f64 / (1u64 << 30) as f64;
+        anyhow::bail!(
+            "the run needs about {:.1} GiB ({} steps of {dof} joints: log, reference and plots) \
+             and {:.1} GiB is available: shorten --duration or raise --ts",
+            gib(needed),
+            scenario.steps(),
+            gib(available)
+        );
+    }
     Ok(())
+}
+
+/// The memory budget of a run: `$RECEDE_MAX_MEMORY_GIB` when set, else `MemAvailable` of
+/// /proc/meminfo, where there is one.
+fn available_memory() -> Option<usize> {
+    if let Some(gib) = std::env::var("RECEDE_MAX_MEMORY_GIB")
+        .ok()
+        .and_then(|v| v.trim().parse::<f64>().ok())
+        .filter(|g| g.is_finite() && *g >= 0.0)
+    {
+        return Some((gib * (1u64 << 30) as f64) as usize);
+    }
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kib: usize = line.split_whitespace().nth(1)?.parse().ok()?;
+    kib.checked_mul(1024)
+}
+
+/// Ctrl-C during the run: the loop stops at the next step and the results so far are
+/// written. A second Ctrl-C ends the process at once (the earlier `--out` stays untouched).
+mod interrupt {
+    use std::sync::atomic::{AtomicBool, Ordering};
+
+    static REQUESTED: AtomicBool = AtomicBool::new(false);
+
+    extern "C" fn on_interrupt(_: libc::c_int) {
+        REQUESTED.store(true, Ordering::SeqCst);
+        // SAFETY: signal() is async-signal-safe; the default action ends the process.
+        unsafe {
+            libc::signal(libc::SIGINT, libc::SIG_DFL);
+        }
+    }
+
+    pub fn install() {
+        // SAFETY: the handler only stores to an atomic and resets the disposition.
+        unsafe {
+            libc::signal(
+                libc::SIGINT,
+                on_interrupt as extern "C" fn(libc::c_int) as libc::sighandler_t,
+            );
+        }
+    }
+
+    pub fn requested() -> bool {
+        REQUESTED.load(Ordering::SeqCst)
+    }
 }
 
 fn print_report(s: &TrackSummary, out: Option<&Path>) {
@@ -442,26 +540,33 @@ fn print_report(s: &TrackSummary, out: Option<&Path>) {
 }
 
 fn write_outputs(
-    dir: &Path,
+    dir: &RunDirectory,
     robot: &recede_robot::RobotModel,
     log: &TrackLog,
     summary: &TrackSummary,
 ) -> Result<()> {
-    std::fs::create_dir_all(dir)?;
     let names = robot.joint_names();
-    let mut csv = std::io::BufWriter::new(std::fs::File::create(dir.join("track.csv"))?);
+    // The csv crate quotes a joint name that holds a comma, a quote or a line break.
+    let mut csv = csv::Writer::from_path(dir.file("track.csv"))?;
     let mut header = vec!["t".to_string()];
     for prefix in ["q", "q_ref", "v", "v_ref", "u"] {
         header.extend(names.iter().map(|n| format!("{prefix}_{n}")));
     }
-    header.push("step_us".into());
-    header.push("qp_status".into());
-    header.push("applied".into());
-    header.push("qp_iterations".into());
-    header.push("qp_solver".into());
-    writeln!(csv, "{}", header.join(","))?;
+    header.extend(
+        [
+            "step_us",
+            "qp_status",
+            "applied",
+            "qp_iterations",
+            "qp_solver",
+        ]
+        .map(String::from),
+    );
+    csv.write_record(&header)?;
+    let mut row: Vec<String> = Vec::with_capacity(header.len());
     for k in 0..log.t.len() {
-        let mut row = vec![format!("{}", log.t[k])];
+        row.clear();
+        row.push(format!("{}", log.t[k]));
         for series in [&log.q, &log.q_ref, &log.v, &log.v_ref, &log.u] {
             row.extend(series[k].iter().map(|x| format!("{x:.12e}")));
         }
@@ -480,20 +585,18 @@ fn write_outputs(
                     .into(),
                 );
             }
-            None => row.extend([
-                "unconstrained".to_string(),
-                "unconstrained".to_string(),
-                "0".to_string(),
-                "none".to_string(),
-            ]),
+            None => row.extend(["unconstrained", "unconstrained", "0", "none"].map(String::from)),
         }
-        writeln!(csv, "{}", row.join(","))?;
+        csv.write_record(&row)?;
     }
     csv.flush()?;
     std::fs::write(
-        dir.join("summary.json"),
+        dir.file("summary.json"),
         serde_json::to_string_pretty(summary)? + "\n",
     )?;
+    if log.t.is_empty() {
+        return Ok(());
+    }
 
     let t = &log.t;
     let boxed = |e: Box<dyn std::error::Error + Send + Sync>| anyhow::anyhow!("{e}");
@@ -520,7 +623,7 @@ fn write_outputs(
         })
         .collect();
     plot::time_series(
-        &dir.join("positions.png"),
+        &dir.file("positions.png"),
         &format!("{}: joint positions and reference", summary.robot),
         &positions,
         1000,
@@ -547,7 +650,7 @@ fn write_outputs(
             .collect(),
     }];
     plot::time_series(
-        &dir.join("error.png"),
+        &dir.file("error.png"),
         &format!(
             "{}: tracking error (max after {} s: {:.2e} rad)",
             summary.robot, summary.settings.settle_time, summary.max_tracking_error_rad
@@ -592,7 +695,7 @@ fn write_outputs(
         })
         .collect();
     plot::time_series(
-        &dir.join("torques.png"),
+        &dir.file("torques.png"),
         &format!("{}: joint torques and effort limits", summary.robot),
         &torques,
         1000,
@@ -601,7 +704,7 @@ fn write_outputs(
     .map_err(boxed)?;
 
     plot::histogram(
-        &dir.join("step_times.png"),
+        &dir.file("step_times.png"),
         &format!(
             "{}: controller step time (median {:.0} µs)",
             summary.robot, summary.step_time_us.median

@@ -16,6 +16,9 @@ pub enum TrackError {
         needed: usize,
         last: usize,
     },
+    /// A run stopped before its last step (divergence, a failed step, an interruption).
+    #[error("{}", .0.message)]
+    Stopped(Box<crate::Stopped>),
     #[error(transparent)]
     Dynamics(#[from] recede_robot::DynamicsError),
     #[error(transparent)]

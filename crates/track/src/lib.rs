@@ -69,6 +69,7 @@
 pub use nalgebra;
 
 mod config;
+pub mod divergence;
 mod error;
 pub mod limits;
 mod plant;
@@ -81,10 +82,13 @@ pub use config::{
     ConstraintMode, Solver, Terminal, TrackWeights, TrackerConfig, DEFAULT_POSITION_WEIGHT,
     DEFAULT_TORQUE_WEIGHT, DEFAULT_VELOCITY_WEIGHT, MAX_HORIZON,
 };
+pub use divergence::{Divergence, DivergenceBounds};
 pub use error::TrackError;
 pub use limits::{outcome_name, status_name, JointBounds, StepReport};
 pub use plant::RobotPlant;
 pub use recede_mpc::{QpFormulation, QpSolver};
 pub use stage::StepTiming;
-pub use summary::{summarize, Percentiles, SoftViolation, TrackLog, TrackSummary, Violation};
+pub use summary::{
+    summarize, Percentiles, SoftViolation, StopReason, Stopped, TrackLog, TrackSummary, Violation,
+};
 pub use tracker::{LtvTracker, Plan, StepOutput};

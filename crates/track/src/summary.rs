@@ -28,6 +28,32 @@ pub struct Percentiles {
 }
 
 impl TrackLog {
+    /// An empty log with room for `steps` steps: no reallocation during the run, and the
+    /// memory it takes is known before it starts.
+    pub fn with_capacity(steps: usize) -> Self {
+        Self {
+            t: Vec::with_capacity(steps),
+            q: Vec::with_capacity(steps),
+            q_ref: Vec::with_capacity(steps),
+            v: Vec::with_capacity(steps),
+            v_ref: Vec::with_capacity(steps),
+            u: Vec::with_capacity(steps),
+            step_us: Vec::with_capacity(steps),
+            timing: Vec::with_capacity(steps),
+            reports: Vec::with_capacity(steps),
+        }
+    }
+
+    /// Bytes one step of the log takes for `dof` joints (heap blocks of the vectors counted
+    /// with the allocator's 16-byte header).
+    pub fn bytes_per_step(dof: usize) -> usize {
+        let vector = std::mem::size_of::<DVector<f64>>() + 8 * dof + 16;
+        5 * vector
+            + 2 * std::mem::size_of::<f64>()
+            + std::mem::size_of::<StepTiming>()
+            + std::mem::size_of::<Option<StepReport>>()
+    }
+
     /// Record one step: the time, the true joint coordinates and velocity, the reference at
     /// the step, and what [`crate::LtvTracker::step`] returned.
     pub fn record(
@@ -91,6 +117,30 @@ pub struct SoftViolation {
     pub slack: f64,
 }
 
+/// Why a run stopped early.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StopReason {
+    /// The plant left the bounds of [`crate::divergence`].
+    Diverged,
+    /// The controller's step returned an error.
+    ControllerFailed,
+    /// The simulated plant could not make the step.
+    PlantFailed,
+    /// The caller asked the run to stop (Ctrl-C).
+    Interrupted,
+}
+
+/// A run that stopped at `step` (`t = step · Ts`): the log holds steps `0 … step − 1`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Stopped {
+    pub reason: StopReason,
+    pub step: usize,
+    pub t: f64,
+    /// What happened, as the command reports it.
+    pub message: String,
+}
+
 /// Figures of a tracking run (`summary.json`).
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct TrackSummary<S = ()> {
@@ -139,6 +189,10 @@ pub struct TrackSummary<S = ()> {
     /// With prefetch: why the thread stopped delivering stages during the run (the steps
     /// then prepared them themselves), or `None`.
     pub prefetch_stopped: Option<String>,
+    /// Whether the run made every step it was asked for (`steps` of them).
+    pub completed: bool,
+    /// Why the run stopped before its last step, or `None` when it completed.
+    pub stopped: Option<Stopped>,
     /// What the run was (the caller's experiment and the controller's configuration).
     pub settings: S,
 }
@@ -283,6 +337,8 @@ pub fn summarize<S: Clone>(
         prefetch_linearize_us: part(|t| t.prefetch_linearize_us),
         prefetch_zoh_us: part(|t| t.prefetch_zoh_us),
         prefetch_stopped: None,
+        completed: true,
+        stopped: None,
         settings: settings.clone(),
     }
 }

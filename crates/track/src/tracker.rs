@@ -22,13 +22,6 @@ enum Unconstrained {
 }
 
 impl Unconstrained {
-    fn horizon(&self) -> usize {
-        match self {
-            Unconstrained::Condensed(m) => m.horizon(),
-            Unconstrained::Riccati(m) => m.horizon(),
-        }
-    }
-
     fn update(&mut self, stages: &[Stage]) -> Result<(), MpcError> {
         match self {
             Unconstrained::Condensed(m) => m.update_ltv(stages),
@@ -85,7 +78,11 @@ pub struct LtvTracker<D: Dynamics> {
     lin: ContinuousLinearization,
     /// Node of the last stage in `stages`.
     next_node: usize,
-    mpc: Unconstrained,
+    horizon: usize,
+    /// The unconstrained solver; built when first needed: a tracker with limits or in open
+    /// loop never needs it (the condensed form at N = 500 alone takes a minute to build).
+    mpc: Option<Unconstrained>,
+    solver: Solver,
     /// Whether `mpc` holds the factors of the current stage window (then a window that moves
     /// on by one stage is a [`Unconstrained::shift`]).
     mpc_window_current: bool,
@@ -156,9 +153,20 @@ impl<D: Dynamics> LtvTracker<D> {
     /// `config.ts`) with the horizon, weights, terminal weight, solver, defect, first-stage
     /// and open-loop settings of `config`; [`Self::for_robot`] adds the limits and prefetch.
     pub fn new(
+        model: D,
+        nominal: NominalTrajectory,
+        config: &TrackerConfig,
+    ) -> Result<Self, TrackError> {
+        Self::build(model, nominal, config, true)
+    }
+
+    /// [`Self::new`], with the unconstrained solver built only when `build_unconstrained`
+    /// (a tracker about to get limits solves a QP instead).
+    fn build(
         mut model: D,
         nominal: NominalTrajectory,
         config: &TrackerConfig,
+        build_unconstrained: bool,
     ) -> Result<Self, TrackError> {
         let (horizon, weights, substeps) = (config.horizon, &config.weights, config.substeps);
         let nv = model.nv();
@@ -214,17 +222,7 @@ impl<D: Dynamics> LtvTracker<D> {
             Terminal::Dare => solve_dare(&stages[0].a, &stages[0].b, &q, &r)?.p,
         };
         let weights = Weights::new(q, r, p)?;
-        let mpc = match config.solver {
-            Solver::Condensed => Unconstrained::Condensed(Box::new(CondensedMpc::ltv(
-                stages.make_contiguous(),
-                &weights,
-            )?)),
-            Solver::Riccati => Unconstrained::Riccati(Box::new(RiccatiMpc::ltv(
-                stages.make_contiguous(),
-                &weights,
-            )?)),
-        };
-        Ok(Self {
+        let mut tracker = Self {
             model,
             nominal,
             tau_star,
@@ -234,8 +232,10 @@ impl<D: Dynamics> LtvTracker<D> {
             lin: ContinuousLinearization::zeros(nv),
             stages,
             next_node: horizon - 1,
-            mpc,
-            mpc_window_current: true,
+            horizon,
+            mpc: None,
+            solver: config.solver,
+            mpc_window_current: false,
             zoh,
             dx: DVector::zeros(2 * nv),
             q_measured: DVector::zeros(nq),
@@ -259,6 +259,31 @@ impl<D: Dynamics> LtvTracker<D> {
             plan_du: DVector::zeros(horizon * nv),
             last_step: None,
             use_defect: config.use_defect,
+        };
+        if !build_unconstrained || config.open_loop {
+            return Ok(tracker);
+        }
+        tracker.unconstrained()?;
+        Ok(tracker)
+    }
+
+    /// The unconstrained solver, built on the current window the first time it is needed.
+    fn unconstrained(&mut self) -> Result<&mut Unconstrained, TrackError> {
+        if self.mpc.is_none() {
+            let window = self.stages.make_contiguous();
+            self.mpc = Some(match self.solver {
+                Solver::Condensed => {
+                    Unconstrained::Condensed(Box::new(CondensedMpc::ltv(window, &self.weights)?))
+                }
+                Solver::Riccati => {
+                    Unconstrained::Riccati(Box::new(RiccatiMpc::ltv(window, &self.weights)?))
+                }
+            });
+            self.mpc_window_current = true;
+        }
+        self.mpc.as_mut().ok_or_else(|| TrackError::Setting {
+            what: "solver",
+            message: "the unconstrained solver could not be built".into(),
         })
     }
 
@@ -282,11 +307,12 @@ impl<D: Dynamics> LtvTracker<D> {
                 ),
             });
         }
-        let mut tracker = Self::new(model, nominal, config)?;
+        let limited = config.constraints == crate::ConstraintMode::Urdf && !config.open_loop;
+        let mut tracker = Self::build(model, nominal, config, !limited)?;
         if config.prefetch && !config.open_loop {
             tracker.enable_prefetch()?;
         }
-        if config.constraints == crate::ConstraintMode::Urdf && !config.open_loop {
+        if limited {
             tracker = tracker.with_constraints(
                 JointBounds::from_model(robot, config.torque_rate, config.limit_margin),
                 config.qp_settings(),
@@ -514,7 +540,7 @@ impl<D: Dynamics> LtvTracker<D> {
     /// solution (also when a fallback was applied instead: [`StepOutput::report`] says so).
     /// Costs one forward pass over the horizon; the step itself computes the first move only.
     pub fn plan_into(&mut self, plan: &mut Plan) -> Result<(), TrackError> {
-        let (nq, nv, n) = (self.model.nq(), self.model.nv(), self.mpc.horizon());
+        let (nq, nv, n) = (self.model.nq(), self.model.nv(), self.horizon);
         let Some(k) = self.last_step else {
             return Err(TrackError::Setting {
                 what: "plan",
@@ -530,13 +556,15 @@ impl<D: Dynamics> LtvTracker<D> {
         match &self.constrained {
             Some(constrained) => self.plan_du.copy_from(constrained.plan()),
             None => {
+                let built = self.mpc.is_none();
+                self.unconstrained()?;
                 // After a replaced reference the solver has not seen the new stages yet.
-                if !self.mpc_window_current {
-                    let updated = self.mpc.update(self.stages.make_contiguous());
-                    self.mpc_window_current = updated.is_ok();
-                    updated?;
+                if !self.mpc_window_current && !built {
+                    self.update_unconstrained()?;
                 }
-                self.mpc.solve_into(&self.dx, &mut self.plan_du)?
+                if let Some(mpc) = self.mpc.as_mut() {
+                    mpc.solve_into(&self.dx, &mut self.plan_du)?
+                }
             }
         }
         plan.resize(n, nq, nv);
@@ -578,9 +606,11 @@ impl<D: Dynamics> LtvTracker<D> {
         }
         let first = &self.stages[0];
         let lqr = solve_dare(&first.a, &first.b, &self.weights.q, &self.weights.r)?.k;
+        // The QP solves every step from here on; the unconstrained factors are not needed.
+        self.mpc = None;
         self.constrained = Some(ConstrainedStep::new(
             nv,
-            self.mpc.horizon(),
+            self.horizon,
             &self.weights,
             bounds,
             lqr,
@@ -626,7 +656,7 @@ impl<D: Dynamics> LtvTracker<D> {
 
     /// Number of control steps the nominal supports (`len − N`).
     pub fn max_steps(&self) -> usize {
-        self.nominal.len() - self.mpc.horizon()
+        self.nominal.len() - self.horizon
     }
 
     pub fn nominal(&self) -> &NominalTrajectory {
@@ -639,7 +669,7 @@ impl<D: Dynamics> LtvTracker<D> {
     }
 
     pub fn horizon(&self) -> usize {
-        self.mpc.horizon()
+        self.horizon
     }
 
     /// `δx = [q ⊖ q*_k; v − v*_k]` of a measured `x = [q; v]`.
@@ -654,7 +684,7 @@ impl<D: Dynamics> LtvTracker<D> {
     /// Brings the stage window to `k … k+N−1`; returns how many stages entered.
     fn advance_window(&mut self, k: usize) -> Result<usize, TrackError> {
         let mut entered = 0;
-        while self.next_node < k + self.mpc.horizon() - 1 {
+        while self.next_node < k + self.horizon - 1 {
             let j = self.next_node + 1;
             // Into the spare buffers first: a failed linearization or ZOH leaves the window
             // as it was, so that a retry of the step starts from it.
@@ -729,7 +759,7 @@ impl<D: Dynamics> LtvTracker<D> {
         if k >= self.max_steps() {
             return Err(TrackError::ReferenceTooShort {
                 step: k,
-                needed: k + self.mpc.horizon(),
+                needed: k + self.horizon,
                 last: self.nominal.len() - 1,
             });
         }
@@ -781,21 +811,27 @@ impl<D: Dynamics> LtvTracker<D> {
             self.output.timing.build_us = report.update_us;
             self.output.report = Some(report);
         } else {
-            if entered > 0 || !self.mpc_window_current {
+            if entered > 0 || !self.mpc_window_current || self.mpc.is_none() {
                 let start = Instant::now();
-                let window = self.stages.make_contiguous();
-                let updated = if entered == 1 && self.mpc_window_current {
-                    self.mpc.shift(window)
+                if self.mpc.is_none() {
+                    self.unconstrained()?;
+                } else if entered == 1 && self.mpc_window_current {
+                    let window = self.stages.make_contiguous();
+                    let updated = match self.mpc.as_mut() {
+                        Some(mpc) => mpc.shift(window),
+                        None => Ok(()),
+                    };
+                    self.mpc_window_current = updated.is_ok();
+                    updated?;
                 } else {
-                    self.mpc.update(window)
-                };
-                self.mpc_window_current = updated.is_ok();
-                updated?;
+                    self.update_unconstrained()?;
+                }
                 self.output.timing.build_us = start.elapsed().as_secs_f64() * 1e6;
             }
             let start = Instant::now();
-            self.mpc
-                .first_move_into(&self.dx, None, &mut self.du_first)?;
+            if let Some(mpc) = self.mpc.as_mut() {
+                mpc.first_move_into(&self.dx, None, &mut self.du_first)?;
+            }
             self.output.timing.solve_us = start.elapsed().as_secs_f64() * 1e6;
             u.copy_from(&self.du_first);
             *u += &self.tau_star[k];
@@ -805,6 +841,17 @@ impl<D: Dynamics> LtvTracker<D> {
         self.last_step = Some(k);
         self.output.k = k;
         Ok(())
+    }
+
+    /// Rebuilds the unconstrained solver's factors from the whole window.
+    fn update_unconstrained(&mut self) -> Result<(), TrackError> {
+        let window = self.stages.make_contiguous();
+        let updated = match self.mpc.as_mut() {
+            Some(mpc) => mpc.update(window),
+            None => Ok(()),
+        };
+        self.mpc_window_current = updated.is_ok();
+        Ok(updated?)
     }
 
     /// Replace the first stage by the model of the step from the measured state: the
@@ -908,5 +955,52 @@ impl<D: Dynamics> LtvTracker<D> {
         )?);
         self.prefetch_stopped = None;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{ConstraintMode, TrackWeights};
+    use recede_robot::{PlanarTwoLink, Sinusoid};
+
+    fn planar(constraints: ConstraintMode) -> LtvTracker<PlanarTwoLink> {
+        let registry = recede_robot::Registry::builtin().expect("the built-in registry");
+        let urdf = registry
+            .get("planar_2link")
+            .and_then(|entry| entry.urdf_path(None))
+            .expect("the project's planar arm");
+        let robot = recede_robot::RobotModel::from_urdf_file(&urdf, &Default::default())
+            .expect("the planar arm loads");
+        let arm = PlanarTwoLink::default();
+        let path = Sinusoid {
+            center: DVector::from_vec(vec![0.3, -0.4]),
+            amplitude: DVector::from_vec(vec![0.2, 0.2]),
+            frequency: DVector::from_vec(vec![0.5, 0.5]),
+        };
+        let mut config = TrackerConfig::default_for(2);
+        config.ts = 0.01;
+        config.horizon = 10;
+        config.weights = TrackWeights::uniform(2, 1e4, 1.0, 1e-3);
+        config.solver = Solver::Condensed;
+        config.constraints = constraints;
+        let nominal = NominalTrajectory::sample(&arm, &path, config.ts, 30).expect("nominal");
+        LtvTracker::for_robot(&robot, arm, nominal, &config).expect("tracker")
+    }
+
+    #[test]
+    fn a_tracker_with_limits_never_builds_the_unconstrained_solver() {
+        let mut tracker = planar(ConstraintMode::Urdf);
+        assert!(tracker.mpc.is_none(), "built at construction");
+        let nominal = tracker.nominal().clone();
+        for k in 0..3 {
+            tracker.step(k, &nominal.q[k], &nominal.v[k]).expect("step");
+        }
+        assert!(tracker.mpc.is_none(), "built by a step");
+        let mut plan = Plan::default();
+        tracker.plan_into(&mut plan).expect("plan");
+        assert!(tracker.mpc.is_none(), "built by the plan");
+        // Without limits the solver is there from the start.
+        assert!(planar(ConstraintMode::None).mpc.is_some());
     }
 }
