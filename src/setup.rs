@@ -3,6 +3,7 @@
 //! same locked joints, checked to agree on joint names and order.
 use nalgebra::{DMatrix, DVector};
 use recede_pinocchio::PinocchioModel;
+use recede_robot::display::Num;
 use recede_robot::registry::{robot_data_dir_from_env, ReferenceDefaults, UrdfSource};
 use recede_robot::urdf::{LimitOverride, LoadOptions};
 use recede_robot::{
@@ -56,6 +57,19 @@ pub enum SetupError {
     Dynamics(#[from] DynamicsError),
     #[error("{what} = {value}: the plant's {what} must be finite and {}", if *what == "payload" { ">= 0 kg" } else { "> 0" })]
     Mismatch { what: &'static str, value: f64 },
+    #[error(
+        "{what} needs about {:.3} GiB and {:.3} GiB is available{}",
+        Num(gib(*needed)),
+        Num(gib(*available)),
+        pinocchio_share(*dof)
+    )]
+    OutOfMemory {
+        what: String,
+        needed: usize,
+        available: usize,
+        /// Joints of the Pinocchio models counted in (0: none).
+        dof: usize,
+    },
     #[error(
         "robot `{robot}`: joint {joint} is locked by the registry already: leave it out of --lock"
     )]
@@ -206,9 +220,67 @@ pub fn load(
     }
 }
 
-/// The Pinocchio model of a loaded robot, checked against its urdf-rs model.
+/// The Pinocchio model of a loaded robot, checked against its urdf-rs model. Refused before
+/// Pinocchio allocates when its data would not fit in the memory budget.
 pub fn pinocchio(robot: &LoadedRobot) -> Result<PinocchioModel, SetupError> {
+    check_memory(
+        &format!("the Pinocchio model of {}", robot.name),
+        pinocchio_data_bytes(robot.model.dof()),
+        robot.model.dof(),
+    )?;
     Ok(PinocchioModel::from_robot_model(&robot.urdf, &robot.model)?)
+}
+
+/// Bytes of one `pinocchio.Data` for `nv` joints: it holds eight `nv × nv × nv` tensors
+/// (second-order derivatives), 64 nv³ bytes, whichever algorithm runs (measured: 1.70 GiB
+/// at nv = 300).
+pub fn pinocchio_data_bytes(nv: usize) -> usize {
+    64usize.saturating_mul(nv.saturating_pow(3))
+}
+
+/// The memory a command may use: `$RECEDE_MAX_MEMORY_GIB` when set, else `MemAvailable` of
+/// /proc/meminfo, where there is one.
+pub fn memory_budget() -> Option<usize> {
+    if let Some(gib) = std::env::var("RECEDE_MAX_MEMORY_GIB")
+        .ok()
+        .and_then(|v| v.trim().parse::<f64>().ok())
+        .filter(|g| g.is_finite() && *g >= 0.0)
+    {
+        return Some((gib * (1u64 << 30) as f64) as usize);
+    }
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kib: usize = line.split_whitespace().nth(1)?.parse().ok()?;
+    kib.checked_mul(1024)
+}
+
+/// Refuses `needed` bytes beyond the [`memory_budget`] before they are allocated; `dof` > 0
+/// adds what Pinocchio's data takes to the message.
+pub fn check_memory(what: &str, needed: usize, dof: usize) -> Result<(), SetupError> {
+    match memory_budget() {
+        Some(available) if needed > available => Err(SetupError::OutOfMemory {
+            what: what.to_string(),
+            needed,
+            available,
+            dof,
+        }),
+        _ => Ok(()),
+    }
+}
+
+fn pinocchio_share(dof: usize) -> String {
+    if dof == 0 {
+        return String::new();
+    }
+    format!(
+        ": Pinocchio's data for {dof} joints alone takes {:.3} GiB per model (eight nv³ \
+         tensors of second derivatives); lock joints (--lock) to reduce the DOF",
+        Num(gib(pinocchio_data_bytes(dof)))
+    )
+}
+
+fn gib(bytes: usize) -> f64 {
+    bytes as f64 / (1u64 << 30) as f64
 }
 
 /// The dynamics of a loaded robot: the closed-form model where the registry names one

@@ -426,7 +426,7 @@ pub fn run_tracking_until<M: Dynamics, P: Dynamics>(
     let ts = scenario.tracker.ts;
     let bounds = DivergenceBounds::from_model(robot);
     let nq = plant.plant.dynamics.nq();
-    let mut log = TrackLog::with_capacity(steps);
+    let mut log = TrackLog::with_capacity(steps)?;
     let mut x = DVector::zeros(nq + dof);
     let (mut q, mut v) = (DVector::zeros(nq), DVector::zeros(dof));
     let mut stopped = None;

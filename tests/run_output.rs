@@ -281,7 +281,7 @@ fn a_run_larger_than_the_memory_budget_is_refused_up_front() {
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(!output.status.success());
     assert!(
-        stderr.contains("the run needs about") && stderr.contains("--duration"),
+        stderr.contains("needs about") && stderr.contains("--duration"),
         "{stderr}"
     );
 }
@@ -332,4 +332,47 @@ fn lock_with_a_registry_robot_locks_further_joints() {
     ]);
     assert!(!ok);
     assert!(stderr.contains("no_such_joint"), "{stderr}");
+}
+
+/// A serial chain of `n` revolute joints.
+fn chain_urdf(n: usize) -> String {
+    let inertial = |mass: f64| {
+        format!(
+            r#"<inertial><origin xyz="0.05 0 0"/><mass value="{mass}"/><inertia ixx="0.001" iyy="0.001" izz="0.001" ixy="0" ixz="0" iyz="0"/></inertial>"#
+        )
+    };
+    let mut urdf = format!(
+        "<?xml version=\"1.0\"?>\n<robot name=\"chain\">\n<link name=\"l0\">{}</link>\n",
+        inertial(1.0)
+    );
+    for i in 1..=n {
+        urdf += &format!(
+            "<link name=\"l{i}\">{}</link>\n<joint name=\"j{i}\" type=\"revolute\"><parent link=\"l{}\"/><child link=\"l{i}\"/><origin xyz=\"0.1 0 0\"/><axis xyz=\"0 0 1\"/><limit lower=\"-3\" upper=\"3\" velocity=\"10\" effort=\"100\"/></joint>\n",
+            inertial(0.1),
+            i - 1
+        );
+    }
+    urdf + "</robot>\n"
+}
+
+/// pinocchio.Data holds eight nv³ tensors: 64 nv³ bytes, 110 MB at 120 joints, refused
+/// against a 50 MB budget before Pinocchio allocates it.
+#[test]
+fn a_pinocchio_model_beyond_the_memory_budget_is_refused_before_it_is_built() {
+    let root = scratch("pinocchio-memory");
+    let file = root.join("chain120.urdf");
+    std::fs::write(&file, chain_urdf(120)).unwrap();
+    for command in ["linearize", "track"] {
+        let output = Command::new(env!("CARGO_BIN_EXE_recede"))
+            .args([command, "--urdf", file.to_str().unwrap()])
+            .env("RECEDE_MAX_MEMORY_GIB", "0.05")
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert!(!output.status.success(), "{command}");
+        assert!(
+            stderr.contains("Pinocchio's data for 120 joints alone takes 0.103 GiB per model"),
+            "{command}: {stderr}"
+        );
+    }
 }

@@ -9,7 +9,7 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use recede::output::RunDirectory;
 use recede::plot::{self, Panel, Series};
-use recede::setup::{display_path, dynamics, load};
+use recede::setup::{display_path, dynamics, load, pinocchio_data_bytes, LoadedRobot};
 use recede::track::{
     reference_nominal, run_tracking_until, ConstraintMode, QpSolver, ReferenceKind, Scenario,
     Solver, StopReason, Terminal, TrackLog, TrackSummary, TrackWeights,
@@ -275,7 +275,7 @@ pub fn run(args: TrackArgs) -> Result<()> {
     scenario.seed = args.seed;
     scenario.settle_time = args.settle_time;
     scenario.validate(dof)?;
-    check_memory(&scenario, dof)?;
+    check_memory(&scenario, &robot)?;
 
     // The closed-form model where the registry has one (no Python), else Pinocchio.
     let mut model = dynamics(&robot)?;
@@ -344,40 +344,37 @@ pub fn run(args: TrackArgs) -> Result<()> {
     anyhow::bail!("{}{kept}", stopped.message)
 }
 
-/// Refuses a run whose log, reference and plots would not fit in the memory budget, before
-/// any of it is allocated.
-fn check_memory(scenario: &Scenario, dof: usize) -> Result<()> {
-    let needed = scenario.memory_estimate(dof);
-    let Some(available) = available_memory() else {
-        return Ok(());
+/// Refuses a run whose log, reference, plots and Pinocchio models (the controller's, the
+/// plant's and, with prefetch, the thread's) would not fit in the memory budget, before any
+/// of it is allocated.
+fn check_memory(scenario: &Scenario, robot: &LoadedRobot) -> Result<()> {
+    let dof = robot.model.dof();
+    let native = robot.entry.as_ref().is_some_and(|e| e.native.is_some());
+    let models = if native {
+        0
+    } else {
+        2 + usize::from(scenario.tracker.prefetch)
     };
-    if needed > available {
-        let gib = |b: usize| b as f64 / (1u64 << 30) as f64;
-        anyhow::bail!(
-            "the run needs about {:.1} GiB ({} steps of {dof} joints: log, reference and plots) \
-             and {:.1} GiB is available: shorten --duration or raise --ts",
-            gib(needed),
-            scenario.steps(),
-            gib(available)
-        );
-    }
-    Ok(())
-}
-
-/// The memory budget of a run: `$RECEDE_MAX_MEMORY_GIB` when set, else `MemAvailable` of
-/// /proc/meminfo, where there is one.
-fn available_memory() -> Option<usize> {
-    if let Some(gib) = std::env::var("RECEDE_MAX_MEMORY_GIB")
-        .ok()
-        .and_then(|v| v.trim().parse::<f64>().ok())
-        .filter(|g| g.is_finite() && *g >= 0.0)
-    {
-        return Some((gib * (1u64 << 30) as f64) as usize);
-    }
-    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
-    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
-    let kib: usize = line.split_whitespace().nth(1)?.parse().ok()?;
-    kib.checked_mul(1024)
+    let needed = scenario
+        .memory_estimate(dof)
+        .saturating_add(models.saturating_mul(pinocchio_data_bytes(dof)));
+    let what = format!(
+        "the run ({} steps of {dof} joints: log, reference and plots{})",
+        scenario.steps(),
+        if models > 0 {
+            format!(", {models} Pinocchio models")
+        } else {
+            String::new()
+        }
+    );
+    let pinocchio = models.saturating_mul(pinocchio_data_bytes(dof));
+    recede::setup::check_memory(&what, needed, if models > 0 { dof } else { 0 }).map_err(|e| {
+        if pinocchio >= needed / 2 {
+            anyhow::anyhow!("{e}")
+        } else {
+            anyhow::anyhow!("{e}: shorten --duration or raise --ts")
+        }
+    })
 }
 
 /// Ctrl-C during the run: the loop stops at the next step and the results so far are

@@ -1,7 +1,9 @@
 //! A run's log, built from the step outputs, and its summary.
 use nalgebra::DVector;
 
-use crate::{outcome_name, status_name, StepOutput, StepReport, StepTiming, TrackerConfig};
+use crate::{
+    outcome_name, status_name, StepOutput, StepReport, StepTiming, TrackError, TrackerConfig,
+};
 
 /// Per-step log of a tracking run. Joint coordinates `θ` are `θ*_k + (q_k ⊖ q*_k)`.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -29,19 +31,23 @@ pub struct Percentiles {
 
 impl TrackLog {
     /// An empty log with room for `steps` steps: no reallocation during the run, and the
-    /// memory it takes is known before it starts.
-    pub fn with_capacity(steps: usize) -> Self {
-        Self {
-            t: Vec::with_capacity(steps),
-            q: Vec::with_capacity(steps),
-            q_ref: Vec::with_capacity(steps),
-            v: Vec::with_capacity(steps),
-            v_ref: Vec::with_capacity(steps),
-            u: Vec::with_capacity(steps),
-            step_us: Vec::with_capacity(steps),
-            timing: Vec::with_capacity(steps),
-            reports: Vec::with_capacity(steps),
-        }
+    /// memory it takes is known before it starts. Errors when that memory cannot be had.
+    pub fn with_capacity(steps: usize) -> Result<Self, TrackError> {
+        let mut log = Self::default();
+        let refused = |_| TrackError::Setting {
+            what: "log",
+            message: format!("no memory for a log of {steps} steps: run fewer steps"),
+        };
+        log.t.try_reserve_exact(steps).map_err(refused)?;
+        log.q.try_reserve_exact(steps).map_err(refused)?;
+        log.q_ref.try_reserve_exact(steps).map_err(refused)?;
+        log.v.try_reserve_exact(steps).map_err(refused)?;
+        log.v_ref.try_reserve_exact(steps).map_err(refused)?;
+        log.u.try_reserve_exact(steps).map_err(refused)?;
+        log.step_us.try_reserve_exact(steps).map_err(refused)?;
+        log.timing.try_reserve_exact(steps).map_err(refused)?;
+        log.reports.try_reserve_exact(steps).map_err(refused)?;
+        Ok(log)
     }
 
     /// Bytes one step of the log takes for `dof` joints (heap blocks of the vectors counted
@@ -340,5 +346,19 @@ pub fn summarize<S: Clone>(
         completed: true,
         stopped: None,
         settings: settings.clone(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_log_too_large_to_allocate_is_an_error() {
+        assert!(matches!(
+            TrackLog::with_capacity(usize::MAX / 2),
+            Err(TrackError::Setting { what: "log", .. })
+        ));
+        assert_eq!(TrackLog::with_capacity(10).unwrap().t.capacity(), 10);
     }
 }
