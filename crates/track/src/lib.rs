@@ -45,6 +45,15 @@
 //! run it against any [`recede_mpc::receding::Plant`]; [`RobotPlant`] is the robot's full
 //! nonlinear dynamics as such a plant (RK4 over each period, torque disturbance added).
 //!
+//! A loop of your own can tell a diverged plant from a poor one with
+//! [`DivergenceBounds::check`] ([`divergence`]: non-finite, one range beyond the position
+//! range, ten times the velocity limit); [`TrackLog`] and [`summarize`] keep the figures of a
+//! run, and [`TrackSummary::stopped`] why it ended early.
+//!
+//! With limits ([`LtvTracker::for_robot`] and [`ConstraintMode::Urdf`]) the QP solves every
+//! step and the unconstrained solver is never built; without, it is built once at
+//! construction.
+//!
 //! The reference may change while the tracker runs: [`LtvTracker::replace_reference`]
 //! swaps the nodes from some node on (only the stages of the window that use a new node are
 //! prepared again: stage `j` uses nodes `j` and `j + 1`), [`LtvTracker::push_reference`]
