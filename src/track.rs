@@ -194,14 +194,16 @@ impl Scenario {
 
     /// Bytes a run of this scenario on `dof` joints holds at its peak: the log
     /// ([`TrackLog::bytes_per_step`]), the reference over `steps + N + 1` nodes with its
-    /// `τ*` and defects, the series of the plots, and the tracker's stage window (`N` stages
+    /// `τ*` and defects (and their copies), the series of the plots, and the tracker's stage window (`N` stages
     /// of `A`, `B`, `d` and the prefetch queue). Saturates instead of overflowing.
     pub fn memory_estimate(&self, dof: usize) -> usize {
         let steps = self.steps();
         let nodes = steps.saturating_add(self.tracker.horizon).saturating_add(1);
         let vector = std::mem::size_of::<DVector<f64>>() + 16 + 8 * 2 * dof;
-        // q, v, a, θ, τ*, and the defect (2 nv) of every node.
-        let reference = nodes.saturating_mul(7 * vector);
+        // q, v, a, θ of the tracker's nominal and of the loop's copy, τ* and the defect
+        // (2 nv) of every node; the prefetch thread holds a copy of its own.
+        let per_node = 11 + if self.tracker.prefetch { 7 } else { 0 };
+        let reference = nodes.saturating_mul(per_node * vector);
         let log = steps.saturating_mul(TrackLog::bytes_per_step(dof));
         // Plots: 6 series of every joint over every step.
         let plots = steps.saturating_mul(dof).saturating_mul(6 * 8);
