@@ -34,22 +34,60 @@ pub fn read_reference_csv(path: &Path, model: &RobotModel) -> Result<SampledPath
             format!("{} bytes, more than the {MAX_BYTES} read", metadata.len()),
         ));
     }
-    let text = std::fs::read_to_string(path).map_err(|e| bad(path, e.to_string()))?;
+    // Bounded: the file may grow after the check.
+    let mut bytes = Vec::new();
+    std::fs::File::open(path)
+        .and_then(|f| {
+            std::io::Read::read_to_end(&mut std::io::Read::take(f, MAX_BYTES + 1), &mut bytes)
+        })
+        .map_err(|e| bad(path, e.to_string()))?;
+    if bytes.len() as u64 > MAX_BYTES {
+        return Err(bad(path, format!("grew beyond the {MAX_BYTES} bytes read")));
+    }
+    let text = String::from_utf8(bytes).map_err(|e| {
+        bad(
+            path,
+            format!("not UTF-8 text (byte {})", e.utf8_error().valid_up_to()),
+        )
+    })?;
     parse_reference_csv(&text, model).map_err(|message| bad(path, message))
 }
 
-/// [`read_reference_csv`] on the file's text; the error says the line and the fix.
+/// [`read_reference_csv`] on the file's text (CSV with the quoting of the `csv` crate: a
+/// joint name with a comma is a quoted header field); the error says the line and the fix.
 pub fn parse_reference_csv(text: &str, model: &RobotModel) -> Result<SampledPath, String> {
-    let mut lines = text
-        .lines()
-        .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty());
-    let Some((_, header)) = lines.next() else {
-        return Err(
-            "the file is empty; the first line must name the columns (t, q_<joint>, …)".into(),
-        );
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .flexible(true)
+        .trim(csv::Trim::All)
+        .from_reader(text.as_bytes());
+    let mut records = reader.records().filter(|r| {
+        // Blank lines are skipped.
+        !matches!(r, Ok(record) if record.iter().all(str::is_empty))
+    });
+    // The line from the byte offset: the csv crate's own count leaves blank lines out.
+    let line_at = |position: Option<&csv::Position>| {
+        position.map_or(0, |p| {
+            let bytes = text.as_bytes();
+            let mut start = (p.byte() as usize).min(bytes.len());
+            // The record's position is where the reader started: before any blank line.
+            while start < bytes.len() && matches!(bytes[start], b'\n' | b'\r') {
+                start += 1;
+            }
+            1 + bytes[..start].iter().filter(|&&b| b == b'\n').count()
+        })
     };
-    let columns: Vec<&str> = header.split(',').map(str::trim).collect();
+    let line_of = |e: &csv::Error| line_at(e.position());
+    let header = match records.next() {
+        None => {
+            return Err(
+                "the file is empty; the first line must name the columns (t, q_<joint>, …)".into(),
+            )
+        }
+        Some(Err(e)) => return Err(format!("line {}: {e}", line_of(&e))),
+        Some(Ok(header)) => header,
+    };
+    let columns: Vec<&str> = header.iter().collect();
     let find = |name: &str| columns.iter().position(|c| *c == name);
     let t_col = find("t").ok_or("no `t` column in the header")?;
     let dof = model.dof();
@@ -90,12 +128,13 @@ pub fn parse_reference_csv(text: &str, model: &RobotModel) -> Result<SampledPath
         ));
     }
     let (mut t, mut q, mut v, mut a) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    for (index, line) in lines {
-        let cells: Vec<&str> = line.split(',').map(str::trim).collect();
+    for record in records {
+        let record = record.map_err(|e| format!("line {}: {e}", line_of(&e)))?;
+        let line = line_at(record.position());
+        let cells: Vec<&str> = record.iter().collect();
         if cells.len() != columns.len() {
             return Err(format!(
-                "line {}: {} values, the header has {} columns",
-                index + 1,
+                "line {line}: {} values, the header has {} columns",
                 cells.len(),
                 columns.len()
             ));
@@ -103,20 +142,14 @@ pub fn parse_reference_csv(text: &str, model: &RobotModel) -> Result<SampledPath
         let number = |col: usize| -> Result<f64, String> {
             let x: f64 = cells[col].parse().map_err(|_| {
                 format!(
-                    "line {}: `{}` ({}) is not a number",
-                    index + 1,
-                    cells[col],
-                    columns[col]
+                    "line {line}: `{}` ({}) is not a number",
+                    cells[col], columns[col]
                 )
             })?;
             if x.is_finite() {
                 Ok(x)
             } else {
-                Err(format!(
-                    "line {}: {} is not finite",
-                    index + 1,
-                    columns[col]
-                ))
+                Err(format!("line {line}: {} is not finite", columns[col]))
             }
         };
         let vector = |cols: &[usize]| -> Result<DVector<f64>, String> {
@@ -129,8 +162,7 @@ pub fn parse_reference_csv(text: &str, model: &RobotModel) -> Result<SampledPath
         if let Some(&last) = t.last() {
             if time <= last {
                 return Err(format!(
-                    "line {}: t = {time} does not increase (previous {last})",
-                    index + 1
+                    "line {line}: t = {time} does not increase (previous {last})"
                 ));
             }
         }

@@ -349,9 +349,16 @@ fn a_reference_from_csv_tracks_like_the_same_sine() {
         ("short.csv", "t,q_joint1,q_joint2\n0,0.3,0.5\n1,0.3,0.5\n", "covers 1 s; the run needs duration + N·Ts = 3.1 s: shorten --duration or extend the file"),
         ("extra.csv", "t,q_joint1,q_joint2,x\n0,0.3,0.5,1\n1,0.3,0.5,1\n", "unknown column `x`"),
         ("text.csv", "t,q_joint1,q_joint2\n0,0.3,abc\n", "line 2: `abc` (q_joint2) is not a number"),
+        // Quoted fields as the csv crate writes them; a blank line is skipped, not counted.
+        ("quoted.csv", "t,\"q_joint1\",q_joint2\n\n0,0.3,\"1,5\"\n", "line 3: `1,5` (q_joint2) is not a number"),
+        ("ragged.csv", "t,q_joint1,q_joint2\n0,0.3\n", "line 2: 2 values, the header has 3 columns"),
+        ("binary.csv", "t,q_joint1,q_joint2\n0,\u{0}\u{1},1\n", "line 2: `\u{0}\u{1}` (q_joint1) is not a number"),
+        ("/dev/zero", "", "not a regular file"),
     ] {
         let path = dir.join(name);
-        std::fs::write(&path, contents).unwrap();
+        if !name.starts_with('/') {
+            std::fs::write(&path, contents).unwrap();
+        }
         let (ok, _, stderr) = planar_without_venv(&["--reference-csv", path.to_str().unwrap()]);
         assert!(!ok, "{name}");
         assert!(
