@@ -345,6 +345,15 @@ impl<D: Dynamics> LtvTracker<D> {
                 ),
             });
         }
+        // A NaN from a sensor would reach the solver and come back as a NaN torque.
+        if let Some((what, i, value)) = first_non_finite(q, v) {
+            return Err(TrackError::Setting {
+                what: "state",
+                message: format!(
+                    "measured {what}[{i}] is {value} at step {k}: pass a finite measurement"
+                ),
+            });
+        }
         let mut x = std::mem::take(&mut self.x_measured);
         x.rows_mut(0, nq).copy_from(q);
         x.rows_mut(nq, nv).copy_from(v);
@@ -958,6 +967,16 @@ impl<D: Dynamics> LtvTracker<D> {
     }
 }
 
+/// The first entry of `q`, then `v`, that is NaN or infinite.
+fn first_non_finite(q: &DVector<f64>, v: &DVector<f64>) -> Option<(&'static str, usize, f64)> {
+    let find = |what, x: &DVector<f64>| {
+        x.iter()
+            .position(|e| !e.is_finite())
+            .map(|i| (what, i, x[i]))
+    };
+    find("q", q).or_else(|| find("v", v))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1002,5 +1021,29 @@ mod tests {
         assert!(tracker.mpc.is_none(), "built by the plan");
         // Without limits the solver is there from the start.
         assert!(planar(ConstraintMode::None).mpc.is_some());
+    }
+
+    #[test]
+    fn a_non_finite_measurement_is_refused_and_the_tracker_keeps_going() {
+        for constraints in [ConstraintMode::Urdf, ConstraintMode::None] {
+            let mut tracker = planar(constraints);
+            let nominal = tracker.nominal().clone();
+            tracker
+                .step(0, &nominal.q[0], &nominal.v[0])
+                .expect("step 0");
+            let mut v = nominal.v[1].clone();
+            v[1] = f64::NAN;
+            let Err(err) = tracker.step(1, &nominal.q[1], &v) else {
+                panic!("a NaN velocity was accepted");
+            };
+            assert!(
+                err.to_string().contains("measured v[1] is NaN at step 1"),
+                "{err}"
+            );
+            let out = tracker
+                .step(1, &nominal.q[1], &nominal.v[1])
+                .expect("retry");
+            assert!(out.u.iter().all(|u| u.is_finite()));
+        }
     }
 }
