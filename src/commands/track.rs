@@ -289,6 +289,12 @@ pub fn run(args: TrackArgs) -> Result<()> {
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     bar.set_prefix(format!("tracking {}", robot.name));
+    if interrupt::requested() {
+        // Nothing was simulated: no results, and an earlier run in --out stays as it was.
+        drop(out);
+        eprintln!("interrupted before the first step: nothing written");
+        std::process::exit(130);
+    }
     let started = std::time::Instant::now();
     let (log, summary) = run_tracking_until(
         &robot.model,
