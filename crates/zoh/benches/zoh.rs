@@ -43,7 +43,7 @@ fn bench(cr: &mut Criterion) {
         ("zoh_affine nx=14 nu=7 ts=0.05", panda, 0.05),
     ] {
         let (nx, nu) = (ac.nrows(), bc.ncols());
-        let mut zoh = Zoh::new(nx, nu);
+        let mut zoh = Zoh::new(nx, nu).expect("small size");
         let mut a = DMatrix::zeros(nx, nx);
         let mut b = DMatrix::zeros(nx, nu);
         let mut d = DVector::zeros(nx);
@@ -67,7 +67,10 @@ fn bench(cr: &mut Criterion) {
     let (ac, bc, _) = arm(7, 1);
     for ts in [0.001, 0.005] {
         let (mut a, mut b) = (DMatrix::zeros(14, 14), DMatrix::zeros(14, 7));
-        let (mut general, mut second_order) = (Zoh::new(14, 7), SecondOrderZoh::new(7, 7));
+        let (mut general, mut second_order) = (
+            Zoh::new(14, 7).expect("small size"),
+            SecondOrderZoh::new(7, 7).expect("small size"),
+        );
         type Run<'a> = &'a mut dyn FnMut(&mut DMatrix<f64>, &mut DMatrix<f64>);
         let cases: [(&str, Run<'_>); 2] = [
             ("Zoh nx=14 nu=7", &mut |a, b| {

@@ -1,6 +1,6 @@
 //! Scaling and squaring with Padé approximants (Al-Mohy & Higham 2009, as in SciPy's `expm`).
 
-use crate::ZohError;
+use crate::{check_dimension, ZohError};
 use nalgebra::storage::{IsContiguous, RawStorage};
 use nalgebra::{DMatrix, Dim, Matrix};
 use recede_linalg::{lu_solve_rows, matmul_rows, matvec_rows, matvec_t_rows, norm1, rhs_stride};
@@ -102,9 +102,13 @@ pub struct Expm {
 
 impl Expm {
     /// Allocates a workspace for `n×n` matrices.
-    pub fn new(n: usize) -> Self {
+    ///
+    /// Errors: [`ZohError::TooLarge`] when `n > MAX_DIMENSION`.
+    pub fn new(n: usize) -> Result<Self, ZohError> {
+        // n ≤ MAX_DIMENSION: n·n and n·rhs_stride(n) cannot overflow.
+        let n = check_dimension("n", n)?;
         let sq = || vec![0.0; n * n];
-        Self {
+        Ok(Self {
             n,
             m: sq(),
             m2: sq(),
@@ -120,7 +124,7 @@ impl Expm {
             w1: vec![0.0; n],
             last: (0, 0),
             top: n,
-        }
+        })
     }
 
     /// A workspace for `n×n` inputs whose rows `top..` are zero, `M = [[F, G], [0, 0]]`
@@ -128,11 +132,11 @@ impl Expm {
     /// upper triangular with `b₀I` in its corner, so the products need `top·n²` instead of
     /// `n³` multiply-adds and the Padé solve an LU of `top×top`. The terms left out are
     /// products with those zero rows: the result is that of [`Self::new`], bit for bit.
-    pub(crate) fn with_zero_rows(n: usize, top: usize) -> Self {
-        Self {
+    pub(crate) fn with_zero_rows(n: usize, top: usize) -> Result<Self, ZohError> {
+        Ok(Self {
             top: top.min(n),
-            ..Self::new(n)
-        }
+            ..Self::new(n)?
+        })
     }
 
     /// `c = a·b` for `a`, `b` with zero rows `top..` (so has `c`).

@@ -118,6 +118,19 @@
 //! [`discretize`], [`discretize_affine`] and [`expm`] build a fresh workspace and run the same
 //! code.
 //!
+//! # Limits and errors
+//!
+//! Every constructor checks its size before it allocates: a workspace is at most
+//! [`MAX_DIMENSION`] = 4096 in `n = nx + nu + 1` (ten `n×n` buffers, 1.3 GiB at the limit;
+//! an arm has `n = 3·dof + 1`), and a larger size, or one whose sum overflows `usize`, is
+//! [`ZohError::TooLarge`] naming the size, the value and the limit. [`Zoh::new`],
+//! [`SecondOrderZoh::new`], [`Expm::new`] and [`Stage::zeros`] therefore return `Result`.
+//! Bad numbers are errors too: `Ts` that is not finite and `> 0`
+//! ([`ZohError::InvalidSampleTime`]), NaN or ±inf in `Ac`, `Bc`, `c` or `M`
+//! ([`ZohError::NonFinite`], with the entry), and finite input whose exponential is not
+//! finite or would need more than 64 squarings ([`ZohError::Overflow`]): no call loops, and
+//! none returns `inf` or NaN.
+//!
 //! # Notation
 //!
 //! | math      | code       | meaning                                              |
@@ -158,22 +171,32 @@
 
 pub use nalgebra;
 
+mod display;
 mod expm;
 pub mod second_order;
 mod stage;
 
+use crate::display::Num;
 pub use crate::expm::Expm;
 use crate::expm::{all_finite, check_finite, check_shape};
 pub use crate::second_order::SecondOrderZoh;
 pub use crate::stage::{Discretize, Stage};
 use nalgebra::{DMatrix, DVector};
 
+/// Largest size `n` of a matrix exponential workspace: `n = nx + nu + 1` for [`Zoh`] (the
+/// augmented matrix), `2·nv + nu + 1` for [`SecondOrderZoh`], `n` for [`Expm`]. A
+/// workspace holds ten `n×n` buffers (`80·n²` bytes, 1.3 GiB at the limit) and one
+/// exponential costs about `20·n³` flops (minutes at the limit); an arm's linearization has
+/// `n = 3·dof + 1` (22 for a 7-DOF arm). Larger sizes are [`ZohError::TooLarge`], checked
+/// before anything is allocated.
+pub const MAX_DIMENSION: usize = 4096;
+
 /// Everything that can go wrong when discretizing.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[non_exhaustive]
 pub enum ZohError {
     /// The sample time is zero, negative, NaN or infinite.
-    #[error("sample time ts = {ts} is invalid: it must be finite and > 0 (seconds)")]
+    #[error("sample time ts = {} is invalid: it must be finite and > 0 (seconds)", Num(*ts))]
     InvalidSampleTime {
         /// The rejected sample time.
         ts: f64,
@@ -221,15 +244,49 @@ pub enum ZohError {
         /// 1-norm of the matrix that was exponentiated (the augmented `M·Ts` for ZOH).
         norm_ts: f64,
     },
+    /// A workspace size is beyond [`MAX_DIMENSION`] (or overflows `usize`).
+    #[error(
+        "{what} = {value} is more than the maximum {max} (recede_zoh::MAX_DIMENSION): the \
+         workspace would hold ten n×n matrices (80·n² bytes) and one exponential costs ~20·n³ \
+         flops; discretize a smaller model (e.g. its decoupled blocks one by one)"
+    )]
+    TooLarge {
+        /// Which size, e.g. `"nx + nu + 1"`.
+        what: &'static str,
+        /// Its value (`usize::MAX` when the sum itself overflows).
+        value: usize,
+        /// The limit, [`MAX_DIMENSION`].
+        max: usize,
+    },
+}
+
+/// Checks a workspace size `n` against [`MAX_DIMENSION`] before anything is allocated.
+pub(crate) fn check_dimension(what: &'static str, n: usize) -> Result<usize, ZohError> {
+    if n > MAX_DIMENSION {
+        Err(ZohError::TooLarge {
+            what,
+            value: n,
+            max: MAX_DIMENSION,
+        })
+    } else {
+        Ok(n)
+    }
+}
+
+/// `nx + nu + 1`, the augmented size, saturating (a saturated sum fails [`check_dimension`]).
+pub(crate) fn augmented_size(nx: usize, nu: usize) -> usize {
+    nx.saturating_add(nu).saturating_add(1)
 }
 
 /// Matrix exponential `e^m` (allocating; see [`Expm`] for the reusable workspace).
 ///
-/// Errors: [`ZohError::NotSquare`], [`ZohError::NonFinite`], [`ZohError::Overflow`].
+/// Errors: [`ZohError::NotSquare`], [`ZohError::TooLarge`], [`ZohError::NonFinite`],
+/// [`ZohError::Overflow`].
 pub fn expm(m: &DMatrix<f64>) -> Result<DMatrix<f64>, ZohError> {
     check_square("m", m)?;
+    let mut expm = Expm::new(m.nrows())?;
     let mut out = DMatrix::zeros(m.nrows(), m.ncols());
-    Expm::new(m.nrows()).expm_into(m, &mut out)?;
+    expm.expm_into(m, &mut out)?;
     Ok(out)
 }
 
@@ -237,8 +294,9 @@ pub fn expm(m: &DMatrix<f64>) -> Result<DMatrix<f64>, ZohError> {
 /// `ac` and `bc`.
 pub fn discretize(ac: &DMatrix<f64>, bc: &DMatrix<f64>, ts: f64) -> Result<Stage, ZohError> {
     let (nx, nu) = sizes(ac, bc)?;
-    let mut stage = Stage::zeros(nx, nu);
-    Zoh::new(nx, nu).discretize_into(ac, bc, ts, &mut stage.a, &mut stage.b)?;
+    let mut zoh = Zoh::new(nx, nu)?;
+    let mut stage = Stage::zeros(nx, nu)?;
+    zoh.discretize_into(ac, bc, ts, &mut stage.a, &mut stage.b)?;
     Ok(stage)
 }
 
@@ -250,8 +308,9 @@ pub fn discretize_affine(
     ts: f64,
 ) -> Result<Stage, ZohError> {
     let (nx, nu) = sizes(ac, bc)?;
-    let mut stage = Stage::zeros(nx, nu);
-    Zoh::new(nx, nu).discretize_stage_into(ac, bc, c, ts, &mut stage)?;
+    let mut zoh = Zoh::new(nx, nu)?;
+    let mut stage = Stage::zeros(nx, nu)?;
+    zoh.discretize_stage_into(ac, bc, c, ts, &mut stage)?;
     Ok(stage)
 }
 
@@ -262,7 +321,7 @@ pub fn discretize_affine(
 /// use recede_zoh::{nalgebra::{dmatrix, dvector, DMatrix, DVector}, Discretize, Zoh};
 ///
 /// // Damped joint ẍ = −2ẋ + τ + 0.5 (constant drift), Ts = 10 ms.
-/// let mut zoh = Zoh::new(2, 1);
+/// let mut zoh = Zoh::new(2, 1)?;
 /// let (mut a, mut b, mut d) = (DMatrix::zeros(2, 2), DMatrix::zeros(2, 1), DVector::zeros(2));
 /// let (ac, bc, c) = (dmatrix![0.0, 1.0; 0.0, -2.0], dmatrix![0.0; 1.0], dvector![0.0, 0.5]);
 /// zoh.discretize_affine_into(&ac, &bc, &c, 0.01, &mut a, &mut b, &mut d)?;
@@ -281,13 +340,16 @@ pub struct Zoh {
 
 impl Zoh {
     /// Allocates a workspace for `nx` states and `nu` inputs.
-    pub fn new(nx: usize, nu: usize) -> Self {
-        Self {
+    ///
+    /// Errors: [`ZohError::TooLarge`] when `nx + nu + 1 > MAX_DIMENSION`.
+    pub fn new(nx: usize, nu: usize) -> Result<Self, ZohError> {
+        let n = check_dimension("nx + nu + 1", augmented_size(nx, nu))?;
+        Ok(Self {
             nx,
             nu,
             // M·Ts = [[Ac, Bc, c], [0, 0, 0]]·Ts: rows nx.. are zero.
-            expm: Expm::with_zero_rows(nx + nu + 1, nx),
-        }
+            expm: Expm::with_zero_rows(n, nx)?,
+        })
     }
 
     /// `A`, `B` (and `d`, for `c = Some`) for input that [`check_inputs`] (and, with `c`, the

@@ -43,7 +43,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use crate::expm::{all_finite, check_shape, MAX_NORM};
-use crate::{check_inputs, Discretize, Zoh, ZohError};
+use crate::{augmented_size, check_dimension, check_inputs, Discretize, Zoh, ZohError};
 
 /// Largest `ρ = ‖Ts·Ac‖₁` summed by the power recurrence (above: the general [`Zoh`]).
 const RHO_MAX: f64 = 1.0;
@@ -67,12 +67,12 @@ const UNIT_ROUNDOFF: f64 = f64::EPSILON / 2.0;
 /// let ac = dmatrix![0.0, 1.0; -9.81, -0.5];
 /// let bc = dmatrix![0.0; 1.0 / 0.3];
 /// let (mut a, mut b) = (DMatrix::zeros(2, 2), DMatrix::zeros(2, 1));
-/// let mut zoh = SecondOrderZoh::new(1, 1);
+/// let mut zoh = SecondOrderZoh::new(1, 1)?;
 /// zoh.discretize_into(&ac, &bc, 0.001, &mut a, &mut b)?;
 /// assert!(zoh.last_degree().is_some()); // the power recurrence ran
 ///
 /// let (mut a_pade, mut b_pade) = (DMatrix::zeros(2, 2), DMatrix::zeros(2, 1));
-/// Zoh::new(2, 1).discretize_into(&ac, &bc, 0.001, &mut a_pade, &mut b_pade)?;
+/// Zoh::new(2, 1)?.discretize_into(&ac, &bc, 0.001, &mut a_pade, &mut b_pade)?;
 /// // Both within a few units of roundoff of e^{Ac·Ts} (measured: 1.1e-16 and 8.7e-19 apart).
 /// assert!((&a - &a_pade).amax() < 3.3e-16 && (&b - &b_pade).amax() < 1e-18);
 /// # Ok::<(), recede_zoh::ZohError>(())
@@ -100,10 +100,15 @@ pub struct SecondOrderZoh {
 impl SecondOrderZoh {
     /// Allocates a workspace for `2·nv` states (`nv` positions, `nv` velocities) and `nu`
     /// inputs.
-    pub fn new(nv: usize, nu: usize) -> Self {
+    ///
+    /// Errors: [`ZohError::TooLarge`] when `2·nv + nu + 1 > MAX_DIMENSION`
+    /// ([`crate::MAX_DIMENSION`]).
+    pub fn new(nv: usize, nu: usize) -> Result<Self, ZohError> {
+        let w = check_dimension("2·nv + nu + 1", augmented_size(nv.saturating_mul(2), nu))?;
+        // nv < w ≤ MAX_DIMENSION: none of the products below overflows.
         let ld = nv.div_ceil(4) * 4;
-        let w = 2 * nv + nu + 1;
-        Self {
+        let general = Zoh::new(2 * nv, nu)?;
+        Ok(Self {
             nv,
             nu,
             ld,
@@ -113,8 +118,8 @@ impl SecondOrderZoh {
             top: vec![0.0; ld * w],
             bottom: vec![0.0; ld * w],
             degree: None,
-            general: Zoh::new(2 * nv, nu),
-        }
+            general,
+        })
     }
 
     /// Number of velocities (half the states).
@@ -201,8 +206,11 @@ impl SecondOrderZoh {
                 &ac[j * nx + nv..j * nx + nx]
             } else if j < nx + nu {
                 &bc[(j - nx) * nx + nv..(j - nx) * nx + nx]
+            } else if let Some(c) = c {
+                &c.as_slice()[nv..nx]
             } else {
-                &c.expect("the affine column exists only with c").as_slice()[nv..nx]
+                // w has the affine column only with c.
+                break;
             };
             for (dst, x) in z1[j * ld..j * ld + nv].iter_mut().zip(src) {
                 *dst = ts * x;
@@ -504,13 +512,14 @@ mod tests {
             let ts = rho / norm1(&(&ac * 1.0));
             let reference = dense_taylor(&ac, &bc, &c, ts);
             let nx = 2 * nv;
-            let mut zoh = SecondOrderZoh::new(nv, nu);
+            let mut zoh = SecondOrderZoh::new(nv, nu).expect("small size");
             let mut o = outputs(nv, nu);
             zoh.discretize_affine_into(&ac, &bc, &c, ts, &mut o.a, &mut o.b, &mut o.d)
                 .expect("finite");
             degrees.insert(zoh.last_degree().expect("the recurrence ran"));
             let mut general = outputs(nv, nu);
             Zoh::new(nx, nu)
+                .expect("small size")
                 .discretize_affine_into(
                     &ac,
                     &bc,
@@ -586,7 +595,7 @@ mod tests {
         let ac = DMatrix::from_row_slice(2, 2, &[0.0, 1.0, 0.0, 0.0]);
         let bc = DMatrix::from_row_slice(2, 1, &[0.0, 1.0 / inertia]);
         let mut o = outputs(1, 1);
-        let mut zoh = SecondOrderZoh::new(1, 1);
+        let mut zoh = SecondOrderZoh::new(1, 1).expect("small size");
         zoh.discretize_into(&ac, &bc, ts, &mut o.a, &mut o.b)
             .expect("finite");
         assert_eq!(o.a, DMatrix::from_row_slice(2, 2, &[1.0, ts, 0.0, 1.0]));
@@ -625,12 +634,13 @@ mod tests {
         drift[nv - 1] = 0.1;
         cases.push((ac.clone(), bc.clone(), drift, ts_small, "c[nv − 1] ≠ 0"));
         for (ac, bc, c, ts, what) in cases {
-            let mut zoh = SecondOrderZoh::new(nv, nu);
+            let mut zoh = SecondOrderZoh::new(nv, nu).expect("small size");
             let (mut o, mut g) = (outputs(nv, nu), outputs(nv, nu));
             zoh.discretize_affine_into(&ac, &bc, &c, ts, &mut o.a, &mut o.b, &mut o.d)
                 .expect("finite");
             assert_eq!(zoh.last_degree(), None, "{what}");
             Zoh::new(2 * nv, nu)
+                .expect("small size")
                 .discretize_affine_into(&ac, &bc, &c, ts, &mut g.a, &mut g.b, &mut g.d)
                 .expect("finite");
             assert_eq!((o.a, o.b, o.d), (g.a, g.b, g.d), "{what}");
@@ -651,6 +661,7 @@ mod tests {
             let run = || {
                 let mut o = outputs(nv, nv);
                 SecondOrderZoh::new(nv, nv)
+                    .expect("small size")
                     .discretize_affine_into(&ac, &bc, &c, ts, &mut o.a, &mut o.b, &mut o.d)
                     .expect("finite");
                 (o.a, o.b, o.d)
@@ -676,10 +687,12 @@ mod tests {
             let mut o = outputs(nv, nu);
             o.a.fill(7.0);
             let ours = SecondOrderZoh::new(nv, nu)
+                .expect("small size")
                 .discretize_affine_into(ac, bc, c, ts, &mut o.a, &mut o.b, &mut o.d);
             assert!(o.a.iter().all(|x| *x == 7.0), "outputs written on error");
             let mut g = outputs(nv, nu);
             let general = Zoh::new(2 * nv, nu)
+                .expect("small size")
                 .discretize_affine_into(ac, bc, c, ts, &mut g.a, &mut g.b, &mut g.d);
             (
                 ours.expect_err("bad input"),

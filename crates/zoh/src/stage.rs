@@ -4,7 +4,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use crate::expm::{check_finite, check_shape};
-use crate::ZohError;
+use crate::{augmented_size, check_dimension, ZohError};
 
 /// One step `x_{k+1} = A_k x_k + B_k u_k + d_k` of a (possibly time-varying) affine model:
 /// what a ZOH produces and what the MPC solvers consume.
@@ -44,12 +44,16 @@ impl Stage {
     }
 
     /// The all-zero stage of `nx` states and `nu` inputs (a buffer for the `*_into` calls).
-    pub fn zeros(nx: usize, nu: usize) -> Self {
-        Self {
+    ///
+    /// Errors: [`ZohError::TooLarge`] when `nx + nu + 1 > MAX_DIMENSION`
+    /// ([`crate::MAX_DIMENSION`]), the sizes the ZOH workspaces accept.
+    pub fn zeros(nx: usize, nu: usize) -> Result<Self, ZohError> {
+        check_dimension("nx + nu + 1", augmented_size(nx, nu))?;
+        Ok(Self {
             a: DMatrix::zeros(nx, nx),
             b: DMatrix::zeros(nx, nu),
             d: DVector::zeros(nx),
-        }
+        })
     }
 
     /// State dimension `nx`.

@@ -42,7 +42,7 @@ fn taylor(m: &DMatrix<f64>) -> DMatrix<f64> {
 }
 
 fn degree_of(m: &DMatrix<f64>) -> (usize, i32) {
-    let mut w = Expm::new(m.nrows());
+    let mut w = Expm::new(m.nrows()).expect("small size");
     let mut out = DMatrix::zeros(m.nrows(), m.ncols());
     w.expm_into(m, &mut out).unwrap();
     w.last
@@ -438,7 +438,7 @@ fn shape_errors_name_the_argument() {
         })
     );
     // Workspace: inputs and outputs checked against (nx, nu).
-    let mut zoh = Zoh::new(2, 1);
+    let mut zoh = Zoh::new(2, 1).expect("small size");
     let (mut a, mut b, mut d) = (
         DMatrix::zeros(2, 2),
         DMatrix::zeros(2, 1),
@@ -478,7 +478,7 @@ fn shape_errors_name_the_argument() {
             got: (5, 1)
         })
     );
-    let mut w = Expm::new(3);
+    let mut w = Expm::new(3).expect("small size");
     let mut out = DMatrix::zeros(3, 3);
     assert_eq!(
         w.expm_into(&DMatrix::zeros(2, 2), &mut out),
@@ -616,7 +616,7 @@ fn stiff_triangular_input_keeps_its_slow_mode_exact() {
 fn workspace_equals_allocating_path_bitwise_and_is_reusable() {
     let mut rng = ChaCha8Rng::seed_from_u64(15);
     let (nx, nu) = (14, 7);
-    let mut zoh = Zoh::new(nx, nu);
+    let mut zoh = Zoh::new(nx, nu).expect("small size");
     assert_eq!((zoh.nx(), zoh.nu()), (nx, nu));
     let mut a = DMatrix::zeros(nx, nx);
     let mut b = DMatrix::zeros(nx, nu);
@@ -647,7 +647,7 @@ fn workspace_equals_allocating_path_bitwise_and_is_reusable() {
 
 #[test]
 fn errors_leave_outputs_untouched() {
-    let mut zoh = Zoh::new(2, 1);
+    let mut zoh = Zoh::new(2, 1).expect("small size");
     let mut a = DMatrix::from_element(2, 2, 7.0);
     let mut b = DMatrix::from_element(2, 1, 7.0);
     let mut d = DVector::from_element(2, 7.0);
@@ -713,7 +713,7 @@ fn zoh_on_the_nonzero_rows_equals_the_full_exponential_bit_for_bit() {
         let ts = 10f64.powf(-3.0 + 5.0 * (case as f64) / 59.0);
         let full = expm(&augmented(&ac, &bc, &c, ts)).expect("finite");
         degrees.insert(degree_of(&augmented(&ac, &bc, &c, ts)));
-        let mut zoh = Zoh::new(nx, nu);
+        let mut zoh = Zoh::new(nx, nu).expect("small size");
         let (mut a, mut b, mut d) = (
             DMatrix::zeros(nx, nx),
             DMatrix::zeros(nx, nu),
@@ -838,9 +838,9 @@ fn published_rule(m: &DMatrix<f64>, bias: f64) -> (usize, i32) {
 fn chosen(m: &DMatrix<f64>, top: usize) -> (usize, i32) {
     let n = m.nrows();
     let mut out = DMatrix::zeros(n, n);
-    let mut full = Expm::new(n);
+    let mut full = Expm::new(n).expect("small size");
     full.expm_into(m, &mut out).expect("finite");
-    let mut rows = Expm::with_zero_rows(n, top);
+    let mut rows = Expm::with_zero_rows(n, top).expect("small size");
     rows.expm_into(m, &mut out).expect("finite");
     assert_eq!(
         full.last, rows.last,
@@ -1113,7 +1113,7 @@ fn stages_are_validated_and_both_workspaces_fill_them() {
         bc: &DMatrix<f64>,
         c: &DVector<f64>,
     ) -> Stage {
-        let mut stage = Stage::zeros(zoh.nx(), zoh.nu());
+        let mut stage = Stage::zeros(zoh.nx(), zoh.nu()).expect("small size");
         zoh.discretize_stage_into(ac, bc, c, 0.01, &mut stage)
             .expect("valid input");
         stage
@@ -1121,8 +1121,13 @@ fn stages_are_validated_and_both_workspaces_fill_them() {
     let ac = DMatrix::from_row_slice(2, 2, &[0.0, 1.0, -4.0, -0.4]);
     let bc = DMatrix::from_row_slice(2, 1, &[0.0, 2.0]);
     let c = DVector::from_vec(vec![0.0, 0.3]);
-    let general = fill(&mut Zoh::new(2, 1), &ac, &bc, &c);
-    let second = fill(&mut SecondOrderZoh::new(1, 1), &ac, &bc, &c);
+    let general = fill(&mut Zoh::new(2, 1).expect("small size"), &ac, &bc, &c);
+    let second = fill(
+        &mut SecondOrderZoh::new(1, 1).expect("small size"),
+        &ac,
+        &bc,
+        &c,
+    );
     assert_eq!(
         general,
         discretize_affine(&ac, &bc, &c, 0.01).expect("valid")

@@ -65,13 +65,13 @@ fn workspace_paths_do_not_allocate() {
     ];
     let bc = DMatrix::from_fn(nx, nu, |i, j| (i + j) as f64 * 0.1);
     let c = DVector::from_fn(nx, |i, _| i as f64 * 0.01);
-    let mut zoh = Zoh::new(nx, nu);
+    let mut zoh = Zoh::new(nx, nu).expect("small size");
     let (mut a, mut b, mut d) = (
         DMatrix::zeros(nx, nx),
         DMatrix::zeros(nx, nu),
         DVector::zeros(nx),
     );
-    let mut expm = Expm::new(nx);
+    let mut expm = Expm::new(nx).expect("small size");
     let mut out = DMatrix::zeros(nx, nx);
     let scaled: Vec<DMatrix<f64>> = inputs.iter().map(|(ac, ts)| ac * *ts).collect();
     for ((ac, ts), m) in inputs.iter().zip(&scaled) {
@@ -115,7 +115,7 @@ fn mechanical(nv: usize, nu: usize) -> (DMatrix<f64>, DMatrix<f64>, DVector<f64>
 #[test]
 fn second_order_zoh_does_not_allocate() {
     // The counter works: a fresh workspace is seen.
-    assert!(allocations_during(|| drop(SecondOrderZoh::new(7, 7))) > 0);
+    assert!(allocations_during(|| drop(SecondOrderZoh::new(7, 7).expect("small size"))) > 0);
     // nv = 3, 7 (Panda), 12, 16 take the fixed-size kernels (4 … 16 rows per column), 20 the
     // general one; the second sample time makes ‖Ts·Ac‖₁ > 1, which runs the general ZOH.
     for nv in [3, 7, 12, 16, 20] {
@@ -125,7 +125,7 @@ fn second_order_zoh_does_not_allocate() {
             .column_iter()
             .map(|col| col.abs().sum())
             .fold(0.0, f64::max);
-        let mut zoh = SecondOrderZoh::new(nv, nu);
+        let mut zoh = SecondOrderZoh::new(nv, nu).expect("small size");
         let (mut a, mut b, mut d) = (
             DMatrix::zeros(2 * nv, 2 * nv),
             DMatrix::zeros(2 * nv, nu),
