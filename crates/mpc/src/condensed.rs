@@ -28,6 +28,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
+use crate::limits::{check_horizon, condensed_bytes, CONDENSED_HINT};
 use crate::linalg::{check_finite_v, check_len, min_eigenvalue, shape, symmetrize};
 use crate::prediction::{check_model, check_stages, check_window};
 use crate::{MpcError, Prediction, Stage, Weights};
@@ -151,8 +152,24 @@ pub(crate) fn check_weights(weights: &Weights, nx: usize, nu: usize) -> Result<(
     weights.validate()
 }
 
+/// `0 < horizon ≤ MAX_HORIZON` and the condensed buffers within
+/// [`MAX_WORKSPACE_BYTES`](crate::MAX_WORKSPACE_BYTES).
+pub(crate) fn check_condensed_size(nx: usize, nu: usize, horizon: usize) -> Result<(), MpcError> {
+    check_horizon(horizon)?;
+    condensed_bytes(nx, nu, horizon).check(
+        "the condensed problem (H, L, R_bar: (N·nu)², Q_bar: (N·nx)², B_bar, Q_bar B_bar)",
+        (nx, nu, horizon),
+        CONDENSED_HINT,
+    )
+}
+
 impl CondensedMpc {
     /// LTI problem for `x_{k+1} = A x_k + B u_k` over `horizon` steps.
+    ///
+    /// Errors: bad model or weights; `horizon` 0 or above [`MAX_HORIZON`](crate::MAX_HORIZON);
+    /// [`MpcError::TooMuchMemory`] when the dense matrices (about `(N·nx)² + 3·(N·nu)² +
+    /// 2·N²·nx·nu` numbers) exceed [`MAX_WORKSPACE_BYTES`](crate::MAX_WORKSPACE_BYTES), checked before
+    /// anything is allocated; [`MpcError::Overflow`] when products leave the range of f64.
     pub fn lti(
         a: &DMatrix<f64>,
         b: &DMatrix<f64>,
@@ -161,14 +178,17 @@ impl CondensedMpc {
     ) -> Result<Self, MpcError> {
         let (nx, nu) = check_model(a, b)?;
         check_weights(weights, nx, nu)?;
+        check_condensed_size(nx, nu, horizon)?;
         let prediction = Prediction::lti(a, b, horizon)?;
         Self::from_prediction(prediction, Model::Lti(a), weights, nx, nu, horizon)
     }
 
     /// LTV problem; `stages[i]` models step `k+i → k+i+1` and the horizon is `stages.len()`.
+    /// Errors as [`CondensedMpc::lti`].
     pub fn ltv(stages: &[Stage], weights: &Weights) -> Result<Self, MpcError> {
         let (nx, nu) = check_stages(stages)?;
         check_weights(weights, nx, nu)?;
+        check_condensed_size(nx, nu, stages.len())?;
         let prediction = Prediction::ltv(stages)?;
         Self::from_prediction(
             prediction,
@@ -478,10 +498,7 @@ impl Core {
         if self.factored {
             Ok(())
         } else {
-            Err(MpcError::NotPositiveDefinite {
-                what: "H",
-                min_eigenvalue: min_eigenvalue(h),
-            })
+            Err(not_factored(h))
         }
     }
 
@@ -499,10 +516,7 @@ impl Core {
             check_reference(reference, self.horizon, self.nx)?;
         }
         if !self.factored {
-            return Err(MpcError::NotPositiveDefinite {
-                what: "H",
-                min_eigenvalue: min_eigenvalue(&self.h),
-            });
+            return Err(not_factored(&self.h));
         }
         // g = F x + B_barᵀ Q_bar (d_bar − R_k), then U* = −H⁻¹ g.
         u_star.gemv(1.0, &self.f, x, 0.0);
@@ -525,7 +539,36 @@ impl Core {
         }
         dense::cholesky_solve(&self.l, u_star.as_mut_slice());
         u_star.neg_mut();
+        // O(N·nu) next to the O((N·nu)²) solve: no silent inf from finite input.
+        check_output("U*", u_star.as_slice())
+    }
+}
+
+/// `Err(Overflow)` when a solve's finite input gave a non-finite `what`.
+pub(crate) fn check_output(what: &'static str, v: &[f64]) -> Result<(), MpcError> {
+    if crate::prediction::all_finite(v) {
         Ok(())
+    } else {
+        Err(MpcError::Overflow {
+            what,
+            hint: "the state or reference, times the model and weights, exceeds 1e308: check \
+                   the units of x, the reference and the model",
+        })
+    }
+}
+
+/// Why `H` has no Cholesky factor (error path only: an eigenvalue decomposition of `H`).
+fn not_factored(h: &DMatrix<f64>) -> MpcError {
+    if !h.iter().all(|v| v.is_finite()) {
+        return MpcError::Overflow {
+            what: "H = B_barᵀ Q_bar B_bar + R_bar (behind U* and K_N)",
+            hint: "the weights or the model's products exceed 1e308: scale Q, P and R down \
+                   (only their ratio matters), shorten the horizon or check A, B for wrong units",
+        };
+    }
+    MpcError::NotPositiveDefinite {
+        what: "H",
+        min_eigenvalue: min_eigenvalue(h),
     }
 }
 

@@ -3,8 +3,8 @@
 use nalgebra::{Cholesky, Complex, DMatrix, Dyn};
 
 use crate::linalg::{
-    check_finite_m, check_pd, check_psd, eigenvalues, fro, min_eigenvalue, shape, spectral_radius,
-    symmetrize,
+    check_finite_m, check_pd, check_psd, eigenvalues, fro, max_abs, min_eigenvalue, shape,
+    spectral_radius, symmetrize,
 };
 use crate::prediction::check_model;
 use crate::MpcError;
@@ -24,10 +24,12 @@ pub struct Dare {
 /// Limits of [`solve_dare_with`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DareOptions {
-    /// Cap on doubling steps and (separately) on Newton steps. Doubling converges
-    /// quadratically: ~log2(1/(1 − ρ)) + 6 steps for closed-loop spectral radius ρ.
+    /// Cap on doubling steps and (separately) on Newton steps, `1 ..= 10 000`
+    /// ([`DareOptions::MAX_ITERATIONS`]). Doubling converges quadratically, in about
+    /// `log2(1/(1 − ρ)) + 6` steps for closed-loop spectral radius ρ, so 100 covers every
+    /// ρ representable below 1.
     pub max_iterations: usize,
-    /// Largest accepted relative residual of the returned solution.
+    /// Largest accepted relative residual of the returned solution (finite, > 0).
     pub tolerance: f64,
 }
 
@@ -42,12 +44,49 @@ impl Default for DareOptions {
     }
 }
 
+impl DareOptions {
+    /// Largest [`DareOptions::max_iterations`]: each step costs `O(nx³)`, and a doubling
+    /// that has not settled in a few hundred steps never will.
+    pub const MAX_ITERATIONS: usize = 10_000;
+
+    /// Checks both fields' ranges ([`MpcError::InvalidSetting`]).
+    pub fn validate(&self) -> Result<(), MpcError> {
+        if !(1..=Self::MAX_ITERATIONS).contains(&self.max_iterations) {
+            return Err(MpcError::InvalidSetting {
+                what: "DareOptions::max_iterations",
+                value: self.max_iterations as f64,
+                hint: "use 1 ..= 10000 iterations (default 100)",
+            });
+        }
+        if !(self.tolerance.is_finite() && self.tolerance > 0.0) {
+            return Err(MpcError::InvalidSetting {
+                what: "DareOptions::tolerance",
+                value: self.tolerance,
+                hint: "use a finite relative residual > 0 (default 1e-10)",
+            });
+        }
+        Ok(())
+    }
+}
+
 /// Relative change at which the doubling iteration has reached roundoff.
 const SDA_STEP_TOL: f64 = 1e-14;
 /// Modes with `|λ| ≥ 1 − UNIT_CIRCLE_TOL` must be controllable (PBH).
 const UNIT_CIRCLE_TOL: f64 = 1e-10;
 /// `σ_min([A − λI, B]) ≤ PBH_RANK_TOL·σ_max` counts as rank deficient.
 const PBH_RANK_TOL: f64 = 1e-10;
+/// Eigenvalues with `||λ| − 1| ≤ UNIT_CIRCLE_BAND` count as on the unit circle when a failed
+/// DARE is diagnosed: roundoff moves the eigenvalues of a Jordan block by ~√ε ≈ 1.5e-8.
+const UNIT_CIRCLE_BAND: f64 = 1e-7;
+
+/// Why an inner iteration stopped without a result.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Stop {
+    /// NaN or an infinity appeared (finite input: overflow).
+    NonFinite,
+    /// The iteration cap was reached (or the series does not settle).
+    NotConverged,
+}
 
 /// Solves the DARE with [`DareOptions::default`].
 pub fn solve_dare(
@@ -72,10 +111,7 @@ pub fn lqr_gain(
 /// PBH test: `rank [A − λI, B] = nx` for every eigenvalue `λ` of `A` with `|λ| ≥ 1`.
 pub fn check_stabilizable(a: &DMatrix<f64>, b: &DMatrix<f64>) -> Result<(), MpcError> {
     let (n, m) = check_model(a, b)?;
-    let eig = eigenvalues(a).ok_or(MpcError::NoConvergence {
-        iterations: 0,
-        residual: f64::NAN,
-    })?;
+    let eig = eigenvalues(a).ok_or(MpcError::EigenFailure { what: "A" })?;
     for lambda in eig {
         if lambda.norm() < 1.0 - UNIT_CIRCLE_TOL || lambda.im < 0.0 {
             continue; // stable, or the conjugate of a mode tested already
@@ -92,16 +128,7 @@ pub fn check_stabilizable(a: &DMatrix<f64>, b: &DMatrix<f64>) -> Result<(), MpcE
                 Complex::new(b[(i, j - n)], 0.0)
             }
         });
-        let sv = pencil
-            .try_svd(false, false, f64::EPSILON, 10_000)
-            .ok_or(MpcError::NoConvergence {
-                iterations: 10_000,
-                residual: f64::NAN,
-            })?
-            .singular_values;
-        let s_max = sv.iter().copied().fold(0.0_f64, f64::max);
-        let s_min = sv.iter().copied().fold(f64::INFINITY, f64::min);
-        if s_min <= PBH_RANK_TOL * s_max {
+        if rank_deficient(pencil, "the PBH pencil [A − λI, B]")? {
             return Err(MpcError::NotStabilizable {
                 eigenvalue_re: lambda.re,
                 eigenvalue_im: lambda.im,
@@ -111,18 +138,91 @@ pub fn check_stabilizable(a: &DMatrix<f64>, b: &DMatrix<f64>) -> Result<(), MpcE
     Ok(())
 }
 
+/// `σ_min(m) ≤ PBH_RANK_TOL·σ_max(m)`.
+fn rank_deficient(mut m: DMatrix<Complex<f64>>, what: &'static str) -> Result<bool, MpcError> {
+    // The rank test is scale invariant; entries ≤ 1 keep the SVD's sums of squares finite
+    // (nalgebra's SVD panics on the NaN singular values that 1e300 entries produce).
+    let scale = m
+        .iter()
+        .fold(0.0_f64, |a, z| a.max(z.re.abs()).max(z.im.abs()));
+    if !scale.is_finite() {
+        return Err(MpcError::EigenFailure { what });
+    }
+    if scale > 0.0 {
+        m.iter_mut().for_each(|z| *z /= scale);
+    }
+    let sv = m
+        .try_svd(false, false, f64::EPSILON, 10_000)
+        .ok_or(MpcError::EigenFailure { what })?
+        .singular_values;
+    if !sv.iter().all(|s| s.is_finite()) {
+        return Err(MpcError::EigenFailure { what });
+    }
+    let s_max = sv.iter().copied().fold(0.0_f64, f64::max);
+    let s_min = sv.iter().copied().fold(f64::INFINITY, f64::min);
+    Ok(s_min <= PBH_RANK_TOL * s_max)
+}
+
+/// A mode of `A` on the unit circle (within [`UNIT_CIRCLE_BAND`]) that `Q` does not weight:
+/// PBH, `rank [A − λI; c·Q] < nx` with `c = max|A|/max|Q|` (the structure of `Q` counts, not its
+/// size). Then `(A, Q^½)` is not detectable and the DARE has no stabilizing solution.
+fn undetectable_unit_circle_mode(
+    a: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+) -> Result<Option<Complex<f64>>, MpcError> {
+    let n = a.nrows();
+    let eig = eigenvalues(a).ok_or(MpcError::EigenFailure { what: "A" })?;
+    let (a_norm, q_norm) = (max_abs(a), max_abs(q));
+    // Q/max|Q| first: a factor max|A|/max|Q| (or 1/max|Q|) overflows for a subnormal Q.
+    let (q_div, a_scale) = if q_norm > 0.0 {
+        (q_norm, a_norm.max(1.0))
+    } else {
+        (1.0, 0.0)
+    };
+    for lambda in eig {
+        if (lambda.norm() - 1.0).abs() > UNIT_CIRCLE_BAND || lambda.im < 0.0 {
+            continue;
+        }
+        let pencil = DMatrix::<Complex<f64>>::from_fn(2 * n, n, |i, j| {
+            if i < n {
+                let diag = if i == j {
+                    lambda
+                } else {
+                    Complex::new(0.0, 0.0)
+                };
+                Complex::new(a[(i, j)], 0.0) - diag
+            } else {
+                Complex::new(q[(i - n, j)] / q_div * a_scale, 0.0)
+            }
+        });
+        if rank_deficient(pencil, "the PBH pencil [A − λI; Q]")? {
+            return Ok(Some(lambda));
+        }
+    }
+    Ok(None)
+}
+
 /// Solves the DARE for its stabilizing solution.
 ///
-/// 1. Validates shapes, finiteness, `Q ⪰ 0`, `R ≻ 0` and stabilizability (PBH).
-/// 2. Structure-preserving doubling (SDA; Chu, Fan, Lin 2005) from
+/// 1. Validates `options`, shapes, finiteness, `Q ⪰ 0`, `R ≻ 0` and stabilizability (PBH).
+/// 2. Scales `Q` and `R` by the power of two `2⁻ᵏ` that brings `max(‖Q‖_F, ‖R‖_F)` into
+///    `[½, 1)`: the DARE is homogeneous (`P(cQ, cR) = c·P(Q, R)`, the same `K`) and a power
+///    of two scales every rounding exactly, so weights of any magnitude solve alike;
+///    `P` is scaled back at the end.
+/// 3. Structure-preserving doubling (SDA; Chu, Fan, Lin 2005) from
 ///    `A₀ = A, G₀ = BR⁻¹Bᵀ, H₀ = Q`:
 ///    `A₊ = A(I + GH)⁻¹A`, `G₊ = G + A(I + GH)⁻¹GAᵀ`, `H₊ = H + AᵀH(I + GH)⁻¹A`, `H → P`
 ///    quadratically when `(Q, A)` is detectable.
-/// 3. If SDA does not give a stabilizing `P` (e.g. `(Q, A)` not detectable), Newton–Hewer
+/// 4. If SDA does not give a stabilizing `P` (e.g. `(Q, A)` not detectable), Newton–Hewer
 ///    iteration from the stabilizing gain of `(A, B, Q + I, R)`.
-/// 4. Newton defect correction `ΔP − A_clᵀ ΔP A_cl = Res(P)` (Stein equation by Smith
+/// 5. Newton defect correction `ΔP − A_clᵀ ΔP A_cl = Res(P)` (Stein equation by Smith
 ///    doubling) polishes the result; the closed loop `A + BK` must be Schur stable and
 ///    the relative residual at most `options.tolerance`.
+///
+/// Errors name the cause: [`MpcError::UndetectableMode`] when a unit-circle mode of `A` is
+/// not weighted by `Q` (`Q = 0` included), [`MpcError::DareOverflow`] when the iteration
+/// leaves the range of f64 (weights out of range), [`MpcError::DareNoConvergence`] and
+/// [`MpcError::NoStabilizingSolution`] otherwise.
 pub fn solve_dare_with(
     a: &DMatrix<f64>,
     b: &DMatrix<f64>,
@@ -130,6 +230,7 @@ pub fn solve_dare_with(
     r: &DMatrix<f64>,
     options: &DareOptions,
 ) -> Result<Dare, MpcError> {
+    options.validate()?;
     let (n, m) = check_model(a, b)?;
     for (what, mat, dim) in [("Q", q, n), ("R", r, m)] {
         if shape(mat) != (dim, dim) {
@@ -143,90 +244,74 @@ pub fn solve_dare_with(
     }
     check_psd("Q", q)?;
     check_pd("R", r)?;
-    let mut q = q.clone();
-    symmetrize(&mut q);
-    let mut r = r.clone();
-    symmetrize(&mut r);
     check_stabilizable(a, b)?;
-    let prob = Problem { a, b, q: &q, r: &r };
-
-    let mut iterations = 0;
-    let mut candidate = None;
-    if let Some((p, it)) = prob.sda(&q, options.max_iterations) {
-        iterations += it;
-        if prob.is_stabilizing(&p)? {
-            candidate = Some(p);
+    let overflow = overflow_error(a, b, q, r);
+    // Largest entries, not Frobenius norms: their squares would under- or overflow.
+    let scale = power_of_two_scale(max_abs(q).max(max_abs(r)));
+    let mut q_s = q * scale;
+    symmetrize(&mut q_s);
+    let mut r_s = r * scale;
+    symmetrize(&mut r_s);
+    // Scaling is exact unless it underflows: Q and R are then too far apart for f64.
+    if check_pd("R", &r_s).is_err() || (max_abs(q) > 0.0 && max_abs(&q_s) == 0.0) {
+        return Err(overflow);
+    }
+    let prob = Problem {
+        a,
+        b,
+        q: &q_s,
+        r: &r_s,
+        overflow: &overflow,
+    };
+    match prob.solve(n, options) {
+        Ok(mut dare) => {
+            dare.p *= 1.0 / scale;
+            if !dare.p.iter().all(|v| v.is_finite()) {
+                return Err(overflow);
+            }
+            Ok(dare)
         }
-    } else {
-        iterations += options.max_iterations;
+        // A unit-circle mode that Q does not see is the root cause whatever broke down.
+        Err(
+            err @ (MpcError::NoStabilizingSolution { .. }
+            | MpcError::DareNoConvergence { .. }
+            | MpcError::DareOverflow { .. }),
+        ) => match undetectable_unit_circle_mode(a, q)? {
+            Some(lambda) => Err(MpcError::UndetectableMode {
+                eigenvalue_re: lambda.re,
+                eigenvalue_im: lambda.im,
+            }),
+            None => Err(err),
+        },
+        Err(err) => Err(err),
     }
-    if candidate.is_none() {
-        // (Q, A) not detectable: get any stabilizing gain from a detectable problem, then
-        // Newton–Hewer converges to the stabilizing solution of the original one.
-        let scale = fro(&q).max(1.0);
-        let q_reg = &q + DMatrix::identity(n, n) * scale;
-        let (p_reg, it) =
-            prob.sda(&q_reg, options.max_iterations)
-                .ok_or(MpcError::NoConvergence {
-                    iterations: iterations + options.max_iterations,
-                    residual: f64::NAN,
-                })?;
-        iterations += it;
-        let (_, k0) = prob.gain(&p_reg)?;
-        let (p, it) = prob.hewer(k0, options.max_iterations)?;
-        iterations += it;
-        candidate = Some(p);
-    }
-    let mut p = candidate.ok_or(MpcError::NoConvergence {
-        iterations,
-        residual: f64::NAN,
-    })?;
+}
 
-    // Defect correction while it helps (usually one step to reach roundoff).
-    let mut residual = prob.residual(&p)?;
-    for _ in 0..4 {
-        if residual <= 1e-15 {
-            break;
-        }
-        let Some(next) = prob.newton_step(&p)? else {
-            break;
-        };
-        let next_res = prob.residual(&next)?;
-        iterations += 1;
-        if next_res < residual {
-            p = next;
-            residual = next_res;
-        } else {
-            break;
-        }
+/// [`MpcError::DareOverflow`] with the largest entry of each argument.
+fn overflow_error(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    r: &DMatrix<f64>,
+) -> MpcError {
+    MpcError::DareOverflow {
+        q_max: max_abs(q),
+        r_max: max_abs(r),
+        a_max: max_abs(a),
+        b_max: max_abs(b),
     }
+}
 
-    let (a_cl, k) = prob.gain(&p)?;
-    let rho = spectral_radius(&a_cl).unwrap_or(f64::NAN);
-    if rho.is_nan() || rho >= 1.0 {
-        return Err(MpcError::NoStabilizingSolution {
-            spectral_radius: rho,
-        });
+/// `2⁻ᵏ` with `size·2⁻ᵏ ∈ [½, 1)` (1 for `size = 0`); exact in f64 for the sizes of finite
+/// matrices (`k ∈ −1075 … 1024`).
+fn power_of_two_scale(size: f64) -> f64 {
+    if !(size > 0.0 && size.is_finite()) {
+        return 1.0;
     }
-    if residual.is_nan() || residual > options.tolerance {
-        return Err(MpcError::NoConvergence {
-            iterations,
-            residual,
-        });
-    }
-    if min_eigenvalue(&p) < -1e-8 * fro(&p) {
-        // The stabilizing solution is PSD; a negative one signals a numerical failure.
-        return Err(MpcError::NoConvergence {
-            iterations,
-            residual,
-        });
-    }
-    Ok(Dare {
-        p,
-        k,
-        iterations,
-        residual,
-    })
+    let k = size.log2().floor() as i32 + 1;
+    // 2^−k in two factors: each stays within the normal range even when 2^−k alone is not.
+    let half = k / 2;
+    2f64.powi(-half) * 2f64.powi(half - k)
 }
 
 /// Relative DARE residual of a candidate `P` (see [`Dare::residual`]).
@@ -248,7 +333,15 @@ pub fn dare_residual(
         }
         check_finite_m(what, mat)?;
     }
-    Problem { a, b, q, r }.residual(p)
+    let overflow = overflow_error(a, b, q, r);
+    Problem {
+        a,
+        b,
+        q,
+        r,
+        overflow: &overflow,
+    }
+    .residual(p)
 }
 
 struct Problem<'a> {
@@ -256,30 +349,132 @@ struct Problem<'a> {
     b: &'a DMatrix<f64>,
     q: &'a DMatrix<f64>,
     r: &'a DMatrix<f64>,
+    /// The error for NaN/inf met on the way.
+    overflow: &'a MpcError,
 }
 
 impl Problem<'_> {
-    /// Doubling iteration with stage weight `h0`; None if it diverges or does not settle.
-    fn sda(&self, h0: &DMatrix<f64>, max_iterations: usize) -> Option<(DMatrix<f64>, usize)> {
+    /// Steps 3–5 of [`solve_dare_with`] on validated (and scaled) data.
+    fn solve(&self, n: usize, options: &DareOptions) -> Result<Dare, MpcError> {
+        let q = self.q;
+        let max_it = options.max_iterations;
+        let mut iterations = 0;
+        let mut candidate = None;
+        match self.sda(q, max_it) {
+            Ok((p, it)) => {
+                iterations += it;
+                if self.is_stabilizing(&p)? {
+                    candidate = Some(p);
+                }
+            }
+            // Overflow from Q itself is not cured by the regularized start below.
+            Err((Stop::NonFinite, _)) => return Err(self.overflow.clone()),
+            Err((Stop::NotConverged, it)) => iterations += it,
+        }
+        if candidate.is_none() {
+            // (Q, A) not detectable: get any stabilizing gain from a detectable problem, then
+            // Newton–Hewer converges to the stabilizing solution of the original one.
+            let scale = fro(q).max(1.0);
+            let q_reg = q + DMatrix::identity(n, n) * scale;
+            let (p_reg, it) = match self.sda(&q_reg, max_it) {
+                Ok(found) => found,
+                Err((Stop::NonFinite, _)) => return Err(self.overflow.clone()),
+                Err((Stop::NotConverged, it)) => {
+                    return Err(MpcError::DareNoConvergence {
+                        iterations: iterations + it,
+                        residual: f64::NAN,
+                    })
+                }
+            };
+            iterations += it;
+            let (_, k0) = self.gain(&p_reg)?;
+            let (p, it) = self.hewer(k0, max_it)?;
+            iterations += it;
+            candidate = Some(p);
+        }
+        let Some(mut p) = candidate else {
+            return Err(MpcError::DareNoConvergence {
+                iterations,
+                residual: f64::NAN,
+            });
+        };
+
+        // Defect correction while it helps (usually one step to reach roundoff).
+        let mut residual = self.residual(&p)?;
+        for _ in 0..4 {
+            if residual <= 1e-15 {
+                break;
+            }
+            let Some(next) = self.newton_step(&p)? else {
+                break;
+            };
+            let next_res = self.residual(&next)?;
+            iterations += 1;
+            if next_res < residual {
+                p = next;
+                residual = next_res;
+            } else {
+                break;
+            }
+        }
+
+        let (a_cl, k) = self.gain(&p)?;
+        let rho = spectral_radius(&a_cl).ok_or(MpcError::EigenFailure {
+            what: "A + BK (the DARE's closed loop)",
+        })?;
+        if rho >= 1.0 {
+            return Err(MpcError::NoStabilizingSolution {
+                spectral_radius: rho,
+            });
+        }
+        if residual > options.tolerance || min_eigenvalue(&p) < -1e-8 * fro(&p) {
+            // The stabilizing solution is PSD; a negative one signals a numerical failure.
+            return Err(MpcError::DareNoConvergence {
+                iterations,
+                residual,
+            });
+        }
+        Ok(Dare {
+            p,
+            k,
+            iterations,
+            residual,
+        })
+    }
+
+    /// Doubling iteration with stage weight `h0`; on failure, why and the steps taken.
+    fn sda(
+        &self,
+        h0: &DMatrix<f64>,
+        max_iterations: usize,
+    ) -> Result<(DMatrix<f64>, usize), (Stop, usize)> {
         let n = self.a.nrows();
-        let chol_r = Cholesky::new(self.r.clone())?;
+        let chol_r = Cholesky::new(self.r.clone()).ok_or((Stop::NonFinite, 0))?;
         let mut g = self.b * chol_r.solve(&self.b.transpose());
         symmetrize(&mut g);
+        if !g.iter().all(|v| v.is_finite()) {
+            return Err((Stop::NonFinite, 0));
+        }
         let mut ak = self.a.clone();
         let mut h = h0.clone();
         let eye = DMatrix::<f64>::identity(n, n);
         for it in 1..=max_iterations {
             let w = &eye + &g * &h;
+            if !w.iter().all(|v| v.is_finite()) {
+                return Err((Stop::NonFinite, it));
+            }
             let lu = w.lu();
-            let t1 = lu.solve(&ak)?; // (I + GH)⁻¹ A
-            let t2 = lu.solve(&g)?; // (I + GH)⁻¹ G
+            // A singular I + GH (GH has the eigenvalue −1) is a breakdown of the doubling.
+            let (Some(t1), Some(t2)) = (lu.solve(&ak), lu.solve(&g)) else {
+                return Err((Stop::NotConverged, it));
+            };
             let mut h_next = &h + ak.transpose() * &h * &t1;
             let mut g_next = &g + &ak * t2 * ak.transpose();
             let a_next = &ak * t1;
             symmetrize(&mut h_next);
             symmetrize(&mut g_next);
             if !(h_next.iter().chain(g_next.iter()).chain(a_next.iter())).all(|v| v.is_finite()) {
-                return None;
+                return Err((Stop::NonFinite, it));
             }
             let step = fro(&(&h_next - &h));
             let size = fro(&h_next);
@@ -287,10 +482,10 @@ impl Problem<'_> {
             g = g_next;
             ak = a_next;
             if step <= SDA_STEP_TOL * size || fro(&ak) <= f64::EPSILON {
-                return Some((h, it));
+                return Ok((h, it));
             }
         }
-        None
+        Err((Stop::NotConverged, max_iterations))
     }
 
     /// `(A + BK, K)` with `K = −(R + BᵀPB)⁻¹BᵀPA`.
@@ -299,6 +494,9 @@ impl Problem<'_> {
         let mut s = self.r + self.b.transpose() * &pb;
         symmetrize(&mut s);
         let bpa = pb.transpose() * self.a;
+        if !(s.iter().chain(bpa.iter()).all(|v| v.is_finite())) {
+            return Err(self.overflow.clone());
+        }
         let chol =
             Cholesky::<f64, Dyn>::new(s.clone()).ok_or_else(|| MpcError::NotPositiveDefinite {
                 what: "R + BᵀPB",
@@ -306,6 +504,9 @@ impl Problem<'_> {
             })?;
         let k = -chol.solve(&bpa);
         let a_cl = self.a + self.b * &k;
+        if !(k.iter().chain(a_cl.iter()).all(|v| v.is_finite())) {
+            return Err(self.overflow.clone());
+        }
         Ok((a_cl, k))
     }
 
@@ -328,14 +529,20 @@ impl Problem<'_> {
     fn residual(&self, p: &DMatrix<f64>) -> Result<f64, MpcError> {
         let res = self.residual_matrix(p)?;
         let scale = fro(p).max(fro(self.q)).max(f64::MIN_POSITIVE);
-        Ok(fro(&res) / scale)
+        let residual = fro(&res) / scale;
+        if residual.is_finite() {
+            Ok(residual)
+        } else {
+            Err(self.overflow.clone())
+        }
     }
 
-    /// One Newton step `P + ΔP`, `ΔP − A_clᵀ ΔP A_cl = Res(P)`; None if `A_cl` is not stable.
+    /// One Newton step `P + ΔP`, `ΔP − A_clᵀ ΔP A_cl = Res(P)`; None if the step cannot be
+    /// formed (`A_cl` not stable, or overflow: polishing stops there).
     fn newton_step(&self, p: &DMatrix<f64>) -> Result<Option<DMatrix<f64>>, MpcError> {
         let (a_cl, _) = self.gain(p)?;
         let res = self.residual_matrix(p)?;
-        Ok(stein(&a_cl, &res, 100).map(|dp| {
+        Ok(stein(&a_cl, &res, 100).ok().map(|dp| {
             let mut next = p + dp;
             symmetrize(&mut next);
             next
@@ -352,7 +559,7 @@ impl Problem<'_> {
         for it in 1..=max_iterations {
             let a_cl = self.a + self.b * &k;
             let rhs = self.q + k.transpose() * self.r * &k;
-            let Some(p) = stein(&a_cl, &rhs, 200) else {
+            let Ok(p) = stein(&a_cl, &rhs, 200) else {
                 return Err(MpcError::NoStabilizingSolution {
                     spectral_radius: spectral_radius(&a_cl).unwrap_or(f64::NAN),
                 });
@@ -370,7 +577,7 @@ impl Problem<'_> {
             Some(p) => self.residual(p)?,
             None => f64::NAN,
         };
-        Err(MpcError::NoConvergence {
+        Err(MpcError::DareNoConvergence {
             iterations: max_iterations,
             residual,
         })
@@ -378,23 +585,24 @@ impl Problem<'_> {
 }
 
 /// Smith doubling for the Stein equation `X − AᵀXA = M`: `X = Σ_k (Aᵀ)^k M A^k`.
-/// None if `A` is not Schur stable (the series does not settle).
-fn stein(a: &DMatrix<f64>, m: &DMatrix<f64>, max_iterations: usize) -> Option<DMatrix<f64>> {
+/// `NotConverged` if `A` is not Schur stable (the series does not settle or overflows).
+fn stein(a: &DMatrix<f64>, m: &DMatrix<f64>, max_iterations: usize) -> Result<DMatrix<f64>, Stop> {
     let mut x = m.clone();
     let mut ak = a.clone();
     for _ in 0..max_iterations {
         let term = ak.transpose() * &x * &ak;
         x += &term;
         if !x.iter().all(|v| v.is_finite()) {
-            return None;
+            // The series grows without bound: A is not Schur stable (to roundoff).
+            return Err(Stop::NotConverged);
         }
         if fro(&term) <= f64::EPSILON * fro(&x) || fro(&ak) <= f64::EPSILON {
             symmetrize(&mut x);
-            return Some(x);
+            return Ok(x);
         }
         ak = &ak * &ak;
     }
-    None
+    Err(Stop::NotConverged)
 }
 
 #[cfg(test)]
@@ -573,20 +781,70 @@ mod tests {
 
     #[test]
     fn unit_circle_mode_invisible_to_q_has_no_stabilizing_solution() {
-        // Rotation A, Q = 0: P = 0 leaves the unit-circle modes in the closed loop.
+        // Rotation A, Q = 0: P = 0 leaves the unit-circle modes in the closed loop; the
+        // error names the mode e^{0.3i} that Q does not weight.
         let (s, c) = 0.3_f64.sin_cos();
         let a = DMatrix::from_row_slice(2, 2, &[c, -s, s, c]);
         let b = DMatrix::identity(2, 2);
         let err = solve_dare(&a, &b, &DMatrix::zeros(2, 2), &DMatrix::identity(2, 2)).unwrap_err();
-        // A rotation's eigenvalues have modulus 1 to roundoff (measured exactly 1).
+        // A rotation's eigenvalues are e^{±0.3i} to roundoff.
         assert!(
             matches!(
                 err,
-                MpcError::NoStabilizingSolution { spectral_radius }
-                    if (spectral_radius - 1.0).abs() <= 4.0 * EPS
+                MpcError::UndetectableMode { eigenvalue_re, eigenvalue_im }
+                    if (eigenvalue_re - c).abs() <= 4.0 * EPS && (eigenvalue_im - s).abs() <= 4.0 * EPS
             ),
             "{err:?}"
         );
+    }
+
+    /// The lesson's DARE with `Q = 0`: the double integrator's mode λ = 1 is not in the cost.
+    #[test]
+    fn lesson_with_zero_state_weight_names_the_unweighted_mode() {
+        let (a, b, q, r) = lesson();
+        let err = solve_dare(&a, &b, &(&q * 0.0), &r).unwrap_err();
+        assert_eq!(
+            err,
+            MpcError::UndetectableMode {
+                eigenvalue_re: 1.0,
+                eigenvalue_im: 0.0
+            }
+        );
+        let message = err.to_string();
+        assert!(
+            message.contains("DARE") && message.contains("Q = 0"),
+            "{message}"
+        );
+        // Weight on the position alone sees the mode: solvable.
+        let q_position = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(vec![10.0, 0.0]));
+        solve_dare(&a, &b, &q_position, &r).expect("(A, Q^½) detectable");
+    }
+
+    /// Weights scaled together by any power of ten give `c·P` and the same `K`.
+    #[test]
+    fn weights_of_extreme_magnitude_solve_like_moderate_ones() {
+        let (a, b, q, r) = lesson();
+        let base = solve_dare(&a, &b, &q, &r).expect("solvable");
+        for c in [1e-300, 1e-150, 1e150, 1e300] {
+            let dare = solve_dare(&a, &b, &(&q * c), &(&r * c)).expect("homogeneous");
+            // The power-of-two scaling is exact; multiplying by c and back rounds twice.
+            let err = (&dare.k - &base.k).amax() / base.k.amax();
+            assert!(err <= 8.0 * EPS, "c {c:e}: K off by {err:e}");
+            let p = &dare.p / c;
+            assert!(
+                (&p - &base.p).amax() <= 8.0 * EPS * base.p.amax(),
+                "c {c:e}"
+            );
+        }
+        // Q and R 600 orders of magnitude apart: out of range, said so.
+        let err = solve_dare(&a, &b, &(&q * 1e300), &(&r * 1e-300)).unwrap_err();
+        assert!(matches!(err, MpcError::DareOverflow { .. }), "{err:?}");
+        let message = err.to_string();
+        assert!(
+            message.contains("DARE") && message.contains("ratio"),
+            "{message}"
+        );
+        assert!(!message.contains("000000000"), "{message}");
     }
 
     #[test]
@@ -600,9 +858,21 @@ mod tests {
         // fallback, neither converged: no candidate, so no residual.
         let err = solve_dare_with(&a, &b, &q, &r, &opts).unwrap_err();
         assert!(
-            matches!(err, MpcError::NoConvergence { iterations: 2, residual } if residual.is_nan()),
+            matches!(err, MpcError::DareNoConvergence { iterations: 2, residual } if residual.is_nan()),
             "{err:?}"
         );
+        for (max_iterations, tolerance) in
+            [(0, 1e-10), (10_001, 1e-10), (100, f64::NAN), (100, 0.0)]
+        {
+            let opts = DareOptions {
+                max_iterations,
+                tolerance,
+            };
+            assert!(matches!(
+                solve_dare_with(&a, &b, &q, &r, &opts).unwrap_err(),
+                MpcError::InvalidSetting { .. }
+            ));
+        }
     }
 
     #[test]

@@ -89,6 +89,33 @@
 //! horizon the window moves on by one stage per step: [`RiccatiMpc::shift`] takes in only
 //! the stage that enters and refactors, with the same result as `update` on the new window.
 //!
+//! ## Limits and errors
+//!
+//! Every constructor checks its sizes before it allocates. A horizon (or reference window,
+//! or fallback plan) is at most [`MAX_HORIZON`] = 100 000 steps, else
+//! [`MpcError::TooLarge`]. The buffers a problem needs are added up with saturating
+//! arithmetic and compared with [`MAX_WORKSPACE_BYTES`] = 4 GiB; more is
+//! [`MpcError::TooMuchMemory`] with the bytes it would need. The condensed problem holds
+//! `(N·nx)² + 3·(N·nu)² + 2·N²·nx·nu` numbers: at `nx = 14`, `nu = 7` it fits up to
+//! `N = 997` (the constrained condensed QP up to `N = 826`), while [`RiccatiMpc`] and the
+//! sparse QP grow as `O(N)` (about 7 kB per stage) and reach [`MAX_HORIZON`]. The record
+//! of [`RecedingHorizonLoop::run`] counts too (`steps·(nx + nu)` numbers). So
+//! [`receding::RecedingHorizonLoop::with_dims`] and [`receding::ConstantReference::zeros`]
+//! return `Result`.
+//!
+//! Bad numbers are typed errors, checked where the data enters (constructors, `update`,
+//! the solves' `x` and reference), never inside the per-step kernels: NaN/inf in a model,
+//! weight, stage, state, reference or bound ([`MpcError::NonFinite`],
+//! [`MpcError::NanBound`]); `R` not positive definite, `Q` or `P` not positive semidefinite;
+//! shapes that disagree. Finite input whose products leave f64 is [`MpcError::Overflow`]
+//! (a prediction over a strongly unstable model, `H` or a Riccati gain, a solution), never a
+//! silent NaN. The DARE says why it failed: [`MpcError::NotStabilizable`], a unit-circle
+//! mode that `Q` does not weight ([`MpcError::UndetectableMode`]; `Q = 0` on the lesson's
+//! double integrator is one), weights too far apart for f64 ([`MpcError::DareOverflow`];
+//! weights that are merely huge or tiny together solve exactly, the DARE being homogeneous),
+//! or [`MpcError::DareNoConvergence`] with the residual. Numbers in messages print short
+//! (`1e300`, not 301 digits).
+//!
 //! ## Notation
 //!
 //! | symbol | code | size |
@@ -132,6 +159,7 @@ mod condensed;
 pub mod constrained;
 mod dare;
 mod error;
+mod limits;
 mod linalg;
 mod lyapunov;
 mod prediction;
@@ -148,6 +176,7 @@ pub use dare::{
     check_stabilizable, dare_residual, lqr_gain, solve_dare, solve_dare_with, Dare, DareOptions,
 };
 pub use error::MpcError;
+pub use limits::{MAX_HORIZON, MAX_WORKSPACE_BYTES};
 pub use lyapunov::{check_lyapunov_decrease, LyapunovCheck};
 pub use prediction::{Prediction, Stage};
 pub use receding::{

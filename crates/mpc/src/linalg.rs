@@ -157,10 +157,14 @@ pub(crate) fn check_pd(what: &'static str, m: &DMatrix<f64>) -> Result<(), MpcEr
     Ok(())
 }
 
-/// Eigenvalues of a general real square matrix (None if the Schur iteration fails).
+/// Eigenvalues of a general real square matrix (None if the Schur iteration fails or an
+/// eigenvalue is not finite, as entries near f64::MAX can make it).
 pub(crate) fn eigenvalues(m: &DMatrix<f64>) -> Option<Vec<Complex<f64>>> {
     let schur = Schur::try_new(m.clone(), f64::EPSILON, EIGEN_MAX_ITER)?;
-    Some(schur.complex_eigenvalues().iter().copied().collect())
+    let eig: Vec<Complex<f64>> = schur.complex_eigenvalues().iter().copied().collect();
+    eig.iter()
+        .all(|l| l.re.is_finite() && l.im.is_finite())
+        .then_some(eig)
 }
 
 /// max |λ(M)| (None if the Schur iteration fails).

@@ -2,6 +2,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
+use crate::limits::{check_horizon, prediction_bytes, CONDENSED_HINT};
 use crate::linalg::{check_finite_m, check_len, check_square, shape};
 use crate::MpcError;
 use recede_linalg::{self as dense, View};
@@ -83,9 +84,15 @@ pub(crate) fn check_stages_as(stages: &[Stage], nx: usize, nu: usize) -> Result<
     Ok(())
 }
 
+/// `0 < horizon ≤ MAX_HORIZON`, and `A_bar`, `B_bar`, `d_bar` within the memory budget.
+fn check_prediction_size(nx: usize, nu: usize, horizon: usize) -> Result<(), MpcError> {
+    check_horizon(horizon)?;
+    prediction_bytes(nx, nu, horizon).check("the prediction", (nx, nu, horizon), CONDENSED_HINT)
+}
+
 /// Whether every entry is finite; a branch-free fold (so that it vectorizes): the
 /// per-step update checks N·(nx² + nx·nu + nx) entries.
-fn all_finite(v: &[f64]) -> bool {
+pub(crate) fn all_finite(v: &[f64]) -> bool {
     v.iter().fold(true, |ok, x| ok & x.is_finite())
 }
 
@@ -111,11 +118,14 @@ impl Prediction {
     ///
     /// Builds the first block column `[B; AB; …; A^{N−1}B]` and `A_bar` by N − 1 products
     /// each, then copies the Toeplitz blocks: O(N) block products, O(N²) block copies.
+    ///
+    /// Errors: bad shapes or entries of `A`, `B`; `horizon` 0 or above
+    /// [`MAX_HORIZON`](crate::MAX_HORIZON); buffers above
+    /// [`MAX_WORKSPACE_BYTES`](crate::MAX_WORKSPACE_BYTES) ([`MpcError::TooMuchMemory`]);
+    /// [`MpcError::Overflow`] when `A^N` leaves the range of f64.
     pub fn lti(a: &DMatrix<f64>, b: &DMatrix<f64>, horizon: usize) -> Result<Self, MpcError> {
         let (nx, nu) = check_model(a, b)?;
-        if horizon == 0 {
-            return Err(MpcError::ZeroHorizon);
-        }
+        check_prediction_size(nx, nu, horizon)?;
         let n = horizon;
         let mut a_bar = DMatrix::zeros(n * nx, nx);
         let mut col0 = DMatrix::zeros(n * nx, nu);
@@ -137,11 +147,13 @@ impl Prediction {
                     .copy_from(&col0.view(((i - j) * nx, 0), (nx, nu)));
             }
         }
-        Ok(Self {
+        let pred = Self {
             a_bar,
             b_bar,
             d_bar: DVector::zeros(n * nx),
-        })
+        };
+        pred.check_finite()?;
+        Ok(pred)
     }
 
     /// LTV prediction; `stages[i]` is the model of step `k+i → k+i+1`, so the horizon is
@@ -149,16 +161,37 @@ impl Prediction {
     ///
     /// Row block `i` is `A_{k+i}` times row block `i − 1` (plus `B_{k+i}` on the diagonal,
     /// `d_{k+i}` in `d_bar`): N block-row products, no matrix powers.
+    ///
+    /// Errors as [`Prediction::lti`], for the stages.
     pub fn ltv(stages: &[Stage]) -> Result<Self, MpcError> {
         let (nx, nu) = check_stages(stages)?;
         let n = stages.len();
+        check_prediction_size(nx, nu, n)?;
         let mut pred = Self {
             a_bar: DMatrix::zeros(n * nx, nx),
             b_bar: DMatrix::zeros(n * nx, n * nu),
             d_bar: DVector::zeros(n * nx),
         };
         pred.fill_ltv(stages, nx, nu);
+        pred.check_finite()?;
         Ok(pred)
+    }
+
+    /// Finite input, non-finite product: `Φ` overflowed over the horizon.
+    fn check_finite(&self) -> Result<(), MpcError> {
+        let finite = |v: &[f64]| all_finite(v);
+        if finite(self.a_bar.as_slice())
+            && finite(self.b_bar.as_slice())
+            && finite(self.d_bar.as_slice())
+        {
+            Ok(())
+        } else {
+            Err(MpcError::Overflow {
+                what: "the prediction (products A_{k+N−1}⋯A_k)",
+                hint: "the model grows by more than 1e308 over the horizon: shorten the \
+                       horizon or check A for wrong units or sample time",
+            })
+        }
     }
 
     /// Overwrites the blocks in place from validated stages of matching sizes. Only the
@@ -206,7 +239,18 @@ impl Prediction {
     }
 
     /// Predicted states `X = A_bar x + B_bar U + d_bar` (stacked `x_{k+1} … x_{k+N}`).
+    ///
+    /// The fields are public: their shapes are checked against each other first.
     pub fn predict(&self, x: &DVector<f64>, u: &DVector<f64>) -> Result<DVector<f64>, MpcError> {
+        let rows = self.a_bar.nrows();
+        if self.b_bar.nrows() != rows {
+            return Err(MpcError::DimensionMismatch {
+                what: "b_bar",
+                expected: (rows, self.b_bar.ncols()),
+                got: shape(&self.b_bar),
+            });
+        }
+        check_len("d_bar", &self.d_bar, rows)?;
         check_len("x", x, self.nx())?;
         check_len("U", u, self.b_bar.ncols())?;
         let mut out = self.d_bar.clone();

@@ -10,6 +10,7 @@ use std::error::Error;
 
 use nalgebra::{DMatrix, DVector};
 
+use crate::limits::{check_horizon, sum, Bytes};
 use crate::linalg::{check_finite_v, check_len};
 use crate::prediction::check_model;
 use crate::{CondensedMpc, MpcError};
@@ -101,10 +102,11 @@ pub trait ReferenceSource {
     /// Writes `r_k` into `r` (length nx, preallocated by the caller).
     fn at(&self, k: usize, r: &mut DVector<f64>);
 
-    /// Writes the window `r_{k+1} … r_{k+N}`: `window[i] = r_{k+i+1}`.
+    /// Writes the window `r_{k+1} … r_{k+N}`: `window[i] = r_{k+i+1}` (the index saturates
+    /// at `usize::MAX`).
     fn fill(&self, k: usize, window: &mut [DVector<f64>]) {
         for (i, r) in window.iter_mut().enumerate() {
-            self.at(k + i + 1, r);
+            self.at(k.saturating_add(i).saturating_add(1), r);
         }
     }
 
@@ -150,8 +152,12 @@ pub struct ConstantReference(pub DVector<f64>);
 
 impl ConstantReference {
     /// `r_k = 0` (regulation to the origin, the lesson's case).
-    pub fn zeros(nx: usize) -> Self {
-        Self(DVector::zeros(nx))
+    ///
+    /// Errors: [`MpcError::TooMuchMemory`] for `nx` beyond the memory budget
+    /// ([`MAX_WORKSPACE_BYTES`](crate::MAX_WORKSPACE_BYTES)).
+    pub fn zeros(nx: usize) -> Result<Self, MpcError> {
+        Bytes::f64s(&[nx]).check("the reference", (nx, 0, 0), "use fewer states")?;
+        Ok(Self(DVector::zeros(nx)))
     }
 }
 
@@ -389,6 +395,20 @@ impl ClosedLoop {
     }
 }
 
+/// The loop's buffers for a plant of `nx` states and `nu` inputs and a controller that reads
+/// `horizon` reference samples: at most [`MAX_HORIZON`](crate::MAX_HORIZON) samples (0 is
+/// a controller without preview) and `(horizon + 1)·nx + nu` numbers within the budget.
+fn check_loop_sizes(nx: usize, nu: usize, horizon: usize) -> Result<(), MpcError> {
+    if horizon > 0 {
+        check_horizon(horizon)?;
+    }
+    (Bytes::f64s(&[horizon, nx]) + Bytes::headers(horizon) + Bytes::f64s(&[sum(&[nx, nu])])).check(
+        "the loop's state, input and reference window",
+        (nx, nu, horizon),
+        "check the plant's nx()/nu() and the controller's horizon()",
+    )
+}
+
 /// Receding-horizon driver with preallocated state, input and reference buffers.
 #[derive(Debug, Clone, Default)]
 pub struct RecedingHorizonLoop {
@@ -404,10 +424,15 @@ impl RecedingHorizonLoop {
     }
 
     /// Loop with buffers for nx states, nu inputs and an N-sample reference window.
-    pub fn with_dims(nx: usize, nu: usize, horizon: usize) -> Self {
+    ///
+    /// Errors as the sizes of [`Self::step`]: `horizon` above
+    /// [`MAX_HORIZON`](crate::MAX_HORIZON), buffers above
+    /// [`MAX_WORKSPACE_BYTES`](crate::MAX_WORKSPACE_BYTES).
+    pub fn with_dims(nx: usize, nu: usize, horizon: usize) -> Result<Self, MpcError> {
+        check_loop_sizes(nx, nu, horizon)?;
         let mut l = Self::new();
         l.prepare(nx, nu, horizon);
-        l
+        Ok(l)
     }
 
     /// Resizes the buffers if (and only if) the sizes changed.
@@ -437,6 +462,8 @@ impl RecedingHorizonLoop {
         if nx == 0 || nu == 0 {
             return Err(MpcError::EmptyDimension { what: "plant" }.into());
         }
+        let horizon = controller.horizon();
+        check_loop_sizes(nx, nu, horizon)?;
         if let Some(n) = reference.nx() {
             if n != nx {
                 return Err(LoopError::DimensionMismatch {
@@ -446,7 +473,7 @@ impl RecedingHorizonLoop {
                 });
             }
         }
-        Ok((nx, nu, controller.horizon()))
+        Ok((nx, nu, horizon))
     }
 
     /// One pass of the loop at step `k`: measure, fill the reference window, compute and
@@ -504,6 +531,11 @@ impl RecedingHorizonLoop {
 
     /// Runs `steps` steps from `k = 0`, calling `observer` after each applied input, and
     /// returns the recorded closed loop (allocated up front; the steps allocate nothing).
+    ///
+    /// Errors before the first step: the sizes of [`Self::step`], and
+    /// [`MpcError::TooMuchMemory`] when the record, `steps·(nx + nu)` numbers, exceeds
+    /// [`MAX_WORKSPACE_BYTES`](crate::MAX_WORKSPACE_BYTES) (at `nx = 14`, `nu = 7` about
+    /// 20 million steps); drive the loop with [`Self::step`] to keep less.
     pub fn run<P, C, R>(
         &mut self,
         plant: &mut P,
@@ -518,6 +550,12 @@ impl RecedingHorizonLoop {
         R: ReferenceSource + ?Sized,
     {
         let (nx, nu, horizon) = Self::check_parts(plant, controller, reference)?;
+        let record = (Bytes::f64s(&[sum(&[nx, nu])]) + Bytes::headers(2)).times(steps);
+        record.check(
+            "the closed-loop record (N = steps)",
+            (nx, nu, steps),
+            "run fewer steps per call, or drive the loop with step() and keep what you need",
+        )?;
         self.prepare(nx, nu, horizon);
         let mut out = ClosedLoop {
             states: vec![DVector::zeros(nx); steps],

@@ -55,7 +55,8 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use crate::condensed::{check_reference, check_weights};
+use crate::condensed::{check_output, check_reference, check_weights};
+use crate::limits::{check_horizon, sum, Bytes};
 use crate::linalg::{check_finite_v, check_len, min_eigenvalue};
 use crate::prediction::{check_stages, check_stages_as, check_window};
 use crate::receding::{Controller, LoopError};
@@ -148,6 +149,10 @@ pub struct RiccatiMpc {
 impl RiccatiMpc {
     /// Workspace for `nx` states, `nu` inputs and horizon `horizon`; call [`Self::update`]
     /// before solving (solves before that fail with [`MpcError::EmptyStages`]).
+    ///
+    /// Errors: an empty dimension, weights of other sizes, `horizon` 0 or above
+    /// [`MAX_HORIZON`](crate::MAX_HORIZON), or [`MpcError::TooMuchMemory`] (about
+    /// `N·(2nx² + 3nx·nu + 2nu² + 2nx + nu)` numbers), all before anything is allocated.
     pub fn new(nx: usize, nu: usize, horizon: usize, weights: &Weights) -> Result<Self, MpcError> {
         if nx == 0 {
             return Err(MpcError::EmptyDimension { what: "A" });
@@ -155,10 +160,13 @@ impl RiccatiMpc {
         if nu == 0 {
             return Err(MpcError::EmptyDimension { what: "B" });
         }
-        if horizon == 0 {
-            return Err(MpcError::ZeroHorizon);
-        }
+        check_horizon(horizon)?;
         check_weights(weights, nx, nu)?;
+        riccati_bytes(nx, nu, horizon).check(
+            "the Riccati workspace",
+            (nx, nu, horizon),
+            "use a shorter horizon",
+        )?;
         let mats = |r, c| vec![DMatrix::zeros(r, c); horizon];
         let vecs = |n| vec![DVector::zeros(n); horizon];
         Ok(Self {
@@ -191,7 +199,8 @@ impl RiccatiMpc {
         })
     }
 
-    /// [`Self::new`] followed by [`Self::update`]; the horizon is `stages.len()`.
+    /// [`Self::new`] followed by [`Self::update`]; the horizon is `stages.len()`. Errors as
+    /// both.
     pub fn ltv(stages: &[Stage], weights: &Weights) -> Result<Self, MpcError> {
         let (nx, nu) = check_stages(stages)?;
         let mut mpc = Self::new(nx, nu, stages.len(), weights)?;
@@ -199,7 +208,8 @@ impl RiccatiMpc {
         Ok(mpc)
     }
 
-    /// The LTI problem `x_{k+1} = A x_k + B u_k` over `horizon` steps.
+    /// The LTI problem `x_{k+1} = A x_k + B u_k` over `horizon` steps. Errors as
+    /// [`Self::new`] and [`Self::update`].
     pub fn lti(
         a: &DMatrix<f64>,
         b: &DMatrix<f64>,
@@ -207,9 +217,14 @@ impl RiccatiMpc {
         horizon: usize,
     ) -> Result<Self, MpcError> {
         let stage = Stage::linear(a.clone(), b.clone())?;
-        if horizon == 0 {
-            return Err(MpcError::ZeroHorizon);
-        }
+        let (nx, nu) = (stage.nx(), stage.nu());
+        check_horizon(horizon)?;
+        // The window of N copies of the stage comes on top of the workspace.
+        (riccati_bytes(nx, nu, horizon) + stage_bytes(nx, nu).times(horizon)).check(
+            "the Riccati workspace and its LTI window",
+            (nx, nu, horizon),
+            "use a shorter horizon",
+        )?;
         Self::ltv(&vec![stage; horizon], weights)
     }
 
@@ -342,6 +357,14 @@ impl RiccatiMpc {
             {
                 // Error path only: rebuild S_i for the diagnostic.
                 let s = &self.weights.r + self.ba_t_pb.view((0, 0), (nu, nu));
+                if !s.iter().all(|v| v.is_finite()) {
+                    return Err(MpcError::Overflow {
+                        what: "R + BᵀP_{i+1}B of the Riccati recursion",
+                        hint: "the weights or the model's products exceed 1e308: scale Q, P \
+                               and R down (only their ratio matters), shorten the horizon or \
+                               check A, B for wrong units",
+                    });
+                }
                 return Err(MpcError::NotPositiveDefinite {
                     what: "R + BᵀPB",
                     min_eigenvalue: min_eigenvalue(&s),
@@ -372,6 +395,16 @@ impl RiccatiMpc {
                 dense::mirror_lower(&mut self.p_next);
                 std::mem::swap(&mut self.p, &mut self.p_next);
             }
+        }
+        // A non-finite P_{i+1} makes S_i non-finite, which the factorization rejects; what
+        // can still overflow unseen is the last stage's gain and feedforward (O(nx·nu)).
+        let finite = |v: &[f64]| v.iter().fold(true, |ok, x| ok & x.is_finite());
+        if !(finite(self.kt[0].as_slice()) && finite(self.kff[0].as_slice())) {
+            return Err(MpcError::Overflow {
+                what: "the Riccati gain K_0",
+                hint: "the weights or the model's products exceed 1e308: scale Q, P and R \
+                       down (only their ratio matters) or check A, B for wrong units",
+            });
         }
         Ok(())
     }
@@ -506,7 +539,7 @@ impl RiccatiMpc {
                 std::mem::swap(&mut self.v_x, &mut self.v_x_next);
             }
         }
-        Ok(())
+        check_output("U*", u_star.as_slice())
     }
 
     /// First move `u_k = K_0 x + k_0` into `u` (length nu): the backward vector pass only,
@@ -521,7 +554,7 @@ impl RiccatiMpc {
         self.prepare(x, reference)?;
         u.copy_from(&self.kff[0]);
         dense::gemv_t(&self.kt[0], x.as_slice(), 1.0, u.as_mut_slice());
-        Ok(())
+        check_output("u_k", u.as_slice())
     }
 
     /// Horizon N.
@@ -559,6 +592,27 @@ impl RiccatiMpc {
     pub fn feedforward(&self) -> &[DVector<f64>] {
         &self.kff
     }
+}
+
+/// The buffers of [`RiccatiMpc::new`]: per stage `[B d A]`, `[B A]ᵀ`, `Kᵀ`, `S`, `−S⁻¹`,
+/// `P d`, `k` and their headers, plus the `nx × nx` and vector scratch.
+fn riccati_bytes(nx: usize, nu: usize, horizon: usize) -> Bytes {
+    let per_stage = Bytes::f64s(&[nx, sum(&[nu, 1, nx])])
+        + Bytes::f64s(&[sum(&[nu, nx]), nx])
+        + Bytes::f64s(&[nx, nu])
+        + Bytes::f64s(&[nu, nu]).times(2)
+        + Bytes::f64s(&[sum(&[nx, nu])])
+        + Bytes::headers(7);
+    let scratch = Bytes::f64s(&[nx, nx]).times(2)
+        + Bytes::f64s(&[nx, sum(&[nu, 1, nx])])
+        + Bytes::f64s(&[sum(&[nu, nx]), sum(&[nu, 1])])
+        + Bytes::f64s(&[sum(&[nx, nx, nx, nx, nu, nx, nx])]);
+    per_stage.times(horizon) + scratch
+}
+
+/// One [`Stage`] `(A, B, d)` with its headers.
+pub(crate) fn stage_bytes(nx: usize, nu: usize) -> Bytes {
+    Bytes::f64s(&[nx, sum(&[nx, nu, 1])]) + Bytes::headers(3)
 }
 
 /// LTV use of the recursion: `u_k = K_0 x_k + k_0(r_{k+1} … r_{k+N})`.

@@ -152,7 +152,7 @@ fn lesson_closed_loop_matches_the_listing() {
         .run(
             &mut plant,
             &mut mpc,
-            &ConstantReference::zeros(2),
+            &ConstantReference::zeros(2).expect("small size"),
             50,
             |rec| {
                 observed.push((rec.k as f64 * TS, rec.x[0], rec.x[1], rec.u[0]));
@@ -278,7 +278,7 @@ fn lesson_closed_loop(w: &Weights) -> (CondensedMpc, crate::receding::ClosedLoop
         .run(
             &mut plant,
             &mut mpc,
-            &ConstantReference::zeros(2),
+            &ConstantReference::zeros(2).expect("small size"),
             50,
             |_| {},
         )
@@ -828,8 +828,8 @@ fn lqr_feedback_loop_equals_mpc_with_dare_terminal_weight() {
     let k_inf = solve_dare(&a, &b, &w.q, &w.r).expect("solvable").k;
     let mut mpc = CondensedMpc::lti(&a, &b, &w, 20).expect("valid");
     let mut lqr = LinearFeedback::new(k_inf).expect("valid");
-    let zero = ConstantReference::zeros(2);
-    let mut rh = RecedingHorizonLoop::with_dims(2, 1, 20);
+    let zero = ConstantReference::zeros(2).expect("small size");
+    let mut rh = RecedingHorizonLoop::with_dims(2, 1, 20).expect("small sizes");
     let mut p1 = LinearPlant::new(a.clone(), b.clone(), x0()).expect("valid");
     let mut p2 = LinearPlant::new(a, b, x0()).expect("valid");
     let c1 = rh.run(&mut p1, &mut mpc, &zero, 50, |_| {}).expect("runs");
@@ -850,7 +850,7 @@ fn loop_errors_are_typed() {
         .run(
             &mut plant,
             &mut mpc,
-            &ConstantReference::zeros(3),
+            &ConstantReference::zeros(3).expect("small size"),
             3,
             |_| {},
         )
@@ -872,7 +872,7 @@ fn loop_errors_are_typed() {
         .run(
             &mut big,
             &mut nan_gain,
-            &ConstantReference::zeros(2),
+            &ConstantReference::zeros(2).expect("small size"),
             3,
             |_| {},
         )
@@ -891,7 +891,7 @@ fn loop_errors_are_typed() {
         .run(
             &mut plant,
             &mut bad,
-            &ConstantReference::zeros(2),
+            &ConstantReference::zeros(2).expect("small size"),
             1,
             |_| {},
         )

@@ -63,7 +63,7 @@ fn lesson_loop_allocates_nothing_per_step() {
         LinearPlant::new(a.clone(), b.clone(), DVector::from_vec(vec![0.5, 0.0])).expect("valid");
     // A nonzero reference exercises the B_barᵀ Q_bar (d_bar − R_k) path too.
     let reference = ConstantReference(DVector::from_vec(vec![0.1, 0.0]));
-    let mut rh = RecedingHorizonLoop::with_dims(2, 1, 20);
+    let mut rh = RecedingHorizonLoop::with_dims(2, 1, 20).expect("small sizes");
 
     let mut counts = Vec::with_capacity(64);
     let cl = rh

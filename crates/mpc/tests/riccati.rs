@@ -231,6 +231,7 @@ fn receding_horizon_loop_with_riccati_equals_condensed() {
     let run = |controller: &mut dyn recede_mpc::Controller| {
         let mut plant = LinearPlant::new(a.clone(), b.clone(), x0.clone()).expect("valid");
         RecedingHorizonLoop::with_dims(2, 1, 20)
+            .expect("small sizes")
             .run(&mut plant, controller, &reference, 50, |_| {})
             .expect("loop runs")
     };

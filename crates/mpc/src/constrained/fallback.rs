@@ -3,6 +3,7 @@
 use nalgebra::DVector;
 
 use super::{QpSolution, QpStatus};
+use crate::limits::{check_horizon, Bytes};
 use crate::linalg::check_len;
 use crate::MpcError;
 
@@ -39,13 +40,19 @@ pub struct Fallback {
 
 impl Fallback {
     /// Empty plan buffer for inputs of size `nu` over `horizon` steps.
+    ///
+    /// Errors: `nu = 0`, `horizon` 0 or above [`MAX_HORIZON`](crate::MAX_HORIZON), a plan
+    /// (`N·nu` numbers) above [`MAX_WORKSPACE_BYTES`](crate::MAX_WORKSPACE_BYTES).
     pub fn new(nu: usize, horizon: usize) -> Result<Self, MpcError> {
         if nu == 0 {
             return Err(MpcError::EmptyDimension { what: "nu" });
         }
-        if horizon == 0 {
-            return Err(MpcError::ZeroHorizon);
-        }
+        check_horizon(horizon)?;
+        Bytes::f64s(&[nu, horizon]).check(
+            "the fallback plan",
+            (0, nu, horizon),
+            "use fewer inputs or a shorter horizon",
+        )?;
         Ok(Self {
             nu,
             horizon,

@@ -170,6 +170,7 @@ use nalgebra::{DMatrix, DVector};
 
 use self::clarabel::ClarabelBackend;
 use crate::condensed::check_weights;
+use crate::limits::{check_horizon, condensed_bytes, sum, Bytes};
 use crate::linalg::{check_finite_v, check_len, shape};
 use crate::prediction::check_window;
 use crate::{CondensedMpc, MpcError, Stage, Weights};
@@ -268,6 +269,13 @@ impl Clone for ConstrainedMpc {
 impl ConstrainedMpc {
     /// Problem over `horizon` steps of a model with `nx` states and `nu` inputs; set the
     /// model with [`Self::update`] (or [`Self::update_from_condensed`]) before solving.
+    ///
+    /// Errors: an empty dimension, `horizon` 0 or above [`MAX_HORIZON`](crate::MAX_HORIZON),
+    /// weights of other sizes, invalid settings, and [`MpcError::TooMuchMemory`] when the
+    /// buffers of the chosen form exceed [`MAX_WORKSPACE_BYTES`](crate::MAX_WORKSPACE_BYTES)
+    /// (the condensed form holds `H` and `B_bar` twice and Clarabel's `P`, about
+    /// `(N·nx)² + 6·(N·nu)² + 3·N²·nx·nu` numbers; the sparse form and the interior point
+    /// grow as `O(N)`), all before anything is allocated.
     pub fn new(
         nx: usize,
         nu: usize,
@@ -281,11 +289,10 @@ impl ConstrainedMpc {
         if nu == 0 {
             return Err(MpcError::EmptyDimension { what: "nu" });
         }
-        if horizon == 0 {
-            return Err(MpcError::ZeroHorizon);
-        }
+        check_horizon(horizon)?;
         check_weights(weights, nx, nu)?;
         settings.validate()?;
+        check_memory(&settings, nx, nu, horizon)?;
         let (rho1, rho2) = Self::slack_weights_for(weights, &settings);
         let (n_u, n_x) = (horizon * nu, horizon * nx);
         let mut pattern = Pattern::default();
@@ -487,8 +494,11 @@ impl ConstrainedMpc {
 
     /// Replaces the settings; the solver is rebuilt on the next solve. Changing the solver
     /// or the formulation also clears the model (set it again with [`Self::update`]).
+    /// Errors (invalid settings, a form whose buffers exceed the memory budget) leave the
+    /// settings as they were.
     pub fn set_settings(&mut self, settings: QpSettings) -> Result<(), MpcError> {
         settings.validate()?;
+        check_memory(&settings, self.nx, self.nu, self.horizon)?;
         let (rho1, rho2) = Self::slack_weights_for(&self.weights, &settings);
         let new_form = settings.solver != self.settings.solver
             || settings.clarabel_form() != self.settings.clarabel_form();
@@ -577,6 +587,59 @@ impl ConstrainedMpc {
     }
 }
 
+/// The buffers a [`ConstrainedMpc`] of these sizes allocates in the form `settings` pick,
+/// against the memory budget.
+fn check_memory(
+    settings: &QpSettings,
+    nx: usize,
+    nu: usize,
+    horizon: usize,
+) -> Result<(), MpcError> {
+    let n = horizon;
+    // Scratch: g, x_free, e, qe, the bound pattern, the last plan and the warm start.
+    let scratch = Bytes::f64s(&[n, sum(&[nu, nu, nu, nx, nx, nx])]) + Bytes::f64s(&[n, nx, 2]);
+    let (what, bytes, hint) = if settings.clarabel_form() == QpFormulation::Condensed {
+        // H, F, A_bar, B_bar, d_bar copied from a CondensedMpc, which is kept; Clarabel's P
+        // holds the upper triangle of 2H (value and row index, in recede's layout and in
+        // Clarabel's copy).
+        let copies = Bytes::f64s(&[n, nu, n, nu])
+            + Bytes::f64s(&[n, nu, nx])
+            + Bytes::f64s(&[n, nx, nx])
+            + Bytes::f64s(&[n, nx, n, nu])
+            + Bytes::f64s(&[n, nx]);
+        let clarabel_p = Bytes::f64s(&[n, nu, n, nu]).times(2);
+        (
+            "the condensed constrained QP (H twice, Clarabel's P, B_bar twice, Q_bar)",
+            condensed_bytes(nx, nu, n) + copies + clarabel_p,
+            "use QpFormulation::Sparse or QpSolver::InteriorPoint (memory O(N)), or a \
+             shorter horizon",
+        )
+    } else {
+        // The stages, the interior point's per-stage factors and its row data (slack,
+        // multiplier and six step vectors per inequality row, two rows per input and three
+        // per state entry), and Clarabel's banded P and A (value and row index, twice).
+        let stages = crate::riccati::stage_bytes(nx, nu).times(n);
+        let factors = (Bytes::f64s(&[nx, nx])
+            + Bytes::f64s(&[nx, nu]).times(3)
+            + Bytes::f64s(&[nu, nu]).times(2)
+            + Bytes::headers(6))
+        .times(n);
+        let rows = Bytes::f64s(&[n, sum(&[nu, nu, nx, nx, nx])]).times(10);
+        let vectors = Bytes::f64s(&[n, sum(&[nu; 7])]) + Bytes::f64s(&[n, nx, 13]);
+        let per_stage_nnz = Bytes::f64s(&[nx, nx])
+            + Bytes::f64s(&[nu, nu])
+            + Bytes::f64s(&[nx, sum(&[nx, nu, 1])])
+            + Bytes::f64s(&[4, sum(&[nx, nu])]);
+        let clarabel = per_stage_nnz.times(n).times(4);
+        (
+            "the sparse constrained QP (stages, interior-point rows, Clarabel's P and A)",
+            stages + factors + rows + vectors + clarabel,
+            "use a shorter horizon",
+        )
+    };
+    (bytes + scratch).check(what, (nx, nu, horizon), hint)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -588,6 +651,26 @@ mod tests {
         let b = DMatrix::from_row_slice(2, 1, &[0.5 * ts * ts, ts]);
         let w = Weights::diagonal(&[10.0, 1.0], &[0.1], &[10.0, 1.0]).expect("valid");
         ConstrainedMpc::lti(&a, &b, &w, 20, QpSettings::default()).expect("valid")
+    }
+
+    /// The figures the docs of `MAX_WORKSPACE_BYTES` quote: at arm size the condensed form
+    /// fits up to this horizon, the sparse form and the interior point beyond `MAX_HORIZON`.
+    #[test]
+    fn documented_memory_limits_at_arm_size() {
+        let largest = |settings: &QpSettings| {
+            let fits = |n: usize| check_memory(settings, 14, 7, n).is_ok();
+            (1..=crate::MAX_HORIZON).take_while(|&n| fits(n)).last()
+        };
+        assert_eq!(largest(&QpSettings::default()), Some(826));
+        let sparse = QpSettings {
+            solver: QpSolver::InteriorPoint,
+            ..QpSettings::default()
+        };
+        assert_eq!(largest(&sparse), Some(crate::MAX_HORIZON));
+        assert!(matches!(
+            check_memory(&sparse, 140, 70, crate::MAX_HORIZON),
+            Err(MpcError::TooMuchMemory { .. })
+        ));
     }
 
     #[test]
