@@ -33,7 +33,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let closed = RecedingHorizonLoop::new().run(
         &mut plant,
         &mut mpc,
-        &ConstantReference::zeros(2),
+        &ConstantReference::zeros(2)?,
         steps,
         |step| {
             if step.k % 10 == 0 {

@@ -53,7 +53,7 @@ pub fn linearize_stage(
     let lin = dynamics.linearize(&nominal.q[k], &nominal.v[k], tau_k)?;
     let nv = dynamics.nv();
     let (mut a, mut b) = (DMatrix::zeros(2 * nv, 2 * nv), DMatrix::zeros(2 * nv, nv));
-    recede_zoh::SecondOrderZoh::new(nv, nv)
+    recede_zoh::SecondOrderZoh::new(nv, nv)?
         .discretize_into(&lin.ac, &lin.bc, nominal.ts, &mut a, &mut b)?;
     let d = discrete_defect(dynamics, nominal, k, tau_k, substeps)?;
     Ok(Stage { a, b, d })
@@ -175,7 +175,7 @@ pub fn linearize_trajectory(
     let continuous = dynamics.linearize_batch(&lin_points)?;
     let defects = discrete_defects(dynamics, nominal, &tau, substeps)?;
     let nv = dynamics.nv();
-    let mut zoh = recede_zoh::SecondOrderZoh::new(nv, nv);
+    let mut zoh = recede_zoh::SecondOrderZoh::new(nv, nv)?;
     let mut stages = Vec::with_capacity(continuous.len());
     for (lin, d) in continuous.iter().zip(defects) {
         let mut a = DMatrix::zeros(2 * nv, 2 * nv);

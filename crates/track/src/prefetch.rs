@@ -135,13 +135,13 @@ impl Prefetcher {
             space: Condvar::new(),
         });
         let thread_shared = Arc::clone(&shared);
+        let mut zoh = recede_zoh::SecondOrderZoh::new(nv, nv)?;
         std::thread::Builder::new()
             .name("recede-prefetch".into())
             .spawn(move || {
                 let shared = thread_shared;
                 let _finish = FinishOnDrop(Arc::clone(&shared));
                 let mut lin = ContinuousLinearization::zeros(nv);
-                let mut zoh = recede_zoh::SecondOrderZoh::new(nv, nv);
                 loop {
                     let (node, mut stage) = {
                         let mut q = shared.lock();

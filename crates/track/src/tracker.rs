@@ -190,7 +190,7 @@ impl<D: Dynamics> LtvTracker<D> {
             weights.position.iter().chain(&weights.velocity).copied(),
         ));
         let r = DMatrix::from_diagonal(&DVector::from_row_slice(&weights.torque));
-        let mut zoh = recede_zoh::SecondOrderZoh::new(nv, nv);
+        let mut zoh = recede_zoh::SecondOrderZoh::new(nv, nv)?;
         // The defect depends on the nominal alone: all stages in one batch, up front.
         let defects = if config.use_defect {
             discrete_defects(&mut model, &nominal, &tau_star, substeps)?

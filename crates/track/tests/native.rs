@@ -43,7 +43,7 @@ fn closed_loop(
         .run(
             &mut plant,
             &mut tracker,
-            &recede_mpc::receding::ConstantReference::zeros(2),
+            &recede_mpc::receding::ConstantReference::zeros(2).unwrap(),
             steps,
             |_| {},
         )
