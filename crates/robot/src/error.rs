@@ -3,6 +3,7 @@ use std::path::PathBuf;
 
 use thiserror::Error;
 
+use crate::display::Num;
 use crate::model::JointKind;
 
 /// Errors of model loading (URDF reading, locking, limit overrides) and of the registry.
@@ -21,6 +22,32 @@ pub enum RobotError {
         #[source]
         source: std::io::Error,
     },
+    /// The URDF path is not a regular file (a directory, FIFO, device, socket): such input
+    /// can block forever or never end, so it is not read.
+    #[error("URDF path {} is {kind}, not a regular file; pass the path of a .urdf file (save piped or generated URDF to a file first)", .path.display())]
+    NotRegularFile { path: PathBuf, kind: &'static str },
+    /// The URDF is larger than [`crate::urdf::MAX_URDF_BYTES`].
+    #[error("URDF {} is {}{size} bytes, over the limit of {max} bytes (real robot URDFs are under 1 MB); check that it is the right file, or strip what the model does not need (embedded meshes, comments)", .path.as_ref().map(|p| format!("file {}", p.display())).unwrap_or_else(|| "text".into()), if *.at_least { "at least " } else { "" })]
+    TooLarge {
+        /// The file, when read from one.
+        path: Option<PathBuf>,
+        /// Its size in bytes (a lower bound when `at_least`: the file grew while being read).
+        size: u64,
+        at_least: bool,
+        max: u64,
+    },
+    /// The URDF file is not UTF-8 text.
+    #[error("URDF file {} is not UTF-8 text (invalid byte at offset {offset}); URDF is UTF-8 XML: check that it is the right file, or convert it (iconv -t UTF-8)", .path.display())]
+    NotUtf8 { path: PathBuf, offset: usize },
+    /// The URDF declares XML entities (`<!ENTITY ...>`).
+    #[error("line {line}: the URDF declares an XML entity (<!ENTITY ...>); urdfdom, which Pinocchio uses, does not expand entities, so the file would not mean the same to both: write the values out in place")]
+    XmlEntity { line: u64 },
+    /// XML elements nested deeper than [`crate::urdf::MAX_XML_DEPTH`].
+    #[error("line {line}: XML elements are nested deeper than {max} levels; a URDF needs about five: check the markup (unclosed tags)")]
+    TooDeep { line: u64, max: usize },
+    /// A second root element after `<robot>` (urdfdom would ignore it).
+    #[error("line {line}: a second root element <{element}> follows <robot>; a URDF has exactly one root element: remove it, or move what it holds into the first <robot>")]
+    SecondRoot { line: u64, element: String },
     /// The URDF text is empty or only whitespace.
     #[error("the URDF is empty: expected a <robot name=\"...\"> element with links and joints")]
     EmptyFile,
@@ -52,7 +79,7 @@ pub enum RobotError {
         line: u64,
     },
     /// A numeric attribute does not parse, or has the wrong number of components.
-    #[error("{element} (line {line}): `{attribute}=\"{value}\"` is not valid: expected {expected} number(s)")]
+    #[error("{element} (line {line}): `{attribute}=\"{}\"` is not valid: expected {expected} number(s), plain decimals (like -0.5 or 1e-3) separated by spaces and nothing else", shorten(.value))]
     InvalidNumber {
         element: String,
         attribute: String,
@@ -61,7 +88,7 @@ pub enum RobotError {
         line: u64,
     },
     /// A numeric attribute is NaN or infinite.
-    #[error("{element}{}: `{attribute}` = {value} is not finite; every number in a URDF must be finite", line_suffix(*.line))]
+    #[error("{element}{}: `{attribute}` = {} is not finite; every number in a URDF must be finite", line_suffix(*.line), shorten(.value))]
     NonFinite {
         element: String,
         attribute: String,
@@ -117,6 +144,18 @@ pub enum RobotError {
     /// A revolute or prismatic joint without `<limit>`.
     #[error("{kind} joint '{joint}' has no <limit> element, which URDF requires; add <limit lower=\"...\" upper=\"...\" velocity=\"...\" effort=\"...\"/>")]
     MissingLimit { joint: String, kind: JointKind },
+    /// A moving joint with a negative velocity or effort limit or friction.
+    #[error("joint '{joint}' has <{element} {attribute}=\"{}\">, which cannot be negative (Pinocchio refuses it too); give its magnitude, or 0 if there is none", Num(*.value))]
+    NegativeValue {
+        joint: String,
+        /// `limit` or `dynamics`.
+        element: &'static str,
+        attribute: &'static str,
+        value: f64,
+    },
+    /// Two `<material>` elements of `<robot>` with one name.
+    #[error("two <material> elements of <robot> are named '{name}'; material names must be unique (urdfdom refuses the file)")]
+    DuplicateMaterial { name: String },
     /// The child link of a moving joint has no `<inertial>`.
     #[error("link '{link}' (moved by joint '{joint}') has no <inertial> element; add its mass, center of mass and inertia tensor, or lock joint '{joint}'")]
     MissingInertial { joint: String, link: String },
@@ -133,7 +172,7 @@ pub enum RobotError {
     #[error("robot '{robot}' has no moving joint (revolute, continuous or prismatic){}; nothing to control: make at least one joint revolute, continuous or prismatic{}", if *.locked > 0 { format!(" after locking {} joint(s)", .locked) } else { String::new() }, if *.locked > 0 { ", or lock fewer joints" } else { "" })]
     NoMovingJoints { robot: String, locked: usize },
     /// A lock or limit override names a joint that is not a moving joint of the URDF.
-    #[error("{context} names joint '{joint}', which is not a moving joint of the URDF; known moving joints: {}", .known.join(", "))]
+    #[error("{context} names joint '{joint}', which is not a moving joint of the URDF; known moving joints: {}", listed(.known))]
     UnknownJoint {
         joint: String,
         context: &'static str,
@@ -168,12 +207,45 @@ fn line_suffix(line: Option<u64>) -> String {
     line.map(|l| format!(" (line {l})")).unwrap_or_default()
 }
 
+/// Names as a message lists them: quoted, the first [`LISTED`] only.
 fn quoted(names: &[String]) -> String {
-    names
+    list(names, |n| format!("'{}'", shorten(n)))
+}
+
+/// Names as a message lists them: the first [`LISTED`] only.
+fn listed(names: &[String]) -> String {
+    list(names, shorten)
+}
+
+fn list(names: &[String], show: impl Fn(&str) -> String) -> String {
+    let mut list = names
         .iter()
-        .map(|n| format!("'{n}'"))
+        .take(LISTED)
+        .map(|n| show(n))
         .collect::<Vec<_>>()
-        .join(", ")
+        .join(", ");
+    if names.len() > LISTED {
+        list.push_str(&format!(" and {} more", names.len() - LISTED));
+    }
+    list
+}
+
+/// How many names a message lists.
+const LISTED: usize = 10;
+
+/// How many characters of a value a message shows.
+const SHOWN: usize = 80;
+
+/// A value as a message shows it: at most [`SHOWN`] characters, the length when cut.
+fn shorten(value: &str) -> String {
+    match value.char_indices().nth(SHOWN) {
+        None => value.to_string(),
+        Some((end, _)) => format!(
+            "{}... ({} bytes)",
+            value.get(..end).unwrap_or_default(),
+            value.len()
+        ),
+    }
 }
 
 /// Errors of a dynamics backend (native or Pinocchio).

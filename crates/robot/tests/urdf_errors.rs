@@ -2,6 +2,7 @@
 //! whose message names the culprit and the fix; degenerate limits load with warnings;
 //! locks and overrides are checked; nothing panics.
 use std::path::PathBuf;
+use std::time::{Duration, Instant};
 
 use proptest::prelude::*;
 use recede_robot::urdf::{LimitOverride, LoadOptions};
@@ -531,6 +532,35 @@ fn continuous_joints_have_no_position_limits() {
     assert_eq!(m.locked, [("joint1".to_string(), 10.0)]);
 }
 
+#[test]
+fn namespaced_and_repeated_elements_are_read_as_urdfdom_reads_them() {
+    // Pinocchio 4.1 (urdfdom) on these files: joint2 limits [-2, 2], velocity 2, effort 10;
+    // `<x:...>` elements and attributes ignored, the first of two <limit> read.
+    for file in ["namespaced_elements.urdf", "two_limits.urdf"] {
+        let m = load(file).unwrap();
+        assert_eq!(m.joint_names(), ["joint1", "joint2"], "{file}");
+        assert_eq!(m.links.len(), 2, "{file}");
+        let l = m.joints[1].limits;
+        assert_eq!(
+            (l.lower, l.upper, l.velocity, l.effort),
+            (-2.0, 2.0, 2.0, 10.0),
+            "{file}"
+        );
+    }
+    // <lower> and <upper> child elements are not the attributes: lower = upper = 0.
+    let m = load("limit_child_elements.urdf").unwrap();
+    assert_eq!(m.warnings.len(), 1);
+    assert!(
+        m.warnings[0].contains("joint2") && m.warnings[0].contains("lower = 0 >= upper = 0"),
+        "{}",
+        m.warnings[0]
+    );
+    let m = load("latin1_declaration.urdf").unwrap();
+    assert_eq!(m.links[0].name, "lïnk1");
+    let m = load("tiny_number.urdf").unwrap();
+    assert_eq!(m.links[1].placement.translation, [0.0, 0.0, 0.2]);
+}
+
 /// What loading a corpus file must give.
 enum Outcome {
     /// A model with `dof` moving joints and `warnings` load warnings.
@@ -550,6 +580,208 @@ fn corpus_outcomes() -> Vec<(&'static str, Outcome)> {
         ("valid_2dof.urdf", Loads { dof: 2, warnings: 0 }),
         ("continuous_and_prismatic.urdf", Loads { dof: 2, warnings: 0 }),
         ("degenerate_limits.urdf", Loads { dof: 2, warnings: 2 }),
+        ("doctype.urdf", Loads { dof: 2, warnings: 0 }),
+        ("latin1_declaration.urdf", Loads { dof: 2, warnings: 0 }),
+        ("limit_child_elements.urdf", Loads { dof: 2, warnings: 1 }),
+        ("namespaced_elements.urdf", Loads { dof: 2, warnings: 0 }),
+        ("tiny_number.urdf", Loads { dof: 2, warnings: 0 }),
+        ("two_limits.urdf", Loads { dof: 2, warnings: 0 }),
+        (
+            "billion_laughs.urdf",
+            Fails {
+                is: |e| matches!(e, E::XmlEntity { line: 3 }),
+                fix: "write the values out in place",
+            },
+        ),
+        (
+            "deep_nesting.urdf",
+            Fails {
+                is: |e| matches!(e, E::TooDeep { line: 5, max: 498 }),
+                fix: "check the markup (unclosed tags)",
+            },
+        ),
+        (
+            "entity.urdf",
+            Fails {
+                is: |e| matches!(e, E::XmlEntity { line: 3 }),
+                fix: "does not expand entities",
+            },
+        ),
+        (
+            "huge_negative_limit.urdf",
+            Fails {
+                is: |e| matches!(e, E::NonFinite { element, attribute, line: Some(_), .. } if element == "joint 'joint2' <limit>" && attribute == "lower"),
+                fix: "every number in a URDF must be finite",
+            },
+        ),
+        (
+            "huge_number.urdf",
+            Fails {
+                is: |e| matches!(e, E::NonFinite { element, attribute, value, line: Some(_) } if element == "joint 'joint2' <origin>" && attribute == "xyz" && value == "0 0 1e400"),
+                fix: "every number in a URDF must be finite",
+            },
+        ),
+        (
+            "nan_axis.urdf",
+            Fails {
+                is: |e| matches!(e, E::NonFinite { element, attribute, line: Some(_), .. } if element == "joint 'joint2' <axis>" && attribute == "xyz"),
+                fix: "every number in a URDF must be finite",
+            },
+        ),
+        (
+            "nan_dynamics.urdf",
+            Fails {
+                is: |e| matches!(e, E::NonFinite { element, attribute, line: Some(_), .. } if element == "joint 'joint2' <dynamics>" && attribute == "damping"),
+                fix: "every number in a URDF must be finite",
+            },
+        ),
+        (
+            "nan_inertial_origin.urdf",
+            Fails {
+                is: |e| matches!(e, E::NonFinite { element, attribute, line: Some(_), .. } if element == "link 'link2' <inertial> <origin>" && attribute == "rpy"),
+                fix: "every number in a URDF must be finite",
+            },
+        ),
+        (
+            "nan_joint_rpy.urdf",
+            Fails {
+                is: |e| matches!(e, E::NonFinite { element, attribute, line: Some(_), .. } if element == "joint 'joint2' <origin>" && attribute == "rpy"),
+                fix: "every number in a URDF must be finite",
+            },
+        ),
+        (
+            "nan_limit_velocity.urdf",
+            Fails {
+                is: |e| matches!(e, E::NonFinite { element, attribute, line: Some(_), .. } if element == "joint 'joint2' <limit>" && attribute == "velocity"),
+                fix: "every number in a URDF must be finite",
+            },
+        ),
+        (
+            "nan_mass.urdf",
+            Fails {
+                is: |e| matches!(e, E::NonFinite { element, attribute, line: Some(_), .. } if element == "link 'link2' <inertial> <mass>" && attribute == "value"),
+                fix: "every number in a URDF must be finite",
+            },
+        ),
+        (
+            "nan_product_of_inertia.urdf",
+            Fails {
+                is: |e| matches!(e, E::NonFinite { element, attribute, line: Some(_), .. } if element == "link 'link2' <inertial> <inertia>" && attribute == "ixy"),
+                fix: "every number in a URDF must be finite",
+            },
+        ),
+        (
+            "namespaced_limit.urdf",
+            Fails {
+                is: |e| matches!(e, E::MissingLimit { joint, kind: JointKind::Revolute } if joint == "joint2"),
+                fix: "add <limit lower=\"...\" upper=\"...\" velocity=\"...\" effort=\"...\"/>",
+            },
+        ),
+        (
+            "duplicate_material.urdf",
+            Fails {
+                is: |e| matches!(e, E::DuplicateMaterial { name } if name == "grey"),
+                fix: "material names must be unique",
+            },
+        ),
+        (
+            "empty_dynamics.urdf",
+            Fails {
+                is: |e| matches!(e, E::MissingAttribute { element, attribute: "damping", line: 7 } if element == "joint 'joint2' <dynamics>"),
+                fix: "has no `damping` attribute; add it",
+            },
+        ),
+        (
+            "negative_friction.urdf",
+            Fails {
+                is: |e| matches!(e, E::NegativeValue { joint, element: "dynamics", attribute: "friction", value } if joint == "joint2" && *value == -0.5),
+                fix: "give its magnitude, or 0 if there is none",
+            },
+        ),
+        (
+            "negative_effort.urdf",
+            Fails {
+                is: |e| matches!(e, E::NegativeValue { joint, element: "limit", attribute: "effort", value } if joint == "joint2" && *value == -10.0),
+                fix: "give its magnitude, or 0 if there is none",
+            },
+        ),
+        (
+            "negative_velocity.urdf",
+            Fails {
+                is: |e| matches!(e, E::NegativeValue { joint, element: "limit", attribute: "velocity", value } if joint == "joint2" && *value == -1.0),
+                fix: "which cannot be negative (Pinocchio refuses it too)",
+            },
+        ),
+        (
+            "missing_effort.urdf",
+            Fails {
+                is: |e| matches!(e, E::MissingAttribute { element, attribute: "effort", line: 7 } if element == "joint 'joint2' <limit>"),
+                fix: "has no `effort` attribute; add it",
+            },
+        ),
+        (
+            "padded_number.urdf",
+            Fails {
+                is: |e| matches!(e, E::InvalidNumber { element, attribute, value, expected: 1, .. } if element == "link 'link2' <inertial> <mass>" && attribute == "value" && value == "1.0 "),
+                fix: "separated by spaces and nothing else",
+            },
+        ),
+        (
+            "tab_separated_vector.urdf",
+            Fails {
+                is: |e| matches!(e, E::InvalidNumber { element, attribute, expected: 3, .. } if element == "joint 'joint2' <origin>" && attribute == "xyz"),
+                fix: "plain decimals (like -0.5 or 1e-3)",
+            },
+        ),
+        (
+            "non_utf8.urdf",
+            Fails {
+                is: |e| matches!(e, E::NotUtf8 { path, offset: 39 } if path.ends_with("non_utf8.urdf")),
+                fix: "convert it (iconv -t UTF-8)",
+            },
+        ),
+        (
+            "nul_byte.urdf",
+            Fails {
+                is: |e| matches!(e, E::MalformedXml { line: 7, message, .. } if message.contains("U+0000")),
+                fix: "fix the markup",
+            },
+        ),
+        (
+            "robot_without_name.urdf",
+            Fails {
+                is: |e| matches!(e, E::MissingAttribute { element, attribute: "name", line: 2 } if element == "<robot>"),
+                fix: "has no `name` attribute; add it",
+            },
+        ),
+        (
+            "second_robot.urdf",
+            Fails {
+                is: |e| matches!(e, E::SecondRoot { line: 9, element } if element == "robot"),
+                fix: "a URDF has exactly one root element: remove it, or move what it holds into the first <robot>",
+            },
+        ),
+        (
+            "single_link.urdf",
+            Fails {
+                is: |e| matches!(e, E::NoMovingJoints { robot, locked: 0 } if robot == "bad"),
+                fix: "make at least one joint revolute, continuous or prismatic",
+            },
+        ),
+        (
+            "spherical_joint.urdf",
+            Fails {
+                is: |e| matches!(e, E::UnsupportedJointType { joint, kind } if joint == "joint2" && kind == "spherical"),
+                fix: "use revolute, continuous, prismatic or fixed",
+            },
+        ),
+        (
+            "text_after_root.urdf",
+            Fails {
+                is: |e| matches!(e, E::MalformedXml { line: 9, message, .. } if message.contains("outside the root element")),
+                fix: "fix the markup",
+            },
+        ),
         (
             "closed_chain.urdf",
             Fails {
@@ -799,7 +1031,15 @@ fn every_corpus_file_has_its_outcome_and_every_error_names_its_fix() {
         "every corpus file needs an expected outcome here"
     );
     for (file, outcome) in outcomes {
-        match (load(file), outcome) {
+        let start = Instant::now();
+        let loaded = load(file);
+        // The slowest case (a 500-deep nesting) takes well under a millisecond.
+        assert!(
+            start.elapsed() < Duration::from_secs(1),
+            "{file}: {:?}",
+            start.elapsed()
+        );
+        match (loaded, outcome) {
             (Ok(m), Outcome::Loads { dof, warnings }) => {
                 assert_eq!(m.dof(), dof, "{file}");
                 assert_eq!(m.warnings.len(), warnings, "{file}: {:?}", m.warnings);

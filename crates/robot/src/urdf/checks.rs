@@ -112,7 +112,7 @@ pub(super) fn check_mass_properties(
     }
     for (l, link) in robot.links.iter().enumerate() {
         let strict = body_link[l];
-        if strict && facts.is_some_and(|f| !f.links_with_inertial.contains(&link.name)) {
+        if strict && facts.is_some_and(|f| !f.link_has_inertial.get(l).copied().unwrap_or(false)) {
             let joint = tree.parent_joints[l]
                 .first()
                 .map(|&j| robot.joints[j].name.clone())

@@ -60,8 +60,9 @@ impl Moving {
 }
 
 /// The moving joints in `order` (Pinocchio's), with unit axis and limits after the
-/// degenerate-limit rule. Checks, joint by joint: a non-zero axis, then a `<limit>` element
-/// on revolute and prismatic joints (known only from the text: `facts`).
+/// degenerate-limit rule. Checks, joint by joint: a non-zero axis, a `<limit>` element on
+/// revolute and prismatic joints (known only from the text: `facts`), no negative velocity
+/// or effort limit or friction.
 pub(super) fn moving_joints(
     robot: &urdf_rs::Robot,
     order: &[usize],
@@ -82,12 +83,29 @@ pub(super) fn moving_joints(
                 axis: joint.axis.xyz.0,
             });
         }
-        let has_limit = facts.is_none_or(|f| f.joints_with_limit.contains(&joint.name));
+        let has_limit = facts.is_none_or(|f| f.joint_has_limit.get(j).copied().unwrap_or(false));
         if !has_limit && kind != JointKind::Continuous {
             return Err(RobotError::MissingLimit {
                 joint: joint.name.clone(),
                 kind,
             });
+        }
+        // Zero limits mean "not given" (the degenerate-limit rule); negative values
+        // Pinocchio refuses (negative damping it takes).
+        let friction = joint.dynamics.as_ref().map_or(0.0, |d| d.friction);
+        for (element, attribute, value) in [
+            ("limit", "velocity", joint.limit.velocity),
+            ("limit", "effort", joint.limit.effort),
+            ("dynamics", "friction", friction),
+        ] {
+            if value < 0.0 {
+                return Err(RobotError::NegativeValue {
+                    joint: joint.name.clone(),
+                    element,
+                    attribute,
+                    value,
+                });
+            }
         }
         let (limits, notes, degenerate) = sanitize_limits(joint, kind, has_limit);
         moving.push(Moving {

@@ -9,6 +9,26 @@
 //! body inertia (`RobotModel::links`), so the model carries everything rigid-body dynamics
 //! needs.
 //!
+//! # The text read, as urdfdom reads it
+//!
+//! From URDF text the reader takes what urdfdom (Pinocchio's URDF reader) takes, and hands
+//! only that to urdf-rs, which alone would read more:
+//!
+//! - elements and attributes with a namespace prefix (`<x:limit>`, `x:upper="..."`) are not
+//!   URDF and are ignored with everything inside them (the prefix must be declared with
+//!   `xmlns:x`, or the XML is malformed);
+//! - where URDF has one `<origin>`, `<limit>`, `<inertial>`, ... the first is read and
+//!   later ones ignored; values are attributes only (`<limit><upper>1</upper></limit>` sets
+//!   no upper limit); unknown elements and attributes are ignored;
+//! - the text is UTF-8, whatever `<?xml encoding=...?>` says.
+//!
+//! Refused: a file that is not a regular file (FIFO, device, directory), more than
+//! [`MAX_URDF_BYTES`] (16 MiB), bytes that are not UTF-8, entity declarations
+//! (`<!ENTITY`: urdfdom does not expand entities, and nested ones are the "billion laughs"),
+//! anything outside the one `<robot>` root element (urdfdom ignores a second `<robot>`), and
+//! elements nested deeper than [`MAX_XML_DEPTH`] (498 levels, TinyXML2's limit). Chains of
+//! thousands of links load in well under a second: no pass is quadratic or recursive.
+//!
 //! # Joint order
 //!
 //! `RobotModel::joints` is in **Pinocchio's order**: depth-first (preorder) from the root link.
@@ -38,11 +58,11 @@
 //! | degenerate            | treated as            |
 //! |-----------------------|-----------------------|
 //! | `lower >= upper`      | `lower = -inf`, `upper = +inf` |
-//! | `velocity <= 0`       | `velocity = +inf`     |
-//! | `effort <= 0`         | `effort = +inf`       |
+//! | `velocity = 0`        | `velocity = +inf`     |
+//! | `effort = 0`          | `effort = +inf`       |
 //!
 //! and `RobotModel::warnings` gets one line per joint naming the joint, what was degenerate
-//! and how to override it. [`LoadOptions::limit_overrides`] are applied after that (a
+//! and how to override it. A negative velocity or effort is an error, as in Pinocchio. [`LoadOptions::limit_overrides`] are applied after that (a
 //! warning disappears when the overrides replace every degenerate value of its joint).
 //!
 //! # Errors
@@ -52,8 +72,14 @@
 //! | problem | error |
 //! |---------|-------|
 //! | file missing / unreadable | `FileNotFound { path }`, `Io { path, source }` |
+//! | directory, FIFO, device, socket | `NotRegularFile { path, kind }` |
+//! | more than [`MAX_URDF_BYTES`] | `TooLarge { path, size, at_least, max }` |
+//! | file not UTF-8 | `NotUtf8 { path, offset }` |
 //! | empty text | `EmptyFile` |
-//! | not well-formed XML | `MalformedXml { line, column, message }` |
+//! | `<!ENTITY` declaration | `XmlEntity { line }` |
+//! | not well-formed XML (also NUL, undeclared prefix) | `MalformedXml { line, column, message }` |
+//! | nesting deeper than [`MAX_XML_DEPTH`] | `TooDeep { line, max }` |
+//! | a second root element | `SecondRoot { line, element }` |
 //! | root element not `<robot>` | `NotUrdf { root }` |
 //! | required attribute / element missing | `MissingAttribute`, `MissingElement` |
 //! | number that does not parse, wrong count | `InvalidNumber` |
@@ -61,13 +87,14 @@
 //! | joint `type` URDF does not define | `UnknownJointType { joint, kind }` |
 //! | floating / planar / spherical joint | `FloatingJoint`, `PlanarJoint`, `UnsupportedJointType` |
 //! | no link | `NoLinks` |
-//! | duplicate link / joint name | `DuplicateLink`, `DuplicateJoint` |
+//! | duplicate link / joint / `<robot>` material name | `DuplicateLink`, `DuplicateJoint`, `DuplicateMaterial` |
 //! | joint names a missing parent or child link | `UnknownLink { joint, link, role }` |
 //! | link with two parent joints | `ClosedChain` |
 //! | joints forming a cycle | `Cycle { links }` |
 //! | several root links | `SeveralRoots { roots }` |
 //! | zero joint axis | `ZeroAxis` |
 //! | revolute / prismatic joint without `<limit>` | `MissingLimit` |
+//! | negative velocity, effort or friction (Pinocchio refuses it) | `NegativeValue` |
 //! | lock or override of a joint that is not a moving joint | `UnknownJoint { known, .. }` |
 //! | joint locked twice / outside its limits | `LockedTwice`, `LockOutsideLimits` |
 //! | override with NaN, non-positive velocity, lower ≥ upper | `InvalidLimitOverride` |
@@ -79,11 +106,15 @@
 //! | principal moments violating I1 + I2 ≥ I3 | `InertiaTriangleInequality` |
 //! | anything else urdf-rs rejects | `Urdf { message }` |
 //!
+//! Messages show at most 80 characters of a value and 10 names of a list.
+//!
 //! [`RobotModel::from_urdf_str`] and [`RobotModel::from_urdf_file`] check the XML text
 //! first (urdf-rs silently defaults missing `<limit>`, `<inertial>` and unparsable vector
 //! components), then the parsed tree. [`TryFrom<&urdf_rs::Robot>`] sees only the parsed tree:
 //! there a missing `<inertial>` shows up as `NonPositiveMass` (urdf-rs gives mass 0) and a
 //! missing `<limit>` as degenerate limits.
+use std::fs::File;
+use std::io::Read;
 use std::path::Path;
 
 use crate::error::RobotError;
@@ -94,6 +125,14 @@ mod checks;
 mod joints;
 mod parse;
 mod tree;
+
+pub use parse::MAX_XML_DEPTH;
+
+/// Largest URDF read, in bytes (16 MiB). example-robot-data's URDFs are under 1 MB (the
+/// largest, tiago_dual, 0.2 MB); the limit keeps a wrong path (a log, a disk image) from
+/// being read into memory whole. A file at the limit made only of links and joints (a
+/// 52 000-link chain) still loads, in ~8 s of CPU and ~1.1 GB, most of it urdf-rs's.
+pub const MAX_URDF_BYTES: u64 = 16 << 20;
 
 /// Relative tolerance of the triangle inequality on principal moments:
 /// `I1 + I2 ≥ I3 − TRIANGLE_RTOL · (I1 + I2 + I3)`. URDF inertias are often printed with
@@ -148,29 +187,22 @@ impl LimitOverride {
 }
 
 impl RobotModel {
-    /// Reads a URDF file. A missing file is [`RobotError::FileNotFound`] with the path.
+    /// Reads a URDF file: a regular file of at most [`MAX_URDF_BYTES`] of UTF-8 text.
+    /// A missing file is [`RobotError::FileNotFound`] with the path; a directory, FIFO or
+    /// device is [`RobotError::NotRegularFile`] (checked before opening: a FIFO would block,
+    /// `/dev/zero` never ends).
     pub fn from_urdf_file(
         path: impl AsRef<Path>,
         options: &LoadOptions,
     ) -> Result<RobotModel, RobotError> {
-        let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|source| {
-            if source.kind() == std::io::ErrorKind::NotFound {
-                RobotError::FileNotFound {
-                    path: path.to_path_buf(),
-                }
-            } else {
-                RobotError::Io {
-                    path: path.to_path_buf(),
-                    source,
-                }
-            }
-        })?;
+        let text = read_urdf_file(path.as_ref())?;
         RobotModel::from_urdf_str(&text, options)
     }
 
-    /// Reads URDF text: checks the XML itself, parses it with urdf-rs, builds the model.
+    /// Reads URDF text (at most [`MAX_URDF_BYTES`]): checks the XML itself, parses it with
+    /// urdf-rs, builds the model.
     pub fn from_urdf_str(xml: &str, options: &LoadOptions) -> Result<RobotModel, RobotError> {
+        check_size(None, xml.len() as u64, false)?;
         let (robot, facts) = parse::read(xml)?;
         build(&robot, Some(&facts), options)
     }
@@ -192,6 +224,103 @@ impl TryFrom<&urdf_rs::Robot> for RobotModel {
     fn try_from(robot: &urdf_rs::Robot) -> Result<Self, Self::Error> {
         build(robot, None, &LoadOptions::default())
     }
+}
+
+/// The text of a URDF file, within the limits [`RobotModel::from_urdf_file`] states.
+fn read_urdf_file(path: &Path) -> Result<String, RobotError> {
+    let io = |source: std::io::Error| {
+        if source.kind() == std::io::ErrorKind::NotFound {
+            RobotError::FileNotFound {
+                path: path.to_path_buf(),
+            }
+        } else {
+            RobotError::Io {
+                path: path.to_path_buf(),
+                source,
+            }
+        }
+    };
+    let metadata = std::fs::metadata(path).map_err(io)?;
+    check_regular(path, &metadata)?;
+    check_size(Some(path), metadata.len(), false)?;
+    let file = File::open(path).map_err(io)?;
+    // The path may name another file by now: check the one opened, and read no more than
+    // the limit, since a file can grow while it is read.
+    let metadata = file.metadata().map_err(io)?;
+    check_regular(path, &metadata)?;
+    check_size(Some(path), metadata.len(), false)?;
+    let size = usize::try_from(metadata.len()).unwrap_or(0);
+    let bytes = read_capped(file, path, size)?;
+    String::from_utf8(bytes).map_err(|e| RobotError::NotUtf8 {
+        path: path.to_path_buf(),
+        offset: e.utf8_error().valid_up_to(),
+    })
+}
+
+/// At most [`MAX_URDF_BYTES`] from `source` (`size`: the expected length); `TooLarge` if
+/// there is more.
+fn read_capped(source: impl Read, path: &Path, size: usize) -> Result<Vec<u8>, RobotError> {
+    let mut bytes = Vec::with_capacity(size);
+    source
+        .take(MAX_URDF_BYTES + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|source| RobotError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+    check_size(Some(path), bytes.len() as u64, true)?;
+    Ok(bytes)
+}
+
+/// Only regular files are read.
+fn check_regular(path: &Path, metadata: &std::fs::Metadata) -> Result<(), RobotError> {
+    let t = metadata.file_type();
+    if t.is_file() {
+        return Ok(());
+    }
+    let kind = if t.is_dir() {
+        "a directory"
+    } else {
+        special_kind(&t)
+    };
+    Err(RobotError::NotRegularFile {
+        path: path.to_path_buf(),
+        kind,
+    })
+}
+
+#[cfg(unix)]
+fn special_kind(t: &std::fs::FileType) -> &'static str {
+    use std::os::unix::fs::FileTypeExt;
+    if t.is_fifo() {
+        "a FIFO (named pipe)"
+    } else if t.is_char_device() {
+        "a character device"
+    } else if t.is_block_device() {
+        "a block device"
+    } else if t.is_socket() {
+        "a socket"
+    } else {
+        "a special file"
+    }
+}
+
+#[cfg(not(unix))]
+fn special_kind(_: &std::fs::FileType) -> &'static str {
+    "a special file"
+}
+
+/// `size` bytes (`at_least`: a lower bound) are within [`MAX_URDF_BYTES`].
+fn check_size(path: Option<&Path>, size: u64, at_least: bool) -> Result<(), RobotError> {
+    if size <= MAX_URDF_BYTES {
+        return Ok(());
+    }
+    Err(RobotError::TooLarge {
+        path: path.map(Path::to_path_buf),
+        size,
+        at_least,
+        max: MAX_URDF_BYTES,
+    })
 }
 
 /// The passes over a parsed tree. Each returns the first fault it finds, so their order
@@ -223,6 +352,21 @@ fn build(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn endless_input_stops_at_the_limit() {
+        // What /dev/zero would give if it got past the file-type check.
+        match read_capped(std::io::repeat(0), Path::new("endless"), 0) {
+            Err(e @ RobotError::TooLarge { at_least: true, .. }) => {
+                let RobotError::TooLarge { size, max, .. } = &e else {
+                    unreachable!()
+                };
+                assert_eq!((*size, *max), (MAX_URDF_BYTES + 1, MAX_URDF_BYTES));
+                assert!(e.to_string().contains("at least 16777217 bytes"), "{e}");
+            }
+            other => panic!("{:?}", other.map(|b| b.len())),
+        }
+    }
 
     const INERTIAL: &str = r#"<inertial><mass value="1"/><inertia ixx="0.1" ixy="0" ixz="0" iyy="0.1" iyz="0" izz="0.1"/></inertial>"#;
 
