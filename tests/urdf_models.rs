@@ -4,8 +4,18 @@
 //! The expected tables are fixtures written down from Pinocchio 4.1.0
 //! (`pin.buildModelFromUrdf`, Panda through `buildReducedModel` with both fingers locked at 0):
 //! `list(model.names)[1:]`, `model.nq`, `model.nv`, `model.inertias[i].mass`.
-use std::path::PathBuf;
+//!
+//! And recede reads what Pinocchio reads: every corpus file (`tests/urdf/`) and every edited
+//! URDF that recede loads, the installed Pinocchio loads into the same joints, limits and
+//! masses; the files it loads and recede refuses are listed with the reason.
+mod common;
 
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use recede_robot::urdf::LoadOptions;
 use recede_robot::{JointKind, RobotModel};
 
@@ -471,4 +481,284 @@ fn locking_mid_chain_folds_the_joint_motion_in() {
     );
     assert!((upper_arm.mass - 10.668000000000001).abs() <= MASS_TOL * upper_arm.mass);
     assert_eq!(m.links[1].merged_links, ["forearm_link"]);
+}
+
+/// Pinocchio's reading of each URDF file: `null` where `buildModelFromUrdf` refuses it, else
+/// joint names, configuration size, per-joint q and v indices, limits and body masses.
+fn pinocchio_reads(files: &[PathBuf]) -> Vec<serde_json::Value> {
+    const SCRIPT: &str = r#"
+import json, math, sys
+import pinocchio as pin
+def numbers(v):
+    # JSON has no inf: non-finite values go as strings Rust parses.
+    return [x if math.isfinite(x) else str(x) for x in v]
+out = []
+for path in json.load(sys.stdin):
+    try:
+        m = pin.buildModelFromUrdf(path)
+    except Exception:
+        out.append(None)
+        continue
+    joints = list(m.joints)[1:]
+    out.append({"names": list(m.names)[1:], "nq": m.nq,
+                "idx_q": [j.idx_q for j in joints], "idx_v": [j.idx_v for j in joints],
+                "lower": numbers(m.lowerPositionLimit), "upper": numbers(m.upperPositionLimit),
+                "velocity": numbers(m.velocityLimit), "effort": numbers(m.effortLimit),
+                "masses": numbers([i.mass for i in list(m.inertias)[1:]])})
+json.dump(out, sys.stdout)
+"#;
+    let paths: Vec<String> = files.iter().map(|f| f.display().to_string()).collect();
+    let mut child = Command::new(common::python())
+        .args(["-c", SCRIPT])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start Python");
+    child
+        .stdin
+        .take()
+        .expect("stdin")
+        .write_all(serde_json::to_string(&paths).unwrap().as_bytes())
+        .expect("write stdin");
+    let out = child.wait_with_output().expect("wait for Python");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let reads: Vec<serde_json::Value> = serde_json::from_slice(&out.stdout).expect("JSON");
+    assert_eq!(reads.len(), files.len());
+    reads
+}
+
+/// Numbers from [`pinocchio_reads`], non-finite ones sent as strings.
+fn numbers(v: &serde_json::Value) -> Vec<f64> {
+    v.as_array()
+        .expect("array")
+        .iter()
+        .map(|x| {
+            x.as_f64()
+                .or_else(|| x.as_str()?.parse().ok())
+                .expect("number")
+        })
+        .collect()
+}
+
+/// Corpus files Pinocchio 4.1 loads and recede refuses, on purpose: what the model would
+/// hold is physically impossible, not a fixed-base fully actuated arm, or read differently
+/// by other XML tools. Every other file recede refuses, Pinocchio refuses too.
+const STRICTER_THAN_PINOCCHIO: &[(&str, &str)] = &[
+    ("billion_laughs.urdf", "entity declarations"),
+    ("closed_chain.urdf", "link with two parents"),
+    ("cycle_detached.urdf", "links unreachable from the root"),
+    ("floating_joint.urdf", "floating base"),
+    ("inertia_not_positive_definite.urdf", "impossible inertia"),
+    ("inertia_triangle.urdf", "impossible inertia"),
+    ("inf_mass.urdf", "infinite mass"),
+    ("mimic_joint.urdf", "mimic joint not locked"),
+    ("missing_inertial.urdf", "moving link without inertia"),
+    ("nan_inertia.urdf", "NaN inertia"),
+    ("nan_inertial_origin.urdf", "NaN centre of mass frame"),
+    ("nan_mass.urdf", "NaN mass"),
+    ("nan_product_of_inertia.urdf", "NaN inertia"),
+    ("negative_mass.urdf", "negative mass"),
+    ("no_moving_joint.urdf", "nothing to control"),
+    ("non_utf8.urdf", "not UTF-8"),
+    (
+        "padded_number.urdf",
+        "a number urdfdom cannot parse (it drops the <inertial>)",
+    ),
+    ("planar_joint.urdf", "planar joint"),
+    ("second_robot.urdf", "second root element"),
+    ("single_link.urdf", "nothing to control"),
+    ("zero_axis.urdf", "zero axis"),
+    ("zero_mass.urdf", "moving link without mass"),
+];
+
+/// Checks that recede's model `m` of `file` is Pinocchio's reading `pin` of it: joint names
+/// and order, nq, every limit recede keeps (degenerate ones, warned about, and continuous
+/// joints' positions become unbounded), body masses.
+fn assert_same_model(file: &str, m: &RobotModel, pin: &serde_json::Value) {
+    let names: Vec<&str> = pin["names"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| n.as_str().unwrap())
+        .collect();
+    assert_eq!(m.joint_names(), names, "{file}");
+    assert_eq!(m.nq() as u64, pin["nq"].as_u64().unwrap(), "{file}");
+    let (lower, upper) = (numbers(&pin["lower"]), numbers(&pin["upper"]));
+    let (velocity, effort) = (numbers(&pin["velocity"]), numbers(&pin["effort"]));
+    for (k, j) in m.joints.iter().enumerate() {
+        let q = pin["idx_q"][k].as_u64().unwrap() as usize;
+        let v = pin["idx_v"][k].as_u64().unwrap() as usize;
+        let l = j.limits;
+        for (what, ours, theirs) in [
+            ("lower", l.lower, lower[q]),
+            ("upper", l.upper, upper[q]),
+            ("velocity", l.velocity, velocity[v]),
+            ("effort", l.effort, effort[v]),
+        ] {
+            assert!(
+                !ours.is_finite() || ours == theirs,
+                "{file}: {} {what} {ours} vs Pinocchio {theirs}",
+                j.name
+            );
+        }
+    }
+    assert_eq!(m.body_masses(), numbers(&pin["masses"]), "{file}");
+}
+
+#[test]
+fn corpus_files_recede_loads_are_the_models_pinocchio_reads() {
+    let dir = common::repo().join("tests/urdf");
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    files.sort();
+    let mut stricter = Vec::new();
+    for (file, pin) in files.iter().zip(pinocchio_reads(&files)) {
+        let name = file.file_name().unwrap().to_string_lossy().into_owned();
+        match (
+            RobotModel::from_urdf_file(file, &LoadOptions::default()),
+            pin.is_null(),
+        ) {
+            (Err(_), true) => {}
+            (Err(_), false) => stricter.push(name),
+            (Ok(_), true) => panic!("{name}: recede loads what Pinocchio refuses"),
+            (Ok(m), false) => assert_same_model(&name, &m, &pin),
+        }
+    }
+    let expected: Vec<&str> = STRICTER_THAN_PINOCCHIO.iter().map(|(f, _)| *f).collect();
+    assert_eq!(
+        stricter, expected,
+        "files Pinocchio loads and recede refuses"
+    );
+}
+
+/// Edits that URDF readers may take differently: numbers urdfdom parses otherwise or not at
+/// all, namespaced, repeated and unknown elements, values moved between attributes.
+fn edit(rng: &mut ChaCha8Rng, text: &mut String) {
+    const NUMBERS: [&str; 14] = [
+        "NaN", "1e400", "1e-400", "-1", "0", "-0", " 1", "1 ", "+1", ".5", "5.", "1e5", "0x1",
+        "1\t2",
+    ];
+    const FRAGMENTS: [&str; 10] = [
+        r#"<x:limit lower="-9" upper="9" velocity="1" effort="1"/>"#,
+        r#"<limit lower="-3" upper="3" velocity="4" effort="5"/>"#,
+        r#"<limit x:upper="3"/>"#,
+        r#"<dynamics friction="-1"/>"#,
+        r#"<dynamics damping="-1"/>"#,
+        "<dynamics/>",
+        r#"<material name="m"><color rgba="1 1 1 1"/></material>"#,
+        r#"<origin xyz="1 2 3"/>"#,
+        r#"<mass value="2"/>"#,
+        "<upper>7</upper>",
+    ];
+    let at = |rng: &mut ChaCha8Rng, text: &str, pattern: &str| -> Option<usize> {
+        let hits: Vec<usize> = text.match_indices(pattern).map(|(i, _)| i).collect();
+        (!hits.is_empty()).then(|| hits[rng.random_range(0..hits.len())])
+    };
+    match rng.random_range(0..4) {
+        0 => {
+            // A number inside an attribute value.
+            let Some(q) = at(rng, text, "=\"") else {
+                return;
+            };
+            let start = q + 2;
+            let Some(len) = text[start..].find('"') else {
+                return;
+            };
+            let value = &text[start..start + len];
+            let Some(token) = value.split(' ').find(|t| t.parse::<f64>().is_ok()) else {
+                return;
+            };
+            let offset = value.find(token).unwrap_or(0);
+            let replacement = NUMBERS[rng.random_range(0..NUMBERS.len())];
+            text.replace_range(start + offset..start + offset + token.len(), replacement);
+        }
+        1 => {
+            // A fragment right after some start tag's end.
+            let Some(gt) = at(rng, text, ">") else { return };
+            let fragment = FRAGMENTS[rng.random_range(0..FRAGMENTS.len())];
+            text.insert_str(gt + 1, fragment);
+        }
+        2 => {
+            // Repeat a self-closing element.
+            let Some(lt) = at(rng, text, "<") else { return };
+            let Some(len) = text[lt..].find("/>") else {
+                return;
+            };
+            let element = text[lt..lt + len + 2].to_string();
+            if !element[1..].contains('<') {
+                text.insert_str(lt, &element);
+            }
+        }
+        _ => {
+            // Drop a self-closing element.
+            let Some(lt) = at(rng, text, "<") else { return };
+            let Some(len) = text[lt..].find("/>") else {
+                return;
+            };
+            if !text[lt + 1..lt + len].contains('<') {
+                text.replace_range(lt..lt + len + 2, "");
+            }
+        }
+    }
+}
+
+#[test]
+fn edited_urdfs_recede_loads_are_the_models_pinocchio_reads() {
+    // Every URDF recede and Pinocchio both load unedited (Panda needs its fingers locked).
+    let mut bases: Vec<PathBuf> = ROBOTS[1..]
+        .iter()
+        .map(|e| robot_data().join(e.urdf))
+        .collect();
+    bases.extend(["joint_1dof.urdf", "planar_2link.urdf"].map(project_robot));
+    bases.extend(
+        [
+            "valid_2dof.urdf",
+            "continuous_and_prismatic.urdf",
+            "degenerate_limits.urdf",
+            "namespaced_elements.urdf",
+        ]
+        .map(|f| common::repo().join("tests/urdf").join(f)),
+    );
+    let texts: Vec<String> = bases
+        .iter()
+        .map(|b| std::fs::read_to_string(b).unwrap())
+        .collect();
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("urdf_models_edited");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let mut loaded = Vec::new();
+    for k in 0..1000 {
+        let mut text = texts[k % texts.len()].clone();
+        for _ in 0..rng.random_range(1..=3) {
+            edit(&mut rng, &mut text);
+        }
+        if let Ok(m) = RobotModel::from_urdf_str(&text, &LoadOptions::default()) {
+            let file = dir.join(format!("{k}.urdf"));
+            std::fs::write(&file, &text).unwrap();
+            loaded.push((file, m));
+        }
+    }
+    let files: Vec<PathBuf> = loaded.iter().map(|(f, _)| f.clone()).collect();
+    for ((file, m), pin) in loaded.iter().zip(pinocchio_reads(&files)) {
+        let name = file.display().to_string();
+        assert!(
+            !pin.is_null(),
+            "{name}: recede loads what Pinocchio refuses"
+        );
+        assert_same_model(&name, m, &pin);
+    }
+    // Measured: 622 of the 1000 load.
+    assert!(
+        loaded.len() > 300,
+        "only {} edited files load",
+        loaded.len()
+    );
 }
