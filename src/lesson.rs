@@ -7,6 +7,7 @@
 use nalgebra::{DMatrix, DVector};
 use recede_mpc::receding::{ConstantReference, LinearPlant, RecedingHorizonLoop};
 use recede_mpc::{check_lyapunov_decrease, solve_dare, CondensedMpc, Weights};
+use recede_robot::display::Num;
 use recede_robot::LessonJoint;
 use serde::Serialize;
 
@@ -100,7 +101,7 @@ pub enum LessonError {
     Setting {
         what: &'static str,
         value: String,
-        requirement: &'static str,
+        requirement: String,
     },
     #[error(transparent)]
     Model(#[from] recede_robot::DynamicsError),
@@ -114,31 +115,35 @@ pub enum LessonError {
 
 impl LessonSettings {
     /// Number of closed-loop steps: `duration / ts`, rounded (the lesson's 1 s / 20 ms = 50).
+    /// Saturates for settings that [`run`] refuses (more than [`MAX_STEPS`]).
     pub fn steps(&self) -> usize {
-        (self.duration / self.ts).round() as usize
+        let steps = (self.duration / self.ts).round();
+        if steps.is_nan() {
+            0
+        } else {
+            steps.clamp(0.0, (MAX_STEPS + 1) as f64) as usize
+        }
     }
 
     fn validate(&self) -> Result<(), LessonError> {
-        let positive = |what, v: f64| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(LessonError::Setting {
-                    what,
-                    value: v.to_string(),
-                    requirement: "must be finite and > 0",
-                })
-            }
+        let bad = |what, value: f64, requirement: String| {
+            Err(LessonError::Setting {
+                what,
+                value: Num(value).to_string(),
+                requirement,
+            })
         };
-        positive("ts", self.ts)?;
-        positive("inertia", self.inertia)?;
-        positive("duration", self.duration)?;
+        for (what, v) in [
+            ("ts", self.ts),
+            ("inertia", self.inertia),
+            ("duration", self.duration),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(what, v, "must be finite and > 0".into());
+            }
+        }
         if self.horizon == 0 {
-            return Err(LessonError::Setting {
-                what: "horizon",
-                value: "0".into(),
-                requirement: "must be >= 1",
-            });
+            return bad("horizon", 0.0, "must be >= 1".into());
         }
         for (what, v) in [
             ("x0[0]", self.x0[0]),
@@ -146,37 +151,45 @@ impl LessonSettings {
             ("target", self.target),
         ] {
             if !v.is_finite() {
-                return Err(LessonError::Setting {
-                    what,
-                    value: v.to_string(),
-                    requirement: "must be finite",
-                });
+                return bad(what, v, "must be finite".into());
             }
         }
-        if self.duration / self.ts > 1e7 {
-            return Err(LessonError::Setting {
-                what: "duration",
-                value: self.duration.to_string(),
-                requirement: "must be at most 10^7 periods ts",
-            });
+        // Checked before `steps()` converts the ratio to a count.
+        if self.duration / self.ts > MAX_STEPS as f64 {
+            return bad(
+                "duration",
+                self.duration,
+                format!(
+                    "is more than {MAX_STEPS} periods of Ts = {} s; shorten it or lengthen Ts",
+                    Num(self.ts)
+                ),
+            );
         }
-        if self.horizon > 2_000 {
-            return Err(LessonError::Setting {
-                what: "horizon",
-                value: self.horizon.to_string(),
-                requirement: "must be at most 2000",
-            });
+        if self.horizon > MAX_HORIZON {
+            return bad(
+                "horizon",
+                self.horizon as f64,
+                format!("must be at most {MAX_HORIZON} steps"),
+            );
         }
         if self.steps() == 0 {
-            return Err(LessonError::Setting {
-                what: "duration",
-                value: self.duration.to_string(),
-                requirement: "must cover at least one period ts",
-            });
+            return bad(
+                "duration",
+                self.duration,
+                format!(
+                    "is less than half a period Ts = {} s; cover at least one period (lengthen it or shorten Ts)",
+                    Num(self.ts)
+                ),
+            );
         }
         Ok(())
     }
 }
+
+/// Largest number of closed-loop steps of the example.
+pub const MAX_STEPS: usize = 10_000_000;
+/// Largest horizon of the example (`H` is `N × N`).
+pub const MAX_HORIZON: usize = 2_000;
 
 /// Run the lesson's example.
 pub fn run(settings: &LessonSettings) -> Result<LessonReport, LessonError> {

@@ -2,6 +2,7 @@
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 
+#[macro_use]
 mod commands;
 
 /// Receding-horizon (model predictive) control of robot manipulators.
@@ -27,13 +28,22 @@ enum Command {
 }
 
 fn main() {
-    // Output piped into `head` and the like: end quietly when the reader goes away, as other
-    // command-line tools do, instead of failing on the closed pipe.
-    // SAFETY: restores the default disposition of one signal before any thread starts.
-    unsafe {
-        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
-    }
-    let cli = Cli::parse();
+    // SIGPIPE keeps Rust's default (ignored): a reader that goes away turns into an EPIPE
+    // error, which ends the command with a message and a non-zero exit instead of a silent
+    // kill that looks like success to `set -o pipefail`-less scripts.
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(error) => {
+            // Help and version go to stdout: a broken stdout is an error there too.
+            let code = error.exit_code();
+            if let Err(io) = error.print() {
+                if code == 0 {
+                    fail(&commands::StdoutError(io).into());
+                }
+            }
+            std::process::exit(code);
+        }
+    };
     let outcome: Result<()> = match cli.command {
         Command::Lesson(args) => commands::lesson::run(args),
         Command::Robots(args) => commands::robots::run(args),
@@ -41,8 +51,63 @@ fn main() {
         Command::Track(args) => commands::track::run(*args),
         Command::Bench(args) => commands::bench::run(args),
     };
-    if let Err(error) = outcome {
-        eprintln!("error: {error:#}");
-        std::process::exit(1);
+    if let Err(error) = outcome.and_then(|()| Ok(commands::flush_stdout()?)) {
+        fail(&error);
+    }
+}
+
+/// Prints `error` as one line and exits with status 1.
+fn fail(error: &anyhow::Error) -> ! {
+    errln!("error: {}", describe(error));
+    std::process::exit(1);
+}
+
+/// The error and its causes joined by `: `, leaving out a cause whose text is already part
+/// of the line: a message that quotes its source (`cannot read X: {source}`) would otherwise
+/// show the OS error twice.
+fn describe(error: &anyhow::Error) -> String {
+    let mut line = String::new();
+    for cause in error.chain() {
+        let text = cause.to_string();
+        if text.is_empty() || line.contains(&text) {
+            continue;
+        }
+        if !line.is_empty() {
+            line.push_str(": ");
+        }
+        line.push_str(&text);
+    }
+    line
+}
+
+#[cfg(test)]
+mod tests {
+    use super::describe;
+
+    #[derive(Debug, thiserror::Error)]
+    #[error("cannot read {path}: {source}")]
+    struct Read {
+        path: &'static str,
+        source: std::io::Error,
+    }
+
+    #[test]
+    fn a_cause_the_message_quotes_is_shown_once() {
+        let io = std::io::Error::from(std::io::ErrorKind::NotFound);
+        let io_text = io.to_string();
+        let error = anyhow::Error::new(Read {
+            path: "a.urdf",
+            source: io,
+        })
+        .context("loading");
+        let line = describe(&error);
+        assert_eq!(line, format!("loading: cannot read a.urdf: {io_text}"));
+        assert_eq!(line.matches(&io_text).count(), 1);
+    }
+
+    #[test]
+    fn causes_the_message_does_not_quote_are_kept() {
+        let error = anyhow::anyhow!("inner").context("outer");
+        assert_eq!(describe(&error), "outer: inner");
     }
 }

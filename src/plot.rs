@@ -1,6 +1,10 @@
 //! PNG plots (plotters): stacked panels of time series sharing the time axis, and histograms.
+//!
+//! Each plot is drawn into a temporary file beside its target and renamed into place, so a
+//! failure never leaves a truncated or empty PNG under the name asked for.
+use plotters::backend::DrawingBackend;
 use plotters::prelude::*;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// One curve of a panel.
 pub struct Series<'a> {
@@ -54,9 +58,14 @@ fn palette(i: usize) -> RGBColor {
     COLORS[i % COLORS.len()]
 }
 
+/// Largest |value| an axis spans: beyond it `hi − lo` overflows and plotters' tick search
+/// never ends. Values past it are drawn at the edge (they are divergence, not data).
+const AXIS_LIMIT: f64 = 1e300;
+
 fn range_of<'a>(values: impl Iterator<Item = &'a f64>) -> (f64, f64) {
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for &v in values.filter(|v| v.is_finite()) {
+        let v = v.clamp(-AXIS_LIMIT, AXIS_LIMIT);
         lo = lo.min(v);
         hi = hi.max(v);
     }
@@ -71,12 +80,190 @@ fn range_of<'a>(values: impl Iterator<Item = &'a f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
-type PlotResult = Result<(), Box<dyn std::error::Error + Send + Sync>>;
+/// Why a plot was not written; every message names the file.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum PlotError {
+    #[error("{} is a directory; give a file name like {}", .path.display(), .example.display())]
+    IsDirectory { path: PathBuf, example: PathBuf },
+    #[error("{} is not a regular file (a device, pipe or socket); give a file name for the PNG", .path.display())]
+    NotAFile { path: PathBuf },
+    #[error("{}: {} is a file, not a directory; choose another place for the plot", .path.display(), .file.display())]
+    ParentIsFile { path: PathBuf, file: PathBuf },
+    #[error("{}: cannot create the directory {}: {source}", .path.display(), .dir.display())]
+    CreateDir {
+        path: PathBuf,
+        dir: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("cannot write {}: {source}", .path.display())]
+    Write {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{}: {} × {} pixels is too large an image; plot fewer series", .path.display(), .width, .height)]
+    TooLarge {
+        path: PathBuf,
+        width: u64,
+        height: u64,
+    },
+    #[error("cannot draw {}: {message}", .path.display())]
+    Draw { path: PathBuf, message: String },
+}
 
-fn boxed<E: std::error::Error + Send + Sync + 'static>(
-    e: E,
-) -> Box<dyn std::error::Error + Send + Sync> {
-    Box::new(e)
+/// What the plot functions return: a [`PlotError`], boxed.
+pub type PlotResult = Result<(), Box<dyn std::error::Error + Send + Sync>>;
+
+/// The bitmap backend's error type (plotters does not export its name).
+type BitmapError = <BitMapBackend<'static> as DrawingBackend>::ErrorType;
+
+/// plotters' errors show their cause with `Debug`; this says it in words.
+fn drawing_error(path: &Path, error: DrawingAreaErrorKind<BitmapError>) -> PlotError {
+    use plotters_backend::DrawingErrorKind;
+    let message = match error {
+        DrawingAreaErrorKind::BackendError(DrawingErrorKind::DrawingError(e)) => match e {
+            BitmapError::IOError(source) => {
+                return PlotError::Write {
+                    path: path.to_path_buf(),
+                    source,
+                }
+            }
+            BitmapError::ImageError(e) => {
+                // The encoder's I/O failures (a full disk) carry the OS error as their source.
+                let io = std::error::Error::source(&e)
+                    .and_then(|s| s.downcast_ref::<std::io::Error>())
+                    .map(|io| match io.raw_os_error() {
+                        Some(code) => std::io::Error::from_raw_os_error(code),
+                        None => std::io::Error::new(io.kind(), io.to_string()),
+                    });
+                match io {
+                    Some(source) => {
+                        return PlotError::Write {
+                            path: path.to_path_buf(),
+                            source,
+                        }
+                    }
+                    None => e.to_string(),
+                }
+            }
+            BitmapError::InvalidBuffer => "the pixel buffer does not match the image size".into(),
+            #[allow(unreachable_patterns)]
+            other => format!("{other:?}"),
+        },
+        DrawingAreaErrorKind::BackendError(DrawingErrorKind::FontError(e)) => {
+            format!("font error: {e}")
+        }
+        other => other.to_string(),
+    };
+    PlotError::Draw {
+        path: path.to_path_buf(),
+        message,
+    }
+}
+
+/// Checks that `path` can name a plot file: not a directory, and no ancestor is a file.
+/// `example` is the file name the message suggests inside a directory (`lesson.png`).
+pub fn check_target(path: &Path, example: &str) -> Result<(), PlotError> {
+    let names_a_directory = path.is_dir()
+        || path.file_name().is_none()
+        || path
+            .as_os_str()
+            .to_string_lossy()
+            .ends_with(std::path::MAIN_SEPARATOR);
+    if names_a_directory {
+        return Err(PlotError::IsDirectory {
+            path: path.to_path_buf(),
+            example: path.join(example),
+        });
+    }
+    // The PNG replaces the file by a rename: never a device such as /dev/null.
+    if let Ok(meta) = std::fs::metadata(path) {
+        if !meta.is_file() {
+            return Err(PlotError::NotAFile {
+                path: path.to_path_buf(),
+            });
+        }
+    }
+    // The nearest ancestor that exists must be a directory (the rest is created).
+    if let Some(existing) = path
+        .ancestors()
+        .skip(1)
+        .find(|a| !a.as_os_str().is_empty() && std::fs::symlink_metadata(a).is_ok())
+    {
+        if !existing.is_dir() {
+            return Err(PlotError::ParentIsFile {
+                path: path.to_path_buf(),
+                file: existing.to_path_buf(),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// A hidden file beside `path` that a plot is drawn into before it replaces `path`; its
+/// `.png` extension makes the encoder write PNG whatever `path` is called.
+fn staging_path(path: &Path) -> PathBuf {
+    let mut name = std::ffi::OsString::from(".");
+    name.push(path.file_name().unwrap_or_default());
+    name.push(format!(".{}.tmp.png", std::process::id()));
+    path.with_file_name(name)
+}
+
+/// Draws with `draw` into a staging file and renames it to `path`; on failure the staging
+/// file is removed and `path` is left as it was.
+fn write_png(
+    path: &Path,
+    (width, height): (u64, u64),
+    draw: impl FnOnce(&Path, (u32, u32)) -> Result<(), DrawingAreaErrorKind<BitmapError>>,
+) -> PlotResult {
+    check_target(path, "plot.png")?;
+    // A symbolic link keeps pointing where it did: the file it names is replaced.
+    let resolved;
+    let path = if path.is_symlink() {
+        resolved = std::fs::canonicalize(path).or_else(|_| {
+            // A dangling link: the file it will name, relative to the link's directory.
+            std::fs::read_link(path).map(|to| path.parent().unwrap_or(Path::new("")).join(to))
+        });
+        match &resolved {
+            Ok(real) => real.as_path(),
+            Err(_) => path,
+        }
+    } else {
+        path
+    };
+    // 10⁸ pixels are 300 MB of RGB: far beyond any plot drawn here.
+    let size = match (u32::try_from(width), u32::try_from(height)) {
+        (Ok(w), Ok(h)) if width.saturating_mul(height) <= 100_000_000 => (w, h),
+        _ => {
+            return Err(PlotError::TooLarge {
+                path: path.to_path_buf(),
+                width,
+                height,
+            }
+            .into())
+        }
+    };
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|source| PlotError::CreateDir {
+            path: path.to_path_buf(),
+            dir: dir.to_path_buf(),
+            source,
+        })?;
+    }
+    let staging = staging_path(path);
+    let write = |source| PlotError::Write {
+        path: path.to_path_buf(),
+        source,
+    };
+    // Created here, so that an unwritable place is reported as such before any drawing.
+    std::fs::File::create(&staging).map_err(write)?;
+    let outcome = draw(&staging, size)
+        .map_err(|e| drawing_error(path, e))
+        .and_then(|()| std::fs::rename(&staging, path).map_err(write));
+    if outcome.is_err() {
+        let _ = std::fs::remove_file(&staging);
+    }
+    Ok(outcome?)
 }
 
 /// Stacked panels against time `t` (s), one PNG of `width × (height per panel)` pixels.
@@ -87,13 +274,30 @@ pub fn time_series(
     width: u32,
     panel_height: u32,
 ) -> PlotResult {
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir)?;
+    if panels.is_empty() {
+        return Err(PlotError::Draw {
+            path: path.to_path_buf(),
+            message: "no panels to draw".into(),
+        }
+        .into());
     }
-    let height = panel_height * panels.len() as u32 + 40;
-    let root = BitMapBackend::new(path, (width, height)).into_drawing_area();
-    root.fill(&WHITE).map_err(boxed)?;
-    let root = root.titled(title, ("sans-serif", 22)).map_err(boxed)?;
+    let height = u64::from(panel_height)
+        .saturating_mul(panels.len() as u64)
+        .saturating_add(40);
+    write_png(path, (u64::from(width), height), |file, size| {
+        draw_time_series(file, size, title, panels)
+    })
+}
+
+fn draw_time_series(
+    file: &Path,
+    size: (u32, u32),
+    title: &str,
+    panels: &[Panel<'_>],
+) -> Result<(), DrawingAreaErrorKind<BitmapError>> {
+    let root = BitMapBackend::new(file, size).into_drawing_area();
+    root.fill(&WHITE)?;
+    let root = root.titled(title, ("sans-serif", 22))?;
     let areas = root.split_evenly((panels.len(), 1));
     for (panel, area) in panels.iter().zip(areas.iter()) {
         let (t0, t1) = range_of(panel.series.iter().flat_map(|s| s.t.iter()));
@@ -119,8 +323,7 @@ pub fn time_series(
             .margin(8)
             .x_label_area_size(30)
             .y_label_area_size(70)
-            .build_cartesian_2d(t0..t1, y0..y1)
-            .map_err(boxed)?;
+            .build_cartesian_2d(t0..t1, y0..y1)?;
         let power_of_ten = |v: &f64| format!("1e{v:.0}");
         let plain = |v: &f64| tick(*v);
         chart
@@ -134,21 +337,21 @@ pub fn time_series(
             })
             .axis_desc_style((LABEL_FONT, 13))
             .light_line_style(RGBColor(235, 235, 235))
-            .draw()
-            .map_err(boxed)?;
+            .draw()?;
         for (s, y) in panel.series.iter().zip(&ys) {
             let color = palette(s.color);
+            // On the axes: plotters' pixel arithmetic overflows for points far outside.
             let points =
                 s.t.iter()
                     .copied()
                     .zip(y.iter().copied())
-                    .filter(|(_, y)| y.is_finite());
+                    .filter(|(t, y)| t.is_finite() && y.is_finite())
+                    .map(|(t, y)| (t.clamp(t0, t1), y.clamp(y0, y1)));
             let drawn = if s.dashed {
                 chart.draw_series(DashedLineSeries::new(points, 6, 4, color.stroke_width(1)))
             } else {
                 chart.draw_series(LineSeries::new(points, color.stroke_width(2)))
-            }
-            .map_err(boxed)?;
+            }?;
             if !s.label.is_empty() {
                 drawn.label(s.label.clone()).legend(move |(x, y)| {
                     PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
@@ -162,11 +365,10 @@ pub fn time_series(
                 .border_style(BLACK.mix(0.3))
                 .label_font((LABEL_FONT, 12))
                 .position(SeriesLabelPosition::UpperRight)
-                .draw()
-                .map_err(boxed)?;
+                .draw()?;
         }
     }
-    root.present().map_err(boxed)?;
+    root.present()?;
     Ok(())
 }
 
@@ -178,39 +380,155 @@ pub fn histogram(
     values: &[f64],
     bins: usize,
 ) -> PlotResult {
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir)?;
-    }
+    write_png(path, (900, 500), |file, size| {
+        draw_histogram(file, size, title, x_label, values, bins)
+    })
+}
+
+fn draw_histogram(
+    file: &Path,
+    size: (u32, u32),
+    title: &str,
+    x_label: &str,
+    values: &[f64],
+    bins: usize,
+) -> Result<(), DrawingAreaErrorKind<BitmapError>> {
     let bins = bins.max(1);
     let (lo, hi) = range_of(values.iter());
     let width = (hi - lo) / bins as f64;
     let mut counts = vec![0u32; bins];
     for &v in values.iter().filter(|v| v.is_finite()) {
-        let i = (((v - lo) / width) as usize).min(bins - 1);
+        // Values past the axis limit count in the edge bins; x is in [0, bins] then.
+        let x = (v.clamp(lo, hi) - lo) / width;
+        let i = if x.is_finite() && x >= 0.0 {
+            (x.floor() as usize).min(bins - 1)
+        } else {
+            0
+        };
         counts[i] += 1;
     }
     let top = counts.iter().copied().max().unwrap_or(1).max(1);
-    let root = BitMapBackend::new(path, (900, 500)).into_drawing_area();
-    root.fill(&WHITE).map_err(boxed)?;
+    let root = BitMapBackend::new(file, size).into_drawing_area();
+    root.fill(&WHITE)?;
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 22))
         .margin(10)
         .x_label_area_size(40)
         .y_label_area_size(60)
-        .build_cartesian_2d(lo..hi, 0u32..(top + top / 10 + 1))
-        .map_err(boxed)?;
+        .build_cartesian_2d(lo..hi, 0u32..(top + top / 10 + 1))?;
     chart
         .configure_mesh()
         .x_desc(x_label)
         .y_desc("count")
-        .draw()
-        .map_err(boxed)?;
-    chart
-        .draw_series(counts.iter().enumerate().map(|(i, &c)| {
-            let x0 = lo + i as f64 * width;
-            Rectangle::new([(x0, 0), (x0 + width, c)], palette(0).filled())
-        }))
-        .map_err(boxed)?;
-    root.present().map_err(boxed)?;
+        .draw()?;
+    chart.draw_series(counts.iter().enumerate().map(|(i, &c)| {
+        let x0 = lo + i as f64 * width;
+        Rectangle::new([(x0, 0), (x0 + width, c)], palette(0).filled())
+    }))?;
+    root.present()?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scratch(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("recede-plot-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
+    fn files(dir: &Path) -> Vec<String> {
+        let mut names: Vec<String> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        names
+    }
+
+    #[test]
+    fn a_failed_drawing_leaves_the_old_file_and_no_staging_file() {
+        let dir = scratch("failed");
+        let path = dir.join("plot.png");
+        std::fs::write(&path, "old").unwrap();
+        let outcome = write_png(&path, (100, 100), |file, size| {
+            let root = BitMapBackend::new(file, size).into_drawing_area();
+            root.fill(&WHITE)?;
+            Err(DrawingAreaErrorKind::LayoutError)
+        });
+        let message = outcome.unwrap_err().to_string();
+        assert!(
+            message.contains("cannot draw") && message.contains("plot.png"),
+            "{message}"
+        );
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), "old");
+        assert_eq!(files(&dir), ["plot.png"]);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_plot_replaces_its_file_whole() {
+        let dir = scratch("whole");
+        let path = dir.join("h.png");
+        std::fs::write(&path, "old").unwrap();
+        histogram(
+            &path,
+            "t",
+            "x",
+            &[1.0, 2.0, 2.5, f64::NAN, 1e308, -1e308],
+            10,
+        )
+        .unwrap();
+        assert!(std::fs::read(&path).unwrap().starts_with(b"\x89PNG"));
+        // Values of a diverged run: the axes stay finite and the drawing ends.
+        let t = [0.0, 1.0, 2.0, 3.0];
+        let panel = |log_scale| Panel {
+            y_label: "y".into(),
+            log_scale,
+            series: vec![Series {
+                label: "y".into(),
+                t: &t,
+                y: vec![1e308, -1e308, f64::NAN, 0.0],
+                dashed: false,
+                color: 0,
+            }],
+        };
+        time_series(
+            &dir.join("t.png"),
+            "t",
+            &[panel(false), panel(true)],
+            300,
+            100,
+        )
+        .unwrap();
+        assert_eq!(files(&dir), ["h.png", "t.png"]);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn targets_that_are_no_file_are_refused_by_name() {
+        let dir = scratch("targets");
+        let message = check_target(&dir, "lesson.png").unwrap_err().to_string();
+        assert_eq!(
+            message,
+            format!(
+                "{} is a directory; give a file name like {}",
+                dir.display(),
+                dir.join("lesson.png").display()
+            )
+        );
+        let message = check_target(Path::new("/dev/null"), "x.png")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            message.contains("/dev/null is not a regular file"),
+            "{message}"
+        );
+        let too_large = time_series(&dir.join("big.png"), "t", &[], 10, 10).unwrap_err();
+        assert!(too_large.to_string().contains("no panels"), "{too_large}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

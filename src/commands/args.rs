@@ -1,6 +1,7 @@
 //! Parsers for comma-separated flag values.
 
 use recede::track::{ConstraintMode, QpFormulation, QpSolver, ReferenceKind, Solver, Terminal};
+use recede_robot::display::Num;
 
 /// A flag value that names one of `choices` (name, help, value): the library's enums carry
 /// no clap derives, so the command line maps names onto them here.
@@ -127,7 +128,7 @@ pub fn parse_positive(text: &str) -> Result<f64, String> {
     if value > 0.0 {
         Ok(value)
     } else {
-        Err(format!("{value} must be > 0"))
+        Err(format!("{} must be > 0", Num(value)))
     }
 }
 
@@ -137,16 +138,24 @@ pub fn parse_non_negative(text: &str) -> Result<f64, String> {
     if value >= 0.0 {
         Ok(value)
     } else {
-        Err(format!("{value} must be >= 0"))
+        Err(format!("{} must be >= 0", Num(value)))
     }
+}
+
+/// A whole number ≥ 0 that fits a `usize`.
+fn parse_whole(text: &str) -> Result<usize, String> {
+    text.trim().parse().map_err(|e: std::num::ParseIntError| {
+        if *e.kind() == std::num::IntErrorKind::PosOverflow {
+            format!("`{text}` is too large")
+        } else {
+            format!("`{text}` is not a whole number")
+        }
+    })
 }
 
 /// An integer ≥ 1.
 pub fn parse_horizon(text: &str) -> Result<usize, String> {
-    let value: usize = text
-        .trim()
-        .parse()
-        .map_err(|_| format!("`{text}` is not a whole number"))?;
+    let value = parse_whole(text)?;
     if value >= 1 {
         Ok(value)
     } else {
@@ -156,14 +165,27 @@ pub fn parse_horizon(text: &str) -> Result<usize, String> {
 
 /// A whole number ≥ 1.
 pub fn parse_count(text: &str) -> Result<usize, String> {
-    let value: usize = text
-        .trim()
-        .parse()
-        .map_err(|_| format!("`{text}` is not a whole number"))?;
+    let value = parse_whole(text)?;
     if value >= 1 {
         Ok(value)
     } else {
         Err("must be >= 1".to_string())
+    }
+}
+
+/// Largest `--substeps`: RK4 steps of a few µs at the usual Ts already resolve every arm's
+/// dynamics; more only multiplies the cost of each period.
+pub const MAX_SUBSTEPS: usize = 1000;
+
+/// A whole number in `1..=MAX_SUBSTEPS` (RK4 steps per control period).
+pub fn parse_substeps(text: &str) -> Result<usize, String> {
+    let value = parse_count(text)?;
+    if value <= MAX_SUBSTEPS {
+        Ok(value)
+    } else {
+        Err(format!(
+            "{value} is more than {MAX_SUBSTEPS} RK4 steps per period; use at most {MAX_SUBSTEPS} (the default 4 suits Ts = 5 ms)"
+        ))
     }
 }
 
@@ -183,10 +205,12 @@ pub fn parse_pair(text: &str) -> Result<[f64; 2], String> {
 /// Two values ≥ 0 (diagonal weights).
 pub fn parse_weight_pair(text: &str) -> Result<[f64; 2], String> {
     let pair = parse_pair(text)?;
-    if pair.iter().all(|w| *w >= 0.0) {
-        Ok(pair)
-    } else {
-        Err("weights must be >= 0".to_string())
+    match pair.iter().find(|w| **w < 0.0) {
+        None => Ok(pair),
+        Some(w) => Err(format!(
+            "weights must be >= 0 (a diagonal weight matrix is positive semidefinite), got {}",
+            Num(*w)
+        )),
     }
 }
 
@@ -220,7 +244,10 @@ mod tests {
         assert_eq!(parse_weight_pair("10,1"), Ok([10.0, 1.0]));
         assert_eq!(
             parse_weight_pair("1,-1"),
-            Err("weights must be >= 0".to_string())
+            Err(
+                "weights must be >= 0 (a diagonal weight matrix is positive semidefinite), got -1"
+                    .to_string()
+            )
         );
         assert_eq!(
             parse_weight_pair("1,a"),
@@ -265,7 +292,20 @@ mod tests {
             Err("`-1` is not a whole number".to_string())
         );
         assert_eq!(parse_count("4"), Ok(4));
+        assert_eq!(parse_substeps("1000"), Ok(1000));
+        assert_eq!(
+            parse_substeps("1001"),
+            Err("1001 is more than 1000 RK4 steps per period; use at most 1000 (the default 4 suits Ts = 5 ms)".to_string())
+        );
+        assert_eq!(
+            parse_positive("-1e300"),
+            Err("-1e300 must be > 0".to_string())
+        );
         assert_eq!(parse_count("0"), Err("must be >= 1".to_string()));
+        assert_eq!(
+            parse_count("99999999999999999999999"),
+            Err("`99999999999999999999999` is too large".to_string())
+        );
         assert_eq!(
             parse_count("four"),
             Err("`four` is not a whole number".to_string())

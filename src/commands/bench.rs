@@ -1,14 +1,16 @@
 //! `recede bench`: closed-loop step times per solver and horizon, optionally against the
 //! Python peer baseline in the same invocation.
 use super::args::{
-    choice, parse_count, parse_horizon, parse_positive, QpChoice, CONSTRAINTS, QP_SOLVERS, SOLVERS,
+    choice, parse_count, parse_horizon, parse_positive, parse_substeps, QpChoice, CONSTRAINTS,
+    QP_SOLVERS, SOLVERS,
 };
 use super::robot_args::RobotArgs;
 use anyhow::{Context, Result};
 use clap::Args;
 use recede::bench::{bench_peer, bench_solver, BenchResult, PeerResult};
 use recede::setup::load;
-use recede::track::{ConstraintMode, Scenario, Solver};
+use recede::track::{ConstraintMode, Scenario, Solver, TrackError};
+use recede_robot::display::Num;
 
 #[derive(Debug, Args)]
 #[command(allow_negative_numbers = true)]
@@ -44,6 +46,9 @@ pub struct BenchArgs {
         value_parser = choice(QP_SOLVERS)
     )]
     qp_solver: Vec<QpChoice>,
+    /// RK4 steps per control period (plant and defect), as `recede track --substeps`.
+    #[arg(long, default_value = "4", value_parser = parse_substeps)]
+    substeps: usize,
     /// Simulated time of each run [s].
     #[arg(long, default_value = "1.0", value_parser = parse_positive)]
     duration: f64,
@@ -82,19 +87,11 @@ impl PrefetchRuns {
 
 pub fn run(args: BenchArgs) -> Result<()> {
     let robot = load(&args.robot.spec(), &[])?;
-    if (args.duration / args.ts).round() < 2.0 {
-        anyhow::bail!(
-            "--duration {} s is fewer than 2 periods of {} s: nothing to time after the first step",
-            args.duration,
-            args.ts
-        );
-    }
-    let mut results: Vec<BenchResult> = Vec::new();
-    let mut peers: Vec<PeerResult> = Vec::new();
     let base = |horizon: usize| {
         let mut s = Scenario::for_robot(&robot.model);
         s.tracker.ts = args.ts;
         s.tracker.horizon = horizon;
+        s.tracker.substeps = args.substeps;
         s.duration = args.duration;
         s.tracker.constraints = args.constraints;
         // As `recede track` does: with limits, the first stage from the measured state.
@@ -103,6 +100,18 @@ pub fn run(args: BenchArgs) -> Result<()> {
         s.frequency = robot.reference.frequency;
         s
     };
+    // Every setting is checked before a model is built or a log allocated.
+    if let Some(file) = args.record.as_ref().filter(|f| f.is_dir()) {
+        anyhow::bail!(
+            "--record {}: is a directory; give a Markdown file such as docs/benchmarks.md",
+            file.display()
+        );
+    }
+    for &horizon in &args.horizon {
+        check_scenario(&base(horizon), robot.model.dof(), &robot.name)?;
+    }
+    let mut results: Vec<BenchResult> = Vec::new();
+    let mut peers: Vec<PeerResult> = Vec::new();
     for &horizon in &args.horizon {
         let scenario = base(horizon);
         let mut trajectories = Vec::new();
@@ -129,7 +138,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
                 };
                 let label = run_label(&name, prefetch);
                 if !args.json {
-                    eprintln!("timing {label} N = {horizon} ({} steps)…", scenario.steps());
+                    errln!("timing {label} N = {horizon} ({} steps)…", scenario.steps());
                 }
                 let (mut result, q) = bench_solver(&robot, &scenario, solver)
                     .with_context(|| format!("{label} N = {horizon}"))?;
@@ -154,7 +163,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
         }
         if args.peer {
             if !args.json {
-                eprintln!(
+                errln!(
                     "timing the Python peer N = {horizon} ({} steps)…",
                     args.peer_steps.min(scenario.steps())
                 );
@@ -203,14 +212,14 @@ pub fn run(args: BenchArgs) -> Result<()> {
             "results": results,
             "peer": peers,
         });
-        println!("{}", serde_json::to_string_pretty(&out)?);
+        outln!("{}", serde_json::to_string_pretty(&out)?)?;
         return Ok(());
     }
     let mut report = Vec::new();
     report.push(format!(
         "{}: closed-loop controller step, Ts = {} s, {} ({machine})",
         robot.name,
-        args.ts,
+        Num(args.ts),
         if cfg!(debug_assertions) {
             "debug assertions on"
         } else {
@@ -300,12 +309,58 @@ pub fn run(args: BenchArgs) -> Result<()> {
         ));
     }
     for line in &report {
-        println!("{line}");
+        outln!("{line}")?;
     }
     if let Some(file) = &args.record {
-        record(file, &report).with_context(|| format!("writing {}", file.display()))?;
+        record(file, &report).with_context(|| format!("--record: writing {}", file.display()))?;
     }
     Ok(())
+}
+
+/// Largest number of steps of one timed run: a run holds about [`BYTES_PER_STEP`] per step
+/// (log, nominal, defects), so this caps it near 540 MB and 100 s on Panda; far fewer steps
+/// already give stable percentiles.
+pub const MAX_BENCH_STEPS: usize = 200_000;
+
+/// Memory of a run per step, bytes: Panda (7 joints, Riccati) peaks at 93 MB for 2 000 steps
+/// and 200 MB for 42 000.
+const BYTES_PER_STEP: usize = 2_700;
+
+/// The checks of `recede track` plus the bench's own, in the flags' words.
+fn check_scenario(scenario: &Scenario, dof: usize, robot: &str) -> Result<()> {
+    let (ts, duration) = (scenario.tracker.ts, scenario.duration);
+    // The ratio, not `steps()`: it is what a huge --duration makes overflow.
+    let steps = (duration / ts).round();
+    if steps < 2.0 {
+        anyhow::bail!(
+            "--duration {} s is fewer than 2 periods of --ts {} s: nothing to time after the first step; give a longer --duration",
+            Num(duration),
+            Num(ts)
+        );
+    }
+    if steps > MAX_BENCH_STEPS as f64 {
+        anyhow::bail!(
+            "--duration {} s at --ts {} s is more than the {MAX_BENCH_STEPS} steps a bench run takes at most (about {} MB of log): shorten --duration or lengthen --ts",
+            Num(duration),
+            Num(ts),
+            MAX_BENCH_STEPS * BYTES_PER_STEP / 1_000_000
+        );
+    }
+    // The reference's frequency is the registry's (bench has no flag for it): the fix is Ts.
+    if scenario.frequency > 0.5 / ts {
+        anyhow::bail!(
+            "--ts {} s: {robot}'s reference at {} Hz needs Ts below 1/(2f) = {} s (Nyquist); give a shorter --ts",
+            Num(ts),
+            Num(scenario.frequency),
+            Num(0.5 / scenario.frequency)
+        );
+    }
+    scenario.validate(dof).map_err(|e| match e {
+        TrackError::Setting { what, message } => {
+            anyhow::anyhow!("--{}: {message}", what.replace(' ', "-"))
+        }
+        other => other.into(),
+    })
 }
 
 /// A run's name in the table: the solver, and whether it prefetched.

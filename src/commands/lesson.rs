@@ -2,10 +2,12 @@
 use super::args::{
     choice, parse_finite, parse_horizon, parse_pair, parse_positive, parse_weight_pair, TERMINALS,
 };
-use anyhow::{Context, Result};
+use super::StdoutError;
+use anyhow::Result;
 use clap::Args;
-use recede::lesson::{self, LessonReport, LessonSettings, Terminal};
+use recede::lesson::{self, LessonError, LessonReport, LessonSettings, Terminal};
 use recede::plot::{self, Panel, Series};
+use recede_robot::display::Num;
 use std::path::PathBuf;
 
 #[derive(Debug, Args)]
@@ -20,8 +22,8 @@ pub struct LessonArgs {
     /// Prediction horizon N (steps).
     #[arg(long, default_value = "20", value_parser = parse_horizon)]
     horizon: usize,
-    /// Diagonal of Q: weight on q, weight on q̇.
-    #[arg(long, default_value = "10,1", value_parser = parse_weight_pair)]
+    /// Diagonal of Q: weight on q (> 0), weight on q̇ (≥ 0).
+    #[arg(long, default_value = "10,1", value_parser = parse_weight_pair, allow_hyphen_values = true)]
     q: [f64; 2],
     /// Input weight R (> 0).
     #[arg(long, default_value = "0.1", value_parser = parse_positive)]
@@ -47,6 +49,12 @@ pub struct LessonArgs {
 }
 
 pub fn run(args: LessonArgs) -> Result<()> {
+    check_weights(args.q, args.r)?;
+    check_state(args.x0, args.target)?;
+    if let Some(path) = &args.plot {
+        // Before the run: a wrong name is reported without waiting for the solve.
+        plot::check_target(path, "lesson.png").map_err(|e| anyhow::anyhow!("--plot: {e}"))?;
+    }
     let settings = LessonSettings {
         ts: args.ts,
         inertia: args.inertia,
@@ -58,21 +66,113 @@ pub fn run(args: LessonArgs) -> Result<()> {
         duration: args.duration,
         target: args.target,
     };
-    let report = lesson::run(&settings)?;
+    let report = lesson::run(&settings).map_err(|e| explain(e, &args))?;
     if let Some(path) = &args.plot {
-        write_plot(&report, path)
-            .map_err(|e| anyhow::anyhow!("{e}"))
-            .with_context(|| format!("writing the plot {}", path.display()))?;
+        write_plot(&report, path).map_err(|e| anyhow::anyhow!("--plot: {e}"))?;
     }
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!("{}", serde_json::to_string_pretty(&report)?)?;
     } else {
-        print_summary(&report);
+        print_summary(&report)?;
         if let Some(path) = &args.plot {
-            println!("plot: {}", path.display());
+            outln!("plot: {}", path.display())?;
         }
     }
     Ok(())
+}
+
+/// Largest `q_i / r` (and smallest position weight over `r`) the CLI accepts. Measured on
+/// the lesson's model (Ts = 0.02, I = 1): up to 1e8 the DARE gives `K_N = K_∞` to 1e-9 with
+/// `--terminal dare`; at 1e10 they differ by 1.6e-8 and at 1e16 the DARE fails. A position
+/// weight of 1e-60 R leaves the double integrator's mode on the unit circle in f64 (1e-30
+/// still solves): the same factor both ways keeps a wide margin.
+const MAX_WEIGHT_RATIO: f64 = 1e8;
+
+/// Weights beyond 1e±100: the DARE's products overflow (1e160 fails, measured) or underflow.
+const WEIGHT_RANGE: (f64, f64) = (1e-100, 1e100);
+
+/// The lesson's weights as the DARE needs them: `Q = diag(q_q, q_v) ⪰ 0` (the parser checked
+/// the signs) with a weight on the position, else `(A, Q^{1/2})` is not detectable: the
+/// double integrator's position is never seen by the cost and no gain stabilizes it.
+fn check_weights(q: [f64; 2], r: f64) -> Result<()> {
+    let flags = format!("--q {},{} --r {}", Num(q[0]), Num(q[1]), Num(r));
+    if q == [0.0, 0.0] {
+        anyhow::bail!(
+            "{flags}: Q = 0 weighs nothing, so the controller has no reason to move and the DARE \
+             (K_∞, --terminal dare) has no stabilizing solution; give the position a positive \
+             weight, e.g. --q 10,1 (the lesson's)"
+        );
+    }
+    if q[0] == 0.0 {
+        anyhow::bail!(
+            "{flags}: the weight on q is 0, so the cost never sees the position and the DARE \
+             (K_∞, --terminal dare) has no stabilizing solution; give q a positive weight, \
+             e.g. --q 10,{}",
+            Num(q[1])
+        );
+    }
+    let (low, high) = WEIGHT_RANGE;
+    if [q[0], q[1], r]
+        .iter()
+        .any(|&w| w != 0.0 && !(low..=high).contains(&w))
+    {
+        anyhow::bail!(
+            "{flags}: weights beyond {} or below {} overflow the DARE (K_∞) in f64; only the \
+             ratio of --q to --r shapes the gain: scale them together, e.g. --q 10,1 --r 0.1",
+            Num(high),
+            Num(low)
+        );
+    }
+    if q[0].max(q[1]) > MAX_WEIGHT_RATIO * r || q[0] < r / MAX_WEIGHT_RATIO {
+        anyhow::bail!(
+            "{flags}: --q and --r are more than {} apart, beyond what the DARE (K_∞) solves \
+             accurately in f64; bring them closer, e.g. --q 10,1 --r 0.1 (the lesson's)",
+            Num(MAX_WEIGHT_RATIO)
+        );
+    }
+    Ok(())
+}
+
+/// Largest |x0|, |target|: the cost `xᵀQx` with weights up to 1e100 stays finite in f64.
+const MAX_STATE: f64 = 1e50;
+
+fn check_state(x0: [f64; 2], target: f64) -> Result<()> {
+    for (flag, values) in [("--x0", &x0[..]), ("--target", &[target][..])] {
+        if values.iter().any(|v| v.abs() > MAX_STATE) {
+            let shown: Vec<String> = values.iter().map(|v| Num(*v).to_string()).collect();
+            anyhow::bail!(
+                "{flag} {}: values beyond ±{} overflow the cost xᵀQx in f64; give a state in \
+                 rad and rad/s, e.g. --x0 0.5,0 --target 0",
+                shown.join(","),
+                Num(MAX_STATE)
+            );
+        }
+    }
+    Ok(())
+}
+
+/// A failure of the example with the flags that lead to it.
+fn explain(error: LessonError, args: &LessonArgs) -> anyhow::Error {
+    match error {
+        LessonError::Setting {
+            what,
+            value,
+            requirement,
+        } => {
+            let flag = what.split('[').next().unwrap_or(what);
+            anyhow::anyhow!("--{flag} {value}: {requirement}")
+        }
+        // The model, the ZOH, the DARE or the loop failed on numbers f64 cannot hold.
+        error => anyhow::anyhow!(
+            "{error}; with --ts {} --inertia {} --q {},{} --r {} the problem is too badly \
+             scaled for f64: keep the flags near the lesson's (--ts 0.02 --inertia 1 --q 10,1 --r 0.1)",
+            Num(args.ts),
+            Num(args.inertia),
+            Num(args.q[0]),
+            Num(args.q[1]),
+            Num(args.r)
+        ),
+    }
 }
 
 fn matrix(m: &nalgebra::DMatrix<f64>) -> String {
@@ -91,35 +191,35 @@ fn matrix(m: &nalgebra::DMatrix<f64>) -> String {
     format!("[{}]", rows.join(", "))
 }
 
-fn print_summary(report: &LessonReport) {
+fn print_summary(report: &LessonReport) -> Result<(), StdoutError> {
     let s = &report.settings;
-    println!("The lesson's receding-horizon controller on the 1-DOF joint (double integrator)");
-    println!(
+    outln!("The lesson's receding-horizon controller on the 1-DOF joint (double integrator)")?;
+    outln!(
         "  Ts = {} s, I = {} kg·m², Q = diag({}, {}), R = {}, P = {}, N = {}, x0 = [{}, {}], target = {} rad, {} steps",
-        s.ts,
-        s.inertia,
-        s.q[0],
-        s.q[1],
-        s.r,
+        Num(s.ts),
+        Num(s.inertia),
+        Num(s.q[0]),
+        Num(s.q[1]),
+        Num(s.r),
         match s.terminal {
             Terminal::Q => "Q",
             Terminal::Dare => "DARE",
         },
         s.horizon,
-        s.x0[0],
-        s.x0[1],
-        s.target,
+        Num(s.x0[0]),
+        Num(s.x0[1]),
+        Num(s.target),
         report.steps
-    );
-    println!();
-    println!(
+    )?;
+    outln!()?;
+    outln!(
         "  A     = {}   (ZOH of Ac = [[0, 1], [0, 0]])",
         matrix(&report.a)
-    );
-    println!("  B     = {}", matrix(&report.b));
-    println!("  K_N   = {}   (−S H⁻¹ F)", matrix(&report.k_n));
-    println!("  K_∞   = {}   (LQR, DARE)", matrix(&report.k_lqr));
-    println!(
+    )?;
+    outln!("  B     = {}", matrix(&report.b))?;
+    outln!("  K_N   = {}   (−S H⁻¹ F)", matrix(&report.k_n))?;
+    outln!("  K_∞   = {}   (LQR, DARE)", matrix(&report.k_lqr))?;
+    outln!(
         "  K_N = K_∞: {}  (max |K_N − K_∞| = {:.3e}{})",
         if report.k_n_equals_k_lqr { "yes" } else { "no" },
         report.k_n_minus_k_lqr,
@@ -128,8 +228,8 @@ fn print_summary(report: &LessonReport) {
         } else {
             ""
         }
-    );
-    println!(
+    )?;
+    outln!(
         "  Lyapunov decrease V_N(x+) − V_N(x) ≤ −ℓ(x, u) at every step: {} (worst margin {:.3e})",
         if report.lyapunov_decrease_holds {
             "holds"
@@ -137,12 +237,15 @@ fn print_summary(report: &LessonReport) {
             "does not hold"
         },
         report.lyapunov_worst_margin
-    );
-    println!();
-    println!(
+    )?;
+    outln!()?;
+    outln!(
         "  {:>6}  {:>12}  {:>12}  {:>12}",
-        "t [s]", "q [rad]", "dq/dt [rad/s]", "u [N·m]"
-    );
+        "t [s]",
+        "q [rad]",
+        "dq/dt [rad/s]",
+        "u [N·m]"
+    )?;
     let n = report.trajectory.len();
     let shown: Vec<usize> = if n <= 12 {
         (0..n).collect()
@@ -151,20 +254,24 @@ fn print_summary(report: &LessonReport) {
     };
     for (i, &k) in shown.iter().enumerate() {
         if i > 0 && k != shown[i - 1] + 1 {
-            println!("  {:>6}  {:>12}  {:>12}  {:>12}", "⋮", "⋮", "⋮", "⋮");
+            outln!("  {:>6}  {:>12}  {:>12}  {:>12}", "⋮", "⋮", "⋮", "⋮")?;
         }
         let p = &report.trajectory[k];
-        println!(
+        outln!(
             "  {:>6.3}  {:>12.6}  {:>12.6}  {:>12.6}",
-            p.t, p.q, p.qdot, p.u
-        );
+            p.t,
+            p.q,
+            p.qdot,
+            p.u
+        )?;
     }
-    println!(
+    outln!(
         "  final state after {} s: q = {:.6} rad, q̇ = {:.6} rad/s",
-        report.steps as f64 * s.ts,
+        Num(report.steps as f64 * s.ts),
         report.final_state[0],
         report.final_state[1]
-    );
+    )?;
+    Ok(())
 }
 
 fn write_plot(
@@ -219,7 +326,8 @@ fn write_plot(
     ];
     let title = format!(
         "1-DOF joint, receding-horizon MPC (N = {}, Ts = {} s)",
-        report.settings.horizon, report.settings.ts
+        report.settings.horizon,
+        Num(report.settings.ts)
     );
     plot::time_series(path, &title, &panels, 900, 260)
 }

@@ -1,10 +1,12 @@
 //! `recede linearize`: M, C, g and the continuous and discrete linearization at one point.
 use super::args::{parse_list_value, parse_positive, List};
 use super::robot_args::RobotArgs;
-use anyhow::{bail, Result};
+use super::StdoutError;
+use anyhow::{bail, Context, Result};
 use clap::Args;
 use nalgebra::{DMatrix, DVector};
 use recede::setup::{load, pinocchio};
+use recede_robot::display::Num;
 use recede_robot::Dynamics;
 
 #[derive(Debug, Args)]
@@ -53,26 +55,26 @@ fn rows(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
         .collect()
 }
 
-fn print_matrix(name: &str, m: &DMatrix<f64>) {
-    println!("{name} ({}×{}):", m.nrows(), m.ncols());
+fn print_matrix(name: &str, m: &DMatrix<f64>) -> Result<(), StdoutError> {
+    outln!("{name} ({}×{}):", m.nrows(), m.ncols())?;
     for i in 0..m.nrows() {
-        println!(
+        outln!(
             "  {}",
             m.row(i)
                 .iter()
                 .map(|v| format!("{v:>11.4e}"))
                 .collect::<Vec<_>>()
                 .join(" ")
-        );
+        )?;
     }
+    Ok(())
 }
 
 pub fn run(args: LinearizeArgs) -> Result<()> {
     let robot = load(&args.robot.spec(), &[])?;
     for warning in &robot.model.warnings {
-        eprintln!("warning: {warning}");
+        errln!("warning: {warning}");
     }
-    let mut dynamics = pinocchio(&robot)?;
     let names = robot.model.joint_names();
     let n = robot.model.dof();
     // Registry robots default to home, a bare URDF to zero.
@@ -81,16 +83,31 @@ pub fn run(args: LinearizeArgs) -> Result<()> {
     } else {
         DVector::zeros(n)
     };
+    // The flags are checked before Python starts.
     let theta = vector("q", &args.q, default_q, &names)?;
     let v = vector("v", &args.v, DVector::zeros(n), &names)?;
     let tau = vector("tau", &args.tau, DVector::zeros(n), &names)?;
-    let q = dynamics.integrate(&dynamics.neutral(), &theta)?;
-    let m = dynamics.mass_matrix(&q)?;
-    let c = dynamics.coriolis(&q, &v)?;
-    let g = dynamics.gravity(&q)?;
-    let lin = dynamics.linearize(&q, &v, &tau)?;
+    let mut dynamics = pinocchio(&robot)?;
+    let point = || {
+        let list = |x: &DVector<f64>| {
+            x.iter()
+                .map(|v| Num(*v).to_string())
+                .collect::<Vec<_>>()
+                .join(",")
+        };
+        format!("--q {} --v {} --tau {}", list(&theta), list(&v), list(&tau))
+    };
+    let at = || format!("the dynamics at {}", point());
+    let q = dynamics
+        .integrate(&dynamics.neutral(), &theta)
+        .with_context(at)?;
+    let m = dynamics.mass_matrix(&q).with_context(at)?;
+    let c = dynamics.coriolis(&q, &v).with_context(at)?;
+    let g = dynamics.gravity(&q).with_context(at)?;
+    let lin = dynamics.linearize(&q, &v, &tau).with_context(at)?;
     // At a single point the nominal is at rest in the model's eyes (ẋ* = 0): c = f(x*, u*).
-    let discrete = recede_zoh::discretize_affine(&lin.ac, &lin.bc, &lin.f, args.ts)?;
+    let discrete = recede_zoh::discretize_affine(&lin.ac, &lin.bc, &lin.f, args.ts)
+        .with_context(|| format!("the ZOH over --ts {} s at {}", Num(args.ts), point()))?;
     if args.json {
         let out = serde_json::json!({
             "robot": robot.name, "joint_names": names, "ts": args.ts,
@@ -99,29 +116,29 @@ pub fn run(args: LinearizeArgs) -> Result<()> {
             "Ac": rows(&lin.ac), "Bc": rows(&lin.bc), "c": lin.f.as_slice(),
             "A": rows(&discrete.a), "B": rows(&discrete.b), "d": discrete.d.as_slice(),
         });
-        println!("{}", serde_json::to_string_pretty(&out)?);
+        outln!("{}", serde_json::to_string_pretty(&out)?)?;
         return Ok(());
     }
-    println!(
+    outln!(
         "{}: {} joints ({}), Ts = {} s",
         robot.name,
         n,
         names.join(", "),
-        args.ts
-    );
-    println!(
+        Num(args.ts)
+    )?;
+    outln!(
         "q = {:?}\nv = {:?}\ntau = {:?}",
         theta.as_slice(),
         v.as_slice(),
         tau.as_slice()
-    );
-    print_matrix("M(q)", &m);
-    print_matrix("C(q, v)", &c);
-    println!("g(q) = {:?}", g.as_slice());
-    print_matrix("Ac", &lin.ac);
-    print_matrix("Bc", &lin.bc);
-    println!("c = f(x, u) = {:?}", lin.f.as_slice());
-    print_matrix("A = e^{Ac Ts}", &discrete.a);
-    print_matrix("B", &discrete.b);
+    )?;
+    print_matrix("M(q)", &m)?;
+    print_matrix("C(q, v)", &c)?;
+    outln!("g(q) = {:?}", g.as_slice())?;
+    print_matrix("Ac", &lin.ac)?;
+    print_matrix("Bc", &lin.bc)?;
+    outln!("c = f(x, u) = {:?}", lin.f.as_slice())?;
+    print_matrix("A = e^{Ac Ts}", &discrete.a)?;
+    print_matrix("B", &discrete.b)?;
     Ok(())
 }

@@ -9,6 +9,15 @@ macro_rules! outln {
     }};
 }
 
+/// `writeln!` to stderr, ignoring a failure: stderr is where a failure would be reported, and a
+/// note that cannot be shown is no reason to stop (`eprintln!` panics instead).
+macro_rules! errln {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr().lock(), $($arg)*);
+    }};
+}
+
 pub mod args;
 pub mod bench;
 pub mod lesson;

@@ -44,25 +44,28 @@ pub fn run(args: RobotsArgs) -> Result<()> {
                 })
             })
             .collect();
-        println!("{}", serde_json::to_string_pretty(&out)?);
+        outln!("{}", serde_json::to_string_pretty(&out)?)?;
         return Ok(());
     }
-    println!(
+    outln!(
         "{:<16} {:>4} {:>4}  {:<58}  urdf",
-        "robot", "dof", "nq", "description"
-    );
+        "robot",
+        "dof",
+        "nq",
+        "description"
+    )?;
     for (entry, urdf, dof, nq, status) in &rows {
         let show = |v: &Option<usize>| v.map_or("-".to_string(), |v| v.to_string());
-        println!(
+        outln!(
             "{:<16} {:>4} {:>4}  {:<58}  {}",
             entry.name,
             show(dof),
             show(nq),
             entry.description,
             urdf
-        );
+        )?;
         if status != "ok" {
-            println!("{:<16} error: {status}", "");
+            outln!("{:<16} error: {status}", "")?;
         }
     }
     Ok(())

@@ -307,41 +307,45 @@ pub fn run(args: TrackArgs) -> Result<()> {
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
-        print_report(&summary, args.out.as_deref());
+        print_report(&summary, args.out.as_deref())?;
     }
     Ok(())
 }
 
-fn print_report(s: &TrackSummary, out: Option<&Path>) {
+fn print_report(s: &TrackSummary, out: Option<&Path>) -> Result<(), super::StdoutError> {
+    use recede_robot::display::Num;
     let set = &s.settings;
-    println!(
+    outln!(
         "{}: {} joints, Ts = {} s, N = {}, {} steps ({} s), {}, offset {} rad{}{}",
         s.robot,
         s.dof,
-        s.settings.tracker.ts,
+        Num(s.settings.tracker.ts),
         s.settings.tracker.horizon,
         s.steps,
-        set.duration,
+        Num(set.duration),
         match (&set.reference_csv, set.reference) {
             (Some(file), _) => format!("reference from {}", display_path(file)),
             (None, ReferenceKind::Sine) => {
                 format!(
                     "sine reference {} rad at {} Hz",
-                    set.amplitude, set.frequency
+                    Num(set.amplitude),
+                    Num(set.frequency)
                 )
             }
             (None, ReferenceKind::Minjerk) => {
                 format!(
                     "min-jerk reference {} rad at {} Hz",
-                    set.amplitude, set.frequency
+                    Num(set.amplitude),
+                    Num(set.frequency)
                 )
             }
         },
-        set.offset,
+        Num(set.offset),
         if set.mismatch != 1.0 || set.payload > 0.0 {
             format!(
                 ", plant mass ×{} + {} kg payload",
-                set.mismatch, set.payload
+                Num(set.mismatch),
+                Num(set.payload)
             )
         } else {
             String::new()
@@ -353,36 +357,49 @@ fn print_report(s: &TrackSummary, out: Option<&Path>) {
         } else {
             ""
         },
-    );
+    )?;
     if s.max_tracking_error_rad.is_nan() {
-        println!(
+        outln!(
             "  max tracking error: no step after t = {} s (see --settle-time)",
-            set.settle_time
-        );
+            Num(set.settle_time)
+        )?;
     } else {
-        println!(
+        outln!(
             "  max tracking error (t ≥ {} s): {:.3e} rad",
-            set.settle_time, s.max_tracking_error_rad
-        );
+            Num(set.settle_time),
+            s.max_tracking_error_rad
+        )?;
     }
-    println!(
-        "  RMS tracking error per joint:  {}",
-        s.rms_tracking_error_rad
-            .iter()
-            .map(|e| format!("{e:.2e}"))
-            .collect::<Vec<_>>()
-            .join(" ")
-    );
-    println!("  max |u| / effort limit:        {:.3}", s.max_torque_ratio);
+    // NaN RMS: no step at or after the settle time, as for the max error above.
+    if s.rms_tracking_error_rad.iter().any(|e| e.is_nan()) {
+        outln!(
+            "  RMS tracking error per joint: no step after t = {} s (see --settle-time)",
+            Num(set.settle_time)
+        )?;
+    } else {
+        outln!(
+            "  RMS tracking error per joint:  {}",
+            s.rms_tracking_error_rad
+                .iter()
+                .map(|e| format!("{e:.2e}"))
+                .collect::<Vec<_>>()
+                .join(" ")
+        )?;
+    }
+    outln!("  max |u| / effort limit:        {:.3}", s.max_torque_ratio)?;
     if s.limits_violated {
         for v in &s.violations {
-            println!(
+            outln!(
                 "  LIMIT EXCEEDED: joint {} {} {:.4} beyond {:.4} at step {}",
-                v.joint, v.kind, v.value, v.limit, v.step
-            );
+                v.joint,
+                v.kind,
+                v.value,
+                v.limit,
+                v.step
+            )?;
         }
     } else {
-        println!("  limits: none exceeded (position, velocity, effort)");
+        outln!("  limits: none exceeded (position, velocity, effort)")?;
     }
     if !s.qp_status.is_empty() {
         let counts = |m: &std::collections::BTreeMap<String, usize>| {
@@ -391,7 +408,7 @@ fn print_report(s: &TrackSummary, out: Option<&Path>) {
                 .collect::<Vec<_>>()
                 .join(", ")
         };
-        println!(
+        outln!(
             "  QP (URDF limits, {}): {}; applied: {}; constraint active at {} steps, {} fallbacks; median {} iterations{}",
             s.settings.tracker.qp_label(),
             counts(&s.qp_status),
@@ -404,12 +421,16 @@ fn print_report(s: &TrackSummary, out: Option<&Path>) {
             } else {
                 String::new()
             }
-        );
+        )?;
         for v in &s.soft_limit_slack {
-            println!(
+            outln!(
                 "  soft {} limit of {} relaxed by {:.3e} at step {} (stage {})",
-                v.kind, v.joint, v.slack, v.step, v.stage
-            );
+                v.kind,
+                v.joint,
+                v.slack,
+                v.step,
+                v.stage
+            )?;
         }
     }
     let preparation = if s.settings.tracker.prefetch {
@@ -429,16 +450,17 @@ fn print_report(s: &TrackSummary, out: Option<&Path>) {
             s.linearize_us.median, s.zoh_us.median
         )
     };
-    println!(
+    outln!(
         "  controller step: median {:.0} µs, p99 {:.0} µs, max {:.0} µs  ({preparation}, build {:.0}, solve {:.0} µs median)",
         s.step_time_us.median, s.step_time_us.p99, s.step_time_us.max, s.build_us.median, s.solve_us.median
-    );
+    )?;
     if let Some(why) = &s.prefetch_stopped {
-        println!("  prefetch stopped, the steps prepared their stages themselves: {why}");
+        outln!("  prefetch stopped, the steps prepared their stages themselves: {why}")?;
     }
     if let Some(dir) = out {
-        println!("  results: {}/ (track.csv, summary.json, positions.png, error.png, torques.png, step_times.png)", display_path(dir));
+        outln!("  results: {}/ (track.csv, summary.json, positions.png, error.png, torques.png, step_times.png)", display_path(dir))?;
     }
+    Ok(())
 }
 
 fn write_outputs(
