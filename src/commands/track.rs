@@ -1,7 +1,7 @@
 //! `recede track`: closed-loop tracking of joint references on an arm.
 use super::args::{
-    choice, parse_count, parse_finite, parse_horizon, parse_list_value, parse_non_negative,
-    parse_positive, List, QpChoice, CONSTRAINTS, QP_SOLVERS, REFERENCES, SOLVERS, TERMINALS,
+    choice, parse_finite, parse_horizon, parse_list_value, parse_non_negative,
+    parse_positive, parse_substeps, List, QpChoice, CONSTRAINTS, QP_SOLVERS, REFERENCES, SOLVERS, TERMINALS,
 };
 use super::robot_args::RobotArgs;
 use anyhow::{Context, Result};
@@ -124,7 +124,7 @@ pub struct TrackArgs {
     #[arg(long, value_parser = parse_list_value)]
     w_torque: Option<List>,
     /// RK4 steps per control period (plant and defect).
-    #[arg(long, default_value = "4", value_parser = parse_count)]
+    #[arg(long, default_value = "4", value_parser = parse_substeps)]
     substeps: usize,
     /// Tracking errors are summarized over t ≥ this [s].
     #[arg(long, default_value = "1.0", value_parser = parse_non_negative)]
@@ -202,7 +202,7 @@ pub fn run(args: TrackArgs) -> Result<()> {
         args.limits.as_ref().map_or(&[][..], |o| &o.0[..]),
     )?;
     for warning in &robot.model.warnings {
-        eprintln!("warning: {warning}");
+        errln!("warning: {warning}");
     }
     let dof = robot.model.dof();
     let mut scenario = Scenario::default_for(dof);
@@ -247,7 +247,7 @@ pub fn run(args: TrackArgs) -> Result<()> {
     scenario.tracker.terminal = args.terminal;
     (scenario.tracker.qp_solver, scenario.tracker.qp_formulation) = args.qp_solver;
     if args.solver.is_some() && args.constraints == ConstraintMode::Urdf {
-        eprintln!(
+        errln!(
             "note: --solver applies to --constraints none; with the URDF limits the QP ({}) solves each step",
             scenario.tracker.qp_name()
         );
@@ -292,7 +292,7 @@ pub fn run(args: TrackArgs) -> Result<()> {
     if interrupt::requested() {
         // Nothing was simulated: no results, and an earlier run in --out stays as it was.
         drop(out);
-        eprintln!("interrupted before the first step: nothing written");
+        errln!("interrupted before the first step: nothing written");
         std::process::exit(130);
     }
     let started = std::time::Instant::now();
@@ -325,7 +325,7 @@ pub fn run(args: TrackArgs) -> Result<()> {
     if args.json {
         outln!("{}", serde_json::to_string_pretty(&summary)?)?;
     } else {
-        print_report(&summary, args.out.as_deref());
+        print_report(&summary, args.out.as_deref())?;
     }
     let Some(stopped) = &summary.stopped else {
         return Ok(());
@@ -344,7 +344,7 @@ pub fn run(args: TrackArgs) -> Result<()> {
     };
     if stopped.reason == StopReason::Interrupted {
         super::flush_stdout()?;
-        eprintln!("{}{kept}", stopped.message);
+        errln!("{}{kept}", stopped.message);
         std::process::exit(130);
     }
     anyhow::bail!("{}{kept}", stopped.message)
@@ -413,36 +413,40 @@ mod interrupt {
     }
 }
 
-fn print_report(s: &TrackSummary, out: Option<&Path>) {
+fn print_report(s: &TrackSummary, out: Option<&Path>) -> Result<(), super::StdoutError> {
+    use recede_robot::display::Num;
     let set = &s.settings;
-    println!(
+    outln!(
         "{}: {} joints, Ts = {} s, N = {}, {} steps ({} s), {}, offset {} rad{}{}",
         s.robot,
         s.dof,
-        s.settings.tracker.ts,
+        Num(s.settings.tracker.ts),
         s.settings.tracker.horizon,
         s.steps,
-        set.duration,
+        Num(set.duration),
         match (&set.reference_csv, set.reference) {
             (Some(file), _) => format!("reference from {}", display_path(file)),
             (None, ReferenceKind::Sine) => {
                 format!(
                     "sine reference {} rad at {} Hz",
-                    set.amplitude, set.frequency
+                    Num(set.amplitude),
+                    Num(set.frequency)
                 )
             }
             (None, ReferenceKind::Minjerk) => {
                 format!(
                     "min-jerk reference {} rad at {} Hz",
-                    set.amplitude, set.frequency
+                    Num(set.amplitude),
+                    Num(set.frequency)
                 )
             }
         },
-        set.offset,
+        Num(set.offset),
         if set.mismatch != 1.0 || set.payload > 0.0 {
             format!(
                 ", plant mass ×{} + {} kg payload",
-                set.mismatch, set.payload
+                Num(set.mismatch),
+                Num(set.payload)
             )
         } else {
             String::new()
@@ -454,36 +458,49 @@ fn print_report(s: &TrackSummary, out: Option<&Path>) {
         } else {
             ""
         },
-    );
+    )?;
     if s.max_tracking_error_rad.is_nan() {
-        println!(
+        outln!(
             "  max tracking error: no step after t = {} s (see --settle-time)",
-            set.settle_time
-        );
+            Num(set.settle_time)
+        )?;
     } else {
-        println!(
+        outln!(
             "  max tracking error (t ≥ {} s): {:.3e} rad",
-            set.settle_time, s.max_tracking_error_rad
-        );
+            Num(set.settle_time),
+            s.max_tracking_error_rad
+        )?;
     }
-    println!(
-        "  RMS tracking error per joint:  {}",
-        s.rms_tracking_error_rad
-            .iter()
-            .map(|e| format!("{e:.2e}"))
-            .collect::<Vec<_>>()
-            .join(" ")
-    );
-    println!("  max |u| / effort limit:        {:.3}", s.max_torque_ratio);
+    // NaN RMS: no step at or after the settle time, as for the max error above.
+    if s.rms_tracking_error_rad.iter().any(|e| e.is_nan()) {
+        outln!(
+            "  RMS tracking error per joint: no step after t = {} s (see --settle-time)",
+            Num(set.settle_time)
+        )?;
+    } else {
+        outln!(
+            "  RMS tracking error per joint:  {}",
+            s.rms_tracking_error_rad
+                .iter()
+                .map(|e| format!("{e:.2e}"))
+                .collect::<Vec<_>>()
+                .join(" ")
+        )?;
+    }
+    outln!("  max |u| / effort limit:        {:.3}", s.max_torque_ratio)?;
     if s.limits_violated {
         for v in &s.violations {
-            println!(
+            outln!(
                 "  LIMIT EXCEEDED: joint {} {} {:.4} beyond {:.4} at step {}",
-                v.joint, v.kind, v.value, v.limit, v.step
-            );
+                v.joint,
+                v.kind,
+                v.value,
+                v.limit,
+                v.step
+            )?;
         }
     } else {
-        println!("  limits: none exceeded (position, velocity, effort)");
+        outln!("  limits: none exceeded (position, velocity, effort)")?;
     }
     if !s.qp_status.is_empty() {
         let counts = |m: &std::collections::BTreeMap<String, usize>| {
@@ -492,7 +509,7 @@ fn print_report(s: &TrackSummary, out: Option<&Path>) {
                 .collect::<Vec<_>>()
                 .join(", ")
         };
-        println!(
+        outln!(
             "  QP (URDF limits, {}): {}; applied: {}; constraint active at {} steps, {} fallbacks; median {} iterations{}",
             s.settings.tracker.qp_label(),
             counts(&s.qp_status),
@@ -505,12 +522,16 @@ fn print_report(s: &TrackSummary, out: Option<&Path>) {
             } else {
                 String::new()
             }
-        );
+        )?;
         for v in &s.soft_limit_slack {
-            println!(
+            outln!(
                 "  soft {} limit of {} relaxed by {:.3e} at step {} (stage {})",
-                v.kind, v.joint, v.slack, v.step, v.stage
-            );
+                v.kind,
+                v.joint,
+                v.slack,
+                v.step,
+                v.stage
+            )?;
         }
     }
     let preparation = if s.settings.tracker.prefetch {
@@ -530,16 +551,17 @@ fn print_report(s: &TrackSummary, out: Option<&Path>) {
             s.linearize_us.median, s.zoh_us.median
         )
     };
-    println!(
+    outln!(
         "  controller step: median {:.0} µs, p99 {:.0} µs, max {:.0} µs  ({preparation}, build {:.0}, solve {:.0} µs median)",
         s.step_time_us.median, s.step_time_us.p99, s.step_time_us.max, s.build_us.median, s.solve_us.median
-    );
+    )?;
     if let Some(why) = &s.prefetch_stopped {
-        println!("  prefetch stopped, the steps prepared their stages themselves: {why}");
+        outln!("  prefetch stopped, the steps prepared their stages themselves: {why}")?;
     }
     if let Some(dir) = out {
-        println!("  results: {}/ (track.csv, summary.json, positions.png, error.png, torques.png, step_times.png)", display_path(dir));
+        outln!("  results: {}/ (track.csv, summary.json, positions.png, error.png, torques.png, step_times.png)", display_path(dir))?;
     }
+    Ok(())
 }
 
 fn write_outputs(
