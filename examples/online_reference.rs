@@ -39,7 +39,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     for k in 0..steps {
         if k == 80 {
             let started = std::time::Instant::now();
-            let stages = tracker.replace_reference(120, &fast.slice(120..fast.len()))?;
+            let stages = tracker.replace_reference(120, &fast.slice(120..fast.len())?)?;
             println!(
                 "step {k}: reference replaced from node 120 on ({stages} stages of the horizon \
                  prepared again, {:.0} µs)",
@@ -57,7 +57,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 
     // 2. Streamed: one sample per step after the first N + 1.
     let stream = sinusoid([0.3, 0.5], 0.3, 0.5, steps + n);
-    let mut tracker = LtvTracker::new(arm, stream.slice(0..n + 1), &config)?;
+    let mut tracker = LtvTracker::new(arm, stream.slice(0..n + 1)?, &config)?;
     let mut plant = RobotPlant::new(arm, stream.q[0].clone(), stream.v[0].clone(), config.ts, 4)?;
     let mut worst: f64 = 0.0;
     for k in 0..steps {

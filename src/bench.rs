@@ -146,7 +146,7 @@ fn time_replacement(
     config.prefetch = false;
     let mut tracker =
         LtvTracker::for_robot(&robot.model, model.duplicate()?, nominal.clone(), &config)?;
-    let tail = nominal.slice(1..config.horizon + 2);
+    let tail = nominal.slice(1..config.horizon + 2)?;
     let mut per_stage = Vec::with_capacity(REPLACEMENTS);
     for _ in 0..REPLACEMENTS {
         let start = std::time::Instant::now();

@@ -14,17 +14,24 @@ pub struct ContinuousLinearization {
     pub f: DVector<f64>,
 }
 
+/// Largest tangent dimension `nv` the buffers of this crate are made for. Pinocchio's data
+/// alone takes `64 nv³` bytes (69 GB at 1024), so no backend reaches it.
+pub const MAX_DOF: usize = 1024;
+
 impl ContinuousLinearization {
     /// Whether the blocks have the shapes of `nv` velocities.
     pub fn fits(&self, nv: usize) -> bool {
-        self.ac.shape() == (2 * nv, 2 * nv)
-            && self.bc.shape() == (2 * nv, nv)
-            && self.f.len() == 2 * nv
+        let Some(nx) = nv.checked_mul(2) else {
+            return false;
+        };
+        self.ac.shape() == (nx, nx) && self.bc.shape() == (nx, nv) && self.f.len() == nx
     }
 
     /// Zero blocks for `nv` velocities (`Ac` 2nv × 2nv, `Bc` 2nv × nv, `f` 2nv): a buffer
-    /// for [`Dynamics::linearize_into`].
+    /// for [`Dynamics::linearize_into`]. Above [`MAX_DOF`] the blocks are empty rather than
+    /// an allocation that cannot succeed (`fits(nv)` is then false).
     pub fn zeros(nv: usize) -> Self {
+        let nv = if nv > MAX_DOF { 0 } else { nv };
         Self {
             ac: DMatrix::zeros(2 * nv, 2 * nv),
             bc: DMatrix::zeros(2 * nv, nv),

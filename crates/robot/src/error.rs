@@ -206,4 +206,26 @@ pub enum DynamicsError {
     /// The backend (e.g. Pinocchio through Python) failed; the message says why.
     #[error("dynamics backend: {0}")]
     Backend(Box<dyn std::error::Error + Send + Sync>),
+    /// A count (nodes, substeps, a stage index) beyond its documented maximum.
+    #[error("{what} = {value} is more than {max}; {fix}")]
+    TooLarge {
+        what: &'static str,
+        value: usize,
+        max: usize,
+        fix: &'static str,
+    },
+    /// The memory for `count` entries of `what` could not be reserved.
+    #[error("no memory for {count} {what}; {fix}")]
+    NoMemory {
+        what: &'static str,
+        count: usize,
+        fix: &'static str,
+    },
+    /// A scalar outside its domain, shown short (see [`crate::display::Num`]).
+    #[error("{what} = {} is invalid: it must be {requirement}", crate::display::Num(*.value))]
+    OutOfRange {
+        what: &'static str,
+        value: f64,
+        requirement: &'static str,
+    },
 }

@@ -49,7 +49,7 @@ pub mod simulate;
 pub mod trajectory;
 pub mod urdf;
 
-pub use dynamics::{ContinuousLinearization, Dynamics};
+pub use dynamics::{ContinuousLinearization, Dynamics, MAX_DOF};
 pub use error::{DynamicsError, RobotError};
 pub use joint1dof::LessonJoint;
 pub use linearization::{linearize_stage, linearize_trajectory, LinearizedTrajectory};

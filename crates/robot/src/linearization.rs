@@ -43,13 +43,7 @@ pub fn linearize_stage(
     tau_k: &DVector<f64>,
     substeps: usize,
 ) -> Result<Stage, DynamicsError> {
-    if k + 1 >= nominal.len() {
-        return Err(DynamicsError::DimensionMismatch {
-            what: "stage index (needs node k + 1)",
-            expected: nominal.len().saturating_sub(1),
-            got: k,
-        });
-    }
+    check_stage_index(nominal, k)?;
     let lin = dynamics.linearize(&nominal.q[k], &nominal.v[k], tau_k)?;
     let nv = dynamics.nv();
     let (mut a, mut b) = (DMatrix::zeros(2 * nv, 2 * nv), DMatrix::zeros(2 * nv, nv));
@@ -59,7 +53,31 @@ pub fn linearize_stage(
     Ok(Stage { a, b, d })
 }
 
-/// `d_k = Φ_Ts(x*_k, τ*_k) ⊖ x*_{k+1}`.
+/// Stage `k` needs nodes `k` and `k + 1` in every column of the nominal.
+fn check_stage_index(nominal: &NominalTrajectory, k: usize) -> Result<(), DynamicsError> {
+    if nominal.has_stage(k) {
+        return Ok(());
+    }
+    Err(DynamicsError::DimensionMismatch {
+        what: "stage index (needs node k + 1)",
+        expected: nominal.len().saturating_sub(1),
+        got: k,
+    })
+}
+
+/// `v` of `nv` entries: `v_end − v*_{k+1}` subtracts it.
+fn check_velocity(what: &'static str, v: &DVector<f64>, nv: usize) -> Result<(), DynamicsError> {
+    if v.len() == nv {
+        return Ok(());
+    }
+    Err(DynamicsError::DimensionMismatch {
+        what,
+        expected: nv,
+        got: v.len(),
+    })
+}
+
+/// `d_k = Φ_Ts(x*_k, τ*_k) ⊖ x*_{k+1}` (`k + 1 < nominal.len()`).
 pub fn discrete_defect(
     dynamics: &mut dyn Dynamics,
     nominal: &NominalTrajectory,
@@ -67,7 +85,9 @@ pub fn discrete_defect(
     tau_k: &DVector<f64>,
     substeps: usize,
 ) -> Result<DVector<f64>, DynamicsError> {
+    check_stage_index(nominal, k)?;
     let nv = dynamics.nv();
+    check_velocity("nominal v", &nominal.v[k + 1], nv)?;
     let (q_end, v_end) = rk4_step(
         dynamics,
         &nominal.q[k],
@@ -77,6 +97,8 @@ pub fn discrete_defect(
         substeps,
     )?;
     let dq = dynamics.difference(&nominal.q[k + 1], &q_end)?;
+    check_velocity("difference result", &dq, nv)?;
+    check_velocity("RK4 velocity", &v_end, nv)?;
     let mut d = DVector::zeros(2 * nv);
     d.rows_mut(0, nv).copy_from(&dq);
     d.rows_mut(nv, nv).copy_from(&(v_end - &nominal.v[k + 1]));
@@ -94,6 +116,7 @@ pub fn discrete_defects(
 ) -> Result<Vec<DVector<f64>>, DynamicsError> {
     let ts = nominal.ts;
     check_period(ts, substeps)?;
+    nominal.check(&*dynamics)?;
     let stages = nominal.len().saturating_sub(1);
     if tau.len() < stages {
         return Err(DynamicsError::DimensionMismatch {
@@ -110,7 +133,18 @@ pub fn discrete_defects(
         let points: Vec<_> = (0..stages)
             .map(|k| (q[k].clone(), v[k].clone(), tau[k].clone()))
             .collect();
-        dynamics.aba_batch(&points)
+        let a = dynamics.aba_batch(&points)?;
+        if a.len() != stages {
+            return Err(DynamicsError::DimensionMismatch {
+                what: "forward dynamics results (one per stage)",
+                expected: stages,
+                got: a.len(),
+            });
+        }
+        for x in &a {
+            check_velocity("forward dynamics result", x, nv)?;
+        }
+        Ok(a)
     };
     for _ in 0..substeps {
         // The same stages as `rk4_step`, for all stages at once.
@@ -145,9 +179,10 @@ pub fn discrete_defects(
                     what: "RK4 step of the discrete defect",
                 });
             }
+            let dq = dynamics.difference(&nominal.q[k + 1], &q[k])?;
+            check_velocity("difference result", &dq, nv)?;
             let mut d = DVector::zeros(2 * nv);
-            d.rows_mut(0, nv)
-                .copy_from(&dynamics.difference(&nominal.q[k + 1], &q[k])?);
+            d.rows_mut(0, nv).copy_from(&dq);
             d.rows_mut(nv, nv).copy_from(&(&v[k] - &nominal.v[k + 1]));
             Ok(d)
         })
@@ -169,10 +204,18 @@ pub fn linearize_trajectory(
         });
     }
     let tau = nominal.inverse_dynamics(dynamics)?;
+    crate::trajectory::check_torques(&tau, nominal.len(), dynamics.nv())?;
     let lin_points: Vec<_> = (0..nominal.len() - 1)
         .map(|k| (nominal.q[k].clone(), nominal.v[k].clone(), tau[k].clone()))
         .collect();
     let continuous = dynamics.linearize_batch(&lin_points)?;
+    if continuous.len() != lin_points.len() {
+        return Err(DynamicsError::DimensionMismatch {
+            what: "linearizations (one per stage)",
+            expected: lin_points.len(),
+            got: continuous.len(),
+        });
+    }
     let defects = discrete_defects(dynamics, nominal, &tau, substeps)?;
     let nv = dynamics.nv();
     let mut zoh = recede_zoh::SecondOrderZoh::new(nv, nv);

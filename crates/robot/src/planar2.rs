@@ -108,7 +108,14 @@ impl PlanarTwoLink {
             .m(q)
             .try_inverse()
             .ok_or(DynamicsError::NonFiniteResult { what: "M(q)⁻¹" })?;
-        Ok((m_inv * (tau - self.c(q, v) * v - self.g(q)), m_inv))
+        let a = m_inv * (tau - self.c(q, v) * v - self.g(q));
+        // The parameters are public fields: NaN or huge ones end here.
+        if !(a.iter().chain(m_inv.iter()).all(|x| x.is_finite())) {
+            return Err(DynamicsError::NonFiniteResult {
+                what: "planar 2-link forward dynamics",
+            });
+        }
+        Ok((a, m_inv))
     }
 }
 
@@ -171,6 +178,11 @@ impl Dynamics for PlanarTwoLink {
     ) -> Result<DVector<f64>, DynamicsError> {
         let (q, v, a) = (check2("q", q)?, check2("v", v)?, check2("a", a)?);
         let tau = self.m(&q) * a + self.c(&q, &v) * v + self.g(&q);
+        if !tau.iter().all(|x| x.is_finite()) {
+            return Err(DynamicsError::NonFiniteResult {
+                what: "planar 2-link inverse dynamics",
+            });
+        }
         Ok(DVector::from_column_slice(tau.as_slice()))
     }
     fn mass_matrix(&mut self, q: &DVector<f64>) -> Result<DMatrix<f64>, DynamicsError> {

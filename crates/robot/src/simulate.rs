@@ -8,7 +8,11 @@ use crate::dynamics::Dynamics;
 use crate::error::DynamicsError;
 use nalgebra::DVector;
 
-/// `ts` finite and positive, `substeps` at least one.
+/// Most RK4 steps per control period. RK4's error falls as `(ts / substeps)⁴`: past a few
+/// tens of substeps rounding dominates, and the bound keeps one period's work finite.
+pub const MAX_SUBSTEPS: usize = 1000;
+
+/// `ts` finite and positive, `substeps` in `1 ..= MAX_SUBSTEPS`.
 pub fn check_period(ts: f64, substeps: usize) -> Result<(), DynamicsError> {
     if !(ts.is_finite() && ts > 0.0) {
         return Err(DynamicsError::InvalidParameter {
@@ -22,6 +26,14 @@ pub fn check_period(ts: f64, substeps: usize) -> Result<(), DynamicsError> {
             what: "substeps",
             value: 0.0,
             requirement: ">= 1",
+        });
+    }
+    if substeps > MAX_SUBSTEPS {
+        return Err(DynamicsError::TooLarge {
+            what: "substeps",
+            value: substeps,
+            max: MAX_SUBSTEPS,
+            fix: "RK4 is accurate to rounding with far fewer: use 1 to 20",
         });
     }
     Ok(())

@@ -15,12 +15,29 @@ use crate::model::RobotModel;
 use nalgebra::DVector;
 use std::f64::consts::PI;
 
+/// Most nodes of a nominal trajectory: 23 h at 5 ms, beyond any run (the CLI stops at
+/// 10 million steps).
+pub const MAX_NODES: usize = 1 << 24;
+
 /// A path in joint coordinates with its first two derivatives.
 pub trait JointPath {
     /// Number of joint coordinates.
     fn dof(&self) -> usize;
     /// `(θ(t), θ̇(t), θ̈(t))`.
     fn evaluate(&self, t: f64) -> (DVector<f64>, DVector<f64>, DVector<f64>);
+    /// Checks the path's own data (sizes agree, numbers finite): a path with public fields
+    /// can hold anything. [`NominalTrajectory::sample`] calls it first.
+    fn check(&self) -> Result<(), DynamicsError> {
+        Ok(())
+    }
+}
+
+/// The first non-finite entry of `x`, as [`DynamicsError::NonFinite`].
+fn check_finite(what: &'static str, x: &DVector<f64>) -> Result<(), DynamicsError> {
+    match x.iter().position(|e| !e.is_finite()) {
+        Some(index) => Err(DynamicsError::NonFinite { what, index }),
+        None => Ok(()),
+    }
 }
 
 /// `θ_i(t) = c_i + a_i sin(2π f_i t)`.
@@ -36,19 +53,40 @@ impl JointPath for Sinusoid {
     fn dof(&self) -> usize {
         self.center.len()
     }
+    /// A joint missing from `amplitude` or `frequency` (see [`JointPath::check`]) holds
+    /// its center.
     fn evaluate(&self, t: f64) -> (DVector<f64>, DVector<f64>, DVector<f64>) {
         let n = self.center.len();
         let mut p = self.center.clone();
         let mut v = DVector::zeros(n);
         let mut a = DVector::zeros(n);
         for i in 0..n {
-            let w = 2.0 * PI * self.frequency[i];
+            let amplitude = self.amplitude.get(i).copied().unwrap_or(0.0);
+            let w = 2.0 * PI * self.frequency.get(i).copied().unwrap_or(0.0);
             let (s, c) = (w * t).sin_cos();
-            p[i] += self.amplitude[i] * s;
-            v[i] = self.amplitude[i] * w * c;
-            a[i] = -self.amplitude[i] * w * w * s;
+            p[i] += amplitude * s;
+            v[i] = amplitude * w * c;
+            a[i] = -amplitude * w * w * s;
         }
         (p, v, a)
+    }
+    fn check(&self) -> Result<(), DynamicsError> {
+        let n = self.center.len();
+        for (what, x) in [
+            ("sinusoid center", &self.center),
+            ("sinusoid amplitude", &self.amplitude),
+            ("sinusoid frequency", &self.frequency),
+        ] {
+            if x.len() != n {
+                return Err(DynamicsError::DimensionMismatch {
+                    what,
+                    expected: n,
+                    got: x.len(),
+                });
+            }
+            check_finite(what, x)?;
+        }
+        Ok(())
     }
 }
 
@@ -106,9 +144,7 @@ impl SampledPath {
                         got: x.len(),
                     });
                 }
-                if let Some(index) = x.iter().position(|e| !e.is_finite()) {
-                    return Err(DynamicsError::NonFinite { what, index });
-                }
+                check_finite(what, x)?;
             }
         }
         for (i, pair) in t.windows(2).enumerate() {
@@ -125,6 +161,16 @@ impl SampledPath {
             }
         }
         let t: Vec<f64> = t.iter().map(|x| x - t[0]).collect();
+        // Shifting can overflow (t from -1e308 to 1e308) or merge times that differ by less
+        // than their rounding.
+        if let Some(pair) = t.windows(2).find(|w| !(w[1].is_finite() && w[1] > w[0])) {
+            return Err(DynamicsError::OutOfRange {
+                what: "sample time after shifting the first to 0",
+                value: pair[1],
+                requirement: "finite and strictly increasing: the times are too far apart \
+                              or too close together for f64",
+            });
+        }
         // Natural spline: h_{i−1} m_{i−1} + 2 (h_{i−1} + h_i) m_i + h_i m_{i+1}
         //   = 6 ((θ_{i+1} − θ_i)/h_i − (θ_i − θ_{i−1})/h_{i−1}),  m_0 = m_{n−1} = 0,
         // by the Thomas algorithm (diagonally dominant: no pivoting needed).
@@ -154,6 +200,13 @@ impl SampledPath {
                 curvature[i] = (&rhs[i] - next) / diag[i];
             }
         }
+        // Steps of 1e-300 or jumps of 1e300 overflow the second differences.
+        for m in &curvature {
+            check_finite(
+                "reference curvature (samples too close in time for their jumps)",
+                m,
+            )?;
+        }
         Ok(Self {
             t,
             theta,
@@ -165,13 +218,13 @@ impl SampledPath {
 
     /// The time of the last sample (the first is 0).
     pub fn duration(&self) -> f64 {
-        *self.t.last().expect("at least two samples")
+        self.t.last().copied().unwrap_or(0.0)
     }
 }
 
 impl JointPath for SampledPath {
     fn dof(&self) -> usize {
-        self.theta[0].len()
+        self.theta.first().map_or(0, |x| x.len())
     }
     fn evaluate(&self, t: f64) -> (DVector<f64>, DVector<f64>, DVector<f64>) {
         let n = self.t.len();
@@ -252,6 +305,10 @@ impl JointPath for MinimumJerk {
         }
         let t = t.max(0.0);
         let j = ((t / big_t).floor() as usize).min(segments - 1);
+        if self.waypoints[j].len() != n || self.waypoints[j + 1].len() != n {
+            // Waypoints of different sizes (see `check`): no path between them.
+            return (DVector::zeros(n), DVector::zeros(n), DVector::zeros(n));
+        }
         let s = (t - j as f64 * big_t) / big_t;
         let (s2, s3) = (s * s, s * s * s);
         let shape = 10.0 * s3 - 15.0 * s3 * s + 6.0 * s3 * s2;
@@ -263,6 +320,28 @@ impl JointPath for MinimumJerk {
             &delta * dshape,
             &delta * ddshape,
         )
+    }
+    fn check(&self) -> Result<(), DynamicsError> {
+        let n = self.dof();
+        for w in &self.waypoints {
+            if w.len() != n {
+                return Err(DynamicsError::DimensionMismatch {
+                    what: "waypoint",
+                    expected: n,
+                    got: w.len(),
+                });
+            }
+            check_finite("waypoint", w)?;
+        }
+        let big_t = self.segment_duration;
+        if self.waypoints.len() > 1 && !(big_t.is_finite() && big_t > 0.0) {
+            return Err(DynamicsError::OutOfRange {
+                what: "segment duration",
+                value: big_t,
+                requirement: "finite and > 0 (s)",
+            });
+        }
+        Ok(())
     }
 }
 
@@ -281,7 +360,8 @@ pub struct NominalTrajectory {
 }
 
 impl NominalTrajectory {
-    /// Sample `path` at `t_k = k ts`, `k = 0..nodes`.
+    /// Sample `path` at `t_k = k ts`, `k = 0..nodes` (at most [`MAX_NODES`]); every sample
+    /// must be finite.
     pub fn sample(
         dynamics: &dyn Dynamics,
         path: &dyn JointPath,
@@ -302,16 +382,50 @@ impl NominalTrajectory {
                 got: path.dof(),
             });
         }
+        if nodes > MAX_NODES {
+            return Err(DynamicsError::TooLarge {
+                what: "nominal nodes",
+                value: nodes,
+                max: MAX_NODES,
+                fix: "sample a shorter duration or a longer ts",
+            });
+        }
+        path.check()?;
         let neutral = dynamics.neutral();
         let mut out = Self {
             ts,
-            theta: Vec::with_capacity(nodes),
-            q: Vec::with_capacity(nodes),
-            v: Vec::with_capacity(nodes),
-            a: Vec::with_capacity(nodes),
+            theta: Vec::new(),
+            q: Vec::new(),
+            v: Vec::new(),
+            a: Vec::new(),
         };
+        for column in [&mut out.theta, &mut out.q, &mut out.v, &mut out.a] {
+            column
+                .try_reserve_exact(nodes)
+                .map_err(|_| DynamicsError::NoMemory {
+                    what: "nominal nodes",
+                    count: nodes,
+                    fix: "sample a shorter duration or a longer ts",
+                })?;
+        }
+        let nv = dynamics.nv();
         for k in 0..nodes {
             let (p, v, a) = path.evaluate(k as f64 * ts);
+            for (what, x) in [
+                ("path position", &p),
+                ("path velocity", &v),
+                ("path acceleration", &a),
+            ] {
+                if x.len() != nv {
+                    return Err(DynamicsError::DimensionMismatch {
+                        what,
+                        expected: nv,
+                        got: x.len(),
+                    });
+                }
+                // E.g. a frequency so high that (2πf)² overflows, or t_k = k ts overflowing.
+                check_finite(what, x)?;
+            }
             out.q.push(dynamics.integrate(&neutral, &p)?);
             out.theta.push(p);
             out.v.push(v);
@@ -325,12 +439,65 @@ impl NominalTrajectory {
         self.q.len()
     }
 
+    /// Checks what the public fields can break: `ts` finite and > 0, one `θ`, `q`, `v`, `a`
+    /// per node, of `nv`, `nq`, `nv`, `nv` finite entries for `dynamics`.
+    pub fn check(&self, dynamics: &dyn Dynamics) -> Result<(), DynamicsError> {
+        if !(self.ts.is_finite() && self.ts > 0.0) {
+            return Err(DynamicsError::OutOfRange {
+                what: "nominal ts",
+                value: self.ts,
+                requirement: "finite and > 0 (s)",
+            });
+        }
+        let (nq, nv) = (dynamics.nq(), dynamics.nv());
+        for (what, nodes, column, n) in [
+            (
+                "nominal theta",
+                "nominal theta nodes (one per q)",
+                &self.theta,
+                nv,
+            ),
+            ("nominal q", "nominal q nodes", &self.q, nq),
+            ("nominal v", "nominal v nodes (one per q)", &self.v, nv),
+            ("nominal a", "nominal a nodes (one per q)", &self.a, nv),
+        ] {
+            if column.len() != self.len() {
+                return Err(DynamicsError::DimensionMismatch {
+                    what: nodes,
+                    expected: self.len(),
+                    got: column.len(),
+                });
+            }
+            for x in column {
+                if x.len() != n {
+                    return Err(DynamicsError::DimensionMismatch {
+                        what,
+                        expected: n,
+                        got: x.len(),
+                    });
+                }
+                check_finite(what, x)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Whether nodes `k` and `k + 1` exist in every column (the data of stage `k`).
+    pub(crate) fn has_stage(&self, k: usize) -> bool {
+        k.checked_add(1).is_some_and(|next| {
+            [self.theta.len(), self.q.len(), self.v.len(), self.a.len()]
+                .iter()
+                .all(|&len| next < len)
+        })
+    }
+
     /// The torque along the nominal, `τ*_k = RNEA(q*_k, v*_k, a*_k)` at every node (one
-    /// batched call).
+    /// batched call), after [`Self::check`].
     pub fn inverse_dynamics(
         &self,
         dynamics: &mut dyn Dynamics,
     ) -> Result<Vec<DVector<f64>>, DynamicsError> {
+        self.check(&*dynamics)?;
         let points: Vec<_> = (0..self.len())
             .map(|k| (self.q[k].clone(), self.v[k].clone(), self.a[k].clone()))
             .collect();
@@ -343,16 +510,49 @@ impl NominalTrajectory {
     }
 
     /// Nodes `range` alone (its first node becomes node 0), e.g. the part of a reference
-    /// that replaces a tracker's from some node on. Panics if `range` is out of bounds, as
-    /// slicing does.
-    pub fn slice(&self, range: std::ops::Range<usize>) -> Self {
-        Self {
+    /// that replaces a tracker's from some node on. Errors if `range` is reversed or runs
+    /// past a column's end.
+    pub fn slice(&self, range: std::ops::Range<usize>) -> Result<Self, DynamicsError> {
+        let part = |column: &[DVector<f64>]| {
+            column
+                .get(range.clone())
+                .map(<[DVector<f64>]>::to_vec)
+                .ok_or(DynamicsError::DimensionMismatch {
+                    what: "slice of the nominal (range start <= end <= nodes)",
+                    expected: column.len(),
+                    got: range.end.max(range.start),
+                })
+        };
+        Ok(Self {
             ts: self.ts,
-            theta: self.theta[range.clone()].to_vec(),
-            q: self.q[range.clone()].to_vec(),
-            v: self.v[range.clone()].to_vec(),
-            a: self.a[range].to_vec(),
-        }
+            theta: part(&self.theta)?,
+            q: part(&self.q)?,
+            v: part(&self.v)?,
+            a: part(&self.a)?,
+        })
+    }
+}
+
+/// `τ*` from a backend: one per node, `nv` each (a backend is code of the caller's too).
+pub(crate) fn check_torques(
+    tau: &[DVector<f64>],
+    nodes: usize,
+    nv: usize,
+) -> Result<(), DynamicsError> {
+    if tau.len() != nodes {
+        return Err(DynamicsError::DimensionMismatch {
+            what: "inverse dynamics results (one per node)",
+            expected: nodes,
+            got: tau.len(),
+        });
+    }
+    match tau.iter().find(|t| t.len() != nv) {
+        Some(t) => Err(DynamicsError::DimensionMismatch {
+            what: "inverse dynamics result",
+            expected: nv,
+            got: t.len(),
+        }),
+        None => Ok(()),
     }
 }
 
@@ -446,7 +646,15 @@ pub fn first_limit_excess(
     dynamics: &mut dyn Dynamics,
     nominal: &NominalTrajectory,
 ) -> Result<Option<LimitExcess>, DynamicsError> {
+    if model.dof() != dynamics.nv() {
+        return Err(DynamicsError::DimensionMismatch {
+            what: "robot model joints (one per velocity of the dynamics)",
+            expected: dynamics.nv(),
+            got: model.dof(),
+        });
+    }
     let tau = nominal.inverse_dynamics(dynamics)?;
+    check_torques(&tau, nominal.len(), dynamics.nv())?;
     let mut worst: Option<(f64, LimitExcess)> = None;
     let mut consider = |ratio: f64, excess: LimitExcess| {
         if ratio > 0.0 && worst.as_ref().is_none_or(|(r, _)| ratio > *r) {

@@ -34,8 +34,8 @@ fn sampled(
 
 /// `a` up to node `at`, `b` from there on.
 fn spliced(a: &NominalTrajectory, b: &NominalTrajectory, at: usize) -> NominalTrajectory {
-    let mut out = a.slice(0..at);
-    let tail = b.slice(at..b.len());
+    let mut out = a.slice(0..at).unwrap();
+    let tail = b.slice(at..b.len()).unwrap();
     out.theta.extend(tail.theta);
     out.q.extend(tail.q);
     out.v.extend(tail.v);
@@ -120,7 +120,7 @@ fn a_reference_replaced_ahead_of_the_horizon_gives_the_loop_of_one_built_on_it()
         let got = closed_loop(build(&config, &first), &first, |k, tracker| {
             if k == 10 {
                 let replaced = tracker
-                    .replace_reference(at, &second.slice(at..second.len()))
+                    .replace_reference(at, &second.slice(at..second.len()).unwrap())
                     .unwrap();
                 assert_eq!(replaced, 0);
             }
@@ -155,10 +155,10 @@ fn a_reference_replaced_inside_the_horizon_prepares_only_the_stages_that_use_it(
         for k in 0..STEPS {
             if k == 20 {
                 let replaced = replaced_run
-                    .replace_reference(at, &second.slice(at..second.len()))
+                    .replace_reference(at, &second.slice(at..second.len()).unwrap())
                     .unwrap();
                 assert_eq!(replaced, 5, "{solver:?}");
-                let tail = second.slice(at..second.len());
+                let tail = second.slice(at..second.len()).unwrap();
                 assert_eq!(prefetched.replace_reference(at, &tail).unwrap(), 5);
             }
             let u = replaced_run.step(k, &plant.q, &plant.v).unwrap().u.clone();
@@ -189,7 +189,7 @@ fn a_streamed_reference_gives_the_loop_of_the_whole_one() {
         |_, _| {},
     );
     // The tracker starts with N + 1 nodes and gets one sample before each later step.
-    let start = whole.slice(0..config.horizon + 1);
+    let start = whole.slice(0..config.horizon + 1).unwrap();
     let tracker = LtvTracker::new(PlanarTwoLink::default(), start, &config).unwrap();
     let got = closed_loop(tracker, &whole, |k, tracker| {
         if k > 0 {
@@ -237,7 +237,7 @@ fn a_step_past_the_streamed_reference_says_what_to_push() {
         "{err}"
     );
     // The past cannot change; a gap after the end is refused; both leave the tracker as it was.
-    let tail = whole.slice(0..2);
+    let tail = whole.slice(0..2).unwrap();
     for (from, message) in [
         (
             2,
