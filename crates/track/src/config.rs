@@ -2,6 +2,9 @@
 //! QP settings, first-stage model, prefetch. What a simulation does to the plant (mismatch,
 //! noise, disturbances, duration) is not here: that is the caller's experiment.
 use recede_mpc::{QpFormulation, QpSolver};
+use recede_robot::display::Num;
+use recede_robot::simulate::MAX_SUBSTEPS;
+use recede_robot::MAX_DOF;
 
 use crate::TrackError;
 
@@ -93,8 +96,10 @@ impl TrackWeights {
         }
     }
 
-    /// The same three weights on every one of `dof` joints.
+    /// The same three weights on every one of `dof` joints. Above [`MAX_DOF`] joints the
+    /// vectors are left empty instead of allocated ([`TrackerConfig::validate`] says why).
     pub fn uniform(dof: usize, position: f64, velocity: f64, torque: f64) -> Self {
+        let dof = if dof > MAX_DOF { 0 } else { dof };
         Self {
             position: vec![position; dof],
             velocity: vec![velocity; dof],
@@ -191,6 +196,7 @@ impl TrackerConfig {
     /// Ts = 5 ms, N = 20, the URDF limits in a QP solved by the Riccati interior point,
     /// `P = Q`, the defect in the model. Without a model the torque weight is the same on
     /// every joint (that of an 87 N·m joint); [`Self::for_robot`] normalizes it per joint.
+    /// Above [`MAX_DOF`] joints the weights are empty (see [`TrackWeights::uniform`]).
     pub fn default_for(dof: usize) -> Self {
         Self {
             ts: 0.005,
@@ -221,43 +227,68 @@ impl TrackerConfig {
     /// Checks every setting for `dof` joints; the message says what is wrong.
     pub fn validate(&self, dof: usize) -> Result<(), TrackError> {
         let bad = |what: &'static str, message: String| Err(TrackError::Setting { what, message });
+        if dof == 0 || dof > MAX_DOF {
+            return bad(
+                "joints",
+                format!("{dof} joints: a tracker needs 1 to {MAX_DOF} (recede_robot::MAX_DOF)"),
+            );
+        }
         if !(self.ts.is_finite() && self.ts > 0.0) {
-            return bad("ts", format!("{} must be finite and > 0", self.ts));
+            return bad("ts", format!("{} s must be finite and > 0", Num(self.ts)));
         }
         if self.horizon > MAX_HORIZON {
             return bad(
                 "horizon",
-                format!("{} is more than {MAX_HORIZON} steps", self.horizon),
+                format!(
+                    "{} is more than {MAX_HORIZON} steps; use a shorter horizon",
+                    self.horizon
+                ),
             );
         }
         if self.horizon == 0 {
-            return bad("horizon", "must be >= 1".into());
+            return bad("horizon", "0 steps: use a horizon of at least 1".into());
         }
         if !(self.limit_margin.is_finite() && (0.0..0.5).contains(&self.limit_margin)) {
             return bad(
                 "limit margin",
-                format!("{} must be in [0, 0.5)", self.limit_margin),
+                format!(
+                    "{} must be in [0, 0.5) (a fraction of each limit)",
+                    Num(self.limit_margin)
+                ),
             );
         }
         if let Some(rate) = self.torque_rate {
             if !(rate.is_finite() && rate > 0.0) {
                 return bad(
                     "torque rate",
-                    format!("{rate} must be finite and > 0 (N·m per period)"),
+                    format!("{} must be finite and > 0 (N·m per period)", Num(rate)),
                 );
             }
         }
         if self.qp_max_iterations == 0 {
-            return bad("QP iterations", "must be >= 1".into());
+            return bad("QP iterations", "0: allow at least 1".into());
         }
         if self.qp_time_limit.is_nan() || self.qp_time_limit <= 0.0 {
             return bad(
                 "QP time limit",
-                format!("{} must be > 0 s", self.qp_time_limit),
+                format!(
+                    "{} s must be > 0 (infinity for none)",
+                    Num(self.qp_time_limit)
+                ),
             );
         }
         if self.substeps == 0 {
-            return bad("substeps", "must be >= 1".into());
+            return bad("substeps", "0: use at least 1 RK4 step per period".into());
+        }
+        if self.substeps > MAX_SUBSTEPS {
+            return bad(
+                "substeps",
+                format!(
+                    "{} is more than {MAX_SUBSTEPS} RK4 steps per period; 1 to 20 are \
+                     accurate to rounding",
+                    self.substeps
+                ),
+            );
         }
         for (what, w, strict) in [
             ("position weights", &self.weights.position, false),
@@ -277,7 +308,8 @@ impl TrackerConfig {
                 return bad(
                     what,
                     format!(
-                        "{x} must be finite and {}",
+                        "{} must be finite and {}",
+                        Num(*x),
                         if strict { "> 0" } else { ">= 0" }
                     ),
                 );

@@ -28,7 +28,10 @@ use recede_mpc::{
     ConstrainedMpc, ConstraintSet, Fallback, MpcError, QpFormulation, QpSettings, QpSolution,
     QpSolver, QpStatus, Stage, StepOutcome, Weights,
 };
+use recede_robot::display::Num;
 use recede_robot::RobotModel;
+
+use crate::{TrackError, MAX_HORIZON};
 
 pub use crate::ConstraintMode;
 
@@ -100,8 +103,69 @@ pub struct ConstrainedStep {
     nv: usize,
 }
 
+impl JointBounds {
+    /// Checks what the public fields can break, for `nv` joints: one entry per joint,
+    /// `lower <= upper` (±inf for none, never NaN), velocity and effort limits > 0 (inf for
+    /// none), torque rates finite and > 0, the margin in `[0, 1)`.
+    pub fn check(&self, nv: usize) -> Result<(), TrackError> {
+        let bad = |message: String| TrackError::Setting {
+            what: "bounds",
+            message,
+        };
+        let rate = self.torque_rate.as_ref();
+        for (what, b) in [
+            ("lower", Some(&self.lower)),
+            ("upper", Some(&self.upper)),
+            ("velocity", Some(&self.velocity)),
+            ("effort", Some(&self.effort)),
+            ("torque rate", rate),
+        ] {
+            let Some(b) = b else { continue };
+            if b.len() != nv {
+                return Err(bad(format!(
+                    "{what}: expected {nv} values (one per joint), got {}",
+                    b.len()
+                )));
+            }
+        }
+        for i in 0..nv {
+            let (lower, upper) = (self.lower[i], self.upper[i]);
+            if !(lower <= upper && lower < f64::INFINITY && upper > f64::NEG_INFINITY) {
+                return Err(bad(format!(
+                    "joint {i}: position limits [{}, {}] are not an interval; pass lower <= \
+                     upper, ±inf for none",
+                    Num(lower),
+                    Num(upper)
+                )));
+            }
+            for (what, x) in [("velocity", self.velocity[i]), ("effort", self.effort[i])] {
+                if x.is_nan() || x <= 0.0 {
+                    return Err(bad(format!(
+                        "joint {i}: {what} limit {} must be > 0 (inf for none)",
+                        Num(x)
+                    )));
+                }
+            }
+            if let Some(r) = rate.map(|r| r[i]).filter(|r| !(r.is_finite() && *r > 0.0)) {
+                return Err(bad(format!(
+                    "joint {i}: torque rate {} must be finite and > 0 (N·m per period)",
+                    Num(r)
+                )));
+            }
+        }
+        if !(0.0..1.0).contains(&self.margin) {
+            return Err(bad(format!(
+                "margin {} must be in [0, 1) (a fraction of each velocity limit)",
+                Num(self.margin)
+            )));
+        }
+        Ok(())
+    }
+}
+
 impl ConstrainedStep {
-    /// For `weights` over `horizon` stages, with `lqr` the fallback gain (nu × nx).
+    /// For `weights` over `horizon` stages (1 to [`MAX_HORIZON`]), with `lqr` the fallback
+    /// gain (nu × nx); `bounds` as [`JointBounds::check`] wants them.
     pub fn new(
         nv: usize,
         horizon: usize,
@@ -109,20 +173,27 @@ impl ConstrainedStep {
         bounds: JointBounds,
         lqr: DMatrix<f64>,
         settings: QpSettings,
-    ) -> Result<Self, MpcError> {
-        for (what, b) in [
-            ("lower", &bounds.lower),
-            ("upper", &bounds.upper),
-            ("velocity", &bounds.velocity),
-            ("effort", &bounds.effort),
-        ] {
-            if b.len() != nv {
-                return Err(MpcError::DimensionMismatch {
-                    what,
-                    expected: (nv, 1),
-                    got: (b.len(), 1),
-                });
+    ) -> Result<Self, TrackError> {
+        if horizon == 0 || horizon > MAX_HORIZON {
+            return Err(TrackError::Setting {
+                what: "horizon",
+                message: format!("{horizon} steps: use 1 to {MAX_HORIZON}"),
+            });
+        }
+        if nv == 0 || nv > recede_robot::MAX_DOF {
+            return Err(TrackError::Setting {
+                what: "joints",
+                message: format!("{nv} joints: use 1 to {}", recede_robot::MAX_DOF),
+            });
+        }
+        bounds.check(nv)?;
+        if lqr.shape() != (nv, 2 * nv) {
+            return Err(MpcError::DimensionMismatch {
+                what: "fallback LQR gain",
+                expected: (nv, 2 * nv),
+                got: lqr.shape(),
             }
+            .into());
         }
         let qp = ConstrainedMpc::new(2 * nv, nv, horizon, weights, settings)?;
         let set = ConstraintSet {
@@ -175,12 +246,16 @@ impl ConstrainedStep {
         u: &mut DVector<f64>,
     ) -> StepReport {
         let (n, nv) = (self.horizon, self.nv);
-        if theta.len() < k + n + 1
-            || v.len() < k + n + 1
-            || tau.len() < k + n
-            || dx.len() != 2 * nv
-            || u.len() != nv
-        {
+        // Nodes k … k + N of every column, of nv entries each (no overflow for any k).
+        let window = k.checked_add(n + 1).filter(|&end| {
+            end <= theta.len()
+                && end <= v.len()
+                && end - 1 <= tau.len()
+                && theta[k..end].iter().all(|x| x.len() == nv)
+                && v[k..end].iter().all(|x| x.len() == nv)
+                && tau[k..end - 1].iter().all(|x| x.len() == nv)
+        });
+        if window.is_none() || stages.len() != n || dx.len() != 2 * nv || u.len() != nv {
             // A nominal too short for this step: hold τ*_k when there is one.
             if let Some(t) = tau.get(k).filter(|t| t.len() == u.len()) {
                 u.copy_from(t);

@@ -23,7 +23,8 @@ pub struct RobotPlant<D: Dynamics> {
 }
 
 impl<D: Dynamics> RobotPlant<D> {
-    /// A plant at `(q, v)` with period `ts` and `substeps` RK4 steps per period.
+    /// A plant at `(q, v)` with period `ts` and `substeps` RK4 steps per period (at most
+    /// [`recede_robot::simulate::MAX_SUBSTEPS`]).
     pub fn new(
         dynamics: D,
         q: DVector<f64>,
@@ -70,6 +71,19 @@ impl<D: Dynamics> RobotPlant<D> {
         }
         if let Some(index) = u.iter().position(|x| !x.is_finite()) {
             return Err(DynamicsError::NonFinite { what: "u", index });
+        }
+        // The fields are public: sizes set after `new` are checked here.
+        for (what, x) in [
+            ("disturbance", &self.disturbance),
+            ("torque buffer", &self.tau),
+        ] {
+            if x.len() != nv {
+                return Err(DynamicsError::DimensionMismatch {
+                    what,
+                    expected: nv,
+                    got: x.len(),
+                });
+            }
         }
         self.tau.copy_from(u);
         self.tau += &self.disturbance;

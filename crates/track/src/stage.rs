@@ -51,13 +51,36 @@ pub(crate) fn deviation_into<D: Dynamics>(
     dx: &mut DVector<f64>,
 ) -> Result<(), TrackError> {
     let (nq, nv) = (q.len(), dq.len());
+    if x.len() != nq + nv || dx.len() != 2 * nv {
+        return Err(TrackError::Setting {
+            what: "state",
+            message: format!("expected x of {} entries, got {}", nq + nv, x.len()),
+        });
+    }
+    let Some(v_star) = nominal.v.get(k).filter(|v| v.len() == nv) else {
+        return Err(node_missing(nominal, k));
+    };
+    let Some(q_star) = nominal.q.get(k) else {
+        return Err(node_missing(nominal, k));
+    };
     q.copy_from(&x.rows(0, nq));
-    model.difference_into(&nominal.q[k], q, dq)?;
+    model.difference_into(q_star, q, dq)?;
     dx.rows_mut(0, nv).copy_from(dq);
     let mut dv = dx.rows_mut(nv, nv);
     dv.copy_from(&x.rows(nq, nv));
-    dv -= &nominal.v[k];
+    dv -= v_star;
     Ok(())
+}
+
+/// Node `k` is not in the nominal (or not of the model's size).
+fn node_missing(nominal: &NominalTrajectory, k: usize) -> TrackError {
+    TrackError::Setting {
+        what: "node",
+        message: format!(
+            "node {k} is not in the reference (nodes 0 … {}) or not of the model's size",
+            nominal.len().saturating_sub(1)
+        ),
+    }
 }
 
 /// Stage `j` into existing buffers (`lin` for the linearization): the linearization
@@ -75,18 +98,21 @@ pub(crate) fn fill_stage<D: Dynamics + ?Sized>(
     timing: &mut StepTiming,
 ) -> Result<(), TrackError> {
     let start = Instant::now();
+    let (Some(q), Some(v), Some(a), Some(tau), Some(d)) = (
+        nominal.q.get(j),
+        nominal.v.get(j),
+        nominal.a.get(j),
+        tau_star.get(j),
+        defects.get(j).filter(|d| d.len() == stage.d.len()),
+    ) else {
+        return Err(node_missing(nominal, j));
+    };
     // τ* = RNEA(q*, v*, a*): the backend may linearize from a* (no forward dynamics).
-    model.linearize_at_acceleration_into(
-        &nominal.q[j],
-        &nominal.v[j],
-        &nominal.a[j],
-        &tau_star[j],
-        lin,
-    )?;
+    model.linearize_at_acceleration_into(q, v, a, tau, lin)?;
     let linearized = Instant::now();
     // c = f(x*, τ*) − ẋ* vanishes at the node (τ* = RNEA): no affine term to discretize.
     zoh.discretize_into(&lin.ac, &lin.bc, nominal.ts, &mut stage.a, &mut stage.b)?;
-    stage.d.copy_from(&defects[j]);
+    stage.d.copy_from(d);
     timing.linearize_us += (linearized - start).as_secs_f64() * 1e6;
     timing.zoh_us += linearized.elapsed().as_secs_f64() * 1e6;
     Ok(())

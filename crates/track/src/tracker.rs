@@ -2,6 +2,7 @@
 use nalgebra::{DMatrix, DVector};
 use recede_mpc::receding::{Controller, LoopError};
 use recede_mpc::{solve_dare, CondensedMpc, MpcError, QpSettings, RiccatiMpc, Stage, Weights};
+use recede_robot::display::Num;
 use recede_robot::linearization::discrete_defects;
 use recede_robot::simulate::rk4_step;
 use recede_robot::{ContinuousLinearization, Dynamics, NominalTrajectory};
@@ -172,12 +173,13 @@ impl<D: Dynamics> LtvTracker<D> {
         let nv = model.nv();
         // Every setting (Ts, N, weights per joint, QP settings) is checked in one place.
         config.validate(nv)?;
-        if (nominal.ts - config.ts).abs() > 1e-12 * config.ts {
+        if !(nominal.ts.is_finite() && (nominal.ts - config.ts).abs() <= 1e-12 * config.ts) {
             return Err(TrackError::Setting {
                 what: "nominal",
                 message: format!(
                     "sampled at {} s but the controller runs at Ts = {} s",
-                    nominal.ts, config.ts
+                    Num(nominal.ts),
+                    Num(config.ts)
                 ),
             });
         }
@@ -386,10 +388,11 @@ impl<D: Dynamics> LtvTracker<D> {
                 self.nominal.len() - 1
             )));
         }
-        if (tail.ts - self.nominal.ts).abs() > 1e-12 * self.nominal.ts {
+        if !(tail.ts.is_finite() && (tail.ts - self.nominal.ts).abs() <= 1e-12 * self.nominal.ts) {
             return Err(bad(format!(
                 "sampled at {} s, the tracker runs at Ts = {} s",
-                tail.ts, self.nominal.ts
+                Num(tail.ts),
+                Num(self.nominal.ts)
             )));
         }
         if tail.is_empty() {
@@ -759,7 +762,7 @@ impl<D: Dynamics> LtvTracker<D> {
         if k >= self.max_steps() {
             return Err(TrackError::ReferenceTooShort {
                 step: k,
-                needed: k + self.horizon,
+                needed: k.saturating_add(self.horizon),
                 last: self.nominal.len() - 1,
             });
         }
