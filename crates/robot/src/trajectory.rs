@@ -333,12 +333,13 @@ impl JointPath for MinimumJerk {
             }
             check_finite("waypoint", w)?;
         }
+        // +inf is a move that never starts: the path rests at the first waypoint.
         let big_t = self.segment_duration;
-        if self.waypoints.len() > 1 && !(big_t.is_finite() && big_t > 0.0) {
+        if self.waypoints.len() > 1 && (big_t.is_nan() || big_t <= 0.0) {
             return Err(DynamicsError::OutOfRange {
                 what: "segment duration",
                 value: big_t,
-                requirement: "finite and > 0 (s)",
+                requirement: "> 0 (s; infinity to rest at the first waypoint)",
             });
         }
         Ok(())

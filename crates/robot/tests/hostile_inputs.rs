@@ -125,7 +125,7 @@ fn minimum_jerk_with_waypoints_of_different_sizes_is_a_typed_error() {
             got: 3
         })
     ));
-    for duration in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+    for duration in [0.0, -1.0, f64::NAN, f64::NEG_INFINITY] {
         let path = MinimumJerk {
             waypoints: vec![DVector::zeros(2), DVector::from_element(2, 1.0)],
             segment_duration: duration,
@@ -139,6 +139,13 @@ fn minimum_jerk_with_waypoints_of_different_sizes_is_a_typed_error() {
             other => panic!("duration {duration}: {other:?}"),
         }
     }
+    // Infinity: the move never starts, the path rests at the first waypoint.
+    let resting = MinimumJerk {
+        waypoints: vec![DVector::from_element(2, 0.1), DVector::from_element(2, 1.0)],
+        segment_duration: f64::INFINITY,
+    };
+    let nominal = NominalTrajectory::sample(&arm(), &resting, 0.01, 3).unwrap();
+    assert_eq!(nominal.theta[2], DVector::from_element(2, 0.1));
 }
 
 #[test]
