@@ -138,6 +138,14 @@ pub enum PinocchioError {
         what: &'static str,
         point: Option<usize>,
     },
+
+    /// A scalar argument outside its domain.
+    #[error("{what} = {} is invalid: it must be {requirement}", recede_robot::display::Num(*.value))]
+    InvalidParameter {
+        what: &'static str,
+        value: f64,
+        requirement: &'static str,
+    },
 }
 
 fn show_paths(paths: &[PathBuf]) -> String {
@@ -202,6 +210,15 @@ impl From<PinocchioError> for DynamicsError {
             PinocchioError::NonFiniteResult { what, point: None } => {
                 DynamicsError::NonFiniteResult { what }
             }
+            PinocchioError::InvalidParameter {
+                what,
+                value,
+                requirement,
+            } => DynamicsError::OutOfRange {
+                what,
+                value,
+                requirement,
+            },
             other => DynamicsError::Backend(Box::new(other)),
         }
     }

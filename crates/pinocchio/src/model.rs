@@ -201,17 +201,17 @@ impl PinocchioModel {
     /// of mass of the last body. `(1, 0)` gives an identical, independent model.
     pub fn with_mismatch(&self, mass_scale: f64, payload: f64) -> Result<Self, PinocchioError> {
         if !(mass_scale.is_finite() && mass_scale > 0.0) {
-            return Err(PinocchioError::NonFinite {
-                what: "mass scale (must be finite and > 0)",
-                point: None,
-                index: 0,
+            return Err(PinocchioError::InvalidParameter {
+                what: "mass scale",
+                value: mass_scale,
+                requirement: "finite and > 0 (1 for the model as loaded)",
             });
         }
         if !(payload.is_finite() && payload >= 0.0) {
-            return Err(PinocchioError::NonFinite {
-                what: "payload (must be finite and >= 0 kg)",
-                point: None,
-                index: 0,
+            return Err(PinocchioError::InvalidParameter {
+                what: "payload",
+                value: payload,
+                requirement: "finite and >= 0 kg",
             });
         }
         Python::attach(|py| {
