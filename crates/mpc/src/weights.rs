@@ -2,6 +2,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
+use crate::limits::Bytes;
 use crate::linalg::{check_finite_m, check_pd, check_psd, check_square, shape, symmetrize};
 use crate::MpcError;
 
@@ -43,7 +44,17 @@ impl Weights {
     }
 
     /// Diagonal weights from their diagonals.
+    ///
+    /// Errors as [`Weights::new`], and [`MpcError::TooMuchMemory`] when the three dense
+    /// `n×n` matrices would exceed [`MAX_WORKSPACE_BYTES`](crate::MAX_WORKSPACE_BYTES)
+    /// (checked before they are allocated).
     pub fn diagonal(q: &[f64], r: &[f64], p: &[f64]) -> Result<Self, MpcError> {
+        let (nx, nu) = (q.len(), r.len());
+        (Bytes::f64s(&[nx, nx]).times(2) + Bytes::f64s(&[nu, nu])).check(
+            "the weights Q, R, P (dense)",
+            (nx, nu, 0),
+            "use fewer states and inputs",
+        )?;
         let diag = |v: &[f64]| DMatrix::from_diagonal(&DVector::from_column_slice(v));
         Self::new(diag(q), diag(r), diag(p))
     }

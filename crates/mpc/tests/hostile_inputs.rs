@@ -207,6 +207,11 @@ fn loop_sizes_and_step_counts_are_checked() {
         is_too_much(&err, (usize::MAX, 0, 0), MAX_WORKSPACE_BYTES),
         "{err:?}"
     );
+    // Diagonals whose dense matrices would not fit (a 1M-entry slice is 8 MB, its n×n
+    // matrix 8 TB).
+    let big = vec![1.0; 1 << 20];
+    let err = Weights::diagonal(&big, &[1.0], &big).unwrap_err();
+    assert!(is_too_much(&err, (1 << 20, 1, 0), 16 << 40), "{err:?}");
     let err = Fallback::new(usize::MAX, 10).unwrap_err();
     assert!(
         is_too_much(&err, (0, usize::MAX, 10), MAX_WORKSPACE_BYTES),
