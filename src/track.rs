@@ -237,6 +237,16 @@ impl Scenario {
                 ),
             );
         }
+        if ts > MAX_TS {
+            return bad(
+                "ts",
+                format!(
+                    "{} s is more than {} s: give the control period of the arm (milliseconds)",
+                    Num(ts),
+                    Num(MAX_TS)
+                ),
+            );
+        }
         // Above the Nyquist frequency the sampled reference is meaningless.
         if self.frequency > 0.5 / ts {
             return bad(
@@ -266,6 +276,34 @@ impl Scenario {
                 return bad(what, format!("{} must be finite", Num(v)));
             }
         }
+        // Beyond these the simulation says nothing about the controller (a plant a
+        // thousand times heavier, a torque of a million N·m): refused, not simulated.
+        for (what, v, max, unit) in [
+            ("mismatch", self.mismatch, MAX_MISMATCH, ""),
+            (
+                "mismatch",
+                1.0 / self.mismatch,
+                MAX_MISMATCH,
+                " (as 1 / mismatch)",
+            ),
+            ("payload", self.payload, MAX_PAYLOAD, " kg"),
+            ("disturbance", self.disturbance.abs(), MAX_TORQUE, " N·m"),
+            (
+                "random disturbance",
+                self.random_disturbance,
+                MAX_TORQUE,
+                " N·m",
+            ),
+            ("noise", self.noise, MAX_OFFSET, " rad"),
+            ("offset", self.offset.abs(), MAX_OFFSET, " rad"),
+        ] {
+            if v > max {
+                return bad(
+                    what,
+                    format!("{}{unit} is more than {}{unit}", Num(v), Num(max)),
+                );
+            }
+        }
         if self.steps() == 0 {
             return bad(
                 "duration",
@@ -282,6 +320,16 @@ impl Scenario {
 
 /// Largest number of control steps of one run.
 pub const MAX_STEPS: usize = 10_000_000;
+/// Longest control period of a run (s).
+pub const MAX_TS: f64 = 1.0;
+/// Largest plant mass scale (and `1 / MAX_MISMATCH` the smallest).
+pub const MAX_MISMATCH: f64 = 1e3;
+/// Largest payload (kg).
+pub const MAX_PAYLOAD: f64 = 1e4;
+/// Largest constant or random torque disturbance (N·m).
+pub const MAX_TORQUE: f64 = 1e6;
+/// Largest initial offset and measurement noise (rad or m).
+pub const MAX_OFFSET: f64 = 10.0;
 
 /// The reference of a scenario as a nominal over `steps + horizon + 1` nodes, checked against
 /// the model's velocity and effort limits (positions are clipped by construction).

@@ -120,10 +120,22 @@ fn os_errors_are_shown_once() {
     let stderr = fails(&["track", "--urdf", missing], &[missing]);
     assert!(stderr.matches("os error").count() <= 1, "{stderr}");
 
-    // A directory where the URDF should be: the read fails with an OS error.
+    // A file where a directory of the path should be: the OS error, once.
+    let file = dir.join("file");
+    std::fs::write(&file, "").unwrap();
+    let below_file = file.join("arm.urdf");
+    let below_file = below_file.to_str().unwrap();
+    let stderr = fails(
+        &["track", "--urdf", below_file],
+        &[below_file, "os error 20"],
+    );
+    assert_eq!(stderr.matches("os error 20").count(), 1, "{stderr}");
+    // A directory where the URDF should be: said as such, before any read.
     let as_dir = dir.to_str().unwrap();
-    let stderr = fails(&["track", "--urdf", as_dir], &[as_dir, "os error 21"]);
-    assert_eq!(stderr.matches("os error 21").count(), 1, "{stderr}");
+    fails(
+        &["track", "--urdf", as_dir],
+        &[as_dir, "is a directory, not a regular file"],
+    );
 
     let csv = dir.join("missing.csv");
     let csv = csv.to_str().unwrap();

@@ -1,7 +1,7 @@
 //! `recede track`: closed-loop tracking of joint references on an arm.
 use super::args::{
-    choice, parse_finite, parse_horizon, parse_list_value, parse_non_negative,
-    parse_positive, parse_substeps, List, QpChoice, CONSTRAINTS, QP_SOLVERS, REFERENCES, SOLVERS, TERMINALS,
+    choice, parse_finite, parse_horizon, parse_list_value, parse_non_negative, parse_positive,
+    parse_substeps, List, QpChoice, CONSTRAINTS, QP_SOLVERS, REFERENCES, SOLVERS, TERMINALS,
 };
 use super::robot_args::RobotArgs;
 use anyhow::{Context, Result};
@@ -12,7 +12,7 @@ use recede::plot::{self, Panel, Series};
 use recede::setup::{display_path, dynamics, load, pinocchio_data_bytes, LoadedRobot};
 use recede::track::{
     reference_nominal, run_tracking_until, ConstraintMode, QpSolver, ReferenceKind, Scenario,
-    Solver, StopReason, Terminal, TrackLog, TrackSummary, TrackWeights,
+    Solver, StopReason, Terminal, TrackError, TrackLog, TrackSummary, TrackWeights,
 };
 use recede_robot::LimitOverride;
 use std::ops::ControlFlow;
@@ -274,7 +274,7 @@ pub fn run(args: TrackArgs) -> Result<()> {
     scenario.payload = args.payload;
     scenario.seed = args.seed;
     scenario.settle_time = args.settle_time;
-    scenario.validate(dof)?;
+    scenario.validate(dof).map_err(with_flag)?;
     check_memory(&scenario, &robot)?;
 
     // The closed-form model where the registry has one (no Python), else Pinocchio.
@@ -348,6 +348,41 @@ pub fn run(args: TrackArgs) -> Result<()> {
         std::process::exit(130);
     }
     anyhow::bail!("{}{kept}", stopped.message)
+}
+
+/// A setting's error under the name of its flag.
+fn with_flag(error: TrackError) -> anyhow::Error {
+    const FLAGS: &[(&str, &str)] = &[
+        ("duration", "--duration"),
+        ("ts", "--ts"),
+        ("horizon", "--horizon"),
+        ("substeps", "--substeps"),
+        ("frequency", "--frequency"),
+        ("amplitude", "--amplitude"),
+        ("mismatch", "--mismatch"),
+        ("payload", "--payload"),
+        ("disturbance", "--disturbance"),
+        ("random disturbance", "--random-disturbance"),
+        ("noise", "--noise"),
+        ("offset", "--offset"),
+        ("settle time", "--settle-time"),
+        ("limit margin", "--limit-margin"),
+        ("torque rate", "--torque-rate"),
+        ("QP iterations", "--qp-iterations"),
+        ("QP time limit", "--qp-time-limit"),
+        ("position weights", "--w-position"),
+        ("velocity weights", "--w-velocity"),
+        ("torque weights", "--w-torque"),
+    ];
+    match &error {
+        TrackError::Setting { what, message } => {
+            match FLAGS.iter().find(|(name, _)| name == what) {
+                Some((_, flag)) => anyhow::anyhow!("{flag}: {message}"),
+                None => error.into(),
+            }
+        }
+        _ => error.into(),
+    }
 }
 
 /// Refuses a run whose log, reference, plots and Pinocchio models (the controller's, the

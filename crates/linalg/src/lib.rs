@@ -16,6 +16,8 @@
 //! | [`lu_solve_rows`] | `A X = B`, partial pivoting, `n` right-hand sides as rows | `≈ 2n³` |
 //! | [`transpose`], [`mirror_lower`] | `Aᵀ`; the lower triangle copied onto the upper | `n²` |
 //!
+//! [`display::Num`] is how every crate of the workspace shows a number in a message.
+//!
 //! # Notation
 //!
 //! | symbol | meaning |
@@ -55,6 +57,7 @@
 //! `docs/benchmarks.md`.
 
 pub mod dispatch;
+pub mod display;
 
 mod cholesky;
 mod copy;

@@ -168,21 +168,7 @@ impl fmt::Display for ByteSize {
     }
 }
 
-/// An `f64` as a message shows it: plain decimals between 1e-4 and 1e6 (`0.005`, `1500`),
-/// scientific notation outside (`1e300`, `2.5e-9`), where `{}` would print every digit.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub(crate) struct Num(pub(crate) f64);
-
-impl fmt::Display for Num {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let magnitude = self.0.abs();
-        if self.0.is_finite() && magnitude != 0.0 && !(1e-4..1e6).contains(&magnitude) {
-            write!(f, "{:e}", self.0)
-        } else {
-            write!(f, "{}", self.0)
-        }
-    }
-}
+pub(crate) use recede_linalg::display::Num;
 
 #[cfg(test)]
 mod tests {

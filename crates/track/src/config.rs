@@ -172,6 +172,10 @@ pub struct TrackerConfig {
 
 /// Largest horizon (the condensed problem holds `(N·nu)²` numbers).
 pub const MAX_HORIZON: usize = 2_000;
+
+/// Largest weight (and `1 / MAX_WEIGHT` the smallest torque weight) of
+/// [`TrackerConfig::validate`], as the solvers see them (torque weights divided by effort²).
+pub const MAX_WEIGHT: f64 = 1e15;
 /// Default weight on position deviation (per rad²).
 pub const DEFAULT_POSITION_WEIGHT: f64 = 1e4;
 /// Default weight on velocity deviation (per (rad/s)²).
@@ -299,6 +303,31 @@ impl TrackerConfig {
                 return bad(
                     what,
                     format!("expected {dof} values (one per joint), got {}", w.len()),
+                );
+            }
+            if let Some(x) = w.iter().find(|x| x.is_finite() && **x > MAX_WEIGHT) {
+                return bad(
+                    what,
+                    format!(
+                        "{} is more than {}: the solvers keep 16 digits, and the spread of \
+                         the weights has to fit in them",
+                        Num(*x),
+                        Num(MAX_WEIGHT)
+                    ),
+                );
+            }
+            if let Some(x) = w
+                .iter()
+                .find(|x| strict && **x < 1.0 / MAX_WEIGHT && **x > 0.0)
+            {
+                return bad(
+                    what,
+                    format!(
+                        "{} is less than {}: the solvers keep 16 digits, and the spread of \
+                         the weights has to fit in them",
+                        Num(*x),
+                        Num(1.0 / MAX_WEIGHT)
+                    ),
                 );
             }
             if let Some(x) = w

@@ -89,7 +89,7 @@ mod tracker;
 
 pub use config::{
     ConstraintMode, Solver, Terminal, TrackWeights, TrackerConfig, DEFAULT_POSITION_WEIGHT,
-    DEFAULT_TORQUE_WEIGHT, DEFAULT_VELOCITY_WEIGHT, MAX_HORIZON,
+    DEFAULT_TORQUE_WEIGHT, DEFAULT_VELOCITY_WEIGHT, MAX_HORIZON, MAX_WEIGHT,
 };
 pub use divergence::{Divergence, DivergenceBounds};
 pub use error::TrackError;
