@@ -485,11 +485,15 @@ pub fn run_tracking_until<M: Dynamics, P: Dynamics>(
     } else {
         "closed loop"
     };
-    let stop = |reason, k: usize, message: String| Stopped {
+    // "<what> at step k (t = … s): <detail>"
+    let stop = |reason, k: usize, what: &str, detail: String| Stopped {
         reason,
         step: k,
         t: k as f64 * ts,
-        message,
+        message: format!(
+            "{what} at step {k} (t = {} s): {detail}",
+            Num(k as f64 * ts)
+        ),
     };
     for k in 0..steps {
         // The log records the true state, the controller sees the measured one.
@@ -498,60 +502,34 @@ pub fn run_tracking_until<M: Dynamics, P: Dynamics>(
         let theta = match plant.plant.dynamics.difference(&nominal.q[k], &q_true) {
             Ok(dq) => &nominal.theta[k] + dq,
             Err(e) => {
-                stopped = Some(stop(
-                    StopReason::PlantFailed,
-                    k,
-                    format!("the plant's state: {e}"),
-                ));
+                let detail = format!("its state: {e}");
+                stopped = Some(stop(StopReason::PlantFailed, k, "the plant failed", detail));
                 break;
             }
         };
         if let Some(divergence) = bounds.check(&theta, &v_true) {
-            stopped = Some(stop(
-                StopReason::Diverged,
-                k,
-                format!(
-                    "{looped} diverged at step {k} (t = {} s): {divergence}",
-                    Num(k as f64 * ts)
-                ),
-            ));
+            let what = format!("{looped} diverged");
+            stopped = Some(stop(StopReason::Diverged, k, &what, divergence.to_string()));
             break;
         }
         if let Err(e) = plant.measure(&mut x) {
-            stopped = Some(stop(
-                StopReason::PlantFailed,
-                k,
-                format!("measuring the plant at step {k}: {e}"),
-            ));
+            let detail = format!("measuring it: {e}");
+            stopped = Some(stop(StopReason::PlantFailed, k, "the plant failed", detail));
             break;
         }
         q.copy_from(&x.rows(0, nq));
         v.copy_from(&x.rows(nq, dof));
-        let out = match tracker.step(k, &q, &v) {
-            Ok(out) if out.u.iter().all(|u| u.is_finite()) => out,
-            Ok(_) => {
-                stopped = Some(stop(
-                    StopReason::ControllerFailed,
-                    k,
-                    format!(
-                        "the controller returned a non-finite torque at step {k} (t = {} s)",
-                        Num(k as f64 * ts)
-                    ),
-                ));
-                break;
-            }
-            Err(e) => {
-                stopped = Some(stop(
-                    StopReason::ControllerFailed,
-                    k,
-                    format!(
-                        "the controller failed at step {k} (t = {} s): {e}",
-                        Num(k as f64 * ts)
-                    ),
-                ));
-                break;
-            }
+        let detail = match tracker.step(k, &q, &v) {
+            Ok(out) if out.u.iter().all(|u| u.is_finite()) => None,
+            Ok(_) => Some("it returned a non-finite torque".to_string()),
+            Err(e) => Some(e.to_string()),
         };
+        if let Some(detail) = detail {
+            let failed = "the controller failed";
+            stopped = Some(stop(StopReason::ControllerFailed, k, failed, detail));
+            break;
+        }
+        let out = tracker.last_output();
         log.record(
             k as f64 * ts,
             theta,
@@ -567,28 +545,14 @@ pub fn run_tracking_until<M: Dynamics, P: Dynamics>(
             } else {
                 (StopReason::PlantFailed, "the plant failed".to_string())
             };
-            stopped = Some(stop(
-                reason,
-                k + 1,
-                format!(
-                    "{what} at step {} (t = {} s): the plant's step from step {k}: {e}",
-                    k + 1,
-                    Num((k + 1) as f64 * ts)
-                ),
-            ));
+            let detail = format!("the plant's step from step {k}: {e}");
+            stopped = Some(stop(reason, k + 1, &what, detail));
             break;
         }
         if progress(k).is_break() {
             if k + 1 < steps {
-                stopped = Some(stop(
-                    StopReason::Interrupted,
-                    k + 1,
-                    format!(
-                        "interrupted at step {} of {steps} (t = {} s)",
-                        k + 1,
-                        Num((k + 1) as f64 * ts)
-                    ),
-                ));
+                let detail = format!("{} of {steps} steps made", k + 1);
+                stopped = Some(stop(StopReason::Interrupted, k + 1, "interrupted", detail));
             }
             break;
         }

@@ -173,9 +173,8 @@ pub fn parse_count(text: &str) -> Result<usize, String> {
     }
 }
 
-/// Largest `--substeps`: RK4 steps of a few µs at the usual Ts already resolve every arm's
-/// dynamics; more only multiplies the cost of each period.
-pub const MAX_SUBSTEPS: usize = 1000;
+/// Largest `--substeps`: the simulation's own bound.
+pub use recede_robot::simulate::MAX_SUBSTEPS;
 
 /// A whole number in `1..=MAX_SUBSTEPS` (RK4 steps per control period).
 pub fn parse_substeps(text: &str) -> Result<usize, String> {
