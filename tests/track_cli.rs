@@ -262,7 +262,7 @@ fn bad_input_fails_with_a_clear_message() {
         ),
         (
             vec!["track", "--robot", "panda", "--w-torque", "0"],
-            "torque weights",
+            "--w-torque: 0 must be finite and > 0",
         ),
         (
             vec!["track", "--robot", "panda", "--frequency", "150"],
