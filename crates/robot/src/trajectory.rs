@@ -32,6 +32,34 @@ pub trait JointPath {
     }
 }
 
+/// `column` has `len` entries (`len_what` names the count), each of `width` finite numbers.
+fn check_column(
+    len_what: &'static str,
+    what: &'static str,
+    column: &[DVector<f64>],
+    len: usize,
+    width: usize,
+) -> Result<(), DynamicsError> {
+    if column.len() != len {
+        return Err(DynamicsError::DimensionMismatch {
+            what: len_what,
+            expected: len,
+            got: column.len(),
+        });
+    }
+    for x in column {
+        if x.len() != width {
+            return Err(DynamicsError::DimensionMismatch {
+                what,
+                expected: width,
+                got: x.len(),
+            });
+        }
+        check_finite(what, x)?;
+    }
+    Ok(())
+}
+
 /// The first non-finite entry of `x`, as [`DynamicsError::NonFinite`].
 fn check_finite(what: &'static str, x: &DVector<f64>) -> Result<(), DynamicsError> {
     match x.iter().position(|e| !e.is_finite()) {
@@ -129,23 +157,7 @@ impl SampledPath {
             ("a", a.as_ref()),
         ] {
             let Some(column) = column else { continue };
-            if column.len() != n {
-                return Err(DynamicsError::DimensionMismatch {
-                    what,
-                    expected: n,
-                    got: column.len(),
-                });
-            }
-            for x in column {
-                if x.len() != dof {
-                    return Err(DynamicsError::DimensionMismatch {
-                        what,
-                        expected: dof,
-                        got: x.len(),
-                    });
-                }
-                check_finite(what, x)?;
-            }
+            check_column(what, what, column, n, dof)?;
         }
         for (i, pair) in t.windows(2).enumerate() {
             if !(pair[0].is_finite() && pair[1].is_finite() && pair[1] > pair[0]) {
@@ -462,23 +474,7 @@ impl NominalTrajectory {
             ("nominal v", "nominal v nodes (one per q)", &self.v, nv),
             ("nominal a", "nominal a nodes (one per q)", &self.a, nv),
         ] {
-            if column.len() != self.len() {
-                return Err(DynamicsError::DimensionMismatch {
-                    what: nodes,
-                    expected: self.len(),
-                    got: column.len(),
-                });
-            }
-            for x in column {
-                if x.len() != n {
-                    return Err(DynamicsError::DimensionMismatch {
-                        what,
-                        expected: n,
-                        got: x.len(),
-                    });
-                }
-                check_finite(what, x)?;
-            }
+            check_column(nodes, what, column, self.len(), n)?;
         }
         Ok(())
     }
