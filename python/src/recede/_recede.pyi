@@ -1,0 +1,225 @@
+"""Type stubs of recede's native module (the Rust core, through pyo3).
+
+Arrays are NumPy float64; inputs may be anything `numpy.asarray` accepts. `K` is a number
+of samples or stages, `N` the horizon, `nq`/`nv` the configuration/tangent sizes
+(`nq = nv` for revolute and prismatic joints), `nx = 2 nv`, `nu = nv`.
+"""
+
+from collections.abc import Mapping, Sequence
+from os import PathLike
+from typing import Any, Literal, TypedDict
+
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+
+ArrayLike = npt.ArrayLike
+Array = npt.NDArray[np.float64]
+
+class Error(ValueError):
+    """Every error of recede: bad input, an unknown robot, a missing package, a failed step.
+
+    The message is the Rust error's: what is wrong and how to fix it."""
+
+def robots() -> list[str]:
+    """Names of the registry robots (`recede robots`)."""
+
+class Robot:
+    """An arm: the urdf-rs model (joints, limits) and its dynamics (Pinocchio, or the
+    closed-form model of `planar_2link` and `joint_1dof`).
+
+    `Robot(name)` loads a registry robot (`recede.robots()`), with the registry's locked
+    joints, home and reference defaults."""
+
+    name: str
+    """Registry name, or the URDF's robot name."""
+    urdf: str
+    """Path of the URDF file."""
+    joint_names: list[str]
+    """The moving joints, in the order of every array (`nv` names)."""
+    nq: int
+    nv: int
+    home: Array
+    """Home joint coordinates (`nv`): the registry's, else `home=` of `from_urdf`, else 0."""
+    lower: Array
+    """Lower position limits (`nv`; `-inf` where there is none)."""
+    upper: Array
+    velocity_limit: Array
+    """Velocity limits (`nv`, rad/s or m/s; `inf` where there is none)."""
+    effort_limit: Array
+    """Torque limits (`nv`, N·m or N; `inf` where there is none)."""
+    dynamics: str
+    """`"pinocchio"`, or the name of the closed-form model."""
+    default_amplitude: float
+    """The reference amplitude of `recede track` for this robot (rad)."""
+    default_frequency: float
+    """The reference frequency of `recede track` for this robot (Hz)."""
+
+    def __init__(self, name: str) -> None: ...
+    @staticmethod
+    def from_urdf(
+        path: str | PathLike[str],
+        lock: Mapping[str, float] | Sequence[str] | None = None,
+        home: ArrayLike | None = None,
+    ) -> Robot:
+        """Any fixed-base URDF; `lock` fixes joints (a name → position map, or names locked
+        at 0); `home` (`nv`) is the position the sine and minimum-jerk references move
+        around."""
+    def neutral(self) -> Array:
+        """Pinocchio's neutral configuration (`nq`)."""
+    def configuration(self, theta: ArrayLike) -> Array:
+        """The configuration (`nq`) of joint coordinates `theta` (`nv`)."""
+
+class Reference:
+    """A joint reference: samples every `ts` seconds, or the sine / minimum-jerk of
+    `recede track`.
+
+    From samples, `q` is `(K, nv)` joint coordinates (or `(K, nq)` configurations); the
+    path between and beyond the samples is the natural cubic spline through them (`θ̈ = 0`
+    at both ends), and its derivatives give `v` and `a` where they are not given; past the
+    last sample the path holds it at rest. A tracker on a reference of duration `T` runs
+    `round(T / ts)` steps, its horizon reaching `N` steps past `T`."""
+
+    ts: float
+    """Sampling period of the samples, or of `sine`/`minjerk` (s)."""
+    duration: float
+    """Length of the reference (s): `(K − 1) ts` from samples."""
+    kind: Literal["samples", "sine", "minjerk"]
+
+    def __init__(
+        self,
+        q: ArrayLike,
+        v: ArrayLike | None = None,
+        a: ArrayLike | None = None,
+        ts: float = ...,
+    ) -> None: ...
+    @staticmethod
+    def sine(
+        robot: Robot,
+        amplitude: float | None = None,
+        frequency: float | None = None,
+        duration: float = 3.0,
+        ts: float = 0.005,
+    ) -> Reference:
+        """`θ_i(t) = home_i + a_i sin(2π f t)`, `a_i` clipped to each joint's range (2 %
+        margin). `None`: the robot's defaults (`Robot.default_amplitude`, 0.3 rad and 0.5 Hz
+        for a bare URDF)."""
+    @staticmethod
+    def minjerk(
+        robot: Robot,
+        amplitude: float | None = None,
+        frequency: float | None = None,
+        duration: float = 3.0,
+        ts: float = 0.005,
+    ) -> Reference:
+        """Minimum-jerk moves home → home + a → home − a → home, each `1 / (2f)` long."""
+    def sample(self, robot: Robot, ts: float | None = None, nodes: int | None = None) -> dict[str, Array]:
+        """The reference at `t_k = k ts`, `k < nodes` (default: `round(duration / ts) + 1`):
+        `t (K,)`, `theta (K, nv)`, `q (K, nq)`, `v (K, nv)`, `a (K, nv)`."""
+
+class Stats(TypedDict):
+    k: int
+    solver: str
+    status: str
+    applied: str
+    iterations: int
+    active_constraints: int
+    slack: float
+    step_us: float
+    linearize_us: float
+    zoh_us: float
+    build_us: float
+    solve_us: float
+    wait_us: float
+
+class Tracker:
+    """The LTV MPC tracker of `recede track`, stepped by your loop: measure → `step` →
+    apply.
+
+    `constraints`: `"urdf"` (the robot's limits in a QP every step) or `"none"`;
+    `solver`: `"condensed"` or `"riccati"` (without limits; default condensed);
+    `weights`: `{"position": w_q, "velocity": w_v, "torque": w_tau}`, each a number or one
+    per joint (defaults 1e4, 30, 50; the torque weight is divided by each joint's effort
+    limit squared, as in `recede track`); `terminal`: `"q"` or `"dare"`; `first_stage`:
+    `"measured"` (relinearize at the measured state) or `"nominal"` (default: measured with
+    limits, nominal without); `prefetch`: prepare the entering stages on a second thread.
+
+    `step` releases the GIL while the Rust core works; a Tracker stepped from two threads
+    at once refuses the second call with `recede.Error`."""
+
+    robot: Robot
+    ts: float
+    horizon: int
+    k: int
+    """The next step (0 after construction or `reset`)."""
+    steps: int
+    """Steps the reference covers now: `step` works while `k < steps`."""
+    stats: Stats
+    """What the last step did (empty before the first)."""
+    prediction: dict[str, Array]
+    """The plan of the last step over the horizon: `t (N,)`, `q (N, nq)`, `v (N, nv)`
+    (states at steps `k+1 … k+N`), `u (N, nv)` (inputs at steps `k … k+N−1`)."""
+
+    def __init__(
+        self,
+        robot: Robot,
+        reference: Reference,
+        ts: float = 0.005,
+        horizon: int = 20,
+        constraints: Literal["urdf", "none"] = "urdf",
+        solver: Literal["condensed", "riccati"] | None = None,
+        weights: Mapping[str, float | ArrayLike] | None = None,
+        terminal: Literal["q", "dare"] = "q",
+        first_stage: Literal["measured", "nominal"] | None = None,
+        prefetch: bool = False,
+        substeps: int = 4,
+        defect: bool = True,
+        limit_margin: float = 0.02,
+        torque_rate: float | None = None,
+    ) -> None: ...
+    def step(self, q: ArrayLike, v: ArrayLike) -> Array:
+        """Step `k` from the measured configuration `q` (`nq`) and velocity `v` (`nv`): the
+        torque to apply (`nv`). Then `k` advances."""
+    def set_reference(self, reference: Reference, from_step: int | None = None) -> int:
+        """Replace the reference from step `from_step` (default: the next step, `k`) on:
+        the new reference's `t = 0` is that step. Returns how many stages of the horizon
+        were prepared again."""
+    def push_reference(self, q: ArrayLike, v: ArrayLike | None = None, a: ArrayLike | None = None) -> None:
+        """Append one sample (`nv` joint coordinates) after the last; `v`, `a` default to
+        backward differences with the previous samples."""
+    def reset(self) -> None:
+        """Back to step 0 on the reference the tracker was built with."""
+
+def track(robot: Robot, **scenario: Any) -> dict[str, Any]:
+    """`recede track` in-process: the simulated closed loop (RK4 on the full dynamics).
+
+    Keywords are the flags of `recede track` with `_` for `-` (`duration`, `ts`, `horizon`,
+    `reference` ("sine", "minjerk" or a `Reference`), `reference_csv`, `amplitude`,
+    `frequency`, `offset`, `mismatch`, `payload`, `disturbance`, `random_disturbance`,
+    `noise`, `seed`, `solver`, `constraints`, `first_stage`, `terminal`, `w_position`,
+    `w_velocity`, `w_torque`, `prefetch`, `open_loop`, `no_defect`, `substeps`,
+    `limit_margin`, `torque_rate`, `qp_solver`, `qp_iterations`, `qp_time_limit`,
+    `settle_time`). Returns `t (K,)`, `q (K, nq)`, `q_ref (K, nq)`, `v (K, nv)`,
+    `u (K, nv)`, `step_us (K,)` and `summary` (the keys of `summary.json`)."""
+
+def linearize(
+    robot: Robot,
+    q: ArrayLike | None = None,
+    v: ArrayLike | None = None,
+    tau: ArrayLike | None = None,
+    ts: float = 0.005,
+) -> dict[str, Array]:
+    """`recede linearize` at one point (`q` joint coordinates, default home; `v`, `tau`
+    default 0): `M`, `C`, `g`, the continuous `Ac`, `Bc`, `c = f(x, u)`, and the ZOH
+    `A`, `B`, `d` over `ts`."""
+
+def linearize_trajectory(robot: Robot, reference: Reference, ts: float | None = None) -> dict[str, Array]:
+    """The tracker's stages along `reference` (sampled every `ts`, default its own), in one
+    call: for stage `k` (node `k` → `k + 1`), `A (K, nx, nx)`, `B (K, nx, nu)`, the
+    discrete defect `d (K, nx)`, `tau_star (K, nu)`, and the nodes `t (K,)`, `q (K, nq)`,
+    `v (K, nv)`, `a (K, nv)`."""
+
+def lesson(**settings: Any) -> dict[str, Any]:
+    """The lesson's 1-DOF example (`recede lesson --json`): keywords `ts`, `inertia`,
+    `horizon`, `q` (2 weights), `r`, `terminal`, `x0` (2), `duration`, `target`."""
