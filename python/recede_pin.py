@@ -75,7 +75,8 @@ def _drop_system_site_packages():
 
 
 def bootstrap(venv):
-    """Puts the venv's site-packages on sys.path and imports NumPy and Pinocchio.
+    """Puts the venv's site-packages on sys.path (unless `venv` is None: the host
+    interpreter's path is used as it is) and imports NumPy and Pinocchio.
 
     Returns a dict with `status` one of "ok", "no_site_packages", "missing", "wrong".
     """
@@ -83,18 +84,26 @@ def bootstrap(venv):
     result = {
         "python": "%d.%d.%d" % sys.version_info[:3],
         "venv": venv,
+        "executable": sys.executable or "",
+        "prefix": sys.prefix,
     }
-    site_packages, found = _site_packages(venv)
-    if site_packages is None:
-        result.update(status="no_site_packages", found=found)
-        return result
-    result["site_packages"] = site_packages
-    if not _venv_includes_system(venv):
-        _drop_system_site_packages()
-    # addsitedir (not sys.path.insert) runs the .pth files: `pin` reaches sys.path
-    # through cmeel.pth -> site-packages/cmeel.prefix/lib/pythonX.Y/site-packages.
-    site.addsitedir(site_packages)
-    importlib.invalidate_caches()
+    if venv is None:
+        # Imported by the `recede` package: the host interpreter's sys.path is the caller's.
+        where = sys.executable or sys.prefix
+        result["site_packages"] = ""
+    else:
+        site_packages, found = _site_packages(venv)
+        if site_packages is None:
+            result.update(status="no_site_packages", found=found)
+            return result
+        where = site_packages
+        result["site_packages"] = site_packages
+        if not _venv_includes_system(venv):
+            _drop_system_site_packages()
+        # addsitedir (not sys.path.insert) runs the .pth files: `pin` reaches sys.path
+        # through cmeel.pth -> site-packages/cmeel.prefix/lib/pythonX.Y/site-packages.
+        site.addsitedir(site_packages)
+        importlib.invalidate_caches()
 
     # Ask for pinocchio first: an empty venv lacks numpy too, but `pin` is the fix to name.
     for package, module in (("pin", "pinocchio"), ("numpy", "numpy")):
@@ -102,7 +111,7 @@ def bootstrap(venv):
             result.update(
                 status="missing",
                 package=package,
-                detail=f"module `{module}` is not importable from {site_packages}",
+                detail=f"module `{module}` is not importable from {where}",
             )
             return result
     try:

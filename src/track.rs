@@ -339,11 +339,11 @@ pub fn reference_nominal(
     home: &DVector<f64>,
     scenario: &Scenario,
 ) -> Result<NominalTrajectory, TrackError> {
-    use recede_robot::trajectory::{first_limit_excess, sinusoid_within_limits};
+    use recede_robot::trajectory::sinusoid_within_limits;
     let margin = 0.02;
     let sine = sinusoid_within_limits(model, home, scenario.amplitude, scenario.frequency, margin)?;
     let nodes = scenario.steps() + scenario.tracker.horizon + 1;
-    let nominal = match (&scenario.reference_csv, scenario.reference) {
+    match (&scenario.reference_csv, scenario.reference) {
         (Some(file), _) => {
             let path = crate::reference_file::read_reference_csv(file, model)?;
             let needed = (nodes - 1) as f64 * scenario.tracker.ts;
@@ -357,48 +357,86 @@ pub fn reference_nominal(
                     ),
                 });
             }
-            NominalTrajectory::sample(dynamics, &path, scenario.tracker.ts, nodes)?
+            sample_reference(model, dynamics, &path, scenario, "change the file's samples")
         }
-        (None, kind) => match kind {
-            ReferenceKind::Sine => {
-                NominalTrajectory::sample(dynamics, &sine, scenario.tracker.ts, nodes)?
-            }
-            ReferenceKind::Minjerk => {
-                let a = &sine.amplitude;
-                let path = recede_robot::MinimumJerk {
-                    waypoints: vec![home.clone(), home + a, home - a, home.clone()],
-                    // f = 0: no segment ever starts (the path rests at home).
-                    segment_duration: if scenario.frequency > 0.0 {
-                        0.5 / scenario.frequency
-                    } else {
-                        f64::INFINITY
-                    },
-                };
-                NominalTrajectory::sample(dynamics, &path, scenario.tracker.ts, nodes)?
-            }
+        (None, ReferenceKind::Sine) => sample_reference(
+            model,
+            dynamics,
+            &sine,
+            scenario,
+            "lower --amplitude or --frequency",
+        ),
+        (None, ReferenceKind::Minjerk) => sample_reference(
+            model,
+            dynamics,
+            &minimum_jerk(home, &sine.amplitude, scenario.frequency),
+            scenario,
+            "lower --amplitude or --frequency",
+        ),
+    }
+}
+
+/// Minimum-jerk moves `home → home + a → home − a → home`, each lasting `1 / (2 frequency)`
+/// (at rest at home when the frequency is 0).
+pub fn minimum_jerk(
+    home: &DVector<f64>,
+    amplitude: &DVector<f64>,
+    frequency: f64,
+) -> recede_robot::MinimumJerk {
+    recede_robot::MinimumJerk {
+        waypoints: vec![
+            home.clone(),
+            home + amplitude,
+            home - amplitude,
+            home.clone(),
+        ],
+        // f = 0: no segment ever starts (the path rests at home).
+        segment_duration: if frequency > 0.0 {
+            0.5 / frequency
+        } else {
+            f64::INFINITY
         },
-    };
-    // With limits in the QP the reference must stay inside the backed-off velocity limits too.
+    }
+}
+
+/// `path` sampled every `Ts` over the `steps + horizon + 1` nodes of `scenario`, refused
+/// (with `hint` saying how to fix it) where it leaves the robot's velocity or effort limits;
+/// with limits in the QP, the backed-off velocity limits.
+pub fn sample_reference(
+    model: &recede_robot::RobotModel,
+    dynamics: &mut dyn Dynamics,
+    path: &dyn recede_robot::JointPath,
+    scenario: &Scenario,
+    hint: &str,
+) -> Result<NominalTrajectory, TrackError> {
+    let nodes = scenario.steps() + scenario.tracker.horizon + 1;
+    let nominal = NominalTrajectory::sample(dynamics, path, scenario.tracker.ts, nodes)?;
+    check_reference_limits(model, dynamics, &nominal, &scenario.tracker, hint)?;
+    Ok(nominal)
+}
+
+/// Refuses a nominal that leaves the robot's velocity or effort limits (with limits in the
+/// QP, the velocity limits backed off by the margin the QP uses).
+pub fn check_reference_limits(
+    model: &recede_robot::RobotModel,
+    dynamics: &mut dyn Dynamics,
+    nominal: &NominalTrajectory,
+    config: &recede_track::TrackerConfig,
+    hint: &str,
+) -> Result<(), TrackError> {
     let mut checked = model.clone();
-    if scenario.tracker.constraints == ConstraintMode::Urdf {
+    if config.constraints == ConstraintMode::Urdf {
         for joint in &mut checked.joints {
-            joint.limits.velocity *= 1.0 - scenario.tracker.limit_margin;
+            joint.limits.velocity *= 1.0 - config.limit_margin;
         }
     }
-    if let Some(excess) = first_limit_excess(&checked, dynamics, &nominal)? {
-        return Err(TrackError::Setting {
+    match recede_robot::trajectory::first_limit_excess(&checked, dynamics, nominal)? {
+        Some(excess) => Err(TrackError::Setting {
             what: "reference",
-            message: format!(
-                "it leaves the robot's limits: {excess}; {}",
-                if scenario.reference_csv.is_some() {
-                    "change the file's samples"
-                } else {
-                    "lower --amplitude or --frequency"
-                }
-            ),
-        });
+            message: format!("it leaves the robot's limits: {excess}; {hint}"),
+        }),
+        None => Ok(()),
     }
-    Ok(nominal)
 }
 
 /// Run a scenario to its end: [`run_tracking_until`] without interruption, a run that stops

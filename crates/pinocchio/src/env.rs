@@ -15,8 +15,15 @@ const WORKSPACE_VENV: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../.venv")
 /// The Python environment the bridge runs in, found and checked once per process.
 #[derive(Debug, Clone)]
 pub struct PythonEnvironment {
-    /// The venv whose packages are used.
+    /// The venv whose packages are used; `sys.prefix` of the host interpreter when
+    /// [`Self::embedded`] is false.
     pub venv: PathBuf,
+    /// Whether this process embeds the interpreter (the `recede` binary, Rust tests), as
+    /// opposed to running inside the Python that imported the `recede` package, whose
+    /// `sys.path` is used as it is.
+    pub embedded: bool,
+    /// `sys.executable`.
+    pub python_executable: PathBuf,
     /// Its site-packages directory (added with `site.addsitedir`).
     pub site_packages: PathBuf,
     /// Version of the embedded CPython, e.g. `3.11.7`.
@@ -65,10 +72,20 @@ pub fn python_environment() -> Result<&'static PythonEnvironment, PinocchioError
 }
 
 pub(crate) fn bridge() -> Result<&'static Bridge, PinocchioError> {
-    BRIDGE
-        .get_or_init(init_bridge)
-        .as_ref()
-        .map_err(Clone::clone)
+    if let Some(done) = BRIDGE.get() {
+        return done.as_ref().map_err(Clone::clone);
+    }
+    // SAFETY: Py_IsInitialized may be called at any time, with or without the GIL.
+    let hosted = unsafe { pyo3::ffi::Py_IsInitialized() } != 0;
+    let done = if hosted {
+        // Inside a Python that imported us: another thread may hold the GIL and wait for
+        // this initialization, so wait for it attached (the GIL is released while waiting).
+        use pyo3::sync::OnceLockExt;
+        Python::attach(|py| BRIDGE.get_or_init_py_attached(py, || init_in_python(py, None)))
+    } else {
+        BRIDGE.get_or_init(init_bridge)
+    };
+    done.as_ref().map_err(Clone::clone)
 }
 
 /// The directory holding example-robot-data's robots (`panda_description/`, `ur_description/`,
@@ -100,15 +117,28 @@ fn example_robot_data_root(subpath: &str) -> Result<PathBuf, PinocchioError> {
             // getModelPath returns `<prefix>/lib/python3.11/site-packages/../../../share/...`.
             Ok(std::fs::canonicalize(&dir).unwrap_or(dir))
         }
-        "missing" => Err(PinocchioError::PackageMissing {
-            package: "example-robot-data-loaders",
-            venv: bridge.env.venv.clone(),
-            detail: value,
-        }),
+        "missing" => Err(missing(&bridge.env, "example-robot-data-loaders", value)),
         _ => Err(PinocchioError::Python {
             context: format!("example_robot_data.getModelPath({subpath:?})"),
             message: value,
         }),
+    }
+}
+
+/// A package the environment lacks, with the fix for how it runs.
+fn missing(env: &PythonEnvironment, package: &'static str, detail: String) -> PinocchioError {
+    if env.embedded {
+        PinocchioError::PackageMissing {
+            package,
+            venv: env.venv.clone(),
+            detail,
+        }
+    } else {
+        PinocchioError::HostPackageMissing {
+            package,
+            python: env.python_executable.clone(),
+            detail,
+        }
     }
 }
 
@@ -175,10 +205,12 @@ fn init_bridge() -> Result<Bridge, PinocchioError> {
             std::env::set_var(var, "1");
         }
     }
-    Python::attach(|py| init_in_python(py, venv))
+    Python::attach(|py| init_in_python(py, Some(venv)))
 }
 
-fn init_in_python(py: Python<'_>, venv: PathBuf) -> Result<Bridge, PinocchioError> {
+/// Sets the bridge up in `venv` (embedded), or with the host interpreter's `sys.path` as it
+/// is (`None`: the `recede` Python package).
+fn init_in_python(py: Python<'_>, venv: Option<PathBuf>) -> Result<Bridge, PinocchioError> {
     let ctx = |what: &str| format!("loading the bridge module python/recede_pin.py ({what})");
     let source = CString::new(MODULE_SOURCE).map_err(|e| PinocchioError::Python {
         context: ctx("source"),
@@ -189,7 +221,7 @@ fn init_in_python(py: Python<'_>, venv: PathBuf) -> Result<Bridge, PinocchioErro
 
     let outcome = module
         .getattr("bootstrap")
-        .and_then(|f| f.call1((venv.as_path(),)))
+        .and_then(|f| f.call1((venv.as_deref(),)))
         .map_err(|e| python_error(py, "setting up the venv (recede_pin.bootstrap)", &e))?;
     let outcome = outcome
         .cast_into::<PyDict>()
@@ -206,6 +238,19 @@ fn init_in_python(py: Python<'_>, venv: PathBuf) -> Result<Bridge, PinocchioErro
             .unwrap_or_default()
     };
     let python_version = get("python");
+    let embedded = venv.is_some();
+    let python_executable = PathBuf::from(get("executable"));
+    let venv = venv.unwrap_or_else(|| PathBuf::from(get("prefix")));
+    let probe = PythonEnvironment {
+        venv: venv.clone(),
+        embedded,
+        python_executable: python_executable.clone(),
+        site_packages: PathBuf::new(),
+        python_version: python_version.clone(),
+        pin_version: String::new(),
+        numpy_version: String::new(),
+        pin_location: PathBuf::new(),
+    };
     match get("status").as_str() {
         "ok" => {}
         "no_site_packages" => {
@@ -229,11 +274,7 @@ fn init_in_python(py: Python<'_>, venv: PathBuf) -> Result<Bridge, PinocchioErro
                 "numpy" => "numpy",
                 _ => "pin",
             };
-            return Err(PinocchioError::PackageMissing {
-                package,
-                venv,
-                detail: get("detail"),
-            });
+            return Err(missing(&probe, package, get("detail")));
         }
         "wrong" => {
             return Err(PinocchioError::WrongPackage {
@@ -250,6 +291,8 @@ fn init_in_python(py: Python<'_>, venv: PathBuf) -> Result<Bridge, PinocchioErro
     }
     let env = PythonEnvironment {
         venv,
+        embedded,
+        python_executable,
         site_packages: PathBuf::from(get("site_packages")),
         python_version,
         pin_version: get("pin_version"),

@@ -42,6 +42,20 @@ pub enum PinocchioError {
         detail: String,
     },
 
+    /// A required Python package is not importable from the interpreter that imported
+    /// `recede` (the Python package: no venv of its own).
+    #[error(
+        "Python package `{package}` is not importable from {} ({detail}); fix: `{} -m pip \
+         install {}`{}",
+        python.display(), python.display(), pinned(package), package_hint(package)
+    )]
+    HostPackageMissing {
+        package: &'static str,
+        /// `sys.executable` of the host interpreter.
+        python: PathBuf,
+        detail: String,
+    },
+
     /// `import pinocchio` found something that is not Pinocchio.
     #[error(
         "`import pinocchio` loaded {found}, which is not Pinocchio (no `buildModelFromUrdf`): the \
@@ -165,6 +179,21 @@ fn major_minor(version: &str) -> String {
 
 fn pip(venv: &Path) -> PathBuf {
     venv.join("bin").join("pip")
+}
+
+/// The versions `python/requirements.txt` pins (a test keeps the two the same).
+pub(crate) const PINNED: &[(&str, &str)] = &[
+    ("pin", "4.1.0"),
+    ("numpy", "2.4.6"),
+    ("example-robot-data-loaders", "5.0.0"),
+];
+
+/// `package==version` as the project pins it.
+fn pinned(package: &str) -> String {
+    match PINNED.iter().find(|(name, _)| *name == package) {
+        Some((name, version)) => format!("{name}=={version}"),
+        None => package.to_owned(),
+    }
 }
 
 fn package_hint(package: &str) -> &'static str {
@@ -318,6 +347,34 @@ mod tests {
             "the venv /v has no site-packages for the embedded Python 3.11.7 (found: \
              /v/lib/python3.12/site-packages); fix: recreate it with python3.11 -m venv and \
              `pip install -r python/requirements.txt`"
+        );
+    }
+
+    #[test]
+    fn the_pinned_versions_are_those_of_the_requirements() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../python/requirements.txt");
+        let Ok(text) = std::fs::read_to_string(path) else {
+            return; // packaged alone, without the workspace
+        };
+        for (name, version) in PINNED {
+            assert!(
+                text.lines().any(|l| l.trim() == format!("{name}=={version}")),
+                "python/requirements.txt does not pin {name}=={version}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_package_missing_from_the_host_names_the_pinned_install() {
+        let err = PinocchioError::HostPackageMissing {
+            package: "pin",
+            python: PathBuf::from("/usr/bin/python3"),
+            detail: "No module named 'pinocchio'".into(),
+        };
+        let text = err.to_string();
+        assert!(
+            text.contains("/usr/bin/python3 -m pip install pin==4.1.0"),
+            "{text}"
         );
     }
 }

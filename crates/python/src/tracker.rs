@@ -1,0 +1,510 @@
+//! `recede.Tracker`: the LTV MPC tracker, stepped by the caller's loop.
+use crate::convert::{array1, error, stack_rows, vector, vector_into, OrRaise};
+use crate::reference::PyReference;
+use crate::robot::PyRobot;
+use nalgebra::DVector;
+use numpy::PyArray1;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use recede::setup::RobotDynamics;
+use recede::track::check_reference_limits;
+use recede_robot::NominalTrajectory;
+use recede_track::{
+    outcome_name, status_name, ConstraintMode, LtvTracker, Plan, Solver, Terminal, TrackWeights,
+    TrackerConfig, DEFAULT_POSITION_WEIGHT, DEFAULT_TORQUE_WEIGHT, DEFAULT_VELOCITY_WEIGHT,
+};
+use std::sync::{Mutex, MutexGuard, TryLockError};
+
+/// One number for every joint, or one per joint.
+pub(crate) fn per_joint(
+    what: &str,
+    value: Option<&Bound<'_, PyAny>>,
+    default: f64,
+    dof: usize,
+) -> PyResult<Vec<f64>> {
+    let Some(value) = value.filter(|v| !v.is_none()) else {
+        return Ok(vec![default; dof]);
+    };
+    if let Ok(x) = value.extract::<f64>() {
+        return Ok(vec![x; dof]);
+    }
+    let v = vector(what, value, None)?;
+    match v.len() {
+        1 => Ok(vec![v[0]; dof]),
+        n if n == dof => Ok(v.as_slice().to_vec()),
+        n => Err(error(format!(
+            "{what} takes one number or one per joint ({dof}), got {n}"
+        ))),
+    }
+}
+
+pub(crate) fn choice<T: Copy>(what: &str, value: &str, options: &[(&str, T)]) -> PyResult<T> {
+    options
+        .iter()
+        .find(|(name, _)| *name == value)
+        .map(|(_, v)| *v)
+        .ok_or_else(|| {
+            let names: Vec<&str> = options.iter().map(|(n, _)| *n).collect();
+            error(format!(
+                "{what} = {value:?}: use one of {}",
+                names
+                    .iter()
+                    .map(|n| format!("{n:?}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ))
+        })
+}
+
+pub(crate) const CONSTRAINTS: &[(&str, ConstraintMode)] =
+    &[("urdf", ConstraintMode::Urdf), ("none", ConstraintMode::None)];
+pub(crate) const SOLVERS: &[(&str, Solver)] =
+    &[("condensed", Solver::Condensed), ("riccati", Solver::Riccati)];
+pub(crate) const TERMINALS: &[(&str, Terminal)] = &[("q", Terminal::Q), ("dare", Terminal::Dare)];
+pub(crate) const FIRST_STAGES: &[(&str, bool)] = &[("measured", true), ("nominal", false)];
+
+/// The controller settings of `Tracker(...)` and `recede.track(...)`, as `recede track`
+/// fills them from its flags.
+pub(crate) struct Settings<'a, 'py> {
+    pub ts: f64,
+    pub horizon: usize,
+    pub constraints: &'a str,
+    pub solver: Option<&'a str>,
+    pub w_position: Option<&'a Bound<'py, PyAny>>,
+    pub w_velocity: Option<&'a Bound<'py, PyAny>>,
+    pub w_torque: Option<&'a Bound<'py, PyAny>>,
+    pub terminal: &'a str,
+    pub first_stage: Option<&'a str>,
+    pub prefetch: bool,
+    pub substeps: usize,
+    pub defect: bool,
+    pub limit_margin: f64,
+    pub torque_rate: Option<f64>,
+}
+
+impl Settings<'_, '_> {
+    pub(crate) fn config(&self, robot: &PyRobot) -> PyResult<TrackerConfig> {
+        let model = &robot.loaded.model;
+        let dof = model.dof();
+        let mut config = TrackerConfig::for_robot(model);
+        config.ts = self.ts;
+        config.horizon = self.horizon;
+        config.constraints = choice("constraints", self.constraints, CONSTRAINTS)?;
+        config.solver = match self.solver {
+            Some(s) => choice("solver", s, SOLVERS)?,
+            None => Solver::Condensed,
+        };
+        let torque = per_joint("torque weight", self.w_torque, DEFAULT_TORQUE_WEIGHT, dof)?;
+        config.weights = TrackWeights::normalized_per_joint(
+            model,
+            per_joint(
+                "position weight",
+                self.w_position,
+                DEFAULT_POSITION_WEIGHT,
+                dof,
+            )?,
+            per_joint(
+                "velocity weight",
+                self.w_velocity,
+                DEFAULT_VELOCITY_WEIGHT,
+                dof,
+            )?,
+            &torque,
+        );
+        // A non-positive torque weight is refused by name (after normalization it would
+        // still be non-positive, but the message would show the normalized value).
+        if let Some((i, w)) = torque
+            .iter()
+            .enumerate()
+            .find(|(_, w)| !(w.is_finite() && **w > 0.0))
+        {
+            return Err(error(format!(
+                "torque weight of joint {} is {w}: weights must be finite and > 0",
+                model.joints[i].name
+            )));
+        }
+        config.terminal = choice("terminal", self.terminal, TERMINALS)?;
+        config.relinearize_first = match self.first_stage {
+            Some(s) => choice("first_stage", s, FIRST_STAGES)?,
+            None => config.constraints == ConstraintMode::Urdf,
+        };
+        config.prefetch = self.prefetch;
+        config.substeps = self.substeps;
+        config.use_defect = self.defect;
+        config.limit_margin = self.limit_margin;
+        config.torque_rate = self.torque_rate;
+        config.validate(dof).or_raise()?;
+        Ok(config)
+    }
+}
+
+/// Weights given as `{"position": …, "velocity": …, "torque": …}`.
+fn weights_from_dict<'py>(
+    weights: Option<&Bound<'py, PyAny>>,
+) -> PyResult<[Option<Bound<'py, PyAny>>; 3]> {
+    let mut out = [None, None, None];
+    let Some(weights) = weights.filter(|w| !w.is_none()) else {
+        return Ok(out);
+    };
+    let dict = weights.cast::<PyDict>().map_err(|_| {
+        error("weights: pass a dict {\"position\": w_q, \"velocity\": w_v, \"torque\": w_tau}")
+    })?;
+    for (key, value) in dict.iter() {
+        let key: String = key.extract()?;
+        let slot = match key.as_str() {
+            "position" => 0,
+            "velocity" => 1,
+            "torque" => 2,
+            other => {
+                return Err(error(format!(
+                    "weights: unknown key {other:?}; use \"position\", \"velocity\", \"torque\""
+                )))
+            }
+        };
+        out[slot] = Some(value);
+    }
+    Ok(out)
+}
+
+struct State {
+    tracker: LtvTracker<RobotDynamics>,
+    k: usize,
+    q: DVector<f64>,
+    v: DVector<f64>,
+    stepped: bool,
+    plan: Plan,
+}
+
+/// The LTV MPC tracker of `recede track`, stepped by your loop: measure → `step` → apply.
+///
+/// `constraints`: `"urdf"` (the robot's limits in a QP every step) or `"none"`; `solver`:
+/// `"condensed"` or `"riccati"` (without limits; default condensed); `weights`:
+/// `{"position": w_q, "velocity": w_v, "torque": w_tau}`, each a number or one per joint
+/// (defaults 1e4, 30, 50; the torque weight is divided by each joint's effort limit
+/// squared, as in `recede track`); `terminal`: `"q"` or `"dare"`; `first_stage`:
+/// `"measured"` or `"nominal"` (default: measured with limits, nominal without);
+/// `prefetch`: prepare the entering stages on a second thread.
+///
+/// `step` releases the GIL while the Rust core works; a Tracker stepped from two threads at
+/// once refuses the second call with `recede.Error`.
+#[pyclass(module = "recede._recede", name = "Tracker", frozen)]
+pub struct PyTracker {
+    robot: Py<PyRobot>,
+    config: TrackerConfig,
+    /// The reference the tracker was built with (for `reset`).
+    initial: NominalTrajectory,
+    state: Mutex<State>,
+}
+
+impl PyTracker {
+    fn lock(&self) -> PyResult<MutexGuard<'_, State>> {
+        match self.state.try_lock() {
+            Ok(guard) => Ok(guard),
+            Err(TryLockError::WouldBlock) => Err(error(
+                "this Tracker is in use by another thread: step one Tracker from one thread at \
+                 a time (make one Tracker per loop)",
+            )),
+            // Nothing panics while the lock is held; should it, the state is still whole.
+            Err(TryLockError::Poisoned(p)) => Ok(p.into_inner()),
+        }
+    }
+
+    fn build(
+        py: Python<'_>,
+        robot: &PyRobot,
+        config: &TrackerConfig,
+        nominal: NominalTrajectory,
+    ) -> PyResult<State> {
+        let dynamics = robot.new_dynamics()?;
+        let model = robot.loaded.model.clone();
+        let config_ = config.clone();
+        let tracker = py
+            .detach(move || LtvTracker::for_robot(&model, dynamics, nominal, &config_))
+            .or_raise()?;
+        Ok(State {
+            tracker,
+            k: 0,
+            q: DVector::zeros(robot.nq()),
+            v: DVector::zeros(robot.nv()),
+            stepped: false,
+            plan: Plan::default(),
+        })
+    }
+
+    /// `reference` over `round(duration / ts) + N + 1` nodes, within the robot's limits.
+    fn sample(
+        robot: &PyRobot,
+        reference: &PyReference,
+        config: &TrackerConfig,
+    ) -> PyResult<NominalTrajectory> {
+        let nodes = reference.steps(config.ts) + config.horizon + 1;
+        robot.with_dynamics(|d| {
+            let nominal = reference.nominal(robot, d, config.ts, nodes)?;
+            check_reference_limits(
+                &robot.loaded.model,
+                d,
+                &nominal,
+                config,
+                "slow the reference down, or pass constraints=\"none\"",
+            )
+            .or_raise()?;
+            Ok(nominal)
+        })
+    }
+}
+
+#[pymethods]
+impl PyTracker {
+    #[new]
+    #[pyo3(signature = (
+        robot, reference, ts = 0.005, horizon = 20, constraints = "urdf", solver = None,
+        weights = None, terminal = "q", first_stage = None, prefetch = false, substeps = 4,
+        defect = true, limit_margin = 0.02, torque_rate = None
+    ))]
+    #[allow(clippy::too_many_arguments)]
+    fn py_new(
+        py: Python<'_>,
+        robot: Bound<'_, PyRobot>,
+        reference: &PyReference,
+        ts: f64,
+        horizon: usize,
+        constraints: &str,
+        solver: Option<&str>,
+        weights: Option<&Bound<'_, PyAny>>,
+        terminal: &str,
+        first_stage: Option<&str>,
+        prefetch: bool,
+        substeps: usize,
+        defect: bool,
+        limit_margin: f64,
+        torque_rate: Option<f64>,
+    ) -> PyResult<Self> {
+        let [w_position, w_velocity, w_torque] = weights_from_dict(weights)?;
+        let config = Settings {
+            ts,
+            horizon,
+            constraints,
+            solver,
+            w_position: w_position.as_ref(),
+            w_velocity: w_velocity.as_ref(),
+            w_torque: w_torque.as_ref(),
+            terminal,
+            first_stage,
+            prefetch,
+            substeps,
+            defect,
+            limit_margin,
+            torque_rate,
+        }
+        .config(robot.get())?;
+        let initial = Self::sample(robot.get(), reference, &config)?;
+        let state = Self::build(py, robot.get(), &config, initial.clone())?;
+        Ok(Self {
+            robot: robot.unbind(),
+            config,
+            initial,
+            state: Mutex::new(state),
+        })
+    }
+
+    /// Step `k` from the measured configuration `q` (`nq`) and velocity `v` (`nv`): the torque
+    /// to apply (`nv`). Then `k` advances. On error `k` stays and the step can be retried.
+    fn step<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+        v: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let mut guard = self.lock()?;
+        let state: &mut State = &mut guard;
+        vector_into("q", q, &mut state.q)?;
+        vector_into("v", v, &mut state.v)?;
+        let k = state.k;
+        let steps = state.tracker.max_steps();
+        if k >= steps {
+            return Err(error(format!(
+                "step {k}: the reference covers steps 0 … {} (with the horizon of {}); extend it \
+                 with push_reference or set_reference",
+                steps.saturating_sub(1),
+                state.tracker.horizon()
+            )));
+        }
+        let (tracker, qm, vm) = (&mut state.tracker, &state.q, &state.v);
+        py.detach(|| tracker.step(k, qm, vm).map(|_| ()))
+            .or_raise_in(&format!("step {k}"))?;
+        state.k += 1;
+        state.stepped = true;
+        Ok(array1(py, &state.tracker.last_output().u))
+    }
+
+    /// Replace the reference from step `from_step` (default: the next step, `k`) on: the new
+    /// reference's `t = 0` is that step. Returns how many stages of the horizon were prepared
+    /// again.
+    #[pyo3(signature = (reference, from_step = None))]
+    fn set_reference(
+        &self,
+        py: Python<'_>,
+        reference: &PyReference,
+        from_step: Option<usize>,
+    ) -> PyResult<usize> {
+        let robot = self.robot.get();
+        let tail = Self::sample(robot, reference, &self.config)?;
+        let mut guard = self.lock()?;
+        let state: &mut State = &mut guard;
+        let from = from_step.unwrap_or(state.k);
+        if from < state.k {
+            return Err(error(format!(
+                "from_step = {from}: steps before {} are done; replace from the next step on",
+                state.k
+            )));
+        }
+        let tracker = &mut state.tracker;
+        py.detach(|| tracker.replace_reference(from, &tail))
+            .or_raise_in("set_reference")
+    }
+
+    /// Append one sample (`nv` joint coordinates) after the last; `v` and `a` default to the
+    /// backward differences `(θ − θ_prev) / ts` and `(v − v_prev) / ts`.
+    #[pyo3(signature = (q, v = None, a = None))]
+    fn push_reference(
+        &self,
+        py: Python<'_>,
+        q: &Bound<'_, PyAny>,
+        v: Option<&Bound<'_, PyAny>>,
+        a: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<()> {
+        let nv = self.robot.get().nv();
+        let theta = vector("q", q, Some(nv))?;
+        let mut guard = self.lock()?;
+        let state: &mut State = &mut guard;
+        let ts = self.config.ts;
+        let nominal = state.tracker.nominal();
+        let last = nominal.len() - 1;
+        let v = match v.filter(|x| !x.is_none()) {
+            Some(v) => vector("v", v, Some(nv))?,
+            None => (&theta - &nominal.theta[last]) / ts,
+        };
+        let a = match a.filter(|x| !x.is_none()) {
+            Some(a) => vector("a", a, Some(nv))?,
+            None => (&v - &nominal.v[last]) / ts,
+        };
+        let tracker = &mut state.tracker;
+        py.detach(|| tracker.push_reference(&theta, &v, &a))
+            .or_raise_in("push_reference")
+    }
+
+    /// Back to step 0 on the reference the tracker was built with.
+    fn reset(&self, py: Python<'_>) -> PyResult<()> {
+        let fresh = Self::build(py, self.robot.get(), &self.config, self.initial.clone())?;
+        *self.lock()? = fresh;
+        Ok(())
+    }
+
+    #[getter]
+    fn robot(&self, py: Python<'_>) -> Py<PyRobot> {
+        self.robot.clone_ref(py)
+    }
+
+    /// Control period (s).
+    #[getter]
+    fn ts(&self) -> f64 {
+        self.config.ts
+    }
+
+    /// Horizon (steps).
+    #[getter]
+    fn horizon(&self) -> usize {
+        self.config.horizon
+    }
+
+    /// The next step (0 after construction or `reset`).
+    #[getter]
+    fn k(&self) -> PyResult<usize> {
+        Ok(self.lock()?.k)
+    }
+
+    /// Steps the reference covers now: `step` works while `k < steps` (a reference of
+    /// duration `T` covers `round(T / ts) + 1` steps, the last at `t = T`).
+    #[getter]
+    fn steps(&self) -> PyResult<usize> {
+        Ok(self.lock()?.tracker.max_steps())
+    }
+
+    /// What the last step did (empty before the first): `k`, `solver`, `status`, `applied`,
+    /// `iterations`, `active_constraints`, `slack`, and the timing in µs (`step_us`,
+    /// `linearize_us`, `zoh_us`, `build_us`, `solve_us`, `wait_us`).
+    #[getter]
+    fn stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let state = self.lock()?;
+        let out = PyDict::new(py);
+        if !state.stepped {
+            return Ok(out);
+        }
+        let last = state.tracker.last_output();
+        out.set_item("k", last.k)?;
+        match &last.report {
+            Some(r) => {
+                out.set_item("solver", self.config.qp_name())?;
+                out.set_item("status", status_name(r.status))?;
+                out.set_item("applied", outcome_name(r.outcome))?;
+                out.set_item("iterations", r.iterations)?;
+                out.set_item("active_constraints", r.active)?;
+                out.set_item("slack", r.slack_max)?;
+            }
+            None => {
+                out.set_item("solver", self.config.solver.name())?;
+                out.set_item("status", "solved")?;
+                out.set_item("applied", "solution")?;
+                out.set_item("iterations", 0)?;
+                out.set_item("active_constraints", 0)?;
+                out.set_item("slack", 0.0)?;
+            }
+        }
+        let t = &last.timing;
+        out.set_item("step_us", last.step_us)?;
+        out.set_item("linearize_us", t.linearize_us)?;
+        out.set_item("zoh_us", t.zoh_us)?;
+        out.set_item("build_us", t.build_us)?;
+        out.set_item("solve_us", t.solve_us)?;
+        out.set_item("wait_us", t.wait_us)?;
+        Ok(out)
+    }
+
+    /// The plan of the last step over the horizon: `t (N,)`, `q (N, nq)`, `v (N, nv)` (the
+    /// predicted states at steps `k+1 … k+N`), `u (N, nv)` (the inputs at steps `k … k+N−1`).
+    #[getter]
+    fn prediction<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let mut guard = self.lock()?;
+        let state: &mut State = &mut guard;
+        if !state.stepped {
+            return Err(error("no prediction before the first step"));
+        }
+        let (tracker, plan) = (&mut state.tracker, &mut state.plan);
+        py.detach(|| tracker.plan_into(plan)).or_raise()?;
+        let k = state.tracker.last_output().k;
+        let n = self.config.horizon;
+        let t: Vec<f64> = (1..=n).map(|i| (k + i) as f64 * self.config.ts).collect();
+        let robot = self.robot.get();
+        let out = PyDict::new(py);
+        out.set_item("t", PyArray1::from_vec(py, t))?;
+        out.set_item("q", stack_rows(py, &state.plan.q, robot.nq()))?;
+        out.set_item("v", stack_rows(py, &state.plan.v, robot.nv()))?;
+        out.set_item("u", stack_rows(py, &state.plan.u, robot.nv()))?;
+        Ok(out)
+    }
+
+    fn __repr__(&self) -> PyResult<String> {
+        let k = self.lock()?.k;
+        Ok(format!(
+            "Tracker({}: Ts = {} s, N = {}, {}, k = {k})",
+            self.robot.get().loaded.name,
+            self.config.ts,
+            self.config.horizon,
+            if self.config.constraints == ConstraintMode::Urdf {
+                self.config.qp_name()
+            } else {
+                self.config.solver.name().to_owned()
+            }
+        ))
+    }
+}
