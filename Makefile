@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.requirements-installed
 CARGO  := cargo
 export VIRTUAL_ENV := $(abspath $(VENV))
 
-.PHONY: demo test venv build lesson test-core bench package lint clean
+.PHONY: demo test venv build lesson test-core bench package lint clean python test-python
 
 $(STAMP): python/requirements.txt
 	@$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "recede needs CPython 3.11 (found " + sys.version.split()[0] + ")"'
@@ -32,8 +32,19 @@ test: venv
 	$(CARGO) test --locked --workspace --no-fail-fast
 	$(CARGO) run --locked --quiet --example own_plant
 	$(CARGO) run --locked --quiet --example online_reference
+	$(MAKE) --no-print-directory test-python
 	$(MAKE) --no-print-directory package
 	$(MAKE) --no-print-directory lint
+
+# The Python package `recede` into the venv, built like `pip install ./python` does but in
+# the optimized dev profile the tests share (users get the release build).
+python: venv
+	MATURIN_PEP517_ARGS="--profile dev" $(VENV)/bin/pip install --disable-pip-version-check --quiet --no-build-isolation --no-deps --force-reinstall ./python
+
+# pytest against the CLI of the same checkout, then the Python examples, shortened.
+test-python: python
+	$(CARGO) build --locked --quiet --bin recede
+	RECEDE_BIN=$(abspath target/debug/recede) $(VENV)/bin/python -m pytest -q python/tests
 
 # Formatting, clippy on every target and the docs, all without warnings.
 lint:

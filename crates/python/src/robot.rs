@@ -55,10 +55,13 @@ impl PyRobot {
         &self,
         f: impl FnOnce(&mut RobotDynamics) -> PyResult<T>,
     ) -> PyResult<T> {
-        let mut guard = self
-            .dynamics
-            .lock()
-            .unwrap_or_else(|poisoned| poisoned.into_inner());
+        // Waits for the lock detached: its holder may need the GIL to finish a Pinocchio call.
+        use pyo3::sync::MutexExt;
+        let mut guard = Python::attach(|py| {
+            self.dynamics
+                .lock_py_attached(py)
+                .unwrap_or_else(|poisoned| poisoned.into_inner())
+        });
         if guard.is_none() {
             *guard = Some(self.new_dynamics()?);
         }

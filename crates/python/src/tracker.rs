@@ -400,6 +400,7 @@ impl PyTracker {
         Ok(())
     }
 
+    /// The robot the tracker controls.
     #[getter]
     fn robot(&self, py: Python<'_>) -> Py<PyRobot> {
         self.robot.clone_ref(py)

@@ -154,7 +154,8 @@ class Tracker:
     k: int
     """The next step (0 after construction or `reset`)."""
     steps: int
-    """Steps the reference covers now: `step` works while `k < steps`."""
+    """Steps the reference covers now: `step` works while `k < steps` (a reference of
+    duration `T` covers `round(T / ts) + 1` steps, the last at `t = T`)."""
     stats: Stats
     """What the last step did (empty before the first)."""
     prediction: dict[str, Array]
@@ -200,8 +201,11 @@ def track(robot: Robot, **scenario: Any) -> dict[str, Any]:
     `noise`, `seed`, `solver`, `constraints`, `first_stage`, `terminal`, `w_position`,
     `w_velocity`, `w_torque`, `prefetch`, `open_loop`, `no_defect`, `substeps`,
     `limit_margin`, `torque_rate`, `qp_solver`, `qp_iterations`, `qp_time_limit`,
-    `settle_time`). Returns `t (K,)`, `q (K, nq)`, `q_ref (K, nq)`, `v (K, nv)`,
-    `u (K, nv)`, `step_us (K,)` and `summary` (the keys of `summary.json`)."""
+    `settle_time`), and `progress`, a callable `progress(k, steps)` called every 1 % of
+    the run. Returns `t (K,)`, `q (K, nv)`, `q_ref (K, nv)` (joint coordinates),
+    `v (K, nv)`, `u (K, nv)`, `step_us (K,)` and `summary` (the keys of `summary.json`;
+    `summary["completed"]` says whether the run reached its end, `summary["stopped"]` why
+    not). Ctrl-C stops the run and raises `KeyboardInterrupt`."""
 
 def linearize(
     robot: Robot,
