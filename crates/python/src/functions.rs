@@ -1,5 +1,7 @@
 //! The module's functions: `robots`, `track`, `linearize`, `linearize_trajectory`, `lesson`.
-use crate::convert::{array1, array1_slice, array2, error, stack_rows, to_python, vector, OrRaise};
+use crate::convert::{
+    array1, array1_slice, array2, error, stack_matrices, stack_rows, to_python, vector, OrRaise,
+};
 use crate::reference::PyReference;
 use crate::robot::PyRobot;
 use crate::tracker::{choice, Settings};
@@ -19,6 +21,7 @@ pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(robots, m)?)?;
     m.add_function(wrap_pyfunction!(track, m)?)?;
     m.add_function(wrap_pyfunction!(linearize, m)?)?;
+    m.add_function(wrap_pyfunction!(linearize_trajectory, m)?)?;
     m.add_function(wrap_pyfunction!(lesson, m)?)?;
     Ok(())
 }
@@ -358,6 +361,50 @@ fn linearize<'py>(
     out.set_item("A", array2(py, &discrete.a))?;
     out.set_item("B", array2(py, &discrete.b))?;
     out.set_item("d", array1(py, &discrete.d))?;
+    Ok(out)
+}
+
+/// The tracker's stages along `reference` sampled every `ts` (default: the reference's own),
+/// in one call: `K = round(duration / ts)` stages, stage `k` from node `k` to `k + 1`, each
+/// as `LtvTracker` builds it (bit for bit): `A (K, nx, nx)`, `B (K, nx, nu)`, the discrete
+/// defect `d (K, nx)` (by `substeps` RK4 steps per period), `tau_star (K, nu)` (RNEA at the
+/// nodes), and the nodes `t (K,)`, `q (K, nq)`, `v (K, nv)`, `a (K, nv)`.
+#[pyfunction]
+#[pyo3(signature = (robot, reference, ts = None, substeps = 4))]
+fn linearize_trajectory<'py>(
+    py: Python<'py>,
+    robot: &PyRobot,
+    reference: &PyReference,
+    ts: Option<f64>,
+    substeps: usize,
+) -> PyResult<Bound<'py, PyDict>> {
+    let ts = ts.unwrap_or(reference.ts);
+    if !(ts.is_finite() && ts > 0.0) {
+        return Err(error(format!("ts = {ts}: must be finite and > 0")));
+    }
+    let stages = reference.steps(ts);
+    if stages == 0 {
+        return Err(error(format!(
+            "the reference lasts {} s, shorter than one period ts = {ts} s",
+            reference.duration
+        )));
+    }
+    let mut model = robot.new_dynamics()?;
+    let nominal = reference.nominal(robot, &model, ts, stages + 1)?;
+    let lin = py
+        .detach(|| recede_track::linearize_trajectory(&mut model, &nominal, substeps, true))
+        .or_raise()?;
+    let (nv, nq) = (robot.nv(), robot.nq());
+    let out = PyDict::new(py);
+    out.set_item("A", stack_matrices(py, &lin.a, (2 * nv, 2 * nv)))?;
+    out.set_item("B", stack_matrices(py, &lin.b, (2 * nv, nv)))?;
+    out.set_item("d", stack_rows(py, &lin.d, 2 * nv))?;
+    out.set_item("tau_star", stack_rows(py, &lin.tau_star, nv))?;
+    let t: Vec<f64> = (0..stages).map(|k| k as f64 * ts).collect();
+    out.set_item("t", array1_slice(py, &t))?;
+    out.set_item("q", stack_rows(py, &nominal.q[..stages], nq))?;
+    out.set_item("v", stack_rows(py, &nominal.v[..stages], nv))?;
+    out.set_item("a", stack_rows(py, &nominal.a[..stages], nv))?;
     Ok(out)
 }
 

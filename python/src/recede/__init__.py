@@ -23,6 +23,7 @@ from ._recede import (
     __version__,
     lesson,
     linearize,
+    linearize_trajectory,
     robots,
     track,
 )
@@ -35,6 +36,7 @@ __all__ = [
     "__version__",
     "lesson",
     "linearize",
+    "linearize_trajectory",
     "robots",
     "track",
 ]

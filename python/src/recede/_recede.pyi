@@ -218,11 +218,14 @@ def linearize(
     default 0): `M`, `C`, `g`, the continuous `Ac`, `Bc`, `c = f(x, u)`, and the ZOH
     `A`, `B`, `d` over `ts`."""
 
-def linearize_trajectory(robot: Robot, reference: Reference, ts: float | None = None) -> dict[str, Array]:
+def linearize_trajectory(
+    robot: Robot, reference: Reference, ts: float | None = None, substeps: int = 4
+) -> dict[str, Array]:
     """The tracker's stages along `reference` (sampled every `ts`, default its own), in one
-    call: for stage `k` (node `k` → `k + 1`), `A (K, nx, nx)`, `B (K, nx, nu)`, the
-    discrete defect `d (K, nx)`, `tau_star (K, nu)`, and the nodes `t (K,)`, `q (K, nq)`,
-    `v (K, nv)`, `a (K, nv)`."""
+    call: `K = round(duration / ts)` stages, stage `k` from node `k` to `k + 1`, each as the
+    tracker builds it (bit for bit): `A (K, nx, nx)`, `B (K, nx, nu)`, the discrete defect
+    `d (K, nx)` (by `substeps` RK4 steps per period), `tau_star (K, nu)` (RNEA at the
+    nodes), and the nodes `t (K,)`, `q (K, nq)`, `v (K, nv)`, `a (K, nv)`."""
 
 def lesson(**settings: Any) -> dict[str, Any]:
     """The lesson's 1-DOF example (`recede lesson --json`): keywords `ts`, `inertia`,
