@@ -249,7 +249,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--no-plot", action="store_true", help="do not write the plot")
     parser.add_argument(
-        "--save-xml", type=pathlib.Path, help="write MuJoCo's model (MJCF) to this file"
+        "--save-xml",
+        type=pathlib.Path,
+        help="write MuJoCo's model (MJCF, 6 significant digits) to this file, to read",
     )
     parser.add_argument(
         "--check-states", type=int, default=5, help="random states of the model check"
@@ -267,6 +269,17 @@ def main(argv: list[str] | None = None) -> int:
     if args.save_xml:
         args.save_xml.write_text(spec.to_xml(), encoding="utf-8")
         print(f"  MJCF: {args.save_xml}")
+    extras = {
+        "armature": model.dof_armature,
+        "damping": model.dof_damping,
+        "frictionloss": model.dof_frictionloss,
+        "stiffness": model.jnt_stiffness,
+        "joint limits": model.jnt_limited,
+    }
+    present = [name for name, values in extras.items() if np.any(values)]
+    if present or model.neq or model.ngeom or model.nu != len(moving):
+        print(f"MuJoCo's model is not the rigid-body model alone: {present}", file=sys.stderr)
+        return 1
     worst = check_model(model, robot, args.check_states, args.seed)
     if not worst <= MODEL_TOLERANCE:
         print(
