@@ -14,9 +14,11 @@ Run (from the repository root, in the venv with the `recede` wheel installed):
     python python/examples/own_reference.py                        # Panda, 4 s
     python python/examples/own_reference.py --robot planar_2link --duration 6
 
-Prints the max tracking error before the switch (t >= 1 s) and after it, and how many stages
-`set_reference` prepared again. Exit code 0 when both errors are within 1e-3 rad and every
-step was solved, 1 otherwise, 2 when a dependency is missing.
+Prints the max tracking error before the switch (t >= 1 s), in the first 0.2 s after it
+(the switch was not in the horizon before it happened) and after that, and how many stages
+`set_reference` prepared again. Exit code 0 when the errors are within 1e-4 rad (1e-3 rad
+right after the switch) and every step was solved, 1 otherwise, 2 when a dependency is
+missing.
 """
 
 from __future__ import annotations
@@ -44,10 +46,15 @@ PLANT_SUBSTEPS = 4  # RK4 steps of the plant per control period, as `recede trac
 OFFSET = 0.05  # initial position offset on every joint (rad), as `recede track`
 SETTLE = 1.0  # the error before the switch is taken over t >= 1 s
 MOVE_TIME = 1.0  # length of the move of the second reference (s)
-# The sine reference of `recede track` is tracked to ~1e-5 rad; 1e-3 rad, a fiftieth of the
-# initial offset, leaves room for the faster content of three sines up to 1.1 Hz and a 1 s
-# move while still failing on a controller that only stabilizes.
-ERROR_BOUND = 1e-3
+# The switch is not in the horizon before it happens: for the first steps after it the plan
+# still carries the first reference's preview, and the error peaks ~40 ms later. The error is
+# reported over the first 0.2 s after the switch and after that.
+TRANSIENT = 0.2
+MIN_DURATION = 2.0 * (SETTLE + 0.5)
+# After 1 s and again once the switch is absorbed, the bound of `recede track` (~1e-5 rad
+# reached on the Panda's sine); just after the switch, ten times that.
+ERROR_BOUND = 1e-4
+TRANSIENT_BOUND = 1e-3
 
 
 class Plant:
@@ -149,22 +156,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--robot", default="panda", help="registry robot, default panda")
     parser.add_argument("--duration", type=float, default=4.0, help="run length (s), default 4")
     args = parser.parse_args(argv)
-    if not args.duration >= 2.0 * (SETTLE + 0.5 * MOVE_TIME):
-        parser.error(f"--duration must be at least {2.0 * (SETTLE + 0.5 * MOVE_TIME):g} s")
+    if not args.duration >= MIN_DURATION:
+        parser.error(f"--duration must be at least {MIN_DURATION:g} s")
 
     robot = recede.Robot(args.robot)
     plant = Plant(robot, TS, PLANT_SUBSTEPS)
-    switch = round(0.5 * args.duration / TS)  # the step the second reference starts at
+    steps = round(args.duration / TS)
+    switch = steps // 2  # the step the second reference starts at
     first = sum_of_sines(robot, args.duration, TS)
     tracker = recede.Tracker(robot, reference(first, robot, TS), ts=TS, horizon=HORIZON)
-    steps_first = tracker.steps
 
     # The new posture: a quarter of each joint's room from home, alternating sides.
     sign = np.where(np.arange(robot.nv) % 2 == 0, 1.0, -1.0)
     goal = robot.home + sign * np.minimum(0.25 * joint_room(robot, robot.home), 0.4)
     start = (first["theta"][switch], first["v"][switch], first["a"][switch])
-    second = move(start, goal, MOVE_TIME, args.duration - switch * TS, TS)
-
+    second = move(start, goal, MOVE_TIME, (steps - switch) * TS, TS)
     for name, samples in (("reference 1", first), ("reference 2", second)):
         theta = samples["theta"]
         if not ((theta >= robot.lower) & (theta <= robot.upper)).all():
@@ -173,50 +179,54 @@ def main(argv: list[str] | None = None) -> int:
 
     q = robot.configuration(first["theta"][0] + OFFSET)
     v = first["v"][0].copy()
-    theta_ref = np.array(first["theta"])
-    errors: list[float] = []
+    theta_ref = np.vstack([first["theta"][:switch], second["theta"]])
+    error = np.empty(steps)
     statuses: collections.Counter[str] = collections.Counter()
-    prepared = None
-    k = 0
-    while k < tracker.steps:
+    prepared = 0
+    for k in range(steps):
         if k == switch:
+            # From step k on, the new reference's t = 0 is this step.
             prepared = tracker.set_reference(reference(second, robot, TS))
-            theta_ref = np.vstack([first["theta"][:switch], second["theta"]])
-        errors.append(float(np.abs(q - robot.configuration(theta_ref[k])).max()))
+            if tracker.steps < steps:
+                print(f"the tracker covers {tracker.steps} steps, {steps} needed", file=sys.stderr)
+                return 1
+        error[k] = np.abs(q - robot.configuration(theta_ref[k])).max()
         tau = tracker.step(q, v)
         statuses[tracker.stats["status"]] += 1
         q, v = plant.step(q, v, tau)
-        k += 1
-    if prepared is None:
-        print(f"the run ended at step {k} before the switch at {switch}", file=sys.stderr)
-        return 1
 
-    error = np.array(errors)
-    t = np.arange(error.size) * TS
-    before = float(error[(t >= SETTLE - 1e-12) & (np.arange(error.size) < switch)].max())
-    after = float(error[switch:].max())
-    solved = statuses.get("solved", 0) == error.size
+    t = np.arange(steps) * TS
+    k_all = np.arange(steps)
+    transient_end = switch + round(TRANSIENT / TS)
+    before = float(error[(t >= SETTLE - 1e-12) & (k_all < switch)].max())
+    transient = float(error[switch:transient_end].max())
+    after = float(error[transient_end:].max())
+    solved = statuses.get("solved", 0) == steps
     print(
-        f"{robot.name}: {robot.nv} joints, Ts = {TS} s, N = {HORIZON}, plant Pinocchio ABA + RK4 "
-        f"({PLANT_SUBSTEPS} substeps), offset {OFFSET} rad"
+        f"{robot.name}: {robot.nv} joints, Ts = {TS} s, N = {HORIZON}, {steps} steps, plant "
+        f"Pinocchio ABA + RK4 ({PLANT_SUBSTEPS} substeps), offset {OFFSET} rad"
     )
     print(
-        f"  reference 1: sum of 3 sines (0.3, 0.7, 1.1 Hz), {steps_first} steps; amplitudes "
+        "  reference 1: sum of 3 sines (0.3, 0.7, 1.1 Hz), max |θ - home| "
         + " ".join(f"{x:.3f}" for x in np.abs(first["theta"] - robot.home).max(axis=0))
         + " rad"
     )
     print(
-        f"  reference 2 from step {switch} (t = {switch * TS:g} s): "
-        f"{MOVE_TIME:g} s quintic move to "
-        + " ".join(f"{x:.3f}" for x in goal)
-        + f", then held; stages prepared again: {prepared}; steps now {tracker.steps}"
+        f"  reference 2 from step {switch} (t = {switch * TS:g} s): {MOVE_TIME:g} s quintic "
+        "move to " + " ".join(f"{x:.3f}" for x in goal) + " rad, then held"
     )
-    print(f"  max tracking error before the switch (t >= {SETTLE:g} s): {before:.3e} rad")
-    print(f"  max tracking error after the switch:                 {after:.3e} rad")
-    print(f"  final error: {error[-1]:.3e} rad; status: {dict(statuses)}")
-    ok = solved and before <= ERROR_BOUND and after <= ERROR_BOUND
+    print(f"  set_reference: {prepared} stages prepared again")
+    print(f"  max tracking error, {SETTLE:g} s <= t < switch:            {before:.3e} rad")
+    print(f"  max tracking error, first {TRANSIENT:g} s after the switch: {transient:.3e} rad")
+    print(f"  max tracking error, after that:                {after:.3e} rad")
+    print(f"  final error {error[-1]:.1e} rad; status: {dict(statuses)}")
+    ok = solved and max(before, after) <= ERROR_BOUND and transient <= TRANSIENT_BOUND
     if not ok:
-        print(f"FAILED: error above {ERROR_BOUND:g} rad or a step not solved", file=sys.stderr)
+        print(
+            f"FAILED: error above {ERROR_BOUND:g} rad ({TRANSIENT_BOUND:g} rad right after the "
+            "switch) or a step not solved",
+            file=sys.stderr,
+        )
     return 0 if ok else 1
 
 
