@@ -50,6 +50,9 @@ except ImportError:
     print("recede is not installed: pip install the recede wheel (maturin build)", file=sys.stderr)
     sys.exit(2)
 
+# A step is solved when the QP was (`almost_solved`: met the reduced tolerances, its plan
+# applied); the others are failures whose step applied a fallback (shifted plan, clamped LQR).
+SOLVED = ("solved", "almost_solved")
 TS = 0.005  # control period (s): 200 Hz
 HORIZON = 20
 # MuJoCo's step: 1 ms, 5 per control period. The tracker holds each torque for the whole
@@ -292,7 +295,10 @@ def main(argv: list[str] | None = None) -> int:
     reference = recede.Reference.sine(robot, duration=args.duration, ts=TS)
     tracker = recede.Tracker(robot, reference, ts=TS, horizon=HORIZON)
     nominal = reference.sample(robot, ts=TS)
-    steps = tracker.steps
+    steps = round(args.duration / TS)  # as `recede track`: 600 steps for 3 s
+    if tracker.steps < steps:
+        print(f"the tracker covers {tracker.steps} steps, {steps} needed", file=sys.stderr)
+        return 1
     data = mujoco.MjData(model)
     data.qpos[:] = nominal["theta"][0] + args.offset
     data.qvel[:] = nominal["v"][0]
@@ -325,7 +331,7 @@ def main(argv: list[str] | None = None) -> int:
     effort = robot.effort_limit
     saturated = int((np.abs(tau_log) > effort * (1 + 1e-9)).any(axis=1).sum())
     inside = bool(((q_log >= robot.lower) & (q_log <= robot.upper)).all())
-    solved = statuses.get("solved", 0) == steps
+    solved = sum(statuses[name] for name in SOLVED) == steps
     print(
         f"panda in MuJoCo: {robot.nv} joints, Ts = {TS} s, N = {HORIZON}, {steps} steps "
         f"({steps * TS:g} s), sine {robot.default_amplitude} rad at {robot.default_frequency} Hz, "

@@ -40,6 +40,9 @@ except ImportError:
     print("recede is not installed: pip install the recede wheel (maturin build)", file=sys.stderr)
     sys.exit(2)
 
+# A step is solved when the QP was (`almost_solved`: met the reduced tolerances, its plan
+# applied); the others are failures whose step applied a fallback (shifted plan, clamped LQR).
+SOLVED = ("solved", "almost_solved")
 TS = 0.005
 HORIZON = 20
 PLANT_SUBSTEPS = 4  # RK4 steps of the plant per control period, as `recede track`
@@ -201,7 +204,7 @@ def main(argv: list[str] | None = None) -> int:
     before = float(error[(t >= SETTLE - 1e-12) & (k_all < switch)].max())
     transient = float(error[switch:transient_end].max())
     after = float(error[transient_end:].max())
-    solved = statuses.get("solved", 0) == steps
+    solved = sum(statuses[name] for name in SOLVED) == steps
     print(
         f"{robot.name}: {robot.nv} joints, Ts = {TS} s, N = {HORIZON}, {steps} steps, plant "
         f"Pinocchio ABA + RK4 ({PLANT_SUBSTEPS} substeps), offset {OFFSET} rad"
