@@ -3,20 +3,21 @@
 Times each `tracker.step(q, v)` call from Python (`time.perf_counter_ns`, around the call
 alone) and reads, in the same iteration, the Rust step's own time `tracker.stats["step_us"]`;
 the difference is what the binding costs per step: argument conversion, the GIL release and
-reacquisition, the returned array. Setting: `Robot("panda")`, `constraints="none"` (the
-condensed solver, no QP), Ts = 1 ms, N = 20, the default sine reference; the plant is the
-nominal state plus Gaussian noise (1e-4 rad, 1e-3 rad/s), so every step does the same work as
-in a closed loop without a simulator's cost in the loop. The first `--warmup` steps are run
-but not counted.
+reacquisition, the returned array. Setting: `Robot("panda")`, `constraints="none"` (no QP;
+the condensed solver, or `--solver riccati`), Ts = 1 ms, N = 20, the default sine reference;
+the plant is the nominal state plus Gaussian noise (1e-4 rad, 1e-3 rad/s), so every step does
+the work of a closed loop without a simulator's cost in the loop. The first `--warmup` steps
+are run but not counted.
 
 Run (from the repository root, in the venv with the `recede` wheel installed):
 
     python python/benchmarks/step_overhead.py
+    python python/benchmarks/step_overhead.py --solver riccati
     python python/benchmarks/step_overhead.py --steps 3000 --record docs/benchmarks.md
 
 Prints medians and p90 of the call time, the Rust step time and their per-step difference.
 `--record FILE` appends the same figures as a Markdown section (command, UTC time, commit,
-machine, table). A benchmark, not a test: the exit code says only whether it ran.
+machine, load average, table). A benchmark, not a test: the exit code says only whether it ran.
 """
 
 from __future__ import annotations
@@ -55,6 +56,13 @@ def machine() -> str:
     return f"{cpu}, {os.cpu_count()} cores"
 
 
+def load() -> str:
+    try:
+        return " ".join(f"{x:.2f}" for x in os.getloadavg())
+    except OSError:
+        return "unknown"
+
+
 def commit() -> str:
     try:
         out = subprocess.run(
@@ -65,12 +73,14 @@ def commit() -> str:
         return "unknown"
 
 
-def measure(steps: int, warmup: int, seed: int) -> dict[str, np.ndarray]:
+def measure(steps: int, warmup: int, seed: int, solver: str | None) -> dict[str, np.ndarray]:
     """Per counted step: `call_us` (Python), `step_us` (Rust), `overhead_us` (the difference)."""
     robot = recede.Robot("panda")
     total = steps + warmup
     reference = recede.Reference.sine(robot, duration=total * TS, ts=TS)
-    tracker = recede.Tracker(robot, reference, ts=TS, horizon=HORIZON, constraints="none")
+    tracker = recede.Tracker(
+        robot, reference, ts=TS, horizon=HORIZON, constraints="none", solver=solver
+    )
     if tracker.steps < total:
         raise SystemExit(f"the reference covers {tracker.steps} steps, {total} needed")
     nominal = reference.sample(robot, ts=TS, nodes=total)
@@ -111,15 +121,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, default=3000, help="counted steps, default 3000")
     parser.add_argument("--warmup", type=int, default=100, help="uncounted first steps")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--solver",
+        choices=("condensed", "riccati"),
+        help="the tracker's solver (default condensed)",
+    )
     parser.add_argument("--record", type=pathlib.Path, help="append a Markdown section here")
     args = parser.parse_args(argv)
     if args.steps < 1 or args.warmup < 0:
         parser.error("--steps must be positive and --warmup not negative")
 
-    figures = measure(args.steps, args.warmup, args.seed)
+    figures = measure(args.steps, args.warmup, args.seed, args.solver)
     overhead = figures["overhead_us"]
     head = (
-        f"panda, constraints none, Ts = {TS} s, N = {HORIZON}: {args.steps} steps "
+        f"panda, constraints none, {args.solver or 'condensed'}, Ts = {TS} s, N = {HORIZON}: "
+        f"{args.steps} steps "
         f"(after {args.warmup} warm-up), recede {recede.__version__}, "
         f"Python {platform.python_version()}"
     )
@@ -139,7 +155,7 @@ def main(argv: list[str] | None = None) -> int:
             "",
             f"## `{command.strip()}`",
             "",
-            f"{now}, commit {commit()}, {machine()}",
+            f"{now}, commit {commit()}, {machine()}, load average {load()}",
             "",
             head,
             "",
