@@ -57,9 +57,9 @@ TS = 0.005  # control period (s): 200 Hz
 HORIZON = 20
 # MuJoCo's step: 1 ms, 5 per control period. The tracker holds each torque for the whole
 # period (zero-order hold), so the step must divide Ts for every torque to act exactly Ts;
-# RK4 at 1 ms integrates the arm's dynamics (fastest time constants tens of ms) to ~1e-12 rad
-# per period, far below the 1e-5 rad the controller tracks to, so the plant is as exact as
-# recede's own (RK4, 4 substeps per period).
+# RK4 at 1 ms integrates the arm's dynamics to within 1e-10 rad per period of 0.1 ms steps
+# (random states, |v| <= 1 rad/s, 30 % of the effort limits), far below the 1e-5 rad the
+# controller tracks to: the plant is as exact as recede's own (RK4, 4 substeps per period).
 SIM_DT = 0.001
 SUBSTEPS = round(TS / SIM_DT)
 SETTLE = 1.0  # the tracking error is taken over t >= 1 s, as `recede track` does
@@ -261,6 +261,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
+    if not args.no_plot:
+        try:
+            import matplotlib  # noqa: F401
+        except ImportError:
+            print("the plot needs matplotlib: pip install matplotlib==3.11.2 (or --no-plot)")
+            return 2
     robot = recede.Robot("panda")
     moving = list(robot.joint_names)
     model, spec = build_model(robot.urdf, moving)
