@@ -265,7 +265,10 @@ def main(argv: list[str] | None = None) -> int:
         try:
             import matplotlib  # noqa: F401
         except ImportError:
-            print("the plot needs matplotlib: pip install matplotlib==3.11.2 (or --no-plot)")
+            print(
+                "the plot needs matplotlib: pip install matplotlib==3.11.2 (or --no-plot)",
+                file=sys.stderr,
+            )
             return 2
     robot = recede.Robot("panda")
     moving = list(robot.joint_names)
