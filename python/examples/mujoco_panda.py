@@ -261,6 +261,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
+    if not args.duration > SETTLE:
+        parser.error(f"--duration must be longer than {SETTLE:g} s (the error is taken after it)")
     if not args.no_plot:
         try:
             import matplotlib  # noqa: F401

@@ -66,7 +66,7 @@ class Plant:
     def __init__(self, robot: recede.Robot, ts: float, substeps: int) -> None:
         model = pin.buildModelFromUrdf(robot.urdf)
         locked = [i for i in range(1, model.njoints) if model.names[i] not in robot.joint_names]
-        if locked:
+        if locked:  # at 0, where the registry locks them (Panda fingers, Z1 gripper)
             model = pin.buildReducedModel(model, locked, pin.neutral(model))
         names = [model.names[i] for i in range(1, model.njoints)]
         if names != list(robot.joint_names):
