@@ -45,6 +45,8 @@ python: venv
 test-python: python
 	$(CARGO) build --locked --quiet --bin recede
 	RECEDE_BIN=$(abspath target/debug/recede) $(VENV)/bin/python -m pytest -q python/tests
+	$(VENV)/bin/python python/examples/mujoco_panda.py --duration 1.5 --no-plot
+	$(VENV)/bin/python python/examples/own_reference.py --duration 3
 
 # Formatting, clippy on every target and the docs, all without warnings.
 lint:
@@ -67,6 +69,8 @@ bench: venv
 	$(CARGO) bench --locked -p recede-linalg --bench kernels -- --warm-up-time 1 --measurement-time 3
 	$(CARGO) bench --locked -p recede-linalg --bench paired
 	$(VENV)/bin/python python/kernel_record.py target/criterion target/paired-kernels.tsv docs/benchmarks.md.new
+	$(VENV)/bin/pip install --disable-pip-version-check --quiet --no-build-isolation --no-deps --force-reinstall ./python
+	$(VENV)/bin/python python/benchmarks/step_overhead.py --record docs/benchmarks.md.new
 	mv docs/benchmarks.md.new docs/benchmarks.md
 
 clean:

@@ -8,7 +8,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use recede::setup::RobotDynamics;
 use recede::track::check_reference_limits;
-use recede_robot::NominalTrajectory;
+use recede_robot::{Dynamics, NominalTrajectory};
 use recede_track::{
     outcome_name, status_name, ConstraintMode, LtvTracker, Plan, Solver, Terminal, TrackWeights,
     TrackerConfig, DEFAULT_POSITION_WEIGHT, DEFAULT_TORQUE_WEIGHT, DEFAULT_VELOCITY_WEIGHT,
@@ -166,8 +166,16 @@ fn weights_from_dict<'py>(
     Ok(out)
 }
 
+/// The tracker and what the Python side keeps beside it.
+///
+/// The tracker's nominal is the reference's nodes `0 … last_sample` followed by `N` nodes
+/// holding the last one at rest (so that the horizon is covered): steps `0 … last_sample − 1`
+/// are those of `recede track` on the same duration. A pushed sample goes after
+/// `last_sample`, in place of the held nodes.
 struct State {
     tracker: LtvTracker<RobotDynamics>,
+    /// Node of the last sample of the reference (not of the nodes that hold it).
+    last_sample: usize,
     k: usize,
     q: DVector<f64>,
     v: DVector<f64>,
@@ -215,6 +223,7 @@ impl PyTracker {
         config: &TrackerConfig,
         nominal: NominalTrajectory,
     ) -> PyResult<State> {
+        let last_sample = nominal.len() - 1 - config.horizon;
         let dynamics = robot.new_dynamics()?;
         let model = robot.loaded.model.clone();
         let config_ = config.clone();
@@ -223,6 +232,7 @@ impl PyTracker {
             .or_raise()?;
         Ok(State {
             tracker,
+            last_sample,
             k: 0,
             q: DVector::zeros(robot.nq()),
             v: DVector::zeros(robot.nv()),
@@ -320,7 +330,7 @@ impl PyTracker {
         vector_into("q", q, &mut state.q)?;
         vector_into("v", v, &mut state.v)?;
         let k = state.k;
-        let steps = state.tracker.max_steps();
+        let steps = state.last_sample;
         if k >= steps {
             return Err(error(format!(
                 "step {k}: the reference covers steps 0 … {} (with the horizon of {}); extend it \
@@ -359,8 +369,11 @@ impl PyTracker {
             )));
         }
         let tracker = &mut state.tracker;
-        py.detach(|| tracker.replace_reference(from, &tail))
-            .or_raise_in("set_reference")
+        let prepared = py
+            .detach(|| tracker.replace_reference(from, &tail))
+            .or_raise_in("set_reference")?;
+        state.last_sample = from + tail.len() - 1 - self.config.horizon;
+        Ok(prepared)
     }
 
     /// Append one sample (`nv` joint coordinates) after the last; `v` and `a` default to the
@@ -378,8 +391,8 @@ impl PyTracker {
         let mut guard = self.lock()?;
         let state: &mut State = &mut guard;
         let ts = self.config.ts;
+        let last = state.last_sample;
         let nominal = state.tracker.nominal();
-        let last = nominal.len() - 1;
         let v = match v.filter(|x| !x.is_none()) {
             Some(v) => vector("v", v, Some(nv))?,
             None => (&theta - &nominal.theta[last]) / ts,
@@ -388,9 +401,26 @@ impl PyTracker {
             Some(a) => vector("a", a, Some(nv))?,
             None => (&v - &nominal.v[last]) / ts,
         };
+        // The sample, then N nodes holding it at rest in place of the old held nodes.
+        let q = self
+            .robot
+            .get()
+            .with_dynamics(|d| d.integrate(&d.neutral(), &theta).or_raise())?;
+        let held = self.config.horizon;
+        let zero = DVector::zeros(nv);
+        let tail = NominalTrajectory {
+            ts,
+            theta: vec![theta; held + 1],
+            q: vec![q; held + 1],
+            v: std::iter::once(v).chain(std::iter::repeat_n(zero.clone(), held)).collect(),
+            a: std::iter::once(a).chain(std::iter::repeat_n(zero, held)).collect(),
+        };
+        let from = last + 1;
         let tracker = &mut state.tracker;
-        py.detach(|| tracker.push_reference(&theta, &v, &a))
-            .or_raise_in("push_reference")
+        py.detach(|| tracker.replace_reference(from, &tail))
+            .or_raise_in("push_reference")?;
+        state.last_sample = from;
+        Ok(())
     }
 
     /// Back to step 0 on the reference the tracker was built with.
@@ -424,11 +454,12 @@ impl PyTracker {
         Ok(self.lock()?.k)
     }
 
-    /// Steps the reference covers now: `step` works while `k < steps` (a reference of
-    /// duration `T` covers `round(T / ts) + 1` steps, the last at `t = T`).
+    /// Steps the reference covers now: `step` works while `k < steps`. A reference of
+    /// duration `T` covers `round(T / ts)` steps, as many as `recede track --duration T`
+    /// runs; each pushed sample one more.
     #[getter]
     fn steps(&self) -> PyResult<usize> {
-        Ok(self.lock()?.tracker.max_steps())
+        Ok(self.lock()?.last_sample)
     }
 
     /// What the last step did (empty before the first): `k`, `solver`, `status`, `applied`,

@@ -122,7 +122,8 @@ impl JointPath for Sinusoid {
 /// `t_0 = 0`): `θ(t)` is the natural cubic spline through them (C², second derivative zero at
 /// both ends), `θ̇` and `θ̈` its derivatives — or, where the samples carry velocities
 /// (accelerations), those interpolated linearly. Before the first sample and after the last
-/// the path holds the end sample with zero velocity and acceleration.
+/// the path holds the end sample with zero velocity and acceleration; at the end samples
+/// themselves it has their own velocity and acceleration.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SampledPath {
     t: Vec<f64>,
@@ -241,23 +242,24 @@ impl JointPath for SampledPath {
     fn evaluate(&self, t: f64) -> (DVector<f64>, DVector<f64>, DVector<f64>) {
         let n = self.t.len();
         let dof = self.dof();
-        // NaN holds the first sample too.
-        if t.is_nan() || t <= 0.0 {
+        // NaN holds the first sample too. At the first and last sample themselves the path
+        // is the sample, with its own (given or spline) velocity and acceleration.
+        if t.is_nan() || t < 0.0 {
             return (
                 self.theta[0].clone(),
                 DVector::zeros(dof),
                 DVector::zeros(dof),
             );
         }
-        if t >= self.t[n - 1] {
+        if t > self.t[n - 1] {
             return (
                 self.theta[n - 1].clone(),
                 DVector::zeros(dof),
                 DVector::zeros(dof),
             );
         }
-        // t_i ≤ t < t_{i+1}.
-        let i = self.t.partition_point(|x| *x <= t) - 1;
+        // t_i ≤ t < t_{i+1}, or t = t_{n−1} at the end of the last segment.
+        let i = (self.t.partition_point(|x| *x <= t) - 1).min(n - 2);
         let h = self.t[i + 1] - self.t[i];
         let b = (t - self.t[i]) / h;
         let a_w = 1.0 - b;
@@ -783,6 +785,30 @@ mod sampled_path_tests {
             )
         );
         assert_eq!(path.evaluate(-1.0).0[0], 0.0);
+        // At the end samples themselves: their own velocity (a reference given with its
+        // derivatives starts and ends moving as given).
+        assert_eq!(path.evaluate(0.0).1[0], 0.0);
+        assert_eq!(
+            path.evaluate(3.0),
+            (
+                DVector::from_element(1, 3.0),
+                DVector::from_element(1, 4.0),
+                DVector::zeros(1)
+            )
+        );
+    }
+
+    #[test]
+    fn the_first_sample_keeps_its_given_velocity_and_acceleration() {
+        let t = [0.0, 0.01, 0.02];
+        let theta = vec![DVector::from_element(1, 0.1); 3];
+        let v = vec![DVector::from_element(1, -0.7); 3];
+        let a = vec![DVector::from_element(1, 2.5); 3];
+        let path = SampledPath::new(&t, theta, Some(v), Some(a)).unwrap();
+        let (p, v, a) = path.evaluate(0.0);
+        assert_eq!((p[0], v[0], a[0]), (0.1, -0.7, 2.5));
+        let (_, v, a) = path.evaluate(-1e-9);
+        assert_eq!((v[0], a[0]), (0.0, 0.0));
     }
 
     #[test]

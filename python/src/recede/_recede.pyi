@@ -154,8 +154,9 @@ class Tracker:
     k: int
     """The next step (0 after construction or `reset`)."""
     steps: int
-    """Steps the reference covers now: `step` works while `k < steps` (a reference of
-    duration `T` covers `round(T / ts) + 1` steps, the last at `t = T`)."""
+    """Steps the reference covers now: `step` works while `k < steps`. A reference of
+    duration `T` covers `round(T / ts)` steps, as many as `recede track --duration T` runs;
+    each pushed sample one more."""
     stats: Stats
     """What the last step did (empty before the first)."""
     prediction: dict[str, Array]
