@@ -281,19 +281,7 @@ impl TrackerConfig {
                 ),
             );
         }
-        if self.substeps == 0 {
-            return bad("substeps", "0: use at least 1 RK4 step per period".into());
-        }
-        if self.substeps > MAX_SUBSTEPS {
-            return bad(
-                "substeps",
-                format!(
-                    "{} is more than {MAX_SUBSTEPS} RK4 steps per period; 1 to 20 are \
-                     accurate to rounding",
-                    self.substeps
-                ),
-            );
-        }
+        check_substeps(self.substeps)?;
         for (what, w, strict) in [
             ("position weights", &self.weights.position, false),
             ("velocity weights", &self.weights.velocity, false),
@@ -368,6 +356,24 @@ impl TrackerConfig {
             ..crate::limits::ConstrainedStep::default_settings()
         }
     }
+}
+
+/// `substeps` RK4 steps per period, in `1 ..= MAX_SUBSTEPS`.
+pub(crate) fn check_substeps(substeps: usize) -> Result<(), TrackError> {
+    let message = if substeps == 0 {
+        "0: use at least 1 RK4 step per period".to_string()
+    } else if substeps > MAX_SUBSTEPS {
+        format!(
+            "{substeps} is more than {MAX_SUBSTEPS} RK4 steps per period; 1 to 20 are \
+             accurate to rounding"
+        )
+    } else {
+        return Ok(());
+    };
+    Err(TrackError::Setting {
+        what: "substeps",
+        message,
+    })
 }
 
 /// `(key, label)` of a QP solver and form: `summary.json`'s `qp_solver` and the summary

@@ -63,6 +63,8 @@
 //! results; replaced inside the horizon, from that step on those of a tracker on the new
 //! reference started there.
 //!
+//! The same stages along a whole nominal, outside the controller: [`linearize_trajectory`].
+//!
 //! Dependencies: recede-zoh, recede-mpc and recede-robot; the dynamics come in through
 //! [`recede_robot::Dynamics`] (Pinocchio through `recede-pinocchio`, or the native models),
 //! so this crate needs no Python.
@@ -86,6 +88,7 @@ pub mod prefetch;
 mod stage;
 mod summary;
 mod tracker;
+mod trajectory_linearization;
 
 pub use config::{
     ConstraintMode, Solver, Terminal, TrackWeights, TrackerConfig, DEFAULT_POSITION_WEIGHT,
@@ -101,3 +104,4 @@ pub use summary::{
     summarize, Percentiles, SoftViolation, StopReason, Stopped, TrackLog, TrackSummary, Violation,
 };
 pub use tracker::{LtvTracker, Plan, StepOutput};
+pub use trajectory_linearization::{linearize_trajectory, TrajectoryLinearization};

@@ -1,7 +1,8 @@
 //! One stage of the horizon: the linearization at a nominal node, its ZOH and defect, and
 //! the deviation of a measured state from the nominal; the timing of a step's parts.
-use nalgebra::DVector;
+use nalgebra::{DMatrix, DVector};
 use recede_mpc::Stage;
+use recede_robot::linearization::discrete_defects;
 use recede_robot::{ContinuousLinearization, Dynamics, NominalTrajectory};
 use recede_zoh::Discretize;
 use std::time::Instant;
@@ -116,4 +117,45 @@ pub(crate) fn fill_stage<D: Dynamics + ?Sized>(
     timing.linearize_us += (linearized - start).as_secs_f64() * 1e6;
     timing.zoh_us += linearized.elapsed().as_secs_f64() * 1e6;
     Ok(())
+}
+
+/// Stage `j` in new buffers ([`fill_stage`] into a fresh stage and linearization).
+pub(crate) fn new_stage<D: Dynamics + ?Sized>(
+    model: &mut D,
+    zoh: &mut recede_zoh::SecondOrderZoh,
+    nominal: &NominalTrajectory,
+    tau_star: &[DVector<f64>],
+    defects: &[DVector<f64>],
+    j: usize,
+    timing: &mut StepTiming,
+) -> Result<Stage, TrackError> {
+    let nv = model.nv();
+    let mut stage = Stage {
+        a: DMatrix::zeros(2 * nv, 2 * nv),
+        b: DMatrix::zeros(2 * nv, nv),
+        d: DVector::zeros(2 * nv),
+    };
+    let mut lin = ContinuousLinearization::zeros(nv);
+    fill_stage(
+        model, &mut lin, zoh, nominal, tau_star, defects, j, &mut stage, timing,
+    )?;
+    Ok(stage)
+}
+
+/// `d_k` of every stage `k = 0 … len − 2` of `nominal` (one batch,
+/// [`recede_robot::linearization::discrete_defects`]), or zeros when the defect is left out.
+pub(crate) fn stage_defects<D: Dynamics>(
+    model: &mut D,
+    nominal: &NominalTrajectory,
+    tau_star: &[DVector<f64>],
+    substeps: usize,
+    use_defect: bool,
+) -> Result<Vec<DVector<f64>>, TrackError> {
+    if use_defect {
+        return Ok(discrete_defects(model, nominal, tau_star, substeps)?);
+    }
+    Ok(vec![
+        DVector::zeros(2 * model.nv());
+        nominal.len().saturating_sub(1)
+    ])
 }

@@ -3,7 +3,6 @@ use nalgebra::{DMatrix, DVector};
 use recede_mpc::receding::{Controller, LoopError};
 use recede_mpc::{solve_dare, CondensedMpc, MpcError, QpSettings, RiccatiMpc, Stage, Weights};
 use recede_robot::display::Num;
-use recede_robot::linearization::discrete_defects;
 use recede_robot::simulate::rk4_step;
 use recede_robot::{ContinuousLinearization, Dynamics, NominalTrajectory};
 use recede_zoh::Discretize;
@@ -12,7 +11,7 @@ use std::time::Instant;
 
 use crate::limits::{ConstrainedStep, JointBounds, StepReport};
 use crate::prefetch::{Prefetcher, StageSource, Take};
-use crate::stage::{deviation_into, fill_stage, StepTiming};
+use crate::stage::{deviation_into, fill_stage, new_stage, stage_defects, StepTiming};
 use crate::{Solver, Terminal, TrackError, TrackerConfig};
 
 /// The unconstrained solver's workspace ([`Solver`]), built once and updated in place every
@@ -202,14 +201,10 @@ impl<D: Dynamics> LtvTracker<D> {
         let r = DMatrix::from_diagonal(&DVector::from_row_slice(&weights.torque));
         let mut zoh = recede_zoh::SecondOrderZoh::new(nv, nv)?;
         // The defect depends on the nominal alone: all stages in one batch, up front.
-        let defects = if config.use_defect {
-            discrete_defects(&mut model, &nominal, &tau_star, substeps)?
-        } else {
-            vec![DVector::zeros(2 * nv); nominal.len() - 1]
-        };
+        let defects = stage_defects(&mut model, &nominal, &tau_star, substeps, config.use_defect)?;
         let mut stages = VecDeque::with_capacity(horizon + 1);
         for j in 0..horizon {
-            stages.push_back(Self::stage(
+            stages.push_back(new_stage(
                 &mut model,
                 &mut zoh,
                 &nominal,
@@ -452,11 +447,13 @@ impl<D: Dynamics> LtvTracker<D> {
             part.a.insert(0, self.nominal.a[k].clone());
             part_tau.insert(0, self.tau_star[k].clone());
         }
-        let part_defects = if self.use_defect {
-            discrete_defects(&mut self.model, &part, &part_tau, self.substeps)?
-        } else {
-            vec![DVector::zeros(2 * nv); part.len() - 1]
-        };
+        let part_defects = stage_defects(
+            &mut self.model,
+            &part,
+            &part_tau,
+            self.substeps,
+            self.use_defect,
+        )?;
         // The window's stages that use a changed node, prepared into new buffers.
         let window_start = self.next_node + 1 - self.stages.len();
         let mut prepared = Vec::new();
@@ -631,29 +628,6 @@ impl<D: Dynamics> LtvTracker<D> {
         Ok(self)
     }
 
-    #[allow(clippy::too_many_arguments)]
-    fn stage(
-        model: &mut D,
-        zoh: &mut recede_zoh::SecondOrderZoh,
-        nominal: &NominalTrajectory,
-        tau_star: &[DVector<f64>],
-        defects: &[DVector<f64>],
-        j: usize,
-        timing: &mut StepTiming,
-    ) -> Result<Stage, TrackError> {
-        let nv = model.nv();
-        let mut stage = Stage {
-            a: DMatrix::zeros(2 * nv, 2 * nv),
-            b: DMatrix::zeros(2 * nv, nv),
-            d: DVector::zeros(2 * nv),
-        };
-        let mut lin = ContinuousLinearization::zeros(nv);
-        fill_stage(
-            model, &mut lin, zoh, nominal, tau_star, defects, j, &mut stage, timing,
-        )?;
-        Ok(stage)
-    }
-
     /// Whether a prefetch thread prepares the entering stages ([`Self::enable_prefetch`];
     /// false again once it could not deliver one, see [`Self::prefetch_stopped`]).
     pub fn prefetching(&self) -> bool {
@@ -682,6 +656,12 @@ impl<D: Dynamics> LtvTracker<D> {
 
     pub fn horizon(&self) -> usize {
         self.horizon
+    }
+
+    /// The stage window, first stage first.
+    #[cfg(test)]
+    pub(crate) fn stages(&self) -> &VecDeque<Stage> {
+        &self.stages
     }
 
     /// `δx = [q ⊖ q*_k; v − v*_k]` of a measured `x = [q; v]`.
