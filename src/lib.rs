@@ -19,6 +19,7 @@
 //! | [`track`] | tracking experiments: scenario, simulated plant, run loop, log and summary (`recede track`) |
 //! | [`bench`](mod@bench) | closed-loop timing and the Python peer baseline (`recede bench`) |
 //! | [`output`] | a run's results written whole into `--out`, never mixed with another run's |
+//! | [`npz`] | NumPy `.npz` archives of float64 arrays, written whole or not at all (`recede linearize --out`) |
 //! | [`plot`] | PNG plots |
 //! | [`reference_file`] | a reference trajectory from a CSV file (`--reference-csv`) |
 pub use nalgebra;
@@ -30,6 +31,7 @@ pub use recede_zoh as zoh;
 
 pub mod bench;
 pub mod lesson;
+pub mod npz;
 pub mod output;
 pub mod plot;
 pub mod reference_file;
