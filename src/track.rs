@@ -339,19 +339,55 @@ pub fn reference_nominal(
     home: &DVector<f64>,
     scenario: &Scenario,
 ) -> Result<NominalTrajectory, TrackError> {
+    let nodes = scenario.steps() + scenario.tracker.horizon + 1;
+    sample_reference(
+        model,
+        dynamics,
+        home,
+        scenario,
+        nodes,
+        "the run needs duration + N·Ts",
+    )
+}
+
+/// [`reference_nominal`] over `nodes` nodes (`t_k = k·Ts`, `k = 0 … nodes − 1`) instead of a
+/// run's `steps + horizon + 1`: e.g. `steps + 1` for the stages of the duration alone.
+pub fn reference_nominal_nodes(
+    model: &recede_robot::RobotModel,
+    dynamics: &mut dyn Dynamics,
+    home: &DVector<f64>,
+    scenario: &Scenario,
+    nodes: usize,
+) -> Result<NominalTrajectory, TrackError> {
+    let needs = format!(
+        "{nodes} nodes at Ts = {} s need (nodes − 1)·Ts",
+        Num(scenario.tracker.ts)
+    );
+    sample_reference(model, dynamics, home, scenario, nodes, &needs)
+}
+
+/// The reference over `nodes` nodes; `needs` says what asks for its length in the message
+/// of a CSV file that is too short.
+fn sample_reference(
+    model: &recede_robot::RobotModel,
+    dynamics: &mut dyn Dynamics,
+    home: &DVector<f64>,
+    scenario: &Scenario,
+    nodes: usize,
+    needs: &str,
+) -> Result<NominalTrajectory, TrackError> {
     use recede_robot::trajectory::{first_limit_excess, sinusoid_within_limits};
     let margin = 0.02;
     let sine = sinusoid_within_limits(model, home, scenario.amplitude, scenario.frequency, margin)?;
-    let nodes = scenario.steps() + scenario.tracker.horizon + 1;
     let nominal = match (&scenario.reference_csv, scenario.reference) {
         (Some(file), _) => {
             let path = crate::reference_file::read_reference_csv(file, model)?;
-            let needed = (nodes - 1) as f64 * scenario.tracker.ts;
+            let needed = nodes.saturating_sub(1) as f64 * scenario.tracker.ts;
             if path.duration() + 1e-9 * needed < needed {
                 return Err(TrackError::Setting {
                     what: "reference CSV",
                     message: format!(
-                        "{}: covers {} s; the run needs duration + N·Ts = {needed} s: shorten --duration or extend the file",
+                        "{}: covers {} s; {needs} = {needed} s: shorten --duration or extend the file",
                         file.display(),
                         path.duration()
                     ),

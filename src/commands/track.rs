@@ -351,7 +351,7 @@ pub fn run(args: TrackArgs) -> Result<()> {
 }
 
 /// A setting's error under the name of its flag.
-fn with_flag(error: TrackError) -> anyhow::Error {
+pub(super) fn with_flag(error: TrackError) -> anyhow::Error {
     const FLAGS: &[(&str, &str)] = &[
         ("duration", "--duration"),
         ("ts", "--ts"),
