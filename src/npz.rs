@@ -115,15 +115,16 @@ impl Array {
 
     /// Vectors of `n` entries each as rows: shape `(len, n)`.
     pub fn rows(vectors: &[DVector<f64>], n: usize) -> Result<Self, NpzError> {
-        let mut data = Vec::with_capacity(vectors.len().saturating_mul(n));
+        let got: usize = vectors.iter().map(|v| v.len()).sum();
+        if vectors.iter().any(|v| v.len() != n) {
+            return Err(NpzError::Shape {
+                shape: vec![vectors.len(), n],
+                expected: vectors.len().saturating_mul(n),
+                got,
+            });
+        }
+        let mut data = Vec::with_capacity(got);
         for v in vectors {
-            if v.len() != n {
-                return Err(NpzError::Shape {
-                    shape: vec![vectors.len(), n],
-                    expected: vectors.len().saturating_mul(n),
-                    got: vectors.iter().map(|v| v.len()).sum(),
-                });
-            }
             data.extend_from_slice(v.as_slice());
         }
         Self::new(vec![vectors.len(), n], data)
@@ -133,15 +134,16 @@ impl Array {
     /// `[k, i, j]` = `matrices[k][(i, j)]` (nalgebra stores columns first: transposed here).
     pub fn stack(matrices: &[DMatrix<f64>], rows: usize, cols: usize) -> Result<Self, NpzError> {
         let shape = vec![matrices.len(), rows, cols];
-        let mut data = Vec::with_capacity(matrices.len().saturating_mul(rows * cols));
+        if matrices.iter().any(|m| m.shape() != (rows, cols)) {
+            return Err(NpzError::Shape {
+                expected: matrices.len().saturating_mul(rows.saturating_mul(cols)),
+                got: matrices.iter().map(|m| m.len()).sum(),
+                shape,
+            });
+        }
+        // Every matrix holds rows·cols values: the sum of their lengths is the product.
+        let mut data = Vec::with_capacity(matrices.iter().map(|m| m.len()).sum());
         for m in matrices {
-            if m.shape() != (rows, cols) {
-                return Err(NpzError::Shape {
-                    expected: matrices.len().saturating_mul(rows * cols),
-                    got: matrices.iter().map(|m| m.len()).sum(),
-                    shape,
-                });
-            }
             for i in 0..rows {
                 data.extend(m.row(i).iter());
             }
@@ -434,7 +436,17 @@ mod tests {
                 ..
             })
         ));
+        let m = [DMatrix::zeros(2, 2), DMatrix::zeros(2, 3)];
+        assert!(matches!(
+            Array::stack(&m, 2, 2),
+            Err(NpzError::Shape {
+                expected: 8,
+                got: 10,
+                ..
+            })
+        ));
         assert_eq!(Array::rows(&[], 4).expect("empty").shape(), [0, 4]);
+        assert_eq!(Array::stack(&[], 3, 3).expect("empty").shape(), [0, 3, 3]);
         assert_eq!(Array::scalar(1.5).shape(), [] as [usize; 0]);
     }
 
