@@ -339,39 +339,78 @@ pub fn reference_nominal(
     home: &DVector<f64>,
     scenario: &Scenario,
 ) -> Result<NominalTrajectory, TrackError> {
+    let nodes = scenario.steps() + scenario.tracker.horizon + 1;
+    scenario_reference(
+        model,
+        dynamics,
+        home,
+        scenario,
+        nodes,
+        "the run needs duration + N·Ts",
+    )
+}
+
+/// [`reference_nominal`] over `nodes` nodes (`t_k = k·Ts`, `k = 0 … nodes − 1`) instead of a
+/// run's `steps + horizon + 1`: e.g. `steps + 1` for the stages of the duration alone.
+pub fn reference_nominal_nodes(
+    model: &recede_robot::RobotModel,
+    dynamics: &mut dyn Dynamics,
+    home: &DVector<f64>,
+    scenario: &Scenario,
+    nodes: usize,
+) -> Result<NominalTrajectory, TrackError> {
+    let needs = format!(
+        "{nodes} nodes at Ts = {} s need (nodes − 1)·Ts",
+        Num(scenario.tracker.ts)
+    );
+    scenario_reference(model, dynamics, home, scenario, nodes, &needs)
+}
+
+/// The scenario's reference (CSV, sine or minimum jerk) over `nodes` nodes; `needs` says
+/// what asks for its length in the message of a CSV file that is too short.
+fn scenario_reference(
+    model: &recede_robot::RobotModel,
+    dynamics: &mut dyn Dynamics,
+    home: &DVector<f64>,
+    scenario: &Scenario,
+    nodes: usize,
+    needs: &str,
+) -> Result<NominalTrajectory, TrackError> {
     use recede_robot::trajectory::sinusoid_within_limits;
     let margin = 0.02;
     let sine = sinusoid_within_limits(model, home, scenario.amplitude, scenario.frequency, margin)?;
-    let nodes = scenario.steps() + scenario.tracker.horizon + 1;
+    let hint = "lower --amplitude or --frequency";
     match (&scenario.reference_csv, scenario.reference) {
         (Some(file), _) => {
             let path = crate::reference_file::read_reference_csv(file, model)?;
-            let needed = (nodes - 1) as f64 * scenario.tracker.ts;
+            let needed = nodes.saturating_sub(1) as f64 * scenario.tracker.ts;
             if path.duration() + 1e-9 * needed < needed {
                 return Err(TrackError::Setting {
                     what: "reference CSV",
                     message: format!(
-                        "{}: covers {} s; the run needs duration + N·Ts = {needed} s: shorten --duration or extend the file",
+                        "{}: covers {} s; {needs} = {needed} s: shorten --duration or extend the file",
                         file.display(),
                         path.duration()
                     ),
                 });
             }
-            sample_reference(model, dynamics, &path, scenario, "change the file's samples")
+            sample_path(
+                model,
+                dynamics,
+                &path,
+                scenario,
+                nodes,
+                "change the file's samples",
+            )
         }
-        (None, ReferenceKind::Sine) => sample_reference(
-            model,
-            dynamics,
-            &sine,
-            scenario,
-            "lower --amplitude or --frequency",
-        ),
-        (None, ReferenceKind::Minjerk) => sample_reference(
+        (None, ReferenceKind::Sine) => sample_path(model, dynamics, &sine, scenario, nodes, hint),
+        (None, ReferenceKind::Minjerk) => sample_path(
             model,
             dynamics,
             &minimum_jerk(home, &sine.amplitude, scenario.frequency),
             scenario,
-            "lower --amplitude or --frequency",
+            nodes,
+            hint,
         ),
     }
 }
@@ -410,6 +449,17 @@ pub fn sample_reference(
     hint: &str,
 ) -> Result<NominalTrajectory, TrackError> {
     let nodes = scenario.steps() + scenario.tracker.horizon + 1;
+    sample_path(model, dynamics, path, scenario, nodes, hint)
+}
+
+fn sample_path(
+    model: &recede_robot::RobotModel,
+    dynamics: &mut dyn Dynamics,
+    path: &dyn recede_robot::JointPath,
+    scenario: &Scenario,
+    nodes: usize,
+    hint: &str,
+) -> Result<NominalTrajectory, TrackError> {
     let nominal = NominalTrajectory::sample(dynamics, path, scenario.tracker.ts, nodes)?;
     check_reference_limits(model, dynamics, &nominal, &scenario.tracker, hint)?;
     Ok(nominal)
