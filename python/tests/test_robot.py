@@ -1,0 +1,132 @@
+"""`recede.Robot`: the registry's arms and any URDF, against the URDF itself (parsed here)
+and against `recede robots`."""
+
+import filecmp
+import math
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pinocchio as pin
+from conftest import PANDA_HOME, REPO, example_robot_data_urdf, reduced_model
+
+import recede
+
+PANDA_JOINTS = [f"panda_joint{i}" for i in range(1, 8)]
+
+
+def urdf_limits(path):
+    """name -> (lower, upper, velocity, effort) of every joint with a <limit>."""
+    out = {}
+    for joint in ET.parse(path).getroot().iter("joint"):
+        limit = joint.find("limit")
+        if limit is None:
+            continue
+        out[joint.get("name")] = tuple(
+            float(limit.get(key, default))
+            for key, default in [("lower", "0"), ("upper", "0"), ("velocity", "inf"), ("effort", "inf")]
+        )
+    return out
+
+
+def test_panda_joints(panda):
+    assert panda.name == "panda"
+    assert list(panda.joint_names) == PANDA_JOINTS
+    assert (panda.nq, panda.nv) == (7, 7)
+    assert panda.dynamics == "pinocchio"
+    assert np.array_equal(panda.home, PANDA_HOME)
+    assert np.array_equal(panda.neutral(), np.zeros(7))
+    assert np.array_equal(panda.configuration(PANDA_HOME), PANDA_HOME)
+
+
+def test_panda_urdf_is_example_robot_datas(panda, panda_urdf):
+    assert filecmp.cmp(panda.urdf, panda_urdf, shallow=False)
+
+
+def test_panda_limits_are_the_urdfs(panda, panda_urdf):
+    limits = urdf_limits(panda_urdf)
+    for i, name in enumerate(PANDA_JOINTS):
+        lower, upper, velocity, effort = limits[name]
+        assert panda.lower[i] == lower, name
+        assert panda.upper[i] == upper, name
+        assert panda.velocity_limit[i] == velocity, name
+        assert panda.effort_limit[i] == effort, name
+    for key in ["lower", "upper", "velocity_limit", "effort_limit", "home"]:
+        assert np.shape(getattr(panda, key)) == (7,), key
+
+
+def test_planar_arm_is_closed_form(planar):
+    assert list(planar.joint_names) == ["joint1", "joint2"]
+    assert planar.dynamics != "pinocchio"
+    assert "planar" in planar.dynamics
+    assert np.array_equal(planar.home, [0.3, 0.5])
+    assert np.array_equal(planar.lower, [-math.pi, -math.pi])
+    assert np.array_equal(planar.upper, [math.pi, math.pi])
+    assert np.array_equal(planar.velocity_limit, [10.0, 10.0])
+    assert np.array_equal(planar.effort_limit, [200.0, 200.0])
+    assert filecmp.cmp(planar.urdf, REPO / "robots" / "planar_2link.urdf", shallow=False)
+
+
+def test_from_urdf_with_locked_fingers(panda_urdf, panda):
+    arm = recede.Robot.from_urdf(panda_urdf, lock=["panda_finger_joint1", "panda_finger_joint2"])
+    assert list(arm.joint_names) == PANDA_JOINTS
+    assert (arm.nq, arm.nv) == (7, 7)
+    assert arm.name == "panda"  # the URDF's robot name
+    # A bare URDF: home 0 and the reference defaults of recede track.
+    assert np.array_equal(arm.home, np.zeros(7))
+    assert (arm.default_amplitude, arm.default_frequency) == (0.3, 0.5)
+    for key in ["lower", "upper", "velocity_limit", "effort_limit"]:
+        assert np.array_equal(getattr(arm, key), getattr(panda, key)), key
+    # The same dynamics as the registry's Panda.
+    q = np.asarray(PANDA_HOME)
+    assert np.array_equal(recede.linearize(arm, q=q)["M"], recede.linearize(panda)["M"])
+
+
+def test_from_urdf_lock_at_a_position_and_home(panda_urdf, panda_pin):
+    lock = {"panda_finger_joint1": 0.0, "panda_finger_joint2": 0.0, "panda_joint7": 0.4}
+    home = [0.1, -0.5, 0.0, -2.0, 0.0, 1.5]
+    arm = recede.Robot.from_urdf(str(panda_urdf), lock=lock, home=home)
+    assert list(arm.joint_names) == PANDA_JOINTS[:6]
+    assert (arm.nq, arm.nv) == (6, 6)
+    assert np.array_equal(arm.home, home)
+    # The mass matrix is that of Pinocchio's model with joint 7 fixed at 0.4 rad: the hand
+    # turned about the flange, which moves the reduced last body's inertia.
+    model = reduced_model(panda_urdf, lock)
+    m = pin.crba(model, model.createData(), np.asarray(home))
+    m = np.triu(m) + np.triu(m, 1).T
+    assert np.array_equal(recede.linearize(arm)["M"], m)
+    # The sine reference moves around the given home.
+    s = recede.Reference.sine(arm, duration=0.1).sample(arm)
+    assert np.array_equal(s["theta"][0], home)
+
+
+def test_from_urdf_lock_as_names_locks_at_zero(panda_urdf):
+    by_name = recede.Robot.from_urdf(panda_urdf, lock=["panda_finger_joint1", "panda_finger_joint2", "panda_joint7"])
+    by_map = recede.Robot.from_urdf(
+        panda_urdf, lock={"panda_finger_joint1": 0.0, "panda_finger_joint2": 0.0, "panda_joint7": 0.0}
+    )
+    q = np.zeros(6)
+    assert np.array_equal(recede.linearize(by_name, q=q)["M"], recede.linearize(by_map, q=q)["M"])
+
+
+def test_from_urdf_without_lock_keeps_every_moving_joint(panda_urdf):
+    arm = recede.Robot.from_urdf(panda_urdf)
+    assert list(arm.joint_names) == PANDA_JOINTS + ["panda_finger_joint1", "panda_finger_joint2"]
+    assert arm.nv == 9
+
+
+def test_other_registry_robot_from_its_urdf():
+    # UR5: no locks; the URDF's limits (the registry overrides none).
+    ur5 = recede.Robot("ur5")
+    path = example_robot_data_urdf("ur_description/urdf/ur5_robot.urdf")
+    limits = urdf_limits(path)
+    assert ur5.nv == 6
+    for i, name in enumerate(ur5.joint_names):
+        assert (ur5.lower[i], ur5.upper[i], ur5.velocity_limit[i], ur5.effort_limit[i]) == limits[name]
+
+
+def test_robots_lists_the_registry(cli):
+    lines = cli("robots").splitlines()
+    assert lines[0].split()[0] == "robot"
+    names = [line.split()[0] for line in lines[1:] if line.strip()]
+    assert recede.robots() == names
+    assert "panda" in names and "planar_2link" in names

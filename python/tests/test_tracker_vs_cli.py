@@ -1,0 +1,105 @@
+"""`Tracker.step` in a loop written here, against a plant written here (Pinocchio ABA +
+classic RK4), reproduces `recede track`'s closed loop as its track.csv records it.
+
+The plant mirrors `recede_robot::simulate::rk4_step` operation by operation (the same
+`pin.aba`, `q` advanced by `pin.integrate`, which is `q + dq` on revolute joints as recede's
+native `integrate`, and the same order of the sums), and the initial state is that of
+`run_tracking_until`: `q0 = q*(0) ⊕ offset` on every joint, `v0 = v*(0)`. The two loops then
+do the same arithmetic, so the trajectories agree to what track.csv resolves: it prints 13
+significant digits (`{:.12e}`), and every entry must lie within half a unit of its last
+digit (plus one ulp for reading it back). Any difference in the controller or the plant
+shows far above that after a few steps of a 100-step run.
+"""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from conftest import assert_matches_csv, rk4_step
+
+import recede
+
+DURATION = 0.5
+OFFSET = 0.05  # recede track's default --offset
+SUBSTEPS = 4  # recede track's default --substeps
+
+SCENARIOS = {
+    # name: (flags of recede track beyond --robot/--duration, keywords of recede.Tracker)
+    "qp": ([], {}),
+    "riccati": (
+        ["--constraints", "none", "--solver", "riccati"],
+        {"constraints": "none", "solver": "riccati"},
+    ),
+}
+
+
+def run_python_loop(robot, model, data, tracker_kwargs):
+    reference = recede.Reference.sine(robot, duration=DURATION)
+    tracker = recede.Tracker(robot, reference, **tracker_kwargs)
+    ts = tracker.ts
+    nominal = reference.sample(robot)
+    q = pin.integrate(model, nominal["q"][0], np.full(model.nv, OFFSET))
+    v = nominal["v"][0].copy()
+    log = {"t": [], "q": [], "q_ref": [], "v": [], "v_ref": [], "u": [], "stats": []}
+    for k in range(tracker.steps):
+        assert tracker.k == k
+        # What recede track logs as the joint position: q*(k) + (q ⊖ q*(k)).
+        log["t"].append(k * ts)
+        log["q"].append(nominal["theta"][k] + pin.difference(model, nominal["q"][k], q))
+        log["q_ref"].append(nominal["theta"][k])
+        log["v"].append(v.copy())
+        log["v_ref"].append(nominal["v"][k])
+        u = np.asarray(tracker.step(q, v), dtype=float)
+        assert u.shape == (model.nv,)
+        log["u"].append(u)
+        log["stats"].append(dict(tracker.stats))
+        q, v = rk4_step(model, data, q, v, u, ts, SUBSTEPS)
+    return tracker, log
+
+
+def test_pinocchio_model_has_recedes_joint_order(panda, panda_pin):
+    model, _ = panda_pin
+    assert list(model.names)[1:] == list(panda.joint_names)
+    assert (model.nq, model.nv) == (panda.nq, panda.nv) == (7, 7)
+
+
+@pytest.mark.parametrize("scenario", list(SCENARIOS))
+def test_python_loop_equals_recede_track(scenario, panda, panda_pin, cli_track):
+    flags, kwargs = SCENARIOS[scenario]
+    columns, summary = cli_track("--robot", "panda", "--duration", DURATION, *flags)
+    model, data = panda_pin
+    tracker, log = run_python_loop(panda, model, data, kwargs)
+
+    steps = round(DURATION / tracker.ts)
+    assert tracker.steps == steps == summary["steps"] == len(columns["t"])
+    assert tracker.k == steps
+    assert summary["completed"] is True
+    names = panda.joint_names
+    assert summary["joint_names"] == list(names)
+
+    # A loop that does something: the 0.05 rad offset is worked off to below 1e-4 rad
+    # (recede track ends this run at 1.7e-5 rad).
+    error = [np.abs(q - r).max() for q, r in zip(log["q"], log["q_ref"])]
+    assert error[0] == pytest.approx(OFFSET, rel=1e-12)
+    assert error[-1] < 1e-4
+
+    assert_matches_csv(log["t"], columns["t"], "t")
+    for series in ["q", "q_ref", "v", "v_ref", "u"]:
+        values = np.array(log[series])
+        assert values.shape == (steps, len(names))
+        for j, name in enumerate(names):
+            column = f"{series}_{name}"
+            assert column in columns, f"track.csv has no column {column}"
+            assert_matches_csv(values[:, j], columns[column], column)
+
+    # The controller did the same thing at every step: the QP's status, what was applied
+    # and its iterations, as track.csv lists them.
+    if kwargs.get("constraints", "urdf") == "urdf":
+        for k, stats in enumerate(log["stats"]):
+            assert stats["k"] == k
+            assert stats["status"] == columns["qp_status"][k], k
+            assert stats["applied"] == columns["applied"][k], k
+            assert stats["iterations"] == int(columns["qp_iterations"][k]), k
+    else:
+        assert set(columns["qp_status"]) == {"unconstrained"}
+        assert [s["k"] for s in log["stats"]] == list(range(steps))
+        assert {s["solver"] for s in log["stats"]} == {"riccati"}
