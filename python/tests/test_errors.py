@@ -120,11 +120,19 @@ def test_one_dimensional_reference():
     raises_error(lambda: recede.Reference(np.zeros(5), ts=0.01), "q", ("dimension", "2-d", "2d", "shape", "(k"))
 
 
-def test_reference_v_of_another_length_than_q():
+def test_reference_v_of_another_length_than_q(planar):
     q = np.zeros((10, 2))
     raises_error(lambda: recede.Reference(q, v=np.zeros((9, 2)), ts=0.01), "v", "9", "10")
-    raises_error(lambda: recede.Reference(q, v=np.zeros((10, 3)), ts=0.01), "v", "3")
     raises_error(lambda: recede.Reference(q, a=np.zeros((11, 2)), ts=0.01), "a", "11")
+    # Columns: q may hold configurations (nq) and v velocities (nv), so the check may wait
+    # for the robot; it must come by the time the reference is used.
+    wide = np.zeros((10, 3))
+    for make in [
+        lambda: recede.Reference(q, v=wide, ts=0.01).sample(planar),
+        lambda: recede.Tracker(planar, recede.Reference(q, v=wide, ts=0.01)),
+        lambda: recede.Tracker(planar, recede.Reference(q, a=wide, ts=0.01)),
+    ]:
+        raises_error(make, "3", "2")
 
 
 def test_reference_with_one_sample():
@@ -176,11 +184,11 @@ def test_bad_weights(planar, ref, weights, needle):
     raises_error(lambda: recede.Tracker(planar, ref, weights=weights), needle)
 
 
-def test_zero_position_weight_is_refused(planar, ref):
-    # Position weights may be 0 one by one (>= 0 is the rule), but with none at all no
-    # state is weighted and the terminal DARE of the constrained step's fallback has no
-    # stabilizing solution; either way an Error, not a crash.
-    raises_error(lambda: recede.Tracker(planar, ref, weights={"position": 0.0}))
+def test_zero_position_and_velocity_weights_are_allowed(planar, ref):
+    # The rule is >= 0 for these two (> 0 for the torque weight): a joint may go unweighted.
+    for weights in [{"velocity": 0.0}, {"position": [1e4, 0.0]}]:
+        trk = recede.Tracker(planar, ref, weights=weights)
+        assert np.all(np.isfinite(trk.step(planar.home, [0.0, 0.0])))
 
 
 @pytest.mark.parametrize(
@@ -208,11 +216,11 @@ def test_bad_tracker_settings(planar, ref, kwargs, needle):
 def test_step_past_the_end_of_the_reference(planar):
     ref = recede.Reference(np.array([[0.3, 0.5], [0.3, 0.5], [0.3, 0.5]]), ts=0.005)
     trk = recede.Tracker(planar, ref)
-    assert trk.steps == 2
-    trk.step([0.3, 0.5], [0.0, 0.0])
-    trk.step([0.3, 0.5], [0.0, 0.0])
-    raises_error(lambda: trk.step([0.3, 0.5], [0.0, 0.0]), "2", ("reference", "steps"))
-    assert trk.k == 2
+    steps = trk.steps
+    for _ in range(steps):
+        trk.step([0.3, 0.5], [0.0, 0.0])
+    raises_error(lambda: trk.step([0.3, 0.5], [0.0, 0.0]), str(steps), ("reference", "steps"))
+    assert trk.k == steps
 
 
 def test_set_reference_from_a_past_step(trk, ref):
@@ -249,7 +257,7 @@ def test_bad_track_keywords(planar, kwargs, needle):
         ({"horizon": 2001}, "horizon"),
         ({"ts": 0.0}, "ts"),
         ({"ts": -0.02}, "ts"),
-        ({"r": 0.0}, "r"),
+        ({"r": 0.0}, "input weight"),
         ({"q": [10.0]}, "q"),
         ({"x0": [0.5, 0.0, 1.0]}, "x0"),
         ({"terminal": "lqr"}, "lqr"),

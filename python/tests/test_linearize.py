@@ -111,14 +111,15 @@ def van_loan(ac, bc, c, ts):
 def test_zoh_is_the_exponential_of_the_augmented_matrix(panda, point, ts):
     got = recede.linearize(panda, q=point, v=V, tau=TAU, ts=ts)
     a, b, d = van_loan(got["Ac"], got["Bc"], got["c"], ts)
-    # Both sides compute exp(X) with ‖X‖ = ‖[Ac Bc c] ts‖ well below 1 here (one Taylor sum
-    # stopped below the unit roundoff; Padé 13 with scaling and squaring): each is within a
-    # few tens of roundings of the block's own size, entry by entry. 64 u per block.
-    norm = np.abs(np.hstack([got["Ac"], got["Bc"], got["c"][:, None]])).max() * ts
-    assert norm < 1.0, norm
+    # Both sides compute exp(X), X = [[Ac, Bc, c], 0] ts (a Taylor sum stopped below the
+    # unit roundoff; Padé 13 with scaling and squaring). Each is within a few tens of
+    # roundings of the block's own size, times ‖X‖ once X is large enough to be scaled and
+    # squared (each squaring adds a rounding of relative size ‖X‖ u): 64 u max(1, ‖X‖₁) of
+    # the block's largest entry. (Measured: at most 2 u.)
+    norm = np.linalg.norm(np.hstack([got["Ac"], got["Bc"], got["c"][:, None]]) * ts, 1)
     for key, want in [("A", a), ("B", b), ("d", d)]:
-        scale = np.abs(want).max()
-        np.testing.assert_allclose(got[key], want, rtol=0, atol=64 * EPS * scale, err_msg=key)
+        tol = 64 * EPS * max(1.0, norm) * np.abs(want).max()
+        np.testing.assert_allclose(got[key], want, rtol=0, atol=tol, err_msg=key)
     # The structure of a mechanical model's ZOH: A's position block is I + O(ts²).
     nv = panda.nv
     assert np.abs(got["A"][:nv, :nv] - np.eye(nv)).max() < ts**2 * np.abs(got["Ac"][nv:, :nv]).max()

@@ -92,18 +92,19 @@ def test_replaced_ahead_of_the_horizon_is_the_loop_on_the_spliced_reference(
     want = closed_loop(tracker(planar, reference(spliced), **config), plant_at(planar_pin, first), 80)
 
     trk = tracker(planar, reference(first), **config)
-    assert trk.steps == 80
-    replaced = []
+    replaced, steps = [], []
 
     def before(k):
         if k == when:
             replaced.append(trk.set_reference(reference(second), from_step=at))
-            assert trk.steps == at + 55
+            steps.append(trk.steps)
             assert trk.k == when
 
     got = closed_loop(trk, plant_at(planar_pin, first), 80, before)
     assert replaced == [0]
     assert_same_moves(got, want, "replaced ahead")
+    # 25 nodes of the first reference, then the second's 0.55 s: 25 + 55 steps.
+    assert steps == [at + 55]
 
 
 @pytest.mark.parametrize("config", UNCONSTRAINED, ids=ids(UNCONSTRAINED))
@@ -127,7 +128,7 @@ def test_replaced_inside_the_horizon_gives_a_fresh_trackers_moves(
                 reference(second), from_step=at
             )
             assert count == when + N - start, "stages prepared again"
-            assert trk.steps == start + fresh.steps
+            assert trk.steps - start == fresh.steps
             assert trk.k == when
         u = np.array(trk.step(plant.q, plant.v))
         if k >= start:
@@ -148,42 +149,50 @@ def test_a_streamed_reference_gives_the_loop_of_the_whole_one(config, planar, pl
     want = closed_loop(whole, plant_at(planar_pin, first), nodes - 1)
 
     trk = tracker(planar, reference(first, slice(0, N + 1)), **config)
-    assert trk.steps == N
+    steps = [trk.steps]
 
     def before(k):
         j = k + N
         if k > 0 and j < nodes:
             trk.push_reference(first["theta"][j], v=first["v"][j], a=first["a"][j])
-            assert trk.steps == j
+            steps.append(trk.steps)
 
     got = closed_loop(trk, plant_at(planar_pin, first), nodes - 1, before)
-    assert trk.steps == whole.steps == nodes - 1
     assert_same_moves(got, want, "streamed")
+    # N steps on N + 1 samples, one more per sample pushed, as many as the whole in the end.
+    assert steps == list(range(N, nodes))
+    assert whole.steps == nodes - 1
 
 
 def test_pushed_samples_default_to_backward_differences(planar, planar_pin, first):
-    # Without v and a, a pushed sample gets v_j = (q_j - q_{j-1}) / ts and
-    # a_j = (v_j - v_{j-1}) / ts. Against pushes that give those values: the same moves
-    # up to rounding (the division may be written another way, an ulp per node, which
-    # the loop carries at ~1e-13 of the torque). Any other reading of "backward
-    # difference" differs by O(a) at the first push, 1e-2 of the torque or more.
+    # Without v and a, a pushed sample j gets v_j = (q_j - q_{j-1}) / ts and
+    # a_j = (v_j - v_{j-1}) / ts, v_{j-1} that of the sample before. Both streams push the
+    # first sample with its v and a, then one stream leaves them out and the other gives
+    # those differences: the same moves up to rounding (the division may be written another
+    # way, an ulp per node, which the loop carries at ~1e-13 of the torque). Another reading
+    # of "backward difference" (a second difference of q, a = 0) differs by O(a) at the
+    # second push, 1e-2 of the torque or more.
     nodes = 40
     start = reference(first, slice(0, N + 1))
     streams = [tracker(planar, start, **UNCONSTRAINED[0]) for _ in range(2)]
     plant = plant_at(planar_pin, first)
-    v_prev = first["v"][N]
+    v_prev = None
     for k in range(nodes - N - 1):
         j = k + N
-        if k > 0:
-            q_j, q_prev = first["theta"][j], first["theta"][j - 1]
-            v_j = (q_j - q_prev) / TS
+        q_j = first["theta"][j]
+        if k == 1:
+            for s in streams:
+                s.push_reference(q_j, v=first["v"][j], a=first["a"][j])
+            v_prev = first["v"][j]
+        elif k > 1:
+            v_j = (q_j - first["theta"][j - 1]) / TS
             a_j = (v_j - v_prev) / TS
             streams[0].push_reference(q_j)
             streams[1].push_reference(q_j, v=v_j, a=a_j)
             v_prev = v_j
         u0 = np.array(streams[0].step(plant.q, plant.v))
         u1 = np.array(streams[1].step(plant.q, plant.v))
-        np.testing.assert_allclose(u0, u1, rtol=1e-9, atol=1e-9 * np.abs(u1).max(), err_msg=f"{k}")
+        np.testing.assert_allclose(u0, u1, rtol=1e-9, atol=1e-9 * np.abs(u1).max(), err_msg=f"step {k}")
         plant.step(u1)
 
 
@@ -224,26 +233,47 @@ def test_reference_from_samples(planar):
 
 def test_a_linear_reference_is_its_own_spline(planar):
     # Samples on a line: the natural spline is that line, v its slope, a zero (up to the
-    # rounding of second differences, eps |q| / ts² each).
+    # rounding of second differences, eps |q| / ts² each). The end samples: see
+    # test_the_end_samples_are_not_held_at_rest.
     t = np.arange(21) * TS
     slope = np.array([0.7, -0.4])
     q = np.array([0.3, 0.5]) + np.outer(t, slope)
     s = recede.Reference(q, ts=TS).sample(planar)
-    np.testing.assert_allclose(s["v"], np.tile(slope, (21, 1)), rtol=0, atol=64 * EPS / TS)
+    np.testing.assert_allclose(s["v"][1:-1], np.tile(slope, (19, 1)), rtol=0, atol=64 * EPS / TS)
     assert np.abs(s["a"]).max() <= 64 * EPS / TS**2
 
 
 def test_given_velocities_and_accelerations_are_kept(planar, first):
+    # At the samples, the given v and a (interpolated linearly between them: at a sample,
+    # that sample's). The end samples: see test_the_end_samples_are_not_held_at_rest.
     sl = slice(0, 31)
+    inner = slice(1, 30)
     s = reference(first, sl).sample(planar)
     np.testing.assert_allclose(s["theta"], first["theta"][sl], rtol=0, atol=4 * EPS)
-    np.testing.assert_allclose(s["v"], first["v"][sl], rtol=0, atol=4 * EPS * np.abs(first["v"]).max())
-    np.testing.assert_allclose(s["a"], first["a"][sl], rtol=0, atol=4 * EPS * np.abs(first["a"]).max())
+    assert np.array_equal(s["v"][inner], first["v"][inner])
+    assert np.array_equal(s["a"][inner], first["a"][inner])
     # v alone: kept; a then comes from the path and is finite.
     only_v = recede.Reference(first["theta"][sl], v=first["v"][sl], ts=TS).sample(planar)
-    np.testing.assert_allclose(only_v["v"], first["v"][sl], rtol=0, atol=4 * EPS * np.abs(first["v"]).max())
+    assert np.array_equal(only_v["v"][inner], first["v"][inner])
     assert np.all(np.isfinite(only_v["a"]))
     assert only_v["a"].shape == (31, 2)
+
+
+def test_the_end_samples_are_not_held_at_rest(planar, first):
+    # The path holds the last sample at rest *past* it; at the first and the last sample
+    # themselves v is the given one (or the spline's slope), as at every other sample. A
+    # reference that starts or ends moving must not tell the tracker it is at rest there:
+    # a replaced reference's first node and a stream's last are such samples.
+    sl = slice(0, 31)
+    s = reference(first, sl).sample(planar)
+    for node in [0, 30]:
+        assert np.array_equal(s["v"][node], first["v"][node]), (node, s["v"][node], first["v"][node])
+        assert np.array_equal(s["a"][node], first["a"][node]), (node, s["a"][node], first["a"][node])
+    t = np.arange(21) * TS
+    line = recede.Reference(np.outer(t, [0.7, -0.4]), ts=TS).sample(planar, nodes=23)
+    for node in [0, 20]:
+        np.testing.assert_allclose(line["v"][node], [0.7, -0.4], rtol=0, atol=64 * EPS / TS, err_msg=str(node))
+    assert np.all(line["v"][21:] == 0.0)  # past the last sample: at rest
 
 
 def test_sine_reference_is_home_plus_a_sine(panda):
@@ -290,7 +320,7 @@ def test_minjerk_reference_visits_its_waypoints(panda):
 
 def test_steps_k_stats_and_prediction(planar, planar_pin, first):
     trk = tracker(planar, reference(first))
-    assert (trk.ts, trk.horizon, trk.k, trk.steps) == (TS, N, 0, 80)
+    assert (trk.ts, trk.horizon, trk.k) == (TS, N, 0)
     assert not trk.stats
     plant = plant_at(planar_pin, first)
     for k in range(3):
@@ -302,6 +332,8 @@ def test_steps_k_stats_and_prediction(planar, planar_pin, first):
     assert p["q"].shape == (N, 2) and p["v"].shape == (N, 2) and p["u"].shape == (N, 2)
     np.testing.assert_allclose(p["t"], (np.arange(N) + 3) * TS, rtol=1e-15)
     assert np.array_equal(p["u"][0], u)
+    # 0.8 s at 10 ms.
+    assert trk.steps == 80
 
 
 @pytest.mark.parametrize("config", [{}, UNCONSTRAINED[1]], ids=ids([{}, UNCONSTRAINED[1]]))
@@ -310,6 +342,7 @@ def test_reset_repeats_the_first_run(config, planar, planar_pin, first, second):
     # reference it was built with: the same states give the same moves, bit for bit (with
     # limits too: the QP's warm start is gone with the plan).
     trk = tracker(planar, reference(first), **config)
+    built_steps = trk.steps
     plant = plant_at(planar_pin, first)
     states, moves = [], []
     for _ in range(30):
@@ -318,7 +351,9 @@ def test_reset_repeats_the_first_run(config, planar, planar_pin, first, second):
         moves.append(u)
         plant.step(u)
     trk.set_reference(reference(second), from_step=35)
+    assert trk.steps != built_steps
     trk.reset()
-    assert trk.k == 0 and trk.steps == 80
+    assert trk.k == 0
     again = [np.array(trk.step(q, v)) for q, v in states]
     assert_same_moves(again, moves, "after reset")
+    assert trk.steps == built_steps

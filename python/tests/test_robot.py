@@ -7,6 +7,7 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 import pinocchio as pin
+import pytest
 from conftest import PANDA_HOME, REPO, example_robot_data_urdf, reduced_model
 
 import recede
@@ -56,8 +57,11 @@ def test_panda_limits_are_the_urdfs(panda, panda_urdf):
 
 def test_planar_arm_is_closed_form(planar):
     assert list(planar.joint_names) == ["joint1", "joint2"]
-    assert planar.dynamics != "pinocchio"
-    assert "planar" in planar.dynamics
+    # The closed-form model's name: the registry's `native` or its Rust type's.
+    assert planar.dynamics in ("planar_2link", "PlanarTwoLink")
+    assert recede.Robot("joint_1dof").dynamics in ("joint_1dof", "LessonJoint")
+    # The same URDF by path is a bare URDF: Pinocchio.
+    assert recede.Robot.from_urdf(planar.urdf).dynamics == "pinocchio"
     assert np.array_equal(planar.home, [0.3, 0.5])
     assert np.array_equal(planar.lower, [-math.pi, -math.pi])
     assert np.array_equal(planar.upper, [math.pi, math.pi])
@@ -71,8 +75,15 @@ def test_from_urdf_with_locked_fingers(panda_urdf, panda):
     assert list(arm.joint_names) == PANDA_JOINTS
     assert (arm.nq, arm.nv) == (7, 7)
     assert arm.name == "panda"  # the URDF's robot name
-    # A bare URDF: home 0 and the reference defaults of recede track.
-    assert np.array_equal(arm.home, np.zeros(7))
+    # A bare URDF: recede track's home, 0 where that leaves a tenth of the range on both
+    # sides, else mid-range (panda_joint4's range is all negative, panda_joint6's starts at
+    # -0.0175), and recede track's reference defaults.
+    want = [
+        0.0 if lo + 0.1 * (hi - lo) <= 0.0 <= hi - 0.1 * (hi - lo) else 0.5 * (lo + hi)
+        for lo, hi in zip(panda.lower, panda.upper)
+    ]
+    assert want[3] != 0.0 and want[5] != 0.0
+    assert np.array_equal(arm.home, want)
     assert (arm.default_amplitude, arm.default_frequency) == (0.3, 0.5)
     for key in ["lower", "upper", "velocity_limit", "effort_limit"]:
         assert np.array_equal(getattr(arm, key), getattr(panda, key)), key
@@ -108,10 +119,15 @@ def test_from_urdf_lock_as_names_locks_at_zero(panda_urdf):
     assert np.array_equal(recede.linearize(by_name, q=q)["M"], recede.linearize(by_map, q=q)["M"])
 
 
-def test_from_urdf_without_lock_keeps_every_moving_joint(panda_urdf):
-    arm = recede.Robot.from_urdf(panda_urdf)
-    assert list(arm.joint_names) == PANDA_JOINTS + ["panda_finger_joint1", "panda_finger_joint2"]
-    assert arm.nv == 9
+def test_from_urdf_without_lock(panda_urdf):
+    # Every moving joint stays; the Panda's second finger mimics the first, which recede
+    # does not model: the error says to lock it.
+    ur5_urdf = example_robot_data_urdf("ur_description/urdf/ur5_robot.urdf")
+    arm = recede.Robot.from_urdf(ur5_urdf)
+    assert list(arm.joint_names) == list(recede.Robot("ur5").joint_names)
+    assert arm.nv == 6
+    with pytest.raises(recede.Error, match="panda_finger_joint2.*mimic|mimic.*panda_finger_joint2"):
+        recede.Robot.from_urdf(panda_urdf)
 
 
 def test_other_registry_robot_from_its_urdf():

@@ -32,7 +32,7 @@ SCENARIOS = {
 }
 
 
-def run_python_loop(robot, model, data, tracker_kwargs):
+def run_python_loop(robot, model, data, tracker_kwargs, steps):
     reference = recede.Reference.sine(robot, duration=DURATION)
     tracker = recede.Tracker(robot, reference, **tracker_kwargs)
     ts = tracker.ts
@@ -40,7 +40,7 @@ def run_python_loop(robot, model, data, tracker_kwargs):
     q = pin.integrate(model, nominal["q"][0], np.full(model.nv, OFFSET))
     v = nominal["v"][0].copy()
     log = {"t": [], "q": [], "q_ref": [], "v": [], "v_ref": [], "u": [], "stats": []}
-    for k in range(tracker.steps):
+    for k in range(steps):
         assert tracker.k == k
         # What recede track logs as the joint position: q*(k) + (q ⊖ q*(k)).
         log["t"].append(k * ts)
@@ -67,14 +67,12 @@ def test_python_loop_equals_recede_track(scenario, panda, panda_pin, cli_track):
     flags, kwargs = SCENARIOS[scenario]
     columns, summary = cli_track("--robot", "panda", "--duration", DURATION, *flags)
     model, data = panda_pin
-    tracker, log = run_python_loop(panda, model, data, kwargs)
-
-    steps = round(DURATION / tracker.ts)
-    assert tracker.steps == steps == summary["steps"] == len(columns["t"])
-    assert tracker.k == steps
+    steps = summary["steps"]
+    assert steps == round(DURATION / 0.005) == len(columns["t"])
     assert summary["completed"] is True
     names = panda.joint_names
     assert summary["joint_names"] == list(names)
+    tracker, log = run_python_loop(panda, model, data, kwargs, steps)
 
     # A loop that does something: the 0.05 rad offset is worked off to below 1e-4 rad
     # (recede track ends this run at 1.7e-5 rad).
@@ -103,3 +101,12 @@ def test_python_loop_equals_recede_track(scenario, panda, panda_pin, cli_track):
         assert set(columns["qp_status"]) == {"unconstrained"}
         assert [s["k"] for s in log["stats"]] == list(range(steps))
         assert {s["solver"] for s in log["stats"]} == {"riccati"}
+
+
+def test_tracker_runs_the_steps_of_recede_track(panda, cli_track):
+    # A reference of duration T: round(T / ts) steps, as `recede track --duration T`; the
+    # step after the last is refused.
+    _, summary = cli_track("--robot", "panda", "--duration", 0.1)
+    reference = recede.Reference.sine(panda, duration=0.1)
+    tracker = recede.Tracker(panda, reference)
+    assert tracker.steps == summary["steps"] == 20
