@@ -11,7 +11,7 @@ the same inputs, the same library gives the same bits, so those are compared exa
 import numpy as np
 import pinocchio as pin
 import pytest
-from conftest import assert_same
+from conftest import assert_same, rk4_step
 from scipy.linalg import expm
 
 import recede
@@ -160,11 +160,13 @@ def test_linearize_trajectory(panda, panda_pin):
         tol_b = 2 * 8 * kappa * EPS * np.abs(point["B"]).max()
         np.testing.assert_allclose(out["A"][j], point["A"], rtol=0, atol=tol_a, err_msg=f"A_{j}")
         np.testing.assert_allclose(out["B"][j], point["B"], rtol=0, atol=tol_b, err_msg=f"B_{j}")
-    # The discrete defect: the nominal's next node against the stage's prediction from
-    # node k, x*_{k+1} - (A x*_k + B τ* + d) = 0 in deviation form. Small next to the motion
-    # (RK4 of the flow against the linear ZOH over one period).
-    assert np.all(np.isfinite(out["d"]))
-    assert np.abs(out["d"]).max() < 1e-3
+    # The discrete defect: where the full dynamics take node k in one period under τ*
+    # (RK4, 4 substeps, as the tracker's plant and recede_robot::simulate::rk4_step), less
+    # node k + 1. The same Pinocchio calls in the same order: the same bits.
+    for j in range(k):
+        q1, v1 = rk4_step(model, data, out["q"][j], out["v"][j], out["tau_star"][j], TS, 4)
+        want = np.concatenate([q1 - nodes["q"][j + 1], v1 - nodes["v"][j + 1]])
+        assert np.array_equal(out["d"][j], want), (j, out["d"][j] - want)
 
 
 def test_linearize_trajectory_at_another_period(panda):

@@ -2,6 +2,7 @@
 Tracker stepped from two threads at once either serializes correctly or refuses the second
 call with `recede.Error`; never a crash or a corrupt move."""
 
+import random
 import sys
 import threading
 import time
@@ -38,26 +39,21 @@ def slow_switching():
     sys.setswitchinterval(old)
 
 
-def test_track_releases_the_gil(planar, slow_switching):
-    # The planar arm's closed-form model: no Python in the step, so the whole run is Rust.
-    # Size the run to last about TARGET_SECONDS here.
-    started = time.perf_counter()
-    recede.track(planar, duration=0.5)
-    per_second = (time.perf_counter() - started) / 0.5
-    duration = min(max(TARGET_SECONDS / per_second, 0.5), 120.0)
-
-    # How many blocks the main thread counts per second on its own.
+def main_thread_share(call):
+    """Runs `call()` on a second thread while the main thread counts: the main thread's
+    count during the call over what it counts alone in that time, and the call's duration.
+    """
     until = time.perf_counter() + 0.2
     rate = spin(lambda: time.perf_counter() > until) / 0.2
 
-    out, times = {}, {}
+    times = {}
     entered = threading.Event()
     done = [False]
 
     def work():
         times["start"] = time.perf_counter()
         entered.set()
-        out["run"] = recede.track(planar, duration=duration)
+        call()
         times["end"] = time.perf_counter()
         done[0] = True
 
@@ -66,21 +62,43 @@ def test_track_releases_the_gil(planar, slow_switching):
     entered.wait()
     blocks = spin(lambda: done[0])
     worker.join()
-
     busy = times["end"] - times["start"]
+    return blocks / (rate * busy), busy
+
+
+def test_the_measure_sees_a_held_gil(slow_switching):
+    # The control: `sorted` of a list of floats runs in C holding the GIL throughout. The
+    # main thread waits for the GIL for the whole call and counts next to nothing: so a
+    # call that held the GIL could not pass the test below.
+    rng = random.Random(1)
+    data = [rng.random() for _ in range(600_000)]
+    share, busy = main_thread_share(lambda: sorted(data))
+    assert busy > 0.1, f"the sort took {busy:.3f} s: too short to tell"
+    assert share < 0.05, f"{share:.1%}: the measure does not see a held GIL"
+
+
+def test_track_releases_the_gil(planar, slow_switching):
+    # The planar arm's closed-form model: no Python in the step, so the whole run is Rust.
+    # Size the run to last about TARGET_SECONDS here.
+    started = time.perf_counter()
+    recede.track(planar, duration=0.5)
+    per_second = (time.perf_counter() - started) / 0.5
+    duration = min(max(TARGET_SECONDS / per_second, 0.5), 120.0)
+
+    out = {}
+    share, busy = main_thread_share(lambda: out.update(run=recede.track(planar, duration=duration)))
     assert busy > 0.25, f"the run took {busy:.3f} s: too short to tell"
     assert out["run"]["summary"]["completed"] is True
     steps = round(duration / 0.005)
     assert out["run"]["u"].shape == (steps, 2)
     # Holding the GIL for the call, `track` would leave the main thread nothing while it
     # runs (it returns and sets `done` before the main thread gets the GIL back): a few
-    # blocks at most. Released, the main thread counts at its own rate the whole time, on
-    # the second core. A quarter of that leaves room for the other processes of a loaded
-    # 2-core machine and is still far from nothing.
-    share = blocks / (rate * busy)
+    # blocks at most, as the control above shows. Released, the main thread counts at its
+    # own rate the whole time, on the second core. A quarter of that leaves room for the
+    # other processes of a loaded 2-core machine and is still far from nothing.
     assert share > 0.25, (
-        f"the main thread ran {blocks} blocks in {busy:.3f} s, {share:.1%} of its rate "
-        f"({rate:.0f}/s) alone: the GIL was not released"
+        f"the main thread counted {share:.1%} of its own rate during the {busy:.3f} s "
+        "run: the GIL was not released"
     )
 
 
@@ -95,7 +113,7 @@ def test_one_tracker_stepped_from_two_threads(planar):
     attempts = 100
 
     single = recede.Tracker(planar, ref, **settings)
-    want = [np.array(single.step(q, v)) for _ in range(2 * attempts)]
+    want = [np.array(single.step(q, v)) for _ in range(2 * attempts + 1)]
     index = {u.tobytes(): k for k, u in enumerate(want)}
     assert len(index) == len(want), "the single-threaded moves are not all distinct"
 
@@ -112,6 +130,9 @@ def test_one_tracker_stepped_from_two_threads(planar):
                 moves[i].append(np.array(shared.step(q, v)))
             except recede.Error as e:
                 refused[i].append(str(e))
+                # Back off a little, so that the attempts spread over the other thread's
+                # steps and the moves interleave, instead of all failing within one step.
+                time.sleep(0.0005)
             except BaseException as e:  # noqa: BLE001 - anything else is the failure
                 other.append(repr(e))
 
@@ -130,10 +151,11 @@ def test_one_tracker_stepped_from_two_threads(planar):
         assert ks == sorted(ks), f"thread {i}: steps out of order {ks}"
     assert sorted(steps_of[0] + steps_of[1]) == list(range(made))
     for message in refused[0] + refused[1]:
-        assert message.strip()
+        assert "thread" in message, message
     # Once both threads are done, the tracker goes on from step `made` as a single thread.
     assert np.array_equal(np.array(shared.step(q, v)), want[made])
     print(
-        f"two threads: {made} moves, {len(refused[0]) + len(refused[1])} calls refused"
+        f"two threads: {len(moves[0])} + {len(moves[1])} moves, "
+        f"{len(refused[0]) + len(refused[1])} calls refused"
         + (f" ({refused[0][0] if refused[0] else refused[1][0]})" if refused[0] or refused[1] else "")
     )
