@@ -66,9 +66,16 @@ def cli_json(cli):
 @pytest.fixture(scope="session")
 def cli_track(cli, tmp_path_factory):
     """`cli_track(*args)`: `recede track ARGS --out DIR`; returns (track.csv as a dict of
-    column name -> list of strings, summary.json)."""
+    column name -> list of strings, summary.json). Runs once per set of arguments."""
+    done = {}
 
     def run(*args):
+        key = tuple(map(str, args))
+        if key not in done:
+            done[key] = run_once(*args)
+        return done[key]
+
+    def run_once(*args):
         out = tmp_path_factory.mktemp("track") / "run"
         cli("track", *args, "--out", out)
         with open(out / "track.csv", newline="", encoding="utf-8") as handle:

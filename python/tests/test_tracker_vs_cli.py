@@ -110,3 +110,24 @@ def test_tracker_runs_the_steps_of_recede_track(panda, cli_track):
     reference = recede.Reference.sine(panda, duration=0.1)
     tracker = recede.Tracker(panda, reference)
     assert tracker.steps == summary["steps"] == 20
+
+
+def test_track_in_process_equals_recede_track(panda, cli_track):
+    # recede.track is the same run as the CLI: the logged series to the CSV's digits, and
+    # summary.json's figures exactly, but for the timings.
+    columns, summary = cli_track("--robot", "panda", "--duration", DURATION)
+    out = recede.track(panda, duration=DURATION)
+    steps = summary["steps"]
+    assert np.shape(out["t"]) == np.shape(out["step_us"]) == (steps,)
+    assert_matches_csv(out["t"], columns["t"], "t")
+    for series in ["q", "q_ref", "v", "u"]:
+        assert np.shape(out[series]) == (steps, 7), series
+        for j, name in enumerate(panda.joint_names):
+            assert_matches_csv(out[series][:, j], columns[f"{series}_{name}"], f"{series}_{name}")
+    got = out["summary"]
+    assert sorted(got) == sorted(summary)
+    timings = {key for key in summary if key.endswith("_us")}
+    assert "step_time_us" in timings
+    for key in summary:
+        if key not in timings:
+            assert got[key] == summary[key], key
