@@ -29,6 +29,12 @@ SCENARIOS = {
         ["--constraints", "none", "--solver", "riccati"],
         {"constraints": "none", "solver": "riccati"},
     ),
+    # The stages prepared on a second thread (its own Pinocchio data, so it needs the GIL
+    # that `step` releases): the same moves.
+    "riccati-prefetch": (
+        ["--constraints", "none", "--solver", "riccati", "--prefetch"],
+        {"constraints": "none", "solver": "riccati", "prefetch": True},
+    ),
 }
 
 
@@ -101,6 +107,12 @@ def test_python_loop_equals_recede_track(scenario, panda, panda_pin, cli_track):
         assert set(columns["qp_status"]) == {"unconstrained"}
         assert [s["k"] for s in log["stats"]] == list(range(steps))
         assert {s["solver"] for s in log["stats"]} == {"riccati"}
+    if kwargs.get("prefetch"):
+        # The thread did prepare stages: a step whose stage came from it spends nothing on
+        # linearization and ZOH itself (it falls back on its own only when the thread is
+        # more than 100 ms late).
+        delivered = [s["linearize_us"] == 0.0 and s["zoh_us"] == 0.0 for s in log["stats"]]
+        assert sum(delivered) >= steps // 2, f"{sum(delivered)} of {steps} stages from the thread"
 
 
 def test_tracker_runs_the_steps_of_recede_track(panda, cli_track):
