@@ -146,3 +146,29 @@ def test_robots_lists_the_registry(cli):
     names = [line.split()[0] for line in lines[1:] if line.strip()]
     assert recede.robots() == names
     assert "panda" in names and "planar_2link" in names
+
+
+def test_continuous_joints_have_two_coordinates():
+    # Kinova: 3 continuous joints, each (cos θ, sin θ) in q; unlimited where the URDF has
+    # no <limit> range. configuration() is Pinocchio's q = neutral ⊕ θ (to rounding: recede
+    # integrates natively).
+    kinova = recede.Robot("kinova")
+    assert (kinova.nq, kinova.nv) == (9, 6)
+    model = pin.buildModelFromUrdf(str(example_robot_data_urdf("kinova_description/robots/kinova.urdf")))
+    assert list(model.names)[1:] == list(kinova.joint_names)
+    assert np.array_equal(kinova.neutral(), pin.neutral(model))
+    continuous = [model.joints[i].nq == 2 for i in range(1, model.njoints)]
+    assert continuous == [True, False, False, True, False, True]
+    for i, free in enumerate(continuous):
+        if free:
+            assert (kinova.lower[i], kinova.upper[i]) == (-math.inf, math.inf), i
+        else:
+            assert math.isfinite(kinova.lower[i]) and math.isfinite(kinova.upper[i]), i
+    theta = np.array([0.1, 2.9, 1.3, 0.4, 2.0, -0.3])
+    np.testing.assert_allclose(
+        kinova.configuration(theta), pin.integrate(model, pin.neutral(model), theta), rtol=0, atol=4 * np.finfo(float).eps
+    )
+    s = recede.Reference.sine(kinova, duration=0.05).sample(kinova)
+    assert s["q"].shape == (11, 9) and s["theta"].shape == (11, 6)
+    for k in range(11):
+        np.testing.assert_allclose(s["q"][k], kinova.configuration(s["theta"][k]), rtol=0, atol=4 * np.finfo(float).eps)
