@@ -193,9 +193,9 @@ def assert_same(got, want, path="result"):
         assert got == want, f"{path}: {got!r} != {want!r}"
     elif isinstance(want, float):
         assert isinstance(got, float), f"{path}: {got!r} ({type(got).__name__}) not a float"
-        assert got == want or (math.isnan(got) and math.isnan(want)), (
-            f"{path}: {got!r} != {want!r} (off by {got - want:.3g})"
-        )
+        assert got == want or (
+            math.isnan(got) and math.isnan(want)
+        ), f"{path}: {got!r} != {want!r} (off by {got - want:.3g})"
     else:
         assert got == want, f"{path}: {got!r} != {want!r}"
 
@@ -264,7 +264,12 @@ class Plant:
 
     def step(self, u):
         self.q, self.v = rk4_step(
-            self.model, self.data, self.q, self.v, np.asarray(u, dtype=float), self.ts,
+            self.model,
+            self.data,
+            self.q,
+            self.v,
+            np.asarray(u, dtype=float),
+            self.ts,
             self.substeps,
         )
 

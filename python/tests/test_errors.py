@@ -87,7 +87,9 @@ def test_lock_of_an_unknown_joint(panda):
 
 def test_home_of_the_wrong_length(panda):
     lock = ["panda_finger_joint1", "panda_finger_joint2"]
-    raises_error(lambda: recede.Robot.from_urdf(panda.urdf, lock=lock, home=[0.0] * 6), "home", "7", "6")
+    raises_error(
+        lambda: recede.Robot.from_urdf(panda.urdf, lock=lock, home=[0.0] * 6), "home", "7", "6"
+    )
 
 
 # Shapes and values of arrays
@@ -117,7 +119,11 @@ def test_step_with_non_finite_state(trk, bad):
 
 
 def test_one_dimensional_reference():
-    raises_error(lambda: recede.Reference(np.zeros(5), ts=0.01), "q", ("dimension", "2-d", "2d", "shape", "(k"))
+    raises_error(
+        lambda: recede.Reference(np.zeros(5), ts=0.01),
+        "q",
+        ("dimension", "2-d", "2d", "shape", "(k"),
+    )
 
 
 def test_reference_v_of_another_length_than_q(planar):
@@ -146,7 +152,9 @@ def test_non_finite_reference(bad):
     raises_error(lambda: recede.Reference(q, ts=0.01), "q", ("finite", "nan", "inf"))
     v = np.zeros((10, 2))
     v[3, 0] = bad
-    raises_error(lambda: recede.Reference(np.zeros((10, 2)), v=v, ts=0.01), "v", ("finite", "nan", "inf"))
+    raises_error(
+        lambda: recede.Reference(np.zeros((10, 2)), v=v, ts=0.01), "v", ("finite", "nan", "inf")
+    )
 
 
 def test_reference_of_another_robot(panda, ref):

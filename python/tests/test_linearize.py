@@ -50,8 +50,15 @@ def test_linearize_equals_cli_at_home(panda, cli_json):
 
 def test_linearize_equals_cli_at_a_point(panda, point, cli_json):
     want = cli_json(
-        "linearize", "--robot", "panda", flag("q", point), flag("v", V), flag("tau", TAU),
-        "--ts", "0.002", "--json",
+        "linearize",
+        "--robot",
+        "panda",
+        flag("q", point),
+        flag("v", V),
+        flag("tau", TAU),
+        "--ts",
+        "0.002",
+        "--json",
     )
     got = recede.linearize(panda, q=point, v=V, tau=TAU, ts=0.002)
     for key in KEYS:
@@ -63,9 +70,17 @@ def test_linearize_is_pinocchios(panda, panda_pin, point):
     data = model.createData()
     nv = model.nv
     got = recede.linearize(panda, q=point, v=V, tau=TAU)
-    shapes = {"M": (nv, nv), "C": (nv, nv), "g": (nv,), "Ac": (2 * nv, 2 * nv),
-              "Bc": (2 * nv, nv), "c": (2 * nv,), "A": (2 * nv, 2 * nv), "B": (2 * nv, nv),
-              "d": (2 * nv,)}
+    shapes = {
+        "M": (nv, nv),
+        "C": (nv, nv),
+        "g": (nv,),
+        "Ac": (2 * nv, 2 * nv),
+        "Bc": (2 * nv, nv),
+        "c": (2 * nv,),
+        "A": (2 * nv, 2 * nv),
+        "B": (2 * nv, nv),
+        "d": (2 * nv,),
+    }
     for key, shape in shapes.items():
         assert np.shape(got[key]) == shape, key
 
@@ -73,7 +88,9 @@ def test_linearize_is_pinocchios(panda, panda_pin, point):
     assert np.array_equal(got["C"], pin.computeCoriolisMatrix(model, data, point, V))
     assert np.array_equal(got["g"], pin.computeGeneralizedGravity(model, data, point))
 
-    ddq_dq, ddq_dv, minv = (np.array(x) for x in pin.computeABADerivatives(model, data, point, V, TAU))
+    ddq_dq, ddq_dv, minv = (
+        np.array(x) for x in pin.computeABADerivatives(model, data, point, V, TAU)
+    )
     ddq = np.array(data.ddq)
     ac = np.zeros((2 * nv, 2 * nv))
     ac[:nv, nv:] = np.eye(nv)
@@ -102,9 +119,9 @@ def van_loan(ac, bc, c, ts):
     """A, B, d from SciPy's exponential of [[Ac, Bc, c], [0, 0, 0], [0, 0, 0]] ts."""
     nx, nu = bc.shape
     big = np.zeros((nx + nu + 1, nx + nu + 1))
-    big[:nx, :nx], big[:nx, nx:nx + nu], big[:nx, -1] = ac, bc, c
+    big[:nx, :nx], big[:nx, nx : nx + nu], big[:nx, -1] = ac, bc, c
     e = expm(big * ts)
-    return e[:nx, :nx], e[:nx, nx:nx + nu], e[:nx, -1]
+    return e[:nx, :nx], e[:nx, nx : nx + nu], e[:nx, -1]
 
 
 @pytest.mark.parametrize("ts", [0.001, 0.005, 0.02])
@@ -132,8 +149,16 @@ def test_linearize_trajectory(panda, panda_pin):
     reference = recede.Reference.sine(panda, duration=0.1)
     out = recede.linearize_trajectory(panda, reference)
     k = 20
-    shapes = {"A": (k, nx, nx), "B": (k, nx, nv), "d": (k, nx), "tau_star": (k, nv),
-              "t": (k,), "q": (k, model.nq), "v": (k, nv), "a": (k, nv)}
+    shapes = {
+        "A": (k, nx, nx),
+        "B": (k, nx, nv),
+        "d": (k, nx),
+        "tau_star": (k, nv),
+        "t": (k,),
+        "q": (k, model.nq),
+        "v": (k, nv),
+        "a": (k, nv),
+    }
     for key, shape in shapes.items():
         assert np.shape(out[key]) == shape, (key, np.shape(out[key]))
 

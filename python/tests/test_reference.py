@@ -76,7 +76,9 @@ def closed_loop(trk, plant, steps, before=None):
 def assert_same_moves(got, want, what):
     assert len(got) == len(want), what
     for k, (g, w) in enumerate(zip(got, want)):
-        assert np.array_equal(g, w), f"{what}: step {k}: {g.tolist()} != {w.tolist()} (diff {g - w})"
+        assert np.array_equal(
+            g, w
+        ), f"{what}: step {k}: {g.tolist()} != {w.tolist()} (diff {g - w})"
 
 
 @pytest.mark.parametrize("config", UNCONSTRAINED + [{}], ids=ids(UNCONSTRAINED + [{}]))
@@ -89,7 +91,9 @@ def test_replaced_ahead_of_the_horizon_is_the_loop_on_the_spliced_reference(
     # start is the same plan in both runs).
     at, when = 25, 10
     spliced = splice(first, second, at)
-    want = closed_loop(tracker(planar, reference(spliced), **config), plant_at(planar_pin, first), 80)
+    want = closed_loop(
+        tracker(planar, reference(spliced), **config), plant_at(planar_pin, first), 80
+    )
 
     trk = tracker(planar, reference(first), **config)
     replaced, steps = [], []
@@ -124,8 +128,10 @@ def test_replaced_inside_the_horizon_gives_a_fresh_trackers_moves(
     plant = plant_at(planar_pin, first)
     for k in range(when + 40):
         if k == when:
-            count = trk.set_reference(reference(second)) if at is None else trk.set_reference(
-                reference(second), from_step=at
+            count = (
+                trk.set_reference(reference(second))
+                if at is None
+                else trk.set_reference(reference(second), from_step=at)
             )
             assert count == when + N - start, "stages prepared again"
             assert trk.steps - start == fresh.steps
@@ -138,9 +144,7 @@ def test_replaced_inside_the_horizon_gives_a_fresh_trackers_moves(
         plant.step(u)
 
 
-@pytest.mark.parametrize(
-    "config", [UNCONSTRAINED[0], {}], ids=ids([UNCONSTRAINED[0], {}])
-)
+@pytest.mark.parametrize("config", [UNCONSTRAINED[0], {}], ids=ids([UNCONSTRAINED[0], {}]))
 def test_a_streamed_reference_gives_the_loop_of_the_whole_one(config, planar, planar_pin, first):
     # The tracker starts with N + 1 samples (N steps) and gets one more before each later
     # step, so its window always holds the nodes the whole reference gives it.
@@ -192,7 +196,9 @@ def test_pushed_samples_default_to_backward_differences(planar, planar_pin, firs
             v_prev = v_j
         u0 = np.array(streams[0].step(plant.q, plant.v))
         u1 = np.array(streams[1].step(plant.q, plant.v))
-        np.testing.assert_allclose(u0, u1, rtol=1e-9, atol=1e-9 * np.abs(u1).max(), err_msg=f"step {k}")
+        np.testing.assert_allclose(
+            u0, u1, rtol=1e-9, atol=1e-9 * np.abs(u1).max(), err_msg=f"step {k}"
+        )
         plant.step(u1)
 
 
@@ -267,12 +273,22 @@ def test_the_end_samples_are_not_held_at_rest(planar, first):
     sl = slice(0, 31)
     s = reference(first, sl).sample(planar)
     for node in [0, 30]:
-        assert np.array_equal(s["v"][node], first["v"][node]), (node, s["v"][node], first["v"][node])
-        assert np.array_equal(s["a"][node], first["a"][node]), (node, s["a"][node], first["a"][node])
+        assert np.array_equal(s["v"][node], first["v"][node]), (
+            node,
+            s["v"][node],
+            first["v"][node],
+        )
+        assert np.array_equal(s["a"][node], first["a"][node]), (
+            node,
+            s["a"][node],
+            first["a"][node],
+        )
     t = np.arange(21) * TS
     line = recede.Reference(np.outer(t, [0.7, -0.4]), ts=TS).sample(planar, nodes=23)
     for node in [0, 20]:
-        np.testing.assert_allclose(line["v"][node], [0.7, -0.4], rtol=0, atol=64 * EPS / TS, err_msg=str(node))
+        np.testing.assert_allclose(
+            line["v"][node], [0.7, -0.4], rtol=0, atol=64 * EPS / TS, err_msg=str(node)
+        )
     assert np.all(line["v"][21:] == 0.0)  # past the last sample: at rest
 
 
@@ -287,8 +303,12 @@ def test_sine_reference_is_home_plus_a_sine(panda):
     t = s["t"][:, None]
     home = np.asarray(panda.home)
     np.testing.assert_allclose(s["theta"], home + 0.3 * np.sin(w * t), rtol=0, atol=8 * EPS * 3.2)
-    np.testing.assert_allclose(s["v"], np.broadcast_to(0.3 * w * np.cos(w * t), (41, 7)), rtol=0, atol=8 * EPS)
-    np.testing.assert_allclose(s["a"], np.broadcast_to(-0.3 * w * w * np.sin(w * t), (41, 7)), rtol=0, atol=8 * EPS * 3)
+    np.testing.assert_allclose(
+        s["v"], np.broadcast_to(0.3 * w * np.cos(w * t), (41, 7)), rtol=0, atol=8 * EPS
+    )
+    np.testing.assert_allclose(
+        s["a"], np.broadcast_to(-0.3 * w * w * np.sin(w * t), (41, 7)), rtol=0, atol=8 * EPS * 3
+    )
 
 
 def test_sine_amplitude_is_clipped_to_the_range(planar):
@@ -311,7 +331,9 @@ def test_minjerk_reference_visits_its_waypoints(panda):
     assert s["theta"].shape == (601, 7)
     home = np.asarray(panda.home)
     for node, waypoint in [(0, home), (200, home + 0.3), (400, home - 0.3), (600, home)]:
-        np.testing.assert_allclose(s["theta"][node], waypoint, rtol=0, atol=16 * EPS, err_msg=str(node))
+        np.testing.assert_allclose(
+            s["theta"][node], waypoint, rtol=0, atol=16 * EPS, err_msg=str(node)
+        )
         np.testing.assert_allclose(s["v"][node], 0.0, atol=1e-12, err_msg=str(node))
         np.testing.assert_allclose(s["a"][node], 0.0, atol=1e-10, err_msg=str(node))
     # In between it moves: half way through the first move, half way to home + a.

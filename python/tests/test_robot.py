@@ -24,7 +24,12 @@ def urdf_limits(path):
             continue
         out[joint.get("name")] = tuple(
             float(limit.get(key, default))
-            for key, default in [("lower", "0"), ("upper", "0"), ("velocity", "inf"), ("effort", "inf")]
+            for key, default in [
+                ("lower", "0"),
+                ("upper", "0"),
+                ("velocity", "inf"),
+                ("effort", "inf"),
+            ]
         )
     return out
 
@@ -111,9 +116,12 @@ def test_from_urdf_lock_at_a_position_and_home(panda_urdf, panda_pin):
 
 
 def test_from_urdf_lock_as_names_locks_at_zero(panda_urdf):
-    by_name = recede.Robot.from_urdf(panda_urdf, lock=["panda_finger_joint1", "panda_finger_joint2", "panda_joint7"])
+    by_name = recede.Robot.from_urdf(
+        panda_urdf, lock=["panda_finger_joint1", "panda_finger_joint2", "panda_joint7"]
+    )
     by_map = recede.Robot.from_urdf(
-        panda_urdf, lock={"panda_finger_joint1": 0.0, "panda_finger_joint2": 0.0, "panda_joint7": 0.0}
+        panda_urdf,
+        lock={"panda_finger_joint1": 0.0, "panda_finger_joint2": 0.0, "panda_joint7": 0.0},
     )
     q = np.zeros(6)
     assert np.array_equal(recede.linearize(by_name, q=q)["M"], recede.linearize(by_map, q=q)["M"])
@@ -137,7 +145,9 @@ def test_other_registry_robot_from_its_urdf():
     limits = urdf_limits(path)
     assert ur5.nv == 6
     for i, name in enumerate(ur5.joint_names):
-        assert (ur5.lower[i], ur5.upper[i], ur5.velocity_limit[i], ur5.effort_limit[i]) == limits[name]
+        assert (ur5.lower[i], ur5.upper[i], ur5.velocity_limit[i], ur5.effort_limit[i]) == limits[
+            name
+        ]
 
 
 def test_robots_lists_the_registry(cli):
@@ -154,7 +164,9 @@ def test_continuous_joints_have_two_coordinates():
     # integrates natively).
     kinova = recede.Robot("kinova")
     assert (kinova.nq, kinova.nv) == (9, 6)
-    model = pin.buildModelFromUrdf(str(example_robot_data_urdf("kinova_description/robots/kinova.urdf")))
+    model = pin.buildModelFromUrdf(
+        str(example_robot_data_urdf("kinova_description/robots/kinova.urdf"))
+    )
     assert list(model.names)[1:] == list(kinova.joint_names)
     assert np.array_equal(kinova.neutral(), pin.neutral(model))
     continuous = [model.joints[i].nq == 2 for i in range(1, model.njoints)]
@@ -166,9 +178,14 @@ def test_continuous_joints_have_two_coordinates():
             assert math.isfinite(kinova.lower[i]) and math.isfinite(kinova.upper[i]), i
     theta = np.array([0.1, 2.9, 1.3, 0.4, 2.0, -0.3])
     np.testing.assert_allclose(
-        kinova.configuration(theta), pin.integrate(model, pin.neutral(model), theta), rtol=0, atol=4 * np.finfo(float).eps
+        kinova.configuration(theta),
+        pin.integrate(model, pin.neutral(model), theta),
+        rtol=0,
+        atol=4 * np.finfo(float).eps,
     )
     s = recede.Reference.sine(kinova, duration=0.05).sample(kinova)
     assert s["q"].shape == (11, 9) and s["theta"].shape == (11, 6)
     for k in range(11):
-        np.testing.assert_allclose(s["q"][k], kinova.configuration(s["theta"][k]), rtol=0, atol=4 * np.finfo(float).eps)
+        np.testing.assert_allclose(
+            s["q"][k], kinova.configuration(s["theta"][k]), rtol=0, atol=4 * np.finfo(float).eps
+        )

@@ -157,5 +157,9 @@ def test_one_tracker_stepped_from_two_threads(planar):
     print(
         f"two threads: {len(moves[0])} + {len(moves[1])} moves, "
         f"{len(refused[0]) + len(refused[1])} calls refused"
-        + (f" ({refused[0][0] if refused[0] else refused[1][0]})" if refused[0] or refused[1] else "")
+        + (
+            f" ({refused[0][0] if refused[0] else refused[1][0]})"
+            if refused[0] or refused[1]
+            else ""
+        )
     )
