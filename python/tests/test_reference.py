@@ -379,3 +379,17 @@ def test_reset_repeats_the_first_run(config, planar, planar_pin, first, second):
     again = [np.array(trk.step(q, v)) for q, v in states]
     assert_same_moves(again, moves, "after reset")
     assert trk.steps == built_steps
+
+
+def test_track_on_samples_of_the_sine_is_the_sine_run(planar):
+    # The sine's own nodes (θ, v, a every 5 ms, past the run and its last horizon) as a
+    # sampled reference: at every sample the path is that sample (the spline at a knot,
+    # the given v and a), so recede.track makes the sine run's moves, bit for bit — from the
+    # first step, where the sine already moves.
+    sine = recede.track(planar, reference="sine", duration=0.5)
+    nodes = recede.Reference.sine(planar, duration=1.0).sample(planar)
+    samples = recede.Reference(nodes["theta"], v=nodes["v"], a=nodes["a"], ts=0.005)
+    run = recede.track(planar, reference=samples, duration=0.5)
+    assert np.array_equal(run["q_ref"], sine["q_ref"])
+    assert np.array_equal(run["v"][0], sine["v"][0]), (run["v"][0], sine["v"][0])
+    assert_same_moves(list(run["u"]), list(sine["u"]), "samples of the sine")
