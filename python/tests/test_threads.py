@@ -102,18 +102,29 @@ def test_track_releases_the_gil(planar, slow_switching):
     )
 
 
-def test_one_tracker_stepped_from_two_threads(planar):
-    # Long steps (Riccati with N = 400) from two threads at the same measured state. Every
+@pytest.mark.parametrize(
+    "settings",
+    [
+        {"constraints": "none", "solver": "riccati", "horizon": 400},
+        # With limits: a QP warm-started from the previous plan, state a refused call must
+        # not touch.
+        {"horizon": 50},
+    ],
+    ids=["riccati", "qp"],
+)
+def test_one_tracker_stepped_from_two_threads(planar, settings):
+    # Long steps from two threads at the same measured state. Every
     # move that comes back must be one of the single-threaded run's, bit for bit; the moves
     # made are steps 0 … m-1, each once, in order within each thread; the calls that do not
     # make a move raise recede.Error (another thread is stepping) and leave k alone.
     ref = recede.Reference.sine(planar, duration=2.0)
-    settings = {"constraints": "none", "solver": "riccati", "horizon": 400}
     q, v = np.asarray(planar.home) + 0.01, np.zeros(2)
-    attempts = 100
+    attempts = 60
 
     single = recede.Tracker(planar, ref, **settings)
+    started = time.perf_counter()
     want = [np.array(single.step(q, v)) for _ in range(2 * attempts + 1)]
+    pause = (time.perf_counter() - started) / len(want)
     index = {u.tobytes(): k for k, u in enumerate(want)}
     assert len(index) == len(want), "the single-threaded moves are not all distinct"
 
@@ -130,11 +141,11 @@ def test_one_tracker_stepped_from_two_threads(planar):
                 moves[i].append(np.array(shared.step(q, v)))
             except recede.Error as e:
                 refused[i].append(str(e))
-                # Back off a little, so that the attempts spread over the other thread's
-                # steps and the moves interleave, instead of all failing within one step.
-                time.sleep(0.0005)
             except BaseException as e:  # noqa: BLE001 - anything else is the failure
                 other.append(repr(e))
+            # About one step between calls: each thread holds the tracker about half of the
+            # time, so the moves interleave and calls still collide.
+            time.sleep(pause)
 
     threads = [threading.Thread(target=work, args=(i,)) for i in range(2)]
     for t in threads:
