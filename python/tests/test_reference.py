@@ -263,6 +263,11 @@ def test_given_velocities_and_accelerations_are_kept(planar, first):
     assert np.array_equal(only_v["v"][inner], first["v"][inner])
     assert np.all(np.isfinite(only_v["a"]))
     assert only_v["a"].shape == (31, 2)
+    # a alone: kept; v from the spline, close to the given one inside (the spline's slope
+    # of a smooth path: O(h²) off).
+    only_a = recede.Reference(first["theta"][sl], a=first["a"][sl], ts=TS).sample(planar)
+    assert np.array_equal(only_a["a"][inner], first["a"][inner])
+    np.testing.assert_allclose(only_a["v"][10:20], first["v"][10:20], rtol=1e-3)
 
 
 def test_the_end_samples_are_not_held_at_rest(planar, first):
