@@ -32,22 +32,10 @@ SCENARIOS = {
     # The other settings through their keywords: terminal weight, per-joint weights, the
     # first stage, the horizon, the limits' margin.
     "settings": (
-        [
-            "--terminal",
-            "dare",
-            "--w-position",
-            "5000",
-            "--w-velocity",
-            "10",
-            "--w-torque",
-            "20,20,20,20,40,40,40",
-            "--first-stage",
-            "nominal",
-            "--horizon",
-            "15",
-            "--limit-margin",
-            "0.05",
-        ],
+        (
+            "--terminal dare --w-position 5000 --w-velocity 10 --w-torque 20,20,20,20,40,40,40"
+            " --first-stage nominal --horizon 15 --limit-margin 0.05"
+        ).split(),
         {
             "terminal": "dare",
             "weights": {"position": 5000.0, "velocity": 10.0, "torque": [20.0] * 4 + [40.0] * 3},
