@@ -179,6 +179,9 @@ def test_pushed_samples_default_to_backward_differences(planar, planar_pin, firs
     nodes = 40
     start = reference(first, slice(0, N + 1))
     streams = [tracker(planar, start, **UNCONSTRAINED[0]) for _ in range(2)]
+    # Never fed: the pushes must change the moves, or the comparison says nothing.
+    unfed = tracker(planar, start, **UNCONSTRAINED[0])
+    differs = []
     plant = plant_at(planar_pin, first)
     v_prev = None
     for k in range(nodes - N - 1):
@@ -196,10 +199,13 @@ def test_pushed_samples_default_to_backward_differences(planar, planar_pin, firs
             v_prev = v_j
         u0 = np.array(streams[0].step(plant.q, plant.v))
         u1 = np.array(streams[1].step(plant.q, plant.v))
+        if k < unfed.steps:
+            differs.append(not np.allclose(np.array(unfed.step(plant.q, plant.v)), u1))
         np.testing.assert_allclose(
             u0, u1, rtol=1e-9, atol=1e-9 * np.abs(u1).max(), err_msg=f"step {k}"
         )
         plant.step(u1)
+    assert any(differs), "the pushed samples changed no move within the first N steps"
 
 
 def test_reference_from_samples(planar):
