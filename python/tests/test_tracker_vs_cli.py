@@ -1,0 +1,160 @@
+"""`Tracker.step` in a loop written here, against a plant written here (Pinocchio ABA +
+classic RK4), reproduces `recede track`'s closed loop as its track.csv records it.
+
+The plant mirrors `recede_robot::simulate::rk4_step` operation by operation (the same
+`pin.aba`, `q` advanced by `pin.integrate`, which is `q + dq` on revolute joints as recede's
+native `integrate`, and the same order of the sums), and the initial state is that of
+`run_tracking_until`: `q0 = q*(0) ⊕ offset` on every joint, `v0 = v*(0)`. The two loops then
+do the same arithmetic, so the trajectories agree to what track.csv resolves: it prints 13
+significant digits (`{:.12e}`), and every entry must lie within half a unit of its last
+digit (plus one ulp for reading it back). Any difference in the controller or the plant
+shows far above that after a few steps of a 100-step run.
+"""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from conftest import assert_matches_csv, rk4_step
+
+import recede
+
+DURATION = 0.5
+OFFSET = 0.05  # recede track's default --offset
+SUBSTEPS = 4  # recede track's default --substeps
+
+SCENARIOS = {
+    # name: (flags of recede track beyond --robot/--duration, keywords of recede.Tracker)
+    "qp": ([], {}),
+    "riccati": (
+        ["--constraints", "none", "--solver", "riccati"],
+        {"constraints": "none", "solver": "riccati"},
+    ),
+    # The other settings through their keywords: terminal weight, per-joint weights, the
+    # first stage, the horizon, the limits' margin.
+    "settings": (
+        (
+            "--terminal dare --w-position 5000 --w-velocity 10 --w-torque 20,20,20,20,40,40,40"
+            " --first-stage nominal --horizon 15 --limit-margin 0.05"
+        ).split(),
+        {
+            "terminal": "dare",
+            "weights": {"position": 5000.0, "velocity": 10.0, "torque": [20.0] * 4 + [40.0] * 3},
+            "first_stage": "nominal",
+            "horizon": 15,
+            "limit_margin": 0.05,
+        },
+    ),
+    # The stages prepared on a second thread (its own Pinocchio data, so it needs the GIL
+    # that `step` releases): the same moves.
+    "riccati-prefetch": (
+        ["--constraints", "none", "--solver", "riccati", "--prefetch"],
+        {"constraints": "none", "solver": "riccati", "prefetch": True},
+    ),
+}
+
+
+def run_python_loop(robot, model, data, tracker_kwargs, steps):
+    reference = recede.Reference.sine(robot, duration=DURATION)
+    tracker = recede.Tracker(robot, reference, **tracker_kwargs)
+    ts = tracker.ts
+    nominal = reference.sample(robot)
+    q = pin.integrate(model, nominal["q"][0], np.full(model.nv, OFFSET))
+    v = nominal["v"][0].copy()
+    log = {"t": [], "q": [], "q_ref": [], "v": [], "v_ref": [], "u": [], "stats": []}
+    for k in range(steps):
+        assert tracker.k == k
+        # What recede track logs as the joint position: q*(k) + (q ⊖ q*(k)).
+        log["t"].append(k * ts)
+        log["q"].append(nominal["theta"][k] + pin.difference(model, nominal["q"][k], q))
+        log["q_ref"].append(nominal["theta"][k])
+        log["v"].append(v.copy())
+        log["v_ref"].append(nominal["v"][k])
+        u = np.asarray(tracker.step(q, v), dtype=float)
+        assert u.shape == (model.nv,)
+        log["u"].append(u)
+        log["stats"].append(dict(tracker.stats))
+        q, v = rk4_step(model, data, q, v, u, ts, SUBSTEPS)
+    return tracker, log
+
+
+def test_pinocchio_model_has_recedes_joint_order(panda, panda_pin):
+    model, _ = panda_pin
+    assert list(model.names)[1:] == list(panda.joint_names)
+    assert (model.nq, model.nv) == (panda.nq, panda.nv) == (7, 7)
+
+
+@pytest.mark.parametrize("scenario", list(SCENARIOS))
+def test_python_loop_equals_recede_track(scenario, panda, panda_pin, cli_track):
+    flags, kwargs = SCENARIOS[scenario]
+    columns, summary = cli_track("--robot", "panda", "--duration", DURATION, *flags)
+    model, data = panda_pin
+    steps = summary["steps"]
+    assert steps == round(DURATION / 0.005) == len(columns["t"])
+    assert summary["completed"] is True
+    names = panda.joint_names
+    assert summary["joint_names"] == list(names)
+    tracker, log = run_python_loop(panda, model, data, kwargs, steps)
+
+    # A loop that does something: the 0.05 rad offset is worked off to below 1e-4 rad
+    # (recede track ends this run at 1.7e-5 rad).
+    error = [np.abs(q - r).max() for q, r in zip(log["q"], log["q_ref"])]
+    assert error[0] == pytest.approx(OFFSET, rel=1e-12)
+    assert error[-1] < 1e-4
+
+    assert_matches_csv(log["t"], columns["t"], "t")
+    for series in ["q", "q_ref", "v", "v_ref", "u"]:
+        values = np.array(log[series])
+        assert values.shape == (steps, len(names))
+        for j, name in enumerate(names):
+            column = f"{series}_{name}"
+            assert column in columns, f"track.csv has no column {column}"
+            assert_matches_csv(values[:, j], columns[column], column)
+
+    # The controller did the same thing at every step: the QP's status, what was applied
+    # and its iterations, as track.csv lists them.
+    if kwargs.get("constraints", "urdf") == "urdf":
+        for k, stats in enumerate(log["stats"]):
+            assert stats["k"] == k
+            assert stats["status"] == columns["qp_status"][k], k
+            assert stats["applied"] == columns["applied"][k], k
+            assert stats["iterations"] == int(columns["qp_iterations"][k]), k
+    else:
+        assert set(columns["qp_status"]) == {"unconstrained"}
+        assert [s["k"] for s in log["stats"]] == list(range(steps))
+        assert {s["solver"] for s in log["stats"]} == {"riccati"}
+    if kwargs.get("prefetch"):
+        # The thread did prepare stages: a step whose stage came from it spends nothing on
+        # linearization and ZOH itself (it falls back on its own only when the thread is
+        # more than 100 ms late).
+        delivered = [s["linearize_us"] == 0.0 and s["zoh_us"] == 0.0 for s in log["stats"]]
+        assert sum(delivered) >= steps // 2, f"{sum(delivered)} of {steps} stages from the thread"
+
+
+def test_tracker_runs_the_steps_of_recede_track(panda, cli_track):
+    # A reference of duration T: round(T / ts) steps, as `recede track --duration T`; the
+    # step after the last is refused.
+    _, summary = cli_track("--robot", "panda", "--duration", 0.1)
+    reference = recede.Reference.sine(panda, duration=0.1)
+    tracker = recede.Tracker(panda, reference)
+    assert tracker.steps == summary["steps"] == 20
+
+
+def test_track_in_process_equals_recede_track(panda, cli_track):
+    # recede.track is the same run as the CLI: the logged series to the CSV's digits, and
+    # summary.json's figures exactly, but for the timings.
+    columns, summary = cli_track("--robot", "panda", "--duration", DURATION)
+    out = recede.track(panda, duration=DURATION)
+    steps = summary["steps"]
+    assert np.shape(out["t"]) == np.shape(out["step_us"]) == (steps,)
+    assert_matches_csv(out["t"], columns["t"], "t")
+    for series in ["q", "q_ref", "v", "u"]:
+        assert np.shape(out[series]) == (steps, 7), series
+        for j, name in enumerate(panda.joint_names):
+            assert_matches_csv(out[series][:, j], columns[f"{series}_{name}"], f"{series}_{name}")
+    got = out["summary"]
+    assert sorted(got) == sorted(summary)
+    timings = {key for key in summary if key.endswith("_us")}
+    assert "step_time_us" in timings
+    for key in summary:
+        if key not in timings:
+            assert got[key] == summary[key], key
