@@ -39,7 +39,7 @@ test: venv
 # The Python package `recede` into the venv, built like `pip install ./python` does but in
 # the optimized dev profile the tests share (users get the release build).
 python: venv
-	MATURIN_PEP517_ARGS="--profile dev" $(VENV)/bin/pip install --disable-pip-version-check --quiet --no-build-isolation --no-deps --force-reinstall ./python
+	PATH="$(abspath $(VENV))/bin:$$PATH" MATURIN_PEP517_ARGS="--profile dev" $(VENV)/bin/pip install --disable-pip-version-check --quiet --no-build-isolation --no-deps --force-reinstall ./python
 
 # pytest against the CLI of the same checkout, then the Python examples, shortened.
 test-python: python
@@ -69,7 +69,7 @@ bench: venv
 	$(CARGO) bench --locked -p recede-linalg --bench kernels -- --warm-up-time 1 --measurement-time 3
 	$(CARGO) bench --locked -p recede-linalg --bench paired
 	$(VENV)/bin/python python/kernel_record.py target/criterion target/paired-kernels.tsv docs/benchmarks.md.new
-	$(VENV)/bin/pip install --disable-pip-version-check --quiet --no-build-isolation --no-deps --force-reinstall ./python
+	PATH="$(abspath $(VENV))/bin:$$PATH" $(VENV)/bin/pip install --disable-pip-version-check --quiet --no-build-isolation --no-deps --force-reinstall ./python
 	$(VENV)/bin/python python/benchmarks/step_overhead.py --record docs/benchmarks.md.new
 	mv docs/benchmarks.md.new docs/benchmarks.md
 

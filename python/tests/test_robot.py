@@ -63,8 +63,8 @@ def test_panda_limits_are_the_urdfs(panda, panda_urdf):
 def test_planar_arm_is_closed_form(planar):
     assert list(planar.joint_names) == ["joint1", "joint2"]
     # The closed-form model's name: the registry's `native` or its Rust type's.
-    assert planar.dynamics in ("planar_2link", "PlanarTwoLink")
-    assert recede.Robot("joint_1dof").dynamics in ("joint_1dof", "LessonJoint")
+    assert planar.dynamics == "planar_2link"
+    assert recede.Robot("joint_1dof").dynamics == "joint_1dof"
     # The same URDF by path is a bare URDF: Pinocchio.
     assert recede.Robot.from_urdf(planar.urdf).dynamics == "pinocchio"
     assert np.array_equal(planar.home, [0.3, 0.5])

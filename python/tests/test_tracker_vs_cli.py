@@ -121,6 +121,8 @@ def test_python_loop_equals_recede_track(scenario, panda, panda_pin, cli_track):
     else:
         assert set(columns["qp_status"]) == {"unconstrained"}
         assert [s["k"] for s in log["stats"]] == list(range(steps))
+        assert [s["status"] for s in log["stats"]] == columns["qp_status"]
+        assert [s["applied"] for s in log["stats"]] == columns["applied"]
         assert {s["solver"] for s in log["stats"]} == {"riccati"}
     if kwargs.get("prefetch"):
         # The thread did prepare stages: a step whose stage came from it spends nothing on

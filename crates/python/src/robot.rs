@@ -224,10 +224,12 @@ impl PyRobot {
 
     /// `"pinocchio"`, or the name of the closed-form model.
     #[getter(dynamics)]
-    fn dynamics_name(&self) -> String {
+    fn dynamics_name(&self) -> &'static str {
+        // The registry's names of the closed-form models.
         match self.loaded.entry.as_ref().and_then(|e| e.native) {
-            Some(native) => format!("{native:?}"),
-            None => "pinocchio".to_owned(),
+            Some(recede_robot::NativeModel::LessonJoint) => "joint_1dof",
+            Some(recede_robot::NativeModel::PlanarTwoLink) => "planar_2link",
+            None => "pinocchio",
         }
     }
 

@@ -485,8 +485,9 @@ impl PyTracker {
             }
             None => {
                 out.set_item("solver", self.config.solver.name())?;
-                out.set_item("status", "solved")?;
-                out.set_item("applied", "solution")?;
+                // As track.csv logs a step without limits.
+                out.set_item("status", "unconstrained")?;
+                out.set_item("applied", "unconstrained")?;
                 out.set_item("iterations", 0)?;
                 out.set_item("active_constraints", 0)?;
                 out.set_item("slack", 0.0)?;

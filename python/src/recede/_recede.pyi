@@ -41,7 +41,8 @@ class Robot:
     nq: int
     nv: int
     home: Array
-    """Home joint coordinates (`nv`): the registry's, else `home=` of `from_urdf`, else 0."""
+    """Home joint coordinates (`nv`): the registry's, else `home=` of `from_urdf`, else 0
+    where that leaves a tenth of the joint's range on both sides and mid-range where not."""
     lower: Array
     """Lower position limits (`nv`; `-inf` where there is none)."""
     upper: Array
@@ -50,7 +51,8 @@ class Robot:
     effort_limit: Array
     """Torque limits (`nv`, N·m or N; `inf` where there is none)."""
     dynamics: str
-    """`"pinocchio"`, or the name of the closed-form model."""
+    """`"pinocchio"`, or the registry name of the closed-form model (`"planar_2link"`,
+    `"joint_1dof"`)."""
     default_amplitude: float
     """The reference amplitude of `recede track` for this robot (rad)."""
     default_frequency: float
