@@ -21,7 +21,12 @@ fn the_package_depends_on_the_pinned_versions() {
         .map(|l| l.trim().trim_end_matches(',').trim_matches('"'))
         .filter(|l| !l.is_empty())
         .collect();
-    for package in ["numpy", "pin", "example-robot-data", "example-robot-data-loaders"] {
+    for package in [
+        "numpy",
+        "pin",
+        "example-robot-data",
+        "example-robot-data-loaders",
+    ] {
         let pin = requirements
             .lines()
             .find(|l| l.split("==").next() == Some(package))

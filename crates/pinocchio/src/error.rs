@@ -358,7 +358,8 @@ mod tests {
         };
         for (name, version) in PINNED {
             assert!(
-                text.lines().any(|l| l.trim() == format!("{name}=={version}")),
+                text.lines()
+                    .any(|l| l.trim() == format!("{name}=={version}")),
                 "python/requirements.txt does not pin {name}=={version}"
             );
         }

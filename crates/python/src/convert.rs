@@ -1,6 +1,8 @@
 //! NumPy arrays in and out, and Rust errors as `recede.Error`.
 use nalgebra::{DMatrix, DVector};
-use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyUntypedArrayMethods};
+use numpy::{
+    PyArray1, PyArray2, PyArray3, PyArrayMethods, PyReadonlyArray1, PyUntypedArrayMethods,
+};
 use pyo3::prelude::*;
 
 pyo3::create_exception!(
@@ -87,9 +89,7 @@ pub(crate) fn vector(
         let array = as_float_array(value)?;
         let shape: Vec<usize> = array.getattr("shape")?.extract()?;
         if shape.len() != 1 {
-            return Err(error(format!(
-                "{what} must be 1-D, got shape {shape:?}"
-            )));
+            return Err(error(format!("{what} must be 1-D, got shape {shape:?}")));
         }
         let array = array.extract::<PyReadonlyArray1<'_, f64>>()?;
         DVector::from_iterator(array.len(), array.as_array().iter().copied())
@@ -169,7 +169,9 @@ pub(crate) fn array1_slice<'py>(py: Python<'py>, v: &[f64]) -> Bound<'py, PyArra
 /// A matrix as a C-ordered `(rows, cols)` array.
 pub(crate) fn array2<'py>(py: Python<'py>, m: &DMatrix<f64>) -> Bound<'py, PyArray2<f64>> {
     let (r, c) = m.shape();
-    let data: Vec<f64> = (0..r).flat_map(|i| (0..c).map(move |j| m[(i, j)])).collect();
+    let data: Vec<f64> = (0..r)
+        .flat_map(|i| (0..c).map(move |j| m[(i, j)]))
+        .collect();
     numpy::ndarray::Array2::from_shape_vec((r, c), data)
         .map(|a| PyArray2::from_owned_array(py, a))
         .unwrap_or_else(|_| PyArray2::zeros(py, (r, c), false))

@@ -225,7 +225,10 @@ fn track<'py>(
             s.reference = choice(
                 "reference",
                 &name,
-                &[("sine", ReferenceKind::Sine), ("minjerk", ReferenceKind::Minjerk)],
+                &[
+                    ("sine", ReferenceKind::Sine),
+                    ("minjerk", ReferenceKind::Minjerk),
+                ],
             )?;
         }
     }

@@ -94,7 +94,9 @@ fn parse_lock(lock: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<(String, f64)>> {
                 .extract()
                 .map_err(|_| error(format!("lock: joint names are strings, got {name}")))?;
             let value: f64 = value.extract().map_err(|_| {
-                error(format!("lock: the position of {name} is not a number: {value}"))
+                error(format!(
+                    "lock: the position of {name} is not a number: {value}"
+                ))
             })?;
             if !value.is_finite() {
                 return Err(error(format!(

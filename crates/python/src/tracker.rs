@@ -56,10 +56,14 @@ pub(crate) fn choice<T: Copy>(what: &str, value: &str, options: &[(&str, T)]) ->
         })
 }
 
-pub(crate) const CONSTRAINTS: &[(&str, ConstraintMode)] =
-    &[("urdf", ConstraintMode::Urdf), ("none", ConstraintMode::None)];
-pub(crate) const SOLVERS: &[(&str, Solver)] =
-    &[("condensed", Solver::Condensed), ("riccati", Solver::Riccati)];
+pub(crate) const CONSTRAINTS: &[(&str, ConstraintMode)] = &[
+    ("urdf", ConstraintMode::Urdf),
+    ("none", ConstraintMode::None),
+];
+pub(crate) const SOLVERS: &[(&str, Solver)] = &[
+    ("condensed", Solver::Condensed),
+    ("riccati", Solver::Riccati),
+];
 pub(crate) const TERMINALS: &[(&str, Terminal)] = &[("q", Terminal::Q), ("dare", Terminal::Dare)];
 pub(crate) const FIRST_STAGES: &[(&str, bool)] = &[("measured", true), ("nominal", false)];
 
@@ -412,8 +416,12 @@ impl PyTracker {
             ts,
             theta: vec![theta; held + 1],
             q: vec![q; held + 1],
-            v: std::iter::once(v).chain(std::iter::repeat_n(zero.clone(), held)).collect(),
-            a: std::iter::once(a).chain(std::iter::repeat_n(zero, held)).collect(),
+            v: std::iter::once(v)
+                .chain(std::iter::repeat_n(zero.clone(), held))
+                .collect(),
+            a: std::iter::once(a)
+                .chain(std::iter::repeat_n(zero, held))
+                .collect(),
         };
         let from = last + 1;
         let tracker = &mut state.tracker;
