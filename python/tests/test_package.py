@@ -7,6 +7,8 @@ import subprocess
 import sys
 import textwrap
 
+import pytest
+
 import recede
 import recede._recede as native
 
@@ -117,3 +119,34 @@ def test_a_missing_pinocchio_names_the_pip_install_for_this_interpreter():
     message = done.stdout.strip()
     assert "`pin`" in message, message
     assert f"{sys.executable} -m pip install pin==" in message, message
+
+
+def test_what_would_not_fit_in_memory_is_refused_before_it_is_allocated(panda):
+    # 2e7 stages of Panda hold about 100 GiB of A, B, d: more than any machine here has.
+    long = recede.Reference.sine(panda, duration=1e5)
+    with pytest.raises(recede.Error, match="GiB .* shorten the reference or raise ts"):
+        recede.linearize_trajectory(panda, long)
+    # The nodes alone (a few GiB) are beyond the most a nominal may have.
+    for call in (
+        lambda: recede.Tracker(panda, long, constraints="none"),
+        lambda: long.sample(panda),
+    ):
+        with pytest.raises(recede.Error, match="more than 16777216"):
+            call()
+
+
+def test_the_memory_budget_comes_from_the_environment():
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            "import recede; p = recede.Robot('planar_2link');"
+            "recede.Tracker(p, recede.Reference.sine(p, duration=600.0), constraints='none')",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**__import__("os").environ, "RECEDE_MAX_MEMORY_GIB": "0.001"},
+    )
+    assert done.returncode != 0
+    assert "recede.Error: 120021 reference nodes of 2 joints needs about" in done.stderr, done.stderr

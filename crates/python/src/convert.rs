@@ -6,7 +6,7 @@ use numpy::{
 use pyo3::prelude::*;
 
 pyo3::create_exception!(
-    _recede,
+    recede,
     Error,
     pyo3::exceptions::PyValueError,
     "Every error of recede: bad input, an unknown robot, a missing package, a failed step. \

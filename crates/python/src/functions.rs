@@ -393,7 +393,10 @@ fn linearize_trajectory<'py>(
         )));
     }
     let mut model = robot.new_dynamics()?;
-    let nominal = reference.nominal(robot, &model, ts, stages + 1)?;
+    let (nx, nu) = (2 * robot.nv(), robot.nv());
+    // A, B, d, τ* of every stage, and their copies in the returned arrays.
+    let per_stage = 2 * 8 * (nx * nx + nx * nu + nx + nu) + 2 * std::mem::size_of::<DVector<f64>>();
+    let nominal = reference.nominal(robot, &model, ts, stages + 1, per_stage)?;
     let lin = py
         .detach(|| recede_track::linearize_trajectory(&mut model, &nominal, substeps, true))
         .or_raise()?;

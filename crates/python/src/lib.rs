@@ -17,6 +17,21 @@
 //! | `linearize_trajectory(robot, reference, ts)` | [`recede_track::linearize_trajectory`] |
 //! | `lesson(**settings)` | [`recede::lesson::run`] |
 //!
+//! # Notation
+//!
+//! | symbol | meaning |
+//! |---|---|
+//! | `nq`, `nv` | configuration / tangent size (`nq = nv` + one per continuous joint) |
+//! | `nx = 2 nv`, `nu = nv` | state `x = [q; v]` (tangent), input `u = τ` |
+//! | `K` | samples of a reference, steps of a run, or stages of a linearization |
+//! | `N`, `Ts` | horizon (steps), control period (s) |
+//! | `θ` | joint coordinates (`nv`): `q = integrate(neutral, θ)` |
+//!
+//! A tracker on a reference of duration `T` holds its `round(T / Ts) + 1` nodes and `N` more
+//! that hold the last one at rest, so that steps `0 … round(T / Ts) − 1` (those of
+//! `recede track --duration T`) see a full horizon; a pushed sample takes the place of the
+//! first held node.
+//!
 //! # The GIL
 //!
 //! Every call that runs the Rust core (a step, a tracker's construction, a whole `track`

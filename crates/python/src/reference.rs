@@ -5,6 +5,7 @@ use crate::robot::PyRobot;
 use nalgebra::DVector;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
+use recede::setup::check_memory;
 use recede_robot::trajectory::sinusoid_within_limits;
 use recede_robot::{Dynamics, JointPath, MinimumJerk, NominalTrajectory, SampledPath, Sinusoid};
 
@@ -113,14 +114,29 @@ impl PyReference {
         }
     }
 
-    /// The nominal at `t_k = k ts`, `k < nodes`.
+    /// The nominal at `t_k = k ts`, `k < nodes`; refused before it is allocated when
+    /// `nodes` nodes of `extra_per_node` more bytes each (what the caller keeps per node)
+    /// would not fit in memory.
     pub(crate) fn nominal(
         &self,
         robot: &PyRobot,
         dynamics: &dyn Dynamics,
         ts: f64,
         nodes: usize,
+        extra_per_node: usize,
     ) -> PyResult<NominalTrajectory> {
+        let (nq, nv) = (robot.nq(), robot.nv());
+        let per_node = [nv, nq, nv, nv]
+            .iter()
+            .map(|n| std::mem::size_of::<DVector<f64>>() + 8 * n)
+            .sum::<usize>()
+            .saturating_add(extra_per_node);
+        check_memory(
+            &format!("{nodes} reference nodes of {nv} joints"),
+            nodes.saturating_mul(per_node),
+            0,
+        )
+        .map_err(|e| error(format!("{e}: shorten the reference or raise ts")))?;
         let path = self.path(robot)?;
         NominalTrajectory::sample(dynamics, path.as_ref(), ts, nodes).or_raise()
     }
@@ -280,7 +296,7 @@ impl PyReference {
     ) -> PyResult<Bound<'py, PyDict>> {
         let ts = positive("ts", ts.unwrap_or(self.ts))?;
         let nodes = nodes.unwrap_or(self.steps(ts) + 1);
-        let nominal = robot.with_dynamics(|d| self.nominal(robot, d, ts, nodes))?;
+        let nominal = robot.with_dynamics(|d| self.nominal(robot, d, ts, nodes, 0))?;
         let out = PyDict::new(py);
         let t: Vec<f64> = (0..nominal.len()).map(|k| k as f64 * ts).collect();
         let nv = robot.nv();

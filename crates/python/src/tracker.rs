@@ -252,8 +252,12 @@ impl PyTracker {
         config: &TrackerConfig,
     ) -> PyResult<NominalTrajectory> {
         let nodes = reference.steps(config.ts) + config.horizon + 1;
+        let nv = robot.nv();
+        // The tracker keeps a copy of the nominal, τ* and the defect of every node.
+        let vector = |n: usize| std::mem::size_of::<DVector<f64>>() + 8 * n;
+        let tracker_per_node = 4 * vector(nv) + vector(robot.nq()) + vector(nv) + vector(2 * nv);
         robot.with_dynamics(|d| {
-            let nominal = reference.nominal(robot, d, config.ts, nodes)?;
+            let nominal = reference.nominal(robot, d, config.ts, nodes, tracker_per_node)?;
             check_reference_limits(
                 &robot.loaded.model,
                 d,
