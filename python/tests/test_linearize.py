@@ -199,3 +199,18 @@ def test_linearize_trajectory_at_another_period(panda):
     out = recede.linearize_trajectory(panda, reference, ts=0.01)
     assert np.shape(out["A"]) == (10, 14, 14)
     np.testing.assert_allclose(out["t"], np.arange(10) * 0.01, rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("kind", ["sine", "minjerk"])
+def test_linearize_trajectory_equals_the_cli_archive(panda, cli, tmp_path, kind):
+    # `recede linearize --reference … --out F.npz` and the Python call run the same code on
+    # the same reference: every array bit for bit.
+    out = tmp_path / "stages.npz"
+    cli("linearize", "--robot", "panda", "--reference", kind, "--duration", "0.1", "--out", out)
+    make = recede.Reference.sine if kind == "sine" else recede.Reference.minjerk
+    got = recede.linearize_trajectory(panda, make(panda, duration=0.1))
+    with np.load(out) as archive:
+        assert sorted(archive.files) == sorted(got)
+        for name in archive.files:
+            assert archive[name].shape == got[name].shape, name
+            assert np.array_equal(archive[name], got[name]), name
