@@ -46,6 +46,7 @@ test-python: python
 	$(CARGO) build --locked --quiet --bin recede
 	RECEDE_BIN=$(abspath target/debug/recede) $(VENV)/bin/python -m pytest -q python/tests
 	$(VENV)/bin/python python/examples/mujoco_panda.py --duration 1.5 --no-plot
+	$(VENV)/bin/python python/examples/mujoco_panda.py --robot kinova --duration 1.5 --no-plot
 	$(VENV)/bin/python python/examples/own_reference.py --duration 3
 
 # Formatting, clippy on every target and the docs, all without warnings.

@@ -13,6 +13,7 @@ Run (from the repository root, in the venv with the `recede` wheel installed):
     python python/examples/mujoco_panda.py                   # 3 s, plot in runs/mujoco_panda/
     python python/examples/mujoco_panda.py --duration 5 --offset 0.1 --plot /tmp/q.png
     python python/examples/mujoco_panda.py --no-plot --save-xml /tmp/panda.xml
+    python python/examples/mujoco_panda.py --robot ur5     # any example-robot-data arm
 
 Prints the model check, the max tracking error over t >= 1 s and the solver statuses. Exit
 code 0 when the error is within 1e-4 rad and every step was solved, 1 otherwise, 2 when
@@ -163,7 +164,9 @@ def check_model(
 
     rng = np.random.default_rng(seed)
     data = mujoco.MjData(model)
-    lower, upper = robot.lower, robot.upper
+    # Continuous joints have no position limits: a turn either way covers them.
+    lower = np.where(np.isfinite(robot.lower), robot.lower, -np.pi)
+    upper = np.where(np.isfinite(robot.upper), robot.upper, np.pi)
     speed = np.where(np.isfinite(robot.velocity_limit), robot.velocity_limit, 2.0)
     worst = {
         "M vs pin.crba": 0.0,
@@ -202,7 +205,12 @@ def check_model(
 
 
 def plot(
-    path: pathlib.Path, t: np.ndarray, q: np.ndarray, q_ref: np.ndarray, names: list[str]
+    path: pathlib.Path,
+    t: np.ndarray,
+    q: np.ndarray,
+    q_ref: np.ndarray,
+    names: list[str],
+    robot_name: str,
 ) -> None:
     """One row per joint: q and the reference (left), |q - q_ref| on a log scale (right)."""
     import matplotlib
@@ -231,7 +239,9 @@ def plot(
     axes[0, 1].set_title(f"|q - q_ref| [rad] (dashed: {ERROR_BOUND:g})", fontsize=10)
     axes[-1, 0].set_xlabel("t [s]")
     axes[-1, 1].set_xlabel("t [s]")
-    fig.suptitle("Panda in MuJoCo, recede.Tracker at 200 Hz (Ts = 5 ms, N = 20, URDF limits)")
+    fig.suptitle(
+        f"{robot_name} in MuJoCo, recede.Tracker at 200 Hz (Ts = 5 ms, N = 20, URDF limits)"
+    )
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=100)
@@ -248,7 +258,10 @@ def main(argv: list[str] | None = None) -> int:
         help="initial offset on every joint (rad), default 0.05",
     )
     parser.add_argument(
-        "--plot", type=pathlib.Path, default=pathlib.Path("runs/mujoco_panda/positions.png")
+        "--plot",
+        type=pathlib.Path,
+        default=None,
+        help="PNG of q vs the reference, default runs/mujoco_ROBOT/positions.png",
     )
     parser.add_argument("--no-plot", action="store_true", help="do not write the plot")
     parser.add_argument(
@@ -260,6 +273,11 @@ def main(argv: list[str] | None = None) -> int:
         "--check-states", type=int, default=5, help="random states of the model check"
     )
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--robot",
+        default="panda",
+        help="registry robot (recede.robots()) to simulate instead of the Panda, e.g. ur5",
+    )
     args = parser.parse_args(argv)
     if not args.duration > SETTLE:
         parser.error(f"--duration must be longer than {SETTLE:g} s (the error is taken after it)")
@@ -272,12 +290,20 @@ def main(argv: list[str] | None = None) -> int:
                 file=sys.stderr,
             )
             return 2
-    robot = recede.Robot("panda")
+    robot = recede.Robot(args.robot)
+    if robot.dynamics != "pinocchio":
+        print(f"{robot.name} has no URDF arm for MuJoCo; pick an example-robot-data arm", file=sys.stderr)
+        return 2
+    # A joint made fixed in the URDF stays at its origin: only joints locked at 0 can be.
+    off_zero = {name: value for name, value in robot.locked.items() if value != 0.0}
+    if off_zero:
+        print(f"{robot.name} locks joints away from 0 ({off_zero}): not handled here", file=sys.stderr)
+        return 2
     moving = list(robot.joint_names)
     model, spec = build_model(robot.urdf, moving)
     print(
         f"MuJoCo {mujoco.__version__}: {os.path.normpath(robot.urdf)}, "
-        "meshes dropped, fingers fixed"
+        f"meshes dropped, locked joints fixed ({', '.join(robot.locked) or 'none'})"
     )
     print(describe(model))
     if args.save_xml:
@@ -322,9 +348,12 @@ def main(argv: list[str] | None = None) -> int:
     applied: collections.Counter[str] = collections.Counter()
     constraint_rows = 0
     for k in range(steps):
-        q = data.qpos.copy()
+        theta = data.qpos.copy()
         v = data.qvel.copy()
-        q_log[k] = q
+        q_log[k] = theta
+        # MuJoCo's hinge angle is recede's joint coordinate; a continuous joint's configuration
+        # is (cos θ, sin θ) in recede.
+        q = theta if robot.nq == robot.nv else robot.configuration(theta)
         tau = tracker.step(q, v)
         stats = tracker.stats
         statuses[stats["status"]] += 1
@@ -344,7 +373,7 @@ def main(argv: list[str] | None = None) -> int:
     inside = bool(((q_log >= robot.lower) & (q_log <= robot.upper)).all())
     solved = sum(statuses[name] for name in SOLVED) == steps
     print(
-        f"panda in MuJoCo: {robot.nv} joints, Ts = {TS} s, N = {HORIZON}, {steps} steps "
+        f"{robot.name} in MuJoCo: {robot.nv} joints, Ts = {TS} s, N = {HORIZON}, {steps} steps "
         f"({steps * TS:g} s), sine {robot.default_amplitude} rad at {robot.default_frequency} Hz, "
         f"offset {args.offset} rad"
     )
@@ -366,7 +395,9 @@ def main(argv: list[str] | None = None) -> int:
         f"every step solved: {'yes' if solved else 'NO'}"
     )
     if not args.no_plot:
-        plot(args.plot, t, q_log, q_ref, moving)
+        if args.plot is None:
+            args.plot = pathlib.Path(f"runs/mujoco_{robot.name}/positions.png")
+        plot(args.plot, t, q_log, q_ref, moving, robot.name)
         print(f"  plot: {args.plot}")
     ok = solved and max_error <= ERROR_BOUND
     if not ok:

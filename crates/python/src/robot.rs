@@ -224,7 +224,17 @@ impl PyRobot {
         array1(py, &self.limits(|l| l.effort))
     }
 
-    /// `"pinocchio"`, or the name of the closed-form model.
+    /// Joints locked out of the model (the registry's and `lock=`): name → position.
+    #[getter]
+    fn locked<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let out = PyDict::new(py);
+        for (name, value) in &self.loaded.model.locked {
+            out.set_item(name, value)?;
+        }
+        Ok(out)
+    }
+
+    /// `"pinocchio"`, or the registry name of the closed-form model.
     #[getter(dynamics)]
     fn dynamics_name(&self) -> &'static str {
         // The registry's names of the closed-form models.

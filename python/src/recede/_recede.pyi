@@ -50,6 +50,8 @@ class Robot:
     """Velocity limits (`nv`, rad/s or m/s; `inf` where there is none)."""
     effort_limit: Array
     """Torque limits (`nv`, N·m or N; `inf` where there is none)."""
+    locked: dict[str, float]
+    """Joints locked out of the model (the registry's and `lock=`): name → position."""
     dynamics: str
     """`"pinocchio"`, or the registry name of the closed-form model (`"planar_2link"`,
     `"joint_1dof"`)."""
