@@ -71,7 +71,8 @@ bench: venv
 	$(CARGO) bench --locked -p recede-linalg --bench paired
 	$(VENV)/bin/python python/kernel_record.py target/criterion target/paired-kernels.tsv docs/benchmarks.md.new
 	PATH="$(abspath $(VENV))/bin:$$PATH" $(VENV)/bin/pip install --disable-pip-version-check --quiet --no-build-isolation --no-deps --force-reinstall ./python
-	$(VENV)/bin/python python/benchmarks/step_overhead.py --record docs/benchmarks.md.new
+	$(VENV)/bin/python python/benchmarks/step_overhead.py --steps 3000 --record docs/benchmarks.md.new
+	$(VENV)/bin/python python/benchmarks/step_overhead.py --steps 3000 --solver riccati --record docs/benchmarks.md.new
 	mv docs/benchmarks.md.new docs/benchmarks.md
 
 clean:
