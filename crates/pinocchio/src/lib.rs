@@ -116,6 +116,11 @@
 //! interpreter would. The bridge's Python side, `python/recede_pin.py`, is compiled into the
 //! binary. Make the first call from a thread that is not attached to Python.
 //!
+//! Inside a Python that is already running (the `recede` Python package, whose native module
+//! uses this crate), no venv is looked up: `pin` and NumPy are imported from that
+//! interpreter's `sys.path` as it is, and a package missing there is `HostPackageMissing`,
+//! which names the `pip install` for that interpreter.
+//!
 //! # Errors
 //!
 //! [`PinocchioError`], every message with its fix:
@@ -124,6 +129,8 @@
 //! - `SitePackagesNotFound { venv, python, found }`: the venv is for another Python version;
 //! - `PackageMissing { package, venv, detail }`: `pip install -r python/requirements.txt`
 //!   (Pinocchio's PyPI name is `pin`);
+//! - `HostPackageMissing { package, python, detail }`: `python -m pip install pin==4.1.0`
+//!   (the project's pin) for the interpreter that imported `recede`;
 //! - `WrongPackage { package, found }`: `import pinocchio` is the unrelated PyPI `pinocchio`;
 //! - `Python { context, message }`: a Python/Pinocchio exception (bad URDF path or content, …),
 //!   with the traceback's last line;
