@@ -96,7 +96,8 @@ class Reference:
         q: ArrayLike,
         v: ArrayLike | None = None,
         a: ArrayLike | None = None,
-        ts: float = ...,
+        *,
+        ts: float,
     ) -> None: ...
     @staticmethod
     def sine(
