@@ -7,6 +7,10 @@ VENV   := .venv
 STAMP  := $(VENV)/.requirements-installed
 CARGO  := cargo
 export VIRTUAL_ENV := $(abspath $(VENV))
+# A build from scratch (CI) gains nothing from incremental artifacts.
+ifeq ($(CI),true)
+export CARGO_INCREMENTAL := 0
+endif
 
 .PHONY: demo test venv build lesson test-core bench package lint clean python test-python
 
