@@ -158,8 +158,10 @@ def test_non_finite_reference(bad):
 
 
 def test_reference_of_another_robot(panda, ref):
-    # A 2-joint reference for the 7-joint Panda.
-    raises_error(lambda: recede.Tracker(panda, ref), "7", "2")
+    # 2-joint samples for the 7-joint Panda; a sine made for another robot names it.
+    samples = recede.Reference(np.full((5, 2), 0.1), ts=0.005)
+    raises_error(lambda: recede.Tracker(panda, samples), "7", "2")
+    raises_error(lambda: recede.Tracker(panda, ref), "made for", "panda")
 
 
 def test_push_reference_of_the_wrong_length(trk):
@@ -282,3 +284,44 @@ def test_the_interpreter_survived_everything_above(planar):
     trk = recede.Tracker(planar, ref)
     u = trk.step(planar.home, [0.0, 0.0])
     assert np.all(np.isfinite(u)) and trk.k == 1
+
+
+def test_negative_counts_are_recede_errors(planar):
+    ref = recede.Reference.sine(planar, duration=0.2)
+    for call, what in (
+        (lambda: recede.Tracker(planar, ref, horizon=-1), "horizon = -1"),
+        (lambda: recede.Tracker(planar, ref, substeps=-2), "substeps = -2"),
+        (lambda: recede.linearize_trajectory(planar, ref, substeps=-1), "substeps = -1"),
+        (lambda: ref.sample(planar, nodes=-3), "nodes = -3"),
+        (
+            lambda: recede.Tracker(planar, ref, constraints="none").set_reference(
+                ref, from_step=-1
+            ),
+            "from_step = -1",
+        ),
+    ):
+        with pytest.raises(recede.Error, match=what):
+            call()
+
+
+def test_a_sine_made_for_one_robot_is_refused_on_another(planar):
+    pendulum = recede.Robot("double_pendulum")
+    assert pendulum.nv == planar.nv
+    with pytest.raises(recede.Error, match="made for double_pendulum .* Reference.sine"):
+        recede.Tracker(planar, recede.Reference.sine(pendulum, duration=0.2))
+
+
+def test_a_pushed_sample_beyond_the_limits_is_refused(planar):
+    hold = np.array([[0.3, 0.5]] * 21)
+    trk = recede.Tracker(planar, recede.Reference(hold, ts=0.005), constraints="none")
+    steps = trk.steps
+    with pytest.raises(recede.Error, match="push_reference: .*leaves the robot's limits"):
+        trk.push_reference(np.array([3.0, 3.0]))  # 540 rad/s from the last sample
+    assert trk.steps == steps
+    trk.push_reference(np.array([0.3001, 0.5]))
+    assert trk.steps == steps + 1
+
+
+def test_a_solver_with_limits_warns_that_the_qp_solves(planar):
+    with pytest.warns(UserWarning, match='solver applies to constraints="none"'):
+        recede.Tracker(planar, recede.Reference.sine(planar, duration=0.2), solver="riccati")

@@ -404,3 +404,24 @@ def test_track_on_samples_of_the_sine_is_the_sine_run(planar):
     assert np.array_equal(run["q_ref"], sine["q_ref"])
     assert np.array_equal(run["v"][0], sine["v"][0]), (run["v"][0], sine["v"][0])
     assert_same_moves(list(run["u"]), list(sine["u"]), "samples of the sine")
+
+
+def test_configurations_and_joint_coordinates_give_the_same_tracker():
+    # Kinova has continuous joints (nq = 9, nv = 6): a reference of (K, nq) configurations is
+    # converted to joint coordinates with the robot's own dynamics (q ⊖ neutral), which
+    # round-trips θ to within rounding.
+    kinova = recede.Robot("kinova")
+    assert (kinova.nq, kinova.nv) == (9, 6)
+    nodes = recede.Reference.sine(kinova, duration=0.2).sample(kinova)
+    by_q = recede.Tracker(kinova, recede.Reference(nodes["q"], ts=0.005), constraints="none")
+    by_theta = recede.Tracker(
+        kinova, recede.Reference(nodes["theta"], ts=0.005), constraints="none"
+    )
+    assert by_q.steps == by_theta.steps == 40
+    for k in range(5):
+        u_q = by_q.step(nodes["q"][k], nodes["v"][k])
+        u_theta = by_theta.step(nodes["q"][k], nodes["v"][k])
+        # θ → q → θ moves each coordinate by an ulp or so; the torques follow to ~1e-13 N·m.
+        assert np.abs(u_q - u_theta).max() <= 1e-9 * np.abs(u_theta).max()
+    sampled = recede.Reference(nodes["q"], ts=0.005).sample(kinova)
+    assert np.abs(sampled["theta"] - nodes["theta"]).max() < 1e-14

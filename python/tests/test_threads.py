@@ -174,3 +174,30 @@ def test_one_tracker_stepped_from_two_threads(planar, settings):
             else ""
         )
     )
+
+
+def test_reads_wait_for_a_step_in_another_thread(planar):
+    # k, steps and stats read while another thread steps: each read waits for the step in
+    # progress and sees a consistent tracker (k between 0 and the steps done), none refused.
+    ref = recede.Reference.sine(planar, duration=2.0)
+    trk = recede.Tracker(planar, ref, constraints="none", solver="riccati", horizon=400)
+    nodes = ref.sample(planar)
+    done = threading.Event()
+
+    def stepper():
+        for k in range(200):
+            trk.step(nodes["q"][k], nodes["v"][k])
+        done.set()
+
+    worker = threading.Thread(target=stepper)
+    worker.start()
+    reads, seen = 0, []
+    while not done.is_set():
+        seen.append(trk.k)
+        assert trk.steps == 400
+        trk.stats
+        reads += 1
+    worker.join()
+    assert reads > 10
+    assert seen == sorted(seen) and 0 <= seen[0] and seen[-1] <= 200
+    assert trk.k == 200

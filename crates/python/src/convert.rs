@@ -54,6 +54,12 @@ impl<T, E: std::error::Error + 'static> OrRaise<T> for Result<T, E> {
     }
 }
 
+/// A count given as a Python int: negative values are a `recede.Error`, not an overflow.
+pub(crate) fn count(what: &str, value: i64) -> PyResult<usize> {
+    usize::try_from(value)
+        .map_err(|_| error(format!("{what} = {value}: must be a whole number >= 0")))
+}
+
 /// Any array-like as a float64 NumPy array (the caller's array itself when it already is).
 fn as_float_array<'py>(value: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
     let py = value.py();
@@ -113,8 +119,11 @@ pub(crate) fn vector_into(
     value: &Bound<'_, PyAny>,
     into: &mut DVector<f64>,
 ) -> PyResult<()> {
-    if let Ok(array) = value.extract::<PyReadonlyArray1<'_, f64>>() {
-        if let Ok(slice) = array.as_slice() {
+    if let Ok(array) = value.cast::<PyArray1<f64>>() {
+        // SAFETY: the GIL is held for the copy, so no Python code can write the array
+        // meanwhile; a contiguous array is a valid slice (as_slice checks). This skips
+        // rust-numpy's borrow registry, the larger part of a step's overhead.
+        if let Ok(slice) = unsafe { array.as_slice() } {
             if slice.len() != into.len() {
                 return Err(error(format!(
                     "{what} has {} entries, expected {}",

@@ -259,7 +259,7 @@ fn track<'py>(
     let plant = model.with_mismatch(s.mismatch, s.payload).or_raise()?;
     let nominal = match &own_reference {
         Some(r) => {
-            let path = r.path(robot)?;
+            let path = r.path(robot, &model)?;
             sample_reference(
                 &loaded.model,
                 &mut model,
@@ -379,8 +379,9 @@ fn linearize_trajectory<'py>(
     robot: &PyRobot,
     reference: &PyReference,
     ts: Option<f64>,
-    substeps: usize,
+    substeps: i64,
 ) -> PyResult<Bound<'py, PyDict>> {
+    let substeps = crate::convert::count("substeps", substeps)?;
     let ts = ts.unwrap_or(reference.ts);
     if !(ts.is_finite() && ts > 0.0) {
         return Err(error(format!("ts = {ts}: must be finite and > 0")));

@@ -36,8 +36,9 @@
 //!
 //! Every call that runs the Rust core (a step, a tracker's construction, a whole `track`
 //! run, a trajectory's linearization) releases the GIL; Pinocchio's calls take it back for
-//! their own duration. A `Tracker` is stepped by one thread at a time: a call made while
-//! another thread is inside one of its methods raises `recede.Error` at once.
+//! their own duration. A call that uses a `Tracker` itself (`step`, `set_reference`,
+//! `push_reference`, `reset`, `prediction`) made while another thread is inside one raises
+//! `recede.Error` at once; `k`, `steps` and `stats` read what the last finished call left.
 //!
 //! # Errors
 //!

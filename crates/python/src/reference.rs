@@ -36,6 +36,8 @@ pub(crate) enum Source {
 #[derive(Debug, Clone)]
 pub struct PyReference {
     pub(crate) source: Source,
+    /// The robot a sine or minimum-jerk reference was made for (its home and limits).
+    pub(crate) robot: Option<String>,
     pub(crate) ts: f64,
     pub(crate) duration: f64,
 }
@@ -49,9 +51,25 @@ fn positive(what: &str, value: f64) -> PyResult<f64> {
 }
 
 impl PyReference {
-    /// The path in joint coordinates for `robot` (configurations converted with its
-    /// dynamics).
-    pub(crate) fn path(&self, robot: &PyRobot) -> PyResult<Box<dyn JointPath + Send + Sync>> {
+    /// The path in joint coordinates for `robot`, configurations converted with `dynamics`
+    /// (the robot's).
+    pub(crate) fn path(
+        &self,
+        robot: &PyRobot,
+        dynamics: &dyn Dynamics,
+    ) -> PyResult<Box<dyn JointPath + Send + Sync>> {
+        if let Some(made_for) = self.robot.as_deref() {
+            if made_for != robot.loaded.name {
+                return Err(error(format!(
+                    "this {} reference was made for {made_for} (around its home, within its \
+                     limits), not {}: make it with Reference.{}({})",
+                    self.kind_name(),
+                    robot.loaded.name,
+                    self.kind_name(),
+                    robot.loaded.name
+                )));
+            }
+        }
         let nv = robot.nv();
         let check_dof = |dof: usize| -> PyResult<()> {
             if dof == nv {
@@ -78,12 +96,10 @@ impl PyReference {
                 let theta = if width == nv {
                     q.clone()
                 } else if width == nq {
-                    robot.with_dynamics(|d| {
-                        let neutral = d.neutral();
-                        q.iter()
-                            .map(|qk| d.difference(&neutral, qk).or_raise())
-                            .collect()
-                    })?
+                    let neutral = dynamics.neutral();
+                    q.iter()
+                        .map(|qk| dynamics.difference(&neutral, qk).or_raise())
+                        .collect::<PyResult<_>>()?
                 } else {
                     return Err(error(format!(
                         "the reference's q has {width} columns; the robot {} takes {nv} joint \
@@ -137,8 +153,16 @@ impl PyReference {
             0,
         )
         .map_err(|e| error(format!("{e}: shorten the reference or raise ts")))?;
-        let path = self.path(robot)?;
+        let path = self.path(robot, dynamics)?;
         NominalTrajectory::sample(dynamics, path.as_ref(), ts, nodes).or_raise()
+    }
+
+    fn kind_name(&self) -> &'static str {
+        match self.source {
+            Source::Samples { .. } => "samples",
+            Source::Sine(_) => "sine",
+            Source::Minjerk(_) => "minjerk",
+        }
     }
 
     /// Steps a tracker at `ts` runs on this reference.
@@ -218,6 +242,7 @@ impl PyReference {
         let duration = (q.len() - 1) as f64 * ts;
         Ok(Self {
             source: Source::Samples { q, v, a },
+            robot: None,
             ts,
             duration,
         })
@@ -237,6 +262,7 @@ impl PyReference {
         let (sine, _) = Self::analytic(robot, amplitude, frequency, duration, ts)?;
         Ok(Self {
             source: Source::Sine(sine),
+            robot: Some(robot.loaded.name.clone()),
             ts,
             duration,
         })
@@ -257,6 +283,7 @@ impl PyReference {
         let path = recede::track::minimum_jerk(&robot.loaded.home, &sine.amplitude, frequency);
         Ok(Self {
             source: Source::Minjerk(path),
+            robot: Some(robot.loaded.name.clone()),
             ts,
             duration,
         })
@@ -277,11 +304,7 @@ impl PyReference {
     /// `"samples"`, `"sine"` or `"minjerk"`.
     #[getter]
     fn kind(&self) -> &'static str {
-        match self.source {
-            Source::Samples { .. } => "samples",
-            Source::Sine(_) => "sine",
-            Source::Minjerk(_) => "minjerk",
-        }
+        self.kind_name()
     }
 
     /// The reference at `t_k = k ts`, `k < nodes` (default `round(duration / ts) + 1`):
@@ -292,10 +315,13 @@ impl PyReference {
         py: Python<'py>,
         robot: &PyRobot,
         ts: Option<f64>,
-        nodes: Option<usize>,
+        nodes: Option<i64>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let ts = positive("ts", ts.unwrap_or(self.ts))?;
-        let nodes = nodes.unwrap_or(self.steps(ts) + 1);
+        let nodes = match nodes {
+            None => self.steps(ts) + 1,
+            Some(n) => crate::convert::count("nodes", n)?,
+        };
         let nominal = robot.with_dynamics(|d| self.nominal(robot, d, ts, nodes, 0))?;
         let out = PyDict::new(py);
         let t: Vec<f64> = (0..nominal.len()).map(|k| k as f64 * ts).collect();

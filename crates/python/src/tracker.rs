@@ -197,8 +197,10 @@ struct State {
 /// `"measured"` or `"nominal"` (default: measured with limits, nominal without);
 /// `prefetch`: prepare the entering stages on a second thread.
 ///
-/// `step` releases the GIL while the Rust core works; a Tracker stepped from two threads at
-/// once refuses the second call with `recede.Error`.
+/// `step` releases the GIL while the Rust core works. A call that uses the tracker itself
+/// (`step`, `set_reference`, `push_reference`, `reset`, `prediction`) while another thread is
+/// inside one is refused with `recede.Error`; `k`, `steps` and `stats` read what the last
+/// finished call left, at any time.
 #[pyclass(module = "recede._recede", name = "Tracker", frozen)]
 pub struct PyTracker {
     robot: Py<PyRobot>,
@@ -206,6 +208,26 @@ pub struct PyTracker {
     /// The reference the tracker was built with (for `reset`).
     initial: NominalTrajectory,
     state: Mutex<State>,
+    /// What the reads see, copied out of `state` by the calls that change it: a read never
+    /// waits for, nor gets in the way of, a step in another thread.
+    seen: Mutex<Seen>,
+}
+
+/// The tracker as its reads see it.
+#[derive(Debug, Clone, Copy, Default)]
+struct Seen {
+    k: usize,
+    steps: usize,
+    last: Option<LastStep>,
+}
+
+/// The parts of the last step's output that `stats` reports.
+#[derive(Debug, Clone, Copy)]
+struct LastStep {
+    k: usize,
+    report: Option<recede_track::StepReport>,
+    timing: recede_track::StepTiming,
+    step_us: f64,
 }
 
 impl PyTracker {
@@ -258,18 +280,40 @@ impl PyTracker {
         let tracker_per_node = 4 * vector(nv) + vector(robot.nq()) + vector(nv) + vector(2 * nv);
         robot.with_dynamics(|d| {
             let nominal = reference.nominal(robot, d, config.ts, nodes, tracker_per_node)?;
-            check_reference_limits(
-                &robot.loaded.model,
-                d,
-                &nominal,
-                config,
-                "slow the reference down, or pass constraints=\"none\"",
-            )
-            .or_raise()?;
+            check_reference_limits(&robot.loaded.model, d, &nominal, config, LIMIT_HINT)
+                .or_raise()?;
             Ok(nominal)
         })
     }
+
+    /// What the reads see now.
+    fn seen(&self) -> Seen {
+        *self.seen.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// Publishes `state` to the reads (called with the GIL held, never across a detach).
+    fn publish(&self, state: &State) {
+        let last = state.stepped.then(|| {
+            let out = state.tracker.last_output();
+            LastStep {
+                k: out.k,
+                report: out.report,
+                timing: out.timing,
+                step_us: out.step_us,
+            }
+        });
+        *self.seen.lock().unwrap_or_else(|p| p.into_inner()) = Seen {
+            k: state.k,
+            steps: state.last_sample,
+            last,
+        };
+    }
 }
+
+/// How to fix a reference beyond the robot's velocity or effort limits (checked with and
+/// without limits in the QP, as `recede track` does).
+const LIMIT_HINT: &str =
+    "slow the reference down or keep it inside the robot's velocity and effort limits";
 
 #[pymethods]
 impl PyTracker {
@@ -285,19 +329,21 @@ impl PyTracker {
         robot: Bound<'_, PyRobot>,
         reference: &PyReference,
         ts: f64,
-        horizon: usize,
+        horizon: i64,
         constraints: &str,
         solver: Option<&str>,
         weights: Option<&Bound<'_, PyAny>>,
         terminal: &str,
         first_stage: Option<&str>,
         prefetch: bool,
-        substeps: usize,
+        substeps: i64,
         defect: bool,
         limit_margin: f64,
         torque_rate: Option<f64>,
     ) -> PyResult<Self> {
         let [w_position, w_velocity, w_torque] = weights_from_dict(weights)?;
+        let horizon = crate::convert::count("horizon", horizon)?;
+        let substeps = crate::convert::count("substeps", substeps)?;
         let config = Settings {
             ts,
             horizon,
@@ -315,13 +361,29 @@ impl PyTracker {
             torque_rate,
         }
         .config(robot.get())?;
+        if solver.is_some() && config.constraints == ConstraintMode::Urdf {
+            // As `recede track` notes it: the QP solves every step with limits.
+            let warning = py.get_type::<pyo3::exceptions::PyUserWarning>();
+            PyErr::warn(
+                py,
+                &warning,
+                c"solver applies to constraints=\"none\"; with the URDF limits the QP solves each step",
+                1,
+            )?;
+        }
         let initial = Self::sample(robot.get(), reference, &config)?;
         let state = Self::build(py, robot.get(), &config, initial.clone())?;
+        let seen = Seen {
+            k: 0,
+            steps: state.last_sample,
+            last: None,
+        };
         Ok(Self {
             robot: robot.unbind(),
             config,
             initial,
             state: Mutex::new(state),
+            seen: Mutex::new(seen),
         })
     }
 
@@ -352,6 +414,7 @@ impl PyTracker {
             .or_raise_in(&format!("step {k}"))?;
         state.k += 1;
         state.stepped = true;
+        self.publish(state);
         Ok(array1(py, &state.tracker.last_output().u))
     }
 
@@ -363,8 +426,11 @@ impl PyTracker {
         &self,
         py: Python<'_>,
         reference: &PyReference,
-        from_step: Option<usize>,
+        from_step: Option<i64>,
     ) -> PyResult<usize> {
+        let from_step = from_step
+            .map(|f| crate::convert::count("from_step", f))
+            .transpose()?;
         let robot = self.robot.get();
         let tail = Self::sample(robot, reference, &self.config)?;
         let mut guard = self.lock()?;
@@ -381,6 +447,7 @@ impl PyTracker {
             .detach(|| tracker.replace_reference(from, &tail))
             .or_raise_in("set_reference")?;
         state.last_sample = from + tail.len() - 1 - self.config.horizon;
+        self.publish(state);
         Ok(prepared)
     }
 
@@ -427,18 +494,39 @@ impl PyTracker {
                 .chain(std::iter::repeat_n(zero, held))
                 .collect(),
         };
+        // The sample is held to the limits a whole reference is.
+        let sample = NominalTrajectory {
+            ts,
+            theta: tail.theta[..1].to_vec(),
+            q: tail.q[..1].to_vec(),
+            v: tail.v[..1].to_vec(),
+            a: tail.a[..1].to_vec(),
+        };
+        self.robot.get().with_dynamics(|d| {
+            check_reference_limits(
+                &self.robot.get().loaded.model,
+                d,
+                &sample,
+                &self.config,
+                LIMIT_HINT,
+            )
+            .or_raise_in("push_reference")
+        })?;
         let from = last + 1;
         let tracker = &mut state.tracker;
         py.detach(|| tracker.replace_reference(from, &tail))
             .or_raise_in("push_reference")?;
         state.last_sample = from;
+        self.publish(state);
         Ok(())
     }
 
     /// Back to step 0 on the reference the tracker was built with.
     fn reset(&self, py: Python<'_>) -> PyResult<()> {
         let fresh = Self::build(py, self.robot.get(), &self.config, self.initial.clone())?;
-        *self.lock()? = fresh;
+        let mut guard = self.lock()?;
+        *guard = fresh;
+        self.publish(&guard);
         Ok(())
     }
 
@@ -462,16 +550,16 @@ impl PyTracker {
 
     /// The next step (0 after construction or `reset`).
     #[getter]
-    fn k(&self) -> PyResult<usize> {
-        Ok(self.lock()?.k)
+    fn k(&self) -> usize {
+        self.seen().k
     }
 
     /// Steps the reference covers now: `step` works while `k < steps`. A reference of
     /// duration `T` covers `round(T / ts)` steps, as many as `recede track --duration T`
     /// runs; each pushed sample one more.
     #[getter]
-    fn steps(&self) -> PyResult<usize> {
-        Ok(self.lock()?.last_sample)
+    fn steps(&self) -> usize {
+        self.seen().steps
     }
 
     /// What the last step did (empty before the first): `k`, `solver`, `status`, `applied`,
@@ -479,12 +567,10 @@ impl PyTracker {
     /// `linearize_us`, `zoh_us`, `build_us`, `solve_us`, `wait_us`).
     #[getter]
     fn stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let state = self.lock()?;
         let out = PyDict::new(py);
-        if !state.stepped {
+        let Some(last) = self.seen().last else {
             return Ok(out);
-        }
-        let last = state.tracker.last_output();
+        };
         out.set_item("k", last.k)?;
         match &last.report {
             Some(r) => {
@@ -539,7 +625,7 @@ impl PyTracker {
     }
 
     fn __repr__(&self) -> PyResult<String> {
-        let k = self.lock()?.k;
+        let k = self.seen().k;
         Ok(format!(
             "Tracker({}: Ts = {} s, N = {}, {}, k = {k})",
             self.robot.get().loaded.name,

@@ -150,8 +150,10 @@ class Tracker:
     `"measured"` (relinearize at the measured state) or `"nominal"` (default: measured with
     limits, nominal without); `prefetch`: prepare the entering stages on a second thread.
 
-    `step` releases the GIL while the Rust core works; a Tracker stepped from two threads
-    at once refuses the second call with `recede.Error`."""
+    `step` releases the GIL while the Rust core works. A call that uses the tracker itself
+    (`step`, `set_reference`, `push_reference`, `reset`, `prediction`) while another thread
+    is inside one is refused with `recede.Error`; `k`, `steps` and `stats` read what the
+    last finished call left, at any time."""
 
     robot: Robot
     ts: float
