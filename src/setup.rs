@@ -55,7 +55,7 @@ pub enum SetupError {
     Pinocchio(#[from] recede_pinocchio::PinocchioError),
     #[error(transparent)]
     Dynamics(#[from] DynamicsError),
-    #[error("{what} = {value}: the plant's {what} must be finite and {}", if *what == "payload" { ">= 0 kg" } else { "> 0" })]
+    #[error("{what} = {value}: the plant's {what} must be finite and {}", match *what { "payload" => ">= 0 kg", "armature" => ">= 0 kg·m²", _ => "> 0" })]
     Mismatch { what: &'static str, value: f64 },
     #[error(
         "{what} needs about {:.3} GiB and {:.3} GiB is available{}",
@@ -329,6 +329,26 @@ impl RobotDynamics {
                 m2: arm.m2 * mass_scale + payload,
                 i1: arm.i1 * mass_scale,
                 i2: arm.i2 * mass_scale,
+                ..*arm
+            }),
+        })
+    }
+
+    /// The simulated robot with an armature (rotor inertia, kg·m²) added to every joint:
+    /// the joint-space inertia becomes `M(q) + armature·I` in the forward dynamics (Pinocchio's
+    /// `model.armature`, the [`PlanarTwoLink::armature`] field, the lesson joint's inertia).
+    pub fn with_armature(&self, armature: f64) -> Result<Self, SetupError> {
+        if !(armature.is_finite() && armature >= 0.0) {
+            return Err(SetupError::Mismatch {
+                what: "armature",
+                value: armature,
+            });
+        }
+        Ok(match self {
+            Self::Pinocchio(model) => Self::Pinocchio(Box::new(model.with_armature(armature)?)),
+            Self::Joint(joint) => Self::Joint(LessonJoint::new(joint.inertia() + armature)?),
+            Self::Planar(arm) => Self::Planar(PlanarTwoLink {
+                armature: arm.armature + armature,
                 ..*arm
             }),
         })

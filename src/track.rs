@@ -5,6 +5,7 @@
 use nalgebra::DVector;
 use recede_mpc::receding::{LoopError, Plant};
 use recede_robot::display::Num;
+use recede_robot::simulate::JointFriction;
 use recede_robot::{Dynamics, NominalTrajectory};
 use recede_track::RobotPlant;
 use std::ops::ControlFlow;
@@ -42,8 +43,8 @@ impl Gaussian {
     }
 }
 
-/// A [`RobotPlant`] as a loop [`Plant`], with measurement noise and a random torque
-/// disturbance on top of its constant one.
+/// A [`RobotPlant`] as a loop [`Plant`], with measurement noise, encoder quantization of the
+/// measured positions and a random torque disturbance on top of its constant one.
 pub struct TrackedPlant<D: Dynamics> {
     pub plant: RobotPlant<D>,
     /// Standard deviation of the noise added to measured joint positions (rad) and
@@ -51,6 +52,9 @@ pub struct TrackedPlant<D: Dynamics> {
     pub noise_std: f64,
     /// Standard deviation of a random torque disturbance drawn each period (N·m).
     pub random_disturbance_std: f64,
+    /// Encoder resolution `r` (rad; 0 = exact): every measured joint angle, after the noise,
+    /// is rounded to a multiple of `r`, `round(θ / r)·r` (see [`quantize`]).
+    pub encoder_resolution: f64,
     constant_disturbance: DVector<f64>,
     gaussian: Gaussian,
 }
@@ -67,6 +71,7 @@ impl<D: Dynamics> TrackedPlant<D> {
             plant,
             noise_std,
             random_disturbance_std,
+            encoder_resolution: 0.0,
             constant_disturbance,
             gaussian: Gaussian::new(seed),
         }
@@ -100,6 +105,23 @@ impl<D: Dynamics> Plant for TrackedPlant<D> {
             x.rows_mut(0, nq).copy_from(&self.plant.q);
             x.rows_mut(nq, nv).copy_from(&self.plant.v);
         }
+        if self.encoder_resolution > 0.0 {
+            // Joint angles θ = q ⊖ q₀ (a continuous joint's (cos, sin) pair has one).
+            let neutral = self.plant.dynamics.neutral();
+            let q = x.rows(0, nq).into_owned();
+            let theta = self
+                .plant
+                .dynamics
+                .difference(&neutral, &q)
+                .map_err(LoopError::plant)?;
+            let theta = theta.map(|t| quantize(t, self.encoder_resolution));
+            let q = self
+                .plant
+                .dynamics
+                .integrate(&neutral, &theta)
+                .map_err(LoopError::plant)?;
+            x.rows_mut(0, nq).copy_from(&q);
+        }
         Ok(())
     }
     fn apply(&mut self, u: &DVector<f64>) -> Result<(), LoopError> {
@@ -110,6 +132,16 @@ impl<D: Dynamics> Plant for TrackedPlant<D> {
             }
         }
         self.plant.step(u).map_err(LoopError::plant)
+    }
+}
+
+/// An encoder reading of the angle `theta` with resolution `r` (rad): `round(θ / r)·r`, or
+/// `theta` itself for `r = 0`.
+pub fn quantize(theta: f64, r: f64) -> f64 {
+    if r > 0.0 {
+        (theta / r).round() * r
+    } else {
+        theta
     }
 }
 
@@ -140,7 +172,7 @@ pub struct Scenario {
     pub frequency: f64,
     /// Initial position offset on every joint (rad).
     pub offset: f64,
-    /// Constant torque disturbance on every joint (N·m).
+    /// Constant torque bias on every joint of the plant (N·m), added to the commanded torque.
     pub disturbance: f64,
     /// Standard deviation of a random torque disturbance drawn every period (N·m).
     pub random_disturbance: f64,
@@ -150,6 +182,17 @@ pub struct Scenario {
     pub mismatch: f64,
     /// Payload mass at the last link of the plant (kg).
     pub payload: f64,
+    /// Viscous damping `b` on every joint of the plant (N·m·s/rad): torque `−b v`.
+    pub damping: f64,
+    /// Coulomb friction `f_c` on every joint of the plant (N·m): torque
+    /// `−f_c tanh(v / v_s)` ([`recede_robot::simulate::COULOMB_VELOCITY_SCALE`]).
+    pub friction: f64,
+    /// Armature (rotor inertia) added to every joint of the plant (kg·m²): the plant's
+    /// forward dynamics use `M(q) + armature·I` ([`crate::setup::RobotDynamics::with_armature`]).
+    pub armature: f64,
+    /// Encoder resolution `r` of the measured joint positions (rad; 0 = exact): the
+    /// controller measures `round(q / r)·r` (after the noise); the log keeps the true state.
+    pub encoder_resolution: f64,
     pub seed: u64,
     /// Tracking errors are summarized over `t ≥ settle_time` (s).
     pub settle_time: f64,
@@ -182,6 +225,10 @@ impl Scenario {
             noise: 0.0,
             mismatch: 1.0,
             payload: 0.0,
+            damping: 0.0,
+            friction: 0.0,
+            armature: 0.0,
+            encoder_resolution: 0.0,
             seed: 1,
             settle_time: 1.0,
         }
@@ -263,6 +310,10 @@ impl Scenario {
             ("frequency", self.frequency),
             ("noise", self.noise),
             ("payload", self.payload),
+            ("damping", self.damping),
+            ("friction", self.friction),
+            ("armature", self.armature),
+            ("encoder resolution", self.encoder_resolution),
             ("random disturbance", self.random_disturbance),
             ("settle time", self.settle_time),
         ];
@@ -287,6 +338,15 @@ impl Scenario {
                 " (as 1 / mismatch)",
             ),
             ("payload", self.payload, MAX_PAYLOAD, " kg"),
+            ("damping", self.damping, MAX_DAMPING, " N·m·s/rad"),
+            ("friction", self.friction, MAX_TORQUE, " N·m"),
+            ("armature", self.armature, MAX_ARMATURE, " kg·m²"),
+            (
+                "encoder resolution",
+                self.encoder_resolution,
+                MAX_ENCODER_RESOLUTION,
+                " rad",
+            ),
             ("disturbance", self.disturbance.abs(), MAX_TORQUE, " N·m"),
             (
                 "random disturbance",
@@ -330,6 +390,12 @@ pub const MAX_PAYLOAD: f64 = 1e4;
 pub const MAX_TORQUE: f64 = 1e6;
 /// Largest initial offset and measurement noise (rad or m).
 pub const MAX_OFFSET: f64 = 10.0;
+/// Largest viscous joint damping of the plant (N·m·s/rad).
+pub const MAX_DAMPING: f64 = 1e4;
+/// Largest armature of a plant joint (kg·m²).
+pub const MAX_ARMATURE: f64 = 1e4;
+/// Largest encoder resolution (rad): one count per radian is already a coarse encoder.
+pub const MAX_ENCODER_RESOLUTION: f64 = 1.0;
 
 /// The reference of a scenario as a nominal over `steps + horizon + 1` nodes, checked against
 /// the model's velocity and effort limits (positions are clipped by construction).
@@ -554,12 +620,17 @@ pub fn run_tracking_until<M: Dynamics, P: Dynamics>(
         scenario.tracker.substeps,
     )?;
     robot_plant.disturbance = DVector::from_element(dof, scenario.disturbance);
+    robot_plant.friction = JointFriction {
+        damping: scenario.damping,
+        coulomb: scenario.friction,
+    };
     let mut plant = TrackedPlant::new(
         robot_plant,
         scenario.noise,
         scenario.random_disturbance,
         scenario.seed,
     );
+    plant.encoder_resolution = scenario.encoder_resolution;
 
     let ts = scenario.tracker.ts;
     let bounds = DivergenceBounds::from_model(robot);

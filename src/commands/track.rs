@@ -54,7 +54,22 @@ pub struct TrackArgs {
     /// Payload at the last link of the simulated robot [kg].
     #[arg(long, default_value = "0", value_parser = parse_non_negative)]
     payload: f64,
-    /// Constant torque disturbance on every joint [N·m].
+    /// Viscous damping on every joint of the simulated robot, torque −b·q̇ [N·m·s/rad].
+    #[arg(long, default_value = "0", value_parser = parse_non_negative)]
+    damping: f64,
+    /// Coulomb (dry) friction on every joint of the simulated robot, torque
+    /// −f_c·tanh(q̇ / 1e-3 rad/s) [N·m].
+    #[arg(long, default_value = "0", value_parser = parse_non_negative)]
+    friction: f64,
+    /// Armature (rotor inertia) added to every joint of the simulated robot: M(q) + I_a·I
+    /// [kg·m²].
+    #[arg(long, default_value = "0", value_parser = parse_non_negative)]
+    armature: f64,
+    /// Encoder resolution of the measured joint positions [rad]: the controller sees
+    /// round(q / r)·r (0 = exact).
+    #[arg(long, default_value = "0", value_parser = parse_non_negative)]
+    encoder_resolution: f64,
+    /// Constant torque bias on every joint of the simulated robot [N·m].
     #[arg(long, default_value = "0", value_parser = parse_finite, allow_hyphen_values = true)]
     disturbance: f64,
     /// Standard deviation of a random torque disturbance drawn each period [N·m].
@@ -272,6 +287,10 @@ pub fn run(args: TrackArgs) -> Result<()> {
     scenario.noise = args.noise;
     scenario.mismatch = args.mismatch;
     scenario.payload = args.payload;
+    scenario.damping = args.damping;
+    scenario.friction = args.friction;
+    scenario.armature = args.armature;
+    scenario.encoder_resolution = args.encoder_resolution;
     scenario.seed = args.seed;
     scenario.settle_time = args.settle_time;
     scenario.validate(dof).map_err(with_flag)?;
@@ -279,7 +298,9 @@ pub fn run(args: TrackArgs) -> Result<()> {
 
     // The closed-form model where the registry has one (no Python), else Pinocchio.
     let mut model = dynamics(&robot)?;
-    let plant = model.with_mismatch(scenario.mismatch, scenario.payload)?;
+    let plant = model
+        .with_mismatch(scenario.mismatch, scenario.payload)?
+        .with_armature(scenario.armature)?;
     let nominal = reference_nominal(&robot.model, &mut model, &robot.home, &scenario)?;
     let steps = scenario.steps();
     let bar = ProgressBar::new(steps as u64);
@@ -350,6 +371,23 @@ pub fn run(args: TrackArgs) -> Result<()> {
     anyhow::bail!("{}{kept}", stopped.message)
 }
 
+/// The joint friction and encoder of the simulated robot, for the run's summary line: e.g.
+/// `", damping 1 N·m·s/rad, friction 0.3 N·m"`; empty when there are none.
+fn plant_effects(set: &Scenario) -> String {
+    let mut out = String::new();
+    for (what, value, unit) in [
+        ("damping", set.damping, "N·m·s/rad"),
+        ("friction", set.friction, "N·m"),
+        ("armature", set.armature, "kg·m²"),
+        ("encoder", set.encoder_resolution, "rad"),
+    ] {
+        if value > 0.0 {
+            out += &format!(", {what} {} {unit}", recede_robot::display::Num(value));
+        }
+    }
+    out
+}
+
 /// A setting's error under the name of its flag.
 pub(super) fn with_flag(error: TrackError) -> anyhow::Error {
     const FLAGS: &[(&str, &str)] = &[
@@ -361,6 +399,10 @@ pub(super) fn with_flag(error: TrackError) -> anyhow::Error {
         ("amplitude", "--amplitude"),
         ("mismatch", "--mismatch"),
         ("payload", "--payload"),
+        ("damping", "--damping"),
+        ("friction", "--friction"),
+        ("armature", "--armature"),
+        ("encoder resolution", "--encoder-resolution"),
         ("disturbance", "--disturbance"),
         ("random disturbance", "--random-disturbance"),
         ("noise", "--noise"),
@@ -452,7 +494,7 @@ fn print_report(s: &TrackSummary, out: Option<&Path>) -> Result<(), super::Stdou
     use recede_robot::display::Num;
     let set = &s.settings;
     outln!(
-        "{}: {} joints, Ts = {} s, N = {}, {} steps ({} s), {}, offset {} rad{}{}",
+        "{}: {} joints, Ts = {} s, N = {}, {} steps ({} s), {}, offset {} rad{}{}{}",
         s.robot,
         s.dof,
         Num(s.settings.tracker.ts),
@@ -486,6 +528,7 @@ fn print_report(s: &TrackSummary, out: Option<&Path>) -> Result<(), super::Stdou
         } else {
             String::new()
         },
+        plant_effects(set),
         if set.tracker.open_loop {
             ", OPEN LOOP (τ* only)"
         } else if !set.tracker.use_defect {

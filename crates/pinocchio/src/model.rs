@@ -228,6 +228,32 @@ impl PinocchioModel {
         })
     }
 
+    /// A copy for simulating unmodelled rotor inertia: `armature` kg·m² added to every
+    /// joint's `model.armature`, which Pinocchio's ABA and CRBA add to the diagonal of the
+    /// joint-space inertia (`q̈ = (M + diag(armature))⁻¹ (τ − C v − g)`). `0` gives an
+    /// identical, independent model.
+    pub fn with_armature(&self, armature: f64) -> Result<Self, PinocchioError> {
+        if !(armature.is_finite() && armature >= 0.0) {
+            return Err(PinocchioError::InvalidParameter {
+                what: "armature",
+                value: armature,
+                requirement: "finite and >= 0 kg·m²",
+            });
+        }
+        Python::attach(|py| {
+            let ctx = "recede_pin.with_mismatch";
+            let out = self
+                .bridge
+                .with_mismatch
+                .bind(py)
+                .call1((self.model.bind(py), 1.0, 0.0, armature))
+                .map_err(|e| python_error(py, ctx, &e))?;
+            let (model, data): (Bound<'_, PyAny>, Bound<'_, PyAny>) =
+                out.extract().map_err(|e| python_error(py, ctx, &e))?;
+            Ok(self.sibling(py, model.unbind(), data.unbind()))
+        })
+    }
+
     /// A model with `self`'s joints, URDF and locks around another `pin.Model` and
     /// `pin.Data`, with input arrays of its own.
     fn sibling(&self, py: Python<'_>, model: Py<PyAny>, data: Py<PyAny>) -> Self {

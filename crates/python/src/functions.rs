@@ -106,6 +106,10 @@ const TRACK_KEYWORDS: &[&str] = &[
     "offset",
     "mismatch",
     "payload",
+    "damping",
+    "friction",
+    "armature",
+    "encoder_resolution",
     "disturbance",
     "random_disturbance",
     "noise",
@@ -208,6 +212,10 @@ fn track<'py>(
     s.offset = kw.or("offset", s.offset)?;
     s.mismatch = kw.or("mismatch", s.mismatch)?;
     s.payload = kw.or("payload", s.payload)?;
+    s.damping = kw.or("damping", s.damping)?;
+    s.friction = kw.or("friction", s.friction)?;
+    s.armature = kw.or("armature", s.armature)?;
+    s.encoder_resolution = kw.or("encoder_resolution", s.encoder_resolution)?;
     s.disturbance = kw.or("disturbance", s.disturbance)?;
     s.random_disturbance = kw.or("random_disturbance", s.random_disturbance)?;
     s.noise = kw.or("noise", s.noise)?;
@@ -256,7 +264,10 @@ fn track<'py>(
     .or_raise()?;
 
     let mut model = robot.new_dynamics()?;
-    let plant = model.with_mismatch(s.mismatch, s.payload).or_raise()?;
+    let plant = model
+        .with_mismatch(s.mismatch, s.payload)
+        .and_then(|m| m.with_armature(s.armature))
+        .or_raise()?;
     let nominal = match &own_reference {
         Some(r) => {
             let path = r.path(robot)?;

@@ -12,7 +12,8 @@
 //!   by the Pinocchio bridge (`recede-pinocchio`).
 //! - [`trajectory`]: nominal trajectories and references inside the limits;
 //!   [`linearization`]: `(A_k, B_k, d_k)` along a nominal; [`simulate`]: RK4 of the nonlinear
-//!   flow (the loop plant built on it is `recede_track::RobotPlant`).
+//!   flow, optionally with joint friction (the loop plant built on it is
+//!   `recede_track::RobotPlant`).
 //!
 //! # Equations
 //!

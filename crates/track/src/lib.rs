@@ -43,7 +43,9 @@
 //! ([`LtvTracker::plan_into`]). The tracker is also a
 //! [`recede_mpc::receding::Controller`], so [`recede_mpc::receding::RecedingHorizonLoop`] can
 //! run it against any [`recede_mpc::receding::Plant`]; [`RobotPlant`] is the robot's full
-//! nonlinear dynamics as such a plant (RK4 over each period, torque disturbance added).
+//! nonlinear dynamics as such a plant (RK4 over each period, a constant torque bias added,
+//! optional viscous and Coulomb joint friction, [`recede_robot::simulate::JointFriction`],
+//! inside the right-hand side).
 //!
 //! A loop of your own can tell a diverged plant from a poor one with
 //! [`DivergenceBounds::check`] ([`divergence`]: non-finite, one range beyond the position

@@ -3,12 +3,14 @@
 
 use nalgebra::DVector;
 use recede_mpc::receding::{LoopError, Plant};
-use recede_robot::simulate::{check_period, rk4_step};
+use recede_robot::simulate::{check_period, rk4_step_with_friction, JointFriction};
 use recede_robot::{Dynamics, DynamicsError};
 
 /// The robot as a plant of the receding-horizon loop: the full nonlinear dynamics of a
-/// [`Dynamics`] backend, integrated by [`rk4_step`] over each control period, with an optional
-/// torque disturbance added to the commanded input.
+/// [`Dynamics`] backend, integrated by [`rk4_step_with_friction`] over each control period,
+/// with an optional constant torque bias (`disturbance`) added to the commanded input and an
+/// optional joint friction (viscous and smooth Coulomb, [`JointFriction`]) inside the
+/// right-hand side: `q̈ = ABA(q, v, u + disturbance − b v − f_c tanh(v / v_s))`.
 ///
 /// The measured state is `x = [q; v]` with `nq + nv` entries (configuration, not tangent).
 pub struct RobotPlant<D: Dynamics> {
@@ -19,6 +21,8 @@ pub struct RobotPlant<D: Dynamics> {
     pub substeps: usize,
     /// Added to every applied input (N·m); zeros for none.
     pub disturbance: DVector<f64>,
+    /// Joint friction of the plant, the same on every joint; [`JointFriction::NONE`] for none.
+    pub friction: JointFriction,
     tau: DVector<f64>,
 }
 
@@ -55,11 +59,12 @@ impl<D: Dynamics> RobotPlant<D> {
             ts,
             substeps,
             disturbance: DVector::zeros(nv),
+            friction: JointFriction::NONE,
             tau: DVector::zeros(nv),
         })
     }
 
-    /// Advance one period holding `u` (plus the disturbance).
+    /// Advance one period holding `u` (plus the disturbance, with the friction).
     pub fn step(&mut self, u: &DVector<f64>) -> Result<(), DynamicsError> {
         let nv = self.dynamics.nv();
         if u.len() != nv {
@@ -87,11 +92,12 @@ impl<D: Dynamics> RobotPlant<D> {
         }
         self.tau.copy_from(u);
         self.tau += &self.disturbance;
-        let (q, v) = rk4_step(
+        let (q, v) = rk4_step_with_friction(
             &mut self.dynamics,
             &self.q,
             &self.v,
             &self.tau,
+            &self.friction,
             self.ts,
             self.substeps,
         )?;

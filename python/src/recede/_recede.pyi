@@ -203,12 +203,12 @@ def track(robot: Robot, **scenario: Any) -> dict[str, Any]:
 
     Keywords are the flags of `recede track` with `_` for `-` (`duration`, `ts`, `horizon`,
     `reference` ("sine", "minjerk" or a `Reference`), `reference_csv`, `amplitude`,
-    `frequency`, `offset`, `mismatch`, `payload`, `disturbance`, `random_disturbance`,
-    `noise`, `seed`, `solver`, `constraints`, `first_stage`, `terminal`, `w_position`,
-    `w_velocity`, `w_torque`, `prefetch`, `open_loop`, `no_defect`, `substeps`,
-    `limit_margin`, `torque_rate`, `qp_solver`, `qp_iterations`, `qp_time_limit`,
-    `settle_time`), and `progress`, a callable `progress(k, steps)` called every 1 % of
-    the run. Returns `t (K,)`, `q (K, nv)`, `q_ref (K, nv)` (joint coordinates),
+    `frequency`, `offset`, `mismatch`, `payload`, `damping`, `friction`,
+    `armature`, `encoder_resolution`, `disturbance`, `random_disturbance`, `noise`, `seed`,
+    `solver`, `constraints`, `first_stage`, `terminal`, `w_position`, `w_velocity`, `w_torque`,
+    `prefetch`, `open_loop`, `no_defect`, `substeps`, `limit_margin`, `torque_rate`,
+    `qp_solver`, `qp_iterations`, `qp_time_limit`, `settle_time`), and `progress`, a
+    callable `progress(k, steps)` called every 1 % of the run. Returns `t (K,)`, `q (K, nv)`, `q_ref (K, nv)` (joint coordinates),
     `v (K, nv)`, `u (K, nv)`, `step_us (K,)` and `summary` (the keys of `summary.json`;
     `summary["completed"]` says whether the run reached its end, `summary["stopped"]` why
     not). Ctrl-C stops the run and raises `KeyboardInterrupt`."""

@@ -1,0 +1,384 @@
+//! The effects of the simulated plant that the controller does not model: joint damping,
+//! Coulomb friction and encoder quantization, checked against closed-form balances, and
+//! their flags on `recede track`.
+mod common;
+
+use common::recede;
+use nalgebra::DVector;
+use recede::track::{quantize, TrackedPlant};
+use recede_mpc::receding::Plant;
+use recede_robot::simulate::{JointFriction, COULOMB_VELOCITY_SCALE};
+use recede_robot::{Dynamics, LessonJoint, PlanarTwoLink};
+use recede_track::RobotPlant;
+
+/// Total energy of the planar arm: `½ vᵀ M(q) v + V(q)` with the potential whose gradient is
+/// the arm's `g(q)` (`V = −g ((m₁ lc₁ + m₂ l₁) sin q₁ + m₂ lc₂ sin(q₁ + q₂))`).
+fn planar_energy(arm: &mut PlanarTwoLink, q: &DVector<f64>, v: &DVector<f64>) -> f64 {
+    let m = arm.mass_matrix(q).unwrap();
+    let kinetic = 0.5 * v.dot(&(&m * v));
+    let potential = -arm.gravity
+        * ((arm.m1 * arm.lc1 + arm.m2 * arm.l1) * q[0].sin()
+            + arm.m2 * arm.lc2 * (q[0] + q[1]).sin());
+    kinetic + potential
+}
+
+#[test]
+fn the_planar_potential_is_the_gravity_of_the_model() {
+    // The energy below is only a check if V is the potential of the backend's g(q).
+    let mut arm = PlanarTwoLink::default();
+    let q = DVector::from_vec(vec![0.4, -0.7]);
+    let z = DVector::zeros(2);
+    let g = arm.gravity(&q).unwrap();
+    let eps = 1e-6;
+    for i in 0..2 {
+        let mut qp = q.clone();
+        let mut qm = q.clone();
+        qp[i] += eps;
+        qm[i] -= eps;
+        let dv =
+            (planar_energy(&mut arm, &qp, &z) - planar_energy(&mut arm, &qm, &z)) / (2.0 * eps);
+        assert!((dv - g[i]).abs() < 1e-8, "∂V/∂q{i} = {dv}, g = {}", g[i]);
+    }
+}
+
+#[test]
+fn damping_dissipates_the_energy_of_a_free_swing_as_b_v_squared() {
+    // dE/dt = vᵀ τ_f = −b |v|²: E(T) − E(0) = −∫ b |v|² dt.
+    let b = 0.5;
+    let (ts, periods) = (1e-3, 500);
+    let mut arm = PlanarTwoLink::default();
+    let q0 = DVector::from_vec(vec![0.3, -0.2]);
+    let v0 = DVector::zeros(2);
+    let e0 = planar_energy(&mut arm, &q0, &v0);
+    let mut plant = RobotPlant::new(arm, q0, v0, ts, 10).unwrap();
+    plant.friction = JointFriction {
+        damping: b,
+        coulomb: 0.0,
+    };
+    let u = DVector::zeros(2);
+    let mut power = vec![b * plant.v.norm_squared()];
+    for _ in 0..periods {
+        plant.step(&u).unwrap();
+        power.push(b * plant.v.norm_squared());
+    }
+    // Simpson's rule over the periods (error ~ ts⁴, far below the tolerance).
+    let dissipated = (ts / 3.0)
+        * power
+            .iter()
+            .enumerate()
+            .map(|(k, p)| {
+                let w = if k == 0 || k == periods {
+                    1.0
+                } else if k % 2 == 1 {
+                    4.0
+                } else {
+                    2.0
+                };
+                w * p
+            })
+            .sum::<f64>();
+    let (q, v) = (plant.q.clone(), plant.v.clone());
+    let e1 = planar_energy(&mut plant.dynamics, &q, &v);
+    assert!(dissipated > 0.1, "the swing dissipates {dissipated} J");
+    let balance = (e1 - e0) + dissipated;
+    // Measured: 1.334 J dissipated, residual 1.9e-12 J (RK4 at h = 0.1 ms and roundoff).
+    assert!(
+        balance.abs() < 6e-12,
+        "E(T) − E(0) = {:.12e} J, −∫ b v² dt = {:.12e} J (residual {balance:.3e})",
+        e1 - e0,
+        -dissipated
+    );
+    // Without damping the same swing keeps its energy (the check is not vacuous).
+    let mut free = RobotPlant::new(PlanarTwoLink::default(), q.clone(), v.clone(), ts, 10).unwrap();
+    let e_start = planar_energy(&mut free.dynamics, &q, &v);
+    for _ in 0..periods {
+        free.step(&u).unwrap();
+    }
+    let (qf, vf) = (free.q.clone(), free.v.clone());
+    let e_end = planar_energy(&mut free.dynamics, &qf, &vf);
+    assert!(
+        (e_end - e_start).abs() < 6e-12,
+        "free swing: energy drifts by {:.3e} J",
+        e_end - e_start
+    );
+}
+
+/// The lesson joint (a double integrator of inertia 1) under a constant torque `tau` against
+/// Coulomb friction 1 N·m, for 1 s from rest: `(q, v)`.
+fn lesson_joint_under(tau: f64) -> (f64, f64) {
+    let joint = LessonJoint::new(1.0).unwrap();
+    let z = DVector::zeros(1);
+    // h = 0.5 ms: h f_c / (v_s J) = 0.5, inside RK4's stability region at v ≈ 0.
+    let mut plant = RobotPlant::new(joint, z.clone(), z, 0.01, 20).unwrap();
+    plant.friction = JointFriction {
+        damping: 0.0,
+        coulomb: 1.0,
+    };
+    let u = DVector::from_element(1, tau);
+    for _ in 0..100 {
+        plant.step(&u).unwrap();
+    }
+    (plant.q[0], plant.v[0])
+}
+
+#[test]
+fn coulomb_friction_holds_the_joint_below_f_c_and_lets_it_move_above() {
+    // Below f_c: the smooth model creeps at v = v_s atanh(τ / f_c) (0.55 mrad/s here).
+    let (q, v) = lesson_joint_under(0.5);
+    let creep = COULOMB_VELOCITY_SCALE * 0.5f64.atanh();
+    // Measured: v equals the creep to the last bit after 1 s; q = 5.5e-4 rad (creep × 1 s).
+    assert!((v - creep).abs() < 1e-12, "v = {v}, creep {creep}");
+    assert!(q.abs() < 1e-3, "q = {q} rad after 1 s under 0.5 N·m");
+    // Above f_c: accelerates at (τ − f_c) / J = 1 rad/s² once |v| ≫ v_s (measured: v − 1 and
+    // q − 0.5 are 4.6e-4, the head start while |v| is still below a few v_s).
+    let (q, v) = lesson_joint_under(2.0);
+    assert!(
+        (v - 1.0).abs() < 1e-3,
+        "v = {v} rad/s after 1 s under 2 N·m"
+    );
+    assert!((q - 0.5).abs() < 1e-2, "q = {q} rad after 1 s under 2 N·m");
+    // The same torque the other way round moves it the other way.
+    let (q_neg, v_neg) = lesson_joint_under(-2.0);
+    assert!((q_neg + q).abs() < 1e-12 && (v_neg + v).abs() < 1e-12);
+}
+
+#[test]
+fn the_encoder_quantizes_the_measured_positions_only() {
+    let arm = PlanarTwoLink::default();
+    let q = DVector::from_vec(vec![0.123456, -0.987654]);
+    let v = DVector::from_vec(vec![0.3, -0.1]);
+    let plant = RobotPlant::new(arm, q.clone(), v.clone(), 0.005, 4).unwrap();
+    let mut tracked = TrackedPlant::new(plant, 0.0, 0.0, 1);
+    let r = 1e-3;
+    tracked.encoder_resolution = r;
+    let mut x = DVector::zeros(4);
+    tracked.measure(&mut x).unwrap();
+    for i in 0..2 {
+        assert_eq!(x[i], (q[i] / r).round() * r);
+        assert_eq!(x[i], quantize(q[i], r));
+        assert!((x[i] - q[i]).abs() <= 0.5 * r);
+        assert_eq!(x[2 + i], v[i], "velocities are not quantized");
+    }
+    assert_eq!(x[0], 123.0 * r);
+    assert_eq!(x[1], -988.0 * r);
+    // The plant keeps its true state.
+    assert_eq!(tracked.plant.q, q);
+    // Resolution 0: the exact state.
+    tracked.encoder_resolution = 0.0;
+    tracked.measure(&mut x).unwrap();
+    assert_eq!(x.rows(0, 2), q.rows(0, 2));
+    assert_eq!(quantize(0.123, 0.0), 0.123);
+}
+
+fn track_fails(flag: &str, value: &str, expected: &str) {
+    let args = [
+        "track",
+        "--robot",
+        "planar_2link",
+        "--duration",
+        "0.05",
+        flag,
+        value,
+    ];
+    let (ok, stdout, stderr) = recede(&args);
+    assert!(!ok, "recede {args:?} succeeded: {stdout}");
+    assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+    let first = stderr.lines().next().unwrap_or_default();
+    for want in [flag, expected] {
+        assert!(first.contains(want), "{args:?}: `{first}` lacks `{want}`");
+    }
+}
+
+#[test]
+fn every_plant_flag_names_itself_and_its_bound() {
+    for flag in [
+        "--damping",
+        "--friction",
+        "--armature",
+        "--encoder-resolution",
+    ] {
+        track_fails(flag, "-1", "must be >= 0");
+        track_fails(flag, "nan", "");
+        track_fails(flag, "inf", "");
+        track_fails(flag, "1e300", "is more than");
+    }
+    track_fails(
+        "--damping",
+        "2e4",
+        "20000 N·m·s/rad is more than 10000 N·m·s/rad",
+    );
+    track_fails("--friction", "2e6", "N·m is more than");
+    track_fails("--armature", "2e4", "kg·m² is more than");
+    track_fails("--encoder-resolution", "2", "2 rad is more than 1 rad");
+}
+
+#[test]
+fn planar_arm_tracks_with_the_plant_effects_and_says_so() {
+    let (ok, stdout, stderr) = recede(&[
+        "track",
+        "--robot",
+        "planar_2link",
+        "--duration",
+        "1.5",
+        "--damping",
+        "0.2",
+        "--friction",
+        "0.1",
+        "--encoder-resolution",
+        "1e-4",
+        "--json",
+    ]);
+    assert!(ok, "{stderr}");
+    let s: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    assert_eq!(s["completed"], true, "{}", s["stopped"]);
+    let settings = &s["settings"];
+    assert_eq!(settings["damping"], 0.2, "{settings}");
+    assert_eq!(settings["friction"], 0.1);
+    assert_eq!(settings["encoder_resolution"], 1e-4);
+    let e = s["max_tracking_error_rad"].as_f64().unwrap();
+    // Measured: 6.0e-4 rad (3.0e-6 on the exact plant); deterministic, held to ±20 %.
+    assert!(
+        (6.0e-4 / 1.2..=6.0e-4 * 1.2).contains(&e),
+        "max error {e} rad"
+    );
+}
+
+/// `(M(q) + I_a·I)⁻¹ (τ − RNEA(q, v, 0))` from the dynamics without armature.
+fn armature_reference(
+    plain: &mut dyn Dynamics,
+    armature: f64,
+    q: &DVector<f64>,
+    v: &DVector<f64>,
+    tau: &DVector<f64>,
+) -> DVector<f64> {
+    let nv = plain.nv();
+    let m = plain.mass_matrix(q).unwrap() + nalgebra::DMatrix::identity(nv, nv) * armature;
+    let bias = plain.rnea(q, v, &DVector::zeros(nv)).unwrap();
+    m.lu().solve(&(tau - bias)).unwrap()
+}
+
+fn relative(a: &DVector<f64>, b: &DVector<f64>) -> f64 {
+    (a - b).amax() / b.amax()
+}
+
+#[test]
+fn pinocchio_armature_adds_to_the_diagonal_of_the_mass_matrix() {
+    use rand::{RngExt, SeedableRng};
+    use recede::setup::{load, pinocchio, RobotSpec};
+    let robot = load(&RobotSpec::Named("panda".into()), &[]).unwrap();
+    let mut plain = pinocchio(&robot).unwrap();
+    let armature = 0.1;
+    let mut heavy = plain.with_armature(armature).unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let nv = plain.nv();
+    let mut random = |scale: f64| {
+        DVector::from_iterator(
+            nv,
+            (0..nv).map(|_| scale * (2.0 * rng.random::<f64>() - 1.0)),
+        )
+    };
+    let mut worst: f64 = 0.0;
+    for _ in 0..5 {
+        let q = &robot.home + random(0.5);
+        let (v, tau) = (random(1.0), random(10.0));
+        let ours = heavy.aba(&q, &v, &tau).unwrap();
+        let reference = armature_reference(&mut plain, armature, &q, &v, &tau);
+        worst = worst.max(relative(&ours, &reference));
+        // The armature changes the motion (the check is not vacuous).
+        let without = plain.aba(&q, &v, &tau).unwrap();
+        assert!(relative(&without, &reference) > 1e-3);
+    }
+    // Measured: 5.9e-16.
+    assert!(worst < 1e-12, "relative difference {worst:.3e}");
+    // Zero armature: the model as loaded.
+    let mut same = plain.with_armature(0.0).unwrap();
+    let (q, v, tau) = (robot.home.clone(), random(1.0), random(10.0));
+    assert_eq!(
+        same.aba(&q, &v, &tau).unwrap(),
+        plain.aba(&q, &v, &tau).unwrap()
+    );
+    assert!(plain.with_armature(-1.0).is_err());
+    assert!(plain.with_armature(f64::NAN).is_err());
+}
+
+#[test]
+fn native_armature_adds_to_the_diagonal_of_the_mass_matrix() {
+    use recede::setup::RobotDynamics;
+    let armature = 0.25;
+    let q = DVector::from_vec(vec![0.3, -0.8]);
+    let v = DVector::from_vec(vec![0.7, -1.2]);
+    let tau = DVector::from_vec(vec![3.0, -1.0]);
+    let planar = RobotDynamics::Planar(PlanarTwoLink::default());
+    let RobotDynamics::Planar(mut heavy) = planar.with_armature(armature).unwrap() else {
+        panic!("the planar arm stays the planar arm");
+    };
+    let reference = armature_reference(&mut PlanarTwoLink::default(), armature, &q, &v, &tau);
+    let ours = heavy.aba(&q, &v, &tau).unwrap();
+    assert!(relative(&ours, &reference) < 1e-14, "{ours} vs {reference}");
+
+    let joint = RobotDynamics::Joint(LessonJoint::new(2.0).unwrap());
+    let RobotDynamics::Joint(mut heavy) = joint.with_armature(armature).unwrap() else {
+        panic!("the lesson joint stays the lesson joint");
+    };
+    let (q1, v1, t1) = (
+        DVector::from_element(1, 0.1),
+        DVector::from_element(1, 0.2),
+        DVector::from_element(1, 1.5),
+    );
+    let reference =
+        armature_reference(&mut LessonJoint::new(2.0).unwrap(), armature, &q1, &v1, &t1);
+    assert!((heavy.aba(&q1, &v1, &t1).unwrap()[0] - reference[0]).abs() < 1e-15);
+    assert!(planar.with_armature(-0.1).is_err());
+}
+
+/// The README's rows "Plant effects on the Panda" (`--duration 1.5`): flags, max error after
+/// 1 s (rad), max |u|/effort.
+const PANDA_EFFECTS: &[(&[&str], f64, f64)] = &[
+    (&[], 9.6e-6, 0.59),
+    (&["--damping", "1"], 4.3e-2, 0.59),
+    (&["--friction", "0.3"], 1.5e-2, 0.59),
+    (&["--armature", "0.1"], 1.5e-2, 0.59),
+    (
+        &["--damping", "1", "--friction", "0.3", "--armature", "0.1"],
+        6.1e-2,
+        0.59,
+    ),
+    (&["--encoder-resolution", "1e-4"], 1.9e-5, 0.59),
+];
+
+#[test]
+fn panda_tracks_plants_with_the_effects_as_the_readme_says() {
+    for (flags, error, ratio) in PANDA_EFFECTS {
+        let mut args = vec!["track", "--robot", "panda", "--duration", "1.5", "--json"];
+        args.extend_from_slice(flags);
+        let (ok, stdout, stderr) = recede(&args);
+        assert!(ok, "{args:?}: {stderr}");
+        let s: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+        let what = flags.join(" ");
+        assert_eq!(s["completed"], true, "{what}: {}", s["stopped"]);
+        assert_eq!(s["limits_violated"], false, "{what}: {}", s["violations"]);
+        // Deterministic runs: the README's rounding plus ±20 %.
+        let e = s["max_tracking_error_rad"].as_f64().unwrap();
+        assert!(
+            (error / 1.2..=error * 1.2).contains(&e),
+            "{what}: max error {e:.3e} rad, the README says {error:.1e}"
+        );
+        let r = s["max_torque_ratio"].as_f64().unwrap();
+        assert!((r - ratio).abs() <= 0.01, "{what}: max |u|/effort {r:.3}");
+    }
+    let (_, stdout, _) = recede(&[
+        "track",
+        "--robot",
+        "panda",
+        "--duration",
+        "0.05",
+        "--armature",
+        "0.1",
+        "--friction",
+        "0.3",
+        "--json",
+    ]);
+    let s: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    assert_eq!(s["settings"]["armature"], 0.1);
+    assert_eq!(s["settings"]["friction"], 0.3);
+}
