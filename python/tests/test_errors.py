@@ -251,6 +251,10 @@ def test_set_reference_from_a_past_step(trk, ref):
         ({"reference": "square"}, "square"),
         ({"w_torque": 0.0}, "torque"),
         ({"mismatch": 0.0}, "mismatch"),
+        ({"damping": -1.0}, "damping"),
+        ({"friction": float("nan")}, "friction"),
+        ({"armature": 2e4}, "armature"),
+        ({"encoder_resolution": 2.0}, "encoder resolution"),
     ],
 )
 def test_bad_track_keywords(planar, kwargs, needle):

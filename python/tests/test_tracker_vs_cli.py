@@ -160,3 +160,17 @@ def test_track_in_process_equals_recede_track(panda, cli_track):
     for key in summary:
         if key not in timings:
             assert got[key] == summary[key], key
+
+
+def test_track_takes_the_plant_effects_of_the_cli(planar, cli_json):
+    # The keywords are the flags: the same run, the same summary figures.
+    effects = {"damping": 0.2, "friction": 0.1, "armature": 0.05, "encoder_resolution": 1e-4}
+    run = recede.track(planar, duration=1.5, **effects)
+    flags = [x for key, value in effects.items() for x in (f"--{key.replace('_', '-')}", value)]
+    cli = cli_json("track", "--robot", "planar_2link", "--duration", 1.5, *flags, "--json")
+    summary = run["summary"]
+    for key, value in effects.items():
+        assert summary["settings"][key] == value == cli["settings"][key]
+    assert summary["max_tracking_error_rad"] == cli["max_tracking_error_rad"]
+    plain = recede.track(planar, duration=1.5)["summary"]
+    assert summary["max_tracking_error_rad"] != plain["max_tracking_error_rad"]
