@@ -214,18 +214,7 @@ impl PinocchioModel {
                 requirement: "finite and >= 0 kg",
             });
         }
-        Python::attach(|py| {
-            let ctx = "recede_pin.with_mismatch";
-            let out = self
-                .bridge
-                .with_mismatch
-                .bind(py)
-                .call1((self.model.bind(py), mass_scale, payload))
-                .map_err(|e| python_error(py, ctx, &e))?;
-            let (model, data): (Bound<'_, PyAny>, Bound<'_, PyAny>) =
-                out.extract().map_err(|e| python_error(py, ctx, &e))?;
-            Ok(self.sibling(py, model.unbind(), data.unbind()))
-        })
+        self.modified(mass_scale, payload, 0.0)
     }
 
     /// A copy for simulating unmodelled rotor inertia: `armature` kg·m² added to every
@@ -240,13 +229,23 @@ impl PinocchioModel {
                 requirement: "finite and >= 0 kg·m²",
             });
         }
+        self.modified(1.0, 0.0, armature)
+    }
+
+    /// The copy `recede_pin.with_mismatch` makes (arguments checked by the callers).
+    fn modified(
+        &self,
+        mass_scale: f64,
+        payload: f64,
+        armature: f64,
+    ) -> Result<Self, PinocchioError> {
         Python::attach(|py| {
             let ctx = "recede_pin.with_mismatch";
             let out = self
                 .bridge
                 .with_mismatch
                 .bind(py)
-                .call1((self.model.bind(py), 1.0, 0.0, armature))
+                .call1((self.model.bind(py), mass_scale, payload, armature))
                 .map_err(|e| python_error(py, ctx, &e))?;
             let (model, data): (Bound<'_, PyAny>, Bound<'_, PyAny>) =
                 out.extract().map_err(|e| python_error(py, ctx, &e))?;
