@@ -28,10 +28,16 @@ pub struct Gaussian {
 
 impl Gaussian {
     pub fn new(seed: u64) -> Self {
+        Self::with_stream(seed, 0)
+    }
+
+    /// Samples from stream `stream` of the ChaCha8 generator of `seed`: a sequence
+    /// independent of the other streams of the same seed ([`Self::new`] is stream 0).
+    pub fn with_stream(seed: u64, stream: u64) -> Self {
         use rand::SeedableRng;
-        Self {
-            rng: rand_chacha::ChaCha8Rng::seed_from_u64(seed),
-        }
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        rng.set_stream(stream);
+        Self { rng }
     }
 
     /// One sample of N(0, 1).
@@ -43,8 +49,15 @@ impl Gaussian {
     }
 }
 
-/// A [`RobotPlant`] as a loop [`Plant`], with measurement noise, encoder quantization of the
-/// measured positions and a random torque disturbance on top of its constant one.
+/// A [`RobotPlant`] as a loop [`Plant`], with measurement noise, encoder noise and
+/// quantization of the measured positions, a random torque disturbance on top of its
+/// constant one, and an optional one-period input delay.
+///
+/// The measurement of period `k`: `q̃ = ((q ⊕ n_q) ⊕ e)` rounded to the encoder,
+/// `ṽ = v + n_v`, with `n_q, n_v ~ N(0, noise_std²)`, `e ~ N(0, encoder_noise_std²)`.
+/// `n_q`, `n_v` and the random disturbance are drawn from stream 0 of the ChaCha8 generator
+/// of the seed, `e` from stream 1 ([`ENCODER_NOISE_STREAM`]): with `encoder_noise_std = 0`
+/// nothing is drawn from stream 1, and the other draws are the same with or without it.
 pub struct TrackedPlant<D: Dynamics> {
     pub plant: RobotPlant<D>,
     /// Standard deviation of the noise added to measured joint positions (rad) and
@@ -55,9 +68,27 @@ pub struct TrackedPlant<D: Dynamics> {
     /// Encoder resolution `r` (rad; 0 = exact): every measured joint angle, after the noise,
     /// is rounded to a multiple of `r`, `round(θ / r)·r` (see [`quantize`]).
     pub encoder_resolution: f64,
+    /// Standard deviation of the encoder noise (rad): Gaussian noise on the measured joint
+    /// positions only (velocities untouched), added after `noise_std`'s and before the
+    /// quantization by `encoder_resolution`.
+    pub encoder_noise_std: f64,
+    /// One-period input delay: the torque given to [`Plant::apply`] at step `k` drives the
+    /// plant during period `k + 1`. During period 0 no earlier command exists and the first
+    /// one drives it.
+    pub delay: bool,
     constant_disturbance: DVector<f64>,
     gaussian: Gaussian,
+    encoder_gaussian: Gaussian,
+    /// With `delay`: the command of the previous step (valid once `held_valid`), and the
+    /// torque applied this period.
+    held: DVector<f64>,
+    held_valid: bool,
+    applied: DVector<f64>,
 }
+
+/// Stream of the scenario seed's ChaCha8 generator that the encoder noise draws from (the
+/// measurement noise and the random disturbance draw from stream 0).
+pub const ENCODER_NOISE_STREAM: u64 = 1;
 
 impl<D: Dynamics> TrackedPlant<D> {
     pub fn new(
@@ -67,14 +98,27 @@ impl<D: Dynamics> TrackedPlant<D> {
         seed: u64,
     ) -> Self {
         let constant_disturbance = plant.disturbance.clone();
+        let nv = plant.dynamics.nv();
         Self {
             plant,
             noise_std,
             random_disturbance_std,
             encoder_resolution: 0.0,
+            encoder_noise_std: 0.0,
+            delay: false,
             constant_disturbance,
             gaussian: Gaussian::new(seed),
+            encoder_gaussian: Gaussian::with_stream(seed, ENCODER_NOISE_STREAM),
+            held: DVector::zeros(nv),
+            held_valid: false,
+            applied: DVector::zeros(nv),
         }
+    }
+
+    /// The torque the last [`Plant::apply`] drove the plant with (before the disturbances):
+    /// its command, or with [`Self::delay`] the previous one. `None` before the first.
+    pub fn applied(&self) -> Option<&DVector<f64>> {
+        self.held_valid.then_some(&self.applied)
     }
 }
 
@@ -105,6 +149,19 @@ impl<D: Dynamics> Plant for TrackedPlant<D> {
             x.rows_mut(0, nq).copy_from(&self.plant.q);
             x.rows_mut(nq, nv).copy_from(&self.plant.v);
         }
+        if self.encoder_noise_std > 0.0 {
+            let e = DVector::from_iterator(
+                nv,
+                (0..nv).map(|_| self.encoder_noise_std * self.encoder_gaussian.sample()),
+            );
+            let q = x.rows(0, nq).into_owned();
+            let q = self
+                .plant
+                .dynamics
+                .integrate(&q, &e)
+                .map_err(LoopError::plant)?;
+            x.rows_mut(0, nq).copy_from(&q);
+        }
         if self.encoder_resolution > 0.0 {
             // Joint angles θ = q ⊖ q₀ (a continuous joint's (cos, sin) pair has one).
             let neutral = self.plant.dynamics.neutral();
@@ -131,7 +188,19 @@ impl<D: Dynamics> Plant for TrackedPlant<D> {
                     + self.random_disturbance_std * self.gaussian.sample();
             }
         }
-        self.plant.step(u).map_err(LoopError::plant)
+        if u.len() != self.applied.len() {
+            // The plant's own error for a torque of the wrong size.
+            return self.plant.step(u).map_err(LoopError::plant);
+        }
+        if self.delay && self.held_valid {
+            self.applied.copy_from(&self.held);
+            self.held.copy_from(u);
+        } else {
+            self.applied.copy_from(u);
+            self.held.copy_from(u);
+        }
+        self.held_valid = true;
+        self.plant.step(&self.applied).map_err(LoopError::plant)
     }
 }
 
@@ -172,12 +241,22 @@ pub struct Scenario {
     pub frequency: f64,
     /// Initial position offset on every joint (rad).
     pub offset: f64,
-    /// Constant torque bias on every joint of the plant (N·m), added to the commanded torque.
+    /// Constant torque bias on every joint of the plant (N·m), added to the commanded torque
+    /// (`--bias`, also `--disturbance`).
     pub disturbance: f64,
     /// Standard deviation of a random torque disturbance drawn every period (N·m).
     pub random_disturbance: f64,
     /// Standard deviation of measurement noise on positions (rad) and velocities (rad/s).
     pub noise: f64,
+    /// Standard deviation of encoder noise on the measured positions only (rad), added after
+    /// `noise` and before the encoder's quantization; drawn from its own stream of the seed
+    /// ([`TrackedPlant`]), so that a run with `0` is the run without it.
+    pub encoder_noise: f64,
+    /// One-period input delay: the torque the controller computes at step `k` drives the
+    /// plant during period `k + 1` (the first command also drives period 0). The log holds
+    /// the commanded torque: with the delay, the torque applied in period `k ≥ 1` is the
+    /// log's `u` at step `k − 1`.
+    pub delay: bool,
     /// Plant masses and inertias scaled by this factor (1 = no mismatch).
     pub mismatch: f64,
     /// Payload mass at the last link of the plant (kg).
@@ -223,6 +302,8 @@ impl Scenario {
             disturbance: 0.0,
             random_disturbance: 0.0,
             noise: 0.0,
+            encoder_noise: 0.0,
+            delay: false,
             mismatch: 1.0,
             payload: 0.0,
             damping: 0.0,
@@ -309,6 +390,7 @@ impl Scenario {
             ("amplitude", self.amplitude),
             ("frequency", self.frequency),
             ("noise", self.noise),
+            ("encoder noise", self.encoder_noise),
             ("payload", self.payload),
             ("damping", self.damping),
             ("friction", self.friction),
@@ -322,7 +404,7 @@ impl Scenario {
                 return bad(what, format!("{} must be finite and >= 0", Num(v)));
             }
         }
-        for (what, v) in [("offset", self.offset), ("disturbance", self.disturbance)] {
+        for (what, v) in [("offset", self.offset), ("bias", self.disturbance)] {
             if !v.is_finite() {
                 return bad(what, format!("{} must be finite", Num(v)));
             }
@@ -347,7 +429,7 @@ impl Scenario {
                 MAX_ENCODER_RESOLUTION,
                 " rad",
             ),
-            ("disturbance", self.disturbance.abs(), MAX_TORQUE, " N·m"),
+            ("bias", self.disturbance.abs(), MAX_TORQUE, " N·m"),
             (
                 "random disturbance",
                 self.random_disturbance,
@@ -355,6 +437,7 @@ impl Scenario {
                 " N·m",
             ),
             ("noise", self.noise, MAX_OFFSET, " rad"),
+            ("encoder noise", self.encoder_noise, MAX_OFFSET, " rad"),
             ("offset", self.offset.abs(), MAX_OFFSET, " rad"),
         ] {
             if v > max {
@@ -388,7 +471,7 @@ pub const MAX_MISMATCH: f64 = 1e3;
 pub const MAX_PAYLOAD: f64 = 1e4;
 /// Largest constant or random torque disturbance (N·m).
 pub const MAX_TORQUE: f64 = 1e6;
-/// Largest initial offset and measurement noise (rad or m).
+/// Largest initial offset, measurement noise and encoder noise (rad or m).
 pub const MAX_OFFSET: f64 = 10.0;
 /// Largest viscous joint damping of the plant (N·m·s/rad).
 pub const MAX_DAMPING: f64 = 1e4;
@@ -631,6 +714,8 @@ pub fn run_tracking_until<M: Dynamics, P: Dynamics>(
         scenario.seed,
     );
     plant.encoder_resolution = scenario.encoder_resolution;
+    plant.encoder_noise_std = scenario.encoder_noise;
+    plant.delay = scenario.delay;
 
     let ts = scenario.tracker.ts;
     let bounds = DivergenceBounds::from_model(robot);

@@ -1,11 +1,11 @@
 //! The effects of the simulated plant that the controller does not model: joint damping,
-//! Coulomb friction and encoder quantization, checked against closed-form balances, and
-//! their flags on `recede track`.
+//! Coulomb friction, encoder quantization and noise, input delay and torque bias, checked
+//! against closed-form balances and hand-stepped plants, and their flags on `recede track`.
 mod common;
 
 use common::recede;
 use nalgebra::DVector;
-use recede::track::{quantize, TrackedPlant};
+use recede::track::{quantize, TrackLog, TrackSummary, TrackedPlant};
 use recede_mpc::receding::Plant;
 use recede_robot::simulate::{JointFriction, COULOMB_VELOCITY_SCALE};
 use recede_robot::{Dynamics, LessonJoint, PlanarTwoLink};
@@ -171,6 +171,12 @@ fn the_encoder_quantizes_the_measured_positions_only() {
 }
 
 fn track_fails(flag: &str, value: &str, expected: &str) {
+    track_fails_naming(flag, value, flag, expected);
+}
+
+/// `recede track --FLAG VALUE` fails, and the first line of its error names `named` and
+/// holds `expected`.
+fn track_fails_naming(flag: &str, value: &str, named: &str, expected: &str) {
     let args = [
         "track",
         "--robot",
@@ -184,7 +190,7 @@ fn track_fails(flag: &str, value: &str, expected: &str) {
     assert!(!ok, "recede {args:?} succeeded: {stdout}");
     assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
     let first = stderr.lines().next().unwrap_or_default();
-    for want in [flag, expected] {
+    for want in [named, expected] {
         assert!(first.contains(want), "{args:?}: `{first}` lacks `{want}`");
     }
 }
@@ -202,6 +208,20 @@ fn every_plant_flag_names_itself_and_its_bound() {
         track_fails(flag, "inf", "");
         track_fails(flag, "1e300", "is more than");
     }
+    track_fails("--encoder-noise", "-1", "must be >= 0");
+    track_fails("--encoder-noise", "nan", "");
+    track_fails("--encoder-noise", "inf", "");
+    track_fails("--encoder-noise", "20", "20 rad is more than 10 rad");
+    // --disturbance is an alias of --bias: the errors name --bias (and the alias where
+    // the message is recede's own).
+    for flag in ["--bias", "--disturbance"] {
+        track_fails_naming(flag, "nan", "--bias", "not finite");
+        track_fails_naming(flag, "inf", "--bias", "not finite");
+        track_fails(flag, "2e6", "2e6 N·m is more than 1e6 N·m");
+        track_fails(flag, "-2e6", "2e6 N·m is more than 1e6 N·m");
+    }
+    // A flag, not an option with a value.
+    track_fails_naming("--delay", "1", "unexpected argument '1'", "");
     track_fails(
         "--damping",
         "2e4",
@@ -332,23 +352,27 @@ fn native_armature_adds_to_the_diagonal_of_the_mass_matrix() {
 }
 
 /// The README's rows "Plant effects on the Panda" (`--duration 1.5`): flags, max error after
-/// 1 s (rad), max |u|/effort.
-const PANDA_EFFECTS: &[(&[&str], f64, f64)] = &[
-    (&[], 9.6e-6, 0.59),
-    (&["--damping", "1"], 4.3e-2, 0.59),
-    (&["--friction", "0.3"], 1.5e-2, 0.59),
-    (&["--armature", "0.1"], 1.5e-2, 0.59),
+/// 1 s (rad), max |u|/effort, whether a limit is exceeded.
+const PANDA_EFFECTS: &[(&[&str], f64, f64, bool)] = &[
+    (&[], 9.6e-6, 0.59, false),
+    (&["--damping", "1"], 4.3e-2, 0.59, false),
+    (&["--friction", "0.3"], 1.5e-2, 0.59, false),
+    (&["--armature", "0.1"], 1.5e-2, 0.59, false),
     (
         &["--damping", "1", "--friction", "0.3", "--armature", "0.1"],
         6.1e-2,
         0.59,
+        false,
     ),
-    (&["--encoder-resolution", "1e-4"], 1.9e-5, 0.59),
+    (&["--encoder-resolution", "1e-4"], 1.9e-5, 0.59, false),
+    (&["--encoder-noise", "1e-4"], 8.0e-5, 0.59, false),
+    (&["--bias", "1"], 5.0e-2, 0.59, false),
+    (&["--delay"], 5.7e-2, 1.0, true),
 ];
 
 #[test]
 fn panda_tracks_plants_with_the_effects_as_the_readme_says() {
-    for (flags, error, ratio) in PANDA_EFFECTS {
+    for (flags, error, ratio, exceeded) in PANDA_EFFECTS {
         let mut args = vec!["track", "--robot", "panda", "--duration", "1.5", "--json"];
         args.extend_from_slice(flags);
         let (ok, stdout, stderr) = recede(&args);
@@ -356,7 +380,11 @@ fn panda_tracks_plants_with_the_effects_as_the_readme_says() {
         let s: serde_json::Value = serde_json::from_str(&stdout).unwrap();
         let what = flags.join(" ");
         assert_eq!(s["completed"], true, "{what}: {}", s["stopped"]);
-        assert_eq!(s["limits_violated"], false, "{what}: {}", s["violations"]);
+        assert_eq!(
+            s["limits_violated"], *exceeded,
+            "{what}: {}",
+            s["violations"]
+        );
         // Deterministic runs: the README's rounding plus ±20 %.
         let e = s["max_tracking_error_rad"].as_f64().unwrap();
         assert!(
@@ -381,4 +409,264 @@ fn panda_tracks_plants_with_the_effects_as_the_readme_says() {
     let s: serde_json::Value = serde_json::from_str(&stdout).unwrap();
     assert_eq!(s["settings"]["armature"], 0.1);
     assert_eq!(s["settings"]["friction"], 0.3);
+}
+
+#[test]
+fn encoder_noise_perturbs_the_measured_positions_only() {
+    // 5000 readings of 2 joints at rest: n = 10⁴ samples of q̃ − q. For N(0, σ²) the sample
+    // mean has standard error σ/√n = 1e-2 σ and the sample standard deviation a relative one
+    // of 1/√(2n) = 0.71 %; the bounds are 4 standard errors (seeded: the figures are fixed).
+    let sigma = 1e-3;
+    let q = DVector::from_vec(vec![0.4, -0.9]);
+    let v = DVector::from_vec(vec![0.25, -0.5]);
+    let plant = RobotPlant::new(PlanarTwoLink::default(), q.clone(), v.clone(), 0.005, 4).unwrap();
+    let mut tracked = TrackedPlant::new(plant, 0.0, 0.0, 3);
+    tracked.encoder_noise_std = sigma;
+    let mut x = DVector::zeros(4);
+    let mut errors = Vec::new();
+    for _ in 0..5000 {
+        tracked.measure(&mut x).unwrap();
+        for i in 0..2 {
+            errors.push(x[i] - q[i]);
+            assert_eq!(x[2 + i], v[i], "the velocities are measured exactly");
+        }
+    }
+    assert_eq!(tracked.plant.q, q, "the plant keeps its true state");
+    let n = errors.len() as f64;
+    let mean = errors.iter().sum::<f64>() / n;
+    let std = (errors.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+    // Measured: mean −3.2e-6 rad (−0.32 standard errors), std 1.0039 σ (0.55 of them).
+    assert!(mean.abs() < 4.0 * sigma / n.sqrt(), "mean {mean:.3e} rad");
+    assert!(
+        (std / sigma - 1.0).abs() < 4.0 / (2.0 * n).sqrt(),
+        "std {std:.4e} rad for σ = {sigma:e}"
+    );
+}
+
+#[test]
+fn encoder_noise_draws_apart_from_the_measurement_noise() {
+    // With --noise as well, the velocity readings (drawn after the position noise, from the
+    // same generator) are those of the run without encoder noise bit for bit, and the
+    // positions differ: the encoder noise has a generator of its own.
+    let q = DVector::from_vec(vec![0.4, -0.9]);
+    let v = DVector::from_vec(vec![0.25, -0.5]);
+    let tracked = |encoder_noise: f64| {
+        let plant =
+            RobotPlant::new(PlanarTwoLink::default(), q.clone(), v.clone(), 0.005, 4).unwrap();
+        let mut tracked = TrackedPlant::new(plant, 1e-3, 0.0, 5);
+        tracked.encoder_noise_std = encoder_noise;
+        tracked
+    };
+    let (mut plain, mut zero, mut noisy) = (tracked(0.0), tracked(0.0), tracked(1e-3));
+    let (mut a, mut b, mut c) = (DVector::zeros(4), DVector::zeros(4), DVector::zeros(4));
+    for _ in 0..100 {
+        plain.measure(&mut a).unwrap();
+        zero.measure(&mut b).unwrap();
+        noisy.measure(&mut c).unwrap();
+        assert_eq!(a, b, "σ_e = 0 is the plant without encoder noise");
+        assert_eq!(
+            a.rows(2, 2),
+            c.rows(2, 2),
+            "the velocity noise is unchanged"
+        );
+        assert!((0..2).all(|i| a[i] != c[i]), "{a} vs {c}");
+    }
+}
+
+/// The planar arm's scenario of `recede track --duration 1.5`, changed by `change`, run to
+/// its end through the library: the log and the summary.
+fn planar_run(change: impl FnOnce(&mut recede::track::Scenario)) -> (TrackLog, TrackSummary) {
+    use recede::setup::{dynamics, load, RobotSpec};
+    use recede::track::{reference_nominal, run_tracking, Scenario};
+    let robot = load(&RobotSpec::Named("planar_2link".into()), &[]).unwrap();
+    let mut scenario = Scenario::for_robot(&robot.model);
+    scenario.duration = 1.5;
+    scenario.amplitude = robot.reference.amplitude;
+    scenario.frequency = robot.reference.frequency;
+    change(&mut scenario);
+    let mut model = dynamics(&robot).unwrap();
+    let plant = model
+        .with_mismatch(scenario.mismatch, scenario.payload)
+        .unwrap();
+    let nominal = reference_nominal(&robot.model, &mut model, &robot.home, &scenario).unwrap();
+    run_tracking(
+        &robot.model,
+        &robot.name,
+        model,
+        plant,
+        nominal,
+        &scenario,
+        |_| {},
+    )
+    .unwrap()
+}
+
+fn same_trajectory(a: &TrackLog, b: &TrackLog) -> bool {
+    a.q == b.q && a.v == b.v && a.u == b.u
+}
+
+#[test]
+fn zero_encoder_noise_leaves_a_noisy_run_bit_for_bit() {
+    let noisy = |s: &mut recede::track::Scenario| {
+        s.noise = 1e-4;
+        s.random_disturbance = 0.05;
+        s.encoder_resolution = 1e-4;
+    };
+    let (plain, _) = planar_run(noisy);
+    let (zero, summary) = planar_run(|s| {
+        noisy(s);
+        s.encoder_noise = 0.0;
+    });
+    assert!(same_trajectory(&plain, &zero));
+    assert_eq!(summary.settings.encoder_noise, 0.0);
+    // Encoder noise does change the run (the comparison is not vacuous).
+    let (encoded, _) = planar_run(|s| {
+        noisy(s);
+        s.encoder_noise = 1e-4;
+    });
+    assert!(!same_trajectory(&plain, &encoded));
+}
+
+#[test]
+fn delay_drives_the_plant_with_the_previous_command() {
+    // The delayed plant against a RobotPlant stepped by hand with u₀, u₀, u₁, …, u₈.
+    let q = DVector::from_vec(vec![0.3, -0.6]);
+    let v = DVector::from_vec(vec![0.1, 0.2]);
+    let commands: Vec<DVector<f64>> = (0..10)
+        .map(|k| DVector::from_vec(vec![(k as f64).sin() * 3.0, 2.0 - 0.5 * k as f64]))
+        .collect();
+    let new_plant = || RobotPlant::new(PlanarTwoLink::default(), q.clone(), v.clone(), 0.01, 4);
+    let mut delayed = TrackedPlant::new(new_plant().unwrap(), 0.0, 0.0, 1);
+    delayed.delay = true;
+    assert!(delayed.applied().is_none());
+    let mut by_hand = new_plant().unwrap();
+    let mut undelayed = TrackedPlant::new(new_plant().unwrap(), 0.0, 0.0, 1);
+    for (k, u) in commands.iter().enumerate() {
+        delayed.apply(u).unwrap();
+        undelayed.apply(u).unwrap();
+        let previous = &commands[k.saturating_sub(1)];
+        by_hand.step(previous).unwrap();
+        assert_eq!(delayed.applied(), Some(previous), "period {k}");
+        assert_eq!(undelayed.applied(), Some(u), "period {k}");
+        assert_eq!(delayed.plant.q, by_hand.q, "q after period {k}");
+        assert_eq!(delayed.plant.v, by_hand.v, "v after period {k}");
+    }
+    // Not the plant without the delay.
+    assert_ne!(delayed.plant.q, undelayed.plant.q);
+    // A torque of the wrong size is the plant's error, not a panic.
+    assert!(delayed.apply(&DVector::zeros(3)).is_err());
+}
+
+#[test]
+fn delay_makes_tracking_worse() {
+    let (plain, plain_summary) = planar_run(|_| {});
+    let (delayed, summary) = planar_run(|s| s.delay = true);
+    assert!(summary.completed && plain_summary.completed);
+    assert!(summary.settings.delay);
+    // The log holds the commands the controller computed, which now differ.
+    assert_eq!(delayed.u.len(), plain.u.len());
+    assert_ne!(delayed.u, plain.u);
+    let (e, e0) = (
+        summary.max_tracking_error_rad,
+        plain_summary.max_tracking_error_rad,
+    );
+    // Measured: 8.0e-2 rad delayed, 3.0e-6 rad without.
+    assert!(
+        e > e0,
+        "max error {e:.3e} rad delayed, {e0:.3e} rad without"
+    );
+    let rms = |s: &TrackSummary| s.rms_tracking_error_rad.iter().sum::<f64>();
+    assert!(rms(&summary) > rms(&plain_summary));
+}
+
+#[test]
+fn bias_is_disturbance_bit_for_bit() {
+    let dir = std::env::temp_dir().join(format!("recede-bias-{}", std::process::id()));
+    let run = |flag: &str, value: &str| {
+        let out = dir.join(format!("{}{value}", flag.trim_start_matches('-')));
+        let out = out.to_str().unwrap();
+        let (ok, stdout, stderr) = recede(&[
+            "track",
+            "--robot",
+            "planar_2link",
+            "--duration",
+            "1.2",
+            flag,
+            value,
+            "--out",
+            out,
+            "--json",
+        ]);
+        assert!(ok, "{flag}: {stderr}");
+        let s: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+        assert_eq!(s["settings"]["disturbance"], value.parse::<f64>().unwrap());
+        // track.csv without the wall times of the steps.
+        let csv = std::fs::read_to_string(std::path::Path::new(out).join("track.csv")).unwrap();
+        let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+        let timing = header.iter().position(|h| *h == "step_us").unwrap();
+        let rows: Vec<Vec<String>> = csv
+            .lines()
+            .map(|line| {
+                let mut cells: Vec<String> = line.split(',').map(String::from).collect();
+                cells.remove(timing);
+                cells
+            })
+            .collect();
+        (rows, s["max_tracking_error_rad"].as_f64().unwrap())
+    };
+    let (bias, e_bias) = run("--bias", "-0.7");
+    let (disturbance, e_disturbance) = run("--disturbance", "-0.7");
+    let (none, e_none) = run("--bias", "0");
+    std::fs::remove_dir_all(&dir).ok();
+    assert_eq!(bias.len(), 241, "a header and 240 steps");
+    assert!(bias == disturbance, "--bias and --disturbance differ");
+    assert_eq!(e_bias, e_disturbance);
+    // The bias does change the run (the comparison is not vacuous).
+    assert!(bias != none && e_bias != e_none);
+}
+
+#[test]
+fn the_new_plant_flags_reach_summary_json_and_the_report() {
+    let args = [
+        "track",
+        "--robot",
+        "planar_2link",
+        "--duration",
+        "0.2",
+        "--encoder-noise",
+        "1e-5",
+        "--delay",
+        "--bias",
+        "0.25",
+    ];
+    let (ok, stdout, stderr) = recede(&[&args[..], &["--json"]].concat());
+    assert!(ok, "{stderr}");
+    let s: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    let settings = &s["settings"];
+    assert_eq!(settings["encoder_noise"], 1e-5, "{settings}");
+    assert_eq!(settings["delay"], true);
+    assert_eq!(settings["disturbance"], 0.25);
+    let (ok, stdout, stderr) = recede(&args);
+    assert!(ok, "{stderr}");
+    let first = stdout.lines().next().unwrap_or_default();
+    for want in [
+        "encoder noise 1e-5 rad",
+        "bias 0.25 N·m",
+        "input delay 1 period",
+    ] {
+        assert!(first.contains(want), "`{first}` lacks `{want}`");
+    }
+    // Without them the settings are off.
+    let (_, stdout, _) = recede(&[
+        "track",
+        "--robot",
+        "planar_2link",
+        "--duration",
+        "0.05",
+        "--json",
+    ]);
+    let s: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    assert_eq!(s["settings"]["encoder_noise"], 0.0);
+    assert_eq!(s["settings"]["delay"], false);
+    assert_eq!(s["settings"]["disturbance"], 0.0);
 }

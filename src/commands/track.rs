@@ -69,8 +69,9 @@ pub struct TrackArgs {
     /// round(q / r)·r (0 = exact).
     #[arg(long, default_value = "0", value_parser = parse_non_negative)]
     encoder_resolution: f64,
-    /// Constant torque bias on every joint of the simulated robot [N·m].
-    #[arg(long, default_value = "0", value_parser = parse_finite, allow_hyphen_values = true)]
+    /// Constant torque bias on every joint of the simulated robot, added to the commanded
+    /// torque [N·m] (also --disturbance).
+    #[arg(long = "bias", visible_alias = "disturbance", value_name = "N·m", default_value = "0", value_parser = parse_finite, allow_hyphen_values = true)]
     disturbance: f64,
     /// Standard deviation of a random torque disturbance drawn each period [N·m].
     #[arg(long, default_value = "0", value_parser = parse_non_negative)]
@@ -78,6 +79,15 @@ pub struct TrackArgs {
     /// Standard deviation of measurement noise on q [rad] and q̇ [rad/s].
     #[arg(long, default_value = "0", value_parser = parse_non_negative)]
     noise: f64,
+    /// Standard deviation of encoder noise on the measured q only [rad] (q̇ untouched),
+    /// added after --noise and before --encoder-resolution; drawn from its own stream of
+    /// --seed, so that 0 leaves the run as it is without it.
+    #[arg(long, value_name = "SIGMA", default_value = "0", value_parser = parse_non_negative)]
+    encoder_noise: f64,
+    /// One-period input delay: the torque computed at step k drives the simulated robot
+    /// during period k+1 (the first also drives period 0). The log keeps the commanded torque.
+    #[arg(long)]
+    delay: bool,
     /// Initial position offset on every joint [rad].
     #[arg(long, default_value = "0.05", value_parser = parse_finite, allow_hyphen_values = true)]
     offset: f64,
@@ -144,7 +154,7 @@ pub struct TrackArgs {
     /// Tracking errors are summarized over t ≥ this [s].
     #[arg(long, default_value = "1.0", value_parser = parse_non_negative)]
     settle_time: f64,
-    /// Seed of the noise and random disturbance.
+    /// Seed of the noise, random disturbance and encoder noise.
     #[arg(long, default_value = "1")]
     seed: u64,
     /// Directory for the CSV log, summary.json and plots.
@@ -285,6 +295,8 @@ pub fn run(args: TrackArgs) -> Result<()> {
     scenario.disturbance = args.disturbance;
     scenario.random_disturbance = args.random_disturbance;
     scenario.noise = args.noise;
+    scenario.encoder_noise = args.encoder_noise;
+    scenario.delay = args.delay;
     scenario.mismatch = args.mismatch;
     scenario.payload = args.payload;
     scenario.damping = args.damping;
@@ -371,8 +383,9 @@ pub fn run(args: TrackArgs) -> Result<()> {
     anyhow::bail!("{}{kept}", stopped.message)
 }
 
-/// The joint friction and encoder of the simulated robot, for the run's summary line: e.g.
-/// `", damping 1 N·m·s/rad, friction 0.3 N·m"`; empty when there are none.
+/// The joint friction, encoder, torque bias and input delay of the simulated robot, for the
+/// run's summary line: e.g. `", damping 1 N·m·s/rad, friction 0.3 N·m"`; empty when there
+/// are none.
 fn plant_effects(set: &Scenario) -> String {
     let mut out = String::new();
     for (what, value, unit) in [
@@ -380,10 +393,15 @@ fn plant_effects(set: &Scenario) -> String {
         ("friction", set.friction, "N·m"),
         ("armature", set.armature, "kg·m²"),
         ("encoder", set.encoder_resolution, "rad"),
+        ("encoder noise", set.encoder_noise, "rad"),
+        ("bias", set.disturbance, "N·m"),
     ] {
-        if value > 0.0 {
+        if value != 0.0 {
             out += &format!(", {what} {} {unit}", recede_robot::display::Num(value));
         }
+    }
+    if set.delay {
+        out += ", input delay 1 period";
     }
     out
 }
@@ -403,9 +421,10 @@ pub(super) fn with_flag(error: TrackError) -> anyhow::Error {
         ("friction", "--friction"),
         ("armature", "--armature"),
         ("encoder resolution", "--encoder-resolution"),
-        ("disturbance", "--disturbance"),
+        ("bias", "--bias (--disturbance)"),
         ("random disturbance", "--random-disturbance"),
         ("noise", "--noise"),
+        ("encoder noise", "--encoder-noise"),
         ("offset", "--offset"),
         ("settle time", "--settle-time"),
         ("limit margin", "--limit-margin"),

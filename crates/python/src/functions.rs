@@ -110,6 +110,9 @@ const TRACK_KEYWORDS: &[&str] = &[
     "friction",
     "armature",
     "encoder_resolution",
+    "encoder_noise",
+    "delay",
+    "bias",
     "disturbance",
     "random_disturbance",
     "noise",
@@ -216,7 +219,17 @@ fn track<'py>(
     s.friction = kw.or("friction", s.friction)?;
     s.armature = kw.or("armature", s.armature)?;
     s.encoder_resolution = kw.or("encoder_resolution", s.encoder_resolution)?;
-    s.disturbance = kw.or("disturbance", s.disturbance)?;
+    s.encoder_noise = kw.or("encoder_noise", s.encoder_noise)?;
+    s.delay = kw.or("delay", s.delay)?;
+    s.disturbance = match (kw.get::<f64>("bias")?, kw.get::<f64>("disturbance")?) {
+        (Some(_), Some(_)) => {
+            return Err(error(
+                "track: bias and disturbance are one setting (disturbance is the older name of bias): pass one of them",
+            ))
+        }
+        (Some(b), None) | (None, Some(b)) => b,
+        (None, None) => s.disturbance,
+    };
     s.random_disturbance = kw.or("random_disturbance", s.random_disturbance)?;
     s.noise = kw.or("noise", s.noise)?;
     s.seed = kw.or("seed", s.seed)?;

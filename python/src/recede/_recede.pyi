@@ -206,11 +206,21 @@ def track(robot: Robot, **scenario: Any) -> dict[str, Any]:
     Keywords are the flags of `recede track` with `_` for `-` (`duration`, `ts`, `horizon`,
     `reference` ("sine", "minjerk" or a `Reference`), `reference_csv`, `amplitude`,
     `frequency`, `offset`, `mismatch`, `payload`, `damping`, `friction`,
-    `armature`, `encoder_resolution`, `disturbance`, `random_disturbance`, `noise`, `seed`,
-    `solver`, `constraints`, `first_stage`, `terminal`, `w_position`, `w_velocity`, `w_torque`,
-    `prefetch`, `open_loop`, `no_defect`, `substeps`, `limit_margin`, `torque_rate`,
-    `qp_solver`, `qp_iterations`, `qp_time_limit`, `settle_time`), and `progress`, a
-    callable `progress(k, steps)` called every 1 % of the run. Returns `t (K,)`, `q (K, nv)`, `q_ref (K, nv)` (joint coordinates),
+    `armature`, `encoder_resolution`, `encoder_noise`, `delay`, `bias`, `random_disturbance`,
+    `noise`, `seed`, `solver`, `constraints`, `first_stage`, `terminal`, `w_position`,
+    `w_velocity`, `w_torque`, `prefetch`, `open_loop`, `no_defect`, `substeps`,
+    `limit_margin`, `torque_rate`, `qp_solver`, `qp_iterations`, `qp_time_limit`,
+    `settle_time`), and `progress`, a callable `progress(k, steps)` called every 1 % of the
+    run.
+
+    The simulated plant: `bias` (N·m, also `disturbance=`; not both) is a constant torque
+    added to the command on every joint; `encoder_noise` (rad) is Gaussian noise on the
+    measured `q` only, after `noise` and before the `encoder_resolution` rounding, drawn
+    from its own stream of `seed` (0 leaves the run as it is without it); `delay=True`
+    applies the torque computed at step `k` during period `k + 1` (the first command also
+    drives period 0), and `u` holds the commanded torques.
+
+    Returns `t (K,)`, `q (K, nv)`, `q_ref (K, nv)` (joint coordinates),
     `v (K, nv)`, `u (K, nv)`, `step_us (K,)` and `summary` (the keys of `summary.json`;
     `summary["completed"]` says whether the run reached its end, `summary["stopped"]` why
     not). Ctrl-C stops the run and raises `KeyboardInterrupt`."""
