@@ -257,6 +257,12 @@ def test_set_reference_from_a_past_step(trk, ref):
         ({"friction": float("nan")}, "friction"),
         ({"armature": 2e4}, "armature"),
         ({"encoder_resolution": 2.0}, "encoder resolution"),
+        ({"encoder_noise": -1e-3}, "encoder noise"),
+        ({"encoder_noise": 20.0}, "encoder noise"),
+        ({"bias": float("nan")}, "bias"),
+        ({"disturbance": 2e6}, "bias"),
+        ({"bias": 0.1, "disturbance": 0.1}, "bias and disturbance"),
+        ({"delay": "yes"}, "delay"),
     ],
 )
 def test_bad_track_keywords(planar, kwargs, needle):

@@ -174,3 +174,38 @@ def test_track_takes_the_plant_effects_of_the_cli(planar, cli_json):
     assert summary["max_tracking_error_rad"] == cli["max_tracking_error_rad"]
     plain = recede.track(planar, duration=1.5)["summary"]
     assert summary["max_tracking_error_rad"] != plain["max_tracking_error_rad"]
+
+
+def test_track_takes_the_encoder_noise_delay_and_bias_of_the_cli(planar, cli_json):
+    # encoder_noise, delay and bias are the flags --encoder-noise, --delay and --bias.
+    effects = {"encoder_noise": 1e-4, "bias": 0.3}
+    run = recede.track(planar, duration=1.5, delay=True, **effects)
+    flags = [x for key, value in effects.items() for x in (f"--{key.replace('_', '-')}", value)]
+    cli = cli_json(
+        "track", "--robot", "planar_2link", "--duration", 1.5, *flags, "--delay", "--json"
+    )
+    summary = run["summary"]
+    assert summary["settings"]["encoder_noise"] == 1e-4 == cli["settings"]["encoder_noise"]
+    assert summary["settings"]["disturbance"] == 0.3 == cli["settings"]["disturbance"]
+    assert summary["settings"]["delay"] is True and cli["settings"]["delay"] is True
+    assert summary["max_tracking_error_rad"] == cli["max_tracking_error_rad"]
+
+
+def test_track_bias_is_disturbance_and_zero_encoder_noise_changes_nothing(planar):
+    noisy = {"duration": 1.5, "noise": 1e-4, "random_disturbance": 0.05}
+    by_bias = recede.track(planar, bias=-0.4, **noisy)
+    by_disturbance = recede.track(planar, disturbance=-0.4, **noisy)
+    plain = recede.track(planar, **noisy)
+    zero = recede.track(planar, encoder_noise=0.0, **noisy)
+    for key in ("q", "v", "u"):
+        np.testing.assert_array_equal(by_bias[key], by_disturbance[key])
+        np.testing.assert_array_equal(zero[key], plain[key])
+    assert not np.array_equal(by_bias["q"], plain["q"])
+
+
+def test_track_delay_makes_tracking_worse(planar):
+    # The direction, on the planar arm: the same controller, a plant one period late.
+    plain = recede.track(planar, duration=1.5)["summary"]
+    delayed = recede.track(planar, duration=1.5, delay=True)["summary"]
+    assert delayed["completed"] and plain["completed"]
+    assert delayed["max_tracking_error_rad"] > plain["max_tracking_error_rad"]
