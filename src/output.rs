@@ -19,6 +19,7 @@ pub const RUN_FILES: &[&str] = &[
     "error.png",
     "torques.png",
     "step_times.png",
+    "estimate.png",
 ];
 
 /// Errors of preparing or committing a run directory.

@@ -13,6 +13,7 @@ use std::ops::ControlFlow;
 /// The summary of a `recede track` run, with its scenario.
 pub type TrackSummary = recede_track::TrackSummary<Scenario>;
 
+pub use recede_track::{estimator, Estimate, EstimatorConfig, Measurement};
 pub use recede_track::{
     outcome_name, status_name, summarize, ConstraintMode, Divergence, DivergenceBounds,
     JointBounds, LtvTracker, Percentiles, Plan, QpFormulation, QpSolver, SoftViolation, Solver,
@@ -332,7 +333,12 @@ impl Scenario {
         // (2 nv) of every node; the prefetch thread holds a copy of its own.
         let per_node = 11 + if self.tracker.prefetch { 7 } else { 0 };
         let reference = nodes.saturating_mul(per_node * vector);
-        let log = steps.saturating_mul(TrackLog::bytes_per_step(dof));
+        let mut log = steps.saturating_mul(TrackLog::bytes_per_step(dof));
+        if self.tracker.estimator.is_some() {
+            // θ̂, v̂, d̂ and the true disturbance of every step.
+            let estimate = 4 * (std::mem::size_of::<DVector<f64>>() + 16 + 8 * dof);
+            log = log.saturating_add(steps.saturating_mul(estimate));
+        }
         // Plots: 6 series of every joint over every step.
         let plots = steps.saturating_mul(dof).saturating_mul(6 * 8);
         let (nx, nu) = (2 * dof, dof);
@@ -721,6 +727,9 @@ pub fn run_tracking_until<M: Dynamics, P: Dynamics>(
     let bounds = DivergenceBounds::from_model(robot);
     let nq = plant.plant.dynamics.nq();
     let mut log = TrackLog::with_capacity(steps)?;
+    if scenario.tracker.estimator.is_some() {
+        log.reserve_estimates(steps)?;
+    }
     let mut x = DVector::zeros(nq + dof);
     let (mut q, mut v) = (DVector::zeros(nq), DVector::zeros(dof));
     let mut stopped = None;
@@ -772,6 +781,26 @@ pub fn run_tracking_until<M: Dynamics, P: Dynamics>(
             let failed = "the controller failed";
             stopped = Some(stop(StopReason::ControllerFailed, k, failed, detail));
             break;
+        }
+        if tracker.last_output().estimate.is_some() {
+            // The torque the model misses this period: RNEA_model(q, v, q̈_plant) − u.
+            let applied = match (scenario.delay, log.u.last()) {
+                (true, Some(previous)) => previous.clone(),
+                _ => tracker.last_output().u.clone(),
+            };
+            let missing = plant.plant.acceleration(&applied).and_then(|a| {
+                tracker
+                    .dynamics_mut()
+                    .rnea(&plant.plant.q, &plant.plant.v, &a)
+            });
+            match missing {
+                Ok(tau) => log.disturbance.push(tau - applied),
+                Err(e) => {
+                    let detail = format!("its dynamics: {e}");
+                    stopped = Some(stop(StopReason::PlantFailed, k, "the plant failed", detail));
+                    break;
+                }
+            }
         }
         let out = tracker.last_output();
         log.record(

@@ -1,6 +1,8 @@
 //! Parsers for comma-separated flag values.
 
-use recede::track::{ConstraintMode, QpFormulation, QpSolver, ReferenceKind, Solver, Terminal};
+use recede::track::{
+    ConstraintMode, Measurement, QpFormulation, QpSolver, ReferenceKind, Solver, Terminal,
+};
 use recede_robot::display::Num;
 
 /// A flag value that names one of `choices` (name, help, value): the library's enums carry
@@ -49,6 +51,18 @@ pub const CONSTRAINTS: &[(&str, &str, ConstraintMode)] = &[
         "none",
         "unconstrained: the closed-form solvers",
         ConstraintMode::None,
+    ),
+];
+pub const MEASUREMENTS: &[(&str, &str, Measurement)] = &[
+    (
+        "position",
+        "joint positions only (encoders); velocities estimated",
+        Measurement::Position,
+    ),
+    (
+        "state",
+        "joint positions and velocities",
+        Measurement::State,
     ),
 ];
 /// A QP solver and the form Clarabel is given (the interior point hands over the sparse one).

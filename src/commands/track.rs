@@ -1,7 +1,8 @@
 //! `recede track`: closed-loop tracking of joint references on an arm.
 use super::args::{
     choice, parse_finite, parse_horizon, parse_list_value, parse_non_negative, parse_positive,
-    parse_substeps, List, QpChoice, CONSTRAINTS, QP_SOLVERS, REFERENCES, SOLVERS, TERMINALS,
+    parse_substeps, List, QpChoice, CONSTRAINTS, MEASUREMENTS, QP_SOLVERS, REFERENCES, SOLVERS,
+    TERMINALS,
 };
 use super::robot_args::RobotArgs;
 use anyhow::{Context, Result};
@@ -11,8 +12,9 @@ use recede::output::RunDirectory;
 use recede::plot::{self, Panel, Series};
 use recede::setup::{display_path, dynamics, load, pinocchio_data_bytes, LoadedRobot};
 use recede::track::{
-    reference_nominal, run_tracking_until, ConstraintMode, QpSolver, ReferenceKind, Scenario,
-    Solver, StopReason, Terminal, TrackError, TrackLog, TrackSummary, TrackWeights,
+    estimator, reference_nominal, run_tracking_until, ConstraintMode, EstimatorConfig, Measurement,
+    QpSolver, ReferenceKind, Scenario, Solver, StopReason, Terminal, TrackError, TrackLog,
+    TrackSummary, TrackWeights,
 };
 use recede_robot::LimitOverride;
 use std::ops::ControlFlow;
@@ -97,6 +99,29 @@ pub struct TrackArgs {
     /// Leave the discrete defect d_k out of the prediction model.
     #[arg(long)]
     no_defect: bool,
+    /// Offset-free tracking: a Kalman filter estimates a joint-torque disturbance (random
+    /// walk) with the state, and the controller cancels it; a constant unmodeled torque
+    /// (mass error, payload, bias, friction) then leaves no steady error.
+    #[arg(long)]
+    offset_free: bool,
+    /// What the controller measures: `position` (encoders; a Kalman filter estimates the
+    /// velocities) or `state`. Default: position with --offset-free; else state, used as
+    /// measured without a filter.
+    #[arg(long, value_parser = choice(MEASUREMENTS))]
+    measure: Option<Measurement>,
+    /// Kalman filter: measurement noise of the joint positions σ_q [rad].
+    #[arg(long, default_value_t = estimator::DEFAULT_POSITION_NOISE, value_parser = parse_positive)]
+    kf_position_noise: f64,
+    /// Kalman filter: measurement noise of the joint velocities σ_v [rad/s] (--measure state).
+    #[arg(long, default_value_t = estimator::DEFAULT_VELOCITY_NOISE, value_parser = parse_positive)]
+    kf_velocity_noise: f64,
+    /// Kalman filter: the model's acceleration error σ_a [rad/s²], white over each period.
+    #[arg(long, default_value_t = estimator::DEFAULT_ACCELERATION_NOISE, value_parser = parse_positive)]
+    kf_acceleration_noise: f64,
+    /// Kalman filter: random-walk rate of the torque disturbance σ_d [N·m/√s]
+    /// (--offset-free): how fast the estimate may follow a changing disturbance.
+    #[arg(long, default_value_t = estimator::DEFAULT_DISTURBANCE_RATE, value_parser = parse_positive)]
+    kf_disturbance_rate: f64,
     /// Solver of the unconstrained problem (--constraints none): the lesson's condensed form,
     /// or the Riccati recursion. With limits the QP solves it.
     #[arg(long, value_parser = choice(SOLVERS))]
@@ -291,6 +316,7 @@ pub fn run(args: TrackArgs) -> Result<()> {
     scenario.tracker.prefetch = args.prefetch;
     scenario.tracker.use_defect = !args.no_defect;
     scenario.tracker.open_loop = args.open_loop;
+    scenario.tracker.estimator = estimator_config(&args);
     scenario.offset = args.offset;
     scenario.disturbance = args.disturbance;
     scenario.random_disturbance = args.random_disturbance;
@@ -674,6 +700,26 @@ fn write_outputs(
     for prefix in ["q", "q_ref", "v", "v_ref", "u"] {
         header.extend(names.iter().map(|n| format!("{prefix}_{n}")));
     }
+    // With an estimator: its estimates, and the true disturbance the simulation knows.
+    let estimated = !log.estimates.is_empty() && log.estimates.len() == log.t.len();
+    let offset_free = summary
+        .settings
+        .tracker
+        .estimator
+        .as_ref()
+        .is_some_and(|e| e.offset_free);
+    let with_truth = estimated && offset_free && log.disturbance.len() == log.t.len();
+    if estimated {
+        for prefix in ["q_est", "v_est"] {
+            header.extend(names.iter().map(|n| format!("{prefix}_{n}")));
+        }
+        if offset_free {
+            header.extend(names.iter().map(|n| format!("d_est_{n}")));
+        }
+        if with_truth {
+            header.extend(names.iter().map(|n| format!("d_true_{n}")));
+        }
+    }
     header.extend(
         [
             "step_us",
@@ -691,6 +737,19 @@ fn write_outputs(
         row.push(format!("{}", log.t[k]));
         for series in [&log.q, &log.q_ref, &log.v, &log.v_ref, &log.u] {
             row.extend(series[k].iter().map(|x| format!("{x:.12e}")));
+        }
+        if estimated {
+            let e = &log.estimates[k];
+            let mut columns = vec![&e.theta, &e.v];
+            if offset_free {
+                columns.push(&e.disturbance);
+            }
+            if with_truth {
+                columns.push(&log.disturbance[k]);
+            }
+            for x in columns {
+                row.extend(x.iter().map(|x| format!("{x:.12e}")));
+            }
         }
         row.push(format!("{:.3}", log.step_us[k]));
         match &log.reports[k] {
@@ -825,6 +884,10 @@ fn write_outputs(
     )
     .map_err(boxed)?;
 
+    if estimated {
+        estimate_plot(dir, &names, log, summary, offset_free, with_truth).map_err(boxed)?;
+    }
+
     plot::histogram(
         &dir.file("step_times.png"),
         &format!(
@@ -837,4 +900,93 @@ fn write_outputs(
     )
     .map_err(boxed)?;
     Ok(())
+}
+
+/// The Kalman filter the flags ask for: with --offset-free (measuring positions unless told
+/// otherwise) or --measure position; none when the controller reads the state as measured.
+fn estimator_config(args: &TrackArgs) -> Option<EstimatorConfig> {
+    let measurement = match (args.measure, args.offset_free) {
+        (Some(m), _) => m,
+        (None, true) => Measurement::Position,
+        (None, false) => return None,
+    };
+    if measurement == Measurement::State && !args.offset_free {
+        return None;
+    }
+    let mut config = EstimatorConfig::new(measurement, args.offset_free);
+    config.position_noise = args.kf_position_noise;
+    config.velocity_noise = args.kf_velocity_noise;
+    config.acceleration_noise = args.kf_acceleration_noise;
+    config.disturbance_rate = args.kf_disturbance_rate;
+    Some(config)
+}
+
+/// `estimate.png`: per joint the estimated against the true disturbance (offset-free), and
+/// the estimation errors of position and velocity.
+fn estimate_plot(
+    dir: &RunDirectory,
+    names: &[&str],
+    log: &TrackLog,
+    summary: &TrackSummary,
+    offset_free: bool,
+    with_truth: bool,
+) -> plot::PlotResult {
+    let t = &log.t;
+    let mut panels: Vec<Panel> = Vec::new();
+    if offset_free {
+        for (i, name) in names.iter().enumerate() {
+            let mut series = vec![Series {
+                label: "estimate d̂".into(),
+                t,
+                y: log.estimates.iter().map(|e| e.disturbance[i]).collect(),
+                dashed: false,
+                color: 0,
+            }];
+            if with_truth {
+                series.push(Series {
+                    label: "true".into(),
+                    t,
+                    y: log.disturbance.iter().map(|d| d[i]).collect(),
+                    dashed: true,
+                    color: 3,
+                });
+            }
+            panels.push(Panel {
+                y_label: format!("{name} [N·m]"),
+                log_scale: false,
+                series,
+            });
+        }
+    }
+    let error = |pick: &dyn Fn(usize) -> f64| -> Vec<f64> {
+        (0..t.len()).map(|k| pick(k).abs().max(1e-12)).collect()
+    };
+    for (what, unit, position) in [("|q̂ − q|", "rad", true), ("|v̂ − v|", "rad/s", false)] {
+        panels.push(Panel {
+            y_label: format!("{what} [{unit}]"),
+            log_scale: true,
+            series: (0..names.len())
+                .map(|i| Series {
+                    label: names[i].to_string(),
+                    t,
+                    y: if position {
+                        error(&|k| log.estimates[k].theta[i] - log.q[k][i])
+                    } else {
+                        error(&|k| log.estimates[k].v[i] - log.v[k][i])
+                    },
+                    dashed: false,
+                    color: i,
+                })
+                .collect(),
+        });
+    }
+    let title = if offset_free {
+        format!(
+            "{}: estimated and true joint-torque disturbance, estimation errors",
+            summary.robot
+        )
+    } else {
+        format!("{}: estimation errors", summary.robot)
+    };
+    plot::time_series(&dir.file("estimate.png"), &title, &panels, 1000, 150)
 }

@@ -6,6 +6,7 @@ use recede_robot::display::Num;
 use recede_robot::simulate::MAX_SUBSTEPS;
 use recede_robot::MAX_DOF;
 
+use crate::estimator::EstimatorConfig;
 use crate::TrackError;
 
 /// Terminal weight `P` of the MPC cost.
@@ -168,6 +169,10 @@ pub struct TrackerConfig {
     pub use_defect: bool,
     /// Apply `τ*` without feedback (the lesson's Problem 5).
     pub open_loop: bool,
+    /// A Kalman filter between measurement and controller, optionally with a disturbance
+    /// state for offset-free tracking ([`crate::estimator`]); `None`: the controller uses
+    /// the measured state as it is.
+    pub estimator: Option<EstimatorConfig>,
 }
 
 /// Largest horizon (the condensed problem holds `(N·nu)²` numbers).
@@ -225,6 +230,7 @@ impl TrackerConfig {
             qp_time_limit: f64::INFINITY,
             use_defect: true,
             open_loop: false,
+            estimator: None,
         }
     }
 
@@ -282,6 +288,9 @@ impl TrackerConfig {
             );
         }
         check_substeps(self.substeps)?;
+        if let Some(estimator) = &self.estimator {
+            estimator.validate()?;
+        }
         for (what, w, strict) in [
             ("position weights", &self.weights.position, false),
             ("velocity weights", &self.weights.velocity, false),
@@ -410,8 +419,9 @@ impl serde::Serialize for TrackerConfig {
             prefetch,
             use_defect,
             open_loop,
+            estimator,
         } = self;
-        let mut s = serializer.serialize_struct("TrackerConfig", 16)?;
+        let mut s = serializer.serialize_struct("TrackerConfig", 17)?;
         s.serialize_field("ts", ts)?;
         s.serialize_field("horizon", horizon)?;
         s.serialize_field("substeps", substeps)?;
@@ -428,6 +438,7 @@ impl serde::Serialize for TrackerConfig {
         s.serialize_field("prefetch", prefetch)?;
         s.serialize_field("use_defect", use_defect)?;
         s.serialize_field("open_loop", open_loop)?;
+        s.serialize_field("estimator", estimator)?;
         s.end()
     }
 }

@@ -84,6 +84,7 @@ pub use nalgebra;
 mod config;
 pub mod divergence;
 mod error;
+pub mod estimator;
 pub mod limits;
 mod plant;
 pub mod prefetch;
@@ -98,12 +99,14 @@ pub use config::{
 };
 pub use divergence::{Divergence, DivergenceBounds};
 pub use error::TrackError;
+pub use estimator::{EstimatorConfig, Measurement};
 pub use limits::{outcome_name, status_name, JointBounds, StepReport};
 pub use plant::RobotPlant;
 pub use recede_mpc::{QpFormulation, QpSolver};
 pub use stage::StepTiming;
 pub use summary::{
-    summarize, Percentiles, SoftViolation, StopReason, Stopped, TrackLog, TrackSummary, Violation,
+    summarize, EstimatorSummary, Percentiles, SoftViolation, StopReason, Stopped, TrackLog,
+    TrackSummary, Violation,
 };
-pub use tracker::{LtvTracker, Plan, StepOutput};
+pub use tracker::{Estimate, LtvTracker, Plan, StepOutput};
 pub use trajectory_linearization::{linearize_trajectory, TrajectoryLinearization};

@@ -232,8 +232,10 @@ impl ConstrainedStep {
         }
     }
 
-    /// The input of step `k` (`u = τ*_k + δu`) for deviation `dx`, and what happened.
-    /// Never fails: a solver error is a failed step that falls back.
+    /// The input of step `k` (`u = τ*_k + s + δu`) for deviation `dx`, and what happened:
+    /// the QP's variable is the model's input deviation `δu`, the applied torque is shifted by
+    /// `s` (`nv`; `−d̂` for offset-free tracking, zeros otherwise), and the box holds on the
+    /// applied torque. Never fails: a solver error is a failed step that falls back.
     #[allow(clippy::too_many_arguments)]
     pub fn step(
         &mut self,
@@ -243,6 +245,7 @@ impl ConstrainedStep {
         theta: &[DVector<f64>],
         v: &[DVector<f64>],
         tau: &[DVector<f64>],
+        shift: &DVector<f64>,
         u: &mut DVector<f64>,
     ) -> StepReport {
         let (n, nv) = (self.horizon, self.nv);
@@ -255,7 +258,12 @@ impl ConstrainedStep {
                 && v[k..end].iter().all(|x| x.len() == nv)
                 && tau[k..end - 1].iter().all(|x| x.len() == nv)
         });
-        if window.is_none() || stages.len() != n || dx.len() != 2 * nv || u.len() != nv {
+        if window.is_none()
+            || stages.len() != n
+            || dx.len() != 2 * nv
+            || u.len() != nv
+            || shift.len() != nv
+        {
             // A nominal too short for this step: hold τ*_k when there is one.
             if let Some(t) = tau.get(k).filter(|t| t.len() == u.len()) {
                 u.copy_from(t);
@@ -277,8 +285,8 @@ impl ConstrainedStep {
         for i in 0..n {
             let j = k + i;
             for m in 0..nv {
-                self.set.u_min[i][m] = -b.effort[m] - tau[j][m];
-                self.set.u_max[i][m] = b.effort[m] - tau[j][m];
+                self.set.u_min[i][m] = -b.effort[m] - tau[j][m] - shift[m];
+                self.set.u_max[i][m] = b.effort[m] - tau[j][m] - shift[m];
                 self.set.x_min[i][m] = b.lower[m] - theta[j + 1][m];
                 self.set.x_max[i][m] = b.upper[m] - theta[j + 1][m];
                 self.set.x_min[i][nv + m] = -m_v * b.velocity[m] - v[j + 1][m];
@@ -286,7 +294,7 @@ impl ConstrainedStep {
             }
         }
         self.set.u_prev = match (&self.bounds.torque_rate, &self.last_u) {
-            (Some(_), Some(last)) => Some(last - &tau[k]),
+            (Some(_), Some(last)) => Some(last - &tau[k] - shift),
             _ => None,
         };
         let start = std::time::Instant::now();
@@ -309,7 +317,7 @@ impl ConstrainedStep {
                 // Only a malformed box gets here; hold the nominal torque.
                 Err(_) => (StepOutcome::ClampedLqr, DVector::zeros(nv)),
             };
-        u.copy_from(&(&tau[k] + du));
+        u.copy_from(&(&tau[k] + shift + du));
         self.last_u = Some(u.clone());
         self.plan.copy_from(&solution.u);
         let slack_at = solution

@@ -64,6 +64,24 @@ impl<D: Dynamics> RobotPlant<D> {
         })
     }
 
+    /// The plant's acceleration at its state under the applied torque `u`:
+    /// `q̈ = ABA(q, v, u + disturbance − b v − f_c tanh(v / v_s))`, what a period starts with.
+    pub fn acceleration(&mut self, u: &DVector<f64>) -> Result<DVector<f64>, DynamicsError> {
+        let nv = self.dynamics.nv();
+        if u.len() != nv || self.disturbance.len() != nv {
+            return Err(DynamicsError::DimensionMismatch {
+                what: "u",
+                expected: nv,
+                got: u.len(),
+            });
+        }
+        let mut tau = u + &self.disturbance;
+        for i in 0..nv {
+            tau[i] += self.friction.torque(self.v[i]);
+        }
+        self.dynamics.aba(&self.q, &self.v, &tau)
+    }
+
     /// Advance one period holding `u` (plus the disturbance, with the friction).
     pub fn step(&mut self, u: &DVector<f64>) -> Result<(), DynamicsError> {
         let nv = self.dynamics.nv();

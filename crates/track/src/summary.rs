@@ -2,7 +2,8 @@
 use nalgebra::DVector;
 
 use crate::{
-    outcome_name, status_name, StepOutput, StepReport, StepTiming, TrackError, TrackerConfig,
+    outcome_name, status_name, Estimate, StepOutput, StepReport, StepTiming, TrackError,
+    TrackerConfig,
 };
 
 /// Per-step log of a tracking run. Joint coordinates `θ` are `θ*_k + (q_k ⊖ q*_k)`.
@@ -19,6 +20,11 @@ pub struct TrackLog {
     pub timing: Vec<StepTiming>,
     /// What each constrained step did (None when unconstrained).
     pub reports: Vec<Option<StepReport>>,
+    /// With an estimator: what it made of each step's measurement (empty without).
+    pub estimates: Vec<Estimate>,
+    /// The torque disturbance the plant really had at each step, as the controller's model
+    /// sees it (`RNEA_model(q, v, q̈_plant) − u`), when the caller knows it (a simulation).
+    pub disturbance: Vec<DVector<f64>>,
 }
 
 /// Median, 99th percentile and maximum.
@@ -80,6 +86,19 @@ impl TrackLog {
         self.step_us.push(out.step_us);
         self.timing.push(out.timing);
         self.reports.push(out.report);
+        if let Some(estimate) = &out.estimate {
+            self.estimates.push(estimate.clone());
+        }
+    }
+
+    /// Room for `steps` estimates and true disturbances (a run with an estimator).
+    pub fn reserve_estimates(&mut self, steps: usize) -> Result<(), TrackError> {
+        let refused = |_| TrackError::Setting {
+            what: "log",
+            message: format!("no memory for the estimates of {steps} steps: run fewer steps"),
+        };
+        self.estimates.try_reserve_exact(steps).map_err(refused)?;
+        self.disturbance.try_reserve_exact(steps).map_err(refused)
     }
 }
 
@@ -199,8 +218,60 @@ pub struct TrackSummary<S = ()> {
     pub completed: bool,
     /// Why the run stopped before its last step, or `None` when it completed.
     pub stopped: Option<Stopped>,
+    /// With an estimator: how close its estimates were (`None` without).
+    pub estimator: Option<EstimatorSummary>,
     /// What the run was (the caller's experiment and the controller's configuration).
     pub settings: S,
+}
+
+/// The estimator's errors over `t ≥ settle_time`, max over joints (the true values are the
+/// log's: the simulation knows them).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct EstimatorSummary {
+    /// `max |θ̂ − θ|` (rad).
+    pub max_position_error_rad: f64,
+    /// `max |v̂ − v|` (rad/s).
+    pub max_velocity_error_rad_s: f64,
+    /// `max |d̂ − d|` against the true disturbance, when the log has it (N·m).
+    pub max_disturbance_error_nm: Option<f64>,
+    /// Per joint, `d̂` and the true disturbance at the last step (N·m).
+    pub final_disturbance_estimate_nm: Vec<f64>,
+    pub final_disturbance_nm: Vec<f64>,
+}
+
+/// [`EstimatorSummary`] of a log, over the steps `settled`.
+fn estimator_summary(
+    log: &TrackLog,
+    config: &TrackerConfig,
+    settled: &[usize],
+) -> Option<EstimatorSummary> {
+    let estimator = config.estimator.as_ref()?;
+    if log.estimates.len() != log.t.len() || log.estimates.is_empty() {
+        return None;
+    }
+    let offset_free = estimator.offset_free;
+    let with_truth = offset_free && log.disturbance.len() == log.t.len();
+    let (mut position, mut velocity, mut disturbance) = (0.0_f64, 0.0_f64, 0.0_f64);
+    for &k in settled {
+        let e = &log.estimates[k];
+        position = position.max((&e.theta - &log.q[k]).amax());
+        velocity = velocity.max((&e.v - &log.v[k]).amax());
+        if with_truth {
+            disturbance = disturbance.max((&e.disturbance - &log.disturbance[k]).amax());
+        }
+    }
+    let last = log.estimates.len() - 1;
+    Some(EstimatorSummary {
+        max_position_error_rad: position,
+        max_velocity_error_rad_s: velocity,
+        max_disturbance_error_nm: with_truth.then_some(disturbance),
+        final_disturbance_estimate_nm: log.estimates[last].disturbance.iter().copied().collect(),
+        final_disturbance_nm: if with_truth {
+            log.disturbance[last].iter().copied().collect()
+        } else {
+            Vec::new()
+        },
+    })
 }
 
 /// The summary of a run from its log: tracking errors over `t ≥ settle_time` (joint
@@ -345,6 +416,7 @@ pub fn summarize<S: Clone>(
         prefetch_stopped: None,
         completed: true,
         stopped: None,
+        estimator: estimator_summary(log, config, &settled),
         settings: settings.clone(),
     }
 }

@@ -9,6 +9,7 @@ use recede_zoh::Discretize;
 use std::collections::VecDeque;
 use std::time::Instant;
 
+use crate::estimator::{check_detectable, KalmanEstimator};
 use crate::limits::{ConstrainedStep, JointBounds, StepReport};
 use crate::prefetch::{Prefetcher, StageSource, Take};
 use crate::stage::{deviation_into, fill_stage, new_stage, stage_defects, StepTiming};
@@ -113,6 +114,15 @@ pub struct LtvTracker<D: Dynamics> {
     /// The last step that succeeded.
     last_step: Option<usize>,
     use_defect: bool,
+    /// The Kalman filter between measurement and controller ([`TrackerConfig::estimator`]).
+    estimator: Option<KalmanEstimator>,
+    /// The step the filter's prediction is for.
+    predicted_for: Option<usize>,
+    /// `d̂`, the estimated torque disturbance (zeros without offset-free tracking): the
+    /// controller's input is `w = δu + d̂`, the applied torque `τ* + w − d̂`.
+    disturbance: DVector<f64>,
+    /// `−d̂`, the shift of the applied torque from the model's input.
+    input_shift: DVector<f64>,
 }
 
 /// What one [`LtvTracker::step`] did.
@@ -129,6 +139,20 @@ pub struct StepOutput {
     pub timing: StepTiming,
     /// Wall time of the whole step (µs).
     pub step_us: f64,
+    /// With an estimator: the state the controller used and the estimated disturbance.
+    pub estimate: Option<Estimate>,
+}
+
+/// What the estimator made of a step's measurement ([`StepOutput::estimate`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Estimate {
+    /// `θ̂ = θ*_k + δq̂`, the estimated joint coordinates (`nv`).
+    pub theta: DVector<f64>,
+    /// `v̂ = v*_k + δv̂` (`nv`).
+    pub v: DVector<f64>,
+    /// `d̂`, the estimated joint-torque disturbance (N·m, `nv`; zeros without offset-free
+    /// tracking).
+    pub disturbance: DVector<f64>,
 }
 
 /// A plan over the horizon ([`LtvTracker::plan_into`]): `q[i]`, `v[i]` the predicted state
@@ -219,6 +243,18 @@ impl<D: Dynamics> LtvTracker<D> {
             Terminal::Dare => solve_dare(&stages[0].a, &stages[0].b, &q, &r)?.p,
         };
         let weights = Weights::new(q, r, p)?;
+        let estimator = match (&config.estimator, config.open_loop) {
+            (Some(estimator), false) => {
+                check_detectable(
+                    &stages[0].a,
+                    &stages[0].b,
+                    estimator.measurement,
+                    estimator.offset_free,
+                )?;
+                Some(KalmanEstimator::new(nv, config.ts, estimator)?)
+            }
+            _ => None,
+        };
         let mut tracker = Self {
             model,
             nominal,
@@ -252,10 +288,19 @@ impl<D: Dynamics> LtvTracker<D> {
                 report: None,
                 timing: StepTiming::default(),
                 step_us: 0.0,
+                estimate: estimator.as_ref().map(|_| Estimate {
+                    theta: DVector::zeros(nv),
+                    v: DVector::zeros(nv),
+                    disturbance: DVector::zeros(nv),
+                }),
             },
             plan_du: DVector::zeros(horizon * nv),
             last_step: None,
             use_defect: config.use_defect,
+            estimator,
+            predicted_for: None,
+            disturbance: DVector::zeros(nv),
+            input_shift: DVector::zeros(nv),
         };
         if !build_unconstrained || config.open_loop {
             return Ok(tracker);
@@ -580,7 +625,7 @@ impl<D: Dynamics> LtvTracker<D> {
         let mut dx = self.dx.clone();
         for i in 0..n {
             let du = self.plan_du.rows(i * nv, nv);
-            plan.u[i].copy_from(&(&self.tau_star[k + i] + du));
+            plan.u[i].copy_from(&(&self.tau_star[k + i] + du + &self.input_shift));
             let stage = &self.stages[i];
             dx = &stage.a * &dx + &stage.b * du + &stage.d;
             let node = k + i + 1;
@@ -647,6 +692,12 @@ impl<D: Dynamics> LtvTracker<D> {
 
     pub fn nominal(&self) -> &NominalTrajectory {
         &self.nominal
+    }
+
+    /// The controller's dynamics, for queries between steps (RNEA of a logged state, say);
+    /// the stages already prepared are not recomputed.
+    pub fn dynamics_mut(&mut self) -> &mut D {
+        &mut self.model
     }
 
     /// `τ*_k` along the nominal.
@@ -782,10 +833,81 @@ impl<D: Dynamics> LtvTracker<D> {
             &mut self.dq,
             &mut self.dx,
         )?;
+        self.filter_measurement(k)?;
+        if let Err(e) = self.solve_step(k, x, u) {
+            // The filter goes back to its prediction, so that the step can be retried.
+            if let Some(estimator) = self.estimator.as_mut() {
+                estimator.restore();
+            }
+            return Err(e);
+        }
+        // The applied deviation; the model's input is that plus d̂.
+        self.last_du.copy_from(u);
+        self.last_du -= &self.tau_star[k];
+        if let Some(estimator) = self.estimator.as_mut() {
+            let stage = &self.stages[0];
+            estimator.predict(&stage.a, &stage.b, &stage.d, &self.last_du);
+            self.predicted_for = Some(k + 1);
+        }
+        self.last_du += &self.disturbance;
+        self.last_step = Some(k);
+        self.output.k = k;
+        Ok(())
+    }
+
+    /// The measurement update of the estimator, if there is one: `dx` becomes the estimated
+    /// deviation, `disturbance` the estimated `d̂`. A step that does not follow the one the
+    /// filter predicted for (the first, or after a skip) starts from the prior.
+    fn filter_measurement(&mut self, k: usize) -> Result<(), TrackError> {
+        let Some(estimator) = self.estimator.as_mut() else {
+            return Ok(());
+        };
+        if self.predicted_for != Some(k) {
+            estimator.reset();
+        }
+        estimator.save();
+        estimator.update(&self.dx)?;
+        self.dx.copy_from(&estimator.deviation());
+        let nv = self.disturbance.len();
+        if estimator.config().offset_free {
+            self.disturbance.copy_from(&estimator.disturbance());
+        }
+        self.input_shift.copy_from(&self.disturbance);
+        self.input_shift.neg_mut();
+        if let Some(estimate) = self.output.estimate.as_mut() {
+            estimate.theta.copy_from(&self.nominal.theta[k]);
+            estimate.theta += self.dx.rows(0, nv);
+            estimate.v.copy_from(&self.nominal.v[k]);
+            estimate.v += self.dx.rows(nv, nv);
+            estimate.disturbance.copy_from(&self.disturbance);
+        }
+        Ok(())
+    }
+
+    /// Window, first stage and solve of a step from the deviation in `dx`: `u` the torque.
+    fn solve_step(
+        &mut self,
+        k: usize,
+        x: &DVector<f64>,
+        u: &mut DVector<f64>,
+    ) -> Result<(), TrackError> {
         let entered = if k > 0 { self.advance_window(k)? } else { 0 };
         if self.relinearize_first {
             self.mpc_window_current = false;
-            self.measured_first_stage(k, x)?;
+            if self.estimator.is_some() {
+                let (nq, nv) = (self.model.nq(), self.model.nv());
+                let mut estimated = DVector::zeros(nq + nv);
+                let q = self
+                    .model
+                    .integrate(&self.nominal.q[k], &self.dx.rows(0, nv).into_owned())?;
+                estimated.rows_mut(0, nq).copy_from(&q);
+                estimated
+                    .rows_mut(nq, nv)
+                    .copy_from(&(&self.nominal.v[k] + self.dx.rows(nv, nv)));
+                self.measured_first_stage(k, &estimated)?;
+            } else {
+                self.measured_first_stage(k, x)?;
+            }
         }
         if let Some(constrained) = self.constrained.as_mut() {
             // The QP keeps its own factors; `mpc` is left behind the window.
@@ -797,6 +919,7 @@ impl<D: Dynamics> LtvTracker<D> {
                 &self.nominal.theta,
                 &self.nominal.v,
                 &self.tau_star,
+                &self.input_shift,
                 u,
             );
             self.output.timing.solve_us = report.solve_us;
@@ -827,11 +950,8 @@ impl<D: Dynamics> LtvTracker<D> {
             self.output.timing.solve_us = start.elapsed().as_secs_f64() * 1e6;
             u.copy_from(&self.du_first);
             *u += &self.tau_star[k];
+            *u += &self.input_shift;
         }
-        self.last_du.copy_from(u);
-        self.last_du -= &self.tau_star[k];
-        self.last_step = Some(k);
-        self.output.k = k;
         Ok(())
     }
 

@@ -341,7 +341,16 @@ fn constrained_step_with_short_or_misshapen_nodes_holds_the_nominal_torque() {
     let tau = vec![DVector::from_element(2, 7.0); 3];
     let mut u = DVector::zeros(2);
     for (k, theta) in [(0, &misshapen), (usize::MAX, &nodes), (2, &nodes)] {
-        let report = step.step(k, &stages, &DVector::zeros(4), theta, &nodes, &tau, &mut u);
+        let report = step.step(
+            k,
+            &stages,
+            &DVector::zeros(4),
+            theta,
+            &nodes,
+            &tau,
+            &DVector::zeros(2),
+            &mut u,
+        );
         assert_eq!(report.status, recede_mpc::QpStatus::NumericalError);
     }
     assert_eq!(u, DVector::from_element(2, 7.0));

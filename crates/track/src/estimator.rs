@@ -1,0 +1,508 @@
+//! The estimator between plant and controller: a Kalman filter on the tracker's own
+//! time-varying discrete model, optionally with a joint-torque disturbance state for
+//! offset-free tracking.
+//!
+//! The filter's state is the deviation from the nominal and, for offset-free tracking, a
+//! torque disturbance `d̂` (`nv`) that enters like the input and follows a random walk:
+//!
+//! ```text
+//! z = [δx; d̂],   z_{k+1} = F_k z_k + G_k δu_k + [d_k; 0] + w_k,   y_k = C z_k + e_k
+//! F_k = [[A_k, B_k], [0, I]],   G_k = [B_k; 0],   C = [I_ny 0]
+//! ```
+//!
+//! with `(A_k, B_k, d_k)` the stage the controller predicts step `k` with (the nominal's, or
+//! the one modelled at the estimate when the first stage is relinearized), `δu_k = u_k − τ*_k`
+//! the applied deviation, and `y_k` the measured position deviation `q ⊖ q*_k` (`ny = nv`,
+//! [`Measurement::Position`]) or the state deviation `[q ⊖ q*_k; v − v*_k]` (`ny = 2nv`,
+//! [`Measurement::State`]). Without the disturbance state `z = δx`, `F = A`, `G = B`.
+//!
+//! Each step runs the measurement update, then (after the controller's solve) the time
+//! update to the next step, so the prediction is ready before the next measurement:
+//!
+//! ```text
+//! S = C P⁻ Cᵀ + V,   K = P⁻ Cᵀ S⁻¹,   z = z⁻ + K (y − C z⁻),   P = P⁻ − K C P⁻
+//! z⁻' = F z + G δu + [d; 0],   P⁻' = F P Fᵀ + W
+//! ```
+//!
+//! `P` is kept exactly symmetric (the lower triangle is mirrored after every update). The
+//! products use the block form of `F` (`[A B] P` once, then `Aᵀ` and `Bᵀ` from the right;
+//! the disturbance block is carried, not multiplied) and of `C` (a leading identity: `S`
+//! and `C P⁻` are copies of blocks of `P⁻`).
+//!
+//! Noise model ([`EstimatorConfig`]): per joint, white acceleration noise of density `σ_a`
+//! over the period, `W_{q,v} = σ_a² [[Ts⁴/4, Ts³/2], [Ts³/2, Ts²]]`; a disturbance random
+//! walk `W_d = σ_d² Ts I`; measurement noise `V = diag(σ_q² I, σ_v² I)`. The first update
+//! starts from `z⁻ = 0` (the nominal, no disturbance) with `P⁻ = diag(σ_q0² I, σ_v0² I,
+//! σ_d0² I)`.
+//!
+//! Offset-free tracking: the controller solves its problem in the model's input
+//! `w = δu + d̂` (the problem of the tracker without estimator, from `δx̂`), and applies
+//! `u = τ* + w − d̂`. A constant disturbance `d` is estimated without bias (`d̂ → d`), so in
+//! steady state `δx → 0`: the disturbance state is the integrator in the loop. This needs
+//! the augmented pair `(F, C)` detectable; [`check_detectable`] tests the sufficient
+//! condition that `(A, C)` is observable and `[[A − I, B], [C, 0]]` has full column rank.
+//!
+//! | symbol | meaning |
+//! |---|---|
+//! | `z`, `z⁻` | filtered and predicted estimate, `2nv (+ nv)` entries |
+//! | `P`, `P⁻` | their covariances |
+//! | `y`, `C`, `V` | measurement, its matrix, its noise covariance |
+//! | `W` | process noise covariance per step |
+//! | `K`, `S` | Kalman gain, innovation covariance |
+//! | `d̂` | estimated joint-torque disturbance (N·m), added to the applied torque in the model |
+use nalgebra::{DMatrix, DVector};
+use recede_linalg::{gemm, gemv, mirror_lower, spd_inverse_into, CholeskyScratch, View, ViewMut};
+use recede_robot::display::Num;
+
+use crate::TrackError;
+
+/// What the controller measures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Measurement {
+    /// Joint positions only (encoders): velocities are estimated.
+    Position,
+    /// Joint positions and velocities.
+    State,
+}
+
+impl Measurement {
+    pub fn name(self) -> &'static str {
+        match self {
+            Measurement::Position => "position",
+            Measurement::State => "state",
+        }
+    }
+}
+
+/// The filter's settings (see the module docs for the noise model).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct EstimatorConfig {
+    pub measurement: Measurement,
+    /// Estimate a joint-torque disturbance and track offset-free.
+    pub offset_free: bool,
+    /// `σ_q`: measurement noise of the joint positions (rad).
+    pub position_noise: f64,
+    /// `σ_v`: measurement noise of the joint velocities (rad/s), with [`Measurement::State`].
+    pub velocity_noise: f64,
+    /// `σ_a`: standard deviation of the model's acceleration error, constant over a period
+    /// (rad/s²).
+    pub acceleration_noise: f64,
+    /// `σ_d`: random-walk rate of the disturbance (N·m/√s).
+    pub disturbance_rate: f64,
+    /// `σ_q0`, `σ_v0`, `σ_d0`: the prior's standard deviations (rad, rad/s, N·m).
+    pub initial_position: f64,
+    pub initial_velocity: f64,
+    pub initial_disturbance: f64,
+}
+
+/// Default `σ_q` (rad): a 19-bit encoder's count is 1.2e-5 rad.
+pub const DEFAULT_POSITION_NOISE: f64 = 1e-5;
+/// Default `σ_v` (rad/s).
+pub const DEFAULT_VELOCITY_NOISE: f64 = 1e-3;
+/// Default `σ_a` (rad/s²).
+pub const DEFAULT_ACCELERATION_NOISE: f64 = 1.0;
+/// Default `σ_d` (N·m/√s).
+pub const DEFAULT_DISTURBANCE_RATE: f64 = 100.0;
+
+impl EstimatorConfig {
+    /// The defaults for `measurement`, with or without the disturbance state.
+    pub fn new(measurement: Measurement, offset_free: bool) -> Self {
+        Self {
+            measurement,
+            offset_free,
+            position_noise: DEFAULT_POSITION_NOISE,
+            velocity_noise: DEFAULT_VELOCITY_NOISE,
+            acceleration_noise: DEFAULT_ACCELERATION_NOISE,
+            disturbance_rate: DEFAULT_DISTURBANCE_RATE,
+            initial_position: 0.1,
+            initial_velocity: 1.0,
+            initial_disturbance: 10.0,
+        }
+    }
+
+    /// Every standard deviation finite and > 0 (the velocity noise only when measured; the
+    /// disturbance's only with the disturbance state).
+    pub fn validate(&self) -> Result<(), TrackError> {
+        let state = self.measurement == Measurement::State;
+        for (what, value, used) in [
+            ("estimator position noise", self.position_noise, true),
+            ("estimator velocity noise", self.velocity_noise, state),
+            (
+                "estimator acceleration noise",
+                self.acceleration_noise,
+                true,
+            ),
+            (
+                "estimator disturbance rate",
+                self.disturbance_rate,
+                self.offset_free,
+            ),
+            ("estimator initial position", self.initial_position, true),
+            ("estimator initial velocity", self.initial_velocity, true),
+            (
+                "estimator initial disturbance",
+                self.initial_disturbance,
+                self.offset_free,
+            ),
+        ] {
+            if used && !(value.is_finite() && value > 0.0 && value < 1e150) {
+                return Err(TrackError::Setting {
+                    what,
+                    message: format!(
+                        "{} must be finite and > 0 (a standard deviation)",
+                        Num(value)
+                    ),
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The Kalman filter of the module docs, on caller-owned stages; allocation-free per step.
+#[derive(Debug, Clone)]
+pub struct KalmanEstimator {
+    config: EstimatorConfig,
+    nv: usize,
+    /// Measured entries (`nv` or `2nv`).
+    ny: usize,
+    /// Disturbance entries (`nv` or 0).
+    nd: usize,
+    z: DVector<f64>,
+    p: DMatrix<f64>,
+    /// Process noise of the deviation per step (`2nv × 2nv`) and of the disturbance (scalar).
+    w_state: DMatrix<f64>,
+    w_disturbance: f64,
+    /// Whether `z`, `p` hold a prediction (else the prior is used at the next update).
+    predicted: bool,
+    // Buffers.
+    t1: DMatrix<f64>,
+    p_next: DMatrix<f64>,
+    s: DMatrix<f64>,
+    s_inv: DMatrix<f64>,
+    gain: DMatrix<f64>,
+    cp: DMatrix<f64>,
+    innovation: DVector<f64>,
+    input: DVector<f64>,
+    x_next: DVector<f64>,
+    /// [`Self::save`]'s copy of `z`, `p` and `predicted`.
+    saved: (DVector<f64>, DMatrix<f64>, bool),
+    scratch: CholeskyScratch,
+}
+
+impl KalmanEstimator {
+    /// A filter for `nv` joints at period `ts`.
+    pub fn new(nv: usize, ts: f64, config: &EstimatorConfig) -> Result<Self, TrackError> {
+        config.validate()?;
+        let n = 2 * nv;
+        let ny = match config.measurement {
+            Measurement::Position => nv,
+            Measurement::State => n,
+        };
+        let nd = if config.offset_free { nv } else { 0 };
+        let nz = n + nd;
+        let mut w_state = DMatrix::zeros(n, n);
+        let sa2 = config.acceleration_noise.powi(2);
+        for i in 0..nv {
+            w_state[(i, i)] = sa2 * ts.powi(4) / 4.0;
+            w_state[(i, nv + i)] = sa2 * ts.powi(3) / 2.0;
+            w_state[(nv + i, i)] = sa2 * ts.powi(3) / 2.0;
+            w_state[(nv + i, nv + i)] = sa2 * ts * ts;
+        }
+        let mut estimator = Self {
+            config: config.clone(),
+            nv,
+            ny,
+            nd,
+            z: DVector::zeros(nz),
+            p: DMatrix::zeros(nz, nz),
+            w_state,
+            w_disturbance: config.disturbance_rate.powi(2) * ts,
+            predicted: false,
+            t1: DMatrix::zeros(n, nz),
+            p_next: DMatrix::zeros(nz, nz),
+            s: DMatrix::zeros(ny, ny),
+            s_inv: DMatrix::zeros(ny, ny),
+            gain: DMatrix::zeros(nz, ny),
+            cp: DMatrix::zeros(ny, nz),
+            innovation: DVector::zeros(ny),
+            input: DVector::zeros(nv),
+            x_next: DVector::zeros(n),
+            saved: (DVector::zeros(nz), DMatrix::zeros(nz, nz), false),
+            scratch: CholeskyScratch::new(ny),
+        };
+        estimator.reset();
+        Ok(estimator)
+    }
+
+    pub fn config(&self) -> &EstimatorConfig {
+        &self.config
+    }
+
+    /// Back to the prior: the next update starts from `z⁻ = 0`, `P⁻ = P₀`.
+    pub fn reset(&mut self) {
+        let (nv, c) = (self.nv, &self.config);
+        self.z.fill(0.0);
+        self.p.fill(0.0);
+        for i in 0..nv {
+            self.p[(i, i)] = c.initial_position.powi(2);
+            self.p[(nv + i, nv + i)] = c.initial_velocity.powi(2);
+        }
+        for i in 0..self.nd {
+            self.p[(2 * nv + i, 2 * nv + i)] = c.initial_disturbance.powi(2);
+        }
+        self.predicted = false;
+    }
+
+    /// Keep the estimate and covariance, for [`Self::restore`].
+    pub fn save(&mut self) {
+        self.saved.0.copy_from(&self.z);
+        self.saved.1.copy_from(&self.p);
+        self.saved.2 = self.predicted;
+    }
+
+    /// Back to what [`Self::save`] kept.
+    pub fn restore(&mut self) {
+        self.z.copy_from(&self.saved.0);
+        self.p.copy_from(&self.saved.1);
+        self.predicted = self.saved.2;
+    }
+
+    /// Whether the next update continues from a prediction (else it starts from the prior).
+    pub fn has_prediction(&self) -> bool {
+        self.predicted
+    }
+
+    /// Measured entries: `nv` (positions) or `2nv` (state).
+    pub fn measured(&self) -> usize {
+        self.ny
+    }
+
+    /// The measurement update with `y` (the first [`Self::measured`] entries of `δx`). On
+    /// `Err` (a covariance that is not positive definite) the filter is back at the prior.
+    pub fn update(&mut self, y: &DVector<f64>) -> Result<(), TrackError> {
+        let (ny, nz) = (self.ny, self.z.len());
+        if y.len() < ny {
+            return Err(TrackError::Setting {
+                what: "estimator",
+                message: format!("a measurement of {} entries, expected {ny}", y.len()),
+            });
+        }
+        // S = P⁻[y, y] + V; C P⁻ = P⁻[y, :].
+        let (sq, sv) = (
+            self.config.position_noise.powi(2),
+            self.config.velocity_noise.powi(2),
+        );
+        for j in 0..ny {
+            for i in 0..ny {
+                self.s[(i, j)] = self.p[(i, j)];
+            }
+            self.s[(j, j)] += if j < self.nv { sq } else { sv };
+        }
+        for j in 0..nz {
+            for i in 0..ny {
+                self.cp[(i, j)] = self.p[(i, j)];
+            }
+        }
+        if spd_inverse_into(1.0, &mut self.s, &mut self.scratch, &mut self.s_inv).is_err() {
+            self.reset();
+            return Err(TrackError::Setting {
+                what: "estimator",
+                message: "the innovation covariance is not positive definite: the filter \
+                          restarts from its prior"
+                    .into(),
+            });
+        }
+        // K = (C P⁻)ᵀ S⁻¹ (P⁻ symmetric).
+        gemm(
+            1.0,
+            View::mat(&self.cp).t(),
+            View::mat(&self.s_inv),
+            0.0,
+            ViewMut::mat(&mut self.gain),
+        );
+        for i in 0..ny {
+            self.innovation[i] = y[i] - self.z[i];
+        }
+        gemv(
+            &self.gain,
+            self.innovation.as_slice(),
+            1.0,
+            self.z.as_mut_slice(),
+        );
+        // P = P⁻ − K (C P⁻), symmetric.
+        gemm(
+            -1.0,
+            View::mat(&self.gain),
+            View::mat(&self.cp),
+            1.0,
+            ViewMut::mat(&mut self.p),
+        );
+        mirror_lower(&mut self.p);
+        self.predicted = false;
+        Ok(())
+    }
+
+    /// The time update through stage `(a, b, d)` with the applied deviation `du = u − τ*`.
+    pub fn predict(
+        &mut self,
+        a: &DMatrix<f64>,
+        b: &DMatrix<f64>,
+        d: &DVector<f64>,
+        du: &DVector<f64>,
+    ) {
+        let (nv, nd) = (self.nv, self.nd);
+        let (n, nz) = (2 * nv, 2 * nv + nd);
+        // z⁻ = [A δx + B (δu + d̂) + d; d̂].
+        self.input.copy_from(du);
+        for i in 0..nd {
+            self.input[i] += self.z[n + i];
+        }
+        gemv(a, &self.z.as_slice()[..n], 0.0, self.x_next.as_mut_slice());
+        gemv(b, self.input.as_slice(), 1.0, self.x_next.as_mut_slice());
+        for i in 0..n {
+            self.z[i] = self.x_next[i] + d[i];
+        }
+        // T1 = [A B] P (n × nz).
+        gemm(
+            1.0,
+            View::mat(a),
+            View::mat(&self.p).block(0, 0, n, nz),
+            0.0,
+            ViewMut::mat(&mut self.t1),
+        );
+        if nd > 0 {
+            gemm(
+                1.0,
+                View::mat(b),
+                View::mat(&self.p).block(n, 0, nd, nz),
+                1.0,
+                ViewMut::mat(&mut self.t1),
+            );
+        }
+        // P⁻[x, x] = T1[:, x] Aᵀ + T1[:, d] Bᵀ + W;  P⁻[x, d] = T1[:, d];  P⁻[d, d] = P[d, d] + W_d.
+        gemm(
+            1.0,
+            View::mat(&self.t1).block(0, 0, n, n),
+            View::mat(a).t(),
+            0.0,
+            ViewMut::mat(&mut self.p_next).block(0, 0, n, n),
+        );
+        if nd > 0 {
+            gemm(
+                1.0,
+                View::mat(&self.t1).block(0, n, n, nd),
+                View::mat(b).t(),
+                1.0,
+                ViewMut::mat(&mut self.p_next).block(0, 0, n, n),
+            );
+            for j in 0..nd {
+                for i in 0..n {
+                    self.p_next[(i, n + j)] = self.t1[(i, n + j)];
+                    self.p_next[(n + j, i)] = self.t1[(i, n + j)];
+                }
+                for i in 0..nd {
+                    self.p_next[(n + i, n + j)] = self.p[(n + i, n + j)];
+                }
+                self.p_next[(n + j, n + j)] += self.w_disturbance;
+            }
+        }
+        for j in 0..n {
+            for i in 0..n {
+                self.p_next[(i, j)] += self.w_state[(i, j)];
+            }
+        }
+        mirror_lower(&mut self.p_next);
+        std::mem::swap(&mut self.p, &mut self.p_next);
+        self.predicted = true;
+    }
+
+    /// `δx̂` (`2nv`): the estimated deviation from the nominal.
+    pub fn deviation(&self) -> nalgebra::DVectorView<'_, f64> {
+        self.z.rows(0, 2 * self.nv)
+    }
+
+    /// `d̂` (`nv`, N·m), or empty without the disturbance state.
+    pub fn disturbance(&self) -> nalgebra::DVectorView<'_, f64> {
+        self.z.rows(2 * self.nv, self.nd)
+    }
+
+    /// The covariance of [`Self::deviation`] and [`Self::disturbance`] (after an update:
+    /// the filtered one; after a prediction: the predicted one).
+    pub fn covariance(&self) -> &DMatrix<f64> {
+        &self.p
+    }
+}
+
+/// Checks at `(a, b)` that the filter's augmented model is detectable from `measurement`:
+/// `(A, C)` observable (rank of `[C; C A; …]`) and, with the disturbance state,
+/// `[[A − I, B], [C, 0]]` of full column rank (no constant disturbance hides from the
+/// measurement). Sufficient, not necessary; the error says which condition failed.
+pub fn check_detectable(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    measurement: Measurement,
+    offset_free: bool,
+) -> Result<(), TrackError> {
+    let n = a.nrows();
+    let nv = b.ncols();
+    let ny = match measurement {
+        Measurement::Position => n / 2,
+        Measurement::State => n,
+    };
+    let blocks = n.div_ceil(ny.max(1));
+    let mut observability = DMatrix::zeros(blocks * ny, n);
+    let mut power = DMatrix::<f64>::identity(n, n);
+    for k in 0..blocks {
+        let rows = power.rows(0, ny).into_owned();
+        observability
+            .view_mut((k * ny, 0), (ny, n))
+            .copy_from(&rows);
+        power = &power * a;
+    }
+    // Rows of C A^k are the first ny rows of A^k.
+    let bad = |message: String| TrackError::Setting {
+        what: "offset-free",
+        message,
+    };
+    if let Some((rank, tol)) = deficient(observability, n) {
+        return Err(bad(format!(
+            "the joint state is not observable from the measured {} (rank {rank} of {n} at \
+             relative tolerance {}): measure the state, or check the model's inertia",
+            measurement.name(),
+            Num(tol)
+        )));
+    }
+    if offset_free {
+        let mut m = DMatrix::zeros(n + ny, n + nv);
+        m.view_mut((0, 0), (n, n)).copy_from(a);
+        for i in 0..n {
+            m[(i, i)] -= 1.0;
+        }
+        m.view_mut((0, n), (n, nv)).copy_from(b);
+        for i in 0..ny {
+            m[(n + i, i)] = 1.0;
+        }
+        if let Some((rank, tol)) = deficient(m, n + nv) {
+            return Err(bad(format!(
+                "a constant torque disturbance cannot be told from the state by the measured {}: \
+                 [[A − I, B], [C, 0]] has rank {rank} of {} (relative tolerance {}); a joint \
+                 whose torque does not move it (zero column of B) cannot be tracked offset-free",
+                measurement.name(),
+                n + nv,
+                Num(tol)
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// `Some((rank, tol))` when `m` has fewer than `cols` singular values above `tol·σ_max`.
+fn deficient(m: DMatrix<f64>, cols: usize) -> Option<(usize, f64)> {
+    const TOL: f64 = 1e-10;
+    let sv = m.singular_values();
+    let max = sv.iter().copied().fold(0.0, f64::max);
+    let rank = sv.iter().filter(|&&s| s > TOL * max).count();
+    (rank < cols || !max.is_finite()).then_some((rank, TOL))
+}

@@ -1,0 +1,298 @@
+//! Offset-free tracking: the estimator's disturbance state removes the steady error a
+//! constant unmodeled torque leaves, on the lesson's joint and the planar 2-link arm.
+use recede_mpc::receding::{ClosedLoop, ConstantReference, RecedingHorizonLoop};
+use recede_robot::{Dynamics, LessonJoint, NominalTrajectory, PlanarTwoLink, Sinusoid};
+use recede_track::estimator::{check_detectable, KalmanEstimator};
+use recede_track::nalgebra::{DMatrix, DVector};
+use recede_track::{
+    ConstraintMode, EstimatorConfig, LtvTracker, Measurement, RobotPlant, Solver, TrackWeights,
+    TrackerConfig,
+};
+
+/// The closed loop of `model` (controller) against `plant` (its own dynamics, plus `bias`)
+/// holding `center` for `steps` steps, and the tracker.
+fn hold<D: Dynamics + Clone>(
+    model: D,
+    plant: D,
+    center: &[f64],
+    bias: &[f64],
+    estimator: Option<EstimatorConfig>,
+    steps: usize,
+) -> (ClosedLoop, LtvTracker<D>, NominalTrajectory) {
+    let nv = center.len();
+    let (ts, horizon) = (0.005, 20);
+    let path = Sinusoid {
+        center: DVector::from_row_slice(center),
+        amplitude: DVector::zeros(nv),
+        frequency: DVector::zeros(nv),
+    };
+    let nominal = NominalTrajectory::sample(&model, &path, ts, steps + horizon + 1).unwrap();
+    let mut config = TrackerConfig::default_for(nv);
+    config.ts = ts;
+    config.horizon = horizon;
+    config.weights = TrackWeights::uniform(nv, 1e4, 1.0, 1e-3);
+    config.solver = Solver::Riccati;
+    config.constraints = ConstraintMode::None;
+    config.estimator = estimator;
+    let mut tracker = LtvTracker::new(model, nominal.clone(), &config).unwrap();
+    let mut robot = RobotPlant::new(
+        plant,
+        nominal.q[0].clone(),
+        nominal.v[0].clone(),
+        ts,
+        config.substeps,
+    )
+    .unwrap();
+    robot.disturbance = DVector::from_row_slice(bias);
+    let closed = RecedingHorizonLoop::new()
+        .run(
+            &mut robot,
+            &mut tracker,
+            &ConstantReference::zeros(2 * nv).unwrap(),
+            steps,
+            |_| {},
+        )
+        .unwrap();
+    (closed, tracker, nominal)
+}
+
+/// Largest position error over the last `last` steps.
+fn final_error(closed: &ClosedLoop, nominal: &NominalTrajectory, last: usize) -> f64 {
+    let nv = nominal.q[0].len();
+    let start = closed.states.len() - last;
+    closed.states[start..]
+        .iter()
+        .enumerate()
+        .flat_map(|(i, x)| (0..nv).map(move |j| (x[j] - nominal.q[start + i][j]).abs()))
+        .fold(0.0, f64::max)
+}
+
+fn offset_free(measurement: Measurement) -> Option<EstimatorConfig> {
+    Some(EstimatorConfig::new(measurement, true))
+}
+
+#[test]
+fn a_constant_bias_leaves_no_steady_error_on_the_lesson_joint() {
+    let joint = LessonJoint::new(1.0).unwrap();
+    let bias = [2.0];
+    let (plain, _, nominal) = hold(joint, joint, &[0.2], &bias, None, 1200);
+    let steady = final_error(&plain, &nominal, 100);
+    // Without the disturbance state the loop settles where the MPC's feedback balances the
+    // bias: a proportional controller's offset.
+    assert!(steady > 1e-4, "plain MPC under a bias: {steady:e}");
+    for measurement in [Measurement::Position, Measurement::State] {
+        let (closed, tracker, nominal) =
+            hold(joint, joint, &[0.2], &bias, offset_free(measurement), 1200);
+        let error = final_error(&closed, &nominal, 100);
+        // The integrator in the loop: the error decays to rounding (the loop is linear and
+        // exact for the double integrator; after 6 s it is far below 1e-9 rad).
+        assert!(
+            error < 1e-9,
+            "{measurement:?}: {error:e} (plain {steady:e})"
+        );
+        let estimate = tracker.last_output().estimate.as_ref().unwrap();
+        assert!(
+            (estimate.disturbance[0] - bias[0]).abs() < 1e-7,
+            "{measurement:?}: d̂ = {}",
+            estimate.disturbance[0]
+        );
+    }
+}
+
+#[test]
+fn a_constant_bias_and_heavier_links_leave_no_steady_error_on_the_planar_arm() {
+    let model = PlanarTwoLink::default();
+    // The plant: links 30 % heavier and a bias; at rest both are a constant torque.
+    let mut plant = model;
+    plant.m1 *= 1.3;
+    plant.m2 *= 1.3;
+    plant.i1 *= 1.3;
+    plant.i2 *= 1.3;
+    let bias = [1.5, -0.7];
+    let center = [0.4, -0.6];
+    let (plain, _, nominal) = hold(model, plant, &center, &bias, None, 1200);
+    let steady = final_error(&plain, &nominal, 100);
+    assert!(steady > 1e-3, "plain MPC: {steady:e}");
+    let (closed, tracker, nominal) = hold(
+        model,
+        plant,
+        &center,
+        &bias,
+        offset_free(Measurement::Position),
+        1200,
+    );
+    let error = final_error(&closed, &nominal, 100);
+    assert!(error < 1e-9, "offset-free: {error:e} (plain {steady:e})");
+    // d̂ is the torque the model misses at rest (plant: g_p = u + bias; model: g = u + d̂):
+    // the bias less the extra gravity.
+    let q = &nominal.q[0];
+    let zero = DVector::zeros(2);
+    let mut heavy = plant;
+    let mut light = model;
+    let missing = DVector::from_row_slice(&bias) - heavy.rnea(q, &zero, &zero).unwrap()
+        + light.rnea(q, &zero, &zero).unwrap();
+    let estimate = tracker.last_output().estimate.as_ref().unwrap();
+    for j in 0..2 {
+        assert!(
+            (estimate.disturbance[j] - missing[j]).abs() < 1e-6,
+            "joint {j}: d̂ = {}, missing torque {}",
+            estimate.disturbance[j],
+            missing[j]
+        );
+    }
+}
+
+#[test]
+fn with_torque_limits_the_bias_is_met_within_the_effort() {
+    // Offset-free with the QP: the box holds on the applied torque u = τ* + w − d̂.
+    let registry = recede_robot::Registry::builtin().unwrap();
+    let urdf = registry
+        .get("planar_2link")
+        .and_then(|entry| entry.urdf_path(None))
+        .unwrap();
+    let robot = recede_robot::RobotModel::from_urdf_file(&urdf, &Default::default()).unwrap();
+    let model = PlanarTwoLink::default();
+    let (ts, horizon, steps) = (0.005, 20, 1000);
+    let path = Sinusoid {
+        center: DVector::from_vec(vec![0.4, -0.6]),
+        amplitude: DVector::zeros(2),
+        frequency: DVector::zeros(2),
+    };
+    let nominal = NominalTrajectory::sample(&model, &path, ts, steps + horizon + 1).unwrap();
+    let mut config = TrackerConfig::default_for(2);
+    config.ts = ts;
+    config.horizon = horizon;
+    config.weights = TrackWeights::uniform(2, 1e4, 1.0, 1e-3);
+    config.estimator = offset_free(Measurement::Position);
+    let mut tracker = LtvTracker::for_robot(&robot, model, nominal.clone(), &config).unwrap();
+    let effort: Vec<f64> = robot.joints.iter().map(|j| j.limits.effort).collect();
+    let bias = [2.0, -1.0];
+    let mut plant = RobotPlant::new(
+        model,
+        nominal.q[0].add_scalar(0.3),
+        nominal.v[0].clone(),
+        ts,
+        config.substeps,
+    )
+    .unwrap();
+    plant.disturbance = DVector::from_row_slice(&bias);
+    let mut error: f64 = 0.0;
+    for k in 0..steps {
+        let out = tracker.step(k, &plant.q, &plant.v).unwrap();
+        for (j, u) in out.u.iter().enumerate() {
+            assert!(
+                u.abs() <= effort[j] * (1.0 + 1e-9),
+                "step {k} joint {j}: {u}"
+            );
+        }
+        let u = out.u.clone();
+        plant.step(&u).unwrap();
+        if k + 100 >= steps {
+            error = error.max((&plant.q - &nominal.q[k + 1]).amax());
+        }
+    }
+    assert!(error < 1e-8, "offset-free with limits: {error:e}");
+}
+
+#[test]
+fn a_disturbance_that_does_not_move_the_arm_is_refused() {
+    let joint = LessonJoint::new(1.0).unwrap();
+    let stage = joint.discretize(0.01).unwrap();
+    check_detectable(&stage.a, &stage.b, Measurement::Position, true).unwrap();
+    // A torque that does not reach the joint: its disturbance cannot be estimated.
+    let b = DMatrix::zeros(2, 1);
+    let err = check_detectable(&stage.a, &b, Measurement::Position, true).unwrap_err();
+    assert!(err.to_string().contains("cannot be told"), "{err}");
+    // Without the disturbance state the same model is fine: positions observe the state.
+    check_detectable(&stage.a, &b, Measurement::Position, false).unwrap();
+    // A velocity-only world: a free position is not observable from a zero C row block.
+    let a = DMatrix::from_row_slice(2, 2, &[1.0, 0.0, 0.0, 1.0]);
+    let err = check_detectable(&a, &stage.b, Measurement::Position, false).unwrap_err();
+    assert!(err.to_string().contains("not observable"), "{err}");
+}
+
+#[test]
+fn the_filter_matches_the_textbook_equations() {
+    // The block-form products against the dense F P Fᵀ and K = P⁻Cᵀ(CP⁻Cᵀ + V)⁻¹ on the
+    // planar arm's stages, over 50 steps with random inputs and measurements.
+    let mut arm = PlanarTwoLink::default();
+    let (nominal, config) = {
+        let path = Sinusoid {
+            center: DVector::from_vec(vec![0.3, -0.4]),
+            amplitude: DVector::from_vec(vec![0.4, 0.5]),
+            frequency: DVector::from_vec(vec![0.7, 0.9]),
+        };
+        let nominal = NominalTrajectory::sample(&arm, &path, 0.01, 61).unwrap();
+        (nominal, EstimatorConfig::new(Measurement::Position, true))
+    };
+    let stages = recede_track::linearize_trajectory(&mut arm, &nominal, 4, true).unwrap();
+    let mut filter = KalmanEstimator::new(2, 0.01, &config).unwrap();
+    let (n, nz) = (4, 6);
+    let mut z = DVector::<f64>::zeros(nz);
+    let mut p = DMatrix::<f64>::zeros(nz, nz);
+    for i in 0..2 {
+        p[(i, i)] = config.initial_position.powi(2);
+        p[(2 + i, 2 + i)] = config.initial_velocity.powi(2);
+        p[(4 + i, 4 + i)] = config.initial_disturbance.powi(2);
+    }
+    let ts: f64 = 0.01;
+    let mut w = DMatrix::<f64>::zeros(nz, nz);
+    let sa2 = config.acceleration_noise.powi(2);
+    for i in 0..2 {
+        w[(i, i)] = sa2 * ts.powi(4) / 4.0;
+        w[(i, 2 + i)] = sa2 * ts.powi(3) / 2.0;
+        w[(2 + i, i)] = sa2 * ts.powi(3) / 2.0;
+        w[(2 + i, 2 + i)] = sa2 * ts * ts;
+        w[(4 + i, 4 + i)] = config.disturbance_rate.powi(2) * ts;
+    }
+    let c = DMatrix::<f64>::identity(nz, nz).rows(0, 2).into_owned();
+    let v = DMatrix::<f64>::identity(2, 2) * config.position_noise.powi(2);
+    let mut seed = 7u64;
+    let mut random = move || {
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+    };
+    for k in 0..50 {
+        let y = DVector::from_fn(4, |_, _| 1e-3 * random());
+        filter.update(&y).unwrap();
+        let s = &c * &p * c.transpose() + &v;
+        let gain = &p * c.transpose() * s.try_inverse().unwrap();
+        z += &gain * (y.rows(0, 2) - &c * &z);
+        p = &p - &gain * &c * &p;
+        p = (&p + p.transpose()) * 0.5;
+        let scale = z.amax().max(1e-12);
+        let got = DVector::from_iterator(
+            nz,
+            filter
+                .deviation()
+                .iter()
+                .chain(filter.disturbance().iter())
+                .copied(),
+        );
+        assert!(
+            (&got - &z).amax() <= 1e-9 * scale,
+            "step {k}: {:e}",
+            (&got - &z).amax()
+        );
+        let du = DVector::from_fn(2, |_, _| random());
+        let (a, b, d) = (&stages.a[k], &stages.b[k], &stages.d[k]);
+        let mut f = DMatrix::<f64>::identity(nz, nz);
+        f.view_mut((0, 0), (n, n)).copy_from(a);
+        f.view_mut((0, n), (n, 2)).copy_from(b);
+        let mut g = DMatrix::<f64>::zeros(nz, 2);
+        g.view_mut((0, 0), (n, 2)).copy_from(b);
+        let mut affine = DVector::<f64>::zeros(nz);
+        affine.rows_mut(0, n).copy_from(d);
+        filter.predict(a, b, d, &du);
+        z = &f * &z + &g * &du + affine;
+        p = &f * &p * f.transpose() + &w;
+        p = (&p + p.transpose()) * 0.5;
+        let relative = (filter.covariance() - &p).amax() / p.amax();
+        // The update P⁻ − K C P⁻ cancels the prior's variance (1e-2 rad²) down to the
+        // measurement's (1e-10): the two orders of the same sums differ by roundoff times
+        // that ratio (measured ≤ 1.4e-11 of the largest entry).
+        assert!(relative <= 1e-10, "step {k}: P differs by {relative:e}");
+    }
+}
