@@ -71,6 +71,7 @@ bench: venv
 	rm -f docs/benchmarks.md.new
 	$(CARGO) run --locked --release -- bench --robot panda --ts 0.001 --horizon 10,20,50,100 --solver riccati,condensed --prefetch both --peer --record docs/benchmarks.md.new
 	$(CARGO) run --locked --release -- bench --robot panda --constraints urdf --horizon 10,20,50 --ts 0.005 --duration 1 --record docs/benchmarks.md.new
+	$(CARGO) run --locked --release -- bench --robot panda --ts 0.001 --horizon 20 --solver riccati,condensed --offset-free both --record docs/benchmarks.md.new
 	$(CARGO) bench --locked -p recede-linalg --bench kernels -- --warm-up-time 1 --measurement-time 3
 	$(CARGO) bench --locked -p recede-linalg --bench paired
 	$(VENV)/bin/python python/kernel_record.py target/criterion target/paired-kernels.tsv docs/benchmarks.md.new

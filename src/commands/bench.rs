@@ -35,6 +35,11 @@ pub struct BenchArgs {
     /// solver both ways).
     #[arg(long, value_enum, default_value = "off")]
     prefetch: PrefetchRuns,
+    /// Time the offset-free estimator (positions measured, the Kalman filter with the
+    /// disturbance state): `off`, `on`, or `both` (each run without and with it; the report
+    /// gives what the filter adds to the step median).
+    #[arg(long, value_enum, default_value = "off")]
+    offset_free: PrefetchRuns,
     /// Limits in the optimization: `none` (the closed-form solvers) or `urdf` (the QP).
     #[arg(long, default_value = "none", value_parser = choice(CONSTRAINTS))]
     constraints: ConstraintMode,
@@ -125,9 +130,17 @@ pub fn run(args: BenchArgs) -> Result<()> {
             args.solver.iter().map(|&s| (s, None)).collect()
         };
         for &(solver, qp) in &solvers {
-            for &prefetch in args.prefetch.settings() {
+            for (&prefetch, &offset_free) in args
+                .prefetch
+                .settings()
+                .iter()
+                .flat_map(|p| args.offset_free.settings().iter().map(move |o| (p, o)))
+            {
                 let mut scenario = scenario.clone();
                 scenario.tracker.prefetch = prefetch;
+                scenario.tracker.estimator = offset_free.then(|| {
+                    recede::track::EstimatorConfig::new(recede::track::Measurement::Position, true)
+                });
                 let name = match qp {
                     Some((qp_solver, qp_formulation)) => {
                         scenario.tracker.qp_solver = qp_solver;
@@ -136,6 +149,11 @@ pub fn run(args: BenchArgs) -> Result<()> {
                     }
                     None => solver.name().to_string(),
                 };
+                let name = if offset_free {
+                    format!("{name} + offset-free")
+                } else {
+                    name
+                };
                 let label = run_label(&name, prefetch);
                 if !args.json {
                     errln!("timing {label} N = {horizon} ({} steps)…", scenario.steps());
@@ -143,7 +161,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
                 let (mut result, q) = bench_solver(&robot, &scenario, solver)
                     .with_context(|| format!("{label} N = {horizon}"))?;
                 result.solver = name;
-                if qp.is_none() {
+                if qp.is_none() && !offset_free {
                     trajectories.push((solver, prefetch, q));
                 }
                 results.push(result);
@@ -284,6 +302,25 @@ pub fn run(args: BenchArgs) -> Result<()> {
             "{} N = {}: replacing the reference costs {:.1} µs per stage of the horizon that uses a new node (linearize + ZOH + τ* and defect of the node; the step: {:.1} µs)",
             r.solver, r.horizon, r.replace_us_per_stage, r.step_us.median
         ));
+    }
+    for r in results
+        .iter()
+        .filter(|r| r.solver.ends_with(" + offset-free"))
+    {
+        let plain = r.solver.trim_end_matches(" + offset-free");
+        let base = results
+            .iter()
+            .find(|b| b.solver == plain && b.horizon == r.horizon && b.prefetch == r.prefetch);
+        if let Some(base) = base {
+            report.push(format!(
+                "{} N = {}: the offset-free estimator adds {:.1} µs to the step median ({:.1} → {:.1} µs, same run)",
+                run_label(plain, r.prefetch),
+                r.horizon,
+                r.step_us.median - base.step_us.median,
+                base.step_us.median,
+                r.step_us.median
+            ));
+        }
     }
     for r in results.iter().filter(|r| r.prefetch) {
         report.push(format!(

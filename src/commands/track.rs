@@ -118,8 +118,9 @@ pub struct TrackArgs {
     /// Kalman filter: the model's acceleration error σ_a [rad/s²], white over each period.
     #[arg(long, default_value_t = estimator::DEFAULT_ACCELERATION_NOISE, value_parser = parse_positive)]
     kf_acceleration_noise: f64,
-    /// Kalman filter: random-walk rate of the torque disturbance σ_d [N·m/√s]
-    /// (--offset-free): how fast the estimate may follow a changing disturbance.
+    /// Kalman filter: random-walk rate of the torque disturbance, as the acceleration it
+    /// causes, σ_d [rad/s²/√s] (--offset-free; the torque's covariance is σ_d² Ts M₀ M₀):
+    /// how fast the estimate may follow a changing disturbance.
     #[arg(long, default_value_t = estimator::DEFAULT_DISTURBANCE_RATE, value_parser = parse_positive)]
     kf_disturbance_rate: f64,
     /// Solver of the unconstrained problem (--constraints none): the lesson's condensed form,

@@ -31,9 +31,19 @@
 //!
 //! Noise model ([`EstimatorConfig`]): per joint, white acceleration noise of density `σ_a`
 //! over the period, `W_{q,v} = σ_a² [[Ts⁴/4, Ts³/2], [Ts³/2, Ts²]]`; a disturbance random
-//! walk `W_d = σ_d² Ts I`; measurement noise `V = diag(σ_q² I, σ_v² I)`. The first update
-//! starts from `z⁻ = 0` (the nominal, no disturbance) with `P⁻ = diag(σ_q0² I, σ_v0² I,
-//! σ_d0² I)`.
+//! walk of the acceleration it causes, `W_d = σ_d² Ts M₀ M₀` (`M₀ = M(q*_0)`, so that the
+//! torque `M₀ Δa` of an acceleration change `Δa` is as likely on a wrist as on the base);
+//! measurement noise `V = diag(σ_q² I, σ_v² I)`. The first update starts from `z⁻ = 0` (the
+//! nominal, no disturbance) with `P⁻ = diag(σ_q0² I, σ_v0² I, σ_d0² M₀ M₀)`.
+//!
+//! Why the disturbance noise is shaped by `M₀`: a torque noise the same on every joint is,
+//! in acceleration, `σ/m_min` along the arm's lightest inertia direction (a Panda's is
+//! 0.0065 kg·m²); the filter then estimates `d̂` there within a sample, as a lagged second
+//! difference of the positions, and a torque the model lacks that changes within a sample
+//! (viscous damping `b` with `b Ts / m_min ≈ 1`) destabilizes the loop through the
+//! cancellation `u = τ* + w − d̂`. With `W_d ∝ M₀ M₀` every direction gets the same
+//! acceleration bandwidth; the closed loop of the Panda at rest stays stable for any
+//! damping (spectral radius 0.917 at `b = 0` and `1`, 0.940 at `b = 5` N·m·s/rad).
 //!
 //! Offset-free tracking: the controller solves its problem in the model's input
 //! `w = δu + d̂` (the problem of the tracker without estimator, from `δx̂`), and applies
@@ -88,9 +98,11 @@ pub struct EstimatorConfig {
     /// `σ_a`: standard deviation of the model's acceleration error, constant over a period
     /// (rad/s²).
     pub acceleration_noise: f64,
-    /// `σ_d`: random-walk rate of the disturbance (N·m/√s).
+    /// `σ_d`: random-walk rate of the disturbance, as the acceleration it causes
+    /// (rad/s² per √s; the torque's covariance is shaped by `M₀`, see the module docs).
     pub disturbance_rate: f64,
-    /// `σ_q0`, `σ_v0`, `σ_d0`: the prior's standard deviations (rad, rad/s, N·m).
+    /// `σ_q0`, `σ_v0`, `σ_d0`: the prior's standard deviations (rad, rad/s, and rad/s² of
+    /// the acceleration the disturbance causes).
     pub initial_position: f64,
     pub initial_velocity: f64,
     pub initial_disturbance: f64,
@@ -102,8 +114,10 @@ pub const DEFAULT_POSITION_NOISE: f64 = 1e-5;
 pub const DEFAULT_VELOCITY_NOISE: f64 = 1e-3;
 /// Default `σ_a` (rad/s²).
 pub const DEFAULT_ACCELERATION_NOISE: f64 = 1.0;
-/// Default `σ_d` (N·m/√s).
-pub const DEFAULT_DISTURBANCE_RATE: f64 = 100.0;
+/// Default `σ_d` (rad/s² per √s).
+pub const DEFAULT_DISTURBANCE_RATE: f64 = 30.0;
+/// Default `σ_d0` (rad/s²).
+pub const DEFAULT_INITIAL_DISTURBANCE: f64 = 10.0;
 
 impl EstimatorConfig {
     /// The defaults for `measurement`, with or without the disturbance state.
@@ -117,7 +131,7 @@ impl EstimatorConfig {
             disturbance_rate: DEFAULT_DISTURBANCE_RATE,
             initial_position: 0.1,
             initial_velocity: 1.0,
-            initial_disturbance: 10.0,
+            initial_disturbance: DEFAULT_INITIAL_DISTURBANCE,
         }
     }
 
@@ -171,9 +185,12 @@ pub struct KalmanEstimator {
     nd: usize,
     z: DVector<f64>,
     p: DMatrix<f64>,
-    /// Process noise of the deviation per step (`2nv × 2nv`) and of the disturbance (scalar).
+    /// Process noise of the deviation per step (`2nv × 2nv`) and of the disturbance
+    /// (`σ_d² Ts M₀ M₀`).
     w_state: DMatrix<f64>,
-    w_disturbance: f64,
+    w_disturbance: DMatrix<f64>,
+    /// `M₀ M₀`, the shape of the disturbance's covariance.
+    inertia_squared: DMatrix<f64>,
     /// Whether `z`, `p` hold a prediction (else the prior is used at the next update).
     predicted: bool,
     // Buffers.
@@ -192,9 +209,26 @@ pub struct KalmanEstimator {
 }
 
 impl KalmanEstimator {
-    /// A filter for `nv` joints at period `ts`.
-    pub fn new(nv: usize, ts: f64, config: &EstimatorConfig) -> Result<Self, TrackError> {
+    /// A filter for `nv` joints at period `ts`; `inertia` is `M₀`, the joint-space inertia
+    /// that shapes the disturbance's covariance (`nv × nv`, symmetric positive definite).
+    pub fn new(
+        nv: usize,
+        ts: f64,
+        config: &EstimatorConfig,
+        inertia: &DMatrix<f64>,
+    ) -> Result<Self, TrackError> {
         config.validate()?;
+        if inertia.shape() != (nv, nv) || inertia.iter().any(|m| !m.is_finite()) {
+            return Err(TrackError::Setting {
+                what: "estimator",
+                message: format!(
+                    "the inertia M₀ is {}×{} or not finite; expected a finite {nv}×{nv} matrix",
+                    inertia.nrows(),
+                    inertia.ncols()
+                ),
+            });
+        }
+        let inertia_squared = inertia * inertia;
         let n = 2 * nv;
         let ny = match config.measurement {
             Measurement::Position => nv,
@@ -218,7 +252,8 @@ impl KalmanEstimator {
             z: DVector::zeros(nz),
             p: DMatrix::zeros(nz, nz),
             w_state,
-            w_disturbance: config.disturbance_rate.powi(2) * ts,
+            w_disturbance: &inertia_squared * (config.disturbance_rate.powi(2) * ts),
+            inertia_squared,
             predicted: false,
             t1: DMatrix::zeros(n, nz),
             p_next: DMatrix::zeros(nz, nz),
@@ -249,8 +284,11 @@ impl KalmanEstimator {
             self.p[(i, i)] = c.initial_position.powi(2);
             self.p[(nv + i, nv + i)] = c.initial_velocity.powi(2);
         }
-        for i in 0..self.nd {
-            self.p[(2 * nv + i, 2 * nv + i)] = c.initial_disturbance.powi(2);
+        let prior = c.initial_disturbance.powi(2);
+        for j in 0..self.nd {
+            for i in 0..self.nd {
+                self.p[(2 * nv + i, 2 * nv + j)] = prior * self.inertia_squared[(i, j)];
+            }
         }
         self.predicted = false;
     }
@@ -403,9 +441,9 @@ impl KalmanEstimator {
                     self.p_next[(n + j, i)] = self.t1[(i, n + j)];
                 }
                 for i in 0..nd {
-                    self.p_next[(n + i, n + j)] = self.p[(n + i, n + j)];
+                    self.p_next[(n + i, n + j)] =
+                        self.p[(n + i, n + j)] + self.w_disturbance[(i, j)];
                 }
-                self.p_next[(n + j, n + j)] += self.w_disturbance;
             }
         }
         for j in 0..n {

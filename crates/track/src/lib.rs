@@ -65,6 +65,13 @@
 //! results; replaced inside the horizon, from that step on those of a tracker on the new
 //! reference started there.
 //!
+//! The estimator between plant and controller ([`TrackerConfig::estimator`], [`estimator`]):
+//! a Kalman filter on the same stages `(A_k, B_k, d_k)`, from measured positions or the
+//! state, with an optional joint-torque disturbance `d̂` (random walk) for offset-free
+//! tracking: the controller then solves in the model's input `w = δu + d̂` from `δx̂` and
+//! applies `u = τ*_k + w − d̂`, the QP's box shifted so that it holds on `u`; a constant
+//! unmodeled torque leaves no steady error. [`StepOutput::estimate`] says what it estimated.
+//!
 //! The same stages along a whole nominal, outside the controller: [`linearize_trajectory`].
 //!
 //! Dependencies: recede-zoh, recede-mpc and recede-robot; the dynamics come in through
@@ -79,6 +86,8 @@
 //! | `d_j` | discrete defect `Φ_Ts(x*_j, τ*_j) ⊖ x*_{j+1}` (zero when disabled) |
 //! | `τ*_k` | `RNEA(q*_k, v*_k, a*_k)`, the nominal torque |
 //! | `δx`, `δu` | deviations `x ⊖ x*`, `u − τ*` in the tangent space |
+//! | `δx̂`, `d̂` | the estimator's deviation and joint-torque disturbance (N·m) |
+//! | `w` | the model's input deviation, `δu + d̂` (`δu` without the estimator) |
 pub use nalgebra;
 
 mod config;

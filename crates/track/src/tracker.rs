@@ -251,7 +251,8 @@ impl<D: Dynamics> LtvTracker<D> {
                     estimator.measurement,
                     estimator.offset_free,
                 )?;
-                Some(KalmanEstimator::new(nv, config.ts, estimator)?)
+                let inertia = model.mass_matrix(&nominal.q[0])?;
+                Some(KalmanEstimator::new(nv, config.ts, estimator, &inertia)?)
             }
             _ => None,
         };

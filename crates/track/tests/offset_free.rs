@@ -226,15 +226,18 @@ fn the_filter_matches_the_textbook_equations() {
         (nominal, EstimatorConfig::new(Measurement::Position, true))
     };
     let stages = recede_track::linearize_trajectory(&mut arm, &nominal, 4, true).unwrap();
-    let mut filter = KalmanEstimator::new(2, 0.01, &config).unwrap();
+    let m0 = arm.mass_matrix(&nominal.q[0]).unwrap();
+    let mm = &m0 * &m0;
+    let mut filter = KalmanEstimator::new(2, 0.01, &config, &m0).unwrap();
     let (n, nz) = (4, 6);
     let mut z = DVector::<f64>::zeros(nz);
     let mut p = DMatrix::<f64>::zeros(nz, nz);
     for i in 0..2 {
         p[(i, i)] = config.initial_position.powi(2);
         p[(2 + i, 2 + i)] = config.initial_velocity.powi(2);
-        p[(4 + i, 4 + i)] = config.initial_disturbance.powi(2);
     }
+    p.view_mut((4, 4), (2, 2))
+        .copy_from(&(&mm * config.initial_disturbance.powi(2)));
     let ts: f64 = 0.01;
     let mut w = DMatrix::<f64>::zeros(nz, nz);
     let sa2 = config.acceleration_noise.powi(2);
@@ -243,8 +246,9 @@ fn the_filter_matches_the_textbook_equations() {
         w[(i, 2 + i)] = sa2 * ts.powi(3) / 2.0;
         w[(2 + i, i)] = sa2 * ts.powi(3) / 2.0;
         w[(2 + i, 2 + i)] = sa2 * ts * ts;
-        w[(4 + i, 4 + i)] = config.disturbance_rate.powi(2) * ts;
     }
+    w.view_mut((4, 4), (2, 2))
+        .copy_from(&(&mm * (config.disturbance_rate.powi(2) * ts)));
     let c = DMatrix::<f64>::identity(nz, nz).rows(0, 2).into_owned();
     let v = DMatrix::<f64>::identity(2, 2) * config.position_noise.powi(2);
     let mut seed = 7u64;

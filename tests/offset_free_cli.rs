@@ -1,0 +1,179 @@
+//! `recede track --offset-free`: the figures the README gives for Panda and every registry
+//! arm, what the run writes about the estimator, and the flags' errors.
+mod common;
+
+use common::recede;
+
+/// `recede track --robot ROBOT --json` with `flags`; the summary.
+fn summary(robot: &str, duration: &str, flags: &[&str]) -> serde_json::Value {
+    let mut args = vec!["track", "--robot", robot, "--duration", duration, "--json"];
+    args.extend_from_slice(flags);
+    let (ok, stdout, stderr) = recede(&args);
+    assert!(ok, "{args:?}: {stderr}");
+    let s: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    assert_eq!(s["completed"], true, "{args:?}: {}", s["stopped"]);
+    s
+}
+
+fn max_error(s: &serde_json::Value) -> f64 {
+    s["max_tracking_error_rad"].as_f64().unwrap()
+}
+
+#[test]
+fn panda_tracks_a_wrong_model_offset_free() {
+    // Errors after 1 s of a 1.5 s run (the README's figures: 5.4e-5 and 5.6e-5 rad; without
+    // the estimator 6.5e-3 and 7.5e-3 rad).
+    for flags in [["--mismatch", "1.2"], ["--payload", "1"]] {
+        let plain = max_error(&summary("panda", "1.5", &flags));
+        let mut with = flags.to_vec();
+        with.push("--offset-free");
+        let s = summary("panda", "1.5", &with);
+        let e = max_error(&s);
+        assert!(e <= 2e-4, "{flags:?} --offset-free: {e:.3e} rad");
+        assert!(plain >= 5e-3, "{flags:?} without: {plain:.3e} rad");
+        assert_eq!(s["limits_violated"], false, "{}", s["violations"]);
+        // The estimator's figures: positions to a few encoder counts, the disturbance it
+        // removes to a fraction of the torque it is (the gravity of 20 % more mass: N·m).
+        let estimator = &s["estimator"];
+        assert!(estimator["max_position_error_rad"].as_f64().unwrap() < 1e-4);
+        let d = estimator["final_disturbance_nm"].as_array().unwrap();
+        let d_est = estimator["final_disturbance_estimate_nm"]
+            .as_array()
+            .unwrap();
+        let largest = d
+            .iter()
+            .map(|x| x.as_f64().unwrap().abs())
+            .fold(0.0, f64::max);
+        assert!(largest > 0.5, "{flags:?}: the true disturbance is {d:?}");
+        for (a, b) in d.iter().zip(d_est) {
+            let (a, b) = (a.as_f64().unwrap(), b.as_f64().unwrap());
+            assert!((a - b).abs() <= 0.05 * largest, "{flags:?}: d {a} vs d̂ {b}");
+        }
+    }
+    // With the exact model the estimator changes nothing measurable (9.7e-6 rad either way).
+    let exact = max_error(&summary("panda", "1.5", &["--offset-free"]));
+    assert!(exact <= 1.2e-5, "exact model: {exact:.3e} rad");
+}
+
+#[test]
+fn panda_recovers_from_a_saturating_start_within_the_effort() {
+    let s = summary(
+        "panda",
+        "2.0",
+        &["--offset-free", "--mismatch", "1.2", "--offset", "0.3"],
+    );
+    assert!(
+        s["max_torque_ratio"].as_f64().unwrap() <= 1.0 + 1e-9,
+        "{}",
+        s["max_torque_ratio"]
+    );
+    let e = max_error(&s);
+    assert!(e <= 2e-4, "after 1 s: {e:.3e} rad");
+}
+
+#[test]
+fn every_registry_arm_tracks_a_heavier_plant_offset_free() {
+    let (ok, stdout, stderr) = recede(&["robots", "--json"]);
+    assert!(ok, "{stderr}");
+    let robots: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    let names: Vec<String> = robots
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["name"].as_str().unwrap().to_string())
+        .collect();
+    assert!(names.len() >= 10, "{names:?}");
+    for name in &names {
+        let s = summary(name, "1.5", &["--offset-free", "--mismatch", "1.2"]);
+        let e = max_error(&s);
+        assert!(e <= 5e-4, "{name}: {e:.3e} rad");
+        assert_eq!(s["limits_violated"], false, "{name}: {}", s["violations"]);
+    }
+}
+
+#[test]
+fn the_run_logs_and_plots_the_estimates() {
+    let dir = std::env::temp_dir().join(format!("recede-offset-free-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let out = dir.to_str().unwrap();
+    let (ok, _, stderr) = recede(&[
+        "track",
+        "--robot",
+        "planar_2link",
+        "--duration",
+        "0.5",
+        "--offset-free",
+        "--bias",
+        "1.5",
+        "--out",
+        out,
+    ]);
+    assert!(ok, "{stderr}");
+    let csv = std::fs::read_to_string(dir.join("track.csv")).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    for column in [
+        "q_est_joint1",
+        "v_est_joint2",
+        "d_est_joint1",
+        "d_true_joint2",
+    ] {
+        assert!(header.contains(&column), "{column} missing: {header:?}");
+    }
+    // The bias is the true disturbance while the arm is at the nominal's speed: both joints
+    // see it, and d̂ settles on it.
+    let last: Vec<&str> = csv.lines().last().unwrap().split(',').collect();
+    let at = |name: &str| -> f64 {
+        let i = header.iter().position(|h| *h == name).unwrap();
+        last[i].parse().unwrap()
+    };
+    for joint in ["joint1", "joint2"] {
+        let (d, d_est) = (
+            at(&format!("d_true_{joint}")),
+            at(&format!("d_est_{joint}")),
+        );
+        assert!((d - 1.5).abs() < 1e-9, "{joint}: true disturbance {d}");
+        assert!((d_est - d).abs() < 0.05, "{joint}: d̂ {d_est} vs {d}");
+    }
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["settings"]["estimator"]["offset_free"], true);
+    assert_eq!(summary["settings"]["estimator"]["measurement"], "position");
+    assert!(summary["estimator"]["max_disturbance_error_nm"].is_number());
+    assert!(dir.join("estimate.png").metadata().unwrap().len() > 10_000);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn estimator_flags_name_themselves() {
+    for (flag, value) in [
+        ("--kf-position-noise", "0"),
+        ("--kf-velocity-noise", "-1"),
+        ("--kf-acceleration-noise", "nan"),
+        ("--kf-disturbance-rate", "0"),
+        ("--measure", "velocity"),
+    ] {
+        let args = [
+            "track",
+            "--robot",
+            "planar_2link",
+            "--duration",
+            "0.05",
+            "--offset-free",
+            flag,
+            value,
+        ];
+        let (ok, stdout, stderr) = recede(&args);
+        assert!(!ok, "{args:?} succeeded: {stdout}");
+        assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+        assert!(stderr.contains(flag), "{args:?}: {stderr}");
+    }
+    // Without an estimator the filter's settings are not used, and the run is today's.
+    let plain = summary("planar_2link", "0.3", &[]);
+    let state = summary("planar_2link", "0.3", &["--measure", "state"]);
+    assert_eq!(
+        plain["max_tracking_error_rad"],
+        state["max_tracking_error_rad"]
+    );
+    assert!(plain["estimator"].is_null());
+    assert!(plain["settings"]["estimator"].is_null());
+}
