@@ -902,23 +902,18 @@ fn write_outputs(
     Ok(())
 }
 
-/// The Kalman filter the flags ask for: with --offset-free (measuring positions unless told
-/// otherwise) or --measure position; none when the controller reads the state as measured.
+/// The Kalman filter the flags ask for ([`estimator::requested`]).
 fn estimator_config(args: &TrackArgs) -> Option<EstimatorConfig> {
-    let measurement = match (args.measure, args.offset_free) {
-        (Some(m), _) => m,
-        (None, true) => Measurement::Position,
-        (None, false) => return None,
-    };
-    if measurement == Measurement::State && !args.offset_free {
-        return None;
-    }
-    let mut config = EstimatorConfig::new(measurement, args.offset_free);
-    config.position_noise = args.kf_position_noise;
-    config.velocity_noise = args.kf_velocity_noise;
-    config.acceleration_noise = args.kf_acceleration_noise;
-    config.disturbance_rate = args.kf_disturbance_rate;
-    Some(config)
+    estimator::requested(
+        args.offset_free,
+        args.measure,
+        estimator::FilterNoise {
+            position: args.kf_position_noise,
+            velocity: args.kf_velocity_noise,
+            acceleration: args.kf_acceleration_noise,
+            disturbance_rate: args.kf_disturbance_rate,
+        },
+    )
 }
 
 /// `estimate.png`: per joint the estimated against the true disturbance (offset-free), and

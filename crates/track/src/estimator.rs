@@ -160,6 +160,52 @@ impl EstimatorConfig {
     }
 }
 
+/// The noise a caller sets for the filter (`σ_q`, `σ_v`, `σ_a`, `σ_d`); the prior keeps the
+/// defaults of [`EstimatorConfig::new`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FilterNoise {
+    pub position: f64,
+    pub velocity: f64,
+    pub acceleration: f64,
+    pub disturbance_rate: f64,
+}
+
+impl Default for FilterNoise {
+    fn default() -> Self {
+        Self {
+            position: DEFAULT_POSITION_NOISE,
+            velocity: DEFAULT_VELOCITY_NOISE,
+            acceleration: DEFAULT_ACCELERATION_NOISE,
+            disturbance_rate: DEFAULT_DISTURBANCE_RATE,
+        }
+    }
+}
+
+/// The filter that offset-free tracking and the measurement ask for, as `recede track` and
+/// the Python package read them: offset-free measures positions unless told otherwise;
+/// without it, measuring positions takes a filter without disturbance state, and measuring
+/// the state (or saying nothing) takes none: the controller uses the state as measured.
+pub fn requested(
+    offset_free: bool,
+    measure: Option<Measurement>,
+    noise: FilterNoise,
+) -> Option<EstimatorConfig> {
+    let measurement = match (measure, offset_free) {
+        (Some(m), _) => m,
+        (None, true) => Measurement::Position,
+        (None, false) => return None,
+    };
+    if measurement == Measurement::State && !offset_free {
+        return None;
+    }
+    let mut config = EstimatorConfig::new(measurement, offset_free);
+    config.position_noise = noise.position;
+    config.velocity_noise = noise.velocity;
+    config.acceleration_noise = noise.acceleration;
+    config.disturbance_rate = noise.disturbance_rate;
+    Some(config)
+}
+
 /// The Kalman filter of the module docs, on caller-owned stages; allocation-free per step.
 #[derive(Debug, Clone)]
 pub struct KalmanEstimator {
