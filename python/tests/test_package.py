@@ -31,7 +31,7 @@ def test_the_stubs_name_every_public_object_of_the_native_module():
     declared = set(stub_names())
     assert public - declared == set(), "in the module, not in _recede.pyi"
     # Aliases the stub defines for its own annotations are not module objects.
-    assert declared - public <= {"ArrayLike", "Array", "Stats"}, "in _recede.pyi only"
+    assert declared - public <= {"ArrayLike", "Array", "Stats", "Estimate"}, "in _recede.pyi only"
     assert set(recede.__all__) <= public
 
 

@@ -14,6 +14,8 @@ use recede::track::{
     reference_nominal, run_tracking_until, sample_reference, ReferenceKind, Scenario,
 };
 use recede_robot::Dynamics;
+use recede_track::estimator::FilterNoise;
+use recede_track::Estimate;
 use std::ops::ControlFlow;
 use std::path::PathBuf;
 
@@ -134,6 +136,12 @@ const TRACK_KEYWORDS: &[&str] = &[
     "qp_iterations",
     "qp_time_limit",
     "settle_time",
+    "offset_free",
+    "measure",
+    "kf_position_noise",
+    "kf_velocity_noise",
+    "kf_acceleration_noise",
+    "kf_disturbance_rate",
     "progress",
 ];
 
@@ -167,7 +175,10 @@ const QP_SOLVERS: &[(&str, (recede_track::QpSolver, recede_track::QpFormulation)
 /// 1 % of the run. Returns the arrays `t (K,)`, `q (K, nv)`, `q_ref (K, nv)` (joint
 /// coordinates), `v (K, nv)`, `u (K, nv)`, `step_us (K,)` and `summary` (the keys of
 /// `summary.json`; `summary["completed"]` says whether the run reached its end, and
-/// `summary["stopped"]` why not). Ctrl-C stops the run and raises `KeyboardInterrupt`.
+/// `summary["stopped"]` why not, `summary["estimator"]` the estimator's errors). With an
+/// estimator (`offset_free`, or `measure="position"`) also `q_est (K, nv)` (joint
+/// coordinates), `v_est (K, nv)` and with `offset_free` `d_est (K, nv)` and the true
+/// disturbance `d_true (K, nv)` (N·m), the columns of `track.csv`. Ctrl-C stops the run and raises `KeyboardInterrupt`.
 #[pyfunction]
 #[pyo3(signature = (robot, **scenario))]
 fn track<'py>(
@@ -186,6 +197,8 @@ fn track<'py>(
     let solver: Option<String> = kw.get("solver")?;
     let terminal: String = kw.or("terminal", "q".to_owned())?;
     let first_stage: Option<String> = kw.get("first_stage")?;
+    let measure: Option<String> = kw.get("measure")?;
+    let noise = FilterNoise::default();
     s.tracker = Settings {
         ts: kw.or("ts", s.tracker.ts)?,
         horizon: kw.or("horizon", s.tracker.horizon)?,
@@ -201,6 +214,14 @@ fn track<'py>(
         defect: !kw.or("no_defect", false)?,
         limit_margin: kw.or("limit_margin", s.tracker.limit_margin)?,
         torque_rate: kw.get("torque_rate")?,
+        offset_free: kw.or("offset_free", false)?,
+        measure: measure.as_deref(),
+        filter_noise: FilterNoise {
+            position: kw.or("kf_position_noise", noise.position)?,
+            velocity: kw.or("kf_velocity_noise", noise.velocity)?,
+            acceleration: kw.or("kf_acceleration_noise", noise.acceleration)?,
+            disturbance_rate: kw.or("kf_disturbance_rate", noise.disturbance_rate)?,
+        },
     }
     .config(robot)?;
     s.tracker.open_loop = kw.or("open_loop", false)?;
@@ -339,6 +360,20 @@ fn track<'py>(
     out.set_item("v", stack_rows(py, &log.v, dof))?;
     out.set_item("u", stack_rows(py, &log.u, dof))?;
     out.set_item("step_us", array1_slice(py, &log.step_us))?;
+    // With an estimator, as track.csv has them: θ̂, v̂, d̂ (offset-free) and the true d.
+    if !log.estimates.is_empty() && log.estimates.len() == log.t.len() {
+        let pick = |f: fn(&Estimate) -> &DVector<f64>| -> Vec<DVector<f64>> {
+            log.estimates.iter().map(|e| f(e).clone()).collect()
+        };
+        out.set_item("q_est", stack_rows(py, &pick(|e| &e.theta), dof))?;
+        out.set_item("v_est", stack_rows(py, &pick(|e| &e.v), dof))?;
+        if s.tracker.estimator.as_ref().is_some_and(|e| e.offset_free) {
+            out.set_item("d_est", stack_rows(py, &pick(|e| &e.disturbance), dof))?;
+            if log.disturbance.len() == log.t.len() {
+                out.set_item("d_true", stack_rows(py, &log.disturbance, dof))?;
+            }
+        }
+    }
     out.set_item("summary", to_python(py, &summary)?)?;
     Ok(out)
 }

@@ -9,9 +9,11 @@ use pyo3::types::PyDict;
 use recede::setup::RobotDynamics;
 use recede::track::check_reference_limits;
 use recede_robot::{Dynamics, NominalTrajectory};
+use recede_track::estimator::{self, FilterNoise};
 use recede_track::{
-    outcome_name, status_name, ConstraintMode, LtvTracker, Plan, Solver, Terminal, TrackWeights,
-    TrackerConfig, DEFAULT_POSITION_WEIGHT, DEFAULT_TORQUE_WEIGHT, DEFAULT_VELOCITY_WEIGHT,
+    outcome_name, status_name, ConstraintMode, Estimate, LtvTracker, Measurement, Plan, Solver,
+    Terminal, TrackWeights, TrackerConfig, DEFAULT_POSITION_WEIGHT, DEFAULT_TORQUE_WEIGHT,
+    DEFAULT_VELOCITY_WEIGHT,
 };
 use std::sync::{Mutex, MutexGuard, TryLockError};
 
@@ -66,6 +68,10 @@ pub(crate) const SOLVERS: &[(&str, Solver)] = &[
 ];
 pub(crate) const TERMINALS: &[(&str, Terminal)] = &[("q", Terminal::Q), ("dare", Terminal::Dare)];
 pub(crate) const FIRST_STAGES: &[(&str, bool)] = &[("measured", true), ("nominal", false)];
+pub(crate) const MEASUREMENTS: &[(&str, Measurement)] = &[
+    ("position", Measurement::Position),
+    ("state", Measurement::State),
+];
 
 /// The controller settings of `Tracker(...)` and `recede.track(...)`, as `recede track`
 /// fills them from its flags.
@@ -84,6 +90,11 @@ pub(crate) struct Settings<'a, 'py> {
     pub defect: bool,
     pub limit_margin: f64,
     pub torque_rate: Option<f64>,
+    pub offset_free: bool,
+    pub measure: Option<&'a str>,
+    /// `kf_position_noise`, `kf_velocity_noise`, `kf_acceleration_noise`,
+    /// `kf_disturbance_rate`.
+    pub filter_noise: FilterNoise,
 }
 
 impl Settings<'_, '_> {
@@ -137,6 +148,25 @@ impl Settings<'_, '_> {
         config.use_defect = self.defect;
         config.limit_margin = self.limit_margin;
         config.torque_rate = self.torque_rate;
+        let noise = self.filter_noise;
+        // Refused by keyword whether or not a filter runs, as `recede track` refuses its flags.
+        for (what, value) in [
+            ("kf_position_noise", noise.position),
+            ("kf_velocity_noise", noise.velocity),
+            ("kf_acceleration_noise", noise.acceleration),
+            ("kf_disturbance_rate", noise.disturbance_rate),
+        ] {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(error(format!(
+                    "{what} = {value}: a standard deviation, must be finite and > 0"
+                )));
+            }
+        }
+        let measure = self
+            .measure
+            .map(|m| choice("measure", m, MEASUREMENTS))
+            .transpose()?;
+        config.estimator = estimator::requested(self.offset_free, measure, noise);
         config.validate(dof).or_raise()?;
         Ok(config)
     }
@@ -195,7 +225,13 @@ struct State {
 /// (defaults 1e4, 30, 50; the torque weight is divided by each joint's effort limit
 /// squared, as in `recede track`); `terminal`: `"q"` or `"dare"`; `first_stage`:
 /// `"measured"` or `"nominal"` (default: measured with limits, nominal without);
-/// `prefetch`: prepare the entering stages on a second thread.
+/// `prefetch`: prepare the entering stages on a second thread. `offset_free`: a Kalman
+/// filter estimates a joint-torque disturbance with the state and the controller cancels
+/// it; `measure`: `"position"` (a filter estimates the velocities; the default with
+/// `offset_free`) or `"state"` (without `offset_free`: no filter, the state is used as
+/// measured); `kf_position_noise`, `kf_velocity_noise`, `kf_acceleration_noise`,
+/// `kf_disturbance_rate`: the filter's `σ_q` (rad), `σ_v` (rad/s), `σ_a` (rad/s²), `σ_d`
+/// (N·m/√s), as `recede track --kf-*`.
 ///
 /// `step` releases the GIL while the Rust core works. A call that uses the tracker itself
 /// (`step`, `set_reference`, `push_reference`, `reset`, `prediction`) while another thread is
@@ -211,6 +247,8 @@ pub struct PyTracker {
     /// What the reads see, copied out of `state` by the calls that change it: a read never
     /// waits for, nor gets in the way of, a step in another thread.
     seen: Mutex<Seen>,
+    /// The estimate of the last step, as the reads see it (with an estimator, after a step).
+    seen_estimate: Mutex<Option<Estimate>>,
 }
 
 /// The tracker as its reads see it.
@@ -307,6 +345,25 @@ impl PyTracker {
             steps: state.last_sample,
             last,
         };
+        let estimate = state
+            .tracker
+            .last_output()
+            .estimate
+            .as_ref()
+            .filter(|_| state.stepped);
+        let mut seen = self.seen_estimate.lock().unwrap_or_else(|p| p.into_inner());
+        match (seen.as_mut(), estimate) {
+            (Some(old), Some(new)) => old.clone_from(new),
+            (_, new) => *seen = new.cloned(),
+        }
+    }
+
+    /// Whether `step` reads positions only (a filter estimates the velocities).
+    fn measures_positions(&self) -> bool {
+        self.config
+            .estimator
+            .as_ref()
+            .is_some_and(|e| e.measurement == Measurement::Position)
     }
 }
 
@@ -321,7 +378,11 @@ impl PyTracker {
     #[pyo3(signature = (
         robot, reference, ts = 0.005, horizon = 20, constraints = "urdf", solver = None,
         weights = None, terminal = "q", first_stage = None, prefetch = false, substeps = 4,
-        defect = true, limit_margin = 0.02, torque_rate = None
+        defect = true, limit_margin = 0.02, torque_rate = None, offset_free = false,
+        measure = None, kf_position_noise = estimator::DEFAULT_POSITION_NOISE,
+        kf_velocity_noise = estimator::DEFAULT_VELOCITY_NOISE,
+        kf_acceleration_noise = estimator::DEFAULT_ACCELERATION_NOISE,
+        kf_disturbance_rate = estimator::DEFAULT_DISTURBANCE_RATE
     ))]
     #[allow(clippy::too_many_arguments)]
     fn py_new(
@@ -340,6 +401,12 @@ impl PyTracker {
         defect: bool,
         limit_margin: f64,
         torque_rate: Option<f64>,
+        offset_free: bool,
+        measure: Option<&str>,
+        kf_position_noise: f64,
+        kf_velocity_noise: f64,
+        kf_acceleration_noise: f64,
+        kf_disturbance_rate: f64,
     ) -> PyResult<Self> {
         let [w_position, w_velocity, w_torque] = weights_from_dict(weights)?;
         let horizon = crate::convert::count("horizon", horizon)?;
@@ -359,6 +426,14 @@ impl PyTracker {
             defect,
             limit_margin,
             torque_rate,
+            offset_free,
+            measure,
+            filter_noise: FilterNoise {
+                position: kf_position_noise,
+                velocity: kf_velocity_noise,
+                acceleration: kf_acceleration_noise,
+                disturbance_rate: kf_disturbance_rate,
+            },
         }
         .config(robot.get())?;
         if solver.is_some() && config.constraints == ConstraintMode::Urdf {
@@ -384,21 +459,36 @@ impl PyTracker {
             initial,
             state: Mutex::new(state),
             seen: Mutex::new(seen),
+            seen_estimate: Mutex::new(None),
         })
     }
 
     /// Step `k` from the measured configuration `q` (`nq`) and velocity `v` (`nv`): the torque
     /// to apply (`nv`). Then `k` advances. On error `k` stays and the step can be retried.
+    /// When positions alone are measured (`measure="position"`, the default with
+    /// `offset_free`) `v` may be omitted; it is not used.
+    #[pyo3(signature = (q, v = None))]
     fn step<'py>(
         &self,
         py: Python<'py>,
         q: &Bound<'py, PyAny>,
-        v: &Bound<'py, PyAny>,
+        v: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let v = v.filter(|v| !v.is_none());
+        if v.is_none() && !self.measures_positions() {
+            return Err(error(
+                "step(q) without v: this Tracker measures the state; pass v, or build it with \
+                 measure=\"position\" to estimate the velocities from the positions",
+            ));
+        }
         let mut guard = self.lock()?;
         let state: &mut State = &mut guard;
         vector_into("q", q, &mut state.q)?;
-        vector_into("v", v, &mut state.v)?;
+        match v {
+            Some(v) => vector_into("v", v, &mut state.v)?,
+            // Not read by the tracker; kept finite for its checks.
+            None => state.v.fill(0.0),
+        }
         let k = state.k;
         let steps = state.last_sample;
         if k >= steps {
@@ -599,6 +689,31 @@ impl PyTracker {
         out.set_item("solve_us", t.solve_us)?;
         out.set_item("wait_us", t.wait_us)?;
         Ok(out)
+    }
+
+    /// What the estimator made of the last step's measurement: `None` without estimator (and
+    /// before the first step), else `k`, `q` (`nq`, the estimated configuration), `v` (`nv`)
+    /// and `disturbance` (`nv`, the estimated joint-torque disturbance `d̂` in N·m; zeros
+    /// without `offset_free`).
+    #[getter]
+    fn estimate<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        let k = self.seen().last.map(|l| l.k);
+        let estimate = self
+            .seen_estimate
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clone();
+        let (Some(k), Some(e)) = (k, estimate) else {
+            return Ok(None);
+        };
+        let robot = self.robot.get();
+        let q = robot.with_dynamics(|d| d.integrate(&d.neutral(), &e.theta).or_raise())?;
+        let out = PyDict::new(py);
+        out.set_item("k", k)?;
+        out.set_item("q", array1(py, &q))?;
+        out.set_item("v", array1(py, &e.v))?;
+        out.set_item("disturbance", array1(py, &e.disturbance))?;
+        Ok(Some(out))
     }
 
     /// The plan of the last step over the horizon: `t (N,)`, `q (N, nq)`, `v (N, nv)` (the

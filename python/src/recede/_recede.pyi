@@ -138,6 +138,12 @@ class Stats(TypedDict):
     solve_us: float
     wait_us: float
 
+class Estimate(TypedDict):
+    k: int
+    q: Array
+    v: Array
+    disturbance: Array
+
 class Tracker:
     """The LTV MPC tracker of `recede track`, stepped by your loop: measure → `step` →
     apply.
@@ -149,6 +155,16 @@ class Tracker:
     limit squared, as in `recede track`); `terminal`: `"q"` or `"dare"`; `first_stage`:
     `"measured"` (relinearize at the measured state) or `"nominal"` (default: measured with
     limits, nominal without); `prefetch`: prepare the entering stages on a second thread.
+
+    The estimator, as `recede track --offset-free --measure --kf-*`: `offset_free` runs a
+    Kalman filter that estimates a joint-torque disturbance (a random walk) with the state,
+    and the controller cancels it, so a constant unmodelled torque leaves no steady error;
+    `measure`: `"position"` (encoders; the filter estimates the velocities; the default
+    with `offset_free`) or `"state"` (without `offset_free`: no filter, the state is used
+    as measured, the default); `kf_position_noise` `σ_q` (rad, default 1e-5),
+    `kf_velocity_noise` `σ_v` (rad/s, 1e-3, with `measure="state"`),
+    `kf_acceleration_noise` `σ_a` (rad/s², 1.0), `kf_disturbance_rate` `σ_d` (N·m/√s,
+    100, with `offset_free`); each finite and > 0.
 
     `step` releases the GIL while the Rust core works. A call that uses the tracker itself
     (`step`, `set_reference`, `push_reference`, `reset`, `prediction`) while another thread
@@ -169,6 +185,11 @@ class Tracker:
     prediction: dict[str, Array]
     """The plan of the last step over the horizon: `t (N,)`, `q (N, nq)`, `v (N, nv)`
     (states at steps `k+1 … k+N`), `u (N, nv)` (inputs at steps `k … k+N−1`)."""
+    estimate: Estimate | None
+    """What the estimator made of the last step's measurement: `None` without estimator
+    (and before the first step), else `k`, `q` (`nq`, the estimated configuration), `v`
+    (`nv`) and `disturbance` (`nv`, the estimated joint-torque disturbance in N·m; zeros
+    without `offset_free`)."""
 
     def __init__(
         self,
@@ -186,10 +207,18 @@ class Tracker:
         defect: bool = True,
         limit_margin: float = 0.02,
         torque_rate: float | None = None,
+        offset_free: bool = False,
+        measure: Literal["position", "state"] | None = None,
+        kf_position_noise: float = 1e-5,
+        kf_velocity_noise: float = 1e-3,
+        kf_acceleration_noise: float = 1.0,
+        kf_disturbance_rate: float = 100.0,
     ) -> None: ...
-    def step(self, q: ArrayLike, v: ArrayLike) -> Array:
+    def step(self, q: ArrayLike, v: ArrayLike | None = None) -> Array:
         """Step `k` from the measured configuration `q` (`nq`) and velocity `v` (`nv`): the
-        torque to apply (`nv`). Then `k` advances."""
+        torque to apply (`nv`). Then `k` advances. When positions alone are measured
+        (`measure="position"`, the default with `offset_free`) `v` may be omitted: it is
+        not used; otherwise omitting it raises `recede.Error`."""
     def set_reference(self, reference: Reference, from_step: int | None = None) -> int:
         """Replace the reference from step `from_step` (default: the next step, `k`) on:
         the new reference's `t = 0` is that step. Returns how many stages of the horizon
@@ -210,7 +239,9 @@ def track(robot: Robot, **scenario: Any) -> dict[str, Any]:
     `noise`, `seed`, `solver`, `constraints`, `first_stage`, `terminal`, `w_position`,
     `w_velocity`, `w_torque`, `prefetch`, `open_loop`, `no_defect`, `substeps`,
     `limit_margin`, `torque_rate`, `qp_solver`, `qp_iterations`, `qp_time_limit`,
-    `settle_time`), and `progress`, a callable `progress(k, steps)` called every 1 % of the
+    `settle_time`, `offset_free`, `measure`, `kf_position_noise`, `kf_velocity_noise`,
+    `kf_acceleration_noise`, `kf_disturbance_rate`; the estimator's as in `Tracker`), and
+    `progress`, a callable `progress(k, steps)` called every 1 % of the
     run.
 
     The simulated plant: `bias` (N·m, also `disturbance=`; not both) is a constant torque
@@ -223,7 +254,11 @@ def track(robot: Robot, **scenario: Any) -> dict[str, Any]:
     Returns `t (K,)`, `q (K, nv)`, `q_ref (K, nv)` (joint coordinates),
     `v (K, nv)`, `u (K, nv)`, `step_us (K,)` and `summary` (the keys of `summary.json`;
     `summary["completed"]` says whether the run reached its end, `summary["stopped"]` why
-    not). Ctrl-C stops the run and raises `KeyboardInterrupt`."""
+    not, `summary["estimator"]` the estimator's errors after `settle_time`, or `None`).
+    With an estimator (`offset_free`, or `measure="position"`) also `q_est (K, nv)` (joint
+    coordinates), `v_est (K, nv)`, and with `offset_free` `d_est (K, nv)` and the true
+    disturbance `d_true (K, nv)` (N·m): the columns of `track.csv`. Ctrl-C stops the run
+    and raises `KeyboardInterrupt`."""
 
 def linearize(
     robot: Robot,
