@@ -21,8 +21,8 @@ fn max_error(s: &serde_json::Value) -> f64 {
 
 #[test]
 fn panda_tracks_a_wrong_model_offset_free() {
-    // Errors after 1 s of a 1.5 s run (the README's figures: 5.4e-5 and 5.6e-5 rad; without
-    // the estimator 6.5e-3 and 7.5e-3 rad).
+    // Errors after 1 s of a 1.5 s run (7.9e-5 and about 1.2e-4 rad; without the estimator
+    // 6.5e-3 and 7.5e-3 rad).
     for flags in [["--mismatch", "1.2"], ["--payload", "1"]] {
         let plain = max_error(&summary("panda", "1.5", &flags));
         let mut with = flags.to_vec();
@@ -86,7 +86,13 @@ fn every_registry_arm_tracks_a_heavier_plant_offset_free() {
     for name in &names {
         let s = summary(name, "1.5", &["--offset-free", "--mismatch", "1.2"]);
         let e = max_error(&s);
-        assert!(e <= 5e-4, "{name}: {e:.3e} rad");
+        // The README's figures: at most 1.2e-4 rad but talos_arm 4.7e-4 and xarm7 5.8e-4
+        // (the default disturbance rate trades these for stability under damping).
+        let bound = match name.as_str() {
+            "xarm7" | "talos_arm" => 7e-4,
+            _ => 2e-4,
+        };
+        assert!(e <= bound, "{name}: {e:.3e} rad");
         assert_eq!(s["limits_violated"], false, "{name}: {}", s["violations"]);
     }
 }

@@ -11,17 +11,17 @@ from conftest import raises_error
 TS = 0.005
 EPS = np.finfo(float).eps
 
-# The prior of EstimatorConfig::new: σ_q0 (rad), σ_v0 (rad/s), σ_d0 (N·m).
+# The prior of EstimatorConfig::new: σ_q0 (rad), σ_v0 (rad/s), σ_d0 (rad/s², shaped by M₀).
 PRIOR = (0.1, 1.0, 10.0)
-# The defaults of recede_track::estimator: σ_q, σ_v, σ_a, σ_d.
-DEFAULTS = dict(position=1e-5, velocity=1e-3, acceleration=1.0, disturbance_rate=100.0)
+# The defaults of recede_track::estimator: σ_q, σ_v, σ_a, σ_d (rad/s²/√s, shaped by M₀).
+DEFAULTS = dict(position=1e-5, velocity=1e-3, acceleration=1.0, disturbance_rate=30.0)
 
 
 class ReferenceFilter:
     """The module docs' filter on z = [δx; d̂] (or z = δx without the disturbance state),
     written with full matrices: F = [[A, B], [0, I]], G = [B; 0], C = [I 0]."""
 
-    def __init__(self, nv, ts, measure, offset_free, noise=DEFAULTS, inverse=True):
+    def __init__(self, nv, ts, measure, offset_free, inertia, noise=DEFAULTS, inverse=True):
         # inverse: K = P⁻ Cᵀ S⁻¹ with S⁻¹ from the Cholesky factor, as written; else K by an
         # LU solve with S (the same filter, rounded otherwise).
         self.nv, self.offset_free, self.inverse = nv, offset_free, inverse
@@ -29,18 +29,19 @@ class ReferenceFilter:
         self.ny = nv if measure == "position" else 2 * nv
         n = 2 * nv + self.nd
         sq0, sv0, sd0 = PRIOR
-        self.prior = np.diag(
-            [sq0**2] * nv + [sv0**2] * nv + [sd0**2] * self.nd
-        )
-        # W: per joint σ_a² [[Ts⁴/4, Ts³/2], [Ts³/2, Ts²]] on (q_i, v_i), σ_d² Ts on d.
+        self.prior = np.diag([sq0**2] * nv + [sv0**2] * nv + [0.0] * self.nd)
+        mm = inertia @ inertia
+        if self.nd:
+            self.prior[2 * nv :, 2 * nv :] = sd0**2 * mm
+        # W: per joint σ_a² [[Ts⁴/4, Ts³/2], [Ts³/2, Ts²]] on (q_i, v_i), σ_d² Ts M₀M₀ on d.
         sa2 = noise["acceleration"] ** 2
         self.W = np.zeros((n, n))
         for i in range(nv):
             self.W[i, i] = sa2 * ts**4 / 4
             self.W[i, nv + i] = self.W[nv + i, i] = sa2 * ts**3 / 2
             self.W[nv + i, nv + i] = sa2 * ts**2
-        for i in range(self.nd):
-            self.W[2 * nv + i, 2 * nv + i] = noise["disturbance_rate"] ** 2 * ts
+        if self.nd:
+            self.W[2 * nv :, 2 * nv :] = noise["disturbance_rate"] ** 2 * ts * mm
         self.V = np.diag(
             [noise["position"] ** 2] * nv + [noise["velocity"] ** 2] * (self.ny - nv)
         )
@@ -105,8 +106,10 @@ def run_filters(panda, measure, offset_free, noise=DEFAULTS):
         kf_velocity_noise=noise["velocity"],
     )
     assert tracker.estimate is None
-    kf = ReferenceFilter(nv, TS, measure, offset_free, noise)
-    twin = ReferenceFilter(nv, TS, measure, offset_free, noise, inverse=False)
+    # M₀ = M(q*_0), the inertia that shapes the disturbance's covariance.
+    inertia = recede.linearize(panda, stages["q"][0])["M"]
+    kf = ReferenceFilter(nv, TS, measure, offset_free, inertia, noise)
+    twin = ReferenceFilter(nv, TS, measure, offset_free, inertia, noise, inverse=False)
     keys = ("q", "v", "disturbance")
     error, spread, scale = (dict.fromkeys(keys, 0.0) for _ in range(3))
     for k in range(tracker.steps):
