@@ -35,6 +35,7 @@ lesson: venv
 test: venv
 	$(CARGO) test --locked --workspace --no-fail-fast
 	$(CARGO) run --locked --quiet --example own_plant
+	$(CARGO) run --locked --quiet --example own_plant -- offset-free
 	$(CARGO) run --locked --quiet --example online_reference
 	$(MAKE) --no-print-directory test-python
 	$(MAKE) --no-print-directory package
@@ -51,6 +52,7 @@ test-python: python
 	RECEDE_BIN=$(abspath target/debug/recede) $(VENV)/bin/python -m pytest -q python/tests
 	$(VENV)/bin/python python/examples/mujoco_panda.py --duration 1.5 --no-plot
 	$(VENV)/bin/python python/examples/mujoco_panda.py --robot kinova --duration 1.5 --no-plot
+	$(VENV)/bin/python python/examples/mujoco_panda.py --duration 1.5 --no-plot --mass-scale 1.2 --damping 0.5 --frictionloss 0.2 --offset-free --error-bound 2e-3
 	$(VENV)/bin/python python/examples/own_reference.py --duration 3
 
 # Formatting, clippy on every target and the docs, all without warnings.

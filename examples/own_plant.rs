@@ -7,10 +7,16 @@
 //! and, now and then, the plan it applies the first move of. No Python: the closed-form
 //! model of the arm.
 //!
-//! `cargo run --example own_plant`
+//! With `offset-free` the tracker measures the joint positions alone and runs its Kalman
+//! filter with a disturbance state: the heavier link and the push are estimated as a joint
+//! torque and cancelled, and the error drops from millirad to micro-rad.
+//!
+//! `cargo run --example own_plant [-- offset-free]`
 use recede::nalgebra::DVector;
 use recede::robot::{Dynamics, NominalTrajectory, PlanarTwoLink, Registry, RobotModel, Sinusoid};
-use recede::tracker::{outcome_name, status_name, LtvTracker, Plan, TrackerConfig};
+use recede::tracker::{
+    outcome_name, status_name, EstimatorConfig, LtvTracker, Measurement, Plan, TrackerConfig,
+};
 
 /// The caller's plant: its own integrator, its own (wrong) idea of the arm.
 struct MyArm {
@@ -41,6 +47,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
 
     let mut config = TrackerConfig::for_robot(&robot);
     config.relinearize_first = true; // the first stage from the measured state
+    let offset_free = std::env::args().any(|a| a == "offset-free");
+    if offset_free {
+        config.estimator = Some(EstimatorConfig::new(Measurement::Position, true));
+    }
     let steps = 400; // 2 s at Ts = 5 ms
     let path = Sinusoid {
         center: DVector::from_vec(vec![0.3, 0.5]),
@@ -63,6 +73,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut worst: f64 = 0.0;
     for k in 0..steps {
         // Measure (here: read the simulator), step, apply.
+        // Positions alone with the estimator: the v passed is not read.
         let out = tracker.step(k, &arm.q, &arm.v)?;
         let u = out.u.clone();
         if let Some(report) = out.report.filter(|_| k % 100 == 0) {
@@ -92,5 +103,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     println!("max tracking error over the last second: {worst:.2e} rad");
+    if let Some(estimate) = &tracker.last_output().estimate {
+        println!(
+            "estimated disturbance d̂ = [{:+.4}, {:+.4}] N·m",
+            estimate.disturbance[0], estimate.disturbance[1]
+        );
+    }
     Ok(())
 }

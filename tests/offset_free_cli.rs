@@ -21,7 +21,7 @@ fn max_error(s: &serde_json::Value) -> f64 {
 
 #[test]
 fn panda_tracks_a_wrong_model_offset_free() {
-    // Errors after 1 s of a 1.5 s run (7.9e-5 and about 1.2e-4 rad; without the estimator
+    // Errors after 1 s of a 1.5 s run (7.1e-5 and about 1e-4 rad; without the estimator
     // 6.5e-3 and 7.5e-3 rad).
     for flags in [["--mismatch", "1.2"], ["--payload", "1"]] {
         let plain = max_error(&summary("panda", "1.5", &flags));
@@ -69,6 +69,17 @@ fn panda_recovers_from_a_saturating_start_within_the_effort() {
     );
     let e = max_error(&s);
     assert!(e <= 2e-4, "after 1 s: {e:.3e} rad");
+    // d̂ is held while a joint is at its effort: without the hold the estimate learnt the
+    // saturated periods and joints 5–7 passed their velocity limits by up to 13 %; with it
+    // two joints pass them by 0.1 % and 0.4 % (velocities estimated from positions).
+    for violation in s["violations"].as_array().unwrap() {
+        assert_eq!(violation["kind"], "velocity", "{violation}");
+        let (value, limit) = (
+            violation["value"].as_f64().unwrap().abs(),
+            violation["limit"].as_f64().unwrap(),
+        );
+        assert!(value <= 1.01 * limit, "{violation}");
+    }
 }
 
 #[test]
@@ -86,13 +97,8 @@ fn every_registry_arm_tracks_a_heavier_plant_offset_free() {
     for name in &names {
         let s = summary(name, "1.5", &["--offset-free", "--mismatch", "1.2"]);
         let e = max_error(&s);
-        // The README's figures: at most 1.2e-4 rad but talos_arm 4.7e-4 and xarm7 5.8e-4
-        // (the default disturbance rate trades these for stability under damping).
-        let bound = match name.as_str() {
-            "xarm7" | "talos_arm" => 7e-4,
-            _ => 2e-4,
-        };
-        assert!(e <= bound, "{name}: {e:.3e} rad");
+        // The README's figures: 1.1e-4 rad or less but talos_arm 3.1e-4 and xarm7 3.7e-4.
+        assert!(e <= 5e-4, "{name}: {e:.3e} rad");
         assert_eq!(s["limits_violated"], false, "{name}: {}", s["violations"]);
     }
 }

@@ -14,10 +14,18 @@ Run (from the repository root, in the venv with the `recede` wheel installed):
     python python/examples/mujoco_panda.py --duration 5 --offset 0.1 --plot /tmp/q.png
     python python/examples/mujoco_panda.py --no-plot --save-xml /tmp/panda.xml
     python python/examples/mujoco_panda.py --robot ur5     # any example-robot-data arm
+    python python/examples/mujoco_panda.py --mass-scale 1.2 --damping 0.5 --frictionloss 0.2 \
+        --armature 0.05 --offset-free                          # a plant the model is not
+
+With `--mass-scale`, `--damping`, `--armature` or `--frictionloss` MuJoCo's plant gets effects
+recede's model lacks (after the model check, which is on the exact arm): every body's mass and
+inertia scaled, joint damping, rotor inertia, and MuJoCo's dry friction (a constraint with
+true stick-slip, not recede's smooth model). `--offset-free` runs the tracker with its Kalman
+filter and disturbance state, measuring positions only (MuJoCo's `qpos`).
 
 Prints the model check, the max tracking error over t >= 1 s and the solver statuses. Exit
-code 0 when the error is within 1e-4 rad and every step was solved, 1 otherwise, 2 when
-MuJoCo (or another dependency) is missing.
+code 0 when the error is within the bound (1e-4 rad, or `--error-bound`) and every step was
+solved, 1 otherwise, 2 when MuJoCo (or another dependency) is missing.
 """
 
 from __future__ import annotations
@@ -122,6 +130,20 @@ def build_model(urdf_path: str, moving: list[str]) -> tuple[mujoco.MjModel, mujo
         # The joint's actuator force stays clamped at the URDF effort limit (the importer's
         # actuatorfrcrange), as a real drive's; the QP keeps the torques inside it.
     return spec.compile(), spec
+
+
+def add_effects(spec: mujoco.MjSpec, moving: list[str], args: argparse.Namespace) -> mujoco.MjModel:
+    """The plant: `spec` with the effects recede's model lacks (on the moving joints)."""
+    for body in spec.bodies:
+        if body.name != "world":
+            body.mass *= args.mass_scale
+            body.inertia = np.asarray(body.inertia) * args.mass_scale
+    for joint in spec.joints:
+        if joint.name in moving:
+            joint.damping = np.array([args.damping, 0.0, 0.0])
+            joint.armature = args.armature
+            joint.frictionloss = args.frictionloss
+    return spec.compile()
 
 
 def describe(model: mujoco.MjModel) -> str:
@@ -278,7 +300,25 @@ def main(argv: list[str] | None = None) -> int:
         default="panda",
         help="registry robot (recede.robots()) to simulate instead of the Panda, e.g. ur5",
     )
+    effects = parser.add_argument_group("plant effects recede's model lacks")
+    effects.add_argument("--mass-scale", type=float, default=1.0, help="every body's mass and inertia x S")
+    effects.add_argument("--damping", type=float, default=0.0, help="joint damping (N·m·s/rad)")
+    effects.add_argument("--armature", type=float, default=0.0, help="rotor inertia (kg·m²)")
+    effects.add_argument("--frictionloss", type=float, default=0.0, help="MuJoCo dry friction (N·m)")
+    parser.add_argument(
+        "--offset-free",
+        action="store_true",
+        help="the tracker's Kalman filter with a disturbance state, positions measured",
+    )
+    parser.add_argument(
+        "--error-bound", type=float, default=ERROR_BOUND, help=f"rad, default {ERROR_BOUND:g}"
+    )
     args = parser.parse_args(argv)
+    for name in ("damping", "armature", "frictionloss"):
+        if not getattr(args, name) >= 0.0:
+            parser.error(f"--{name} must be >= 0")
+    if not args.mass_scale > 0.0:
+        parser.error("--mass-scale must be > 0")
     if not args.duration > SETTLE:
         parser.error(f"--duration must be longer than {SETTLE:g} s (the error is taken after it)")
     if not args.no_plot:
@@ -329,8 +369,16 @@ def main(argv: list[str] | None = None) -> int:
         )
         return 1
 
+    changed = (args.mass_scale, args.damping, args.armature, args.frictionloss) != (1.0, 0, 0, 0)
+    if changed:
+        model = add_effects(spec, moving, args)
+        print(
+            f"  plant: masses x {args.mass_scale:g}, damping {args.damping:g} N·m·s/rad, "
+            f"armature {args.armature:g} kg·m², dry friction {args.frictionloss:g} N·m "
+            "(recede's model has none of them)"
+        )
     reference = recede.Reference.sine(robot, duration=args.duration, ts=TS)
-    tracker = recede.Tracker(robot, reference, ts=TS, horizon=HORIZON)
+    tracker = recede.Tracker(robot, reference, ts=TS, horizon=HORIZON, offset_free=args.offset_free)
     nominal = reference.sample(robot, ts=TS)
     steps = round(args.duration / TS)  # as `recede track`: 600 steps for 3 s
     if tracker.steps < steps:
@@ -354,7 +402,8 @@ def main(argv: list[str] | None = None) -> int:
         # MuJoCo's hinge angle is recede's joint coordinate; a continuous joint's configuration
         # is (cos θ, sin θ) in recede.
         q = theta if robot.nq == robot.nv else robot.configuration(theta)
-        tau = tracker.step(q, v)
+        # Offset-free: positions measured only (the filter estimates v).
+        tau = tracker.step(q) if args.offset_free else tracker.step(q, v)
         stats = tracker.stats
         statuses[stats["status"]] += 1
         applied[stats["applied"]] += 1
@@ -377,7 +426,7 @@ def main(argv: list[str] | None = None) -> int:
         f"({steps * TS:g} s), sine {robot.default_amplitude} rad at {robot.default_frequency} Hz, "
         f"offset {args.offset} rad"
     )
-    print(f"  max tracking error (t >= {SETTLE:g} s): {max_error:.3e} rad (bound {ERROR_BOUND:g})")
+    print(f"  max tracking error (t >= {SETTLE:g} s): {max_error:.3e} rad (bound {args.error_bound:g})")
     print(
         f"  RMS error per joint (t >= {SETTLE:g} s): "
         + " ".join(f"{x:.2e}" for x in np.sqrt((error[settled] ** 2).mean(axis=0)))
@@ -399,11 +448,11 @@ def main(argv: list[str] | None = None) -> int:
             args.plot = pathlib.Path(f"runs/mujoco_{robot.name}/positions.png")
         plot(args.plot, t, q_log, q_ref, moving, robot.name)
         print(f"  plot: {args.plot}")
-    ok = solved and max_error <= ERROR_BOUND
+    ok = solved and max_error <= args.error_bound
     if not ok:
         print(
             "FAILED: "
-            + ("error bound missed" if not max_error <= ERROR_BOUND else "a step was not solved"),
+            + ("error bound missed" if not max_error <= args.error_bound else "a step was not solved"),
             file=sys.stderr,
         )
     return 0 if ok else 1

@@ -932,7 +932,7 @@ fn estimate_plot(
     if offset_free {
         for (i, name) in names.iter().enumerate() {
             let mut series = vec![Series {
-                label: "estimate d̂".into(),
+                label: "estimate".into(),
                 t,
                 y: log.estimates.iter().map(|e| e.disturbance[i]).collect(),
                 dashed: false,

@@ -63,6 +63,7 @@
 use nalgebra::{DMatrix, DVector};
 use recede_linalg::{gemm, gemv, mirror_lower, spd_inverse_into, CholeskyScratch, View, ViewMut};
 use recede_robot::display::Num;
+use std::ops::SubAssign;
 
 use crate::TrackError;
 
@@ -113,7 +114,7 @@ pub const DEFAULT_POSITION_NOISE: f64 = 1e-5;
 /// Default `σ_v` (rad/s).
 pub const DEFAULT_VELOCITY_NOISE: f64 = 1e-3;
 /// Default `σ_a` (rad/s²).
-pub const DEFAULT_ACCELERATION_NOISE: f64 = 1.0;
+pub const DEFAULT_ACCELERATION_NOISE: f64 = 0.3;
 /// Default `σ_d` (rad/s² per √s).
 pub const DEFAULT_DISTURBANCE_RATE: f64 = 30.0;
 /// Default `σ_d0` (rad/s²).
@@ -366,6 +367,20 @@ impl KalmanEstimator {
     /// The measurement update with `y` (the first [`Self::measured`] entries of `δx`). On
     /// `Err` (a covariance that is not positive definite) the filter is back at the prior.
     pub fn update(&mut self, y: &DVector<f64>) -> Result<(), TrackError> {
+        self.update_holding(y, false)
+    }
+
+    /// [`Self::update`], with `hold_disturbance` keeping `d̂` as it is: the gain's disturbance
+    /// rows are zero and `P` follows the Joseph form `(I − KC) P⁻ (I − KC)ᵀ + K V Kᵀ`, right
+    /// for that gain (a Schmidt "consider" update: `d̂` is not learned, its uncertainty is
+    /// kept). The tracker holds it after a period whose torque was at an effort limit: the
+    /// motion of a saturated period says more about the limit than about the disturbance,
+    /// and learning it there winds the estimate up.
+    pub fn update_holding(
+        &mut self,
+        y: &DVector<f64>,
+        hold_disturbance: bool,
+    ) -> Result<(), TrackError> {
         let (ny, nz) = (self.ny, self.z.len());
         if y.len() < ny {
             return Err(TrackError::Setting {
@@ -409,12 +424,34 @@ impl KalmanEstimator {
         for i in 0..ny {
             self.innovation[i] = y[i] - self.z[i];
         }
+        let n = 2 * self.nv;
+        let hold = hold_disturbance && self.nd > 0;
+        if hold {
+            for j in 0..ny {
+                for i in n..nz {
+                    self.gain[(i, j)] = 0.0;
+                }
+            }
+        }
         gemv(
             &self.gain,
             self.innovation.as_slice(),
             1.0,
             self.z.as_mut_slice(),
         );
+        if hold {
+            let mut t = DMatrix::<f64>::identity(nz, nz);
+            t.columns_mut(0, ny).sub_assign(&self.gain);
+            let mut v = DMatrix::<f64>::zeros(ny, ny);
+            for i in 0..ny {
+                v[(i, i)] = if i < self.nv { sq } else { sv };
+            }
+            let joseph = &t * &self.p * t.transpose() + &self.gain * v * self.gain.transpose();
+            self.p.copy_from(&joseph);
+            mirror_lower(&mut self.p);
+            self.predicted = false;
+            return Ok(());
+        }
         // P = P⁻ − K (C P⁻), symmetric.
         gemm(
             -1.0,
@@ -505,6 +542,12 @@ impl KalmanEstimator {
     /// `δx̂` (`2nv`): the estimated deviation from the nominal.
     pub fn deviation(&self) -> nalgebra::DVectorView<'_, f64> {
         self.z.rows(0, 2 * self.nv)
+    }
+
+    /// Replace `δx̂` (`2nv`; the covariance stays): the same state seen from another
+    /// nominal node, when the reference changes under a prediction.
+    pub fn set_deviation(&mut self, dx: &DVector<f64>) {
+        self.z.rows_mut(0, 2 * self.nv).copy_from(dx);
     }
 
     /// `d̂` (`nv`, N·m), or empty without the disturbance state.

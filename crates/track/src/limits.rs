@@ -222,6 +222,14 @@ impl ConstrainedStep {
         &self.plan
     }
 
+    /// Whether `u` holds some joint at its effort limit (to 1e-4 of the limit: the interior
+    /// point stops just inside its bounds).
+    pub fn at_effort(&self, u: &DVector<f64>) -> bool {
+        u.iter()
+            .zip(self.bounds.effort.iter())
+            .any(|(u, e)| e.is_finite() && u.abs() >= e * (1.0 - 1e-4))
+    }
+
     /// The default QP settings of tracking: the sparse problem solved by the Riccati
     /// interior point ([`QpSolver::InteriorPoint`], O(N) per iteration).
     pub fn default_settings() -> QpSettings {

@@ -123,6 +123,9 @@ pub struct LtvTracker<D: Dynamics> {
     disturbance: DVector<f64>,
     /// `−d̂`, the shift of the applied torque from the model's input.
     input_shift: DVector<f64>,
+    /// Whether the last applied torque held a joint at its effort limit (the next update then
+    /// holds `d̂`).
+    saturated: bool,
 }
 
 /// What one [`LtvTracker::step`] did.
@@ -302,6 +305,7 @@ impl<D: Dynamics> LtvTracker<D> {
             predicted_for: None,
             disturbance: DVector::zeros(nv),
             input_shift: DVector::zeros(nv),
+            saturated: false,
         };
         if !build_unconstrained || config.open_loop {
             return Ok(tracker);
@@ -520,7 +524,31 @@ impl<D: Dynamics> LtvTracker<D> {
                 prepared.push((i, stage));
             }
         }
+        // The filter's prediction is a deviation from the node it is for: from the new node
+        // when that node changes (the same state, `x*_old ⊕ δx = x*_new ⊕ δx'`).
+        let mut moved_prediction = None;
+        if let (Some(estimator), Some(p)) = (self.estimator.as_ref(), self.predicted_for) {
+            if p >= from && estimator.has_prediction() {
+                let nv = self.disturbance.len();
+                let dx = estimator.deviation();
+                let q = self
+                    .model
+                    .integrate(&self.nominal.q[p], &dx.rows(0, nv).into_owned())?;
+                let v = &self.nominal.v[p] + dx.rows(nv, nv);
+                if let (Some(q_new), Some(v_new)) = (tail.q.get(p - from), tail.v.get(p - from)) {
+                    let mut moved = DVector::zeros(2 * nv);
+                    moved
+                        .rows_mut(0, nv)
+                        .copy_from(&self.model.difference(q_new, &q)?);
+                    moved.rows_mut(nv, nv).copy_from(&(v - v_new));
+                    moved_prediction = Some(moved);
+                }
+            }
+        }
         // Nothing fails from here on.
+        if let (Some(estimator), Some(moved)) = (self.estimator.as_mut(), moved_prediction) {
+            estimator.set_deviation(&moved);
+        }
         let replaced = prepared.len();
         for (i, stage) in prepared {
             self.stages[i] = stage;
@@ -849,6 +877,10 @@ impl<D: Dynamics> LtvTracker<D> {
             let stage = &self.stages[0];
             estimator.predict(&stage.a, &stage.b, &stage.d, &self.last_du);
             self.predicted_for = Some(k + 1);
+            self.saturated = self
+                .constrained
+                .as_ref()
+                .is_some_and(|constrained| constrained.at_effort(u));
         }
         self.last_du += &self.disturbance;
         self.last_step = Some(k);
@@ -865,9 +897,11 @@ impl<D: Dynamics> LtvTracker<D> {
         };
         if self.predicted_for != Some(k) {
             estimator.reset();
+            self.saturated = false;
         }
         estimator.save();
-        estimator.update(&self.dx)?;
+        // The period just ended drove a joint at its effort limit: hold d̂ (anti-windup).
+        estimator.update_holding(&self.dx, self.saturated)?;
         self.dx.copy_from(&estimator.deviation());
         let nv = self.disturbance.len();
         if estimator.config().offset_free {

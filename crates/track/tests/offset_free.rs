@@ -260,11 +260,28 @@ fn the_filter_matches_the_textbook_equations() {
     };
     for k in 0..50 {
         let y = DVector::from_fn(4, |_, _| 1e-3 * random());
-        filter.update(&y).unwrap();
+        // Every fifth update holds d̂ (as after a saturated period): the gain's disturbance
+        // rows zero, P by the Joseph form.
+        let hold = k % 5 == 4;
+        let d_before = filter.disturbance().into_owned();
+        filter.update_holding(&y, hold).unwrap();
         let s = &c * &p * c.transpose() + &v;
-        let gain = &p * c.transpose() * s.try_inverse().unwrap();
+        let mut gain = &p * c.transpose() * s.try_inverse().unwrap();
+        if hold {
+            gain.rows_mut(4, 2).fill(0.0);
+            assert_eq!(
+                filter.disturbance(),
+                d_before,
+                "step {k}: d̂ moved while held"
+            );
+        }
         z += &gain * (y.rows(0, 2) - &c * &z);
-        p = &p - &gain * &c * &p;
+        p = if hold {
+            let t = DMatrix::<f64>::identity(nz, nz) - &gain * &c;
+            &t * &p * t.transpose() + &gain * &v * gain.transpose()
+        } else {
+            &p - &gain * &c * &p
+        };
         p = (&p + p.transpose()) * 0.5;
         let scale = z.amax().max(1e-12);
         let got = DVector::from_iterator(
@@ -298,5 +315,68 @@ fn the_filter_matches_the_textbook_equations() {
         // measurement's (1e-10): the two orders of the same sums differ by roundoff times
         // that ratio (measured ≤ 1.4e-11 of the largest entry).
         assert!(relative <= 1e-10, "step {k}: P differs by {relative:e}");
+    }
+}
+
+#[test]
+fn a_replaced_reference_keeps_the_estimated_state() {
+    // Two trackers see the same measurements; one has its reference replaced from the next
+    // step on. The filter's prediction is a deviation from the node it is for: re-expressed
+    // from the new node, the estimate of the next step is the same state.
+    let model = PlanarTwoLink::default();
+    let (ts, horizon, steps) = (0.005, 20, 120);
+    let path = |center: [f64; 2]| Sinusoid {
+        center: DVector::from_row_slice(&center),
+        amplitude: DVector::from_vec(vec![0.2, 0.3]),
+        frequency: DVector::from_vec(vec![0.5, 0.7]),
+    };
+    let nominal =
+        NominalTrajectory::sample(&model, &path([0.3, -0.4]), ts, steps + horizon + 1).unwrap();
+    let other =
+        NominalTrajectory::sample(&model, &path([0.5, -0.1]), ts, steps + horizon + 1).unwrap();
+    let mut config = TrackerConfig::default_for(2);
+    config.ts = ts;
+    config.horizon = horizon;
+    config.weights = TrackWeights::uniform(2, 1e4, 1.0, 1e-3);
+    config.constraints = ConstraintMode::None;
+    config.estimator = offset_free(Measurement::Position);
+    let mut kept = LtvTracker::new(model, nominal.clone(), &config).unwrap();
+    let mut switched = LtvTracker::new(model, nominal.clone(), &config).unwrap();
+    let mut plant = model;
+    plant.m2 *= 1.2;
+    let mut robot = RobotPlant::new(
+        plant,
+        nominal.q[0].add_scalar(0.02),
+        nominal.v[0].clone(),
+        ts,
+        4,
+    )
+    .unwrap();
+    let m = 60;
+    for k in 0..=m {
+        if k == m {
+            let tail = NominalTrajectory {
+                ts,
+                theta: other.theta[m..].to_vec(),
+                q: other.q[m..].to_vec(),
+                v: other.v[m..].to_vec(),
+                a: other.a[m..].to_vec(),
+            };
+            switched.replace_reference(m, &tail).unwrap();
+        }
+        let u = kept.step(k, &robot.q, &robot.v).unwrap().u.clone();
+        switched.step(k, &robot.q, &robot.v).unwrap();
+        let (a, b) = (
+            kept.last_output().estimate.clone().unwrap(),
+            switched.last_output().estimate.clone().unwrap(),
+        );
+        for (what, x, y) in [
+            ("θ̂", &a.theta, &b.theta),
+            ("v̂", &a.v, &b.v),
+            ("d̂", &a.disturbance, &b.disturbance),
+        ] {
+            assert!((x - y).amax() <= 1e-12, "step {k}: {what} {x} vs {y}");
+        }
+        robot.step(&u).unwrap();
     }
 }
