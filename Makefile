@@ -76,6 +76,7 @@ bench: venv
 	$(CARGO) run --locked --release -- bench --robot panda --ts 0.001 --horizon 20 --solver riccati,condensed --offset-free both --record docs/benchmarks.md.new
 	$(CARGO) bench --locked -p recede-linalg --bench kernels -- --warm-up-time 1 --measurement-time 3
 	$(CARGO) bench --locked -p recede-linalg --bench paired
+	$(CARGO) bench --locked -p recede-track --bench estimator -- --warm-up-time 1 --measurement-time 3
 	$(VENV)/bin/python python/kernel_record.py target/criterion target/paired-kernels.tsv docs/benchmarks.md.new
 	PATH="$(abspath $(VENV))/bin:$$PATH" $(VENV)/bin/pip install --disable-pip-version-check --quiet --no-build-isolation --no-deps --force-reinstall ./python
 	$(VENV)/bin/python python/benchmarks/step_overhead.py --steps 3000 --record docs/benchmarks.md.new

@@ -18,6 +18,8 @@ import sys
 GROUPS = ("gemm", "cholesky", "spd_inverse", "expm")
 COMMAND = "cargo bench -p recede-linalg --bench kernels -- --warm-up-time 1 --measurement-time 3"
 PAIRED = "cargo bench -p recede-linalg --bench paired"
+ESTIMATOR = "cargo bench -p recede-track --bench estimator -- --warm-up-time 1 --measurement-time 3"
+ESTIMATOR_GROUP = "offset-free filter, nv = 7, positions measured"
 HEADER = f"{'kernel':<12} {'shape':<22} {'recede ns':>10} {'faer ns':>10} {'faer / recede':>14}"
 
 
@@ -56,6 +58,17 @@ def medians(root: pathlib.Path) -> dict:
     return out
 
 
+def estimator_medians(root: pathlib.Path) -> dict:
+    """{function: median ns} of the estimator bench's group."""
+    out = {}
+    for meta in root.glob("*/*/new/benchmark.json"):
+        info = json.loads(meta.read_text())
+        if info["group_id"] == ESTIMATOR_GROUP:
+            estimates = json.loads((meta.parent / "estimates.json").read_text())
+            out[info["function_id"]] = estimates["median"]["point_estimate"]
+    return out
+
+
 def sort_key(item):
     (group, shape), _ = item
     return (GROUPS.index(group), shape)
@@ -69,6 +82,33 @@ def row(kernel: str, shape: str, ours, theirs) -> str:
 
 def section(command: str, stamp: str, notes: list, rows: list) -> list:
     return [f"## `{command}`", "", stamp, "", *notes, "", "```text", HEADER, *rows, "```", ""]
+
+
+def estimator_section(root: pathlib.Path, stamp: str) -> list:
+    """The estimator bench's section, or nothing when it has not run."""
+    lines: list = []
+    filters = estimator_medians(root)
+    if filters:
+        ours = filters.get("KalmanEstimator update + predict")
+        dense = filters.get("nalgebra dense F P Fᵀ")
+        ratio = f"{dense / ours:.2f}" if ours and dense else "-"
+        lines += [
+            f"## `{ESTIMATOR}`",
+            "",
+            stamp,
+            "",
+            "One measurement and one time update of the offset-free filter (21 states, 7",
+            "positions measured): the block form on the workspace's kernels against the same",
+            "filter in nalgebra's dense products.",
+            "",
+            "```text",
+            f"{'implementation':<36} {'median ns':>10}",
+            *[f"{name:<36} {t:>10.1f}" for name, t in sorted(filters.items())],
+            f"{'dense / block form':<36} {ratio:>10}",
+            "```",
+            "",
+        ]
+    return lines
 
 
 def main() -> int:
@@ -105,6 +145,7 @@ def main() -> int:
         ["Interleaved rounds (ours, faer's and the input copy in rotating order, 200 rounds,", "medians, copy subtracted): robust to the machine's drift between benchmarks.", *same_code],
         paired_rows,
     )
+    lines += estimator_section(root, stamp)
     with record.open("a") as out:
         out.write("\n".join(lines) + "\n")
     return 0
