@@ -270,6 +270,9 @@ pub struct Scenario {
     /// Armature (rotor inertia) added to every joint of the plant (kg·m²): the plant's
     /// forward dynamics use `M(q) + armature·I` ([`crate::setup::RobotDynamics::with_armature`]).
     pub armature: f64,
+    /// Armature in the controller's model (kg·m², on every joint): a rotor inertia the
+    /// model knows; the plant has it too, plus [`Self::armature`].
+    pub model_armature: f64,
     /// Encoder resolution `r` of the measured joint positions (rad; 0 = exact): the
     /// controller measures `round(q / r)·r` (after the noise); the log keeps the true state.
     pub encoder_resolution: f64,
@@ -310,6 +313,7 @@ impl Scenario {
             damping: 0.0,
             friction: 0.0,
             armature: 0.0,
+            model_armature: 0.0,
             encoder_resolution: 0.0,
             seed: 1,
             settle_time: 1.0,
@@ -401,6 +405,7 @@ impl Scenario {
             ("damping", self.damping),
             ("friction", self.friction),
             ("armature", self.armature),
+            ("model armature", self.model_armature),
             ("encoder resolution", self.encoder_resolution),
             ("random disturbance", self.random_disturbance),
             ("settle time", self.settle_time),
@@ -429,6 +434,12 @@ impl Scenario {
             ("damping", self.damping, MAX_DAMPING, " N·m·s/rad"),
             ("friction", self.friction, MAX_TORQUE, " N·m"),
             ("armature", self.armature, MAX_ARMATURE, " kg·m²"),
+            (
+                "model armature",
+                self.model_armature,
+                MAX_ARMATURE,
+                " kg·m²",
+            ),
             (
                 "encoder resolution",
                 self.encoder_resolution,

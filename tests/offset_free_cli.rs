@@ -56,6 +56,27 @@ fn panda_tracks_a_wrong_model_offset_free() {
 }
 
 #[test]
+fn panda_with_its_rotor_inertia_in_the_model_tracks_damping_and_friction() {
+    // The armature in the model (and the plant), damping and dry friction the model lacks:
+    // 6.3e-4 rad offset-free against 1.0e-2 rad without (3 s). With the armature unknown
+    // too, offset-free reaches 5.9e-3 rad only (the README says why).
+    let plant = [
+        "--model-armature",
+        "0.1",
+        "--damping",
+        "1",
+        "--friction",
+        "0.3",
+    ];
+    let plain = max_error(&summary("panda", "3", &plant));
+    let mut with = plant.to_vec();
+    with.push("--offset-free");
+    let e = max_error(&summary("panda", "3", &with));
+    assert!(e <= 1e-3, "offset-free: {e:.3e} rad");
+    assert!(plain >= 5.0 * e, "without {plain:.3e}, with {e:.3e}");
+}
+
+#[test]
 fn panda_recovers_from_a_saturating_start_within_the_effort() {
     let s = summary(
         "panda",
@@ -162,6 +183,7 @@ fn estimator_flags_name_themselves() {
         ("--kf-velocity-noise", "-1"),
         ("--kf-acceleration-noise", "nan"),
         ("--kf-disturbance-rate", "0"),
+        ("--model-armature", "-1"),
         ("--measure", "velocity"),
     ] {
         let args = [

@@ -256,3 +256,20 @@ def test_measure_position_without_offset_free_filters_without_disturbance(planar
     assert out["summary"]["estimator"] is not None
     assert "q_est" in out and "v_est" in out and "d_est" not in out
     assert out["summary"]["settings"]["estimator"]["offset_free"] is False
+
+
+def test_a_rotor_inertia_in_the_model_is_the_plant_s_too(planar):
+    # model_armature: the controller's model knows the rotor inertia, and the plant has it;
+    # armature: the plant has it and the model does not.
+    run = dict(duration=1.5, constraints="none")
+    known = recede.track(planar, model_armature=0.2, **run)["summary"]
+    unknown = recede.track(planar, armature=0.2, **run)["summary"]
+    exact = recede.track(planar, **run)["summary"]
+    assert known["settings"]["model_armature"] == 0.2
+    print(
+        f"max error: exact {exact['max_tracking_error_rad']:.2e}, armature known "
+        f"{known['max_tracking_error_rad']:.2e}, unknown {unknown['max_tracking_error_rad']:.2e}"
+    )
+    assert known["max_tracking_error_rad"] < 3 * exact["max_tracking_error_rad"]
+    assert unknown["max_tracking_error_rad"] > 10 * known["max_tracking_error_rad"]
+    raises_error(lambda: recede.track(planar, duration=0.05, model_armature=-1.0), "model armature")

@@ -67,6 +67,10 @@ pub struct TrackArgs {
     /// [kg·m²].
     #[arg(long, default_value = "0", value_parser = parse_non_negative)]
     armature: f64,
+    /// Armature the controller's model knows, on every joint (the plant has it too, plus
+    /// --armature): M(q) + I_m·I in the model [kg·m²].
+    #[arg(long, default_value = "0", value_parser = parse_non_negative)]
+    model_armature: f64,
     /// Encoder resolution of the measured joint positions [rad]: the controller sees
     /// round(q / r)·r (0 = exact).
     #[arg(long, default_value = "0", value_parser = parse_non_negative)]
@@ -329,6 +333,7 @@ pub fn run(args: TrackArgs) -> Result<()> {
     scenario.damping = args.damping;
     scenario.friction = args.friction;
     scenario.armature = args.armature;
+    scenario.model_armature = args.model_armature;
     scenario.encoder_resolution = args.encoder_resolution;
     scenario.seed = args.seed;
     scenario.settle_time = args.settle_time;
@@ -336,7 +341,7 @@ pub fn run(args: TrackArgs) -> Result<()> {
     check_memory(&scenario, &robot)?;
 
     // The closed-form model where the registry has one (no Python), else Pinocchio.
-    let mut model = dynamics(&robot)?;
+    let mut model = dynamics(&robot)?.with_armature(scenario.model_armature)?;
     let plant = model
         .with_mismatch(scenario.mismatch, scenario.payload)?
         .with_armature(scenario.armature)?;
@@ -419,6 +424,7 @@ fn plant_effects(set: &Scenario) -> String {
         ("damping", set.damping, "N·m·s/rad"),
         ("friction", set.friction, "N·m"),
         ("armature", set.armature, "kg·m²"),
+        ("model armature", set.model_armature, "kg·m²"),
         ("encoder", set.encoder_resolution, "rad"),
         ("encoder noise", set.encoder_noise, "rad"),
         ("bias", set.disturbance, "N·m"),
@@ -447,6 +453,7 @@ pub(super) fn with_flag(error: TrackError) -> anyhow::Error {
         ("damping", "--damping"),
         ("friction", "--friction"),
         ("armature", "--armature"),
+        ("model armature", "--model-armature"),
         ("encoder resolution", "--encoder-resolution"),
         ("bias", "--bias (--disturbance)"),
         ("random disturbance", "--random-disturbance"),

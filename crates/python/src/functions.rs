@@ -111,6 +111,7 @@ const TRACK_KEYWORDS: &[&str] = &[
     "damping",
     "friction",
     "armature",
+    "model_armature",
     "encoder_resolution",
     "encoder_noise",
     "delay",
@@ -239,6 +240,7 @@ fn track<'py>(
     s.damping = kw.or("damping", s.damping)?;
     s.friction = kw.or("friction", s.friction)?;
     s.armature = kw.or("armature", s.armature)?;
+    s.model_armature = kw.or("model_armature", s.model_armature)?;
     s.encoder_resolution = kw.or("encoder_resolution", s.encoder_resolution)?;
     s.encoder_noise = kw.or("encoder_noise", s.encoder_noise)?;
     s.delay = kw.or("delay", s.delay)?;
@@ -297,7 +299,10 @@ fn track<'py>(
     )
     .or_raise()?;
 
-    let mut model = robot.new_dynamics()?;
+    let mut model = robot
+        .new_dynamics()?
+        .with_armature(s.model_armature)
+        .or_raise()?;
     let plant = model
         .with_mismatch(s.mismatch, s.payload)
         .and_then(|m| m.with_armature(s.armature))

@@ -30,7 +30,8 @@ fn stage() -> (DMatrix<f64>, DMatrix<f64>, DVector<f64>, DMatrix<f64>) {
         }
     }
     let mut b = DMatrix::zeros(n, NV);
-    b.view_mut((0, 0), (NV, NV)).copy_from(&(&m_inv * (TS * TS / 2.0)));
+    b.view_mut((0, 0), (NV, NV))
+        .copy_from(&(&m_inv * (TS * TS / 2.0)));
     b.view_mut((NV, 0), (NV, NV)).copy_from(&(&m_inv * TS));
     (a, b, DVector::from_element(n, 1e-6), m)
 }

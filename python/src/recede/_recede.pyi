@@ -235,7 +235,7 @@ def track(robot: Robot, **scenario: Any) -> dict[str, Any]:
     Keywords are the flags of `recede track` with `_` for `-` (`duration`, `ts`, `horizon`,
     `reference` ("sine", "minjerk" or a `Reference`), `reference_csv`, `amplitude`,
     `frequency`, `offset`, `mismatch`, `payload`, `damping`, `friction`,
-    `armature`, `encoder_resolution`, `encoder_noise`, `delay`, `bias`, `random_disturbance`,
+    `armature`, `model_armature`, `encoder_resolution`, `encoder_noise`, `delay`, `bias`, `random_disturbance`,
     `noise`, `seed`, `solver`, `constraints`, `first_stage`, `terminal`, `w_position`,
     `w_velocity`, `w_torque`, `prefetch`, `open_loop`, `no_defect`, `substeps`,
     `limit_margin`, `torque_rate`, `qp_solver`, `qp_iterations`, `qp_time_limit`,
