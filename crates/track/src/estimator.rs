@@ -42,8 +42,13 @@
 //! difference of the positions, and a torque the model lacks that changes within a sample
 //! (viscous damping `b` with `b Ts / m_min ≈ 1`) destabilizes the loop through the
 //! cancellation `u = τ* + w − d̂`. With `W_d ∝ M₀ M₀` every direction gets the same
-//! acceleration bandwidth; the closed loop of the Panda at rest stays stable for any
-//! damping (spectral radius 0.917 at `b = 0` and `1`, 0.940 at `b = 5` N·m·s/rad).
+//! acceleration bandwidth: the linear closed loop of the Panda at rest (`σ_a = 1`,
+//! `σ_d = 30`) has spectral radius 0.917 at `b = 0` and `1` and 0.940 at `b = 5` N·m·s/rad,
+//! where the same torque noise on every joint gives 1.44 at `b = 1`.
+//!
+//! Anti-windup: after a period whose torque held a joint at its effort limit the tracker
+//! calls [`KalmanEstimator::update_holding`], which keeps `d̂`: what the arm did under a
+//! saturated torque says more about the limit than about the disturbance.
 //!
 //! Offset-free tracking: the controller solves its problem in the model's input
 //! `w = δu + d̂` (the problem of the tracker without estimator, from `δx̂`), and applies
@@ -221,7 +226,8 @@ pub fn requested(
     Some(config)
 }
 
-/// The Kalman filter of the module docs, on caller-owned stages; allocation-free per step.
+/// The Kalman filter of the module docs, on caller-owned stages; allocation-free per step
+/// but for a held update ([`Self::update_holding`], after a saturated period).
 #[derive(Debug, Clone)]
 pub struct KalmanEstimator {
     config: EstimatorConfig,

@@ -1,5 +1,6 @@
 //! The tracker's unconstrained step (deviation, entering stage, recursion or condensed
-//! solve, first move) on a native model, counted by a global allocator.
+//! solve, first move), with and without the offset-free Kalman filter, on a native model,
+//! counted by a global allocator.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -10,7 +11,7 @@ mod common;
 
 use common::planar_tracking_setup;
 use recede_track::nalgebra::DVector;
-use recede_track::{LtvTracker, Solver};
+use recede_track::{EstimatorConfig, LtvTracker, Measurement, Solver};
 
 /// Counts allocations made by the current thread (the test harness's threads do not count).
 struct Counting;
@@ -51,8 +52,9 @@ fn allocations() -> usize {
 
 /// Allocations of each [`LtvTracker::step`] after two warm-up steps: the plant's move
 /// happens outside the counted window.
-fn step_allocations(solver: Solver) -> Vec<usize> {
-    let (arm, nominal, scenario, steps) = planar_tracking_setup(solver, 40);
+fn step_allocations(solver: Solver, estimator: Option<EstimatorConfig>) -> Vec<usize> {
+    let (arm, nominal, mut scenario, steps) = planar_tracking_setup(solver, 40);
+    scenario.estimator = estimator;
     let ts = scenario.ts;
     let mut tracker = LtvTracker::new(arm, nominal.clone(), &scenario).unwrap();
     let q0 = nominal.q[0].add_scalar(0.02);
@@ -79,11 +81,19 @@ fn the_counter_sees_this_threads_allocations() {
 
 #[test]
 fn the_unconstrained_step_allocates_nothing() {
+    let filters = [
+        None,
+        Some(EstimatorConfig::new(Measurement::Position, true)),
+        Some(EstimatorConfig::new(Measurement::State, true)),
+        Some(EstimatorConfig::new(Measurement::Position, false)),
+    ];
     for solver in [Solver::Riccati, Solver::Condensed] {
-        let counts = step_allocations(solver);
-        assert!(
-            counts.iter().all(|&c| c == 0),
-            "{solver:?}: allocations per step {counts:?}"
-        );
+        for filter in &filters {
+            let counts = step_allocations(solver, filter.clone());
+            assert!(
+                counts.iter().all(|&c| c == 0),
+                "{solver:?}, {filter:?}: allocations per step {counts:?}"
+            );
+        }
     }
 }
