@@ -19,6 +19,54 @@ fn max_error(s: &serde_json::Value) -> f64 {
     s["max_tracking_error_rad"].as_f64().unwrap()
 }
 
+/// The README's table "Panda, `recede track --robot panda --duration 3 ...`": flags, max
+/// error after 1 s without and with `--offset-free` (rad).
+const PANDA_TABLE: &[(&[&str], f64, f64)] = &[
+    (&[], 9.7e-6, 9.7e-6),
+    (&["--mismatch", "1.2"], 6.5e-3, 7.5e-5),
+    (&["--payload", "1"], 7.5e-3, 9.7e-5),
+    (&["--bias", "1"], 5.0e-2, 9.7e-6),
+    (&["--damping", "1"], 4.3e-2, 1.3e-3),
+    (&["--damping", "5"], 2.2e-1, 6.4e-3),
+    (&["--friction", "0.3"], 1.5e-2, 3.2e-3),
+    (&["--armature", "0.02"], 3.0e-3, 7.9e-5),
+    (&["--armature", "0.1"], 1.5e-2, 8.6e-2),
+    (
+        &["--damping", "1", "--friction", "0.3", "--armature", "0.1"],
+        6.3e-2,
+        5.9e-3,
+    ),
+    (
+        &[
+            "--model-armature",
+            "0.1",
+            "--damping",
+            "1",
+            "--friction",
+            "0.3",
+        ],
+        1.0e-2,
+        6.3e-4,
+    ),
+    (&["--encoder-noise", "1e-5"], 1.2e-5, 5.2e-5),
+];
+
+#[test]
+fn panda_offset_free_matches_the_readme_table() {
+    // Deterministic runs: the README's rounding plus ±20 %.
+    for (flags, without, with) in PANDA_TABLE {
+        let mut offset_free = flags.to_vec();
+        offset_free.push("--offset-free");
+        for (args, expected) in [(flags.to_vec(), without), (offset_free, with)] {
+            let e = max_error(&summary("panda", "3", &args));
+            assert!(
+                (expected / 1.2..=expected * 1.2).contains(&e),
+                "{args:?}: {e:.3e} rad, the README says {expected:.1e}"
+            );
+        }
+    }
+}
+
 #[test]
 fn panda_tracks_a_wrong_model_offset_free() {
     // Errors after 1 s of a 1.5 s run (7.1e-5 and about 1e-4 rad; without the estimator
@@ -53,27 +101,6 @@ fn panda_tracks_a_wrong_model_offset_free() {
     // With the exact model the estimator changes nothing measurable (9.7e-6 rad either way).
     let exact = max_error(&summary("panda", "1.5", &["--offset-free"]));
     assert!(exact <= 1.2e-5, "exact model: {exact:.3e} rad");
-}
-
-#[test]
-fn panda_with_its_rotor_inertia_in_the_model_tracks_damping_and_friction() {
-    // The armature in the model (and the plant), damping and dry friction the model lacks:
-    // 6.3e-4 rad offset-free against 1.0e-2 rad without (3 s). With the armature unknown
-    // too, offset-free reaches 5.9e-3 rad only (the README says why).
-    let plant = [
-        "--model-armature",
-        "0.1",
-        "--damping",
-        "1",
-        "--friction",
-        "0.3",
-    ];
-    let plain = max_error(&summary("panda", "3", &plant));
-    let mut with = plant.to_vec();
-    with.push("--offset-free");
-    let e = max_error(&summary("panda", "3", &with));
-    assert!(e <= 1e-3, "offset-free: {e:.3e} rad");
-    assert!(plain >= 5.0 * e, "without {plain:.3e}, with {e:.3e}");
 }
 
 #[test]

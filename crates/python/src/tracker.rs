@@ -231,7 +231,7 @@ struct State {
 /// `offset_free`) or `"state"` (without `offset_free`: no filter, the state is used as
 /// measured); `kf_position_noise`, `kf_velocity_noise`, `kf_acceleration_noise`,
 /// `kf_disturbance_rate`: the filter's `σ_q` (rad), `σ_v` (rad/s), `σ_a` (rad/s²), `σ_d`
-/// (N·m/√s), as `recede track --kf-*`.
+/// (rad/s²/√s, shaped by the mass matrix), as `recede track --kf-*`.
 ///
 /// `step` releases the GIL while the Rust core works. A call that uses the tracker itself
 /// (`step`, `set_reference`, `push_reference`, `reset`, `prediction`) while another thread is

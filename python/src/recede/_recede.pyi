@@ -163,8 +163,10 @@ class Tracker:
     with `offset_free`) or `"state"` (without `offset_free`: no filter, the state is used
     as measured, the default); `kf_position_noise` `σ_q` (rad, default 1e-5),
     `kf_velocity_noise` `σ_v` (rad/s, 1e-3, with `measure="state"`),
-    `kf_acceleration_noise` `σ_a` (rad/s², 1.0), `kf_disturbance_rate` `σ_d` (N·m/√s,
-    100, with `offset_free`); each finite and > 0.
+    `kf_acceleration_noise` `σ_a` (rad/s², 0.3), `kf_disturbance_rate` `σ_d` (rad/s²/√s,
+    30, with `offset_free`: the random walk of the acceleration the disturbance causes, its
+    torque covariance `σ_d² Ts M₀ M₀` with `M₀` the mass matrix at the reference's start);
+    each finite and > 0.
 
     `step` releases the GIL while the Rust core works. A call that uses the tracker itself
     (`step`, `set_reference`, `push_reference`, `reset`, `prediction`) while another thread
