@@ -21,7 +21,8 @@ With `--mass-scale`, `--damping`, `--armature` or `--frictionloss` MuJoCo's plan
 recede's model lacks (after the model check, which is on the exact arm): every body's mass and
 inertia scaled, joint damping, rotor inertia, and MuJoCo's dry friction (a constraint with
 true stick-slip, not recede's smooth model). `--offset-free` runs the tracker with its Kalman
-filter and disturbance state, measuring positions only (MuJoCo's `qpos`).
+filter and disturbance state, measuring positions only (MuJoCo's `qpos`). `--model-armature`
+gives the tracker's model a rotor inertia that MuJoCo's plant has too.
 
 Prints the model check, the max tracking error over t >= 1 s and the solver statuses. Exit
 code 0 when the error is within the bound (1e-4 rad, or `--error-bound`) and every step was
@@ -141,7 +142,7 @@ def add_effects(spec: mujoco.MjSpec, moving: list[str], args: argparse.Namespace
     for joint in spec.joints:
         if joint.name in moving:
             joint.damping = np.array([args.damping, 0.0, 0.0])
-            joint.armature = args.armature
+            joint.armature = args.armature + args.model_armature
             joint.frictionloss = args.frictionloss
     return spec.compile()
 
@@ -306,6 +307,12 @@ def main(argv: list[str] | None = None) -> int:
     effects.add_argument("--armature", type=float, default=0.0, help="rotor inertia (kg·m²)")
     effects.add_argument("--frictionloss", type=float, default=0.0, help="MuJoCo dry friction (N·m)")
     parser.add_argument(
+        "--model-armature",
+        type=float,
+        default=0.0,
+        help="rotor inertia the tracker's model knows (kg·m²); MuJoCo's plant has it too",
+    )
+    parser.add_argument(
         "--offset-free",
         action="store_true",
         help="the tracker's Kalman filter with a disturbance state, positions measured",
@@ -314,7 +321,7 @@ def main(argv: list[str] | None = None) -> int:
         "--error-bound", type=float, default=ERROR_BOUND, help=f"rad, default {ERROR_BOUND:g}"
     )
     args = parser.parse_args(argv)
-    for name in ("damping", "armature", "frictionloss"):
+    for name in ("damping", "armature", "frictionloss", "model_armature"):
         if not getattr(args, name) >= 0.0:
             parser.error(f"--{name} must be >= 0")
     if not args.mass_scale > 0.0:
@@ -369,16 +376,28 @@ def main(argv: list[str] | None = None) -> int:
         )
         return 1
 
-    changed = (args.mass_scale, args.damping, args.armature, args.frictionloss) != (1.0, 0, 0, 0)
+    changed = (args.mass_scale, args.damping, args.armature + args.model_armature, args.frictionloss) != (
+        1.0,
+        0,
+        0,
+        0,
+    )
     if changed:
         model = add_effects(spec, moving, args)
         print(
             f"  plant: masses x {args.mass_scale:g}, damping {args.damping:g} N·m·s/rad, "
-            f"armature {args.armature:g} kg·m², dry friction {args.frictionloss:g} N·m "
-            "(recede's model has none of them)"
+            f"armature {args.armature + args.model_armature:g} kg·m² ({args.model_armature:g} of it "
+            f"in the tracker's model), dry friction {args.frictionloss:g} N·m (the model has none)"
         )
     reference = recede.Reference.sine(robot, duration=args.duration, ts=TS)
-    tracker = recede.Tracker(robot, reference, ts=TS, horizon=HORIZON, offset_free=args.offset_free)
+    tracker = recede.Tracker(
+        robot,
+        reference,
+        ts=TS,
+        horizon=HORIZON,
+        offset_free=args.offset_free,
+        model_armature=args.model_armature,
+    )
     nominal = reference.sample(robot, ts=TS)
     steps = round(args.duration / TS)  # as `recede track`: 600 steps for 3 s
     if tracker.steps < steps:

@@ -273,3 +273,22 @@ def test_a_rotor_inertia_in_the_model_is_the_plant_s_too(planar):
     assert known["max_tracking_error_rad"] < 3 * exact["max_tracking_error_rad"]
     assert unknown["max_tracking_error_rad"] > 10 * known["max_tracking_error_rad"]
     raises_error(lambda: recede.track(planar, duration=0.05, model_armature=-1.0), "model armature")
+
+
+def test_a_trackers_model_armature_enters_its_nominal_torque(planar):
+    # Fed the reference's own states, each tracker applies its τ*_k plus a small feedback to
+    # the discretization's defect; with the rotor inertia in the model τ*_k grows by I_m a*_k:
+    # 0.59 N·m at the sine's turning point (k = 100, a* ≈ 3 rad/s²), to 2.8e-4 N·m (the two
+    # feedbacks differ by that).
+    reference = recede.Reference.sine(planar, duration=0.6, ts=TS)
+    nodes = reference.sample(planar, ts=TS)
+    run = dict(ts=TS, constraints="none")
+    plain = recede.Tracker(planar, reference, **run)
+    heavy = recede.Tracker(planar, reference, model_armature=0.2, **run)
+    for k in range(101):
+        q, v = nodes["q"][k], nodes["v"][k]
+        difference = heavy.step(q, v) - plain.step(q, v)
+    a = nodes["a"][100]
+    assert np.abs(a).min() > 2.0
+    np.testing.assert_allclose(difference, 0.2 * a, rtol=0, atol=1e-3)
+    raises_error(lambda: recede.Tracker(planar, reference, model_armature=-0.1), "model_armature")

@@ -231,7 +231,9 @@ struct State {
 /// `offset_free`) or `"state"` (without `offset_free`: no filter, the state is used as
 /// measured); `kf_position_noise`, `kf_velocity_noise`, `kf_acceleration_noise`,
 /// `kf_disturbance_rate`: the filter's `σ_q` (rad), `σ_v` (rad/s), `σ_a` (rad/s²), `σ_d`
-/// (rad/s²/√s, shaped by the mass matrix), as `recede track --kf-*`.
+/// (rad/s²/√s, shaped by the mass matrix), as `recede track --kf-*`. `model_armature`:
+/// a rotor inertia (kg·m²) on every joint of the tracker's model, as
+/// `recede track --model-armature`.
 ///
 /// `step` releases the GIL while the Rust core works. A call that uses the tracker itself
 /// (`step`, `set_reference`, `push_reference`, `reset`, `prediction`) while another thread is
@@ -241,6 +243,8 @@ struct State {
 pub struct PyTracker {
     robot: Py<PyRobot>,
     config: TrackerConfig,
+    /// Rotor inertia on every joint of the tracker's model (kg·m²; 0: the robot's model).
+    model_armature: f64,
     /// The reference the tracker was built with (for `reset`).
     initial: NominalTrajectory,
     state: Mutex<State>,
@@ -281,14 +285,23 @@ impl PyTracker {
         }
     }
 
+    /// The tracker's model: the robot's, with `model_armature` on every joint.
+    fn model_dynamics(robot: &PyRobot, model_armature: f64) -> PyResult<RobotDynamics> {
+        robot
+            .new_dynamics()?
+            .with_armature(model_armature)
+            .or_raise()
+    }
+
     fn build(
         py: Python<'_>,
         robot: &PyRobot,
         config: &TrackerConfig,
         nominal: NominalTrajectory,
+        model_armature: f64,
     ) -> PyResult<State> {
         let last_sample = nominal.len() - 1 - config.horizon;
-        let dynamics = robot.new_dynamics()?;
+        let dynamics = Self::model_dynamics(robot, model_armature)?;
         let model = robot.loaded.model.clone();
         let config_ = config.clone();
         let tracker = py
@@ -310,18 +323,25 @@ impl PyTracker {
         robot: &PyRobot,
         reference: &PyReference,
         config: &TrackerConfig,
+        model_armature: f64,
     ) -> PyResult<NominalTrajectory> {
         let nodes = reference.steps(config.ts) + config.horizon + 1;
         let nv = robot.nv();
         // The tracker keeps a copy of the nominal, τ* and the defect of every node.
         let vector = |n: usize| std::mem::size_of::<DVector<f64>>() + 8 * n;
         let tracker_per_node = 4 * vector(nv) + vector(robot.nq()) + vector(nv) + vector(2 * nv);
-        robot.with_dynamics(|d| {
+        let sampled = |d: &mut RobotDynamics| {
             let nominal = reference.nominal(robot, d, config.ts, nodes, tracker_per_node)?;
             check_reference_limits(&robot.loaded.model, d, &nominal, config, LIMIT_HINT)
                 .or_raise()?;
             Ok(nominal)
-        })
+        };
+        if model_armature > 0.0 {
+            // τ* and its effort check with the model's rotor inertia.
+            sampled(&mut Self::model_dynamics(robot, model_armature)?)
+        } else {
+            robot.with_dynamics(sampled)
+        }
     }
 
     /// What the reads see now.
@@ -382,7 +402,7 @@ impl PyTracker {
         measure = None, kf_position_noise = estimator::DEFAULT_POSITION_NOISE,
         kf_velocity_noise = estimator::DEFAULT_VELOCITY_NOISE,
         kf_acceleration_noise = estimator::DEFAULT_ACCELERATION_NOISE,
-        kf_disturbance_rate = estimator::DEFAULT_DISTURBANCE_RATE
+        kf_disturbance_rate = estimator::DEFAULT_DISTURBANCE_RATE, model_armature = 0.0
     ))]
     #[allow(clippy::too_many_arguments)]
     fn py_new(
@@ -407,6 +427,7 @@ impl PyTracker {
         kf_velocity_noise: f64,
         kf_acceleration_noise: f64,
         kf_disturbance_rate: f64,
+        model_armature: f64,
     ) -> PyResult<Self> {
         let [w_position, w_velocity, w_torque] = weights_from_dict(weights)?;
         let horizon = crate::convert::count("horizon", horizon)?;
@@ -446,8 +467,13 @@ impl PyTracker {
                 1,
             )?;
         }
-        let initial = Self::sample(robot.get(), reference, &config)?;
-        let state = Self::build(py, robot.get(), &config, initial.clone())?;
+        if !(model_armature.is_finite() && (0.0..=1e4).contains(&model_armature)) {
+            return Err(error(format!(
+                "model_armature = {model_armature}: a rotor inertia in kg·m², finite, in [0, 1e4]"
+            )));
+        }
+        let initial = Self::sample(robot.get(), reference, &config, model_armature)?;
+        let state = Self::build(py, robot.get(), &config, initial.clone(), model_armature)?;
         let seen = Seen {
             k: 0,
             steps: state.last_sample,
@@ -456,6 +482,7 @@ impl PyTracker {
         Ok(Self {
             robot: robot.unbind(),
             config,
+            model_armature,
             initial,
             state: Mutex::new(state),
             seen: Mutex::new(seen),
@@ -522,7 +549,7 @@ impl PyTracker {
             .map(|f| crate::convert::count("from_step", f))
             .transpose()?;
         let robot = self.robot.get();
-        let tail = Self::sample(robot, reference, &self.config)?;
+        let tail = Self::sample(robot, reference, &self.config, self.model_armature)?;
         let mut guard = self.lock()?;
         let state: &mut State = &mut guard;
         let from = from_step.unwrap_or(state.k);
@@ -613,7 +640,13 @@ impl PyTracker {
 
     /// Back to step 0 on the reference the tracker was built with.
     fn reset(&self, py: Python<'_>) -> PyResult<()> {
-        let fresh = Self::build(py, self.robot.get(), &self.config, self.initial.clone())?;
+        let fresh = Self::build(
+            py,
+            self.robot.get(),
+            &self.config,
+            self.initial.clone(),
+            self.model_armature,
+        )?;
         let mut guard = self.lock()?;
         *guard = fresh;
         self.publish(&guard);

@@ -166,7 +166,8 @@ class Tracker:
     `kf_acceleration_noise` `σ_a` (rad/s², 0.3), `kf_disturbance_rate` `σ_d` (rad/s²/√s,
     30, with `offset_free`: the random walk of the acceleration the disturbance causes, its
     torque covariance `σ_d² Ts M₀ M₀` with `M₀` the mass matrix at the reference's start);
-    each finite and > 0.
+    each finite and > 0. `model_armature`: a rotor inertia (kg·m²) on every joint of the
+    tracker's model (URDFs have no place for it), as `recede track --model-armature`.
 
     `step` releases the GIL while the Rust core works. A call that uses the tracker itself
     (`step`, `set_reference`, `push_reference`, `reset`, `prediction`) while another thread
@@ -213,8 +214,9 @@ class Tracker:
         measure: Literal["position", "state"] | None = None,
         kf_position_noise: float = 1e-5,
         kf_velocity_noise: float = 1e-3,
-        kf_acceleration_noise: float = 1.0,
-        kf_disturbance_rate: float = 100.0,
+        kf_acceleration_noise: float = 0.3,
+        kf_disturbance_rate: float = 30.0,
+        model_armature: float = 0.0,
     ) -> None: ...
     def step(self, q: ArrayLike, v: ArrayLike | None = None) -> Array:
         """Step `k` from the measured configuration `q` (`nq`) and velocity `v` (`nv`): the
