@@ -104,8 +104,8 @@ pub struct TrackArgs {
     #[arg(long)]
     no_defect: bool,
     /// Offset-free tracking: a Kalman filter estimates a joint-torque disturbance (random
-    /// walk) with the state, and the controller cancels it; a constant unmodeled torque
-    /// (mass error, payload, bias, friction) then leaves no steady error.
+    /// walk) with the state, and the controller cancels it; a constant torque the model
+    /// lacks (a bias, the gravity of a mass error or payload) then leaves no steady error.
     #[arg(long)]
     offset_free: bool,
     /// What the controller measures: `position` (encoders; a Kalman filter estimates the
