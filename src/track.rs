@@ -320,6 +320,22 @@ impl Scenario {
         }
     }
 
+    /// The controller's model and the simulated plant from the robot's dynamics `robot`: the
+    /// model with [`Self::model_armature`]; the plant that model with the mismatch, payload
+    /// and [`Self::armature`] it lacks. Friction, damping and bias act in the loop
+    /// ([`RobotPlant`]).
+    pub fn model_and_plant(
+        &self,
+        robot: &crate::setup::RobotDynamics,
+    ) -> Result<(crate::setup::RobotDynamics, crate::setup::RobotDynamics), crate::setup::SetupError>
+    {
+        let model = robot.with_armature(self.model_armature)?;
+        let plant = model
+            .with_mismatch(self.mismatch, self.payload)?
+            .with_armature(self.armature)?;
+        Ok((model, plant))
+    }
+
     /// Number of control steps: `duration / ts`, rounded.
     pub fn steps(&self) -> usize {
         (self.duration / self.tracker.ts).round() as usize

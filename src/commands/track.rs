@@ -341,10 +341,7 @@ pub fn run(args: TrackArgs) -> Result<()> {
     check_memory(&scenario, &robot)?;
 
     // The closed-form model where the registry has one (no Python), else Pinocchio.
-    let mut model = dynamics(&robot)?.with_armature(scenario.model_armature)?;
-    let plant = model
-        .with_mismatch(scenario.mismatch, scenario.payload)?
-        .with_armature(scenario.armature)?;
+    let (mut model, plant) = scenario.model_and_plant(&dynamics(&robot)?)?;
     let nominal = reference_nominal(&robot.model, &mut model, &robot.home, &scenario)?;
     let steps = scenario.steps();
     let bar = ProgressBar::new(steps as u64);

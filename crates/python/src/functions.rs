@@ -299,14 +299,7 @@ fn track<'py>(
     )
     .or_raise()?;
 
-    let mut model = robot
-        .new_dynamics()?
-        .with_armature(s.model_armature)
-        .or_raise()?;
-    let plant = model
-        .with_mismatch(s.mismatch, s.payload)
-        .and_then(|m| m.with_armature(s.armature))
-        .or_raise()?;
+    let (mut model, plant) = s.model_and_plant(&robot.new_dynamics()?).or_raise()?;
     let nominal = match &own_reference {
         Some(r) => {
             let path = r.path(robot, &model)?;
