@@ -240,10 +240,10 @@ impl ConstrainedStep {
         }
     }
 
-    /// The input of step `k` (`u = τ*_k + s + δu`) for deviation `dx`, and what happened:
-    /// the QP's variable is the model's input deviation `δu`, the applied torque is shifted by
-    /// `s` (`nv`; `−d̂` for offset-free tracking, zeros otherwise), and the box holds on the
-    /// applied torque. Never fails: a solver error is a failed step that falls back.
+    /// The input of step `k` (`u = τ*_k + w − d̂`) for deviation `dx`, and what happened:
+    /// the QP's variable is the model's input deviation `w`, the applied torque leaves out
+    /// the estimated disturbance `d̂` (`nv`; zeros without offset-free tracking), and the box
+    /// holds on the applied torque. Never fails: a solver error is a failed step that falls back.
     #[allow(clippy::too_many_arguments)]
     pub fn step(
         &mut self,
@@ -253,7 +253,7 @@ impl ConstrainedStep {
         theta: &[DVector<f64>],
         v: &[DVector<f64>],
         tau: &[DVector<f64>],
-        shift: &DVector<f64>,
+        disturbance: &DVector<f64>,
         u: &mut DVector<f64>,
     ) -> StepReport {
         let (n, nv) = (self.horizon, self.nv);
@@ -270,7 +270,7 @@ impl ConstrainedStep {
             || stages.len() != n
             || dx.len() != 2 * nv
             || u.len() != nv
-            || shift.len() != nv
+            || disturbance.len() != nv
         {
             // A nominal too short for this step: hold τ*_k when there is one.
             if let Some(t) = tau.get(k).filter(|t| t.len() == u.len()) {
@@ -293,8 +293,8 @@ impl ConstrainedStep {
         for i in 0..n {
             let j = k + i;
             for m in 0..nv {
-                self.set.u_min[i][m] = -b.effort[m] - tau[j][m] - shift[m];
-                self.set.u_max[i][m] = b.effort[m] - tau[j][m] - shift[m];
+                self.set.u_min[i][m] = -b.effort[m] - tau[j][m] + disturbance[m];
+                self.set.u_max[i][m] = b.effort[m] - tau[j][m] + disturbance[m];
                 self.set.x_min[i][m] = b.lower[m] - theta[j + 1][m];
                 self.set.x_max[i][m] = b.upper[m] - theta[j + 1][m];
                 self.set.x_min[i][nv + m] = -m_v * b.velocity[m] - v[j + 1][m];
@@ -302,7 +302,7 @@ impl ConstrainedStep {
             }
         }
         self.set.u_prev = match (&self.bounds.torque_rate, &self.last_u) {
-            (Some(_), Some(last)) => Some(last - &tau[k] - shift),
+            (Some(_), Some(last)) => Some(last - &tau[k] + disturbance),
             _ => None,
         };
         let start = std::time::Instant::now();
@@ -325,7 +325,7 @@ impl ConstrainedStep {
                 // Only a malformed box gets here; hold the nominal torque.
                 Err(_) => (StepOutcome::ClampedLqr, DVector::zeros(nv)),
             };
-        u.copy_from(&(&tau[k] + shift + du));
+        u.copy_from(&(&tau[k] - disturbance + du));
         self.last_u = Some(u.clone());
         self.plan.copy_from(&solution.u);
         let slack_at = solution

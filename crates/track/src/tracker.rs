@@ -121,8 +121,6 @@ pub struct LtvTracker<D: Dynamics> {
     /// `d̂`, the estimated torque disturbance (zeros without offset-free tracking): the
     /// controller's input is `w = δu + d̂`, the applied torque `τ* + w − d̂`.
     disturbance: DVector<f64>,
-    /// `−d̂`, the shift of the applied torque from the model's input.
-    input_shift: DVector<f64>,
     /// Whether the last applied torque held a joint at its effort limit (the next update then
     /// holds `d̂`).
     saturated: bool,
@@ -304,7 +302,6 @@ impl<D: Dynamics> LtvTracker<D> {
             estimator,
             predicted_for: None,
             disturbance: DVector::zeros(nv),
-            input_shift: DVector::zeros(nv),
             saturated: false,
         };
         if !build_unconstrained || config.open_loop {
@@ -654,7 +651,7 @@ impl<D: Dynamics> LtvTracker<D> {
         let mut dx = self.dx.clone();
         for i in 0..n {
             let du = self.plan_du.rows(i * nv, nv);
-            plan.u[i].copy_from(&(&self.tau_star[k + i] + du + &self.input_shift));
+            plan.u[i].copy_from(&(&self.tau_star[k + i] + du - &self.disturbance));
             let stage = &self.stages[i];
             dx = &stage.a * &dx + &stage.b * du + &stage.d;
             let node = k + i + 1;
@@ -907,8 +904,6 @@ impl<D: Dynamics> LtvTracker<D> {
         if estimator.config().offset_free {
             self.disturbance.copy_from(&estimator.disturbance());
         }
-        self.input_shift.copy_from(&self.disturbance);
-        self.input_shift.neg_mut();
         if let Some(estimate) = self.output.estimate.as_mut() {
             estimate.theta.copy_from(&self.nominal.theta[k]);
             estimate.theta += self.dx.rows(0, nv);
@@ -954,7 +949,7 @@ impl<D: Dynamics> LtvTracker<D> {
                 &self.nominal.theta,
                 &self.nominal.v,
                 &self.tau_star,
-                &self.input_shift,
+                &self.disturbance,
                 u,
             );
             self.output.timing.solve_us = report.solve_us;
@@ -985,7 +980,7 @@ impl<D: Dynamics> LtvTracker<D> {
             self.output.timing.solve_us = start.elapsed().as_secs_f64() * 1e6;
             u.copy_from(&self.du_first);
             *u += &self.tau_star[k];
-            *u += &self.input_shift;
+            *u -= &self.disturbance;
         }
         Ok(())
     }
