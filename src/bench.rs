@@ -23,6 +23,8 @@ pub struct BenchResult {
     /// for it; `prefetch_linearize_us`, `prefetch_zoh_us`: that thread's work per stage,
     /// beside the step; `linearize_us`, `zoh_us` stay the step's own).
     pub prefetch: bool,
+    /// The offset-free Kalman filter ran with the step (positions measured).
+    pub offset_free: bool,
     pub horizon: usize,
     pub steps: usize,
     pub step_us: Percentiles,
@@ -117,6 +119,11 @@ pub fn bench_solver(
         BenchResult {
             solver: solver.name().to_string(),
             prefetch: scenario.tracker.prefetch,
+            offset_free: scenario
+                .tracker
+                .estimator
+                .as_ref()
+                .is_some_and(|e| e.offset_free),
             horizon: scenario.tracker.horizon,
             steps: summary.steps,
             step_us: Percentiles::of(steady(&log.step_us)),

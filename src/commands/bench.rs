@@ -34,12 +34,12 @@ pub struct BenchArgs {
     /// Prepare the entering stages on a second thread: `off`, `on`, or `both` (each
     /// solver both ways).
     #[arg(long, value_enum, default_value = "off")]
-    prefetch: PrefetchRuns,
+    prefetch: Runs,
     /// Time the offset-free estimator (positions measured, the Kalman filter with the
     /// disturbance state): `off`, `on`, or `both` (each run without and with it; the report
     /// gives what the filter adds to the step median).
     #[arg(long, value_enum, default_value = "off")]
-    offset_free: PrefetchRuns,
+    offset_free: Runs,
     /// Limits in the optimization: `none` (the closed-form solvers) or `urdf` (the QP).
     #[arg(long, default_value = "none", value_parser = choice(CONSTRAINTS))]
     constraints: ConstraintMode,
@@ -72,20 +72,20 @@ pub struct BenchArgs {
     record: Option<std::path::PathBuf>,
 }
 
-/// Which runs `--prefetch` asks for.
+/// Which runs `--prefetch` and `--offset-free` ask for: without, with, or both.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-enum PrefetchRuns {
+enum Runs {
     Off,
     On,
     Both,
 }
 
-impl PrefetchRuns {
+impl Runs {
     fn settings(self) -> &'static [bool] {
         match self {
-            PrefetchRuns::Off => &[false],
-            PrefetchRuns::On => &[true],
-            PrefetchRuns::Both => &[false, true],
+            Runs::Off => &[false],
+            Runs::On => &[true],
+            Runs::Both => &[false, true],
         }
     }
 }
@@ -149,12 +149,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
                     }
                     None => solver.name().to_string(),
                 };
-                let name = if offset_free {
-                    format!("{name} + offset-free")
-                } else {
-                    name
-                };
-                let label = run_label(&name, prefetch);
+                let label = run_label(&name, prefetch, offset_free);
                 if !args.json {
                     errln!("timing {label} N = {horizon} ({} steps)…", scenario.steps());
                 }
@@ -199,7 +194,10 @@ pub fn run(args: BenchArgs) -> Result<()> {
                 results
                     .iter()
                     .find(|r| {
-                        r.solver == s.name() && r.prefetch == prefetch && r.horizon == horizon
+                        r.solver == s.name()
+                            && !r.offset_free
+                            && r.prefetch == prefetch
+                            && r.horizon == horizon
                     })
                     .map(|r| peer.step_us.median / r.step_us.median)
             };
@@ -247,7 +245,11 @@ pub fn run(args: BenchArgs) -> Result<()> {
     // The first column fits the longest run name.
     let width = results
         .iter()
-        .map(|r| run_label(&r.solver, r.prefetch).chars().count())
+        .map(|r| {
+            run_label(&r.solver, r.prefetch, r.offset_free)
+                .chars()
+                .count()
+        })
         .chain(peers.iter().map(|p| p.solver.chars().count()))
         .fold(18, usize::max);
     report.push(format!(
@@ -266,7 +268,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
     for r in &results {
         report.push(format!(
             "{:<width$} {:>4} {:>10.1} {:>10.1} {:>10.1}   {:>9.1} {:>7.1} {:>8.1} {:>8.1} {:>6}",
-            run_label(&r.solver, r.prefetch),
+            run_label(&r.solver, r.prefetch, r.offset_free),
             r.horizon,
             r.step_us.median,
             r.step_us.p99,
@@ -300,21 +302,23 @@ pub fn run(args: BenchArgs) -> Result<()> {
     for r in results.iter().filter(|r| !r.prefetch) {
         report.push(format!(
             "{} N = {}: replacing the reference costs {:.1} µs per stage of the horizon that uses a new node (linearize + ZOH + τ* and defect of the node; the step: {:.1} µs)",
-            r.solver, r.horizon, r.replace_us_per_stage, r.step_us.median
+            run_label(&r.solver, false, r.offset_free),
+            r.horizon,
+            r.replace_us_per_stage,
+            r.step_us.median
         ));
     }
-    for r in results
-        .iter()
-        .filter(|r| r.solver.ends_with(" + offset-free"))
-    {
-        let plain = r.solver.trim_end_matches(" + offset-free");
-        let base = results
-            .iter()
-            .find(|b| b.solver == plain && b.horizon == r.horizon && b.prefetch == r.prefetch);
+    for r in results.iter().filter(|r| r.offset_free) {
+        let base = results.iter().find(|b| {
+            !b.offset_free
+                && b.solver == r.solver
+                && b.horizon == r.horizon
+                && b.prefetch == r.prefetch
+        });
         if let Some(base) = base {
             report.push(format!(
                 "{} N = {}: the offset-free estimator adds {:.1} µs to the step median ({:.1} → {:.1} µs, same run)",
-                run_label(plain, r.prefetch),
+                run_label(&r.solver, r.prefetch, false),
                 r.horizon,
                 r.step_us.median - base.step_us.median,
                 base.step_us.median,
@@ -325,7 +329,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
     for r in results.iter().filter(|r| r.prefetch) {
         report.push(format!(
             "{} N = {}: the prefetch thread's linearize {:.1} µs and ZOH {:.1} µs per stage ran beside the step; wait: what the step waited for it",
-            run_label(&r.solver, true),
+            run_label(&r.solver, true, r.offset_free),
             r.horizon,
             r.prefetch_linearize_us,
             r.prefetch_zoh_us
@@ -401,12 +405,10 @@ fn check_scenario(scenario: &Scenario, dof: usize, robot: &str) -> Result<()> {
 }
 
 /// A run's name in the table: the solver, and whether it prefetched.
-fn run_label(solver: &str, prefetch: bool) -> String {
-    if prefetch {
-        format!("{solver}, prefetch")
-    } else {
-        solver.to_string()
-    }
+fn run_label(solver: &str, prefetch: bool, offset_free: bool) -> String {
+    let filter = if offset_free { " + offset-free" } else { "" };
+    let thread = if prefetch { ", prefetch" } else { "" };
+    format!("{solver}{filter}{thread}")
 }
 
 fn machine_description() -> String {
