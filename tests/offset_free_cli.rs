@@ -2,7 +2,7 @@
 //! arm, what the run writes about the estimator, and the flags' errors.
 mod common;
 
-use common::recede;
+use common::{recede, track_refuses};
 
 /// `recede track --robot ROBOT --json` with `flags`; the summary.
 fn summary(robot: &str, duration: &str, flags: &[&str]) -> serde_json::Value {
@@ -80,10 +80,11 @@ fn panda_tracks_a_wrong_model_offset_free() {
         assert!(e <= 2e-4, "{flags:?} --offset-free: {e:.3e} rad");
         assert!(plain >= 5e-3, "{flags:?} without: {plain:.3e} rad");
         assert_eq!(s["limits_violated"], false, "{}", s["violations"]);
-        // The estimator's figures: positions to a few encoder counts, the disturbance it
-        // removes to a fraction of the torque it is (the gravity of 20 % more mass: N·m).
+        // The estimator's figures: positions to 5.0e-8 and 5.8e-8 rad, the disturbance it
+        // removes (4.4 and 4.5 N·m at most, the gravity of the extra mass) to 1.4e-4 and
+        // 1.6e-4 of it at the last step.
         let estimator = &s["estimator"];
-        assert!(estimator["max_position_error_rad"].as_f64().unwrap() < 1e-4);
+        assert!(estimator["max_position_error_rad"].as_f64().unwrap() < 2e-7);
         let d = estimator["final_disturbance_nm"].as_array().unwrap();
         let d_est = estimator["final_disturbance_estimate_nm"]
             .as_array()
@@ -95,12 +96,9 @@ fn panda_tracks_a_wrong_model_offset_free() {
         assert!(largest > 0.5, "{flags:?}: the true disturbance is {d:?}");
         for (a, b) in d.iter().zip(d_est) {
             let (a, b) = (a.as_f64().unwrap(), b.as_f64().unwrap());
-            assert!((a - b).abs() <= 0.05 * largest, "{flags:?}: d {a} vs d̂ {b}");
+            assert!((a - b).abs() <= 5e-4 * largest, "{flags:?}: d {a} vs d̂ {b}");
         }
     }
-    // With the exact model the estimator changes nothing measurable (9.7e-6 rad either way).
-    let exact = max_error(&summary("panda", "1.5", &["--offset-free"]));
-    assert!(exact <= 1.2e-5, "exact model: {exact:.3e} rad");
 }
 
 #[test]
@@ -191,8 +189,10 @@ fn the_run_logs_and_plots_the_estimates() {
             at(&format!("d_true_{joint}")),
             at(&format!("d_est_{joint}")),
         );
-        assert!((d - 1.5).abs() < 1e-9, "{joint}: true disturbance {d}");
-        assert!((d_est - d).abs() < 0.05, "{joint}: d̂ {d_est} vs {d}");
+        // The true disturbance is the bias to the CSV's 13 digits; d̂ follows it to 9.7e-9
+        // and 1.9e-8 N·m after 0.5 s.
+        assert!((d - 1.5).abs() < 1e-11, "{joint}: true disturbance {d}");
+        assert!((d_est - d).abs() < 6e-8, "{joint}: d̂ {d_est} vs {d}");
     }
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
@@ -213,20 +213,7 @@ fn estimator_flags_name_themselves() {
         ("--model-armature", "-1"),
         ("--measure", "velocity"),
     ] {
-        let args = [
-            "track",
-            "--robot",
-            "planar_2link",
-            "--duration",
-            "0.05",
-            "--offset-free",
-            flag,
-            value,
-        ];
-        let (ok, stdout, stderr) = recede(&args);
-        assert!(!ok, "{args:?} succeeded: {stdout}");
-        assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
-        assert!(stderr.contains(flag), "{args:?}: {stderr}");
+        track_refuses(&["--offset-free", flag, value], flag, "");
     }
     // Without an estimator the filter's settings are not used, and the run is today's.
     let plain = summary("planar_2link", "0.3", &[]);

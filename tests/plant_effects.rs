@@ -3,7 +3,7 @@
 //! against closed-form balances and hand-stepped plants, and their flags on `recede track`.
 mod common;
 
-use common::recede;
+use common::{recede, track_refuses};
 use nalgebra::DVector;
 use recede::track::{quantize, TrackLog, TrackSummary, TrackedPlant};
 use recede_mpc::receding::Plant;
@@ -174,25 +174,8 @@ fn track_fails(flag: &str, value: &str, expected: &str) {
     track_fails_naming(flag, value, flag, expected);
 }
 
-/// `recede track --FLAG VALUE` fails, and the first line of its error names `named` and
-/// holds `expected`.
 fn track_fails_naming(flag: &str, value: &str, named: &str, expected: &str) {
-    let args = [
-        "track",
-        "--robot",
-        "planar_2link",
-        "--duration",
-        "0.05",
-        flag,
-        value,
-    ];
-    let (ok, stdout, stderr) = recede(&args);
-    assert!(!ok, "recede {args:?} succeeded: {stdout}");
-    assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
-    let first = stderr.lines().next().unwrap_or_default();
-    for want in [named, expected] {
-        assert!(first.contains(want), "{args:?}: `{first}` lacks `{want}`");
-    }
+    track_refuses(&[flag, value], named, expected);
 }
 
 #[test]

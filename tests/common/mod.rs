@@ -54,6 +54,20 @@ pub fn recede(args: &[&str]) -> (bool, String, String) {
     run_recede(Command::new(env!("CARGO_BIN_EXE_recede")).args(args))
 }
 
+/// `recede track` on the planar arm for 0.05 s with `flags` fails without a panic, and the
+/// first line of its error names `named` and holds `expected`.
+pub fn track_refuses(flags: &[&str], named: &str, expected: &str) {
+    let mut args = vec!["track", "--robot", "planar_2link", "--duration", "0.05"];
+    args.extend_from_slice(flags);
+    let (ok, stdout, stderr) = recede(&args);
+    assert!(!ok, "recede {args:?} succeeded: {stdout}");
+    assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+    let first = stderr.lines().next().unwrap_or_default();
+    for want in [named, expected] {
+        assert!(first.contains(want), "{args:?}: `{first}` lacks `{want}`");
+    }
+}
+
 /// [`recede`] with no venv (`VIRTUAL_ENV` names none, `RECEDE_VENV` unset).
 pub fn recede_without_venv(args: &[&str]) -> (bool, String, String) {
     run_recede(

@@ -78,21 +78,23 @@ fn a_constant_bias_leaves_no_steady_error_on_the_lesson_joint() {
     let (plain, _, nominal) = hold(joint, joint, &[0.2], &bias, None, 1200);
     let steady = final_error(&plain, &nominal, 100);
     // Without the disturbance state the loop settles where the MPC's feedback balances the
-    // bias: a proportional controller's offset.
-    assert!(steady > 1e-4, "plain MPC under a bias: {steady:e}");
+    // bias: a proportional controller's offset (measured 7.8e-4 rad).
+    assert!(steady > 3e-4, "plain MPC under a bias: {steady:e}");
     for measurement in [Measurement::Position, Measurement::State] {
         let (closed, tracker, nominal) =
             hold(joint, joint, &[0.2], &bias, offset_free(measurement), 1200);
         let error = final_error(&closed, &nominal, 100);
         // The integrator in the loop: the error decays to rounding (the loop is linear and
-        // exact for the double integrator; after 6 s it is far below 1e-9 rad).
+        // exact for the double integrator; after 6 s: 1.1e-16 and 5.6e-17 rad, an ulp of the
+        // 0.2 rad angle; 1e-14 leaves room for the other builds' roundoff).
         assert!(
-            error < 1e-9,
+            error < 1e-14,
             "{measurement:?}: {error:e} (plain {steady:e})"
         );
         let estimate = tracker.last_output().estimate.as_ref().unwrap();
+        // d̂ to rounding of the 2 N·m bias through the filter's gain (measured 1.3e-13).
         assert!(
-            (estimate.disturbance[0] - bias[0]).abs() < 1e-7,
+            (estimate.disturbance[0] - bias[0]).abs() < 1e-12,
             "{measurement:?}: d̂ = {}",
             estimate.disturbance[0]
         );
@@ -112,7 +114,7 @@ fn a_constant_bias_and_heavier_links_leave_no_steady_error_on_the_planar_arm() {
     let center = [0.4, -0.6];
     let (plain, _, nominal) = hold(model, plant, &center, &bias, None, 1200);
     let steady = final_error(&plain, &nominal, 100);
-    assert!(steady > 1e-3, "plain MPC: {steady:e}");
+    assert!(steady > 1e-3, "plain MPC: {steady:e}"); // measured 3.7e-3 rad
     let (closed, tracker, nominal) = hold(
         model,
         plant,
@@ -122,7 +124,8 @@ fn a_constant_bias_and_heavier_links_leave_no_steady_error_on_the_planar_arm() {
         1200,
     );
     let error = final_error(&closed, &nominal, 100);
-    assert!(error < 1e-9, "offset-free: {error:e} (plain {steady:e})");
+    // Measured 3.3e-16 rad: rounding of the angles.
+    assert!(error < 1e-14, "offset-free: {error:e} (plain {steady:e})");
     // d̂ is the torque the model misses at rest (plant: g_p = u + bias; model: g = u + d̂):
     // the bias less the extra gravity.
     let q = &nominal.q[0];
@@ -132,9 +135,10 @@ fn a_constant_bias_and_heavier_links_leave_no_steady_error_on_the_planar_arm() {
     let missing = DVector::from_row_slice(&bias) - heavy.rnea(q, &zero, &zero).unwrap()
         + light.rnea(q, &zero, &zero).unwrap();
     let estimate = tracker.last_output().estimate.as_ref().unwrap();
+    // Measured 3.6e-12 and 1.0e-12 N·m: the roundoff of the gravity torques (≈ 20 N·m).
     for j in 0..2 {
         assert!(
-            (estimate.disturbance[j] - missing[j]).abs() < 1e-6,
+            (estimate.disturbance[j] - missing[j]).abs() < 1e-11,
             "joint {j}: d̂ = {}, missing torque {}",
             estimate.disturbance[j],
             missing[j]
@@ -191,7 +195,8 @@ fn with_torque_limits_the_bias_is_met_within_the_effort() {
             error = error.max((&plant.q - &nominal.q[k + 1]).amax());
         }
     }
-    assert!(error < 1e-8, "offset-free with limits: {error:e}");
+    // Measured 3.3e-16 rad once the limits let go: rounding.
+    assert!(error < 1e-14, "offset-free with limits: {error:e}");
 }
 
 #[test]
@@ -284,6 +289,8 @@ fn the_filter_matches_the_textbook_equations() {
         };
         p = (&p + p.transpose()) * 0.5;
         let scale = z.amax().max(1e-12);
+        // Measured ≤ 2.5e-11 of the largest entry: the gain's S⁻¹ cancels the prior's
+        // variance down to the measurement's, as in the covariance below.
         let got = DVector::from_iterator(
             nz,
             filter
@@ -293,7 +300,7 @@ fn the_filter_matches_the_textbook_equations() {
                 .copied(),
         );
         assert!(
-            (&got - &z).amax() <= 1e-9 * scale,
+            (&got - &z).amax() <= 1e-10 * scale,
             "step {k}: {:e}",
             (&got - &z).amax()
         );
@@ -313,8 +320,8 @@ fn the_filter_matches_the_textbook_equations() {
         let relative = (filter.covariance() - &p).amax() / p.amax();
         // The update P⁻ − K C P⁻ cancels the prior's variance (1e-2 rad²) down to the
         // measurement's (1e-10): the two orders of the same sums differ by roundoff times
-        // that ratio (measured ≤ 1.4e-11 of the largest entry).
-        assert!(relative <= 1e-10, "step {k}: P differs by {relative:e}");
+        // that ratio (measured ≤ 8.7e-12 of the largest entry).
+        assert!(relative <= 3e-11, "step {k}: P differs by {relative:e}");
     }
 }
 
