@@ -12,7 +12,11 @@ ifeq ($(CI),true)
 export CARGO_INCREMENTAL := 0
 endif
 
-.PHONY: demo test venv build lesson test-core bench package lint clean python test-python
+.PHONY: demo test venv build lesson test-core bench package lint clean python test-python crocoddyl-venv
+
+# Crocoddyl, the DDP peer of `make bench`, in a venv of its own: it needs another `pin`.
+PEER_VENV  := .venv-crocoddyl
+PEER_STAMP := $(PEER_VENV)/.requirements-installed
 
 $(STAMP): python/requirements.txt
 	@$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "recede needs CPython 3.11 (found " + sys.version.split()[0] + ")"'
@@ -21,6 +25,13 @@ $(STAMP): python/requirements.txt
 	@touch $@
 
 venv: $(STAMP)
+
+$(PEER_STAMP): python/requirements-crocoddyl.txt
+	$(PYTHON) -m venv $(PEER_VENV)
+	$(PEER_VENV)/bin/pip install --disable-pip-version-check --quiet -r python/requirements-crocoddyl.txt
+	@touch $@
+
+crocoddyl-venv: $(PEER_STAMP)
 
 build: venv
 	$(CARGO) build --locked --workspace --all-targets
@@ -70,9 +81,12 @@ package:
 test-core:
 	env -u VIRTUAL_ENV $(CARGO) test --locked -p recede-linalg -p recede-zoh -p recede-mpc -p recede-robot -p recede-track
 
-bench: venv
+bench: venv crocoddyl-venv
 	rm -f docs/benchmarks.md.new
 	$(CARGO) run --locked --release -- bench --robot panda --ts 0.001 --horizon 10,20,50,100 --solver riccati,condensed --prefetch both --peer --record docs/benchmarks.md.new
+	$(CARGO) run --locked --release -- bench --robot panda --constraints urdf --qp-solver ipm --horizon 20,100 --ts 0.001 --crocoddyl $(PEER_VENV)/bin/python --record docs/benchmarks.md.new
+	$(CARGO) run --locked --release -- bench --robot panda --constraints urdf --horizon 20 --ts 0.001 --offset 0.3 --crocoddyl $(PEER_VENV)/bin/python --record docs/benchmarks.md.new
+	$(CARGO) run --locked --release -- bench --robot panda --ts 0.001 --horizon 20 --solver riccati --crocoddyl $(PEER_VENV)/bin/python --record docs/benchmarks.md.new
 	$(CARGO) run --locked --release -- bench --robot panda --constraints urdf --horizon 10,20,50 --ts 0.005 --duration 1 --record docs/benchmarks.md.new
 	$(CARGO) run --locked --release -- bench --robot panda --ts 0.001 --horizon 20 --solver riccati,condensed --offset-free both --record docs/benchmarks.md.new
 	$(CARGO) bench --locked -p recede-linalg --bench kernels -- --warm-up-time 1 --measurement-time 3
@@ -85,4 +99,4 @@ bench: venv
 	mv docs/benchmarks.md.new docs/benchmarks.md
 
 clean:
-	rm -rf target $(VENV) runs
+	rm -rf target $(VENV) $(PEER_VENV) runs

@@ -37,6 +37,11 @@ pub struct BenchResult {
     pub prefetch_zoh_us: f64,
     /// Max tracking error after the settling time (a correctness check of the run).
     pub max_tracking_error_rad: f64,
+    /// Steps (after the first) whose QP had a limit active, and their step times: the
+    /// steps a saturating start or a push makes (`None` without limits or without such a
+    /// step).
+    pub active_steps: usize,
+    pub active_step_us: Option<Percentiles>,
     /// Replacing the reference from node 1 on (every stage of the first window uses a new
     /// node): median over repetitions of the whole call divided by the stages it prepared
     /// again, µs. Each such stage costs its linearization and ZOH plus `τ*` and the defect
@@ -111,6 +116,14 @@ pub fn bench_solver(
             message: format!("the prefetch thread stopped during the run: {why}"),
         }));
     }
+    let active: Vec<f64> = log
+        .reports
+        .iter()
+        .zip(&log.step_us)
+        .skip(1)
+        .filter(|(r, _)| r.as_ref().is_some_and(|r| r.active > 0))
+        .map(|(_, us)| *us)
+        .collect();
     // Step 0 builds the first window; the steady state is what a loop sees.
     let part = |f: fn(&crate::track::StepTiming) -> f64| {
         Percentiles::of(steady(&log.timing.iter().map(f).collect::<Vec<_>>())).median
@@ -135,6 +148,8 @@ pub fn bench_solver(
             prefetch_linearize_us: part(|t| t.prefetch_linearize_us),
             prefetch_zoh_us: part(|t| t.prefetch_zoh_us),
             max_tracking_error_rad: summary.max_tracking_error_rad,
+            active_steps: active.len(),
+            active_step_us: (!active.is_empty()).then(|| Percentiles::of(&active)),
             replace_us_per_stage,
         },
         log.q,
@@ -178,17 +193,11 @@ const PEER_SOURCE: &str = include_str!("../python/baselines/ltv_mpc_peer.py");
 /// The peer script's path: in the source tree when it is there, else written from the built-in
 /// copy to the temporary directory.
 pub fn peer_script() -> Result<PathBuf, BenchError> {
-    let in_tree = PathBuf::from(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/python/baselines/ltv_mpc_peer.py"
-    ));
-    if in_tree.is_file() {
-        return Ok(in_tree);
-    }
-    let path = std::env::temp_dir().join("recede-ltv_mpc_peer.py");
-    std::fs::write(&path, PEER_SOURCE)
-        .map_err(|e| BenchError::Peer(format!("cannot write {}: {e}", path.display())))?;
-    Ok(path)
+    in_tree_or_temp(
+        "python/baselines/ltv_mpc_peer.py",
+        PEER_SOURCE,
+        "recede-ltv_mpc_peer.py",
+    )
 }
 
 /// The venv's Python interpreter (the same venv the bridge uses).
@@ -197,12 +206,13 @@ pub fn venv_python() -> Result<PathBuf, BenchError> {
     Ok(env.venv.join("bin").join("python"))
 }
 
-/// Run the Python peer on the same scenario (condensed, P = Q as the peer writes it).
-pub fn bench_peer(
+/// The closed loop both Python peers run: the nominal, its torques and defects, the
+/// weights and the start, as JSON; and the nominal joint coordinates `θ*_k`.
+fn peer_input(
     robot: &LoadedRobot,
     scenario: &Scenario,
     steps: usize,
-) -> Result<(PeerResult, Vec<Vec<f64>>), BenchError> {
+) -> Result<(serde_json::Value, Vec<DVector<f64>>), BenchError> {
     let mut model = PinocchioModel::from_robot_model(&robot.urdf, &robot.model)?;
     let nominal = reference_nominal(&robot.model, &mut model, &robot.home, scenario)?;
     let tau = nominal.inverse_dynamics(&mut model)?;
@@ -215,14 +225,25 @@ pub fn bench_peer(
     let offset = DVector::from_element(model.nv(), scenario.offset);
     let q0 = model.integrate(&nominal.q[0], &offset)?;
     let w = &scenario.tracker.weights;
+    let effort: Vec<f64> = robot.model.joints.iter().map(|j| j.limits.effort).collect();
     let input = serde_json::json!({
         "urdf": robot.urdf, "locked": robot.model.locked, "ts": scenario.tracker.ts, "horizon": scenario.tracker.horizon,
         "steps": steps, "substeps": scenario.tracker.substeps,
         "q_weights": w.position.iter().chain(&w.velocity).collect::<Vec<_>>(), "r_weights": w.torque,
         "q_nominal": rows(&nominal.q), "v_nominal": rows(&nominal.v), "tau_nominal": rows(&tau),
         "defects": rows(&defects), "x0_q": q0.as_slice(), "x0_v": nominal.v[0].as_slice(),
-        "theta_nominal": rows(&nominal.theta),
+        "theta_nominal": rows(&nominal.theta), "effort": effort,
     });
+    Ok((input, nominal.theta))
+}
+
+/// Run the Python peer on the same scenario (condensed, P = Q as the peer writes it).
+pub fn bench_peer(
+    robot: &LoadedRobot,
+    scenario: &Scenario,
+    steps: usize,
+) -> Result<(PeerResult, Vec<Vec<f64>>), BenchError> {
+    let (input, _) = peer_input(robot, scenario, steps)?;
     let output = run_script(&venv_python()?, &peer_script()?, &input.to_string())?;
     let out: serde_json::Value = serde_json::from_str(&output)
         .map_err(|e| BenchError::Peer(format!("unreadable output: {e}")))?;
@@ -262,6 +283,132 @@ pub fn bench_peer(
         },
         q,
     ))
+}
+
+/// One Crocoddyl solver's run on the scenario ([`bench_crocoddyl`]).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DdpPeerResult {
+    /// `crocoddyl-fddp` or `crocoddyl-boxfddp`.
+    pub solver: String,
+    pub horizon: usize,
+    pub steps: usize,
+    /// The whole step: the window's references moved, one iteration from the shifted
+    /// solution, the first torque read.
+    pub step_us: Percentiles,
+    /// Max |θ − θ*| after the settling time.
+    pub max_tracking_error_rad: f64,
+    /// Every applied torque within the effort limits.
+    pub within_effort: bool,
+    /// Crocoddyl's and Pinocchio's versions and the nodes' integrator.
+    pub versions: String,
+}
+
+const CROCODDYL_SOURCE: &str = include_str!("../python/benchmarks/crocoddyl_peer.py");
+
+/// Run Crocoddyl's FDDP and BoxFDDP (one iteration per step, warm-started with the shifted
+/// solution) in the closed loop of `scenario`, with `python`: the interpreter of a venv with
+/// the pinned Crocoddyl and `pin` (`make crocoddyl-venv`).
+pub fn bench_crocoddyl(
+    robot: &LoadedRobot,
+    scenario: &Scenario,
+    python: &Path,
+) -> Result<Vec<DdpPeerResult>, BenchError> {
+    let steps = scenario.steps();
+    let (mut input, theta_nominal) = peer_input(robot, scenario, steps)?;
+    input["solvers"] = serde_json::json!(["fddp", "boxfddp"]);
+    input["integrator"] = serde_json::json!("euler");
+    let script = in_tree_or_temp(
+        "python/benchmarks/crocoddyl_peer.py",
+        CROCODDYL_SOURCE,
+        "recede-peers/benchmarks/crocoddyl_peer.py",
+    )?;
+    // It imports the model and the plant's RK4 from the condensed peer, beside it.
+    in_tree_or_temp(
+        "python/baselines/ltv_mpc_peer.py",
+        PEER_SOURCE,
+        "recede-peers/baselines/ltv_mpc_peer.py",
+    )?;
+    let output = run_script(python, &script, &input.to_string())?;
+    let out: serde_json::Value = serde_json::from_str(&output)
+        .map_err(|e| BenchError::Peer(format!("unreadable Crocoddyl output: {e}")))?;
+    let versions = format!(
+        "Crocoddyl {}, pin {}, {} nodes",
+        out["versions"]["crocoddyl"].as_str().unwrap_or("?"),
+        out["versions"]["pin"].as_str().unwrap_or("?"),
+        out["versions"]["integrator"].as_str().unwrap_or("?")
+    );
+    let effort: Vec<f64> = robot.model.joints.iter().map(|j| j.limits.effort).collect();
+    let table = |v: &serde_json::Value| -> Vec<Vec<f64>> {
+        v.as_array()
+            .map(|rows| {
+                rows.iter()
+                    .map(|r| {
+                        r.as_array()
+                            .map(|r| r.iter().filter_map(|x| x.as_f64()).collect())
+                            .unwrap_or_default()
+                    })
+                    .collect()
+            })
+            .unwrap_or_default()
+    };
+    let first_settled = (scenario.settle_time / scenario.tracker.ts).ceil() as usize;
+    ["fddp", "boxfddp"]
+        .iter()
+        .map(|solver| {
+            let run = &out[*solver];
+            let step_us: Vec<f64> = run["step_us"]
+                .as_array()
+                .ok_or_else(|| BenchError::Peer(format!("Crocoddyl output has no `{solver}`")))?
+                .iter()
+                .filter_map(|x| x.as_f64())
+                .collect();
+            let theta = table(&run["theta"]);
+            let u = table(&run["u"]);
+            if theta.len() != steps || u.len() != steps {
+                return Err(BenchError::Peer(format!(
+                    "Crocoddyl {solver}: {} states and {} torques for {steps} steps",
+                    theta.len(),
+                    u.len()
+                )));
+            }
+            let error = theta
+                .iter()
+                .zip(&theta_nominal)
+                .skip(first_settled)
+                .flat_map(|(a, b)| a.iter().zip(b.iter()).map(|(x, y)| (x - y).abs()))
+                .fold(0.0, f64::max);
+            let within_effort = u.iter().all(|u| {
+                u.iter()
+                    .zip(&effort)
+                    .all(|(u, e)| u.abs() <= *e * (1.0 + 1e-12))
+            });
+            Ok(DdpPeerResult {
+                solver: format!("crocoddyl-{solver}"),
+                horizon: scenario.tracker.horizon,
+                steps,
+                step_us: Percentiles::of(steady(&step_us)),
+                max_tracking_error_rad: error,
+                within_effort,
+                versions: versions.clone(),
+            })
+        })
+        .collect()
+}
+
+/// `relative` under the source tree when it is there, else `source` written to `temp`
+/// under the temporary directory.
+fn in_tree_or_temp(relative: &str, source: &str, temp: &str) -> Result<PathBuf, BenchError> {
+    let in_tree = Path::new(env!("CARGO_MANIFEST_DIR")).join(relative);
+    if in_tree.is_file() {
+        return Ok(in_tree);
+    }
+    let path = std::env::temp_dir().join(temp);
+    let written = path
+        .parent()
+        .map_or(Ok(()), std::fs::create_dir_all)
+        .and_then(|_| std::fs::write(&path, source));
+    written.map_err(|e| BenchError::Peer(format!("cannot write {}: {e}", path.display())))?;
+    Ok(path)
 }
 
 fn run_script(python: &Path, script: &Path, input: &str) -> Result<String, BenchError> {

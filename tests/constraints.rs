@@ -118,7 +118,7 @@ fn start_outside_the_position_limits_stays_feasible_and_is_named() {
     assert_eq!(joint4["step"], 0);
     assert!(joint4["slack"].as_f64().unwrap() > 0.05);
 
-    // README: "to 5.7e-6 rad starting outside a position limit (14 almost solved, none
+    // README: "to 5.4e-6 rad starting outside a position limit (15 almost solved, none
     // handed over)": the same loop with every QP solved by Clarabel.
     let outside = |s: &mut Scenario| {
         s.offset = -0.8;
@@ -134,14 +134,14 @@ fn start_outside_the_position_limits_stays_feasible_and_is_named() {
     assert_eq!(si.qp_by_clarabel, 0, "the interior point handed steps over");
     assert_eq!(
         si.qp_status.get("almost_solved").copied().unwrap_or(0),
-        14,
+        15,
         "{:?}",
         si.qp_status
     );
     let worst = max_difference(&ipm, &clarabel);
     assert!(
-        worst > 5.7e-6 / 1.2 && worst < 5.7e-6 * 1.2,
-        "closed loops differ by {worst:e} rad, the README says 5.7e-6"
+        worst > 5.4e-6 / 1.2 && worst < 5.4e-6 * 1.2,
+        "closed loops differ by {worst:e} rad, the README says 5.4e-6"
     );
 }
 
@@ -217,7 +217,7 @@ fn cli_overrides_a_joint_limit() {
 #[test]
 fn both_qp_solvers_run_the_same_saturating_closed_loop() {
     // README: "Against --qp-solver clarabel in the same scenario the joint trajectories agree
-    // to 1.4e-6 rad in the saturating demo (5 of 600 steps almost solved, none handed over)";
+    // to 5.8e-7 rad in the saturating demo (5 of 600 steps almost solved, none handed over)";
     // "the box is active for the first 9 steps". As `recede track --offset 0.3` runs it.
     let saturating = |s: &mut Scenario| {
         s.offset = 0.3;
@@ -251,22 +251,24 @@ fn both_qp_solvers_run_the_same_saturating_closed_loop() {
         (0..9).collect::<Vec<_>>(),
         "steps with an active limit"
     );
-    // README: 7 interior-point iterations per step (the median), up to 17 while the box holds.
+    // README: one LQ solve per step at the median (no limit active), up to 18 LQ solves and
+    // interior-point iterations while the box and a velocity limit hold.
     let iterations: Vec<u32> = ipm.reports.iter().flatten().map(|r| r.iterations).collect();
-    assert_eq!(si.qp_iterations_median, 7);
+    assert_eq!(si.qp_iterations_median, 1);
     assert_eq!(
         iterations.iter().max(),
-        Some(&17),
+        Some(&18),
         "{:?}",
         &iterations[..12]
     );
     assert!(!si.limits_violated, "{:?}", si.violations);
-    // Both stop at a relative gap of 1e-9; while the box is saturated their inputs differ by
-    // up to ~0.04 N·m of 87, which moves the joints by the README's 1.4e-6 rad.
+    // Both stop at a relative gap of 1e-9 where a state limit holds; while the box is
+    // saturated their inputs differ by a few 0.01 N·m of 87, which moves the joints by the
+    // README's 5.8e-7 rad.
     let worst = max_difference(&ipm, &clarabel);
     assert!(
-        worst > 1.4e-6 / 1.2 && worst < 1.4e-6 * 1.2,
-        "closed loops differ by {worst:e} rad, the README says 1.4e-6"
+        worst > 5.8e-7 / 1.2 && worst < 5.8e-7 * 1.2,
+        "closed loops differ by {worst:e} rad, the README says 5.8e-7"
     );
 
     // `recede bench` times both in one run.

@@ -189,10 +189,11 @@ fn the_run_logs_and_plots_the_estimates() {
             at(&format!("d_true_{joint}")),
             at(&format!("d_est_{joint}")),
         );
-        // The true disturbance is the bias to the CSV's 13 digits; d̂ follows it to 9.7e-9
-        // and 1.9e-8 N·m after 0.5 s.
+        // The true disturbance is the bias to the CSV's 13 digits. d̂ holds it and what the
+        // filter's model, the first stage's linearized flow, misses of the plant's RK4 step
+        // (second order in Ts): 9.3e-5 N·m from the bias after 0.5 s (measured).
         assert!((d - 1.5).abs() < 1e-11, "{joint}: true disturbance {d}");
-        assert!((d_est - d).abs() < 6e-8, "{joint}: d̂ {d_est} vs {d}");
+        assert!((d_est - d).abs() < 3e-4, "{joint}: d̂ {d_est} vs {d}");
     }
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();

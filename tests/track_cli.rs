@@ -64,13 +64,13 @@ fn panda_default_scenario_matches_the_readme_demo() {
         assert_error_figure(&format!("panda RMS joint {j}"), *got, want);
     }
     // README demo: "QP (URDF limits, riccati ipm): solved 600; applied: solved 600;
-    // constraint active at 0 steps, 0 fallbacks; median 7 iterations".
+    // constraint active at 0 steps, 0 fallbacks; median 1 iteration".
     assert_eq!(s["qp_status"]["solved"], 600, "{}", s["qp_status"]);
     assert_eq!(s["applied"]["solved"], 600, "{}", s["applied"]);
     assert_eq!(s["constraint_active_steps"], 0);
     assert_eq!(s["fallback_count"], 0);
     assert_eq!(s["qp_by_clarabel"], 0);
-    assert_eq!(s["qp_iterations_median"], 7);
+    assert_eq!(s["qp_iterations_median"], 1);
     for key in ["median", "p99", "max"] {
         assert!(s["step_time_us"][key].as_f64().unwrap() > 0.0);
     }

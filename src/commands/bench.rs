@@ -1,13 +1,15 @@
 //! `recede bench`: closed-loop step times per solver and horizon, optionally against the
 //! Python peer baseline in the same invocation.
 use super::args::{
-    choice, parse_count, parse_horizon, parse_positive, parse_substeps, QpChoice, CONSTRAINTS,
-    QP_SOLVERS, SOLVERS,
+    choice, parse_count, parse_horizon, parse_non_negative, parse_positive, parse_substeps,
+    QpChoice, CONSTRAINTS, QP_SOLVERS, SOLVERS,
 };
 use super::robot_args::RobotArgs;
 use anyhow::{Context, Result};
 use clap::Args;
-use recede::bench::{bench_peer, bench_solver, BenchResult, PeerResult};
+use recede::bench::{
+    bench_crocoddyl, bench_peer, bench_solver, BenchResult, DdpPeerResult, PeerResult,
+};
 use recede::setup::load;
 use recede::track::{ConstraintMode, Scenario, Solver, TrackError};
 use recede_robot::display::Num;
@@ -57,6 +59,16 @@ pub struct BenchArgs {
     /// Simulated time of each run [s].
     #[arg(long, default_value = "1.0", value_parser = parse_positive)]
     duration: f64,
+    /// Initial offset of every joint from the reference [rad]; 0.3 on Panda saturates the
+    /// torques at the start (the report then gives the steps with an active limit apart).
+    #[arg(long, value_parser = parse_non_negative)]
+    offset: Option<f64>,
+    /// Also run Crocoddyl's FDDP and BoxFDDP (one iteration per step, warm-started with the
+    /// shifted solution, the torque box in BoxFDDP) on the same scenario, with this Python:
+    /// a venv with Crocoddyl and the `pin` it works with (`make crocoddyl-venv` makes
+    /// .venv-crocoddyl).
+    #[arg(long, value_name = "PYTHON")]
+    crocoddyl: Option<std::path::PathBuf>,
     /// Also run the Python peer (Pinocchio + NumPy/SciPy, condensed) on the same scenario.
     #[arg(long)]
     peer: bool,
@@ -103,6 +115,11 @@ pub fn run(args: BenchArgs) -> Result<()> {
         s.tracker.relinearize_first = args.constraints == ConstraintMode::Urdf;
         s.amplitude = robot.reference.amplitude;
         s.frequency = robot.reference.frequency;
+        if let Some(offset) = args.offset {
+            s.offset = offset;
+        }
+        // A short run still reports a tracking error: over its second half at least.
+        s.settle_time = s.settle_time.min(0.5 * s.duration);
         s
     };
     // Every setting is checked before a model is built or a log allocated.
@@ -117,6 +134,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
     }
     let mut results: Vec<BenchResult> = Vec::new();
     let mut peers: Vec<PeerResult> = Vec::new();
+    let mut ddp: Vec<DdpPeerResult> = Vec::new();
     for &horizon in &args.horizon {
         let scenario = base(horizon);
         let mut trajectories = Vec::new();
@@ -220,6 +238,15 @@ pub fn run(args: BenchArgs) -> Result<()> {
             }
             peers.push(peer);
         }
+        if let Some(python) = &args.crocoddyl {
+            if !args.json {
+                errln!(
+                    "timing Crocoddyl FDDP and BoxFDDP N = {horizon} ({} steps)…",
+                    scenario.steps()
+                );
+            }
+            ddp.extend(bench_crocoddyl(&robot, &scenario, python).context("Crocoddyl peer")?);
+        }
     }
     let machine = machine_description();
     if args.json {
@@ -227,6 +254,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
             "robot": robot.name, "ts": args.ts, "machine": machine,
             "results": results,
             "peer": peers,
+            "crocoddyl": ddp,
         });
         outln!("{}", serde_json::to_string_pretty(&out)?)?;
         return Ok(());
@@ -251,6 +279,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
                 .count()
         })
         .chain(peers.iter().map(|p| p.solver.chars().count()))
+        .chain(ddp.iter().map(|p| p.solver.chars().count()))
         .fold(18, usize::max);
     report.push(format!(
         "{:<width$} {:>4} {:>10} {:>10} {:>10}   {:>9} {:>7} {:>8} {:>8} {:>6}",
@@ -297,6 +326,65 @@ pub fn run(args: BenchArgs) -> Result<()> {
             p.build_us,
             p.solve_us,
             "-"
+        ));
+    }
+    for p in &ddp {
+        report.push(format!(
+            "{:<width$} {:>4} {:>10.1} {:>10.1} {:>10.1}   {:>9} {:>7} {:>8} {:>8} {:>6}",
+            p.solver,
+            p.horizon,
+            p.step_us.median,
+            p.step_us.p99,
+            p.step_us.max,
+            "-",
+            "-",
+            "-",
+            "-",
+            "-"
+        ));
+    }
+    for r in results.iter().filter(|r| r.active_steps > 0) {
+        if let Some(active) = &r.active_step_us {
+            report.push(format!(
+                "{} N = {}: {} steps with a limit active: median {:.1} µs, p99 {:.1} µs, max {:.1} µs",
+                run_label(&r.solver, r.prefetch, r.offset_free),
+                r.horizon,
+                r.active_steps,
+                active.median,
+                active.p99,
+                active.max
+            ));
+        }
+    }
+    for p in &ddp {
+        let ours: Vec<String> = results
+            .iter()
+            .filter(|r| r.horizon == p.horizon && !r.prefetch && !r.offset_free)
+            .map(|r| {
+                format!(
+                    "{:.1}× {}",
+                    p.step_us.median / r.step_us.median,
+                    run_label(&r.solver, false, false)
+                )
+            })
+            .collect();
+        report.push(format!(
+            "N = {}: {} ({}, 1 iteration per step) median {:.1} µs = {} (same run); max tracking error {:.2e} rad{}",
+            p.horizon,
+            p.solver,
+            p.versions,
+            p.step_us.median,
+            if ours.is_empty() { "-".into() } else { ours.join(", ") },
+            p.max_tracking_error_rad,
+            if p.within_effort { "" } else { ", torque beyond the effort limit" }
+        ));
+    }
+    for r in results.iter().filter(|r| !r.prefetch && !ddp.is_empty()) {
+        report.push(format!(
+            "{} N = {}: max tracking error {:.2e} rad",
+            run_label(&r.solver, false, r.offset_free),
+            r.horizon,
+            r.max_tracking_error_rad
         ));
     }
     for r in results.iter().filter(|r| !r.prefetch) {

@@ -638,13 +638,14 @@ fn print_report(s: &TrackSummary, out: Option<&Path>) -> Result<(), super::Stdou
                 .join(", ")
         };
         outln!(
-            "  QP (URDF limits, {}): {}; applied: {}; constraint active at {} steps, {} fallbacks; median {} iterations{}",
+            "  QP (URDF limits, {}): {}; applied: {}; constraint active at {} steps, {} fallbacks; median {} iteration{}{}",
             s.settings.tracker.qp_label(),
             counts(&s.qp_status),
             counts(&s.applied),
             s.constraint_active_steps,
             s.fallback_count,
             s.qp_iterations_median,
+            if s.qp_iterations_median == 1 { "" } else { "s" },
             if s.qp_by_clarabel > 0 && s.settings.tracker.qp_solver == QpSolver::InteriorPoint {
                 format!(", {} steps by Clarabel", s.qp_by_clarabel)
             } else {

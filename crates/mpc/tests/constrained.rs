@@ -654,6 +654,83 @@ fn riccati_interior_point_matches_clarabel_with_active_input_and_state_bounds() 
     );
 }
 
+/// Where only input bounds are active the Riccati solver's point comes from the active-set
+/// method: the KKT conditions of the condensed QP hold to roundoff (held inputs exactly at
+/// their bound, the gradient's sign there, zero gradient on the free ones), the same minimizer
+/// as an independent projected-gradient solver, in a few LQ solves.
+#[test]
+fn riccati_active_set_meets_the_kkt_conditions_of_input_boxes() {
+    let mut worst_free: f64 = 0.0;
+    for seed in 0..12 {
+        let mut rng = ChaCha8Rng::seed_from_u64(300 + seed);
+        let (nx, nu, n) = (6, 3, 15);
+        let q: Vec<f64> = (0..nx).map(|_| rng.random_range(1.0..20.0)).collect();
+        let r: Vec<f64> = (0..nu).map(|_| rng.random_range(0.01..0.5)).collect();
+        let w = Weights::diagonal(&q, &r, &q).expect("valid");
+        let stages = random_stages(&mut rng, nx, nu, n);
+        let x = DVector::from_fn(nx, |_, _| rng.random_range(-1.5..1.5));
+        let reference: Vec<DVector<f64>> = (0..n)
+            .map(|_| DVector::from_fn(nx, |_, _| rng.random_range(-0.5..0.5)))
+            .collect();
+        let u_box = rng.random_range(0.2..0.6);
+        let c = ConstraintSet::none().with_input_box(
+            DVector::from_element(nu, -u_box),
+            DVector::from_element(nu, u_box),
+        );
+        let mut ipm = ConstrainedMpc::ltv(&stages, &w, settings(RICCATI)).expect("valid");
+        let sol = ipm.solve(&x, Some(&reference), &c).expect("valid");
+        assert_eq!(sol.status, QpStatus::Solved, "seed {seed}");
+        assert!(
+            !sol.by_clarabel && sol.active_constraints > 0,
+            "seed {seed}"
+        );
+        // Most inputs held (measured 40 … 45 of 45): the unconstrained solve and 5 … 9 of
+        // the active set's from a cold start.
+        assert!(
+            (2..=13).contains(&sol.iterations),
+            "seed {seed}: {} iterations",
+            sol.iterations
+        );
+
+        let mpc = CondensedMpc::ltv(&stages, &w).expect("valid");
+        let pred = mpc.prediction();
+        let r_stacked =
+            DVector::from_iterator(n * nx, reference.iter().flat_map(|r| r.iter().copied()));
+        let g = mpc.f() * &x + pred.b_bar.transpose() * (mpc.q_bar() * (&pred.d_bar - &r_stacked));
+        let grad = 2.0 * (mpc.h() * &sol.u + &g);
+        let scale = grad.amax().max(g.amax());
+        for (i, (&u, &gi)) in sol.u.iter().zip(grad.iter()).enumerate() {
+            if u == -u_box {
+                assert!(
+                    gi >= -1e-9 * scale,
+                    "seed {seed}: lower bound at {i}, gradient {gi}"
+                );
+            } else if u == u_box {
+                assert!(
+                    gi <= 1e-9 * scale,
+                    "seed {seed}: upper bound at {i}, gradient {gi}"
+                );
+            } else {
+                assert!(
+                    u.abs() < u_box,
+                    "seed {seed}: entry {i} = {u} outside the box"
+                );
+                worst_free = worst_free.max(gi.abs() / scale);
+            }
+        }
+        let u_ref = box_qp_reference(mpc.h(), &g, -u_box, u_box);
+        let err = rel_err(&sol.u, &u_ref);
+        // The reference stops at a step of 1e-15: measured up to 2.0e-11.
+        assert!(
+            err < 6e-11,
+            "seed {seed}: relative error vs projected gradient {err:e}"
+        );
+    }
+    // The free entries' gradient relative to its scale, the held inputs' `1/ω` step:
+    // measured up to 3.4e-12.
+    assert!(worst_free < 1e-11, "free gradient {worst_free:e}");
+}
+
 #[test]
 fn riccati_interior_point_statuses() {
     // The saturating lesson problem.
@@ -662,10 +739,27 @@ fn riccati_interior_point_statuses() {
     let c = ConstraintSet::none().with_input_box(v(&[-1.0]), v(&[1.0]));
     let full = qp.solve(&x, None, &c).expect("valid");
     assert_eq!(full.status, QpStatus::Solved);
-    assert!(!full.by_clarabel, "the interior point solves it itself");
-    assert!(full.iterations > 2 && full.active_constraints > 0);
-    // One iteration cannot meet the tolerances: the interior point hands the solve to
-    // Clarabel, which stops after its one iteration too; both count.
+    assert!(!full.by_clarabel, "the Riccati solver solves it itself");
+    // Only input bounds active: the unconstrained solve, then the active-set method's.
+    assert!(
+        full.active_constraints > 0 && (2..=9).contains(&full.iterations),
+        "{} active, {} iterations",
+        full.active_constraints,
+        full.iterations
+    );
+    // With a velocity bound active too the interior point iterates; one iteration cannot
+    // meet the tolerances: it hands the solve to Clarabel, which stops after its one
+    // iteration too; all count.
+    let boxed = c.clone();
+    let c = c.with_state_box(v(&[-10.0, -0.2]), v(&[10.0, 0.2]));
+    let both = qp.solve(&x, None, &c).expect("valid");
+    assert!(
+        both.status == QpStatus::Solved && !both.by_clarabel && both.iterations > 3,
+        "{:?}, by Clarabel {}, {} iterations",
+        both.status,
+        both.by_clarabel,
+        both.iterations
+    );
     qp.set_settings(QpSettings {
         max_iter: 1,
         warm_start: false,
@@ -675,7 +769,9 @@ fn riccati_interior_point_statuses() {
     let capped = qp.solve(&x, None, &c).expect("valid");
     assert_eq!(capped.status, QpStatus::MaxIterations);
     assert!(capped.by_clarabel);
-    assert_eq!(capped.iterations, 2);
+    // The unconstrained solve, the active-set method's two (whose point leaves the velocity
+    // box), the interior point's one iteration, Clarabel's one.
+    assert_eq!(capped.iterations, 5);
     // A time limit that is over before the first iteration.
     qp.set_settings(QpSettings {
         time_limit: 1e-12,
@@ -687,9 +783,10 @@ fn riccati_interior_point_statuses() {
         qp.solve(&x, None, &c).expect("valid").status,
         QpStatus::TimeLimit
     );
-    // Back to the defaults: a failed solve leaves nothing behind.
+    // Back to the defaults: a failed solve leaves nothing behind (the active set it ended
+    // with included).
     qp.set_settings(settings(RICCATI)).expect("valid");
-    let again = qp.solve(&x, None, &c).expect("valid");
+    let again = qp.solve(&x, None, &boxed).expect("valid");
     assert_eq!(again.status, QpStatus::Solved);
     // Roundoff only (measured 5.7e-17).
     assert!(rel_err(&again.u, &full.u) < 3.0 * EPS);

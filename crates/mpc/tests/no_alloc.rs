@@ -233,8 +233,9 @@ fn panda_sized_ltv_update_and_solve_allocate_nothing() {
     assert!(u.amax() > 0.0 && (&u - &u_c).amax() <= 1.5e-13 * u.amax());
 }
 
-/// The constrained step on the Riccati interior point, no limit active: the iterations
-/// allocate nothing (the count does not depend on how many there are), but each solve
+/// The constrained step on the Riccati interior point: the iterations allocate nothing (the
+/// count is the same for one LQ solve, no limit active, and for the iterations with an
+/// active bound), but each solve
 /// allocates `4N + 5` blocks outside them, all in building the returned [`QpSolution`]:
 /// `u` and `slack` (2); the prediction's output, start state and one vector per stage
 /// (2 + N); the copy of the plan kept for the next warm start (1); per stage the state
@@ -273,29 +274,45 @@ fn constrained_riccati_step_with_no_active_limit_allocates_only_its_solution() {
             DVector::from_element(2, -100.0),
             DVector::from_element(2, 100.0),
         );
+    // The input held back at the start.
+    let active = wide.clone().with_input_box(
+        DVector::from_element(1, -0.01),
+        DVector::from_element(1, 0.01),
+    );
     let x = DVector::from_vec(vec![0.5, 0.0]);
     for n in [5, 20] {
         let reference = vec![DVector::from_vec(vec![0.1, 0.0]); n];
         let mut qp = ConstrainedMpc::lti(&a, &b, &weights, n, settings.clone()).expect("valid");
-        // Two warm-up solves: the first sizes the buffers, the second the warm start's.
-        for _ in 0..2 {
-            qp.solve(&x, Some(&reference), &wide).expect("valid");
+        // Warm-up solves: the first sizes the buffers, the second the warm start's, the
+        // iterations the best point's.
+        for constraints in [&wide, &wide, &active] {
+            qp.solve(&x, Some(&reference), constraints).expect("valid");
         }
         let mut iterations = vec![];
-        for constraints in [&wide, &ConstraintSet::none()] {
+        for constraints in [&active, &wide, &ConstraintSet::none()] {
             for _ in 0..3 {
                 let before = allocations();
                 let sol = qp.solve(&x, Some(&reference), constraints).expect("valid");
                 let count = allocations() - before;
-                assert_eq!(
-                    (sol.status, sol.active_constraints, sol.by_clarabel),
-                    (QpStatus::Solved, 0, false)
+                let some_active = std::ptr::eq(constraints, &active);
+                assert!(
+                    sol.status == QpStatus::Solved
+                        && (sol.active_constraints > 0) == some_active
+                        && !sol.by_clarabel,
+                    "{:?}, {} active",
+                    sol.status,
+                    sol.active_constraints
                 );
                 assert_eq!(count, 4 * n + 5, "N = {n}, {} iterations", sol.iterations);
                 iterations.push(sol.iterations);
             }
         }
-        // Several iterations with the boxes, one Newton step without: the same count.
-        assert!(iterations[0] > 1 && iterations[3] == 1, "{iterations:?}");
+        // Several iterations with an active bound; one LQ solve where no bound is active
+        // (the unconstrained minimizer meets the wide boxes) or there are none: the same
+        // count.
+        assert!(
+            iterations[0] > 1 && iterations[3..].iter().all(|i| *i == 1),
+            "{iterations:?}"
+        );
     }
 }

@@ -3,7 +3,6 @@ use nalgebra::{DMatrix, DVector};
 use recede_mpc::receding::{Controller, LoopError};
 use recede_mpc::{solve_dare, CondensedMpc, MpcError, QpSettings, RiccatiMpc, Stage, Weights};
 use recede_robot::display::Num;
-use recede_robot::simulate::rk4_step;
 use recede_robot::{ContinuousLinearization, Dynamics, NominalTrajectory};
 use recede_zoh::Discretize;
 use std::collections::VecDeque;
@@ -88,6 +87,8 @@ pub struct LtvTracker<D: Dynamics> {
     /// on by one stage is a [`Unconstrained::shift`]).
     mpc_window_current: bool,
     zoh: recede_zoh::SecondOrderZoh,
+    /// `Γ f` of the measured first stage: its step from `x_k` (`2nv`).
+    first_step: DVector<f64>,
     dx: DVector<f64>,
     /// Buffers of the deviation: the measured `q` and `q ⊖ q*_k`.
     q_measured: DVector<f64>,
@@ -272,6 +273,7 @@ impl<D: Dynamics> LtvTracker<D> {
             solver: config.solver,
             mpc_window_current: false,
             zoh,
+            first_step: DVector::zeros(2 * nv),
             dx: DVector::zeros(2 * nv),
             q_measured: DVector::zeros(nq),
             dq: DVector::zeros(nv),
@@ -996,10 +998,12 @@ impl<D: Dynamics> LtvTracker<D> {
         Ok(updated?)
     }
 
-    /// Replace the first stage by the model of the step from the measured state: the
-    /// Jacobians at `(x_k, τ*_k + δu_g)` (δu_g the last applied deviation) and the nonlinear
-    /// step from there, so that `A δx_k + B δu + d` is exact at `δu = δu_g` and first-order
-    /// accurate around it however far `x_k` is from the nominal.
+    /// Replace the first stage by the model of the step from the measured state: the ZOH
+    /// of the linearization at `(x_k, τ*_k + δu_g)` (δu_g the last applied deviation) with
+    /// its affine term `f(x_k, τ*_k + δu_g)`, one call of the dynamics. The step from `x_k`
+    /// at `δu = δu_g` is then the linearized flow `Γ f` (`Γ = ∫₀^Ts e^{Ac s} ds`), which
+    /// differs from the nonlinear step by `O(Ts² ‖Δx‖)` terms of the curvature of `f`, and
+    /// the model is first-order accurate around it however far `x_k` is from the nominal.
     fn measured_first_stage(&mut self, k: usize, x: &DVector<f64>) -> Result<(), TrackError> {
         let (nq, nv) = (self.model.nq(), self.model.nv());
         let start = Instant::now();
@@ -1007,30 +1011,25 @@ impl<D: Dynamics> LtvTracker<D> {
         let v = x.rows(nq, nv).into_owned();
         let u_guess = &self.tau_star[k] + &self.last_du;
         let lin = self.model.linearize(&q, &v, &u_guess)?;
-        let (q1, v1) = rk4_step(
-            &mut self.model,
-            &q,
-            &v,
-            &u_guess,
-            self.nominal.ts,
-            self.substeps,
-        )?;
-        let dq1 = self.model.difference(&self.nominal.q[k + 1], &q1)?;
         let linearized = Instant::now();
         let stage = &mut self.stages[0];
-        // The affine part comes from the nonlinear step below, not from c.
-        self.zoh.discretize_into(
+        self.zoh.discretize_affine_into(
             &lin.ac,
             &lin.bc,
+            &lin.f,
             self.nominal.ts,
             &mut stage.a,
             &mut stage.b,
+            &mut self.first_step,
         )?;
+        let q1 = self
+            .model
+            .integrate(&q, &self.first_step.rows(0, nv).into_owned())?;
+        let dq1 = self.model.difference(&self.nominal.q[k + 1], &q1)?;
         stage.d.rows_mut(0, nv).copy_from(&dq1);
-        stage
-            .d
-            .rows_mut(nv, nv)
-            .copy_from(&(v1 - &self.nominal.v[k + 1]));
+        for j in 0..nv {
+            stage.d[nv + j] = v[j] + self.first_step[nv + j] - self.nominal.v[k + 1][j];
+        }
         stage.d -= &stage.a * &self.dx + &stage.b * &self.last_du;
         self.output.timing.linearize_us += (linearized - start).as_secs_f64() * 1e6;
         self.output.timing.zoh_us += linearized.elapsed().as_secs_f64() * 1e6;

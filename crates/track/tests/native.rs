@@ -438,13 +438,13 @@ fn a_step_does_not_wait_long_for_a_stuck_prefetch_thread() {
 }
 
 /// The plan of an unconstrained step starts with the move the step applied (bit for bit),
-/// and its first
-/// predicted state is the plant's next state up to the linearization's second-order error.
+/// and its first predicted state is the plant's next state up to the linearization's
+/// second-order error.
 #[test]
 fn the_plan_starts_with_the_applied_move_and_predicts_the_next_state() {
     for solver in [Solver::Riccati, Solver::Condensed] {
         let (arm, nominal, mut config, steps) = planar_tracking_setup(solver, 60);
-        config.relinearize_first = true; // the first stage exact at the applied move
+        config.relinearize_first = true; // the first stage from the state reached
         let mut tracker = LtvTracker::new(arm, nominal.clone(), &config).unwrap();
         let q0 = nominal.q[0].add_scalar(0.02);
         let mut plant = RobotPlant::new(arm, q0, nominal.v[0].clone(), config.ts, 4).unwrap();
@@ -460,11 +460,11 @@ fn the_plan_starts_with_the_applied_move_and_predicts_the_next_state() {
                 worst_q = worst_q.max((&plan.q[0] - &plant.q).amax());
             }
         }
-        // The first stage is exact at the previous move and second order in the change of
-        // the move: 2.9e-5 rad while the offset is worked off, 2.7e-8 from step 15 on
-        // (measured); the bound is 3× that.
+        // The first stage is the linearized flow at the previous move: second order in the
+        // step from there (the curvature of f over Ts) and in the change of the move,
+        // 3.2e-7 rad from step 15 on (measured); the bound is 3× that.
         assert!(
-            worst_q < 8e-8,
+            worst_q < 1e-6,
             "{solver:?}: predicted vs reached state {worst_q:e}"
         );
     }

@@ -72,6 +72,15 @@ const REDUCED_TOL_FEAS: f64 = 1e-4;
 const MIN_STEP: f64 = 1e-10;
 /// Iterations without a better point, once it is almost solved, before giving up.
 const STALL_ITERATIONS: u32 = 3;
+/// LQ solves of [`InteriorPoint::input_active_set`] before the interior point takes over
+/// (a cold start with nearly every input held takes 5 … 9).
+const ACTIVE_SET_ITERATIONS: u32 = 12;
+/// `ω` of the held inputs, relative to a bound on `S`'s diagonal: their step is `~10⁻¹²`
+/// of a free one's, below the roundoff of the free inputs it perturbs.
+const ACTIVE_SET_WEIGHT: f64 = 1e12;
+/// Relative tolerance of the active-set tests (bounds and multipliers' signs), so that
+/// roundoff does not cycle the set.
+const ACTIVE_SET_TOLERANCE: f64 = 1e-9;
 /// `δ` of [`InteriorPoint::feasible_start`] (state units).
 const FEASIBLE_START_SLACK: f64 = 1.0;
 
@@ -232,6 +241,18 @@ pub(crate) struct InteriorPoint {
     x: Vec<f64>,
     slack: Vec<f64>,
     rows: [Rows; 5],
+    /// The rows' `active` flags while the LQ solves without rows switch them off.
+    active_spare: [Vec<bool>; 5],
+    /// The active input set (`1` held at the upper bound, `−1` at the lower, `0` free) of
+    /// the last solve: the next one starts from it, shifted.
+    active_set: Vec<i8>,
+    /// `∇_u L + Bᵀν` of the active-set iterate (N·nu).
+    g_reduced: Vec<f64>,
+    /// LQ solves of this solve before the interior point's iterations (the probe and the
+    /// active-set method's), counted with them.
+    lq_solves_before: u32,
+    /// The last solve returned a point with a state row held.
+    state_bound_held: bool,
     /// Gradient of the Lagrangian without the dynamics: `∇_u L`, `∇_x L`, `∇_s L`.
     gu: Vec<f64>,
     gx: Vec<f64>,
@@ -300,6 +321,11 @@ impl InteriorPoint {
             u: vec![0.0; n_u],
             x: vec![0.0; n_x],
             slack: vec![0.0; n_x],
+            active_spare: rows.clone().map(|r| r.active),
+            active_set: vec![0; n_u],
+            g_reduced: vec![0.0; n_u],
+            lq_solves_before: 0,
+            state_bound_held: false,
             rows,
             gu: vec![0.0; n_u],
             gx: vec![0.0; n_x],
@@ -360,6 +386,26 @@ impl InteriorPoint {
             .iter()
             .map(|r| r.active.iter().filter(|a| **a).count())
             .sum();
+
+        // Most steps of a tracking run have no active limit: one LQ solve settles them.
+        // Where only input bounds are active, a few LQ solves on the active set do.
+        let shifted = warm.is_some_and(|w| w.len() == n * nu);
+        self.shift_active_set(shifted);
+        self.lq_solves_before = 0;
+        // A state bound held at the last solve likely holds at this one: neither LQ path
+        // can meet it.
+        let state_bound_held = shifted && self.state_bound_held;
+        if m > 0 && !state_bound_held {
+            if self.unconstrained_optimum_is_feasible(problem) {
+                self.active_set.fill(0);
+                return self.outcome(IpmStatus::Solved, 1);
+            }
+            match self.input_active_set(problem) {
+                Ok(solves) => return self.outcome(IpmStatus::Solved, 1 + solves),
+                // Counted with the interior point's iterations.
+                Err(solves) => self.lq_solves_before = 1 + solves,
+            }
+        }
 
         // z̄: the warm start (or 0), the states simulated.
         match warm {
@@ -493,6 +539,242 @@ impl InteriorPoint {
         }
     }
 
+    /// The last solve's active input set, moved one stage on (the last stage repeats) when
+    /// the solve is warm-started from the shifted plan; else emptied.
+    fn shift_active_set(&mut self, shifted: bool) {
+        let nu = self.nu;
+        if !shifted {
+            self.active_set.fill(0);
+            return;
+        }
+        self.active_set.copy_within(nu.., 0);
+        let n_u = self.active_set.len();
+        if n_u >= 2 * nu {
+            self.active_set
+                .copy_within(n_u - 2 * nu..n_u - nu, n_u - nu);
+        }
+    }
+
+    /// The primal-dual active-set method on the input bounds (Hintermüller, Ito and
+    /// Kunisch's semismooth Newton for box constraints), from the set of the last solve
+    /// and the inputs the unconstrained minimizer in the iterate puts outside their box.
+    /// Each iteration solves the LQ problem with the inputs of the set held at their bound
+    /// (a diagonal weight `ω` far above `S`'s on them, then set exactly) and updates the
+    /// set: a held input leaves it where its multiplier `λ = ∓(∇_u L + Bᵀν)` is negative, a
+    /// free one enters where it leaves its box. An unchanged set meets the KKT conditions of
+    /// the QP with every state row inactive; it is returned if the states then meet their
+    /// bounds too (`Ok(LQ solves)`). `Err(LQ solves)` (a state bound
+    /// violated, a failed factorization, or no fixed point within
+    /// [`ACTIVE_SET_ITERATIONS`]): the interior point solves it.
+    fn input_active_set(&mut self, problem: &Problem<'_>) -> Result<u32, u32> {
+        let b = &problem.bounds;
+        let (nu, n) = (self.nu, self.horizon);
+        for j in 0..self.u.len() {
+            if self.active_set[j] == 0 {
+                if self.u[j] > b.u_max[j] {
+                    self.active_set[j] = 1;
+                } else if self.u[j] < b.u_min[j] {
+                    self.active_set[j] = -1;
+                }
+            }
+            // A held side without its bound (the box changed): free.
+            if (self.active_set[j] == 1 && !b.u_max[j].is_finite())
+                || (self.active_set[j] == -1 && !b.u_min[j].is_finite())
+            {
+                self.active_set[j] = 0;
+            }
+        }
+        let w = problem.weights;
+        let r_scale = (0..nu).fold(0.0_f64, |a, j| a.max(2.0 * w.r[(j, j)]));
+        let p_scale = (0..self.nx).fold(0.0_f64, |a, j| a.max(2.0 * w.p[(j, j)].max(w.q[(j, j)])));
+        let b_scale = problem
+            .stages
+            .iter()
+            .fold(0.0_f64, |a, st| a.max(st.b.amax()));
+        let omega = ACTIVE_SET_WEIGHT * (1.0 + r_scale + n as f64 * p_scale * b_scale * b_scale);
+        for (rows, spare) in self.rows.iter_mut().zip(&mut self.active_spare) {
+            std::mem::swap(&mut rows.active, spare);
+            rows.active.clear();
+            rows.active.resize(spare.len(), false);
+            rows.t.fill(1.0);
+            rows.lam.fill(0.0);
+        }
+        let mut solved = None;
+        let mut solves = 0;
+        let mut states_violated = false;
+        for iteration in 1..=ACTIVE_SET_ITERATIONS {
+            solves = iteration;
+            self.hold_active_inputs(b);
+            self.simulate(problem);
+            self.gradients(problem);
+            for j in 0..self.u.len() {
+                self.du_diag[j] = if self.active_set[j] != 0 { omega } else { 0.0 };
+            }
+            self.dx_diag.fill(0.0);
+            self.h_ss.fill(1.0);
+            self.h_xs.fill(0.0);
+            if self.factor(problem.stages, problem.weights).is_err() {
+                break;
+            }
+            self.set_rc(0.0, false);
+            self.direction(problem);
+            self.take_step(1.0);
+            self.hold_active_inputs(b);
+            self.simulate(problem);
+            self.gradients(problem);
+            if !self.finite() {
+                break;
+            }
+            self.reduced_input_gradient(problem);
+            let tol_u = |bound: f64| ACTIVE_SET_TOLERANCE * (1.0 + bound.abs());
+            let tol_g = ACTIVE_SET_TOLERANCE * (1.0 + self.objective_gradient_scale);
+            let mut changed = false;
+            for j in 0..self.u.len() {
+                let g = self.g_reduced[j];
+                let next = match self.active_set[j] {
+                    1 if -g < -tol_g => 0,
+                    -1 if g < -tol_g => 0,
+                    0 if self.u[j] > b.u_max[j] + tol_u(b.u_max[j]) => 1,
+                    0 if self.u[j] < b.u_min[j] - tol_u(b.u_min[j]) => -1,
+                    held => held,
+                };
+                changed |= next != self.active_set[j];
+                self.active_set[j] = next;
+            }
+            if !changed {
+                solved = Some(iteration);
+                break;
+            }
+            // States beyond their box twice running: a state bound is active, which this
+            // method does not hold.
+            if self.states_violate(b) {
+                if iteration >= 2 && states_violated {
+                    break;
+                }
+                states_violated = true;
+            } else {
+                states_violated = false;
+            }
+        }
+        for (rows, spare) in self.rows.iter_mut().zip(&mut self.active_spare) {
+            std::mem::swap(&mut rows.active, spare);
+        }
+        let Some(iterations) = solved else {
+            return Err(solves);
+        };
+        if self.states_violate(b) {
+            return Err(solves);
+        }
+        // The multipliers of the returned point: a held input's row is tight with
+        // λ = ∓(∇_u L + Bᵀν); the state rows hold with λ = 0, the slacks at 0 with ρ₁.
+        let rho1 = problem.rho1;
+        let [uu, ul, xu, xl, sn] = &mut self.rows;
+        for j in 0..self.u.len() {
+            let g = self.g_reduced[j];
+            uu.t[j] = b.u_max[j] - self.u[j];
+            ul.t[j] = self.u[j] - b.u_min[j];
+            uu.lam[j] = if self.active_set[j] == 1 {
+                (-g).max(0.0)
+            } else {
+                0.0
+            };
+            ul.lam[j] = if self.active_set[j] == -1 {
+                g.max(0.0)
+            } else {
+                0.0
+            };
+        }
+        for j in 0..self.x.len() {
+            xu.t[j] = b.x_max[j] - self.x[j];
+            xl.t[j] = self.x[j] - b.x_min[j];
+            sn.t[j] = 0.0;
+            sn.lam[j] = if sn.active[j] { rho1 } else { 0.0 };
+        }
+        Ok(iterations)
+    }
+
+    /// Whether a state of the iterate is beyond its box.
+    fn states_violate(&self, b: &Bounds<'_>) -> bool {
+        self.x
+            .iter()
+            .enumerate()
+            .any(|(j, x)| *x > b.x_max[j] || *x < b.x_min[j])
+    }
+
+    /// Puts every input of the active set exactly at its bound.
+    fn hold_active_inputs(&mut self, b: &Bounds<'_>) {
+        for j in 0..self.u.len() {
+            match self.active_set[j] {
+                1 => self.u[j] = b.u_max[j],
+                -1 => self.u[j] = b.u_min[j],
+                _ => {}
+            }
+        }
+    }
+
+    /// `∇_{u_i} L + B_iᵀ ν_{i+1}` into `g_reduced`, with the costates
+    /// `ν_N = ∇_{x_N} L`, `ν_i = ∇_{x_i} L + A_iᵀ ν_{i+1}` (the gradients of the iterate).
+    fn reduced_input_gradient(&mut self, problem: &Problem<'_>) {
+        let (nx, nu, n) = (self.nx, self.nu, self.horizon);
+        self.v_p.copy_from_slice(&self.gx[(n - 1) * nx..]);
+        for i in (0..n).rev() {
+            let g = &mut self.g_reduced[i * nu..(i + 1) * nu];
+            g.copy_from_slice(&self.gu[i * nu..(i + 1) * nu]);
+            dense::gemv_t(&problem.stages[i].b, &self.v_p, 1.0, g);
+            if i > 0 {
+                self.v_p_next
+                    .copy_from_slice(&self.gx[(i - 1) * nx..i * nx]);
+                dense::gemv_t(&problem.stages[i].a, &self.v_p, 1.0, &mut self.v_p_next);
+                std::mem::swap(&mut self.v_p, &mut self.v_p_next);
+            }
+        }
+    }
+
+    /// Solves without the inequality rows (one LQ solve, from `u = 0`) and says whether that
+    /// minimizer meets every bound. Where it does it is the QP's minimizer and stays in the
+    /// iterate: every row holds with `λ = 0`, every slack is 0 with the multiplier of
+    /// `s ≥ 0` at `ρ₁`, and the KKT conditions hold exactly. The rows are switched off for
+    /// the solve and back on after it; a failed factorization leaves it to the iterations.
+    fn unconstrained_optimum_is_feasible(&mut self, problem: &Problem<'_>) -> bool {
+        for (rows, spare) in self.rows.iter_mut().zip(&mut self.active_spare) {
+            std::mem::swap(&mut rows.active, spare);
+            rows.active.clear();
+            rows.active.resize(spare.len(), false);
+            rows.t.fill(1.0);
+            rows.lam.fill(0.0);
+        }
+        self.u.fill(0.0);
+        self.slack.fill(0.0);
+        self.simulate(problem);
+        self.gradients(problem);
+        let factored = self.barrier_and_factor(problem);
+        if factored.is_ok() {
+            self.set_rc(0.0, false);
+            self.direction(problem);
+            self.take_step(1.0);
+        }
+        for (rows, spare) in self.rows.iter_mut().zip(&mut self.active_spare) {
+            std::mem::swap(&mut rows.active, spare);
+        }
+        if factored.is_err() || !self.finite() || self.start_violates(problem) {
+            return false;
+        }
+        let b = &problem.bounds;
+        let rho1 = problem.rho1;
+        let [uu, ul, xu, xl, sn] = &mut self.rows;
+        for j in 0..self.u.len() {
+            uu.t[j] = b.u_max[j] - self.u[j];
+            ul.t[j] = self.u[j] - b.u_min[j];
+        }
+        for j in 0..self.x.len() {
+            xu.t[j] = b.x_max[j] - self.x[j];
+            xl.t[j] = self.x[j] - b.x_min[j];
+            sn.t[j] = 0.0;
+            sn.lam[j] = if sn.active[j] { rho1 } else { 0.0 };
+        }
+        true
+    }
+
     /// Whether the simulated start leaves the input box or a state box.
     fn start_violates(&self, problem: &Problem<'_>) -> bool {
         let b = &problem.bounds;
@@ -601,12 +883,31 @@ impl InteriorPoint {
         self.outcome(IpmStatus::AlmostSolved, iterations)
     }
 
-    fn outcome(&self, status: IpmStatus, iterations: u32) -> IpmOutcome {
+    fn outcome(&mut self, status: IpmStatus, iterations: u32) -> IpmOutcome {
         let status = if status != IpmStatus::NumericalError && !self.finite() {
             IpmStatus::NumericalError
         } else {
             status
         };
+        // The input rows held at the returned point start the next solve's active set; a
+        // failed solve leaves none.
+        let usable = matches!(status, IpmStatus::Solved | IpmStatus::AlmostSolved);
+        let [uu, ul, xu, xl, _] = &self.rows;
+        self.state_bound_held = usable
+            && (0..xu.t.len()).any(|j| {
+                (xu.active[j] && xu.lam[j] > xu.t[j]) || (xl.active[j] && xl.lam[j] > xl.t[j])
+            });
+        for j in 0..self.active_set.len() {
+            self.active_set[j] = if !usable {
+                0
+            } else if uu.active[j] && uu.lam[j] > uu.t[j] {
+                1
+            } else if ul.active[j] && ul.lam[j] > ul.t[j] {
+                -1
+            } else {
+                0
+            };
+        }
         let mut active = 0;
         for f in [
             Family::InputUpper,
@@ -621,7 +922,7 @@ impl InteriorPoint {
         }
         IpmOutcome {
             status,
-            iterations,
+            iterations: iterations + self.lq_solves_before,
             active,
         }
     }
@@ -841,6 +1142,7 @@ impl InteriorPoint {
 
     fn factor(&mut self, stages: &[Stage], w: &Weights) -> Result<(), NotPositiveDefinite> {
         let (nx, nu, n) = (self.nx, self.nu, self.horizon);
+        let barrier = self.du_diag.iter().chain(&self.dx_diag).any(|d| *d != 0.0);
         self.p.copy_from(&w.p);
         self.p *= 2.0;
         for j in 0..nx {
@@ -864,7 +1166,36 @@ impl InteriorPoint {
                 k: &mut self.k[i],
             };
             stage_gain(&self.p, &st.b, &self.at[i], &self.bt[i], gain)?;
-            if i > 0 {
+            if i > 0 && !barrier {
+                // No barrier term: the short form of the unconstrained recursion,
+                // P_i = 2W + AᵀP(A + BK) (PA the transpose of Aᵀ P, P symmetric).
+                self.acl_t.copy_from(&self.at[i]);
+                dense::gemm(
+                    1.0,
+                    View::mat(&self.kt[i]),
+                    View::mat(&self.bt[i]),
+                    1.0,
+                    ViewMut::mat(&mut self.acl_t),
+                );
+                dense::gemm(
+                    1.0,
+                    View::mat(&self.p),
+                    View::mat(&self.acl_t).t(),
+                    0.0,
+                    ViewMut::mat(&mut self.pa),
+                );
+                self.p_next.copy_from(&w.q);
+                self.p_next *= 2.0;
+                dense::gemm(
+                    1.0,
+                    View::mat(&self.at[i]),
+                    View::mat(&self.pa),
+                    1.0,
+                    ViewMut::mat(&mut self.p_next),
+                );
+                dense::mirror_lower(&mut self.p_next);
+                std::mem::swap(&mut self.p, &mut self.p_next);
+            } else if i > 0 {
                 // Joseph form P_i = 2W + D_x + (A + BK)ᵀP(A + BK) + Kᵀ(2R + D_u)K: a sum of
                 // PSD terms. The short form Aᵀ P (A + BK) subtracts nearly equal terms once
                 // a barrier weight is large (a bound almost active) and loses definiteness.

@@ -221,7 +221,9 @@ pub struct QpSolution {
     pub slack_argmax: Option<StateIndex>,
     /// Input, rate and state rows with dual > primal slack (binding at the solution).
     pub active_constraints: usize,
-    /// Interior-point iterations.
+    /// Iterations: Clarabel's, or the Riccati solver's LQ solves and interior-point
+    /// iterations together (1 where no limit is active, 1 + the active-set solves where
+    /// only input bounds are; a step handed to Clarabel counts both solvers').
     pub iterations: u32,
     /// Whether Clarabel computed this solution: always with [`QpSolver::Clarabel`]; with
     /// [`QpSolver::InteriorPoint`] when a rate limit is set or the interior point stopped
