@@ -78,11 +78,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let u = out.u.clone();
         if let Some(report) = out.report.filter(|_| k % 100 == 0) {
             println!(
-                "step {k:3}: u = [{:+8.3}, {:+8.3}] N·m, QP {} ({} iterations), applied {}, {:.0} µs",
+                "step {k:3}: u = [{:+8.3}, {:+8.3}] N·m, QP {} ({} Riccati recursion{}), applied {}, {:.0} µs",
                 u[0],
                 u[1],
                 status_name(report.status),
                 report.iterations,
+                if report.iterations == 1 { "" } else { "s" },
                 outcome_name(report.outcome),
                 out.step_us,
             );

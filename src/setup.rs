@@ -382,6 +382,14 @@ impl Dynamics for RobotDynamics {
     fn difference(&self, q0: &Vector, q1: &Vector) -> DynResult<Vector> {
         each_backend!(self, m => m.difference(q0, q1))
     }
+    fn integrate_into(&self, q: &Vector, dq: &Vector, out: &mut Vector) -> DynResult<()> {
+        // The trait's methods, not PinocchioModel's inherent ones of the same name.
+        match self {
+            Self::Pinocchio(m) => Dynamics::integrate_into(m.as_ref(), q, dq, out),
+            Self::Planar(m) => m.integrate_into(q, dq, out),
+            Self::Joint(m) => m.integrate_into(q, dq, out),
+        }
+    }
     fn difference_into(&self, q0: &Vector, q1: &Vector, out: &mut Vector) -> DynResult<()> {
         // The trait's methods, not PinocchioModel's inherent ones of the same name.
         match self {

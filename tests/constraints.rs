@@ -118,7 +118,7 @@ fn start_outside_the_position_limits_stays_feasible_and_is_named() {
     assert_eq!(joint4["step"], 0);
     assert!(joint4["slack"].as_f64().unwrap() > 0.05);
 
-    // README: "to 5.4e-6 rad starting outside a position limit (15 almost solved, none
+    // README: "to 5.4e-6 rad starting outside a position limit (13 almost solved, none
     // handed over)": the same loop with every QP solved by Clarabel.
     let outside = |s: &mut Scenario| {
         s.offset = -0.8;
@@ -134,7 +134,7 @@ fn start_outside_the_position_limits_stays_feasible_and_is_named() {
     assert_eq!(si.qp_by_clarabel, 0, "the interior point handed steps over");
     assert_eq!(
         si.qp_status.get("almost_solved").copied().unwrap_or(0),
-        15,
+        13,
         "{:?}",
         si.qp_status
     );
@@ -217,7 +217,7 @@ fn cli_overrides_a_joint_limit() {
 #[test]
 fn both_qp_solvers_run_the_same_saturating_closed_loop() {
     // README: "Against --qp-solver clarabel in the same scenario the joint trajectories agree
-    // to 5.8e-7 rad in the saturating demo (5 of 600 steps almost solved, none handed over)";
+    // to 4.3e-6 rad in the saturating demo (6 of 600 steps almost solved, none handed over)";
     // "the box is active for the first 9 steps". As `recede track --offset 0.3` runs it.
     let saturating = |s: &mut Scenario| {
         s.offset = 0.3;
@@ -235,7 +235,7 @@ fn both_qp_solvers_run_the_same_saturating_closed_loop() {
     assert_eq!(si.fallback_count, 0);
     assert_eq!(
         si.qp_status.get("almost_solved").copied().unwrap_or(0),
-        5,
+        6,
         "{:?}",
         si.qp_status
     );
@@ -262,13 +262,14 @@ fn both_qp_solvers_run_the_same_saturating_closed_loop() {
         &iterations[..12]
     );
     assert!(!si.limits_violated, "{:?}", si.violations);
-    // Both stop at a relative gap of 1e-9 where a state limit holds; while the box is
-    // saturated their inputs differ by a few 0.01 N·m of 87, which moves the joints by the
-    // README's 5.8e-7 rad.
+    // Both stop at a relative gap of 1e-9 where a state limit holds, the interior point at
+    // Clarabel's reduced tolerances where its last digits stall (6 steps); while the box is
+    // saturated their inputs differ by up to ~0.1 N·m of 87, which moves the joints by the
+    // README's 4.3e-6 rad.
     let worst = max_difference(&ipm, &clarabel);
     assert!(
-        worst > 5.8e-7 / 1.2 && worst < 5.8e-7 * 1.2,
-        "closed loops differ by {worst:e} rad, the README says 5.8e-7"
+        worst > 4.3e-6 / 1.2 && worst < 4.3e-6 * 1.2,
+        "closed loops differ by {worst:e} rad, the README says 4.3e-6"
     );
 
     // `recede bench` times both in one run.

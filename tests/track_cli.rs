@@ -47,17 +47,17 @@ fn panda_default_scenario_matches_the_readme_demo() {
     assert_eq!(s["robot"], "panda");
     assert_eq!(s["horizon"], 20);
     assert_eq!(s["ts"], 0.005);
-    // README demo: max error 9.668e-6 rad, max |u|/effort 0.590, no limit exceeded.
-    assert_error_figure("panda", max_error(&s), 9.7e-6);
+    // README demo: max error 9.592e-6 rad, max |u|/effort 0.590, no limit exceeded.
+    assert_error_figure("panda", max_error(&s), 9.6e-6);
     // "from then on every joint stays within 1e-5 rad of the reference".
     assert!(max_error(&s) < 1e-5, "{}", max_error(&s));
     assert_ratio_figure("panda", torque_ratio(&s), 0.59);
     assert_eq!(s["limits_violated"], false, "{}", s["violations"]);
-    // README demo: "RMS tracking error per joint: 2.43e-6 5.08e-6 5.10e-6 1.58e-6 5.10e-7
-    // 1.89e-6 5.01e-7".
+    // README demo: "RMS tracking error per joint: 2.47e-6 5.07e-6 5.08e-6 1.61e-6 5.15e-7
+    // 1.89e-6 5.24e-7".
     let rms = floats(&s["rms_tracking_error_rad"]);
     let readme_rms = [
-        2.43e-6, 5.08e-6, 5.10e-6, 1.58e-6, 5.10e-7, 1.89e-6, 5.01e-7,
+        2.47e-6, 5.07e-6, 5.08e-6, 1.61e-6, 5.15e-7, 1.89e-6, 5.24e-7,
     ];
     assert_eq!(rms.len(), 7);
     for (j, (got, want)) in rms.iter().zip(readme_rms).enumerate() {
@@ -167,7 +167,7 @@ fn panda_variations_match_their_readme_rows() {
 #[test]
 fn panda_without_limits_and_the_nominal_first_stage_matches_the_readme() {
     // README: without the limits (condensed solver, nominal first stage) the demo "tracks to
-    // the same 9.7e-6 rad"; leaving the defect out there costs a factor 7 (1.1e-4 rad).
+    // 9.7e-6 rad"; leaving the defect out there costs a factor 7 (1.1e-4 rad).
     let free = [
         "--robot",
         "panda",

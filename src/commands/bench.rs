@@ -135,9 +135,11 @@ pub fn run(args: BenchArgs) -> Result<()> {
     let mut results: Vec<BenchResult> = Vec::new();
     let mut peers: Vec<PeerResult> = Vec::new();
     let mut ddp: Vec<DdpPeerResult> = Vec::new();
+    let mut qp_agreement: Vec<String> = Vec::new();
     for &horizon in &args.horizon {
         let scenario = base(horizon);
         let mut trajectories = Vec::new();
+        let mut qp_trajectories: Vec<(String, Vec<nalgebra::DVector<f64>>)> = Vec::new();
         // With limits the QP replaces both closed-form solvers: one run per QP solver.
         let solvers: Vec<(Solver, Option<QpChoice>)> = if args.constraints == ConstraintMode::Urdf {
             args.qp_solver
@@ -176,8 +178,23 @@ pub fn run(args: BenchArgs) -> Result<()> {
                 result.solver = name;
                 if qp.is_none() && !offset_free {
                     trajectories.push((solver, prefetch, q));
+                } else if qp.is_some() && !offset_free && !prefetch {
+                    qp_trajectories.push((result.solver.clone(), q));
                 }
                 results.push(result);
+            }
+        }
+        // The QP solvers solve one problem: their closed loops agree to their tolerances.
+        if let Some(((first, q0), rest)) = qp_trajectories.split_first() {
+            for (name, q) in rest {
+                let diff = q0
+                    .iter()
+                    .zip(q)
+                    .map(|(a, b)| (a - b).amax())
+                    .fold(0.0, f64::max);
+                qp_agreement.push(format!(
+                    "N = {horizon}: the closed loops of {first} and {name} differ by {diff:.1e} rad at most"
+                ));
             }
         }
         // Prefetch changes where the stages are computed, not what they are.
@@ -343,6 +360,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
             "-"
         ));
     }
+    report.extend(qp_agreement.iter().cloned());
     for r in results.iter().filter(|r| r.active_steps > 0) {
         if let Some(active) = &r.active_step_us {
             report.push(format!(

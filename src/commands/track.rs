@@ -139,8 +139,9 @@ pub struct TrackArgs {
     /// `none` (the closed-form solvers; limits are only reported).
     #[arg(long, default_value = "urdf", value_parser = choice(CONSTRAINTS))]
     constraints: ConstraintMode,
-    /// Model of the first stage of each horizon: `measured` (Jacobians and one nonlinear step
-    /// at the measured state) or `nominal`. Default: measured with constraints, else nominal.
+    /// Model of the first stage of each horizon: `measured` (the ZOH of the linearization at
+    /// the measured state, with its affine term) or `nominal`. Default: measured with
+    /// constraints, else nominal.
     #[arg(long, value_enum)]
     first_stage: Option<FirstStage>,
     /// Back-off of the soft position and velocity limits in the QP, as a fraction of each limit.

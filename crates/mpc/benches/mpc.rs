@@ -169,7 +169,9 @@ fn stable_stages(n: usize, seed: u64) -> Vec<Stage> {
 
 /// The constrained QP at N = 20 on stable arm-like stages, with a torque box that the 0.3 rad
 /// offset saturates and soft position/velocity boxes: Clarabel on the sparse form against
-/// the Riccati interior point. (On the open-loop unstable stages of the other benches the
+/// the Riccati solver; the Riccati solver with the torque box alone (the active-set
+/// method, which on one of the two problems does not settle within its iterations and hands
+/// over to the interior point) and where no bound is active (one LQ solve). (On the open-loop unstable stages of the other benches the
 /// interior point needs up to ~40 iterations and hands some solves to Clarabel.)
 fn constrained(cr: &mut Criterion) {
     let mut group = cr.benchmark_group("constrained qp nx=14 nu=7 N=20");
@@ -181,9 +183,25 @@ fn constrained(cr: &mut Criterion) {
     let c = ConstraintSet::none()
         .with_input_box(-&tau, tau.clone())
         .with_state_box(-&x_max, x_max.clone());
-    for (name, solver) in [
-        ("clarabel sparse", QpSolver::Clarabel),
-        ("riccati ipm", QpSolver::InteriorPoint),
+    // The same offset 50× smaller: no bound is active, the tracking steps' usual case.
+    let x_small = &x * 0.02;
+    // The torque box alone: the active-set method holds it.
+    let torque_only = ConstraintSet::none().with_input_box(-&tau, tau.clone());
+    for (name, solver, x, c) in [
+        ("clarabel sparse", QpSolver::Clarabel, &x, &c),
+        ("riccati ipm", QpSolver::InteriorPoint, &x, &c),
+        (
+            "riccati torque box active",
+            QpSolver::InteriorPoint,
+            &x,
+            &torque_only,
+        ),
+        (
+            "riccati no bound active",
+            QpSolver::InteriorPoint,
+            &x_small,
+            &c,
+        ),
     ] {
         let settings = QpSettings {
             solver,
@@ -191,13 +209,16 @@ fn constrained(cr: &mut Criterion) {
             ..QpSettings::default()
         };
         let mut qp = ConstrainedMpc::ltv(&s1, &weights(), settings).expect("valid problem");
+        let mut out = recede_mpc::QpSolution::sized(n, 2 * NQ, NQ);
         let mut flip = false;
         group.bench_function(name, |b| {
             b.iter(|| {
                 flip = !flip;
                 let s = if flip { &s1 } else { &s2 };
                 qp.update(black_box(s)).expect("same sizes");
-                qp.solve(black_box(&x), None, &c).expect("valid input")
+                qp.solve_into(black_box(x), None, c, &mut out)
+                    .expect("valid input");
+                out.iterations
             })
         });
     }

@@ -65,9 +65,10 @@
 //! s.t.            u_min_i ≤ u_i ≤ u_max_i,   |u_i − u_{i−1}| ≤ Δ  (u_{−1} = u_prev)     (hard)
 //!                 x_min_i − s ≤ x_{k+i+1} ≤ x_max_i + s                                (soft)
 //! ```
-//! a QP solved by Clarabel (interior point) or, on the sparse form, by recede's own interior
-//! point with one Riccati recursion per Newton step ([`QpSolver::InteriorPoint`], O(N) per
-//! iteration, 3–6× faster than Clarabel at arm sizes). The ℓ1 slack penalty is exact (slacks vanish
+//! a QP solved by Clarabel (interior point) or, on the sparse form, by recede's Riccati
+//! solver ([`QpSolver::InteriorPoint`]: the unconstrained minimizer where it meets every
+//! bound, an active-set method where only the input box is active, else an interior point
+//! with one Riccati recursion per Newton step; O(N) per recursion). The ℓ1 slack penalty is exact (slacks vanish
 //! whenever the state box is reachable, for ρ₁ above the constraint multipliers), so the QP
 //! is feasible whenever the input box and rate limits are. A non-converged solve is an
 //! outcome ([`QpStatus`]), not an error; [`Fallback`] applies the shifted last plan, then

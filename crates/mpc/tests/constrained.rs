@@ -572,6 +572,42 @@ fn ltv_updates_reuse_the_solver_and_match_a_fresh_one_riccati() {
     ltv_updates_reuse_the_solver_and_match_a_fresh_one(RICCATI);
 }
 
+/// A random LTV tracking QP: `nx = 6`, `nu = 3`, `N = 15`, diagonal weights, a start and a
+/// reference, and the half-width of a symmetric input box that saturates it.
+struct RandomQp {
+    nx: usize,
+    nu: usize,
+    n: usize,
+    w: Weights,
+    stages: Vec<Stage>,
+    x: DVector<f64>,
+    reference: Vec<DVector<f64>>,
+    u_box: f64,
+}
+
+fn random_qp(rng: &mut ChaCha8Rng) -> RandomQp {
+    let (nx, nu, n) = (6, 3, 15);
+    let q: Vec<f64> = (0..nx).map(|_| rng.random_range(1.0..20.0)).collect();
+    let r: Vec<f64> = (0..nu).map(|_| rng.random_range(0.01..0.5)).collect();
+    let w = Weights::diagonal(&q, &r, &q).expect("valid");
+    let stages = random_stages(rng, nx, nu, n);
+    let x = DVector::from_fn(nx, |_, _| rng.random_range(-1.5..1.5));
+    let reference: Vec<DVector<f64>> = (0..n)
+        .map(|_| DVector::from_fn(nx, |_, _| rng.random_range(-0.5..0.5)))
+        .collect();
+    let u_box = rng.random_range(0.2..0.6);
+    RandomQp {
+        nx,
+        nu,
+        n,
+        w,
+        stages,
+        x,
+        reference,
+        u_box,
+    }
+}
+
 /// The interior point against Clarabel on random LTV problems whose input boxes and (soft)
 /// state boxes are active, some of them beyond reach (positive slacks).
 #[test]
@@ -579,16 +615,16 @@ fn riccati_interior_point_matches_clarabel_with_active_input_and_state_bounds() 
     let mut softened_cases = 0;
     for seed in 0..12 {
         let mut rng = ChaCha8Rng::seed_from_u64(100 + seed);
-        let (nx, nu, n) = (6, 3, 15);
-        let q: Vec<f64> = (0..nx).map(|_| rng.random_range(1.0..20.0)).collect();
-        let r: Vec<f64> = (0..nu).map(|_| rng.random_range(0.01..0.5)).collect();
-        let w = Weights::diagonal(&q, &r, &q).expect("valid");
-        let stages = random_stages(&mut rng, nx, nu, n);
-        let x = DVector::from_fn(nx, |_, _| rng.random_range(-1.5..1.5));
-        let reference: Vec<DVector<f64>> = (0..n)
-            .map(|_| DVector::from_fn(nx, |_, _| rng.random_range(-0.5..0.5)))
-            .collect();
-        let u_box = rng.random_range(0.2..0.6);
+        let RandomQp {
+            nx,
+            nu,
+            n,
+            w,
+            stages,
+            x,
+            reference,
+            u_box,
+        } = random_qp(&mut rng);
         // Some state entries start outside their box: their slacks must be positive.
         let x_box = DVector::from_fn(nx, |_, _| rng.random_range(0.5..1.5));
         let c = ConstraintSet::none()
@@ -663,16 +699,16 @@ fn riccati_active_set_meets_the_kkt_conditions_of_input_boxes() {
     let mut worst_free: f64 = 0.0;
     for seed in 0..12 {
         let mut rng = ChaCha8Rng::seed_from_u64(300 + seed);
-        let (nx, nu, n) = (6, 3, 15);
-        let q: Vec<f64> = (0..nx).map(|_| rng.random_range(1.0..20.0)).collect();
-        let r: Vec<f64> = (0..nu).map(|_| rng.random_range(0.01..0.5)).collect();
-        let w = Weights::diagonal(&q, &r, &q).expect("valid");
-        let stages = random_stages(&mut rng, nx, nu, n);
-        let x = DVector::from_fn(nx, |_, _| rng.random_range(-1.5..1.5));
-        let reference: Vec<DVector<f64>> = (0..n)
-            .map(|_| DVector::from_fn(nx, |_, _| rng.random_range(-0.5..0.5)))
-            .collect();
-        let u_box = rng.random_range(0.2..0.6);
+        let RandomQp {
+            nx,
+            nu,
+            n,
+            w,
+            stages,
+            x,
+            reference,
+            u_box,
+        } = random_qp(&mut rng);
         let c = ConstraintSet::none().with_input_box(
             DVector::from_element(nu, -u_box),
             DVector::from_element(nu, u_box),

@@ -233,22 +233,15 @@ fn panda_sized_ltv_update_and_solve_allocate_nothing() {
     assert!(u.amax() > 0.0 && (&u - &u_c).amax() <= 1.5e-13 * u.amax());
 }
 
-/// The constrained step on the Riccati interior point: the iterations allocate nothing (the
-/// count is the same for one LQ solve, no limit active, and for the iterations with an
-/// active bound), but each solve
-/// allocates `4N + 5` blocks outside them, all in building the returned [`QpSolution`]:
-/// `u` and `slack` (2); the prediction's output, start state and one vector per stage
-/// (2 + N); the copy of the plan kept for the next warm start (1); per stage the state
-/// error, `W_i e_i` and `R u_i` of the objective (3N). Removing them takes a `solve_into`
-/// that writes into a caller's `QpSolution`, scratch vectors kept in the problem for the
-/// prediction and the objective (the same products, so the same results) and a kept plan
-/// buffer.
+/// The Riccati QP solver into a kept [`QpSolution`]: nothing is allocated, for one LQ solve
+/// (no limit active, or no bound at all) and for the interior point's iterations with an
+/// active bound alike, once a first solve of each kind has sized the buffers.
 ///
 /// [`QpSolution`]: recede_mpc::QpSolution
 #[test]
-fn constrained_riccati_step_with_no_active_limit_allocates_only_its_solution() {
+fn constrained_riccati_solve_into_allocates_nothing() {
     use recede_mpc::{
-        ConstrainedMpc, ConstraintSet, QpFormulation, QpSettings, QpSolver, QpStatus,
+        ConstrainedMpc, ConstraintSet, QpFormulation, QpSettings, QpSolution, QpSolver, QpStatus,
     };
 
     let c0 = allocations();
@@ -279,22 +272,30 @@ fn constrained_riccati_step_with_no_active_limit_allocates_only_its_solution() {
         DVector::from_element(1, -0.01),
         DVector::from_element(1, 0.01),
     );
+    // And the velocity held too: the interior point iterates.
+    let state_active = active.clone().with_state_box(
+        DVector::from_vec(vec![-100.0, -0.0005]),
+        DVector::from_vec(vec![100.0, 0.0005]),
+    );
     let x = DVector::from_vec(vec![0.5, 0.0]);
     for n in [5, 20] {
         let reference = vec![DVector::from_vec(vec![0.1, 0.0]); n];
         let mut qp = ConstrainedMpc::lti(&a, &b, &weights, n, settings.clone()).expect("valid");
         // Warm-up solves: the first sizes the buffers, the second the warm start's, the
         // iterations the best point's.
-        for constraints in [&wide, &wide, &active] {
+        for constraints in [&wide, &wide, &active, &state_active] {
             qp.solve(&x, Some(&reference), constraints).expect("valid");
         }
         let mut iterations = vec![];
-        for constraints in [&active, &wide, &ConstraintSet::none()] {
+        let mut sol = QpSolution::sized(n, 2, 1);
+        for constraints in [&state_active, &active, &wide, &ConstraintSet::none()] {
             for _ in 0..3 {
                 let before = allocations();
-                let sol = qp.solve(&x, Some(&reference), constraints).expect("valid");
+                qp.solve_into(&x, Some(&reference), constraints, &mut sol)
+                    .expect("valid");
                 let count = allocations() - before;
-                let some_active = std::ptr::eq(constraints, &active);
+                let some_active =
+                    std::ptr::eq(constraints, &active) || std::ptr::eq(constraints, &state_active);
                 assert!(
                     sol.status == QpStatus::Solved
                         && (sol.active_constraints > 0) == some_active
@@ -303,15 +304,18 @@ fn constrained_riccati_step_with_no_active_limit_allocates_only_its_solution() {
                     sol.status,
                     sol.active_constraints
                 );
-                assert_eq!(count, 4 * n + 5, "N = {n}, {} iterations", sol.iterations);
+                assert_eq!(count, 0, "N = {n}, {} iterations", sol.iterations);
                 iterations.push(sol.iterations);
             }
         }
-        // Several iterations with an active bound; one LQ solve where no bound is active
-        // (the unconstrained minimizer meets the wide boxes) or there are none: the same
-        // count.
+        // The interior point's iterations with a state bound active (and at the next solve,
+        // which expects it still held), the active-set method's LQ solves with the input
+        // bound alone (and at the next, which expects it), one LQ solve where no bound is
+        // active (the unconstrained minimizer meets the wide boxes) or there are none.
         assert!(
-            iterations[0] > 1 && iterations[3..].iter().all(|i| *i == 1),
+            iterations[..4].iter().all(|i| *i > 3)
+                && iterations[4..7].iter().all(|i| *i == 2)
+                && iterations[7..].iter().all(|i| *i == 1),
             "{iterations:?}"
         );
     }

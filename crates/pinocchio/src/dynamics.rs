@@ -60,6 +60,34 @@ impl Dynamics for PinocchioModel {
         Ok(out)
     }
 
+    fn integrate_into(
+        &self,
+        q: &DVector<f64>,
+        dq: &DVector<f64>,
+        out: &mut DVector<f64>,
+    ) -> Result<(), DynamicsError> {
+        Ok(PinocchioModel::integrate_into(
+            self,
+            q.as_slice(),
+            dq.as_slice(),
+            out.as_mut_slice(),
+        )?)
+    }
+
+    fn difference_into(
+        &self,
+        q0: &DVector<f64>,
+        q1: &DVector<f64>,
+        out: &mut DVector<f64>,
+    ) -> Result<(), DynamicsError> {
+        Ok(PinocchioModel::difference_into(
+            self,
+            q0.as_slice(),
+            q1.as_slice(),
+            out.as_mut_slice(),
+        )?)
+    }
+
     fn neutral(&self) -> DVector<f64> {
         let mut q = DVector::zeros(self.nq);
         for j in self

@@ -52,6 +52,25 @@ pub trait Dynamics {
     /// `q ⊕ δq`.
     fn integrate(&self, q: &DVector<f64>, dq: &DVector<f64>)
         -> Result<DVector<f64>, DynamicsError>;
+    /// [`Self::integrate`] into `out` (`nq` entries; the control loop's per-step call):
+    /// backends override this to write in place. On error `out` is unspecified.
+    fn integrate_into(
+        &self,
+        q: &DVector<f64>,
+        dq: &DVector<f64>,
+        out: &mut DVector<f64>,
+    ) -> Result<(), DynamicsError> {
+        let q1 = self.integrate(q, dq)?;
+        if out.len() != q1.len() {
+            return Err(DynamicsError::DimensionMismatch {
+                what: "integrate output",
+                expected: q1.len(),
+                got: out.len(),
+            });
+        }
+        out.copy_from(&q1);
+        Ok(())
+    }
     /// `q1 ⊖ q0`, the tangent vector taking `q0` to `q1`.
     fn difference(
         &self,

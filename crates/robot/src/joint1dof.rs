@@ -101,6 +101,24 @@ impl Dynamics for LessonJoint {
         Self::check("q1", q1)?;
         Ok(q1 - q0)
     }
+    fn integrate_into(
+        &self,
+        q: &DVector<f64>,
+        dq: &DVector<f64>,
+        out: &mut DVector<f64>,
+    ) -> Result<(), DynamicsError> {
+        Self::check("q", q)?;
+        Self::check("dq", dq)?;
+        if out.len() != 1 {
+            return Err(DynamicsError::DimensionMismatch {
+                what: "integrate output",
+                expected: 1,
+                got: out.len(),
+            });
+        }
+        out[0] = q[0] + dq[0];
+        Ok(())
+    }
     fn difference_into(
         &self,
         q0: &DVector<f64>,

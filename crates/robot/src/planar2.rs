@@ -143,6 +143,17 @@ impl Dynamics for PlanarTwoLink {
         check2("dq", dq)?;
         Ok(q + dq)
     }
+    fn integrate_into(
+        &self,
+        q: &DVector<f64>,
+        dq: &DVector<f64>,
+        out: &mut DVector<f64>,
+    ) -> Result<(), DynamicsError> {
+        let q1 = check2("q", q)? + check2("dq", dq)?;
+        check2("integrate output", out)?;
+        out.copy_from_slice(q1.as_slice());
+        Ok(())
+    }
     fn difference(
         &self,
         q0: &DVector<f64>,

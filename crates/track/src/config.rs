@@ -135,7 +135,7 @@ pub struct TrackerConfig {
     pub ts: f64,
     /// Prediction horizon `N` (steps).
     pub horizon: usize,
-    /// RK4 steps per period in the discrete defect and the measured first stage.
+    /// RK4 steps per period in the discrete defect of the nominal's stages.
     pub substeps: usize,
     pub weights: TrackWeights,
     pub terminal: Terminal,
@@ -158,9 +158,10 @@ pub struct TrackerConfig {
     pub qp_max_iterations: u32,
     /// Time limit of one QP solve (s).
     pub qp_time_limit: f64,
-    /// Model the first stage of every horizon from the measured state (Jacobians and one
-    /// nonlinear step there) instead of from the nominal: exact where the robot is far from
-    /// the nominal, e.g. while torque limits hold it back.
+    /// Model the first stage of every horizon from the measured state (the ZOH of the
+    /// linearization there, with its affine term: one call of the dynamics) instead of from
+    /// the nominal: first-order accurate where the robot is far from the nominal, e.g. while
+    /// torque limits hold it back.
     pub relinearize_first: bool,
     /// Prepare the entering stages on a second thread ([`crate::LtvTracker::enable_prefetch`]):
     /// the same moves, a shorter step on a machine with a core to spare.

@@ -25,9 +25,12 @@
 //!
 //! Options: the Riccati recursion instead of the condensed solve ([`Solver`]); the robot's
 //! limits as a QP ([`ConstraintMode::Urdf`], see [`limits`]); the first stage modelled
-//! from the measured state, `(A, B)` at `(x_k, τ*_k + δu_{k−1})` and
-//! `d = Φ_Ts(x_k, τ*_k + δu_{k−1}) ⊖ x*_{k+1} − A δx_k − B δu_{k−1}`, exact however far the
-//! robot is from the nominal ([`TrackerConfig::relinearize_first`]); the entering stages
+//! from the measured state, the ZOH of the linearization at `(x_k, τ*_k + δu_{k−1})` with
+//! its affine term `f`, `(A, B, Γf)` from one call of the dynamics, and
+//! `d = (x_k ⊕ Γf) ⊖ x*_{k+1} − A δx_k − B δu_{k−1}` (`Γ = ∫₀^Ts e^{Ac s} ds`: the
+//! linearized flow, second order in the step away from the nonlinear one), first-order
+//! accurate however far the robot is from the nominal ([`TrackerConfig::relinearize_first`]);
+//! the entering stages
 //! prepared ahead on a second thread, with the same bits (
 //! [`LtvTracker::enable_prefetch`], [`prefetch`]).
 //!

@@ -99,6 +99,11 @@ pub struct ConstrainedStep {
     last_u: Option<DVector<f64>>,
     /// `δU` of the last QP solution (zeros after a failed solve).
     plan: DVector<f64>,
+    /// The solution the QP solves into, `K δx` of the fallback and the chosen move: kept,
+    /// so that a step allocates nothing.
+    solution: QpSolution,
+    lqr_move: DVector<f64>,
+    du: DVector<f64>,
     horizon: usize,
     nv: usize,
 }
@@ -212,6 +217,9 @@ impl ConstrainedStep {
             set,
             last_u: None,
             plan: DVector::zeros(horizon * nv),
+            solution: QpSolution::sized(horizon, 2 * nv, nv),
+            lqr_move: DVector::zeros(nv),
+            du: DVector::zeros(nv),
             horizon,
             nv,
         })
@@ -308,25 +316,39 @@ impl ConstrainedStep {
         let start = std::time::Instant::now();
         let updated = self.qp.update(stages);
         let update_us = start.elapsed().as_secs_f64() * 1e6;
-        let solution = updated.and_then(|_| self.qp.solve(dx, None, &self.set));
-        let solution = solution.unwrap_or_else(|_| failed_solution(n, nv));
-        let mut lqr_move = &self.lqr * dx;
-        lqr_move.iter_mut().for_each(|x| {
+        let solved =
+            updated.and_then(|_| self.qp.solve_into(dx, None, &self.set, &mut self.solution));
+        if solved.is_err() {
+            self.solution = QpSolution::sized(n, 2 * nv, nv);
+        }
+        self.lqr_move.gemv(1.0, &self.lqr, dx, 0.0);
+        self.lqr_move.iter_mut().for_each(|x| {
             if !x.is_finite() {
                 *x = 0.0
             }
         });
-        let (outcome, du) =
-            match self
-                .fallback
-                .choose(&solution, &lqr_move, &self.set.u_min[0], &self.set.u_max[0])
-            {
-                Ok(chosen) => chosen,
-                // Only a malformed box gets here; hold the nominal torque.
-                Err(_) => (StepOutcome::ClampedLqr, DVector::zeros(nv)),
-            };
-        u.copy_from(&(&tau[k] - disturbance + du));
-        self.last_u = Some(u.clone());
+        let outcome = match self.fallback.choose_into(
+            &self.solution,
+            &self.lqr_move,
+            &self.set.u_min[0],
+            &self.set.u_max[0],
+            &mut self.du,
+        ) {
+            Ok(outcome) => outcome,
+            // Only a malformed box gets here; hold the nominal torque.
+            Err(_) => {
+                self.du.fill(0.0);
+                StepOutcome::ClampedLqr
+            }
+        };
+        u.copy_from(&tau[k]);
+        *u -= disturbance;
+        *u += &self.du;
+        match self.last_u.as_mut() {
+            Some(last) => last.copy_from(u),
+            None => self.last_u = Some(u.clone()),
+        }
+        let solution = &self.solution;
         self.plan.copy_from(&solution.u);
         let slack_at = solution
             .slack_argmax
@@ -343,22 +365,6 @@ impl ConstrainedStep {
             solve_us: solution.solve_time * 1e6,
             update_us,
         }
-    }
-}
-
-fn failed_solution(horizon: usize, nv: usize) -> QpSolution {
-    QpSolution {
-        status: QpStatus::NumericalError,
-        u: DVector::zeros(horizon * nv),
-        predicted: DVector::zeros(horizon * 2 * nv),
-        slack: DVector::zeros(horizon * 2 * nv),
-        slack_max: 0.0,
-        slack_argmax: None,
-        active_constraints: 0,
-        iterations: 0,
-        by_clarabel: false,
-        solve_time: 0.0,
-        objective: f64::NAN,
     }
 }
 

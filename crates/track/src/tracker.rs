@@ -87,8 +87,8 @@ pub struct LtvTracker<D: Dynamics> {
     /// on by one stage is a [`Unconstrained::shift`]).
     mpc_window_current: bool,
     zoh: recede_zoh::SecondOrderZoh,
-    /// `Γ f` of the measured first stage: its step from `x_k` (`2nv`).
-    first_step: DVector<f64>,
+    /// The measured first stage's point and buffers.
+    first: FirstStage,
     dx: DVector<f64>,
     /// Buffers of the deviation: the measured `q` and `q ⊖ q*_k`.
     q_measured: DVector<f64>,
@@ -273,7 +273,7 @@ impl<D: Dynamics> LtvTracker<D> {
             solver: config.solver,
             mpc_window_current: false,
             zoh,
-            first_step: DVector::zeros(2 * nv),
+            first: FirstStage::new(nq, nv),
             dx: DVector::zeros(2 * nv),
             q_measured: DVector::zeros(nq),
             dq: DVector::zeros(nv),
@@ -926,20 +926,19 @@ impl<D: Dynamics> LtvTracker<D> {
         let entered = if k > 0 { self.advance_window(k)? } else { 0 };
         if self.relinearize_first {
             self.mpc_window_current = false;
+            let (nq, nv) = (self.model.nq(), self.model.nv());
+            let first = &mut self.first;
             if self.estimator.is_some() {
-                let (nq, nv) = (self.model.nq(), self.model.nv());
-                let mut estimated = DVector::zeros(nq + nv);
-                let q = self
-                    .model
-                    .integrate(&self.nominal.q[k], &self.dx.rows(0, nv).into_owned())?;
-                estimated.rows_mut(0, nq).copy_from(&q);
-                estimated
-                    .rows_mut(nq, nv)
-                    .copy_from(&(&self.nominal.v[k] + self.dx.rows(nv, nv)));
-                self.measured_first_stage(k, &estimated)?;
+                first.tangent.copy_from(&self.dx.rows(0, nv));
+                self.model
+                    .integrate_into(&self.nominal.q[k], &first.tangent, &mut first.q)?;
+                first.v.copy_from(&self.nominal.v[k]);
+                first.v += self.dx.rows(nv, nv);
             } else {
-                self.measured_first_stage(k, x)?;
+                first.q.copy_from(&x.rows(0, nq));
+                first.v.copy_from(&x.rows(nq, nv));
             }
+            self.measured_first_stage(k)?;
         }
         if let Some(constrained) = self.constrained.as_mut() {
             // The QP keeps its own factors; `mpc` is left behind the window.
@@ -998,42 +997,78 @@ impl<D: Dynamics> LtvTracker<D> {
         Ok(updated?)
     }
 
-    /// Replace the first stage by the model of the step from the measured state: the ZOH
-    /// of the linearization at `(x_k, τ*_k + δu_g)` (δu_g the last applied deviation) with
-    /// its affine term `f(x_k, τ*_k + δu_g)`, one call of the dynamics. The step from `x_k`
-    /// at `δu = δu_g` is then the linearized flow `Γ f` (`Γ = ∫₀^Ts e^{Ac s} ds`), which
-    /// differs from the nonlinear step by `O(Ts² ‖Δx‖)` terms of the curvature of `f`, and
-    /// the model is first-order accurate around it however far `x_k` is from the nominal.
-    fn measured_first_stage(&mut self, k: usize, x: &DVector<f64>) -> Result<(), TrackError> {
-        let (nq, nv) = (self.model.nq(), self.model.nv());
+    /// Replace the first stage by the model of the step from the measured state
+    /// (`first.q`, `first.v`): the ZOH of the linearization at `(x_k, τ*_k + δu_g)` (δu_g the
+    /// last applied deviation) with its affine term `f(x_k, τ*_k + δu_g)`, one call of the
+    /// dynamics. The step from `x_k` at `δu = δu_g` is then the linearized flow `Γ f`
+    /// (`Γ = ∫₀^Ts e^{Ac s} ds`), which differs from the nonlinear step by terms of second
+    /// order in the step (the curvature of `f` over a period), and the model is first-order
+    /// accurate around it however far `x_k` is from the nominal. Allocates nothing with a
+    /// backend whose `linearize_into`, `integrate_into` and `difference_into` do not.
+    fn measured_first_stage(&mut self, k: usize) -> Result<(), TrackError> {
+        let nv = self.model.nv();
         let start = Instant::now();
-        let q = x.rows(0, nq).into_owned();
-        let v = x.rows(nq, nv).into_owned();
-        let u_guess = &self.tau_star[k] + &self.last_du;
-        let lin = self.model.linearize(&q, &v, &u_guess)?;
+        let first = &mut self.first;
+        first.u.copy_from(&self.tau_star[k]);
+        first.u += &self.last_du;
+        self.model
+            .linearize_into(&first.q, &first.v, &first.u, &mut first.lin)?;
         let linearized = Instant::now();
         let stage = &mut self.stages[0];
         self.zoh.discretize_affine_into(
-            &lin.ac,
-            &lin.bc,
-            &lin.f,
+            &first.lin.ac,
+            &first.lin.bc,
+            &first.lin.f,
             self.nominal.ts,
             &mut stage.a,
             &mut stage.b,
-            &mut self.first_step,
+            &mut first.step,
         )?;
-        let q1 = self
-            .model
-            .integrate(&q, &self.first_step.rows(0, nv).into_owned())?;
-        let dq1 = self.model.difference(&self.nominal.q[k + 1], &q1)?;
-        stage.d.rows_mut(0, nv).copy_from(&dq1);
+        first.tangent.copy_from(&first.step.rows(0, nv));
+        self.model
+            .integrate_into(&first.q, &first.tangent, &mut first.q_next)?;
+        self.model
+            .difference_into(&self.nominal.q[k + 1], &first.q_next, &mut first.tangent)?;
+        stage.d.rows_mut(0, nv).copy_from(&first.tangent);
         for j in 0..nv {
-            stage.d[nv + j] = v[j] + self.first_step[nv + j] - self.nominal.v[k + 1][j];
+            stage.d[nv + j] = first.v[j] + first.step[nv + j] - self.nominal.v[k + 1][j];
         }
-        stage.d -= &stage.a * &self.dx + &stage.b * &self.last_du;
+        // d −= A δx + B δu_g: exact at the point.
+        first.step.gemv(1.0, &stage.a, &self.dx, 0.0);
+        first.step.gemv(1.0, &stage.b, &self.last_du, 1.0);
+        stage.d -= &first.step;
         self.output.timing.linearize_us += (linearized - start).as_secs_f64() * 1e6;
         self.output.timing.zoh_us += linearized.elapsed().as_secs_f64() * 1e6;
         Ok(())
+    }
+}
+
+/// The measured first stage's point and buffers ([`LtvTracker::measured_first_stage`]).
+#[derive(Debug, Clone)]
+struct FirstStage {
+    /// The state the stage starts from and the torque it is linearized at.
+    q: DVector<f64>,
+    v: DVector<f64>,
+    u: DVector<f64>,
+    lin: recede_robot::ContinuousLinearization,
+    /// `Γ f`, the stage's step from `x_k` (`2nv`); then `A δx + B δu_g`.
+    step: DVector<f64>,
+    /// A tangent vector (`nv`) and the configuration the step reaches (`nq`).
+    tangent: DVector<f64>,
+    q_next: DVector<f64>,
+}
+
+impl FirstStage {
+    fn new(nq: usize, nv: usize) -> Self {
+        Self {
+            q: DVector::zeros(nq),
+            v: DVector::zeros(nv),
+            u: DVector::zeros(nv),
+            lin: recede_robot::ContinuousLinearization::zeros(nv),
+            step: DVector::zeros(2 * nv),
+            tangent: DVector::zeros(nv),
+            q_next: DVector::zeros(nq),
+        }
     }
 }
 

@@ -1,6 +1,7 @@
 //! The tracker's unconstrained step (deviation, entering stage, recursion or condensed
-//! solve, first move), with and without the offset-free Kalman filter, on a native model,
-//! counted by a global allocator.
+//! solve, first move) and its constrained step with no limit active (the first stage at the
+//! measured state, the QP's one LQ solve, the fallback's choice), with and without the
+//! offset-free Kalman filter, on a native model, counted by a global allocator.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -11,7 +12,7 @@ mod common;
 
 use common::planar_tracking_setup;
 use recede_track::nalgebra::DVector;
-use recede_track::{EstimatorConfig, LtvTracker, Measurement, Solver};
+use recede_track::{EstimatorConfig, JointBounds, LtvTracker, Measurement, Solver};
 
 /// Counts allocations made by the current thread (the test harness's threads do not count).
 struct Counting;
@@ -50,13 +51,36 @@ fn allocations() -> usize {
     ALLOCATIONS.with(|c| c.get())
 }
 
+/// Limits the planar arm's tracking run never reaches.
+fn wide_limits() -> JointBounds {
+    JointBounds {
+        lower: DVector::from_element(2, -3.0),
+        upper: DVector::from_element(2, 3.0),
+        velocity: DVector::from_element(2, 10.0),
+        effort: DVector::from_element(2, 500.0),
+        torque_rate: None,
+        margin: 0.02,
+    }
+}
+
 /// Allocations of each [`LtvTracker::step`] after two warm-up steps: the plant's move
-/// happens outside the counted window.
-fn step_allocations(solver: Solver, estimator: Option<EstimatorConfig>) -> Vec<usize> {
+/// happens outside the counted window. `constrained`: with [`wide_limits`] as a QP and the
+/// first stage from the measured state, as `recede track` runs an arm.
+fn step_allocations(
+    solver: Solver,
+    estimator: Option<EstimatorConfig>,
+    constrained: bool,
+) -> Vec<usize> {
     let (arm, nominal, mut scenario, steps) = planar_tracking_setup(solver, 40);
     scenario.estimator = estimator;
+    scenario.relinearize_first = constrained;
     let ts = scenario.ts;
     let mut tracker = LtvTracker::new(arm, nominal.clone(), &scenario).unwrap();
+    if constrained {
+        tracker = tracker
+            .with_constraints(wide_limits(), scenario.qp_settings())
+            .unwrap();
+    }
     let q0 = nominal.q[0].add_scalar(0.02);
     let robot = RobotPlant::new(arm, q0, nominal.v[0].clone(), ts, 2).unwrap();
     let mut plant = robot;
@@ -66,6 +90,11 @@ fn step_allocations(solver: Solver, estimator: Option<EstimatorConfig>) -> Vec<u
         let before = allocations();
         let out = tracker.step(k, &plant.q, &plant.v).unwrap();
         counts.push(allocations() - before);
+        assert_eq!(out.report.is_some(), constrained);
+        if let Some(report) = &out.report {
+            // No limit active: the QP's one LQ solve.
+            assert_eq!((report.active, report.iterations), (0, 1), "step {k}");
+        }
         u.copy_from(&out.u);
         plant.step(&u).unwrap();
     }
@@ -89,11 +118,27 @@ fn the_unconstrained_step_allocates_nothing() {
     ];
     for solver in [Solver::Riccati, Solver::Condensed] {
         for filter in &filters {
-            let counts = step_allocations(solver, filter.clone());
+            let counts = step_allocations(solver, filter.clone(), false);
             assert!(
                 counts.iter().all(|&c| c == 0),
                 "{solver:?}, {filter:?}: allocations per step {counts:?}"
             );
         }
+    }
+}
+
+#[test]
+fn the_constrained_step_with_no_limit_active_allocates_nothing() {
+    let filters = [
+        None,
+        Some(EstimatorConfig::new(Measurement::Position, true)),
+        Some(EstimatorConfig::new(Measurement::State, true)),
+    ];
+    for filter in &filters {
+        let counts = step_allocations(Solver::Riccati, filter.clone(), true);
+        assert!(
+            counts.iter().all(|&c| c == 0),
+            "{filter:?}: allocations per step {counts:?}"
+        );
     }
 }

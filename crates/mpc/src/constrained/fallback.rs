@@ -80,7 +80,22 @@ impl Fallback {
         u_min: &DVector<f64>,
         u_max: &DVector<f64>,
     ) -> Result<(StepOutcome, DVector<f64>), MpcError> {
+        let mut u = DVector::zeros(self.nu);
+        let outcome = self.choose_into(solution, lqr_move, u_min, u_max, &mut u)?;
+        Ok((outcome, u))
+    }
+
+    /// [`Self::choose`] into `u` (nu entries), allocating nothing.
+    pub fn choose_into(
+        &mut self,
+        solution: &QpSolution,
+        lqr_move: &DVector<f64>,
+        u_min: &DVector<f64>,
+        u_max: &DVector<f64>,
+        u: &mut DVector<f64>,
+    ) -> Result<StepOutcome, MpcError> {
         let nu = self.nu;
+        check_len("u", u, nu)?;
         check_len("lqr_move", lqr_move, nu)?;
         check_len("u_min", u_min, nu)?;
         check_len("u_max", u_max, nu)?;
@@ -120,22 +135,28 @@ impl Fallback {
             check_len("solution.u", &solution.u, nu * self.horizon)?;
             self.plan.copy_from(&solution.u);
             self.next = 1;
-            let u = DVector::from_fn(nu, |j, _| clamp(self.plan[j], j));
+            for j in 0..nu {
+                u[j] = clamp(self.plan[j], j);
+            }
             let outcome = if solution.status == QpStatus::Solved {
                 StepOutcome::Solved
             } else {
                 StepOutcome::AlmostSolved
             };
-            return Ok((outcome, u));
+            return Ok(outcome);
         }
         if self.next < self.horizon {
             let age = self.next;
-            let u = DVector::from_fn(nu, |j, _| clamp(self.plan[age * nu + j], j));
+            for j in 0..nu {
+                u[j] = clamp(self.plan[age * nu + j], j);
+            }
             self.next += 1;
-            return Ok((StepOutcome::ShiftedPlan { age }, u));
+            return Ok(StepOutcome::ShiftedPlan { age });
         }
-        let u = DVector::from_fn(nu, |j, _| clamp(lqr_move[j], j));
-        Ok((StepOutcome::ClampedLqr, u))
+        for j in 0..nu {
+            u[j] = clamp(lqr_move[j], j);
+        }
+        Ok(StepOutcome::ClampedLqr)
     }
 }
 

@@ -11,9 +11,10 @@ use nalgebra::DVector;
 
 use super::bounds::bound_at;
 use super::ipm::{Bounds, InteriorPoint, IpmSettings, IpmStatus, Problem};
-use super::solution::RawSolution;
+use super::solution::predict_states;
 use super::{ConstrainedMpc, ConstraintSet, QpSolution, QpStatus};
 use crate::MpcError;
+use crate::RiccatiMpc;
 
 /// Iterations after which the interior point hands a solve to Clarabel unless it is within
 /// the reduced tolerances by then (it then goes on to `max_iter`). It needs 6–10 on the
@@ -37,14 +38,22 @@ pub(super) struct InteriorPointBackend {
     flat: FlatBounds,
     /// The last usable plan shifted by one stage (the warm start).
     warm: Vec<f64>,
+    /// A state of the prediction (nx).
+    x_prev: DVector<f64>,
     /// The state entries with a slack in the last solve.
     slack_rows: Vec<usize>,
+    /// The unconstrained problem's Riccati recursion (the LQ solve tried first), and
+    /// whether it is factored for the current stages.
+    riccati: Option<RiccatiMpc>,
+    pub(super) riccati_current: bool,
 }
 
 impl InteriorPointBackend {
     /// Drops the workspace (new model storage).
     pub(super) fn clear(&mut self) {
         self.ipm = None;
+        self.riccati = None;
+        self.riccati_current = false;
     }
 }
 
@@ -57,34 +66,36 @@ impl ConstrainedMpc {
         reference: Option<&[DVector<f64>]>,
         constraints: &ConstraintSet,
         start: Instant,
-    ) -> Result<QpSolution, MpcError> {
+        out: &mut QpSolution,
+    ) -> Result<(), MpcError> {
         if self.pattern.rate.iter().any(|r| *r) {
-            return self.solve_by_clarabel(x, reference, constraints, start, Some(0));
+            *out = self.solve_by_clarabel(x, reference, constraints, start, Some(0))?;
+            return Ok(());
         }
-        let solution = self.run_interior_point(x, reference, constraints, start);
-        if solution.status.is_usable() || solution.status == QpStatus::TimeLimit {
-            return Ok(solution);
+        self.run_interior_point(x, reference, constraints, start, out);
+        if out.status.is_usable() || out.status == QpStatus::TimeLimit {
+            return Ok(());
         }
         // No usable point within its iterations (or a numerical failure): Clarabel
         // solves the same sparse QP in the time that is left.
         if start.elapsed().as_secs_f64() >= self.settings.time_limit {
-            return Ok(QpSolution {
-                status: QpStatus::TimeLimit,
-                ..solution
-            });
+            out.status = QpStatus::TimeLimit;
+            return Ok(());
         }
-        let iterations = solution.iterations;
-        self.solve_by_clarabel(x, reference, constraints, start, Some(iterations))
+        let iterations = out.iterations;
+        *out = self.solve_by_clarabel(x, reference, constraints, start, Some(iterations))?;
+        Ok(())
     }
 
-    /// The interior point on the stages, without rate limits.
+    /// The interior point on the stages, without rate limits, into `out`.
     fn run_interior_point(
         &mut self,
         x: &DVector<f64>,
         reference: Option<&[DVector<f64>]>,
         constraints: &ConstraintSet,
         start: Instant,
-    ) -> QpSolution {
+        out: &mut QpSolution,
+    ) {
         let (nx, nu, n) = (self.nx, self.nu, self.horizon);
         let flat = &mut self.interior.flat;
         for (dst, list, absent, m) in [
@@ -118,6 +129,57 @@ impl ConstrainedMpc {
             .interior
             .ipm
             .get_or_insert_with(|| InteriorPoint::new(nx, nu, n));
+        // Most steps have no active limit: the unconstrained minimizer, by the Riccati
+        // recursion of the unconstrained solver, is then the solution (every multiplier 0,
+        // the slacks 0 with the multiplier of s ≥ 0 at ρ₁: the KKT conditions hold).
+        let mut unconstrained = false;
+        if !ipm.expects_bound(warm.is_some()) {
+            if self.interior.riccati.is_none() {
+                self.interior.riccati = RiccatiMpc::new(nx, nu, n, &self.weights).ok();
+            }
+            if let Some(riccati) = self.interior.riccati.as_mut() {
+                if !self.interior.riccati_current {
+                    self.interior.riccati_current = riccati.update(&self.stages).is_ok();
+                }
+                unconstrained = self.interior.riccati_current
+                    && riccati.solve_into(x, reference, &mut out.u).is_ok();
+            }
+        }
+        if unconstrained {
+            let (u, predicted) = (&out.u, &mut out.predicted);
+            predict_states(&self.stages, x, u, &mut self.interior.x_prev, predicted);
+            let flat = &self.interior.flat;
+            let within = |v: &[f64], lo: &[f64], hi: &[f64]| {
+                v.iter()
+                    .zip(lo.iter().zip(hi))
+                    .all(|(v, (lo, hi))| lo <= v && v <= hi)
+            };
+            if within(out.u.as_slice(), &flat.u_min, &flat.u_max)
+                && within(out.predicted.as_slice(), &flat.x_min, &flat.x_max)
+            {
+                let mut slack_rows = std::mem::take(&mut self.interior.slack_rows);
+                slack_rows.clear();
+                slack_rows.extend(
+                    (0..n * nx).filter(|&r| flat.x_min[r].is_finite() || flat.x_max[r].is_finite()),
+                );
+                out.slack.fill(0.0);
+                out.status = QpStatus::Solved;
+                out.active_constraints = 0;
+                out.iterations = 1;
+                out.by_clarabel = false;
+                if let Some(ipm) = self.interior.ipm.as_mut() {
+                    ipm.solved_without_bounds();
+                }
+                self.finish_into(out, true, &slack_rows, x, reference, constraints, start);
+                self.interior.slack_rows = slack_rows;
+                return;
+            }
+        }
+        let flat = &self.interior.flat;
+        let ipm = self
+            .interior
+            .ipm
+            .get_or_insert_with(|| InteriorPoint::new(nx, nu, n));
         let problem = Problem {
             stages: &self.stages,
             weights: &self.weights,
@@ -141,39 +203,38 @@ impl ConstrainedMpc {
             tol_feas: self.settings.tol_feas,
         };
         let outcome = catch_unwind(AssertUnwindSafe(|| {
-            ipm.solve(&problem, warm, &settings, start)
+            let lq = unconstrained.then_some((out.u.as_slice(), out.predicted.as_slice()));
+            ipm.solve(&problem, warm, lq, &settings, start)
         }));
         let Ok(outcome) = outcome else {
             // A panic may leave the workspace inconsistent: start afresh next time.
             self.interior.ipm = None;
-            return self.failed_solution(start, false);
+            *out = self.failed_solution(start, false);
+            return;
         };
-        let status = match outcome.status {
+        if out.u.len() != n * nu || out.slack.len() != n * nx {
+            *out = QpSolution::sized(n, nx, nu);
+        }
+        out.status = match outcome.status {
             IpmStatus::Solved => QpStatus::Solved,
             IpmStatus::AlmostSolved => QpStatus::AlmostSolved,
             IpmStatus::MaxIterations => QpStatus::MaxIterations,
             IpmStatus::TimeLimit => QpStatus::TimeLimit,
             IpmStatus::NumericalError => QpStatus::NumericalError,
         };
-        let u = DVector::from_column_slice(ipm.u());
+        out.u.copy_from_slice(ipm.u());
         // The entries with a slack, in a buffer kept across solves.
         let mut slack_rows = std::mem::take(&mut self.interior.slack_rows);
         slack_rows.clear();
         slack_rows.extend((0..n * nx).filter(|&r| ipm.has_slack(r)));
-        let mut slack = DVector::zeros(n * nx);
+        out.slack.fill(0.0);
         for &r in &slack_rows {
-            slack[r] = ipm.slack()[r].max(0.0);
+            out.slack[r] = ipm.slack()[r].max(0.0);
         }
-        let raw = RawSolution {
-            status,
-            u,
-            slack,
-            active: outcome.active,
-            iterations: outcome.iterations,
-            by_clarabel: false,
-        };
-        let solution = self.finish(raw, &slack_rows, x, reference, constraints, start);
+        out.active_constraints = outcome.active;
+        out.iterations = outcome.iterations;
+        out.by_clarabel = false;
+        self.finish_into(out, false, &slack_rows, x, reference, constraints, start);
         self.interior.slack_rows = slack_rows;
-        solution
     }
 }

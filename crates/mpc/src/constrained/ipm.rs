@@ -1,5 +1,7 @@
 //! Primal-dual interior point for the sparse QP of [`super`] whose Newton steps are one
-//! Riccati recursion each ([`super::QpSolver::InteriorPoint`]).
+//! Riccati recursion each ([`super::QpSolver::InteriorPoint`]), with the two LQ paths that
+//! come before it (the unconstrained minimizer, the active-set method on the input box; see
+//! [`super`]).
 //!
 //! ## Problem (the sparse QP with input and soft state boxes)
 //!
@@ -368,10 +370,14 @@ impl InteriorPoint {
 
     /// Solves the QP from `warm` (N·nu, or 0). Never panics on finite data of the right
     /// sizes (the caller checks both).
+    /// `unconstrained`: the minimizer without inequality rows `(u, x)` when the caller has
+    /// solved that LQ problem itself and found that it leaves a bound (the probe is then
+    /// skipped).
     pub(crate) fn solve(
         &mut self,
         problem: &Problem<'_>,
         warm: Option<&[f64]>,
+        unconstrained: Option<(&[f64], &[f64])>,
         settings: &IpmSettings,
         start: Instant,
     ) -> IpmOutcome {
@@ -395,15 +401,35 @@ impl InteriorPoint {
         // A state bound held at the last solve likely holds at this one: neither LQ path
         // can meet it.
         let state_bound_held = shifted && self.state_bound_held;
+        let input_bound_held = shifted && self.active_set.iter().any(|a| *a != 0);
         if m > 0 && !state_bound_held {
-            if self.unconstrained_optimum_is_feasible(problem) {
+            let feasible = match unconstrained {
+                Some((u, x)) if u.len() == self.u.len() && x.len() == self.x.len() => {
+                    self.u.copy_from_slice(u);
+                    self.x.copy_from_slice(x);
+                    false
+                }
+                // The shifted set is the better start: from the shifted plan.
+                _ if input_bound_held => {
+                    if let Some(w) = warm {
+                        self.u.copy_from_slice(w);
+                    }
+                    self.slack.fill(0.0);
+                    self.simulate(problem);
+                    false
+                }
+                _ => self.unconstrained_optimum_is_feasible(problem),
+            };
+            if feasible {
                 self.active_set.fill(0);
                 return self.outcome(IpmStatus::Solved, 1);
             }
+            // The unconstrained solve counts, where there was one.
+            let probe = u32::from(!input_bound_held || unconstrained.is_some());
             match self.input_active_set(problem) {
-                Ok(solves) => return self.outcome(IpmStatus::Solved, 1 + solves),
+                Ok(solves) => return self.outcome(IpmStatus::Solved, probe + solves),
                 // Counted with the interior point's iterations.
-                Err(solves) => self.lq_solves_before = 1 + solves,
+                Err(solves) => self.lq_solves_before = probe + solves,
             }
         }
 
@@ -537,6 +563,21 @@ impl InteriorPoint {
             }
             self.take_step(alpha);
         }
+    }
+
+    /// Whether the next solve, warm-started (`shifted`), expects a bound to be active: the
+    /// last one held a state bound (it goes straight to the interior point) or an input
+    /// bound past its first stage (it starts the active-set method from that set). Either
+    /// way an unconstrained LQ solve first would be wasted.
+    pub(crate) fn expects_bound(&self, shifted: bool) -> bool {
+        let nu = self.nu.min(self.active_set.len());
+        shifted && (self.state_bound_held || self.active_set[nu..].iter().any(|a| *a != 0))
+    }
+
+    /// The caller's LQ solve met every bound: no bound is active for the next solve.
+    pub(crate) fn solved_without_bounds(&mut self) {
+        self.active_set.fill(0);
+        self.state_bound_held = false;
     }
 
     /// The last solve's active input set, moved one stage on (the last stage repeats) when
@@ -1142,7 +1183,9 @@ impl InteriorPoint {
 
     fn factor(&mut self, stages: &[Stage], w: &Weights) -> Result<(), NotPositiveDefinite> {
         let (nx, nu, n) = (self.nx, self.nu, self.horizon);
-        let barrier = self.du_diag.iter().chain(&self.dx_diag).any(|d| *d != 0.0);
+        // Barrier weights on states make P large in some directions, where the short form
+        // loses definiteness; on inputs they only enlarge S.
+        let barrier = self.dx_diag.iter().any(|d| *d != 0.0);
         self.p.copy_from(&w.p);
         self.p *= 2.0;
         for j in 0..nx {
@@ -1166,9 +1209,9 @@ impl InteriorPoint {
                 k: &mut self.k[i],
             };
             stage_gain(&self.p, &st.b, &self.at[i], &self.bt[i], gain)?;
-            if i > 0 && !barrier {
-                // No barrier term: the short form of the unconstrained recursion,
-                // P_i = 2W + AᵀP(A + BK) (PA the transpose of Aᵀ P, P symmetric).
+            if i > 0 {
+                // (A + BK)ᵀ = Aᵀ + KᵀBᵀ, kept transposed so that the products below have a
+                // unit-stride left factor (the vectorized kernel); PA = P(A + BK).
                 self.acl_t.copy_from(&self.at[i]);
                 dense::gemm(
                     1.0,
@@ -1186,68 +1229,52 @@ impl InteriorPoint {
                 );
                 self.p_next.copy_from(&w.q);
                 self.p_next *= 2.0;
-                dense::gemm(
-                    1.0,
-                    View::mat(&self.at[i]),
-                    View::mat(&self.pa),
-                    1.0,
-                    ViewMut::mat(&mut self.p_next),
-                );
-                dense::mirror_lower(&mut self.p_next);
-                std::mem::swap(&mut self.p, &mut self.p_next);
-            } else if i > 0 {
-                // Joseph form P_i = 2W + D_x + (A + BK)ᵀP(A + BK) + Kᵀ(2R + D_u)K: a sum of
-                // PSD terms. The short form Aᵀ P (A + BK) subtracts nearly equal terms once
-                // a barrier weight is large (a bound almost active) and loses definiteness.
-                // (A + BK)ᵀ = Aᵀ + KᵀBᵀ, kept transposed so that both products below have
-                // a unit-stride left factor (the vectorized kernel).
-                self.acl_t.copy_from(&self.at[i]);
-                dense::gemm(
-                    1.0,
-                    View::mat(&self.kt[i]),
-                    View::mat(&self.bt[i]),
-                    1.0,
-                    ViewMut::mat(&mut self.acl_t),
-                );
-                dense::gemm(
-                    1.0,
-                    View::mat(&self.p),
-                    View::mat(&self.acl_t).t(),
-                    0.0,
-                    ViewMut::mat(&mut self.pa),
-                );
-                self.p_next.copy_from(&w.q);
-                self.p_next *= 2.0;
-                for j in 0..nx {
-                    self.p_next[(j, j)] += self.dx_diag[(i - 1) * nx + j];
-                }
-                dense::gemm(
-                    1.0,
-                    View::mat(&self.acl_t),
-                    View::mat(&self.pa),
-                    1.0,
-                    ViewMut::mat(&mut self.p_next),
-                );
-                // R̃K with R̃ = 2R + D_u, then Kᵀ(R̃K).
-                dense::gemm(
-                    2.0,
-                    View::mat(&w.r),
-                    View::mat(&self.k[i]),
-                    0.0,
-                    ViewMut::mat(&mut self.rk),
-                );
-                for c in 0..nx {
-                    for j in 0..nu {
-                        self.rk[(j, c)] += self.du_diag[i * nu + j] * self.k[i][(j, c)];
+                if barrier {
+                    // Joseph form P_i = 2W + D_x + (A + BK)ᵀP(A + BK) + Kᵀ(2R + D_u)K: a sum
+                    // of PSD terms. The short form Aᵀ P (A + BK) subtracts nearly equal terms
+                    // once a state's barrier weight is large (a bound almost active) and
+                    // loses definiteness.
+                    for j in 0..nx {
+                        self.p_next[(j, j)] += self.dx_diag[(i - 1) * nx + j];
                     }
+                    dense::gemm(
+                        1.0,
+                        View::mat(&self.acl_t),
+                        View::mat(&self.pa),
+                        1.0,
+                        ViewMut::mat(&mut self.p_next),
+                    );
+                    // R̃K with R̃ = 2R + D_u, then Kᵀ(R̃K).
+                    dense::gemm(
+                        2.0,
+                        View::mat(&w.r),
+                        View::mat(&self.k[i]),
+                        0.0,
+                        ViewMut::mat(&mut self.rk),
+                    );
+                    for c in 0..nx {
+                        for j in 0..nu {
+                            self.rk[(j, c)] += self.du_diag[i * nu + j] * self.k[i][(j, c)];
+                        }
+                    }
+                    dense::gemm(
+                        1.0,
+                        View::mat(&self.kt[i]),
+                        View::mat(&self.rk),
+                        1.0,
+                        ViewMut::mat(&mut self.p_next),
+                    );
+                } else {
+                    // No barrier on the states: the short form P_i = 2W + AᵀP(A + BK),
+                    // K = −S⁻¹BᵀPA with S = 2R + D_u + BᵀPB.
+                    dense::gemm(
+                        1.0,
+                        View::mat(&self.at[i]),
+                        View::mat(&self.pa),
+                        1.0,
+                        ViewMut::mat(&mut self.p_next),
+                    );
                 }
-                dense::gemm(
-                    1.0,
-                    View::mat(&self.kt[i]),
-                    View::mat(&self.rk),
-                    1.0,
-                    ViewMut::mat(&mut self.p_next),
-                );
                 dense::mirror_lower(&mut self.p_next);
                 std::mem::swap(&mut self.p, &mut self.p_next);
             }

@@ -46,7 +46,33 @@
 //!
 //! ## The sparse QP by Riccati recursion ([`QpSolver::InteriorPoint`])
 //!
-//! The same sparse problem solved without Clarabel by a primal-dual interior point
+//! Three stages, each exact where it applies, each step of each one a Riccati recursion:
+//!
+//! 1. **The unconstrained minimizer.** [`crate::RiccatiMpc`] on the same stages and weights,
+//!    then a forward pass for `X`. If `U` and `X` meet every bound, `(U, s = 0)` with every
+//!    multiplier 0 and the multiplier of `s ≥ 0` at `ρ₁` satisfies the KKT conditions: it is
+//!    the solution (`iterations` = 1), at the cost of the unconstrained step.
+//! 2. **An active set on the input box** (the primal-dual active-set method, Hintermüller,
+//!    Ito and Kunisch's semismooth Newton method for box constraints), when only input bounds
+//!    are violated. From the last solve's set shifted by one stage (or the inputs the
+//!    unconstrained `U` puts outside the box), each iteration solves the LQ problem with the
+//!    inputs of the set `𝒜` held at their bounds and updates it:
+//!    ```text
+//!    λ_j = ∓(∇_{u_j} J + B_iᵀ ν_{i+1})_j        (upper/lower bound; ν the costates)
+//!    j ∈ 𝒜 leaves where λ_j < 0;   j ∉ 𝒜 enters where u_j leaves [u_min_j, u_max_j]
+//!    ```
+//!    A held input gets a diagonal weight `ω = 10¹² (1 + ‖2R‖ + N ‖2P‖ ‖B‖²)` in `S`
+//!    (its step is `~10⁻¹²` of a free one's) and is then set to its bound exactly. An
+//!    unchanged set meets the KKT conditions of the QP with every state row inactive; it is
+//!    the solution if `X` meets the state boxes. Otherwise (a state bound active, or no fixed
+//!    point within 12 iterations: the method can cycle where `H` is far from an M-matrix) the
+//!    interior point takes over. After a solve that held a state bound the next goes
+//!    straight to it, and after one that held an input bound beyond the first stage the
+//!    next starts here.
+//! 3. **The interior point**, below.
+//!
+//! `iterations` counts the recursions of all three. The interior point solves the same
+//! sparse problem without Clarabel by a primal-dual interior point
 //! (Mehrotra predictor-corrector) that keeps the dynamics exact and eliminates the barrier
 //! terms into the stage weights, so that every Newton step is one Riccati recursion,
 //! O(N (nx³ + nx² nu + nu³)), instead of a sparse LDLᵀ of the whole KKT matrix. Every
@@ -122,7 +148,7 @@
 //!
 //! **Warm start.** [`QpSolver::InteriorPoint`] starts from the previous usable plan shifted by
 //! one stage (its last input repeated; [`QpSettings::warm_start`], on by default), the
-//! states simulated from it. An interior point gains little from a primal guess (its
+//! states simulated from it, and the active-set method from the previous active set. An interior point gains little from a primal guess (its
 //! multipliers must still start away from the boundary): at Panda size the median iteration
 //! count is the same with and without it. Clarabel 0.11 always starts from its own initial
 //! point (it has no API for a primal/dual initial guess). The shifted plan is also what
@@ -149,6 +175,8 @@
 //! | `t_j`, `λ_j` | interior point: slack and multiplier of inequality row `j` | one per finite bound (+ `s ≥ 0`) |
 //! | `μ`, `σ` | complementarity `tᵀλ/m`, centring parameter | scalars |
 //! | `D_u,i`, `D_x,i` | barrier diagonals added to `2R`, `2W_i` at stage `i` | nu, nx |
+//! | `𝒜`, `ω` | active-set method: the held inputs, the weight that holds them | ⊂ inputs, scalar |
+//! | `ν_i` | costate of `x_i`: `ν_N = ∇_{x_N}J`, `ν_i = ∇_{x_i}J + A_iᵀν_{i+1}` | nx |
 
 mod bounds;
 mod clarabel;
@@ -176,6 +204,7 @@ use crate::prediction::check_window;
 use crate::{CondensedMpc, MpcError, Stage, Weights};
 use handover::InteriorPointBackend;
 use layout::Pattern;
+use solution::Scratch;
 
 /// Constrained MPC over a fixed `(nx, nu, N)`: the model is set by [`Self::update`] /
 /// [`Self::update_from_condensed`], the bounds are given per solve.
@@ -216,6 +245,8 @@ pub struct ConstrainedMpc {
     interior: InteriorPointBackend,
     /// The last usable plan `U` (for the warm start).
     last_plan: Option<DVector<f64>>,
+    /// Stage vectors of the prediction and the objective of a solution.
+    scratch: Scratch,
 }
 
 impl std::fmt::Debug for ConstrainedMpc {
@@ -262,6 +293,7 @@ impl Clone for ConstrainedMpc {
             clarabel: ClarabelBackend::default(),
             interior: InteriorPointBackend::default(),
             last_plan: self.last_plan.clone(),
+            scratch: self.scratch.clone(),
         }
     }
 }
@@ -323,6 +355,7 @@ impl ConstrainedMpc {
             clarabel: ClarabelBackend::default(),
             interior: InteriorPointBackend::default(),
             last_plan: None,
+            scratch: Scratch::new(nx, nu),
         };
         qp.allocate_model();
         Ok(qp)
@@ -419,6 +452,7 @@ impl ConstrainedMpc {
             }
             self.has_model = true;
             self.model_dirty = true;
+            self.interior.riccati_current = false;
             return Ok(());
         }
         match self.condensed.as_mut() {
@@ -568,6 +602,22 @@ impl ConstrainedMpc {
         reference: Option<&[DVector<f64>]>,
         constraints: &ConstraintSet,
     ) -> Result<QpSolution, MpcError> {
+        let mut out = QpSolution::sized(self.horizon, self.nx, self.nu);
+        self.solve_into(x, reference, constraints, &mut out)?;
+        Ok(out)
+    }
+
+    /// [`Self::solve`] into `out`, whose buffers are reused: with the Riccati solver
+    /// ([`QpSolver::InteriorPoint`]) a solve allocates nothing once `out` has the sizes of
+    /// [`QpSolution::sized`] and a first solve has sized the workspace (Clarabel's solves
+    /// and a hand-over to Clarabel do).
+    pub fn solve_into(
+        &mut self,
+        x: &DVector<f64>,
+        reference: Option<&[DVector<f64>]>,
+        constraints: &ConstraintSet,
+        out: &mut QpSolution,
+    ) -> Result<(), MpcError> {
         let start = Instant::now();
         if !self.has_model {
             return Err(MpcError::ModelNotSet);
@@ -580,9 +630,12 @@ impl ConstrainedMpc {
         self.check_constraints(constraints)?;
         match self.settings.solver {
             QpSolver::InteriorPoint => {
-                self.solve_by_interior_point(x, reference, constraints, start)
+                self.solve_by_interior_point(x, reference, constraints, start, out)
             }
-            QpSolver::Clarabel => self.solve_by_clarabel(x, reference, constraints, start, None),
+            QpSolver::Clarabel => {
+                *out = self.solve_by_clarabel(x, reference, constraints, start, None)?;
+                Ok(())
+            }
         }
     }
 }

@@ -238,6 +238,25 @@ pub struct QpSolution {
 }
 
 impl QpSolution {
+    /// A solution of `horizon` stages of `nx` states and `nu` inputs to solve into
+    /// ([`ConstrainedMpc::solve_into`](super::ConstrainedMpc::solve_into)): status
+    /// `NumericalError`, zeros.
+    pub fn sized(horizon: usize, nx: usize, nu: usize) -> Self {
+        Self {
+            status: QpStatus::NumericalError,
+            u: DVector::zeros(horizon * nu),
+            predicted: DVector::zeros(horizon * nx),
+            slack: DVector::zeros(horizon * nx),
+            slack_max: 0.0,
+            slack_argmax: None,
+            active_constraints: 0,
+            iterations: 0,
+            by_clarabel: false,
+            solve_time: 0.0,
+            objective: f64::NAN,
+        }
+    }
+
     /// State entries whose slack exceeds `tol` (the soft box is violated there).
     pub fn softened(&self, nx: usize, tol: f64) -> Vec<StateIndex> {
         if nx == 0 {
