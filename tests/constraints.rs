@@ -294,6 +294,62 @@ fn both_qp_solvers_run_the_same_saturating_closed_loop() {
         .map(|r| r["solver"].as_str().unwrap())
         .collect();
     assert_eq!(names, ["qp (riccati ipm)", "qp (clarabel)"]);
+
+    // From a saturating start it reports the steps with a limit active apart, and how far
+    // the two closed loops are apart (Ts 5 ms: the box holds for the first 9 steps).
+    let (ok, stdout, stderr) = recede(&[
+        "bench",
+        "--robot",
+        "panda",
+        "--constraints",
+        "urdf",
+        "--ts",
+        "0.005",
+        "--offset",
+        "0.3",
+        "--duration",
+        "0.1",
+    ]);
+    assert!(ok, "{stderr}");
+    for line in [
+        "qp (riccati ipm) N = 20: 8 steps after the first with a limit active: median",
+        "N = 20: the closed loops of qp (riccati ipm) and qp (clarabel) differ by",
+    ] {
+        assert!(stdout.contains(line), "{line:?} missing from\n{stdout}");
+    }
+    let out: Value = serde_json::from_str(
+        &recede(&[
+            "bench",
+            "--robot",
+            "panda",
+            "--constraints",
+            "urdf",
+            "--ts",
+            "0.005",
+            "--offset",
+            "0.3",
+            "--duration",
+            "0.1",
+            "--qp-solver",
+            "ipm",
+            "--json",
+        ])
+        .1,
+    )
+    .unwrap();
+    assert_eq!(out["results"][0]["active_steps"], 8);
+
+    // The DDP peer's interpreter is checked before anything is timed.
+    let (ok, _, stderr) = recede(&[
+        "bench",
+        "--robot",
+        "panda",
+        "--duration",
+        "0.01",
+        "--crocoddyl",
+        "/nonexistent/python",
+    ]);
+    assert!(!ok && stderr.contains("/nonexistent/python"), "{stderr}");
 }
 
 /// `summary.json` records the QP solver by its `--qp-solver` name (`clarabel-condensed`

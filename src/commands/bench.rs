@@ -123,6 +123,12 @@ pub fn run(args: BenchArgs) -> Result<()> {
         s
     };
     // Every setting is checked before a model is built or a log allocated.
+    if let Some(python) = args.crocoddyl.as_ref().filter(|p| !p.is_file()) {
+        anyhow::bail!(
+            "--crocoddyl {}: no such interpreter; `make crocoddyl-venv` makes .venv-crocoddyl/bin/python with the pinned Crocoddyl",
+            python.display()
+        );
+    }
     if let Some(file) = args.record.as_ref().filter(|f| f.is_dir()) {
         anyhow::bail!(
             "--record {}: is a directory; give a Markdown file such as docs/benchmarks.md",
@@ -364,10 +370,11 @@ pub fn run(args: BenchArgs) -> Result<()> {
     for r in results.iter().filter(|r| r.active_steps > 0) {
         if let Some(active) = &r.active_step_us {
             report.push(format!(
-                "{} N = {}: {} steps with a limit active: median {:.1} µs, p99 {:.1} µs, max {:.1} µs",
+                "{} N = {}: {} step{} after the first with a limit active: median {:.1} µs, p99 {:.1} µs, max {:.1} µs",
                 run_label(&r.solver, r.prefetch, r.offset_free),
                 r.horizon,
                 r.active_steps,
+                if r.active_steps == 1 { "" } else { "s" },
                 active.median,
                 active.p99,
                 active.max
