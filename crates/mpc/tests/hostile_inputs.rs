@@ -647,3 +647,57 @@ proptest! {
         }
     }
 }
+
+/// A solution buffer of the wrong sizes is resized, not indexed out of range: every QP path
+/// (no limit active, the active set, the interior point) gives the same result as `solve`.
+#[test]
+fn solve_into_a_buffer_of_other_sizes_resizes_it() {
+    let (a, b, w) = lesson();
+    let n = 10;
+    let state_box = |v: f64| {
+        (
+            DVector::from_vec(vec![-10.0, -v]),
+            DVector::from_vec(vec![10.0, v]),
+        )
+    };
+    let (lo, hi) = state_box(100.0);
+    let wide = ConstraintSet::none()
+        .with_input_box(
+            DVector::from_element(1, -100.0),
+            DVector::from_element(1, 100.0),
+        )
+        .with_state_box(lo, hi);
+    let input_held = wide.clone().with_input_box(
+        DVector::from_element(1, -0.5),
+        DVector::from_element(1, 0.5),
+    );
+    let (lo, hi) = state_box(0.02);
+    let state_held = input_held.clone().with_state_box(lo, hi);
+    let x = DVector::from_vec(vec![1.0, 0.0]);
+    for c in [&wide, &input_held, &state_held] {
+        let settings = QpSettings {
+            solver: QpSolver::InteriorPoint,
+            warm_start: false,
+            ..QpSettings::default()
+        };
+        let mut qp = ConstrainedMpc::lti(&a, &b, &w, n, settings.clone()).expect("valid");
+        let expected = qp.solve(&x, None, c).expect("valid");
+        // One recursion, the active set's few, the interior point's many.
+        let path = match expected.iterations {
+            1 => 0,
+            2..=4 => 1,
+            _ => 2,
+        };
+        let kind = [&wide, &input_held, &state_held]
+            .iter()
+            .position(|k| std::ptr::eq(*k, c));
+        assert_eq!(Some(path), kind, "{} iterations", expected.iterations);
+        let mut qp = ConstrainedMpc::lti(&a, &b, &w, n, settings).expect("valid");
+        for sizes in [(1, 1, 1), (n + 3, 2, 1), (0, 0, 0)] {
+            let mut out = recede_mpc::QpSolution::sized(sizes.0, sizes.1, sizes.2);
+            qp.solve_into(&x, None, c, &mut out).expect("valid");
+            assert_eq!((out.u.len(), out.predicted.len()), (n, 2 * n));
+            assert_eq!((&out.u, out.status), (&expected.u, expected.status));
+        }
+    }
+}

@@ -97,6 +97,9 @@ impl ConstrainedMpc {
         out: &mut QpSolution,
     ) {
         let (nx, nu, n) = (self.nx, self.nu, self.horizon);
+        if out.u.len() != n * nu || out.predicted.len() != n * nx || out.slack.len() != n * nx {
+            *out = QpSolution::sized(n, nx, nu);
+        }
         let flat = &mut self.interior.flat;
         for (dst, list, absent, m) in [
             (&mut flat.u_min, &constraints.u_min, f64::NEG_INFINITY, nu),
@@ -212,9 +215,6 @@ impl ConstrainedMpc {
             *out = self.failed_solution(start, false);
             return;
         };
-        if out.u.len() != n * nu || out.slack.len() != n * nx {
-            *out = QpSolution::sized(n, nx, nu);
-        }
         out.status = match outcome.status {
             IpmStatus::Solved => QpStatus::Solved,
             IpmStatus::AlmostSolved => QpStatus::AlmostSolved,
