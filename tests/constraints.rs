@@ -297,7 +297,7 @@ fn both_qp_solvers_run_the_same_saturating_closed_loop() {
 
     // From a saturating start it reports the steps with a limit active apart, and how far
     // the two closed loops are apart (Ts 5 ms: the box holds for the first 9 steps).
-    let (ok, stdout, stderr) = recede(&[
+    let saturating = [
         "bench",
         "--robot",
         "panda",
@@ -309,7 +309,8 @@ fn both_qp_solvers_run_the_same_saturating_closed_loop() {
         "0.3",
         "--duration",
         "0.1",
-    ]);
+    ];
+    let (ok, stdout, stderr) = recede(&saturating);
     assert!(ok, "{stderr}");
     for line in [
         "qp (riccati ipm) N = 20: 8 steps after the first with a limit active: median",
@@ -317,26 +318,10 @@ fn both_qp_solvers_run_the_same_saturating_closed_loop() {
     ] {
         assert!(stdout.contains(line), "{line:?} missing from\n{stdout}");
     }
-    let out: Value = serde_json::from_str(
-        &recede(&[
-            "bench",
-            "--robot",
-            "panda",
-            "--constraints",
-            "urdf",
-            "--ts",
-            "0.005",
-            "--offset",
-            "0.3",
-            "--duration",
-            "0.1",
-            "--qp-solver",
-            "ipm",
-            "--json",
-        ])
-        .1,
-    )
-    .unwrap();
+    let (ok, stdout, stderr) =
+        recede(&[&saturating[..], &["--qp-solver", "ipm", "--json"]].concat());
+    assert!(ok, "{stderr}");
+    let out: Value = serde_json::from_str(&stdout).unwrap();
     assert_eq!(out["results"][0]["active_steps"], 8);
 
     // The DDP peer's interpreter is checked before anything is timed.

@@ -38,8 +38,6 @@ pub(super) struct InteriorPointBackend {
     flat: FlatBounds,
     /// The last usable plan shifted by one stage (the warm start).
     warm: Vec<f64>,
-    /// A state of the prediction (nx).
-    x_prev: DVector<f64>,
     /// The state entries with a slack in the last solve.
     slack_rows: Vec<usize>,
     /// The unconstrained problem's Riccati recursion (the LQ solve tried first), and
@@ -150,7 +148,7 @@ impl ConstrainedMpc {
         }
         if unconstrained {
             let (u, predicted) = (&out.u, &mut out.predicted);
-            predict_states(&self.stages, x, u, &mut self.interior.x_prev, predicted);
+            predict_states(&self.stages, x, u, &mut self.scratch.prev, predicted);
             let flat = &self.interior.flat;
             let within = |v: &[f64], lo: &[f64], hi: &[f64]| {
                 v.iter()

@@ -1,6 +1,6 @@
 //! Primal-dual interior point for the sparse QP of [`super`] whose Newton steps are one
-//! Riccati recursion each ([`super::QpSolver::InteriorPoint`]), with the two LQ paths that
-//! come before it (the unconstrained minimizer, the active-set method on the input box; see
+//! Riccati recursion each ([`super::QpSolver::InteriorPoint`]), and the active-set method
+//! on the input box that comes before it (after the caller's unconstrained solve; see
 //! [`super`]).
 //!
 //! ## Problem (the sparse QP with input and soft state boxes)
@@ -243,7 +243,7 @@ pub(crate) struct InteriorPoint {
     x: Vec<f64>,
     slack: Vec<f64>,
     rows: [Rows; 5],
-    /// The rows' `active` flags while the LQ solves without rows switch them off.
+    /// The rows' `active` flags while the active-set method switches them off.
     active_spare: [Vec<bool>; 5],
     /// The active input set (`1` held at the upper bound, `−1` at the lower, `0` free) of
     /// the last solve: the next one starts from it, shifted.
@@ -371,8 +371,8 @@ impl InteriorPoint {
     /// Solves the QP from `warm` (N·nu, or 0). Never panics on finite data of the right
     /// sizes (the caller checks both).
     /// `unconstrained`: the minimizer without inequality rows `(u, x)` when the caller has
-    /// solved that LQ problem itself and found that it leaves a bound (the probe is then
-    /// skipped).
+    /// solved that LQ problem and found that it leaves a bound: the active-set method starts
+    /// from it.
     pub(crate) fn solve(
         &mut self,
         problem: &Problem<'_>,
@@ -393,39 +393,34 @@ impl InteriorPoint {
             .map(|r| r.active.iter().filter(|a| **a).count())
             .sum();
 
-        // Most steps of a tracking run have no active limit: one LQ solve settles them.
-        // Where only input bounds are active, a few LQ solves on the active set do.
+        // Where only input bounds are active, a few LQ solves on the active set settle it.
         let shifted = warm.is_some_and(|w| w.len() == n * nu);
         self.shift_active_set(shifted);
         self.lq_solves_before = 0;
-        // A state bound held at the last solve likely holds at this one: neither LQ path
-        // can meet it.
+        // A state bound held at the last solve likely holds at this one: the active set
+        // cannot meet it.
         let state_bound_held = shifted && self.state_bound_held;
         let input_bound_held = shifted && self.active_set.iter().any(|a| *a != 0);
         if m > 0 && !state_bound_held {
-            let feasible = match unconstrained {
+            match unconstrained {
                 Some((u, x)) if u.len() == self.u.len() && x.len() == self.x.len() => {
                     self.u.copy_from_slice(u);
                     self.x.copy_from_slice(x);
-                    false
                 }
-                // The shifted set is the better start: from the shifted plan.
-                _ if input_bound_held => {
-                    if let Some(w) = warm {
-                        self.u.copy_from_slice(w);
+                // The shifted set is the better start: from the shifted plan. Without either
+                // the active-set method starts from u = 0 and an empty set, so its first
+                // solve is the unconstrained one.
+                _ => {
+                    match warm {
+                        Some(w) if input_bound_held => self.u.copy_from_slice(w),
+                        _ => self.u.fill(0.0),
                     }
                     self.slack.fill(0.0);
                     self.simulate(problem);
-                    false
                 }
-                _ => self.unconstrained_optimum_is_feasible(problem),
-            };
-            if feasible {
-                self.active_set.fill(0);
-                return self.outcome(IpmStatus::Solved, 1);
             }
-            // The unconstrained solve counts, where there was one.
-            let probe = u32::from(!input_bound_held || unconstrained.is_some());
+            // The caller's unconstrained solve counts.
+            let probe = u32::from(unconstrained.is_some());
             match self.input_active_set(problem) {
                 Ok(solves) => return self.outcome(IpmStatus::Solved, probe + solves),
                 // Counted with the interior point's iterations.
@@ -769,51 +764,6 @@ impl InteriorPoint {
                 std::mem::swap(&mut self.v_p, &mut self.v_p_next);
             }
         }
-    }
-
-    /// Solves without the inequality rows (one LQ solve, from `u = 0`) and says whether that
-    /// minimizer meets every bound. Where it does it is the QP's minimizer and stays in the
-    /// iterate: every row holds with `λ = 0`, every slack is 0 with the multiplier of
-    /// `s ≥ 0` at `ρ₁`, and the KKT conditions hold exactly. The rows are switched off for
-    /// the solve and back on after it; a failed factorization leaves it to the iterations.
-    fn unconstrained_optimum_is_feasible(&mut self, problem: &Problem<'_>) -> bool {
-        for (rows, spare) in self.rows.iter_mut().zip(&mut self.active_spare) {
-            std::mem::swap(&mut rows.active, spare);
-            rows.active.clear();
-            rows.active.resize(spare.len(), false);
-            rows.t.fill(1.0);
-            rows.lam.fill(0.0);
-        }
-        self.u.fill(0.0);
-        self.slack.fill(0.0);
-        self.simulate(problem);
-        self.gradients(problem);
-        let factored = self.barrier_and_factor(problem);
-        if factored.is_ok() {
-            self.set_rc(0.0, false);
-            self.direction(problem);
-            self.take_step(1.0);
-        }
-        for (rows, spare) in self.rows.iter_mut().zip(&mut self.active_spare) {
-            std::mem::swap(&mut rows.active, spare);
-        }
-        if factored.is_err() || !self.finite() || self.start_violates(problem) {
-            return false;
-        }
-        let b = &problem.bounds;
-        let rho1 = problem.rho1;
-        let [uu, ul, xu, xl, sn] = &mut self.rows;
-        for j in 0..self.u.len() {
-            uu.t[j] = b.u_max[j] - self.u[j];
-            ul.t[j] = self.u[j] - b.u_min[j];
-        }
-        for j in 0..self.x.len() {
-            xu.t[j] = b.x_max[j] - self.x[j];
-            xl.t[j] = self.x[j] - b.x_min[j];
-            sn.t[j] = 0.0;
-            sn.lam[j] = if sn.active[j] { rho1 } else { 0.0 };
-        }
-        true
     }
 
     /// Whether the simulated start leaves the input box or a state box.

@@ -196,7 +196,8 @@ pub(super) fn predict_states(
 /// Vectors of one stage that [`ConstrainedMpc::finish_into`] works in.
 #[derive(Debug, Clone)]
 pub(super) struct Scratch {
-    prev: DVector<f64>,
+    /// A state of the prediction.
+    pub(super) prev: DVector<f64>,
     error: DVector<f64>,
     weighted: DVector<f64>,
     input: DVector<f64>,
