@@ -4,6 +4,7 @@
 use crate::setup::LoadedRobot;
 use crate::track::{
     reference_nominal, run_tracking, LtvTracker, Percentiles, Scenario, Solver, TrackError,
+    TrackSummary,
 };
 use nalgebra::DVector;
 use recede_pinocchio::PinocchioModel;
@@ -26,6 +27,8 @@ pub struct BenchResult {
     /// The offset-free Kalman filter ran with the step (positions measured).
     pub offset_free: bool,
     pub horizon: usize,
+    /// Closed loops timed (`recede bench --runs`); the step figures pool their steps.
+    pub runs: usize,
     pub steps: usize,
     pub step_us: Percentiles,
     pub linearize_us: f64,
@@ -87,46 +90,69 @@ pub enum BenchError {
     Peer(String),
 }
 
-/// Time a closed-loop run of `scenario` with `solver`; returns the figures and the plant's
-/// joint coordinates along the run.
+/// Time `runs` (≥ 1) closed loops of `scenario` with `solver`; returns the figures, which
+/// pool the steps of every run, and the plant's joint coordinates along the run. The runs
+/// are one computation repeated: a run whose trajectory differs in one bit is an error.
 pub fn bench_solver(
     robot: &LoadedRobot,
     scenario: &Scenario,
     solver: Solver,
+    runs: usize,
 ) -> Result<(BenchResult, Vec<DVector<f64>>), BenchError> {
     let mut scenario = scenario.clone();
     scenario.tracker.solver = solver;
     let mut model = PinocchioModel::from_robot_model(&robot.urdf, &robot.model)?;
-    let plant = model.with_mismatch(1.0, 0.0)?;
     let nominal = reference_nominal(&robot.model, &mut model, &robot.home, &scenario)?;
     let replace_us_per_stage = time_replacement(robot, &model, &nominal, &scenario)?;
-    let (log, summary) = run_tracking(
-        &robot.model,
-        &robot.name,
-        model,
-        plant,
-        nominal,
-        &scenario,
-        |_| {},
-    )?;
-    if let Some(why) = &summary.prefetch_stopped {
-        // The row would time the sequential path under the prefetch label.
-        return Err(BenchError::Track(TrackError::Setting {
-            what: "prefetch",
-            message: format!("the prefetch thread stopped during the run: {why}"),
-        }));
+    let (mut step_us, mut active) = (Vec::new(), Vec::new());
+    let mut timing: Vec<crate::track::StepTiming> = Vec::new();
+    let mut first: Option<(Vec<DVector<f64>>, TrackSummary)> = None;
+    for _ in 0..runs.max(1) {
+        let model = model.duplicate()?;
+        let plant = model.with_mismatch(1.0, 0.0)?;
+        let (log, summary) = run_tracking(
+            &robot.model,
+            &robot.name,
+            model,
+            plant,
+            nominal.clone(),
+            &scenario,
+            |_| {},
+        )?;
+        if let Some(why) = &summary.prefetch_stopped {
+            // The row would time the sequential path under the prefetch label.
+            return Err(BenchError::Track(TrackError::Setting {
+                what: "prefetch",
+                message: format!("the prefetch thread stopped during the run: {why}"),
+            }));
+        }
+        active.extend(
+            log.reports
+                .iter()
+                .zip(&log.step_us)
+                .skip(1)
+                .filter(|(r, _)| r.as_ref().is_some_and(|r| r.active > 0))
+                .map(|(_, us)| *us),
+        );
+        // Step 0 builds the first window; the steady state is what a loop sees.
+        step_us.extend_from_slice(steady(&log.step_us));
+        timing.extend_from_slice(steady(&log.timing));
+        match &first {
+            Some((q, _)) if *q != log.q => {
+                return Err(BenchError::Track(TrackError::Setting {
+                    what: "runs",
+                    message: "two runs of the same scenario gave different trajectories: \
+                              their timings would pool two computations"
+                        .into(),
+                }))
+            }
+            Some(_) => {}
+            None => first = Some((log.q, summary)),
+        }
     }
-    let active: Vec<f64> = log
-        .reports
-        .iter()
-        .zip(&log.step_us)
-        .skip(1)
-        .filter(|(r, _)| r.as_ref().is_some_and(|r| r.active > 0))
-        .map(|(_, us)| *us)
-        .collect();
-    // Step 0 builds the first window; the steady state is what a loop sees.
+    let (q, summary) = first.expect("runs.max(1) ≥ 1 loop ran");
     let part = |f: fn(&crate::track::StepTiming) -> f64| {
-        Percentiles::of(steady(&log.timing.iter().map(f).collect::<Vec<_>>())).median
+        Percentiles::of(&timing.iter().map(f).collect::<Vec<_>>()).median
     };
     Ok((
         BenchResult {
@@ -138,8 +164,9 @@ pub fn bench_solver(
                 .as_ref()
                 .is_some_and(|e| e.offset_free),
             horizon: scenario.tracker.horizon,
+            runs: runs.max(1),
             steps: summary.steps,
-            step_us: Percentiles::of(steady(&log.step_us)),
+            step_us: Percentiles::of(&step_us),
             linearize_us: part(|t| t.linearize_us),
             zoh_us: part(|t| t.zoh_us),
             build_us: part(|t| t.build_us),
@@ -152,7 +179,7 @@ pub fn bench_solver(
             active_step_us: (!active.is_empty()).then(|| Percentiles::of(&active)),
             replace_us_per_stage,
         },
-        log.q,
+        q,
     ))
 }
 
@@ -179,7 +206,7 @@ fn time_replacement(
 }
 
 /// Every step but the first (which builds the whole window), unless there is only one.
-fn steady(values: &[f64]) -> &[f64] {
+fn steady<T>(values: &[T]) -> &[T] {
     if values.len() > 1 {
         &values[1..]
     } else {

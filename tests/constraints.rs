@@ -318,11 +318,18 @@ fn both_qp_solvers_run_the_same_saturating_closed_loop() {
     ] {
         assert!(stdout.contains(line), "{line:?} missing from\n{stdout}");
     }
-    let (ok, stdout, stderr) =
-        recede(&[&saturating[..], &["--qp-solver", "ipm", "--json"]].concat());
+    // Two identical runs pool their steps.
+    let (ok, stdout, stderr) = recede(
+        &[
+            &saturating[..],
+            &["--qp-solver", "ipm", "--runs", "2", "--json"],
+        ]
+        .concat(),
+    );
     assert!(ok, "{stderr}");
     let out: Value = serde_json::from_str(&stdout).unwrap();
-    assert_eq!(out["results"][0]["active_steps"], 8);
+    assert_eq!(out["results"][0]["runs"], 2);
+    assert_eq!(out["results"][0]["active_steps"], 16);
 
     // The DDP peer's interpreter is checked before anything is timed.
     let (ok, _, stderr) = recede(&[

@@ -59,6 +59,10 @@ pub struct BenchArgs {
     /// Simulated time of each run [s].
     #[arg(long, default_value = "1.0", value_parser = parse_positive)]
     duration: f64,
+    /// Closed loops per row, the same computation each time (checked): the step figures
+    /// pool their steps, so that a few saturated steps per run still give a median.
+    #[arg(long, default_value = "1", value_parser = parse_count)]
+    runs: usize,
     /// Initial offset of every joint from the reference [rad]; 0.3 on Panda saturates the
     /// torques at the start (the report then gives the steps with an active limit apart).
     #[arg(long, value_parser = parse_non_negative)]
@@ -177,9 +181,17 @@ pub fn run(args: BenchArgs) -> Result<()> {
                 };
                 let label = run_label(&name, prefetch, offset_free);
                 if !args.json {
-                    errln!("timing {label} N = {horizon} ({} steps)…", scenario.steps());
+                    let runs = if args.runs > 1 {
+                        format!(" × {} runs", args.runs)
+                    } else {
+                        String::new()
+                    };
+                    errln!(
+                        "timing {label} N = {horizon} ({} steps{runs})…",
+                        scenario.steps()
+                    );
                 }
-                let (mut result, q) = bench_solver(&robot, &scenario, solver)
+                let (mut result, q) = bench_solver(&robot, &scenario, solver, args.runs)
                     .with_context(|| format!("{label} N = {horizon}"))?;
                 result.solver = name;
                 if qp.is_none() && !offset_free {
@@ -370,11 +382,12 @@ pub fn run(args: BenchArgs) -> Result<()> {
     for r in results.iter().filter(|r| r.active_steps > 0) {
         if let Some(active) = &r.active_step_us {
             report.push(format!(
-                "{} N = {}: {} step{} after the first with a limit active: median {:.1} µs, p99 {:.1} µs, max {:.1} µs",
+                "{} N = {}: {} step{} after the first with a limit active{}: median {:.1} µs, p99 {:.1} µs, max {:.1} µs",
                 run_label(&r.solver, r.prefetch, r.offset_free),
                 r.horizon,
                 r.active_steps,
                 if r.active_steps == 1 { "" } else { "s" },
+                if r.runs > 1 { format!(" (over {} runs)", r.runs) } else { String::new() },
                 active.median,
                 active.p99,
                 active.max

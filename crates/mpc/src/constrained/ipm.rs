@@ -231,6 +231,13 @@ pub(crate) struct InteriorPoint {
     s_inv_neg: Vec<DMatrix<f64>>,
     p: DMatrix<f64>,
     p_next: DMatrix<f64>,
+    /// `P_{i+1}`, the cost-to-go entering stage `i`, of the last factorization.
+    p_entering: Vec<DMatrix<f64>>,
+    /// The `D_u` of the last factorization, when it had no state barrier and the stages
+    /// are the current ones: a factorization with another `D_u` then restarts at the last
+    /// stage where the two differ (the stages after it are unchanged).
+    factored_du: Option<Vec<f64>>,
+    spare_du: Vec<f64>,
     pb: DMatrix<f64>,
     pa: DMatrix<f64>,
     gt: DMatrix<f64>,
@@ -314,6 +321,9 @@ impl InteriorPoint {
             s_inv_neg: mats(nu, nu),
             p: DMatrix::zeros(nx, nx),
             p_next: DMatrix::zeros(nx, nx),
+            p_entering: mats(nx, nx),
+            factored_du: None,
+            spare_du: Vec::with_capacity(n_u),
             pb: DMatrix::zeros(nx, nu),
             pa: DMatrix::zeros(nx, nx),
             gt: DMatrix::zeros(nx, nu),
@@ -382,6 +392,8 @@ impl InteriorPoint {
         start: Instant,
     ) -> IpmOutcome {
         let (nu, n) = (self.nu, self.horizon);
+        // New stages: no factorization to restart from.
+        self.forget_factorization();
         for (i, st) in problem.stages.iter().enumerate() {
             dense::transpose(View::mat(&st.a), ViewMut::mat(&mut self.at[i]));
             dense::transpose(View::mat(&st.b), ViewMut::mat(&mut self.bt[i]));
@@ -562,11 +574,11 @@ impl InteriorPoint {
 
     /// Whether the next solve, warm-started (`shifted`), expects a bound to be active: the
     /// last one held a state bound (it goes straight to the interior point) or an input
-    /// bound past its first stage (it starts the active-set method from that set). Either
-    /// way an unconstrained LQ solve first would be wasted.
+    /// bound (it starts the active-set method from that set, shifted). Either way an
+    /// unconstrained LQ solve first would likely be wasted: a saturated input rarely
+    /// frees within one period.
     pub(crate) fn expects_bound(&self, shifted: bool) -> bool {
-        let nu = self.nu.min(self.active_set.len());
-        shifted && (self.state_bound_held || self.active_set[nu..].iter().any(|a| *a != 0))
+        shifted && (self.state_bound_held || self.active_set.iter().any(|a| *a != 0))
     }
 
     /// The caller's LQ solve met every bound: no bound is active for the next solve.
@@ -576,12 +588,22 @@ impl InteriorPoint {
     }
 
     /// The last solve's active input set, moved one stage on (the last stage repeats) when
-    /// the solve is warm-started from the shifted plan; else emptied.
+    /// the solve is warm-started from the shifted plan; else emptied. An input held at the
+    /// first stage stays held there unless the second stage held it at a bound: a
+    /// saturated torque usually stays saturated for more than one period, and guessing it
+    /// saves the active-set method an iteration to find it again.
     fn shift_active_set(&mut self, shifted: bool) {
         let nu = self.nu;
         if !shifted {
             self.active_set.fill(0);
             return;
+        }
+        if self.active_set.len() >= 2 * nu {
+            for j in 0..nu {
+                if self.active_set[nu + j] == 0 {
+                    self.active_set[nu + j] = self.active_set[j];
+                }
+            }
         }
         self.active_set.copy_within(nu.., 0);
         let n_u = self.active_set.len();
@@ -640,9 +662,12 @@ impl InteriorPoint {
         let mut states_violated = false;
         for iteration in 1..=ACTIVE_SET_ITERATIONS {
             solves = iteration;
-            self.hold_active_inputs(b);
-            self.simulate(problem);
-            self.gradients(problem);
+            // After the first iteration the iterate is simulated with its gradients; only
+            // an input that enters the set moves it.
+            if self.hold_active_inputs(b) || iteration == 1 {
+                self.simulate(problem);
+                self.gradients(problem);
+            }
             for j in 0..self.u.len() {
                 self.du_diag[j] = if self.active_set[j] != 0 { omega } else { 0.0 };
             }
@@ -737,15 +762,19 @@ impl InteriorPoint {
             .any(|(j, x)| *x > b.x_max[j] || *x < b.x_min[j])
     }
 
-    /// Puts every input of the active set exactly at its bound.
-    fn hold_active_inputs(&mut self, b: &Bounds<'_>) {
+    /// Puts every input of the active set exactly at its bound; whether one moved.
+    fn hold_active_inputs(&mut self, b: &Bounds<'_>) -> bool {
+        let mut moved = false;
         for j in 0..self.u.len() {
-            match self.active_set[j] {
-                1 => self.u[j] = b.u_max[j],
-                -1 => self.u[j] = b.u_min[j],
-                _ => {}
-            }
+            let held = match self.active_set[j] {
+                1 => b.u_max[j],
+                -1 => b.u_min[j],
+                _ => continue,
+            };
+            moved |= self.u[j] != held;
+            self.u[j] = held;
         }
+        moved
     }
 
     /// `∇_{u_i} L + B_iᵀ ν_{i+1}` into `g_reduced`, with the costates
@@ -1131,18 +1160,63 @@ impl InteriorPoint {
         self.factor(problem.stages, problem.weights)
     }
 
+    /// The stored factorization no longer belongs to the stages (or failed).
+    fn forget_factorization(&mut self) {
+        if let Some(du) = self.factored_du.take() {
+            // Keep the buffer for the next one.
+            self.spare_du = du;
+        }
+    }
+
+    /// The Riccati factorization for the current `D_u`, `D_x`. Without a state barrier it
+    /// restarts from the last factorization at the last stage whose `D_u` differs: the
+    /// same bits as a full one, at the cost of the stages before it.
     fn factor(&mut self, stages: &[Stage], w: &Weights) -> Result<(), NotPositiveDefinite> {
+        let result = self.factor_stages(stages, w);
+        let barrier = self.dx_diag.iter().any(|d| *d != 0.0);
+        if result.is_ok() && !barrier {
+            let mut du = self
+                .factored_du
+                .take()
+                .unwrap_or_else(|| std::mem::take(&mut self.spare_du));
+            du.clear();
+            du.extend_from_slice(&self.du_diag);
+            self.factored_du = Some(du);
+        } else {
+            self.forget_factorization();
+        }
+        result
+    }
+
+    fn factor_stages(&mut self, stages: &[Stage], w: &Weights) -> Result<(), NotPositiveDefinite> {
         let (nx, nu, n) = (self.nx, self.nu, self.horizon);
         // Barrier weights on states make P large in some directions, where the short form
         // loses definiteness; on inputs they only enlarge S.
         let barrier = self.dx_diag.iter().any(|d| *d != 0.0);
-        self.p.copy_from(&w.p);
-        self.p *= 2.0;
-        for j in 0..nx {
-            self.p[(j, j)] += self.dx_diag[(n - 1) * nx + j];
+        let last = match (&self.factored_du, barrier) {
+            (Some(done), false) => {
+                let differs =
+                    |i: usize| done[i * nu..(i + 1) * nu] != self.du_diag[i * nu..(i + 1) * nu];
+                match (0..n).rev().find(|&i| differs(i)) {
+                    Some(i) => i,
+                    // The same factorization.
+                    None => return Ok(()),
+                }
+            }
+            _ => n - 1,
+        };
+        if last == n - 1 {
+            self.p.copy_from(&w.p);
+            self.p *= 2.0;
+            for j in 0..nx {
+                self.p[(j, j)] += self.dx_diag[(n - 1) * nx + j];
+            }
+        } else {
+            self.p.copy_from(&self.p_entering[last]);
         }
-        for i in (0..n).rev() {
+        for i in (0..=last).rev() {
             let st = &stages[i];
+            self.p_entering[i].copy_from(&self.p);
             // 2R + D_u, then S_i, −S_i⁻¹, K_i as in the unconstrained recursion.
             self.s[i].copy_from(&w.r);
             self.s[i] *= 2.0;
@@ -1376,5 +1450,69 @@ impl InteriorPoint {
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::DVector;
+    use rand::{RngExt, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn stages(rng: &mut ChaCha8Rng, nx: usize, nu: usize, n: usize) -> Vec<Stage> {
+        let mut m = |r: usize, c: usize, scale: f64| {
+            DMatrix::from_fn(r, c, |_, _| scale * rng.random_range(-1.0..1.0))
+        };
+        (0..n)
+            .map(|_| {
+                let a = DMatrix::identity(nx, nx) + m(nx, nx, 0.1);
+                Stage::new(a, m(nx, nu, 0.5), DVector::zeros(nx)).expect("finite stage")
+            })
+            .collect()
+    }
+
+    /// A factorization restarted at the last stage whose `D_u` changed gives the bits of a
+    /// full one, and one with an unchanged `D_u` keeps them.
+    #[test]
+    fn restarted_factorization_gives_the_bits_of_a_full_one() {
+        let (nx, nu, n) = (6, 3, 8);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let stages = stages(&mut rng, nx, nu, n);
+        let weights = Weights::diagonal(&[1.0; 6], &[0.1; 3], &[4.0; 6]).expect("valid");
+        let mut restarted = InteriorPoint::new(nx, nu, n);
+        restarted.du_diag.fill(0.0);
+        restarted.du_diag[2 * nu + 1] = 1e9;
+        restarted
+            .factor(&stages, &weights)
+            .expect("positive definite");
+        // Stages 0 … 3 change: the restart factors only those.
+        for j in 0..4 * nu {
+            restarted.du_diag[j] = if j % 2 == 0 { 1e12 } else { 0.0 };
+        }
+        let mut full = InteriorPoint::new(nx, nu, n);
+        full.du_diag.copy_from_slice(&restarted.du_diag);
+        restarted.p_entering[5].fill(f64::NAN);
+        // Stage 5's P is not read again: poisoning it shows the restart skips it…
+        restarted
+            .factor(&stages, &weights)
+            .expect("positive definite");
+        full.factor(&stages, &weights).expect("positive definite");
+        for i in 0..n {
+            assert_eq!(restarted.kt[i], full.kt[i], "stage {i}");
+            assert_eq!(restarted.s_inv_neg[i], full.s_inv_neg[i], "stage {i}");
+        }
+        // …and the same D_u again is no work at all.
+        restarted.p_entering[3].fill(f64::NAN);
+        restarted
+            .factor(&stages, &weights)
+            .expect("positive definite");
+        assert_eq!(restarted.kt[0], full.kt[0]);
+        // New stages (a new solve) factor in full.
+        restarted.forget_factorization();
+        restarted
+            .factor(&stages, &weights)
+            .expect("positive definite");
+        assert_eq!(restarted.kt[0], full.kt[0]);
     }
 }

@@ -54,8 +54,9 @@
 //!    the solution (`iterations` = 1), at the cost of the unconstrained step.
 //! 2. **An active set on the input box** (the primal-dual active-set method, Hintermüller,
 //!    Ito and Kunisch's semismooth Newton method for box constraints), when only input bounds
-//!    are violated. From the last solve's set shifted by one stage (or the inputs the
-//!    unconstrained `U` puts outside the box), each iteration solves the LQ problem with the
+//!    are violated. From the last solve's set shifted by one stage, its first stage's inputs
+//!    kept held (or the inputs the unconstrained `U` puts outside the box), each iteration
+//!    solves the LQ problem with the
 //!    inputs of the set `𝒜` held at their bounds and updates it:
 //!    ```text
 //!    λ_j = ∓(∇_{u_j} J + B_iᵀ ν_{i+1})_j        (upper/lower bound; ν the costates)
@@ -67,8 +68,11 @@
 //!    the solution if `X` meets the state boxes. Otherwise (a state bound active, or no fixed
 //!    point within 12 iterations: the method can cycle where `H` is far from an M-matrix) the
 //!    interior point takes over. After a solve that held a state bound the next goes
-//!    straight to it, and after one that held an input bound beyond the first stage the
-//!    next starts here.
+//!    straight to it, and after one that held an input bound the next starts here. The
+//!    recursion of an iteration after the first restarts at the last stage `i` whose held
+//!    inputs changed, from the stored `P_{i+1}`: the stages after it are the same, so are
+//!    their factors (bit for bit), and a change near the start of the horizon costs a few
+//!    stages instead of N.
 //! 3. **The interior point**, below.
 //!
 //! `iterations` counts the recursions of all three. The interior point solves the same
