@@ -21,6 +21,7 @@ pub use recede_track::{
     TrackWeights, TrackerConfig, Violation, DEFAULT_POSITION_WEIGHT, DEFAULT_TORQUE_WEIGHT,
     DEFAULT_VELOCITY_WEIGHT, MAX_HORIZON,
 };
+pub use recede_track::{Linearization, SQP_MAX_ITERATIONS, SQP_TOLERANCE};
 
 /// Normally distributed samples by Box–Muller from a seeded generator.
 pub struct Gaussian {
@@ -77,6 +78,11 @@ pub struct TrackedPlant<D: Dynamics> {
     /// plant during period `k + 1`. During period 0 no earlier command exists and the first
     /// one drives it.
     pub delay: bool,
+    /// Torques added during one period each: `(joint, N·m, period)`
+    /// ([`Push`]: `impulse / Ts` in the period of the step nearest its time).
+    pub pushes: Vec<(usize, f64, usize)>,
+    /// Periods applied so far.
+    period: usize,
     constant_disturbance: DVector<f64>,
     gaussian: Gaussian,
     encoder_gaussian: Gaussian,
@@ -107,6 +113,8 @@ impl<D: Dynamics> TrackedPlant<D> {
             encoder_resolution: 0.0,
             encoder_noise_std: 0.0,
             delay: false,
+            pushes: Vec::new(),
+            period: 0,
             constant_disturbance,
             gaussian: Gaussian::new(seed),
             encoder_gaussian: Gaussian::with_stream(seed, ENCODER_NOISE_STREAM),
@@ -188,6 +196,15 @@ impl<D: Dynamics> Plant for TrackedPlant<D> {
                 self.plant.disturbance[i] = self.constant_disturbance[i]
                     + self.random_disturbance_std * self.gaussian.sample();
             }
+        } else if !self.pushes.is_empty() {
+            self.plant.disturbance.copy_from(&self.constant_disturbance);
+        }
+        let period = self.period;
+        self.period += 1;
+        for &(joint, torque, _) in self.pushes.iter().filter(|p| p.2 == period) {
+            if let Some(d) = self.plant.disturbance.get_mut(joint) {
+                *d += torque;
+            }
         }
         if u.len() != self.applied.len() {
             // The plant's own error for a torque of the wrong size.
@@ -223,6 +240,97 @@ pub enum ReferenceKind {
     Sine,
     /// Minimum-jerk moves home → home + a → home − a → home, each lasting `1 / (2f)`.
     Minjerk,
+    /// `θ(t) = home` before [`Scenario::step_time`], `home + a` from it on, at rest: a
+    /// reference the arm cannot follow (its nominal has a jump, the defect of that stage
+    /// carries it).
+    Step,
+}
+
+/// A step reference ([`ReferenceKind::Step`]) as a [`recede_robot::JointPath`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepPath {
+    pub before: DVector<f64>,
+    pub after: DVector<f64>,
+    /// When it steps (s).
+    pub at: f64,
+}
+
+impl recede_robot::JointPath for StepPath {
+    fn dof(&self) -> usize {
+        self.before.len()
+    }
+
+    fn evaluate(&self, t: f64) -> (DVector<f64>, DVector<f64>, DVector<f64>) {
+        let theta = if t < self.at {
+            self.before.clone()
+        } else {
+            self.after.clone()
+        };
+        let rest = DVector::zeros(theta.len());
+        (theta, rest.clone(), rest)
+    }
+
+    fn check(&self) -> Result<(), recede_robot::DynamicsError> {
+        use recede_robot::DynamicsError;
+        if self.before.len() != self.after.len() {
+            return Err(DynamicsError::DimensionMismatch {
+                what: "step reference: the position after the step",
+                expected: self.before.len(),
+                got: self.after.len(),
+            });
+        }
+        for (what, v) in [
+            ("step reference: the position before", &self.before),
+            ("step reference: the position after", &self.after),
+        ] {
+            if let Some(index) = v.iter().position(|x| !x.is_finite()) {
+                return Err(DynamicsError::NonFinite { what, index });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// An impulse on one joint of the plant (`--push JOINT=N·m·s@t`): the torque `impulse / Ts`
+/// added during the period that starts at the step nearest `t`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Push {
+    pub joint: String,
+    /// N·m·s.
+    pub impulse: f64,
+    /// s.
+    pub time: f64,
+}
+
+/// `JOINT=IMPULSE@TIME` (N·m·s, s), as `recede track --push` takes it.
+impl std::str::FromStr for Push {
+    type Err = String;
+
+    fn from_str(text: &str) -> Result<Self, String> {
+        let form = || format!("`{text}` is not JOINT=N·m·s@SECONDS (e.g. panda_joint2=2@0.5)");
+        let (joint, rest) = text.split_once('=').ok_or_else(form)?;
+        let (impulse, time) = rest.split_once('@').ok_or_else(form)?;
+        let number = |what: &str, v: &str| -> Result<f64, String> {
+            let x: f64 = v
+                .trim()
+                .parse()
+                .map_err(|_| format!("the {what} `{}` of `{text}` is not a number", v.trim()))?;
+            if x.is_finite() {
+                Ok(x)
+            } else {
+                Err(format!("the {what} of `{text}` must be finite"))
+            }
+        };
+        let time = number("time", time)?;
+        if time < 0.0 {
+            return Err(format!("the time of `{text}` must be ≥ 0 s"));
+        }
+        Ok(Push {
+            joint: joint.trim().to_string(),
+            impulse: number("impulse", impulse)?,
+            time,
+        })
+    }
 }
 
 /// A tracking run: the controller's configuration and the experiment around it (reference,
@@ -279,6 +387,10 @@ pub struct Scenario {
     pub seed: u64,
     /// Tracking errors are summarized over `t ≥ settle_time` (s).
     pub settle_time: f64,
+    /// When the step reference steps (s; [`ReferenceKind::Step`]).
+    pub step_time: f64,
+    /// Impulses on the plant's joints.
+    pub pushes: Vec<Push>,
 }
 
 impl Scenario {
@@ -317,6 +429,8 @@ impl Scenario {
             encoder_resolution: 0.0,
             seed: 1,
             settle_time: 1.0,
+            step_time: 0.1,
+            pushes: Vec::new(),
         }
     }
 
@@ -381,6 +495,12 @@ impl Scenario {
             }
         }
         self.tracker.validate(dof)?;
+        if !(self.step_time.is_finite() && self.step_time >= 0.0) {
+            return bad(
+                "step time",
+                format!("{} s must be finite and ≥ 0", Num(self.step_time)),
+            );
+        }
         if self.duration / ts > MAX_STEPS as f64 {
             return bad(
                 "duration",
@@ -594,6 +714,18 @@ fn scenario_reference(
             nodes,
             hint,
         ),
+        (None, ReferenceKind::Step) => sample_path(
+            model,
+            dynamics,
+            &StepPath {
+                before: home.clone(),
+                after: home + &sine.amplitude,
+                at: scenario.step_time,
+            },
+            scenario,
+            nodes,
+            "lower --amplitude",
+        ),
     }
 }
 
@@ -749,6 +881,7 @@ pub fn run_tracking_until<M: Dynamics, P: Dynamics>(
     plant.encoder_resolution = scenario.encoder_resolution;
     plant.encoder_noise_std = scenario.encoder_noise;
     plant.delay = scenario.delay;
+    plant.pushes = plant_pushes(robot, scenario)?;
 
     let ts = scenario.tracker.ts;
     let bounds = DivergenceBounds::from_model(robot);
@@ -866,9 +999,63 @@ pub fn run_tracking_until<M: Dynamics, P: Dynamics>(
         scenario,
     );
     summary.prefetch_stopped = tracker.prefetch_stopped().map(str::to_string);
+    summary.closed_loop_cost = Some(recede_track::closed_loop_cost(
+        &log,
+        &scenario.tracker,
+        tracker.tau_star(),
+    ));
     summary.completed = stopped.is_none();
     summary.stopped = stopped;
     Ok((log, summary))
+}
+
+/// The scenario's pushes as `(joint index, torque, period)` for [`TrackedPlant::pushes`]; an
+/// unknown joint, a push after the run or a non-finite impulse is an error.
+pub fn plant_pushes(
+    robot: &recede_robot::RobotModel,
+    scenario: &Scenario,
+) -> Result<Vec<(usize, f64, usize)>, TrackError> {
+    let ts = scenario.tracker.ts;
+    let steps = scenario.steps();
+    scenario
+        .pushes
+        .iter()
+        .map(|p| {
+            let joint = robot
+                .joints
+                .iter()
+                .position(|j| j.name == p.joint)
+                .ok_or_else(|| TrackError::Setting {
+                    what: "push",
+                    message: format!(
+                        "no joint `{}`; the joints are {}",
+                        p.joint,
+                        robot
+                            .joints
+                            .iter()
+                            .map(|j| j.name.as_str())
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ),
+                })?;
+            let period = (p.time / ts).round();
+            if !(p.impulse.is_finite() && p.time.is_finite() && p.time >= 0.0)
+                || period >= steps as f64
+            {
+                return Err(TrackError::Setting {
+                    what: "push",
+                    message: format!(
+                        "{}={}@{}: the impulse must be finite and the time in [0, {}) s",
+                        p.joint,
+                        Num(p.impulse),
+                        Num(p.time),
+                        Num(scenario.duration)
+                    ),
+                });
+            }
+            Ok((joint, p.impulse / ts, period as usize))
+        })
+        .collect()
 }
 
 /// Whether a plant failure is a non-finite value in its dynamics.

@@ -50,6 +50,13 @@ SCENARIOS = {
         ["--constraints", "none", "--solver", "riccati", "--prefetch"],
         {"constraints": "none", "solver": "riccati", "prefetch": True},
     ),
+    # Linearized along the plan: RTI (the loop calls `prepare()` before each measurement,
+    # which `recede track` leaves to the step: the same moves) and SQP.
+    "rti": (["--linearize", "rti"], {"linearize": "rti"}),
+    "sqp": (
+        ["--linearize", "sqp", "--sqp-tolerance", "1e-7", "--sqp-iterations", "8"],
+        {"linearize": "sqp", "sqp_tolerance": 1e-7, "sqp_iterations": 8},
+    ),
 }
 
 
@@ -69,6 +76,8 @@ def run_python_loop(robot, model, data, tracker_kwargs, steps):
         log["q_ref"].append(nominal["theta"][k])
         log["v"].append(v.copy())
         log["v_ref"].append(nominal["v"][k])
+        if tracker_kwargs.get("linearize") == "rti":
+            tracker.prepare()
         u = np.asarray(tracker.step(q, v), dtype=float)
         assert u.shape == (model.nv,)
         log["u"].append(u)
@@ -118,6 +127,7 @@ def test_python_loop_equals_recede_track(scenario, panda, panda_pin, cli_track):
             assert stats["status"] == columns["qp_status"][k], k
             assert stats["applied"] == columns["applied"][k], k
             assert stats["iterations"] == int(columns["qp_iterations"][k]), k
+            assert stats["sqp_iterations"] == int(columns["sqp_iterations"][k]), k
     else:
         assert set(columns["qp_status"]) == {"unconstrained"}
         assert [s["k"] for s in log["stats"]] == list(range(steps))

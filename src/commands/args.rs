@@ -1,7 +1,8 @@
 //! Parsers for comma-separated flag values.
 
 use recede::track::{
-    ConstraintMode, Measurement, QpFormulation, QpSolver, ReferenceKind, Solver, Terminal,
+    ConstraintMode, Linearization, Measurement, Push, QpFormulation, QpSolver, ReferenceKind,
+    Solver, Terminal,
 };
 use recede_robot::display::Num;
 
@@ -95,7 +96,37 @@ pub const REFERENCES: &[(&str, &str, ReferenceKind)] = &[
         "minimum-jerk moves home → home + a → home − a → home",
         ReferenceKind::Minjerk,
     ),
+    (
+        "step",
+        "home, then home + a from --step-time on (at rest)",
+        ReferenceKind::Step,
+    ),
 ];
+pub const LINEARIZATIONS: &[(&str, &str, Linearization)] = &[
+    (
+        "nominal",
+        "every stage along the reference, once, as it enters the horizon",
+        Linearization::Nominal,
+    ),
+    (
+        "rti",
+        "real-time iteration: every stage along the last plan shifted by one period, one QP",
+        Linearization::Rti,
+    ),
+    (
+        "sqp",
+        "RTI's linearization iterated at each new plan until it settles (--sqp-tolerance)",
+        Linearization::Sqp {
+            tolerance: recede::track::SQP_TOLERANCE,
+            max_iterations: recede::track::SQP_MAX_ITERATIONS,
+        },
+    ),
+];
+
+/// `JOINT=IMPULSE@TIME` (N·m·s, s) → a [`Push`] ([`Push`]'s `FromStr`).
+pub fn parse_push(text: &str) -> Result<Push, String> {
+    text.parse()
+}
 
 /// `"1,2.5,-3"` → `[1.0, 2.5, -3.0]`; every value must be a finite number.
 pub fn parse_list(text: &str) -> Result<Vec<f64>, String> {

@@ -2,7 +2,7 @@
 //! Python peer baseline in the same invocation.
 use super::args::{
     choice, parse_count, parse_horizon, parse_non_negative, parse_positive, parse_substeps,
-    QpChoice, CONSTRAINTS, QP_SOLVERS, SOLVERS,
+    QpChoice, CONSTRAINTS, LINEARIZATIONS, QP_SOLVERS, SOLVERS,
 };
 use super::robot_args::RobotArgs;
 use anyhow::{Context, Result};
@@ -11,7 +11,7 @@ use recede::bench::{
     bench_crocoddyl, bench_peer, bench_solver, BenchResult, DdpPeerResult, PeerResult,
 };
 use recede::setup::load;
-use recede::track::{ConstraintMode, Scenario, Solver, TrackError};
+use recede::track::{ConstraintMode, Linearization, Scenario, Solver, TrackError};
 use recede_robot::display::Num;
 
 #[derive(Debug, Args)]
@@ -42,6 +42,11 @@ pub struct BenchArgs {
     /// gives what the filter adds to the step median).
     #[arg(long, value_enum, default_value = "off")]
     offset_free: Runs,
+    /// Where the stages are linearized, as `recede track --linearize`: `nominal`, `rti` (every
+    /// stage every step along the shifted plan; its linearize and ZOH columns are that work)
+    /// or `sqp`.
+    #[arg(long, default_value = "nominal", value_parser = choice(LINEARIZATIONS))]
+    linearize: Linearization,
     /// Limits in the optimization: `none` (the closed-form solvers) or `urdf` (the QP).
     #[arg(long, default_value = "none", value_parser = choice(CONSTRAINTS))]
     constraints: ConstraintMode,
@@ -117,6 +122,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
         s.tracker.constraints = args.constraints;
         // As `recede track` does: with limits, the first stage from the measured state.
         s.tracker.relinearize_first = args.constraints == ConstraintMode::Urdf;
+        s.tracker.linearization = args.linearize;
         s.amplitude = robot.reference.amplitude;
         s.frequency = robot.reference.frequency;
         if let Some(offset) = args.offset {
@@ -127,6 +133,12 @@ pub fn run(args: BenchArgs) -> Result<()> {
         s
     };
     // Every setting is checked before a model is built or a log allocated.
+    if args.linearize.along_plan() && args.prefetch != Runs::Off {
+        anyhow::bail!(
+            "--prefetch with --linearize {}: along the plan every stage is prepared every step, there is nothing to prefetch; leave --prefetch off",
+            args.linearize.name()
+        );
+    }
     if let Some(python) = args.crocoddyl.as_ref().filter(|p| !p.is_file()) {
         anyhow::bail!(
             "--crocoddyl {}: no such interpreter; `make crocoddyl-venv` makes .venv-crocoddyl/bin/python with the pinned Crocoddyl",
@@ -178,6 +190,11 @@ pub fn run(args: BenchArgs) -> Result<()> {
                         scenario.tracker.qp_name()
                     }
                     None => solver.name().to_string(),
+                };
+                let name = if args.linearize.along_plan() {
+                    format!("{name}, {}", args.linearize.name())
+                } else {
+                    name
                 };
                 let label = run_label(&name, prefetch, offset_free);
                 if !args.json {

@@ -272,6 +272,7 @@ fn run_trajectory(args: &LinearizeArgs, out: &Path) -> Result<()> {
         None => match scenario.reference {
             ReferenceKind::Sine => "sine".into(),
             ReferenceKind::Minjerk => "minjerk".into(),
+            ReferenceKind::Step => "step".into(),
         },
     };
     outln!(

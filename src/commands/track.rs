@@ -1,8 +1,8 @@
 //! `recede track`: closed-loop tracking of joint references on an arm.
 use super::args::{
     choice, parse_finite, parse_horizon, parse_list_value, parse_non_negative, parse_positive,
-    parse_substeps, List, QpChoice, CONSTRAINTS, MEASUREMENTS, QP_SOLVERS, REFERENCES, SOLVERS,
-    TERMINALS,
+    parse_push, parse_substeps, List, QpChoice, CONSTRAINTS, LINEARIZATIONS, MEASUREMENTS,
+    QP_SOLVERS, REFERENCES, SOLVERS, TERMINALS,
 };
 use super::robot_args::RobotArgs;
 use anyhow::{Context, Result};
@@ -12,9 +12,9 @@ use recede::output::RunDirectory;
 use recede::plot::{self, Panel, Series};
 use recede::setup::{display_path, dynamics, load, pinocchio_data_bytes, LoadedRobot};
 use recede::track::{
-    estimator, reference_nominal, run_tracking_until, ConstraintMode, EstimatorConfig, Measurement,
-    QpSolver, ReferenceKind, Scenario, Solver, StopReason, Terminal, TrackError, TrackLog,
-    TrackSummary, TrackWeights,
+    estimator, reference_nominal, run_tracking_until, ConstraintMode, EstimatorConfig,
+    Linearization, Measurement, QpSolver, ReferenceKind, Scenario, Solver, StopReason, Terminal,
+    TrackError, TrackLog, TrackSummary, TrackWeights,
 };
 use recede_robot::LimitOverride;
 use std::ops::ControlFlow;
@@ -94,6 +94,13 @@ pub struct TrackArgs {
     /// during period k+1 (the first also drives period 0). The log keeps the commanded torque.
     #[arg(long)]
     delay: bool,
+    /// An impulse on one joint of the simulated robot, JOINT=N·m·s@t: the torque impulse/Ts
+    /// during the period that starts at the step nearest t (repeat the flag for more).
+    #[arg(long = "push", value_name = "JOINT=N·m·s@t", value_parser = parse_push, allow_hyphen_values = true)]
+    pushes: Vec<recede::track::Push>,
+    /// When the step reference (--reference step) steps [s].
+    #[arg(long, default_value = "0.1", value_parser = parse_non_negative)]
+    step_time: f64,
     /// Initial position offset on every joint [rad].
     #[arg(long, default_value = "0.05", value_parser = parse_finite, allow_hyphen_values = true)]
     offset: f64,
@@ -139,6 +146,18 @@ pub struct TrackArgs {
     /// `none` (the closed-form solvers; limits are only reported).
     #[arg(long, default_value = "urdf", value_parser = choice(CONSTRAINTS))]
     constraints: ConstraintMode,
+    /// Where the stages are linearized: `nominal` (along the reference), `rti` (real-time
+    /// iteration: every stage, every step, along the last plan shifted by one period; one
+    /// QP) or `sqp` (that iterated at each new plan until it settles).
+    #[arg(long, default_value = "nominal", value_parser = choice(LINEARIZATIONS))]
+    linearize: Linearization,
+    /// With --linearize sqp: stop when no input of the plan moves by more than this [N·m]
+    /// and no state by more than it [rad, rad/s].
+    #[arg(long, default_value_t = recede::track::SQP_TOLERANCE, value_parser = parse_positive)]
+    sqp_tolerance: f64,
+    /// With --linearize sqp: at most this many QPs per step.
+    #[arg(long, default_value_t = recede::track::SQP_MAX_ITERATIONS)]
+    sqp_iterations: u32,
     /// Model of the first stage of each horizon: `measured` (the ZOH of the linearization at
     /// the measured state, with its affine term) or `nominal`. Default: measured with
     /// constraints, else nominal.
@@ -316,6 +335,15 @@ pub fn run(args: TrackArgs) -> Result<()> {
         Some(FirstStage::Nominal) => false,
         None => args.constraints == ConstraintMode::Urdf,
     };
+    scenario.tracker.linearization = match args.linearize {
+        Linearization::Sqp { .. } => Linearization::Sqp {
+            tolerance: args.sqp_tolerance,
+            max_iterations: args.sqp_iterations,
+        },
+        other => other,
+    };
+    scenario.pushes = args.pushes.clone();
+    scenario.step_time = args.step_time;
     scenario.tracker.limit_margin = args.limit_margin;
     scenario.tracker.qp_max_iterations = args.qp_iterations;
     scenario.tracker.qp_time_limit = args.qp_time_limit.unwrap_or(f64::INFINITY);
@@ -434,6 +462,14 @@ fn plant_effects(set: &Scenario) -> String {
     if set.delay {
         out += ", input delay 1 period";
     }
+    for p in &set.pushes {
+        out += &format!(
+            ", push {} N·m·s on {} at {} s",
+            recede_robot::display::Num(p.impulse),
+            p.joint,
+            recede_robot::display::Num(p.time)
+        );
+    }
     out
 }
 
@@ -466,6 +502,11 @@ pub(super) fn with_flag(error: TrackError) -> anyhow::Error {
         ("position weights", "--w-position"),
         ("velocity weights", "--w-velocity"),
         ("torque weights", "--w-torque"),
+        ("SQP tolerance", "--sqp-tolerance"),
+        ("SQP iterations", "--sqp-iterations"),
+        ("linearization", "--linearize"),
+        ("step time", "--step-time"),
+        ("push", "--push"),
     ];
     match &error {
         TrackError::Setting { what, message } => {
@@ -568,6 +609,13 @@ fn print_report(s: &TrackSummary, out: Option<&Path>) -> Result<(), super::Stdou
                     Num(set.frequency)
                 )
             }
+            (None, ReferenceKind::Step) => {
+                format!(
+                    "step reference {} rad at t = {} s",
+                    Num(set.amplitude),
+                    Num(set.step_time)
+                )
+            }
         },
         Num(set.offset),
         if set.mismatch != 1.0 || set.payload > 0.0 {
@@ -617,6 +665,19 @@ fn print_report(s: &TrackSummary, out: Option<&Path>) -> Result<(), super::Stdou
         )?;
     }
     outln!("  max |u| / effort limit:        {:.3}", s.max_torque_ratio)?;
+    if let Some(cost) = s.closed_loop_cost {
+        outln!(
+            "  closed-loop cost Σ δxᵀQδx + δuᵀRδu: {cost:.6e} (linearized along the {})",
+            match s.settings.tracker.linearization {
+                Linearization::Nominal => "nominal".to_string(),
+                Linearization::Rti => "plan, one QP per step (RTI)".to_string(),
+                Linearization::Sqp { .. } => format!(
+                    "plan to convergence (SQP, median {} QPs per step)",
+                    s.sqp_iterations_median
+                ),
+            }
+        )?;
+    }
     if s.limits_violated {
         for v in &s.violations {
             outln!(
@@ -734,6 +795,7 @@ fn write_outputs(
             "applied",
             "qp_iterations",
             "qp_solver",
+            "sqp_iterations",
         ]
         .map(String::from),
     );
@@ -775,6 +837,7 @@ fn write_outputs(
             }
             None => row.extend(["unconstrained", "unconstrained", "0", "none"].map(String::from)),
         }
+        row.push(log.sqp_iterations.get(k).copied().unwrap_or(1).to_string());
         csv.write_record(&row)?;
     }
     csv.flush()?;

@@ -143,6 +143,11 @@ const TRACK_KEYWORDS: &[&str] = &[
     "kf_velocity_noise",
     "kf_acceleration_noise",
     "kf_disturbance_rate",
+    "linearize",
+    "sqp_tolerance",
+    "sqp_iterations",
+    "step_time",
+    "push",
     "progress",
 ];
 
@@ -199,6 +204,7 @@ fn track<'py>(
     let terminal: String = kw.or("terminal", "q".to_owned())?;
     let first_stage: Option<String> = kw.get("first_stage")?;
     let measure: Option<String> = kw.get("measure")?;
+    let linearize: String = kw.or("linearize", "nominal".to_owned())?;
     let noise = FilterNoise::default();
     s.tracker = Settings {
         ts: kw.or("ts", s.tracker.ts)?,
@@ -217,6 +223,9 @@ fn track<'py>(
         torque_rate: kw.get("torque_rate")?,
         offset_free: kw.or("offset_free", false)?,
         measure: measure.as_deref(),
+        linearize: &linearize,
+        sqp_tolerance: kw.or("sqp_tolerance", recede::track::SQP_TOLERANCE)?,
+        sqp_iterations: kw.or("sqp_iterations", recede::track::SQP_MAX_ITERATIONS)?,
         filter_noise: FilterNoise {
             position: kw.or("kf_position_noise", noise.position)?,
             velocity: kw.or("kf_velocity_noise", noise.velocity)?,
@@ -257,6 +266,23 @@ fn track<'py>(
     s.noise = kw.or("noise", s.noise)?;
     s.seed = kw.or("seed", s.seed)?;
     s.settle_time = kw.or("settle_time", s.settle_time)?;
+    s.step_time = kw.or("step_time", s.step_time)?;
+    // `push`: one "JOINT=N·m·s@t" or a list of them, as `recede track --push`.
+    if let Some(push) = kw.raw("push")? {
+        let items: Vec<String> = match push.extract::<String>() {
+            Ok(one) => vec![one],
+            Err(_) => push
+                .extract()
+                .map_err(|_| error("track: push is \"JOINT=N·m·s@t\" or a list of them"))?,
+        };
+        s.pushes = items
+            .iter()
+            .map(|p| {
+                p.parse::<recede::track::Push>()
+                    .map_err(|e| error(format!("track: push: {e}")))
+            })
+            .collect::<PyResult<_>>()?;
+    }
     s.reference_csv = kw.get::<PathBuf>("reference_csv")?;
     let mut own_reference: Option<PyReference> = None;
     if let Some(reference) = kw.raw("reference")? {
@@ -264,7 +290,7 @@ fn track<'py>(
             own_reference = Some(r.get().clone());
         } else {
             let name: String = reference.extract().map_err(|_| {
-                error("track: reference is \"sine\", \"minjerk\" or a recede.Reference")
+                error("track: reference is \"sine\", \"minjerk\", \"step\" or a recede.Reference")
             })?;
             s.reference = choice(
                 "reference",
@@ -272,6 +298,7 @@ fn track<'py>(
                 &[
                     ("sine", ReferenceKind::Sine),
                     ("minjerk", ReferenceKind::Minjerk),
+                    ("step", ReferenceKind::Step),
                 ],
             )?;
         }

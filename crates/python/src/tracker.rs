@@ -7,7 +7,7 @@ use numpy::PyArray1;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use recede::setup::RobotDynamics;
-use recede::track::check_reference_limits;
+use recede::track::{check_reference_limits, Linearization};
 use recede_robot::{Dynamics, NominalTrajectory};
 use recede_track::estimator::{self, FilterNoise};
 use recede_track::{
@@ -68,6 +68,7 @@ pub(crate) const SOLVERS: &[(&str, Solver)] = &[
 ];
 pub(crate) const TERMINALS: &[(&str, Terminal)] = &[("q", Terminal::Q), ("dare", Terminal::Dare)];
 pub(crate) const FIRST_STAGES: &[(&str, bool)] = &[("measured", true), ("nominal", false)];
+pub(crate) const LINEARIZATIONS: &[(&str, u8)] = &[("nominal", 0), ("rti", 1), ("sqp", 2)];
 pub(crate) const MEASUREMENTS: &[(&str, Measurement)] = &[
     ("position", Measurement::Position),
     ("state", Measurement::State),
@@ -92,6 +93,10 @@ pub(crate) struct Settings<'a, 'py> {
     pub torque_rate: Option<f64>,
     pub offset_free: bool,
     pub measure: Option<&'a str>,
+    /// `linearize` (`nominal`, `rti`, `sqp`) and SQP's `sqp_tolerance`, `sqp_iterations`.
+    pub linearize: &'a str,
+    pub sqp_tolerance: f64,
+    pub sqp_iterations: u32,
     /// `kf_position_noise`, `kf_velocity_noise`, `kf_acceleration_noise`,
     /// `kf_disturbance_rate`.
     pub filter_noise: FilterNoise,
@@ -142,6 +147,14 @@ impl Settings<'_, '_> {
         config.relinearize_first = match self.first_stage {
             Some(s) => choice("first_stage", s, FIRST_STAGES)?,
             None => config.constraints == ConstraintMode::Urdf,
+        };
+        config.linearization = match choice("linearize", self.linearize, LINEARIZATIONS)? {
+            0 => Linearization::Nominal,
+            1 => Linearization::Rti,
+            _ => Linearization::Sqp {
+                tolerance: self.sqp_tolerance,
+                max_iterations: self.sqp_iterations,
+            },
         };
         config.prefetch = self.prefetch;
         config.substeps = self.substeps;
@@ -233,7 +246,10 @@ struct State {
 /// `kf_disturbance_rate`: the filter's `σ_q` (rad), `σ_v` (rad/s), `σ_a` (rad/s²), `σ_d`
 /// (rad/s²/√s, shaped by the mass matrix), as `recede track --kf-*`. `model_armature`:
 /// a rotor inertia (kg·m²) on every joint of the tracker's model, as
-/// `recede track --model-armature`.
+/// `recede track --model-armature`. `linearize`: `"nominal"` (along the reference), `"rti"`
+/// (every stage, every step, along the last plan shifted by one period: call `prepare()`
+/// after a step to do that before the next measurement) or `"sqp"` (iterated to
+/// `sqp_tolerance`, at most `sqp_iterations` QPs), as `recede track --linearize`.
 ///
 /// `step` releases the GIL while the Rust core works. A call that uses the tracker itself
 /// (`step`, `set_reference`, `push_reference`, `reset`, `prediction`) while another thread is
@@ -270,6 +286,7 @@ struct LastStep {
     report: Option<recede_track::StepReport>,
     timing: recede_track::StepTiming,
     step_us: f64,
+    sqp_iterations: u32,
 }
 
 impl PyTracker {
@@ -358,6 +375,7 @@ impl PyTracker {
                 report: out.report,
                 timing: out.timing,
                 step_us: out.step_us,
+                sqp_iterations: out.sqp_iterations,
             }
         });
         *self.seen.lock().unwrap_or_else(|p| p.into_inner()) = Seen {
@@ -402,7 +420,9 @@ impl PyTracker {
         measure = None, kf_position_noise = estimator::DEFAULT_POSITION_NOISE,
         kf_velocity_noise = estimator::DEFAULT_VELOCITY_NOISE,
         kf_acceleration_noise = estimator::DEFAULT_ACCELERATION_NOISE,
-        kf_disturbance_rate = estimator::DEFAULT_DISTURBANCE_RATE, model_armature = 0.0
+        kf_disturbance_rate = estimator::DEFAULT_DISTURBANCE_RATE, model_armature = 0.0,
+        linearize = "nominal", sqp_tolerance = recede::track::SQP_TOLERANCE,
+        sqp_iterations = recede::track::SQP_MAX_ITERATIONS
     ))]
     #[allow(clippy::too_many_arguments)]
     fn py_new(
@@ -428,6 +448,9 @@ impl PyTracker {
         kf_acceleration_noise: f64,
         kf_disturbance_rate: f64,
         model_armature: f64,
+        linearize: &str,
+        sqp_tolerance: f64,
+        sqp_iterations: u32,
     ) -> PyResult<Self> {
         let [w_position, w_velocity, w_torque] = weights_from_dict(weights)?;
         let horizon = crate::convert::count("horizon", horizon)?;
@@ -449,6 +472,9 @@ impl PyTracker {
             torque_rate,
             offset_free,
             measure,
+            linearize,
+            sqp_tolerance,
+            sqp_iterations,
             filter_noise: FilterNoise {
                 position: kf_position_noise,
                 velocity: kf_velocity_noise,
@@ -533,6 +559,25 @@ impl PyTracker {
         state.stepped = true;
         self.publish(state);
         Ok(array1(py, &state.tracker.last_output().u))
+    }
+
+    /// With `linearize="rti"` or `"sqp"`: linearize and discretize the next step's stages
+    /// along the last plan now, before its measurement (the step then only solves); nothing
+    /// to do along the nominal. Releases the GIL while it works.
+    fn prepare(&self, py: Python<'_>) -> PyResult<()> {
+        let mut guard = self.lock()?;
+        let state: &mut State = &mut guard;
+        let k = state.k;
+        if k >= state.last_sample {
+            return Err(error(format!(
+                "prepare step {k}: the reference covers steps 0 … {}; extend it with \
+                 push_reference or set_reference",
+                state.last_sample.saturating_sub(1)
+            )));
+        }
+        let tracker = &mut state.tracker;
+        py.detach(|| tracker.prepare(k))
+            .or_raise_in(&format!("prepare step {k}"))
     }
 
     /// Replace the reference from step `from_step` (default: the next step, `k`) on: the new
@@ -686,8 +731,9 @@ impl PyTracker {
     }
 
     /// What the last step did (empty before the first): `k`, `solver`, `status`, `applied`,
-    /// `iterations`, `active_constraints`, `slack`, and the timing in µs (`step_us`,
-    /// `linearize_us`, `zoh_us`, `build_us`, `solve_us`, `wait_us`).
+    /// `iterations`, `active_constraints`, `slack`, the timing in µs (`step_us`,
+    /// `linearize_us`, `zoh_us`, `build_us`, `solve_us`, `wait_us`) and `sqp_iterations`
+    /// (the QPs of the step: 1 but with `linearize="sqp"` and RTI's first step).
     #[getter]
     fn stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let out = PyDict::new(py);
@@ -721,6 +767,7 @@ impl PyTracker {
         out.set_item("build_us", t.build_us)?;
         out.set_item("solve_us", t.solve_us)?;
         out.set_item("wait_us", t.wait_us)?;
+        out.set_item("sqp_iterations", last.sqp_iterations)?;
         Ok(out)
     }
 

@@ -128,6 +128,55 @@ impl Solver {
     }
 }
 
+/// Where the stages of the horizon are linearized.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[serde(rename_all = "lowercase", tag = "mode")]
+pub enum Linearization {
+    /// Along the nominal (the reference): each stage once, when it enters the horizon, with
+    /// the RK4 defect of the nominal. Right near the reference.
+    Nominal,
+    /// Real-time iteration: every step, every stage at the last plan shifted by one period
+    /// (its predicted states and inputs; the last input repeated), the defect from the
+    /// nonlinear dynamics at those points, then one QP: one Gauss–Newton step of the
+    /// nonlinear problem per step. All but the QP is done before the measurement is needed
+    /// ([`crate::LtvTracker::prepare`]). A step without the last step's plan (the first)
+    /// iterates as [`Linearization::Sqp`] does until it has one.
+    Rti,
+    /// RTI's linearization iterated at each new plan, from the measured state, until the
+    /// plan's inputs move less than `tolerance` (N·m, max norm) or after `max_iterations`
+    /// QPs: the converged nonlinear MPC that RTI approximates.
+    Sqp { tolerance: f64, max_iterations: u32 },
+}
+
+impl Linearization {
+    /// `nominal`, `rti` or `sqp`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Linearization::Nominal => "nominal",
+            Linearization::Rti => "rti",
+            Linearization::Sqp { .. } => "sqp",
+        }
+    }
+
+    /// The default tolerance and iteration limit of [`Linearization::Sqp`].
+    pub fn sqp() -> Self {
+        Linearization::Sqp {
+            tolerance: SQP_TOLERANCE,
+            max_iterations: SQP_MAX_ITERATIONS,
+        }
+    }
+
+    /// Along the plan (RTI or SQP) rather than the nominal.
+    pub fn along_plan(self) -> bool {
+        !matches!(self, Linearization::Nominal)
+    }
+}
+
+/// Default [`Linearization::Sqp`] tolerance on the change of the plan's inputs (N·m).
+pub const SQP_TOLERANCE: f64 = 1e-8;
+/// Default [`Linearization::Sqp`] iteration limit.
+pub const SQP_MAX_ITERATIONS: u32 = 20;
+
 /// The controller's configuration.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrackerConfig {
@@ -163,6 +212,10 @@ pub struct TrackerConfig {
     /// the nominal: first-order accurate where the robot is far from the nominal, e.g. while
     /// torque limits hold it back.
     pub relinearize_first: bool,
+    /// Where the stages are linearized: along the nominal, or along the controller's own
+    /// plan (RTI, SQP). Along the plan every stage is prepared every step, so
+    /// `relinearize_first` and `prefetch` have no effect.
+    pub linearization: Linearization,
     /// Prepare the entering stages on a second thread ([`crate::LtvTracker::enable_prefetch`]):
     /// the same moves, a shorter step on a machine with a core to spare.
     pub prefetch: bool,
@@ -222,6 +275,7 @@ impl TrackerConfig {
             solver: Solver::Condensed,
             constraints: ConstraintMode::Urdf,
             relinearize_first: false,
+            linearization: Linearization::Nominal,
             prefetch: false,
             limit_margin: 0.02,
             torque_rate: None,
@@ -289,6 +343,30 @@ impl TrackerConfig {
             );
         }
         check_substeps(self.substeps)?;
+        if let Linearization::Sqp {
+            tolerance,
+            max_iterations,
+        } = self.linearization
+        {
+            if !(tolerance.is_finite() && tolerance > 0.0) {
+                return bad(
+                    "SQP tolerance",
+                    format!("{} N·m must be finite and > 0", Num(tolerance)),
+                );
+            }
+            if max_iterations == 0 {
+                return bad("SQP iterations", "0: allow at least 1".into());
+            }
+        }
+        if self.linearization.along_plan() && self.open_loop {
+            return bad(
+                "linearization",
+                format!(
+                    "{} linearizes along the plan, and open loop has none: use nominal",
+                    self.linearization.name()
+                ),
+            );
+        }
         if let Some(estimator) = &self.estimator {
             estimator.validate()?;
         }
@@ -417,12 +495,13 @@ impl serde::Serialize for TrackerConfig {
             qp_max_iterations,
             qp_time_limit,
             relinearize_first,
+            linearization,
             prefetch,
             use_defect,
             open_loop,
             estimator,
         } = self;
-        let mut s = serializer.serialize_struct("TrackerConfig", 17)?;
+        let mut s = serializer.serialize_struct("TrackerConfig", 18)?;
         s.serialize_field("ts", ts)?;
         s.serialize_field("horizon", horizon)?;
         s.serialize_field("substeps", substeps)?;
@@ -436,6 +515,7 @@ impl serde::Serialize for TrackerConfig {
         s.serialize_field("qp_max_iterations", qp_max_iterations)?;
         s.serialize_field("qp_time_limit", qp_time_limit)?;
         s.serialize_field("relinearize_first", relinearize_first)?;
+        s.serialize_field("linearization", linearization)?;
         s.serialize_field("prefetch", prefetch)?;
         s.serialize_field("use_defect", use_defect)?;
         s.serialize_field("open_loop", open_loop)?;

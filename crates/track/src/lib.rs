@@ -75,6 +75,18 @@
 //! applies `u = τ*_k + w − d̂`, the QP's box shifted so that it holds on `u`; a constant
 //! unmodeled torque leaves no steady error. [`StepOutput::estimate`] says what it estimated.
 //!
+//! Along the plan instead of the nominal ([`Linearization`]): every step, every stage `i` at
+//! a point `(x̄_i, ū_i)`, the last plan shifted by one period (real-time iteration, one QP)
+//! or the new plan again and again until it settles (SQP), as the first stage above:
+//!
+//! ```text
+//! (A_i, B_i, Γ_i f) = ZOH of the linearization at (x̄_i, ū_i),  x̄_i = x*_{k+i} ⊕ δx̄_i, ū_i = τ*_{k+i} + w̄_i
+//! d_i = (x̄_i ⊕ Γ_i f) ⊖ x*_{k+i+1} − A_i δx̄_i − B_i w̄_i
+//! ```
+//!
+//! The QP keeps its variables, cost and bounds. [`LtvTracker::prepare`] does all of it
+//! before the measurement; [`StepOutput::sqp_iterations`] counts the QPs of a step.
+//!
 //! The same stages along a whole nominal, outside the controller: [`linearize_trajectory`].
 //!
 //! Dependencies: recede-zoh, recede-mpc and recede-robot; the dynamics come in through
@@ -91,6 +103,7 @@
 //! | `δx`, `δu` | deviations `x ⊖ x*`, `u − τ*` in the tangent space |
 //! | `δx̂`, `d̂` | the estimator's deviation and joint-torque disturbance (N·m) |
 //! | `w` | the model's input deviation, `δu + d̂` (`δu` without the estimator) |
+//! | `δx̄_i`, `w̄_i` | a stage's linearization point along the plan, as deviations |
 pub use nalgebra;
 
 mod config;
@@ -106,8 +119,9 @@ mod tracker;
 mod trajectory_linearization;
 
 pub use config::{
-    ConstraintMode, Solver, Terminal, TrackWeights, TrackerConfig, DEFAULT_POSITION_WEIGHT,
-    DEFAULT_TORQUE_WEIGHT, DEFAULT_VELOCITY_WEIGHT, MAX_HORIZON, MAX_WEIGHT,
+    ConstraintMode, Linearization, Solver, Terminal, TrackWeights, TrackerConfig,
+    DEFAULT_POSITION_WEIGHT, DEFAULT_TORQUE_WEIGHT, DEFAULT_VELOCITY_WEIGHT, MAX_HORIZON,
+    MAX_WEIGHT, SQP_MAX_ITERATIONS, SQP_TOLERANCE,
 };
 pub use divergence::{Divergence, DivergenceBounds};
 pub use error::TrackError;
@@ -117,8 +131,8 @@ pub use plant::RobotPlant;
 pub use recede_mpc::{QpFormulation, QpSolver};
 pub use stage::StepTiming;
 pub use summary::{
-    summarize, EstimatorSummary, Percentiles, SoftViolation, StopReason, Stopped, TrackLog,
-    TrackSummary, Violation,
+    closed_loop_cost, summarize, EstimatorSummary, Percentiles, SoftViolation, StopReason, Stopped,
+    TrackLog, TrackSummary, Violation,
 };
 pub use tracker::{Estimate, LtvTracker, Plan, StepOutput};
 pub use trajectory_linearization::{linearize_trajectory, TrajectoryLinearization};

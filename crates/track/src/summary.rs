@@ -20,6 +20,8 @@ pub struct TrackLog {
     pub timing: Vec<StepTiming>,
     /// What each constrained step did (None when unconstrained).
     pub reports: Vec<Option<StepReport>>,
+    /// The QPs (or unconstrained solves) of each step ([`StepOutput::sqp_iterations`]).
+    pub sqp_iterations: Vec<u32>,
     /// With an estimator: what it made of each step's measurement (empty without).
     pub estimates: Vec<Estimate>,
     /// The torque disturbance the plant really had at each step, as the controller's model
@@ -53,6 +55,9 @@ impl TrackLog {
         log.step_us.try_reserve_exact(steps).map_err(refused)?;
         log.timing.try_reserve_exact(steps).map_err(refused)?;
         log.reports.try_reserve_exact(steps).map_err(refused)?;
+        log.sqp_iterations
+            .try_reserve_exact(steps)
+            .map_err(refused)?;
         Ok(log)
     }
 
@@ -64,6 +69,7 @@ impl TrackLog {
             + 2 * std::mem::size_of::<f64>()
             + std::mem::size_of::<StepTiming>()
             + std::mem::size_of::<Option<StepReport>>()
+            + std::mem::size_of::<u32>()
     }
 
     /// Record one step: the time, the true joint coordinates and velocity, the reference at
@@ -86,6 +92,7 @@ impl TrackLog {
         self.step_us.push(out.step_us);
         self.timing.push(out.timing);
         self.reports.push(out.report);
+        self.sqp_iterations.push(out.sqp_iterations);
         if let Some(estimate) = &out.estimate {
             self.estimates.push(estimate.clone());
         }
@@ -179,6 +186,10 @@ pub struct TrackSummary<S = ()> {
     pub max_tracking_error_rad: f64,
     /// Per joint, RMS of `q ⊖ q*` for `t ≥ settle_time`.
     pub rms_tracking_error_rad: Vec<f64>,
+    /// `Σ_k (δx_kᵀ Q δx_k + δu_kᵀ R δu_k)` over every step of the run, with the controller's
+    /// `Q` and `R`, `δx_k` the true state's deviation from the reference and `δu_k = u_k − τ*_k`
+    /// ([`closed_loop_cost`]); `None` where the caller did not compute it (it needs `τ*`).
+    pub closed_loop_cost: Option<f64>,
     /// Max over joints and steps of `|u| / effort limit`.
     pub max_torque_ratio: f64,
     /// Any position, velocity or effort limit exceeded by the plant.
@@ -199,6 +210,9 @@ pub struct TrackSummary<S = ()> {
     pub qp_by_clarabel: usize,
     /// Median interior-point iterations per QP (0 without constraints).
     pub qp_iterations_median: u32,
+    /// Median and largest number of QPs per step: 1 but with SQP.
+    pub sqp_iterations_median: u32,
+    pub sqp_iterations_max: u32,
     /// First step at which each joint needed slack on a soft limit.
     pub soft_limit_slack: Vec<SoftViolation>,
     pub step_time_us: Percentiles,
@@ -277,6 +291,23 @@ fn estimator_summary(
 /// The summary of a run from its log: tracking errors over `t ≥ settle_time` (joint
 /// coordinates), the largest `|u| / effort`, the first violation of each limit of `robot`,
 /// and per step what the QP did, what was applied and how long it took.
+/// The closed-loop cost `Σ_k (δx_kᵀ Q δx_k + δu_kᵀ R δu_k)` of a log, over its steps, with
+/// the diagonal weights of `config` and `tau_star[k]` the nominal torque of step `k`:
+/// `δx_k = (θ_k − θ*_k, v_k − v*_k)` of the logged true state, `δu_k = u_k − τ*_k` of the
+/// commanded torque. The figure by which linearizations of one scenario compare.
+pub fn closed_loop_cost(log: &TrackLog, config: &TrackerConfig, tau_star: &[DVector<f64>]) -> f64 {
+    let w = &config.weights;
+    let mut cost = 0.0;
+    for (k, tau) in tau_star.iter().enumerate().take(log.t.len()) {
+        for (j, tau_j) in tau.iter().enumerate().take(w.position.len()) {
+            let (e, ev) = (log.q[k][j] - log.q_ref[k][j], log.v[k][j] - log.v_ref[k][j]);
+            let du = log.u[k][j] - tau_j;
+            cost += w.position[j] * e * e + w.velocity[j] * ev * ev + w.torque[j] * du * du;
+        }
+    }
+    cost
+}
+
 pub fn summarize<S: Clone>(
     robot: &recede_robot::RobotModel,
     robot_name: &str,
@@ -392,6 +423,7 @@ pub fn summarize<S: Clone>(
         steps: log.t.len(),
         max_tracking_error_rad: max_err,
         rms_tracking_error_rad: rms,
+        closed_loop_cost: None,
         max_torque_ratio,
         limits_violated: !violations.is_empty(),
         violations,
@@ -404,6 +436,12 @@ pub fn summarize<S: Clone>(
             iterations.sort_unstable();
             iterations.get(iterations.len() / 2).copied().unwrap_or(0)
         },
+        sqp_iterations_median: {
+            let mut n = log.sqp_iterations.clone();
+            n.sort_unstable();
+            n.get(n.len() / 2).copied().unwrap_or(0)
+        },
+        sqp_iterations_max: log.sqp_iterations.iter().copied().max().unwrap_or(0),
         soft_limit_slack,
         step_time_us: Percentiles::of(&log.step_us),
         linearize_us: part(|t| t.linearize_us),

@@ -1,4 +1,6 @@
 //! The LTV tracker (see the crate docs).
+mod along_plan;
+
 use nalgebra::{DMatrix, DVector};
 use recede_mpc::receding::{Controller, LoopError};
 use recede_mpc::{solve_dare, CondensedMpc, MpcError, QpSettings, RiccatiMpc, Stage, Weights};
@@ -12,7 +14,8 @@ use crate::estimator::{check_detectable, KalmanEstimator};
 use crate::limits::{ConstrainedStep, JointBounds, StepReport};
 use crate::prefetch::{Prefetcher, StageSource, Take};
 use crate::stage::{deviation_into, fill_stage, new_stage, stage_defects, StepTiming};
-use crate::{Solver, Terminal, TrackError, TrackerConfig};
+use crate::{Linearization, Solver, Terminal, TrackError, TrackerConfig};
+use along_plan::AlongPlan;
 
 /// The unconstrained solver's workspace ([`Solver`]), built once and updated in place every
 /// step.
@@ -125,6 +128,10 @@ pub struct LtvTracker<D: Dynamics> {
     /// Whether the last applied torque held a joint at its effort limit (the next update then
     /// holds `d̂`).
     saturated: bool,
+    /// Along the nominal or along the plan ([`TrackerConfig::linearization`]), and the plan
+    /// and buffers of the latter.
+    linearization: Linearization,
+    along: AlongPlan,
 }
 
 /// What one [`LtvTracker::step`] did.
@@ -143,6 +150,9 @@ pub struct StepOutput {
     pub step_us: f64,
     /// With an estimator: the state the controller used and the estimated disturbance.
     pub estimate: Option<Estimate>,
+    /// The QPs (or unconstrained solves) of the step: 1, but up to the iteration limit
+    /// with [`Linearization::Sqp`].
+    pub sqp_iterations: u32,
 }
 
 /// What the estimator made of a step's measurement ([`StepOutput::estimate`]).
@@ -297,6 +307,7 @@ impl<D: Dynamics> LtvTracker<D> {
                     v: DVector::zeros(nv),
                     disturbance: DVector::zeros(nv),
                 }),
+                sqp_iterations: 1,
             },
             plan_du: DVector::zeros(horizon * nv),
             last_step: None,
@@ -305,6 +316,8 @@ impl<D: Dynamics> LtvTracker<D> {
             predicted_for: None,
             disturbance: DVector::zeros(nv),
             saturated: false,
+            linearization: config.linearization,
+            along: AlongPlan::new(nq, nv, horizon),
         };
         if !build_unconstrained || config.open_loop {
             return Ok(tracker);
@@ -355,7 +368,8 @@ impl<D: Dynamics> LtvTracker<D> {
         }
         let limited = config.constraints == crate::ConstraintMode::Urdf && !config.open_loop;
         let mut tracker = Self::build(model, nominal, config, !limited)?;
-        if config.prefetch && !config.open_loop {
+        // Along the plan every stage is prepared every step: nothing to prefetch.
+        if config.prefetch && !config.open_loop && !config.linearization.along_plan() {
             tracker.enable_prefetch()?;
         }
         if limited {
@@ -578,6 +592,9 @@ impl<D: Dynamics> LtvTracker<D> {
                 self.prefetch_stopped = Some(format!("restart on the new reference: {e}"));
             }
         }
+        // A plan along the old reference: the next step starts from the new nominal.
+        self.along.made_at = None;
+        self.along.prepared_for = None;
         Ok(replaced)
     }
 
@@ -924,6 +941,9 @@ impl<D: Dynamics> LtvTracker<D> {
         x: &DVector<f64>,
         u: &mut DVector<f64>,
     ) -> Result<(), TrackError> {
+        if self.linearization.along_plan() {
+            return self.solve_along(k, u);
+        }
         let entered = if k > 0 { self.advance_window(k)? } else { 0 };
         if self.relinearize_first {
             self.mpc_window_current = false;
@@ -941,22 +961,10 @@ impl<D: Dynamics> LtvTracker<D> {
             }
             self.measured_first_stage(k)?;
         }
-        if let Some(constrained) = self.constrained.as_mut() {
+        if self.constrained.is_some() {
             // The QP keeps its own factors; `mpc` is left behind the window.
             self.mpc_window_current = false;
-            let report = constrained.step(
-                k,
-                self.stages.make_contiguous(),
-                &self.dx,
-                &self.nominal.theta,
-                &self.nominal.v,
-                &self.tau_star,
-                &self.disturbance,
-                u,
-            );
-            self.output.timing.solve_us = report.solve_us;
-            self.output.timing.build_us = report.update_us;
-            self.output.report = Some(report);
+            self.solve_constrained(k, u);
         } else {
             if entered > 0 || !self.mpc_window_current || self.mpc.is_none() {
                 let start = Instant::now();
@@ -987,6 +995,28 @@ impl<D: Dynamics> LtvTracker<D> {
         Ok(())
     }
 
+    /// The QP on the current stages from `dx`, when constrained: its report, its times added
+    /// to the step's, `u` the torque; whether there is a QP.
+    fn solve_constrained(&mut self, k: usize, u: &mut DVector<f64>) -> bool {
+        let Some(constrained) = self.constrained.as_mut() else {
+            return false;
+        };
+        let report = constrained.step(
+            k,
+            self.stages.make_contiguous(),
+            &self.dx,
+            &self.nominal.theta,
+            &self.nominal.v,
+            &self.tau_star,
+            &self.disturbance,
+            u,
+        );
+        self.output.timing.solve_us += report.solve_us;
+        self.output.timing.build_us += report.update_us;
+        self.output.report = Some(report);
+        true
+    }
+
     /// Rebuilds the unconstrained solver's factors from the whole window.
     fn update_unconstrained(&mut self) -> Result<(), TrackError> {
         let window = self.stages.make_contiguous();
@@ -1007,46 +1037,75 @@ impl<D: Dynamics> LtvTracker<D> {
     /// accurate around it however far `x_k` is from the nominal. Allocates nothing with a
     /// backend whose `linearize_into`, `integrate_into` and `difference_into` do not.
     fn measured_first_stage(&mut self, k: usize) -> Result<(), TrackError> {
-        let nv = self.model.nv();
-        let start = Instant::now();
-        let first = &mut self.first;
-        first.u.copy_from(&self.tau_star[k]);
-        first.u += &self.last_du;
-        self.model
-            .linearize_into(&first.q, &first.v, &first.u, &mut first.lin)?;
-        let linearized = Instant::now();
-        let stage = &mut self.stages[0];
-        self.zoh.discretize_affine_into(
-            &first.lin.ac,
-            &first.lin.bc,
-            &first.lin.f,
-            self.nominal.ts,
-            &mut stage.a,
-            &mut stage.b,
-            &mut first.step,
-        )?;
-        first.tangent.copy_from(&first.step.rows(0, nv));
-        self.model
-            .integrate_into(&first.q, &first.tangent, &mut first.q_next)?;
-        self.model
-            .difference_into(&self.nominal.q[k + 1], &first.q_next, &mut first.tangent)?;
-        stage.d.rows_mut(0, nv).copy_from(&first.tangent);
-        for j in 0..nv {
-            stage.d[nv + j] = first.v[j] + first.step[nv + j] - self.nominal.v[k + 1][j];
-        }
-        // d −= A δx + B δu_g: exact at the point.
-        first.step.gemv(1.0, &stage.a, &self.dx, 0.0);
-        first.step.gemv(1.0, &stage.b, &self.last_du, 1.0);
-        stage.d -= &first.step;
-        self.output.timing.linearize_us += (linearized - start).as_secs_f64() * 1e6;
-        self.output.timing.zoh_us += linearized.elapsed().as_secs_f64() * 1e6;
-        Ok(())
+        stage_at_point(
+            &mut self.model,
+            &mut self.zoh,
+            &self.nominal,
+            &self.tau_star,
+            k,
+            &mut self.first,
+            &self.dx,
+            &self.last_du,
+            &mut self.stages[0],
+            &mut self.output.timing,
+        )
     }
 }
 
-/// The measured first stage's point and buffers ([`LtvTracker::measured_first_stage`]).
+/// The stage from node `j` at the point `(point.q, point.v)`, whose deviation from the
+/// nominal is `dx_bar`, with the model's input `τ*_j + w_bar`: the ZOH of the linearization
+/// there with its affine term `f`, so that the step from the point is `Γ f`
+/// (`Γ = ∫₀^Ts e^{Ac s} ds`), and `d = (x̄ ⊕ Γ f) ⊖ x*_{j+1} − A δx̄ − B w̄`: exact at the point,
+/// first-order accurate around it, one call of the dynamics. Allocates nothing with a
+/// backend whose `linearize_into`, `integrate_into` and `difference_into` do not.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn stage_at_point<D: Dynamics>(
+    model: &mut D,
+    zoh: &mut recede_zoh::SecondOrderZoh,
+    nominal: &NominalTrajectory,
+    tau_star: &[DVector<f64>],
+    j: usize,
+    point: &mut FirstStage,
+    dx_bar: &DVector<f64>,
+    w_bar: &DVector<f64>,
+    stage: &mut Stage,
+    timing: &mut StepTiming,
+) -> Result<(), TrackError> {
+    let nv = model.nv();
+    let start = Instant::now();
+    point.u.copy_from(&tau_star[j]);
+    point.u += w_bar;
+    model.linearize_into(&point.q, &point.v, &point.u, &mut point.lin)?;
+    let linearized = Instant::now();
+    zoh.discretize_affine_into(
+        &point.lin.ac,
+        &point.lin.bc,
+        &point.lin.f,
+        nominal.ts,
+        &mut stage.a,
+        &mut stage.b,
+        &mut point.step,
+    )?;
+    point.tangent.copy_from(&point.step.rows(0, nv));
+    model.integrate_into(&point.q, &point.tangent, &mut point.q_next)?;
+    model.difference_into(&nominal.q[j + 1], &point.q_next, &mut point.tangent)?;
+    stage.d.rows_mut(0, nv).copy_from(&point.tangent);
+    for m in 0..nv {
+        stage.d[nv + m] = point.v[m] + point.step[nv + m] - nominal.v[j + 1][m];
+    }
+    // d −= A δx̄ + B w̄: exact at the point.
+    point.step.gemv(1.0, &stage.a, dx_bar, 0.0);
+    point.step.gemv(1.0, &stage.b, w_bar, 1.0);
+    stage.d -= &point.step;
+    timing.linearize_us += (linearized - start).as_secs_f64() * 1e6;
+    timing.zoh_us += linearized.elapsed().as_secs_f64() * 1e6;
+    Ok(())
+}
+
+/// A stage's point and buffers ([`stage_at_point`]): the measured first stage's, and those
+/// of the stages along the plan.
 #[derive(Debug, Clone)]
-struct FirstStage {
+pub(crate) struct FirstStage {
     /// The state the stage starts from and the torque it is linearized at.
     q: DVector<f64>,
     v: DVector<f64>,
@@ -1060,7 +1119,7 @@ struct FirstStage {
 }
 
 impl FirstStage {
-    fn new(nq: usize, nv: usize) -> Self {
+    pub(crate) fn new(nq: usize, nv: usize) -> Self {
         Self {
             q: DVector::zeros(nq),
             v: DVector::zeros(nv),

@@ -137,6 +137,7 @@ class Stats(TypedDict):
     build_us: float
     solve_us: float
     wait_us: float
+    sqp_iterations: int
 
 class Estimate(TypedDict):
     k: int
@@ -168,6 +169,12 @@ class Tracker:
     torque covariance `σ_d² Ts M₀ M₀` with `M₀` the mass matrix at the reference's start);
     each finite and > 0. `model_armature`: a rotor inertia (kg·m²) on every joint of the
     tracker's model (URDFs have no place for it), as `recede track --model-armature`.
+
+    `linearize`, as `recede track --linearize`: `"nominal"` (every stage along the
+    reference), `"rti"` (real-time iteration: every stage, every step, along the last plan
+    shifted by one period, then one QP; `prepare()` after a step does that work before the
+    next measurement) or `"sqp"` (the same iterated until no input of the plan moves by more
+    than `sqp_tolerance` N·m and no state by more than it, at most `sqp_iterations` QPs).
 
     `step` releases the GIL while the Rust core works. A call that uses the tracker itself
     (`step`, `set_reference`, `push_reference`, `reset`, `prediction`) while another thread
@@ -217,7 +224,14 @@ class Tracker:
         kf_acceleration_noise: float = 0.3,
         kf_disturbance_rate: float = 30.0,
         model_armature: float = 0.0,
+        linearize: Literal["nominal", "rti", "sqp"] = "nominal",
+        sqp_tolerance: float = 1e-8,
+        sqp_iterations: int = 20,
     ) -> None: ...
+    def prepare(self) -> None:
+        """With `linearize="rti"` or `"sqp"`: linearize and discretize the next step's stages
+        along the last plan now, before its measurement, so that `step` only solves; nothing
+        to do along the nominal. Releases the GIL while it works."""
     def step(self, q: ArrayLike, v: ArrayLike | None = None) -> Array:
         """Step `k` from the measured configuration `q` (`nq`) and velocity `v` (`nv`): the
         torque to apply (`nv`). Then `k` advances. When positions alone are measured
@@ -237,14 +251,16 @@ def track(robot: Robot, **scenario: Any) -> dict[str, Any]:
     """`recede track` in-process: the simulated closed loop (RK4 on the full dynamics).
 
     Keywords are the flags of `recede track` with `_` for `-` (`duration`, `ts`, `horizon`,
-    `reference` ("sine", "minjerk" or a `Reference`), `reference_csv`, `amplitude`,
+    `reference` ("sine", "minjerk", "step" or a `Reference`), `reference_csv`, `amplitude`,
     `frequency`, `offset`, `mismatch`, `payload`, `damping`, `friction`,
     `armature`, `model_armature`, `encoder_resolution`, `encoder_noise`, `delay`, `bias`, `random_disturbance`,
     `noise`, `seed`, `solver`, `constraints`, `first_stage`, `terminal`, `w_position`,
     `w_velocity`, `w_torque`, `prefetch`, `open_loop`, `no_defect`, `substeps`,
     `limit_margin`, `torque_rate`, `qp_solver`, `qp_iterations`, `qp_time_limit`,
     `settle_time`, `offset_free`, `measure`, `kf_position_noise`, `kf_velocity_noise`,
-    `kf_acceleration_noise`, `kf_disturbance_rate`; the estimator's as in `Tracker`), and
+    `kf_acceleration_noise`, `kf_disturbance_rate`; the estimator's as in `Tracker`;
+    `linearize`, `sqp_tolerance`, `sqp_iterations` as in `Tracker`; `reference="step"` with
+    `step_time`; `push`, one `"JOINT=N·m·s@t"` or a list of them), and
     `progress`, a callable `progress(k, steps)` called every 1 % of the
     run.
 
