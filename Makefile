@@ -87,8 +87,8 @@ bench: venv crocoddyl-venv
 	$(CARGO) run --locked --release -- bench --robot panda --constraints urdf --qp-solver ipm --horizon 20,100 --ts 0.001 --crocoddyl $(PEER_VENV)/bin/python --record docs/benchmarks.md.new
 	$(CARGO) run --locked --release -- bench --robot panda --constraints urdf --horizon 20 --ts 0.001 --offset 0.3 --runs 5 --crocoddyl $(PEER_VENV)/bin/python --record docs/benchmarks.md.new
 	$(CARGO) run --locked --release -- bench --robot panda --ts 0.001 --horizon 20 --solver riccati --crocoddyl $(PEER_VENV)/bin/python --record docs/benchmarks.md.new
-	$(CARGO) run --locked --release -- bench --robot panda --ts 0.001 --horizon 20 --solver riccati --linearize rti --crocoddyl $(PEER_VENV)/bin/python --record docs/benchmarks.md.new
-	$(CARGO) run --locked --release -- bench --robot panda --ts 0.001 --horizon 20 --constraints urdf --qp-solver ipm --linearize rti --record docs/benchmarks.md.new
+	$(CARGO) run --locked --release -- bench --robot panda --ts 0.001 --horizon 20 --solver riccati --linearize rti --prefetch both --crocoddyl $(PEER_VENV)/bin/python --record docs/benchmarks.md.new
+	$(CARGO) run --locked --release -- bench --robot panda --ts 0.001 --horizon 20 --constraints urdf --qp-solver ipm --linearize rti --prefetch both --record docs/benchmarks.md.new
 	$(CARGO) run --locked --release -- bench --robot panda --constraints urdf --horizon 10,20,50 --ts 0.005 --duration 1 --record docs/benchmarks.md.new
 	$(CARGO) run --locked --release -- bench --robot panda --ts 0.001 --horizon 20 --solver riccati,condensed --offset-free both --record docs/benchmarks.md.new
 	$(CARGO) bench --locked -p recede-linalg --bench kernels -- --warm-up-time 1 --measurement-time 3

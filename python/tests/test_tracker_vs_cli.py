@@ -53,6 +53,11 @@ SCENARIOS = {
     # Linearized along the plan: RTI (the loop calls `prepare()` before each measurement,
     # which `recede track` leaves to the step: the same moves) and SQP.
     "rti": (["--linearize", "rti"], {"linearize": "rti"}),
+    # Along the plan with a second thread that discretizes while the step linearizes.
+    "rti-prefetch": (
+        ["--linearize", "rti", "--prefetch"],
+        {"linearize": "rti", "prefetch": True},
+    ),
     "sqp": (
         ["--linearize", "sqp", "--sqp-tolerance", "1e-7", "--sqp-iterations", "8"],
         {"linearize": "sqp", "sqp_tolerance": 1e-7, "sqp_iterations": 8},
@@ -134,7 +139,10 @@ def test_python_loop_equals_recede_track(scenario, panda, panda_pin, cli_track):
         assert [s["status"] for s in log["stats"]] == columns["qp_status"]
         assert [s["applied"] for s in log["stats"]] == columns["applied"]
         assert {s["solver"] for s in log["stats"]} == {"riccati"}
-    if kwargs.get("prefetch"):
+    if kwargs.get("prefetch") and kwargs.get("linearize", "nominal") != "nominal":
+        # Along the plan the thread discretizes every stage: the step linearizes only.
+        assert all(s["linearize_us"] > 0.0 and s["zoh_us"] == 0.0 for s in log["stats"])
+    elif kwargs.get("prefetch"):
         # The thread did prepare stages: a step whose stage came from it spends nothing on
         # linearization and ZOH itself (it falls back on its own only when the thread is
         # more than 100 ms late).

@@ -133,12 +133,6 @@ pub fn run(args: BenchArgs) -> Result<()> {
         s
     };
     // Every setting is checked before a model is built or a log allocated.
-    if args.linearize.along_plan() && args.prefetch != Runs::Off {
-        anyhow::bail!(
-            "--prefetch with --linearize {}: along the plan every stage is prepared every step, there is nothing to prefetch; leave --prefetch off",
-            args.linearize.name()
-        );
-    }
     if let Some(python) = args.crocoddyl.as_ref().filter(|p| !p.is_file()) {
         anyhow::bail!(
             "--crocoddyl {}: no such interpreter; `make crocoddyl-venv` makes .venv-crocoddyl/bin/python with the pinned Crocoddyl",

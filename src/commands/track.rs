@@ -139,7 +139,8 @@ pub struct TrackArgs {
     #[arg(long, value_parser = choice(SOLVERS))]
     solver: Option<Solver>,
     /// Prepare the stages that enter the horizon (linearization and ZOH) on a second thread
-    /// while the step runs the recursion: the same moves, a shorter step.
+    /// while the step runs the recursion; with --linearize rti|sqp, discretize each stage
+    /// there while the step linearizes the next: the same moves, a shorter step.
     #[arg(long)]
     prefetch: bool,
     /// Limits in the optimization: `urdf` (a QP: effort hard, position and velocity soft) or

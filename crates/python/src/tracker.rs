@@ -238,7 +238,8 @@ struct State {
 /// (defaults 1e4, 30, 50; the torque weight is divided by each joint's effort limit
 /// squared, as in `recede track`); `terminal`: `"q"` or `"dare"`; `first_stage`:
 /// `"measured"` or `"nominal"` (default: measured with limits, nominal without);
-/// `prefetch`: prepare the entering stages on a second thread. `offset_free`: a Kalman
+/// `prefetch`: prepare the entering stages on a second thread (along the plan: each stage's
+/// ZOH while the step linearizes the next). `offset_free`: a Kalman
 /// filter estimates a joint-torque disturbance with the state and the controller cancels
 /// it; `measure`: `"position"` (a filter estimates the velocities; the default with
 /// `offset_free`) or `"state"` (without `offset_free`: no filter, the state is used as

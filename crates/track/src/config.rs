@@ -214,7 +214,8 @@ pub struct TrackerConfig {
     pub relinearize_first: bool,
     /// Where the stages are linearized: along the nominal, or along the controller's own
     /// plan (RTI, SQP). Along the plan every stage is prepared every step, so
-    /// `relinearize_first` and `prefetch` have no effect.
+    /// `relinearize_first` has no effect, and with `prefetch` a second thread discretizes
+    /// each stage while the step linearizes the next.
     pub linearization: Linearization,
     /// Prepare the entering stages on a second thread ([`crate::LtvTracker::enable_prefetch`]):
     /// the same moves, a shorter step on a machine with a core to spare.

@@ -1,5 +1,6 @@
 //! The LTV tracker (see the crate docs).
 mod along_plan;
+mod spread;
 
 use nalgebra::{DMatrix, DVector};
 use recede_mpc::receding::{Controller, LoopError};
@@ -132,6 +133,9 @@ pub struct LtvTracker<D: Dynamics> {
     /// and buffers of the latter.
     linearization: Linearization,
     along: AlongPlan,
+    /// Along the plan with prefetch: the second thread that discretizes each step's stages
+    /// while this one linearizes them.
+    spread: Option<spread::Spread>,
 }
 
 /// What one [`LtvTracker::step`] did.
@@ -318,6 +322,7 @@ impl<D: Dynamics> LtvTracker<D> {
             saturated: false,
             linearization: config.linearization,
             along: AlongPlan::new(nq, nv, horizon),
+            spread: None,
         };
         if !build_unconstrained || config.open_loop {
             return Ok(tracker);
@@ -368,8 +373,7 @@ impl<D: Dynamics> LtvTracker<D> {
         }
         let limited = config.constraints == crate::ConstraintMode::Urdf && !config.open_loop;
         let mut tracker = Self::build(model, nominal, config, !limited)?;
-        // Along the plan every stage is prepared every step: nothing to prefetch.
-        if config.prefetch && !config.open_loop && !config.linearization.along_plan() {
+        if config.prefetch && !config.open_loop {
             tracker.enable_prefetch()?;
         }
         if limited {
@@ -587,7 +591,7 @@ impl<D: Dynamics> LtvTracker<D> {
         self.defects.extend(part_defects);
         // The prefetch thread prepared stages from the old reference: start it again (if it
         // cannot start, the steps prepare their stages themselves, with the same result).
-        if self.prefetch.take().is_some() {
+        if self.prefetch.take().is_some() || self.spread.take().is_some() {
             if let Err(e) = self.enable_prefetch() {
                 self.prefetch_stopped = Some(format!("restart on the new reference: {e}"));
             }
@@ -722,7 +726,7 @@ impl<D: Dynamics> LtvTracker<D> {
     /// Whether a prefetch thread prepares the entering stages ([`Self::enable_prefetch`];
     /// false again once it could not deliver one, see [`Self::prefetch_stopped`]).
     pub fn prefetching(&self) -> bool {
-        self.prefetch.is_some()
+        self.prefetch.is_some() || self.spread.is_some()
     }
 
     /// Why the prefetch thread stopped delivering stages (the tracker then prepares them
@@ -1059,7 +1063,7 @@ impl<D: Dynamics> LtvTracker<D> {
 /// first-order accurate around it, one call of the dynamics. Allocates nothing with a
 /// backend whose `linearize_into`, `integrate_into` and `difference_into` do not.
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn stage_at_point<D: Dynamics>(
+pub(crate) fn stage_at_point<D: Dynamics + ?Sized>(
     model: &mut D,
     zoh: &mut recede_zoh::SecondOrderZoh,
     nominal: &NominalTrajectory,
@@ -1071,12 +1075,43 @@ pub(crate) fn stage_at_point<D: Dynamics>(
     stage: &mut Stage,
     timing: &mut StepTiming,
 ) -> Result<(), TrackError> {
-    let nv = model.nv();
     let start = Instant::now();
+    linearize_point(model, tau_star, j, point, w_bar)?;
+    let linearized = Instant::now();
+    discretize_point(model, zoh, nominal, j, point, dx_bar, w_bar, stage)?;
+    timing.linearize_us += (linearized - start).as_secs_f64() * 1e6;
+    timing.zoh_us += linearized.elapsed().as_secs_f64() * 1e6;
+    Ok(())
+}
+
+/// The first half of [`stage_at_point`]: the linearization at the point, the input
+/// `τ*_j + w_bar` into `point.u`.
+pub(crate) fn linearize_point<D: Dynamics + ?Sized>(
+    model: &mut D,
+    tau_star: &[DVector<f64>],
+    j: usize,
+    point: &mut FirstStage,
+    w_bar: &DVector<f64>,
+) -> Result<(), TrackError> {
     point.u.copy_from(&tau_star[j]);
     point.u += w_bar;
     model.linearize_into(&point.q, &point.v, &point.u, &mut point.lin)?;
-    let linearized = Instant::now();
+    Ok(())
+}
+
+/// The second half of [`stage_at_point`]: the ZOH of `point.lin` and the defect.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn discretize_point<D: Dynamics + ?Sized>(
+    model: &D,
+    zoh: &mut recede_zoh::SecondOrderZoh,
+    nominal: &NominalTrajectory,
+    j: usize,
+    point: &mut FirstStage,
+    dx_bar: &DVector<f64>,
+    w_bar: &DVector<f64>,
+    stage: &mut Stage,
+) -> Result<(), TrackError> {
+    let nv = model.nv();
     zoh.discretize_affine_into(
         &point.lin.ac,
         &point.lin.bc,
@@ -1097,8 +1132,22 @@ pub(crate) fn stage_at_point<D: Dynamics>(
     point.step.gemv(1.0, &stage.a, dx_bar, 0.0);
     point.step.gemv(1.0, &stage.b, w_bar, 1.0);
     stage.d -= &point.step;
-    timing.linearize_us += (linearized - start).as_secs_f64() * 1e6;
-    timing.zoh_us += linearized.elapsed().as_secs_f64() * 1e6;
+    Ok(())
+}
+
+/// The point `x*_j ⊕ dx_bar` into `point.q`, `point.v`.
+pub(crate) fn point_at<D: Dynamics + ?Sized>(
+    model: &D,
+    nominal: &NominalTrajectory,
+    j: usize,
+    dx_bar: &DVector<f64>,
+    point: &mut FirstStage,
+) -> Result<(), TrackError> {
+    let nv = model.nv();
+    point.tangent.copy_from(&dx_bar.rows(0, nv));
+    model.integrate_into(&nominal.q[j], &point.tangent, &mut point.q)?;
+    point.v.copy_from(&nominal.v[j]);
+    point.v += dx_bar.rows(nv, nv);
     Ok(())
 }
 
@@ -1157,8 +1206,12 @@ impl<D: Dynamics> LtvTracker<D> {
     /// tracker's model ([`Dynamics::duplicate`]); the moves are those of the tracker without
     /// prefetch, bit for bit, and a step waits only for what the thread has not finished.
     /// If the thread cannot deliver a stage, the tracker prepares the stages itself from
-    /// then on ([`Self::prefetch_stopped`] says why). Errors (the tracker is unchanged): the
-    /// backend cannot make a second instance, or the thread cannot start.
+    /// then on ([`Self::prefetch_stopped`] says why). Along the plan
+    /// ([`TrackerConfig::linearization`]) every stage is prepared every step: the step
+    /// linearizes them one after the other (with Pinocchio, inside Python), and the thread
+    /// discretizes each (ZOH and defect) as soon as it is linearized, with the same bits.
+    /// Errors (the tracker is unchanged): the backend cannot make a second instance, or the
+    /// thread cannot start.
     pub fn enable_prefetch(&mut self) -> Result<(), TrackError> {
         let worker = self.model.duplicate()?.ok_or_else(|| TrackError::Setting {
             what: "prefetch",
@@ -1177,6 +1230,17 @@ impl<D: Dynamics> LtvTracker<D> {
                     self.model.nv()
                 ),
             });
+        }
+        if self.linearization.along_plan() {
+            // Every stage every step: the thread discretizes while this one linearizes.
+            self.spread = Some(spread::Spread::spawn(
+                worker,
+                self.nominal.clone(),
+                self.horizon,
+                &self.spare_stage,
+            )?);
+            self.prefetch_stopped = None;
+            return Ok(());
         }
         let source = StageSource {
             nominal: self.nominal.clone(),

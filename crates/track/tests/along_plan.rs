@@ -148,3 +148,32 @@ fn bad_sqp_settings_are_refused() {
         }
     }
 }
+
+/// With prefetch the second thread discretizes each stage while the step linearizes the
+/// next: the torques are those of one thread, bit for bit, for RTI and SQP, and the thread
+/// did the work (the step's own ZOH time is zero).
+#[test]
+fn the_second_thread_gives_the_torques_of_one() {
+    for linearization in [Linearization::Rti, sqp(1e-9, 10)] {
+        let (arm, nominal, mut config, steps) = planar_tracking_setup(Solver::Riccati, 40);
+        config.linearization = linearization;
+        let mut one = LtvTracker::new(arm, nominal.clone(), &config).unwrap();
+        let mut two = LtvTracker::new(arm, nominal.clone(), &config).unwrap();
+        two.enable_prefetch().unwrap();
+        assert!(two.prefetching());
+        let q0 = nominal.q[0].add_scalar(0.3);
+        let mut plant = RobotPlant::new(arm, q0, nominal.v[0].clone(), config.ts, 4).unwrap();
+        for k in 0..steps {
+            let u = one.step(k, &plant.q, &plant.v).unwrap().u.clone();
+            let out = two.step(k, &plant.q, &plant.v).unwrap();
+            assert_eq!(u, out.u, "{linearization:?}, step {k}");
+            assert_eq!(out.timing.zoh_us, 0.0, "{linearization:?}, step {k}");
+            assert!(
+                out.timing.prefetch_zoh_us > 0.0,
+                "{linearization:?}, step {k}"
+            );
+            plant.step(&u).unwrap();
+        }
+        assert!(two.prefetching(), "{:?}", two.prefetch_stopped());
+    }
+}

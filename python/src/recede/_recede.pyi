@@ -175,6 +175,8 @@ class Tracker:
     shifted by one period, then one QP; `prepare()` after a step does that work before the
     next measurement) or `"sqp"` (the same iterated until no input of the plan moves by more
     than `sqp_tolerance` N·m and no state by more than it, at most `sqp_iterations` QPs).
+    Along the plan `prefetch` runs each stage's ZOH on a second thread while the step
+    linearizes the next.
 
     `step` releases the GIL while the Rust core works. A call that uses the tracker itself
     (`step`, `set_reference`, `push_reference`, `reset`, `prediction`) while another thread

@@ -38,7 +38,8 @@ use nalgebra::DVector;
 use recede_robot::Dynamics;
 use std::time::Instant;
 
-use super::{stage_at_point, FirstStage, LtvTracker};
+use super::spread::Slot;
+use super::{discretize_point, linearize_point, point_at, stage_at_point, FirstStage, LtvTracker};
 use crate::stage::StepTiming;
 use crate::{Linearization, TrackError, SQP_MAX_ITERATIONS, SQP_TOLERANCE};
 
@@ -115,61 +116,155 @@ impl<D: Dynamics> LtvTracker<D> {
         Ok(())
     }
 
-    /// Every stage of step `k` at the points of `guess`.
+    /// Every stage of step `k` at the points of `guess`; with the second thread
+    /// ([`super::spread`]) the discretizations run there.
     fn linearize_along(&mut self, k: usize, guess: Guess) -> Result<(), TrackError> {
         let (nv, n) = (self.model.nv(), self.horizon);
         let shifted = guess == Guess::Shifted && k > 0 && self.along.made_at == Some(k - 1);
+        let along = &mut self.along;
         for i in 0..n {
-            let along = &mut self.along;
+            let mut x = along.x_point.rows_mut(i * 2 * nv, 2 * nv);
+            let mut w = along.w_point.rows_mut(i * nv, nv);
             match guess {
                 Guess::Shifted if shifted => {
-                    along.dx_bar.copy_from(&along.x.rows(i * 2 * nv, 2 * nv));
-                    let next = (i + 1).min(n - 1);
-                    along.w_bar.copy_from(&along.w.rows(next * nv, nv));
+                    x.copy_from(&along.x.rows(i * 2 * nv, 2 * nv));
+                    w.copy_from(&along.w.rows((i + 1).min(n - 1) * nv, nv));
                 }
                 Guess::Shifted => {
-                    along.dx_bar.fill(0.0);
-                    along.w_bar.fill(0.0);
+                    x.fill(0.0);
+                    w.fill(0.0);
                 }
                 Guess::Iterate => {
                     if i == 0 {
-                        along.dx_bar.copy_from(&self.dx);
+                        x.copy_from(&self.dx);
                     } else {
-                        along
-                            .dx_bar
-                            .copy_from(&along.x.rows((i - 1) * 2 * nv, 2 * nv));
+                        x.copy_from(&along.x.rows((i - 1) * 2 * nv, 2 * nv));
                     }
-                    along.w_bar.copy_from(&along.w.rows(i * nv, nv));
+                    w.copy_from(&along.w.rows(i * nv, nv));
                 }
             }
-            along
-                .x_point
-                .rows_mut(i * 2 * nv, 2 * nv)
-                .copy_from(&along.dx_bar);
-            along.w_point.rows_mut(i * nv, nv).copy_from(&along.w_bar);
-            let j = k + i;
-            let point = &mut along.point;
-            point.tangent.copy_from(&along.dx_bar.rows(0, nv));
-            self.model
-                .integrate_into(&self.nominal.q[j], &point.tangent, &mut point.q)?;
-            point.v.copy_from(&self.nominal.v[j]);
-            point.v += along.dx_bar.rows(nv, nv);
-            stage_at_point(
-                &mut self.model,
-                &mut self.zoh,
-                &self.nominal,
-                &self.tau_star,
-                j,
-                point,
-                &along.dx_bar,
-                &along.w_bar,
-                &mut self.stages[i],
-                &mut along.timing,
-            )?;
+        }
+        if self.spread.is_some() {
+            self.linearize_spread(k)?;
+        } else {
+            for i in 0..n {
+                let along = &mut self.along;
+                along
+                    .dx_bar
+                    .copy_from(&along.x_point.rows(i * 2 * nv, 2 * nv));
+                along.w_bar.copy_from(&along.w_point.rows(i * nv, nv));
+                let j = k + i;
+                point_at(
+                    &self.model,
+                    &self.nominal,
+                    j,
+                    &along.dx_bar,
+                    &mut along.point,
+                )?;
+                stage_at_point(
+                    &mut self.model,
+                    &mut self.zoh,
+                    &self.nominal,
+                    &self.tau_star,
+                    j,
+                    &mut along.point,
+                    &along.dx_bar,
+                    &along.w_bar,
+                    &mut self.stages[i],
+                    &mut along.timing,
+                )?;
+            }
         }
         self.next_node = k + n - 1;
         self.mpc_window_current = false;
         Ok(())
+    }
+
+    /// [`Self::linearize_along`]'s stages with the second thread: this one linearizes
+    /// each into its slot and publishes it, the second discretizes it; then the stages are
+    /// swapped in. If the thread stops or is late, the discretizations are done here (the
+    /// same bits) and the tracker goes on without it.
+    fn linearize_spread(&mut self, k: usize) -> Result<(), TrackError> {
+        let (nv, n) = (self.model.nv(), self.horizon);
+        let Some(spread) = self.spread.as_ref() else {
+            return Ok(());
+        };
+        let along = &mut self.along;
+        spread.begin(k);
+        let mut failed = None;
+        let start = Instant::now();
+        for i in 0..n {
+            let mut slot = spread.slot(i);
+            let Slot {
+                point,
+                dx_bar,
+                w_bar,
+                ..
+            } = &mut *slot;
+            dx_bar.copy_from(&along.x_point.rows(i * 2 * nv, 2 * nv));
+            w_bar.copy_from(&along.w_point.rows(i * nv, nv));
+            let linearized =
+                point_at(&self.model, &self.nominal, k + i, dx_bar, point).and_then(|()| {
+                    linearize_point(&mut self.model, &self.tau_star, k + i, point, w_bar)
+                });
+            drop(slot);
+            if let Err(e) = linearized {
+                failed = Some(e);
+                break;
+            }
+            spread.publish(i);
+        }
+        let linearized = Instant::now();
+        along.timing.linearize_us += (linearized - start).as_secs_f64() * 1e6;
+        if let Some(e) = failed {
+            // The thread may still work on a published stage: it stops with the tracker's.
+            self.spread = None;
+            self.prefetch_stopped = Some(format!("stopped at a failed linearization: {e}"));
+            return Err(e);
+        }
+        let waited = spread.wait(n);
+        along.timing.wait_us += linearized.elapsed().as_secs_f64() * 1e6;
+        let late = waited.err();
+        let mut result = Ok(());
+        for i in 0..n {
+            let mut slot = spread.slot(i);
+            let Slot {
+                point,
+                dx_bar,
+                w_bar,
+                stage,
+                zoh_us,
+                result: slot_result,
+            } = &mut *slot;
+            if late.is_some() && i >= spread.discretized() {
+                let start = Instant::now();
+                *slot_result = discretize_point(
+                    &self.model,
+                    &mut self.zoh,
+                    &self.nominal,
+                    k + i,
+                    point,
+                    dx_bar,
+                    w_bar,
+                    stage,
+                );
+                along.timing.zoh_us += start.elapsed().as_secs_f64() * 1e6;
+            } else {
+                along.timing.prefetch_zoh_us += *zoh_us;
+            }
+            if let Err(e) = std::mem::replace(slot_result, Ok(())) {
+                if result.is_ok() {
+                    result = Err(e);
+                }
+                continue;
+            }
+            std::mem::swap(&mut self.stages[i], stage);
+        }
+        if let Some(why) = late {
+            self.spread = None;
+            self.prefetch_stopped = Some(why);
+        }
+        result
     }
 
     /// The step along the plan: the stages prepared (by [`Self::prepare`] or here), then one
@@ -228,6 +323,8 @@ impl<D: Dynamics> LtvTracker<D> {
         let t = std::mem::take(&mut self.along.timing);
         self.output.timing.linearize_us += t.linearize_us;
         self.output.timing.zoh_us += t.zoh_us;
+        self.output.timing.wait_us += t.wait_us;
+        self.output.timing.prefetch_zoh_us += t.prefetch_zoh_us;
     }
 
     /// One solve on the current stages from the measured deviation: the plan `W`, `δX`
