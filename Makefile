@@ -43,7 +43,7 @@ demo: venv
 lesson: venv
 	$(CARGO) run --locked --quiet -- lesson --plot runs/lesson/lesson.png
 
-test: venv
+test: venv crocoddyl-venv
 	$(CARGO) test --locked --workspace --no-fail-fast
 	$(CARGO) run --locked --quiet --example own_plant
 	$(CARGO) run --locked --quiet --example own_plant -- offset-free

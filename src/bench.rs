@@ -332,6 +332,157 @@ pub struct DdpPeerResult {
 
 const CROCODDYL_SOURCE: &str = include_str!("../python/benchmarks/crocoddyl_peer.py");
 
+/// recede's SQP against Crocoddyl's FDDP, both to convergence, on the first step's problem
+/// ([`sqp_against_crocoddyl`]).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ConvergedComparison {
+    pub horizon: usize,
+    /// `Σ_{i=1}^{N} δx_iᵀQδx_i + Σ_{i=0}^{N−1} δu_iᵀRδu_i` of each plan (`P = Q` at `i = N`).
+    pub sqp_cost: f64,
+    pub fddp_cost: f64,
+    /// `|sqp − fddp| / fddp`.
+    pub relative_difference: f64,
+    pub sqp_iterations: u32,
+    pub fddp_iterations: u64,
+    pub fddp_converged: bool,
+    /// Largest difference of the two plans' inputs (N·m).
+    pub max_input_difference: f64,
+    /// The discretizations: Crocoddyl's RK4 nodes (one RK4 step per node) and recede's
+    /// defect (`PlanDefect`, RK4 of `substeps` steps or exponential Euler).
+    pub discretization: String,
+}
+
+/// The first step of `scenario` solved to convergence by recede's SQP (its tolerance and
+/// iteration limit from the scenario, or 1e-10 N·m and 100 if it is not SQP) and by
+/// Crocoddyl's FDDP on RK4 nodes (no torque box, `th_stop` 1e-16, at most 500 iterations)
+/// from the same state, with the same nominal, weights and `P = Q`; both plans' costs in
+/// one formula. With `PlanDefect::Rk4` and one substep the two discretize alike, and the
+/// plans differ by what recede's Jacobians (of the linearized flow, not of the RK4 map)
+/// leave: second order in `Ts` in the plan, of higher order in the cost.
+pub fn sqp_against_crocoddyl(
+    robot: &LoadedRobot,
+    scenario: &Scenario,
+    python: &Path,
+) -> Result<ConvergedComparison, BenchError> {
+    use recede_track::{ConstraintMode, Linearization, Plan, PlanDefect, Terminal};
+    let mut scenario = scenario.clone();
+    let n = scenario.tracker.horizon;
+    scenario.tracker.constraints = ConstraintMode::None;
+    scenario.tracker.solver = Solver::Riccati;
+    scenario.tracker.terminal = Terminal::Q;
+    scenario.tracker.prefetch = false;
+    if !matches!(scenario.tracker.linearization, Linearization::Sqp { .. }) {
+        scenario.tracker.linearization = Linearization::Sqp {
+            tolerance: 1e-10,
+            max_iterations: 100,
+        };
+    }
+    let mut model = PinocchioModel::from_robot_model(&robot.urdf, &robot.model)?;
+    let nominal = reference_nominal(&robot.model, &mut model, &robot.home, &scenario)?;
+    let offset = DVector::from_element(model.nv(), scenario.offset);
+    let q0 = model.integrate(&nominal.q[0], &offset)?;
+    let v0 = nominal.v[0].clone();
+    let mut tracker =
+        LtvTracker::for_robot(&robot.model, model, nominal.clone(), &scenario.tracker)?;
+    let sqp_iterations = tracker.step(0, &q0, &v0)?.sqp_iterations;
+    let mut plan = Plan::default();
+    tracker.plan_into(&mut plan)?;
+    let tau = tracker.tau_star().to_vec();
+
+    let (mut input, _) = peer_input(robot, &scenario, 1)?;
+    input["integrator"] = serde_json::json!("rk4");
+    input["converge"] = serde_json::json!({"iterations": 500, "tolerance": 1e-16});
+    let script = in_tree_or_temp(
+        "python/benchmarks/crocoddyl_peer.py",
+        CROCODDYL_SOURCE,
+        "recede-peers/benchmarks/crocoddyl_peer.py",
+    )?;
+    in_tree_or_temp(
+        "python/baselines/ltv_mpc_peer.py",
+        PEER_SOURCE,
+        "recede-peers/baselines/ltv_mpc_peer.py",
+    )?;
+    let output = run_script(python, &script, &input.to_string())?;
+    let out: serde_json::Value = serde_json::from_str(&output)
+        .map_err(|e| BenchError::Peer(format!("unreadable Crocoddyl output: {e}")))?;
+    let c = &out["converged"];
+    let rows = |v: &serde_json::Value| -> Vec<DVector<f64>> {
+        v.as_array()
+            .map(|rows| {
+                rows.iter()
+                    .map(|r| {
+                        DVector::from_iterator(
+                            r.as_array().map_or(0, |r| r.len()),
+                            r.as_array()
+                                .into_iter()
+                                .flatten()
+                                .filter_map(|x| x.as_f64()),
+                        )
+                    })
+                    .collect()
+            })
+            .unwrap_or_default()
+    };
+    let (xs, us) = (rows(&c["xs"]), rows(&c["us"]));
+    let nq = robot.model.dof();
+    if xs.len() != n + 1 || us.len() != n {
+        return Err(BenchError::Peer(format!(
+            "Crocoddyl's converged plan has {} states and {} torques for N = {n}",
+            xs.len(),
+            us.len()
+        )));
+    }
+    let w = &scenario.tracker.weights;
+    let dynamics = tracker.dynamics_mut();
+    let cost = |q: &[DVector<f64>], v: &[DVector<f64>], u: &[DVector<f64>]| {
+        let mut j = 0.0;
+        for i in 0..n {
+            let dq = dynamics.difference(&nominal.q[i + 1], &q[i])?;
+            for m in 0..nq {
+                let dv = v[i][m] - nominal.v[i + 1][m];
+                let du = u[i][m] - tau[i][m];
+                j +=
+                    w.position[m] * dq[m] * dq[m] + w.velocity[m] * dv * dv + w.torque[m] * du * du;
+            }
+        }
+        Ok::<f64, recede_robot::DynamicsError>(j)
+    };
+    let sqp_cost = cost(&plan.q, &plan.v, &plan.u)?;
+    let fq: Vec<DVector<f64>> = xs[1..]
+        .iter()
+        .map(|x| x.rows(0, x.len() - nq).into_owned())
+        .collect();
+    let fv: Vec<DVector<f64>> = xs[1..]
+        .iter()
+        .map(|x| x.rows(x.len() - nq, nq).into_owned())
+        .collect();
+    let fddp_cost = cost(&fq, &fv, &us)?;
+    let max_input_difference = plan
+        .u
+        .iter()
+        .zip(&us)
+        .map(|(a, b)| (a - b).amax())
+        .fold(0.0, f64::max);
+    let defect = match scenario.tracker.plan_defect {
+        PlanDefect::Rk4 => format!("RK4 of {} substeps", scenario.tracker.substeps),
+        PlanDefect::ExpEuler => "exponential Euler".to_string(),
+    };
+    Ok(ConvergedComparison {
+        horizon: n,
+        sqp_cost,
+        fddp_cost,
+        relative_difference: (sqp_cost - fddp_cost).abs() / fddp_cost.abs(),
+        sqp_iterations,
+        fddp_iterations: c["iterations"].as_u64().unwrap_or(0),
+        fddp_converged: c["converged"].as_bool().unwrap_or(false),
+        max_input_difference,
+        discretization: format!(
+            "Crocoddyl {} RK4 nodes (one step each), recede's defect {defect}",
+            out["versions"]["crocoddyl"].as_str().unwrap_or("?")
+        ),
+    })
+}
+
 /// Run Crocoddyl's FDDP and BoxFDDP (one iteration per step, warm-started with the shifted
 /// solution) in the closed loop of `scenario`, with `python`: the interpreter of a venv with
 /// the pinned Crocoddyl and `pin` (`make crocoddyl-venv`).

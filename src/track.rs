@@ -21,7 +21,7 @@ pub use recede_track::{
     TrackWeights, TrackerConfig, Violation, DEFAULT_POSITION_WEIGHT, DEFAULT_TORQUE_WEIGHT,
     DEFAULT_VELOCITY_WEIGHT, MAX_HORIZON,
 };
-pub use recede_track::{Linearization, SQP_MAX_ITERATIONS, SQP_TOLERANCE};
+pub use recede_track::{Linearization, PlanDefect, SQP_MAX_ITERATIONS, SQP_TOLERANCE};
 
 /// Normally distributed samples by Box–Muller from a seeded generator.
 pub struct Gaussian {

@@ -99,3 +99,56 @@ fn bad_linearization_settings_and_pushes_are_refused() {
         assert!(!ok && stderr.contains(expected), "{args:?}: {stderr}");
     }
 }
+
+/// The converged SQP against Crocoddyl's converged FDDP on the same problem: step 0 from
+/// 0.5 rad off the reference, nodes that are one RK4 step of ABA each (`--plan-defect rk4
+/// --substeps 1`: the stage is the RK4 map with its exact derivatives) and the cost at the
+/// nodes. Measured: costs 2.9e-16 apart (relative), inputs 3.2e-11 N·m. With the default
+/// exponential Euler stages the same comparison gives 5.5e-6 (another discretization, and
+/// the Jacobians of the linearized flow). Needs the peer's venv (`make crocoddyl-venv`,
+/// which `make test` runs first).
+#[test]
+fn sqp_converges_to_crocoddyls_fddp_solution_on_the_same_problem() {
+    let python =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv-crocoddyl/bin/python");
+    if !python.is_file() {
+        eprintln!(
+            "skipped: {} is missing; `make crocoddyl-venv` (run by `make test`) creates it",
+            python.display()
+        );
+        return;
+    }
+    let python = python.to_string_lossy().into_owned();
+    let (ok, stdout, stderr) = recede(&[
+        "bench",
+        "--robot",
+        "panda",
+        "--ts",
+        "0.005",
+        "--horizon",
+        "20",
+        "--solver",
+        "riccati",
+        "--linearize",
+        "sqp",
+        "--plan-defect",
+        "rk4",
+        "--substeps",
+        "1",
+        "--offset",
+        "0.5",
+        "--duration",
+        "0.02",
+        "--crocoddyl",
+        &python,
+        "--json",
+    ]);
+    assert!(ok, "{stderr}");
+    let out: Value = serde_json::from_str(&stdout).unwrap();
+    let c = &out["converged"][0];
+    assert_eq!(c["fddp_converged"], true, "{c}");
+    let relative = c["relative_difference"].as_f64().unwrap();
+    let inputs = c["max_input_difference"].as_f64().unwrap();
+    assert!(relative <= 1e-9, "{c}");
+    assert!(inputs <= 1e-6, "{c}");
+}

@@ -24,6 +24,14 @@ Reads on stdin the JSON object of `ltv_mpc_peer.py` plus "effort": [...], "solve
 ["fddp", "boxfddp"] and "integrator"; prints {"<solver>": {"step_us": [...],
 "theta": [[...], ...], "u": [[...], ...]}, "versions": {...}} with θ*_k + q_k ⊖ q*_k of the
 plant (RK4 of `substeps` steps, as recede's) before each step.
+
+With "converge": {"iterations": n, "tolerance": t} it solves the first step's problem with
+FDDP to convergence instead (from the nominal, at most n iterations, Crocoddyl's stopping
+criterion below t), on nodes that are recede's (`SameNode`: one RK4 step per period,
+whose derivatives Crocoddyl computes, and the cost at the nodes: Crocoddyl's own RK4 node
+integrates the running cost over the period instead), and prints {"converged": {"xs":
+[...], "us": [...], "iterations": ..., "stop": ..., "cost": ..., "converged": bool},
+"versions": {...}}: the reference for recede's SQP.
 """
 import json
 import sys
@@ -142,10 +150,91 @@ def run(cfg, which):
     return {"step_us": step_us, "theta": theta, "u": applied}
 
 
+class SameNode(crocoddyl.ActionModelAbstract):
+    """recede's node exactly: the dynamics of `inner` (an RK4 node without cost, whose
+    derivatives Crocoddyl computes), the cost (x − x*)ᵀQ(x − x*) + (u − τ*)ᵀR(u − τ*) at the
+    node itself (no quadrature over the period), the state term left out at node 0 (x_0 is
+    fixed) and alone at the terminal node."""
+
+    def __init__(self, state, nu, inner, x_ref, u_ref, q_weights, r_weights, with_state):
+        crocoddyl.ActionModelAbstract.__init__(self, state, nu, 0)
+        self.inner = inner
+        self.inner_data = inner.createData() if inner is not None else None
+        self.x_ref, self.u_ref = x_ref, u_ref
+        self.q = q_weights if with_state else np.zeros_like(q_weights)
+        self.r = r_weights
+
+    def calc(self, data, x, u=None):
+        dx = self.state.diff(self.x_ref, x)
+        data.cost = float(dx @ (self.q * dx))
+        if self.inner is None or u is None:
+            data.xnext[:] = x
+            return
+        self.inner.calc(self.inner_data, x, u)
+        data.xnext[:] = self.inner_data.xnext
+        du = u - self.u_ref
+        data.cost += float(du @ (self.r * du))
+
+    def calcDiff(self, data, x, u=None):
+        dx = self.state.diff(self.x_ref, x)
+        data.Lx[:] = 2.0 * self.q * dx
+        data.Lxx[:, :] = np.diag(2.0 * self.q)
+        if self.inner is None or u is None:
+            return
+        self.inner.calcDiff(self.inner_data, x, u)
+        data.Fx[:, :] = self.inner_data.Fx
+        data.Fu[:, :] = self.inner_data.Fu
+        du = u - self.u_ref
+        data.Lu[:] = 2.0 * self.r * du
+        data.Luu[:, :] = np.diag(2.0 * self.r)
+
+
+def converge(cfg):
+    """The first step's problem (no torque box: FDDP) solved to convergence, on nodes that
+    are recede's: one RK4 step of ABA per period, the cost at the nodes."""
+    model = build_model(cfg["urdf"], cfg["locked"])
+    nv, ts, n = model.nv, cfg["ts"], cfg["horizon"]
+    state = crocoddyl.StateMultibody(model)
+    xs_ref = [np.concatenate([np.array(q), np.array(v)]) for q, v in zip(cfg["q_nominal"], cfg["v_nominal"])]
+    us_ref = [np.array(t) for t in cfg["tau_nominal"]]
+    q_weights = np.array(cfg["q_weights"], dtype=float)
+    r_weights = np.array(cfg["r_weights"], dtype=float)
+
+    def dynamics():
+        free = crocoddyl.DifferentialActionModelFreeFwdDynamics(
+            state, crocoddyl.ActuationModelFull(state), crocoddyl.CostModelSum(state, nv)
+        )
+        return crocoddyl.IntegratedActionModelRK(free, crocoddyl.RKType.four, ts, False)
+
+    running = [
+        SameNode(state, nv, dynamics(), xs_ref[i], us_ref[i], q_weights, r_weights, i > 0)
+        for i in range(n)
+    ]
+    terminal = SameNode(state, nv, None, xs_ref[n], None, q_weights, r_weights, True)
+    x0 = np.concatenate([np.array(cfg["x0_q"]), np.array(cfg["x0_v"])])
+    problem = crocoddyl.ShootingProblem(x0, running, terminal)
+    solver = crocoddyl.SolverFDDP(problem)
+    solver.th_stop = cfg["converge"]["tolerance"]
+    xs = [x0] + [xs_ref[i].copy() for i in range(1, n + 1)]
+    us = [us_ref[i].copy() for i in range(n)]
+    converged = solver.solve(xs, us, cfg["converge"]["iterations"], False)
+    return {
+        "xs": [x.tolist() for x in solver.xs],
+        "us": [u.tolist() for u in solver.us],
+        "iterations": solver.iter,
+        "stop": solver.stop,
+        "cost": solver.cost,
+        "converged": bool(converged),
+    }
+
+
 def main():
     cfg = json.load(sys.stdin)
     check_gravity(build_model(cfg["urdf"], cfg["locked"]))
-    out = {s: run(cfg, s) for s in cfg.get("solvers", ["fddp", "boxfddp"])}
+    if "converge" in cfg:
+        out = {"converged": converge(cfg)}
+    else:
+        out = {s: run(cfg, s) for s in cfg.get("solvers", ["fddp", "boxfddp"])}
     out["versions"] = {
         "crocoddyl": crocoddyl.__version__,
         "pin": pin.__version__,

@@ -62,6 +62,10 @@ SCENARIOS = {
         ["--linearize", "sqp", "--sqp-tolerance", "1e-7", "--sqp-iterations", "8"],
         {"linearize": "sqp", "sqp_tolerance": 1e-7, "sqp_iterations": 8},
     ),
+    "sqp-rk4": (
+        ["--linearize", "sqp", "--plan-defect", "rk4", "--sqp-iterations", "4"],
+        {"linearize": "sqp", "plan_defect": "rk4", "sqp_iterations": 4},
+    ),
 }
 
 

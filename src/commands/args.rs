@@ -1,8 +1,8 @@
 //! Parsers for comma-separated flag values.
 
 use recede::track::{
-    ConstraintMode, Linearization, Measurement, Push, QpFormulation, QpSolver, ReferenceKind,
-    Solver, Terminal,
+    ConstraintMode, Linearization, Measurement, PlanDefect, Push, QpFormulation, QpSolver,
+    ReferenceKind, Solver, Terminal,
 };
 use recede_robot::display::Num;
 
@@ -120,6 +120,19 @@ pub const LINEARIZATIONS: &[(&str, &str, Linearization)] = &[
             tolerance: recede::track::SQP_TOLERANCE,
             max_iterations: recede::track::SQP_MAX_ITERATIONS,
         },
+    ),
+];
+
+pub const PLAN_DEFECTS: &[(&str, &str, PlanDefect)] = &[
+    (
+        "exp-euler",
+        "the exponential Euler step x̄ ⊕ Γ f the ZOH already has",
+        PlanDefect::ExpEuler,
+    ),
+    (
+        "rk4",
+        "RK4 of --substeps steps: 4·substeps more calls of the dynamics per stage",
+        PlanDefect::Rk4,
     ),
 ];
 

@@ -2,16 +2,17 @@
 //! Python peer baseline in the same invocation.
 use super::args::{
     choice, parse_count, parse_horizon, parse_non_negative, parse_positive, parse_substeps,
-    QpChoice, CONSTRAINTS, LINEARIZATIONS, QP_SOLVERS, SOLVERS,
+    QpChoice, CONSTRAINTS, LINEARIZATIONS, PLAN_DEFECTS, QP_SOLVERS, SOLVERS,
 };
 use super::robot_args::RobotArgs;
 use anyhow::{Context, Result};
 use clap::Args;
 use recede::bench::{
-    bench_crocoddyl, bench_peer, bench_solver, BenchResult, DdpPeerResult, PeerResult,
+    bench_crocoddyl, bench_peer, bench_solver, sqp_against_crocoddyl, BenchResult,
+    ConvergedComparison, DdpPeerResult, PeerResult,
 };
 use recede::setup::load;
-use recede::track::{ConstraintMode, Linearization, Scenario, Solver, TrackError};
+use recede::track::{ConstraintMode, Linearization, PlanDefect, Scenario, Solver, TrackError};
 use recede_robot::display::Num;
 
 #[derive(Debug, Args)]
@@ -47,6 +48,10 @@ pub struct BenchArgs {
     /// or `sqp`.
     #[arg(long, default_value = "nominal", value_parser = choice(LINEARIZATIONS))]
     linearize: Linearization,
+    /// With --linearize rti|sqp: the step whose end a stage's defect takes, as `recede track
+    /// --plan-defect`.
+    #[arg(long, default_value = "exp-euler", value_parser = choice(PLAN_DEFECTS))]
+    plan_defect: PlanDefect,
     /// Limits in the optimization: `none` (the closed-form solvers) or `urdf` (the QP).
     #[arg(long, default_value = "none", value_parser = choice(CONSTRAINTS))]
     constraints: ConstraintMode,
@@ -123,6 +128,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
         // As `recede track` does: with limits, the first stage from the measured state.
         s.tracker.relinearize_first = args.constraints == ConstraintMode::Urdf;
         s.tracker.linearization = args.linearize;
+        s.tracker.plan_defect = args.plan_defect;
         s.amplitude = robot.reference.amplitude;
         s.frequency = robot.reference.frequency;
         if let Some(offset) = args.offset {
@@ -151,6 +157,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
     let mut results: Vec<BenchResult> = Vec::new();
     let mut peers: Vec<PeerResult> = Vec::new();
     let mut ddp: Vec<DdpPeerResult> = Vec::new();
+    let mut converged: Vec<ConvergedComparison> = Vec::new();
     let mut qp_agreement: Vec<String> = Vec::new();
     for &horizon in &args.horizon {
         let scenario = base(horizon);
@@ -292,6 +299,15 @@ pub fn run(args: BenchArgs) -> Result<()> {
                 );
             }
             ddp.extend(bench_crocoddyl(&robot, &scenario, python).context("Crocoddyl peer")?);
+            if matches!(args.linearize, Linearization::Sqp { .. }) {
+                if !args.json {
+                    errln!("solving step 0 to convergence: recede's SQP and Crocoddyl's FDDP N = {horizon}…");
+                }
+                converged.push(
+                    sqp_against_crocoddyl(&robot, &scenario, python)
+                        .context("SQP against Crocoddyl")?,
+                );
+            }
         }
     }
     let machine = machine_description();
@@ -301,6 +317,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
             "results": results,
             "peer": peers,
             "crocoddyl": ddp,
+            "converged": converged,
         });
         outln!("{}", serde_json::to_string_pretty(&out)?)?;
         return Ok(());
@@ -408,12 +425,12 @@ pub fn run(args: BenchArgs) -> Result<()> {
     for p in &ddp {
         let ours: Vec<String> = results
             .iter()
-            .filter(|r| r.horizon == p.horizon && !r.prefetch && !r.offset_free)
+            .filter(|r| r.horizon == p.horizon && !r.offset_free)
             .map(|r| {
                 format!(
                     "{:.1}× {}",
                     p.step_us.median / r.step_us.median,
-                    run_label(&r.solver, false, false)
+                    run_label(&r.solver, r.prefetch, false)
                 )
             })
             .collect();
@@ -426,6 +443,20 @@ pub fn run(args: BenchArgs) -> Result<()> {
             if ours.is_empty() { "-".into() } else { ours.join(", ") },
             p.max_tracking_error_rad,
             if p.within_effort { "" } else { ", torque beyond the effort limit" }
+        ));
+    }
+    for c in &converged {
+        report.push(format!(
+            "N = {}: step 0 to convergence: recede's SQP {:.10e} ({} QPs), Crocoddyl's FDDP {:.10e} ({} iterations{}); relative difference {:.1e}, inputs {:.1e} N·m apart ({})",
+            c.horizon,
+            c.sqp_cost,
+            c.sqp_iterations,
+            c.fddp_cost,
+            c.fddp_iterations,
+            if c.fddp_converged { "" } else { ", not converged" },
+            c.relative_difference,
+            c.max_input_difference,
+            c.discretization
         ));
     }
     for r in results.iter().filter(|r| !r.prefetch && !ddp.is_empty()) {

@@ -2,7 +2,7 @@
 use super::args::{
     choice, parse_finite, parse_horizon, parse_list_value, parse_non_negative, parse_positive,
     parse_push, parse_substeps, List, QpChoice, CONSTRAINTS, LINEARIZATIONS, MEASUREMENTS,
-    QP_SOLVERS, REFERENCES, SOLVERS, TERMINALS,
+    PLAN_DEFECTS, QP_SOLVERS, REFERENCES, SOLVERS, TERMINALS,
 };
 use super::robot_args::RobotArgs;
 use anyhow::{Context, Result};
@@ -13,8 +13,8 @@ use recede::plot::{self, Panel, Series};
 use recede::setup::{display_path, dynamics, load, pinocchio_data_bytes, LoadedRobot};
 use recede::track::{
     estimator, reference_nominal, run_tracking_until, ConstraintMode, EstimatorConfig,
-    Linearization, Measurement, QpSolver, ReferenceKind, Scenario, Solver, StopReason, Terminal,
-    TrackError, TrackLog, TrackSummary, TrackWeights,
+    Linearization, Measurement, PlanDefect, QpSolver, ReferenceKind, Scenario, Solver, StopReason,
+    Terminal, TrackError, TrackLog, TrackSummary, TrackWeights,
 };
 use recede_robot::LimitOverride;
 use std::ops::ControlFlow;
@@ -159,6 +159,10 @@ pub struct TrackArgs {
     /// With --linearize sqp: at most this many QPs per step.
     #[arg(long, default_value_t = recede::track::SQP_MAX_ITERATIONS)]
     sqp_iterations: u32,
+    /// With --linearize rti|sqp: the step whose end a stage's defect takes, `exp-euler`
+    /// (x̄ ⊕ Γ f, no further call) or `rk4` (--substeps RK4 steps).
+    #[arg(long, default_value = "exp-euler", value_parser = choice(PLAN_DEFECTS))]
+    plan_defect: PlanDefect,
     /// Model of the first stage of each horizon: `measured` (the ZOH of the linearization at
     /// the measured state, with its affine term) or `nominal`. Default: measured with
     /// constraints, else nominal.
@@ -343,6 +347,7 @@ pub fn run(args: TrackArgs) -> Result<()> {
         },
         other => other,
     };
+    scenario.tracker.plan_defect = args.plan_defect;
     scenario.pushes = args.pushes.clone();
     scenario.step_time = args.step_time;
     scenario.tracker.limit_margin = args.limit_margin;

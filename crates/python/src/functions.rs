@@ -146,6 +146,7 @@ const TRACK_KEYWORDS: &[&str] = &[
     "linearize",
     "sqp_tolerance",
     "sqp_iterations",
+    "plan_defect",
     "step_time",
     "push",
     "progress",
@@ -205,6 +206,7 @@ fn track<'py>(
     let first_stage: Option<String> = kw.get("first_stage")?;
     let measure: Option<String> = kw.get("measure")?;
     let linearize: String = kw.or("linearize", "nominal".to_owned())?;
+    let plan_defect: String = kw.or("plan_defect", "exp-euler".to_owned())?;
     let noise = FilterNoise::default();
     s.tracker = Settings {
         ts: kw.or("ts", s.tracker.ts)?,
@@ -226,6 +228,7 @@ fn track<'py>(
         linearize: &linearize,
         sqp_tolerance: kw.or("sqp_tolerance", recede::track::SQP_TOLERANCE)?,
         sqp_iterations: kw.or("sqp_iterations", recede::track::SQP_MAX_ITERATIONS)?,
+        plan_defect: &plan_defect,
         filter_noise: FilterNoise {
             position: kw.or("kf_position_noise", noise.position)?,
             velocity: kw.or("kf_velocity_noise", noise.velocity)?,

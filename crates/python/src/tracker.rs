@@ -7,7 +7,7 @@ use numpy::PyArray1;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use recede::setup::RobotDynamics;
-use recede::track::{check_reference_limits, Linearization};
+use recede::track::{check_reference_limits, Linearization, PlanDefect};
 use recede_robot::{Dynamics, NominalTrajectory};
 use recede_track::estimator::{self, FilterNoise};
 use recede_track::{
@@ -69,6 +69,10 @@ pub(crate) const SOLVERS: &[(&str, Solver)] = &[
 pub(crate) const TERMINALS: &[(&str, Terminal)] = &[("q", Terminal::Q), ("dare", Terminal::Dare)];
 pub(crate) const FIRST_STAGES: &[(&str, bool)] = &[("measured", true), ("nominal", false)];
 pub(crate) const LINEARIZATIONS: &[(&str, u8)] = &[("nominal", 0), ("rti", 1), ("sqp", 2)];
+pub(crate) const PLAN_DEFECTS: &[(&str, PlanDefect)] = &[
+    ("exp-euler", PlanDefect::ExpEuler),
+    ("rk4", PlanDefect::Rk4),
+];
 pub(crate) const MEASUREMENTS: &[(&str, Measurement)] = &[
     ("position", Measurement::Position),
     ("state", Measurement::State),
@@ -97,6 +101,7 @@ pub(crate) struct Settings<'a, 'py> {
     pub linearize: &'a str,
     pub sqp_tolerance: f64,
     pub sqp_iterations: u32,
+    pub plan_defect: &'a str,
     /// `kf_position_noise`, `kf_velocity_noise`, `kf_acceleration_noise`,
     /// `kf_disturbance_rate`.
     pub filter_noise: FilterNoise,
@@ -156,6 +161,7 @@ impl Settings<'_, '_> {
                 max_iterations: self.sqp_iterations,
             },
         };
+        config.plan_defect = choice("plan_defect", self.plan_defect, PLAN_DEFECTS)?;
         config.prefetch = self.prefetch;
         config.substeps = self.substeps;
         config.use_defect = self.defect;
@@ -250,7 +256,8 @@ struct State {
 /// `recede track --model-armature`. `linearize`: `"nominal"` (along the reference), `"rti"`
 /// (every stage, every step, along the last plan shifted by one period: call `prepare()`
 /// after a step to do that before the next measurement) or `"sqp"` (iterated to
-/// `sqp_tolerance`, at most `sqp_iterations` QPs), as `recede track --linearize`.
+/// `sqp_tolerance`, at most `sqp_iterations` QPs), as `recede track --linearize`;
+/// `plan_defect`: `"exp-euler"` or `"rk4"`, as `--plan-defect`.
 ///
 /// `step` releases the GIL while the Rust core works. A call that uses the tracker itself
 /// (`step`, `set_reference`, `push_reference`, `reset`, `prediction`) while another thread is
@@ -423,7 +430,7 @@ impl PyTracker {
         kf_acceleration_noise = estimator::DEFAULT_ACCELERATION_NOISE,
         kf_disturbance_rate = estimator::DEFAULT_DISTURBANCE_RATE, model_armature = 0.0,
         linearize = "nominal", sqp_tolerance = recede::track::SQP_TOLERANCE,
-        sqp_iterations = recede::track::SQP_MAX_ITERATIONS
+        sqp_iterations = recede::track::SQP_MAX_ITERATIONS, plan_defect = "exp-euler"
     ))]
     #[allow(clippy::too_many_arguments)]
     fn py_new(
@@ -452,6 +459,7 @@ impl PyTracker {
         linearize: &str,
         sqp_tolerance: f64,
         sqp_iterations: u32,
+        plan_defect: &str,
     ) -> PyResult<Self> {
         let [w_position, w_velocity, w_torque] = weights_from_dict(weights)?;
         let horizon = crate::convert::count("horizon", horizon)?;
@@ -476,6 +484,7 @@ impl PyTracker {
             linearize,
             sqp_tolerance,
             sqp_iterations,
+            plan_defect,
             filter_noise: FilterNoise {
                 position: kf_position_noise,
                 velocity: kf_velocity_noise,

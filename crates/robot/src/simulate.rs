@@ -6,7 +6,7 @@
 //! compose exactly as in a vector space.
 use crate::dynamics::Dynamics;
 use crate::error::DynamicsError;
-use nalgebra::DVector;
+use nalgebra::{DMatrix, DVector};
 
 /// Most RK4 steps per control period. RK4's error falls as `(ts / substeps)⁴`: past a few
 /// tens of substeps rounding dominates, and the bound keeps one period's work finite.
@@ -173,6 +173,69 @@ pub fn rk4_step_with_friction(
     Ok((q, v))
 }
 
+/// [`rk4_step`] without friction and its exact derivatives in the tangent space: the end
+/// `(q, v)` of `substeps` RK4 steps from `(q, v)` under `τ`, and `A = ∂x⁺/∂x` (`2nv × 2nv`),
+/// `B = ∂x⁺/∂τ` (`2nv × nv`), by the chain rule through the four stages of each step:
+///
+/// ```text
+/// K_s = f(x + c_s h K_{s−1}),  c = (0, ½, ½, 1),   x⁺ = x + h/6 (K_1 + 2K_2 + 2K_3 + K_4)
+/// ∂K_s/∂x = Ac_s (I + c_s h ∂K_{s−1}/∂x),   ∂K_s/∂τ = Ac_s c_s h ∂K_{s−1}/∂τ + Bc_s
+/// ```
+///
+/// with `(Ac_s, Bc_s)` the continuous linearization at stage `s` (4·`substeps` calls of
+/// [`Dynamics::linearize`]). The stage points are `q ⊕ c_s h v_{s−1}`, as in [`rk4_step`];
+/// the derivatives take `⊕` as `+`, exact for revolute and prismatic joints (for a
+/// continuous joint's `(cos, sin)` pair they leave out the curvature of `integrate`).
+#[allow(clippy::type_complexity)]
+pub fn rk4_step_linearized(
+    dynamics: &mut dyn Dynamics,
+    q: &DVector<f64>,
+    v: &DVector<f64>,
+    tau: &DVector<f64>,
+    ts: f64,
+    substeps: usize,
+) -> Result<(DVector<f64>, DVector<f64>, DMatrix<f64>, DMatrix<f64>), DynamicsError> {
+    check_period(ts, substeps)?;
+    let nv = dynamics.nv();
+    let h = ts / substeps as f64;
+    let (mut q, mut v) = (q.clone(), v.clone());
+    let mut a_total = DMatrix::identity(2 * nv, 2 * nv);
+    let mut b_total = DMatrix::zeros(2 * nv, nv);
+    let eye = DMatrix::<f64>::identity(2 * nv, 2 * nv);
+    for _ in 0..substeps {
+        let mut k_prev = DVector::zeros(2 * nv);
+        let mut dk_dx_prev = DMatrix::zeros(2 * nv, 2 * nv);
+        let mut dk_du_prev = DMatrix::zeros(2 * nv, nv);
+        let mut sum_k = DVector::zeros(2 * nv);
+        let mut sum_dx = DMatrix::zeros(2 * nv, 2 * nv);
+        let mut sum_du = DMatrix::zeros(2 * nv, nv);
+        for (c, weight) in [(0.0, 1.0), (0.5, 2.0), (0.5, 2.0), (1.0, 1.0)] {
+            let qs = dynamics.integrate(&q, &(k_prev.rows(0, nv) * (c * h)))?;
+            let vs = &v + k_prev.rows(nv, nv) * (c * h);
+            let lin = dynamics.linearize(&qs, &vs, tau)?;
+            let dk_dx = &lin.ac * (&eye + &dk_dx_prev * (c * h));
+            let dk_du = &lin.ac * &dk_du_prev * (c * h) + &lin.bc;
+            sum_k += &lin.f * weight;
+            sum_dx += &dk_dx * weight;
+            sum_du += &dk_du * weight;
+            k_prev = lin.f;
+            dk_dx_prev = dk_dx;
+            dk_du_prev = dk_du;
+        }
+        let step_a = &eye + sum_dx * (h / 6.0);
+        let step_b = sum_du * (h / 6.0);
+        b_total = &step_a * b_total + step_b;
+        a_total = step_a * a_total;
+        let dx = sum_k * (h / 6.0);
+        q = dynamics.integrate(&q, &dx.rows(0, nv).into_owned())?;
+        v += dx.rows(nv, nv);
+    }
+    if q.iter().chain(v.iter()).any(|x| !x.is_finite()) {
+        return Err(DynamicsError::NonFiniteResult { what: "RK4 step" });
+    }
+    Ok((q, v, a_total, b_total))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -263,5 +326,56 @@ mod tests {
                 got: 2
             })
         ));
+    }
+
+    /// The RK4 step's derivatives against central differences of [`rk4_step`] on the
+    /// planar arm (closed-form dynamics), and its end against [`rk4_step`]'s.
+    #[test]
+    fn rk4_derivatives_match_finite_differences() {
+        let mut arm = crate::PlanarTwoLink::default();
+        let q = DVector::from_vec(vec![0.4, -0.7]);
+        let v = DVector::from_vec(vec![1.3, -0.6]);
+        let tau = DVector::from_vec(vec![3.0, -1.0]);
+        let (ts, substeps) = (0.01, 2);
+        let (q1, v1, a, b) = rk4_step_linearized(&mut arm, &q, &v, &tau, ts, substeps).unwrap();
+        let (q_ref, v_ref) = rk4_step(&mut arm, &q, &v, &tau, ts, substeps).unwrap();
+        // The same stages in another order of operations: a few units of roundoff.
+        assert!((&q1 - &q_ref).amax() < 1e-14 && (&v1 - &v_ref).amax() < 1e-14);
+        let eps = 1e-6;
+        let end = |arm: &mut crate::PlanarTwoLink,
+                   q: &DVector<f64>,
+                   v: &DVector<f64>,
+                   t: &DVector<f64>| {
+            let (q, v) = rk4_step(arm, q, v, t, ts, substeps).unwrap();
+            DVector::from_iterator(4, q.iter().chain(v.iter()).copied())
+        };
+        for c in 0..6 {
+            let (mut qp, mut vp, mut tp) = (q.clone(), v.clone(), tau.clone());
+            let (mut qm, mut vm, mut tm) = (q.clone(), v.clone(), tau.clone());
+            match c {
+                0 | 1 => {
+                    qp[c] += eps;
+                    qm[c] -= eps;
+                }
+                2 | 3 => {
+                    vp[c - 2] += eps;
+                    vm[c - 2] -= eps;
+                }
+                _ => {
+                    tp[c - 4] += eps;
+                    tm[c - 4] -= eps;
+                }
+            }
+            let fd = (end(&mut arm, &qp, &vp, &tp) - end(&mut arm, &qm, &vm, &tm)) / (2.0 * eps);
+            let exact = if c < 4 {
+                a.column(c).into_owned()
+            } else {
+                b.column(c - 4).into_owned()
+            };
+            // Central differences at 1e-6: truncation ~1e-12 · third derivatives, roundoff
+            // ~1e-10; measured 3.2e-11 … 1.2e-10 relative.
+            let error = (&fd - &exact).amax() / exact.amax().max(1.0);
+            assert!(error < 1e-9, "column {c}: {error:e}");
+        }
     }
 }

@@ -172,6 +172,24 @@ impl Linearization {
     }
 }
 
+/// Where a stage along the plan takes the end of its step from, for the defect
+/// ([`TrackerConfig::plan_defect`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PlanDefect {
+    /// `x̄ ⊕ Γ f(x̄, ū)`, the exponential Euler step, with the ZOH of the linearization: no
+    /// further call of the dynamics. Local error third order in `Ts`; `(A, B)` are the
+    /// linearized flow's, which differ from the derivatives of the step by second-order
+    /// terms, so SQP's fixed point is that of those Jacobians.
+    ExpEuler,
+    /// The stage is the RK4 map of [`TrackerConfig::substeps`] steps from `x̄` under `ū`:
+    /// its end, and its exact derivatives through the four stages of each step instead of
+    /// the ZOH (`4·substeps` linearizations per stage, with allocations). Local error fifth
+    /// order; with one substep the discretization of Crocoddyl's RK4 nodes, and SQP then
+    /// converges to the stationary point of that discretized problem.
+    Rk4,
+}
+
 /// Default [`Linearization::Sqp`] tolerance on the change of the plan's inputs (N·m).
 pub const SQP_TOLERANCE: f64 = 1e-8;
 /// Default [`Linearization::Sqp`] iteration limit.
@@ -217,6 +235,8 @@ pub struct TrackerConfig {
     /// `relinearize_first` has no effect, and with `prefetch` a second thread discretizes
     /// each stage while the step linearizes the next.
     pub linearization: Linearization,
+    /// Along the plan: the step whose end the defect takes ([`PlanDefect`]).
+    pub plan_defect: PlanDefect,
     /// Prepare the entering stages on a second thread ([`crate::LtvTracker::enable_prefetch`]):
     /// the same moves, a shorter step on a machine with a core to spare.
     pub prefetch: bool,
@@ -277,6 +297,7 @@ impl TrackerConfig {
             constraints: ConstraintMode::Urdf,
             relinearize_first: false,
             linearization: Linearization::Nominal,
+            plan_defect: PlanDefect::ExpEuler,
             prefetch: false,
             limit_margin: 0.02,
             torque_rate: None,
@@ -497,12 +518,13 @@ impl serde::Serialize for TrackerConfig {
             qp_time_limit,
             relinearize_first,
             linearization,
+            plan_defect,
             prefetch,
             use_defect,
             open_loop,
             estimator,
         } = self;
-        let mut s = serializer.serialize_struct("TrackerConfig", 18)?;
+        let mut s = serializer.serialize_struct("TrackerConfig", 19)?;
         s.serialize_field("ts", ts)?;
         s.serialize_field("horizon", horizon)?;
         s.serialize_field("substeps", substeps)?;
@@ -517,6 +539,7 @@ impl serde::Serialize for TrackerConfig {
         s.serialize_field("qp_time_limit", qp_time_limit)?;
         s.serialize_field("relinearize_first", relinearize_first)?;
         s.serialize_field("linearization", linearization)?;
+        s.serialize_field("plan_defect", plan_defect)?;
         s.serialize_field("prefetch", prefetch)?;
         s.serialize_field("use_defect", use_defect)?;
         s.serialize_field("open_loop", open_loop)?;

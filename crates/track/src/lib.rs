@@ -119,7 +119,7 @@ mod tracker;
 mod trajectory_linearization;
 
 pub use config::{
-    ConstraintMode, Linearization, Solver, Terminal, TrackWeights, TrackerConfig,
+    ConstraintMode, Linearization, PlanDefect, Solver, Terminal, TrackWeights, TrackerConfig,
     DEFAULT_POSITION_WEIGHT, DEFAULT_TORQUE_WEIGHT, DEFAULT_VELOCITY_WEIGHT, MAX_HORIZON,
     MAX_WEIGHT, SQP_MAX_ITERATIONS, SQP_TOLERANCE,
 };

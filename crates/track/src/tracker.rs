@@ -132,6 +132,8 @@ pub struct LtvTracker<D: Dynamics> {
     /// Along the nominal or along the plan ([`TrackerConfig::linearization`]), and the plan
     /// and buffers of the latter.
     linearization: Linearization,
+    /// Along the plan with [`crate::PlanDefect::Rk4`]: `(Ts, substeps)` of its RK4 step.
+    plan_rk4: Option<(f64, usize)>,
     along: AlongPlan,
     /// Along the plan with prefetch: the second thread that discretizes each step's stages
     /// while this one linearizes them.
@@ -321,6 +323,8 @@ impl<D: Dynamics> LtvTracker<D> {
             disturbance: DVector::zeros(nv),
             saturated: false,
             linearization: config.linearization,
+            plan_rk4: (config.plan_defect == crate::PlanDefect::Rk4)
+                .then_some((config.ts, config.substeps)),
             along: AlongPlan::new(nq, nv, horizon),
             spread: None,
         };
@@ -1063,7 +1067,7 @@ impl<D: Dynamics> LtvTracker<D> {
 /// first-order accurate around it, one call of the dynamics. Allocates nothing with a
 /// backend whose `linearize_into`, `integrate_into` and `difference_into` do not.
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn stage_at_point<D: Dynamics + ?Sized>(
+pub(crate) fn stage_at_point<D: Dynamics>(
     model: &mut D,
     zoh: &mut recede_zoh::SecondOrderZoh,
     nominal: &NominalTrajectory,
@@ -1076,7 +1080,7 @@ pub(crate) fn stage_at_point<D: Dynamics + ?Sized>(
     timing: &mut StepTiming,
 ) -> Result<(), TrackError> {
     let start = Instant::now();
-    linearize_point(model, tau_star, j, point, w_bar)?;
+    linearize_point(model, tau_star, j, point, w_bar, None)?;
     let linearized = Instant::now();
     discretize_point(model, zoh, nominal, j, point, dx_bar, w_bar, stage)?;
     timing.linearize_us += (linearized - start).as_secs_f64() * 1e6;
@@ -1085,17 +1089,33 @@ pub(crate) fn stage_at_point<D: Dynamics + ?Sized>(
 }
 
 /// The first half of [`stage_at_point`]: the linearization at the point, the input
-/// `τ*_j + w_bar` into `point.u`.
-pub(crate) fn linearize_point<D: Dynamics + ?Sized>(
+/// `τ*_j + w_bar` into `point.u`; with `rk4 = Some((ts, substeps))` instead the RK4 step
+/// from the point, its end and exact derivatives into `point.end`, `point.rk4`
+/// ([`crate::PlanDefect::Rk4`]).
+pub(crate) fn linearize_point<D: Dynamics>(
     model: &mut D,
     tau_star: &[DVector<f64>],
     j: usize,
     point: &mut FirstStage,
     w_bar: &DVector<f64>,
+    rk4: Option<(f64, usize)>,
 ) -> Result<(), TrackError> {
     point.u.copy_from(&tau_star[j]);
     point.u += w_bar;
-    model.linearize_into(&point.q, &point.v, &point.u, &mut point.lin)?;
+    match rk4 {
+        Some((ts, substeps)) => {
+            let (q, v, a, b) = recede_robot::simulate::rk4_step_linearized(
+                model, &point.q, &point.v, &point.u, ts, substeps,
+            )?;
+            point.end = Some((q, v));
+            point.rk4 = Some((a, b));
+        }
+        None => {
+            model.linearize_into(&point.q, &point.v, &point.u, &mut point.lin)?;
+            point.end = None;
+            point.rk4 = None;
+        }
+    }
     Ok(())
 }
 
@@ -1112,21 +1132,41 @@ pub(crate) fn discretize_point<D: Dynamics + ?Sized>(
     stage: &mut Stage,
 ) -> Result<(), TrackError> {
     let nv = model.nv();
-    zoh.discretize_affine_into(
-        &point.lin.ac,
-        &point.lin.bc,
-        &point.lin.f,
-        nominal.ts,
-        &mut stage.a,
-        &mut stage.b,
-        &mut point.step,
-    )?;
-    point.tangent.copy_from(&point.step.rows(0, nv));
-    model.integrate_into(&point.q, &point.tangent, &mut point.q_next)?;
-    model.difference_into(&nominal.q[j + 1], &point.q_next, &mut point.tangent)?;
-    stage.d.rows_mut(0, nv).copy_from(&point.tangent);
-    for m in 0..nv {
-        stage.d[nv + m] = point.v[m] + point.step[nv + m] - nominal.v[j + 1][m];
+    match &point.rk4 {
+        // The RK4 map's own derivatives.
+        Some((a, b)) => {
+            stage.a.copy_from(a);
+            stage.b.copy_from(b);
+        }
+        None => zoh.discretize_affine_into(
+            &point.lin.ac,
+            &point.lin.bc,
+            &point.lin.f,
+            nominal.ts,
+            &mut stage.a,
+            &mut stage.b,
+            &mut point.step,
+        )?,
+    }
+    match &point.end {
+        // The RK4 step's end.
+        Some((q_end, v_end)) => {
+            model.difference_into(&nominal.q[j + 1], q_end, &mut point.tangent)?;
+            stage.d.rows_mut(0, nv).copy_from(&point.tangent);
+            for m in 0..nv {
+                stage.d[nv + m] = v_end[m] - nominal.v[j + 1][m];
+            }
+        }
+        // x̄ ⊕ Γ f.
+        None => {
+            point.tangent.copy_from(&point.step.rows(0, nv));
+            model.integrate_into(&point.q, &point.tangent, &mut point.q_next)?;
+            model.difference_into(&nominal.q[j + 1], &point.q_next, &mut point.tangent)?;
+            stage.d.rows_mut(0, nv).copy_from(&point.tangent);
+            for m in 0..nv {
+                stage.d[nv + m] = point.v[m] + point.step[nv + m] - nominal.v[j + 1][m];
+            }
+        }
     }
     // d −= A δx̄ + B w̄: exact at the point.
     point.step.gemv(1.0, &stage.a, dx_bar, 0.0);
@@ -1165,6 +1205,10 @@ pub(crate) struct FirstStage {
     /// A tangent vector (`nv`) and the configuration the step reaches (`nq`).
     tangent: DVector<f64>,
     q_next: DVector<f64>,
+    /// With [`crate::PlanDefect::Rk4`]: the end `(q, v)` of the RK4 step from the point,
+    /// and its derivatives `(A, B)`.
+    end: Option<(DVector<f64>, DVector<f64>)>,
+    rk4: Option<(DMatrix<f64>, DMatrix<f64>)>,
 }
 
 impl FirstStage {
@@ -1177,6 +1221,8 @@ impl FirstStage {
             step: DVector::zeros(2 * nv),
             tangent: DVector::zeros(nv),
             q_next: DVector::zeros(nq),
+            end: None,
+            rk4: None,
         }
     }
 }

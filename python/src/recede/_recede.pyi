@@ -176,7 +176,8 @@ class Tracker:
     next measurement) or `"sqp"` (the same iterated until no input of the plan moves by more
     than `sqp_tolerance` N·m and no state by more than it, at most `sqp_iterations` QPs).
     Along the plan `prefetch` runs each stage's ZOH on a second thread while the step
-    linearizes the next.
+    linearizes the next; `plan_defect`: `"exp-euler"` (the default) or `"rk4"` (each stage
+    the RK4 map of `substeps` steps with its exact derivatives), as `--plan-defect`.
 
     `step` releases the GIL while the Rust core works. A call that uses the tracker itself
     (`step`, `set_reference`, `push_reference`, `reset`, `prediction`) while another thread
@@ -229,6 +230,7 @@ class Tracker:
         linearize: Literal["nominal", "rti", "sqp"] = "nominal",
         sqp_tolerance: float = 1e-8,
         sqp_iterations: int = 20,
+        plan_defect: Literal["exp-euler", "rk4"] = "exp-euler",
     ) -> None: ...
     def prepare(self) -> None:
         """With `linearize="rti"` or `"sqp"`: linearize and discretize the next step's stages
@@ -261,7 +263,7 @@ def track(robot: Robot, **scenario: Any) -> dict[str, Any]:
     `limit_margin`, `torque_rate`, `qp_solver`, `qp_iterations`, `qp_time_limit`,
     `settle_time`, `offset_free`, `measure`, `kf_position_noise`, `kf_velocity_noise`,
     `kf_acceleration_noise`, `kf_disturbance_rate`; the estimator's as in `Tracker`;
-    `linearize`, `sqp_tolerance`, `sqp_iterations` as in `Tracker`; `reference="step"` with
+    `linearize`, `sqp_tolerance`, `sqp_iterations`, `plan_defect` as in `Tracker`; `reference="step"` with
     `step_time`; `push`, one `"JOINT=N·m·s@t"` or a list of them), and
     `progress`, a callable `progress(k, steps)` called every 1 % of the
     run.
