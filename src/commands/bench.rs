@@ -495,13 +495,23 @@ pub fn run(args: BenchArgs) -> Result<()> {
         }
     }
     for r in results.iter().filter(|r| r.prefetch) {
-        report.push(format!(
-            "{} N = {}: the prefetch thread's linearize {:.1} µs and ZOH {:.1} µs per stage ran beside the step; wait: what the step waited for it",
-            run_label(&r.solver, true, r.offset_free),
-            r.horizon,
-            r.prefetch_linearize_us,
-            r.prefetch_zoh_us
-        ));
+        report.push(if args.linearize.along_plan() {
+            format!(
+                "{} N = {}: the second thread's ZOHs of the step's {} stages took {:.1} µs beside its linearizations; wait: what the step waited for them after its last",
+                run_label(&r.solver, true, r.offset_free),
+                r.horizon,
+                r.horizon,
+                r.prefetch_zoh_us
+            )
+        } else {
+            format!(
+                "{} N = {}: the prefetch thread's linearize {:.1} µs and ZOH {:.1} µs per stage ran beside the step; wait: what the step waited for it",
+                run_label(&r.solver, true, r.offset_free),
+                r.horizon,
+                r.prefetch_linearize_us,
+                r.prefetch_zoh_us
+            )
+        });
     }
     for p in &peers {
         let ratio = |r: Option<f64>| r.map_or("-".to_string(), |r| format!("{r:.0}×"));
