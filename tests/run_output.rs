@@ -267,7 +267,7 @@ fn joint_names_that_need_quoting_keep_the_columns() {
     let (header, rows) = csv_rows(&out);
     assert!(header.contains(&"q_j,1".to_string()), "{header:?}");
     assert!(header.contains(&"u_j\n\"2".to_string()), "{header:?}");
-    assert_eq!(header.len(), 1 + 5 * 2 + 5);
+    assert_eq!(header.len(), 1 + 5 * 2 + 6);
     assert_consistent(&out);
     assert_eq!(rows.len(), 40);
 }
