@@ -332,6 +332,43 @@ pub struct DdpPeerResult {
 
 const CROCODDYL_SOURCE: &str = include_str!("../python/benchmarks/crocoddyl_peer.py");
 
+/// Runs the Crocoddyl peer script on `input` with `python` (the script, and the condensed
+/// peer it imports the model and the plant's RK4 from, in the source tree or written from
+/// the built-in copies); its JSON output.
+fn run_crocoddyl(
+    python: &Path,
+    input: &serde_json::Value,
+) -> Result<serde_json::Value, BenchError> {
+    let script = in_tree_or_temp(
+        "python/benchmarks/crocoddyl_peer.py",
+        CROCODDYL_SOURCE,
+        "recede-peers/benchmarks/crocoddyl_peer.py",
+    )?;
+    in_tree_or_temp(
+        "python/baselines/ltv_mpc_peer.py",
+        PEER_SOURCE,
+        "recede-peers/baselines/ltv_mpc_peer.py",
+    )?;
+    let output = run_script(python, &script, &input.to_string())?;
+    serde_json::from_str(&output)
+        .map_err(|e| BenchError::Peer(format!("unreadable Crocoddyl output: {e}")))
+}
+
+/// A JSON array of number arrays as rows (missing or non-numeric entries left out).
+fn json_rows(v: &serde_json::Value) -> Vec<Vec<f64>> {
+    v.as_array()
+        .map(|rows| {
+            rows.iter()
+                .map(|r| {
+                    r.as_array()
+                        .map(|r| r.iter().filter_map(|x| x.as_f64()).collect())
+                        .unwrap_or_default()
+                })
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
 /// recede's SQP against Crocoddyl's FDDP, both to convergence, on the first step's problem
 /// ([`sqp_against_crocoddyl`]).
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -392,38 +429,12 @@ pub fn sqp_against_crocoddyl(
     let (mut input, _) = peer_input(robot, &scenario, 1)?;
     input["integrator"] = serde_json::json!("rk4");
     input["converge"] = serde_json::json!({"iterations": 500, "tolerance": 1e-16});
-    let script = in_tree_or_temp(
-        "python/benchmarks/crocoddyl_peer.py",
-        CROCODDYL_SOURCE,
-        "recede-peers/benchmarks/crocoddyl_peer.py",
-    )?;
-    in_tree_or_temp(
-        "python/baselines/ltv_mpc_peer.py",
-        PEER_SOURCE,
-        "recede-peers/baselines/ltv_mpc_peer.py",
-    )?;
-    let output = run_script(python, &script, &input.to_string())?;
-    let out: serde_json::Value = serde_json::from_str(&output)
-        .map_err(|e| BenchError::Peer(format!("unreadable Crocoddyl output: {e}")))?;
+    let out = run_crocoddyl(python, &input)?;
     let c = &out["converged"];
-    let rows = |v: &serde_json::Value| -> Vec<DVector<f64>> {
-        v.as_array()
-            .map(|rows| {
-                rows.iter()
-                    .map(|r| {
-                        DVector::from_iterator(
-                            r.as_array().map_or(0, |r| r.len()),
-                            r.as_array()
-                                .into_iter()
-                                .flatten()
-                                .filter_map(|x| x.as_f64()),
-                        )
-                    })
-                    .collect()
-            })
-            .unwrap_or_default()
+    let vectors = |v: &serde_json::Value| -> Vec<DVector<f64>> {
+        json_rows(v).into_iter().map(DVector::from_vec).collect()
     };
-    let (xs, us) = (rows(&c["xs"]), rows(&c["us"]));
+    let (xs, us) = (vectors(&c["xs"]), vectors(&c["us"]));
     let nq = robot.model.dof();
     if xs.len() != n + 1 || us.len() != n {
         return Err(BenchError::Peer(format!(
@@ -495,20 +506,7 @@ pub fn bench_crocoddyl(
     let (mut input, theta_nominal) = peer_input(robot, scenario, steps)?;
     input["solvers"] = serde_json::json!(["fddp", "boxfddp"]);
     input["integrator"] = serde_json::json!("euler");
-    let script = in_tree_or_temp(
-        "python/benchmarks/crocoddyl_peer.py",
-        CROCODDYL_SOURCE,
-        "recede-peers/benchmarks/crocoddyl_peer.py",
-    )?;
-    // It imports the model and the plant's RK4 from the condensed peer, beside it.
-    in_tree_or_temp(
-        "python/baselines/ltv_mpc_peer.py",
-        PEER_SOURCE,
-        "recede-peers/baselines/ltv_mpc_peer.py",
-    )?;
-    let output = run_script(python, &script, &input.to_string())?;
-    let out: serde_json::Value = serde_json::from_str(&output)
-        .map_err(|e| BenchError::Peer(format!("unreadable Crocoddyl output: {e}")))?;
+    let out = run_crocoddyl(python, &input)?;
     let versions = format!(
         "Crocoddyl {}, pin {}, {} nodes",
         out["versions"]["crocoddyl"].as_str().unwrap_or("?"),
@@ -516,19 +514,6 @@ pub fn bench_crocoddyl(
         out["versions"]["integrator"].as_str().unwrap_or("?")
     );
     let effort: Vec<f64> = robot.model.joints.iter().map(|j| j.limits.effort).collect();
-    let table = |v: &serde_json::Value| -> Vec<Vec<f64>> {
-        v.as_array()
-            .map(|rows| {
-                rows.iter()
-                    .map(|r| {
-                        r.as_array()
-                            .map(|r| r.iter().filter_map(|x| x.as_f64()).collect())
-                            .unwrap_or_default()
-                    })
-                    .collect()
-            })
-            .unwrap_or_default()
-    };
     let first_settled = (scenario.settle_time / scenario.tracker.ts).ceil() as usize;
     ["fddp", "boxfddp"]
         .iter()
@@ -540,8 +525,8 @@ pub fn bench_crocoddyl(
                 .iter()
                 .filter_map(|x| x.as_f64())
                 .collect();
-            let theta = table(&run["theta"]);
-            let u = table(&run["u"]);
+            let theta = json_rows(&run["theta"]);
+            let u = json_rows(&run["u"]);
             if theta.len() != steps || u.len() != steps {
                 return Err(BenchError::Peer(format!(
                     "Crocoddyl {solver}: {} states and {} torques for {steps} steps",

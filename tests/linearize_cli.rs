@@ -149,6 +149,8 @@ fn sqp_converges_to_crocoddyls_fddp_solution_on_the_same_problem() {
     assert_eq!(c["fddp_converged"], true, "{c}");
     let relative = c["relative_difference"].as_f64().unwrap();
     let inputs = c["max_input_difference"].as_f64().unwrap();
-    assert!(relative <= 1e-9, "{c}");
-    assert!(inputs <= 1e-6, "{c}");
+    // The same problem: the costs differ by the rounding of their sums, the inputs by what
+    // the two iterative solvers leave at their tolerances.
+    assert!(relative <= 1e-12, "{c}");
+    assert!(inputs <= 1e-9, "{c}");
 }

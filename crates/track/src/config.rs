@@ -158,14 +158,6 @@ impl Linearization {
         }
     }
 
-    /// The default tolerance and iteration limit of [`Linearization::Sqp`].
-    pub fn sqp() -> Self {
-        Linearization::Sqp {
-            tolerance: SQP_TOLERANCE,
-            max_iterations: SQP_MAX_ITERATIONS,
-        }
-    }
-
     /// Along the plan (RTI or SQP) rather than the nominal.
     pub fn along_plan(self) -> bool {
         !matches!(self, Linearization::Nominal)

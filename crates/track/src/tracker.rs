@@ -392,7 +392,8 @@ impl<D: Dynamics> LtvTracker<D> {
     /// One control step from the measured `q` (`nq`) and `v` (`nv`) at step `k` (node `k` of
     /// the nominal): the torque to apply, what the QP did and what was applied, and the
     /// timing. Allocates nothing in the unconstrained path, nor in the constrained one where
-    /// no limit is active (with a backend whose `difference_into`, `integrate_into`,
+    /// no limit is active, also along the plan but with [`crate::PlanDefect::Rk4`] and
+    /// in a step that has no plan to start from (with a backend whose `difference_into`, `integrate_into`,
     /// `linearize_into` and `linearize_at_acceleration_into` allocate nothing). On error the
     /// tracker is unchanged but for the stages that entered the window, so the step can be
     /// retried; no input is returned.
@@ -1054,6 +1055,7 @@ impl<D: Dynamics> LtvTracker<D> {
             &mut self.first,
             &self.dx,
             &self.last_du,
+            None,
             &mut self.stages[0],
             &mut self.output.timing,
         )
@@ -1065,7 +1067,8 @@ impl<D: Dynamics> LtvTracker<D> {
 /// there with its affine term `f`, so that the step from the point is `Γ f`
 /// (`Γ = ∫₀^Ts e^{Ac s} ds`), and `d = (x̄ ⊕ Γ f) ⊖ x*_{j+1} − A δx̄ − B w̄`: exact at the point,
 /// first-order accurate around it, one call of the dynamics. Allocates nothing with a
-/// backend whose `linearize_into`, `integrate_into` and `difference_into` do not.
+/// backend whose `linearize_into`, `integrate_into` and `difference_into` do not. With
+/// `rk4 = Some((ts, substeps))` the stage is the RK4 map instead ([`linearize_point`]).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn stage_at_point<D: Dynamics>(
     model: &mut D,
@@ -1076,11 +1079,12 @@ pub(crate) fn stage_at_point<D: Dynamics>(
     point: &mut FirstStage,
     dx_bar: &DVector<f64>,
     w_bar: &DVector<f64>,
+    rk4: Option<(f64, usize)>,
     stage: &mut Stage,
     timing: &mut StepTiming,
 ) -> Result<(), TrackError> {
     let start = Instant::now();
-    linearize_point(model, tau_star, j, point, w_bar, None)?;
+    linearize_point(model, tau_star, j, point, w_bar, rk4)?;
     let linearized = Instant::now();
     discretize_point(model, zoh, nominal, j, point, dx_bar, w_bar, stage)?;
     timing.linearize_us += (linearized - start).as_secs_f64() * 1e6;

@@ -142,3 +142,41 @@ fn the_constrained_step_with_no_limit_active_allocates_nothing() {
         );
     }
 }
+
+/// Along the plan (RTI: every stage linearized and discretized at the shifted plan, then
+/// one solve) the step allocates nothing either, unconstrained and with the QP, on one
+/// thread or with the ZOHs on the second.
+#[test]
+fn the_step_along_the_plan_allocates_nothing() {
+    for (constrained, prefetch) in [(false, false), (true, false), (false, true)] {
+        let (arm, nominal, mut config, steps) = planar_tracking_setup(Solver::Riccati, 30);
+        config.linearization = recede_track::Linearization::Rti;
+        let ts = config.ts;
+        let mut tracker = LtvTracker::new(arm, nominal.clone(), &config).unwrap();
+        if constrained {
+            tracker = tracker
+                .with_constraints(wide_limits(), config.qp_settings())
+                .unwrap();
+        }
+        if prefetch {
+            tracker.enable_prefetch().unwrap();
+        }
+        let q0 = nominal.q[0].add_scalar(0.02);
+        let mut plant = RobotPlant::new(arm, q0, nominal.v[0].clone(), ts, 2).unwrap();
+        let mut u = DVector::zeros(2);
+        let mut counts = Vec::with_capacity(steps);
+        for k in 0..steps {
+            let before = allocations();
+            let out = tracker.step(k, &plant.q, &plant.v).unwrap();
+            counts.push(allocations() - before);
+            u.copy_from(&out.u);
+            plant.step(&u).unwrap();
+        }
+        // After two warm-up steps (the first iterates from the nominal: no plan yet).
+        let counts = counts.split_off(2);
+        assert!(
+            counts.iter().all(|&c| c == 0),
+            "constrained {constrained}, prefetch {prefetch}: allocations per step {counts:?}"
+        );
+    }
+}

@@ -39,7 +39,7 @@ use recede_robot::Dynamics;
 use std::time::Instant;
 
 use super::spread::Slot;
-use super::{discretize_point, linearize_point, point_at, FirstStage, LtvTracker};
+use super::{discretize_point, linearize_point, point_at, stage_at_point, FirstStage, LtvTracker};
 use crate::stage::StepTiming;
 use crate::{Linearization, TrackError, SQP_MAX_ITERATIONS, SQP_TOLERANCE};
 
@@ -161,28 +161,19 @@ impl<D: Dynamics> LtvTracker<D> {
                     &along.dx_bar,
                     &mut along.point,
                 )?;
-                let start = Instant::now();
-                linearize_point(
+                stage_at_point(
                     &mut self.model,
-                    &self.tau_star,
-                    j,
-                    &mut along.point,
-                    &along.w_bar,
-                    self.plan_rk4,
-                )?;
-                let linearized = Instant::now();
-                discretize_point(
-                    &self.model,
                     &mut self.zoh,
                     &self.nominal,
+                    &self.tau_star,
                     j,
                     &mut along.point,
                     &along.dx_bar,
                     &along.w_bar,
+                    self.plan_rk4,
                     &mut self.stages[i],
+                    &mut along.timing,
                 )?;
-                along.timing.linearize_us += (linearized - start).as_secs_f64() * 1e6;
-                along.timing.zoh_us += linearized.elapsed().as_secs_f64() * 1e6;
             }
         }
         self.next_node = k + n - 1;
