@@ -392,9 +392,10 @@ impl<D: Dynamics> LtvTracker<D> {
     /// One control step from the measured `q` (`nq`) and `v` (`nv`) at step `k` (node `k` of
     /// the nominal): the torque to apply, what the QP did and what was applied, and the
     /// timing. Allocates nothing in the unconstrained path, nor in the constrained one where
-    /// no limit is active, also along the plan but with [`crate::PlanDefect::Rk4`] and
-    /// in a step that has no plan to start from (with a backend whose `difference_into`, `integrate_into`,
-    /// `linearize_into` and `linearize_at_acceleration_into` allocate nothing). On error the
+    /// no limit is active, along the nominal or the plan (but with
+    /// [`crate::PlanDefect::Rk4`]), with a backend whose `difference_into`,
+    /// `integrate_into`, `linearize_into` and `linearize_at_acceleration_into` allocate
+    /// nothing. On error the
     /// tracker is unchanged but for the stages that entered the window, so the step can be
     /// retried; no input is returned.
     pub fn step(
