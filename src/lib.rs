@@ -21,6 +21,7 @@
 //! | [`output`] | a run's results written whole into `--out`, never mixed with another run's |
 //! | [`npz`] | NumPy `.npz` archives of float64 arrays, written whole or not at all (`recede linearize --out`) |
 //! | [`plot`] | PNG plots |
+//! | [`provenance`] | the stamp of a result: version, commit, time, machine |
 //! | [`reference_file`] | a reference trajectory from a CSV file (`--reference-csv`) |
 pub use nalgebra;
 pub use recede_mpc as mpc;
@@ -34,6 +35,7 @@ pub mod lesson;
 pub mod npz;
 pub mod output;
 pub mod plot;
+pub mod provenance;
 pub mod reference_file;
 pub mod setup;
 pub mod track;

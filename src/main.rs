@@ -1,6 +1,6 @@
 //! The `recede` command.
 use anyhow::Result;
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, Parser, Subcommand};
 
 #[macro_use]
 mod commands;
@@ -21,7 +21,8 @@ enum Command {
     Robots(commands::robots::RobotsArgs),
     /// M, C, g and the linearization (Ac, Bc, c) and its ZOH (A, B) at one point.
     Linearize(commands::linearize::LinearizeArgs),
-    /// Closed-loop tracking of joint references on an arm (LTV condensed MPC).
+    /// Closed-loop tracking of joint references on an arm: MPC on the time-varying
+    /// linearization, the URDF's limits in a QP by default.
     Track(Box<commands::track::TrackArgs>),
     /// Closed-loop controller step times per solver and horizon (and the Python peer).
     Bench(commands::bench::BenchArgs),
@@ -31,7 +32,19 @@ fn main() {
     // SIGPIPE keeps Rust's default (ignored): a reader that goes away turns into an EPIPE
     // error, which ends the command with a message and a non-zero exit instead of a silent
     // kill that looks like success to `set -o pipefail`-less scripts.
-    let cli = match Cli::try_parse() {
+    // `track --config FILE`: the file's keys become flags before the command line's own.
+    let command = Cli::command();
+    let track = command
+        .find_subcommand("track")
+        .expect("recede has a track subcommand");
+    let argv = match commands::scenario_file::expand(std::env::args_os().collect(), track) {
+        Ok(argv) => argv,
+        Err(error) => {
+            errln!("error: {}", describe(&error));
+            std::process::exit(2);
+        }
+    };
+    let cli = match Cli::try_parse_from(argv) {
         Ok(cli) => cli,
         Err(error) => {
             // Help and version go to stdout: a broken stdout is an error there too.

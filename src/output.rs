@@ -20,6 +20,9 @@ pub const RUN_FILES: &[&str] = &[
     "torques.png",
     "step_times.png",
     "estimate.png",
+    "velocities.png",
+    "scenario.toml",
+    "replay.html",
 ];
 
 /// Errors of preparing or committing a run directory.

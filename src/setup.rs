@@ -74,7 +74,7 @@ pub enum SetupError {
         "robot `{robot}`: joint {joint} is locked by the registry already: leave it out of --lock"
     )]
     AlreadyLocked { robot: String, joint: String },
-    #[error("robot `{robot}`: home has {got} values but the model has {expected} joints")]
+    #[error("robot `{robot}`: home has {got} values but the model has {expected} joints: give one per moving joint, in model order")]
     HomeSize {
         robot: String,
         expected: usize,
@@ -108,13 +108,28 @@ pub fn entry_urdf(entry: &RobotEntry) -> Result<PathBuf, SetupError> {
     Ok(entry.urdf_path(data.as_deref())?)
 }
 
-/// Load the urdf-rs model of `spec` (no Python needed for project URDFs or URDF paths).
+/// Load the urdf-rs model of `spec` (no Python needed for project URDFs or URDF paths),
+/// names looked up in [`Registry::active`] (the built-in registry, with `$RECEDE_REGISTRY`'s
+/// file over it).
 pub fn load(
     spec: &RobotSpec,
     extra_overrides: &[LimitOverride],
 ) -> Result<LoadedRobot, SetupError> {
     match spec {
-        RobotSpec::Named(name) => load(
+        RobotSpec::Urdf { .. } => load_with(&Registry::builtin()?, spec, extra_overrides),
+        _ => load_with(&Registry::active(None)?, spec, extra_overrides),
+    }
+}
+
+/// [`load`] with names looked up in `registry`.
+pub fn load_with(
+    registry: &Registry,
+    spec: &RobotSpec,
+    extra_overrides: &[LimitOverride],
+) -> Result<LoadedRobot, SetupError> {
+    match spec {
+        RobotSpec::Named(name) => load_with(
+            registry,
             &RobotSpec::NamedLocked {
                 name: name.clone(),
                 locked: Vec::new(),
@@ -122,7 +137,6 @@ pub fn load(
             extra_overrides,
         ),
         RobotSpec::NamedLocked { name, locked } => {
-            let registry = Registry::builtin()?;
             let mut entry = registry.get(name)?.clone();
             let urdf = entry_urdf(&entry)?;
             let mut options = entry.load_options();
@@ -217,6 +231,34 @@ pub fn load(
                 },
             })
         }
+    }
+}
+
+impl LoadedRobot {
+    /// `self` with the reference centred on `home` (one coordinate per joint, within its
+    /// position limits) instead of the registry's or the URDF default.
+    pub fn with_home(mut self, home: &[f64]) -> Result<Self, SetupError> {
+        if home.len() != self.model.dof() {
+            return Err(SetupError::HomeSize {
+                robot: self.name.clone(),
+                expected: self.model.dof(),
+                got: home.len(),
+            });
+        }
+        for (joint, &value) in self.model.joints.iter().zip(home) {
+            let (lower, upper) = (joint.limits.lower, joint.limits.upper);
+            if !(value >= lower && value <= upper) {
+                return Err(SetupError::HomeOutsideLimits {
+                    robot: self.name.clone(),
+                    joint: joint.name.clone(),
+                    value,
+                    lower,
+                    upper,
+                });
+            }
+        }
+        self.home = DVector::from_row_slice(home);
+        Ok(self)
     }
 }
 

@@ -302,6 +302,13 @@ pub struct Push {
     pub time: f64,
 }
 
+/// `JOINT=IMPULSE@TIME` with the shortest digits that read back as the same numbers.
+impl std::fmt::Display for Push {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}={:?}@{:?}", self.joint, self.impulse, self.time)
+    }
+}
+
 /// `JOINT=IMPULSE@TIME` (N·m·s, s), as `recede track --push` takes it.
 impl std::str::FromStr for Push {
     type Err = String;

@@ -345,7 +345,7 @@ fn both_qp_solvers_run_the_same_saturating_closed_loop() {
 }
 
 /// `summary.json` records the QP solver by its `--qp-solver` name (`clarabel-condensed`
-/// without the hyphen), the form Clarabel is given included.
+/// without the hyphen), the form Clarabel is given included, and `solver` says what solved.
 #[test]
 fn the_settings_record_the_qp_solver_by_name() {
     let mut s = Scenario::default_for(7);
@@ -362,6 +362,13 @@ fn the_settings_record_the_qp_solver_by_name() {
         s.tracker.qp_formulation = formulation;
         let json = serde_json::to_value(&s).unwrap();
         assert_eq!(json["qp_solver"], key);
+        assert_eq!(json["solver"], s.tracker.qp_name());
         assert!(json.get("qp_formulation").is_none(), "{json}");
     }
+    // Without limits the closed-form solver solved: no QP to name.
+    s.tracker.constraints = recede::track::ConstraintMode::None;
+    s.tracker.solver = recede::track::Solver::Riccati;
+    let json = serde_json::to_value(&s).unwrap();
+    assert_eq!(json["solver"], "riccati");
+    assert!(json["qp_solver"].is_null(), "{json}");
 }

@@ -26,6 +26,17 @@ pub fn choice<T: Copy + Send + Sync + 'static>(
     })
 }
 
+/// The name `choices` give the value `same` picks out (the first entry if none does).
+pub fn name_of<T>(
+    choices: &'static [(&'static str, &'static str, T)],
+    same: impl Fn(&T) -> bool,
+) -> &'static str {
+    choices
+        .iter()
+        .find(|(_, _, value)| same(value))
+        .map_or(choices[0].0, |c| c.0)
+}
+
 pub const TERMINALS: &[(&str, &str, Terminal)] = &[
     ("q", "P = Q, the lesson's listing", Terminal::Q),
     ("dare", "P = the DARE solution", Terminal::Dare),

@@ -11,7 +11,6 @@ use recede::bench::{
     bench_crocoddyl, bench_peer, bench_solver, sqp_against_crocoddyl, BenchResult,
     ConvergedComparison, DdpPeerResult, PeerResult,
 };
-use recede::setup::load;
 use recede::track::{ConstraintMode, Linearization, PlanDefect, Scenario, Solver, TrackError};
 use recede_robot::display::Num;
 
@@ -117,7 +116,7 @@ impl Runs {
 }
 
 pub fn run(args: BenchArgs) -> Result<()> {
-    let robot = load(&args.robot.spec(), &[])?;
+    let robot = args.robot.load(&[])?;
     let base = |horizon: usize| {
         let mut s = Scenario::for_robot(&robot.model);
         s.tracker.ts = args.ts;

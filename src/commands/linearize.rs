@@ -10,7 +10,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use nalgebra::{DMatrix, DVector};
 use recede::npz::{self, Array};
-use recede::setup::{dynamics, load, pinocchio, pinocchio_data_bytes, LoadedRobot};
+use recede::setup::{dynamics, pinocchio, pinocchio_data_bytes, LoadedRobot};
 use recede::track::{reference_nominal_nodes, ReferenceKind, Scenario};
 use recede_robot::display::Num;
 use recede_robot::Dynamics;
@@ -108,7 +108,7 @@ pub fn run(args: LinearizeArgs) -> Result<()> {
     if let Some(out) = trajectory_out(&args)? {
         return run_trajectory(&args, &out);
     }
-    let robot = load(&args.robot.spec(), &[])?;
+    let robot = args.robot.load(&[])?;
     for warning in &robot.model.warnings {
         errln!("warning: {warning}");
     }
@@ -224,7 +224,7 @@ fn trajectory_out(args: &LinearizeArgs) -> Result<Option<PathBuf>> {
 fn run_trajectory(args: &LinearizeArgs, out: &Path) -> Result<()> {
     // An unusable --out fails now, not after the linearization.
     npz::check_target(out).map_err(|e| anyhow::anyhow!("--out {e}"))?;
-    let robot = load(&args.robot.spec(), &[])?;
+    let robot = args.robot.load(&[])?;
     for warning in &robot.model.warnings {
         errln!("warning: {warning}");
     }

@@ -24,6 +24,7 @@ pub mod lesson;
 pub mod linearize;
 pub mod robot_args;
 pub mod robots;
+pub mod scenario_file;
 pub mod track;
 
 /// Writing to stdout failed.

@@ -1,22 +1,27 @@
 //! `recede robots`: the registry, with DOF counts and the URDF each entry resolves to.
 use anyhow::Result;
 use clap::Args;
-use recede::setup::{display_path, entry_urdf, load, RobotSpec};
+use recede::setup::{display_path, entry_urdf, load_with, RobotSpec};
 use recede_robot::Registry;
+use std::path::PathBuf;
 
 #[derive(Debug, Args)]
 pub struct RobotsArgs {
     /// Print a JSON array instead of the table.
     #[arg(long)]
     json: bool,
+    /// A registry file of one's own robots merged over the built-in registry (default:
+    /// $RECEDE_REGISTRY, if set).
+    #[arg(long, value_name = "FILE")]
+    registry: Option<PathBuf>,
 }
 
 pub fn run(args: RobotsArgs) -> Result<()> {
-    let registry = Registry::builtin()?;
+    let registry = Registry::active(args.registry.as_deref())?;
     let mut rows = Vec::new();
     for entry in registry.robots() {
         let urdf = entry_urdf(entry);
-        let loaded = load(&RobotSpec::Named(entry.name.clone()), &[]);
+        let loaded = load_with(&registry, &RobotSpec::Named(entry.name.clone()), &[]);
         let (dof, nq, status) = match &loaded {
             Ok(robot) => (
                 Some(robot.model.dof()),

@@ -1,8 +1,8 @@
 //! `recede track`: closed-loop tracking of joint references on an arm.
 use super::args::{
-    choice, parse_finite, parse_horizon, parse_list_value, parse_non_negative, parse_positive,
-    parse_push, parse_substeps, List, QpChoice, CONSTRAINTS, LINEARIZATIONS, MEASUREMENTS,
-    PLAN_DEFECTS, QP_SOLVERS, REFERENCES, SOLVERS, TERMINALS,
+    choice, name_of, parse_finite, parse_horizon, parse_list_value, parse_non_negative,
+    parse_positive, parse_push, parse_substeps, List, QpChoice, CONSTRAINTS, LINEARIZATIONS,
+    MEASUREMENTS, PLAN_DEFECTS, QP_SOLVERS, REFERENCES, SOLVERS, TERMINALS,
 };
 use super::robot_args::RobotArgs;
 use anyhow::{Context, Result};
@@ -10,7 +10,7 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use recede::output::RunDirectory;
 use recede::plot::{self, Panel, Series};
-use recede::setup::{display_path, dynamics, load, pinocchio_data_bytes, LoadedRobot};
+use recede::setup::{display_path, dynamics, pinocchio_data_bytes, LoadedRobot};
 use recede::track::{
     estimator, reference_nominal, run_tracking_until, ConstraintMode, EstimatorConfig,
     Linearization, Measurement, PlanDefect, QpSolver, ReferenceKind, Scenario, Solver, StopReason,
@@ -26,198 +26,212 @@ pub struct TrackArgs {
     #[command(flatten)]
     robot: RobotArgs,
     /// Simulated time [s].
-    #[arg(long, default_value = "3.0", value_parser = parse_positive)]
+    #[arg(long, default_value = "3.0", value_parser = parse_positive, help_heading = "Reference")]
     duration: f64,
     /// Control period Ts [s].
-    #[arg(long, default_value = "0.005", value_parser = parse_positive)]
+    #[arg(long, default_value = "0.005", value_parser = parse_positive, help_heading = "Controller")]
     ts: f64,
     /// Prediction horizon N (steps).
-    #[arg(long, default_value = "20", value_parser = parse_horizon)]
+    #[arg(long, default_value = "20", value_parser = parse_horizon, help_heading = "Controller")]
     horizon: usize,
     /// Reference shape.
-    #[arg(long, default_value = "sine", value_parser = choice(REFERENCES))]
+    #[arg(long, default_value = "sine", value_parser = choice(REFERENCES), help_heading = "Reference")]
     reference: ReferenceKind,
     /// Reference from a CSV file instead: a header `t,q_<joint>,…` (every joint; optionally
     /// `v_<joint>`, `a_<joint>` for every joint), one row per sample at increasing t [s];
     /// resampled at Ts by the natural cubic spline through q (v, a its derivatives, or the
     /// file's v, a interpolated linearly).
-    #[arg(long, value_name = "FILE", conflicts_with_all = ["amplitude", "frequency"])]
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["amplitude", "frequency"], help_heading = "Reference")]
     reference_csv: Option<PathBuf>,
     /// Reference amplitude per joint [rad], clipped to each joint's position range
     /// (default: the registry's, 0.3).
-    #[arg(long, value_parser = parse_non_negative)]
+    #[arg(long, value_parser = parse_non_negative, help_heading = "Reference")]
     amplitude: Option<f64>,
     /// Reference frequency [Hz] (default: the registry's, 0.5).
-    #[arg(long, value_parser = parse_non_negative)]
+    #[arg(long, value_parser = parse_non_negative, help_heading = "Reference")]
     frequency: Option<f64>,
+    /// Limits in the optimization: `urdf` (a QP: effort hard, position and velocity soft) or
+    /// `none` (the closed-form solvers; limits are only reported).
+    #[arg(long, default_value = "urdf", value_parser = choice(CONSTRAINTS), help_heading = "Limits")]
+    constraints: ConstraintMode,
+    /// Back-off of the soft position and velocity limits in the QP, as a fraction of each limit.
+    #[arg(long, default_value = "0.02", value_parser = parse_non_negative, help_heading = "Limits")]
+    limit_margin: f64,
+    /// Largest torque change between two periods [N·m] (with --constraints urdf).
+    #[arg(long, value_parser = parse_positive, help_heading = "Limits")]
+    torque_rate: Option<f64>,
+    /// Override URDF limits per joint: JOINT:KIND=VALUE,... with KIND one of lower, upper,
+    /// velocity, effort (e.g. panda_joint1:effort=40).
+    #[arg(long = "limit", value_name = "JOINT:KIND=VALUE,...", value_parser = parse_limit_overrides, allow_hyphen_values = true, help_heading = "Limits")]
+    limits: Option<Overrides>,
     /// Scale every link's mass and inertia of the simulated robot by this factor (1.2 = +20 %).
-    #[arg(long, default_value = "1.0", value_parser = parse_positive)]
+    #[arg(long, default_value = "1.0", value_parser = parse_positive, help_heading = "Simulation")]
     mismatch: f64,
     /// Payload at the last link of the simulated robot [kg].
-    #[arg(long, default_value = "0", value_parser = parse_non_negative)]
+    #[arg(long, default_value = "0", value_parser = parse_non_negative, help_heading = "Simulation")]
     payload: f64,
     /// Viscous damping on every joint of the simulated robot, torque −b·q̇ [N·m·s/rad].
-    #[arg(long, default_value = "0", value_parser = parse_non_negative)]
+    #[arg(long, default_value = "0", value_parser = parse_non_negative, help_heading = "Simulation")]
     damping: f64,
     /// Coulomb (dry) friction on every joint of the simulated robot, torque
     /// −f_c·tanh(q̇ / 1e-3 rad/s) [N·m].
-    #[arg(long, default_value = "0", value_parser = parse_non_negative)]
+    #[arg(long, default_value = "0", value_parser = parse_non_negative, help_heading = "Simulation")]
     friction: f64,
     /// Armature (rotor inertia) added to every joint of the simulated robot: M(q) + I_a·I
     /// [kg·m²].
-    #[arg(long, default_value = "0", value_parser = parse_non_negative)]
+    #[arg(long, default_value = "0", value_parser = parse_non_negative, help_heading = "Simulation")]
     armature: f64,
     /// Armature the controller's model knows, on every joint (the plant has it too, plus
     /// --armature): M(q) + I_m·I in the model [kg·m²].
-    #[arg(long, default_value = "0", value_parser = parse_non_negative)]
+    #[arg(long, default_value = "0", value_parser = parse_non_negative, help_heading = "Simulation")]
     model_armature: f64,
     /// Encoder resolution of the measured joint positions [rad]: the controller sees
     /// round(q / r)·r (0 = exact).
-    #[arg(long, default_value = "0", value_parser = parse_non_negative)]
+    #[arg(long, default_value = "0", value_parser = parse_non_negative, help_heading = "Simulation")]
     encoder_resolution: f64,
     /// Constant torque bias on every joint of the simulated robot, added to the commanded
     /// torque [N·m] (also --disturbance).
-    #[arg(long = "bias", visible_alias = "disturbance", value_name = "N·m", default_value = "0", value_parser = parse_finite, allow_hyphen_values = true)]
+    #[arg(long = "bias", visible_alias = "disturbance", value_name = "N·m", default_value = "0", value_parser = parse_finite, allow_hyphen_values = true, help_heading = "Simulation")]
     disturbance: f64,
     /// Standard deviation of a random torque disturbance drawn each period [N·m].
-    #[arg(long, default_value = "0", value_parser = parse_non_negative)]
+    #[arg(long, default_value = "0", value_parser = parse_non_negative, help_heading = "Simulation")]
     random_disturbance: f64,
     /// Standard deviation of measurement noise on q [rad] and q̇ [rad/s].
-    #[arg(long, default_value = "0", value_parser = parse_non_negative)]
+    #[arg(long, default_value = "0", value_parser = parse_non_negative, help_heading = "Simulation")]
     noise: f64,
     /// Standard deviation of encoder noise on the measured q only [rad] (q̇ untouched),
     /// added after --noise and before --encoder-resolution; drawn from its own stream of
     /// --seed, so that 0 leaves the run as it is without it.
-    #[arg(long, value_name = "SIGMA", default_value = "0", value_parser = parse_non_negative)]
+    #[arg(long, value_name = "SIGMA", default_value = "0", value_parser = parse_non_negative, help_heading = "Simulation")]
     encoder_noise: f64,
     /// One-period input delay: the torque computed at step k drives the simulated robot
     /// during period k+1 (the first also drives period 0). The log keeps the commanded torque.
-    #[arg(long)]
+    #[arg(long, help_heading = "Simulation", num_args = 0..=1, require_equals = true, value_name = "BOOL", default_value = "false", default_missing_value = "true", hide_default_value = true, hide_possible_values = true, action = clap::ArgAction::Set)]
     delay: bool,
     /// An impulse on one joint of the simulated robot, JOINT=N·m·s@t: the torque impulse/Ts
     /// during the period that starts at the step nearest t (repeat the flag for more).
-    #[arg(long = "push", value_name = "JOINT=N·m·s@t", value_parser = parse_push, allow_hyphen_values = true)]
+    #[arg(long = "push", value_name = "JOINT=N·m·s@t", value_parser = parse_push, allow_hyphen_values = true, help_heading = "Simulation")]
     pushes: Vec<recede::track::Push>,
     /// When the step reference (--reference step) steps [s].
-    #[arg(long, default_value = "0.1", value_parser = parse_non_negative)]
+    #[arg(long, default_value = "0.1", value_parser = parse_non_negative, help_heading = "Reference")]
     step_time: f64,
     /// Initial position offset on every joint [rad].
-    #[arg(long, default_value = "0.05", value_parser = parse_finite, allow_hyphen_values = true)]
+    #[arg(long, default_value = "0.05", value_parser = parse_finite, allow_hyphen_values = true, help_heading = "Reference")]
     offset: f64,
     /// Apply the nominal torque τ* without feedback (lesson, Problem 5).
-    #[arg(long)]
+    #[arg(long, help_heading = "Controller", num_args = 0..=1, require_equals = true, value_name = "BOOL", default_value = "false", default_missing_value = "true", hide_default_value = true, hide_possible_values = true, action = clap::ArgAction::Set)]
     open_loop: bool,
     /// Leave the discrete defect d_k out of the prediction model.
-    #[arg(long)]
+    #[arg(long, help_heading = "Controller", num_args = 0..=1, require_equals = true, value_name = "BOOL", default_value = "false", default_missing_value = "true", hide_default_value = true, hide_possible_values = true, action = clap::ArgAction::Set)]
     no_defect: bool,
     /// Offset-free tracking: a Kalman filter estimates a joint-torque disturbance (random
     /// walk) with the state, and the controller cancels it; a constant torque the model
     /// lacks (a bias, the gravity of a mass error or payload) then leaves no steady error.
-    #[arg(long)]
+    #[arg(long, help_heading = "Controller", num_args = 0..=1, require_equals = true, value_name = "BOOL", default_value = "false", default_missing_value = "true", hide_default_value = true, hide_possible_values = true, action = clap::ArgAction::Set)]
     offset_free: bool,
     /// What the controller measures: `position` (encoders; a Kalman filter estimates the
     /// velocities) or `state`. Default: position with --offset-free; else state, used as
     /// measured without a filter.
-    #[arg(long, value_parser = choice(MEASUREMENTS))]
+    #[arg(long, value_parser = choice(MEASUREMENTS), help_heading = "Controller")]
     measure: Option<Measurement>,
     /// Kalman filter: measurement noise of the joint positions σ_q [rad].
-    #[arg(long, default_value_t = estimator::DEFAULT_POSITION_NOISE, value_parser = parse_positive)]
+    #[arg(long, default_value_t = estimator::DEFAULT_POSITION_NOISE, value_parser = parse_positive, help_heading = "Controller")]
     kf_position_noise: f64,
     /// Kalman filter: measurement noise of the joint velocities σ_v [rad/s] (--measure state).
-    #[arg(long, default_value_t = estimator::DEFAULT_VELOCITY_NOISE, value_parser = parse_positive)]
+    #[arg(long, default_value_t = estimator::DEFAULT_VELOCITY_NOISE, value_parser = parse_positive, help_heading = "Controller")]
     kf_velocity_noise: f64,
     /// Kalman filter: the model's acceleration error σ_a [rad/s²], white over each period.
-    #[arg(long, default_value_t = estimator::DEFAULT_ACCELERATION_NOISE, value_parser = parse_positive)]
+    #[arg(long, default_value_t = estimator::DEFAULT_ACCELERATION_NOISE, value_parser = parse_positive, help_heading = "Controller")]
     kf_acceleration_noise: f64,
     /// Kalman filter: random-walk rate of the torque disturbance, as the acceleration it
     /// causes, σ_d [rad/s²/√s] (--offset-free; the torque's covariance is σ_d² Ts M₀ M₀):
     /// how fast the estimate may follow a changing disturbance.
-    #[arg(long, default_value_t = estimator::DEFAULT_DISTURBANCE_RATE, value_parser = parse_positive)]
+    #[arg(long, default_value_t = estimator::DEFAULT_DISTURBANCE_RATE, value_parser = parse_positive, help_heading = "Controller")]
     kf_disturbance_rate: f64,
     /// Solver of the unconstrained problem (--constraints none): the lesson's condensed form,
     /// or the Riccati recursion. With limits the QP solves it.
-    #[arg(long, value_parser = choice(SOLVERS))]
+    #[arg(long, value_parser = choice(SOLVERS), help_heading = "Controller")]
     solver: Option<Solver>,
     /// Prepare the stages that enter the horizon (linearization and ZOH) on a second thread
     /// while the step runs the recursion; with --linearize rti|sqp, discretize each stage
     /// there while the step linearizes the next: the same moves, a shorter step.
-    #[arg(long)]
+    #[arg(long, help_heading = "Controller", num_args = 0..=1, require_equals = true, value_name = "BOOL", default_value = "false", default_missing_value = "true", hide_default_value = true, hide_possible_values = true, action = clap::ArgAction::Set)]
     prefetch: bool,
-    /// Limits in the optimization: `urdf` (a QP: effort hard, position and velocity soft) or
-    /// `none` (the closed-form solvers; limits are only reported).
-    #[arg(long, default_value = "urdf", value_parser = choice(CONSTRAINTS))]
-    constraints: ConstraintMode,
     /// Where the stages are linearized: `nominal` (along the reference), `rti` (real-time
     /// iteration: every stage, every step, along the last plan shifted by one period; one
     /// QP) or `sqp` (that iterated at each new plan until it settles).
-    #[arg(long, default_value = "nominal", value_parser = choice(LINEARIZATIONS))]
+    #[arg(long, default_value = "nominal", value_parser = choice(LINEARIZATIONS), help_heading = "Controller")]
     linearize: Linearization,
     /// With --linearize sqp: stop when no input of the plan moves by more than this [N·m]
     /// and no state by more than it [rad, rad/s].
-    #[arg(long, default_value_t = recede::track::SQP_TOLERANCE, value_parser = parse_positive)]
+    #[arg(long, default_value_t = recede::track::SQP_TOLERANCE, value_parser = parse_positive, help_heading = "Controller")]
     sqp_tolerance: f64,
     /// With --linearize sqp: at most this many QPs per step.
-    #[arg(long, default_value_t = recede::track::SQP_MAX_ITERATIONS)]
+    #[arg(long, default_value_t = recede::track::SQP_MAX_ITERATIONS, help_heading = "Controller")]
     sqp_iterations: u32,
     /// With --linearize rti|sqp: the step whose end a stage's defect takes, `exp-euler`
     /// (x̄ ⊕ Γ f, no further call) or `rk4` (--substeps RK4 steps).
-    #[arg(long, default_value = "exp-euler", value_parser = choice(PLAN_DEFECTS))]
+    #[arg(long, default_value = "exp-euler", value_parser = choice(PLAN_DEFECTS), help_heading = "Controller")]
     plan_defect: PlanDefect,
     /// Model of the first stage of each horizon: `measured` (the ZOH of the linearization at
     /// the measured state, with its affine term) or `nominal`. Default: measured with
     /// constraints, else nominal.
-    #[arg(long, value_enum)]
+    #[arg(long, value_enum, help_heading = "Controller")]
     first_stage: Option<FirstStage>,
-    /// Back-off of the soft position and velocity limits in the QP, as a fraction of each limit.
-    #[arg(long, default_value = "0.02", value_parser = parse_non_negative)]
-    limit_margin: f64,
-    /// Largest torque change between two periods [N·m] (with --constraints urdf).
-    #[arg(long, value_parser = parse_positive)]
-    torque_rate: Option<f64>,
-    /// Override URDF limits per joint: JOINT:KIND=VALUE,... with KIND one of lower, upper,
-    /// velocity, effort (e.g. panda_joint1:effort=40).
-    #[arg(long = "limit", value_name = "JOINT:KIND=VALUE,...", value_parser = parse_limit_overrides, allow_hyphen_values = true)]
-    limits: Option<Overrides>,
     /// QP solver (with --constraints urdf): `ipm`, the interior point with one Riccati
     /// recursion per Newton step; `clarabel` on the sparse QP; `clarabel-condensed` on the
     /// lesson's condensed QP (slow: every soft state row is dense in U).
     /// A --torque-rate limit is always solved by Clarabel.
-    #[arg(long, default_value = "ipm", value_parser = choice(QP_SOLVERS))]
+    #[arg(long, default_value = "ipm", value_parser = choice(QP_SOLVERS), help_heading = "Controller")]
     qp_solver: QpChoice,
     /// Interior-point iteration limit of each QP.
-    #[arg(long, default_value = "100")]
+    #[arg(long, default_value = "100", help_heading = "Controller")]
     qp_iterations: u32,
     /// Time limit of each QP solve [s].
-    #[arg(long, value_parser = parse_positive)]
+    #[arg(long, value_parser = parse_positive, help_heading = "Controller")]
     qp_time_limit: Option<f64>,
     /// Terminal weight: `q` (P = Q) or `dare` (DARE of the first stage's linearization).
-    #[arg(long, default_value = "q", value_parser = choice(TERMINALS))]
+    #[arg(long, default_value = "q", value_parser = choice(TERMINALS), help_heading = "Controller")]
     terminal: Terminal,
     /// Weight on position deviation: one value for every joint, or one per joint (default 1e4).
-    #[arg(long, value_parser = parse_list_value)]
+    #[arg(long, value_parser = parse_list_value, help_heading = "Controller")]
     w_position: Option<List>,
     /// Weight on velocity deviation: one value, or one per joint (default 30).
-    #[arg(long, value_parser = parse_list_value)]
+    #[arg(long, value_parser = parse_list_value, help_heading = "Controller")]
     w_velocity: Option<List>,
     /// Weight on torque deviation relative to each joint's effort limit, R_ii = w_i / effort_i²:
     /// one value, or one per joint (default 50).
-    #[arg(long, value_parser = parse_list_value)]
+    #[arg(long, value_parser = parse_list_value, help_heading = "Controller")]
     w_torque: Option<List>,
     /// RK4 steps per control period (plant and defect).
-    #[arg(long, default_value = "4", value_parser = parse_substeps)]
+    #[arg(long, default_value = "4", value_parser = parse_substeps, help_heading = "Simulation")]
     substeps: usize,
     /// Tracking errors are summarized over t ≥ this [s].
-    #[arg(long, default_value = "1.0", value_parser = parse_non_negative)]
+    #[arg(long, default_value = "1.0", value_parser = parse_non_negative, help_heading = "Output")]
     settle_time: f64,
     /// Seed of the noise, random disturbance and encoder noise.
-    #[arg(long, default_value = "1")]
+    #[arg(long, default_value = "1", help_heading = "Simulation")]
     seed: u64,
     /// Directory for the CSV log, summary.json and plots.
-    #[arg(long, value_name = "DIR")]
+    #[arg(long, value_name = "DIR", help_heading = "Output")]
     out: Option<PathBuf>,
     /// Print summary.json to stdout instead of the report.
-    #[arg(long)]
+    #[arg(long, help_heading = "Output", num_args = 0..=1, require_equals = true, value_name = "BOOL", default_value = "false", default_missing_value = "true", hide_default_value = true, hide_possible_values = true, action = clap::ArgAction::Set)]
     json: bool,
+    /// Also write replay.html to --out: the arm in 3D along the run with the reference as a
+    /// translucent ghost and the end-effector traces, one self-contained page.
+    #[arg(long, requires = "out", help_heading = "Output", num_args = 0..=1, require_equals = true, value_name = "BOOL", default_value = "false", default_missing_value = "true", hide_default_value = true, hide_possible_values = true, action = clap::ArgAction::Set)]
+    html: bool,
+    /// A scenario file (TOML, or a run's summary.json): each key is the long name of one of
+    /// these flags (`ts = 0.001`, `w-position = [1e4, 1e4]`, `push = ["j2=1@0.5"]`, `delay =
+    /// true`); flags given with it override its keys. Relative paths in it start at its
+    /// directory.
+    #[arg(long, value_name = "FILE", help_heading = "Scenario file")]
+    config: Option<PathBuf>,
+    /// Write the run's scenario, every setting resolved (defaults and registry values filled
+    /// in), to FILE as TOML for --config.
+    #[arg(long, value_name = "FILE", help_heading = "Scenario file")]
+    save_config: Option<PathBuf>,
 }
 
 /// Where the first stage of each horizon is linearized.
@@ -277,102 +291,28 @@ pub fn run(args: TrackArgs) -> Result<()> {
     interrupt::install();
     // An unusable --out fails now, not after the run.
     let out = args.out.as_deref().map(RunDirectory::prepare).transpose()?;
-    let robot = load(
-        &args.robot.spec(),
-        args.limits.as_ref().map_or(&[][..], |o| &o.0[..]),
-    )?;
+    let robot = args
+        .robot
+        .load(args.limits.as_ref().map_or(&[][..], |o| &o.0[..]))?;
     for warning in &robot.model.warnings {
         errln!("warning: {warning}");
     }
-    let dof = robot.model.dof();
-    let mut scenario = Scenario::default_for(dof);
-    scenario.tracker.ts = args.ts;
-    scenario.tracker.horizon = args.horizon;
-    scenario.duration = args.duration;
-    scenario.tracker.substeps = args.substeps;
-    scenario.reference = args.reference;
-    scenario.reference_csv = args.reference_csv.clone();
-    scenario.amplitude = args.amplitude.unwrap_or(robot.reference.amplitude);
-    scenario.frequency = args.frequency.unwrap_or(robot.reference.frequency);
-    let per_joint = |flag: &str, values: &Option<List>, default: f64| -> Result<Vec<f64>> {
-        match values {
-            None => Ok(vec![default; dof]),
-            Some(List(v)) if v.len() == 1 => Ok(vec![v[0]; dof]),
-            Some(List(v)) if v.len() == dof => Ok(v.clone()),
-            Some(List(v)) => anyhow::bail!(
-                "--{flag} takes one value or one per joint ({dof}), got {}",
-                v.len()
-            ),
-        }
-    };
-    let torque = per_joint(
-        "w-torque",
-        &args.w_torque,
-        recede::track::DEFAULT_TORQUE_WEIGHT,
-    )?;
-    scenario.tracker.weights = TrackWeights::normalized_per_joint(
-        &robot.model,
-        per_joint(
-            "w-position",
-            &args.w_position,
-            recede::track::DEFAULT_POSITION_WEIGHT,
-        )?,
-        per_joint(
-            "w-velocity",
-            &args.w_velocity,
-            recede::track::DEFAULT_VELOCITY_WEIGHT,
-        )?,
-        &torque,
+    let settings = settings(&args, &robot)?;
+    let scenario = settings.scenario.clone();
+    let resolved = resolved_scenario(&args, &settings, &robot)?;
+    let scenario_text = super::scenario_file::to_toml(
+        &resolved,
+        &command(),
+        &format!(
+            "A scenario of `recede track` (recede {}): run it with `recede track --config FILE`.\n\
+             Every setting is resolved; flags given with --config override its keys.",
+            env!("CARGO_PKG_VERSION")
+        ),
     );
-    scenario.tracker.terminal = args.terminal;
-    (scenario.tracker.qp_solver, scenario.tracker.qp_formulation) = args.qp_solver;
-    if args.solver.is_some() && args.constraints == ConstraintMode::Urdf {
-        errln!(
-            "note: --solver applies to --constraints none; with the URDF limits the QP ({}) solves each step",
-            scenario.tracker.qp_name()
-        );
+    if let Some(path) = &args.save_config {
+        std::fs::write(path, &scenario_text)
+            .with_context(|| format!("writing the scenario to {}", path.display()))?;
     }
-    scenario.tracker.solver = args.solver.unwrap_or(Solver::Condensed);
-    scenario.tracker.constraints = args.constraints;
-    scenario.tracker.torque_rate = args.torque_rate;
-    scenario.tracker.relinearize_first = match args.first_stage {
-        Some(FirstStage::Measured) => true,
-        Some(FirstStage::Nominal) => false,
-        None => args.constraints == ConstraintMode::Urdf,
-    };
-    scenario.tracker.linearization = match args.linearize {
-        Linearization::Sqp { .. } => Linearization::Sqp {
-            tolerance: args.sqp_tolerance,
-            max_iterations: args.sqp_iterations,
-        },
-        other => other,
-    };
-    scenario.tracker.plan_defect = args.plan_defect;
-    scenario.pushes = args.pushes.clone();
-    scenario.step_time = args.step_time;
-    scenario.tracker.limit_margin = args.limit_margin;
-    scenario.tracker.qp_max_iterations = args.qp_iterations;
-    scenario.tracker.qp_time_limit = args.qp_time_limit.unwrap_or(f64::INFINITY);
-    scenario.tracker.prefetch = args.prefetch;
-    scenario.tracker.use_defect = !args.no_defect;
-    scenario.tracker.open_loop = args.open_loop;
-    scenario.tracker.estimator = estimator_config(&args);
-    scenario.offset = args.offset;
-    scenario.disturbance = args.disturbance;
-    scenario.random_disturbance = args.random_disturbance;
-    scenario.noise = args.noise;
-    scenario.encoder_noise = args.encoder_noise;
-    scenario.delay = args.delay;
-    scenario.mismatch = args.mismatch;
-    scenario.payload = args.payload;
-    scenario.damping = args.damping;
-    scenario.friction = args.friction;
-    scenario.armature = args.armature;
-    scenario.model_armature = args.model_armature;
-    scenario.encoder_resolution = args.encoder_resolution;
-    scenario.seed = args.seed;
-    scenario.settle_time = args.settle_time;
-    scenario.validate(dof).map_err(with_flag)?;
     check_memory(&scenario, &robot)?;
 
     // The closed-form model where the registry has one (no Python), else Pinocchio.
@@ -414,13 +354,16 @@ pub fn run(args: TrackArgs) -> Result<()> {
     )?;
     bar.finish_and_clear();
 
+    let document = summary_document(&summary, &resolved)?;
     if let Some(dir) = out {
-        write_outputs(&dir, &robot.model, &log, &summary)
+        write_outputs(&dir, &robot.model, &log, &summary, &document)
+            .with_context(|| format!("writing results to {}", dir.target().display()))?;
+        std::fs::write(dir.file("scenario.toml"), &scenario_text)
             .with_context(|| format!("writing results to {}", dir.target().display()))?;
         dir.commit()?;
     }
     if args.json {
-        outln!("{}", serde_json::to_string_pretty(&summary)?)?;
+        outln!("{}", serde_json::to_string_pretty(&document)?)?;
     } else {
         print_report(&summary, args.out.as_deref())?;
     }
@@ -445,6 +388,291 @@ pub fn run(args: TrackArgs) -> Result<()> {
         std::process::exit(130);
     }
     anyhow::bail!("{}{kept}", stopped.message)
+}
+
+/// The run's scenario from the flags, and the per-joint weights as the flags give them.
+struct Settings {
+    scenario: Scenario,
+    /// `--w-position`, `--w-velocity`, `--w-torque`, one value per joint.
+    weights: [Vec<f64>; 3],
+}
+
+fn settings(args: &TrackArgs, robot: &LoadedRobot) -> Result<Settings> {
+    let dof = robot.model.dof();
+    let mut scenario = Scenario::default_for(dof);
+    scenario.tracker.ts = args.ts;
+    scenario.tracker.horizon = args.horizon;
+    scenario.duration = args.duration;
+    scenario.tracker.substeps = args.substeps;
+    scenario.reference = args.reference;
+    scenario.reference_csv = args.reference_csv.clone();
+    scenario.amplitude = args.amplitude.unwrap_or(robot.reference.amplitude);
+    scenario.frequency = args.frequency.unwrap_or(robot.reference.frequency);
+    let per_joint = |flag: &str, values: &Option<List>, default: f64| -> Result<Vec<f64>> {
+        match values {
+            None => Ok(vec![default; dof]),
+            Some(List(v)) if v.len() == 1 => Ok(vec![v[0]; dof]),
+            Some(List(v)) if v.len() == dof => Ok(v.clone()),
+            Some(List(v)) => anyhow::bail!(
+                "--{flag} takes one value or one per joint ({dof}), got {}",
+                v.len()
+            ),
+        }
+    };
+    let weights = [
+        per_joint(
+            "w-position",
+            &args.w_position,
+            recede::track::DEFAULT_POSITION_WEIGHT,
+        )?,
+        per_joint(
+            "w-velocity",
+            &args.w_velocity,
+            recede::track::DEFAULT_VELOCITY_WEIGHT,
+        )?,
+        per_joint(
+            "w-torque",
+            &args.w_torque,
+            recede::track::DEFAULT_TORQUE_WEIGHT,
+        )?,
+    ];
+    scenario.tracker.weights = TrackWeights::normalized_per_joint(
+        &robot.model,
+        weights[0].clone(),
+        weights[1].clone(),
+        &weights[2],
+    );
+    scenario.tracker.terminal = args.terminal;
+    (scenario.tracker.qp_solver, scenario.tracker.qp_formulation) = args.qp_solver;
+    if args.solver.is_some() && args.constraints == ConstraintMode::Urdf {
+        errln!(
+            "note: --solver applies to --constraints none; with the URDF limits the QP ({}) solves each step",
+            scenario.tracker.qp_label()
+        );
+    }
+    scenario.tracker.solver = args.solver.unwrap_or(Solver::Condensed);
+    scenario.tracker.constraints = args.constraints;
+    scenario.tracker.torque_rate = args.torque_rate;
+    scenario.tracker.relinearize_first = match args.first_stage {
+        Some(FirstStage::Measured) => true,
+        Some(FirstStage::Nominal) => false,
+        None => args.constraints == ConstraintMode::Urdf,
+    };
+    scenario.tracker.linearization = match args.linearize {
+        Linearization::Sqp { .. } => Linearization::Sqp {
+            tolerance: args.sqp_tolerance,
+            max_iterations: args.sqp_iterations,
+        },
+        other => other,
+    };
+    scenario.tracker.plan_defect = args.plan_defect;
+    scenario.pushes = args.pushes.clone();
+    scenario.step_time = args.step_time;
+    scenario.tracker.limit_margin = args.limit_margin;
+    scenario.tracker.qp_max_iterations = args.qp_iterations;
+    scenario.tracker.qp_time_limit = args.qp_time_limit.unwrap_or(f64::INFINITY);
+    scenario.tracker.prefetch = args.prefetch;
+    scenario.tracker.use_defect = !args.no_defect;
+    scenario.tracker.open_loop = args.open_loop;
+    scenario.tracker.estimator = estimator_config(args);
+    scenario.offset = args.offset;
+    scenario.disturbance = args.disturbance;
+    scenario.random_disturbance = args.random_disturbance;
+    scenario.noise = args.noise;
+    scenario.encoder_noise = args.encoder_noise;
+    scenario.delay = args.delay;
+    scenario.mismatch = args.mismatch;
+    scenario.payload = args.payload;
+    scenario.damping = args.damping;
+    scenario.friction = args.friction;
+    scenario.armature = args.armature;
+    scenario.model_armature = args.model_armature;
+    scenario.encoder_resolution = args.encoder_resolution;
+    scenario.seed = args.seed;
+    scenario.settle_time = args.settle_time;
+    scenario.validate(dof).map_err(with_flag)?;
+    Ok(Settings { scenario, weights })
+}
+
+/// The run's settings as the keys of a scenario file ([`super::scenario_file`]), every one
+/// resolved: defaults, the registry's reference and the weights per joint filled in, paths
+/// absolute. Output flags (`--out`, `--json`, `--html`) are left out.
+fn resolved_scenario(
+    args: &TrackArgs,
+    settings: &Settings,
+    robot: &LoadedRobot,
+) -> Result<Vec<(&'static str, toml::Value)>> {
+    use toml::Value as V;
+    let scenario = &settings.scenario;
+    let tracker = &scenario.tracker;
+    let float = V::Float;
+    let text = |s: &str| V::String(s.to_string());
+    let path = |p: &Path| -> Result<V> {
+        let absolute = std::path::absolute(p)
+            .with_context(|| format!("cannot resolve the path {}", p.display()))?;
+        Ok(V::String(absolute.to_string_lossy().into_owned()))
+    };
+    let floats = |v: &[f64]| V::Array(v.iter().copied().map(V::Float).collect());
+    let mut out: Vec<(&'static str, V)> = Vec::new();
+    match (&args.robot.robot, &args.robot.urdf) {
+        (Some(name), _) => {
+            out.push(("robot", text(name)));
+            if let Some(file) = recede_robot::Registry::user_file(args.robot.registry.as_deref()) {
+                out.push(("registry", path(&file)?));
+            }
+        }
+        (None, Some(urdf)) => out.push(("urdf", path(urdf)?)),
+        (None, None) => {}
+    }
+    if let Some(locks) = &args.robot.lock {
+        out.push((
+            "lock",
+            V::Table(
+                locks
+                    .0
+                    .iter()
+                    .map(|(joint, value)| (joint.clone(), float(*value)))
+                    .collect(),
+            ),
+        ));
+    }
+    out.push(("home", floats(robot.home.as_slice())));
+    out.push(("duration", float(scenario.duration)));
+    out.push(("ts", float(tracker.ts)));
+    out.push(("horizon", V::Integer(tracker.horizon as i64)));
+    out.push((
+        "reference",
+        text(name_of(REFERENCES, |r| *r == scenario.reference)),
+    ));
+    match &scenario.reference_csv {
+        Some(file) => out.push(("reference-csv", path(file)?)),
+        None => {
+            out.push(("amplitude", float(scenario.amplitude)));
+            out.push(("frequency", float(scenario.frequency)));
+        }
+    }
+    for (key, value) in [
+        ("mismatch", scenario.mismatch),
+        ("payload", scenario.payload),
+        ("damping", scenario.damping),
+        ("friction", scenario.friction),
+        ("armature", scenario.armature),
+        ("model-armature", scenario.model_armature),
+        ("encoder-resolution", scenario.encoder_resolution),
+        ("bias", scenario.disturbance),
+        ("random-disturbance", scenario.random_disturbance),
+        ("noise", scenario.noise),
+        ("encoder-noise", scenario.encoder_noise),
+    ] {
+        out.push((key, float(value)));
+    }
+    out.push(("delay", V::Boolean(scenario.delay)));
+    out.push((
+        "push",
+        V::Array(
+            scenario
+                .pushes
+                .iter()
+                .map(|p| V::String(p.to_string()))
+                .collect(),
+        ),
+    ));
+    out.push(("step-time", float(scenario.step_time)));
+    out.push(("offset", float(scenario.offset)));
+    out.push(("open-loop", V::Boolean(tracker.open_loop)));
+    out.push(("no-defect", V::Boolean(!tracker.use_defect)));
+    out.push(("offset-free", V::Boolean(args.offset_free)));
+    if let Some(measure) = args.measure {
+        out.push(("measure", text(name_of(MEASUREMENTS, |m| *m == measure))));
+    }
+    for (key, value) in [
+        ("kf-position-noise", args.kf_position_noise),
+        ("kf-velocity-noise", args.kf_velocity_noise),
+        ("kf-acceleration-noise", args.kf_acceleration_noise),
+        ("kf-disturbance-rate", args.kf_disturbance_rate),
+    ] {
+        out.push((key, float(value)));
+    }
+    // The unconstrained solver only where it solves (with limits the QP does).
+    if args.solver.is_some() || tracker.constraints == ConstraintMode::None {
+        out.push(("solver", text(name_of(SOLVERS, |s| *s == tracker.solver))));
+    }
+    out.push(("prefetch", V::Boolean(tracker.prefetch)));
+    out.push((
+        "constraints",
+        text(name_of(CONSTRAINTS, |c| *c == tracker.constraints)),
+    ));
+    out.push((
+        "linearize",
+        text(name_of(LINEARIZATIONS, |l| {
+            std::mem::discriminant(l) == std::mem::discriminant(&tracker.linearization)
+        })),
+    ));
+    out.push(("sqp-tolerance", float(args.sqp_tolerance)));
+    out.push(("sqp-iterations", V::Integer(i64::from(args.sqp_iterations))));
+    out.push((
+        "plan-defect",
+        text(name_of(PLAN_DEFECTS, |d| *d == tracker.plan_defect)),
+    ));
+    out.push((
+        "first-stage",
+        text(if tracker.relinearize_first {
+            "measured"
+        } else {
+            "nominal"
+        }),
+    ));
+    out.push(("limit-margin", float(tracker.limit_margin)));
+    if let Some(rate) = tracker.torque_rate {
+        out.push(("torque-rate", float(rate)));
+    }
+    if let Some(Overrides(overrides)) = &args.limits {
+        let mut table = toml::Table::new();
+        for o in overrides {
+            let mut kinds = toml::Table::new();
+            for (kind, value) in [
+                ("lower", o.lower),
+                ("upper", o.upper),
+                ("velocity", o.velocity),
+                ("effort", o.effort),
+            ] {
+                if let Some(v) = value {
+                    kinds.insert(kind.into(), float(v));
+                }
+            }
+            table.insert(o.joint.clone(), V::Table(kinds));
+        }
+        out.push(("limit", V::Table(table)));
+    }
+    out.push((
+        "qp-solver",
+        text(name_of(QP_SOLVERS, |q| {
+            *q == (tracker.qp_solver, tracker.qp_formulation)
+        })),
+    ));
+    out.push((
+        "qp-iterations",
+        V::Integer(i64::from(tracker.qp_max_iterations)),
+    ));
+    if let Some(limit) = args.qp_time_limit {
+        out.push(("qp-time-limit", float(limit)));
+    }
+    out.push((
+        "terminal",
+        text(name_of(TERMINALS, |t| *t == tracker.terminal)),
+    ));
+    out.push(("w-position", floats(&settings.weights[0])));
+    out.push(("w-velocity", floats(&settings.weights[1])));
+    out.push(("w-torque", floats(&settings.weights[2])));
+    out.push(("substeps", V::Integer(tracker.substeps as i64)));
+    out.push(("settle-time", float(scenario.settle_time)));
+    // TOML integers are i64: a larger seed goes as its digits.
+    out.push((
+        "seed",
+        i64::try_from(scenario.seed)
+            .map_or_else(|_| V::String(scenario.seed.to_string()), V::Integer),
+    ));
+    Ok(out)
 }
 
 /// The joint friction, encoder, torque bias and input delay of the simulated robot, for the
@@ -761,11 +989,37 @@ fn print_report(s: &TrackSummary, out: Option<&Path>) -> Result<(), super::Stdou
     Ok(())
 }
 
+/// The clap command of `recede track`, for its flags' names and headings.
+pub(super) fn command() -> clap::Command {
+    <TrackArgs as clap::Args>::augment_args(clap::Command::new("track"))
+}
+
+/// summary.json: the summary with the stamp of what produced it (`recede`) and the resolved
+/// scenario (`scenario`), which `--config` reads back.
+fn summary_document(
+    summary: &TrackSummary,
+    resolved: &[(&str, toml::Value)],
+) -> Result<serde_json::Value> {
+    #[derive(serde::Serialize)]
+    struct Document<'a> {
+        recede: serde_json::Value,
+        scenario: serde_json::Value,
+        #[serde(flatten)]
+        summary: &'a TrackSummary,
+    }
+    Ok(serde_json::to_value(Document {
+        recede: recede::provenance::stamp(),
+        scenario: super::scenario_file::to_json(resolved),
+        summary,
+    })?)
+}
+
 fn write_outputs(
     dir: &RunDirectory,
     robot: &recede_robot::RobotModel,
     log: &TrackLog,
     summary: &TrackSummary,
+    document: &serde_json::Value,
 ) -> Result<()> {
     let names = robot.joint_names();
     // The csv crate quotes a joint name that holds a comma, a quote or a line break.
@@ -849,7 +1103,7 @@ fn write_outputs(
     csv.flush()?;
     std::fs::write(
         dir.file("summary.json"),
-        serde_json::to_string_pretty(summary)? + "\n",
+        serde_json::to_string_pretty(document)? + "\n",
     )?;
     if log.t.is_empty() {
         return Ok(());
@@ -1060,4 +1314,75 @@ fn estimate_plot(
         format!("{}: estimation errors", summary.robot)
     };
     plot::time_series(&dir.file("estimate.png"), &title, &panels, 1000, 150)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::FromArgMatches;
+
+    fn parse(flags: &[&str]) -> TrackArgs {
+        let matches = command()
+            .no_binary_name(true)
+            .try_get_matches_from(flags)
+            .unwrap();
+        TrackArgs::from_arg_matches(&matches).unwrap()
+    }
+
+    /// With every optional flag given, the saved scenario has a key for every flag of
+    /// `recede track` but the outputs and the scenario file's own: no setting can be left
+    /// out of a file that is to reproduce a run.
+    #[test]
+    fn the_resolved_scenario_has_a_key_for_every_setting() {
+        let common = [
+            "--lock=joint2=0",
+            "--home=0.1",
+            "--measure=state",
+            "--solver=riccati",
+            "--torque-rate=5",
+            "--limit=joint1:effort=40",
+            "--qp-time-limit=0.01",
+            "--duration=1",
+        ];
+        let mut keys = std::collections::BTreeSet::new();
+        let urdf = recede_robot::registry::project_robots_dir().join("planar_2link.urdf");
+        for robot in [
+            vec![
+                "--robot=planar_2link".to_string(),
+                "--registry=/dev/null".into(),
+            ],
+            vec![
+                format!("--urdf={}", urdf.display()),
+                "--reference-csv=ref.csv".into(),
+            ],
+        ] {
+            let mut flags: Vec<&str> = robot.iter().map(String::as_str).collect();
+            flags.extend(common);
+            let args = parse(&flags);
+            let loaded = RobotArgs {
+                registry: None,
+                ..args.robot.clone()
+            }
+            .load(&[])
+            .unwrap();
+            let settings = settings(&args, &loaded).unwrap();
+            let resolved = resolved_scenario(&args, &settings, &loaded).unwrap();
+            keys.extend(resolved.iter().map(|(k, _)| k.to_string()));
+        }
+        let outputs = ["out", "json", "html", "config", "save-config", "help"];
+        for arg in command().get_arguments() {
+            let Some(long) = arg.get_long() else { continue };
+            assert!(
+                keys.contains(long) || outputs.contains(&long),
+                "--{long} has no key in the saved scenario"
+            );
+        }
+        // And every key names a flag.
+        for key in &keys {
+            assert!(
+                command().get_arguments().any(|a| a.get_long() == Some(key)),
+                "`{key}` is no flag"
+            );
+        }
+    }
 }

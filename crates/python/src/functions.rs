@@ -28,10 +28,10 @@ pub(crate) fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     Ok(())
 }
 
-/// Names of the registry robots (`recede robots`).
+/// Names of the registry robots (`recede robots`), with those of `$RECEDE_REGISTRY`'s file.
 #[pyfunction]
 fn robots() -> PyResult<Vec<String>> {
-    let registry = recede_robot::Registry::builtin().or_raise()?;
+    let registry = recede_robot::Registry::active(None).or_raise()?;
     Ok(registry.robots().iter().map(|r| r.name.clone()).collect())
 }
 

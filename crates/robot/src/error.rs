@@ -193,7 +193,7 @@ pub enum RobotError {
     #[error("limit override of joint '{joint}': {reason}")]
     InvalidLimitOverride { joint: String, reason: String },
     /// A robot name the registry does not know.
-    #[error("unknown robot '{name}'; known robots: {}", .known.join(", "))]
+    #[error("unknown robot '{name}'; known robots: {}; add one of your own in a registry file (--registry FILE or $RECEDE_REGISTRY, the format of robots/registry.toml)", .known.join(", "))]
     UnknownRobot { name: String, known: Vec<String> },
     /// A registry entry whose URDF lives in example-robot-data, with no data directory found.
     #[error("robot '{robot}' needs example-robot-data, whose robots/ directory was not found; run `make test` (or the project's setup) to create .venv, or set RECEDE_ROBOT_DATA to .../share/example-robot-data/robots")]
@@ -201,6 +201,10 @@ pub enum RobotError {
     /// The registry file is malformed or inconsistent.
     #[error("robot registry: {message}")]
     Registry { message: String },
+    /// A user registry file (`--registry`, `$RECEDE_REGISTRY`) that cannot be read or is
+    /// malformed.
+    #[error("robot registry {}: {message}", .path.display())]
+    UserRegistry { path: PathBuf, message: String },
 }
 
 fn line_suffix(line: Option<u64>) -> String {

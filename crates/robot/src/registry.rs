@@ -5,6 +5,11 @@
 //! directory, which the caller supplies (the Pinocchio bridge asks the installed Python package;
 //! `$RECEDE_ROBOT_DATA` overrides). URDFs of `source = "project"` live in this repository's
 //! `robots/` directory.
+//!
+//! A user registry file of the same format (`--registry FILE`, or [`USER_REGISTRY_ENV`]) is
+//! merged over the built-in one ([`Registry::active`]): an entry of the same name replaces
+//! the built-in entry, others are added. Its `source = "project"` URDFs are relative to that
+//! file's directory (or absolute).
 use crate::error::RobotError;
 use crate::urdf::{LimitOverride, LoadOptions};
 use serde::Deserialize;
@@ -16,6 +21,9 @@ pub const BUILTIN_REGISTRY: &str = include_str!("../robots/registry.toml");
 
 /// Environment variable naming example-robot-data's `robots/` directory.
 pub const ROBOT_DATA_ENV: &str = "RECEDE_ROBOT_DATA";
+
+/// Environment variable naming a user registry file merged over the built-in one.
+pub const USER_REGISTRY_ENV: &str = "RECEDE_REGISTRY";
 
 /// Where a registry URDF comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
@@ -67,6 +75,10 @@ pub struct RobotEntry {
     /// Python (Pinocchio is not needed for this robot).
     #[serde(default)]
     pub native: Option<NativeModel>,
+    /// The directory `source = "project"` paths start from: that of the user registry file
+    /// the entry comes from (`None`: the project's `robots/`).
+    #[serde(skip)]
+    pub base_dir: Option<PathBuf>,
 }
 
 /// A closed-form dynamics model of a project URDF.
@@ -84,9 +96,10 @@ impl RobotEntry {
     /// The URDF's path given example-robot-data's `robots/` directory (needed only for
     /// `source = "example-robot-data"`).
     pub fn urdf_path(&self, robot_data_dir: Option<&Path>) -> Result<PathBuf, RobotError> {
-        match self.source {
-            UrdfSource::Project => project_urdf(&self.urdf),
-            UrdfSource::ExampleRobotData => match robot_data_dir {
+        match (self.source, &self.base_dir) {
+            (UrdfSource::Project, Some(dir)) => Ok(dir.join(&self.urdf)),
+            (UrdfSource::Project, None) => project_urdf(&self.urdf),
+            (UrdfSource::ExampleRobotData, _) => match robot_data_dir {
                 Some(dir) => Ok(dir.join(&self.urdf)),
                 None => Err(RobotError::RobotDataNotFound {
                     robot: self.name.clone(),
@@ -164,6 +177,66 @@ impl Registry {
             }
         }
         Ok(Self { robots: file.robot })
+    }
+
+    /// A user registry file: the format of the built-in one, its project URDFs relative to
+    /// the file's directory.
+    pub fn from_file(path: &Path) -> Result<Self, RobotError> {
+        let error = |message: String| RobotError::UserRegistry {
+            path: path.to_path_buf(),
+            message,
+        };
+        let text = std::fs::read_to_string(path).map_err(|e| {
+            error(match e.kind() {
+                std::io::ErrorKind::NotFound => {
+                    "file not found; check the path given to --registry or $RECEDE_REGISTRY".into()
+                }
+                _ => format!("cannot read it: {e}"),
+            })
+        })?;
+        let mut registry = Self::from_toml_str(&text).map_err(|e| match e {
+            RobotError::Registry { message } => error(message),
+            other => other,
+        })?;
+        let dir = path
+            .parent()
+            .map(|d| std::fs::canonicalize(d).unwrap_or_else(|_| d.to_path_buf()));
+        for entry in &mut registry.robots {
+            entry.base_dir = Some(dir.clone().unwrap_or_default());
+        }
+        Ok(registry)
+    }
+
+    /// `self` with the entries of `user` over it: one of the same name replaces it (in its
+    /// place), the others follow in their file order.
+    pub fn merged(mut self, user: Self) -> Self {
+        for entry in user.robots {
+            match self.robots.iter_mut().find(|r| r.name == entry.name) {
+                Some(slot) => *slot = entry,
+                None => self.robots.push(entry),
+            }
+        }
+        self
+    }
+
+    /// The registry in use: the built-in one with the user file `file` merged over it, else
+    /// the one [`USER_REGISTRY_ENV`] names, if set and not empty.
+    pub fn active(file: Option<&Path>) -> Result<Self, RobotError> {
+        let builtin = Self::builtin()?;
+        match Self::user_file(file) {
+            Some(path) => Ok(builtin.merged(Self::from_file(&path)?)),
+            None => Ok(builtin),
+        }
+    }
+
+    /// The user registry file [`Self::active`] reads for `file`: `file`, else
+    /// [`USER_REGISTRY_ENV`]'s.
+    pub fn user_file(file: Option<&Path>) -> Option<PathBuf> {
+        file.map(Path::to_path_buf).or_else(|| {
+            std::env::var_os(USER_REGISTRY_ENV)
+                .filter(|v| !v.is_empty())
+                .map(PathBuf::from)
+        })
     }
 
     /// All robots, in file order.
@@ -390,5 +463,56 @@ mod tests {
             let m = message(&text);
             assert!(m.contains(names), "{text}: {m}");
         }
+    }
+
+    #[test]
+    fn a_user_file_is_merged_over_the_builtin_registry() {
+        let dir = std::env::temp_dir().join(format!("recede-registry-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("mine.toml");
+        std::fs::write(
+            &file,
+            "[[robot]]\nname = 'myarm'\ndescription = 'mine'\nsource = 'project'\n\
+             urdf = 'arm/arm.urdf'\nhome = [0.1]\nreference = { amplitude = 0.2, frequency = 1 }\n\
+             [[robot]]\nname = 'panda'\ndescription = 'replaced'\nsource = 'project'\n\
+             urdf = '/abs/panda.urdf'\nhome = [0.0]\nreference = { amplitude = 0.1, frequency = 1 }\n",
+        )
+        .unwrap();
+        let builtin = Registry::builtin().unwrap();
+        let merged = builtin.clone().merged(Registry::from_file(&file).unwrap());
+        // Same length plus the new entry; the replaced one keeps its place.
+        assert_eq!(merged.robots().len(), builtin.robots().len() + 1);
+        assert_eq!(merged.robots()[0].name, "panda");
+        assert_eq!(merged.get("panda").unwrap().description, "replaced");
+        assert_eq!(merged.robots().last().unwrap().name, "myarm");
+        // Project paths start at the file's directory; absolute ones stay.
+        let canonical = std::fs::canonicalize(&dir).unwrap();
+        let mine = merged.get("myarm").unwrap();
+        assert_eq!(
+            mine.urdf_path(None).unwrap(),
+            canonical.join("arm/arm.urdf")
+        );
+        assert_eq!(
+            merged.get("panda").unwrap().urdf_path(None).unwrap(),
+            PathBuf::from("/abs/panda.urdf")
+        );
+        assert_eq!(
+            Registry::active(Some(&file)).unwrap().robots().len(),
+            merged.robots().len()
+        );
+        // Errors name the file.
+        let missing = dir.join("missing.toml");
+        let message = Registry::from_file(&missing).unwrap_err().to_string();
+        assert!(
+            message.contains("missing.toml") && message.contains("not found"),
+            "{message}"
+        );
+        std::fs::write(&file, "[[robot]]\nname = 'x'\n").unwrap();
+        let message = Registry::from_file(&file).unwrap_err().to_string();
+        assert!(
+            message.contains("mine.toml") && message.contains("missing field"),
+            "{message}"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -489,8 +489,9 @@ fn qp_names(solver: QpSolver, formulation: QpFormulation) -> (&'static str, &'st
 }
 
 impl serde::Serialize for TrackerConfig {
-    /// The fields in order, the QP's solver and form as one `qp_solver` key (`ipm`,
-    /// `clarabel` or `clarabelcondensed`).
+    /// The fields in order. `solver` names what solved each step (`qp (riccati ipm)` with
+    /// limits, else `condensed` or `riccati`); `qp_solver` the QP's solver and form as one key
+    /// (`ipm`, `clarabel` or `clarabelcondensed`), null without limits.
     fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
         use serde::ser::SerializeStruct;
         // Every field by name, so that a new one cannot be left out.
@@ -522,11 +523,20 @@ impl serde::Serialize for TrackerConfig {
         s.serialize_field("substeps", substeps)?;
         s.serialize_field("weights", weights)?;
         s.serialize_field("terminal", terminal)?;
-        s.serialize_field("solver", solver)?;
+        // What solved each step: the QP with limits, else the closed-form solver.
+        let constrained = *constraints != ConstraintMode::None;
+        if constrained {
+            s.serialize_field("solver", &self.qp_name())?;
+        } else {
+            s.serialize_field("solver", solver)?;
+        }
         s.serialize_field("constraints", constraints)?;
         s.serialize_field("limit_margin", limit_margin)?;
         s.serialize_field("torque_rate", torque_rate)?;
-        s.serialize_field("qp_solver", qp_names(*qp_solver, *qp_formulation).0)?;
+        s.serialize_field(
+            "qp_solver",
+            &constrained.then(|| qp_names(*qp_solver, *qp_formulation).0),
+        )?;
         s.serialize_field("qp_max_iterations", qp_max_iterations)?;
         s.serialize_field("qp_time_limit", qp_time_limit)?;
         s.serialize_field("relinearize_first", relinearize_first)?;

@@ -23,7 +23,7 @@ class Error(ValueError):
     The message is the Rust error's: what is wrong and how to fix it."""
 
 def robots() -> list[str]:
-    """Names of the registry robots (`recede robots`)."""
+    """Names of the registry robots (`recede robots`), with those of `$RECEDE_REGISTRY`'s file."""
 
 class Robot:
     """An arm: the urdf-rs model (joints, limits) and its dynamics (Pinocchio, or the
