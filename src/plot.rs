@@ -1,5 +1,8 @@
 //! PNG plots (plotters): stacked panels of time series sharing the time axis, and histograms.
 //!
+//! Legends sit in a column right of the panels and panel titles above them, so neither covers
+//! a curve; only the bottom panel carries the time axis.
+//!
 //! Each plot is drawn into a temporary file beside its target and renamed into place, so a
 //! failure never leaves a truncated or empty PNG under the name asked for.
 use plotters::backend::DrawingBackend;
@@ -15,10 +18,13 @@ pub struct Series<'a> {
     pub dashed: bool,
     /// Index into the palette; curves that belong together share a colour.
     pub color: usize,
+    /// Held from each sample to the next (a zero-order-hold input), not joined by lines.
+    pub step: bool,
 }
 
-/// A panel: a y-axis label and its curves.
+/// A panel: a title above it (empty: none), a y-axis label with its unit, and its curves.
 pub struct Panel<'a> {
+    pub title: String,
     pub y_label: String,
     /// Logarithmic y axis (values must be > 0).
     pub log_scale: bool,
@@ -266,7 +272,13 @@ fn write_png(
     Ok(outcome?)
 }
 
-/// Stacked panels against time `t` (s), one PNG of `width × (height per panel)` pixels.
+/// Width of the legend column right of the panels (px).
+const LEGEND_WIDTH: u32 = 180;
+/// Height of the shared time axis under the bottom panel (px).
+const TIME_AXIS_HEIGHT: u32 = 40;
+
+/// Stacked panels against time `t` (s), one PNG of `width × (height per panel)` pixels, the
+/// legend column included in `width`.
 pub fn time_series(
     path: &Path,
     title: &str,
@@ -283,10 +295,24 @@ pub fn time_series(
     }
     let height = u64::from(panel_height)
         .saturating_mul(panels.len() as u64)
-        .saturating_add(40);
+        .saturating_add(40 + u64::from(TIME_AXIS_HEIGHT));
+    let width = width.max(LEGEND_WIDTH + 200);
     write_png(path, (u64::from(width), height), |file, size| {
         draw_time_series(file, size, title, panels)
     })
+}
+
+/// A legend entry: label, colour, dashed.
+type LegendEntry = (String, RGBColor, bool);
+
+fn legend_of(panel: &Panel<'_>) -> Vec<LegendEntry> {
+    let mut entries: Vec<LegendEntry> = Vec::new();
+    for s in &panel.series {
+        if !s.label.is_empty() && !entries.iter().any(|(l, _, _)| *l == s.label) {
+            entries.push((s.label.clone(), palette(s.color), s.dashed));
+        }
+    }
+    entries
 }
 
 fn draw_time_series(
@@ -298,9 +324,28 @@ fn draw_time_series(
     let root = BitMapBackend::new(file, size).into_drawing_area();
     root.fill(&WHITE)?;
     let root = root.titled(title, ("sans-serif", 22))?;
-    let areas = root.split_evenly((panels.len(), 1));
-    for (panel, area) in panels.iter().zip(areas.iter()) {
-        let (t0, t1) = range_of(panel.series.iter().flat_map(|s| s.t.iter()));
+    let (plots, legends) = root.split_horizontally(size.0.saturating_sub(LEGEND_WIDTH));
+    let n = panels.len() as u32;
+    let height = plots.dim_in_pixel().1;
+    let each = height.saturating_sub(TIME_AXIS_HEIGHT) / n;
+    let breaks: Vec<u32> = (1..n).map(|i| i * each).collect();
+    let areas = plots.split_by_breakpoints([] as [u32; 0], &breaks);
+    let legend_areas = legends.split_by_breakpoints([] as [u32; 0], &breaks);
+    // One legend for the plot when every panel has the same curves.
+    let first_legend = legend_of(&panels[0]);
+    let shared = panels.iter().all(|p| legend_of(p) == first_legend);
+    let (t0, t1) = range_of(
+        panels
+            .iter()
+            .flat_map(|p| p.series.iter().flat_map(|s| s.t.iter())),
+    );
+    for (i, ((panel, area), legend)) in panels
+        .iter()
+        .zip(areas.iter())
+        .zip(legend_areas.iter())
+        .enumerate()
+    {
+        let bottom = i + 1 == panels.len();
         // A log axis is drawn as log10(y) on a linear axis, labelled as powers of ten.
         let transform = |y: f64| {
             if panel.log_scale {
@@ -319,54 +364,190 @@ fn draw_time_series(
             .map(|s| s.y.iter().map(|&y| transform(y)).collect())
             .collect();
         let (y0, y1) = range_of(ys.iter().flatten());
-        let mut chart = ChartBuilder::on(area)
-            .margin(8)
-            .x_label_area_size(30)
-            .y_label_area_size(70)
-            .build_cartesian_2d(t0..t1, y0..y1)?;
+        let mut builder = ChartBuilder::on(area);
+        builder
+            .margin_left(8)
+            .margin_right(12)
+            .margin_top(4)
+            .margin_bottom(4)
+            .x_label_area_size(if bottom { TIME_AXIS_HEIGHT } else { 0 })
+            .y_label_area_size(78);
+        if !panel.title.is_empty() {
+            builder.caption(panel.title.as_str(), (LABEL_FONT, 13));
+        }
+        let mut chart = builder.build_cartesian_2d(t0..t1, y0..y1)?;
         let power_of_ten = |v: &f64| format!("1e{v:.0}");
         let plain = |v: &f64| tick(*v);
-        chart
-            .configure_mesh()
-            .x_desc("t [s]")
-            .y_desc(panel.y_label.as_str())
+        let mut mesh = chart.configure_mesh();
+        mesh.y_desc(panel.y_label.as_str())
+            .y_labels(6)
             .y_label_formatter(if panel.log_scale {
                 &power_of_ten
             } else {
                 &plain
             })
             .axis_desc_style((LABEL_FONT, 13))
-            .light_line_style(RGBColor(235, 235, 235))
-            .draw()?;
+            .light_line_style(RGBColor(235, 235, 235));
+        if bottom {
+            mesh.x_desc("t [s]");
+        }
+        mesh.draw()?;
         for (s, y) in panel.series.iter().zip(&ys) {
             let color = palette(s.color);
             // On the axes: plotters' pixel arithmetic overflows for points far outside.
-            let points =
+            let samples: Vec<(f64, f64)> =
                 s.t.iter()
                     .copied()
                     .zip(y.iter().copied())
                     .filter(|(t, y)| t.is_finite() && y.is_finite())
-                    .map(|(t, y)| (t.clamp(t0, t1), y.clamp(y0, y1)));
-            let drawn = if s.dashed {
-                chart.draw_series(DashedLineSeries::new(points, 6, 4, color.stroke_width(1)))
+                    .map(|(t, y)| (t.clamp(t0, t1), y.clamp(y0, y1)))
+                    .collect();
+            let points = if s.step { held(&samples, t1) } else { samples };
+            if s.dashed {
+                chart.draw_series(DashedLineSeries::new(points, 6, 4, color.stroke_width(1)))?;
             } else {
-                chart.draw_series(LineSeries::new(points, color.stroke_width(2)))
-            }?;
-            if !s.label.is_empty() {
-                drawn.label(s.label.clone()).legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
-                });
+                chart.draw_series(LineSeries::new(points, color.stroke_width(2)))?;
             }
         }
-        if panel.series.iter().any(|s| !s.label.is_empty()) {
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK.mix(0.3))
-                .label_font((LABEL_FONT, 12))
-                .position(SeriesLabelPosition::UpperRight)
-                .draw()?;
+        if !shared || i == 0 {
+            draw_legend(legend, &legend_of(panel))?;
         }
+    }
+    root.present()?;
+    Ok(())
+}
+
+/// A zero-order hold through `samples`: each value held until the next sample's time, the
+/// last for one more period (up to `t_end`).
+fn held(samples: &[(f64, f64)], t_end: f64) -> Vec<(f64, f64)> {
+    let mut out = Vec::with_capacity(2 * samples.len());
+    for (k, &(t, y)) in samples.iter().enumerate() {
+        let next = match samples.get(k + 1) {
+            Some(&(t_next, _)) => t_next,
+            None if k > 0 => (t + (t - samples[k - 1].0)).min(t_end),
+            None => t,
+        };
+        out.push((t, y));
+        out.push((next, y));
+    }
+    out
+}
+
+fn draw_legend(
+    area: &DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>,
+    entries: &[LegendEntry],
+) -> Result<(), DrawingAreaErrorKind<BitmapError>> {
+    const MAX_CHARS: usize = 20;
+    for (j, (label, color, dashed)) in entries.iter().enumerate() {
+        let y = 22 + 18 * j as i32;
+        if *dashed {
+            for x in [6, 18] {
+                area.draw(&PathElement::new(
+                    vec![(x, y), (x + 8, y)],
+                    color.stroke_width(2),
+                ))?;
+            }
+        } else {
+            area.draw(&PathElement::new(
+                vec![(6, y), (28, y)],
+                color.stroke_width(2),
+            ))?;
+        }
+        let text: String = if label.chars().count() > MAX_CHARS {
+            label.chars().take(MAX_CHARS - 1).chain(['…']).collect()
+        } else {
+            label.clone()
+        };
+        area.draw(&Text::new(
+            text,
+            (34, y - 7),
+            (LABEL_FONT, 12).into_font().color(&BLACK),
+        ))?;
+    }
+    Ok(())
+}
+
+/// A histogram of step times (µs) on a logarithmic axis with the period `budget_us` drawn as
+/// a vertical line: how far the steps are from the deadline, whatever their spread.
+pub fn step_time_histogram(
+    path: &Path,
+    title: &str,
+    values_us: &[f64],
+    budget_us: f64,
+    bins: usize,
+) -> PlotResult {
+    write_png(path, (900, 500), |file, size| {
+        draw_step_times(file, size, title, values_us, budget_us, bins)
+    })
+}
+
+fn draw_step_times(
+    file: &Path,
+    size: (u32, u32),
+    title: &str,
+    values_us: &[f64],
+    budget_us: f64,
+    bins: usize,
+) -> Result<(), DrawingAreaErrorKind<BitmapError>> {
+    let bins = bins.max(1);
+    let logs: Vec<f64> = values_us
+        .iter()
+        .filter(|v| v.is_finite() && **v > 0.0)
+        .map(|v| v.log10())
+        .collect();
+    let budget = (budget_us.is_finite() && budget_us > 0.0).then(|| budget_us.log10());
+    let (lo, hi) = range_of(logs.iter().chain(budget.iter()));
+    let (lo, hi) = (lo.floor().min(hi - 1.0), hi.ceil());
+    let width = (hi - lo) / bins as f64;
+    let mut counts = vec![0u32; bins];
+    for &x in &logs {
+        let i = (((x - lo) / width).floor().max(0.0) as usize).min(bins - 1);
+        counts[i] += 1;
+    }
+    let top = counts.iter().copied().max().unwrap_or(1).max(1);
+    let root = BitMapBackend::new(file, size).into_drawing_area();
+    root.fill(&WHITE)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(42)
+        .y_label_area_size(64)
+        .build_cartesian_2d(lo..hi, 0u32..(top + top / 5 + 1))?;
+    let decade = |v: &f64| {
+        let us = 10f64.powf(*v);
+        if (v - v.round()).abs() < 1e-9 {
+            tick(us)
+        } else {
+            String::new()
+        }
+    };
+    chart
+        .configure_mesh()
+        .x_desc("controller step time [µs] (log scale)")
+        .y_desc("steps")
+        .x_labels((hi - lo) as usize + 1)
+        .x_label_formatter(&decade)
+        .axis_desc_style((LABEL_FONT, 13))
+        .light_line_style(RGBColor(235, 235, 235))
+        .draw()?;
+    chart.draw_series(counts.iter().enumerate().map(|(i, &c)| {
+        let x0 = lo + i as f64 * width;
+        Rectangle::new([(x0, 0), (x0 + width, c)], palette(0).filled())
+    }))?;
+    if let Some(x) = budget {
+        let red = palette(3);
+        chart.draw_series(DashedLineSeries::new(
+            [(x, 0), (x, top + top / 5 + 1)],
+            6,
+            4,
+            red.stroke_width(2),
+        ))?;
+        let (px, _) = chart.backend_coord(&(x, top + top / 5));
+        root.draw(&Text::new(
+            format!("Ts = {} µs", tick(budget_us)),
+            (px - 110, 60),
+            (LABEL_FONT, 13).into_font().color(&red),
+        ))?;
     }
     root.present()?;
     Ok(())
@@ -488,12 +669,14 @@ mod tests {
         let panel = |log_scale| Panel {
             y_label: "y".into(),
             log_scale,
+            title: "panel".into(),
             series: vec![Series {
                 label: "y".into(),
                 t: &t,
                 y: vec![1e308, -1e308, f64::NAN, 0.0],
                 dashed: false,
                 color: 0,
+                step: true,
             }],
         };
         time_series(
@@ -529,6 +712,47 @@ mod tests {
         );
         let too_large = time_series(&dir.join("big.png"), "t", &[], 10, 10).unwrap_err();
         assert!(too_large.to_string().contains("no panels"), "{too_large}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_held_input_steps_at_each_sample() {
+        let held = held(&[(0.0, 1.0), (0.1, 2.0), (0.2, -1.0)], 1.0);
+        assert_eq!(
+            held,
+            [
+                (0.0, 1.0),
+                (0.1, 1.0),
+                (0.1, 2.0),
+                (0.2, 2.0),
+                (0.2, -1.0),
+                (0.30000000000000004, -1.0)
+            ]
+        );
+        // The last sample is held up to the axis end at most.
+        assert_eq!(held_end(&[(0.0, 1.0), (0.1, 2.0)], 0.15), 0.15);
+        assert!(super::held(&[], 1.0).is_empty());
+        assert_eq!(super::held(&[(0.5, 3.0)], 1.0), [(0.5, 3.0), (0.5, 3.0)]);
+    }
+
+    fn held_end(samples: &[(f64, f64)], t_end: f64) -> f64 {
+        held(samples, t_end).last().unwrap().0
+    }
+
+    #[test]
+    fn step_times_draw_with_the_budget_whatever_the_values() {
+        let dir = scratch("steps");
+        for (name, values) in [
+            ("spread.png", vec![90.0, 110.0, 130.0, 4000.0]),
+            ("one.png", vec![100.0]),
+            ("odd.png", vec![0.0, -1.0, f64::NAN, f64::INFINITY, 50.0]),
+            ("none.png", vec![]),
+        ] {
+            step_time_histogram(&dir.join(name), "t", &values, 5000.0, 40).unwrap();
+            assert!(std::fs::read(dir.join(name))
+                .unwrap()
+                .starts_with(b"\x89PNG"));
+        }
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -282,6 +282,7 @@ fn write_plot(
     let target = report.settings.target;
     let panels = [
         Panel {
+            title: "position".into(),
             y_label: "q [rad]".into(),
             log_scale: false,
             series: vec![
@@ -291,6 +292,7 @@ fn write_plot(
                     y: report.trajectory.iter().map(|p| p.q).collect(),
                     dashed: false,
                     color: 0,
+                    step: false,
                 },
                 Series {
                     label: "target".into(),
@@ -298,10 +300,12 @@ fn write_plot(
                     y: vec![target; t.len()],
                     dashed: true,
                     color: 7,
+                    step: false,
                 },
             ],
         },
         Panel {
+            title: "velocity".into(),
             y_label: "dq/dt [rad/s]".into(),
             log_scale: false,
             series: vec![Series {
@@ -310,9 +314,11 @@ fn write_plot(
                 y: report.trajectory.iter().map(|p| p.qdot).collect(),
                 dashed: false,
                 color: 1,
+                step: false,
             }],
         },
         Panel {
+            title: "torque (held over each period)".into(),
             y_label: "u [N·m]".into(),
             log_scale: false,
             series: vec![Series {
@@ -321,6 +327,7 @@ fn write_plot(
                 y: report.trajectory.iter().map(|p| p.u).collect(),
                 dashed: false,
                 color: 2,
+                step: true,
             }],
         },
     ];

@@ -984,7 +984,7 @@ fn print_report(s: &TrackSummary, out: Option<&Path>) -> Result<(), super::Stdou
         outln!("  prefetch stopped, the steps prepared their stages themselves: {why}")?;
     }
     if let Some(dir) = out {
-        outln!("  results: {}/ (track.csv, summary.json, positions.png, error.png, torques.png, step_times.png)", display_path(dir))?;
+        outln!("  results: {}/ (track.csv, summary.json, scenario.toml, positions.png, velocities.png, error.png, torques.png, step_times.png{})", display_path(dir), if s.settings.tracker.estimator.is_some() { ", estimate.png" } else { "" })?;
     }
     Ok(())
 }
@@ -1109,26 +1109,67 @@ fn write_outputs(
         return Ok(());
     }
 
+    write_plots(dir, robot, log, summary, estimated, offset_free, with_truth)
+        .map_err(|e| anyhow::anyhow!("{e}"))
+}
+
+/// A solid curve of a per-joint panel.
+fn curve<'a>(label: &str, t: &'a [f64], y: Vec<f64>, color: usize) -> Series<'a> {
+    Series {
+        label: label.into(),
+        t,
+        y,
+        dashed: false,
+        color,
+        step: false,
+    }
+}
+
+/// `±limit` as two dashed lines labelled once, or nothing for an infinite limit.
+fn limit_lines<'a>(label: &str, t: &'a [f64], limit: f64) -> Vec<Series<'a>> {
+    if !limit.is_finite() {
+        return Vec::new();
+    }
+    [limit, -limit]
+        .into_iter()
+        .enumerate()
+        .map(|(i, value)| Series {
+            label: if i == 0 { label.into() } else { String::new() },
+            t,
+            y: vec![value; t.len()],
+            dashed: true,
+            color: 3,
+            step: false,
+        })
+        .collect()
+}
+
+/// positions.png, velocities.png, error.png, torques.png, estimate.png (with an estimator)
+/// and step_times.png.
+fn write_plots(
+    dir: &RunDirectory,
+    robot: &recede_robot::RobotModel,
+    log: &TrackLog,
+    summary: &TrackSummary,
+    estimated: bool,
+    offset_free: bool,
+    with_truth: bool,
+) -> plot::PlotResult {
+    let names = robot.joint_names();
     let t = &log.t;
-    let boxed = |e: Box<dyn std::error::Error + Send + Sync>| anyhow::anyhow!("{e}");
+    let column = |series: &[nalgebra::DVector<f64>], i: usize| -> Vec<f64> {
+        series.iter().map(|x| x[i]).collect()
+    };
     let positions: Vec<Panel> = (0..names.len())
         .map(|i| Panel {
-            y_label: format!("{} [rad]", names[i]),
+            title: names[i].to_string(),
+            y_label: "q [rad]".into(),
             log_scale: false,
             series: vec![
+                curve("q", t, column(&log.q, i), 0),
                 Series {
-                    label: "q".into(),
-                    t,
-                    y: log.q.iter().map(|q| q[i]).collect(),
-                    dashed: false,
-                    color: 0,
-                },
-                Series {
-                    label: "reference".into(),
-                    t,
-                    y: log.q_ref.iter().map(|q| q[i]).collect(),
                     dashed: true,
-                    color: 3,
+                    ..curve("reference", t, column(&log.q_ref, i), 1)
                 },
             ],
         })
@@ -1138,25 +1179,55 @@ fn write_outputs(
         &format!("{}: joint positions and reference", summary.robot),
         &positions,
         1000,
-        150,
-    )
-    .map_err(boxed)?;
+        170,
+    )?;
+
+    let velocities: Vec<Panel> = (0..names.len())
+        .map(|i| {
+            let mut series = vec![
+                curve("v", t, column(&log.v, i), 0),
+                Series {
+                    dashed: true,
+                    ..curve("reference", t, column(&log.v_ref, i), 1)
+                },
+            ];
+            series.extend(limit_lines(
+                "velocity limit",
+                t,
+                robot.joints[i].limits.velocity,
+            ));
+            Panel {
+                title: names[i].to_string(),
+                y_label: "v [rad/s]".into(),
+                log_scale: false,
+                series,
+            }
+        })
+        .collect();
+    plot::time_series(
+        &dir.file("velocities.png"),
+        &format!("{}: joint velocities, reference and limits", summary.robot),
+        &velocities,
+        1000,
+        170,
+    )?;
 
     let error = [Panel {
+        title: String::new(),
         y_label: "|q − q_ref| [rad]".into(),
         log_scale: true,
         series: (0..names.len())
-            .map(|i| Series {
-                label: names[i].to_string(),
-                t,
-                y: log
-                    .q
-                    .iter()
-                    .zip(&log.q_ref)
-                    .map(|(q, r)| (q[i] - r[i]).abs().max(1e-12))
-                    .collect(),
-                dashed: false,
-                color: i,
+            .map(|i| {
+                curve(
+                    names[i],
+                    t,
+                    log.q
+                        .iter()
+                        .zip(&log.q_ref)
+                        .map(|(q, r)| (q[i] - r[i]).abs().max(1e-12))
+                        .collect(),
+                    i,
+                )
             })
             .collect(),
     }];
@@ -1168,38 +1239,23 @@ fn write_outputs(
         ),
         &error,
         1000,
-        450,
-    )
-    .map_err(boxed)?;
+        430,
+    )?;
 
     let torques: Vec<Panel> = (0..names.len())
         .map(|i| {
-            let limit = robot.joints[i].limits.effort;
             let mut series = vec![Series {
-                label: "u".into(),
-                t,
-                y: log.u.iter().map(|u| u[i]).collect(),
-                dashed: false,
-                color: 2,
+                step: true,
+                ..curve("u (held)", t, column(&log.u, i), 2)
             }];
-            if limit.is_finite() {
-                series.push(Series {
-                    label: "effort limit".into(),
-                    t,
-                    y: vec![limit; t.len()],
-                    dashed: true,
-                    color: 3,
-                });
-                series.push(Series {
-                    label: String::new(),
-                    t,
-                    y: vec![-limit; t.len()],
-                    dashed: true,
-                    color: 3,
-                });
-            }
+            series.extend(limit_lines(
+                "effort limit",
+                t,
+                robot.joints[i].limits.effort,
+            ));
             Panel {
-                y_label: format!("{} [N·m]", names[i]),
+                title: names[i].to_string(),
+                y_label: "u [N·m]".into(),
                 log_scale: false,
                 series,
             }
@@ -1207,29 +1263,33 @@ fn write_outputs(
         .collect();
     plot::time_series(
         &dir.file("torques.png"),
-        &format!("{}: joint torques and effort limits", summary.robot),
+        &format!(
+            "{}: joint torques (held over each period) and effort limits",
+            summary.robot
+        ),
         &torques,
         1000,
-        150,
-    )
-    .map_err(boxed)?;
+        170,
+    )?;
 
     if estimated {
-        estimate_plot(dir, &names, log, summary, offset_free, with_truth).map_err(boxed)?;
+        estimate_plot(dir, &names, log, summary, offset_free, with_truth)?;
     }
 
-    plot::histogram(
+    let ts_us = summary.settings.tracker.ts * 1e6;
+    plot::step_time_histogram(
         &dir.file("step_times.png"),
         &format!(
-            "{}: controller step time (median {:.0} µs)",
-            summary.robot, summary.step_time_us.median
+            "{}: controller step time, median {:.0} µs, p99 {:.0} µs, max {:.0} µs",
+            summary.robot,
+            summary.step_time_us.median,
+            summary.step_time_us.p99,
+            summary.step_time_us.max
         ),
-        "step time [µs]",
         &log.step_us,
+        ts_us,
         60,
     )
-    .map_err(boxed)?;
-    Ok(())
 }
 
 /// The Kalman filter the flags ask for ([`estimator::requested`]).
@@ -1260,24 +1320,21 @@ fn estimate_plot(
     let mut panels: Vec<Panel> = Vec::new();
     if offset_free {
         for (i, name) in names.iter().enumerate() {
-            let mut series = vec![Series {
-                label: "estimate".into(),
+            let mut series = vec![curve(
+                "estimate",
                 t,
-                y: log.estimates.iter().map(|e| e.disturbance[i]).collect(),
-                dashed: false,
-                color: 0,
-            }];
+                log.estimates.iter().map(|e| e.disturbance[i]).collect(),
+                0,
+            )];
             if with_truth {
                 series.push(Series {
-                    label: "true".into(),
-                    t,
-                    y: log.disturbance.iter().map(|d| d[i]).collect(),
                     dashed: true,
-                    color: 3,
+                    ..curve("true", t, log.disturbance.iter().map(|d| d[i]).collect(), 3)
                 });
             }
             panels.push(Panel {
-                y_label: format!("{name} [N·m]"),
+                title: format!("{name}: torque disturbance"),
+                y_label: "d [N·m]".into(),
                 log_scale: false,
                 series,
             });
@@ -1286,21 +1343,26 @@ fn estimate_plot(
     let error = |pick: &dyn Fn(usize) -> f64| -> Vec<f64> {
         (0..t.len()).map(|k| pick(k).abs().max(1e-12)).collect()
     };
-    for (what, unit, position) in [("|q̂ − q|", "rad", true), ("|v̂ − v|", "rad/s", false)] {
+    for (what, label, position) in [
+        ("position estimation error", "|q_est − q| [rad]", true),
+        ("velocity estimation error", "|v_est − v| [rad/s]", false),
+    ] {
         panels.push(Panel {
-            y_label: format!("{what} [{unit}]"),
+            title: what.into(),
+            y_label: label.into(),
             log_scale: true,
             series: (0..names.len())
-                .map(|i| Series {
-                    label: names[i].to_string(),
-                    t,
-                    y: if position {
-                        error(&|k| log.estimates[k].theta[i] - log.q[k][i])
-                    } else {
-                        error(&|k| log.estimates[k].v[i] - log.v[k][i])
-                    },
-                    dashed: false,
-                    color: i,
+                .map(|i| {
+                    curve(
+                        names[i],
+                        t,
+                        if position {
+                            error(&|k| log.estimates[k].theta[i] - log.q[k][i])
+                        } else {
+                            error(&|k| log.estimates[k].v[i] - log.v[k][i])
+                        },
+                        i,
+                    )
                 })
                 .collect(),
         });
@@ -1313,7 +1375,7 @@ fn estimate_plot(
     } else {
         format!("{}: estimation errors", summary.robot)
     };
-    plot::time_series(&dir.file("estimate.png"), &title, &panels, 1000, 150)
+    plot::time_series(&dir.file("estimate.png"), &title, &panels, 1000, 170)
 }
 
 #[cfg(test)]
