@@ -12,7 +12,7 @@ ifeq ($(CI),true)
 export CARGO_INCREMENTAL := 0
 endif
 
-.PHONY: demo test venv build lesson test-core bench package lint clean python test-python crocoddyl-venv
+.PHONY: demo test venv build lesson test-core bench package lint clean python test-python crocoddyl-venv chromium
 
 # Crocoddyl, the DDP peer of `make bench`, in a venv of its own: it needs another `pin`.
 PEER_VENV  := .venv-crocoddyl
@@ -43,7 +43,7 @@ demo: venv
 lesson: venv
 	$(CARGO) run --locked --quiet -- lesson --plot runs/lesson/lesson.png
 
-test: venv crocoddyl-venv
+test: venv crocoddyl-venv chromium
 	$(CARGO) test --locked --workspace --no-fail-fast
 	$(CARGO) run --locked --quiet --example own_plant
 	$(CARGO) run --locked --quiet --example own_plant -- offset-free
@@ -51,6 +51,17 @@ test: venv crocoddyl-venv
 	$(MAKE) --no-print-directory test-python
 	$(MAKE) --no-print-directory package
 	$(MAKE) --no-print-directory lint
+
+# Headless Chromium for the test of the 3D replay: Debian's package where it is missing (as
+# root, or through sudo); where it cannot be installed that test says so and is skipped.
+chromium:
+	@command -v chromium >/dev/null 2>&1 || { \
+	  if [ "$$(id -u)" = 0 ]; then SUDO=; elif command -v sudo >/dev/null 2>&1; then SUDO="sudo -n"; else SUDO=none; fi; \
+	  if [ "$$SUDO" != none ] && command -v apt-get >/dev/null 2>&1; then \
+	    echo "installing Debian's chromium for the replay test"; \
+	    $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq chromium >/dev/null \
+	      || echo "note: chromium could not be installed: the replay test will be skipped"; \
+	  else echo "note: no apt-get or root to install chromium: the replay test will be skipped"; fi; }
 
 # The Python package `recede` into the venv, built like `pip install ./python` does but in
 # the optimized dev profile the tests share (users get the release build).

@@ -22,6 +22,7 @@
 //! | [`npz`] | NumPy `.npz` archives of float64 arrays, written whole or not at all (`recede linearize --out`) |
 //! | [`plot`] | PNG plots |
 //! | [`provenance`] | the stamp of a result: version, commit, time, machine |
+//! | [`replay`] | the 3D replay of a run as one HTML page (`--html`, `recede replay`) |
 //! | [`reference_file`] | a reference trajectory from a CSV file (`--reference-csv`) |
 pub use nalgebra;
 pub use recede_mpc as mpc;
@@ -37,5 +38,6 @@ pub mod output;
 pub mod plot;
 pub mod provenance;
 pub mod reference_file;
+pub mod replay;
 pub mod setup;
 pub mod track;

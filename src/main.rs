@@ -26,6 +26,8 @@ enum Command {
     Track(Box<commands::track::TrackArgs>),
     /// Closed-loop controller step times per solver and horizon (and the Python peer).
     Bench(commands::bench::BenchArgs),
+    /// The 3D replay of a run of `recede track --out DIR`: DIR/replay.html.
+    Replay(commands::replay::ReplayArgs),
 }
 
 fn main() {
@@ -63,6 +65,7 @@ fn main() {
         Command::Linearize(args) => commands::linearize::run(args),
         Command::Track(args) => commands::track::run(*args),
         Command::Bench(args) => commands::bench::run(args),
+        Command::Replay(args) => commands::replay::run(args),
     };
     if let Err(error) = outcome.and_then(|()| Ok(commands::flush_stdout()?)) {
         fail(&error);

@@ -189,3 +189,27 @@ def test_continuous_joints_have_two_coordinates():
         np.testing.assert_allclose(
             s["q"][k], kinova.configuration(s["theta"][k]), rtol=0, atol=4 * np.finfo(float).eps
         )
+
+
+def test_a_user_registry_adds_robots(tmp_path, monkeypatch):
+    """`$RECEDE_REGISTRY` names a registry file merged over the built-in one, as for the
+    command line: its robot is listed and loads by name, its URDF relative to the file."""
+    (tmp_path / "urdf").mkdir()
+    (tmp_path / "urdf" / "myarm.urdf").write_text(
+        (REPO / "robots" / "planar_2link.urdf").read_text()
+    )
+    registry = tmp_path / "robots.toml"
+    registry.write_text(
+        '[[robot]]\nname = "myarm"\ndescription = "mine"\nsource = "project"\n'
+        'urdf = "urdf/myarm.urdf"\nhome = [0.2, 0.4]\n'
+        "reference = { amplitude = 0.1, frequency = 1.0 }\n"
+    )
+    monkeypatch.setenv("RECEDE_REGISTRY", str(registry))
+    assert recede.robots()[-1] == "myarm"
+    assert "panda" in recede.robots()
+    arm = recede.Robot("myarm")
+    assert (arm.name, arm.nv) == ("myarm", 2)
+    np.testing.assert_array_equal(arm.home, [0.2, 0.4])
+    registry.write_text('[[robot]]\nname = "x"\n')
+    with pytest.raises(ValueError, match="(?s)robots.toml.*missing field"):
+        recede.Robot("x")

@@ -176,8 +176,11 @@ def test_track_in_process_equals_recede_track(panda, cli_track):
         for j, name in enumerate(panda.joint_names):
             assert_matches_csv(out[series][:, j], columns[f"{series}_{name}"], f"{series}_{name}")
     got = out["summary"]
-    assert sorted(got) == sorted(summary)
-    timings = {key for key in summary if key.endswith("_us")}
+    # `scenario` holds the CLI's flags (the keywords here); the stamp differs in its time.
+    assert sorted(got) == sorted(set(summary) - {"scenario"})
+    assert got["recede"]["version"] == summary["recede"]["version"]
+    assert got["recede"]["commit"] == summary["recede"]["commit"]
+    timings = {key for key in summary if key.endswith("_us")} | {"recede", "scenario"}
     assert "step_time_us" in timings
     for key in summary:
         if key not in timings:

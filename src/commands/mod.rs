@@ -22,6 +22,7 @@ pub mod args;
 pub mod bench;
 pub mod lesson;
 pub mod linearize;
+pub mod replay;
 pub mod robot_args;
 pub mod robots;
 pub mod scenario_file;

@@ -355,17 +355,44 @@ pub fn run(args: TrackArgs) -> Result<()> {
     bar.finish_and_clear();
 
     let document = summary_document(&summary, &resolved)?;
+    let mut replay_failed = None;
     if let Some(dir) = out {
         write_outputs(&dir, &robot.model, &log, &summary, &document)
             .with_context(|| format!("writing results to {}", dir.target().display()))?;
         std::fs::write(dir.file("scenario.toml"), &scenario_text)
             .with_context(|| format!("writing results to {}", dir.target().display()))?;
+        // A replay that fails leaves the rest of the results, and the run then fails with why.
+        if args.html && !log.t.is_empty() {
+            let motion = recede::replay::Motion {
+                t: &log.t,
+                q: &log.q,
+                q_ref: &log.q_ref,
+            };
+            replay_failed = recede::replay::write_html(
+                &robot.model,
+                &robot.urdf,
+                &motion,
+                &dir.file("replay.html"),
+                &format!("{}: recede track", robot.name),
+            )
+            .err();
+        }
         dir.commit()?;
     }
     if args.json {
         outln!("{}", serde_json::to_string_pretty(&document)?)?;
     } else {
-        print_report(&summary, args.out.as_deref())?;
+        print_report(
+            &summary,
+            args.out.as_deref(),
+            args.html && replay_failed.is_none(),
+        )?;
+    }
+    if let (Some(error), Some(dir)) = (replay_failed, &args.out) {
+        anyhow::bail!(
+            "no replay.html: {error}; the other results are in {}",
+            display_path(dir)
+        );
     }
     let Some(stopped) = &summary.stopped else {
         return Ok(());
@@ -816,7 +843,11 @@ mod interrupt {
     }
 }
 
-fn print_report(s: &TrackSummary, out: Option<&Path>) -> Result<(), super::StdoutError> {
+fn print_report(
+    s: &TrackSummary,
+    out: Option<&Path>,
+    html: bool,
+) -> Result<(), super::StdoutError> {
     use recede_robot::display::Num;
     let set = &s.settings;
     outln!(
@@ -984,7 +1015,7 @@ fn print_report(s: &TrackSummary, out: Option<&Path>) -> Result<(), super::Stdou
         outln!("  prefetch stopped, the steps prepared their stages themselves: {why}")?;
     }
     if let Some(dir) = out {
-        outln!("  results: {}/ (track.csv, summary.json, scenario.toml, positions.png, velocities.png, error.png, torques.png, step_times.png{})", display_path(dir), if s.settings.tracker.estimator.is_some() { ", estimate.png" } else { "" })?;
+        outln!("  results: {}/ (track.csv, summary.json, scenario.toml, positions.png, velocities.png, error.png, torques.png, step_times.png{}{})", display_path(dir), if s.settings.tracker.estimator.is_some() { ", estimate.png" } else { "" }, if html { ", replay.html" } else { "" })?;
     }
     Ok(())
 }

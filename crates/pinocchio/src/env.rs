@@ -339,6 +339,44 @@ fn init_in_python(py: Python<'_>, venv: Option<PathBuf>) -> Result<Bridge, Pinoc
     })
 }
 
+/// Runs `function` of the Python module `source` (compiled as `file`, named `module`) in the
+/// bridge's environment, with the keyword arguments of the JSON object `arguments`, and
+/// returns its result as JSON: for Python work beside the dynamics (the 3D replay) that
+/// needs the venv's packages but no model.
+pub fn call_python_json(
+    source: &str,
+    file: &str,
+    module: &str,
+    function: &str,
+    arguments: &str,
+) -> Result<String, PinocchioError> {
+    bridge()?;
+    let context = format!("{module}.{function} ({file})");
+    let text = |what: &str, s: &str| {
+        CString::new(s).map_err(|e| PinocchioError::Python {
+            context: format!("{context}: {what}"),
+            message: e.to_string(),
+        })
+    };
+    let (source, file_c, module_c) = (
+        text("source", source)?,
+        text("file name", file)?,
+        text("module name", module)?,
+    );
+    Python::attach(|py| {
+        let run = || -> PyResult<String> {
+            let json = py.import("json")?;
+            let kwargs = json
+                .call_method1("loads", (arguments,))?
+                .cast_into::<PyDict>()?;
+            let module = PyModule::from_code(py, &source, &file_c, &module_c)?;
+            let result = module.getattr(function)?.call((), Some(&kwargs))?;
+            json.call_method1("dumps", (result,))?.extract()
+        };
+        run().map_err(|e| python_error(py, &context, &e))
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -165,7 +165,8 @@ mod model;
 mod numerics;
 
 pub use env::{
-    example_robot_data_dir, example_robot_data_file, python_environment, PythonEnvironment,
+    call_python_json, example_robot_data_dir, example_robot_data_file, python_environment,
+    PythonEnvironment,
 };
 pub use error::PinocchioError;
 pub use model::{JointLayout, PinocchioModel};

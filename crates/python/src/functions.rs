@@ -402,7 +402,10 @@ fn track<'py>(
             }
         }
     }
-    out.set_item("summary", to_python(py, &summary)?)?;
+    // Stamped as summary.json is: what produced it.
+    let summary = to_python(py, &summary)?;
+    summary.set_item("recede", to_python(py, &recede::provenance::stamp())?)?;
+    out.set_item("summary", summary)?;
     Ok(out)
 }
 

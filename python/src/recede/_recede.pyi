@@ -276,9 +276,10 @@ def track(robot: Robot, **scenario: Any) -> dict[str, Any]:
     drives period 0), and `u` holds the commanded torques.
 
     Returns `t (K,)`, `q (K, nv)`, `q_ref (K, nv)` (joint coordinates),
-    `v (K, nv)`, `u (K, nv)`, `step_us (K,)` and `summary` (the keys of `summary.json`;
-    `summary["completed"]` says whether the run reached its end, `summary["stopped"]` why
-    not, `summary["estimator"]` the estimator's errors after `settle_time`, or `None`).
+    `v (K, nv)`, `u (K, nv)`, `step_us (K,)` and `summary` (the keys of `summary.json`
+    but its `scenario`, the flags; `summary["completed"]` says whether the run reached its
+    end, `summary["stopped"]` why not, `summary["estimator"]` the estimator's errors after
+    `settle_time`, or `None`).
     With an estimator (`offset_free`, or `measure="position"`) also `q_est (K, nv)` (joint
     coordinates), `v_est (K, nv)`, and with `offset_free` `d_est (K, nv)` and the true
     disturbance `d_true (K, nv)` (N·m): the columns of `track.csv`. Ctrl-C stops the run
