@@ -13,6 +13,10 @@ use std::ops::ControlFlow;
 /// The summary of a `recede track` run, with its scenario.
 pub type TrackSummary = recede_track::TrackSummary<Scenario>;
 
+pub use recede_track::{
+    default_limit_margin, Linearization, PlanDefect, DEFAULT_LIMIT_MARGIN,
+    OFFSET_FREE_LIMIT_MARGIN, SQP_MAX_ITERATIONS, SQP_TOLERANCE,
+};
 pub use recede_track::{estimator, Estimate, EstimatorConfig, Measurement};
 pub use recede_track::{
     outcome_name, status_name, summarize, ConstraintMode, Divergence, DivergenceBounds,
@@ -21,7 +25,6 @@ pub use recede_track::{
     TrackWeights, TrackerConfig, Violation, DEFAULT_POSITION_WEIGHT, DEFAULT_TORQUE_WEIGHT,
     DEFAULT_VELOCITY_WEIGHT, MAX_HORIZON,
 };
-pub use recede_track::{Linearization, PlanDefect, SQP_MAX_ITERATIONS, SQP_TOLERANCE};
 
 /// Normally distributed samples by Box–Muller from a seeded generator.
 pub struct Gaussian {

@@ -116,9 +116,25 @@ fn panda_recovers_from_a_saturating_start_within_the_effort() {
     let e = max_error(&s);
     assert!(e <= 2e-4, "after 1 s: {e:.3e} rad");
     // d̂ is held while a joint is at its effort: without the hold the estimate learnt the
-    // saturated periods and joints 5–7 passed their velocity limits by up to 13 %; with it
-    // two joints pass them by 0.1 % and 0.4 % (velocities estimated from positions).
-    for violation in s["violations"].as_array().unwrap() {
+    // saturated periods and joints 5–7 passed their velocity limits by up to 13 %. With it,
+    // and the soft limits backed off by 2 %, joints 4 and 7 passed them by 0.4 %; offset-free
+    // tracking backs them off by 5 % by default, and no limit is passed.
+    assert_eq!(s["settings"]["limit_margin"], 0.05);
+    assert_eq!(s["limits_violated"], false, "{}", s["violations"]);
+    let two_percent = summary(
+        "panda",
+        "2.0",
+        &[
+            "--offset-free",
+            "--mismatch",
+            "1.2",
+            "--offset",
+            "0.3",
+            "--limit-margin",
+            "0.02",
+        ],
+    );
+    for violation in two_percent["violations"].as_array().unwrap() {
         assert_eq!(violation["kind"], "velocity", "{violation}");
         let (value, limit) = (
             violation["value"].as_f64().unwrap().abs(),

@@ -54,9 +54,10 @@ pub struct TrackArgs {
     /// `none` (the closed-form solvers; limits are only reported).
     #[arg(long, default_value = "urdf", value_parser = choice(CONSTRAINTS), help_heading = "Limits")]
     constraints: ConstraintMode,
-    /// Back-off of the soft position and velocity limits in the QP, as a fraction of each limit.
-    #[arg(long, default_value = "0.02", value_parser = parse_non_negative, help_heading = "Limits")]
-    limit_margin: f64,
+    /// Back-off of the soft position and velocity limits in the QP, as a fraction of each
+    /// limit (default 0.02; 0.05 with --offset-free, whose model is known to be wrong).
+    #[arg(long, value_parser = parse_non_negative, help_heading = "Limits")]
+    limit_margin: Option<f64>,
     /// Largest torque change between two periods [N·m] (with --constraints urdf).
     #[arg(long, value_parser = parse_positive, help_heading = "Limits")]
     torque_rate: Option<f64>,
@@ -495,7 +496,9 @@ fn settings(args: &TrackArgs, robot: &LoadedRobot) -> Result<Settings> {
     scenario.tracker.plan_defect = args.plan_defect;
     scenario.pushes = args.pushes.clone();
     scenario.step_time = args.step_time;
-    scenario.tracker.limit_margin = args.limit_margin;
+    scenario.tracker.limit_margin = args
+        .limit_margin
+        .unwrap_or(recede::track::default_limit_margin(args.offset_free));
     scenario.tracker.qp_max_iterations = args.qp_iterations;
     scenario.tracker.qp_time_limit = args.qp_time_limit.unwrap_or(f64::INFINITY);
     scenario.tracker.prefetch = args.prefetch;

@@ -208,6 +208,7 @@ fn track<'py>(
     let linearize: String = kw.or("linearize", "nominal".to_owned())?;
     let plan_defect: String = kw.or("plan_defect", "exp-euler".to_owned())?;
     let noise = FilterNoise::default();
+    let offset_free: bool = kw.or("offset_free", false)?;
     s.tracker = Settings {
         ts: kw.or("ts", s.tracker.ts)?,
         horizon: kw.or("horizon", s.tracker.horizon)?,
@@ -221,9 +222,12 @@ fn track<'py>(
         prefetch: kw.or("prefetch", false)?,
         substeps: kw.or("substeps", s.tracker.substeps)?,
         defect: !kw.or("no_defect", false)?,
-        limit_margin: kw.or("limit_margin", s.tracker.limit_margin)?,
+        limit_margin: kw.or(
+            "limit_margin",
+            recede::track::default_limit_margin(offset_free),
+        )?,
         torque_rate: kw.get("torque_rate")?,
-        offset_free: kw.or("offset_free", false)?,
+        offset_free,
         measure: measure.as_deref(),
         linearize: &linearize,
         sqp_tolerance: kw.or("sqp_tolerance", recede::track::SQP_TOLERANCE)?,

@@ -184,6 +184,24 @@ pub enum PlanDefect {
 
 /// Default [`Linearization::Sqp`] tolerance on the change of the plan's inputs (N·m).
 pub const SQP_TOLERANCE: f64 = 1e-8;
+
+/// Back-off of the soft position and velocity limits, as a fraction of each limit.
+pub const DEFAULT_LIMIT_MARGIN: f64 = 0.02;
+
+/// The back-off with offset-free tracking: the model is known to be wrong there, and the
+/// disturbance estimate lags an error that changes with the motion (it is held while a joint
+/// saturates), so velocities near a limit are predicted less exactly.
+pub const OFFSET_FREE_LIMIT_MARGIN: f64 = 0.05;
+
+/// The default back-off of the soft limits: [`OFFSET_FREE_LIMIT_MARGIN`] with offset-free
+/// tracking, else [`DEFAULT_LIMIT_MARGIN`].
+pub fn default_limit_margin(offset_free: bool) -> f64 {
+    if offset_free {
+        OFFSET_FREE_LIMIT_MARGIN
+    } else {
+        DEFAULT_LIMIT_MARGIN
+    }
+}
 /// Default [`Linearization::Sqp`] iteration limit.
 pub const SQP_MAX_ITERATIONS: u32 = 20;
 
@@ -291,7 +309,7 @@ impl TrackerConfig {
             linearization: Linearization::Nominal,
             plan_defect: PlanDefect::ExpEuler,
             prefetch: false,
-            limit_margin: 0.02,
+            limit_margin: DEFAULT_LIMIT_MARGIN,
             torque_rate: None,
             qp_solver: QpSolver::InteriorPoint,
             qp_formulation: QpFormulation::Sparse,

@@ -119,9 +119,10 @@ mod tracker;
 mod trajectory_linearization;
 
 pub use config::{
-    ConstraintMode, Linearization, PlanDefect, Solver, Terminal, TrackWeights, TrackerConfig,
-    DEFAULT_POSITION_WEIGHT, DEFAULT_TORQUE_WEIGHT, DEFAULT_VELOCITY_WEIGHT, MAX_HORIZON,
-    MAX_WEIGHT, SQP_MAX_ITERATIONS, SQP_TOLERANCE,
+    default_limit_margin, ConstraintMode, Linearization, PlanDefect, Solver, Terminal,
+    TrackWeights, TrackerConfig, DEFAULT_LIMIT_MARGIN, DEFAULT_POSITION_WEIGHT,
+    DEFAULT_TORQUE_WEIGHT, DEFAULT_VELOCITY_WEIGHT, MAX_HORIZON, MAX_WEIGHT,
+    OFFSET_FREE_LIMIT_MARGIN, SQP_MAX_ITERATIONS, SQP_TOLERANCE,
 };
 pub use divergence::{Divergence, DivergenceBounds};
 pub use error::TrackError;

@@ -178,6 +178,8 @@ class Tracker:
     Along the plan `prefetch` runs each stage's ZOH on a second thread while the step
     linearizes the next; `plan_defect`: `"exp-euler"` (the default) or `"rk4"` (each stage
     the RK4 map of `substeps` steps with its exact derivatives), as `--plan-defect`.
+    `limit_margin` backs the soft position and velocity limits off by that fraction of each
+    limit: 0.02 by default, 0.05 with `offset_free` (as `--limit-margin`).
 
     `step` releases the GIL while the Rust core works. A call that uses the tracker itself
     (`step`, `set_reference`, `push_reference`, `reset`, `prediction`) while another thread
@@ -218,7 +220,7 @@ class Tracker:
         prefetch: bool = False,
         substeps: int = 4,
         defect: bool = True,
-        limit_margin: float = 0.02,
+        limit_margin: float | None = None,
         torque_rate: float | None = None,
         offset_free: bool = False,
         measure: Literal["position", "state"] | None = None,
