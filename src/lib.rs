@@ -24,6 +24,9 @@
 //! | [`provenance`] | the stamp of a result: version, commit, time, machine |
 //! | [`replay`] | the 3D replay of a run as one HTML page (`--html`, `recede replay`) |
 //! | [`reference_file`] | a reference trajectory from a CSV file (`--reference-csv`) |
+// The command-line modules name the library as their users do.
+extern crate self as recede;
+
 pub use nalgebra;
 pub use recede_mpc as mpc;
 pub use recede_pinocchio as pinocchio;
@@ -32,6 +35,9 @@ pub use recede_track as tracker;
 pub use recede_zoh as zoh;
 
 pub mod bench;
+#[doc(hidden)]
+#[macro_use]
+pub mod cli;
 pub mod lesson;
 pub mod npz;
 pub mod output;

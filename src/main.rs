@@ -2,8 +2,8 @@
 use anyhow::Result;
 use clap::{CommandFactory, Parser, Subcommand};
 
-#[macro_use]
-mod commands;
+use recede::cli as commands;
+use recede::errln;
 
 /// Receding-horizon (model predictive) control of robot manipulators.
 #[derive(Debug, Parser)]

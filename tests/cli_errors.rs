@@ -92,15 +92,16 @@ fn a_closed_pipe_on_stdout_is_an_error_not_a_silent_exit() {
         &["lesson"][..],
         &["track", "--robot", NATIVE, "--duration", "0.05"][..],
     ] {
-        let mut child = recede()
+        // The reader is gone before recede starts: closed after the spawn, it could still
+        // be open when a loaded machine lets recede write first.
+        let (reader, writer) = std::io::pipe().expect("a pipe");
+        drop(reader);
+        let out = recede()
             .args(args)
-            .stdout(Stdio::piped())
+            .stdout(Stdio::from(writer))
             .stderr(Stdio::piped())
-            .spawn()
-            .expect("spawn recede");
-        // The reader goes away before the first line is written.
-        drop(child.stdout.take());
-        let out = child.wait_with_output().expect("wait for recede");
+            .output()
+            .expect("run recede");
         assert_stdout_failure(args, &out, "the reader closed the pipe");
     }
 }

@@ -1,16 +1,21 @@
-//! Subcommands of `recede`.
+//! The subcommands of the `recede` command: their flags and what each runs (the binary
+//! only dispatches). Not a stable API: the library's interface is the rest of this crate.
 
 /// `writeln!` to stdout as a `Result`: a closed pipe or a full disk ends the command with an
 /// error instead of the panic of `println!`.
+#[doc(hidden)]
+#[macro_export]
 macro_rules! outln {
     ($($arg:tt)*) => {{
         use std::io::Write as _;
-        writeln!(std::io::stdout().lock(), $($arg)*).map_err($crate::commands::StdoutError)
+        writeln!(std::io::stdout().lock(), $($arg)*).map_err($crate::cli::StdoutError)
     }};
 }
 
 /// `writeln!` to stderr, ignoring a failure: stderr is where a failure would be reported, and a
 /// note that cannot be shown is no reason to stop (`eprintln!` panics instead).
+#[doc(hidden)]
+#[macro_export]
 macro_rules! errln {
     ($($arg:tt)*) => {{
         use std::io::Write as _;

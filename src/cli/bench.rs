@@ -535,7 +535,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
     Ok(())
 }
 
-/// Largest number of steps of one timed run: a run holds about [`BYTES_PER_STEP`] per step
+/// Largest number of steps of one timed run: a run holds about `BYTES_PER_STEP` per step
 /// (log, nominal, defects), so this caps it near 540 MB and 100 s on Panda; far fewer steps
 /// already give stable percentiles.
 pub const MAX_BENCH_STEPS: usize = 200_000;
