@@ -28,6 +28,9 @@ enum Command {
     Bench(commands::bench::BenchArgs),
     /// The 3D replay of a run of `recede track --out DIR`: DIR/replay.html.
     Replay(commands::replay::ReplayArgs),
+    /// Many closed loops over a grid or a random design of `track` settings, on every core,
+    /// into one table (CSV, Parquet) and a robustness plot.
+    Sweep(commands::sweep::SweepArgs),
 }
 
 fn main() {
@@ -66,6 +69,7 @@ fn main() {
         Command::Track(args) => commands::track::run(*args),
         Command::Bench(args) => commands::bench::run(args),
         Command::Replay(args) => commands::replay::run(args),
+        Command::Sweep(args) => commands::sweep::run(args),
     };
     if let Err(error) = outcome.and_then(|()| Ok(commands::flush_stdout()?)) {
         fail(&error);

@@ -610,6 +610,100 @@ fn draw_histogram(
     Ok(())
 }
 
+/// Points that belong together: a legend label, the points, a palette index.
+pub type ScatterGroup = (String, Vec<(f64, f64)>, usize);
+
+/// A scatter panel: points in groups on a log y axis; a point with a NaN y (a run without a
+/// figure) is drawn as a cross on the top edge.
+pub struct ScatterPanel {
+    pub x_label: String,
+    pub y_label: String,
+    pub groups: Vec<ScatterGroup>,
+}
+
+/// Scatter panels two to a row, one legend for all beside them.
+pub fn scatter(path: &Path, title: &str, panels: &[ScatterPanel]) -> PlotResult {
+    if panels.is_empty() {
+        return Err(PlotError::Draw {
+            path: path.to_path_buf(),
+            message: "no panels to draw".into(),
+        }
+        .into());
+    }
+    let rows = panels.len().div_ceil(2) as u64;
+    let width = if panels.len() == 1 { 760 } else { 1260 };
+    write_png(path, (width, 60 + 380 * rows), |file, size| {
+        draw_scatter(file, size, title, panels)
+    })
+}
+
+fn draw_scatter(
+    file: &Path,
+    size: (u32, u32),
+    title: &str,
+    panels: &[ScatterPanel],
+) -> Result<(), DrawingAreaErrorKind<BitmapError>> {
+    let root = BitMapBackend::new(file, size).into_drawing_area();
+    root.fill(&WHITE)?;
+    let root = root.titled(title, ("sans-serif", 20))?;
+    let (plots, legend) = root.split_horizontally(size.0.saturating_sub(LEGEND_WIDTH));
+    let columns = if panels.len() == 1 { 1 } else { 2 };
+    let areas = plots.split_evenly((panels.len().div_ceil(columns), columns));
+    for (panel, area) in panels.iter().zip(areas.iter()) {
+        let points = || panel.groups.iter().flat_map(|(_, p, _)| p.iter());
+        let (x0, x1) = range_of(points().map(|(x, _)| x));
+        let logs: Vec<f64> = points()
+            .filter(|(_, y)| *y > 0.0)
+            .map(|(_, y)| y.log10())
+            .collect();
+        let (y0, y1) = range_of(logs.iter());
+        let mut chart = ChartBuilder::on(area)
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(70)
+            .build_cartesian_2d(x0..x1, y0..y1)?;
+        let power_of_ten = |v: &f64| format!("{:.1e}", 10f64.powf(*v));
+        let plain = |v: &f64| tick(*v);
+        chart
+            .configure_mesh()
+            .x_desc(panel.x_label.as_str())
+            .y_desc(panel.y_label.as_str())
+            .x_label_formatter(&plain)
+            .y_label_formatter(&power_of_ten)
+            .y_labels(6)
+            .axis_desc_style((LABEL_FONT, 13))
+            .light_line_style(RGBColor(235, 235, 235))
+            .draw()?;
+        for (_, group, color) in &panel.groups {
+            let color = palette(*color);
+            let finite = group
+                .iter()
+                .filter(|(x, y)| x.is_finite() && *y > 0.0)
+                .map(|&(x, y)| {
+                    Circle::new(
+                        (x.clamp(x0, x1), y.log10().clamp(y0, y1)),
+                        3,
+                        color.filled(),
+                    )
+                });
+            chart.draw_series(finite)?;
+            let missing = group
+                .iter()
+                .filter(|(x, y)| x.is_finite() && (y.is_nan() || *y <= 0.0))
+                .map(|&(x, _)| Cross::new((x.clamp(x0, x1), y1), 4, color.stroke_width(2)));
+            chart.draw_series(missing)?;
+        }
+    }
+    let entries: Vec<LegendEntry> = panels[0]
+        .groups
+        .iter()
+        .map(|(label, _, color)| (label.clone(), palette(*color), false))
+        .collect();
+    draw_legend(&legend, &entries)?;
+    root.present()?;
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -753,6 +847,30 @@ mod tests {
                 .unwrap()
                 .starts_with(b"\x89PNG"));
         }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn scatter_draws_groups_with_missing_and_odd_points() {
+        let dir = scratch("scatter");
+        let panel = |x_label: &str| ScatterPanel {
+            x_label: x_label.into(),
+            y_label: "e [rad]".into(),
+            groups: vec![
+                ("ok".into(), vec![(0.0, 1e-3), (1.0, 2e-2), (2.0, 0.0)], 0),
+                ("not".into(), vec![(1.5, f64::NAN), (f64::INFINITY, 1.0)], 7),
+            ],
+        };
+        for (name, panels) in [
+            ("one.png", vec![panel("a")]),
+            ("three.png", vec![panel("a"), panel("b"), panel("c")]),
+        ] {
+            scatter(&dir.join(name), "t", &panels).unwrap();
+            assert!(std::fs::read(dir.join(name))
+                .unwrap()
+                .starts_with(b"\x89PNG"));
+        }
+        assert!(scatter(&dir.join("none.png"), "t", &[]).is_err());
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -32,7 +32,8 @@ def test_the_stubs_name_every_public_object_of_the_native_module():
     assert public - declared == set(), "in the module, not in _recede.pyi"
     # Aliases the stub defines for its own annotations are not module objects.
     assert declared - public <= {"ArrayLike", "Array", "Stats", "Estimate"}, "in _recede.pyi only"
-    assert set(recede.__all__) <= public
+    # recede.sweep is Python (recede/sweep.py) over private functions of the module.
+    assert set(recede.__all__) - {"sweep"} <= public
 
 
 def test_the_stubs_name_every_public_member_of_the_classes():

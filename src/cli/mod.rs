@@ -31,6 +31,7 @@ pub mod replay;
 pub mod robot_args;
 pub mod robots;
 pub mod scenario_file;
+pub mod sweep;
 pub mod track;
 
 /// Writing to stdout failed.

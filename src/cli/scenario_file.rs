@@ -39,18 +39,12 @@ pub fn expand(argv: Vec<OsString>, track: &Command) -> Result<Vec<OsString>> {
     for (key, value) in &table {
         let long = key.replace('_', "-");
         let where_ = || format!("scenario file {}, key `{key}`", file.display());
-        if NOT_IN_FILES.contains(&long.as_str()) {
-            bail!("{}: a scenario file cannot set --{long}", where_());
-        }
-        let Some(arg) = track.get_arguments().find(|a| a.get_long() == Some(&long)) else {
-            bail!(
-                "{}: not a setting of `recede track`{}; the keys are the long names of its flags (see `recede track --help`)",
-                where_(),
-                suggestion(&long, track)
-                    .map(|s| format!(" (did you mean `{s}`?)"))
-                    .unwrap_or_default()
-            );
-        };
+        let arg = known_key(
+            track,
+            key,
+            &long,
+            &format!("scenario file {}", file.display()),
+        )?;
         let overridden = on_command_line.iter().any(|given| {
             given == arg.get_id()
                 || conflicting(track, arg, given)
@@ -71,6 +65,46 @@ pub fn expand(argv: Vec<OsString>, track: &Command) -> Result<Vec<OsString>> {
     out.extend(inserted);
     out.extend_from_slice(given);
     Ok(out)
+}
+
+/// The flags of the scenario `table` (keys as in a scenario file; relative paths from
+/// `base`), each value checked by its flag's parser; `file` names the table in errors.
+pub fn flags(
+    table: &toml::Table,
+    track: &Command,
+    base: &Path,
+    file: &str,
+) -> Result<Vec<OsString>> {
+    let mut out = Vec::new();
+    for (key, value) in table {
+        let long = key.replace('_', "-");
+        let arg = known_key(track, key, &long, file)?;
+        for token in
+            tokens(arg, &long, value, base).with_context(|| format!("{file}, key `{key}`"))?
+        {
+            check(arg, &long, &token).with_context(|| format!("{file}, key `{key}`"))?;
+            out.push(token);
+        }
+    }
+    Ok(out)
+}
+
+/// The flag of `key`, or an error naming it with the nearest flag.
+pub fn known_key<'a>(track: &'a Command, key: &str, long: &str, file: &str) -> Result<&'a Arg> {
+    if NOT_IN_FILES.contains(&long) {
+        bail!("{file}, key `{key}`: a scenario file cannot set --{long}");
+    }
+    track
+        .get_arguments()
+        .find(|a| a.get_long() == Some(long))
+        .with_context(|| {
+            format!(
+                "{file}, key `{key}`: not a setting of `recede track`{}; the keys are the long names of its flags (see `recede track --help`)",
+                suggestion(long, track)
+                    .map(|s| format!(" (did you mean `{s}`?)"))
+                    .unwrap_or_default()
+            )
+        })
 }
 
 /// The value of the last `--config FILE` / `--config=FILE` before a `--`.

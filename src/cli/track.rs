@@ -418,6 +418,41 @@ pub fn run(args: TrackArgs) -> Result<()> {
     anyhow::bail!("{}{kept}", stopped.message)
 }
 
+/// One scenario from its flags (those of `recede track`), run to its end with no output:
+/// what a sweep runs for each of its scenarios. A run that stops early is in the summary
+/// (`stopped`); a setting the flags cannot make is an error.
+pub fn run_quietly(flags: &[std::ffi::OsString]) -> Result<(LoadedRobot, TrackLog, TrackSummary)> {
+    use clap::FromArgMatches;
+    let first_line = |e: clap::Error| {
+        let text = e.to_string();
+        let line = text.lines().next().unwrap_or_default().to_string();
+        anyhow::anyhow!("{}", line.strip_prefix("error: ").unwrap_or(&line))
+    };
+    let matches = command()
+        .no_binary_name(true)
+        .try_get_matches_from(flags)
+        .map_err(first_line)?;
+    let args = TrackArgs::from_arg_matches(&matches).map_err(first_line)?;
+    let robot = args
+        .robot
+        .load(args.limits.as_ref().map_or(&[][..], |o| &o.0[..]))?;
+    let settings = settings(&args, &robot)?;
+    let scenario = &settings.scenario;
+    check_memory(scenario, &robot)?;
+    let (mut model, plant) = scenario.model_and_plant(&dynamics(&robot)?)?;
+    let nominal = reference_nominal(&robot.model, &mut model, &robot.home, scenario)?;
+    let (log, summary) = run_tracking_until(
+        &robot.model,
+        &robot.name,
+        model,
+        plant,
+        nominal,
+        scenario,
+        |_| ControlFlow::Continue(()),
+    )?;
+    Ok((robot, log, summary))
+}
+
 /// The run's scenario from the flags, and the per-joint weights as the flags give them.
 struct Settings {
     scenario: Scenario,

@@ -50,6 +50,7 @@ mod convert;
 mod functions;
 mod reference;
 mod robot;
+mod sweep;
 mod tracker;
 
 pub use convert::Error;
@@ -65,5 +66,6 @@ fn _recede(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyReference>()?;
     m.add_class::<PyTracker>()?;
     functions::register(m)?;
+    sweep::register(m)?;
     Ok(())
 }

@@ -10,7 +10,8 @@ example-robot-data from this environment.
 
 `Robot` loads a registry robot or any URDF; `Reference` holds a joint reference (samples,
 sine, minimum jerk); `Tracker` is the LTV MPC tracker of `recede track`, stepped by your loop;
-`track` runs `recede track` in-process; `linearize` and `linearize_trajectory` give the
+`track` runs `recede track` in-process; `sweep` runs the scenarios of a `recede sweep` file
+here or as Ray tasks; `linearize` and `linearize_trajectory` give the
 dynamics' linearization and its ZOH at a point and along a reference; `lesson` is the 1-DOF
 example of `recede lesson`. Every error is a `recede.Error` (a `ValueError`).
 """
@@ -27,6 +28,7 @@ from ._recede import (
     robots,
     track,
 )
+from .sweep import sweep
 
 __all__ = [
     "Error",
@@ -38,5 +40,6 @@ __all__ = [
     "linearize",
     "linearize_trajectory",
     "robots",
+    "sweep",
     "track",
 ]
