@@ -102,6 +102,7 @@ bench: venv crocoddyl-venv
 	$(CARGO) run --locked --release -- bench --robot panda --ts 0.001 --horizon 20 --constraints urdf --qp-solver ipm --linearize rti --prefetch both --record docs/benchmarks.md.new
 	$(CARGO) run --locked --release -- bench --robot panda --constraints urdf --horizon 10,20,50 --ts 0.005 --duration 1 --record docs/benchmarks.md.new
 	$(CARGO) run --locked --release -- bench --robot panda --ts 0.001 --horizon 20 --solver riccati,condensed --offset-free both --record docs/benchmarks.md.new
+	$(CARGO) run --locked --release -- sweep examples/payload_sweep.toml --workers 1,2 --out target/payload-sweep --record docs/benchmarks.md.new
 	$(CARGO) bench --locked -p recede-linalg --bench kernels -- --warm-up-time 1 --measurement-time 3
 	$(CARGO) bench --locked -p recede-linalg --bench paired
 	$(CARGO) bench --locked -p recede-track --bench estimator -- --warm-up-time 1 --measurement-time 3

@@ -156,3 +156,48 @@ fn bad_sweep_files_are_refused_up_front() {
     assert!(!dir.join("out").exists());
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `--workers 1,2` runs the sweep on each count, checks the tables agree and reports the
+/// wall time against the first.
+#[test]
+fn a_list_of_worker_counts_compares_them() {
+    let dir = scratch("counts");
+    let file = dir.join("sweep.toml");
+    std::fs::write(&file, SWEEP).unwrap();
+    let record = dir.join("record.md");
+    let (ok, stdout, stderr) = recede(&[
+        "sweep",
+        path(&file),
+        "--workers",
+        "1,2",
+        "--out",
+        path(&dir.join("out")),
+        "--record",
+        path(&record),
+    ]);
+    assert!(ok, "{stderr}");
+    let lines: Vec<&str> = stdout.lines().collect();
+    assert!(
+        lines[0].starts_with("12 scenarios on 1 worker in "),
+        "{stdout}"
+    );
+    assert!(
+        lines[1].starts_with("12 scenarios on 2 workers in "),
+        "{stdout}"
+    );
+    assert!(
+        lines[1].ends_with("the wall time on 1, the same table)"),
+        "{stdout}"
+    );
+    let text = std::fs::read_to_string(&record).unwrap();
+    assert!(
+        text.contains("## `recede sweep ") && text.contains(lines[1]),
+        "{text}"
+    );
+    let (ok, _, stderr) = recede(&["sweep", path(&file), "--workers", "0", "--out", path(&dir)]);
+    assert!(
+        !ok && stderr.contains("`0` is not a number of workers"),
+        "{stderr}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -605,7 +605,7 @@ fn machine_description() -> String {
 }
 
 /// Appends `report` to the Markdown record `file` (created with its title if new).
-fn record(file: &std::path::Path, report: &[String]) -> Result<()> {
+pub(super) fn record(file: &std::path::Path, report: &[String]) -> Result<()> {
     use std::io::Write;
     let new = !file.exists();
     let mut out = std::fs::OpenOptions::new()

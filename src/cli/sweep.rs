@@ -40,9 +40,13 @@ pub struct SweepArgs {
     /// Directory for sweep.csv, sweep.parquet and robustness.png (created).
     #[arg(long, value_name = "DIR", required_unless_present = "worker")]
     out: Option<PathBuf>,
-    /// Worker processes [default: the available cores].
-    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=256))]
-    workers: Option<u32>,
+    /// Worker processes [default: the available cores]. A list (`1,2`) runs the sweep once
+    /// per count, checks that the tables agree, and reports each wall time against the first.
+    #[arg(long, value_name = "N,...", value_parser = parse_counts)]
+    workers: Option<Counts>,
+    /// Append the wall times to this benchmark record (markdown), as `recede bench --record`.
+    #[arg(long, value_name = "FILE")]
+    record: Option<PathBuf>,
     /// Also every scenario's trajectory (t, q, q_ref, v, v_ref, u per step) in
     /// trajectories.parquet (one robot only).
     #[arg(long)]
@@ -419,34 +423,57 @@ pub fn run(args: SweepArgs) -> Result<()> {
         bail!("--save-trajectories: the sweep changes the robot, whose joints name the columns; sweep one robot at a time");
     }
     let total = design.len();
-    let workers = args
-        .workers
-        .map(|w| w as usize)
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
-        .min(total)
-        .max(1);
-    let started = std::time::Instant::now();
-    let outcomes = run_workers(&args.config, &design, workers, args.save_trajectories)?;
-    let wall = started.elapsed().as_secs_f64();
+    let counts: Vec<usize> = match &args.workers {
+        Some(list) => list.0.clone(),
+        None => vec![std::thread::available_parallelism().map_or(1, |n| n.get())],
+    };
+    let mut report = Vec::new();
+    let mut first: Option<(usize, f64, Vec<Outcome>)> = None;
+    let mut outcomes = Vec::new();
+    for &requested in &counts {
+        let workers = requested.min(total).max(1);
+        let started = std::time::Instant::now();
+        outcomes = run_workers(&args.config, &design, workers, args.save_trajectories)?;
+        let wall = started.elapsed().as_secs_f64();
+        let count = |status: &str| outcomes.iter().filter(|o| o.status == status).count();
+        let violated = outcomes.iter().filter(|o| o.limits_violated).count();
+        let mut line = format!(
+            "{total} scenarios on {workers} worker{} in {wall:.1} s: {} ok, {} stopped, {} errors; limits exceeded in {violated}",
+            if workers == 1 { "" } else { "s" },
+            count("ok"),
+            count("stopped"),
+            count("error"),
+        );
+        match &first {
+            None => first = Some((workers, wall, outcomes.clone())),
+            Some((base_workers, base_wall, base)) => {
+                // The same table whatever the workers: every figure but the step times.
+                let same = base.len() == outcomes.len()
+                    && base.iter().zip(&outcomes).all(|(a, b)| same_figures(a, b));
+                if !same {
+                    bail!("the table on {workers} workers differs from the one on {base_workers}");
+                }
+                line += &format!(
+                    " ({:.3}× the wall time on {base_workers}, the same table)",
+                    wall / base_wall
+                );
+            }
+        }
+        outln!("{line}")?;
+        report.push(line);
+    }
     write_results(&design, &outcomes, &out)?;
-    let count = |status: &str| outcomes.iter().filter(|o| o.status == status).count();
-    let violated = outcomes.iter().filter(|o| o.limits_violated).count();
     let mut errors: Vec<f64> = outcomes.iter().filter_map(|o| o.max_error_rad).collect();
     errors.sort_by(f64::total_cmp);
-    outln!(
-        "{total} scenarios on {workers} worker{} in {wall:.1} s: {} ok, {} stopped, {} errors; limits exceeded in {violated}",
-        if workers == 1 { "" } else { "s" },
-        count("ok"),
-        count("stopped"),
-        count("error"),
-    )?;
-    if let (Some(first), Some(last)) = (errors.first(), errors.last()) {
-        outln!(
+    if let (Some(best), Some(worst)) = (errors.first(), errors.last()) {
+        let line = format!(
             "  max tracking error: median {:.3e} rad, worst {:.3e} rad (best {:.3e})",
             errors[errors.len() / 2],
-            last,
-            first
-        )?;
+            worst,
+            best
+        );
+        outln!("{line}")?;
+        report.push(line);
     }
     outln!(
         "  results: {}/ (sweep.csv, sweep.parquet, robustness.png{})",
@@ -457,7 +484,37 @@ pub fn run(args: SweepArgs) -> Result<()> {
             ""
         }
     )?;
+    if let Some(file) = &args.record {
+        super::bench::record(file, &report)
+            .with_context(|| format!("--record: writing {}", file.display()))?;
+    }
     Ok(())
+}
+
+/// Two outcomes alike in everything but the step times (wall clock).
+fn same_figures(a: &Outcome, b: &Outcome) -> bool {
+    let timeless = |o: &Outcome| Outcome {
+        step_us_median: None,
+        step_us_p99: None,
+        step_us_max: None,
+        ..o.clone()
+    };
+    timeless(a) == timeless(b)
+}
+
+/// Worker counts, `1,2,4`.
+#[derive(Debug, Clone)]
+pub struct Counts(pub Vec<usize>);
+
+fn parse_counts(text: &str) -> Result<Counts, String> {
+    let counts = text
+        .split(',')
+        .map(|c| match c.trim().parse::<usize>() {
+            Ok(n) if (1..=256).contains(&n) => Ok(n),
+            _ => Err(format!("`{c}` is not a number of workers (1 to 256)")),
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(Counts(counts))
 }
 
 /// Writes the results of `design` into `out` (created): sweep.csv, sweep.parquet,
