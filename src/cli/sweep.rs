@@ -955,6 +955,28 @@ fn column_name(joint: &str) -> String {
         .collect()
 }
 
+/// An axis as a plot labels it: the setting and its unit.
+fn axis_label(key: &str) -> String {
+    let unit = match key {
+        "mismatch" => "× mass",
+        "payload" => "kg",
+        "damping" => "N·m·s/rad",
+        "friction" | "bias" | "random-disturbance" | "torque-rate" => "N·m",
+        "armature" | "model-armature" => "kg·m²",
+        "noise" | "encoder-noise" | "encoder-resolution" | "offset" | "amplitude" => "rad",
+        "kf-position-noise" => "rad",
+        "kf-velocity-noise" => "rad/s",
+        "kf-acceleration-noise" => "rad/s²",
+        "kf-disturbance-rate" => "rad/s²/√s",
+        "frequency" => "Hz",
+        "ts" | "duration" | "step-time" | "settle-time" | "qp-time-limit" => "s",
+        "horizon" | "substeps" | "qp-iterations" | "sqp-iterations" => "steps",
+        "limit-margin" => "fraction of the limit",
+        _ => return key.to_string(),
+    };
+    format!("{key} [{unit}]")
+}
+
 /// robustness.png: per numeric swept setting, each scenario's max tracking error against
 /// its value; scenarios past a limit and those that did not finish marked apart.
 fn robustness_plot(path: &Path, design: &Design, outcomes: &[Outcome]) -> recede::plot::PlotResult {
@@ -980,7 +1002,7 @@ fn robustness_plot(path: &Path, design: &Design, outcomes: &[Outcome]) -> recede
             }
         }
         panels.push(recede::plot::ScatterPanel {
-            x_label: axis.key.clone(),
+            x_label: axis_label(&axis.key),
             y_label: "max tracking error [rad]".into(),
             groups: vec![
                 ("within limits".into(), classes[0].clone(), 0),
