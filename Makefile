@@ -37,8 +37,8 @@ build: venv
 	$(CARGO) build --locked --workspace --all-targets
 
 demo: venv
-	$(CARGO) run --locked --quiet -- track --robot panda --out runs/panda
-	@echo "plots: runs/panda/positions.png error.png torques.png step_times.png (log: track.csv, figures: summary.json)"
+	$(CARGO) run --locked --quiet -- track --robot panda --out runs/panda --html
+	@echo "open runs/panda/replay.html (the run in 3D) and the plots runs/panda/*.png (log: track.csv, figures: summary.json, settings: scenario.toml)"
 
 lesson: venv
 	$(CARGO) run --locked --quiet -- lesson --plot runs/lesson/lesson.png
