@@ -25,6 +25,25 @@ pub const RUN_FILES: &[&str] = &[
     "replay.html",
 ];
 
+/// Writes `path` whole or not at all: `write` fills a hidden file beside it (its name ends in
+/// `.tmp`), which is then renamed to `path`; on failure it is removed and `path` is left as it
+/// was.
+pub fn write_whole<E: From<std::io::Error>>(
+    path: &Path,
+    write: impl FnOnce(&Path) -> Result<(), E>,
+) -> Result<(), E> {
+    let staging = path.with_file_name(format!(
+        ".{}.{}.tmp",
+        path.file_name().unwrap_or_default().to_string_lossy(),
+        std::process::id()
+    ));
+    let outcome = write(&staging).and_then(|()| Ok(std::fs::rename(&staging, path)?));
+    if outcome.is_err() {
+        let _ = std::fs::remove_file(&staging);
+    }
+    outcome
+}
+
 /// Errors of preparing or committing a run directory.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]

@@ -6,7 +6,7 @@
 //! model, the viewer's script inlined) in the bridge's Python environment; it needs no
 //! network to be viewed.
 use nalgebra::DVector;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 const SOURCE: &str = include_str!("replay.py");
 
@@ -31,11 +31,8 @@ pub enum ReplayError {
     Python(#[from] recede_pinocchio::PinocchioError),
     #[error("the replay needs {what}")]
     Input { what: String },
-    #[error("cannot write {}: {source}", .path.display())]
-    Write {
-        path: PathBuf,
-        source: std::io::Error,
-    },
+    #[error("cannot write the page: {0}")]
+    Write(#[from] std::io::Error),
 }
 
 /// The motion to replay: per sample the time, the joint coordinates and the reference.
@@ -47,7 +44,7 @@ pub struct Motion<'a> {
 }
 
 /// Writes the replay of `motion` of the arm `robot` (read from `urdf`) to `out`, whole or not
-/// at all (drawn into a file beside it, then renamed).
+/// at all ([`crate::output::write_whole`]).
 pub fn write_html(
     robot: &recede_robot::RobotModel,
     urdf: &Path,
@@ -67,49 +64,33 @@ pub fn write_html(
             ),
         });
     }
-    let staging = out.with_file_name(format!(
-        ".{}.{}.tmp",
-        out.file_name().unwrap_or_default().to_string_lossy(),
-        std::process::id()
-    ));
-    let arguments = serde_json::json!({
-        "urdf": urdf,
-        "joint_names": robot.joint_names(),
-        "locked": robot.locked.iter().cloned().collect::<std::collections::BTreeMap<_, _>>(),
-        "times": motion.t,
-        "q": rows(motion.q),
-        "q_ref": (!motion.q_ref.is_empty()).then(|| rows(motion.q_ref)),
-        "out": staging,
-        "title": title,
-    });
-    let result = recede_pinocchio::call_python_json(
-        SOURCE,
-        "src/replay.py",
-        "recede_replay",
-        "write_replay_html",
-        &arguments.to_string(),
-    );
-    let info = result.and_then(|json| {
-        serde_json::from_str::<ReplayInfo>(&json).map_err(|e| {
+    let mut info = None;
+    crate::output::write_whole(out, |staging| -> Result<(), ReplayError> {
+        let arguments = serde_json::json!({
+            "urdf": urdf,
+            "joint_names": robot.joint_names(),
+            "locked": robot.locked.iter().cloned().collect::<std::collections::BTreeMap<_, _>>(),
+            "times": motion.t,
+            "q": rows(motion.q),
+            "q_ref": (!motion.q_ref.is_empty()).then(|| rows(motion.q_ref)),
+            "out": staging,
+            "title": title,
+        });
+        let json = recede_pinocchio::call_python_json(
+            SOURCE,
+            "src/replay.py",
+            "recede_replay",
+            "write_replay_html",
+            &arguments.to_string(),
+        )?;
+        info = Some(serde_json::from_str::<ReplayInfo>(&json).map_err(|e| {
             recede_pinocchio::PinocchioError::Python {
                 context: "recede_replay.write_replay_html".into(),
                 message: format!("unexpected result {json}: {e}"),
             }
-        })
-    });
-    let info = match info {
-        Ok(info) => info,
-        Err(e) => {
-            let _ = std::fs::remove_file(&staging);
-            return Err(e.into());
-        }
-    };
-    std::fs::rename(&staging, out).map_err(|source| {
-        let _ = std::fs::remove_file(&staging);
-        ReplayError::Write {
-            path: out.to_path_buf(),
-            source,
-        }
+        })?);
+        Ok(())
     })?;
+    let info = info.expect("written only with its info");
     Ok(info)
 }

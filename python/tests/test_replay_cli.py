@@ -3,21 +3,9 @@ Chromium at two times of the run (the page of src/replay.py itself: test_replay.
 
 import numpy as np
 import pytest
-from test_replay import background, off_background, pixels, solid
+from test_replay import SHOT_SIZE, background, browser, off_background, pixels, solid  # noqa: F401
 
 import chromium
-
-SHOT_SIZE = (800, 600)
-
-
-@pytest.fixture(scope="module")
-def browser():
-    path = chromium.find_chromium()
-    if path is None:
-        reason = "Chromium not found (/usr/bin/chromium): install Debian's package `chromium`"
-        print(reason)
-        pytest.skip(reason)
-    return path
 
 
 @pytest.fixture(scope="module")

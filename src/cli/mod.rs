@@ -54,3 +54,53 @@ pub fn flush_stdout() -> Result<(), StdoutError> {
     use std::io::Write as _;
     std::io::stdout().lock().flush().map_err(StdoutError)
 }
+
+/// The error and its causes joined by `: `, leaving out a cause whose text is already part
+/// of the line: a message that quotes its source (`cannot read X: {source}`) would otherwise
+/// show the OS error twice.
+pub fn describe(error: &anyhow::Error) -> String {
+    let mut line = String::new();
+    for cause in error.chain() {
+        let text = cause.to_string();
+        if text.is_empty() || line.contains(&text) {
+            continue;
+        }
+        if !line.is_empty() {
+            line.push_str(": ");
+        }
+        line.push_str(&text);
+    }
+    line
+}
+
+#[cfg(test)]
+mod describe_tests {
+    use super::describe;
+
+    #[derive(Debug, thiserror::Error)]
+    #[error("cannot read {path}: {source}")]
+    struct Read {
+        path: &'static str,
+        source: std::io::Error,
+    }
+
+    #[test]
+    fn a_cause_the_message_quotes_is_shown_once() {
+        let io = std::io::Error::from(std::io::ErrorKind::NotFound);
+        let io_text = io.to_string();
+        let error = anyhow::Error::new(Read {
+            path: "a.urdf",
+            source: io,
+        })
+        .context("loading");
+        let line = describe(&error);
+        assert_eq!(line, format!("loading: cannot read a.urdf: {io_text}"));
+        assert_eq!(line.matches(&io_text).count(), 1);
+    }
+
+    #[test]
+    fn causes_the_message_does_not_quote_are_kept() {
+        let error = anyhow::anyhow!("inner").context("outer");
+        assert_eq!(describe(&error), "outer: inner");
+    }
+}

@@ -43,7 +43,8 @@ pub fn run(args: ReplayArgs) -> Result<()> {
         },
         &out,
         &format!("{}: {}", robot.name, display_path(&args.dir)),
-    )?;
+    )
+    .with_context(|| format!("writing {}", display_path(&out)))?;
     outln!(
         "{}: {} frames over {} s, {}, {:.1} MB",
         display_path(&out),

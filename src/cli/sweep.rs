@@ -304,8 +304,10 @@ impl Design {
     }
 }
 
-/// What one scenario gave: its figures, or why there are none.
+/// What one scenario gave: its figures, or why there are none. Fields left out of its JSON
+/// take their defaults (no figures).
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
 pub struct Outcome {
     /// `ok`, `stopped` (diverged or a failed step; figures up to there), or `error` (no run).
     pub status: String,
@@ -324,7 +326,7 @@ pub struct Outcome {
     pub step_us_p99: Option<f64>,
     pub step_us_max: Option<f64>,
     /// With `--save-trajectories`: per step t, and per joint q, q_ref, v, v_ref, u.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub trajectory: Option<Trajectory>,
 }
 
@@ -350,7 +352,7 @@ pub fn run_one(design: &Design, index: usize, trajectory: bool) -> Outcome {
     match outcome {
         Err(e) => Outcome {
             status: "error".into(),
-            message: describe(&e),
+            message: super::describe(&e),
             ..Outcome::default()
         },
         Ok((robot, log, s)) => Outcome {
@@ -389,20 +391,6 @@ pub fn run_one(design: &Design, index: usize, trajectory: bool) -> Outcome {
             }),
         },
     }
-}
-
-fn describe(e: &anyhow::Error) -> String {
-    let mut line = String::new();
-    for cause in e.chain() {
-        let text = cause.to_string();
-        if !line.contains(&text) {
-            if !line.is_empty() {
-                line += ": ";
-            }
-            line += &text;
-        }
-    }
-    line
 }
 
 pub fn run(args: SweepArgs) -> Result<()> {
@@ -703,19 +691,10 @@ fn run_workers(
         .collect()
 }
 
-/// Writes through a file beside `path`, renamed into place once whole.
+/// [`recede::output::write_whole`], the error naming the file.
 fn write_atomically(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
-    let staging = path.with_file_name(format!(
-        ".{}.{}.tmp",
-        path.file_name().unwrap_or_default().to_string_lossy(),
-        std::process::id()
-    ));
-    let outcome =
-        write(&staging).and_then(|()| std::fs::rename(&staging, path).map_err(anyhow::Error::from));
-    if outcome.is_err() {
-        let _ = std::fs::remove_file(&staging);
-    }
-    outcome.with_context(|| format!("writing {}", display_path(path)))
+    recede::output::write_whole(path, write)
+        .with_context(|| format!("writing {}", display_path(path)))
 }
 
 /// One column of the table.

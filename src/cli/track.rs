@@ -314,11 +314,7 @@ pub fn run(args: TrackArgs) -> Result<()> {
         std::fs::write(path, &scenario_text)
             .with_context(|| format!("writing the scenario to {}", path.display()))?;
     }
-    check_memory(&scenario, &robot)?;
-
-    // The closed-form model where the registry has one (no Python), else Pinocchio.
-    let (mut model, plant) = scenario.model_and_plant(&dynamics(&robot)?)?;
-    let nominal = reference_nominal(&robot.model, &mut model, &robot.home, &scenario)?;
+    let (model, plant, nominal) = simulation(&scenario, &robot)?;
     let steps = scenario.steps();
     let bar = ProgressBar::new(steps as u64);
     bar.set_style(
@@ -438,9 +434,7 @@ pub fn run_quietly(flags: &[std::ffi::OsString]) -> Result<(LoadedRobot, TrackLo
         .load(args.limits.as_ref().map_or(&[][..], |o| &o.0[..]))?;
     let settings = settings(&args, &robot)?;
     let scenario = &settings.scenario;
-    check_memory(scenario, &robot)?;
-    let (mut model, plant) = scenario.model_and_plant(&dynamics(&robot)?)?;
-    let nominal = reference_nominal(&robot.model, &mut model, &robot.home, scenario)?;
+    let (model, plant, nominal) = simulation(scenario, &robot)?;
     let (log, summary) = run_tracking_until(
         &robot.model,
         &robot.name,
@@ -451,6 +445,23 @@ pub fn run_quietly(flags: &[std::ffi::OsString]) -> Result<(LoadedRobot, TrackLo
         |_| ControlFlow::Continue(()),
     )?;
     Ok((robot, log, summary))
+}
+
+/// The controller's model, the simulated plant and the nominal of `scenario` on `robot`,
+/// once the run is known to fit in memory: the closed-form model where the registry has one
+/// (no Python), else Pinocchio.
+fn simulation(
+    scenario: &Scenario,
+    robot: &LoadedRobot,
+) -> Result<(
+    recede::setup::RobotDynamics,
+    recede::setup::RobotDynamics,
+    recede_robot::NominalTrajectory,
+)> {
+    check_memory(scenario, robot)?;
+    let (mut model, plant) = scenario.model_and_plant(&dynamics(robot)?)?;
+    let nominal = reference_nominal(&robot.model, &mut model, &robot.home, scenario)?;
+    Ok((model, plant, nominal))
 }
 
 /// The run's scenario from the flags, and the per-joint weights as the flags give them.

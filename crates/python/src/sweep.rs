@@ -61,7 +61,8 @@ fn sweep_run(
 }
 
 /// Writes sweep.csv, sweep.parquet, robustness.png (and trajectories.parquet) into `out`
-/// from the outcomes of every scenario, in order (a JSON array).
+/// from the outcomes of every scenario, in order (a JSON array; missing fields take their
+/// defaults). Returns the outcomes as written, without trajectories, as a JSON array.
 #[pyfunction(name = "_sweep_write")]
 fn sweep_write(
     py: Python<'_>,
@@ -70,10 +71,14 @@ fn sweep_write(
     name: &str,
     outcomes: &str,
     out: PathBuf,
-) -> PyResult<()> {
+) -> PyResult<String> {
     let design = design(text, dir, name)?;
-    let outcomes: Vec<Outcome> =
+    let mut outcomes: Vec<Outcome> =
         serde_json::from_str(outcomes).map_err(|e| error(format!("outcomes: {e}")))?;
     py.detach(|| write_results(&design, &outcomes, &out))
-        .map_err(|e| error(format!("{e:#}")))
+        .map_err(|e| error(format!("{e:#}")))?;
+    for outcome in &mut outcomes {
+        outcome.trajectory = None;
+    }
+    serde_json::to_string(&outcomes).map_err(|e| error(e.to_string()))
 }

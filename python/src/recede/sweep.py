@@ -71,13 +71,8 @@ def _on_ray(text, directory, name, count, trajectories, chunk, address):
 
 
 def _failed(message):
-    return {
-        "status": "error", "message": message.splitlines()[0] if message else "", "steps": 0,
-        "max_error_rad": None, "rms_error_rad": None, "max_torque_ratio": None,
-        "limits_violated": False, "violations": 0, "fallbacks": 0,
-        "constraint_active_steps": 0, "step_us_median": None, "step_us_p99": None,
-        "step_us_max": None,
-    }
+    """The outcome of a scenario that did not run: the core fills in the missing figures."""
+    return {"status": "error", "message": message.splitlines()[0] if message else ""}
 
 
 def sweep(
@@ -114,10 +109,10 @@ def sweep(
                                                 trajectories))
     else:
         outcomes = _on_ray(text, directory, name, count, trajectories, chunk, address)
-    _recede._sweep_write(text, directory, name, json.dumps(outcomes), str(out))
+    written = json.loads(_recede._sweep_write(text, directory, name, json.dumps(outcomes),
+                                              str(out)))
     parameters = json.loads(_recede._sweep_parameters(text, directory, name))
-    rows = []
-    for index, (swept, outcome) in enumerate(zip(parameters, outcomes)):
-        outcome.pop("trajectory", None)
-        rows.append({"index": index, **swept, **outcome})
-    return rows
+    return [
+        {"index": index, **swept, **outcome}
+        for index, (swept, outcome) in enumerate(zip(parameters, written))
+    ]
