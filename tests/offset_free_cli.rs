@@ -22,19 +22,19 @@ fn max_error(s: &serde_json::Value) -> f64 {
 /// The README's table "Panda, `recede track --robot panda --duration 3 ...`": flags, max
 /// error after 1 s without and with `--offset-free` (rad).
 const PANDA_TABLE: &[(&[&str], f64, f64)] = &[
-    (&[], 9.7e-6, 9.7e-6),
-    (&["--mismatch", "1.2"], 6.5e-3, 7.5e-5),
-    (&["--payload", "1"], 7.5e-3, 9.7e-5),
-    (&["--bias", "1"], 5.0e-2, 9.7e-6),
+    (&[], 9.6e-6, 1.0e-5),
+    (&["--mismatch", "1.2"], 6.5e-3, 6.6e-5),
+    (&["--payload", "1"], 7.5e-3, 9.5e-5),
+    (&["--bias", "1"], 5.0e-2, 1.0e-5),
     (&["--damping", "1"], 4.3e-2, 1.3e-3),
-    (&["--damping", "5"], 2.2e-1, 6.4e-3),
+    (&["--damping", "5"], 2.2e-1, 6.6e-3),
     (&["--friction", "0.3"], 1.5e-2, 3.2e-3),
     (&["--armature", "0.02"], 3.0e-3, 7.9e-5),
-    (&["--armature", "0.1"], 1.5e-2, 8.6e-2),
+    (&["--armature", "0.1"], 1.5e-2, 9.1e-2),
     (
         &["--damping", "1", "--friction", "0.3", "--armature", "0.1"],
         6.3e-2,
-        5.9e-3,
+        5.5e-3,
     ),
     (
         &[
@@ -69,7 +69,7 @@ fn panda_offset_free_matches_the_readme_table() {
 
 #[test]
 fn panda_tracks_a_wrong_model_offset_free() {
-    // Errors after 1 s of a 1.5 s run (7.1e-5 and about 1e-4 rad; without the estimator
+    // Errors after 1 s of a 1.5 s run (6.4e-5 and 6.9e-5 rad; without the estimator
     // 6.5e-3 and 7.5e-3 rad).
     for flags in [["--mismatch", "1.2"], ["--payload", "1"]] {
         let plain = max_error(&summary("panda", "1.5", &flags));
@@ -80,9 +80,9 @@ fn panda_tracks_a_wrong_model_offset_free() {
         assert!(e <= 2e-4, "{flags:?} --offset-free: {e:.3e} rad");
         assert!(plain >= 5e-3, "{flags:?} without: {plain:.3e} rad");
         assert_eq!(s["limits_violated"], false, "{}", s["violations"]);
-        // The estimator's figures: positions to 5.0e-8 and 5.8e-8 rad, the disturbance it
-        // removes (4.4 and 4.5 N·m at most, the gravity of the extra mass) to 1.4e-4 and
-        // 1.6e-4 of it at the last step.
+        // The estimator's figures: positions to 4.8e-8 and 6.0e-8 rad, the disturbance it
+        // removes (4.4 and 4.5 N·m at most, the gravity of the extra mass) to 2.0e-4 and
+        // 7.8e-5 of it at the last step.
         let estimator = &s["estimator"];
         assert!(estimator["max_position_error_rad"].as_f64().unwrap() < 2e-7);
         let d = estimator["final_disturbance_nm"].as_array().unwrap();
@@ -157,9 +157,10 @@ fn every_registry_arm_tracks_a_heavier_plant_offset_free() {
         .collect();
     assert!(names.len() >= 10, "{names:?}");
     for name in &names {
-        let s = summary(name, "1.5", &["--offset-free", "--mismatch", "1.2"]);
+        // The default 3 s: a disturbance estimate that lags shows at the later reversals.
+        let s = summary(name, "3", &["--offset-free", "--mismatch", "1.2"]);
         let e = max_error(&s);
-        // The README's figures: 1.1e-4 rad or less but talos_arm 3.1e-4 and xarm7 3.7e-4.
+        // The README's figures: 1.3e-4 rad or less but xarm7 1.9e-4.
         assert!(e <= 5e-4, "{name}: {e:.3e} rad");
         assert_eq!(s["limits_violated"], false, "{name}: {}", s["violations"]);
     }

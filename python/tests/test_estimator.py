@@ -13,7 +13,7 @@ EPS = np.finfo(float).eps
 
 # The prior of EstimatorConfig::new: σ_q0 (rad), σ_v0 (rad/s), σ_d0 (rad/s², shaped by M₀).
 PRIOR = (0.1, 1.0, 10.0)
-# The defaults of recede_track::estimator: σ_q, σ_v, σ_a, σ_d (rad/s²/√s, shaped by M₀).
+# The defaults of recede_track::estimator: σ_q, σ_v, σ_a, σ_d (rad/s²/√s, shaped by B_v⁻¹).
 DEFAULTS = dict(position=1e-5, velocity=1e-3, acceleration=0.3, disturbance_rate=30.0)
 
 
@@ -33,15 +33,15 @@ class ReferenceFilter:
         mm = inertia @ inertia
         if self.nd:
             self.prior[2 * nv :, 2 * nv :] = sd0**2 * mm
-        # W: per joint σ_a² [[Ts⁴/4, Ts³/2], [Ts³/2, Ts²]] on (q_i, v_i), σ_d² Ts M₀M₀ on d.
+        # W: per joint σ_a² [[Ts⁴/4, Ts³/2], [Ts³/2, Ts²]] on (q_i, v_i); on d, per time
+        # update, σ_d² Ts³ B_v⁻¹ B_v⁻ᵀ from the velocity rows B_v of the stage's B.
         sa2 = noise["acceleration"] ** 2
         self.W = np.zeros((n, n))
         for i in range(nv):
             self.W[i, i] = sa2 * ts**4 / 4
             self.W[i, nv + i] = self.W[nv + i, i] = sa2 * ts**3 / 2
             self.W[nv + i, nv + i] = sa2 * ts**2
-        if self.nd:
-            self.W[2 * nv :, 2 * nv :] = noise["disturbance_rate"] ** 2 * ts * mm
+        self.ts, self.rate = ts, noise["disturbance_rate"]
         self.V = np.diag(
             [noise["position"] ** 2] * nv + [noise["velocity"] ** 2] * (self.ny - nv)
         )
@@ -73,6 +73,8 @@ class ReferenceFilter:
         if self.nd:
             F[: 2 * nv, 2 * nv :] = B
             F[2 * nv :, 2 * nv :] = np.eye(nv)
+            bv_inv = np.linalg.inv(B[nv:, :])
+            self.W[2 * nv :, 2 * nv :] = self.rate**2 * self.ts**3 * bv_inv @ bv_inv.T
         self.z = F @ self.z + G @ du + np.concatenate([d, np.zeros(self.nd)])
         P = F @ self.P @ F.T + self.W
         self.P = (P + P.T) / 2
@@ -106,7 +108,7 @@ def run_filters(panda, measure, offset_free, noise=DEFAULTS):
         kf_velocity_noise=noise["velocity"],
     )
     assert tracker.estimate is None
-    # M₀ = M(q*_0), the inertia that shapes the disturbance's covariance.
+    # M₀ = M(q*_0), the inertia that shapes the disturbance's prior.
     inertia = recede.linearize(panda, stages["q"][0])["M"]
     kf = ReferenceFilter(nv, TS, measure, offset_free, inertia, noise)
     twin = ReferenceFilter(nv, TS, measure, offset_free, inertia, noise, inverse=False)

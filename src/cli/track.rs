@@ -145,7 +145,8 @@ pub struct TrackArgs {
     #[arg(long, default_value_t = estimator::DEFAULT_ACCELERATION_NOISE, value_parser = parse_positive, help_heading = "Controller")]
     kf_acceleration_noise: f64,
     /// Kalman filter: random-walk rate of the torque disturbance, as the acceleration it
-    /// causes, σ_d [rad/s²/√s] (--offset-free; the torque's covariance is σ_d² Ts M₀ M₀):
+    /// causes, σ_d [rad/s²/√s] (--offset-free; the torque's covariance per step is
+    /// σ_d² Ts³ B_v⁻¹ B_v⁻ᵀ ≈ σ_d² Ts M M, from the stage's velocity rows B_v of B):
     /// how fast the estimate may follow a changing disturbance.
     #[arg(long, default_value_t = estimator::DEFAULT_DISTURBANCE_RATE, value_parser = parse_positive, help_heading = "Controller")]
     kf_disturbance_rate: f64,

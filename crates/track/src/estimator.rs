@@ -31,20 +31,25 @@
 //!
 //! Noise model ([`EstimatorConfig`]): per joint, white acceleration noise of density `σ_a`
 //! over the period, `W_{q,v} = σ_a² [[Ts⁴/4, Ts³/2], [Ts³/2, Ts²]]`; a disturbance random
-//! walk of the acceleration it causes, `W_d = σ_d² Ts M₀ M₀` (`M₀ = M(q*_0)`, so that the
-//! torque `M₀ Δa` of an acceleration change `Δa` is as likely on a wrist as on the base);
-//! measurement noise `V = diag(σ_q² I, σ_v² I)`. The first update starts from `z⁻ = 0` (the
-//! nominal, no disturbance) with `P⁻ = diag(σ_q0² I, σ_v0² I, σ_d0² M₀ M₀)`.
+//! walk of the acceleration it causes, `W_d,k = σ_d² Ts³ B_v,k⁻¹ B_v,k⁻ᵀ` with `B_v,k` the
+//! velocity rows of the stage's `B_k` (`≈ Ts M(q*_k)⁻¹`, so `W_d,k ≈ σ_d² Ts M_k M_k`: the
+//! torque `M_k Δa` of an acceleration change `Δa` is as likely on a wrist as on the base,
+//! in every configuration the stage is at); measurement noise `V = diag(σ_q² I, σ_v² I)`.
+//! The first update starts from `z⁻ = 0` (the nominal, no disturbance) with
+//! `P⁻ = diag(σ_q0² I, σ_v0² I, σ_d0² M₀ M₀)`, `M₀ = M(q*_0)`.
 //!
-//! Why the disturbance noise is shaped by `M₀`: a torque noise the same on every joint is,
-//! in acceleration, `σ/m_min` along the arm's lightest inertia direction (a Panda's is
-//! 0.0065 kg·m²); the filter then estimates `d̂` there within a sample, as a lagged second
-//! difference of the positions, and a torque the model lacks that changes within a sample
-//! (viscous damping `b` with `b Ts / m_min ≈ 1`) destabilizes the loop through the
-//! cancellation `u = τ* + w − d̂`. With `W_d ∝ M₀ M₀` every direction gets the same
-//! acceleration bandwidth: the linear closed loop of the Panda at rest (`σ_a = 1`,
+//! Why the disturbance noise is shaped by the inertia: a torque noise the same on every
+//! joint is, in acceleration, `σ/m_min` along the arm's lightest inertia direction (a
+//! Panda's is 0.0065 kg·m²); the filter then estimates `d̂` there within a sample, as a
+//! lagged second difference of the positions, and a torque the model lacks that changes
+//! within a sample (viscous damping `b` with `b Ts / m_min ≈ 1`) destabilizes the loop
+//! through the cancellation `u = τ* + w − d̂`. With `W_d ∝ M M` every direction gets the
+//! same acceleration bandwidth: the linear closed loop of the Panda at rest (`σ_a = 1`,
 //! `σ_d = 30`) has spectral radius 0.917 at `b = 0` and `1` and 0.940 at `b = 5` N·m·s/rad,
-//! where the same torque noise on every joint gives 1.44 at `b = 1`.
+//! where the same torque noise on every joint gives 1.44 at `b = 1`. The shape follows the
+//! stage rather than staying at `M₀`: the principal directions of an arm's inertia turn as
+//! it moves, and a shape fixed at the start gives the estimate the wrong bandwidth along
+//! the directions that have turned.
 //!
 //! Anti-windup: after a period whose torque held a joint at its effort limit the tracker
 //! calls [`KalmanEstimator::update_holding`], which keeps `d̂`: what the arm did under a
@@ -66,7 +71,10 @@
 //! | `K`, `S` | Kalman gain, innovation covariance |
 //! | `d̂` | estimated joint-torque disturbance (N·m), added to the applied torque in the model |
 use nalgebra::{DMatrix, DVector};
-use recede_linalg::{gemm, gemv, mirror_lower, spd_inverse_into, CholeskyScratch, View, ViewMut};
+use recede_linalg::{
+    gemm, gemv, lu_solve_rows, mirror_lower, rhs_stride, spd_inverse_into, CholeskyScratch, View,
+    ViewMut,
+};
 use recede_robot::display::Num;
 use std::ops::SubAssign;
 
@@ -105,7 +113,8 @@ pub struct EstimatorConfig {
     /// (rad/s²).
     pub acceleration_noise: f64,
     /// `σ_d`: random-walk rate of the disturbance, as the acceleration it causes
-    /// (rad/s² per √s; the torque's covariance is shaped by `M₀`, see the module docs).
+    /// (rad/s² per √s; the torque's covariance is shaped by the stage's inertia, see the
+    /// module docs).
     pub disturbance_rate: f64,
     /// `σ_q0`, `σ_v0`, `σ_d0`: the prior's standard deviations (rad, rad/s, and rad/s² of
     /// the acceleration the disturbance causes).
@@ -239,10 +248,15 @@ pub struct KalmanEstimator {
     z: DVector<f64>,
     p: DMatrix<f64>,
     /// Process noise of the deviation per step (`2nv × 2nv`) and of the disturbance
-    /// (`σ_d² Ts M₀ M₀`).
-    w_state: DMatrix<f64>,
+    /// (`σ_d² Ts³ B_v⁻¹ B_v⁻ᵀ` of the last stage predicted through).
     w_disturbance: DMatrix<f64>,
-    /// `M₀ M₀`, the shape of the disturbance's covariance.
+    w_state: DMatrix<f64>,
+    ts: f64,
+    /// `B_v` factored in place, `B_v⁻¹` and the LU's workspace.
+    velocity_input: Vec<f64>,
+    velocity_input_inverse: DMatrix<f64>,
+    lu_work: Vec<f64>,
+    /// `M₀ M₀`, the shape of the disturbance's prior.
     inertia_squared: DMatrix<f64>,
     /// Whether `z`, `p` hold a prediction (else the prior is used at the next update).
     predicted: bool,
@@ -263,7 +277,8 @@ pub struct KalmanEstimator {
 
 impl KalmanEstimator {
     /// A filter for `nv` joints at period `ts`; `inertia` is `M₀`, the joint-space inertia
-    /// that shapes the disturbance's covariance (`nv × nv`, symmetric positive definite).
+    /// at the first node that shapes the disturbance's prior (`nv × nv`, symmetric positive
+    /// definite); each time update shapes its random walk by that stage's `B` instead.
     pub fn new(
         nv: usize,
         ts: f64,
@@ -304,8 +319,12 @@ impl KalmanEstimator {
             nd,
             z: DVector::zeros(nz),
             p: DMatrix::zeros(nz, nz),
-            w_state,
             w_disturbance: &inertia_squared * (config.disturbance_rate.powi(2) * ts),
+            w_state,
+            ts,
+            velocity_input: vec![0.0; nv * nv],
+            velocity_input_inverse: DMatrix::zeros(nv, nv),
+            lu_work: vec![0.0; nv * rhs_stride(nv)],
             inertia_squared,
             predicted: false,
             t1: DMatrix::zeros(n, nz),
@@ -481,6 +500,9 @@ impl KalmanEstimator {
     ) {
         let (nv, nd) = (self.nv, self.nd);
         let (n, nz) = (2 * nv, 2 * nv + nd);
+        if nd > 0 {
+            self.shape_disturbance_noise(b);
+        }
         // z⁻ = [A δx + B (δu + d̂) + d; d̂].
         self.input.copy_from(du);
         for i in 0..nd {
@@ -543,6 +565,36 @@ impl KalmanEstimator {
         mirror_lower(&mut self.p_next);
         std::mem::swap(&mut self.p, &mut self.p_next);
         self.predicted = true;
+    }
+
+    /// `W_d = σ_d² Ts³ B_v⁻¹ B_v⁻ᵀ` from the velocity rows `B_v` of the stage's `B`: the
+    /// disturbance's random walk moves every velocity direction by the same `σ_d Ts √Ts`
+    /// per step. A singular `B_v` (no physical arm has one) keeps the last `W_d`.
+    fn shape_disturbance_noise(&mut self, b: &DMatrix<f64>) {
+        let nv = self.nv;
+        for j in 0..nv {
+            for i in 0..nv {
+                self.velocity_input[j * nv + i] = b[(nv + i, j)];
+            }
+        }
+        let inverse = self.velocity_input_inverse.as_mut_slice();
+        inverse.fill(0.0);
+        for i in 0..nv {
+            inverse[i * nv + i] = 1.0;
+        }
+        if lu_solve_rows(nv, nv, &mut self.velocity_input, inverse, &mut self.lu_work).is_err()
+            || inverse.iter().any(|x| !x.is_finite())
+        {
+            return;
+        }
+        gemm(
+            self.config.disturbance_rate.powi(2) * self.ts.powi(3),
+            View::mat(&self.velocity_input_inverse),
+            View::mat(&self.velocity_input_inverse).t(),
+            0.0,
+            ViewMut::mat(&mut self.w_disturbance),
+        );
+        mirror_lower(&mut self.w_disturbance);
     }
 
     /// `δx̂` (`2nv`): the estimated deviation from the nominal.

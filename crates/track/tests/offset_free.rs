@@ -252,8 +252,11 @@ fn the_filter_matches_the_textbook_equations() {
         w[(2 + i, i)] = sa2 * ts.powi(3) / 2.0;
         w[(2 + i, 2 + i)] = sa2 * ts * ts;
     }
-    w.view_mut((4, 4), (2, 2))
-        .copy_from(&(&mm * (config.disturbance_rate.powi(2) * ts)));
+    // W_d per time update: σ_d² Ts³ B_v⁻¹ B_v⁻ᵀ, from the velocity rows of the stage's B.
+    let disturbance_noise = |b: &DMatrix<f64>| {
+        let bv_inv = b.rows(2, 2).into_owned().try_inverse().unwrap();
+        &bv_inv * bv_inv.transpose() * (config.disturbance_rate.powi(2) * ts.powi(3))
+    };
     let c = DMatrix::<f64>::identity(nz, nz).rows(0, 2).into_owned();
     let v = DMatrix::<f64>::identity(2, 2) * config.position_noise.powi(2);
     let mut seed = 7u64;
@@ -315,6 +318,7 @@ fn the_filter_matches_the_textbook_equations() {
         affine.rows_mut(0, n).copy_from(d);
         filter.predict(a, b, d, &du);
         z = &f * &z + &g * &du + affine;
+        w.view_mut((4, 4), (2, 2)).copy_from(&disturbance_noise(b));
         p = &f * &p * f.transpose() + &w;
         p = (&p + p.transpose()) * 0.5;
         let relative = (filter.covariance() - &p).amax() / p.amax();
@@ -382,7 +386,14 @@ fn a_replaced_reference_keeps_the_estimated_state() {
             ("v̂", &a.v, &b.v),
             ("d̂", &a.disturbance, &b.disturbance),
         ] {
-            assert!((x - y).amax() <= 1e-12, "step {k}: {what} {x} vs {y}");
+            // Re-expressed from the other node, δx rounds differently at ε, and the gain
+            // from a position innovation to d̂ (~ M/Ts²) carries that into d̂: relative to the
+            // estimate's size (measured ≤ 5.2e-13 at the switch).
+            let scale = x.amax().max(1.0);
+            assert!(
+                (x - y).amax() <= 1e-12 * scale,
+                "step {k}: {what} {x} vs {y}"
+            );
         }
         robot.step(&u).unwrap();
     }
