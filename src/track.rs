@@ -380,10 +380,12 @@ pub struct Scenario {
     pub mismatch: f64,
     /// Payload mass at the last link of the plant (kg).
     pub payload: f64,
-    /// Viscous damping `b` on every joint of the plant (N·m·s/rad): torque `−b v`.
+    /// Viscous damping `b` on every joint of the plant (N·m·s/rad): torque `−b v`, on top of
+    /// the damping the model knows (`tracker.model_friction`, the plant's too).
     pub damping: f64,
     /// Coulomb friction `f_c` on every joint of the plant (N·m): torque
-    /// `−f_c tanh(v / v_s)` ([`recede_robot::simulate::COULOMB_VELOCITY_SCALE`]).
+    /// `−f_c tanh(v / v_s)` ([`recede_robot::simulate::COULOMB_VELOCITY_SCALE`]), on top of
+    /// the friction the model knows.
     pub friction: f64,
     /// Armature (rotor inertia) added to every joint of the plant (kg·m²): the plant's
     /// forward dynamics use `M(q) + armature·I` ([`crate::setup::RobotDynamics::with_armature`]).
@@ -552,6 +554,8 @@ impl Scenario {
             ("friction", self.friction),
             ("armature", self.armature),
             ("model armature", self.model_armature),
+            ("model damping", self.tracker.model_friction.damping),
+            ("model friction", self.tracker.model_friction.coulomb),
             ("encoder resolution", self.encoder_resolution),
             ("random disturbance", self.random_disturbance),
             ("settle time", self.settle_time),
@@ -578,6 +582,18 @@ impl Scenario {
             ),
             ("payload", self.payload, MAX_PAYLOAD, " kg"),
             ("damping", self.damping, MAX_DAMPING, " N·m·s/rad"),
+            (
+                "model damping",
+                self.tracker.model_friction.damping,
+                MAX_DAMPING,
+                " N·m·s/rad",
+            ),
+            (
+                "model friction",
+                self.tracker.model_friction.coulomb,
+                MAX_TORQUE,
+                " N·m",
+            ),
             ("friction", self.friction, MAX_TORQUE, " N·m"),
             ("armature", self.armature, MAX_ARMATURE, " kg·m²"),
             (
@@ -878,9 +894,11 @@ pub fn run_tracking_until<M: Dynamics, P: Dynamics>(
         scenario.tracker.substeps,
     )?;
     robot_plant.disturbance = DVector::from_element(dof, scenario.disturbance);
+    // The friction the model knows is the plant's too, as the model's armature is.
+    let known = scenario.tracker.model_friction;
     robot_plant.friction = JointFriction {
-        damping: scenario.damping,
-        coulomb: scenario.friction,
+        damping: scenario.damping + known.damping,
+        coulomb: scenario.friction + known.coulomb,
     };
     let mut plant = TrackedPlant::new(
         robot_plant,

@@ -48,6 +48,18 @@ const PANDA_TABLE: &[(&[&str], f64, f64)] = &[
         1.0e-2,
         6.3e-4,
     ),
+    (
+        &[
+            "--model-armature",
+            "0.1",
+            "--model-damping",
+            "1",
+            "--model-friction",
+            "0.3",
+        ],
+        1.2e-5,
+        1.0e-5,
+    ),
     (&["--encoder-noise", "1e-5"], 1.2e-5, 5.2e-5),
 ];
 

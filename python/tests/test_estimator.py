@@ -277,6 +277,27 @@ def test_a_rotor_inertia_in_the_model_is_the_plant_s_too(planar):
     raises_error(lambda: recede.track(planar, duration=0.05, model_armature=-1.0), "model armature")
 
 
+def test_joint_friction_in_the_model_is_compensated_and_the_plant_s_too(planar):
+    # model_damping, model_friction: the controller's model knows the joint friction, and the
+    # plant has it; damping, friction: the plant has it and the model does not.
+    run = dict(duration=1.5, constraints="none")
+    known = recede.track(planar, model_damping=2.0, model_friction=1.5, **run)["summary"]
+    unknown = recede.track(planar, damping=2.0, friction=1.5, **run)["summary"]
+    exact = recede.track(planar, **run)["summary"]
+    assert known["settings"]["model_damping"] == 2.0
+    assert known["settings"]["model_friction"] == 1.5
+    print(
+        f"max error: exact {exact['max_tracking_error_rad']:.2e}, friction known "
+        f"{known['max_tracking_error_rad']:.2e}, unknown {unknown['max_tracking_error_rad']:.2e}"
+    )
+    assert known["max_tracking_error_rad"] < 3 * exact["max_tracking_error_rad"]
+    assert unknown["max_tracking_error_rad"] > 10 * known["max_tracking_error_rad"]
+    raises_error(lambda: recede.track(planar, duration=0.05, model_damping=-1.0), "model")
+    reference = recede.Reference.sine(planar, duration=0.1, ts=TS)
+    for bad in (dict(model_damping=-1.0), dict(model_friction=float("nan"))):
+        raises_error(lambda: recede.Tracker(planar, reference, **bad), next(iter(bad)))
+
+
 def test_a_trackers_model_armature_enters_its_nominal_torque(planar):
     # Fed the reference's own states, each tracker applies its τ*_k plus a small feedback to
     # the discretization's defect; with the rotor inertia in the model τ*_k grows by I_m a*_k:

@@ -939,8 +939,8 @@ fn axis_label(key: &str) -> String {
     let unit = match key {
         "mismatch" => "× mass",
         "payload" => "kg",
-        "damping" => "N·m·s/rad",
-        "friction" | "bias" | "random-disturbance" | "torque-rate" => "N·m",
+        "damping" | "model-damping" => "N·m·s/rad",
+        "friction" | "model-friction" | "bias" | "random-disturbance" | "torque-rate" => "N·m",
         "armature" | "model-armature" => "kg·m²",
         "noise" | "encoder-noise" | "encoder-resolution" | "offset" | "amplitude" => "rad",
         "kf-position-noise" => "rad",

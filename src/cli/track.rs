@@ -86,6 +86,16 @@ pub struct TrackArgs {
     /// --armature): M(q) + I_m·I in the model [kg·m²].
     #[arg(long, default_value = "0", value_parser = parse_non_negative, help_heading = "Simulation")]
     model_armature: f64,
+    /// Viscous damping the controller's model knows, on every joint (the plant has it too,
+    /// plus --damping): the controller adds b·v̄ to its torque, v̄ the velocity it plans over
+    /// the period [N·m·s/rad].
+    #[arg(long, default_value = "0", value_parser = parse_non_negative, help_heading = "Simulation")]
+    model_damping: f64,
+    /// Coulomb friction the controller's model knows, on every joint (the plant has it too,
+    /// plus --friction): the controller adds f_c·tanh(v̄* / 1e-3 rad/s), v̄* the reference's
+    /// velocity over the period [N·m].
+    #[arg(long, default_value = "0", value_parser = parse_non_negative, help_heading = "Simulation")]
+    model_friction: f64,
     /// Encoder resolution of the measured joint positions [rad]: the controller sees
     /// round(q / r)·r (0 = exact).
     #[arg(long, default_value = "0", value_parser = parse_non_negative, help_heading = "Simulation")]
@@ -564,6 +574,10 @@ fn settings(args: &TrackArgs, robot: &LoadedRobot) -> Result<Settings> {
     scenario.friction = args.friction;
     scenario.armature = args.armature;
     scenario.model_armature = args.model_armature;
+    scenario.tracker.model_friction = recede_robot::simulate::JointFriction {
+        damping: args.model_damping,
+        coulomb: args.model_friction,
+    };
     scenario.encoder_resolution = args.encoder_resolution;
     scenario.seed = args.seed;
     scenario.settle_time = args.settle_time;
@@ -635,6 +649,8 @@ fn resolved_scenario(
         ("friction", scenario.friction),
         ("armature", scenario.armature),
         ("model-armature", scenario.model_armature),
+        ("model-damping", scenario.tracker.model_friction.damping),
+        ("model-friction", scenario.tracker.model_friction.coulomb),
         ("encoder-resolution", scenario.encoder_resolution),
         ("bias", scenario.disturbance),
         ("random-disturbance", scenario.random_disturbance),
@@ -762,6 +778,12 @@ fn plant_effects(set: &Scenario) -> String {
         ("friction", set.friction, "N·m"),
         ("armature", set.armature, "kg·m²"),
         ("model armature", set.model_armature, "kg·m²"),
+        (
+            "model damping",
+            set.tracker.model_friction.damping,
+            "N·m·s/rad",
+        ),
+        ("model friction", set.tracker.model_friction.coulomb, "N·m"),
         ("encoder", set.encoder_resolution, "rad"),
         ("encoder noise", set.encoder_noise, "rad"),
         ("bias", set.disturbance, "N·m"),
@@ -799,6 +821,8 @@ pub(super) fn with_flag(error: TrackError) -> anyhow::Error {
         ("friction", "--friction"),
         ("armature", "--armature"),
         ("model armature", "--model-armature"),
+        ("model damping", "--model-damping"),
+        ("model friction", "--model-friction"),
         ("encoder resolution", "--encoder-resolution"),
         ("bias", "--bias (--disturbance)"),
         ("random disturbance", "--random-disturbance"),

@@ -112,6 +112,8 @@ const TRACK_KEYWORDS: &[&str] = &[
     "friction",
     "armature",
     "model_armature",
+    "model_damping",
+    "model_friction",
     "encoder_resolution",
     "encoder_noise",
     "delay",
@@ -247,6 +249,10 @@ fn track<'py>(
     }
     s.tracker.qp_max_iterations = kw.or("qp_iterations", s.tracker.qp_max_iterations)?;
     s.tracker.qp_time_limit = kw.or("qp_time_limit", s.tracker.qp_time_limit)?;
+    s.tracker.model_friction = recede_robot::simulate::JointFriction {
+        damping: kw.or("model_damping", 0.0)?,
+        coulomb: kw.or("model_friction", 0.0)?,
+    };
     s.duration = kw.or("duration", s.duration)?;
     s.amplitude = kw.or("amplitude", loaded.reference.amplitude)?;
     s.frequency = kw.or("frequency", loaded.reference.frequency)?;

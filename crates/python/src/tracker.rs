@@ -253,7 +253,9 @@ struct State {
 /// `kf_disturbance_rate`: the filter's `σ_q` (rad), `σ_v` (rad/s), `σ_a` (rad/s²), `σ_d`
 /// (rad/s²/√s, shaped by the mass matrix), as `recede track --kf-*`. `model_armature`:
 /// a rotor inertia (kg·m²) on every joint of the tracker's model, as
-/// `recede track --model-armature`. `linearize`: `"nominal"` (along the reference), `"rti"`
+/// `recede track --model-armature`; `model_damping` (N·m·s/rad), `model_friction` (N·m):
+/// joint friction the model knows, compensated on top of each solve, as
+/// `--model-damping`, `--model-friction`. `linearize`: `"nominal"` (along the reference), `"rti"`
 /// (every stage, every step, along the last plan shifted by one period: call `prepare()`
 /// after a step to do that before the next measurement) or `"sqp"` (iterated to
 /// `sqp_tolerance`, at most `sqp_iterations` QPs), as `recede track --linearize`;
@@ -429,7 +431,7 @@ impl PyTracker {
         kf_velocity_noise = estimator::DEFAULT_VELOCITY_NOISE,
         kf_acceleration_noise = estimator::DEFAULT_ACCELERATION_NOISE,
         kf_disturbance_rate = estimator::DEFAULT_DISTURBANCE_RATE, model_armature = 0.0,
-        linearize = "nominal", sqp_tolerance = recede::track::SQP_TOLERANCE,
+        model_damping = 0.0, model_friction = 0.0, linearize = "nominal", sqp_tolerance = recede::track::SQP_TOLERANCE,
         sqp_iterations = recede::track::SQP_MAX_ITERATIONS, plan_defect = "exp-euler"
     ))]
     #[allow(clippy::too_many_arguments)]
@@ -456,6 +458,8 @@ impl PyTracker {
         kf_acceleration_noise: f64,
         kf_disturbance_rate: f64,
         model_armature: f64,
+        model_damping: f64,
+        model_friction: f64,
         linearize: &str,
         sqp_tolerance: f64,
         sqp_iterations: u32,
@@ -493,6 +497,31 @@ impl PyTracker {
             },
         }
         .config(robot.get())?;
+        let mut config = config;
+        for (name, value, max, unit) in [
+            (
+                "model_damping",
+                model_damping,
+                recede::track::MAX_DAMPING,
+                "N·m·s/rad",
+            ),
+            (
+                "model_friction",
+                model_friction,
+                recede::track::MAX_TORQUE,
+                "N·m",
+            ),
+        ] {
+            if !(value.is_finite() && (0.0..=max).contains(&value)) {
+                return Err(error(format!(
+                    "{name} = {value}: a joint friction in {unit}, finite, in [0, {max:e}]"
+                )));
+            }
+        }
+        config.model_friction = recede_robot::simulate::JointFriction {
+            damping: model_damping,
+            coulomb: model_friction,
+        };
         if solver.is_some() && config.constraints == ConstraintMode::Urdf {
             // As `recede track` notes it: the QP solves every step with limits.
             let warning = py.get_type::<pyo3::exceptions::PyUserWarning>();

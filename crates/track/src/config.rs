@@ -3,7 +3,7 @@
 //! noise, disturbances, duration) is not here: that is the caller's experiment.
 use recede_mpc::{QpFormulation, QpSolver};
 use recede_robot::display::Num;
-use recede_robot::simulate::MAX_SUBSTEPS;
+use recede_robot::simulate::{JointFriction, MAX_SUBSTEPS};
 use recede_robot::MAX_DOF;
 
 use crate::estimator::EstimatorConfig;
@@ -258,6 +258,10 @@ pub struct TrackerConfig {
     /// state for offset-free tracking ([`crate::estimator`]); `None`: the controller uses
     /// the measured state as it is.
     pub estimator: Option<EstimatorConfig>,
+    /// Joint friction the controller's model knows, the same on every joint: viscous damping
+    /// `b` and Coulomb friction `f_c`, compensated on top of the solve (see
+    /// [`crate::LtvTracker`]'s docs); [`JointFriction::NONE`] by default.
+    pub model_friction: JointFriction,
 }
 
 /// Largest horizon (the condensed problem holds `(N·nu)²` numbers).
@@ -318,6 +322,7 @@ impl TrackerConfig {
             use_defect: true,
             open_loop: false,
             estimator: None,
+            model_friction: JointFriction::NONE,
         }
     }
 
@@ -398,6 +403,9 @@ impl TrackerConfig {
                     self.linearization.name()
                 ),
             );
+        }
+        if let Err(e) = self.model_friction.check() {
+            return bad("model friction", e.to_string());
         }
         if let Some(estimator) = &self.estimator {
             estimator.validate()?;
@@ -534,8 +542,9 @@ impl serde::Serialize for TrackerConfig {
             use_defect,
             open_loop,
             estimator,
+            model_friction,
         } = self;
-        let mut s = serializer.serialize_struct("TrackerConfig", 19)?;
+        let mut s = serializer.serialize_struct("TrackerConfig", 21)?;
         s.serialize_field("ts", ts)?;
         s.serialize_field("horizon", horizon)?;
         s.serialize_field("substeps", substeps)?;
@@ -564,6 +573,8 @@ impl serde::Serialize for TrackerConfig {
         s.serialize_field("use_defect", use_defect)?;
         s.serialize_field("open_loop", open_loop)?;
         s.serialize_field("estimator", estimator)?;
+        s.serialize_field("model_damping", &model_friction.damping)?;
+        s.serialize_field("model_friction", &model_friction.coulomb)?;
         s.end()
     }
 }

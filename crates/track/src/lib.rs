@@ -75,6 +75,21 @@
 //! applies `u = τ*_k + w − d̂`, the QP's box shifted so that it holds on `u`; a constant
 //! unmodeled torque leaves no steady error. [`StepOutput::estimate`] says what it estimated.
 //!
+//! Joint friction the model knows ([`TrackerConfig::model_friction`], viscous `b` and
+//! Coulomb `f_c` on every joint) stays out of the model's dynamics; each step adds the torque
+//! that cancels it over the period,
+//!
+//! ```text
+//! u = τ*_k + w − d̂ + c_k,   c_k = b v̄ + f_c tanh(v̄* / v_s),
+//! v̄ = ½ (v*_k + δv̂_k + v*_{k+1} + δv_{k+1|k}),   δx_{k+1|k} = A_0 δx̂_k + B_0 w + d_0,   v̄* = ½ (v*_k + v*_{k+1})
+//! ```
+//!
+//! (`v_s` = [`recede_robot::simulate::COULOMB_VELOCITY_SCALE`]; Coulomb friction on the
+//! reference's velocity, whose sign flips where the reference reverses rather than with the
+//! estimate's noise at rest). The estimator's time update takes `u − τ*_k − c_k`: in its
+//! model compensation and friction cancel. The QP's box is shifted by `d̂ − c*_k` (`c*_k`
+//! with `v̄*` for `v̄`), and the compensated torque is clamped to the effort.
+//!
 //! Along the plan instead of the nominal ([`Linearization`]): every step, every stage `i` at
 //! a point `(x̄_i, ū_i)`, the last plan shifted by one period (real-time iteration, one QP)
 //! or the new plan again and again until it settles (SQP), as the first stage above:
@@ -102,7 +117,8 @@
 //! | `τ*_k` | `RNEA(q*_k, v*_k, a*_k)`, the nominal torque |
 //! | `δx`, `δu` | deviations `x ⊖ x*`, `u − τ*` in the tangent space |
 //! | `δx̂`, `d̂` | the estimator's deviation and joint-torque disturbance (N·m) |
-//! | `w` | the model's input deviation, `δu + d̂` (`δu` without the estimator) |
+//! | `w` | the model's input deviation, `δu + d̂` (`δu` without the estimator; `δu − c_k + d̂` with known friction) |
+//! | `b`, `f_c`, `c_k` | joint friction the model knows, and the torque that compensates it in period `k` |
 //! | `δx̄_i`, `w̄_i` | a stage's linearization point along the plan, as deviations |
 pub use nalgebra;
 

@@ -232,6 +232,15 @@ impl ConstrainedStep {
 
     /// Whether `u` holds some joint at its effort limit (to 1e-4 of the limit: the interior
     /// point stops just inside its bounds).
+    /// Every torque with a finite effort limit into `[−effort, effort]`.
+    pub fn clamp_effort(&self, u: &mut DVector<f64>) {
+        for (u, e) in u.iter_mut().zip(self.bounds.effort.iter()) {
+            if e.is_finite() {
+                *u = u.clamp(-e, *e);
+            }
+        }
+    }
+
     pub fn at_effort(&self, u: &DVector<f64>) -> bool {
         u.iter()
             .zip(self.bounds.effort.iter())

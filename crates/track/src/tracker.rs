@@ -6,6 +6,7 @@ use nalgebra::{DMatrix, DVector};
 use recede_mpc::receding::{Controller, LoopError};
 use recede_mpc::{solve_dare, CondensedMpc, MpcError, QpSettings, RiccatiMpc, Stage, Weights};
 use recede_robot::display::Num;
+use recede_robot::simulate::{JointFriction, COULOMB_VELOCITY_SCALE};
 use recede_robot::{ContinuousLinearization, Dynamics, NominalTrajectory};
 use recede_zoh::Discretize;
 use std::collections::VecDeque;
@@ -126,6 +127,16 @@ pub struct LtvTracker<D: Dynamics> {
     /// `d̂`, the estimated torque disturbance (zeros without offset-free tracking): the
     /// controller's input is `w = δu + d̂`, the applied torque `τ* + w − d̂`.
     disturbance: DVector<f64>,
+    /// The joint friction the model knows ([`TrackerConfig::model_friction`]), the torque
+    /// that compensated it in the last step, and the planned next deviation it was taken
+    /// from.
+    model_friction: JointFriction,
+    compensation: DVector<f64>,
+    planned_next: DVector<f64>,
+    /// `d̂ − c*_k` (`c*_k` the friction compensation along the reference): the applied torque
+    /// is `τ* + w − input_offset` before the planned part of the compensation, and the QP's
+    /// torque box is shifted by it.
+    input_offset: DVector<f64>,
     /// Whether the last applied torque held a joint at its effort limit (the next update then
     /// holds `d̂`).
     saturated: bool,
@@ -321,6 +332,10 @@ impl<D: Dynamics> LtvTracker<D> {
             estimator,
             predicted_for: None,
             disturbance: DVector::zeros(nv),
+            model_friction: config.model_friction,
+            compensation: DVector::zeros(nv),
+            planned_next: DVector::zeros(2 * nv),
+            input_offset: DVector::zeros(nv),
             saturated: false,
             linearization: config.linearization,
             plan_rk4: (config.plan_defect == crate::PlanDefect::Rk4)
@@ -682,6 +697,11 @@ impl<D: Dynamics> LtvTracker<D> {
         for i in 0..n {
             let du = self.plan_du.rows(i * nv, nv);
             plan.u[i].copy_from(&(&self.tau_star[k + i] + du - &self.disturbance));
+            if !self.model_friction.is_none() {
+                for j in 0..nv {
+                    plan.u[i][j] += self.reference_compensation(k + i, j);
+                }
+            }
             let stage = &self.stages[i];
             dx = &stage.a * &dx + &stage.b * du + &stage.d;
             let node = k + i + 1;
@@ -876,6 +896,11 @@ impl<D: Dynamics> LtvTracker<D> {
         }
         if self.open_loop {
             u.copy_from(&self.tau_star[k]);
+            if !self.model_friction.is_none() {
+                for j in 0..u.len() {
+                    u[j] += self.reference_compensation(k, j);
+                }
+            }
             self.last_step = Some(k);
             self.output.k = k;
             return Ok(());
@@ -890,6 +915,12 @@ impl<D: Dynamics> LtvTracker<D> {
             &mut self.dx,
         )?;
         self.filter_measurement(k)?;
+        self.input_offset.copy_from(&self.disturbance);
+        if !self.model_friction.is_none() {
+            for j in 0..nv {
+                self.input_offset[j] -= self.reference_compensation(k, j);
+            }
+        }
         if let Err(e) = self.solve_step(k, x, u) {
             // The filter goes back to its prediction, so that the step can be retried.
             if let Some(estimator) = self.estimator.as_mut() {
@@ -897,9 +928,14 @@ impl<D: Dynamics> LtvTracker<D> {
             }
             return Err(e);
         }
-        // The applied deviation; the model's input is that plus d̂.
+        if !self.model_friction.is_none() {
+            self.compensate_friction(k, u);
+        }
+        // The applied deviation less the friction compensation (the model's plant has no
+        // friction: compensation and friction cancel); the model's input is that plus d̂.
         self.last_du.copy_from(u);
         self.last_du -= &self.tau_star[k];
+        self.last_du -= &self.compensation;
         if let Some(estimator) = self.estimator.as_mut() {
             let stage = &self.stages[0];
             estimator.predict(&stage.a, &stage.b, &stage.d, &self.last_du);
@@ -913,6 +949,47 @@ impl<D: Dynamics> LtvTracker<D> {
         self.last_step = Some(k);
         self.output.k = k;
         Ok(())
+    }
+
+    /// `c*_k` of joint `j`: the torque that cancels the model's joint friction along the
+    /// reference over period `k`, `b v̄* + f_c tanh(v̄* / v_s)` with `v̄*` the reference's mean
+    /// velocity over the period.
+    fn reference_compensation(&self, k: usize, j: usize) -> f64 {
+        let f = self.model_friction;
+        let v = 0.5 * (self.nominal.v[k][j] + self.nominal.v[k + 1][j]);
+        f.damping * v + f.coulomb * (v / COULOMB_VELOCITY_SCALE).tanh()
+    }
+
+    /// `u = τ*_k + w − d̂ + c_k` from the solve's `u = τ*_k + w − (d̂ − c*_k)`: `c_k = b v̄ +
+    /// f_c tanh(v̄* / v_s)` cancels the model's joint friction over the period, with `v̄` the
+    /// mean velocity the controller plans (the deviation now and the first stage's prediction
+    /// under `w`) and `v̄*` the reference's. Coulomb
+    /// friction follows the reference: its sign flips where the reference reverses, not with
+    /// the estimate's noise at rest. With limits the torque is clamped to the effort.
+    fn compensate_friction(&mut self, k: usize, u: &mut DVector<f64>) {
+        let nv = self.compensation.len();
+        let friction = self.model_friction;
+        // w, the model's input, and the planned next deviation A δx + B w + d.
+        self.last_du.copy_from(u);
+        self.last_du -= &self.tau_star[k];
+        self.last_du += &self.input_offset;
+        let stage = &self.stages[0];
+        self.planned_next.gemv(1.0, &stage.a, &self.dx, 0.0);
+        self.planned_next.gemv(1.0, &stage.b, &self.last_du, 1.0);
+        self.planned_next += &stage.d;
+        for j in 0..nv {
+            let reference = 0.5 * (self.nominal.v[k][j] + self.nominal.v[k + 1][j]);
+            let mean = reference + 0.5 * (self.dx[nv + j] + self.planned_next[nv + j]);
+            self.compensation[j] = friction.damping * mean
+                + friction.coulomb * (reference / COULOMB_VELOCITY_SCALE).tanh();
+        }
+        u.copy_from(&self.tau_star[k]);
+        *u += &self.last_du;
+        *u -= &self.disturbance;
+        *u += &self.compensation;
+        if let Some(constrained) = self.constrained.as_ref() {
+            constrained.clamp_effort(u);
+        }
     }
 
     /// The measurement update of the estimator, if there is one: `dx` becomes the estimated
@@ -1000,7 +1077,7 @@ impl<D: Dynamics> LtvTracker<D> {
             self.output.timing.solve_us = start.elapsed().as_secs_f64() * 1e6;
             u.copy_from(&self.du_first);
             *u += &self.tau_star[k];
-            *u -= &self.disturbance;
+            *u -= &self.input_offset;
         }
         Ok(())
     }
@@ -1018,7 +1095,7 @@ impl<D: Dynamics> LtvTracker<D> {
             &self.nominal.theta,
             &self.nominal.v,
             &self.tau_star,
-            &self.disturbance,
+            &self.input_offset,
             u,
         );
         self.output.timing.solve_us += report.solve_us;

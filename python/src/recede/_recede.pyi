@@ -166,9 +166,13 @@ class Tracker:
     `kf_velocity_noise` `σ_v` (rad/s, 1e-3, with `measure="state"`),
     `kf_acceleration_noise` `σ_a` (rad/s², 0.3), `kf_disturbance_rate` `σ_d` (rad/s²/√s,
     30, with `offset_free`: the random walk of the acceleration the disturbance causes, its
-    torque covariance `σ_d² Ts M₀ M₀` with `M₀` the mass matrix at the reference's start);
-    each finite and > 0. `model_armature`: a rotor inertia (kg·m²) on every joint of the
-    tracker's model (URDFs have no place for it), as `recede track --model-armature`.
+    torque covariance per step `σ_d² Ts³ B_v⁻¹ B_v⁻ᵀ ≈ σ_d² Ts M M` from the velocity rows
+    `B_v` of the stage's `B`); each finite and > 0. `model_armature`: a rotor inertia
+    (kg·m²) on every joint of the tracker's model (URDFs have no place for it), as
+    `recede track --model-armature`. `model_damping` (N·m·s/rad) and `model_friction`
+    (N·m): joint friction the model knows, on every joint, compensated on top of each solve
+    (`b v̄ + f_c tanh(v̄* / 1e-3)`, `v̄` the planned and `v̄*` the reference's velocity over
+    the period), as `--model-damping`, `--model-friction`.
 
     `linearize`, as `recede track --linearize`: `"nominal"` (every stage along the
     reference), `"rti"` (real-time iteration: every stage, every step, along the last plan
@@ -229,6 +233,8 @@ class Tracker:
         kf_acceleration_noise: float = 0.3,
         kf_disturbance_rate: float = 30.0,
         model_armature: float = 0.0,
+        model_damping: float = 0.0,
+        model_friction: float = 0.0,
         linearize: Literal["nominal", "rti", "sqp"] = "nominal",
         sqp_tolerance: float = 1e-8,
         sqp_iterations: int = 20,
@@ -259,7 +265,7 @@ def track(robot: Robot, **scenario: Any) -> dict[str, Any]:
     Keywords are the flags of `recede track` with `_` for `-` (`duration`, `ts`, `horizon`,
     `reference` ("sine", "minjerk", "step" or a `Reference`), `reference_csv`, `amplitude`,
     `frequency`, `offset`, `mismatch`, `payload`, `damping`, `friction`,
-    `armature`, `model_armature`, `encoder_resolution`, `encoder_noise`, `delay`, `bias`, `random_disturbance`,
+    `armature`, `model_armature`, `model_damping`, `model_friction`, `encoder_resolution`, `encoder_noise`, `delay`, `bias`, `random_disturbance`,
     `noise`, `seed`, `solver`, `constraints`, `first_stage`, `terminal`, `w_position`,
     `w_velocity`, `w_torque`, `prefetch`, `open_loop`, `no_defect`, `substeps`,
     `limit_margin`, `torque_rate`, `qp_solver`, `qp_iterations`, `qp_time_limit`,

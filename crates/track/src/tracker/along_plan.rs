@@ -358,7 +358,7 @@ impl<D: Dynamics> LtvTracker<D> {
             self.output.timing.solve_us += built.elapsed().as_secs_f64() * 1e6;
             u.copy_from(&self.along.w.rows(0, nv));
             *u += &self.tau_star[k];
-            *u -= &self.disturbance;
+            *u -= &self.input_offset;
         }
         // δx_{i+1} = A_i δx_i + B_i w_i + d_i from the measured δx_0.
         let along = &mut self.along;

@@ -1,0 +1,169 @@
+//! Joint friction the model knows ([`TrackerConfig::model_friction`]): compensated on top of
+//! the solve, it makes a plant with that friction track as the frictionless plant does, and
+//! the estimator's `d̂` does not count it a second time.
+use recede_robot::simulate::JointFriction;
+use recede_robot::{NominalTrajectory, PlanarTwoLink, Sinusoid};
+use recede_track::nalgebra::DVector;
+use recede_track::{
+    ConstraintMode, EstimatorConfig, LtvTracker, Measurement, RobotPlant, Solver, TrackWeights,
+    TrackerConfig,
+};
+
+const TS: f64 = 0.005;
+const STEPS: usize = 600;
+
+/// A sinusoid on both joints, reversing its velocity every 0.6 and 0.9 s: Coulomb friction
+/// flips sign within the run.
+fn nominal(model: &PlanarTwoLink) -> NominalTrajectory {
+    let path = Sinusoid {
+        center: DVector::from_vec(vec![0.3, -0.4]),
+        amplitude: DVector::from_vec(vec![0.4, 0.5]),
+        frequency: DVector::from_vec(vec![0.8, 0.55]),
+    };
+    NominalTrajectory::sample(model, &path, TS, STEPS + 21).unwrap()
+}
+
+struct Run {
+    /// Largest position error over `t ≥ 1 s` (rad).
+    error: f64,
+    /// Largest |d̂| over `t ≥ 1 s` (N·m), with the estimator.
+    disturbance: f64,
+}
+
+/// `model_friction` in the controller, `plant_friction` in the plant, the planar arm.
+fn run(
+    model_friction: JointFriction,
+    plant_friction: JointFriction,
+    estimator: Option<EstimatorConfig>,
+    constraints: ConstraintMode,
+) -> Run {
+    let model = PlanarTwoLink::default();
+    let nominal = nominal(&model);
+    let mut config = TrackerConfig::default_for(2);
+    config.ts = TS;
+    config.weights = TrackWeights::uniform(2, 1e4, 1.0, 1e-3);
+    config.solver = Solver::Riccati;
+    config.constraints = constraints;
+    config.estimator = estimator;
+    config.model_friction = model_friction;
+    let mut tracker = LtvTracker::new(model, nominal.clone(), &config).unwrap();
+    if constraints == ConstraintMode::Urdf {
+        let bounds = recede_track::JointBounds {
+            lower: DVector::from_element(2, -3.0),
+            upper: DVector::from_element(2, 3.0),
+            velocity: DVector::from_element(2, 10.0),
+            effort: DVector::from_element(2, 60.0),
+            margin: 0.0,
+            torque_rate: None,
+        };
+        tracker = tracker
+            .with_constraints(bounds, config.qp_settings())
+            .unwrap();
+    }
+    let mut plant = RobotPlant::new(
+        model,
+        nominal.q[0].clone(),
+        nominal.v[0].clone(),
+        TS,
+        config.substeps,
+    )
+    .unwrap();
+    plant.friction = plant_friction;
+    let (mut error, mut disturbance) = (0.0_f64, 0.0_f64);
+    for k in 0..STEPS {
+        let out = tracker.step(k, &plant.q, &plant.v).unwrap();
+        let u = out.u.clone();
+        if constraints == ConstraintMode::Urdf {
+            assert!(u.amax() <= 60.0, "step {k}: u = {u}");
+        }
+        if k as f64 * TS >= 1.0 {
+            error = error.max((&plant.q - &nominal.q[k]).amax());
+            if let Some(estimate) = &out.estimate {
+                disturbance = disturbance.max(estimate.disturbance.amax());
+            }
+        }
+        plant.step(&u).unwrap();
+    }
+    Run { error, disturbance }
+}
+
+fn offset_free() -> Option<EstimatorConfig> {
+    Some(EstimatorConfig::new(Measurement::Position, true))
+}
+
+const FRICTION: JointFriction = JointFriction {
+    damping: 2.0,
+    coulomb: 1.5,
+};
+
+#[test]
+fn known_friction_tracks_as_the_frictionless_plant() {
+    let none = JointFriction::NONE;
+    let exact = run(none, none, None, ConstraintMode::None).error;
+    let unknown = run(none, FRICTION, None, ConstraintMode::None).error;
+    let known = run(FRICTION, FRICTION, None, ConstraintMode::None).error;
+    println!("exact {exact:.2e}, friction unknown {unknown:.2e}, known {known:.2e} rad");
+    // Measured 3.25e-5, 4.47e-3 and 3.23e-5 rad: known, the friction leaves nothing the
+    // frictionless plant does not show.
+    assert!(unknown > 1e-3, "unknown friction: {unknown:e}");
+    assert!(
+        known < 3.0 * exact.max(1e-5),
+        "known {known:e}, exact {exact:e}"
+    );
+    // Within the torque box too (the compensated torque is clamped to the effort).
+    let limited = run(FRICTION, FRICTION, None, ConstraintMode::Urdf).error;
+    println!("with limits {limited:.2e} rad");
+    assert!(limited < 3.0 * exact.max(1e-5), "with limits {limited:e}");
+}
+
+#[test]
+fn the_estimator_does_not_count_known_friction_twice() {
+    let none = JointFriction::NONE;
+    let unknown = run(none, FRICTION, offset_free(), ConstraintMode::None);
+    let known = run(FRICTION, FRICTION, offset_free(), ConstraintMode::None);
+    println!(
+        "offset-free: friction unknown {:.2e} rad (|d̂| ≤ {:.2} N·m), known {:.2e} rad (|d̂| ≤ {:.2e})",
+        unknown.error, unknown.disturbance, known.error, known.disturbance
+    );
+    // Unknown, d̂ carries the friction torque (≈ b v + f_c, up to 5.5 N·m measured); known,
+    // the filter's model sees compensation and friction cancel, and d̂ keeps only what the
+    // compensation misses: the Coulomb term at a reversal, where the plant's velocity
+    // crosses zero a little off the reference's (0.35 N·m measured).
+    assert!(unknown.disturbance > 1.0, "{:e}", unknown.disturbance);
+    assert!(
+        known.disturbance < 0.1 * unknown.disturbance,
+        "d̂ {:e} with the friction known",
+        known.disturbance
+    );
+    assert!(
+        known.error < unknown.error,
+        "{} vs {}",
+        known.error,
+        unknown.error
+    );
+}
+
+#[test]
+fn negative_or_non_finite_model_friction_is_refused() {
+    let model = PlanarTwoLink::default();
+    let nominal = nominal(&model);
+    for friction in [
+        JointFriction {
+            damping: -1.0,
+            coulomb: 0.0,
+        },
+        JointFriction {
+            damping: 0.0,
+            coulomb: f64::NAN,
+        },
+    ] {
+        let mut config = TrackerConfig::default_for(2);
+        config.constraints = ConstraintMode::None;
+        config.model_friction = friction;
+        let message = LtvTracker::new(model, nominal.clone(), &config)
+            .err()
+            .expect("refused")
+            .to_string();
+        assert!(message.contains("model friction"), "{message}");
+    }
+}
