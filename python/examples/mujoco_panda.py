@@ -22,7 +22,8 @@ recede's model lacks (after the model check, which is on the exact arm): every b
 inertia scaled, joint damping, rotor inertia, and MuJoCo's dry friction (a constraint with
 true stick-slip, not recede's smooth model). `--offset-free` runs the tracker with its Kalman
 filter and disturbance state, measuring positions only (MuJoCo's `qpos`). `--model-armature`
-gives the tracker's model a rotor inertia that MuJoCo's plant has too.
+gives the tracker's model a rotor inertia that MuJoCo's plant has too, `--model-damping` and
+`--model-frictionloss` joint friction (which the tracker compensates).
 
 Prints the model check, the max tracking error over t >= 1 s and the solver statuses. Exit
 code 0 when the error is within the bound (1e-4 rad, or `--error-bound`) and every step was
@@ -141,9 +142,9 @@ def add_effects(spec: mujoco.MjSpec, moving: list[str], args: argparse.Namespace
             body.inertia = np.asarray(body.inertia) * args.mass_scale
     for joint in spec.joints:
         if joint.name in moving:
-            joint.damping = np.array([args.damping, 0.0, 0.0])
+            joint.damping = np.array([args.damping + args.model_damping, 0.0, 0.0])
             joint.armature = args.armature + args.model_armature
-            joint.frictionloss = args.frictionloss
+            joint.frictionloss = args.frictionloss + args.model_frictionloss
     return spec.compile()
 
 
@@ -313,6 +314,19 @@ def main(argv: list[str] | None = None) -> int:
         help="rotor inertia the tracker's model knows (kg·m²); MuJoCo's plant has it too",
     )
     parser.add_argument(
+        "--model-damping",
+        type=float,
+        default=0.0,
+        help="joint damping the tracker's model knows (N·m·s/rad); MuJoCo's plant has it too",
+    )
+    parser.add_argument(
+        "--model-frictionloss",
+        type=float,
+        default=0.0,
+        help="dry friction the tracker's model knows (N·m, its model_friction); MuJoCo's "
+        "plant has it too, as frictionloss",
+    )
+    parser.add_argument(
         "--offset-free",
         action="store_true",
         help="the tracker's Kalman filter with a disturbance state, positions measured",
@@ -321,7 +335,14 @@ def main(argv: list[str] | None = None) -> int:
         "--error-bound", type=float, default=ERROR_BOUND, help=f"rad, default {ERROR_BOUND:g}"
     )
     args = parser.parse_args(argv)
-    for name in ("damping", "armature", "frictionloss", "model_armature"):
+    for name in (
+        "damping",
+        "armature",
+        "frictionloss",
+        "model_armature",
+        "model_damping",
+        "model_frictionloss",
+    ):
         if not getattr(args, name) >= 0.0:
             parser.error(f"--{name} must be >= 0")
     if not args.mass_scale > 0.0:
@@ -376,18 +397,21 @@ def main(argv: list[str] | None = None) -> int:
         )
         return 1
 
-    changed = (args.mass_scale, args.damping, args.armature + args.model_armature, args.frictionloss) != (
-        1.0,
-        0,
-        0,
-        0,
-    )
+    changed = (
+        args.mass_scale,
+        args.damping + args.model_damping,
+        args.armature + args.model_armature,
+        args.frictionloss + args.model_frictionloss,
+    ) != (1.0, 0, 0, 0)
     if changed:
         model = add_effects(spec, moving, args)
         print(
-            f"  plant: masses x {args.mass_scale:g}, damping {args.damping:g} N·m·s/rad, "
-            f"armature {args.armature + args.model_armature:g} kg·m² ({args.model_armature:g} of it "
-            f"in the tracker's model), dry friction {args.frictionloss:g} N·m (the model has none)"
+            f"  plant: masses x {args.mass_scale:g}, damping "
+            f"{args.damping + args.model_damping:g} N·m·s/rad ({args.model_damping:g} of it in the "
+            f"tracker's model), armature {args.armature + args.model_armature:g} kg·m² "
+            f"({args.model_armature:g} of it in the model), dry friction "
+            f"{args.frictionloss + args.model_frictionloss:g} N·m ({args.model_frictionloss:g} of "
+            "it in the model)"
         )
     reference = recede.Reference.sine(robot, duration=args.duration, ts=TS)
     tracker = recede.Tracker(
@@ -397,6 +421,8 @@ def main(argv: list[str] | None = None) -> int:
         horizon=HORIZON,
         offset_free=args.offset_free,
         model_armature=args.model_armature,
+        model_damping=args.model_damping,
+        model_friction=args.model_frictionloss,
     )
     nominal = reference.sample(robot, ts=TS)
     steps = round(args.duration / TS)  # as `recede track`: 600 steps for 3 s
