@@ -125,7 +125,8 @@ pub struct LtvTracker<D: Dynamics> {
     /// The step the filter's prediction is for.
     predicted_for: Option<usize>,
     /// `d̂`, the estimated torque disturbance (zeros without offset-free tracking): the
-    /// controller's input is `w = δu + d̂`, the applied torque `τ* + w − d̂`.
+    /// controller's input is `w = δu + d̂`, the applied torque `τ* + w − d̂` (plus `c_k`, the
+    /// compensation of the friction the model knows).
     disturbance: DVector<f64>,
     /// The joint friction the model knows ([`TrackerConfig::model_friction`]), the torque
     /// that compensated it in the last step, and the planned next deviation it was taken
