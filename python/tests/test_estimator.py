@@ -260,38 +260,43 @@ def test_measure_position_without_offset_free_filters_without_disturbance(planar
     assert out["summary"]["settings"]["estimator"]["offset_free"] is False
 
 
+def known_against_unknown(planar, effect, known, unknown):
+    """Max errors of 1.5 s runs of the planar arm with `known` in the controller's model (the
+    plant has it too), with `unknown` in the plant alone, and exact: the known effect must
+    track within 3 times the exact model, the unknown one 10 times worse. The known run's
+    summary."""
+    run = dict(duration=1.5, constraints="none")
+    summary = recede.track(planar, **known, **run)["summary"]
+    with_known = summary["max_tracking_error_rad"]
+    without = recede.track(planar, **unknown, **run)["summary"]["max_tracking_error_rad"]
+    exact = recede.track(planar, **run)["summary"]["max_tracking_error_rad"]
+    print(f"max error: exact {exact:.2e}, {effect} known {with_known:.2e}, unknown {without:.2e}")
+    assert with_known < 3 * exact
+    assert without > 10 * with_known
+    return summary
+
+
 def test_a_rotor_inertia_in_the_model_is_the_plant_s_too(planar):
     # model_armature: the controller's model knows the rotor inertia, and the plant has it;
     # armature: the plant has it and the model does not.
-    run = dict(duration=1.5, constraints="none")
-    known = recede.track(planar, model_armature=0.2, **run)["summary"]
-    unknown = recede.track(planar, armature=0.2, **run)["summary"]
-    exact = recede.track(planar, **run)["summary"]
-    assert known["settings"]["model_armature"] == 0.2
-    print(
-        f"max error: exact {exact['max_tracking_error_rad']:.2e}, armature known "
-        f"{known['max_tracking_error_rad']:.2e}, unknown {unknown['max_tracking_error_rad']:.2e}"
+    known = known_against_unknown(
+        planar, "armature", {"model_armature": 0.2}, {"armature": 0.2}
     )
-    assert known["max_tracking_error_rad"] < 3 * exact["max_tracking_error_rad"]
-    assert unknown["max_tracking_error_rad"] > 10 * known["max_tracking_error_rad"]
+    assert known["settings"]["model_armature"] == 0.2
     raises_error(lambda: recede.track(planar, duration=0.05, model_armature=-1.0), "model armature")
 
 
 def test_joint_friction_in_the_model_is_compensated_and_the_plant_s_too(planar):
-    # model_damping, model_friction: the controller's model knows the joint friction, and the
-    # plant has it; damping, friction: the plant has it and the model does not.
-    run = dict(duration=1.5, constraints="none")
-    known = recede.track(planar, model_damping=2.0, model_friction=1.5, **run)["summary"]
-    unknown = recede.track(planar, damping=2.0, friction=1.5, **run)["summary"]
-    exact = recede.track(planar, **run)["summary"]
+    # model_damping, model_friction: the controller's model knows the joint friction (the
+    # tracker compensates it), and the plant has it; damping, friction: the plant alone.
+    known = known_against_unknown(
+        planar,
+        "friction",
+        {"model_damping": 2.0, "model_friction": 1.5},
+        {"damping": 2.0, "friction": 1.5},
+    )
     assert known["settings"]["model_damping"] == 2.0
     assert known["settings"]["model_friction"] == 1.5
-    print(
-        f"max error: exact {exact['max_tracking_error_rad']:.2e}, friction known "
-        f"{known['max_tracking_error_rad']:.2e}, unknown {unknown['max_tracking_error_rad']:.2e}"
-    )
-    assert known["max_tracking_error_rad"] < 3 * exact["max_tracking_error_rad"]
-    assert unknown["max_tracking_error_rad"] > 10 * known["max_tracking_error_rad"]
     raises_error(lambda: recede.track(planar, duration=0.05, model_damping=-1.0), "model")
     reference = recede.Reference.sine(planar, duration=0.1, ts=TS)
     for bad in (dict(model_damping=-1.0), dict(model_friction=float("nan"))):
