@@ -969,7 +969,6 @@ impl<D: Dynamics> LtvTracker<D> {
     /// the estimate's noise at rest. With limits the torque is clamped to the effort.
     fn compensate_friction(&mut self, k: usize, u: &mut DVector<f64>) {
         let nv = self.compensation.len();
-        let friction = self.model_friction;
         // w, the model's input, and the planned next deviation A δx + B w + d.
         self.last_du.copy_from(u);
         self.last_du -= &self.tau_star[k];
@@ -979,10 +978,10 @@ impl<D: Dynamics> LtvTracker<D> {
         self.planned_next.gemv(1.0, &stage.b, &self.last_du, 1.0);
         self.planned_next += &stage.d;
         for j in 0..nv {
-            let reference = 0.5 * (self.nominal.v[k][j] + self.nominal.v[k + 1][j]);
-            let mean = reference + 0.5 * (self.dx[nv + j] + self.planned_next[nv + j]);
-            self.compensation[j] = friction.damping * mean
-                + friction.coulomb * (reference / COULOMB_VELOCITY_SCALE).tanh();
+            // c_k = c*_k + b (v̄ − v̄*): the planned deviation's mean velocity on top.
+            let deviation = 0.5 * (self.dx[nv + j] + self.planned_next[nv + j]);
+            self.compensation[j] =
+                self.reference_compensation(k, j) + self.model_friction.damping * deviation;
         }
         u.copy_from(&self.tau_star[k]);
         *u += &self.last_du;

@@ -28,6 +28,8 @@ struct Run {
     error: f64,
     /// Largest |d̂| over `t ≥ 1 s` (N·m), with the estimator.
     disturbance: f64,
+    /// Steps whose torque reached the effort limit.
+    at_effort: usize,
 }
 
 /// `model_friction` in the controller, `plant_friction` in the plant, the planar arm.
@@ -69,12 +71,13 @@ fn run(
     )
     .unwrap();
     plant.friction = plant_friction;
-    let (mut error, mut disturbance) = (0.0_f64, 0.0_f64);
+    let (mut error, mut disturbance, mut at_effort) = (0.0_f64, 0.0_f64, 0);
     for k in 0..STEPS {
         let out = tracker.step(k, &plant.q, &plant.v).unwrap();
         let u = out.u.clone();
         if constraints == ConstraintMode::Urdf {
             assert!(u.amax() <= 60.0, "step {k}: u = {u}");
+            at_effort += usize::from(u.amax() >= 60.0 * (1.0 - 1e-9));
         }
         if k as f64 * TS >= 1.0 {
             error = error.max((&plant.q - &nominal.q[k]).amax());
@@ -84,7 +87,11 @@ fn run(
         }
         plant.step(&u).unwrap();
     }
-    Run { error, disturbance }
+    Run {
+        error,
+        disturbance,
+        at_effort,
+    }
 }
 
 fn offset_free() -> Option<EstimatorConfig> {
@@ -106,14 +113,20 @@ fn known_friction_tracks_as_the_frictionless_plant() {
     // Measured 3.25e-5, 4.47e-3 and 3.23e-5 rad: known, the friction leaves nothing the
     // frictionless plant does not show.
     assert!(unknown > 1e-3, "unknown friction: {unknown:e}");
-    assert!(
-        known < 3.0 * exact.max(1e-5),
-        "known {known:e}, exact {exact:e}"
+    assert!(known < 3.0 * exact, "known {known:e}, exact {exact:e}");
+    // Within a torque box the start reaches (the compensated torque is clamped to the
+    // effort): measured 3.48e-5 rad after 1 s, 21 steps at the effort.
+    let limited = run(FRICTION, FRICTION, None, ConstraintMode::Urdf);
+    println!(
+        "with limits {:.2e} rad, {} steps at the effort",
+        limited.error, limited.at_effort
     );
-    // Within the torque box too (the compensated torque is clamped to the effort).
-    let limited = run(FRICTION, FRICTION, None, ConstraintMode::Urdf).error;
-    println!("with limits {limited:.2e} rad");
-    assert!(limited < 3.0 * exact.max(1e-5), "with limits {limited:e}");
+    assert!(limited.at_effort > 0, "the effort limit never bound");
+    assert!(
+        limited.error < 3.0 * exact,
+        "with limits {:e}",
+        limited.error
+    );
 }
 
 #[test]
