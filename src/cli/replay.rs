@@ -123,21 +123,16 @@ fn read_log(path: &Path, joints: &[&str]) -> Result<Log> {
                 .and_then(|v| v.parse().ok())
                 .with_context(|| format!("{} row {}: not a number", display_path(path), row + 2))
         };
+        let joint_values = |columns: &[usize]| -> Result<DVector<f64>> {
+            let values = columns
+                .iter()
+                .map(|&i| number(i))
+                .collect::<Result<Vec<_>>>()?;
+            Ok(DVector::from_vec(values))
+        };
         t.push(number(t_column)?);
-        q.push(DVector::from_iterator(
-            joints.len(),
-            q_columns
-                .iter()
-                .map(|&i| number(i))
-                .collect::<Result<Vec<_>>>()?,
-        ));
-        q_ref.push(DVector::from_iterator(
-            joints.len(),
-            ref_columns
-                .iter()
-                .map(|&i| number(i))
-                .collect::<Result<Vec<_>>>()?,
-        ));
+        q.push(joint_values(&q_columns)?);
+        q_ref.push(joint_values(&ref_columns)?);
     }
     if t.is_empty() {
         bail!("{} holds no step", display_path(path));

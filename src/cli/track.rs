@@ -1230,6 +1230,22 @@ fn curve<'a>(label: &str, t: &'a [f64], y: Vec<f64>, color: usize) -> Series<'a>
     }
 }
 
+/// One linear panel per joint, titled with its name: `series(i)` of joint `i`.
+fn joint_panels<'a>(
+    names: &[&str],
+    y_label: &str,
+    series: impl Fn(usize) -> Vec<Series<'a>>,
+) -> Vec<Panel<'a>> {
+    (0..names.len())
+        .map(|i| Panel {
+            title: names[i].to_string(),
+            y_label: y_label.into(),
+            log_scale: false,
+            series: series(i),
+        })
+        .collect()
+}
+
 /// `±limit` as two dashed lines labelled once, or nothing for an infinite limit.
 fn limit_lines<'a>(label: &str, t: &'a [f64], limit: f64) -> Vec<Series<'a>> {
     if !limit.is_finite() {
@@ -1265,20 +1281,15 @@ fn write_plots(
     let column = |series: &[nalgebra::DVector<f64>], i: usize| -> Vec<f64> {
         series.iter().map(|x| x[i]).collect()
     };
-    let positions: Vec<Panel> = (0..names.len())
-        .map(|i| Panel {
-            title: names[i].to_string(),
-            y_label: "q [rad]".into(),
-            log_scale: false,
-            series: vec![
-                curve("q", t, column(&log.q, i), 0),
-                Series {
-                    dashed: true,
-                    ..curve("reference", t, column(&log.q_ref, i), 1)
-                },
-            ],
-        })
-        .collect();
+    let positions = joint_panels(&names, "q [rad]", |i| {
+        vec![
+            curve("q", t, column(&log.q, i), 0),
+            Series {
+                dashed: true,
+                ..curve("reference", t, column(&log.q_ref, i), 1)
+            },
+        ]
+    });
     plot::time_series(
         &dir.file("positions.png"),
         &format!("{}: joint positions and reference", summary.robot),
@@ -1287,28 +1298,21 @@ fn write_plots(
         170,
     )?;
 
-    let velocities: Vec<Panel> = (0..names.len())
-        .map(|i| {
-            let mut series = vec![
-                curve("v", t, column(&log.v, i), 0),
-                Series {
-                    dashed: true,
-                    ..curve("reference", t, column(&log.v_ref, i), 1)
-                },
-            ];
-            series.extend(limit_lines(
-                "velocity limit",
-                t,
-                robot.joints[i].limits.velocity,
-            ));
-            Panel {
-                title: names[i].to_string(),
-                y_label: "v [rad/s]".into(),
-                log_scale: false,
-                series,
-            }
-        })
-        .collect();
+    let velocities = joint_panels(&names, "v [rad/s]", |i| {
+        let mut series = vec![
+            curve("v", t, column(&log.v, i), 0),
+            Series {
+                dashed: true,
+                ..curve("reference", t, column(&log.v_ref, i), 1)
+            },
+        ];
+        series.extend(limit_lines(
+            "velocity limit",
+            t,
+            robot.joints[i].limits.velocity,
+        ));
+        series
+    });
     plot::time_series(
         &dir.file("velocities.png"),
         &format!("{}: joint velocities, reference and limits", summary.robot),
@@ -1347,25 +1351,18 @@ fn write_plots(
         430,
     )?;
 
-    let torques: Vec<Panel> = (0..names.len())
-        .map(|i| {
-            let mut series = vec![Series {
-                step: true,
-                ..curve("u (held)", t, column(&log.u, i), 2)
-            }];
-            series.extend(limit_lines(
-                "effort limit",
-                t,
-                robot.joints[i].limits.effort,
-            ));
-            Panel {
-                title: names[i].to_string(),
-                y_label: "u [N·m]".into(),
-                log_scale: false,
-                series,
-            }
-        })
-        .collect();
+    let torques = joint_panels(&names, "u [N·m]", |i| {
+        let mut series = vec![Series {
+            step: true,
+            ..curve("u (held)", t, column(&log.u, i), 2)
+        }];
+        series.extend(limit_lines(
+            "effort limit",
+            t,
+            robot.joints[i].limits.effort,
+        ));
+        series
+    });
     plot::time_series(
         &dir.file("torques.png"),
         &format!(
