@@ -189,10 +189,12 @@ def finish_model(model, lock_ids, q_reference):
 def with_mismatch(model, mass_scale, payload, armature=0.0):
     """A copy of `model` whose bodies have masses and rotational inertias scaled by
     `mass_scale` (centres of mass unchanged), plus a point mass `payload` at the centre of
-    mass of the last body, and `armature` (rotor inertia, kg m^2) added to every joint's
-    `model.armature` (ABA and CRBA use M + diag(armature)); returns (model, data)."""
+    mass of the last body, and `armature` (rotor inertia, kg m^2: one value, or one per
+    joint) added to the joints' `model.armature` (ABA and CRBA use M + diag(armature));
+    returns (model, data)."""
     changed = pin.Model(model)
-    if armature > 0.0:
+    armature = np.broadcast_to(np.asarray(armature, dtype=float), (model.nv,))
+    if np.any(armature > 0.0):
         changed.armature = np.asarray(model.armature, dtype=float) + armature
     for i in range(1, changed.njoints):
         body = changed.inertias[i]

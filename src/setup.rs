@@ -5,6 +5,7 @@ use nalgebra::{DMatrix, DVector};
 use recede_pinocchio::PinocchioModel;
 use recede_robot::display::Num;
 use recede_robot::registry::{robot_data_dir_from_env, ReferenceDefaults, UrdfSource};
+use recede_robot::simulate::JointValues;
 use recede_robot::urdf::{LimitOverride, LoadOptions};
 use recede_robot::{
     ContinuousLinearization, Dynamics, DynamicsError, LessonJoint, NativeModel, PlanarTwoLink,
@@ -57,6 +58,11 @@ pub enum SetupError {
     Dynamics(#[from] DynamicsError),
     #[error("{what} = {value}: the plant's {what} must be finite and {}", match *what { "payload" => ">= 0 kg", "armature" => ">= 0 kg·m²", _ => "> 0" })]
     Mismatch { what: &'static str, value: f64 },
+    #[error("the plant's {what}: {source}")]
+    JointValues {
+        what: &'static str,
+        source: recede_robot::simulate::JointValuesError,
+    },
     #[error(
         "{what} needs about {:.3} GiB and {:.3} GiB is available{}",
         Num(gib(*needed)),
@@ -376,21 +382,28 @@ impl RobotDynamics {
         })
     }
 
-    /// The simulated robot with an armature (rotor inertia, kg·m²) added to every joint:
-    /// the joint-space inertia becomes `M(q) + armature·I` in the forward dynamics (Pinocchio's
-    /// `model.armature`, the [`PlanarTwoLink::armature`] field, the lesson joint's inertia).
-    pub fn with_armature(&self, armature: f64) -> Result<Self, SetupError> {
-        if !(armature.is_finite() && armature >= 0.0) {
+    /// The simulated robot with an armature (rotor inertia, kg·m²) added to each joint, one
+    /// value for every joint or one per joint: the joint-space inertia becomes
+    /// `M(q) + diag(armature)` in the forward dynamics (Pinocchio's `model.armature`, the
+    /// [`PlanarTwoLink::armature`] field, the lesson joint's inertia).
+    pub fn with_armature(&self, armature: &JointValues) -> Result<Self, SetupError> {
+        if let Some(value) = armature.first_invalid() {
             return Err(SetupError::Mismatch {
                 what: "armature",
-                value: armature,
+                value,
             });
         }
+        let values = armature
+            .values(self.nv())
+            .map_err(|source| SetupError::JointValues {
+                what: "armature",
+                source,
+            })?;
         Ok(match self {
-            Self::Pinocchio(model) => Self::Pinocchio(Box::new(model.with_armature(armature)?)),
-            Self::Joint(joint) => Self::Joint(LessonJoint::new(joint.inertia() + armature)?),
+            Self::Pinocchio(model) => Self::Pinocchio(Box::new(model.with_armature(&values)?)),
+            Self::Joint(joint) => Self::Joint(LessonJoint::new(joint.inertia() + values[0])?),
             Self::Planar(arm) => Self::Planar(PlanarTwoLink {
-                armature: arm.armature + armature,
+                armature: [arm.armature[0] + values[0], arm.armature[1] + values[1]],
                 ..*arm
             }),
         })

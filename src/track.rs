@@ -5,7 +5,7 @@
 use nalgebra::DVector;
 use recede_mpc::receding::{LoopError, Plant};
 use recede_robot::display::Num;
-use recede_robot::simulate::JointFriction;
+use recede_robot::simulate::{joint_frictions, JointValues};
 use recede_robot::{Dynamics, NominalTrajectory};
 use recede_track::RobotPlant;
 use std::ops::ControlFlow;
@@ -360,9 +360,9 @@ pub struct Scenario {
     pub frequency: f64,
     /// Initial position offset on every joint (rad).
     pub offset: f64,
-    /// Constant torque bias on every joint of the plant (N·m), added to the commanded torque
-    /// (`--bias`, also `--disturbance`).
-    pub disturbance: f64,
+    /// Constant torque bias of the plant (N·m; one value for every joint or one per joint),
+    /// added to the commanded torque (`--bias`, also `--disturbance`).
+    pub disturbance: JointValues,
     /// Standard deviation of a random torque disturbance drawn every period (N·m).
     pub random_disturbance: f64,
     /// Standard deviation of measurement noise on positions (rad) and velocities (rad/s).
@@ -380,19 +380,21 @@ pub struct Scenario {
     pub mismatch: f64,
     /// Payload mass at the last link of the plant (kg).
     pub payload: f64,
-    /// Viscous damping `b` on every joint of the plant (N·m·s/rad): torque `−b v`, on top of
-    /// the damping the model knows (`tracker.model_friction`, the plant's too).
-    pub damping: f64,
-    /// Coulomb friction `f_c` on every joint of the plant (N·m): torque
+    /// Viscous damping `b` of the plant's joints (N·m·s/rad; one value for every joint or one
+    /// per joint): torque `−b v`, on top of the damping the model knows
+    /// (`tracker.model_friction`, the plant's too).
+    pub damping: JointValues,
+    /// Coulomb friction `f_c` of the plant's joints (N·m; every joint or per joint): torque
     /// `−f_c tanh(v / v_s)` ([`recede_robot::simulate::COULOMB_VELOCITY_SCALE`]), on top of
     /// the friction the model knows.
-    pub friction: f64,
-    /// Armature (rotor inertia) added to every joint of the plant (kg·m²): the plant's
-    /// forward dynamics use `M(q) + armature·I` ([`crate::setup::RobotDynamics::with_armature`]).
-    pub armature: f64,
-    /// Armature in the controller's model (kg·m², on every joint): a rotor inertia the
-    /// model knows; the plant has it too, plus [`Self::armature`].
-    pub model_armature: f64,
+    pub friction: JointValues,
+    /// Armature (rotor inertia) added to the plant's joints (kg·m²; every joint or per
+    /// joint): the plant's forward dynamics use `M(q) + diag(armature)`
+    /// ([`crate::setup::RobotDynamics::with_armature`]).
+    pub armature: JointValues,
+    /// Armature in the controller's model (kg·m²; every joint or per joint): a rotor inertia
+    /// the model knows; the plant has it too, plus [`Self::armature`].
+    pub model_armature: JointValues,
     /// Encoder resolution `r` of the measured joint positions (rad; 0 = exact): the
     /// controller measures `round(q / r)·r` (after the noise); the log keeps the true state.
     pub encoder_resolution: f64,
@@ -427,17 +429,17 @@ impl Scenario {
             amplitude: 0.3,
             frequency: 0.5,
             offset: 0.05,
-            disturbance: 0.0,
+            disturbance: JointValues::ZERO,
             random_disturbance: 0.0,
             noise: 0.0,
             encoder_noise: 0.0,
             delay: false,
             mismatch: 1.0,
             payload: 0.0,
-            damping: 0.0,
-            friction: 0.0,
-            armature: 0.0,
-            model_armature: 0.0,
+            damping: JointValues::ZERO,
+            friction: JointValues::ZERO,
+            armature: JointValues::ZERO,
+            model_armature: JointValues::ZERO,
             encoder_resolution: 0.0,
             seed: 1,
             settle_time: 1.0,
@@ -455,10 +457,10 @@ impl Scenario {
         robot: &crate::setup::RobotDynamics,
     ) -> Result<(crate::setup::RobotDynamics, crate::setup::RobotDynamics), crate::setup::SetupError>
     {
-        let model = robot.with_armature(self.model_armature)?;
+        let model = robot.with_armature(&self.model_armature)?;
         let plant = model
             .with_mismatch(self.mismatch, self.payload)?
-            .with_armature(self.armature)?;
+            .with_armature(&self.armature)?;
         Ok((model, plant))
     }
 
@@ -544,28 +546,49 @@ impl Scenario {
                 ),
             );
         }
+        let model_damping =
+            JointValues::from_joints(self.tracker.model_friction.iter().map(|f| f.damping));
+        let model_friction =
+            JointValues::from_joints(self.tracker.model_friction.iter().map(|f| f.coulomb));
+        let per_joint = [
+            ("damping", &self.damping),
+            ("friction", &self.friction),
+            ("armature", &self.armature),
+            ("model armature", &self.model_armature),
+            ("model damping", &model_damping),
+            ("model friction", &model_friction),
+            ("bias", &self.disturbance),
+        ];
+        for (what, values) in per_joint {
+            if let Err(e) = values.values(dof) {
+                return bad(what, e.to_string());
+            }
+        }
         let non_negative = [
             ("amplitude", self.amplitude),
             ("frequency", self.frequency),
             ("noise", self.noise),
             ("encoder noise", self.encoder_noise),
             ("payload", self.payload),
-            ("damping", self.damping),
-            ("friction", self.friction),
-            ("armature", self.armature),
-            ("model armature", self.model_armature),
-            ("model damping", self.tracker.model_friction.damping),
-            ("model friction", self.tracker.model_friction.coulomb),
             ("encoder resolution", self.encoder_resolution),
             ("random disturbance", self.random_disturbance),
             ("settle time", self.settle_time),
-        ];
+        ]
+        .into_iter()
+        .chain(
+            per_joint[..6]
+                .iter()
+                .flat_map(|(what, values)| values.iter().map(move |v| (*what, v))),
+        );
         for (what, v) in non_negative {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(what, format!("{} must be finite and >= 0", Num(v)));
             }
         }
-        for (what, v) in [("offset", self.offset), ("bias", self.disturbance)] {
+        let finite = [("offset", self.offset)]
+            .into_iter()
+            .chain(self.disturbance.iter().map(|v| ("bias", v)));
+        for (what, v) in finite {
             if !v.is_finite() {
                 return bad(what, format!("{} must be finite", Num(v)));
             }
@@ -581,24 +604,24 @@ impl Scenario {
                 " (as 1 / mismatch)",
             ),
             ("payload", self.payload, MAX_PAYLOAD, " kg"),
-            ("damping", self.damping, MAX_DAMPING, " N·m·s/rad"),
+            ("damping", self.damping.max_abs(), MAX_DAMPING, " N·m·s/rad"),
             (
                 "model damping",
-                self.tracker.model_friction.damping,
+                model_damping.max_abs(),
                 MAX_DAMPING,
                 " N·m·s/rad",
             ),
             (
                 "model friction",
-                self.tracker.model_friction.coulomb,
+                model_friction.max_abs(),
                 MAX_TORQUE,
                 " N·m",
             ),
-            ("friction", self.friction, MAX_TORQUE, " N·m"),
-            ("armature", self.armature, MAX_ARMATURE, " kg·m²"),
+            ("friction", self.friction.max_abs(), MAX_TORQUE, " N·m"),
+            ("armature", self.armature.max_abs(), MAX_ARMATURE, " kg·m²"),
             (
                 "model armature",
-                self.model_armature,
+                self.model_armature.max_abs(),
                 MAX_ARMATURE,
                 " kg·m²",
             ),
@@ -608,7 +631,7 @@ impl Scenario {
                 MAX_ENCODER_RESOLUTION,
                 " rad",
             ),
-            ("bias", self.disturbance.abs(), MAX_TORQUE, " N·m"),
+            ("bias", self.disturbance.max_abs(), MAX_TORQUE, " N·m"),
             (
                 "random disturbance",
                 self.random_disturbance,
@@ -893,13 +916,30 @@ pub fn run_tracking_until<M: Dynamics, P: Dynamics>(
         scenario.tracker.ts,
         scenario.tracker.substeps,
     )?;
-    robot_plant.disturbance = DVector::from_element(dof, scenario.disturbance);
-    // The friction the model knows is the plant's too, as the model's armature is.
-    let known = scenario.tracker.model_friction;
-    robot_plant.friction = JointFriction {
-        damping: scenario.damping + known.damping,
-        coulomb: scenario.friction + known.coulomb,
+    let sized = |what: &'static str| {
+        move |e: recede_robot::simulate::JointValuesError| TrackError::Setting {
+            what,
+            message: e.to_string(),
+        }
     };
+    robot_plant.disturbance =
+        DVector::from_vec(scenario.disturbance.values(dof).map_err(sized("bias"))?);
+    // The friction the model knows is the plant's too, as the model's armature is.
+    let known = &scenario.tracker.model_friction;
+    let known_damping = JointValues::from_joints(known.iter().map(|f| f.damping));
+    let known_coulomb = JointValues::from_joints(known.iter().map(|f| f.coulomb));
+    robot_plant.friction = joint_frictions(
+        &scenario
+            .damping
+            .plus(&known_damping)
+            .map_err(sized("damping"))?,
+        &scenario
+            .friction
+            .plus(&known_coulomb)
+            .map_err(sized("friction"))?,
+        dof,
+    )
+    .map_err(sized("friction"))?;
     let mut plant = TrackedPlant::new(
         robot_plant,
         scenario.noise,

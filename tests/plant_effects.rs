@@ -7,7 +7,7 @@ use common::{recede, track_refuses};
 use nalgebra::DVector;
 use recede::track::{quantize, TrackLog, TrackSummary, TrackedPlant};
 use recede_mpc::receding::Plant;
-use recede_robot::simulate::{JointFriction, COULOMB_VELOCITY_SCALE};
+use recede_robot::simulate::{JointFriction, JointValues, COULOMB_VELOCITY_SCALE};
 use recede_robot::{Dynamics, LessonJoint, PlanarTwoLink};
 use recede_track::RobotPlant;
 
@@ -51,10 +51,13 @@ fn damping_dissipates_the_energy_of_a_free_swing_as_b_v_squared() {
     let v0 = DVector::zeros(2);
     let e0 = planar_energy(&mut arm, &q0, &v0);
     let mut plant = RobotPlant::new(arm, q0, v0, ts, 10).unwrap();
-    plant.friction = JointFriction {
-        damping: b,
-        coulomb: 0.0,
-    };
+    plant.friction = vec![
+        JointFriction {
+            damping: b,
+            coulomb: 0.0,
+        };
+        2
+    ];
     let u = DVector::zeros(2);
     let mut power = vec![b * plant.v.norm_squared()];
     for _ in 0..periods {
@@ -110,10 +113,10 @@ fn lesson_joint_under(tau: f64) -> (f64, f64) {
     let z = DVector::zeros(1);
     // h = 0.5 ms: h f_c / (v_s J) = 0.5, inside RK4's stability region at v ≈ 0.
     let mut plant = RobotPlant::new(joint, z.clone(), z, 0.01, 20).unwrap();
-    plant.friction = JointFriction {
+    plant.friction = vec![JointFriction {
         damping: 0.0,
         coulomb: 1.0,
-    };
+    }];
     let u = DVector::from_element(1, tau);
     for _ in 0..100 {
         plant.step(&u).unwrap();
@@ -213,6 +216,74 @@ fn every_plant_flag_names_itself_and_its_bound() {
     track_fails("--friction", "2e6", "N·m is more than");
     track_fails("--armature", "2e4", "kg·m² is more than");
     track_fails("--encoder-resolution", "2", "2 rad is more than 1 rad");
+    // One value per joint: as many as the robot has joints, each one checked.
+    for flag in [
+        "--damping",
+        "--friction",
+        "--armature",
+        "--bias",
+        "--model-armature",
+    ] {
+        track_fails(flag, "0.1,0.2,0.3", "3 values for a robot with 2 joints");
+        track_fails(flag, "0.1,abc", "`abc` is not a number");
+    }
+    for flag in ["--damping", "--friction", "--armature", "--model-damping"] {
+        track_fails(flag, "0.1,-1", "-1 must be >= 0");
+    }
+    track_fails("--bias", "1,inf", "not finite");
+    track_fails_naming(
+        "--model-friction",
+        "1,2,3",
+        "--model-damping, --model-friction",
+        "3 values for a robot with 2 joints",
+    );
+    track_fails("--armature", "0.1,2e4", "kg·m² is more than");
+}
+
+#[test]
+fn plant_effects_take_one_value_per_joint() {
+    let dir = std::env::temp_dir().join(format!("recede-per-joint-{}", std::process::id()));
+    let out = dir.to_str().unwrap();
+    let (ok, stdout, stderr) = recede(&[
+        "track",
+        "--robot",
+        "planar_2link",
+        "--duration",
+        "0.3",
+        "--damping",
+        "0.2,0",
+        "--armature",
+        "0,0.05",
+        "--model-friction",
+        "0.1,0",
+        "--out",
+        out,
+    ]);
+    assert!(ok, "{stderr}");
+    assert!(
+        stdout.contains("damping 0.2,0 N·m·s/rad, armature 0,0.05 kg·m²")
+            && stdout.contains("model friction 0.1,0 N·m"),
+        "{stdout}"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    let settings = &summary["settings"];
+    assert_eq!(settings["damping"], serde_json::json!([0.2, 0.0]));
+    assert_eq!(settings["armature"], serde_json::json!([0.0, 0.05]));
+    assert_eq!(settings["model_friction"], serde_json::json!([0.1, 0.0]));
+    assert_eq!(settings["friction"], serde_json::json!(0.0));
+    let scenario = std::fs::read_to_string(dir.join("scenario.toml")).unwrap();
+    for line in [
+        "damping = [0.2, 0.0]",
+        "model-friction = [0.1, 0.0]",
+        "friction = 0.0",
+    ] {
+        assert!(
+            scenario.lines().any(|l| l == line),
+            "no `{line}` in\n{scenario}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -246,16 +317,17 @@ fn planar_arm_tracks_with_the_plant_effects_and_says_so() {
     );
 }
 
-/// `(M(q) + I_a·I)⁻¹ (τ − RNEA(q, v, 0))` from the dynamics without armature.
+/// `(M(q) + diag(I_a))⁻¹ (τ − RNEA(q, v, 0))` from the dynamics without armature.
 fn armature_reference(
     plain: &mut dyn Dynamics,
-    armature: f64,
+    armature: &[f64],
     q: &DVector<f64>,
     v: &DVector<f64>,
     tau: &DVector<f64>,
 ) -> DVector<f64> {
     let nv = plain.nv();
-    let m = plain.mass_matrix(q).unwrap() + nalgebra::DMatrix::identity(nv, nv) * armature;
+    let m = plain.mass_matrix(q).unwrap()
+        + nalgebra::DMatrix::from_diagonal(&DVector::from_column_slice(armature));
     let bias = plain.rnea(q, v, &DVector::zeros(nv)).unwrap();
     m.lu().solve(&(tau - bias)).unwrap()
 }
@@ -270,10 +342,11 @@ fn pinocchio_armature_adds_to_the_diagonal_of_the_mass_matrix() {
     use recede::setup::{load, pinocchio, RobotSpec};
     let robot = load(&RobotSpec::Named("panda".into()), &[]).unwrap();
     let mut plain = pinocchio(&robot).unwrap();
-    let armature = 0.1;
-    let mut heavy = plain.with_armature(armature).unwrap();
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
     let nv = plain.nv();
+    // A different rotor inertia on every joint, as real drives have.
+    let armature: Vec<f64> = (0..nv).map(|j| 0.02 + 0.03 * j as f64).collect();
+    let mut heavy = plain.with_armature(&armature).unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
     let mut random = |scale: f64| {
         DVector::from_iterator(
             nv,
@@ -285,7 +358,7 @@ fn pinocchio_armature_adds_to_the_diagonal_of_the_mass_matrix() {
         let q = &robot.home + random(0.5);
         let (v, tau) = (random(1.0), random(10.0));
         let ours = heavy.aba(&q, &v, &tau).unwrap();
-        let reference = armature_reference(&mut plain, armature, &q, &v, &tau);
+        let reference = armature_reference(&mut plain, &armature, &q, &v, &tau);
         worst = worst.max(relative(&ours, &reference));
         // The armature changes the motion (the check is not vacuous).
         let without = plain.aba(&q, &v, &tau).unwrap();
@@ -294,33 +367,39 @@ fn pinocchio_armature_adds_to_the_diagonal_of_the_mass_matrix() {
     // Measured: 5.9e-16.
     assert!(worst < 1e-12, "relative difference {worst:.3e}");
     // Zero armature: the model as loaded.
-    let mut same = plain.with_armature(0.0).unwrap();
+    let mut same = plain.with_armature(&vec![0.0; nv]).unwrap();
     let (q, v, tau) = (robot.home.clone(), random(1.0), random(10.0));
     assert_eq!(
         same.aba(&q, &v, &tau).unwrap(),
         plain.aba(&q, &v, &tau).unwrap()
     );
-    assert!(plain.with_armature(-1.0).is_err());
-    assert!(plain.with_armature(f64::NAN).is_err());
+    let mut bad = vec![0.0; nv];
+    for value in [-1.0, f64::NAN] {
+        bad[nv - 1] = value;
+        assert!(plain.with_armature(&bad).is_err());
+    }
+    // One value per joint, no more and no fewer.
+    assert!(plain.with_armature(&vec![0.1; nv + 1]).is_err());
 }
 
 #[test]
 fn native_armature_adds_to_the_diagonal_of_the_mass_matrix() {
     use recede::setup::RobotDynamics;
-    let armature = 0.25;
+    let armature = [0.25, 0.05];
     let q = DVector::from_vec(vec![0.3, -0.8]);
     let v = DVector::from_vec(vec![0.7, -1.2]);
     let tau = DVector::from_vec(vec![3.0, -1.0]);
     let planar = RobotDynamics::Planar(PlanarTwoLink::default());
-    let RobotDynamics::Planar(mut heavy) = planar.with_armature(armature).unwrap() else {
+    let per_joint = JointValues::Each(armature.to_vec());
+    let RobotDynamics::Planar(mut heavy) = planar.with_armature(&per_joint).unwrap() else {
         panic!("the planar arm stays the planar arm");
     };
-    let reference = armature_reference(&mut PlanarTwoLink::default(), armature, &q, &v, &tau);
+    let reference = armature_reference(&mut PlanarTwoLink::default(), &armature, &q, &v, &tau);
     let ours = heavy.aba(&q, &v, &tau).unwrap();
     assert!(relative(&ours, &reference) < 1e-14, "{ours} vs {reference}");
 
     let joint = RobotDynamics::Joint(LessonJoint::new(2.0).unwrap());
-    let RobotDynamics::Joint(mut heavy) = joint.with_armature(armature).unwrap() else {
+    let RobotDynamics::Joint(mut heavy) = joint.with_armature(&armature[0].into()).unwrap() else {
         panic!("the lesson joint stays the lesson joint");
     };
     let (q1, v1, t1) = (
@@ -328,10 +407,25 @@ fn native_armature_adds_to_the_diagonal_of_the_mass_matrix() {
         DVector::from_element(1, 0.2),
         DVector::from_element(1, 1.5),
     );
-    let reference =
-        armature_reference(&mut LessonJoint::new(2.0).unwrap(), armature, &q1, &v1, &t1);
+    let reference = armature_reference(
+        &mut LessonJoint::new(2.0).unwrap(),
+        &armature[..1],
+        &q1,
+        &v1,
+        &t1,
+    );
     assert!((heavy.aba(&q1, &v1, &t1).unwrap()[0] - reference[0]).abs() < 1e-15);
-    assert!(planar.with_armature(-0.1).is_err());
+    assert!(planar.with_armature(&(-0.1).into()).is_err());
+    // Three values for two joints.
+    let message = planar
+        .with_armature(&JointValues::Each(vec![0.1; 3]))
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(
+        message.contains("3 values") && message.contains("2 joints"),
+        "{message}"
+    );
 }
 
 /// The README's rows "Plant effects on the Panda" (`--duration 1.5`): flags, max error after

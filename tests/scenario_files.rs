@@ -49,7 +49,7 @@ fn run_ok(args: &[&str]) -> String {
 /// A run saved with --save-config, run again from that file and from its summary.json,
 /// gives the same track.csv bit for bit (all but the wall-clock column), on the Panda through
 /// Pinocchio, with a plant that differs from the model, the estimator, a push, noise, per-joint
-/// weights and a limit override.
+/// weights, per-joint damping and rotor inertia, and a limit override.
 #[test]
 fn a_saved_scenario_runs_again_bit_for_bit() {
     let dir = scratch("rerun");
@@ -71,6 +71,10 @@ fn a_saved_scenario_runs_again_bit_for_bit() {
         "1e-5",
         "--w-position",
         "2e4,1e4,1e4,1e4,1e4,1e4,3e4",
+        "--damping",
+        "0.5,0,0,0,0,0,0.1",
+        "--model-armature",
+        "0,0,0,0,0,0,0.05",
         "--limit",
         "panda_joint1:effort=60,panda_joint1:velocity=1.5",
         "--out",
@@ -84,6 +88,8 @@ fn a_saved_scenario_runs_again_bit_for_bit() {
         "offset-free = true",
         "push = [\"panda_joint2=0.3@0.2\"]",
         "w-position = [20000.0, 10000.0, 10000.0, 10000.0, 10000.0, 10000.0, 30000.0]",
+        "damping = [0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.1]",
+        "model-armature = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.05]",
         // Resolved from the registry and the defaults.
         "amplitude = 0.3",
         "ts = 0.005",

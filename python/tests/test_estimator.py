@@ -283,7 +283,7 @@ def test_a_rotor_inertia_in_the_model_is_the_plant_s_too(planar):
         planar, "armature", {"model_armature": 0.2}, {"armature": 0.2}
     )
     assert known["settings"]["model_armature"] == 0.2
-    raises_error(lambda: recede.track(planar, duration=0.05, model_armature=-1.0), "model armature")
+    raises_error(lambda: recede.track(planar, duration=0.05, model_armature=-1.0), "model_armature")
 
 
 def test_joint_friction_in_the_model_is_compensated_and_the_plant_s_too(planar):
@@ -301,6 +301,33 @@ def test_joint_friction_in_the_model_is_compensated_and_the_plant_s_too(planar):
     reference = recede.Reference.sine(planar, duration=0.1, ts=TS)
     for bad in (dict(model_damping=-1.0), dict(model_friction=float("nan"))):
         raises_error(lambda: recede.Tracker(planar, reference, **bad), next(iter(bad)))
+
+
+def test_plant_and_model_effects_take_one_value_per_joint(planar):
+    # One value for every joint or one per joint: a list of equal values is the same run,
+    # bit for bit, as the single value.
+    run = dict(duration=0.3, constraints="none")
+    one = recede.track(planar, damping=0.5, model_armature=0.1, bias=0.2, **run)
+    each = recede.track(
+        planar, damping=[0.5, 0.5], model_armature=(0.1, 0.1), bias=np.array([0.2, 0.2]), **run
+    )
+    np.testing.assert_array_equal(one["q"], each["q"])
+    # Per joint: the shoulder's friction known to the model, the elbow frictionless.
+    known = known_against_unknown(
+        planar,
+        "shoulder friction",
+        {"model_damping": [2.0, 0.0], "model_friction": [1.5, 0.0]},
+        {"damping": [2.0, 0.0], "friction": [1.5, 0.0]},
+    )
+    assert known["settings"]["model_damping"] == [2.0, 0.0]
+    assert known["settings"]["damping"] == 0.0
+    reference = recede.Reference.sine(planar, duration=0.1, ts=TS)
+    for bad in (dict(model_damping=[1.0, 2.0, 3.0]), dict(model_armature=[0.1])):
+        raises_error(lambda: recede.Tracker(planar, reference, **bad), "2 joints")
+    raises_error(lambda: recede.Tracker(planar, reference, model_friction=[0.1, -1.0]), "model_friction")
+    raises_error(lambda: recede.Tracker(planar, reference, model_damping="lots"), "model_damping")
+    raises_error(lambda: recede.track(planar, duration=0.05, friction=[0.1, 0.2, 0.3]), "2 joints")
+    raises_error(lambda: recede.track(planar, duration=0.05, bias=[0.1, float("inf")]), "bias")
 
 
 def test_a_trackers_model_armature_enters_its_nominal_torque(planar):

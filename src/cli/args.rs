@@ -5,6 +5,7 @@ use recede::track::{
     ReferenceKind, Solver, Terminal,
 };
 use recede_robot::display::Num;
+use recede_robot::simulate::JointValues;
 
 /// A flag value that names one of `choices` (name, help, value): the library's enums carry
 /// no clap derives, so the command line maps names onto them here.
@@ -208,6 +209,25 @@ pub fn parse_non_negative(text: &str) -> Result<f64, String> {
         Ok(value)
     } else {
         Err(format!("{} must be >= 0", Num(value)))
+    }
+}
+
+/// One value for every joint, or one per joint as `V1,V2,…`, each finite.
+pub fn parse_joint_values(text: &str) -> Result<JointValues, String> {
+    let values: JointValues = text.parse()?;
+    let infinite = values.iter().find(|x| !x.is_finite());
+    match infinite {
+        Some(x) => Err(format!("{} is not finite", Num(x))),
+        None => Ok(values),
+    }
+}
+
+/// [`parse_joint_values`], each value `>= 0`.
+pub fn parse_joint_values_non_negative(text: &str) -> Result<JointValues, String> {
+    let values = parse_joint_values(text)?;
+    match values.first_invalid() {
+        Some(x) => Err(format!("{} must be >= 0", Num(x))),
+        None => Ok(values),
     }
 }
 

@@ -1,8 +1,9 @@
 //! `recede track`: closed-loop tracking of joint references on an arm.
 use super::args::{
-    choice, name_of, parse_finite, parse_horizon, parse_list_value, parse_non_negative,
-    parse_positive, parse_push, parse_substeps, List, QpChoice, CONSTRAINTS, LINEARIZATIONS,
-    MEASUREMENTS, PLAN_DEFECTS, QP_SOLVERS, REFERENCES, SOLVERS, TERMINALS,
+    choice, name_of, parse_finite, parse_horizon, parse_joint_values,
+    parse_joint_values_non_negative, parse_list_value, parse_non_negative, parse_positive,
+    parse_push, parse_substeps, List, QpChoice, CONSTRAINTS, LINEARIZATIONS, MEASUREMENTS,
+    PLAN_DEFECTS, QP_SOLVERS, REFERENCES, SOLVERS, TERMINALS,
 };
 use super::robot_args::RobotArgs;
 use anyhow::{Context, Result};
@@ -16,6 +17,7 @@ use recede::track::{
     Linearization, Measurement, PlanDefect, QpSolver, ReferenceKind, Scenario, Solver, StopReason,
     Terminal, TrackError, TrackLog, TrackSummary, TrackWeights,
 };
+use recede_robot::simulate::JointValues;
 use recede_robot::LimitOverride;
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
@@ -71,39 +73,40 @@ pub struct TrackArgs {
     /// Payload at the last link of the simulated robot [kg].
     #[arg(long, default_value = "0", value_parser = parse_non_negative, help_heading = "Simulation")]
     payload: f64,
-    /// Viscous damping on every joint of the simulated robot, torque −b·q̇ [N·m·s/rad].
-    #[arg(long, default_value = "0", value_parser = parse_non_negative, help_heading = "Simulation")]
-    damping: f64,
-    /// Coulomb (dry) friction on every joint of the simulated robot, torque
-    /// −f_c·tanh(q̇ / 1e-3 rad/s) [N·m].
-    #[arg(long, default_value = "0", value_parser = parse_non_negative, help_heading = "Simulation")]
-    friction: f64,
-    /// Armature (rotor inertia) added to every joint of the simulated robot: M(q) + I_a·I
-    /// [kg·m²].
-    #[arg(long, default_value = "0", value_parser = parse_non_negative, help_heading = "Simulation")]
-    armature: f64,
-    /// Armature the controller's model knows, on every joint (the plant has it too, plus
-    /// --armature): M(q) + I_m·I in the model [kg·m²].
-    #[arg(long, default_value = "0", value_parser = parse_non_negative, help_heading = "Simulation")]
-    model_armature: f64,
-    /// Viscous damping the controller's model knows, on every joint (the plant has it too,
-    /// plus --damping): the controller adds b·v̄ to its torque, v̄ the velocity it plans over
-    /// the period [N·m·s/rad].
-    #[arg(long, default_value = "0", value_parser = parse_non_negative, help_heading = "Simulation")]
-    model_damping: f64,
-    /// Coulomb friction the controller's model knows, on every joint (the plant has it too,
-    /// plus --friction): the controller adds f_c·tanh(v̄* / 1e-3 rad/s), v̄* the reference's
-    /// velocity over the period [N·m].
-    #[arg(long, default_value = "0", value_parser = parse_non_negative, help_heading = "Simulation")]
-    model_friction: f64,
+    /// Viscous damping of the simulated robot's joints, torque −b·q̇ [N·m·s/rad]: one value
+    /// for every joint, or one per joint as B1,B2,… in model order.
+    #[arg(long, value_name = "B[,...]", default_value = "0", value_parser = parse_joint_values_non_negative, help_heading = "Simulation")]
+    damping: JointValues,
+    /// Coulomb (dry) friction of the simulated robot's joints, torque
+    /// −f_c·tanh(q̇ / 1e-3 rad/s) [N·m]: one value for every joint, or one per joint.
+    #[arg(long, value_name = "F[,...]", default_value = "0", value_parser = parse_joint_values_non_negative, help_heading = "Simulation")]
+    friction: JointValues,
+    /// Armature (rotor inertia) added to the simulated robot's joints: M(q) + diag(I_a)
+    /// [kg·m²]; one value for every joint, or one per joint.
+    #[arg(long, value_name = "I[,...]", default_value = "0", value_parser = parse_joint_values_non_negative, help_heading = "Simulation")]
+    armature: JointValues,
+    /// Armature the controller's model knows (the plant has it too, plus --armature):
+    /// M(q) + diag(I_m) in the model [kg·m²]; one value for every joint, or one per joint.
+    #[arg(long, value_name = "I[,...]", default_value = "0", value_parser = parse_joint_values_non_negative, help_heading = "Simulation")]
+    model_armature: JointValues,
+    /// Viscous damping the controller's model knows (the plant has it too, plus --damping):
+    /// the controller adds b·v̄ to its torque, v̄ the velocity it plans over the period
+    /// [N·m·s/rad]; one value for every joint, or one per joint.
+    #[arg(long, value_name = "B[,...]", default_value = "0", value_parser = parse_joint_values_non_negative, help_heading = "Simulation")]
+    model_damping: JointValues,
+    /// Coulomb friction the controller's model knows (the plant has it too, plus
+    /// --friction): the controller adds f_c·tanh(v̄* / 1e-3 rad/s), v̄* the reference's
+    /// velocity over the period [N·m]; one value for every joint, or one per joint.
+    #[arg(long, value_name = "F[,...]", default_value = "0", value_parser = parse_joint_values_non_negative, help_heading = "Simulation")]
+    model_friction: JointValues,
     /// Encoder resolution of the measured joint positions [rad]: the controller sees
     /// round(q / r)·r (0 = exact).
     #[arg(long, default_value = "0", value_parser = parse_non_negative, help_heading = "Simulation")]
     encoder_resolution: f64,
-    /// Constant torque bias on every joint of the simulated robot, added to the commanded
-    /// torque [N·m] (also --disturbance).
-    #[arg(long = "bias", visible_alias = "disturbance", value_name = "N·m", default_value = "0", value_parser = parse_finite, allow_hyphen_values = true, help_heading = "Simulation")]
-    disturbance: f64,
+    /// Constant torque bias of the simulated robot's joints, added to the commanded torque
+    /// [N·m]: one value for every joint, or one per joint (also --disturbance).
+    #[arg(long = "bias", visible_alias = "disturbance", value_name = "N·m[,...]", default_value = "0", value_parser = parse_joint_values, allow_hyphen_values = true, help_heading = "Simulation")]
+    disturbance: JointValues,
     /// Standard deviation of a random torque disturbance drawn each period [N·m].
     #[arg(long, default_value = "0", value_parser = parse_non_negative, help_heading = "Simulation")]
     random_disturbance: f64,
@@ -563,21 +566,20 @@ fn settings(args: &TrackArgs, robot: &LoadedRobot) -> Result<Settings> {
     scenario.tracker.open_loop = args.open_loop;
     scenario.tracker.estimator = estimator_config(args);
     scenario.offset = args.offset;
-    scenario.disturbance = args.disturbance;
+    scenario.disturbance = args.disturbance.clone();
     scenario.random_disturbance = args.random_disturbance;
     scenario.noise = args.noise;
     scenario.encoder_noise = args.encoder_noise;
     scenario.delay = args.delay;
     scenario.mismatch = args.mismatch;
     scenario.payload = args.payload;
-    scenario.damping = args.damping;
-    scenario.friction = args.friction;
-    scenario.armature = args.armature;
-    scenario.model_armature = args.model_armature;
-    scenario.tracker.model_friction = recede_robot::simulate::JointFriction {
-        damping: args.model_damping,
-        coulomb: args.model_friction,
-    };
+    scenario.damping = args.damping.clone();
+    scenario.friction = args.friction.clone();
+    scenario.armature = args.armature.clone();
+    scenario.model_armature = args.model_armature.clone();
+    scenario.tracker.model_friction =
+        recede_robot::simulate::joint_frictions(&args.model_damping, &args.model_friction, dof)
+            .map_err(|e| anyhow::anyhow!("--model-damping, --model-friction: {e}"))?;
     scenario.encoder_resolution = args.encoder_resolution;
     scenario.seed = args.seed;
     scenario.settle_time = args.settle_time;
@@ -642,17 +644,32 @@ fn resolved_scenario(
             out.push(("frequency", float(scenario.frequency)));
         }
     }
+    let joint_values = |values: &JointValues| match values {
+        JointValues::Every(x) => float(*x),
+        JointValues::Each(values) => floats(values),
+    };
+    let known = &tracker.model_friction;
+    for (key, value) in [
+        ("damping", scenario.damping.clone()),
+        ("friction", scenario.friction.clone()),
+        ("armature", scenario.armature.clone()),
+        ("model-armature", scenario.model_armature.clone()),
+        (
+            "model-damping",
+            JointValues::from_joints(known.iter().map(|f| f.damping)),
+        ),
+        (
+            "model-friction",
+            JointValues::from_joints(known.iter().map(|f| f.coulomb)),
+        ),
+        ("bias", scenario.disturbance.clone()),
+    ] {
+        out.push((key, joint_values(&value)));
+    }
     for (key, value) in [
         ("mismatch", scenario.mismatch),
         ("payload", scenario.payload),
-        ("damping", scenario.damping),
-        ("friction", scenario.friction),
-        ("armature", scenario.armature),
-        ("model-armature", scenario.model_armature),
-        ("model-damping", scenario.tracker.model_friction.damping),
-        ("model-friction", scenario.tracker.model_friction.coulomb),
         ("encoder-resolution", scenario.encoder_resolution),
-        ("bias", scenario.disturbance),
         ("random-disturbance", scenario.random_disturbance),
         ("noise", scenario.noise),
         ("encoder-noise", scenario.encoder_noise),
@@ -773,23 +790,32 @@ fn resolved_scenario(
 /// are none.
 fn plant_effects(set: &Scenario) -> String {
     let mut out = String::new();
+    let known = &set.tracker.model_friction;
     for (what, value, unit) in [
-        ("damping", set.damping, "N·m·s/rad"),
-        ("friction", set.friction, "N·m"),
-        ("armature", set.armature, "kg·m²"),
-        ("model armature", set.model_armature, "kg·m²"),
+        ("damping", set.damping.clone(), "N·m·s/rad"),
+        ("friction", set.friction.clone(), "N·m"),
+        ("armature", set.armature.clone(), "kg·m²"),
+        ("model armature", set.model_armature.clone(), "kg·m²"),
         (
             "model damping",
-            set.tracker.model_friction.damping,
+            JointValues::from_joints(known.iter().map(|f| f.damping)),
             "N·m·s/rad",
         ),
-        ("model friction", set.tracker.model_friction.coulomb, "N·m"),
-        ("encoder", set.encoder_resolution, "rad"),
-        ("encoder noise", set.encoder_noise, "rad"),
-        ("bias", set.disturbance, "N·m"),
+        (
+            "model friction",
+            JointValues::from_joints(known.iter().map(|f| f.coulomb)),
+            "N·m",
+        ),
+        ("encoder", set.encoder_resolution.into(), "rad"),
+        ("encoder noise", set.encoder_noise.into(), "rad"),
+        ("bias", set.disturbance.clone(), "N·m"),
     ] {
-        if value != 0.0 {
-            out += &format!(", {what} {} {unit}", recede_robot::display::Num(value));
+        if !value.is_zero() {
+            let shown: Vec<String> = value
+                .iter()
+                .map(|x| recede_robot::display::Num(x).to_string())
+                .collect();
+            out += &format!(", {what} {} {unit}", shown.join(","));
         }
     }
     if set.delay {

@@ -214,22 +214,30 @@ impl PinocchioModel {
                 requirement: "finite and >= 0 kg",
             });
         }
-        self.modified(mass_scale, payload, 0.0)
+        self.modified(mass_scale, payload, vec![0.0; self.nv])
     }
 
-    /// A copy for simulating unmodelled rotor inertia: `armature` kg·m² added to every
-    /// joint's `model.armature`, which Pinocchio's ABA and CRBA add to the diagonal of the
-    /// joint-space inertia (`q̈ = (M + diag(armature))⁻¹ (τ − C v − g)`). `0` gives an
-    /// identical, independent model.
-    pub fn with_armature(&self, armature: f64) -> Result<Self, PinocchioError> {
-        if !(armature.is_finite() && armature >= 0.0) {
+    /// A copy for simulating unmodelled rotor inertia: `armature[j]` kg·m² added to joint
+    /// `j`'s `model.armature` (one per moving joint), which Pinocchio's ABA and CRBA add to
+    /// the diagonal of the joint-space inertia (`q̈ = (M + diag(armature))⁻¹ (τ − C v − g)`).
+    /// Zeros give an identical, independent model.
+    pub fn with_armature(&self, armature: &[f64]) -> Result<Self, PinocchioError> {
+        if armature.len() != self.nv {
+            return Err(PinocchioError::DimensionMismatch {
+                what: "armature",
+                point: None,
+                expected: self.nv,
+                got: armature.len(),
+            });
+        }
+        if let Some(&value) = armature.iter().find(|a| !(a.is_finite() && **a >= 0.0)) {
             return Err(PinocchioError::InvalidParameter {
                 what: "armature",
-                value: armature,
+                value,
                 requirement: "finite and >= 0 kg·m²",
             });
         }
-        self.modified(1.0, 0.0, armature)
+        self.modified(1.0, 0.0, armature.to_vec())
     }
 
     /// The copy `recede_pin.with_mismatch` makes (arguments checked by the callers).
@@ -237,7 +245,7 @@ impl PinocchioModel {
         &self,
         mass_scale: f64,
         payload: f64,
-        armature: f64,
+        armature: Vec<f64>,
     ) -> Result<Self, PinocchioError> {
         Python::attach(|py| {
             let ctx = "recede_pin.with_mismatch";

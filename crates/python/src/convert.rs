@@ -223,3 +223,56 @@ pub(crate) fn to_python<'py>(
     let text = serde_json::to_string(value).map_err(|e| error(e.to_string()))?;
     py.import("json")?.getattr("loads")?.call1((text,))
 }
+
+/// A joint parameter from Python: a number for every joint, a sequence (or 1-D array) of one
+/// per joint, or `None` for zero on every joint. Each value finite and in `[0, max]` (`unit`
+/// names what it is in errors); a sequence of `nv` values.
+pub(crate) fn joint_values(
+    name: &str,
+    value: Option<&Bound<'_, PyAny>>,
+    nv: usize,
+    max: f64,
+    unit: &str,
+) -> PyResult<recede_robot::simulate::JointValues> {
+    joint_values_in(name, value, nv, 0.0, max, unit)
+}
+
+/// [`joint_values`] with each value in `[min, max]`.
+pub(crate) fn joint_values_in(
+    name: &str,
+    value: Option<&Bound<'_, PyAny>>,
+    nv: usize,
+    min: f64,
+    max: f64,
+    unit: &str,
+) -> PyResult<recede_robot::simulate::JointValues> {
+    use recede_robot::simulate::JointValues;
+    let values = match value {
+        None => JointValues::ZERO,
+        Some(v) if v.is_none() => JointValues::ZERO,
+        Some(v) => match v.extract::<f64>() {
+            Ok(x) => JointValues::Every(x),
+            Err(_) => JointValues::Each(v.extract::<Vec<f64>>().map_err(|_| {
+                error(format!(
+                    "{name}: a number for every joint, or a sequence of {nv} (one per joint)"
+                ))
+            })?),
+        },
+    };
+    values
+        .values(nv)
+        .map_err(|e| error(format!("{name}: {e}")))?;
+    if let Some(x) = values
+        .iter()
+        .find(|x| !(x.is_finite() && (min..=max).contains(x)))
+    {
+        use recede_robot::display::Num;
+        return Err(error(format!(
+            "{name} = {}: {unit}, finite, in [{}, {}]",
+            Num(x),
+            Num(min),
+            Num(max)
+        )));
+    }
+    Ok(values)
+}

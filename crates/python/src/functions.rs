@@ -11,7 +11,8 @@ use pyo3::types::PyDict;
 use recede::lesson::{LessonSettings, Terminal as LessonTerminal};
 use recede::setup::{check_memory, pinocchio_data_bytes};
 use recede::track::{
-    reference_nominal, run_tracking_until, sample_reference, ReferenceKind, Scenario,
+    reference_nominal, run_tracking_until, sample_reference, ReferenceKind, Scenario, MAX_ARMATURE,
+    MAX_DAMPING, MAX_TORQUE,
 };
 use recede_robot::Dynamics;
 use recede_track::estimator::FilterNoise;
@@ -249,30 +250,49 @@ fn track<'py>(
     }
     s.tracker.qp_max_iterations = kw.or("qp_iterations", s.tracker.qp_max_iterations)?;
     s.tracker.qp_time_limit = kw.or("qp_time_limit", s.tracker.qp_time_limit)?;
-    s.tracker.model_friction = recede_robot::simulate::JointFriction {
-        damping: kw.or("model_damping", 0.0)?,
-        coulomb: kw.or("model_friction", 0.0)?,
+    let nv = robot.nv();
+    let per_joint = |key: &str, max: f64, unit: &str| {
+        crate::convert::joint_values(
+            &format!("track: {key}"),
+            kw.raw(key)?.as_ref(),
+            nv,
+            max,
+            unit,
+        )
     };
+    s.tracker.model_friction = recede_robot::simulate::joint_frictions(
+        &per_joint("model_damping", MAX_DAMPING, "a joint damping in N·m·s/rad")?,
+        &per_joint("model_friction", MAX_TORQUE, "a joint friction in N·m")?,
+        nv,
+    )
+    .map_err(|e| error(format!("track: {e}")))?;
     s.duration = kw.or("duration", s.duration)?;
     s.amplitude = kw.or("amplitude", loaded.reference.amplitude)?;
     s.frequency = kw.or("frequency", loaded.reference.frequency)?;
     s.offset = kw.or("offset", s.offset)?;
     s.mismatch = kw.or("mismatch", s.mismatch)?;
     s.payload = kw.or("payload", s.payload)?;
-    s.damping = kw.or("damping", s.damping)?;
-    s.friction = kw.or("friction", s.friction)?;
-    s.armature = kw.or("armature", s.armature)?;
-    s.model_armature = kw.or("model_armature", s.model_armature)?;
+    s.damping = per_joint("damping", MAX_DAMPING, "a joint damping in N·m·s/rad")?;
+    s.friction = per_joint("friction", MAX_TORQUE, "a joint friction in N·m")?;
+    s.armature = per_joint("armature", MAX_ARMATURE, "a rotor inertia in kg·m²")?;
+    s.model_armature = per_joint("model_armature", MAX_ARMATURE, "a rotor inertia in kg·m²")?;
     s.encoder_resolution = kw.or("encoder_resolution", s.encoder_resolution)?;
     s.encoder_noise = kw.or("encoder_noise", s.encoder_noise)?;
     s.delay = kw.or("delay", s.delay)?;
-    s.disturbance = match (kw.get::<f64>("bias")?, kw.get::<f64>("disturbance")?) {
+    s.disturbance = match (kw.raw("bias")?, kw.raw("disturbance")?) {
         (Some(_), Some(_)) => {
             return Err(error(
                 "track: bias and disturbance are one setting (disturbance is the older name of bias): pass one of them",
             ))
         }
-        (Some(b), None) | (None, Some(b)) => b,
+        (Some(b), None) | (None, Some(b)) => crate::convert::joint_values_in(
+            "track: bias",
+            Some(&b),
+            nv,
+            -MAX_TORQUE,
+            MAX_TORQUE,
+            "a joint torque in N·m",
+        )?,
         (None, None) => s.disturbance,
     };
     s.random_disturbance = kw.or("random_disturbance", s.random_disturbance)?;

@@ -1,5 +1,5 @@
 //! `recede.Tracker`: the LTV MPC tracker, stepped by the caller's loop.
-use crate::convert::{array1, error, stack_rows, vector, vector_into, OrRaise};
+use crate::convert::{array1, error, joint_values, stack_rows, vector, vector_into, OrRaise};
 use crate::reference::PyReference;
 use crate::robot::PyRobot;
 use nalgebra::DVector;
@@ -8,6 +8,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use recede::setup::RobotDynamics;
 use recede::track::{check_reference_limits, Linearization, PlanDefect};
+use recede_robot::simulate::JointValues;
 use recede_robot::{Dynamics, NominalTrajectory};
 use recede_track::estimator::{self, FilterNoise};
 use recede_track::{
@@ -252,10 +253,11 @@ struct State {
 /// measured); `kf_position_noise`, `kf_velocity_noise`, `kf_acceleration_noise`,
 /// `kf_disturbance_rate`: the filter's `σ_q` (rad), `σ_v` (rad/s), `σ_a` (rad/s²), `σ_d`
 /// (rad/s²/√s, shaped by the mass matrix), as `recede track --kf-*`. `model_armature`:
-/// a rotor inertia (kg·m²) on every joint of the tracker's model, as
+/// the rotor inertia (kg·m²) of the tracker's model's joints, as
 /// `recede track --model-armature`; `model_damping` (N·m·s/rad), `model_friction` (N·m):
 /// joint friction the model knows, compensated on top of each solve, as
-/// `--model-damping`, `--model-friction`. `linearize`: `"nominal"` (along the reference), `"rti"`
+/// `--model-damping`, `--model-friction`; each a number for every joint or a sequence of
+/// one per joint. `linearize`: `"nominal"` (along the reference), `"rti"`
 /// (every stage, every step, along the last plan shifted by one period: call `prepare()`
 /// after a step to do that before the next measurement) or `"sqp"` (iterated to
 /// `sqp_tolerance`, at most `sqp_iterations` QPs), as `recede track --linearize`;
@@ -269,8 +271,8 @@ struct State {
 pub struct PyTracker {
     robot: Py<PyRobot>,
     config: TrackerConfig,
-    /// Rotor inertia on every joint of the tracker's model (kg·m²; 0: the robot's model).
-    model_armature: f64,
+    /// Rotor inertia of the tracker's model's joints (kg·m²; zero: the robot's model).
+    model_armature: JointValues,
     /// The reference the tracker was built with (for `reset`).
     initial: NominalTrajectory,
     state: Mutex<State>,
@@ -312,8 +314,8 @@ impl PyTracker {
         }
     }
 
-    /// The tracker's model: the robot's, with `model_armature` on every joint.
-    fn model_dynamics(robot: &PyRobot, model_armature: f64) -> PyResult<RobotDynamics> {
+    /// The tracker's model: the robot's, with `model_armature` added to its joints.
+    fn model_dynamics(robot: &PyRobot, model_armature: &JointValues) -> PyResult<RobotDynamics> {
         robot
             .new_dynamics()?
             .with_armature(model_armature)
@@ -325,7 +327,7 @@ impl PyTracker {
         robot: &PyRobot,
         config: &TrackerConfig,
         nominal: NominalTrajectory,
-        model_armature: f64,
+        model_armature: &JointValues,
     ) -> PyResult<State> {
         let last_sample = nominal.len() - 1 - config.horizon;
         let dynamics = Self::model_dynamics(robot, model_armature)?;
@@ -350,7 +352,7 @@ impl PyTracker {
         robot: &PyRobot,
         reference: &PyReference,
         config: &TrackerConfig,
-        model_armature: f64,
+        model_armature: &JointValues,
     ) -> PyResult<NominalTrajectory> {
         let nodes = reference.steps(config.ts) + config.horizon + 1;
         let nv = robot.nv();
@@ -363,7 +365,7 @@ impl PyTracker {
                 .or_raise()?;
             Ok(nominal)
         };
-        if model_armature > 0.0 {
+        if !model_armature.is_zero() {
             // τ* and its effort check with the model's rotor inertia.
             sampled(&mut Self::model_dynamics(robot, model_armature)?)
         } else {
@@ -430,8 +432,8 @@ impl PyTracker {
         measure = None, kf_position_noise = estimator::DEFAULT_POSITION_NOISE,
         kf_velocity_noise = estimator::DEFAULT_VELOCITY_NOISE,
         kf_acceleration_noise = estimator::DEFAULT_ACCELERATION_NOISE,
-        kf_disturbance_rate = estimator::DEFAULT_DISTURBANCE_RATE, model_armature = 0.0,
-        model_damping = 0.0, model_friction = 0.0, linearize = "nominal", sqp_tolerance = recede::track::SQP_TOLERANCE,
+        kf_disturbance_rate = estimator::DEFAULT_DISTURBANCE_RATE, model_armature = None,
+        model_damping = None, model_friction = None, linearize = "nominal", sqp_tolerance = recede::track::SQP_TOLERANCE,
         sqp_iterations = recede::track::SQP_MAX_ITERATIONS, plan_defect = "exp-euler"
     ))]
     #[allow(clippy::too_many_arguments)]
@@ -457,9 +459,9 @@ impl PyTracker {
         kf_velocity_noise: f64,
         kf_acceleration_noise: f64,
         kf_disturbance_rate: f64,
-        model_armature: f64,
-        model_damping: f64,
-        model_friction: f64,
+        model_armature: Option<&Bound<'_, PyAny>>,
+        model_damping: Option<&Bound<'_, PyAny>>,
+        model_friction: Option<&Bound<'_, PyAny>>,
         linearize: &str,
         sqp_tolerance: f64,
         sqp_iterations: u32,
@@ -498,30 +500,31 @@ impl PyTracker {
         }
         .config(robot.get())?;
         let mut config = config;
-        for (name, value, max, unit) in [
-            (
-                "model_damping",
-                model_damping,
-                recede::track::MAX_DAMPING,
-                "N·m·s/rad",
-            ),
-            (
-                "model_friction",
-                model_friction,
-                recede::track::MAX_TORQUE,
-                "N·m",
-            ),
-        ] {
-            if !(value.is_finite() && (0.0..=max).contains(&value)) {
-                return Err(error(format!(
-                    "{name} = {value}: a joint friction in {unit}, finite, in [0, {max:e}]"
-                )));
-            }
-        }
-        config.model_friction = recede_robot::simulate::JointFriction {
-            damping: model_damping,
-            coulomb: model_friction,
-        };
+        let nv = robot.get().nv();
+        let model_damping = joint_values(
+            "model_damping",
+            model_damping,
+            nv,
+            recede::track::MAX_DAMPING,
+            "a joint damping in N·m·s/rad",
+        )?;
+        let model_friction = joint_values(
+            "model_friction",
+            model_friction,
+            nv,
+            recede::track::MAX_TORQUE,
+            "a joint friction in N·m",
+        )?;
+        config.model_friction =
+            recede_robot::simulate::joint_frictions(&model_damping, &model_friction, nv)
+                .map_err(|e| error(e.to_string()))?;
+        let model_armature = joint_values(
+            "model_armature",
+            model_armature,
+            nv,
+            recede::track::MAX_ARMATURE,
+            "a rotor inertia in kg·m²",
+        )?;
         if solver.is_some() && config.constraints == ConstraintMode::Urdf {
             // As `recede track` notes it: the QP solves every step with limits.
             let warning = py.get_type::<pyo3::exceptions::PyUserWarning>();
@@ -532,13 +535,8 @@ impl PyTracker {
                 1,
             )?;
         }
-        if !(model_armature.is_finite() && (0.0..=1e4).contains(&model_armature)) {
-            return Err(error(format!(
-                "model_armature = {model_armature}: a rotor inertia in kg·m², finite, in [0, 1e4]"
-            )));
-        }
-        let initial = Self::sample(robot.get(), reference, &config, model_armature)?;
-        let state = Self::build(py, robot.get(), &config, initial.clone(), model_armature)?;
+        let initial = Self::sample(robot.get(), reference, &config, &model_armature)?;
+        let state = Self::build(py, robot.get(), &config, initial.clone(), &model_armature)?;
         let seen = Seen {
             k: 0,
             steps: state.last_sample,
@@ -633,7 +631,7 @@ impl PyTracker {
             .map(|f| crate::convert::count("from_step", f))
             .transpose()?;
         let robot = self.robot.get();
-        let tail = Self::sample(robot, reference, &self.config, self.model_armature)?;
+        let tail = Self::sample(robot, reference, &self.config, &self.model_armature)?;
         let mut guard = self.lock()?;
         let state: &mut State = &mut guard;
         let from = from_step.unwrap_or(state.k);
@@ -729,7 +727,7 @@ impl PyTracker {
             self.robot.get(),
             &self.config,
             self.initial.clone(),
-            self.model_armature,
+            &self.model_armature,
         )?;
         let mut guard = self.lock()?;
         *guard = fresh;

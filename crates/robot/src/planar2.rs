@@ -18,7 +18,7 @@
 //! | `lc₁`, `lc₂` | 0.5, 0.4 m | joint-to-COM distances |
 //! | `I₁`, `I₂` | 0.15, 0.09 kg·m² | inertias about the COM, about `y` |
 //! | `g` | 9.81 m/s² | gravity (Pinocchio's default) |
-//! | `I_a` | 0 kg·m² | armature (rotor inertia) of each joint: `M + I_a·I` |
+//! | `I_a` | 0 kg·m² | armature (rotor inertia) of each joint: `M + diag(I_a)` |
 use crate::dynamics::{ContinuousLinearization, Dynamics};
 use crate::error::DynamicsError;
 use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
@@ -35,8 +35,8 @@ pub struct PlanarTwoLink {
     pub i2: f64,
     pub gravity: f64,
     /// Armature (rotor inertia reflected to the joint, kg·m²) of each joint, added to the
-    /// diagonal of `M(q)` as Pinocchio's `model.armature` is: `M + I_a·I`.
-    pub armature: f64,
+    /// diagonal of `M(q)` as Pinocchio's `model.armature` is: `M + diag(I_a)`.
+    pub armature: [f64; 2],
 }
 
 impl Default for PlanarTwoLink {
@@ -51,7 +51,7 @@ impl Default for PlanarTwoLink {
             i1: 0.15,
             i2: 0.09,
             gravity: 9.81,
-            armature: 0.0,
+            armature: [0.0; 2],
         }
     }
 }
@@ -81,7 +81,7 @@ impl PlanarTwoLink {
             + m22
             + 2.0 * k * c2;
         let m12 = m22 + k * c2;
-        Matrix2::new(m11 + self.armature, m12, m12, m22 + self.armature)
+        Matrix2::new(m11 + self.armature[0], m12, m12, m22 + self.armature[1])
     }
 
     fn h(&self, q: &Vector2<f64>) -> f64 {
@@ -293,14 +293,14 @@ mod tests {
     fn armature_adds_to_the_diagonal_of_m_only() {
         let mut plain = PlanarTwoLink::default();
         let mut heavy = PlanarTwoLink {
-            armature: 0.3,
+            armature: [0.3, 0.05],
             ..plain
         };
         let q = DVector::from_vec(vec![0.2, -0.9]);
         let v = DVector::from_vec(vec![0.5, 1.5]);
         let mut m = plain.mass_matrix(&q).unwrap();
         m[(0, 0)] += 0.3;
-        m[(1, 1)] += 0.3;
+        m[(1, 1)] += 0.05;
         assert_eq!(heavy.mass_matrix(&q).unwrap(), m);
         // Bias forces (Coriolis, gravity) do not depend on it.
         let z = DVector::zeros(2);

@@ -45,9 +45,9 @@ pub fn check_period(ts: f64, substeps: usize) -> Result<(), DynamicsError> {
 /// it smooth at the price of a slip of `v_s` under a torque below `f_c`.
 pub const COULOMB_VELOCITY_SCALE: f64 = 1e-3;
 
-/// Joint friction of a simulated plant, the same on every joint: viscous damping `b`
-/// (N·m·s/rad) and smooth Coulomb friction `f_c` (N·m), the joint torque
-/// `τ_f(v) = −b v − f_c tanh(v / v_s)` with `v_s` = [`COULOMB_VELOCITY_SCALE`].
+/// Friction of one joint: viscous damping `b` (N·m·s/rad) and smooth Coulomb friction `f_c`
+/// (N·m), the joint torque `τ_f(v) = −b v − f_c tanh(v / v_s)` with `v_s` =
+/// [`COULOMB_VELOCITY_SCALE`]. A plant or model holds one per joint ([`joint_frictions`]).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct JointFriction {
     /// Viscous damping `b` (N·m·s/rad), `>= 0`.
@@ -89,12 +89,190 @@ impl JointFriction {
     pub fn torque(&self, v: f64) -> f64 {
         -self.damping * v - self.coulomb * (v / COULOMB_VELOCITY_SCALE).tanh()
     }
+}
 
-    /// `τ + τ_f(v)` into `out`.
-    fn add_to(&self, tau: &DVector<f64>, v: &DVector<f64>, out: &mut DVector<f64>) {
-        for i in 0..out.len() {
-            out[i] = tau[i] + self.torque(v[i]);
+/// One [`JointFriction`] per joint from per-joint damping and Coulomb coefficients; empty
+/// (no friction) when both are zero on every joint.
+pub fn joint_frictions(
+    damping: &JointValues,
+    coulomb: &JointValues,
+    nv: usize,
+) -> Result<Vec<JointFriction>, JointValuesError> {
+    let (b, f) = (damping.values(nv)?, coulomb.values(nv)?);
+    if damping.is_zero() && coulomb.is_zero() {
+        return Ok(Vec::new());
+    }
+    Ok(b.into_iter()
+        .zip(f)
+        .map(|(damping, coulomb)| JointFriction { damping, coulomb })
+        .collect())
+}
+
+/// Whether `friction` (one per joint, or empty) has no friction on any joint.
+pub fn frictionless(friction: &[JointFriction]) -> bool {
+    friction.iter().all(JointFriction::is_none)
+}
+
+/// `τ + τ_f(v)` into `out`, `friction` one per joint.
+fn add_friction(
+    friction: &[JointFriction],
+    tau: &DVector<f64>,
+    v: &DVector<f64>,
+    out: &mut DVector<f64>,
+) {
+    for (i, f) in friction.iter().enumerate() {
+        out[i] = tau[i] + f.torque(v[i]);
+    }
+}
+
+/// A joint parameter: one value for every joint, or one per joint in model order (damping,
+/// Coulomb friction, armature, a torque bias). Serialized as a number or a list; parsed from
+/// `"0.1"` or `"0.1,0.2,…"`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(untagged)]
+pub enum JointValues {
+    /// The same value on every joint.
+    Every(f64),
+    /// One value per joint, in model order.
+    Each(Vec<f64>),
+}
+
+impl Default for JointValues {
+    fn default() -> Self {
+        Self::ZERO
+    }
+}
+
+impl From<f64> for JointValues {
+    fn from(value: f64) -> Self {
+        Self::Every(value)
+    }
+}
+
+/// A [`JointValues`] of the wrong length for its robot.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{got} values for a robot with {expected} joints: give one value for every joint, or one per joint in model order")]
+pub struct JointValuesError {
+    pub expected: usize,
+    pub got: usize,
+}
+
+impl JointValues {
+    /// Zero on every joint.
+    pub const ZERO: Self = Self::Every(0.0);
+
+    /// Per-joint values as one number when they are all equal (or there are none: 0), else
+    /// the list.
+    pub fn from_joints(values: impl IntoIterator<Item = f64>) -> Self {
+        let values: Vec<f64> = values.into_iter().collect();
+        match values.first() {
+            None => Self::ZERO,
+            Some(&first) if values.iter().all(|&x| x == first) => Self::Every(first),
+            Some(_) => Self::Each(values),
         }
+    }
+
+    /// The value of joint `j` (that of every joint for [`Self::Every`]; `NaN` past the end
+    /// of a list, which [`Self::values`] refuses).
+    pub fn at(&self, j: usize) -> f64 {
+        match self {
+            Self::Every(x) => *x,
+            Self::Each(values) => values.get(j).copied().unwrap_or(f64::NAN),
+        }
+    }
+
+    /// The values of `n` joints; a list must have `n` entries.
+    pub fn values(&self, n: usize) -> Result<Vec<f64>, JointValuesError> {
+        match self {
+            Self::Every(x) => Ok(vec![*x; n]),
+            Self::Each(values) if values.len() == n => Ok(values.clone()),
+            Self::Each(values) => Err(JointValuesError {
+                expected: n,
+                got: values.len(),
+            }),
+        }
+    }
+
+    /// Every value, once each (one for [`Self::Every`]).
+    pub fn iter(&self) -> impl Iterator<Item = f64> + '_ {
+        let values: &[f64] = match self {
+            Self::Every(x) => std::slice::from_ref(x),
+            Self::Each(values) => values,
+        };
+        values.iter().copied()
+    }
+
+    /// Whether every value is zero.
+    pub fn is_zero(&self) -> bool {
+        self.iter().all(|x| x == 0.0)
+    }
+
+    /// The first value that is not finite or is negative, if any.
+    pub fn first_invalid(&self) -> Option<f64> {
+        self.iter().find(|x| !(x.is_finite() && *x >= 0.0))
+    }
+
+    /// The largest `|value|` (0 for an empty list).
+    pub fn max_abs(&self) -> f64 {
+        self.iter().fold(0.0, |m, x| {
+            if x.abs() > m || x.is_nan() {
+                x.abs()
+            } else {
+                m
+            }
+        })
+    }
+
+    /// `self + other`, joint by joint (a list if either is one).
+    pub fn plus(&self, other: &Self) -> Result<Self, JointValuesError> {
+        match (self, other) {
+            (Self::Every(a), Self::Every(b)) => Ok(Self::Every(a + b)),
+            (Self::Each(a), _) | (_, Self::Each(a)) => {
+                let n = a.len();
+                let (x, y) = (self.values(n)?, other.values(n)?);
+                Ok(Self::Each(x.iter().zip(&y).map(|(x, y)| x + y).collect()))
+            }
+        }
+    }
+}
+
+impl std::fmt::Display for JointValues {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Every(x) => write!(f, "{x}"),
+            Self::Each(values) => {
+                for (i, x) in values.iter().enumerate() {
+                    if i > 0 {
+                        f.write_str(",")?;
+                    }
+                    write!(f, "{x}")?;
+                }
+                Ok(())
+            }
+        }
+    }
+}
+
+impl std::str::FromStr for JointValues {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        let values = s
+            .split(',')
+            .map(|x| {
+                x.trim().parse::<f64>().map_err(|_| {
+                    format!(
+                        "`{}` is not a number: give one value for every joint, or one per \
+                         joint as V1,V2,…",
+                        x.trim()
+                    )
+                })
+            })
+            .collect::<Result<Vec<f64>, String>>()?;
+        Ok(match values.as_slice() {
+            [x] => Self::Every(*x),
+            _ => Self::Each(values),
+        })
     }
 }
 
@@ -104,14 +282,14 @@ fn aba_with_friction(
     q: &DVector<f64>,
     v: &DVector<f64>,
     tau: &DVector<f64>,
-    friction: &JointFriction,
+    friction: &[JointFriction],
     tau_eff: &mut DVector<f64>,
 ) -> Result<DVector<f64>, DynamicsError> {
-    if friction.is_none() || tau.len() != v.len() || tau_eff.len() != v.len() {
+    if frictionless(friction) || tau.len() != v.len() || tau_eff.len() != v.len() {
         // A wrong-sized v or τ reaches the dynamics, which names it.
         return dynamics.aba(q, v, tau);
     }
-    friction.add_to(tau, v, tau_eff);
+    add_friction(friction, tau, v, tau_eff);
     dynamics.aba(q, v, tau_eff)
 }
 
@@ -125,23 +303,32 @@ pub fn rk4_step(
     ts: f64,
     substeps: usize,
 ) -> Result<(DVector<f64>, DVector<f64>), DynamicsError> {
-    rk4_step_with_friction(dynamics, q, v, tau, &JointFriction::NONE, ts, substeps)
+    rk4_step_with_friction(dynamics, q, v, tau, &[], ts, substeps)
 }
 
-/// [`rk4_step`] with the joint friction torque `τ_f(v)` of `friction` added to `τ` inside
-/// the right-hand side, `q̈ = ABA(q, v, τ + τ_f(v))`, evaluated at every RK4 stage.
-/// With [`JointFriction::NONE`] it is [`rk4_step`], bit for bit.
+/// [`rk4_step`] with the joint friction torque `τ_f(v)` of `friction` (one per joint, or
+/// empty for none) added to `τ` inside the right-hand side, `q̈ = ABA(q, v, τ + τ_f(v))`,
+/// evaluated at every RK4 stage. Without friction it is [`rk4_step`], bit for bit.
 pub fn rk4_step_with_friction(
     dynamics: &mut dyn Dynamics,
     q: &DVector<f64>,
     v: &DVector<f64>,
     tau: &DVector<f64>,
-    friction: &JointFriction,
+    friction: &[JointFriction],
     ts: f64,
     substeps: usize,
 ) -> Result<(DVector<f64>, DVector<f64>), DynamicsError> {
     check_period(ts, substeps)?;
-    friction.check()?;
+    if !friction.is_empty() && friction.len() != v.len() {
+        return Err(DynamicsError::DimensionMismatch {
+            what: "joint friction",
+            expected: v.len(),
+            got: friction.len(),
+        });
+    }
+    for f in friction {
+        f.check()?;
+    }
     let h = ts / substeps as f64;
     let mut q = q.clone();
     let mut v = v.clone();
@@ -284,15 +471,105 @@ mod tests {
     }
 
     #[test]
+    fn joint_values_are_one_for_every_joint_or_one_per_joint() {
+        let every: JointValues = "0.5".parse().unwrap();
+        let each: JointValues = " 0.1, 0.2 ".parse().unwrap();
+        assert_eq!(every, JointValues::Every(0.5));
+        assert_eq!(each, JointValues::Each(vec![0.1, 0.2]));
+        assert_eq!(every.values(3).unwrap(), vec![0.5; 3]);
+        assert_eq!(each.values(2).unwrap(), vec![0.1, 0.2]);
+        let wrong = each.values(3).unwrap_err();
+        assert_eq!((wrong.expected, wrong.got), (3, 2));
+        assert!(wrong
+            .to_string()
+            .contains("2 values for a robot with 3 joints"));
+        assert!("0.1,x"
+            .parse::<JointValues>()
+            .unwrap_err()
+            .contains("`x` is not a number"));
+        assert_eq!(
+            (every.to_string(), each.to_string()),
+            ("0.5".into(), "0.1,0.2".into())
+        );
+        assert_eq!(each.at(1), 0.2);
+        assert!(each.at(2).is_nan());
+        assert_eq!(
+            every.plus(&each).unwrap(),
+            JointValues::Each(vec![0.6, 0.7])
+        );
+        assert_eq!(every.plus(&every).unwrap(), JointValues::Every(1.0));
+        assert!(each.plus(&JointValues::Each(vec![1.0; 3])).is_err());
+        assert_eq!(
+            JointValues::from_joints([0.3, 0.3]),
+            JointValues::Every(0.3)
+        );
+        assert_eq!(JointValues::from_joints([]), JointValues::ZERO);
+        assert_eq!(
+            JointValues::from_joints([0.3, 0.0]),
+            JointValues::Each(vec![0.3, 0.0])
+        );
+        assert!(JointValues::Each(vec![0.0, 0.0]).is_zero() && !each.is_zero());
+        assert_eq!(
+            JointValues::Each(vec![0.1, -2.0]).first_invalid(),
+            Some(-2.0)
+        );
+        assert_eq!(JointValues::Each(vec![0.1, -2.0]).max_abs(), 2.0);
+        assert!(JointValues::Every(f64::NAN).max_abs().is_nan());
+        // A number or a list in a file, either way round.
+        #[derive(serde::Serialize, serde::Deserialize, PartialEq, Debug)]
+        struct File {
+            damping: JointValues,
+        }
+        for values in [every, each] {
+            let file = File { damping: values };
+            let text = toml::to_string(&file).unwrap();
+            assert_eq!(toml::from_str::<File>(&text).unwrap(), file, "{text}");
+        }
+    }
+
+    #[test]
+    fn friction_acts_joint_by_joint() {
+        let (damping, coulomb) = (JointValues::Each(vec![2.0, 0.0]), JointValues::ZERO);
+        let friction = joint_frictions(&damping, &coulomb, 2).unwrap();
+        assert_eq!(friction[0].damping, 2.0);
+        assert!(friction[1].is_none());
+        assert!(joint_frictions(&JointValues::ZERO, &JointValues::ZERO, 2)
+            .unwrap()
+            .is_empty());
+        assert!(joint_frictions(&damping, &coulomb, 3).is_err());
+        // Damping on the first joint only: the second moves as without friction.
+        let mut arm = crate::PlanarTwoLink::default();
+        let q = DVector::from_vec(vec![0.2, -0.4]);
+        let v = DVector::from_vec(vec![1.0, -0.5]);
+        let tau = DVector::from_vec(vec![0.0, 0.0]);
+        let free = arm.aba(&q, &v, &tau).unwrap();
+        let mut out = DVector::zeros(2);
+        let damped = aba_with_friction(&mut arm, &q, &v, &tau, &friction, &mut out).unwrap();
+        assert_eq!(out, DVector::from_vec(vec![-2.0, 0.0]));
+        let expected = arm
+            .aba(&q, &v, &DVector::from_vec(vec![-2.0, 0.0]))
+            .unwrap();
+        assert_eq!(damped, expected);
+        assert_ne!(damped, free);
+        // One friction per joint, or none.
+        let three = vec![JointFriction::NONE; 3];
+        assert!(matches!(
+            rk4_step_with_friction(&mut arm, &q, &v, &tau, &three, 0.01, 1),
+            Err(DynamicsError::DimensionMismatch { got: 3, .. })
+        ));
+    }
+
+    #[test]
     fn no_friction_is_rk4_bit_for_bit() {
         let mut joint = LessonJoint::new(2.0).unwrap();
         let q = DVector::from_element(1, 0.1);
         let v = DVector::from_element(1, -0.3);
         let tau = DVector::from_element(1, 1.5);
         let a = rk4_step(&mut joint, &q, &v, &tau, 0.01, 4).unwrap();
-        let b = rk4_step_with_friction(&mut joint, &q, &v, &tau, &JointFriction::NONE, 0.01, 4)
-            .unwrap();
-        assert_eq!(a, b);
+        for none in [&[][..], &[JointFriction::NONE][..]] {
+            let b = rk4_step_with_friction(&mut joint, &q, &v, &tau, none, 0.01, 4).unwrap();
+            assert_eq!(a, b);
+        }
     }
 
     #[test]

@@ -3,7 +3,7 @@
 //! noise, disturbances, duration) is not here: that is the caller's experiment.
 use recede_mpc::{QpFormulation, QpSolver};
 use recede_robot::display::Num;
-use recede_robot::simulate::{JointFriction, MAX_SUBSTEPS};
+use recede_robot::simulate::{JointFriction, JointValues, MAX_SUBSTEPS};
 use recede_robot::MAX_DOF;
 
 use crate::estimator::EstimatorConfig;
@@ -258,10 +258,11 @@ pub struct TrackerConfig {
     /// state for offset-free tracking ([`crate::estimator`]); `None`: the controller uses
     /// the measured state as it is.
     pub estimator: Option<EstimatorConfig>,
-    /// Joint friction the controller's model knows, the same on every joint: viscous damping
-    /// `b` and Coulomb friction `f_c`, compensated on top of the solve (see
-    /// [`crate::LtvTracker`]'s docs); [`JointFriction::NONE`] by default.
-    pub model_friction: JointFriction,
+    /// Joint friction the controller's model knows, one per joint
+    /// ([`recede_robot::simulate::joint_frictions`]): viscous damping `b` and Coulomb friction
+    /// `f_c`, compensated on top of the solve (see [`crate::LtvTracker`]'s docs); empty (none)
+    /// by default.
+    pub model_friction: Vec<JointFriction>,
 }
 
 /// Largest horizon (the condensed problem holds `(N·nu)²` numbers).
@@ -322,7 +323,7 @@ impl TrackerConfig {
             use_defect: true,
             open_loop: false,
             estimator: None,
-            model_friction: JointFriction::NONE,
+            model_friction: Vec::new(),
         }
     }
 
@@ -404,8 +405,19 @@ impl TrackerConfig {
                 ),
             );
         }
-        if let Err(e) = self.model_friction.check() {
-            return bad("model friction", e.to_string());
+        if !self.model_friction.is_empty() && self.model_friction.len() != dof {
+            return bad(
+                "model friction",
+                format!(
+                    "{} joints' friction for a robot with {dof} joints: give one per joint",
+                    self.model_friction.len()
+                ),
+            );
+        }
+        for f in &self.model_friction {
+            if let Err(e) = f.check() {
+                return bad("model friction", e.to_string());
+            }
         }
         if let Some(estimator) = &self.estimator {
             estimator.validate()?;
@@ -573,8 +585,14 @@ impl serde::Serialize for TrackerConfig {
         s.serialize_field("use_defect", use_defect)?;
         s.serialize_field("open_loop", open_loop)?;
         s.serialize_field("estimator", estimator)?;
-        s.serialize_field("model_damping", &model_friction.damping)?;
-        s.serialize_field("model_friction", &model_friction.coulomb)?;
+        s.serialize_field(
+            "model_damping",
+            &JointValues::from_joints(model_friction.iter().map(|f| f.damping)),
+        )?;
+        s.serialize_field(
+            "model_friction",
+            &JointValues::from_joints(model_friction.iter().map(|f| f.coulomb)),
+        )?;
         s.end()
     }
 }

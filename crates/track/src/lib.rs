@@ -47,7 +47,7 @@
 //! [`recede_mpc::receding::Controller`], so [`recede_mpc::receding::RecedingHorizonLoop`] can
 //! run it against any [`recede_mpc::receding::Plant`]; [`RobotPlant`] is the robot's full
 //! nonlinear dynamics as such a plant (RK4 over each period, a constant torque bias added,
-//! optional viscous and Coulomb joint friction, [`recede_robot::simulate::JointFriction`],
+//! optional viscous and Coulomb friction per joint, [`recede_robot::simulate::JointFriction`],
 //! inside the right-hand side).
 //!
 //! A loop of your own can tell a diverged plant from a poor one with
@@ -76,7 +76,7 @@
 //! unmodeled torque leaves no steady error. [`StepOutput::estimate`] says what it estimated.
 //!
 //! Joint friction the model knows ([`TrackerConfig::model_friction`], viscous `b` and
-//! Coulomb `f_c` on every joint) stays out of the model's dynamics; each step adds the torque
+//! Coulomb `f_c` of each joint) stays out of the model's dynamics; each step adds the torque
 //! that cancels it over the period,
 //!
 //! ```text

@@ -21,8 +21,9 @@ pub struct RobotPlant<D: Dynamics> {
     pub substeps: usize,
     /// Added to every applied input (N·m); zeros for none.
     pub disturbance: DVector<f64>,
-    /// Joint friction of the plant, the same on every joint; [`JointFriction::NONE`] for none.
-    pub friction: JointFriction,
+    /// Joint friction of the plant, one per joint ([`recede_robot::simulate::joint_frictions`]);
+    /// empty for none.
+    pub friction: Vec<JointFriction>,
     tau: DVector<f64>,
 }
 
@@ -59,7 +60,7 @@ impl<D: Dynamics> RobotPlant<D> {
             ts,
             substeps,
             disturbance: DVector::zeros(nv),
-            friction: JointFriction::NONE,
+            friction: Vec::new(),
             tau: DVector::zeros(nv),
         })
     }
@@ -76,8 +77,8 @@ impl<D: Dynamics> RobotPlant<D> {
             });
         }
         let mut tau = u + &self.disturbance;
-        for i in 0..nv {
-            tau[i] += self.friction.torque(self.v[i]);
+        for (i, f) in self.friction.iter().enumerate().take(nv) {
+            tau[i] += f.torque(self.v[i]);
         }
         self.dynamics.aba(&self.q, &self.v, &tau)
     }

@@ -6,7 +6,7 @@ use nalgebra::{DMatrix, DVector};
 use recede_mpc::receding::{Controller, LoopError};
 use recede_mpc::{solve_dare, CondensedMpc, MpcError, QpSettings, RiccatiMpc, Stage, Weights};
 use recede_robot::display::Num;
-use recede_robot::simulate::{JointFriction, COULOMB_VELOCITY_SCALE};
+use recede_robot::simulate::{frictionless, JointFriction, COULOMB_VELOCITY_SCALE};
 use recede_robot::{ContinuousLinearization, Dynamics, NominalTrajectory};
 use recede_zoh::Discretize;
 use std::collections::VecDeque;
@@ -131,7 +131,8 @@ pub struct LtvTracker<D: Dynamics> {
     /// The joint friction the model knows ([`TrackerConfig::model_friction`]), the torque
     /// that compensated it in the last step, and the planned next deviation it was taken
     /// from.
-    model_friction: JointFriction,
+    /// One per joint; empty when the model knows none.
+    model_friction: Vec<JointFriction>,
     compensation: DVector<f64>,
     planned_next: DVector<f64>,
     /// `d̂ − c*_k` (`c*_k` the friction compensation along the reference): the applied torque
@@ -333,7 +334,11 @@ impl<D: Dynamics> LtvTracker<D> {
             estimator,
             predicted_for: None,
             disturbance: DVector::zeros(nv),
-            model_friction: config.model_friction,
+            model_friction: if frictionless(&config.model_friction) {
+                Vec::new()
+            } else {
+                config.model_friction.clone()
+            },
             compensation: DVector::zeros(nv),
             planned_next: DVector::zeros(2 * nv),
             input_offset: DVector::zeros(nv),
@@ -698,7 +703,7 @@ impl<D: Dynamics> LtvTracker<D> {
         for i in 0..n {
             let du = self.plan_du.rows(i * nv, nv);
             plan.u[i].copy_from(&(&self.tau_star[k + i] + du - &self.disturbance));
-            if !self.model_friction.is_none() {
+            if !self.model_friction.is_empty() {
                 for j in 0..nv {
                     plan.u[i][j] += self.reference_compensation(k + i, j);
                 }
@@ -897,7 +902,7 @@ impl<D: Dynamics> LtvTracker<D> {
         }
         if self.open_loop {
             u.copy_from(&self.tau_star[k]);
-            if !self.model_friction.is_none() {
+            if !self.model_friction.is_empty() {
                 for j in 0..u.len() {
                     u[j] += self.reference_compensation(k, j);
                 }
@@ -917,7 +922,7 @@ impl<D: Dynamics> LtvTracker<D> {
         )?;
         self.filter_measurement(k)?;
         self.input_offset.copy_from(&self.disturbance);
-        if !self.model_friction.is_none() {
+        if !self.model_friction.is_empty() {
             for j in 0..nv {
                 self.input_offset[j] -= self.reference_compensation(k, j);
             }
@@ -929,7 +934,7 @@ impl<D: Dynamics> LtvTracker<D> {
             }
             return Err(e);
         }
-        if !self.model_friction.is_none() {
+        if !self.model_friction.is_empty() {
             self.compensate_friction(k, u);
         }
         // The applied deviation less the friction compensation (the model's plant has no
@@ -956,7 +961,7 @@ impl<D: Dynamics> LtvTracker<D> {
     /// reference over period `k`, `b v̄* + f_c tanh(v̄* / v_s)` with `v̄*` the reference's mean
     /// velocity over the period.
     fn reference_compensation(&self, k: usize, j: usize) -> f64 {
-        let f = self.model_friction;
+        let f = self.model_friction[j];
         let v = 0.5 * (self.nominal.v[k][j] + self.nominal.v[k + 1][j]);
         f.damping * v + f.coulomb * (v / COULOMB_VELOCITY_SCALE).tanh()
     }
@@ -981,7 +986,7 @@ impl<D: Dynamics> LtvTracker<D> {
             // c_k = c*_k + b (v̄ − v̄*): the planned deviation's mean velocity on top.
             let deviation = 0.5 * (self.dx[nv + j] + self.planned_next[nv + j]);
             self.compensation[j] =
-                self.reference_compensation(k, j) + self.model_friction.damping * deviation;
+                self.reference_compensation(k, j) + self.model_friction[j].damping * deviation;
         }
         u.copy_from(&self.tau_star[k]);
         *u += &self.last_du;

@@ -26,16 +26,34 @@ fn nominal(model: &PlanarTwoLink) -> NominalTrajectory {
 struct Run {
     /// Largest position error over `t ≥ 1 s` (rad).
     error: f64,
+    /// The same per joint.
+    joint_error: [f64; 2],
     /// Largest |d̂| over `t ≥ 1 s` (N·m), with the estimator.
     disturbance: f64,
     /// Steps whose torque reached the effort limit.
     at_effort: usize,
 }
 
-/// `model_friction` in the controller, `plant_friction` in the plant, the planar arm.
+/// `model_friction` in the controller, `plant_friction` in the plant, the planar arm; one
+/// friction for both joints.
 fn run(
     model_friction: JointFriction,
     plant_friction: JointFriction,
+    estimator: Option<EstimatorConfig>,
+    constraints: ConstraintMode,
+) -> Run {
+    run_per_joint(
+        [model_friction; 2],
+        [plant_friction; 2],
+        estimator,
+        constraints,
+    )
+}
+
+/// [`run`] with a friction per joint.
+fn run_per_joint(
+    model_friction: [JointFriction; 2],
+    plant_friction: [JointFriction; 2],
     estimator: Option<EstimatorConfig>,
     constraints: ConstraintMode,
 ) -> Run {
@@ -47,7 +65,7 @@ fn run(
     config.solver = Solver::Riccati;
     config.constraints = constraints;
     config.estimator = estimator;
-    config.model_friction = model_friction;
+    config.model_friction = model_friction.to_vec();
     let mut tracker = LtvTracker::new(model, nominal.clone(), &config).unwrap();
     if constraints == ConstraintMode::Urdf {
         let bounds = recede_track::JointBounds {
@@ -70,8 +88,9 @@ fn run(
         config.substeps,
     )
     .unwrap();
-    plant.friction = plant_friction;
+    plant.friction = plant_friction.to_vec();
     let (mut error, mut disturbance, mut at_effort) = (0.0_f64, 0.0_f64, 0);
+    let mut joint_error = [0.0_f64; 2];
     for k in 0..STEPS {
         let out = tracker.step(k, &plant.q, &plant.v).unwrap();
         let u = out.u.clone();
@@ -80,7 +99,11 @@ fn run(
             at_effort += usize::from(u.amax() >= 60.0 * (1.0 - 1e-9));
         }
         if k as f64 * TS >= 1.0 {
-            error = error.max((&plant.q - &nominal.q[k]).amax());
+            let e = &plant.q - &nominal.q[k];
+            error = error.max(e.amax());
+            for (j, worst) in joint_error.iter_mut().enumerate() {
+                *worst = worst.max(e[j].abs());
+            }
             if let Some(estimate) = &out.estimate {
                 disturbance = disturbance.max(estimate.disturbance.amax());
             }
@@ -89,6 +112,7 @@ fn run(
     }
     Run {
         error,
+        joint_error,
         disturbance,
         at_effort,
     }
@@ -172,11 +196,51 @@ fn negative_or_non_finite_model_friction_is_refused() {
     ] {
         let mut config = TrackerConfig::default_for(2);
         config.constraints = ConstraintMode::None;
-        config.model_friction = friction;
+        config.model_friction = vec![friction; 2];
         let message = LtvTracker::new(model, nominal.clone(), &config)
             .err()
             .expect("refused")
             .to_string();
         assert!(message.contains("model friction"), "{message}");
     }
+}
+
+#[test]
+fn friction_is_compensated_joint_by_joint() {
+    let none = JointFriction::NONE;
+    // Friction on the shoulder only, in the plant.
+    let plant = [FRICTION, none];
+    let exact = run(none, none, None, ConstraintMode::None);
+    let known = run_per_joint(plant, plant, None, ConstraintMode::None);
+    // The model credits the elbow with the shoulder's friction: the compensation pushes a
+    // joint that has none.
+    let everywhere = run_per_joint([FRICTION; 2], plant, None, ConstraintMode::None);
+    println!(
+        "per joint: exact {:.2e}, known per joint {:.2e}, credited to both {:.2e} (elbow {:.2e}) rad",
+        exact.error, known.error, everywhere.error, everywhere.joint_error[1]
+    );
+    // Measured 3.19e-5 rad per joint (3.25e-5 exact); credited to both, the elbow 3.67e-3.
+    assert!(known.error < 3.0 * exact.error, "{:e}", known.error);
+    assert!(
+        everywhere.joint_error[1] > 10.0 * known.joint_error[1],
+        "elbow {:e} vs {:e}",
+        everywhere.joint_error[1],
+        known.joint_error[1]
+    );
+}
+
+#[test]
+fn model_friction_of_the_wrong_length_is_refused() {
+    let model = PlanarTwoLink::default();
+    let mut config = TrackerConfig::default_for(2);
+    config.constraints = ConstraintMode::None;
+    config.model_friction = vec![FRICTION; 3];
+    let message = LtvTracker::new(model, nominal(&model), &config)
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(
+        message.contains("model friction") && message.contains("3 joints"),
+        "{message}"
+    );
 }

@@ -167,12 +167,13 @@ class Tracker:
     `kf_acceleration_noise` `σ_a` (rad/s², 0.3), `kf_disturbance_rate` `σ_d` (rad/s²/√s,
     30, with `offset_free`: the random walk of the acceleration the disturbance causes, its
     torque covariance per step `σ_d² Ts³ B_v⁻¹ B_v⁻ᵀ ≈ σ_d² Ts M M` from the velocity rows
-    `B_v` of the stage's `B`); each finite and > 0. `model_armature`: a rotor inertia
-    (kg·m²) on every joint of the tracker's model (URDFs have no place for it), as
+    `B_v` of the stage's `B`); each finite and > 0. `model_armature`: the rotor inertia
+    (kg·m²) of the tracker's model's joints (URDFs have no place for it), as
     `recede track --model-armature`. `model_damping` (N·m·s/rad) and `model_friction`
-    (N·m): joint friction the model knows, on every joint, compensated on top of each solve
+    (N·m): joint friction the model knows, compensated on top of each solve
     (`b v̄ + f_c tanh(v̄* / 1e-3)`, `v̄` the planned and `v̄*` the reference's velocity over
-    the period), as `--model-damping`, `--model-friction`.
+    the period), as `--model-damping`, `--model-friction`. Each of the three is one number
+    for every joint or a sequence of one per joint (`nv`, in model order); `None` is zero.
 
     `linearize`, as `recede track --linearize`: `"nominal"` (every stage along the
     reference), `"rti"` (real-time iteration: every stage, every step, along the last plan
@@ -232,9 +233,9 @@ class Tracker:
         kf_velocity_noise: float = 1e-3,
         kf_acceleration_noise: float = 0.3,
         kf_disturbance_rate: float = 30.0,
-        model_armature: float = 0.0,
-        model_damping: float = 0.0,
-        model_friction: float = 0.0,
+        model_armature: float | Sequence[float] | None = None,
+        model_damping: float | Sequence[float] | None = None,
+        model_friction: float | Sequence[float] | None = None,
         linearize: Literal["nominal", "rti", "sqp"] = "nominal",
         sqp_tolerance: float = 1e-8,
         sqp_iterations: int = 20,
@@ -277,7 +278,8 @@ def track(robot: Robot, **scenario: Any) -> dict[str, Any]:
     run.
 
     The simulated plant: `bias` (N·m, also `disturbance=`; not both) is a constant torque
-    added to the command on every joint; `encoder_noise` (rad) is Gaussian noise on the
+    added to the command; it, `damping`, `friction`, `armature` and the `model_*` three are
+    each one number for every joint or a sequence of one per joint (`nv`, in model order); `encoder_noise` (rad) is Gaussian noise on the
     measured `q` only, after `noise` and before the `encoder_resolution` rounding, drawn
     from its own stream of `seed` (0 leaves the run as it is without it); `delay=True`
     applies the torque computed at step `k` during period `k + 1` (the first command also
