@@ -240,6 +240,36 @@ fn every_plant_flag_names_itself_and_its_bound() {
     track_fails("--armature", "0.1,2e4", "kg·m² is more than");
 }
 
+/// The xArm7's lightest joint (1.4e-4 kg·m² at home) under 1 N·m·s/rad decays at 7e3 1/s:
+/// 4 RK4 substeps of 5 ms blew up at the first step; the plant takes the substeps it needs,
+/// and the run is the one 200 substeps give.
+#[test]
+fn damping_on_a_light_joint_is_simulated_stably() {
+    let run = |substeps: &str| -> f64 {
+        let (ok, stdout, stderr) = recede(&[
+            "track",
+            "--robot",
+            "xarm7",
+            "--duration",
+            "0.3",
+            "--settle-time",
+            "0",
+            "--damping",
+            "1",
+            "--substeps",
+            substeps,
+            "--json",
+        ]);
+        assert!(ok, "{stderr}");
+        let summary: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+        assert_eq!(summary["completed"], true, "{stdout}");
+        summary["max_tracking_error_rad"].as_f64().unwrap()
+    };
+    let (asked, fine) = (run("4"), run("200"));
+    // Measured 0.1739 rad both, 7e-10 relative apart (RK4's error at the larger step).
+    assert!(((asked - fine) / fine).abs() < 1e-6, "{asked} vs {fine}");
+}
+
 #[test]
 fn plant_effects_take_one_value_per_joint() {
     let dir = std::env::temp_dir().join(format!("recede-per-joint-{}", std::process::id()));

@@ -218,7 +218,8 @@ pub struct TrackArgs {
     /// one value, or one per joint (default 50).
     #[arg(long, value_parser = parse_list_value, help_heading = "Controller")]
     w_torque: Option<List>,
-    /// RK4 steps per control period (plant and defect).
+    /// RK4 steps per control period (plant and defect); the plant takes more where a joint's
+    /// damping needs them to stay stable.
     #[arg(long, default_value = "4", value_parser = parse_substeps, help_heading = "Simulation")]
     substeps: usize,
     /// Tracking errors are summarized over t ≥ this [s].

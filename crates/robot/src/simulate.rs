@@ -91,6 +91,50 @@ impl JointFriction {
     }
 }
 
+/// Largest `h λ` of a substep against viscous damping, `λ` the fastest decay rate of
+/// `q̈ = −M⁻¹ diag(b) q̇`. RK4's stability interval on the negative real axis ends at 2.785;
+/// at 2 it still damps (`|R(−2)| = 1/3`), past 2.785 a light, damped joint grows without bound.
+pub const DAMPING_STEP: f64 = 2.0;
+
+/// The fewest RK4 substeps of one period `ts` that keep the viscous part of `friction`
+/// (one per joint) stable at `q`: `⌈ts · max_j b_j / (λ_min(M(q)) · DAMPING_STEP)⌉`, from
+/// `λ(M⁻¹ diag(b)) ≤ max_j b_j / λ_min(M)`; 1 without damping. A light joint (a wrist of
+/// 1e-4 kg·m²) under 1 N·m·s/rad needs about 20 at 5 ms where a Panda's needs 1. The smooth
+/// Coulomb term is bounded (`|τ_f| ≤ f_c`) and left out: an under-resolved `tanh` chatters
+/// within a few `v_s` of rest but does not grow.
+pub fn damping_substeps(
+    dynamics: &mut dyn Dynamics,
+    q: &DVector<f64>,
+    friction: &[JointFriction],
+    ts: f64,
+) -> Result<usize, DynamicsError> {
+    let b_max = friction.iter().fold(0.0_f64, |m, f| m.max(f.damping));
+    if b_max == 0.0 {
+        return Ok(1);
+    }
+    let m = dynamics.mass_matrix(q)?;
+    let lambda_min = nalgebra::SymmetricEigen::new(m).eigenvalues.min();
+    if !(lambda_min.is_finite() && lambda_min > 0.0) {
+        return Err(DynamicsError::NonFiniteResult {
+            what: "mass matrix (not positive definite)",
+        });
+    }
+    let needed = (ts * b_max / (lambda_min * DAMPING_STEP)).ceil();
+    if needed > MAX_SUBSTEPS as f64 {
+        return Err(DynamicsError::TooLarge {
+            what: "RK4 substeps the joint damping needs",
+            value: if needed.is_finite() {
+                needed as usize
+            } else {
+                usize::MAX
+            },
+            max: MAX_SUBSTEPS,
+            fix: "the damping is too stiff for the lightest joint at this period: lower it or Ts",
+        });
+    }
+    Ok((needed as usize).max(1))
+}
+
 /// One [`JointFriction`] per joint from per-joint damping and Coulomb coefficients; empty
 /// (no friction) when both are zero on every joint.
 pub fn joint_frictions(
@@ -557,6 +601,40 @@ mod tests {
             rk4_step_with_friction(&mut arm, &q, &v, &tau, &three, 0.01, 1),
             Err(DynamicsError::DimensionMismatch { got: 3, .. })
         ));
+    }
+
+    #[test]
+    fn a_light_damped_joint_gets_the_substeps_rk4_needs() {
+        // J = 1e-4 kg·m², b = 1 N·m·s/rad: the free decay rate b/J = 1e4 1/s.
+        let mut joint = LessonJoint::new(1e-4).unwrap();
+        let q = DVector::from_element(1, 0.0);
+        let friction = [JointFriction {
+            damping: 1.0,
+            coulomb: 0.0,
+        }];
+        let ts = 5e-3;
+        let n = damping_substeps(&mut joint, &q, &friction, ts).unwrap();
+        // ⌈ts b / (J · 2)⌉ = 25.
+        assert_eq!(n, 25);
+        assert_eq!(damping_substeps(&mut joint, &q, &[], ts).unwrap(), 1);
+        // 4 substeps (h λ = 12.5) blow up; 25 (h λ = 2) decay by at least |R(−2)| = 1/3 each.
+        let v = DVector::from_element(1, 1.0);
+        let tau = DVector::zeros(1);
+        let (_, blown) =
+            rk4_step_with_friction(&mut joint, &q, &v, &tau, &friction, ts, 4).unwrap();
+        assert!(blown[0].abs() > 1e3, "{blown}");
+        let (_, decayed) =
+            rk4_step_with_friction(&mut joint, &q, &v, &tau, &friction, ts, n).unwrap();
+        assert!(decayed[0].abs() < 1.0 / 3f64.powi(25) * 1.01, "{decayed}");
+        // Past MAX_SUBSTEPS: refused with what to change.
+        let stiff = [JointFriction {
+            damping: 1e3,
+            coulomb: 0.0,
+        }];
+        let message = damping_substeps(&mut joint, &q, &stiff, ts)
+            .unwrap_err()
+            .to_string();
+        assert!(message.contains("damping"), "{message}");
     }
 
     #[test]

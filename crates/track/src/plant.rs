@@ -3,14 +3,18 @@
 
 use nalgebra::DVector;
 use recede_mpc::receding::{LoopError, Plant};
-use recede_robot::simulate::{check_period, rk4_step_with_friction, JointFriction};
+use recede_robot::simulate::{
+    check_period, damping_substeps, rk4_step_with_friction, JointFriction,
+};
 use recede_robot::{Dynamics, DynamicsError};
 
 /// The robot as a plant of the receding-horizon loop: the full nonlinear dynamics of a
 /// [`Dynamics`] backend, integrated by [`rk4_step_with_friction`] over each control period,
 /// with an optional constant torque bias (`disturbance`) added to the commanded input and an
 /// optional joint friction (viscous and smooth Coulomb, [`JointFriction`]) inside the
-/// right-hand side: `q̈ = ABA(q, v, u + disturbance − b v − f_c tanh(v / v_s))`.
+/// right-hand side: `q̈ = ABA(q, v, u + disturbance − b v − f_c tanh(v / v_s))`. A period
+/// takes `substeps` RK4 steps, or more where a joint's damping needs them to stay stable
+/// ([`recede_robot::simulate::damping_substeps`]).
 ///
 /// The measured state is `x = [q; v]` with `nq + nv` entries (configuration, not tangent).
 pub struct RobotPlant<D: Dynamics> {
@@ -111,6 +115,14 @@ impl<D: Dynamics> RobotPlant<D> {
         }
         self.tau.copy_from(u);
         self.tau += &self.disturbance;
+        // A light joint's damping can need more substeps than asked for (RK4 is only
+        // conditionally stable against it).
+        let substeps = self.substeps.max(damping_substeps(
+            &mut self.dynamics,
+            &self.q,
+            &self.friction,
+            self.ts,
+        )?);
         let (q, v) = rk4_step_with_friction(
             &mut self.dynamics,
             &self.q,
@@ -118,7 +130,7 @@ impl<D: Dynamics> RobotPlant<D> {
             &self.tau,
             &self.friction,
             self.ts,
-            self.substeps,
+            substeps,
         )?;
         self.q = q;
         self.v = v;
