@@ -948,7 +948,8 @@ pub fn run_tracking_until<M: Dynamics, P: Dynamics>(
     );
     plant.encoder_resolution = scenario.encoder_resolution;
     plant.encoder_noise_std = scenario.encoder_noise;
-    plant.delay = scenario.delay;
+    // A delay the model knows is the plant's too.
+    plant.delay = scenario.delay || scenario.tracker.model_delay;
     plant.pushes = plant_pushes(robot, scenario)?;
 
     let ts = scenario.tracker.ts;
@@ -1012,7 +1013,7 @@ pub fn run_tracking_until<M: Dynamics, P: Dynamics>(
         }
         if tracker.last_output().estimate.is_some() {
             // The torque the model misses this period: RNEA_model(q, v, q̈_plant) − u.
-            let applied = match (scenario.delay, log.u.last()) {
+            let applied = match (plant.delay, log.u.last()) {
                 (true, Some(previous)) => previous.clone(),
                 _ => tracker.last_output().u.clone(),
             };

@@ -61,6 +61,8 @@ const PANDA_TABLE: &[(&[&str], f64, f64)] = &[
         1.0e-5,
     ),
     (&["--encoder-noise", "1e-5"], 1.2e-5, 5.2e-5),
+    (&["--model-delay"], 9.5e-6, 1.0e-5),
+    (&["--model-delay", "--mismatch", "1.2"], 9.1e-3, 1.4e-4),
 ];
 
 #[test]

@@ -14,7 +14,7 @@ shows far above that after a few steps of a 100-step run.
 import numpy as np
 import pinocchio as pin
 import pytest
-from conftest import assert_matches_csv, rk4_step
+from conftest import assert_matches_csv, raises_error, rk4_step
 
 import recede
 
@@ -69,7 +69,7 @@ SCENARIOS = {
 }
 
 
-def run_python_loop(robot, model, data, tracker_kwargs, steps):
+def run_python_loop(robot, model, data, tracker_kwargs, steps, late=False):
     reference = recede.Reference.sine(robot, duration=DURATION)
     tracker = recede.Tracker(robot, reference, **tracker_kwargs)
     ts = tracker.ts
@@ -91,7 +91,9 @@ def run_python_loop(robot, model, data, tracker_kwargs, steps):
         assert u.shape == (model.nv,)
         log["u"].append(u)
         log["stats"].append(dict(tracker.stats))
-        q, v = rk4_step(model, data, q, v, u, ts, SUBSTEPS)
+        # `late`: the plant applies each torque a period late (the first also in period 0).
+        applied = log["u"][-2] if late and k > 0 else u
+        q, v = rk4_step(model, data, q, v, applied, ts, SUBSTEPS)
     return tracker, log
 
 
@@ -154,6 +156,48 @@ def test_python_loop_equals_recede_track(scenario, panda, panda_pin, cli_track):
         assert sum(delivered) >= steps // 2, f"{sum(delivered)} of {steps} stages from the thread"
 
 
+def test_python_loop_with_a_known_delay_equals_recede_track(panda, panda_pin, cli_track):
+    # model_delay: the loop applies each torque a period late and the tracker knows it, as
+    # `recede track --model-delay`; offset-free on a heavier plant in the CLI is the same
+    # code, so the exact model is enough here.
+    columns, summary = cli_track("--robot", "panda", "--duration", DURATION, "--model-delay")
+    model, data = panda_pin
+    steps = summary["steps"]
+    assert summary["settings"]["model_delay"] is True and summary["settings"]["delay"] is True
+    tracker, log = run_python_loop(panda, model, data, {"model_delay": True}, steps, late=True)
+    for series in ["q", "v", "u"]:
+        values = np.array(log[series])
+        for j, name in enumerate(panda.joint_names):
+            column = f"{series}_{name}"
+            assert_matches_csv(values[:, j], columns[column], column)
+    # The first step sends the reference's own torque: the plant holds it for two periods.
+    nominal = recede.Reference.sine(panda, duration=DURATION).sample(panda)
+    tau_star = pin.rnea(model, data, nominal["q"][0], nominal["v"][0], nominal["a"][0])
+    np.testing.assert_allclose(log["u"][0], tau_star, rtol=0, atol=1e-9)
+    assert [s["k"] for s in log["stats"]] == list(range(steps))
+    assert log["stats"][0]["status"] == columns["qp_status"][0] == "nominal"
+    assert [s["status"] for s in log["stats"][1:]] == columns["qp_status"][1:]
+    error = [np.abs(q - r).max() for q, r in zip(log["q"], log["q_ref"])]
+    assert error[-1] < 1e-4
+    # As many steps as the reference's duration gives (step k plans from node k + 1, which
+    # the N + 1 nodes past the last step cover).
+    assert tracker.steps == steps
+    reference = recede.Reference.sine(panda, duration=DURATION)
+    # The first step plans nothing; the next plans period 2 on, from the predicted state.
+    delayed = recede.Tracker(panda, reference, model_delay=True, constraints="none")
+    nodes = reference.sample(panda)
+    delayed.step(nodes["q"][0], nodes["v"][0])
+    raises_error(lambda: delayed.prediction, "first step of a delayed loop")
+    delayed.step(nodes["q"][1], nodes["v"][1])
+    np.testing.assert_allclose(delayed.prediction["t"][0], 3 * delayed.ts, rtol=1e-12)
+    # Period 1's torque is sent: a new reference takes over from node 2 by default.
+    assert delayed.set_reference(reference) >= 0
+    raises_error(lambda: delayed.set_reference(reference, from_step=2), "last step")
+    raises_error(
+        lambda: recede.Tracker(panda, reference, model_delay=True, linearize="rti"), "model delay"
+    )
+
+
 def test_tracker_runs_the_steps_of_recede_track(panda, cli_track):
     # A reference of duration T: round(T / ts) steps, as `recede track --duration T`; the
     # step after the last is refused.
@@ -214,6 +258,12 @@ def test_track_takes_the_encoder_noise_delay_and_bias_of_the_cli(planar, cli_jso
     assert summary["settings"]["disturbance"] == 0.3 == cli["settings"]["disturbance"]
     assert summary["settings"]["delay"] is True and cli["settings"]["delay"] is True
     assert summary["max_tracking_error_rad"] == cli["max_tracking_error_rad"]
+    # model_delay is --model-delay: the delay known, and the plant's too.
+    known = recede.track(planar, duration=1.5, model_delay=True)["summary"]
+    cli = cli_json("track", "--robot", "planar_2link", "--duration", 1.5, "--model-delay", "--json")
+    assert known["settings"]["model_delay"] is True and known["settings"]["delay"] is True
+    assert known["max_tracking_error_rad"] == cli["max_tracking_error_rad"]
+    assert known["max_tracking_error_rad"] < 0.1 * summary["max_tracking_error_rad"]
 
 
 def test_track_bias_is_disturbance_and_zero_encoder_noise_changes_nothing(planar):

@@ -122,6 +122,11 @@ pub struct TrackArgs {
     /// during period k+1 (the first also drives period 0). The log keeps the commanded torque.
     #[arg(long, help_heading = "Simulation", num_args = 0..=1, require_equals = true, value_name = "BOOL", default_value = "false", default_missing_value = "true", hide_default_value = true, hide_possible_values = true, action = clap::ArgAction::Set)]
     delay: bool,
+    /// The controller knows the one-period input delay (and the simulated robot has it: sets
+    /// --delay): each step predicts the state at the end of the current period under the
+    /// torque already sent, and plans the next period from there.
+    #[arg(long, help_heading = "Simulation", num_args = 0..=1, require_equals = true, value_name = "BOOL", default_value = "false", default_missing_value = "true", hide_default_value = true, hide_possible_values = true, action = clap::ArgAction::Set)]
+    model_delay: bool,
     /// An impulse on one joint of the simulated robot, JOINT=N·m·s@t: the torque impulse/Ts
     /// during the period that starts at the step nearest t (repeat the flag for more).
     #[arg(long = "push", value_name = "JOINT=N·m·s@t", value_parser = parse_push, allow_hyphen_values = true, help_heading = "Simulation")]
@@ -571,7 +576,8 @@ fn settings(args: &TrackArgs, robot: &LoadedRobot) -> Result<Settings> {
     scenario.random_disturbance = args.random_disturbance;
     scenario.noise = args.noise;
     scenario.encoder_noise = args.encoder_noise;
-    scenario.delay = args.delay;
+    scenario.delay = args.delay || args.model_delay;
+    scenario.tracker.model_delay = args.model_delay;
     scenario.mismatch = args.mismatch;
     scenario.payload = args.payload;
     scenario.damping = args.damping.clone();
@@ -678,6 +684,7 @@ fn resolved_scenario(
         out.push((key, float(value)));
     }
     out.push(("delay", V::Boolean(scenario.delay)));
+    out.push(("model-delay", V::Boolean(tracker.model_delay)));
     out.push((
         "push",
         V::Array(
@@ -821,6 +828,9 @@ fn plant_effects(set: &Scenario) -> String {
     }
     if set.delay {
         out += ", input delay 1 period";
+        if set.tracker.model_delay {
+            out += " (known)";
+        }
     }
     for p in &set.pushes {
         out += &format!(
@@ -850,6 +860,7 @@ pub(super) fn with_flag(error: TrackError) -> anyhow::Error {
         ("model armature", "--model-armature"),
         ("model damping", "--model-damping"),
         ("model friction", "--model-friction"),
+        ("model delay", "--model-delay"),
         ("encoder resolution", "--encoder-resolution"),
         ("bias", "--bias (--disturbance)"),
         ("random disturbance", "--random-disturbance"),
@@ -1226,6 +1237,10 @@ fn write_outputs(
                     }
                     .into(),
                 );
+            }
+            // The first step of a delayed loop sends τ* (no solve).
+            None if k == 0 && summary.settings.tracker.model_delay => {
+                row.extend(["nominal", "nominal", "0", "none"].map(String::from))
             }
             None => row.extend(["unconstrained", "unconstrained", "0", "none"].map(String::from)),
         }

@@ -118,6 +118,7 @@ const TRACK_KEYWORDS: &[&str] = &[
     "encoder_resolution",
     "encoder_noise",
     "delay",
+    "model_delay",
     "bias",
     "disturbance",
     "random_disturbance",
@@ -278,7 +279,9 @@ fn track<'py>(
     s.model_armature = per_joint("model_armature", MAX_ARMATURE, "a rotor inertia in kg·m²")?;
     s.encoder_resolution = kw.or("encoder_resolution", s.encoder_resolution)?;
     s.encoder_noise = kw.or("encoder_noise", s.encoder_noise)?;
-    s.delay = kw.or("delay", s.delay)?;
+    s.tracker.model_delay = kw.or("model_delay", false)?;
+    // A delay the model knows is the plant's too, as with `--model-delay`.
+    s.delay = kw.or("delay", s.delay)? || s.tracker.model_delay;
     s.disturbance = match (kw.raw("bias")?, kw.raw("disturbance")?) {
         (Some(_), Some(_)) => {
             return Err(error(

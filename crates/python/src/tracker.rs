@@ -433,7 +433,7 @@ impl PyTracker {
         kf_velocity_noise = estimator::DEFAULT_VELOCITY_NOISE,
         kf_acceleration_noise = estimator::DEFAULT_ACCELERATION_NOISE,
         kf_disturbance_rate = estimator::DEFAULT_DISTURBANCE_RATE, model_armature = None,
-        model_damping = None, model_friction = None, linearize = "nominal", sqp_tolerance = recede::track::SQP_TOLERANCE,
+        model_damping = None, model_friction = None, model_delay = false, linearize = "nominal", sqp_tolerance = recede::track::SQP_TOLERANCE,
         sqp_iterations = recede::track::SQP_MAX_ITERATIONS, plan_defect = "exp-euler"
     ))]
     #[allow(clippy::too_many_arguments)]
@@ -462,6 +462,7 @@ impl PyTracker {
         model_armature: Option<&Bound<'_, PyAny>>,
         model_damping: Option<&Bound<'_, PyAny>>,
         model_friction: Option<&Bound<'_, PyAny>>,
+        model_delay: bool,
         linearize: &str,
         sqp_tolerance: f64,
         sqp_iterations: u32,
@@ -518,6 +519,7 @@ impl PyTracker {
         config.model_friction =
             recede_robot::simulate::joint_frictions(&model_damping, &model_friction, nv)
                 .map_err(|e| error(e.to_string()))?;
+        config.model_delay = model_delay;
         let model_armature = joint_values(
             "model_armature",
             model_armature,
@@ -634,7 +636,10 @@ impl PyTracker {
         let tail = Self::sample(robot, reference, &self.config, &self.model_armature)?;
         let mut guard = self.lock()?;
         let state: &mut State = &mut guard;
-        let from = from_step.unwrap_or(state.k);
+        // With model_delay the torque of period k is sent already: node k + 1 is the first
+        // a later step plans from.
+        let sent = usize::from(self.config.model_delay && state.stepped);
+        let from = from_step.unwrap_or(state.k + sent);
         if from < state.k {
             return Err(error(format!(
                 "from_step = {from}: steps before {} are done; replace from the next step on",
@@ -789,9 +794,15 @@ impl PyTracker {
             }
             None => {
                 out.set_item("solver", self.config.solver.name())?;
-                // As track.csv logs a step without limits.
-                out.set_item("status", "unconstrained")?;
-                out.set_item("applied", "unconstrained")?;
+                // As track.csv logs a step without limits, or the first of a delayed loop
+                // (which sends τ* without a solve).
+                let what = if last.k == 0 && self.config.model_delay {
+                    "nominal"
+                } else {
+                    "unconstrained"
+                };
+                out.set_item("status", what)?;
+                out.set_item("applied", what)?;
                 out.set_item("iterations", 0)?;
                 out.set_item("active_constraints", 0)?;
                 out.set_item("slack", 0.0)?;
@@ -844,7 +855,8 @@ impl PyTracker {
         }
         let (tracker, plan) = (&mut state.tracker, &mut state.plan);
         py.detach(|| tracker.plan_into(plan)).or_raise()?;
-        let k = state.tracker.last_output().k;
+        // The plan's first input is for this node (the step after the last with model_delay).
+        let k = state.tracker.plan_node().unwrap_or(0);
         let n = self.config.horizon;
         let t: Vec<f64> = (1..=n).map(|i| (k + i) as f64 * self.config.ts).collect();
         let robot = self.robot.get();

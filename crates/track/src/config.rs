@@ -254,6 +254,11 @@ pub struct TrackerConfig {
     pub use_defect: bool,
     /// Apply `τ*` without feedback (the lesson's Problem 5).
     pub open_loop: bool,
+    /// The plant applies each torque one period late: a command computed at step `k` drives
+    /// period `k + 1`. The tracker then predicts the state at the end of period `k` under the
+    /// command already sent and plans period `k + 1` from there (see [`crate::LtvTracker`]);
+    /// along the nominal only.
+    pub model_delay: bool,
     /// A Kalman filter between measurement and controller, optionally with a disturbance
     /// state for offset-free tracking ([`crate::estimator`]); `None`: the controller uses
     /// the measured state as it is.
@@ -322,6 +327,7 @@ impl TrackerConfig {
             qp_time_limit: f64::INFINITY,
             use_defect: true,
             open_loop: false,
+            model_delay: false,
             estimator: None,
             model_friction: Vec::new(),
         }
@@ -395,6 +401,17 @@ impl TrackerConfig {
             if max_iterations == 0 {
                 return bad("SQP iterations", "0: allow at least 1".into());
             }
+        }
+        if self.model_delay && (self.open_loop || self.linearization.along_plan()) {
+            return bad(
+                "model delay",
+                format!(
+                    "the one-period input delay is compensated along the nominal, with \
+                     feedback: use --linearize nominal, without --open-loop (got {}{})",
+                    self.linearization.name(),
+                    if self.open_loop { ", open loop" } else { "" }
+                ),
+            );
         }
         if self.linearization.along_plan() && self.open_loop {
             return bad(
@@ -553,10 +570,11 @@ impl serde::Serialize for TrackerConfig {
             prefetch,
             use_defect,
             open_loop,
+            model_delay,
             estimator,
             model_friction,
         } = self;
-        let mut s = serializer.serialize_struct("TrackerConfig", 21)?;
+        let mut s = serializer.serialize_struct("TrackerConfig", 22)?;
         s.serialize_field("ts", ts)?;
         s.serialize_field("horizon", horizon)?;
         s.serialize_field("substeps", substeps)?;
@@ -584,6 +602,7 @@ impl serde::Serialize for TrackerConfig {
         s.serialize_field("prefetch", prefetch)?;
         s.serialize_field("use_defect", use_defect)?;
         s.serialize_field("open_loop", open_loop)?;
+        s.serialize_field("model_delay", model_delay)?;
         s.serialize_field("estimator", estimator)?;
         s.serialize_field(
             "model_damping",

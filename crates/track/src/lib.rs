@@ -90,6 +90,20 @@
 //! model compensation and friction cancel. The QP's box is shifted by `d̂ − c*_k` (`c*_k`
 //! with `v̄*` for `v̄`), and the compensated torque is clamped to the effort.
 //!
+//! A one-period input delay the model knows ([`TrackerConfig::model_delay`]: the command of
+//! step `k` drives period `k + 1`) is compensated by prediction. Step `k` moves its estimate
+//! to the end of period `k`, which the command `u_{k−1}` of the last step drives,
+//!
+//! ```text
+//! δx̂_{k+1|k} = A_k δx̂_k + B_k (u_{k−1} − τ*_k − c_k + d̂) + d_k
+//! ```
+//!
+//! (the filter's time update with an estimator, the model's prediction without), and plans
+//! node `k + 1` from it: the torque it returns is the one for period `k + 1`. The first step,
+//! or one after a skipped step, sends `τ*_k + c*_k` (the plant holds it for two periods, which
+//! no plan of one period assumes). Along the nominal, with feedback; step `k` then needs
+//! nodes up to `k + N + 1`.
+//!
 //! Along the plan instead of the nominal ([`Linearization`]): every step, every stage `i` at
 //! a point `(x̄_i, ū_i)`, the last plan shifted by one period (real-time iteration, one QP)
 //! or the new plan again and again until it settles (SQP), as the first stage above:
@@ -119,6 +133,7 @@
 //! | `δx̂`, `d̂` | the estimator's deviation and joint-torque disturbance (N·m) |
 //! | `w` | the model's input deviation, `δu + d̂` (`δu` without the estimator; `δu − c_k + d̂` with known friction) |
 //! | `b`, `f_c`, `c_k` | joint friction the model knows, and the torque that compensates it in period `k` |
+//! | `u_{k−1}`, `δx̂_{k+1|k}` | with the delay the model knows: the command that drives period `k`, and the deviation predicted at its end |
 //! | `δx̄_i`, `w̄_i` | a stage's linearization point along the plan, as deviations |
 pub use nalgebra;
 

@@ -142,6 +142,18 @@ pub struct LtvTracker<D: Dynamics> {
     /// Whether the last applied torque held a joint at its effort limit (the next update then
     /// holds `d̂`).
     saturated: bool,
+    /// With the input delay the model knows ([`TrackerConfig::model_delay`]): the model input
+    /// `u − τ* − c` of the command sent last, the period it drives, and whether it is at an
+    /// effort limit.
+    model_delay: bool,
+    pending: DVector<f64>,
+    pending_for: Option<usize>,
+    pending_saturated: bool,
+    /// Whether this step plans from a predicted state rather than a measured one, and
+    /// whether the last step sent the reference's torque without a plan (the first of a
+    /// delayed loop).
+    from_prediction: bool,
+    sent_nominal: bool,
     /// Along the nominal or along the plan ([`TrackerConfig::linearization`]), and the plan
     /// and buffers of the latter.
     linearization: Linearization,
@@ -343,6 +355,12 @@ impl<D: Dynamics> LtvTracker<D> {
             planned_next: DVector::zeros(2 * nv),
             input_offset: DVector::zeros(nv),
             saturated: false,
+            model_delay: config.model_delay,
+            pending: DVector::zeros(nv),
+            pending_for: None,
+            pending_saturated: false,
+            from_prediction: false,
+            sent_nominal: false,
             linearization: config.linearization,
             plan_rk4: (config.plan_defect == crate::PlanDefect::Rk4)
                 .then_some((config.ts, config.substeps)),
@@ -669,6 +687,8 @@ impl<D: Dynamics> LtvTracker<D> {
     /// `x_{k+i+1} = x*_{k+i+1} ⊕ δx_{i+1}`, `δx_{i+1} = A_i δx_i + B_i δu*_i + d_i` from the
     /// measured `δx_0`, into `plan` (resized on first use). With limits this is the QP's
     /// solution (also when a fallback was applied instead: [`StepOutput::report`] says so).
+    /// With the input delay the model knows, `k` is the node the step planned from (one past
+    /// the step) and `δx_0` its predicted deviation.
     /// Costs one forward pass over the horizon; the step itself computes the first move only.
     pub fn plan_into(&mut self, plan: &mut Plan) -> Result<(), TrackError> {
         let (nq, nv, n) = (self.model.nq(), self.model.nv(), self.horizon);
@@ -682,6 +702,14 @@ impl<D: Dynamics> LtvTracker<D> {
             return Err(TrackError::Setting {
                 what: "plan",
                 message: "an open-loop tracker applies τ* and has no plan".into(),
+            });
+        }
+        if self.sent_nominal {
+            return Err(TrackError::Setting {
+                what: "plan",
+                message: "the first step of a delayed loop sends τ* and plans nothing: the \
+                          next step has a plan"
+                    .into(),
             });
         }
         match &self.constrained {
@@ -767,9 +795,16 @@ impl<D: Dynamics> LtvTracker<D> {
         self.prefetch_stopped.as_deref()
     }
 
-    /// Number of control steps the nominal supports (`len − N`).
+    /// Number of control steps the nominal supports (`len − N`; one fewer with the input
+    /// delay the model knows, whose step `k` plans from node `k + 1`).
     pub fn max_steps(&self) -> usize {
-        self.nominal.len() - self.horizon
+        (self.nominal.len() - self.horizon).saturating_sub(usize::from(self.model_delay))
+    }
+
+    /// The node the last step planned from ([`Self::plan_into`]'s `k`): the step, or with the
+    /// input delay the model knows the node after it; `None` before the first step.
+    pub fn plan_node(&self) -> Option<usize> {
+        self.last_step
     }
 
     pub fn nominal(&self) -> &NominalTrajectory {
@@ -884,7 +919,7 @@ impl<D: Dynamics> LtvTracker<D> {
         if k >= self.max_steps() {
             return Err(TrackError::ReferenceTooShort {
                 step: k,
-                needed: k.saturating_add(self.horizon),
+                needed: k.saturating_add(self.horizon + usize::from(self.model_delay)),
                 last: self.nominal.len() - 1,
             });
         }
@@ -921,13 +956,27 @@ impl<D: Dynamics> LtvTracker<D> {
             &mut self.dx,
         )?;
         self.filter_measurement(k)?;
+        // With the input delay the model knows, the command sent last drives this period:
+        // the step plans the next one from the state this one ends in.
+        self.from_prediction = self.model_delay && self.pending_for == Some(k);
+        self.sent_nominal = self.model_delay && !self.from_prediction;
+        if self.sent_nominal {
+            self.first_delayed_command(k, u);
+            return Ok(());
+        }
+        let node = if self.from_prediction {
+            self.predict_pending(k);
+            k + 1
+        } else {
+            k
+        };
         self.input_offset.copy_from(&self.disturbance);
         if !self.model_friction.is_empty() {
             for j in 0..nv {
-                self.input_offset[j] -= self.reference_compensation(k, j);
+                self.input_offset[j] -= self.reference_compensation(node, j);
             }
         }
-        if let Err(e) = self.solve_step(k, x, u) {
+        if let Err(e) = self.solve_step(node, x, u) {
             // The filter goes back to its prediction, so that the step can be retried.
             if let Some(estimator) = self.estimator.as_mut() {
                 estimator.restore();
@@ -935,26 +984,92 @@ impl<D: Dynamics> LtvTracker<D> {
             return Err(e);
         }
         if !self.model_friction.is_empty() {
-            self.compensate_friction(k, u);
+            self.compensate_friction(node, u);
         }
-        // The applied deviation less the friction compensation (the model's plant has no
-        // friction: compensation and friction cancel); the model's input is that plus d̂.
-        self.last_du.copy_from(u);
-        self.last_du -= &self.tau_star[k];
-        self.last_du -= &self.compensation;
-        if let Some(estimator) = self.estimator.as_mut() {
+        let at_effort = self.model_input(node, u);
+        if self.from_prediction {
+            // Period k ran on the command sent last; this one drives period k + 1.
+            self.saturated = self.pending_saturated;
+            self.predicted_for = self.estimator.as_ref().map(|_| k + 1);
+            self.pending.copy_from(&self.last_du);
+            self.pending_for = Some(k + 1);
+            self.pending_saturated = at_effort;
+        } else if let Some(estimator) = self.estimator.as_mut() {
             let stage = &self.stages[0];
             estimator.predict(&stage.a, &stage.b, &stage.d, &self.last_du);
             self.predicted_for = Some(k + 1);
-            self.saturated = self
-                .constrained
-                .as_ref()
-                .is_some_and(|constrained| constrained.at_effort(u));
+            self.saturated = at_effort;
         }
+        self.last_du += &self.disturbance;
+        self.last_step = Some(node);
+        self.output.k = k;
+        Ok(())
+    }
+
+    /// `last_du = u − τ*_node − c`: the applied deviation less the friction compensation (the
+    /// model's plant has no friction: compensation and friction cancel), the model's input
+    /// but for `d̂`. Whether `u` is at an effort limit.
+    fn model_input(&mut self, node: usize, u: &DVector<f64>) -> bool {
+        self.last_du.copy_from(u);
+        self.last_du -= &self.tau_star[node];
+        self.last_du -= &self.compensation;
+        self.constrained
+            .as_ref()
+            .is_some_and(|constrained| constrained.at_effort(u))
+    }
+
+    /// The first command of a delayed loop (the first step, or one after a skip): the plant
+    /// holds it through this period and the next, longer than any plan of one period
+    /// assumes, so the tracker sends the reference's own torque `τ*_k + c*_k` and plans from
+    /// the next step on, from the state that torque leads to.
+    fn first_delayed_command(&mut self, k: usize, u: &mut DVector<f64>) {
+        let nv = u.len();
+        u.copy_from(&self.tau_star[k]);
+        self.compensation.fill(0.0);
+        if !self.model_friction.is_empty() {
+            for j in 0..nv {
+                self.compensation[j] = self.reference_compensation(k, j);
+            }
+            *u += &self.compensation;
+        }
+        if let Some(constrained) = self.constrained.as_ref() {
+            constrained.clamp_effort(u);
+        }
+        self.output.report = None;
+        // The model input over period k, and over period k + 1 (node k + 1) below.
+        let at_effort = self.model_input(k, u);
+        if let Some(estimator) = self.estimator.as_mut() {
+            let first = self.next_node + 1 - self.horizon;
+            let stage = &self.stages[k - first];
+            estimator.predict(&stage.a, &stage.b, &stage.d, &self.last_du);
+            self.predicted_for = Some(k + 1);
+            self.saturated = at_effort;
+        }
+        self.pending.copy_from(&self.last_du);
+        self.pending += &self.tau_star[k];
+        self.pending -= &self.tau_star[k + 1];
+        self.pending_for = Some(k + 1);
+        self.pending_saturated = at_effort;
         self.last_du += &self.disturbance;
         self.last_step = Some(k);
         self.output.k = k;
-        Ok(())
+    }
+
+    /// The deviation at the end of period `k` under the command sent last (`pending`): the
+    /// filter's time update through stage `k`, or without a filter the model's
+    /// `A_k δx + B_k w + d_k`, into `dx`.
+    fn predict_pending(&mut self, k: usize) {
+        let first = self.next_node + 1 - self.horizon;
+        let stage = &self.stages[k - first];
+        if let Some(estimator) = self.estimator.as_mut() {
+            estimator.predict(&stage.a, &stage.b, &stage.d, &self.pending);
+            self.dx.copy_from(&estimator.deviation());
+        } else {
+            self.planned_next.gemv(1.0, &stage.a, &self.dx, 0.0);
+            self.planned_next.gemv(1.0, &stage.b, &self.pending, 1.0);
+            self.planned_next += &stage.d;
+            self.dx.copy_from(&self.planned_next);
+        }
     }
 
     /// `c*_k` of joint `j`: the torque that cancels the model's joint friction along the
@@ -1041,7 +1156,7 @@ impl<D: Dynamics> LtvTracker<D> {
             self.mpc_window_current = false;
             let (nq, nv) = (self.model.nq(), self.model.nv());
             let first = &mut self.first;
-            if self.estimator.is_some() {
+            if self.estimator.is_some() || self.from_prediction {
                 first.tangent.copy_from(&self.dx.rows(0, nv));
                 self.model
                     .integrate_into(&self.nominal.q[k], &first.tangent, &mut first.q)?;

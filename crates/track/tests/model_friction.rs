@@ -1,26 +1,21 @@
 //! Joint friction the model knows ([`TrackerConfig::model_friction`]): compensated on top of
 //! the solve, it makes a plant with that friction track as the frictionless plant does, and
 //! the estimator's `d̂` does not count it a second time.
+mod common;
+
+use common::{planar_sine, planar_sine_config, TS};
 use recede_robot::simulate::JointFriction;
-use recede_robot::{NominalTrajectory, PlanarTwoLink, Sinusoid};
+use recede_robot::{NominalTrajectory, PlanarTwoLink};
 use recede_track::nalgebra::DVector;
 use recede_track::{
-    ConstraintMode, EstimatorConfig, LtvTracker, Measurement, RobotPlant, Solver, TrackWeights,
-    TrackerConfig,
+    ConstraintMode, EstimatorConfig, LtvTracker, Measurement, RobotPlant, TrackerConfig,
 };
 
-const TS: f64 = 0.005;
 const STEPS: usize = 600;
 
-/// A sinusoid on both joints, reversing its velocity every 0.6 and 0.9 s: Coulomb friction
-/// flips sign within the run.
+/// The velocities reverse within the run: Coulomb friction flips sign.
 fn nominal(model: &PlanarTwoLink) -> NominalTrajectory {
-    let path = Sinusoid {
-        center: DVector::from_vec(vec![0.3, -0.4]),
-        amplitude: DVector::from_vec(vec![0.4, 0.5]),
-        frequency: DVector::from_vec(vec![0.8, 0.55]),
-    };
-    NominalTrajectory::sample(model, &path, TS, STEPS + 21).unwrap()
+    planar_sine(model, STEPS + 21)
 }
 
 struct Run {
@@ -59,12 +54,7 @@ fn run_per_joint(
 ) -> Run {
     let model = PlanarTwoLink::default();
     let nominal = nominal(&model);
-    let mut config = TrackerConfig::default_for(2);
-    config.ts = TS;
-    config.weights = TrackWeights::uniform(2, 1e4, 1.0, 1e-3);
-    config.solver = Solver::Riccati;
-    config.constraints = constraints;
-    config.estimator = estimator;
+    let mut config = planar_sine_config(constraints, estimator);
     config.model_friction = model_friction.to_vec();
     let mut tracker = LtvTracker::new(model, nominal.clone(), &config).unwrap();
     if constraints == ConstraintMode::Urdf {

@@ -174,6 +174,12 @@ class Tracker:
     (`b v̄ + f_c tanh(v̄* / 1e-3)`, `v̄` the planned and `v̄*` the reference's velocity over
     the period), as `--model-damping`, `--model-friction`. Each of the three is one number
     for every joint or a sequence of one per joint (`nv`, in model order); `None` is zero.
+    `model_delay=True`: the loop applies each torque one period late (what `step` returns at
+    step `k` drives period `k + 1`), as `recede track --model-delay`. Each step predicts the
+    state at the end of the current period under the torque returned before and plans the
+    next period from there; the first step returns the reference's own torque `τ*_0` (the
+    plant holds it through two periods), and `prediction` then refuses until the next step.
+    Along the nominal only (`linearize="nominal"`).
 
     `linearize`, as `recede track --linearize`: `"nominal"` (every stage along the
     reference), `"rti"` (real-time iteration: every stage, every step, along the last plan
@@ -204,7 +210,8 @@ class Tracker:
     """What the last step did (empty before the first)."""
     prediction: dict[str, Array]
     """The plan of the last step over the horizon: `t (N,)`, `q (N, nq)`, `v (N, nv)`
-    (states at steps `k+1 … k+N`), `u (N, nv)` (inputs at steps `k … k+N−1`)."""
+    (states at steps `k+1 … k+N`), `u (N, nv)` (inputs at steps `k … k+N−1`); with
+    `model_delay`, `k` is the step after the last (the period its torque drives)."""
     estimate: Estimate | None
     """What the estimator made of the last step's measurement: `None` without estimator
     (and before the first step), else `k`, `q` (`nq`, the estimated configuration), `v`
@@ -236,6 +243,7 @@ class Tracker:
         model_armature: float | Sequence[float] | None = None,
         model_damping: float | Sequence[float] | None = None,
         model_friction: float | Sequence[float] | None = None,
+        model_delay: bool = False,
         linearize: Literal["nominal", "rti", "sqp"] = "nominal",
         sqp_tolerance: float = 1e-8,
         sqp_iterations: int = 20,
@@ -251,9 +259,9 @@ class Tracker:
         (`measure="position"`, the default with `offset_free`) `v` may be omitted: it is
         not used; otherwise omitting it raises `recede.Error`."""
     def set_reference(self, reference: Reference, from_step: int | None = None) -> int:
-        """Replace the reference from step `from_step` (default: the next step, `k`) on:
-        the new reference's `t = 0` is that step. Returns how many stages of the horizon
-        were prepared again."""
+        """Replace the reference from step `from_step` (default: the next step, `k`; with
+        `model_delay`, `k + 1`, the torque of period `k` being sent) on: the new reference's
+        `t = 0` is that step. Returns how many stages of the horizon were prepared again."""
     def push_reference(self, q: ArrayLike, v: ArrayLike | None = None, a: ArrayLike | None = None) -> None:
         """Append one sample (`nv` joint coordinates) after the last; `v`, `a` default to
         backward differences with the previous samples."""
@@ -266,7 +274,7 @@ def track(robot: Robot, **scenario: Any) -> dict[str, Any]:
     Keywords are the flags of `recede track` with `_` for `-` (`duration`, `ts`, `horizon`,
     `reference` ("sine", "minjerk", "step" or a `Reference`), `reference_csv`, `amplitude`,
     `frequency`, `offset`, `mismatch`, `payload`, `damping`, `friction`,
-    `armature`, `model_armature`, `model_damping`, `model_friction`, `encoder_resolution`, `encoder_noise`, `delay`, `bias`, `random_disturbance`,
+    `armature`, `model_armature`, `model_damping`, `model_friction`, `encoder_resolution`, `encoder_noise`, `delay`, `model_delay`, `bias`, `random_disturbance`,
     `noise`, `seed`, `solver`, `constraints`, `first_stage`, `terminal`, `w_position`,
     `w_velocity`, `w_torque`, `prefetch`, `open_loop`, `no_defect`, `substeps`,
     `limit_margin`, `torque_rate`, `qp_solver`, `qp_iterations`, `qp_time_limit`,
