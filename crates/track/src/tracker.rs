@@ -960,16 +960,23 @@ impl<D: Dynamics> LtvTracker<D> {
         // the step plans the next one from the state this one ends in.
         self.from_prediction = self.model_delay && self.pending_for == Some(k);
         self.sent_nominal = self.model_delay && !self.from_prediction;
+        let delayed = if self.sent_nominal {
+            self.first_delayed_command(k, u)
+        } else if self.from_prediction {
+            self.predict_pending(k)
+        } else {
+            Ok(())
+        };
+        if let Err(e) = delayed {
+            if let Some(estimator) = self.estimator.as_mut() {
+                estimator.restore();
+            }
+            return Err(e);
+        }
         if self.sent_nominal {
-            self.first_delayed_command(k, u);
             return Ok(());
         }
-        let node = if self.from_prediction {
-            self.predict_pending(k);
-            k + 1
-        } else {
-            k
-        };
+        let node = k + usize::from(self.from_prediction);
         self.input_offset.copy_from(&self.disturbance);
         if !self.model_friction.is_empty() {
             for j in 0..nv {
@@ -1022,7 +1029,8 @@ impl<D: Dynamics> LtvTracker<D> {
     /// holds it through this period and the next, longer than any plan of one period
     /// assumes, so the tracker sends the reference's own torque `τ*_k + c*_k` and plans from
     /// the next step on, from the state that torque leads to.
-    fn first_delayed_command(&mut self, k: usize, u: &mut DVector<f64>) {
+    fn first_delayed_command(&mut self, k: usize, u: &mut DVector<f64>) -> Result<(), TrackError> {
+        let stage_k = self.stage_at(k)?;
         let nv = u.len();
         u.copy_from(&self.tau_star[k]);
         self.compensation.fill(0.0);
@@ -1039,8 +1047,7 @@ impl<D: Dynamics> LtvTracker<D> {
         // The model input over period k, and over period k + 1 (node k + 1) below.
         let at_effort = self.model_input(k, u);
         if let Some(estimator) = self.estimator.as_mut() {
-            let first = self.next_node + 1 - self.horizon;
-            let stage = &self.stages[k - first];
+            let stage = &self.stages[stage_k];
             estimator.predict(&stage.a, &stage.b, &stage.d, &self.last_du);
             self.predicted_for = Some(k + 1);
             self.saturated = at_effort;
@@ -1053,14 +1060,34 @@ impl<D: Dynamics> LtvTracker<D> {
         self.last_du += &self.disturbance;
         self.last_step = Some(k);
         self.output.k = k;
+        Ok(())
+    }
+
+    /// The index of stage `k` in the window, which is moved on to start at `k` where it does
+    /// not hold it (after a skipped step).
+    fn stage_at(&mut self, k: usize) -> Result<usize, TrackError> {
+        let first = (self.next_node + 1).saturating_sub(self.horizon);
+        if k < first {
+            return Err(TrackError::Setting {
+                what: "step",
+                message: format!(
+                    "step {k} is before the stages of the last step ({first} on): step on"
+                ),
+            });
+        }
+        if k > self.next_node {
+            self.advance_window(k)?;
+            return Ok(0);
+        }
+        Ok(k - first)
     }
 
     /// The deviation at the end of period `k` under the command sent last (`pending`): the
     /// filter's time update through stage `k`, or without a filter the model's
     /// `A_k δx + B_k w + d_k`, into `dx`.
-    fn predict_pending(&mut self, k: usize) {
-        let first = self.next_node + 1 - self.horizon;
-        let stage = &self.stages[k - first];
+    fn predict_pending(&mut self, k: usize) -> Result<(), TrackError> {
+        let stage_k = self.stage_at(k)?;
+        let stage = &self.stages[stage_k];
         if let Some(estimator) = self.estimator.as_mut() {
             estimator.predict(&stage.a, &stage.b, &stage.d, &self.pending);
             self.dx.copy_from(&estimator.deviation());
@@ -1070,6 +1097,7 @@ impl<D: Dynamics> LtvTracker<D> {
             self.planned_next += &stage.d;
             self.dx.copy_from(&self.planned_next);
         }
+        Ok(())
     }
 
     /// `c*_k` of joint `j`: the torque that cancels the model's joint friction along the

@@ -97,3 +97,36 @@ fn the_delay_is_compensated_along_the_nominal_with_feedback() {
     let delayed = LtvTracker::new(model, nominal(&model), &config).unwrap();
     assert_eq!(delayed.max_steps() + 1, plain.max_steps());
 }
+
+#[test]
+fn a_skipped_step_starts_the_delayed_loop_again() {
+    let model = PlanarTwoLink::default();
+    let nominal = nominal(&model);
+    for horizon in [1, 20] {
+        let mut config = planar_sine_config(ConstraintMode::Urdf, None);
+        config.horizon = horizon;
+        config.model_delay = true;
+        let mut tracker = LtvTracker::new(model, nominal.clone(), &config).unwrap();
+        let tau = tracker.tau_star().to_vec();
+        // Steps 0, 1, 2, then 40 (a skip past the window), 41.
+        for (k, sends_nominal) in [(0, true), (1, false), (2, false), (40, true), (41, false)] {
+            let u = tracker
+                .step(k, &nominal.q[k], &nominal.v[k])
+                .unwrap()
+                .u
+                .clone();
+            // The first command after a start or a skip is the reference's torque; the
+            // others are planned (the plant ran period 1 on τ*_0, ~1 N·m off τ*_1 here).
+            if sends_nominal {
+                assert_eq!(u, tau[k], "N = {horizon}, step {k}");
+            } else {
+                assert!(
+                    u.iter().all(|x| x.is_finite()) && u != tau[k],
+                    "N = {horizon}, step {k}"
+                );
+            }
+        }
+        // A step before the last one's stages is refused, not a panic.
+        assert!(tracker.step(5, &nominal.q[5], &nominal.v[5]).is_err());
+    }
+}
