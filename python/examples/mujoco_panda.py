@@ -23,7 +23,8 @@ inertia scaled, joint damping, rotor inertia, and MuJoCo's dry friction (a const
 true stick-slip, not recede's smooth model). `--offset-free` runs the tracker with its Kalman
 filter and disturbance state, measuring positions only (MuJoCo's `qpos`). `--model-armature`
 gives the tracker's model a rotor inertia that MuJoCo's plant has too, `--model-damping` and
-`--model-frictionloss` joint friction (which the tracker compensates).
+`--model-frictionloss` joint friction (which the tracker compensates). `--delay` applies each
+torque one period late; `--model-delay` also tells the tracker (`Tracker(model_delay=True)`).
 
 Prints the model check, the max tracking error over t >= 1 s and the solver statuses. Exit
 code 0 when the error is within the bound (1e-4 rad, or `--error-bound`) and every step was
@@ -307,6 +308,11 @@ def main(argv: list[str] | None = None) -> int:
     effects.add_argument("--damping", type=float, default=0.0, help="joint damping (N·m·s/rad)")
     effects.add_argument("--armature", type=float, default=0.0, help="rotor inertia (kg·m²)")
     effects.add_argument("--frictionloss", type=float, default=0.0, help="MuJoCo dry friction (N·m)")
+    effects.add_argument(
+        "--delay",
+        action="store_true",
+        help="MuJoCo applies each torque one period late (the first also in period 0)",
+    )
     parser.add_argument(
         "--model-armature",
         type=float,
@@ -325,6 +331,11 @@ def main(argv: list[str] | None = None) -> int:
         default=0.0,
         help="dry friction the tracker's model knows (N·m, its model_friction); MuJoCo's "
         "plant has it too, as frictionloss",
+    )
+    parser.add_argument(
+        "--model-delay",
+        action="store_true",
+        help="the tracker knows the one-period delay (its model_delay); MuJoCo's plant has it too",
     )
     parser.add_argument(
         "--offset-free",
@@ -423,7 +434,12 @@ def main(argv: list[str] | None = None) -> int:
         model_armature=args.model_armature,
         model_damping=args.model_damping,
         model_friction=args.model_frictionloss,
+        model_delay=args.model_delay,
     )
+    delayed = args.delay or args.model_delay
+    if delayed:
+        known = "known" if args.model_delay else "not known"
+        print(f"  plant: each torque applied one period late ({known} to the tracker)")
     nominal = reference.sample(robot, ts=TS)
     steps = round(args.duration / TS)  # as `recede track`: 600 steps for 3 s
     if tracker.steps < steps:
@@ -440,6 +456,7 @@ def main(argv: list[str] | None = None) -> int:
     statuses: collections.Counter[str] = collections.Counter()
     applied: collections.Counter[str] = collections.Counter()
     constraint_rows = 0
+    sent = None
     for k in range(steps):
         theta = data.qpos.copy()
         v = data.qvel.copy()
@@ -453,7 +470,9 @@ def main(argv: list[str] | None = None) -> int:
         statuses[stats["status"]] += 1
         applied[stats["applied"]] += 1
         tau_log[k] = tau
-        data.ctrl[:] = tau
+        # A delayed plant runs on the torque sent a step before (the first one also now).
+        data.ctrl[:] = sent if delayed and sent is not None else tau
+        sent = tau
         for _ in range(SUBSTEPS):
             mujoco.mj_step(model, data)
         constraint_rows = max(constraint_rows, data.nefc)
@@ -465,7 +484,9 @@ def main(argv: list[str] | None = None) -> int:
     effort = robot.effort_limit
     saturated = int((np.abs(tau_log) > effort * (1 + 1e-9)).any(axis=1).sum())
     inside = bool(((q_log >= robot.lower) & (q_log <= robot.upper)).all())
-    solved = sum(statuses[name] for name in SOLVED) == steps
+    # With model_delay the first step sends the reference's torque without a solve.
+    nominal_steps = statuses["nominal"] if args.model_delay else 0
+    solved = sum(statuses[name] for name in SOLVED) + nominal_steps == steps
     print(
         f"{robot.name} in MuJoCo: {robot.nv} joints, Ts = {TS} s, N = {HORIZON}, {steps} steps "
         f"({steps * TS:g} s), sine {robot.default_amplitude} rad at {robot.default_frequency} Hz, "
