@@ -270,6 +270,56 @@ fn damping_on_a_light_joint_is_simulated_stably() {
     assert!(((asked - fine) / fine).abs() < 1e-6, "{asked} vs {fine}");
 }
 
+/// `urdf` takes each joint's `<dynamics>` from the URDF: the xArm7's gives damping 10, 10, 5,
+/// 5, 5, 2, 2 N·m·s/rad and friction 1 N·m. In the plant alone it is a large unmodeled
+/// friction; known to the model as well, it is compensated.
+#[test]
+fn urdf_dynamics_become_the_plants_or_the_models_joint_friction() {
+    let run = |flags: &[&str]| -> serde_json::Value {
+        let mut args = vec![
+            "track",
+            "--robot",
+            "xarm7",
+            "--duration",
+            "0.6",
+            "--settle-time",
+            "0.3",
+            "--json",
+        ];
+        args.extend_from_slice(flags);
+        let (ok, stdout, stderr) = recede(&args);
+        assert!(ok, "{args:?}: {stderr}");
+        serde_json::from_str(&stdout).unwrap()
+    };
+    let urdf = serde_json::json!([10.0, 10.0, 5.0, 5.0, 5.0, 2.0, 2.0]);
+    let unknown = run(&["--damping", "urdf", "--friction", "urdf"]);
+    let known = run(&["--model-damping", "urdf", "--model-friction", "urdf"]);
+    assert_eq!(unknown["settings"]["damping"], urdf);
+    assert_eq!(unknown["settings"]["friction"], 1.0);
+    assert_eq!(known["settings"]["model_damping"], urdf);
+    assert_eq!(known["settings"]["model_friction"], 1.0);
+    assert_eq!(known["settings"]["damping"], 0.0);
+    let max_error = |s: &serde_json::Value| s["max_tracking_error_rad"].as_f64().unwrap();
+    let (e_unknown, e_known) = (max_error(&unknown), max_error(&known));
+    // Measured 0.232 and 4.9e-4 rad.
+    assert!(e_known < 1e-2 * e_unknown, "{e_known:e} vs {e_unknown:e}");
+    // A URDF without <dynamics> gives zeros; `urdf` is no number for the rotor inertia.
+    let (ok, stdout, _) = recede(&[
+        "track",
+        "--robot",
+        "planar_2link",
+        "--duration",
+        "0.05",
+        "--damping",
+        "urdf",
+        "--json",
+    ]);
+    assert!(ok);
+    let planar: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    assert_eq!(planar["settings"]["damping"], 0.0);
+    track_fails("--armature", "urdf", "`urdf` is not a number");
+}
+
 #[test]
 fn plant_effects_take_one_value_per_joint() {
     let dir = std::env::temp_dir().join(format!("recede-per-joint-{}", std::process::id()));

@@ -330,6 +330,19 @@ def test_plant_and_model_effects_take_one_value_per_joint(planar):
     raises_error(lambda: recede.track(planar, duration=0.05, bias=[0.1, float("inf")]), "bias")
 
 
+def test_urdf_takes_each_joints_dynamics_from_the_urdf(panda, planar):
+    # The Panda's URDF gives every arm joint <dynamics damping="0.003" friction="0.0">; the
+    # planar arm's gives none (zeros).
+    run = recede.track(panda, duration=0.05, model_damping="urdf", friction="urdf")
+    assert run["summary"]["settings"]["model_damping"] == 0.003
+    assert run["summary"]["settings"]["friction"] == 0.0
+    assert recede.track(planar, duration=0.05, damping="urdf")["summary"]["settings"]["damping"] == 0.0
+    reference = recede.Reference.sine(panda, duration=0.1)
+    recede.Tracker(panda, reference, model_damping="urdf", model_friction="urdf")
+    raises_error(lambda: recede.Tracker(panda, reference, model_damping="URDF"), '"urdf"')
+    raises_error(lambda: recede.track(planar, duration=0.05, armature="urdf"), "armature")
+
+
 def test_a_trackers_model_armature_enters_its_nominal_torque(planar):
     # Fed the reference's own states, each tracker applies its τ*_k plus a small feedback to
     # the discretization's defect; with the rotor inertia in the model τ*_k grows by I_m a*_k:

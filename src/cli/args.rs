@@ -231,6 +231,36 @@ pub fn parse_joint_values_non_negative(text: &str) -> Result<JointValues, String
     }
 }
 
+/// A joint friction flag's value: numbers ([`parse_joint_values_non_negative`]), or `urdf`
+/// for each joint's `<dynamics>` value in the robot's URDF.
+#[derive(Debug, Clone, PartialEq)]
+pub enum JointSource {
+    Values(JointValues),
+    Urdf,
+}
+
+impl JointSource {
+    /// The values, or those `pick` takes from each moving joint of `model`.
+    pub fn resolve(
+        &self,
+        model: &recede_robot::RobotModel,
+        pick: impl Fn(&recede_robot::Joint) -> f64,
+    ) -> JointValues {
+        match self {
+            Self::Values(values) => values.clone(),
+            Self::Urdf => JointValues::from_joints(model.joints.iter().map(pick)),
+        }
+    }
+}
+
+/// [`JointSource`] from `urdf` or numbers.
+pub fn parse_joint_source(text: &str) -> Result<JointSource, String> {
+    if text.trim() == "urdf" {
+        return Ok(JointSource::Urdf);
+    }
+    parse_joint_values_non_negative(text).map(JointSource::Values)
+}
+
 /// A whole number ≥ 0 that fits a `usize`.
 fn parse_whole(text: &str) -> Result<usize, String> {
     text.trim().parse().map_err(|e: std::num::ParseIntError| {

@@ -1,9 +1,9 @@
 //! `recede track`: closed-loop tracking of joint references on an arm.
 use super::args::{
-    choice, name_of, parse_finite, parse_horizon, parse_joint_values,
+    choice, name_of, parse_finite, parse_horizon, parse_joint_source, parse_joint_values,
     parse_joint_values_non_negative, parse_list_value, parse_non_negative, parse_positive,
-    parse_push, parse_substeps, List, QpChoice, CONSTRAINTS, LINEARIZATIONS, MEASUREMENTS,
-    PLAN_DEFECTS, QP_SOLVERS, REFERENCES, SOLVERS, TERMINALS,
+    parse_push, parse_substeps, JointSource, List, QpChoice, CONSTRAINTS, LINEARIZATIONS,
+    MEASUREMENTS, PLAN_DEFECTS, QP_SOLVERS, REFERENCES, SOLVERS, TERMINALS,
 };
 use super::robot_args::RobotArgs;
 use anyhow::{Context, Result};
@@ -74,13 +74,15 @@ pub struct TrackArgs {
     #[arg(long, default_value = "0", value_parser = parse_non_negative, help_heading = "Simulation")]
     payload: f64,
     /// Viscous damping of the simulated robot's joints, torque −b·q̇ [N·m·s/rad]: one value
-    /// for every joint, or one per joint as B1,B2,… in model order.
-    #[arg(long, value_name = "B[,...]", default_value = "0", value_parser = parse_joint_values_non_negative, help_heading = "Simulation")]
-    damping: JointValues,
+    /// for every joint, one per joint as B1,B2,… in model order, or `urdf` for the URDF's
+    /// dynamics element (its damping).
+    #[arg(long, value_name = "B[,...]|urdf", default_value = "0", value_parser = parse_joint_source, help_heading = "Simulation")]
+    damping: JointSource,
     /// Coulomb (dry) friction of the simulated robot's joints, torque
-    /// −f_c·tanh(q̇ / 1e-3 rad/s) [N·m]: one value for every joint, or one per joint.
-    #[arg(long, value_name = "F[,...]", default_value = "0", value_parser = parse_joint_values_non_negative, help_heading = "Simulation")]
-    friction: JointValues,
+    /// −f_c·tanh(q̇ / 1e-3 rad/s) [N·m]: one value for every joint, one per joint, or `urdf`
+    /// for the URDF's dynamics element (its friction).
+    #[arg(long, value_name = "F[,...]|urdf", default_value = "0", value_parser = parse_joint_source, help_heading = "Simulation")]
+    friction: JointSource,
     /// Armature (rotor inertia) added to the simulated robot's joints: M(q) + diag(I_a)
     /// [kg·m²]; one value for every joint, or one per joint.
     #[arg(long, value_name = "I[,...]", default_value = "0", value_parser = parse_joint_values_non_negative, help_heading = "Simulation")]
@@ -91,14 +93,14 @@ pub struct TrackArgs {
     model_armature: JointValues,
     /// Viscous damping the controller's model knows (the plant has it too, plus --damping):
     /// the controller adds b·v̄ to its torque, v̄ the velocity it plans over the period
-    /// [N·m·s/rad]; one value for every joint, or one per joint.
-    #[arg(long, value_name = "B[,...]", default_value = "0", value_parser = parse_joint_values_non_negative, help_heading = "Simulation")]
-    model_damping: JointValues,
+    /// [N·m·s/rad]; one value for every joint, one per joint, or `urdf`.
+    #[arg(long, value_name = "B[,...]|urdf", default_value = "0", value_parser = parse_joint_source, help_heading = "Simulation")]
+    model_damping: JointSource,
     /// Coulomb friction the controller's model knows (the plant has it too, plus
     /// --friction): the controller adds f_c·tanh(v̄* / 1e-3 rad/s), v̄* the reference's
-    /// velocity over the period [N·m]; one value for every joint, or one per joint.
-    #[arg(long, value_name = "F[,...]", default_value = "0", value_parser = parse_joint_values_non_negative, help_heading = "Simulation")]
-    model_friction: JointValues,
+    /// velocity over the period [N·m]; one value for every joint, one per joint, or `urdf`.
+    #[arg(long, value_name = "F[,...]|urdf", default_value = "0", value_parser = parse_joint_source, help_heading = "Simulation")]
+    model_friction: JointSource,
     /// Encoder resolution of the measured joint positions [rad]: the controller sees
     /// round(q / r)·r (0 = exact).
     #[arg(long, default_value = "0", value_parser = parse_non_negative, help_heading = "Simulation")]
@@ -580,12 +582,25 @@ fn settings(args: &TrackArgs, robot: &LoadedRobot) -> Result<Settings> {
     scenario.tracker.model_delay = args.model_delay;
     scenario.mismatch = args.mismatch;
     scenario.payload = args.payload;
-    scenario.damping = args.damping.clone();
-    scenario.friction = args.friction.clone();
+    // `urdf`: each joint's <dynamics>, as the URDF gives it (checked as the numbers are).
+    let model = &robot.model;
+    scenario.damping = args.damping.resolve(model, |j| j.damping);
+    scenario.friction = args.friction.resolve(model, |j| j.friction);
     scenario.armature = args.armature.clone();
     scenario.model_armature = args.model_armature.clone();
+    let model_damping = args.model_damping.resolve(model, |j| j.damping);
+    let model_friction = args.model_friction.resolve(model, |j| j.friction);
+    if let Some(bad) = model_damping
+        .first_invalid()
+        .or(model_friction.first_invalid())
+    {
+        anyhow::bail!(
+            "--model-damping, --model-friction: {bad} must be >= 0 (the URDF's <dynamics>: \
+             give the values instead)"
+        );
+    }
     scenario.tracker.model_friction =
-        recede_robot::simulate::joint_frictions(&args.model_damping, &args.model_friction, dof)
+        recede_robot::simulate::joint_frictions(&model_damping, &model_friction, dof)
             .map_err(|e| anyhow::anyhow!("--model-damping, --model-friction: {e}"))?;
     scenario.encoder_resolution = args.encoder_resolution;
     scenario.seed = args.seed;

@@ -100,6 +100,8 @@ fn robot_model(model: &PinocchioModel, locked: Vec<(String, f64)>) -> RobotModel
                 child_link: String::new(),
                 axis: [0.0, 0.0, 1.0],
                 limits,
+                damping: 0.0,
+                friction: 0.0,
             })
             .collect(),
         links: Vec::new(),

@@ -276,3 +276,38 @@ pub(crate) fn joint_values_in(
     }
     Ok(values)
 }
+
+/// [`joint_values`], or with the text `"urdf"` the value `pick` takes from each moving joint
+/// of `model` (the URDF's `<dynamics>`), in the same range.
+pub(crate) fn joint_values_or_urdf(
+    name: &str,
+    value: Option<&Bound<'_, PyAny>>,
+    model: &recede_robot::RobotModel,
+    pick: impl Fn(&recede_robot::Joint) -> f64,
+    max: f64,
+    unit: &str,
+) -> PyResult<recede_robot::simulate::JointValues> {
+    use recede_robot::simulate::JointValues;
+    let Some(text) = value.and_then(|v| v.extract::<String>().ok()) else {
+        return joint_values(name, value, model.dof(), max, unit);
+    };
+    if text != "urdf" {
+        return Err(error(format!(
+            "{name} = {text:?}: a number for every joint, a sequence of one per joint, or \
+             \"urdf\" (the URDF's <dynamics>)"
+        )));
+    }
+    let values = JointValues::from_joints(model.joints.iter().map(pick));
+    if let Some(x) = values
+        .iter()
+        .find(|x| !(x.is_finite() && (0.0..=max).contains(x)))
+    {
+        use recede_robot::display::Num;
+        return Err(error(format!(
+            "{name} = \"urdf\": the URDF gives {}: {unit}, finite, in [0, {}]",
+            Num(x),
+            Num(max)
+        )));
+    }
+    Ok(values)
+}

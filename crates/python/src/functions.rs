@@ -261,9 +261,22 @@ fn track<'py>(
             unit,
         )
     };
+    let model = &robot.loaded.model;
+    // Damping and friction may also come from the URDF's <dynamics>.
+    let from_urdf = |key: &str, damping: bool| {
+        let (pick, max, unit): (fn(&recede_robot::Joint) -> f64, _, _) = if damping {
+            (|j| j.damping, MAX_DAMPING, "a joint damping in N·m·s/rad")
+        } else {
+            (|j| j.friction, MAX_TORQUE, "a joint friction in N·m")
+        };
+        let name = format!("track: {key}");
+        crate::convert::joint_values_or_urdf(&name, kw.raw(key)?.as_ref(), model, pick, max, unit)
+    };
+    let damping = |key: &str| from_urdf(key, true);
+    let friction = |key: &str| from_urdf(key, false);
     s.tracker.model_friction = recede_robot::simulate::joint_frictions(
-        &per_joint("model_damping", MAX_DAMPING, "a joint damping in N·m·s/rad")?,
-        &per_joint("model_friction", MAX_TORQUE, "a joint friction in N·m")?,
+        &damping("model_damping")?,
+        &friction("model_friction")?,
         nv,
     )
     .map_err(|e| error(format!("track: {e}")))?;
@@ -273,8 +286,8 @@ fn track<'py>(
     s.offset = kw.or("offset", s.offset)?;
     s.mismatch = kw.or("mismatch", s.mismatch)?;
     s.payload = kw.or("payload", s.payload)?;
-    s.damping = per_joint("damping", MAX_DAMPING, "a joint damping in N·m·s/rad")?;
-    s.friction = per_joint("friction", MAX_TORQUE, "a joint friction in N·m")?;
+    s.damping = damping("damping")?;
+    s.friction = friction("friction")?;
     s.armature = per_joint("armature", MAX_ARMATURE, "a rotor inertia in kg·m²")?;
     s.model_armature = per_joint("model_armature", MAX_ARMATURE, "a rotor inertia in kg·m²")?;
     s.encoder_resolution = kw.or("encoder_resolution", s.encoder_resolution)?;

@@ -1,5 +1,7 @@
 //! `recede.Tracker`: the LTV MPC tracker, stepped by the caller's loop.
-use crate::convert::{array1, error, joint_values, stack_rows, vector, vector_into, OrRaise};
+use crate::convert::{
+    array1, error, joint_values, joint_values_or_urdf, stack_rows, vector, vector_into, OrRaise,
+};
 use crate::reference::PyReference;
 use crate::robot::PyRobot;
 use nalgebra::DVector;
@@ -502,17 +504,20 @@ impl PyTracker {
         .config(robot.get())?;
         let mut config = config;
         let nv = robot.get().nv();
-        let model_damping = joint_values(
+        let urdf = &robot.get().loaded.model;
+        let model_damping = joint_values_or_urdf(
             "model_damping",
             model_damping,
-            nv,
+            urdf,
+            |j| j.damping,
             recede::track::MAX_DAMPING,
             "a joint damping in N·m·s/rad",
         )?;
-        let model_friction = joint_values(
+        let model_friction = joint_values_or_urdf(
             "model_friction",
             model_friction,
-            nv,
+            urdf,
+            |j| j.friction,
             recede::track::MAX_TORQUE,
             "a joint friction in N·m",
         )?;

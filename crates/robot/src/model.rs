@@ -62,6 +62,11 @@ pub struct Joint {
     /// Unit axis in the joint frame.
     pub axis: [f64; 3],
     pub limits: JointLimits,
+    /// The URDF's `<dynamics damping friction>` (N·m·s/rad or N·s/m, N·m or N; 0 where it
+    /// gives none). Not part of the rigid-body dynamics: a plant or model takes them by choice
+    /// (`recede track --damping urdf`).
+    pub damping: f64,
+    pub friction: f64,
 }
 
 /// Mass properties of a rigid body in some link frame.
@@ -205,6 +210,8 @@ mod tests {
             parent_link: "a".into(),
             child_link: "b".into(),
             axis: [0.0, 0.0, 1.0],
+            damping: 0.0,
+            friction: 0.0,
             limits: JointLimits {
                 lower: -1.0,
                 upper: 1.0,

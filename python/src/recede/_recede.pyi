@@ -173,7 +173,9 @@ class Tracker:
     (N·m): joint friction the model knows, compensated on top of each solve
     (`b v̄ + f_c tanh(v̄* / 1e-3)`, `v̄` the planned and `v̄*` the reference's velocity over
     the period), as `--model-damping`, `--model-friction`. Each of the three is one number
-    for every joint or a sequence of one per joint (`nv`, in model order); `None` is zero.
+    for every joint or a sequence of one per joint (`nv`, in model order); `None` is zero;
+    `model_damping` and `model_friction` also take `"urdf"`, each joint's
+    `<dynamics damping friction>` from the robot's URDF.
     `model_delay=True`: the loop applies each torque one period late (what `step` returns at
     step `k` drives period `k + 1`), as `recede track --model-delay`. Each step predicts the
     state at the end of the current period under the torque returned before and plans the
@@ -241,8 +243,8 @@ class Tracker:
         kf_acceleration_noise: float = 0.3,
         kf_disturbance_rate: float = 30.0,
         model_armature: float | Sequence[float] | None = None,
-        model_damping: float | Sequence[float] | None = None,
-        model_friction: float | Sequence[float] | None = None,
+        model_damping: float | Sequence[float] | Literal["urdf"] | None = None,
+        model_friction: float | Sequence[float] | Literal["urdf"] | None = None,
         model_delay: bool = False,
         linearize: Literal["nominal", "rti", "sqp"] = "nominal",
         sqp_tolerance: float = 1e-8,
@@ -287,7 +289,8 @@ def track(robot: Robot, **scenario: Any) -> dict[str, Any]:
 
     The simulated plant: `bias` (N·m, also `disturbance=`; not both) is a constant torque
     added to the command; it, `damping`, `friction`, `armature` and the `model_*` three are
-    each one number for every joint or a sequence of one per joint (`nv`, in model order); `encoder_noise` (rad) is Gaussian noise on the
+    each one number for every joint or a sequence of one per joint (`nv`, in model order),
+    and the damping and friction keywords also `"urdf"` (the URDF's `<dynamics>`); `encoder_noise` (rad) is Gaussian noise on the
     measured `q` only, after `noise` and before the `encoder_resolution` rounding, drawn
     from its own stream of `seed` (0 leaves the run as it is without it); `delay=True`
     applies the torque computed at step `k` during period `k + 1` (the first command also

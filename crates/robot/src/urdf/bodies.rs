@@ -54,6 +54,8 @@ pub(super) fn assemble(
                     child_link: joint.child.link.clone(),
                     axis: [m.axis.x, m.axis.y, m.axis.z],
                     limits: m.limits,
+                    damping: joint.dynamics.as_ref().map_or(0.0, |d| d.damping),
+                    friction: joint.dynamics.as_ref().map_or(0.0, |d| d.friction),
                 });
                 links.push(Link {
                     name: joint.child.link.clone(),
