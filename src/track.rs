@@ -550,16 +550,16 @@ impl Scenario {
             JointValues::from_joints(self.tracker.model_friction.iter().map(|f| f.damping));
         let model_friction =
             JointValues::from_joints(self.tracker.model_friction.iter().map(|f| f.coulomb));
-        let per_joint = [
+        let non_negative_per_joint = [
             ("damping", &self.damping),
             ("friction", &self.friction),
             ("armature", &self.armature),
             ("model armature", &self.model_armature),
             ("model damping", &model_damping),
             ("model friction", &model_friction),
-            ("bias", &self.disturbance),
         ];
-        for (what, values) in per_joint {
+        let bias = ("bias", &self.disturbance);
+        for (what, values) in non_negative_per_joint.iter().chain([&bias]) {
             if let Err(e) = values.values(dof) {
                 return bad(what, e.to_string());
             }
@@ -576,7 +576,7 @@ impl Scenario {
         ]
         .into_iter()
         .chain(
-            per_joint[..6]
+            non_negative_per_joint
                 .iter()
                 .flat_map(|(what, values)| values.iter().map(move |v| (*what, v))),
         );
