@@ -279,7 +279,7 @@ pub(crate) fn joint_values_in(
 
 /// [`joint_values`], or with the text `"urdf"` the value `pick` takes from each moving joint
 /// of `model` (the URDF's `<dynamics>`), in the same range.
-pub(crate) fn joint_values_or_urdf(
+fn joint_values_or_urdf(
     name: &str,
     value: Option<&Bound<'_, PyAny>>,
     model: &recede_robot::RobotModel,
@@ -310,4 +310,40 @@ pub(crate) fn joint_values_or_urdf(
         )));
     }
     Ok(values)
+}
+
+/// A joint damping from Python (N·m·s/rad, up to `recede::track::MAX_DAMPING`): a number, a
+/// sequence of one per joint, `None`, or `"urdf"` for each joint's `<dynamics damping>`.
+pub(crate) fn damping_values(
+    name: &str,
+    value: Option<&Bound<'_, PyAny>>,
+    model: &recede_robot::RobotModel,
+) -> PyResult<recede_robot::simulate::JointValues> {
+    let unit = "a joint damping in N·m·s/rad";
+    joint_values_or_urdf(
+        name,
+        value,
+        model,
+        |j| j.damping,
+        recede::track::MAX_DAMPING,
+        unit,
+    )
+}
+
+/// [`damping_values`] for Coulomb friction (N·m, up to `recede::track::MAX_TORQUE`;
+/// `"urdf"`: `<dynamics friction>`).
+pub(crate) fn friction_values(
+    name: &str,
+    value: Option<&Bound<'_, PyAny>>,
+    model: &recede_robot::RobotModel,
+) -> PyResult<recede_robot::simulate::JointValues> {
+    let unit = "a joint friction in N·m";
+    joint_values_or_urdf(
+        name,
+        value,
+        model,
+        |j| j.friction,
+        recede::track::MAX_TORQUE,
+        unit,
+    )
 }

@@ -12,7 +12,7 @@ use recede::lesson::{LessonSettings, Terminal as LessonTerminal};
 use recede::setup::{check_memory, pinocchio_data_bytes};
 use recede::track::{
     reference_nominal, run_tracking_until, sample_reference, ReferenceKind, Scenario, MAX_ARMATURE,
-    MAX_DAMPING, MAX_TORQUE,
+    MAX_TORQUE,
 };
 use recede_robot::Dynamics;
 use recede_track::estimator::FilterNoise;
@@ -263,17 +263,12 @@ fn track<'py>(
     };
     let model = &robot.loaded.model;
     // Damping and friction may also come from the URDF's <dynamics>.
-    let from_urdf = |key: &str, damping: bool| {
-        let (pick, max, unit): (fn(&recede_robot::Joint) -> f64, _, _) = if damping {
-            (|j| j.damping, MAX_DAMPING, "a joint damping in N·m·s/rad")
-        } else {
-            (|j| j.friction, MAX_TORQUE, "a joint friction in N·m")
-        };
-        let name = format!("track: {key}");
-        crate::convert::joint_values_or_urdf(&name, kw.raw(key)?.as_ref(), model, pick, max, unit)
+    let damping = |key: &str| {
+        crate::convert::damping_values(&format!("track: {key}"), kw.raw(key)?.as_ref(), model)
     };
-    let damping = |key: &str| from_urdf(key, true);
-    let friction = |key: &str| from_urdf(key, false);
+    let friction = |key: &str| {
+        crate::convert::friction_values(&format!("track: {key}"), kw.raw(key)?.as_ref(), model)
+    };
     s.tracker.model_friction = recede_robot::simulate::joint_frictions(
         &damping("model_damping")?,
         &friction("model_friction")?,

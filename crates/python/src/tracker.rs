@@ -1,6 +1,7 @@
 //! `recede.Tracker`: the LTV MPC tracker, stepped by the caller's loop.
 use crate::convert::{
-    array1, error, joint_values, joint_values_or_urdf, stack_rows, vector, vector_into, OrRaise,
+    array1, damping_values, error, friction_values, joint_values, stack_rows, vector, vector_into,
+    OrRaise,
 };
 use crate::reference::PyReference;
 use crate::robot::PyRobot;
@@ -505,22 +506,8 @@ impl PyTracker {
         let mut config = config;
         let nv = robot.get().nv();
         let urdf = &robot.get().loaded.model;
-        let model_damping = joint_values_or_urdf(
-            "model_damping",
-            model_damping,
-            urdf,
-            |j| j.damping,
-            recede::track::MAX_DAMPING,
-            "a joint damping in N·m·s/rad",
-        )?;
-        let model_friction = joint_values_or_urdf(
-            "model_friction",
-            model_friction,
-            urdf,
-            |j| j.friction,
-            recede::track::MAX_TORQUE,
-            "a joint friction in N·m",
-        )?;
+        let model_damping = damping_values("model_damping", model_damping, urdf)?;
+        let model_friction = friction_values("model_friction", model_friction, urdf)?;
         config.model_friction =
             recede_robot::simulate::joint_frictions(&model_damping, &model_friction, nv)
                 .map_err(|e| error(e.to_string()))?;

@@ -216,15 +216,6 @@ impl JointValues {
         }
     }
 
-    /// The value of joint `j` (that of every joint for [`Self::Every`]; `NaN` past the end
-    /// of a list, which [`Self::values`] refuses).
-    pub fn at(&self, j: usize) -> f64 {
-        match self {
-            Self::Every(x) => *x,
-            Self::Each(values) => values.get(j).copied().unwrap_or(f64::NAN),
-        }
-    }
-
     /// The values of `n` joints; a list must have `n` entries.
     pub fn values(&self, n: usize) -> Result<Vec<f64>, JointValuesError> {
         match self {
@@ -535,8 +526,6 @@ mod tests {
             (every.to_string(), each.to_string()),
             ("0.5".into(), "0.1,0.2".into())
         );
-        assert_eq!(each.at(1), 0.2);
-        assert!(each.at(2).is_nan());
         assert_eq!(
             every.plus(&each).unwrap(),
             JointValues::Each(vec![0.6, 0.7])

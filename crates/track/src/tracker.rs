@@ -936,12 +936,7 @@ impl<D: Dynamics> LtvTracker<D> {
             });
         }
         if self.open_loop {
-            u.copy_from(&self.tau_star[k]);
-            if !self.model_friction.is_empty() {
-                for j in 0..u.len() {
-                    u[j] += self.reference_compensation(k, j);
-                }
-            }
+            self.reference_torque(k, u);
             self.last_step = Some(k);
             self.output.k = k;
             return Ok(());
@@ -1001,11 +996,8 @@ impl<D: Dynamics> LtvTracker<D> {
             self.pending.copy_from(&self.last_du);
             self.pending_for = Some(k + 1);
             self.pending_saturated = at_effort;
-        } else if let Some(estimator) = self.estimator.as_mut() {
-            let stage = &self.stages[0];
-            estimator.predict(&stage.a, &stage.b, &stage.d, &self.last_du);
-            self.predicted_for = Some(k + 1);
-            self.saturated = at_effort;
+        } else {
+            self.predict_applied(k, 0, at_effort);
         }
         self.last_du += &self.disturbance;
         self.last_step = Some(node);
@@ -1031,27 +1023,14 @@ impl<D: Dynamics> LtvTracker<D> {
     /// the next step on, from the state that torque leads to.
     fn first_delayed_command(&mut self, k: usize, u: &mut DVector<f64>) -> Result<(), TrackError> {
         let stage_k = self.stage_at(k)?;
-        let nv = u.len();
-        u.copy_from(&self.tau_star[k]);
-        self.compensation.fill(0.0);
-        if !self.model_friction.is_empty() {
-            for j in 0..nv {
-                self.compensation[j] = self.reference_compensation(k, j);
-            }
-            *u += &self.compensation;
-        }
+        self.reference_torque(k, u);
         if let Some(constrained) = self.constrained.as_ref() {
             constrained.clamp_effort(u);
         }
         self.output.report = None;
         // The model input over period k, and over period k + 1 (node k + 1) below.
         let at_effort = self.model_input(k, u);
-        if let Some(estimator) = self.estimator.as_mut() {
-            let stage = &self.stages[stage_k];
-            estimator.predict(&stage.a, &stage.b, &stage.d, &self.last_du);
-            self.predicted_for = Some(k + 1);
-            self.saturated = at_effort;
-        }
+        self.predict_applied(k, stage_k, at_effort);
         self.pending.copy_from(&self.last_du);
         self.pending += &self.tau_star[k];
         self.pending -= &self.tau_star[k + 1];
@@ -1061,6 +1040,28 @@ impl<D: Dynamics> LtvTracker<D> {
         self.last_step = Some(k);
         self.output.k = k;
         Ok(())
+    }
+
+    /// `u = τ*_k + c*_k`, the reference's own torque, with `compensation = c*_k` (zero
+    /// without known friction).
+    fn reference_torque(&mut self, k: usize, u: &mut DVector<f64>) {
+        self.compensation.fill(0.0);
+        for j in 0..self.model_friction.len() {
+            self.compensation[j] = self.reference_compensation(k, j);
+        }
+        u.copy_from(&self.tau_star[k]);
+        *u += &self.compensation;
+    }
+
+    /// The filter's time update over period `k` through stage `stage` of the window, with
+    /// the model input `last_du`; `at_effort`: whether that input held a joint at its limit.
+    fn predict_applied(&mut self, k: usize, stage: usize, at_effort: bool) {
+        if let Some(estimator) = self.estimator.as_mut() {
+            let stage = &self.stages[stage];
+            estimator.predict(&stage.a, &stage.b, &stage.d, &self.last_du);
+            self.predicted_for = Some(k + 1);
+            self.saturated = at_effort;
+        }
     }
 
     /// The index of stage `k` in the window, which is moved on to start at `k` where it does
