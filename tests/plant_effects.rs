@@ -266,8 +266,8 @@ fn damping_on_a_light_joint_is_simulated_stably() {
         summary["max_tracking_error_rad"].as_f64().unwrap()
     };
     let (asked, fine) = (run("4"), run("200"));
-    // Measured 0.1739 rad both, 7e-10 relative apart (RK4's error at the larger step).
-    assert!(((asked - fine) / fine).abs() < 1e-6, "{asked} vs {fine}");
+    // Measured 0.1739 rad both, 6.9e-10 relative apart (RK4's error at the larger step).
+    assert!(((asked - fine) / fine).abs() < 1e-8, "{asked} vs {fine}");
 }
 
 /// `urdf` takes each joint's `<dynamics>` from the URDF: the xArm7's gives damping 10, 10, 5,
@@ -444,8 +444,8 @@ fn pinocchio_armature_adds_to_the_diagonal_of_the_mass_matrix() {
         let without = plain.aba(&q, &v, &tau).unwrap();
         assert!(relative(&without, &reference) > 1e-3);
     }
-    // Measured: 5.9e-16.
-    assert!(worst < 1e-12, "relative difference {worst:.3e}");
+    // Measured: 1.9e-15 (Pinocchio's ABA against an LU solve, to rounding).
+    assert!(worst < 1e-14, "relative difference {worst:.3e}");
     // Zero armature: the model as loaded.
     let mut same = plain.with_armature(&vec![0.0; nv]).unwrap();
     let (q, v, tau) = (robot.home.clone(), random(1.0), random(10.0));

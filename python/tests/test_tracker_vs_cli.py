@@ -190,8 +190,9 @@ def test_python_loop_with_a_known_delay_equals_recede_track(panda, panda_pin, cl
     raises_error(lambda: delayed.prediction, "first step of a delayed loop")
     delayed.step(nodes["q"][1], nodes["v"][1])
     np.testing.assert_allclose(delayed.prediction["t"][0], 3 * delayed.ts, rtol=1e-12)
-    # Period 1's torque is sent: a new reference takes over from node 2 by default.
-    assert delayed.set_reference(reference) >= 0
+    # Step 1 planned from node 2: by default a new reference takes over from node 3, which
+    # every stage of the window (2 … 21) uses; from node 2 on is refused.
+    assert delayed.set_reference(reference) == 20
     raises_error(lambda: delayed.set_reference(reference, from_step=2), "last step")
     raises_error(
         lambda: recede.Tracker(panda, reference, model_delay=True, linearize="rti"), "model delay"

@@ -51,10 +51,10 @@ fn a_known_delay_tracks_as_no_delay() {
     let exact = run(false, false, None, 0.0);
     let unknown = run(true, false, None, 0.0);
     let known = run(true, true, None, 0.0);
-    println!("max error: no delay {exact:.2e}, delay unknown {unknown:.2e}, known {known:.2e} rad");
-    // Measured 3.25e-5, 1.17 (the loop is lost) and 3.25e-5 rad.
+    println!("max error: no delay {exact:.4e}, delay unknown {unknown:.2e}, known {known:.4e} rad");
+    // Measured 3.2527e-5, 1.17 (the loop is lost) and 3.2543e-5 rad: known, 0.05 % off.
     assert!(unknown > 30.0 * exact, "unknown {unknown:e}");
-    assert!(known < 1.5 * exact, "known {known:e}, exact {exact:e}");
+    assert!(known < 1.05 * exact, "known {known:e}, exact {exact:e}");
 }
 
 #[test]
@@ -64,12 +64,13 @@ fn offset_free_with_a_known_delay_leaves_no_steady_error() {
     let biased = run(true, true, None, 2.0);
     let offset_free = run(true, true, filter(), 2.0);
     println!(
-        "bias 2 N·m, delay known: {biased:.2e} rad, offset-free {offset_free:.2e} (exact {exact:.2e})"
+        "bias 2 N·m, delay known: {biased:.2e} rad, offset-free {offset_free:.4e} (exact {exact:.4e})"
     );
     // Measured 2.87e-3 and 3.24e-5 rad: the filter's time update takes the torque the plant
     // got, the one sent a step before.
     assert!(biased > 1e-3, "{biased:e}");
-    assert!(offset_free < 3.0 * exact, "{offset_free:e}");
+    // (3.2447e-5 against 3.2527e-5 exact.)
+    assert!(offset_free < 1.05 * exact, "{offset_free:e}");
 }
 
 #[test]

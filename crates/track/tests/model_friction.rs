@@ -206,11 +206,11 @@ fn friction_is_compensated_joint_by_joint() {
     // joint that has none.
     let everywhere = run_per_joint([FRICTION; 2], plant, None, ConstraintMode::None);
     println!(
-        "per joint: exact {:.2e}, known per joint {:.2e}, credited to both {:.2e} (elbow {:.2e}) rad",
+        "per joint: exact {:.4e}, known per joint {:.4e}, credited to both {:.2e} (elbow {:.2e}) rad",
         exact.error, known.error, everywhere.error, everywhere.joint_error[1]
     );
     // Measured 3.19e-5 rad per joint (3.25e-5 exact); credited to both, the elbow 3.67e-3.
-    assert!(known.error < 3.0 * exact.error, "{:e}", known.error);
+    assert!(known.error < 1.05 * exact.error, "{:e}", known.error);
     assert!(
         everywhere.joint_error[1] > 10.0 * known.joint_error[1],
         "elbow {:e} vs {:e}",
