@@ -14,10 +14,12 @@ use std::ops::ControlFlow;
 pub type TrackSummary = recede_track::TrackSummary<Scenario>;
 
 pub use recede_track::{
+    armature, armature_estimated, estimator, Estimate, EstimatorConfig, Measurement,
+};
+pub use recede_track::{
     default_limit_margin, Linearization, PlanDefect, DEFAULT_LIMIT_MARGIN,
     OFFSET_FREE_LIMIT_MARGIN, SQP_MAX_ITERATIONS, SQP_TOLERANCE,
 };
-pub use recede_track::{estimator, Estimate, EstimatorConfig, Measurement};
 pub use recede_track::{
     outcome_name, status_name, summarize, ConstraintMode, Divergence, DivergenceBounds,
     JointBounds, LtvTracker, Percentiles, Plan, QpFormulation, QpSolver, SoftViolation, Solver,

@@ -22,19 +22,19 @@ fn max_error(s: &serde_json::Value) -> f64 {
 /// The README's table "Panda, `recede track --robot panda --duration 3 ...`": flags, max
 /// error after 1 s without and with `--offset-free` (rad).
 const PANDA_TABLE: &[(&[&str], f64, f64)] = &[
-    (&[], 9.6e-6, 1.0e-5),
-    (&["--mismatch", "1.2"], 6.5e-3, 6.6e-5),
-    (&["--payload", "1"], 7.5e-3, 9.5e-5),
-    (&["--bias", "1"], 5.0e-2, 1.0e-5),
+    (&[], 9.6e-6, 1.1e-5),
+    (&["--mismatch", "1.2"], 6.5e-3, 5.9e-5),
+    (&["--payload", "1"], 7.5e-3, 8.9e-5),
+    (&["--bias", "1"], 5.0e-2, 1.1e-5),
     (&["--damping", "1"], 4.3e-2, 1.3e-3),
     (&["--damping", "5"], 2.2e-1, 6.6e-3),
-    (&["--friction", "0.3"], 1.5e-2, 3.2e-3),
-    (&["--armature", "0.02"], 3.0e-3, 7.9e-5),
-    (&["--armature", "0.1"], 1.5e-2, 9.1e-2),
+    (&["--friction", "0.3"], 1.5e-2, 2.8e-3),
+    (&["--armature", "0.02"], 3.0e-3, 1.3e-5),
+    (&["--armature", "0.1"], 1.5e-2, 3.8e-5),
     (
         &["--damping", "1", "--friction", "0.3", "--armature", "0.1"],
         6.3e-2,
-        5.5e-3,
+        1.6e-3,
     ),
     (
         &[
@@ -58,7 +58,7 @@ const PANDA_TABLE: &[(&[&str], f64, f64)] = &[
             "0.3",
         ],
         1.2e-5,
-        1.0e-5,
+        1.3e-5,
     ),
     (&["--encoder-noise", "1e-5"], 1.2e-5, 5.2e-5),
     (&["--model-delay"], 9.5e-6, 1.0e-5),
@@ -116,6 +116,39 @@ fn panda_tracks_a_wrong_model_offset_free() {
 }
 
 #[test]
+fn panda_estimates_a_rotor_inertia_the_model_lacks() {
+    // An armature of 0.1 kg·m² on every joint, 16 times the wrist's own inertia. Measured
+    // over a 1.5 s run: 3.6e-5 rad with the estimate, Ĵ_7 = 0.097, and the disturbance
+    // (with the armature's torque) to 7.2e-3 N·m; without it 8.7e-2 rad, past the limits.
+    let flags = ["--armature", "0.1", "--offset-free"];
+    let s = summary("panda", "1.5", &flags);
+    let e = max_error(&s);
+    assert!(e <= 1e-4, "{e:.3e} rad");
+    assert_eq!(s["limits_violated"], false, "{}", s["violations"]);
+    assert_eq!(s["settings"]["estimator"]["armature"], true);
+    let estimator = &s["estimator"];
+    let armature = estimator["final_armature_estimate_kg_m2"]
+        .as_array()
+        .unwrap();
+    assert_eq!(armature.len(), 7);
+    let wrist = armature[6].as_f64().unwrap();
+    assert!((wrist - 0.1).abs() <= 0.02, "Ĵ_7 = {wrist}");
+    assert!(
+        estimator["max_disturbance_error_nm"].as_f64().unwrap() < 3e-2,
+        "{estimator}"
+    );
+    let mut fixed = flags.to_vec();
+    fixed.push("--estimate-armature=false");
+    let s = summary("panda", "1.5", &fixed);
+    assert!(max_error(&s) > 1e-2, "{}", max_error(&s));
+    assert_eq!(s["settings"]["estimator"]["armature"], false);
+    assert_eq!(
+        s["estimator"]["final_armature_estimate_kg_m2"],
+        serde_json::json!([])
+    );
+}
+
+#[test]
 fn panda_recovers_from_a_saturating_start_within_the_effort() {
     let s = summary(
         "panda",
@@ -159,7 +192,7 @@ fn panda_recovers_from_a_saturating_start_within_the_effort() {
 }
 
 #[test]
-fn every_registry_arm_tracks_a_heavier_plant_offset_free() {
+fn every_registry_arm_tracks_a_heavier_plant_and_an_unknown_armature_offset_free() {
     let (ok, stdout, stderr) = recede(&["robots", "--json"]);
     assert!(ok, "{stderr}");
     let robots: serde_json::Value = serde_json::from_str(&stdout).unwrap();
@@ -174,8 +207,16 @@ fn every_registry_arm_tracks_a_heavier_plant_offset_free() {
         // The default 3 s: a disturbance estimate that lags shows at the later reversals.
         let s = summary(name, "3", &["--offset-free", "--mismatch", "1.2"]);
         let e = max_error(&s);
-        // The README's figures: 1.3e-4 rad or less but xarm7 1.9e-4.
+        // The README's figures: 1.3e-4 rad or less but xarm7 1.8e-4.
         assert!(e <= 5e-4, "{name}: {e:.3e} rad");
+        assert_eq!(s["limits_violated"], false, "{name}: {}", s["violations"]);
+        // A rotor inertia the model lacks, 0.1 kg·m² on every joint (up to 16 times a
+        // wrist's own on the Panda, more on the light arms): 4.6e-4 rad or less (UR10)
+        // with the armature estimate; without it the UR3, UR10, Z1, Kinova, xArm7 and
+        // the double pendulum lose the loop already at 0.02.
+        let s = summary(name, "3", &["--offset-free", "--armature", "0.1"]);
+        let e = max_error(&s);
+        assert!(e <= 1e-3, "{name} --armature 0.1: {e:.3e} rad");
         assert_eq!(s["limits_violated"], false, "{name}: {}", s["violations"]);
     }
 }
@@ -205,6 +246,7 @@ fn the_run_logs_and_plots_the_estimates() {
         "v_est_joint2",
         "d_est_joint1",
         "d_true_joint2",
+        "armature_est_joint2",
     ] {
         assert!(header.contains(&column), "{column} missing: {header:?}");
     }

@@ -21,7 +21,8 @@ With `--mass-scale`, `--damping`, `--armature` or `--frictionloss` MuJoCo's plan
 recede's model lacks (after the model check, which is on the exact arm): every body's mass and
 inertia scaled, joint damping, rotor inertia, and MuJoCo's dry friction (a constraint with
 true stick-slip, not recede's smooth model). `--offset-free` runs the tracker with its Kalman
-filter and disturbance state, measuring positions only (MuJoCo's `qpos`). `--model-armature`
+filter and disturbance state, measuring positions only (MuJoCo's `qpos`), and its estimate of
+the rotor inertia the model lacks (`--no-armature-estimate` leaves it out). `--model-armature`
 gives the tracker's model a rotor inertia that MuJoCo's plant has too, `--model-damping` and
 `--model-frictionloss` joint friction (which the tracker compensates). `--delay` applies each
 torque one period late; `--model-delay` also tells the tracker (`Tracker(model_delay=True)`).
@@ -340,7 +341,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--offset-free",
         action="store_true",
-        help="the tracker's Kalman filter with a disturbance state, positions measured",
+        help="the tracker's Kalman filter with a disturbance state, positions measured, and "
+        "its estimate of the rotor inertia the model lacks",
+    )
+    parser.add_argument(
+        "--no-armature-estimate",
+        action="store_true",
+        help="with --offset-free: leave the model's inertia as it is (estimate_armature=False)",
     )
     parser.add_argument(
         "--error-bound", type=float, default=ERROR_BOUND, help=f"rad, default {ERROR_BOUND:g}"
@@ -431,6 +438,7 @@ def main(argv: list[str] | None = None) -> int:
         ts=TS,
         horizon=HORIZON,
         offset_free=args.offset_free,
+        estimate_armature=not args.no_armature_estimate,
         model_armature=args.model_armature,
         model_damping=args.model_damping,
         model_friction=args.model_frictionloss,
@@ -497,6 +505,13 @@ def main(argv: list[str] | None = None) -> int:
         f"  RMS error per joint (t >= {SETTLE:g} s): "
         + " ".join(f"{x:.2e}" for x in np.sqrt((error[settled] ** 2).mean(axis=0)))
     )
+    estimate = tracker.estimate
+    if args.offset_free and not args.no_armature_estimate and estimate is not None:
+        print(
+            "  armature estimate (kg·m²): "
+            + " ".join(f"{x:.3g}" for x in estimate["armature"])
+            + f" (the model lacks {args.armature:g} on every joint)"
+        )
     print(
         f"  max |tau| / effort limit: {np.abs(tau_log / effort).max():.3f}; "
         f"steps beyond the limit: {saturated}"

@@ -103,6 +103,9 @@ def run_filters(panda, measure, offset_free, noise=DEFAULTS):
         constraints="none",
         first_stage="nominal",
         offset_free=offset_free,
+        # The filter of the module docs alone: the armature estimate feeds it u − Ĵ a_plan
+        # and shapes its disturbance noise by M + Ĵ (tested on its own below).
+        estimate_armature=False,
         measure=measure,
         kf_position_noise=noise["position"],
         kf_velocity_noise=noise["velocity"],
@@ -193,8 +196,13 @@ def test_the_estimate_is_none_without_estimator_and_after_reset(panda):
     filtered = recede.Tracker(panda, reference, constraints="none", offset_free=True)
     filtered.step(nodes["q"][0])
     e = filtered.estimate
-    assert set(e) == {"k", "q", "v", "disturbance"}
-    assert [np.shape(e[key]) for key in ("q", "v", "disturbance")] == [(panda.nq,), (7,), (7,)]
+    assert set(e) == {"k", "q", "v", "disturbance", "armature"}
+    assert [np.shape(e[key]) for key in ("q", "v", "disturbance", "armature")] == [
+        (panda.nq,),
+        (7,),
+        (7,),
+        (7,),
+    ]
     filtered.reset()
     assert filtered.estimate is None
 
@@ -274,6 +282,36 @@ def known_against_unknown(planar, effect, known, unknown):
     assert with_known < 3 * exact
     assert without > 10 * with_known
     return summary
+
+
+def test_offset_free_estimates_a_rotor_inertia_the_model_lacks(planar):
+    # The elbow's own inertia is 0.33 kg·m², the plant's armature 3 on top. Measured over
+    # 2 s: 9.2e-6 rad with the estimate (Ĵ = 0.023, 2.935), 0.10 rad without.
+    run = dict(duration=2.0, offset_free=True, armature=[0.0, 3.0])
+    out = recede.track(planar, **run)
+    summary = out["summary"]
+    assert summary["max_tracking_error_rad"] < 5e-5
+    assert summary["settings"]["estimator"]["armature"] is True
+    final = summary["estimator"]["final_armature_estimate_kg_m2"]
+    np.testing.assert_array_equal(out["armature_est"][-1], final)
+    assert out["armature_est"].shape == (len(out["t"]), 2)
+    assert final[1] == pytest.approx(3.0, rel=0.05)
+    assert 0.0 <= final[0] < 0.1
+    fixed = recede.track(planar, estimate_armature=False, **run)
+    assert "armature_est" not in fixed
+    assert fixed["summary"]["estimator"]["final_armature_estimate_kg_m2"] == []
+    assert fixed["summary"]["max_tracking_error_rad"] > 1e-2
+    # The Tracker reports Ĵ in its estimate: zeros when it does not estimate it.
+    reference = recede.Reference.sine(planar, duration=0.2, ts=TS)
+    q0 = reference.sample(planar, ts=TS)["q"][0]
+    for estimate in (True, False):
+        tracker = recede.Tracker(planar, reference, offset_free=True, estimate_armature=estimate)
+        tracker.step(q0)
+        armature = tracker.estimate["armature"]
+        assert armature.shape == (2,)
+        assert (armature >= 0).all()
+        if not estimate:
+            np.testing.assert_array_equal(armature, np.zeros(2))
 
 
 def test_a_rotor_inertia_in_the_model_is_the_plant_s_too(planar):

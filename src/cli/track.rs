@@ -150,6 +150,12 @@ pub struct TrackArgs {
     /// lacks (a bias, the gravity of a mass error or payload) then leaves no steady error.
     #[arg(long, help_heading = "Controller", num_args = 0..=1, require_equals = true, value_name = "BOOL", default_value = "false", default_missing_value = "true", hide_default_value = true, hide_possible_values = true, action = clap::ArgAction::Set)]
     offset_free: bool,
+    /// With --offset-free: estimate the rotor inertia (armature) the model lacks from the
+    /// measured motion and the applied torques, and apply it with the planned acceleration
+    /// (not with --model-delay). `--estimate-armature=false` leaves the model's inertia as
+    /// it is.
+    #[arg(long, help_heading = "Controller", num_args = 0..=1, require_equals = true, value_name = "BOOL", default_value = "true", default_missing_value = "true", hide_default_value = true, hide_possible_values = true, action = clap::ArgAction::Set)]
+    estimate_armature: bool,
     /// What the controller measures: `position` (encoders; a Kalman filter estimates the
     /// velocities) or `state`. Default: position with --offset-free; else state, used as
     /// measured without a filter.
@@ -715,6 +721,9 @@ fn resolved_scenario(
     out.push(("open-loop", V::Boolean(tracker.open_loop)));
     out.push(("no-defect", V::Boolean(!tracker.use_defect)));
     out.push(("offset-free", V::Boolean(args.offset_free)));
+    if args.offset_free {
+        out.push(("estimate-armature", V::Boolean(args.estimate_armature)));
+    }
     if let Some(measure) = args.measure {
         out.push(("measure", text(name_of(MEASUREMENTS, |m| *m == measure))));
     }
@@ -1195,6 +1204,7 @@ fn write_outputs(
         .as_ref()
         .is_some_and(|e| e.offset_free);
     let with_truth = estimated && offset_free && log.disturbance.len() == log.t.len();
+    let armature = estimated && recede::track::armature_estimated(&summary.settings.tracker);
     if estimated {
         for prefix in ["q_est", "v_est"] {
             header.extend(names.iter().map(|n| format!("{prefix}_{n}")));
@@ -1204,6 +1214,9 @@ fn write_outputs(
         }
         if with_truth {
             header.extend(names.iter().map(|n| format!("d_true_{n}")));
+        }
+        if armature {
+            header.extend(names.iter().map(|n| format!("armature_est_{n}")));
         }
     }
     header.extend(
@@ -1233,6 +1246,9 @@ fn write_outputs(
             }
             if with_truth {
                 columns.push(&log.disturbance[k]);
+            }
+            if armature {
+                columns.push(&e.armature);
             }
             for x in columns {
                 row.extend(x.iter().map(|x| format!("{x:.12e}")));
@@ -1453,7 +1469,7 @@ fn write_plots(
 
 /// The Kalman filter the flags ask for ([`estimator::requested`]).
 fn estimator_config(args: &TrackArgs) -> Option<EstimatorConfig> {
-    estimator::requested(
+    let mut config = estimator::requested(
         args.offset_free,
         args.measure,
         estimator::FilterNoise {
@@ -1462,7 +1478,9 @@ fn estimator_config(args: &TrackArgs) -> Option<EstimatorConfig> {
             acceleration: args.kf_acceleration_noise,
             disturbance_rate: args.kf_disturbance_rate,
         },
-    )
+    )?;
+    config.armature = config.offset_free && args.estimate_armature;
+    Some(config)
 }
 
 /// `estimate.png`: per joint the estimated against the true disturbance (offset-free), and

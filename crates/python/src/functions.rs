@@ -142,6 +142,7 @@ const TRACK_KEYWORDS: &[&str] = &[
     "qp_time_limit",
     "settle_time",
     "offset_free",
+    "estimate_armature",
     "measure",
     "kf_position_noise",
     "kf_velocity_noise",
@@ -189,7 +190,8 @@ const QP_SOLVERS: &[(&str, (recede_track::QpSolver, recede_track::QpFormulation)
 /// `summary["stopped"]` why not, `summary["estimator"]` the estimator's errors). With an
 /// estimator (`offset_free`, or `measure="position"`) also `q_est (K, nv)` (joint
 /// coordinates), `v_est (K, nv)` and with `offset_free` `d_est (K, nv)` and the true
-/// disturbance `d_true (K, nv)` (N·m), the columns of `track.csv`. Ctrl-C stops the run and raises `KeyboardInterrupt`.
+/// disturbance `d_true (K, nv)` (N·m), and `armature_est (K, nv)` (kg·m², unless
+/// `estimate_armature=False`), the columns of `track.csv`. Ctrl-C stops the run and raises `KeyboardInterrupt`.
 #[pyfunction]
 #[pyo3(signature = (robot, **scenario))]
 fn track<'py>(
@@ -232,6 +234,7 @@ fn track<'py>(
         )?,
         torque_rate: kw.get("torque_rate")?,
         offset_free,
+        estimate_armature: kw.or("estimate_armature", true)?,
         measure: measure.as_deref(),
         linearize: &linearize,
         sqp_tolerance: kw.or("sqp_tolerance", recede::track::SQP_TOLERANCE)?,
@@ -441,6 +444,9 @@ fn track<'py>(
             if log.disturbance.len() == log.t.len() {
                 out.set_item("d_true", stack_rows(py, &log.disturbance, dof))?;
             }
+        }
+        if recede::track::armature_estimated(&s.tracker) {
+            out.set_item("armature_est", stack_rows(py, &pick(|e| &e.armature), dof))?;
         }
     }
     // Stamped as summary.json is: what produced it.

@@ -100,6 +100,8 @@ pub(crate) struct Settings<'a, 'py> {
     pub limit_margin: f64,
     pub torque_rate: Option<f64>,
     pub offset_free: bool,
+    /// With `offset_free`: estimate the armature the model lacks ([`recede::track::armature`]).
+    pub estimate_armature: bool,
     pub measure: Option<&'a str>,
     /// `linearize` (`nominal`, `rti`, `sqp`) and SQP's `sqp_tolerance`, `sqp_iterations`.
     pub linearize: &'a str,
@@ -190,6 +192,9 @@ impl Settings<'_, '_> {
             .map(|m| choice("measure", m, MEASUREMENTS))
             .transpose()?;
         config.estimator = estimator::requested(self.offset_free, measure, noise);
+        if let Some(filter) = config.estimator.as_mut() {
+            filter.armature = filter.offset_free && self.estimate_armature;
+        }
         config.validate(dof).or_raise()?;
         Ok(config)
     }
@@ -251,7 +256,9 @@ struct State {
 /// `prefetch`: prepare the entering stages on a second thread (along the plan: each stage's
 /// ZOH while the step linearizes the next). `offset_free`: a Kalman
 /// filter estimates a joint-torque disturbance with the state and the controller cancels
-/// it; `measure`: `"position"` (a filter estimates the velocities; the default with
+/// it, and (unless `estimate_armature=False`, or with `model_delay`) the rotor inertia the
+/// model lacks is estimated and applied with the planned acceleration, as
+/// `recede track --estimate-armature`; `measure`: `"position"` (a filter estimates the velocities; the default with
 /// `offset_free`) or `"state"` (without `offset_free`: no filter, the state is used as
 /// measured); `kf_position_noise`, `kf_velocity_noise`, `kf_acceleration_noise`,
 /// `kf_disturbance_rate`: the filter's `σ_q` (rad), `σ_v` (rad/s), `σ_a` (rad/s²), `σ_d`
@@ -432,7 +439,7 @@ impl PyTracker {
         robot, reference, ts = 0.005, horizon = 20, constraints = "urdf", solver = None,
         weights = None, terminal = "q", first_stage = None, prefetch = false, substeps = 4,
         defect = true, limit_margin = None, torque_rate = None, offset_free = false,
-        measure = None, kf_position_noise = estimator::DEFAULT_POSITION_NOISE,
+        estimate_armature = true, measure = None, kf_position_noise = estimator::DEFAULT_POSITION_NOISE,
         kf_velocity_noise = estimator::DEFAULT_VELOCITY_NOISE,
         kf_acceleration_noise = estimator::DEFAULT_ACCELERATION_NOISE,
         kf_disturbance_rate = estimator::DEFAULT_DISTURBANCE_RATE, model_armature = None,
@@ -457,6 +464,7 @@ impl PyTracker {
         limit_margin: Option<f64>,
         torque_rate: Option<f64>,
         offset_free: bool,
+        estimate_armature: bool,
         measure: Option<&str>,
         kf_position_noise: f64,
         kf_velocity_noise: f64,
@@ -490,6 +498,7 @@ impl PyTracker {
             limit_margin: limit_margin.unwrap_or(recede::track::default_limit_margin(offset_free)),
             torque_rate,
             offset_free,
+            estimate_armature,
             measure,
             linearize,
             sqp_tolerance,
@@ -813,8 +822,9 @@ impl PyTracker {
 
     /// What the estimator made of the last step's measurement: `None` without estimator (and
     /// before the first step), else `k`, `q` (`nq`, the estimated configuration), `v` (`nv`)
-    /// and `disturbance` (`nv`, the estimated joint-torque disturbance `d̂` in N·m; zeros
-    /// without `offset_free`).
+    /// and `disturbance` (`nv`, the estimated joint-torque disturbance `d̂` in N·m, with the
+    /// armature's torque `−Ĵ ⊙ a_plan` when it is estimated; zeros without `offset_free`),
+    /// `armature` (`nv`, the estimate `Ĵ` in kg·m²; zeros when not estimated).
     #[getter]
     fn estimate<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
         let k = self.seen().last.map(|l| l.k);
@@ -833,6 +843,7 @@ impl PyTracker {
         out.set_item("q", array1(py, &q))?;
         out.set_item("v", array1(py, &e.v))?;
         out.set_item("disturbance", array1(py, &e.disturbance))?;
+        out.set_item("armature", array1(py, &e.armature))?;
         Ok(Some(out))
     }
 

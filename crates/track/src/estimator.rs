@@ -31,10 +31,12 @@
 //!
 //! Noise model ([`EstimatorConfig`]): per joint, white acceleration noise of density `σ_a`
 //! over the period, `W_{q,v} = σ_a² [[Ts⁴/4, Ts³/2], [Ts³/2, Ts²]]`; a disturbance random
-//! walk of the acceleration it causes, `W_d,k = σ_d² Ts³ B_v,k⁻¹ B_v,k⁻ᵀ` with `B_v,k` the
-//! velocity rows of the stage's `B_k` (`≈ Ts M(q*_k)⁻¹`, so `W_d,k ≈ σ_d² Ts M_k M_k`: the
-//! torque `M_k Δa` of an acceleration change `Δa` is as likely on a wrist as on the base,
-//! in every configuration the stage is at); measurement noise `V = diag(σ_q² I, σ_v² I)`.
+//! walk of the acceleration it causes, `W_d,k = σ_d² Ts³ S_k S_kᵀ`, `S_k = B_v,k⁻¹ +
+//! diag(Ĵ) / Ts` with `B_v,k` the velocity rows of the stage's `B_k` (`≈ Ts M(q*_k)⁻¹`, so
+//! `W_d,k ≈ σ_d² Ts (M_k + Ĵ)(M_k + Ĵ)`: the torque `(M_k + Ĵ) Δa` of an acceleration
+//! change `Δa` is as likely on a wrist as on the base, in every configuration the stage is
+//! at) and `Ĵ` the armature the tracker estimates ([`crate::armature`]; zero without it);
+//! measurement noise `V = diag(σ_q² I, σ_v² I)`.
 //! The first update starts from `z⁻ = 0` (the nominal, no disturbance) with
 //! `P⁻ = diag(σ_q0² I, σ_v0² I, σ_d0² M₀ M₀)`, `M₀ = M(q*_0)`.
 //!
@@ -121,6 +123,14 @@ pub struct EstimatorConfig {
     pub initial_position: f64,
     pub initial_velocity: f64,
     pub initial_disturbance: f64,
+    /// With offset-free tracking: estimate the rotor inertia the model lacks and apply it
+    /// with the planned acceleration ([`crate::armature`]); not with a known input delay.
+    #[serde(default = "default_armature")]
+    pub armature: bool,
+}
+
+fn default_armature() -> bool {
+    true
 }
 
 /// Default `σ_q` (rad): a 19-bit encoder's count is 1.2e-5 rad.
@@ -147,6 +157,7 @@ impl EstimatorConfig {
             initial_position: 0.1,
             initial_velocity: 1.0,
             initial_disturbance: DEFAULT_INITIAL_DISTURBANCE,
+            armature: offset_free,
         }
     }
 
@@ -248,7 +259,7 @@ pub struct KalmanEstimator {
     z: DVector<f64>,
     p: DMatrix<f64>,
     /// Process noise of the deviation per step (`2nv × 2nv`) and of the disturbance
-    /// (`σ_d² Ts³ B_v⁻¹ B_v⁻ᵀ` of the last stage predicted through).
+    /// (`σ_d² Ts³ S Sᵀ`, `S = B_v⁻¹ + diag(Ĵ)/Ts` of the last stage predicted through).
     w_disturbance: DMatrix<f64>,
     w_state: DMatrix<f64>,
     ts: f64,
@@ -258,6 +269,10 @@ pub struct KalmanEstimator {
     lu_work: Vec<f64>,
     /// `M₀ M₀`, the shape of the disturbance's prior.
     inertia_squared: DMatrix<f64>,
+    /// `Ĵ`, the armature the tracker estimates ([`crate::armature`]), added to the inertia
+    /// that shapes the disturbance's random walk.
+    armature: DVector<f64>,
+    shaping_inverse: DMatrix<f64>,
     /// Whether `z`, `p` hold a prediction (else the prior is used at the next update).
     predicted: bool,
     // Buffers.
@@ -326,6 +341,8 @@ impl KalmanEstimator {
             velocity_input_inverse: DMatrix::zeros(nv, nv),
             lu_work: vec![0.0; nv * rhs_stride(nv)],
             inertia_squared,
+            armature: DVector::zeros(nv),
+            shaping_inverse: DMatrix::zeros(nv, nv),
             predicted: false,
             t1: DMatrix::zeros(n, nz),
             p_next: DMatrix::zeros(nz, nz),
@@ -567,9 +584,10 @@ impl KalmanEstimator {
         self.predicted = true;
     }
 
-    /// `W_d = σ_d² Ts³ B_v⁻¹ B_v⁻ᵀ` from the velocity rows `B_v` of the stage's `B`: the
-    /// disturbance's random walk moves every velocity direction by the same `σ_d Ts √Ts`
-    /// per step. A singular `B_v` (no physical arm has one) keeps the last `W_d`.
+    /// `W_d = σ_d² Ts³ S Sᵀ`, `S = B_v⁻¹ + diag(Ĵ)/Ts`, from the velocity rows `B_v` of the
+    /// stage's `B`: the disturbance's random walk moves every velocity direction of the arm
+    /// with the estimated armature by the same `σ_d Ts √Ts` per step. A singular `B_v` (no
+    /// physical arm has one) keeps the last `W_d`.
     fn shape_disturbance_noise(&mut self, b: &DMatrix<f64>) {
         let nv = self.nv;
         for j in 0..nv {
@@ -587,14 +605,30 @@ impl KalmanEstimator {
         {
             return;
         }
+        self.shaping_inverse.copy_from(&self.velocity_input_inverse);
+        for i in 0..nv {
+            self.shaping_inverse[(i, i)] += self.armature[i] / self.ts;
+        }
         gemm(
             self.config.disturbance_rate.powi(2) * self.ts.powi(3),
-            View::mat(&self.velocity_input_inverse),
-            View::mat(&self.velocity_input_inverse).t(),
+            View::mat(&self.shaping_inverse),
+            View::mat(&self.shaping_inverse).t(),
             0.0,
             ViewMut::mat(&mut self.w_disturbance),
         );
         mirror_lower(&mut self.w_disturbance);
+    }
+
+    /// The armature `Ĵ` the plant has on top of the model (kg·m² per joint): the
+    /// disturbance's random walk is shaped by `M + diag(Ĵ)` from the next time update on.
+    pub fn set_armature(&mut self, armature: &DVector<f64>) {
+        self.armature.copy_from(armature);
+    }
+
+    /// `B_v⁻¹` of the last time update's stage (`nv × nv`, `≈ M / Ts`; zeros before the first
+    /// update, and without the disturbance state).
+    pub fn velocity_input_inverse(&self) -> &DMatrix<f64> {
+        &self.velocity_input_inverse
     }
 
     /// `δx̂` (`2nv`): the estimated deviation from the nominal.

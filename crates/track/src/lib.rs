@@ -90,6 +90,17 @@
 //! model compensation and friction cancel. The QP's box is shifted by `d̂ − c*_k` (`c*_k`
 //! with `v̄*` for `v̄`), and the compensated torque is clamped to the effort.
 //!
+//! Offset-free tracking also estimates the rotor inertia (armature) `Ĵ` the model lacks
+//! ([`armature`]: a fit of the measured motion's high-passed residual torque) and applies
+//! it with the first stage's planned acceleration,
+//!
+//! ```text
+//! u = τ*_k + w − d̂ + Ĵ ⊙ a_plan,   a_plan = (v*_{k+1} + δv_{k+1|k} − v*_k − δv̂_k) / Ts
+//! ```
+//!
+//! the estimator's time update taking `u − Ĵ ⊙ a_plan` (not with a known input delay;
+//! [`EstimatorConfig::armature`] turns it off).
+//!
 //! A one-period input delay the model knows ([`TrackerConfig::model_delay`]: the command of
 //! step `k` drives period `k + 1`) is compensated by prediction. Step `k` moves its estimate
 //! to the end of period `k`, which the command `u_{k−1}` of the last step drives,
@@ -132,11 +143,13 @@
 //! | `δx`, `δu` | deviations `x ⊖ x*`, `u − τ*` in the tangent space |
 //! | `δx̂`, `d̂` | the estimator's deviation and joint-torque disturbance (N·m) |
 //! | `w` | the model's input deviation, `δu + d̂` (`δu` without the estimator; `δu − c_k + d̂` with known friction) |
+//! | `Ĵ`, `a_plan` | the estimated armature (kg·m²), the acceleration the first stage plans |
 //! | `b`, `f_c`, `c_k` | joint friction the model knows, and the torque that compensates it in period `k` |
 //! | `u_{k−1}`, `δx̂_{k+1|k}` | with the delay the model knows: the command that drives period `k`, and the deviation predicted at its end |
 //! | `δx̄_i`, `w̄_i` | a stage's linearization point along the plan, as deviations |
 pub use nalgebra;
 
+pub mod armature;
 mod config;
 pub mod divergence;
 mod error;
@@ -149,6 +162,7 @@ mod summary;
 mod tracker;
 mod trajectory_linearization;
 
+pub use armature::ArmatureEstimator;
 pub use config::{
     default_limit_margin, ConstraintMode, Linearization, PlanDefect, Solver, Terminal,
     TrackWeights, TrackerConfig, DEFAULT_LIMIT_MARGIN, DEFAULT_POSITION_WEIGHT,
@@ -163,8 +177,8 @@ pub use plant::RobotPlant;
 pub use recede_mpc::{QpFormulation, QpSolver};
 pub use stage::StepTiming;
 pub use summary::{
-    closed_loop_cost, summarize, EstimatorSummary, Percentiles, SoftViolation, StopReason, Stopped,
-    TrackLog, TrackSummary, Violation,
+    armature_estimated, closed_loop_cost, summarize, EstimatorSummary, Percentiles, SoftViolation,
+    StopReason, Stopped, TrackLog, TrackSummary, Violation,
 };
 pub use tracker::{Estimate, LtvTracker, Plan, StepOutput};
 pub use trajectory_linearization::{linearize_trajectory, TrajectoryLinearization};

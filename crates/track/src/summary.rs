@@ -251,6 +251,9 @@ pub struct EstimatorSummary {
     /// Per joint, `d̂` and the true disturbance at the last step (N·m).
     pub final_disturbance_estimate_nm: Vec<f64>,
     pub final_disturbance_nm: Vec<f64>,
+    /// Per joint, the armature estimate `Ĵ` at the last step (kg·m²), when it is estimated
+    /// ([`crate::armature`]; empty otherwise).
+    pub final_armature_estimate_kg_m2: Vec<f64>,
 }
 
 /// [`EstimatorSummary`] of a log, over the steps `settled`.
@@ -285,7 +288,23 @@ fn estimator_summary(
         } else {
             Vec::new()
         },
+        final_armature_estimate_kg_m2: if armature_estimated(config) {
+            log.estimates[last].armature.iter().copied().collect()
+        } else {
+            Vec::new()
+        },
     })
+}
+
+/// Whether `config` estimates the armature ([`crate::EstimatorConfig::armature`]: with
+/// offset-free tracking, not with a known input delay).
+pub fn armature_estimated(config: &TrackerConfig) -> bool {
+    !config.open_loop
+        && !config.model_delay
+        && config
+            .estimator
+            .as_ref()
+            .is_some_and(|e| e.offset_free && e.armature)
 }
 
 /// The summary of a run from its log: tracking errors over `t ≥ settle_time` (joint

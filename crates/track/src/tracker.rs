@@ -12,6 +12,7 @@ use recede_zoh::Discretize;
 use std::collections::VecDeque;
 use std::time::Instant;
 
+use crate::armature::ArmatureEstimator;
 use crate::estimator::{check_detectable, KalmanEstimator};
 use crate::limits::{ConstrainedStep, JointBounds, StepReport};
 use crate::prefetch::{Prefetcher, StageSource, Take};
@@ -124,6 +125,13 @@ pub struct LtvTracker<D: Dynamics> {
     estimator: Option<KalmanEstimator>,
     /// The step the filter's prediction is for.
     predicted_for: Option<usize>,
+    /// The armature estimate of offset-free tracking ([`crate::armature`]), the measured
+    /// joint coordinates it reads, the solve's model input `w` and the torque `Ĵ ⊙ a_plan`
+    /// the last step applied for it.
+    armature: Option<ArmatureEstimator>,
+    theta_measured: DVector<f64>,
+    model_w: DVector<f64>,
+    armature_torque: DVector<f64>,
     /// `d̂`, the estimated torque disturbance (zeros without offset-free tracking): the
     /// controller's input is `w = δu + d̂`, the applied torque `τ* + w − d̂` (plus `c_k`, the
     /// compensation of the friction the model knows).
@@ -194,8 +202,12 @@ pub struct Estimate {
     /// `v̂ = v*_k + δv̂` (`nv`).
     pub v: DVector<f64>,
     /// `d̂`, the estimated joint-torque disturbance (N·m, `nv`; zeros without offset-free
-    /// tracking).
+    /// tracking); with the armature estimate `d̂ − Ĵ ⊙ a_plan`, all the torque the tracker
+    /// puts down to what the model lacks over the period.
     pub disturbance: DVector<f64>,
+    /// `Ĵ`, the estimated armature (kg·m², `nv`; zeros without its estimate, see
+    /// [`crate::armature`]).
+    pub armature: DVector<f64>,
 }
 
 /// A plan over the horizon ([`LtvTracker::plan_into`]): `q[i]`, `v[i]` the predicted state
@@ -295,9 +307,18 @@ impl<D: Dynamics> LtvTracker<D> {
                     estimator.offset_free,
                 )?;
                 let inertia = model.mass_matrix(&nominal.q[0])?;
-                Some(KalmanEstimator::new(nv, config.ts, estimator, &inertia)?)
+                let armature = crate::summary::armature_estimated(config)
+                    .then(|| ArmatureEstimator::new(nv, config.ts, &inertia));
+                Some((
+                    KalmanEstimator::new(nv, config.ts, estimator, &inertia)?,
+                    armature,
+                ))
             }
             _ => None,
+        };
+        let (estimator, armature) = match estimator {
+            Some((estimator, armature)) => (Some(estimator), armature),
+            None => (None, None),
         };
         let mut tracker = Self {
             model,
@@ -337,6 +358,7 @@ impl<D: Dynamics> LtvTracker<D> {
                     theta: DVector::zeros(nv),
                     v: DVector::zeros(nv),
                     disturbance: DVector::zeros(nv),
+                    armature: DVector::zeros(nv),
                 }),
                 sqp_iterations: 1,
             },
@@ -345,6 +367,10 @@ impl<D: Dynamics> LtvTracker<D> {
             use_defect: config.use_defect,
             estimator,
             predicted_for: None,
+            armature,
+            theta_measured: DVector::zeros(nv),
+            model_w: DVector::zeros(nv),
+            armature_torque: DVector::zeros(nv),
             disturbance: DVector::zeros(nv),
             model_friction: if frictionless(&config.model_friction) {
                 Vec::new()
@@ -950,6 +976,7 @@ impl<D: Dynamics> LtvTracker<D> {
             &mut self.dq,
             &mut self.dx,
         )?;
+        self.measure_armature(k);
         self.filter_measurement(k)?;
         // With the input delay the model knows, the command sent last drives this period:
         // the step plans the next one from the state this one ends in.
@@ -985,8 +1012,17 @@ impl<D: Dynamics> LtvTracker<D> {
             }
             return Err(e);
         }
+        if self.armature.is_some() {
+            // w of the solve's u = τ* + w − input_offset, before any compensation.
+            self.model_w.copy_from(u);
+            self.model_w -= &self.tau_star[node];
+            self.model_w += &self.input_offset;
+        }
         if !self.model_friction.is_empty() {
             self.compensate_friction(node, u);
+        }
+        if self.armature.is_some() {
+            self.compensate_armature(node, u);
         }
         let at_effort = self.model_input(node, u);
         if self.from_prediction {
@@ -1000,9 +1036,63 @@ impl<D: Dynamics> LtvTracker<D> {
             self.predict_applied(k, 0, at_effort);
         }
         self.last_du += &self.disturbance;
+        if let Some(armature) = self.armature.as_mut() {
+            // The torque that moves the model's arm: the plant's known friction takes `c`.
+            self.model_w.copy_from(u);
+            self.model_w -= &self.compensation;
+            armature.applied(&self.model_w, at_effort);
+        }
         self.last_step = Some(node);
         self.output.k = k;
         Ok(())
+    }
+
+    /// The armature estimate's measurement: `θ_k` as measured (before the filter), the
+    /// model's inertia `Ts B_v⁻¹` of the filter's last time update. A step that does not
+    /// follow the last restarts its history.
+    fn measure_armature(&mut self, k: usize) {
+        let (Some(armature), Some(estimator)) = (self.armature.as_mut(), self.estimator.as_ref())
+        else {
+            return;
+        };
+        if self.predicted_for != Some(k) {
+            armature.restart();
+        }
+        let nv = self.theta_measured.len();
+        self.theta_measured.copy_from(&self.nominal.theta[k]);
+        self.theta_measured += self.dx.rows(0, nv);
+        armature.measure(&self.theta_measured, estimator.velocity_input_inverse());
+        if let Some(estimator) = self.estimator.as_mut() {
+            estimator.set_armature(armature.armature());
+        }
+        if let Some(estimate) = self.output.estimate.as_mut() {
+            estimate.armature.copy_from(armature.armature());
+        }
+    }
+
+    /// `u += Ĵ ⊙ a_plan`: the armature's torque at the acceleration the first stage plans
+    /// under the solve's `w`, `a_plan = (δv_{k+1} + v*_{k+1} − δv̂_k − v*_k) / Ts` with
+    /// `δx_{k+1} = A δx̂ + B w + d`. With limits the torque is clamped to the effort.
+    fn compensate_armature(&mut self, k: usize, u: &mut DVector<f64>) {
+        let Some(armature) = self.armature.as_ref() else {
+            return;
+        };
+        let nv = self.armature_torque.len();
+        plan_next(&self.stages[0], &self.dx, &self.model_w, &mut self.planned_next);
+        let (v, v_next) = (&self.nominal.v[k], &self.nominal.v[k + 1]);
+        for j in 0..nv {
+            let a_plan =
+                (self.planned_next[nv + j] + v_next[j] - self.dx[nv + j] - v[j]) / self.nominal.ts;
+            self.armature_torque[j] = armature.armature()[j] * a_plan;
+        }
+        *u += &self.armature_torque;
+        if let Some(constrained) = self.constrained.as_ref() {
+            constrained.clamp_effort(u);
+        }
+        // What the model lacks over the period, as the log's true disturbance counts it.
+        if let Some(estimate) = self.output.estimate.as_mut() {
+            estimate.disturbance -= &self.armature_torque;
+        }
     }
 
     /// `last_du = u − τ*_node − c`: the applied deviation less the friction compensation (the
@@ -1012,6 +1102,9 @@ impl<D: Dynamics> LtvTracker<D> {
         self.last_du.copy_from(u);
         self.last_du -= &self.tau_star[node];
         self.last_du -= &self.compensation;
+        if self.armature.is_some() {
+            self.last_du -= &self.armature_torque;
+        }
         self.constrained
             .as_ref()
             .is_some_and(|constrained| constrained.at_effort(u))
@@ -1093,9 +1186,7 @@ impl<D: Dynamics> LtvTracker<D> {
             estimator.predict(&stage.a, &stage.b, &stage.d, &self.pending);
             self.dx.copy_from(&estimator.deviation());
         } else {
-            self.planned_next.gemv(1.0, &stage.a, &self.dx, 0.0);
-            self.planned_next.gemv(1.0, &stage.b, &self.pending, 1.0);
-            self.planned_next += &stage.d;
+            plan_next(stage, &self.dx, &self.pending, &mut self.planned_next);
             self.dx.copy_from(&self.planned_next);
         }
         Ok(())
@@ -1122,10 +1213,7 @@ impl<D: Dynamics> LtvTracker<D> {
         self.last_du.copy_from(u);
         self.last_du -= &self.tau_star[k];
         self.last_du += &self.input_offset;
-        let stage = &self.stages[0];
-        self.planned_next.gemv(1.0, &stage.a, &self.dx, 0.0);
-        self.planned_next.gemv(1.0, &stage.b, &self.last_du, 1.0);
-        self.planned_next += &stage.d;
+        plan_next(&self.stages[0], &self.dx, &self.last_du, &mut self.planned_next);
         for j in 0..nv {
             // c_k = c*_k + b (v̄ − v̄*): the planned deviation's mean velocity on top.
             let deviation = 0.5 * (self.dx[nv + j] + self.planned_next[nv + j]);
@@ -1287,6 +1375,13 @@ impl<D: Dynamics> LtvTracker<D> {
             &mut self.output.timing,
         )
     }
+}
+
+/// `next = A δx + B w + d`: the deviation the first stage plans under the model's input `w`.
+fn plan_next(stage: &Stage, dx: &DVector<f64>, w: &DVector<f64>, next: &mut DVector<f64>) {
+    next.gemv(1.0, &stage.a, dx, 0.0);
+    next.gemv(1.0, &stage.b, w, 1.0);
+    *next += &stage.d;
 }
 
 /// The stage from node `j` at the point `(point.q, point.v)`, whose deviation from the

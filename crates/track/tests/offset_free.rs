@@ -351,6 +351,11 @@ fn a_replaced_reference_keeps_the_estimated_state() {
     config.weights = TrackWeights::uniform(2, 1e4, 1.0, 1e-3);
     config.constraints = ConstraintMode::None;
     config.estimator = offset_free(Measurement::Position);
+    // The filter's state alone: with the armature estimate the reported disturbance also
+    // carries `Ĵ ⊙ a_plan`, which follows each tracker's own plan.
+    if let Some(filter) = config.estimator.as_mut() {
+        filter.armature = false;
+    }
     let mut kept = LtvTracker::new(model, nominal.clone(), &config).unwrap();
     let mut switched = LtvTracker::new(model, nominal.clone(), &config).unwrap();
     let mut plant = model;
