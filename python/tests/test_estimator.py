@@ -14,7 +14,7 @@ EPS = np.finfo(float).eps
 # The prior of EstimatorConfig::new: σ_q0 (rad), σ_v0 (rad/s), σ_d0 (rad/s², shaped by M₀).
 PRIOR = (0.1, 1.0, 10.0)
 # The defaults of recede_track::estimator: σ_q, σ_v, σ_a, σ_d (rad/s²/√s, shaped by B_v⁻¹).
-DEFAULTS = dict(position=1e-5, velocity=1e-3, acceleration=0.3, disturbance_rate=30.0)
+DEFAULTS = dict(position=1e-5, velocity=1e-3, acceleration=3.0, disturbance_rate=30.0)
 
 
 class ReferenceFilter:

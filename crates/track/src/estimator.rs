@@ -137,8 +137,14 @@ fn default_armature() -> bool {
 pub const DEFAULT_POSITION_NOISE: f64 = 1e-5;
 /// Default `σ_v` (rad/s).
 pub const DEFAULT_VELOCITY_NOISE: f64 = 1e-3;
-/// Default `σ_a` (rad/s²).
-pub const DEFAULT_ACCELERATION_NOISE: f64 = 0.3;
+/// Default `σ_a` (rad/s²). What the filter does not put down to the acceleration noise it
+/// puts down to the disturbance, whose estimate reacts to a position innovation with a gain
+/// of order `M / Ts²` and is cancelled in the torque: encoder noise reaches the arm through
+/// `d̂` unless `σ_a` takes its share. The Panda with `σ_q = 1e-5` rad of encoder noise and
+/// the exact model tracks to 4.2e-5 … 4.9e-5 rad over eight seeds at 3, to 5.0e-5 … 6.3e-5
+/// at 0.3; with `--mismatch 1.2` the xArm7 goes from 1.8e-4 to 3.5e-4 rad, and at 5 past
+/// 5e-4.
+pub const DEFAULT_ACCELERATION_NOISE: f64 = 3.0;
 /// Default `σ_d` (rad/s² per √s).
 pub const DEFAULT_DISTURBANCE_RATE: f64 = 30.0;
 /// Default `σ_d0` (rad/s²).

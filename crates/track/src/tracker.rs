@@ -1078,7 +1078,12 @@ impl<D: Dynamics> LtvTracker<D> {
             return;
         };
         let nv = self.armature_torque.len();
-        plan_next(&self.stages[0], &self.dx, &self.model_w, &mut self.planned_next);
+        plan_next(
+            &self.stages[0],
+            &self.dx,
+            &self.model_w,
+            &mut self.planned_next,
+        );
         let (v, v_next) = (&self.nominal.v[k], &self.nominal.v[k + 1]);
         for j in 0..nv {
             let a_plan =
@@ -1213,7 +1218,12 @@ impl<D: Dynamics> LtvTracker<D> {
         self.last_du.copy_from(u);
         self.last_du -= &self.tau_star[k];
         self.last_du += &self.input_offset;
-        plan_next(&self.stages[0], &self.dx, &self.last_du, &mut self.planned_next);
+        plan_next(
+            &self.stages[0],
+            &self.dx,
+            &self.last_du,
+            &mut self.planned_next,
+        );
         for j in 0..nv {
             // c_k = c*_k + b (v̄ − v̄*): the planned deviation's mean velocity on top.
             let deviation = 0.5 * (self.dx[nv + j] + self.planned_next[nv + j]);
