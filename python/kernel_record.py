@@ -20,6 +20,7 @@ COMMAND = "cargo bench -p recede-linalg --bench kernels -- --warm-up-time 1 --me
 PAIRED = "cargo bench -p recede-linalg --bench paired"
 ESTIMATOR = "cargo bench -p recede-track --bench estimator -- --warm-up-time 1 --measurement-time 3"
 ESTIMATOR_GROUP = "offset-free filter, nv = 7, positions measured"
+ARMATURE_GROUP = "armature estimate, nv = 7"
 HEADER = f"{'kernel':<12} {'shape':<22} {'recede ns':>10} {'faer ns':>10} {'faer / recede':>14}"
 
 
@@ -58,12 +59,13 @@ def medians(root: pathlib.Path) -> dict:
     return out
 
 
-def estimator_medians(root: pathlib.Path) -> dict:
-    """{function: median ns} of the estimator bench's group."""
+def estimator_medians(root: pathlib.Path, group: str = None) -> dict:
+    """{function: median ns} of one of the estimator bench's groups (the filter's)."""
+    group = group or ESTIMATOR_GROUP
     out = {}
     for meta in root.glob("*/*/new/benchmark.json"):
         info = json.loads(meta.read_text())
-        if info["group_id"] == ESTIMATOR_GROUP:
+        if info["group_id"] == group:
             estimates = json.loads((meta.parent / "estimates.json").read_text())
             out[info["function_id"]] = estimates["median"]["point_estimate"]
     return out
@@ -108,6 +110,17 @@ def estimator_section(root: pathlib.Path, stamp: str) -> list:
             "```",
             "",
         ]
+        armature = estimator_medians(root, ARMATURE_GROUP)
+        if armature:
+            lines += [
+                "One step of the armature estimate (second difference, residual torque,",
+                "high-pass, Gram update, the fit's 7 × 7 inverse), in the same run:",
+                "",
+                "```text",
+                *[f"{name:<36} {t:>10.1f}" for name, t in sorted(armature.items())],
+                "```",
+                "",
+            ]
     return lines
 
 

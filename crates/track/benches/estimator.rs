@@ -1,7 +1,9 @@
 //! One step of the offset-free Kalman filter at Panda size (nv = 7, 21 states, positions
 //! measured): the measurement update and the time update of [`KalmanEstimator`] (block form
 //! of `F`, leading identity of `C`, the workspace's kernels, no allocation), against the same
-//! filter written with nalgebra's dense products (`F P Fᵀ`, `P Cᵀ S⁻¹`, LU inverse of `S`).
+//! filter written with nalgebra's dense products (`F P Fᵀ`, `P Cᵀ S⁻¹`, LU inverse of `S`);
+//! and one step of the armature estimate ([`ArmatureEstimator`]: second difference, residual
+//! torque, high-pass, Gram update and the fit's `7 × 7` inverse).
 //!
 //! Run with `cargo bench -p recede-track --bench estimator -- --warm-up-time 1
 //! --measurement-time 3`; `make bench` records it in `docs/benchmarks.md`.
@@ -9,6 +11,7 @@
 use criterion::{criterion_group, criterion_main, Criterion};
 use recede_track::estimator::KalmanEstimator;
 use recede_track::nalgebra::{DMatrix, DVector};
+use recede_track::ArmatureEstimator;
 use recede_track::{EstimatorConfig, Measurement};
 use std::hint::black_box;
 
@@ -92,6 +95,21 @@ fn bench(c: &mut Criterion) {
     };
     group.bench_function("nalgebra dense F P Fᵀ", |bench| {
         bench.iter(|| dense.step(black_box(&y), black_box(&du)))
+    });
+    group.finish();
+    let mut group = c.benchmark_group("armature estimate, nv = 7");
+    let mut armature = ArmatureEstimator::new(NV, TS, &m);
+    let velocity_input_inverse = &m / TS;
+    let mut k = 0_usize;
+    group.bench_function("ArmatureEstimator measure + applied", |bench| {
+        bench.iter(|| {
+            // A moving arm, so that every step fits.
+            k += 1;
+            let t = k as f64 * TS;
+            let theta = DVector::from_fn(NV, |i, _| (t * (3.0 + i as f64)).sin() * 0.1);
+            armature.measure(black_box(&theta), &velocity_input_inverse);
+            armature.applied(black_box(&du), false);
+        })
     });
     group.finish();
 }
