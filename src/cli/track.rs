@@ -1517,6 +1517,38 @@ fn estimate_plot(
             });
         }
     }
+    if recede::track::armature_estimated(&summary.settings.tracker) {
+        let lacking = summary
+            .settings
+            .armature
+            .values(names.len())
+            .unwrap_or_default();
+        let mut series: Vec<Series> = (0..names.len())
+            .map(|i| {
+                curve(
+                    names[i],
+                    t,
+                    log.estimates.iter().map(|e| e.armature[i]).collect(),
+                    i,
+                )
+            })
+            .collect();
+        // The plant's armature beyond the model's, where every joint has the same.
+        if let Some(&value) = lacking.first() {
+            if lacking.iter().all(|&x| x == value) {
+                series.push(Series {
+                    dashed: true,
+                    ..curve("plant − model", t, vec![value; t.len()], names.len())
+                });
+            }
+        }
+        panels.push(Panel {
+            title: "armature estimate".into(),
+            y_label: "Ĵ [kg·m²]".into(),
+            log_scale: false,
+            series,
+        });
+    }
     let error = |pick: &dyn Fn(usize) -> f64| -> Vec<f64> {
         (0..t.len()).map(|k| pick(k).abs().max(1e-12)).collect()
     };
@@ -1544,7 +1576,13 @@ fn estimate_plot(
                 .collect(),
         });
     }
-    let title = if offset_free {
+    let title = if recede::track::armature_estimated(&summary.settings.tracker) {
+        format!(
+            "{}: estimated and true joint-torque disturbance, armature estimate, estimation \
+             errors",
+            summary.robot
+        )
+    } else if offset_free {
         format!(
             "{}: estimated and true joint-torque disturbance, estimation errors",
             summary.robot
