@@ -977,7 +977,10 @@ impl<D: Dynamics> LtvTracker<D> {
             &mut self.dx,
         )?;
         self.measure_armature(k);
-        self.filter_measurement(k)?;
+        if let Err(e) = self.filter_measurement(k) {
+            self.restart_armature();
+            return Err(e);
+        }
         // With the input delay the model knows, the command sent last drives this period:
         // the step plans the next one from the state this one ends in.
         self.from_prediction = self.model_delay && self.pending_for == Some(k);
@@ -993,6 +996,7 @@ impl<D: Dynamics> LtvTracker<D> {
             if let Some(estimator) = self.estimator.as_mut() {
                 estimator.restore();
             }
+            self.restart_armature();
             return Err(e);
         }
         if self.sent_nominal {
@@ -1010,6 +1014,7 @@ impl<D: Dynamics> LtvTracker<D> {
             if let Some(estimator) = self.estimator.as_mut() {
                 estimator.restore();
             }
+            self.restart_armature();
             return Err(e);
         }
         if self.armature.is_some() {
@@ -1067,6 +1072,14 @@ impl<D: Dynamics> LtvTracker<D> {
         }
         if let Some(estimate) = self.output.estimate.as_mut() {
             estimate.armature.copy_from(armature.armature());
+        }
+    }
+
+    /// After a step that failed: the armature estimate's history holds a measurement whose
+    /// torque was never applied, and starts again (`Ĵ` is kept).
+    fn restart_armature(&mut self) {
+        if let Some(armature) = self.armature.as_mut() {
+            armature.restart();
         }
     }
 
