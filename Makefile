@@ -78,7 +78,7 @@ test-python: python
 	$(VENV)/bin/python python/examples/mujoco_panda.py --duration 1.5 --no-plot --model-armature 0.1 --mass-scale 1.2 --damping 0.5 --frictionloss 0.2 --offset-free --error-bound 3e-4
 	$(VENV)/bin/python python/examples/mujoco_panda.py --duration 1.5 --no-plot --model-armature 0.1 --mass-scale 1.2 --model-damping 0.5 --model-frictionloss 0.2 --offset-free --error-bound 1.5e-4
 	$(VENV)/bin/python python/examples/mujoco_panda.py --duration 1.5 --no-plot --model-delay --mass-scale 1.2 --offset-free --error-bound 4e-4
-	$(VENV)/bin/python python/examples/mujoco_panda.py --duration 1.5 --no-plot --armature 0.1 --damping 1 --offset-free --error-bound 1.5e-3
+	$(VENV)/bin/python python/examples/mujoco_panda.py --duration 1.5 --no-plot --armature 0.1 --damping 1 --offset-free --error-bound 5e-4
 	$(VENV)/bin/python python/examples/own_reference.py --duration 3
 
 # Formatting, clippy on every target and the docs, all without warnings.

@@ -23,18 +23,18 @@ fn max_error(s: &serde_json::Value) -> f64 {
 /// error after 1 s without and with `--offset-free` (rad).
 const PANDA_TABLE: &[(&[&str], f64, f64)] = &[
     (&[], 9.6e-6, 1.2e-5),
-    (&["--mismatch", "1.2"], 6.5e-3, 9.1e-5),
-    (&["--payload", "1"], 7.5e-3, 1.2e-4),
+    (&["--mismatch", "1.2"], 6.5e-3, 9.0e-5),
+    (&["--payload", "1"], 7.5e-3, 1.1e-4),
     (&["--bias", "1"], 5.0e-2, 1.2e-5),
     (&["--damping", "1"], 4.3e-2, 1.9e-3),
     (&["--damping", "5"], 2.2e-1, 9.7e-3),
-    (&["--friction", "0.3"], 1.5e-2, 3.8e-3),
-    (&["--armature", "0.02"], 3.0e-3, 1.7e-5),
-    (&["--armature", "0.1"], 1.5e-2, 4.4e-5),
+    (&["--friction", "0.3"], 1.5e-2, 3.4e-3),
+    (&["--armature", "0.02"], 3.0e-3, 1.5e-5),
+    (&["--armature", "0.1"], 1.5e-2, 3.0e-5),
     (
         &["--damping", "1", "--friction", "0.3", "--armature", "0.1"],
         6.3e-2,
-        1.6e-3,
+        7.7e-4,
     ),
     (
         &[
@@ -83,7 +83,7 @@ fn panda_offset_free_matches_the_readme_table() {
 
 #[test]
 fn panda_tracks_a_wrong_model_offset_free() {
-    // Errors after 1 s of a 1.5 s run (8.2e-5 and 9.3e-5 rad; without the estimator
+    // Errors after 1 s of a 1.5 s run (8.2e-5 and 8.9e-5 rad; without the estimator
     // 6.5e-3 and 7.5e-3 rad).
     for flags in [["--mismatch", "1.2"], ["--payload", "1"]] {
         let plain = max_error(&summary("panda", "1.5", &flags));
@@ -95,8 +95,8 @@ fn panda_tracks_a_wrong_model_offset_free() {
         assert!(plain >= 5e-3, "{flags:?} without: {plain:.3e} rad");
         assert_eq!(s["limits_violated"], false, "{}", s["violations"]);
         // The estimator's figures: positions to 2.3e-8 and 4.9e-8 rad, the disturbance it
-        // removes (4.4 and 4.5 N·m at most, the gravity of the extra mass) to 4.6e-4 and
-        // 2.4e-4 of it at the last step, with the armature estimate's torque `Ĵ ⊙ a_plan`
+        // removes (4.4 and 4.5 N·m at most, the gravity of the extra mass) to 4.5e-4 and
+        // 2.1e-4 of it at the last step, with the armature estimate's torque `Ĵ ⊙ a_plan`
         // (the fit takes part of the heavier links' inertia as armature).
         let estimator = &s["estimator"];
         assert!(estimator["max_position_error_rad"].as_f64().unwrap() < 2e-7);
@@ -119,7 +119,7 @@ fn panda_tracks_a_wrong_model_offset_free() {
 #[test]
 fn panda_estimates_a_rotor_inertia_the_model_lacks() {
     // An armature of 0.1 kg·m² on every joint, 16 times the wrist's own inertia. Measured
-    // over a 1.5 s run: 4.2e-5 rad with the estimate, Ĵ_7 = 0.097, and the disturbance
+    // over a 1.5 s run: 2.8e-5 rad with the estimate, Ĵ_7 = 0.095, and the disturbance
     // (with the armature's torque) to 1.1e-2 N·m; without it 1.2e-1 rad, past the limits.
     let flags = ["--armature", "0.1", "--offset-free"];
     let s = summary("panda", "1.5", &flags);
@@ -208,16 +208,17 @@ fn every_registry_arm_tracks_a_heavier_plant_and_an_unknown_armature_offset_free
         // The default 3 s: a disturbance estimate that lags shows at the later reversals.
         let s = summary(name, "3", &["--offset-free", "--mismatch", "1.2"]);
         let e = max_error(&s);
-        // The README's figures: 1.5e-4 rad or less but the Talos arm 2.8e-4, xarm7 3.5e-4.
+        // The README's figures: 1.3e-4 rad or less but the Talos arm 2.2e-4, the xArm7 2.9e-4
+        // and the Z1 4.4e-4.
         assert!(e <= 5e-4, "{name}: {e:.3e} rad");
         assert_eq!(s["limits_violated"], false, "{name}: {}", s["violations"]);
         // A rotor inertia the model lacks, 0.1 kg·m² on every joint (up to 16 times a
-        // wrist's own on the Panda, more on the light arms): 3.6e-4 rad or less (UR10)
+        // wrist's own on the Panda, more on the light arms): 3.1e-5 rad or less (xArm7)
         // with the armature estimate; without it the UR3, UR10, Z1, Kinova, xArm7 and
         // the double pendulum lose the loop already at 0.02.
         let s = summary(name, "3", &["--offset-free", "--armature", "0.1"]);
         let e = max_error(&s);
-        assert!(e <= 1e-3, "{name} --armature 0.1: {e:.3e} rad");
+        assert!(e <= 1e-4, "{name} --armature 0.1: {e:.3e} rad");
         assert_eq!(s["limits_violated"], false, "{name}: {}", s["violations"]);
     }
 }

@@ -286,7 +286,7 @@ def known_against_unknown(planar, effect, known, unknown):
 
 def test_offset_free_estimates_a_rotor_inertia_the_model_lacks(planar):
     # The elbow's own inertia is 0.33 kg·m², the plant's armature 3 on top. Measured over
-    # 2 s: 9.2e-6 rad with the estimate (Ĵ = 0.023, 2.935), 0.10 rad without.
+    # 2 s: 4.1e-6 rad with the estimate (Ĵ = 0.019, 2.941), 0.15 rad without.
     run = dict(duration=2.0, offset_free=True, armature=[0.0, 3.0])
     out = recede.track(planar, **run)
     summary = out["summary"]

@@ -721,9 +721,7 @@ fn resolved_scenario(
     out.push(("open-loop", V::Boolean(tracker.open_loop)));
     out.push(("no-defect", V::Boolean(!tracker.use_defect)));
     out.push(("offset-free", V::Boolean(args.offset_free)));
-    if args.offset_free {
-        out.push(("estimate-armature", V::Boolean(args.estimate_armature)));
-    }
+    out.push(("estimate-armature", V::Boolean(args.estimate_armature)));
     if let Some(measure) = args.measure {
         out.push(("measure", text(name_of(MEASUREMENTS, |m| *m == measure))));
     }

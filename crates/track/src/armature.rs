@@ -35,13 +35,13 @@
 //! `Θ` is a full `n × n` matrix: the inertia errors of wrong link masses couple the joints,
 //! and a diagonal fit would load them onto the diagonal; only the diagonal is the armature.
 //! Nothing is learned while the torque is at an effort limit, or before the history holds
-//! [`SETTLE`] periods. The tracker then applies `u = τ* + w − d̂ + Ĵ ⊙ a_plan`, with
+//! [`SETTLE`] seconds; from the first fit `Ĵ` comes in linearly over [`RAMP`]. The tracker then applies `u = τ* + w − d̂ + Ĵ ⊙ a_plan`, with
 //! `a_plan = (v̂_{k+1|plan} − v̂_k) / Ts` the first stage's acceleration under the solve's
 //! input `w`, and gives the filter `u − Ĵ ⊙ a_plan`: the arm then moves as the model
 //! plans, and `d̂` keeps estimating what is not inertia. The filter's disturbance random
-//! walk is shaped by `M + diag(Ĵ)` ([`crate::estimator`]): a torque the model lacks moves
-//! the estimate of a joint made heavier by its rotor at the same rate, in acceleration, as
-//! any other joint's.
+//! walk is shaped by `M + diag(Ĵ)`, and the torque it has not estimated yet moves the arm
+//! through `(M + Ĵ)⁻¹` in its covariance ([`crate::estimator`]): the compensation is for
+//! the planned acceleration, not for the one a surprise torque causes.
 //!
 //! With measurement noise `ā` is noisy and its noise is correlated with the torque that
 //! answers it; the fit's diagonal then leans negative and `Ĵ` stays at 0.
@@ -62,8 +62,14 @@ use recede_linalg::{spd_inverse_into, CholeskyScratch};
 pub const CUTOFF: f64 = 60.0;
 /// `ρ`: each coefficient is held toward 0 by this fraction of its regressor's power.
 pub const RIDGE: f64 = 1e-2;
-/// Periods of history before the first fit.
-pub const SETTLE: usize = 8;
+/// Time of history before the first fit (s).
+pub const SETTLE: f64 = 0.04;
+/// Time over which `Ĵ` comes in from the first fit (s): a fit of the start's transient on a
+/// few samples is rough, and applied at once it drove the double pendulum (`--mismatch 1.2`)
+/// past a velocity limit, and the xArm7's coupled joints 1 and 3 when the fit started later;
+/// a later start leaves an armature the model lacks uncompensated for longer (the Kinova
+/// with `--armature 0.1` passed a velocity limit before a fit at 0.3 s).
+pub const RAMP: f64 = 0.1;
 /// `J_max,j = MAX_RATIO · M_jj(q*_0)`.
 pub const MAX_RATIO: f64 = 1e3;
 
@@ -91,9 +97,12 @@ pub struct ArmatureEstimator {
     cross: DMatrix<f64>,
     ridged: DMatrix<f64>,
     inverse: DMatrix<f64>,
+    /// `diag(Ĵ)`, as the filter takes it.
+    inertia_error: DMatrix<f64>,
     scratch: CholeskyScratch,
-    /// Periods of continuous history.
+    /// Periods of continuous history, and of it before the first fit.
     history: usize,
+    settle: usize,
 }
 
 impl ArmatureEstimator {
@@ -119,9 +128,16 @@ impl ArmatureEstimator {
             cross: DMatrix::zeros(nv, nv),
             ridged: DMatrix::zeros(nv, nv),
             inverse: DMatrix::zeros(nv, nv),
+            inertia_error: DMatrix::zeros(nv, nv),
             scratch: CholeskyScratch::new(nv),
             history: 0,
+            settle: ((SETTLE / ts).ceil() as usize).max(4),
         }
+    }
+
+    /// `diag(Ĵ)` (`nv × nv`).
+    pub fn inertia_error(&self) -> &DMatrix<f64> {
+        &self.inertia_error
     }
 
     /// `Ĵ` (kg·m² per joint).
@@ -138,6 +154,7 @@ impl ArmatureEstimator {
     pub fn reset(&mut self) {
         self.history = 0;
         self.armature.fill(0.0);
+        self.inertia_error.fill(0.0);
         self.gram.fill(0.0);
         self.cross.fill(0.0);
     }
@@ -179,37 +196,47 @@ impl ArmatureEstimator {
             }
         }
         self.raw_last.copy_from(&self.raw);
-        if self.history < SETTLE || self.at_effort.iter().any(|&held| held) {
+        if self.history < self.settle || self.at_effort.iter().any(|&held| held) {
             return;
         }
         let (acc, res) = (self.second.rows(0, nv), self.second.rows(nv, nv));
         self.gram.ger(1.0, &acc, &acc, 1.0);
         self.cross.ger(1.0, &acc, &res, 1.0);
-        self.fit();
+        if !self.fit() {
+            return;
+        }
+        self.inertia_error.fill(0.0);
+        for j in 0..nv {
+            self.inertia_error[(j, j)] = self.armature[j];
+        }
     }
 
-    /// `Ĵ` from the diagonal of `(G + ρ diag G)⁻¹ C`; kept where `G` is not yet definite.
-    fn fit(&mut self) {
+    /// `Ĵ` from the diagonal of `Θ = (G + ρ diag G)⁻¹ C`, ramped in over [`RAMP`] from the
+    /// first fit; kept (and `false`) where `G` is not yet definite.
+    fn fit(&mut self) -> bool {
         let nv = self.nv;
         self.ridged.copy_from(&self.gram);
         for i in 0..nv {
             let g = self.gram[(i, i)];
             if !(g > 0.0 && g.is_finite()) {
-                return;
+                return false;
             }
             self.ridged[(i, i)] += RIDGE * g;
         }
         if spd_inverse_into(1.0, &mut self.ridged, &mut self.scratch, &mut self.inverse).is_err() {
-            return;
+            return false;
         }
+        let ramp = ((self.history - self.settle) as f64 * self.ts / RAMP).min(1.0);
         for j in 0..nv {
             let theta_jj: f64 = (0..nv)
                 .map(|i| self.inverse[(j, i)] * self.cross[(i, j)])
                 .sum();
-            if theta_jj.is_finite() {
-                self.armature[j] = theta_jj.clamp(0.0, self.max[j]);
+            if !theta_jj.is_finite() {
+                return false;
             }
+            self.armature[j] = ramp * theta_jj.clamp(0.0, self.max[j]);
         }
+        true
     }
 
     /// The torque applied over the period this step starts, and whether it held a joint at

@@ -16,12 +16,20 @@
 //! [`Measurement::Position`]) or the state deviation `[q ⊖ q*_k; v − v*_k]` (`ny = 2nv`,
 //! [`Measurement::State`]). Without the disturbance state `z = δx`, `F = A`, `G = B`.
 //!
+//! With the armature estimate ([`crate::armature`]) the tracker applies `Ĵ ⊙ a_plan` for
+//! the acceleration it plans, not for the one that a torque it has not estimated yet
+//! causes: the part of the disturbance not in `d̂` moves the arm with its rotors,
+//! `M + Ĵ`. The covariance's disturbance input is then `B_k S_k`,
+//! `S_k = (I + diag(Ĵ) B_v,k / Ts)⁻¹ ≈ M (M + Ĵ)⁻¹`, while the mean keeps `B_k d̂` (the
+//! cancellation `−d̂` and the armature's torque at the acceleration it plans move the arm
+//! as `d̂` moves the model).
+//!
 //! Each step runs the measurement update, then (after the controller's solve) the time
 //! update to the next step, so the prediction is ready before the next measurement:
 //!
 //! ```text
 //! S = C P⁻ Cᵀ + V,   K = P⁻ Cᵀ S⁻¹,   z = z⁻ + K (y − C z⁻),   P = P⁻ − K C P⁻
-//! z⁻' = F z + G δu + [d; 0],   P⁻' = F P Fᵀ + W
+//! z⁻' = F z + G δu + [d; 0],   P⁻' = F' P F'ᵀ + W,   F' = [[A, B S], [0, I]]  (S = I without Ĵ)
 //! ```
 //!
 //! `P` is kept exactly symmetric (the lower triangle is mirrored after every update). The
@@ -277,8 +285,14 @@ pub struct KalmanEstimator {
     inertia_squared: DMatrix<f64>,
     /// `Ĵ`, the armature the tracker estimates ([`crate::armature`]), added to the inertia
     /// that shapes the disturbance's random walk.
-    armature: DVector<f64>,
+    inertia_error: DMatrix<f64>,
     shaping_inverse: DMatrix<f64>,
+    /// With `Ĵ ≠ 0`: `S = (I + diag(Ĵ) B_v / Ts)⁻¹ ≈ M (M + Ĵ)⁻¹` (its LU in place) and the
+    /// disturbance's input `B S`, through which `d̂` moves the heavier arm.
+    armature_lu: Vec<f64>,
+    armature_gain: DMatrix<f64>,
+    disturbance_input: DMatrix<f64>,
+    armature_active: bool,
     /// Whether `z`, `p` hold a prediction (else the prior is used at the next update).
     predicted: bool,
     // Buffers.
@@ -347,8 +361,12 @@ impl KalmanEstimator {
             velocity_input_inverse: DMatrix::zeros(nv, nv),
             lu_work: vec![0.0; nv * rhs_stride(nv)],
             inertia_squared,
-            armature: DVector::zeros(nv),
+            inertia_error: DMatrix::zeros(nv, nv),
             shaping_inverse: DMatrix::zeros(nv, nv),
+            armature_lu: vec![0.0; nv * nv],
+            armature_gain: DMatrix::zeros(nv, nv),
+            disturbance_input: DMatrix::zeros(n, nv),
+            armature_active: false,
             predicted: false,
             t1: DMatrix::zeros(n, nz),
             p_next: DMatrix::zeros(nz, nz),
@@ -526,6 +544,7 @@ impl KalmanEstimator {
         if nd > 0 {
             self.shape_disturbance_noise(b);
         }
+        let scaled = nd > 0 && self.armature_input(b);
         // z⁻ = [A δx + B (δu + d̂) + d; d̂].
         self.input.copy_from(du);
         for i in 0..nd {
@@ -533,6 +552,7 @@ impl KalmanEstimator {
         }
         gemv(a, &self.z.as_slice()[..n], 0.0, self.x_next.as_mut_slice());
         gemv(b, self.input.as_slice(), 1.0, self.x_next.as_mut_slice());
+        let b_d = if scaled { &self.disturbance_input } else { b };
         for i in 0..n {
             self.z[i] = self.x_next[i] + d[i];
         }
@@ -547,7 +567,7 @@ impl KalmanEstimator {
         if nd > 0 {
             gemm(
                 1.0,
-                View::mat(b),
+                View::mat(b_d),
                 View::mat(&self.p).block(n, 0, nd, nz),
                 1.0,
                 ViewMut::mat(&mut self.t1),
@@ -565,7 +585,7 @@ impl KalmanEstimator {
             gemm(
                 1.0,
                 View::mat(&self.t1).block(0, n, n, nd),
-                View::mat(b).t(),
+                View::mat(b_d).t(),
                 1.0,
                 ViewMut::mat(&mut self.p_next).block(0, 0, n, n),
             );
@@ -612,8 +632,10 @@ impl KalmanEstimator {
             return;
         }
         self.shaping_inverse.copy_from(&self.velocity_input_inverse);
-        for i in 0..nv {
-            self.shaping_inverse[(i, i)] += self.armature[i] / self.ts;
+        for j in 0..nv {
+            for i in 0..nv {
+                self.shaping_inverse[(i, j)] += self.inertia_error[(i, j)] / self.ts;
+            }
         }
         gemm(
             self.config.disturbance_rate.powi(2) * self.ts.powi(3),
@@ -625,10 +647,50 @@ impl KalmanEstimator {
         mirror_lower(&mut self.w_disturbance);
     }
 
-    /// The armature `Ĵ` the plant has on top of the model (kg·m² per joint): the
-    /// disturbance's random walk is shaped by `M + diag(Ĵ)` from the next time update on.
-    pub fn set_armature(&mut self, armature: &DVector<f64>) {
-        self.armature.copy_from(armature);
+    /// With `Ĵ ≠ 0`, `disturbance_input = B S`, `S = (I + diag(Ĵ) B_v / Ts)⁻¹`; whether it
+    /// holds it (else `d̂` enters through `B`: no armature, or a singular `I + Ĵ B_v / Ts`).
+    fn armature_input(&mut self, b: &DMatrix<f64>) -> bool {
+        let nv = self.nv;
+        self.armature_active = self.inertia_error.iter().any(|&j| j != 0.0);
+        if !self.armature_active {
+            return false;
+        }
+        for j in 0..nv {
+            for i in 0..nv {
+                let identity = if i == j { 1.0 } else { 0.0 };
+                let mut t = identity;
+                for l in 0..nv {
+                    t += self.inertia_error[(i, l)] / self.ts * b[(nv + l, j)];
+                }
+                self.armature_lu[j * nv + i] = t;
+            }
+        }
+        let gain = self.armature_gain.as_mut_slice();
+        gain.fill(0.0);
+        for i in 0..nv {
+            gain[i * nv + i] = 1.0;
+        }
+        if lu_solve_rows(nv, nv, &mut self.armature_lu, gain, &mut self.lu_work).is_err()
+            || gain.iter().any(|x| !x.is_finite())
+        {
+            self.armature_active = false;
+            return false;
+        }
+        gemm(
+            1.0,
+            View::mat(b),
+            View::mat(&self.armature_gain),
+            0.0,
+            ViewMut::mat(&mut self.disturbance_input),
+        );
+        true
+    }
+
+    /// The inertia the plant has on top of the model, `diag(Ĵ)` of the armature estimate
+    /// (`nv × nv`, kg·m²): from the next time update on, the disturbance's random walk is
+    /// shaped by `M + diag(Ĵ)` and its covariance input is `B S`.
+    pub fn set_armature(&mut self, inertia_error: &DMatrix<f64>) {
+        self.inertia_error.copy_from(inertia_error);
     }
 
     /// `B_v⁻¹` of the last time update's stage (`nv × nv`, `≈ M / Ts`; zeros before the first

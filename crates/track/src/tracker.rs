@@ -126,10 +126,11 @@ pub struct LtvTracker<D: Dynamics> {
     /// The step the filter's prediction is for.
     predicted_for: Option<usize>,
     /// The armature estimate of offset-free tracking ([`crate::armature`]), the measured
-    /// joint coordinates it reads, the solve's model input `w` and the torque `Ĵ ⊙ a_plan`
-    /// the last step applied for it.
+    /// joint coordinates it reads, the solve's model input `w`, the planned acceleration
+    /// `a_plan` and the torque `Ĵ ⊙ a_plan` the last step applied for it.
     armature: Option<ArmatureEstimator>,
     theta_measured: DVector<f64>,
+    planned_acceleration: DVector<f64>,
     model_w: DVector<f64>,
     armature_torque: DVector<f64>,
     /// `d̂`, the estimated torque disturbance (zeros without offset-free tracking): the
@@ -369,6 +370,7 @@ impl<D: Dynamics> LtvTracker<D> {
             predicted_for: None,
             armature,
             theta_measured: DVector::zeros(nv),
+            planned_acceleration: DVector::zeros(nv),
             model_w: DVector::zeros(nv),
             armature_torque: DVector::zeros(nv),
             disturbance: DVector::zeros(nv),
@@ -1068,7 +1070,7 @@ impl<D: Dynamics> LtvTracker<D> {
         self.theta_measured += self.dx.rows(0, nv);
         armature.measure(&self.theta_measured, estimator.velocity_input_inverse());
         if let Some(estimator) = self.estimator.as_mut() {
-            estimator.set_armature(armature.armature());
+            estimator.set_armature(armature.inertia_error());
         }
         if let Some(estimate) = self.output.estimate.as_mut() {
             estimate.armature.copy_from(armature.armature());
@@ -1099,10 +1101,15 @@ impl<D: Dynamics> LtvTracker<D> {
         );
         let (v, v_next) = (&self.nominal.v[k], &self.nominal.v[k + 1]);
         for j in 0..nv {
-            let a_plan =
+            self.planned_acceleration[j] =
                 (self.planned_next[nv + j] + v_next[j] - self.dx[nv + j] - v[j]) / self.nominal.ts;
-            self.armature_torque[j] = armature.armature()[j] * a_plan;
         }
+        self.armature_torque.gemv(
+            1.0,
+            armature.inertia_error(),
+            &self.planned_acceleration,
+            0.0,
+        );
         *u += &self.armature_torque;
         if let Some(constrained) = self.constrained.as_ref() {
             constrained.clamp_effort(u);

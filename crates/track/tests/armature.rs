@@ -73,9 +73,9 @@ fn an_unknown_armature_is_estimated_and_tracked_offset_free() {
         DVector::zeros(2),
         "not estimated, not reported"
     );
-    // Measured: without the estimate the plant's simulation diverges; with it 3.17e-5 rad
-    // against 3.24e-5 for the exact plant, Ĵ_2 = 2.947 (1.8 % low, the ridge's shrink and
-    // the fit's share of the arm's changing inertia), Ĵ_1 = 0.
+    // Measured: without the estimate the plant's simulation diverges; with it 3.24e-5 rad
+    // as for the exact plant (3.24e-5), Ĵ_2 = 2.941 (2.0 % low, the ridge's shrink and the
+    // fit's share of the arm's changing inertia), Ĵ_1 = 0.
     assert!(
         without.error > 1e-2,
         "without the estimate: {:e}",
