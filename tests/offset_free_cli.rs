@@ -22,19 +22,19 @@ fn max_error(s: &serde_json::Value) -> f64 {
 /// The README's table "Panda, `recede track --robot panda --duration 3 ...`": flags, max
 /// error after 1 s without and with `--offset-free` (rad).
 const PANDA_TABLE: &[(&[&str], f64, f64)] = &[
-    (&[], 9.6e-6, 1.2e-5),
-    (&["--mismatch", "1.2"], 6.5e-3, 9.0e-5),
+    (&[], 9.6e-6, 1.0e-5),
+    (&["--mismatch", "1.2"], 6.5e-3, 9.4e-5),
     (&["--payload", "1"], 7.5e-3, 1.1e-4),
-    (&["--bias", "1"], 5.0e-2, 1.2e-5),
+    (&["--bias", "1"], 5.0e-2, 1.1e-5),
     (&["--damping", "1"], 4.3e-2, 1.9e-3),
     (&["--damping", "5"], 2.2e-1, 9.7e-3),
-    (&["--friction", "0.3"], 1.5e-2, 3.4e-3),
-    (&["--armature", "0.02"], 3.0e-3, 1.5e-5),
-    (&["--armature", "0.1"], 1.5e-2, 3.0e-5),
+    (&["--friction", "0.3"], 1.5e-2, 3.5e-3),
+    (&["--armature", "0.02"], 3.0e-3, 1.8e-5),
+    (&["--armature", "0.1"], 1.5e-2, 3.6e-5),
     (
         &["--damping", "1", "--friction", "0.3", "--armature", "0.1"],
         6.3e-2,
-        7.7e-4,
+        7.6e-4,
     ),
     (
         &[
@@ -58,7 +58,7 @@ const PANDA_TABLE: &[(&[&str], f64, f64)] = &[
             "0.3",
         ],
         1.2e-5,
-        1.4e-5,
+        1.1e-5,
     ),
     (&["--encoder-noise", "1e-5"], 1.2e-5, 4.8e-5),
     (&["--model-delay"], 9.5e-6, 1.0e-5),
@@ -83,7 +83,7 @@ fn panda_offset_free_matches_the_readme_table() {
 
 #[test]
 fn panda_tracks_a_wrong_model_offset_free() {
-    // Errors after 1 s of a 1.5 s run (8.2e-5 and 8.9e-5 rad; without the estimator
+    // Errors after 1 s of a 1.5 s run (8.5e-5 and 7.6e-5 rad; without the estimator
     // 6.5e-3 and 7.5e-3 rad).
     for flags in [["--mismatch", "1.2"], ["--payload", "1"]] {
         let plain = max_error(&summary("panda", "1.5", &flags));
@@ -94,9 +94,9 @@ fn panda_tracks_a_wrong_model_offset_free() {
         assert!(e <= 2e-4, "{flags:?} --offset-free: {e:.3e} rad");
         assert!(plain >= 5e-3, "{flags:?} without: {plain:.3e} rad");
         assert_eq!(s["limits_violated"], false, "{}", s["violations"]);
-        // The estimator's figures: positions to 2.3e-8 and 4.9e-8 rad, the disturbance it
-        // removes (4.4 and 4.5 N·m at most, the gravity of the extra mass) to 4.5e-4 and
-        // 2.1e-4 of it at the last step, with the armature estimate's torque `Ĵ ⊙ a_plan`
+        // The estimator's figures: positions to 2.7e-8 and 4.3e-8 rad, the disturbance it
+        // removes (4.4 and 4.5 N·m at most, the gravity of the extra mass) to 4.6e-4 and
+        // 2.2e-4 of it at the last step, with the armature estimate's torque `Ĵ ⊙ a_plan`
         // (the fit takes part of the heavier links' inertia as armature).
         let estimator = &s["estimator"];
         assert!(estimator["max_position_error_rad"].as_f64().unwrap() < 2e-7);
@@ -119,8 +119,9 @@ fn panda_tracks_a_wrong_model_offset_free() {
 #[test]
 fn panda_estimates_a_rotor_inertia_the_model_lacks() {
     // An armature of 0.1 kg·m² on every joint, 16 times the wrist's own inertia. Measured
-    // over a 1.5 s run: 2.8e-5 rad with the estimate, Ĵ_7 = 0.095, and the disturbance
-    // (with the armature's torque) to 1.1e-2 N·m; without it 1.2e-1 rad, past the limits.
+    // over a 1.5 s run: 3.4e-5 rad with the estimate, Ĵ_7 = 0.080 (0.1/(1+ρ) = 0.083, the
+    // ridge's shrink), and the disturbance (with the armature's torque) to 1.3e-2 N·m;
+    // without it 1.2e-1 rad, past the limits.
     let flags = ["--armature", "0.1", "--offset-free"];
     let s = summary("panda", "1.5", &flags);
     let e = max_error(&s);
@@ -133,7 +134,8 @@ fn panda_estimates_a_rotor_inertia_the_model_lacks() {
         .unwrap();
     assert_eq!(armature.len(), 7);
     let wrist = armature[6].as_f64().unwrap();
-    assert!((wrist - 0.1).abs() <= 0.02, "Ĵ_7 = {wrist}");
+    let shrunk = 0.1 / (1.0 + recede::track::armature::RIDGE);
+    assert!((wrist - shrunk).abs() <= 0.015, "Ĵ_7 = {wrist}");
     assert!(
         estimator["max_disturbance_error_nm"].as_f64().unwrap() < 3e-2,
         "{estimator}"
@@ -208,12 +210,12 @@ fn every_registry_arm_tracks_a_heavier_plant_and_an_unknown_armature_offset_free
         // The default 3 s: a disturbance estimate that lags shows at the later reversals.
         let s = summary(name, "3", &["--offset-free", "--mismatch", "1.2"]);
         let e = max_error(&s);
-        // The README's figures: 1.3e-4 rad or less but the Talos arm 2.2e-4, the xArm7 2.9e-4
-        // and the Z1 4.4e-4.
+        // The README's figures: 1.4e-4 rad or less but the Talos arm 2.3e-4 and the xArm7
+        // 3.3e-4.
         assert!(e <= 5e-4, "{name}: {e:.3e} rad");
         assert_eq!(s["limits_violated"], false, "{name}: {}", s["violations"]);
         // A rotor inertia the model lacks, 0.1 kg·m² on every joint (up to 16 times a
-        // wrist's own on the Panda, more on the light arms): 3.1e-5 rad or less (xArm7)
+        // wrist's own on the Panda, more on the light arms): 6.3e-5 rad or less (xArm7)
         // with the armature estimate; without it the UR3, UR10, Z1, Kinova, xArm7 and
         // the double pendulum lose the loop already at 0.02.
         let s = summary(name, "3", &["--offset-free", "--armature", "0.1"]);

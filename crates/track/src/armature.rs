@@ -60,8 +60,14 @@ use recede_linalg::{spd_inverse_into, CholeskyScratch};
 /// `ω_h` (rad/s): above the references' frequencies (a few Hz at most), below the
 /// filter's bandwidth.
 pub const CUTOFF: f64 = 60.0;
-/// `ρ`: each coefficient is held toward 0 by this fraction of its regressor's power.
-pub const RIDGE: f64 = 1e-2;
+/// `ρ`: each coefficient is held toward 0 by this fraction of its regressor's power, so an
+/// armature is found `1/(1+ρ)` of its size where the accelerations of the joints are
+/// uncorrelated, and less where they are. The compensation is on the diagonal only, and an
+/// inertia error that couples the joints (a payload) is then over-compensated in some
+/// direction: at `ρ = 0.01` a 1 kg payload drove the double pendulum, Kinova and Talos arm
+/// out of the loop and the UR3, Z1 and xArm7 past a velocity limit; at 0.2 all track it
+/// within their limits.
+pub const RIDGE: f64 = 0.2;
 /// Time of history before the first fit (s).
 pub const SETTLE: f64 = 0.04;
 /// Time over which `Ĵ` comes in from the first fit (s): a fit of the start's transient on a
@@ -299,33 +305,34 @@ mod tests {
         }
         let estimate = learn(plant, &model(), 2000, false);
         println!("Ĵ = {estimate:?}");
-        // The second difference is the exact mean acceleration of ZOH periods; what is left
-        // is the ridge's shrink (ρ/(1+ρ) ≈ 1 % of a coefficient) and the bias's leak through
-        // the high-pass. Measured 1.08e-2 and 1.09e-2 relative.
+        // The second difference is the exact mean acceleration of ZOH periods: the fit is
+        // the armature shrunk by the ridge, J/(1+ρ) for uncorrelated accelerations, but for
+        // their correlation and the bias's leak through the high-pass. Measured 1.3e-2
+        // relative to J/(1+ρ) on both joints.
         for j in 0..2 {
-            let relative = (estimate[j] - armature[j]).abs() / armature[j];
+            let shrunk = armature[j] / (1.0 + RIDGE);
+            let relative = (estimate[j] - shrunk).abs() / shrunk;
             assert!(
-                relative < 2e-2,
-                "joint {j}: {} against {}",
-                estimate[j],
-                armature[j]
+                relative < 3e-2,
+                "joint {j}: {} against {shrunk}",
+                estimate[j]
             );
         }
     }
 
     #[test]
     fn coupled_inertia_errors_stay_off_the_diagonal() {
-        // Heavier links couple the joints: M + ΔM with ΔM full. The fit's diagonal is ΔM_jj
-        // (+ the armature), not ΔM_jj + ΔM_ji ā_i / ā_j. The ridge shrinks correlated
-        // regressors more: measured 5.7e-2 and 4.8e-2 relative.
+        // Heavier links couple the joints: M + ΔM with ΔM full. The fit's diagonal is never
+        // more than ΔM_jj/(1+ρ) (a diagonal fit would add ΔM_ji ā_i / ā_j), and the ridge
+        // shrinks correlated regressors more than that: measured 0.42 and 0.51 of ΔM_jj.
         let delta = DMatrix::from_row_slice(2, 2, &[0.2, 0.15, 0.15, 0.1]);
         let plant = model() + &delta;
         let estimate = learn(plant, &model(), 2000, false);
         println!("Ĵ = {estimate:?}");
         for j in 0..2 {
-            let relative = (estimate[j] - delta[(j, j)]).abs() / delta[(j, j)];
+            let share = estimate[j] / delta[(j, j)];
             assert!(
-                relative < 8e-2,
+                (0.3..=1.0 / (1.0 + RIDGE)).contains(&share),
                 "joint {j}: {} against {}",
                 estimate[j],
                 delta[(j, j)]
