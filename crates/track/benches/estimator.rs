@@ -2,6 +2,7 @@
 //! measured): the measurement update and the time update of [`KalmanEstimator`] (block form
 //! of `F`, leading identity of `C`, the workspace's kernels, no allocation), against the same
 //! filter written with nalgebra's dense products (`F P Fᵀ`, `P Cᵀ S⁻¹`, LU inverse of `S`);
+//! the block form again with an armature estimate (the disturbance's covariance input `B S`);
 //! and one step of the armature estimate ([`ArmatureEstimator`]: second difference, residual
 //! torque, high-pass, Gram update and the fit's `7 × 7` inverse).
 //!
@@ -75,6 +76,17 @@ fn bench(c: &mut Criterion) {
             filter.predict(&a, &b, &d, black_box(&du));
         })
     });
+    let mut with_armature = KalmanEstimator::new(NV, TS, &config, &m).expect("filter");
+    with_armature.set_armature(&DMatrix::from_diagonal(&DVector::from_element(NV, 0.05)));
+    group.bench_function(
+        "KalmanEstimator update + predict, with an armature",
+        |bench| {
+            bench.iter(|| {
+                with_armature.update(black_box(&y)).expect("update");
+                with_armature.predict(&a, &b, &d, black_box(&du));
+            })
+        },
+    );
     let (n, nz) = (2 * NV, 3 * NV);
     let mut f = DMatrix::identity(nz, nz);
     f.view_mut((0, 0), (n, n)).copy_from(&a);
