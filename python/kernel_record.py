@@ -104,9 +104,9 @@ def estimator_section(root: pathlib.Path, stamp: str) -> list:
             "filter in nalgebra's dense products.",
             "",
             "```text",
-            f"{'implementation':<36} {'median ns':>10}",
-            *[f"{name:<36} {t:>10.1f}" for name, t in sorted(filters.items())],
-            f"{'dense / block form':<36} {ratio:>10}",
+            f"{'implementation':<52} {'median ns':>10}",
+            *[f"{name:<52} {t:>10.1f}" for name, t in sorted(filters.items())],
+            f"{'dense / block form':<52} {ratio:>10}",
             "```",
             "",
         ]
@@ -117,7 +117,7 @@ def estimator_section(root: pathlib.Path, stamp: str) -> list:
                 "high-pass, Gram update, the fit's 7 × 7 inverse), in the same run:",
                 "",
                 "```text",
-                *[f"{name:<36} {t:>10.1f}" for name, t in sorted(armature.items())],
+                *[f"{name:<52} {t:>10.1f}" for name, t in sorted(armature.items())],
                 "```",
                 "",
             ]

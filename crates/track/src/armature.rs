@@ -76,6 +76,9 @@ pub const SETTLE: f64 = 0.04;
 /// a later start leaves an armature the model lacks uncompensated for longer (the Kinova
 /// with `--armature 0.1` passed a velocity limit before a fit at 0.3 s).
 pub const RAMP: f64 = 0.1;
+/// Time between fits (s): the Gram matrix takes every period, the fit (a `7 × 7` inverse
+/// for an arm) one in this time, every period at 5 ms and above.
+pub const FIT_PERIOD: f64 = 0.005;
 /// `J_max,j = MAX_RATIO · M_jj(q*_0)`.
 pub const MAX_RATIO: f64 = 1e3;
 
@@ -106,9 +109,10 @@ pub struct ArmatureEstimator {
     /// `diag(Ĵ)`, as the filter takes it.
     inertia_error: DMatrix<f64>,
     scratch: CholeskyScratch,
-    /// Periods of continuous history, and of it before the first fit.
+    /// Periods of continuous history, of it before the first fit, and between fits.
     history: usize,
     settle: usize,
+    fit_every: usize,
 }
 
 impl ArmatureEstimator {
@@ -138,6 +142,7 @@ impl ArmatureEstimator {
             scratch: CholeskyScratch::new(nv),
             history: 0,
             settle: ((SETTLE / ts).ceil() as usize).max(4),
+            fit_every: ((FIT_PERIOD / ts).round() as usize).max(1),
         }
     }
 
@@ -208,7 +213,7 @@ impl ArmatureEstimator {
         let (acc, res) = (self.second.rows(0, nv), self.second.rows(nv, nv));
         self.gram.ger(1.0, &acc, &acc, 1.0);
         self.cross.ger(1.0, &acc, &res, 1.0);
-        if !self.fit() {
+        if (self.history - self.settle) % self.fit_every != 0 || !self.fit() {
             return;
         }
         self.inertia_error.fill(0.0);

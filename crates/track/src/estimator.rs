@@ -141,6 +141,10 @@ fn default_armature() -> bool {
     true
 }
 
+/// Time updates that keep `S` of the armature's covariance input while `Ĵ` is the same
+/// (`B_v` moves little over a few periods).
+const ARMATURE_REUSE: usize = 4;
+
 /// Default `σ_q` (rad): a 19-bit encoder's count is 1.2e-5 rad.
 pub const DEFAULT_POSITION_NOISE: f64 = 1e-5;
 /// Default `σ_v` (rad/s).
@@ -293,6 +297,9 @@ pub struct KalmanEstimator {
     armature_gain: DMatrix<f64>,
     disturbance_input: DMatrix<f64>,
     armature_active: bool,
+    /// Whether `Ĵ` changed since `S` was computed, and the time updates since then.
+    armature_changed: bool,
+    armature_age: usize,
     /// Whether `z`, `p` hold a prediction (else the prior is used at the next update).
     predicted: bool,
     // Buffers.
@@ -367,6 +374,8 @@ impl KalmanEstimator {
             armature_gain: DMatrix::zeros(nv, nv),
             disturbance_input: DMatrix::zeros(n, nv),
             armature_active: false,
+            armature_changed: false,
+            armature_age: 0,
             predicted: false,
             t1: DMatrix::zeros(n, nz),
             p_next: DMatrix::zeros(nz, nz),
@@ -651,6 +660,20 @@ impl KalmanEstimator {
     /// holds it (else `d̂` enters through `B`: no armature, or a singular `I + Ĵ B_v / Ts`).
     fn armature_input(&mut self, b: &DMatrix<f64>) -> bool {
         let nv = self.nv;
+        if !self.armature_changed && self.armature_active && self.armature_age < ARMATURE_REUSE {
+            // The same Ĵ as last step and a stage close to it: S kept, B S of this stage.
+            self.armature_age += 1;
+            gemm(
+                1.0,
+                View::mat(b),
+                View::mat(&self.armature_gain),
+                0.0,
+                ViewMut::mat(&mut self.disturbance_input),
+            );
+            return true;
+        }
+        self.armature_changed = false;
+        self.armature_age = 0;
         self.armature_active = self.inertia_error.iter().any(|&j| j != 0.0);
         if !self.armature_active {
             return false;
@@ -690,7 +713,10 @@ impl KalmanEstimator {
     /// (`nv × nv`, kg·m²): from the next time update on, the disturbance's random walk is
     /// shaped by `M + diag(Ĵ)` and its covariance input is `B S`.
     pub fn set_armature(&mut self, inertia_error: &DMatrix<f64>) {
-        self.inertia_error.copy_from(inertia_error);
+        if self.inertia_error != *inertia_error {
+            self.inertia_error.copy_from(inertia_error);
+            self.armature_changed = true;
+        }
     }
 
     /// `B_v⁻¹` of the last time update's stage (`nv × nv`, `≈ M / Ts`; zeros before the first
