@@ -35,7 +35,9 @@
 //! `Θ` is a full `n × n` matrix: the inertia errors of wrong link masses couple the joints,
 //! and a diagonal fit would load them onto the diagonal; only the diagonal is the armature.
 //! Nothing is learned while the torque is at an effort limit, or before the history holds
-//! [`SETTLE`] seconds; from the first fit `Ĵ` comes in linearly over [`RAMP`]. The tracker then applies `u = τ* + w − d̂ + Ĵ ⊙ a_plan`, with
+//! [`SETTLE`] seconds; from the first fit `Ĵ` comes in linearly over [`RAMP`], and it is
+//! fitted again every [`FIT_PERIOD`]. The tracker then applies
+//! `u = τ* + w − d̂ + Ĵ ⊙ a_plan`, with
 //! `a_plan = (v̂_{k+1|plan} − v̂_k) / Ts` the first stage's acceleration under the solve's
 //! input `w`, and gives the filter `u − Ĵ ⊙ a_plan`: the arm then moves as the model
 //! plans, and `d̂` keeps estimating what is not inertia. The filter's disturbance random
