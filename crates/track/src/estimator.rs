@@ -630,14 +630,11 @@ impl KalmanEstimator {
                 self.velocity_input[j * nv + i] = b[(nv + i, j)];
             }
         }
-        let inverse = self.velocity_input_inverse.as_mut_slice();
-        inverse.fill(0.0);
-        for i in 0..nv {
-            inverse[i * nv + i] = 1.0;
-        }
-        if lu_solve_rows(nv, nv, &mut self.velocity_input, inverse, &mut self.lu_work).is_err()
-            || inverse.iter().any(|x| !x.is_finite())
-        {
+        if !inverse_into(
+            &mut self.velocity_input,
+            &mut self.velocity_input_inverse,
+            &mut self.lu_work,
+        ) {
             return;
         }
         self.shaping_inverse.copy_from(&self.velocity_input_inverse);
@@ -659,19 +656,25 @@ impl KalmanEstimator {
     /// With `Ĵ ≠ 0`, `disturbance_input = B S`, `S = (I + diag(Ĵ) B_v / Ts)⁻¹`; whether it
     /// holds it (else `d̂` enters through `B`: no armature, or a singular `I + Ĵ B_v / Ts`).
     fn armature_input(&mut self, b: &DMatrix<f64>) -> bool {
-        let nv = self.nv;
         if !self.armature_changed && self.armature_active && self.armature_age < ARMATURE_REUSE {
             // The same Ĵ as last step and a stage close to it: S kept, B S of this stage.
             self.armature_age += 1;
-            gemm(
-                1.0,
-                View::mat(b),
-                View::mat(&self.armature_gain),
-                0.0,
-                ViewMut::mat(&mut self.disturbance_input),
-            );
-            return true;
+        } else if !self.refactor_armature_gain(b) {
+            return false;
         }
+        gemm(
+            1.0,
+            View::mat(b),
+            View::mat(&self.armature_gain),
+            0.0,
+            ViewMut::mat(&mut self.disturbance_input),
+        );
+        true
+    }
+
+    /// `S = (I + diag(Ĵ) B_v / Ts)⁻¹` into `armature_gain`; whether `Ĵ ≠ 0` and `S` exists.
+    fn refactor_armature_gain(&mut self, b: &DMatrix<f64>) -> bool {
+        let nv = self.nv;
         self.armature_changed = false;
         self.armature_age = 0;
         self.armature_active = self.inertia_error.iter().any(|&j| j != 0.0);
@@ -688,24 +691,14 @@ impl KalmanEstimator {
                 self.armature_lu[j * nv + i] = t;
             }
         }
-        let gain = self.armature_gain.as_mut_slice();
-        gain.fill(0.0);
-        for i in 0..nv {
-            gain[i * nv + i] = 1.0;
-        }
-        if lu_solve_rows(nv, nv, &mut self.armature_lu, gain, &mut self.lu_work).is_err()
-            || gain.iter().any(|x| !x.is_finite())
-        {
+        if !inverse_into(
+            &mut self.armature_lu,
+            &mut self.armature_gain,
+            &mut self.lu_work,
+        ) {
             self.armature_active = false;
             return false;
         }
-        gemm(
-            1.0,
-            View::mat(b),
-            View::mat(&self.armature_gain),
-            0.0,
-            ViewMut::mat(&mut self.disturbance_input),
-        );
         true
     }
 
@@ -746,6 +739,17 @@ impl KalmanEstimator {
     pub fn covariance(&self) -> &DMatrix<f64> {
         &self.p
     }
+}
+
+/// `out = A⁻¹` from `lu` (`A`, column-major, factored in place); whether it is finite.
+fn inverse_into(lu: &mut [f64], out: &mut DMatrix<f64>, work: &mut [f64]) -> bool {
+    let n = out.nrows();
+    let inverse = out.as_mut_slice();
+    inverse.fill(0.0);
+    for i in 0..n {
+        inverse[i * n + i] = 1.0;
+    }
+    lu_solve_rows(n, n, lu, inverse, work).is_ok() && inverse.iter().all(|x| x.is_finite())
 }
 
 /// Checks at `(a, b)` that the filter's augmented model is detectable from `measurement`:
